@@ -1,0 +1,1 @@
+"""Attitude-maneuver and vibration-suppression controllers for flexsat (LQR, MPC, baselines)."""

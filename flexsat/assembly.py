@@ -1,0 +1,217 @@
+"""Stiffness and mass matrices of the hub–plate system, Eqs. (27)–(37).
+
+Every integral of Eqs. (30)–(37) is a product of a length integral and a width integral, so the
+panel blocks are Kronecker products of 1-D integral matrices (index ``(m - 1) * n_t + (n - 1)``, n
+fastest, as in the vector X of Eq. 28).
+
+Convention: the matrices here are the Hessians of T and U (T = X'MX/2, U = X'KX/2, so M carries the
+physical masses and inertias). The paper's matrices are these times two (its M_11 = 16 rho L b H +
+2 m_R); the eigenvalue problem (27) and its frequencies are the same.
+
+Coordinates X = [x_o, y_o, z_o, theta_x, theta_y, theta_z, A^(1)_11 .. A^(1)_{mt nt},
+A^(2)_11 .. A^(2)_{mt nt}] (Eq. 28): metres, radians, and plate coefficients in m^2 (the
+orthonormal polynomials carry m^-1/2 each).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .polynomials import OrthogonalPolynomials, length_polynomials, width_polynomials
+from .spacecraft import Spacecraft
+
+__all__ = ["Basis", "PanelMatrices", "SystemMatrices", "panel_matrices", "system_matrices",
+           "RIGID_NAMES"]
+
+#: Names of the six rigid coordinates, in the order of Eq. (28).
+RIGID_NAMES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
+
+
+def _check_truncation(mt: object, nt: object) -> None:
+    for name, value in (("mt", mt), ("nt", nt)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= 40:
+            raise ValueError(f"{name}={value!r}: the number of polynomial terms must be an integer in 1..40")
+
+
+@dataclass(frozen=True)
+class Basis:
+    """The admissible functions of Eq. (21) for a truncation (m_t, n_t)."""
+
+    x: OrthogonalPolynomials  # along the length, root at 0, tip at L
+    y: OrthogonalPolynomials  # across the width, -b .. b
+
+    @classmethod
+    def build(cls, spacecraft: Spacecraft, mt: int, nt: int) -> Basis:
+        _check_truncation(mt, nt)
+        return cls(
+            x=length_polynomials(mt, spacecraft.panel.length),
+            y=width_polynomials(nt, spacecraft.panel.half_width),
+        )
+
+    @property
+    def mt(self) -> int:
+        return self.x.count
+
+    @property
+    def nt(self) -> int:
+        return self.y.count
+
+    @property
+    def size(self) -> int:
+        """m_t n_t, coefficients per panel."""
+        return self.x.count * self.y.count
+
+    def index(self, m: int, n: int) -> int:
+        """Position of A_mn (1-based m, n) in a panel's coefficient vector, Eq. (28)."""
+        return (m - 1) * self.nt + (n - 1)
+
+
+@dataclass(frozen=True)
+class PanelMatrices:
+    """One panel's blocks, Eqs. (30), (34), (36), for the right panel (the left is its mirror).
+
+    Attributes
+    ----------
+    stiffness : ndarray, shape (mt nt, mt nt)
+        K_77 (= K_88), N m.
+    mass : ndarray, shape (mt nt, mt nt)
+        M_77 (= M_88), kg.
+    coupling : ndarray, shape (6, mt nt)
+        Rows (x_o, y_o, z_o, theta_x, theta_y, theta_z) of M_37, M_47, M_57 (the x_o, y_o, theta_z
+        rows are zero in the zero-order approximation). The left panel's theta_y row is the negative
+        (M_58 = -M_57 in mirror coordinates); the others are equal.
+    """
+
+    stiffness: np.ndarray
+    mass: np.ndarray
+    coupling: np.ndarray
+
+
+@dataclass(frozen=True)
+class SystemMatrices:
+    """K and M of Eq. (27) with their parts, in this module's (physical) convention."""
+
+    basis: Basis
+    panel: PanelMatrices
+    rigid_mass: np.ndarray  # (6, 6) M_rr: the undeformed spacecraft's mass matrix, Eq. (33)
+
+    @property
+    def size(self) -> int:
+        """6 + 2 m_t n_t."""
+        return 6 + 2 * self.basis.size
+
+    def coupling(self, side: int) -> np.ndarray:
+        """M_r,A for the right (``side = +1``) or left (``side = -1``) panel, shape (6, mt nt)."""
+        c = self.panel.coupling.copy()
+        c[4] *= side
+        return c
+
+    def full(self) -> tuple[np.ndarray, np.ndarray]:
+        """The full K and M of Eqs. (29) and (32), each shape (6 + 2 mt nt, 6 + 2 mt nt)."""
+        n = self.basis.size
+        k = np.zeros((self.size, self.size))
+        m = np.zeros((self.size, self.size))
+        m[:6, :6] = self.rigid_mass
+        for i, side in enumerate((1, -1)):
+            sl = slice(6 + i * n, 6 + (i + 1) * n)
+            k[sl, sl] = self.panel.stiffness
+            m[sl, sl] = self.panel.mass
+            m[:6, sl] = self.coupling(side)
+            m[sl, :6] = self.coupling(side).T
+        return k, m
+
+
+def _integrals_1d(poly: OrthogonalPolynomials, offset: float = 0.0) -> dict[str, np.ndarray]:
+    """1-D integral matrices of the members and their derivatives over the physical interval."""
+    x, w = poly.quadrature()
+    v = poly.values(x, derivatives=2)
+    return {
+        "00": (v[0] * w) @ v[0].T,
+        "11": (v[1] * w) @ v[1].T,
+        "22": (v[2] * w) @ v[2].T,
+        "20": (v[2] * w) @ v[0].T,  # int phi_i'' phi_j
+        "0": v[0] @ w,  # int phi_i
+        "1": v[1] @ w,  # int phi_i'
+        "x0": v[0] @ (w * (x + offset)),  # int (x + offset) phi_i
+    }
+
+
+def panel_matrices(spacecraft: Spacecraft, basis: Basis) -> PanelMatrices:
+    """The right panel's K_77 (Eq. 30), M_77 (Eq. 36) and coupling rows (Eq. 34), via Kronecker products."""
+    plate = spacecraft.plate
+    h = plate.half_thickness
+    rho = plate.density
+    ix = _integrals_1d(basis.x, offset=spacecraft.hub.half_side)
+    iy = _integrals_1d(basis.y)
+    bend = 2.0 / 3.0 * h**3
+    stiffness = bend * (
+        plate.q11 * np.kron(ix["22"], iy["00"])
+        + plate.q12 * (np.kron(ix["20"].T, iy["20"]) + np.kron(ix["20"], iy["20"].T))
+        + plate.q11 * np.kron(ix["00"], iy["22"])  # Q22 = Q11 for the isotropic plate
+        + 4.0 * plate.q66 * np.kron(ix["11"], iy["11"])
+    )
+    mass = rho * (bend * (np.kron(ix["11"], iy["00"]) + np.kron(ix["00"], iy["11"]))
+                  + 2.0 * h * np.kron(ix["00"], iy["00"]))
+    yq, wq = basis.y.quadrature()
+    y1 = basis.y.values(yq, derivatives=0)[0] @ (wq * yq)  # int y phi_n
+    coupling = np.zeros((6, basis.size))
+    coupling[2] = rho * 2.0 * h * np.kron(ix["0"], iy["0"])
+    coupling[3] = rho * (2.0 * h * np.kron(ix["0"], y1) + bend * np.kron(ix["0"], iy["1"]))
+    coupling[4] = -rho * (2.0 * h * np.kron(ix["x0"], iy["0"]) + bend * np.kron(ix["1"], iy["0"]))
+    return PanelMatrices(stiffness=0.5 * (stiffness + stiffness.T), mass=0.5 * (mass + mass.T),
+                         coupling=coupling)
+
+
+def rigid_mass_matrix(spacecraft: Spacecraft, basis: Basis) -> np.ndarray:
+    """M_rr of Eq. (33): mass and inertia of the undeformed spacecraft, shape (6, 6).
+
+    Rows/columns (x_o, y_o, z_o, theta_x, theta_y, theta_z). The panels' integrals of Eq. (33) are
+    evaluated by quadrature over each panel (body x = +-(r0 + xi), 0 <= xi <= L). With the panels'
+    first moment S = int rho p dV, the translation–rotation block is -[S]x (M_16, M_26, M_34,
+    M_35), zero for the mirror-symmetric spacecraft.
+    """
+    plate = spacecraft.plate
+    rho, h = plate.density, plate.half_thickness
+    xq, wx = basis.x.quadrature()
+    yq, wy = basis.y.quadrature()
+    r0 = spacecraft.hub.half_side
+    out = np.zeros((6, 6))
+    out[:3, :3] = spacecraft.hub.mass * np.eye(3)
+    out[3:, 3:] = np.diag(spacecraft.hub.inertia)
+    z_moments = (2.0 * h, 0.0, 2.0 * h**3 / 3.0)  # int z^k dz over -H..H, k = 0, 1, 2
+    for side in (1.0, -1.0):
+        bx = side * (r0 + xq)
+        # second-moment tensor int rho p p^T dV and first moment int rho p dV
+        mx = [wx @ bx**k for k in range(3)]
+        my = [wy @ yq**k for k in range(3)]
+        mom = np.zeros((3, 3, 3))  # mom[i, j, k] = int x^i y^j z^k
+        for i in range(3):
+            for j in range(3 - i):
+                for k in range(3 - i - j):
+                    mom[i, j, k] = rho * mx[i] * my[j] * z_moments[k]
+        mass = mom[0, 0, 0]
+        first = np.array([mom[1, 0, 0], mom[0, 1, 0], mom[0, 0, 1]])
+        second = np.array([
+            [mom[2, 0, 0], mom[1, 1, 0], mom[1, 0, 1]],
+            [mom[1, 1, 0], mom[0, 2, 0], mom[0, 1, 1]],
+            [mom[1, 0, 1], mom[0, 1, 1], mom[0, 0, 2]],
+        ])
+        out[:3, :3] += mass * np.eye(3)
+        out[3:, 3:] += np.trace(second) * np.eye(3) - second
+        cross = np.array([[0.0, -first[2], first[1]], [first[2], 0.0, -first[0]],
+                          [-first[1], first[0], 0.0]])
+        out[:3, 3:] -= cross
+        out[3:, :3] += cross
+    return out
+
+
+def system_matrices(spacecraft: Spacecraft, mt: int, nt: int) -> SystemMatrices:
+    """Assemble K and M of Eq. (27) for the truncation (m_t, n_t)."""
+    basis = Basis.build(spacecraft, mt, nt)
+    return SystemMatrices(
+        basis=basis,
+        panel=panel_matrices(spacecraft, basis),
+        rigid_mass=rigid_mass_matrix(spacecraft, basis),
+    )

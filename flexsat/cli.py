@@ -1,0 +1,295 @@
+"""The ``flexsat`` command line.
+
+Every subcommand validates its arguments; bad input prints one line to stderr and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .spacecraft import Spacecraft
+
+__all__ = ["main", "build_parser"]
+
+
+class UsageError(Exception):
+    """A bad command-line argument (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, no usage block
+        raise UsageError(f"{self.prog}: error: {message}")
+
+
+class Progress:
+    """A one-line progress bar on stderr, shown only if the job runs for more than ``delay`` s."""
+
+    def __init__(self, label: str, enabled: bool = True, delay: float = 1.0) -> None:
+        self.label = label
+        self.enabled = enabled and sys.stderr.isatty()
+        self.start = time.perf_counter()
+        self.delay = delay
+        self.shown = False
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled or time.perf_counter() - self.start < self.delay:
+            return
+        width = 30
+        fill = int(width * done / max(total, 1))
+        sys.stderr.write(f"\r{self.label} [{'#' * fill}{'.' * (width - fill)}] {done}/{total}")
+        sys.stderr.flush()
+        self.shown = True
+        if done >= total:
+            self.close()
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+            self.shown = False
+
+
+# ---------------------------------------------------------------- argument types
+
+
+def _positive_float(name: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be a number") from None
+        if not np.isfinite(value) or value <= 0:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be a finite number > 0")
+        return value
+
+    return parse
+
+
+def _int_range(name: str, lo: int, hi: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be an integer in {lo}..{hi}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be an integer in {lo}..{hi}")
+        return value
+
+    return parse
+
+
+def _inertia(text: str) -> list[float]:
+    parts = text.split(",")
+    if len(parts) not in (1, 3):
+        raise argparse.ArgumentTypeError(f"hub-inertia={text!r}: give J or Jx,Jy,Jz in kg m^2")
+    parse = _positive_float("hub-inertia")
+    return [parse(p) for p in parts] * (3 if len(parts) == 1 else 1)
+
+
+def _int_list(name: str) -> Callable[[str], list[int]]:
+    def parse(text: str) -> list[int]:
+        out: list[int] = []
+        for part in text.split(","):
+            if ".." in part:
+                lo, _, hi = part.partition("..")
+                if not (lo.strip().isdigit() and hi.strip().isdigit()) or int(lo) > int(hi):
+                    raise argparse.ArgumentTypeError(f"{name}={text!r}: use a list like 3,5,7 or a range 3..13")
+                out.extend(range(int(lo), int(hi) + 1))
+            elif part.strip().isdigit() and int(part) >= 1:
+                out.append(int(part))
+            else:
+                raise argparse.ArgumentTypeError(f"{name}={text!r}: use positive integers like 3,5,7 or 3..13")
+        return out
+
+    return parse
+
+
+def _add_spacecraft_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("spacecraft (defaults: Table 2)")
+    g.add_argument("--length", type=_positive_float("length"), help="panel length L, m (8)")
+    g.add_argument("--width", type=_positive_float("width"), help="panel width 2b, m (2)")
+    g.add_argument("--hub-mass", type=_positive_float("hub-mass"), help="hub mass m_R, kg (150)")
+    g.add_argument("--hub-inertia", type=_inertia, metavar="J|Jx,Jy,Jz",
+                   help="hub principal inertia, kg m^2 (100)")
+
+
+def _add_truncation_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mt", type=_int_range("mt", 1, 40), default=11, help="length polynomials m_t (11)")
+    p.add_argument("--nt", type=_int_range("nt", 1, 40), default=7, help="width polynomials n_t (7)")
+
+
+def spacecraft_from_args(args: argparse.Namespace) -> Spacecraft:
+    params: dict[str, object] = {}
+    for opt, name in (("length", "panel_length"), ("width", "panel_width"),
+                      ("hub_mass", "hub_mass"), ("hub_inertia", "hub_inertia")):
+        value = getattr(args, opt, None)
+        if value is not None:
+            params[name] = value
+    return Spacecraft.from_parameters(params)
+
+
+# ---------------------------------------------------------------- subcommands
+
+
+def _cmd_modes(args: argparse.Namespace) -> int:
+    from .cantilever import solve_cantilever_modes
+    from .modes import solve_global_modes
+
+    sc = spacecraft_from_args(args)
+    if args.cantilever:
+        result = solve_cantilever_modes(sc, args.mt, args.nt)
+        rows = result.summary(args.count)
+    else:
+        modes = solve_global_modes(sc, args.mt, args.nt)
+        rows = modes.summary(args.count)
+        if args.rerun:
+            from . import telemetry
+
+            telemetry.write_mode_animation(modes, args.rerun, count=args.count)
+    if args.json:
+        out = {"mt": args.mt, "nt": args.nt, "cantilever": bool(args.cantilever),
+               "spacecraft": sc.parameters(), "modes": rows}
+        print(json.dumps(out))
+        return 0
+    kind = "hub-fixed (cantilever) panel modes" if args.cantilever else "global modes"
+    print(f"{kind}: L = {sc.panel.length:g} m, 2b = {sc.panel.width:g} m, m_R = {sc.hub.mass:g} kg, "
+          f"J = {', '.join(f'{j:g}' for j in sc.hub.inertia)} kg m^2; m_t = {args.mt}, n_t = {args.nt}")
+    print(f"{'order':>5}  {'frequency (Hz)':>14}  {'label':<8}  coupled")
+    for row in rows:
+        coupled = ", ".join(row["coupled"]) or "-"
+        print(f"{row['order']:>5}  {row['frequency_hz']:>14.5f}  {row['label']:<8}  {coupled}")
+    if args.rerun:
+        print(f"wrote {args.rerun}")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import sweep
+
+    sc = spacecraft_from_args(args)
+    if args.stop <= args.start:
+        raise UsageError(f"flexsat sweep: --stop={args.stop:g} must be greater than --start={args.start:g}")
+    if args.scale_hub_mass and args.parameter != "hub-inertia":
+        raise UsageError("flexsat sweep: error: --scale-hub-mass applies only to the hub-inertia sweep")
+    spacing = np.geomspace if args.log else np.linspace
+    values = spacing(args.start, args.stop, args.points)
+    progress = Progress("sweep", enabled=not args.json)
+    try:
+        result = sweep(sc, args.parameter, values, count=args.count, mt=args.mt, nt=args.nt,
+                       scale_hub_mass=args.scale_hub_mass, progress=progress)
+    finally:
+        progress.close()
+    data = result.to_dict()
+    out = Path(args.out)
+    from .io import write_json
+    from .plots import plot_sweep
+
+    write_json(out / "sweep.json", data)
+    plot_sweep(result, out / "sweep.png")
+    if args.json:
+        print(json.dumps(data))
+        return 0
+    print(f"swept {args.parameter} over {args.points} points ({args.start:g} .. {args.stop:g}); "
+          f"curves: {', '.join(result.labels)}")
+    for e in result.events:
+        print(f"  {e.kind:<8} {e.curves[0]:>8} / {e.curves[1]:<8} at {e.value:10.4g} "
+              f"({e.frequency_hz:.4f} Hz, gap {e.gap_hz:.2e} Hz)")
+    if not result.events:
+        print("  no veering or crossing among the tracked curves")
+    print(f"wrote {out / 'sweep.json'} and {out / 'sweep.png'}")
+    return 0
+
+
+def _cmd_convergence(args: argparse.Namespace) -> int:
+    from .convergence import convergence_study
+    from .io import write_json
+    from .plots import plot_convergence
+
+    sc = spacecraft_from_args(args)
+    progress = Progress("convergence")
+    try:
+        result = convergence_study(sc, orders=args.orders, mt_values=args.mt_values,
+                                   nt_values=args.nt_values, reference=(args.ref_mt, args.ref_nt),
+                                   progress=progress)
+    finally:
+        progress.close()
+    out = Path(args.out)
+    write_json(out / "convergence.json", result.to_dict())
+    plot_convergence(result, out / "convergence.png")
+    for k, order in enumerate(result.orders):
+        print(f"frequency {order}: exact ({result.reference[0]}x{result.reference[1]}) = "
+              f"{result.exact_hz[k]:.5f} Hz; Rt (%) rows m_t, columns n_t")
+        print("  m_t\\n_t " + " ".join(f"{n:>8d}" for n in result.nt_values))
+        for i, mt in enumerate(result.mt_values):
+            print(f"  {mt:>7d} " + " ".join(f"{v:8.4f}" for v in result.tolerance_percent[k, i]))
+    print(f"wrote {out / 'convergence.json'} and {out / 'convergence.png'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="flexsat", description="Flexible-spacecraft global modes, models and slews.")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, required=True)
+
+    p = sub.add_parser("modes", help="global modes of the hub-plate spacecraft (Table 3, Table 5)")
+    _add_spacecraft_options(p)
+    _add_truncation_options(p)
+    p.add_argument("--count", type=_int_range("count", 1, 10000), default=8, help="modes to list (8)")
+    p.add_argument("--cantilever", action="store_true", help="hub-fixed panel modes instead (Table 6)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording animating each mode")
+    p.set_defaults(func=_cmd_modes)
+
+    p = sub.add_parser("sweep", help="frequencies against hub inertia or panel length (Figs. 11-13)")
+    p.add_argument("parameter", choices=["hub-inertia", "length"])
+    p.add_argument("--start", type=_positive_float("start"), required=True, help="first value (kg m^2 or m)")
+    p.add_argument("--stop", type=_positive_float("stop"), required=True, help="last value")
+    p.add_argument("--points", type=_int_range("points", 2, 100000), default=100, help="N points (100)")
+    p.add_argument("--log", action="store_true", help="logarithmic spacing")
+    p.add_argument("--scale-hub-mass", action="store_true",
+                   help="hub-inertia sweep: m_R of a solid cube of fixed size, m_R = 6 J / (2 r0)^2")
+    p.add_argument("--count", type=_int_range("count", 1, 100), default=8, help="curves (8)")
+    p.add_argument("--out", default="sweep-out", help="folder for sweep.json and sweep.png")
+    p.add_argument("--json", action="store_true", help="also print the JSON")
+    _add_spacecraft_options(p)
+    _add_truncation_options(p)
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("convergence", help="relative tolerance over (m_t, n_t), Eq. (38) (Figs. 7-8)")
+    _add_spacecraft_options(p)
+    p.add_argument("--orders", type=_int_list("orders"), default=[2, 8], help="frequency orders (2,8)")
+    p.add_argument("--mt-values", type=_int_list("mt-values"), default=list(range(3, 14)),
+                   help="m_t grid (3..13)")
+    p.add_argument("--nt-values", type=_int_list("nt-values"), default=list(range(3, 14)),
+                   help="n_t grid (3..13)")
+    p.add_argument("--ref-mt", type=_int_range("ref-mt", 1, 40), default=13, help="reference m_t (13)")
+    p.add_argument("--ref-nt", type=_int_range("ref-nt", 1, 40), default=13, help="reference n_t (13)")
+    p.add_argument("--out", default="convergence-out", help="folder for convergence.json/.png")
+    p.set_defaults(func=_cmd_convergence)
+
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return int(args.func(args) or 0)
+    except UsageError as exc:
+        print(" ".join(str(exc).split()), file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print("flexsat: error: " + " ".join(str(exc).split()), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("flexsat: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

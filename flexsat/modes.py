@@ -1,0 +1,207 @@
+"""Global modes of the hub–plate spacecraft: the eigenvalue problem (K - omega^2 M) X = 0, Eq. (27).
+
+Two solvers give the same answer:
+
+``"block"`` (default)
+    The spacecraft is mirror-symmetric, so with A_s = (A^(1) + A^(2)) / sqrt(2) and
+    A_a = (A^(1) - A^(2)) / sqrt(2), and the width polynomials split by parity in y, Eq. (27) falls
+    into four independent blocks: S/even-y (coupled with z_o), AS/even-y (theta_y), S/odd-y
+    (theta_x) and AS/odd-y (no rigid motion). The rigid coordinates are condensed exactly: the
+    first six rows of Eq. (27) read M_rr r + M_rA a = 0 for omega != 0 (momentum conservation), so
+    each block solves K_aa a = omega^2 (M_aa - M_ar M_rr^-1 M_ra) a. The six rigid modes are exact
+    (a = 0) and all vectors are M-normalised.
+``"dense"``
+    One dense generalised ``eigh`` of the full (6 + 2 m_t n_t) system of Eqs. (29) and (32); the six
+    lowest eigenvalues are the rigid modes. It assumes no symmetry.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .assembly import Basis, SystemMatrices, system_matrices
+from .classify import ModeLabel, classify
+from .shapes import ModeShape
+from .spacecraft import Spacecraft
+
+__all__ = ["GlobalModes", "solve_global_modes", "METHODS"]
+
+METHODS = ("block", "dense")
+#: Eigenvalues below this fraction of the largest count as rigid (zero-frequency) in the dense path.
+RIGID_TOLERANCE = 1e-13
+
+
+@dataclass(frozen=True)
+class GlobalModes:
+    """Frequencies and analytical shapes of the global modes (Sect. 3.2).
+
+    Attributes
+    ----------
+    spacecraft : Spacecraft
+    matrices : SystemMatrices
+        K, M and the basis of the truncation.
+    omega : ndarray, shape (n_modes,)
+        Flexible circular frequencies, rad/s, ascending (the six zero frequencies excluded).
+    vectors : ndarray, shape (6 + 2 mt nt, n_modes)
+        Eigenvectors X of Eq. (28) as columns, M-normalised (X'MX = 1, units kg^-1/2 scaled).
+    rigid_vectors : ndarray, shape (6 + 2 mt nt, 6)
+        The six zero-frequency modes, M-normalised.
+    labels : tuple of ModeLabel
+        S/AS(m, n) and coupling for each flexible mode (Table 5).
+    method : str
+        "block" or "dense".
+    """
+
+    spacecraft: Spacecraft
+    matrices: SystemMatrices
+    omega: np.ndarray
+    vectors: np.ndarray
+    rigid_vectors: np.ndarray
+    labels: tuple[ModeLabel, ...]
+    method: str
+
+    @property
+    def basis(self) -> Basis:
+        return self.matrices.basis
+
+    @property
+    def mt(self) -> int:
+        return self.basis.mt
+
+    @property
+    def nt(self) -> int:
+        return self.basis.nt
+
+    @property
+    def frequency_hz(self) -> np.ndarray:
+        """f = omega / (2 pi), Hz, shape (n_modes,)."""
+        return self.omega / (2.0 * np.pi)
+
+    @property
+    def rigid_amplitudes(self) -> np.ndarray:
+        """(x_o, y_o, z_o, theta_x, theta_y, theta_z) of each flexible mode, shape (n_modes, 6)."""
+        return self.vectors[:6].T.copy()
+
+    def coefficients(self, mode: int) -> tuple[np.ndarray, np.ndarray]:
+        """A^(1)_mn and A^(2)_mn of flexible mode ``mode`` (0-based), each shape (mt, nt), Eq. (21)."""
+        self._check_mode(mode)
+        n = self.basis.size
+        x = self.vectors[:, mode]
+        return x[6 : 6 + n].reshape(self.mt, self.nt), x[6 + n :].reshape(self.mt, self.nt)
+
+    def shape(self, mode: int) -> ModeShape:
+        """The analytical mode shape W_i(x, y) of flexible mode ``mode`` (0-based), Eq. (21)."""
+        a1, a2 = self.coefficients(mode)
+        return ModeShape(
+            basis=self.basis,
+            hub_half_side=self.spacecraft.hub.half_side,
+            rigid=tuple(float(v) for v in self.vectors[:6, mode]),
+            right=a1,
+            left=a2,
+            frequency_hz=float(self.frequency_hz[mode]),
+            label=self.labels[mode].name,
+        )
+
+    def summary(self, count: int) -> list[dict[str, object]]:
+        """The first ``count`` flexible modes as plain records (the CLI's JSON rows)."""
+        rows = []
+        for i in range(min(count, self.omega.size)):
+            lab = self.labels[i]
+            rows.append({
+                "order": i + 1,
+                "frequency_hz": round(float(self.frequency_hz[i]), 6),
+                "label": lab.name,
+                "symmetry": lab.symmetry,
+                "m": lab.m,
+                "n": lab.n,
+                "coupled": list(lab.coupled),
+            })
+        return rows
+
+    def _check_mode(self, mode: int) -> None:
+        if not 0 <= mode < self.omega.size:
+            raise ValueError(f"mode={mode!r}: must be in 0..{self.omega.size - 1} (0-based flexible mode)")
+
+
+def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method: str = "block") -> GlobalModes:
+    """Solve Eq. (27) for the global modes with m_t x n_t polynomial terms per panel.
+
+    Parameters
+    ----------
+    spacecraft : Spacecraft
+    mt, nt : int
+        Numbers of length and width polynomials (Eq. 21); the paper converges at (11, 7).
+    method : {"block", "dense"}
+        Symmetry-split solver or one dense ``eigh`` (see module docstring).
+
+    Returns
+    -------
+    GlobalModes
+    """
+    if method not in METHODS:
+        raise ValueError(f"method={method!r}: must be one of {', '.join(METHODS)}")
+    mats = system_matrices(spacecraft, mt, nt)
+    if method == "dense":
+        omega2, vectors, rigid = _solve_dense(mats)
+    else:
+        omega2, vectors, rigid = _solve_blocks(mats)
+    omega = np.sqrt(np.maximum(omega2, 0.0))
+    hub = spacecraft.hub
+    labels = classify(vectors, np.array([hub.mass] * 3 + list(hub.inertia)), mt, nt)
+    return GlobalModes(spacecraft, mats, omega, vectors, rigid, tuple(labels), method)
+
+
+def _solve_dense(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    k, m = mats.full()
+    omega2, vecs = scipy.linalg.eigh(k, m)
+    n_rigid = int(np.sum(omega2 < RIGID_TOLERANCE * omega2[-1]))
+    if n_rigid != 6:
+        raise RuntimeError(f"expected six rigid modes, found {n_rigid}: the system matrices are defective")
+    return omega2[6:], vecs[:, 6:], vecs[:, :6]
+
+
+def _solve_blocks(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    basis = mats.basis
+    n = basis.size
+    size = mats.size
+    mrr_inv = np.linalg.inv(mats.rigid_mass)
+    c_right, c_left = mats.coupling(1), mats.coupling(-1)
+    n_index = np.tile(np.arange(basis.nt), basis.mt)
+    omegas, columns = [], []
+    couplings = []
+    for sign in (1.0, -1.0):  # S then AS
+        coupling = (c_right + sign * c_left) / np.sqrt(2.0)
+        for parity in (0, 1):  # even-y (n odd) then odd-y (n even)
+            idx = np.flatnonzero(n_index % 2 == parity)
+            c_b = coupling[:, idx]
+            couplings.append((c_b, idx, sign))
+            k_b = mats.panel.stiffness[np.ix_(idx, idx)]
+            m_b = mats.panel.mass[np.ix_(idx, idx)] - c_b.T @ mrr_inv @ c_b
+            w2, a = scipy.linalg.eigh(k_b, m_b)
+            x = np.zeros((size, idx.size))
+            x[:6] = -mrr_inv @ c_b @ a
+            x[6 + idx] = a / np.sqrt(2.0)
+            x[6 + n + idx] = sign * a / np.sqrt(2.0)
+            omegas.append(w2)
+            columns.append(x)
+    _check_blocks_independent(couplings, mrr_inv)
+    omega2 = np.concatenate(omegas)
+    vectors = np.concatenate(columns, axis=1)
+    order = np.argsort(omega2, kind="stable")
+    rigid = np.zeros((size, 6))
+    evals, evecs = np.linalg.eigh(mats.rigid_mass)
+    rigid[:6] = evecs / np.sqrt(evals)
+    return omega2[order], vectors[:, order], rigid
+
+
+def _check_blocks_independent(couplings: list, mrr_inv: np.ndarray) -> None:
+    """The split is exact only if no two blocks couple through the rigid body."""
+    scale = max(np.abs(c.T @ mrr_inv @ c).max() for c, _, _ in couplings) or 1.0
+    for i, (ci, _, _) in enumerate(couplings):
+        for cj, _, _ in couplings[i + 1 :]:
+            if np.abs(ci.T @ mrr_inv @ cj).max() > 1e-10 * scale:
+                raise RuntimeError("the spacecraft is not mirror-symmetric; use method='dense'")
+

@@ -1,0 +1,97 @@
+"""PNG figures (presentation edge: the numerical core never imports this module).
+
+Uses matplotlib's object API with the Agg canvas, so no display and no global pyplot state.
+Every figure is written atomically.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .convergence import ConvergenceResult
+from .io import write_atomic
+from .modes import GlobalModes
+from .sweep import SWEEP_PARAMETERS, SweepResult
+
+__all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "save_figure"]
+
+
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> None:
+    """Render ``fig`` to a PNG at ``path`` atomically."""
+    FigureCanvasAgg(fig)
+    write_atomic(path, lambda p: fig.savefig(p, dpi=dpi, format="png"))
+
+
+def plot_sweep(result: SweepResult, path: str | os.PathLike) -> None:
+    """Frequencies against the swept parameter, one tracked curve per mode (Figs. 11–13)."""
+    fig = Figure(figsize=(8, 5.5), layout="constrained")
+    ax = fig.add_subplot()
+    styles = {"S": "-", "AS": "--"}
+    for i, (label, block) in enumerate(zip(result.labels, result.blocks, strict=True)):
+        ax.plot(result.values, result.frequency_hz[:, i], styles[block.split("/")[0]], lw=1.6,
+                label=f"{label} [{block}]")
+    for e in result.events:
+        ax.plot([e.value], [e.frequency_hz], "o" if e.kind == "veering" else "x", color="k", ms=6)
+    unit, desc = SWEEP_PARAMETERS[result.parameter]
+    if result.values.max() / result.values.min() > 30:
+        ax.set_xscale("log")
+    ax.set_xlabel(f"{desc} ({unit})")
+    ax.set_ylabel("frequency (Hz)")
+    ax.set_title("Global-mode frequencies, tracked by MAC (x: crossing, o: veering)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    save_figure(fig, path)
+
+
+def plot_convergence(result: ConvergenceResult, path: str | os.PathLike) -> None:
+    """Relative tolerance surfaces Rt(m_t, n_t) of Eq. (38), one panel per order (Figs. 7–8)."""
+    n = len(result.orders)
+    fig = Figure(figsize=(5.5 * n, 4.5), layout="constrained")
+    mt, nt = np.meshgrid(result.mt_values, result.nt_values, indexing="ij")
+    for k, order in enumerate(result.orders):
+        ax = fig.add_subplot(1, n, k + 1, projection="3d")
+        ax.plot_surface(mt, nt, result.tolerance_percent[k], cmap="viridis", edgecolor="k", lw=0.2)
+        ax.set_xlabel("$m_t$")
+        ax.set_ylabel("$n_t$")
+        ax.set_zlabel("Rt (%)")
+        ax.set_title(f"frequency {order}: exact {result.exact_hz[k]:.4f} Hz "
+                     f"({result.reference[0]}x{result.reference[1]})")
+    save_figure(fig, path)
+
+
+def plot_mode_shapes(modes: GlobalModes, path: str | os.PathLike, count: int = 8,
+                     exaggeration: float = 1.0, grid: int = 21) -> None:
+    """The first ``count`` global mode shapes with the hub's rigid motion (Figs. 9–10).
+
+    Each panel shows the total z displacement (rigid + elastic) of both panels as a surface over
+    the body-frame (x, y) plane; the hub is drawn as the segment between the panel roots.
+    """
+    cols = 4
+    rows = int(np.ceil(count / cols))
+    fig = Figure(figsize=(4.2 * cols, 3.4 * rows), layout="constrained")
+    length = modes.spacecraft.panel.length
+    b = modes.spacecraft.panel.half_width
+    r0 = modes.spacecraft.hub.half_side
+    xi = np.linspace(0.0, length, grid)
+    eta = np.linspace(-b, b, max(5, grid // 3))
+    x_loc, y_loc = np.meshgrid(xi, eta, indexing="ij")
+    for k in range(min(count, modes.omega.size)):
+        shape = modes.shape(k)
+        ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
+        w1 = shape.displacement(x_loc, y_loc, "right")
+        w2 = shape.displacement(-x_loc, y_loc, "left")
+        scale = exaggeration * 0.25 * length / max(np.abs(w1).max(), np.abs(w2).max(), 1e-30)
+        ax.plot_surface(r0 + x_loc, y_loc, scale * w1, cmap="coolwarm", lw=0)
+        ax.plot_surface(-r0 - x_loc, y_loc, scale * w2, cmap="coolwarm", lw=0)
+        z0, _, ty = shape.rigid[2:5]
+        hub_x = np.array([-r0, r0])
+        ax.plot(hub_x, [0, 0], scale * (z0 - hub_x * ty), color="k", lw=4)
+        ax.set_title(f"{k + 1}: {shape.label}, {shape.frequency_hz:.3f} Hz", fontsize=9)
+        ax.set_zlim(-0.4 * length, 0.4 * length)
+        ax.set_box_aspect((2 * (length + r0), 2 * b, 0.8 * length))
+        ax.set_axis_off()
+    save_figure(fig, path)

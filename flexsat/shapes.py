@@ -1,0 +1,109 @@
+"""Analytical mode shapes W_i(x, y) of Eq. (21), as callables and as polynomial expressions.
+
+Panel coordinates follow Table 1: the right panel's x runs from its root (0) to its tip (L), the left
+panel's from its root (0) to its tip (-L); y runs over [-b, b] on both. Deflections are along the
+body z axis, in the units of the mode vector (m per unit modal coordinate for M-normalised modes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .assembly import Basis
+
+__all__ = ["ModeShape", "PANELS"]
+
+PANELS = ("right", "left")
+
+
+@dataclass(frozen=True)
+class ModeShape:
+    """One global mode's panel deflections and rigid amplitudes.
+
+    Attributes
+    ----------
+    basis : Basis
+    hub_half_side : float
+        r0, m.
+    rigid : tuple of float
+        (x_o, y_o, z_o, theta_x, theta_y, theta_z) amplitudes.
+    right, left : ndarray, shape (mt, nt)
+        A^(1)_mn and A^(2)_mn of Eq. (21).
+    frequency_hz : float
+    label : str
+    """
+
+    basis: Basis
+    hub_half_side: float
+    rigid: tuple[float, ...]
+    right: np.ndarray
+    left: np.ndarray
+    frequency_hz: float
+    label: str
+
+    def _coefficients(self, panel: str) -> tuple[np.ndarray, float]:
+        if panel not in PANELS:
+            raise ValueError(f"panel={panel!r}: must be 'right' or 'left'")
+        return (self.right, 1.0) if panel == "right" else (self.left, -1.0)
+
+    def __call__(self, x: np.ndarray, y: np.ndarray, panel: str = "right") -> np.ndarray:
+        """Elastic deflection W_i(x, y), Eq. (21), at panel coordinates (m); arrays broadcast."""
+        a, side = self._coefficients(panel)
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        xi = side * x
+        length = self.basis.x.scale
+        if np.any((xi < -1e-12 * length) | (xi > length * (1 + 1e-12))):
+            raise ValueError(f"x: must lie on the {panel} panel, {'0..L' if side > 0 else '-L..0'} m")
+        px = self.basis.x.values(xi.ravel(), derivatives=0)[0]  # (mt, n_points)
+        py = self.basis.y.values(y.ravel(), derivatives=0)[0]  # (nt, n_points)
+        return np.einsum("mn,mp,np->p", a, px, py).reshape(x.shape)
+
+    def displacement(self, x: np.ndarray, y: np.ndarray, panel: str = "right") -> np.ndarray:
+        """Total z displacement of a panel point: rigid part z_o + y theta_x - X theta_y plus W (m).
+
+        X is the point's body-frame x, +-(r0 + |x|).
+        """
+        _, side = self._coefficients(panel)
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        body_x = side * self.hub_half_side + x
+        z0, tx, ty = self.rigid[2], self.rigid[3], self.rigid[4]
+        return z0 + y * tx - body_x * ty + self(x, y, panel)
+
+    def polynomial(self, panel: str = "right") -> np.ndarray:
+        """Coefficients c_ij of W(x, y) = sum c_ij xi^i eta^j with xi = |x| / L, eta = y / b.
+
+        Returns
+        -------
+        ndarray, shape (deg_x + 1, deg_y + 1)
+        """
+        a, _ = self._coefficients(panel)
+        px = self.basis.x.power_series()
+        py = self.basis.y.power_series()
+        cx = np.zeros((len(px), max(p.degree() for p in px) + 1))
+        cy = np.zeros((len(py), max(p.degree() for p in py) + 1))
+        for k, p in enumerate(px):
+            cx[k, : p.coef.size] = p.coef
+        for k, p in enumerate(py):
+            cy[k, : p.coef.size] = p.coef
+        return cx.T @ a @ cy
+
+    def expression(self, panel: str = "right", digits: int = 6) -> str:
+        """W(x, y) as a polynomial in xi = |x|/L and eta = y/b (a valid Python expression)."""
+        c = self.polynomial(panel)
+        scale = np.abs(c).max() or 1.0
+        terms = []
+        for i in range(c.shape[0]):
+            for j in range(c.shape[1]):
+                if abs(c[i, j]) <= 1e-12 * scale:
+                    continue
+                mono = "*".join(f for f in (
+                    f"xi**{i}" if i > 1 else ("xi" if i == 1 else ""),
+                    f"eta**{j}" if j > 1 else ("eta" if j == 1 else "")) if f)
+                coef = f"{c[i, j]:+.{digits}e}"
+                terms.append(f"{coef}*{mono}" if mono else coef)
+        index = 1 if panel == "right" else 2
+        body = " ".join(terms) if terms else "0"
+        return f"W{index}(x, y) = {body}"

@@ -1,0 +1,348 @@
+"""The spacecraft: a cubic rigid hub carrying two honeycomb-sandwich solar panels (Sect. 2, Table 2).
+
+All quantities are SI: metres, kilograms, seconds, pascals. The body frame o-xyz has its origin at
+the hub's centre; the right panel is clamped to the hub face x = +r0 and spans r0 <= x <= r0 + L,
+the left panel is its mirror image on x <= -r0 (Figs. 1–2, Table 1); both span -b <= y <= b.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+__all__ = ["Hub", "Honeycomb", "Panel", "EquivalentPlate", "Spacecraft", "PARAMETERS"]
+
+
+def _positive(name: str, value: float, unit: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name}={value!r}: must be a finite number in {unit}")
+    if value <= 0:
+        raise ValueError(f"{name}={value!r}: must be > 0 {unit}")
+
+
+@dataclass(frozen=True)
+class Hub:
+    """The rigid central body.
+
+    Parameters
+    ----------
+    half_side : float
+        r0, half the side of the cubic hub, m; the panels are clamped at x = +-r0.
+    mass : float
+        m_R, kg.
+    inertia : tuple of float
+        (J_x, J_y, J_z), the hub's central principal moments of inertia about the body axes, kg m^2.
+    """
+
+    half_side: float = 1.0
+    mass: float = 150.0
+    inertia: tuple[float, float, float] = (100.0, 100.0, 100.0)
+
+    def __post_init__(self) -> None:
+        _positive("hub_half_side", self.half_side, "m")
+        _positive("hub_mass", self.mass, "kg")
+        if len(self.inertia) != 3:
+            raise ValueError(f"hub_inertia={self.inertia!r}: must be three values (Jx, Jy, Jz) in kg m^2")
+        object.__setattr__(self, "inertia", tuple(float(j) for j in self.inertia))
+        for axis, j in zip("xyz", self.inertia, strict=True):
+            _positive(f"hub_inertia J{axis}", j, "kg m^2")
+        jx, jy, jz = self.inertia
+        if jx > jy + jz or jy > jx + jz or jz > jx + jy:
+            raise ValueError(
+                f"hub_inertia={self.inertia!r}: principal moments must satisfy the triangle "
+                "inequality (each <= sum of the other two) for a physical body"
+            )
+
+
+@dataclass(frozen=True)
+class Panel:
+    """Geometry of each (identical) panel.
+
+    Parameters
+    ----------
+    length : float
+        L, m, from the hub face to the tip.
+    width : float
+        2b, m.
+    """
+
+    length: float = 8.0
+    width: float = 2.0
+
+    def __post_init__(self) -> None:
+        _positive("panel_length", self.length, "m")
+        _positive("panel_width", self.width, "m")
+
+    @property
+    def half_width(self) -> float:
+        """b, m."""
+        return 0.5 * self.width
+
+
+@dataclass(frozen=True)
+class EquivalentPlate:
+    """The isotropic plate equivalent to the sandwich, Eqs. (3)–(4) and (17).
+
+    Parameters
+    ----------
+    thickness : float
+        t_eq = 2H, m.
+    youngs_modulus : float
+        E, Pa.
+    shear_modulus : float
+        G, Pa.
+    density : float
+        rho, kg/m^3.
+    poisson_ratio : float
+        mu.
+    """
+
+    thickness: float
+    youngs_modulus: float
+    shear_modulus: float
+    density: float
+    poisson_ratio: float
+
+    @property
+    def half_thickness(self) -> float:
+        """H = t_eq / 2, m."""
+        return 0.5 * self.thickness
+
+    @property
+    def q11(self) -> float:
+        """Q11 = Q22 = E / (1 - mu^2), Pa, Eq. (17)."""
+        return self.youngs_modulus / (1.0 - self.poisson_ratio**2)
+
+    @property
+    def q12(self) -> float:
+        """Q12 = mu E / (1 - mu^2), Pa, Eq. (17)."""
+        return self.poisson_ratio * self.q11
+
+    @property
+    def q66(self) -> float:
+        """Q66 = G, Pa, Eq. (17)."""
+        return self.shear_modulus
+
+    @property
+    def areal_density(self) -> float:
+        """rho t_eq, kg/m^2."""
+        return self.density * self.thickness
+
+    @property
+    def bending_stiffness(self) -> float:
+        """D = E t_eq^3 / (12 (1 - mu^2)), N m."""
+        return self.q11 * self.thickness**3 / 12.0
+
+
+@dataclass(frozen=True)
+class Honeycomb:
+    """Aluminium honeycomb sandwich of the solar panels (Fig. 3, Table 2).
+
+    Parameters
+    ----------
+    core_height : float
+        2 h_c, m.
+    face_thickness : float
+        h_f, each face sheet, m.
+    cell_size : float
+        l_c, m.
+    wall_thickness : float
+        delta_c, cell wall, m.
+    youngs_modulus : float
+        E0 (= E_f), Pa.
+    density : float
+        rho0 (= rho_f), kg/m^3.
+    poisson_ratio : float
+        mu, in (-1, 0.5).
+    shear_modulus : float or None
+        G0 (= G_f), Pa; None means the isotropic value E0 / (2 (1 + mu)).
+    """
+
+    core_height: float = 0.0197
+    face_thickness: float = 0.15e-3
+    cell_size: float = 6.35e-3
+    wall_thickness: float = 0.0254e-3
+    youngs_modulus: float = 6.89e10
+    density: float = 2.8e3
+    poisson_ratio: float = 0.33
+    shear_modulus: float | None = None
+
+    def __post_init__(self) -> None:
+        _positive("core_height", self.core_height, "m")
+        _positive("face_thickness", self.face_thickness, "m")
+        _positive("cell_size", self.cell_size, "m")
+        _positive("wall_thickness", self.wall_thickness, "m")
+        _positive("youngs_modulus", self.youngs_modulus, "Pa")
+        _positive("density", self.density, "kg/m^3")
+        mu = self.poisson_ratio
+        if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not (-1.0 < mu < 0.5):
+            raise ValueError(f"poisson_ratio={mu!r}: must be in the open interval (-1, 0.5)")
+        if self.wall_thickness >= 3.0 * self.cell_size / 8.0:
+            raise ValueError(
+                f"wall_thickness={self.wall_thickness!r}: must be < 3/8 of cell_size "
+                f"({3 * self.cell_size / 8:g} m), or the core would be denser than solid (Eq. 3)"
+            )
+        if self.shear_modulus is not None:
+            _positive("shear_modulus", self.shear_modulus, "Pa")
+
+    @classmethod
+    def from_total_height(cls, total_height: float, core_height: float, **material: float) -> Honeycomb:
+        """A sandwich given its total height 2h and core height 2h_c (m): h_f = h - h_c."""
+        _positive("panel_height", total_height, "m")
+        _positive("core_height", core_height, "m")
+        if core_height >= total_height:
+            raise ValueError(
+                f"core_height={core_height!r}: must be < panel_height={total_height!r} m "
+                "(the face sheets need a positive thickness)"
+            )
+        return cls(core_height=core_height, face_thickness=0.5 * (total_height - core_height), **material)
+
+    @property
+    def total_height(self) -> float:
+        """2h = 2 h_c + 2 h_f, m."""
+        return self.core_height + 2.0 * self.face_thickness
+
+    @property
+    def face_shear_modulus(self) -> float:
+        """G0, Pa."""
+        if self.shear_modulus is None:
+            return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
+        return self.shear_modulus
+
+    @property
+    def core_density(self) -> float:
+        """rho_c = 8 delta_c / (3 l_c) rho0, kg/m^3, Eq. (3)."""
+        return 8.0 * self.wall_thickness / (3.0 * self.cell_size) * self.density
+
+    def equivalent_plate(self) -> EquivalentPlate:
+        """The equivalent isotropic plate, Eq. (4)."""
+        hc = 0.5 * self.core_height
+        hf = self.face_thickness
+        t_eq = math.sqrt(12.0 * hc**2 + 12.0 * hc * hf + 4.0 * hf**2)
+        return EquivalentPlate(
+            thickness=t_eq,
+            youngs_modulus=2.0 * hf * self.youngs_modulus / t_eq,
+            shear_modulus=2.0 * hf * self.face_shear_modulus / t_eq,
+            density=(2.0 * hf * self.density + 2.0 * hc * self.core_density) / t_eq,
+            poisson_ratio=self.poisson_ratio,
+        )
+
+
+#: Flat parameter names (as used by the CLI and scenario files) -> (component, field, unit).
+PARAMETERS: dict[str, tuple[str, str, str]] = {
+    "panel_length": ("panel", "length", "m"),
+    "panel_width": ("panel", "width", "m"),
+    "hub_half_side": ("hub", "half_side", "m"),
+    "hub_mass": ("hub", "mass", "kg"),
+    "hub_inertia": ("hub", "inertia", "kg m^2, [Jx, Jy, Jz]"),
+    "core_height": ("honeycomb", "core_height", "m"),
+    "face_thickness": ("honeycomb", "face_thickness", "m"),
+    "cell_size": ("honeycomb", "cell_size", "m"),
+    "wall_thickness": ("honeycomb", "wall_thickness", "m"),
+    "youngs_modulus": ("honeycomb", "youngs_modulus", "Pa"),
+    "density": ("honeycomb", "density", "kg/m^3"),
+    "poisson_ratio": ("honeycomb", "poisson_ratio", "-"),
+    "shear_modulus": ("honeycomb", "shear_modulus", "Pa"),
+}
+
+
+@dataclass(frozen=True)
+class Spacecraft:
+    """Hub plus two identical, mirror-image panels (Figs. 1–2).
+
+    Use :meth:`table2` for the paper's spacecraft and :meth:`replace` for variants.
+    """
+
+    hub: Hub = dataclasses.field(default_factory=Hub)
+    panel: Panel = dataclasses.field(default_factory=Panel)
+    honeycomb: Honeycomb = dataclasses.field(default_factory=Honeycomb)
+
+    @classmethod
+    def table2(cls) -> Spacecraft:
+        """The spacecraft of Table 2: L = 8 m, 2b = 2 m, r0 = 1 m, m_R = 150 kg, J = 100 kg m^2."""
+        return cls(Hub(), Panel(), Honeycomb())
+
+    @classmethod
+    def from_parameters(cls, params: Mapping[str, object]) -> Spacecraft:
+        """Table 2 with the given flat parameters (names in :data:`PARAMETERS`) replaced.
+
+        ``hub_inertia`` may be one number (all three axes) or three. Unknown names raise
+        ``ValueError`` with the closest valid name.
+        """
+        return cls.table2().replace(**dict(params))
+
+    def replace(self, **params: object) -> Spacecraft:
+        """A copy with flat parameters replaced, e.g. ``sc.replace(panel_length=4.0)``."""
+        parts: dict[str, dict[str, object]] = {"hub": {}, "panel": {}, "honeycomb": {}}
+        for name, value in params.items():
+            if name not in PARAMETERS:
+                close = difflib.get_close_matches(name, PARAMETERS, n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                raise ValueError(
+                    f"unknown spacecraft parameter {name!r}{hint} (allowed: {', '.join(PARAMETERS)})"
+                )
+            component, attr, _ = PARAMETERS[name]
+            if name == "hub_inertia":
+                value = _inertia_triple(value)
+            parts[component][attr] = value
+        return Spacecraft(
+            hub=dataclasses.replace(self.hub, **parts["hub"]),
+            panel=dataclasses.replace(self.panel, **parts["panel"]),
+            honeycomb=dataclasses.replace(self.honeycomb, **parts["honeycomb"]),
+        )
+
+    def parameters(self) -> dict[str, object]:
+        """The flat parameters (inverse of :meth:`from_parameters`)."""
+        out: dict[str, object] = {}
+        for name, (component, attr, _) in PARAMETERS.items():
+            value = getattr(getattr(self, component), attr)
+            out[name] = list(value) if isinstance(value, tuple) else value
+        return out
+
+    @property
+    def plate(self) -> EquivalentPlate:
+        """The equivalent isotropic plate of both panels, Eq. (4)."""
+        return self.honeycomb.equivalent_plate()
+
+    @property
+    def panel_mass(self) -> float:
+        """Mass of one panel, rho t_eq L 2b, kg."""
+        return self.plate.areal_density * self.panel.length * self.panel.width
+
+    @property
+    def total_mass(self) -> float:
+        """m_R + 2 m_panel, kg."""
+        return self.hub.mass + 2.0 * self.panel_mass
+
+    def total_inertia(self) -> tuple[float, float, float]:
+        """Whole-spacecraft (undeformed) moments of inertia about the body axes, kg m^2.
+
+        Hand formulas for two plates of mass m, length L, width 2b, thickness 2H at distance r0:
+        I_x = J_x + 2m (b^2 + H^2) / 3, I_y = J_y + 2m ((r0 + L/2)^2 + L^2/12 + H^2/3),
+        I_z = J_z + 2m ((r0 + L/2)^2 + L^2/12 + b^2/3).
+        """
+        m = self.panel_mass
+        r0, length, b = self.hub.half_side, self.panel.length, self.panel.half_width
+        h = self.plate.half_thickness
+        arm = (r0 + 0.5 * length) ** 2 + length**2 / 12.0
+        jx, jy, jz = self.hub.inertia
+        return (
+            jx + 2.0 * m * (b**2 + h**2) / 3.0,
+            jy + 2.0 * m * (arm + h**2 / 3.0),
+            jz + 2.0 * m * (arm + b**2 / 3.0),
+        )
+
+
+def _inertia_triple(value: object) -> tuple[float, float, float]:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return (float(value),) * 3
+    try:
+        items = tuple(value)  # type: ignore[arg-type]
+    except TypeError:
+        items = ()
+    if len(items) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in items):
+        raise ValueError(f"hub_inertia={value!r}: must be one number or three [Jx, Jy, Jz], kg m^2")
+    return tuple(float(v) for v in items)  # type: ignore[return-value]

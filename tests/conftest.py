@@ -1,0 +1,28 @@
+"""Shared fixtures and published-data loaders."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from flexsat import Spacecraft, solve_global_modes
+
+DATA = Path(__file__).parent / "data"
+
+
+def read_table(name: str) -> list[dict[str, str]]:
+    """Rows of a published table in ``tests/data`` (lines starting with # are its source notes)."""
+    with open(DATA / name, newline="") as fh:
+        return list(csv.DictReader(line for line in fh if not line.startswith("#")))
+
+
+@pytest.fixture(scope="session")
+def table2() -> Spacecraft:
+    return Spacecraft.table2()
+
+
+@pytest.fixture(scope="session")
+def modes_11x7(table2):
+    return solve_global_modes(table2, 11, 7)

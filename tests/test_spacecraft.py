@@ -1,0 +1,60 @@
+"""The spacecraft description: Table 2, Eqs. (3)-(4), and clear errors for bad input."""
+
+import math
+
+import pytest
+
+from flexsat import Honeycomb, Spacecraft
+
+
+def test_eq3_eq4_equivalent_plate_of_table2():
+    hc = Honeycomb()
+    rho_c = 8 * 0.0254e-3 / (3 * 6.35e-3) * 2.8e3
+    t = math.sqrt(12 * 0.00985**2 + 12 * 0.00985 * 0.15e-3 + 4 * (0.15e-3) ** 2)
+    plate = hc.equivalent_plate()
+    assert hc.core_density == pytest.approx(rho_c)
+    assert plate.thickness == pytest.approx(t)
+    assert plate.youngs_modulus == pytest.approx(2 * 0.15e-3 * 6.89e10 / t)
+    assert plate.shear_modulus == pytest.approx(2 * 0.15e-3 * 6.89e10 / (2 * 1.33) / t)
+    assert plate.density == pytest.approx((2 * 0.15e-3 * 2.8e3 + 0.0197 * rho_c) / t)
+    assert hc.total_height == pytest.approx(0.02)  # Table 2: 2h = 0.02 m
+
+
+def test_equivalent_plate_keeps_the_sandwich_bending_stiffness():
+    """E t^3 / 12 of Eq. (4) equals the face sheets' E_f [(h_c + h_f)^3 - h_c^3] 2/3."""
+    hc = Honeycomb()
+    plate = hc.equivalent_plate()
+    h_c, h_f = 0.5 * hc.core_height, hc.face_thickness
+    sandwich = hc.youngs_modulus * 2 / 3 * ((h_c + h_f) ** 3 - h_c**3)
+    assert plate.youngs_modulus * plate.thickness**3 / 12 == pytest.approx(sandwich)
+
+
+@pytest.mark.parametrize("params,name", [
+    ({"panel_length": -1.0}, "panel_length"),
+    ({"panel_width": 0.0}, "panel_width"),
+    ({"hub_mass": float("nan")}, "hub_mass"),
+    ({"hub_inertia": [1.0, 2.0]}, "hub_inertia"),
+    ({"poisson_ratio": 0.5}, "poisson_ratio"),
+    ({"poisson_ratio": -1.2}, "poisson_ratio"),
+    ({"wall_thickness": 5e-3}, "wall_thickness"),
+    ({"youngs_modulus": "stiff"}, "youngs_modulus"),
+])
+def test_bad_parameters_raise_value_error_naming_them(params, name):
+    with pytest.raises(ValueError, match=name):
+        Spacecraft.from_parameters(params)
+
+
+def test_unknown_parameter_suggests_the_right_one():
+    with pytest.raises(ValueError, match="did you mean 'panel_length'"):
+        Spacecraft.from_parameters({"panel_lenght": 4.0})
+
+
+def test_core_taller_than_panel_is_an_error():
+    with pytest.raises(ValueError, match="core_height"):
+        Honeycomb.from_total_height(0.02, 0.021)
+    assert Honeycomb.from_total_height(0.02, 0.0197).face_thickness == pytest.approx(0.15e-3)
+
+
+def test_parameters_round_trip():
+    sc = Spacecraft.table2().replace(panel_length=4.0, hub_inertia=[50.0, 60.0, 70.0])
+    assert Spacecraft.from_parameters(sc.parameters()) == sc
