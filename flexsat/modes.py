@@ -17,6 +17,7 @@ Two solvers give the same answer:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,8 +50,6 @@ class GlobalModes:
         Eigenvectors X of Eq. (28) as columns, M-normalised (X'MX = 1, units kg^-1/2 scaled).
     rigid_vectors : ndarray, shape (6 + 2 mt nt, 6)
         The six zero-frequency modes, M-normalised.
-    labels : tuple of ModeLabel
-        S/AS(m, n) and coupling for each flexible mode (Table 5).
     method : str
         "block" or "dense".
     """
@@ -60,8 +59,14 @@ class GlobalModes:
     omega: np.ndarray
     vectors: np.ndarray
     rigid_vectors: np.ndarray
-    labels: tuple[ModeLabel, ...]
     method: str
+
+    @functools.cached_property
+    def labels(self) -> tuple[ModeLabel, ...]:
+        """S/AS(m, n) and rigid coupling of each flexible mode (Table 5), computed on first use."""
+        hub = self.spacecraft.hub
+        hub_mass = np.array([hub.mass] * 3 + list(hub.inertia))
+        return tuple(classify(self.vectors, hub_mass, self.mt, self.nt))
 
     @property
     def basis(self) -> Basis:
@@ -149,14 +154,12 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     else:
         omega2, vectors, rigid = _solve_blocks(mats)
     omega = np.sqrt(np.maximum(omega2, 0.0))
-    hub = spacecraft.hub
-    labels = classify(vectors, np.array([hub.mass] * 3 + list(hub.inertia)), mt, nt)
-    return GlobalModes(spacecraft, mats, omega, vectors, rigid, tuple(labels), method)
+    return GlobalModes(spacecraft, mats, omega, vectors, rigid, method)
 
 
 def _solve_dense(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     k, m = mats.full()
-    omega2, vecs = scipy.linalg.eigh(k, m)
+    omega2, vecs = scipy.linalg.eigh(k, m, check_finite=False)
     n_rigid = int(np.sum(omega2 < RIGID_TOLERANCE * omega2[-1]))
     if n_rigid != 6:
         raise RuntimeError(f"expected six rigid modes, found {n_rigid}: the system matrices are defective")
@@ -180,7 +183,7 @@ def _solve_blocks(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndar
             couplings.append((c_b, idx, sign))
             k_b = mats.panel.stiffness[np.ix_(idx, idx)]
             m_b = mats.panel.mass[np.ix_(idx, idx)] - c_b.T @ mrr_inv @ c_b
-            w2, a = scipy.linalg.eigh(k_b, m_b)
+            w2, a = scipy.linalg.eigh(k_b, m_b, check_finite=False)
             x = np.zeros((size, idx.size))
             x[:6] = -mrr_inv @ c_b @ a
             x[6 + idx] = a / np.sqrt(2.0)
