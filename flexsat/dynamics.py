@@ -1,0 +1,145 @@
+"""Equations of motion of the reduced model: large-angle nonlinear and exact linear stepping.
+
+Nonlinear model (quasi-velocities, Boltzmann–Hamel form). With nu = [V, omega, eta'] (hub velocity
+and angular velocity in body axes, modal rates) the kinetic energy is T = nu' M nu / 2 with the
+reduced model's constant mass matrix M (zero-order approximate coupling, as in Sect. 2.1), so
+
+    p = dT/dV,  h = dT/domega  (linear momentum; angular momentum about the hub centre o),
+    p' + omega x p = F,
+    h' + omega x h + V x p = T,
+    M_eta,nu nu' + C eta' + K eta = 0,
+
+i.e. M nu' = [F - omega x p, T - omega x h - V x p, -C eta' - K eta]. The hub position r_o (inertial)
+follows r_o' = R V. The attitude is R = R_k exp([phi]x) with R_k the attitude at the start of the
+control interval (a ``scipy.spatial.transform.Rotation``) and phi the rotation vector since then,
+integrated with Bortz's equation phi' = omega + phi x omega / 2 + c(|phi|) phi x (phi x omega),
+c(a) = (1 - (a/2) cot(a/2)) / a^2. phi stays small within an interval, so no singularity arises,
+and the intervals are composed with ``Rotation`` products.
+
+This Lagrangian is invariant under rotations and translations, so the inertial linear momentum
+R p and angular momentum R h + r_o x R p are conserved in free motion, as is T + eta' K eta / 2
+when C = 0.
+
+Linear model: x' = A x + B u (``ReducedModel.state_space_matrices``) stepped exactly under a
+zero-order hold, x_{k+1} = Phi x_k + Gamma u_k with [Phi Gamma] from one matrix exponential.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from scipy.spatial.transform import Rotation
+
+from .reduced import ReducedModel
+
+__all__ = ["NonlinearDynamics", "zoh_matrices", "bortz_rate"]
+
+
+def bortz_rate(phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """phi' for R = R_k exp([phi]x) and body rate omega (rad/s): the inverse right Jacobian."""
+    a2 = float(phi @ phi)
+    if a2 < 1e-8:
+        c = 1.0 / 12.0 + a2 / 720.0
+    else:
+        a = np.sqrt(a2)
+        c = (1.0 - 0.5 * a / np.tan(0.5 * a)) / a2
+    cross = np.cross(phi, omega)
+    return omega + 0.5 * cross + c * np.cross(phi, cross)
+
+
+@dataclass(frozen=True)
+class NonlinearDynamics:
+    """Right-hand side of the large-angle model for one control interval.
+
+    State layout y = [r_o (3, m, inertial), phi (3, rad), eta (N), V (3, m/s, body),
+    omega (3, rad/s, body), eta' (N)], shape (12 + 2 N,): the reduced model's [q, q'] order, so
+    that at rest the Jacobian is its A matrix.
+    """
+
+    mass: np.ndarray
+    mass_inv: np.ndarray
+    modal_stiffness: np.ndarray  # (N,) omega_k^2
+    modal_damping: np.ndarray  # (N,) 2 zeta_k omega_k
+
+    @classmethod
+    def from_model(cls, model: ReducedModel) -> NonlinearDynamics:
+        return cls(model.mass, np.linalg.inv(model.mass), np.diag(model.stiffness)[6:].copy(),
+                   np.diag(model.damping_matrix)[6:].copy())
+
+    @property
+    def n_modes(self) -> int:
+        return self.modal_stiffness.size
+
+    def momenta(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Body-frame linear momentum p (kg m/s) and angular momentum h about o (kg m^2/s)."""
+        pm = self.mass[:6] @ y[6 + self.n_modes :]
+        return pm[:3], pm[3:]
+
+    def rhs(self, t: float, y: np.ndarray, rot_start: np.ndarray, torque: np.ndarray,
+            force: np.ndarray) -> np.ndarray:
+        """dy/dt at time t (s), with R_k = ``rot_start`` (3x3) and the torque (N m) and force (N)
+        held, body axes. Written with scalar cross products: it is called ~10^5 times a run."""
+        n = self.n_modes
+        nu = y[6 + n :]
+        vx, vy, vz, wx, wy, wz = nu[:6].tolist()
+        px, py, pz, hx, hy, hz = (self.mass[:6] @ nu).tolist()
+        fx, fy, fz = force
+        tx, ty, tz = torque
+        gen = np.empty(6 + n)
+        gen[0] = fx - (wy * pz - wz * py)
+        gen[1] = fy - (wz * px - wx * pz)
+        gen[2] = fz - (wx * py - wy * px)
+        gen[3] = tx - (wy * hz - wz * hy) - (vy * pz - vz * py)
+        gen[4] = ty - (wz * hx - wx * hz) - (vz * px - vx * pz)
+        gen[5] = tz - (wx * hy - wy * hx) - (vx * py - vy * px)
+        eta_dot = nu[6:]
+        gen[6:] = -self.modal_damping * eta_dot - self.modal_stiffness * y[6 : 6 + n]
+        out = np.empty_like(y)
+        out[6 + n :] = self.mass_inv @ gen
+        out[6 : 6 + n] = eta_dot
+        # attitude: Bortz's equation; position: r_o' = R_k exp([phi]x) V (Rodrigues)
+        ax, ay, az = y[3:6].tolist()
+        a2 = ax * ax + ay * ay + az * az
+        if a2 < 1e-8:
+            c = 1.0 / 12.0 + a2 / 720.0
+            sa, ca = 1.0 - a2 / 6.0, 0.5 - a2 / 24.0  # sin(a)/a, (1 - cos a)/a^2
+        else:
+            a = np.sqrt(a2)
+            c = (1.0 - 0.5 * a / np.tan(0.5 * a)) / a2
+            sa, ca = np.sin(a) / a, (1.0 - np.cos(a)) / a2
+        cx, cy, cz = ay * wz - az * wy, az * wx - ax * wz, ax * wy - ay * wx  # phi x omega
+        ccx, ccy, ccz = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx
+        out[3] = wx + 0.5 * cx + c * ccx
+        out[4] = wy + 0.5 * cy + c * ccy
+        out[5] = wz + 0.5 * cz + c * ccz
+        dx, dy, dz = ay * vz - az * vy, az * vx - ax * vz, ax * vy - ay * vx  # phi x V
+        ddx, ddy, ddz = ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx
+        out[0:3] = rot_start @ np.array([vx + sa * dx + ca * ddx, vy + sa * dy + ca * ddy,
+                                         vz + sa * dz + ca * ddz])
+        return out
+
+    def energy(self, y: np.ndarray) -> float:
+        """T + U, J."""
+        n = self.n_modes
+        nu = y[6 + n :]
+        eta = y[6 : 6 + n]
+        return 0.5 * float(nu @ self.mass @ nu) + 0.5 * float(eta @ (self.modal_stiffness * eta))
+
+    def inertial_momenta(self, y: np.ndarray, attitude: Rotation) -> tuple[np.ndarray, np.ndarray]:
+        """Inertial linear momentum R p and angular momentum R h + r_o x R p about the origin."""
+        p, h = self.momenta(y)
+        rot = (attitude * Rotation.from_rotvec(y[3:6])).as_matrix()
+        rp = rot @ p
+        return rp, rot @ h + np.cross(y[0:3], rp)
+
+
+def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: Phi = e^{A dt}, Gamma = int_0^dt e^{A s} ds B."""
+    n, m = b.shape
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = a * dt
+    aug[:n, n:] = b * dt
+    e = scipy.linalg.expm(aug)
+    return e[:n, :n], e[:n, n:]

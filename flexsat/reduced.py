@@ -1,0 +1,252 @@
+"""Low-DOF model from the global modes: rigid 6-DOF plus N truncated global modes.
+
+Coordinates q = [x_o, y_o, z_o, theta_x, theta_y, theta_z, eta_1 .. eta_N]: the hub's six rigid
+coordinates (m, rad) and one modal coordinate per kept global mode. The panels' coefficients are
+A = Phi_A eta, the superposition of the kept modes' elastic parts (Eq. 21), so
+
+    M_red = [[M_rr, M_rA Phi_A], [Phi_A' M_Ar, Phi_A' M_AA Phi_A]],   K_red = diag(0, omega_k^2),
+
+with M_rr, M_rA, M_AA, K_AA of Eqs. (29)–(37). The subspace contains the kept global modes
+exactly, so the linearised model has exactly the six rigid modes and the N kept frequencies.
+Modal damping zeta_k gives C_red = diag(0, 2 zeta_k omega_k) (each kept global mode's modal
+coordinate is its eta_k, so the modal damping matrix maps to these coordinates unchanged).
+
+Inputs u = [T_x, T_y, T_z, F_x, F_y, F_z]: torques (N m) and forces (N) on the hub, body axes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .assembly import RIGID_NAMES
+from .modal_identities import select_by_inertia_fraction
+from .modes import GlobalModes
+
+__all__ = ["ReducedModel", "reduced_model", "deflection_matrix", "TIP_POINTS", "INPUT_NAMES"]
+
+INPUT_NAMES = ("T_x", "T_y", "T_z", "F_x", "F_y", "F_z")
+#: The tip points whose elastic deflection is an output: (name, panel, x / L, y / b).
+TIP_POINTS = (
+    ("tip_right", "right", 1.0, 0.0),
+    ("tip_right_corner_pos", "right", 1.0, 1.0),
+    ("tip_right_corner_neg", "right", 1.0, -1.0),
+    ("tip_left", "left", -1.0, 0.0),
+    ("tip_left_corner_pos", "left", -1.0, 1.0),
+    ("tip_left_corner_neg", "left", -1.0, -1.0),
+)
+#: Input index of each rigid coordinate's generalised force (torque for angles, force for x, y, z).
+_RIGID_INPUT = (3, 4, 5, 0, 1, 2)
+
+
+@dataclass(frozen=True)
+class ReducedModel:
+    """M q'' + C q' + K q = B u with named signals.
+
+    Attributes
+    ----------
+    modes : GlobalModes
+        The global modes it was built from.
+    kept : tuple of int
+        0-based indices of the kept global modes.
+    omega : ndarray, shape (N,)
+        Kept frequencies, rad/s.
+    zeta : ndarray, shape (N,)
+        Modal damping ratios.
+    mass, damping_matrix, stiffness : ndarray, shape (6 + N, 6 + N)
+        kg and kg m^2 blocks (modal coordinates are M-normalised, kg^1/2 units).
+    input_matrix : ndarray, shape (6 + N, 6)
+    tip_matrix : ndarray, shape (6, N)
+        Elastic deflection (m) at each of :data:`TIP_POINTS` per unit eta.
+    panel_coefficients : ndarray, shape (2, mt, nt, N)
+        A^(1), A^(2) of each kept mode, for evaluating the deflected panels anywhere.
+    """
+
+    modes: GlobalModes
+    kept: tuple[int, ...]
+    omega: np.ndarray
+    zeta: np.ndarray
+    mass: np.ndarray
+    damping_matrix: np.ndarray
+    stiffness: np.ndarray
+    input_matrix: np.ndarray
+    tip_matrix: np.ndarray
+    panel_coefficients: np.ndarray
+
+    @property
+    def n_modes(self) -> int:
+        return len(self.kept)
+
+    @property
+    def n_dof(self) -> int:
+        return 6 + self.n_modes
+
+    @property
+    def n_states(self) -> int:
+        return 2 * self.n_dof
+
+    @property
+    def coupling(self) -> np.ndarray:
+        """delta = M_ra Phi_A, shape (6, N): modal momentum (row z) and angular-momentum
+        coefficients (rows theta_x, theta_y) of the kept modes' elastic parts (Hablani)."""
+        return self.mass[:6, 6:]
+
+    @property
+    def dof_names(self) -> tuple[str, ...]:
+        return RIGID_NAMES + tuple(f"eta_{k + 1}" for k in range(self.n_modes))
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return self.dof_names + tuple(f"{n}_dot" for n in self.dof_names)
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return INPUT_NAMES
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return (("theta_x", "theta_y", "theta_z", "omega_x", "omega_y", "omega_z",
+                 "x", "y", "z", "v_x", "v_y", "v_z")
+                + tuple(name for name, *_ in TIP_POINTS)
+                + tuple(f"eta_{k + 1}" for k in range(self.n_modes)))
+
+    @property
+    def mode_labels(self) -> tuple[str, ...]:
+        return tuple(self.modes.labels[k].name for k in self.kept)
+
+    def state_space_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, C, D) of x' = A x + B u, y = C x + D u with x = [q, q'].
+
+        Returns
+        -------
+        A : ndarray, shape (2 (6 + N), 2 (6 + N))
+        B : ndarray, shape (2 (6 + N), 6)
+        C : ndarray, shape (12 + 6 + N, 2 (6 + N))
+        D : ndarray, shape (12 + 6 + N, 6)
+        """
+        n = self.n_dof
+        minv_k = np.linalg.solve(self.mass, self.stiffness)
+        minv_c = np.linalg.solve(self.mass, self.damping_matrix)
+        minv_b = np.linalg.solve(self.mass, self.input_matrix)
+        a = np.zeros((2 * n, 2 * n))
+        a[:n, n:] = np.eye(n)
+        a[n:, :n] = -minv_k
+        a[n:, n:] = -minv_c
+        b = np.zeros((2 * n, 6))
+        b[n:] = minv_b
+        return a, b, self.output_matrix(), np.zeros((len(self.output_names), 6))
+
+    def output_matrix(self) -> np.ndarray:
+        """C of the named outputs (see :attr:`output_names`), shape (18 + N, 2 (6 + N))."""
+        n, nm = self.n_dof, self.n_modes
+        c = np.zeros((18 + nm, 2 * n))
+        c[0:3, 3:6] = np.eye(3)  # attitude angles
+        c[3:6, n + 3 : n + 6] = np.eye(3)  # body rates (linear: theta')
+        c[6:9, 0:3] = np.eye(3)  # hub position
+        c[9:12, n : n + 3] = np.eye(3)  # hub velocity
+        c[12:18, 6:n] = self.tip_matrix
+        c[18:, 6:n] = np.eye(nm)
+        return c
+
+    def to_statespace(self, name: str = "flexsat"):
+        """The model as a ``control.StateSpace`` with named states, inputs and outputs."""
+        import control
+
+        a, b, c, d = self.state_space_matrices()
+        return control.ss(a, b, c, d, name=name, states=list(self.state_names),
+                          inputs=list(self.input_names), outputs=list(self.output_names))
+
+    def deflection(self, eta: np.ndarray, x: np.ndarray, y: np.ndarray, panel: str) -> np.ndarray:
+        """Elastic panel deflection (m) at panel coordinates for modal coordinates ``eta``.
+
+        Parameters
+        ----------
+        eta : ndarray, shape (N,) or (n_times, N)
+        x, y : ndarray, shape (n_points,)
+            Table 1 panel coordinates, m (right: 0..L, left: -L..0).
+
+        Returns
+        -------
+        ndarray, shape (n_points,) or (n_times, n_points)
+        """
+        return np.asarray(eta) @ deflection_matrix(self.modes, self.panel_coefficients, x, y, panel).T
+
+
+def deflection_matrix(modes: GlobalModes, coefficients: np.ndarray, x: np.ndarray, y: np.ndarray,
+                      panel: str) -> np.ndarray:
+    """Elastic deflection (m) of each kept mode at panel points, shape (n_points, N), Eq. (21)."""
+    if panel not in ("right", "left"):
+        raise ValueError(f"panel={panel!r}: must be 'right' or 'left'")
+    side = 0 if panel == "right" else 1
+    basis = modes.basis
+    xi = np.abs(np.asarray(x, dtype=float)).ravel()
+    px = basis.x.values(xi, derivatives=0)[0]
+    py = basis.y.values(np.asarray(y, dtype=float).ravel(), derivatives=0)[0]
+    return np.einsum("mnk,mp,np->pk", coefficients[side], px, py)
+
+
+def reduced_model(
+    modes: GlobalModes,
+    n_modes: int | None = None,
+    damping: float | Sequence[float] = 0.005,
+    inertia_fraction: float | None = None,
+) -> ReducedModel:
+    """Build the reduced model from the first N global modes.
+
+    Parameters
+    ----------
+    modes : GlobalModes
+    n_modes : int, optional
+        Number of global modes to keep (lowest first). Give this or ``inertia_fraction``.
+    damping : float or sequence of float
+        Modal damping ratio zeta, one value for all kept modes or one per mode (0 <= zeta < 1).
+    inertia_fraction : float, optional
+        Keep modes (lowest first) until this fraction (0 < f < 1) of the panels' mass and inertia
+        about the x and y axes is captured (see :mod:`flexsat.modal_identities`).
+    """
+    available = modes.omega.size
+    if n_modes is not None and inertia_fraction is not None:
+        raise ValueError("n_modes and inertia_fraction: give one or the other, not both")
+    if inertia_fraction is not None:
+        n_modes = select_by_inertia_fraction(modes, inertia_fraction)
+    if n_modes is None:
+        raise ValueError("n_modes: give the number of modes to keep, or inertia_fraction")
+    if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)) or not 0 <= n_modes <= available:
+        raise ValueError(f"n_modes={n_modes!r}: must be an integer in 0..{available} (the truncation's modes)")
+    zeta = np.broadcast_to(np.asarray(damping, dtype=float), (n_modes,)).copy() \
+        if np.ndim(damping) == 0 else np.asarray(damping, dtype=float)
+    if zeta.shape != (n_modes,):
+        raise ValueError(f"damping: got {zeta.size} values for {n_modes} kept modes (give one or one per mode)")
+    if np.any(~np.isfinite(zeta)) or np.any(zeta < 0) or np.any(zeta >= 1):
+        raise ValueError(f"damping={damping!r}: modal damping ratios must lie in [0, 1)")
+
+    kept = tuple(range(n_modes))
+    mats = modes.matrices
+    _, m_full = mats.full()
+    phi = modes.vectors[6:, :n_modes]  # (2 mt nt, N) elastic parts
+    omega = modes.omega[:n_modes].copy()
+    n = 6 + n_modes
+    mass = np.zeros((n, n))
+    mass[:6, :6] = mats.rigid_mass
+    mass[:6, 6:] = m_full[:6, 6:] @ phi
+    mass[6:, :6] = mass[:6, 6:].T
+    mass[6:, 6:] = phi.T @ m_full[6:, 6:] @ phi
+    mass = 0.5 * (mass + mass.T)
+    stiffness = np.zeros((n, n))
+    stiffness[6:, 6:] = np.diag(omega**2)
+    damp = np.zeros((n, n))
+    damp[6:, 6:] = np.diag(2.0 * zeta * omega)
+    inputs = np.zeros((n, 6))
+    for dof, col in enumerate(_RIGID_INPUT):
+        inputs[dof, col] = 1.0
+    size = mats.basis.size
+    coef = np.stack([phi[:size].reshape(modes.mt, modes.nt, n_modes),
+                     phi[size:].reshape(modes.mt, modes.nt, n_modes)])
+    length, b = modes.spacecraft.panel.length, modes.spacecraft.panel.half_width
+    tips = np.vstack([
+        deflection_matrix(modes, coef, np.array([xs * length]), np.array([ys * b]), panel)
+        for _, panel, xs, ys in TIP_POINTS
+    ])
+    return ReducedModel(modes, kept, omega, zeta, mass, damp, stiffness, inputs, tips, coef)
