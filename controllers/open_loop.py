@@ -49,8 +49,9 @@ def bang_bang_profile(slew: Slew, inertia: np.ndarray, torque_limit: np.ndarray)
     """
     n = np.asarray(slew.axis)
     direction = np.asarray(inertia, dtype=float) @ n  # torque per unit acceleration
-    scale = np.min(np.asarray(torque_limit, dtype=float)[np.abs(direction) > 0] / np.abs(direction[np.abs(direction) > 0]))
-    accel = scale  # rad/s^2
+    active = np.abs(direction) > 0
+    accel = float(np.min(np.asarray(torque_limit, dtype=float)[active] / np.abs(direction[active])))  # rad/s^2
     tb = float(np.sqrt(abs(slew.angle) / accel))
+    scale = accel
     torque = np.sign(slew.angle) * scale * direction
     return [[0.0, tb, *torque.tolist()], [tb, 2 * tb, *(-torque).tolist()]]

@@ -1,0 +1,159 @@
+"""The slew simulator: conservation laws, linearisation, limits (issue: simulator)."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.spatial.transform import Rotation
+
+from controllers.open_loop import OpenLoop, bang_bang_profile
+from flexsat import Spacecraft, solve_global_modes
+from flexsat.dynamics import NonlinearDynamics, bortz_rate
+from flexsat.maneuver import Slew
+from flexsat.reduced import reduced_model
+from flexsat.simulator import InitialState, simulate
+
+
+@pytest.fixture(scope="module")
+def model6(table2):
+    return reduced_model(solve_global_modes(table2, 7, 5), 6, damping=0.0)
+
+
+def test_bortz_equation_is_the_inverse_right_jacobian():
+    """Integrating phi' = J_r^-1(phi) omega(t) reproduces the finely composed rotation."""
+    def omega(t):
+        return np.array([0.3 * np.cos(t), 0.2, -0.4 * np.sin(2 * t)])
+
+    sol = solve_ivp(lambda t, p: bortz_rate(p, omega(t)), (0, 2.0), np.zeros(3), rtol=1e-12, atol=1e-14)
+    rot = Rotation.identity()
+    h = 1e-4
+    for t in np.arange(0, 2.0, h):
+        rot = rot * Rotation.from_rotvec(omega(t + h / 2) * h)  # midpoint composition
+    assert (rot.inv() * Rotation.from_rotvec(sol.y[:, -1])).magnitude() < 1e-7
+
+
+def test_jacobian_at_rest_equals_reduced_state_space(model6):
+    dyn = NonlinearDynamics.from_model(model6)
+    a, b, *_ = model6.state_space_matrices()
+    n = a.shape[0]
+    y0 = np.zeros(n)
+    eps = 1e-7
+    rot = np.eye(3)
+    jac = np.zeros((n, n))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = eps
+        jac[:, j] = (dyn.rhs(0, y0 + e, rot, np.zeros(3), np.zeros(3))
+                     - dyn.rhs(0, y0 - e, rot, np.zeros(3), np.zeros(3))) / (2 * eps)
+    assert np.allclose(jac, a, atol=1e-6 * np.abs(a).max())
+    jb = np.zeros((n, 6))
+    for j in range(6):
+        u = np.zeros(6)
+        u[j] = 1.0
+        jb[:, j] = dyn.rhs(0, y0, rot, u[:3], u[3:])
+    assert np.allclose(jb, b, atol=1e-12)
+
+
+class _Zero:
+    name = "zero"
+
+    def reset(self, context):
+        pass
+
+    def __call__(self, t, measurement, reference):
+        from flexsat.interface import ControlOutput
+
+        return ControlOutput(torque=np.zeros(3))
+
+
+def test_free_motion_conserves_inertial_angular_momentum_and_energy(model6):
+    """No torque, large initial rates, zeta = 0: H and T + U are first integrals."""
+    dyn = NonlinearDynamics.from_model(model6)
+    init = InitialState(omega=(0.05, -0.08, 0.06), velocity=(0.01, 0.0, -0.02),
+                        modal=(0.01, -0.02, 0.0, 0.005, 0.0, 0.0))
+    slew = Slew.from_degrees([0, 1, 0], 1.0, 10.0)
+    res = simulate(model6, _Zero(), slew, 20.0, 5.0, 1.0, method="nonlinear", initial=init,
+                   rtol=1e-12, atol=1e-14)
+    n = model6.n_modes
+    h_all, e_all = [], []
+    for k in range(res.t.size):
+        y = np.concatenate([res.position[k], np.zeros(3), res.modal[k], res.velocity[k], res.omega[k],
+                            res.modal_rate[k]])
+        att = Rotation.from_quat(res.quaternion[k])
+        p, h = dyn.inertial_momenta(y, att)
+        h_all.append(h)
+        e_all.append(dyn.energy(y))
+    h_all = np.array(h_all)
+    assert np.abs(h_all - h_all[0]).max() < 1e-9 * np.linalg.norm(h_all[0])
+    assert np.ptp(e_all) < 1e-9 * e_all[0]
+    assert np.rad2deg(np.linalg.norm(res.attitude[-1])) > 30  # a genuinely large-angle tumble
+    assert n == 6
+
+
+def test_stiff_panels_give_the_rigid_body_answer(table2):
+    """E x 1e6: the attitude under a torque pulse equals I theta'' = T with the whole inertia."""
+    stiff = table2.replace(youngs_modulus=6.89e16)
+    model = reduced_model(solve_global_modes(stiff, 7, 5), 6, damping=0.0)
+    slew = Slew.from_degrees([0, 1, 0], 10.0, 40.0)
+    profile = [[0.0, 10.0, 0.0, 1.0, 0.0], [10.0, 20.0, 0.0, -1.0, 0.0]]
+    res = simulate(model, OpenLoop(profile), slew, 30.0, 10.0, 2.0, method="linear")  # stiff: exact ZOH
+    iy = stiff.total_inertia()[1]
+    t = res.t
+    theta = np.where(t < 10, 0.5 * t**2 / iy, 50 / iy + 10 * (t - 10) / iy - 0.5 * (t - 10) ** 2 / iy)
+    theta = np.where(t > 20, 100 / iy, theta)
+    assert np.allclose(res.attitude[:, 1], theta, atol=1e-6 * theta.max())
+    assert np.abs(res.tip_points).max() < 1e-7  # ~mm for Table 2 panels, scaled by 1/E
+
+
+def test_small_angles_nonlinear_equals_linear(model6):
+    slew = Slew.from_degrees([1, 1, 0], 0.05, 20.0)
+    profile = [[0.0, 5.0, 0.001, 0.002, -0.001], [5.0, 10.0, -0.001, -0.002, 0.001]]
+    lin = simulate(model6, OpenLoop(profile), slew, 30.0, 10.0, 1.0, method="linear")
+    non = simulate(model6, OpenLoop(profile), slew, 30.0, 10.0, 1.0, method="nonlinear")
+    scale = np.abs(lin.attitude).max()  # ~2e-4 rad: second-order terms are ~1e-4 of the response
+    assert np.abs(lin.attitude - non.attitude).max() < 1e-3 * scale
+    assert np.abs(lin.tip_points - non.tip_points).max() < 1e-3 * np.abs(lin.tip_points).max()
+
+
+def test_open_loop_bang_bang_slew_reaches_target_and_metrics(model6):
+    slew = Slew.from_degrees([0, 1, 0], 30.0, 60.0)
+    inertia = model6.mass[3:6, 3:6]
+    prof = bang_bang_profile(slew, inertia, np.ones(3))
+    res = simulate(model6, OpenLoop(prof), slew, 90.0, 10.0, 1.0, method="linear")
+    m = res.metrics(pointing_tolerance_deg=0.5)
+    assert m.max_torque_nm == pytest.approx(1.0)
+    assert m.final_pointing_error_deg < 0.5  # rigid-body profile, flexible plant: a small miss
+    assert m.residual_tip_amplitude_m > 0
+    assert m.settling_time_s is not None and m.settling_time_s > 50
+
+
+def test_saturation_is_applied_and_reported(model6):
+    slew = Slew.from_degrees([0, 1, 0], 5.0, 20.0)
+    res = simulate(model6, OpenLoop([[0.0, 2.0, 0.0, 3.0, 0.0]]), slew, 4.0, 10.0, 1.0, method="linear")
+    assert np.abs(res.torque).max() == pytest.approx(1.0)
+    assert res.torque_command[:, 1].max() == pytest.approx(3.0)
+    assert res.metrics().saturation_fraction == pytest.approx(0.5)
+
+
+def test_result_saved_atomically_as_npz(model6, tmp_path):
+    slew = Slew.from_degrees([0, 1, 0], 5.0, 20.0)
+    res = simulate(model6, OpenLoop([[0.0, 2.0, 0.0, 0.5, 0.0]]), slew, 3.0, 10.0, 1.0, method="linear")
+    path = tmp_path / "ts.npz"
+    res.save_npz(path)
+    data = np.load(path)
+    assert data["t"].shape == (31,) and data["attitude"].shape == (31, 3)
+    assert data["tip_deflection"].shape == (31, 2) and data["modal"].shape == (31, 6)
+    assert list(tmp_path.iterdir()) == [path]
+
+
+@pytest.mark.parametrize("kwargs,needle", [
+    ({"rate_hz": 0.0}, "rate_hz"), ({"t_final": -1.0}, "t_final"),
+    ({"torque_limit": 0.0}, "torque_limit"), ({"method": "rk4"}, "method"),
+])
+def test_bad_simulation_arguments(model6, kwargs, needle):
+    args = {"t_final": 1.0, "rate_hz": 10.0, "torque_limit": 1.0, "method": "linear"} | kwargs
+    with pytest.raises(ValueError, match=needle):
+        simulate(model6, _Zero(), Slew.from_degrees([0, 1, 0], 5.0, 20.0), **args)
+
+
+def test_stiff_spacecraft_fixture_is_table2():
+    assert Spacecraft.table2().panel.length == 8.0
