@@ -14,11 +14,19 @@ __all__ = ["OpenLoop", "bang_bang_profile"]
 
 class OpenLoop:
     """Applies ``torque_profile`` rows ``[t_start, t_end, Tx, Ty, Tz]`` (s, s, N m): the torque of
-    the row whose [t_start, t_end) contains t, zero outside every row. Rows must not overlap."""
+    the row whose [t_start, t_end) contains t, zero outside every row. Rows must not overlap.
+
+    With ``torque_profile=None`` the profile is the rigid spacecraft's time-optimal bang-bang for
+    the maneuver at the torque limit (:func:`bang_bang_profile`), made when the run starts.
+    """
 
     name = "open-loop"
 
-    def __init__(self, torque_profile: Sequence[Sequence[float]]) -> None:
+    def __init__(self, torque_profile: Sequence[Sequence[float]] | None) -> None:
+        self.rows = None if torque_profile is None else self._check(torque_profile)
+
+    @staticmethod
+    def _check(torque_profile: Sequence[Sequence[float]]) -> np.ndarray:
         rows = np.asarray(torque_profile, dtype=float)
         if rows.ndim != 2 or rows.shape[1] != 5 or rows.shape[0] == 0:
             raise ValueError("torque_profile: must be a list of [t_start, t_end, Tx, Ty, Tz] rows")
@@ -30,10 +38,12 @@ class OpenLoop:
         rows = rows[order]
         if np.any(rows[1:, 0] < rows[:-1, 1] - 1e-12):
             raise ValueError("torque_profile: rows overlap in time")
-        self.rows = rows
+        return rows
 
     def reset(self, context: ControlContext) -> None:
-        pass
+        if self.rows is None:
+            inertia = context.model.mass[3:6, 3:6]
+            self.rows = self._check(bang_bang_profile(context.maneuver, inertia, context.torque_limit))
 
     def __call__(self, t: float, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
         hit = np.flatnonzero((self.rows[:, 0] <= t + 1e-12) & (t + 1e-12 < self.rows[:, 1]))

@@ -272,6 +272,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="convergence-out", help="folder for convergence.json/.png")
     p.set_defaults(func=_cmd_convergence)
 
+    from . import cli_sim
+
+    cli_sim.register(sub, _add_spacecraft_options, _add_truncation_options, UsageError, Progress,
+                     spacecraft_from_args, _positive_float)
     return parser
 
 

@@ -1,0 +1,108 @@
+"""``flexsat statespace`` and ``flexsat simulate`` (the model and simulator layers of the CLI)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["register"]
+
+
+def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error) -> int:
+    import scipy.io
+
+    from .io import write_atomic
+    from .modes import solve_global_modes
+    from .reduced import reduced_model
+
+    out = Path(args.out)
+    if out.suffix not in (".npz", ".mat"):
+        raise usage_error(f"flexsat statespace: error: --out={args.out!r}: the file must end in .npz or .mat")
+    damping = [float(v) for v in args.damping.split(",")] if "," in args.damping else float(args.damping)
+    modes = solve_global_modes(spacecraft_from_args(args), args.mt, args.nt)
+    if args.inertia_fraction is not None:
+        model = reduced_model(modes, damping=damping, inertia_fraction=args.inertia_fraction)
+    else:
+        model = reduced_model(modes, args.modes, damping=damping)
+    a, b, c, d = model.state_space_matrices()
+    data = {
+        "A": a, "B": b, "C": c, "D": d,
+        "M": model.mass, "Cd": model.damping_matrix, "K": model.stiffness, "Bq": model.input_matrix,
+        "state_names": np.array(model.state_names), "input_names": np.array(model.input_names),
+        "output_names": np.array(model.output_names), "mode_labels": np.array(model.mode_labels),
+        "frequencies_hz": model.omega / (2 * np.pi), "damping": model.zeta,
+    }
+    if out.suffix == ".npz":
+        write_atomic(out, lambda p: np.savez(p, **data))
+    else:
+        mat = {k: (np.array(v, dtype=object) if v.dtype.kind == "U" else v) for k, v in data.items()}
+        write_atomic(out, lambda p: scipy.io.savemat(p, mat))
+    print(f"wrote {out}: {model.n_states} states ({model.n_modes} global modes: "
+          f"{', '.join(model.mode_labels[:8])}{' ...' if model.n_modes > 8 else ''}), "
+          f"{len(model.input_names)} inputs, {len(model.output_names)} outputs")
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace, progress_cls, usage_error) -> int:
+    from .io import atomic_path, write_json
+    from .run import run_scenario
+    from .scenario import default_scenario, load_scenario
+
+    scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
+    changes = {}
+    if args.t_final is not None:
+        changes["t_final"] = args.t_final
+    if args.method is not None:
+        changes["method"] = args.method
+    if changes:
+        scenario = scenario.replace_simulation(**changes)
+    progress = progress_cls(f"simulate {scenario.name}")
+    t0 = time.perf_counter()
+    try:
+        run = run_scenario(scenario, progress=progress)
+    finally:
+        progress.close()
+    wall = time.perf_counter() - t0
+    out = Path(args.out)
+    summary = run.summary()
+    summary["wall_time_s"] = wall
+    if args.rerun:
+        from . import telemetry
+
+        telemetry.write_simulation(run, args.rerun)
+    # write both files beside their targets first, then move them into place
+    with atomic_path(out / "timeseries.npz") as ts_tmp:
+        np.savez_compressed(ts_tmp, **run.result.arrays())
+        write_json(out / "summary.json", summary)
+    m = run.metrics
+    settle = f"{m.settling_time_s:.1f} s" if m.settling_time_s is not None else "not settled"
+    print(f"{scenario.name}: {scenario.controller_type}, {run.model.n_modes} modes, {scenario.simulation['method']}, "
+          f"{scenario.t_final:g} s in {wall:.1f} s | final pointing error {m.final_pointing_error_deg:.4f} deg, "
+          f"settling {settle} (to {m.pointing_tolerance_deg:g} deg), residual tip "
+          f"{1e3 * m.residual_tip_amplitude_m:.3f} mm, peak torque {m.max_torque_nm:.3f} N m -> {out}")
+    return 0
+
+
+def register(sub, add_spacecraft_options, add_truncation_options, usage_error, progress_cls,
+             spacecraft_from_args, positive_float) -> None:
+    p = sub.add_parser("statespace", help="export the reduced model's A, B, C, D with signal names")
+    add_spacecraft_options(p)
+    add_truncation_options(p)
+    p.add_argument("--modes", type=int, default=12, help="global modes kept (12)")
+    p.add_argument("--inertia-fraction", type=float, default=None,
+                   help="keep modes until this share of the panels' x/y inertia is captured (e.g. 0.95)")
+    p.add_argument("--damping", default="0.005", help="modal damping ratio: one value or one per mode, comma-separated")
+    p.add_argument("--out", required=True, help="FILE.npz or FILE.mat")
+    p.set_defaults(func=lambda a: _cmd_statespace(a, spacecraft_from_args, usage_error))
+
+    p = sub.add_parser("simulate", help="run a slew scenario (default: Table 2 spacecraft, 30 deg about y)")
+    p.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in)")
+    p.add_argument("--out", default="simulate-out", help="folder for summary.json and timeseries.npz")
+    p.add_argument("--t-final", type=positive_float("t-final"), help="override [simulation] t_final, s")
+    p.add_argument("--method", choices=["nonlinear", "linear"], help="override [simulation] method")
+    p.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording")
+    p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls, usage_error))
+

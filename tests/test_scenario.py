@@ -1,0 +1,99 @@
+"""Scenario files: every shipped scenario loads and runs; malformed ones give documented errors."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexsat.cli import main
+from flexsat.run import run_scenario
+from flexsat.scenario import ScenarioError, default_scenario, load_scenario
+
+SCENARIOS = sorted((Path(__file__).parent.parent / "scenarios").glob("*.toml"))
+
+
+def test_there_are_scenarios():
+    assert len(SCENARIOS) >= 1
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
+def test_every_scenario_loads_and_runs(path):
+    scenario = load_scenario(path).replace_simulation(t_final=3.0, method="linear")
+    run = run_scenario(scenario)
+    assert run.result.t[-1] == pytest.approx(3.0)
+    assert np.all(np.isfinite(run.result.attitude))
+    assert run.metrics.max_torque_nm <= max(scenario.torque_limit) + 1e-12
+
+
+def test_default_scenario_is_table2_30deg_about_y():
+    sc = default_scenario()
+    assert sc.spacecraft.panel.length == 8.0 and sc.maneuver.axis == (0.0, 1.0, 0.0)
+    assert np.rad2deg(sc.maneuver.angle) == pytest.approx(30.0)
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("text,needles", [
+    ("[maneuver]\nangel_deg = 10\n", ["bad.toml", "[maneuver] angel_deg", "did you mean 'angle_deg'"]),
+    ("[spacecraft]\npanel_lenght = 4.0\n", ["[spacecraft] panel_lenght", "did you mean 'panel_length'"]),
+    ("[maneuver]\nangle_deg = 'ten'\n", ["[maneuver] angle_deg", "expected a number"]),
+    ("[maneuver]\nduration = -5\n", ["[maneuver] duration", "must be > 0"]),
+    ("[model]\nmt = 2.5\n", ["[model] mt", "integer"]),
+    ("[controller]\ntype = 'pid'\n", ["[controller] type", "must be one of"]),
+    ("[controller]\ntorque_limit = [1, 2]\n", ["[controller] torque_limit", "three numbers"]),
+    ("[simulation]\nmethod = 'euler'\n", ["[simulation] method", "nonlinear"]),
+    ("[spacecraft]\npoisson_ratio = 0.7\n", ["[spacecraft]", "poisson_ratio"]),
+    ("[outputs]\n", ["outputs", "did you mean 'output'"]),
+    ("[maneuver\n", ["not valid TOML"]),
+])
+def test_malformed_scenarios_name_file_key_and_expectation(tmp_path, text, needles):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, text))
+    for needle in needles:
+        assert needle in str(info.value)
+
+
+def test_cli_malformed_scenario_exits_2_one_line(tmp_path, capsys):
+    path = _write(tmp_path, "[maneuver]\nangel_deg = 10\n")
+    assert main(["simulate", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "angle_deg" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_missing_scenario_file(tmp_path, capsys):
+    assert main(["simulate", str(tmp_path / "nope.toml")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+
+
+def test_cli_simulate_writes_summary_and_timeseries(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "--out", str(out), "--t-final", "5", "--method", "linear"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("final_pointing_error_deg", "max_torque_nm", "settling_time_s", "residual_tip_amplitude_m"):
+        assert key in summary["metrics"]
+    assert summary["scenario"]["simulation"]["t_final"] == 5.0
+    ts = np.load(out / "timeseries.npz")
+    n = ts["t"].size
+    assert n == 51
+    assert ts["attitude"].shape == (n, 3) and ts["omega"].shape == (n, 3) and ts["torque"].shape == (n, 3)
+    assert ts["tip_deflection"].shape == (n, 2) and ts["modal"].shape == (n, 12)
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json", "timeseries.npz"]
+    assert capsys.readouterr().out.count("\n") == 1
+
+
+def test_cli_statespace_npz_and_mat(tmp_path):
+    import scipy.io
+
+    assert main(["statespace", "--modes", "4", "--out", str(tmp_path / "m.npz")]) == 0
+    data = np.load(tmp_path / "m.npz")
+    assert data["A"].shape == (20, 20) and list(data["input_names"])[:3] == ["T_x", "T_y", "T_z"]
+    assert main(["statespace", "--modes", "4", "--out", str(tmp_path / "m.mat")]) == 0
+    mat = scipy.io.loadmat(tmp_path / "m.mat")
+    assert mat["A"].shape == (20, 20)
+    assert main(["statespace", "--out", str(tmp_path / "m.txt")]) == 2
