@@ -71,8 +71,9 @@ def test_rayleigh_ritz_frequencies_non_increasing_as_terms_are_added(params, mt,
     more_m = solve_global_modes(sc, mt + 1, nt).omega
     more_n = solve_global_modes(sc, mt, nt + 1).omega
     k = base.size
-    assert np.all(more_m[:k] <= base * (1 + 1e-9))
-    assert np.all(more_n[:k] <= base * (1 + 1e-9))
+    # exact in exact arithmetic; 1e-7 allows the rounding of ill-conditioned narrow panels
+    assert np.all(more_m[:k] <= base * (1 + 1e-7))
+    assert np.all(more_n[:k] <= base * (1 + 1e-7))
 
 
 def test_massive_hub_gives_cantilever_frequencies(table2):
