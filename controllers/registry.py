@@ -9,7 +9,10 @@ from typing import Any
 from flexsat.interface import Controller
 from flexsat.scenario import Field
 
+from .lqr import LQR, LQRWeights
 from .open_loop import OpenLoop
+from .pd import RigidPD
+from .shaping import SHAPERS, ShapedPD
 
 __all__ = ["CONTROLLER_TYPES", "controller_fields", "build_controller"]
 
@@ -21,11 +24,78 @@ class ControllerType:
     build: Callable[[dict[str, Any]], Controller]
 
 
+def _nonneg(value) -> str | None:
+    return None if value >= 0 else "must be >= 0"
+
+
+def _pos(value) -> str | None:
+    return None if value > 0 else "must be > 0"
+
+
+WEIGHT_FIELDS = {
+    "attitude_weight": Field("float", LQRWeights.attitude, "LQR weight on attitude error, 1/rad^2", _nonneg),
+    "rate_weight": Field("float", LQRWeights.rate, "weight on rate error, s^2/rad^2", _nonneg),
+    "modal_weight": Field("float", LQRWeights.modal, "weight on modal coordinates (vibration)", _nonneg),
+    "modal_rate_weight": Field("float", LQRWeights.modal_rate, "weight on modal rates", _nonneg),
+    "torque_weight": Field("float", LQRWeights.torque, "weight on torque, 1/(N m)^2", _pos),
+}
+
+
+def _weights(p: dict[str, Any]) -> LQRWeights:
+    return LQRWeights(attitude=p["attitude_weight"], rate=p["rate_weight"], modal=p["modal_weight"],
+                      modal_rate=p["modal_rate_weight"], torque=p["torque_weight"],
+                      integral=p.get("integral_weight", 0.0))
+
+
+def _build_mpc(p: dict[str, Any]) -> Controller:
+    from .mpc import MPC  # casadi is imported only when an MPC is asked for
+
+    return MPC(_weights(p), horizon=p["horizon"], torque_rate_limit=p["torque_rate_limit"],
+               tip_bound=p["tip_bound"], solver=p["solver"])
+
+
 def _rows5(value) -> str | None:
     return None if all(len(r) == 5 for r in value) else "each row must be [t_start, t_end, Tx, Ty, Tz]"
 
 
+PD_FIELDS = {
+    "bandwidth": Field("float", 0.5, "closed-loop bandwidth omega_n of the rigid design, rad/s", _pos),
+    "damping_ratio": Field("float", 0.7, "closed-loop damping ratio of the rigid design", _pos),
+}
+
 CONTROLLER_TYPES: dict[str, ControllerType] = {
+    "lqr": ControllerType(
+        doc="LQR on the reduced model with feed-forward (python-control dlqr)",
+        fields={**WEIGHT_FIELDS,
+                "integral": Field("bool", False, "add attitude-error integral action"),
+                "integral_weight": Field("float", 1e2, "weight on the attitude-error integral, 1/(rad s)^2", _nonneg),
+                "estimator": Field("str", "none", "state source", choices=("none", "kalman")),
+                "measure_tip": Field("bool", False, "Kalman filter also measures the tip deflections"),
+                "attitude_noise": Field("float", 1e-5, "attitude sensor noise (Kalman design), rad", _pos),
+                "rate_noise": Field("float", 1e-6, "rate sensor noise (Kalman design), rad/s", _pos),
+                "tip_noise": Field("float", 1e-4, "tip sensor noise (Kalman design), m", _pos),
+                "torque_noise": Field("float", 1e-2, "torque disturbance (Kalman design), N m", _pos)},
+        build=lambda p: LQR(_weights(p), integral=p["integral"], estimator=p["estimator"],
+                            measure_tip=p["measure_tip"], attitude_noise=p["attitude_noise"],
+                            rate_noise=p["rate_noise"], tip_noise=p["tip_noise"], torque_noise=p["torque_noise"]),
+    ),
+    "mpc": ControllerType(
+        doc="linear MPC, condensed QP re-solved each step (casadi)",
+        fields={**WEIGHT_FIELDS,
+                "horizon": Field("int", 40, "prediction horizon, control steps", lambda v: None if 1 <= v <= 500
+                                 else "must be in 1..500"),
+                "torque_rate_limit": Field("float", None, "torque-rate limit per axis, N m/s", _pos),
+                "tip_bound": Field("float", None, "bound on |tip deflection|, m", _pos),
+                "solver": Field("str", "daqp", "casadi QP solver", choices=("daqp", "qpoases", "osqp"))},
+        build=_build_mpc,
+    ),
+    "pd": ControllerType(doc="rigid-body PD baseline (ignores flexibility)", fields=PD_FIELDS,
+                         build=lambda p: RigidPD(p["bandwidth"], p["damping_ratio"])),
+    "shaped": ControllerType(
+        doc="rigid PD tracking a ZV/ZVD input-shaped reference (first coupled mode)",
+        fields={**PD_FIELDS, "shaper": Field("str", "ZVD", "input shaper", choices=SHAPERS)},
+        build=lambda p: ShapedPD(p["shaper"], p["bandwidth"], p["damping_ratio"]),
+    ),
     "open-loop": ControllerType(
         doc="piecewise-constant torque profile",
         fields={"torque_profile": Field("rows", None, "[[t_start, t_end, Tx, Ty, Tz], ...] in s and N m "

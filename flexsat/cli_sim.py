@@ -80,9 +80,50 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls, usage_error) -> int:
     m = run.metrics
     settle = f"{m.settling_time_s:.1f} s" if m.settling_time_s is not None else "not settled"
     print(f"{scenario.name}: {scenario.controller_type}, {run.model.n_modes} modes, {scenario.simulation['method']}, "
-          f"{scenario.t_final:g} s in {wall:.1f} s | final pointing error {m.final_pointing_error_deg:.4f} deg, "
+          f"{scenario.t_final:g} s in {wall:.1f} s | final pointing error {m.final_pointing_error_deg:.2g} deg, "
           f"settling {settle} (to {m.pointing_tolerance_deg:g} deg), residual tip "
           f"{1e3 * m.residual_tip_amplitude_m:.3f} mm, peak torque {m.max_torque_nm:.3f} N m -> {out}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
+    from .io import write_json
+    from .plots import plot_comparison
+    from .run import run_scenario
+    from .scenario import load_scenario
+
+    scenarios = [load_scenario(path) for path in args.scenarios]  # validate all before running any
+    names = [s.name for s in scenarios]
+    if len(set(names)) != len(names):
+        raise usage_error("flexsat compare: error: two scenarios share a name; give each a distinct 'name'")
+    if args.t_final is not None or args.method is not None:
+        changes = {k: v for k, v in (("t_final", args.t_final), ("method", args.method)) if v is not None}
+        scenarios = [s.replace_simulation(**changes) for s in scenarios]
+    runs, rows = {}, []
+    for sc in scenarios:
+        progress = progress_cls(f"{sc.name}")
+        try:
+            run = run_scenario(sc, progress=progress)
+        finally:
+            progress.close()
+        runs[sc.name] = run.result
+        m = run.metrics
+        rows.append({"scenario": sc.name, "controller": sc.controller_type, **m.to_dict()})
+    header = (f"{'scenario':<24} {'controller':<10} {'settle (s)':>10} {'final (deg)':>11} {'resid tip (mm)':>14} "
+              f"{'peak T (N m)':>12} {'sat %':>6} {'solve ms med/max':>16} {'fallbacks':>9}")
+    print(header)
+    for r in rows:
+        settle = f"{r['settling_time_s']:.1f}" if r["settling_time_s"] is not None else "never"
+        solve = (f"{1e3 * r['solve_time_median_s']:.2f}/{1e3 * r['solve_time_max_s']:.2f}"
+                 if "solve_time_median_s" in r else "-")
+        fallbacks = str(r.get("fallback_steps", "-"))
+        print(f"{r['scenario']:<24} {r['controller']:<10} {settle:>10} {r['final_pointing_error_deg']:>11.2e} "
+              f"{1e3 * r['residual_tip_amplitude_m']:>14.4f} {r['max_torque_nm']:>12.3f} "
+              f"{100 * r['saturation_fraction']:>6.1f} {solve:>16} {fallbacks:>9}")
+    out = Path(args.out)
+    write_json(out / "comparison.json", {"runs": rows})
+    files = plot_comparison(runs, out)
+    print(f"wrote {out / 'comparison.json'}, " + ", ".join(Path(f).name for f in files))
     return 0
 
 
@@ -105,4 +146,11 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--method", choices=["nonlinear", "linear"], help="override [simulation] method")
     p.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording")
     p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls, usage_error))
+
+    p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
+    p.add_argument("scenarios", nargs="+", help="scenario TOML files")
+    p.add_argument("--out", default="compare-out", help="folder for comparison.json and the PNG plots")
+    p.add_argument("--t-final", type=positive_float("t-final"), help="override every [simulation] t_final, s")
+    p.add_argument("--method", choices=["nonlinear", "linear"], help="override every [simulation] method")
+    p.set_defaults(func=lambda a: _cmd_compare(a, progress_cls, usage_error))
 

@@ -95,3 +95,58 @@ def plot_mode_shapes(modes: GlobalModes, path: str | os.PathLike, count: int = 8
         ax.set_box_aspect((2 * (length + r0), 2 * b, 0.8 * length))
         ax.set_axis_off()
     save_figure(fig, path)
+
+
+def plot_comparison(runs: dict, out_dir: str | os.PathLike) -> list[str]:
+    """Pointing error, torque and tip deflection of several runs on shared axes.
+
+    Parameters
+    ----------
+    runs : dict of str -> SimulationResult
+    out_dir : folder for attitude_error.png, torque.png, tip_deflection.png
+
+    Returns
+    -------
+    list of str
+        The written file paths.
+    """
+    from pathlib import Path
+
+    out = Path(out_dir)
+    written = []
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    for name, res in runs.items():
+        ax.semilogy(res.t, np.maximum(res.pointing_error_deg(), 1e-8), label=name)
+    ax.axhline(0.01, color="k", ls=":", lw=1, label="0.01 deg")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("pointing error to target (deg)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, out / "attitude_error.png")
+    written.append(str(out / "attitude_error.png"))
+
+    fig = Figure(figsize=(8, 6.5), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    for name, res in runs.items():
+        for i in range(3):
+            axes[i].step(res.t, res.torque[:, i], where="post", label=name)
+    for i, axis in enumerate("xyz"):
+        axes[i].set_ylabel(f"T_{axis} (N m)")
+        axes[i].grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    save_figure(fig, out / "torque.png")
+    written.append(str(out / "torque.png"))
+
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    for name, res in runs.items():
+        ax.plot(res.t, 1e3 * res.tip_deflection[:, 0], label=f"{name}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("right tip elastic deflection (mm)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, out / "tip_deflection.png")
+    written.append(str(out / "tip_deflection.png"))
+    return written

@@ -86,10 +86,10 @@ MANEUVER_FIELDS = {
     "axis": Field("vec3", [0.0, 1.0, 0.0], "slew axis, body frame"),
     "angle_deg": Field("float", 30.0, "slew angle, deg",
                        lambda v: None if -180 <= v <= 180 else "must be in [-180, 180] deg"),
-    "duration": Field("float", 60.0, "slew (reference) duration, s", positive),
+    "duration": Field("float", 75.0, "slew (reference) duration, s", positive),
 }
 CONTROLLER_FIELDS = {
-    "type": Field("str", "open-loop", "controller type"),
+    "type": Field("str", "lqr", "controller type: lqr, mpc, pd, shaped or open-loop"),
     "rate_hz": Field("float", 10.0, "controller rate, Hz", positive),
     "torque_limit": Field("float_or_vec3", 1.0, "per-axis torque limit, N m", _all_positive),
 }

@@ -1,0 +1,104 @@
+"""The attitude design model: the reduced model with the hub translation condensed out.
+
+Torques cannot change the spacecraft's linear momentum, so the translation states are
+uncontrollable (and LQR would have no stabilising solution with them). With no external force and
+the spacecraft starting at rest, the linear momentum stays zero, M_tt v + M_t,(theta,eta) [omega,
+eta'] = 0, and eliminating v gives the attitude–flexible model on q_c = [theta (3), eta (N)]
+
+    M_c = M_cc - M_ct M_tt^-1 M_tc,   M_c q_c'' + C_c q_c' + K_c q_c = B_c T,
+
+with the same K and C (they do not involve translation). Its state is x_c = [theta, eta, theta',
+eta'] (2 (3 + N)); the controllers work on the error from the reference, x_c - x_ref.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexsat.dynamics import zoh_matrices
+from flexsat.interface import Measurement
+from flexsat.maneuver import ReferenceSample
+from flexsat.reduced import ReducedModel
+
+__all__ = ["DesignModel", "design_model"]
+
+
+@dataclass(frozen=True)
+class DesignModel:
+    """Continuous and ZOH-discrete attitude design model.
+
+    Attributes
+    ----------
+    a, b : ndarray, shapes (n, n), (n, 3)
+        x' = a x + b T, n = 2 (3 + N).
+    phi, gamma : ndarray
+        x_{k+1} = phi x_k + gamma T_k over the control interval ``dt``.
+    tip : ndarray, shape (6, n)
+        Elastic tip deflections (m) from the state.
+    inertia : ndarray, shape (3, 3)
+        Whole-spacecraft inertia (the theta block of M_c), kg m^2.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    phi: np.ndarray
+    gamma: np.ndarray
+    tip: np.ndarray
+    inertia: np.ndarray
+    dt: float
+    n_modes: int
+    modal_stiffness: np.ndarray
+    coupling: np.ndarray  # (3, N) M_c theta-eta block
+
+    @property
+    def n_states(self) -> int:
+        return self.a.shape[0]
+
+    def reference_state(self, ref: ReferenceSample) -> np.ndarray:
+        """x_ref = [0 (error frame), eta_qs, omega_ref, 0]: zero attitude error, the reference rate,
+        and the quasi-static modal deflection eta_qs = -K^-1 M_eta,theta alpha_ref of the reference
+        acceleration (N modal coordinates)."""
+        n = self.n_modes
+        x = np.zeros(self.n_states)
+        x[3 + n : 6 + n] = ref.rate
+        if n:
+            x[3 : 3 + n] = -(self.coupling.T @ ref.acceleration) / self.modal_stiffness
+        return x
+
+    def feedforward(self, ref: ReferenceSample) -> np.ndarray:
+        """Rigid feed-forward torque I alpha_ref, N m."""
+        return self.inertia @ ref.acceleration
+
+    def error_state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+        """x_c - x_ref from a full measurement: attitude error as the rotation vector of
+        R_ref^-1 R (body axes), rate, modal coordinates and rates."""
+        x = np.concatenate([(ref.attitude.inv() * meas.attitude).as_rotvec(), meas.modal,
+                            meas.omega, meas.modal_rate])
+        return x - self.reference_state(ref)
+
+
+def design_model(model: ReducedModel, dt: float) -> DesignModel:
+    """Condense the translation out of ``model`` and discretise it with a ZOH of ``dt`` s."""
+    n = model.n_modes
+    m = model.mass
+    keep = np.r_[3:6, 6 : 6 + n]
+    trans = np.r_[0:3]
+    mc = m[np.ix_(keep, keep)] - m[np.ix_(keep, trans)] @ np.linalg.solve(m[np.ix_(trans, trans)],
+                                                                           m[np.ix_(trans, keep)])
+    kc = model.stiffness[np.ix_(keep, keep)]
+    cc = model.damping_matrix[np.ix_(keep, keep)]
+    bc = model.input_matrix[np.ix_(keep, np.r_[0:3])]
+    nd = 3 + n
+    a = np.zeros((2 * nd, 2 * nd))
+    a[:nd, nd:] = np.eye(nd)
+    a[nd:, :nd] = -np.linalg.solve(mc, kc)
+    a[nd:, nd:] = -np.linalg.solve(mc, cc)
+    b = np.zeros((2 * nd, 3))
+    b[nd:] = np.linalg.solve(mc, bc)
+    phi, gamma = zoh_matrices(a, b, dt)
+    tip = np.zeros((6, 2 * nd))
+    tip[:, 3:nd] = model.tip_matrix
+    return DesignModel(a, b, phi, gamma, tip, mc[:3, :3].copy(), float(dt), n,
+                       np.diag(model.stiffness)[6:].copy(), mc[:3, 3:].copy())

@@ -1,0 +1,231 @@
+"""LQR attitude-maneuver and vibration-suppression controller (python-control ``dlqr``).
+
+The controller tracks the slew reference with its feed-forward torque and regulates the error
+state of the design model (:mod:`controllers.design`):
+
+    T_k = I alpha_ref - K (x_c - x_ref) [- K_i z],   z_{k+1} = z_k + dt e_att  (integral action),
+
+with K from ``control.dlqr`` on the exact ZOH discretisation at the controller rate, weights on the
+attitude error (1/rad^2), rates (s^2/rad^2), modal coordinates and modal rates (vibration
+suppression) and torque (1/(N m)^2). The design helper checks the closed-loop poles itself:
+``dlqr`` can return a marginally stable loop without complaint.
+
+By default the controller uses the full state (a perfect observer). With ``estimator="kalman"``
+it runs a steady-state Kalman filter on attitude and rate measurements (and optionally the tip
+deflections), as a flight system must: modal coordinates are not measured.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import scipy.linalg
+
+from flexsat.interface import ControlContext, ControlOutput, Measurement
+from flexsat.maneuver import ReferenceSample
+
+from .design import DesignModel, design_model
+
+__all__ = ["LQRWeights", "LQRDesign", "design_lqr", "LQR", "KalmanFilter", "design_kalman"]
+
+
+@dataclass(frozen=True)
+class LQRWeights:
+    """Diagonal LQR weights (per unit squared of each state and input)."""
+
+    attitude: float = 1e4  # 1/rad^2
+    rate: float = 1e5  # s^2/rad^2
+    modal: float = 1.0  # per (kg^1/2 m)^2
+    modal_rate: float = 1e2
+    torque: float = 1.0  # 1/(N m)^2
+    integral: float = 0.0  # 1/(rad s)^2, with integral action
+
+    def __post_init__(self) -> None:
+        for name in ("attitude", "rate", "modal", "modal_rate", "integral"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}_weight={value!r}: must be a finite number >= 0")
+        if not (np.isfinite(self.torque) and self.torque > 0):
+            raise ValueError(f"torque_weight={self.torque!r}: must be > 0")
+
+
+@dataclass(frozen=True)
+class LQRDesign:
+    """Gain and verified closed loop.
+
+    Attributes
+    ----------
+    gain : ndarray, shape (3, n) or (3, n + 3)
+        State feedback (the last three columns act on the attitude-error integral, if any).
+    poles : ndarray of complex, shape (n,) or (n + 3,)
+        Closed-loop eigenvalues of phi - gamma K (discrete, |z| < 1).
+    q, r : ndarray
+        The weights used.
+    """
+
+    gain: np.ndarray
+    poles: np.ndarray
+    q: np.ndarray
+    r: np.ndarray
+    integral: bool
+
+    @property
+    def spectral_radius(self) -> float:
+        return float(np.max(np.abs(self.poles)))
+
+
+def _augmented(dm: DesignModel, integral: bool) -> tuple[np.ndarray, np.ndarray]:
+    if not integral:
+        return dm.phi, dm.gamma
+    n = dm.n_states
+    phi = np.zeros((n + 3, n + 3))
+    phi[:n, :n] = dm.phi
+    phi[n:, :3] = dm.dt * np.eye(3)
+    phi[n:, n:] = np.eye(3)
+    gamma = np.vstack([dm.gamma, np.zeros((3, 3))])
+    return phi, gamma
+
+
+def design_lqr(dm: DesignModel, weights: LQRWeights | None = None, integral: bool = False,
+               max_spectral_radius: float = 1.0 - 1e-6) -> LQRDesign:
+    """Discrete LQR on the design model; raises if the loop is not strictly stable.
+
+    Parameters
+    ----------
+    dm : DesignModel
+    weights : LQRWeights
+    integral : bool
+        Augment with the attitude-error integral (weight ``weights.integral``).
+    max_spectral_radius : float
+        Largest admissible |z| of the closed loop.
+    """
+    weights = weights if weights is not None else LQRWeights()
+    n, nm = dm.n_states, dm.n_modes
+    q = np.zeros(n)
+    q[0:3] = weights.attitude
+    q[3 : 3 + nm] = weights.modal
+    q[3 + nm : 6 + nm] = weights.rate
+    q[6 + nm :] = weights.modal_rate
+    if integral:
+        q = np.concatenate([q, np.full(3, weights.integral)])
+    qm = np.diag(q)
+    r = np.eye(3) * weights.torque
+    phi, gamma = _augmented(dm, integral)
+    gain, _, _ = control.dlqr(phi, gamma, qm, r)
+    gain = np.asarray(gain)
+    poles = np.linalg.eigvals(phi - gamma @ gain)  # checked here, not taken on trust
+    radius = float(np.max(np.abs(poles)))
+    if not radius < max_spectral_radius:
+        raise ValueError(f"LQR weights give a marginal closed loop (max |z| = {radius:.9f} >= "
+                         f"{max_spectral_radius}); increase the attitude/rate weights")
+    return LQRDesign(gain, poles, qm, r, integral)
+
+
+@dataclass(frozen=True)
+class KalmanFilter:
+    """Steady-state discrete Kalman filter on the design model's error state."""
+
+    gain: np.ndarray  # (n, n_meas)
+    h: np.ndarray  # (n_meas, n)
+    phi: np.ndarray
+    gamma: np.ndarray
+
+    def predict(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return self.phi @ x + self.gamma @ v
+
+    def update(self, x_pred: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return x_pred + self.gain @ (y - self.h @ x_pred)
+
+
+def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, torque_noise: float,
+                  tip_noise: float | None = None) -> KalmanFilter:
+    """Kalman filter from attitude (rad) and rate (rad/s) measurements, optionally the six tip
+    deflections (m), with process noise on the torque (N m) and a small modal excitation."""
+    n, nm = dm.n_states, dm.n_modes
+    h = np.zeros((6, n))
+    h[0:3, 0:3] = np.eye(3)
+    h[3:6, 3 + nm : 6 + nm] = np.eye(3)
+    noise = [attitude_noise] * 3 + [rate_noise] * 3
+    if tip_noise is not None:
+        h = np.vstack([h, dm.tip])
+        noise += [tip_noise] * 6
+    rn = np.diag(np.square(noise))
+    qn = torque_noise**2 * dm.gamma @ dm.gamma.T + 1e-12 * np.eye(n)
+    # filter (measurement-update) form: P from the DARE, K_f = P H' (H P H' + R)^-1
+    p = scipy.linalg.solve_discrete_are(dm.phi.T, h.T, qn, rn)
+    gain = p @ h.T @ np.linalg.inv(h @ p @ h.T + rn)
+    est_poles = np.linalg.eigvals((np.eye(n) - gain @ h) @ dm.phi)
+    if not np.max(np.abs(est_poles)) < 1.0:
+        raise ValueError("Kalman filter: the estimator is not stable for these noise levels")
+    return KalmanFilter(gain, h, dm.phi, dm.gamma)
+
+
+class LQR:
+    """LQR slew controller with feed-forward, optional integral action and Kalman estimator.
+
+    Parameters
+    ----------
+    weights : LQRWeights
+    integral : bool
+    estimator : {"none", "kalman"}
+        "none": full-state feedback from the simulator's state; "kalman": estimate the state from
+        attitude and rate (and tip deflection if ``measure_tip``).
+    attitude_noise, rate_noise, tip_noise, torque_noise : float
+        Standard deviations for the Kalman design, rad, rad/s, m, N m.
+    """
+
+    name = "lqr"
+
+    def __init__(self, weights: LQRWeights | None = None, integral: bool = False, estimator: str = "none",
+                 measure_tip: bool = False, attitude_noise: float = 1e-5, rate_noise: float = 1e-6,
+                 tip_noise: float = 1e-4, torque_noise: float = 0.01) -> None:
+        if estimator not in ("none", "kalman"):
+            raise ValueError(f"estimator={estimator!r}: must be 'none' or 'kalman'")
+        self.weights = weights if weights is not None else LQRWeights()
+        self.integral = integral
+        self.estimator = estimator
+        self.measure_tip = measure_tip
+        self.noise = (attitude_noise, rate_noise, tip_noise, torque_noise)
+        self.design: LQRDesign | None = None
+
+    def reset(self, context: ControlContext) -> None:
+        self.dm = design_model(context.model, context.dt)
+        self.design = design_lqr(self.dm, self.weights, self.integral)
+        self.limit = context.torque_limit
+        self.z = np.zeros(3)
+        self.kf = None
+        if self.estimator == "kalman":
+            att, rate, tip, torque = self.noise
+            self.kf = design_kalman(self.dm, att, rate, torque, tip if self.measure_tip else None)
+            self.x_hat = np.zeros(self.dm.n_states)
+            self.v_prev = np.zeros(3)
+            self.first = True
+
+    def state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+        """The error state the gain acts on: measured, or estimated by the Kalman filter."""
+        if self.kf is None:
+            return self.dm.error_state(meas, ref)
+        # measurements of the error state: y = H (x_c - x_ref)
+        y = np.concatenate([(ref.attitude.inv() * meas.attitude).as_rotvec(), meas.omega - ref.rate])
+        if self.measure_tip:
+            y = np.concatenate([y, meas.tip - self.dm.tip @ self.dm.reference_state(ref)])
+        pred = self.x_hat if self.first else self.kf.predict(self.x_hat, self.v_prev)
+        self.first = False
+        self.x_hat = self.kf.update(pred, y)
+        return self.x_hat
+
+    def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
+        x = self.state(meas, ref)
+        u_ff = self.dm.feedforward(ref)
+        k = self.design.gain
+        n = self.dm.n_states
+        v = -k[:, :n] @ x
+        if self.integral:
+            v -= k[:, n:] @ self.z
+            self.z = self.z + self.dm.dt * x[:3]
+        torque = u_ff + v
+        if self.kf is not None:
+            self.v_prev = np.clip(torque, -self.limit, self.limit) - u_ff
+        return ControlOutput(torque=torque)

@@ -1,0 +1,186 @@
+"""Linear MPC (casadi) for slews with torque, torque-rate and tip-deflection limits.
+
+On the design model's ZOH discretisation (:mod:`controllers.design`), with the error state
+x_k = x_c - x_ref and the torque T_k = I alpha_ref,k + v_k, the horizon-N problem
+
+    min  sum_{k<N} x_k' Q x_k + v_k' R v_k + x_N' P x_N
+    s.t. x_{k+1} = Phi x_k + Gamma v_k,
+         |I alpha_ref,k + v_k| <= T_max                       (per axis),
+         |T_k - T_{k-1}| <= dT_max dt                          (optional),
+         |tip_j(x_k + x_ref,k)| <= w_max, k = 1..N              (optional)
+
+is condensed (x eliminated: X = S_x x_0 + S_u V) into a dense QP in V. It is built once, with
+casadi's ``conic`` interface to ``daqp`` (the fastest here by measurement: ~1.6 ms per solve at
+nx = 30, N = 40, against ~2.7 ms for qpOASES and ~45 ms for sparse OSQP), and re-solved every step
+with the current state and the reference's feed-forward as data. P is the LQR Riccati solution, so
+without active constraints the first move equals the LQR's. Every solve's status is checked; on a
+failure the controller applies the saturated LQR torque for that step and counts it
+(``info["fallback"]``). Solve times are reported in ``info["solve_time_s"]``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi
+import numpy as np
+import scipy.linalg
+
+from flexsat.interface import ControlContext, ControlOutput, Measurement
+from flexsat.maneuver import ReferenceSample
+
+from .design import design_model
+from .lqr import LQRWeights, design_lqr
+
+__all__ = ["MPC", "condensed_matrices", "QP_SOLVERS"]
+
+QP_SOLVERS = ("daqp", "qpoases", "osqp")
+
+
+def condensed_matrices(phi: np.ndarray, gamma: np.ndarray,
+                       horizon: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """S_x (N n, n), S_u (N n, N m) and S_w (N n, N n) with
+    [x_1 .. x_N] = S_x x_0 + S_u [v_0 .. v_{N-1}] + S_w [w_0 .. w_{N-1}] for
+    x_{k+1} = Phi x_k + Gamma v_k + w_k."""
+    n, m = gamma.shape
+    sx = np.zeros((horizon * n, n))
+    su = np.zeros((horizon * n, horizon * m))
+    sw = np.zeros((horizon * n, horizon * n))
+    power = np.eye(n)
+    powers = []
+    for k in range(horizon):
+        powers.append(power)  # Phi^k
+        power = phi @ power
+        sx[k * n : (k + 1) * n] = power
+    for k in range(horizon):
+        for j in range(k + 1):
+            su[k * n : (k + 1) * n, j * m : (j + 1) * m] = powers[k - j] @ gamma
+            sw[k * n : (k + 1) * n, j * n : (j + 1) * n] = powers[k - j]
+    return sx, su, sw
+
+
+class MPC:
+    """Condensed linear MPC.
+
+    Parameters
+    ----------
+    weights : LQRWeights
+        Stage weights (the terminal weight is the matching Riccati solution).
+    horizon : int
+        N, steps of the control interval.
+    torque_rate_limit : float, optional
+        N m/s per axis.
+    tip_bound : float, optional
+        Bound on |elastic deflection| at every tip point, m.
+    solver : {"daqp", "qpoases", "osqp"}
+    """
+
+    name = "mpc"
+
+    def __init__(self, weights: LQRWeights | None = None, horizon: int = 40, torque_rate_limit: float | None = None,
+                 tip_bound: float | None = None, solver: str = "daqp") -> None:
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or not 1 <= horizon <= 500:
+            raise ValueError(f"horizon={horizon!r}: must be an integer in 1..500 (steps)")
+        if torque_rate_limit is not None and not torque_rate_limit > 0:
+            raise ValueError(f"torque_rate_limit={torque_rate_limit!r}: must be > 0 N m/s")
+        if tip_bound is not None and not tip_bound > 0:
+            raise ValueError(f"tip_bound={tip_bound!r}: must be > 0 m")
+        if solver not in QP_SOLVERS:
+            raise ValueError(f"solver={solver!r}: must be one of {', '.join(QP_SOLVERS)}")
+        self.weights = weights if weights is not None else LQRWeights()
+        self.horizon = int(horizon)
+        self.torque_rate_limit = torque_rate_limit
+        self.tip_bound = tip_bound
+        self.solver_name = solver
+
+    def reset(self, context: ControlContext) -> None:
+        dm = self.dm = design_model(context.model, context.dt)
+        lqr = design_lqr(dm, self.weights)
+        self.k_lqr = lqr.gain
+        self.limit = context.torque_limit
+        self.slew = context.maneuver
+        m, big_n = 3, self.horizon
+        p_term = scipy.linalg.solve_discrete_are(dm.phi, dm.gamma, lqr.q, lqr.r)
+        sx, su, sw = condensed_matrices(dm.phi, dm.gamma, big_n)
+        qbar = scipy.linalg.block_diag(*([lqr.q] * (big_n - 1) + [p_term]))
+        rbar = np.kron(np.eye(big_n), lqr.r)
+        # cost x0'Q x0 + X' Qbar X + V' Rbar V with X = Sx x0 + Su V
+        self.h = 2.0 * (su.T @ qbar @ su + rbar)
+        self.h = 0.5 * (self.h + self.h.T)
+        self.g_x = 2.0 * su.T @ qbar @ sx
+        self.g_w = 2.0 * su.T @ qbar @ sw
+        rows = []
+        if self.torque_rate_limit is not None:
+            d = np.eye(big_n * m) - np.eye(big_n * m, k=-m)  # v_k - v_{k-1}
+            rows.append(d)
+        if self.tip_bound is not None:
+            tip_bar = np.kron(np.eye(big_n), dm.tip)
+            # rows scaled by the bound so that the solver's feasibility tolerance is relative to it
+            scale = 1.0 / self.tip_bound
+            self.tip_sx, self.tip_su, self.tip_sw = (scale * tip_bar @ sx, scale * tip_bar @ su,
+                                                     scale * tip_bar @ sw)
+            self.tip_ref = scale * dm.tip
+            rows.append(self.tip_su)
+        self.a = np.vstack(rows) if rows else np.zeros((0, big_n * m))
+        opts = {"error_on_fail": False}
+        if self.solver_name == "qpoases":
+            opts["printLevel"] = "none"
+        elif self.solver_name == "osqp":
+            opts["osqp"] = {"verbose": False}
+        self.qp = casadi.conic("mpc", self.solver_name, {"h": casadi.DM(self.h).sparsity(),
+                                                          "a": casadi.DM(self.a).sparsity()}, opts)
+        self.t_prev = np.zeros(3)
+        self.fallbacks = 0
+
+    def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Over the horizon: feed-forward torques (N, 3), reference states x_ref,k for k = 0..N
+        (N + 1, n) and the reference's drift w_k = Phi x_ref,k + Gamma T_ff,k - x_ref,k+1 (N, n),
+        which makes the predictions exact for the design model."""
+        dm = self.dm
+        nm = dm.n_modes
+        times = t + dm.dt * np.arange(self.horizon + 1)
+        theta, rate, acc = self.slew.profile(times)
+        axis = np.asarray(self.slew.axis)
+        alpha = acc[:, None] * axis[None, :]
+        x_ref = np.zeros((times.size, dm.n_states))
+        # the drift needs the reference's own attitude (linear about the slew axis); the error
+        # state's attitude entries are measured relative to it
+        x_ref[:, 0:3] = (theta - theta[0])[:, None] * axis[None, :]
+        x_ref[:, 3 + nm : 6 + nm] = rate[:, None] * axis[None, :]
+        if nm:
+            x_ref[:, 3 : 3 + nm] = -(alpha @ dm.coupling) / dm.modal_stiffness
+        u_ff = alpha[:-1] @ dm.inertia.T
+        drift = x_ref[:-1] @ dm.phi.T + u_ff @ dm.gamma.T - x_ref[1:]
+        return u_ff, x_ref, drift
+
+    def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
+        x0 = self.dm.error_state(meas, ref)
+        u_ff, x_ref, drift = self._reference(t)
+        w = drift.ravel()
+        lim = np.tile(self.limit, self.horizon)
+        ff = u_ff.ravel()
+        lbx, ubx = -lim - ff, lim - ff
+        lba, uba = [], []
+        if self.torque_rate_limit is not None:
+            step = self.torque_rate_limit * self.dm.dt
+            # (ff_k + v_k) - (ff_{k-1} + v_{k-1}); the first uses the previous applied torque
+            shift = ff - np.concatenate([self.t_prev, ff[:-3]])
+            lba.append(-step - shift)
+            uba.append(step - shift)
+        if self.tip_bound is not None:
+            base = self.tip_sx @ x0 + self.tip_sw @ w + (x_ref[1:] @ self.tip_ref.T).ravel()
+            lba.append(-1.0 - base)
+            uba.append(1.0 - base)
+        start = time.perf_counter()
+        sol = self.qp(h=self.h, g=self.g_x @ x0 + self.g_w @ w, a=self.a, lbx=lbx, ubx=ubx,
+                      lba=np.concatenate(lba) if lba else np.zeros(0),
+                      uba=np.concatenate(uba) if uba else np.zeros(0))
+        elapsed = time.perf_counter() - start
+        ok = bool(self.qp.stats()["success"])
+        if ok:
+            torque = u_ff[0] + np.asarray(sol["x"]).ravel()[:3]
+        else:  # saturated LQR for this step
+            self.fallbacks += 1
+            torque = np.clip(u_ff[0] - self.k_lqr @ x0, -self.limit, self.limit)
+        self.t_prev = np.clip(torque, -self.limit, self.limit)
+        return ControlOutput(torque=torque, info={"solve_time_s": elapsed, "fallback": float(not ok)})
