@@ -28,7 +28,7 @@ from flexsat.maneuver import ReferenceSample
 
 from .design import DesignModel, design_model
 
-__all__ = ["LQRWeights", "LQRDesign", "design_lqr", "LQR", "KalmanFilter", "design_kalman"]
+__all__ = ["LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "LQR", "KalmanFilter", "design_kalman"]
 
 
 @dataclass(frozen=True)
@@ -113,14 +113,29 @@ def design_lqr(dm: DesignModel, weights: LQRWeights | None = None, integral: boo
     qm = np.diag(q)
     r = np.eye(3) * weights.torque
     phi, gamma = _augmented(dm, integral)
-    gain, _, _ = control.dlqr(phi, gamma, qm, r)
+    gain, poles = checked_dlqr(phi, gamma, qm, r, max_spectral_radius)
+    return LQRDesign(gain, poles, qm, r, integral)
+
+
+def checked_dlqr(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarray,
+                 max_spectral_radius: float = 1.0 - 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """``control.dlqr`` gain K (u = -K x) and the closed-loop poles, verified strictly stable.
+
+    Raises ``ValueError`` if max |eig(phi - gamma K)| >= ``max_spectral_radius``: python-control can
+    return a marginal loop (e.g. an unweighted rigid mode) without complaint.
+    """
+    try:
+        gain, _, _ = control.dlqr(phi, gamma, q, r)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ValueError(f"LQR weights admit no stabilising solution ({exc}); weight every "
+                         "uncontrolled-but-stabilisable state, or add damping") from None
     gain = np.asarray(gain)
     poles = np.linalg.eigvals(phi - gamma @ gain)  # checked here, not taken on trust
     radius = float(np.max(np.abs(poles)))
     if not radius < max_spectral_radius:
         raise ValueError(f"LQR weights give a marginal closed loop (max |z| = {radius:.9f} >= "
                          f"{max_spectral_radius}); increase the attitude/rate weights")
-    return LQRDesign(gain, poles, qm, r, integral)
+    return gain, poles
 
 
 @dataclass(frozen=True)

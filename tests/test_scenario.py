@@ -97,3 +97,19 @@ def test_cli_statespace_npz_and_mat(tmp_path):
     mat = scipy.io.loadmat(tmp_path / "m.mat")
     assert mat["A"].shape == (20, 20)
     assert main(["statespace", "--out", str(tmp_path / "m.txt")]) == 2
+
+
+def test_cli_compare_prints_table_and_writes_plots(tmp_path, capsys):
+    paths = [str(p) for p in SCENARIOS if p.stem in ("slew_y_lqr", "slew_y_pd")]
+    out = tmp_path / "cmp"
+    assert main(["compare", *paths, "--t-final", "4", "--method", "linear", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "slew_y_lqr" in text and "slew_y_pd" in text and "settle (s)" in text
+    data = json.loads((out / "comparison.json").read_text())
+    assert [r["controller"] for r in data["runs"]] == ["lqr", "pd"]
+    for name in ("attitude_error.png", "torque.png", "tip_deflection.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_default_simulate_is_the_lqr_slew():
+    assert default_scenario().controller_type == "lqr"

@@ -1,0 +1,155 @@
+"""Controllers against analytic answers and on the default slew (issue: controllers)."""
+
+import numpy as np
+import pytest
+
+from controllers.design import design_model
+from controllers.lqr import LQR, LQRWeights, checked_dlqr, design_lqr
+from controllers.mpc import MPC
+from controllers.pd import RigidPD
+from controllers.shaping import ShapedPD, shaper
+from flexsat.maneuver import Slew
+from flexsat.reduced import reduced_model
+from flexsat.run import run_scenario
+from flexsat.scenario import load_scenario
+from flexsat.simulator import InitialState, simulate
+
+from .test_scenario import SCENARIOS
+
+
+@pytest.fixture(scope="module")
+def model12(modes_11x7):
+    return reduced_model(modes_11x7, 12)
+
+
+@pytest.fixture(scope="module")
+def slew():
+    return Slew.from_degrees([0, 1, 0], 30.0, 75.0)
+
+
+def test_scalar_dlqr_matches_the_analytic_riccati_solution():
+    """x+ = x + dt u: S = (Q dt^2 + sqrt(Q^2 dt^4 + 4 dt^2 Q R)) / (2 dt^2), K = dt S / (R + dt^2 S)."""
+    dt, q, r = 0.1, 3.0, 0.5
+    s = (q * dt**2 + np.sqrt(q**2 * dt**4 + 4 * dt**2 * q * r)) / (2 * dt**2)
+    k_exact = dt * s / (r + dt**2 * s)
+    k, poles = checked_dlqr(np.array([[1.0]]), np.array([[dt]]), np.array([[q]]), np.array([[r]]))
+    assert k[0, 0] == pytest.approx(k_exact, rel=1e-12)
+    assert poles[0] == pytest.approx(1 - dt * k_exact, rel=1e-12)
+
+
+def test_marginal_closed_loop_is_rejected(modes_11x7):
+    """AS(1,2) couples with no rigid motion: torque cannot reach it. Nearly undamped and unweighted,
+    dlqr 'succeeds' with |z| = 1 - 1e-10; the helper refuses that marginal loop. Exactly undamped,
+    or with the attitude unweighted, there is no stabilising solution: a clear error too."""
+    dm = design_model(reduced_model(modes_11x7, 12, damping=1e-9), 0.1)
+    with pytest.raises(ValueError, match="marginal"):
+        design_lqr(dm, LQRWeights(modal=0.0, modal_rate=0.0))
+    dm0 = design_model(reduced_model(modes_11x7, 12, damping=0.0), 0.1)
+    with pytest.raises(ValueError, match="no stabilising solution"):
+        design_lqr(dm0, LQRWeights(modal=0.0, modal_rate=0.0))
+
+
+def test_default_lqr_closed_loop_poles_stable_with_margin(model12):
+    design = design_lqr(design_model(model12, 0.1))
+    assert design.spectral_radius < 1 - 1e-4
+    design_i = design_lqr(design_model(model12, 0.1), LQRWeights(integral=1e2), integral=True)
+    assert design_i.spectral_radius < 1 - 1e-5
+
+
+def test_shapers_cancel_the_mode_they_are_tuned_on():
+    """sum_i A_i exp((-zeta omega + j omega_d) t_i) = 0 for ZV and ZVD (and its derivative for ZVD)."""
+    omega, zeta = 2 * np.pi * 0.91, 0.005
+    wd = omega * np.sqrt(1 - zeta**2)
+    for kind in ("ZV", "ZVD"):
+        amp, times = shaper(kind, omega, zeta)
+        assert amp.sum() == pytest.approx(1.0)
+        residual = np.sum(amp * np.exp(zeta * omega * times) * np.exp(1j * wd * times))
+        assert abs(residual) < 1e-12
+    amp, times = shaper("ZVD", omega, zeta)
+    deriv = np.sum(amp * times * np.exp(zeta * omega * times) * np.exp(1j * wd * times))
+    assert abs(deriv) < 1e-12
+
+
+def test_unconstrained_mpc_equals_lqr(model12):
+    """Terminal weight = Riccati solution: the unconstrained MPC's moves are the LQR's."""
+    hold = Slew.from_degrees([0, 1, 0], 0.0, 10.0)  # regulation about the initial attitude
+    init = InitialState(omega=(0.002, -0.003, 0.001), modal=tuple(0.01 * np.sin(np.arange(1, 13))))
+    big = 1e6  # torque limit that never binds
+    lqr = simulate(model12, LQR(), hold, 20.0, 10.0, big, method="linear", initial=init)
+    mpc = simulate(model12, MPC(horizon=60), hold, 20.0, 10.0, big, method="linear", initial=init)
+    assert np.abs(mpc.torque).max() > 1e-3
+    assert np.allclose(mpc.torque, lqr.torque, rtol=1e-6, atol=1e-9 * np.abs(lqr.torque).max())
+
+
+def test_mpc_commands_never_exceed_the_torque_limit(model12, slew):
+    res = simulate(model12, MPC(), slew, 90.0, 10.0, 0.6, method="linear")
+    assert np.abs(res.torque_command).max() <= 0.6 + 1e-9  # the QP's own command, not just the clip
+    assert res.metrics().max_torque_nm == pytest.approx(0.6, abs=1e-6)  # the limit is active
+    assert res.metrics().extra["fallback_steps"] == 0
+
+
+def test_mpc_torque_rate_limit_holds(model12, slew):
+    res = simulate(model12, MPC(torque_rate_limit=0.2), slew, 90.0, 10.0, 1.0, method="linear")
+    rate = np.abs(np.diff(res.torque[:-1], axis=0)).max() / 0.1
+    assert rate <= 0.2 * (1 + 1e-6)
+
+
+def test_mpc_tip_deflection_bound_holds_in_simulation():
+    path = [p for p in SCENARIOS if p.stem == "slew_y_mpc_tip_bound"][0]
+    scenario = load_scenario(path).replace_simulation(method="linear")
+    bound = scenario.controller_params["tip_bound"]
+    run = run_scenario(scenario)
+    tips = np.abs(run.result.tip_points).max()
+    assert tips <= bound * (1 + 1e-6)
+    assert tips > 0.9 * bound  # the bound is active
+    assert run.metrics.settling_time_s is not None and run.metrics.extra["fallback_steps"] == 0
+
+
+def test_infeasible_qp_falls_back_to_saturated_lqr_and_is_counted(model12, slew):
+    """A 1 um tip bound cannot hold against an initial 1 mm vibration: every QP is infeasible."""
+    init = InitialState(modal=(0.0, 0.01) + (0.0,) * 10)
+    ctrl = MPC(tip_bound=1e-6)
+    res = simulate(model12, ctrl, slew, 5.0, 10.0, 1.0, method="linear", initial=init)
+    m = res.metrics()
+    assert m.extra["fallback_steps"] > 0 and ctrl.fallbacks == m.extra["fallback_steps"]
+    assert np.abs(res.torque_command).max() <= 1.0 + 1e-12
+
+
+@pytest.fixture(scope="module")
+def default_slew_runs(model12, slew):
+    out = {}
+    for name, ctrl in (("lqr", LQR()), ("mpc", MPC()), ("pd", RigidPD(0.5)),
+                       ("kalman", LQR(estimator="kalman")), ("shaped", ShapedPD("ZVD", 0.5))):
+        out[name] = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear").metrics()
+    return out
+
+
+def test_default_slew_lqr_and_mpc_beat_rigid_pd_on_residual_vibration(default_slew_runs):
+    lqr, mpc, pd = default_slew_runs["lqr"], default_slew_runs["mpc"], default_slew_runs["pd"]
+    for m in (lqr, mpc):
+        assert m.settling_time_s is not None and m.settling_time_s < 80.0
+        assert abs(m.settling_time_s - pd.settling_time_s) < 5.0  # comparable slew time
+        assert m.final_pointing_error_deg < 0.01
+        assert m.residual_tip_amplitude_m < 0.2 * pd.residual_tip_amplitude_m
+        assert m.max_torque_nm <= 1.0 + 1e-9
+    assert pd.saturation_fraction > 0.1  # the rigid design saturates, the flexible-aware ones do not
+    assert lqr.saturation_fraction == 0.0 and mpc.saturation_fraction == 0.0
+
+
+def test_kalman_estimator_settles_like_full_state(default_slew_runs):
+    kal, lqr = default_slew_runs["kalman"], default_slew_runs["lqr"]
+    assert kal.settling_time_s is not None and kal.settling_time_s < 80.0
+    assert kal.final_pointing_error_deg < 0.01
+    assert kal.residual_tip_amplitude_m < 2 * lqr.residual_tip_amplitude_m
+
+
+def test_mpc_reports_solve_times(default_slew_runs):
+    extra = default_slew_runs["mpc"].extra
+    assert 0 < extra["solve_time_median_s"] <= extra["solve_time_max_s"] < 1.0
+
+
+@pytest.mark.parametrize("kwargs,needle", [({"horizon": 0}, "horizon"), ({"solver": "gurobi"}, "solver"),
+                                           ({"tip_bound": -1.0}, "tip_bound")])
+def test_bad_mpc_parameters(kwargs, needle):
+    with pytest.raises(ValueError, match=needle):
+        MPC(**kwargs)
