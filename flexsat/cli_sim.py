@@ -127,6 +127,22 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
     return 0
 
 
+def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
+    import subprocess
+    import sys
+
+    path = Path(args.file)
+    if path.suffix != ".rrd" or not path.is_file():
+        raise usage_error(f"flexsat replay: error: {args.file!r}: no such .rrd recording")
+    cmd = [sys.executable, "-m", "rerun", str(path)]
+    if args.print_command:
+        print(" ".join(cmd))
+        return 0
+    # The viewer is a desktop window: it needs a display (X11/Wayland) or a browser (--web-viewer)
+    extra = ["--web-viewer"] if args.web else []
+    return subprocess.call(cmd + extra)
+
+
 def register(sub, add_spacecraft_options, add_truncation_options, usage_error, progress_cls,
              spacecraft_from_args, positive_float) -> None:
     p = sub.add_parser("statespace", help="export the reduced model's A, B, C, D with signal names")
@@ -153,4 +169,10 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--t-final", type=positive_float("t-final"), help="override every [simulation] t_final, s")
     p.add_argument("--method", choices=["nonlinear", "linear"], help="override every [simulation] method")
     p.set_defaults(func=lambda a: _cmd_compare(a, progress_cls, usage_error))
+
+    p = sub.add_parser("replay", help="open a recording (.rrd) in the rerun viewer (needs a display)")
+    p.add_argument("file", help="FILE.rrd written by --rerun")
+    p.add_argument("--web", action="store_true", help="serve the web viewer instead of opening a window")
+    p.add_argument("--print-command", action="store_true", help="print the viewer command instead of running it")
+    p.set_defaults(func=lambda a: _cmd_replay(a, usage_error))
 

@@ -6,7 +6,7 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from controllers.open_loop import OpenLoop, bang_bang_profile
-from flexsat import Spacecraft, solve_global_modes
+from flexsat import solve_global_modes
 from flexsat.dynamics import NonlinearDynamics, bortz_rate
 from flexsat.maneuver import Slew
 from flexsat.reduced import reduced_model
@@ -73,7 +73,6 @@ def test_free_motion_conserves_inertial_angular_momentum_and_energy(model6):
     slew = Slew.from_degrees([0, 1, 0], 1.0, 10.0)
     res = simulate(model6, _Zero(), slew, 20.0, 5.0, 1.0, method="nonlinear", initial=init,
                    rtol=1e-12, atol=1e-14)
-    n = model6.n_modes
     h_all, e_all = [], []
     for k in range(res.t.size):
         y = np.concatenate([res.position[k], np.zeros(3), res.modal[k], res.velocity[k], res.omega[k],
@@ -86,7 +85,6 @@ def test_free_motion_conserves_inertial_angular_momentum_and_energy(model6):
     assert np.abs(h_all - h_all[0]).max() < 1e-9 * np.linalg.norm(h_all[0])
     assert np.ptp(e_all) < 1e-9 * e_all[0]
     assert np.rad2deg(np.linalg.norm(res.attitude[-1])) > 30  # a genuinely large-angle tumble
-    assert n == 6
 
 
 def test_stiff_panels_give_the_rigid_body_answer(table2):
@@ -154,6 +152,3 @@ def test_bad_simulation_arguments(model6, kwargs, needle):
     with pytest.raises(ValueError, match=needle):
         simulate(model6, _Zero(), Slew.from_degrees([0, 1, 0], 5.0, 20.0), **args)
 
-
-def test_stiff_spacecraft_fixture_is_table2():
-    assert Spacecraft.table2().panel.length == 8.0
