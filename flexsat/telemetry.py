@@ -50,7 +50,8 @@ def _rerun():
     return rr
 
 
-def panel_grid(length: float, half_width: float, nx: int = 17, ny: int = 5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def panel_grid(length: float, half_width: float, nx: int = 17,
+               ny: int = 5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Panel-coordinate grid (x from the root, 0..L; y in -b..b) and its triangles.
 
     Returns
