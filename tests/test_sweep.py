@@ -77,5 +77,5 @@ def test_figs7_8_relative_tolerance_small_at_paper_truncation(table2):
 def test_sect33_fig13c_second_replacement_near_30_8_m(table2):
     """'Similar mode replacement happens again near L = 30.8 m' (Fig. 13c)."""
     r = sweep(table2, "length", np.linspace(29.0, 32.0, 16), count=8, mt=9, nt=5)
-    assert [round(e.value, 1) for e in r.events if "S(1,2)" in e.curves] == [30.7]
-    assert all(abs(e.value - 30.8) < 0.3 for e in r.events)
+    assert r.events and all(abs(e.value - 30.8) < 0.3 for e in r.events)
+    assert any({"S(1,2)", "S(4,1)"} == set(e.curves) for e in r.events)  # a width mode leaves the first 8
