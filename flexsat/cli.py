@@ -148,6 +148,18 @@ def _cmd_modes(args: argparse.Namespace) -> int:
     else:
         modes = solve_global_modes(sc, args.mt, args.nt)
         rows = modes.summary(args.count)
+        if args.identities:
+            from .modal_identities import modal_identities
+
+            ident = modal_identities(modes)
+            for i, row in enumerate(rows):
+                row["momentum_z"] = float(ident.momentum[i])
+                row["angular_momentum_x"] = float(ident.angular_momentum[i, 0])
+                row["angular_momentum_y"] = float(ident.angular_momentum[i, 1])
+                row["effective_fraction"] = dict(zip(("z", "x", "y"), ident.effective_fraction[i].tolist(),
+                                                     strict=True))
+                row["cumulative_fraction"] = dict(zip(("z", "x", "y"), ident.cumulative_fraction[i].tolist(),
+                                                      strict=True))
         if args.rerun:
             from . import telemetry
 
@@ -160,10 +172,17 @@ def _cmd_modes(args: argparse.Namespace) -> int:
     kind = "hub-fixed (cantilever) panel modes" if args.cantilever else "global modes"
     print(f"{kind}: L = {sc.panel.length:g} m, 2b = {sc.panel.width:g} m, m_R = {sc.hub.mass:g} kg, "
           f"J = {', '.join(f'{j:g}' for j in sc.hub.inertia)} kg m^2; m_t = {args.mt}, n_t = {args.nt}")
-    print(f"{'order':>5}  {'frequency (Hz)':>14}  {'label':<8}  coupled")
+    extra = "" if not args.identities else (
+        f"  {'P_z':>9} {'H_x':>9} {'H_y':>9}  {'captured z/x/y inertia (cumulative)':>36}")
+    print(f"{'order':>5}  {'frequency (Hz)':>14}  {'label':<8}  {'coupled':<8}{extra}")
     for row in rows:
         coupled = ", ".join(row["coupled"]) or "-"
-        print(f"{row['order']:>5}  {row['frequency_hz']:>14.5f}  {row['label']:<8}  {coupled}")
+        line = f"{row['order']:>5}  {row['frequency_hz']:>14.5f}  {row['label']:<8}  {coupled:<8}"
+        if args.identities:
+            cum = row["cumulative_fraction"]
+            line += (f"  {row['momentum_z']:>9.4f} {row['angular_momentum_x']:>9.4f} "
+                     f"{row['angular_momentum_y']:>9.4f}  {cum['z']:>11.1%} {cum['x']:>11.1%} {cum['y']:>11.1%}")
+        print(line)
     if args.rerun:
         print(f"wrote {args.rerun}")
     return 0
@@ -242,6 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=_int_range("count", 1, 10000), default=8, help="modes to list (8)")
     p.add_argument("--cantilever", action="store_true", help="hub-fixed panel modes instead (Table 6)")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--identities", action="store_true",
+                   help="add modal momentum coefficients (kg^1/2, kg^1/2 m) and captured mass/inertia fractions")
     p.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording animating each mode")
     p.set_defaults(func=_cmd_modes)
 

@@ -79,3 +79,24 @@ def test_convergence_writes_table_and_png(tmp_path, capsys):
     assert data["reference"] == [9, 9] and len(data["orders"]) == 2
     assert (out / "convergence.png").exists()
     assert "Rt (%)" in capsys.readouterr().out
+
+
+def test_modes_identities_columns(capsys):
+    assert main(["modes", "--identities", "--json", "--count", "3"]) == 0
+    rows = json.loads(capsys.readouterr().out)["modes"]
+    assert rows[0]["momentum_z"] != 0 and rows[0]["angular_momentum_y"] == pytest.approx(0, abs=1e-12)
+    assert rows[1]["angular_momentum_y"] != 0  # AS(1,1) carries angular momentum about y
+    assert rows[2]["cumulative_fraction"]["z"] >= rows[0]["cumulative_fraction"]["z"]
+
+
+def test_core_imports_neither_rerun_nor_casadi():
+    """The numerical core and the simulator work without the adapters being imported."""
+    core = ("import sys, flexsat, flexsat.modes, flexsat.reduced, flexsat.simulator, flexsat.scenario, "
+            "flexsat.run, flexsat.sweep, flexsat.cli; "
+            "print([m for m in ('rerun', 'casadi', 'matplotlib', 'control') if m in sys.modules])")
+    proc = subprocess.run([sys.executable, "-c", core], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "[]"
+    ctrl = ("import sys, controllers.lqr, controllers.registry; "
+            "print([m for m in ('rerun', 'casadi') if m in sys.modules])")  # MPC loads casadi on demand
+    proc = subprocess.run([sys.executable, "-c", ctrl], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "[]"
