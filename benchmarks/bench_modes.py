@@ -29,15 +29,20 @@ def _median_time(fn, repeat: int) -> float:
 
 
 def _solve_row(sc: Spacecraft, mt: int, nt: int, repeat: int) -> dict:
-    k, m = system_matrices(sc, mt, nt).full()
+    from flexsat.modes import _solve_blocks
+
+    mats = system_matrices(sc, mt, nt)
+    k, m = mats.full()
     row = {
         "size": int(k.shape[0]),
+        "block_eigensolve_only_ms": 1e3 * _median_time(lambda: _solve_blocks(mats), repeat),
         "assembly_ms": 1e3 * _median_time(lambda: system_matrices(sc, mt, nt), repeat),
         "dense_eigh_only_ms": 1e3 * _median_time(lambda: scipy.linalg.eigh(k, m), repeat),
         "block_solve_ms": 1e3 * _median_time(lambda: solve_global_modes(sc, mt, nt, "block"), repeat),
         "dense_solve_ms": 1e3 * _median_time(lambda: solve_global_modes(sc, mt, nt, "dense"), repeat),
     }
     row["dense_over_block"] = row["dense_solve_ms"] / row["block_solve_ms"]
+    row["dense_eigh_over_block_eigensolve"] = row["dense_eigh_only_ms"] / row["block_eigensolve_only_ms"]
     return row
 
 

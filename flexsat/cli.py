@@ -174,7 +174,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
           f"J = {', '.join(f'{j:g}' for j in sc.hub.inertia)} kg m^2; m_t = {args.mt}, n_t = {args.nt}")
     extra = "" if not args.identities else (
         f"  {'P_z':>9} {'H_x':>9} {'H_y':>9}  {'captured z/x/y inertia (cumulative)':>36}")
-    print(f"{'order':>5}  {'frequency (Hz)':>14}  {'label':<8}  {'coupled':<8}{extra}")
+    print(f"{'order':>5}  {'frequency (Hz)':>14}  {'label':<8}  {'coupled':<8}{extra}".rstrip())
     for row in rows:
         coupled = ", ".join(row["coupled"]) or "-"
         line = f"{row['order']:>5}  {row['frequency_hz']:>14.5f}  {row['label']:<8}  {coupled:<8}"
@@ -182,7 +182,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
             cum = row["cumulative_fraction"]
             line += (f"  {row['momentum_z']:>9.4f} {row['angular_momentum_x']:>9.4f} "
                      f"{row['angular_momentum_y']:>9.4f}  {cum['z']:>11.1%} {cum['x']:>11.1%} {cum['y']:>11.1%}")
-        print(line)
+        print(line.rstrip())
     if args.rerun:
         print(f"wrote {args.rerun}")
     return 0

@@ -6,7 +6,6 @@ import pytest
 from controllers.design import design_model
 from controllers.lqr import LQR, LQRWeights, checked_dlqr, design_lqr
 from controllers.mpc import MPC
-from controllers.pd import RigidPD
 from controllers.shaping import ShapedPD, shaper
 from flexsat.maneuver import Slew
 from flexsat.reduced import reduced_model
@@ -117,9 +116,13 @@ def test_infeasible_qp_falls_back_to_saturated_lqr_and_is_counted(model12, slew)
 
 @pytest.fixture(scope="module")
 def default_slew_runs(model12, slew):
+    """The default slew (30 deg about y, 1 N m) on the large-angle plant for LQR, MPC and PD, as the
+    shipped scenarios define it; the Kalman and shaped variants on the exact linear plant."""
     out = {}
-    for name, ctrl in (("lqr", LQR()), ("mpc", MPC()), ("pd", RigidPD(0.5)),
-                       ("kalman", LQR(estimator="kalman")), ("shaped", ShapedPD("ZVD", 0.5))):
+    for name in ("lqr", "mpc", "pd"):
+        path = [p for p in SCENARIOS if p.stem == f"slew_y_{name}"][0]
+        out[name] = run_scenario(load_scenario(path)).metrics
+    for name, ctrl in (("kalman", LQR(estimator="kalman")), ("shaped", ShapedPD("ZVD", 0.5))):
         out[name] = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear").metrics()
     return out
 
@@ -153,3 +156,9 @@ def test_mpc_reports_solve_times(default_slew_runs):
 def test_bad_mpc_parameters(kwargs, needle):
     with pytest.raises(ValueError, match=needle):
         MPC(**kwargs)
+
+
+def test_shaped_baseline_completes_the_slew(default_slew_runs):
+    shaped = default_slew_runs["shaped"]
+    assert shaped.final_pointing_error_deg < 0.01 and shaped.settling_time_s is not None
+    assert shaped.max_torque_nm <= 1.0 + 1e-9
