@@ -34,8 +34,9 @@ def main(out_dir: str | Path = "docs", quick: bool = False) -> list[Path]:
         results[name] = run.result
         m = run.metrics
         settle = f"{m.settling_time_s:6.1f} s" if m.settling_time_s is not None else "  never"
+        resid = f"{1e3 * m.residual_tip_amplitude_m:.4f} mm" if m.residual_tip_amplitude_m is not None else "n/a"
         print(f"{name:<18} settle {settle}  final {m.final_pointing_error_deg:.2e} deg  "
-              f"residual tip {1e3 * m.residual_tip_amplitude_m:.4f} mm  peak {m.max_torque_nm:.3f} N m")
+              f"residual tip {resid}  peak {m.max_torque_nm:.3f} N m")
     written = [Path(p) for p in plot_comparison(results, out)]
     rrd = out / "slew_mpc.rrd"
     telemetry.write_simulation(runs["slew_y_mpc"], rrd)

@@ -79,10 +79,12 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls, usage_error) -> int:
         write_json(out / "summary.json", summary)
     m = run.metrics
     settle = f"{m.settling_time_s:.1f} s" if m.settling_time_s is not None else "not settled"
+    residual = (f"{1e3 * m.residual_tip_amplitude_m:.3f} mm" if m.residual_tip_amplitude_m is not None
+                else "n/a (run ends before the maneuver)")
     print(f"{scenario.name}: {scenario.controller_type}, {run.model.n_modes} modes, {scenario.simulation['method']}, "
           f"{scenario.t_final:g} s in {wall:.1f} s | final pointing error {m.final_pointing_error_deg:.2g} deg, "
           f"settling {settle} (to {m.pointing_tolerance_deg:g} deg), residual tip "
-          f"{1e3 * m.residual_tip_amplitude_m:.3f} mm, peak torque {m.max_torque_nm:.3f} N m -> {out}")
+          f"{residual}, peak torque {m.max_torque_nm:.3f} N m -> {out}")
     return 0
 
 
@@ -117,8 +119,10 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
         solve = (f"{1e3 * r['solve_time_median_s']:.2f}/{1e3 * r['solve_time_max_s']:.2f}"
                  if "solve_time_median_s" in r else "-")
         fallbacks = str(r.get("fallback_steps", "-"))
+        resid = r["residual_tip_amplitude_m"]
+        resid = f"{1e3 * resid:.4f}" if resid is not None else "n/a"
         print(f"{r['scenario']:<24} {r['controller']:<10} {settle:>10} {r['final_pointing_error_deg']:>11.2e} "
-              f"{1e3 * r['residual_tip_amplitude_m']:>14.4f} {r['max_torque_nm']:>12.3f} "
+              f"{resid:>14} {r['max_torque_nm']:>12.3f} "
               f"{100 * r['saturation_fraction']:>6.1f} {solve:>16} {fallbacks:>9}")
     out = Path(args.out)
     write_json(out / "comparison.json", {"runs": rows})

@@ -49,4 +49,5 @@ def write_atomic(path: str | os.PathLike, writer: Callable[[Path], None]) -> Pat
 
 def write_json(path: str | os.PathLike, data: object) -> Path:
     """Write ``data`` as indented JSON, atomically."""
-    return write_atomic(path, lambda p: p.write_text(json.dumps(data, indent=2) + "\n"))
+    text = json.dumps(data, indent=2, allow_nan=False) + "\n"  # strict JSON: no NaN or Infinity
+    return write_atomic(path, lambda p: p.write_text(text))

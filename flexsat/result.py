@@ -26,8 +26,9 @@ class Metrics:
     settling_time_s : float or None
         Earliest time after which the pointing error to the target stays below the tolerance
         (None if it never settles within the run), s.
-    residual_tip_amplitude_m : float
-        Largest |elastic deflection| at any tip point after the maneuver ends, m.
+    residual_tip_amplitude_m : float or None
+        Largest |elastic deflection| at any tip point after the maneuver ends, m (None if the run
+        ends before the maneuver does).
     rms_pointing_error_deg : float
         RMS pointing error to the target over the window, deg.
     saturation_fraction : float
@@ -37,7 +38,7 @@ class Metrics:
     final_pointing_error_deg: float
     max_torque_nm: float
     settling_time_s: float | None
-    residual_tip_amplitude_m: float
+    residual_tip_amplitude_m: float | None
     rms_pointing_error_deg: float
     saturation_fraction: float
     pointing_tolerance_deg: float
@@ -135,7 +136,7 @@ class SimulationResult:
         else:
             settle = float(self.t[outside[-1] + 1])
         after = self.t >= self.maneuver_end - 1e-9
-        residual = float(np.abs(self.tip_points[after]).max()) if np.any(after) else float("nan")
+        residual = float(np.abs(self.tip_points[after]).max()) if np.any(after) else None
         saturated = np.any(np.abs(self.torque - self.torque_command) > 1e-12, axis=1)[:-1]
         extra: dict[str, float] = {}
         if "solve_time_s" in self.info:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from .modes import GlobalModes, solve_global_modes
 from .reduced import ReducedModel, reduced_model
 from .result import Metrics, SimulationResult
-from .scenario import Scenario
+from .scenario import Scenario, ScenarioError
 from .simulator import simulate
 
 __all__ = ["RunOutput", "build_model", "run_scenario"]
@@ -40,7 +40,10 @@ def build_model(scenario: Scenario) -> tuple[GlobalModes, ReducedModel]:
     if cfg["inertia_fraction"] is not None:
         model = reduced_model(modes, damping=cfg["damping"], inertia_fraction=cfg["inertia_fraction"])
     else:
-        model = reduced_model(modes, min(cfg["modes"], modes.omega.size), damping=cfg["damping"])
+        if cfg["modes"] > modes.omega.size:
+            raise ScenarioError(f"{scenario.source}: [model] modes = {cfg['modes']}: the truncation "
+                                f"({cfg['mt']}, {cfg['nt']}) has only {modes.omega.size} global modes")
+        model = reduced_model(modes, cfg["modes"], damping=cfg["damping"])
     return modes, model
 
 

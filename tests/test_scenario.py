@@ -113,3 +113,17 @@ def test_cli_compare_prints_table_and_writes_plots(tmp_path, capsys):
 
 def test_default_simulate_is_the_lqr_slew():
     assert default_scenario().controller_type == "lqr"
+
+
+def test_more_modes_than_the_truncation_is_an_error(tmp_path, capsys):
+    path = _write(tmp_path, "[model]\nmodes = 500\n")
+    assert main(["simulate", str(path), "--t-final", "1", "--out", str(tmp_path / "o")]) == 2
+    assert "[model] modes = 500" in capsys.readouterr().err
+
+
+def test_short_run_reports_no_residual_and_writes_strict_json(tmp_path):
+    out = tmp_path / "o"
+    assert main(["simulate", "--t-final", "2", "--method", "linear", "--out", str(out)]) == 0
+    text = (out / "summary.json").read_text()
+    assert "NaN" not in text
+    assert json.loads(text)["metrics"]["residual_tip_amplitude_m"] is None
