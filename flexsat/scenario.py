@@ -244,7 +244,7 @@ def check_fields(source: str, section: str, table: Mapping[str, Any], fields: Ma
 
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> Scenario:
     """Validate a scenario given as nested mappings (the parsed TOML)."""
-    from controllers.registry import controller_fields
+    from controllers.registry import build_controller, controller_fields
 
     for key in data:
         if key not in TOP_LEVEL:
@@ -281,7 +281,11 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     except KeyError as exc:
         raise ScenarioError(f"{_where(source, 'controller', 'type')} = {ctype!r}: {exc.args[0]}") from None
     specific = check_fields(source, "controller", {k: v for k, v in ctrl_table.items() if k not in CONTROLLER_FIELDS},
-                            specific_fields)
+                            specific_fields, ignore=tuple(CONTROLLER_FIELDS))
+    try:  # the controller's own checks (e.g. overlapping torque_profile rows), reported with the file
+        build_controller(ctype, specific)
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: [controller] {exc}") from None
 
     sim = check_fields(source, "simulation", data.get("simulation", {}), SIMULATION_FIELDS)
     if sim["t_final"] is None:

@@ -127,3 +127,12 @@ def test_short_run_reports_no_residual_and_writes_strict_json(tmp_path):
     text = (out / "summary.json").read_text()
     assert "NaN" not in text
     assert json.loads(text)["metrics"]["residual_tip_amplitude_m"] is None
+
+
+def test_controller_checks_are_reported_with_the_file(tmp_path):
+    path = _write(tmp_path, "[controller]\ntype = 'open-loop'\ntorque_profile = [[0, 5, 0, 1, 0], [3, 6, 0, 1, 0]]\n")
+    with pytest.raises(ScenarioError, match=r"bad.toml: \[controller\] torque_profile: rows overlap"):
+        load_scenario(path)
+    path = _write(tmp_path, "[controller]\ntype = 'pd'\nhorizon = 40\n")
+    with pytest.raises(ScenarioError, match=r"\[controller\] horizon: unknown key .*bandwidth.*rate_hz"):
+        load_scenario(path)
