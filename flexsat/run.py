@@ -56,7 +56,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     sim = scenario.simulation
     result = simulate(model, controller, scenario.maneuver, sim["t_final"], scenario.rate_hz,
                       scenario.torque_limit, method=sim["method"], integrator=sim["integrator"],
-                      rtol=sim["rtol"], atol=sim["atol"], progress=progress)
+                      rtol=sim["rtol"], atol=sim["atol"], disturbance_torque=tuple(sim["disturbance_torque"]),
+                      progress=progress)
     window = tuple(scenario.output["window"]) if scenario.output["window"] else None
     metrics = result.metrics(scenario.output["pointing_tolerance_deg"], window)
     return RunOutput(scenario, modes, model, result, metrics)

@@ -11,7 +11,7 @@ Sections
 [model]        mt, nt, modes | inertia_fraction, damping
 [maneuver]     axis, angle_deg, duration
 [controller]   type, rate_hz, torque_limit, and the type's own keys (``controllers.registry``)
-[simulation]   t_final, method, integrator, rtol, atol
+[simulation]   t_final, method, integrator, rtol, atol, disturbance_torque
 [output]       pointing_tolerance_deg, window
 """
 
@@ -99,6 +99,7 @@ SIMULATION_FIELDS = {
     "integrator": Field("str", "DOP853", "solve_ivp method", choices=("DOP853", "RK45", "Radau", "LSODA")),
     "rtol": Field("float", 1e-9, "solve_ivp relative tolerance", positive),
     "atol": Field("float", 1e-12, "solve_ivp absolute tolerance", positive),
+    "disturbance_torque": Field("vec3", [0.0, 0.0, 0.0], "constant external torque on the hub, body axes, N m"),
 }
 OUTPUT_FIELDS = {
     "pointing_tolerance_deg": Field("float", 0.01, "settling tolerance, deg", positive),

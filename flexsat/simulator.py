@@ -60,6 +60,7 @@ def simulate(
     integrator: str = "DOP853",
     rtol: float = 1e-9,
     atol: float = 1e-12,
+    disturbance_torque: tuple[float, float, float] = (0.0, 0.0, 0.0),
     progress: Callable[[int, int], None] | None = None,
 ) -> SimulationResult:
     """Run a closed-loop (or open-loop) slew.
@@ -81,6 +82,9 @@ def simulate(
     initial : InitialState, optional
     integrator, rtol, atol
         ``solve_ivp`` settings for the nonlinear path.
+    disturbance_torque : tuple of float
+        Constant external torque on the hub, body axes, N m (e.g. solar pressure), added to the
+        controller's; not seen by the controller and not part of the recorded torque.
     """
     if method not in METHODS:
         raise ValueError(f"method={method!r}: must be one of {', '.join(METHODS)}")
@@ -91,6 +95,9 @@ def simulate(
     limit = np.broadcast_to(np.asarray(torque_limit, dtype=float), (3,)).copy()
     if np.any(~(limit > 0)):
         raise ValueError(f"torque_limit={torque_limit!r}: must be > 0 N m per axis")
+    dist = np.asarray(disturbance_torque, dtype=float)
+    if dist.shape != (3,) or not np.all(np.isfinite(dist)):
+        raise ValueError(f"disturbance_torque={disturbance_torque!r}: must be three finite values (N m)")
     dt = 1.0 / rate_hz
     steps = int(round(t_final / dt))
     if steps < 1:
@@ -138,14 +145,14 @@ def simulate(
             break
         if method == "nonlinear":
             sol = solve_ivp(dyn.rhs, (t[k], t[k + 1]), y, method=integrator, rtol=rtol, atol=atol,
-                            args=(attitude.as_matrix(), applied, force))
+                            args=(attitude.as_matrix(), applied + dist, force))
             if not sol.success:
                 raise RuntimeError(f"integration failed on [{t[k]:g}, {t[k + 1]:g}] s: {sol.message}")
             y = sol.y[:, -1].copy()
             attitude = attitude * Rotation.from_rotvec(y[3:6])
             y[3:6] = 0.0
         else:
-            x = phi_d @ x + gamma_d @ np.concatenate([applied, force])
+            x = phi_d @ x + gamma_d @ np.concatenate([applied + dist, force])
         if progress is not None:
             progress(k + 1, steps)
 

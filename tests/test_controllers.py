@@ -162,3 +162,18 @@ def test_shaped_baseline_completes_the_slew(default_slew_runs):
     shaped = default_slew_runs["shaped"]
     assert shaped.final_pointing_error_deg < 0.01 and shaped.settling_time_s is not None
     assert shaped.max_torque_nm <= 1.0 + 1e-9
+
+
+def test_integral_action_removes_the_steady_error_of_a_constant_disturbance(model12, slew):
+    """Type-1 loop: without integral action a constant torque leaves e = K_att^-1 T_d; with it, zero."""
+    kw = {"method": "linear", "disturbance_torque": (0.0, 0.02, 0.0)}
+    plain = simulate(model12, LQR(), slew, 200.0, 10.0, 1.0, **kw).metrics()
+    integ = simulate(model12, LQR(LQRWeights(integral=1e2), integral=True), slew, 200.0, 10.0, 1.0, **kw).metrics()
+    assert plain.final_pointing_error_deg > 0.01 and plain.settling_time_s is None
+    assert integ.final_pointing_error_deg < 1e-5 and integ.settling_time_s < 80.0
+
+
+def test_three_axis_slew_on_the_large_angle_plant(model12):
+    slew3 = Slew.from_degrees([1.0, 1.0, 0.5], 40.0, 90.0)
+    m = simulate(model12, LQR(), slew3, 150.0, 10.0, 1.0, method="nonlinear").metrics()
+    assert m.final_pointing_error_deg < 1e-4 and m.settling_time_s < 95.0
