@@ -189,13 +189,16 @@ class LQR:
         attitude and rate (and tip deflection if ``measure_tip``).
     attitude_noise, rate_noise, tip_noise, torque_noise : float
         Standard deviations for the Kalman design, rad, rad/s, m, N m.
+    noise_seed : int, optional
+        With the Kalman estimator: add white Gaussian noise of those standard deviations to the
+        measurements it uses (seeded, reproducible), as real sensors would.
     """
 
     name = "lqr"
 
     def __init__(self, weights: LQRWeights | None = None, integral: bool = False, estimator: str = "none",
                  measure_tip: bool = False, attitude_noise: float = 1e-5, rate_noise: float = 1e-6,
-                 tip_noise: float = 1e-4, torque_noise: float = 0.01) -> None:
+                 tip_noise: float = 1e-4, torque_noise: float = 0.01, noise_seed: int | None = None) -> None:
         if estimator not in ("none", "kalman"):
             raise ValueError(f"estimator={estimator!r}: must be 'none' or 'kalman'")
         self.weights = weights if weights is not None else LQRWeights()
@@ -203,6 +206,9 @@ class LQR:
         self.estimator = estimator
         self.measure_tip = measure_tip
         self.noise = (attitude_noise, rate_noise, tip_noise, torque_noise)
+        if noise_seed is not None and estimator != "kalman":
+            raise ValueError("noise_seed: sensor noise applies to the Kalman estimator (estimator='kalman')")
+        self.noise_seed = noise_seed
         self.design: LQRDesign | None = None
 
     def reset(self, context: ControlContext) -> None:
@@ -217,6 +223,7 @@ class LQR:
             self.x_hat = np.zeros(self.dm.n_states)
             self.v_prev = np.zeros(3)
             self.first = True
+            self.rng = np.random.default_rng(self.noise_seed) if self.noise_seed is not None else None
 
     def state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
         """The error state the gain acts on: measured, or estimated by the Kalman filter."""
@@ -226,6 +233,10 @@ class LQR:
         y = np.concatenate([(ref.attitude.inv() * meas.attitude).as_rotvec(), meas.omega - ref.rate])
         if self.measure_tip:
             y = np.concatenate([y, meas.tip - self.dm.tip @ self.dm.reference_state(ref)])
+        if self.rng is not None:
+            att, rate, tip, _ = self.noise
+            sigma = np.r_[np.full(3, att), np.full(3, rate), np.full(y.size - 6, tip)]
+            y = y + sigma * self.rng.standard_normal(y.size)
         pred = self.x_hat if self.first else self.kf.predict(self.x_hat, self.v_prev)
         self.first = False
         self.x_hat = self.kf.update(pred, y)

@@ -177,3 +177,14 @@ def test_three_axis_slew_on_the_large_angle_plant(model12):
     slew3 = Slew.from_degrees([1.0, 1.0, 0.5], 40.0, 90.0)
     m = simulate(model12, LQR(), slew3, 150.0, 10.0, 1.0, method="nonlinear").metrics()
     assert m.final_pointing_error_deg < 1e-4 and m.settling_time_s < 95.0
+
+
+def test_kalman_lqr_with_sensor_noise_still_points_to_the_tolerance(model12, slew):
+    """10 urad attitude and 1 urad/s rate noise (5.7e-4 deg): the estimate keeps 0.01 deg pointing."""
+    ctrl = LQR(estimator="kalman", noise_seed=1)
+    res = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear")
+    err = res.pointing_error_deg()[res.t > 80.0]
+    assert err.max() < 0.01
+    assert err.std() > 0  # the noise really reaches the loop
+    again = simulate(model12, LQR(estimator="kalman", noise_seed=1), slew, 135.0, 10.0, 1.0, method="linear")
+    assert np.array_equal(again.torque, res.torque)  # seeded: reproducible
