@@ -10,10 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from .assembly import Basis, panel_matrices
 from .classify import dominant_n, family_labels
+from .modes import stiffness_first_eigh
 from .spacecraft import Spacecraft
 
 __all__ = ["CantileverModes", "solve_cantilever_modes"]
@@ -64,7 +64,7 @@ def solve_cantilever_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7) ->
     """Modes of one panel clamped to a fixed hub (Table 6's cantilever solar panel)."""
     basis = Basis.build(spacecraft, mt, nt)
     mats = panel_matrices(spacecraft, basis)
-    w2, a = scipy.linalg.eigh(mats.stiffness, mats.mass)
+    w2, a = stiffness_first_eigh(mats.stiffness, mats.mass)
     coef = a.T.reshape(-1, mt, nt)
     n = dominant_n(coef[:, None])
     m = np.array(family_labels([(int(v),) for v in n]))

@@ -183,7 +183,7 @@ def _solve_blocks(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndar
             couplings.append((c_b, idx, sign))
             k_b = mats.panel.stiffness[np.ix_(idx, idx)]
             m_b = mats.panel.mass[np.ix_(idx, idx)] - c_b.T @ mrr_inv @ c_b
-            w2, a = scipy.linalg.eigh(k_b, m_b, check_finite=False)
+            w2, a = stiffness_first_eigh(k_b, m_b)
             x = np.zeros((size, idx.size))
             x[:6] = -mrr_inv @ c_b @ a
             x[6 + idx] = a / np.sqrt(2.0)
@@ -198,6 +198,21 @@ def _solve_blocks(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndar
     evals, evecs = np.linalg.eigh(mats.rigid_mass)
     rigid[:6] = evecs / np.sqrt(evals)
     return omega2[order], vectors[:, order], rigid
+
+
+def stiffness_first_eigh(k: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """omega^2 ascending and M-normalised vectors of K a = omega^2 M a for SPD K and M.
+
+    Solved as M a = lambda K a with lambda = 1 / omega^2: a dense eigensolver's error is relative
+    to the largest eigenvalue, which is then the lowest frequency, so the low modes (those that
+    matter) keep full relative precision even when the truncation's spectrum spans many decades
+    (narrow or long panels, high n_t). The highest modes take the rounding instead.
+    """
+    lam, a = scipy.linalg.eigh(m, k, check_finite=False)  # a' K a = 1
+    lam, a = lam[::-1], a[:, ::-1]
+    if lam[-1] <= 0:
+        raise RuntimeError("the stiffness matrix of a block is not positive definite")
+    return 1.0 / lam, a / np.sqrt(lam)  # a' M a = lambda a' K a = 1 after dividing by sqrt(lambda)
 
 
 def _check_blocks_independent(couplings: list, mrr_inv: np.ndarray) -> None:

@@ -71,9 +71,13 @@ def test_rayleigh_ritz_frequencies_non_increasing_as_terms_are_added(params, mt,
     more_m = solve_global_modes(sc, mt + 1, nt).omega
     more_n = solve_global_modes(sc, mt, nt + 1).omega
     k = base.size
-    # exact in exact arithmetic; 1e-7 allows the rounding of ill-conditioned narrow panels
-    assert np.all(more_m[:k] <= base * (1 + 1e-7))
-    assert np.all(more_n[:k] <= base * (1 + 1e-7))
+    # Exact in exact arithmetic. The solver keeps the low modes at full relative precision
+    # (stiffness-first eigh), so the first 12 are held to 1e-10; the highest modes of a truncation
+    # whose spectrum spans many decades (narrow, long panels) carry rounding up to ~1e-8.
+    low = min(k, 12)
+    for more in (more_m, more_n):
+        assert np.all(more[:low] <= base[:low] * (1 + 1e-10))
+        assert np.all(more[:k] <= base * (1 + 1e-7))
 
 
 def test_massive_hub_gives_cantilever_frequencies(table2):
