@@ -56,16 +56,32 @@ class DesignModel:
     def n_states(self) -> int:
         return self.a.shape[0]
 
-    def reference_state(self, ref: ReferenceSample) -> np.ndarray:
-        """x_ref = [0 (error frame), eta_qs, omega_ref, 0]: zero attitude error, the reference rate,
-        and the quasi-static modal deflection eta_qs = -K^-1 M_eta,theta alpha_ref of the reference
-        acceleration (N modal coordinates)."""
+    def reference_states(self, rate: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
+        """x_ref = [0, eta_qs, omega_ref, 0] for reference body rates and accelerations.
+
+        The attitude entries are zero (the error frame), the rate entries the reference rate, and
+        the modal entries the quasi-static deflection eta_qs = -K^-1 M_eta,theta alpha_ref.
+
+        Parameters
+        ----------
+        rate, acceleration : ndarray, shape (n_times, 3)
+            rad/s and rad/s^2, body axes.
+
+        Returns
+        -------
+        ndarray, shape (n_times, n_states)
+        """
         n = self.n_modes
-        x = np.zeros(self.n_states)
-        x[3 + n : 6 + n] = ref.rate
+        rate = np.atleast_2d(rate)
+        x = np.zeros((rate.shape[0], self.n_states))
+        x[:, 3 + n : 6 + n] = rate
         if n:
-            x[3 : 3 + n] = -(self.coupling.T @ ref.acceleration) / self.modal_stiffness
+            x[:, 3 : 3 + n] = -(np.atleast_2d(acceleration) @ self.coupling) / self.modal_stiffness
         return x
+
+    def reference_state(self, ref: ReferenceSample) -> np.ndarray:
+        """:meth:`reference_states` of one reference sample, shape (n_states,)."""
+        return self.reference_states(ref.rate, ref.acceleration)[0]
 
     def feedforward(self, ref: ReferenceSample) -> np.ndarray:
         """Rigid feed-forward torque I alpha_ref, N m."""

@@ -137,18 +137,14 @@ class MPC:
         (N + 1, n) and the reference's drift w_k = Phi x_ref,k + Gamma T_ff,k - x_ref,k+1 (N, n),
         which makes the predictions exact for the design model."""
         dm = self.dm
-        nm = dm.n_modes
         times = t + dm.dt * np.arange(self.horizon + 1)
         theta, rate, acc = self.slew.profile(times)
         axis = np.asarray(self.slew.axis)
         alpha = acc[:, None] * axis[None, :]
-        x_ref = np.zeros((times.size, dm.n_states))
+        x_ref = dm.reference_states(rate[:, None] * axis[None, :], alpha)
         # the drift needs the reference's own attitude (linear about the slew axis); the error
         # state's attitude entries are measured relative to it
         x_ref[:, 0:3] = (theta - theta[0])[:, None] * axis[None, :]
-        x_ref[:, 3 + nm : 6 + nm] = rate[:, None] * axis[None, :]
-        if nm:
-            x_ref[:, 3 : 3 + nm] = -(alpha @ dm.coupling) / dm.modal_stiffness
         u_ff = alpha[:-1] @ dm.inertia.T
         drift = x_ref[:-1] @ dm.phi.T + u_ff @ dm.gamma.T - x_ref[1:]
         return u_ff, x_ref, drift

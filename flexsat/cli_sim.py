@@ -46,7 +46,7 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     return 0
 
 
-def _cmd_simulate(args: argparse.Namespace, progress_cls, usage_error) -> int:
+def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     from .io import atomic_path, write_json
     from .run import run_scenario
     from .scenario import default_scenario, load_scenario
@@ -165,7 +165,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--t-final", type=positive_float("t-final"), help="override [simulation] t_final, s")
     p.add_argument("--method", choices=["nonlinear", "linear"], help="override [simulation] method")
     p.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording")
-    p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls, usage_error))
+    p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls))
 
     p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
     p.add_argument("scenarios", nargs="+", help="scenario TOML files")

@@ -7,6 +7,7 @@ Every figure is written atomically.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -110,8 +111,6 @@ def plot_comparison(runs: dict, out_dir: str | os.PathLike) -> list[str]:
     list of str
         The written file paths.
     """
-    from pathlib import Path
-
     out = Path(out_dir)
     written = []
     fig = Figure(figsize=(8, 4.5), layout="constrained")
