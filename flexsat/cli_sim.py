@@ -21,7 +21,12 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     out = Path(args.out)
     if out.suffix not in (".npz", ".mat"):
         raise usage_error(f"flexsat statespace: error: --out={args.out!r}: the file must end in .npz or .mat")
-    damping = [float(v) for v in args.damping.split(",")] if "," in args.damping else float(args.damping)
+    try:
+        values = [float(v) for v in args.damping.split(",")]
+    except ValueError:
+        raise usage_error(f"flexsat statespace: error: --damping={args.damping!r}: give one ratio or one per "
+                          "mode, comma-separated, each in [0, 1)") from None
+    damping = values if len(values) > 1 else values[0]
     modes = solve_global_modes(spacecraft_from_args(args), args.mt, args.nt)
     if args.inertia_fraction is not None:
         model = reduced_model(modes, damping=damping, inertia_fraction=args.inertia_fraction)

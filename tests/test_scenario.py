@@ -97,6 +97,8 @@ def test_cli_statespace_npz_and_mat(tmp_path):
     mat = scipy.io.loadmat(tmp_path / "m.mat")
     assert mat["A"].shape == (20, 20)
     assert main(["statespace", "--out", str(tmp_path / "m.txt")]) == 2
+    assert main(["statespace", "--damping", "abc", "--out", str(tmp_path / "m.npz")]) == 2
+    assert main(["statespace", "--modes", "3", "--damping", "0.1,0.2", "--out", str(tmp_path / "m.npz")]) == 2
 
 
 def test_cli_compare_prints_table_and_writes_plots(tmp_path, capsys):
