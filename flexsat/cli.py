@@ -311,6 +311,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print("flexsat: error: " + " ".join(str(exc).split()), file=sys.stderr)
         return 2
+    except OSError as exc:  # an unreadable input or unwritable output path
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"flexsat: error:{where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:  # e.g. an integration that failed
+        print("flexsat: failed: " + " ".join(str(exc).split()), file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("flexsat: interrupted", file=sys.stderr)
         return 130

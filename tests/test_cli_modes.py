@@ -100,3 +100,12 @@ def test_core_imports_neither_rerun_nor_casadi():
             "print([m for m in ('rerun', 'casadi') if m in sys.modules])")  # MPC loads casadi on demand
     proc = subprocess.run([sys.executable, "-c", ctrl], capture_output=True, text=True, check=True)
     assert proc.stdout.strip() == "[]"
+
+
+def test_unwritable_output_is_one_line_exit_2(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main(["sweep", "length", "--start", "4", "--stop", "5", "--points", "2", "--mt", "3", "--nt", "3",
+                 "--out", str(blocker / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
