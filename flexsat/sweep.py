@@ -166,17 +166,16 @@ def sweep(
         modes = solve_global_modes(sc, mt, nt)
         freq = modes.frequency_hz
         ordered[k] = freq[:count]
+        shapes = _shapes(modes, candidates)
         if prev_shapes is None:
             pick = np.arange(n_track)
             labels = tuple(lab.name for lab in modes.labels[:n_track])
             blocks = [_block(modes, i) for i in range(n_track)]
         else:
-            shapes = _shapes(modes, candidates)
             mac = (prev_shapes @ shapes.T) ** 2
             _, pick = linear_sum_assignment(-mac)
         tracked[k] = freq[pick]
-        full = _shapes(modes, candidates)
-        prev_shapes = full[pick]
+        prev_shapes = shapes[pick]
         if progress is not None:
             progress(k + 1, values.size)
     # keep the curves that are among the first ``count`` frequencies somewhere in the sweep
