@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from flexsat.interface import Controller
-from flexsat.scenario import Field
+from flexsat.scenario import Field, int_range, non_negative, positive
 
 from .lqr import LQR, LQRWeights
 from .open_loop import OpenLoop
@@ -24,20 +24,12 @@ class ControllerType:
     build: Callable[[dict[str, Any]], Controller]
 
 
-def _nonneg(value) -> str | None:
-    return None if value >= 0 else "must be >= 0"
-
-
-def _pos(value) -> str | None:
-    return None if value > 0 else "must be > 0"
-
-
 WEIGHT_FIELDS = {
-    "attitude_weight": Field("float", LQRWeights.attitude, "LQR weight on attitude error, 1/rad^2", _nonneg),
-    "rate_weight": Field("float", LQRWeights.rate, "weight on rate error, s^2/rad^2", _nonneg),
-    "modal_weight": Field("float", LQRWeights.modal, "weight on modal coordinates (vibration)", _nonneg),
-    "modal_rate_weight": Field("float", LQRWeights.modal_rate, "weight on modal rates", _nonneg),
-    "torque_weight": Field("float", LQRWeights.torque, "weight on torque, 1/(N m)^2", _pos),
+    "attitude_weight": Field("float", LQRWeights.attitude, "LQR weight on attitude error, 1/rad^2", non_negative),
+    "rate_weight": Field("float", LQRWeights.rate, "weight on rate error, s^2/rad^2", non_negative),
+    "modal_weight": Field("float", LQRWeights.modal, "weight on modal coordinates (vibration)", non_negative),
+    "modal_rate_weight": Field("float", LQRWeights.modal_rate, "weight on modal rates", non_negative),
+    "torque_weight": Field("float", LQRWeights.torque, "weight on torque, 1/(N m)^2", positive),
 }
 
 
@@ -59,8 +51,8 @@ def _rows5(value) -> str | None:
 
 
 PD_FIELDS = {
-    "bandwidth": Field("float", 0.5, "closed-loop bandwidth omega_n of the rigid design, rad/s", _pos),
-    "damping_ratio": Field("float", 0.7, "closed-loop damping ratio of the rigid design", _pos),
+    "bandwidth": Field("float", 0.5, "closed-loop bandwidth omega_n of the rigid design, rad/s", positive),
+    "damping_ratio": Field("float", 0.7, "closed-loop damping ratio of the rigid design", positive),
 }
 
 CONTROLLER_TYPES: dict[str, ControllerType] = {
@@ -68,13 +60,14 @@ CONTROLLER_TYPES: dict[str, ControllerType] = {
         doc="LQR on the reduced model with feed-forward (python-control dlqr)",
         fields={**WEIGHT_FIELDS,
                 "integral": Field("bool", False, "add attitude-error integral action"),
-                "integral_weight": Field("float", 1e2, "weight on the attitude-error integral, 1/(rad s)^2", _nonneg),
+                "integral_weight": Field("float", 1e2, "weight on the attitude-error integral, 1/(rad s)^2",
+                                         non_negative),
                 "estimator": Field("str", "none", "state source", choices=("none", "kalman")),
                 "measure_tip": Field("bool", False, "Kalman filter also measures the tip deflections"),
-                "attitude_noise": Field("float", 1e-5, "attitude sensor noise (Kalman design), rad", _pos),
-                "rate_noise": Field("float", 1e-6, "rate sensor noise (Kalman design), rad/s", _pos),
-                "tip_noise": Field("float", 1e-4, "tip sensor noise (Kalman design), m", _pos),
-                "torque_noise": Field("float", 1e-2, "torque disturbance (Kalman design), N m", _pos),
+                "attitude_noise": Field("float", 1e-5, "attitude sensor noise (Kalman design), rad", positive),
+                "rate_noise": Field("float", 1e-6, "rate sensor noise (Kalman design), rad/s", positive),
+                "tip_noise": Field("float", 1e-4, "tip sensor noise (Kalman design), m", positive),
+                "torque_noise": Field("float", 1e-2, "torque disturbance (Kalman design), N m", positive),
                 "noise_seed": Field("int", None, "add seeded sensor noise of those levels (Kalman only)")},
         build=lambda p: LQR(_weights(p), integral=p["integral"], estimator=p["estimator"],
                             measure_tip=p["measure_tip"], attitude_noise=p["attitude_noise"],
@@ -84,10 +77,9 @@ CONTROLLER_TYPES: dict[str, ControllerType] = {
     "mpc": ControllerType(
         doc="linear MPC, condensed QP re-solved each step (casadi)",
         fields={**WEIGHT_FIELDS,
-                "horizon": Field("int", 40, "prediction horizon, control steps", lambda v: None if 1 <= v <= 500
-                                 else "must be in 1..500"),
-                "torque_rate_limit": Field("float", None, "torque-rate limit per axis, N m/s", _pos),
-                "tip_bound": Field("float", None, "bound on |tip deflection|, m", _pos),
+                "horizon": Field("int", 40, "prediction horizon, control steps", int_range(1, 500)),
+                "torque_rate_limit": Field("float", None, "torque-rate limit per axis, N m/s", positive),
+                "tip_bound": Field("float", None, "bound on |tip deflection|, m", positive),
                 "solver": Field("str", "daqp", "casadi QP solver", choices=("daqp", "qpoases", "osqp"))},
         build=_build_mpc,
     ),

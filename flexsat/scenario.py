@@ -30,7 +30,7 @@ from .maneuver import Slew
 from .spacecraft import PARAMETERS, Spacecraft
 
 __all__ = ["Scenario", "ScenarioError", "Field", "load_scenario", "scenario_from_dict", "check_fields",
-           "default_scenario"]
+           "default_scenario", "positive", "non_negative", "int_range"]
 
 
 class ScenarioError(ValueError):
@@ -57,6 +57,10 @@ def positive(value) -> str | None:
     return None if value > 0 else "must be > 0"
 
 
+def non_negative(value) -> str | None:
+    return None if value >= 0 else "must be >= 0"
+
+
 def _all_positive(value) -> str | None:
     vals = value if isinstance(value, (list, tuple)) else [value]
     return None if all(v > 0 for v in vals) else "must be > 0"
@@ -71,14 +75,14 @@ def _damping(value) -> str | None:
     return None if all(0 <= v < 1 for v in vals) else "damping ratios must be in [0, 1)"
 
 
-def _int_range(lo: int, hi: int) -> Callable[[Any], str | None]:
+def int_range(lo: int, hi: int) -> Callable[[Any], str | None]:
     return lambda v: None if lo <= v <= hi else f"must be in {lo}..{hi}"
 
 
 MODEL_FIELDS = {
-    "mt": Field("int", 11, "length polynomials m_t", _int_range(1, 40)),
-    "nt": Field("int", 7, "width polynomials n_t", _int_range(1, 40)),
-    "modes": Field("int", 12, "global modes kept (ignored if inertia_fraction is given)", _int_range(0, 3200)),
+    "mt": Field("int", 11, "length polynomials m_t", int_range(1, 40)),
+    "nt": Field("int", 7, "width polynomials n_t", int_range(1, 40)),
+    "modes": Field("int", 12, "global modes kept (ignored if inertia_fraction is given)", int_range(0, 3200)),
     "inertia_fraction": Field("float", None, "keep modes until this share of the panels' x/y inertia", _fraction),
     "damping": Field("float_or_list", 0.005, "modal damping ratio zeta (one, or one per mode)", _damping),
 }
