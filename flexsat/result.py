@@ -114,6 +114,11 @@ class SimulationResult:
         """Elastic deflection at the tip centre of the right and left panel, shape (n, 2), m."""
         return self.tip_points[:, [0, 3]]
 
+    @property
+    def saturated(self) -> np.ndarray:
+        """True where an axis's command was clipped at the torque limit, shape (n, 3)."""
+        return np.abs(self.torque_command - self.torque) > 1e-12
+
     def pointing_error_deg(self) -> np.ndarray:
         """Angle to the final target attitude, deg, shape (n,)."""
         err = Rotation.from_rotvec(self.target).inv() * Rotation.from_quat(self.quaternion)
@@ -137,7 +142,7 @@ class SimulationResult:
             settle = float(self.t[outside[-1] + 1])
         after = self.t >= self.maneuver_end - 1e-9
         residual = float(np.abs(self.tip_points[after]).max()) if np.any(after) else None
-        saturated = np.any(np.abs(self.torque - self.torque_command) > 1e-12, axis=1)[:-1]
+        saturated = np.any(self.saturated, axis=1)[:-1]
         extra: dict[str, float] = {}
         if "solve_time_s" in self.info:
             st = self.info["solve_time_s"][:-1]

@@ -162,8 +162,7 @@ def write_simulation(run, path: str | os.PathLike, exaggeration: float | None = 
             _scalars(rec, rr, f"plots/rates/{axis}", t, np.rad2deg(res.omega[:, i]))
             _scalars(rec, rr, f"plots/torque/{axis}", t, res.torque[:, i])
             _scalars(rec, rr, f"plots/torque_command/{axis}", t, res.torque_command[:, i])
-            _scalars(rec, rr, f"plots/saturated/{axis}", t,
-                     (np.abs(res.torque_command[:, i] - res.torque[:, i]) > 1e-12).astype(float))
+            _scalars(rec, rr, f"plots/saturated/{axis}", t, res.saturated[:, i].astype(float))
         _scalars(rec, rr, "plots/pointing_error_deg", t, res.pointing_error_deg())
         for j, (name, *_rest) in enumerate(TIP_POINTS):
             _scalars(rec, rr, f"plots/tip/{name}", t, res.tip_points[:, j])
