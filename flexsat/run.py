@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from .modes import GlobalModes, solve_global_modes
 from .reduced import ReducedModel, reduced_model
 from .result import Metrics, SimulationResult
@@ -27,7 +29,7 @@ class RunOutput:
         return {
             "scenario": self.scenario.to_dict(),
             "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
-                      "frequencies_hz": [float(w) / (2 * 3.141592653589793) for w in self.model.omega],
+                      "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
                       "states": self.model.n_states},
             "metrics": self.metrics.to_dict(),
         }
