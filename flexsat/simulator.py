@@ -125,13 +125,11 @@ def simulate(
         x[nd + 6 :] = etad0
 
     for k in range(steps + 1):
-        if method == "nonlinear":
-            meas = Measurement(t[k], attitude, y[9 + n : 12 + n].copy(), y[0:3].copy(), y[6 + n : 9 + n].copy(),
-                               y[6 : 6 + n].copy(), y[12 + n :].copy(), tips @ y[6 : 6 + n])
-        else:
-            nd = model.n_dof
-            meas = Measurement(t[k], Rotation.from_rotvec(x[3:6]), x[nd + 3 : nd + 6].copy(), x[0:3].copy(),
-                               x[nd : nd + 3].copy(), x[6:nd].copy(), x[nd + 6 :].copy(), tips @ x[6:nd])
+        # both plants keep [position, attitude, eta, velocity, omega, eta'] (the reduced model's [q, q']);
+        # the nonlinear one holds its attitude as a Rotation, the linear one as the rotation vector
+        state, att = (y, attitude) if method == "nonlinear" else (x, Rotation.from_rotvec(x[3:6]))
+        meas = Measurement(t[k], att, state[9 + n : 12 + n].copy(), state[0:3].copy(), state[6 + n : 9 + n].copy(),
+                           state[6 : 6 + n].copy(), state[12 + n :].copy(), tips @ state[6 : 6 + n])
         ref = maneuver.at(t[k])
         out = controller(float(t[k]), meas, ref)
         command = np.asarray(out.torque, dtype=float)
