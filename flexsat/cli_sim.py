@@ -80,7 +80,7 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
         telemetry.write_simulation(run, args.rerun)
     # write both files beside their targets first, then move them into place
     with atomic_path(out / "timeseries.npz") as ts_tmp:
-        np.savez_compressed(ts_tmp, **run.result.arrays())
+        run.result.write_npz(ts_tmp)
         write_json(out / "summary.json", summary)
     m = run.metrics
     settle = f"{m.settling_time_s:.1f} s" if m.settling_time_s is not None else "not settled"

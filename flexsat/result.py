@@ -178,6 +178,10 @@ class SimulationResult:
             out[f"info_{key}"] = value
         return out
 
+    def write_npz(self, path: str | os.PathLike) -> None:
+        """Write :meth:`arrays` to ``path`` (.npz) directly; see :meth:`save_npz` for the atomic form."""
+        np.savez_compressed(path, **self.arrays())
+
     def save_npz(self, path: str | os.PathLike) -> None:
         """Write :meth:`arrays` to ``path`` (.npz), completely or not at all."""
-        write_atomic(path, lambda p: np.savez_compressed(p, **self.arrays()))
+        write_atomic(path, self.write_npz)
