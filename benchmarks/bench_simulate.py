@@ -26,7 +26,7 @@ def main() -> dict:
         walls = []
         for _ in range(3 if method == "linear" else 1):
             t0 = time.perf_counter()
-            simulate(model, OpenLoop(None), slew, 120.0, 10.0, 1.0, method=method)
+            simulate(model, OpenLoop(), slew, 120.0, 10.0, 1.0, method=method)
             walls.append(time.perf_counter() - t0)
         wall = float(np.min(walls))
         out[method] = {"wall_s": wall, "times_real_time": 120.0 / wall}

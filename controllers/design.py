@@ -20,14 +20,15 @@ import numpy as np
 from flexsat.dynamics import zoh_matrices
 from flexsat.interface import Measurement
 from flexsat.maneuver import ReferenceSample
-from flexsat.reduced import ReducedModel
+from flexsat.reduced import ReducedModel, first_order
+from flexsat.rotations import error_rotvec
 
 __all__ = ["DesignModel", "design_model"]
 
 
 @dataclass(frozen=True)
 class DesignModel:
-    """Continuous and ZOH-discrete attitude design model.
+    """Continuous and ZOH-discrete attitude design model (see :func:`design_model`).
 
     Attributes
     ----------
@@ -90,13 +91,20 @@ class DesignModel:
     def error_state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
         """x_c - x_ref from a full measurement: attitude error as the rotation vector of
         R_ref^-1 R (body axes), rate, modal coordinates and rates."""
-        x = np.concatenate([(ref.attitude.inv() * meas.attitude).as_rotvec(), meas.modal,
-                            meas.omega, meas.modal_rate])
+        x = np.concatenate([error_rotvec(ref.quaternion, meas.quaternion), meas.modal,
+                            meas.body_rate, meas.modal_rate])
         return x - self.reference_state(ref)
 
 
 def design_model(model: ReducedModel, dt: float) -> DesignModel:
-    """Condense the translation out of ``model`` and discretise it with a ZOH of ``dt`` s."""
+    """Condense the translation out of ``model`` and discretise it with a ZOH of ``dt`` s.
+
+    Parameters
+    ----------
+    model : ReducedModel
+    dt : float
+        Control interval, s.
+    """
     n = model.n_modes
     m = model.mass
     keep = np.r_[3:6, 6 : 6 + n]
@@ -106,13 +114,8 @@ def design_model(model: ReducedModel, dt: float) -> DesignModel:
     kc = model.stiffness[np.ix_(keep, keep)]
     cc = model.damping_matrix[np.ix_(keep, keep)]
     bc = model.input_matrix[np.ix_(keep, np.r_[0:3])]
+    a, b = first_order(mc, cc, kc, bc)
     nd = 3 + n
-    a = np.zeros((2 * nd, 2 * nd))
-    a[:nd, nd:] = np.eye(nd)
-    a[nd:, :nd] = -np.linalg.solve(mc, kc)
-    a[nd:, nd:] = -np.linalg.solve(mc, cc)
-    b = np.zeros((2 * nd, 3))
-    b[nd:] = np.linalg.solve(mc, bc)
     phi, gamma = zoh_matrices(a, b, dt)
     tip = np.zeros((6, 2 * nd))
     tip[:, 3:nd] = model.tip_matrix

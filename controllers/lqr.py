@@ -19,53 +19,113 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 import scipy.linalg
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample
+from flexsat.params import ParameterError, non_negative, param, positive, validate
+from flexsat.rotations import error_rotvec
 
+from .base import Controller
 from .design import DesignModel, design_model
 
-__all__ = ["LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "LQR", "KalmanFilter", "design_kalman"]
+__all__ = ["LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman"]
 
 
 @dataclass(frozen=True)
 class LQRWeights:
-    """Diagonal LQR weights (per unit squared of each state and input)."""
+    """Diagonal LQR weights (per unit squared of each state and input).
 
-    attitude: float = 1e4  # 1/rad^2
-    rate: float = 1e5  # s^2/rad^2
-    modal: float = 1.0  # per (kg^1/2 m)^2
-    modal_rate: float = 1e2
-    torque: float = 1.0  # 1/(N m)^2
-    integral: float = 0.0  # 1/(rad s)^2, with integral action
+    Parameters
+    ----------
+    attitude_weight : float
+        On the attitude error, 1/rad^2.
+    rate_weight : float
+        On the rate error, s^2/rad^2.
+    modal_weight : float
+        On the modal coordinates (vibration), 1/(kg m^2).
+    modal_rate_weight : float
+        On the modal rates, s^2/(kg m^2).
+    torque_weight : float
+        On the torque, 1/(N m)^2 (> 0).
+    integral_weight : float
+        On the attitude-error integral (with integral action), 1/(rad s)^2.
+    """
+
+    attitude_weight: float = param(1e4, "1/rad^2", "LQR weight on attitude error", non_negative)
+    rate_weight: float = param(1e5, "s^2/rad^2", "weight on rate error", non_negative)
+    modal_weight: float = param(1.0, "1/(kg m^2)", "weight on modal coordinates (vibration)", non_negative)
+    modal_rate_weight: float = param(1e2, "s^2/(kg m^2)", "weight on modal rates", non_negative)
+    torque_weight: float = param(1.0, "1/(N m)^2", "weight on torque", positive)
+    integral_weight: float = param(1e2, "1/(rad s)^2", "weight on the attitude-error integral (with integral)",
+                                   non_negative)
 
     def __post_init__(self) -> None:
-        for name in ("attitude", "rate", "modal", "modal_rate", "integral"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}_weight={value!r}: must be a finite number >= 0")
-        if not (np.isfinite(self.torque) and self.torque > 0):
-            raise ValueError(f"torque_weight={self.torque!r}: must be > 0")
+        validate(self)
+
+
+ESTIMATORS = ("none", "kalman")
+
+
+@dataclass(frozen=True)
+class LQRParams(LQRWeights):
+    """Parameters of the LQR controller: the weights, integral action and the estimator.
+
+    Parameters
+    ----------
+    attitude_weight, rate_weight, modal_weight, modal_rate_weight, torque_weight, integral_weight : float
+        See :class:`LQRWeights`.
+    integral : bool
+        Add attitude-error integral action.
+    estimator : str
+        "none" (full state from the simulator) or "kalman" (from attitude and rate measurements).
+    measure_tip : bool
+        The Kalman filter also measures the tip deflections.
+    attitude_noise, rate_noise, tip_noise : float
+        Sensor noise standard deviations for the Kalman design: rad, rad/s, m.
+    torque_noise : float
+        Process noise on the torque for the Kalman design, N m.
+    noise_seed : int, optional
+        With the Kalman estimator, add seeded white noise of those levels to its measurements.
+    """
+
+    integral: bool = param(False, "", "add attitude-error integral action")
+    estimator: str = param("none", "", "state source", choices=ESTIMATORS)
+    measure_tip: bool = param(False, "", "Kalman filter also measures the tip deflections")
+    attitude_noise: float = param(1e-5, "rad", "attitude sensor noise (Kalman design)", positive)
+    rate_noise: float = param(1e-6, "rad/s", "rate sensor noise (Kalman design)", positive)
+    tip_noise: float = param(1e-4, "m", "tip sensor noise (Kalman design)", positive)
+    torque_noise: float = param(1e-2, "N m", "torque disturbance (Kalman design)", positive)
+    noise_seed: int | None = param(None, "", "add seeded sensor noise of those levels (Kalman only)", non_negative)
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.noise_seed is not None and self.estimator != "kalman":
+            raise ParameterError("noise_seed", self.noise_seed,
+                                 "sensor noise applies to the Kalman estimator (estimator = 'kalman')")
 
 
 @dataclass(frozen=True)
 class LQRDesign:
-    """Gain and verified closed loop.
+    """Gain, Riccati solution and verified closed loop.
 
     Attributes
     ----------
     gain : ndarray, shape (3, n) or (3, n + 3)
         State feedback (the last three columns act on the attitude-error integral, if any).
+    riccati : ndarray, shape of q
+        S, the discrete Riccati solution (the MPC's terminal weight).
     poles : ndarray of complex, shape (n,) or (n + 3,)
         Closed-loop eigenvalues of phi - gamma K (discrete, |z| < 1).
     q, r : ndarray
         The weights used.
+    integral : bool
+        Whether the design has integral action.
     """
 
     gain: np.ndarray
+    riccati: np.ndarray
     poles: np.ndarray
     q: np.ndarray
     r: np.ndarray
@@ -73,6 +133,7 @@ class LQRDesign:
 
     @property
     def spectral_radius(self) -> float:
+        """max |z| of the closed loop."""
         return float(np.max(np.abs(self.poles)))
 
 
@@ -97,35 +158,46 @@ def design_lqr(dm: DesignModel, weights: LQRWeights | None = None, integral: boo
     dm : DesignModel
     weights : LQRWeights
     integral : bool
-        Augment with the attitude-error integral (weight ``weights.integral``).
+        Augment with the attitude-error integral (weight ``weights.integral_weight``).
     max_spectral_radius : float
         Largest admissible |z| of the closed loop.
     """
     weights = weights if weights is not None else LQRWeights()
     n, nm = dm.n_states, dm.n_modes
     q = np.zeros(n)
-    q[0:3] = weights.attitude
-    q[3 : 3 + nm] = weights.modal
-    q[3 + nm : 6 + nm] = weights.rate
-    q[6 + nm :] = weights.modal_rate
+    q[0:3] = weights.attitude_weight
+    q[3 : 3 + nm] = weights.modal_weight
+    q[3 + nm : 6 + nm] = weights.rate_weight
+    q[6 + nm :] = weights.modal_rate_weight
     if integral:
-        q = np.concatenate([q, np.full(3, weights.integral)])
+        q = np.concatenate([q, np.full(3, weights.integral_weight)])
     qm = np.diag(q)
-    r = np.eye(3) * weights.torque
+    r = np.eye(3) * weights.torque_weight
     phi, gamma = _augmented(dm, integral)
-    gain, poles = checked_dlqr(phi, gamma, qm, r, max_spectral_radius)
-    return LQRDesign(gain, poles, qm, r, integral)
+    gain, riccati, poles = checked_dlqr(phi, gamma, qm, r, max_spectral_radius)
+    return LQRDesign(gain, riccati, poles, qm, r, integral)
 
 
 def checked_dlqr(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarray,
-                 max_spectral_radius: float = 1.0 - 1e-6) -> tuple[np.ndarray, np.ndarray]:
-    """``control.dlqr`` gain K (u = -K x) and the closed-loop poles, verified strictly stable.
+                 max_spectral_radius: float = 1.0 - 1e-6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``control.dlqr``: gain K (u = -K x), Riccati solution S and closed-loop poles, verified stable.
 
     Raises ``ValueError`` if max |eig(phi - gamma K)| >= ``max_spectral_radius``: python-control can
     return a marginal loop (e.g. an unweighted rigid mode) without complaint.
+
+    Parameters
+    ----------
+    phi, gamma : ndarray
+        x_{k+1} = phi x_k + gamma u_k.
+    q, r : ndarray
+        State and input weights.
+    max_spectral_radius : float
+        Largest admissible |z|.
     """
+    import control  # python-control is imported only when an LQR is designed
+
     try:
-        gain, _, _ = control.dlqr(phi, gamma, q, r)
+        gain, riccati, _ = control.dlqr(phi, gamma, q, r)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise ValueError(f"LQR weights admit no stabilising solution ({exc}); weight every "
                          "uncontrolled-but-stabilisable state, or add damping") from None
@@ -135,7 +207,7 @@ def checked_dlqr(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarra
     if not radius < max_spectral_radius:
         raise ValueError(f"LQR weights give a marginal closed loop (max |z| = {radius:.9f} >= "
                          f"{max_spectral_radius}); increase the attitude/rate weights")
-    return gain, poles
+    return gain, np.asarray(riccati), poles
 
 
 @dataclass(frozen=True)
@@ -177,65 +249,46 @@ def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, tor
     return KalmanFilter(gain, h, dm.phi, dm.gamma)
 
 
-class LQR:
+class LQR(Controller):
     """LQR slew controller with feed-forward, optional integral action and Kalman estimator.
 
     Parameters
     ----------
-    weights : LQRWeights
-    integral : bool
-    estimator : {"none", "kalman"}
-        "none": full-state feedback from the simulator's state; "kalman": estimate the state from
-        attitude and rate (and tip deflection if ``measure_tip``).
-    attitude_noise, rate_noise, tip_noise, torque_noise : float
-        Standard deviations for the Kalman design, rad, rad/s, m, N m.
-    noise_seed : int, optional
-        With the Kalman estimator: add white Gaussian noise of those standard deviations to the
-        measurements it uses (seeded, reproducible), as real sensors would.
+    params : LQRParams, optional
+        Or its fields as keywords (``attitude_weight``, ``integral``, ``estimator``, ...).
     """
 
     name = "lqr"
-
-    def __init__(self, weights: LQRWeights | None = None, integral: bool = False, estimator: str = "none",
-                 measure_tip: bool = False, attitude_noise: float = 1e-5, rate_noise: float = 1e-6,
-                 tip_noise: float = 1e-4, torque_noise: float = 0.01, noise_seed: int | None = None) -> None:
-        if estimator not in ("none", "kalman"):
-            raise ValueError(f"estimator={estimator!r}: must be 'none' or 'kalman'")
-        self.weights = weights if weights is not None else LQRWeights()
-        self.integral = integral
-        self.estimator = estimator
-        self.measure_tip = measure_tip
-        self.noise = (attitude_noise, rate_noise, tip_noise, torque_noise)
-        if noise_seed is not None and estimator != "kalman":
-            raise ValueError("noise_seed: sensor noise applies to the Kalman estimator (estimator='kalman')")
-        self.noise_seed = noise_seed
-        self.design: LQRDesign | None = None
+    Params = LQRParams
+    design: LQRDesign | None = None
 
     def reset(self, context: ControlContext) -> None:
+        """Design the gain (and Kalman filter) on the model at the control interval."""
+        p = self.params
         self.dm = design_model(context.model, context.dt)
-        self.design = design_lqr(self.dm, self.weights, self.integral)
+        self.design = design_lqr(self.dm, p, p.integral)
         self.limit = context.torque_limit
         self.z = np.zeros(3)
         self.kf = None
-        if self.estimator == "kalman":
-            att, rate, tip, torque = self.noise
-            self.kf = design_kalman(self.dm, att, rate, torque, tip if self.measure_tip else None)
+        if p.estimator == "kalman":
+            self.kf = design_kalman(self.dm, p.attitude_noise, p.rate_noise, p.torque_noise,
+                                    p.tip_noise if p.measure_tip else None)
             self.x_hat = np.zeros(self.dm.n_states)
             self.v_prev = np.zeros(3)
             self.first = True
-            self.rng = np.random.default_rng(self.noise_seed) if self.noise_seed is not None else None
+            self.rng = np.random.default_rng(p.noise_seed) if p.noise_seed is not None else None
 
     def state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
         """The error state the gain acts on: measured, or estimated by the Kalman filter."""
         if self.kf is None:
             return self.dm.error_state(meas, ref)
+        p = self.params
         # measurements of the error state: y = H (x_c - x_ref)
-        y = np.concatenate([(ref.attitude.inv() * meas.attitude).as_rotvec(), meas.omega - ref.rate])
-        if self.measure_tip:
+        y = np.concatenate([error_rotvec(ref.quaternion, meas.quaternion), meas.body_rate - ref.rate])
+        if p.measure_tip:
             y = np.concatenate([y, meas.tip - self.dm.tip @ self.dm.reference_state(ref)])
         if self.rng is not None:
-            att, rate, tip, _ = self.noise
-            sigma = np.r_[np.full(3, att), np.full(3, rate), np.full(y.size - 6, tip)]
+            sigma = np.r_[np.full(3, p.attitude_noise), np.full(3, p.rate_noise), np.full(y.size - 6, p.tip_noise)]
             y = y + sigma * self.rng.standard_normal(y.size)
         pred = self.x_hat if self.first else self.kf.predict(self.x_hat, self.v_prev)
         self.first = False
@@ -248,7 +301,7 @@ class LQR:
         k = self.design.gain
         n = self.dm.n_states
         v = -k[:, :n] @ x
-        if self.integral:
+        if self.params.integral:
             v -= k[:, n:] @ self.z
             self.z = self.z + self.dm.dt * x[:3]
         torque = u_ff + v

@@ -21,18 +21,20 @@ failure the controller applies the saturated LQR torque for that step and counts
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
-import casadi
 import numpy as np
 import scipy.linalg
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample
+from flexsat.params import int_range, param, positive
 
+from .base import Controller
 from .design import design_model
 from .lqr import LQRWeights, design_lqr
 
-__all__ = ["MPC", "condensed_matrices", "QP_SOLVERS"]
+__all__ = ["MPC", "MPCParams", "condensed_matrices"]
 
 QP_SOLVERS = ("daqp", "qpoases", "osqp")
 
@@ -41,7 +43,15 @@ def condensed_matrices(phi: np.ndarray, gamma: np.ndarray,
                        horizon: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """S_x (N n, n), S_u (N n, N m) and S_w (N n, N n) with
     [x_1 .. x_N] = S_x x_0 + S_u [v_0 .. v_{N-1}] + S_w [w_0 .. w_{N-1}] for
-    x_{k+1} = Phi x_k + Gamma v_k + w_k."""
+    x_{k+1} = Phi x_k + Gamma v_k + w_k.
+
+    Parameters
+    ----------
+    phi : ndarray, shape (n, n)
+    gamma : ndarray, shape (n, m)
+    horizon : int
+        N, steps.
+    """
     n, m = gamma.shape
     sx = np.zeros((horizon * n, n))
     su = np.zeros((horizon * n, horizon * m))
@@ -59,48 +69,55 @@ def condensed_matrices(phi: np.ndarray, gamma: np.ndarray,
     return sx, su, sw
 
 
-class MPC:
-    """Condensed linear MPC.
+@dataclass(frozen=True)
+class MPCParams(LQRWeights):
+    """Parameters of the MPC: the LQR stage weights, the horizon and the constraints.
 
     Parameters
     ----------
-    weights : LQRWeights
-        Stage weights (the terminal weight is the matching Riccati solution).
+    attitude_weight, rate_weight, modal_weight, modal_rate_weight, torque_weight, integral_weight : float
+        Stage weights, see :class:`controllers.lqr.LQRWeights` (the terminal weight is the
+        matching Riccati solution; integral_weight is unused).
     horizon : int
-        N, steps of the control interval.
+        N, control steps, 1..500.
     torque_rate_limit : float, optional
         N m/s per axis.
     tip_bound : float, optional
         Bound on |elastic deflection| at every tip point, m.
-    solver : {"daqp", "qpoases", "osqp"}
+    solver : str
+        casadi QP solver: "daqp", "qpoases" or "osqp".
+    """
+
+    horizon: int = param(40, "-", "prediction horizon, control steps", int_range(1, 500))
+    torque_rate_limit: float | None = param(None, "N m/s", "torque-rate limit per axis", positive)
+    tip_bound: float | None = param(None, "m", "bound on |tip deflection|", positive)
+    solver: str = param("daqp", "", "casadi QP solver", choices=QP_SOLVERS)
+
+
+class MPC(Controller):
+    """Condensed linear MPC (see the module docstring).
+
+    Parameters
+    ----------
+    params : MPCParams, optional
+        Or its fields as keywords (``horizon``, ``tip_bound``, the weights, ...).
     """
 
     name = "mpc"
-
-    def __init__(self, weights: LQRWeights | None = None, horizon: int = 40, torque_rate_limit: float | None = None,
-                 tip_bound: float | None = None, solver: str = "daqp") -> None:
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or not 1 <= horizon <= 500:
-            raise ValueError(f"horizon={horizon!r}: must be an integer in 1..500 (steps)")
-        if torque_rate_limit is not None and not torque_rate_limit > 0:
-            raise ValueError(f"torque_rate_limit={torque_rate_limit!r}: must be > 0 N m/s")
-        if tip_bound is not None and not tip_bound > 0:
-            raise ValueError(f"tip_bound={tip_bound!r}: must be > 0 m")
-        if solver not in QP_SOLVERS:
-            raise ValueError(f"solver={solver!r}: must be one of {', '.join(QP_SOLVERS)}")
-        self.weights = weights if weights is not None else LQRWeights()
-        self.horizon = int(horizon)
-        self.torque_rate_limit = torque_rate_limit
-        self.tip_bound = tip_bound
-        self.solver_name = solver
+    Params = MPCParams
 
     def reset(self, context: ControlContext) -> None:
+        """Design the LQR (gain and terminal weight) and build the condensed QP once."""
+        import casadi  # imported only when an MPC is built
+
+        p = self.params
         dm = self.dm = design_model(context.model, context.dt)
-        lqr = design_lqr(dm, self.weights)
+        lqr = design_lqr(dm, p)
         self.k_lqr = lqr.gain
         self.limit = context.torque_limit
         self.slew = context.maneuver
-        m, big_n = 3, self.horizon
-        p_term = scipy.linalg.solve_discrete_are(dm.phi, dm.gamma, lqr.q, lqr.r)
+        m, big_n = 3, p.horizon
+        p_term = lqr.riccati  # the LQR's own Riccati solution: without active constraints MPC = LQR
         sx, su, sw = condensed_matrices(dm.phi, dm.gamma, big_n)
         qbar = scipy.linalg.block_diag(*([lqr.q] * (big_n - 1) + [p_term]))
         rbar = np.kron(np.eye(big_n), lqr.r)
@@ -110,24 +127,24 @@ class MPC:
         self.g_x = 2.0 * su.T @ qbar @ sx
         self.g_w = 2.0 * su.T @ qbar @ sw
         rows = []
-        if self.torque_rate_limit is not None:
+        if p.torque_rate_limit is not None:
             d = np.eye(big_n * m) - np.eye(big_n * m, k=-m)  # v_k - v_{k-1}
             rows.append(d)
-        if self.tip_bound is not None:
+        if p.tip_bound is not None:
             tip_bar = np.kron(np.eye(big_n), dm.tip)
             # rows scaled by the bound so that the solver's feasibility tolerance is relative to it
-            scale = 1.0 / self.tip_bound
+            scale = 1.0 / p.tip_bound
             self.tip_sx, self.tip_su, self.tip_sw = (scale * tip_bar @ sx, scale * tip_bar @ su,
                                                      scale * tip_bar @ sw)
             self.tip_ref = scale * dm.tip
             rows.append(self.tip_su)
         self.a = np.vstack(rows) if rows else np.zeros((0, big_n * m))
         opts = {"error_on_fail": False}
-        if self.solver_name == "qpoases":
+        if p.solver == "qpoases":
             opts["printLevel"] = "none"
-        elif self.solver_name == "osqp":
+        elif p.solver == "osqp":
             opts["osqp"] = {"verbose": False}
-        self.qp = casadi.conic("mpc", self.solver_name, {"h": casadi.DM(self.h).sparsity(),
+        self.qp = casadi.conic("mpc", p.solver, {"h": casadi.DM(self.h).sparsity(),
                                                           "a": casadi.DM(self.a).sparsity()}, opts)
         self.t_prev = np.zeros(3)
         self.fallbacks = 0
@@ -137,7 +154,7 @@ class MPC:
         (N + 1, n) and the reference's drift w_k = Phi x_ref,k + Gamma T_ff,k - x_ref,k+1 (N, n),
         which makes the predictions exact for the design model."""
         dm = self.dm
-        times = t + dm.dt * np.arange(self.horizon + 1)
+        times = t + dm.dt * np.arange(self.params.horizon + 1)
         theta, rate, acc = self.slew.profile(times)
         axis = np.asarray(self.slew.axis)
         alpha = acc[:, None] * axis[None, :]
@@ -150,20 +167,21 @@ class MPC:
         return u_ff, x_ref, drift
 
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
+        p = self.params
         x0 = self.dm.error_state(meas, ref)
         u_ff, x_ref, drift = self._reference(t)
         w = drift.ravel()
-        lim = np.tile(self.limit, self.horizon)
+        lim = np.tile(self.limit, p.horizon)
         ff = u_ff.ravel()
         lbx, ubx = -lim - ff, lim - ff
         lba, uba = [], []
-        if self.torque_rate_limit is not None:
-            step = self.torque_rate_limit * self.dm.dt
+        if p.torque_rate_limit is not None:
+            step = p.torque_rate_limit * self.dm.dt
             # (ff_k + v_k) - (ff_{k-1} + v_{k-1}); the first uses the previous applied torque
             shift = ff - np.concatenate([self.t_prev, ff[:-3]])
             lba.append(-step - shift)
             uba.append(step - shift)
-        if self.tip_bound is not None:
+        if p.tip_bound is not None:
             base = self.tip_sx @ x0 + self.tip_sw @ w + (x_ref[1:] @ self.tip_ref.T).ravel()
             lba.append(-1.0 - base)
             uba.append(1.0 - base)

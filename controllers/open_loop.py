@@ -2,48 +2,70 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample, Slew
+from flexsat.params import param, validate
 
-__all__ = ["OpenLoop", "bang_bang_profile"]
+from .base import Controller
+
+__all__ = ["OpenLoop", "OpenLoopParams", "bang_bang_profile"]
 
 
-class OpenLoop:
-    """Applies ``torque_profile`` rows ``[t_start, t_end, Tx, Ty, Tz]`` (s, s, N m): the torque of
-    the row whose [t_start, t_end) contains t, zero outside every row. Rows must not overlap.
+def _profile_rows(rows: tuple[tuple[float, ...], ...]) -> str | None:
+    if any(len(r) != 5 for r in rows):
+        return "each row must be [t_start, t_end, Tx, Ty, Tz]"
+    arr = np.array(rows)
+    if np.any(arr[:, 1] <= arr[:, 0]) or np.any(arr[:, 0] < 0):
+        return "each row needs 0 <= t_start < t_end (s)"
+    arr = arr[np.argsort(arr[:, 0])]
+    if np.any(arr[1:, 0] < arr[:-1, 1] - 1e-12):
+        return "rows overlap in time"
+    return None
 
-    With ``torque_profile=None`` the profile is the rigid spacecraft's time-optimal bang-bang for
-    the maneuver at the torque limit (:func:`bang_bang_profile`), made when the run starts.
+
+@dataclass(frozen=True)
+class OpenLoopParams:
+    """Parameters of the open-loop controller.
+
+    Parameters
+    ----------
+    torque_profile : tuple of tuple of float, optional
+        Rows ``[t_start, t_end, Tx, Ty, Tz]`` (s, s, N m) that must not overlap; ``None``: the
+        rigid spacecraft's bang-bang for the maneuver at the torque limit.
+    """
+
+    torque_profile: tuple[tuple[float, ...], ...] | None = param(
+        None, "s, N m", "[[t_start, t_end, Tx, Ty, Tz], ...] (default: rigid-body bang-bang at the torque limit)",
+        _profile_rows)
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+class OpenLoop(Controller):
+    """Applies the profile: the torque of the row whose [t_start, t_end) contains t, zero outside
+    every row. With no profile, :func:`bang_bang_profile` is made when the run starts.
+
+    Parameters
+    ----------
+    params : OpenLoopParams, optional
+        Or ``torque_profile=`` as a keyword.
     """
 
     name = "open-loop"
-
-    def __init__(self, torque_profile: Sequence[Sequence[float]] | None) -> None:
-        self.rows = None if torque_profile is None else self._check(torque_profile)
-
-    @staticmethod
-    def _check(torque_profile: Sequence[Sequence[float]]) -> np.ndarray:
-        rows = np.asarray(torque_profile, dtype=float)
-        if rows.ndim != 2 or rows.shape[1] != 5 or rows.shape[0] == 0:
-            raise ValueError("torque_profile: must be a list of [t_start, t_end, Tx, Ty, Tz] rows")
-        if not np.all(np.isfinite(rows)):
-            raise ValueError("torque_profile: every entry must be a finite number")
-        if np.any(rows[:, 1] <= rows[:, 0]) or np.any(rows[:, 0] < 0):
-            raise ValueError("torque_profile: each row needs 0 <= t_start < t_end (s)")
-        order = np.argsort(rows[:, 0])
-        rows = rows[order]
-        if np.any(rows[1:, 0] < rows[:-1, 1] - 1e-12):
-            raise ValueError("torque_profile: rows overlap in time")
-        return rows
+    Params = OpenLoopParams
 
     def reset(self, context: ControlContext) -> None:
-        if self.rows is None:
-            inertia = context.model.mass[3:6, 3:6]
-            self.rows = self._check(bang_bang_profile(context.maneuver, inertia, context.torque_limit))
+        """Sort the profile's rows, or make the bang-bang one for this maneuver and limit."""
+        rows = self.params.torque_profile
+        if rows is None:
+            rows = bang_bang_profile(context.maneuver, context.model.mass[3:6, 3:6], context.torque_limit)
+        rows = np.asarray(rows, dtype=float)
+        self.rows = rows[np.argsort(rows[:, 0])]
 
     def __call__(self, t: float, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
         hit = np.flatnonzero((self.rows[:, 0] <= t + 1e-12) & (t + 1e-12 < self.rows[:, 1]))
@@ -56,12 +78,19 @@ def bang_bang_profile(slew: Slew, inertia: np.ndarray, torque_limit: np.ndarray)
 
     The torque vector is I n theta'' scaled so that no axis exceeds its limit; each half lasts
     t_b = sqrt(|angle| / a) with a the resulting angular acceleration (rad/s^2).
+
+    Parameters
+    ----------
+    slew : Slew
+    inertia : ndarray, shape (3, 3)
+        kg m^2.
+    torque_limit : ndarray, shape (3,)
+        N m per axis.
     """
     n = np.asarray(slew.axis)
     direction = np.asarray(inertia, dtype=float) @ n  # torque per unit acceleration
     active = np.abs(direction) > 0
     accel = float(np.min(np.asarray(torque_limit, dtype=float)[active] / np.abs(direction[active])))  # rad/s^2
     tb = float(np.sqrt(abs(slew.angle) / accel))
-    scale = accel
-    torque = np.sign(slew.angle) * scale * direction
+    torque = np.sign(slew.angle) * accel * direction
     return [[0.0, tb, *torque.tolist()], [tb, 2 * tb, *(-torque).tolist()]]

@@ -8,36 +8,60 @@ panels.
 
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import dataclass
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample
+from flexsat.params import param, positive, validate
+from flexsat.rotations import error_rotvec
 
-__all__ = ["RigidPD"]
+from .base import Controller
+
+__all__ = ["RigidPD", "PDParams"]
 
 
-class RigidPD:
-    """Rigid PD tracking the reference (or the reference a subclass shapes)."""
+@dataclass(frozen=True)
+class PDParams:
+    """Parameters of the rigid PD.
+
+    Parameters
+    ----------
+    bandwidth : float
+        Closed-loop natural frequency omega_n of the rigid design, rad/s.
+    damping_ratio : float
+        Closed-loop damping ratio zeta of the rigid design.
+    """
+
+    bandwidth: float = param(0.5, "rad/s", "closed-loop bandwidth omega_n of the rigid design", positive)
+    damping_ratio: float = param(0.7, "-", "closed-loop damping ratio of the rigid design", positive)
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+class RigidPD(Controller):
+    """Rigid PD tracking the reference (or the reference a subclass shapes).
+
+    Parameters
+    ----------
+    params : PDParams, optional
+        Or its fields as keywords (``bandwidth``, ``damping_ratio``).
+    """
 
     name = "pd"
-
-    def __init__(self, bandwidth: float = 1.0, damping_ratio: float = 0.7) -> None:
-        if not (np.isfinite(bandwidth) and bandwidth > 0):
-            raise ValueError(f"bandwidth={bandwidth!r}: must be > 0 rad/s")
-        if not (np.isfinite(damping_ratio) and damping_ratio > 0):
-            raise ValueError(f"damping_ratio={damping_ratio!r}: must be > 0")
-        self.bandwidth = bandwidth
-        self.damping_ratio = damping_ratio
+    Params = PDParams
 
     def reset(self, context: ControlContext) -> None:
-        self.inertia = context.model.mass[3:6, 3:6].copy()  # whole undeformed spacecraft
+        """Take the whole undeformed spacecraft's inertia from the model."""
+        self.inertia = context.model.mass[3:6, 3:6].copy()
 
     def reference(self, t: float, ref: ReferenceSample) -> ReferenceSample:
+        """The reference the PD tracks (the slew's; a subclass may shape it)."""
         return ref
 
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
         ref = self.reference(t, ref)
-        e = (ref.attitude.inv() * meas.attitude).as_rotvec()
-        wn, z = self.bandwidth, self.damping_ratio
-        torque = self.inertia @ (ref.acceleration - wn**2 * e - 2 * z * wn * (meas.omega - ref.rate))
+        e = error_rotvec(ref.quaternion, meas.quaternion)
+        wn, z = self.params.bandwidth, self.params.damping_ratio
+        torque = self.inertia @ (ref.acceleration - wn**2 * e - 2 * z * wn * (meas.body_rate - ref.rate))
         return ControlOutput(torque=torque)

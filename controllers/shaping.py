@@ -12,23 +12,35 @@ no residual vibration of that mode in a linear plant driven by the reference.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from flexsat.interface import ControlContext
 from flexsat.maneuver import ReferenceSample
+from flexsat.params import param
+from flexsat.rotations import quat_from_rotvec
 
-from .pd import RigidPD
+from .pd import PDParams, RigidPD
 
-__all__ = ["shaper", "ShapedPD", "first_coupled_mode"]
+__all__ = ["shaper", "ShapedPD", "ShapedParams"]
 
 SHAPERS = ("ZV", "ZVD")
 
 
 def shaper(kind: str, omega: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
-    """Impulse amplitudes (sum 1) and times (s) of a ZV or ZVD shaper."""
+    """Impulse amplitudes (sum 1) and times (s) of a ZV or ZVD shaper.
+
+    Parameters
+    ----------
+    kind : {"ZV", "ZVD"}
+    omega : float
+        The mode's natural frequency, rad/s.
+    zeta : float
+        Its damping ratio, in [0, 1).
+    """
     if kind not in SHAPERS:
-        raise ValueError(f"shaper={kind!r}: must be one of {', '.join(SHAPERS)}")
+        raise ValueError(f"shaper = {kind!r}: must be one of {', '.join(SHAPERS)}")
     if not (omega > 0 and 0 <= zeta < 1):
         raise ValueError(f"shaper mode: need omega > 0 rad/s and 0 <= zeta < 1, got {omega!r}, {zeta!r}")
     root = np.sqrt(1 - zeta**2)
@@ -49,28 +61,48 @@ def first_coupled_mode(context: ControlContext) -> int:
     return int(np.flatnonzero(coupling > 1e-3 * coupling.max())[0])
 
 
+@dataclass(frozen=True)
+class ShapedParams(PDParams):
+    """Parameters of the shaped PD: the PD's and the shaper.
+
+    Parameters
+    ----------
+    bandwidth : float
+        Closed-loop natural frequency of the rigid design, rad/s.
+    damping_ratio : float
+        Closed-loop damping ratio of the rigid design.
+    shaper : str
+        "ZV" or "ZVD".
+    """
+
+    shaper: str = param("ZVD", "", "input shaper", choices=SHAPERS)
+
+
 class ShapedPD(RigidPD):
     """The rigid PD tracking a ZV- or ZVD-shaped slew reference (shaped on the first mode coupled
-    with the slew axis)."""
+    with the slew axis).
+
+    Parameters
+    ----------
+    params : ShapedParams, optional
+        Or its fields as keywords (``shaper``, ``bandwidth``, ``damping_ratio``).
+    """
 
     name = "shaped"
-
-    def __init__(self, shaper_kind: str = "ZVD", bandwidth: float = 1.0, damping_ratio: float = 0.7) -> None:
-        super().__init__(bandwidth, damping_ratio)
-        shaper(shaper_kind, 1.0, 0.0)  # validates the kind
-        self.shaper_kind = shaper_kind
+    Params = ShapedParams
 
     def reset(self, context: ControlContext) -> None:
+        """The PD's design plus the shaper for the first mode coupled with the slew axis."""
         super().reset(context)
         k = first_coupled_mode(context)
         self.mode = context.model.mode_labels[k]
-        self.amplitudes, self.times = shaper(self.shaper_kind, float(context.model.omega[k]),
+        self.amplitudes, self.times = shaper(self.params.shaper, float(context.model.omega[k]),
                                              float(context.model.zeta[k]))
         self.slew = context.maneuver
 
     def reference(self, t: float, ref: ReferenceSample) -> ReferenceSample:
+        """The slew reference convolved with the shaper's impulses."""
         theta, rate, acc = self.slew.profile(t - self.times)
         n = np.asarray(self.slew.axis)
         a = self.amplitudes
-        return ReferenceSample(Rotation.from_rotvec(n * float(a @ theta)), n * float(a @ rate),
-                               n * float(a @ acc))
+        return ReferenceSample(quat_from_rotvec(n * float(a @ theta)), n * float(a @ rate), n * float(a @ acc))

@@ -15,7 +15,7 @@ from pathlib import Path
 from flexsat import telemetry
 from flexsat.plots import plot_comparison
 from flexsat.run import run_scenario
-from flexsat.scenario import load_scenario
+from flexsat.scenario import load_scenario, replace_section
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 NAMES = ("slew_y_lqr", "slew_y_mpc", "slew_y_pd", "slew_y_shaped", "slew_y_open_loop")
@@ -28,7 +28,7 @@ def main(out_dir: str | Path = "docs", quick: bool = False) -> list[Path]:
     for name in NAMES:
         scenario = load_scenario(SCENARIOS / f"{name}.toml")
         if quick:
-            scenario = scenario.replace_simulation(t_final=10.0, method="linear")
+            scenario = replace_section(scenario, "simulation", t_final=10.0, method="linear")
         run = run_scenario(scenario)
         runs[name] = run
         results[name] = run.result

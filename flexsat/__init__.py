@@ -1,16 +1,40 @@
 """flexsat: reduced-order flexible-spacecraft simulator with attitude control.
 
-The numerical core (this package's modules other than ``cli``, ``plots`` and ``telemetry``) depends
-only on numpy and scipy. The global modes follow Liu, Cao & Tan, "Studies on global analytical mode
-for a three-axis attitude stabilized spacecraft by using the Rayleigh–Ritz method".
+The global modes follow Liu, Cao & Tan, "Studies on global analytical mode for a three-axis
+attitude stabilized spacecraft by using the Rayleigh–Ritz method". The package is layered, each
+layer importing only those below it:
+
+1. the numerical core (spacecraft, polynomials, assembly, modes, reduced model, dynamics, plants,
+   simulator, results): numpy and scipy only;
+2. ``controllers/``: LQR (python-control, imported when an LQR is designed), MPC (casadi, imported
+   when an MPC is built), rigid PD, shaped PD, open loop;
+3. the application layer (:mod:`flexsat.scenario`, :mod:`flexsat.controller_types`, :mod:`flexsat.run`);
+4. adapters: the command line, plots (matplotlib), telemetry (rerun), file output.
+
+>>> from flexsat import Spacecraft, solve_global_modes
+>>> modes = solve_global_modes(Spacecraft.table2(), mt=11, nt=7)
+>>> [round(float(f), 3) for f in modes.frequency_hz[:4]]
+[0.363, 0.912, 2.16, 2.652]
 """
 
 from .cantilever import CantileverModes, solve_cantilever_modes
+from .maneuver import Slew
 from .modes import GlobalModes, solve_global_modes
-from .spacecraft import EquivalentPlate, Honeycomb, Hub, Panel, Spacecraft
+from .params import ParameterError
+from .plants import PLANTS, InitialState
+from .reduced import ModelSpec, ReducedModel, reduced_model
+from .result import Metrics, SimulationResult
+from .run import RunOutput, run_scenario
+from .scenario import Scenario, ScenarioError, default_scenario, load_scenario
+from .simulator import SimulationOptions, simulate
+from .spacecraft import Honeycomb, Hub, Panel, Spacecraft
 
 __all__ = [
-    "Spacecraft", "Hub", "Panel", "Honeycomb", "EquivalentPlate",
+    "Spacecraft", "Hub", "Panel", "Honeycomb",
     "GlobalModes", "solve_global_modes", "CantileverModes", "solve_cantilever_modes",
+    "ModelSpec", "ReducedModel", "reduced_model",
+    "Slew", "InitialState", "SimulationOptions", "PLANTS", "simulate", "SimulationResult", "Metrics",
+    "Scenario", "ScenarioError", "load_scenario", "default_scenario", "run_scenario", "RunOutput",
+    "ParameterError",
 ]
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .modes import MAX_TERMS
 from .spacecraft import Spacecraft
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main"]
 
 
 class UsageError(Exception):
@@ -120,8 +121,8 @@ def _add_spacecraft_options(p: argparse.ArgumentParser) -> None:
 
 
 def _add_truncation_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--mt", type=_int_range("mt", 1, 40), default=11, help="length polynomials m_t (11)")
-    p.add_argument("--nt", type=_int_range("nt", 1, 40), default=7, help="width polynomials n_t (7)")
+    p.add_argument("--mt", type=_int_range("mt", 1, MAX_TERMS), default=11, help="length polynomials m_t (11)")
+    p.add_argument("--nt", type=_int_range("nt", 1, MAX_TERMS), default=7, help="width polynomials n_t (7)")
 
 
 def spacecraft_from_args(args: argparse.Namespace) -> Spacecraft:
@@ -288,8 +289,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="m_t grid (3..13)")
     p.add_argument("--nt-values", type=_int_list("nt-values"), default=list(range(3, 14)),
                    help="n_t grid (3..13)")
-    p.add_argument("--ref-mt", type=_int_range("ref-mt", 1, 40), default=13, help="reference m_t (13)")
-    p.add_argument("--ref-nt", type=_int_range("ref-nt", 1, 40), default=13, help="reference n_t (13)")
+    p.add_argument("--ref-mt", type=_int_range("ref-mt", 1, MAX_TERMS), default=13, help="reference m_t (13)")
+    p.add_argument("--ref-nt", type=_int_range("ref-nt", 1, MAX_TERMS), default=13, help="reference n_t (13)")
     p.add_argument("--out", default="convergence-out", help="folder for convergence.json/.png")
     p.set_defaults(func=_cmd_convergence)
 

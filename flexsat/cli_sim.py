@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .plants import PLANTS
+
 __all__ = ["register"]
 
 
@@ -15,8 +17,8 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     import scipy.io
 
     from .io import write_atomic
-    from .modes import solve_global_modes
-    from .reduced import reduced_model
+    from .params import ParameterError
+    from .reduced import ModelSpec
 
     out = Path(args.out)
     if out.suffix not in (".npz", ".mat"):
@@ -26,12 +28,14 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     except ValueError:
         raise usage_error(f"flexsat statespace: error: --damping={args.damping!r}: give one ratio or one per "
                           "mode, comma-separated, each in [0, 1)") from None
-    damping = values if len(values) > 1 else values[0]
-    modes = solve_global_modes(spacecraft_from_args(args), args.mt, args.nt)
-    if args.inertia_fraction is not None:
-        model = reduced_model(modes, damping=damping, inertia_fraction=args.inertia_fraction)
-    else:
-        model = reduced_model(modes, args.modes, damping=damping)
+    damping = tuple(values) if len(values) > 1 else values[0]
+    try:
+        spec = ModelSpec(mt=args.mt, nt=args.nt, modes=args.modes, inertia_fraction=args.inertia_fraction,
+                         damping=damping)
+        _, model = spec.build(spacecraft_from_args(args))
+    except ParameterError as exc:
+        option = {"modes": "--modes", "inertia_fraction": "--inertia-fraction", "damping": "--damping"}
+        raise usage_error(f"flexsat statespace: error: {option.get(exc.key, exc.key)}: {exc.reason}") from None
     a, b, c, d = model.state_space_matrices()
     data = {
         "A": a, "B": b, "C": c, "D": d,
@@ -56,14 +60,7 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     from .run import run_scenario
     from .scenario import default_scenario, load_scenario
 
-    scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
-    changes = {}
-    if args.t_final is not None:
-        changes["t_final"] = args.t_final
-    if args.method is not None:
-        changes["method"] = args.method
-    if changes:
-        scenario = scenario.replace_simulation(**changes)
+    scenario = _overridden(load_scenario(args.scenario) if args.scenario else default_scenario(), args)
     progress = progress_cls(f"simulate {scenario.name}")
     t0 = time.perf_counter()
     try:
@@ -86,11 +83,19 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     settle = f"{m.settling_time_s:.1f} s" if m.settling_time_s is not None else "not settled"
     residual = (f"{1e3 * m.residual_tip_amplitude_m:.3f} mm" if m.residual_tip_amplitude_m is not None
                 else "n/a (run ends before the maneuver)")
-    print(f"{scenario.name}: {scenario.controller_type}, {run.model.n_modes} modes, {scenario.simulation['method']}, "
+    print(f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
           f"{scenario.t_final:g} s in {wall:.1f} s | final pointing error {m.final_pointing_error_deg:.2g} deg, "
           f"settling {settle} (to {m.pointing_tolerance_deg:g} deg), residual tip "
           f"{residual}, peak torque {m.max_torque_nm:.3f} N m -> {out}")
     return 0
+
+
+def _overridden(scenario, args: argparse.Namespace):
+    """The scenario with the command line's [simulation] overrides (--t-final, --method)."""
+    from .scenario import replace_section
+
+    changes = {k: v for k, v in (("t_final", args.t_final), ("method", args.method)) if v is not None}
+    return replace_section(scenario, "simulation", **changes) if changes else scenario
 
 
 def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
@@ -103,9 +108,7 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         raise usage_error("flexsat compare: error: two scenarios share a name; give each a distinct 'name'")
-    if args.t_final is not None or args.method is not None:
-        changes = {k: v for k, v in (("t_final", args.t_final), ("method", args.method)) if v is not None}
-        scenarios = [s.replace_simulation(**changes) for s in scenarios]
+    scenarios = [_overridden(s, args) for s in scenarios]
     runs, rows = {}, []
     for sc in scenarios:
         progress = progress_cls(f"{sc.name}")
@@ -115,7 +118,7 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
             progress.close()
         runs[sc.name] = run.result
         m = run.metrics
-        rows.append({"scenario": sc.name, "controller": sc.controller_type, **m.to_dict()})
+        rows.append({"scenario": sc.name, "controller": sc.controller.type, **m.to_dict()})
     header = (f"{'scenario':<24} {'controller':<10} {'settle (s)':>10} {'final (deg)':>11} {'resid tip (mm)':>14} "
               f"{'peak T (N m)':>12} {'sat %':>6} {'solve ms med/max':>16} {'fallbacks':>9}")
     print(header)
@@ -157,7 +160,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p = sub.add_parser("statespace", help="export the reduced model's A, B, C, D with signal names")
     add_spacecraft_options(p)
     add_truncation_options(p)
-    p.add_argument("--modes", type=int, default=12, help="global modes kept (12)")
+    p.add_argument("--modes", type=int, default=None, help="global modes kept (12 unless --inertia-fraction)")
     p.add_argument("--inertia-fraction", type=float, default=None,
                    help="keep modes until this share of the panels' x/y inertia is captured (e.g. 0.95)")
     p.add_argument("--damping", default="0.005", help="modal damping ratio: one value or one per mode, comma-separated")
@@ -168,7 +171,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in)")
     p.add_argument("--out", default="simulate-out", help="folder for summary.json and timeseries.npz")
     p.add_argument("--t-final", type=positive_float("t-final"), help="override [simulation] t_final, s")
-    p.add_argument("--method", choices=["nonlinear", "linear"], help="override [simulation] method")
+    p.add_argument("--method", choices=list(PLANTS), help="override [simulation] method")
     p.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording")
     p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls))
 
@@ -176,7 +179,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("scenarios", nargs="+", help="scenario TOML files")
     p.add_argument("--out", default="compare-out", help="folder for comparison.json and the PNG plots")
     p.add_argument("--t-final", type=positive_float("t-final"), help="override every [simulation] t_final, s")
-    p.add_argument("--method", choices=["nonlinear", "linear"], help="override every [simulation] method")
+    p.add_argument("--method", choices=list(PLANTS), help="override every [simulation] method")
     p.set_defaults(func=lambda a: _cmd_compare(a, progress_cls, usage_error))
 
     p = sub.add_parser("replay", help="open a recording (.rrd) in the rerun viewer (needs a display)")

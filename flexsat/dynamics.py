@@ -11,10 +11,11 @@ reduced model's constant mass matrix M (zero-order approximate coupling, as in S
 
 i.e. M nu' = [F - omega x p, T - omega x h - V x p, -C eta' - K eta]. The hub position r_o (inertial)
 follows r_o' = R V. The attitude is R = R_k exp([phi]x) with R_k the attitude at the start of the
-control interval (a ``scipy.spatial.transform.Rotation``) and phi the rotation vector since then,
-integrated with Bortz's equation phi' = omega + phi x omega / 2 + c(|phi|) phi x (phi x omega),
+control interval (a unit quaternion) and phi the rotation vector since then,
+integrated with Bortz's equation (:func:`bortz_rate`, the one implementation)
+phi' = omega + phi x omega / 2 + c(|phi|) phi x (phi x omega),
 c(a) = (1 - (a/2) cot(a/2)) / a^2. phi stays small within an interval, so no singularity arises,
-and the intervals are composed with ``Rotation`` products.
+and the intervals are composed as quaternion products.
 
 This Lagrangian is invariant under rotations and translations, so the inertial linear momentum
 R p and angular momentum R h + r_o x R p are conserved in free motion, as is T + eta' K eta / 2
@@ -26,27 +27,68 @@ zero-order hold, x_{k+1} = Phi x_k + Gamma u_k with [Phi Gamma] from one matrix 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from scipy.spatial.transform import Rotation
 
 from .reduced import ReducedModel
+from .rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
 
 __all__ = ["NonlinearDynamics", "zoh_matrices", "bortz_rate"]
 
 
 def bortz_rate(phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """phi' for R = R_k exp([phi]x) and body rate omega (rad/s): the inverse right Jacobian."""
-    a2 = float(phi @ phi)
+    """phi' for R = R_k exp([phi]x) and body rate omega: Bortz's equation (the inverse right Jacobian).
+
+    phi' = omega + phi x omega / 2 + c(|phi|) phi x (phi x omega), c(a) = (1 - (a/2) cot(a/2)) / a^2.
+
+    Parameters
+    ----------
+    phi : ndarray, shape (3,)
+        Rotation vector since the start of the interval, rad.
+    omega : ndarray, shape (3,)
+        Body rate, rad/s.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        rad/s.
+    """
+    ax, ay, az = np.asarray(phi, dtype=float).tolist()
+    wx, wy, wz = np.asarray(omega, dtype=float).tolist()
+    a2 = ax * ax + ay * ay + az * az
     if a2 < 1e-8:
         c = 1.0 / 12.0 + a2 / 720.0
     else:
-        a = np.sqrt(a2)
-        c = (1.0 - 0.5 * a / np.tan(0.5 * a)) / a2
-    cross = np.cross(phi, omega)
-    return omega + 0.5 * cross + c * np.cross(phi, cross)
+        a = math.sqrt(a2)
+        c = (1.0 - 0.5 * a / math.tan(0.5 * a)) / a2
+    cx, cy, cz = ay * wz - az * wy, az * wx - ax * wz, ax * wy - ay * wx  # phi x omega
+    return np.array([wx + 0.5 * cx + c * (ay * cz - az * cy), wy + 0.5 * cy + c * (az * cx - ax * cz),
+                     wz + 0.5 * cz + c * (ax * cy - ay * cx)])
+
+
+def rotate_by_rotvec(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """exp([phi]x) v by Rodrigues' formula: v + (sin a / a) phi x v + ((1 - cos a) / a^2) phi x (phi x v).
+
+    Parameters
+    ----------
+    phi : ndarray, shape (3,)
+        Rotation vector, rad.
+    v : ndarray, shape (3,)
+    """
+    ax, ay, az = np.asarray(phi, dtype=float).tolist()
+    a2 = ax * ax + ay * ay + az * az
+    if a2 < 1e-8:
+        sa, ca = 1.0 - a2 / 6.0, 0.5 - a2 / 24.0
+    else:
+        a = math.sqrt(a2)
+        sa, ca = math.sin(a) / a, (1.0 - math.cos(a)) / a2
+    vx, vy, vz = np.asarray(v, dtype=float).tolist()
+    dx, dy, dz = ay * vz - az * vy, az * vx - ax * vz, ax * vy - ay * vx  # phi x v
+    return np.array([vx + sa * dx + ca * (ay * dz - az * dy), vy + sa * dy + ca * (az * dx - ax * dz),
+                     vz + sa * dz + ca * (ax * dy - ay * dx)])
 
 
 @dataclass(frozen=True)
@@ -99,25 +141,9 @@ class NonlinearDynamics:
         out = np.empty_like(y)
         out[6 + n :] = self.mass_inv @ gen
         out[6 : 6 + n] = eta_dot
-        # attitude: Bortz's equation; position: r_o' = R_k exp([phi]x) V (Rodrigues)
-        ax, ay, az = y[3:6].tolist()
-        a2 = ax * ax + ay * ay + az * az
-        if a2 < 1e-8:
-            c = 1.0 / 12.0 + a2 / 720.0
-            sa, ca = 1.0 - a2 / 6.0, 0.5 - a2 / 24.0  # sin(a)/a, (1 - cos a)/a^2
-        else:
-            a = np.sqrt(a2)
-            c = (1.0 - 0.5 * a / np.tan(0.5 * a)) / a2
-            sa, ca = np.sin(a) / a, (1.0 - np.cos(a)) / a2
-        cx, cy, cz = ay * wz - az * wy, az * wx - ax * wz, ax * wy - ay * wx  # phi x omega
-        ccx, ccy, ccz = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx
-        out[3] = wx + 0.5 * cx + c * ccx
-        out[4] = wy + 0.5 * cy + c * ccy
-        out[5] = wz + 0.5 * cz + c * ccz
-        dx, dy, dz = ay * vz - az * vy, az * vx - ax * vz, ax * vy - ay * vx  # phi x V
-        ddx, ddy, ddz = ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx
-        out[0:3] = rot_start @ np.array([vx + sa * dx + ca * ddx, vy + sa * dy + ca * ddy,
-                                         vz + sa * dz + ca * ddz])
+        phi = y[3:6]
+        out[3:6] = bortz_rate(phi, nu[3:6])
+        out[0:3] = rot_start @ rotate_by_rotvec(phi, nu[:3])  # r_o' = R_k exp([phi]x) V
         return out
 
     def energy(self, y: np.ndarray) -> float:
@@ -127,10 +153,11 @@ class NonlinearDynamics:
         eta = y[6 : 6 + n]
         return 0.5 * float(nu @ self.mass @ nu) + 0.5 * float(eta @ (self.modal_stiffness * eta))
 
-    def inertial_momenta(self, y: np.ndarray, attitude: Rotation) -> tuple[np.ndarray, np.ndarray]:
-        """Inertial linear momentum R p and angular momentum R h + r_o x R p about the origin."""
+    def inertial_momenta(self, y: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Inertial linear momentum R p (kg m/s) and angular momentum R h + r_o x R p about the
+        origin (kg m^2/s), with R = R_k exp([phi]x) and R_k given as a quaternion."""
         p, h = self.momenta(y)
-        rot = (attitude * Rotation.from_rotvec(y[3:6])).as_matrix()
+        rot = quat_to_matrix(quat_multiply(quaternion, quat_from_rotvec(y[3:6])))
         rp = rot @ p
         return rp, rot @ h + np.cross(y[0:3], rp)
 

@@ -2,11 +2,14 @@
 
 A controller is any object with
 
+    name: str
     reset(context: ControlContext) -> None
     __call__(t: float, measurement: Measurement, reference: ReferenceSample) -> ControlOutput
 
 The simulator holds the returned torque over the interval (zero-order hold), saturating each axis
-at ``context.torque_limit`` and recording both the command and the applied torque.
+at ``context.torque_limit`` and recording both the command and the applied torque. Everything a
+controller receives is plain arrays (attitudes as scalar-last quaternions, :mod:`flexsat.rotations`);
+``controllers.base.Controller`` is a base class that declares its parameters.
 """
 
 from __future__ import annotations
@@ -15,7 +18,6 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .maneuver import ReferenceSample, Slew
 from .reduced import ReducedModel
@@ -23,63 +25,73 @@ from .reduced import ReducedModel
 __all__ = ["Measurement", "ControlContext", "ControlOutput", "Controller"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Measurement:
     """What the spacecraft's sensors (or a perfect observer) report at time t.
 
-    Attributes
+    Parameters
     ----------
     t : float
         s.
-    attitude : Rotation
-        Body attitude relative to the initial attitude.
-    omega : ndarray, shape (3,)
-        Body rates, rad/s.
+    quaternion : ndarray, shape (4,)
+        Body attitude relative to the initial attitude (scalar-last unit quaternion).
+    body_rate : ndarray, shape (3,)
+        Body angular rates, rad/s.
     position : ndarray, shape (3,)
         Hub centre in the initial-attitude inertial frame, m.
     velocity : ndarray, shape (3,)
         Hub velocity, body axes, m/s.
     modal, modal_rate : ndarray, shape (N,)
-        Modal coordinates eta and eta'.
+        Modal coordinates eta (kg^1/2 m) and eta' (kg^1/2 m/s).
     tip : ndarray, shape (6,)
         Elastic deflection at the reduced model's tip points, m.
     """
 
     t: float
-    attitude: Rotation
-    omega: np.ndarray
+    quaternion: np.ndarray
+    body_rate: np.ndarray
     position: np.ndarray
     velocity: np.ndarray
     modal: np.ndarray
     modal_rate: np.ndarray
     tip: np.ndarray
 
-    def linear_state(self, reference: Rotation | None = None) -> np.ndarray:
-        """The reduced model's state x = [r, eta, r', eta'] (shape (2 (6 + N),)).
-
-        The attitude entries are the rotation vector of ``reference^-1 * attitude`` (the attitude
-        error if a reference is given); position and velocity are taken as measured.
-        """
-        att = self.attitude if reference is None else reference.inv() * self.attitude
-        q = np.concatenate([self.position, att.as_rotvec(), self.modal])
-        qd = np.concatenate([self.velocity, self.omega, self.modal_rate])
-        return np.concatenate([q, qd])
-
 
 @dataclass(frozen=True)
 class ControlContext:
-    """What a controller may know before the run."""
+    """What a controller may know before the run.
+
+    Parameters
+    ----------
+    model : ReducedModel
+        The model the controller designs on.
+    dt : float
+        Control interval, s.
+    torque_limit : ndarray, shape (3,)
+        Per-axis torque limit, N m.
+    maneuver : Slew
+        The slew being flown.
+    """
 
     model: ReducedModel
-    dt: float  # control interval, s
-    torque_limit: np.ndarray  # (3,) N m per axis
+    dt: float
+    torque_limit: np.ndarray
     maneuver: Slew
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ControlOutput:
-    """A controller's command for one interval: hub torque (N m, body axes), optional hub force (N)
-    and diagnostics (numbers recorded as time series, e.g. ``{"solve_time_s": 1e-3}``)."""
+    """A controller's command for one interval.
+
+    Parameters
+    ----------
+    torque : ndarray, shape (3,)
+        Hub torque, N m, body axes.
+    force : ndarray, shape (3,)
+        Hub force, N, body axes (zero by default).
+    info : dict of float
+        Diagnostics recorded as time series, e.g. ``{"solve_time_s": 1e-3}``.
+    """
 
     torque: np.ndarray
     force: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -87,8 +99,12 @@ class ControlOutput:
 
 
 class Controller(Protocol):
+    """What :func:`flexsat.simulate` calls (see the module docstring)."""
+
     name: str
 
-    def reset(self, context: ControlContext) -> None: ...
+    def reset(self, context: ControlContext) -> None:
+        """Design for ``context`` and clear any state from a previous run."""
 
-    def __call__(self, t: float, measurement: Measurement, reference: ReferenceSample) -> ControlOutput: ...
+    def __call__(self, t: float, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
+        """The command for the interval starting at ``t`` (s)."""

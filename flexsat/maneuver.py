@@ -4,6 +4,10 @@ A slew of ``angle`` about a fixed body axis n over ``duration`` T follows the qu
 s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5, tau = t / T, which starts and ends with zero rate and
 zero acceleration: theta(t) = angle s(tau), omega = n theta', alpha = n theta''. The reference
 attitude is R_ref(t) = exp(theta(t) [n]x) relative to the initial attitude.
+
+>>> slew = Slew(axis=(0, 1, 0), angle_deg=30.0, duration=75.0)
+>>> round(float(slew.profile(75.0)[0]), 6)  # theta at the end, rad
+0.523599
 """
 
 from __future__ import annotations
@@ -11,56 +15,110 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from .params import ParameterError, param, positive, validate
+from .rotations import quat_from_rotvec
 
 __all__ = ["Slew", "ReferenceSample"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ReferenceSample:
-    """The reference at one time: attitude relative to the initial one, body rate (rad/s),
-    body angular acceleration (rad/s^2)."""
+    """The reference at one time.
 
-    attitude: Rotation
+    Parameters
+    ----------
+    quaternion : ndarray, shape (4,)
+        Reference attitude relative to the initial one (scalar-last unit quaternion).
+    rate : ndarray, shape (3,)
+        Body rate, rad/s.
+    acceleration : ndarray, shape (3,)
+        Body angular acceleration, rad/s^2.
+    """
+
+    quaternion: np.ndarray
     rate: np.ndarray
     acceleration: np.ndarray
 
 
+def _angle_range(value: float) -> str | None:
+    return None if -180.0 <= value <= 180.0 else "must be in [-180, 180] deg"
+
+
+def _nonzero_axis(value: tuple[float, float, float]) -> str | None:
+    norm = float(np.linalg.norm(value))
+    return None if np.isfinite(norm) and norm > 0 else "must be a non-zero, finite 3-vector in body axes"
+
+
 @dataclass(frozen=True)
 class Slew:
-    """Rest-to-rest slew.
+    """Rest-to-rest slew: the ``[maneuver]`` section of a scenario.
 
     Parameters
     ----------
     axis : tuple of float
         Body-frame rotation axis (normalised on construction).
-    angle : float
-        rad.
+    angle_deg : float
+        Slew angle, deg, in [-180, 180].
     duration : float
         T, s (> 0).
     """
 
-    axis: tuple[float, float, float]
-    angle: float
-    duration: float
+    axis: tuple[float, float, float] = param((0.0, 1.0, 0.0), "-", "slew axis, body frame", _nonzero_axis)
+    angle_deg: float = param(30.0, "deg", "slew angle", _angle_range)
+    duration: float = param(75.0, "s", "slew (reference) duration", positive)
 
     def __post_init__(self) -> None:
-        axis = np.asarray(self.axis, dtype=float)
-        if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis) == 0:
-            raise ValueError(f"axis={self.axis!r}: must be a non-zero 3-vector in body axes")
-        if not np.isfinite(self.angle) or abs(self.angle) > np.pi:
-            raise ValueError(f"angle={self.angle!r}: must be in [-pi, pi] rad ([-180, 180] deg)")
-        if not np.isfinite(self.duration) or self.duration <= 0:
-            raise ValueError(f"duration={self.duration!r}: must be > 0 s")
-        object.__setattr__(self, "axis", tuple(float(v) for v in axis / np.linalg.norm(axis)))
+        validate(self)
+        axis = np.asarray(self.axis)
+        scaled = axis / np.max(np.abs(axis))  # no overflow for huge components
+        object.__setattr__(self, "axis", tuple(float(v) for v in scaled / np.linalg.norm(scaled)))
 
     @classmethod
     def from_degrees(cls, axis, angle_deg: float, duration: float) -> Slew:
-        """A slew of ``angle_deg`` degrees about ``axis`` over ``duration`` seconds."""
-        return cls(tuple(axis), float(np.deg2rad(angle_deg)), float(duration))
+        """A slew of ``angle_deg`` degrees about ``axis`` over ``duration`` seconds.
+
+        Parameters
+        ----------
+        axis : sequence of float
+            Body-frame axis.
+        angle_deg : float
+            deg.
+        duration : float
+            s.
+        """
+        return cls(tuple(axis), angle_deg, duration)
+
+    @classmethod
+    def from_radians(cls, axis, angle: float, duration: float) -> Slew:
+        """A slew of ``angle`` radians about ``axis`` over ``duration`` seconds.
+
+        Parameters
+        ----------
+        axis : sequence of float
+            Body-frame axis.
+        angle : float
+            rad, in [-pi, pi].
+        duration : float
+            s.
+        """
+        if not np.isfinite(angle) or abs(angle) > np.pi:
+            raise ParameterError("angle", angle, "must be in [-pi, pi] rad")
+        return cls(tuple(axis), float(np.rad2deg(angle)), duration)
+
+    @property
+    def angle(self) -> float:
+        """The slew angle, rad."""
+        return float(np.deg2rad(self.angle_deg))
 
     def profile(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """theta (rad), theta' (rad/s), theta'' (rad/s^2) at times ``t`` (s), each shape like t."""
+        """theta (rad), theta' (rad/s), theta'' (rad/s^2) at times ``t`` (s), each shaped like t.
+
+        Parameters
+        ----------
+        t : float or ndarray
+            s.
+        """
         t = np.asarray(t, dtype=float)
         tau = np.clip(t / self.duration, 0.0, 1.0)
         inside = (t > 0) & (t < self.duration)
@@ -69,14 +127,38 @@ class Slew:
         dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / self.duration**2
         return self.angle * s, self.angle * ds * inside, self.angle * dds * inside
 
-    def at(self, t: float) -> ReferenceSample:
-        theta, rate, acc = self.profile(np.array(t))
+    def references(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The reference at many times at once: quaternions (n, 4), rates (n, 3), accelerations (n, 3).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
+        theta, rate, acc = self.profile(np.atleast_1d(t))
         n = np.asarray(self.axis)
-        return ReferenceSample(Rotation.from_rotvec(n * float(theta)), n * float(rate), n * float(acc))
+        return quat_from_rotvec(theta[:, None] * n), rate[:, None] * n, acc[:, None] * n
+
+    def at(self, t: float) -> ReferenceSample:
+        """The reference at time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            s.
+        """
+        q, rate, acc = self.references(np.array([t]))
+        return ReferenceSample(q[0], rate[0], acc[0])
 
     @property
-    def final_attitude(self) -> Rotation:
-        return Rotation.from_rotvec(np.asarray(self.axis) * self.angle)
+    def final_quaternion(self) -> np.ndarray:
+        """The target attitude (scalar-last quaternion), shape (4,)."""
+        return quat_from_rotvec(np.asarray(self.axis) * self.angle)
+
+    @property
+    def final_rotvec(self) -> np.ndarray:
+        """The target attitude as a rotation vector, rad, shape (3,)."""
+        return np.asarray(self.axis) * self.angle
 
     def peak_acceleration(self) -> float:
         """max |theta''| = 10 sqrt(3) / 3 |angle| / T^2, rad/s^2."""

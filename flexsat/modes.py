@@ -28,9 +28,11 @@ from .classify import ModeLabel, classify
 from .shapes import ModeShape
 from .spacecraft import Spacecraft
 
-__all__ = ["GlobalModes", "solve_global_modes", "METHODS"]
+__all__ = ["GlobalModes", "solve_global_modes"]
 
 METHODS = ("block", "dense")
+#: The largest m_t and n_t accepted (the polynomials lose precision beyond).
+MAX_TERMS = 40
 #: Eigenvalues below this fraction of the largest count as rigid (zero-frequency) in the dense path.
 RIGID_TOLERANCE = 1e-13
 
@@ -148,6 +150,9 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     """
     if method not in METHODS:
         raise ValueError(f"method={method!r}: must be one of {', '.join(METHODS)}")
+    for name, value in (("mt", mt), ("nt", nt)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= MAX_TERMS:
+            raise ValueError(f"{name}={value!r}: must be an integer in 1..{MAX_TERMS}")
     mats = system_matrices(spacecraft, mt, nt)
     if method == "dense":
         omega2, vectors, rigid = _solve_dense(mats)

@@ -16,16 +16,16 @@ Inputs u = [T_x, T_y, T_z, F_x, F_y, F_z]: torques (N m) and forces (N) on the h
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from .assembly import RIGID_NAMES
 from .modal_identities import select_by_inertia_fraction
-from .modes import GlobalModes
+from .modes import MAX_TERMS, GlobalModes, solve_global_modes
+from .params import ParameterError, int_range, open_unit_interval, param, validate
 
-__all__ = ["ReducedModel", "reduced_model", "deflection_matrix", "TIP_POINTS", "INPUT_NAMES"]
+__all__ = ["ReducedModel", "reduced_model", "first_order", "ModelSpec", "TIP_POINTS"]
 
 INPUT_NAMES = ("T_x", "T_y", "T_z", "F_x", "F_y", "F_z")
 #: The tip points whose elastic deflection is an output: (name, panel, x / L, y / b).
@@ -126,16 +126,7 @@ class ReducedModel:
         C : ndarray, shape (12 + 6 + N, 2 (6 + N))
         D : ndarray, shape (12 + 6 + N, 6)
         """
-        n = self.n_dof
-        minv_k = np.linalg.solve(self.mass, self.stiffness)
-        minv_c = np.linalg.solve(self.mass, self.damping_matrix)
-        minv_b = np.linalg.solve(self.mass, self.input_matrix)
-        a = np.zeros((2 * n, 2 * n))
-        a[:n, n:] = np.eye(n)
-        a[n:, :n] = -minv_k
-        a[n:, n:] = -minv_c
-        b = np.zeros((2 * n, 6))
-        b[n:] = minv_b
+        a, b = first_order(self.mass, self.damping_matrix, self.stiffness, self.input_matrix)
         return a, b, self.output_matrix(), np.zeros((len(self.output_names), 6))
 
     def output_matrix(self) -> np.ndarray:
@@ -174,6 +165,35 @@ class ReducedModel:
         return np.asarray(eta) @ deflection_matrix(self.modes, self.panel_coefficients, x, y, panel).T
 
 
+def first_order(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray,
+                inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x' = A x + B u of M q'' + C q' + K q = B_q u with x = [q, q'].
+
+    A = [[0, I], [-M^-1 K, -M^-1 C]], B = [[0], [M^-1 B_q]].
+
+    Parameters
+    ----------
+    mass, damping, stiffness : ndarray, shape (n, n)
+        M, C, K.
+    inputs : ndarray, shape (n, m)
+        B_q.
+
+    Returns
+    -------
+    A : ndarray, shape (2 n, 2 n)
+    B : ndarray, shape (2 n, m)
+    """
+    n, m = inputs.shape
+    minv = np.linalg.solve(mass, np.hstack([stiffness, damping, inputs]))
+    a = np.zeros((2 * n, 2 * n))
+    a[:n, n:] = np.eye(n)
+    a[n:, :n] = -minv[:, :n]
+    a[n:, n:] = -minv[:, n : 2 * n]
+    b = np.zeros((2 * n, m))
+    b[n:] = minv[:, 2 * n :]
+    return a, b
+
+
 def deflection_matrix(modes: GlobalModes, coefficients: np.ndarray, x: np.ndarray, y: np.ndarray,
                       panel: str) -> np.ndarray:
     """Elastic deflection (m) of each kept mode at panel points, shape (n_points, N), Eq. (21)."""
@@ -190,7 +210,7 @@ def deflection_matrix(modes: GlobalModes, coefficients: np.ndarray, x: np.ndarra
 def reduced_model(
     modes: GlobalModes,
     n_modes: int | None = None,
-    damping: float | Sequence[float] = 0.005,
+    damping: float | tuple[float, ...] = 0.005,
     inertia_fraction: float | None = None,
 ) -> ReducedModel:
     """Build the reduced model from the first N global modes.
@@ -250,3 +270,59 @@ def reduced_model(
         for _, panel, xs, ys in TIP_POINTS
     ])
     return ReducedModel(modes, kept, omega, zeta, mass, damp, stiffness, inputs, tips, coef)
+
+
+def _damping_ratios(value: float | tuple[float, ...]) -> str | None:
+    values = value if isinstance(value, tuple) else (value,)
+    return None if all(0 <= v < 1 for v in values) else "damping ratios must be in [0, 1)"
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """Which reduced model to build: the ``[model]`` section of a scenario.
+
+    Parameters
+    ----------
+    mt, nt : int
+        Length and width polynomials m_t, n_t of the Ritz basis (Eq. 21).
+    modes : int, optional
+        Global modes kept, lowest first (12 when ``inertia_fraction`` is not given).
+    inertia_fraction : float, optional
+        Keep modes until this share of the panels' x/y inertia is captured, in (0, 1).
+    damping : float or tuple of float
+        Modal damping ratio zeta, one for all kept modes or one per mode, in [0, 1).
+    """
+
+    mt: int = param(11, "-", "length polynomials m_t", int_range(1, MAX_TERMS))
+    nt: int = param(7, "-", "width polynomials n_t", int_range(1, MAX_TERMS))
+    modes: int | None = param(None, "-", "global modes kept (12 unless inertia_fraction is given)",
+                              int_range(0, 2 * MAX_TERMS**2))
+    inertia_fraction: float | None = param(None, "-", "keep modes until this share of the panels' x/y "
+                                           "inertia is captured", open_unit_interval)
+    damping: float | tuple[float, ...] = param(0.005, "-", "modal damping ratio zeta (one, or one per mode)",
+                                               _damping_ratios)
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.modes is not None and self.inertia_fraction is not None:
+            raise ParameterError("modes", self.modes, "give modes or inertia_fraction, not both")
+        if self.modes is None and self.inertia_fraction is None:
+            object.__setattr__(self, "modes", 12)
+
+    def build(self, spacecraft) -> tuple[GlobalModes, ReducedModel]:
+        """The global modes of ``spacecraft`` at (mt, nt) and the reduced model this spec keeps.
+
+        Parameters
+        ----------
+        spacecraft : Spacecraft
+        """
+        modes = solve_global_modes(spacecraft, self.mt, self.nt)
+        if self.inertia_fraction is not None:
+            return modes, reduced_model(modes, damping=self.damping, inertia_fraction=self.inertia_fraction)
+        if self.modes > modes.omega.size:
+            raise ParameterError("modes", self.modes, f"the truncation ({self.mt}, {self.nt}) has only "
+                                 f"{modes.omega.size} global modes")
+        try:
+            return modes, reduced_model(modes, self.modes, damping=self.damping)
+        except ValueError as exc:  # e.g. a damping list of the wrong length
+            raise ParameterError("damping", self.damping, str(exc).split(": ", 1)[-1]) from None

@@ -6,9 +6,8 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from .io import write_atomic
+from .rotations import error_rotvec, quat_from_rotvec
 
 __all__ = ["SimulationResult", "Metrics"]
 
@@ -76,17 +75,28 @@ class SimulationResult:
         Reference attitude (rotation vector), rad.
     attitude_error : ndarray, shape (n, 3)
         Rotation vector of reference^-1 * attitude, body axes, rad.
-    omega : ndarray, shape (n, 3)
-        Body rates, rad/s.
+    body_rate : ndarray, shape (n, 3)
+        Body angular rates, rad/s.
     position, velocity : ndarray, shape (n, 3)
         Hub centre, m (inertial) and m/s (body).
     torque, torque_command : ndarray, shape (n, 3)
         Applied (saturated) and commanded torque over [t_k, t_k+1), N m.
     modal, modal_rate : ndarray, shape (n, N)
+        Modal coordinates (kg^1/2 m) and rates (kg^1/2 m/s).
     tip_points : ndarray, shape (n, 6)
         Elastic deflection at the model's TIP_POINTS, m.
     info : dict of ndarray, shape (n,)
         Controller diagnostics.
+    target : ndarray, shape (3,)
+        Final target attitude (rotation vector), rad.
+    maneuver_end : float
+        End of the reference maneuver, s.
+    torque_limit : ndarray, shape (3,)
+        Per-axis torque limit, N m.
+    method : str
+        The plant that produced the run.
+    mode_labels : tuple of str
+        Labels of the kept modes.
     """
 
     t: np.ndarray
@@ -94,7 +104,7 @@ class SimulationResult:
     quaternion: np.ndarray
     reference: np.ndarray
     attitude_error: np.ndarray
-    omega: np.ndarray
+    body_rate: np.ndarray
     position: np.ndarray
     velocity: np.ndarray
     torque: np.ndarray
@@ -103,7 +113,7 @@ class SimulationResult:
     modal_rate: np.ndarray
     tip_points: np.ndarray
     info: dict[str, np.ndarray]
-    target: np.ndarray  # (3,) final target attitude, rotation vector
+    target: np.ndarray
     maneuver_end: float
     torque_limit: np.ndarray
     method: str
@@ -121,8 +131,8 @@ class SimulationResult:
 
     def pointing_error_deg(self) -> np.ndarray:
         """Angle to the final target attitude, deg, shape (n,)."""
-        err = Rotation.from_rotvec(self.target).inv() * Rotation.from_quat(self.quaternion)
-        return np.rad2deg(err.magnitude())
+        err = error_rotvec(quat_from_rotvec(self.target), self.quaternion)
+        return np.rad2deg(np.linalg.norm(err, axis=-1))
 
     def metrics(self, pointing_tolerance_deg: float = 0.01, window: tuple[float, float] | None = None) -> Metrics:
         """Metrics over the run; ``window`` (s) defaults to [end of maneuver, end of run]."""
@@ -166,7 +176,7 @@ class SimulationResult:
         """Every series as a named array (the ``timeseries.npz`` content)."""
         out = {
             "t": self.t, "attitude": self.attitude, "quaternion": self.quaternion,
-            "reference": self.reference, "attitude_error": self.attitude_error, "omega": self.omega,
+            "reference": self.reference, "attitude_error": self.attitude_error, "body_rate": self.body_rate,
             "position": self.position, "velocity": self.velocity, "torque": self.torque,
             "torque_command": self.torque_command, "modal": self.modal, "modal_rate": self.modal_rate,
             "tip_deflection": self.tip_deflection, "tip_points": self.tip_points,
@@ -179,9 +189,10 @@ class SimulationResult:
         return out
 
     def write_npz(self, path: str | os.PathLike) -> None:
-        """Write :meth:`arrays` to ``path`` (.npz) directly; see :meth:`save_npz` for the atomic form."""
-        np.savez_compressed(path, **self.arrays())
+        """Write :meth:`arrays` to ``path`` (.npz); ``flexsat.io.write_atomic`` makes it atomic.
 
-    def save_npz(self, path: str | os.PathLike) -> None:
-        """Write :meth:`arrays` to ``path`` (.npz), completely or not at all."""
-        write_atomic(path, self.write_npz)
+        Parameters
+        ----------
+        path : str or path-like
+        """
+        np.savez_compressed(path, **self.arrays())

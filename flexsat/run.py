@@ -1,4 +1,4 @@
-"""Run a scenario end to end: modes, reduced model, controller, simulation, metrics."""
+"""Run a scenario end to end: modes, reduced model, controller, simulation, metrics (application layer)."""
 
 from __future__ import annotations
 
@@ -7,20 +7,35 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .modes import GlobalModes, solve_global_modes
-from .reduced import ReducedModel, reduced_model
+from .modes import GlobalModes
+from .params import ParameterError
+from .reduced import ReducedModel
 from .result import Metrics, SimulationResult
 from .scenario import Scenario, ScenarioError
 from .simulator import simulate
 
-__all__ = ["RunOutput", "build_model", "run_scenario"]
+__all__ = ["RunOutput", "run_scenario", "build_model"]
 
 
 @dataclass(frozen=True)
 class RunOutput:
+    """Everything one run made.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    modes : GlobalModes
+    model : ReducedModel
+    controller : object
+        The controller after the run (its design is inspectable).
+    result : SimulationResult
+    metrics : Metrics
+    """
+
     scenario: Scenario
     modes: GlobalModes
     model: ReducedModel
+    controller: object
     result: SimulationResult
     metrics: Metrics
 
@@ -36,30 +51,33 @@ class RunOutput:
 
 
 def build_model(scenario: Scenario) -> tuple[GlobalModes, ReducedModel]:
-    """The global modes and reduced model a scenario asks for."""
-    cfg = scenario.model
-    modes = solve_global_modes(scenario.spacecraft, cfg["mt"], cfg["nt"])
-    if cfg["inertia_fraction"] is not None:
-        model = reduced_model(modes, damping=cfg["damping"], inertia_fraction=cfg["inertia_fraction"])
-    else:
-        if cfg["modes"] > modes.omega.size:
-            raise ScenarioError(f"{scenario.source}: [model] modes = {cfg['modes']}: the truncation "
-                                f"({cfg['mt']}, {cfg['nt']}) has only {modes.omega.size} global modes")
-        model = reduced_model(modes, cfg["modes"], damping=cfg["damping"])
-    return modes, model
+    """The global modes and reduced model a scenario's ``[spacecraft]`` and ``[model]`` ask for.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+    try:
+        return scenario.model.build(scenario.spacecraft)
+    except ParameterError as exc:
+        raise ScenarioError(f"{scenario.source}: [model] {exc}") from None
 
 
 def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None = None) -> RunOutput:
-    """Build everything the scenario names and simulate it."""
-    from controllers.registry import build_controller
+    """Build everything the scenario names and simulate it.
 
+    Parameters
+    ----------
+    scenario : Scenario
+    progress : callable, optional
+        ``progress(done, total)`` after each control interval.
+    """
     modes, model = build_model(scenario)
-    controller = build_controller(scenario.controller_type, scenario.controller_params)
-    sim = scenario.simulation
-    result = simulate(model, controller, scenario.maneuver, sim["t_final"], scenario.rate_hz,
-                      scenario.torque_limit, method=sim["method"], integrator=sim["integrator"],
-                      rtol=sim["rtol"], atol=sim["atol"], disturbance_torque=tuple(sim["disturbance_torque"]),
-                      progress=progress)
-    window = tuple(scenario.output["window"]) if scenario.output["window"] else None
-    metrics = result.metrics(scenario.output["pointing_tolerance_deg"], window)
-    return RunOutput(scenario, modes, model, result, metrics)
+    controller = scenario.controller.build()
+    loop, sim = scenario.controller.loop, scenario.simulation
+    result = simulate(model, controller, scenario.maneuver, scenario.t_final, loop.rate_hz, loop.torque_limit,
+                      method=sim.method, integrator=sim.integrator, rtol=sim.rtol, atol=sim.atol,
+                      disturbance_torque=sim.disturbance_torque, progress=progress)
+    window = scenario.output.window
+    metrics = result.metrics(scenario.output.pointing_tolerance_deg, window)
+    return RunOutput(scenario, modes, model, controller, result, metrics)

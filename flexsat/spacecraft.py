@@ -13,14 +13,19 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-__all__ = ["Hub", "Honeycomb", "Panel", "EquivalentPlate", "Spacecraft", "PARAMETERS"]
+import numpy as np
+
+from .params import ParameterError
+
+__all__ = ["Hub", "Honeycomb", "Panel", "EquivalentPlate", "Spacecraft"]
 
 
 def _positive(name: str, value: float, unit: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name}={value!r}: must be a finite number in {unit}")
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(value):
+        raise ParameterError(name, value, f"must be a finite number in {unit}")
     if value <= 0:
-        raise ValueError(f"{name}={value!r}: must be > 0 {unit}")
+        raise ParameterError(name, value, f"must be > 0 {unit}")
 
 
 @dataclass(frozen=True)
@@ -44,9 +49,7 @@ class Hub:
     def __post_init__(self) -> None:
         _positive("hub_half_side", self.half_side, "m")
         _positive("hub_mass", self.mass, "kg")
-        if len(self.inertia) != 3:
-            raise ValueError(f"hub_inertia={self.inertia!r}: must be three values (Jx, Jy, Jz) in kg m^2")
-        object.__setattr__(self, "inertia", tuple(float(j) for j in self.inertia))
+        object.__setattr__(self, "inertia", _inertia_triple(self.inertia))
         for axis, j in zip("xyz", self.inertia, strict=True):
             _positive(f"hub_inertia J{axis}", j, "kg m^2")
         jx, jy, jz = self.inertia
@@ -178,8 +181,8 @@ class Honeycomb:
         _positive("youngs_modulus", self.youngs_modulus, "Pa")
         _positive("density", self.density, "kg/m^3")
         mu = self.poisson_ratio
-        if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not (-1.0 < mu < 0.5):
-            raise ValueError(f"poisson_ratio={mu!r}: must be in the open interval (-1, 0.5)")
+        if isinstance(mu, bool) or not isinstance(mu, (int, float, np.number)) or not (-1.0 < mu < 0.5):
+            raise ParameterError("poisson_ratio", mu, "must be in the open interval (-1, 0.5)")
         if self.wall_thickness >= 3.0 * self.cell_size / 8.0:
             raise ValueError(
                 f"wall_thickness={self.wall_thickness!r}: must be < 3/8 of cell_size "
@@ -260,6 +263,11 @@ class Spacecraft:
     panel: Panel = dataclasses.field(default_factory=Panel)
     honeycomb: Honeycomb = dataclasses.field(default_factory=Honeycomb)
 
+    def __post_init__(self) -> None:
+        for name, kind in (("hub", Hub), ("panel", Panel), ("honeycomb", Honeycomb)):
+            if not isinstance(getattr(self, name), kind):
+                raise ParameterError(name, getattr(self, name), f"must be a {kind.__name__}")
+
     @classmethod
     def table2(cls) -> Spacecraft:
         """The spacecraft of Table 2: L = 8 m, 2b = 2 m, r0 = 1 m, m_R = 150 kg, J = 100 kg m^2."""
@@ -317,6 +325,7 @@ class Spacecraft:
         """m_R + 2 m_panel, kg."""
         return self.hub.mass + 2.0 * self.panel_mass
 
+    @property
     def total_inertia(self) -> tuple[float, float, float]:
         """Whole-spacecraft (undeformed) moments of inertia about the body axes, kg m^2.
 
@@ -336,13 +345,17 @@ class Spacecraft:
         )
 
 
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
 def _inertia_triple(value: object) -> tuple[float, float, float]:
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
+    if _is_number(value):
         return (float(value),) * 3
     try:
         items = tuple(value)  # type: ignore[arg-type]
     except TypeError:
         items = ()
-    if len(items) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in items):
-        raise ValueError(f"hub_inertia={value!r}: must be one number or three [Jx, Jy, Jz], kg m^2")
+    if len(items) != 3 or not all(_is_number(v) for v in items):
+        raise ParameterError("hub_inertia", value, "must be one number or three [Jx, Jy, Jz], kg m^2")
     return tuple(float(v) for v in items)  # type: ignore[return-value]

@@ -159,7 +159,7 @@ def write_simulation(run, path: str | os.PathLike, exaggeration: float | None = 
             _scalars(rec, rr, f"plots/attitude/{axis}", t, np.rad2deg(res.attitude[:, i]))
             _scalars(rec, rr, f"plots/reference/{axis}", t, np.rad2deg(res.reference[:, i]))
             _scalars(rec, rr, f"plots/attitude_error/{axis}", t, np.rad2deg(res.attitude_error[:, i]))
-            _scalars(rec, rr, f"plots/rates/{axis}", t, np.rad2deg(res.omega[:, i]))
+            _scalars(rec, rr, f"plots/rates/{axis}", t, np.rad2deg(res.body_rate[:, i]))
             _scalars(rec, rr, f"plots/torque/{axis}", t, res.torque[:, i])
             _scalars(rec, rr, f"plots/torque_command/{axis}", t, res.torque_command[:, i])
             _scalars(rec, rr, f"plots/saturated/{axis}", t, res.saturated[:, i].astype(float))

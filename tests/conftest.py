@@ -10,6 +10,8 @@ import pytest
 from flexsat import Spacecraft, solve_global_modes
 
 DATA = Path(__file__).parent / "data"
+#: The shipped scenario files.
+SCENARIOS = sorted((Path(__file__).parent.parent / "scenarios").glob("*.toml"))
 
 
 def read_table(name: str) -> list[dict[str, str]]:

@@ -89,19 +89,6 @@ def test_modes_identities_columns(capsys):
     assert rows[2]["cumulative_fraction"]["z"] >= rows[0]["cumulative_fraction"]["z"]
 
 
-def test_core_imports_neither_rerun_nor_casadi():
-    """The numerical core and the simulator work without the adapters being imported."""
-    core = ("import sys, flexsat, flexsat.modes, flexsat.reduced, flexsat.simulator, flexsat.scenario, "
-            "flexsat.run, flexsat.sweep, flexsat.cli; "
-            "print([m for m in ('rerun', 'casadi', 'matplotlib', 'control') if m in sys.modules])")
-    proc = subprocess.run([sys.executable, "-c", core], capture_output=True, text=True, check=True)
-    assert proc.stdout.strip() == "[]"
-    ctrl = ("import sys, controllers.lqr, controllers.registry; "
-            "print([m for m in ('rerun', 'casadi') if m in sys.modules])")  # MPC loads casadi on demand
-    proc = subprocess.run([sys.executable, "-c", ctrl], capture_output=True, text=True, check=True)
-    assert proc.stdout.strip() == "[]"
-
-
 def test_unwritable_output_is_one_line_exit_2(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")

@@ -10,10 +10,10 @@ from controllers.shaping import ShapedPD, shaper
 from flexsat.maneuver import Slew
 from flexsat.reduced import reduced_model
 from flexsat.run import run_scenario
-from flexsat.scenario import load_scenario
+from flexsat.scenario import load_scenario, replace_section
 from flexsat.simulator import InitialState, simulate
 
-from .test_scenario import SCENARIOS
+from .conftest import SCENARIOS
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +31,8 @@ def test_scalar_dlqr_matches_the_analytic_riccati_solution():
     dt, q, r = 0.1, 3.0, 0.5
     s = (q * dt**2 + np.sqrt(q**2 * dt**4 + 4 * dt**2 * q * r)) / (2 * dt**2)
     k_exact = dt * s / (r + dt**2 * s)
-    k, poles = checked_dlqr(np.array([[1.0]]), np.array([[dt]]), np.array([[q]]), np.array([[r]]))
+    k, riccati, poles = checked_dlqr(np.array([[1.0]]), np.array([[dt]]), np.array([[q]]), np.array([[r]]))
+    assert riccati[0, 0] == pytest.approx(s, rel=1e-12)
     assert k[0, 0] == pytest.approx(k_exact, rel=1e-12)
     assert poles[0] == pytest.approx(1 - dt * k_exact, rel=1e-12)
 
@@ -42,16 +43,16 @@ def test_marginal_closed_loop_is_rejected(modes_11x7):
     or with the attitude unweighted, there is no stabilising solution: a clear error too."""
     dm = design_model(reduced_model(modes_11x7, 12, damping=1e-9), 0.1)
     with pytest.raises(ValueError, match="marginal"):
-        design_lqr(dm, LQRWeights(modal=0.0, modal_rate=0.0))
+        design_lqr(dm, LQRWeights(modal_weight=0.0, modal_rate_weight=0.0))
     dm0 = design_model(reduced_model(modes_11x7, 12, damping=0.0), 0.1)
     with pytest.raises(ValueError, match="no stabilising solution"):
-        design_lqr(dm0, LQRWeights(modal=0.0, modal_rate=0.0))
+        design_lqr(dm0, LQRWeights(modal_weight=0.0, modal_rate_weight=0.0))
 
 
 def test_default_lqr_closed_loop_poles_stable_with_margin(model12):
     design = design_lqr(design_model(model12, 0.1))
     assert design.spectral_radius < 1 - 1e-4
-    design_i = design_lqr(design_model(model12, 0.1), LQRWeights(integral=1e2), integral=True)
+    design_i = design_lqr(design_model(model12, 0.1), LQRWeights(integral_weight=1e2), integral=True)
     assert design_i.spectral_radius < 1 - 1e-5
 
 
@@ -72,7 +73,7 @@ def test_shapers_cancel_the_mode_they_are_tuned_on():
 def test_unconstrained_mpc_equals_lqr(model12):
     """Terminal weight = Riccati solution: the unconstrained MPC's moves are the LQR's."""
     hold = Slew.from_degrees([0, 1, 0], 0.0, 10.0)  # regulation about the initial attitude
-    init = InitialState(omega=(0.002, -0.003, 0.001), modal=tuple(0.01 * np.sin(np.arange(1, 13))))
+    init = InitialState(body_rate=(0.002, -0.003, 0.001), modal=tuple(0.01 * np.sin(np.arange(1, 13))))
     big = 1e6  # torque limit that never binds
     lqr = simulate(model12, LQR(), hold, 20.0, 10.0, big, method="linear", initial=init)
     mpc = simulate(model12, MPC(horizon=60), hold, 20.0, 10.0, big, method="linear", initial=init)
@@ -95,8 +96,8 @@ def test_mpc_torque_rate_limit_holds(model12, slew):
 
 def test_mpc_tip_deflection_bound_holds_in_simulation():
     path = [p for p in SCENARIOS if p.stem == "slew_y_mpc_tip_bound"][0]
-    scenario = load_scenario(path).replace_simulation(method="linear")
-    bound = scenario.controller_params["tip_bound"]
+    scenario = replace_section(load_scenario(path), "simulation", method="linear")
+    bound = scenario.controller.params.tip_bound
     run = run_scenario(scenario)
     tips = np.abs(run.result.tip_points).max()
     assert tips <= bound * (1 + 1e-6)
@@ -122,7 +123,7 @@ def default_slew_runs(model12, slew):
     for name in ("lqr", "mpc", "pd"):
         path = [p for p in SCENARIOS if p.stem == f"slew_y_{name}"][0]
         out[name] = run_scenario(load_scenario(path)).metrics
-    for name, ctrl in (("kalman", LQR(estimator="kalman")), ("shaped", ShapedPD("ZVD", 0.5))):
+    for name, ctrl in (("kalman", LQR(estimator="kalman")), ("shaped", ShapedPD(shaper="ZVD", bandwidth=0.5))):
         out[name] = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear").metrics()
     return out
 
@@ -168,7 +169,7 @@ def test_integral_action_removes_the_steady_error_of_a_constant_disturbance(mode
     """Type-1 loop: without integral action a constant torque leaves e = K_att^-1 T_d; with it, zero."""
     kw = {"method": "linear", "disturbance_torque": (0.0, 0.02, 0.0)}
     plain = simulate(model12, LQR(), slew, 200.0, 10.0, 1.0, **kw).metrics()
-    integ = simulate(model12, LQR(LQRWeights(integral=1e2), integral=True), slew, 200.0, 10.0, 1.0, **kw).metrics()
+    integ = simulate(model12, LQR(integral_weight=1e2, integral=True), slew, 200.0, 10.0, 1.0, **kw).metrics()
     assert plain.final_pointing_error_deg > 0.01 and plain.settling_time_s is None
     assert integ.final_pointing_error_deg < 1e-5 and integ.settling_time_s < 80.0
 

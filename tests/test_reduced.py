@@ -39,7 +39,7 @@ def test_modal_damping_ratio_is_recovered(modes_9x5):
 def test_low_frequency_torque_to_attitude_gain_is_rigid_inertia(table2, modes_11x7):
     """theta_i / T_i -> 1 / (I_i s^2) as s -> 0, with I_i the whole spacecraft's inertia."""
     sys = reduced_model(modes_11x7, 12).to_statespace()
-    inertia = table2.total_inertia()
+    inertia = table2.total_inertia
     s = 1e-4j
     g = sys(s)
     for axis, name in enumerate("xyz"):

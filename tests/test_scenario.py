@@ -8,7 +8,7 @@ import pytest
 
 from flexsat.cli import main
 from flexsat.run import run_scenario
-from flexsat.scenario import ScenarioError, default_scenario, load_scenario
+from flexsat.scenario import ScenarioError, default_scenario, load_scenario, replace_section
 
 SCENARIOS = sorted((Path(__file__).parent.parent / "scenarios").glob("*.toml"))
 
@@ -19,11 +19,11 @@ def test_there_are_scenarios():
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_every_scenario_loads_and_runs(path):
-    scenario = load_scenario(path).replace_simulation(t_final=3.0, method="linear")
+    scenario = replace_section(load_scenario(path), "simulation", t_final=3.0, method="linear")
     run = run_scenario(scenario)
     assert run.result.t[-1] == pytest.approx(3.0)
     assert np.all(np.isfinite(run.result.attitude))
-    assert run.metrics.max_torque_nm <= max(scenario.torque_limit) + 1e-12
+    assert run.metrics.max_torque_nm <= max(scenario.controller.loop.torque_limit) + 1e-12
 
 
 def test_default_scenario_is_table2_30deg_about_y():
@@ -41,7 +41,7 @@ def _write(tmp_path, text):
 @pytest.mark.parametrize("text,needles", [
     ("[maneuver]\nangel_deg = 10\n", ["bad.toml", "[maneuver] angel_deg", "did you mean 'angle_deg'"]),
     ("[spacecraft]\npanel_lenght = 4.0\n", ["[spacecraft] panel_lenght", "did you mean 'panel_length'"]),
-    ("[maneuver]\nangle_deg = 'ten'\n", ["[maneuver] angle_deg", "expected a number"]),
+    ("[maneuver]\nangle_deg = 'ten'\n", ["[maneuver] angle_deg", "expected a finite number"]),
     ("[maneuver]\nduration = -5\n", ["[maneuver] duration", "must be > 0"]),
     ("[model]\nmt = 2.5\n", ["[model] mt", "integer"]),
     ("[controller]\ntype = 'pid'\n", ["[controller] type", "must be one of"]),
@@ -81,7 +81,7 @@ def test_cli_simulate_writes_summary_and_timeseries(tmp_path, capsys):
     ts = np.load(out / "timeseries.npz")
     n = ts["t"].size
     assert n == 51
-    assert ts["attitude"].shape == (n, 3) and ts["omega"].shape == (n, 3) and ts["torque"].shape == (n, 3)
+    assert ts["attitude"].shape == (n, 3) and ts["body_rate"].shape == (n, 3) and ts["torque"].shape == (n, 3)
     assert ts["tip_deflection"].shape == (n, 2) and ts["modal"].shape == (n, 12)
     assert sorted(p.name for p in out.iterdir()) == ["summary.json", "timeseries.npz"]
     assert capsys.readouterr().out.count("\n") == 1
@@ -114,7 +114,7 @@ def test_cli_compare_prints_table_and_writes_plots(tmp_path, capsys):
 
 
 def test_default_simulate_is_the_lqr_slew():
-    assert default_scenario().controller_type == "lqr"
+    assert default_scenario().controller.type == "lqr"
 
 
 def test_more_modes_than_the_truncation_is_an_error(tmp_path, capsys):
@@ -133,8 +133,8 @@ def test_short_run_reports_no_residual_and_writes_strict_json(tmp_path):
 
 def test_controller_checks_are_reported_with_the_file(tmp_path):
     path = _write(tmp_path, "[controller]\ntype = 'open-loop'\ntorque_profile = [[0, 5, 0, 1, 0], [3, 6, 0, 1, 0]]\n")
-    with pytest.raises(ScenarioError, match=r"bad.toml: \[controller\] torque_profile: rows overlap"):
+    with pytest.raises(ScenarioError, match=r"bad.toml: \[controller\] torque_profile = .*: rows overlap"):
         load_scenario(path)
     path = _write(tmp_path, "[controller]\ntype = 'pd'\nhorizon = 40\n")
-    with pytest.raises(ScenarioError, match=r"\[controller\] horizon: unknown key .*bandwidth.*rate_hz"):
+    with pytest.raises(ScenarioError, match=r"\[controller\] horizon = 40: unknown key .*rate_hz.*bandwidth"):
         load_scenario(path)

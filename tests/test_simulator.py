@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 from controllers.open_loop import OpenLoop, bang_bang_profile
 from flexsat import solve_global_modes
 from flexsat.dynamics import NonlinearDynamics, bortz_rate
+from flexsat.io import write_atomic
 from flexsat.maneuver import Slew
 from flexsat.reduced import reduced_model
 from flexsat.simulator import InitialState, simulate
@@ -68,17 +69,16 @@ class _Zero:
 def test_free_motion_conserves_inertial_angular_momentum_and_energy(model6):
     """No torque, large initial rates, zeta = 0: H and T + U are first integrals."""
     dyn = NonlinearDynamics.from_model(model6)
-    init = InitialState(omega=(0.05, -0.08, 0.06), velocity=(0.01, 0.0, -0.02),
+    init = InitialState(body_rate=(0.05, -0.08, 0.06), velocity=(0.01, 0.0, -0.02),
                         modal=(0.01, -0.02, 0.0, 0.005, 0.0, 0.0))
     slew = Slew.from_degrees([0, 1, 0], 1.0, 10.0)
     res = simulate(model6, _Zero(), slew, 20.0, 5.0, 1.0, method="nonlinear", initial=init,
                    rtol=1e-12, atol=1e-14)
     h_all, e_all = [], []
     for k in range(res.t.size):
-        y = np.concatenate([res.position[k], np.zeros(3), res.modal[k], res.velocity[k], res.omega[k],
+        y = np.concatenate([res.position[k], np.zeros(3), res.modal[k], res.velocity[k], res.body_rate[k],
                             res.modal_rate[k]])
-        att = Rotation.from_quat(res.quaternion[k])
-        p, h = dyn.inertial_momenta(y, att)
+        p, h = dyn.inertial_momenta(y, res.quaternion[k])
         h_all.append(h)
         e_all.append(dyn.energy(y))
     h_all = np.array(h_all)
@@ -93,8 +93,8 @@ def test_stiff_panels_give_the_rigid_body_answer(table2):
     model = reduced_model(solve_global_modes(stiff, 7, 5), 6, damping=0.0)
     slew = Slew.from_degrees([0, 1, 0], 10.0, 40.0)
     profile = [[0.0, 10.0, 0.0, 1.0, 0.0], [10.0, 20.0, 0.0, -1.0, 0.0]]
-    res = simulate(model, OpenLoop(profile), slew, 30.0, 10.0, 2.0, method="linear")  # stiff: exact ZOH
-    iy = stiff.total_inertia()[1]
+    res = simulate(model, OpenLoop(torque_profile=profile), slew, 30.0, 10.0, 2.0, method="linear")  # stiff: exact ZOH
+    iy = stiff.total_inertia[1]
     t = res.t
     theta = np.where(t < 10, 0.5 * t**2 / iy, 50 / iy + 10 * (t - 10) / iy - 0.5 * (t - 10) ** 2 / iy)
     theta = np.where(t > 20, 100 / iy, theta)
@@ -105,8 +105,8 @@ def test_stiff_panels_give_the_rigid_body_answer(table2):
 def test_small_angles_nonlinear_equals_linear(model6):
     slew = Slew.from_degrees([1, 1, 0], 0.05, 20.0)
     profile = [[0.0, 5.0, 0.001, 0.002, -0.001], [5.0, 10.0, -0.001, -0.002, 0.001]]
-    lin = simulate(model6, OpenLoop(profile), slew, 30.0, 10.0, 1.0, method="linear")
-    non = simulate(model6, OpenLoop(profile), slew, 30.0, 10.0, 1.0, method="nonlinear")
+    lin = simulate(model6, OpenLoop(torque_profile=profile), slew, 30.0, 10.0, 1.0, method="linear")
+    non = simulate(model6, OpenLoop(torque_profile=profile), slew, 30.0, 10.0, 1.0, method="nonlinear")
     scale = np.abs(lin.attitude).max()  # ~2e-4 rad: second-order terms are ~1e-4 of the response
     assert np.abs(lin.attitude - non.attitude).max() < 1e-3 * scale
     assert np.abs(lin.tip_points - non.tip_points).max() < 1e-3 * np.abs(lin.tip_points).max()
@@ -116,7 +116,7 @@ def test_open_loop_bang_bang_slew_reaches_target_and_metrics(model6):
     slew = Slew.from_degrees([0, 1, 0], 30.0, 60.0)
     inertia = model6.mass[3:6, 3:6]
     prof = bang_bang_profile(slew, inertia, np.ones(3))
-    res = simulate(model6, OpenLoop(prof), slew, 90.0, 10.0, 1.0, method="linear")
+    res = simulate(model6, OpenLoop(torque_profile=prof), slew, 90.0, 10.0, 1.0, method="linear")
     m = res.metrics(pointing_tolerance_deg=0.5)
     assert m.max_torque_nm == pytest.approx(1.0)
     assert m.final_pointing_error_deg < 0.5  # rigid-body profile, flexible plant: a small miss
@@ -126,7 +126,7 @@ def test_open_loop_bang_bang_slew_reaches_target_and_metrics(model6):
 
 def test_saturation_is_applied_and_reported(model6):
     slew = Slew.from_degrees([0, 1, 0], 5.0, 20.0)
-    res = simulate(model6, OpenLoop([[0.0, 2.0, 0.0, 3.0, 0.0]]), slew, 4.0, 10.0, 1.0, method="linear")
+    res = simulate(model6, OpenLoop(torque_profile=[[0.0, 2.0, 0.0, 3.0, 0.0]]), slew, 4.0, 10.0, 1.0, method="linear")
     assert np.abs(res.torque).max() == pytest.approx(1.0)
     assert res.torque_command[:, 1].max() == pytest.approx(3.0)
     assert res.metrics().saturation_fraction == pytest.approx(0.5)
@@ -134,9 +134,9 @@ def test_saturation_is_applied_and_reported(model6):
 
 def test_result_saved_atomically_as_npz(model6, tmp_path):
     slew = Slew.from_degrees([0, 1, 0], 5.0, 20.0)
-    res = simulate(model6, OpenLoop([[0.0, 2.0, 0.0, 0.5, 0.0]]), slew, 3.0, 10.0, 1.0, method="linear")
+    res = simulate(model6, OpenLoop(torque_profile=[[0.0, 2.0, 0.0, 0.5, 0.0]]), slew, 3.0, 10.0, 1.0, method="linear")
     path = tmp_path / "ts.npz"
-    res.save_npz(path)
+    write_atomic(path, res.write_npz)
     data = np.load(path)
     assert data["t"].shape == (31,) and data["attitude"].shape == (31, 3)
     assert data["tip_deflection"].shape == (31, 2) and data["modal"].shape == (31, 6)

@@ -13,7 +13,7 @@ from flexsat.telemetry import panel_grid
 
 rerun_chunk = pytest.importorskip("rerun.chunk")
 
-from .test_scenario import SCENARIOS  # noqa: E402
+from .conftest import SCENARIOS  # noqa: E402
 
 
 def _read(path):
@@ -66,7 +66,7 @@ def test_logged_vertices_equal_the_modal_superposition_from_the_result_file(reco
     meta = json.loads(_column(ent["/meta"], "TextDocument:text", static=True)[0][0])
     exag = meta["exaggeration"]
     scenario = load_scenario([p for p in SCENARIOS if p.stem == "slew_y_mpc"][0])
-    modes = solve_global_modes(scenario.spacecraft, scenario.model["mt"], scenario.model["nt"])
+    modes = solve_global_modes(scenario.spacecraft, scenario.model.mt, scenario.model.nt)
     x, y, _ = panel_grid(8.0, 1.0, *meta["grid"])
     k = 87  # t = 8.7 s
     eta = ts["modal"][k]

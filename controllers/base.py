@@ -1,0 +1,65 @@
+"""The base class of flexsat's controllers, and the contract a new controller implements.
+
+A controller class declares
+
+``name``
+    Its ``[controller] type`` in the table of controller types (``flexsat.controller_types``).
+``Params``
+    A frozen dataclass of :func:`flexsat.params.param` fields whose ``__post_init__`` calls
+    :func:`flexsat.params.validate` (and any cross-field check). Its fields *are* the
+    controller's scenario keys: the schema, defaults, units and range checks are read from it.
+``reset(context)``
+    Design for the run (:class:`flexsat.interface.ControlContext`: model, interval, torque limit,
+    maneuver) and clear the state of any previous run; raise ``ValueError`` if no valid design
+    exists.
+``__call__(t, measurement, reference)``
+    Return the :class:`flexsat.interface.ControlOutput` for the interval starting at ``t`` (s).
+
+and is constructed either from a ``Params`` object or from its fields as keywords:
+
+>>> from controllers.pd import RigidPD
+>>> RigidPD(bandwidth=0.3).params.bandwidth
+0.3
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from flexsat.params import validate
+
+__all__ = ["Controller", "NoParams"]
+
+
+@dataclass(frozen=True)
+class NoParams:
+    """The parameters of a controller that has none."""
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+class Controller:
+    """Base class: stores the validated ``Params`` (see the module docstring for the contract).
+
+    Parameters
+    ----------
+    params : Params, optional
+        The controller's parameters; or give its fields as keywords.
+    **fields
+        Fields of ``Params`` (when ``params`` is not given).
+    """
+
+    name: str = ""
+    Params: type = NoParams
+
+    def __init__(self, params: Any = None, **fields: Any) -> None:
+        if params is not None and fields:
+            raise TypeError(f"{type(self).__name__}: give a {self.Params.__name__} or its fields, not both")
+        if params is None:
+            params = self.Params(**fields)
+        if not isinstance(params, self.Params):
+            raise TypeError(f"{type(self).__name__}: params must be a {self.Params.__name__}, "
+                            f"got {type(params).__name__}")
+        self.params = params

@@ -1,0 +1,25 @@
+"""The controller types a scenario's ``[controller] type`` may name (application layer).
+
+A name -> class table, as scipy's ``METHODS`` in ``solve_ivp``: each class declares its own
+parameters (``cls.Params``, see :mod:`controllers.base`), from which the scenario schema, the
+README's key list and the validation all come. Adding a controller is one line here.
+"""
+
+from __future__ import annotations
+
+from controllers.lqr import LQR
+from controllers.mpc import MPC
+from controllers.open_loop import OpenLoop
+from controllers.pd import RigidPD
+from controllers.shaping import ShapedPD
+
+__all__ = ["CONTROLLERS"]
+
+#: ``[controller] type`` -> controller class.
+CONTROLLERS: dict[str, type] = {
+    "lqr": LQR,
+    "mpc": MPC,
+    "pd": RigidPD,
+    "shaped": ShapedPD,
+    "open-loop": OpenLoop,
+}

@@ -1,0 +1,302 @@
+"""Declared parameters: one field per parameter, with its default, unit, doc and range check.
+
+A parameter set is a frozen dataclass whose fields are declared with :func:`param` and whose
+``__post_init__`` calls :func:`validate`; the field's annotation gives its type, its metadata the
+range check. That is the one place a value is checked: the Python API, scenario files and the
+command line all construct the same object, and every refusal is a :class:`ParameterError`
+naming the key, the value and what is allowed.
+
+>>> from dataclasses import dataclass
+>>> @dataclass(frozen=True)
+... class Gains:
+...     bandwidth: float = param(0.5, "rad/s", "closed-loop bandwidth", check=positive)
+...     def __post_init__(self):
+...         validate(self)
+>>> Gains(bandwidth=2).bandwidth
+2.0
+>>> Gains(bandwidth=-1)
+Traceback (most recent call last):
+...
+flexsat.params.ParameterError: bandwidth = -1: must be > 0 (closed-loop bandwidth, rad/s)
+
+:func:`from_table` builds a set from a mapping (a parsed TOML table), refusing unknown keys with
+the closest valid one, and :func:`describe` lists the fields for documentation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import types
+import typing
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ParameterError", "param", "validate", "from_table", "describe", "positive", "non_negative", "int_range"]
+
+Check = Callable[[Any], "str | None"]
+
+
+class ParameterError(ValueError):
+    """A parameter value that cannot be used.
+
+    Parameters
+    ----------
+    key : str
+        The parameter's name, as a user writes it.
+    value : object
+        The value given.
+    reason : str
+        What is wrong and what is allowed.
+    doc : str, optional
+        What the parameter is (and its unit), appended in parentheses.
+    """
+
+    def __init__(self, key: str, value: Any, reason: str, doc: str = "") -> None:
+        self.key, self.value, self.reason, self.doc = key, value, reason, doc
+        super().__init__(f"{key} = {_show(value)}: {reason}" + (f" ({doc})" if doc else ""))
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def param(default: Any, unit: str, doc: str, check: Check | None = None,
+          choices: Any = None) -> Any:
+    """A dataclass field declaring one parameter.
+
+    Parameters
+    ----------
+    default : object
+        The default value (``None`` where the parameter is optional).
+    unit : str
+        SI unit (``"-"`` for a pure number, ``""`` for a name or flag).
+    doc : str
+        What the parameter is, in a few words.
+    check : callable, optional
+        ``check(value) -> str | None``: an error text for a bad (type-converted) value.
+    choices : iterable of str, optional
+        The allowed names (a mapping's keys, e.g. a name -> class table).
+    """
+    meta = {"unit": unit, "doc": doc, "check": check, "choices": choices}
+    return dataclasses.field(default=default, metadata=meta)
+
+
+# ------------------------------------------------------------------ range checks
+
+
+def positive(value: Any) -> str | None:
+    """A check: every number > 0."""
+    return None if all(v > 0 for v in _flat(value)) else "must be > 0"
+
+
+def non_negative(value: Any) -> str | None:
+    """A check: every number >= 0."""
+    return None if all(v >= 0 for v in _flat(value)) else "must be >= 0"
+
+
+def int_range(lo: int, hi: int) -> Check:
+    """A check: lo <= value <= hi."""
+    return lambda v: None if lo <= v <= hi else f"must be in {lo}..{hi}"
+
+
+def open_unit_interval(value: Any) -> str | None:
+    """A check: 0 < value < 1."""
+    return None if 0 < value < 1 else "must be in (0, 1)"
+
+
+def _flat(value: Any) -> list:
+    if isinstance(value, tuple):
+        return [w for v in value for w in _flat(v)]
+    return [value]
+
+
+# ------------------------------------------------------------------ type conversion
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _convert(value: Any, hint: Any, depth: int = 0) -> Any:
+    """``value`` as type ``hint`` or raise ``TypeError`` with what was expected."""
+    if depth > 4:
+        raise TypeError("too deeply nested")
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        expected = []
+        for option in (a for a in args if a is not type(None)):
+            try:
+                return _convert(value, option, depth + 1)
+            except TypeError as exc:
+                expected.append(str(exc))
+        raise TypeError(" or ".join(expected))
+    if hint is float:
+        number = _number(value)
+        if number is None:
+            raise TypeError("a finite number")
+        return number
+    if hint is int:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+            raise TypeError("an integer")
+        return int(value)
+    if hint is bool:
+        if not isinstance(value, (bool, np.bool_)):
+            raise TypeError("true or false")
+        return bool(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise TypeError("a string")
+        return value
+    if origin is tuple:
+        return _convert_tuple(value, args, depth)
+    raise AssertionError(f"unsupported parameter type {hint!r}")  # pragma: no cover - a schema error
+
+
+def _convert_tuple(value: Any, args: tuple, depth: int) -> tuple:
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
+        raise TypeError(_tuple_name(args))
+    items = list(value)
+    if len(args) == 2 and args[1] is Ellipsis:
+        if not items:
+            raise TypeError(_tuple_name(args))
+        try:
+            return tuple(_convert(v, args[0], depth + 1) for v in items)
+        except TypeError:
+            raise TypeError(_tuple_name(args)) from None
+    if len(items) != len(args):
+        raise TypeError(_tuple_name(args))
+    try:
+        return tuple(_convert(v, a, depth + 1) for v, a in zip(items, args, strict=True))
+    except TypeError:
+        raise TypeError(_tuple_name(args)) from None
+
+
+def _tuple_name(args: tuple) -> str:
+    if len(args) == 2 and args[1] is Ellipsis:
+        inner = "lists of numbers" if typing.get_origin(args[0]) is tuple else "numbers"
+        return f"a list of {inner}"
+    words = {2: "two", 3: "three"}
+    return f"a list of {words.get(len(args), len(args))} numbers"
+
+
+# ------------------------------------------------------------------ the parameter set
+
+
+@typing.no_type_check
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def validate(obj: Any) -> None:
+    """Convert and check every declared field of a frozen dataclass, in place.
+
+    Call it from ``__post_init__``. Each value is converted to its annotated type (numpy scalars
+    and lists are accepted, tuples stored), then checked against its ``choices`` and ``check``.
+
+    Parameters
+    ----------
+    obj : dataclass instance
+        The parameter set being constructed.
+
+    Raises
+    ------
+    ParameterError
+        Naming the first field that is wrong.
+    """
+    hints = _hints(type(obj))
+    for f in dataclasses.fields(obj):
+        if "unit" not in f.metadata:
+            continue
+        value = getattr(obj, f.name)
+        try:
+            converted = _convert(value, hints[f.name])
+        except TypeError as exc:
+            raise ParameterError(f.name, value, f"expected {exc}", _doc(f)) from None
+        choices = f.metadata["choices"]
+        if choices is not None and converted is not None and converted not in tuple(choices):
+            raise ParameterError(f.name, value, f"must be one of {', '.join(map(str, choices))}", _doc(f))
+        check = f.metadata["check"]
+        if check is not None and converted is not None:
+            problem = check(converted)
+            if problem:
+                raise ParameterError(f.name, value, problem, _doc(f))
+        object.__setattr__(obj, f.name, converted)
+
+
+def _doc(f: dataclasses.Field) -> str:
+    unit = f.metadata["unit"]
+    return f.metadata["doc"] + (f", {unit}" if unit and unit != "-" else "")
+
+
+def field_names(cls: type) -> tuple[str, ...]:
+    """The declared parameter names of a parameter set class, in order."""
+    return tuple(f.name for f in dataclasses.fields(cls) if "unit" in f.metadata)
+
+
+def unknown_key(key: str, allowed: typing.Iterable[str]) -> str:
+    """The error text for an unknown key, with the closest allowed one."""
+    allowed = list(allowed)
+    close = difflib.get_close_matches(key, allowed, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return f"unknown key{hint} (allowed: {', '.join(allowed)})"
+
+
+def from_table(cls: type, table: Mapping[str, Any], **fixed: Any) -> Any:
+    """A parameter set from a mapping of its field names (a parsed TOML table).
+
+    Parameters
+    ----------
+    cls : type
+        A frozen dataclass declared with :func:`param` fields.
+    table : mapping
+        Values by field name; absent fields take their default.
+    **fixed
+        Values supplied by the caller rather than the table (not parameters a user sets).
+
+    Raises
+    ------
+    ParameterError
+        For an unknown key (with the closest valid name) or a value its field refuses.
+    """
+    if not isinstance(table, Mapping):
+        raise ParameterError("section", table, "must be a table of key = value")
+    names = field_names(cls)
+    for key in table:
+        if key not in names:
+            raise ParameterError(key, table[key], unknown_key(key, names))
+    return cls(**dict(table), **fixed)
+
+
+def describe(cls: type) -> list[dict[str, Any]]:
+    """The declared fields of a parameter set: name, default, unit, doc and choices.
+
+    Parameters
+    ----------
+    cls : type
+        A frozen dataclass declared with :func:`param` fields.
+    """
+    out = []
+    for f in dataclasses.fields(cls):
+        if "unit" in f.metadata:
+            choices = f.metadata["choices"]
+            out.append({"name": f.name, "default": f.default, "unit": f.metadata["unit"],
+                        "doc": f.metadata["doc"], "choices": tuple(choices) if choices is not None else None})
+    return out
+
+
+def as_dict(obj: Any) -> dict[str, Any]:
+    """The declared fields of a parameter set as JSON-ready values (tuples as lists)."""
+    def plain(v: Any) -> Any:
+        return [plain(w) for w in v] if isinstance(v, tuple) else v
+
+    return {name: plain(getattr(obj, name)) for name in field_names(type(obj))}

@@ -1,0 +1,151 @@
+"""The layers point down only, optional libraries load only where used, and the public API is
+what the README says (issue: architecture)."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: Every project module and its layer; a new module must be placed here.
+LAYERS = {
+    "core": {"flexsat." + m for m in (
+        "params", "rotations", "spacecraft", "polynomials", "assembly", "modes", "classify", "shapes",
+        "cantilever", "modal_identities", "sweep", "convergence", "reduced", "dynamics", "interface", "plants",
+        "simulator", "maneuver", "result")},
+    "controllers": {"controllers", "controllers.base", "controllers.design", "controllers.lqr", "controllers.mpc",
+                    "controllers.pd", "controllers.shaping", "controllers.open_loop"},
+    "application": {"flexsat.scenario", "flexsat.controller_types", "flexsat.run"},
+    "adapters": {"flexsat.cli", "flexsat.cli_sim", "flexsat.plots", "flexsat.telemetry", "flexsat.io",
+                 "flexsat.__main__"},
+    "facade": {"flexsat"},
+}
+RANK = {"core": 0, "controllers": 1, "application": 2, "adapters": 3, "facade": 4}
+HEAVY = ("control", "casadi", "rerun", "matplotlib")
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1]) if parts[-1] == "__init__" else ".".join(parts)
+
+
+def _modules() -> dict[str, Path]:
+    return {_module_name(p): p for pkg in ("flexsat", "controllers") for p in (ROOT / pkg).rglob("*.py")}
+
+
+def _imports(name: str, path: Path) -> set[str]:
+    """Every module imported anywhere in the file (function-level imports included)."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")
+                anchor = anchor[: len(anchor) - node.level + 1]
+                base = ".".join(anchor + ([base] if base else []))
+            # "from pkg import sub" imports the submodule; "from pkg import Name" the package itself
+            subs = {f"{base}.{alias.name}" for alias in node.names}
+            found.update(subs & MODULE_NAMES if subs & MODULE_NAMES else {base})
+    return found
+
+
+MODULE_NAMES = set(_modules())
+
+
+def _graph() -> dict[str, set[str]]:
+    modules = _modules()
+    return {name: {m for m in _imports(name, path) if m in modules} for name, path in modules.items()}
+
+
+def _layer(module: str) -> str:
+    return next(layer for layer, members in LAYERS.items() if module in members)
+
+
+def test_every_module_has_a_layer():
+    placed = set().union(*LAYERS.values())
+    assert set(_modules()) == placed
+
+
+def test_imports_point_down_only():
+    bad = [(m, dep) for m, deps in _graph().items() for dep in deps
+           if RANK[_layer(dep)] > RANK[_layer(m)] and not (m == "flexsat" or dep == "controllers")]
+    assert bad == []
+
+
+def test_no_module_imports_the_facade():
+    """Inside the project, imports name the module (``flexsat.modes``), never ``from flexsat import``."""
+    users = [m for m, deps in _graph().items() if "flexsat" in deps and m != "flexsat"]
+    assert users == []
+
+
+def test_import_graph_has_no_cycle():
+    graph = {m: deps - {"flexsat", "controllers"} for m, deps in _graph().items()}
+    state: dict[str, int] = {}
+
+    def visit(node: str, trail: list[str]) -> None:
+        state[node] = 1
+        for dep in sorted(graph[node]):
+            if state.get(dep) == 1:
+                pytest.fail("import cycle: " + " -> ".join(trail[trail.index(dep):] + [dep]))
+            if dep not in state:
+                visit(dep, trail + [dep])
+        state[node] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])
+
+
+def test_heavy_libraries_are_imported_only_where_used():
+    """control only in controllers.lqr, casadi only in controllers.mpc, rerun only in telemetry,
+    matplotlib only in plots (and the CLI adapters that call them)."""
+    allowed = {"control": {"controllers.lqr", "flexsat.reduced"}, "casadi": {"controllers.mpc"},
+               "rerun": {"flexsat.telemetry", "flexsat.cli_sim"}, "matplotlib": {"flexsat.plots"}}
+    for name, path in _modules().items():
+        heavy = {m.split(".")[0] for m in _imports(name, path)} & set(HEAVY)
+        for lib in heavy:
+            assert name in allowed[lib], f"{name} imports {lib}"
+
+
+BLOCKED_RUN = """
+import sys
+for name in {heavy!r}:
+    sys.modules[name] = None  # any import of it fails
+from flexsat import load_scenario, run_scenario
+from flexsat.scenario import replace_section
+sc = replace_section(load_scenario({path!r}), "simulation", t_final=20.0, method="linear")
+run = run_scenario(sc)
+print(run.scenario.controller.type, run.result.t.size, round(run.metrics.max_torque_nm, 6))
+"""
+
+
+def test_pd_scenario_runs_with_the_heavy_libraries_blocked():
+    code = BLOCKED_RUN.format(heavy=HEAVY, path=str(ROOT / "scenarios" / "slew_y_pd.toml"))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    ctype, samples, peak = proc.stdout.split()
+    assert ctype == "pd" and int(samples) == 201 and float(peak) > 0
+
+
+def test_flexsat_modes_imports_no_heavy_library():
+    code = ("import sys; from flexsat.cli import main; main(['modes', '--count', '2']); "
+            f"print([m for m in {HEAVY!r} if m in sys.modules])")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_public_api_names_the_readme_uses():
+    import flexsat
+
+    for name in ("Spacecraft", "solve_global_modes", "reduced_model", "ReducedModel", "Slew", "simulate",
+                 "SimulationResult", "load_scenario", "run_scenario"):
+        assert name in flexsat.__all__ and hasattr(flexsat, name)
+    assert not {"positive", "int_range", "bortz_rate"} & set(flexsat.__all__)
