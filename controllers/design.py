@@ -40,6 +40,14 @@ class DesignModel:
         Elastic tip deflections (m) from the state.
     inertia : ndarray, shape (3, 3)
         Whole-spacecraft inertia (the theta block of M_c), kg m^2.
+    dt : float
+        Control interval, s.
+    n_modes : int
+        N.
+    modal_stiffness : ndarray, shape (N,)
+        omega_k^2, 1/s^2.
+    coupling : ndarray, shape (3, N)
+        The theta-eta block of M_c.
     """
 
     a: np.ndarray
@@ -81,16 +89,32 @@ class DesignModel:
         return x
 
     def reference_state(self, ref: ReferenceSample) -> np.ndarray:
-        """:meth:`reference_states` of one reference sample, shape (n_states,)."""
+        """:meth:`reference_states` of one reference sample, shape (n_states,).
+
+        Parameters
+        ----------
+        ref : ReferenceSample
+        """
         return self.reference_states(ref.rate, ref.acceleration)[0]
 
     def feedforward(self, ref: ReferenceSample) -> np.ndarray:
-        """Rigid feed-forward torque I alpha_ref, N m."""
+        """Rigid feed-forward torque I alpha_ref, N m.
+
+        Parameters
+        ----------
+        ref : ReferenceSample
+        """
         return self.inertia @ ref.acceleration
 
     def error_state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
         """x_c - x_ref from a full measurement: attitude error as the rotation vector of
-        R_ref^-1 R (body axes), rate, modal coordinates and rates."""
+        R_ref^-1 R (body axes), rate, modal coordinates and rates.
+
+        Parameters
+        ----------
+        meas : Measurement
+        ref : ReferenceSample
+        """
         x = np.concatenate([error_rotvec(ref.quaternion, meas.quaternion), meas.modal,
                             meas.body_rate, meas.modal_rate])
         return x - self.reference_state(ref)

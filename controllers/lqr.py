@@ -229,7 +229,20 @@ class KalmanFilter:
 def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, torque_noise: float,
                   tip_noise: float | None = None) -> KalmanFilter:
     """Kalman filter from attitude (rad) and rate (rad/s) measurements, optionally the six tip
-    deflections (m), with process noise on the torque (N m) and a small modal excitation."""
+    deflections (m), with process noise on the torque (N m) and a small modal excitation.
+
+    Parameters
+    ----------
+    dm : DesignModel
+    attitude_noise : float
+        Attitude measurement noise, rad (1 sigma).
+    rate_noise : float
+        Rate measurement noise, rad/s.
+    torque_noise : float
+        Process noise on the torque, N m.
+    tip_noise : float, optional
+        Tip deflection measurement noise, m; None: the tips are not measured.
+    """
     n, nm = dm.n_states, dm.n_modes
     h = np.zeros((6, n))
     h[0:3, 0:3] = np.eye(3)
@@ -256,6 +269,8 @@ class LQR(Controller):
     ----------
     params : LQRParams, optional
         Or its fields as keywords (``attitude_weight``, ``integral``, ``estimator``, ...).
+    **fields
+        The fields of ``LQRParams``.
     """
 
     name = "lqr"
@@ -263,7 +278,13 @@ class LQR(Controller):
     design: LQRDesign | None = None
 
     def reset(self, context: ControlContext) -> None:
-        """Design the gain (and Kalman filter) on the model at the control interval."""
+        """Design the gain (and Kalman filter) on the model at the control interval.
+
+        Parameters
+        ----------
+        context : ControlContext
+            Model, control interval, torque limit and maneuver of the run.
+        """
         p = self.params
         self.dm = design_model(context.model, context.dt)
         self.design = design_lqr(self.dm, p, p.integral)
@@ -279,7 +300,13 @@ class LQR(Controller):
             self.rng = np.random.default_rng(p.noise_seed) if p.noise_seed is not None else None
 
     def state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
-        """The error state the gain acts on: measured, or estimated by the Kalman filter."""
+        """The error state the gain acts on: measured, or estimated by the Kalman filter.
+
+        Parameters
+        ----------
+        meas : Measurement
+        ref : ReferenceSample
+        """
         if self.kf is None:
             return self.dm.error_state(meas, ref)
         p = self.params

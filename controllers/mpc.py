@@ -101,13 +101,21 @@ class MPC(Controller):
     ----------
     params : MPCParams, optional
         Or its fields as keywords (``horizon``, ``tip_bound``, the weights, ...).
+    **fields
+        The fields of ``MPCParams``.
     """
 
     name = "mpc"
     Params = MPCParams
 
     def reset(self, context: ControlContext) -> None:
-        """Design the LQR (gain and terminal weight) and build the condensed QP once."""
+        """Design the LQR (gain and terminal weight) and build the condensed QP once.
+
+        Parameters
+        ----------
+        context : ControlContext
+            Model, control interval, torque limit and maneuver of the run.
+        """
         import casadi  # imported only when an MPC is built
 
         p = self.params

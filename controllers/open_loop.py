@@ -54,13 +54,21 @@ class OpenLoop(Controller):
     ----------
     params : OpenLoopParams, optional
         Or ``torque_profile=`` as a keyword.
+    **fields
+        The fields of ``OpenLoopParams``.
     """
 
     name = "open-loop"
     Params = OpenLoopParams
 
     def reset(self, context: ControlContext) -> None:
-        """Sort the profile's rows, or make the bang-bang one for this maneuver and limit."""
+        """Sort the profile's rows, or make the bang-bang one for this maneuver and limit.
+
+        Parameters
+        ----------
+        context : ControlContext
+            Model, control interval, torque limit and maneuver of the run.
+        """
         rows = self.params.torque_profile
         if rows is None:
             rows = bang_bang_profile(context.maneuver, context.model.mass[3:6, 3:6], context.torque_limit)

@@ -46,17 +46,32 @@ class RigidPD(Controller):
     ----------
     params : PDParams, optional
         Or its fields as keywords (``bandwidth``, ``damping_ratio``).
+    **fields
+        The fields of ``PDParams``.
     """
 
     name = "pd"
     Params = PDParams
 
     def reset(self, context: ControlContext) -> None:
-        """Take the whole undeformed spacecraft's inertia from the model."""
+        """Take the whole undeformed spacecraft's inertia from the model.
+
+        Parameters
+        ----------
+        context : ControlContext
+            Model, control interval, torque limit and maneuver of the run.
+        """
         self.inertia = context.model.mass[3:6, 3:6].copy()
 
     def reference(self, t: float, ref: ReferenceSample) -> ReferenceSample:
-        """The reference the PD tracks (the slew's; a subclass may shape it)."""
+        """The reference the PD tracks (the slew's; a subclass may shape it).
+
+        Parameters
+        ----------
+        t : float
+            s.
+        ref : ReferenceSample
+        """
         return ref
 
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:

@@ -86,13 +86,21 @@ class ShapedPD(RigidPD):
     ----------
     params : ShapedParams, optional
         Or its fields as keywords (``shaper``, ``bandwidth``, ``damping_ratio``).
+    **fields
+        The fields of ``ShapedParams``.
     """
 
     name = "shaped"
     Params = ShapedParams
 
     def reset(self, context: ControlContext) -> None:
-        """The PD's design plus the shaper for the first mode coupled with the slew axis."""
+        """The PD's design plus the shaper for the first mode coupled with the slew axis.
+
+        Parameters
+        ----------
+        context : ControlContext
+            Model, control interval, torque limit and maneuver of the run.
+        """
         super().reset(context)
         k = first_coupled_mode(context)
         self.mode = context.model.mode_labels[k]
@@ -101,7 +109,14 @@ class ShapedPD(RigidPD):
         self.slew = context.maneuver
 
     def reference(self, t: float, ref: ReferenceSample) -> ReferenceSample:
-        """The slew reference convolved with the shaper's impulses."""
+        """The slew reference convolved with the shaper's impulses.
+
+        Parameters
+        ----------
+        t : float
+            s.
+        ref : ReferenceSample
+        """
         theta, rate, acc = self.slew.profile(t - self.times)
         n = np.asarray(self.slew.axis)
         a = self.amplitudes

@@ -30,6 +30,9 @@ class CantileverModes:
     coefficients : ndarray, shape (n_modes, mt, nt)
         A_mn of each mode (Eq. 21), M_77-normalised.
     m, n : ndarray of int, shape (n_modes,)
+        Mode numbers along the length and the width.
+    basis : Basis
+        The panel's polynomials.
     """
 
     basis: Basis
@@ -43,16 +46,36 @@ class CantileverModes:
         return self.omega / (2.0 * np.pi)
 
     def label(self, mode: int) -> str:
+        """The label (m,n) of mode ``mode``.
+
+        Parameters
+        ----------
+        mode : int
+            0-based mode index.
+        """
         return f"({int(self.m[mode])},{int(self.n[mode])})"
 
     def frequency_of(self, m: int, n: int) -> float:
-        """Frequency (Hz) of the (m, n) cantilever mode."""
+        """Frequency (Hz) of the (m, n) cantilever mode.
+
+        Parameters
+        ----------
+        m, n : int
+            Mode numbers along the length and the width.
+        """
         hit = np.flatnonzero((self.m == m) & (self.n == n))
         if hit.size == 0:
             raise ValueError(f"(m, n)=({m}, {n}): no such mode in this truncation")
         return float(self.frequency_hz[hit[0]])
 
     def summary(self, count: int) -> list[dict[str, object]]:
+        """The first ``count`` modes as plain records (the CLI's JSON rows).
+
+        Parameters
+        ----------
+        count : int
+            Modes to list.
+        """
         return [
             {"order": i + 1, "frequency_hz": round(float(self.frequency_hz[i]), 6),
              "label": self.label(i), "m": int(self.m[i]), "n": int(self.n[i]), "coupled": []}
@@ -61,7 +84,14 @@ class CantileverModes:
 
 
 def solve_cantilever_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7) -> CantileverModes:
-    """Modes of one panel clamped to a fixed hub (Table 6's cantilever solar panel)."""
+    """Modes of one panel clamped to a fixed hub (Table 6's cantilever solar panel).
+
+    Parameters
+    ----------
+    spacecraft : Spacecraft
+    mt, nt : int
+        Length and width polynomials.
+    """
     basis = Basis.build(spacecraft, mt, nt)
     mats = panel_matrices(spacecraft, basis)
     w2, a = stiffness_first_eigh(mats.stiffness, mats.mass)

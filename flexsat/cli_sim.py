@@ -146,13 +146,12 @@ def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
     path = Path(args.file)
     if path.suffix != ".rrd" or not path.is_file():
         raise usage_error(f"flexsat replay: error: {args.file!r}: no such .rrd recording")
-    cmd = [sys.executable, "-m", "rerun", str(path)]
+    # The viewer is a desktop window: it needs a display (X11/Wayland) or a browser (--web-viewer)
+    cmd = [sys.executable, "-m", "rerun", str(path)] + (["--web-viewer"] if args.web else [])
     if args.print_command:
         print(" ".join(cmd))
         return 0
-    # The viewer is a desktop window: it needs a display (X11/Wayland) or a browser (--web-viewer)
-    extra = ["--web-viewer"] if args.web else []
-    return subprocess.call(cmd + extra)
+    return subprocess.call(cmd)
 
 
 def register(sub, add_spacecraft_options, add_truncation_options, usage_error, progress_cls,

@@ -44,6 +44,13 @@ class ConvergenceResult:
     reference: tuple[int, int]
 
     def to_dict(self) -> dict[str, object]:
+        """The result as JSON-ready data (``convergence.json``).
+
+        Returns
+        -------
+        dict
+            JSON-ready: reference, grids and per-order frequencies and tolerances.
+        """
         return {
             "reference": list(self.reference),
             "mt": self.mt_values.tolist(),
@@ -65,7 +72,20 @@ def convergence_study(
     reference: tuple[int, int] = (13, 13),
     progress: Callable[[int, int], None] | None = None,
 ) -> ConvergenceResult:
-    """Eq. (38) for the given frequency orders over the (m_t, n_t) grid."""
+    """Eq. (38) for the given frequency orders over the (m_t, n_t) grid.
+
+    Parameters
+    ----------
+    spacecraft : Spacecraft
+    orders : sequence of int
+        1-based frequency orders.
+    mt_values, nt_values : sequence of int
+        The grid of truncations.
+    reference : tuple of int
+        (m_t, n_t) of the reference frequencies f_exact (the finest truncation).
+    progress : callable, optional
+        ``progress(done, total)`` after each grid point.
+    """
     orders = tuple(int(o) for o in orders)
     if not orders or min(orders) < 1:
         raise ValueError(f"orders={orders!r}: frequency orders are 1-based integers >= 1")

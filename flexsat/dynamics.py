@@ -98,6 +98,15 @@ class NonlinearDynamics:
     State layout y = [r_o (3, m, inertial), phi (3, rad), eta (N), V (3, m/s, body),
     omega (3, rad/s, body), eta' (N)], shape (12 + 2 N,): the reduced model's [q, q'] order, so
     that at rest the Jacobian is its A matrix.
+
+    Parameters
+    ----------
+    mass, mass_inv : ndarray, shape (6 + N, 6 + N)
+        M and M^-1 of the reduced model.
+    modal_stiffness : ndarray, shape (N,)
+        omega_k^2, 1/s^2.
+    modal_damping : ndarray, shape (N,)
+        2 zeta_k omega_k, 1/s.
     """
 
     mass: np.ndarray
@@ -107,6 +116,12 @@ class NonlinearDynamics:
 
     @classmethod
     def from_model(cls, model: ReducedModel) -> NonlinearDynamics:
+        """The right-hand side of ``model`` (M, its inverse, the modal stiffness and damping).
+
+        Parameters
+        ----------
+        model : ReducedModel
+        """
         return cls(model.mass, np.linalg.inv(model.mass), np.diag(model.stiffness)[6:].copy(),
                    np.diag(model.damping_matrix)[6:].copy())
 
@@ -115,14 +130,34 @@ class NonlinearDynamics:
         return self.modal_stiffness.size
 
     def momenta(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Body-frame linear momentum p (kg m/s) and angular momentum h about o (kg m^2/s)."""
+        """Body-frame linear momentum p (kg m/s) and angular momentum h about o (kg m^2/s).
+
+        Parameters
+        ----------
+        y : ndarray, shape (12 + 2 N,)
+            State.
+        """
         pm = self.mass[:6] @ y[6 + self.n_modes :]
         return pm[:3], pm[3:]
 
     def rhs(self, t: float, y: np.ndarray, rot_start: np.ndarray, torque: np.ndarray,
             force: np.ndarray) -> np.ndarray:
         """dy/dt at time t (s), with R_k = ``rot_start`` (3x3) and the torque (N m) and force (N)
-        held, body axes. Written with scalar cross products: it is called ~10^5 times a run."""
+        held, body axes. Written with scalar cross products: it is called ~10^5 times a run.
+
+        Parameters
+        ----------
+        t : float
+            s (the equations are autonomous).
+        y : ndarray, shape (12 + 2 N,)
+            State.
+        rot_start : ndarray, shape (3, 3)
+            R_k.
+        torque : ndarray, shape (3,)
+            N m, body axes.
+        force : ndarray, shape (3,)
+            N, body axes.
+        """
         n = self.n_modes
         nu = y[6 + n :]
         vx, vy, vz, wx, wy, wz = nu[:6].tolist()
@@ -147,7 +182,13 @@ class NonlinearDynamics:
         return out
 
     def energy(self, y: np.ndarray) -> float:
-        """T + U, J."""
+        """T + U, J.
+
+        Parameters
+        ----------
+        y : ndarray, shape (12 + 2 N,)
+            State.
+        """
         n = self.n_modes
         nu = y[6 + n :]
         eta = y[6 : 6 + n]
@@ -155,7 +196,15 @@ class NonlinearDynamics:
 
     def inertial_momenta(self, y: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Inertial linear momentum R p (kg m/s) and angular momentum R h + r_o x R p about the
-        origin (kg m^2/s), with R = R_k exp([phi]x) and R_k given as a quaternion."""
+        origin (kg m^2/s), with R = R_k exp([phi]x) and R_k given as a quaternion.
+
+        Parameters
+        ----------
+        y : ndarray, shape (12 + 2 N,)
+            State.
+        quaternion : ndarray, shape (4,)
+            R_k, the attitude at the start of the interval.
+        """
         p, h = self.momenta(y)
         rot = quat_to_matrix(quat_multiply(quaternion, quat_from_rotvec(y[3:6])))
         rp = rot @ p
@@ -163,7 +212,15 @@ class NonlinearDynamics:
 
 
 def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: Phi = e^{A dt}, Gamma = int_0^dt e^{A s} ds B."""
+    """Exact zero-order-hold discretisation: Phi = e^{A dt}, Gamma = int_0^dt e^{A s} ds B.
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, n)
+    b : ndarray, shape (n, m)
+    dt : float
+        Hold interval, s.
+    """
     n, m = b.shape
     aug = np.zeros((n + m, n + m))
     aug[:n, :n] = a * dt

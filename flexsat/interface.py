@@ -104,7 +104,13 @@ class Controller(Protocol):
     name: str
 
     def reset(self, context: ControlContext) -> None:
-        """Design for ``context`` and clear any state from a previous run."""
+        """Design for ``context`` and clear any state from a previous run.
+
+        Parameters
+        ----------
+        context : ControlContext
+            Model, control interval, torque limit and maneuver of the run.
+        """
 
     def __call__(self, t: float, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
         """The command for the interval starting at ``t`` (s)."""

@@ -56,7 +56,12 @@ class ModalIdentities:
 
 
 def modal_identities(modes: GlobalModes) -> ModalIdentities:
-    """Hablani's modal momentum coefficients and the captured fractions of every global mode."""
+    """Hablani's modal momentum coefficients and the captured fractions of every global mode.
+
+    Parameters
+    ----------
+    modes : GlobalModes
+    """
     mats = modes.matrices
     _, m_full = mats.full()
     phi = modes.vectors[6:]
@@ -82,6 +87,12 @@ def select_by_inertia_fraction(modes: GlobalModes, fraction: float) -> int:
 
     (The z-mass share is reported by :func:`modal_identities` but converges slowly and is not
     part of the criterion; about z the out-of-plane model has no elastic motion.)
+
+    Parameters
+    ----------
+    modes : GlobalModes
+    fraction : float
+        In (0, 1).
     """
     if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction < 1:
         raise ValueError(f"inertia_fraction={fraction!r}: must be a fraction in (0, 1), e.g. 0.99")

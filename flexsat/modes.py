@@ -93,14 +93,26 @@ class GlobalModes:
         return self.vectors[:6].T.copy()
 
     def coefficients(self, mode: int) -> tuple[np.ndarray, np.ndarray]:
-        """A^(1)_mn and A^(2)_mn of flexible mode ``mode`` (0-based), each shape (mt, nt), Eq. (21)."""
+        """A^(1)_mn and A^(2)_mn of flexible mode ``mode`` (0-based), each shape (mt, nt), Eq. (21).
+
+        Parameters
+        ----------
+        mode : int
+            0-based flexible mode.
+        """
         self._check_mode(mode)
         n = self.basis.size
         x = self.vectors[:, mode]
         return x[6 : 6 + n].reshape(self.mt, self.nt), x[6 + n :].reshape(self.mt, self.nt)
 
     def shape(self, mode: int) -> ModeShape:
-        """The analytical mode shape W_i(x, y) of flexible mode ``mode`` (0-based), Eq. (21)."""
+        """The analytical mode shape W_i(x, y) of flexible mode ``mode`` (0-based), Eq. (21).
+
+        Parameters
+        ----------
+        mode : int
+            0-based flexible mode.
+        """
         a1, a2 = self.coefficients(mode)
         return ModeShape(
             basis=self.basis,
@@ -113,7 +125,13 @@ class GlobalModes:
         )
 
     def summary(self, count: int) -> list[dict[str, object]]:
-        """The first ``count`` flexible modes as plain records (the CLI's JSON rows)."""
+        """The first ``count`` flexible modes as plain records (the CLI's JSON rows).
+
+        Parameters
+        ----------
+        count : int
+            Modes to list.
+        """
         rows = []
         for i in range(min(count, self.omega.size)):
             lab = self.labels[i]

@@ -90,17 +90,33 @@ def param(default: Any, unit: str, doc: str, check: Check | None = None,
 
 
 def positive(value: Any) -> str | None:
-    """A check: every number > 0."""
+    """A check: every number > 0.
+
+    Parameters
+    ----------
+    value : float or tuple of float
+    """
     return None if all(v > 0 for v in _flat(value)) else "must be > 0"
 
 
 def non_negative(value: Any) -> str | None:
-    """A check: every number >= 0."""
+    """A check: every number >= 0.
+
+    Parameters
+    ----------
+    value : float or tuple of float
+    """
     return None if all(v >= 0 for v in _flat(value)) else "must be >= 0"
 
 
 def int_range(lo: int, hi: int) -> Check:
-    """A check: lo <= value <= hi."""
+    """A check: lo <= value <= hi.
+
+    Parameters
+    ----------
+    lo, hi : int
+        The bounds, inclusive.
+    """
     return lambda v: None if lo <= v <= hi else f"must be in {lo}..{hi}"
 
 

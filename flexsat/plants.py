@@ -120,16 +120,33 @@ class NonlinearPlant(_Plant):
         self.integrator, self.rtol, self.atol = integrator, rtol, atol
 
     def reset(self, initial: InitialState) -> None:
-        """Start at ``initial``, identity attitude (phi = 0 in y)."""
+        """Start at ``initial``, identity attitude (phi = 0 in y).
+
+        Parameters
+        ----------
+        initial : InitialState
+        """
         self.y = initial.state(self.n)
         self.q = np.array([0.0, 0.0, 0.0, 1.0])
         self.t = 0.0
 
     def quaternion(self) -> np.ndarray:
+        """The current attitude (scalar-last quaternion).
+
+        Returns
+        -------
+        ndarray, shape (4,)
+        """
         return self.q.copy()
 
     def step(self, u: np.ndarray) -> None:
-        """Advance by dt with u = [T, F] held; raises RuntimeError if the integration fails."""
+        """Advance by dt with u = [T, F] held; raises RuntimeError if the integration fails.
+
+        Parameters
+        ----------
+        u : ndarray, shape (6,)
+            [T (N m), F (N)], body axes.
+        """
         t0, t1 = self.t, self.t + self.dt
         sol = solve_ivp(self.dynamics.rhs, (t0, t1), self.y, method=self.integrator, rtol=self.rtol,
                         atol=self.atol, args=(quat_to_matrix(self.q), u[:3], u[3:]))
@@ -160,14 +177,31 @@ class LinearPlant(_Plant):
         self.phi, self.gamma = zoh_matrices(a, b, self.dt)
 
     def reset(self, initial: InitialState) -> None:
-        """Start at ``initial`` (attitude rotation vector 0)."""
+        """Start at ``initial`` (attitude rotation vector 0).
+
+        Parameters
+        ----------
+        initial : InitialState
+        """
         self.y = initial.state(self.n)
 
     def quaternion(self) -> np.ndarray:
+        """The attitude (scalar-last quaternion) of the rotation-vector state.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+        """
         return quat_from_rotvec(self.y[3:6])
 
     def step(self, u: np.ndarray) -> None:
-        """Advance by dt with u = [T, F] held."""
+        """Advance by dt with u = [T, F] held.
+
+        Parameters
+        ----------
+        u : ndarray, shape (6,)
+            [T (N m), F (N)], body axes.
+        """
         self.y = self.phi @ self.y + self.gamma @ u
 
 

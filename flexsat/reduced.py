@@ -142,7 +142,13 @@ class ReducedModel:
         return c
 
     def to_statespace(self, name: str = "flexsat"):
-        """The model as a ``control.StateSpace`` with named states, inputs and outputs."""
+        """The model as a ``control.StateSpace`` with named states, inputs and outputs.
+
+        Parameters
+        ----------
+        name : str
+            The system's name.
+        """
         import control
 
         a, b, c, d = self.state_space_matrices()
@@ -157,6 +163,7 @@ class ReducedModel:
         eta : ndarray, shape (N,) or (n_times, N)
         x, y : ndarray, shape (n_points,)
             Table 1 panel coordinates, m (right: 0..L, left: -L..0).
+        panel : {"right", "left"}
 
         Returns
         -------

@@ -32,6 +32,12 @@ class Metrics:
         RMS pointing error to the target over the window, deg.
     saturation_fraction : float
         Share of control intervals in which some axis saturated.
+    pointing_tolerance_deg : float
+        The settling tolerance used, deg.
+    window_s : tuple of float
+        The RMS window used, s.
+    extra : dict
+        Controller metrics (MPC solve times, fallbacks).
     """
 
     final_pointing_error_deg: float
@@ -45,6 +51,12 @@ class Metrics:
     extra: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, object]:
+        """The metrics as JSON-ready data (``summary.json`` ``metrics``).
+
+        Returns
+        -------
+        dict
+        """
         out = {
             "final_pointing_error_deg": self.final_pointing_error_deg,
             "max_torque_nm": self.max_torque_nm,
@@ -135,7 +147,15 @@ class SimulationResult:
         return np.rad2deg(np.linalg.norm(err, axis=-1))
 
     def metrics(self, pointing_tolerance_deg: float = 0.01, window: tuple[float, float] | None = None) -> Metrics:
-        """Metrics over the run; ``window`` (s) defaults to [end of maneuver, end of run]."""
+        """Metrics over the run; ``window`` (s) defaults to [end of maneuver, end of run].
+
+        Parameters
+        ----------
+        pointing_tolerance_deg : float
+            Settling tolerance, deg.
+        window : tuple of float, optional
+            [t_start, t_end] of the RMS window, s.
+        """
         if not pointing_tolerance_deg > 0:
             raise ValueError(f"pointing_tolerance_deg={pointing_tolerance_deg!r}: must be > 0 deg")
         err = self.pointing_error_deg()

@@ -193,7 +193,17 @@ class Honeycomb:
 
     @classmethod
     def from_total_height(cls, total_height: float, core_height: float, **material: float) -> Honeycomb:
-        """A sandwich given its total height 2h and core height 2h_c (m): h_f = h - h_c."""
+        """A sandwich given its total height 2h and core height 2h_c (m): h_f = h - h_c.
+
+        Parameters
+        ----------
+        total_height : float
+            2h, m.
+        core_height : float
+            2h_c, m.
+        **material
+            Other Honeycomb fields (E0, rho0, ...).
+        """
         _positive("panel_height", total_height, "m")
         _positive("core_height", core_height, "m")
         if core_height >= total_height:
@@ -257,6 +267,14 @@ class Spacecraft:
     """Hub plus two identical, mirror-image panels (Figs. 1–2).
 
     Use :meth:`table2` for the paper's spacecraft and :meth:`replace` for variants.
+
+    Parameters
+    ----------
+    hub : Hub
+    panel : Panel
+        Each panel's geometry.
+    honeycomb : Honeycomb
+        The panels' sandwich.
     """
 
     hub: Hub = dataclasses.field(default_factory=Hub)
@@ -279,11 +297,22 @@ class Spacecraft:
 
         ``hub_inertia`` may be one number (all three axes) or three. Unknown names raise
         ``ValueError`` with the closest valid name.
+
+        Parameters
+        ----------
+        params : mapping
+            Flat parameter names to values.
         """
         return cls.table2().replace(**dict(params))
 
     def replace(self, **params: object) -> Spacecraft:
-        """A copy with flat parameters replaced, e.g. ``sc.replace(panel_length=4.0)``."""
+        """A copy with flat parameters replaced, e.g. ``sc.replace(panel_length=4.0)``.
+
+        Parameters
+        ----------
+        **params
+            Flat parameters, e.g. ``panel_length=4.0`` (m).
+        """
         parts: dict[str, dict[str, object]] = {"hub": {}, "panel": {}, "honeycomb": {}}
         for name, value in params.items():
             if name not in PARAMETERS:

@@ -37,13 +37,34 @@ def cube_hub_mass(inertia: float, half_side: float) -> float:
     """Mass (kg) of a solid cube of side 2 r0 with moment of inertia J: J = m (2 r0)^2 / 6.
 
     Table 2's hub (r0 = 1 m, J = 100 kg m^2) gives 150 kg, its m_R.
+
+    Parameters
+    ----------
+    inertia : float
+        J, kg m^2.
+    half_side : float
+        r0, m.
     """
     return 6.0 * inertia / (2.0 * half_side) ** 2
 
 
 @dataclass(frozen=True)
 class Event:
-    """A veering or crossing between two tracked curves between sweep points k and k+1."""
+    """A veering or crossing between two tracked curves between sweep points k and k+1.
+
+    Parameters
+    ----------
+    kind : str
+        "veering" or "crossing".
+    curves : tuple of str
+        Labels of the two curves.
+    value : float
+        Parameter at the event (interpolated), in the sweep's unit.
+    frequency_hz : float
+        Frequency at the event, Hz.
+    gap_hz : float
+        Smaller |f_i - f_j| of the two curves at the sweep points either side, Hz.
+    """
 
     kind: str  # "veering" or "crossing"
     curves: tuple[str, str]  # labels of the two curves
@@ -70,6 +91,8 @@ class SweepResult:
     sorted_hz : ndarray, shape (n_points, n_curves)
         The 1st..n-th frequencies in ascending order, as plotted in the paper.
     events : tuple of Event
+    scale_hub_mass : bool
+        Whether the hub mass followed the inertia (a solid cube).
     """
 
     parameter: str
@@ -82,6 +105,12 @@ class SweepResult:
     scale_hub_mass: bool
 
     def to_dict(self) -> dict[str, object]:
+        """The result as JSON-ready data (``sweep.json``).
+
+        Returns
+        -------
+        dict
+        """
         return {
             "parameter": self.parameter,
             "unit": SWEEP_PARAMETERS[self.parameter][0],
@@ -131,6 +160,8 @@ def sweep(
         kg m^2 or m, strictly monotonic.
     count : int
         Curves to track: the first ``count`` flexible modes at the first point.
+    mt, nt : int
+        Truncation.
     scale_hub_mass : bool
         With "hub-inertia": also set m_R to a solid cube's mass (:func:`cube_hub_mass`).
     progress : callable, optional

@@ -4,8 +4,10 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
+from flexsat import Spacecraft, solve_global_modes
 from flexsat.cli import main
 
 from .conftest import read_table
@@ -76,17 +78,29 @@ def test_convergence_writes_table_and_png(tmp_path, capsys):
     assert main(["convergence", "--length", "2", "--mt-values", "3..5", "--nt-values", "3,5",
                  "--ref-mt", "9", "--ref-nt", "9", "--out", str(out)]) == 0
     data = json.loads((out / "convergence.json").read_text())
-    assert data["reference"] == [9, 9] and len(data["orders"]) == 2
-    assert (out / "convergence.png").exists()
-    assert "Rt (%)" in capsys.readouterr().out
+    assert data["reference"] == [9, 9] and [o["order"] for o in data["orders"]] == [2, 8]
+    # Eq. (38) recomputed: Rt = (f(mt, nt) - f_ref) / f_ref in percent, >= 0 by Rayleigh-Ritz
+    sc = Spacecraft.table2().replace(panel_length=2.0)
+    ref = solve_global_modes(sc, 9, 9).frequency_hz
+    coarse = solve_global_modes(sc, 4, 5).frequency_hz
+    tol = np.array([o["tolerance_percent"] for o in data["orders"]])  # (orders, mt, nt), 6 decimals
+    assert tol[0, 1, 1] == pytest.approx(100 * (coarse[1] - ref[1]) / ref[1], abs=1e-6)
+    assert np.all(tol >= -1e-6) and np.all(np.diff(tol, axis=1) <= 1e-6)  # more terms: never worse
+    assert (out / "convergence.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"{tol[0, 0, 0]:8.4f}" in capsys.readouterr().out
 
 
-def test_modes_identities_columns(capsys):
+def test_modes_identities_columns(capsys, modes_11x7):
+    """The JSON carries Hablani's coefficients of each mode: S(1,1) momentum along z only, AS(1,1)
+    angular momentum about y only, and delta_k = -M_rr r_k computed from the rigid amplitudes."""
     assert main(["modes", "--identities", "--json", "--count", "3"]) == 0
     rows = json.loads(capsys.readouterr().out)["modes"]
-    assert rows[0]["momentum_z"] != 0 and rows[0]["angular_momentum_y"] == pytest.approx(0, abs=1e-12)
-    assert rows[1]["angular_momentum_y"] != 0  # AS(1,1) carries angular momentum about y
-    assert rows[2]["cumulative_fraction"]["z"] >= rows[0]["cumulative_fraction"]["z"]
+    delta = -(modes_11x7.vectors[:6].T @ modes_11x7.matrices.rigid_mass)
+    for k, row in enumerate(rows):
+        assert row["momentum_z"] == pytest.approx(delta[k, 2], abs=1e-9)
+        assert row["angular_momentum_y"] == pytest.approx(delta[k, 4], abs=1e-9)
+    assert rows[0]["angular_momentum_y"] == pytest.approx(0, abs=1e-12)
+    assert rows[1]["momentum_z"] == pytest.approx(0, abs=1e-12) and abs(rows[1]["angular_momentum_y"]) > 10
 
 
 def test_unwritable_output_is_one_line_exit_2(tmp_path, capsys):

@@ -1,11 +1,16 @@
-"""Every example runs headless with small settings and writes its figures."""
+"""Every example runs headless with small settings, writes real figures and prints the paper's numbers."""
 
 import importlib.util
+import re
+import struct
 from pathlib import Path
 
 import pytest
 
-EXAMPLES = sorted((Path(__file__).parent.parent / "examples").glob("*.py"))
+from .conftest import read_table
+
+ROOT = Path(__file__).parent.parent
+EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
 
 
 def _load(path: Path):
@@ -15,8 +20,64 @@ def _load(path: Path):
     return module
 
 
-def test_there_are_five_examples():
-    assert len(EXAMPLES) == 5
+def _png_size(path: Path) -> tuple[int, int]:
+    data = Path(path).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR", f"{path} is not a PNG"
+    return struct.unpack(">II", data[16:24])
+
+
+def _table6():
+    return {(int(r["m"]), int(r["n"])): (float(r["symmetric"]), float(r["antisymmetric"]))
+            for r in read_table("table6_L8.csv")}
+
+
+def _check_cantilever_table6(out: str) -> None:
+    """The S and AS columns agree with Table 6 (quick settings: a coarser truncation, within 1 %), and
+    AS(1,2) equals the cantilever (1,2) mode as the paper states."""
+    for m, n, *vals in re.findall(r"\((\d),(\d)\)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)", out):
+        cantilever, s, a = map(float, vals)
+        ps, pa = _table6()[(int(m), int(n))]
+        assert s == pytest.approx(ps, rel=0.01) and a == pytest.approx(pa, rel=0.01)
+        if (m, n) == ("1", "2"):
+            assert a == pytest.approx(cantilever, abs=1e-3)
+
+
+def _check_mode_shapes(out: str) -> None:
+    line = next(ln for ln in out.splitlines() if ln.startswith("L = 8 m"))
+    assert float(re.search(r"S\(1,1\) ([\d.]+)", line).group(1)) == pytest.approx(0.363, rel=0.01)
+    assert float(re.search(r"AS\(1,1\) ([\d.]+)", line).group(1)) == pytest.approx(0.912, rel=0.01)
+
+
+def _check_parameter_studies(out: str) -> None:
+    """Sect. 3.3: the AS(2,1)/S(1,2) exchanges near J_R = 10 and 54 kg m^2 (coarse sweep: within 15 %)."""
+    values = [float(v) for v in re.findall(r"hub_inertia: crossing AS\(2,1\) / S\(1,2\) at ([\d.]+)", out)]
+    assert len(values) == 2
+    assert values[0] == pytest.approx(10, rel=0.15) and values[1] == pytest.approx(54, rel=0.15)
+
+
+def _check_table3(out: str) -> None:
+    rows = {int(r["order"]): r for r in read_table("table3.csv")}
+    for line in out.splitlines()[1:]:
+        parts = line.split()
+        order, ours = int(parts[0]), float(parts[-2])  # the (11, 7) column
+        assert ours == pytest.approx(float(rows[order]["11x7"]), abs=1.5e-3)
+
+
+def _check_slew_comparison(out: str) -> None:
+    names = [ln.split()[0] for ln in out.splitlines() if ln.strip()]
+    assert names == ["slew_y_lqr", "slew_y_mpc", "slew_y_pd", "slew_y_shaped", "slew_y_open_loop"]
+
+
+CHECKS = {"cantilever_table6": _check_cantilever_table6, "mode_shapes": _check_mode_shapes,
+          "parameter_studies": _check_parameter_studies, "table3_convergence": _check_table3,
+          "slew_comparison": _check_slew_comparison}
+
+
+def test_every_example_is_checked_and_in_the_readme():
+    readme = (ROOT / "README.md").read_text()
+    assert sorted(p.stem for p in EXAMPLES) == sorted(CHECKS)
+    for path in EXAMPLES:
+        assert f"{path.stem}.py" in readme
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.stem for p in EXAMPLES])
@@ -24,5 +85,9 @@ def test_example_runs_headless(path, tmp_path, capsys):
     written = _load(path).main(tmp_path, quick=True)
     assert written
     for file in written:
-        assert Path(file).is_file() and Path(file).stat().st_size > 1000
-    assert capsys.readouterr().out  # each example reports what it computed
+        if Path(file).suffix == ".png":
+            width, height = _png_size(file)
+            assert width >= 300 and height >= 200
+        else:
+            assert Path(file).stat().st_size > 1000
+    CHECKS[path.stem](capsys.readouterr().out)

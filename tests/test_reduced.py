@@ -136,8 +136,13 @@ def test_modal_momentum_coefficients_are_minus_M_rr_times_rigid_amplitudes(modes
 
 def test_inertia_fraction_criterion(modes_11x7):
     ident = modal_identities(modes_11x7)
-    assert np.all(np.diff(ident.cumulative_fraction, axis=0) >= -1e-12)
-    assert np.all(ident.cumulative_fraction[-1] <= 1 + 1e-9)
+    # completeness: all modes together capture exactly what the elastic coordinates can carry,
+    # diag(M_rA M_AA^-1 M_Ar) of the panels' mass and inertia (and never more than all of it)
+    _, m = modes_11x7.matrices.full()
+    mra, maa = m[:6, 6:], m[6:, 6:]
+    carried = np.diag(mra @ np.linalg.solve(maa, mra.T))[[2, 3, 4]]
+    assert np.allclose(ident.cumulative_fraction[-1], carried / ident.panel_mass_and_inertia, rtol=1e-8)
+    assert np.all(carried <= ident.panel_mass_and_inertia)
     assert ident.cumulative_fraction[-1, 2] > 0.99  # y inertia: AS(m,1) modes
     n = select_by_inertia_fraction(modes_11x7, 0.9)
     assert np.all(ident.cumulative_fraction[n - 1, 1:] >= 0.9)

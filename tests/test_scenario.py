@@ -10,11 +10,18 @@ from flexsat.cli import main
 from flexsat.run import run_scenario
 from flexsat.scenario import ScenarioError, default_scenario, load_scenario, replace_section
 
-SCENARIOS = sorted((Path(__file__).parent.parent / "scenarios").glob("*.toml"))
+from .conftest import SCENARIOS
+
+README = (Path(__file__).parent.parent / "README.md").read_text()
 
 
-def test_there_are_scenarios():
-    assert len(SCENARIOS) >= 1
+def test_every_controller_type_ships_a_scenario_the_readme_names():
+    from flexsat.controller_types import CONTROLLERS
+
+    types = {load_scenario(p).controller.type for p in SCENARIOS}
+    assert types == set(CONTROLLERS)
+    for path in SCENARIOS:
+        assert path.stem in README, f"{path.name} is not mentioned in the README"
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
@@ -113,8 +120,16 @@ def test_cli_compare_prints_table_and_writes_plots(tmp_path, capsys):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
 
 
-def test_default_simulate_is_the_lqr_slew():
-    assert default_scenario().controller.type == "lqr"
+def test_default_simulate_is_the_shipped_lqr_slew(tmp_path):
+    """`flexsat simulate` with no file runs what scenarios/slew_y_lqr.toml describes, as the README says."""
+    lqr = next(p for p in SCENARIOS if p.stem == "slew_y_lqr")
+    args = ["--t-final", "6", "--method", "linear"]
+    assert main(["simulate", *args, "--out", str(tmp_path / "a")]) == 0
+    assert main(["simulate", str(lqr), *args, "--out", str(tmp_path / "b")]) == 0
+    a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in "ab")
+    assert a["metrics"] == b["metrics"] and a["metrics"]["max_torque_nm"] > 0
+    for section in ("spacecraft", "model", "maneuver", "controller", "simulation", "output"):
+        assert a["scenario"][section] == b["scenario"][section]
 
 
 def test_more_modes_than_the_truncation_is_an_error(tmp_path, capsys):

@@ -1,6 +1,7 @@
 """Rerun recordings read back with rerun.chunk.RrdReader (issue: telemetry)."""
 
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -105,6 +106,9 @@ def test_replay_missing_file_exits_2(tmp_path, capsys):
 
 def test_replay_prints_viewer_command(recording, capsys):
     out, _ = recording
-    assert main(["replay", str(out / "run.rrd"), "--print-command"]) == 0
-    assert "rerun" in capsys.readouterr().out
+    path = out / "run.rrd"
+    assert main(["replay", str(path), "--print-command"]) == 0
+    assert capsys.readouterr().out.split() == [sys.executable, "-m", "rerun", str(path)]
+    assert main(["replay", str(path), "--web", "--print-command"]) == 0
+    assert capsys.readouterr().out.split() == [sys.executable, "-m", "rerun", str(path), "--web-viewer"]
 
