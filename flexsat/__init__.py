@@ -24,10 +24,22 @@ from .params import ParameterError
 from .plants import PLANTS, InitialState
 from .reduced import ModelSpec, ReducedModel, reduced_model
 from .result import Metrics, SimulationResult
-from .run import RunOutput, run_scenario
-from .scenario import Scenario, ScenarioError, default_scenario, load_scenario
 from .simulator import SimulationOptions, simulate
 from .spacecraft import Honeycomb, Hub, Panel, Spacecraft
+
+#: The application layer's names, imported on first use (PEP 562): it imports ``controllers``,
+#: which import the core, so the facade must not import it while the core is being imported.
+_APPLICATION = {"Scenario": "scenario", "ScenarioError": "scenario", "load_scenario": "scenario",
+                "default_scenario": "scenario", "run_scenario": "run", "RunOutput": "run"}
+
+
+def __getattr__(name: str):
+    if name in _APPLICATION:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_APPLICATION[name]}", __name__), name)
+    raise AttributeError(f"module 'flexsat' has no attribute {name!r}")
+
 
 __all__ = [
     "Spacecraft", "Hub", "Panel", "Honeycomb",

@@ -38,11 +38,13 @@ def _modules() -> dict[str, Path]:
     return {_module_name(p): p for pkg in ("flexsat", "controllers") for p in (ROOT / pkg).rglob("*.py")}
 
 
-def _imports(name: str, path: Path) -> set[str]:
-    """Every module imported anywhere in the file (function-level imports included)."""
+def _imports(name: str, path: Path, top_level_only: bool = False) -> set[str]:
+    """Every module imported anywhere in the file (function-level imports included, unless
+    ``top_level_only``)."""
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    tree = ast.parse(path.read_text())
+    for node in (tree.body if top_level_only else ast.walk(tree)):
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -63,6 +65,18 @@ MODULE_NAMES = set(_modules())
 def _graph() -> dict[str, set[str]]:
     modules = _modules()
     return {name: {m for m in _imports(name, path) if m in modules} for name, path in modules.items()}
+
+
+def _runtime_graph() -> dict[str, set[str]]:
+    """What importing each module executes: its imports, plus, for a module outside a package, that
+    package's ``__init__`` when it imports one of its modules (Python runs it then, mid-import; a
+    package's own modules find it initialised first). The facade's lazy names are not imported."""
+    graph = {}
+    for name, path in _modules().items():
+        deps = {m for m in _imports(name, path, top_level_only=(name == "flexsat")) if m in MODULE_NAMES}
+        deps |= {m.split(".")[0] for m in deps if "." in m and m.split(".")[0] != name.split(".")[0]}
+        graph[name] = deps - {name}
+    return graph
 
 
 def _layer(module: str) -> str:
@@ -87,7 +101,7 @@ def test_no_module_imports_the_facade():
 
 
 def test_import_graph_has_no_cycle():
-    graph = {m: deps - {"flexsat", "controllers"} for m, deps in _graph().items()}
+    graph = _runtime_graph()
     state: dict[str, int] = {}
 
     def visit(node: str, trail: list[str]) -> None:
@@ -149,3 +163,9 @@ def test_public_api_names_the_readme_uses():
                  "SimulationResult", "load_scenario", "run_scenario"):
         assert name in flexsat.__all__ and hasattr(flexsat, name)
     assert not {"positive", "int_range", "bortz_rate"} & set(flexsat.__all__)
+
+
+@pytest.mark.parametrize("module", sorted(MODULE_NAMES - {"flexsat.__main__"}))
+def test_each_module_imports_first_in_a_fresh_interpreter(module):
+    proc = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr.strip().splitlines()[-1]
