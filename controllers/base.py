@@ -29,7 +29,7 @@ from typing import Any
 
 from flexsat.params import validate
 
-__all__ = ["Controller", "NoParams"]
+__all__ = ["Controller"]
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ from .base import Controller
 from .design import design_model
 from .lqr import LQRWeights, design_lqr
 
-__all__ = ["MPC", "MPCParams", "condensed_matrices"]
+__all__ = ["MPC", "MPCParams"]
 
 QP_SOLVERS = ("daqp", "qpoases", "osqp")
 

@@ -22,8 +22,7 @@ import numpy as np
 from .polynomials import OrthogonalPolynomials, length_polynomials, width_polynomials
 from .spacecraft import Spacecraft
 
-__all__ = ["Basis", "PanelMatrices", "SystemMatrices", "panel_matrices", "system_matrices",
-           "RIGID_NAMES"]
+__all__ = ["system_matrices", "SystemMatrices"]
 
 #: Names of the six rigid coordinates, in the order of Eq. (28).
 RIGID_NAMES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")

@@ -22,7 +22,7 @@ import numpy as np
 
 from .assembly import RIGID_NAMES
 
-__all__ = ["ModeLabel", "classify", "COUPLING_THRESHOLD", "family_labels"]
+__all__ = ["ModeLabel"]
 
 #: A rigid coordinate whose kinetic-energy share exceeds this is reported as coupled.
 COUPLING_THRESHOLD = 1e-12

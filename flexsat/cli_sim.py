@@ -10,7 +10,7 @@ import numpy as np
 
 from .plants import PLANTS
 
-__all__ = ["register"]
+__all__: list[str] = []
 
 
 def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error) -> int:

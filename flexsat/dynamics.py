@@ -36,7 +36,7 @@ import scipy.linalg
 from .reduced import ReducedModel
 from .rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
 
-__all__ = ["NonlinearDynamics", "zoh_matrices", "bortz_rate"]
+__all__ = ["NonlinearDynamics", "zoh_matrices"]
 
 
 def bortz_rate(phi: np.ndarray, omega: np.ndarray) -> np.ndarray:

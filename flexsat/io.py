@@ -9,7 +9,7 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "write_json", "write_atomic"]
+__all__ = ["write_atomic", "write_json"]
 
 
 @contextlib.contextmanager

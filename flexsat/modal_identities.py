@@ -24,7 +24,7 @@ import numpy as np
 
 from .modes import GlobalModes
 
-__all__ = ["ModalIdentities", "modal_identities", "select_by_inertia_fraction", "CAPTURED_AXES"]
+__all__ = ["ModalIdentities", "modal_identities", "select_by_inertia_fraction"]
 
 #: The rigid coordinates the panels' elastic motion couples with: z, theta_x, theta_y.
 CAPTURED_AXES = (2, 3, 4)

@@ -34,7 +34,7 @@ from .params import ParameterError, param, validate
 from .reduced import ReducedModel
 from .rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
 
-__all__ = ["PLANTS", "InitialState", "NonlinearPlant", "LinearPlant"]
+__all__ = ["PLANTS", "InitialState"]
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from .io import write_atomic
 from .modes import GlobalModes
 from .sweep import SWEEP_PARAMETERS, SweepResult
 
-__all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "save_figure"]
+__all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "plot_comparison"]
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> None:

@@ -14,7 +14,7 @@ from .result import Metrics, SimulationResult
 from .scenario import Scenario, ScenarioError
 from .simulator import simulate
 
-__all__ = ["RunOutput", "run_scenario", "build_model"]
+__all__ = ["RunOutput", "run_scenario"]
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import numpy as np
 
 from .assembly import Basis
 
-__all__ = ["ModeShape", "PANELS"]
+__all__ = ["ModeShape"]
 
 PANELS = ("right", "left")
 

@@ -27,7 +27,7 @@ from .reduced import ReducedModel
 from .result import SimulationResult
 from .rotations import error_rotvec, quat_to_rotvec
 
-__all__ = ["simulate", "SimulationOptions", "ControlLoop", "InitialState"]
+__all__ = ["simulate", "SimulationOptions", "ControlLoop"]
 
 INTEGRATORS = ("DOP853", "RK45", "Radau", "LSODA")
 

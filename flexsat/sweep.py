@@ -24,7 +24,7 @@ from scipy.optimize import linear_sum_assignment
 from .modes import GlobalModes, solve_global_modes
 from .spacecraft import Spacecraft
 
-__all__ = ["SweepResult", "Event", "sweep", "SWEEP_PARAMETERS", "cube_hub_mass"]
+__all__ = ["sweep", "SweepResult", "Event", "cube_hub_mass"]
 
 #: Sweepable parameters: name -> (unit, description).
 SWEEP_PARAMETERS = {

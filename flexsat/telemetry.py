@@ -37,7 +37,7 @@ from .io import atomic_path
 from .modes import GlobalModes
 from .reduced import TIP_POINTS, deflection_matrix
 
-__all__ = ["write_simulation", "write_mode_animation", "panel_grid", "panel_vertices", "TIMELINE"]
+__all__ = ["write_simulation", "write_mode_animation"]
 
 TIMELINE = "sim_time"
 
