@@ -15,6 +15,16 @@ from .conftest import SCENARIOS
 README = (Path(__file__).parent.parent / "README.md").read_text()
 
 
+def test_readme_lists_every_declared_controller_key():
+    from flexsat.controller_types import CONTROLLERS
+    from flexsat.params import describe
+
+    for name, cls in CONTROLLERS.items():
+        assert f"| `{name}` |" in README
+        missing = [d["name"] for d in describe(cls.Params) if f"`{d['name']}`" not in README]
+        assert not missing, f"README omits {name} keys {missing}"
+
+
 def test_every_controller_type_ships_a_scenario_the_readme_names():
     from flexsat.controller_types import CONTROLLERS
 
