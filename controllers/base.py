@@ -14,6 +14,10 @@ A controller class declares
     exists.
 ``__call__(t, measurement, reference)``
     Return the :class:`flexsat.interface.ControlOutput` for the interval starting at ``t`` (s).
+``design_summary()`` (optional)
+    The design as JSON-ready data: gain shape, the sampled closed loop's spectral radius and
+    stability margin (:func:`controllers.design.loop_summary`). A feedback controller verifies its
+    sampled loop in ``reset`` and refuses an unstable one with a ``ValueError``.
 
 and is constructed either from a ``Params`` object or from its fields as keywords:
 
@@ -63,3 +67,7 @@ class Controller:
             raise TypeError(f"{type(self).__name__}: params must be a {self.Params.__name__}, "
                             f"got {type(params).__name__}")
         self.params = params
+
+    def design_summary(self) -> dict:
+        """What ``summary.json`` records of the design (gains, closed-loop poles); empty by default."""
+        return {}

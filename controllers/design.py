@@ -23,7 +23,7 @@ from flexsat.maneuver import ReferenceSample
 from flexsat.reduced import ReducedModel, first_order
 from flexsat.rotations import error_rotvec
 
-__all__ = ["DesignModel", "design_model"]
+__all__ = ["DesignModel", "design_model", "check_sampled_loop", "loop_summary"]
 
 
 @dataclass(frozen=True)
@@ -98,13 +98,14 @@ class DesignModel:
         return self.reference_states(ref.rate, ref.acceleration)[0]
 
     def feedforward(self, ref: ReferenceSample) -> np.ndarray:
-        """Rigid feed-forward torque I alpha_ref, N m.
+        """Rigid feed-forward torque I alpha_ref + omega_ref x I omega_ref (Euler's equation of the
+        reference), N m.
 
         Parameters
         ----------
         ref : ReferenceSample
         """
-        return self.inertia @ ref.acceleration
+        return self.inertia @ ref.acceleration + np.cross(ref.rate, self.inertia @ ref.rate)
 
     def error_state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
         """x_c - x_ref from a full measurement: attitude error as the rotation vector of
@@ -130,14 +131,7 @@ def design_model(model: ReducedModel, dt: float) -> DesignModel:
         Control interval, s.
     """
     n = model.n_modes
-    m = model.mass
-    keep = np.r_[3:6, 6 : 6 + n]
-    trans = np.r_[0:3]
-    mc = m[np.ix_(keep, keep)] - m[np.ix_(keep, trans)] @ np.linalg.solve(m[np.ix_(trans, trans)],
-                                                                           m[np.ix_(trans, keep)])
-    kc = model.stiffness[np.ix_(keep, keep)]
-    cc = model.damping_matrix[np.ix_(keep, keep)]
-    bc = model.input_matrix[np.ix_(keep, np.r_[0:3])]
+    mc, cc, kc, bc = model.attitude_matrices()
     a, b = first_order(mc, cc, kc, bc)
     nd = 3 + n
     phi, gamma = zoh_matrices(a, b, dt)
@@ -145,3 +139,126 @@ def design_model(model: ReducedModel, dt: float) -> DesignModel:
     tip[:, 3:nd] = model.tip_matrix
     return DesignModel(a, b, phi, gamma, tip, mc[:3, :3].copy(), float(dt), n,
                        np.diag(model.stiffness)[6:].copy(), mc[:3, 3:].copy())
+
+
+def loop_summary(poles: np.ndarray, dt: float) -> dict[str, float]:
+    """What ``summary.json`` records of a sampled closed loop.
+
+    Parameters
+    ----------
+    poles : ndarray of complex
+        Eigenvalues z of the discrete closed loop.
+    dt : float
+        Control interval, s.
+
+    Returns
+    -------
+    dict
+        ``spectral_radius`` (max |z|), ``stability_margin`` (1 - max |z|), ``slowest_time_constant_s``
+        (1 / min |Re s| over s = ln z / dt) and ``fastest_pole_hz`` (max |s| / 2 pi).
+    """
+    s = np.log(poles.astype(complex)) / dt
+    radius = float(np.max(np.abs(poles)))
+    return {"spectral_radius": radius, "stability_margin": 1.0 - radius,
+            "slowest_time_constant_s": float(1.0 / np.min(np.abs(s.real))),
+            "fastest_pole_hz": float(np.max(np.abs(s)) / (2 * np.pi))}
+
+
+def unstable_mode(dm: DesignModel, poles: np.ndarray, vectors: np.ndarray, labels, omega) -> str:
+    """The kept mode carrying most modal energy in the least stable closed-loop eigenvector, as text.
+
+    Parameters
+    ----------
+    dm : DesignModel
+    poles : ndarray of complex
+        Closed-loop eigenvalues.
+    vectors : ndarray
+        Their eigenvectors (columns).
+    labels : sequence of str
+        The kept modes' labels.
+    omega : ndarray
+        The kept modes' natural frequencies, rad/s.
+    """
+    k = int(np.argmax(np.abs(poles)))
+    v = vectors[:, k]
+    n = dm.n_modes
+    if n == 0:
+        return "the rigid attitude"
+    energy = omega**2 * np.abs(v[3 : 3 + n]) ** 2 + np.abs(v[6 + n : 6 + 2 * n]) ** 2  # modal T + U, x 2
+    j = int(np.argmax(energy))
+    f_hz, nyquist = omega[j] / (2 * np.pi), 0.5 / dm.dt
+    above = f", above the {nyquist:g} Hz Nyquist rate" if f_hz > nyquist else ""
+    share = energy[j] / energy.sum()
+    return f"mode {labels[j]} ({f_hz:.3g} Hz{above}; {share:.0%} of the unstable motion's modal energy)"
+
+
+def _boundary(stable, start: float, factor: float, tries: int) -> float | None:
+    """Step ``start`` by ``factor`` until ``stable``, then bisect (geometrically, to 5 %) back
+    towards the last unstable value; the stable end of the bracket, or None."""
+    bad = start
+    for _ in range(tries):
+        good = bad * factor
+        if stable(good):
+            break
+        bad = good
+    else:
+        return None
+    while abs(np.log(good / bad)) > np.log(1.05):
+        mid = np.sqrt(good * bad)
+        good, bad = (mid, bad) if stable(mid) else (good, mid)
+    return float(good)
+
+
+def check_sampled_loop(model: ReducedModel, dt: float, gain_for, who: str, tuning: str,
+                       value: float, unit: str) -> dict[str, float]:
+    """Verify that the sampled loop u = -K x on the design model is strictly stable.
+
+    The design model is the reduced model with the translation condensed out (exact for the
+    zero linear momentum of a slew from rest), discretised exactly at the control interval; a
+    controller's linear feedback about the reference closes it. If max |z| >= 1 - 1e-9 a
+    ``ValueError`` names the rate, the mode that breaks the loop and a rate and a ``tuning`` value
+    that give a stable loop.
+
+    Parameters
+    ----------
+    model : ReducedModel
+    dt : float
+        Control interval, s.
+    gain_for : callable
+        ``gain_for(dm, value) -> K`` (3, n_states) for a design model and a tuning value.
+    who : str
+        The controller's name, for the message.
+    tuning : str
+        The name of the tuning parameter (e.g. "bandwidth").
+    value : float
+        Its value.
+    unit : str
+        Its unit.
+
+    Returns
+    -------
+    dict
+        :func:`loop_summary` of the loop.
+    """
+    def poles(dm, v):
+        return np.linalg.eig(dm.phi - dm.gamma @ gain_for(dm, v))
+
+    dm = design_model(model, dt)
+    z, vec = poles(dm, value)
+    if np.max(np.abs(z)) < 1.0 - 1e-9:
+        return loop_summary(z, dt)
+    culprit = unstable_mode(dm, z, vec, model.mode_labels, model.omega)
+    rate = 1.0 / dt
+
+    def stable_rate(r: float) -> bool:
+        return np.max(np.abs(poles(design_model(model, 1.0 / r), value)[0])) < 1.0 - 1e-9
+
+    def stable_value(v: float) -> bool:
+        return np.max(np.abs(poles(dm, v)[0])) < 1.0 - 1e-9
+
+    faster = _boundary(stable_rate, rate, 2.0, 10)  # the lowest stable rate found, within 5 %
+    lower = _boundary(stable_value, value, 0.5, 20)  # the highest stable tuning value
+    fixes = ([f"rate_hz >= {faster:.3g}"] if faster else []) + ([f"{tuning} <= {lower:.3g} {unit}"] if lower else [])
+    hint = " or ".join(fixes) if fixes else "no faster rate or lower gain found"
+    raise ValueError(f"{who}: the sampled loop at {rate:g} Hz is unstable (max |z| = {np.max(np.abs(z)):.4f}), "
+                     f"driven by {culprit}; stable with {hint}")

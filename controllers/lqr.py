@@ -28,7 +28,7 @@ from flexsat.params import ParameterError, non_negative, param, positive, valida
 from flexsat.rotations import error_rotvec
 
 from .base import Controller
-from .design import DesignModel, design_model
+from .design import DesignModel, design_model, loop_summary
 
 __all__ = ["LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman"]
 
@@ -298,6 +298,14 @@ class LQR(Controller):
             self.v_prev = np.zeros(3)
             self.first = True
             self.rng = np.random.default_rng(p.noise_seed) if p.noise_seed is not None else None
+
+    def design_summary(self) -> dict:
+        """Gain shape and the verified sampled closed loop (and the estimator's) for ``summary.json``."""
+        out = {"gain_shape": list(self.design.gain.shape), **loop_summary(self.design.poles, self.dm.dt)}
+        if self.kf is not None:
+            est = np.linalg.eigvals((np.eye(self.dm.n_states) - self.kf.gain @ self.kf.h) @ self.dm.phi)
+            out["estimator_spectral_radius"] = float(np.max(np.abs(est)))
+        return out
 
     def state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
         """The error state the gain acts on: measured, or estimated by the Kalman filter.

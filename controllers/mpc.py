@@ -31,7 +31,7 @@ from flexsat.maneuver import ReferenceSample
 from flexsat.params import int_range, param, positive
 
 from .base import Controller
-from .design import design_model
+from .design import design_model, loop_summary
 from .lqr import LQRWeights, design_lqr
 
 __all__ = ["MPC", "MPCParams"]
@@ -156,6 +156,13 @@ class MPC(Controller):
                                                           "a": casadi.DM(self.a).sparsity()}, opts)
         self.t_prev = np.zeros(3)
         self.fallbacks = 0
+        self.lqr = lqr
+
+    def design_summary(self) -> dict:
+        """The unconstrained loop (= the LQR's), the horizon and the QP's size (``summary.json``)."""
+        return {"gain_shape": list(self.k_lqr.shape), **loop_summary(self.lqr.poles, self.dm.dt),
+                "horizon": self.params.horizon, "qp_variables": int(self.h.shape[0]),
+                "qp_constraints": int(self.a.shape[0])}
 
     def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Over the horizon: feed-forward torques (N, 3), reference states x_ref,k for k = 0..N
@@ -170,7 +177,8 @@ class MPC(Controller):
         # the drift needs the reference's own attitude (linear about the slew axis); the error
         # state's attitude entries are measured relative to it
         x_ref[:, 0:3] = (theta - theta[0])[:, None] * axis[None, :]
-        u_ff = alpha[:-1] @ dm.inertia.T
+        omega = rate[:, None] * axis[None, :]
+        u_ff = alpha[:-1] @ dm.inertia.T + np.cross(omega[:-1], omega[:-1] @ dm.inertia.T)  # I a + w x I w
         drift = x_ref[:-1] @ dm.phi.T + u_ff @ dm.gamma.T - x_ref[1:]
         return u_ff, x_ref, drift
 
@@ -199,10 +207,16 @@ class MPC(Controller):
                       uba=np.concatenate(uba) if uba else np.zeros(0))
         elapsed = time.perf_counter() - start
         ok = bool(self.qp.stats()["success"])
+        info = {"solve_time_s": elapsed, "fallback": float(not ok)}
+        if p.tip_bound is not None:
+            info["tip_bound_active"] = 0.0
         if ok:
-            torque = u_ff[0] + np.asarray(sol["x"]).ravel()[:3]
+            v = np.asarray(sol["x"]).ravel()
+            torque = u_ff[0] + v[:3]
+            if p.tip_bound is not None:  # predicted |tip| within 0.1 % of the bound somewhere in the horizon
+                info["tip_bound_active"] = float(np.max(np.abs(base + self.tip_su @ v)) >= 0.999)
         else:  # saturated LQR for this step
             self.fallbacks += 1
             torque = np.clip(u_ff[0] - self.k_lqr @ x0, -self.limit, self.limit)
         self.t_prev = np.clip(torque, -self.limit, self.limit)
-        return ControlOutput(torque=torque, info={"solve_time_s": elapsed, "fallback": float(not ok)})
+        return ControlOutput(torque=torque, info=info)

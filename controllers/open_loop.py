@@ -8,7 +8,7 @@ import numpy as np
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample, Slew
-from flexsat.params import param, validate
+from flexsat.params import ParameterError, param, validate
 
 from .base import Controller
 
@@ -70,6 +70,9 @@ class OpenLoop(Controller):
             Model, control interval, torque limit and maneuver of the run.
         """
         rows = self.params.torque_profile
+        if rows is None and context.maneuver.angle == 0.0:
+            raise ParameterError("torque_profile", None, "give a torque profile: the maneuver has angle 0, "
+                                 "so there is no bang-bang slew to make")
         if rows is None:
             rows = bang_bang_profile(context.maneuver, context.model.mass[3:6, 3:6], context.torque_limit)
         rows = np.asarray(rows, dtype=float)

@@ -1,14 +1,17 @@
 """Rigid-body PD baseline, tuned as if the spacecraft were rigid.
 
-T = I alpha_ref - I (omega_n^2 e + 2 zeta omega_n (omega - omega_ref)), with e the attitude error
-(rotation vector of R_ref^-1 R, body axes), I the whole spacecraft's inertia (kg m^2), omega_n the
+T = I alpha_ref + omega_ref x I omega_ref - I (omega_n^2 e + 2 zeta omega_n (omega - omega_ref)), with e
+the attitude error (rotation vector of R_ref^-1 R, body axes), I the whole spacecraft's inertia (kg m^2), omega_n the
 closed-loop bandwidth (rad/s) and zeta its damping ratio: the textbook rigid design, blind to the
-panels.
+panels. Its sampled loop on the flexible model is verified at design time (a rigid design can
+be destabilised by a mode above the Nyquist rate).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample
@@ -16,6 +19,7 @@ from flexsat.params import param, positive, validate
 from flexsat.rotations import error_rotvec
 
 from .base import Controller
+from .design import DesignModel, check_sampled_loop
 
 __all__ = ["RigidPD", "PDParams"]
 
@@ -32,7 +36,7 @@ class PDParams:
         Closed-loop damping ratio zeta of the rigid design.
     """
 
-    bandwidth: float = param(0.5, "rad/s", "closed-loop bandwidth omega_n of the rigid design", positive)
+    bandwidth: float = param(0.3, "rad/s", "closed-loop bandwidth omega_n of the rigid design", positive)
     damping_ratio: float = param(0.7, "-", "closed-loop damping ratio of the rigid design", positive)
 
     def __post_init__(self) -> None:
@@ -54,7 +58,8 @@ class RigidPD(Controller):
     Params = PDParams
 
     def reset(self, context: ControlContext) -> None:
-        """Take the whole undeformed spacecraft's inertia from the model.
+        """Take the whole undeformed spacecraft's inertia from the model and verify the sampled loop
+        on the flexible model (:func:`controllers.design.check_sampled_loop`).
 
         Parameters
         ----------
@@ -62,6 +67,20 @@ class RigidPD(Controller):
             Model, control interval, torque limit and maneuver of the run.
         """
         self.inertia = context.model.mass[3:6, 3:6].copy()
+        self.design = check_sampled_loop(context.model, context.dt, self._gain, self.name, "bandwidth",
+                                         self.params.bandwidth, "rad/s")
+
+    def _gain(self, dm: DesignModel, bandwidth: float) -> np.ndarray:
+        """The PD as state feedback u = -K x on the design model's [theta, eta, theta', eta']."""
+        n, z = dm.n_modes, self.params.damping_ratio
+        k = np.zeros((3, dm.n_states))
+        k[:, 0:3] = self.inertia * bandwidth**2
+        k[:, 3 + n : 6 + n] = self.inertia * 2 * z * bandwidth
+        return k
+
+    def design_summary(self) -> dict:
+        """The sampled closed loop of the rigid design on the flexible model (``summary.json``)."""
+        return {"gain_shape": [3, 6], **self.design}
 
     def reference(self, t: float, ref: ReferenceSample) -> ReferenceSample:
         """The reference the PD tracks (the slew's; a subclass may shape it).
@@ -79,4 +98,5 @@ class RigidPD(Controller):
         e = error_rotvec(ref.quaternion, meas.quaternion)
         wn, z = self.params.bandwidth, self.params.damping_ratio
         torque = self.inertia @ (ref.acceleration - wn**2 * e - 2 * z * wn * (meas.body_rate - ref.rate))
+        torque += np.cross(ref.rate, self.inertia @ ref.rate)  # gyroscopic term of the reference
         return ControlOutput(torque=torque)

@@ -36,22 +36,16 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     except ParameterError as exc:
         option = {"modes": "--modes", "inertia_fraction": "--inertia-fraction", "damping": "--damping"}
         raise usage_error(f"flexsat statespace: error: {option.get(exc.key, exc.key)}: {exc.reason}") from None
-    a, b, c, d = model.state_space_matrices()
-    data = {
-        "A": a, "B": b, "C": c, "D": d,
-        "M": model.mass, "Cd": model.damping_matrix, "K": model.stiffness, "Bq": model.input_matrix,
-        "state_names": np.array(model.state_names), "input_names": np.array(model.input_names),
-        "output_names": np.array(model.output_names), "mode_labels": np.array(model.mode_labels),
-        "frequencies_hz": model.omega / (2 * np.pi), "damping": model.zeta,
-    }
+    data = model.export(translation=not args.no_translation)
     if out.suffix == ".npz":
         write_atomic(out, lambda p: np.savez(p, **data))
     else:
-        mat = {k: (np.array(v, dtype=object) if v.dtype.kind == "U" else v) for k, v in data.items()}
+        mat = {k: (np.array(v, dtype=object) if v.dtype.kind == "U" and v.ndim else v) for k, v in data.items()}
         write_atomic(out, lambda p: scipy.io.savemat(p, mat))
-    print(f"wrote {out}: {model.n_states} states ({model.n_modes} global modes: "
+    print(f"wrote {out}: {data['A'].shape[0]} states ({model.n_modes} global modes: "
           f"{', '.join(model.mode_labels[:8])}{' ...' if model.n_modes > 8 else ''}), "
-          f"{len(model.input_names)} inputs, {len(model.output_names)} outputs")
+          f"{data['B'].shape[1]} inputs, {data['C'].shape[0]} outputs"
+          + ("" if not args.no_translation else "; translation condensed out (torque inputs only)"))
     return 0
 
 
@@ -64,7 +58,7 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     progress = progress_cls(f"simulate {scenario.name}")
     t0 = time.perf_counter()
     try:
-        run = run_scenario(scenario, progress=progress)
+        run = run_scenario(scenario, progress=progress, warn=_warn(progress))
     finally:
         progress.close()
     wall = time.perf_counter() - t0
@@ -80,14 +74,33 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
         run.result.write_npz(ts_tmp)
         write_json(out / "summary.json", summary)
     m = run.metrics
-    settle = f"{m.settling_time_s:.1f} s" if m.settling_time_s is not None else "not settled"
-    residual = (f"{1e3 * m.residual_tip_amplitude_m:.3f} mm" if m.residual_tip_amplitude_m is not None
-                else "n/a (run ends before the maneuver)")
-    print(f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
-          f"{scenario.t_final:g} s in {wall:.1f} s | final pointing error {m.final_pointing_error_deg:.2g} deg, "
-          f"settling {settle} (to {m.pointing_tolerance_deg:g} deg), residual tip "
-          f"{residual}, peak torque {m.max_torque_nm:.3f} N m -> {out}")
+    head = (f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
+            f"{scenario.t_final:g} s in {wall:.1f} s")
+    if m.final_pointing_error_deg is None:
+        body = "no maneuver (no pointing target)"
+    else:
+        settle = (f"settled {m.settling_time_s:.1f} s after the slew" if m.settling_time_s is not None
+                  else "never settled" if run.result.t[-1] >= run.result.maneuver_end else "run ends before the slew")
+        body = (f"final pointing error {m.final_pointing_error_deg:.2g} deg, {settle} (to {m.pointing_tolerance_deg:g}"
+                f" deg), max tracking error {m.max_tracking_error_deg:.2g} deg")
+    residual = (f"{1e3 * m.residual_tip_amplitude_m:.3f} mm" if m.residual_tip_amplitude_m is not None else "n/a")
+    print(f"{head} | {body}, residual tip {residual}, peak torque {m.max_torque_nm:.3f} N m -> {out}")
     return 0
+
+
+def _num(value, fmt: str, none: str = "-") -> str:
+    return none if value is None else format(value, fmt)
+
+
+def _warn(progress, who: str = ""):
+    """A ``warn`` callback printing ``warning: ...`` lines on stderr (after closing a progress bar)."""
+    import sys
+
+    def warn(text: str) -> None:
+        progress.close()
+        print(f"warning: {who + ': ' if who else ''}{text}", file=sys.stderr)
+
+    return warn
 
 
 def _overridden(scenario, args: argparse.Namespace):
@@ -99,7 +112,7 @@ def _overridden(scenario, args: argparse.Namespace):
 
 
 def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
-    from .io import write_json
+    from .io import atomic_path, write_json
     from .plots import plot_comparison
     from .run import run_scenario
     from .scenario import load_scenario
@@ -109,30 +122,31 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
     if len(set(names)) != len(names):
         raise usage_error("flexsat compare: error: two scenarios share a name; give each a distinct 'name'")
     scenarios = [_overridden(s, args) for s in scenarios]
+    out = Path(args.out)
     runs, rows = {}, []
     for sc in scenarios:
         progress = progress_cls(f"{sc.name}")
         try:
-            run = run_scenario(sc, progress=progress)
+            run = run_scenario(sc, progress=progress, warn=_warn(progress, sc.name))
         finally:
             progress.close()
         runs[sc.name] = run.result
-        m = run.metrics
-        rows.append({"scenario": sc.name, "controller": sc.controller.type, **m.to_dict()})
-    header = (f"{'scenario':<24} {'controller':<10} {'settle (s)':>10} {'final (deg)':>11} {'resid tip (mm)':>14} "
-              f"{'peak T (N m)':>12} {'sat %':>6} {'solve ms med/max':>16} {'fallbacks':>9}")
-    print(header)
+        rows.append({"scenario": sc.name, "controller": sc.controller.type, **run.metrics.to_dict(),
+                     "warnings": list(run.warnings)})
+        with atomic_path(out / sc.name / "timeseries.npz") as ts_tmp:  # each run's series, as simulate writes
+            run.result.write_npz(ts_tmp)
+            write_json(out / sc.name / "summary.json", run.summary())
+    print(f"{'scenario':<22} {'controller':<10} {'settle (s)':>10} {'track (deg)':>11} {'final (deg)':>11} "
+          f"{'resid tip (mm)':>14} {'peak T (N m)':>12} {'sat %':>6} {'solve ms med/max':>16} {'fallbacks':>9}")
     for r in rows:
-        settle = f"{r['settling_time_s']:.1f}" if r["settling_time_s"] is not None else "never"
+        settle = _num(r["settling_time_s"], ".1f", "never")
         solve = (f"{1e3 * r['solve_time_median_s']:.2f}/{1e3 * r['solve_time_max_s']:.2f}"
                  if "solve_time_median_s" in r else "-")
-        fallbacks = str(r.get("fallback_steps", "-"))
-        resid = r["residual_tip_amplitude_m"]
-        resid = f"{1e3 * resid:.4f}" if resid is not None else "n/a"
-        print(f"{r['scenario']:<24} {r['controller']:<10} {settle:>10} {r['final_pointing_error_deg']:>11.2e} "
-              f"{resid:>14} {r['max_torque_nm']:>12.3f} "
-              f"{100 * r['saturation_fraction']:>6.1f} {solve:>16} {fallbacks:>9}")
-    out = Path(args.out)
+        resid = None if r["residual_tip_amplitude_m"] is None else 1e3 * r["residual_tip_amplitude_m"]
+        print(f"{r['scenario']:<22} {r['controller']:<10} {settle:>10} {_num(r['max_tracking_error_deg'], '.2e'):>11} "
+              f"{_num(r['final_pointing_error_deg'], '.2e'):>11} {_num(resid, '.4f', 'n/a'):>14} "
+              f"{r['max_torque_nm']:>12.3f} {100 * r['saturation_fraction']:>6.1f} {solve:>16} "
+              f"{str(r.get('fallback_steps', '-')):>9}")
     write_json(out / "comparison.json", {"runs": rows})
     files = plot_comparison(runs, out)
     print(f"wrote {out / 'comparison.json'}, " + ", ".join(Path(f).name for f in files))
@@ -163,6 +177,8 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--inertia-fraction", type=float, default=None,
                    help="keep modes until this share of the panels' x/y inertia is captured (e.g. 0.95)")
     p.add_argument("--damping", default="0.005", help="modal damping ratio: one value or one per mode, comma-separated")
+    p.add_argument("--no-translation", action="store_true",
+                   help="condense the hub translation out: 3 rotations + N modes, torque inputs (for LQR design)")
     p.add_argument("--out", required=True, help="FILE.npz or FILE.mat")
     p.set_defaults(func=lambda a: _cmd_statespace(a, spacecraft_from_args, usage_error))
 

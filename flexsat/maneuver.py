@@ -150,6 +150,20 @@ class Slew:
         q, rate, acc = self.references(np.array([t]))
         return ReferenceSample(q[0], rate[0], acc[0])
 
+    def required_torque(self, inertia: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Torque a rigid body of inertia I needs to follow the reference: Euler's equation
+        T = I alpha_ref + omega_ref x I omega_ref, shape (n, 3), N m.
+
+        Parameters
+        ----------
+        inertia : ndarray, shape (3, 3)
+            kg m^2, body axes.
+        t : ndarray, shape (n,)
+            s.
+        """
+        _, rate, acc = self.references(t)
+        return acc @ inertia.T + np.cross(rate, rate @ inertia.T)
+
     @property
     def final_quaternion(self) -> np.ndarray:
         """The target attitude (scalar-last quaternion), shape (4,)."""

@@ -16,6 +16,7 @@ Inputs u = [T_x, T_y, T_z, F_x, F_y, F_z]: torques (N m) and forces (N) on the h
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -141,19 +142,114 @@ class ReducedModel:
         c[18:, 6:n] = np.eye(nm)
         return c
 
-    def to_statespace(self, name: str = "flexsat"):
+    def attitude_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """M_c, C_c, K_c, B_c of the model with the hub translation condensed out.
+
+        Torques cannot change the linear momentum; for a spacecraft starting at rest it stays zero,
+        M_tt v + M_t,c q_c' = 0, and eliminating v leaves q_c = [theta (3), eta (N)] with
+        M_c = M_cc - M_ct M_tt^-1 M_tc and the same C, K (they do not involve translation), driven by
+        the torques alone (B_c, (3 + N, 3)). This is the model torque-only controllers design on.
+
+        Returns
+        -------
+        M_c, C_c, K_c : ndarray, shape (3 + N, 3 + N)
+        B_c : ndarray, shape (3 + N, 3)
+        """
+        n = self.n_modes
+        keep, trans = np.r_[3:6, 6 : 6 + n], np.r_[0:3]
+        m = self.mass
+        mc = m[np.ix_(keep, keep)] - m[np.ix_(keep, trans)] @ np.linalg.solve(m[np.ix_(trans, trans)],
+                                                                               m[np.ix_(trans, keep)])
+        return (0.5 * (mc + mc.T), self.damping_matrix[np.ix_(keep, keep)], self.stiffness[np.ix_(keep, keep)],
+                self.input_matrix[np.ix_(keep, np.r_[0:3])])
+
+    def attitude_names(self) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+        """State, input and output names of :meth:`to_statespace` with ``translation=False``."""
+        dofs = ("theta_x", "theta_y", "theta_z") + tuple(f"eta_{k + 1}" for k in range(self.n_modes))
+        outputs = (("theta_x", "theta_y", "theta_z", "omega_x", "omega_y", "omega_z")
+                   + tuple(name for name, *_ in TIP_POINTS) + tuple(f"eta_{k + 1}" for k in range(self.n_modes)))
+        return dofs + tuple(f"{d}_dot" for d in dofs), INPUT_NAMES[:3], outputs
+
+    def attitude_state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, C, D) of the translation-free model (:meth:`attitude_matrices`), x = [q_c, q_c'].
+
+        Returns
+        -------
+        A : ndarray, shape (2 (3 + N), 2 (3 + N))
+        B : ndarray, shape (2 (3 + N), 3)
+            Torque inputs T_x, T_y, T_z (N m).
+        C : ndarray, shape (12 + N, 2 (3 + N))
+            Attitude, rates, the six tip deflections (m) and the modal coordinates.
+        D : ndarray, shape (12 + N, 3)
+        """
+        nm, nd = self.n_modes, 3 + self.n_modes
+        a, b = first_order(*self.attitude_matrices())
+        c = np.zeros((12 + nm, 2 * nd))
+        c[0:3, 0:3] = np.eye(3)
+        c[3:6, nd : nd + 3] = np.eye(3)
+        c[6:12, 3:nd] = self.tip_matrix
+        c[12:, 3:nd] = np.eye(nm)
+        return a, b, c, np.zeros((12 + nm, 3))
+
+    def to_statespace(self, name: str = "flexsat", translation: bool = True, inputs=None, outputs=None):
         """The model as a ``control.StateSpace`` with named states, inputs and outputs.
 
         Parameters
         ----------
         name : str
             The system's name.
+        translation : bool
+            True: the full model (6 rigid + N modal coordinates, torques and forces in). False: the
+            translation condensed out (:meth:`attitude_matrices`; 2 (3 + N) states, torques in), on
+            which ``control.lqr(A, B, Q, R)`` works directly.
+        inputs, outputs : sequence of str, optional
+            Keep only these signals (by name, in this order). Unlike python-control's
+            ``sys[outputs, inputs]`` indexing, which renames the states ``x[0]``, the subsystem keeps
+            every state's name.
         """
         import control
 
-        a, b, c, d = self.state_space_matrices()
-        return control.ss(a, b, c, d, name=name, states=list(self.state_names),
-                          inputs=list(self.input_names), outputs=list(self.output_names))
+        if translation:
+            a, b, c, d = self.state_space_matrices()
+            states, in_names, out_names = self.state_names, self.input_names, self.output_names
+        else:
+            a, b, c, d = self.attitude_state_space()
+            states, in_names, out_names = self.attitude_names()
+        cols = _select(in_names, inputs, "inputs")
+        rows = _select(out_names, outputs, "outputs")
+        return control.ss(a, b[:, cols], c[rows], d[np.ix_(rows, cols)], name=name, states=list(states),
+                          inputs=[in_names[i] for i in cols], outputs=[out_names[i] for i in rows])
+
+    def export(self, translation: bool = True) -> dict[str, np.ndarray]:
+        """The arrays ``flexsat statespace`` writes (``.npz`` or ``.mat``).
+
+        ``A, B, C, D`` (first order, x = [q, q']), ``M, Cd, K, Bq`` (second order,
+        M q'' + Cd q' + K q = Bq u), the signal names, ``mode_labels``, ``frequencies_hz``,
+        ``damping``, ``mt``, ``nt``, ``translation``, and two JSON texts: ``units`` (of every signal)
+        and ``spacecraft`` (the flat parameters it came from).
+
+        Parameters
+        ----------
+        translation : bool
+            False: the translation-free model (:meth:`attitude_matrices`).
+        """
+        if translation:
+            a, b, c, d = self.state_space_matrices()
+            second = (self.mass, self.damping_matrix, self.stiffness, self.input_matrix)
+            states, inputs, outputs = self.state_names, self.input_names, self.output_names
+        else:
+            a, b, c, d = self.attitude_state_space()
+            second = self.attitude_matrices()
+            states, inputs, outputs = self.attitude_names()
+        units = {name: _signal_unit(name) for name in (*states, *inputs, *outputs)}
+        return {
+            "A": a, "B": b, "C": c, "D": d, "M": second[0], "Cd": second[1], "K": second[2], "Bq": second[3],
+            "state_names": np.array(states), "input_names": np.array(inputs), "output_names": np.array(outputs),
+            "mode_labels": np.array(self.mode_labels), "frequencies_hz": self.omega / (2 * np.pi),
+            "damping": self.zeta, "mt": np.array(self.modes.mt), "nt": np.array(self.modes.nt),
+            "translation": np.array(translation), "units": np.array(json.dumps(units)),
+            "spacecraft": np.array(json.dumps(self.modes.spacecraft.parameters())),
+        }
 
     def deflection(self, eta: np.ndarray, x: np.ndarray, y: np.ndarray, panel: str) -> np.ndarray:
         """Elastic panel deflection (m) at panel coordinates for modal coordinates ``eta``.
@@ -170,6 +266,37 @@ class ReducedModel:
         ndarray, shape (n_points,) or (n_times, n_points)
         """
         return np.asarray(eta) @ deflection_matrix(self.modes, self.panel_coefficients, x, y, panel).T
+
+
+def _signal_unit(name: str) -> str:
+    """SI unit of a named signal of the reduced model."""
+    base = name.removesuffix("_dot")
+    rate = "/s" if name.endswith("_dot") else ""
+    if base.startswith("theta_"):
+        return "rad" + rate
+    if base.startswith("omega_"):
+        return "rad/s"
+    if base.startswith("eta_"):
+        return "kg^1/2 m" + rate
+    if base.startswith("tip_"):
+        return "m"
+    if base.startswith("v_"):
+        return "m/s"
+    if base.startswith("T_"):
+        return "N m"
+    if base.startswith("F_"):
+        return "N"
+    return "m" + rate  # x, y, z
+
+
+def _select(names: tuple[str, ...], wanted, what: str) -> list[int]:
+    if wanted is None:
+        return list(range(len(names)))
+    wanted = [wanted] if isinstance(wanted, str) else list(wanted)
+    unknown = [w for w in wanted if w not in names]
+    if unknown:
+        raise ValueError(f"{what} = {unknown!r}: not signals of this model (it has {', '.join(names)})")
+    return [names.index(w) for w in wanted]
 
 
 def first_order(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray,

@@ -2,49 +2,74 @@
 
 from __future__ import annotations
 
+import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from .reduced import TIP_POINTS
 from .rotations import error_rotvec, quat_from_rotvec
 
 __all__ = ["SimulationResult", "Metrics"]
 
 
+#: The unit of each ``timeseries.npz`` array ("-": a number, a name or a label).
+UNITS = {
+    "t": "s", "attitude": "rad (rotation vector)", "quaternion": "- (scalar-last unit quaternion)",
+    "reference": "rad (rotation vector)", "attitude_error": "rad (rotation vector, body axes)",
+    "body_rate": "rad/s (body axes)", "position": "m (inertial)", "velocity": "m/s (body axes)",
+    "torque": "N m (body axes, applied)", "torque_command": "N m (body axes, commanded)",
+    "modal": "kg^1/2 m", "modal_rate": "kg^1/2 m/s", "tip_deflection": "m", "tip_points": "m",
+    "pointing_error_deg": "deg", "target": "rad (rotation vector)", "torque_limit": "N m", "maneuver_end": "s",
+}
+INFO_UNITS = {"solve_time_s": "s", "fallback": "- (1: LQR fallback)", "tip_bound_active": "- (1: active)"}
+
+#: |T| at or above this share of the limit counts as saturated (the applied torque is at its limit).
+SATURATION_SHARE = 0.999
+
+
 @dataclass(frozen=True)
 class Metrics:
-    """Slew performance.
+    """Slew performance, each recomputable from ``timeseries.npz`` (see the README's definitions).
 
     Attributes
     ----------
-    final_pointing_error_deg : float
-        Angle between the final attitude and the slew target, deg.
-    max_torque_nm : float
-        Largest applied torque on any axis, N m.
+    final_pointing_error_deg : float or None
+        Angle between the final attitude and the slew target, deg (None: the run has no target).
+    max_tracking_error_deg : float or None
+        Largest angle between the attitude and the reference during the maneuver, 0 <= t <= T, deg.
     settling_time_s : float or None
-        Earliest time after which the pointing error to the target stays below the tolerance
-        (None if it never settles within the run), s.
+        Seconds after the end of the reference maneuver until the pointing error to the target
+        enters and stays within the tolerance (0 if it already is; None if it never settles in the
+        run, or the run ends before the maneuver), at the control instants.
+    slew_settle_time_s : float or None
+        The same instant counted from t = 0, s.
     residual_tip_amplitude_m : float or None
         Largest |elastic deflection| at any tip point after the maneuver ends, m (None if the run
         ends before the maneuver does).
-    rms_pointing_error_deg : float
+    rms_pointing_error_deg : float or None
         RMS pointing error to the target over the window, deg.
+    max_torque_nm : float
+        Largest applied torque on any axis, N m.
     saturation_fraction : float
-        Share of control intervals in which some axis saturated.
+        Share of control intervals whose applied torque is at its limit on some axis,
+        |T_i| >= 0.999 T_max,i, whatever the controller.
     pointing_tolerance_deg : float
         The settling tolerance used, deg.
     window_s : tuple of float
         The RMS window used, s.
     extra : dict
-        Controller metrics (MPC solve times, fallbacks).
+        Controller metrics (MPC solve times, fallbacks, overruns).
     """
 
-    final_pointing_error_deg: float
-    max_torque_nm: float
+    final_pointing_error_deg: float | None
+    max_tracking_error_deg: float | None
     settling_time_s: float | None
+    slew_settle_time_s: float | None
     residual_tip_amplitude_m: float | None
-    rms_pointing_error_deg: float
+    rms_pointing_error_deg: float | None
+    max_torque_nm: float
     saturation_fraction: float
     pointing_tolerance_deg: float
     window_s: tuple[float, float]
@@ -57,18 +82,29 @@ class Metrics:
         -------
         dict
         """
-        out = {
-            "final_pointing_error_deg": self.final_pointing_error_deg,
-            "max_torque_nm": self.max_torque_nm,
-            "settling_time_s": self.settling_time_s,
-            "residual_tip_amplitude_m": self.residual_tip_amplitude_m,
-            "rms_pointing_error_deg": self.rms_pointing_error_deg,
-            "saturation_fraction": self.saturation_fraction,
-            "pointing_tolerance_deg": self.pointing_tolerance_deg,
-            "window_s": list(self.window_s),
-        }
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
+        out["window_s"] = list(self.window_s)
         out.update(self.extra)
         return out
+
+
+def settle_instant(t: np.ndarray, error: np.ndarray, tolerance: float) -> float | None:
+    """The first control instant from which ``error`` stays below ``tolerance`` to the end of the
+    run (None if the last sample is outside).
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        s.
+    error : ndarray, shape (n,)
+    tolerance : float
+    """
+    outside = np.flatnonzero(error >= tolerance)
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] == t.size - 1:
+        return None
+    return float(t[outside[-1] + 1])
 
 
 @dataclass(frozen=True)
@@ -99,8 +135,8 @@ class SimulationResult:
         Elastic deflection at the model's TIP_POINTS, m.
     info : dict of ndarray, shape (n,)
         Controller diagnostics.
-    target : ndarray, shape (3,)
-        Final target attitude (rotation vector), rad.
+    target : ndarray, shape (3,), or None
+        Final target attitude (rotation vector), rad; None for a run with no maneuver.
     maneuver_end : float
         End of the reference maneuver, s.
     torque_limit : ndarray, shape (3,)
@@ -125,7 +161,7 @@ class SimulationResult:
     modal_rate: np.ndarray
     tip_points: np.ndarray
     info: dict[str, np.ndarray]
-    target: np.ndarray
+    target: np.ndarray | None
     maneuver_end: float
     torque_limit: np.ndarray
     method: str
@@ -138,16 +174,18 @@ class SimulationResult:
 
     @property
     def saturated(self) -> np.ndarray:
-        """True where an axis's command was clipped at the torque limit, shape (n, 3)."""
-        return np.abs(self.torque_command - self.torque) > 1e-12
+        """True where an axis's applied torque is at its limit (|T| >= 0.999 T_max), shape (n, 3)."""
+        return np.abs(self.torque) >= SATURATION_SHARE * self.torque_limit
 
     def pointing_error_deg(self) -> np.ndarray:
-        """Angle to the final target attitude, deg, shape (n,)."""
+        """Angle to the final target attitude, deg, shape (n,) (NaN where the run has no target)."""
+        if self.target is None:
+            return np.full(self.t.size, np.nan)
         err = error_rotvec(quat_from_rotvec(self.target), self.quaternion)
         return np.rad2deg(np.linalg.norm(err, axis=-1))
 
     def metrics(self, pointing_tolerance_deg: float = 0.01, window: tuple[float, float] | None = None) -> Metrics:
-        """Metrics over the run; ``window`` (s) defaults to [end of maneuver, end of run].
+        """Metrics over the run (see :class:`Metrics`); ``window`` (s) defaults to [end of maneuver, end of run].
 
         Parameters
         ----------
@@ -157,55 +195,70 @@ class SimulationResult:
             [t_start, t_end] of the RMS window, s.
         """
         if not pointing_tolerance_deg > 0:
-            raise ValueError(f"pointing_tolerance_deg={pointing_tolerance_deg!r}: must be > 0 deg")
-        err = self.pointing_error_deg()
-        lo, hi = window if window is not None else (min(self.maneuver_end, self.t[-1]), self.t[-1])
-        inside = (self.t >= lo - 1e-9) & (self.t <= hi + 1e-9)
+            raise ValueError(f"pointing_tolerance_deg = {pointing_tolerance_deg!r}: must be > 0 deg")
+        t, end = self.t, self.maneuver_end
+        lo, hi = window if window is not None else (min(end, t[-1]), t[-1])
+        inside = (t >= lo - 1e-9) & (t <= hi + 1e-9)
         if not np.any(inside):
-            raise ValueError(f"window={window!r}: contains no sample of the run (0..{self.t[-1]:g} s)")
-        outside = np.flatnonzero(err >= pointing_tolerance_deg)
-        if outside.size == 0:
-            settle: float | None = float(self.t[0])
-        elif outside[-1] == self.t.size - 1:
-            settle = None
-        else:
-            settle = float(self.t[outside[-1] + 1])
-        after = self.t >= self.maneuver_end - 1e-9
+            raise ValueError(f"window = {window!r}: contains no sample of the run (0..{t[-1]:g} s)")
+        final = tracking = settle = slew_settle = rms = None
+        if self.target is not None:
+            err = self.pointing_error_deg()
+            final, rms = float(err[-1]), float(np.sqrt(np.mean(err[inside] ** 2)))
+            during = t <= end + 1e-9
+            tracking = float(np.rad2deg(np.linalg.norm(self.attitude_error[during], axis=1)).max())
+            slew_settle = settle_instant(t, err, pointing_tolerance_deg)
+            if slew_settle is not None and t[-1] >= end - 1e-9:
+                settle = max(0.0, slew_settle - end)
+        after = t >= end - 1e-9
         residual = float(np.abs(self.tip_points[after]).max()) if np.any(after) else None
-        saturated = np.any(self.saturated, axis=1)[:-1]
+        at_limit = np.any(self.saturated, axis=1)[:-1]
+        return Metrics(
+            final_pointing_error_deg=final, max_tracking_error_deg=tracking, settling_time_s=settle,
+            slew_settle_time_s=slew_settle, residual_tip_amplitude_m=residual, rms_pointing_error_deg=rms,
+            max_torque_nm=float(np.abs(self.torque[:-1]).max()) if t.size > 1 else 0.0,
+            saturation_fraction=float(np.mean(at_limit)) if at_limit.size else 0.0,
+            pointing_tolerance_deg=float(pointing_tolerance_deg), window_s=(float(lo), float(hi)),
+            extra=self._controller_metrics(),
+        )
+
+    def _controller_metrics(self) -> dict[str, float]:
         extra: dict[str, float] = {}
         if "solve_time_s" in self.info:
             st = self.info["solve_time_s"][:-1]
+            dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else np.inf
             extra["solve_time_median_s"] = float(np.median(st))
             extra["solve_time_max_s"] = float(np.max(st))
+            extra["solve_overruns"] = int(np.sum(st > dt))
         if "fallback" in self.info:
-            extra["fallback_steps"] = int(np.sum(self.info["fallback"][:-1]))
-        return Metrics(
-            final_pointing_error_deg=float(err[-1]),
-            max_torque_nm=float(np.abs(self.torque[:-1]).max()) if self.t.size > 1 else 0.0,
-            settling_time_s=settle,
-            residual_tip_amplitude_m=residual,
-            rms_pointing_error_deg=float(np.sqrt(np.mean(err[inside] ** 2))),
-            saturation_fraction=float(np.mean(saturated)) if saturated.size else 0.0,
-            pointing_tolerance_deg=float(pointing_tolerance_deg),
-            window_s=(float(lo), float(hi)),
-            extra=extra,
-        )
+            extra["fallback_steps"] = int(np.nansum(self.info["fallback"][:-1]))
+        if "tip_bound_active" in self.info:
+            extra["tip_bound_active_steps"] = int(np.nansum(self.info["tip_bound_active"][:-1]))
+        return extra
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Every series as a named array (the ``timeseries.npz`` content)."""
+        """Every series as a named array (the ``timeseries.npz`` content), time along axis 0.
+
+        ``tip_point_names`` names the columns of ``tip_points``; ``units`` is a JSON object giving
+        each array's unit (``json.loads(str(data["units"]))``).
+        """
+        target = self.target if self.target is not None else np.full(3, np.nan)
         out = {
             "t": self.t, "attitude": self.attitude, "quaternion": self.quaternion,
             "reference": self.reference, "attitude_error": self.attitude_error, "body_rate": self.body_rate,
             "position": self.position, "velocity": self.velocity, "torque": self.torque,
             "torque_command": self.torque_command, "modal": self.modal, "modal_rate": self.modal_rate,
             "tip_deflection": self.tip_deflection, "tip_points": self.tip_points,
-            "pointing_error_deg": self.pointing_error_deg(), "target": self.target,
+            "pointing_error_deg": self.pointing_error_deg(), "target": target,
             "torque_limit": self.torque_limit, "maneuver_end": np.array(self.maneuver_end),
             "mode_labels": np.array(self.mode_labels, dtype=str),
+            "tip_point_names": np.array([name for name, *_ in TIP_POINTS], dtype=str),
         }
         for key, value in self.info.items():
             out[f"info_{key}"] = value
+        units = {key: UNITS.get(key, "-") for key in out}
+        units.update({f"info_{k}": INFO_UNITS.get(k, "-") for k in self.info})
+        out["units"] = np.array(json.dumps(units))
         return out
 
     def write_npz(self, path: str | os.PathLike) -> None:

@@ -17,6 +17,57 @@ from .simulator import simulate
 __all__ = ["RunOutput", "run_scenario"]
 
 
+def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
+    """What the run cannot meet, known before it starts: the rigid torque the reference needs
+    (Euler's equation with the whole spacecraft's inertia about its centre of mass) against the limit.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    model : ReducedModel
+    """
+    slew = scenario.maneuver
+    if slew is None:
+        return []
+    inertia = model.attitude_matrices()[0][:3, :3]
+    t = np.linspace(0.0, slew.duration, 2001)
+    peak = np.abs(slew.required_torque(inertia, t)).max(axis=0)
+    limit = scenario.controller.loop.torque_limit
+    return [f"peak reference torque {peak[i]:.3g} N m about {axis} exceeds the {limit[i]:.3g} N m limit: "
+            f"the {slew.duration:g} s slew cannot be followed (lengthen it or raise torque_limit)"
+            for i, axis in enumerate("xyz") if peak[i] > limit[i]]
+
+
+def run_warnings(scenario: Scenario, result: SimulationResult, metrics: Metrics) -> list[str]:
+    """What the run did not meet: settling, MPC solve-time overruns, fallbacks, active tip bounds.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    result : SimulationResult
+    metrics : Metrics
+    """
+    out = []
+    dt = 1.0 / scenario.controller.loop.rate_hz
+    extra = metrics.extra
+    tol = metrics.pointing_tolerance_deg
+    if scenario.maneuver is not None and metrics.settling_time_s is None and result.t[-1] >= result.maneuver_end:
+        out.append(f"pointing never settled within {tol:g} deg in the {result.t[-1]:g} s run "
+                   f"(final pointing error {metrics.final_pointing_error_deg:.3g} deg)")
+    if extra.get("solve_overruns"):
+        out.append(f"MPC solve time exceeded the {dt:g} s control period at {extra['solve_overruns']} steps "
+                   f"(max {1e3 * extra['solve_time_max_s']:.3g} ms)")
+    if extra.get("fallback_steps"):
+        out.append(f"MPC fell back to saturated LQR at {extra['fallback_steps']} steps (QP not solved)")
+    if extra.get("tip_bound_active_steps"):
+        end = int(np.searchsorted(result.t, result.maneuver_end - 1e-9))
+        lag = float(np.rad2deg(np.linalg.norm(result.attitude_error[min(end, result.t.size - 1)])))
+        out.append(f"tip bound {1e3 * scenario.controller.params.tip_bound:g} mm active at "
+                   f"{extra['tip_bound_active_steps']} steps; attitude lags the reference by {lag:.3g} deg at "
+                   f"the maneuver end, residual tip {1e3 * (metrics.residual_tip_amplitude_m or 0):.3g} mm")
+    return out
+
+
 @dataclass(frozen=True)
 class RunOutput:
     """Everything one run made.
@@ -30,6 +81,8 @@ class RunOutput:
         The controller after the run (its design is inspectable).
     result : SimulationResult
     metrics : Metrics
+    warnings : tuple of str
+        What the run could not meet (each printed as a ``warning:`` line by the CLI).
     """
 
     scenario: Scenario
@@ -38,6 +91,7 @@ class RunOutput:
     controller: object
     result: SimulationResult
     metrics: Metrics
+    warnings: tuple[str, ...] = ()
 
     def summary(self) -> dict:
         """``summary.json``: the resolved scenario, the model and the metrics."""
@@ -46,7 +100,9 @@ class RunOutput:
             "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
                       "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
                       "states": self.model.n_states},
+            "controller_design": self.controller.design_summary(),
             "metrics": self.metrics.to_dict(),
+            "warnings": list(self.warnings),
         }
 
 
@@ -63,7 +119,8 @@ def build_model(scenario: Scenario) -> tuple[GlobalModes, ReducedModel]:
         raise ScenarioError(f"{scenario.source}: [model] {exc}") from None
 
 
-def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None = None) -> RunOutput:
+def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None = None,
+                 warn: Callable[[str], None] | None = None) -> RunOutput:
     """Build everything the scenario names and simulate it.
 
     Parameters
@@ -71,8 +128,15 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     scenario : Scenario
     progress : callable, optional
         ``progress(done, total)`` after each control interval.
+    warn : callable, optional
+        Called with each warning as it is found (before the run for what the reference asks,
+        after it for what the run did not meet); all are also in ``RunOutput.warnings``.
     """
     modes, model = build_model(scenario)
+    early = preflight_warnings(scenario, model)
+    if warn is not None:
+        for text in early:
+            warn(text)
     controller = scenario.controller.build()
     loop, sim = scenario.controller.loop, scenario.simulation
     result = simulate(model, controller, scenario.maneuver, scenario.t_final, loop.rate_hz, loop.torque_limit,
@@ -80,4 +144,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
                       disturbance_torque=sim.disturbance_torque, progress=progress)
     window = scenario.output.window
     metrics = result.metrics(scenario.output.pointing_tolerance_deg, window)
-    return RunOutput(scenario, modes, model, controller, result, metrics)
+    late = run_warnings(scenario, result, metrics)
+    if warn is not None:
+        for text in late:
+            warn(text)
+    return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late))

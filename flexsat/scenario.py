@@ -141,7 +141,9 @@ class Scenario:
     name, description : str
     spacecraft : Spacecraft
     model : ModelSpec
-    maneuver : Slew
+    maneuver : Slew or None
+        None only for an open-loop torque profile given without a ``[maneuver]`` section: the run
+        has no target and reports no pointing metrics.
     controller : ControllerSpec
     simulation : SimulationOptions
     output : OutputSpec
@@ -153,7 +155,7 @@ class Scenario:
     description: str = ""
     spacecraft: Spacecraft = field(default_factory=Spacecraft.table2)
     model: ModelSpec = field(default_factory=ModelSpec)
-    maneuver: Slew = field(default_factory=Slew)
+    maneuver: Slew | None = field(default_factory=Slew)
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     simulation: SimulationOptions = field(default_factory=SimulationOptions)
     output: OutputSpec = field(default_factory=OutputSpec)
@@ -163,14 +165,15 @@ class Scenario:
     def t_final(self) -> float:
         """The run length, s: ``[simulation] t_final``, or the maneuver's duration + 60 s."""
         t = self.simulation.t_final
-        return float(t) if t is not None else self.maneuver.duration + 60.0
+        return float(t) if t is not None else self.maneuver.duration + 60.0  # set when maneuver is None
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scenario, every default filled in (JSON-ready)."""
         return {
             "name": self.name, "description": self.description, "source": self.source,
             "spacecraft": self.spacecraft.parameters(), "model": as_dict(self.model),
-            "maneuver": as_dict(self.maneuver), "controller": self.controller.to_dict(),
+            "maneuver": as_dict(self.maneuver) if self.maneuver is not None else None,
+            "controller": self.controller.to_dict(),
             "simulation": {**as_dict(self.simulation), "t_final": self.t_final}, "output": as_dict(self.output),
         }
 
@@ -221,6 +224,12 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
             sections[section] = build(table)
         except ValueError as exc:  # ParameterError, or a spacecraft's cross-check
             raise ScenarioError(f"{source}: [{section}] {exc}") from None
+    ctrl = sections["controller"]
+    if "maneuver" not in data and ctrl.type == "open-loop" and ctrl.params.torque_profile is not None:
+        sections["maneuver"] = None  # a torque profile alone: nothing to point at
+        if sections["simulation"].t_final is None:
+            raise ScenarioError(f"{source}: [simulation] t_final: give the run length (s); with a torque "
+                                "profile and no [maneuver] there is no slew duration to default it from")
     return Scenario(name=name, description=description, source=source, **sections)
 
 

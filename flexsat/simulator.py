@@ -94,7 +94,7 @@ class SimulationOptions:
 def simulate(
     model: ReducedModel,
     controller: Controller,
-    maneuver: Slew,
+    maneuver: Slew | None,
     t_final: float,
     rate_hz: float = 10.0,
     torque_limit: float | tuple[float, float, float] = 1.0,
@@ -114,8 +114,9 @@ def simulate(
         The plant's reduced model (and what the controller designs on).
     controller : Controller
         Called once per interval, see :mod:`flexsat.interface`.
-    maneuver : Slew
-        Reference passed to the controller; the metrics use its final attitude.
+    maneuver : Slew or None
+        Reference passed to the controller; the metrics use its final attitude. None: hold the
+        initial attitude as the reference and report no pointing metrics (an open-loop profile).
     t_final : float
         Run length, s.
     rate_hz : float
@@ -148,12 +149,13 @@ def simulate(
         raise ValueError(f"t_final = {opts.t_final!r}: shorter than one control interval ({dt:g} s)")
     limit = np.array(loop.torque_limit)
     dist = np.array(opts.disturbance_torque)
+    reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=opts.t_final)
     plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol)
     plant.reset(initial or InitialState())
-    controller.reset(ControlContext(model=model, dt=dt, torque_limit=limit, maneuver=maneuver))
+    controller.reset(ControlContext(model=model, dt=dt, torque_limit=limit, maneuver=reference))
 
     t = np.arange(steps + 1) * dt
-    ref_q, ref_rate, ref_acc = maneuver.references(t)
+    ref_q, ref_rate, ref_acc = reference.references(t)
     rec = _Recorder(steps + 1, model.n_modes)
     u = np.zeros(6)
     name = getattr(controller, "name", type(controller).__name__)
@@ -202,11 +204,13 @@ class _Recorder:
                 self.info[key] = np.full(self.n, np.nan)
             self.info[key][k] = value
 
-    def result(self, t, ref_q, maneuver: Slew, limit, method, labels) -> SimulationResult:
+    def result(self, t, ref_q, maneuver: Slew | None, limit, method, labels) -> SimulationResult:
+        target = maneuver.final_rotvec if maneuver is not None else None
         return SimulationResult(
             t=t, attitude=quat_to_rotvec(self.quat), quaternion=self.quat, reference=quat_to_rotvec(ref_q),
             attitude_error=error_rotvec(ref_q, self.quat), body_rate=self.body_rate, position=self.pos,
             velocity=self.vel, torque=self.torque, torque_command=self.command, modal=self.modal,
-            modal_rate=self.modal_rate, tip_points=self.tips, info=self.info, target=maneuver.final_rotvec,
-            maneuver_end=maneuver.duration, torque_limit=limit, method=method, mode_labels=labels,
+            modal_rate=self.modal_rate, tip_points=self.tips, info=self.info, target=target,
+            maneuver_end=maneuver.duration if maneuver is not None else 0.0, torque_limit=limit, method=method,
+            mode_labels=labels,
         )

@@ -1,11 +1,14 @@
 """Controllers against analytic answers and on the default slew (issue: controllers)."""
 
+import re
+
 import numpy as np
 import pytest
 
 from controllers.design import design_model
 from controllers.lqr import LQR, LQRWeights, checked_dlqr, design_lqr
 from controllers.mpc import MPC
+from controllers.pd import RigidPD
 from controllers.shaping import ShapedPD, shaper
 from flexsat.maneuver import Slew
 from flexsat.reduced import reduced_model
@@ -123,21 +126,49 @@ def default_slew_runs(model12, slew):
     for name in ("lqr", "mpc", "pd"):
         path = [p for p in SCENARIOS if p.stem == f"slew_y_{name}"][0]
         out[name] = run_scenario(load_scenario(path)).metrics
-    for name, ctrl in (("kalman", LQR(estimator="kalman")), ("shaped", ShapedPD(shaper="ZVD", bandwidth=0.5))):
+    for name, ctrl in (("kalman", LQR(estimator="kalman")), ("shaped", ShapedPD(shaper="ZVD", bandwidth=0.3))):
         out[name] = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear").metrics()
     return out
 
 
-def test_default_slew_lqr_and_mpc_beat_rigid_pd_on_residual_vibration(default_slew_runs):
+def test_default_slew_comparison_is_what_the_readme_reports(default_slew_runs):
+    """On the gentle 75 s slew every stable design settles at the slew's end without saturating; the
+    residual vibration is set by the reference and its feed-forward, so the stable rigid PD leaves
+    what the LQR leaves, and the MPC (whose predictions include the reference) about half."""
     lqr, mpc, pd = default_slew_runs["lqr"], default_slew_runs["mpc"], default_slew_runs["pd"]
-    for m in (lqr, mpc):
-        assert m.settling_time_s is not None and m.settling_time_s < 80.0
-        assert abs(m.settling_time_s - pd.settling_time_s) < 5.0  # comparable slew time
-        assert m.final_pointing_error_deg < 0.01
-        assert m.residual_tip_amplitude_m < 0.2 * pd.residual_tip_amplitude_m
+    for m in (lqr, mpc, pd):
+        assert m.settling_time_s is not None and m.settling_time_s < 1.0
+        assert m.final_pointing_error_deg < 0.01 and m.saturation_fraction == 0.0
         assert m.max_torque_nm <= 1.0 + 1e-9
-    assert pd.saturation_fraction > 0.1  # the rigid design saturates, the flexible-aware ones do not
-    assert lqr.saturation_fraction == 0.0 and mpc.saturation_fraction == 0.0
+    assert pd.residual_tip_amplitude_m == pytest.approx(lqr.residual_tip_amplitude_m, rel=0.1)
+    assert mpc.residual_tip_amplitude_m < 0.75 * lqr.residual_tip_amplitude_m
+
+
+def test_every_shipped_feedback_design_is_a_stable_sampled_loop():
+    """Each shipped scenario's controller, designed at its rate on its model, has max |z| < 1."""
+    for path in SCENARIOS:
+        scenario = load_scenario(path)
+        if scenario.controller.type == "open-loop":
+            continue
+        run = run_scenario(replace_section(scenario, "simulation", t_final=0.2, method="linear"))
+        design = run.controller.design_summary()
+        assert 0 < design["stability_margin"] and design["spectral_radius"] < 1.0, path.stem
+
+
+def test_unstable_rigid_pd_is_refused_naming_rate_mode_and_a_fix(model12, slew):
+    """0.5 rad/s at 10 Hz: the sampled loop has max |z| = 1.0156, driven by AS(3,1) (6.26 Hz, above
+    the 5 Hz Nyquist rate); the suggested rate and bandwidth do give stable loops."""
+    with pytest.raises(ValueError) as info:
+        simulate(model12, RigidPD(bandwidth=0.5), slew, 1.0, 10.0, 1.0, method="linear")
+    text = str(info.value)
+    assert "10 Hz is unstable (max |z| = 1.0156)" in text and "AS(3,1) (6.26 Hz, above the 5 Hz Nyquist" in text
+    rate = float(re.search(r"rate_hz >= ([\d.]+)", text).group(1))
+    bandwidth = float(re.search(r"bandwidth <= ([\d.]+)", text).group(1))
+    assert 10 < rate < 20 and 0.25 < bandwidth < 0.5
+    for kwargs, hz in (({"bandwidth": 0.5}, rate * 1.01), ({"bandwidth": bandwidth * 0.99}, 10.0)):
+        ctrl = RigidPD(**kwargs)
+        simulate(model12, ctrl, slew, 1.0, hz, 1.0, method="linear")  # accepted
+        assert ctrl.design["spectral_radius"] < 1.0
 
 
 def test_kalman_estimator_settles_like_full_state(default_slew_runs):

@@ -121,7 +121,8 @@ def test_open_loop_bang_bang_slew_reaches_target_and_metrics(model6):
     assert m.max_torque_nm == pytest.approx(1.0)
     assert m.final_pointing_error_deg < 0.5  # rigid-body profile, flexible plant: a small miss
     assert m.residual_tip_amplitude_m > 0
-    assert m.settling_time_s is not None and m.settling_time_s > 50
+    assert m.slew_settle_time_s is not None and m.slew_settle_time_s > 50  # counted from t = 0
+    assert m.settling_time_s == pytest.approx(max(0.0, m.slew_settle_time_s - 60.0))  # after the 60 s slew
 
 
 def test_saturation_is_applied_and_reported(model6):
