@@ -20,6 +20,10 @@ failure the controller applies the saturated LQR torque for that step and counts
 
 from __future__ import annotations
 
+import contextlib
+import io
+import os
+import sys
 import time
 from dataclasses import dataclass
 
@@ -37,6 +41,33 @@ from .lqr import LQRWeights, design_lqr
 __all__ = ["MPC", "MPCParams"]
 
 QP_SOLVERS = ("daqp", "qpoases", "osqp")
+
+
+@contextlib.contextmanager
+def _c_stdout_silenced():
+    """Silence standard output at both levels: ``sys.stdout`` (casadi routes its messages there) and
+    file descriptor 1 (where a C library writes directly)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
+    finally:
+        _flush_c_stdio()  # what the library buffered goes to /dev/null too
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(null)
+
+
+def _flush_c_stdio() -> None:
+    import ctypes
+
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # pragma: no cover - no C library to flush
+        pass
 
 
 def condensed_matrices(phi: np.ndarray, gamma: np.ndarray,
@@ -152,8 +183,9 @@ class MPC(Controller):
             opts["printLevel"] = "none"
         elif p.solver == "osqp":
             opts["osqp"] = {"verbose": False}
-        self.qp = casadi.conic("mpc", p.solver, {"h": casadi.DM(self.h).sparsity(),
-                                                          "a": casadi.DM(self.a).sparsity()}, opts)
+        with _c_stdout_silenced():  # qpOASES prints its licence banner from C when its plugin loads
+            self.qp = casadi.conic("mpc", p.solver, {"h": casadi.DM(self.h).sparsity(),
+                                                     "a": casadi.DM(self.a).sparsity()}, opts)
         self.t_prev = np.zeros(3)
         self.fallbacks = 0
         self.lqr = lqr

@@ -190,7 +190,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import sweep
+    from .sweep import SWEEP_PARAMETERS, sweep
 
     sc = spacecraft_from_args(args)
     if args.stop <= args.start:
@@ -215,11 +215,20 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(data))
         return 0
-    print(f"swept {args.parameter} over {args.points} points ({args.start:g} .. {args.stop:g}); "
+    unit = SWEEP_PARAMETERS[args.parameter][0]
+    print(f"swept {args.parameter} over {args.points} points ({args.start:g} .. {args.stop:g} {unit}); "
           f"curves: {', '.join(result.labels)}")
+    coarse = []
     for e in result.events:
-        print(f"  {e.kind:<8} {e.curves[0]:>8} / {e.curves[1]:<8} at {e.value:10.4g} "
+        k = int(np.clip(np.searchsorted(values, e.value), 1, values.size - 1))
+        half = 0.5 * (values[k] - values[k - 1])  # the event lies between two sweep points
+        print(f"  {e.kind:<8} {e.curves[0]:>8} / {e.curves[1]:<8} at {e.value:10.4g} {unit} (+- {half:.2g}) "
               f"({e.frequency_hz:.4f} Hz, gap {e.gap_hz:.2e} Hz)")
+        if half > 0.05 * abs(e.value):
+            coarse.append(e)
+    if coarse:
+        print(f"warning: {len(coarse)} event(s) located only to within +-5 % or worse of their {args.parameter} "
+              f"by {args.points} points; use more --points", file=sys.stderr)
     if not result.events:
         print("  no veering or crossing among the tracked curves")
     print(f"wrote {out / 'sweep.json'} and {out / 'sweep.png'}")
@@ -243,7 +252,7 @@ def _cmd_convergence(args: argparse.Namespace) -> int:
     write_json(out / "convergence.json", result.to_dict())
     plot_convergence(result, out / "convergence.png")
     for k, order in enumerate(result.orders):
-        print(f"frequency {order}: exact ({result.reference[0]}x{result.reference[1]}) = "
+        print(f"frequency {order} ({result.labels[k]}): reference ({result.reference[0]}x{result.reference[1]}) = "
               f"{result.exact_hz[k]:.5f} Hz; Rt (%) rows m_t, columns n_t")
         print("  m_t\\n_t " + " ".join(f"{n:>8d}" for n in result.nt_values))
         for i, mt in enumerate(result.mt_values):
@@ -312,6 +321,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print("flexsat: error: " + " ".join(str(exc).split()), file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader of our output went away (e.g. `| head`): not an error of ours
+        sys.stderr.close()
+        return 0
     except OSError as exc:  # an unreadable input or unwritable output path
         where = f" {exc.filename}" if exc.filename else ""
         print(f"flexsat: error:{where}: {exc.strerror or exc}", file=sys.stderr)

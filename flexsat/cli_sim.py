@@ -154,6 +154,7 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
+    import os
     import subprocess
     import sys
 
@@ -165,6 +166,10 @@ def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
     if args.print_command:
         print(" ".join(cmd))
         return 0
+    if not args.web and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                                  or os.environ.get("WAYLAND_DISPLAY")):
+        raise usage_error(f"flexsat replay: error: no display (DISPLAY and WAYLAND_DISPLAY are unset): use --web "
+                          f"to serve the web viewer, or copy {path.name} to a desktop and run `rerun {path.name}`")
     return subprocess.call(cmd)
 
 

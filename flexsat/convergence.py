@@ -32,7 +32,9 @@ class ConvergenceResult:
     frequency_hz : ndarray, shape (n_orders, n_mt, n_nt)
     exact_hz : ndarray, shape (n_orders,)
     reference : tuple of int
-        (m_t, n_t) of f_exact.
+        (m_t, n_t) of f_exact, the finest truncation (the reference, not an exact value).
+    labels : tuple of str
+        The S/AS(m, n) label of each order at the reference truncation.
     """
 
     orders: tuple[int, ...]
@@ -42,6 +44,7 @@ class ConvergenceResult:
     frequency_hz: np.ndarray
     exact_hz: np.ndarray
     reference: tuple[int, int]
+    labels: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, object]:
         """The result as JSON-ready data (``convergence.json``).
@@ -56,12 +59,18 @@ class ConvergenceResult:
             "mt": self.mt_values.tolist(),
             "nt": self.nt_values.tolist(),
             "orders": [
-                {"order": o, "exact_hz": float(self.exact_hz[i]),
-                 "frequency_hz": self.frequency_hz[i].round(6).tolist(),
-                 "tolerance_percent": self.tolerance_percent[i].round(6).tolist()}
+                {"order": o, "label": self.labels[i] if self.labels else None,
+                 "exact_hz": float(self.exact_hz[i]),
+                 "frequency_hz": _json_grid(self.frequency_hz[i]),
+                 "tolerance_percent": _json_grid(self.tolerance_percent[i])}
                 for i, o in enumerate(self.orders)
             ],
         }
+
+
+def _json_grid(values: np.ndarray) -> list:
+    """Rounded to 6 decimals; None where a coarse truncation has no mode of that order."""
+    return [[None if np.isnan(v) else round(float(v), 6) for v in row] for row in values]
 
 
 def convergence_study(
@@ -89,7 +98,8 @@ def convergence_study(
     orders = tuple(int(o) for o in orders)
     if not orders or min(orders) < 1:
         raise ValueError(f"orders={orders!r}: frequency orders are 1-based integers >= 1")
-    exact = solve_global_modes(spacecraft, *reference).frequency_hz
+    ref_modes = solve_global_modes(spacecraft, *reference)
+    exact = ref_modes.frequency_hz
     if max(orders) > exact.size:
         raise ValueError(f"orders={orders!r}: the reference truncation has {exact.size} modes")
     mt_values = np.asarray(mt_values, dtype=int)
@@ -108,4 +118,5 @@ def convergence_study(
                 progress(done, total)
     exact_hz = exact[idx]
     tol = (freq - exact_hz[:, None, None]) / exact_hz[:, None, None] * 100.0
-    return ConvergenceResult(orders, mt_values, nt_values, tol, freq, exact_hz, tuple(reference))
+    labels = tuple(ref_modes.labels[i].name for i in idx)
+    return ConvergenceResult(orders, mt_values, nt_values, tol, freq, exact_hz, tuple(reference), labels)

@@ -95,7 +95,7 @@ def select_by_inertia_fraction(modes: GlobalModes, fraction: float) -> int:
         In (0, 1).
     """
     if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction < 1:
-        raise ValueError(f"inertia_fraction={fraction!r}: must be a fraction in (0, 1), e.g. 0.99")
+        raise ValueError(f"inertia_fraction={fraction!r}: must be a fraction in (0, 1), e.g. 0.9")
     cum = modal_identities(modes).cumulative_fraction
     inertia = cum[:, 1:]  # about x and y
     ok = np.flatnonzero(np.all(inertia >= fraction, axis=1))
@@ -103,5 +103,5 @@ def select_by_inertia_fraction(modes: GlobalModes, fraction: float) -> int:
         best = inertia[-1].min()
         raise ValueError(
             f"inertia_fraction={fraction!r}: all {cum.shape[0]} modes of this truncation capture only "
-            f"{best:.4%} on the worst axis; lower it or raise mt/nt")
+            f"{best:.4%} on the worst axis; use at most {np.floor(best * 1e4) / 1e4:g} or raise mt/nt")
     return int(ok[0]) + 1

@@ -49,18 +49,34 @@ def plot_sweep(result: SweepResult, path: str | os.PathLike) -> None:
 
 
 def plot_convergence(result: ConvergenceResult, path: str | os.PathLike) -> None:
-    """Relative tolerance surfaces Rt(m_t, n_t) of Eq. (38), one panel per order (Figs. 7–8)."""
+    """Relative tolerance Rt(m_t, n_t) of Eq. (38) as heat maps on a log colour scale, one per
+    frequency order, against the finest truncation as the reference (Figs. 7–8).
+
+    Parameters
+    ----------
+    result : ConvergenceResult
+    path : str or path-like
+        The PNG to write.
+    """
+    from matplotlib.colors import LogNorm
+
     n = len(result.orders)
-    fig = Figure(figsize=(5.5 * n, 4.5), layout="constrained")
-    mt, nt = np.meshgrid(result.mt_values, result.nt_values, indexing="ij")
+    fig = Figure(figsize=(5.0 * n, 4.2), layout="constrained")
+    positive = result.tolerance_percent[result.tolerance_percent > 0]
+    floor = max(float(positive.min()), 1e-6) if positive.size else 1e-6
+    norm = LogNorm(vmin=floor, vmax=max(float(result.tolerance_percent.max()), 10 * floor))
     for k, order in enumerate(result.orders):
-        ax = fig.add_subplot(1, n, k + 1, projection="3d")
-        ax.plot_surface(mt, nt, result.tolerance_percent[k], cmap="viridis", edgecolor="k", lw=0.2)
-        ax.set_xlabel("$m_t$")
-        ax.set_ylabel("$n_t$")
-        ax.set_zlabel("Rt (%)")
-        ax.set_title(f"frequency {order}: exact {result.exact_hz[k]:.4f} Hz "
-                     f"({result.reference[0]}x{result.reference[1]})")
+        ax = fig.add_subplot(1, n, k + 1)
+        data = np.maximum(result.tolerance_percent[k], floor)
+        image = ax.pcolormesh(result.nt_values, result.mt_values, data, norm=norm, cmap="viridis", shading="nearest")
+        ax.set_xticks(result.nt_values)
+        ax.set_yticks(result.mt_values)
+        ax.set_xlabel("$n_t$ (width polynomials)")
+        ax.set_ylabel("$m_t$ (length polynomials)")
+        label = result.labels[k] if getattr(result, "labels", None) else f"frequency {order}"
+        ax.set_title(f"{label}: Rt (%) against the {result.reference[0]}x{result.reference[1]} reference\n"
+                     f"({result.exact_hz[k]:.4f} Hz)", fontsize=9)
+        fig.colorbar(image, ax=ax, label="Rt (%), log scale")
     save_figure(fig, path)
 
 

@@ -220,3 +220,8 @@ def test_kalman_lqr_with_sensor_noise_still_points_to_the_tolerance(model12, sle
     assert err.std() > 0  # the noise really reaches the loop
     again = simulate(model12, LQR(estimator="kalman", noise_seed=1), slew, 135.0, 10.0, 1.0, method="linear")
     assert np.array_equal(again.torque, res.torque)  # seeded: reproducible
+
+
+def test_qpoases_prints_no_banner(model12, slew, capfd):
+    simulate(model12, MPC(solver="qpoases", horizon=5), slew, 0.3, 10.0, 1.0, method="linear")
+    assert capfd.readouterr().out == ""

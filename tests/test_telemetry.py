@@ -112,3 +112,12 @@ def test_replay_prints_viewer_command(recording, capsys):
     assert main(["replay", str(path), "--web", "--print-command"]) == 0
     assert capsys.readouterr().out.split() == [sys.executable, "-m", "rerun", str(path), "--web-viewer"]
 
+
+
+def test_replay_without_a_display_is_one_line_exit_2(recording, capsys, monkeypatch):
+    out, _ = recording
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["replay", str(out / "run.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "use --web" in err
