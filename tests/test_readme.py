@@ -17,3 +17,19 @@ def test_the_readme_has_python_examples():
 def test_readme_block_runs_as_printed(code, monkeypatch):
     monkeypatch.chdir(ROOT)
     exec(compile(code, "README.md", "exec"), {"__name__": "__readme__"})
+
+
+def test_readme_comparison_table_matches_a_real_run(tmp_path, capsys):
+    """The pasted `flexsat compare scenarios/slew_x_20m_*.toml` table is what the command prints."""
+    from flexsat.cli import main
+
+    text = (ROOT / "README.md").read_text()
+    block = text[text.index("$ flexsat compare scenarios/slew_x_20m_*.toml"):]
+    pasted = [ln for ln in block.splitlines()[1:5]]
+    paths = sorted(str(p) for p in (ROOT / "scenarios").glob("slew_x_20m_*.toml"))
+    assert main(["compare", *paths, "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0] == pasted[0]
+    for ours, theirs in zip(printed[1:4], pasted[1:4], strict=True):
+        a, b = ours.split(), theirs.split()
+        assert a[:8] == b[:8] and a[-1] == b[-1]  # all but the MPC's solve times, which vary run to run
