@@ -110,7 +110,7 @@ class MPCParams(LQRWeights):
         Stage weights, see :class:`controllers.lqr.LQRWeights` (the terminal weight is the
         matching Riccati solution; integral_weight is unused).
     horizon : int
-        N, control steps, 1..500.
+        N, control steps, 1..100 (a solve takes ~1.3 ms at 40, ~10 ms at 100, ~65 ms at 200).
     torque_rate_limit : float, optional
         N m/s per axis.
     tip_bound : float, optional
@@ -119,7 +119,8 @@ class MPCParams(LQRWeights):
         casadi QP solver: "daqp", "qpoases" or "osqp".
     """
 
-    horizon: int = param(40, "-", "prediction horizon, control steps", int_range(1, 500))
+    horizon: int = param(40, "-", "prediction horizon, control steps (at most 100: ~10 ms a solve)",
+                         int_range(1, 100))
     torque_rate_limit: float | None = param(None, "N m/s", "torque-rate limit per axis", positive)
     tip_bound: float | None = param(None, "m", "bound on |tip deflection|", positive)
     solver: str = param("daqp", "", "casadi QP solver", choices=QP_SOLVERS)

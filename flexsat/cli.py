@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -83,6 +84,17 @@ def _int_range(name: str, lo: int, hi: int) -> Callable[[str], int]:
         return value
 
     return parse
+
+
+#: The longest sweep accepted: about 20 s on two cores at (11, 7).
+MAX_SWEEP_POINTS = 10_000
+
+
+def rrd_path(text: str) -> str:
+    """A recording path: non-empty, ending in .rrd."""
+    if not text.strip() or not text.endswith(".rrd") or text.endswith("/.rrd"):
+        raise argparse.ArgumentTypeError(f"rerun={text!r}: give a file name ending in .rrd")
+    return text
 
 
 def _inertia(text: str) -> list[float]:
@@ -197,6 +209,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise UsageError(f"flexsat sweep: --stop={args.stop:g} must be greater than --start={args.start:g}")
     if args.scale_hub_mass and args.parameter != "hub-inertia":
         raise UsageError("flexsat sweep: error: --scale-hub-mass applies only to the hub-inertia sweep")
+    swept = {"length": "length", "hub-inertia": "hub_inertia"}[args.parameter]
+    if getattr(args, swept) is not None:
+        raise UsageError(f"flexsat sweep: error: --{args.parameter}: it is the swept parameter (--start .. --stop); "
+                         "drop it")
     spacing = np.geomspace if args.log else np.linspace
     values = spacing(args.start, args.stop, args.points)
     progress = Progress("sweep", enabled=not args.json)
@@ -207,11 +223,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         progress.close()
     data = result.to_dict()
     out = Path(args.out)
-    from .io import write_json
+    from .io import StagedOutputs, write_json
     from .plots import plot_sweep
 
-    write_json(out / "sweep.json", data)
-    plot_sweep(result, out / "sweep.png")
+    with StagedOutputs(out) as staged:
+        write_json(staged / "sweep.json", data)
+        plot_sweep(result, staged / "sweep.png")
     if args.json:
         print(json.dumps(data))
         return 0
@@ -237,7 +254,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def _cmd_convergence(args: argparse.Namespace) -> int:
     from .convergence import convergence_study
-    from .io import write_json
+    from .io import StagedOutputs, write_json
     from .plots import plot_convergence
 
     sc = spacecraft_from_args(args)
@@ -249,8 +266,9 @@ def _cmd_convergence(args: argparse.Namespace) -> int:
     finally:
         progress.close()
     out = Path(args.out)
-    write_json(out / "convergence.json", result.to_dict())
-    plot_convergence(result, out / "convergence.png")
+    with StagedOutputs(out) as staged:
+        write_json(staged / "convergence.json", result.to_dict())
+        plot_convergence(result, staged / "convergence.png")
     for k, order in enumerate(result.orders):
         print(f"frequency {order} ({result.labels[k]}): reference ({result.reference[0]}x{result.reference[1]}) = "
               f"{result.exact_hz[k]:.5f} Hz; Rt (%) rows m_t, columns n_t")
@@ -273,14 +291,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--identities", action="store_true",
                    help="add modal momentum coefficients (kg^1/2, kg^1/2 m) and captured mass/inertia fractions")
-    p.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording animating each mode")
+    p.add_argument("--rerun", metavar="FILE.rrd", type=rrd_path, help="write a rerun recording animating each mode")
     p.set_defaults(func=_cmd_modes)
 
     p = sub.add_parser("sweep", help="frequencies against hub inertia or panel length (Figs. 11-13)")
     p.add_argument("parameter", choices=["hub-inertia", "length"])
     p.add_argument("--start", type=_positive_float("start"), required=True, help="first value (kg m^2 or m)")
     p.add_argument("--stop", type=_positive_float("stop"), required=True, help="last value")
-    p.add_argument("--points", type=_int_range("points", 2, 100000), default=100, help="N points (100)")
+    p.add_argument("--points", type=_int_range("points", 2, MAX_SWEEP_POINTS), default=100,
+                   help=f"N points (100; at most {MAX_SWEEP_POINTS}, about 20 s)")
     p.add_argument("--log", action="store_true", help="logarithmic spacing")
     p.add_argument("--scale-hub-mass", action="store_true",
                    help="hub-inertia sweep: m_R of a solid cube of fixed size, m_R = 6 J / (2 r0)^2")
@@ -306,15 +325,28 @@ def build_parser() -> argparse.ArgumentParser:
     from . import cli_sim
 
     cli_sim.register(sub, _add_spacecraft_options, _add_truncation_options, UsageError, Progress,
-                     spacecraft_from_args, _positive_float)
+                     spacecraft_from_args, _positive_float, rrd_path)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one ``flexsat`` command; returns the exit status (0, 1 failed, 2 bad input, 130 interrupted).
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+    """
+    from threadpoolctl import threadpool_limits
+
     parser = build_parser()
+    previous = signal.signal(signal.SIGTERM, _terminate) if _main_thread() else None
     try:
         args = parser.parse_args(argv)
-        return int(args.func(args) or 0)
+        # BLAS on one thread: flexsat's matrices are small (<= a few hundred), where threads only add
+        # contention (a 100-point sweep on two busy cores: 3.2 s threaded, 0.42 s on one thread)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return int(args.func(args) or 0)
     except UsageError as exc:
         print(" ".join(str(exc).split()), file=sys.stderr)
         return 2
@@ -325,8 +357,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.close()
         return 0
     except OSError as exc:  # an unreadable input or unwritable output path
-        where = f" {exc.filename}" if exc.filename else ""
-        print(f"flexsat: error:{where}: {exc.strerror or exc}", file=sys.stderr)
+        where = f" {exc.filename}:" if exc.filename else ""
+        print(f"flexsat: error:{where} {exc.strerror or exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # e.g. an integration that failed
         print("flexsat: failed: " + " ".join(str(exc).split()), file=sys.stderr)
@@ -334,6 +366,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("flexsat: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate(signum, frame) -> None:
+    """SIGTERM ends a run as Ctrl-C does: outputs not yet committed are discarded, earlier ones kept."""
+    raise KeyboardInterrupt
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 if __name__ == "__main__":

@@ -50,7 +50,7 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
 
 
 def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
-    from .io import atomic_path, write_json
+    from .io import StagedOutputs, write_json
     from .run import run_scenario
     from .scenario import default_scenario, load_scenario
 
@@ -65,14 +65,13 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     out = Path(args.out)
     summary = run.summary()
     summary["wall_time_s"] = wall
-    if args.rerun:
-        from . import telemetry
+    with StagedOutputs(out) as staged:  # summary, series and recording: all or none
+        run.result.write_npz(staged / "timeseries.npz")
+        if args.rerun:
+            from . import telemetry
 
-        telemetry.write_simulation(run, args.rerun)
-    # write both files beside their targets first, then move them into place
-    with atomic_path(out / "timeseries.npz") as ts_tmp:
-        run.result.write_npz(ts_tmp)
-        write_json(out / "summary.json", summary)
+            telemetry.write_simulation(run, staged.file(args.rerun))
+        write_json(staged / "summary.json", summary)
     m = run.metrics
     head = (f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
             f"{scenario.t_final:g} s in {wall:.1f} s")
@@ -112,7 +111,7 @@ def _overridden(scenario, args: argparse.Namespace):
 
 
 def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
-    from .io import atomic_path, write_json
+    from .io import StagedOutputs, write_json
     from .plots import plot_comparison
     from .run import run_scenario
     from .scenario import load_scenario
@@ -123,19 +122,22 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
         raise usage_error("flexsat compare: error: two scenarios share a name; give each a distinct 'name'")
     scenarios = [_overridden(s, args) for s in scenarios]
     out = Path(args.out)
+    staged = StagedOutputs(out)
     runs, rows = {}, []
     for sc in scenarios:
         progress = progress_cls(f"{sc.name}")
         try:
             run = run_scenario(sc, progress=progress, warn=_warn(progress, sc.name))
+        except BaseException:
+            staged.discard()
+            raise
         finally:
             progress.close()
         runs[sc.name] = run.result
         rows.append({"scenario": sc.name, "controller": sc.controller.type, **run.metrics.to_dict(),
                      "warnings": list(run.warnings)})
-        with atomic_path(out / sc.name / "timeseries.npz") as ts_tmp:  # each run's series, as simulate writes
-            run.result.write_npz(ts_tmp)
-            write_json(out / sc.name / "summary.json", run.summary())
+        run.result.write_npz(staged / f"{sc.name}/timeseries.npz")  # each run's series, as simulate writes
+        write_json(staged / f"{sc.name}/summary.json", run.summary())
     print(f"{'scenario':<22} {'controller':<10} {'settle (s)':>10} {'track (deg)':>11} {'final (deg)':>11} "
           f"{'resid tip (mm)':>14} {'peak T (N m)':>12} {'sat %':>6} {'solve ms med/max':>16} {'fallbacks':>9}")
     for r in rows:
@@ -147,10 +149,30 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
               f"{_num(r['final_pointing_error_deg'], '.2e'):>11} {_num(resid, '.4f', 'n/a'):>14} "
               f"{r['max_torque_nm']:>12.3f} {100 * r['saturation_fraction']:>6.1f} {solve:>16} "
               f"{str(r.get('fallback_steps', '-')):>9}")
-    write_json(out / "comparison.json", {"runs": rows})
-    files = plot_comparison(runs, out)
+    with staged:  # every run's files, the table and the plots: all or none
+        write_json(staged / "comparison.json", {"runs": rows})
+        files = plot_comparison(runs, staged.dir)
     print(f"wrote {out / 'comparison.json'}, " + ", ".join(Path(f).name for f in files))
     return 0
+
+
+def _recording_problem(path: Path) -> str | None:
+    """Why ``path`` is not a complete rerun recording (None if it is one)."""
+    import warnings
+
+    with path.open("rb") as fh:
+        if fh.read(4) != b"RRF2":
+            return "not a rerun recording (no RRF2 header)"
+    try:
+        from rerun.chunk import RrdReader
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for _ in RrdReader(str(path)).stream().to_chunks():
+                pass
+    except (RuntimeError, OSError) as exc:
+        return "an incomplete or damaged recording (" + str(exc).split(": ", 2)[-1][:80] + ")"
+    return None
 
 
 def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
@@ -161,8 +183,13 @@ def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
     path = Path(args.file)
     if path.suffix != ".rrd" or not path.is_file():
         raise usage_error(f"flexsat replay: error: {args.file!r}: no such .rrd recording")
+    problem = _recording_problem(path)
+    if problem:
+        raise usage_error(f"flexsat replay: error: {args.file!r}: {problem}")
     # The viewer is a desktop window: it needs a display (X11/Wayland) or a browser (--web-viewer)
-    cmd = [sys.executable, "-m", "rerun", str(path)] + (["--web-viewer"] if args.web else [])
+    cmd = [sys.executable, "-m", "rerun", str(path), "--bind", args.bind]
+    if args.web:
+        cmd += ["--web-viewer", "--web-viewer-port", str(args.port)]
     if args.print_command:
         print(" ".join(cmd))
         return 0
@@ -174,7 +201,7 @@ def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
 
 
 def register(sub, add_spacecraft_options, add_truncation_options, usage_error, progress_cls,
-             spacecraft_from_args, positive_float) -> None:
+             spacecraft_from_args, positive_float, rrd_path) -> None:
     p = sub.add_parser("statespace", help="export the reduced model's A, B, C, D with signal names")
     add_spacecraft_options(p)
     add_truncation_options(p)
@@ -192,7 +219,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--out", default="simulate-out", help="folder for summary.json and timeseries.npz")
     p.add_argument("--t-final", type=positive_float("t-final"), help="override [simulation] t_final, s")
     p.add_argument("--method", choices=list(PLANTS), help="override [simulation] method")
-    p.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording")
+    p.add_argument("--rerun", metavar="FILE.rrd", type=rrd_path, help="also write a rerun recording")
     p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls))
 
     p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
@@ -206,5 +233,8 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("file", help="FILE.rrd written by --rerun")
     p.add_argument("--web", action="store_true", help="serve the web viewer instead of opening a window")
     p.add_argument("--print-command", action="store_true", help="print the viewer command instead of running it")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="address the viewer's servers listen on (127.0.0.1; 0.0.0.0 for every interface)")
+    p.add_argument("--port", type=int, default=9090, help="web viewer HTTP port with --web (9090)")
     p.set_defaults(func=lambda a: _cmd_replay(a, usage_error))
 

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
+import shutil
+import signal
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["write_atomic", "write_json"]
+__all__ = ["write_atomic", "write_json", "StagedOutputs"]
 
 
 @contextlib.contextmanager
@@ -51,3 +54,89 @@ def write_json(path: str | os.PathLike, data: object) -> Path:
     """Write ``data`` as indented JSON, atomically."""
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"  # strict JSON: no NaN or Infinity
     return write_atomic(path, lambda p: p.write_text(text))
+
+
+#: Files that say a run is complete: moved into place last.
+INDEX_FILES = ("summary.json", "comparison.json", "sweep.json", "convergence.json")
+
+
+class StagedOutputs:
+    """A folder of results written as one unit, completely or not at all.
+
+    Write every file under ``staged / "name"`` (a hidden folder beside the target, on the same file
+    system) and, for a file outside the folder, at ``staged.file(path)``; on leaving the ``with``
+    block without an error, every file is moved into place with SIGINT and SIGTERM held (a signal
+    waits for the moves to finish), the folder's index file (``summary.json``, ...) last. On an
+    error or an interrupt nothing is moved and earlier results stay as they were; error messages
+    name the target, not the staging path.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        The results folder (created if needed).
+    """
+
+    def __init__(self, out_dir: str | os.PathLike) -> None:
+        self.out = Path(out_dir)
+        if self.out.exists() and not self.out.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, "not a folder", str(self.out))
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.dir = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
+        self.extra: list[tuple[Path, Path]] = []
+
+    def __truediv__(self, name: str) -> Path:
+        path = self.dir / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return path
+
+    def file(self, target: str | os.PathLike) -> Path:
+        """A staging path for ``target`` outside the folder (e.g. a recording elsewhere)."""
+        target = Path(target)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix, dir=target.parent)
+        os.close(fd)
+        self.extra.append((target, Path(tmp)))
+        return Path(tmp)
+
+    def _moves(self) -> list[tuple[Path, Path]]:
+        files = sorted((p for p in self.dir.rglob("*") if p.is_file()),
+                       key=lambda p: (p.name in INDEX_FILES, len(p.parts), str(p)))
+        moves = self.extra + [(self.out / p.relative_to(self.dir), p) for p in files]
+        return sorted(moves, key=lambda m: m[0].name in INDEX_FILES)
+
+    def commit(self) -> None:
+        """Move every staged file into place (checked first: a target that is a folder stops all)."""
+        moves = self._moves()
+        for target, _ in moves:
+            if target.is_dir():
+                raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(target))
+        held = {signal.SIGINT, signal.SIGTERM}
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+        try:
+            for target, staged in moves:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.chmod(staged, 0o666 & ~_umask())
+                os.replace(staged, target)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    def discard(self) -> None:
+        """Remove everything staged."""
+        shutil.rmtree(self.dir, ignore_errors=True)
+        for _, staged in self.extra:
+            staged.unlink(missing_ok=True)
+
+    def __enter__(self) -> StagedOutputs:
+        return self
+
+    def __exit__(self, kind, exc, tb) -> None:
+        try:
+            if kind is None:
+                self.commit()
+        except BaseException:
+            self.discard()
+            raise
+        self.discard()
+        if isinstance(exc, OSError) and exc.filename and str(exc.filename).startswith(str(self.dir)):
+            target = self.out / Path(exc.filename).relative_to(self.dir)
+            raise OSError(exc.errno, exc.strerror, str(target)) from None

@@ -46,8 +46,8 @@ def _angle_range(value: float) -> str | None:
 
 
 def _nonzero_axis(value: tuple[float, float, float]) -> str | None:
-    norm = float(np.linalg.norm(value))
-    return None if np.isfinite(norm) and norm > 0 else "must be a non-zero, finite 3-vector in body axes"
+    biggest = float(np.max(np.abs(value)))  # the components are finite: scale before the norm
+    return None if biggest > 0 else "must be a non-zero, finite 3-vector in body axes"
 
 
 @dataclass(frozen=True)

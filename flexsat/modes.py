@@ -147,7 +147,7 @@ class GlobalModes:
         return rows
 
     def _check_mode(self, mode: int) -> None:
-        if not 0 <= mode < self.omega.size:
+        if isinstance(mode, bool) or not isinstance(mode, (int, np.integer)) or not 0 <= mode < self.omega.size:
             raise ValueError(f"mode={mode!r}: must be in 0..{self.omega.size - 1} (0-based flexible mode)")
 
 
@@ -171,12 +171,21 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     for name, value in (("mt", mt), ("nt", nt)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= MAX_TERMS:
             raise ValueError(f"{name}={value!r}: must be an integer in 1..{MAX_TERMS}")
-    mats = system_matrices(spacecraft, mt, nt)
-    if method == "dense":
-        omega2, vectors, rigid = _solve_dense(mats)
-    else:
-        omega2, vectors, rigid = _solve_blocks(mats)
-    omega = np.sqrt(np.maximum(omega2, 0.0))
+    with np.errstate(all="ignore"):  # a panel the basis cannot resolve is reported below, not warned about
+        try:
+            mats = system_matrices(spacecraft, mt, nt)
+            omega2, vectors, rigid = (_solve_dense if method == "dense" else _solve_blocks)(mats)
+            ok = bool(np.all(np.isfinite(omega2)) and np.all(np.isfinite(vectors)) and omega2.min() > 0)
+        except (RuntimeError, np.linalg.LinAlgError, ValueError):
+            ok = False
+    if not ok:
+        panel = spacecraft.panel
+        raise ValueError(
+            f"panel_length = {panel.length:g} m, panel_width = {panel.width:g} m: the ({mt}, {nt}) polynomial "
+            f"basis cannot resolve this panel in double precision (aspect ratio L/2b = "
+            f"{panel.length / panel.width:.3g}; at (11, 7) about 1e-3 to 1e3 resolves); use fewer width "
+            "polynomials (nt), fewer length polynomials (mt), or a less extreme panel")
+    omega = np.sqrt(omega2)
     return GlobalModes(spacecraft, mats, omega, vectors, rigid, method)
 
 
@@ -202,6 +211,8 @@ def _solve_blocks(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndar
         coupling = (c_right + sign * c_left) / np.sqrt(2.0)
         for parity in (0, 1):  # even-y (n odd) then odd-y (n even)
             idx = np.flatnonzero(n_index % 2 == parity)
+            if idx.size == 0:  # n_t = 1: no odd-y member
+                continue
             c_b = coupling[:, idx]
             couplings.append((c_b, idx, sign))
             k_b = mats.panel.stiffness[np.ix_(idx, idx)]

@@ -62,9 +62,11 @@ def plot_convergence(result: ConvergenceResult, path: str | os.PathLike) -> None
 
     n = len(result.orders)
     fig = Figure(figsize=(5.0 * n, 4.2), layout="constrained")
-    positive = result.tolerance_percent[result.tolerance_percent > 0]
+    tol = result.tolerance_percent
+    finite = tol[np.isfinite(tol)]  # NaN: a coarse truncation with fewer modes than the order
+    positive = finite[finite > 0]
     floor = max(float(positive.min()), 1e-6) if positive.size else 1e-6
-    norm = LogNorm(vmin=floor, vmax=max(float(result.tolerance_percent.max()), 10 * floor))
+    norm = LogNorm(vmin=floor, vmax=max(float(finite.max()) if finite.size else 0.0, 10 * floor))
     for k, order in enumerate(result.orders):
         ax = fig.add_subplot(1, n, k + 1)
         data = np.maximum(result.tolerance_percent[k], floor)

@@ -406,6 +406,10 @@ def reduced_model(
     return ReducedModel(modes, kept, omega, zeta, mass, damp, stiffness, inputs, tips, coef)
 
 
+#: The most modes a scenario keeps: 2 (3 + 200) states keep an LQR design within seconds.
+MAX_MODES = 200
+
+
 def _damping_ratios(value: float | tuple[float, ...]) -> str | None:
     values = value if isinstance(value, tuple) else (value,)
     return None if all(0 <= v < 1 for v in values) else "damping ratios must be in [0, 1)"
@@ -420,7 +424,8 @@ class ModelSpec:
     mt, nt : int
         Length and width polynomials m_t, n_t of the Ritz basis (Eq. 21).
     modes : int, optional
-        Global modes kept, lowest first (12 when ``inertia_fraction`` is not given).
+        Global modes kept, lowest first (12 when ``inertia_fraction`` is not given; at most 200,
+        beyond which a controller design takes minutes).
     inertia_fraction : float, optional
         Keep modes until this share of the panels' x/y inertia is captured, in (0, 1).
     damping : float or tuple of float
@@ -429,8 +434,8 @@ class ModelSpec:
 
     mt: int = param(11, "-", "length polynomials m_t", int_range(1, MAX_TERMS))
     nt: int = param(7, "-", "width polynomials n_t", int_range(1, MAX_TERMS))
-    modes: int | None = param(None, "-", "global modes kept (12 unless inertia_fraction is given)",
-                              int_range(0, 2 * MAX_TERMS**2))
+    modes: int | None = param(None, "-", "global modes kept (12 unless inertia_fraction is given; at most "
+                              f"{MAX_MODES})", int_range(0, MAX_MODES))
     inertia_fraction: float | None = param(None, "-", "keep modes until this share of the panels' x/y "
                                            "inertia is captured", open_unit_interval)
     damping: float | tuple[float, ...] = param(0.005, "-", "modal damping ratio zeta (one, or one per mode)",

@@ -12,28 +12,40 @@ from .params import ParameterError
 from .reduced import ReducedModel
 from .result import Metrics, SimulationResult
 from .scenario import Scenario, ScenarioError
-from .simulator import simulate
+from .simulator import EXPLICIT, MAX_EXPLICIT_SECONDS, explicit_seconds, simulate
+
+#: A run estimated to take longer than this gets a warning with the estimate, s.
+SLOW_RUN_SECONDS = 60.0
 
 __all__ = ["RunOutput", "run_scenario"]
 
 
 def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
     """What the run cannot meet, known before it starts: the rigid torque the reference needs
-    (Euler's equation with the whole spacecraft's inertia about its centre of mass) against the limit.
+    (Euler's equation with the whole spacecraft's inertia about its centre of mass) against the
+    limit, and a run estimated to take longer than a minute.
 
     Parameters
     ----------
     scenario : Scenario
     model : ReducedModel
     """
+    out = []
+    loop, sim = scenario.controller.loop, scenario.simulation
+    if sim.method == "nonlinear" and sim.integrator in EXPLICIT:
+        cost = explicit_seconds(model, loop.dt, int(round(scenario.t_final / loop.dt)))
+        if SLOW_RUN_SECONDS < cost <= MAX_EXPLICIT_SECONDS:  # beyond, simulate refuses it as stiff
+            out.append(f"the nonlinear run is estimated at {cost / 60:.3g} min with {sim.integrator} (highest kept "
+                       f"mode {model.omega.max() / (2 * np.pi):.3g} Hz sets its step); integrator = 'Radau' or "
+                       "method = 'linear' is faster for a stiff model")
     slew = scenario.maneuver
     if slew is None:
-        return []
+        return out
     inertia = model.attitude_matrices()[0][:3, :3]
     t = np.linspace(0.0, slew.duration, 2001)
     peak = np.abs(slew.required_torque(inertia, t)).max(axis=0)
     limit = scenario.controller.loop.torque_limit
-    return [f"peak reference torque {peak[i]:.3g} N m about {axis} exceeds the {limit[i]:.3g} N m limit: "
+    return out + [f"peak reference torque {peak[i]:.3g} N m about {axis} exceeds the {limit[i]:.3g} N m limit: "
             f"the {slew.duration:g} s slew cannot be followed (lengthen it or raise torque_limit)"
             for i, axis in enumerate("xyz") if peak[i] > limit[i]]
 

@@ -225,6 +225,11 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         except ValueError as exc:  # ParameterError, or a spacecraft's cross-check
             raise ScenarioError(f"{source}: [{section}] {exc}") from None
     ctrl = sections["controller"]
+    if (ctrl.type == "open-loop" and ctrl.params.torque_profile is None and "maneuver" in data
+            and sections["maneuver"].angle_deg == 0.0):
+        raise ScenarioError(f"{source}: [maneuver] angle_deg = 0 with an open-loop controller and no "
+                            "[controller] torque_profile: there is no slew to make a bang-bang for; give a "
+                            "torque_profile or a non-zero angle")
     if "maneuver" not in data and ctrl.type == "open-loop" and ctrl.params.torque_profile is not None:
         sections["maneuver"] = None  # a torque profile alone: nothing to point at
         if sections["simulation"].t_final is None:

@@ -30,6 +30,17 @@ from .rotations import error_rotvec, quat_to_rotvec
 __all__ = ["simulate", "SimulationOptions", "ControlLoop"]
 
 INTEGRATORS = ("DOP853", "RK45", "Radau", "LSODA")
+EXPLICIT = ("DOP853", "RK45")
+#: The fastest controller rate accepted, Hz.
+MAX_RATE_HZ = 1000.0
+#: The most time-series memory one run may hold, bytes.
+MAX_SERIES_BYTES = 2 * 2**30
+#: Right-hand-side evaluations an explicit integrator spends per control interval, at least
+#: (measured: ~84 at rtol 1e-9) and per unit of omega_max dt (its stability bound, h omega <~ 3, x 12 stages).
+RHS_PER_INTERVAL, RHS_PER_OMEGA_DT = 84.0, 4.0
+RHS_SECONDS = 20e-6
+#: An explicit integration estimated to take longer than this is refused as stiff, s.
+MAX_EXPLICIT_SECONDS = 3600.0
 
 
 def _triple(value: float | tuple[float, float, float]) -> tuple[float, float, float]:
@@ -48,7 +59,8 @@ class ControlLoop:
         Per-axis torque limit, N m (one for all axes, or three); stored as three.
     """
 
-    rate_hz: float = param(10.0, "Hz", "controller rate", positive)
+    rate_hz: float = param(10.0, "Hz", "controller rate (at most 1000 Hz)", lambda v: positive(v) or (
+        None if v <= MAX_RATE_HZ else f"must be <= {MAX_RATE_HZ:g} Hz"))
     torque_limit: float | tuple[float, float, float] = param(1.0, "N m", "per-axis torque limit", positive)
 
     def __post_init__(self) -> None:
@@ -82,8 +94,10 @@ class SimulationOptions:
     t_final: float | None = param(None, "s", "run length (default: maneuver duration + 60 s)", positive)
     method: str = param("nonlinear", "", "plant model", choices=PLANTS)
     integrator: str = param("DOP853", "", "solve_ivp method of the nonlinear plant", choices=INTEGRATORS)
-    rtol: float = param(1e-9, "-", "solve_ivp relative tolerance", positive)
-    atol: float = param(1e-12, "-", "solve_ivp absolute tolerance", positive)
+    rtol: float = param(1e-9, "-", "solve_ivp relative tolerance", lambda v: None if 1e-13 <= v <= 0.1 else
+                        "must be in [1e-13, 0.1] (below 100 machine epsilons scipy cannot honour it)")
+    atol: float = param(1e-12, "-", "solve_ivp absolute tolerance", lambda v: None if 0 < v <= 1.0 else
+                        "must be in (0, 1]")
     disturbance_torque: tuple[float, float, float] = param((0.0, 0.0, 0.0), "N m",
                                                            "constant external torque on the hub, body axes")
 
@@ -147,6 +161,7 @@ def simulate(
     steps = int(round(opts.t_final / dt))
     if steps < 1:
         raise ValueError(f"t_final = {opts.t_final!r}: shorter than one control interval ({dt:g} s)")
+    _check_cost(model, opts, dt, steps)
     limit = np.array(loop.torque_limit)
     dist = np.array(opts.disturbance_torque)
     reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=opts.t_final)
@@ -175,6 +190,48 @@ def simulate(
         if progress is not None:
             progress(k + 1, steps)
     return rec.result(t, ref_q, maneuver, limit, opts.method, model.mode_labels)
+
+
+def series_bytes(n_modes: int, samples: int) -> int:
+    """Memory the time series of a run take (the recorder and the result's derived arrays), bytes.
+
+    Parameters
+    ----------
+    n_modes : int
+    samples : int
+    """
+    return 8 * samples * (48 + 2 * n_modes)
+
+
+def explicit_seconds(model: ReducedModel, dt: float, steps: int) -> float:
+    """Estimated wall time of an explicit integrator on the nonlinear plant, s: its step is bounded
+    by the highest kept frequency (h omega_max <~ 3), so a stiff model costs ~omega_max dt evaluations.
+
+    Parameters
+    ----------
+    model : ReducedModel
+    dt : float
+        Control interval, s.
+    steps : int
+        Control intervals.
+    """
+    omega_max = float(model.omega.max()) if model.n_modes else 0.0
+    return steps * max(RHS_PER_INTERVAL, RHS_PER_OMEGA_DT * omega_max * dt) * RHS_SECONDS
+
+
+def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: int) -> None:
+    need = series_bytes(model.n_modes, steps + 1)
+    if need > MAX_SERIES_BYTES:
+        raise ValueError(f"t_final = {opts.t_final:g} s at {1 / dt:g} Hz is {steps + 1:.3g} samples, "
+                         f"{need / 2**30:.3g} GiB of time series; a run holds at most "
+                         f"{MAX_SERIES_BYTES / 2**30:g} GiB: shorten it or lower rate_hz")
+    if opts.method == "nonlinear" and opts.integrator in EXPLICIT:
+        cost = explicit_seconds(model, dt, steps)
+        if cost > MAX_EXPLICIT_SECONDS:
+            f_max = float(model.omega.max()) / (2 * np.pi)
+            raise ValueError(f"integrator = {opts.integrator!r}: the model is stiff for an explicit integrator "
+                             f"(highest kept mode {f_max:.3g} Hz, {f_max * dt:.3g} periods per control interval): "
+                             f"about {cost / 3600:.3g} h; use integrator = 'Radau', method = 'linear' or fewer modes")
 
 
 class _Recorder:

@@ -20,12 +20,20 @@ from .params import ParameterError
 __all__ = ["Hub", "Honeycomb", "Panel", "EquivalentPlate", "Spacecraft"]
 
 
+#: The range each kind of parameter is accepted in: wide enough for any spacecraft, narrow enough
+#: that the assembled matrices stay finite in double precision.
+BOUNDS = {"m": (1e-6, 1e5), "kg": (1e-6, 1e15), "kg m^2": (1e-6, 1e18), "Pa": (1e3, 1e17), "kg/m^3": (1e-3, 1e6)}
+
+
 def _positive(name: str, value: float, unit: str) -> None:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
             or not math.isfinite(value):
         raise ParameterError(name, value, f"must be a finite number in {unit}")
     if value <= 0:
         raise ParameterError(name, value, f"must be > 0 {unit}")
+    lo, hi = BOUNDS[unit]
+    if not lo <= value <= hi:
+        raise ParameterError(name, value, f"must be in [{lo:g}, {hi:g}] {unit}")
 
 
 @dataclass(frozen=True)

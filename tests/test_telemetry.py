@@ -108,9 +108,10 @@ def test_replay_prints_viewer_command(recording, capsys):
     out, _ = recording
     path = out / "run.rrd"
     assert main(["replay", str(path), "--print-command"]) == 0
-    assert capsys.readouterr().out.split() == [sys.executable, "-m", "rerun", str(path)]
+    assert capsys.readouterr().out.split() == [sys.executable, "-m", "rerun", str(path), "--bind", "127.0.0.1"]
     assert main(["replay", str(path), "--web", "--print-command"]) == 0
-    assert capsys.readouterr().out.split() == [sys.executable, "-m", "rerun", str(path), "--web-viewer"]
+    assert capsys.readouterr().out.split() == [sys.executable, "-m", "rerun", str(path), "--bind", "127.0.0.1",
+                                               "--web-viewer", "--web-viewer-port", "9090"]
 
 
 
@@ -121,3 +122,13 @@ def test_replay_without_a_display_is_one_line_exit_2(recording, capsys, monkeypa
     assert main(["replay", str(out / "run.rrd")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "use --web" in err
+
+
+@pytest.mark.parametrize("content", [b"", b"not a recording at all", "truncated"])
+def test_replay_refuses_what_is_not_a_complete_recording(recording, tmp_path, capsys, content):
+    out, _ = recording
+    bad = tmp_path / "bad.rrd"
+    bad.write_bytes((out / "run.rrd").read_bytes()[:5000] if content == "truncated" else content)
+    assert main(["replay", str(bad), "--print-command"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and ("not a rerun recording" in err or "incomplete" in err)
