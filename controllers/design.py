@@ -21,7 +21,7 @@ from flexsat.dynamics import zoh_matrices
 from flexsat.interface import Measurement
 from flexsat.maneuver import ReferenceSample
 from flexsat.reduced import ReducedModel, first_order
-from flexsat.rotations import error_rotvec
+from flexsat.rotations import cross3, error_rotvec
 
 __all__ = ["DesignModel", "design_model", "check_sampled_loop", "loop_summary"]
 
@@ -95,7 +95,12 @@ class DesignModel:
         ----------
         ref : ReferenceSample
         """
-        return self.reference_states(ref.rate, ref.acceleration)[0]
+        n = self.n_modes
+        x = np.zeros(self.n_states)
+        x[3 + n : 6 + n] = ref.rate
+        if n:
+            x[3 : 3 + n] = -(ref.acceleration @ self.coupling) / self.modal_stiffness
+        return x
 
     def feedforward(self, ref: ReferenceSample) -> np.ndarray:
         """Rigid feed-forward torque I alpha_ref + omega_ref x I omega_ref (Euler's equation of the
@@ -105,7 +110,7 @@ class DesignModel:
         ----------
         ref : ReferenceSample
         """
-        return self.inertia @ ref.acceleration + np.cross(ref.rate, self.inertia @ ref.rate)
+        return self.inertia @ ref.acceleration + cross3(ref.rate, self.inertia @ ref.rate)
 
     def error_state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
         """x_c - x_ref from a full measurement: attitude error as the rotation vector of

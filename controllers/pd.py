@@ -16,7 +16,7 @@ import numpy as np
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample
 from flexsat.params import param, positive, validate
-from flexsat.rotations import error_rotvec
+from flexsat.rotations import cross3, error_rotvec
 
 from .base import Controller
 from .design import DesignModel, check_sampled_loop
@@ -98,5 +98,5 @@ class RigidPD(Controller):
         e = error_rotvec(ref.quaternion, meas.quaternion)
         wn, z = self.params.bandwidth, self.params.damping_ratio
         torque = self.inertia @ (ref.acceleration - wn**2 * e - 2 * z * wn * (meas.body_rate - ref.rate))
-        torque += np.cross(ref.rate, self.inertia @ ref.rate)  # gyroscopic term of the reference
+        torque += cross3(ref.rate, self.inertia @ ref.rate)  # gyroscopic term of the reference
         return ControlOutput(torque=torque)

@@ -108,16 +108,23 @@ class NonlinearPlant(_Plant):
     dt : float
         Control interval, s.
     integrator : str
-        ``solve_ivp`` method.
+        "exp-rk4" (the compiled stepper of :mod:`flexsat.stepper`) or a ``solve_ivp`` method.
     rtol, atol : float
         ``solve_ivp`` tolerances.
+    expected_steps : int
+        Intervals the run will take (whether compiling the stepper pays).
     """
 
-    def __init__(self, model: ReducedModel, dt: float, integrator: str = "DOP853", rtol: float = 1e-9,
-                 atol: float = 1e-12) -> None:
+    def __init__(self, model: ReducedModel, dt: float, integrator: str = "exp-rk4", rtol: float = 1e-9,
+                 atol: float = 1e-12, expected_steps: int = 0) -> None:
         super().__init__(model, dt)
         self.dynamics = NonlinearDynamics.from_model(model)
         self.integrator, self.rtol, self.atol = integrator, rtol, atol
+        self.stepper = None
+        if integrator == "exp-rk4":
+            from .stepper import IntervalStepper
+
+            self.stepper = IntervalStepper(model, dt, expected_steps)
 
     def reset(self, initial: InitialState) -> None:
         """Start at ``initial``, identity attitude (phi = 0 in y).
@@ -148,11 +155,17 @@ class NonlinearPlant(_Plant):
             [T (N m), F (N)], body axes.
         """
         t0, t1 = self.t, self.t + self.dt
-        sol = solve_ivp(self.dynamics.rhs, (t0, t1), self.y, method=self.integrator, rtol=self.rtol,
-                        atol=self.atol, args=(quat_to_matrix(self.q), u[:3], u[3:]))
-        if not sol.success:
-            raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
-        y = sol.y[:, -1].copy()
+        rot = quat_to_matrix(self.q)
+        if self.stepper is not None:
+            y = self.stepper.step(self.y, rot, u)
+            if not np.all(np.isfinite(y)):
+                raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: the state is no longer finite")
+        else:
+            sol = solve_ivp(self.dynamics.rhs, (t0, t1), self.y, method=self.integrator, rtol=self.rtol,
+                            atol=self.atol, args=(rot, u[:3], u[3:]))
+            if not sol.success:
+                raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
+            y = sol.y[:, -1].copy()
         self.q = quat_multiply(self.q, quat_from_rotvec(y[3:6]))
         self.q /= np.linalg.norm(self.q)
         y[3:6] = 0.0

@@ -10,10 +10,15 @@ on one quaternion (shape (4,)) or a stack (shape (n, 4)), time along axis 0.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["quat_multiply", "quat_conjugate", "quat_from_rotvec", "quat_to_rotvec", "quat_to_matrix",
-           "error_rotvec"]
+           "error_rotvec", "cross3"]
+
+
+_CONJUGATE = np.array([-1.0, -1.0, -1.0, 1.0])
 
 
 def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -25,6 +30,11 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
         Scalar-last quaternions.
     """
     p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+    if p.ndim == 1 and q.ndim == 1:  # one quaternion: scalar arithmetic is ~20x faster than array calls
+        px, py, pz, pw = p.tolist()
+        qx, qy, qz, qw = q.tolist()
+        return np.array([pw * qx + qw * px + py * qz - pz * qy, pw * qy + qw * py + pz * qx - px * qz,
+                         pw * qz + qw * pz + px * qy - py * qx, pw * qw - px * qx - py * qy - pz * qz])
     pv, pw = p[..., :3], p[..., 3:]
     qv, qw = q[..., :3], q[..., 3:]
     vec = pw * qv + qw * pv + np.cross(pv, qv)
@@ -40,6 +50,8 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     q : ndarray, shape (4,) or (n, 4)
     """
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        return q * _CONJUGATE
     return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
 
 
@@ -51,6 +63,11 @@ def quat_from_rotvec(phi: np.ndarray) -> np.ndarray:
     phi : ndarray, shape (3,) or (n, 3)
     """
     phi = np.asarray(phi, dtype=float)
+    if phi.ndim == 1:
+        x, y, z = phi.tolist()
+        a = math.sqrt(x * x + y * y + z * z)
+        k = 0.5 - a * a / 48.0 if a < 1e-4 else math.sin(0.5 * a) / a
+        return np.array([k * x, k * y, k * z, math.cos(0.5 * a)])
     angle = np.linalg.norm(phi, axis=-1, keepdims=True)
     small = angle < 1e-4
     safe = np.where(small, 1.0, angle)
@@ -67,6 +84,13 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     q : ndarray, shape (4,) or (n, 4)
     """
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        x, y, z, w = q.tolist()
+        if w < 0:
+            x, y, z, w = -x, -y, -z, -w
+        s = math.sqrt(x * x + y * y + z * z)
+        k = 2.0 / w * (1.0 - s * s / (3.0 * w * w)) if s < 1e-6 else 2.0 * math.atan2(s, w) / s
+        return np.array([k * x, k * y, k * z])
     q = np.where(q[..., 3:] < 0, -q, q)  # the shorter rotation
     vec, w = q[..., :3], q[..., 3:]
     s = np.linalg.norm(vec, axis=-1, keepdims=True)
@@ -85,6 +109,11 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     q : ndarray, shape (4,) or (n, 4)
     """
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        x, y, z, w = q.tolist()
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     rows = [
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -92,6 +121,18 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
     ]
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two 3-vectors (scalar arithmetic; ``np.cross`` costs ~10 µs a call).
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (3,)
+    """
+    ax, ay, az = np.asarray(a, dtype=float).tolist()
+    bx, by, bz = np.asarray(b, dtype=float).tolist()
+    return np.array([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
 
 
 def error_rotvec(q_ref: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ from .rotations import error_rotvec, quat_to_rotvec
 
 __all__ = ["simulate", "SimulationOptions", "ControlLoop"]
 
-INTEGRATORS = ("DOP853", "RK45", "Radau", "LSODA")
+INTEGRATORS = ("exp-rk4", "DOP853", "RK45", "Radau", "LSODA")
 EXPLICIT = ("DOP853", "RK45")
 #: The fastest controller rate accepted, Hz.
 MAX_RATE_HZ = 1000.0
@@ -84,7 +84,9 @@ class SimulationOptions:
     method : str
         Plant, a name of :data:`flexsat.plants.PLANTS` ("nonlinear" or "linear").
     integrator : str
-        ``solve_ivp`` method of the nonlinear plant.
+        The nonlinear plant's integrator: "exp-rk4" (default; :mod:`flexsat.stepper`, the linear
+        flow exact and the large-angle remainder by RK4, compiled) or a ``solve_ivp`` method
+        ("DOP853", the reference; "RK45", "Radau", "LSODA").
     rtol, atol : float
         ``solve_ivp`` tolerances.
     disturbance_torque : tuple of float
@@ -93,7 +95,8 @@ class SimulationOptions:
 
     t_final: float | None = param(None, "s", "run length (default: maneuver duration + 60 s)", positive)
     method: str = param("nonlinear", "", "plant model", choices=PLANTS)
-    integrator: str = param("DOP853", "", "solve_ivp method of the nonlinear plant", choices=INTEGRATORS)
+    integrator: str = param("exp-rk4", "", "nonlinear plant's integrator: exp-rk4 (compiled, exponential "
+                            "split) or a solve_ivp method (the reference)", choices=INTEGRATORS)
     rtol: float = param(1e-9, "-", "solve_ivp relative tolerance", lambda v: None if 1e-13 <= v <= 0.1 else
                         "must be in [1e-13, 0.1] (below 100 machine epsilons scipy cannot honour it)")
     atol: float = param(1e-12, "-", "solve_ivp absolute tolerance", lambda v: None if 0 < v <= 1.0 else
@@ -114,7 +117,7 @@ def simulate(
     torque_limit: float | tuple[float, float, float] = 1.0,
     method: str = "nonlinear",
     initial: InitialState | None = None,
-    integrator: str = "DOP853",
+    integrator: str = "exp-rk4",
     rtol: float = 1e-9,
     atol: float = 1e-12,
     disturbance_torque: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -142,7 +145,7 @@ def simulate(
     initial : InitialState, optional
         Initial rates and modal state (default: rest).
     integrator : str
-        ``solve_ivp`` method of the nonlinear plant.
+        The nonlinear plant's integrator: "exp-rk4" (compiled stepper) or a ``solve_ivp`` method.
     rtol, atol : float
         ``solve_ivp`` tolerances of the nonlinear plant.
     disturbance_torque : tuple of float
@@ -165,7 +168,8 @@ def simulate(
     limit = np.array(loop.torque_limit)
     dist = np.array(opts.disturbance_torque)
     reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=opts.t_final)
-    plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol)
+    plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
+                                expected_steps=steps)
     plant.reset(initial or InitialState())
     controller.reset(ControlContext(model=model, dt=dt, torque_limit=limit, maneuver=reference))
 
@@ -225,6 +229,13 @@ def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: 
         raise ValueError(f"t_final = {opts.t_final:g} s at {1 / dt:g} Hz is {steps + 1:.3g} samples, "
                          f"{need / 2**30:.3g} GiB of time series; a run holds at most "
                          f"{MAX_SERIES_BYTES / 2**30:g} GiB: shorten it or lower rate_hz")
+    if opts.method == "nonlinear" and opts.integrator == "exp-rk4":
+        from .stepper import MAX_SUBSTEPS, substeps_for
+
+        if substeps_for(model, dt) > MAX_SUBSTEPS:
+            raise ValueError(f"integrator = 'exp-rk4': the model is too stiff for its {MAX_SUBSTEPS} substeps per "
+                             f"interval (highest kept mode {model.omega.max() / (2 * np.pi):.3g} Hz); use "
+                             "integrator = 'Radau', method = 'linear' or fewer modes")
     if opts.method == "nonlinear" and opts.integrator in EXPLICIT:
         cost = explicit_seconds(model, dt, steps)
         if cost > MAX_EXPLICIT_SECONDS:

@@ -202,9 +202,10 @@ def test_a_failed_run_writes_no_recording(tmp_path, capsys):
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_mid_run_keeps_the_previous_results(tmp_path, sig):
     out, before = _previous_run(tmp_path)
-    proc = subprocess.Popen([sys.executable, "-m", "flexsat", "simulate", "--out", str(out)], cwd=ROOT,
+    slow = _write(tmp_path, "[simulation]\nintegrator = 'DOP853'\nt_final = 600\n", "slow.toml")  # ~15 s
+    proc = subprocess.Popen([sys.executable, "-m", "flexsat", "simulate", str(slow), "--out", str(out)], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(2.5)  # inside the nonlinear run
+    time.sleep(4.0)  # inside the nonlinear run
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err

@@ -73,7 +73,7 @@ def test_free_motion_conserves_inertial_angular_momentum_and_energy(model6):
                         modal=(0.01, -0.02, 0.0, 0.005, 0.0, 0.0))
     slew = Slew.from_degrees([0, 1, 0], 1.0, 10.0)
     res = simulate(model6, _Zero(), slew, 20.0, 5.0, 1.0, method="nonlinear", initial=init,
-                   rtol=1e-12, atol=1e-14)
+                   integrator="DOP853", rtol=1e-12, atol=1e-14)
     h_all, e_all = [], []
     for k in range(res.t.size):
         y = np.concatenate([res.position[k], np.zeros(3), res.modal[k], res.velocity[k], res.body_rate[k],

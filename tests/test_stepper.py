@@ -1,0 +1,89 @@
+"""The compiled exponential-split stepper (integrator "exp-rk4") against the DOP853 reference."""
+
+import numpy as np
+import pytest
+
+from controllers.open_loop import OpenLoop
+from flexsat import InitialState, Slew, reduced_model, simulate, solve_global_modes
+from flexsat.dynamics import NonlinearDynamics
+from flexsat.interface import ControlOutput
+from flexsat.stepper import IntervalStepper, _compiler, substeps_for
+
+
+@pytest.fixture(scope="module")
+def model12(modes_11x7):
+    return reduced_model(modes_11x7, 12)
+
+
+#: An open-loop bang-bang on every axis with hub forces, switching every 2.5 s: it excites every kept
+#: mode (up to AS(4,1), 11.9 Hz) and the translation.
+PROFILE = [[2.5 * k, 2.5 * (k + 1), *(s * np.array([0.3, 1.0, -0.5]))] for k, s in enumerate([1, -1, -1, 1])]
+
+
+class _Forces:
+    name = "forces"
+
+    def reset(self, context):
+        self.inner = OpenLoop(torque_profile=PROFILE)
+        self.inner.reset(context)
+
+    def __call__(self, t, meas, ref):
+        out = self.inner(t, meas, ref)
+        return ControlOutput(torque=out.torque, force=0.3 * out.torque[[1, 2, 0]])
+
+
+def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_bang_bang_exciting_every_mode(model12):
+    slew = Slew(angle_deg=1.0, duration=10.0)
+    kw = {"t_final": 20.0, "rate_hz": 10.0, "torque_limit": 2.0, "method": "nonlinear"}
+    fast = simulate(model12, _Forces(), slew, integrator="exp-rk4", **kw)
+    ref = simulate(model12, _Forces(), slew, integrator="DOP853", rtol=1e-11, atol=1e-14, **kw)
+    assert np.abs(ref.modal).max(axis=0).min() > 0  # every kept mode moves
+    att = np.abs(fast.attitude - ref.attitude).max() / np.abs(ref.attitude).max()
+    tip = np.abs(fast.tip_points - ref.tip_points).max() / np.abs(ref.tip_points).max()
+    pos = np.abs(fast.position - ref.position).max() / np.abs(ref.position).max()
+    assert att < 1e-6 and tip < 1e-6 and pos < 1e-6
+
+
+def test_substeps_follow_the_highest_kept_mode(model12):
+    """h omega_max <= 1: 8 substeps for the default 12 modes (11.9 Hz) at 10 Hz."""
+    assert substeps_for(model12, 0.1) == int(np.ceil(model12.omega.max() * 0.1))
+    assert substeps_for(model12, 0.01) == 2
+
+
+def test_free_tumble_keeps_momentum_and_energy_to_its_measured_accuracy(table2):
+    """No torque, 0.1 rad/s with large modal motion (a far harsher case than a slew): H and T + U
+    within 2e-5 (measured 5e-6; DOP853 at rtol 1e-12 keeps 1e-9, tested in test_simulator)."""
+    model = reduced_model(solve_global_modes(table2, 7, 5), 6, damping=0.0)
+    dyn = NonlinearDynamics.from_model(model)
+    init = InitialState(body_rate=(0.05, -0.08, 0.06), velocity=(0.01, 0.0, -0.02),
+                        modal=(0.01, -0.02, 0.0, 0.005, 0.0, 0.0))
+    res = simulate(model, OpenLoop(torque_profile=[[0.0, 0.1, 0.0, 0.0, 0.0]]), Slew(angle_deg=1.0, duration=10.0),
+                   20.0, 5.0, 1.0, initial=init)
+    h, e = [], []
+    for k in range(res.t.size):
+        y = np.concatenate([res.position[k], np.zeros(3), res.modal[k], res.velocity[k], res.body_rate[k],
+                            res.modal_rate[k]])
+        h.append(dyn.inertial_momenta(y, res.quaternion[k])[1])
+        e.append(dyn.energy(y))
+    h = np.array(h)
+    assert np.abs(h - h[0]).max() < 2e-5 * np.linalg.norm(h[0])
+    assert np.ptp(e) < 2e-5 * e[0]
+
+
+@pytest.mark.skipif(_compiler() is None, reason="no C compiler on this machine")
+def test_compiled_and_interpreted_steps_agree(model12, tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    compiled = IntervalStepper(model12, 0.1, compile="always")
+    interpreted = IntervalStepper(model12, 0.1, compile="never")
+    assert compiled.compiled and not interpreted.compiled
+    assert list(tmp_path.rglob("step_*.so"))  # cached for the next run
+    y = np.random.default_rng(1).normal(size=model12.n_states) * 1e-3
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    u = np.array([0.1, -0.2, 0.3, 0.0, 0.1, 0.0])
+    assert np.allclose(compiled.step(y, rot, u), interpreted.step(y, rot, u), rtol=1e-13, atol=1e-16)
+
+
+def test_a_model_too_stiff_for_the_stepper_is_refused(table2):
+    stiff = reduced_model(solve_global_modes(table2.replace(youngs_modulus=1e17), 11, 7), 12)
+    with pytest.raises(ValueError, match="too stiff"):
+        simulate(stiff, OpenLoop(), Slew(), 1.0, 10.0, 1.0)
