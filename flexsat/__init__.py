@@ -5,7 +5,8 @@ attitude stabilized spacecraft by using the Rayleigh–Ritz method". The package
 layer importing only those below it:
 
 1. the numerical core (spacecraft, polynomials, assembly, modes, reduced model, dynamics, plants,
-   simulator, results): numpy and scipy only;
+   simulator, results): numpy and scipy, and casadi for the compiled stepper (imported when it is
+   first built);
 2. ``controllers/``: LQR (python-control, imported when an LQR is designed), MPC (casadi, imported
    when an MPC is built), rigid PD, shaped PD, open loop;
 3. the application layer (:mod:`flexsat.scenario`, :mod:`flexsat.controller_types`, :mod:`flexsat.run`);
