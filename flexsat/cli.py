@@ -326,6 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     cli_sim.register(sub, _add_spacecraft_options, _add_truncation_options, UsageError, Progress,
                      spacecraft_from_args, _positive_float, rrd_path)
+    from . import cli_campaign
+
+    cli_campaign.register(sub, UsageError, cli_sim.write_run)
     return parser
 
 

@@ -50,7 +50,6 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
 
 
 def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
-    from .io import StagedOutputs, write_json
     from .run import run_scenario
     from .scenario import default_scenario, load_scenario
 
@@ -63,15 +62,7 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
         progress.close()
     wall = time.perf_counter() - t0
     out = Path(args.out)
-    summary = run.summary()
-    summary["wall_time_s"] = wall
-    with StagedOutputs(out) as staged:  # summary, series and recording: all or none
-        run.result.write_npz(staged / "timeseries.npz")
-        if args.rerun:
-            from . import telemetry
-
-            telemetry.write_simulation(run, staged.file(args.rerun))
-        write_json(staged / "summary.json", summary)
+    write_run(run, out, args.rerun, {"wall_time_s": wall})
     m = run.metrics
     head = (f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
             f"{scenario.t_final:g} s in {wall:.1f} s")
@@ -85,6 +76,20 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     residual = (f"{1e3 * m.residual_tip_amplitude_m:.3f} mm" if m.residual_tip_amplitude_m is not None else "n/a")
     print(f"{head} | {body}, residual tip {residual}, peak torque {m.max_torque_nm:.3f} N m -> {out}")
     return 0
+
+
+def write_run(run, out: Path, rerun: str | None, extra: dict) -> None:
+    """A run's ``summary.json`` (with ``extra`` keys), ``timeseries.npz`` and recording, as one unit."""
+    from .io import StagedOutputs, write_json
+
+    summary = {**run.summary(), **extra}
+    with StagedOutputs(out) as staged:  # summary, series and recording: all or none
+        run.result.write_npz(staged / "timeseries.npz")
+        if rerun:
+            from . import telemetry
+
+            telemetry.write_simulation(run, staged.file(rerun))
+        write_json(staged / "summary.json", summary)
 
 
 def _num(value, fmt: str, none: str = "-") -> str:

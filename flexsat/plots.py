@@ -18,7 +18,7 @@ from .io import write_atomic
 from .modes import GlobalModes
 from .sweep import SWEEP_PARAMETERS, SweepResult
 
-__all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "plot_comparison"]
+__all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "plot_comparison", "plot_campaign"]
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> None:
@@ -167,3 +167,62 @@ def plot_comparison(runs: dict, out_dir: str | os.PathLike) -> list[str]:
     save_figure(fig, out / "tip_deflection.png")
     written.append(str(out / "tip_deflection.png"))
     return written
+
+
+def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> list[str]:
+    """Histograms of the main metrics over a campaign's ok runs (the pointing tolerance drawn as the
+    requirement on the final pointing error), and each metric against the dispersed parameter that
+    explains most of its variance (largest squared correlation).
+
+    Parameters
+    ----------
+    rows : list of dict
+        ``runs.csv`` rows.
+    campaign : Campaign
+    out_dir : str or path-like
+        Folder for ``histograms.png`` and ``sensitivity.png``.
+    """
+    from .campaign import MAIN_METRICS
+
+    out = Path(out_dir)
+    ok = [r for r in rows if r["status"] == "ok"]
+    metrics = [m for m in MAIN_METRICS if any(r.get(m) is not None for r in ok)]
+    units = {"settling_time_s": "s", "max_tracking_error_deg": "deg", "final_pointing_error_deg": "deg",
+             "residual_tip_amplitude_m": "mm", "max_torque_nm": "N m"}
+    scale = {"residual_tip_amplitude_m": 1e3}
+    files = []
+    fig = Figure(figsize=(4.2 * max(len(metrics), 1), 3.4), layout="constrained")
+    for i, name in enumerate(metrics):
+        ax = fig.add_subplot(1, len(metrics), i + 1)
+        values = np.array([r[name] for r in ok if r.get(name) is not None], dtype=float) * scale.get(name, 1.0)
+        ax.hist(values, bins=min(30, max(5, values.size // 5)), color="tab:blue", alpha=0.8)
+        if name == "final_pointing_error_deg":
+            tol = campaign.scenario.output.pointing_tolerance_deg
+            ax.axvline(tol, color="tab:red", ls="--", label=f"requirement {tol:g} deg")
+            ax.legend(fontsize=7)
+        ax.set_xlabel(f"{name.rsplit('_', 1)[0] if name.endswith(('_s', '_m', '_nm')) else name} ({units[name]})",
+                      fontsize=8)
+        ax.set_ylabel("runs")
+    fig.suptitle(f"{campaign.scenario.name}: {len(ok)} of {len(rows)} runs ok", fontsize=9)
+    save_figure(fig, out / "histograms.png")
+    files.append(str(out / "histograms.png"))
+    keys = campaign.scenario.dispersions.keys
+    if keys and metrics:
+        fig = Figure(figsize=(4.2 * len(metrics), 3.4), layout="constrained")
+        for i, name in enumerate(metrics):
+            ax = fig.add_subplot(1, len(metrics), i + 1)
+            pts = [(r, r[name]) for r in ok if r.get(name) is not None]
+            y = np.array([v for _, v in pts], dtype=float) * scale.get(name, 1.0)
+            best, r2 = keys[0], -1.0
+            for key in keys:
+                x = np.array([r[key] for r, _ in pts], dtype=float)
+                if x.size > 2 and np.ptp(x) > 0 and np.ptp(y) > 0:
+                    c = float(np.corrcoef(x, y)[0, 1] ** 2)
+                    if c > r2:
+                        best, r2 = key, c
+            ax.plot([r[best] for r, _ in pts], y, ".", ms=3)
+            ax.set_xlabel(f"{best} (R^2 = {max(r2, 0.0):.2f})", fontsize=8)
+            ax.set_ylabel(f"{name} ({units[name]})", fontsize=8)
+        save_figure(fig, out / "sensitivity.png")
+        files.append(str(out / "sensitivity.png"))
+    return files

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -105,6 +106,9 @@ class RunOutput:
     metrics: Metrics
     warnings: tuple[str, ...] = ()
 
+    def _design_summary(self) -> dict | None:
+        return _design_info(self.scenario)
+
     def summary(self) -> dict:
         """``summary.json``: the resolved scenario, the model and the metrics."""
         return {
@@ -112,23 +116,43 @@ class RunOutput:
             "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
                       "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
                       "states": self.model.n_states},
+            "design_model": self._design_summary(),
             "controller_design": self.controller.design_summary(),
             "metrics": self.metrics.to_dict(),
             "warnings": list(self.warnings),
         }
 
 
-def build_model(scenario: Scenario) -> tuple[GlobalModes, ReducedModel]:
-    """The global modes and reduced model a scenario's ``[spacecraft]`` and ``[model]`` ask for.
+@functools.lru_cache(maxsize=16)
+def _built(spacecraft, spec) -> tuple[GlobalModes, ReducedModel]:
+    """Memoised per process: a campaign builds each distinct model once per worker."""
+    return spec.build(spacecraft)
+
+
+def _design_info(scenario: Scenario) -> dict | None:
+    if scenario.design is None:
+        return None
+    _, model = build_model(scenario, design=True)
+    return {"overrides": dict(scenario.design.overrides), "modes": model.n_modes,
+            "frequencies_hz": (model.omega / (2 * np.pi)).tolist()}
+
+
+def build_model(scenario: Scenario, design: bool = False) -> tuple[GlobalModes, ReducedModel]:
+    """The global modes and reduced model a scenario's ``[spacecraft]`` and ``[model]`` ask for
+    (or, with ``design``, its ``[design]`` model).
 
     Parameters
     ----------
     scenario : Scenario
+    design : bool
+        Build the model the controller designs on.
     """
+    source = scenario.design if design and scenario.design is not None else scenario
     try:
-        return scenario.model.build(scenario.spacecraft)
+        return _built(source.spacecraft, source.model)
     except ParameterError as exc:
-        raise ScenarioError(f"{scenario.source}: [model] {exc}") from None
+        section = "design" if design and scenario.design is not None else "model"
+        raise ScenarioError(f"{scenario.source}: [{section}] {exc}") from None
 
 
 def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None = None,
@@ -145,6 +169,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
         after it for what the run did not meet); all are also in ``RunOutput.warnings``.
     """
     modes, model = build_model(scenario)
+    design = build_model(scenario, design=True)[1] if scenario.design is not None else None
     early = preflight_warnings(scenario, model)
     if warn is not None:
         for text in early:
@@ -153,7 +178,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     loop, sim = scenario.controller.loop, scenario.simulation
     result = simulate(model, controller, scenario.maneuver, scenario.t_final, loop.rate_hz, loop.torque_limit,
                       method=sim.method, integrator=sim.integrator, rtol=sim.rtol, atol=sim.atol,
-                      disturbance_torque=sim.disturbance_torque, progress=progress)
+                      disturbance_torque=sim.disturbance_torque, progress=progress, design_model=design)
     window = scenario.output.window
     metrics = result.metrics(scenario.output.pointing_tolerance_deg, window)
     late = run_warnings(scenario, result, metrics)

@@ -38,13 +38,15 @@ from pathlib import Path
 from typing import Any
 
 from .controller_types import CONTROLLERS
+from .dispersions import Dispersions
 from .maneuver import Slew
 from .params import ParameterError, as_dict, field_names, from_table, param, positive, unknown_key, validate
 from .reduced import ModelSpec
 from .simulator import ControlLoop, SimulationOptions
 from .spacecraft import PARAMETERS, Spacecraft
 
-__all__ = ["Scenario", "ScenarioError", "ControllerSpec", "OutputSpec", "load_scenario", "default_scenario"]
+__all__ = ["Scenario", "ScenarioError", "ControllerSpec", "OutputSpec", "DesignSpec", "load_scenario",
+           "default_scenario"]
 
 
 class ScenarioError(ValueError):
@@ -133,6 +135,50 @@ class ControllerSpec:
 
 
 @dataclass(frozen=True)
+class DesignSpec:
+    """What the controller designs on, when it is not the truth: the ``[design]`` section.
+
+    The section takes any ``[spacecraft]`` or ``[model]`` key; keys it does not name come from the
+    truth (in a campaign: from the nominal, undispersed scenario). With no ``[design]`` the
+    controller designs on the truth model itself.
+
+    Parameters
+    ----------
+    spacecraft : Spacecraft
+    model : ModelSpec
+    overrides : tuple of (str, object)
+        The keys the section named, as given.
+    """
+
+    spacecraft: Spacecraft
+    model: ModelSpec
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], spacecraft: Spacecraft, model: ModelSpec) -> DesignSpec:
+        """The section from its table and the truth's spacecraft and model.
+
+        Parameters
+        ----------
+        table : mapping
+        spacecraft : Spacecraft
+        model : ModelSpec
+        """
+        model_keys = field_names(ModelSpec)
+        for key in table:
+            if key not in PARAMETERS and key not in model_keys:
+                raise ParameterError(key, table[key], unknown_key(key, (*PARAMETERS, *model_keys)))
+        sc = spacecraft.replace(**{k: v for k, v in table.items() if k in PARAMETERS})
+        over = {k: v for k, v in table.items() if k in model_keys}
+        if "inertia_fraction" in over and "modes" not in over:
+            over["modes"] = None
+        if "modes" in over and "inertia_fraction" not in over:
+            over["inertia_fraction"] = None
+        return cls(sc, dataclasses.replace(model, **over),
+                   tuple((k, list(v) if isinstance(v, tuple) else v) for k, v in table.items()))
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario (all values resolved, SI units except where a name says otherwise).
 
@@ -147,6 +193,10 @@ class Scenario:
     controller : ControllerSpec
     simulation : SimulationOptions
     output : OutputSpec
+    design : DesignSpec, optional
+        What the controller designs on (None: the truth model).
+    dispersions : Dispersions
+        The keys a campaign disperses (empty: none).
     source : str
         The file it came from (for messages).
     """
@@ -159,6 +209,8 @@ class Scenario:
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     simulation: SimulationOptions = field(default_factory=SimulationOptions)
     output: OutputSpec = field(default_factory=OutputSpec)
+    design: DesignSpec | None = None
+    dispersions: Dispersions = field(default_factory=Dispersions)
     source: str = "<built-in>"
 
     @property
@@ -175,6 +227,8 @@ class Scenario:
             "maneuver": as_dict(self.maneuver) if self.maneuver is not None else None,
             "controller": self.controller.to_dict(),
             "simulation": {**as_dict(self.simulation), "t_final": self.t_final}, "output": as_dict(self.output),
+            "design": dict(self.design.overrides) if self.design is not None else None,
+            "dispersions": self.dispersions.to_dict(),
         }
 
 
@@ -194,7 +248,7 @@ SECTIONS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "simulation": lambda t: from_table(SimulationOptions, t),
     "output": lambda t: from_table(OutputSpec, t),
 }
-TOP_LEVEL = ("name", "description", *SECTIONS)
+TOP_LEVEL = ("name", "description", *SECTIONS, "design", "dispersions")
 
 
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> Scenario:
@@ -235,7 +289,22 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         if sections["simulation"].t_final is None:
             raise ScenarioError(f"{source}: [simulation] t_final: give the run length (s); with a torque "
                                 "profile and no [maneuver] there is no slew duration to default it from")
-    return Scenario(name=name, description=description, source=source, **sections)
+    scenario = Scenario(name=name, description=description, source=source, **sections)
+    for section in ("design", "dispersions"):
+        table = data.get(section)
+        if table is None:
+            continue
+        if not isinstance(table, Mapping):
+            raise ScenarioError(f"{source}: [{section}] must be a table of key = value")
+        try:
+            if section == "design":
+                scenario = dataclasses.replace(
+                    scenario, design=DesignSpec.from_table(table, scenario.spacecraft, scenario.model))
+            else:
+                scenario = dataclasses.replace(scenario, dispersions=Dispersions.from_table(table, scenario))
+        except ValueError as exc:
+            raise ScenarioError(f"{source}: [{section}] {exc}") from None
+    return scenario
 
 
 def load_scenario(path: str | os.PathLike) -> Scenario:

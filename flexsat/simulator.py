@@ -14,6 +14,7 @@ saturate, record, step the plant one interval with the input held.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -122,6 +123,7 @@ def simulate(
     atol: float = 1e-12,
     disturbance_torque: tuple[float, float, float] = (0.0, 0.0, 0.0),
     progress: Callable[[int, int], None] | None = None,
+    design_model: ReducedModel | None = None,
 ) -> SimulationResult:
     """Run a closed-loop (or open-loop) slew.
 
@@ -153,6 +155,10 @@ def simulate(
         controller's; not seen by the controller and not part of the recorded torque.
     progress : callable, optional
         ``progress(done, total)`` after each interval.
+    design_model : ReducedModel, optional
+        The model the controller designs on, when it is not the plant's (parameter error,
+        truncation spillover). The controller then sees the plant's first N_design modal
+        coordinates (zero beyond the plant's) as its own.
 
     Returns
     -------
@@ -171,7 +177,9 @@ def simulate(
     plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
                                 expected_steps=steps)
     plant.reset(initial or InitialState())
-    controller.reset(ControlContext(model=model, dt=dt, torque_limit=limit, maneuver=reference))
+    design = design_model if design_model is not None else model
+    controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference))
+    seen = _modal_view(model.n_modes, design.n_modes)
 
     t = np.arange(steps + 1) * dt
     ref_q, ref_rate, ref_acc = reference.references(t)
@@ -180,7 +188,7 @@ def simulate(
     name = getattr(controller, "name", type(controller).__name__)
     for k in range(steps + 1):
         meas = plant.measure(float(t[k]))
-        out = controller(float(t[k]), meas, ReferenceSample(ref_q[k], ref_rate[k], ref_acc[k]))
+        out = controller(float(t[k]), seen(meas) if seen else meas, ReferenceSample(ref_q[k], ref_rate[k], ref_acc[k]))
         command = np.asarray(out.torque, dtype=float)
         if command.shape != (3,) or not np.all(np.isfinite(command)):
             raise ValueError(f"controller {name!r} returned torque {out.torque!r}: need three finite values (N m)")
@@ -194,6 +202,23 @@ def simulate(
         if progress is not None:
             progress(k + 1, steps)
     return rec.result(t, ref_q, maneuver, limit, opts.method, model.mode_labels)
+
+
+def _modal_view(n_plant: int, n_design: int):
+    """None when the controller's model has the plant's modes; else a map of measurements to the
+    controller's N_design modal coordinates (the plant's first ones, zero-padded)."""
+    if n_plant == n_design:
+        return None
+
+    def view(meas):
+        def fit(v):
+            out = np.zeros(n_design)
+            out[: min(n_plant, n_design)] = v[:n_design]
+            return out
+
+        return dataclasses.replace(meas, modal=fit(meas.modal), modal_rate=fit(meas.modal_rate))
+
+    return view
 
 
 def series_bytes(n_modes: int, samples: int) -> int:

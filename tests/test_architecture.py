@@ -21,13 +21,15 @@ LAYERS = {
         "simulator", "maneuver", "result")},
     "controllers": {"controllers", "controllers.base", "controllers.design", "controllers.lqr", "controllers.mpc",
                     "controllers.pd", "controllers.shaping", "controllers.open_loop"},
-    "application": {"flexsat.scenario", "flexsat.controller_types", "flexsat.run"},
-    "adapters": {"flexsat.cli", "flexsat.cli_sim", "flexsat.plots", "flexsat.telemetry", "flexsat.io",
+    "application": {"flexsat.scenario", "flexsat.controller_types", "flexsat.run", "flexsat.dispersions",
+                    "flexsat.campaign"},
+    "adapters": {"flexsat.cli", "flexsat.cli_sim", "flexsat.cli_campaign", "flexsat.plots", "flexsat.telemetry",
+                 "flexsat.io",
                  "flexsat.__main__"},
     "facade": {"flexsat"},
 }
 RANK = {"core": 0, "controllers": 1, "application": 2, "adapters": 3, "facade": 4}
-HEAVY = ("control", "casadi", "rerun", "matplotlib")
+HEAVY = ("control", "casadi", "rerun", "matplotlib", "dask", "distributed", "tqdm")
 
 
 def _module_name(path: Path) -> str:
@@ -123,7 +125,8 @@ def test_heavy_libraries_are_imported_only_where_used():
     """control only in controllers.lqr, casadi only in controllers.mpc, rerun only in telemetry,
     matplotlib only in plots (and the CLI adapters that call them)."""
     allowed = {"control": {"controllers.lqr", "flexsat.reduced"}, "casadi": {"controllers.mpc", "flexsat.stepper"},
-               "rerun": {"flexsat.telemetry", "flexsat.cli_sim"}, "matplotlib": {"flexsat.plots"}}
+               "rerun": {"flexsat.telemetry", "flexsat.cli_sim"}, "matplotlib": {"flexsat.plots"},
+               "dask": {"flexsat.cli_campaign"}, "distributed": set(), "tqdm": {"flexsat.cli_campaign"}}
     for name, path in _modules().items():
         heavy = {m.split(".")[0] for m in _imports(name, path)} & set(HEAVY)
         for lib in heavy:

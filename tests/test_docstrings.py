@@ -14,7 +14,8 @@ PUBLIC_MODULES = (
     "flexsat", "flexsat.params", "flexsat.rotations", "flexsat.spacecraft", "flexsat.modes", "flexsat.cantilever",
     "flexsat.modal_identities", "flexsat.sweep", "flexsat.convergence", "flexsat.reduced", "flexsat.dynamics",
     "flexsat.interface", "flexsat.plants", "flexsat.simulator", "flexsat.maneuver", "flexsat.result",
-    "flexsat.scenario", "flexsat.run", "flexsat.controller_types",
+    "flexsat.scenario", "flexsat.run", "flexsat.controller_types", "flexsat.dispersions", "flexsat.campaign",
+    "flexsat.stepper",
     "controllers.base", "controllers.design", "controllers.lqr", "controllers.mpc", "controllers.pd",
     "controllers.shaping", "controllers.open_loop",
 )

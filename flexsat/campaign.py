@@ -1,0 +1,173 @@
+"""Monte Carlo campaigns: dispersed runs of one scenario, reproducible run by run (application layer).
+
+Run k of a campaign of N runs with seed S draws its dispersed values (in ``[dispersions]`` order)
+and its sensor-noise seed from ``numpy.random.SeedSequence(S).spawn(N)[k]``, so its result depends
+on neither the number of workers, nor the order runs finish in, nor the scheduler. The controller
+designs on the nominal (undispersed) model unless ``[design]`` says otherwise; the plant is the
+dispersed truth. A run whose draw is invalid or whose integration fails is a row with status
+``failed`` and its error; the campaign goes on.
+
+>>> from flexsat.campaign import Campaign
+>>> from flexsat import default_scenario
+>>> campaign = Campaign(default_scenario(), runs=4, seed=1)
+>>> campaign.draw(2) == campaign.draw(2)
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .dispersions import apply
+from .result import Metrics
+from .scenario import DesignSpec, Scenario
+
+__all__ = ["Campaign", "metric_columns", "statistics"]
+
+#: The metrics every row carries (``summary.json`` ``metrics`` names), then controller extras.
+BASE_METRICS = tuple(f.name for f in dataclasses.fields(Metrics) if f.name not in ("extra", "window_s"))
+MPC_METRICS = ("solve_time_median_s", "solve_time_max_s", "solve_overruns", "fallback_steps")
+#: The metrics a campaign summarises and plots first.
+MAIN_METRICS = ("settling_time_s", "max_tracking_error_deg", "final_pointing_error_deg", "residual_tip_amplitude_m",
+                "max_torque_nm")
+
+
+def metric_columns(scenario: Scenario) -> tuple[str, ...]:
+    """The metric columns of ``runs.csv`` for this scenario's controller.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+    extra = ()
+    if scenario.controller.type == "mpc":
+        extra = MPC_METRICS + (("tip_bound_active_steps",) if scenario.controller.params.tip_bound else ())
+    return BASE_METRICS + extra
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """N dispersed runs of a nominal scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The nominal scenario, with its ``[dispersions]``.
+    runs : int
+        N, >= 1.
+    seed : int
+        S, >= 0.
+    """
+
+    scenario: Scenario
+    runs: int
+    seed: int
+
+    def __post_init__(self) -> None:
+        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
+            raise ValueError(f"runs = {self.runs!r}: must be an integer >= 1")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed = {self.seed!r}: must be an integer >= 0")
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """``runs.csv``'s header: run, status, error, the dispersed keys, the metrics."""
+        return ("run", "status", "error", *self.scenario.dispersions.keys, *metric_columns(self.scenario))
+
+    def fingerprint(self) -> dict[str, Any]:
+        """What identifies the campaign (a folder made from another is not resumed)."""
+        return {"scenario": {k: v for k, v in self.scenario.to_dict().items() if k != "source"},
+                "runs": self.runs, "seed": self.seed}
+
+    def _child(self, k: int) -> np.random.SeedSequence:
+        if not 0 <= k < self.runs:
+            raise ValueError(f"run = {k!r}: must be in 0..{self.runs - 1}")
+        # = SeedSequence(seed).spawn(runs)[k], without spawning the other runs' children
+        return np.random.SeedSequence(self.seed, spawn_key=(k,))
+
+    def draw(self, k: int) -> dict[str, float]:
+        """Run k's dispersed values, ``"section.key"`` -> value.
+
+        Parameters
+        ----------
+        k : int
+            0-based run number.
+        """
+        rng = np.random.default_rng(self._child(k))
+        return self.scenario.dispersions.draw(rng, self.scenario)
+
+    def scenario_for(self, k: int) -> Scenario:
+        """Run k's scenario: the nominal one with its draws put in, designing on the nominal model.
+
+        Parameters
+        ----------
+        k : int
+            0-based run number.
+        """
+        nominal = self.scenario
+        truth = apply(nominal, self.draw(k))
+        design = nominal.design or DesignSpec(nominal.spacecraft, nominal.model)
+        params = truth.controller.params
+        if getattr(params, "noise_seed", None) is not None:  # each run its own sensor noise
+            seed = int(self._child(k).generate_state(1)[0])
+            truth = dataclasses.replace(truth, controller=dataclasses.replace(
+                truth.controller, params=dataclasses.replace(params, noise_seed=seed)))
+        return dataclasses.replace(truth, design=design, name=f"{nominal.name}_run{k}")
+
+    def row(self, k: int) -> dict[str, Any]:
+        """Run k as one ``runs.csv`` row (status ``failed`` with the error if it cannot run).
+
+        Parameters
+        ----------
+        k : int
+            0-based run number.
+        """
+        from threadpoolctl import threadpool_limits
+
+        from .run import run_scenario
+
+        row: dict[str, Any] = {"run": k, "status": "ok", "error": ""}
+        try:
+            row.update(self.draw(k))
+            with threadpool_limits(limits=1, user_api="blas"):  # one BLAS thread per worker process
+                metrics = run_scenario(self.scenario_for(k)).metrics.to_dict()
+            row.update({name: metrics.get(name) for name in metric_columns(self.scenario)})
+        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            row.update(status="failed", error=" ".join(str(exc).split())[:300])
+        return row
+
+
+def statistics(rows: list[dict[str, Any]], columns: tuple[str, ...]) -> dict[str, dict[str, float | None]]:
+    """Per metric over the ``ok`` rows: count, mean, p5, p50, p95, p99, max (None-valued runs left out).
+
+    Parameters
+    ----------
+    rows : list of dict
+    columns : tuple of str
+        The metric columns.
+    """
+    out = {}
+    for name in columns:
+        values = np.array([r[name] for r in rows if r["status"] == "ok" and r.get(name) is not None], dtype=float)
+        if values.size == 0:
+            out[name] = {"count": 0}
+            continue
+        p5, p50, p95, p99 = np.percentile(values, [5, 50, 95, 99])
+        out[name] = {"count": int(values.size), "mean": float(values.mean()), "p5": float(p5), "p50": float(p50),
+                     "p95": float(p95), "p99": float(p99), "max": float(values.max())}
+    return out
+
+
+def run_row(campaign: Campaign, k: int) -> dict[str, Any]:
+    """``campaign.row(k)``: the task a Dask worker runs.
+
+    Parameters
+    ----------
+    campaign : Campaign
+    k : int
+    """
+    return campaign.row(k)

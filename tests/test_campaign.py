@@ -1,0 +1,179 @@
+"""Monte Carlo campaigns on Dask (issue: campaigns): draws, design versus truth, local and remote
+clusters row for row, resume, one run alone, failed runs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexsat.campaign import Campaign
+from flexsat.cli import main
+from flexsat.scenario import ScenarioError, load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+pytest.importorskip("dask.distributed")
+
+SCENARIO = """
+name = "mc"
+[model]
+mt = 7
+nt = 3
+modes = 4
+[maneuver]
+angle_deg = 10.0
+duration = 20.0
+[simulation]
+t_final = 30.0
+method = "linear"
+[dispersions]
+"spacecraft.youngs_modulus" = { dist = "normal", std = 0.05, relative = true }
+"maneuver.angle_deg" = { dist = "uniform", low = 8.0, high = 12.0 }
+"model.damping" = { dist = "uniform", low = 0.002, high = 0.01 }
+"""
+
+
+@pytest.fixture()
+def scenario_file(tmp_path):
+    path = tmp_path / "mc.toml"
+    path.write_text(SCENARIO)
+    return path
+
+
+def _rows(folder: Path) -> list[dict]:
+    with open(folder / "runs.csv") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_draws_have_the_declared_statistics_and_are_reproducible(scenario_file):
+    """5 % relative normal on E: mean E0, std 0.05 E0 (4000 draws: within 4 standard errors); uniform in
+    [8, 12] deg with mean 10; run k's draw does not depend on which runs are drawn before it."""
+    camp = Campaign(load_scenario(scenario_file), runs=4000, seed=7)
+    e0 = load_scenario(scenario_file).spacecraft.honeycomb.youngs_modulus
+    draws = [camp.draw(k) for k in range(4000)]
+    e = np.array([d["spacecraft.youngs_modulus"] for d in draws]) / e0
+    a = np.array([d["maneuver.angle_deg"] for d in draws])
+    assert abs(e.mean() - 1.0) < 4 * 0.05 / np.sqrt(4000) and abs(e.std() / 0.05 - 1) < 0.06
+    assert a.min() >= 8.0 and a.max() <= 12.0 and abs(a.mean() - 10.0) < 4 * (4 / np.sqrt(12)) / np.sqrt(4000)
+    assert Campaign(load_scenario(scenario_file), runs=4000, seed=7).draw(3999) == draws[3999]
+    assert Campaign(load_scenario(scenario_file), runs=4000, seed=8).draw(0) != draws[0]
+    spawned = np.random.SeedSequence(7).spawn(4000)[123]  # the documented definition
+    assert camp.draw(123) == camp.scenario.dispersions.draw(np.random.default_rng(spawned), camp.scenario)
+
+
+def test_controller_designs_on_the_nominal_model_and_the_truth_is_dispersed(scenario_file):
+    camp = Campaign(load_scenario(scenario_file), runs=3, seed=1)
+    run1 = camp.scenario_for(1)
+    assert run1.design.spacecraft == camp.scenario.spacecraft  # nominal design
+    assert run1.spacecraft != camp.scenario.spacecraft  # dispersed truth
+
+
+def test_design_on_6_modes_simulated_on_20_changes_the_result(tmp_path):
+    """Truncation spillover: the LQR designed on 6 modes cannot damp modes 7..20 it does not know;
+    designed on all 20 it does. The design model is recorded in summary.json."""
+    base = "[model]\nmodes = 20\n[controller]\nmodal_weight = 1e3\nmodal_rate_weight = 1e4\n" \
+           "[simulation]\nt_final = 100.0\nmethod = 'linear'\n"
+    (tmp_path / "d6.toml").write_text(base + "[design]\nmodes = 6\n")
+    (tmp_path / "d20.toml").write_text(base)
+    out = {}
+    for name in ("d6", "d20"):
+        assert main(["simulate", str(tmp_path / f"{name}.toml"), "--out", str(tmp_path / name)]) == 0
+        out[name] = json.loads((tmp_path / name / "summary.json").read_text())
+    assert out["d6"]["design_model"]["modes"] == 6 and out["d6"]["model"]["modes"] == 20
+    assert out["d20"]["design_model"] is None
+    r6, r20 = (out[n]["metrics"]["residual_tip_amplitude_m"] for n in ("d6", "d20"))
+    assert r6 != pytest.approx(r20, rel=1e-6)
+
+
+def test_local_campaign_streams_rows_summarises_and_reruns_one(scenario_file, tmp_path, capsys):
+    out = tmp_path / "c"
+    args = ["campaign", str(scenario_file), "--runs", "6", "--seed", "3", "--out", str(out)]
+    assert main([*args, "--workers", "2"]) == 0
+    rows = _rows(out)
+    assert [int(r["run"]) for r in rows] == list(range(6)) and {r["status"] for r in rows} == {"ok"}
+    stats = json.loads((out / "campaign.json").read_text())
+    tips = np.array([float(r["residual_tip_amplitude_m"]) for r in rows])
+    m = stats["metrics"]["residual_tip_amplitude_m"]
+    assert m["mean"] == pytest.approx(tips.mean()) and m["max"] == pytest.approx(tips.max())
+    assert m["p95"] == pytest.approx(np.percentile(tips, 95)) and stats["counts"] == {"ok": 6, "failed": 0}
+    for name in ("histograms.png", "sensitivity.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    # --run K alone writes what simulate writes; its metrics equal row K
+    assert main(["campaign", str(scenario_file), "--runs", "6", "--seed", "3", "--run", "4",
+                 "--out", str(tmp_path / "r4")]) == 0
+    single = json.loads((tmp_path / "r4" / "summary.json").read_text())["metrics"]
+    for key in ("residual_tip_amplitude_m", "final_pointing_error_deg", "max_torque_nm"):
+        assert single[key] == pytest.approx(float(rows[4][key]), rel=1e-12)
+    # resume: a torn campaign (two rows and half a line) completes to the same rows
+    lines = (out / "runs.csv").read_text().splitlines(keepends=True)
+    (out / "runs.csv").write_text("".join(lines[:3]) + lines[3][:20])
+    assert main([*args, "--workers", "1"]) == 0
+    assert _rows(out) == rows
+    # another seed in the same folder is refused unless --overwrite
+    capsys.readouterr()
+    assert main(["campaign", str(scenario_file), "--runs", "6", "--seed", "4", "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+
+
+def test_failed_runs_are_rows_and_the_campaign_goes_on(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(SCENARIO.replace('"model.damping" = { dist = "uniform", low = 0.002, high = 0.01 }',
+                                     '"spacecraft.panel_length" = { dist = "normal", mean = 1.0, std = 4.0 }'))
+    out = tmp_path / "c"
+    assert main(["campaign", str(path), "--runs", "8", "--seed", "2", "--workers", "1", "--out", str(out)]) == 0
+    rows = _rows(out)
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert failed and all("panel_length" in r["error"] for r in failed) and len(rows) == 8
+    assert json.loads((out / "campaign.json").read_text())["counts"]["failed"] == len(failed)
+
+
+@pytest.mark.parametrize("table,needle", [
+    ('"spacecraft.panel_lenght" = { dist = "normal", std = 1.0 }', "did you mean 'panel_length'"),
+    ('"maneuver.axis" = { dist = "normal", std = 1.0 }', "not a scalar number"),
+    ('"maneuver.angle_deg" = { dist = "gauss", std = 1.0 }', "must be one of normal, uniform"),
+    ('"maneuver.angle_deg" = { dist = "uniform", low = 2.0, high = 1.0 }', "low < high"),
+    ('"maneuver.angle_deg" = { dist = "normal", sigma = 1.0 }', "unknown key"),
+])
+def test_bad_dispersions_name_the_key(tmp_path, table, needle):
+    path = tmp_path / "d.toml"
+    path.write_text(f"[dispersions]\n{table}\n")
+    with pytest.raises(ScenarioError, match="dispersions") as info:
+        load_scenario(path)
+    assert needle in str(info.value)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_campaign_on_a_dask_scheduler_equals_the_local_one_row_for_row(scenario_file, tmp_path):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    bindir = Path(sys.executable).parent
+    sched = subprocess.Popen([str(bindir / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                              "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+    worker = None
+    try:
+        time.sleep(2.0)
+        worker = subprocess.Popen([str(bindir / "dask"), "worker", address, "--nthreads", "1", "--nworkers", "2",
+                                   "--no-dashboard", "--host", "127.0.0.1"],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+        assert main(["campaign", str(scenario_file), "--runs", "5", "--seed", "9", "--scheduler", address,
+                     "--out", str(tmp_path / "remote")]) == 0
+    finally:
+        for proc in (worker, sched):
+            if proc is not None:
+                proc.terminate()
+                proc.wait(timeout=30)
+    assert main(["campaign", str(scenario_file), "--runs", "5", "--seed", "9", "--workers", "2",
+                 "--out", str(tmp_path / "local")]) == 0
+    assert _rows(tmp_path / "remote") == _rows(tmp_path / "local")
