@@ -2,7 +2,7 @@
 
 Each entry runs the same slew (30 deg about y in 75 s, Table 2 spacecraft) side by side in one
 process, best of ``--repeat`` runs after one warm-up (imports, the stepper's compile, caches):
-the large-angle plant with the compiled exp-rk4 stepper and with the DOP853 reference, and the
+the large-angle plant with the exp-rk4 stepper compiled and interpreted, with the DOP853 reference, and the
 exact linear plant, under LQR, MPC and the rigid PD. ``times_real_time`` is simulated seconds per
 wall second. Run: ``python benchmarks/bench_simulate.py [--repeat N]``.
 """
@@ -41,12 +41,13 @@ def main() -> dict:
     slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=30.0, duration=75.0)
     out = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
            "t_final_s": T_FINAL, "modes": 12, "rate_hz": 10.0, "runs": {}}
-    cases = [("nonlinear exp-rk4", {"method": "nonlinear", "integrator": "exp-rk4"}),
+    cases = [("nonlinear exp-rk4", {"method": "nonlinear", "integrator": "exp-rk4", "compile": "always"}),
+             ("nonlinear exp-rk4 interpreted", {"method": "nonlinear", "integrator": "exp-rk4", "compile": "never"}),
              ("nonlinear DOP853", {"method": "nonlinear", "integrator": "DOP853"}),
              ("linear", {"method": "linear"})]
     for controller in ("lqr", "mpc", "pd"):
         for label, kw in cases:
-            if controller != "lqr" and "DOP853" in label:
+            if controller != "lqr" and ("DOP853" in label or "interpreted" in label):
                 continue  # the reference integrator once is enough
 
             def run(controller=controller, kw=kw):

@@ -116,6 +116,8 @@ class Campaign:
             seed = int(self._child(k).generate_state(1)[0])
             truth = dataclasses.replace(truth, controller=dataclasses.replace(
                 truth.controller, params=dataclasses.replace(params, noise_seed=seed)))
+        if truth.simulation.compile == "auto":  # one compiled stepper serves every dispersed truth
+            truth = dataclasses.replace(truth, simulation=dataclasses.replace(truth.simulation, compile="always"))
         return dataclasses.replace(truth, design=design, name=f"{nominal.name}_run{k}")
 
     def row(self, k: int) -> dict[str, Any]:

@@ -113,10 +113,12 @@ class NonlinearPlant(_Plant):
         ``solve_ivp`` tolerances.
     expected_steps : int
         Intervals the run will take (whether compiling the stepper pays).
+    compile : str
+        "auto", "always" or "never" (see :class:`flexsat.stepper.IntervalStepper`).
     """
 
     def __init__(self, model: ReducedModel, dt: float, integrator: str = "exp-rk4", rtol: float = 1e-9,
-                 atol: float = 1e-12, expected_steps: int = 0) -> None:
+                 atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto") -> None:
         super().__init__(model, dt)
         self.dynamics = NonlinearDynamics.from_model(model)
         self.integrator, self.rtol, self.atol = integrator, rtol, atol
@@ -124,7 +126,7 @@ class NonlinearPlant(_Plant):
         if integrator == "exp-rk4":
             from .stepper import IntervalStepper
 
-            self.stepper = IntervalStepper(model, dt, expected_steps)
+            self.stepper = IntervalStepper(model, dt, expected_steps, compile)
 
     def reset(self, initial: InitialState) -> None:
         """Start at ``initial``, identity attitude (phi = 0 in y).

@@ -178,7 +178,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     loop, sim = scenario.controller.loop, scenario.simulation
     result = simulate(model, controller, scenario.maneuver, scenario.t_final, loop.rate_hz, loop.torque_limit,
                       method=sim.method, integrator=sim.integrator, rtol=sim.rtol, atol=sim.atol,
-                      disturbance_torque=sim.disturbance_torque, progress=progress, design_model=design)
+                      disturbance_torque=sim.disturbance_torque, progress=progress, design_model=design,
+                      compile=sim.compile)
     window = scenario.output.window
     metrics = result.metrics(scenario.output.pointing_tolerance_deg, window)
     late = run_warnings(scenario, result, metrics)

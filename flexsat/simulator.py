@@ -92,6 +92,9 @@ class SimulationOptions:
         ``solve_ivp`` tolerances.
     disturbance_torque : tuple of float
         Constant external torque on the hub, body axes, N m, unseen by the controller.
+    compile : str
+        exp-rk4's compiled stepper: "auto" (compile when the run repays it, or a library of this
+        size is cached), "always" or "never" (casadi's interpreter).
     """
 
     t_final: float | None = param(None, "s", "run length (default: maneuver duration + 60 s)", positive)
@@ -104,6 +107,8 @@ class SimulationOptions:
                         "must be in (0, 1]")
     disturbance_torque: tuple[float, float, float] = param((0.0, 0.0, 0.0), "N m",
                                                            "constant external torque on the hub, body axes")
+    compile: str = param("auto", "", "exp-rk4: compile the stepper to C (auto: when the run repays it or it is "
+                         "cached)", choices=("auto", "always", "never"))
 
     def __post_init__(self) -> None:
         validate(self)
@@ -124,6 +129,7 @@ def simulate(
     disturbance_torque: tuple[float, float, float] = (0.0, 0.0, 0.0),
     progress: Callable[[int, int], None] | None = None,
     design_model: ReducedModel | None = None,
+    compile: str = "auto",
 ) -> SimulationResult:
     """Run a closed-loop (or open-loop) slew.
 
@@ -155,6 +161,8 @@ def simulate(
         controller's; not seen by the controller and not part of the recorded torque.
     progress : callable, optional
         ``progress(done, total)`` after each interval.
+    compile : str
+        "auto", "always" or "never": whether exp-rk4's stepper is compiled.
     design_model : ReducedModel, optional
         The model the controller designs on, when it is not the plant's (parameter error,
         truncation spillover). The controller then sees the plant's first N_design modal
@@ -165,7 +173,7 @@ def simulate(
     SimulationResult
     """
     loop = ControlLoop(rate_hz, torque_limit)
-    opts = SimulationOptions(t_final, method, integrator, rtol, atol, disturbance_torque)
+    opts = SimulationOptions(t_final, method, integrator, rtol, atol, disturbance_torque, compile)
     dt = loop.dt
     steps = int(round(opts.t_final / dt))
     if steps < 1:
@@ -175,7 +183,7 @@ def simulate(
     dist = np.array(opts.disturbance_torque)
     reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=opts.t_final)
     plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
-                                expected_steps=steps)
+                                expected_steps=steps, compile=opts.compile)
     plant.reset(initial or InitialState())
     design = design_model if design_model is not None else model
     controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference))

@@ -9,20 +9,22 @@ Position is carried in the frame of the interval's start, so g depends on neithe
 result is one function
 ``step(y, R_k, u) -> y(t_k + dt)``.
 
-The function is compiled to C with the system compiler and loaded back (``casadi.external``) when
-a compiler exists and the run is long enough to repay the compile (a few seconds, once: the
-shared library is cached under ``$XDG_CACHE_HOME/flexsat`` keyed by a hash of the model, interval
-and substeps); otherwise casadi's virtual machine evaluates it, still ~20x faster than
-``solve_ivp``. Calls go through ``Function.buffer`` (~2 µs) on preallocated float arrays.
+The model enters as data (the ZOH matrices, rows of M and M^-1, h), so one compiled function serves
+every model of the same size: it is compiled to C with the system compiler and loaded back
+(``casadi.external``) when a compiler exists and the run is long enough to repay the compile (about
+a second, once per state size and substep count: the shared library is cached under
+``$XDG_CACHE_HOME/flexsat``, so a Monte Carlo campaign over dispersed models compiles once);
+otherwise casadi's virtual machine evaluates it. Calls go through ``Function.buffer`` (~2 µs) on
+preallocated float arrays.
 
 casadi is imported here, when a stepper is first built.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -44,8 +46,8 @@ H_OMEGA = 1.0
 MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
 COMPILE_ABOVE_S = 1.0
-#: Interpreted cost per substep and mode, measured (~16 µs per substep at 12 modes), s.
-VM_SECONDS_PER_SUBSTEP = 1.3e-6
+#: Interpreted cost per substep and mode, measured (~24 µs per substep at 12 modes), s.
+VM_SECONDS_PER_SUBSTEP = 2.0e-6
 
 
 def substeps_for(model: ReducedModel, dt: float) -> int:
@@ -61,19 +63,18 @@ def substeps_for(model: ReducedModel, dt: float) -> int:
     return max(2, math.ceil(omega_max * dt / H_OMEGA))
 
 
-def _remainder(ca, model: ReducedModel, minv, y):
+def _remainder(ca, n: int, mass6, minv6, y):
     """g = f(y) - (A y + B u): what the large-angle model adds to the linear one, in the frame of
     the interval's start (r~' = exp([phi]x) V; so g is independent of R_k and of the input):
 
         g = [exp([phi]x) V - V, phi'(Bortz) - omega, 0, M^-1 [-omega x p, -omega x h - V x p, 0]].
     """
-    n = model.n_modes
     nu = y[6 + n :]
-    pm = ca.mtimes(ca.DM(model.mass[:6]), nu)
+    pm = ca.mtimes(mass6, nu)
     p, h = pm[:3], pm[3:]
     v, w = nu[:3], nu[3:6]
     gyro = ca.vertcat(-ca.cross(w, p), -ca.cross(w, h) - ca.cross(v, p))
-    acc = ca.mtimes(ca.DM(minv[:, :6]), gyro)
+    acc = ca.mtimes(minv6, gyro)
     phi = y[3:6]
     a2 = ca.dot(phi, phi)
     a = ca.sqrt(a2 + 1e-300)
@@ -84,6 +85,37 @@ def _remainder(ca, model: ReducedModel, minv, y):
     cross = ca.cross(phi, w)
     d = ca.cross(phi, v)
     return ca.vertcat(sa * d + ca_ * ca.cross(phi, d), 0.5 * cross + c * ca.cross(phi, cross), ca.DM.zeros(n), acc)
+
+
+def _function(ca, ns: int, n_modes: int, substeps: int, shapes):
+    """The interval step as a casadi Function of (y, R_k, u, E_h, G_h, E_h/2, G_h/2, M[:6], M^-1[:, :6], h)."""
+    x = ca.SX.sym("x", ns)
+    v = ca.SX.sym("u", 6)
+    e1, g1, e2, g2, mass6, minv6, hh = (ca.SX.sym(name, *shape) for name, shape in
+                                        zip(("e1", "g1", "e2", "g2", "m6", "mi6", "h"), shapes, strict=True))
+
+    def g(z):
+        return _remainder(ca, n_modes, mass6, minv6, z)
+
+    # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4
+    ex2 = ca.mtimes(e2, x) + ca.mtimes(g2, v)
+    ex1 = ca.mtimes(e1, x) + ca.mtimes(g1, v)
+    k1 = g(x)
+    k2 = g(ex2 + 0.5 * hh * ca.mtimes(e2, k1))
+    k3 = g(ex2 + 0.5 * hh * k2)
+    k4 = g(ex1 + hh * ca.mtimes(e2, k3))
+    nxt = ex1 + (hh / 6.0) * (ca.mtimes(e1, k1) + 2.0 * ca.mtimes(e2, k2 + k3) + k4)
+    params = [e1, g1, e2, g2, mass6, minv6, hh]
+    substep = ca.Function("substep", [x, v, *params], [nxt])
+    y = ca.MX.sym("y", ns)
+    rot = ca.MX.sym("R", 3, 3)
+    u = ca.MX.sym("u", 6)
+    mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate(shapes)]
+    z = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
+    for _ in range(substeps):  # calls of one substep function: the code does not grow with them
+        z = substep(z, u, *mx)
+    z = ca.vertcat(ca.mtimes(rot, z[0:3]), z[3:])
+    return ca.Function("flexsat_step", [y, ca.reshape(rot, 9, 1), u, *mx], [z])
 
 
 def _cache_dir() -> Path:
@@ -113,42 +145,28 @@ class IntervalStepper:
     def __init__(self, model: ReducedModel, dt: float, expected_steps: int = 0, compile: str = "auto") -> None:
         import casadi as ca
 
-        self.n_states = model.n_states
+        self.n_states = ns = model.n_states
         self.substeps = substeps_for(model, dt)
         h = dt / self.substeps
         a, b, _, _ = model.state_space_matrices()
-        e1, g1 = (ca.DM(m) for m in zoh_matrices(a, b, h))  # exact linear flow over h and h/2
-        e2, g2 = (ca.DM(m) for m in zoh_matrices(a, b, 0.5 * h))
+        e1, g1 = zoh_matrices(a, b, h)  # exact linear flow over h and h/2
+        e2, g2 = zoh_matrices(a, b, 0.5 * h)
         minv = np.linalg.inv(model.mass)
-        x = ca.SX.sym("x", self.n_states)
-        v = ca.SX.sym("u", 6)
-
-        def g(z):
-            return _remainder(ca, model, minv, z)
-
-        # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4
-        ex2 = ca.mtimes(e2, x) + ca.mtimes(g2, v)
-        ex1 = ca.mtimes(e1, x) + ca.mtimes(g1, v)
-        k1 = g(x)
-        k2 = g(ex2 + 0.5 * h * ca.mtimes(e2, k1))
-        k3 = g(ex2 + 0.5 * h * k2)
-        k4 = g(ex1 + h * ca.mtimes(e2, k3))
-        nxt = ex1 + (h / 6.0) * (ca.mtimes(e1, k1) + 2.0 * ca.mtimes(e2, k2 + k3) + k4)
-        substep = ca.Function("substep", [x, v], [nxt])
-        steps = substep.mapaccum("substeps", self.substeps)  # a loop in C, not unrolled code
-        y = ca.MX.sym("y", self.n_states)
-        rot = ca.MX.sym("R", 3, 3)
-        u = ca.MX.sym("u", 6)
-        start = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
-        end = steps(start, ca.repmat(u, 1, self.substeps))[:, -1]
-        x = ca.vertcat(ca.mtimes(rot, end[0:3]), end[3:])
-        function = ca.Function("flexsat_step", [y, ca.reshape(rot, 9, 1), u], [x])
-        key = hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in (
-            model.mass, model.stiffness, model.damping_matrix, np.array([dt, self.substeps])))).hexdigest()[:20]
-        library = _cache_dir() / f"step_{key}.so"
+        # the model enters as data, so one compiled function serves every model of this size
+        self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in
+                        (e1, g1, e2, g2, model.mass[:6], minv[:, :6], np.array([h]))]
+        nd = model.n_dof
+        shapes = [(ns, ns), (ns, 6), (ns, ns), (ns, 6), (6, nd), (nd, 6), (1, 1)]
+        # -march=native: per host, so a home folder shared by a cluster's nodes never loads another CPU's build
+        host = "".join(c if c.isalnum() else "-" for c in platform.node())[:40] or "host"
+        library = _cache_dir() / f"step_v1_{host}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
         want = compile == "always" or (compile == "auto" and (library.exists() or interpreted > COMPILE_ABOVE_S))
-        self.compiled = bool(want and compile != "never" and _compiler() and self._build(ca, function, library))
+        if want and library.exists():  # cached: load it, no graph to build
+            self.compiled = True
+        else:
+            function = _function(ca, ns, model.n_modes, self.substeps, shapes)
+            self.compiled = bool(want and _compiler() and self._build(ca, function, library))
         self.function = ca.external("flexsat_step", str(library)) if self.compiled else function
         self._y = np.zeros(self.n_states)
         self._rot = np.zeros(9)
@@ -159,6 +177,8 @@ class IntervalStepper:
         self._buffer.set_arg(1, memoryview(self._rot))
         self._buffer.set_arg(2, memoryview(self._u))
         self._buffer.set_res(0, memoryview(self._out))
+        for i, param in enumerate(self._params):
+            self._buffer.set_arg(3 + i, memoryview(param))
 
     @staticmethod
     def _build(ca, function, library: Path) -> bool:
@@ -171,7 +191,8 @@ class IntervalStepper:
             gen.add(function)
             gen.generate(tmp + os.sep)
             target = Path(tmp) / library.name
-            cmd = [_compiler(), "-O2", "-fPIC", "-shared", str(Path(tmp) / "flexsat_step.c"), "-o", str(target)]
+            cmd = [_compiler(), "-O3", "-march=native", "-fPIC", "-shared", str(Path(tmp) / "flexsat_step.c"),
+                   "-o", str(target)]
             if subprocess.run(cmd, capture_output=True).returncode != 0:
                 return False
             os.replace(target, library)
