@@ -196,10 +196,13 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
         ax = fig.add_subplot(1, len(metrics), i + 1)
         values = np.array([r[name] for r in ok if r.get(name) is not None], dtype=float) * scale.get(name, 1.0)
         ax.hist(values, bins=min(30, max(5, values.size // 5)), color="tab:blue", alpha=0.8)
-        if name == "final_pointing_error_deg":
+        if name == "final_pointing_error_deg" and values.size:
             tol = campaign.scenario.output.pointing_tolerance_deg
-            ax.axvline(tol, color="tab:red", ls="--", label=f"requirement {tol:g} deg")
-            ax.legend(fontsize=7)
+            if tol <= 10 * values.max():
+                ax.axvline(tol, color="tab:red", ls="--", label=f"requirement {tol:g} deg")
+                ax.legend(fontsize=7)
+            else:  # far outside the data: say it rather than squash the histogram
+                ax.set_title(f"requirement {tol:g} deg: all runs meet it", fontsize=8, color="tab:green")
         ax.set_xlabel(f"{name.rsplit('_', 1)[0] if name.endswith(('_s', '_m', '_nm')) else name} ({units[name]})",
                       fontsize=8)
         ax.set_ylabel("runs")
