@@ -61,6 +61,11 @@ def _c_stdout_silenced():
         os.close(null)
 
 
+#: Per process: (design model, its MPC design) by (id(model), dt, params, limit). A campaign's runs
+#: share one design model, so each worker builds the condensed QP once (~60 ms at N = 40).
+_DESIGNS: dict = {}
+
+
 def _flush_c_stdio() -> None:
     import ctypes
 
@@ -141,21 +146,36 @@ class MPC(Controller):
     Params = MPCParams
 
     def reset(self, context: ControlContext) -> None:
-        """Design the LQR (gain and terminal weight) and build the condensed QP once.
+        """Design the LQR (gain and terminal weight) and build the condensed QP once (reused for the same
+        design model object, interval, limit and parameters).
 
         Parameters
         ----------
         context : ControlContext
             Model, control interval, torque limit and maneuver of the run.
         """
+        key = (id(context.model), context.dt, self.params, tuple(np.asarray(context.torque_limit).tolist()))
+        cached = _DESIGNS.get(key)
+        if cached is None or cached[0] is not context.model:
+            cached = (context.model, self._design(context))
+            _DESIGNS[key] = cached
+            while len(_DESIGNS) > 8:  # a few design models per process at most
+                _DESIGNS.pop(next(iter(_DESIGNS)))
+        for name, value in cached[1].items():
+            setattr(self, name, value)
+        self.limit = context.torque_limit
+        self.slew = context.maneuver
+        self.t_prev = np.zeros(3)
+        self.fallbacks = 0
+
+    def _design(self, context: ControlContext) -> dict:
+        """The LQR and the condensed QP for this design model, interval, limit and parameters."""
         import casadi  # imported only when an MPC is built
 
         p = self.params
         dm = self.dm = design_model(context.model, context.dt)
-        lqr = design_lqr(dm, p)
+        lqr = self.lqr = design_lqr(dm, p)
         self.k_lqr = lqr.gain
-        self.limit = context.torque_limit
-        self.slew = context.maneuver
         m, big_n = 3, p.horizon
         p_term = lqr.riccati  # the LQR's own Riccati solution: without active constraints MPC = LQR
         sx, su, sw = condensed_matrices(dm.phi, dm.gamma, big_n)
@@ -187,9 +207,8 @@ class MPC(Controller):
         with _c_stdout_silenced():  # qpOASES prints its licence banner from C when its plugin loads
             self.qp = casadi.conic("mpc", p.solver, {"h": casadi.DM(self.h).sparsity(),
                                                      "a": casadi.DM(self.a).sparsity()}, opts)
-        self.t_prev = np.zeros(3)
-        self.fallbacks = 0
-        self.lqr = lqr
+        names = ("dm", "lqr", "k_lqr", "h", "g_x", "g_w", "a", "qp", "tip_sx", "tip_su", "tip_sw", "tip_ref")
+        return {name: getattr(self, name) for name in names if hasattr(self, name)}
 
     def design_summary(self) -> dict:
         """The unconstrained loop (= the LQR's), the horizon and the QP's size (``summary.json``)."""

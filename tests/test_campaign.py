@@ -177,3 +177,27 @@ def test_campaign_on_a_dask_scheduler_equals_the_local_one_row_for_row(scenario_
     assert main(["campaign", str(scenario_file), "--runs", "5", "--seed", "9", "--workers", "2",
                  "--out", str(tmp_path / "local")]) == 0
     assert _rows(tmp_path / "remote") == _rows(tmp_path / "local")
+
+
+def test_ctrl_c_leaves_whole_rows_and_the_resumed_campaign_equals_an_uninterrupted_one(scenario_file, tmp_path):
+    import signal
+
+    slow = tmp_path / "slow.toml"  # ~0.3 s a run on the large-angle DOP853 reference: time to interrupt
+    slow.write_text(SCENARIO.replace('method = "linear"', 'method = "nonlinear"\nintegrator = "DOP853"'))
+    out = tmp_path / "c"
+    args = ["campaign", str(slow), "--runs", "16", "--seed", "5", "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-m", "flexsat", *args, "--workers", "1"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while time.time() < deadline and (not (out / "runs.csv").exists()
+                                      or len((out / "runs.csv").read_text().splitlines()) < 4):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    text = (out / "runs.csv").read_text()
+    assert text.endswith("\n") and 3 <= len(text.splitlines()) - 1 < 16  # whole rows only, some missing
+    assert not (out / "campaign.json").exists()
+    assert main([*args, "--workers", "2"]) == 0
+    assert main([*args[:-1], str(tmp_path / "clean"), "--workers", "2"]) == 0
+    assert _rows(out) == _rows(tmp_path / "clean")
