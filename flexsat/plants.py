@@ -23,6 +23,7 @@ compiled stepper can replace ``step`` without touching the loop.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -157,17 +158,17 @@ class NonlinearPlant(_Plant):
             [T (N m), F (N)], body axes.
         """
         t0, t1 = self.t, self.t + self.dt
-        rot = quat_to_matrix(self.q)
         if self.stepper is not None:
-            y = self.stepper.step(self.y, rot, u)
-            if not np.all(np.isfinite(y)):
+            y, q = self.stepper.step(self.y, self.q, u)
+            if not math.isfinite(float(y @ y)):
                 raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: the state is no longer finite")
-        else:
-            sol = solve_ivp(self.dynamics.rhs, (t0, t1), self.y, method=self.integrator, rtol=self.rtol,
-                            atol=self.atol, args=(rot, u[:3], u[3:]))
-            if not sol.success:
-                raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
-            y = sol.y[:, -1].copy()
+            self.y, self.q, self.t = y, q, t1
+            return
+        sol = solve_ivp(self.dynamics.rhs, (t0, t1), self.y, method=self.integrator, rtol=self.rtol,
+                        atol=self.atol, args=(quat_to_matrix(self.q), u[:3], u[3:]))
+        if not sol.success:
+            raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
+        y = sol.y[:, -1].copy()
         self.q = quat_multiply(self.q, quat_from_rotvec(y[3:6]))
         self.q /= np.linalg.norm(self.q)
         y[3:6] = 0.0

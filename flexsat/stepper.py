@@ -7,7 +7,7 @@ remainder (gyroscopic terms, Bortz kinematics, the rotation of the hub velocity;
 SX), integrated by Lawson's RK4 over ``substeps`` equal steps of the interval (h omega_max <= 1).
 Position is carried in the frame of the interval's start, so g depends on neither R_k nor u. The
 result is one function
-``step(y, R_k, u) -> y(t_k + dt)``.
+``step(y, q_k, u) -> (y(t_k + dt), q_k+1)`` that also composes the attitude quaternion.
 
 The model enters as data (the ZOH matrices, rows of M and M^-1, h), so one compiled function serves
 every model of the same size: it is compiled to C with the system compiler and loaded back
@@ -108,14 +108,36 @@ def _function(ca, ns: int, n_modes: int, substeps: int, shapes):
     params = [e1, g1, e2, g2, mass6, minv6, hh]
     substep = ca.Function("substep", [x, v, *params], [nxt])
     y = ca.MX.sym("y", ns)
-    rot = ca.MX.sym("R", 3, 3)
+    q = ca.MX.sym("q", 4)  # R_k as a scalar-last unit quaternion
     u = ca.MX.sym("u", 6)
     mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate(shapes)]
+    rot = _matrix(ca, q)
     z = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
     for _ in range(substeps):  # calls of one substep function: the code does not grow with them
         z = substep(z, u, *mx)
-    z = ca.vertcat(ca.mtimes(rot, z[0:3]), z[3:])
-    return ca.Function("flexsat_step", [y, ca.reshape(rot, 9, 1), u, *mx], [z])
+    q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
+    z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
+    return ca.Function("flexsat_step", [y, q, u, *mx], [z, q_next])
+
+
+def _matrix(ca, q):
+    """The rotation matrix of a scalar-last unit quaternion (as :func:`flexsat.rotations.quat_to_matrix`)."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    return ca.vertcat(
+        ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+        ca.horzcat(2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+        ca.horzcat(2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)))
+
+
+def _compose(ca, q, phi):
+    """q * exp(phi), normalised (as :func:`flexsat.rotations.quat_multiply` of ``quat_from_rotvec``)."""
+    a = ca.sqrt(ca.dot(phi, phi))
+    k = ca.if_else(a < 1e-4, 0.5 - a * a / 48.0, ca.sin(0.5 * a) / (a + 1e-300))
+    px, py, pz, pw = q[0], q[1], q[2], q[3]
+    qx, qy, qz, qw = k * phi[0], k * phi[1], k * phi[2], ca.cos(0.5 * a)
+    out = ca.vertcat(pw * qx + qw * px + py * qz - pz * qy, pw * qy + qw * py + pz * qx - px * qz,
+                     pw * qz + qw * pz + px * qy - py * qx, pw * qw - px * qx - py * qy - pz * qz)
+    return out / ca.norm_2(out)
 
 
 def _cache_dir() -> Path:
@@ -159,7 +181,7 @@ class IntervalStepper:
         shapes = [(ns, ns), (ns, 6), (ns, ns), (ns, 6), (6, nd), (nd, 6), (1, 1)]
         # -march=native: per host, so a home folder shared by a cluster's nodes never loads another CPU's build
         host = "".join(c if c.isalnum() else "-" for c in platform.node())[:40] or "host"
-        library = _cache_dir() / f"step_v1_{host}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
+        library = _cache_dir() / f"step_v2_{host}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
         want = compile == "always" or (compile == "auto" and (library.exists() or interpreted > COMPILE_ABOVE_S))
         if want and library.exists():  # cached: load it, no graph to build
@@ -169,14 +191,16 @@ class IntervalStepper:
             self.compiled = bool(want and _compiler() and self._build(ca, function, library))
         self.function = ca.external("flexsat_step", str(library)) if self.compiled else function
         self._y = np.zeros(self.n_states)
-        self._rot = np.zeros(9)
+        self._q = np.zeros(4)
         self._u = np.zeros(6)
         self._out = np.zeros(self.n_states)
+        self._q_out = np.zeros(4)
         self._buffer, self._trigger = self.function.buffer()
         self._buffer.set_arg(0, memoryview(self._y))
-        self._buffer.set_arg(1, memoryview(self._rot))
+        self._buffer.set_arg(1, memoryview(self._q))
         self._buffer.set_arg(2, memoryview(self._u))
         self._buffer.set_res(0, memoryview(self._out))
+        self._buffer.set_res(1, memoryview(self._q_out))
         for i, param in enumerate(self._params):
             self._buffer.set_arg(3 + i, memoryview(param))
 
@@ -198,25 +222,27 @@ class IntervalStepper:
             os.replace(target, library)
         return True
 
-    def step(self, y: np.ndarray, rot_start: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def step(self, y: np.ndarray, quaternion: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One control interval.
 
         Parameters
         ----------
         y : ndarray, shape (12 + 2 N,)
             State at t_k (phi = 0), :class:`flexsat.dynamics.NonlinearDynamics` layout.
-        rot_start : ndarray, shape (3, 3)
-            R_k.
+        quaternion : ndarray, shape (4,)
+            R_k, scalar-last.
         u : ndarray, shape (6,)
             [T (N m), F (N)], body axes, held.
 
         Returns
         -------
-        ndarray, shape (12 + 2 N,)
-            y at t_k + dt (a new array).
+        y : ndarray, shape (12 + 2 N,)
+            At t_k + dt, phi = 0 again (new arrays).
+        quaternion : ndarray, shape (4,)
+            R_k+1 = R_k exp([phi]x), unit.
         """
         self._y[:] = y
-        self._rot[:] = rot_start.ravel(order="F")  # casadi is column-major
+        self._q[:] = quaternion
         self._u[:] = u
         self._trigger()
-        return self._out.copy()
+        return self._out.copy(), self._q_out.copy()

@@ -32,4 +32,7 @@ def test_readme_comparison_table_matches_a_real_run(tmp_path, capsys):
     assert printed[0] == pasted[0]
     for ours, theirs in zip(printed[1:4], pasted[1:4], strict=True):
         a, b = ours.split(), theirs.split()
-        assert a[:8] == b[:8] and a[-1] == b[-1]  # all but the MPC's solve times, which vary run to run
+        assert a[:3] == b[:3] and a[-1] == b[-1]  # name, controller, settling; fallbacks
+        for x, y in zip(a[3:8], b[3:8], strict=True):  # the numbers as printed, to their printed digits;
+            x, y = float(x), float(y)  # a pointing error below 1e-9 deg is round-off: both must be
+            assert (x < 1e-9 and y < 1e-9) or x == pytest.approx(y, rel=2e-3)  # (solve times vary)

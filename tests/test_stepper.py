@@ -78,9 +78,11 @@ def test_compiled_and_interpreted_steps_agree(model12, tmp_path, monkeypatch):
     assert compiled.compiled and not interpreted.compiled
     assert list(tmp_path.rglob("step_*.so"))  # cached for the next run
     y = np.random.default_rng(1).normal(size=model12.n_states) * 1e-3
-    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    q = np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])  # 90 deg about z
     u = np.array([0.1, -0.2, 0.3, 0.0, 0.1, 0.0])
-    assert np.allclose(compiled.step(y, rot, u), interpreted.step(y, rot, u), rtol=1e-13, atol=1e-16)
+    (y1, q1), (y2, q2) = compiled.step(y, q, u), interpreted.step(y, q, u)
+    assert np.allclose(y1, y2, rtol=1e-13, atol=1e-16) and np.allclose(q1, q2, rtol=1e-13, atol=1e-16)
+    assert np.all(y1[3:6] == 0) and abs(np.linalg.norm(q1) - 1) < 1e-15
 
 
 def test_a_model_too_stiff_for_the_stepper_is_refused(table2):
