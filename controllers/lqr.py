@@ -299,6 +299,16 @@ class LQR(Controller):
             self.first = True
             self.rng = np.random.default_rng(p.noise_seed) if p.noise_seed is not None else None
 
+    def affine_law(self):
+        """The full-state law without integral action as an :class:`flexsat.closed_loop.AffineLaw`
+        (the simulator's compiled fast path); None with a Kalman estimator or integral action."""
+        if self.kf is not None or self.params.integral:
+            return None
+        from flexsat.closed_loop import AffineLaw
+
+        dm = self.dm
+        return AffineLaw(self.design.gain, dm.inertia, dm.coupling, dm.modal_stiffness)
+
     def design_summary(self) -> dict:
         """Gain shape and the verified sampled closed loop (and the estimator's) for ``summary.json``."""
         out = {"gain_shape": list(self.design.gain.shape), **loop_summary(self.design.poles, self.dm.dt)}

@@ -67,6 +67,7 @@ class RigidPD(Controller):
             Model, control interval, torque limit and maneuver of the run.
         """
         self.inertia = context.model.mass[3:6, 3:6].copy()
+        self._n_modes = context.model.n_modes
         self.design = check_sampled_loop(context.model, context.dt, self._gain, self.name, "bandwidth",
                                          self.params.bandwidth, "rad/s")
 
@@ -77,6 +78,19 @@ class RigidPD(Controller):
         k[:, 0:3] = self.inertia * bandwidth**2
         k[:, 3 + n : 6 + n] = self.inertia * 2 * z * bandwidth
         return k
+
+    def affine_law(self):
+        """The PD as an :class:`flexsat.closed_loop.AffineLaw` (the compiled fast path); None for a
+        subclass that shapes the reference."""
+        if type(self).reference is not RigidPD.reference:
+            return None
+        from flexsat.closed_loop import AffineLaw
+
+        n = self._n_modes
+        k = np.zeros((3, 6 + 2 * n))
+        k[:, 0:3] = self.inertia * self.params.bandwidth**2
+        k[:, 3 + n : 6 + n] = self.inertia * 2 * self.params.damping_ratio * self.params.bandwidth
+        return AffineLaw(k, self.inertia, np.zeros((3, n)), np.ones(n))
 
     def design_summary(self) -> dict:
         """The sampled closed loop of the rigid design on the flexible model (``summary.json``)."""

@@ -191,6 +191,12 @@ def simulate(
 
     t = np.arange(steps + 1) * dt
     ref_q, ref_rate, ref_acc = reference.references(t)
+    law = getattr(controller, "affine_law", lambda: None)()
+    if law is not None and design is model and (opts.method == "linear" or opts.integrator == "exp-rk4"):
+        fast = _fast_run(model, controller, law, opts, t, (ref_q, ref_rate, ref_acc), limit, dist,
+                         initial or InitialState(), progress)
+        if fast is not None:
+            return fast.result(t, ref_q, maneuver, limit, opts.method, model.mode_labels)
     rec = _Recorder(steps + 1, model.n_modes)
     u = np.zeros(6)
     name = getattr(controller, "name", type(controller).__name__)
@@ -210,6 +216,64 @@ def simulate(
         if progress is not None:
             progress(k + 1, steps)
     return rec.result(t, ref_q, maneuver, limit, opts.method, model.mode_labels)
+
+
+def _fast_run(model, controller, law, opts, t, refs, limit, dist, initial, progress):
+    """The run through :class:`flexsat.closed_loop.ClosedLoopStepper` (compiled), or None when it
+    is not compiled (then the Python loop, with the same result, is faster than the interpreter)."""
+    from .closed_loop import ClosedLoopStepper
+    from .rotations import quat_from_rotvec
+
+    steps, dt = t.size - 1, float(t[1] - t[0])
+    want = "always" if opts.compile == "always" else ("never" if opts.compile == "never" else "auto")
+    if want == "never":
+        return None
+    try:
+        loop = ClosedLoopStepper(model, opts.method, dt, law, limit, dist, compile="cached" if want == "auto" else want)
+    except ImportError:  # casadi is not importable: the Python loop needs no compiler
+        return None
+    if not loop.compiled:
+        return None
+    n = model.n_modes
+    ys = np.empty((steps + 1, model.n_states))
+    qs = np.empty((steps + 1, 4))
+    cmd, app = np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
+    ref = np.column_stack(refs)
+    loop.y[:] = initial.state(n)
+    loop.q[:] = (0.0, 0.0, 0.0, 1.0)
+    for k in range(steps):
+        ys[k], qs[k] = loop.y, loop.q
+        loop.ref[:] = ref[k]
+        loop.trigger()
+        cmd[k], app[k] = loop.command, loop.applied
+        loop.y[:], loop.q[:] = loop.y_out, loop.q_out
+        if k % 64 == 63 and not np.isfinite(loop.y_out @ loop.y_out):
+            raise RuntimeError(f"integration failed near t = {t[k + 1]:g} s: the state is no longer finite")
+        if progress is not None and (k % 256 == 255 or k == steps - 1):
+            progress(k + 1, steps)
+    ys[steps], qs[steps] = loop.y, loop.q
+    if opts.method == "linear":
+        qs = quat_from_rotvec(ys[:, 3:6])
+    rec = _Recorder(steps + 1, n)
+    rec.quat, rec.pos, rec.vel = qs, ys[:, 0:3], ys[:, 6 + n : 9 + n]
+    rec.body_rate, rec.modal, rec.modal_rate = ys[:, 9 + n : 12 + n], ys[:, 6 : 6 + n], ys[:, 12 + n :]
+    rec.tips = rec.modal @ model.tip_matrix.T
+    last = controller(float(t[-1]), _Plant_measure(model, ys[-1], qs[-1], float(t[-1])),
+                      ReferenceSample(refs[0][-1], refs[1][-1], refs[2][-1]))
+    cmd[steps] = np.asarray(last.torque, dtype=float)
+    app[steps] = np.clip(cmd[steps], -limit, limit)
+    rec.command, rec.torque = cmd, app
+    if not np.all(np.isfinite(ys)):
+        raise RuntimeError("integration failed: the state is no longer finite")
+    return rec
+
+
+def _Plant_measure(model, y, q, t):  # noqa: N802 - the Measurement of a state vector
+    from .interface import Measurement
+
+    n = model.n_modes
+    return Measurement(t, q, y[9 + n : 12 + n].copy(), y[0:3].copy(), y[6 + n : 9 + n].copy(), y[6 : 6 + n].copy(),
+                       y[12 + n :].copy(), model.tip_matrix @ y[6 : 6 + n])
 
 
 def _modal_view(n_plant: int, n_design: int):

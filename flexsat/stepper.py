@@ -140,6 +140,49 @@ def _compose(ca, q, phi):
     return out / ca.norm_2(out)
 
 
+def plant_parameters(model: ReducedModel, dt: float, substeps: int) -> list[np.ndarray]:
+    """The data of the step function: E_h, G_h, E_h/2, G_h/2 (exact linear flows), M[:6], M^-1[:, :6], h.
+
+    Parameters
+    ----------
+    model : ReducedModel
+    dt : float
+        Control interval, s.
+    substeps : int
+    """
+    h = dt / substeps
+    a, b, _, _ = model.state_space_matrices()
+    e1, g1 = zoh_matrices(a, b, h)
+    e2, g2 = zoh_matrices(a, b, 0.5 * h)
+    minv = np.linalg.inv(model.mass)
+    return [e1, g1, e2, g2, model.mass[:6], minv[:, :6], np.array([[h]])]
+
+
+def _host() -> str:
+    """This machine, for the cache name: -march=native builds must not be shared across CPUs (a home
+    folder shared by a cluster's nodes)."""
+    return "".join(c if c.isalnum() else "-" for c in platform.node())[:40] or "host"
+
+
+def _build_library(ca, function, library: Path) -> bool:
+    """Generate C for ``function``, compile it to ``library`` (atomically); False if compiling fails."""
+    if library.exists():
+        return True
+    library.parent.mkdir(parents=True, exist_ok=True)
+    name = function.name()
+    with tempfile.TemporaryDirectory(dir=library.parent) as tmp:
+        gen = ca.CodeGenerator(f"{name}.c")
+        gen.add(function)
+        gen.generate(tmp + os.sep)
+        target = Path(tmp) / library.name
+        cmd = [_compiler(), "-O3", "-march=native", "-fPIC", "-shared", str(Path(tmp) / f"{name}.c"),
+               "-o", str(target)]
+        if subprocess.run(cmd, capture_output=True).returncode != 0:
+            return False
+        os.replace(target, library)
+    return True
+
+
 def _cache_dir() -> Path:
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "flexsat"
@@ -169,26 +212,18 @@ class IntervalStepper:
 
         self.n_states = ns = model.n_states
         self.substeps = substeps_for(model, dt)
-        h = dt / self.substeps
-        a, b, _, _ = model.state_space_matrices()
-        e1, g1 = zoh_matrices(a, b, h)  # exact linear flow over h and h/2
-        e2, g2 = zoh_matrices(a, b, 0.5 * h)
-        minv = np.linalg.inv(model.mass)
         # the model enters as data, so one compiled function serves every model of this size
-        self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in
-                        (e1, g1, e2, g2, model.mass[:6], minv[:, :6], np.array([h]))]
-        nd = model.n_dof
-        shapes = [(ns, ns), (ns, 6), (ns, ns), (ns, 6), (6, nd), (nd, 6), (1, 1)]
-        # -march=native: per host, so a home folder shared by a cluster's nodes never loads another CPU's build
-        host = "".join(c if c.isalnum() else "-" for c in platform.node())[:40] or "host"
-        library = _cache_dir() / f"step_v2_{host}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
+        params = plant_parameters(model, dt, self.substeps)
+        self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in params]
+        shapes = [m.shape for m in params]
+        library = _cache_dir() / f"step_v2_{_host()}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
         want = compile == "always" or (compile == "auto" and (library.exists() or interpreted > COMPILE_ABOVE_S))
         if want and library.exists():  # cached: load it, no graph to build
             self.compiled = True
         else:
             function = _function(ca, ns, model.n_modes, self.substeps, shapes)
-            self.compiled = bool(want and _compiler() and self._build(ca, function, library))
+            self.compiled = bool(want and _compiler() and _build_library(ca, function, library))
         self.function = ca.external("flexsat_step", str(library)) if self.compiled else function
         self._y = np.zeros(self.n_states)
         self._q = np.zeros(4)
@@ -203,24 +238,6 @@ class IntervalStepper:
         self._buffer.set_res(1, memoryview(self._q_out))
         for i, param in enumerate(self._params):
             self._buffer.set_arg(3 + i, memoryview(param))
-
-    @staticmethod
-    def _build(ca, function, library: Path) -> bool:
-        """Generate C, compile it to ``library`` (atomically); False if compiling fails."""
-        if library.exists():
-            return True
-        library.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=library.parent) as tmp:
-            gen = ca.CodeGenerator("flexsat_step.c")
-            gen.add(function)
-            gen.generate(tmp + os.sep)
-            target = Path(tmp) / library.name
-            cmd = [_compiler(), "-O3", "-march=native", "-fPIC", "-shared", str(Path(tmp) / "flexsat_step.c"),
-                   "-o", str(target)]
-            if subprocess.run(cmd, capture_output=True).returncode != 0:
-                return False
-            os.replace(target, library)
-        return True
 
     def step(self, y: np.ndarray, quaternion: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One control interval.

@@ -17,7 +17,7 @@ LAYERS = {
     "core": {"flexsat." + m for m in (
         "params", "rotations", "spacecraft", "polynomials", "assembly", "modes", "classify", "shapes",
         "cantilever", "modal_identities", "sweep", "convergence", "reduced", "dynamics", "interface", "plants",
-        "stepper",
+        "stepper", "closed_loop",
         "simulator", "maneuver", "result")},
     "controllers": {"controllers", "controllers.base", "controllers.design", "controllers.lqr", "controllers.mpc",
                     "controllers.pd", "controllers.shaping", "controllers.open_loop"},
@@ -124,7 +124,8 @@ def test_import_graph_has_no_cycle():
 def test_heavy_libraries_are_imported_only_where_used():
     """control only in controllers.lqr, casadi only in controllers.mpc, rerun only in telemetry,
     matplotlib only in plots (and the CLI adapters that call them)."""
-    allowed = {"control": {"controllers.lqr", "flexsat.reduced"}, "casadi": {"controllers.mpc", "flexsat.stepper"},
+    allowed = {"control": {"controllers.lqr", "flexsat.reduced"},
+               "casadi": {"controllers.mpc", "flexsat.stepper", "flexsat.closed_loop"},
                "rerun": {"flexsat.telemetry", "flexsat.cli_sim"}, "matplotlib": {"flexsat.plots"},
                "dask": {"flexsat.cli_campaign"}, "distributed": set(), "tqdm": {"flexsat.cli_campaign"}}
     for name, path in _modules().items():

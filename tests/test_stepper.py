@@ -89,3 +89,25 @@ def test_a_model_too_stiff_for_the_stepper_is_refused(table2):
     stiff = reduced_model(solve_global_modes(table2.replace(youngs_modulus=1e17), 11, 7), 12)
     with pytest.raises(ValueError, match="too stiff"):
         simulate(stiff, OpenLoop(), Slew(), 1.0, 10.0, 1.0)
+
+
+@pytest.mark.skipif(_compiler() is None, reason="no C compiler on this machine")
+@pytest.mark.parametrize("method", ["nonlinear", "linear"])
+@pytest.mark.parametrize("controller", ["lqr", "pd"])
+def test_compiled_closed_loop_equals_the_python_loop(table2, method, controller):
+    """The fast path (one compiled closed-loop step per interval) gives the Python loop's run to
+    rounding, on a skew slew with a disturbance torque and saturation."""
+    from controllers.lqr import LQR
+    from controllers.pd import RigidPD
+
+    model = reduced_model(solve_global_modes(table2, 7, 3), 4)
+    make = {"lqr": LQR, "pd": RigidPD}[controller]
+    slew = Slew(axis=(0.3, 1.0, 0.2), angle_deg=40.0, duration=30.0)
+    kw = {"t_final": 40.0, "rate_hz": 10.0, "torque_limit": 0.5, "method": method,
+          "disturbance_torque": (0.01, 0.0, -0.02)}
+    fast = simulate(model, make(), slew, compile="always", **kw)
+    ref = simulate(model, make(), slew, compile="never", **kw)
+    assert fast.metrics().saturation_fraction > 0  # the limit is active
+    for name in ("attitude", "body_rate", "torque", "torque_command", "modal", "tip_points", "position"):
+        a, b = getattr(fast, name), getattr(ref, name)
+        assert np.allclose(a, b, rtol=1e-10, atol=1e-12 * max(np.abs(b).max(), 1e-30)), name
