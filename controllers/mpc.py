@@ -9,7 +9,10 @@ x_k = x_c - x_ref and the torque T_k = I alpha_ref,k + v_k, the horizon-N proble
          |T_k - T_{k-1}| <= dT_max dt                          (optional),
          |tip_j(x_k + x_ref,k)| <= w_max, k = 1..N              (optional)
 
-is condensed (x eliminated: X = S_x x_0 + S_u V) into a dense QP in V. It is built once, with
+is condensed (x eliminated: X = S_x x_0 + S_u V) into a dense QP in V. Each step first tries the
+unconstrained minimiser V* = -H^-1 g: the QP is convex, so when V* meets every bound it is the
+optimum, exactly, at the cost of one matrix-vector product; only when a constraint binds is the
+QP solved. It is built once, with
 casadi's ``conic`` interface to ``daqp`` (the fastest here by measurement: ~1.6 ms per solve at
 nx = 30, N = 40, against ~2.7 ms for qpOASES and ~45 ms for sparse OSQP), and re-solved every step
 with the current state and the reference's feed-forward as data. P is the LQR Riccati solution, so
@@ -207,7 +210,8 @@ class MPC(Controller):
         with _c_stdout_silenced():  # qpOASES prints its licence banner from C when its plugin loads
             self.qp = casadi.conic("mpc", p.solver, {"h": casadi.DM(self.h).sparsity(),
                                                      "a": casadi.DM(self.a).sparsity()}, opts)
-        names = ("dm", "lqr", "k_lqr", "h", "g_x", "g_w", "a", "qp", "tip_sx", "tip_su", "tip_sw", "tip_ref")
+        self.h_inv = np.linalg.inv(self.h)
+        names = ("dm", "lqr", "k_lqr", "h", "h_inv", "g_x", "g_w", "a", "qp", "tip_sx", "tip_su", "tip_sw", "tip_ref")
         return {name: getattr(self, name) for name in names if hasattr(self, name)}
 
     def design_summary(self) -> dict:
@@ -254,16 +258,21 @@ class MPC(Controller):
             lba.append(-1.0 - base)
             uba.append(1.0 - base)
         start = time.perf_counter()
-        sol = self.qp(h=self.h, g=self.g_x @ x0 + self.g_w @ w, a=self.a, lbx=lbx, ubx=ubx,
-                      lba=np.concatenate(lba) if lba else np.zeros(0),
-                      uba=np.concatenate(uba) if uba else np.zeros(0))
+        g = self.g_x @ x0 + self.g_w @ w
+        lba_all = np.concatenate(lba) if lba else np.zeros(0)
+        uba_all = np.concatenate(uba) if uba else np.zeros(0)
+        v = -self.h_inv @ g  # the unconstrained minimiser: if it is feasible it is the QP's optimum
+        av = self.a @ v
+        ok = bool(np.all(v >= lbx) and np.all(v <= ubx) and np.all(av >= lba_all) and np.all(av <= uba_all))
+        if not ok:  # a constraint binds: the active-set solver
+            sol = self.qp(h=self.h, g=g, a=self.a, lbx=lbx, ubx=ubx, lba=lba_all, uba=uba_all)
+            ok = bool(self.qp.stats()["success"])
+            v = np.asarray(sol["x"]).ravel()
         elapsed = time.perf_counter() - start
-        ok = bool(self.qp.stats()["success"])
         info = {"solve_time_s": elapsed, "fallback": float(not ok)}
         if p.tip_bound is not None:
             info["tip_bound_active"] = 0.0
         if ok:
-            v = np.asarray(sol["x"]).ravel()
             torque = u_ff[0] + v[:3]
             if p.tip_bound is not None:  # predicted |tip| within 0.1 % of the bound somewhere in the horizon
                 info["tip_bound_active"] = float(np.max(np.abs(base + self.tip_su @ v)) >= 0.999)

@@ -192,7 +192,8 @@ def simulate(
     t = np.arange(steps + 1) * dt
     ref_q, ref_rate, ref_acc = reference.references(t)
     law = getattr(controller, "affine_law", lambda: None)()
-    if law is not None and design is model and (opts.method == "linear" or opts.integrator == "exp-rk4"):
+    if (law is not None and design.n_modes == model.n_modes  # the law reads the plant's own modal state
+            and (opts.method == "linear" or opts.integrator == "exp-rk4")):
         fast = _fast_run(model, controller, law, opts, t, (ref_q, ref_rate, ref_acc), limit, dist,
                          initial or InitialState(), progress)
         if fast is not None:

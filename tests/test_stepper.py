@@ -105,8 +105,9 @@ def test_compiled_closed_loop_equals_the_python_loop(table2, method, controller)
     slew = Slew(axis=(0.3, 1.0, 0.2), angle_deg=40.0, duration=30.0)
     kw = {"t_final": 40.0, "rate_hz": 10.0, "torque_limit": 0.5, "method": method,
           "disturbance_torque": (0.01, 0.0, -0.02)}
-    fast = simulate(model, make(), slew, compile="always", **kw)
-    ref = simulate(model, make(), slew, compile="never", **kw)
+    design = reduced_model(solve_global_modes(table2.replace(youngs_modulus=7.5e10), 7, 3), 4)  # parameter error
+    fast = simulate(model, make(), slew, compile="always", design_model=design, **kw)
+    ref = simulate(model, make(), slew, compile="never", design_model=design, **kw)
     assert fast.metrics().saturation_fraction > 0  # the limit is active
     for name in ("attitude", "body_rate", "torque", "torque_command", "modal", "tip_points", "position"):
         a, b = getattr(fast, name), getattr(ref, name)
