@@ -30,6 +30,11 @@ def _line(row: dict, columns) -> str:
     return buf.getvalue()
 
 
+def _csv_text(rows: list[dict], columns) -> str:
+    """``runs.csv``: the header and the rows in order."""
+    return "".join([_line(dict(zip(columns, columns, strict=True)), columns), *(_line(r, columns) for r in rows)])
+
+
 def _parse(value: str, column: str):
     if column in ("status", "error"):
         return value
@@ -99,17 +104,14 @@ def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
     write_json(out / SPEC, spec)
     columns = campaign.columns
     done = _read_rows(out / ROWS, columns)
-    write_atomic(out / ROWS, lambda p: p.write_text("".join([_line(dict(zip(columns, columns, strict=True)),
-                                                                         columns)]
-                                                            + [_line(r, columns) for _, r in sorted(done.items())])))
+    write_atomic(out / ROWS, lambda p: p.write_text(_csv_text([done[k] for k in sorted(done)], columns)))
     todo = [k for k in range(args.runs) if k not in done]
     if todo:
         _stream(campaign, todo, done, out / ROWS, columns, args, run_row)
     rows = [done[k] for k in sorted(done)]
     stats = _summary(campaign, rows)
     with StagedOutputs(out) as staged:
-        (staged / ROWS).write_text("".join([_line(dict(zip(columns, columns, strict=True)), columns)]
-                                           + [_line(r, columns) for r in rows]))
+        (staged / ROWS).write_text(_csv_text(rows, columns))
         write_json(staged / "campaign.json", stats)
         from .plots import plot_campaign
 

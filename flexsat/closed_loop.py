@@ -123,9 +123,9 @@ class ClosedLoopStepper:
         from .stepper import plant_parameters
 
         ns, n = model.n_states, model.n_modes
-        a, b, _, _ = model.state_space_matrices()
         if kind == "linear":
             substeps = 0
+            a, b, _, _ = model.state_space_matrices()
             params = [np.asarray(m, dtype=float) for m in zoh_matrices(a, b, dt)]
         else:
             substeps = substeps_for(model, dt)

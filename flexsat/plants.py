@@ -80,6 +80,27 @@ class InitialState:
         return x
 
 
+def measurement(y: np.ndarray, quaternion: np.ndarray, t: float, n_modes: int, tips: np.ndarray) -> Measurement:
+    """The :class:`~flexsat.interface.Measurement` of a state y = [r_o, attitude, eta, V, omega, eta'].
+
+    Parameters
+    ----------
+    y : ndarray, shape (12 + 2 N,)
+    quaternion : ndarray, shape (4,)
+        The attitude.
+    t : float
+        s.
+    n_modes : int
+        N.
+    tips : ndarray, shape (6, N)
+        Tip deflection per unit modal coordinate, m.
+    """
+    n = n_modes
+    eta = y[6 : 6 + n].copy()
+    return Measurement(t, quaternion, y[9 + n : 12 + n].copy(), y[0:3].copy(), y[6 + n : 9 + n].copy(), eta,
+                       y[12 + n :].copy(), tips @ eta)
+
+
 class _Plant:
     """The shared part: state y = [r_o, attitude, eta, V, omega, eta'] and its measurement."""
 
@@ -94,10 +115,7 @@ class _Plant:
 
     def measure(self, t: float) -> Measurement:
         """The measurement of the current state at time ``t`` (s)."""
-        y, n = self.y, self.n
-        eta = y[6 : 6 + n].copy()
-        return Measurement(t, self.quaternion(), y[9 + n : 12 + n].copy(), y[0:3].copy(),
-                           y[6 + n : 9 + n].copy(), eta, y[12 + n :].copy(), self.tips @ eta)
+        return measurement(self.y, self.quaternion(), t, self.n, self.tips)
 
 
 class NonlinearPlant(_Plant):

@@ -106,9 +106,6 @@ class RunOutput:
     metrics: Metrics
     warnings: tuple[str, ...] = ()
 
-    def _design_summary(self) -> dict | None:
-        return _design_info(self.scenario)
-
     def summary(self) -> dict:
         """``summary.json``: the resolved scenario, the model and the metrics."""
         return {
@@ -116,7 +113,7 @@ class RunOutput:
             "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
                       "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
                       "states": self.model.n_states},
-            "design_model": self._design_summary(),
+            "design_model": _design_info(self.scenario),
             "controller_design": self.controller.design_summary(),
             "metrics": self.metrics.to_dict(),
             "warnings": list(self.warnings),

@@ -23,7 +23,7 @@ import numpy as np
 from .interface import ControlContext, Controller
 from .maneuver import ReferenceSample, Slew
 from .params import param, positive, validate
-from .plants import PLANTS, InitialState
+from .plants import PLANTS, InitialState, measurement
 from .reduced import ReducedModel
 from .result import SimulationResult
 from .rotations import error_rotvec, quat_to_rotvec
@@ -226,11 +226,11 @@ def _fast_run(model, controller, law, opts, t, refs, limit, dist, initial, progr
     from .rotations import quat_from_rotvec
 
     steps, dt = t.size - 1, float(t[1] - t[0])
-    want = "always" if opts.compile == "always" else ("never" if opts.compile == "never" else "auto")
-    if want == "never":
+    if opts.compile == "never":
         return None
-    try:
-        loop = ClosedLoopStepper(model, opts.method, dt, law, limit, dist, compile="cached" if want == "auto" else want)
+    try:  # "auto": only a library compiled already (compiling first would not repay itself in one run)
+        loop = ClosedLoopStepper(model, opts.method, dt, law, limit, dist,
+                                 compile="cached" if opts.compile == "auto" else opts.compile)
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None
     if not loop.compiled:
@@ -259,7 +259,7 @@ def _fast_run(model, controller, law, opts, t, refs, limit, dist, initial, progr
     rec.quat, rec.pos, rec.vel = qs, ys[:, 0:3], ys[:, 6 + n : 9 + n]
     rec.body_rate, rec.modal, rec.modal_rate = ys[:, 9 + n : 12 + n], ys[:, 6 : 6 + n], ys[:, 12 + n :]
     rec.tips = rec.modal @ model.tip_matrix.T
-    last = controller(float(t[-1]), _Plant_measure(model, ys[-1], qs[-1], float(t[-1])),
+    last = controller(float(t[-1]), measurement(ys[-1], qs[-1], float(t[-1]), n, model.tip_matrix),
                       ReferenceSample(refs[0][-1], refs[1][-1], refs[2][-1]))
     cmd[steps] = np.asarray(last.torque, dtype=float)
     app[steps] = np.clip(cmd[steps], -limit, limit)
@@ -267,14 +267,6 @@ def _fast_run(model, controller, law, opts, t, refs, limit, dist, initial, progr
     if not np.all(np.isfinite(ys)):
         raise RuntimeError("integration failed: the state is no longer finite")
     return rec
-
-
-def _Plant_measure(model, y, q, t):  # noqa: N802 - the Measurement of a state vector
-    from .interface import Measurement
-
-    n = model.n_modes
-    return Measurement(t, q, y[9 + n : 12 + n].copy(), y[0:3].copy(), y[6 + n : 9 + n].copy(), y[6 : 6 + n].copy(),
-                       y[12 + n :].copy(), model.tip_matrix @ y[6 : 6 + n])
 
 
 def _modal_view(n_plant: int, n_design: int):
