@@ -267,3 +267,54 @@ def check_sampled_loop(model: ReducedModel, dt: float, gain_for, who: str, tunin
     hint = " or ".join(fixes) if fixes else "no faster rate or lower gain found"
     raise ValueError(f"{who}: the sampled loop at {rate:g} Hz is unstable (max |z| = {np.max(np.abs(z)):.4f}), "
                      f"driven by {culprit}; stable with {hint}")
+
+
+def delayed_loop_radius(phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, delay: int) -> float:
+    """max |z| of x_k+1 = Phi x_k + Gamma u_k-d, u_k = -K x_k: the loop with the command applied
+    ``delay`` intervals late, on the augmented state [x_k, u_k-d, ..., u_k-1].
+
+    Parameters
+    ----------
+    phi : ndarray, shape (n, n)
+    gamma : ndarray, shape (n, m)
+    gain : ndarray, shape (m, n)
+    delay : int
+        d >= 0, control intervals.
+    """
+    n, m = gamma.shape
+    if delay == 0:
+        return float(np.max(np.abs(np.linalg.eigvals(phi - gamma @ gain))))
+    size = n + delay * m
+    a = np.zeros((size, size))
+    a[:n, :n] = phi
+    a[:n, n : n + m] = gamma  # the oldest queued command acts now
+    for j in range(delay - 1):  # the queue shifts
+        a[n + j * m : n + (j + 1) * m, n + (j + 1) * m : n + (j + 2) * m] = np.eye(m)
+    a[n + (delay - 1) * m :, :n] = -gain  # the new command joins the queue
+    return float(np.max(np.abs(np.linalg.eigvals(a))))
+
+
+def check_delay(phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, delay: int, who: str, dt: float) -> float:
+    """Verify that the loop stays strictly stable with the command ``delay`` intervals late.
+
+    Raises a ``ValueError`` naming ``delay_steps``, the spectral radius and the largest stable
+    delay; returns the spectral radius of the delayed loop.
+
+    Parameters
+    ----------
+    phi, gamma, gain : ndarray
+        The sampled design model and the feedback gain (u = -K x).
+    delay : int
+        ``[controller] delay_steps``.
+    who : str
+        The controller's name.
+    dt : float
+        Control interval, s.
+    """
+    radius = delayed_loop_radius(phi, gamma, gain, delay)
+    if radius < 1.0 - 1e-9:
+        return radius
+    stable = max((d for d in range(delay) if delayed_loop_radius(phi, gamma, gain, d) < 1.0 - 1e-9), default=None)
+    hint = f"stable up to delay_steps = {stable}" if stable is not None else "not stable even without delay"
+    raise ValueError(f"{who}: with delay_steps = {delay} ({delay * dt:g} s) the sampled loop is unstable "
+                     f"(max |z| = {radius:.4f}); {hint}, or lower the gains")

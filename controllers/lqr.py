@@ -28,7 +28,7 @@ from flexsat.params import ParameterError, non_negative, param, positive, valida
 from flexsat.rotations import error_rotvec
 
 from .base import Controller
-from .design import DesignModel, design_model, loop_summary
+from .design import DesignModel, check_delay, design_model, loop_summary
 
 __all__ = ["LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman"]
 
@@ -288,6 +288,11 @@ class LQR(Controller):
         p = self.params
         self.dm = design_model(context.model, context.dt)
         self.design = design_lqr(self.dm, p, p.integral)
+        self.delayed_radius = None
+        if context.delay_steps:
+            phi, gamma = _augmented(self.dm, p.integral)
+            self.delayed_radius = check_delay(phi, gamma, self.design.gain, context.delay_steps, self.name,
+                                              context.dt)
         self.limit = context.torque_limit
         self.z = np.zeros(3)
         self.kf = None
@@ -312,6 +317,8 @@ class LQR(Controller):
     def design_summary(self) -> dict:
         """Gain shape and the verified sampled closed loop (and the estimator's) for ``summary.json``."""
         out = {"gain_shape": list(self.design.gain.shape), **loop_summary(self.design.poles, self.dm.dt)}
+        if self.delayed_radius is not None:
+            out["delayed_spectral_radius"] = self.delayed_radius
         if self.kf is not None:
             est = np.linalg.eigvals((np.eye(self.dm.n_states) - self.kf.gain @ self.kf.h) @ self.dm.phi)
             out["estimator_spectral_radius"] = float(np.max(np.abs(est)))

@@ -19,7 +19,7 @@ from flexsat.params import param, positive, validate
 from flexsat.rotations import cross3, error_rotvec
 
 from .base import Controller
-from .design import DesignModel, check_sampled_loop
+from .design import DesignModel, check_delay, check_sampled_loop, design_model
 
 __all__ = ["RigidPD", "PDParams"]
 
@@ -70,6 +70,10 @@ class RigidPD(Controller):
         self._n_modes = context.model.n_modes
         self.design = check_sampled_loop(context.model, context.dt, self._gain, self.name, "bandwidth",
                                          self.params.bandwidth, "rad/s")
+        if context.delay_steps:
+            dm = design_model(context.model, context.dt)
+            self.design["delayed_spectral_radius"] = check_delay(
+                dm.phi, dm.gamma, self._gain(dm, self.params.bandwidth), context.delay_steps, self.name, context.dt)
 
     def _gain(self, dm: DesignModel, bandwidth: float) -> np.ndarray:
         """The PD as state feedback u = -K x on the design model's [theta, eta, theta', eta']."""

@@ -227,3 +227,50 @@ def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, n
     aug[:n, n:] = b * dt
     e = scipy.linalg.expm(aug)
     return e[:n, :n], e[:n, n:]
+
+
+def system_momentum_energy(model: ReducedModel, quaternion: np.ndarray, position: np.ndarray, velocity: np.ndarray,
+                           body_rate: np.ndarray, modal: np.ndarray, modal_rate: np.ndarray,
+                           wheel_axes: np.ndarray | None = None, wheel_inertia: float = 0.0,
+                           wheel_speed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Whole-system inertial angular momentum and mechanical energy along a run (time along axis 0).
+
+    H = R (h_M + J A Omega) + r_o x R p about the inertial origin (the hub centre's initial
+    position), with [p, h_M] = M[:6] nu, nu = [V, omega, eta'] (the module docstring; the wheel
+    term of :mod:`flexsat.actuators`), and
+    E = nu' M nu / 2 + sum_k omega_k^2 eta_k^2 / 2 + J sum_i (Omega_i^2 / 2 + Omega_i a_i . omega).
+
+    Parameters
+    ----------
+    model : ReducedModel
+    quaternion : ndarray, shape (n, 4)
+        Attitude R, scalar-last.
+    position : ndarray, shape (n, 3)
+        r_o, m (inertial).
+    velocity, body_rate : ndarray, shape (n, 3)
+        V (m/s) and omega (rad/s), body axes.
+    modal, modal_rate : ndarray, shape (n, N)
+    wheel_axes : ndarray, shape (3, n_w), optional
+    wheel_inertia : float
+        J, kg m^2.
+    wheel_speed : ndarray, shape (n, n_w), optional
+        Omega, rad/s.
+
+    Returns
+    -------
+    H : ndarray, shape (n, 3)
+        N m s (kg m^2/s), inertial.
+    E : ndarray, shape (n,)
+        J.
+    """
+    nu = np.column_stack([velocity, body_rate, modal_rate])
+    pm = nu @ model.mass[:6].T
+    p, h = pm[:, :3], pm[:, 3:].copy()
+    energy = 0.5 * np.einsum("ij,ij->i", nu @ model.mass, nu)
+    energy += 0.5 * (modal**2) @ np.diag(model.stiffness)[6:]
+    if wheel_axes is not None and wheel_speed is not None:
+        h += wheel_inertia * wheel_speed @ wheel_axes.T
+        energy += wheel_inertia * np.sum(0.5 * wheel_speed**2 + wheel_speed * (body_rate @ wheel_axes), axis=1)
+    rot = quat_to_matrix(quaternion)
+    rp = np.einsum("nij,nj->ni", rot, p)
+    return np.einsum("nij,nj->ni", rot, h) + np.cross(position, rp), energy

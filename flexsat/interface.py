@@ -71,12 +71,15 @@ class ControlContext:
         Per-axis torque limit, N m.
     maneuver : Slew
         The slew being flown.
+    delay_steps : int
+        Control intervals between a command and its application (the loop's computation delay).
     """
 
     model: ReducedModel
     dt: float
     torque_limit: np.ndarray
     maneuver: Slew
+    delay_steps: int = 0
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,11 +14,11 @@ scenario's validation come from this table.
 
 The implementer's contract (what :func:`flexsat.simulate` relies on): a plant is built once per
 run as ``cls(model, dt, integrator=..., rtol=..., atol=...)`` (a plant uses the integrator
-settings it needs); ``reset(initial)`` puts it at the initial state at rest at the
-identity attitude; ``step(u)`` advances it by ``dt`` with the input u = [T (3, N m), F (3, N)]
-(body axes) held; ``measure(t)`` returns the :class:`~flexsat.interface.Measurement` of its
-current state. The state stays plain arrays in the [q, q'] layout of the reduced model, so a
-compiled stepper can replace ``step`` without touching the loop.
+settings it needs); ``reset(initial)`` puts it at the initial state; ``step(u, disturbance)``
+advances it by ``dt`` with the input u = [T (3, N m), F (3, N)] (body axes) and the external torque
+held; ``delivers(T)`` is the hub torque its actuators make of a command; ``measure(t)`` returns
+the :class:`~flexsat.interface.Measurement` of its current state. The state stays plain arrays
+in the [q, q'] layout of the reduced model, so a compiled stepper can replace ``step`` without touching the loop.
 """
 
 from __future__ import annotations
@@ -40,25 +40,53 @@ __all__ = ["PLANTS", "InitialState"]
 
 @dataclass(frozen=True)
 class InitialState:
-    """Initial rates and modal state (attitude: the identity; position: the origin). Rest by default.
+    """The state at t = 0: the ``[initial]`` section (rest at the identity attitude by default;
+    the hub centre starts at the origin).
 
     Parameters
     ----------
+    attitude_deg : tuple of float
+        Initial attitude as a rotation vector from the reference frame (the slew's start), deg.
     body_rate : tuple of float
         Body angular rates, rad/s.
     velocity : tuple of float
         Hub velocity, body axes, m/s.
     modal, modal_rate : tuple of float
         Modal coordinates and rates, one per kept mode (empty: zero).
+    wheel_speed_rpm : tuple of float, optional
+        Reaction wheel speeds relative to the body, one per wheel, rpm (None: zero).
     """
 
+    attitude_deg: tuple[float, float, float] = param((0.0, 0.0, 0.0), "deg", "initial attitude (rotation vector)",
+                                                     lambda v: None if np.linalg.norm(v) <= 180.0 else
+                                                     "must have |attitude_deg| <= 180 deg")
     body_rate: tuple[float, float, float] = param((0.0, 0.0, 0.0), "rad/s", "initial body rates")
     velocity: tuple[float, float, float] = param((0.0, 0.0, 0.0), "m/s", "initial hub velocity, body axes")
     modal: tuple[float, ...] | None = param(None, "kg^1/2 m", "initial modal coordinates, one per mode")
     modal_rate: tuple[float, ...] | None = param(None, "kg^1/2 m/s", "initial modal rates, one per mode")
+    wheel_speed_rpm: tuple[float, ...] | None = param(None, "rpm", "initial wheel speeds, one per wheel")
 
     def __post_init__(self) -> None:
         validate(self)
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        """The initial attitude, scalar-last unit quaternion, shape (4,)."""
+        return quat_from_rotvec(np.deg2rad(np.array(self.attitude_deg)))
+
+    def wheel_speed(self, count: int) -> np.ndarray:
+        """Initial wheel speeds, rad/s, shape (count,).
+
+        Parameters
+        ----------
+        count : int
+            n_w, the wheels.
+        """
+        if self.wheel_speed_rpm is None:
+            return np.zeros(count)
+        if len(self.wheel_speed_rpm) != count:
+            raise ParameterError("wheel_speed_rpm", self.wheel_speed_rpm, f"need {count} values (one per wheel)")
+        return np.array(self.wheel_speed_rpm) * (2.0 * math.pi / 60.0)
 
     def state(self, n_modes: int) -> np.ndarray:
         """The [q, q'] vector of the reduced model, shape (2 (6 + N),).
@@ -117,6 +145,15 @@ class _Plant:
         """The measurement of the current state at time ``t`` (s)."""
         return measurement(self.y, self.quaternion(), t, self.n, self.tips)
 
+    def delivers(self, torque: np.ndarray) -> np.ndarray:
+        """The hub torque the actuators deliver for the command ``torque`` (N m): all of it.
+
+        Parameters
+        ----------
+        torque : ndarray, shape (3,)
+        """
+        return np.array(torque, dtype=float)
+
 
 class NonlinearPlant(_Plant):
     """Large-angle plant, ``solve_ivp`` per interval.
@@ -148,14 +185,14 @@ class NonlinearPlant(_Plant):
             self.stepper = IntervalStepper(model, dt, expected_steps, compile)
 
     def reset(self, initial: InitialState) -> None:
-        """Start at ``initial``, identity attitude (phi = 0 in y).
+        """Start at ``initial`` (phi = 0 in y, the attitude in the quaternion).
 
         Parameters
         ----------
         initial : InitialState
         """
         self.y = initial.state(self.n)
-        self.q = np.array([0.0, 0.0, 0.0, 1.0])
+        self.q = initial.quaternion
         self.t = 0.0
 
     def quaternion(self) -> np.ndarray:
@@ -167,14 +204,20 @@ class NonlinearPlant(_Plant):
         """
         return self.q.copy()
 
-    def step(self, u: np.ndarray) -> None:
-        """Advance by dt with u = [T, F] held; raises RuntimeError if the integration fails.
+    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> None:
+        """Advance by dt with u = [T, F] and the external torque held; raises RuntimeError if the
+        integration fails.
 
         Parameters
         ----------
         u : ndarray, shape (6,)
-            [T (N m), F (N)], body axes.
+            [T (N m), F (N)], body axes: the actuators' command.
+        disturbance : ndarray, shape (3,), optional
+            External torque, N m, body axes.
         """
+        self.delivered = u[:3].copy()
+        if disturbance is not None:
+            u = np.concatenate([u[:3] + disturbance, u[3:]])
         t0, t1 = self.t, self.t + self.dt
         if self.stepper is not None:
             y, q = self.stepper.step(self.y, self.q, u)
@@ -211,13 +254,14 @@ class LinearPlant(_Plant):
         self.phi, self.gamma = zoh_matrices(a, b, self.dt)
 
     def reset(self, initial: InitialState) -> None:
-        """Start at ``initial`` (attitude rotation vector 0).
+        """Start at ``initial`` (the attitude as the rotation-vector state).
 
         Parameters
         ----------
         initial : InitialState
         """
         self.y = initial.state(self.n)
+        self.y[3:6] = np.deg2rad(initial.attitude_deg)
 
     def quaternion(self) -> np.ndarray:
         """The attitude (scalar-last quaternion) of the rotation-vector state.
@@ -228,15 +272,95 @@ class LinearPlant(_Plant):
         """
         return quat_from_rotvec(self.y[3:6])
 
-    def step(self, u: np.ndarray) -> None:
-        """Advance by dt with u = [T, F] held.
+    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> None:
+        """Advance by dt with u = [T, F] and the external torque held.
 
         Parameters
         ----------
         u : ndarray, shape (6,)
-            [T (N m), F (N)], body axes.
+            [T (N m), F (N)], body axes: the actuators' command.
+        disturbance : ndarray, shape (3,), optional
+            External torque, N m, body axes.
         """
+        self.delivered = u[:3].copy()
+        if disturbance is not None:
+            u = np.concatenate([u[:3] + disturbance, u[3:]])
         self.y = self.phi @ self.y + self.gamma @ u
+
+
+class WheelPlant(NonlinearPlant):
+    """The large-angle plant with reaction wheels (:mod:`flexsat.actuators`): ``solve_ivp`` per
+    interval on [y, Omega]; the hub torque command is distributed to the wheels at each step.
+
+    Parameters
+    ----------
+    model : ReducedModel
+    dt : float
+        Control interval, s.
+    wheels : ReactionWheels
+    integrator : str
+        A ``solve_ivp`` method ("exp-rk4" has no wheel states: DOP853 is used).
+    rtol, atol : float
+        ``solve_ivp`` tolerances.
+    """
+
+    def __init__(self, model: ReducedModel, dt: float, wheels, integrator: str = "DOP853", rtol: float = 1e-9,
+                 atol: float = 1e-12, **unused: object) -> None:
+        from .actuators import WheelDynamics
+
+        super().__init__(model, dt, integrator="DOP853" if integrator == "exp-rk4" else integrator,
+                         rtol=rtol, atol=atol)
+        self.wheels = wheels
+        self.wheel_dynamics = WheelDynamics(model, wheels)
+        self.speed = np.zeros(wheels.count)
+        self.motor = np.zeros(wheels.count)
+
+    def reset(self, initial: InitialState) -> None:
+        """Start at ``initial``, the wheels at its ``wheel_speed_rpm``.
+
+        Parameters
+        ----------
+        initial : InitialState
+        """
+        super().reset(initial)
+        self.speed = initial.wheel_speed(self.wheels.count)
+        self.motor = np.zeros(self.wheels.count)
+
+    def delivers(self, torque: np.ndarray) -> np.ndarray:
+        """The hub torque -A tau the wheels deliver for the command (N m), tau distributed within
+        their torque and speed limits (:meth:`flexsat.actuators.ReactionWheels.distribute`).
+
+        Parameters
+        ----------
+        torque : ndarray, shape (3,)
+        """
+        self.motor = self.wheels.distribute(np.asarray(torque, dtype=float), self.speed)
+        return -self.wheels.axes @ self.motor
+
+    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> None:
+        """Advance by dt: the wheels take the hub torque u[:3] (N m) within their torque and speed
+        limits; the force u[3:] (N) and the external torque act on the hub.
+
+        Parameters
+        ----------
+        u : ndarray, shape (6,)
+        disturbance : ndarray, shape (3,), optional
+            External torque, N m, body axes.
+        """
+        self.delivered = self.delivers(u[:3])
+        ext = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float)
+        t0, t1 = self.t, self.t + self.dt
+        z = np.concatenate([self.y, self.speed])
+        sol = solve_ivp(self.wheel_dynamics.rhs, (t0, t1), z, method=self.integrator, rtol=self.rtol,
+                        atol=self.atol, args=(quat_to_matrix(self.q), self.motor, ext, u[3:]))
+        if not sol.success:
+            raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
+        z = sol.y[:, -1]
+        y = z[: self.y.size].copy()
+        self.q = quat_multiply(self.q, quat_from_rotvec(y[3:6]))
+        self.q /= np.linalg.norm(self.q)
+        y[3:6] = 0.0
+        self.y, self.speed, self.t = y, z[self.y.size :].copy(), t1
 
 
 #: ``[simulation] method`` name -> plant class.

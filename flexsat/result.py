@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from .reduced import TIP_POINTS
-from .rotations import error_rotvec, quat_from_rotvec
+from .rotations import error_rotvec, quat_from_rotvec, quat_multiply, quat_to_rotvec
 
 __all__ = ["SimulationResult", "Metrics"]
 
@@ -22,7 +22,18 @@ UNITS = {
     "torque": "N m (body axes, applied)", "torque_command": "N m (body axes, commanded)",
     "modal": "kg^1/2 m", "modal_rate": "kg^1/2 m/s", "tip_deflection": "m", "tip_points": "m",
     "pointing_error_deg": "deg", "target": "rad (rotation vector)", "torque_limit": "N m", "maneuver_end": "s",
+    "angular_momentum_inertial": "N m s (inertial, hub + panels + wheels, about the inertial origin)",
+    "energy": "J (kinetic + elastic, hub + panels + wheels)", "wheel_speed": "rad/s (relative to the body)",
+    "wheel_torque": "N m (motor torque on each rotor)", "wheel_speed_limit": "rad/s",
+    "attitude_estimate": "- (scalar-last unit quaternion, MEKF)", "gyro_bias": "rad/s (body axes, true)",
+    "gyro_bias_estimate": "rad/s (body axes, MEKF)",
+    "estimate_sigma": "rad, rad/s (MEKF 1 sigma of [attitude error (3), bias error (3)])",
+    "estimation_error": "rad (rotation vector, body axes: truth = estimate * exp(error))",
+    "disturbance_torque": "N m (body axes, external, over [t_k, t_k+1))",
 }
+#: The optional series, present when the run has the hardware that makes them.
+HARDWARE_SERIES = ("wheel_speed", "wheel_torque", "attitude_estimate", "gyro_bias", "gyro_bias_estimate",
+                   "estimate_sigma", "disturbance_torque")
 INFO_UNITS = {"solve_time_s": "s", "fallback": "- (1: LQR fallback)", "tip_bound_active": "- (1: active)"}
 
 #: |T| at or above this share of the limit counts as saturated (the applied torque is at its limit).
@@ -145,6 +156,23 @@ class SimulationResult:
         The plant that produced the run.
     mode_labels : tuple of str
         Labels of the kept modes.
+    angular_momentum_inertial : ndarray, shape (n, 3)
+        Whole-system angular momentum (hub, panels, wheels) in the inertial frame about the inertial
+        origin (the hub centre's initial position), N m s (:func:`flexsat.dynamics.system_momentum_energy`).
+    energy : ndarray, shape (n,)
+        Whole-system kinetic plus elastic energy, J.
+    wheel_speed, wheel_torque : ndarray, shape (n, n_w), or None
+        Reaction wheel speeds relative to the body (rad/s) and motor torques (N m).
+    wheel_speed_limit : float or None
+        rad/s.
+    attitude_estimate : ndarray, shape (n, 4), or None
+        The MEKF's attitude (scalar-last quaternion).
+    gyro_bias, gyro_bias_estimate : ndarray, shape (n, 3), or None
+        True and estimated gyro bias, rad/s, body axes.
+    estimate_sigma : ndarray, shape (n, 6), or None
+        The MEKF's 1 sigma of [attitude error (rad), bias error (rad/s)].
+    disturbance_torque : ndarray, shape (n, 3), or None
+        External torque over [t_k, t_k+1), N m, body axes.
     """
 
     t: np.ndarray
@@ -166,6 +194,16 @@ class SimulationResult:
     torque_limit: np.ndarray
     method: str
     mode_labels: tuple[str, ...]
+    angular_momentum_inertial: np.ndarray | None = None
+    energy: np.ndarray | None = None
+    wheel_speed: np.ndarray | None = None
+    wheel_torque: np.ndarray | None = None
+    wheel_speed_limit: float | None = None
+    attitude_estimate: np.ndarray | None = None
+    gyro_bias: np.ndarray | None = None
+    gyro_bias_estimate: np.ndarray | None = None
+    estimate_sigma: np.ndarray | None = None
+    disturbance_torque: np.ndarray | None = None
 
     @property
     def tip_deflection(self) -> np.ndarray:
@@ -176,6 +214,15 @@ class SimulationResult:
     def saturated(self) -> np.ndarray:
         """True where an axis's applied torque is at its limit (|T| >= 0.999 T_max), shape (n, 3)."""
         return np.abs(self.torque) >= SATURATION_SHARE * self.torque_limit
+
+    @property
+    def estimation_error(self) -> np.ndarray | None:
+        """Rotation vector e with truth = estimate * exp(e), rad, body axes, shape (n, 3) (None
+        without an estimator)."""
+        if self.attitude_estimate is None:
+            return None
+        inv = self.attitude_estimate * np.array([-1.0, -1.0, -1.0, 1.0])
+        return quat_to_rotvec(quat_multiply(inv, self.quaternion))
 
     def pointing_error_deg(self) -> np.ndarray:
         """Angle to the final target attitude, deg, shape (n,) (NaN where the run has no target)."""
@@ -234,6 +281,18 @@ class SimulationResult:
             extra["fallback_steps"] = int(np.nansum(self.info["fallback"][:-1]))
         if "tip_bound_active" in self.info:
             extra["tip_bound_active_steps"] = int(np.nansum(self.info["tip_bound_active"][:-1]))
+        return extra | self._hardware_metrics()
+
+    def _hardware_metrics(self) -> dict[str, float]:
+        extra: dict[str, float] = {}
+        if self.wheel_speed is not None:
+            extra["peak_wheel_speed_fraction"] = float(np.abs(self.wheel_speed).max() / self.wheel_speed_limit)
+        if self.estimation_error is not None:
+            err = np.rad2deg(np.linalg.norm(self.estimation_error, axis=1))
+            extra["estimation_error_max_deg"] = float(err.max())
+            extra["estimation_error_rms_deg"] = float(np.sqrt(np.mean(err**2)))
+            bias = np.linalg.norm(self.gyro_bias_estimate[-1] - self.gyro_bias[-1])
+            extra["final_bias_error_deg_per_h"] = float(np.rad2deg(bias) * 3600.0)
         return extra
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -254,6 +313,16 @@ class SimulationResult:
             "mode_labels": np.array(self.mode_labels, dtype=str),
             "tip_point_names": np.array([name for name, *_ in TIP_POINTS], dtype=str),
         }
+        if self.angular_momentum_inertial is not None:
+            out["angular_momentum_inertial"] = self.angular_momentum_inertial
+            out["energy"] = self.energy
+        for key in HARDWARE_SERIES:
+            if getattr(self, key) is not None:
+                out[key] = getattr(self, key)
+        if self.wheel_speed_limit is not None:
+            out["wheel_speed_limit"] = np.array(self.wheel_speed_limit)
+        if self.attitude_estimate is not None:
+            out["estimation_error"] = self.estimation_error
         for key, value in self.info.items():
             out[f"info_{key}"] = value
         units = {key: UNITS.get(key, "-") for key in out}

@@ -20,13 +20,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .actuators import Actuators
+from .disturbances import Disturbances
+from .estimator import Estimator
+from .hardware import Hardware
 from .interface import ControlContext, Controller
 from .maneuver import ReferenceSample, Slew
-from .params import param, positive, validate
-from .plants import PLANTS, InitialState, measurement
+from .params import int_range, param, positive, validate
+from .plants import PLANTS, InitialState, WheelPlant, measurement
 from .reduced import ReducedModel
 from .result import SimulationResult
 from .rotations import error_rotvec, quat_to_rotvec
+from .sensors import Sensors
 
 __all__ = ["simulate", "SimulationOptions", "ControlLoop"]
 
@@ -34,6 +39,8 @@ INTEGRATORS = ("exp-rk4", "DOP853", "RK45", "Radau", "LSODA")
 EXPLICIT = ("DOP853", "RK45")
 #: The fastest controller rate accepted, Hz.
 MAX_RATE_HZ = 1000.0
+#: The longest computation delay accepted, control intervals.
+MAX_DELAY_STEPS = 100
 #: The most time-series memory one run may hold, bytes.
 MAX_SERIES_BYTES = 2 * 2**30
 #: Right-hand-side evaluations an explicit integrator spends per control interval, at least
@@ -58,11 +65,16 @@ class ControlLoop:
         Controller rate, Hz; the command is held between calls.
     torque_limit : float or tuple of float
         Per-axis torque limit, N m (one for all axes, or three); stored as three.
+    delay_steps : int
+        Computation delay: the command computed at t_k is applied over [t_k+d, t_k+d+1), d
+        intervals late (0: at once); the controllers' stability checks include it.
     """
 
     rate_hz: float = param(10.0, "Hz", "controller rate (at most 1000 Hz)", lambda v: positive(v) or (
         None if v <= MAX_RATE_HZ else f"must be <= {MAX_RATE_HZ:g} Hz"))
     torque_limit: float | tuple[float, float, float] = param(1.0, "N m", "per-axis torque limit", positive)
+    delay_steps: int = param(0, "-", "control intervals between a command and its application",
+                             int_range(0, MAX_DELAY_STEPS))
 
     def __post_init__(self) -> None:
         validate(self)
@@ -130,6 +142,12 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     design_model: ReducedModel | None = None,
     compile: str = "auto",
+    *,
+    delay_steps: int = 0,
+    actuators: Actuators | None = None,
+    sensors: Sensors | None = None,
+    estimator: Estimator | None = None,
+    disturbances: Disturbances | None = None,
 ) -> SimulationResult:
     """Run a closed-loop (or open-loop) slew.
 
@@ -151,75 +169,103 @@ def simulate(
     method : str
         A name of :data:`flexsat.plants.PLANTS`: "nonlinear" or "linear".
     initial : InitialState, optional
-        Initial rates and modal state (default: rest).
+        Initial attitude, rates, modal state and wheel speeds (default: rest at the identity).
     integrator : str
         The nonlinear plant's integrator: "exp-rk4" (compiled stepper) or a ``solve_ivp`` method.
     rtol, atol : float
         ``solve_ivp`` tolerances of the nonlinear plant.
     disturbance_torque : tuple of float
-        Constant external torque on the hub, body axes, N m (e.g. solar pressure), added to the
-        controller's; not seen by the controller and not part of the recorded torque.
+        Constant external torque on the hub, body axes, N m, added to ``disturbances.torque``.
     progress : callable, optional
         ``progress(done, total)`` after each interval.
-    compile : str
-        "auto", "always" or "never": whether exp-rk4's stepper is compiled.
     design_model : ReducedModel, optional
         The model the controller designs on, when it is not the plant's (parameter error,
         truncation spillover). The controller then sees the plant's first N_design modal
         coordinates (zero beyond the plant's) as its own.
+    compile : str
+        "auto", "always" or "never": whether exp-rk4's stepper is compiled.
+    delay_steps : int
+        Control intervals between a command and its application.
+    actuators : Actuators, optional
+        "torque" (default: the command acts on the hub) or reaction wheels
+        (:mod:`flexsat.actuators`; nonlinear plant only).
+    sensors : Sensors, optional
+        Star tracker and gyro errors (:mod:`flexsat.sensors`), used by an MEKF estimator.
+    estimator : Estimator, optional
+        "truth" (default) or "mekf" (:mod:`flexsat.estimator`): what the controller's attitude and
+        body rate come from.
+    disturbances : Disturbances, optional
+        External torques (:mod:`flexsat.disturbances`), unseen by the controller.
 
     Returns
     -------
     SimulationResult
     """
-    loop = ControlLoop(rate_hz, torque_limit)
-    opts = SimulationOptions(t_final, method, integrator, rtol, atol, disturbance_torque, compile)
+    loop = ControlLoop(rate_hz, torque_limit, delay_steps)
+    opts = SimulationOptions(t_final, method, integrator, rtol, atol, (0.0, 0.0, 0.0), compile)
+    hw = Hardware.build(model, opts, loop, actuators, sensors, estimator, disturbances, disturbance_torque)
     dt = loop.dt
     steps = int(round(opts.t_final / dt))
     if steps < 1:
         raise ValueError(f"t_final = {opts.t_final!r}: shorter than one control interval ({dt:g} s)")
     _check_cost(model, opts, dt, steps)
     limit = np.array(loop.torque_limit)
-    dist = np.array(opts.disturbance_torque)
+    initial = initial or InitialState()
     reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=opts.t_final)
-    plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
-                                expected_steps=steps, compile=opts.compile)
-    plant.reset(initial or InitialState())
     design = design_model if design_model is not None else model
-    controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference))
-    seen = _modal_view(model.n_modes, design.n_modes)
-
+    controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference,
+                                    delay_steps=loop.delay_steps))
     t = np.arange(steps + 1) * dt
-    ref_q, ref_rate, ref_acc = reference.references(t)
+    refs = reference.references(t)
     law = getattr(controller, "affine_law", lambda: None)()
+    rec = None
     if (law is not None and design.n_modes == model.n_modes  # the law reads the plant's own modal state
-            and (opts.method == "linear" or opts.integrator == "exp-rk4")):
-        fast = _fast_run(model, controller, law, opts, t, (ref_q, ref_rate, ref_acc), limit, dist,
-                         initial or InitialState(), progress)
-        if fast is not None:
-            return fast.result(t, ref_q, maneuver, limit, opts.method, model.mode_labels)
-    rec = _Recorder(steps + 1, model.n_modes)
+            and hw.plain and (opts.method == "linear" or opts.integrator == "exp-rk4")):
+        rec = _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progress)
+    if rec is None:
+        rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, design.n_modes, progress)
+    hw.system(model, rec)
+    return rec.result(t, refs[0], maneuver, limit, opts.method, model.mode_labels)
+
+
+def _python_run(model, controller, opts, hw, t, refs, limit, initial, n_design, progress):
+    """The loop in Python: measure, estimate, command, delay, saturate, actuate, disturb, step."""
+    steps, dt = t.size - 1, float(t[1] - t[0])
+    ref_q, ref_rate, ref_acc = refs
+    if hw.wheels is not None:
+        plant = WheelPlant(model, dt, hw.wheels, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol)
+    else:
+        plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
+                                    expected_steps=steps, compile=opts.compile)
+    plant.reset(initial)
+    seen = _modal_view(model.n_modes, n_design)
+    rec = _Recorder(steps + 1, model.n_modes, hw)
     u = np.zeros(6)
+    queue = [np.zeros(3) for _ in range(hw.delay)]
     name = getattr(controller, "name", type(controller).__name__)
     for k in range(steps + 1):
         meas = plant.measure(float(t[k]))
-        out = controller(float(t[k]), seen(meas) if seen else meas, ReferenceSample(ref_q[k], ref_rate[k], ref_acc[k]))
+        view = hw.observe(k, meas, dt)
+        out = controller(float(t[k]), seen(view) if seen else view, ReferenceSample(ref_q[k], ref_rate[k], ref_acc[k]))
         command = np.asarray(out.torque, dtype=float)
         if command.shape != (3,) or not np.all(np.isfinite(command)):
             raise ValueError(f"controller {name!r} returned torque {out.torque!r}: need three finite values (N m)")
-        applied = np.clip(command, -limit, limit)
-        rec.store(k, meas, command, applied, out.info)
+        queue.append(np.clip(command, -limit, limit))
+        applied = queue.pop(0)
+        external = hw.torque_at(float(t[k]), meas.quaternion)
+        rec.store(k, meas, command, plant.delivers(applied), out.info)
+        rec.store_hardware(k, plant, hw, external)
         if k == steps:
             break
-        u[:3] = applied + dist
+        u[:3] = applied
         u[3:] = out.force
-        plant.step(u)
+        plant.step(u, external)
         if progress is not None:
             progress(k + 1, steps)
-    return rec.result(t, ref_q, maneuver, limit, opts.method, model.mode_labels)
+    return rec
 
 
-def _fast_run(model, controller, law, opts, t, refs, limit, dist, initial, progress):
+def _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progress):
     """The run through :class:`flexsat.closed_loop.ClosedLoopStepper` (compiled), or None when it
     is not compiled (then the Python loop, with the same result, is faster than the interpreter)."""
     from .closed_loop import ClosedLoopStepper
@@ -229,7 +275,7 @@ def _fast_run(model, controller, law, opts, t, refs, limit, dist, initial, progr
     if opts.compile == "never":
         return None
     try:  # "auto": only a library compiled already (compiling first would not repay itself in one run)
-        loop = ClosedLoopStepper(model, opts.method, dt, law, limit, dist,
+        loop = ClosedLoopStepper(model, opts.method, dt, law, limit, hw.constant_torque,
                                  compile="cached" if opts.compile == "auto" else opts.compile)
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None
@@ -241,7 +287,11 @@ def _fast_run(model, controller, law, opts, t, refs, limit, dist, initial, progr
     cmd, app = np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
     ref = np.column_stack(refs)
     loop.y[:] = initial.state(n)
-    loop.q[:] = (0.0, 0.0, 0.0, 1.0)
+    if opts.method == "linear":
+        loop.y[3:6] = np.deg2rad(initial.attitude_deg)
+        loop.q[:] = (0.0, 0.0, 0.0, 1.0)
+    else:
+        loop.q[:] = initial.quaternion
     for k in range(steps):
         ys[k], qs[k] = loop.y, loop.q
         loop.ref[:] = ref[k]
@@ -255,7 +305,9 @@ def _fast_run(model, controller, law, opts, t, refs, limit, dist, initial, progr
     ys[steps], qs[steps] = loop.y, loop.q
     if opts.method == "linear":
         qs = quat_from_rotvec(ys[:, 3:6])
-    rec = _Recorder(steps + 1, n)
+    rec = _Recorder(steps + 1, n, hw)
+    if "disturbance_torque" in rec.extra:
+        rec.extra["disturbance_torque"][:] = hw.constant_torque
     rec.quat, rec.pos, rec.vel = qs, ys[:, 0:3], ys[:, 6 + n : 9 + n]
     rec.body_rate, rec.modal, rec.modal_rate = ys[:, 9 + n : 12 + n], ys[:, 6 : 6 + n], ys[:, 12 + n :]
     rec.tips = rec.modal @ model.tip_matrix.T
@@ -338,7 +390,7 @@ def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: 
 class _Recorder:
     """Preallocated time series, filled once per control instant."""
 
-    def __init__(self, n_samples: int, n_modes: int) -> None:
+    def __init__(self, n_samples: int, n_modes: int, hw=None) -> None:
         self.n = n_samples
         self.quat = np.zeros((n_samples, 4))
         self.body_rate, self.pos, self.vel = (np.zeros((n_samples, 3)) for _ in range(3))
@@ -346,6 +398,21 @@ class _Recorder:
         self.modal, self.modal_rate = np.zeros((n_samples, n_modes)), np.zeros((n_samples, n_modes))
         self.tips = np.zeros((n_samples, 6))
         self.info: dict[str, np.ndarray] = {}
+        self.extra: dict[str, np.ndarray] = {}
+        self.momentum, self.energy = None, None
+        self.wheel_limit = None
+        if hw is not None:
+            if not hw.disturbances.constant or any(hw.disturbances.torque):
+                self.extra["disturbance_torque"] = np.zeros((n_samples, 3))
+            if hw.wheels is not None:
+                self.wheel_limit = hw.wheels.max_speed
+                for key in ("wheel_speed", "wheel_torque"):
+                    self.extra[key] = np.zeros((n_samples, hw.wheels.count))
+            if hw.mekf is not None:
+                self.extra["attitude_estimate"] = np.zeros((n_samples, 4))
+                for key in ("gyro_bias", "gyro_bias_estimate"):
+                    self.extra[key] = np.zeros((n_samples, 3))
+                self.extra["estimate_sigma"] = np.zeros((n_samples, 6))
 
     def store(self, k, meas, command, applied, info) -> None:
         self.quat[k] = meas.quaternion
@@ -362,6 +429,17 @@ class _Recorder:
                 self.info[key] = np.full(self.n, np.nan)
             self.info[key][k] = value
 
+    def store_hardware(self, k, plant, hw, external) -> None:
+        x = self.extra
+        if "disturbance_torque" in x:
+            x["disturbance_torque"][k] = external
+        if "wheel_speed" in x:
+            x["wheel_speed"][k], x["wheel_torque"][k] = plant.speed, plant.motor
+        if "attitude_estimate" in x:
+            x["attitude_estimate"][k] = hw.mekf.quaternion
+            x["gyro_bias"][k], x["gyro_bias_estimate"][k] = hw.true_bias, hw.mekf.bias
+            x["estimate_sigma"][k] = hw.mekf.sigma
+
     def result(self, t, ref_q, maneuver: Slew | None, limit, method, labels) -> SimulationResult:
         target = maneuver.final_rotvec if maneuver is not None else None
         return SimulationResult(
@@ -370,5 +448,6 @@ class _Recorder:
             velocity=self.vel, torque=self.torque, torque_command=self.command, modal=self.modal,
             modal_rate=self.modal_rate, tip_points=self.tips, info=self.info, target=target,
             maneuver_end=maneuver.duration if maneuver is not None else 0.0, torque_limit=limit, method=method,
-            mode_labels=labels,
+            mode_labels=labels, angular_momentum_inertial=self.momentum, energy=self.energy,
+            wheel_speed_limit=self.wheel_limit, **self.extra,
         )

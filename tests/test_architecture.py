@@ -17,7 +17,7 @@ LAYERS = {
     "core": {"flexsat." + m for m in (
         "params", "rotations", "spacecraft", "polynomials", "assembly", "modes", "classify", "shapes",
         "cantilever", "modal_identities", "sweep", "convergence", "reduced", "dynamics", "interface", "plants",
-        "stepper", "closed_loop",
+        "stepper", "closed_loop", "actuators", "sensors", "estimator", "disturbances", "hardware",
         "simulator", "maneuver", "result")},
     "controllers": {"controllers", "controllers.base", "controllers.design", "controllers.lqr", "controllers.mpc",
                     "controllers.pd", "controllers.shaping", "controllers.open_loop"},

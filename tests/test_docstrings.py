@@ -15,7 +15,8 @@ PUBLIC_MODULES = (
     "flexsat.modal_identities", "flexsat.sweep", "flexsat.convergence", "flexsat.reduced", "flexsat.dynamics",
     "flexsat.interface", "flexsat.plants", "flexsat.simulator", "flexsat.maneuver", "flexsat.result",
     "flexsat.scenario", "flexsat.run", "flexsat.controller_types", "flexsat.dispersions", "flexsat.campaign",
-    "flexsat.stepper", "flexsat.closed_loop",
+    "flexsat.stepper", "flexsat.closed_loop", "flexsat.actuators", "flexsat.sensors", "flexsat.estimator",
+    "flexsat.disturbances", "flexsat.hardware",
     "controllers.base", "controllers.design", "controllers.lqr", "controllers.mpc", "controllers.pd",
     "controllers.shaping", "controllers.open_loop",
 )

@@ -1,0 +1,153 @@
+"""The attitude-control hardware of one run: actuators, sensors, estimator, disturbances, delay.
+
+:class:`Hardware` gathers what ``[actuators]``, ``[sensors]``, ``[estimator]``,
+``[disturbances]`` and ``[controller] delay_steps`` ask for, checks the combination once, and
+gives the simulator's loop its four hooks: what the controller is shown (:meth:`Hardware.observe`:
+the truth, or the MEKF's attitude and gyro rate), the external torque
+(:meth:`Hardware.torque_at`), and, after the run, the whole system's inertial angular momentum
+and energy (:meth:`Hardware.system`, :func:`flexsat.dynamics.system_momentum_energy`).
+With every section at its default the hardware is ``plain`` and the run is today's ideal loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from .actuators import Actuators, ReactionWheels
+from .disturbances import Disturbances
+from .dynamics import system_momentum_energy
+from .estimator import MEKF, Estimator
+from .interface import Measurement
+from .params import ParameterError
+from .reduced import ReducedModel
+from .sensors import Sensors, SensorSuite
+
+__all__ = ["Hardware"]
+
+
+@dataclass
+class Hardware:
+    """The run's hardware (built by :meth:`build`).
+
+    Parameters
+    ----------
+    wheels : ReactionWheels or None
+    disturbances : Disturbances
+    inertia : ndarray, shape (3, 3)
+        Whole-spacecraft inertia about its centre of mass (gravity gradient), kg m^2.
+    delay : int
+        Computation delay, control intervals.
+    suite : SensorSuite or None
+    mekf : MEKF or None
+    last_gyro : ndarray, shape (3,), or None
+        The gyro output at the previous control instant (propagates the filter), rad/s.
+    true_bias : ndarray, shape (3,), or None
+        The gyro's true bias at the current control instant, rad/s.
+    """
+
+    wheels: ReactionWheels | None
+    disturbances: Disturbances
+    inertia: np.ndarray
+    delay: int = 0
+    suite: SensorSuite | None = None
+    mekf: MEKF | None = None
+    last_gyro: np.ndarray | None = None
+    true_bias: np.ndarray | None = None
+
+    @classmethod
+    def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
+              estimator: Estimator | None, disturbances: Disturbances | None,
+              extra_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Hardware:
+        """Check the combination and build the run's hardware.
+
+        Parameters
+        ----------
+        model : ReducedModel
+        opts : SimulationOptions
+        loop : ControlLoop
+        actuators, sensors, estimator, disturbances : optional
+            The sections (None: the default).
+        extra_torque : tuple of float
+            A constant torque added to ``disturbances.torque`` (the older ``disturbance_torque``), N m.
+        """
+        actuators = actuators or Actuators()
+        estimator = estimator or Estimator()
+        disturbances = disturbances or Disturbances()
+        if any(extra_torque):
+            total = tuple(float(a + b) for a, b in zip(disturbances.torque, extra_torque, strict=True))
+            disturbances = dataclasses.replace(disturbances, torque=total)
+        wheels = actuators.wheels
+        if wheels is not None and opts.method != "nonlinear":
+            raise ParameterError("type", actuators.type, "reaction wheels need [simulation] method = 'nonlinear' "
+                                 "(the linear model has no wheel states)")
+        inertia = model.attitude_matrices()[0][:3, :3]
+        out = cls(wheels, disturbances, inertia, loop.delay_steps)
+        if estimator.type == "mekf":
+            sensors = sensors or Sensors()
+            out.suite = SensorSuite(sensors, loop.dt)
+            out.mekf = MEKF(sensors.arw, sensors.rrw, sensors.star_tracker_sigma, estimator.sigma_bias0)
+        return out
+
+    @property
+    def plain(self) -> bool:
+        """True for the ideal loop: hub torque, true states, constant disturbance, no delay."""
+        return self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0
+
+    @property
+    def constant_torque(self) -> np.ndarray:
+        """The constant part of the external torque, N m."""
+        return np.array(self.disturbances.torque, dtype=float)
+
+    def torque_at(self, t: float, quaternion: np.ndarray) -> np.ndarray:
+        """The external torque over [t, t + dt) at the true attitude, N m, body axes.
+
+        Parameters
+        ----------
+        t : float
+            s.
+        quaternion : ndarray, shape (4,)
+        """
+        return self.disturbances.torque_at(t, quaternion, self.inertia)
+
+    def observe(self, k: int, meas: Measurement, dt: float) -> Measurement:
+        """What the controller sees at control instant k: the truth, or the MEKF's attitude and
+        the bias-corrected gyro rate (after propagating over the last interval and folding in a
+        star tracker attitude when one arrives).
+
+        Parameters
+        ----------
+        k : int
+        meas : Measurement
+            The true state.
+        dt : float
+            Control interval, s.
+        """
+        if self.mekf is None:
+            return meas
+        self.true_bias = self.suite.bias.copy()
+        gyro = self.suite.gyro(meas.body_rate)
+        if k == 0:
+            self.mekf.start(self.suite.acquire(meas.quaternion))
+        else:
+            self.mekf.propagate(self.last_gyro, dt)
+        fix = self.suite.star_tracker(k, meas.quaternion)
+        if fix is not None and k > 0:
+            self.mekf.update(fix)
+        self.last_gyro = gyro
+        return dataclasses.replace(meas, quaternion=self.mekf.quaternion.copy(), body_rate=self.mekf.rate(gyro))
+
+    def system(self, model: ReducedModel, rec) -> None:
+        """Fill the recorder's whole-system inertial angular momentum and energy.
+
+        Parameters
+        ----------
+        model : ReducedModel
+        rec : the simulator's recorder
+        """
+        w = self.wheels
+        rec.momentum, rec.energy = system_momentum_energy(
+            model, rec.quat, rec.pos, rec.vel, rec.body_rate, rec.modal, rec.modal_rate,
+            None if w is None else w.axes, 0.0 if w is None else w.inertia, rec.extra.get("wheel_speed"))

@@ -1,0 +1,157 @@
+"""Attitude sensors: a star tracker and a rate-integrating gyro (the ``[sensors]`` section).
+
+Gyro (Farrenkopf's model, as Markley & Crassidis, *Fundamentals of Spacecraft Attitude
+Determination and Control*, 2014, Sect. 4.7.1), sampled once per control interval dt:
+
+    omega_m = (1 + s) omega + beta + sqrt(sigma_v^2 / dt) n_v,
+    beta_k+1 = beta_k + sqrt(sigma_u^2 dt) n_u,
+
+with s the scale-factor error, beta the bias (starting at ``gyro_bias_deg_per_h``), sigma_v the
+angle random walk (ARW) and sigma_u the rate random walk (RRW, the bias instability), n_v, n_u
+independent standard normal vectors.
+
+Star tracker: at ``star_tracker_rate_hz`` (at most the controller rate) it reports
+q_m = q(t - delay) * exp(n_st), n_st ~ N(0, sigma_st^2 I) per body axis, the delay rounded to
+whole control intervals.
+
+Everything is drawn from one ``numpy.random.Generator`` seeded with ``seed``: a run is reproducible.
+
+>>> import numpy as np
+>>> suite = SensorSuite(Sensors(seed=1), dt=0.1)
+>>> rate = suite.gyro(np.zeros(3))
+>>> bool(np.allclose(rate, suite.bias, atol=1e-4))
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import ParameterError, non_negative, param, positive, validate
+from .rotations import quat_from_rotvec, quat_multiply
+
+__all__ = ["Sensors", "SensorSuite"]
+
+DEG_PER_H = math.radians(1.0) / 3600.0  # rad/s
+ARW_UNIT = math.radians(1.0) / 60.0  # deg/sqrt(h) -> rad/sqrt(s)
+RRW_UNIT = math.radians(1.0) / 3600.0 / 60.0  # deg/h/sqrt(h) -> rad/s^(3/2)
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """Star tracker and gyro errors: the ``[sensors]`` section.
+
+    Parameters
+    ----------
+    star_tracker_noise_deg : float
+        Star tracker noise, 1 sigma per axis, deg.
+    star_tracker_rate_hz : float
+        Star tracker update rate, Hz (at most the controller rate).
+    star_tracker_delay_s : float
+        Age of a star tracker attitude when it arrives, s (rounded to control intervals).
+    gyro_bias_deg_per_h : tuple of float
+        Initial gyro bias per body axis, deg/h.
+    gyro_arw_deg_per_sqrt_h : float
+        Angle random walk sigma_v, deg/sqrt(h).
+    gyro_rrw_deg_per_h_per_sqrt_h : float
+        Rate random walk (bias instability) sigma_u, deg/h/sqrt(h).
+    gyro_scale_factor_ppm : tuple of float
+        Scale-factor error per axis, parts per million.
+    seed : int
+        Seed of the noise.
+    """
+
+    star_tracker_noise_deg: float = param(0.002, "deg", "star tracker noise, 1 sigma per axis", positive)
+    star_tracker_rate_hz: float = param(5.0, "Hz", "star tracker update rate", positive)
+    star_tracker_delay_s: float = param(0.0, "s", "star tracker measurement age", non_negative)
+    gyro_bias_deg_per_h: tuple[float, float, float] = param((1.0, -0.5, 0.8), "deg/h", "initial gyro bias per axis")
+    gyro_arw_deg_per_sqrt_h: float = param(0.01, "deg/sqrt(h)", "gyro angle random walk", non_negative)
+    gyro_rrw_deg_per_h_per_sqrt_h: float = param(0.01, "deg/h/sqrt(h)", "gyro rate random walk (bias "
+                                                 "instability)", non_negative)
+    gyro_scale_factor_ppm: tuple[float, float, float] = param((0.0, 0.0, 0.0), "ppm", "gyro scale-factor error")
+    seed: int = param(0, "", "noise seed", non_negative)
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    @property
+    def star_tracker_sigma(self) -> float:
+        """sigma_st, rad."""
+        return math.radians(self.star_tracker_noise_deg)
+
+    @property
+    def arw(self) -> float:
+        """sigma_v, rad/sqrt(s)."""
+        return self.gyro_arw_deg_per_sqrt_h * ARW_UNIT
+
+    @property
+    def rrw(self) -> float:
+        """sigma_u, rad/s^(3/2)."""
+        return self.gyro_rrw_deg_per_h_per_sqrt_h * RRW_UNIT
+
+
+class SensorSuite:
+    """The sensors of one run: draws the gyro and star tracker outputs from the true state.
+
+    Parameters
+    ----------
+    sensors : Sensors
+    dt : float
+        Control interval (the gyro's sample interval), s.
+    """
+
+    def __init__(self, sensors: Sensors, dt: float) -> None:
+        if sensors.star_tracker_rate_hz > 1.0 / dt * (1 + 1e-9):
+            raise ParameterError("star_tracker_rate_hz", sensors.star_tracker_rate_hz,
+                                 f"must be <= the controller rate ({1.0 / dt:g} Hz)")
+        self.spec, self.dt = sensors, float(dt)
+        self.rng = np.random.default_rng(sensors.seed)
+        self.bias = np.array(sensors.gyro_bias_deg_per_h) * DEG_PER_H
+        self.scale = 1.0 + 1e-6 * np.array(sensors.gyro_scale_factor_ppm)
+        self.period = max(1, int(round(1.0 / (sensors.star_tracker_rate_hz * dt))))
+        self.delay = int(round(sensors.star_tracker_delay_s / dt))
+        self.history: list[np.ndarray] = []
+
+    def gyro(self, body_rate: np.ndarray) -> np.ndarray:
+        """The gyro output for the true body rate (rad/s), then the bias walks one interval.
+
+        Parameters
+        ----------
+        body_rate : ndarray, shape (3,)
+            rad/s.
+        """
+        spec = self.spec
+        out = self.scale * body_rate + self.bias + spec.arw / math.sqrt(self.dt) * self.rng.standard_normal(3)
+        self.bias = self.bias + spec.rrw * math.sqrt(self.dt) * self.rng.standard_normal(3)
+        return out
+
+    def acquire(self, quaternion: np.ndarray) -> np.ndarray:
+        """One star tracker attitude of the true ``quaternion`` now (the estimator's first fix).
+
+        Parameters
+        ----------
+        quaternion : ndarray, shape (4,)
+        """
+        noise = self.spec.star_tracker_sigma * self.rng.standard_normal(3)
+        return quat_multiply(np.asarray(quaternion, dtype=float), quat_from_rotvec(noise))
+
+    def star_tracker(self, k: int, quaternion: np.ndarray) -> np.ndarray | None:
+        """The star tracker's attitude at control instant k (None between its updates or before its
+        first delayed sample arrives); ``quaternion`` is the true attitude now.
+
+        Parameters
+        ----------
+        k : int
+            Control instant.
+        quaternion : ndarray, shape (4,)
+        """
+        self.history.append(np.asarray(quaternion, dtype=float).copy())
+        if len(self.history) > self.delay + 1:
+            self.history.pop(0)
+        if k % self.period or k < self.delay:
+            return None
+        noise = self.spec.star_tracker_sigma * self.rng.standard_normal(3)
+        return quat_multiply(self.history[0], quat_from_rotvec(noise))
