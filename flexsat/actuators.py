@@ -155,6 +155,17 @@ class ReactionWheels:
         """n_w."""
         return self.axes.shape[1]
 
+    def authority(self) -> tuple[np.ndarray, np.ndarray]:
+        """The largest torque (N m) and momentum (N m s) the set can deliver about each body axis
+        with the minimum-norm distribution: max_torque / max|A^+ e_i| and J max_speed / max|A^+ e_i|.
+
+        Returns
+        -------
+        torque, momentum : ndarray, shape (3,)
+        """
+        share = np.abs(np.linalg.pinv(self.axes)).max(axis=0)  # max_i |(A^+ e_j)_i| per axis j
+        return self.max_torque / share, self.inertia * self.max_speed / share
+
     def friction(self, speed: np.ndarray) -> np.ndarray:
         """f = b Omega + c tanh(Omega / 0.01 rad/s), N m, per wheel.
 

@@ -3,7 +3,8 @@
 The MEKF (Markley 2003; Markley & Crassidis 2014, Sect. 6.2.4, Table 6.3) estimates the attitude
 q and the gyro bias beta. The attitude error is a body-frame rotation vector dtheta with
 q = q_hat * exp(dtheta), so the filter stays valid at any attitude; the error state is
-x = [dtheta, dbeta] (6). Per control interval dt, with the gyro output omega_m:
+x = [dtheta, dbeta] (6). Per control interval dt, with omega_m the mean of the gyro samples at
+its two ends (second-order accurate while the spacecraft accelerates):
 
     omega_hat = omega_m - beta_hat,   q_hat <- q_hat * exp(omega_hat dt),
     Phi = [[exp(-[omega_hat x] dt), -I dt], [0, I]],

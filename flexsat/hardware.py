@@ -43,7 +43,7 @@ class Hardware:
     suite : SensorSuite or None
     mekf : MEKF or None
     last_gyro : ndarray, shape (3,), or None
-        The gyro output at the previous control instant (propagates the filter), rad/s.
+        The gyro sample at the previous control instant, rad/s.
     true_bias : ndarray, shape (3,), or None
         The gyro's true bias at the current control instant, rad/s.
     """
@@ -113,9 +113,11 @@ class Hardware:
         return self.disturbances.torque_at(t, quaternion, self.inertia)
 
     def observe(self, k: int, meas: Measurement, dt: float) -> Measurement:
-        """What the controller sees at control instant k: the truth, or the MEKF's attitude and
-        the bias-corrected gyro rate (after propagating over the last interval and folding in a
-        star tracker attitude when one arrives).
+        """What the controller sees at control instant k: the truth, or the MEKF's attitude and the
+        bias-corrected gyro rate. The gyro is sampled at the control instants; the filter
+        propagates over the last interval with the mean of its last two samples (second-order
+        accurate while the spacecraft accelerates) and folds in a star tracker attitude when one
+        arrives.
 
         Parameters
         ----------
@@ -132,7 +134,7 @@ class Hardware:
         if k == 0:
             self.mekf.start(self.suite.acquire(meas.quaternion))
         else:
-            self.mekf.propagate(self.last_gyro, dt)
+            self.mekf.propagate(0.5 * (self.last_gyro + gyro), dt)
         fix = self.suite.star_tracker(k, meas.quaternion)
         if fix is not None and k > 0:
             self.mekf.update(fix)

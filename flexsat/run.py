@@ -24,7 +24,8 @@ __all__ = ["RunOutput", "run_scenario"]
 def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
     """What the run cannot meet, known before it starts: the rigid torque the reference needs
     (Euler's equation with the whole spacecraft's inertia about its centre of mass) against the
-    limit, and a run estimated to take longer than a minute.
+    limit and the wheels' torque, the slew's momentum against the wheels' capacity, and a run
+    estimated to take longer than a minute.
 
     Parameters
     ----------
@@ -39,6 +40,10 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
             out.append(f"the nonlinear run is estimated at {cost / 60:.3g} min with {sim.integrator} (highest kept "
                        f"mode {model.omega.max() / (2 * np.pi):.3g} Hz sets its step); integrator = 'Radau' or "
                        "method = 'linear' is faster for a stiff model")
+    wheels = scenario.actuators.wheels
+    if wheels is not None and sim.integrator == "exp-rk4":
+        out.append("reaction wheels: the nonlinear plant is integrated with DOP853 (exp-rk4 has no wheel states); "
+                   "set [simulation] integrator to choose the solve_ivp method")
     slew = scenario.maneuver
     if slew is None:
         return out
@@ -46,9 +51,19 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
     t = np.linspace(0.0, slew.duration, 2001)
     peak = np.abs(slew.required_torque(inertia, t)).max(axis=0)
     limit = scenario.controller.loop.torque_limit
-    return out + [f"peak reference torque {peak[i]:.3g} N m about {axis} exceeds the {limit[i]:.3g} N m limit: "
+    out += [f"peak reference torque {peak[i]:.3g} N m about {axis} exceeds the {limit[i]:.3g} N m limit: "
             f"the {slew.duration:g} s slew cannot be followed (lengthen it or raise torque_limit)"
             for i, axis in enumerate("xyz") if peak[i] > limit[i]]
+    if wheels is not None:
+        torque, momentum = wheels.authority()
+        need = np.abs(slew.references(t)[1] @ inertia.T).max(axis=0)  # I omega_ref, N m s
+        out += [f"peak reference torque {peak[i]:.3g} N m about {axis} exceeds the wheels' {torque[i]:.3g} N m "
+                f"about that axis (max_torque {wheels.max_torque:g} N m per wheel)"
+                for i, axis in enumerate("xyz") if peak[i] > torque[i]]
+        out += [f"the slew's peak momentum {need[i]:.3g} N m s about {axis} exceeds the wheels' {momentum[i]:.3g} "
+                f"N m s about that axis (max_speed_rpm {scenario.actuators.max_speed_rpm:g})"
+                for i, axis in enumerate("xyz") if need[i] > momentum[i]]
+    return out
 
 
 def run_warnings(scenario: Scenario, result: SimulationResult, metrics: Metrics) -> list[str]:
@@ -70,6 +85,9 @@ def run_warnings(scenario: Scenario, result: SimulationResult, metrics: Metrics)
     if extra.get("solve_overruns"):
         out.append(f"MPC solve time exceeded the {dt:g} s control period at {extra['solve_overruns']} steps "
                    f"(max {1e3 * extra['solve_time_max_s']:.3g} ms)")
+    if extra.get("peak_wheel_speed_fraction", 0.0) >= 0.999:
+        out.append(f"a reaction wheel reached its {scenario.actuators.max_speed_rpm:g} rpm limit: it delivered no "
+                   "more torque in that direction")
     if extra.get("fallback_steps"):
         out.append(f"MPC fell back to saturated LQR at {extra['fallback_steps']} steps (QP not solved)")
     if extra.get("tip_bound_active_steps"):
@@ -174,9 +192,11 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     controller = scenario.controller.build()
     loop, sim = scenario.controller.loop, scenario.simulation
     result = simulate(model, controller, scenario.maneuver, scenario.t_final, loop.rate_hz, loop.torque_limit,
-                      method=sim.method, integrator=sim.integrator, rtol=sim.rtol, atol=sim.atol,
-                      disturbance_torque=sim.disturbance_torque, progress=progress, design_model=design,
-                      compile=sim.compile)
+                      method=sim.method, initial=scenario.initial, integrator=sim.integrator, rtol=sim.rtol,
+                      atol=sim.atol, disturbance_torque=sim.disturbance_torque, progress=progress,
+                      design_model=design, compile=sim.compile, delay_steps=loop.delay_steps,
+                      actuators=scenario.actuators, sensors=scenario.sensors, estimator=scenario.estimator,
+                      disturbances=scenario.disturbances)
     window = scenario.output.window
     metrics = result.metrics(scenario.output.pointing_tolerance_deg, window)
     late = run_warnings(scenario, result, metrics)

@@ -11,6 +11,11 @@ section         dataclass                                     feeds
 [maneuver]      :class:`flexsat.maneuver.Slew`                the reference
 [controller]    :class:`ControllerSpec` (type, loop, params)  ``CONTROLLERS[type](params)``
 [simulation]    :class:`flexsat.simulator.SimulationOptions`  ``simulate``
+[initial]       :class:`flexsat.plants.InitialState`          the state at t = 0
+[actuators]     :class:`flexsat.actuators.Actuators`          ideal torque or reaction wheels
+[sensors]       :class:`flexsat.sensors.Sensors`              star tracker and gyro errors
+[estimator]     :class:`flexsat.estimator.Estimator`          truth or the MEKF
+[disturbances]  :class:`flexsat.disturbances.Disturbances`    external torques
 [output]        :class:`OutputSpec`                           ``SimulationResult.metrics``
 ==============  ============================================  =====================================
 
@@ -37,11 +42,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .actuators import Actuators
 from .controller_types import CONTROLLERS
 from .dispersions import Dispersions
+from .disturbances import Disturbances
+from .estimator import Estimator
 from .maneuver import Slew
 from .params import ParameterError, as_dict, field_names, from_table, param, positive, unknown_key, validate
+from .plants import InitialState
 from .reduced import ModelSpec
+from .sensors import Sensors
 from .simulator import ControlLoop, SimulationOptions
 from .spacecraft import PARAMETERS, Spacecraft
 
@@ -192,6 +202,11 @@ class Scenario:
         has no target and reports no pointing metrics.
     controller : ControllerSpec
     simulation : SimulationOptions
+    initial : InitialState
+    actuators : Actuators
+    sensors : Sensors
+    estimator : Estimator
+    disturbances : Disturbances
     output : OutputSpec
     design : DesignSpec, optional
         What the controller designs on (None: the truth model).
@@ -208,6 +223,11 @@ class Scenario:
     maneuver: Slew | None = field(default_factory=Slew)
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     simulation: SimulationOptions = field(default_factory=SimulationOptions)
+    initial: InitialState = field(default_factory=InitialState)
+    actuators: Actuators = field(default_factory=Actuators)
+    sensors: Sensors = field(default_factory=Sensors)
+    estimator: Estimator = field(default_factory=Estimator)
+    disturbances: Disturbances = field(default_factory=Disturbances)
     output: OutputSpec = field(default_factory=OutputSpec)
     design: DesignSpec | None = None
     dispersions: Dispersions = field(default_factory=Dispersions)
@@ -226,7 +246,8 @@ class Scenario:
             "spacecraft": self.spacecraft.parameters(), "model": as_dict(self.model),
             "maneuver": as_dict(self.maneuver) if self.maneuver is not None else None,
             "controller": self.controller.to_dict(),
-            "simulation": {**as_dict(self.simulation), "t_final": self.t_final}, "output": as_dict(self.output),
+            "simulation": {**as_dict(self.simulation), "t_final": self.t_final},
+            **{name: as_dict(getattr(self, name)) for name in HARDWARE_SECTIONS}, "output": as_dict(self.output),
             "design": dict(self.design.overrides) if self.design is not None else None,
             "dispersions": self.dispersions.to_dict(),
         }
@@ -246,8 +267,15 @@ SECTIONS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "maneuver": lambda t: from_table(Slew, t),
     "controller": ControllerSpec.from_table,
     "simulation": lambda t: from_table(SimulationOptions, t),
+    "initial": lambda t: from_table(InitialState, t),
+    "actuators": lambda t: from_table(Actuators, t),
+    "sensors": lambda t: from_table(Sensors, t),
+    "estimator": lambda t: from_table(Estimator, t),
+    "disturbances": lambda t: from_table(Disturbances, t),
     "output": lambda t: from_table(OutputSpec, t),
 }
+#: The sections of the attitude-control hardware (each optional, defaults unchanged).
+HARDWARE_SECTIONS = ("initial", "actuators", "sensors", "estimator", "disturbances")
 TOP_LEVEL = ("name", "description", *SECTIONS, "design", "dispersions")
 
 
@@ -289,6 +317,16 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         if sections["simulation"].t_final is None:
             raise ScenarioError(f"{source}: [simulation] t_final: give the run length (s); with a torque "
                                 "profile and no [maneuver] there is no slew duration to default it from")
+    old = sections["simulation"].disturbance_torque
+    if any(old):  # the older home of the constant torque: moved to [disturbances]
+        if any(sections["disturbances"].torque):
+            raise ScenarioError(f"{source}: [simulation] disturbance_torque and [disturbances] torque are both set: "
+                                "give the constant torque once, in [disturbances] torque")
+        sections["disturbances"] = dataclasses.replace(sections["disturbances"], torque=old)
+        sections["simulation"] = dataclasses.replace(sections["simulation"], disturbance_torque=(0.0, 0.0, 0.0))
+    if sections["estimator"].type == "truth" and "sensors" in data:
+        raise ScenarioError(f"{source}: [sensors] is given but [estimator] type = 'truth' would ignore it: "
+                            "set [estimator] type = 'mekf' (or remove [sensors])")
     scenario = Scenario(name=name, description=description, source=source, **sections)
     for section in ("design", "dispersions"):
         table = data.get(section)

@@ -1,7 +1,7 @@
 """Attitude sensors: a star tracker and a rate-integrating gyro (the ``[sensors]`` section).
 
 Gyro (Farrenkopf's model, as Markley & Crassidis, *Fundamentals of Spacecraft Attitude
-Determination and Control*, 2014, Sect. 4.7.1), sampled once per control interval dt:
+Determination and Control*, 2014, Sect. 4.7.1), sampled at each control instant (interval dt):
 
     omega_m = (1 + s) omega + beta + sqrt(sigma_v^2 / dt) n_v,
     beta_k+1 = beta_k + sqrt(sigma_u^2 dt) n_u,

@@ -103,7 +103,8 @@ class SimulationOptions:
     rtol, atol : float
         ``solve_ivp`` tolerances.
     disturbance_torque : tuple of float
-        Constant external torque on the hub, body axes, N m, unseen by the controller.
+        Constant external torque on the hub, body axes, N m, unseen by the controller (the older
+        key: a scenario moves it to ``[disturbances] torque``).
     compile : str
         exp-rk4's compiled stepper: "auto" (compile when the run repays it, or a library of this
         size is cached), "always" or "never" (casadi's interpreter).
