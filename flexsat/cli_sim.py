@@ -74,8 +74,20 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
         body = (f"final pointing error {m.final_pointing_error_deg:.2g} deg, {settle} (to {m.pointing_tolerance_deg:g}"
                 f" deg), max tracking error {m.max_tracking_error_deg:.2g} deg")
     residual = (f"{1e3 * m.residual_tip_amplitude_m:.3f} mm" if m.residual_tip_amplitude_m is not None else "n/a")
-    print(f"{head} | {body}, residual tip {residual}, peak torque {m.max_torque_nm:.3f} N m -> {out}")
+    print(f"{head} | {body}, residual tip {residual}, peak torque {m.max_torque_nm:.3f} N m{_hardware_text(m)}"
+          f" -> {out}")
     return 0
+
+
+def _hardware_text(m) -> str:
+    """The wheel and estimator metrics of the summary line (empty without that hardware)."""
+    extra, parts = m.extra, []
+    if "peak_wheel_speed_fraction" in extra:
+        parts.append(f"peak wheel speed {100 * extra['peak_wheel_speed_fraction']:.1f} % of limit")
+    if "estimation_error_max_deg" in extra:
+        parts.append(f"max estimation error {extra['estimation_error_max_deg']:.2g} deg, final bias error "
+                     f"{extra['final_bias_error_deg_per_h']:.2g} deg/h")
+    return "".join(", " + p for p in parts)
 
 
 def write_run(run, out: Path, rerun: str | None, extra: dict) -> None:
