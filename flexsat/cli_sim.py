@@ -192,6 +192,67 @@ def _recording_problem(path: Path) -> str | None:
     return None
 
 
+def viewer_url(web_port: int, grpc_port: int, host: str = "127.0.0.1") -> str:
+    """The web viewer's address for a recording served on ``grpc_port``, with the WebGL renderer
+    (the default WebGPU path fails on software-rendered browsers: "createBuffer failed").
+
+    Parameters
+    ----------
+    web_port, grpc_port : int
+    host : str
+    """
+    from urllib.parse import quote
+
+    return f"http://{host}:{web_port}/?url={quote(f'rerun+http://{host}:{grpc_port}/proxy', safe='')}&renderer=webgl"
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Linux: the viewer gets SIGTERM when flexsat dies, even by SIGKILL (prctl PR_SET_PDEATHSIG)."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+def viewer_command() -> list[str]:
+    """The rerun viewer executable: rerun-sdk's bundled binary itself (so that stopping it stops the
+    servers; ``python -m rerun`` would run it as a grandchild), or ``python -m rerun`` without it."""
+    import importlib.util
+    import os
+    import sys
+
+    if os.environ.get("RERUN_CLI_PATH"):
+        return [os.environ["RERUN_CLI_PATH"]]
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin:
+        binary = Path(spec.origin).parent / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
+        if binary.is_file():
+            return [str(binary)]
+    return [sys.executable, "-m", "rerun"]
+
+
+def _stop(child) -> None:
+    """End the viewer and anything it started (its own process group), politely then firmly."""
+    import os
+    import signal
+    import subprocess
+
+    if child.poll() is not None:
+        return
+    try:
+        os.killpg(child.pid, signal.SIGTERM)
+    except (ProcessLookupError, PermissionError, AttributeError):
+        child.terminate()
+    try:
+        child.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        child.wait()
+
+
 def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
     import os
     import subprocess
@@ -203,10 +264,15 @@ def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
     problem = _recording_problem(path)
     if problem:
         raise usage_error(f"flexsat replay: error: {args.file!r}: {problem}")
+    for name in ("port", "grpc_port"):
+        if not 1 <= getattr(args, name) <= 65535:
+            raise usage_error(f"flexsat replay: error: --{name.replace('_', '-')} {getattr(args, name)}: "
+                              "must be a port number in 1..65535")
     # The viewer is a desktop window: it needs a display (X11/Wayland) or a browser (--web-viewer)
-    cmd = [sys.executable, "-m", "rerun", str(path), "--bind", args.bind]
+    cmd = [*viewer_command(), str(path), "--bind", args.bind]
     if args.web:
-        cmd += ["--web-viewer", "--web-viewer-port", str(args.port)]
+        cmd += ["--web-viewer", "--web-viewer-port", str(args.port), "--port", str(args.grpc_port),
+                "--renderer", "webgl"]
     if args.print_command:
         print(" ".join(cmd))
         return 0
@@ -214,7 +280,15 @@ def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
                                                                   or os.environ.get("WAYLAND_DISPLAY")):
         raise usage_error(f"flexsat replay: error: no display (DISPLAY and WAYLAND_DISPLAY are unset): use --web "
                           f"to serve the web viewer, or copy {path.name} to a desktop and run `rerun {path.name}`")
-    return subprocess.call(cmd)
+    if args.web:
+        host = "127.0.0.1" if args.bind in ("127.0.0.1", "0.0.0.0", "::") else args.bind
+        print(f"serving {path.name}: open {viewer_url(args.port, args.grpc_port, host)}  (Ctrl-C stops it)", flush=True)
+    linux = sys.platform.startswith("linux")
+    child = subprocess.Popen(cmd, preexec_fn=_die_with_parent if linux else None, start_new_session=linux)
+    try:
+        return child.wait()
+    finally:  # Ctrl-C or SIGTERM (flexsat.cli turns it into KeyboardInterrupt): the viewer ends with us
+        _stop(child)
 
 
 def register(sub, add_spacecraft_options, add_truncation_options, usage_error, progress_cls,
@@ -253,5 +327,6 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--bind", default="127.0.0.1",
                    help="address the viewer's servers listen on (127.0.0.1; 0.0.0.0 for every interface)")
     p.add_argument("--port", type=int, default=9090, help="web viewer HTTP port with --web (9090)")
+    p.add_argument("--grpc-port", type=int, default=9876, help="port the recording is served on with --web (9876)")
     p.set_defaults(func=lambda a: _cmd_replay(a, usage_error))
 

@@ -3,25 +3,36 @@
 The only module of flexsat that imports ``rerun`` (lazily, inside the functions), so the numerical
 core works without it. Everything is sent with the batch API (``send_columns``) on one
 ``sim_time`` timeline; mesh topology is logged static and vertex positions per step. A recording is
-written to a temporary file beside the target and moved into place only when complete.
+written to a temporary file beside the target and moved into place only when complete, with its
+default blueprint embedded (:func:`simulation_blueprint`): what the viewer shows first.
+
+What is plotted is in engineering units (deg, deg/s, mm, rpm, deg/h; the unit is in each view's
+name); the data files (``timeseries.npz``) stay SI. Each vector is one entity holding its three
+axes as named, coloured series (``rr.SeriesLines``).
 
 Entity tree of a simulation recording
 -------------------------------------
-``world/hub``                 Transform3D (hub position, attitude quaternion) per step
-``world/hub/body``            Boxes3D, the cubic hub (static, follows world/hub)
+``world/hub``                    Transform3D (hub position, attitude quaternion) per step
+``world/hub/body``               Boxes3D, the cubic hub (static, follows world/hub)
 ``world/panel_right``,
-``world/panel_left``          Mesh3D in world coordinates: the undeformed panel moved with the hub
-                              plus the elastic deflection (modal superposition, Eq. 21) times
-                              ``exaggeration``
-``plots/attitude/{x,y,z}``    hub rotation vector, deg (and ``plots/reference``, ``plots/attitude_error``)
-``plots/pointing_error_deg``  angle to the target, deg
-``plots/rates/{x,y,z}``       body rates, deg/s
-``plots/torque/{x,y,z}``      applied torque, N m (``plots/torque_command``: before saturation;
-                              ``plots/saturated/{x,y,z}``: 1 when saturated)
-``plots/tip/<point>``         elastic tip deflections, m
-``plots/modal/eta_<k>``       modal coordinates
-``plots/controller/<key>``    controller diagnostics (e.g. MPC ``solve_time_s``, ``fallback``)
-``meta``                      TextDocument (JSON): exaggeration, mode labels, grid, units
+``world/panel_left``             Mesh3D in world coordinates: the undeformed panel moved with the hub
+                                 plus the elastic deflection (modal superposition, Eq. 21) times
+                                 ``exaggeration``
+``plots/pointing/error``         angle to the target, deg; ``plots/pointing/tolerance`` the tolerance
+``plots/attitude/{attitude,reference,error}``  rotation vectors (x, y, z), deg
+``plots/rates``                  body rates (x, y, z), deg/s
+``plots/torque/{applied,command}``  torque (x, y, z), N m; ``plots/torque/limit`` +-limit
+``plots/tip/{right,left}``       elastic deflection at the two tip centres, mm
+``plots/tip_points/<point>``     every tip point, mm
+``plots/modal/energy``           modal energy (eta'^2 + omega^2 eta^2) / 2 per kept mode, J
+``plots/modal/eta``              modal coordinates, kg^1/2 m
+``plots/controller/<key>``       controller diagnostics (MPC ``solve_time_ms`` with
+                                 ``control_period_ms``, ``fallback``), ``saturated`` (1: at the limit)
+``plots/wheels/{speed,limit}``   wheel speeds, rpm (with reaction wheels); ``plots/wheels/torque`` N m
+``plots/estimator/error``        truth against the MEKF estimate, deg (``error_3sigma`` its 3 sigma)
+``plots/estimator/bias/{true,estimate}``  gyro bias, deg/h
+``plots/system/momentum``        whole-system inertial angular momentum, N m s; ``plots/system/energy``, J
+``meta``                         TextDocument (JSON): exaggeration, mode labels, grid, units
 """
 
 from __future__ import annotations
@@ -37,7 +48,7 @@ from .io import atomic_path
 from .modes import GlobalModes
 from .reduced import TIP_POINTS, deflection_matrix
 
-__all__ = ["write_simulation", "write_mode_animation"]
+__all__ = ["write_simulation", "write_mode_animation", "simulation_blueprint"]
 
 TIMELINE = "sim_time"
 
@@ -97,25 +108,154 @@ def panel_vertices(quaternion: np.ndarray, position: np.ndarray, deflection: np.
     return np.einsum("nij,nvj->nvi", rot, body) + position[:, None, :]
 
 
-def _scalars(rec, rr, path: str, times: np.ndarray, values: np.ndarray) -> None:
-    rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
-                     columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
-
-
-def _open(rr, application: str, path: Path):
-    rec = rr.RecordingStream(application)
-    rec.save(str(path))
-    return rec
-
-
 def _close(rec) -> None:
     rec.flush()
     rec.disconnect()
 
 
+AXES = ("x", "y", "z")
+AXIS_COLORS = ([220, 60, 60], [60, 170, 60], [60, 100, 230])
+
+
+def _series(rec, rr, path: str, times: np.ndarray, values: np.ndarray, names=None, colors=None, width=None) -> None:
+    """One entity of one or more scalar series (columns of ``values``), styled once (static)."""
+    values = np.asarray(values, dtype=float)
+    values = values[:, None] if values.ndim == 1 else values
+    if names is not None or colors is not None:
+        rec.log(path, rr.SeriesLines(names=names, colors=colors, widths=width), static=True)
+    rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                     columns=rr.Scalars.columns(scalars=values))
+
+
+def _vector(rec, rr, path: str, t: np.ndarray, values: np.ndarray, label: str) -> None:
+    _series(rec, rr, path, t, values, [f"{label} {a}" for a in AXES], list(AXIS_COLORS))
+
+
+def _log_panels(rec, rr, run, t, exaggeration, grid) -> None:
+    res, model = run.result, run.model
+    sc = model.modes.spacecraft
+    x, y, tri = panel_grid(sc.panel.length, sc.panel.half_width, *grid)
+    idx = [rr.TimeColumn(TIMELINE, duration=t)]
+    for side, panel in ((1.0, "right"), (-1.0, "left")):
+        defl = res.modal @ deflection_matrix(model.modes, model.panel_coefficients, side * x, y, panel).T
+        verts = panel_vertices(res.quaternion, res.position, defl, x, y, side, sc.hub.half_side, exaggeration)
+        entity = f"world/panel_{panel}"
+        rec.log(entity, rr.Mesh3D(vertex_positions=verts[0], triangle_indices=tri,
+                                  vertex_colors=np.tile([[70, 110, 200]], (x.size, 1))), static=True)
+        rec.send_columns(entity, indexes=idx, columns=rr.Mesh3D.columns(
+            vertex_positions=verts.reshape(-1, 3)).partition([x.size] * t.size))
+
+
+def _log_signals(rec, rr, run, t) -> None:
+    """The time series of the module docstring's tree, in engineering units."""
+    res, model = run.result, run.model
+    deg = np.rad2deg
+    _series(rec, rr, "plots/pointing/error", t, res.pointing_error_deg(), ["pointing error"], [[230, 120, 30]])
+    tol = run.metrics.pointing_tolerance_deg
+    _series(rec, rr, "plots/pointing/tolerance", t, np.full(t.size, tol), [f"tolerance {tol:g} deg"], [[150] * 3], 1.0)
+    _vector(rec, rr, "plots/attitude/attitude", t, deg(res.attitude), "attitude")
+    _vector(rec, rr, "plots/attitude/reference", t, deg(res.reference), "reference")
+    _vector(rec, rr, "plots/attitude/error", t, deg(res.attitude_error), "error")
+    _vector(rec, rr, "plots/rates", t, deg(res.body_rate), "rate")
+    _vector(rec, rr, "plots/torque/applied", t, res.torque, "T")
+    _vector(rec, rr, "plots/torque/command", t, res.torque_command, "T command")
+    limit = np.asarray(res.torque_limit, dtype=float)
+    _series(rec, rr, "plots/torque/limit", t, np.tile(np.r_[limit.max(), -limit.max()], (t.size, 1)),
+            ["+limit", "-limit"], [[150] * 3, [150] * 3], 1.0)
+    _series(rec, rr, "plots/tip/right", t, 1e3 * res.tip_deflection[:, 0], ["right tip"], [[70, 110, 200]])
+    _series(rec, rr, "plots/tip/left", t, 1e3 * res.tip_deflection[:, 1], ["left tip"], [[200, 110, 70]])
+    for j, (name, *_rest) in enumerate(TIP_POINTS):
+        _series(rec, rr, f"plots/tip_points/{name}", t, 1e3 * res.tip_points[:, j], [name])
+    if res.modal.shape[1]:
+        w2 = model.omega**2
+        energy = 0.5 * (res.modal_rate**2 + w2 * res.modal**2)
+        labels = [f"{k + 1} {lab}" for k, lab in enumerate(model.mode_labels)]
+        _series(rec, rr, "plots/modal/energy", t, energy, labels)
+        _series(rec, rr, "plots/modal/eta", t, res.modal, labels)
+    for key, values in res.info.items():
+        ok = np.isfinite(values)
+        if key == "solve_time_s":
+            _series(rec, rr, "plots/controller/solve_time_ms", t[ok], 1e3 * values[ok], ["solve time"])
+            dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+            _series(rec, rr, "plots/controller/control_period_ms", t, np.full(t.size, 1e3 * dt),
+                    ["control period"], [[150] * 3], 1.0)
+        else:
+            _series(rec, rr, f"plots/controller/{key}", t[ok], values[ok], [key])
+    _series(rec, rr, "plots/controller/saturated", t, np.any(res.saturated, axis=1).astype(float), ["saturated"])
+    _log_hardware(rec, rr, res, t)
+
+
+def _log_hardware(rec, rr, res, t) -> None:
+    if res.wheel_speed is not None:
+        rpm = 60.0 / (2.0 * np.pi)
+        names = [f"wheel {i + 1}" for i in range(res.wheel_speed.shape[1])]
+        _series(rec, rr, "plots/wheels/speed", t, rpm * res.wheel_speed, names)
+        lim = rpm * res.wheel_speed_limit
+        _series(rec, rr, "plots/wheels/limit", t, np.tile([lim, -lim], (t.size, 1)), ["+limit", "-limit"],
+                [[150] * 3, [150] * 3], 1.0)
+        _series(rec, rr, "plots/wheels/torque", t, res.wheel_torque, names)
+    if res.attitude_estimate is not None:
+        _vector(rec, rr, "plots/estimator/error", t, np.rad2deg(res.estimation_error), "error")
+        _vector(rec, rr, "plots/estimator/error_3sigma", t, 3.0 * np.rad2deg(res.estimate_sigma[:, :3]), "3 sigma")
+        per_h = np.rad2deg(1.0) * 3600.0
+        _vector(rec, rr, "plots/estimator/bias/true", t, per_h * res.gyro_bias, "true bias")
+        _vector(rec, rr, "plots/estimator/bias/estimate", t, per_h * res.gyro_bias_estimate, "estimated bias")
+    if res.angular_momentum_inertial is not None:
+        _vector(rec, rr, "plots/system/momentum", t, res.angular_momentum_inertial, "H")
+        _series(rec, rr, "plots/system/energy", t, res.energy, ["energy"])
+
+
+def simulation_blueprint(run, exaggeration: float):
+    """The recording's default layout: the 3-D view beside grouped time-series views.
+
+    Parameters
+    ----------
+    run : RunOutput
+    exaggeration : float
+        The drawn deflection's scale, shown in the 3-D view's name.
+
+    Returns
+    -------
+    rerun.blueprint.Blueprint
+    """
+    import rerun.blueprint as rrb
+
+    res = run.result
+    whole = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=0.0),
+                                                  end=rrb.TimeRangeBoundary.absolute(seconds=float(res.t[-1]))))
+    legend = rrb.PlotLegend(rrb.components.Corner2D.RightTop)
+
+    def view(origin, name, contents="$origin/**"):
+        return rrb.TimeSeriesView(origin=origin, name=name, contents=contents, axis_x=whole, plot_legend=legend)
+
+    views = [view("plots/pointing", "Pointing error (deg)"),
+             view("plots/torque", "Torque (N m)", ["$origin/applied", "$origin/limit"]),
+             view("plots/tip", "Tip deflection (mm)"),
+             view("plots/rates", "Body rates (deg/s)"),
+             view("plots/modal/energy", "Modal energy (J)"),
+             view("plots/attitude", "Attitude and reference (deg)", ["$origin/attitude", "$origin/reference"]),
+             view("plots/controller", "Controller (ms; 1 = active)")]
+    if res.wheel_speed is not None:
+        views += [view("plots/wheels", "Wheel speed (rpm)", ["$origin/speed", "$origin/limit"]),
+                  view("plots/wheels/torque", "Wheel torque (N m)")]
+    if res.attitude_estimate is not None:
+        views += [view("plots/estimator", "Estimation error (deg)", ["$origin/error", "$origin/error_3sigma"]),
+                  view("plots/estimator/bias", "Gyro bias (deg/h)")]
+    views.append(view("plots/system", "System momentum (N m s)", ["$origin/momentum"]))
+    span = run.model.modes.spacecraft.hub.half_side + run.model.modes.spacecraft.panel.length
+    eye = rrb.EyeControls3D(position=[0.9 * span, -1.6 * span, 0.8 * span], look_target=[0.0, 0.0, 0.0],
+                            eye_up=[0.0, 0.0, 1.0])
+    scene = rrb.Spatial3DView(origin="world", name=f"Hub and panels (deflection x{exaggeration:.3g})",
+                              eye_controls=eye)
+    return rrb.Blueprint(rrb.Horizontal(scene, rrb.Grid(*views), column_shares=[2, 3]),
+                         rrb.SelectionPanel(state="collapsed"), rrb.BlueprintPanel(state="collapsed"),
+                         rrb.TimePanel(state="collapsed"))
+
+
 def write_simulation(run, path: str | os.PathLike, exaggeration: float | None = None, grid: tuple[int, int] = (17, 5)
                      ) -> Path:
-    """Write a replayable recording of a :class:`flexsat.run.RunOutput` to ``path`` (.rrd).
+    """Write a replayable recording of a :class:`flexsat.run.RunOutput` to ``path`` (.rrd), with
+    its default blueprint (:func:`simulation_blueprint`) embedded.
 
     Parameters
     ----------
@@ -135,42 +275,19 @@ def write_simulation(run, path: str | os.PathLike, exaggeration: float | None = 
         exaggeration = 0.1 * length / peak if peak > 0 else 1.0
     if not (np.isfinite(exaggeration) and exaggeration > 0):
         raise ValueError(f"exaggeration={exaggeration!r}: must be > 0")
-    x, y, tri = panel_grid(length, b, *grid)
     t = res.t
     with atomic_path(path) as tmp:
-        rec = _open(rr, "flexsat", tmp)
+        rec = rr.RecordingStream("flexsat")
+        rec.save(str(tmp), default_blueprint=simulation_blueprint(run, exaggeration))
         meta = {"exaggeration": exaggeration, "scenario": run.scenario.name, "mode_labels": list(model.mode_labels),
-                "grid": list(grid), "units": "SI; angles in plots/ in deg", "timeline": TIMELINE,
-                "hub_half_side": r0, "panel_length": length, "panel_half_width": b}
+                "grid": list(grid), "units": "plots/ in deg, deg/s, mm, rpm, deg/h, N m, J (view names)",
+                "timeline": TIMELINE, "hub_half_side": r0, "panel_length": length, "panel_half_width": b}
         rec.log("meta", rr.TextDocument(json.dumps(meta), media_type="text/plain"), static=True)
         rec.log("world/hub/body", rr.Boxes3D(half_sizes=[[r0, r0, r0]], colors=[[200, 200, 210]]), static=True)
-        idx = [rr.TimeColumn(TIMELINE, duration=t)]
-        rec.send_columns("world/hub", indexes=idx, columns=rr.Transform3D.columns(
+        rec.send_columns("world/hub", indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=rr.Transform3D.columns(
             translation=res.position, quaternion=res.quaternion))
-        for side, panel in ((1.0, "right"), (-1.0, "left")):
-            defl = res.modal @ deflection_matrix(model.modes, model.panel_coefficients, side * x, y, panel).T
-            verts = panel_vertices(res.quaternion, res.position, defl, x, y, side, r0, exaggeration)
-            entity = f"world/panel_{panel}"
-            rec.log(entity, rr.Mesh3D(vertex_positions=verts[0], triangle_indices=tri,
-                                      vertex_colors=np.tile([[70, 110, 200]], (x.size, 1))), static=True)
-            rec.send_columns(entity, indexes=idx, columns=rr.Mesh3D.columns(
-                vertex_positions=verts.reshape(-1, 3)).partition([x.size] * t.size))
-        for i, axis in enumerate("xyz"):
-            _scalars(rec, rr, f"plots/attitude/{axis}", t, np.rad2deg(res.attitude[:, i]))
-            _scalars(rec, rr, f"plots/reference/{axis}", t, np.rad2deg(res.reference[:, i]))
-            _scalars(rec, rr, f"plots/attitude_error/{axis}", t, np.rad2deg(res.attitude_error[:, i]))
-            _scalars(rec, rr, f"plots/rates/{axis}", t, np.rad2deg(res.body_rate[:, i]))
-            _scalars(rec, rr, f"plots/torque/{axis}", t, res.torque[:, i])
-            _scalars(rec, rr, f"plots/torque_command/{axis}", t, res.torque_command[:, i])
-            _scalars(rec, rr, f"plots/saturated/{axis}", t, res.saturated[:, i].astype(float))
-        _scalars(rec, rr, "plots/pointing_error_deg", t, res.pointing_error_deg())
-        for j, (name, *_rest) in enumerate(TIP_POINTS):
-            _scalars(rec, rr, f"plots/tip/{name}", t, res.tip_points[:, j])
-        for k in range(res.modal.shape[1]):
-            _scalars(rec, rr, f"plots/modal/eta_{k + 1}", t, res.modal[:, k])
-        for key, values in res.info.items():
-            ok = np.isfinite(values)
-            _scalars(rec, rr, f"plots/controller/{key}", t[ok], values[ok])
+        _log_panels(rec, rr, run, t, exaggeration, grid)
+        _log_signals(rec, rr, run, t)
         _close(rec)
     return path
 
@@ -179,10 +296,10 @@ def write_mode_animation(modes: GlobalModes, path: str | os.PathLike, count: int
                          grid: tuple[int, int] = (17, 5)) -> Path:
     """Animate the first ``count`` global modes (hub and panels, Fig. 9 in 3-D) over one period.
 
-    Mode k is drawn under ``modes/<k>_<label>/`` (hub box and both panels), placed side by side
-    along y, with displacement sin(2 pi phase) times the mode shape (rigid and elastic parts)
-    scaled so that its largest displacement is 15 % of the panel length. The timeline is
-    ``sim_time`` in units of one period (0..1 s).
+    Mode k is drawn under ``modes/<k>_<label>/`` (hub box and both panels), in its own 3-D view of
+    the embedded blueprint named with its order, label and frequency, with displacement
+    sin(2 pi phase) times the mode shape (rigid and elastic parts) scaled so that its largest
+    displacement is 15 % of the panel length. The timeline is ``sim_time`` in units of one period (0..1 s).
     """
     rr = _rerun()
     path = Path(path)
@@ -194,14 +311,29 @@ def write_mode_animation(modes: GlobalModes, path: str | os.PathLike, count: int
     phase = np.arange(frames) / frames
     wave = np.sin(2 * np.pi * phase)
     idx = [rr.TimeColumn(TIMELINE, duration=phase)]
+    import rerun.blueprint as rrb
+
+    shown = range(min(count, modes.omega.size))
+    bases = [f"modes/{k + 1}_{modes.labels[k].name.replace('(', '').replace(')', '').replace(',', '_')}"
+             for k in shown]
+    span = r0 + length
+    views = [rrb.Spatial3DView(origin=bases[k], name=f"{k + 1}: {modes.labels[k].name}, "
+                               f"{modes.omega[k] / (2 * np.pi):.4f} Hz",
+                               eye_controls=rrb.EyeControls3D(position=[0.9 * span, -1.8 * span, 0.9 * span],
+                                                              look_target=[0.0, 0.0, 0.0], eye_up=[0.0, 0.0, 1.0]))
+             for k in shown]
+    blueprint = rrb.Blueprint(rrb.Grid(*views), rrb.SelectionPanel(state="collapsed"),
+                              rrb.BlueprintPanel(state="collapsed"), rrb.TimePanel(state="collapsed", loop_mode="all",
+                                                                                   play_state="playing"))
     with atomic_path(path) as tmp:
-        rec = _open(rr, "flexsat-modes", tmp)
+        rec = rr.RecordingStream("flexsat-modes")
+        rec.save(str(tmp), default_blueprint=blueprint)
         meta = {"modes": [], "timeline": f"{TIMELINE} (fraction of one period)"}
-        for k in range(min(count, modes.omega.size)):
+        for k in shown:
             shape = modes.shape(k)
             label = modes.labels[k].name
-            base = f"modes/{k + 1}_{label.replace('(', '').replace(')', '').replace(',', '_')}"
-            offset = np.array([0.0, k * (2 * b + 2 * r0 + 1.0), 0.0])
+            base = bases[k]
+            offset = np.zeros(3)  # each mode has its own view, centred on its hub
             w_right = shape.displacement(x, y, "right")
             w_left = shape.displacement(-x, y, "left")
             scale = 0.15 * length / max(np.abs(w_right).max(), np.abs(w_left).max(), 1e-30)

@@ -2,12 +2,15 @@
 
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from flexsat import Spacecraft
 from flexsat.cli import main
+from flexsat.cli_sim import viewer_command
 from flexsat.modes import solve_global_modes
 from flexsat.scenario import load_scenario
 from flexsat.telemetry import panel_grid
@@ -45,15 +48,18 @@ def recording(tmp_path_factory):
 def test_entity_tree(recording):
     _, ent = recording
     for path in ("/world/hub", "/world/hub/body", "/world/panel_right", "/world/panel_left", "/meta",
-                 "/plots/attitude/y", "/plots/torque/y", "/plots/pointing_error_deg", "/plots/tip/tip_right",
-                 "/plots/modal/eta_1", "/plots/controller/solve_time_s", "/plots/saturated/x"):
+                 "/plots/attitude/attitude", "/plots/torque/applied", "/plots/torque/limit", "/plots/pointing/error",
+                 "/plots/pointing/tolerance", "/plots/tip/right", "/plots/tip/left", "/plots/tip_points/tip_right",
+                 "/plots/modal/energy", "/plots/modal/eta", "/plots/controller/solve_time_ms",
+                 "/plots/controller/control_period_ms", "/plots/controller/saturated", "/plots/rates",
+                 "/plots/system/momentum", "/plots/system/energy"):
         assert path in ent, path
 
 
 def test_number_of_logged_steps_matches_the_simulation(recording):
     out, ent = recording
     n = np.load(out / "run" / "timeseries.npz")["t"].size
-    times = _column(ent["/plots/attitude/y"], "sim_time")
+    times = _column(ent["/plots/attitude/attitude"], "sim_time")
     assert len(times) == n
     assert len(_column(ent["/world/panel_right"], "Mesh3D:vertex_positions")) == n
     assert len(_column(ent["/world/hub"], "Transform3D:quaternion")) == n
@@ -108,10 +114,12 @@ def test_replay_prints_viewer_command(recording, capsys):
     out, _ = recording
     path = out / "run.rrd"
     assert main(["replay", str(path), "--print-command"]) == 0
-    assert capsys.readouterr().out.split() == [sys.executable, "-m", "rerun", str(path), "--bind", "127.0.0.1"]
+    viewer = viewer_command()
+    assert Path(viewer[0]).name in ("rerun", "rerun.exe", Path(sys.executable).name)
+    assert capsys.readouterr().out.split() == [*viewer, str(path), "--bind", "127.0.0.1"]
     assert main(["replay", str(path), "--web", "--print-command"]) == 0
-    assert capsys.readouterr().out.split() == [sys.executable, "-m", "rerun", str(path), "--bind", "127.0.0.1",
-                                               "--web-viewer", "--web-viewer-port", "9090"]
+    assert capsys.readouterr().out.split() == [*viewer, str(path), "--bind", "127.0.0.1", "--web-viewer",
+                                               "--web-viewer-port", "9090", "--port", "9876", "--renderer", "webgl"]
 
 
 
@@ -132,3 +140,68 @@ def test_replay_refuses_what_is_not_a_complete_recording(recording, tmp_path, ca
     assert main(["replay", str(bad), "--print-command"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and ("not a rerun recording" in err or "incomplete" in err)
+
+
+def _view_names(path):
+    reader = rerun_chunk.RrdReader(str(path))
+    names = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store).to_chunks():
+            table = chunk.to_record_batch()
+            if "ViewBlueprint:display_name" in table.schema.names:
+                names += [v[0] for v in table.column("ViewBlueprint:display_name").to_pylist() if v]
+    return names
+
+
+def test_every_recording_embeds_its_blueprint(recording, tmp_path):
+    """The default layout travels in the file: the 3-D view (with the deflection scale) and the grouped
+    views, each with its unit; the mode animation gets one view per mode with label and frequency."""
+    out, ent = recording
+    names = _view_names(out / "run.rrd")
+    meta = json.loads(_column(ent["/meta"], "TextDocument:text", static=True)[0][0])
+    assert f"Hub and panels (deflection x{meta['exaggeration']:.3g})" in names
+    for view in ("Pointing error (deg)", "Torque (N m)", "Tip deflection (mm)", "Body rates (deg/s)",
+                 "Modal energy (J)", "Controller (ms; 1 = active)", "System momentum (N m s)"):
+        assert view in names
+    assert main(["modes", "--count", "3", "--mt", "7", "--nt", "5", "--rerun", str(tmp_path / "m.rrd")]) == 0
+    modes = solve_global_modes(Spacecraft.table2(), 7, 5)  # what `flexsat modes` solves by default
+    expected = {f"{k + 1}: {modes.labels[k].name}, {modes.omega[k] / (2 * np.pi):.4f} Hz" for k in range(3)}
+    assert set(_view_names(tmp_path / "m.rrd")) == expected
+
+
+def test_plots_are_in_engineering_units_and_the_file_in_si(recording):
+    """plots/ holds mm, deg and deg/s; timeseries.npz holds m, rad and rad/s."""
+    out, ent = recording
+    ts = np.load(out / "run" / "timeseries.npz")
+    right = np.array(_column(ent["/plots/tip/right"], "Scalars:scalars"))[:, 0]
+    assert np.allclose(right, 1e3 * ts["tip_deflection"][:, 0], rtol=1e-6, atol=1e-9)
+    rates = np.array(_column(ent["/plots/rates"], "Scalars:scalars"))
+    assert np.allclose(rates, np.rad2deg(ts["body_rate"]), rtol=1e-6, atol=1e-9)
+    solve = np.array(_column(ent["/plots/controller/solve_time_ms"], "Scalars:scalars"))[:, 0]
+    assert np.allclose(solve, 1e3 * ts["info_solve_time_s"][np.isfinite(ts["info_solve_time_s"])], rtol=1e-6)
+
+
+def test_hardware_runs_record_wheel_and_estimator_views(tmp_path):
+    """Reaction wheels add wheel speed (rpm) and torque views; the MEKF adds the estimation error
+    against its 3 sigma and the true and estimated gyro bias (deg/h)."""
+    for scenario, views, entities in (
+            ("slew_y_wheels", ["Wheel speed (rpm)", "Wheel torque (N m)"],
+             ["/plots/wheels/speed", "/plots/wheels/limit"]),
+            ("slew_x_mekf", ["Estimation error (deg)", "Gyro bias (deg/h)"],
+             ["/plots/estimator/error", "/plots/estimator/error_3sigma", "/plots/estimator/bias/true",
+              "/plots/estimator/bias/estimate"])):
+        path = [p for p in SCENARIOS if p.stem == scenario][0]
+        rrd = tmp_path / f"{scenario}.rrd"
+        assert main(["simulate", str(path), "--t-final", "5", "--out", str(tmp_path / scenario), "--rerun",
+                     str(rrd)]) == 0
+        assert set(views) <= set(_view_names(rrd))
+        ent = _read(rrd)
+        for entity in entities:
+            assert entity in ent, entity
+        ts = np.load(tmp_path / scenario / "timeseries.npz")
+        if scenario == "slew_y_wheels":
+            rpm = np.array(_column(ent["/plots/wheels/speed"], "Scalars:scalars"))
+            assert np.allclose(rpm, ts["wheel_speed"] * 60 / (2 * np.pi), rtol=1e-6)
+        else:
+            bias = np.array(_column(ent["/plots/estimator/bias/estimate"], "Scalars:scalars"))
+            assert np.allclose(bias, np.rad2deg(ts["gyro_bias_estimate"]) * 3600, rtol=1e-6, atol=1e-9)
