@@ -248,19 +248,26 @@ class WheelDynamics:
         n, w = self.n, self.wheels
         y, speed = z[: 12 + 2 * n], z[12 + 2 * n :]
         nu = y[6 + n :]
-        v, omega = nu[:3], nu[3:6]
+        vx, vy, vz, wx, wy, wz = nu[:6].tolist()
         pm = self.mass[:6] @ nu
-        p, h = pm[:3], pm[3:] + w.inertia * (w.axes @ speed)
+        pm[3:] += w.inertia * (w.axes @ speed)  # h = h_M + J A Omega
+        px, py, pz, hx, hy, hz = pm.tolist()
         net = motor - w.friction(speed)
-        gen = np.empty(6 + n)
-        gen[0:3] = force - np.cross(omega, p)
-        gen[3:6] = torque - np.cross(omega, h) - np.cross(v, p) - w.axes @ net
+        tx, ty, tz = (torque - w.axes @ net).tolist()
+        fx, fy, fz = force
+        gen = np.empty(6 + n)  # scalar cross products: np.cross costs ~10 us a call
+        gen[0] = fx - (wy * pz - wz * py)
+        gen[1] = fy - (wz * px - wx * pz)
+        gen[2] = fz - (wx * py - wy * px)
+        gen[3] = tx - (wy * hz - wz * hy) - (vy * pz - vz * py)
+        gen[4] = ty - (wz * hx - wx * hz) - (vz * px - vx * pz)
+        gen[5] = tz - (wx * hy - wy * hx) - (vx * py - vy * px)
         gen[6:] = -self.damping * nu[6:] - self.stiffness * y[6 : 6 + n]
         out = np.empty_like(z)
         acc = self.free_inv @ gen
         out[6 + n : 12 + 2 * n] = acc
         out[6 : 6 + n] = nu[6:]
-        out[3:6] = bortz_rate(y[3:6], omega)
-        out[0:3] = rot_start @ rotate_by_rotvec(y[3:6], v)
+        out[3:6] = bortz_rate(y[3:6], nu[3:6])
+        out[0:3] = rot_start @ rotate_by_rotvec(y[3:6], nu[:3])
         out[12 + 2 * n :] = net / w.inertia - w.axes.T @ acc[3:6]
         return out

@@ -324,6 +324,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
                                 "give the constant torque once, in [disturbances] torque")
         sections["disturbances"] = dataclasses.replace(sections["disturbances"], torque=old)
         sections["simulation"] = dataclasses.replace(sections["simulation"], disturbance_torque=(0.0, 0.0, 0.0))
+    if sections["actuators"].wheels is not None and sections["simulation"].method != "nonlinear":
+        raise ScenarioError(f"{source}: [actuators] type = 'reaction_wheels' needs [simulation] method = "
+                            "'nonlinear' (the linear model has no wheel states)")
     if sections["estimator"].type == "truth" and "sensors" in data:
         raise ScenarioError(f"{source}: [sensors] is given but [estimator] type = 'truth' would ignore it: "
                             "set [estimator] type = 'mekf' (or remove [sensors])")

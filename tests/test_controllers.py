@@ -150,7 +150,8 @@ def test_every_shipped_feedback_design_is_a_stable_sampled_loop():
         scenario = load_scenario(path)
         if scenario.controller.type == "open-loop":
             continue
-        run = run_scenario(replace_section(scenario, "simulation", t_final=0.2, method="linear"))
+        method = "linear" if scenario.actuators.wheels is None else "nonlinear"  # the wheels need the full model
+        run = run_scenario(replace_section(scenario, "simulation", t_final=0.2, method=method))
         design = run.controller.design_summary()
         assert 0 < design["stability_margin"] and design["spectral_radius"] < 1.0, path.stem
 

@@ -36,7 +36,9 @@ def test_every_controller_type_ships_a_scenario_the_readme_names():
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_every_scenario_loads_and_runs(path):
-    scenario = replace_section(load_scenario(path), "simulation", t_final=3.0, method="linear")
+    loaded = load_scenario(path)
+    method = "linear" if loaded.actuators.wheels is None else "nonlinear"  # the wheels need the full model
+    scenario = replace_section(loaded, "simulation", t_final=3.0, method=method)
     run = run_scenario(scenario)
     assert run.result.t[-1] == pytest.approx(3.0)
     assert np.all(np.isfinite(run.result.attitude))
