@@ -11,6 +11,11 @@ physical masses and inertias). The paper's matrices are these times two (its M_1
 Coordinates X = [x_o, y_o, z_o, theta_x, theta_y, theta_z, A^(1)_11 .. A^(1)_{mt nt},
 A^(2)_11 .. A^(2)_{mt nt}] (Eq. 28): metres, radians, and plate coefficients in m^2 (the
 orthonormal polynomials carry m^-1/2 each).
+
+Unequal panels: each panel has its own characteristic orthogonal polynomials (its own length and
+width, the same m_t, n_t) and its own blocks K_88, M_88, M_r8; the rigid block M_rr then keeps the
+first-moment cross terms int rho x dV (M[y, theta_z] and M[z, theta_y]) that cancel between equal
+panels. A single wing has no A^(2) at all: X = [rigid (6), A^(1)].
 """
 
 from __future__ import annotations
@@ -43,11 +48,14 @@ class Basis:
 
     @classmethod
     def build(cls, spacecraft: Spacecraft, mt: int, nt: int) -> Basis:
+        """The right panel's basis."""
+        return cls.for_panel(spacecraft.panel, mt, nt)
+
+    @classmethod
+    def for_panel(cls, panel, mt: int, nt: int) -> Basis:
+        """The basis of a panel of length L and width 2b (:class:`flexsat.spacecraft.Panel`)."""
         _check_truncation(mt, nt)
-        return cls(
-            x=length_polynomials(mt, spacecraft.panel.length),
-            y=width_polynomials(nt, spacecraft.panel.half_width),
-        )
+        return cls(x=length_polynomials(mt, panel.length), y=width_polynomials(nt, panel.half_width))
 
     @property
     def mt(self) -> int:
@@ -90,33 +98,71 @@ class PanelMatrices:
 
 @dataclass(frozen=True)
 class SystemMatrices:
-    """K and M of Eq. (27) with their parts, in this module's (physical) convention."""
+    """K and M of Eq. (27) with their parts, in this module's (physical) convention.
+
+    ``left_basis`` and ``left_panel`` are the left panel's (the same objects as the right's for
+    equal panels; None for a single wing).
+    """
 
     basis: Basis
     panel: PanelMatrices
     rigid_mass: np.ndarray  # (6, 6) M_rr: the undeformed spacecraft's mass matrix, Eq. (33)
+    left_basis: Basis | None = None
+    left_panel: PanelMatrices | None = None
+
+    @property
+    def n_right(self) -> int:
+        """m_t n_t, the right panel's coefficients."""
+        return self.basis.size
+
+    @property
+    def n_left(self) -> int:
+        """The left panel's coefficients (0 for a single wing)."""
+        return self.left_basis.size if self.left_basis is not None else 0
 
     @property
     def size(self) -> int:
-        """6 + 2 m_t n_t."""
-        return 6 + 2 * self.basis.size
+        """6 + the panels' coefficients (6 + 2 m_t n_t with two panels)."""
+        return 6 + self.n_right + self.n_left
+
+    def blocks(self) -> tuple[tuple[int, slice, PanelMatrices], ...]:
+        """(side, slice of X, panel matrices) of each panel present."""
+        out = [(1, slice(6, 6 + self.n_right), self.panel)]
+        if self.left_panel is not None:
+            out.append((-1, slice(6 + self.n_right, self.size), self.left_panel))
+        return tuple(out)
 
     def coupling(self, side: int) -> np.ndarray:
         """M_r,A for the right (``side = +1``) or left (``side = -1``) panel, shape (6, mt nt)."""
-        c = self.panel.coupling.copy()
+        panel = self.panel if side > 0 else self.left_panel
+        if panel is None:
+            raise ValueError("side=-1: this spacecraft has no left panel (a single wing)")
+        c = panel.coupling.copy()
         c[4] *= side
         return c
 
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The right and left coefficients of vectors X (rows of Eq. 28), each shape (mt, nt, ...);
+        the left ones are zero for a single wing.
+
+        Parameters
+        ----------
+        x : ndarray, shape (size, ...)
+        """
+        mt, nt = self.basis.mt, self.basis.nt
+        right = x[6 : 6 + self.n_right].reshape(mt, nt, *x.shape[1:])
+        if self.left_panel is None:
+            return right, np.zeros_like(right)
+        return right, x[6 + self.n_right :].reshape(mt, nt, *x.shape[1:])
+
     def full(self) -> tuple[np.ndarray, np.ndarray]:
-        """The full K and M of Eqs. (29) and (32), each shape (6 + 2 mt nt, 6 + 2 mt nt)."""
-        n = self.basis.size
+        """The full K and M of Eqs. (29) and (32), each shape (size, size)."""
         k = np.zeros((self.size, self.size))
         m = np.zeros((self.size, self.size))
         m[:6, :6] = self.rigid_mass
-        for i, side in enumerate((1, -1)):
-            sl = slice(6 + i * n, 6 + (i + 1) * n)
-            k[sl, sl] = self.panel.stiffness
-            m[sl, sl] = self.panel.mass
+        for side, sl, panel in self.blocks():
+            k[sl, sl] = panel.stiffness
+            m[sl, sl] = panel.mass
             m[:6, sl] = self.coupling(side)
             m[sl, :6] = self.coupling(side).T
         return k, m
@@ -163,24 +209,31 @@ def panel_matrices(spacecraft: Spacecraft, basis: Basis) -> PanelMatrices:
                          coupling=coupling)
 
 
-def rigid_mass_matrix(spacecraft: Spacecraft, basis: Basis) -> np.ndarray:
+def rigid_mass_matrix(spacecraft: Spacecraft, basis: Basis | tuple[tuple[float, Basis], ...]) -> np.ndarray:
     """M_rr of Eq. (33): mass and inertia of the undeformed spacecraft, shape (6, 6).
 
     Rows/columns (x_o, y_o, z_o, theta_x, theta_y, theta_z). The panels' integrals of Eq. (33) are
     evaluated by quadrature over each panel (body x = +-(r0 + xi), 0 <= xi <= L). With the panels'
     first moment S = int rho p dV, the translation–rotation block is -[S]x (M_16, M_26, M_34,
     M_35), zero for the mirror-symmetric spacecraft.
+
+    Parameters
+    ----------
+    spacecraft : Spacecraft
+    basis : Basis or tuple of (side, Basis)
+        One basis for two equal panels, or each present panel's side (+1 right, -1 left) and basis.
     """
     plate = spacecraft.plate
     rho, h = plate.density, plate.half_thickness
-    xq, wx = basis.x.quadrature()
-    yq, wy = basis.y.quadrature()
+    panels = ((1.0, basis), (-1.0, basis)) if isinstance(basis, Basis) else basis
     r0 = spacecraft.hub.half_side
     out = np.zeros((6, 6))
     out[:3, :3] = spacecraft.hub.mass * np.eye(3)
     out[3:, 3:] = np.diag(spacecraft.hub.inertia)
     z_moments = (2.0 * h, 0.0, 2.0 * h**3 / 3.0)  # int z^k dz over -H..H, k = 0, 1, 2
-    for side in (1.0, -1.0):
+    for side, panel_basis in panels:
+        xq, wx = panel_basis.x.quadrature()
+        yq, wy = panel_basis.y.quadrature()
         bx = side * (r0 + xq)
         # second-moment tensor int rho p p^T dV and first moment int rho p dV
         mx = [wx @ bx**k for k in range(3)]
@@ -207,10 +260,17 @@ def rigid_mass_matrix(spacecraft: Spacecraft, basis: Basis) -> np.ndarray:
 
 
 def system_matrices(spacecraft: Spacecraft, mt: int, nt: int) -> SystemMatrices:
-    """Assemble K and M of Eq. (27) for the truncation (m_t, n_t)."""
+    """Assemble K and M of Eq. (27) for the truncation (m_t, n_t), each panel in its own basis."""
     basis = Basis.build(spacecraft, mt, nt)
-    return SystemMatrices(
-        basis=basis,
-        panel=panel_matrices(spacecraft, basis),
-        rigid_mass=rigid_mass_matrix(spacecraft, basis),
-    )
+    panel = panel_matrices(spacecraft, basis)
+    left = spacecraft.left_panel
+    if left is None:
+        left_basis, left_panel = None, None
+    elif spacecraft.symmetric:
+        left_basis, left_panel = basis, panel
+    else:
+        left_basis = Basis.for_panel(left, mt, nt)
+        left_panel = panel_matrices(spacecraft, left_basis)
+    wings = ((1.0, basis),) + (((-1.0, left_basis),) if left_basis is not None else ())
+    return SystemMatrices(basis=basis, panel=panel, rigid_mass=rigid_mass_matrix(spacecraft, wings),
+                          left_basis=left_basis, left_panel=left_panel)

@@ -1,7 +1,10 @@
 """Labels S(m, n) / AS(m, n) and rigid coupling of global modes, by the scheme of Table 5.
 
 - Symmetry: S when the two panels deflect as mirror images (A^(2) = A^(1), Table 1's mirror
-  coordinates), AS when A^(2) = -A^(1) (Sect. 3.2, Fig. 9).
+  coordinates), AS when A^(2) = -A^(1) (Sect. 3.2, Fig. 9). With unequal panels or a single wing
+  no mode is either: the label says where the deflection lives, R(m, n) or L(m, n) when more than
+  :data:`ONE_PANEL_SHARE` of sum A^2 (the share of int W^2 dA) is on the right or left panel, and
+  RL(m, n) when it is shared.
 - n: the width polynomial that carries most of the panels' deflection, argmax over n of
   sum_m (A^(1)_mn^2 + A^(2)_mn^2); the members are orthonormal, so this is the share of
   int W^2 dA (Eq. 25).
@@ -26,17 +29,20 @@ __all__ = ["ModeLabel"]
 
 #: A rigid coordinate whose kinetic-energy share exceeds this is reported as coupled.
 COUPLING_THRESHOLD = 1e-12
+#: A mode with more than this share of its deflection on one panel is labelled R or L.
+ONE_PANEL_SHARE = 0.9
 
 
 @dataclass(frozen=True)
 class ModeLabel:
     """Identity of one flexible global mode (Table 5)."""
 
-    symmetry: str  # "S" or "AS"
+    symmetry: str  # "S" or "AS" (equal panels); "R", "L" or "RL" (where the deflection lives) otherwise
     m: int
     n: int
     coupled: tuple[str, ...]  # names from RIGID_NAMES, in that order
-    symmetric_share: float  # ||A1 + A2||^2 / (2 ||A||^2): 1 for S, 0 for AS
+    symmetric_share: float  # ||A1 + A2||^2 / (2 ||A||^2) (1 for S, 0 for AS); the right share ||A1||^2 / ||A||^2
+    # for R/L/RL labels
     rigid_share: tuple[float, ...]  # share of the kinetic energy in the hub's motion, per coordinate
 
     @property
@@ -69,32 +75,37 @@ def family_labels(keys: list[tuple]) -> list[int]:
     return out
 
 
-def classify(
-    vectors: np.ndarray, hub_mass: np.ndarray, mt: int, nt: int, threshold: float = COUPLING_THRESHOLD
-) -> list[ModeLabel]:
+def classify(right: np.ndarray, left: np.ndarray, rigid: np.ndarray, hub_mass: np.ndarray, symmetric: bool = True,
+             threshold: float = COUPLING_THRESHOLD) -> list[ModeLabel]:
     """Labels for mass-normalised global modes given in ascending frequency.
 
     Parameters
     ----------
-    vectors : ndarray, shape (6 + 2 mt nt, n_modes)
-        Eigenvectors X of Eq. (27), columns normalised so that X'MX = 1.
+    right, left : ndarray, shape (n_modes, mt, nt)
+        A^(1) and A^(2) of each mode (zero for an absent panel), X'MX = 1.
+    rigid : ndarray, shape (6, n_modes)
+        The modes' rigid amplitudes.
     hub_mass : ndarray, shape (6,)
         (m_R, m_R, m_R, J_x, J_y, J_z), kg and kg m^2.
+    symmetric : bool
+        Two equal panels (S/AS labels); else R/L/RL labels.
+    threshold : float
+        Kinetic-energy share above which a rigid coordinate counts as coupled.
     """
-    n_modes = vectors.shape[1]
-    size = mt * nt
-    a1 = vectors[6 : 6 + size].T.reshape(n_modes, mt, nt)
-    a2 = vectors[6 + size :].T.reshape(n_modes, mt, nt)
-    norm = np.sum(a1**2 + a2**2, axis=(1, 2))
-    sym_share = np.sum((a1 + a2) ** 2, axis=(1, 2)) / (2.0 * norm)
-    ns = dominant_n(np.stack([a1, a2], axis=1))
-    rigid = vectors[:6].T
-    share = np.asarray(hub_mass)[None, :] * rigid**2
-    symmetries = ["S" if s >= 0.5 else "AS" for s in sym_share]
+    n_modes = right.shape[0]
+    norm = np.sum(right**2 + left**2, axis=(1, 2))
+    if symmetric:
+        share_of = np.sum((right + left) ** 2, axis=(1, 2)) / (2.0 * norm)
+        symmetries = ["S" if s >= 0.5 else "AS" for s in share_of]
+    else:
+        share_of = np.sum(right**2, axis=(1, 2)) / norm
+        symmetries = ["R" if s > ONE_PANEL_SHARE else "L" if s < 1.0 - ONE_PANEL_SHARE else "RL" for s in share_of]
+    ns = dominant_n(np.stack([right, left], axis=1))
+    share = np.asarray(hub_mass)[None, :] * np.asarray(rigid).T ** 2
     ms = family_labels([(s, int(n)) for s, n in zip(symmetries, ns, strict=True)])
     labels = []
     for i in range(n_modes):
         coupled = tuple(RIGID_NAMES[j] for j in range(6) if share[i, j] > threshold)
-        labels.append(ModeLabel(symmetries[i], ms[i], int(ns[i]), coupled, float(sym_share[i]),
+        labels.append(ModeLabel(symmetries[i], ms[i], int(ns[i]), coupled, float(share_of[i]),
                                 tuple(float(v) for v in share[i])))
     return labels

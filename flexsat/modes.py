@@ -1,6 +1,8 @@
 """Global modes of the hub–plate spacecraft: the eigenvalue problem (K - omega^2 M) X = 0, Eq. (27).
 
-Two solvers give the same answer:
+Two solvers give the same answer on the paper's spacecraft (``method="auto"`` picks the blocks for
+two equal panels and the dense solve for unequal panels or a single wing, where no symmetry splits
+the problem):
 
 ``"block"`` (default)
     The spacecraft is mirror-symmetric, so with A_s = (A^(1) + A^(2)) / sqrt(2) and
@@ -30,7 +32,7 @@ from .spacecraft import Spacecraft
 
 __all__ = ["GlobalModes", "solve_global_modes"]
 
-METHODS = ("block", "dense")
+METHODS = ("auto", "block", "dense")
 #: The largest m_t and n_t accepted (the polynomials lose precision beyond).
 MAX_TERMS = 40
 #: Eigenvalues below this fraction of the largest count as rigid (zero-frequency) in the dense path.
@@ -53,7 +55,7 @@ class GlobalModes:
     rigid_vectors : ndarray, shape (6 + 2 mt nt, 6)
         The six zero-frequency modes, M-normalised.
     method : str
-        "block" or "dense".
+        "block" or "dense": the solver used.
     """
 
     spacecraft: Spacecraft
@@ -65,10 +67,13 @@ class GlobalModes:
 
     @functools.cached_property
     def labels(self) -> tuple[ModeLabel, ...]:
-        """S/AS(m, n) and rigid coupling of each flexible mode (Table 5), computed on first use."""
+        """S/AS(m, n) (equal panels) or R/L/RL(m, n) (unequal panels, a single wing) and the rigid
+        coupling of each flexible mode (Table 5), computed on first use."""
         hub = self.spacecraft.hub
         hub_mass = np.array([hub.mass] * 3 + list(hub.inertia))
-        return tuple(classify(self.vectors, hub_mass, self.mt, self.nt))
+        right, left = self.matrices.split(self.vectors)
+        return tuple(classify(np.moveaxis(right, -1, 0), np.moveaxis(left, -1, 0), self.vectors[:6], hub_mass,
+                              symmetric=self.spacecraft.symmetric))
 
     @property
     def basis(self) -> Basis:
@@ -93,7 +98,8 @@ class GlobalModes:
         return self.vectors[:6].T.copy()
 
     def coefficients(self, mode: int) -> tuple[np.ndarray, np.ndarray]:
-        """A^(1)_mn and A^(2)_mn of flexible mode ``mode`` (0-based), each shape (mt, nt), Eq. (21).
+        """A^(1)_mn and A^(2)_mn of flexible mode ``mode`` (0-based), each shape (mt, nt), Eq. (21)
+        (A^(2) zero for a single wing).
 
         Parameters
         ----------
@@ -101,9 +107,7 @@ class GlobalModes:
             0-based flexible mode.
         """
         self._check_mode(mode)
-        n = self.basis.size
-        x = self.vectors[:, mode]
-        return x[6 : 6 + n].reshape(self.mt, self.nt), x[6 + n :].reshape(self.mt, self.nt)
+        return self.matrices.split(self.vectors[:, mode])
 
     def shape(self, mode: int) -> ModeShape:
         """The analytical mode shape W_i(x, y) of flexible mode ``mode`` (0-based), Eq. (21).
@@ -116,6 +120,7 @@ class GlobalModes:
         a1, a2 = self.coefficients(mode)
         return ModeShape(
             basis=self.basis,
+            left_basis=self.matrices.left_basis,
             hub_half_side=self.spacecraft.hub.half_side,
             rigid=tuple(float(v) for v in self.vectors[:6, mode]),
             right=a1,
@@ -151,7 +156,7 @@ class GlobalModes:
             raise ValueError(f"mode={mode!r}: must be in 0..{self.omega.size - 1} (0-based flexible mode)")
 
 
-def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method: str = "block") -> GlobalModes:
+def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method: str = "auto") -> GlobalModes:
     """Solve Eq. (27) for the global modes with m_t x n_t polynomial terms per panel.
 
     Parameters
@@ -159,8 +164,9 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     spacecraft : Spacecraft
     mt, nt : int
         Numbers of length and width polynomials (Eq. 21); the paper converges at (11, 7).
-    method : {"block", "dense"}
-        Symmetry-split solver or one dense ``eigh`` (see module docstring).
+    method : {"auto", "block", "dense"}
+        Symmetry-split solver or one dense ``eigh`` (see module docstring); "auto": the blocks for
+        equal panels, dense otherwise.
 
     Returns
     -------
@@ -168,6 +174,11 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     """
     if method not in METHODS:
         raise ValueError(f"method={method!r}: must be one of {', '.join(METHODS)}")
+    if method == "auto":
+        method = "block" if spacecraft.symmetric else "dense"
+    elif method == "block" and not spacecraft.symmetric:
+        raise ValueError("method='block': the symmetry blocks need two equal panels; this spacecraft has "
+                         "unequal panels or a single wing (use method='dense' or 'auto')")
     for name, value in (("mt", mt), ("nt", nt)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= MAX_TERMS:
             raise ValueError(f"{name}={value!r}: must be an integer in 1..{MAX_TERMS}")

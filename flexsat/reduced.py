@@ -12,6 +12,12 @@ Modal damping zeta_k gives C_red = diag(0, 2 zeta_k omega_k) (each kept global m
 coordinate is its eta_k, so the modal damping matrix maps to these coordinates unchanged).
 
 Inputs u = [T_x, T_y, T_z, F_x, F_y, F_z]: torques (N m) and forces (N) on the hub, body axes.
+
+The reference point is the hub centre o, for every spacecraft: with unequal panels or a single wing
+the centre of mass lies off it (:attr:`flexsat.spacecraft.Spacecraft.center_of_mass`) and M_rr
+carries the offset as the cross terms M[y, theta_z] and M[z, theta_y], so hub translation couples
+with rotation; ``to_statespace`` keeps these coordinates (its ``x_o``... are the hub centre's).
+A single wing's left tip points are absent and their deflection rows are zero.
 """
 
 from __future__ import annotations
@@ -334,7 +340,9 @@ def deflection_matrix(modes: GlobalModes, coefficients: np.ndarray, x: np.ndarra
     if panel not in ("right", "left"):
         raise ValueError(f"panel={panel!r}: must be 'right' or 'left'")
     side = 0 if panel == "right" else 1
-    basis = modes.basis
+    basis = modes.basis if panel == "right" else modes.matrices.left_basis
+    if basis is None:
+        return np.zeros((np.size(x), coefficients.shape[-1]))  # a single wing: no left panel to deflect
     xi = np.abs(np.asarray(x, dtype=float)).ravel()
     px = basis.x.values(xi, derivatives=0)[0]
     py = basis.y.values(np.asarray(y, dtype=float).ravel(), derivatives=0)[0]
@@ -395,12 +403,11 @@ def reduced_model(
     inputs = np.zeros((n, 6))
     for dof, col in enumerate(_RIGID_INPUT):
         inputs[dof, col] = 1.0
-    size = mats.basis.size
-    coef = np.stack([phi[:size].reshape(modes.mt, modes.nt, n_modes),
-                     phi[size:].reshape(modes.mt, modes.nt, n_modes)])
-    length, b = modes.spacecraft.panel.length, modes.spacecraft.panel.half_width
+    coef = np.stack(mats.split(modes.vectors[:, :n_modes]))
+    geometry = {"right": modes.spacecraft.panel, "left": modes.spacecraft.left_panel or modes.spacecraft.panel}
     tips = np.vstack([
-        deflection_matrix(modes, coef, np.array([xs * length]), np.array([ys * b]), panel)
+        deflection_matrix(modes, coef, np.array([xs * geometry[panel].length]),
+                          np.array([ys * geometry[panel].half_width]), panel)
         for _, panel, xs, ys in TIP_POINTS
     ])
     return ReducedModel(modes, kept, omega, zeta, mass, damp, stiffness, inputs, tips, coef)

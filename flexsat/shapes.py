@@ -7,6 +7,7 @@ body z axis, in the units of the mode vector (m per unit modal coordinate for M-
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +17,7 @@ from .assembly import Basis
 __all__ = ["ModeShape"]
 
 PANELS = ("right", "left")
+_SAME = object()  # ModeShape.left_basis default: the right panel's basis
 
 
 @dataclass(frozen=True)
@@ -25,6 +27,7 @@ class ModeShape:
     Attributes
     ----------
     basis : Basis
+        The right panel's polynomials.
     hub_half_side : float
         r0, m.
     rigid : tuple of float
@@ -33,6 +36,8 @@ class ModeShape:
         A^(1)_mn and A^(2)_mn of Eq. (21).
     frequency_hz : float
     label : str
+    left_basis : Basis, optional
+        The left panel's polynomials (default: the right's; None with a single wing).
     """
 
     basis: Basis
@@ -42,22 +47,35 @@ class ModeShape:
     left: np.ndarray
     frequency_hz: float
     label: str
+    left_basis: Basis | None = dataclasses.field(default=_SAME)
+
+    def __post_init__(self) -> None:
+        if self.left_basis is _SAME:
+            object.__setattr__(self, "left_basis", self.basis)
 
     def _coefficients(self, panel: str) -> tuple[np.ndarray, float]:
         if panel not in PANELS:
             raise ValueError(f"panel={panel!r}: must be 'right' or 'left'")
+        if panel == "left" and self.left_basis is None:
+            raise ValueError("panel='left': this spacecraft has a single wing (no left panel)")
         return (self.right, 1.0) if panel == "right" else (self.left, -1.0)
+
+    def panel_basis(self, panel: str) -> Basis:
+        """The polynomials of ``panel`` ("right" or "left")."""
+        self._coefficients(panel)
+        return self.basis if panel == "right" else self.left_basis
 
     def __call__(self, x: np.ndarray, y: np.ndarray, panel: str = "right") -> np.ndarray:
         """Elastic deflection W_i(x, y), Eq. (21), at panel coordinates (m); arrays broadcast."""
         a, side = self._coefficients(panel)
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         xi = side * x
-        length = self.basis.x.scale
+        basis = self.panel_basis(panel)
+        length = basis.x.scale
         if np.any((xi < -1e-12 * length) | (xi > length * (1 + 1e-12))):
             raise ValueError(f"x: must lie on the {panel} panel, {'0..L' if side > 0 else '-L..0'} m")
-        px = self.basis.x.values(xi.ravel(), derivatives=0)[0]  # (mt, n_points)
-        py = self.basis.y.values(y.ravel(), derivatives=0)[0]  # (nt, n_points)
+        px = basis.x.values(xi.ravel(), derivatives=0)[0]  # (mt, n_points)
+        py = basis.y.values(y.ravel(), derivatives=0)[0]  # (nt, n_points)
         return np.einsum("mn,mp,np->p", a, px, py).reshape(x.shape)
 
     def displacement(self, x: np.ndarray, y: np.ndarray, panel: str = "right") -> np.ndarray:
@@ -80,8 +98,9 @@ class ModeShape:
         ndarray, shape (deg_x + 1, deg_y + 1)
         """
         a, _ = self._coefficients(panel)
-        px = self.basis.x.power_series()
-        py = self.basis.y.power_series()
+        basis = self.panel_basis(panel)
+        px = basis.x.power_series()
+        py = basis.y.power_series()
         cx = np.zeros((len(px), max(p.degree() for p in px) + 1))
         cy = np.zeros((len(py), max(p.degree() for p in py) + 1))
         for k, p in enumerate(px):

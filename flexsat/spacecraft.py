@@ -1,8 +1,13 @@
-"""The spacecraft: a cubic rigid hub carrying two honeycomb-sandwich solar panels (Sect. 2, Table 2).
+"""The spacecraft: a cubic rigid hub carrying honeycomb-sandwich solar panels (Sect. 2, Table 2).
 
 All quantities are SI: metres, kilograms, seconds, pascals. The body frame o-xyz has its origin at
 the hub's centre; the right panel is clamped to the hub face x = +r0 and spans r0 <= x <= r0 + L,
-the left panel is its mirror image on x <= -r0 (Figs. 1–2, Table 1); both span -b <= y <= b.
+the left panel is clamped to x = -r0 and spans -(r0 + L_l) <= x <= -r0 (Figs. 1–2, Table 1); each
+spans -b <= y <= b of its own width. The paper's spacecraft has two identical panels (the left one
+the right one's mirror image); ``panel_length_left`` and ``panel_width_left`` give the left panel
+its own size, and ``panels = "right"`` flies a single wing. Both panels are the same honeycomb.
+With unequal panels or a single wing the centre of mass leaves the hub centre
+(:attr:`Spacecraft.center_of_mass`).
 """
 
 from __future__ import annotations
@@ -267,12 +272,17 @@ PARAMETERS: dict[str, tuple[str, str, str]] = {
     "density": ("honeycomb", "density", "kg/m^3"),
     "poisson_ratio": ("honeycomb", "poisson_ratio", "-"),
     "shear_modulus": ("honeycomb", "shear_modulus", "Pa"),
+    "panel_length_left": ("panel_left", "length", "m (default: panel_length)"),
+    "panel_width_left": ("panel_left", "width", "m (default: panel_width)"),
+    "panels": ("layout", "panels", '"both" or "right" (a single wing)'),
 }
+#: ``panels`` values: both wings, or the right one alone.
+LAYOUTS = ("both", "right")
 
 
 @dataclass(frozen=True)
 class Spacecraft:
-    """Hub plus two identical, mirror-image panels (Figs. 1–2).
+    """Hub plus one or two panels (Figs. 1–2): by default two identical, mirror-image ones.
 
     Use :meth:`table2` for the paper's spacecraft and :meth:`replace` for variants.
 
@@ -280,19 +290,32 @@ class Spacecraft:
     ----------
     hub : Hub
     panel : Panel
-        Each panel's geometry.
+        The right panel's geometry (and the left one's, unless ``panel_left`` is given).
     honeycomb : Honeycomb
         The panels' sandwich.
+    panel_left : Panel, optional
+        The left panel's geometry when it differs from the right one's.
+    panels : str
+        "both" or "right" (a single wing on the +x face).
     """
 
     hub: Hub = dataclasses.field(default_factory=Hub)
     panel: Panel = dataclasses.field(default_factory=Panel)
     honeycomb: Honeycomb = dataclasses.field(default_factory=Honeycomb)
+    panel_left: Panel | None = None
+    panels: str = "both"
 
     def __post_init__(self) -> None:
         for name, kind in (("hub", Hub), ("panel", Panel), ("honeycomb", Honeycomb)):
             if not isinstance(getattr(self, name), kind):
                 raise ParameterError(name, getattr(self, name), f"must be a {kind.__name__}")
+        if self.panel_left is not None and not isinstance(self.panel_left, Panel):
+            raise ParameterError("panel_left", self.panel_left, "must be a Panel")
+        if self.panels not in LAYOUTS:
+            raise ParameterError("panels", self.panels, "must be 'both' or 'right' (a single wing)")
+        if self.panels == "right" and self.panel_left is not None:
+            raise ParameterError("panel_length_left", self.panel_left.length,
+                                 "there is no left panel with panels = 'right'")
 
     @classmethod
     def table2(cls) -> Spacecraft:
@@ -316,12 +339,16 @@ class Spacecraft:
     def replace(self, **params: object) -> Spacecraft:
         """A copy with flat parameters replaced, e.g. ``sc.replace(panel_length=4.0)``.
 
+        A left panel given only one of ``panel_length_left``/``panel_width_left`` takes the other
+        from the right panel; a left panel equal to the right one is stored as "the same".
+
         Parameters
         ----------
         **params
             Flat parameters, e.g. ``panel_length=4.0`` (m).
         """
-        parts: dict[str, dict[str, object]] = {"hub": {}, "panel": {}, "honeycomb": {}}
+        parts: dict[str, dict[str, object]] = {"hub": {}, "panel": {}, "honeycomb": {}, "panel_left": {},
+                                               "layout": {}}
         for name, value in params.items():
             if name not in PARAMETERS:
                 close = difflib.get_close_matches(name, PARAMETERS, n=1)
@@ -332,54 +359,118 @@ class Spacecraft:
             component, attr, _ = PARAMETERS[name]
             if name == "hub_inertia":
                 value = _inertia_triple(value)
+            if value is None and component == "panel_left":
+                continue  # "same as the right panel"
             parts[component][attr] = value
+        panel = dataclasses.replace(self.panel, **parts["panel"])
+        left = self.panel_left
+        if parts["panel_left"]:
+            for attr, key in (("length", "panel_length_left"), ("width", "panel_width_left")):
+                if attr in parts["panel_left"]:
+                    _positive(key, parts["panel_left"][attr], "m")
+            left = dataclasses.replace(left if left is not None else panel, **parts["panel_left"])
+        layout = parts["layout"].get("panels", self.panels)
+        if layout == "right" and not parts["panel_left"]:
+            left = None  # a single wing has no left panel (sizing one as well is refused below)
+        if left == panel:
+            left = None  # equal panels: the paper's symmetric spacecraft
         return Spacecraft(
             hub=dataclasses.replace(self.hub, **parts["hub"]),
-            panel=dataclasses.replace(self.panel, **parts["panel"]),
+            panel=panel,
             honeycomb=dataclasses.replace(self.honeycomb, **parts["honeycomb"]),
+            panel_left=left,
+            panels=layout,
         )
 
     def parameters(self) -> dict[str, object]:
-        """The flat parameters (inverse of :meth:`from_parameters`)."""
+        """The flat parameters (inverse of :meth:`from_parameters`; the left panel's size is None when
+        it is the right one's)."""
         out: dict[str, object] = {}
         for name, (component, attr, _) in PARAMETERS.items():
+            if component == "layout":
+                out[name] = self.panels
+                continue
+            if component == "panel_left":
+                out[name] = None if self.panel_left is None else getattr(self.panel_left, attr)
+                continue
             value = getattr(getattr(self, component), attr)
             out[name] = list(value) if isinstance(value, tuple) else value
         return out
 
     @property
+    def left_panel(self) -> Panel | None:
+        """The left panel's geometry (None for a single wing)."""
+        if self.panels == "right":
+            return None
+        return self.panel_left if self.panel_left is not None else self.panel
+
+    @property
+    def symmetric(self) -> bool:
+        """True for two identical mirror-image panels: the paper's case, solved by symmetry blocks."""
+        return self.panels == "both" and self.panel_left is None
+
+    @property
+    def wings(self) -> tuple[tuple[str, float, Panel], ...]:
+        """The panels present as (name, side, geometry): ("right", +1, ...) and ("left", -1, ...)."""
+        out = [("right", 1.0, self.panel)]
+        if self.left_panel is not None:
+            out.append(("left", -1.0, self.left_panel))
+        return tuple(out)
+
+    @property
     def plate(self) -> EquivalentPlate:
-        """The equivalent isotropic plate of both panels, Eq. (4)."""
+        """The equivalent isotropic plate of the panels, Eq. (4)."""
         return self.honeycomb.equivalent_plate()
+
+    def mass_of(self, panel: Panel) -> float:
+        """Mass of a panel of this honeycomb, rho t_eq L 2b, kg.
+
+        Parameters
+        ----------
+        panel : Panel
+        """
+        return self.plate.areal_density * panel.length * panel.width
 
     @property
     def panel_mass(self) -> float:
-        """Mass of one panel, rho t_eq L 2b, kg."""
-        return self.plate.areal_density * self.panel.length * self.panel.width
+        """Mass of the right panel, rho t_eq L 2b, kg."""
+        return self.mass_of(self.panel)
 
     @property
     def total_mass(self) -> float:
-        """m_R + 2 m_panel, kg."""
-        return self.hub.mass + 2.0 * self.panel_mass
+        """m_R + the panels' masses, kg."""
+        return self.hub.mass + sum(self.mass_of(p) for _, _, p in self.wings)
 
     @property
     def total_inertia(self) -> tuple[float, float, float]:
-        """Whole-spacecraft (undeformed) moments of inertia about the body axes, kg m^2.
+        """Whole-spacecraft (undeformed) moments of inertia about the body axes at the hub centre, kg m^2.
 
-        Hand formulas for two plates of mass m, length L, width 2b, thickness 2H at distance r0:
-        I_x = J_x + 2m (b^2 + H^2) / 3, I_y = J_y + 2m ((r0 + L/2)^2 + L^2/12 + H^2/3),
-        I_z = J_z + 2m ((r0 + L/2)^2 + L^2/12 + b^2/3).
+        Hand formulas for each plate of mass m, length L, width 2b, thickness 2H at distance r0:
+        I_x += m (b^2 + H^2) / 3, I_y += m ((r0 + L/2)^2 + L^2/12 + H^2/3),
+        I_z += m ((r0 + L/2)^2 + L^2/12 + b^2/3). The products of inertia vanish (each plate is
+        symmetric in y and z).
         """
-        m = self.panel_mass
-        r0, length, b = self.hub.half_side, self.panel.length, self.panel.half_width
-        h = self.plate.half_thickness
-        arm = (r0 + 0.5 * length) ** 2 + length**2 / 12.0
-        jx, jy, jz = self.hub.inertia
-        return (
-            jx + 2.0 * m * (b**2 + h**2) / 3.0,
-            jy + 2.0 * m * (arm + h**2 / 3.0),
-            jz + 2.0 * m * (arm + b**2 / 3.0),
-        )
+        r0, h = self.hub.half_side, self.plate.half_thickness
+        ix, iy, iz = self.hub.inertia
+        for _, _, p in self.wings:
+            m, length, b = self.mass_of(p), p.length, p.half_width
+            arm = (r0 + 0.5 * length) ** 2 + length**2 / 12.0
+            ix, iy, iz = ix + m * (b**2 + h**2) / 3.0, iy + m * (arm + h**2 / 3.0), iz + m * (arm + b**2 / 3.0)
+        return (ix, iy, iz)
+
+    @property
+    def center_of_mass(self) -> np.ndarray:
+        """The undeformed spacecraft's centre of mass in body axes, m: (sum_i m_i side_i (r0 + L_i/2), 0, 0) / M."""
+        r0 = self.hub.half_side
+        first = sum(side * self.mass_of(p) * (r0 + 0.5 * p.length) for _, side, p in self.wings)
+        return np.array([first / self.total_mass, 0.0, 0.0])
+
+    @property
+    def inertia_about_center_of_mass(self) -> np.ndarray:
+        """The undeformed spacecraft's inertia tensor about its centre of mass c, body axes, kg m^2:
+        diag(total_inertia) - M (|c|^2 I - c c') (the parallel-axis theorem)."""
+        c = self.center_of_mass
+        return np.diag(self.total_inertia) - self.total_mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
 
 
 def _is_number(v: object) -> bool:
