@@ -266,7 +266,7 @@ def system_matrices(spacecraft: Spacecraft, mt: int, nt: int) -> SystemMatrices:
     left = spacecraft.left_panel
     if left is None:
         left_basis, left_panel = None, None
-    elif spacecraft.symmetric:
+    elif spacecraft.panel_left is None:  # the mirror image of the right panel: the same blocks
         left_basis, left_panel = basis, panel
     else:
         left_basis = Basis.for_panel(left, mt, nt)

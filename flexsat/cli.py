@@ -130,6 +130,10 @@ def _add_spacecraft_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--hub-mass", type=_positive_float("hub-mass"), help="hub mass m_R, kg (150)")
     g.add_argument("--hub-inertia", type=_inertia, metavar="J|Jx,Jy,Jz",
                    help="hub principal inertia, kg m^2 (100)")
+    g.add_argument("--length-left", type=_positive_float("length-left"),
+                   help="left panel length, m (default: --length)")
+    g.add_argument("--width-left", type=_positive_float("width-left"), help="left panel width, m (default: --width)")
+    g.add_argument("--single-wing", action="store_true", help="the right panel only (no left panel)")
 
 
 def _add_truncation_options(p: argparse.ArgumentParser) -> None:
@@ -140,10 +144,15 @@ def _add_truncation_options(p: argparse.ArgumentParser) -> None:
 def spacecraft_from_args(args: argparse.Namespace) -> Spacecraft:
     params: dict[str, object] = {}
     for opt, name in (("length", "panel_length"), ("width", "panel_width"),
-                      ("hub_mass", "hub_mass"), ("hub_inertia", "hub_inertia")):
+                      ("hub_mass", "hub_mass"), ("hub_inertia", "hub_inertia"),
+                      ("length_left", "panel_length_left"), ("width_left", "panel_width_left")):
         value = getattr(args, opt, None)
         if value is not None:
             params[name] = value
+    if getattr(args, "single_wing", False):
+        if "panel_length_left" in params or "panel_width_left" in params:
+            raise UsageError("flexsat: error: --single-wing has no left panel: drop --length-left/--width-left")
+        params["panels"] = "right"
     return Spacecraft.from_parameters(params)
 
 
@@ -183,7 +192,12 @@ def _cmd_modes(args: argparse.Namespace) -> int:
         print(json.dumps(out))
         return 0
     kind = "hub-fixed (cantilever) panel modes" if args.cantilever else "global modes"
-    print(f"{kind}: L = {sc.panel.length:g} m, 2b = {sc.panel.width:g} m, m_R = {sc.hub.mass:g} kg, "
+    left = sc.left_panel
+    panels = (f"L = {sc.panel.length:g} m, 2b = {sc.panel.width:g} m" if sc.symmetric else
+              f"right L = {sc.panel.length:g} m, 2b = {sc.panel.width:g} m; " +
+              ("no left panel (single wing)" if left is None else f"left L = {left.length:g} m, 2b = {left.width:g} m")
+              + f"; centre of mass x = {sc.center_of_mass[0]:.4g} m")
+    print(f"{kind}: {panels}, m_R = {sc.hub.mass:g} kg, "
           f"J = {', '.join(f'{j:g}' for j in sc.hub.inertia)} kg m^2; m_t = {args.mt}, n_t = {args.nt}")
     extra = "" if not args.identities else (
         f"  {'P_z':>9} {'H_x':>9} {'H_y':>9}  {'captured z/x/y inertia (cumulative)':>36}")
@@ -209,7 +223,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise UsageError(f"flexsat sweep: --stop={args.stop:g} must be greater than --start={args.start:g}")
     if args.scale_hub_mass and args.parameter != "hub-inertia":
         raise UsageError("flexsat sweep: error: --scale-hub-mass applies only to the hub-inertia sweep")
-    swept = {"length": "length", "hub-inertia": "hub_inertia"}[args.parameter]
+    swept = {"length": "length", "hub-inertia": "hub_inertia", "length-left": "length_left"}[args.parameter]
     if getattr(args, swept) is not None:
         raise UsageError(f"flexsat sweep: error: --{args.parameter}: it is the swept parameter (--start .. --stop); "
                          "drop it")
@@ -295,7 +309,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_modes)
 
     p = sub.add_parser("sweep", help="frequencies against hub inertia or panel length (Figs. 11-13)")
-    p.add_argument("parameter", choices=["hub-inertia", "length"])
+    from .sweep import SWEEP_PARAMETERS
+
+    p.add_argument("parameter", choices=list(SWEEP_PARAMETERS))
     p.add_argument("--start", type=_positive_float("start"), required=True, help="first value (kg m^2 or m)")
     p.add_argument("--stop", type=_positive_float("stop"), required=True, help="last value")
     p.add_argument("--points", type=_int_range("points", 2, MAX_SWEEP_POINTS), default=100,

@@ -1,8 +1,8 @@
 """Global modes of the hub–plate spacecraft: the eigenvalue problem (K - omega^2 M) X = 0, Eq. (27).
 
-Two solvers give the same answer on the paper's spacecraft (``method="auto"`` picks the blocks for
-two equal panels and the dense solve for unequal panels or a single wing, where no symmetry splits
-the problem):
+The solvers give the same answer on the paper's spacecraft (``method="auto"`` picks the blocks for
+two equal panels and the whole condensed problem for unequal panels or a single wing, where no
+symmetry splits it):
 
 ``"block"`` (default)
     The spacecraft is mirror-symmetric, so with A_s = (A^(1) + A^(2)) / sqrt(2) and
@@ -12,9 +12,14 @@ the problem):
     first six rows of Eq. (27) read M_rr r + M_rA a = 0 for omega != 0 (momentum conservation), so
     each block solves K_aa a = omega^2 (M_aa - M_ar M_rr^-1 M_ra) a. The six rigid modes are exact
     (a = 0) and all vectors are M-normalised.
+``"whole"``
+    The same exact condensation of the rigid coordinates, on all the panels' coefficients at once:
+    K_AA a = omega^2 (M_AA - M_Ar M_rr^-1 M_rA) a. It assumes no symmetry and keeps the low modes'
+    full relative precision (``stiffness_first_eigh``): the solver for unequal panels and a single
+    wing, equal to the blocks to rounding when the panels are equal.
 ``"dense"``
     One dense generalised ``eigh`` of the full (6 + 2 m_t n_t) system of Eqs. (29) and (32); the six
-    lowest eigenvalues are the rigid modes. It assumes no symmetry.
+    lowest eigenvalues are the rigid modes. It assumes no symmetry (an independent check).
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from .spacecraft import Spacecraft
 
 __all__ = ["GlobalModes", "solve_global_modes"]
 
-METHODS = ("auto", "block", "dense")
+METHODS = ("auto", "block", "whole", "dense")
 #: The largest m_t and n_t accepted (the polynomials lose precision beyond).
 MAX_TERMS = 40
 #: Eigenvalues below this fraction of the largest count as rigid (zero-frequency) in the dense path.
@@ -55,7 +60,7 @@ class GlobalModes:
     rigid_vectors : ndarray, shape (6 + 2 mt nt, 6)
         The six zero-frequency modes, M-normalised.
     method : str
-        "block" or "dense": the solver used.
+        "block", "whole" or "dense": the solver used.
     """
 
     spacecraft: Spacecraft
@@ -164,9 +169,9 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     spacecraft : Spacecraft
     mt, nt : int
         Numbers of length and width polynomials (Eq. 21); the paper converges at (11, 7).
-    method : {"auto", "block", "dense"}
-        Symmetry-split solver or one dense ``eigh`` (see module docstring); "auto": the blocks for
-        equal panels, dense otherwise.
+    method : {"auto", "block", "whole", "dense"}
+        Symmetry-split, whole condensed, or one dense ``eigh`` (see module docstring); "auto": the
+        blocks for equal panels, the whole condensed problem otherwise.
 
     Returns
     -------
@@ -175,17 +180,17 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     if method not in METHODS:
         raise ValueError(f"method={method!r}: must be one of {', '.join(METHODS)}")
     if method == "auto":
-        method = "block" if spacecraft.symmetric else "dense"
+        method = "block" if spacecraft.symmetric else "whole"
     elif method == "block" and not spacecraft.symmetric:
         raise ValueError("method='block': the symmetry blocks need two equal panels; this spacecraft has "
-                         "unequal panels or a single wing (use method='dense' or 'auto')")
+                         "unequal panels or a single wing (use method='whole', 'dense' or 'auto')")
     for name, value in (("mt", mt), ("nt", nt)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= MAX_TERMS:
             raise ValueError(f"{name}={value!r}: must be an integer in 1..{MAX_TERMS}")
     with np.errstate(all="ignore"):  # a panel the basis cannot resolve is reported below, not warned about
         try:
             mats = system_matrices(spacecraft, mt, nt)
-            omega2, vectors, rigid = (_solve_dense if method == "dense" else _solve_blocks)(mats)
+            omega2, vectors, rigid = SOLVERS[method](mats)
             ok = bool(np.all(np.isfinite(omega2)) and np.all(np.isfinite(vectors)) and omega2.min() > 0)
         except (RuntimeError, np.linalg.LinAlgError, ValueError):
             ok = False
@@ -245,6 +250,21 @@ def _solve_blocks(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndar
     return omega2[order], vectors[:, order], rigid
 
 
+def _solve_whole(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All panel coefficients at once, the rigid coordinates condensed exactly (module docstring)."""
+    k, m = mats.full()
+    mrr_inv = np.linalg.inv(mats.rigid_mass)
+    m_ar = m[6:, :6]
+    w2, a = stiffness_first_eigh(k[6:, 6:], m[6:, 6:] - m_ar @ mrr_inv @ m_ar.T)
+    x = np.zeros((mats.size, a.shape[1]))
+    x[:6] = -mrr_inv @ m_ar.T @ a
+    x[6:] = a
+    rigid = np.zeros((mats.size, 6))
+    evals, evecs = np.linalg.eigh(mats.rigid_mass)
+    rigid[:6] = evecs / np.sqrt(evals)
+    return w2, x, rigid
+
+
 def stiffness_first_eigh(k: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """omega^2 ascending and M-normalised vectors of K a = omega^2 M a for SPD K and M.
 
@@ -268,3 +288,7 @@ def _check_blocks_independent(couplings: list, mrr_inv: np.ndarray) -> None:
             if np.abs(ci.T @ mrr_inv @ cj).max() > 1e-10 * scale:
                 raise RuntimeError("the spacecraft is not mirror-symmetric; use method='dense'")
 
+
+
+#: Solver name -> function(SystemMatrices) -> (omega^2, vectors, rigid vectors).
+SOLVERS = {"block": _solve_blocks, "whole": _solve_whole, "dense": _solve_dense}

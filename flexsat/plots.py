@@ -92,20 +92,22 @@ def plot_mode_shapes(modes: GlobalModes, path: str | os.PathLike, count: int = 8
     cols = 4
     rows = int(np.ceil(count / cols))
     fig = Figure(figsize=(4.2 * cols, 3.4 * rows), layout="constrained")
-    length = modes.spacecraft.panel.length
-    b = modes.spacecraft.panel.half_width
-    r0 = modes.spacecraft.hub.half_side
-    xi = np.linspace(0.0, length, grid)
-    eta = np.linspace(-b, b, max(5, grid // 3))
-    x_loc, y_loc = np.meshgrid(xi, eta, indexing="ij")
+    sc = modes.spacecraft
+    r0 = sc.hub.half_side
+    grids = {}
+    for name, side, panel in sc.wings:  # each panel its own size
+        x_loc, y_loc = np.meshgrid(np.linspace(0.0, panel.length, grid),
+                                   np.linspace(-panel.half_width, panel.half_width, max(5, grid // 3)), indexing="ij")
+        grids[name] = (side, x_loc, y_loc)
+    length = max(p.length for _, _, p in sc.wings)
+    b = max(p.half_width for _, _, p in sc.wings)
     for k in range(min(count, modes.omega.size)):
         shape = modes.shape(k)
         ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
-        w1 = shape.displacement(x_loc, y_loc, "right")
-        w2 = shape.displacement(-x_loc, y_loc, "left")
-        scale = exaggeration * 0.25 * length / max(np.abs(w1).max(), np.abs(w2).max(), 1e-30)
-        ax.plot_surface(r0 + x_loc, y_loc, scale * w1, cmap="coolwarm", lw=0)
-        ax.plot_surface(-r0 - x_loc, y_loc, scale * w2, cmap="coolwarm", lw=0)
+        w = {name: shape.displacement(side * x_loc, y_loc, name) for name, (side, x_loc, y_loc) in grids.items()}
+        scale = exaggeration * 0.25 * length / max(max(np.abs(v).max() for v in w.values()), 1e-30)
+        for name, (side, x_loc, y_loc) in grids.items():
+            ax.plot_surface(side * (r0 + x_loc), y_loc, scale * w[name], cmap="coolwarm", lw=0)
         z0, _, ty = shape.rigid[2:5]
         hub_x = np.array([-r0, r0])
         ax.plot(hub_x, [0, 0], scale * (z0 - hub_x * ty), color="k", lw=4)

@@ -407,7 +407,7 @@ class Spacecraft:
     @property
     def symmetric(self) -> bool:
         """True for two identical mirror-image panels: the paper's case, solved by symmetry blocks."""
-        return self.panels == "both" and self.panel_left is None
+        return self.panels == "both" and (self.panel_left is None or self.panel_left == self.panel)
 
     @property
     def wings(self) -> tuple[tuple[str, float, Panel], ...]:

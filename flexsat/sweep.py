@@ -30,6 +30,7 @@ __all__ = ["sweep", "SweepResult", "Event", "cube_hub_mass"]
 SWEEP_PARAMETERS = {
     "hub-inertia": ("kg m^2", "J_R = J_x = J_y = J_z of the hub"),
     "length": ("m", "panel length L"),
+    "length-left": ("m", "left panel length L_l (the right one fixed)"),
 }
 
 
@@ -130,8 +131,11 @@ class SweepResult:
 
 
 def _block(modes: GlobalModes, i: int) -> str:
+    """The symmetry block of mode i: modes of one block veer, of different blocks cross. Unequal
+    panels keep only the width parity (each panel is symmetric in y)."""
     lab = modes.labels[i]
-    return f"{lab.symmetry}/{'even' if lab.n % 2 else 'odd'}-y"
+    parity = f"{'even' if lab.n % 2 else 'odd'}-y"
+    return f"{lab.symmetry}/{parity}" if modes.spacecraft.symmetric else parity
 
 
 def _shapes(modes: GlobalModes, count: int) -> np.ndarray:
@@ -155,7 +159,7 @@ def sweep(
     ----------
     spacecraft : Spacecraft
         The base spacecraft; the swept parameter replaces its value.
-    parameter : {"hub-inertia", "length"}
+    parameter : {"hub-inertia", "length", "length-left"}
     values : array_like, shape (n_points,)
         kg m^2 or m, strictly monotonic.
     count : int
@@ -221,6 +225,10 @@ def sweep(
 def _variant(spacecraft: Spacecraft, parameter: str, value: float, scale_hub_mass: bool) -> Spacecraft:
     if parameter == "length":
         return spacecraft.replace(panel_length=value)
+    if parameter == "length-left":
+        if spacecraft.panels == "right":
+            raise ValueError("parameter='length-left': a single-wing spacecraft has no left panel")
+        return spacecraft.replace(panel_length_left=value)
     params: dict[str, object] = {"hub_inertia": value}
     if scale_hub_mass:
         params["hub_mass"] = cube_hub_mass(value, spacecraft.hub.half_side)

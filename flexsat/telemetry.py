@@ -134,9 +134,9 @@ def _vector(rec, rr, path: str, t: np.ndarray, values: np.ndarray, label: str) -
 def _log_panels(rec, rr, run, t, exaggeration, grid) -> None:
     res, model = run.result, run.model
     sc = model.modes.spacecraft
-    x, y, tri = panel_grid(sc.panel.length, sc.panel.half_width, *grid)
     idx = [rr.TimeColumn(TIMELINE, duration=t)]
-    for side, panel in ((1.0, "right"), (-1.0, "left")):
+    for panel, side, geometry in sc.wings:  # the panels that exist, each its own size
+        x, y, tri = panel_grid(geometry.length, geometry.half_width, *grid)
         defl = res.modal @ deflection_matrix(model.modes, model.panel_coefficients, side * x, y, panel).T
         verts = panel_vertices(res.quaternion, res.position, defl, x, y, side, sc.hub.half_side, exaggeration)
         entity = f"world/panel_{panel}"
@@ -242,7 +242,8 @@ def simulation_blueprint(run, exaggeration: float):
         views += [view("plots/estimator", "Estimation error (deg)", ["$origin/error", "$origin/error_3sigma"]),
                   view("plots/estimator/bias", "Gyro bias (deg/h)")]
     views.append(view("plots/system", "System momentum (N m s)", ["$origin/momentum"]))
-    span = run.model.modes.spacecraft.hub.half_side + run.model.modes.spacecraft.panel.length
+    sc = run.model.modes.spacecraft
+    span = sc.hub.half_side + max(p.length for _, _, p in sc.wings)
     eye = rrb.EyeControls3D(position=[0.9 * span, -1.6 * span, 0.8 * span], look_target=[0.0, 0.0, 0.0],
                             eye_up=[0.0, 0.0, 1.0])
     scene = rrb.Spatial3DView(origin="world", name=f"Hub and panels (deflection x{exaggeration:.3g})",
@@ -269,7 +270,7 @@ def write_simulation(run, path: str | os.PathLike, exaggeration: float | None = 
         raise ValueError(f"rerun={str(path)!r}: the recording file must end in .rrd")
     res, model = run.result, run.model
     sc = model.modes.spacecraft
-    length, b, r0 = sc.panel.length, sc.panel.half_width, sc.hub.half_side
+    length, b, r0 = max(p.length for _, _, p in sc.wings), sc.panel.half_width, sc.hub.half_side
     peak = float(np.abs(res.tip_points).max())
     if exaggeration is None:
         exaggeration = 0.1 * length / peak if peak > 0 else 1.0
@@ -281,7 +282,8 @@ def write_simulation(run, path: str | os.PathLike, exaggeration: float | None = 
         rec.save(str(tmp), default_blueprint=simulation_blueprint(run, exaggeration))
         meta = {"exaggeration": exaggeration, "scenario": run.scenario.name, "mode_labels": list(model.mode_labels),
                 "grid": list(grid), "units": "plots/ in deg, deg/s, mm, rpm, deg/h, N m, J (view names)",
-                "timeline": TIMELINE, "hub_half_side": r0, "panel_length": length, "panel_half_width": b}
+                "timeline": TIMELINE, "hub_half_side": r0, "panel_length": length, "panel_half_width": b,
+                "panels": {name: {"length": p.length, "half_width": p.half_width} for name, _, p in sc.wings}}
         rec.log("meta", rr.TextDocument(json.dumps(meta), media_type="text/plain"), static=True)
         rec.log("world/hub/body", rr.Boxes3D(half_sizes=[[r0, r0, r0]], colors=[[200, 200, 210]]), static=True)
         rec.send_columns("world/hub", indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=rr.Transform3D.columns(
@@ -296,7 +298,7 @@ def write_mode_animation(modes: GlobalModes, path: str | os.PathLike, count: int
                          grid: tuple[int, int] = (17, 5)) -> Path:
     """Animate the first ``count`` global modes (hub and panels, Fig. 9 in 3-D) over one period.
 
-    Mode k is drawn under ``modes/<k>_<label>/`` (hub box and both panels), in its own 3-D view of
+    Mode k is drawn under ``modes/<k>_<label>/`` (hub box and the panels), in its own 3-D view of
     the embedded blueprint named with its order, label and frequency, with displacement
     sin(2 pi phase) times the mode shape (rigid and elastic parts) scaled so that its largest
     displacement is 15 % of the panel length. The timeline is ``sim_time`` in units of one period (0..1 s).
@@ -306,8 +308,9 @@ def write_mode_animation(modes: GlobalModes, path: str | os.PathLike, count: int
     if path.suffix != ".rrd":
         raise ValueError(f"rerun={str(path)!r}: the recording file must end in .rrd")
     sc = modes.spacecraft
-    length, b, r0 = sc.panel.length, sc.panel.half_width, sc.hub.half_side
-    x, y, tri = panel_grid(length, b, *grid)
+    r0 = sc.hub.half_side
+    length = max(p.length for _, _, p in sc.wings)
+    grids = {name: (side, *panel_grid(p.length, p.half_width, *grid)) for name, side, p in sc.wings}
     phase = np.arange(frames) / frames
     wave = np.sin(2 * np.pi * phase)
     idx = [rr.TimeColumn(TIMELINE, duration=phase)]
@@ -334,9 +337,8 @@ def write_mode_animation(modes: GlobalModes, path: str | os.PathLike, count: int
             label = modes.labels[k].name
             base = bases[k]
             offset = np.zeros(3)  # each mode has its own view, centred on its hub
-            w_right = shape.displacement(x, y, "right")
-            w_left = shape.displacement(-x, y, "left")
-            scale = 0.15 * length / max(np.abs(w_right).max(), np.abs(w_left).max(), 1e-30)
+            w = {name: shape.displacement(side * x, y, name) for name, (side, x, y, _) in grids.items()}
+            scale = 0.15 * length / max(max(np.abs(v).max() for v in w.values()), 1e-30)
             meta["modes"].append({"order": k + 1, "label": label, "frequency_hz": shape.frequency_hz,
                                   "scale": scale, "entity": base})
             z0, ty = shape.rigid[2], shape.rigid[4]
@@ -345,11 +347,11 @@ def write_mode_animation(modes: GlobalModes, path: str | os.PathLike, count: int
             rec.log(f"{base}/hub/body", rr.Boxes3D(half_sizes=[[r0, r0, r0]]), static=True)
             rec.send_columns(f"{base}/hub", indexes=idx, columns=rr.Transform3D.columns(
                 translation=offset + np.outer(wave * scale, [0.0, 0.0, z0]), quaternion=quat))
-            for side, panel, w in ((1.0, "right", w_right), (-1.0, "left", w_left)):
+            for panel, (side, x, y, tri) in grids.items():
                 body = np.zeros((frames, x.size, 3))
                 body[:, :, 0] = side * (r0 + x)
                 body[:, :, 1] = y
-                body[:, :, 2] = np.outer(wave * scale, w)  # rigid + elastic, small-angle (Eq. 26)
+                body[:, :, 2] = np.outer(wave * scale, w[panel])  # rigid + elastic, small-angle (Eq. 26)
                 verts = body + offset
                 rec.log(f"{base}/panel_{panel}", rr.Mesh3D(vertex_positions=verts[0], triangle_indices=tri),
                         static=True)
