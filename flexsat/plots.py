@@ -33,7 +33,7 @@ def plot_sweep(result: SweepResult, path: str | os.PathLike) -> None:
     ax = fig.add_subplot()
     styles = {"S": "-", "AS": "--"}
     for i, (label, block) in enumerate(zip(result.labels, result.blocks, strict=True)):
-        ax.plot(result.values, result.frequency_hz[:, i], styles[block.split("/")[0]], lw=1.6,
+        ax.plot(result.values, result.frequency_hz[:, i], styles.get(block.split("/")[0], "-"), lw=1.6,
                 label=f"{label} [{block}]")
     for e in result.events:
         ax.plot([e.value], [e.frequency_hz], "o" if e.kind == "veering" else "x", color="k", ms=6)
