@@ -38,7 +38,7 @@ from flexsat.maneuver import ReferenceSample
 from flexsat.params import int_range, param, positive
 
 from .base import Controller
-from .design import design_model, loop_summary
+from .design import check_delay, design_model, loop_summary
 from .lqr import LQRWeights, design_lqr
 
 __all__ = ["MPC", "MPCParams"]
@@ -166,6 +166,10 @@ class MPC(Controller):
                 _DESIGNS.pop(next(iter(_DESIGNS)))
         for name, value in cached[1].items():
             setattr(self, name, value)
+        self.delayed_radius = None
+        if context.delay_steps:  # the unconstrained MPC is the LQR (its terminal weight): check that loop
+            self.delayed_radius = check_delay(self.dm.phi, self.dm.gamma, self.k_lqr, context.delay_steps,
+                                              self.name, context.dt)
         self.limit = context.torque_limit
         self.slew = context.maneuver
         self.t_prev = np.zeros(3)
@@ -216,9 +220,12 @@ class MPC(Controller):
 
     def design_summary(self) -> dict:
         """The unconstrained loop (= the LQR's), the horizon and the QP's size (``summary.json``)."""
-        return {"gain_shape": list(self.k_lqr.shape), **loop_summary(self.lqr.poles, self.dm.dt),
-                "horizon": self.params.horizon, "qp_variables": int(self.h.shape[0]),
-                "qp_constraints": int(self.a.shape[0])}
+        out = {"gain_shape": list(self.k_lqr.shape), **loop_summary(self.lqr.poles, self.dm.dt),
+               "horizon": self.params.horizon, "qp_variables": int(self.h.shape[0]),
+               "qp_constraints": int(self.a.shape[0])}
+        if self.delayed_radius is not None:
+            out["delayed_spectral_radius"] = self.delayed_radius
+        return out
 
     def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Over the horizon: feed-forward torques (N, 3), reference states x_ref,k for k = 0..N

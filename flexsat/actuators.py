@@ -17,8 +17,10 @@ give, with the Boltzmann–Hamel equations of :mod:`flexsat.dynamics`,
 i.e. (M - J A A^T on the omega block) nu' = [F - omega x p, T_ext - omega x h - V x p
 - A (tau - f), -C eta' - K eta] and Omega' = (tau - f) / J - A^T omega'. Friction is
 f_i = b Omega_i + c tanh(Omega_i / 0.01 rad/s) (viscous b, Coulomb c, smoothed so the right-hand
-side stays Lipschitz). Motors, friction and bearings are internal: with no external torque the
-whole system's inertial angular momentum R h + r_o x R p is constant.
+side stays Lipschitz; the fixed-step exp-rk4 integrator resolves a zero crossing only to its
+substep, to about 1e-3 of the motion against DOP853, 3e-6 without Coulomb friction: a test).
+Motors, friction and bearings are internal: with no external torque the whole system's inertial
+angular momentum R h + r_o x R p is constant.
 
 The controller's hub torque command T_c is distributed to the wheels by
 :meth:`ReactionWheels.distribute`: tau = -A_s^+ T_c (minimum norm over the wheels that may still

@@ -45,7 +45,9 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     print(f"wrote {out}: {data['A'].shape[0]} states ({model.n_modes} global modes: "
           f"{', '.join(model.mode_labels[:8])}{' ...' if model.n_modes > 8 else ''}), "
           f"{data['B'].shape[1]} inputs, {data['C'].shape[0]} outputs"
-          + ("" if not args.no_translation else "; translation condensed out (torque inputs only)"))
+          + ("" if not args.no_translation else "; translation condensed out (torque inputs only)")
+          + ("" if model.modes.spacecraft.symmetric else
+             f"; reference point the hub centre, centre of mass at x = {data['center_of_mass'][0]:.4g} m"))
     return 0
 
 

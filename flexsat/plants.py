@@ -289,8 +289,9 @@ class LinearPlant(_Plant):
 
 
 class WheelPlant(NonlinearPlant):
-    """The large-angle plant with reaction wheels (:mod:`flexsat.actuators`): ``solve_ivp`` per
-    interval on [y, Omega]; the hub torque command is distributed to the wheels at each step.
+    """The large-angle plant with reaction wheels (:mod:`flexsat.actuators`), state [y, Omega]: the
+    exp-rk4 stepper with the wheel states (compiled, :func:`flexsat.stepper.wheel_linear_system`)
+    or ``solve_ivp`` per interval; the hub torque command is distributed to the wheels at each step.
 
     Parameters
     ----------
@@ -299,19 +300,28 @@ class WheelPlant(NonlinearPlant):
         Control interval, s.
     wheels : ReactionWheels
     integrator : str
-        A ``solve_ivp`` method ("exp-rk4" has no wheel states: DOP853 is used).
+        "exp-rk4" or a ``solve_ivp`` method.
     rtol, atol : float
         ``solve_ivp`` tolerances.
+    expected_steps : int
+        Intervals the run will take (whether compiling the stepper pays).
+    compile : str
+        "auto", "always" or "never" (see :class:`flexsat.stepper.IntervalStepper`).
     """
 
-    def __init__(self, model: ReducedModel, dt: float, wheels, integrator: str = "DOP853", rtol: float = 1e-9,
-                 atol: float = 1e-12, **unused: object) -> None:
+    def __init__(self, model: ReducedModel, dt: float, wheels, integrator: str = "exp-rk4", rtol: float = 1e-9,
+                 atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto") -> None:
         from .actuators import WheelDynamics
 
         super().__init__(model, dt, integrator="DOP853" if integrator == "exp-rk4" else integrator,
                          rtol=rtol, atol=atol)
+        self.integrator = integrator
         self.wheels = wheels
         self.wheel_dynamics = WheelDynamics(model, wheels)
+        if integrator == "exp-rk4":
+            from .stepper import IntervalStepper
+
+            self.stepper = IntervalStepper(model, dt, expected_steps, compile, wheels=wheels)
         self.speed = np.zeros(wheels.count)
         self.motor = np.zeros(wheels.count)
 
@@ -351,6 +361,13 @@ class WheelPlant(NonlinearPlant):
         ext = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float)
         t0, t1 = self.t, self.t + self.dt
         z = np.concatenate([self.y, self.speed])
+        if self.stepper is not None:
+            z, q = self.stepper.step(z, self.q, np.concatenate([ext, u[3:6], self.motor]))
+            if not math.isfinite(float(z @ z)):
+                raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: the state is no longer finite")
+            n = self.y.size
+            self.y, self.speed, self.q, self.t = z[:n], z[n:], q, t1
+            return
         sol = solve_ivp(self.wheel_dynamics.rhs, (t0, t1), z, method=self.integrator, rtol=self.rtol,
                         atol=self.atol, args=(quat_to_matrix(self.q), self.motor, ext, u[3:]))
         if not sol.success:

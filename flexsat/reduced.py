@@ -231,8 +231,9 @@ class ReducedModel:
 
         ``A, B, C, D`` (first order, x = [q, q']), ``M, Cd, K, Bq`` (second order,
         M q'' + Cd q' + K q = Bq u), the signal names, ``mode_labels``, ``frequencies_hz``,
-        ``damping``, ``mt``, ``nt``, ``translation``, and two JSON texts: ``units`` (of every signal)
-        and ``spacecraft`` (the flat parameters it came from).
+        ``damping``, ``mt``, ``nt``, ``translation``, ``reference_point`` (the hub centre o, where the
+        rigid coordinates are taken) and ``center_of_mass`` (m, body axes, from o), and two JSON texts:
+        ``units`` (of every signal) and ``spacecraft`` (the flat parameters it came from).
 
         Parameters
         ----------
@@ -255,6 +256,8 @@ class ReducedModel:
             "damping": self.zeta, "mt": np.array(self.modes.mt), "nt": np.array(self.modes.nt),
             "translation": np.array(translation), "units": np.array(json.dumps(units)),
             "spacecraft": np.array(json.dumps(self.modes.spacecraft.parameters())),
+            "reference_point": np.array("hub centre o (body axes)"),
+            "center_of_mass": self.modes.spacecraft.center_of_mass,
         }
 
     def deflection(self, eta: np.ndarray, x: np.ndarray, y: np.ndarray, panel: str) -> np.ndarray:

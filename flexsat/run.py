@@ -41,9 +41,6 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
                        f"mode {model.omega.max() / (2 * np.pi):.3g} Hz sets its step); integrator = 'Radau' or "
                        "method = 'linear' is faster for a stiff model")
     wheels = scenario.actuators.wheels
-    if wheels is not None and sim.integrator == "exp-rk4":
-        out.append("reaction wheels: the nonlinear plant is integrated with DOP853 (exp-rk4 has no wheel states); "
-                   "set [simulation] integrator to choose the solve_ivp method")
     slew = scenario.maneuver
     if slew is None:
         return out

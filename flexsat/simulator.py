@@ -234,7 +234,8 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, n_design, 
     steps, dt = t.size - 1, float(t[1] - t[0])
     ref_q, ref_rate, ref_acc = refs
     if hw.wheels is not None:
-        plant = WheelPlant(model, dt, hw.wheels, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol)
+        plant = WheelPlant(model, dt, hw.wheels, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
+                           expected_steps=steps, compile=opts.compile)
     else:
         plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
                                     expected_steps=steps, compile=opts.compile)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .actuators import COULOMB_SMOOTHING
 from .dynamics import zoh_matrices
 from .reduced import ReducedModel
 
@@ -63,17 +64,29 @@ def substeps_for(model: ReducedModel, dt: float) -> int:
     return max(2, math.ceil(omega_max * dt / H_OMEGA))
 
 
-def _remainder(ca, n: int, mass6, minv6, y):
+def _remainder(ca, n: int, mass6, minv6, y, wheels=None):
     """g = f(y) - (A y + B u): what the large-angle model adds to the linear one, in the frame of
     the interval's start (r~' = exp([phi]x) V; so g is independent of R_k and of the input):
 
         g = [exp([phi]x) V - V, phi'(Bortz) - omega, 0, M^-1 [-omega x p, -omega x h - V x p, 0]].
+
+    With reaction wheels (``wheels`` = (A, [J, b, c]), the state ending in the wheel speeds Omega;
+    :mod:`flexsat.actuators`) h includes J A Omega, M^-1 is the free-wheel one, the bearing friction
+    f(Omega) enters the torque rows as +A f, and the wheel rows get -f / J - A' (omega' part of g).
     """
-    nu = y[6 + n :]
+    nw = 0 if wheels is None else wheels[0].shape[1]
+    nu = y[6 + n : 12 + 2 * n]
     pm = ca.mtimes(mass6, nu)
     p, h = pm[:3], pm[3:]
     v, w = nu[:3], nu[3:6]
-    gyro = ca.vertcat(-ca.cross(w, p), -ca.cross(w, h) - ca.cross(v, p))
+    if nw:
+        axes, coef = wheels
+        speed = y[12 + 2 * n :]
+        h = h + coef[0] * ca.mtimes(axes, speed)
+        friction = coef[1] * speed + coef[2] * ca.tanh(speed / COULOMB_SMOOTHING)
+        gyro = ca.vertcat(-ca.cross(w, p), -ca.cross(w, h) - ca.cross(v, p) + ca.mtimes(axes, friction))
+    else:
+        gyro = ca.vertcat(-ca.cross(w, p), -ca.cross(w, h) - ca.cross(v, p))
     acc = ca.mtimes(minv6, gyro)
     phi = y[3:6]
     a2 = ca.dot(phi, phi)
@@ -84,18 +97,24 @@ def _remainder(ca, n: int, mass6, minv6, y):
     ca_ = ca.if_else(small, 0.5 - a2 / 24.0, (1.0 - ca.cos(a)) / a2)
     cross = ca.cross(phi, w)
     d = ca.cross(phi, v)
-    return ca.vertcat(sa * d + ca_ * ca.cross(phi, d), 0.5 * cross + c * ca.cross(phi, cross), ca.DM.zeros(n), acc)
+    out = ca.vertcat(sa * d + ca_ * ca.cross(phi, d), 0.5 * cross + c * ca.cross(phi, cross), ca.DM.zeros(n), acc)
+    if nw:
+        out = ca.vertcat(out, -friction / coef[0] - ca.mtimes(axes.T, acc[3:6]))
+    return out
 
 
-def _function(ca, ns: int, n_modes: int, substeps: int, shapes):
-    """The interval step as a casadi Function of (y, R_k, u, E_h, G_h, E_h/2, G_h/2, M[:6], M^-1[:, :6], h)."""
+def _function(ca, ns: int, n_modes: int, substeps: int, shapes, n_wheels: int = 0):
+    """The interval step as a casadi Function of (y, R_k, u, E_h, G_h, E_h/2, G_h/2, M[:6], M^-1[:, :6], h
+    [, A, (J, b, c)]): with ``n_wheels`` the state ends in the wheel speeds and u in the motor torques."""
     x = ca.SX.sym("x", ns)
-    v = ca.SX.sym("u", 6)
-    e1, g1, e2, g2, mass6, minv6, hh = (ca.SX.sym(name, *shape) for name, shape in
-                                        zip(("e1", "g1", "e2", "g2", "m6", "mi6", "h"), shapes, strict=True))
+    v = ca.SX.sym("u", 6 + n_wheels)
+    names = ("e1", "g1", "e2", "g2", "m6", "mi6", "h", "axes", "wheel")[: len(shapes)]
+    syms = [ca.SX.sym(name, *shape) for name, shape in zip(names, shapes, strict=True)]
+    e1, g1, e2, g2, mass6, minv6, hh = syms[:7]
+    wheels = (syms[7], syms[8]) if n_wheels else None
 
     def g(z):
-        return _remainder(ca, n_modes, mass6, minv6, z)
+        return _remainder(ca, n_modes, mass6, minv6, z, wheels)
 
     # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4
     ex2 = ca.mtimes(e2, x) + ca.mtimes(g2, v)
@@ -105,11 +124,10 @@ def _function(ca, ns: int, n_modes: int, substeps: int, shapes):
     k3 = g(ex2 + 0.5 * hh * k2)
     k4 = g(ex1 + hh * ca.mtimes(e2, k3))
     nxt = ex1 + (hh / 6.0) * (ca.mtimes(e1, k1) + 2.0 * ca.mtimes(e2, k2 + k3) + k4)
-    params = [e1, g1, e2, g2, mass6, minv6, hh]
-    substep = ca.Function("substep", [x, v, *params], [nxt])
+    substep = ca.Function("substep", [x, v, *syms], [nxt])
     y = ca.MX.sym("y", ns)
     q = ca.MX.sym("q", 4)  # R_k as a scalar-last unit quaternion
-    u = ca.MX.sym("u", 6)
+    u = ca.MX.sym("u", 6 + n_wheels)
     mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate(shapes)]
     rot = _matrix(ca, q)
     z = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
@@ -140,8 +158,9 @@ def _compose(ca, q, phi):
     return out / ca.norm_2(out)
 
 
-def plant_parameters(model: ReducedModel, dt: float, substeps: int) -> list[np.ndarray]:
-    """The data of the step function: E_h, G_h, E_h/2, G_h/2 (exact linear flows), M[:6], M^-1[:, :6], h.
+def plant_parameters(model: ReducedModel, dt: float, substeps: int, wheels=None) -> list[np.ndarray]:
+    """The data of the step function: E_h, G_h, E_h/2, G_h/2 (exact linear flows), M[:6], M^-1[:, :6], h
+    (and with reaction wheels their axes A and [J, b, c]).
 
     Parameters
     ----------
@@ -149,13 +168,57 @@ def plant_parameters(model: ReducedModel, dt: float, substeps: int) -> list[np.n
     dt : float
         Control interval, s.
     substeps : int
+    wheels : ReactionWheels, optional
     """
     h = dt / substeps
-    a, b, _, _ = model.state_space_matrices()
+    if wheels is None:
+        a, b, _, _ = model.state_space_matrices()
+        minv = np.linalg.inv(model.mass)
+    else:
+        a, b, minv = wheel_linear_system(model, wheels)
     e1, g1 = zoh_matrices(a, b, h)
     e2, g2 = zoh_matrices(a, b, 0.5 * h)
-    minv = np.linalg.inv(model.mass)
-    return [e1, g1, e2, g2, model.mass[:6], minv[:, :6], np.array([[h]])]
+    out = [e1, g1, e2, g2, model.mass[:6], minv[:, :6], np.array([[h]])]
+    if wheels is not None:
+        out += [wheels.axes, np.array([[wheels.inertia], [wheels.viscous], [wheels.coulomb]])]
+    return out
+
+
+def wheel_linear_system(model: ReducedModel, wheels) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The linear part of the model with reaction wheels, state [q, q', Omega], input [T, F, tau]:
+    M_f q'' + C q' + K q = B_q [T - A tau, F] with M_f the free-wheel mass matrix (M - J A A' on the
+    omega block), and Omega' = tau / J - A' omega' (:mod:`flexsat.actuators`).
+
+    Parameters
+    ----------
+    model : ReducedModel
+    wheels : ReactionWheels
+
+    Returns
+    -------
+    A : ndarray, shape (2 (6 + N) + n_w, same)
+    B : ndarray, shape (same, 6 + n_w)
+    M_f^-1 : ndarray, shape (6 + N, 6 + N)
+    """
+    from .reduced import first_order
+
+    axes, inertia = wheels.axes, wheels.inertia
+    nw, nd = axes.shape[1], model.n_dof
+    free = model.mass.copy()
+    free[3:6, 3:6] -= inertia * axes @ axes.T
+    bq = np.zeros((nd, 6 + nw))
+    bq[:, :6] = model.input_matrix
+    bq[:, 6:] = -model.input_matrix[:, 0:3] @ axes  # the motors' reaction on the hub, -A tau
+    a_q, b_q = first_order(free, model.damping_matrix, model.stiffness, bq)
+    ns = 2 * nd
+    a = np.zeros((ns + nw, ns + nw))
+    b = np.zeros((ns + nw, 6 + nw))
+    a[:ns, :ns], b[:ns] = a_q, b_q
+    omega_rows = slice(nd + 3, nd + 6)
+    a[ns:, :ns] = -axes.T @ a_q[omega_rows]
+    b[ns:] = -axes.T @ b_q[omega_rows]
+    b[ns:, 6:] += np.eye(nw) / inertia
+    return a, b, np.linalg.inv(free)
 
 
 def _host() -> str:
@@ -205,29 +268,35 @@ class IntervalStepper:
     compile : {"auto", "always", "never"}
         "auto": compile when a compiler exists and the interpreted run would exceed 1.5 s, or the
         library is cached already.
+    wheels : ReactionWheels, optional
+        Reaction wheels: the state ends in their speeds (rad/s) and the input in their motor
+        torques (N m), :func:`wheel_linear_system`.
     """
 
-    def __init__(self, model: ReducedModel, dt: float, expected_steps: int = 0, compile: str = "auto") -> None:
+    def __init__(self, model: ReducedModel, dt: float, expected_steps: int = 0, compile: str = "auto",
+                 wheels=None) -> None:
         import casadi as ca
 
-        self.n_states = ns = model.n_states
+        nw = 0 if wheels is None else wheels.count
+        self.n_states = ns = model.n_states + nw
         self.substeps = substeps_for(model, dt)
         # the model enters as data, so one compiled function serves every model of this size
-        params = plant_parameters(model, dt, self.substeps)
+        params = plant_parameters(model, dt, self.substeps, wheels)
         self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in params]
         shapes = [m.shape for m in params]
-        library = _cache_dir() / f"step_v2_{_host()}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
+        tag = f"_w{nw}" if nw else ""
+        library = _cache_dir() / f"step_v2_{_host()}_n{ns}_m{model.n_modes}_s{self.substeps}{tag}.so"
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
         want = compile == "always" or (compile == "auto" and (library.exists() or interpreted > COMPILE_ABOVE_S))
         if want and library.exists():  # cached: load it, no graph to build
             self.compiled = True
         else:
-            function = _function(ca, ns, model.n_modes, self.substeps, shapes)
+            function = _function(ca, ns, model.n_modes, self.substeps, shapes, nw)
             self.compiled = bool(want and _compiler() and _build_library(ca, function, library))
         self.function = ca.external("flexsat_step", str(library)) if self.compiled else function
         self._y = np.zeros(self.n_states)
         self._q = np.zeros(4)
-        self._u = np.zeros(6)
+        self._u = np.zeros(6 + nw)
         self._out = np.zeros(self.n_states)
         self._q_out = np.zeros(4)
         self._buffer, self._trigger = self.function.buffer()
@@ -244,12 +313,13 @@ class IntervalStepper:
 
         Parameters
         ----------
-        y : ndarray, shape (12 + 2 N,)
-            State at t_k (phi = 0), :class:`flexsat.dynamics.NonlinearDynamics` layout.
+        y : ndarray, shape (12 + 2 N [+ n_w],)
+            State at t_k (phi = 0), :class:`flexsat.dynamics.NonlinearDynamics` layout (then the
+            wheel speeds).
         quaternion : ndarray, shape (4,)
             R_k, scalar-last.
-        u : ndarray, shape (6,)
-            [T (N m), F (N)], body axes, held.
+        u : ndarray, shape (6 [+ n_w],)
+            [T (N m), F (N)], body axes, held (then the motor torques, N m).
 
         Returns
         -------

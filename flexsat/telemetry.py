@@ -19,7 +19,7 @@ Entity tree of a simulation recording
                                  plus the elastic deflection (modal superposition, Eq. 21) times
                                  ``exaggeration``
 ``plots/pointing/error``         angle to the target, deg; ``plots/pointing/tolerance`` the tolerance
-``plots/attitude/{attitude,reference,error}``  rotation vectors (x, y, z), deg
+``plots/attitude/{attitude,reference,error}``  rotation vectors (x, y, z), deg (``estimate``: the MEKF's)
 ``plots/rates``                  body rates (x, y, z), deg/s
 ``plots/torque/{applied,command}``  torque (x, y, z), N m; ``plots/torque/limit`` +-limit
 ``plots/tip/{right,left}``       elastic deflection at the two tip centres, mm
@@ -47,6 +47,7 @@ from scipy.spatial.transform import Rotation
 from .io import atomic_path
 from .modes import GlobalModes
 from .reduced import TIP_POINTS, deflection_matrix
+from .rotations import quat_to_rotvec
 
 __all__ = ["write_simulation", "write_mode_animation", "simulation_blueprint"]
 
@@ -195,6 +196,7 @@ def _log_hardware(rec, rr, res, t) -> None:
                 [[150] * 3, [150] * 3], 1.0)
         _series(rec, rr, "plots/wheels/torque", t, res.wheel_torque, names)
     if res.attitude_estimate is not None:
+        _vector(rec, rr, "plots/attitude/estimate", t, np.rad2deg(quat_to_rotvec(res.attitude_estimate)), "estimate")
         _vector(rec, rr, "plots/estimator/error", t, np.rad2deg(res.estimation_error), "error")
         _vector(rec, rr, "plots/estimator/error_3sigma", t, 3.0 * np.rad2deg(res.estimate_sigma[:, :3]), "3 sigma")
         per_h = np.rad2deg(1.0) * 3600.0
@@ -233,7 +235,8 @@ def simulation_blueprint(run, exaggeration: float):
              view("plots/tip", "Tip deflection (mm)"),
              view("plots/rates", "Body rates (deg/s)"),
              view("plots/modal/energy", "Modal energy (J)"),
-             view("plots/attitude", "Attitude and reference (deg)", ["$origin/attitude", "$origin/reference"]),
+             view("plots/attitude", "Attitude and reference (deg)", ["$origin/attitude", "$origin/reference"]
+                  + (["$origin/estimate"] if res.attitude_estimate is not None else [])),
              view("plots/controller", "Controller (ms; 1 = active)")]
     if res.wheel_speed is not None:
         views += [view("plots/wheels", "Wheel speed (rpm)", ["$origin/speed", "$origin/limit"]),

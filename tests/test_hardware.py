@@ -217,6 +217,10 @@ def test_delay_that_breaks_the_loop_is_refused(model4, rigid):
     with pytest.raises(ValueError, match="delay_steps = 2"):
         simulate(model4, LQR(), Slew(angle_deg=5.0, duration=30.0), 40.0, rate_hz=10.0, delay_steps=2)
     simulate(rigid, LQR(), Slew(angle_deg=5.0, duration=30.0), 1.0, rate_hz=10.0, delay_steps=3)
+    from controllers.mpc import MPC
+
+    with pytest.raises(ValueError, match="mpc: with delay_steps = 2"):  # its unconstrained loop is the LQR's
+        simulate(model4, MPC(), Slew(angle_deg=5.0, duration=30.0), 1.0, rate_hz=10.0, delay_steps=2)
 
 
 def test_bad_hardware_input_names_the_parameter(model4):
@@ -261,4 +265,24 @@ def test_wheel_authority_warnings():
                              "model": {"modes": 4}})
     text = " | ".join(preflight_warnings(sc, build_model(sc)[1]))
     assert "about y exceeds the wheels' 0.163 N m" in text  # 4 x 0.1 N m x cos(54.74 deg) sin(45 deg)
-    assert "peak momentum" in text and "DOP853" in text
+    assert "peak momentum" in text
+
+
+def test_compiled_wheel_stepper_matches_dop853(model4):
+    """exp-rk4 with the wheel states (the free-wheel linear flow exact, gyroscopic and friction terms
+    by RK4) matches the DOP853 reference to 3e-6 of each series' peak; a Coulomb zero crossing, sharper
+    than a substep (0.01 rad/s smoothing), is resolved only to 1e-3."""
+    slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=20.0, duration=40.0)
+    init = InitialState(wheel_speed_rpm=(300.0, -300.0, 300.0, -300.0))
+    for coulomb, tol in ((0.0, 3e-6), (2e-3, 1e-3)):  # RK4 error (h omega)^4 at h = 0.05 s; the crossing
+        act = Actuators(type="reaction_wheels", viscous_friction=1e-4, coulomb_friction=coulomb, max_torque=0.6)
+        fast = simulate(model4, LQR(), slew, 50.0, rate_hz=10.0, torque_limit=0.9, actuators=act, initial=init,
+                        compile="never")
+        ref = simulate(model4, LQR(), slew, 50.0, rate_hz=10.0, torque_limit=0.9, actuators=act, initial=init,
+                       integrator="DOP853", rtol=1e-11, atol=1e-13)
+        assert np.any(np.diff(np.sign(ref.wheel_speed), axis=0) != 0)  # some wheel crosses zero
+        for key in ("attitude", "body_rate", "modal", "wheel_speed"):
+            a, b = getattr(fast, key), getattr(ref, key)
+            assert np.abs(a - b).max() < tol * np.abs(b).max(), (coulomb, key)
+        h = fast.angular_momentum_inertial
+        assert np.abs(h - h[0]).max() < 1e-9  # N m s: internal torques, exactly (the slew starts at rest)

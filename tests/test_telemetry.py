@@ -189,6 +189,7 @@ def test_hardware_runs_record_wheel_and_estimator_views(tmp_path):
              ["/plots/wheels/speed", "/plots/wheels/limit"]),
             ("slew_x_mekf", ["Estimation error (deg)", "Gyro bias (deg/h)"],
              ["/plots/estimator/error", "/plots/estimator/error_3sigma", "/plots/estimator/bias/true",
+              "/plots/attitude/estimate",
               "/plots/estimator/bias/estimate"])):
         path = [p for p in SCENARIOS if p.stem == scenario][0]
         rrd = tmp_path / f"{scenario}.rrd"

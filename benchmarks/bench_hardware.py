@@ -1,0 +1,73 @@
+"""What the attitude-control hardware costs: the default LQR slew with each section added, as JSON.
+
+The same slew (Table 2 spacecraft, 12 modes, 30 deg about y in 75 s, 10 Hz, 135 s) run side by side in
+one process, best of ``--repeat`` after a warm-up: ideal torque and true states (the compiled fast
+path), the same in the Python loop, reaction wheels (their speeds as states of the compiled exp-rk4
+stepper, and by DOP853), the MEKF on a star tracker and gyro, and gravity gradient. ``times_real_time`` is
+simulated seconds per wall second; ``overhead`` is each run's wall time over the ideal one's. Run:
+``python benchmarks/bench_hardware.py [--repeat N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+from controllers.lqr import LQR
+from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
+from flexsat.actuators import Actuators
+from flexsat.disturbances import Disturbances
+from flexsat.estimator import Estimator
+from flexsat.sensors import Sensors
+
+T_FINAL = 135.0
+
+
+def _best(fn, repeat: int) -> float:
+    fn()  # warm-up
+    walls = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        walls.append(time.perf_counter() - start)
+    return min(walls)
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    model = reduced_model(solve_global_modes(Spacecraft.table2(), 11, 7), 12)
+    slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=30.0, duration=75.0)
+    wheels = Actuators(type="reaction_wheels", wheel_inertia=0.08, max_torque=0.6, viscous_friction=1e-5,
+                       coulomb_friction=2e-3)
+    cases = {
+        "ideal (compiled fast path)": {},
+        "ideal, Python loop": {"compile": "never"},
+        "reaction wheels (exp-rk4, compiled)": {"actuators": wheels, "torque_limit": 0.9, "compile": "always"},
+        "reaction wheels (DOP853)": {"actuators": wheels, "integrator": "DOP853", "torque_limit": 0.9},
+        "MEKF (star tracker + gyro)": {"estimator": Estimator(type="mekf"), "sensors": Sensors()},
+        "gravity gradient 700 km": {"disturbances": Disturbances(orbit_altitude_km=700.0)},
+    }
+    out = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+           "t_final_s": T_FINAL, "modes": 12, "rate_hz": 10.0, "runs": {}}
+    for label, kw in cases.items():
+        kw = {"torque_limit": 1.0, **kw}
+
+        def run(kw=kw):
+            simulate(model, LQR(), slew, T_FINAL, 10.0, **kw)
+
+        wall = _best(run, 1 if "DOP853" in label else args.repeat)
+        out["runs"][label] = {"wall_s": wall, "times_real_time": T_FINAL / wall}
+    ideal = out["runs"]["ideal (compiled fast path)"]["wall_s"]
+    for entry in out["runs"].values():
+        entry["overhead"] = entry["wall_s"] / ideal
+    print(json.dumps(out, indent=2))
+    return out
+
+
+if __name__ == "__main__":
+    main()
