@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dynamics import bortz_rate, rotate_by_rotvec
+from .dynamics import bortz_rate, generalized_forces, rotate_by_rotvec
 from .params import ParameterError, non_negative, param, positive, validate
 from .reduced import ReducedModel
 
@@ -250,21 +250,11 @@ class WheelDynamics:
         n, w = self.n, self.wheels
         y, speed = z[: 12 + 2 * n], z[12 + 2 * n :]
         nu = y[6 + n :]
-        vx, vy, vz, wx, wy, wz = nu[:6].tolist()
         pm = self.mass[:6] @ nu
         pm[3:] += w.inertia * (w.axes @ speed)  # h = h_M + J A Omega
-        px, py, pz, hx, hy, hz = pm.tolist()
         net = motor - w.friction(speed)
-        tx, ty, tz = (torque - w.axes @ net).tolist()
-        fx, fy, fz = force
-        gen = np.empty(6 + n)  # scalar cross products: np.cross costs ~10 us a call
-        gen[0] = fx - (wy * pz - wz * py)
-        gen[1] = fy - (wz * px - wx * pz)
-        gen[2] = fz - (wx * py - wy * px)
-        gen[3] = tx - (wy * hz - wz * hy) - (vy * pz - vz * py)
-        gen[4] = ty - (wz * hx - wx * hz) - (vz * px - vx * pz)
-        gen[5] = tz - (wx * hy - wy * hx) - (vx * py - vy * px)
-        gen[6:] = -self.damping * nu[6:] - self.stiffness * y[6 : 6 + n]
+        gen = generalized_forces(nu, pm, torque - w.axes @ net, force,
+                                 -self.damping * nu[6:] - self.stiffness * y[6 : 6 + n])
         out = np.empty_like(z)
         acc = self.free_inv @ gen
         out[6 + n : 12 + 2 * n] = acc

@@ -1,7 +1,8 @@
 """Monte Carlo campaigns: dispersed runs of one scenario, reproducible run by run (application layer).
 
 Run k of a campaign of N runs with seed S draws its dispersed values (in ``[dispersions]`` order)
-and its sensor-noise seed from ``numpy.random.SeedSequence(S).spawn(N)[k]``, so its result depends
+and its sensor-noise seeds (the LQR Kalman variant's ``noise_seed``; with the MEKF, ``[sensors] seed``)
+from ``numpy.random.SeedSequence(S).spawn(N)[k]``, so its result depends
 on neither the number of workers, nor the order runs finish in, nor the scheduler. The controller
 designs on the nominal (undispersed) model unless ``[design]`` says otherwise; the plant is the
 dispersed truth. A run whose draw is invalid or whose integration fails is a row with status
@@ -116,6 +117,9 @@ class Campaign:
             seed = int(self._child(k).generate_state(1)[0])
             truth = dataclasses.replace(truth, controller=dataclasses.replace(
                 truth.controller, params=dataclasses.replace(params, noise_seed=seed)))
+        if truth.estimator.type == "mekf":  # each run its own star tracker and gyro noise
+            seed = int(self._child(k).generate_state(2)[1])
+            truth = dataclasses.replace(truth, sensors=dataclasses.replace(truth.sensors, seed=seed))
         if truth.simulation.compile == "auto":  # one compiled stepper serves every dispersed truth
             truth = dataclasses.replace(truth, simulation=dataclasses.replace(truth.simulation, compile="always"))
         return dataclasses.replace(truth, design=design, name=f"{nominal.name}_run{k}")

@@ -91,6 +91,36 @@ def rotate_by_rotvec(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
                      vz + sa * dz + ca * (ax * dy - ay * dx)])
 
 
+def generalized_forces(nu: np.ndarray, momenta: np.ndarray, torque, force, modal: np.ndarray) -> np.ndarray:
+    """The right-hand side of M nu' = [F - omega x p, T - omega x h - V x p, modal] (the module
+    docstring's Boltzmann–Hamel equations), with scalar cross products (np.cross costs ~10 us a call).
+
+    Parameters
+    ----------
+    nu : ndarray, shape (6 + N,)
+        [V (m/s), omega (rad/s), eta'].
+    momenta : ndarray, shape (6,)
+        [p (kg m/s), h (kg m^2/s)], body axes (h including any wheel momentum).
+    torque, force : array_like, shape (3,)
+        N m and N, body axes.
+    modal : ndarray, shape (N,)
+        The modal rows, -C eta' - K eta.
+    """
+    vx, vy, vz, wx, wy, wz = nu[:6].tolist()
+    px, py, pz, hx, hy, hz = momenta.tolist()
+    fx, fy, fz = force
+    tx, ty, tz = torque
+    gen = np.empty(6 + modal.size)
+    gen[0] = fx - (wy * pz - wz * py)
+    gen[1] = fy - (wz * px - wx * pz)
+    gen[2] = fz - (wx * py - wy * px)
+    gen[3] = tx - (wy * hz - wz * hy) - (vy * pz - vz * py)
+    gen[4] = ty - (wz * hx - wx * hz) - (vz * px - vx * pz)
+    gen[5] = tz - (wx * hy - wy * hx) - (vx * py - vy * px)
+    gen[6:] = modal
+    return gen
+
+
 @dataclass(frozen=True)
 class NonlinearDynamics:
     """Right-hand side of the large-angle model for one control interval.
@@ -160,19 +190,9 @@ class NonlinearDynamics:
         """
         n = self.n_modes
         nu = y[6 + n :]
-        vx, vy, vz, wx, wy, wz = nu[:6].tolist()
-        px, py, pz, hx, hy, hz = (self.mass[:6] @ nu).tolist()
-        fx, fy, fz = force
-        tx, ty, tz = torque
-        gen = np.empty(6 + n)
-        gen[0] = fx - (wy * pz - wz * py)
-        gen[1] = fy - (wz * px - wx * pz)
-        gen[2] = fz - (wx * py - wy * px)
-        gen[3] = tx - (wy * hz - wz * hy) - (vy * pz - vz * py)
-        gen[4] = ty - (wz * hx - wx * hz) - (vz * px - vx * pz)
-        gen[5] = tz - (wx * hy - wy * hx) - (vx * py - vy * px)
         eta_dot = nu[6:]
-        gen[6:] = -self.modal_damping * eta_dot - self.modal_stiffness * y[6 : 6 + n]
+        gen = generalized_forces(nu, self.mass[:6] @ nu, torque, force,
+                                 -self.modal_damping * eta_dot - self.modal_stiffness * y[6 : 6 + n])
         out = np.empty_like(y)
         out[6 + n :] = self.mass_inv @ gen
         out[6 : 6 + n] = eta_dot

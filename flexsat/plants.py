@@ -129,6 +129,11 @@ def measurement(y: np.ndarray, quaternion: np.ndarray, t: float, n_modes: int, t
                        y[12 + n :].copy(), tips @ eta)
 
 
+def _with_disturbance(u: np.ndarray, disturbance: np.ndarray | None) -> np.ndarray:
+    """u = [T, F] with the external torque added to T (ideal actuators: both act on the hub)."""
+    return u if disturbance is None else np.concatenate([u[:3] + disturbance, u[3:]])
+
+
 class _Plant:
     """The shared part: state y = [r_o, attitude, eta, V, omega, eta'] and its measurement."""
 
@@ -216,8 +221,7 @@ class NonlinearPlant(_Plant):
             External torque, N m, body axes.
         """
         self.delivered = u[:3].copy()
-        if disturbance is not None:
-            u = np.concatenate([u[:3] + disturbance, u[3:]])
+        u = _with_disturbance(u, disturbance)
         t0, t1 = self.t, self.t + self.dt
         if self.stepper is not None:
             y, q = self.stepper.step(self.y, self.q, u)
@@ -283,9 +287,7 @@ class LinearPlant(_Plant):
             External torque, N m, body axes.
         """
         self.delivered = u[:3].copy()
-        if disturbance is not None:
-            u = np.concatenate([u[:3] + disturbance, u[3:]])
-        self.y = self.phi @ self.y + self.gamma @ u
+        self.y = self.phi @ self.y + self.gamma @ _with_disturbance(u, disturbance)
 
 
 class WheelPlant(NonlinearPlant):

@@ -286,3 +286,15 @@ def test_compiled_wheel_stepper_matches_dop853(model4):
             assert np.abs(a - b).max() < tol * np.abs(b).max(), (coulomb, key)
         h = fast.angular_momentum_inertial
         assert np.abs(h - h[0]).max() < 1e-9  # N m s: internal torques, exactly (the slew starts at rest)
+
+
+def test_campaign_runs_draw_their_own_sensor_noise():
+    """In a campaign each MEKF run has its own star tracker and gyro noise, the same on every rerun."""
+    from flexsat.campaign import Campaign
+    from flexsat.scenario import load_scenario
+
+    campaign = Campaign(load_scenario("scenarios/slew_x_mekf.toml"), runs=4, seed=9)
+    seeds = [campaign.scenario_for(k).sensors.seed for k in range(4)]
+    assert len(set(seeds)) == 4
+    assert seeds == [Campaign(load_scenario("scenarios/slew_x_mekf.toml"), runs=4, seed=9).scenario_for(k).sensors.seed
+                     for k in range(4)]
