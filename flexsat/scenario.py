@@ -279,6 +279,25 @@ HARDWARE_SECTIONS = ("initial", "actuators", "sensors", "estimator", "disturbanc
 TOP_LEVEL = ("name", "description", *SECTIONS, "design", "dispersions")
 
 
+def _cross_check(sections: dict[str, Any]) -> str | None:
+    """What two sections say against each other (known before any model is built), or None."""
+    initial, actuators = sections["initial"], sections["actuators"]
+    wheels = len(actuators.axes) if actuators.type == "reaction_wheels" else 0
+    if initial.wheel_speed_rpm is not None and len(initial.wheel_speed_rpm) != wheels:
+        return (f"[initial] wheel_speed_rpm = {list(initial.wheel_speed_rpm)}: need {wheels} values, one per "
+                "[actuators] wheel" + ("" if wheels else " (there are none: type = 'torque')"))
+    rate = sections["controller"].loop.rate_hz
+    if sections["estimator"].type == "mekf" and sections["sensors"].star_tracker_rate_hz > rate:
+        return (f"[sensors] star_tracker_rate_hz = {sections['sensors'].star_tracker_rate_hz:g}: must be <= the "
+                f"[controller] rate_hz ({rate:g} Hz)")
+    modes = sections["model"].modes
+    for key in ("modal", "modal_rate"):
+        values = getattr(initial, key)
+        if values is not None and modes is not None and len(values) != modes:
+            return f"[initial] {key}: {len(values)} values for the {modes} kept modes ([model] modes)"
+    return None
+
+
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> Scenario:
     """Validate a scenario given as nested mappings (the parsed TOML).
 
@@ -327,6 +346,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     if sections["actuators"].wheels is not None and sections["simulation"].method != "nonlinear":
         raise ScenarioError(f"{source}: [actuators] type = 'reaction_wheels' needs [simulation] method = "
                             "'nonlinear' (the linear model has no wheel states)")
+    problem = _cross_check(sections)
+    if problem:
+        raise ScenarioError(f"{source}: {problem}")
     if sections["estimator"].type == "truth" and "sensors" in data:
         raise ScenarioError(f"{source}: [sensors] is given but [estimator] type = 'truth' would ignore it: "
                             "set [estimator] type = 'mekf' (or remove [sensors])")

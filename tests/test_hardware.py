@@ -254,6 +254,12 @@ def test_scenario_sections_and_the_old_disturbance_key(tmp_path):
         scenario_from_dict({"actuators": {"type": "reaction_wheels", "max_speed_rpm": -1}})
     with pytest.raises(ScenarioError, match=r"\[controller\] delay_steps = 1000"):
         scenario_from_dict({"controller": {"delay_steps": 1000}})
+    with pytest.raises(ScenarioError, match=r"\[initial\] wheel_speed_rpm = \[1.0, 2.0\]: need 4 values"):
+        scenario_from_dict({"actuators": {"type": "reaction_wheels"}, "initial": {"wheel_speed_rpm": [1, 2]}})
+    with pytest.raises(ScenarioError, match=r"\[sensors\] star_tracker_rate_hz = 20: must be <= the \[controller\]"):
+        scenario_from_dict({"estimator": {"type": "mekf"}, "sensors": {"star_tracker_rate_hz": 20}})
+    with pytest.raises(ScenarioError, match=r"\[initial\] modal: 2 values for the 12 kept modes"):
+        scenario_from_dict({"initial": {"modal": [0.1, 0.2]}})
 
 
 def test_wheel_authority_warnings():
