@@ -29,7 +29,8 @@ __all__ = ["Dispersion", "Dispersions"]
 
 DISTRIBUTIONS = ("normal", "uniform")
 FIELDS = ("dist", "mean", "std", "low", "high", "relative")
-SECTIONS = ("spacecraft", "model", "maneuver", "controller", "simulation", "output")
+SECTIONS = ("spacecraft", "model", "maneuver", "controller", "simulation", "initial", "actuators", "sensors",
+            "estimator", "disturbances", "output")
 
 
 @dataclass(frozen=True)

@@ -304,3 +304,21 @@ def test_campaign_runs_draw_their_own_sensor_noise():
     assert len(set(seeds)) == 4
     assert seeds == [Campaign(load_scenario("scenarios/slew_x_mekf.toml"), runs=4, seed=9).scenario_for(k).sensors.seed
                      for k in range(4)]
+
+
+def test_campaign_disperses_hardware_keys_and_reports_their_metrics():
+    from flexsat.campaign import Campaign
+    from flexsat.scenario import scenario_from_dict
+
+    sc = scenario_from_dict({
+        "estimator": {"type": "mekf"}, "actuators": {"type": "reaction_wheels"},
+        "model": {"mt": 7, "nt": 3, "modes": 4},
+        "maneuver": {"angle_deg": 2.0, "duration": 10.0}, "simulation": {"t_final": 12.0},
+        "dispersions": {"sensors.star_tracker_noise_deg": {"dist": "uniform", "low": 0.001, "high": 0.004},
+                        "actuators.wheel_inertia": {"dist": "normal", "mean": 0.05, "std": 0.005}}})
+    campaign = Campaign(sc, runs=2, seed=3)
+    row = campaign.row(1)
+    assert row["status"] == "ok", row["error"]
+    assert campaign.scenario_for(1).sensors.star_tracker_noise_deg == row["sensors.star_tracker_noise_deg"]
+    for key in ("peak_wheel_speed_fraction", "estimation_error_max_deg", "final_bias_error_deg_per_h"):
+        assert key in campaign.columns and row[key] is not None and row[key] > 0
