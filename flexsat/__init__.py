@@ -50,4 +50,4 @@ __all__ = [
     "Scenario", "ScenarioError", "load_scenario", "default_scenario", "run_scenario", "RunOutput",
     "ParameterError",
 ]
-__version__ = "0.2.0"
+__version__ = "0.3.0"

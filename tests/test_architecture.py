@@ -174,3 +174,11 @@ def test_public_api_names_the_readme_uses():
 def test_each_module_imports_first_in_a_fresh_interpreter(module):
     proc = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr.strip().splitlines()[-1]
+
+
+def test_package_version_matches_the_installed_metadata():
+    import importlib.metadata
+
+    import flexsat
+
+    assert importlib.metadata.version("flexsat") == flexsat.__version__
