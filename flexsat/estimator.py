@@ -16,6 +16,9 @@ A star tracker attitude q_m gives the residual z = rotvec(q_hat^-1 q_m), H = [I 
     K = P H' (H P H' + R)^-1,  dx = K z,  q_hat <- q_hat * exp(dx[:3]),  beta_hat <- beta_hat + dx[3:],
     P <- (I - K H) P (I - K H)' + K R K'  (Joseph form).
 
+A star tracker attitude d intervals old is compared with the estimate of its time (kept d intervals)
+and its residual rotated into the current body frame (:meth:`MEKF.update`).
+
 The filter starts at the first star tracker attitude with beta_hat = 0 and
 P0 = diag(sigma_st^2 I, sigma_beta0^2 I). The controller is given q_hat and omega_m - beta_hat;
 the flexible states keep coming from the plant (or the LQR's own modal Kalman filter).
@@ -136,15 +139,26 @@ class MEKF:
         q[3:, 3:] = su2 * dt * np.eye(3)
         self.covariance = phi @ self.covariance @ phi.T + q
 
-    def update(self, measured: np.ndarray) -> np.ndarray:
+    def update(self, measured: np.ndarray, estimate_then: np.ndarray | None = None) -> np.ndarray:
         """Fold in a star tracker attitude; returns the residual z (rad).
+
+        A delayed attitude (taken when the estimate was ``estimate_then``) is compared with that
+        estimate, and its residual carried into the current body frame by the estimated rotation
+        since, z = R(q_then^-1 q_hat)' rotvec(q_then^-1 q_m): the error of the estimate then,
+        without the rotation made while the measurement travelled.
 
         Parameters
         ----------
         measured : ndarray, shape (4,)
+        estimate_then : ndarray, shape (4,), optional
+            The filter's attitude at the measurement's time (default: now, no delay).
         """
-        inv = self.quaternion * np.array([-1.0, -1.0, -1.0, 1.0])
-        z = quat_to_rotvec(quat_multiply(inv, measured))
+        conj = np.array([-1.0, -1.0, -1.0, 1.0])
+        if estimate_then is None:
+            z = quat_to_rotvec(quat_multiply(self.quaternion * conj, measured))
+        else:
+            since = quat_multiply(estimate_then * conj, self.quaternion)
+            z = quat_to_matrix(since).T @ quat_to_rotvec(quat_multiply(estimate_then * conj, measured))
         p = self.covariance
         s = p[:3, :3] + self.sigma_st**2 * np.eye(3)
         gain = np.linalg.solve(s, p[:3, :]).T  # P H' S^-1 (S symmetric)

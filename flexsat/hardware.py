@@ -46,6 +46,8 @@ class Hardware:
         The gyro sample at the previous control instant, rad/s.
     true_bias : ndarray, shape (3,), or None
         The gyro's true bias at the current control instant, rad/s.
+    estimates : list of ndarray
+        The filter's attitudes of the last ``delay`` control instants (for a delayed star tracker).
     """
 
     wheels: ReactionWheels | None
@@ -55,6 +57,7 @@ class Hardware:
     suite: SensorSuite | None = None
     mekf: MEKF | None = None
     last_gyro: np.ndarray | None = None
+    estimates: list = dataclasses.field(default_factory=list)
     true_bias: np.ndarray | None = None
 
     @classmethod
@@ -136,8 +139,12 @@ class Hardware:
         else:
             self.mekf.propagate(0.5 * (self.last_gyro + gyro), dt)
         fix = self.suite.star_tracker(k, meas.quaternion)
-        if fix is not None and k > 0:
-            self.mekf.update(fix)
+        delay = self.suite.delay
+        if fix is not None and k > 0:  # a delayed fix meets the estimate of its own time
+            self.mekf.update(fix, self.estimates[0] if delay else None)
+        self.estimates.append(self.mekf.quaternion.copy())
+        if len(self.estimates) > delay:
+            self.estimates.pop(0)
         self.last_gyro = gyro
         return dataclasses.replace(meas, quaternion=self.mekf.quaternion.copy(), body_rate=self.mekf.rate(gyro))
 

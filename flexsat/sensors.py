@@ -12,8 +12,7 @@ independent standard normal vectors.
 
 Star tracker: at ``star_tracker_rate_hz`` (at most the controller rate) it reports
 q_m = q(t - delay) * exp(n_st), n_st ~ N(0, sigma_st^2 I) per body axis, the delay rounded to
-whole control intervals. The MEKF folds a delayed attitude in as if it were current (no
-back-propagation), so a delay costs about |omega| x delay of estimation error while the body turns.
+whole control intervals (the MEKF compares a delayed attitude with its estimate of that time).
 
 Everything is drawn from one ``numpy.random.Generator`` seeded with ``seed``: a run is reproducible.
 

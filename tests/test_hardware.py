@@ -322,3 +322,20 @@ def test_campaign_disperses_hardware_keys_and_reports_their_metrics():
     assert campaign.scenario_for(1).sensors.star_tracker_noise_deg == row["sensors.star_tracker_noise_deg"]
     for key in ("peak_wheel_speed_fraction", "estimation_error_max_deg", "final_bias_error_deg_per_h"):
         assert key in campaign.columns and row[key] is not None and row[key] > 0
+
+
+def test_mekf_delayed_star_tracker_is_compared_with_the_estimate_of_its_time(model4):
+    """A 0.4 s old star tracker attitude during a 10 deg slew: folded in as if current it would pull
+    the estimate back by the rotation made meanwhile (omega x delay, up to 0.13 deg here); compared with
+    the estimate of its own time the error stays at the delay-free level and the filter consistent."""
+    slew = Slew(axis=(1.0, 0.0, 0.0), angle_deg=10.0, duration=60.0)
+    err = {}
+    for delay in (0.0, 0.4):
+        res = simulate(model4, RigidPD(), slew, 200.0, rate_hz=10.0, torque_limit=1.0, method="linear",
+                       estimator=Estimator(type="mekf"), sensors=Sensors(seed=4, star_tracker_delay_s=delay))
+        e = np.linalg.norm(res.estimation_error[50:], axis=1)
+        err[delay] = np.sqrt(np.mean(e**2))
+        z = res.estimation_error[50:] / res.estimate_sigma[50:, :3]
+        assert np.all((0.5 < np.mean(z**2, axis=0)) & (np.mean(z**2, axis=0) < 2.0)), delay
+    peak_rate = np.abs(res.body_rate[:, 0]).max()
+    assert err[0.4] < 1.5 * err[0.0] < 0.05 * peak_rate * 0.4
