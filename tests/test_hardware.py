@@ -339,3 +339,18 @@ def test_mekf_delayed_star_tracker_is_compared_with_the_estimate_of_its_time(mod
         assert np.all((0.5 < np.mean(z**2, axis=0)) & (np.mean(z**2, axis=0) < 2.0)), delay
     peak_rate = np.abs(res.body_rate[:, 0]).max()
     assert err[0.4] < 1.5 * err[0.0] < 0.05 * peak_rate * 0.4
+
+
+def test_sinusoidal_disturbance_is_an_impulse_the_momentum_integrates(rigid):
+    """A wheel-imbalance torque A sin(2 pi f t), held over each interval, changes the inertial angular
+    momentum by its impulse sum_k R_k T_k dt (R_k the attitude at the interval's start; the body turns
+    less than 1e-3 rad, so the rotation within an interval is negligible)."""
+    dist = Disturbances(sinusoid_amplitude=(0.0, 0.01, 0.004), sinusoid_frequency_hz=0.05)
+    res = simulate(rigid, Null(), None, 40.0, rate_hz=10.0, disturbances=dist, integrator="DOP853", rtol=1e-12,
+                   atol=1e-15)
+    expected = np.outer(np.sin(2 * np.pi * 0.05 * res.t), [0.0, 0.01, 0.004])
+    assert np.allclose(res.disturbance_torque, expected, atol=1e-15)
+    inertial = np.einsum("nij,nj->ni", quat_to_matrix(res.quaternion[:-1]), res.disturbance_torque[:-1])
+    impulse = np.cumsum(inertial * 0.1, axis=0)
+    assert np.abs(res.attitude).max() < 1e-3
+    assert np.abs(res.angular_momentum_inertial[1:] - impulse).max() < 1e-6 * np.abs(impulse).max()
