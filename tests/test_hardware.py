@@ -354,3 +354,17 @@ def test_sinusoidal_disturbance_is_an_impulse_the_momentum_integrates(rigid):
     impulse = np.cumsum(inertial * 0.1, axis=0)
     assert np.abs(res.attitude).max() < 1e-3
     assert np.abs(res.angular_momentum_inertial[1:] - impulse).max() < 1e-6 * np.abs(impulse).max()
+
+
+@pytest.mark.parametrize("controller", ["lqr", "mpc", "lqr-kalman"])
+def test_mekf_feeds_any_controller(model4, controller):
+    """The MEKF's attitude and gyro rate drive the LQR, the MPC and the LQR with its modal Kalman filter:
+    each holds the true pointing within a few star-tracker sigma after a slew."""
+    from controllers.mpc import MPC
+
+    ctrl = {"lqr": LQR, "mpc": MPC, "lqr-kalman": lambda: LQR(estimator="kalman")}[controller]()
+    res = simulate(model4, ctrl, Slew(axis=(0.0, 1.0, 0.0), angle_deg=5.0, duration=40.0), 100.0, rate_hz=10.0,
+                   torque_limit=1.0, method="linear", estimator=Estimator(type="mekf"), sensors=Sensors(seed=5))
+    sigma = np.deg2rad(Sensors().star_tracker_noise_deg)
+    after = res.t >= 60.0
+    assert np.linalg.norm(res.attitude_error[after], axis=1).max() < 5.0 * sigma
