@@ -18,7 +18,7 @@ from .io import write_atomic
 from .modes import GlobalModes
 from .sweep import SWEEP_PARAMETERS, SweepResult
 
-__all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "plot_comparison", "plot_campaign"]
+__all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "plot_comparison", "plot_campaign", "plot_hardware"]
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> None:
@@ -231,3 +231,45 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
         save_figure(fig, out / "sensitivity.png")
         files.append(str(out / "sensitivity.png"))
     return files
+
+
+def plot_hardware(wheels, mekf, path: str | os.PathLike) -> None:
+    """A wheel run and an MEKF run: wheel speeds (rpm) against their limit, wheel torques (N m), the
+    estimation error (deg) against the filter's 3 sigma, and the gyro bias (deg/h), true and estimated.
+
+    Parameters
+    ----------
+    wheels, mekf : SimulationResult
+        A run with reaction wheels and a run with the MEKF.
+    path : str or path-like
+        The PNG.
+    """
+    fig = Figure(figsize=(11, 7), layout="constrained")
+    axes = fig.subplots(2, 2)
+    rpm = 60.0 / (2.0 * np.pi)
+    ax = axes[0, 0]
+    for i in range(wheels.wheel_speed.shape[1]):
+        ax.plot(wheels.t, rpm * wheels.wheel_speed[:, i], label=f"wheel {i + 1}")
+    for sign in (1.0, -1.0):
+        ax.axhline(sign * rpm * wheels.wheel_speed_limit, color="0.5", ls="--", lw=1)
+    ax.set(title="Wheel speed (rpm), limit dashed", xlabel="t (s)")
+    ax.legend(fontsize=8)
+    ax = axes[0, 1]
+    ax.plot(wheels.t, wheels.wheel_torque)
+    ax.set(title="Wheel motor torque (N m)", xlabel="t (s)")
+    ax = axes[1, 0]
+    err, sigma = np.rad2deg(mekf.estimation_error), np.rad2deg(mekf.estimate_sigma[:, :3])
+    for i, (axis, color) in enumerate(zip("xyz", ("C3", "C2", "C0"), strict=True)):
+        ax.plot(mekf.t, err[:, i], color=color, lw=0.8, label=f"error {axis}")
+        ax.plot(mekf.t, 3 * sigma[:, i], color=color, ls="--", lw=0.8)
+        ax.plot(mekf.t, -3 * sigma[:, i], color=color, ls="--", lw=0.8)
+    ax.set(title="Estimation error (deg), 3 sigma dashed", xlabel="t (s)")
+    ax.legend(fontsize=8)
+    ax = axes[1, 1]
+    per_h = np.rad2deg(1.0) * 3600.0
+    for i, (axis, color) in enumerate(zip("xyz", ("C3", "C2", "C0"), strict=True)):
+        ax.plot(mekf.t, per_h * mekf.gyro_bias[:, i], color=color, ls="--", lw=1)
+        ax.plot(mekf.t, per_h * mekf.gyro_bias_estimate[:, i], color=color, lw=1, label=f"{axis} (true dashed)")
+    ax.set(title="Gyro bias (deg/h): estimate and truth", xlabel="t (s)")
+    ax.legend(fontsize=8)
+    save_figure(fig, path)

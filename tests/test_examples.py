@@ -68,7 +68,15 @@ def _check_slew_comparison(out: str) -> None:
     assert names == ["slew_y_lqr", "slew_y_mpc", "slew_y_pd", "slew_y_shaped", "slew_y_open_loop"]
 
 
+def _check_hardware(out: str) -> None:
+    """The wheel run keeps the whole system's momentum (internal torques); the MEKF run reports its errors."""
+    wheels = next(ln for ln in out.splitlines() if ln.startswith("slew_y_wheels"))
+    assert float(re.search(r"momentum drift ([\d.e+-]+) N m s", wheels).group(1)) < 1e-9
+    assert "estimation_error_max_deg" in next(ln for ln in out.splitlines() if ln.startswith("slew_x_mekf"))
+
+
 CHECKS = {"cantilever_table6": _check_cantilever_table6, "mode_shapes": _check_mode_shapes,
+          "hardware_in_the_loop": _check_hardware,
           "parameter_studies": _check_parameter_studies, "table3_convergence": _check_table3,
           "slew_comparison": _check_slew_comparison}
 
