@@ -3,8 +3,8 @@
 Runs ``scenarios/slew_y_wheels.toml`` (LQR on four pyramid wheels with friction) and
 ``scenarios/slew_x_mekf.toml`` (rigid PD on the MEKF's attitude and gyro rate, star tracker and
 biased gyro, gravity gradient), prints their metrics (and, for the wheels, whose torques are
-internal, the whole system's angular-momentum drift), and draws the wheel speeds and torques, the estimation error against the filter's 3 sigma, and the
-gyro bias estimate against the truth.
+internal, the whole system's angular-momentum drift), and draws the wheel speeds and torques, the
+estimation error against the filter's 3 sigma, and the gyro bias estimate against the truth.
 
     python examples/hardware_in_the_loop.py [OUT_DIR]
 """
