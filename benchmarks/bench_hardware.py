@@ -14,7 +14,8 @@ import argparse
 import json
 import os
 import platform
-import time
+import sys
+from pathlib import Path
 
 from controllers.lqr import LQR
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
@@ -23,17 +24,8 @@ from flexsat.disturbances import Disturbances
 from flexsat.estimator import Estimator
 from flexsat.sensors import Sensors
 
-T_FINAL = 135.0
-
-
-def _best(fn, repeat: int) -> float:
-    fn()  # warm-up
-    walls = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        walls.append(time.perf_counter() - start)
-    return min(walls)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_simulate import T_FINAL, _best  # noqa: E402  (the same slew, timed the same way)
 
 
 def main() -> dict:
