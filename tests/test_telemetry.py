@@ -206,3 +206,37 @@ def test_hardware_runs_record_wheel_and_estimator_views(tmp_path):
         else:
             bias = np.array(_column(ent["/plots/estimator/bias/estimate"], "Scalars:scalars"))
             assert np.allclose(bias, np.rad2deg(ts["gyro_bias_estimate"]) * 3600, rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+@pytest.mark.parametrize("signal_name", ["SIGTERM", "SIGKILL"])
+def test_web_replay_servers_end_with_flexsat(recording, signal_name):
+    """Stopping `flexsat replay --web` (politely, or by SIGKILL) stops the viewer: its ports close."""
+    import signal
+    import socket
+    import subprocess
+    import time
+
+    def free_port():
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return s.getsockname()[1]
+
+    def listening(port):
+        with socket.socket() as s:
+            return s.connect_ex(("127.0.0.1", port)) == 0
+
+    out, _ = recording
+    web, grpc = free_port(), free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "flexsat", "replay", str(out / "run.rrd"), "--web", "--port",
+                             str(web), "--grpc-port", str(grpc)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 30
+    while not (listening(web) and listening(grpc)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert listening(web) and listening(grpc)
+    proc.send_signal(getattr(signal, signal_name))
+    proc.wait(timeout=20)
+    deadline = time.monotonic() + 10
+    while (listening(web) or listening(grpc)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not listening(web) and not listening(grpc)
