@@ -57,8 +57,8 @@ class Hardware:
     suite: SensorSuite | None = None
     mekf: MEKF | None = None
     last_gyro: np.ndarray | None = None
-    estimates: list = dataclasses.field(default_factory=list)
     true_bias: np.ndarray | None = None
+    estimates: list = dataclasses.field(default_factory=list)
 
     @classmethod
     def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
