@@ -277,7 +277,8 @@ def delayed_loop_radius(phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, de
     ----------
     phi : ndarray, shape (n, n)
     gamma : ndarray, shape (n, m)
-    gain : ndarray, shape (m, n)
+    gain : ndarray, shape (m, n) or (m, n + d m)
+        K on x_k, or on the whole delayed state [x_k, u_k-d, ..., u_k-1] (a predictor's law).
     delay : int
         d >= 0, control intervals.
     """
@@ -290,7 +291,7 @@ def delayed_loop_radius(phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, de
     a[:n, n : n + m] = gamma  # the oldest queued command acts now
     for j in range(delay - 1):  # the queue shifts
         a[n + j * m : n + (j + 1) * m, n + (j + 1) * m : n + (j + 2) * m] = np.eye(m)
-    a[n + (delay - 1) * m :, :n] = -gain  # the new command joins the queue
+    a[n + (delay - 1) * m :, : gain.shape[1]] = -gain  # the new command joins the queue
     return float(np.max(np.abs(np.linalg.eigvals(a))))
 
 

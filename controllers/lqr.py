@@ -88,6 +88,11 @@ class LQRParams(LQRWeights):
         Process noise on the torque for the Kalman design, N m.
     noise_seed : int, optional
         With the Kalman estimator, add seeded white noise of those levels to its measurements.
+    delay_compensation : bool
+        With ``[controller] delay_steps`` d > 0 (full state, no integral action): command for the state
+        predicted d intervals ahead from the commands already issued (a Smith predictor on the design
+        model), x_k+d = Phi^d x_k + sum_j Phi^(d-1-j) Gamma v_k-d+j, so the nominal loop keeps the
+        undelayed poles; false: the plain law, refused when the delay destabilises it.
     """
 
     integral: bool = param(False, "", "add attitude-error integral action")
@@ -98,6 +103,8 @@ class LQRParams(LQRWeights):
     tip_noise: float = param(1e-4, "m", "tip sensor noise (Kalman design)", positive)
     torque_noise: float = param(1e-2, "N m", "torque disturbance (Kalman design)", positive)
     noise_seed: int | None = param(None, "", "add seeded sensor noise of those levels (Kalman only)", non_negative)
+    delay_compensation: bool = param(True, "", "with delay_steps > 0, command for the state predicted that many "
+                                     "intervals ahead (Smith predictor)")
 
     def __post_init__(self) -> None:
         validate(self)
@@ -147,6 +154,36 @@ def _augmented(dm: DesignModel, integral: bool) -> tuple[np.ndarray, np.ndarray]
     phi[n:, n:] = np.eye(3)
     gamma = np.vstack([dm.gamma, np.zeros((3, 3))])
     return phi, gamma
+
+
+@dataclass
+class _Predictor:
+    """x_k+d = Phi^d x_k + sum_j Phi^(d-1-j) Gamma v_k-d+j from the feedback parts v (N m) of the
+    commands issued but not yet applied (oldest first): the state a command issued now will meet."""
+
+    delay: int
+    phi_d: np.ndarray
+    inputs: np.ndarray  # (n, d m): [Phi^(d-1) Gamma, ..., Gamma]
+    queue: np.ndarray  # (d, m)
+
+    @classmethod
+    def build(cls, dm: DesignModel, delay: int) -> _Predictor:
+        powers = [np.eye(dm.n_states)]
+        for _ in range(delay):
+            powers.append(dm.phi @ powers[-1])
+        inputs = np.hstack([powers[delay - 1 - j] @ dm.gamma for j in range(delay)])
+        return cls(delay, powers[delay], inputs, np.zeros((delay, dm.gamma.shape[1])))
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """x_k+d as a map of the delayed loop's state [x_k, v_k-d, ..., v_k-1], shape (n, n + d m)."""
+        return np.hstack([self.phi_d, self.inputs])
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return self.phi_d @ x + self.inputs @ self.queue.ravel()
+
+    def issue(self, v: np.ndarray) -> None:
+        self.queue = np.vstack([self.queue[1:], v])
 
 
 def design_lqr(dm: DesignModel, weights: LQRWeights | None = None, integral: bool = False,
@@ -289,10 +326,16 @@ class LQR(Controller):
         self.dm = design_model(context.model, context.dt)
         self.design = design_lqr(self.dm, p, p.integral)
         self.delayed_radius = None
-        if context.delay_steps:
+        self.predictor = None
+        d = context.delay_steps
+        if d:
             phi, gamma = _augmented(self.dm, p.integral)
-            self.delayed_radius = check_delay(phi, gamma, self.design.gain, context.delay_steps, self.name,
-                                              context.dt)
+            gain = self.design.gain
+            if p.delay_compensation and not p.integral and p.estimator == "none":
+                self.predictor = _Predictor.build(self.dm, d)
+                gain = gain @ self.predictor.matrix  # u_k = -K x_k+d on the state [x_k, v_k-d .. v_k-1]
+            self.delayed_radius = check_delay(phi, gamma, gain, d, self.name, context.dt)
+            self.slew = context.maneuver
         self.limit = context.torque_limit
         self.z = np.zeros(3)
         self.kf = None
@@ -349,9 +392,15 @@ class LQR(Controller):
 
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
         x = self.state(meas, ref)
-        u_ff = self.dm.feedforward(ref)
         k = self.design.gain
         n = self.dm.n_states
+        if self.predictor is not None:  # the command acts d intervals from now: aim at that state
+            future = self.slew.at(t + self.predictor.delay * self.dm.dt)
+            u_ff = self.dm.feedforward(future)
+            v = -k[:, :n] @ self.predictor.predict(x)
+            self.predictor.issue(np.clip(u_ff + v, -self.limit, self.limit) - u_ff)
+            return ControlOutput(torque=u_ff + v)
+        u_ff = self.dm.feedforward(ref)
         v = -k[:, :n] @ x
         if self.params.integral:
             v -= k[:, n:] @ self.z

@@ -215,7 +215,8 @@ def test_delay_that_breaks_the_loop_is_refused(model4, rigid):
     with pytest.raises(ValueError, match=r"delay_steps = 1 .*stable up to delay_steps = 0"):
         simulate(model4, RigidPD(), Slew(angle_deg=5.0, duration=30.0), 40.0, rate_hz=10.0, delay_steps=1)
     with pytest.raises(ValueError, match="delay_steps = 2"):
-        simulate(model4, LQR(), Slew(angle_deg=5.0, duration=30.0), 40.0, rate_hz=10.0, delay_steps=2)
+        simulate(model4, LQR(delay_compensation=False), Slew(angle_deg=5.0, duration=30.0), 40.0, rate_hz=10.0,
+                 delay_steps=2)
     simulate(rigid, LQR(), Slew(angle_deg=5.0, duration=30.0), 1.0, rate_hz=10.0, delay_steps=3)
     from controllers.mpc import MPC
 
@@ -368,3 +369,19 @@ def test_mekf_feeds_any_controller(model4, controller):
     sigma = np.deg2rad(Sensors().star_tracker_noise_deg)
     after = res.t >= 60.0
     assert np.linalg.norm(res.attitude_error[after], axis=1).max() < 5.0 * sigma
+
+
+def test_lqr_smith_predictor_keeps_the_undelayed_poles_and_tracks(model4):
+    """With the prediction x_k+d = Phi^d x_k + sum Phi^(d-1-j) Gamma v_k-d+j the delayed loop's poles
+    are the undelayed ones plus d m at zero (the same spectral radius), and the slew the plain LQR
+    cannot fly with two intervals of delay is flown, tracking within twice the undelayed error."""
+    slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=10.0, duration=40.0)
+    base = LQR()
+    undelayed = simulate(model4, base, slew, 80.0, rate_hz=10.0, method="linear").metrics()
+    ctrl = LQR()
+    delayed = simulate(model4, ctrl, slew, 80.0, rate_hz=10.0, delay_steps=2, method="linear")
+    assert ctrl.delayed_radius == pytest.approx(base.design.spectral_radius, abs=1e-9)
+    m = delayed.metrics()
+    assert m.max_tracking_error_deg < 2.0 * undelayed.max_tracking_error_deg
+    assert m.settling_time_s == 0.0 and m.final_pointing_error_deg < 2.0 * undelayed.final_pointing_error_deg
+    assert np.allclose(delayed.torque[2:-1], delayed.torque_command[:-3])  # really applied two intervals late
