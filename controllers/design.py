@@ -23,7 +23,8 @@ from flexsat.maneuver import ReferenceSample
 from flexsat.reduced import ReducedModel, first_order
 from flexsat.rotations import cross3, error_rotvec
 
-__all__ = ["DesignModel", "design_model", "check_sampled_loop", "loop_summary"]
+__all__ = ["DesignModel", "design_model", "check_sampled_loop", "loop_summary", "check_delay", "delayed_loop_radius",
+           "StatePredictor"]
 
 
 @dataclass(frozen=True)
@@ -319,3 +320,65 @@ def check_delay(phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, delay: int
     hint = f"stable up to delay_steps = {stable}" if stable is not None else "not stable even without delay"
     raise ValueError(f"{who}: with delay_steps = {delay} ({delay * dt:g} s) the sampled loop is unstable "
                      f"(max |z| = {radius:.4f}); {hint}, or lower the gains")
+
+
+@dataclass
+class StatePredictor:
+    """The state a command issued now will meet, d intervals ahead (a Smith predictor):
+    x_k+d = Phi^d x_k + sum_j Phi^(d-1-j) Gamma v_k-d+j, from the feedback parts v (N m) of the
+    commands issued but not yet applied, oldest first.
+
+    Parameters
+    ----------
+    delay : int
+        d, control intervals.
+    phi_d : ndarray, shape (n, n)
+        Phi^d of the design model.
+    inputs : ndarray, shape (n, d m)
+        [Phi^(d-1) Gamma, ..., Gamma].
+    queue : ndarray, shape (d, m)
+        The feedback parts of the commands in flight, N m.
+    """
+
+    delay: int
+    phi_d: np.ndarray
+    inputs: np.ndarray
+    queue: np.ndarray
+
+    @classmethod
+    def build(cls, dm: DesignModel, delay: int) -> StatePredictor:
+        """The predictor of ``dm`` for ``delay`` intervals, nothing in flight.
+
+        Parameters
+        ----------
+        dm : DesignModel
+        delay : int
+        """
+        powers = [np.eye(dm.n_states)]
+        for _ in range(delay):
+            powers.append(dm.phi @ powers[-1])
+        inputs = np.hstack([powers[delay - 1 - j] @ dm.gamma for j in range(delay)])
+        return cls(delay, powers[delay], inputs, np.zeros((delay, dm.gamma.shape[1])))
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """x_k+d as a map of the delayed loop's state [x_k, v_k-d, ..., v_k-1], shape (n, n + d m)."""
+        return np.hstack([self.phi_d, self.inputs])
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """x_k+d from the error state now and the commands in flight.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+        """
+        return self.phi_d @ x + self.inputs @ self.queue.ravel()
+
+    def issue(self, v: np.ndarray) -> None:
+        """A new command's feedback part (N m) joins the queue; the oldest has been applied.
+
+        Parameters
+        ----------
+        v : ndarray, shape (m,)
+        """
+        self.queue = np.vstack([self.queue[1:], v])

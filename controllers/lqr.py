@@ -28,7 +28,7 @@ from flexsat.params import ParameterError, non_negative, param, positive, valida
 from flexsat.rotations import error_rotvec
 
 from .base import Controller
-from .design import DesignModel, check_delay, design_model, loop_summary
+from .design import DesignModel, StatePredictor, check_delay, design_model, loop_summary
 
 __all__ = ["LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman"]
 
@@ -154,36 +154,6 @@ def _augmented(dm: DesignModel, integral: bool) -> tuple[np.ndarray, np.ndarray]
     phi[n:, n:] = np.eye(3)
     gamma = np.vstack([dm.gamma, np.zeros((3, 3))])
     return phi, gamma
-
-
-@dataclass
-class _Predictor:
-    """x_k+d = Phi^d x_k + sum_j Phi^(d-1-j) Gamma v_k-d+j from the feedback parts v (N m) of the
-    commands issued but not yet applied (oldest first): the state a command issued now will meet."""
-
-    delay: int
-    phi_d: np.ndarray
-    inputs: np.ndarray  # (n, d m): [Phi^(d-1) Gamma, ..., Gamma]
-    queue: np.ndarray  # (d, m)
-
-    @classmethod
-    def build(cls, dm: DesignModel, delay: int) -> _Predictor:
-        powers = [np.eye(dm.n_states)]
-        for _ in range(delay):
-            powers.append(dm.phi @ powers[-1])
-        inputs = np.hstack([powers[delay - 1 - j] @ dm.gamma for j in range(delay)])
-        return cls(delay, powers[delay], inputs, np.zeros((delay, dm.gamma.shape[1])))
-
-    @property
-    def matrix(self) -> np.ndarray:
-        """x_k+d as a map of the delayed loop's state [x_k, v_k-d, ..., v_k-1], shape (n, n + d m)."""
-        return np.hstack([self.phi_d, self.inputs])
-
-    def predict(self, x: np.ndarray) -> np.ndarray:
-        return self.phi_d @ x + self.inputs @ self.queue.ravel()
-
-    def issue(self, v: np.ndarray) -> None:
-        self.queue = np.vstack([self.queue[1:], v])
 
 
 def design_lqr(dm: DesignModel, weights: LQRWeights | None = None, integral: bool = False,
@@ -332,7 +302,7 @@ class LQR(Controller):
             phi, gamma = _augmented(self.dm, p.integral)
             gain = self.design.gain
             if p.delay_compensation and not p.integral and p.estimator == "none":
-                self.predictor = _Predictor.build(self.dm, d)
+                self.predictor = StatePredictor.build(self.dm, d)
                 gain = gain @ self.predictor.matrix  # u_k = -K x_k+d on the state [x_k, v_k-d .. v_k-1]
             self.delayed_radius = check_delay(phi, gamma, gain, d, self.name, context.dt)
             self.slew = context.maneuver

@@ -38,7 +38,7 @@ from flexsat.maneuver import ReferenceSample
 from flexsat.params import int_range, param, positive
 
 from .base import Controller
-from .design import check_delay, design_model, loop_summary
+from .design import StatePredictor, check_delay, design_model, loop_summary
 from .lqr import LQRWeights, design_lqr
 
 __all__ = ["MPC", "MPCParams"]
@@ -125,6 +125,10 @@ class MPCParams(LQRWeights):
         Bound on |elastic deflection| at every tip point, m.
     solver : str
         casadi QP solver: "daqp", "qpoases" or "osqp".
+    delay_compensation : bool
+        With ``[controller] delay_steps`` d > 0: solve from the state predicted d intervals ahead
+        (the LQR's Smith predictor) against the reference of that time; false: refused when the
+        delay destabilises the unconstrained loop.
     """
 
     horizon: int = param(40, "-", "prediction horizon, control steps (at most 100: ~10 ms a solve)",
@@ -132,6 +136,8 @@ class MPCParams(LQRWeights):
     torque_rate_limit: float | None = param(None, "N m/s", "torque-rate limit per axis", positive)
     tip_bound: float | None = param(None, "m", "bound on |tip deflection|", positive)
     solver: str = param("daqp", "", "casadi QP solver", choices=QP_SOLVERS)
+    delay_compensation: bool = param(True, "", "with delay_steps > 0, solve from the state predicted that many "
+                                     "intervals ahead (Smith predictor)")
 
 
 class MPC(Controller):
@@ -167,9 +173,14 @@ class MPC(Controller):
         for name, value in cached[1].items():
             setattr(self, name, value)
         self.delayed_radius = None
+        self.predictor = None
         if context.delay_steps:  # the unconstrained MPC is the LQR (its terminal weight): check that loop
-            self.delayed_radius = check_delay(self.dm.phi, self.dm.gamma, self.k_lqr, context.delay_steps,
-                                              self.name, context.dt)
+            gain = self.k_lqr
+            if self.params.delay_compensation:
+                self.predictor = StatePredictor.build(self.dm, context.delay_steps)
+                gain = gain @ self.predictor.matrix
+            self.delayed_radius = check_delay(self.dm.phi, self.dm.gamma, gain, context.delay_steps, self.name,
+                                              context.dt)
         self.limit = context.torque_limit
         self.slew = context.maneuver
         self.t_prev = np.zeros(3)
@@ -248,6 +259,9 @@ class MPC(Controller):
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
         p = self.params
         x0 = self.dm.error_state(meas, ref)
+        if self.predictor is not None:  # the command acts d intervals from now: plan from that state
+            x0 = self.predictor.predict(x0)
+            t = t + self.predictor.delay * self.dm.dt
         u_ff, x_ref, drift = self._reference(t)
         w = drift.ravel()
         lim = np.tile(self.limit, p.horizon)
@@ -287,4 +301,6 @@ class MPC(Controller):
             self.fallbacks += 1
             torque = np.clip(u_ff[0] - self.k_lqr @ x0, -self.limit, self.limit)
         self.t_prev = np.clip(torque, -self.limit, self.limit)
+        if self.predictor is not None:
+            self.predictor.issue(self.t_prev - u_ff[0])
         return ControlOutput(torque=torque, info=info)

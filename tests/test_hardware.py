@@ -221,7 +221,8 @@ def test_delay_that_breaks_the_loop_is_refused(model4, rigid):
     from controllers.mpc import MPC
 
     with pytest.raises(ValueError, match="mpc: with delay_steps = 2"):  # its unconstrained loop is the LQR's
-        simulate(model4, MPC(), Slew(angle_deg=5.0, duration=30.0), 1.0, rate_hz=10.0, delay_steps=2)
+        simulate(model4, MPC(delay_compensation=False), Slew(angle_deg=5.0, duration=30.0), 1.0, rate_hz=10.0,
+                 delay_steps=2)
 
 
 def test_bad_hardware_input_names_the_parameter(model4):
@@ -385,3 +386,17 @@ def test_lqr_smith_predictor_keeps_the_undelayed_poles_and_tracks(model4):
     assert m.max_tracking_error_deg < 2.0 * undelayed.max_tracking_error_deg
     assert m.settling_time_s == 0.0 and m.final_pointing_error_deg < 2.0 * undelayed.final_pointing_error_deg
     assert np.allclose(delayed.torque[2:-1], delayed.torque_command[:-3])  # really applied two intervals late
+
+
+def test_mpc_plans_from_the_predicted_state_under_delay(model4):
+    """The MPC with two intervals of delay solves from the state the command will meet: it flies the
+    slew like the undelayed MPC (tracking within twice its error) and its loop keeps the LQR's poles."""
+    from controllers.mpc import MPC
+
+    slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=10.0, duration=40.0)
+    base = simulate(model4, MPC(), slew, 80.0, rate_hz=10.0, method="linear").metrics()
+    ctrl = MPC()
+    m = simulate(model4, ctrl, slew, 80.0, rate_hz=10.0, delay_steps=2, method="linear").metrics()
+    assert ctrl.delayed_radius == pytest.approx(ctrl.lqr.spectral_radius, abs=1e-9)
+    assert m.max_tracking_error_deg < 2.0 * base.max_tracking_error_deg
+    assert m.settling_time_s == 0.0 and m.extra["fallback_steps"] == 0
