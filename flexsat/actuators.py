@@ -38,7 +38,7 @@ the command then held for the interval).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -141,16 +141,12 @@ class ReactionWheels:
         Friction b (N m s/rad) and c (N m).
     """
 
-    axes: np.ndarray = None  # type: ignore[assignment]
+    axes: np.ndarray = field(default_factory=lambda: np.array(pyramid_axes()).T)
     inertia: float = 0.05
     max_torque: float = 0.25
     max_speed: float = 6000.0 * RPM
     viscous: float = 0.0
     coulomb: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.axes is None:
-            object.__setattr__(self, "axes", np.array(pyramid_axes()).T)
 
     @property
     def count(self) -> int:

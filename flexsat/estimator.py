@@ -38,10 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import param, positive, validate
-from .rotations import quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec
+from .rotations import error_rotvec, quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_matrix
 from .sensors import DEG_PER_H
 
-__all__ = ["Estimator", "MEKF", "ESTIMATOR_TYPES", "attitude_error"]
+__all__ = ["Estimator", "MEKF", "ESTIMATOR_TYPES"]
 
 #: ``[estimator] type`` names.
 ESTIMATOR_TYPES = ("truth", "mekf")
@@ -153,12 +153,11 @@ class MEKF:
         estimate_then : ndarray, shape (4,), optional
             The filter's attitude at the measurement's time (default: now, no delay).
         """
-        conj = np.array([-1.0, -1.0, -1.0, 1.0])
         if estimate_then is None:
-            z = quat_to_rotvec(quat_multiply(self.quaternion * conj, measured))
+            z = error_rotvec(self.quaternion, measured)
         else:
-            since = quat_multiply(estimate_then * conj, self.quaternion)
-            z = quat_to_matrix(since).T @ quat_to_rotvec(quat_multiply(estimate_then * conj, measured))
+            since = quat_multiply(quat_conjugate(estimate_then), self.quaternion)
+            z = quat_to_matrix(since).T @ error_rotvec(estimate_then, measured)
         p = self.covariance
         s = p[:3, :3] + self.sigma_st**2 * np.eye(3)
         gain = np.linalg.solve(s, p[:3, :]).T  # P H' S^-1 (S symmetric)
@@ -175,15 +174,3 @@ class MEKF:
     def sigma(self) -> np.ndarray:
         """1 sigma of [dtheta (rad), dbeta (rad/s)], shape (6,)."""
         return np.sqrt(np.diag(self.covariance))
-
-
-def attitude_error(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """dtheta with truth = estimate * exp(dtheta), rad, body axes (the filter's error convention).
-
-    Parameters
-    ----------
-    estimate, truth : ndarray, shape (..., 4)
-    """
-    inv = np.asarray(estimate) * np.array([-1.0, -1.0, -1.0, 1.0])
-    return quat_to_rotvec(quat_multiply(inv, truth))
-

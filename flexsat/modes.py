@@ -244,10 +244,16 @@ def _solve_blocks(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndar
     omega2 = np.concatenate(omegas)
     vectors = np.concatenate(columns, axis=1)
     order = np.argsort(omega2, kind="stable")
-    rigid = np.zeros((size, 6))
+    rigid = _rigid_modes(mats)
+    return omega2[order], vectors[:, order], rigid
+
+
+def _rigid_modes(mats: SystemMatrices) -> np.ndarray:
+    """The six zero-frequency modes: the hub moving rigidly with the undeformed panels, M-normalised."""
+    rigid = np.zeros((mats.size, 6))
     evals, evecs = np.linalg.eigh(mats.rigid_mass)
     rigid[:6] = evecs / np.sqrt(evals)
-    return omega2[order], vectors[:, order], rigid
+    return rigid
 
 
 def _solve_whole(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -259,9 +265,7 @@ def _solve_whole(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndarr
     x = np.zeros((mats.size, a.shape[1]))
     x[:6] = -mrr_inv @ m_ar.T @ a
     x[6:] = a
-    rigid = np.zeros((mats.size, 6))
-    evals, evecs = np.linalg.eigh(mats.rigid_mass)
-    rigid[:6] = evecs / np.sqrt(evals)
+    rigid = _rigid_modes(mats)
     return w2, x, rigid
 
 

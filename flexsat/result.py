@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from .reduced import TIP_POINTS
-from .rotations import error_rotvec, quat_from_rotvec, quat_multiply, quat_to_rotvec
+from .rotations import error_rotvec, quat_from_rotvec
 
 __all__ = ["SimulationResult", "Metrics"]
 
@@ -221,8 +221,7 @@ class SimulationResult:
         without an estimator)."""
         if self.attitude_estimate is None:
             return None
-        inv = self.attitude_estimate * np.array([-1.0, -1.0, -1.0, 1.0])
-        return quat_to_rotvec(quat_multiply(inv, self.quaternion))
+        return error_rotvec(self.attitude_estimate, self.quaternion)
 
     def pointing_error_deg(self) -> np.ndarray:
         """Angle to the final target attitude, deg, shape (n,) (NaN where the run has no target)."""

@@ -7,7 +7,6 @@ body z axis, in the units of the mode vector (m per unit modal coordinate for M-
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +16,6 @@ from .assembly import Basis
 __all__ = ["ModeShape"]
 
 PANELS = ("right", "left")
-_SAME = object()  # ModeShape.left_basis default: the right panel's basis
 
 
 @dataclass(frozen=True)
@@ -36,8 +34,8 @@ class ModeShape:
         A^(1)_mn and A^(2)_mn of Eq. (21).
     frequency_hz : float
     label : str
-    left_basis : Basis, optional
-        The left panel's polynomials (default: the right's; None with a single wing).
+    left_basis : Basis or None
+        The left panel's polynomials (None for a single wing).
     """
 
     basis: Basis
@@ -47,11 +45,7 @@ class ModeShape:
     left: np.ndarray
     frequency_hz: float
     label: str
-    left_basis: Basis | None = dataclasses.field(default=_SAME)
-
-    def __post_init__(self) -> None:
-        if self.left_basis is _SAME:
-            object.__setattr__(self, "left_basis", self.basis)
+    left_basis: Basis | None
 
     def _coefficients(self, panel: str) -> tuple[np.ndarray, float]:
         if panel not in PANELS:
