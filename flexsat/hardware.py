@@ -12,6 +12,7 @@ With every section at its default the hardware is ``plain`` and the run is today
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,8 +47,8 @@ class Hardware:
         The gyro sample at the previous control instant, rad/s.
     true_bias : ndarray, shape (3,), or None
         The gyro's true bias at the current control instant, rad/s.
-    estimates : list of ndarray
-        The filter's attitudes of the last ``delay`` control instants (for a delayed star tracker).
+    estimates : deque of ndarray
+        The filter's attitudes of the star tracker's last ``delay`` control instants, oldest first.
     """
 
     wheels: ReactionWheels | None
@@ -58,7 +59,7 @@ class Hardware:
     mekf: MEKF | None = None
     last_gyro: np.ndarray | None = None
     true_bias: np.ndarray | None = None
-    estimates: list = dataclasses.field(default_factory=list)
+    estimates: deque = dataclasses.field(default_factory=deque)
 
     @classmethod
     def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
@@ -92,6 +93,7 @@ class Hardware:
             sensors = sensors or Sensors()
             out.suite = SensorSuite(sensors, loop.dt)
             out.mekf = MEKF(sensors.arw, sensors.rrw, sensors.star_tracker_sigma, estimator.sigma_bias0)
+            out.estimates = deque(maxlen=out.suite.delay)
         return out
 
     @property
@@ -143,8 +145,6 @@ class Hardware:
         if fix is not None and k > 0:  # a delayed fix meets the estimate of its own time
             self.mekf.update(fix, self.estimates[0] if delay else None)
         self.estimates.append(self.mekf.quaternion.copy())
-        if len(self.estimates) > delay:
-            self.estimates.pop(0)
         self.last_gyro = gyro
         return dataclasses.replace(meas, quaternion=self.mekf.quaternion.copy(), body_rate=self.mekf.rate(gyro))
 

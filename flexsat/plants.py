@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .actuators import RPM, WheelDynamics
 from .dynamics import NonlinearDynamics, zoh_matrices
 from .interface import Measurement
 from .params import ParameterError, param, validate
@@ -86,7 +87,7 @@ class InitialState:
             return np.zeros(count)
         if len(self.wheel_speed_rpm) != count:
             raise ParameterError("wheel_speed_rpm", self.wheel_speed_rpm, f"need {count} values (one per wheel)")
-        return np.array(self.wheel_speed_rpm) * (2.0 * math.pi / 60.0)
+        return np.array(self.wheel_speed_rpm) * RPM
 
     def state(self, n_modes: int) -> np.ndarray:
         """The [q, q'] vector of the reduced model, shape (2 (6 + N),).
@@ -222,22 +223,28 @@ class NonlinearPlant(_Plant):
         """
         self.delivered = u[:3].copy()
         u = _with_disturbance(u, disturbance)
+        self.y = self._advance(self.y, u, self.dynamics.rhs, (u[:3], u[3:]))
+
+    def _advance(self, z: np.ndarray, stepper_input: np.ndarray, rhs, args: tuple) -> np.ndarray:
+        """One interval of the state z (phi = 0 at its start): by the compiled stepper with
+        ``stepper_input`` held, or by ``solve_ivp`` on ``rhs(t, z, R_k, *args)``. Composes the attitude
+        quaternion and returns z at t_k + dt with phi = 0 again; raises RuntimeError on failure."""
         t0, t1 = self.t, self.t + self.dt
         if self.stepper is not None:
-            y, q = self.stepper.step(self.y, self.q, u)
-            if not math.isfinite(float(y @ y)):
+            z, q = self.stepper.step(z, self.q, stepper_input)
+            if not math.isfinite(float(z @ z)):
                 raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: the state is no longer finite")
-            self.y, self.q, self.t = y, q, t1
-            return
-        sol = solve_ivp(self.dynamics.rhs, (t0, t1), self.y, method=self.integrator, rtol=self.rtol,
-                        atol=self.atol, args=(quat_to_matrix(self.q), u[:3], u[3:]))
-        if not sol.success:
-            raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
-        y = sol.y[:, -1].copy()
-        self.q = quat_multiply(self.q, quat_from_rotvec(y[3:6]))
-        self.q /= np.linalg.norm(self.q)
-        y[3:6] = 0.0
-        self.y, self.t = y, t1
+        else:
+            sol = solve_ivp(rhs, (t0, t1), z, method=self.integrator, rtol=self.rtol, atol=self.atol,
+                            args=(quat_to_matrix(self.q), *args))
+            if not sol.success:
+                raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
+            z = sol.y[:, -1].copy()
+            q = quat_multiply(self.q, quat_from_rotvec(z[3:6]))
+            q /= np.linalg.norm(q)
+            z[3:6] = 0.0
+        self.q, self.t = q, t1
+        return z
 
 
 class LinearPlant(_Plant):
@@ -313,8 +320,6 @@ class WheelPlant(NonlinearPlant):
 
     def __init__(self, model: ReducedModel, dt: float, wheels, integrator: str = "exp-rk4", rtol: float = 1e-9,
                  atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto") -> None:
-        from .actuators import WheelDynamics
-
         super().__init__(model, dt, integrator="DOP853" if integrator == "exp-rk4" else integrator,
                          rtol=rtol, atol=atol)
         self.integrator = integrator
@@ -361,25 +366,10 @@ class WheelPlant(NonlinearPlant):
         """
         self.delivered = self.delivers(u[:3])
         ext = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float)
-        t0, t1 = self.t, self.t + self.dt
-        z = np.concatenate([self.y, self.speed])
-        if self.stepper is not None:
-            z, q = self.stepper.step(z, self.q, np.concatenate([ext, u[3:6], self.motor]))
-            if not math.isfinite(float(z @ z)):
-                raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: the state is no longer finite")
-            n = self.y.size
-            self.y, self.speed, self.q, self.t = z[:n], z[n:], q, t1
-            return
-        sol = solve_ivp(self.wheel_dynamics.rhs, (t0, t1), z, method=self.integrator, rtol=self.rtol,
-                        atol=self.atol, args=(quat_to_matrix(self.q), self.motor, ext, u[3:]))
-        if not sol.success:
-            raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
-        z = sol.y[:, -1]
-        y = z[: self.y.size].copy()
-        self.q = quat_multiply(self.q, quat_from_rotvec(y[3:6]))
-        self.q /= np.linalg.norm(self.q)
-        y[3:6] = 0.0
-        self.y, self.speed, self.t = y, z[self.y.size :].copy(), t1
+        z = self._advance(np.concatenate([self.y, self.speed]), np.concatenate([ext, u[3:6], self.motor]),
+                          self.wheel_dynamics.rhs, (self.motor, ext, u[3:]))
+        n = self.y.size
+        self.y, self.speed = z[:n], z[n:]
 
 
 #: ``[simulation] method`` name -> plant class.

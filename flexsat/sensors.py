@@ -26,6 +26,7 @@ True
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,7 +114,7 @@ class SensorSuite:
         self.scale = 1.0 + 1e-6 * np.array(sensors.gyro_scale_factor_ppm)
         self.period = max(1, int(round(1.0 / (sensors.star_tracker_rate_hz * dt))))
         self.delay = int(round(sensors.star_tracker_delay_s / dt))
-        self.history: list[np.ndarray] = []
+        self.history: deque[np.ndarray] = deque(maxlen=self.delay + 1)  # true attitudes, oldest first
 
     def gyro(self, body_rate: np.ndarray) -> np.ndarray:
         """The gyro output for the true body rate (rad/s), then the bias walks one interval.
@@ -149,8 +150,6 @@ class SensorSuite:
         quaternion : ndarray, shape (4,)
         """
         self.history.append(np.asarray(quaternion, dtype=float).copy())
-        if len(self.history) > self.delay + 1:
-            self.history.pop(0)
         if k % self.period or k < self.delay:
             return None
         noise = self.spec.star_tracker_sigma * self.rng.standard_normal(3)

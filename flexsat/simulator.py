@@ -255,13 +255,15 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, n_design, 
         queue.append(np.clip(command, -limit, limit))
         applied = queue.pop(0)
         external = hw.torque_at(float(t[k]), meas.quaternion)
-        rec.store(k, meas, command, plant.delivers(applied), out.info)
+        rec.store(k, meas, command, out.info)
         rec.store_hardware(k, plant, hw, external)
-        if k == steps:
+        if k == steps:  # no step: what the actuators would make of the last command
+            rec.store_actuation(k, plant.delivers(applied), plant)
             break
         u[:3] = applied
         u[3:] = out.force
-        plant.step(u, external)
+        plant.step(u, external)  # distributes the command once (plant.delivered, plant.motor)
+        rec.store_actuation(k, plant.delivered, plant)
         if progress is not None:
             progress(k + 1, steps)
     return rec
@@ -416,12 +418,11 @@ class _Recorder:
                     self.extra[key] = np.zeros((n_samples, 3))
                 self.extra["estimate_sigma"] = np.zeros((n_samples, 6))
 
-    def store(self, k, meas, command, applied, info) -> None:
+    def store(self, k, meas, command, info) -> None:
         self.quat[k] = meas.quaternion
         self.body_rate[k] = meas.body_rate
         self.pos[k] = meas.position
         self.vel[k] = meas.velocity
-        self.torque[k] = applied
         self.command[k] = command
         self.modal[k] = meas.modal
         self.modal_rate[k] = meas.modal_rate
@@ -436,11 +437,17 @@ class _Recorder:
         if "disturbance_torque" in x:
             x["disturbance_torque"][k] = external
         if "wheel_speed" in x:
-            x["wheel_speed"][k], x["wheel_torque"][k] = plant.speed, plant.motor
+            x["wheel_speed"][k] = plant.speed
         if "attitude_estimate" in x:
             x["attitude_estimate"][k] = hw.mekf.quaternion
             x["gyro_bias"][k], x["gyro_bias_estimate"][k] = hw.true_bias, hw.mekf.bias
             x["estimate_sigma"][k] = hw.mekf.sigma
+
+    def store_actuation(self, k, delivered, plant) -> None:
+        """The hub torque the actuators delivered over [t_k, t_k+1) (and the wheels' motor torques)."""
+        self.torque[k] = delivered
+        if "wheel_torque" in self.extra:
+            self.extra["wheel_torque"][k] = plant.motor
 
     def result(self, t, ref_q, maneuver: Slew | None, limit, method, labels) -> SimulationResult:
         target = maneuver.final_rotvec if maneuver is not None else None
