@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from flexsat import Spacecraft, solve_global_modes
@@ -12,6 +13,20 @@ from flexsat import Spacecraft, solve_global_modes
 DATA = Path(__file__).parent / "data"
 #: The shipped scenario files.
 SCENARIOS = sorted((Path(__file__).parent.parent / "scenarios").glob("*.toml"))
+
+
+class ZeroTorque:
+    """A controller that commands no torque: free motion (or motion under disturbances alone)."""
+
+    name = "zero"
+
+    def reset(self, context):
+        pass
+
+    def __call__(self, t, measurement, reference):
+        from flexsat.interface import ControlOutput
+
+        return ControlOutput(torque=np.zeros(3))
 
 
 def read_table(name: str) -> list[dict[str, str]]:

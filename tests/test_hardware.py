@@ -9,10 +9,11 @@ from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_mode
 from flexsat.actuators import Actuators, ReactionWheels
 from flexsat.disturbances import Disturbances
 from flexsat.estimator import MEKF, Estimator
-from flexsat.interface import ControlOutput
 from flexsat.plants import InitialState, WheelPlant
 from flexsat.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec
 from flexsat.sensors import Sensors
+
+from .conftest import ZeroTorque
 
 
 @pytest.fixture(scope="module")
@@ -24,18 +25,6 @@ def model4():
 def rigid():
     """The Table 2 spacecraft with no flexible mode kept: a rigid body."""
     return reduced_model(solve_global_modes(Spacecraft.table2(), 7, 3), 0)
-
-
-class Null:
-    """Zero torque: free motion."""
-
-    name = "null"
-
-    def reset(self, context):
-        pass
-
-    def __call__(self, t, meas, ref):
-        return ControlOutput(np.zeros(3))
 
 
 def test_distribution_minimum_norm_and_limits():
@@ -97,10 +86,10 @@ def test_momentum_conserved_with_wheels_friction_and_tumble(model4):
 def test_energy_conserved_free_wheels_and_dissipated_by_friction(model4):
     init = InitialState(body_rate=(0.01, 0.02, -0.01), wheel_speed_rpm=(1000.0, 0.0, -1000.0, 500.0))
     kw = {"rate_hz": 5.0, "initial": init, "integrator": "DOP853", "rtol": 1e-12, "atol": 1e-14}
-    free = simulate(model4, Null(), None, 20.0, actuators=Actuators(type="reaction_wheels"), **kw)
+    free = simulate(model4, ZeroTorque(), None, 20.0, actuators=Actuators(type="reaction_wheels"), **kw)
     assert np.abs(free.energy - free.energy[0]).max() < 1e-9 * free.energy[0]
-    lossy = simulate(model4, Null(), None, 20.0, actuators=Actuators(type="reaction_wheels", viscous_friction=1e-3),
-                     **kw)
+    lossy = simulate(model4, ZeroTorque(), None, 20.0,
+                     actuators=Actuators(type="reaction_wheels", viscous_friction=1e-3), **kw)
     assert np.all(np.diff(lossy.energy) < 0.0)
     assert _relative_drift(lossy.angular_momentum_inertial) < 1e-10
 
@@ -108,7 +97,7 @@ def test_energy_conserved_free_wheels_and_dissipated_by_friction(model4):
 def test_free_motion_momentum_without_wheels(model4):
     """The whole-system momentum series of a wheel-less run: constant in a free tumble."""
     init = InitialState(body_rate=(0.03, -0.02, 0.01), modal=(0.05, 0.0, 0.0, 0.02))
-    res = simulate(model4, Null(), None, 20.0, rate_hz=5.0, initial=init, integrator="DOP853", rtol=1e-12,
+    res = simulate(model4, ZeroTorque(), None, 20.0, rate_hz=5.0, initial=init, integrator="DOP853", rtol=1e-12,
                    atol=1e-14)
     assert _relative_drift(res.angular_momentum_inertial) < 1e-10
 
@@ -131,7 +120,7 @@ def test_gravity_gradient_pitch_libration_frequency(model4):
     offset = 1.0
     init = InitialState(attitude_deg=(0.0, -90.0 + offset, 0.0), body_rate=(0.0, -n, 0.0))
     t_final = 2.2 * 2 * np.pi / expected
-    res = simulate(model4, Null(), None, t_final, rate_hz=1.0, initial=init, disturbances=dist)
+    res = simulate(model4, ZeroTorque(), None, t_final, rate_hz=1.0, initial=init, disturbances=dist)
     lvlh = quat_from_rotvec(np.outer(-n * res.t, [0.0, 1.0, 0.0]))
     rel = quat_multiply(lvlh * np.array([-1.0, -1.0, -1.0, 1.0]), res.quaternion)
     pitch = np.rad2deg(quat_to_rotvec(rel)[:, 1]) + 90.0
@@ -227,14 +216,14 @@ def test_delay_that_breaks_the_loop_is_refused(model4, rigid):
 
 def test_bad_hardware_input_names_the_parameter(model4):
     with pytest.raises(ValueError, match="wheel_speed_rpm"):
-        simulate(model4, Null(), None, 1.0, actuators=Actuators(type="reaction_wheels"),
+        simulate(model4, ZeroTorque(), None, 1.0, actuators=Actuators(type="reaction_wheels"),
                  initial=InitialState(wheel_speed_rpm=(1.0, 2.0)))
     with pytest.raises(ValueError, match="axes"):
         Actuators(type="reaction_wheels", axes=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0)))
     with pytest.raises(ValueError, match="method = 'nonlinear'"):
-        simulate(model4, Null(), None, 1.0, method="linear", actuators=Actuators(type="reaction_wheels"))
+        simulate(model4, ZeroTorque(), None, 1.0, method="linear", actuators=Actuators(type="reaction_wheels"))
     with pytest.raises(ValueError, match="star_tracker_rate_hz"):
-        simulate(model4, Null(), None, 1.0, rate_hz=2.0, estimator=Estimator(type="mekf"),
+        simulate(model4, ZeroTorque(), None, 1.0, rate_hz=2.0, estimator=Estimator(type="mekf"),
                  sensors=Sensors(star_tracker_rate_hz=10.0))
 
 
@@ -348,7 +337,7 @@ def test_sinusoidal_disturbance_is_an_impulse_the_momentum_integrates(rigid):
     momentum by its impulse sum_k R_k T_k dt (R_k the attitude at the interval's start; the body turns
     less than 1e-3 rad, so the rotation within an interval is negligible)."""
     dist = Disturbances(sinusoid_amplitude=(0.0, 0.01, 0.004), sinusoid_frequency_hz=0.05)
-    res = simulate(rigid, Null(), None, 40.0, rate_hz=10.0, disturbances=dist, integrator="DOP853", rtol=1e-12,
+    res = simulate(rigid, ZeroTorque(), None, 40.0, rate_hz=10.0, disturbances=dist, integrator="DOP853", rtol=1e-12,
                    atol=1e-15)
     expected = np.outer(np.sin(2 * np.pi * 0.05 * res.t), [0.0, 0.01, 0.004])
     assert np.allclose(res.disturbance_torque, expected, atol=1e-15)

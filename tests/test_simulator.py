@@ -13,6 +13,8 @@ from flexsat.maneuver import Slew
 from flexsat.reduced import reduced_model
 from flexsat.simulator import InitialState, simulate
 
+from .conftest import ZeroTorque
+
 
 @pytest.fixture(scope="module")
 def model6(table2):
@@ -54,25 +56,13 @@ def test_jacobian_at_rest_equals_reduced_state_space(model6):
     assert np.allclose(jb, b, atol=1e-12)
 
 
-class _Zero:
-    name = "zero"
-
-    def reset(self, context):
-        pass
-
-    def __call__(self, t, measurement, reference):
-        from flexsat.interface import ControlOutput
-
-        return ControlOutput(torque=np.zeros(3))
-
-
 def test_free_motion_conserves_inertial_angular_momentum_and_energy(model6):
     """No torque, large initial rates, zeta = 0: H and T + U are first integrals."""
     dyn = NonlinearDynamics.from_model(model6)
     init = InitialState(body_rate=(0.05, -0.08, 0.06), velocity=(0.01, 0.0, -0.02),
                         modal=(0.01, -0.02, 0.0, 0.005, 0.0, 0.0))
     slew = Slew.from_degrees([0, 1, 0], 1.0, 10.0)
-    res = simulate(model6, _Zero(), slew, 20.0, 5.0, 1.0, method="nonlinear", initial=init,
+    res = simulate(model6, ZeroTorque(), slew, 20.0, 5.0, 1.0, method="nonlinear", initial=init,
                    integrator="DOP853", rtol=1e-12, atol=1e-14)
     h_all, e_all = [], []
     for k in range(res.t.size):
@@ -151,5 +141,5 @@ def test_result_saved_atomically_as_npz(model6, tmp_path):
 def test_bad_simulation_arguments(model6, kwargs, needle):
     args = {"t_final": 1.0, "rate_hz": 10.0, "torque_limit": 1.0, "method": "linear"} | kwargs
     with pytest.raises(ValueError, match=needle):
-        simulate(model6, _Zero(), Slew.from_degrees([0, 1, 0], 5.0, 20.0), **args)
+        simulate(model6, ZeroTorque(), Slew.from_degrees([0, 1, 0], 5.0, 20.0), **args)
 

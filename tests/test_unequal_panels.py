@@ -7,12 +7,11 @@ from controllers.lqr import LQR
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_cantilever_modes, solve_global_modes
 from flexsat.assembly import system_matrices
 from flexsat.cli import main
-from flexsat.interface import ControlOutput
 from flexsat.plants import InitialState
 from flexsat.rotations import quat_to_matrix
 from flexsat.spacecraft import Panel
 
-from .conftest import read_table
+from .conftest import ZeroTorque, read_table
 
 
 @pytest.fixture(scope="module")
@@ -107,20 +106,10 @@ def test_single_wing_slew_translates_the_hub_about_the_fixed_centre_of_mass(sing
     assert np.abs(res["single"].position - expected).max() < 0.005 * np.abs(expected).max()
 
 
-class Null:
-    name = "null"
-
-    def reset(self, context):
-        pass
-
-    def __call__(self, t, meas, ref):
-        return ControlOutput(np.zeros(3))
-
-
 def test_single_wing_free_motion_conserves_momentum(single):
     model = reduced_model(solve_global_modes(single, 9, 5), 6)
     init = InitialState(body_rate=(0.02, -0.03, 0.01), velocity=(0.01, 0.0, -0.02), modal=(0.05, 0, 0.02, 0, 0, 0))
-    res = simulate(model, Null(), None, 20.0, rate_hz=5.0, initial=init, integrator="DOP853", rtol=1e-12,
+    res = simulate(model, ZeroTorque(), None, 20.0, rate_hz=5.0, initial=init, integrator="DOP853", rtol=1e-12,
                    atol=1e-14)
     h = res.angular_momentum_inertial
     assert np.abs(h - h[0]).max() < 1e-10 * np.linalg.norm(h[0])
