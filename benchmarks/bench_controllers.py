@@ -14,12 +14,12 @@ import sys
 import time
 
 import numpy as np
+from flexsat.controllers.lqr import LQR
+from flexsat.controllers.mpc import MPC
+from flexsat.controllers.open_loop import OpenLoop
+from flexsat.controllers.pd import RigidPD
+from flexsat.controllers.shaping import ShapedPD
 
-from controllers.lqr import LQR
-from controllers.mpc import MPC
-from controllers.open_loop import OpenLoop
-from controllers.pd import RigidPD
-from controllers.shaping import ShapedPD
 from flexsat import Spacecraft, solve_global_modes
 from flexsat.maneuver import Slew
 from flexsat.reduced import reduced_model

@@ -17,7 +17,8 @@ import platform
 import sys
 from pathlib import Path
 
-from controllers.lqr import LQR
+from flexsat.controllers.lqr import LQR
+
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
 from flexsat.actuators import Actuators
 from flexsat.disturbances import Disturbances

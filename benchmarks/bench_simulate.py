@@ -15,9 +15,10 @@ import os
 import platform
 import time
 
-from controllers.lqr import LQR
-from controllers.mpc import MPC
-from controllers.pd import RigidPD
+from flexsat.controllers.lqr import LQR
+from flexsat.controllers.mpc import MPC
+from flexsat.controllers.pd import RigidPD
+
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
 
 T_FINAL = 135.0

@@ -18,8 +18,8 @@ import json
 import time
 
 import numpy as np
+from flexsat.controllers.open_loop import OpenLoop
 
-from controllers.open_loop import OpenLoop
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
 
 T_FINAL = 600.0

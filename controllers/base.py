@@ -16,12 +16,12 @@ A controller class declares
     Return the :class:`flexsat.interface.ControlOutput` for the interval starting at ``t`` (s).
 ``design_summary()`` (optional)
     The design as JSON-ready data: gain shape, the sampled closed loop's spectral radius and
-    stability margin (:func:`controllers.design.loop_summary`). A feedback controller verifies its
+    stability margin (:func:`flexsat.controllers.design.loop_summary`). A feedback controller verifies its
     sampled loop in ``reset`` and refuses an unstable one with a ``ValueError``.
 
 and is constructed either from a ``Params`` object or from its fields as keywords:
 
->>> from controllers.pd import RigidPD
+>>> from flexsat.controllers.pd import RigidPD
 >>> RigidPD(bandwidth=0.3).params.bandwidth
 0.3
 """

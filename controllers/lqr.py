@@ -1,7 +1,7 @@
 """LQR attitude-maneuver and vibration-suppression controller (python-control ``dlqr``).
 
 The controller tracks the slew reference with its feed-forward torque and regulates the error
-state of the design model (:mod:`controllers.design`):
+state of the design model (:mod:`flexsat.controllers.design`):
 
     T_k = I alpha_ref - K (x_c - x_ref) [- K_i z],   z_{k+1} = z_k + dt e_att  (integral action),
 

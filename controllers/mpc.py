@@ -1,6 +1,6 @@
 """Linear MPC (casadi) for slews with torque, torque-rate and tip-deflection limits.
 
-On the design model's ZOH discretisation (:mod:`controllers.design`), with the error state
+On the design model's ZOH discretisation (:mod:`flexsat.controllers.design`), with the error state
 x_k = x_c - x_ref and the torque T_k = I alpha_ref,k + v_k, the horizon-N problem
 
     min  sum_{k<N} x_k' Q x_k + v_k' R v_k + x_N' P x_N
@@ -115,7 +115,7 @@ class MPCParams(LQRWeights):
     Parameters
     ----------
     attitude_weight, rate_weight, modal_weight, modal_rate_weight, torque_weight, integral_weight : float
-        Stage weights, see :class:`controllers.lqr.LQRWeights` (the terminal weight is the
+        Stage weights, see :class:`flexsat.controllers.lqr.LQRWeights` (the terminal weight is the
         matching Riccati solution; integral_weight is unused).
     horizon : int
         N, control steps, 1..100 (a solve takes ~1.3 ms at 40, ~10 ms at 100, ~65 ms at 200).

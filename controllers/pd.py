@@ -59,7 +59,7 @@ class RigidPD(Controller):
 
     def reset(self, context: ControlContext) -> None:
         """Take the whole undeformed spacecraft's inertia from the model and verify the sampled loop
-        on the flexible model (:func:`controllers.design.check_sampled_loop`).
+        on the flexible model (:func:`flexsat.controllers.design.check_sampled_loop`).
 
         Parameters
         ----------

@@ -189,7 +189,7 @@ def _recording_problem(path: Path) -> str | None:
             warnings.simplefilter("ignore")
             for _ in RrdReader(str(path)).stream().to_chunks():
                 pass
-    except (RuntimeError, OSError) as exc:
+    except (RuntimeError, OSError, ValueError) as exc:  # rerun 0.46 raises ValueError
         return "an incomplete or damaged recording (" + str(exc).split(": ", 2)[-1][:80] + ")"
     return None
 

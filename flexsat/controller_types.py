@@ -1,17 +1,17 @@
 """The controller types a scenario's ``[controller] type`` may name (application layer).
 
 A name -> class table, as scipy's ``METHODS`` in ``solve_ivp``: each class declares its own
-parameters (``cls.Params``, see :mod:`controllers.base`), from which the scenario schema, the
+parameters (``cls.Params``, see :mod:`flexsat.controllers.base`), from which the scenario schema, the
 README's key list and the validation all come. Adding a controller is one line here.
 """
 
 from __future__ import annotations
 
-from controllers.lqr import LQR
-from controllers.mpc import MPC
-from controllers.open_loop import OpenLoop
-from controllers.pd import RigidPD
-from controllers.shaping import ShapedPD
+from flexsat.controllers.lqr import LQR
+from flexsat.controllers.mpc import MPC
+from flexsat.controllers.open_loop import OpenLoop
+from flexsat.controllers.pd import RigidPD
+from flexsat.controllers.shaping import ShapedPD
 
 __all__ = ["CONTROLLERS"]
 

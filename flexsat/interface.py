@@ -9,7 +9,7 @@ A controller is any object with
 The simulator holds the returned torque over the interval (zero-order hold), saturating each axis
 at ``context.torque_limit`` and recording both the command and the applied torque. Everything a
 controller receives is plain arrays (attitudes as scalar-last quaternions, :mod:`flexsat.rotations`);
-``controllers.base.Controller`` is a base class that declares its parameters.
+``flexsat.controllers.base.Controller`` is a base class that declares its parameters.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ The loop is the same for every plant (:data:`flexsat.plants.PLANTS`): measure, a
 saturate, record, step the plant one interval with the input held.
 
 >>> from flexsat import Spacecraft, solve_global_modes, reduced_model, Slew, simulate
->>> from controllers.pd import RigidPD
+>>> from flexsat.controllers.pd import RigidPD
 >>> model = reduced_model(solve_global_modes(Spacecraft.table2(), 7, 3), 4)
 >>> res = simulate(model, RigidPD(bandwidth=0.3), Slew(angle_deg=10.0, duration=40.0), 60.0,
 ...                rate_hz=10.0, torque_limit=1.0, method="linear")

@@ -328,9 +328,9 @@ def write_mode_animation(modes: GlobalModes, path: str | os.PathLike, count: int
                                eye_controls=rrb.EyeControls3D(position=[0.9 * span, -1.8 * span, 0.9 * span],
                                                               look_target=[0.0, 0.0, 0.0], eye_up=[0.0, 0.0, 1.0]))
              for k in shown]
+    time_panel = _time_panel(rrb, state="collapsed", loop_mode="all", play_state="playing")
     blueprint = rrb.Blueprint(rrb.Grid(*views), rrb.SelectionPanel(state="collapsed"),
-                              rrb.BlueprintPanel(state="collapsed"), rrb.TimePanel(state="collapsed", loop_mode="all",
-                                                                                   play_state="playing"))
+                              rrb.BlueprintPanel(state="collapsed"), time_panel)
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream("flexsat-modes")
         rec.save(str(tmp), default_blueprint=blueprint)
@@ -364,4 +364,13 @@ def write_mode_animation(modes: GlobalModes, path: str | os.PathLike, count: int
         rec.log("meta", rr.TextDocument(json.dumps(meta), media_type="text/plain"), static=True)
         _close(rec)
     return path
+
+
+def _time_panel(rrb, **kwargs):
+    """``rrb.TimePanel`` with the keywords this rerun-sdk takes: 0.41–0.45 take ``play_state``, 0.46
+    dropped it (probed by the signature, not the version); the others are in every supported version."""
+    import inspect
+
+    accepted = inspect.signature(rrb.TimePanel.__init__).parameters
+    return rrb.TimePanel(**{k: v for k, v in kwargs.items() if k in accepted})
 

@@ -19,8 +19,8 @@ LAYERS = {
         "cantilever", "modal_identities", "sweep", "convergence", "reduced", "dynamics", "interface", "plants",
         "stepper", "closed_loop", "actuators", "sensors", "estimator", "disturbances", "hardware",
         "simulator", "maneuver", "result")},
-    "controllers": {"controllers", "controllers.base", "controllers.design", "controllers.lqr", "controllers.mpc",
-                    "controllers.pd", "controllers.shaping", "controllers.open_loop"},
+    "controllers": {"flexsat.controllers"} | {"flexsat.controllers." + m for m in (
+        "base", "design", "lqr", "mpc", "pd", "shaping", "open_loop")},
     "application": {"flexsat.scenario", "flexsat.controller_types", "flexsat.run", "flexsat.dispersions",
                     "flexsat.campaign"},
     "adapters": {"flexsat.cli", "flexsat.cli_sim", "flexsat.cli_campaign", "flexsat.plots", "flexsat.telemetry",
@@ -33,7 +33,10 @@ HEAVY = ("control", "casadi", "rerun", "matplotlib", "dask", "distributed", "tqd
 
 
 def _module_name(path: Path) -> str:
+    """The import name: the top-level folder ``controllers/`` installs as ``flexsat.controllers``."""
     parts = path.relative_to(ROOT).with_suffix("").parts
+    if parts[0] == "controllers":
+        parts = ("flexsat", *parts)
     return ".".join(parts[:-1]) if parts[-1] == "__init__" else ".".join(parts)
 
 
@@ -93,7 +96,7 @@ def test_every_module_has_a_layer():
 
 def test_imports_point_down_only():
     bad = [(m, dep) for m, deps in _graph().items() for dep in deps
-           if RANK[_layer(dep)] > RANK[_layer(m)] and not (m == "flexsat" or dep == "controllers")]
+           if RANK[_layer(dep)] > RANK[_layer(m)] and not (m == "flexsat" or dep == "flexsat.controllers")]
     assert bad == []
 
 
@@ -122,10 +125,10 @@ def test_import_graph_has_no_cycle():
 
 
 def test_heavy_libraries_are_imported_only_where_used():
-    """control only in controllers.lqr, casadi only in controllers.mpc, rerun only in telemetry,
+    """control only in flexsat.controllers.lqr, casadi only in flexsat.controllers.mpc, rerun only in telemetry,
     matplotlib only in plots (and the CLI adapters that call them)."""
-    allowed = {"control": {"controllers.lqr", "flexsat.reduced"},
-               "casadi": {"controllers.mpc", "flexsat.stepper", "flexsat.closed_loop"},
+    allowed = {"control": {"flexsat.controllers.lqr", "flexsat.reduced"},
+               "casadi": {"flexsat.controllers.mpc", "flexsat.stepper", "flexsat.closed_loop"},
                "rerun": {"flexsat.telemetry", "flexsat.cli_sim"}, "matplotlib": {"flexsat.plots"},
                "dask": {"flexsat.cli_campaign"}, "distributed": set(), "tqdm": {"flexsat.cli_campaign"}}
     for name, path in _modules().items():

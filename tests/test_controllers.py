@@ -4,12 +4,12 @@ import re
 
 import numpy as np
 import pytest
+from flexsat.controllers.design import design_model
+from flexsat.controllers.lqr import LQR, LQRWeights, checked_dlqr, design_lqr
+from flexsat.controllers.mpc import MPC
+from flexsat.controllers.pd import RigidPD
+from flexsat.controllers.shaping import ShapedPD, shaper
 
-from controllers.design import design_model
-from controllers.lqr import LQR, LQRWeights, checked_dlqr, design_lqr
-from controllers.mpc import MPC
-from controllers.pd import RigidPD
-from controllers.shaping import ShapedPD, shaper
 from flexsat.maneuver import Slew
 from flexsat.reduced import reduced_model
 from flexsat.run import run_scenario

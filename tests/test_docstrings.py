@@ -17,8 +17,9 @@ PUBLIC_MODULES = (
     "flexsat.scenario", "flexsat.run", "flexsat.controller_types", "flexsat.dispersions", "flexsat.campaign",
     "flexsat.stepper", "flexsat.closed_loop", "flexsat.actuators", "flexsat.sensors", "flexsat.estimator",
     "flexsat.disturbances", "flexsat.hardware",
-    "controllers.base", "controllers.design", "controllers.lqr", "controllers.mpc", "controllers.pd",
-    "controllers.shaping", "controllers.open_loop",
+    "flexsat.controllers.base", "flexsat.controllers.design", "flexsat.controllers.lqr",
+    "flexsat.controllers.mpc", "flexsat.controllers.pd", "flexsat.controllers.shaping",
+    "flexsat.controllers.open_loop",
 )
 
 
@@ -56,7 +57,7 @@ def _documented_names(doc: str) -> set[str]:
 
 
 def _parameters(obj) -> list[str]:
-    if inspect.isclass(obj) and not getattr(obj.__init__, "__module__", "").startswith(("flexsat", "controllers")):
+    if inspect.isclass(obj) and not getattr(obj.__init__, "__module__", "").startswith("flexsat"):
         return []  # an inherited builtin constructor (an exception class, a Protocol)
     target = obj.__init__ if inspect.isclass(obj) else obj
     try:
@@ -97,5 +98,5 @@ def test_the_checker_finds_an_undocumented_parameter():
 
 
 def test_the_meta_test_sees_the_api():
-    assert "flexsat.simulator.simulate" in OBJECTS and "controllers.lqr.LQR" in OBJECTS
+    assert "flexsat.simulator.simulate" in OBJECTS and "flexsat.controllers.lqr.LQR" in OBJECTS
     assert len(OBJECTS) > 60

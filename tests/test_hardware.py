@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from flexsat.controllers.lqr import LQR
+from flexsat.controllers.pd import RigidPD
 
-from controllers.lqr import LQR
-from controllers.pd import RigidPD
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
 from flexsat.actuators import Actuators, ReactionWheels
 from flexsat.disturbances import Disturbances
@@ -207,7 +207,7 @@ def test_delay_that_breaks_the_loop_is_refused(model4, rigid):
         simulate(model4, LQR(delay_compensation=False), Slew(angle_deg=5.0, duration=30.0), 40.0, rate_hz=10.0,
                  delay_steps=2)
     simulate(rigid, LQR(), Slew(angle_deg=5.0, duration=30.0), 1.0, rate_hz=10.0, delay_steps=3)
-    from controllers.mpc import MPC
+    from flexsat.controllers.mpc import MPC
 
     with pytest.raises(ValueError, match="mpc: with delay_steps = 2"):  # its unconstrained loop is the LQR's
         simulate(model4, MPC(delay_compensation=False), Slew(angle_deg=5.0, duration=30.0), 1.0, rate_hz=10.0,
@@ -351,7 +351,7 @@ def test_sinusoidal_disturbance_is_an_impulse_the_momentum_integrates(rigid):
 def test_mekf_feeds_any_controller(model4, controller):
     """The MEKF's attitude and gyro rate drive the LQR, the MPC and the LQR with its modal Kalman filter:
     each holds the true pointing within a few star-tracker sigma after a slew."""
-    from controllers.mpc import MPC
+    from flexsat.controllers.mpc import MPC
 
     ctrl = {"lqr": LQR, "mpc": MPC, "lqr-kalman": lambda: LQR(estimator="kalman")}[controller]()
     res = simulate(model4, ctrl, Slew(axis=(0.0, 1.0, 0.0), angle_deg=5.0, duration=40.0), 100.0, rate_hz=10.0,
@@ -380,7 +380,7 @@ def test_lqr_smith_predictor_keeps_the_undelayed_poles_and_tracks(model4):
 def test_mpc_plans_from_the_predicted_state_under_delay(model4):
     """The MPC with two intervals of delay solves from the state the command will meet: it flies the
     slew like the undelayed MPC (tracking within twice its error) and its loop keeps the LQR's poles."""
-    from controllers.mpc import MPC
+    from flexsat.controllers.mpc import MPC
 
     slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=10.0, duration=40.0)
     base = simulate(model4, MPC(), slew, 80.0, rate_hz=10.0, method="linear").metrics()

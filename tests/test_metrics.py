@@ -49,7 +49,7 @@ def test_summary_metrics_recomputed_from_the_time_series(tmp_path):
 def test_saturation_counts_the_mpc_riding_its_limit(modes_11x7):
     """The MPC keeps its command inside the bound, so command = applied; the metric still counts the
     samples at the limit."""
-    from controllers.mpc import MPC
+    from flexsat.controllers.mpc import MPC
 
     model = reduced_model(modes_11x7, 12)
     res = simulate(model, MPC(), Slew(angle_deg=30.0, duration=40.0), 50.0, 10.0, 0.3, method="linear")
@@ -79,7 +79,7 @@ def test_torque_warning_against_the_analytic_peak(tmp_path, capsys):
 def test_gyroscopic_feedforward_carries_the_cross_axis_torque():
     """Stiff panels (the rigid limit), a [1, 1, 0] slew: Euler's equation needs w x I w about z; the
     LQR's feed-forward supplies it, so the applied T_z matches it and the tracking error stays small."""
-    from controllers.lqr import LQR
+    from flexsat.controllers.lqr import LQR
 
     sc = Spacecraft.table2().replace(youngs_modulus=6.89e12, hub_inertia=[100.0, 300.0, 350.0])
     model = reduced_model(solve_global_modes(sc, 7, 3), 4)

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from flexsat.controllers.open_loop import OpenLoop, bang_bang_profile
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from controllers.open_loop import OpenLoop, bang_bang_profile
 from flexsat import solve_global_modes
 from flexsat.dynamics import NonlinearDynamics, bortz_rate
 from flexsat.io import write_atomic

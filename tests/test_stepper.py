@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
+from flexsat.controllers.open_loop import OpenLoop
 
-from controllers.open_loop import OpenLoop
 from flexsat import InitialState, Slew, reduced_model, simulate, solve_global_modes
 from flexsat.dynamics import NonlinearDynamics
 from flexsat.interface import ControlOutput
@@ -97,8 +97,8 @@ def test_a_model_too_stiff_for_the_stepper_is_refused(table2):
 def test_compiled_closed_loop_equals_the_python_loop(table2, method, controller):
     """The fast path (one compiled closed-loop step per interval) gives the Python loop's run to
     rounding, on a skew slew with a disturbance torque and saturation."""
-    from controllers.lqr import LQR
-    from controllers.pd import RigidPD
+    from flexsat.controllers.lqr import LQR
+    from flexsat.controllers.pd import RigidPD
 
     model = reduced_model(solve_global_modes(table2, 7, 3), 4)
     make = {"lqr": LQR, "pd": RigidPD}[controller]

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
+from flexsat.controllers.lqr import LQR
 
-from controllers.lqr import LQR
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_cantilever_modes, solve_global_modes
 from flexsat.assembly import system_matrices
 from flexsat.cli import main
