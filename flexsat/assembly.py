@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .params import check_truncation
 from .polynomials import OrthogonalPolynomials, length_polynomials, width_polynomials
 from .spacecraft import Spacecraft
 
@@ -33,10 +34,6 @@ __all__ = ["system_matrices", "SystemMatrices"]
 RIGID_NAMES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
 
 
-def _check_truncation(mt: object, nt: object) -> None:
-    for name, value in (("mt", mt), ("nt", nt)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= 40:
-            raise ValueError(f"{name}={value!r}: the number of polynomial terms must be an integer in 1..40")
 
 
 @dataclass(frozen=True)
@@ -54,7 +51,7 @@ class Basis:
     @classmethod
     def for_panel(cls, panel, mt: int, nt: int) -> Basis:
         """The basis of a panel of length L and width 2b (:class:`flexsat.spacecraft.Panel`)."""
-        _check_truncation(mt, nt)
+        check_truncation(mt, nt)
         return cls(x=length_polynomials(mt, panel.length), y=width_polynomials(nt, panel.half_width))
 
     @property

@@ -13,7 +13,7 @@ import numpy as np
 
 from .assembly import Basis, panel_matrices
 from .classify import dominant_n, family_labels
-from .modes import stiffness_first_eigh
+from .modes import check_basis_limits, stiffness_first_eigh
 from .spacecraft import Spacecraft
 
 __all__ = ["CantileverModes", "solve_cantilever_modes"]
@@ -77,7 +77,7 @@ class CantileverModes:
             Modes to list.
         """
         return [
-            {"order": i + 1, "frequency_hz": round(float(self.frequency_hz[i]), 6),
+            {"order": i + 1, "frequency_hz": float(self.frequency_hz[i]),
              "label": self.label(i), "m": int(self.m[i]), "n": int(self.n[i]), "coupled": []}
             for i in range(min(count, self.omega.size))
         ]
@@ -92,6 +92,7 @@ def solve_cantilever_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7) ->
     mt, nt : int
         Length and width polynomials.
     """
+    check_basis_limits(spacecraft, mt, nt)
     basis = Basis.build(spacecraft, mt, nt)
     mats = panel_matrices(spacecraft, basis)
     w2, a = stiffness_first_eigh(mats.stiffness, mats.mass)

@@ -51,6 +51,22 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     return 0
 
 
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    """``flexsat scenarios``: the shipped scenarios with their descriptions."""
+    import json
+
+    from .scenario import load_scenario, shipped_scenarios
+
+    found = [(name, load_scenario(path).description, path) for name, path in shipped_scenarios().items()]
+    if args.json:
+        print(json.dumps([{"name": n, "description": d, "file": str(p)} for n, d, p in found]))
+        return 0
+    width = max(len(n) for n, _, _ in found)
+    for name, description, _ in found:
+        print(f"{name:<{width}}  {description}")
+    return 0
+
+
 def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     from .run import run_scenario
     from .scenario import default_scenario, load_scenario
@@ -307,8 +323,12 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--out", required=True, help="FILE.npz or FILE.mat")
     p.set_defaults(func=lambda a: _cmd_statespace(a, spacecraft_from_args, usage_error))
 
+    p = sub.add_parser("scenarios", help="list the shipped scenarios (run one by name: flexsat simulate NAME)")
+    p.add_argument("--json", action="store_true", help="print name, description and file as JSON")
+    p.set_defaults(func=_cmd_scenarios)
+
     p = sub.add_parser("simulate", help="run a slew scenario (default: Table 2 spacecraft, 30 deg about y)")
-    p.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in)")
+    p.add_argument("scenario", nargs="?", help="scenario TOML file or shipped scenario name (default: built-in)")
     p.add_argument("--out", default="simulate-out", help="folder for summary.json and timeseries.npz")
     p.add_argument("--t-final", type=positive_float("t-final"), help="override [simulation] t_final, s")
     p.add_argument("--method", choices=list(PLANTS), help="override [simulation] method")
@@ -316,7 +336,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls))
 
     p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
-    p.add_argument("scenarios", nargs="+", help="scenario TOML files")
+    p.add_argument("scenarios", nargs="+", help="scenario TOML files or shipped scenario names")
     p.add_argument("--out", default="compare-out", help="folder for comparison.json and the PNG plots")
     p.add_argument("--t-final", type=positive_float("t-final"), help="override every [simulation] t_final, s")
     p.add_argument("--method", choices=list(PLANTS), help="override every [simulation] method")

@@ -69,8 +69,8 @@ class ConvergenceResult:
 
 
 def _json_grid(values: np.ndarray) -> list:
-    """Rounded to 6 decimals; None where a coarse truncation has no mode of that order."""
-    return [[None if np.isnan(v) else round(float(v), 6) for v in row] for row in values]
+    """Full precision; None where a coarse truncation has no mode of that order."""
+    return [[None if np.isnan(v) else float(v) for v in row] for row in values]
 
 
 def convergence_study(

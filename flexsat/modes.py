@@ -32,6 +32,7 @@ import scipy.linalg
 
 from .assembly import Basis, SystemMatrices, system_matrices
 from .classify import ModeLabel, classify
+from .params import LIMITS, check_aspect_ratio, check_truncation
 from .shapes import ModeShape
 from .spacecraft import Spacecraft
 
@@ -39,7 +40,7 @@ __all__ = ["GlobalModes", "solve_global_modes"]
 
 METHODS = ("auto", "block", "whole", "dense")
 #: The largest m_t and n_t accepted (the polynomials lose precision beyond).
-MAX_TERMS = 40
+MAX_TERMS = LIMITS["terms"][1]
 #: Eigenvalues below this fraction of the largest count as rigid (zero-frequency) in the dense path.
 RIGID_TOLERANCE = 1e-13
 
@@ -147,7 +148,7 @@ class GlobalModes:
             lab = self.labels[i]
             rows.append({
                 "order": i + 1,
-                "frequency_hz": round(float(self.frequency_hz[i]), 6),
+                "frequency_hz": float(self.frequency_hz[i]),
                 "label": lab.name,
                 "symmetry": lab.symmetry,
                 "m": lab.m,
@@ -159,6 +160,21 @@ class GlobalModes:
     def _check_mode(self, mode: int) -> None:
         if isinstance(mode, bool) or not isinstance(mode, (int, np.integer)) or not 0 <= mode < self.omega.size:
             raise ValueError(f"mode={mode!r}: must be in 0..{self.omega.size - 1} (0-based flexible mode)")
+
+
+def check_basis_limits(spacecraft: Spacecraft, mt: int, nt: int) -> None:
+    """Refuse, before any solve, a truncation or a panel outside :data:`flexsat.params.LIMITS`.
+
+    Parameters
+    ----------
+    spacecraft : Spacecraft
+    mt, nt : int
+        Length and width polynomials per panel (Eq. 21).
+    """
+    check_truncation(mt, nt)
+    for key, panel in (("panel_length", spacecraft.panel), ("panel_length_left", spacecraft.left_panel)):
+        if panel is not None and (key == "panel_length" or not spacecraft.symmetric):
+            check_aspect_ratio(key, panel.length, panel.width, nt)
 
 
 def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method: str = "auto") -> GlobalModes:
@@ -184,9 +200,7 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     elif method == "block" and not spacecraft.symmetric:
         raise ValueError("method='block': the symmetry blocks need two equal panels; this spacecraft has "
                          "unequal panels or a single wing (use method='whole', 'dense' or 'auto')")
-    for name, value in (("mt", mt), ("nt", nt)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= MAX_TERMS:
-            raise ValueError(f"{name}={value!r}: must be an integer in 1..{MAX_TERMS}")
+    check_basis_limits(spacecraft, mt, nt)
     with np.errstate(all="ignore"):  # a panel the basis cannot resolve is reported below, not warned about
         try:
             mats = system_matrices(spacecraft, mt, nt)

@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ParameterError", "param", "validate", "from_table", "describe", "positive", "non_negative", "int_range"]
+__all__ = ["ParameterError", "param", "validate", "from_table", "describe", "positive", "non_negative", "int_range",
+           "LIMITS", "check_truncation", "max_aspect_ratio", "check_aspect_ratio"]
 
 Check = Callable[[Any], "str | None"]
 
@@ -84,6 +85,91 @@ def param(default: Any, unit: str, doc: str, check: Check | None = None,
     """
     meta = {"unit": unit, "doc": doc, "check": check, "choices": choices}
     return dataclasses.field(default=default, metadata=meta)
+
+
+# ------------------------------------------------------------------ the model's limits
+
+#: The model's stated limits, in one table: each is a rule checked before any solve, not whatever
+#: happens to make LAPACK fail (the README lists them; tests/test_limits.py tests both sides of each).
+#:
+#: ``terms``: m_t and n_t, the polynomials per direction of Eq. (21).
+#: ``modes``: the global modes a reduced model keeps (2 (3 + 200) states keep an LQR design in seconds).
+#: ``aspect_ratio_min``: the least L/2b of a panel.
+#: ``aspect_ratio_wide_nt``, ``aspect_ratio_coefficient``: the greatest L/2b is
+#: ``aspect_ratio_coefficient / n_t**1.5`` for n_t above ``aspect_ratio_wide_nt``, else
+#: ``aspect_ratio_max``. A long narrow panel resolved by many width polynomials spreads the
+#: eigenvalues of Eq. (27) beyond double precision; measured on Table 2's hub (m_t = 11 and 20,
+#: 2b = 0.1 and 2 m), the block and dense solvers agree to 1e-6 up to about twice these values
+#: (n_t = 3: L/2b 240; 7: 56; 13: 32; 20: 12) and fail outright not far beyond.
+#: ``unit_ranges``: the range each kind of physical parameter is accepted in, wide enough for any
+#: spacecraft, narrow enough that the assembled matrices stay finite in double precision.
+LIMITS: Mapping[str, Any] = types.MappingProxyType({
+    "terms": (1, 40),
+    "modes": (0, 200),
+    "aspect_ratio_min": 1e-3,
+    "aspect_ratio_max": 5000.0,
+    "aspect_ratio_wide_nt": 2,
+    "aspect_ratio_coefficient": 600.0,
+    "unit_ranges": types.MappingProxyType({"m": (1e-6, 1e5), "kg": (1e-6, 1e15), "kg m^2": (1e-6, 1e18),
+                                           "Pa": (1e3, 1e17), "kg/m^3": (1e-3, 1e6)}),
+})
+
+
+def check_truncation(mt: Any, nt: Any) -> None:
+    """Refuse a truncation (m_t, n_t) outside ``LIMITS["terms"]``.
+
+    Parameters
+    ----------
+    mt, nt : int
+        Length and width polynomials per panel (Eq. 21).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``mt`` or ``nt``.
+    """
+    lo, hi = LIMITS["terms"]
+    for name, value in (("mt", mt), ("nt", nt)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+            raise ParameterError(name, value, f"must be an integer in {lo}..{hi} (polynomial terms of Eq. 21)")
+
+
+def max_aspect_ratio(nt: int) -> float:
+    """The greatest panel aspect ratio L/2b that ``nt`` width polynomials resolve (``LIMITS``).
+
+    Parameters
+    ----------
+    nt : int
+        Width polynomials n_t.
+    """
+    if nt <= LIMITS["aspect_ratio_wide_nt"]:
+        return LIMITS["aspect_ratio_max"]
+    return LIMITS["aspect_ratio_coefficient"] / nt**1.5
+
+
+def check_aspect_ratio(name: str, length: float, width: float, nt: int) -> None:
+    """Refuse a panel whose aspect ratio L/2b the basis cannot resolve, before any solve.
+
+    Parameters
+    ----------
+    name : str
+        The panel's length key (``panel_length`` or ``panel_length_left``).
+    length, width : float
+        L and 2b, m.
+    nt : int
+        Width polynomials n_t.
+
+    Raises
+    ------
+    ParameterError
+        Naming the key, the aspect ratio and the allowed range at this n_t.
+    """
+    ratio, lo, hi = length / width, LIMITS["aspect_ratio_min"], max_aspect_ratio(nt)
+    if not lo <= ratio <= hi:
+        fewer = next((k for k in range(nt - 1, 0, -1) if max_aspect_ratio(k) >= ratio), None)
+        hint = f"; n_t = {fewer} resolves it" if ratio > hi and fewer else ""
+        raise ParameterError(name, length, f"the aspect ratio L/2b = {ratio:.4g} (2b = {width:g} m) must be in "
+                             f"[{lo:g}, {hi:.4g}] with n_t = {nt} width polynomials{hint}", "panel length, m")
 
 
 # ------------------------------------------------------------------ range checks

@@ -56,7 +56,7 @@ from .simulator import ControlLoop, SimulationOptions
 from .spacecraft import PARAMETERS, Spacecraft
 
 __all__ = ["Scenario", "ScenarioError", "ControllerSpec", "OutputSpec", "DesignSpec", "load_scenario",
-           "default_scenario"]
+           "default_scenario", "shipped_scenarios", "scenario_path"]
 
 
 class ScenarioError(ValueError):
@@ -370,14 +370,38 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     return scenario
 
 
+def shipped_scenarios() -> dict[str, Path]:
+    """The scenarios shipped with flexsat (package data ``flexsat.scenarios``), by name."""
+    import importlib.resources
+
+    folder = importlib.resources.files("flexsat.scenarios")
+    return {Path(p.name).stem: Path(str(p)) for p in sorted(folder.iterdir(), key=lambda p: p.name)
+            if p.name.endswith(".toml")}
+
+
+def scenario_path(path_or_name: str | os.PathLike) -> Path:
+    """The file a scenario argument names: the path itself if it exists, else the shipped scenario of
+    that name (``slew_y_wheels`` or ``slew_y_wheels.toml``), else the path (refused when read).
+
+    Parameters
+    ----------
+    path_or_name : str or path-like
+    """
+    path = Path(path_or_name)
+    if path.exists() or len(path.parts) != 1:
+        return path
+    return shipped_scenarios().get(path.name.removesuffix(".toml"), path)
+
+
 def load_scenario(path: str | os.PathLike) -> Scenario:
-    """Read and validate a scenario TOML file (UTF-8, a byte-order mark allowed).
+    """Read and validate a scenario TOML file (UTF-8, a byte-order mark allowed), or a shipped
+    scenario by name (:func:`shipped_scenarios`; a file of that name in the working folder wins).
 
     Parameters
     ----------
     path : str or path-like
     """
-    path = Path(path)
+    path = scenario_path(path)
     try:
         if not stat.S_ISREG(path.stat().st_mode):
             raise ScenarioError(f"{path}: not a regular file (a scenario is a TOML file)")

@@ -20,14 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ParameterError
+from .params import LIMITS, ParameterError
 
 __all__ = ["Hub", "Honeycomb", "Panel", "EquivalentPlate", "Spacecraft"]
 
 
-#: The range each kind of parameter is accepted in: wide enough for any spacecraft, narrow enough
-#: that the assembled matrices stay finite in double precision.
-BOUNDS = {"m": (1e-6, 1e5), "kg": (1e-6, 1e15), "kg m^2": (1e-6, 1e18), "Pa": (1e3, 1e17), "kg/m^3": (1e-3, 1e6)}
+#: The range each kind of parameter is accepted in (:data:`flexsat.params.LIMITS`).
+BOUNDS = LIMITS["unit_ranges"]
 
 
 def _positive(name: str, value: float, unit: str) -> None:

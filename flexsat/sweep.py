@@ -118,10 +118,10 @@ class SweepResult:
             "scale_hub_mass": self.scale_hub_mass,
             "values": self.values.tolist(),
             "curves": [
-                {"label": lab, "block": blk, "frequency_hz": self.frequency_hz[:, i].round(6).tolist()}
+                {"label": lab, "block": blk, "frequency_hz": self.frequency_hz[:, i].tolist()}
                 for i, (lab, blk) in enumerate(zip(self.labels, self.blocks, strict=True))
             ],
-            "sorted_hz": self.sorted_hz.round(6).tolist(),
+            "sorted_hz": self.sorted_hz.tolist(),
             "events": [
                 {"kind": e.kind, "curves": list(e.curves), "value": e.value,
                  "frequency_hz": e.frequency_hz, "gap_hz": e.gap_hz}

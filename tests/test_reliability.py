@@ -64,7 +64,8 @@ def test_api_types():
 
 @pytest.mark.parametrize("args,needle", [
     (["--width", "1e-100"], "panel_width = 1e-100"), (["--length", "1e-320"], "panel_length"),
-    (["--width", "1e-6"], "panel_width = 1e-06 m"), (["--length", "200", "--width", "0.1"], "panel_length = 200 m"),
+    (["--width", "1e-6"], "(2b = 1e-06 m)"),
+    (["--length", "200", "--width", "0.1"], "panel_length = 200.0: the aspect ratio L/2b = 2000"),
     (["--hub-mass", "1e300"], "hub_mass = 1e+300"),
 ])
 def test_panels_outside_the_valid_range_are_refused_naming_the_input(args, needle, capsys):
@@ -75,9 +76,12 @@ def test_panels_outside_the_valid_range_are_refused_naming_the_input(args, needl
 
 
 def test_a_long_narrow_panel_resolves_with_fewer_width_polynomials():
-    """L = 200 m, W = 0.1 m: refused at (11, 7), served at (11, 3); the fundamental is near the
-    Euler-Bernoulli cantilever on a free hub, finite and positive."""
-    modes = solve_global_modes(Spacecraft.table2().replace(panel_length=200.0, panel_width=0.1), 11, 3)
+    """L = 200 m, W = 0.1 m: refused at (11, 7) and (11, 3) by the aspect-ratio rule, served at (11, 2);
+    the fundamental is finite and positive."""
+    sc = Spacecraft.table2().replace(panel_length=200.0, panel_width=0.1)
+    with pytest.raises(ValueError, match="n_t = 2 resolves it"):
+        solve_global_modes(sc, 11, 3)
+    modes = solve_global_modes(sc, 11, 2)
     assert np.all(np.isfinite(modes.omega)) and modes.omega[0] > 0
 
 
