@@ -24,7 +24,8 @@ from flexsat.cli import main
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 playwright = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no system Chromium (Debian: apt-get install chromium)")
+pytestmark = [pytest.mark.skipif(CHROMIUM is None, reason="no system Chromium (Debian: apt-get install chromium)"),
+              pytest.mark.slow]
 rerun_chunk = pytest.importorskip("rerun.chunk")
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsat.campaign import Campaign
+from flexsat.campaign import Campaign, statistics
 from flexsat.cli import main
 from flexsat.scenario import ScenarioError, load_scenario
 
@@ -92,6 +92,7 @@ def test_design_on_6_modes_simulated_on_20_changes_the_result(tmp_path):
     assert r6 != pytest.approx(r20, rel=1e-6)
 
 
+@pytest.mark.slow  # a Dask cluster
 def test_local_campaign_streams_rows_summarises_and_reruns_one(scenario_file, tmp_path, capsys):
     out = tmp_path / "c"
     args = ["campaign", str(scenario_file), "--runs", "6", "--seed", "3", "--out", str(out)]
@@ -103,6 +104,14 @@ def test_local_campaign_streams_rows_summarises_and_reruns_one(scenario_file, tm
     m = stats["metrics"]["residual_tip_amplitude_m"]
     assert m["mean"] == pytest.approx(tips.mean()) and m["max"] == pytest.approx(tips.max())
     assert m["p95"] == pytest.approx(np.percentile(tips, 95)) and stats["counts"] == {"ok": 6, "failed": 0}
+    # campaign.json carries full precision: equal to the API's statistics of runs.csv to 1e-15
+    columns = list(rows[0])
+    parsed = [{c: (r[c] if c in ("status", "error") else int(r[c]) if c == "run" else
+                   (None if r[c] == "" else float(r[c]))) for c in columns} for r in rows]
+    api = statistics(parsed, tuple(c for c in columns if c in stats["metrics"]))
+    for name, entry in api.items():
+        for key, value in entry.items():
+            assert stats["metrics"][name][key] == pytest.approx(value, rel=1e-15, abs=0.0), (name, key)
     for name in ("histograms.png", "sensitivity.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
     # --run K alone writes what simulate writes; its metrics equal row K
@@ -122,6 +131,7 @@ def test_local_campaign_streams_rows_summarises_and_reruns_one(scenario_file, tm
     assert "--overwrite" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a Dask cluster
 def test_failed_runs_are_rows_and_the_campaign_goes_on(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text(SCENARIO.replace('"model.damping" = { dist = "uniform", low = 0.002, high = 0.01 }',
@@ -155,6 +165,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow  # a Dask cluster
 def test_campaign_on_a_dask_scheduler_equals_the_local_one_row_for_row(scenario_file, tmp_path):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
@@ -179,6 +190,7 @@ def test_campaign_on_a_dask_scheduler_equals_the_local_one_row_for_row(scenario_
     assert _rows(tmp_path / "remote") == _rows(tmp_path / "local")
 
 
+@pytest.mark.slow  # a Dask cluster
 def test_ctrl_c_leaves_whole_rows_and_the_resumed_campaign_equals_an_uninterrupted_one(scenario_file, tmp_path):
     import signal
 

@@ -297,6 +297,7 @@ def test_campaign_runs_draw_their_own_sensor_noise():
                      for k in range(4)]
 
 
+@pytest.mark.slow  # an MEKF run with wheels, ~5 s
 def test_campaign_disperses_hardware_keys_and_reports_their_metrics():
     from flexsat.campaign import Campaign
     from flexsat.scenario import scenario_from_dict
