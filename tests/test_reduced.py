@@ -54,7 +54,8 @@ def test_statespace_named_signals_work_with_python_control(modes_9x5):
     sys = reduced_model(modes_9x5, 4).to_statespace()
     assert sys.ninputs == 6 and sys.noutputs == 18 + 4 and sys.nstates == 2 * (6 + 4)
     assert "theta_y" in sys.state_labels and "eta_4_dot" in sys.state_labels
-    sub = sys[["theta_y", "tip_right"], ["T_y"]]  # index by signal name
+    # by signal name (find_output/find_input: python-control >= 0.10.1; 0.10.2 also takes names as indices)
+    sub = sys[[sys.find_output("theta_y"), sys.find_output("tip_right")], [sys.find_input("T_y")]]
     assert sub.noutputs == 2 and sub.ninputs == 1
     k = control.tf(1, 1, inputs="e", outputs="T_y", name="gain")
     loop = control.interconnect([sys, k], inputs="e", outputs="theta_y", check_unused=False)
