@@ -54,9 +54,11 @@ def test_statespace_named_signals_work_with_python_control(modes_9x5):
     sys = reduced_model(modes_9x5, 4).to_statespace()
     assert sys.ninputs == 6 and sys.noutputs == 18 + 4 and sys.nstates == 2 * (6 + 4)
     assert "theta_y" in sys.state_labels and "eta_4_dot" in sys.state_labels
-    # by signal name (find_output/find_input: python-control >= 0.10.1; 0.10.2 also takes names as indices)
-    sub = sys[[sys.find_output("theta_y"), sys.find_output("tip_right")], [sys.find_input("T_y")]]
-    assert sub.noutputs == 2 and sub.ninputs == 1
+    # a subsystem by signal name equals python-control's signals found by name
+    sub = reduced_model(modes_9x5, 4).to_statespace(inputs=["T_y"], outputs=["theta_y", "tip_right"])
+    assert sub.output_labels == ["theta_y", "tip_right"] and sub.input_labels == ["T_y"]
+    rows, col = [sys.find_output("theta_y"), sys.find_output("tip_right")], sys.find_input("T_y")
+    assert np.array_equal(sub.C, sys.C[rows]) and np.array_equal(sub.B, sys.B[:, [col]])
     k = control.tf(1, 1, inputs="e", outputs="T_y", name="gain")
     loop = control.interconnect([sys, k], inputs="e", outputs="theta_y", check_unused=False)
     assert loop.ninputs == 1 and loop.noutputs == 1
