@@ -24,16 +24,11 @@ from typing import Any
 import numpy as np
 
 from .dispersions import apply
-from .result import Metrics
+from .requirements import summary_metrics
 from .scenario import DesignSpec, Scenario
 
 __all__ = ["Campaign", "metric_columns", "statistics"]
 
-#: The metrics every row carries (``summary.json`` ``metrics`` names), then controller extras.
-BASE_METRICS = tuple(f.name for f in dataclasses.fields(Metrics) if f.name not in ("extra", "window_s"))
-MPC_METRICS = ("solve_time_median_s", "solve_time_max_s", "solve_overruns", "fallback_steps")
-WHEEL_METRICS = ("peak_wheel_speed_fraction",)
-MEKF_METRICS = ("estimation_error_max_deg", "estimation_error_rms_deg", "final_bias_error_deg_per_h")
 #: The metrics a campaign summarises and plots first.
 MAIN_METRICS = ("settling_time_s", "max_tracking_error_deg", "final_pointing_error_deg", "residual_tip_amplitude_m",
                 "max_torque_nm")
@@ -46,14 +41,7 @@ def metric_columns(scenario: Scenario) -> tuple[str, ...]:
     ----------
     scenario : Scenario
     """
-    extra = ()
-    if scenario.controller.type == "mpc":
-        extra = MPC_METRICS + (("tip_bound_active_steps",) if scenario.controller.params.tip_bound else ())
-    if scenario.actuators.wheels is not None:
-        extra += WHEEL_METRICS
-    if scenario.estimator.type == "mekf":
-        extra += MEKF_METRICS
-    return BASE_METRICS + extra
+    return summary_metrics(scenario)
 
 
 @dataclass(frozen=True)

@@ -77,8 +77,17 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
                 f" deg), max tracking error {m.max_tracking_error_deg:.2g} deg")
     residual = (f"{1e3 * m.residual_tip_amplitude_m:.3f} mm" if m.residual_tip_amplitude_m is not None else "n/a")
     print(f"{head} | {body}, residual tip {residual}, peak torque {m.max_torque_nm:.3f} N m{_hardware_text(m)}"
-          f" -> {out}")
+          f"{requirements_text(run.requirements)} -> {out}")
     return 0
+
+
+def requirements_text(judged) -> str:
+    """``, requirements 2 of 3 pass (failed: pointing)`` for the summary line (empty without any)."""
+    if not judged:
+        return ""
+    failed = [r["name"] for r in judged if not r["pass"]]
+    return (f", requirements {len(judged) - len(failed)} of {len(judged)} pass"
+            + (f" (failed: {', '.join(failed)})" if failed else ""))
 
 
 def _hardware_text(m) -> str:

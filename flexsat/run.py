@@ -11,6 +11,7 @@ import numpy as np
 from .modes import GlobalModes
 from .params import ParameterError
 from .reduced import ReducedModel
+from .requirements import evaluate
 from .result import Metrics, SimulationResult
 from .scenario import Scenario, ScenarioError
 from .simulator import EXPLICIT, MAX_EXPLICIT_SECONDS, explicit_seconds, simulate
@@ -111,6 +112,8 @@ class RunOutput:
     metrics : Metrics
     warnings : tuple of str
         What the run could not meet (each printed as a ``warning:`` line by the CLI).
+    requirements : tuple of dict
+        Each ``[[requirements]]`` entry judged on the run (:func:`flexsat.requirements.evaluate`).
     """
 
     scenario: Scenario
@@ -120,6 +123,7 @@ class RunOutput:
     result: SimulationResult
     metrics: Metrics
     warnings: tuple[str, ...] = ()
+    requirements: tuple[dict, ...] = ()
 
     def summary(self) -> dict:
         """``summary.json``: the resolved scenario, the model and the metrics."""
@@ -131,6 +135,7 @@ class RunOutput:
             "design_model": _design_info(self.scenario),
             "controller_design": self.controller.design_summary(),
             "metrics": self.metrics.to_dict(),
+            "requirements": [dict(r) for r in self.requirements],
             "warnings": list(self.warnings),
         }
 
@@ -200,4 +205,5 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     if warn is not None:
         for text in late:
             warn(text)
-    return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late))
+    judged = tuple(evaluate(scenario.requirements, result, metrics))
+    return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late), judged)

@@ -51,6 +51,7 @@ from .maneuver import Slew
 from .params import ParameterError, as_dict, field_names, from_table, param, positive, unknown_key, validate
 from .plants import InitialState
 from .reduced import ModelSpec
+from .requirements import Requirements
 from .sensors import Sensors
 from .simulator import ControlLoop, SimulationOptions
 from .spacecraft import PARAMETERS, Spacecraft
@@ -212,6 +213,8 @@ class Scenario:
         What the controller designs on (None: the truth model).
     dispersions : Dispersions
         The keys a campaign disperses (empty: none).
+    requirements : Requirements
+        The ``[[requirements]]`` each run is judged on (empty: none).
     source : str
         The file it came from (for messages).
     """
@@ -231,6 +234,7 @@ class Scenario:
     output: OutputSpec = field(default_factory=OutputSpec)
     design: DesignSpec | None = None
     dispersions: Dispersions = field(default_factory=Dispersions)
+    requirements: Requirements = field(default_factory=Requirements)
     source: str = "<built-in>"
 
     @property
@@ -249,7 +253,7 @@ class Scenario:
             "simulation": {**as_dict(self.simulation), "t_final": self.t_final},
             **{name: as_dict(getattr(self, name)) for name in HARDWARE_SECTIONS}, "output": as_dict(self.output),
             "design": dict(self.design.overrides) if self.design is not None else None,
-            "dispersions": self.dispersions.to_dict(),
+            "dispersions": self.dispersions.to_dict(), "requirements": self.requirements.to_list(),
         }
 
 
@@ -276,7 +280,7 @@ SECTIONS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
 }
 #: The sections of the attitude-control hardware (each optional, defaults unchanged).
 HARDWARE_SECTIONS = ("initial", "actuators", "sensors", "estimator", "disturbances")
-TOP_LEVEL = ("name", "description", *SECTIONS, "design", "dispersions")
+TOP_LEVEL = ("name", "description", *SECTIONS, "design", "requirements", "dispersions")
 
 
 def _cross_check(sections: dict[str, Any]) -> str | None:
@@ -353,6 +357,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         raise ScenarioError(f"{source}: [sensors] is given but [estimator] type = 'truth' would ignore it: "
                             "set [estimator] type = 'mekf' (or remove [sensors])")
     scenario = Scenario(name=name, description=description, source=source, **sections)
+    scenario = _with_requirements(scenario, data, source)
     for section in ("design", "dispersions"):
         table = data.get(section)
         if table is None:
@@ -367,6 +372,26 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
                 scenario = dataclasses.replace(scenario, dispersions=Dispersions.from_table(table, scenario))
         except ValueError as exc:
             raise ScenarioError(f"{source}: [{section}] {exc}") from None
+    return scenario
+
+
+def _with_requirements(scenario: Scenario, data: Mapping[str, Any], source: str) -> Scenario:
+    """The scenario with its ``[[requirements]]``; the settling tolerance is the tightest pointing
+    requirement's bound unless ``[output] pointing_tolerance_deg`` is given."""
+    tables = data.get("requirements")
+    if tables is None:
+        return scenario
+    if not isinstance(tables, list):
+        raise ScenarioError(f"{source}: requirements must be an array of tables ([[requirements]])")
+    try:
+        reqs = Requirements.from_list(tables, scenario)
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: [[requirements]] {exc}") from None
+    scenario = dataclasses.replace(scenario, requirements=reqs)
+    tolerance = reqs.settling_tolerance()
+    if tolerance is not None and "pointing_tolerance_deg" not in data.get("output", {}):
+        scenario = dataclasses.replace(scenario, output=dataclasses.replace(scenario.output,
+                                                                            pointing_tolerance_deg=tolerance))
     return scenario
 
 
