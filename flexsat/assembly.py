@@ -229,7 +229,7 @@ def rigid_mass_matrix(spacecraft: Spacecraft, basis: Basis | tuple[tuple[float, 
     r0 = spacecraft.hub.half_side
     out = np.zeros((6, 6))
     out[:3, :3] = spacecraft.hub.mass * np.eye(3)
-    out[3:, 3:] = np.diag(spacecraft.hub.inertia)
+    out[3:, 3:] = spacecraft.hub.tensor
     z_moments = (2.0 * h, 0.0, 2.0 * h**3 / 3.0)  # int z^k dz over -H..H, k = 0, 1, 2
     for side, panel_basis in panels:
         xq, wx = panel_basis.x.quadrature()

@@ -18,6 +18,7 @@ True
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,7 +28,7 @@ from .dispersions import apply
 from .requirements import summary_metrics
 from .scenario import DesignSpec, Scenario
 
-__all__ = ["Campaign", "metric_columns", "statistics"]
+__all__ = ["Campaign", "metric_columns", "statistics", "clopper_pearson_lower", "success_runs", "verification"]
 
 #: The metrics a campaign summarises and plots first.
 MAIN_METRICS = ("settling_time_s", "max_tracking_error_deg", "final_pointing_error_deg", "residual_tip_amplitude_m",
@@ -70,8 +71,11 @@ class Campaign:
 
     @property
     def columns(self) -> tuple[str, ...]:
-        """``runs.csv``'s header: run, status, error, the dispersed keys, the metrics."""
-        return ("run", "status", "error", *self.scenario.dispersions.keys, *metric_columns(self.scenario))
+        """``runs.csv``'s header: run, status, error, the dispersed columns, the metrics, then per
+        requirement its value ``req_<name>`` and ``pass_<name>`` (1 or 0)."""
+        reqs = self.scenario.requirements.names
+        return ("run", "status", "error", *self.scenario.dispersions.columns, *metric_columns(self.scenario),
+                *(f"req_{n}" for n in reqs), *(f"pass_{n}" for n in reqs))
 
     def fingerprint(self) -> dict[str, Any]:
         """What identifies the campaign (a folder made from another is not resumed)."""
@@ -132,10 +136,14 @@ class Campaign:
 
         row: dict[str, Any] = {"run": k, "status": "ok", "error": ""}
         try:
-            row.update(self.draw(k))
+            row.update(self.scenario.dispersions.flown(self.draw(k), self.scenario))
             with threadpool_limits(limits=1, user_api="blas"):  # one BLAS thread per worker process
-                metrics = run_scenario(self.scenario_for(k)).metrics.to_dict()
+                run = run_scenario(self.scenario_for(k))
+            metrics = run.metrics.to_dict()
             row.update({name: metrics.get(name) for name in metric_columns(self.scenario)})
+            for judged in run.requirements:
+                row[f"req_{judged['name']}"] = judged["value"]
+                row[f"pass_{judged['name']}"] = int(judged["pass"])
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
             row.update(status="failed", error=" ".join(str(exc).split())[:300])
         return row
@@ -159,6 +167,83 @@ def statistics(rows: list[dict[str, Any]], columns: tuple[str, ...]) -> dict[str
         p5, p50, p95, p99 = np.percentile(values, [5, 50, 95, 99])
         out[name] = {"count": int(values.size), "mean": float(values.mean()), "p5": float(p5), "p50": float(p50),
                      "p95": float(p95), "p99": float(p99), "max": float(values.max())}
+    return out
+
+
+def clopper_pearson_lower(passed: int, runs: int, confidence: float) -> float:
+    """One-sided Clopper–Pearson lower confidence bound on a success probability p from ``passed``
+    successes in ``runs`` Bernoulli trials: the p_L with P(X >= passed | p_L) = 1 - C, i.e. the
+    1 - C quantile of Beta(passed, runs - passed + 1) (0 when passed = 0; (1 - C)^(1/n) when every
+    run passed).
+
+    Parameters
+    ----------
+    passed : int
+        Successes, 0 <= passed <= runs.
+    runs : int
+        Trials, >= 1.
+    confidence : float
+        C, in (0, 1).
+
+    >>> round(clopper_pearson_lower(200, 200, 0.95), 5)
+    0.98513
+    """
+    from scipy.stats import beta
+
+    if not 0 <= passed <= runs or runs < 1:
+        raise ValueError(f"passed = {passed!r}, runs = {runs!r}: need 0 <= passed <= runs, runs >= 1")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence = {confidence!r}: must be in (0, 1)")
+    if passed == 0:
+        return 0.0
+    if passed == runs:
+        return float((1.0 - confidence) ** (1.0 / runs))
+    return float(beta.ppf(1.0 - confidence, passed, runs - passed + 1))
+
+
+def success_runs(reliability: float, confidence: float) -> int:
+    """Zero-failure runs that demonstrate ``reliability`` R at ``confidence`` C (the success-run
+    theorem): the least n with R^n <= 1 - C, n = ceil(ln(1 - C) / ln R).
+
+    Parameters
+    ----------
+    reliability, confidence : float
+        R and C, each in (0, 1).
+
+    >>> success_runs(0.99, 0.95)
+    299
+    """
+    for name, value in (("reliability", reliability), ("confidence", confidence)):
+        if not 0.0 < value < 1.0:
+            raise ValueError(f"{name} = {value!r}: must be in (0, 1)")
+    n = math.log(1.0 - confidence) / math.log(reliability)
+    return int(math.ceil(n - 1e-9))
+
+
+def verification(rows: list[dict[str, Any]], names: tuple[str, ...], confidence: float,
+                 reliability: float) -> dict[str, dict[str, Any]]:
+    """Per requirement over every run (a failed run counts as not passing): ``passed``, ``runs``,
+    ``fraction``, ``lower_bound`` (one-sided Clopper–Pearson at ``confidence``), ``confidence``,
+    ``reliability``, ``runs_needed`` (zero-failure runs for ``reliability`` at ``confidence``),
+    ``demonstrated`` (lower_bound >= reliability).
+
+    Parameters
+    ----------
+    rows : list of dict
+        ``runs.csv`` rows.
+    names : tuple of str
+        The requirement names.
+    confidence, reliability : float
+    """
+    out = {}
+    needed = success_runs(reliability, confidence)
+    for name in names:
+        passed = sum(1 for r in rows if r["status"] == "ok" and r.get(f"pass_{name}") == 1)
+        runs = len(rows)
+        lower = clopper_pearson_lower(passed, runs, confidence) if runs else 0.0
+        out[name] = {"passed": passed, "runs": runs, "fraction": passed / runs if runs else None,
+                     "lower_bound": lower, "confidence": confidence, "reliability": reliability,
+                     "runs_needed": needed, "demonstrated": lower >= reliability}
     return out
 
 

@@ -52,12 +52,16 @@ class Hub:
     mass : float
         m_R, kg.
     inertia : tuple of float
-        (J_x, J_y, J_z), the hub's central principal moments of inertia about the body axes, kg m^2.
+        (J_xx, J_yy, J_zz), the hub's central moments of inertia about the body axes, kg m^2.
+    products : tuple of float
+        (J_xy, J_xz, J_yz), the off-diagonal elements of the hub's central inertia tensor in body
+        axes (J_xy = -int x y dm), kg m^2; zero (the default) when the body axes are principal.
     """
 
     half_side: float = 1.0
     mass: float = 150.0
     inertia: tuple[float, float, float] = (100.0, 100.0, 100.0)
+    products: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         _positive("hub_half_side", self.half_side, "m")
@@ -71,6 +75,21 @@ class Hub:
                 f"hub_inertia={self.inertia!r}: principal moments must satisfy the triangle "
                 "inequality (each <= sum of the other two) for a physical body"
             )
+        products = _triple("hub_products_of_inertia", self.products)
+        object.__setattr__(self, "products", products)
+        if any(products):
+            moments = np.linalg.eigvalsh(self.tensor)
+            if moments[0] <= 0 or moments[2] > moments[0] + moments[1] * (1 + 1e-12):
+                raise ValueError(
+                    f"hub_products_of_inertia={products!r} with hub_inertia={self.inertia!r}: the tensor's "
+                    f"principal moments {np.round(moments, 6).tolist()} must be positive and satisfy the "
+                    "triangle inequality for a physical body")
+
+    @property
+    def tensor(self) -> np.ndarray:
+        """The hub's central inertia tensor in body axes, kg m^2, shape (3, 3)."""
+        (jx, jy, jz), (xy, xz, yz) = self.inertia, self.products
+        return np.array([[jx, xy, xz], [xy, jy, yz], [xz, yz, jz]])
 
 
 @dataclass(frozen=True)
@@ -264,6 +283,7 @@ PARAMETERS: dict[str, tuple[str, str, str]] = {
     "hub_half_side": ("hub", "half_side", "m"),
     "hub_mass": ("hub", "mass", "kg"),
     "hub_inertia": ("hub", "inertia", "kg m^2, [Jx, Jy, Jz]"),
+    "hub_products_of_inertia": ("hub", "products", "kg m^2, [Jxy, Jxz, Jyz] (tensor elements)"),
     "core_height": ("honeycomb", "core_height", "m"),
     "face_thickness": ("honeycomb", "face_thickness", "m"),
     "cell_size": ("honeycomb", "cell_size", "m"),
@@ -407,7 +427,8 @@ class Spacecraft:
     @property
     def symmetric(self) -> bool:
         """True for two identical mirror-image panels: the paper's case, solved by symmetry blocks."""
-        return self.panels == "both" and (self.panel_left is None or self.panel_left == self.panel)
+        return (self.panels == "both" and (self.panel_left is None or self.panel_left == self.panel)
+                and not any(self.hub.products))
 
     @property
     def wings(self) -> tuple[tuple[str, float, Panel], ...]:
@@ -468,13 +489,24 @@ class Spacecraft:
     @property
     def inertia_about_center_of_mass(self) -> np.ndarray:
         """The undeformed spacecraft's inertia tensor about its centre of mass c, body axes, kg m^2:
-        diag(total_inertia) - M (|c|^2 I - c c') (the parallel-axis theorem)."""
+        diag(total_inertia) + the hub's products - M (|c|^2 I - c c') (the parallel-axis theorem)."""
         c = self.center_of_mass
-        return np.diag(self.total_inertia) - self.total_mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
+        products = self.hub.tensor - np.diag(self.hub.inertia)
+        return np.diag(self.total_inertia) + products - self.total_mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
 
 
 def _is_number(v: object) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _triple(name: str, value: object) -> tuple[float, float, float]:
+    try:
+        items = tuple(value)  # type: ignore[arg-type]
+    except TypeError:
+        items = ()
+    if len(items) != 3 or not all(_is_number(v) and np.isfinite(v) for v in items):
+        raise ParameterError(name, value, "must be three finite numbers, kg m^2")
+    return tuple(float(v) for v in items)  # type: ignore[return-value]
 
 
 def _inertia_triple(value: object) -> tuple[float, float, float]:
