@@ -136,7 +136,7 @@ class Campaign:
 
         row: dict[str, Any] = {"run": k, "status": "ok", "error": ""}
         try:
-            row.update(self.scenario.dispersions.flown(self.draw(k), self.scenario))
+            row.update(self.scenario.dispersions.flat(self.draw(k)))
             with threadpool_limits(limits=1, user_api="blas"):  # one BLAS thread per worker process
                 run = run_scenario(self.scenario_for(k))
             metrics = run.metrics.to_dict()

@@ -171,10 +171,15 @@ def plot_comparison(runs: dict, out_dir: str | os.PathLike) -> list[str]:
     return written
 
 
+def _failed_any(row: dict, names) -> bool:
+    return any(row.get(f"pass_{n}") == 0 for n in names)
+
+
 def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> list[str]:
-    """Histograms of the main metrics over a campaign's ok runs (the pointing tolerance drawn as the
-    requirement on the final pointing error), and each metric against the dispersed parameter that
-    explains most of its variance (largest squared correlation).
+    """Histograms of the main metrics over a campaign's ok runs (runs failing a requirement stacked
+    in red, a requirement on that metric drawn at its bound), one histogram per requirement of its
+    value with the bound (``requirements.png``), and each metric against the dispersed parameter
+    that explains most of its variance (largest squared correlation).
 
     Parameters
     ----------
@@ -182,12 +187,14 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
         ``runs.csv`` rows.
     campaign : Campaign
     out_dir : str or path-like
-        Folder for ``histograms.png`` and ``sensitivity.png``.
+        Folder for ``histograms.png``, ``requirements.png`` and ``sensitivity.png``.
     """
     from .campaign import MAIN_METRICS
 
     out = Path(out_dir)
     ok = [r for r in rows if r["status"] == "ok"]
+    reqs = campaign.scenario.requirements.items
+    names = [r.name for r in reqs]
     metrics = [m for m in MAIN_METRICS if any(r.get(m) is not None for r in ok)]
     units = {"settling_time_s": "s", "max_tracking_error_deg": "deg", "final_pointing_error_deg": "deg",
              "residual_tip_amplitude_m": "mm", "max_torque_nm": "N m"}
@@ -196,22 +203,37 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
     fig = Figure(figsize=(4.2 * max(len(metrics), 1), 3.4), layout="constrained")
     for i, name in enumerate(metrics):
         ax = fig.add_subplot(1, len(metrics), i + 1)
-        values = np.array([r[name] for r in ok if r.get(name) is not None], dtype=float) * scale.get(name, 1.0)
-        ax.hist(values, bins=min(30, max(5, values.size // 5)), color="tab:blue", alpha=0.8)
-        if name == "final_pointing_error_deg" and values.size:
-            tol = campaign.scenario.output.pointing_tolerance_deg
-            if tol <= 10 * values.max():
-                ax.axvline(tol, color="tab:red", ls="--", label=f"requirement {tol:g} deg")
-                ax.legend(fontsize=7)
-            else:  # far outside the data: say it rather than squash the histogram
-                ax.set_title(f"requirement {tol:g} deg: all runs meet it", fontsize=8, color="tab:green")
+        _stacked(ax, [r for r in ok if r.get(name) is not None], name, names, scale.get(name, 1.0))
+        for req in reqs:
+            if req.metric == name:
+                ax.axvline(req.bound * scale.get(name, 1.0), color="tab:red", ls="--",
+                           label=f"{req.name}: {req.kind} {req.bound:g}")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
         ax.set_xlabel(f"{name.rsplit('_', 1)[0] if name.endswith(('_s', '_m', '_nm')) else name} ({units[name]})",
                       fontsize=8)
         ax.set_ylabel("runs")
-    fig.suptitle(f"{campaign.scenario.name}: {len(ok)} of {len(rows)} runs ok", fontsize=9)
+    failed = sum(_failed_any(r, names) for r in ok)
+    fig.suptitle(f"{campaign.scenario.name}: {len(ok)} of {len(rows)} runs ok"
+                 + (f", {failed} failing a requirement (red)" if names else ""), fontsize=9)
     save_figure(fig, out / "histograms.png")
     files.append(str(out / "histograms.png"))
-    keys = campaign.scenario.dispersions.keys
+    if reqs:
+        fig = Figure(figsize=(4.2 * len(reqs), 3.4), layout="constrained")
+        for i, req in enumerate(reqs):
+            ax = fig.add_subplot(1, len(reqs), i + 1)
+            col = f"req_{req.name}"
+            _stacked(ax, [r for r in ok if r.get(col) is not None], col, [req.name], 1.0)
+            ax.axvline(req.bound, color="tab:red", ls="--", label=f"{req.kind} {req.bound:g}")
+            ax.legend(fontsize=7)
+            window = f" from {req.after_maneuver_s:g} s after" if req.after_maneuver_s is not None else ""
+            n_pass = sum(1 for r in ok if r.get(f"pass_{req.name}") == 1)
+            ax.set_title(f"{req.name}: {n_pass} of {len(rows)} pass", fontsize=8)
+            ax.set_xlabel(f"{req.metric}{window}", fontsize=8)
+            ax.set_ylabel("runs")
+        save_figure(fig, out / "requirements.png")
+        files.append(str(out / "requirements.png"))
+    keys = campaign.scenario.dispersions.columns
     if keys and metrics:
         fig = Figure(figsize=(4.2 * len(metrics), 3.4), layout="constrained")
         for i, name in enumerate(metrics):
@@ -231,6 +253,18 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
         save_figure(fig, out / "sensitivity.png")
         files.append(str(out / "sensitivity.png"))
     return files
+
+
+def _stacked(ax, rows: list[dict], column: str, names, factor: float) -> None:
+    """A histogram of ``column``: runs passing every requirement in blue, the others in red on top."""
+    good = np.array([r[column] for r in rows if not _failed_any(r, names)], dtype=float) * factor
+    bad = np.array([r[column] for r in rows if _failed_any(r, names)], dtype=float) * factor
+    both = np.concatenate([good, bad])
+    if both.size == 0:
+        return
+    bins = np.histogram_bin_edges(both, bins=min(30, max(5, both.size // 5)))
+    ax.hist([good, bad], bins=bins, stacked=True, color=["tab:blue", "tab:red"], alpha=0.85,
+            label=["pass", "fail"] if bad.size else None)
 
 
 def plot_hardware(wheels, mekf, path: str | os.PathLike) -> None:

@@ -14,6 +14,11 @@ Star tracker: at ``star_tracker_rate_hz`` (at most the controller rate) it repor
 q_m = q(t - delay) * exp(n_st), n_st ~ N(0, sigma_st^2 I) per body axis, the delay rounded to
 whole control intervals (the MEKF compares a delayed attitude with its estimate of that time).
 
+Misalignment: the star tracker's and the gyro's frames are the body frame rotated by the rotation
+vectors phi_st and phi_g (deg in the scenario), which the flight software does not know: the
+tracker reports q_m = q exp(phi_st) exp(n_st) (a constant attitude offset the estimator cannot
+see) and the gyro measures R(phi_g)^T omega before its scale factor (a rate error across axes).
+
 Everything is drawn from one ``numpy.random.Generator`` seeded with ``seed``: a run is reproducible.
 
 >>> import numpy as np
@@ -32,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import ParameterError, non_negative, param, positive, validate
-from .rotations import quat_from_rotvec, quat_multiply
+from .rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
 
 __all__ = ["Sensors", "SensorSuite"]
 
@@ -61,6 +66,8 @@ class Sensors:
         Rate random walk (bias instability) sigma_u, deg/h/sqrt(h).
     gyro_scale_factor_ppm : tuple of float
         Scale-factor error per axis, parts per million.
+    star_tracker_misalignment_deg, gyro_misalignment_deg : tuple of float
+        Rotation vector from the body frame to the sensor's frame, deg (unknown to the software).
     seed : int
         Seed of the noise.
     """
@@ -73,6 +80,9 @@ class Sensors:
     gyro_rrw_deg_per_h_per_sqrt_h: float = param(0.01, "deg/h/sqrt(h)", "gyro rate random walk (bias "
                                                  "instability)", non_negative)
     gyro_scale_factor_ppm: tuple[float, float, float] = param((0.0, 0.0, 0.0), "ppm", "gyro scale-factor error")
+    star_tracker_misalignment_deg: tuple[float, float, float] = param((0.0, 0.0, 0.0), "deg",
+                                                                      "star tracker frame rotation vector")
+    gyro_misalignment_deg: tuple[float, float, float] = param((0.0, 0.0, 0.0), "deg", "gyro frame rotation vector")
     seed: int = param(0, "", "noise seed", non_negative)
 
     def __post_init__(self) -> None:
@@ -115,6 +125,8 @@ class SensorSuite:
         self.period = max(1, int(round(1.0 / (sensors.star_tracker_rate_hz * dt))))
         self.delay = int(round(sensors.star_tracker_delay_s / dt))
         self.history: deque[np.ndarray] = deque(maxlen=self.delay + 1)  # true attitudes, oldest first
+        self.tracker_offset = quat_from_rotvec(np.deg2rad(sensors.star_tracker_misalignment_deg))
+        self.gyro_frame = quat_to_matrix(quat_from_rotvec(np.deg2rad(sensors.gyro_misalignment_deg)))
 
     def gyro(self, body_rate: np.ndarray) -> np.ndarray:
         """The gyro output for the true body rate (rad/s), then the bias walks one interval.
@@ -125,7 +137,8 @@ class SensorSuite:
             rad/s.
         """
         spec = self.spec
-        out = self.scale * body_rate + self.bias + spec.arw / math.sqrt(self.dt) * self.rng.standard_normal(3)
+        noise = spec.arw / math.sqrt(self.dt) * self.rng.standard_normal(3)
+        out = self.scale * (self.gyro_frame.T @ body_rate) + self.bias + noise
         self.bias = self.bias + spec.rrw * math.sqrt(self.dt) * self.rng.standard_normal(3)
         return out
 
@@ -137,7 +150,8 @@ class SensorSuite:
         quaternion : ndarray, shape (4,)
         """
         noise = self.spec.star_tracker_sigma * self.rng.standard_normal(3)
-        return quat_multiply(np.asarray(quaternion, dtype=float), quat_from_rotvec(noise))
+        offset = quat_multiply(np.asarray(quaternion, dtype=float), self.tracker_offset)
+        return quat_multiply(offset, quat_from_rotvec(noise))
 
     def star_tracker(self, k: int, quaternion: np.ndarray) -> np.ndarray | None:
         """The star tracker's attitude at control instant k (None between its updates or before its
@@ -153,4 +167,4 @@ class SensorSuite:
         if k % self.period or k < self.delay:
             return None
         noise = self.spec.star_tracker_sigma * self.rng.standard_normal(3)
-        return quat_multiply(self.history[0], quat_from_rotvec(noise))
+        return quat_multiply(quat_multiply(self.history[0], self.tracker_offset), quat_from_rotvec(noise))

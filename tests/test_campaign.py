@@ -136,7 +136,7 @@ def test_failed_runs_are_rows_and_the_campaign_goes_on(tmp_path):
 
 @pytest.mark.parametrize("table,needle", [
     ('"spacecraft.panel_lenght" = { dist = "normal", std = 1.0 }', "did you mean 'panel_length'"),
-    ('"maneuver.axis" = { dist = "normal", std = 1.0 }', "not a scalar number"),
+    ('"initial.modal" = { dist = "normal", std = 1.0 }', "is not a number or a three-vector"),
     ('"maneuver.angle_deg" = { dist = "gauss", std = 1.0 }', "must be one of normal, uniform"),
     ('"maneuver.angle_deg" = { dist = "uniform", low = 2.0, high = 1.0 }', "low < high"),
     ('"maneuver.angle_deg" = { dist = "normal", sigma = 1.0 }', "unknown key"),
