@@ -121,23 +121,29 @@ def draw_inertia_tensor(rng: np.random.Generator, nominal: np.ndarray, std: floa
 
 
 def tilt_axis(rng: np.random.Generator, axis: np.ndarray, angle_deg: float) -> np.ndarray:
-    """``axis`` tilted by a rotation perpendicular to it, rms angle ``angle_deg``, random direction.
+    """Each unit ``axis`` tilted by a rotation t perpendicular to it (rms angle ``angle_deg``, random
+    direction): a' = a cos|t| + (t/|t| x a) sin|t| (Rodrigues, t . a = 0).
 
     Parameters
     ----------
     rng : numpy.random.Generator
-    axis : ndarray, shape (3,)
-        Unit vector.
+    axis : ndarray, shape (3,) or (n, 3)
+        Unit vectors.
     angle_deg : float
         Rms tilt, deg.
     """
-    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
+    a = np.atleast_2d(np.asarray(axis, dtype=float))
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    helper = np.eye(3)[np.argmin(np.abs(a), axis=1)]
     e1 = np.cross(a, helper)
-    e1 /= np.linalg.norm(e1)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     e2 = np.cross(a, e1)
-    t = math.radians(angle_deg) / math.sqrt(2.0) * rng.standard_normal(2)
-    return quat_to_matrix(quat_from_rotvec(t[0] * e1 + t[1] * e2)) @ a
+    t = math.radians(angle_deg) / math.sqrt(2.0) * rng.standard_normal((a.shape[0], 2))
+    tilt = t[:, :1] * e1 + t[:, 1:] * e2
+    angle = np.linalg.norm(tilt, axis=1, keepdims=True)
+    unit = tilt / np.where(angle > 0, angle, 1.0)
+    out = a * np.cos(angle) + np.cross(unit, a) * np.sin(angle)
+    return out[0] if np.ndim(axis) == 1 else out
 
 
 @dataclass(frozen=True)
@@ -223,7 +229,7 @@ class Dispersion:
             return tuple(tuple(float(v) for v in row) for row in tensor)
         if self.dist == "misalignment":
             if self.key == "actuators.axes":
-                return tuple(tuple(float(v) for v in tilt_axis(rng, np.asarray(a), self.angle_deg)) for a in nominal)
+                return tuple(tuple(float(v) for v in a) for a in tilt_axis(rng, np.asarray(nominal), self.angle_deg))
             d = math.radians(self.angle_deg) / math.sqrt(3.0) * rng.standard_normal(3)
             q = quat_multiply(quat_from_rotvec(np.deg2rad(nominal)), quat_from_rotvec(d))
             return tuple(float(v) for v in np.rad2deg(quat_to_rotvec(q)))

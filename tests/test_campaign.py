@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsat.campaign import Campaign
+from flexsat.campaign import Campaign, clopper_pearson_lower
 from flexsat.cli import main
 from flexsat.scenario import ScenarioError, load_scenario
 
@@ -33,6 +33,10 @@ duration = 20.0
 [simulation]
 t_final = 30.0
 method = "linear"
+[[requirements]]
+name = "tip"
+metric = "residual_tip_amplitude_m"
+max = 2.0e-3
 [dispersions]
 "spacecraft.youngs_modulus" = { dist = "normal", std = 0.05, relative = true }
 "maneuver.angle_deg" = { dist = "uniform", low = 8.0, high = 12.0 }
@@ -103,8 +107,18 @@ def test_local_campaign_streams_rows_summarises_and_reruns_one(scenario_file, tm
     m = stats["metrics"]["residual_tip_amplitude_m"]
     assert m["mean"] == pytest.approx(tips.mean()) and m["max"] == pytest.approx(tips.max())
     assert m["p95"] == pytest.approx(np.percentile(tips, 95)) and stats["counts"] == {"ok": 6, "failed": 0}
-    for name in ("histograms.png", "sensitivity.png"):
+    for name in ("histograms.png", "sensitivity.png", "requirements.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    # verification: the pass column recomputed from the metric, the bound from the pass count
+    assert [int(r["pass_tip"]) for r in rows] == [int(float(r["residual_tip_amplitude_m"]) <= 2.0e-3) for r in rows]
+    v = stats["verification"]["tip"]
+    passed = sum(int(r["pass_tip"]) for r in rows)
+    assert (v["passed"], v["runs"], v["runs_needed"]) == (passed, 6, 299) and 0 < passed < 6
+    assert v["lower_bound"] == pytest.approx(clopper_pearson_lower(passed, 6, 0.95))
+    report = (out / "verification.md").read_text()
+    worst = max(range(6), key=lambda k: float(rows[k]["residual_tip_amplitude_m"]))
+    assert f"| tip | residual_tip_amplitude_m | max 0.002 | {passed} | 6 |" in report
+    assert f"--run {worst} --out run{worst}" in report
     # --run K alone writes what simulate writes; its metrics equal row K
     assert main(["campaign", str(scenario_file), "--runs", "6", "--seed", "3", "--run", "4",
                  "--out", str(tmp_path / "r4")]) == 0
