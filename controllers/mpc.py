@@ -244,7 +244,7 @@ class MPC(Controller):
         which makes the predictions exact for the design model."""
         dm = self.dm
         times = t + dm.dt * np.arange(self.params.horizon + 1)
-        theta, rate, acc = self.slew.profile(times)
+        theta, rate, acc = self.slew.angle_profile(times)
         axis = np.asarray(self.slew.axis)
         alpha = acc[:, None] * axis[None, :]
         x_ref = dm.reference_states(rate[:, None] * axis[None, :], alpha)

@@ -117,7 +117,7 @@ class ShapedPD(RigidPD):
             s.
         ref : ReferenceSample
         """
-        theta, rate, acc = self.slew.profile(t - self.times)
+        theta, rate, acc = self.slew.angle_profile(t - self.times)
         n = np.asarray(self.slew.axis)
         a = self.amplitudes
         return ReferenceSample(quat_from_rotvec(n * float(a @ theta)), n * float(a @ rate), n * float(a @ acc))

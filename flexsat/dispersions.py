@@ -372,6 +372,13 @@ def _refuse_inactive(scenario, key: str) -> None:
     if section == "actuators" and scenario.actuators.type != "reaction_wheels":
         raise ParameterError(key, None, "[actuators] wheel settings have no effect with [actuators] type = "
                              f"{scenario.actuators.type!r} (ideal torque): set type = 'reaction_wheels'")
+    slew = scenario.maneuver
+    if section == "maneuver" and slew is not None:
+        derived = {"bang-coast-bang": ("duration",), "step": ("duration",),
+                   "table": ("duration", "axis", "angle_deg")}.get(slew.profile, ())
+        limits = ("max_rate_deg_s", "max_accel_deg_s2")
+        if name in derived or (name in limits and slew.profile != "bang-coast-bang"):
+            raise ParameterError(key, None, f"[maneuver] {name} has no effect with profile = {slew.profile!r}")
     if key == "disturbances.sinusoid_frequency_hz" and not any(scenario.disturbances.sinusoid_amplitude):
         raise ParameterError(key, None, "[disturbances] sinusoid_frequency_hz has no effect: sinusoid_amplitude "
                              "is zero")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -46,22 +47,79 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
     if slew is None:
         return out
     inertia = model.attitude_matrices()[0][:3, :3]
-    t = np.linspace(0.0, slew.duration, 2001)
-    peak = np.abs(slew.required_torque(inertia, t)).max(axis=0)
+    if slew.profile == "step":
+        return out  # a step asks for no reference torque: the controller regulates to the target
+    peak = _peak_torque(slew, inertia)
     limit = scenario.controller.loop.torque_limit
-    out += [f"peak reference torque {peak[i]:.3g} N m about {axis} exceeds the {limit[i]:.3g} N m limit: "
-            f"the {slew.duration:g} s slew cannot be followed (lengthen it or raise torque_limit)"
-            for i, axis in enumerate("xyz") if peak[i] > limit[i]]
+    over = [i for i in range(3) if peak[i] > limit[i]]
+    if over:
+        shortest = shortest_feasible(slew, inertia, limit)
+        out += [f"peak reference torque {peak[i]:.3g} N m about {'xyz'[i]} exceeds the {limit[i]:.3g} N m limit: "
+                f"the {slew.duration:g} s {slew.profile} slew cannot be followed" for i in over]
+        out[-1] += f"; {_feasible_text(slew, shortest)} (or raise torque_limit)"
     if wheels is not None:
         torque, momentum = wheels.authority()
+        t = _grid(slew)
         need = np.abs(slew.references(t)[1] @ inertia.T).max(axis=0)  # I omega_ref, N m s
-        out += [f"peak reference torque {peak[i]:.3g} N m about {axis} exceeds the wheels' {torque[i]:.3g} N m "
-                f"about that axis (max_torque {wheels.max_torque:g} N m per wheel)"
-                for i, axis in enumerate("xyz") if peak[i] > torque[i]]
+        over = [i for i in range(3) if peak[i] > torque[i]]
+        out += [f"peak reference torque {peak[i]:.3g} N m about {'xyz'[i]} exceeds the wheels' {torque[i]:.3g} N m "
+                f"about that axis (max_torque {wheels.max_torque:g} N m per wheel)" for i in over]
+        if over:
+            out[-1] += f"; {_feasible_text(slew, shortest_feasible(slew, inertia, torque))}"
         out += [f"the slew's peak momentum {need[i]:.3g} N m s about {axis} exceeds the wheels' {momentum[i]:.3g} "
                 f"N m s about that axis (max_speed_rpm {scenario.actuators.max_speed_rpm:g})"
                 for i, axis in enumerate("xyz") if need[i] > momentum[i]]
     return out
+
+
+def _grid(slew) -> np.ndarray:
+    if slew.profile == "table":
+        return np.union1d(np.linspace(0.0, slew.duration, 2001), slew._samples[0])
+    return np.linspace(0.0, slew.duration, 2001)
+
+
+def _peak_torque(slew, inertia: np.ndarray) -> np.ndarray:
+    """max over the slew of |I alpha_ref + omega_ref x I omega_ref| per axis, N m."""
+    return np.abs(slew.required_torque(inertia, _grid(slew))).max(axis=0)
+
+
+def shortest_feasible(slew, inertia: np.ndarray, limit: np.ndarray) -> float | None:
+    """The shortest duration of the same profile whose rigid reference torque stays within ``limit``, s.
+
+    Quintic: both terms of Euler's equation scale as 1 / T^2, so T* = T sqrt(max_i peak_i / limit_i)
+    exactly. Bang-coast-bang: the largest acceleration limit within ``limit`` (bisection, to 1e-6
+    relative) at the given rate limit, and its duration. A table or a step: None (not rescalable).
+
+    Parameters
+    ----------
+    slew : Slew
+    inertia : ndarray, shape (3, 3)
+        kg m^2.
+    limit : ndarray, shape (3,)
+        N m per axis.
+    """
+    limit = np.asarray(limit, dtype=float)
+    if slew.profile == "quintic":
+        return float(slew.duration * np.sqrt(np.max(_peak_torque(slew, inertia) / limit)))
+    if slew.profile != "bang-coast-bang":
+        return None
+    lo, hi = 0.0, slew.max_accel_deg_s2
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        trial = dataclasses.replace(slew, max_accel_deg_s2=mid)
+        lo, hi = (mid, hi) if np.all(_peak_torque(trial, inertia) <= limit) else (lo, mid)
+        if hi - lo <= 1e-6 * hi:
+            break
+    return dataclasses.replace(slew, max_accel_deg_s2=lo).duration if lo > 0 else None
+
+
+def _feasible_text(slew, shortest: float | None) -> str:
+    if shortest is None:
+        return "no shorter or longer table fits: slow the table down"
+    if slew.profile == "bang-coast-bang":
+        return (f"the shortest feasible bang-coast-bang slew at {slew.max_rate_deg_s:g} deg/s takes {shortest:.4g} s "
+                "(lower max_accel_deg_s2)")
+    return f"the shortest feasible quintic slew takes {shortest:.4g} s (lengthen duration to it)"
 
 
 def run_warnings(scenario: Scenario, result: SimulationResult, metrics: Metrics) -> list[str]:

@@ -257,6 +257,26 @@ class Scenario:
         }
 
 
+#: The [maneuver] keys each profile derives itself (giving them would have no effect).
+DERIVED = {"bang-coast-bang": ("duration",), "step": ("duration",), "table": ("duration", "axis", "angle_deg")}
+
+
+def _maneuver_table(table: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The [maneuver] table with a relative ``table`` path taken from the scenario's folder; keys the
+    profile derives are refused."""
+    table = dict(table)
+    profile = table.get("profile", "quintic")
+    for key in DERIVED.get(profile, ()) if isinstance(profile, str) else ():
+        if key in table:
+            why = {"bang-coast-bang": "the shortest slew within max_rate_deg_s and max_accel_deg_s2",
+                   "step": "the step is at t = 0", "table": "the table's last time and quaternion"}[profile]
+            raise ParameterError(key, table[key], f"has no effect with profile = {profile!r} ({why} sets it)")
+    path = table.get("table")
+    if isinstance(path, str) and not Path(path).is_absolute() and source != "<built-in>":
+        table["table"] = str(Path(source).parent / path)
+    return table
+
+
 def _spacecraft(table: Mapping[str, Any]) -> Spacecraft:
     for key in table:
         if key not in PARAMETERS:
@@ -326,6 +346,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         if not isinstance(table, Mapping):
             raise ScenarioError(f"{source}: [{section}] must be a table of key = value")
         try:
+            if section == "maneuver":
+                table = _maneuver_table(table, source)
             sections[section] = build(table)
         except ValueError as exc:  # ParameterError, or a spacecraft's cross-check
             raise ScenarioError(f"{source}: [{section}] {exc}") from None
@@ -350,6 +372,10 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     if sections["actuators"].wheels is not None and sections["simulation"].method != "nonlinear":
         raise ScenarioError(f"{source}: [actuators] type = 'reaction_wheels' needs [simulation] method = "
                             "'nonlinear' (the linear model has no wheel states)")
+    slew = sections["maneuver"]
+    if slew is not None and not slew.eigenaxis and ctrl.type in ("mpc", "shaped"):
+        raise ScenarioError(f"{source}: [maneuver] profile = 'table' with [controller] type = {ctrl.type!r}: the "
+                            f"{ctrl.type} controller previews an eigenaxis profile (quintic, bang-coast-bang or step)")
     problem = _cross_check(sections)
     if problem:
         raise ScenarioError(f"{source}: {problem}")
