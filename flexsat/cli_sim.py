@@ -36,19 +36,34 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     except ParameterError as exc:
         option = {"modes": "--modes", "inertia_fraction": "--inertia-fraction", "damping": "--damping"}
         raise usage_error(f"flexsat statespace: error: {option.get(exc.key, exc.key)}: {exc.reason}") from None
-    data = model.export(translation=not args.no_translation)
+    data = model.export(translation=not args.no_translation, outputs=args.outputs, dt=args.dt)
     if out.suffix == ".npz":
         write_atomic(out, lambda p: np.savez(p, **data))
     else:
-        mat = {k: (np.array(v, dtype=object) if v.dtype.kind == "U" and v.ndim else v) for k, v in data.items()}
-        write_atomic(out, lambda p: scipy.io.savemat(p, mat))
+        write_atomic(out, lambda p: scipy.io.savemat(p, matlab_arrays(data)))
     print(f"wrote {out}: {data['A'].shape[0]} states ({model.n_modes} global modes: "
           f"{', '.join(model.mode_labels[:8])}{' ...' if model.n_modes > 8 else ''}), "
           f"{data['B'].shape[1]} inputs, {data['C'].shape[0]} outputs"
           + ("" if not args.no_translation else "; translation condensed out (torque inputs only)")
+          + (f"; discrete, zero-order hold, Ts = {args.dt:g} s" if args.dt is not None else "")
           + ("" if model.modes.spacecraft.symmetric else
              f"; reference point the hub centre, centre of mass at x = {data['center_of_mass'][0]:.4g} m"))
     return 0
+
+
+def matlab_arrays(data: dict) -> dict:
+    """The export as a ``.mat``: names as cell arrays, and ``StateName``/``InputName``/``OutputName``
+    (n x 1 cells) with their ``...Unit`` cells, which MATLAB's ``ss(A, B, C, D, Ts, 'StateName',
+    StateName, 'InputName', InputName, 'OutputName', OutputName)`` takes as they are."""
+    import json
+
+    mat = {k: (np.array(v, dtype=object) if v.dtype.kind == "U" and v.ndim else v) for k, v in data.items()}
+    units = json.loads(str(data["units"]))
+    for kind, key in (("State", "state_names"), ("Input", "input_names"), ("Output", "output_names")):
+        names = [str(n) for n in data[key]]
+        mat[f"{kind}Name"] = np.array(names, dtype=object).reshape(-1, 1)
+        mat[f"{kind}Unit"] = np.array([units[n] for n in names], dtype=object).reshape(-1, 1)
+    return mat
 
 
 def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
@@ -313,6 +328,10 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--damping", default="0.005", help="modal damping ratio: one value or one per mode, comma-separated")
     p.add_argument("--no-translation", action="store_true",
                    help="condense the hub translation out: 3 rotations + N modes, torque inputs (for LQR design)")
+    p.add_argument("--outputs", choices=("standard", "full-state"), default="standard",
+                   help="standard (attitude, rates, tips, modal coordinates) or full-state (every state, C = I)")
+    p.add_argument("--dt", type=positive_float("dt"), default=None, metavar="DT",
+                   help="zero-order-hold discrete model with sample time DT, s (default: continuous)")
     p.add_argument("--out", required=True, help="FILE.npz or FILE.mat")
     p.set_defaults(func=lambda a: _cmd_statespace(a, spacecraft_from_args, usage_error))
 

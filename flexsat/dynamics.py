@@ -31,9 +31,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
-from .reduced import ReducedModel
+from .reduced import ReducedModel, zoh_matrices
 from .rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
 
 __all__ = ["NonlinearDynamics", "zoh_matrices"]
@@ -229,24 +228,6 @@ class NonlinearDynamics:
         rot = quat_to_matrix(quat_multiply(quaternion, quat_from_rotvec(y[3:6])))
         rp = rot @ p
         return rp, rot @ h + np.cross(y[0:3], rp)
-
-
-def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: Phi = e^{A dt}, Gamma = int_0^dt e^{A s} ds B.
-
-    Parameters
-    ----------
-    a : ndarray, shape (n, n)
-    b : ndarray, shape (n, m)
-    dt : float
-        Hold interval, s.
-    """
-    n, m = b.shape
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n] = a * dt
-    aug[:n, n:] = b * dt
-    e = scipy.linalg.expm(aug)
-    return e[:n, :n], e[:n, n:]
 
 
 def system_momentum_energy(model: ReducedModel, quaternion: np.ndarray, position: np.ndarray, velocity: np.ndarray,

@@ -40,10 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from .params import ParameterError, non_negative, param, positive, validate
+from .params import ParameterError, param, positive, validate
 from .rotations import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_rotvec
 
 PROFILES = ("quintic", "bang-coast-bang", "step", "table")
+#: The profiles whose duration follows from their other keys.
+DERIVED_DURATION = ("bang-coast-bang", "step", "table")
 
 __all__ = ["Slew", "ReferenceSample"]
 
@@ -99,7 +101,7 @@ class Slew:
 
     axis: tuple[float, float, float] = param((0.0, 1.0, 0.0), "-", "slew axis, body frame", _nonzero_axis)
     angle_deg: float = param(30.0, "deg", "slew angle", _angle_range)
-    duration: float | None = param(None, "s", "slew (reference) duration (quintic; default 75 s)", non_negative)
+    duration: float | None = param(None, "s", "slew (reference) duration (quintic; default 75 s)", positive)
     profile: str = param("quintic", "", "reference profile", choices=PROFILES)
     max_rate_deg_s: float | None = param(None, "deg/s", "bang-coast-bang rate limit", positive)
     max_accel_deg_s2: float | None = param(None, "deg/s^2", "bang-coast-bang acceleration limit", positive)
@@ -107,6 +109,8 @@ class Slew:
     _samples: Any = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
+        if self.profile in DERIVED_DURATION:  # derived below (a copy by dataclasses.replace carries the old one)
+            object.__setattr__(self, "duration", None)
         validate(self)
         axis = np.asarray(self.axis)
         scaled = axis / np.max(np.abs(axis))  # no overflow for huge components

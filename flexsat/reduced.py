@@ -226,32 +226,52 @@ class ReducedModel:
         return control.ss(a, b[:, cols], c[rows], d[np.ix_(rows, cols)], name=name, states=list(states),
                           inputs=[in_names[i] for i in cols], outputs=[out_names[i] for i in rows])
 
-    def export(self, translation: bool = True) -> dict[str, np.ndarray]:
+    def export(self, translation: bool = True, outputs: str = "standard",
+               dt: float | None = None) -> dict[str, np.ndarray]:
         """The arrays ``flexsat statespace`` writes (``.npz`` or ``.mat``).
 
-        ``A, B, C, D`` (first order, x = [q, q']), ``M, Cd, K, Bq`` (second order,
-        M q'' + Cd q' + K q = Bq u), the signal names, ``mode_labels``, ``frequencies_hz``,
-        ``damping``, ``mt``, ``nt``, ``translation``, ``reference_point`` (the hub centre o, where the
-        rigid coordinates are taken) and ``center_of_mass`` (m, body axes, from o), and two JSON texts:
-        ``units`` (of every signal) and ``spacecraft`` (the flat parameters it came from).
+        ``A, B, C, D`` (first order, x = [q, q']; with ``dt``, the zero-order-hold discrete model
+        x_k+1 = A x_k + B u_k: [[A_d, B_d], [0, I]] = expm([[A, B], [0, 0]] dt)), ``Ts`` (the sample
+        time, s; 0: continuous, MATLAB's convention), ``M, Cd, K, Bq`` (the continuous second-order
+        model, M q'' + Cd q' + K q = Bq u), the signal names (``state_names`` ... and, as column cell
+        arrays in a ``.mat``, ``StateName``, ``InputName``, ``OutputName`` with ``StateUnit``,
+        ``InputUnit``, ``OutputUnit``, which ``ss(A, B, C, D, Ts, 'StateName', StateName, ...)``
+        takes as they are), ``mode_labels``, ``frequencies_hz``, ``damping``, ``mt``, ``nt``,
+        ``translation``, ``reference_point`` (the hub centre o, where the rigid coordinates are
+        taken) and ``center_of_mass`` (m, body axes, from o), and two JSON texts: ``units`` (of every
+        signal) and ``spacecraft`` (the flat parameters it came from).
 
         Parameters
         ----------
         translation : bool
             False: the translation-free model (:meth:`attitude_matrices`).
+        outputs : {"standard", "full-state"}
+            The model's outputs (attitude, rates, tips, modal coordinates), or every state (C = I,
+            D = 0: the rigid and modal coordinates and their rates).
+        dt : float, optional
+            Sample time of a zero-order-hold discrete model, s (> 0).
         """
+        if outputs not in ("standard", "full-state"):
+            raise ParameterError("outputs", outputs, "must be 'standard' or 'full-state'")
+        if dt is not None and not (np.isfinite(dt) and dt > 0):
+            raise ParameterError("dt", dt, "must be a sample time > 0 s")
         if translation:
             a, b, c, d = self.state_space_matrices()
             second = (self.mass, self.damping_matrix, self.stiffness, self.input_matrix)
-            states, inputs, outputs = self.state_names, self.input_names, self.output_names
+            states, inputs, output_names = self.state_names, self.input_names, self.output_names
         else:
             a, b, c, d = self.attitude_state_space()
             second = self.attitude_matrices()
-            states, inputs, outputs = self.attitude_names()
-        units = {name: _signal_unit(name) for name in (*states, *inputs, *outputs)}
+            states, inputs, output_names = self.attitude_names()
+        if outputs == "full-state":
+            c, d, output_names = np.eye(a.shape[0]), np.zeros((a.shape[0], b.shape[1])), states
+        if dt is not None:
+            a, b = zoh_matrices(a, b, dt)
+        units = {name: _signal_unit(name) for name in (*states, *inputs, *output_names)}
         return {
-            "A": a, "B": b, "C": c, "D": d, "M": second[0], "Cd": second[1], "K": second[2], "Bq": second[3],
-            "state_names": np.array(states), "input_names": np.array(inputs), "output_names": np.array(outputs),
+            "A": a, "B": b, "C": c, "D": d, "Ts": np.array(0.0 if dt is None else float(dt)),
+            "M": second[0], "Cd": second[1], "K": second[2], "Bq": second[3],
+            "state_names": np.array(states), "input_names": np.array(inputs), "output_names": np.array(output_names),
             "mode_labels": np.array(self.mode_labels), "frequencies_hz": self.omega / (2 * np.pi),
             "damping": self.zeta, "mt": np.array(self.modes.mt), "nt": np.array(self.modes.nt),
             "translation": np.array(translation), "units": np.array(json.dumps(units)),
@@ -275,6 +295,27 @@ class ReducedModel:
         ndarray, shape (n_points,) or (n_times, n_points)
         """
         return np.asarray(eta) @ deflection_matrix(self.modes, self.panel_coefficients, x, y, panel).T
+
+
+def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: Phi = e^{A dt}, Gamma = int_0^dt e^{A s} ds B, from
+    [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] dt).
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, n)
+    b : ndarray, shape (n, m)
+    dt : float
+        Hold interval, s.
+    """
+    import scipy.linalg
+
+    n, m = b.shape
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = a * dt
+    aug[:n, n:] = b * dt
+    e = scipy.linalg.expm(aug)
+    return e[:n, :n], e[:n, n:]
 
 
 def _signal_unit(name: str) -> str:
