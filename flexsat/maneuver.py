@@ -106,7 +106,7 @@ class Slew:
     max_rate_deg_s: float | None = param(None, "deg/s", "bang-coast-bang rate limit", positive)
     max_accel_deg_s2: float | None = param(None, "deg/s^2", "bang-coast-bang acceleration limit", positive)
     table: str | None = param(None, "", "table profile: CSV or NPZ of t, quaternion (and rate)")
-    _samples: Any = field(default=None, compare=False, repr=False)
+    _samples: Any = field(default=None, init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.profile in DERIVED_DURATION:  # derived below (a copy by dataclasses.replace carries the old one)
