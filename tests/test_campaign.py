@@ -215,3 +215,31 @@ def test_ctrl_c_leaves_whole_rows_and_the_resumed_campaign_equals_an_uninterrupt
     assert main([*args, "--workers", "2"]) == 0
     assert main([*args[:-1], str(tmp_path / "clean"), "--workers", "2"]) == 0
     assert _rows(out) == _rows(tmp_path / "clean")
+
+
+def test_shipped_campaign_has_wheels_mekf_a_design_unlike_truth_and_requirements():
+    """scenarios/campaign_slew_y.toml: wheels, star tracker and gyro through the MEKF, a design model
+    unlike the truth, requirements, hardware dispersions."""
+    sc = load_scenario(ROOT / "scenarios" / "campaign_slew_y.toml")
+    assert sc.actuators.type == "reaction_wheels" and sc.estimator.type == "mekf" and len(sc.requirements) >= 3
+    assert sc.design is not None and sc.design.model.modes != sc.model.modes
+    assert sc.design.spacecraft != sc.spacecraft
+    assert {"actuators.axes", "sensors.star_tracker_misalignment_deg", "spacecraft.hub_inertia"} <= set(
+        sc.dispersions.keys)
+
+
+@pytest.mark.slow
+def test_one_short_run_of_the_shipped_campaign_is_a_complete_row():
+    """One run of campaign_slew_y cut to 106 s: every column, the tensor and misalignments flown."""
+    import dataclasses
+
+    sc = load_scenario(ROOT / "scenarios" / "campaign_slew_y.toml")
+    short = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, t_final=106.0))
+    camp = Campaign(short, runs=100, seed=1)
+    row = camp.row(3)
+    assert row["status"] == "ok", row["error"]
+    assert set(camp.columns) == set(row) and all(row[f"pass_{n}"] in (0, 1) for n in sc.requirements.names)
+    assert row["spacecraft.hub_inertia.xy"] != 0.0 and row["estimation_error_max_deg"] > 0
+    run = camp.scenario_for(3)
+    assert run.spacecraft.hub.tensor[0, 1] == row["spacecraft.hub_inertia.xy"]
+    assert run.sensors.star_tracker_misalignment_deg != (0.0, 0.0, 0.0)
