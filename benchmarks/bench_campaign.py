@@ -1,7 +1,8 @@
 """Wall time of a Monte Carlo campaign of the default slew, as JSON.
 
-``scenarios/campaign_slew_y.toml`` (the default LQR slew on the large-angle plant, 135 s, with the
-panel stiffness, hub mass, damping and slew angle dispersed), N runs on a local Dask cluster of K
+``benchmarks/campaign_slew_y_light.toml`` (the default LQR slew on the large-angle plant, 135 s, ideal
+torque and sensors, with the panel stiffness, hub mass, damping and slew angle dispersed: the shipped
+campaign_slew_y before it flew wheels and the MEKF), N runs on a local Dask cluster of K
 worker processes. Run: ``python benchmarks/bench_campaign.py [--runs 1000] [--workers K]``.
 """
 
@@ -28,7 +29,7 @@ def main() -> dict:
     out = Path(tempfile.mkdtemp(prefix="flexsat-campaign-"))
     try:
         start = time.perf_counter()
-        code = flexsat(["campaign", str(ROOT / "scenarios" / "campaign_slew_y.toml"), "--runs", str(args.runs),
+        code = flexsat(["campaign", str(ROOT / "benchmarks" / "campaign_slew_y_light.toml"), "--runs", str(args.runs),
                         "--seed", "1", "--workers", str(args.workers), "--out", str(out / "c")])
         wall = time.perf_counter() - start
         stats = json.loads((out / "c" / "campaign.json").read_text())

@@ -277,3 +277,12 @@ def test_star_tracker_and_gyro_misalignment_rotate_their_measurements():
     rate = suite.gyro(np.array([1.0, 0.0, 0.0]))
     c = math.cos(math.radians(1.0))
     assert np.allclose(rate, [c, -math.sin(math.radians(1.0)), 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("flag,value", [("--confidence", "1.5"), ("--reliability", "0"), ("--confidence", "1")])
+def test_campaign_refuses_a_confidence_or_reliability_outside_0_1(tmp_path, capsys, flag, value):
+    path = tmp_path / "s.toml"
+    path.write_text(SMALL)
+    assert main(["campaign", str(path), "--runs", "2", flag, value, "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert f"{flag}=" in err and "(0, 1)" in err and not (tmp_path / "c").exists()
