@@ -468,8 +468,9 @@ class Spacecraft:
 
         Hand formulas for each plate of mass m, length L, width 2b, thickness 2H at distance r0:
         I_x += m (b^2 + H^2) / 3, I_y += m ((r0 + L/2)^2 + L^2/12 + H^2/3),
-        I_z += m ((r0 + L/2)^2 + L^2/12 + b^2/3). The products of inertia vanish (each plate is
-        symmetric in y and z).
+        I_z += m ((r0 + L/2)^2 + L^2/12 + b^2/3). The panels add no products of inertia (each plate is
+        symmetric in y and z); the hub's own products (``hub.products``) are not in these moments but
+        are in :attr:`inertia_about_center_of_mass`.
         """
         r0, h = self.hub.half_side, self.plate.half_thickness
         ix, iy, iz = self.hub.inertia

@@ -286,3 +286,29 @@ def test_campaign_refuses_a_confidence_or_reliability_outside_0_1(tmp_path, caps
     assert main(["campaign", str(path), "--runs", "2", flag, value, "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err
     assert f"{flag}=" in err and "(0, 1)" in err and not (tmp_path / "c").exists()
+
+
+# --- the hub's products of inertia (what an inertia-tensor draw flies) ----------------------------
+
+def test_hub_products_of_inertia_enter_the_rigid_block_and_vanishing_products_give_the_paper_modes():
+    """M_rr's rotation block is the hub tensor plus the panels' (diagonal) moments; the condensed
+    attitude inertia is the inertia about the centre of mass (parallel axes); products -> 0 give the
+    symmetric spacecraft's frequencies (solved whole instead of by symmetry blocks)."""
+    from flexsat.assembly import system_matrices
+    from flexsat.modes import solve_global_modes
+    from flexsat.reduced import reduced_model
+    from flexsat.spacecraft import Spacecraft
+
+    base = Spacecraft.table2()
+    sc = base.replace(hub_products_of_inertia=[3.0, -2.0, 1.0])
+    m_rr = system_matrices(sc, 7, 3).rigid_mass
+    expected = np.diag(sc.total_inertia) + (sc.hub.tensor - np.diag(sc.hub.inertia))
+    assert np.allclose(m_rr[3:, 3:], expected, rtol=1e-12) and not sc.symmetric
+    model = reduced_model(solve_global_modes(sc, 7, 3), 4)
+    assert np.allclose(model.attitude_matrices()[0][:3, :3], sc.inertia_about_center_of_mass, rtol=1e-9)
+    tiny = solve_global_modes(base.replace(hub_products_of_inertia=[1e-9, 0.0, 0.0]), 7, 3)
+    paper = solve_global_modes(base, 7, 3)
+    assert tiny.method == "whole" and paper.method == "block"
+    assert np.allclose(tiny.omega[:8], paper.omega[:8], rtol=1e-8)
+    with pytest.raises(ValueError, match="triangle inequality"):
+        base.replace(hub_products_of_inertia=[90.0, 0.0, 0.0])
