@@ -19,6 +19,9 @@ section         dataclass                                     feeds
 [output]        :class:`OutputSpec`                           ``SimulationResult.metrics``
 ==============  ============================================  =====================================
 
+``[[requirements]]`` (:class:`flexsat.requirements.Requirements`) states what each run must meet
+(judged in ``summary.json``).
+
 An unknown key, a wrong type or an out-of-range value raises :class:`ScenarioError` (a
 ``ValueError``) naming the file, the section and key, the value and what is allowed; a misspelt
 key suggests the closest valid one. Omitted keys take their declared defaults (the spacecraft's
