@@ -19,6 +19,9 @@ section         dataclass                                     feeds
 [output]        :class:`OutputSpec`                           ``SimulationResult.metrics``
 ==============  ============================================  =====================================
 
+``[[requirements]]`` (:class:`flexsat.requirements.Requirements`) states what each run must meet
+(judged in ``summary.json``).
+
 An unknown key, a wrong type or an out-of-range value raises :class:`ScenarioError` (a
 ``ValueError``) naming the file, the section and key, the value and what is allowed; a misspelt
 key suggests the closest valid one. Omitted keys take their declared defaults (the spacecraft's
@@ -51,6 +54,7 @@ from .maneuver import Slew
 from .params import ParameterError, as_dict, field_names, from_table, param, positive, unknown_key, validate
 from .plants import InitialState
 from .reduced import ModelSpec
+from .requirements import Requirements
 from .sensors import Sensors
 from .simulator import ControlLoop, SimulationOptions
 from .spacecraft import PARAMETERS, Spacecraft
@@ -212,6 +216,8 @@ class Scenario:
         What the controller designs on (None: the truth model).
     dispersions : Dispersions
         The keys a campaign disperses (empty: none).
+    requirements : Requirements
+        The ``[[requirements]]`` each run is judged on (empty: none).
     source : str
         The file it came from (for messages).
     """
@@ -231,6 +237,7 @@ class Scenario:
     output: OutputSpec = field(default_factory=OutputSpec)
     design: DesignSpec | None = None
     dispersions: Dispersions = field(default_factory=Dispersions)
+    requirements: Requirements = field(default_factory=Requirements)
     source: str = "<built-in>"
 
     @property
@@ -249,8 +256,28 @@ class Scenario:
             "simulation": {**as_dict(self.simulation), "t_final": self.t_final},
             **{name: as_dict(getattr(self, name)) for name in HARDWARE_SECTIONS}, "output": as_dict(self.output),
             "design": dict(self.design.overrides) if self.design is not None else None,
-            "dispersions": self.dispersions.to_dict(),
+            "dispersions": self.dispersions.to_dict(), "requirements": self.requirements.to_list(),
         }
+
+
+#: The [maneuver] keys each profile derives itself (giving them would have no effect).
+DERIVED = {"bang-coast-bang": ("duration",), "step": ("duration",), "table": ("duration", "axis", "angle_deg")}
+
+
+def _maneuver_table(table: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The [maneuver] table with a relative ``table`` path taken from the scenario's folder; keys the
+    profile derives are refused."""
+    table = dict(table)
+    profile = table.get("profile", "quintic")
+    for key in DERIVED.get(profile, ()) if isinstance(profile, str) else ():
+        if key in table:
+            why = {"bang-coast-bang": "the shortest slew within max_rate_deg_s and max_accel_deg_s2",
+                   "step": "the step is at t = 0", "table": "the table's last time and quaternion"}[profile]
+            raise ParameterError(key, table[key], f"has no effect with profile = {profile!r} ({why} sets it)")
+    path = table.get("table")
+    if isinstance(path, str) and not Path(path).is_absolute() and source != "<built-in>":
+        table["table"] = str(Path(source).parent / path)
+    return table
 
 
 def _spacecraft(table: Mapping[str, Any]) -> Spacecraft:
@@ -276,7 +303,7 @@ SECTIONS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
 }
 #: The sections of the attitude-control hardware (each optional, defaults unchanged).
 HARDWARE_SECTIONS = ("initial", "actuators", "sensors", "estimator", "disturbances")
-TOP_LEVEL = ("name", "description", *SECTIONS, "design", "dispersions")
+TOP_LEVEL = ("name", "description", *SECTIONS, "design", "requirements", "dispersions")
 
 
 def _cross_check(sections: dict[str, Any]) -> str | None:
@@ -322,6 +349,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         if not isinstance(table, Mapping):
             raise ScenarioError(f"{source}: [{section}] must be a table of key = value")
         try:
+            if section == "maneuver":
+                table = _maneuver_table(table, source)
             sections[section] = build(table)
         except ValueError as exc:  # ParameterError, or a spacecraft's cross-check
             raise ScenarioError(f"{source}: [{section}] {exc}") from None
@@ -346,6 +375,10 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     if sections["actuators"].wheels is not None and sections["simulation"].method != "nonlinear":
         raise ScenarioError(f"{source}: [actuators] type = 'reaction_wheels' needs [simulation] method = "
                             "'nonlinear' (the linear model has no wheel states)")
+    slew = sections["maneuver"]
+    if slew is not None and not slew.eigenaxis and ctrl.type in ("mpc", "shaped"):
+        raise ScenarioError(f"{source}: [maneuver] profile = 'table' with [controller] type = {ctrl.type!r}: the "
+                            f"{ctrl.type} controller previews an eigenaxis profile (quintic, bang-coast-bang or step)")
     problem = _cross_check(sections)
     if problem:
         raise ScenarioError(f"{source}: {problem}")
@@ -353,6 +386,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         raise ScenarioError(f"{source}: [sensors] is given but [estimator] type = 'truth' would ignore it: "
                             "set [estimator] type = 'mekf' (or remove [sensors])")
     scenario = Scenario(name=name, description=description, source=source, **sections)
+    scenario = _with_requirements(scenario, data, source)
     for section in ("design", "dispersions"):
         table = data.get(section)
         if table is None:
@@ -391,6 +425,26 @@ def scenario_path(path_or_name: str | os.PathLike) -> Path:
     if path.exists() or len(path.parts) != 1:
         return path
     return shipped_scenarios().get(path.name.removesuffix(".toml"), path)
+
+
+def _with_requirements(scenario: Scenario, data: Mapping[str, Any], source: str) -> Scenario:
+    """The scenario with its ``[[requirements]]``; the settling tolerance is the tightest pointing
+    requirement's bound unless ``[output] pointing_tolerance_deg`` is given."""
+    tables = data.get("requirements")
+    if tables is None:
+        return scenario
+    if not isinstance(tables, list):
+        raise ScenarioError(f"{source}: requirements must be an array of tables ([[requirements]])")
+    try:
+        reqs = Requirements.from_list(tables, scenario)
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: [[requirements]] {exc}") from None
+    scenario = dataclasses.replace(scenario, requirements=reqs)
+    tolerance = reqs.settling_tolerance()
+    if tolerance is not None and "pointing_tolerance_deg" not in data.get("output", {}):
+        scenario = dataclasses.replace(scenario, output=dataclasses.replace(scenario.output,
+                                                                            pointing_tolerance_deg=tolerance))
+    return scenario
 
 
 def load_scenario(path: str | os.PathLike) -> Scenario:

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsat.campaign import Campaign, statistics
+from flexsat.campaign import Campaign, clopper_pearson_lower, statistics
 from flexsat.cli import main
 from flexsat.scenario import ScenarioError, load_scenario
 
@@ -33,6 +33,10 @@ duration = 20.0
 [simulation]
 t_final = 30.0
 method = "linear"
+[[requirements]]
+name = "tip"
+metric = "residual_tip_amplitude_m"
+max = 2.0e-3
 [dispersions]
 "spacecraft.youngs_modulus" = { dist = "normal", std = 0.05, relative = true }
 "maneuver.angle_deg" = { dist = "uniform", low = 8.0, high = 12.0 }
@@ -112,8 +116,18 @@ def test_local_campaign_streams_rows_summarises_and_reruns_one(scenario_file, tm
     for name, entry in api.items():
         for key, value in entry.items():
             assert stats["metrics"][name][key] == pytest.approx(value, rel=1e-15, abs=0.0), (name, key)
-    for name in ("histograms.png", "sensitivity.png"):
+    for name in ("histograms.png", "sensitivity.png", "requirements.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    # verification: the pass column recomputed from the metric, the bound from the pass count
+    assert [int(r["pass_tip"]) for r in rows] == [int(float(r["residual_tip_amplitude_m"]) <= 2.0e-3) for r in rows]
+    v = stats["verification"]["tip"]
+    passed = sum(int(r["pass_tip"]) for r in rows)
+    assert (v["passed"], v["runs"], v["runs_needed"]) == (passed, 6, 299) and 0 < passed < 6
+    assert v["lower_bound"] == pytest.approx(clopper_pearson_lower(passed, 6, 0.95))
+    report = (out / "verification.md").read_text()
+    worst = max(range(6), key=lambda k: float(rows[k]["residual_tip_amplitude_m"]))
+    assert f"| tip | residual_tip_amplitude_m | max 0.002 | {passed} | 6 |" in report
+    assert f"--run {worst} --out run{worst}" in report
     # --run K alone writes what simulate writes; its metrics equal row K
     assert main(["campaign", str(scenario_file), "--runs", "6", "--seed", "3", "--run", "4",
                  "--out", str(tmp_path / "r4")]) == 0
@@ -146,7 +160,7 @@ def test_failed_runs_are_rows_and_the_campaign_goes_on(tmp_path):
 
 @pytest.mark.parametrize("table,needle", [
     ('"spacecraft.panel_lenght" = { dist = "normal", std = 1.0 }', "did you mean 'panel_length'"),
-    ('"maneuver.axis" = { dist = "normal", std = 1.0 }', "not a scalar number"),
+    ('"initial.modal" = { dist = "normal", std = 1.0 }', "is not a number or a three-vector"),
     ('"maneuver.angle_deg" = { dist = "gauss", std = 1.0 }', "must be one of normal, uniform"),
     ('"maneuver.angle_deg" = { dist = "uniform", low = 2.0, high = 1.0 }', "low < high"),
     ('"maneuver.angle_deg" = { dist = "normal", sigma = 1.0 }', "unknown key"),
@@ -213,3 +227,31 @@ def test_ctrl_c_leaves_whole_rows_and_the_resumed_campaign_equals_an_uninterrupt
     assert main([*args, "--workers", "2"]) == 0
     assert main([*args[:-1], str(tmp_path / "clean"), "--workers", "2"]) == 0
     assert _rows(out) == _rows(tmp_path / "clean")
+
+
+def test_shipped_campaign_has_wheels_mekf_a_design_unlike_truth_and_requirements():
+    """scenarios/campaign_slew_y.toml: wheels, star tracker and gyro through the MEKF, a design model
+    unlike the truth, requirements, hardware dispersions."""
+    sc = load_scenario(ROOT / "scenarios" / "campaign_slew_y.toml")
+    assert sc.actuators.type == "reaction_wheels" and sc.estimator.type == "mekf" and len(sc.requirements) >= 3
+    assert sc.design is not None and sc.design.model.modes != sc.model.modes
+    assert sc.design.spacecraft != sc.spacecraft
+    assert {"actuators.axes", "sensors.star_tracker_misalignment_deg", "spacecraft.hub_inertia"} <= set(
+        sc.dispersions.keys)
+
+
+@pytest.mark.slow
+def test_one_short_run_of_the_shipped_campaign_is_a_complete_row():
+    """One run of campaign_slew_y cut to 106 s: every column, the tensor and misalignments flown."""
+    import dataclasses
+
+    sc = load_scenario(ROOT / "scenarios" / "campaign_slew_y.toml")
+    short = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, t_final=106.0))
+    camp = Campaign(short, runs=100, seed=1)
+    row = camp.row(3)
+    assert row["status"] == "ok", row["error"]
+    assert set(camp.columns) == set(row) and all(row[f"pass_{n}"] in (0, 1) for n in sc.requirements.names)
+    assert row["spacecraft.hub_inertia.xy"] != 0.0 and row["estimation_error_max_deg"] > 0
+    run = camp.scenario_for(3)
+    assert run.spacecraft.hub.tensor[0, 1] == row["spacecraft.hub_inertia.xy"]
+    assert run.sensors.star_tracker_misalignment_deg != (0.0, 0.0, 0.0)
