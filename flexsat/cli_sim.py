@@ -129,34 +129,61 @@ def _overridden(scenario, args: argparse.Namespace):
     return replace_section(scenario, "simulation", **changes) if changes else scenario
 
 
+#: The files ``flexsat compare`` writes beside the scenarios' folders (no scenario may be named so).
+COMPARE_FILES = ("comparison.json", "attitude_error.png", "torque.png", "tip_deflection.png")
+
+
 def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
     from .io import StagedOutputs, write_json
     from .plots import plot_comparison
-    from .run import run_scenario
     from .scenario import load_scenario
 
     scenarios = [load_scenario(path) for path in args.scenarios]  # validate all before running any
-    names = [s.name for s in scenarios]
-    if len(set(names)) != len(names):
-        raise usage_error("flexsat compare: error: two scenarios share a name; give each a distinct 'name'")
+    folded = [s.name.casefold() for s in scenarios]  # one folder each, on case-insensitive file systems too
+    for i, sc in enumerate(scenarios):
+        if folded.index(folded[i]) != i:
+            other = scenarios[folded.index(folded[i])]
+            raise usage_error(f"flexsat compare: error: {sc.source} and {other.source} share the name {sc.name!r} "
+                              "(each scenario's results go to a folder of its name); give each a distinct 'name'")
+        if folded[i] in COMPARE_FILES:
+            raise usage_error(f"flexsat compare: error: {sc.source}: name = {sc.name!r} is a file compare writes; "
+                              "choose another name")
     scenarios = [_overridden(s, args) for s in scenarios]
     out = Path(args.out)
-    staged = StagedOutputs(out)
     runs, rows = {}, []
-    for sc in scenarios:
-        progress = progress_cls(f"{sc.name}")
-        try:
-            run = run_scenario(sc, progress=progress, warn=_warn(progress, sc.name))
-        except BaseException:
-            staged.discard()
-            raise
-        finally:
-            progress.close()
-        runs[sc.name] = run.result
-        rows.append({"scenario": sc.name, "controller": sc.controller.type, **run.metrics.to_dict(),
-                     "warnings": list(run.warnings)})
-        run.result.write_npz(staged / f"{sc.name}/timeseries.npz")  # each run's series, as simulate writes
-        write_json(staged / f"{sc.name}/summary.json", run.summary())
+    with StagedOutputs(out) as staged:  # every run's files, the table and the plots: all or none
+        for sc in scenarios:
+            run = _compare_one(sc, progress_cls)
+            runs[sc.name] = run.result
+            rows.append({"scenario": sc.name, "controller": sc.controller.type, **run.metrics.to_dict(),
+                         "warnings": list(run.warnings)})
+            run.result.write_npz(staged / f"{sc.name}/timeseries.npz")  # each run's series, as simulate writes
+            write_json(staged / f"{sc.name}/summary.json", run.summary())
+        _print_comparison(rows)
+        write_json(staged / "comparison.json", {"runs": rows})
+        files = plot_comparison(runs, staged.dir)
+    print(f"wrote {out / 'comparison.json'}, " + ", ".join(Path(f).name for f in files))
+    return 0
+
+
+def _compare_one(sc, progress_cls):
+    """One scenario of a comparison; a refusal or failure names the scenario's file."""
+    from .run import run_scenario
+    from .scenario import ScenarioError
+
+    progress = progress_cls(f"{sc.name}")
+    try:
+        return run_scenario(sc, progress=progress, warn=_warn(progress, sc.name))
+    except ValueError as exc:
+        text = str(exc)
+        raise ScenarioError(text if text.startswith(sc.source) else f"{sc.source}: {text}") from None
+    except RuntimeError as exc:
+        raise RuntimeError(f"{sc.source} ({sc.name}): {exc}") from None
+    finally:
+        progress.close()
+
+
+def _print_comparison(rows: list[dict]) -> None:
     print(f"{'scenario':<22} {'controller':<10} {'settle (s)':>10} {'track (deg)':>11} {'final (deg)':>11} "
           f"{'resid tip (mm)':>14} {'peak T (N m)':>12} {'sat %':>6} {'solve ms med/max':>16} {'fallbacks':>9}")
     for r in rows:
@@ -168,11 +195,6 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
               f"{_num(r['final_pointing_error_deg'], '.2e'):>11} {_num(resid, '.4f', 'n/a'):>14} "
               f"{r['max_torque_nm']:>12.3f} {100 * r['saturation_fraction']:>6.1f} {solve:>16} "
               f"{str(r.get('fallback_steps', '-')):>9}")
-    with staged:  # every run's files, the table and the plots: all or none
-        write_json(staged / "comparison.json", {"runs": rows})
-        files = plot_comparison(runs, staged.dir)
-    print(f"wrote {out / 'comparison.json'}, " + ", ".join(Path(f).name for f in files))
-    return 0
 
 
 def _recording_problem(path: Path) -> str | None:

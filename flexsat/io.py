@@ -12,7 +12,7 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["write_atomic", "write_json", "StagedOutputs"]
+__all__ = ["write_atomic", "write_json", "StagedOutputs", "inside"]
 
 
 @contextlib.contextmanager
@@ -56,6 +56,35 @@ def write_json(path: str | os.PathLike, data: object) -> Path:
     return write_atomic(path, lambda p: p.write_text(text))
 
 
+def inside(name: str | os.PathLike) -> Path:
+    """``name`` as a relative path that stays inside the folder it is joined to.
+
+    Refuses an empty name, an absolute path, ``..``, a NUL byte and a component longer than
+    :data:`MAX_NAME` characters (most file systems' limit is 255 bytes), naming the offending text.
+
+    >>> inside("run_1/summary.json").as_posix()
+    'run_1/summary.json'
+    >>> inside("../escape")
+    Traceback (most recent call last):
+    ...
+    ValueError: '../escape': a file name inside the output folder may not contain '..'
+    """
+    text = os.fspath(name)
+    if not text or text.strip() != text or "\0" in text:
+        raise ValueError(f"{text!r}: not a usable file name (empty, blank-padded or with a NUL byte)")
+    path = Path(text)
+    if path.is_absolute():
+        raise ValueError(f"{text!r}: a file name inside the output folder must be relative")
+    if ".." in path.parts:
+        raise ValueError(f"{text!r}: a file name inside the output folder may not contain '..'")
+    if any(len(part.encode()) > MAX_NAME for part in path.parts):
+        raise ValueError(f"{text!r}: a file name component is longer than {MAX_NAME} bytes")
+    return path
+
+
+#: The longest file or folder name flexsat writes, bytes (file systems allow 255; staging adds a prefix).
+MAX_NAME = 100
+
 #: Files that say a run is complete: moved into place last.
 INDEX_FILES = ("summary.json", "comparison.json", "sweep.json", "convergence.json")
 
@@ -85,7 +114,7 @@ class StagedOutputs:
         self.extra: list[tuple[Path, Path]] = []
 
     def __truediv__(self, name: str) -> Path:
-        path = self.dir / name
+        path = self.dir / inside(name)
         path.parent.mkdir(parents=True, exist_ok=True)
         return path
 
@@ -137,6 +166,15 @@ class StagedOutputs:
             self.discard()
             raise
         self.discard()
-        if isinstance(exc, OSError) and exc.filename and str(exc.filename).startswith(str(self.dir)):
-            target = self.out / Path(exc.filename).relative_to(self.dir)
-            raise OSError(exc.errno, exc.strerror, str(target)) from None
+        if isinstance(exc, OSError):
+            name = str(exc.filename) if exc.filename else ""
+            target = self.out / Path(name).relative_to(self.dir) if name.startswith(str(self.dir)) else None
+            if target is not None or not name:  # a staging name, or none at all ("No space left on device")
+                raise OSError(exc.errno, exc.strerror or str(exc), str(target or self.out)) from None
+        elif exc is not None and str(self.dir) in str(exc):  # never show the hidden staging folder's name
+            text = str(exc).replace(str(self.dir), str(self.out))
+            try:
+                replaced = type(exc)(text)
+            except Exception:  # an exception type that takes other arguments: keep it as it is
+                return
+            raise replaced from None

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import stat
 import tomllib
 from collections.abc import Callable, Mapping
@@ -61,6 +62,17 @@ __all__ = ["Scenario", "ScenarioError", "ControllerSpec", "OutputSpec", "DesignS
 
 class ScenarioError(ValueError):
     """A scenario that cannot be used, with the file, section, key and reason in the message."""
+
+
+#: The longest scenario name (it names a folder of ``flexsat compare``'s output).
+MAX_NAME = 100
+_NAME = re.compile(rf"[A-Za-z0-9_+][A-Za-z0-9_.+-]{{0,{MAX_NAME - 1}}}")
+_NAME_UNSAFE = re.compile(r"[^A-Za-z0-9_.+-]")
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _window(value: tuple[float, float]) -> str | None:
@@ -311,11 +323,17 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     for key in data:
         if key not in TOP_LEVEL:
             raise ScenarioError(f"{source}: {key}: {unknown_key(key, TOP_LEVEL)}")
-    name = data.get("name", Path(source).stem if source != "<built-in>" else "default")
+    name = data.get("name", _NAME_UNSAFE.sub("_", Path(source).stem)[:MAX_NAME] if source != "<built-in>"
+                    else "default")
     description = data.get("description", "")
     for key, value in (("name", name), ("description", description)):
         if not isinstance(value, str):
-            raise ScenarioError(f"{source}: {key} = {value!r}: must be a string")
+            raise ScenarioError(f"{source}: {key} = {_show(value)}: must be a string")
+    if not _NAME.fullmatch(name):
+        raise ScenarioError(f"{source}: name = {_show(name)}: must be 1..{MAX_NAME} letters, digits and _ . + - "
+                            "(not starting with . or -): `flexsat compare` makes a folder of it")
+    if len(description) > 10_000:
+        raise ScenarioError(f"{source}: description: {len(description)} characters; at most 10000")
     sections = {}
     for section, build in SECTIONS.items():
         table = data.get(section, {})
