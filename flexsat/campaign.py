@@ -147,7 +147,11 @@ class Campaign:
             row.update(self.draw(k))
             with threadpool_limits(limits=1, user_api="blas"):  # one BLAS thread per worker process
                 metrics = run_scenario(self.scenario_for(k)).metrics.to_dict()
-            row.update({name: metrics.get(name) for name in metric_columns(self.scenario)})
+            values = {name: metrics.get(name) for name in metric_columns(self.scenario)}
+            bad = [n for n, v in values.items() if isinstance(v, float) and not np.isfinite(v)]
+            if bad:
+                raise ArithmeticError(f"metric {bad[0]} = {values[bad[0]]}: not a finite number")
+            row.update(values)
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
             row.update(status="failed", error=" ".join(str(exc).split())[:300])
         return row

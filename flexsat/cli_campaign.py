@@ -5,8 +5,11 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import itertools
 import json
+import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -35,42 +38,113 @@ def _csv_text(rows: list[dict], columns) -> str:
     return "".join([_line(dict(zip(columns, columns, strict=True)), columns), *(_line(r, columns) for r in rows)])
 
 
-def _parse(value: str, column: str):
+#: The largest campaign accepted (its runs.csv is about 3 GB).
+MAX_RUNS = 10_000_000
+#: How many runs are in flight per worker thread: enough to keep every worker busy, few enough that a
+#: campaign of any size holds only a bounded window of futures.
+WINDOW_PER_WORKER = 4
+#: Seconds to wait for a --scheduler to answer.
+SCHEDULER_TIMEOUT_S = 5
+
+
+def max_workers() -> int:
+    """The most local worker processes accepted: four per core, at most 256 (more only add memory)."""
+    return min(4 * (os.cpu_count() or 1), 256)
+
+
+def _parse(value: str, column: str, where: str):
     if column in ("status", "error"):
+        if column == "status" and value not in ("ok", "failed"):
+            raise ValueError(f"{where}: status = {value!r}: must be ok or failed")
         return value
     if column == "run":
+        if not value.isdigit():
+            raise ValueError(f"{where}: run = {value!r}: must be a run number")
         return int(value)
-    return None if value == "" else float(value)
+    if value == "":
+        return None
+    try:
+        number = float(value)
+    except ValueError:
+        raise ValueError(f"{where}: {column} = {value!r}: not a number") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{where}: {column} = {value!r}: not a finite number")
+    return number
 
 
-def _read_rows(path: Path, columns) -> dict[int, dict]:
-    """The complete rows of an existing runs.csv (a torn last line, from an interrupt, is dropped)."""
+def _read_rows(path: Path, columns, runs: int) -> dict[int, dict]:
+    """The complete rows of an existing runs.csv, each checked: its columns, a run number in
+    0..runs-1 given once, a status, finite numbers. A torn last line (from an interrupt) is dropped;
+    anything else wrong is a ``ValueError`` naming the file and line."""
     if not path.exists():
         return {}
-    text = path.read_text()
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a runs.csv written by flexsat (not text); use --overwrite") from None
     lines = text.splitlines(keepends=True)
-    if not lines or lines[0].rstrip("\n").split(",") != list(columns):
+    if not lines:
         return {}
-    rows = {}
-    for line in lines[1:]:
+    if lines[0].rstrip("\n").split(",") != list(columns):
+        raise ValueError(f"{path}: line 1: the header is not this campaign's columns; use --overwrite")
+    rows: dict[int, dict] = {}
+    for n, line in enumerate(lines[1:], start=2):
         if not line.endswith("\n"):
             break  # torn: written when the run was interrupted
-        fields = next(csv.reader([line]))
+        where = f"{path}: line {n}"
+        fields = next(csv.reader([line]), [])
         if len(fields) != len(columns):
-            break
-        row = {c: _parse(v, c) for c, v in zip(columns, fields, strict=True)}
-        rows[row["run"]] = row
+            raise ValueError(f"{where}: {len(fields)} fields, the header has {len(columns)}; use --overwrite")
+        row = {c: _parse(v, c, where) for c, v in zip(columns, fields, strict=True)}
+        k = row["run"]
+        if k >= runs:
+            raise ValueError(f"{where}: run = {k}: beyond the campaign's {runs} runs (--runs {runs}: 0..{runs - 1})")
+        if k in rows:
+            raise ValueError(f"{where}: run = {k} is given twice; use --overwrite")
+        rows[k] = row
     return rows
 
 
+def _read_spec(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a campaign spec written by flexsat ({exc}); use --overwrite") from None
+
+
+def _spec_difference(old, new) -> str:
+    """What differs between two campaign specs, in words (the option or the scenario's sections)."""
+    if not isinstance(old, dict) or set(old) != set(new):
+        return "it is not a campaign spec of this flexsat"
+    parts = [f"--{k} {old[k]} there, {new[k]} here" for k in ("runs", "seed") if old[k] != new[k]]
+    scenario_old = old["scenario"] if isinstance(old["scenario"], dict) else {}
+    changed = [k for k in new["scenario"] if scenario_old.get(k) != new["scenario"][k]]
+    if changed:
+        parts.append("the scenario's " + ", ".join(f"[{k}]" if k not in ("name", "description") else k
+                                                    for k in changed))
+    return "; ".join(parts) or "it differs"
+
+
 def _client(args):
+    import signal
+
     from dask.distributed import Client, LocalCluster
 
-    if args.scheduler:
-        return Client(args.scheduler, timeout=30), None
-    cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
-    return Client(cluster), cluster
+    if args.scheduler is not None:
+        try:
+            return Client(args.scheduler, timeout=SCHEDULER_TIMEOUT_S), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ValueError(f"--scheduler {args.scheduler}: no Dask scheduler answered within "
+                             f"{SCHEDULER_TIMEOUT_S} s ({type(exc).__name__})") from None
+    # The workers start with SIGINT blocked (the mask is inherited): a Ctrl-C reaches flexsat alone,
+    # which stops the cluster, instead of every starting worker printing its traceback
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=50)
+        return Client(cluster), cluster
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
@@ -80,47 +154,63 @@ def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
 
     scenario = load_scenario(args.scenario)
     campaign = Campaign(scenario, args.runs, args.seed)
+    out = Path(args.out)
     if args.run is not None:  # one run alone, written as `flexsat simulate` writes it
         if not 0 <= args.run < args.runs:
             raise usage_error(f"flexsat campaign: error: --run={args.run}: must be in 0..{args.runs - 1}")
+        if (out / SPEC).exists() or (out / ROWS).exists():
+            raise usage_error(f"flexsat campaign: error: --run {args.run} --out {out}: that folder holds a campaign; "
+                              "give the single run its own --out")
         from .run import run_scenario
 
         run = run_scenario(campaign.scenario_for(args.run), warn=lambda t: print(f"warning: {t}", file=sys.stderr))
-        write_run(run, Path(args.out), None, {"campaign": {"run": args.run, "draws": campaign.draw(args.run)}})
+        write_run(run, out, None, {"campaign": {"run": args.run, "draws": campaign.draw(args.run)}})
         print(f"run {args.run} of {args.runs} (seed {args.seed}) -> {args.out}")
         return 0
-    out = Path(args.out)
-    spec = campaign.fingerprint()
+    spec = json.loads(json.dumps(campaign.fingerprint()))
+    if out.exists() and not out.is_dir():
+        raise usage_error(f"flexsat campaign: error: --out {out}: not a folder")
     if (out / SPEC).exists() and not args.overwrite:
-        if json.loads((out / SPEC).read_text()) != json.loads(json.dumps(spec)):
-            raise usage_error(f"flexsat campaign: error: {out} holds a campaign of another scenario, seed or "
-                              "dispersions; use --overwrite to replace it, or another --out")
+        old = _read_spec(out / SPEC)
+        if old != spec:
+            raise usage_error(f"flexsat campaign: error: {out} holds another campaign ({_spec_difference(old, spec)});"
+                              " use --overwrite to replace it, or another --out")
     elif out.exists() and any(out.iterdir()) and not args.overwrite and not (out / SPEC).exists():
         raise usage_error(f"flexsat campaign: error: {out} is not empty and holds no campaign; use --overwrite")
-    if args.overwrite and out.exists():
-        for name in (SPEC, ROWS, "campaign.json"):
-            (out / name).unlink(missing_ok=True)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / SPEC, spec)
+    # --overwrite: the new campaign runs in a hidden folder beside --out and replaces the old one
+    # only when it is complete (an interrupted overwrite leaves the old campaign as it was)
+    work = out.parent / f".{out.name}.overwrite" if args.overwrite else out
+    if args.overwrite and (work / SPEC).exists() and _read_spec(work / SPEC) != spec:
+        for name in (SPEC, ROWS):
+            (work / name).unlink(missing_ok=True)
+    work.mkdir(parents=True, exist_ok=True)
+    write_json(work / SPEC, spec)
     columns = campaign.columns
-    done = _read_rows(out / ROWS, columns)
-    write_atomic(out / ROWS, lambda p: p.write_text(_csv_text([done[k] for k in sorted(done)], columns)))
-    todo = [k for k in range(args.runs) if k not in done]
-    if todo:
-        _stream(campaign, todo, done, out / ROWS, columns, args, run_row)
+    done = _read_rows(work / ROWS, columns, args.runs)
+    write_atomic(work / ROWS, lambda p: p.write_text(_csv_text([done[k] for k in sorted(done)], columns)))
+    if len(done) < args.runs:
+        _stream(campaign, done, work / ROWS, columns, args, run_row)
     rows = [done[k] for k in sorted(done)]
     stats = _summary(campaign, rows)
     with StagedOutputs(out) as staged:
         (staged / ROWS).write_text(_csv_text(rows, columns))
         write_json(staged / "campaign.json", stats)
+        if work != out:
+            write_json(staged / SPEC, spec)
         from .plots import plot_campaign
 
         figures = plot_campaign(rows, campaign, staged.dir)
+    if work != out:
+        import shutil
+
+        shutil.rmtree(work, ignore_errors=True)
     _print(stats, out, figures)
     return 0
 
 
-def _stream(campaign, todo, done, path: Path, columns, args, run_row) -> None:
+def _stream(campaign, done, path: Path, columns, args, run_row) -> None:
+    """Run the campaign's missing runs on Dask, appending each row as it finishes; at most a window
+    of WINDOW_PER_WORKER runs per worker thread is submitted at a time (any --runs in bounded memory)."""
     from dask.distributed import as_completed
     from tqdm import tqdm
 
@@ -128,10 +218,19 @@ def _stream(campaign, todo, done, path: Path, columns, args, run_row) -> None:
     bar = tqdm(total=campaign.runs, initial=len(done), unit="run", file=sys.stderr, disable=None, leave=False)
     try:
         shared = client.scatter(campaign, broadcast=True)
-        futures = [client.submit(run_row, shared, k, pure=False) for k in todo]
+        threads = sum(client.nthreads().values()) or (args.workers or 1)
+        todo = (k for k in range(campaign.runs) if k not in done)
+        window = [client.submit(run_row, shared, k, pure=False) for k in itertools.islice(todo, WINDOW_PER_WORKER
+                                                                                          * threads)]
+        queue = as_completed(window)
+        del window
         with path.open("a") as fh:
-            for future in as_completed(futures):
+            for future in queue:
                 row = future.result()
+                future.release()
+                k = next(todo, None)
+                if k is not None:
+                    queue.add(client.submit(run_row, shared, k, pure=False))
                 fh.write(_line(row, columns))  # one whole line per write: an interrupt tears nothing
                 fh.flush()
                 done[row["run"]] = row
@@ -182,9 +281,24 @@ def register(sub, usage_error, write_run) -> None:
 
 
 def _check(args, usage_error) -> None:
-    if args.runs < 1:
-        raise usage_error(f"flexsat campaign: error: --runs={args.runs}: must be >= 1")
+    """The options alone and together, before the scenario is read or anything is started."""
+    def refuse(text: str) -> None:
+        raise usage_error(f"flexsat campaign: error: {text}")
+
+    if not 1 <= args.runs <= MAX_RUNS:
+        refuse(f"--runs={args.runs}: must be in 1..{MAX_RUNS}")
     if args.seed < 0:
-        raise usage_error(f"flexsat campaign: error: --seed={args.seed}: must be >= 0")
-    if args.workers is not None and args.workers < 1:
-        raise usage_error(f"flexsat campaign: error: --workers={args.workers}: must be >= 1")
+        refuse(f"--seed={args.seed}: must be >= 0")
+    if args.workers is not None and not 1 <= args.workers <= max_workers():
+        refuse(f"--workers={args.workers}: must be in 1..{max_workers()} (four per core)")
+    if args.scheduler is not None and not _SCHEDULER.fullmatch(args.scheduler):
+        refuse(f"--scheduler={args.scheduler!r}: give a Dask scheduler address, tcp://HOST:PORT")
+    if args.run is not None:
+        given = [o for o, v in (("--workers", args.workers), ("--scheduler", args.scheduler),
+                                ("--overwrite", args.overwrite or None)) if v is not None]
+        if given:
+            refuse(f"--run {args.run} runs in this process and writes its own folder: {', '.join(given)} would "
+                   "have no effect; drop it")
+
+
+_SCHEDULER = re.compile(r"(tcp|tls)://[A-Za-z0-9.\-]+:\d{1,5}|(tcp|tls)://\[[0-9A-Fa-f:.]+\]:\d{1,5}")

@@ -86,3 +86,156 @@ def test_a_full_disk_names_the_output_folder_not_the_staging_one(tmp_path):
     with pytest.raises(ValueError) as info, StagedOutputs(tmp_path / "o") as staged:
         raise ValueError(f"cannot write {staged / 'x.npz'}")
     assert ".partial-" not in str(info.value) and str(tmp_path / "o" / "x.npz") in str(info.value)
+
+
+# ------------------------------------------------------------------ 2. campaign files trusted
+
+CAMPAIGN = FAST + "[dispersions]\n\"maneuver.angle_deg\" = { dist = \"uniform\", low = 8.0, high = 12.0 }\n"
+
+
+@pytest.fixture()
+def campaign_folder(tmp_path):
+    """A complete 3-run campaign folder written by hand (spec, runs.csv, campaign.json): no cluster."""
+    from flexsat.campaign import Campaign
+    from flexsat.cli_campaign import SPEC, _csv_text
+    from flexsat.scenario import load_scenario
+
+    path = tmp_path / "mc.toml"
+    path.write_text(CAMPAIGN)
+    campaign = Campaign(load_scenario(path), 3, 0)
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / SPEC).write_text(json.dumps(campaign.fingerprint()))
+    rows = [{"run": k, "status": "ok", "error": "", "maneuver.angle_deg": 10.0,
+             **{c: 0.5 for c in campaign.columns[4:]}} for k in range(3)]
+    (out / "runs.csv").write_text(_csv_text(rows, campaign.columns))
+    (out / "campaign.json").write_text("{}\n")
+    return path, out
+
+
+@pytest.mark.parametrize("edit,needle", [
+    (lambda lines: lines + [lines[1].replace("0,ok", "7,ok", 1)], "run = 7: beyond the campaign's 3 runs"),
+    (lambda lines: lines + [lines[1]], "run = 0 is given twice"),
+    (lambda lines: [lines[0], lines[1].replace("0.5", "nan", 1), *lines[2:]], "not a finite number"),
+    (lambda lines: [lines[0], lines[1].replace("ok", "maybe", 1), *lines[2:]], "status = 'maybe'"),
+    (lambda lines: [lines[0], "0,ok\n", *lines[2:]], "fields, the header has"),
+    (lambda lines: ["run,status\n", *lines[1:]], "the header is not this campaign's columns"),
+])
+def test_resume_checks_every_row_of_runs_csv(campaign_folder, edit, needle, capsys):
+    path, out = campaign_folder
+    lines = (out / "runs.csv").read_text().splitlines(keepends=True)
+    (out / "runs.csv").write_text("".join(edit(lines[:2])))  # the header and row 0, then the edit
+    assert main(["campaign", str(path), "--runs", "3", "--out", str(out), "--workers", "1"]) == 2
+    err = _one_line(capsys)
+    assert needle in err and str(out / "runs.csv") in err
+
+
+def test_a_damaged_spec_and_another_runs_count_are_named(campaign_folder, capsys):
+    path, out = campaign_folder
+    assert main(["campaign", str(path), "--runs", "4", "--out", str(out)]) == 2
+    err = _one_line(capsys)
+    assert "--runs 3 there, 4 here" in err and "dispersions" not in err
+    (out / "campaign-spec.json").write_text("{not json")
+    assert main(["campaign", str(path), "--runs", "3", "--out", str(out)]) == 2
+    assert str(out / "campaign-spec.json") in _one_line(capsys)
+
+
+def test_overwrite_replaces_the_old_campaign_only_when_the_new_one_is_complete(campaign_folder, monkeypatch):
+    import flexsat.cli_campaign as cc
+
+    path, out = campaign_folder
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cc, "_stream", interrupted)
+    assert main(["campaign", str(path), "--runs", "2", "--seed", "5", "--out", str(out), "--overwrite"]) == 130
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # the old campaign, untouched
+
+
+@pytest.mark.parametrize("extra,needle", [
+    (["--workers", "100000"], "--workers=100000: must be in 1.."),
+    (["--scheduler", ""], "--scheduler=''"),
+    (["--scheduler", "garbage"], "--scheduler='garbage'"),
+    (["--runs", "1000000000"], "--runs=1000000000: must be in 1..10000000"),
+    (["--run", "0", "--workers", "2"], "--workers would have no effect"),
+    (["--run", "0", "--scheduler", "tcp://127.0.0.1:8786"], "--scheduler would have no effect"),
+])
+def test_campaign_options_are_checked_before_anything_starts(campaign_folder, tmp_path, extra, needle, capsys):
+    path, _ = campaign_folder
+    args = ["campaign", str(path), "--out", str(tmp_path / "new"), *extra]
+    if "--runs" not in extra:
+        args += ["--runs", "3"]
+    assert main(args) == 2
+    assert needle in _one_line(capsys)
+    assert not (tmp_path / "new").exists()
+
+
+def test_run_k_refuses_to_write_into_a_campaign_folder(campaign_folder, capsys):
+    path, out = campaign_folder
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert main(["campaign", str(path), "--runs", "3", "--run", "1", "--out", str(out)]) == 2
+    assert "holds a campaign" in _one_line(capsys)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.mark.slow
+def test_an_unreachable_scheduler_is_refused_within_seconds(campaign_folder, tmp_path, capsys):
+    import socket
+    import time
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    path, _ = campaign_folder
+    start = time.perf_counter()
+    assert main(["campaign", str(path), "--runs", "3", "--out", str(tmp_path / "n"),
+                 "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
+    assert "no Dask scheduler answered" in _one_line(capsys) and time.perf_counter() - start < 15
+
+
+@pytest.mark.slow
+def test_runs_are_submitted_in_a_bounded_window_and_overwrite_commits_on_success(campaign_folder, monkeypatch):
+    import flexsat.cli_campaign as cc
+
+    path, out = campaign_folder
+    real, in_flight = cc._client, []
+
+    def counting(args):
+        client, cluster = real(args)
+        submit = client.submit
+
+        def tracked(*a, **kw):
+            lines = len((out.parent / f".{out.name}.overwrite" / "runs.csv").read_text().splitlines()) - 1
+            in_flight.append(len(in_flight) + 1 - lines)
+            return submit(*a, **kw)
+
+        client.submit = tracked
+        return client, cluster
+
+    monkeypatch.setattr(cc, "_client", counting)
+    monkeypatch.setattr(cc, "WINDOW_PER_WORKER", 2)
+    assert main(["campaign", str(path), "--runs", "6", "--seed", "4", "--out", str(out), "--workers", "1",
+                 "--overwrite"]) == 0
+    assert len(in_flight) == 6 and max(in_flight) <= 3  # the window of 2, plus the one just finishing
+    rows = (out / "runs.csv").read_text().splitlines()
+    assert len(rows) == 7 and json.loads((out / "campaign-spec.json").read_text())["seed"] == 4
+    assert not (out.parent / f".{out.name}.overwrite").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_the_workers_start_prints_one_line(campaign_folder, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path, _ = campaign_folder
+    proc = subprocess.Popen([sys.executable, "-m", "flexsat", "campaign", str(path), "--runs", "3", "--workers", "2",
+                             "--out", str(tmp_path / "n")], stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    time.sleep(3.0)  # imports done, the cluster starting
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and err == "flexsat: interrupted\n", err
