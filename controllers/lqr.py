@@ -24,7 +24,7 @@ import scipy.linalg
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample
-from flexsat.params import ParameterError, non_negative, param, positive, validate
+from flexsat.params import ParameterError, between, int_range, param, validate
 from flexsat.rotations import error_rotvec
 
 from .base import Controller
@@ -53,13 +53,14 @@ class LQRWeights:
         On the attitude-error integral (with integral action), 1/(rad s)^2.
     """
 
-    attitude_weight: float = param(1e4, "1/rad^2", "LQR weight on attitude error", non_negative)
-    rate_weight: float = param(1e5, "s^2/rad^2", "weight on rate error", non_negative)
-    modal_weight: float = param(1.0, "1/(kg m^2)", "weight on modal coordinates (vibration)", non_negative)
-    modal_rate_weight: float = param(1e2, "s^2/(kg m^2)", "weight on modal rates", non_negative)
-    torque_weight: float = param(1.0, "1/(N m)^2", "weight on torque", positive)
+    attitude_weight: float = param(1e4, "1/rad^2", "LQR weight on attitude error", between(0, 1e12))
+    rate_weight: float = param(1e5, "s^2/rad^2", "weight on rate error", between(0, 1e12))
+    modal_weight: float = param(1.0, "1/(kg m^2)", "weight on modal coordinates (vibration)",
+                                 between(0, 1e12))
+    modal_rate_weight: float = param(1e2, "s^2/(kg m^2)", "weight on modal rates", between(0, 1e12))
+    torque_weight: float = param(1.0, "1/(N m)^2", "weight on torque", between(1e-12, 1e12))
     integral_weight: float = param(1e2, "1/(rad s)^2", "weight on the attitude-error integral (with integral)",
-                                   non_negative)
+                                   between(0, 1e12))
 
     def __post_init__(self) -> None:
         validate(self)
@@ -98,11 +99,13 @@ class LQRParams(LQRWeights):
     integral: bool = param(False, "", "add attitude-error integral action")
     estimator: str = param("none", "", "state source", choices=ESTIMATORS)
     measure_tip: bool = param(False, "", "Kalman filter also measures the tip deflections")
-    attitude_noise: float = param(1e-5, "rad", "attitude sensor noise (Kalman design)", positive)
-    rate_noise: float = param(1e-6, "rad/s", "rate sensor noise (Kalman design)", positive)
-    tip_noise: float = param(1e-4, "m", "tip sensor noise (Kalman design)", positive)
-    torque_noise: float = param(1e-2, "N m", "torque disturbance (Kalman design)", positive)
-    noise_seed: int | None = param(None, "", "add seeded sensor noise of those levels (Kalman only)", non_negative)
+    attitude_noise: float = param(1e-5, "rad", "attitude sensor noise (Kalman design)",
+                                   between(1e-12, 1))
+    rate_noise: float = param(1e-6, "rad/s", "rate sensor noise (Kalman design)", between(1e-12, 1))
+    tip_noise: float = param(1e-4, "m", "tip sensor noise (Kalman design)", between(1e-12, 1))
+    torque_noise: float = param(1e-2, "N m", "torque disturbance (Kalman design)", between(1e-12, 100))
+    noise_seed: int | None = param(None, "", "add seeded sensor noise of those levels (Kalman only)",
+                                  int_range(0, 2**63 - 1))
     delay_compensation: bool = param(True, "", "with delay_steps > 0, command for the state predicted that many "
                                      "intervals ahead (Smith predictor)")
 

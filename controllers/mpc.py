@@ -35,7 +35,7 @@ import scipy.linalg
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample
-from flexsat.params import int_range, param, positive
+from flexsat.params import between, int_range, param
 
 from .base import Controller
 from .design import StatePredictor, check_delay, design_model, loop_summary
@@ -133,8 +133,8 @@ class MPCParams(LQRWeights):
 
     horizon: int = param(40, "-", "prediction horizon, control steps (at most 100: ~10 ms a solve)",
                          int_range(1, 100))
-    torque_rate_limit: float | None = param(None, "N m/s", "torque-rate limit per axis", positive)
-    tip_bound: float | None = param(None, "m", "bound on |tip deflection|", positive)
+    torque_rate_limit: float | None = param(None, "N m/s", "torque-rate limit per axis", between(1e-6, 1e4))
+    tip_bound: float | None = param(None, "m", "bound on |tip deflection|", between(1e-6, 10))
     solver: str = param("daqp", "", "casadi QP solver", choices=QP_SOLVERS)
     delay_compensation: bool = param(True, "", "with delay_steps > 0, solve from the state predicted that many "
                                      "intervals ahead (Smith predictor)")

@@ -19,8 +19,10 @@ def _profile_rows(rows: tuple[tuple[float, ...], ...]) -> str | None:
     if any(len(r) != 5 for r in rows):
         return "each row must be [t_start, t_end, Tx, Ty, Tz]"
     arr = np.array(rows)
-    if np.any(arr[:, 1] <= arr[:, 0]) or np.any(arr[:, 0] < 0):
-        return "each row needs 0 <= t_start < t_end (s)"
+    if np.any(arr[:, 1] <= arr[:, 0]) or np.any(arr[:, 0] < 0) or np.any(arr[:, 1] > 1e9):
+        return "each row needs 0 <= t_start < t_end <= 1e9 (s)"
+    if np.any(np.abs(arr[:, 2:]) > 1e3):
+        return "each torque Tx, Ty, Tz must be in [-1000, 1000] N m"
     arr = arr[np.argsort(arr[:, 0])]
     if np.any(arr[1:, 0] < arr[:-1, 1] - 1e-12):
         return "rows overlap in time"

@@ -15,7 +15,7 @@ import numpy as np
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample
-from flexsat.params import param, positive, validate
+from flexsat.params import between, param, validate
 from flexsat.rotations import cross3, error_rotvec
 
 from .base import Controller
@@ -36,8 +36,10 @@ class PDParams:
         Closed-loop damping ratio zeta of the rigid design.
     """
 
-    bandwidth: float = param(0.3, "rad/s", "closed-loop bandwidth omega_n of the rigid design", positive)
-    damping_ratio: float = param(0.7, "-", "closed-loop damping ratio of the rigid design", positive)
+    bandwidth: float = param(0.3, "rad/s", "closed-loop bandwidth omega_n of the rigid design",
+                                 between(1e-4, 100))
+    damping_ratio: float = param(0.7, "-", "closed-loop damping ratio of the rigid design",
+                                     between(0.01, 10))
 
     def __post_init__(self) -> None:
         validate(self)

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .dynamics import bortz_rate, generalized_forces, rotate_by_rotvec
-from .params import ParameterError, non_negative, param, positive, validate
+from .params import ParameterError, between, param, validate
 from .reduced import ReducedModel
 
 __all__ = ["Actuators", "ReactionWheels", "WheelDynamics", "pyramid_axes", "ACTUATOR_TYPES"]
@@ -105,11 +105,12 @@ class Actuators:
 
     type: str = param("torque", "", "actuator model", choices=ACTUATOR_TYPES)
     axes: tuple[tuple[float, float, float], ...] = param(pyramid_axes(), "-", "wheel spin axes, body", _axes)
-    wheel_inertia: float = param(0.05, "kg m^2", "rotor inertia about its spin axis", positive)
-    max_torque: float = param(0.25, "N m", "motor torque limit per wheel", positive)
-    max_speed_rpm: float = param(6000.0, "rpm", "wheel speed limit", positive)
-    viscous_friction: float = param(0.0, "N m s/rad", "bearing viscous friction", non_negative)
-    coulomb_friction: float = param(0.0, "N m", "bearing Coulomb friction", non_negative)
+    wheel_inertia: float = param(0.05, "kg m^2", "rotor inertia about its spin axis",
+                                 between(1e-5, 10))
+    max_torque: float = param(0.25, "N m", "motor torque limit per wheel", between(1e-5, 10))
+    max_speed_rpm: float = param(6000.0, "rpm", "wheel speed limit", between(10, 1e5))
+    viscous_friction: float = param(0.0, "N m s/rad", "bearing viscous friction", between(0, 1))
+    coulomb_friction: float = param(0.0, "N m", "bearing Coulomb friction", between(0, 1))
 
     def __post_init__(self) -> None:
         validate(self)

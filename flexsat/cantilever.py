@@ -14,6 +14,7 @@ import numpy as np
 from .assembly import Basis, panel_matrices
 from .classify import dominant_n, family_labels
 from .modes import stiffness_first_eigh
+from .params import require
 from .spacecraft import Spacecraft
 
 __all__ = ["CantileverModes", "solve_cantilever_modes"]
@@ -92,6 +93,7 @@ def solve_cantilever_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7) ->
     mt, nt : int
         Length and width polynomials.
     """
+    require("spacecraft", spacecraft, Spacecraft)
     basis = Basis.build(spacecraft, mt, nt)
     mats = panel_matrices(spacecraft, basis)
     w2, a = stiffness_first_eigh(mats.stiffness, mats.mass)

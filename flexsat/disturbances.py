@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import non_negative, param, positive, validate
+from .params import between, magnitude, param, validate
 from .rotations import quat_to_matrix
 
 __all__ = ["Disturbances", "gravity_gradient", "EARTH_MU", "EARTH_RADIUS"]
@@ -55,11 +55,14 @@ class Disturbances:
         Its frequency, Hz.
     """
 
-    torque: tuple[float, float, float] = param((0.0, 0.0, 0.0), "N m", "constant external torque, body axes")
-    orbit_altitude_km: float | None = param(None, "km", "circular orbit altitude (gravity gradient)", positive)
+    torque: tuple[float, float, float] = param((0.0, 0.0, 0.0), "N m", "constant external torque, body axes",
+                                                  magnitude(10))
+    orbit_altitude_km: float | None = param(None, "km", "circular orbit altitude (gravity gradient)",
+                                                 between(100, 1e6))
     sinusoid_amplitude: tuple[float, float, float] = param((0.0, 0.0, 0.0), "N m",
-                                                           "sinusoidal torque amplitude, body axes")
-    sinusoid_frequency_hz: float = param(0.0, "Hz", "sinusoidal torque frequency", non_negative)
+                                                           "sinusoidal torque amplitude, body axes",
+                                                           magnitude(10))
+    sinusoid_frequency_hz: float = param(0.0, "Hz", "sinusoidal torque frequency", between(0, 500))
 
     def __post_init__(self) -> None:
         validate(self)

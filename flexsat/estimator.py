@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import param, positive, validate
+from .params import between, param, validate
 from .rotations import error_rotvec, quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_matrix
 from .sensors import DEG_PER_H
 
@@ -60,7 +60,8 @@ class Estimator:
     """
 
     type: str = param("truth", "", "attitude estimator", choices=ESTIMATOR_TYPES)
-    initial_bias_sigma_deg_per_h: float = param(5.0, "deg/h", "MEKF initial bias uncertainty, 1 sigma", positive)
+    initial_bias_sigma_deg_per_h: float = param(5.0, "deg/h", "MEKF initial bias uncertainty, 1 sigma",
+                                                 between(0, 1e4, open_lo=True))
 
     def __post_init__(self) -> None:
         validate(self)

@@ -83,6 +83,9 @@ class Hardware:
         if any(extra_torque):
             total = tuple(float(a + b) for a, b in zip(disturbances.torque, extra_torque, strict=True))
             disturbances = dataclasses.replace(disturbances, torque=total)
+        if sensors is not None and estimator.type != "mekf":
+            raise ParameterError("sensors", sensors, "has no effect: only an MEKF reads the sensors; give "
+                                 "estimator=Estimator(type='mekf') (or leave sensors out)")
         wheels = actuators.wheels
         if wheels is not None and opts.method != "nonlinear":
             raise ParameterError("type", actuators.type, "reaction wheels need [simulation] method = 'nonlinear' "

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ParameterError, param, positive, validate
+from .params import ParameterError, between, param, validate
 from .rotations import quat_from_rotvec
 
 __all__ = ["Slew", "ReferenceSample"]
@@ -66,7 +66,7 @@ class Slew:
 
     axis: tuple[float, float, float] = param((0.0, 1.0, 0.0), "-", "slew axis, body frame", _nonzero_axis)
     angle_deg: float = param(30.0, "deg", "slew angle", _angle_range)
-    duration: float = param(75.0, "s", "slew (reference) duration", positive)
+    duration: float = param(75.0, "s", "slew (reference) duration", between(0.01, 1e6))
 
     def __post_init__(self) -> None:
         validate(self)

@@ -32,6 +32,7 @@ import scipy.linalg
 
 from .assembly import Basis, SystemMatrices, system_matrices
 from .classify import ModeLabel, classify
+from .params import require
 from .shapes import ModeShape
 from .spacecraft import Spacecraft
 
@@ -177,6 +178,7 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     -------
     GlobalModes
     """
+    require("spacecraft", spacecraft, Spacecraft)
     if method not in METHODS:
         raise ValueError(f"method={method!r}: must be one of {', '.join(METHODS)}")
     if method == "auto":

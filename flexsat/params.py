@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ParameterError", "param", "validate", "from_table", "describe", "positive", "non_negative", "int_range"]
+__all__ = ["ParameterError", "param", "validate", "from_table", "describe", "positive", "non_negative", "int_range",
+           "between", "magnitude", "require"]
 
 Check = Callable[[Any], "str | None"]
 
@@ -67,7 +68,7 @@ def _show(value: Any) -> str:
 
 def param(default: Any, unit: str, doc: str, check: Check | None = None,
           choices: Any = None) -> Any:
-    """A dataclass field declaring one parameter.
+    """A dataclass field declaring one parameter (once: its default, unit, doc and range).
 
     Parameters
     ----------
@@ -117,7 +118,51 @@ def int_range(lo: int, hi: int) -> Check:
     lo, hi : int
         The bounds, inclusive.
     """
-    return lambda v: None if lo <= v <= hi else f"must be in {lo}..{hi}"
+    def check(value: Any) -> str | None:
+        return None if lo <= value <= hi else f"must be in {lo}..{hi}"
+
+    check.range = (lo, hi, False)  # type: ignore[attr-defined]
+    return check
+
+
+def between(lo: float, hi: float, open_lo: bool = False) -> Check:
+    """A check: every number in [lo, hi] (or (lo, hi] with ``open_lo``): a physical range, not a sign.
+
+    The bounds are what a spacecraft can have, generously: a value beyond them is a typing error
+    (a unit, a sign, an exponent), and keeps ``math.sin``, ``int()``, buffer sizes and squares in
+    the numbers they can take. The range is listed by :func:`describe`.
+
+    Parameters
+    ----------
+    lo, hi : float
+        The bounds, in the parameter's unit.
+    open_lo : bool
+        Exclude ``lo`` itself (e.g. a rate that must be > 0).
+
+    >>> between(0, 10, open_lo=True)(0.0)
+    'must be in (0, 10]'
+    >>> between(-1, 1)((0.5, -0.5, 0.0)) is None
+    True
+    """
+    text = f"must be in {'(' if open_lo else '['}{lo:g}, {hi:g}]"
+
+    def check(value: Any) -> str | None:
+        ok = all((v > lo if open_lo else v >= lo) and v <= hi for v in _flat(value))
+        return None if ok else text
+
+    check.range = (lo, hi, open_lo)  # type: ignore[attr-defined]
+    return check
+
+
+def magnitude(hi: float) -> Check:
+    """A check: every component of a signed value (a torque, a rate) in [-hi, hi].
+
+    Parameters
+    ----------
+    hi : float
+        The largest magnitude, in the parameter's unit.
+    """
+    return between(-hi, hi)
 
 
 def open_unit_interval(value: Any) -> str | None:
@@ -254,6 +299,37 @@ def _doc(f: dataclasses.Field) -> str:
     return f.metadata["doc"] + (f", {unit}" if unit and unit != "-" else "")
 
 
+def require(name: str, value: Any, kind: type | tuple[type, ...], optional: bool = False) -> None:
+    """Check a public function's argument type at the boundary (not deep inside, as an AttributeError).
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, as the caller wrote it.
+    value : object
+    kind : type or tuple of type
+        What is accepted.
+    optional : bool
+        Accept None too.
+
+    Raises
+    ------
+    ParameterError
+        Naming the argument, the value and the type expected.
+
+    >>> require("spacecraft", "x", int)
+    Traceback (most recent call last):
+    ...
+    flexsat.params.ParameterError: spacecraft = 'x': must be a int, not str
+    """
+    if optional and value is None:
+        return
+    if not isinstance(value, kind):
+        names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
+        raise ParameterError(name, value, f"must be a {names}{' or None' if optional else ''}, "
+                                          f"not {type(value).__name__}")
+
+
 def field_names(cls: type) -> tuple[str, ...]:
     """The declared parameter names of a parameter set class, in order."""
     return tuple(f.name for f in dataclasses.fields(cls) if "unit" in f.metadata)
@@ -306,7 +382,8 @@ def describe(cls: type) -> list[dict[str, Any]]:
         if "unit" in f.metadata:
             choices = f.metadata["choices"]
             out.append({"name": f.name, "default": f.default, "unit": f.metadata["unit"],
-                        "doc": f.metadata["doc"], "choices": tuple(choices) if choices is not None else None})
+                        "doc": f.metadata["doc"], "choices": tuple(choices) if choices is not None else None,
+                        "range": getattr(f.metadata["check"], "range", None)})
     return out
 
 

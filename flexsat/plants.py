@@ -32,7 +32,7 @@ from scipy.integrate import solve_ivp
 from .actuators import RPM, WheelDynamics
 from .dynamics import NonlinearDynamics, zoh_matrices
 from .interface import Measurement
-from .params import ParameterError, param, validate
+from .params import ParameterError, magnitude, param, validate
 from .reduced import ReducedModel
 from .rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
 
@@ -61,11 +61,15 @@ class InitialState:
     attitude_deg: tuple[float, float, float] = param((0.0, 0.0, 0.0), "deg", "initial attitude (rotation vector)",
                                                      lambda v: None if np.linalg.norm(v) <= 180.0 else
                                                      "must have |attitude_deg| <= 180 deg")
-    body_rate: tuple[float, float, float] = param((0.0, 0.0, 0.0), "rad/s", "initial body rates")
-    velocity: tuple[float, float, float] = param((0.0, 0.0, 0.0), "m/s", "initial hub velocity, body axes")
-    modal: tuple[float, ...] | None = param(None, "kg^1/2 m", "initial modal coordinates, one per mode")
-    modal_rate: tuple[float, ...] | None = param(None, "kg^1/2 m/s", "initial modal rates, one per mode")
-    wheel_speed_rpm: tuple[float, ...] | None = param(None, "rpm", "initial wheel speeds, one per wheel")
+    body_rate: tuple[float, float, float] = param((0.0, 0.0, 0.0), "rad/s", "initial body rates", magnitude(1))
+    velocity: tuple[float, float, float] = param((0.0, 0.0, 0.0), "m/s", "initial hub velocity, body axes",
+                                                  magnitude(100))
+    modal: tuple[float, ...] | None = param(None, "kg^1/2 m", "initial modal coordinates, one per mode",
+                                              magnitude(10))
+    modal_rate: tuple[float, ...] | None = param(None, "kg^1/2 m/s", "initial modal rates, one per mode",
+                                                   magnitude(100))
+    wheel_speed_rpm: tuple[float, ...] | None = param(None, "rpm", "initial wheel speeds, one per wheel",
+                                                        magnitude(1e5))
 
     def __post_init__(self) -> None:
         validate(self)

@@ -30,7 +30,7 @@ import numpy as np
 from .assembly import RIGID_NAMES
 from .modal_identities import select_by_inertia_fraction
 from .modes import MAX_TERMS, GlobalModes, solve_global_modes
-from .params import ParameterError, int_range, open_unit_interval, param, validate
+from .params import ParameterError, int_range, open_unit_interval, param, require, validate
 
 __all__ = ["ReducedModel", "reduced_model", "first_order", "ModelSpec", "TIP_POINTS"]
 
@@ -371,6 +371,9 @@ def reduced_model(
         Keep modes (lowest first) until this fraction (0 < f < 1) of the panels' mass and inertia
         about the x and y axes is captured (see :mod:`flexsat.modal_identities`).
     """
+    from .modes import GlobalModes
+
+    require("modes", modes, GlobalModes)
     available = modes.omega.size
     if n_modes is not None and inertia_fraction is not None:
         raise ValueError("n_modes and inertia_fraction: give one or the other, not both")

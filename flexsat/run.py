@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from .modes import GlobalModes
-from .params import ParameterError
+from .params import ParameterError, require
 from .reduced import ReducedModel
 from .result import Metrics, SimulationResult
 from .scenario import Scenario, ScenarioError
@@ -37,9 +38,10 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
     if sim.method == "nonlinear" and sim.integrator in EXPLICIT:
         cost = explicit_seconds(model, loop.dt, int(round(scenario.t_final / loop.dt)))
         if SLOW_RUN_SECONDS < cost <= MAX_EXPLICIT_SECONDS:  # beyond, simulate refuses it as stiff
+            top = model.omega.max(initial=0.0) / (2 * np.pi)  # a rigid model (modes = 0) has none
             out.append(f"the nonlinear run is estimated at {cost / 60:.3g} min with {sim.integrator} (highest kept "
-                       f"mode {model.omega.max() / (2 * np.pi):.3g} Hz sets its step); integrator = 'Radau' or "
-                       "method = 'linear' is faster for a stiff model")
+                       f"mode {top:.3g} Hz sets its step); integrator = 'Radau' or method = 'linear' is faster for a "
+                       "stiff model")
     wheels = scenario.actuators.wheels
     slew = scenario.maneuver
     if slew is None:
@@ -180,6 +182,13 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
         Called with each warning as it is found (before the run for what the reference asks,
         after it for what the run did not meet); all are also in ``RunOutput.warnings``.
     """
+    if isinstance(scenario, (str, os.PathLike)):
+        raise ParameterError("scenario", scenario, "must be a Scenario, not a file name: "
+                             "run_scenario(load_scenario(path))")
+    require("scenario", scenario, Scenario)
+    for name, fn in (("progress", progress), ("warn", warn)):
+        if fn is not None and not callable(fn):
+            raise ParameterError(name, fn, "must be a callable or None")
     modes, model = build_model(scenario)
     design = build_model(scenario, design=True)[1] if scenario.design is not None else None
     early = preflight_warnings(scenario, model)
@@ -187,13 +196,12 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
         for text in early:
             warn(text)
     controller = scenario.controller.build()
-    loop, sim = scenario.controller.loop, scenario.simulation
-    result = simulate(model, controller, scenario.maneuver, scenario.t_final, loop.rate_hz, loop.torque_limit,
-                      method=sim.method, initial=scenario.initial, integrator=sim.integrator, rtol=sim.rtol,
-                      atol=sim.atol, disturbance_torque=sim.disturbance_torque, progress=progress,
-                      design_model=design, compile=sim.compile, delay_steps=loop.delay_steps,
-                      actuators=scenario.actuators, sensors=scenario.sensors, estimator=scenario.estimator,
-                      disturbances=scenario.disturbances)
+    try:
+        result = _simulate(scenario, model, controller, design, progress)
+    except RuntimeError as exc:
+        if "no longer finite" not in str(exc):
+            raise
+        raise RuntimeError(f"{scenario.source}: {exc}; the keys that drive the state: {_drivers(scenario)}") from None
     window = scenario.output.window
     metrics = result.metrics(scenario.output.pointing_tolerance_deg, window)
     late = run_warnings(scenario, result, metrics)
@@ -201,3 +209,32 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
         for text in late:
             warn(text)
     return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late))
+
+
+def _simulate(scenario: Scenario, model: ReducedModel, controller, design, progress) -> SimulationResult:
+    loop, sim = scenario.controller.loop, scenario.simulation
+    return simulate(model, controller, scenario.maneuver, scenario.t_final, loop.rate_hz, loop.torque_limit,
+                    method=sim.method, initial=scenario.initial, integrator=sim.integrator, rtol=sim.rtol,
+                    atol=sim.atol, disturbance_torque=sim.disturbance_torque, progress=progress,
+                    design_model=design, compile=sim.compile, delay_steps=loop.delay_steps,
+                    actuators=scenario.actuators, estimator=scenario.estimator,
+                    sensors=scenario.sensors if scenario.estimator.type == "mekf" else None,
+                    disturbances=scenario.disturbances)
+
+
+#: The keys whose size drives the state, by section (named when an integration fails).
+DRIVERS = {"disturbances": ("torque", "sinusoid_amplitude"), "initial": ("body_rate", "modal", "modal_rate"),
+           "actuators": ("wheel_inertia", "max_torque"), "controller": ("torque_limit", "rate_hz")}
+
+
+def _drivers(scenario: Scenario) -> str:
+    """The DRIVERS keys this scenario sets away from their defaults (or all of them), as text."""
+    from .scenario import default_scenario
+
+    default = default_scenario()
+    found = []
+    for section, keys in DRIVERS.items():
+        ours = scenario.controller.loop if section == "controller" else getattr(scenario, section)
+        base = default.controller.loop if section == "controller" else getattr(default, section)
+        found += [f"[{section}] {k} = {getattr(ours, k)!r}" for k in keys if getattr(ours, k) != getattr(base, k)]
+    return ", ".join(found) or ", ".join(f"[{s}] {'/'.join(k)}" for s, k in DRIVERS.items())

@@ -49,10 +49,10 @@ from .dispersions import Dispersions
 from .disturbances import Disturbances
 from .estimator import Estimator
 from .maneuver import Slew
-from .params import ParameterError, as_dict, field_names, from_table, param, positive, unknown_key, validate
+from .params import ParameterError, as_dict, between, field_names, from_table, param, unknown_key, validate
 from .plants import InitialState
 from .reduced import ModelSpec
-from .sensors import Sensors
+from .sensors import Sensors, star_tracker_period
 from .simulator import ControlLoop, SimulationOptions
 from .spacecraft import PARAMETERS, Spacecraft
 
@@ -76,7 +76,9 @@ def _show(value: Any) -> str:
 
 
 def _window(value: tuple[float, float]) -> str | None:
-    return None if value[0] < value[1] else "must be [t_start, t_end] with t_start < t_end (s)"
+    if not 0 <= value[0] < value[1] <= 1e9:
+        return "must be [t_start, t_end] with 0 <= t_start < t_end <= 1e9 (s)"
+    return None
 
 
 @dataclass(frozen=True)
@@ -91,7 +93,7 @@ class OutputSpec:
         [t_start, t_end] of the RMS pointing-error window, s (default: after the maneuver).
     """
 
-    pointing_tolerance_deg: float = param(0.01, "deg", "settling tolerance", positive)
+    pointing_tolerance_deg: float = param(0.01, "deg", "settling tolerance", between(0, 180, open_lo=True))
     window: tuple[float, float] | None = param(None, "s", "[t_start, t_end] of the RMS window "
                                                "(default: after the maneuver)", _window)
 
@@ -291,17 +293,98 @@ HARDWARE_SECTIONS = ("initial", "actuators", "sensors", "estimator", "disturbanc
 TOP_LEVEL = ("name", "description", *SECTIONS, "design", "dispersions")
 
 
-def _cross_check(sections: dict[str, Any]) -> str | None:
+def _kalman_off(s: dict[str, Any]) -> str | None:
+    p = s["controller"].params
+    if getattr(p, "estimator", "kalman") != "kalman":
+        return "the LQR's Kalman filter is off ([controller] estimator = 'none'); set estimator = 'kalman'"
+    return None
+
+
+#: Keys a file may give that cannot take effect, in one table: (section, keys, why(sections) -> the
+#: reason, or None while they take effect). A key of the table given in a file while its reason
+#: holds is refused, naming the section and key (:func:`_ineffective`).
+INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | None]], ...] = (
+    ("actuators", ("axes", "wheel_inertia", "max_torque", "max_speed_rpm", "viscous_friction", "coulomb_friction"),
+     lambda s: None if s["actuators"].type == "reaction_wheels" else
+     "type = 'torque' applies the command to the hub and has no wheels; set type = 'reaction_wheels'"),
+    ("estimator", ("initial_bias_sigma_deg_per_h",),
+     lambda s: None if s["estimator"].type == "mekf" else "type = 'truth' runs no filter; set type = 'mekf'"),
+    ("simulation", ("integrator", "rtol", "atol", "compile"),
+     lambda s: "method = 'linear' integrates the linear model exactly, with no integrator"
+     if s["simulation"].method == "linear" else None),
+    ("simulation", ("rtol", "atol"),
+     lambda s: "integrator = 'exp-rk4' has a fixed step (the tolerances are solve_ivp's); set a solve_ivp "
+     "integrator (e.g. 'DOP853')" if s["simulation"].integrator == "exp-rk4" else None),
+    ("simulation", ("compile",),
+     lambda s: None if s["simulation"].integrator == "exp-rk4" else "only integrator = 'exp-rk4' is compiled"),
+    ("controller", ("integral_weight",),
+     lambda s: None if getattr(s["controller"].params, "integral", True) else
+     "integral = false has no integral state; set integral = true"),
+    ("controller", ("measure_tip", "attitude_noise", "rate_noise", "tip_noise", "torque_noise"), _kalman_off),
+    ("controller", ("tip_noise",),
+     lambda s: None if getattr(s["controller"].params, "measure_tip", True) else
+     "measure_tip = false measures no tip; set measure_tip = true"),
+    ("controller", ("delay_compensation",),
+     lambda s: None if s["controller"].loop.delay_steps else "delay_steps = 0: there is no delay to compensate"),
+    ("disturbances", ("sinusoid_amplitude",),
+     lambda s: "sinusoid_frequency_hz = 0: A sin(0) is no torque; give the frequency (a constant torque is "
+     "[disturbances] torque)" if s["disturbances"].sinusoid_frequency_hz == 0 else None),
+    ("disturbances", ("sinusoid_frequency_hz",),
+     lambda s: None if any(s["disturbances"].sinusoid_amplitude) else
+     "sinusoid_amplitude is zero: there is no sinusoid; give its amplitude"),
+)
+
+
+def _ineffective(data: Mapping[str, Any], sections: dict[str, Any]) -> str | None:
+    """The first key the file gives that cannot take effect (the :data:`INACTIVE` table), or None."""
+    for section, keys, why in INACTIVE:
+        table = data.get(section, {})
+        given = [k for k in keys if k in table]
+        if given:
+            reason = why(sections)
+            if reason:
+                return (f"[{section}] {given[0]} = {_show(table[given[0]])}: has no effect: {reason} "
+                        f"(or remove {given[0]})")
+    return None
+
+
+def _star_tracker_check(sections: dict[str, Any], t_final: float) -> str | None:
+    """The star tracker against the loop: its rate a divisor of the controller rate (it reports every
+    whole number of control intervals), and a first attitude that arrives within the run."""
+    sensors, rate = sections["sensors"], sections["controller"].loop.rate_hz
+    key = f"[sensors] star_tracker_rate_hz = {sensors.star_tracker_rate_hz:g}"
+    try:
+        steps = star_tracker_period(sensors.star_tracker_rate_hz, rate)
+    except ParameterError as exc:
+        return f"{key}: {exc.reason.replace('the controller rate', 'the [controller] rate_hz')}"
+    dt = 1.0 / rate
+    delay = int(round(sensors.star_tracker_delay_s / dt))
+    first = max(steps, -(-delay // steps) * steps) * dt  # the first attitude the filter folds in, s
+    if first >= t_final:
+        return (f"{key}: its first attitude (delay {sensors.star_tracker_delay_s:g} s) arrives at t = {first:g} s, "
+                f"not before the run ends (t_final = {t_final:g} s): the MEKF would fly on the gyro alone")
+    return None
+
+
+def _cross_check(sections: dict[str, Any], t_final: float) -> str | None:
     """What two sections say against each other (known before any model is built), or None."""
     initial, actuators = sections["initial"], sections["actuators"]
     wheels = len(actuators.axes) if actuators.type == "reaction_wheels" else 0
     if initial.wheel_speed_rpm is not None and len(initial.wheel_speed_rpm) != wheels:
         return (f"[initial] wheel_speed_rpm = {list(initial.wheel_speed_rpm)}: need {wheels} values, one per "
                 "[actuators] wheel" + ("" if wheels else " (there are none: type = 'torque')"))
+    if initial.wheel_speed_rpm is not None and max(map(abs, initial.wheel_speed_rpm)) > actuators.max_speed_rpm:
+        return (f"[initial] wheel_speed_rpm = {list(initial.wheel_speed_rpm)}: beyond the [actuators] max_speed_rpm "
+                f"({actuators.max_speed_rpm:g} rpm)")
     rate = sections["controller"].loop.rate_hz
-    if sections["estimator"].type == "mekf" and sections["sensors"].star_tracker_rate_hz > rate:
-        return (f"[sensors] star_tracker_rate_hz = {sections['sensors'].star_tracker_rate_hz:g}: must be <= the "
-                f"[controller] rate_hz ({rate:g} Hz)")
+    if sections["estimator"].type == "mekf":
+        problem = _star_tracker_check(sections, t_final)
+        if problem:
+            return problem
+    f = sections["disturbances"].sinusoid_frequency_hz
+    if f > rate / 2:
+        return (f"[disturbances] sinusoid_frequency_hz = {f:g}: above half the [controller] rate_hz ({rate:g} Hz); "
+                "the torque is held over each control interval, so it would alias to another frequency")
     modes = sections["model"].modes
     for key in ("modal", "modal_rate"):
         values = getattr(initial, key)
@@ -364,7 +447,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     if sections["actuators"].wheels is not None and sections["simulation"].method != "nonlinear":
         raise ScenarioError(f"{source}: [actuators] type = 'reaction_wheels' needs [simulation] method = "
                             "'nonlinear' (the linear model has no wheel states)")
-    problem = _cross_check(sections)
+    t_final = (sections["simulation"].t_final if sections["simulation"].t_final is not None
+               else sections["maneuver"].duration + 60.0)
+    problem = _cross_check(sections, t_final) or _ineffective(data, sections)
     if problem:
         raise ScenarioError(f"{source}: {problem}")
     if sections["estimator"].type == "truth" and "sensors" in data:
@@ -395,6 +480,9 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     ----------
     path : str or path-like
     """
+    if not isinstance(path, (str, os.PathLike)):
+        raise ScenarioError(f"path = {_show(path)}: must be a str or path-like naming a scenario TOML file, "
+                            f"not {type(path).__name__}")
     path = Path(path)
     try:
         if not stat.S_ISREG(path.stat().st_mode):

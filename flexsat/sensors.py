@@ -31,10 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ParameterError, non_negative, param, positive, validate
+from .params import ParameterError, between, int_range, magnitude, param, validate
 from .rotations import quat_from_rotvec, quat_multiply
 
-__all__ = ["Sensors", "SensorSuite"]
+__all__ = ["Sensors", "SensorSuite", "star_tracker_period"]
 
 DEG_PER_H = math.radians(1.0) / 3600.0  # rad/s
 ARW_UNIT = math.radians(1.0) / 60.0  # deg/sqrt(h) -> rad/sqrt(s)
@@ -65,15 +65,19 @@ class Sensors:
         Seed of the noise.
     """
 
-    star_tracker_noise_deg: float = param(0.002, "deg", "star tracker noise, 1 sigma per axis", positive)
-    star_tracker_rate_hz: float = param(5.0, "Hz", "star tracker update rate", positive)
-    star_tracker_delay_s: float = param(0.0, "s", "star tracker measurement age", non_negative)
-    gyro_bias_deg_per_h: tuple[float, float, float] = param((1.0, -0.5, 0.8), "deg/h", "initial gyro bias per axis")
-    gyro_arw_deg_per_sqrt_h: float = param(0.01, "deg/sqrt(h)", "gyro angle random walk", non_negative)
+    star_tracker_noise_deg: float = param(0.002, "deg", "star tracker noise, 1 sigma per axis",
+                                          between(0, 10, open_lo=True))
+    star_tracker_rate_hz: float = param(5.0, "Hz", "star tracker update rate (a divisor of the "
+                                        "controller rate)", between(1e-3, 1000))
+    star_tracker_delay_s: float = param(0.0, "s", "star tracker measurement age", between(0, 60))
+    gyro_bias_deg_per_h: tuple[float, float, float] = param((1.0, -0.5, 0.8), "deg/h", "initial gyro bias per axis",
+                                                          magnitude(3600))
+    gyro_arw_deg_per_sqrt_h: float = param(0.01, "deg/sqrt(h)", "gyro angle random walk", between(0, 10))
     gyro_rrw_deg_per_h_per_sqrt_h: float = param(0.01, "deg/h/sqrt(h)", "gyro rate random walk (bias "
-                                                 "instability)", non_negative)
-    gyro_scale_factor_ppm: tuple[float, float, float] = param((0.0, 0.0, 0.0), "ppm", "gyro scale-factor error")
-    seed: int = param(0, "", "noise seed", non_negative)
+                                                 "instability)", between(0, 100))
+    gyro_scale_factor_ppm: tuple[float, float, float] = param((0.0, 0.0, 0.0), "ppm", "gyro scale-factor error",
+                                                            magnitude(1e4))
+    seed: int = param(0, "", "noise seed", int_range(0, 2**63 - 1))
 
     def __post_init__(self) -> None:
         validate(self)
@@ -94,6 +98,36 @@ class Sensors:
         return self.gyro_rrw_deg_per_h_per_sqrt_h * RRW_UNIT
 
 
+def star_tracker_period(rate_hz: float, loop_rate_hz: float) -> int:
+    """The star tracker's period in control intervals, k = loop rate / star tracker rate, a whole
+    number: the tracker reports at control instants, so it flies at loop_rate / k Hz exactly.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Star tracker rate, Hz.
+    loop_rate_hz : float
+        Controller rate, Hz.
+
+    Raises
+    ------
+    ParameterError
+        Above the loop rate, or not a divisor of it (naming the two nearest that are).
+
+    >>> star_tracker_period(2.0, 10.0)
+    5
+    """
+    if rate_hz > loop_rate_hz * (1 + 1e-9):
+        raise ParameterError("star_tracker_rate_hz", rate_hz, f"must be <= the controller rate ({loop_rate_hz:g} Hz)")
+    period = loop_rate_hz / rate_hz
+    if abs(period - round(period)) > 1e-9 * period:
+        lo, hi = math.floor(period), math.ceil(period)
+        raise ParameterError("star_tracker_rate_hz", rate_hz, f"must divide the controller rate: the tracker reports "
+                             f"every whole number k of control intervals, at {loop_rate_hz:g}/k Hz; the nearest are "
+                             f"{loop_rate_hz / hi:.4g} and {loop_rate_hz / lo:.4g} Hz")
+    return int(round(period))
+
+
 class SensorSuite:
     """The sensors of one run: draws the gyro and star tracker outputs from the true state.
 
@@ -105,14 +139,11 @@ class SensorSuite:
     """
 
     def __init__(self, sensors: Sensors, dt: float) -> None:
-        if sensors.star_tracker_rate_hz > 1.0 / dt * (1 + 1e-9):
-            raise ParameterError("star_tracker_rate_hz", sensors.star_tracker_rate_hz,
-                                 f"must be <= the controller rate ({1.0 / dt:g} Hz)")
+        self.period = star_tracker_period(sensors.star_tracker_rate_hz, 1.0 / dt)
         self.spec, self.dt = sensors, float(dt)
         self.rng = np.random.default_rng(sensors.seed)
         self.bias = np.array(sensors.gyro_bias_deg_per_h) * DEG_PER_H
         self.scale = 1.0 + 1e-6 * np.array(sensors.gyro_scale_factor_ppm)
-        self.period = max(1, int(round(1.0 / (sensors.star_tracker_rate_hz * dt))))
         self.delay = int(round(sensors.star_tracker_delay_s / dt))
         self.history: deque[np.ndarray] = deque(maxlen=self.delay + 1)  # true attitudes, oldest first
 

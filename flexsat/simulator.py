@@ -26,7 +26,7 @@ from .estimator import Estimator
 from .hardware import Hardware
 from .interface import ControlContext, Controller
 from .maneuver import ReferenceSample, Slew
-from .params import int_range, param, positive, validate
+from .params import ParameterError, between, int_range, magnitude, param, require, validate
 from .plants import PLANTS, InitialState, WheelPlant, measurement
 from .reduced import ReducedModel
 from .result import SimulationResult
@@ -70,9 +70,8 @@ class ControlLoop:
         intervals late (0: at once); the controllers' stability checks include it.
     """
 
-    rate_hz: float = param(10.0, "Hz", "controller rate (at most 1000 Hz)", lambda v: positive(v) or (
-        None if v <= MAX_RATE_HZ else f"must be <= {MAX_RATE_HZ:g} Hz"))
-    torque_limit: float | tuple[float, float, float] = param(1.0, "N m", "per-axis torque limit", positive)
+    rate_hz: float = param(10.0, "Hz", "controller rate (at most 1000 Hz)", between(0.01, MAX_RATE_HZ))
+    torque_limit: float | tuple[float, float, float] = param(1.0, "N m", "per-axis torque limit", between(1e-6, 1e3))
     delay_steps: int = param(0, "-", "control intervals between a command and its application",
                              int_range(0, MAX_DELAY_STEPS))
 
@@ -110,7 +109,8 @@ class SimulationOptions:
         size is cached), "always" or "never" (casadi's interpreter).
     """
 
-    t_final: float | None = param(None, "s", "run length (default: maneuver duration + 60 s)", positive)
+    t_final: float | None = param(None, "s", "run length (default: maneuver duration + 60 s)",
+                                    between(0, 1e9, open_lo=True))
     method: str = param("nonlinear", "", "plant model", choices=PLANTS)
     integrator: str = param("exp-rk4", "", "nonlinear plant's integrator: exp-rk4 (compiled, exponential "
                             "split) or a solve_ivp method (the reference)", choices=INTEGRATORS)
@@ -119,12 +119,30 @@ class SimulationOptions:
     atol: float = param(1e-12, "-", "solve_ivp absolute tolerance", lambda v: None if 0 < v <= 1.0 else
                         "must be in (0, 1]")
     disturbance_torque: tuple[float, float, float] = param((0.0, 0.0, 0.0), "N m",
-                                                           "constant external torque on the hub, body axes")
+                                                           "constant external torque on the hub, body axes",
+                                                           magnitude(10))
     compile: str = param("auto", "", "exp-rk4: compile the stepper to C (auto: when the run repays it or it is "
                          "cached)", choices=("auto", "always", "never"))
 
     def __post_init__(self) -> None:
         validate(self)
+
+
+def _check_types(model, controller, maneuver, initial, progress, design_model, actuators, sensors, estimator,
+                 disturbances) -> None:
+    """``simulate``'s arguments by type, at the boundary (a ParameterError naming the argument)."""
+    require("model", model, ReducedModel)
+    if not (callable(controller) and callable(getattr(controller, "reset", None))):
+        raise ParameterError("controller", controller, "must be a controller: reset(context) and "
+                             "__call__(t, measurement, reference) (see flexsat.interface.Controller)")
+    require("maneuver", maneuver, Slew, optional=True)
+    require("initial", initial, InitialState, optional=True)
+    require("design_model", design_model, ReducedModel, optional=True)
+    for name, value, kind in (("actuators", actuators, Actuators), ("sensors", sensors, Sensors),
+                              ("estimator", estimator, Estimator), ("disturbances", disturbances, Disturbances)):
+        require(name, value, kind, optional=True)
+    if progress is not None and not callable(progress):
+        raise ParameterError("progress", progress, "must be a callable progress(done, total) or None")
 
 
 def simulate(
@@ -202,6 +220,8 @@ def simulate(
     -------
     SimulationResult
     """
+    _check_types(model, controller, maneuver, initial, progress, design_model, actuators, sensors, estimator,
+                 disturbances)
     loop = ControlLoop(rate_hz, torque_limit, delay_steps)
     opts = SimulationOptions(t_final, method, integrator, rtol, atol, (0.0, 0.0, 0.0), compile)
     hw = Hardware.build(model, opts, loop, actuators, sensors, estimator, disturbances, disturbance_torque)

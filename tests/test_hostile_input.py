@@ -239,3 +239,127 @@ def test_ctrl_c_while_the_workers_start_prints_one_line(campaign_folder, tmp_pat
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and err == "flexsat: interrupted\n", err
+
+
+# ------------------------------------------------------------------ 3. settings that silently do nothing
+# ------------------------------------------------------------------ 4. bounds that check sign only
+
+MEKF = "[estimator]\ntype = 'mekf'\n"
+WHEELS = "[simulation]\nt_final = 1\n[actuators]\ntype = 'reaction_wheels'\n"
+
+
+@pytest.mark.parametrize("content,needle", [
+    # inactive sections' keys
+    ("[actuators]\nwheel_inertia = 0.1\n", "[actuators] wheel_inertia = 0.1: has no effect: type = 'torque'"),
+    ("[actuators]\ntype = 'torque'\nmax_speed_rpm = 3000\n", "[actuators] max_speed_rpm = 3000: has no effect"),
+    ("[estimator]\ninitial_bias_sigma_deg_per_h = 3\n", "[estimator] initial_bias_sigma_deg_per_h = 3: has no effect"),
+    ("[simulation]\nintegrator = 'DOP853'\nmethod = 'linear'\n", "[simulation] integrator = 'DOP853': has no effect"),
+    ("[simulation]\nrtol = 1e-6\n", "[simulation] rtol = 1e-06: has no effect: integrator = 'exp-rk4'"),
+    ("[controller]\nintegral_weight = 5\n", "[controller] integral_weight = 5: has no effect: integral = false"),
+    ("[controller]\nattitude_noise = 1e-4\n", "[controller] attitude_noise = 0.0001: has no effect"),
+    ("[controller]\ndelay_compensation = false\n", "[controller] delay_compensation = False: has no effect"),
+    ("[disturbances]\nsinusoid_amplitude = [0, 0.01, 0]\n", "[disturbances] sinusoid_amplitude = [0, 0.01, 0]: has no "
+     "effect: sinusoid_frequency_hz = 0"),
+    ("[disturbances]\nsinusoid_frequency_hz = 0.1\n", "[disturbances] sinusoid_frequency_hz = 0.1: has no effect"),
+    # sensors that never report, rates that do not divide the loop rate
+    (MEKF + "[sensors]\nstar_tracker_rate_hz = 3\n", "[sensors] star_tracker_rate_hz = 3: must divide the [controller] "
+     "rate_hz: the tracker reports every whole number k of control intervals, at 10/k Hz; the nearest are 2.5 and "
+     "3.333 Hz"),
+    (MEKF + "[sensors]\nstar_tracker_rate_hz = 0.5\n[simulation]\nt_final = 1.5\n",
+     "[sensors] star_tracker_rate_hz = 0.5: its first attitude (delay 0 s) arrives at t = 2 s"),
+    (MEKF + "[sensors]\nstar_tracker_delay_s = 5\n[simulation]\nt_final = 4\n", "arrives at t = 5 s"),
+    ("[disturbances]\nsinusoid_amplitude = [0, 0.01, 0]\nsinusoid_frequency_hz = 8\n",
+     "[disturbances] sinusoid_frequency_hz = 8: above half the [controller] rate_hz"),
+    # physical ranges, not signs (the issue's overflow and domain errors)
+    (MEKF + "[sensors]\nstar_tracker_rate_hz = 1e-308\n", "[sensors] star_tracker_rate_hz = 1e-308: must be in [0.001, 1000]"),
+    (MEKF + "[sensors]\nstar_tracker_delay_s = 1e30\n", "[sensors] star_tracker_delay_s = 1e+30: must be in [0, 60]"),
+    (MEKF + "[sensors]\nstar_tracker_noise_deg = 1e308\n", "[sensors] star_tracker_noise_deg = 1e+308"),
+    (MEKF + "[sensors]\ngyro_arw_deg_per_sqrt_h = 1e308\n", "[sensors] gyro_arw_deg_per_sqrt_h = 1e+308"),
+    ("[estimator]\ntype = 'mekf'\ninitial_bias_sigma_deg_per_h = 1e300\n",
+     "[estimator] initial_bias_sigma_deg_per_h = 1e+300: must be in (0, 10000]"),
+    ("[disturbances]\ntorque = [0, 1e6, 0]\n", "[disturbances] torque = [0, 1000000.0, 0]: must be in [-10, 10]"),
+    ("[initial]\nbody_rate = [0, 100, 0]\n", "[initial] body_rate = [0, 100, 0]: must be in [-1, 1]"),
+    (WHEELS + "wheel_inertia = 1e-12\n", "[actuators] wheel_inertia = 1e-12: must be in [1e-05, 10]"),
+    (WHEELS + "wheel_inertia = 1e12\n", "[actuators] wheel_inertia = 1000000000000.0: must be in [1e-05, 10]"),
+    (WHEELS + "max_speed_rpm = 1e-300\n", "[actuators] max_speed_rpm = 1e-300: must be in [10, 100000]"),
+    (WHEELS + "[initial]\nwheel_speed_rpm = [6e6, 0, 0, 0]\n", "[initial] wheel_speed_rpm = [6000000.0, 0, 0, 0]"),
+    (WHEELS + "max_speed_rpm = 3000\n[initial]\nwheel_speed_rpm = [4000, 0, 0, 0]\n",
+     "[initial] wheel_speed_rpm = [4000.0, 0.0, 0.0, 0.0]: beyond the [actuators] max_speed_rpm (3000 rpm)"),
+    ("[controller]\ntorque_limit = 1e-300\n", "[controller] torque_limit = 1e-300"),
+    ("[controller]\nrate_hz = 1e-300\n", "[controller] rate_hz = 1e-300: must be in [0.01, 1000]"),
+    ("[maneuver]\nduration = 1e300\n", "[maneuver] duration = 1e+300"),
+])
+def test_a_setting_that_cannot_take_effect_or_is_out_of_range_is_refused(content, needle, tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(content)
+    assert main(["simulate", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = _one_line(capsys)
+    assert err.startswith(f"flexsat: error: {path}: ") and needle in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_star_tracker_flies_at_the_rate_the_file_names():
+    """10 Hz loop, 2.5 Hz tracker: a fix every 4th control instant, 25 in 10 s (k = 4, 8, ..., 100)."""
+    from flexsat.sensors import Sensors, SensorSuite
+
+    suite = SensorSuite(Sensors(star_tracker_rate_hz=2.5), dt=0.1)
+    fixes = [k for k in range(1, 101) if suite.star_tracker(k, [0.0, 0.0, 0.0, 1.0]) is not None]
+    assert suite.period == 4 and fixes == list(range(4, 101, 4))
+
+
+def test_every_section_key_declares_a_physical_range_or_a_choice():
+    """Each numeric key of the hardware, loop, maneuver and output sections has both bounds (a sign
+    alone is not a range): declared once, with its unit, and listed by describe()."""
+    from flexsat.actuators import Actuators
+    from flexsat.disturbances import Disturbances
+    from flexsat.estimator import Estimator
+    from flexsat.maneuver import Slew
+    from flexsat.params import describe
+    from flexsat.plants import InitialState
+    from flexsat.scenario import OutputSpec
+    from flexsat.sensors import Sensors
+    from flexsat.simulator import ControlLoop, SimulationOptions
+
+    exempt = {"attitude_deg", "axis", "angle_deg", "window", "rtol", "atol", "axes"}  # own checks, tested elsewhere
+    for cls in (Actuators, Disturbances, Estimator, Slew, InitialState, OutputSpec, Sensors, ControlLoop,
+                SimulationOptions):
+        for d in describe(cls):
+            if d["choices"] is None and d["name"] not in exempt and d["unit"] != "":
+                assert d["range"] is not None and all(abs(b) < 1e20 for b in d["range"][:2]), (cls, d["name"])
+                assert d["unit"], (cls, d["name"])
+
+
+# ------------------------------------------------------------------ 7. the Python API
+
+
+def test_the_api_checks_argument_types_at_the_boundary():
+    import flexsat
+    from flexsat import ParameterError, Spacecraft, reduced_model, run_scenario, simulate, solve_global_modes
+
+    with pytest.raises(ParameterError, match="scenario = 'x.toml': must be a Scenario, not a file name"):
+        run_scenario("x.toml")
+    with pytest.raises(ValueError, match="path = None: must be a str or path-like"):
+        flexsat.load_scenario(None)
+    with pytest.raises(ParameterError, match="spacecraft = 'x': must be a Spacecraft"):
+        solve_global_modes("x", 5, 3)
+    with pytest.raises(ParameterError, match="modes = 'x': must be a GlobalModes"):
+        reduced_model("x", 2)
+    model = reduced_model(solve_global_modes(Spacecraft.table2(), 4, 2), 2)
+    from flexsat.controllers.pd import RigidPD as PD
+
+    with pytest.raises(ParameterError, match="actuators = 'wheels': must be a Actuators or None, not str"):
+        simulate(model, PD(), None, 1.0, actuators="wheels")
+    with pytest.raises(ParameterError, match="controller = 'lqr': must be a controller"):
+        simulate(model, "lqr", None, 1.0)
+
+
+def test_sensors_without_an_mekf_are_refused_from_python():
+    from flexsat import Spacecraft, reduced_model, simulate, solve_global_modes
+    from flexsat.controllers.pd import RigidPD as PD
+    from flexsat.estimator import Estimator
+    from flexsat.sensors import Sensors
+
+    model = reduced_model(solve_global_modes(Spacecraft.table2(), 4, 2), 2)
+    with pytest.raises(ValueError, match="sensors = .*has no effect: only an MEKF reads the sensors"):
+        simulate(model, PD(), None, 1.0, sensors=Sensors())
+    assert simulate(model, PD(), None, 1.0, sensors=Sensors(), estimator=Estimator(type="mekf")).t[-1] == 1.0

@@ -113,7 +113,7 @@ def _write(tmp_path, text, name="s.toml"):
     ("[simulation]\nrtol = 1e-300\n", "[simulation] rtol"),
     ("[controller]\ntype = 'mpc'\nhorizon = 500\n", "must be in 1..100"),
     ("[model]\nmodes = 3200\n", "must be in 0..200"),
-    ("[controller]\nrate_hz = 1e6\n", "must be <= 1000 Hz"),
+    ("[controller]\nrate_hz = 1e6\n", "[controller] rate_hz = 1000000.0: must be in [0.01, 1000]"),
 ])
 def test_bad_scenarios_name_file_section_and_key(tmp_path, content, needle, capsys):
     path = _write(tmp_path, content)

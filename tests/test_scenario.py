@@ -61,7 +61,7 @@ def _write(tmp_path, text):
     ("[maneuver]\nangel_deg = 10\n", ["bad.toml", "[maneuver] angel_deg", "did you mean 'angle_deg'"]),
     ("[spacecraft]\npanel_lenght = 4.0\n", ["[spacecraft] panel_lenght", "did you mean 'panel_length'"]),
     ("[maneuver]\nangle_deg = 'ten'\n", ["[maneuver] angle_deg", "expected a finite number"]),
-    ("[maneuver]\nduration = -5\n", ["[maneuver] duration", "must be > 0"]),
+    ("[maneuver]\nduration = -5\n", ["[maneuver] duration", "must be in [0.01, 1e+06]"]),
     ("[model]\nmt = 2.5\n", ["[model] mt", "integer"]),
     ("[controller]\ntype = 'pid'\n", ["[controller] type", "must be one of"]),
     ("[controller]\ntorque_limit = [1, 2]\n", ["[controller] torque_limit", "three numbers"]),
