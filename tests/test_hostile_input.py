@@ -271,7 +271,8 @@ WHEELS = "[simulation]\nt_final = 1\n[actuators]\ntype = 'reaction_wheels'\n"
     ("[disturbances]\nsinusoid_amplitude = [0, 0.01, 0]\nsinusoid_frequency_hz = 8\n",
      "[disturbances] sinusoid_frequency_hz = 8: above half the [controller] rate_hz"),
     # physical ranges, not signs (the overflow and domain errors)
-    (MEKF + "[sensors]\nstar_tracker_rate_hz = 1e-308\n", "[sensors] star_tracker_rate_hz = 1e-308: must be in [0.001, 1000]"),
+    (MEKF + "[sensors]\nstar_tracker_rate_hz = 1e-308\n",
+     "[sensors] star_tracker_rate_hz = 1e-308: must be in [0.001, 1000]"),
     (MEKF + "[sensors]\nstar_tracker_delay_s = 1e30\n", "[sensors] star_tracker_delay_s = 1e+30: must be in [0, 60]"),
     (MEKF + "[sensors]\nstar_tracker_noise_deg = 1e308\n", "[sensors] star_tracker_noise_deg = 1e+308"),
     (MEKF + "[sensors]\ngyro_arw_deg_per_sqrt_h = 1e308\n", "[sensors] gyro_arw_deg_per_sqrt_h = 1e+308"),
