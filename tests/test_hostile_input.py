@@ -355,8 +355,9 @@ def test_the_api_checks_argument_types_at_the_boundary():
 
 
 def test_sensors_without_an_mekf_are_refused_from_python():
-    from flexsat import Spacecraft, reduced_model, simulate, solve_global_modes
     from flexsat.controllers.pd import RigidPD as PD
+
+    from flexsat import Spacecraft, reduced_model, simulate, solve_global_modes
     from flexsat.estimator import Estimator
     from flexsat.sensors import Sensors
 
