@@ -163,6 +163,15 @@ def _cmd_modes(args: argparse.Namespace) -> int:
     from .cantilever import solve_cantilever_modes
     from .modes import solve_global_modes
 
+    if args.cantilever:  # one panel on a hub that cannot move: options that cannot take effect
+        idle = [o for o, v in (("--identities", args.identities), ("--rerun", args.rerun),
+                               ("--length-left", args.length_left), ("--width-left", args.width_left),
+                               ("--single-wing", args.single_wing), ("--hub-mass", args.hub_mass),
+                               ("--hub-inertia", args.hub_inertia)) if v]
+        if idle:
+            raise UsageError(f"flexsat modes: error: --cantilever solves the right panel clamped to a fixed hub: "
+                             f"{', '.join(idle)} would have no effect (the modal identities and the animation are "
+                             "of the global modes; the left panel and the hub do not enter); drop it")
     sc = spacecraft_from_args(args)
     if args.cantilever:
         result = solve_cantilever_modes(sc, args.mt, args.nt)

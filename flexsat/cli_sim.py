@@ -197,25 +197,6 @@ def _print_comparison(rows: list[dict]) -> None:
               f"{str(r.get('fallback_steps', '-')):>9}")
 
 
-def _recording_problem(path: Path) -> str | None:
-    """Why ``path`` is not a complete rerun recording (None if it is one)."""
-    import warnings
-
-    with path.open("rb") as fh:
-        if fh.read(4) != b"RRF2":
-            return "not a rerun recording (no RRF2 header)"
-    try:
-        from rerun.chunk import RrdReader
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            for _ in RrdReader(str(path)).stream().to_chunks():
-                pass
-    except (RuntimeError, OSError, ValueError) as exc:  # rerun 0.46 raises ValueError
-        return "an incomplete or damaged recording (" + str(exc).split(": ", 2)[-1][:80] + ")"
-    return None
-
-
 def viewer_url(web_port: int, grpc_port: int, host: str = "127.0.0.1") -> str:
     """The web viewer's address for a recording served on ``grpc_port``, with the WebGL renderer
     (the default WebGPU path fails on software-rendered browsers: "createBuffer failed").
@@ -277,23 +258,72 @@ def _stop(child) -> None:
         child.wait()
 
 
+def _replay_options(args: argparse.Namespace, usage_error) -> tuple[object, str]:
+    """Check replay's options before anything starts: the ports only with --web, each a port number
+    and distinct, --bind an IP address. Returns the bind address and the host the URL names."""
+    import ipaddress
+    import socket
+
+    def refuse(text: str):
+        return usage_error(f"flexsat replay: error: {text}")
+
+    if not args.web:
+        given = [o for o, v in (("--port", args.port), ("--grpc-port", args.grpc_port)) if v is not None]
+        if given:
+            raise refuse(f"{', '.join(given)} without --web would have no effect (the desktop viewer serves no "
+                         "ports); add --web or drop it")
+    args.port = 9090 if args.port is None else args.port
+    args.grpc_port = 9876 if args.grpc_port is None else args.grpc_port
+    for name in ("port", "grpc_port"):
+        if not 1 <= getattr(args, name) <= 65535:
+            raise refuse(f"--{name.replace('_', '-')} {getattr(args, name)}: must be a port number in 1..65535")
+    if args.web and args.port == args.grpc_port:
+        raise refuse(f"--port and --grpc-port are both {args.port}: the web viewer and the recording need two ports")
+    try:
+        bind = ipaddress.ip_address(args.bind)
+    except ValueError:
+        raise refuse(f"--bind {args.bind!r}: must be an IP address (127.0.0.1, or 0.0.0.0 for every "
+                     "interface)") from None
+    if bind.is_loopback:
+        host = str(bind)
+    elif bind.is_unspecified:
+        host = socket.gethostname()  # every interface: the URL names this machine as others reach it
+    else:
+        host = str(bind)
+    return bind, f"[{host}]" if ":" in host else host
+
+
+def _busy_port(bind, ports) -> int | None:
+    """The first of ``ports`` that something already listens on at ``bind`` (None: all free)."""
+    import socket
+
+    family = socket.AF_INET6 if bind.version == 6 else socket.AF_INET
+    for port in ports:
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind((str(bind), port))
+            except OSError:
+                return port
+    return None
+
+
 def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
     import os
     import subprocess
     import sys
 
+    from .telemetry import recording_problem
+
+    bind, host = _replay_options(args, usage_error)
     path = Path(args.file)
     if path.suffix != ".rrd" or not path.is_file():
         raise usage_error(f"flexsat replay: error: {args.file!r}: no such .rrd recording")
-    problem = _recording_problem(path)
+    problem = recording_problem(path)
     if problem:
         raise usage_error(f"flexsat replay: error: {args.file!r}: {problem}")
-    for name in ("port", "grpc_port"):
-        if not 1 <= getattr(args, name) <= 65535:
-            raise usage_error(f"flexsat replay: error: --{name.replace('_', '-')} {getattr(args, name)}: "
-                              "must be a port number in 1..65535")
     # The viewer is a desktop window: it needs a display (X11/Wayland) or a browser (--web-viewer)
-    cmd = [*viewer_command(), str(path), "--bind", args.bind]
+    cmd = [*viewer_command(), str(path), "--bind", str(bind)]
     if args.web:
         cmd += ["--web-viewer", "--web-viewer-port", str(args.port), "--port", str(args.grpc_port),
                 "--renderer", "webgl"]
@@ -305,7 +335,13 @@ def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
         raise usage_error(f"flexsat replay: error: no display (DISPLAY and WAYLAND_DISPLAY are unset): use --web "
                           f"to serve the web viewer, or copy {path.name} to a desktop and run `rerun {path.name}`")
     if args.web:
-        host = "127.0.0.1" if args.bind in ("127.0.0.1", "0.0.0.0", "::") else args.bind
+        busy = _busy_port(bind, (args.port, args.grpc_port))
+        if busy is not None:
+            option = "--port" if busy == args.port else "--grpc-port"
+            raise usage_error(f"flexsat replay: error: {option} {busy}: already in use on {bind}; choose another")
+        if not bind.is_loopback:
+            print(f"warning: --bind {bind} serves {path.name} to every host that can reach "
+                  f"{'this machine' if bind.is_unspecified else bind}, unauthenticated", file=sys.stderr)
         print(f"serving {path.name}: open {viewer_url(args.port, args.grpc_port, host)}  (Ctrl-C stops it)", flush=True)
     linux = sys.platform.startswith("linux")
     child = subprocess.Popen(cmd, preexec_fn=_die_with_parent if linux else None, start_new_session=linux)
@@ -350,7 +386,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--print-command", action="store_true", help="print the viewer command instead of running it")
     p.add_argument("--bind", default="127.0.0.1",
                    help="address the viewer's servers listen on (127.0.0.1; 0.0.0.0 for every interface)")
-    p.add_argument("--port", type=int, default=9090, help="web viewer HTTP port with --web (9090)")
-    p.add_argument("--grpc-port", type=int, default=9876, help="port the recording is served on with --web (9876)")
+    p.add_argument("--port", type=int, default=None, help="web viewer HTTP port with --web (9090)")
+    p.add_argument("--grpc-port", type=int, default=None, help="port the recording is served on with --web (9876)")
     p.set_defaults(func=lambda a: _cmd_replay(a, usage_error))
 

@@ -197,9 +197,12 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
         except (RuntimeError, np.linalg.LinAlgError, ValueError):
             ok = False
     if not ok:
-        panel = spacecraft.panel
+        # name the panel the basis resolves worst: the one whose aspect ratio is furthest from 1
+        name, _, panel = max(spacecraft.wings, key=lambda w: abs(np.log(w[2].length / w[2].width)))
+        suffix = "_left" if name == "left" and not spacecraft.symmetric else ""
         raise ValueError(
-            f"panel_length = {panel.length:g} m, panel_width = {panel.width:g} m: the ({mt}, {nt}) polynomial "
+            f"panel_length{suffix} = {panel.length:g} m, panel_width{suffix} = {panel.width:g} m: the ({mt}, {nt}) "
+            "polynomial "
             f"basis cannot resolve this panel in double precision (aspect ratio L/2b = "
             f"{panel.length / panel.width:.3g}; at (11, 7) about 1e-3 to 1e3 resolves); use fewer width "
             "polynomials (nt), fewer length polynomials (mt), or a less extreme panel")

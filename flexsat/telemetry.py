@@ -37,8 +37,10 @@ Entity tree of a simulation recording
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +51,7 @@ from .modes import GlobalModes
 from .reduced import TIP_POINTS, deflection_matrix
 from .rotations import quat_to_rotvec
 
-__all__ = ["write_simulation", "write_mode_animation", "simulation_blueprint"]
+__all__ = ["write_simulation", "write_mode_animation", "simulation_blueprint", "recording_problem", "END_ENTITY"]
 
 TIMELINE = "sim_time"
 
@@ -109,9 +111,75 @@ def panel_vertices(quaternion: np.ndarray, position: np.ndarray, deflection: np.
     return np.einsum("nij,nvj->nvi", rot, body) + position[:, None, :]
 
 
+#: The entity flexsat logs last in every recording it writes, after everything else has reached the
+#: file: a recording without it was cut short (rerun itself only warns about a truncated file).
+END_ENTITY = "flexsat/end"
+
+
 def _close(rec) -> None:
-    rec.flush()
+    import rerun as rr
+
+    rec.flush()  # everything before the marker is in the file ...
+    rec.log(END_ENTITY, rr.TextDocument("complete", media_type="text/plain"), static=True)
+    rec.flush()  # ... and the marker is the last data message
     rec.disconnect()
+
+
+def recording_problem(path: str | os.PathLike) -> str | None:
+    """Why ``path`` is not a complete recording written by flexsat, or None if it is one.
+
+    Rerun reads a cut file without an error: it logs "Ignoring the incomplete last message" and
+    (0.46) warns "RRD file has no footer/manifest". The rule that holds on every supported
+    rerun-sdk: the file reads, rerun raises no warning about its end, and the last thing flexsat
+    logged, :data:`END_ENTITY`, is in it (0.41 files have no footer: the marker is what shows
+    they are whole).
+
+    Parameters
+    ----------
+    path : str or path-like
+    """
+    import warnings
+
+    with open(path, "rb") as fh:
+        if fh.read(4) != b"RRF2":
+            return "not a rerun recording (no RRF2 header)"
+    from rerun.chunk import RrdReader
+
+    ended = False
+    with warnings.catch_warnings(record=True) as caught, _stderr_captured() as log:
+        warnings.simplefilter("always")
+        try:
+            for chunk in RrdReader(str(path)).stream().to_chunks():
+                ended = ended or str(getattr(chunk, "entity_path", "")).strip("/") == END_ENTITY
+        except (RuntimeError, OSError, ValueError) as exc:  # rerun 0.46 raises ValueError
+            return "an incomplete or damaged recording (" + str(exc).split(": ", 2)[-1][:80] + ")"
+    said = [str(w.message).split(":")[0] for w in caught] + [
+        line.split(": ", 1)[-1].strip()[:80] for line in log if "incomplete" in line or "truncated" in line]
+    if said:
+        return f"an incomplete recording (rerun: {said[0]})"
+    if not ended:
+        return f"an incomplete recording (no {END_ENTITY} marker: cut short, or not written by flexsat)"
+    return None
+
+
+@contextlib.contextmanager
+def _stderr_captured():
+    """Capture what native code writes on file descriptor 2 (rerun's Rust log) while reading: the
+    lines are in the yielded list when the block ends."""
+    import tempfile
+
+    sys.stderr.flush()
+    lines: list[str] = []
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines += tmp.read().decode("utf-8", "replace").splitlines()
 
 
 AXES = ("x", "y", "z")

@@ -365,3 +365,108 @@ def test_sensors_without_an_mekf_are_refused_from_python():
     with pytest.raises(ValueError, match="sensors = .*has no effect: only an MEKF reads the sensors"):
         simulate(model, PD(), None, 1.0, sensors=Sensors())
     assert simulate(model, PD(), None, 1.0, sensors=Sensors(), estimator=Estimator(type="mekf")).t[-1] == 1.0
+
+
+# ------------------------------------------------------------------ 6. replay at the rerun boundary
+
+
+@pytest.fixture(scope="module")
+def small_recording(tmp_path_factory):
+    pytest.importorskip("rerun")
+    path = tmp_path_factory.mktemp("rr") / "modes.rrd"
+    assert main(["modes", "--mt", "4", "--nt", "2", "--count", "2", "--rerun", str(path)]) == 0
+    return path
+
+
+@pytest.mark.parametrize("fraction", [0.5, 0.75, 0.9, 0.99, 0.999])
+def test_replay_refuses_a_recording_cut_anywhere(small_recording, fraction, tmp_path, capsys):
+    data = small_recording.read_bytes()
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(data[:int(len(data) * fraction)])
+    capsys.readouterr()
+    assert main(["replay", str(cut), "--print-command"]) == 2
+    err = _one_line(capsys)
+    assert "incomplete" in err
+
+
+def test_replay_accepts_the_whole_recording_and_it_ends_with_the_marker(small_recording, capsys):
+    from rerun.chunk import RrdReader
+
+    from flexsat.telemetry import END_ENTITY
+
+    chunks = list(RrdReader(str(small_recording)).stream().to_chunks())
+    assert str(chunks[-1].entity_path).strip("/") == END_ENTITY  # logged last, after everything else
+    assert main(["replay", str(small_recording), "--print-command"]) == 0
+
+
+@pytest.mark.parametrize("extra,needle", [
+    (["--bind", "garbage"], "--bind 'garbage': must be an IP address"),
+    (["--bind=--serve-web"], "--bind '--serve-web': must be an IP address"),
+    (["--port", "9000"], "--port without --web would have no effect"),
+    (["--web", "--port", "70000"], "--port 70000: must be a port number"),
+    (["--web", "--port", "9000", "--grpc-port", "9000"], "--port and --grpc-port are both 9000"),
+])
+def test_replay_checks_its_options_before_reading_anything(extra, needle, tmp_path, capsys):
+    assert main(["replay", str(tmp_path / "absent.rrd"), *extra]) == 2  # the options fail first
+    assert needle in _one_line(capsys)
+
+
+def test_a_busy_port_is_found_before_the_url_is_printed(small_recording, capsys, monkeypatch):
+    import socket
+    import subprocess
+
+    monkeypatch.setattr(subprocess, "Popen", lambda *a, **k: pytest.fail("the viewer was started"))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        capsys.readouterr()
+        assert main(["replay", str(small_recording), "--web", "--port", str(port)]) == 2
+        out, err = capsys.readouterr()
+    assert out == "" and f"--port {port}: already in use on 127.0.0.1" in err and err.count("\n") == 1
+
+
+def test_a_non_local_bind_warns_and_the_url_names_this_machine(small_recording, capsys, monkeypatch):
+    import socket
+    import subprocess
+
+    class Viewer:
+        pid = 0
+
+        def __init__(self, cmd, **kwargs):
+            self.cmd = cmd
+
+        def wait(self, timeout=None):
+            return 0
+
+        def poll(self):
+            return 0
+
+    def free_port():
+        with socket.socket() as s:
+            s.bind(("0.0.0.0", 0))
+            return s.getsockname()[1]
+
+    monkeypatch.setattr(subprocess, "Popen", Viewer)
+    web, grpc = free_port(), free_port()
+    capsys.readouterr()
+    assert main(["replay", str(small_recording), "--web", "--bind", "0.0.0.0", "--port", str(web),
+                 "--grpc-port", str(grpc)]) == 0
+    out, err = capsys.readouterr()
+    assert err.startswith("warning: --bind 0.0.0.0 serves modes.rrd to every host")
+    assert f"http://{socket.gethostname()}:{web}/" in out and "127.0.0.1" not in out
+
+
+@pytest.mark.parametrize("extra", [["--identities"], ["--rerun", "x.rrd"], ["--length-left", "2"],
+                                   ["--single-wing"], ["--hub-mass", "10"]])
+def test_modes_cantilever_refuses_options_it_would_ignore(extra, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["modes", "--cantilever", "--count", "2", *extra]) == 2
+    err = _one_line(capsys)
+    assert f"{extra[0]} would have no effect" in err and capsys.readouterr().out == ""
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_unresolvable_left_panel_is_named_as_the_left_one(capsys):
+    assert main(["modes", "--length-left", "200", "--width-left", "0.01", "--mt", "13", "--nt", "9"]) == 2
+    assert "panel_length_left = 200 m, panel_width_left = 0.01 m" in _one_line(capsys)
