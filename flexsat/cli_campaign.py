@@ -231,8 +231,11 @@ def _stream(campaign, done, path: Path, columns, args, run_row) -> None:
                 k = next(todo, None)
                 if k is not None:
                     queue.add(client.submit(run_row, shared, k, pure=False))
-                fh.write(_line(row, columns))  # one whole line per write: an interrupt tears nothing
-                fh.flush()
+                try:
+                    fh.write(_line(row, columns))  # one whole line per write: an interrupt tears nothing
+                    fh.flush()
+                except OSError as exc:  # e.g. a full disk: name the file
+                    raise OSError(exc.errno, exc.strerror, str(path)) from None
                 done[row["run"]] = row
                 bar.update(1)
     finally:

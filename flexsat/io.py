@@ -32,6 +32,10 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     try:
         yield tmp_path
         os.replace(tmp_path, target)
+    except OSError as exc:  # name the target, never the temporary file
+        if not exc.filename or str(exc.filename) == str(tmp_path):
+            raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from None
+        raise
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
@@ -166,13 +170,21 @@ class StagedOutputs:
             self.discard()
             raise
         self.discard()
+        if exc is None:
+            return
+        names = [(str(staged), str(target)) for target, staged in self.extra] + [(str(self.dir), str(self.out))]
         if isinstance(exc, OSError):
             name = str(exc.filename) if exc.filename else ""
-            target = self.out / Path(name).relative_to(self.dir) if name.startswith(str(self.dir)) else None
-            if target is not None or not name:  # a staging name, or none at all ("No space left on device")
-                raise OSError(exc.errno, exc.strerror or str(exc), str(target or self.out)) from None
-        elif exc is not None and str(self.dir) in str(exc):  # never show the hidden staging folder's name
-            text = str(exc).replace(str(self.dir), str(self.out))
+            for staged, target in names:
+                if name.startswith(staged):
+                    raise OSError(exc.errno, exc.strerror or str(exc), target + name[len(staged):]) from None
+            if not name:  # no file named at all ("No space left on device"): the folder being written
+                raise OSError(exc.errno, exc.strerror or str(exc), str(self.out)) from None
+            return
+        text = str(exc)
+        for staged, target in names:  # never show a hidden staging name
+            text = text.replace(staged, target)
+        if text != str(exc):
             try:
                 replaced = type(exc)(text)
             except Exception:  # an exception type that takes other arguments: keep it as it is

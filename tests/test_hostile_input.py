@@ -470,3 +470,16 @@ def test_modes_cantilever_refuses_options_it_would_ignore(extra, tmp_path, capsy
 def test_an_unresolvable_left_panel_is_named_as_the_left_one(capsys):
     assert main(["modes", "--length-left", "200", "--width-left", "0.01", "--mt", "13", "--nt", "9"]) == 2
     assert "panel_length_left = 200 m, panel_width_left = 0.01 m" in _one_line(capsys)
+
+
+def test_an_atomic_write_that_fails_names_the_target(tmp_path):
+    import errno
+
+    from flexsat.io import write_atomic
+
+    def full(path):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.raises(OSError) as info:
+        write_atomic(tmp_path / "runs.csv", full)
+    assert info.value.filename == str(tmp_path / "runs.csv") and list(tmp_path.iterdir()) == []
