@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .modes import GlobalModes
-from .params import ParameterError, require
+from .params import ParameterError, field_names, require
 from .reduced import ReducedModel
 from .result import Metrics, SimulationResult
 from .scenario import Scenario, ScenarioError
@@ -198,6 +198,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     controller = scenario.controller.build()
     try:
         result = _simulate(scenario, model, controller, design, progress)
+    except ValueError as exc:  # a design or combination refused at run time: name the file and section
+        raise ScenarioError(_located(scenario, exc)) from None
     except RuntimeError as exc:
         if "no longer finite" not in str(exc):
             raise
@@ -220,6 +222,28 @@ def _simulate(scenario: Scenario, model: ReducedModel, controller, design, progr
                     actuators=scenario.actuators, estimator=scenario.estimator,
                     sensors=scenario.sensors if scenario.estimator.type == "mekf" else None,
                     disturbances=scenario.disturbances)
+
+
+def _located(scenario: Scenario, exc: ValueError) -> str:
+    """``exc``'s message with the scenario's file and the section of the key it names in front (the
+    controller's section for a design the controller refused)."""
+    text = " ".join(str(exc).split())
+    if text.startswith(scenario.source) or scenario.source == "<built-in>" and text.startswith("["):
+        return text
+    if not text.startswith("["):
+        key = getattr(exc, "key", None)
+        section = next((name for name, obj in _sections(scenario) if key in field_names(type(obj))), "controller")
+        text = f"[{section}] {text}"
+    return f"{scenario.source}: {text}"
+
+
+def _sections(scenario: Scenario):
+    yield from (("controller", scenario.controller.loop), ("controller", scenario.controller.params),
+                ("simulation", scenario.simulation), ("initial", scenario.initial),
+                ("actuators", scenario.actuators), ("sensors", scenario.sensors), ("estimator", scenario.estimator),
+                ("disturbances", scenario.disturbances), ("output", scenario.output))
+    if scenario.maneuver is not None:
+        yield "maneuver", scenario.maneuver
 
 
 #: The keys whose size drives the state, by section (named when an integration fails).
