@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .dispersions import apply
+from .params import require
 from .result import Metrics
 from .scenario import DesignSpec, Scenario
 
@@ -75,6 +76,7 @@ class Campaign:
     seed: int
 
     def __post_init__(self) -> None:
+        require("scenario", self.scenario, Scenario)
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
             raise ValueError(f"runs = {self.runs!r}: must be an integer >= 1")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:

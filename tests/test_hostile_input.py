@@ -352,6 +352,10 @@ def test_the_api_checks_argument_types_at_the_boundary():
         simulate(model, PD(), None, 1.0, actuators="wheels")
     with pytest.raises(ParameterError, match="controller = 'lqr': must be a controller"):
         simulate(model, "lqr", None, 1.0)
+    from flexsat.campaign import Campaign
+
+    with pytest.raises(ParameterError, match="scenario = 'x.toml': must be a Scenario"):
+        Campaign("x.toml", 3, 0)
 
 
 def test_sensors_without_an_mekf_are_refused_from_python():
@@ -483,3 +487,16 @@ def test_an_atomic_write_that_fails_names_the_target(tmp_path):
     with pytest.raises(OSError) as info:
         write_atomic(tmp_path / "runs.csv", full)
     assert info.value.filename == str(tmp_path / "runs.csv") and list(tmp_path.iterdir()) == []
+
+
+def test_a_rigid_model_with_an_explicit_integrator_and_a_long_run_is_estimated_not_crashed(tmp_path):
+    from flexsat.run import build_model, preflight_warnings
+    from flexsat.scenario import load_scenario
+
+    path = tmp_path / "rigid.toml"
+    path.write_text("[model]\nmt = 4\nnt = 2\nmodes = 0\n[simulation]\nintegrator = 'DOP853'\nt_final = 200000\n")
+    scenario = load_scenario(path)
+    _, model = build_model(scenario)
+    assert model.n_modes == 0
+    text = " ".join(preflight_warnings(scenario, model))
+    assert "estimated at" in text and "highest kept mode 0 Hz" in text
