@@ -98,7 +98,8 @@ def _toml_value(value) -> str:
     if isinstance(value, float):
         return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf") if math.isinf(value) else repr(value)
     if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)  # a TOML basic string (control characters escaped)
+        # a TOML basic string: json escapes the control characters below 0x20; TOML also forbids DEL
+        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
     return "[" + ", ".join(_toml_value(v) for v in value) + "]"
 
 
@@ -158,7 +159,7 @@ def test_the_contract_holds_over_many_more_scenarios(data, tmp_path_factory, cap
 def test_the_toml_writer_round_trips():
     import tomllib
 
-    data = {"initial": {"body_rate": [0.0, 1e-308, -1.5], "wheel_speed_rpm": []}, "x": {"s": "a\u0000\"b", "n": 3}}
+    data = {"initial": {"body_rate": [0.0, 1e-308, -1.5], "wheel_speed_rpm": []}, "x": {"s": "a\u0000\"b\x7f", "n": 3}}
     assert tomllib.loads(_toml(data)) == data
     assert math.isnan(tomllib.loads(_toml({"a": {"v": float("nan")}}))["a"]["v"])
     assert Path(__file__).name.startswith("test_")
