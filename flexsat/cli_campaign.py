@@ -45,6 +45,8 @@ MAX_RUNS = 10_000_000
 WINDOW_PER_WORKER = 4
 #: Seconds to wait for a --scheduler to answer.
 SCHEDULER_TIMEOUT_S = 5
+#: Seconds to wait for the first worker of a --scheduler's cluster.
+WORKERS_TIMEOUT_S = 60
 
 
 def max_workers() -> int:
@@ -132,10 +134,17 @@ def _client(args):
 
     if args.scheduler is not None:
         try:
-            return Client(args.scheduler, timeout=SCHEDULER_TIMEOUT_S), None
+            client = Client(args.scheduler, timeout=SCHEDULER_TIMEOUT_S)
         except (OSError, TimeoutError, ValueError) as exc:
             raise ValueError(f"--scheduler {args.scheduler}: no Dask scheduler answered within "
                              f"{SCHEDULER_TIMEOUT_S} s ({type(exc).__name__})") from None
+        try:  # the scheduler answers; its workers may still be joining
+            client.wait_for_workers(1, timeout=WORKERS_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            client.close()
+            raise ValueError(f"--scheduler {args.scheduler}: the scheduler has no worker (none joined within "
+                             f"{WORKERS_TIMEOUT_S} s; {type(exc).__name__})") from None
+        return client, None
     # The workers start with SIGINT blocked (the mask is inherited): a Ctrl-C reaches flexsat alone,
     # which stops the cluster, instead of every starting worker printing its traceback
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})

@@ -163,7 +163,12 @@ def test_campaign_on_a_dask_scheduler_equals_the_local_one_row_for_row(scenario_
                               "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
     worker = None
     try:
-        time.sleep(2.0)
+        deadline = time.monotonic() + 60  # flexsat gives a scheduler 5 s to answer: wait until it listens
+        while time.monotonic() < deadline:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.2)
         worker = subprocess.Popen([str(bindir / "dask"), "worker", address, "--nthreads", "1", "--nworkers", "2",
                                    "--no-dashboard", "--host", "127.0.0.1"],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
