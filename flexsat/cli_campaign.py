@@ -303,7 +303,8 @@ def _check(args, usage_error) -> None:
         refuse(f"--seed={args.seed}: must be >= 0")
     if args.workers is not None and not 1 <= args.workers <= max_workers():
         refuse(f"--workers={args.workers}: must be in 1..{max_workers()} (four per core)")
-    if args.scheduler is not None and not _SCHEDULER.fullmatch(args.scheduler):
+    if args.scheduler is not None and not (_SCHEDULER.fullmatch(args.scheduler)
+                                           and 1 <= int(args.scheduler.rsplit(":", 1)[1]) <= 65535):
         refuse(f"--scheduler={args.scheduler!r}: give a Dask scheduler address, tcp://HOST:PORT")
     if args.run is not None:
         given = [o for o, v in (("--workers", args.workers), ("--scheduler", args.scheduler),

@@ -158,6 +158,7 @@ def test_overwrite_replaces_the_old_campaign_only_when_the_new_one_is_complete(c
     (["--workers", "100000"], "--workers=100000: must be in 1.."),
     (["--scheduler", ""], "--scheduler=''"),
     (["--scheduler", "garbage"], "--scheduler='garbage'"),
+    (["--scheduler", "tcp://127.0.0.1:99999"], "--scheduler='tcp://127.0.0.1:99999'"),
     (["--runs", "1000000000"], "--runs=1000000000: must be in 1..10000000"),
     (["--run", "0", "--workers", "2"], "--workers would have no effect"),
     (["--run", "0", "--scheduler", "tcp://127.0.0.1:8786"], "--scheduler would have no effect"),
