@@ -128,7 +128,7 @@ def _spec_difference(old, new) -> str:
 
 
 def _client(args):
-    import signal
+    import warnings
 
     from dask.distributed import Client, LocalCluster
 
@@ -145,15 +145,45 @@ def _client(args):
             raise ValueError(f"--scheduler {args.scheduler}: the scheduler has no worker (none joined within "
                              f"{WORKERS_TIMEOUT_S} s; {type(exc).__name__})") from None
         return client, None
-    # The workers start with SIGINT blocked (the mask is inherited): a Ctrl-C reaches flexsat alone,
-    # which stops the cluster, instead of every starting worker printing its traceback
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    # The worker processes inherit a stderr that goes nowhere: a Ctrl-C reaches every process of the
+    # terminal's group, and each starting worker would print its KeyboardInterrupt traceback (29-67
+    # lines); flexsat alone reports it, in one line. A worker's failure comes back as a failed row.
+    sys.stderr.flush()
+    saved = os.dup(2)
+    quiet = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(quiet, 2)
+    os.close(quiet)
     try:
-        cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=50)
-        return Client(cluster), cluster
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "Port 8787 is already in use": no dashboard is served
+            cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1,
+                                   processes=True, dashboard_address=None, silence_logs=50)
+            client = Client(cluster)
+    except KeyboardInterrupt:  # mid-start: stop what started (quietly), or Dask's atexit prints a traceback
+        _abandon_clusters()
+        raise
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        os.dup2(saved, 2)
+        os.close(saved)
+    return client, cluster
+
+
+def _abandon_clusters() -> None:
+    """Close the local clusters a Ctrl-C caught half-started, and forget them; the process is ending,
+    so the event loop's leftovers ("Task exception was never retrieved") are not logged either."""
+    import contextlib
+    import logging
+
+    for name in ("asyncio", "distributed", "tornado"):
+        logging.getLogger(name).disabled = True
+
+    from distributed.deploy.spec import SpecCluster
+
+    for cluster in list(getattr(SpecCluster, "_instances", ())):
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=5)
+        with contextlib.suppress(Exception):
+            SpecCluster._instances.discard(cluster)
 
 
 def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
