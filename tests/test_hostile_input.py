@@ -519,3 +519,18 @@ def test_a_rigid_model_with_an_explicit_integrator_and_a_long_run_is_estimated_n
     assert model.n_modes == 0
     text = " ".join(preflight_warnings(scenario, model))
     assert "estimated at" in text and "highest kept mode 0 Hz" in text
+
+
+def test_an_integration_that_fails_names_the_file_and_the_keys_that_drive_the_state(tmp_path, capsys, monkeypatch):
+    import flexsat.run as run
+
+    def diverges(*args, **kwargs):
+        raise RuntimeError("integration failed near t = 0.3 s: the state is no longer finite")
+
+    monkeypatch.setattr(run, "simulate", diverges)
+    path = tmp_path / "s.toml"
+    path.write_text(FAST + "[disturbances]\ntorque = [0, 9, 0]\n[initial]\nbody_rate = [0, 0.9, 0]\n")
+    assert main(["simulate", str(path), "--out", str(tmp_path / "o")]) == 1
+    err = _one_line(capsys)
+    assert str(path) in err and "[disturbances] torque = (0.0, 9.0, 0.0)" in err
+    assert "[initial] body_rate = (0.0, 0.9, 0.0)" in err and not (tmp_path / "o").exists()
