@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from .dispersions import apply
+from .params import require
 from .requirements import summary_metrics
 from .scenario import DesignSpec, Scenario
 
@@ -64,6 +65,7 @@ class Campaign:
     seed: int
 
     def __post_init__(self) -> None:
+        require("scenario", self.scenario, Scenario)
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
             raise ValueError(f"runs = {self.runs!r}: must be an integer >= 1")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -140,7 +142,11 @@ class Campaign:
             with threadpool_limits(limits=1, user_api="blas"):  # one BLAS thread per worker process
                 run = run_scenario(self.scenario_for(k))
             metrics = run.metrics.to_dict()
-            row.update({name: metrics.get(name) for name in metric_columns(self.scenario)})
+            values = {name: metrics.get(name) for name in metric_columns(self.scenario)}
+            bad = [n for n, v in values.items() if isinstance(v, float) and not np.isfinite(v)]
+            if bad:
+                raise ArithmeticError(f"metric {bad[0]} = {values[bad[0]]}: not a finite number")
+            row.update(values)
             for judged in run.requirements:
                 row[f"req_{judged['name']}"] = judged["value"]
                 row[f"pass_{judged['name']}"] = int(judged["pass"])

@@ -169,34 +169,61 @@ def _overridden(scenario, args: argparse.Namespace):
     return replace_section(scenario, "simulation", **changes) if changes else scenario
 
 
+#: The files ``flexsat compare`` writes beside the scenarios' folders (no scenario may be named so).
+COMPARE_FILES = ("comparison.json", "attitude_error.png", "torque.png", "tip_deflection.png")
+
+
 def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
     from .io import StagedOutputs, write_json
     from .plots import plot_comparison
-    from .run import run_scenario
     from .scenario import load_scenario
 
     scenarios = [load_scenario(path) for path in args.scenarios]  # validate all before running any
-    names = [s.name for s in scenarios]
-    if len(set(names)) != len(names):
-        raise usage_error("flexsat compare: error: two scenarios share a name; give each a distinct 'name'")
+    folded = [s.name.casefold() for s in scenarios]  # one folder each, on case-insensitive file systems too
+    for i, sc in enumerate(scenarios):
+        if folded.index(folded[i]) != i:
+            other = scenarios[folded.index(folded[i])]
+            raise usage_error(f"flexsat compare: error: {sc.source} and {other.source} share the name {sc.name!r} "
+                              "(each scenario's results go to a folder of its name); give each a distinct 'name'")
+        if folded[i] in COMPARE_FILES:
+            raise usage_error(f"flexsat compare: error: {sc.source}: name = {sc.name!r} is a file compare writes; "
+                              "choose another name")
     scenarios = [_overridden(s, args) for s in scenarios]
     out = Path(args.out)
-    staged = StagedOutputs(out)
     runs, rows = {}, []
-    for sc in scenarios:
-        progress = progress_cls(f"{sc.name}")
-        try:
-            run = run_scenario(sc, progress=progress, warn=_warn(progress, sc.name))
-        except BaseException:
-            staged.discard()
-            raise
-        finally:
-            progress.close()
-        runs[sc.name] = run.result
-        rows.append({"scenario": sc.name, "controller": sc.controller.type, **run.metrics.to_dict(),
-                     "warnings": list(run.warnings)})
-        run.result.write_npz(staged / f"{sc.name}/timeseries.npz")  # each run's series, as simulate writes
-        write_json(staged / f"{sc.name}/summary.json", run.summary())
+    with StagedOutputs(out) as staged:  # every run's files, the table and the plots: all or none
+        for sc in scenarios:
+            run = _compare_one(sc, progress_cls)
+            runs[sc.name] = run.result
+            rows.append({"scenario": sc.name, "controller": sc.controller.type, **run.metrics.to_dict(),
+                         "warnings": list(run.warnings)})
+            run.result.write_npz(staged / f"{sc.name}/timeseries.npz")  # each run's series, as simulate writes
+            write_json(staged / f"{sc.name}/summary.json", run.summary())
+        _print_comparison(rows)
+        write_json(staged / "comparison.json", {"runs": rows})
+        files = plot_comparison(runs, staged.dir)
+    print(f"wrote {out / 'comparison.json'}, " + ", ".join(Path(f).name for f in files))
+    return 0
+
+
+def _compare_one(sc, progress_cls):
+    """One scenario of a comparison; a refusal or failure names the scenario's file."""
+    from .run import run_scenario
+    from .scenario import ScenarioError
+
+    progress = progress_cls(f"{sc.name}")
+    try:
+        return run_scenario(sc, progress=progress, warn=_warn(progress, sc.name))
+    except ValueError as exc:
+        text = str(exc)
+        raise ScenarioError(text if text.startswith(sc.source) else f"{sc.source}: {text}") from None
+    except RuntimeError as exc:
+        raise RuntimeError(f"{sc.source} ({sc.name}): {exc}") from None
+    finally:
+        progress.close()
+
+
+def _print_comparison(rows: list[dict]) -> None:
     print(f"{'scenario':<22} {'controller':<10} {'settle (s)':>10} {'track (deg)':>11} {'final (deg)':>11} "
           f"{'resid tip (mm)':>14} {'peak T (N m)':>12} {'sat %':>6} {'solve ms med/max':>16} {'fallbacks':>9}")
     for r in rows:
@@ -208,30 +235,6 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
               f"{_num(r['final_pointing_error_deg'], '.2e'):>11} {_num(resid, '.4f', 'n/a'):>14} "
               f"{r['max_torque_nm']:>12.3f} {100 * r['saturation_fraction']:>6.1f} {solve:>16} "
               f"{str(r.get('fallback_steps', '-')):>9}")
-    with staged:  # every run's files, the table and the plots: all or none
-        write_json(staged / "comparison.json", {"runs": rows})
-        files = plot_comparison(runs, staged.dir)
-    print(f"wrote {out / 'comparison.json'}, " + ", ".join(Path(f).name for f in files))
-    return 0
-
-
-def _recording_problem(path: Path) -> str | None:
-    """Why ``path`` is not a complete rerun recording (None if it is one)."""
-    import warnings
-
-    with path.open("rb") as fh:
-        if fh.read(4) != b"RRF2":
-            return "not a rerun recording (no RRF2 header)"
-    try:
-        from rerun.chunk import RrdReader
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            for _ in RrdReader(str(path)).stream().to_chunks():
-                pass
-    except (RuntimeError, OSError, ValueError) as exc:  # rerun 0.46 raises ValueError
-        return "an incomplete or damaged recording (" + str(exc).split(": ", 2)[-1][:80] + ")"
-    return None
 
 
 def viewer_url(web_port: int, grpc_port: int, host: str = "127.0.0.1") -> str:
@@ -295,23 +298,72 @@ def _stop(child) -> None:
         child.wait()
 
 
+def _replay_options(args: argparse.Namespace, usage_error) -> tuple[object, str]:
+    """Check replay's options before anything starts: the ports only with --web, each a port number
+    and distinct, --bind an IP address. Returns the bind address and the host the URL names."""
+    import ipaddress
+    import socket
+
+    def refuse(text: str):
+        return usage_error(f"flexsat replay: error: {text}")
+
+    if not args.web:
+        given = [o for o, v in (("--port", args.port), ("--grpc-port", args.grpc_port)) if v is not None]
+        if given:
+            raise refuse(f"{', '.join(given)} without --web would have no effect (the desktop viewer serves no "
+                         "ports); add --web or drop it")
+    args.port = 9090 if args.port is None else args.port
+    args.grpc_port = 9876 if args.grpc_port is None else args.grpc_port
+    for name in ("port", "grpc_port"):
+        if not 1 <= getattr(args, name) <= 65535:
+            raise refuse(f"--{name.replace('_', '-')} {getattr(args, name)}: must be a port number in 1..65535")
+    if args.web and args.port == args.grpc_port:
+        raise refuse(f"--port and --grpc-port are both {args.port}: the web viewer and the recording need two ports")
+    try:
+        bind = ipaddress.ip_address(args.bind)
+    except ValueError:
+        raise refuse(f"--bind {args.bind!r}: must be an IP address (127.0.0.1, or 0.0.0.0 for every "
+                     "interface)") from None
+    if bind.is_loopback:
+        host = str(bind)
+    elif bind.is_unspecified:
+        host = socket.gethostname()  # every interface: the URL names this machine as others reach it
+    else:
+        host = str(bind)
+    return bind, f"[{host}]" if ":" in host else host
+
+
+def _busy_port(bind, ports) -> int | None:
+    """The first of ``ports`` that something already listens on at ``bind`` (None: all free)."""
+    import socket
+
+    family = socket.AF_INET6 if bind.version == 6 else socket.AF_INET
+    for port in ports:
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind((str(bind), port))
+            except OSError:
+                return port
+    return None
+
+
 def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
     import os
     import subprocess
     import sys
 
+    from .telemetry import recording_problem
+
+    bind, host = _replay_options(args, usage_error)
     path = Path(args.file)
     if path.suffix != ".rrd" or not path.is_file():
         raise usage_error(f"flexsat replay: error: {args.file!r}: no such .rrd recording")
-    problem = _recording_problem(path)
+    problem = recording_problem(path)
     if problem:
         raise usage_error(f"flexsat replay: error: {args.file!r}: {problem}")
-    for name in ("port", "grpc_port"):
-        if not 1 <= getattr(args, name) <= 65535:
-            raise usage_error(f"flexsat replay: error: --{name.replace('_', '-')} {getattr(args, name)}: "
-                              "must be a port number in 1..65535")
     # The viewer is a desktop window: it needs a display (X11/Wayland) or a browser (--web-viewer)
-    cmd = [*viewer_command(), str(path), "--bind", args.bind]
+    cmd = [*viewer_command(), str(path), "--bind", str(bind)]
     if args.web:
         cmd += ["--web-viewer", "--web-viewer-port", str(args.port), "--port", str(args.grpc_port),
                 "--renderer", "webgl"]
@@ -323,7 +375,13 @@ def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
         raise usage_error(f"flexsat replay: error: no display (DISPLAY and WAYLAND_DISPLAY are unset): use --web "
                           f"to serve the web viewer, or copy {path.name} to a desktop and run `rerun {path.name}`")
     if args.web:
-        host = "127.0.0.1" if args.bind in ("127.0.0.1", "0.0.0.0", "::") else args.bind
+        busy = _busy_port(bind, (args.port, args.grpc_port))
+        if busy is not None:
+            option = "--port" if busy == args.port else "--grpc-port"
+            raise usage_error(f"flexsat replay: error: {option} {busy}: already in use on {bind}; choose another")
+        if not bind.is_loopback:
+            print(f"warning: --bind {bind} serves {path.name} to every host that can reach "
+                  f"{'this machine' if bind.is_unspecified else bind}, unauthenticated", file=sys.stderr)
         print(f"serving {path.name}: open {viewer_url(args.port, args.grpc_port, host)}  (Ctrl-C stops it)", flush=True)
     linux = sys.platform.startswith("linux")
     child = subprocess.Popen(cmd, preexec_fn=_die_with_parent if linux else None, start_new_session=linux)
@@ -376,7 +434,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--print-command", action="store_true", help="print the viewer command instead of running it")
     p.add_argument("--bind", default="127.0.0.1",
                    help="address the viewer's servers listen on (127.0.0.1; 0.0.0.0 for every interface)")
-    p.add_argument("--port", type=int, default=9090, help="web viewer HTTP port with --web (9090)")
-    p.add_argument("--grpc-port", type=int, default=9876, help="port the recording is served on with --web (9876)")
+    p.add_argument("--port", type=int, default=None, help="web viewer HTTP port with --web (9090)")
+    p.add_argument("--grpc-port", type=int, default=None, help="port the recording is served on with --web (9876)")
     p.set_defaults(func=lambda a: _cmd_replay(a, usage_error))
 

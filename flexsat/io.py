@@ -12,7 +12,7 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["write_atomic", "write_json", "StagedOutputs"]
+__all__ = ["write_atomic", "write_json", "StagedOutputs", "inside"]
 
 
 @contextlib.contextmanager
@@ -32,6 +32,10 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     try:
         yield tmp_path
         os.replace(tmp_path, target)
+    except OSError as exc:  # name the target, never the temporary file
+        if not exc.filename or str(exc.filename) == str(tmp_path):
+            raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from None
+        raise
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
@@ -55,6 +59,35 @@ def write_json(path: str | os.PathLike, data: object) -> Path:
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"  # strict JSON: no NaN or Infinity
     return write_atomic(path, lambda p: p.write_text(text))
 
+
+def inside(name: str | os.PathLike) -> Path:
+    """``name`` as a relative path that stays inside the folder it is joined to.
+
+    Refuses an empty name, an absolute path, ``..``, a NUL byte and a component longer than
+    :data:`MAX_NAME` characters (most file systems' limit is 255 bytes), naming the offending text.
+
+    >>> inside("run_1/summary.json").as_posix()
+    'run_1/summary.json'
+    >>> inside("../escape")
+    Traceback (most recent call last):
+    ...
+    ValueError: '../escape': a file name inside the output folder may not contain '..'
+    """
+    text = os.fspath(name)
+    if not text or text.strip() != text or "\0" in text:
+        raise ValueError(f"{text!r}: not a usable file name (empty, blank-padded or with a NUL byte)")
+    path = Path(text)
+    if path.is_absolute():
+        raise ValueError(f"{text!r}: a file name inside the output folder must be relative")
+    if ".." in path.parts:
+        raise ValueError(f"{text!r}: a file name inside the output folder may not contain '..'")
+    if any(len(part.encode()) > MAX_NAME for part in path.parts):
+        raise ValueError(f"{text!r}: a file name component is longer than {MAX_NAME} bytes")
+    return path
+
+
+#: The longest file or folder name flexsat writes, bytes (file systems allow 255; staging adds a prefix).
+MAX_NAME = 100
 
 #: Files that say a run is complete: moved into place last.
 INDEX_FILES = ("summary.json", "comparison.json", "sweep.json", "convergence.json")
@@ -85,7 +118,7 @@ class StagedOutputs:
         self.extra: list[tuple[Path, Path]] = []
 
     def __truediv__(self, name: str) -> Path:
-        path = self.dir / name
+        path = self.dir / inside(name)
         path.parent.mkdir(parents=True, exist_ok=True)
         return path
 
@@ -137,6 +170,23 @@ class StagedOutputs:
             self.discard()
             raise
         self.discard()
-        if isinstance(exc, OSError) and exc.filename and str(exc.filename).startswith(str(self.dir)):
-            target = self.out / Path(exc.filename).relative_to(self.dir)
-            raise OSError(exc.errno, exc.strerror, str(target)) from None
+        if exc is None:
+            return
+        names = [(str(staged), str(target)) for target, staged in self.extra] + [(str(self.dir), str(self.out))]
+        if isinstance(exc, OSError):
+            name = str(exc.filename) if exc.filename else ""
+            for staged, target in names:
+                if name.startswith(staged):
+                    raise OSError(exc.errno, exc.strerror or str(exc), target + name[len(staged):]) from None
+            if not name:  # no file named at all ("No space left on device"): the folder being written
+                raise OSError(exc.errno, exc.strerror or str(exc), str(self.out)) from None
+            return
+        text = str(exc)
+        for staged, target in names:  # never show a hidden staging name
+            text = text.replace(staged, target)
+        if text != str(exc):
+            try:
+                replaced = type(exc)(text)
+            except Exception:  # an exception type that takes other arguments: keep it as it is
+                return
+            raise replaced from None

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .params import ParameterError, param, positive, validate
+from .params import ParameterError, between, param, validate
 from .rotations import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_rotvec
 
 PROFILES = ("quintic", "bang-coast-bang", "step", "table")
@@ -101,10 +101,12 @@ class Slew:
 
     axis: tuple[float, float, float] = param((0.0, 1.0, 0.0), "-", "slew axis, body frame", _nonzero_axis)
     angle_deg: float = param(30.0, "deg", "slew angle", _angle_range)
-    duration: float | None = param(None, "s", "slew (reference) duration (quintic; default 75 s)", positive)
+    duration: float | None = param(None, "s", "slew (reference) duration (quintic; default 75 s)",
+                                   between(0.01, 1e6))
     profile: str = param("quintic", "", "reference profile", choices=PROFILES)
-    max_rate_deg_s: float | None = param(None, "deg/s", "bang-coast-bang rate limit", positive)
-    max_accel_deg_s2: float | None = param(None, "deg/s^2", "bang-coast-bang acceleration limit", positive)
+    max_rate_deg_s: float | None = param(None, "deg/s", "bang-coast-bang rate limit", between(1e-6, 1e4))
+    max_accel_deg_s2: float | None = param(None, "deg/s^2", "bang-coast-bang acceleration limit",
+                                           between(1e-8, 1e4))
     table: str | None = param(None, "", "table profile: CSV or NPZ of t, quaternion (and rate)")
     _samples: Any = field(default=None, init=False, compare=False, repr=False)
 

@@ -131,7 +131,8 @@ def test_heavy_libraries_are_imported_only_where_used():
     allowed = {"control": {"flexsat.controllers.lqr", "flexsat.reduced"},
                "casadi": {"flexsat.controllers.mpc", "flexsat.stepper", "flexsat.closed_loop"},
                "rerun": {"flexsat.telemetry", "flexsat.cli_sim"}, "matplotlib": {"flexsat.plots"},
-               "dask": {"flexsat.cli_campaign"}, "distributed": set(), "tqdm": {"flexsat.cli_campaign"}}
+               "dask": {"flexsat.cli_campaign"}, "distributed": {"flexsat.cli_campaign"},
+               "tqdm": {"flexsat.cli_campaign"}}
     for name, path in _modules().items():
         heavy = {m.split(".")[0] for m in _imports(name, path)} & set(HEAVY)
         for lib in heavy:

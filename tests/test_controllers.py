@@ -77,7 +77,7 @@ def test_unconstrained_mpc_equals_lqr(model12):
     """Terminal weight = Riccati solution: the unconstrained MPC's moves are the LQR's."""
     hold = Slew.from_degrees([0, 1, 0], 0.0, 10.0)  # regulation about the initial attitude
     init = InitialState(body_rate=(0.002, -0.003, 0.001), modal=tuple(0.01 * np.sin(np.arange(1, 13))))
-    big = 1e6  # torque limit that never binds
+    big = 1e3  # torque limit that never binds (the largest accepted)
     lqr = simulate(model12, LQR(), hold, 20.0, 10.0, big, method="linear", initial=init)
     mpc = simulate(model12, MPC(horizon=60), hold, 20.0, 10.0, big, method="linear", initial=init)
     assert np.abs(mpc.torque).max() > 1e-3
