@@ -147,26 +147,56 @@ def design_model(model: ReducedModel, dt: float) -> DesignModel:
                        np.diag(model.stiffness)[6:].copy(), mc[:3, 3:].copy())
 
 
-def loop_summary(poles: np.ndarray, dt: float) -> dict[str, float]:
-    """What ``summary.json`` records of a sampled closed loop.
+def uncontrollable(phi_cl: np.ndarray, gamma: np.ndarray, tol: float = 1e-7) -> np.ndarray:
+    """Which closed-loop eigenvalues belong to modes the input cannot reach (PBH test).
+
+    A left eigenvector w of phi - gamma K with w' gamma = 0 is a left eigenvector of phi too: that
+    mode is uncontrollable and keeps its open-loop eigenvalue under any feedback.
 
     Parameters
     ----------
-    poles : ndarray of complex
-        Eigenvalues z of the discrete closed loop.
+    phi_cl : ndarray, shape (n, n)
+        The sampled closed loop, phi - gamma K.
+    gamma : ndarray, shape (n, m)
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+        In the order of ``np.linalg.eig(phi_cl)``.
+    """
+    z, right = np.linalg.eig(phi_cl)
+    left = np.linalg.inv(right)  # rows: left eigenvectors w' (w' phi_cl = z w')
+    reach = np.linalg.norm(left @ gamma, axis=1) / (np.linalg.norm(left, axis=1) * np.linalg.norm(gamma))
+    return reach < tol
+
+
+def loop_summary(phi_cl: np.ndarray, gamma: np.ndarray, dt: float) -> dict[str, float]:
+    """What ``summary.json`` records of a sampled closed loop x_k+1 = phi_cl x_k.
+
+    Parameters
+    ----------
+    phi_cl : ndarray, shape (n, n)
+        The discrete closed loop, phi - gamma K.
+    gamma : ndarray, shape (n, m)
+        Its input matrix (for the PBH test of :func:`uncontrollable`).
     dt : float
         Control interval, s.
 
     Returns
     -------
     dict
-        ``spectral_radius`` (max |z|), ``stability_margin`` (1 - max |z|), ``slowest_time_constant_s``
-        (1 / min |Re s| over s = ln z / dt) and ``fastest_pole_hz`` (max |s| / 2 pi).
+        ``spectral_radius`` (max |z|, every pole), ``slowest_controllable_time_constant_s`` (1 / min |Re s|
+        over the poles s = ln z / dt of the modes the input reaches: an uncontrollable mode's decay is
+        the plant's, not the controller's), ``uncontrollable_poles`` (how many were left out) and
+        ``fastest_pole_hz`` (max |s| / 2 pi).
     """
+    poles = np.linalg.eigvals(phi_cl)
+    skip = uncontrollable(phi_cl, gamma)
     s = np.log(poles.astype(complex)) / dt
-    radius = float(np.max(np.abs(poles)))
-    return {"spectral_radius": radius, "stability_margin": 1.0 - radius,
-            "slowest_time_constant_s": float(1.0 / np.min(np.abs(s.real))),
+    reached = s[~skip] if np.any(~skip) else s
+    return {"spectral_radius": float(np.max(np.abs(poles))),
+            "slowest_controllable_time_constant_s": float(1.0 / np.min(np.abs(reached.real))),
+            "uncontrollable_poles": int(np.sum(skip)),
             "fastest_pole_hz": float(np.max(np.abs(s)) / (2 * np.pi))}
 
 
@@ -252,7 +282,7 @@ def check_sampled_loop(model: ReducedModel, dt: float, gain_for, who: str, tunin
     dm = design_model(model, dt)
     z, vec = poles(dm, value)
     if np.max(np.abs(z)) < 1.0 - 1e-9:
-        return loop_summary(z, dt)
+        return loop_summary(dm.phi - dm.gamma @ gain_for(dm, value), dm.gamma, dt)
     culprit = unstable_mode(dm, z, vec, model.mode_labels, model.omega)
     rate = 1.0 / dt
 
@@ -382,3 +412,236 @@ class StatePredictor:
         v : ndarray, shape (m,)
         """
         self.queue = np.vstack([self.queue[1:], v])
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """A controller's linear feedback about the reference, as a discrete system from its measurement
+    vector y_k to the feedback part v_k of its torque (T_k = T_ff,k + v_k), saturation aside:
+
+        xc_k+1 = a xc_k + b y_k,   v_k = c xc_k + d y_k.
+
+    y_k is what :func:`measurement_matrices` builds from a model's state: ``"state"``, the whole
+    error state [e_att, eta, omega - omega_ref, eta'] (modal coordinates mapped into the
+    controller's by ``modal_map``), or ``"sensors"``, the attitude error and rate error (and, with
+    ``tip``, the six elastic tip deflections, and the mean elastic accelerations over the last
+    interval at ``accelerometers``, indices into :data:`flexsat.reduced.TIP_POINTS`).
+
+    Parameters
+    ----------
+    a, b, c, d : ndarray
+        The controller's state-space matrices (a may be 0 x 0: a static gain d).
+    measures : str
+        "state" or "sensors".
+    tip : bool
+        y includes the six tip deflections (m).
+    accelerometers : tuple of int
+        y includes the elastic accelerations (m/s^2) at these tip points.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+    measures: str = "sensors"
+    tip: bool = False
+    accelerometers: tuple[int, ...] = ()
+
+
+def measurement_matrices(fb: Feedback, dm: DesignModel, modal_map: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """H and D with y_k = H x_k + D u_k-1 on the design model ``dm`` (u_k-1 the torque applied over
+    the last interval, N m), for the measurement vector of ``fb``.
+
+    An accelerometer reports the mean elastic acceleration over the interval,
+    T_tip (eta'_k - eta'_k-1) / dt, and x_k-1 = Phi^-1 (x_k - Gamma u_k-1) (the ZOH step backwards),
+    so H = T_tip S (I - Phi^-1) / dt and D = T_tip S Phi^-1 Gamma / dt, S selecting eta'.
+
+    Parameters
+    ----------
+    fb : Feedback
+    dm : DesignModel
+        The model whose state x_k is measured.
+    modal_map : ndarray, shape (N_controller, N), optional
+        The controller's modal coordinates from the model's (full-state feedback on another model);
+        default: the identity.
+    """
+    n, nm = dm.n_states, dm.n_modes
+    if fb.measures == "state":
+        mm = np.eye(nm) if modal_map is None else modal_map
+        nc = mm.shape[0]
+        h = np.zeros((2 * (3 + nc), n))
+        h[0:3, 0:3] = np.eye(3)
+        h[3 : 3 + nc, 3 : 3 + nm] = mm
+        h[3 + nc : 6 + nc, 3 + nm : 6 + nm] = np.eye(3)
+        h[6 + nc :, 6 + nm :] = mm
+        return h, np.zeros((h.shape[0], 3))
+    rows = [np.eye(n)[0:3], np.eye(n)[3 + nm : 6 + nm]]
+    feed = [np.zeros((6, 3))]
+    if fb.tip:
+        rows.append(dm.tip)
+        feed.append(np.zeros((6, 3)))
+    if fb.accelerometers:
+        tip = dm.tip[list(fb.accelerometers), 3 : 3 + nm]
+        select = np.zeros((nm, n))
+        select[:, 6 + nm :] = np.eye(nm)
+        back = np.linalg.inv(dm.phi)
+        rows.append(tip @ select @ (np.eye(n) - back) / dm.dt)
+        feed.append(tip @ select @ back @ dm.gamma / dm.dt)
+    return np.vstack(rows), np.vstack(feed)
+
+
+@dataclass(frozen=True)
+class KalmanDesign:
+    """Steady-state Kalman filter (measurement-update form) on a design model's error state:
+    prior x_k^- = Phi x_k-1 + Gamma v_k-1, x_k = x_k^- + L (y_k - H x_k^- - D v_k-1).
+
+    Attributes
+    ----------
+    gain : ndarray, shape (n, n_y)
+        L = P H' (H P H' + R)^-1, P from the filter's discrete Riccati equation.
+    h, feed : ndarray
+        H and D of :func:`measurement_matrices`.
+    noise : ndarray, shape (n_y,)
+        The measurement noise standard deviations it was designed for.
+    """
+
+    gain: np.ndarray
+    h: np.ndarray
+    feed: np.ndarray
+    noise: np.ndarray
+
+    def spectral_radius(self, dm: DesignModel) -> float:
+        """max |z| of the estimation error, (I - L H) Phi."""
+        return float(np.max(np.abs(np.linalg.eigvals((np.eye(dm.n_states) - self.gain @ self.h) @ dm.phi))))
+
+
+def design_kalman_filter(dm: DesignModel, fb: Feedback, noise: np.ndarray, torque_noise: float) -> KalmanDesign:
+    """The Kalman filter of ``fb``'s sensors on ``dm``: process noise torque_noise^2 Gamma Gamma' (plus
+    1e-12 I), measurement noise diag(noise^2); raises ``ValueError`` if the estimator is not stable.
+
+    Parameters
+    ----------
+    dm : DesignModel
+    fb : Feedback
+        Its ``measures`` must be "sensors".
+    noise : ndarray, shape (n_y,)
+        1-sigma noise of each measurement (rad, rad/s, m, m/s^2).
+    torque_noise : float
+        N m.
+    """
+    import scipy.linalg
+
+    h, feed = measurement_matrices(fb, dm)
+    rn = np.diag(np.square(noise))
+    qn = torque_noise**2 * dm.gamma @ dm.gamma.T + 1e-12 * np.eye(dm.n_states)
+    p = scipy.linalg.solve_discrete_are(dm.phi.T, h.T, qn, rn)
+    gain = p @ h.T @ np.linalg.inv(h @ p @ h.T + rn)
+    out = KalmanDesign(gain, h, feed, np.asarray(noise, dtype=float))
+    if not out.spectral_radius(dm) < 1.0:
+        raise ValueError("Kalman filter: the estimator is not stable for these noise levels")
+    return out
+
+
+class Observer:
+    """What a state-feedback controller acts on, at run time and as a linear law.
+
+    Each control instant: the error state x_k (measured whole, or estimated by ``kalman`` from the
+    sensors), predicted ``delay`` intervals ahead when ``predict`` (a Smith predictor,
+    x_k+d = Phi^d x_k + sum_j Phi^(d-1-j) Gamma v_k-d+j); after the command, :meth:`issue` records
+    its feedback part v_k (saturated). The filter's prior uses the v applied over the last interval,
+    v_k-1-d. :meth:`feedback` is the same computation as a :class:`Feedback` (unsaturated).
+
+    Parameters
+    ----------
+    dm : DesignModel
+    fb : Feedback
+        Only its measurement layout (``measures``, ``tip``, ``accelerometers``) is used.
+    kalman : KalmanDesign, optional
+        None: the measurement is the error state itself (``fb.measures == "state"``).
+    delay : int
+        Control intervals between a command and its application.
+    predict : bool
+        Act on the state predicted ``delay`` intervals ahead.
+    """
+
+    def __init__(self, dm: DesignModel, fb: Feedback, kalman: KalmanDesign | None, delay: int,
+                 predict: bool) -> None:
+        self.dm, self.layout, self.kf, self.delay = dm, fb, kalman, int(delay)
+        self.predictor = StatePredictor.build(dm, self.delay) if predict and self.delay else None
+        self.history = np.zeros((self.delay + 1, 3))  # v_k-1, ..., v_k-1-d (newest first)
+        self.x_hat = np.zeros(dm.n_states)
+        self.started = False
+
+    def estimate(self, y: np.ndarray) -> np.ndarray:
+        """x_k from the measurement vector y_k (stored as ``x_hat``)."""
+        if self.kf is None:
+            self.x_hat = np.asarray(y, dtype=float)
+            return self.x_hat
+        applied = self.history[self.delay]
+        prior = self.dm.phi @ self.x_hat + self.dm.gamma @ applied if self.started else np.zeros(self.dm.n_states)
+        self.started = True
+        self.x_hat = prior + self.kf.gain @ (y - self.kf.h @ prior - self.kf.feed @ applied)
+        return self.x_hat
+
+    def ahead(self, x: np.ndarray) -> np.ndarray:
+        """The state the command now will meet: x itself, or predicted ``delay`` intervals ahead."""
+        if self.predictor is None:
+            return x
+        return self.predictor.phi_d @ x + self.predictor.inputs @ self.history[self.delay - 1 :: -1].ravel()
+
+    def issue(self, v: np.ndarray) -> None:
+        """The feedback part (N m) of the command just issued (after saturation)."""
+        self.history = np.vstack([v, self.history[:-1]])
+
+    def feedback(self, gain: np.ndarray, integral_gain: np.ndarray | None = None) -> Feedback:
+        """The linear law v_k = -K x_k(+d) [- K_i z_k], z_k+1 = z_k + dt e_att,k, as a :class:`Feedback`
+        on the controller state [x_k^- (with a filter), v_k-1 .. v_k-1-d, z (with integral)].
+
+        Parameters
+        ----------
+        gain : ndarray, shape (3, n)
+        integral_gain : ndarray, shape (3, 3), optional
+        """
+        dm, d, n = self.dm, self.delay, self.dm.n_states
+        h_y = self.kf.h.shape[0] if self.kf is not None else n
+        npri = n if self.kf is not None else 0
+        nh, ni = 3 * (d + 1), 3 if integral_gain is not None else 0
+        nc = npri + nh + ni
+        # x_hat = ex xc + ey y
+        ex, ey = np.zeros((n, nc)), np.zeros((n, h_y))
+        if self.kf is not None:
+            ikh = np.eye(n) - self.kf.gain @ self.kf.h
+            ex[:, :n] = ikh
+            ex[:, npri + 3 * d : npri + nh] = -self.kf.gain @ self.kf.feed
+            ey[:] = self.kf.gain
+        else:
+            ey[:] = np.eye(n)
+        ux, uy = ex, ey
+        if self.predictor is not None:
+            hist = np.zeros((3 * d, nc))  # [v_k-d, ..., v_k-1] from the history slots
+            for j in range(d):
+                slot = d - 1 - j
+                hist[3 * j : 3 * j + 3, npri + 3 * slot : npri + 3 * slot + 3] = np.eye(3)
+            ux = self.predictor.phi_d @ ex + self.predictor.inputs @ hist
+            uy = self.predictor.phi_d @ ey
+        c, dd = -gain @ ux, -gain @ uy
+        if ni:
+            c[:, npri + nh :] -= integral_gain
+        a, b = np.zeros((nc, nc)), np.zeros((nc, h_y))
+        if self.kf is not None:  # next prior: Phi x_hat + Gamma v_k-d
+            a[:n] = dm.phi @ ex
+            b[:n] = dm.phi @ ey
+            if d == 0:
+                a[:n] += dm.gamma @ c
+                b[:n] += dm.gamma @ dd
+            else:
+                a[:n, npri + 3 * (d - 1) : npri + 3 * d] += dm.gamma
+        a[npri : npri + 3], b[npri : npri + 3] = c, dd  # the history shifts, v_k enters
+        for j in range(d):
+            a[npri + 3 * (j + 1) : npri + 3 * (j + 2), npri + 3 * j : npri + 3 * j + 3] = np.eye(3)
+        if ni:
+            a[npri + nh :, npri + nh :] = np.eye(3)
+            a[npri + nh :] += dm.dt * ex[:3]
+            b[npri + nh :] += dm.dt * ey[:3]
+        return Feedback(a, b, c, dd, self.layout.measures, self.layout.tip, self.layout.accelerometers)

@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample
@@ -28,9 +27,19 @@ from flexsat.params import ParameterError, non_negative, param, positive, valida
 from flexsat.rotations import error_rotvec
 
 from .base import Controller
-from .design import DesignModel, StatePredictor, check_delay, design_model, loop_summary
+from .design import (
+    DesignModel,
+    Feedback,
+    KalmanDesign,
+    Observer,
+    check_delay,
+    design_kalman_filter,
+    design_model,
+    loop_summary,
+)
 
-__all__ = ["LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman"]
+__all__ = ["LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman",
+           "sensor_layout", "measurement_vector", "build_observer", "MODAL_FEEDBACK"]
 
 
 @dataclass(frozen=True)
@@ -65,7 +74,8 @@ class LQRWeights:
         validate(self)
 
 
-ESTIMATORS = ("none", "kalman")
+#: ``modal_feedback``: the flexible states from a Kalman filter on the design model, or read from the truth.
+MODAL_FEEDBACK = ("kalman", "truth")
 
 
 @dataclass(frozen=True)
@@ -78,25 +88,29 @@ class LQRParams(LQRWeights):
         See :class:`LQRWeights`.
     integral : bool
         Add attitude-error integral action.
-    estimator : str
-        "none" (full state from the simulator) or "kalman" (from attitude and rate measurements).
+    modal_feedback : str
+        "kalman" (default, flight-like): the gain acts on a steady-state Kalman filter's estimate of
+        the error state, on the controller's own design model, from the attitude and rate it is given
+        (and the optional tip sensors); "truth": on the truth model's modal coordinates, matched to the
+        design model's modes by shape (MAC), allowed only when every design mode has a match.
     measure_tip : bool
-        The Kalman filter also measures the tip deflections.
+        The Kalman filter also measures the six elastic tip deflections.
     attitude_noise, rate_noise, tip_noise : float
         Sensor noise standard deviations for the Kalman design: rad, rad/s, m.
     torque_noise : float
         Process noise on the torque for the Kalman design, N m.
     noise_seed : int, optional
-        With the Kalman estimator, add seeded white noise of those levels to its measurements.
+        With the Kalman filter, add seeded white noise of those levels to its measurements.
     delay_compensation : bool
-        With ``[controller] delay_steps`` d > 0 (full state, no integral action): command for the state
+        With ``[controller] delay_steps`` d > 0 (no integral action): command for the state
         predicted d intervals ahead from the commands already issued (a Smith predictor on the design
         model), x_k+d = Phi^d x_k + sum_j Phi^(d-1-j) Gamma v_k-d+j, so the nominal loop keeps the
         undelayed poles; false: the plain law, refused when the delay destabilises it.
     """
 
     integral: bool = param(False, "", "add attitude-error integral action")
-    estimator: str = param("none", "", "state source", choices=ESTIMATORS)
+    modal_feedback: str = param("kalman", "", "flexible states: Kalman estimate on the design model (flight-like) "
+                                "or the truth model's (matched by shape)", choices=MODAL_FEEDBACK)
     measure_tip: bool = param(False, "", "Kalman filter also measures the tip deflections")
     attitude_noise: float = param(1e-5, "rad", "attitude sensor noise (Kalman design)", positive)
     rate_noise: float = param(1e-6, "rad/s", "rate sensor noise (Kalman design)", positive)
@@ -108,9 +122,12 @@ class LQRParams(LQRWeights):
 
     def __post_init__(self) -> None:
         validate(self)
-        if self.noise_seed is not None and self.estimator != "kalman":
+        if self.noise_seed is not None and self.modal_feedback != "kalman":
             raise ParameterError("noise_seed", self.noise_seed,
-                                 "sensor noise applies to the Kalman estimator (estimator = 'kalman')")
+                                 "sensor noise applies to the Kalman filter (modal_feedback = 'kalman')")
+        if self.measure_tip and self.modal_feedback != "kalman":
+            raise ParameterError("measure_tip", self.measure_tip,
+                                 "tip sensors feed the Kalman filter (modal_feedback = 'kalman')")
 
 
 @dataclass(frozen=True)
@@ -217,26 +234,12 @@ def checked_dlqr(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarra
     return gain, np.asarray(riccati), poles
 
 
-@dataclass(frozen=True)
-class KalmanFilter:
-    """Steady-state discrete Kalman filter on the design model's error state."""
-
-    gain: np.ndarray  # (n, n_meas)
-    h: np.ndarray  # (n_meas, n)
-    phi: np.ndarray
-    gamma: np.ndarray
-
-    def predict(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return self.phi @ x + self.gamma @ v
-
-    def update(self, x_pred: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return x_pred + self.gain @ (y - self.h @ x_pred)
-
-
 def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, torque_noise: float,
-                  tip_noise: float | None = None) -> KalmanFilter:
+                  tip_noise: float | None = None, accelerometers: tuple[int, ...] = (),
+                  accelerometer_noise: float = 1e-4) -> KalmanDesign:
     """Kalman filter from attitude (rad) and rate (rad/s) measurements, optionally the six tip
-    deflections (m), with process noise on the torque (N m) and a small modal excitation.
+    deflections (m) and tip accelerometers (m/s^2), with process noise on the torque (N m)
+    (:func:`flexsat.controllers.design.design_kalman_filter`).
 
     Parameters
     ----------
@@ -249,33 +252,89 @@ def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, tor
         Process noise on the torque, N m.
     tip_noise : float, optional
         Tip deflection measurement noise, m; None: the tips are not measured.
+    accelerometers : tuple of int
+        Tip points (indices of :data:`flexsat.reduced.TIP_POINTS`) with an accelerometer.
+    accelerometer_noise : float
+        Their noise, m/s^2.
     """
-    n, nm = dm.n_states, dm.n_modes
-    h = np.zeros((6, n))
-    h[0:3, 0:3] = np.eye(3)
-    h[3:6, 3 + nm : 6 + nm] = np.eye(3)
-    noise = [attitude_noise] * 3 + [rate_noise] * 3
-    if tip_noise is not None:
-        h = np.vstack([h, dm.tip])
-        noise += [tip_noise] * 6
-    rn = np.diag(np.square(noise))
-    qn = torque_noise**2 * dm.gamma @ dm.gamma.T + 1e-12 * np.eye(n)
-    # filter (measurement-update) form: P from the DARE, K_f = P H' (H P H' + R)^-1
-    p = scipy.linalg.solve_discrete_are(dm.phi.T, h.T, qn, rn)
-    gain = p @ h.T @ np.linalg.inv(h @ p @ h.T + rn)
-    est_poles = np.linalg.eigvals((np.eye(n) - gain @ h) @ dm.phi)
-    if not np.max(np.abs(est_poles)) < 1.0:
-        raise ValueError("Kalman filter: the estimator is not stable for these noise levels")
-    return KalmanFilter(gain, h, dm.phi, dm.gamma)
+    fb = sensor_layout(tip_noise is not None, accelerometers)
+    noise = np.r_[np.full(3, attitude_noise), np.full(3, rate_noise),
+                  np.full(6 if tip_noise is not None else 0, tip_noise or 0.0),
+                  np.full(len(accelerometers), accelerometer_noise)]
+    return design_kalman_filter(dm, fb, noise, torque_noise)
+
+
+def sensor_layout(tip: bool, accelerometers: tuple[int, ...] = ()) -> Feedback:
+    """The measurement layout of a controller on sensors (no law yet)."""
+    empty = np.zeros((0, 0))
+    return Feedback(empty, empty, empty, empty, "sensors", tip, tuple(accelerometers))
+
+
+def measurement_vector(dm: DesignModel, layout: Feedback, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
+    """y_k of :func:`flexsat.controllers.design.measurement_matrices` from a measurement, about the reference:
+    the whole error state (``"state"``), or the attitude error (rotation vector of q_ref^-1 q, rad),
+    the rate error (rad/s), the tip deflections less their quasi-static reference (m) and the tip
+    accelerations (m/s^2).
+
+    Parameters
+    ----------
+    dm : DesignModel
+    layout : Feedback
+    meas : Measurement
+    ref : ReferenceSample
+    """
+    if layout.measures == "state":
+        return dm.error_state(meas, ref)
+    parts = [error_rotvec(ref.quaternion, meas.quaternion), meas.body_rate - ref.rate]
+    if layout.tip:
+        parts.append(meas.tip - dm.tip @ dm.reference_state(ref))
+    if layout.accelerometers:
+        parts.append(np.asarray(meas.acceleration, dtype=float))
+    return np.concatenate(parts)
+
+
+def build_observer(dm: DesignModel, p, context: ControlContext, predict: bool) -> Observer:
+    """The observer of an LQR or MPC with parameters ``p`` (``modal_feedback``, the noise levels) on
+    the sensors of ``context``.
+
+    Parameters
+    ----------
+    dm : DesignModel
+    p : LQRParams or MPCParams
+    context : ControlContext
+    predict : bool
+        Use a Smith predictor for the context's delay.
+    """
+    if p.modal_feedback == "truth":
+        layout = Feedback(*(np.zeros((0, 0)),) * 4, measures="state")
+        return Observer(dm, layout, None, context.delay_steps, predict)
+    tip = bool(getattr(p, "measure_tip", False))
+    kf = design_kalman(dm, p.attitude_noise, p.rate_noise, p.torque_noise, p.tip_noise if tip else None,
+                       context.accelerometers, context.accelerometer_noise)
+    return Observer(dm, sensor_layout(tip, context.accelerometers), kf, context.delay_steps, predict)
 
 
 class LQR(Controller):
-    """LQR slew controller with feed-forward, optional integral action and Kalman estimator.
+    """LQR slew controller with feed-forward, optional integral action, on a Kalman estimate (LQG)
+    by default.
+
+    The law, each control instant k (see :mod:`flexsat.controllers.lqr` and the README's
+    "The LQR as built"):
+
+        T_k = T_ff,k + v_k,  T_ff = I alpha_ref + omega_ref x I omega_ref,  v_k = -K x_k [- K_i z_k],
+
+    x_k the error state [e_att, eta - eta_qs, omega - omega_ref, eta'] of the design model
+    (:meth:`flexsat.controllers.design.DesignModel.reference_state`: eta_qs = -K_eta^-1 M_eta,theta
+    alpha_ref, the quasi-static deflection the reference's acceleration causes), K = ``control.dlqr``
+    of (Phi, Gamma) with Q = diag(attitude_weight I3, modal_weight I_N, rate_weight I3,
+    modal_rate_weight I_N) and R = torque_weight I3 (integral: Q gains integral_weight I3 on z).
+    x_k is the Kalman filter's estimate (``modal_feedback = "kalman"``) or the truth mapped by shape
+    (``"truth"``).
 
     Parameters
     ----------
     params : LQRParams, optional
-        Or its fields as keywords (``attitude_weight``, ``integral``, ``estimator``, ...).
+        Or its fields as keywords (``attitude_weight``, ``integral``, ``modal_feedback``, ...).
     **fields
         The fields of ``LQRParams``.
     """
@@ -283,6 +342,11 @@ class LQR(Controller):
     name = "lqr"
     Params = LQRParams
     design: LQRDesign | None = None
+
+    @property
+    def reads_modal_state(self) -> bool:
+        """True when the law reads the truth model's modal coordinates (``modal_feedback = "truth"``)."""
+        return self.params.modal_feedback == "truth"
 
     def reset(self, context: ControlContext) -> None:
         """Design the gain (and Kalman filter) on the model at the control interval.
@@ -295,32 +359,41 @@ class LQR(Controller):
         p = self.params
         self.dm = design_model(context.model, context.dt)
         self.design = design_lqr(self.dm, p, p.integral)
-        self.delayed_radius = None
-        self.predictor = None
         d = context.delay_steps
+        self.observer = build_observer(self.dm, p, context, predict=bool(d and p.delay_compensation
+                                                                         and not p.integral))
+        self.kf = self.observer.kf
+        self.delayed_radius = None
         if d:
-            phi, gamma = _augmented(self.dm, p.integral)
-            gain = self.design.gain
-            if p.delay_compensation and not p.integral and p.estimator == "none":
-                self.predictor = StatePredictor.build(self.dm, d)
-                gain = gain @ self.predictor.matrix  # u_k = -K x_k+d on the state [x_k, v_k-d .. v_k-1]
-            self.delayed_radius = check_delay(phi, gamma, gain, d, self.name, context.dt)
-            self.slew = context.maneuver
+            self.delayed_radius = check_delay(*self._delay_check(), d, self.name, context.dt)
+        self.slew = context.maneuver
         self.limit = context.torque_limit
         self.z = np.zeros(3)
-        self.kf = None
-        if p.estimator == "kalman":
-            self.kf = design_kalman(self.dm, p.attitude_noise, p.rate_noise, p.torque_noise,
-                                    p.tip_noise if p.measure_tip else None)
-            self.x_hat = np.zeros(self.dm.n_states)
-            self.v_prev = np.zeros(3)
-            self.first = True
-            self.rng = np.random.default_rng(p.noise_seed) if p.noise_seed is not None else None
+        self.rng = np.random.default_rng(p.noise_seed) if p.noise_seed is not None else None
+
+    def _delay_check(self):
+        """(phi, gamma, gain) of the delayed loop on the full state (the filter's own delay handling aside)."""
+        phi, gamma = _augmented(self.dm, self.params.integral)
+        gain = self.design.gain
+        pred = self.observer.predictor
+        if pred is not None:
+            gain = gain @ pred.matrix  # u_k = -K x_k+d on the state [x_k, v_k-d .. v_k-1]
+        return phi, gamma, gain
+
+    def _closed_loop(self):
+        phi, gamma = _augmented(self.dm, self.params.integral)
+        return phi - gamma @ self.design.gain, gamma
+
+    def feedback(self) -> Feedback:
+        """The linear feedback law (estimator, predictor and gain) as a :class:`Feedback` (the margins')."""
+        n = self.dm.n_states
+        k = self.design.gain
+        return self.observer.feedback(k[:, :n], k[:, n:] if self.params.integral else None)
 
     def affine_law(self):
-        """The full-state law without integral action as an :class:`flexsat.closed_loop.AffineLaw`
-        (the simulator's compiled fast path); None with a Kalman estimator or integral action."""
-        if self.kf is not None or self.params.integral:
+        """The full-state law without integral action or delay as an :class:`flexsat.closed_loop.AffineLaw`
+        (the simulator's compiled fast path); None otherwise."""
+        if self.kf is not None or self.params.integral or self.observer.delay:
             return None
         from flexsat.closed_loop import AffineLaw
 
@@ -329,12 +402,13 @@ class LQR(Controller):
 
     def design_summary(self) -> dict:
         """Gain shape and the verified sampled closed loop (and the estimator's) for ``summary.json``."""
-        out = {"gain_shape": list(self.design.gain.shape), **loop_summary(self.design.poles, self.dm.dt)}
+        out = {"gain_shape": list(self.design.gain.shape), "modal_feedback": self.params.modal_feedback,
+               **loop_summary(*self._closed_loop(), self.dm.dt)}
         if self.delayed_radius is not None:
             out["delayed_spectral_radius"] = self.delayed_radius
         if self.kf is not None:
-            est = np.linalg.eigvals((np.eye(self.dm.n_states) - self.kf.gain @ self.kf.h) @ self.dm.phi)
-            out["estimator_spectral_radius"] = float(np.max(np.abs(est)))
+            out["estimator_spectral_radius"] = self.kf.spectral_radius(self.dm)
+            out["estimator_measurements"] = int(self.kf.h.shape[0])
         return out
 
     def state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
@@ -345,37 +419,24 @@ class LQR(Controller):
         meas : Measurement
         ref : ReferenceSample
         """
-        if self.kf is None:
-            return self.dm.error_state(meas, ref)
-        p = self.params
-        # measurements of the error state: y = H (x_c - x_ref)
-        y = np.concatenate([error_rotvec(ref.quaternion, meas.quaternion), meas.body_rate - ref.rate])
-        if p.measure_tip:
-            y = np.concatenate([y, meas.tip - self.dm.tip @ self.dm.reference_state(ref)])
+        y = measurement_vector(self.dm, self.observer.layout, meas, ref)
         if self.rng is not None:
-            sigma = np.r_[np.full(3, p.attitude_noise), np.full(3, p.rate_noise), np.full(y.size - 6, p.tip_noise)]
-            y = y + sigma * self.rng.standard_normal(y.size)
-        pred = self.x_hat if self.first else self.kf.predict(self.x_hat, self.v_prev)
-        self.first = False
-        self.x_hat = self.kf.update(pred, y)
-        return self.x_hat
+            y = y + self.kf.noise * self.rng.standard_normal(y.size)
+        return self.observer.estimate(y)
 
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
         x = self.state(meas, ref)
         k = self.design.gain
         n = self.dm.n_states
-        if self.predictor is not None:  # the command acts d intervals from now: aim at that state
-            future = self.slew.at(t + self.predictor.delay * self.dm.dt)
-            u_ff = self.dm.feedforward(future)
-            v = -k[:, :n] @ self.predictor.predict(x)
-            self.predictor.issue(np.clip(u_ff + v, -self.limit, self.limit) - u_ff)
-            return ControlOutput(torque=u_ff + v)
-        u_ff = self.dm.feedforward(ref)
-        v = -k[:, :n] @ x
+        obs = self.observer
+        if obs.predictor is not None:  # the command acts d intervals from now: aim at that state
+            u_ff = self.dm.feedforward(self.slew.at(t + obs.delay * self.dm.dt))
+        else:
+            u_ff = self.dm.feedforward(ref)
+        v = -k[:, :n] @ obs.ahead(x)
         if self.params.integral:
             v -= k[:, n:] @ self.z
             self.z = self.z + self.dm.dt * x[:3]
         torque = u_ff + v
-        if self.kf is not None:
-            self.v_prev = np.clip(torque, -self.limit, self.limit) - u_ff
+        obs.issue(np.clip(torque, -self.limit, self.limit) - u_ff)
         return ControlOutput(torque=torque)

@@ -38,8 +38,8 @@ from flexsat.maneuver import ReferenceSample
 from flexsat.params import int_range, param, positive
 
 from .base import Controller
-from .design import StatePredictor, check_delay, design_model, loop_summary
-from .lqr import LQRWeights, design_lqr
+from .design import Feedback, check_delay, design_model, loop_summary
+from .lqr import MODAL_FEEDBACK, LQRWeights, build_observer, design_lqr, measurement_vector
 
 __all__ = ["MPC", "MPCParams"]
 
@@ -129,6 +129,11 @@ class MPCParams(LQRWeights):
         With ``[controller] delay_steps`` d > 0: solve from the state predicted d intervals ahead
         (the LQR's Smith predictor) against the reference of that time; false: refused when the
         delay destabilises the unconstrained loop.
+    modal_feedback : str
+        "kalman" (default): plan from the Kalman filter's estimate on the design model (the LQR's);
+        "truth": from the truth model's modal coordinates matched by shape.
+    attitude_noise, rate_noise, torque_noise : float
+        The Kalman design's sensor and process noise: rad, rad/s, N m.
     """
 
     horizon: int = param(40, "-", "prediction horizon, control steps (at most 100: ~10 ms a solve)",
@@ -138,6 +143,11 @@ class MPCParams(LQRWeights):
     solver: str = param("daqp", "", "casadi QP solver", choices=QP_SOLVERS)
     delay_compensation: bool = param(True, "", "with delay_steps > 0, solve from the state predicted that many "
                                      "intervals ahead (Smith predictor)")
+    modal_feedback: str = param("kalman", "", "flexible states: Kalman estimate on the design model (flight-like) "
+                                "or the truth model's (matched by shape)", choices=MODAL_FEEDBACK)
+    attitude_noise: float = param(1e-5, "rad", "attitude sensor noise (Kalman design)", positive)
+    rate_noise: float = param(1e-6, "rad/s", "rate sensor noise (Kalman design)", positive)
+    torque_noise: float = param(1e-2, "N m", "torque disturbance (Kalman design)", positive)
 
 
 class MPC(Controller):
@@ -172,19 +182,28 @@ class MPC(Controller):
                 _DESIGNS.pop(next(iter(_DESIGNS)))
         for name, value in cached[1].items():
             setattr(self, name, value)
+        d = context.delay_steps
+        self.observer = build_observer(self.dm, self.params, context,
+                                       predict=bool(d and self.params.delay_compensation))
         self.delayed_radius = None
-        self.predictor = None
-        if context.delay_steps:  # the unconstrained MPC is the LQR (its terminal weight): check that loop
+        if d:  # the unconstrained MPC is the LQR (its terminal weight): check that loop
             gain = self.k_lqr
-            if self.params.delay_compensation:
-                self.predictor = StatePredictor.build(self.dm, context.delay_steps)
-                gain = gain @ self.predictor.matrix
-            self.delayed_radius = check_delay(self.dm.phi, self.dm.gamma, gain, context.delay_steps, self.name,
-                                              context.dt)
+            if self.observer.predictor is not None:
+                gain = gain @ self.observer.predictor.matrix
+            self.delayed_radius = check_delay(self.dm.phi, self.dm.gamma, gain, d, self.name, context.dt)
         self.limit = context.torque_limit
         self.slew = context.maneuver
         self.t_prev = np.zeros(3)
         self.fallbacks = 0
+
+    @property
+    def reads_modal_state(self) -> bool:
+        """True when the plan starts from the truth model's modal coordinates (``modal_feedback = "truth"``)."""
+        return self.params.modal_feedback == "truth"
+
+    def feedback(self) -> Feedback:
+        """The unconstrained loop (the LQR gain on the observer's state) as a :class:`Feedback`."""
+        return self.observer.feedback(self.k_lqr)
 
     def _design(self, context: ControlContext) -> dict:
         """The LQR and the condensed QP for this design model, interval, limit and parameters."""
@@ -231,7 +250,9 @@ class MPC(Controller):
 
     def design_summary(self) -> dict:
         """The unconstrained loop (= the LQR's), the horizon and the QP's size (``summary.json``)."""
-        out = {"gain_shape": list(self.k_lqr.shape), **loop_summary(self.lqr.poles, self.dm.dt),
+        closed = self.dm.phi - self.dm.gamma @ self.k_lqr
+        out = {"gain_shape": list(self.k_lqr.shape), "modal_feedback": self.params.modal_feedback,
+               **loop_summary(closed, self.dm.gamma, self.dm.dt),
                "horizon": self.params.horizon, "qp_variables": int(self.h.shape[0]),
                "qp_constraints": int(self.a.shape[0])}
         if self.delayed_radius is not None:
@@ -258,10 +279,11 @@ class MPC(Controller):
 
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
         p = self.params
-        x0 = self.dm.error_state(meas, ref)
-        if self.predictor is not None:  # the command acts d intervals from now: plan from that state
-            x0 = self.predictor.predict(x0)
-            t = t + self.predictor.delay * self.dm.dt
+        obs = self.observer
+        x0 = obs.estimate(measurement_vector(self.dm, obs.layout, meas, ref))
+        if obs.predictor is not None:  # the command acts d intervals from now: plan from that state
+            x0 = obs.ahead(x0)
+            t = t + obs.delay * self.dm.dt
         u_ff, x_ref, drift = self._reference(t)
         w = drift.ravel()
         lim = np.tile(self.limit, p.horizon)
@@ -301,6 +323,5 @@ class MPC(Controller):
             self.fallbacks += 1
             torque = np.clip(u_ff[0] - self.k_lqr @ x0, -self.limit, self.limit)
         self.t_prev = np.clip(torque, -self.limit, self.limit)
-        if self.predictor is not None:
-            self.predictor.issue(self.t_prev - u_ff[0])
+        obs.issue(self.t_prev - u_ff[0])
         return ControlOutput(torque=torque, info=info)

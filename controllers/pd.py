@@ -19,7 +19,7 @@ from flexsat.params import param, positive, validate
 from flexsat.rotations import cross3, error_rotvec
 
 from .base import Controller
-from .design import DesignModel, check_delay, check_sampled_loop, design_model
+from .design import DesignModel, Feedback, check_delay, check_sampled_loop, design_model
 
 __all__ = ["RigidPD", "PDParams"]
 
@@ -95,6 +95,12 @@ class RigidPD(Controller):
         k[:, 0:3] = self.inertia * self.params.bandwidth**2
         k[:, 3 + n : 6 + n] = self.inertia * 2 * self.params.damping_ratio * self.params.bandwidth
         return AffineLaw(k, self.inertia, np.zeros((3, n)), np.ones(n))
+
+    def feedback(self) -> Feedback:
+        """The PD as a static law on [attitude error, rate error]: v = -I (omega_n^2 e + 2 zeta omega_n e')."""
+        wn, z = self.params.bandwidth, self.params.damping_ratio
+        d = -np.hstack([self.inertia * wn**2, self.inertia * 2 * z * wn])
+        return Feedback(np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), d, "sensors")
 
     def design_summary(self) -> dict:
         """The sampled closed loop of the rigid design on the flexible model (``summary.json``)."""

@@ -60,6 +60,10 @@ class Hardware:
     last_gyro: np.ndarray | None = None
     true_bias: np.ndarray | None = None
     estimates: deque = dataclasses.field(default_factory=deque)
+    accelerometers: np.ndarray | None = None
+    accelerometer_noise: float = 0.0
+    accel_rng: np.random.Generator | None = None
+    last_modal_rate: np.ndarray | None = None
 
     @classmethod
     def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
@@ -89,6 +93,10 @@ class Hardware:
                                  "(the linear model has no wheel states)")
         inertia = model.attitude_matrices()[0][:3, :3]
         out = cls(wheels, disturbances, inertia, loop.delay_steps)
+        if sensors is not None and sensors.tip_accelerometers:
+            out.accelerometers = model.tip_matrix[list(sensors.accelerometer_points)]
+            out.accelerometer_noise = sensors.accelerometer_noise
+            out.accel_rng = np.random.default_rng([sensors.seed, 2])  # apart from the MEKF's stream
         if estimator.type == "mekf":
             sensors = sensors or Sensors()
             out.suite = SensorSuite(sensors, loop.dt)
@@ -99,7 +107,8 @@ class Hardware:
     @property
     def plain(self) -> bool:
         """True for the ideal loop: hub torque, true states, constant disturbance, no delay."""
-        return self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0
+        return (self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0
+                and self.accelerometers is None)
 
     @property
     def constant_torque(self) -> np.ndarray:
@@ -132,6 +141,13 @@ class Hardware:
         dt : float
             Control interval, s.
         """
+        if self.accelerometers is not None:
+            rate = meas.modal_rate
+            prev = rate if self.last_modal_rate is None else self.last_modal_rate
+            self.last_modal_rate = rate.copy()
+            acc = self.accelerometers @ (rate - prev) / dt
+            acc = acc + self.accelerometer_noise * self.accel_rng.standard_normal(acc.size)
+            meas = dataclasses.replace(meas, acceleration=acc)
         if self.mekf is None:
             return meas
         self.true_bias = self.suite.bias.copy()

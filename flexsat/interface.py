@@ -45,6 +45,13 @@ class Measurement:
         Modal coordinates eta (kg^1/2 m) and eta' (kg^1/2 m/s).
     tip : ndarray, shape (6,)
         Elastic deflection at the reduced model's tip points, m.
+    acceleration : ndarray, shape (n_accelerometers,)
+        The ``[sensors] tip_accelerometers``: mean elastic acceleration at those tip points over the
+        last control interval, m/s^2 (empty without them).
+
+    What a controller is given is flight-like: attitude and rate from the ``[estimator]``, the
+    accelerometers, and the tip deflections; ``modal`` and ``modal_rate`` are NaN unless the
+    controller declares ``reads_modal_state`` (full-state feedback on the truth, matched by shape).
     """
 
     t: float
@@ -55,6 +62,7 @@ class Measurement:
     modal: np.ndarray
     modal_rate: np.ndarray
     tip: np.ndarray
+    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -73,6 +81,11 @@ class ControlContext:
         The slew being flown.
     delay_steps : int
         Control intervals between a command and its application (the loop's computation delay).
+    accelerometers : tuple of int
+        The tip points (indices of :data:`flexsat.reduced.TIP_POINTS`) whose accelerations the
+        measurement carries, in its order.
+    accelerometer_noise : float
+        Their noise, 1 sigma, m/s^2.
     """
 
     model: ReducedModel
@@ -80,6 +93,8 @@ class ControlContext:
     torque_limit: np.ndarray
     maneuver: Slew
     delay_steps: int = 0
+    accelerometers: tuple[int, ...] = ()
+    accelerometer_noise: float = 1e-4
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,11 +109,15 @@ class ControlOutput:
         Hub force, N, body axes (zero by default).
     info : dict of float
         Diagnostics recorded as time series, e.g. ``{"solve_time_s": 1e-3}``.
+    wheel_torque : ndarray, shape (n_w,), optional
+        Motor torques per reaction wheel, N m (their hub reaction replaces ``torque``'s
+        distribution; with the ideal torque actuator the hub torque -A tau is applied).
     """
 
     torque: np.ndarray
     force: np.ndarray = field(default_factory=lambda: np.zeros(3))
     info: dict[str, float] = field(default_factory=dict)
+    wheel_torque: np.ndarray | None = None
 
 
 class Controller(Protocol):

@@ -32,7 +32,8 @@ from .modal_identities import select_by_inertia_fraction
 from .modes import MAX_TERMS, GlobalModes, solve_global_modes
 from .params import ParameterError, int_range, open_unit_interval, param, validate
 
-__all__ = ["ReducedModel", "reduced_model", "first_order", "ModelSpec", "TIP_POINTS"]
+__all__ = ["ReducedModel", "reduced_model", "first_order", "ModelSpec", "TIP_POINTS", "ModeMatch", "match_modes",
+           "shape_samples"]
 
 INPUT_NAMES = ("T_x", "T_y", "T_z", "F_x", "F_y", "F_z")
 #: The tip points whose elastic deflection is an output: (name, panel, x / L, y / b).
@@ -414,6 +415,93 @@ def reduced_model(
         for _, panel, xs, ys in TIP_POINTS
     ])
     return ReducedModel(modes, kept, omega, zeta, mass, damp, stiffness, inputs, tips, coef)
+
+
+#: Panel points (x / L, y / b) where mode shapes are compared, on each panel.
+SHAPE_GRID = tuple((xs, ys) for xs in (0.25, 0.5, 0.75, 1.0) for ys in (-1.0, -0.5, 0.0, 0.5, 1.0))
+#: Below this MAC a design mode's match in the truth model is reported (a ``warning:``).
+MAC_MATCH = 0.9
+#: Below this MAC a design mode has no match at all.
+MAC_NONE = 0.5
+
+
+def shape_samples(model: ReducedModel) -> np.ndarray:
+    """Each kept mode's elastic deflection (m per unit eta) at :data:`SHAPE_GRID` on both panels,
+    in panel coordinates relative to each panel's size, shape (2 x 20, N).
+
+    Parameters
+    ----------
+    model : ReducedModel
+    """
+    craft = model.modes.spacecraft
+    geometry = {"right": craft.panel, "left": craft.left_panel or craft.panel}
+    rows = []
+    for panel, sign in (("right", 1.0), ("left", -1.0)):
+        g = geometry[panel]
+        x = np.array([sign * xs * g.length for xs, _ in SHAPE_GRID])
+        y = np.array([ys * g.half_width for _, ys in SHAPE_GRID])
+        rows.append(deflection_matrix(model.modes, model.panel_coefficients, x, y, panel))
+    return np.vstack(rows)
+
+
+@dataclass(frozen=True)
+class ModeMatch:
+    """The truth model's modes matched to the design model's by shape.
+
+    Attributes
+    ----------
+    index : ndarray of int, shape (N_design,)
+        The truth mode matched to each design mode (-1: none).
+    mac : ndarray, shape (N_design,)
+        Its modal assurance criterion, |a'b|^2 / (a'a b'b) on :func:`shape_samples`.
+    map : ndarray, shape (N_design, N_truth)
+        eta_design = map eta_truth (a signed selection: shapes aligned).
+    labels : tuple of str
+        The design modes' labels.
+    """
+
+    index: np.ndarray
+    mac: np.ndarray
+    map: np.ndarray
+    labels: tuple[str, ...]
+
+    @property
+    def poor(self) -> list[str]:
+        """The design modes matched below :data:`MAC_MATCH`, as text."""
+        return [f"{lab} (MAC {m:.2f})" for lab, m in zip(self.labels, self.mac, strict=True) if m < MAC_MATCH]
+
+    @property
+    def identity(self) -> bool:
+        """True when the match is the index order with aligned signs."""
+        n = self.map.shape[0]
+        return self.map.shape[1] == n and bool(np.allclose(self.map, np.eye(n)))
+
+
+def match_modes(design: ReducedModel, truth: ReducedModel) -> ModeMatch:
+    """Match each design mode to one truth mode by shape: the assignment (Hungarian) maximising the
+    total MAC, each pair's sign aligned so the shapes correlate positively.
+
+    Parameters
+    ----------
+    design, truth : ReducedModel
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    a, b = shape_samples(design), shape_samples(truth)
+    na, nb = a.shape[1], b.shape[1]
+    cross = a.T @ b
+    norm = np.outer(np.sum(a * a, axis=0), np.sum(b * b, axis=0))
+    mac = np.divide(cross**2, norm, out=np.zeros_like(cross), where=norm > 0)
+    index = np.full(na, -1)
+    value = np.zeros(na)
+    mapping = np.zeros((na, nb))
+    if na and nb:
+        rows, cols = linear_sum_assignment(-mac)
+        for r, c in zip(rows, cols, strict=True):
+            if mac[r, c] >= MAC_NONE:
+                index[r], value[r] = c, mac[r, c]
+                mapping[r, c] = 1.0 if cross[r, c] >= 0 else -1.0
+    return ModeMatch(index, value, mapping, design.mode_labels)
 
 
 #: The most modes a scenario keeps: 2 (3 + 200) states keep an LQR design within seconds.

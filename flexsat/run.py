@@ -121,6 +121,15 @@ class RunOutput:
     metrics: Metrics
     warnings: tuple[str, ...] = ()
 
+    def margins(self) -> dict:
+        """The loop margins of the controller on its design model and the truth
+        (:func:`flexsat.controllers.margins.design_and_truth_margins`)."""
+        from .controllers.margins import design_and_truth_margins
+
+        design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
+        loop = self.scenario.controller.loop
+        return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps)
+
     def summary(self) -> dict:
         """``summary.json``: the resolved scenario, the model and the metrics."""
         return {
@@ -129,7 +138,7 @@ class RunOutput:
                       "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
                       "states": self.model.n_states},
             "design_model": _design_info(self.scenario),
-            "controller_design": self.controller.design_summary(),
+            "controller_design": {**self.controller.design_summary(), "margins": self.margins()},
             "metrics": self.metrics.to_dict(),
             "warnings": list(self.warnings),
         }

@@ -349,7 +349,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     problem = _cross_check(sections)
     if problem:
         raise ScenarioError(f"{source}: {problem}")
-    if sections["estimator"].type == "truth" and "sensors" in data:
+    if sections["estimator"].type == "truth" and "sensors" in data and set(data["sensors"]) - {
+            "tip_accelerometers", "accelerometer_noise", "seed"}:
         raise ScenarioError(f"{source}: [sensors] is given but [estimator] type = 'truth' would ignore it: "
                             "set [estimator] type = 'mekf' (or remove [sensors])")
     scenario = Scenario(name=name, description=description, source=source, **sections)

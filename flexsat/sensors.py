@@ -63,6 +63,14 @@ class Sensors:
         Scale-factor error per axis, parts per million.
     seed : int
         Seed of the noise.
+    tip_accelerometers : tuple of str, optional
+        Tip points (names of :data:`flexsat.reduced.TIP_POINTS`) carrying an accelerometer: each
+        reports the mean elastic acceleration normal to its panel over the last control interval,
+        T_tip (eta'_k - eta'_k-1) / dt (m/s^2; the rigid-body part removed with the hub's own
+        sensors, as flight software does), plus white noise of ``accelerometer_noise``. Read by the
+        Kalman filter of the LQR and the MPC; they need no MEKF.
+    accelerometer_noise : float
+        Their noise, 1 sigma, m/s^2.
     """
 
     star_tracker_noise_deg: float = param(0.002, "deg", "star tracker noise, 1 sigma per axis", positive)
@@ -74,9 +82,20 @@ class Sensors:
                                                  "instability)", non_negative)
     gyro_scale_factor_ppm: tuple[float, float, float] = param((0.0, 0.0, 0.0), "ppm", "gyro scale-factor error")
     seed: int = param(0, "", "noise seed", non_negative)
+    tip_accelerometers: tuple[str, ...] | None = param(None, "", "tip points with an accelerometer (names of the tip points)",
+                                                lambda v: _tip_names(v))
+    accelerometer_noise: float = param(1e-4, "m/s^2", "tip accelerometer noise, 1 sigma", positive)
 
     def __post_init__(self) -> None:
         validate(self)
+
+    @property
+    def accelerometer_points(self) -> tuple[int, ...]:
+        """Indices of the accelerometers' tip points in :data:`flexsat.reduced.TIP_POINTS`."""
+        from .reduced import TIP_POINTS
+
+        names = [name for name, *_ in TIP_POINTS]
+        return tuple(names.index(n) for n in self.tip_accelerometers or ())
 
     @property
     def star_tracker_sigma(self) -> float:
@@ -92,6 +111,16 @@ class Sensors:
     def rrw(self) -> float:
         """sigma_u, rad/s^(3/2)."""
         return self.gyro_rrw_deg_per_h_per_sqrt_h * RRW_UNIT
+
+
+def _tip_names(value) -> str | None:
+    from .reduced import TIP_POINTS
+
+    names = [name for name, *_ in TIP_POINTS]
+    bad = [v for v in value if v not in names]
+    if bad or len(set(value)) != len(value):
+        return f"must be distinct names of the tip points: {', '.join(names)}"
+    return None
 
 
 class SensorSuite:

@@ -214,22 +214,26 @@ def simulate(
     initial = initial or InitialState()
     reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=opts.t_final)
     design = design_model if design_model is not None else model
+    points = sensors.accelerometer_points if sensors is not None else ()
     controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference,
-                                    delay_steps=loop.delay_steps))
+                                    delay_steps=loop.delay_steps, accelerometers=points,
+                                    accelerometer_noise=sensors.accelerometer_noise if sensors else 1e-4))
     t = np.arange(steps + 1) * dt
     refs = reference.references(t)
+    view = controller_view(controller, design, model)
     law = getattr(controller, "affine_law", lambda: None)()
     rec = None
-    if (law is not None and design.n_modes == model.n_modes  # the law reads the plant's own modal state
+    reads = getattr(controller, "reads_modal_state", False)
+    if (law is not None and design.n_modes == model.n_modes and (view is None or not reads)  # own modes or none
             and hw.plain and (opts.method == "linear" or opts.integrator == "exp-rk4")):
         rec = _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progress)
     if rec is None:
-        rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, design.n_modes, progress)
+        rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, view, progress)
     hw.system(model, rec)
     return rec.result(t, refs[0], maneuver, limit, opts.method, model.mode_labels)
 
 
-def _python_run(model, controller, opts, hw, t, refs, limit, initial, n_design, progress):
+def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, progress):
     """The loop in Python: measure, estimate, command, delay, saturate, actuate, disturb, step."""
     steps, dt = t.size - 1, float(t[1] - t[0])
     ref_q, ref_rate, ref_acc = refs
@@ -240,7 +244,6 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, n_design, 
         plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
                                     expected_steps=steps, compile=opts.compile)
     plant.reset(initial)
-    seen = _modal_view(model.n_modes, n_design)
     rec = _Recorder(steps + 1, model.n_modes, hw)
     u = np.zeros(6)
     queue = [np.zeros(3) for _ in range(hw.delay)]
@@ -325,21 +328,47 @@ def _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progres
     return rec
 
 
-def _modal_view(n_plant: int, n_design: int):
-    """None when the controller's model has the plant's modes; else a map of measurements to the
-    controller's N_design modal coordinates (the plant's first ones, zero-padded)."""
-    if n_plant == n_design:
-        return None
+def controller_view(controller, design: ReducedModel, model: ReducedModel):
+    """What the controller's measurement shows of the flexible states: None when it may see the
+    plant's own (the controller reads none, or its modes are the plant's, in order); else a map of
+    measurements to the controller's view.
 
-    def view(meas):
-        def fit(v):
-            out = np.zeros(n_design)
-            out[: min(n_plant, n_design)] = v[:n_design]
-            return out
+    A controller declaring ``reads_modal_state`` (full-state feedback on the truth) gets the truth
+    model's modal coordinates matched to its design model's modes by shape
+    (:func:`flexsat.reduced.match_modes`, signs aligned); a design mode without a match (MAC < 0.5)
+    is refused with a ``ValueError``. Any other controller gets NaN modal coordinates: a flight
+    computer measures none.
 
-        return dataclasses.replace(meas, modal=fit(meas.modal), modal_rate=fit(meas.modal_rate))
+    Parameters
+    ----------
+    controller : Controller
+    design, model : ReducedModel
+        The controller's model and the plant's.
+    """
+    from .reduced import match_modes
 
-    return view
+    if getattr(controller, "reads_modal_state", False):
+        if design is model:
+            return None
+        match = match_modes(design, model)
+        missing = [lab for lab, i in zip(match.labels, match.index, strict=True) if i < 0]
+        if missing:
+            raise ValueError(f"modal_feedback = 'truth': design mode(s) {', '.join(missing)} match no mode of the "
+                             "truth model by shape (MAC < 0.5); use modal_feedback = 'kalman'")
+        if match.identity:
+            return None
+        mapping = match.map
+
+        def mapped(meas):
+            return dataclasses.replace(meas, modal=mapping @ meas.modal, modal_rate=mapping @ meas.modal_rate)
+
+        return mapped
+    hidden = np.full(design.n_modes, np.nan)
+
+    def blind(meas):
+        return dataclasses.replace(meas, modal=hidden, modal_rate=hidden)
+
+    return blind
 
 
 def series_bytes(n_modes: int, samples: int) -> int:

@@ -20,7 +20,7 @@ LAYERS = {
         "stepper", "closed_loop", "actuators", "sensors", "estimator", "disturbances", "hardware",
         "simulator", "maneuver", "result")},
     "controllers": {"flexsat.controllers"} | {"flexsat.controllers." + m for m in (
-        "base", "design", "lqr", "mpc", "pd", "shaping", "open_loop")},
+        "base", "design", "lqr", "mpc", "pd", "shaping", "open_loop", "margins")},
     "application": {"flexsat.scenario", "flexsat.controller_types", "flexsat.run", "flexsat.dispersions",
                     "flexsat.campaign"},
     "adapters": {"flexsat.cli", "flexsat.cli_sim", "flexsat.cli_campaign", "flexsat.plots", "flexsat.telemetry",

@@ -19,7 +19,7 @@ PUBLIC_MODULES = (
     "flexsat.disturbances", "flexsat.hardware",
     "flexsat.controllers.base", "flexsat.controllers.design", "flexsat.controllers.lqr",
     "flexsat.controllers.mpc", "flexsat.controllers.pd", "flexsat.controllers.shaping",
-    "flexsat.controllers.open_loop",
+    "flexsat.controllers.open_loop", "flexsat.controllers.margins",
 )
 
 

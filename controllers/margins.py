@@ -1,0 +1,347 @@
+"""Loop margins of a sampled attitude loop, broken at the plant input, on a dense frequency grid.
+
+The plant is a design model (:mod:`flexsat.controllers.design`) seen by the controller's sensors,
+y_k = H x_k + D u_k-1 (:func:`~flexsat.controllers.design.measurement_matrices`), with the command
+applied ``delay`` intervals late; the controller is its linear :class:`~flexsat.controllers.design.Feedback`
+(u_k = v_k, saturation aside). At z = exp(j omega dt), 0 < omega <= pi / dt,
+
+    P(z) = H_p (z I - Phi_p)^-1 Gamma_p,   C(z) = c (z I - a)^-1 b + d,   L(z) = -C(z) P(z)  (3 x 3),
+
+so the loop is stable with the return difference I + L. For each axis i the loop is broken at input
+i with the other two closed (Skogestad & Postlethwaite, *Multivariable Feedback Control*, 2005,
+Sect. 9.2: loop-at-a-time),
+
+    l_i = L_ii - L_i,o (I + L_oo)^-1 L_o,i,
+
+and its gain margin (the smallest gain increase, -20 log10 |l_i| where l_i crosses the negative real
+axis with |l_i| < 1; ``gain_reduction_margin_db`` where |l_i| > 1), phase margin (min |180 deg + arg l_i|
+where |l_i| = 1), crossover and peak sensitivity max |1 / (1 + l_i)| are found on a log grid from
+1e-4 Hz to the Nyquist rate, refined near every open- and closed-loop pole (so a resonance of damping
+zeta is resolved), each crossing then solved to 1e-12 by Brent's method on the exact response, never
+from python-control's ``stability_margins`` of a sampled loop.
+
+The MIMO disk margin (Seiler, Packard & Gahinet, "An introduction to disk margins", IEEE Control
+Systems 40(5), 2020, Eq. 12 with sigma = 0): simultaneous, independent gain and phase variations
+in every input channel within the disk of size alpha keep the loop stable for
+
+    alpha = 1 / max_omega mu(S - I / 2),   S = (I + L)^-1,
+
+reported with mu bounded above by min(sigma_max(M), sigma_max(D M D^-1)) (D the Osborne balancing of
+M): a guaranteed (slightly conservative) margin. alpha gives the gain range [(2 - alpha) / (2 + alpha),
+(2 + alpha) / (2 - alpha)] (``gain_db`` its upper end) and phase +-2 arctan(alpha / 2) (``phase_deg``).
+
+A margin that does not exist (no crossing) is ``None`` with a note; a loop that is not closed-loop
+stable has no margins (``closed_loop_stable`` false).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .design import DesignModel, Feedback, measurement_matrices
+
+__all__ = ["loop_margins", "design_and_truth_margins", "closed_loop_matrix", "loop_response", "axis_loops",
+           "plant_matrices", "siso_margins", "disk_margin", "frequency_grid"]
+
+AXES = "xyz"
+#: The grid's lowest frequency, Hz.
+F_MIN_HZ = 1e-4
+#: Log-spaced grid points per decade (on top of those clustered at each pole).
+POINTS_PER_DECADE = 400
+
+
+def plant_matrices(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Phi_p, Gamma_p, H_p) of the plant the controller sees: state [x, u applied over the last
+    interval, the d commands in flight], input the command u_k, output y_k.
+
+    Parameters
+    ----------
+    dm : DesignModel
+    fb : Feedback
+    delay : int
+        d, control intervals.
+    modal_map : ndarray, optional
+        See :func:`~flexsat.controllers.design.measurement_matrices`.
+    """
+    h, feed = measurement_matrices(fb, dm, modal_map)
+    n, d = dm.n_states, int(delay)
+    size = n + 3 + 3 * d
+    phi, gamma = np.zeros((size, size)), np.zeros((size, 3))
+    applied = slice(n + 3 * d - 3, n + 3 * d) if d else None  # the oldest command in flight
+    phi[:n, :n] = dm.phi
+    if d:
+        phi[:n, applied] = dm.gamma
+        phi[n + 3 * d :, applied] = np.eye(3)  # it becomes "the last interval's input"
+        for j in range(d - 1):
+            phi[n + 3 * (j + 1) : n + 3 * (j + 2), n + 3 * j : n + 3 * j + 3] = np.eye(3)
+        gamma[n : n + 3] = np.eye(3)
+    else:
+        gamma[:n] = dm.gamma
+        gamma[n + 3 * d :] = np.eye(3)
+    hp = np.zeros((h.shape[0], size))
+    hp[:, :n] = h
+    hp[:, n + 3 * d :] = feed
+    return phi, gamma, hp
+
+
+def closed_loop_matrix(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None
+                       ) -> np.ndarray:
+    """The sampled closed loop of plant and controller, on [plant state, controller state].
+
+    Parameters
+    ----------
+    dm, fb, delay, modal_map
+        As :func:`plant_matrices`.
+    """
+    phi, gamma, h = plant_matrices(dm, fb, delay, modal_map)
+    npl, nc = phi.shape[0], fb.a.shape[0]
+    a = np.zeros((npl + nc, npl + nc))
+    a[:npl, :npl] = phi + gamma @ fb.d @ h
+    a[:npl, npl:] = gamma @ fb.c
+    a[npl:, :npl] = fb.b @ h
+    a[npl:, npl:] = fb.a
+    return a
+
+
+def _response(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray | None, z: np.ndarray) -> np.ndarray:
+    """c (z I - a)^-1 b (+ d) at each z, shape (n_z, rows c, cols b), in chunks."""
+    out = np.empty((z.size, c.shape[0], b.shape[1]), dtype=complex)
+    if a.shape[0] == 0:
+        out[:] = 0.0
+    else:
+        eye = np.eye(a.shape[0])
+        step = max(1, int(2e6 // (a.shape[0] ** 2)))
+        for i in range(0, z.size, step):
+            zz = z[i : i + step]
+            m = zz[:, None, None] * eye - a
+            out[i : i + step] = c @ np.linalg.solve(m, np.broadcast_to(b, (zz.size, *b.shape)))
+    if d is not None:
+        out += d
+    return out
+
+
+def loop_response(dm: DesignModel, fb: Feedback, omega: np.ndarray, delay: int = 0,
+                  modal_map: np.ndarray | None = None) -> np.ndarray:
+    """L(exp(j omega dt)) = -C P, the loop broken at the plant input, shape (n_omega, 3, 3).
+
+    Parameters
+    ----------
+    dm, fb, delay, modal_map
+        As :func:`plant_matrices`.
+    omega : ndarray
+        rad/s, in (0, pi / dt].
+    """
+    phi, gamma, h = plant_matrices(dm, fb, delay, modal_map)
+    z = np.exp(1j * np.asarray(omega, dtype=float) * dm.dt)
+    p = _response(phi, gamma, h, None, z)
+    c = _response(fb.a, fb.b, fb.c, fb.d, z)
+    return -(c @ p)
+
+
+def axis_loops(loop: np.ndarray) -> np.ndarray:
+    """l_i = L_ii - L_i,o (I + L_oo)^-1 L_o,i for each axis i (the others closed), shape (n_omega, 3).
+
+    Parameters
+    ----------
+    loop : ndarray, shape (n_omega, 3, 3)
+    """
+    out = np.empty(loop.shape[:2], dtype=complex)
+    for i in range(3):
+        o = [j for j in range(3) if j != i]
+        l_oo = loop[:, o][:, :, o]
+        rhs = loop[:, o, i][:, :, None]
+        out[:, i] = loop[:, i, i] - (loop[:, i, o][:, None, :] @ np.linalg.solve(np.eye(2) + l_oo, rhs))[:, 0, 0]
+    return out
+
+
+def frequency_grid(dt: float, poles: np.ndarray) -> np.ndarray:
+    """The dense grid, rad/s: log-spaced from F_MIN_HZ to the Nyquist rate pi / dt (included),
+    plus 81 points across +-10 half-power bandwidths of each pole z (s = ln z / dt).
+
+    Parameters
+    ----------
+    dt : float
+        s.
+    poles : ndarray of complex
+        Discrete poles to resolve.
+    """
+    nyq = np.pi / dt
+    lo = 2 * np.pi * F_MIN_HZ
+    count = int(POINTS_PER_DECADE * np.log10(nyq / lo)) + 2
+    grid = [np.geomspace(lo, nyq, count)]
+    s = np.log(np.asarray(poles, dtype=complex)[np.abs(poles) > 1e-12]) / dt
+    for w, sigma in zip(np.abs(s.imag), np.abs(s.real), strict=True):
+        if lo < w < nyq:
+            width = max(sigma, 1e-5 * w)
+            grid.append(np.clip(w + width * np.linspace(-10.0, 10.0, 81), lo, nyq))
+    return np.unique(np.concatenate(grid))
+
+
+def _roots(f, omega: np.ndarray, values: np.ndarray) -> list[float]:
+    """Where the real function with samples ``values`` on ``omega`` changes sign, solved by Brent."""
+    from scipy.optimize import brentq
+
+    out = []
+    sign = np.sign(values)
+    for k in np.flatnonzero(sign[:-1] * sign[1:] < 0):
+        out.append(float(brentq(f, omega[k], omega[k + 1], xtol=1e-12 * omega[k + 1], rtol=1e-14)))
+    out += [float(omega[k]) for k in np.flatnonzero(values == 0.0)]
+    return out
+
+
+def siso_margins(l_of, omega: np.ndarray, values: np.ndarray) -> dict:
+    """Gain, phase margins, crossover and peak sensitivity of one loop l (see the module docstring).
+
+    Parameters
+    ----------
+    l_of : callable
+        l(omega) for an array of omega (rad/s), exact.
+    omega : ndarray
+        The grid, rad/s, increasing; its last point is the Nyquist rate.
+    values : ndarray of complex
+        l on the grid.
+    """
+    two_pi = 2 * np.pi
+    notes = []
+    # phase crossings: Im l = 0 with Re l < 0 (the Nyquist point itself is real: counted when negative)
+    phase = [w for w in _roots(lambda w: l_of(np.array([w]))[0].imag, omega, values.imag)
+             if l_of(np.array([w]))[0].real < 0]
+    end = values[-1]
+    if abs(end.imag) <= 1e-9 * abs(end) and end.real < 0 and omega[-1] not in phase:
+        phase.append(float(omega[-1]))
+    up = [(-20 * np.log10(abs(l_of(np.array([w]))[0])), w) for w in phase]
+    increase = [(g, w) for g, w in up if g > 0]
+    reduce = [(-g, w) for g, w in up if g < 0]
+    gm = min(increase) if increase else None
+    gr = min(reduce) if reduce else None
+    if gm is None:
+        notes.append("gain margin infinite: the loop never crosses the negative real axis inside the unit circle")
+    gain = [w for w in _roots(lambda w: abs(l_of(np.array([w]))[0]) - 1.0, omega, np.abs(values) - 1.0)]
+    pms = []
+    for w in gain:
+        ph = np.degrees(np.angle(l_of(np.array([w]))[0]))
+        pm = (180.0 + ph + 180.0) % 360.0 - 180.0
+        pms.append((abs(pm), pm, w))
+    if pms:
+        _, pm, wc = min(pms)
+    else:
+        pm = wc = None
+        notes.append("phase margin infinite: |l| never crosses 1")
+    sens = np.abs(1.0 / (1.0 + values))
+    out = {"gain_margin_db": None if gm is None else float(gm[0]),
+           "gain_margin_hz": None if gm is None else gm[1] / two_pi,
+           "gain_reduction_margin_db": None if gr is None else float(gr[0]),
+           "phase_margin_deg": None if pm is None else float(pm),
+           "crossover_hz": None if wc is None else wc / two_pi,
+           "peak_sensitivity_db": float(20 * np.log10(sens.max())),
+           "peak_sensitivity_hz": float(omega[int(np.argmax(sens))] / two_pi)}
+    if notes:
+        out["note"] = "; ".join(notes)
+    return out
+
+
+def _mu_upper(m: np.ndarray) -> np.ndarray:
+    """An upper bound of mu for a diagonal complex perturbation: min(sigma_max(M), sigma_max(balanced M))."""
+    import scipy.linalg
+
+    full = np.linalg.svd(m, compute_uv=False)[:, 0]
+    bal = np.array([np.linalg.norm(scipy.linalg.matrix_balance(mk, permute=False)[0], 2) for mk in m])
+    return np.minimum(full, bal)
+
+
+def disk_margin(loop: np.ndarray, omega: np.ndarray) -> dict:
+    """The symmetric MIMO disk margin of the loop at the plant input (see the module docstring).
+
+    Parameters
+    ----------
+    loop : ndarray, shape (n_omega, 3, 3)
+    omega : ndarray
+        rad/s.
+    """
+    s = np.linalg.inv(np.eye(3) + loop)
+    mu = _mu_upper(s - 0.5 * np.eye(3))
+    k = int(np.argmax(mu))
+    alpha = float(1.0 / mu[k])
+    gain_db = float(20 * np.log10((2 + alpha) / (2 - alpha))) if alpha < 2 else None
+    out = {"alpha": alpha, "gain_db": gain_db, "phase_deg": float(np.degrees(2 * np.arctan(alpha / 2))),
+           "frequency_hz": float(omega[k] / (2 * np.pi))}
+    if gain_db is None:
+        out["note"] = "alpha >= 2: the disk includes every gain increase (gain margin infinite)"
+    return out
+
+
+def loop_margins(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None,
+                 extra_poles: np.ndarray | None = None) -> dict:
+    """Per-axis margins (the others closed) and the MIMO disk margin of the loop on ``dm``.
+
+    Parameters
+    ----------
+    dm : DesignModel
+        The plant model (the controller's design model, or the truth's).
+    fb : Feedback
+    delay : int
+        Control intervals between a command and its application.
+    modal_map : ndarray, optional
+        Full-state feedback on a model other than the controller's: its modal coordinates in the
+        controller's (shape match).
+    extra_poles : ndarray of complex, optional
+        More discrete poles to resolve on the grid.
+
+    Returns
+    -------
+    dict
+        ``{"closed_loop_stable", "closed_loop_spectral_radius", "axes": {"x": {...}, ...},
+        "disk_margin": {...}}``.
+    """
+    cl = np.linalg.eigvals(closed_loop_matrix(dm, fb, delay, modal_map))
+    radius = float(np.max(np.abs(cl)))
+    out = {"closed_loop_stable": bool(radius < 1.0), "closed_loop_spectral_radius": radius}
+    if radius >= 1.0:
+        out["note"] = "the closed loop is unstable on this model: margins are undefined"
+        return out
+    poles = np.concatenate([cl, np.linalg.eigvals(dm.phi), [] if extra_poles is None else extra_poles])
+    omega = frequency_grid(dm.dt, poles)
+
+    def l_axis(i):
+        return lambda w: axis_loops(loop_response(dm, fb, w, delay, modal_map))[:, i]
+
+    loop = loop_response(dm, fb, omega, delay, modal_map)
+    per_axis = axis_loops(loop)
+    out["axes"] = {AXES[i]: siso_margins(l_axis(i), omega, per_axis[:, i]) for i in range(3)}
+    out["disk_margin"] = disk_margin(loop, omega)
+    return out
+
+
+def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 0) -> dict:
+    """``summary.json`` ``controller_design.margins``: :func:`loop_margins` of the controller's
+    feedback on its design model and on the truth model (full-state feedback reads the truth's
+    modes matched by shape, :func:`flexsat.reduced.match_modes`).
+
+    Parameters
+    ----------
+    controller : Controller
+        After ``reset``; one without ``feedback()`` (open loop) has no margins.
+    design, truth : ReducedModel
+        The models it designs on and flies.
+    dt : float
+        Control interval, s.
+    delay : int
+        Control intervals between a command and its application.
+    """
+    from flexsat.reduced import match_modes
+
+    from .design import design_model
+
+    if not hasattr(controller, "feedback"):
+        return {"note": "no feedback loop (open loop): no margins"}
+    fb = controller.feedback()
+    modal_map = None
+    if fb.measures == "state" and design is not truth:
+        modal_map = match_modes(design, truth).map
+    dm_design = design_model(design, dt)
+    dm_truth = dm_design if design is truth else design_model(truth, dt)
+    return {"design": loop_margins(dm_design, fb, delay),
+            "truth": loop_margins(dm_truth, fb, delay, modal_map),
+            "broken_at": "plant input, each axis with the others closed; disk margin: all inputs at once",
+            "delay_steps": int(delay)}
