@@ -54,7 +54,8 @@ def main() -> dict:
                 "median_ms": 1e3 * float(np.median(st)), "max_ms": 1e3 * float(np.max(st)),
                 "fallbacks": int(np.sum(res.info["fallback"][:-1]))}
     model = reduced_model(modes, 12)
-    controllers = {"lqr": LQR(), "lqr_kalman": LQR(estimator="kalman"), "mpc": MPC(), "pd": RigidPD(bandwidth=0.5),
+    controllers = {"lqr": LQR(modal_feedback="truth"), "lqr_kalman": LQR(noise_seed=1), "mpc": MPC(),
+                   "pd": RigidPD(bandwidth=0.5),
                    "shaped": ShapedPD(shaper="ZVD", bandwidth=0.5), "open-loop": OpenLoop()}
     t_final = 60.0
     for name, ctrl in controllers.items():

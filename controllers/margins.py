@@ -341,7 +341,8 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
         modal_map = match_modes(design, truth).map
     dm_design = design_model(design, dt)
     dm_truth = dm_design if design is truth else design_model(truth, dt)
-    return {"design": loop_margins(dm_design, fb, delay),
-            "truth": loop_margins(dm_truth, fb, delay, modal_map),
+    on_design = loop_margins(dm_design, fb, delay)
+    return {"design": on_design,
+            "truth": on_design if design is truth else loop_margins(dm_truth, fb, delay, modal_map),
             "broken_at": "plant input, each axis with the others closed; disk margin: all inputs at once",
             "delay_steps": int(delay)}

@@ -81,6 +81,48 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     return 0
 
 
+def _cmd_margins(args: argparse.Namespace) -> int:
+    import json
+
+    from .run import designed_controller
+    from .scenario import default_scenario, load_scenario
+
+    scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
+    from .controllers.margins import design_and_truth_margins
+
+    controller, design, model = designed_controller(scenario)
+    loop = scenario.controller.loop
+    out = design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps)
+    if args.plot:
+        from .plots import plot_margins
+
+        plot_margins(controller, design, model, loop.dt, loop.delay_steps, args.plot)
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    if "design" not in out:
+        print(f"{scenario.name}: {out['note']}")
+        return 0
+    print(f"{scenario.name}: {scenario.controller.type} at {loop.rate_hz:g} Hz, loop broken at the plant input "
+          f"(each axis with the others closed), delay {loop.delay_steps} steps")
+    print(f"{'model':6} {'axis':4} {'GM (dB)':>8} {'at (Hz)':>8} {'PM (deg)':>9} {'fc (Hz)':>8} {'peak |S| (dB)':>13}")
+    for which in ("design", "truth"):
+        res = out[which]
+        if not res["closed_loop_stable"]:
+            print(f"{which:6} closed loop unstable (max |z| = {res['closed_loop_spectral_radius']:.5f})")
+            continue
+        for axis, m in res["axes"].items():
+            print(f"{which:6} {axis:4} {_num(m['gain_margin_db'], '8.2f', 'inf'):>8} "
+                  f"{_num(m['gain_margin_hz'], '8.4g'):>8} {_num(m['phase_margin_deg'], '9.2f', 'inf'):>9} "
+                  f"{_num(m['crossover_hz'], '8.4g'):>8} {m['peak_sensitivity_db']:13.2f}")
+        disk = res["disk_margin"]
+        print(f"{which:6} disk alpha {disk['alpha']:.3f}: gain +-{_num(disk['gain_db'], '.2f', 'inf')} dB, phase "
+              f"+-{disk['phase_deg']:.1f} deg (at {disk['frequency_hz']:.3g} Hz)")
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
+
+
 def _hardware_text(m) -> str:
     """The wheel and estimator metrics of the summary line (empty without that hardware)."""
     extra, parts = m.extra, []
@@ -314,6 +356,12 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--method", choices=list(PLANTS), help="override [simulation] method")
     p.add_argument("--rerun", metavar="FILE.rrd", type=rrd_path, help="also write a rerun recording")
     p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls))
+
+    p = sub.add_parser("margins", help="gain, phase and disk margins of a scenario's sampled loop (design and truth)")
+    p.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in)")
+    p.add_argument("--json", action="store_true", help="print the margins as JSON (summary.json's layout)")
+    p.add_argument("--plot", metavar="FILE.png", help="write the loop's Bode plot (modes marked) and Nichols chart")
+    p.set_defaults(func=_cmd_margins)
 
     p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
     p.add_argument("scenarios", nargs="+", help="scenario TOML files")

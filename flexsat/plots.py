@@ -273,3 +273,61 @@ def plot_hardware(wheels, mekf, path: str | os.PathLike) -> None:
     ax.set(title="Gyro bias (deg/h): estimate and truth", xlabel="t (s)")
     ax.legend(fontsize=8)
     save_figure(fig, path)
+
+
+def plot_margins(controller, design, truth, dt: float, delay: int, path: str | os.PathLike) -> None:
+    """The loop broken at each plant input (others closed): Bode magnitude and phase with the
+    modes' frequencies marked, and the Nichols chart, on the design model (solid) and the truth
+    (dashed) (:mod:`flexsat.controllers.margins`).
+
+    Parameters
+    ----------
+    controller : Controller
+        Designed (after ``reset``), with ``feedback()``.
+    design, truth : ReducedModel
+    dt : float
+        Control interval, s.
+    delay : int
+        Control intervals of delay.
+    path : str or PathLike
+        PNG.
+    """
+    from .controllers.design import design_model
+    from .controllers.margins import axis_loops, frequency_grid, loop_response
+    from .reduced import match_modes
+
+    fb = controller.feedback()
+    fig = Figure(figsize=(12, 7))
+    mag, ph, nic = fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 3), fig.add_subplot(1, 2, 2)
+    colors = ("tab:red", "tab:green", "tab:blue")
+    for which, model, style in (("design", design, "-"), ("truth", truth, "--")):
+        if which == "truth" and truth is design:
+            continue
+        dm = design_model(model, dt)
+        mm = match_modes(design, truth).map if (fb.measures == "state" and model is not design) else None
+        omega = frequency_grid(dt, np.linalg.eigvals(dm.phi))
+        per = axis_loops(loop_response(dm, fb, omega, delay, mm))
+        f = omega / (2 * np.pi)
+        for i, axis in enumerate("xyz"):
+            db = 20 * np.log10(np.abs(per[:, i]))
+            deg = np.degrees(np.unwrap(np.angle(per[:, i])))
+            mag.semilogx(f, db, style, color=colors[i], lw=1, label=f"{axis} ({which})")
+            ph.semilogx(f, deg, style, color=colors[i], lw=1)
+            nic.plot(deg, db, style, color=colors[i], lw=1, label=f"{axis} ({which})")
+    for hz in design.omega / (2 * np.pi):
+        if hz < 0.5 / dt:
+            for ax in (mag, ph):
+                ax.axvline(hz, color="0.8", lw=0.6, zorder=0)
+    for ax, label in ((mag, "|l| (dB)"), (ph, "arg l (deg)")):
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    ph.set_xlabel("frequency (Hz); grey: the design model's modes")
+    mag.axhline(0.0, color="k", lw=0.6)
+    mag.legend(fontsize=7, ncol=2)
+    nic.plot([-180.0], [0.0], "k+", ms=12)
+    nic.set_xlabel("arg l (deg)")
+    nic.set_ylabel("|l| (dB)")
+    nic.set_title("Nichols chart (+: the critical point)")
+    nic.grid(True, alpha=0.3)
+    fig.suptitle("loop broken at the plant input, each axis with the others closed")
+    save_figure(fig, path)

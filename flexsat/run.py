@@ -18,7 +18,7 @@ from .simulator import EXPLICIT, MAX_EXPLICIT_SECONDS, explicit_seconds, simulat
 #: A run estimated to take longer than this gets a warning with the estimate, s.
 SLOW_RUN_SECONDS = 60.0
 
-__all__ = ["RunOutput", "run_scenario"]
+__all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins"]
 
 
 def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
@@ -210,3 +210,50 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
         for text in late:
             warn(text)
     return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late))
+
+
+def designed_controller(scenario: Scenario):
+    """The scenario's controller designed as a run would design it (no simulation), with the model it
+    designs on and the truth model.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    controller, design, truth
+    """
+    from .interface import ControlContext
+    from .maneuver import Slew
+
+    _, model = build_model(scenario)
+    design = build_model(scenario, design=True)[1] if scenario.design is not None else model
+    loop = scenario.controller.loop
+    controller = scenario.controller.build()
+    maneuver = scenario.maneuver if scenario.maneuver is not None else Slew(angle_deg=0.0,
+                                                                             duration=scenario.t_final)
+    sensors = scenario.sensors
+    try:
+        controller.reset(ControlContext(model=design, dt=loop.dt, torque_limit=np.array(loop.torque_limit),
+                                        maneuver=maneuver, delay_steps=loop.delay_steps,
+                                        accelerometers=sensors.accelerometer_points,
+                                        accelerometer_noise=sensors.accelerometer_noise))
+    except ParameterError as exc:
+        raise ScenarioError(f"{scenario.source}: [controller] {exc}") from None
+    return controller, design, model
+
+
+def scenario_margins(scenario: Scenario) -> dict:
+    """``flexsat margins``: the loop margins of the scenario's controller on its design model and the
+    truth (:func:`flexsat.controllers.margins.design_and_truth_margins`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+    from .controllers.margins import design_and_truth_margins
+
+    controller, design, model = designed_controller(scenario)
+    loop = scenario.controller.loop
+    return design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps)

@@ -82,8 +82,8 @@ class Sensors:
                                                  "instability)", non_negative)
     gyro_scale_factor_ppm: tuple[float, float, float] = param((0.0, 0.0, 0.0), "ppm", "gyro scale-factor error")
     seed: int = param(0, "", "noise seed", non_negative)
-    tip_accelerometers: tuple[str, ...] | None = param(None, "", "tip points with an accelerometer (names of the tip points)",
-                                                lambda v: _tip_names(v))
+    tip_accelerometers: tuple[str, ...] | None = param(None, "", "tip points with an accelerometer (names of "
+                                                       "the tip points)", lambda v: _tip_names(v))
     accelerometer_noise: float = param(1e-4, "m/s^2", "tip accelerometer noise, 1 sigma", positive)
 
     def __post_init__(self) -> None:

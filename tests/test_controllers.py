@@ -103,7 +103,7 @@ def test_mpc_tip_deflection_bound_holds_in_simulation():
     bound = scenario.controller.params.tip_bound
     run = run_scenario(scenario)
     tips = np.abs(run.result.tip_points).max()
-    assert tips <= bound * (1 + 1e-6)
+    assert tips <= bound * (1 + 1e-4)  # enforced on the Kalman estimate: the truth within 1e-4 of it
     assert tips > 0.9 * bound  # the bound is active
     assert run.metrics.settling_time_s is not None and run.metrics.extra["fallback_steps"] == 0
 
@@ -126,7 +126,8 @@ def default_slew_runs(model12, slew):
     for name in ("lqr", "mpc", "pd"):
         path = [p for p in SCENARIOS if p.stem == f"slew_y_{name}"][0]
         out[name] = run_scenario(load_scenario(path)).metrics
-    for name, ctrl in (("kalman", LQR(estimator="kalman")), ("shaped", ShapedPD(shaper="ZVD", bandwidth=0.3))):
+    for name, ctrl in (("kalman", LQR()), ("truth", LQR(modal_feedback="truth")),
+                       ("shaped", ShapedPD(shaper="ZVD", bandwidth=0.3))):
         out[name] = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear").metrics()
     return out
 
@@ -153,7 +154,7 @@ def test_every_shipped_feedback_design_is_a_stable_sampled_loop():
         method = "linear" if scenario.actuators.wheels is None else "nonlinear"  # the wheels need the full model
         run = run_scenario(replace_section(scenario, "simulation", t_final=0.2, method=method))
         design = run.controller.design_summary()
-        assert 0 < design["stability_margin"] and design["spectral_radius"] < 1.0, path.stem
+        assert design["spectral_radius"] < 1.0 and design["slowest_controllable_time_constant_s"] > 0, path.stem
 
 
 def test_unstable_rigid_pd_is_refused_naming_rate_mode_and_a_fix(model12, slew):
@@ -173,7 +174,7 @@ def test_unstable_rigid_pd_is_refused_naming_rate_mode_and_a_fix(model12, slew):
 
 
 def test_kalman_estimator_settles_like_full_state(default_slew_runs):
-    kal, lqr = default_slew_runs["kalman"], default_slew_runs["lqr"]
+    kal, lqr = default_slew_runs["kalman"], default_slew_runs["truth"]
     assert kal.settling_time_s is not None and kal.settling_time_s < 80.0
     assert kal.final_pointing_error_deg < 0.01
     assert kal.residual_tip_amplitude_m < 2 * lqr.residual_tip_amplitude_m
@@ -214,12 +215,12 @@ def test_three_axis_slew_on_the_large_angle_plant(model12):
 
 def test_kalman_lqr_with_sensor_noise_still_points_to_the_tolerance(model12, slew):
     """10 urad attitude and 1 urad/s rate noise (5.7e-4 deg): the estimate keeps 0.01 deg pointing."""
-    ctrl = LQR(estimator="kalman", noise_seed=1)
+    ctrl = LQR(noise_seed=1)
     res = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear")
     err = res.pointing_error_deg()[res.t > 80.0]
     assert err.max() < 0.01
     assert err.std() > 0  # the noise really reaches the loop
-    again = simulate(model12, LQR(estimator="kalman", noise_seed=1), slew, 135.0, 10.0, 1.0, method="linear")
+    again = simulate(model12, LQR(noise_seed=1), slew, 135.0, 10.0, 1.0, method="linear")
     assert np.array_equal(again.torque, res.torque)  # seeded: reproducible
 
 

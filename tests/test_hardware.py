@@ -347,13 +347,13 @@ def test_sinusoidal_disturbance_is_an_impulse_the_momentum_integrates(rigid):
     assert np.abs(res.angular_momentum_inertial[1:] - impulse).max() < 1e-6 * np.abs(impulse).max()
 
 
-@pytest.mark.parametrize("controller", ["lqr", "mpc", "lqr-kalman"])
+@pytest.mark.parametrize("controller", ["lqr", "mpc", "lqr-truth"])
 def test_mekf_feeds_any_controller(model4, controller):
     """The MEKF's attitude and gyro rate drive the LQR, the MPC and the LQR with its modal Kalman filter:
     each holds the true pointing within a few star-tracker sigma after a slew."""
     from flexsat.controllers.mpc import MPC
 
-    ctrl = {"lqr": LQR, "mpc": MPC, "lqr-kalman": lambda: LQR(estimator="kalman")}[controller]()
+    ctrl = {"lqr": LQR, "mpc": MPC, "lqr-truth": lambda: LQR(modal_feedback="truth")}[controller]()
     res = simulate(model4, ctrl, Slew(axis=(0.0, 1.0, 0.0), angle_deg=5.0, duration=40.0), 100.0, rate_hz=10.0,
                    torque_limit=1.0, method="linear", estimator=Estimator(type="mekf"), sensors=Sensors(seed=5))
     sigma = np.deg2rad(Sensors().star_tracker_noise_deg)

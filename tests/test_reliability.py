@@ -107,7 +107,7 @@ def _write(tmp_path, text, name="s.toml"):
 @pytest.mark.parametrize("content,needle", [
     (b"\xf7\xfe[model]\n", "not UTF-8"),
     ("[model]\ndamping = [0.1, 0.2]\n", "[model] damping"),
-    ("[controller]\nestimator = 'kalman'\nnoise_seed = -1\n", "[controller] noise_seed = -1"),
+    ("[controller]\nmodal_feedback = 'kalman'\nnoise_seed = -1\n", "[controller] noise_seed = -1"),
     ("[maneuver]\nangle_deg = 0\n[controller]\ntype = 'open-loop'\n", "[maneuver] angle_deg = 0"),
     ("[model]\nmt = " + "[" * 2000 + "]" * 2000 + "\n", "nested too deeply"),
     ("[simulation]\nrtol = 1e-300\n", "[simulation] rtol"),
