@@ -595,7 +595,8 @@ class Observer:
         self.history = np.vstack([v, self.history[:-1]])
 
     def feedback(self, gain: np.ndarray, integral_gain: np.ndarray | None = None) -> Feedback:
-        """The linear law v_k = -K x_k(+d) [- K_i z_k], z_k+1 = z_k + dt e_att,k, as a :class:`Feedback`
+        """The linear law v_k = -K x_k(+d) [- K_i z_k], z_k+1 = z_k + dt y_att,k (the measured attitude
+        error: an estimate's would keep the bias an unmodelled constant torque leaves), as a :class:`Feedback`
         on the controller state [x_k^- (with a filter), v_k-1 .. v_k-1-d, z (with integral)].
 
         Parameters
@@ -640,8 +641,7 @@ class Observer:
         a[npri : npri + 3], b[npri : npri + 3] = c, dd  # the history shifts, v_k enters
         for j in range(d):
             a[npri + 3 * (j + 1) : npri + 3 * (j + 2), npri + 3 * j : npri + 3 * j + 3] = np.eye(3)
-        if ni:
+        if ni:  # the integral of the measured attitude error (y's first three entries in either layout)
             a[npri + nh :, npri + nh :] = np.eye(3)
-            a[npri + nh :] += dm.dt * ex[:3]
-            b[npri + nh :] += dm.dt * ey[:3]
+            b[npri + nh :, :3] += dm.dt * np.eye(3)
         return Feedback(a, b, c, dd, self.layout.measures, self.layout.tip, self.layout.accelerometers)

@@ -3,7 +3,8 @@
 The controller tracks the slew reference with its feed-forward torque and regulates the error
 state of the design model (:mod:`flexsat.controllers.design`):
 
-    T_k = I alpha_ref - K (x_c - x_ref) [- K_i z],   z_{k+1} = z_k + dt e_att  (integral action),
+    T_k = I alpha_ref - K (x_c - x_ref) [- K_i z],   z_{k+1} = z_k + dt e_att  (integral action, of the
+    measured attitude error),
 
 with K from ``control.dlqr`` on the exact ZOH discretisation at the controller rate, weights on the
 attitude error (1/rad^2), rates (s^2/rad^2), modal coordinates and modal rates (vibration
@@ -422,6 +423,7 @@ class LQR(Controller):
         y = measurement_vector(self.dm, self.observer.layout, meas, ref)
         if self.rng is not None:
             y = y + self.kf.noise * self.rng.standard_normal(y.size)
+        self.measured_attitude = y[:3]
         return self.observer.estimate(y)
 
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
@@ -436,7 +438,7 @@ class LQR(Controller):
         v = -k[:, :n] @ obs.ahead(x)
         if self.params.integral:
             v -= k[:, n:] @ self.z
-            self.z = self.z + self.dm.dt * x[:3]
+            self.z = self.z + self.dm.dt * self.measured_attitude  # the sensed error: no estimator bias
         torque = u_ff + v
         obs.issue(np.clip(torque, -self.limit, self.limit) - u_ff)
         return ControlOutput(torque=torque)

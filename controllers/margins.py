@@ -242,11 +242,26 @@ def siso_margins(l_of, omega: np.ndarray, values: np.ndarray) -> dict:
 
 
 def _mu_upper(m: np.ndarray) -> np.ndarray:
-    """An upper bound of mu for a diagonal complex perturbation: min(sigma_max(M), sigma_max(balanced M))."""
-    import scipy.linalg
+    """An upper bound of mu for a diagonal complex perturbation, at each frequency:
+    min(sigma_max(M), sigma_max(D M D^-1)), D from 20 sweeps of Osborne's balancing of |M|
+    (d_i <- d_i sqrt(column norm / row norm), which minimises the Frobenius norm of D M D^-1).
 
+    Parameters
+    ----------
+    m : ndarray, shape (n_omega, k, k)
+    """
     full = np.linalg.svd(m, compute_uv=False)[:, 0]
-    bal = np.array([np.linalg.norm(scipy.linalg.matrix_balance(mk, permute=False)[0], 2) for mk in m])
+    a = np.abs(m) ** 2
+    k = m.shape[1]
+    d = np.ones(m.shape[:2])
+    off = 1.0 - np.eye(k)
+    for _ in range(20):
+        scaled = a * (d[:, :, None] / d[:, None, :]) ** 2 * off
+        rows, cols = scaled.sum(axis=2), scaled.sum(axis=1)
+        ratio = np.where((rows > 0) & (cols > 0), np.sqrt(np.sqrt(np.divide(cols, rows, out=np.ones_like(rows),
+                                                                            where=rows > 0))), 1.0)
+        d = d * ratio
+    bal = np.linalg.svd(m * (d[:, :, None] / d[:, None, :]), compute_uv=False)[:, 0]
     return np.minimum(full, bal)
 
 

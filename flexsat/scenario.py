@@ -349,8 +349,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     problem = _cross_check(sections)
     if problem:
         raise ScenarioError(f"{source}: {problem}")
-    if sections["estimator"].type == "truth" and "sensors" in data and set(data["sensors"]) - {
-            "tip_accelerometers", "accelerometer_noise", "seed"}:
+    only_accelerometers = sections["sensors"].tip_accelerometers and not set(data.get("sensors", {})) - {
+        "tip_accelerometers", "accelerometer_noise", "seed"}
+    if sections["estimator"].type == "truth" and "sensors" in data and not only_accelerometers:
         raise ScenarioError(f"{source}: [sensors] is given but [estimator] type = 'truth' would ignore it: "
                             "set [estimator] type = 'mekf' (or remove [sensors])")
     scenario = Scenario(name=name, description=description, source=source, **sections)
