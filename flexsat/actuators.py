@@ -22,11 +22,23 @@ substep, to about 1e-3 of the motion against DOP853, 3e-6 without Coulomb fricti
 Motors, friction and bearings are internal: with no external torque the whole system's inertial
 angular momentum R h + r_o x R p is constant.
 
-The controller's hub torque command T_c is distributed to the wheels by
-:meth:`ReactionWheels.distribute`: tau = -A_s^+ T_c (minimum norm over the wheels that may still
-deliver torque), scaled down uniformly when a wheel would exceed ``max_torque``; a wheel at
-``max_speed_rpm`` delivers no torque that would spin it faster (checked at each control instant,
-the command then held for the interval).
+The controller's hub torque command T_c is distributed to the wheels by one replaceable function,
+``ReactionWheels.distribution`` (:func:`minimum_norm` by default): tau = -A_s^+ T_c (minimum norm
+over the wheels that may still deliver torque), scaled down uniformly when a wheel would exceed
+``max_torque``; a wheel at ``max_speed_rpm`` delivers no torque that would spin it faster (checked
+at each control instant, the command then held for the interval). A controller may instead command
+the motor torques itself (``ControlOutput.wheel_torque``), each clipped to ``max_torque``.
+
+Momentum management (``wheel_speed_bias_rpm`` b): the null space of A (A N = 0, N orthonormal, n_w - 3
+columns) holds wheel-speed patterns that store no body momentum. On top of the distributed torque
+each wheel gets the null-space torque
+
+    tau_n = -(J / T_b) N N' (Omega - Omega_b),   Omega_b = N N' (b s),
+
+s the signs of the first null-space vector (the first wheel's +1; for the pyramid Omega_b = b (1, -1,
+1, -1)) and T_b = ``wheel_bias_time_constant_s``, scaled down so no wheel exceeds ``max_torque``. Its
+reaction on the hub, -A tau_n, is zero: the body does not move, while the wheels' null-space speeds
+approach the bias (with time constant T_b), away from zero speed where Coulomb friction bites.
 
 >>> import numpy as np
 >>> rw = ReactionWheels()  # a four-wheel pyramid
@@ -38,6 +50,7 @@ the command then held for the interval).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,7 +59,8 @@ from .dynamics import bortz_rate, generalized_forces, rotate_by_rotvec
 from .params import ParameterError, non_negative, param, positive, validate
 from .reduced import ReducedModel
 
-__all__ = ["Actuators", "ReactionWheels", "WheelDynamics", "pyramid_axes", "ACTUATOR_TYPES"]
+__all__ = ["Actuators", "ReactionWheels", "WheelDynamics", "pyramid_axes", "ACTUATOR_TYPES", "minimum_norm",
+           "null_space", "zero_crossings"]
 
 #: ``[actuators] type`` names.
 ACTUATOR_TYPES = ("torque", "reaction_wheels")
@@ -101,6 +115,10 @@ class Actuators:
         Bearing viscous friction coefficient, N m s/rad.
     coulomb_friction : float
         Bearing Coulomb friction torque, N m.
+    wheel_speed_bias_rpm : float, optional
+        Drive the wheels' null-space speeds toward this bias, rpm (see the module docstring).
+    wheel_bias_time_constant_s : float
+        T_b, the biasing's time constant, s.
     """
 
     type: str = param("torque", "", "actuator model", choices=ACTUATOR_TYPES)
@@ -110,17 +128,84 @@ class Actuators:
     max_speed_rpm: float = param(6000.0, "rpm", "wheel speed limit", positive)
     viscous_friction: float = param(0.0, "N m s/rad", "bearing viscous friction", non_negative)
     coulomb_friction: float = param(0.0, "N m", "bearing Coulomb friction", non_negative)
+    wheel_speed_bias_rpm: float | None = param(None, "rpm", "drive the null-space wheel speeds toward this bias "
+                                               "(no body torque)")
+    wheel_bias_time_constant_s: float = param(60.0, "s", "time constant of the null-space biasing", positive)
 
     def __post_init__(self) -> None:
         validate(self)
+        if self.wheel_speed_bias_rpm is not None and abs(self.wheel_speed_bias_rpm) >= self.max_speed_rpm:
+            raise ParameterError("wheel_speed_bias_rpm", self.wheel_speed_bias_rpm,
+                                 f"must be below max_speed_rpm ({self.max_speed_rpm:g}) in magnitude")
 
     @property
     def wheels(self) -> ReactionWheels | None:
         """The wheel set, or None for the ideal torque actuator."""
         if self.type != "reaction_wheels":
             return None
-        return ReactionWheels(np.array(self.axes, dtype=float).T, self.wheel_inertia, self.max_torque,
-                              self.max_speed_rpm * RPM, self.viscous_friction, self.coulomb_friction)
+        axes = np.array(self.axes, dtype=float).T
+        if self.wheel_speed_bias_rpm is not None and axes.shape[1] <= 3:
+            raise ParameterError("wheel_speed_bias_rpm", self.wheel_speed_bias_rpm,
+                                 f"needs more than three wheels (a null space); the set has {axes.shape[1]}")
+        return ReactionWheels(axes, self.wheel_inertia, self.max_torque, self.max_speed_rpm * RPM,
+                              self.viscous_friction, self.coulomb_friction,
+                              None if self.wheel_speed_bias_rpm is None else self.wheel_speed_bias_rpm * RPM,
+                              self.wheel_bias_time_constant_s)
+
+
+def null_space(axes: np.ndarray) -> np.ndarray:
+    """N, orthonormal columns with A N = 0, shape (n_w, n_w - rank A).
+
+    Parameters
+    ----------
+    axes : ndarray, shape (3, n_w)
+    """
+    import scipy.linalg
+
+    return scipy.linalg.null_space(axes)
+
+
+def minimum_norm(wheels: ReactionWheels, command: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """The default distribution: motor torques tau (N m, per wheel) whose reaction -A tau is the hub
+    torque ``command``, minimum norm over the wheels free to act (a wheel at its speed limit takes no
+    torque that would spin it faster), then scaled uniformly so no wheel exceeds ``max_torque``.
+
+    Parameters
+    ----------
+    wheels : ReactionWheels
+    command : ndarray, shape (3,)
+        Hub torque, N m, body axes.
+    speed : ndarray, shape (n_w,)
+        Wheel speeds, rad/s.
+    """
+    free = np.ones(wheels.count, dtype=bool)
+    tau = np.zeros(wheels.count)
+    for _ in range(wheels.count):
+        tau[:] = 0.0
+        if np.any(free):
+            tau[free] = -np.linalg.pinv(wheels.axes[:, free]) @ command
+        blocked = free & (np.abs(speed) >= wheels.max_speed) & (tau * speed > 0)
+        if not np.any(blocked):
+            break
+        free &= ~blocked
+    peak = float(np.max(np.abs(tau))) if tau.size else 0.0
+    if peak > wheels.max_torque:
+        tau *= wheels.max_torque / peak
+    return tau
+
+
+def zero_crossings(speed: np.ndarray) -> list[int]:
+    """The wheels whose speed passes through zero along ``speed`` (n_times, n_w), or sits at it
+    (|Omega| < 1e-9 rad/s, e.g. starting from rest), 0-based.
+
+    Parameters
+    ----------
+    speed : ndarray, shape (n_times, n_w)
+        rad/s.
+    """
+    speed = np.asarray(speed)
+    s = np.sign(speed)
+    return [i for i in range(s.shape[1]) if np.any(s[:-1, i] * s[1:, i] < 0) or np.any(np.abs(speed[:, i]) < 1e-9)]
 
 
 @dataclass(frozen=True)
@@ -139,6 +224,13 @@ class ReactionWheels:
         Per-wheel speed limit, rad/s.
     viscous, coulomb : float
         Friction b (N m s/rad) and c (N m).
+    bias_speed : float, optional
+        b, rad/s: the null-space biasing's speed (None: no biasing).
+    bias_time_constant : float
+        T_b, s.
+    distribution : callable
+        ``distribution(wheels, command, speed) -> tau``: the hub torque command (N m) to motor torques
+        (N m per wheel); :func:`minimum_norm` by default (replace it with ``dataclasses.replace``).
     """
 
     axes: np.ndarray = field(default_factory=lambda: np.array(pyramid_axes()).T)
@@ -147,6 +239,13 @@ class ReactionWheels:
     max_speed: float = 6000.0 * RPM
     viscous: float = 0.0
     coulomb: float = 0.0
+    bias_speed: float | None = None
+    bias_time_constant: float = 60.0
+    distribution: Callable = field(default=None)
+
+    def __post_init__(self) -> None:
+        if self.distribution is None:
+            object.__setattr__(self, "distribution", minimum_norm)
 
     @property
     def count(self) -> int:
@@ -175,11 +274,8 @@ class ReactionWheels:
         return self.viscous * speed + self.coulomb * np.tanh(speed / COULOMB_SMOOTHING)
 
     def distribute(self, command: np.ndarray, speed: np.ndarray) -> np.ndarray:
-        """Motor torques tau (N m, per wheel) whose reaction -A tau is the hub torque ``command``.
-
-        Minimum norm over the wheels free to act (a wheel at its speed limit takes no torque that
-        would spin it faster), then scaled uniformly so no wheel exceeds ``max_torque`` (the
-        direction of the delivered torque is kept).
+        """Motor torques tau (N m, per wheel) for the hub torque ``command``: ``distribution`` (the
+        minimum norm by default, :func:`minimum_norm`) plus the null-space biasing torque.
 
         Parameters
         ----------
@@ -188,20 +284,48 @@ class ReactionWheels:
         speed : ndarray, shape (n_w,)
             Wheel speeds, rad/s.
         """
-        free = np.ones(self.count, dtype=bool)
-        tau = np.zeros(self.count)
-        for _ in range(self.count):
-            tau[:] = 0.0
-            if np.any(free):
-                tau[free] = -np.linalg.pinv(self.axes[:, free]) @ command
-            blocked = free & (np.abs(speed) >= self.max_speed) & (tau * speed > 0)
-            if not np.any(blocked):
-                break
-            free &= ~blocked
-        peak = float(np.max(np.abs(tau))) if tau.size else 0.0
-        if peak > self.max_torque:
-            tau *= self.max_torque / peak
-        return tau
+        return self.with_bias(self.distribution(self, command, speed), speed)
+
+    def commanded(self, tau: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """A controller's own motor torques (N m), each clipped to ``max_torque``, plus the biasing.
+
+        Parameters
+        ----------
+        tau : ndarray, shape (n_w,)
+        speed : ndarray, shape (n_w,)
+            rad/s.
+        """
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (self.count,) or not np.all(np.isfinite(tau)):
+            raise ValueError(f"wheel_torque {tau!r}: need {self.count} finite motor torques (N m), one per wheel")
+        return self.with_bias(np.clip(tau, -self.max_torque, self.max_torque), speed)
+
+    @property
+    def bias_target(self) -> np.ndarray | None:
+        """Omega_b = N N' (b s), rad/s (None without biasing)."""
+        if self.bias_speed is None:
+            return None
+        n = null_space(self.axes)
+        s = np.sign(n[:, 0]) * np.sign(n[0, 0] or 1.0)
+        return n @ (n.T @ (self.bias_speed * s))
+
+    def with_bias(self, tau: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """tau plus the null-space torque -(J / T_b) N N' (Omega - Omega_b), scaled to keep every wheel
+        within ``max_torque`` (the distributed torque first).
+
+        Parameters
+        ----------
+        tau : ndarray, shape (n_w,)
+        speed : ndarray, shape (n_w,)
+        """
+        if self.bias_speed is None:
+            return tau
+        n = null_space(self.axes)
+        extra = -(self.inertia / self.bias_time_constant) * (n @ (n.T @ (speed - self.bias_target)))
+        room = self.max_torque - np.abs(tau)
+        need = np.abs(extra)
+        scale = float(np.min(np.where(need > 0, np.clip(room, 0.0, None) / np.where(need > 0, need, 1.0), 1.0)))
+        return tau + min(1.0, scale) * extra
 
 
 class WheelDynamics:

@@ -343,28 +343,38 @@ class WheelPlant(NonlinearPlant):
         self.speed = initial.wheel_speed(self.wheels.count)
         self.motor = np.zeros(self.wheels.count)
 
-    def delivers(self, torque: np.ndarray) -> np.ndarray:
+    def delivers(self, torque: np.ndarray, wheel_torque: np.ndarray | None = None) -> np.ndarray:
         """The hub torque -A tau the wheels deliver for the command (N m), tau distributed within
-        their torque and speed limits (:meth:`flexsat.actuators.ReactionWheels.distribute`).
+        their torque and speed limits (:meth:`flexsat.actuators.ReactionWheels.distribute`), or the
+        controller's own motor torques (:meth:`~flexsat.actuators.ReactionWheels.commanded`).
 
         Parameters
         ----------
         torque : ndarray, shape (3,)
+        wheel_torque : ndarray, shape (n_w,), optional
+            Motor torques, N m (replace the distribution of ``torque``).
         """
-        self.motor = self.wheels.distribute(np.asarray(torque, dtype=float), self.speed)
+        if wheel_torque is not None:
+            self.motor = self.wheels.commanded(wheel_torque, self.speed)
+        else:
+            self.motor = self.wheels.distribute(np.asarray(torque, dtype=float), self.speed)
         return -self.wheels.axes @ self.motor
 
-    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> None:
+    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None,
+             wheel_torque: np.ndarray | None = None) -> None:
         """Advance by dt: the wheels take the hub torque u[:3] (N m) within their torque and speed
-        limits; the force u[3:] (N) and the external torque act on the hub.
+        limits (or the motor torques ``wheel_torque``); the force u[3:] (N) and the external torque
+        act on the hub.
 
         Parameters
         ----------
         u : ndarray, shape (6,)
         disturbance : ndarray, shape (3,), optional
             External torque, N m, body axes.
+        wheel_torque : ndarray, shape (n_w,), optional
+            Motor torques, N m.
         """
-        self.delivered = self.delivers(u[:3])
+        self.delivered = self.delivers(u[:3], wheel_torque)
         ext = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float)
         z = self._advance(np.concatenate([self.y, self.speed]), np.concatenate([ext, u[3:6], self.motor]),
                           self.wheel_dynamics.rhs, (self.motor, ext, u[3:]))

@@ -60,6 +60,56 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
         out += [f"the slew's peak momentum {need[i]:.3g} N m s about {axis} exceeds the wheels' {momentum[i]:.3g} "
                 f"N m s about that axis (max_speed_rpm {scenario.actuators.max_speed_rpm:g})"
                 for i, axis in enumerate("xyz") if need[i] > momentum[i]]
+        out += wheel_zero_warnings(scenario, inertia, t)
+    return out
+
+
+def predicted_wheel_speeds(wheels, inertia: np.ndarray, rate: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """The wheel speeds (rad/s) that carry the reference's body momentum: with the whole system's
+    momentum zero from rest, I omega_ref = -J A (Omega - Omega_0), the minimum-norm Omega - Omega_0 =
+    -A^+ I omega_ref / J, shape (n_times, n_w).
+
+    Parameters
+    ----------
+    wheels : ReactionWheels
+    inertia : ndarray, shape (3, 3)
+        kg m^2.
+    rate : ndarray, shape (n_times, 3)
+        Reference body rates, rad/s.
+    start : ndarray, shape (n_w,)
+        Omega_0, rad/s.
+    """
+    return start + (-(rate @ inertia.T) @ np.linalg.pinv(wheels.axes).T) / wheels.inertia
+
+
+def wheel_zero_warnings(scenario: Scenario, inertia: np.ndarray, t: np.ndarray) -> list[str]:
+    """With Coulomb friction on: the wheels the slew would drive through zero speed (where the
+    friction torque flips sign), from :func:`predicted_wheel_speeds`, starting at the initial speeds
+    (their null-space part at the bias target when ``wheel_speed_bias_rpm`` is set).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    inertia : ndarray, shape (3, 3)
+    t : ndarray
+        Times over the slew, s.
+    """
+    from .actuators import null_space, zero_crossings
+
+    wheels = scenario.actuators.wheels
+    if wheels is None or wheels.coulomb <= 0.0 or scenario.maneuver is None:
+        return []
+    start = scenario.initial.wheel_speed(wheels.count)
+    if wheels.bias_speed is not None:
+        n = null_space(wheels.axes)
+        start = start - n @ (n.T @ start) + wheels.bias_target
+    speed = predicted_wheel_speeds(wheels, inertia, scenario.maneuver.references(t)[1], start)
+    out = []
+    for i in zero_crossings(speed):
+        k = int(np.flatnonzero((np.sign(speed[:-1, i]) != np.sign(speed[1:, i])) | (np.abs(speed[:-1, i]) < 1e-9))[0])
+        out.append(f"the slew drives wheel {i + 1} through zero speed (near t = {t[k]:.3g} s) with coulomb_friction "
+                   f"{wheels.coulomb:g} N m on: set [actuators] wheel_speed_bias_rpm (or initial wheel speeds) to "
+                   "keep it away from zero")
     return out
 
 
@@ -85,6 +135,13 @@ def run_warnings(scenario: Scenario, result: SimulationResult, metrics: Metrics)
     if extra.get("peak_wheel_speed_fraction", 0.0) >= 0.999:
         out.append(f"a reaction wheel reached its {scenario.actuators.max_speed_rpm:g} rpm limit: it delivered no "
                    "more torque in that direction")
+    wheels = scenario.actuators.wheels
+    if wheels is not None and wheels.coulomb > 0.0 and result.wheel_speed is not None:
+        from .actuators import zero_crossings
+
+        for i in zero_crossings(result.wheel_speed):
+            out.append(f"wheel {i + 1} crossed zero speed during the run with coulomb_friction {wheels.coulomb:g} N m "
+                       "on (the friction torque flips sign there)")
     if extra.get("fallback_steps"):
         out.append(f"MPC fell back to saturated LQR at {extra['fallback_steps']} steps (QP not solved)")
     if extra.get("tip_bound_active_steps"):

@@ -246,7 +246,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     plant.reset(initial)
     rec = _Recorder(steps + 1, model.n_modes, hw)
     u = np.zeros(6)
-    queue = [np.zeros(3) for _ in range(hw.delay)]
+    queue = [(np.zeros(3), None) for _ in range(hw.delay)]
     name = getattr(controller, "name", type(controller).__name__)
     for k in range(steps + 1):
         meas = plant.measure(float(t[k]))
@@ -255,17 +255,25 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
         command = np.asarray(out.torque, dtype=float)
         if command.shape != (3,) or not np.all(np.isfinite(command)):
             raise ValueError(f"controller {name!r} returned torque {out.torque!r}: need three finite values (N m)")
-        queue.append(np.clip(command, -limit, limit))
-        applied = queue.pop(0)
+        wheel = getattr(out, "wheel_torque", None)
+        if wheel is not None and hw.wheels is None:
+            raise ValueError(f"controller {name!r} returned wheel_torque: the run has no reaction wheels "
+                             "([actuators] type = 'reaction_wheels')")
+        queue.append((np.clip(command, -limit, limit), wheel))
+        applied, applied_wheel = queue.pop(0)
         external = hw.torque_at(float(t[k]), meas.quaternion)
         rec.store(k, meas, command, out.info)
         rec.store_hardware(k, plant, hw, external)
         if k == steps:  # no step: what the actuators would make of the last command
-            rec.store_actuation(k, plant.delivers(applied), plant)
+            rec.store_actuation(k, plant.delivers(applied) if applied_wheel is None else
+                                plant.delivers(applied, applied_wheel), plant)
             break
         u[:3] = applied
         u[3:] = out.force
-        plant.step(u, external)  # distributes the command once (plant.delivered, plant.motor)
+        if applied_wheel is None:
+            plant.step(u, external)  # distributes the command once (plant.delivered, plant.motor)
+        else:
+            plant.step(u, external, applied_wheel)
         rec.store_actuation(k, plant.delivered, plant)
         if progress is not None:
             progress(k + 1, steps)

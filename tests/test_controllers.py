@@ -227,3 +227,36 @@ def test_kalman_lqr_with_sensor_noise_still_points_to_the_tolerance(model12, sle
 def test_qpoases_prints_no_banner(model12, slew, capfd):
     simulate(model12, MPC(solver="qpoases", horizon=5), slew, 0.3, 10.0, 1.0, method="linear")
     assert capfd.readouterr().out == ""
+
+
+def test_lqr_rebuilt_from_the_statespace_export_by_a_python_control_user(model12):
+    """The README's recipe: c2d (ZOH) of ``to_statespace(translation=False)``, ``control.dlqr`` with
+    Q = diag(attitude I3, modal I_N, rate I3, modal_rate I_N), R = torque I3, the reference state
+    x_ref = [0, -K_eta^-1 M_eta,theta alpha_ref, omega_ref, 0] and the feed-forward
+    M_theta,theta alpha_ref + omega_ref x M_theta,theta omega_ref: the same gain and torque to 1e-9."""
+    import control
+    from flexsat.interface import ControlContext, Measurement
+    from flexsat.maneuver import ReferenceSample
+    from flexsat.rotations import error_rotvec, quat_from_rotvec
+
+    dt, nm = 0.1, model12.n_modes
+    sysd = control.c2d(model12.to_statespace(translation=False), dt, method="zoh")
+    q = np.diag([1e4] * 3 + [1.0] * nm + [1e5] * 3 + [1e2] * nm)
+    k_user, _, _ = control.dlqr(sysd.A, sysd.B, q, np.eye(3))
+    ctrl = LQR(modal_feedback="truth")
+    ctrl.reset(ControlContext(model12, dt, np.full(3, 1e3), Slew.from_degrees([0, 1, 0], 30.0, 75.0)))
+    assert np.abs(k_user - ctrl.design.gain).max() <= 1e-9 * np.abs(k_user).max()
+
+    export = model12.export(translation=False)
+    m, k = export["M"], export["K"]
+    rng = np.random.default_rng(7)
+    ref = ReferenceSample(quat_from_rotvec([0.0, 0.2, 0.0]), np.array([0.0, 0.01, 0.0]), np.array([0.0, 2e-4, 0.0]))
+    meas = Measurement(3.0, quat_from_rotvec([1e-3, 0.201, -2e-3]), ref.rate + 1e-4 * rng.standard_normal(3),
+                       np.zeros(3), np.zeros(3), 1e-3 * rng.standard_normal(nm), 1e-3 * rng.standard_normal(nm),
+                       np.zeros(6))
+    eta_qs = -np.linalg.solve(k[3:, 3:], m[3:, :3] @ ref.acceleration)
+    x = np.concatenate([error_rotvec(ref.quaternion, meas.quaternion), meas.modal, meas.body_rate, meas.modal_rate])
+    x_ref = np.concatenate([np.zeros(3), eta_qs, ref.rate, np.zeros(nm)])
+    inertia = m[:3, :3]
+    torque = inertia @ ref.acceleration + np.cross(ref.rate, inertia @ ref.rate) - k_user @ (x - x_ref)
+    assert np.allclose(ctrl(3.0, meas, ref).torque, torque, rtol=0, atol=1e-9 * np.abs(torque).max())
