@@ -235,6 +235,7 @@ def test_lqr_rebuilt_from_the_statespace_export_by_a_python_control_user(model12
     x_ref = [0, -K_eta^-1 M_eta,theta alpha_ref, omega_ref, 0] and the feed-forward
     M_theta,theta alpha_ref + omega_ref x M_theta,theta omega_ref: the same gain and torque to 1e-9."""
     import control
+
     from flexsat.interface import ControlContext, Measurement
     from flexsat.maneuver import ReferenceSample
     from flexsat.rotations import error_rotvec, quat_from_rotvec

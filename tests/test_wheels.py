@@ -4,9 +4,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from flexsat.controllers.lqr import LQR
+
 from flexsat import Spacecraft, solve_global_modes
 from flexsat.actuators import RPM, Actuators, ReactionWheels, minimum_norm, null_space
-from flexsat.controllers.lqr import LQR
 from flexsat.interface import ControlOutput
 from flexsat.maneuver import Slew
 from flexsat.reduced import reduced_model
