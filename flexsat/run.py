@@ -113,6 +113,32 @@ def wheel_zero_warnings(scenario: Scenario, inertia: np.ndarray, t: np.ndarray) 
     return out
 
 
+def modal_feedback_warnings(scenario: Scenario, design: ReducedModel | None, model: ReducedModel) -> list[str]:
+    """With ``modal_feedback = "truth"`` on a design model that is not the truth: the design modes
+    whose shape match in the truth (:func:`flexsat.reduced.match_modes`) has MAC below 0.9.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    design : ReducedModel or None
+        The controller's model (None: the truth itself).
+    model : ReducedModel
+        The truth.
+    """
+    from .reduced import MAC_MATCH, match_modes
+
+    params = scenario.controller.params
+    if design is None or getattr(params, "modal_feedback", None) != "truth":
+        return []
+    match = match_modes(design, model)
+    poor = [f"{lab} (MAC {mac:.2f})" for lab, mac, i in zip(match.labels, match.mac, match.index, strict=True)
+            if 0 <= i and mac < MAC_MATCH]
+    if not poor:
+        return []
+    return [f"modal_feedback = 'truth': design mode(s) {', '.join(poor)} match the truth's shapes below MAC 0.9: "
+            "the gain acts on the wrong motion there; modal_feedback = 'kalman' estimates them instead"]
+
+
 def run_warnings(scenario: Scenario, result: SimulationResult, metrics: Metrics) -> list[str]:
     """What the run did not meet: settling, MPC solve-time overruns, fallbacks, active tip bounds.
 
@@ -248,7 +274,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     """
     modes, model = build_model(scenario)
     design = build_model(scenario, design=True)[1] if scenario.design is not None else None
-    early = preflight_warnings(scenario, model)
+    early = preflight_warnings(scenario, model) + modal_feedback_warnings(scenario, design, model)
     if warn is not None:
         for text in early:
             warn(text)

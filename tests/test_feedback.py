@@ -1,0 +1,105 @@
+"""Flight-like feedback: what a controller sees, the truth's modes matched by shape, and metrics
+smooth across a mode crossing of the truth model (issue #22)."""
+
+import numpy as np
+import pytest
+
+from flexsat import reduced
+from flexsat.run import run_scenario
+from flexsat.scenario import scenario_from_dict
+
+#: Truth densities 0.1 % apart across the AS(2,1)/AS(1,2) crossing (near 2999 kg/m^3 on this model).
+DENSITIES = (2991.0, 2994.0, 2997.0, 3000.0, 3003.0, 3006.0)
+
+
+def _run(density: float, modal_feedback: str):
+    scenario = scenario_from_dict({"spacecraft": {"density": density}, "model": {"modes": 8},
+                                   "design": {"density": 2800.0},  # designed on the nominal panels
+                                   "controller": {"type": "lqr", "modal_feedback": modal_feedback},
+                                   "simulation": {"method": "linear", "t_final": 100.0}})
+    return run_scenario(scenario)
+
+
+def _jumps(runs) -> float:
+    values = np.array([[r.metrics.max_tracking_error_deg, r.metrics.residual_tip_amplitude_m] for r in runs])
+    return float(np.max(np.abs(np.diff(values, axis=0)) / values[:-1]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("modal_feedback", ["kalman", "truth"])
+def test_metrics_change_smoothly_across_the_as12_as21_crossing(modal_feedback):
+    """The truth's AS(2,1) and AS(1,2) swap order between 2997 and 3000 kg/m^3; neighbouring draws
+    0.1 % apart change tracking and residual vibration by less than 10 % (here < 2 %)."""
+    runs = [_run(rho, modal_feedback) for rho in DENSITIES]
+    labels = [r.model.mode_labels[3] for r in runs]
+    assert labels[0] == "AS(2,1)" and labels[-1] == "AS(1,2)"  # the crossing is inside the range
+    assert _jumps(runs) < 0.10
+
+
+def test_index_matched_truth_feedback_would_jump(monkeypatch):
+    """The defect the shape match removes: feeding the truth's modal coordinates back by index, the
+    gain hits the wrong modes once the order swaps, and the metrics jump."""
+    def by_index(design, truth):
+        n = design.n_modes
+        return reduced.ModeMatch(np.arange(n), np.ones(n), np.eye(n, truth.n_modes), design.mode_labels)
+
+    monkeypatch.setattr(reduced, "match_modes", by_index)
+    runs = [_run(rho, "truth") for rho in (2997.0, 3000.0)]
+    assert _jumps(runs) > 0.10
+
+
+def test_controllers_see_no_modal_state_unless_they_read_the_truth():
+    """A flight computer measures no modal coordinates: the default LQR is shown NaN for them (a
+    controller that read them would fail loudly), the full-state option the shape-matched truth."""
+    from flexsat.controllers.lqr import LQR
+
+    from flexsat.maneuver import Slew
+    from flexsat.run import build_model
+    from flexsat.simulator import simulate
+
+    seen = []
+
+    class Spy(LQR):
+        def __call__(self, t, meas, ref):
+            seen.append(meas.modal.copy())
+            return super().__call__(t, meas, ref)
+
+    model = build_model(scenario_from_dict({"model": {"modes": 4}}))[1]
+    slew = Slew.from_degrees([0, 1, 0], 5.0, 10.0)
+    simulate(model, Spy(), slew, 1.0, method="linear")
+    assert np.all(np.isnan(seen[-1]))
+    seen.clear()
+    res = simulate(model, Spy(modal_feedback="truth"), slew, 1.0, method="linear", compile="never")
+    assert np.allclose(seen[-1], res.modal[-1])
+
+
+def test_truth_feedback_matches_modes_by_shape_across_the_index_swap():
+    """Design and truth 7 % apart in density: every mode matched with MAC > 0.99, signs aligned;
+    the crossed pair is matched across the index swap."""
+    design = _run(2800.0, "truth").model
+    truth = _run(3003.0, "truth").model
+    match = reduced.match_modes(design, truth)
+    assert match.mac.min() > 0.99 and not match.poor
+    i = design.mode_labels.index("AS(2,1)")
+    assert truth.mode_labels[match.index[i]] == "AS(2,1)" and match.index[i] != i
+
+
+def test_truth_feedback_warns_below_mac_09_and_refuses_an_unmatched_mode():
+    """A design left panel 1 % short: RL(5,1) matches the truth at MAC 0.86, a warning naming it;
+    5 % short, a design mode matches nothing (MAC < 0.5): the run is refused, naming it."""
+    from flexsat.run import build_model, modal_feedback_warnings
+
+    def scenario(left):
+        return scenario_from_dict({"model": {"modes": 8}, "design": {"panel_length_left": left},
+                                   "controller": {"type": "lqr", "modal_feedback": "truth"},
+                                   "simulation": {"method": "linear", "t_final": 0.5}})
+
+    near = scenario(7.9)
+    text = modal_feedback_warnings(near, build_model(near, design=True)[1], build_model(near)[1])
+    assert len(text) == 1 and "RL(5,1) (MAC 0.86)" in text[0]
+    assert any("RL(5,1)" in w for w in run_scenario(near).warnings)
+    with pytest.raises(ValueError, match=r"match no mode of the truth model by shape"):
+        run_scenario(scenario(7.6))
+    kalman = scenario_from_dict({"model": {"modes": 8}, "design": {"panel_length_left": 7.6},
+                                 "simulation": {"method": "linear", "t_final": 0.5}})
+    assert run_scenario(kalman).metrics is not None  # the flight-like default needs no match
