@@ -15,9 +15,16 @@ A controller class declares
 ``__call__(t, measurement, reference)``
     Return the :class:`flexsat.interface.ControlOutput` for the interval starting at ``t`` (s).
 ``design_summary()`` (optional)
-    The design as JSON-ready data: gain shape, the sampled closed loop's spectral radius and
-    stability margin (:func:`flexsat.controllers.design.loop_summary`). A feedback controller verifies its
-    sampled loop in ``reset`` and refuses an unstable one with a ``ValueError``.
+    The design as JSON-ready data: gain shape, the sampled closed loop's spectral radius and slowest
+    controllable time constant (:func:`flexsat.controllers.design.loop_summary`). A feedback controller
+    verifies its sampled loop in ``reset`` and refuses an unstable one with a ``ValueError``.
+``feedback()`` (a feedback controller)
+    Its linear law about the reference as a :class:`flexsat.controllers.design.Feedback` (from its
+    measurement vector to its feedback torque): what the loop margins are computed on
+    (:mod:`flexsat.controllers.margins`).
+``reads_modal_state`` (optional, default False)
+    True only for a law that reads the truth model's modal coordinates; every other controller is
+    shown NaN for them, as a flight computer measures none.
 
 and is constructed either from a ``Params`` object or from its fields as keywords:
 

@@ -39,7 +39,7 @@ from .design import (
     loop_summary,
 )
 
-__all__ = ["LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman",
+__all__ = ["verify_loop", "LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman",
            "sensor_layout", "measurement_vector", "build_observer", "MODAL_FEEDBACK"]
 
 
@@ -266,7 +266,15 @@ def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, tor
 
 
 def sensor_layout(tip: bool, accelerometers: tuple[int, ...] = ()) -> Feedback:
-    """The measurement layout of a controller on sensors (no law yet)."""
+    """The measurement layout of a controller on sensors (no law yet).
+
+    Parameters
+    ----------
+    tip : bool
+        The six tip deflections are measured.
+    accelerometers : tuple of int
+        Tip points with an accelerometer (indices of :data:`flexsat.reduced.TIP_POINTS`).
+    """
     empty = np.zeros((0, 0))
     return Feedback(empty, empty, empty, empty, "sensors", tip, tuple(accelerometers))
 
@@ -313,6 +321,29 @@ def build_observer(dm: DesignModel, p, context: ControlContext, predict: bool) -
     kf = design_kalman(dm, p.attitude_noise, p.rate_noise, p.torque_noise, p.tip_noise if tip else None,
                        context.accelerometers, context.accelerometer_noise)
     return Observer(dm, sensor_layout(tip, context.accelerometers), kf, context.delay_steps, predict)
+
+
+def verify_loop(dm: DesignModel, fb: Feedback, delay: int, who: str) -> float:
+    """max |z| of the whole sampled loop on the design model (plant, sensors, delay and the controller's
+    estimator, predictor and integrator: :func:`flexsat.controllers.margins.closed_loop_matrix`);
+    a ``ValueError`` naming the controller when it is not strictly stable.
+
+    Parameters
+    ----------
+    dm : DesignModel
+    fb : Feedback
+    delay : int
+        Control intervals.
+    who : str
+        The controller's name.
+    """
+    from .margins import closed_loop_matrix
+
+    radius = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(dm, fb, delay)))))
+    if not radius < 1.0 - 1e-9:
+        raise ValueError(f"{who}: the sampled loop with its estimator and {delay} intervals of delay is unstable on "
+                         f"its design model (max |z| = {radius:.6f}); lower the gains or the delay")
+    return radius
 
 
 class LQR(Controller):
@@ -367,6 +398,7 @@ class LQR(Controller):
         self.delayed_radius = None
         if d:
             self.delayed_radius = check_delay(*self._delay_check(), d, self.name, context.dt)
+        self.loop_radius = verify_loop(self.dm, self.feedback(), d, self.name)
         self.slew = context.maneuver
         self.limit = context.torque_limit
         self.z = np.zeros(3)
@@ -405,6 +437,7 @@ class LQR(Controller):
         """Gain shape and the verified sampled closed loop (and the estimator's) for ``summary.json``."""
         out = {"gain_shape": list(self.design.gain.shape), "modal_feedback": self.params.modal_feedback,
                **loop_summary(*self._closed_loop(), self.dm.dt)}
+        out["closed_loop_spectral_radius"] = self.loop_radius
         if self.delayed_radius is not None:
             out["delayed_spectral_radius"] = self.delayed_radius
         if self.kf is not None:

@@ -39,7 +39,7 @@ from flexsat.params import int_range, param, positive
 
 from .base import Controller
 from .design import Feedback, check_delay, design_model, loop_summary
-from .lqr import MODAL_FEEDBACK, LQRWeights, build_observer, design_lqr, measurement_vector
+from .lqr import MODAL_FEEDBACK, LQRWeights, build_observer, design_lqr, measurement_vector, verify_loop
 
 __all__ = ["MPC", "MPCParams"]
 
@@ -191,6 +191,7 @@ class MPC(Controller):
             if self.observer.predictor is not None:
                 gain = gain @ self.observer.predictor.matrix
             self.delayed_radius = check_delay(self.dm.phi, self.dm.gamma, gain, d, self.name, context.dt)
+        self.loop_radius = verify_loop(self.dm, self.feedback(), d, self.name)
         self.limit = context.torque_limit
         self.slew = context.maneuver
         self.t_prev = np.zeros(3)
@@ -254,7 +255,7 @@ class MPC(Controller):
         out = {"gain_shape": list(self.k_lqr.shape), "modal_feedback": self.params.modal_feedback,
                **loop_summary(closed, self.dm.gamma, self.dm.dt),
                "horizon": self.params.horizon, "qp_variables": int(self.h.shape[0]),
-               "qp_constraints": int(self.a.shape[0])}
+               "qp_constraints": int(self.a.shape[0]), "closed_loop_spectral_radius": self.loop_radius}
         if self.delayed_radius is not None:
             out["delayed_spectral_radius"] = self.delayed_radius
         return out

@@ -49,6 +49,14 @@ class Hardware:
         The gyro's true bias at the current control instant, rad/s.
     estimates : deque of ndarray
         The filter's attitudes of the star tracker's last ``delay`` control instants, oldest first.
+    accelerometers : ndarray, shape (n_a, N), or None
+        The tip accelerometers' rows of the tip matrix (m per unit eta).
+    accelerometer_noise : float
+        Their noise, m/s^2.
+    accel_rng : numpy.random.Generator or None
+        Their noise stream (apart from the star tracker's and gyro's).
+    last_modal_rate : ndarray or None
+        eta' at the previous control instant.
     """
 
     wheels: ReactionWheels | None

@@ -103,3 +103,42 @@ def test_truth_feedback_warns_below_mac_09_and_refuses_an_unmatched_mode():
     kalman = scenario_from_dict({"model": {"modes": 8}, "design": {"panel_length_left": 7.6},
                                  "simulation": {"method": "linear", "t_final": 0.5}})
     assert run_scenario(kalman).metrics is not None  # the flight-like default needs no match
+
+
+def test_the_accelerometer_model_is_the_zoh_step_backwards():
+    """On the exact sampled model, T_tip (eta'_k - eta'_k-1) / dt = H x_k + D u_k-1 with
+    H = T S (I - Phi^-1) / dt, D = T S Phi^-1 Gamma / dt (x_k-1 = Phi^-1 (x_k - Gamma u_k-1))."""
+    from flexsat.controllers.design import design_model, measurement_matrices
+    from flexsat.controllers.lqr import sensor_layout
+
+    from flexsat.run import build_model
+
+    model = build_model(scenario_from_dict({"model": {"modes": 4}}))[1]
+    dm = design_model(model, 0.1)
+    layout = sensor_layout(False, (0, 3))
+    h, d = measurement_matrices(layout, dm)
+    rng = np.random.default_rng(11)
+    x = 1e-3 * rng.standard_normal(dm.n_states)
+    n = dm.n_modes
+    for _ in range(5):
+        u = 0.1 * rng.standard_normal(3)
+        x_next = dm.phi @ x + dm.gamma @ u
+        truth = model.tip_matrix[[0, 3]] @ (x_next[6 + n :] - x[6 + n :]) / dm.dt
+        y = h @ x_next + d @ u
+        assert np.allclose(y[6:], truth, rtol=1e-8, atol=1e-12 * np.abs(truth).max())
+        x = x_next
+
+
+def test_tip_accelerometers_feed_the_kalman_filter():
+    """[sensors] tip_accelerometers (no MEKF needed): the filter takes 6 + 2 measurements and the
+    loop flies the slew; an unknown point name is refused, naming the key."""
+    from flexsat.scenario import ScenarioError
+
+    scenario = scenario_from_dict({"model": {"modes": 4}, "sensors": {"tip_accelerometers": ["tip_right", "tip_left"],
+                                                                        "accelerometer_noise": 1e-4, "seed": 3},
+                                   "simulation": {"method": "linear", "t_final": 100.0}})
+    run = run_scenario(scenario)
+    assert run.controller.design_summary()["estimator_measurements"] == 8
+    assert run.metrics.final_pointing_error_deg < 0.01
+    with pytest.raises(ScenarioError, match="tip_accelerometers"):
+        scenario_from_dict({"sensors": {"tip_accelerometers": ["tip_top"]}})

@@ -231,7 +231,7 @@ def test_scenario_sections_and_the_old_disturbance_key(tmp_path):
     from flexsat.scenario import ScenarioError, load_scenario, scenario_from_dict
 
     sc = load_scenario("scenarios/slew_y_wheels.toml")
-    assert sc.actuators.wheels is not None and sc.initial.wheel_speed_rpm == (1000.0, -1000.0, 1000.0, -1000.0)
+    assert sc.actuators.wheels is not None and sc.initial.wheel_speed_rpm == (2000.0, -2000.0, 2000.0, -2000.0)
     mekf = load_scenario("scenarios/slew_x_mekf.toml")
     assert mekf.estimator.type == "mekf" and mekf.disturbances.orbit_altitude_km == 700.0
     old = scenario_from_dict({"simulation": {"disturbance_torque": [0.0, 0.02, 0.0]}})
