@@ -106,7 +106,8 @@ def _cmd_margins(args: argparse.Namespace) -> int:
     print(f"{scenario.name}: {scenario.controller.type} at {loop.rate_hz:g} Hz, loop broken at the plant input "
           f"(each axis with the others closed), delay {loop.delay_steps} steps")
     print(f"{'model':6} {'axis':4} {'GM (dB)':>8} {'at (Hz)':>8} {'PM (deg)':>9} {'fc (Hz)':>8} {'peak |S| (dB)':>13}")
-    for which in ("design", "truth"):
+    same = out["truth"] is out["design"]
+    for which in ("design",) if same else ("design", "truth"):
         res = out[which]
         if not res["closed_loop_stable"]:
             print(f"{which:6} closed loop unstable (max |z| = {res['closed_loop_spectral_radius']:.5f})")
@@ -118,6 +119,8 @@ def _cmd_margins(args: argparse.Namespace) -> int:
         disk = res["disk_margin"]
         print(f"{which:6} disk alpha {disk['alpha']:.3f}: gain +-{_num(disk['gain_db'], '.2f', 'inf')} dB, phase "
               f"+-{disk['phase_deg']:.1f} deg (at {disk['frequency_hz']:.3g} Hz)")
+    if same:
+        print("truth  = design (no [design] section: the controller designs on the truth model)")
     if args.plot:
         print(f"wrote {args.plot}")
     return 0
