@@ -570,16 +570,34 @@ class Observer:
         self.dm, self.layout, self.kf, self.delay = dm, fb, kalman, int(delay)
         self.predictor = StatePredictor.build(dm, self.delay) if predict and self.delay else None
         self.history = np.zeros((self.delay + 1, 3))  # v_k-1, ..., v_k-1-d (newest first)
+        self.feedforward = np.zeros((self.delay + 1, 3))  # the feed-forward issued with each
         self.x_hat = np.zeros(dm.n_states)
         self.started = False
 
-    def estimate(self, y: np.ndarray) -> np.ndarray:
-        """x_k from the measurement vector y_k (stored as ``x_hat``)."""
+    def estimate(self, y: np.ndarray, reference_step: np.ndarray | None = None) -> np.ndarray:
+        """x_k from the measurement vector y_k (stored as ``x_hat``).
+
+        With ``reference_step`` = Phi x_ref,k-1 - x_ref,k the prior is exact for the design model
+        along the reference: x_k^- = Phi x_k-1 + Gamma (v + T_ff)_applied + Phi x_ref,k-1 - x_ref,k
+        (the error state's own motion as the reference moves); without it, x_k^- = Phi x_k-1 +
+        Gamma v_applied.
+
+        Parameters
+        ----------
+        y : ndarray
+            The measurement vector.
+        reference_step : ndarray, shape (n,), optional
+        """
         if self.kf is None:
             self.x_hat = np.asarray(y, dtype=float)
             return self.x_hat
         applied = self.history[self.delay]
-        prior = self.dm.phi @ self.x_hat + self.dm.gamma @ applied if self.started else np.zeros(self.dm.n_states)
+        if self.started:
+            prior = self.dm.phi @ self.x_hat + self.dm.gamma @ applied
+            if reference_step is not None:
+                prior = prior + self.dm.gamma @ self.feedforward[self.delay] + reference_step
+        else:
+            prior = np.zeros(self.dm.n_states)
         self.started = True
         self.x_hat = prior + self.kf.gain @ (y - self.kf.h @ prior - self.kf.feed @ applied)
         return self.x_hat
@@ -590,9 +608,28 @@ class Observer:
             return x
         return self.predictor.phi_d @ x + self.predictor.inputs @ self.history[self.delay - 1 :: -1].ravel()
 
-    def issue(self, v: np.ndarray) -> None:
-        """The feedback part (N m) of the command just issued (after saturation)."""
+    def issue(self, v: np.ndarray, feedforward: np.ndarray | None = None) -> None:
+        """The feedback part (N m) of the command just issued (after saturation), and its feed-forward."""
         self.history = np.vstack([v, self.history[:-1]])
+        ff = np.zeros(3) if feedforward is None else feedforward
+        self.feedforward = np.vstack([ff, self.feedforward[:-1]])
+
+    def reference_step(self, slew, t: float) -> np.ndarray:
+        """Phi x_ref,k-1 - x_ref,k for the slew at t_k = ``t`` (attitudes relative to the reference at t_k),
+        the reference's part of the error state's step (:meth:`estimate`).
+
+        Parameters
+        ----------
+        slew : Slew
+        t : float
+            s.
+        """
+        dm = self.dm
+        theta, rate, acc = slew.profile(np.array([t - dm.dt, t]))
+        axis = np.asarray(slew.axis)
+        x_ref = dm.reference_states(rate[:, None] * axis[None, :], acc[:, None] * axis[None, :])
+        x_ref[0, 0:3] = (theta[0] - theta[1]) * axis
+        return dm.phi @ x_ref[0] - x_ref[1]
 
     def feedback(self, gain: np.ndarray, integral_gain: np.ndarray | None = None) -> Feedback:
         """The linear law v_k = -K x_k(+d) [- K_i z_k], z_k+1 = z_k + dt y_att,k (the measured attitude

@@ -445,22 +445,26 @@ class LQR(Controller):
             out["estimator_measurements"] = int(self.kf.h.shape[0])
         return out
 
-    def state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
-        """The error state the gain acts on: measured, or estimated by the Kalman filter.
+    def state(self, meas: Measurement, ref: ReferenceSample, t: float | None = None) -> np.ndarray:
+        """The error state the gain acts on: measured, or estimated by the Kalman filter (whose prior
+        follows the slew's reference when the time ``t`` is given).
 
         Parameters
         ----------
         meas : Measurement
         ref : ReferenceSample
+        t : float, optional
+            s.
         """
         y = measurement_vector(self.dm, self.observer.layout, meas, ref)
         if self.rng is not None:
             y = y + self.kf.noise * self.rng.standard_normal(y.size)
         self.measured_attitude = y[:3]
-        return self.observer.estimate(y)
+        step = self.observer.reference_step(self.slew, t) if (t is not None and self.kf is not None) else None
+        return self.observer.estimate(y, step)
 
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
-        x = self.state(meas, ref)
+        x = self.state(meas, ref, t)
         k = self.design.gain
         n = self.dm.n_states
         obs = self.observer
@@ -473,5 +477,5 @@ class LQR(Controller):
             v -= k[:, n:] @ self.z
             self.z = self.z + self.dm.dt * self.measured_attitude  # the sensed error: no estimator bias
         torque = u_ff + v
-        obs.issue(np.clip(torque, -self.limit, self.limit) - u_ff)
+        obs.issue(np.clip(torque, -self.limit, self.limit) - u_ff, u_ff)
         return ControlOutput(torque=torque)

@@ -281,7 +281,8 @@ class MPC(Controller):
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
         p = self.params
         obs = self.observer
-        x0 = obs.estimate(measurement_vector(self.dm, obs.layout, meas, ref))
+        step = obs.reference_step(self.slew, t) if obs.kf is not None else None
+        x0 = obs.estimate(measurement_vector(self.dm, obs.layout, meas, ref), step)
         if obs.predictor is not None:  # the command acts d intervals from now: plan from that state
             x0 = obs.ahead(x0)
             t = t + obs.delay * self.dm.dt
@@ -324,5 +325,5 @@ class MPC(Controller):
             self.fallbacks += 1
             torque = np.clip(u_ff[0] - self.k_lqr @ x0, -self.limit, self.limit)
         self.t_prev = np.clip(torque, -self.limit, self.limit)
-        obs.issue(self.t_prev - u_ff[0])
+        obs.issue(self.t_prev - u_ff[0], u_ff[0])
         return ControlOutput(torque=torque, info=info)

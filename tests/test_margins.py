@@ -126,6 +126,7 @@ def test_the_runtime_law_is_its_linear_feedback(model4):
 
     ctrl = _designed(model4, attitude_weight=1e3)
     ctrl.limit = np.full(3, 1e9)
+    ctrl.slew = Slew(angle_deg=0.0, duration=40.0)  # the reference at rest: no exogenous reference step
     fb = ctrl.feedback()
     rng = np.random.default_rng(3)
     ref = ReferenceSample(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3))
@@ -169,3 +170,46 @@ def test_disk_margin_is_within_every_loop_at_a_time_margin(model4):
             assert disk["phase_deg"] <= abs(m["phase_margin_deg"]) + 1e-9
         if m["gain_margin_db"] is not None:
             assert disk["gain_db"] <= m["gain_margin_db"] + 1e-9
+
+
+def test_flexsat_margins_json_and_plot_and_the_summary(tmp_path, capsys):
+    """`flexsat margins SCENARIO --json --plot`: the issue's layout for design and truth (a [design]
+    model that is not the truth), the PNG written; summary.json carries the same margins."""
+    import json
+
+    from flexsat.cli import main
+    from flexsat.run import run_scenario
+    from flexsat.scenario import load_scenario
+
+    path = tmp_path / "s.toml"
+    path.write_text('[model]\nmt = 7\nnt = 3\nmodes = 2\n[design]\nhub_mass = 320.0\n'
+                    '[simulation]\nmethod = "linear"\nt_final = 1.0\n')
+    png = tmp_path / "loop.png"
+    assert main(["margins", str(path), "--json", "--plot", str(png)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for which in ("design", "truth"):
+        assert set(out[which]["axes"]) == {"x", "y", "z"}
+        for axis in out[which]["axes"].values():
+            assert {"gain_margin_db", "gain_margin_hz", "phase_margin_deg", "crossover_hz",
+                    "peak_sensitivity_db"} <= set(axis)
+        assert {"alpha", "gain_db", "phase_deg"} <= set(out[which]["disk_margin"])
+    assert out["design"] != out["truth"]  # a different model, a different loop
+    assert png.stat().st_size > 10_000
+    summary = run_scenario(load_scenario(path)).summary()
+    assert summary["controller_design"]["margins"]["truth"]["axes"]["y"]["phase_margin_deg"] == pytest.approx(
+        out["truth"]["axes"]["y"]["phase_margin_deg"], abs=1e-9)
+
+
+def test_noise_free_lqg_flies_exactly_the_full_state_loop_on_its_own_linear_model(model4):
+    """With the prior exact along the reference (x^- = Phi x + Gamma u_applied + Phi x_ref,k-1 - x_ref,k)
+    and the spacecraft at rest at the start, the estimation error starts at zero and obeys
+    homogeneous dynamics: on the design model's own exact linear plant the LQG's torques are the
+    full-state LQR's, to rounding, with and without delay."""
+    from flexsat.simulator import simulate
+
+    slew = Slew.from_degrees([0, 1, 0], 10.0, 40.0)
+    for delay in (0, 2):
+        runs = [simulate(model4, LQR(modal_feedback=mf), slew, 60.0, rate_hz=10.0, method="linear",
+                         delay_steps=delay, compile="never") for mf in ("kalman", "truth")]
+        scale = np.abs(runs[1].torque).max()
+        assert np.abs(runs[0].torque - runs[1].torque).max() < 1e-9 * scale
