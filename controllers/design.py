@@ -20,7 +20,7 @@ import numpy as np
 from flexsat.dynamics import zoh_matrices
 from flexsat.interface import Measurement
 from flexsat.maneuver import ReferenceSample
-from flexsat.reduced import ReducedModel, first_order
+from flexsat.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
 from flexsat.rotations import cross3, error_rotvec
 
 __all__ = ["DesignModel", "design_model", "check_sampled_loop", "loop_summary", "check_delay", "delayed_loop_radius",
@@ -49,6 +49,8 @@ class DesignModel:
         omega_k^2, 1/s^2.
     coupling : ndarray, shape (3, N)
         The theta-eta block of M_c.
+    strain : ndarray, shape (4, n), optional
+        Surface strain at each of :data:`flexsat.reduced.STRAIN_POINTS` from the state.
     """
 
     a: np.ndarray
@@ -61,6 +63,7 @@ class DesignModel:
     n_modes: int
     modal_stiffness: np.ndarray
     coupling: np.ndarray  # (3, N) M_c theta-eta block
+    strain: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:
@@ -143,8 +146,10 @@ def design_model(model: ReducedModel, dt: float) -> DesignModel:
     phi, gamma = zoh_matrices(a, b, dt)
     tip = np.zeros((6, 2 * nd))
     tip[:, 3:nd] = model.tip_matrix
+    strain = np.zeros((len(STRAIN_POINTS), 2 * nd))
+    strain[:, 3:nd] = strain_matrix(model, tuple(range(len(STRAIN_POINTS))))
     return DesignModel(a, b, phi, gamma, tip, mc[:3, :3].copy(), float(dt), n,
-                       np.diag(model.stiffness)[6:].copy(), mc[:3, 3:].copy())
+                       np.diag(model.stiffness)[6:].copy(), mc[:3, 3:].copy(), strain)
 
 
 def uncontrollable(phi_cl: np.ndarray, gamma: np.ndarray, tol: float = 1e-7) -> np.ndarray:
@@ -425,7 +430,8 @@ class Feedback:
     error state [e_att, eta, omega - omega_ref, eta'] (modal coordinates mapped into the
     controller's by ``modal_map``), or ``"sensors"``, the attitude error and rate error (and, with
     ``tip``, the six elastic tip deflections, and the mean elastic accelerations over the last
-    interval at ``accelerometers``, indices into :data:`flexsat.reduced.TIP_POINTS`).
+    interval at ``accelerometers``, indices into :data:`flexsat.reduced.TIP_POINTS`, then the surface
+    strains at ``strain_gauges``, indices into :data:`flexsat.reduced.STRAIN_POINTS`).
 
     Parameters
     ----------
@@ -437,6 +443,8 @@ class Feedback:
         y includes the six tip deflections (m).
     accelerometers : tuple of int
         y includes the elastic accelerations (m/s^2) at these tip points.
+    strain_gauges : tuple of int
+        y includes the surface strains (-) at these strain points.
     """
 
     a: np.ndarray
@@ -446,6 +454,7 @@ class Feedback:
     measures: str = "sensors"
     tip: bool = False
     accelerometers: tuple[int, ...] = ()
+    strain_gauges: tuple[int, ...] = ()
 
 
 def measurement_matrices(fb: Feedback, dm: DesignModel, modal_map: np.ndarray | None = None
@@ -488,6 +497,9 @@ def measurement_matrices(fb: Feedback, dm: DesignModel, modal_map: np.ndarray | 
         back = np.linalg.inv(dm.phi)
         rows.append(tip @ select @ (np.eye(n) - back) / dm.dt)
         feed.append(tip @ select @ back @ dm.gamma / dm.dt)
+    if fb.strain_gauges:
+        rows.append(dm.strain[list(fb.strain_gauges)])
+        feed.append(np.zeros((len(fb.strain_gauges), 3)))
     return np.vstack(rows), np.vstack(feed)
 
 
@@ -681,4 +693,5 @@ class Observer:
         if ni:  # the integral of the measured attitude error (y's first three entries in either layout)
             a[npri + nh :, npri + nh :] = np.eye(3)
             b[npri + nh :, :3] += dm.dt * np.eye(3)
-        return Feedback(a, b, c, dd, self.layout.measures, self.layout.tip, self.layout.accelerometers)
+        return Feedback(a, b, c, dd, self.layout.measures, self.layout.tip, self.layout.accelerometers,
+                        self.layout.strain_gauges)

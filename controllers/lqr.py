@@ -237,7 +237,8 @@ def checked_dlqr(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarra
 
 def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, torque_noise: float,
                   tip_noise: float | None = None, accelerometers: tuple[int, ...] = (),
-                  accelerometer_noise: float = 1e-4) -> KalmanDesign:
+                  accelerometer_noise: float = 1e-4, strain_gauges: tuple[int, ...] = (),
+                  strain_noise: float = 1e-7) -> KalmanDesign:
     """Kalman filter from attitude (rad) and rate (rad/s) measurements, optionally the six tip
     deflections (m) and tip accelerometers (m/s^2), with process noise on the torque (N m)
     (:func:`flexsat.controllers.design.design_kalman_filter`).
@@ -257,15 +258,19 @@ def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, tor
         Tip points (indices of :data:`flexsat.reduced.TIP_POINTS`) with an accelerometer.
     accelerometer_noise : float
         Their noise, m/s^2.
+    strain_gauges : tuple of int
+        Strain points (indices of :data:`flexsat.reduced.STRAIN_POINTS`) with a gauge.
+    strain_noise : float
+        Their noise (strain, -).
     """
-    fb = sensor_layout(tip_noise is not None, accelerometers)
+    fb = sensor_layout(tip_noise is not None, accelerometers, strain_gauges)
     noise = np.r_[np.full(3, attitude_noise), np.full(3, rate_noise),
                   np.full(6 if tip_noise is not None else 0, tip_noise or 0.0),
-                  np.full(len(accelerometers), accelerometer_noise)]
+                  np.full(len(accelerometers), accelerometer_noise), np.full(len(strain_gauges), strain_noise)]
     return design_kalman_filter(dm, fb, noise, torque_noise)
 
 
-def sensor_layout(tip: bool, accelerometers: tuple[int, ...] = ()) -> Feedback:
+def sensor_layout(tip: bool, accelerometers: tuple[int, ...] = (), strain_gauges: tuple[int, ...] = ()) -> Feedback:
     """The measurement layout of a controller on sensors (no law yet).
 
     Parameters
@@ -274,9 +279,11 @@ def sensor_layout(tip: bool, accelerometers: tuple[int, ...] = ()) -> Feedback:
         The six tip deflections are measured.
     accelerometers : tuple of int
         Tip points with an accelerometer (indices of :data:`flexsat.reduced.TIP_POINTS`).
+    strain_gauges : tuple of int
+        Strain points with a gauge (indices of :data:`flexsat.reduced.STRAIN_POINTS`).
     """
     empty = np.zeros((0, 0))
-    return Feedback(empty, empty, empty, empty, "sensors", tip, tuple(accelerometers))
+    return Feedback(empty, empty, empty, empty, "sensors", tip, tuple(accelerometers), tuple(strain_gauges))
 
 
 def measurement_vector(dm: DesignModel, layout: Feedback, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
@@ -299,6 +306,9 @@ def measurement_vector(dm: DesignModel, layout: Feedback, meas: Measurement, ref
         parts.append(meas.tip - dm.tip @ dm.reference_state(ref))
     if layout.accelerometers:
         parts.append(np.asarray(meas.acceleration, dtype=float))
+    if layout.strain_gauges:
+        gauges = dm.strain[list(layout.strain_gauges)]
+        parts.append(np.asarray(meas.strain, dtype=float) - gauges @ dm.reference_state(ref))
     return np.concatenate(parts)
 
 
@@ -319,8 +329,9 @@ def build_observer(dm: DesignModel, p, context: ControlContext, predict: bool) -
         return Observer(dm, layout, None, context.delay_steps, predict)
     tip = bool(getattr(p, "measure_tip", False))
     kf = design_kalman(dm, p.attitude_noise, p.rate_noise, p.torque_noise, p.tip_noise if tip else None,
-                       context.accelerometers, context.accelerometer_noise)
-    return Observer(dm, sensor_layout(tip, context.accelerometers), kf, context.delay_steps, predict)
+                       context.accelerometers, context.accelerometer_noise, context.strain_gauges, context.strain_noise)
+    return Observer(dm, sensor_layout(tip, context.accelerometers, context.strain_gauges), kf, context.delay_steps,
+                    predict)
 
 
 def verify_loop(dm: DesignModel, fb: Feedback, delay: int, who: str) -> float:

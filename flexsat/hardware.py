@@ -57,6 +57,10 @@ class Hardware:
         Their noise stream (apart from the star tracker's and gyro's).
     last_modal_rate : ndarray or None
         eta' at the previous control instant.
+    strain_gauges : ndarray, shape (n_s, N), or None
+        The strain gauges' strain per unit eta.
+    strain_noise : float
+        Their noise (strain).
     """
 
     wheels: ReactionWheels | None
@@ -72,6 +76,8 @@ class Hardware:
     accelerometer_noise: float = 0.0
     accel_rng: np.random.Generator | None = None
     last_modal_rate: np.ndarray | None = None
+    strain_gauges: np.ndarray | None = None
+    strain_noise: float = 0.0
 
     @classmethod
     def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
@@ -105,6 +111,12 @@ class Hardware:
             out.accelerometers = model.tip_matrix[list(sensors.accelerometer_points)]
             out.accelerometer_noise = sensors.accelerometer_noise
             out.accel_rng = np.random.default_rng([sensors.seed, 2])  # apart from the MEKF's stream
+        if sensors is not None and sensors.strain_gauges:
+            from .reduced import strain_matrix
+
+            out.strain_gauges = strain_matrix(model, sensors.strain_points)
+            out.strain_noise = sensors.strain_noise
+            out.accel_rng = out.accel_rng or np.random.default_rng([sensors.seed, 2])
         if estimator.type == "mekf":
             sensors = sensors or Sensors()
             out.suite = SensorSuite(sensors, loop.dt)
@@ -116,7 +128,7 @@ class Hardware:
     def plain(self) -> bool:
         """True for the ideal loop: hub torque, true states, constant disturbance, no delay."""
         return (self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0
-                and self.accelerometers is None)
+                and self.accelerometers is None and self.strain_gauges is None)
 
     @property
     def constant_torque(self) -> np.ndarray:
@@ -156,6 +168,10 @@ class Hardware:
             acc = self.accelerometers @ (rate - prev) / dt
             acc = acc + self.accelerometer_noise * self.accel_rng.standard_normal(acc.size)
             meas = dataclasses.replace(meas, acceleration=acc)
+        if self.strain_gauges is not None:
+            strain = self.strain_gauges @ meas.modal
+            strain = strain + self.strain_noise * self.accel_rng.standard_normal(strain.size)
+            meas = dataclasses.replace(meas, strain=strain)
         if self.mekf is None:
             return meas
         self.true_bias = self.suite.bias.copy()

@@ -48,6 +48,8 @@ class Measurement:
     acceleration : ndarray, shape (n_accelerometers,)
         The ``[sensors] tip_accelerometers``: mean elastic acceleration at those tip points over the
         last control interval, m/s^2 (empty without them).
+    strain : ndarray, shape (n_strain_gauges,)
+        The ``[sensors] strain_gauges``: surface strain at those points (-, empty without them).
 
     What a controller is given is flight-like: attitude and rate from the ``[estimator]``, the
     accelerometers, and the tip deflections; ``modal`` and ``modal_rate`` are NaN unless the
@@ -63,6 +65,7 @@ class Measurement:
     modal_rate: np.ndarray
     tip: np.ndarray
     acceleration: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    strain: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,10 @@ class ControlContext:
         measurement carries, in its order.
     accelerometer_noise : float
         Their noise, 1 sigma, m/s^2.
+    strain_gauges : tuple of int
+        The strain points (indices of :data:`flexsat.reduced.STRAIN_POINTS`) the measurement carries.
+    strain_noise : float
+        Their noise, 1 sigma (strain).
     """
 
     model: ReducedModel
@@ -95,6 +102,8 @@ class ControlContext:
     delay_steps: int = 0
     accelerometers: tuple[int, ...] = ()
     accelerometer_noise: float = 1e-4
+    strain_gauges: tuple[int, ...] = ()
+    strain_noise: float = 1e-7
 
 
 @dataclass(frozen=True, slots=True)

@@ -33,7 +33,7 @@ from .modes import MAX_TERMS, GlobalModes, solve_global_modes
 from .params import ParameterError, int_range, open_unit_interval, param, validate
 
 __all__ = ["ReducedModel", "reduced_model", "first_order", "ModelSpec", "TIP_POINTS", "ModeMatch", "match_modes",
-           "shape_samples"]
+           "shape_samples", "STRAIN_POINTS", "strain_matrix"]
 
 INPUT_NAMES = ("T_x", "T_y", "T_z", "F_x", "F_y", "F_z")
 #: The tip points whose elastic deflection is an output: (name, panel, x / L, y / b).
@@ -44,6 +44,13 @@ TIP_POINTS = (
     ("tip_left", "left", -1.0, 0.0),
     ("tip_left_corner_pos", "left", -1.0, 1.0),
     ("tip_left_corner_neg", "left", -1.0, -1.0),
+)
+#: The points where a strain gauge may sit: (name, panel, x / L, y / b); x / L = 0 is the clamped root.
+STRAIN_POINTS = (
+    ("root_right", "right", 0.0, 0.0),
+    ("mid_right", "right", 0.5, 0.0),
+    ("root_left", "left", 0.0, 0.0),
+    ("mid_left", "left", -0.5, 0.0),
 )
 #: Input index of each rigid coordinate's generalised force (torque for angles, force for x, y, z).
 _RIGID_INPUT = (3, 4, 5, 0, 1, 2)
@@ -423,6 +430,35 @@ SHAPE_GRID = tuple((xs, ys) for xs in (0.25, 0.5, 0.75, 1.0) for ys in (-1.0, -0
 MAC_MATCH = 0.9
 #: Below this MAC a design mode has no match at all.
 MAC_NONE = 0.5
+
+
+def strain_matrix(model: ReducedModel, points: tuple[int, ...]) -> np.ndarray:
+    """Surface strain along x (span-wise) of each kept mode at strain-gauge points, per unit eta:
+    eps_x = -z_s d^2 w / dx^2 with z_s = h_c / 2 + h_f the face sheet's outer surface (Kirchhoff plate),
+    shape (n_points, N).
+
+    Parameters
+    ----------
+    model : ReducedModel
+    points : tuple of int
+        Indices of :data:`STRAIN_POINTS`.
+    """
+    craft = model.modes.spacecraft
+    geometry = {"right": craft.panel, "left": craft.left_panel or craft.panel}
+    z_s = 0.5 * craft.honeycomb.core_height + craft.honeycomb.face_thickness
+    rows = []
+    for i in points:
+        _, panel, xs, ys = STRAIN_POINTS[i]
+        basis = model.modes.basis if panel == "right" else model.modes.matrices.left_basis
+        if basis is None:
+            rows.append(np.zeros(model.n_modes))
+            continue
+        g = geometry[panel]
+        pxx = basis.x.values(np.array([abs(xs) * g.length]), derivatives=2)[2]
+        py = basis.y.values(np.array([ys * g.half_width]), derivatives=0)[0]
+        side = 0 if panel == "right" else 1
+        rows.append(-z_s * np.einsum("mnk,mp,np->pk", model.panel_coefficients[side], pxx, py)[0])
+    return np.array(rows).reshape(len(points), model.n_modes)
 
 
 def shape_samples(model: ReducedModel) -> np.ndarray:

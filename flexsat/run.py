@@ -321,7 +321,8 @@ def designed_controller(scenario: Scenario):
         controller.reset(ControlContext(model=design, dt=loop.dt, torque_limit=np.array(loop.torque_limit),
                                         maneuver=maneuver, delay_steps=loop.delay_steps,
                                         accelerometers=sensors.accelerometer_points,
-                                        accelerometer_noise=sensors.accelerometer_noise))
+                                        accelerometer_noise=sensors.accelerometer_noise,
+                                        strain_gauges=sensors.strain_points, strain_noise=sensors.strain_noise))
     except ParameterError as exc:
         raise ScenarioError(f"{scenario.source}: [controller] {exc}") from None
     return controller, design, model

@@ -349,8 +349,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     problem = _cross_check(sections)
     if problem:
         raise ScenarioError(f"{source}: {problem}")
-    only_accelerometers = sections["sensors"].tip_accelerometers and not set(data.get("sensors", {})) - {
-        "tip_accelerometers", "accelerometer_noise", "seed"}
+    modal_sensors = sections["sensors"].tip_accelerometers or sections["sensors"].strain_gauges
+    only_accelerometers = modal_sensors and not set(data.get("sensors", {})) - {
+        "tip_accelerometers", "accelerometer_noise", "strain_gauges", "strain_noise", "seed"}
     if sections["estimator"].type == "truth" and "sensors" in data and not only_accelerometers:
         raise ScenarioError(f"{source}: [sensors] is given but [estimator] type = 'truth' would ignore it: "
                             "set [estimator] type = 'mekf' (or remove [sensors])")

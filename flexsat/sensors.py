@@ -71,6 +71,12 @@ class Sensors:
         Kalman filter of the LQR and the MPC; they need no MEKF.
     accelerometer_noise : float
         Their noise, 1 sigma, m/s^2.
+    strain_gauges : tuple of str, optional
+        Strain gauges at named panel points (:data:`flexsat.reduced.STRAIN_POINTS`: ``root_right``,
+        ``mid_right``, ``root_left``, ``mid_left``): each reports the span-wise surface strain
+        -z_s d^2 w / dx^2 (-), plus white noise of ``strain_noise``.
+    strain_noise : float
+        Their noise, 1 sigma (strain).
     """
 
     star_tracker_noise_deg: float = param(0.002, "deg", "star tracker noise, 1 sigma per axis", positive)
@@ -85,6 +91,9 @@ class Sensors:
     tip_accelerometers: tuple[str, ...] | None = param(None, "", "tip points with an accelerometer (names of "
                                                        "the tip points)", lambda v: _tip_names(v))
     accelerometer_noise: float = param(1e-4, "m/s^2", "tip accelerometer noise, 1 sigma", positive)
+    strain_gauges: tuple[str, ...] | None = param(None, "", "panel points with a strain gauge (names of the strain "
+                                                  "points)", lambda v: _point_names(v, "STRAIN_POINTS"))
+    strain_noise: float = param(1e-7, "-", "strain gauge noise, 1 sigma", positive)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -96,6 +105,14 @@ class Sensors:
 
         names = [name for name, *_ in TIP_POINTS]
         return tuple(names.index(n) for n in self.tip_accelerometers or ())
+
+    @property
+    def strain_points(self) -> tuple[int, ...]:
+        """Indices of the strain gauges' points in :data:`flexsat.reduced.STRAIN_POINTS`."""
+        from .reduced import STRAIN_POINTS
+
+        names = [name for name, *_ in STRAIN_POINTS]
+        return tuple(names.index(n) for n in self.strain_gauges or ())
 
     @property
     def star_tracker_sigma(self) -> float:
@@ -114,9 +131,13 @@ class Sensors:
 
 
 def _tip_names(value) -> str | None:
-    from .reduced import TIP_POINTS
+    return _point_names(value, "TIP_POINTS")
 
-    names = [name for name, *_ in TIP_POINTS]
+
+def _point_names(value, table: str) -> str | None:
+    from . import reduced
+
+    names = [name for name, *_ in getattr(reduced, table)]
     bad = [v for v in value if v not in names]
     if bad or len(set(value)) != len(value):
         return f"must be distinct names of the tip points: {', '.join(names)}"

@@ -217,7 +217,9 @@ def simulate(
     points = sensors.accelerometer_points if sensors is not None else ()
     controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference,
                                     delay_steps=loop.delay_steps, accelerometers=points,
-                                    accelerometer_noise=sensors.accelerometer_noise if sensors else 1e-4))
+                                    accelerometer_noise=sensors.accelerometer_noise if sensors else 1e-4,
+                                    strain_gauges=sensors.strain_points if sensors else (),
+                                    strain_noise=sensors.strain_noise if sensors else 1e-7))
     t = np.arange(steps + 1) * dt
     refs = reference.references(t)
     view = controller_view(controller, design, model)

@@ -142,3 +142,31 @@ def test_tip_accelerometers_feed_the_kalman_filter():
     assert run.metrics.final_pointing_error_deg < 0.01
     with pytest.raises(ScenarioError, match="tip_accelerometers"):
         scenario_from_dict({"sensors": {"tip_accelerometers": ["tip_top"]}})
+
+
+def test_strain_is_minus_the_surface_height_times_the_span_curvature():
+    """Kirchhoff: eps_x = -z_s d^2 w / dx^2, z_s = h_c / 2 + h_f; against a central difference of the
+    deflection at mid-span, and the left gauge mirrors the right (S modes equal, AS opposite)."""
+    from flexsat.reduced import deflection_matrix, strain_matrix
+    from flexsat.run import build_model
+
+    model = build_model(scenario_from_dict({"model": {"modes": 4}}))[1]
+    craft = model.modes.spacecraft
+    z_s = 0.5 * craft.honeycomb.core_height + craft.honeycomb.face_thickness
+    length, h = craft.panel.length, 1e-3
+    x = np.array([0.5 * length - h, 0.5 * length, 0.5 * length + h])
+    w = deflection_matrix(model.modes, model.panel_coefficients, x, np.zeros(3), "right")
+    curvature = (w[0] - 2 * w[1] + w[2]) / h**2
+    strain = strain_matrix(model, (1, 3))  # mid_right, mid_left
+    assert np.allclose(strain[0], -z_s * curvature, rtol=1e-5)
+    sym = np.array([lab.startswith("S") for lab in model.mode_labels])
+    assert np.allclose(strain[1][sym], strain[0][sym]) and np.allclose(strain[1][~sym], -strain[0][~sym])
+
+
+def test_strain_gauges_feed_the_kalman_filter():
+    scenario = scenario_from_dict({"model": {"modes": 4}, "sensors": {"strain_gauges": ["root_right", "root_left"],
+                                                                        "seed": 3},
+                                   "simulation": {"method": "linear", "t_final": 100.0}})
+    run = run_scenario(scenario)
+    assert run.controller.design_summary()["estimator_measurements"] == 8
+    assert run.metrics.final_pointing_error_deg < 0.01
