@@ -590,7 +590,9 @@ class Observer:
         """x_k from the measurement vector y_k (stored as ``x_hat``).
 
         With ``reference_step`` = Phi x_ref,k-1 - x_ref,k the prior is exact for the design model
-        along the reference: x_k^- = Phi x_k-1 + Gamma (v + T_ff)_applied + Phi x_ref,k-1 - x_ref,k
+        along the reference: x_k^- = Phi x_k-1 + Gamma (v + I alpha_ref)_applied + Phi x_ref,k-1 - x_ref,k
+        (the feed-forward's gyroscopic part omega_ref x I omega_ref cancels the plant's own, which the
+        linear model does not have)
         (the error state's own motion as the reference moves); without it, x_k^- = Phi x_k-1 +
         Gamma v_applied.
 

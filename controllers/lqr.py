@@ -479,14 +479,13 @@ class LQR(Controller):
         k = self.design.gain
         n = self.dm.n_states
         obs = self.observer
-        if obs.predictor is not None:  # the command acts d intervals from now: aim at that state
-            u_ff = self.dm.feedforward(self.slew.at(t + obs.delay * self.dm.dt))
-        else:
-            u_ff = self.dm.feedforward(ref)
+        aimed = self.slew.at(t + obs.delay * self.dm.dt) if obs.predictor is not None else ref  # the command's time
+        u_ff = self.dm.feedforward(aimed)
         v = -k[:, :n] @ obs.ahead(x)
         if self.params.integral:
             v -= k[:, n:] @ self.z
             self.z = self.z + self.dm.dt * self.measured_attitude  # the sensed error: no estimator bias
         torque = u_ff + v
-        obs.issue(np.clip(torque, -self.limit, self.limit) - u_ff, u_ff)
+        # the filter's linear model takes the feed-forward's I alpha_ref (its gyroscopic part cancels omega x I omega)
+        obs.issue(np.clip(torque, -self.limit, self.limit) - u_ff, self.dm.inertia @ aimed.acceleration)
         return ControlOutput(torque=torque)

@@ -325,5 +325,5 @@ class MPC(Controller):
             self.fallbacks += 1
             torque = np.clip(u_ff[0] - self.k_lqr @ x0, -self.limit, self.limit)
         self.t_prev = np.clip(torque, -self.limit, self.limit)
-        obs.issue(self.t_prev - u_ff[0], u_ff[0])
+        obs.issue(self.t_prev - u_ff[0], self.dm.inertia @ self.slew.at(t).acceleration)  # I alpha_ref (linear part)
         return ControlOutput(torque=torque, info=info)
