@@ -49,6 +49,18 @@ class Hardware:
         The gyro's true bias at the current control instant, rad/s.
     estimates : deque of ndarray
         The filter's attitudes of the star tracker's last ``delay`` control instants, oldest first.
+    accelerometers : ndarray, shape (n_a, N), or None
+        The tip accelerometers' rows of the tip matrix (m per unit eta).
+    accelerometer_noise : float
+        Their noise, m/s^2.
+    accel_rng : numpy.random.Generator or None
+        Their noise stream (apart from the star tracker's and gyro's).
+    last_modal_rate : ndarray or None
+        eta' at the previous control instant.
+    strain_gauges : ndarray, shape (n_s, N), or None
+        The strain gauges' strain per unit eta.
+    strain_noise : float
+        Their noise (strain).
     """
 
     wheels: ReactionWheels | None
@@ -60,6 +72,12 @@ class Hardware:
     last_gyro: np.ndarray | None = None
     true_bias: np.ndarray | None = None
     estimates: deque = dataclasses.field(default_factory=deque)
+    accelerometers: np.ndarray | None = None
+    accelerometer_noise: float = 0.0
+    accel_rng: np.random.Generator | None = None
+    last_modal_rate: np.ndarray | None = None
+    strain_gauges: np.ndarray | None = None
+    strain_noise: float = 0.0
 
     @classmethod
     def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
@@ -92,6 +110,16 @@ class Hardware:
                                  "(the linear model has no wheel states)")
         inertia = model.attitude_matrices()[0][:3, :3]
         out = cls(wheels, disturbances, inertia, loop.delay_steps)
+        if sensors is not None and sensors.tip_accelerometers:
+            out.accelerometers = model.tip_matrix[list(sensors.accelerometer_points)]
+            out.accelerometer_noise = sensors.accelerometer_noise
+            out.accel_rng = np.random.default_rng([sensors.seed, 2])  # apart from the MEKF's stream
+        if sensors is not None and sensors.strain_gauges:
+            from .reduced import strain_matrix
+
+            out.strain_gauges = strain_matrix(model, sensors.strain_points)
+            out.strain_noise = sensors.strain_noise
+            out.accel_rng = out.accel_rng or np.random.default_rng([sensors.seed, 2])
         if estimator.type == "mekf":
             sensors = sensors or Sensors()
             out.suite = SensorSuite(sensors, loop.dt)
@@ -102,7 +130,8 @@ class Hardware:
     @property
     def plain(self) -> bool:
         """True for the ideal loop: hub torque, true states, constant disturbance, no delay."""
-        return self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0
+        return (self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0
+                and self.accelerometers is None and self.strain_gauges is None)
 
     @property
     def constant_torque(self) -> np.ndarray:
@@ -135,6 +164,17 @@ class Hardware:
         dt : float
             Control interval, s.
         """
+        if self.accelerometers is not None:
+            rate = meas.modal_rate
+            prev = rate if self.last_modal_rate is None else self.last_modal_rate
+            self.last_modal_rate = rate.copy()
+            acc = self.accelerometers @ (rate - prev) / dt
+            acc = acc + self.accelerometer_noise * self.accel_rng.standard_normal(acc.size)
+            meas = dataclasses.replace(meas, acceleration=acc)
+        if self.strain_gauges is not None:
+            strain = self.strain_gauges @ meas.modal
+            strain = strain + self.strain_noise * self.accel_rng.standard_normal(strain.size)
+            meas = dataclasses.replace(meas, strain=strain)
         if self.mekf is None:
             return meas
         self.true_bias = self.suite.bias.copy()

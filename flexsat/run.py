@@ -21,7 +21,7 @@ from .simulator import EXPLICIT, MAX_EXPLICIT_SECONDS, explicit_seconds, simulat
 #: A run estimated to take longer than this gets a warning with the estimate, s.
 SLOW_RUN_SECONDS = 60.0
 
-__all__ = ["RunOutput", "run_scenario"]
+__all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins"]
 
 
 def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
@@ -71,6 +71,7 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
         out += [f"the slew's peak momentum {need[i]:.3g} N m s about {axis} exceeds the wheels' {momentum[i]:.3g} "
                 f"N m s about that axis (max_speed_rpm {scenario.actuators.max_speed_rpm:g})"
                 for i, axis in enumerate("xyz") if need[i] > momentum[i]]
+        out += wheel_zero_warnings(scenario, inertia, t)
     return out
 
 
@@ -124,6 +125,81 @@ def _feasible_text(slew, shortest: float | None) -> str:
     return f"the shortest feasible quintic slew takes {shortest:.4g} s (lengthen duration to it)"
 
 
+def predicted_wheel_speeds(wheels, inertia: np.ndarray, rate: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """The wheel speeds (rad/s) that carry the reference's body momentum: with the whole system's
+    momentum zero from rest, I omega_ref = -J A (Omega - Omega_0), the minimum-norm Omega - Omega_0 =
+    -A^+ I omega_ref / J, shape (n_times, n_w).
+
+    Parameters
+    ----------
+    wheels : ReactionWheels
+    inertia : ndarray, shape (3, 3)
+        kg m^2.
+    rate : ndarray, shape (n_times, 3)
+        Reference body rates, rad/s.
+    start : ndarray, shape (n_w,)
+        Omega_0, rad/s.
+    """
+    return start + (-(rate @ inertia.T) @ np.linalg.pinv(wheels.axes).T) / wheels.inertia
+
+
+def wheel_zero_warnings(scenario: Scenario, inertia: np.ndarray, t: np.ndarray) -> list[str]:
+    """With Coulomb friction on: the wheels the slew would drive through zero speed (where the
+    friction torque flips sign), from :func:`predicted_wheel_speeds`, starting at the initial speeds
+    (their null-space part at the bias target when ``wheel_speed_bias_rpm`` is set).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    inertia : ndarray, shape (3, 3)
+    t : ndarray
+        Times over the slew, s.
+    """
+    from .actuators import null_space, zero_crossings
+
+    wheels = scenario.actuators.wheels
+    if wheels is None or wheels.coulomb <= 0.0 or scenario.maneuver is None:
+        return []
+    start = scenario.initial.wheel_speed(wheels.count)
+    if wheels.bias_speed is not None:
+        n = null_space(wheels.axes)
+        start = start - n @ (n.T @ start) + wheels.bias_target
+    speed = predicted_wheel_speeds(wheels, inertia, scenario.maneuver.references(t)[1], start)
+    out = []
+    for i in zero_crossings(speed):
+        k = int(np.flatnonzero((np.sign(speed[:-1, i]) != np.sign(speed[1:, i])) | (np.abs(speed[:-1, i]) < 1e-9))[0])
+        out.append(f"the slew drives wheel {i + 1} through zero speed (near t = {t[k]:.3g} s) with coulomb_friction "
+                   f"{wheels.coulomb:g} N m on: set [actuators] wheel_speed_bias_rpm (or initial wheel speeds) to "
+                   "keep it away from zero")
+    return out
+
+
+def modal_feedback_warnings(scenario: Scenario, design: ReducedModel | None, model: ReducedModel) -> list[str]:
+    """With ``modal_feedback = "truth"`` on a design model that is not the truth: the design modes
+    whose shape match in the truth (:func:`flexsat.reduced.match_modes`) has MAC below 0.9.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    design : ReducedModel or None
+        The controller's model (None: the truth itself).
+    model : ReducedModel
+        The truth.
+    """
+    from .reduced import MAC_MATCH, match_modes
+
+    params = scenario.controller.params
+    if design is None or getattr(params, "modal_feedback", None) != "truth":
+        return []
+    match = match_modes(design, model)
+    poor = [f"{lab} (MAC {mac:.2f})" for lab, mac, i in zip(match.labels, match.mac, match.index, strict=True)
+            if 0 <= i and mac < MAC_MATCH]
+    if not poor:
+        return []
+    return [f"modal_feedback = 'truth': design mode(s) {', '.join(poor)} match the truth's shapes below MAC 0.9: "
+            "the gain acts on the wrong motion there; modal_feedback = 'kalman' estimates them instead"]
+
+
 def run_warnings(scenario: Scenario, result: SimulationResult, metrics: Metrics) -> list[str]:
     """What the run did not meet: settling, MPC solve-time overruns, fallbacks, active tip bounds.
 
@@ -146,6 +222,13 @@ def run_warnings(scenario: Scenario, result: SimulationResult, metrics: Metrics)
     if extra.get("peak_wheel_speed_fraction", 0.0) >= 0.999:
         out.append(f"a reaction wheel reached its {scenario.actuators.max_speed_rpm:g} rpm limit: it delivered no "
                    "more torque in that direction")
+    wheels = scenario.actuators.wheels
+    if wheels is not None and wheels.coulomb > 0.0 and result.wheel_speed is not None:
+        from .actuators import zero_crossings
+
+        for i in zero_crossings(result.wheel_speed):
+            out.append(f"wheel {i + 1} crossed zero speed during the run with coulomb_friction {wheels.coulomb:g} N m "
+                       "on (the friction torque flips sign there)")
     if extra.get("fallback_steps"):
         out.append(f"MPC fell back to saturated LQR at {extra['fallback_steps']} steps (QP not solved)")
     if extra.get("tip_bound_active_steps"):
@@ -185,6 +268,15 @@ class RunOutput:
     warnings: tuple[str, ...] = ()
     requirements: tuple[dict, ...] = ()
 
+    def margins(self) -> dict:
+        """The loop margins of the controller on its design model and the truth
+        (:func:`flexsat.controllers.margins.design_and_truth_margins`)."""
+        from .controllers.margins import design_and_truth_margins
+
+        design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
+        loop = self.scenario.controller.loop
+        return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps)
+
     def summary(self) -> dict:
         """``summary.json``: the resolved scenario, the model and the metrics."""
         return {
@@ -193,7 +285,7 @@ class RunOutput:
                       "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
                       "states": self.model.n_states},
             "design_model": _design_info(self.scenario),
-            "controller_design": self.controller.design_summary(),
+            "controller_design": {**self.controller.design_summary(), "margins": self.margins()},
             "metrics": self.metrics.to_dict(),
             "requirements": [dict(r) for r in self.requirements],
             "warnings": list(self.warnings),
@@ -254,7 +346,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
             raise ParameterError(name, fn, "must be a callable or None")
     modes, model = build_model(scenario)
     design = build_model(scenario, design=True)[1] if scenario.design is not None else None
-    early = preflight_warnings(scenario, model)
+    early = preflight_warnings(scenario, model) + modal_feedback_warnings(scenario, design, model)
     if warn is not None:
         for text in early:
             warn(text)
@@ -326,3 +418,51 @@ def _drivers(scenario: Scenario) -> str:
         base = default.controller.loop if section == "controller" else getattr(default, section)
         found += [f"[{section}] {k} = {getattr(ours, k)!r}" for k in keys if getattr(ours, k) != getattr(base, k)]
     return ", ".join(found) or ", ".join(f"[{s}] {'/'.join(k)}" for s, k in DRIVERS.items())
+
+
+def designed_controller(scenario: Scenario):
+    """The scenario's controller designed as a run would design it (no simulation), with the model it
+    designs on and the truth model.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    controller, design, truth
+    """
+    from .interface import ControlContext
+    from .maneuver import Slew
+
+    _, model = build_model(scenario)
+    design = build_model(scenario, design=True)[1] if scenario.design is not None else model
+    loop = scenario.controller.loop
+    controller = scenario.controller.build()
+    maneuver = scenario.maneuver if scenario.maneuver is not None else Slew(angle_deg=0.0,
+                                                                             duration=scenario.t_final)
+    sensors = scenario.sensors
+    try:
+        controller.reset(ControlContext(model=design, dt=loop.dt, torque_limit=np.array(loop.torque_limit),
+                                        maneuver=maneuver, delay_steps=loop.delay_steps,
+                                        accelerometers=sensors.accelerometer_points,
+                                        accelerometer_noise=sensors.accelerometer_noise,
+                                        strain_gauges=sensors.strain_points, strain_noise=sensors.strain_noise))
+    except ParameterError as exc:
+        raise ScenarioError(f"{scenario.source}: [controller] {exc}") from None
+    return controller, design, model
+
+
+def scenario_margins(scenario: Scenario) -> dict:
+    """``flexsat margins``: the loop margins of the scenario's controller on its design model and the
+    truth (:func:`flexsat.controllers.margins.design_and_truth_margins`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+    from .controllers.margins import design_and_truth_margins
+
+    controller, design, model = designed_controller(scenario)
+    loop = scenario.controller.loop
+    return design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps)

@@ -70,6 +70,20 @@ class Sensors:
         Rotation vector from the body frame to the sensor's frame, deg (unknown to the software).
     seed : int
         Seed of the noise.
+    tip_accelerometers : tuple of str, optional
+        Tip points (names of :data:`flexsat.reduced.TIP_POINTS`) carrying an accelerometer: each
+        reports the mean elastic acceleration normal to its panel over the last control interval,
+        T_tip (eta'_k - eta'_k-1) / dt (m/s^2; the rigid-body part removed with the hub's own
+        sensors, as flight software does), plus white noise of ``accelerometer_noise``. Read by the
+        Kalman filter of the LQR and the MPC; they need no MEKF.
+    accelerometer_noise : float
+        Their noise, 1 sigma, m/s^2.
+    strain_gauges : tuple of str, optional
+        Strain gauges at named panel points (:data:`flexsat.reduced.STRAIN_POINTS`: ``root_right``,
+        ``mid_right``, ``root_left``, ``mid_left``): each reports the span-wise surface strain
+        -z_s d^2 w / dx^2 (-), plus white noise of ``strain_noise``.
+    strain_noise : float
+        Their noise, 1 sigma (strain).
     """
 
     star_tracker_noise_deg: float = param(0.002, "deg", "star tracker noise, 1 sigma per axis",
@@ -90,9 +104,31 @@ class Sensors:
     gyro_misalignment_deg: tuple[float, float, float] = param((0.0, 0.0, 0.0), "deg", "gyro frame rotation vector",
                                                               magnitude(180))
     seed: int = param(0, "", "noise seed", int_range(0, 2**63 - 1))
+    tip_accelerometers: tuple[str, ...] | None = param(None, "", "tip points with an accelerometer (names of "
+                                                       "the tip points)", lambda v: _tip_names(v))
+    accelerometer_noise: float = param(1e-4, "m/s^2", "tip accelerometer noise, 1 sigma", between(0, 1e3, open_lo=True))
+    strain_gauges: tuple[str, ...] | None = param(None, "", "panel points with a strain gauge (names of the strain "
+                                                  "points)", lambda v: _point_names(v, "STRAIN_POINTS"))
+    strain_noise: float = param(1e-7, "-", "strain gauge noise, 1 sigma", between(0, 1, open_lo=True))
 
     def __post_init__(self) -> None:
         validate(self)
+
+    @property
+    def accelerometer_points(self) -> tuple[int, ...]:
+        """Indices of the accelerometers' tip points in :data:`flexsat.reduced.TIP_POINTS`."""
+        from .reduced import TIP_POINTS
+
+        names = [name for name, *_ in TIP_POINTS]
+        return tuple(names.index(n) for n in self.tip_accelerometers or ())
+
+    @property
+    def strain_points(self) -> tuple[int, ...]:
+        """Indices of the strain gauges' points in :data:`flexsat.reduced.STRAIN_POINTS`."""
+        from .reduced import STRAIN_POINTS
+
+        names = [name for name, *_ in STRAIN_POINTS]
+        return tuple(names.index(n) for n in self.strain_gauges or ())
 
     @property
     def star_tracker_sigma(self) -> float:
@@ -138,6 +174,20 @@ def star_tracker_period(rate_hz: float, loop_rate_hz: float) -> int:
                              f"every whole number k of control intervals, at {loop_rate_hz:g}/k Hz; the nearest are "
                              f"{loop_rate_hz / hi:.4g} and {loop_rate_hz / lo:.4g} Hz")
     return int(round(period))
+
+
+def _tip_names(value) -> str | None:
+    return _point_names(value, "TIP_POINTS")
+
+
+def _point_names(value, table: str) -> str | None:
+    from . import reduced
+
+    names = [name for name, *_ in getattr(reduced, table)]
+    bad = [v for v in value if v not in names]
+    if bad or len(set(value)) != len(value):
+        return f"must be distinct names of the tip points: {', '.join(names)}"
+    return None
 
 
 class SensorSuite:

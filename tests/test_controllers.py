@@ -103,7 +103,7 @@ def test_mpc_tip_deflection_bound_holds_in_simulation():
     bound = scenario.controller.params.tip_bound
     run = run_scenario(scenario)
     tips = np.abs(run.result.tip_points).max()
-    assert tips <= bound * (1 + 1e-6)
+    assert tips <= bound * (1 + 1e-4)  # enforced on the Kalman estimate: the truth within 1e-4 of it
     assert tips > 0.9 * bound  # the bound is active
     assert run.metrics.settling_time_s is not None and run.metrics.extra["fallback_steps"] == 0
 
@@ -126,7 +126,8 @@ def default_slew_runs(model12, slew):
     for name in ("lqr", "mpc", "pd"):
         path = [p for p in SCENARIOS if p.stem == f"slew_y_{name}"][0]
         out[name] = run_scenario(load_scenario(path)).metrics
-    for name, ctrl in (("kalman", LQR(estimator="kalman")), ("shaped", ShapedPD(shaper="ZVD", bandwidth=0.3))):
+    for name, ctrl in (("kalman", LQR()), ("truth", LQR(modal_feedback="truth")),
+                       ("shaped", ShapedPD(shaper="ZVD", bandwidth=0.3))):
         out[name] = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear").metrics()
     return out
 
@@ -153,7 +154,7 @@ def test_every_shipped_feedback_design_is_a_stable_sampled_loop():
         method = "linear" if scenario.actuators.wheels is None else "nonlinear"  # the wheels need the full model
         run = run_scenario(replace_section(scenario, "simulation", t_final=0.2, method=method))
         design = run.controller.design_summary()
-        assert 0 < design["stability_margin"] and design["spectral_radius"] < 1.0, path.stem
+        assert design["spectral_radius"] < 1.0 and design["slowest_controllable_time_constant_s"] > 0, path.stem
 
 
 def test_unstable_rigid_pd_is_refused_naming_rate_mode_and_a_fix(model12, slew):
@@ -173,7 +174,7 @@ def test_unstable_rigid_pd_is_refused_naming_rate_mode_and_a_fix(model12, slew):
 
 
 def test_kalman_estimator_settles_like_full_state(default_slew_runs):
-    kal, lqr = default_slew_runs["kalman"], default_slew_runs["lqr"]
+    kal, lqr = default_slew_runs["kalman"], default_slew_runs["truth"]
     assert kal.settling_time_s is not None and kal.settling_time_s < 80.0
     assert kal.final_pointing_error_deg < 0.01
     assert kal.residual_tip_amplitude_m < 2 * lqr.residual_tip_amplitude_m
@@ -214,15 +215,49 @@ def test_three_axis_slew_on_the_large_angle_plant(model12):
 
 def test_kalman_lqr_with_sensor_noise_still_points_to_the_tolerance(model12, slew):
     """10 urad attitude and 1 urad/s rate noise (5.7e-4 deg): the estimate keeps 0.01 deg pointing."""
-    ctrl = LQR(estimator="kalman", noise_seed=1)
+    ctrl = LQR(noise_seed=1)
     res = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear")
     err = res.pointing_error_deg()[res.t > 80.0]
     assert err.max() < 0.01
     assert err.std() > 0  # the noise really reaches the loop
-    again = simulate(model12, LQR(estimator="kalman", noise_seed=1), slew, 135.0, 10.0, 1.0, method="linear")
+    again = simulate(model12, LQR(noise_seed=1), slew, 135.0, 10.0, 1.0, method="linear")
     assert np.array_equal(again.torque, res.torque)  # seeded: reproducible
 
 
 def test_qpoases_prints_no_banner(model12, slew, capfd):
     simulate(model12, MPC(solver="qpoases", horizon=5), slew, 0.3, 10.0, 1.0, method="linear")
     assert capfd.readouterr().out == ""
+
+
+def test_lqr_rebuilt_from_the_statespace_export_by_a_python_control_user(model12):
+    """The README's recipe: c2d (ZOH) of ``to_statespace(translation=False)``, ``control.dlqr`` with
+    Q = diag(attitude I3, modal I_N, rate I3, modal_rate I_N), R = torque I3, the reference state
+    x_ref = [0, -K_eta^-1 M_eta,theta alpha_ref, omega_ref, 0] and the feed-forward
+    M_theta,theta alpha_ref + omega_ref x M_theta,theta omega_ref: the same gain and torque to 1e-9."""
+    import control
+
+    from flexsat.interface import ControlContext, Measurement
+    from flexsat.maneuver import ReferenceSample
+    from flexsat.rotations import error_rotvec, quat_from_rotvec
+
+    dt, nm = 0.1, model12.n_modes
+    sysd = control.c2d(model12.to_statespace(translation=False), dt, method="zoh")
+    q = np.diag([1e4] * 3 + [1.0] * nm + [1e5] * 3 + [1e2] * nm)
+    k_user, _, _ = control.dlqr(sysd.A, sysd.B, q, np.eye(3))
+    ctrl = LQR(modal_feedback="truth")
+    ctrl.reset(ControlContext(model12, dt, np.full(3, 1e3), Slew.from_degrees([0, 1, 0], 30.0, 75.0)))
+    assert np.abs(k_user - ctrl.design.gain).max() <= 1e-9 * np.abs(k_user).max()
+
+    export = model12.export(translation=False)
+    m, k = export["M"], export["K"]
+    rng = np.random.default_rng(7)
+    ref = ReferenceSample(quat_from_rotvec([0.0, 0.2, 0.0]), np.array([0.0, 0.01, 0.0]), np.array([0.0, 2e-4, 0.0]))
+    meas = Measurement(3.0, quat_from_rotvec([1e-3, 0.201, -2e-3]), ref.rate + 1e-4 * rng.standard_normal(3),
+                       np.zeros(3), np.zeros(3), 1e-3 * rng.standard_normal(nm), 1e-3 * rng.standard_normal(nm),
+                       np.zeros(6))
+    eta_qs = -np.linalg.solve(k[3:, 3:], m[3:, :3] @ ref.acceleration)
+    x = np.concatenate([error_rotvec(ref.quaternion, meas.quaternion), meas.modal, meas.body_rate, meas.modal_rate])
+    x_ref = np.concatenate([np.zeros(3), eta_qs, ref.rate, np.zeros(nm)])
+    inertia = m[:3, :3]
+    torque = inertia @ ref.acceleration + np.cross(ref.rate, inertia @ ref.rate) - k_user @ (x - x_ref)
+    assert np.allclose(ctrl(3.0, meas, ref).torque, torque, rtol=0, atol=1e-9 * np.abs(torque).max())

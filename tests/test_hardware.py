@@ -231,7 +231,7 @@ def test_scenario_sections_and_the_old_disturbance_key(tmp_path):
     from flexsat.scenario import ScenarioError, load_scenario, scenario_from_dict
 
     sc = load_scenario("scenarios/slew_y_wheels.toml")
-    assert sc.actuators.wheels is not None and sc.initial.wheel_speed_rpm == (1000.0, -1000.0, 1000.0, -1000.0)
+    assert sc.actuators.wheels is not None and sc.initial.wheel_speed_rpm == (2000.0, -2000.0, 2000.0, -2000.0)
     mekf = load_scenario("scenarios/slew_x_mekf.toml")
     assert mekf.estimator.type == "mekf" and mekf.disturbances.orbit_altitude_km == 700.0
     old = scenario_from_dict({"simulation": {"disturbance_torque": [0.0, 0.02, 0.0]}})
@@ -348,13 +348,13 @@ def test_sinusoidal_disturbance_is_an_impulse_the_momentum_integrates(rigid):
     assert np.abs(res.angular_momentum_inertial[1:] - impulse).max() < 1e-6 * np.abs(impulse).max()
 
 
-@pytest.mark.parametrize("controller", ["lqr", "mpc", "lqr-kalman"])
+@pytest.mark.parametrize("controller", ["lqr", "mpc", "lqr-truth"])
 def test_mekf_feeds_any_controller(model4, controller):
     """The MEKF's attitude and gyro rate drive the LQR, the MPC and the LQR with its modal Kalman filter:
     each holds the true pointing within a few star-tracker sigma after a slew."""
     from flexsat.controllers.mpc import MPC
 
-    ctrl = {"lqr": LQR, "mpc": MPC, "lqr-kalman": lambda: LQR(estimator="kalman")}[controller]()
+    ctrl = {"lqr": LQR, "mpc": MPC, "lqr-truth": lambda: LQR(modal_feedback="truth")}[controller]()
     res = simulate(model4, ctrl, Slew(axis=(0.0, 1.0, 0.0), angle_deg=5.0, duration=40.0), 100.0, rate_hz=10.0,
                    torque_limit=1.0, method="linear", estimator=Estimator(type="mekf"), sensors=Sensors(seed=5))
     sigma = np.deg2rad(Sensors().star_tracker_noise_deg)
