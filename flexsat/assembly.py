@@ -25,9 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .polynomials import OrthogonalPolynomials, length_polynomials, width_polynomials
-from .spacecraft import Spacecraft
+from .spacecraft import Spacecraft, drive_rotation
 
-__all__ = ["system_matrices", "SystemMatrices"]
+__all__ = ["system_matrices", "SystemMatrices", "rotate_coupling", "rotate_rigid", "drive_block"]
 
 #: Names of the six rigid coordinates, in the order of Eq. (28).
 RIGID_NAMES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
@@ -75,6 +75,52 @@ class Basis:
         return (m - 1) * self.nt + (n - 1)
 
 
+def drive_block(beta: float) -> np.ndarray:
+    """B = diag(R_x(beta), R_x(beta)), shape (6, 6): a panel's drive rotation acting on the rigid
+    coordinates (x_o, y_o, z_o, theta_x, theta_y, theta_z).
+
+    Parameters
+    ----------
+    beta : float
+        Drive angle, rad.
+    """
+    rot = drive_rotation(beta)
+    out = np.zeros((6, 6))
+    out[:3, :3] = rot
+    out[3:, 3:] = rot
+    return out
+
+
+def rotate_coupling(coupling: np.ndarray, beta: float) -> np.ndarray:
+    """A panel's coupling rows M_rA at drive angle beta (rad): B(beta) M_rA(0), shape (6, k).
+
+    Parameters
+    ----------
+    coupling : ndarray, shape (6, k)
+        The rows at beta = 0.
+    beta : float
+        rad.
+    """
+    return drive_block(beta) @ coupling if beta != 0.0 else coupling
+
+
+def rotate_rigid(rigid: np.ndarray, beta: float) -> np.ndarray:
+    """A panel's share of M_rr at drive angle beta (rad): B(beta) M_rr,panel(0) B(beta)', shape (6, 6).
+
+    Parameters
+    ----------
+    rigid : ndarray, shape (6, 6)
+        The panel's share at beta = 0.
+    beta : float
+        rad.
+    """
+    if beta == 0.0:
+        return rigid
+    b = drive_block(beta)
+    out = b @ rigid @ b.T
+    return 0.5 * (out + out.T)
+
+
 @dataclass(frozen=True)
 class PanelMatrices:
     """One panel's blocks, Eqs. (30), (34), (36), for the right panel (the left is its mirror).
@@ -101,7 +147,9 @@ class SystemMatrices:
     """K and M of Eq. (27) with their parts, in this module's (physical) convention.
 
     ``left_basis`` and ``left_panel`` are the left panel's (the same objects as the right's for
-    equal panels; None for a single wing).
+    equal panels; None for a single wing). ``drive_angles`` are the panels' beta (rad, right then
+    left), ``hub_mass`` the hub's own 6 x 6 share of M_rr and ``panel_rigid`` each panel's share at
+    beta = 0 (so that rigid_mass = hub_mass + sum_i B(beta_i) panel_rigid_i B(beta_i)').
     """
 
     basis: Basis
@@ -109,6 +157,9 @@ class SystemMatrices:
     rigid_mass: np.ndarray  # (6, 6) M_rr: the undeformed spacecraft's mass matrix, Eq. (33)
     left_basis: Basis | None = None
     left_panel: PanelMatrices | None = None
+    drive_angles: tuple[float, ...] = (0.0, 0.0)
+    hub_mass: np.ndarray | None = None
+    panel_rigid: tuple[np.ndarray, ...] = ()
 
     @property
     def n_right(self) -> int:
@@ -132,14 +183,17 @@ class SystemMatrices:
             out.append((-1, slice(6 + self.n_right, self.size), self.left_panel))
         return tuple(out)
 
-    def coupling(self, side: int) -> np.ndarray:
-        """M_r,A for the right (``side = +1``) or left (``side = -1``) panel, shape (6, mt nt)."""
+    def coupling(self, side: int, beta: float | None = None) -> np.ndarray:
+        """M_r,A for the right (``side = +1``) or left (``side = -1``) panel at its drive angle (or at
+        ``beta``, rad, when given), shape (6, mt nt)."""
         panel = self.panel if side > 0 else self.left_panel
         if panel is None:
             raise ValueError("side=-1: this spacecraft has no left panel (a single wing)")
         c = panel.coupling.copy()
         c[4] *= side
-        return c
+        if beta is None:
+            beta = self.drive_angles[0 if side > 0 else 1]
+        return rotate_coupling(c, beta)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The right and left coefficients of vectors X (rows of Eq. 28), each shape (mt, nt, ...);
@@ -215,7 +269,8 @@ def rigid_mass_matrix(spacecraft: Spacecraft, basis: Basis | tuple[tuple[float, 
     Rows/columns (x_o, y_o, z_o, theta_x, theta_y, theta_z). The panels' integrals of Eq. (33) are
     evaluated by quadrature over each panel (body x = +-(r0 + xi), 0 <= xi <= L). With the panels'
     first moment S = int rho p dV, the translation–rotation block is -[S]x (M_16, M_26, M_34,
-    M_35), zero for the mirror-symmetric spacecraft.
+    M_35), zero for the mirror-symmetric spacecraft. Each panel's share is turned by its drive
+    angle (:func:`rotate_rigid`).
 
     Parameters
     ----------
@@ -223,44 +278,67 @@ def rigid_mass_matrix(spacecraft: Spacecraft, basis: Basis | tuple[tuple[float, 
     basis : Basis or tuple of (side, Basis)
         One basis for two equal panels, or each present panel's side (+1 right, -1 left) and basis.
     """
-    plate = spacecraft.plate
-    rho, h = plate.density, plate.half_thickness
     panels = ((1.0, basis), (-1.0, basis)) if isinstance(basis, Basis) else basis
-    r0 = spacecraft.hub.half_side
+    out = hub_rigid_mass(spacecraft)
+    for (side, panel_basis), beta in zip(panels, spacecraft.drive_angles, strict=True):
+        out = out + rotate_rigid(panel_rigid_mass(spacecraft, side, panel_basis), beta)
+    return out
+
+
+def hub_rigid_mass(spacecraft: Spacecraft) -> np.ndarray:
+    """The hub's own share of M_rr, diag(m_R, m_R, m_R, J_x, J_y, J_z), shape (6, 6)."""
     out = np.zeros((6, 6))
     out[:3, :3] = spacecraft.hub.mass * np.eye(3)
     out[3:, 3:] = np.diag(spacecraft.hub.inertia)
+    return out
+
+
+def panel_rigid_mass(spacecraft: Spacecraft, side: float, panel_basis: Basis) -> np.ndarray:
+    """One panel's share of M_rr at beta = 0 (Eq. 33), shape (6, 6), by quadrature over the panel.
+
+    Parameters
+    ----------
+    spacecraft : Spacecraft
+    side : float
+        +1 right, -1 left.
+    panel_basis : Basis
+        The panel's polynomials (their quadrature spans the panel).
+    """
+    plate = spacecraft.plate
+    rho, h = plate.density, plate.half_thickness
+    r0 = spacecraft.hub.half_side
+    out = np.zeros((6, 6))
     z_moments = (2.0 * h, 0.0, 2.0 * h**3 / 3.0)  # int z^k dz over -H..H, k = 0, 1, 2
-    for side, panel_basis in panels:
-        xq, wx = panel_basis.x.quadrature()
-        yq, wy = panel_basis.y.quadrature()
-        bx = side * (r0 + xq)
-        # second-moment tensor int rho p p^T dV and first moment int rho p dV
-        mx = [wx @ bx**k for k in range(3)]
-        my = [wy @ yq**k for k in range(3)]
-        mom = np.zeros((3, 3, 3))  # mom[i, j, k] = int x^i y^j z^k
-        for i in range(3):
-            for j in range(3 - i):
-                for k in range(3 - i - j):
-                    mom[i, j, k] = rho * mx[i] * my[j] * z_moments[k]
-        mass = mom[0, 0, 0]
-        first = np.array([mom[1, 0, 0], mom[0, 1, 0], mom[0, 0, 1]])
-        second = np.array([
-            [mom[2, 0, 0], mom[1, 1, 0], mom[1, 0, 1]],
-            [mom[1, 1, 0], mom[0, 2, 0], mom[0, 1, 1]],
-            [mom[1, 0, 1], mom[0, 1, 1], mom[0, 0, 2]],
-        ])
-        out[:3, :3] += mass * np.eye(3)
-        out[3:, 3:] += np.trace(second) * np.eye(3) - second
-        cross = np.array([[0.0, -first[2], first[1]], [first[2], 0.0, -first[0]],
-                          [-first[1], first[0], 0.0]])
-        out[:3, 3:] -= cross
-        out[3:, :3] += cross
+    xq, wx = panel_basis.x.quadrature()
+    yq, wy = panel_basis.y.quadrature()
+    bx = side * (r0 + xq)
+    # second-moment tensor int rho p p^T dV and first moment int rho p dV
+    mx = [wx @ bx**k for k in range(3)]
+    my = [wy @ yq**k for k in range(3)]
+    mom = np.zeros((3, 3, 3))  # mom[i, j, k] = int x^i y^j z^k
+    for i in range(3):
+        for j in range(3 - i):
+            for k in range(3 - i - j):
+                mom[i, j, k] = rho * mx[i] * my[j] * z_moments[k]
+    mass = mom[0, 0, 0]
+    first = np.array([mom[1, 0, 0], mom[0, 1, 0], mom[0, 0, 1]])
+    second = np.array([
+        [mom[2, 0, 0], mom[1, 1, 0], mom[1, 0, 1]],
+        [mom[1, 1, 0], mom[0, 2, 0], mom[0, 1, 1]],
+        [mom[1, 0, 1], mom[0, 1, 1], mom[0, 0, 2]],
+    ])
+    out[:3, :3] += mass * np.eye(3)
+    out[3:, 3:] += np.trace(second) * np.eye(3) - second
+    cross = np.array([[0.0, -first[2], first[1]], [first[2], 0.0, -first[0]],
+                      [-first[1], first[0], 0.0]])
+    out[:3, 3:] -= cross
+    out[3:, :3] += cross
     return out
 
 
 def system_matrices(spacecraft: Spacecraft, mt: int, nt: int) -> SystemMatrices:
-    """Assemble K and M of Eq. (27) for the truncation (m_t, n_t), each panel in its own basis."""
+    """Assemble K and M of Eq. (27) for the truncation (m_t, n_t), each panel in its own basis and
+    turned by its drive angle (module docstring)."""
     basis = Basis.build(spacecraft, mt, nt)
     panel = panel_matrices(spacecraft, basis)
     left = spacecraft.left_panel
@@ -272,5 +350,9 @@ def system_matrices(spacecraft: Spacecraft, mt: int, nt: int) -> SystemMatrices:
         left_basis = Basis.for_panel(left, mt, nt)
         left_panel = panel_matrices(spacecraft, left_basis)
     wings = ((1.0, basis),) + (((-1.0, left_basis),) if left_basis is not None else ())
+    parts = tuple(panel_rigid_mass(spacecraft, side, b) for side, b in wings)
+    angles = spacecraft.drive_angles
     return SystemMatrices(basis=basis, panel=panel, rigid_mass=rigid_mass_matrix(spacecraft, wings),
-                          left_basis=left_basis, left_panel=left_panel)
+                          left_basis=left_basis, left_panel=left_panel,
+                          drive_angles=angles + (0.0,) * (2 - len(angles)), hub_mass=hub_rigid_mass(spacecraft),
+                          panel_rigid=parts)

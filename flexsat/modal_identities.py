@@ -14,6 +14,11 @@ projection of the panels' rigid motion onto their span in the M_AA inner product
 computed for every k at once through a Cholesky factor (Gram–Schmidt in frequency order). As the
 truncation grows this tends to 1 for the z mass and the x and y inertias. The out-of-plane panel
 model has no elastic motion along x, y or about z, so those coordinates are not counted.
+
+Drive angle: with both panels at one beta the coefficients are taken in the panels' own axes
+(delta rotated back by B(beta)', :func:`flexsat.assembly.drive_block`), where the out-of-plane
+model again couples with z, theta_x and theta_y only; the panels at different angles share no such
+axes and are refused.
 """
 
 from __future__ import annotations
@@ -22,7 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .assembly import drive_block
 from .modes import GlobalModes
+from .params import ParameterError
 
 __all__ = ["ModalIdentities", "modal_identities", "select_by_inertia_fraction"]
 
@@ -65,13 +72,20 @@ def modal_identities(modes: GlobalModes) -> ModalIdentities:
     mats = modes.matrices
     _, m_full = mats.full()
     phi = modes.vectors[6:]
-    delta = (m_full[:6, 6:] @ phi).T  # (n_modes, 6)
+    angles = set(mats.drive_angles[: 1 + (mats.left_panel is not None)])
+    if len(angles) > 1:
+        raise ParameterError("drive_angle_left_deg", modes.spacecraft.drive_angle_left_deg,
+                             "the modal identities need both panels at one drive angle (no common panel axes)")
+    delta = (drive_block(angles.pop()).T @ m_full[:6, 6:] @ phi).T  # (n_modes, 6), panel axes
     gram = phi.T @ m_full[6:, 6:] @ phi
     chol = np.linalg.cholesky(0.5 * (gram + gram.T))
     g = np.linalg.solve(chol, delta[:, CAPTURED_AXES])  # rows: Gram–Schmidt components
     hub = modes.spacecraft.hub
     hub_diag = np.array([hub.mass, hub.inertia[0], hub.inertia[1]])
-    panels = np.diag(mats.rigid_mass)[list(CAPTURED_AXES)] - hub_diag
+    rigid = mats.hub_mass
+    for part in mats.panel_rigid:  # M_rr with the panels in their own axes (= rigid_mass at beta = 0)
+        rigid = rigid + part
+    panels = np.diag(rigid)[list(CAPTURED_AXES)] - hub_diag
     eff = g**2 / panels
     return ModalIdentities(
         momentum=delta[:, 2].copy(),

@@ -132,6 +132,7 @@ class GlobalModes:
             left=a2,
             frequency_hz=float(self.frequency_hz[mode]),
             label=self.labels[mode].name,
+            drive_angles=self.matrices.drive_angles,
         )
 
     def summary(self, count: int) -> list[dict[str, object]]:

@@ -36,6 +36,9 @@ class ModeShape:
     label : str
     left_basis : Basis or None
         The left panel's polynomials (None for a single wing).
+    drive_angles : tuple of float
+        Each panel's drive angle beta (rad, right then left); the deflection W lies along the
+        panel's normal n = (0, -sin beta, cos beta).
     """
 
     basis: Basis
@@ -46,6 +49,7 @@ class ModeShape:
     frequency_hz: float
     label: str
     left_basis: Basis | None
+    drive_angles: tuple[float, ...] = (0.0, 0.0)
 
     def _coefficients(self, panel: str) -> tuple[np.ndarray, float]:
         if panel not in PANELS:
@@ -73,16 +77,20 @@ class ModeShape:
         return np.einsum("mn,mp,np->p", a, px, py).reshape(x.shape)
 
     def displacement(self, x: np.ndarray, y: np.ndarray, panel: str = "right") -> np.ndarray:
-        """Total z displacement of a panel point: rigid part z_o + y theta_x - X theta_y plus W (m).
+        """Total displacement of a panel point along the panel's normal n = (0, -sin beta, cos beta):
+        the rigid part n . (r_o + theta x p) = -s y_o + c z_o + y theta_x - X (c theta_y + s theta_z)
+        plus W (m); at beta = 0, z_o + y theta_x - X theta_y + W.
 
-        X is the point's body-frame x, +-(r0 + |x|).
+        X is the point's body-frame x, +-(r0 + |x|); c, s = cos beta, sin beta.
         """
         _, side = self._coefficients(panel)
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
         body_x = side * self.hub_half_side + x
-        z0, tx, ty = self.rigid[2], self.rigid[3], self.rigid[4]
-        return z0 + y * tx - body_x * ty + self(x, y, panel)
+        beta = self.drive_angles[0 if side > 0 else 1]
+        c, s = np.cos(beta), np.sin(beta)
+        y0, z0, tx, ty, tz = self.rigid[1:6]
+        return -s * y0 + c * z0 + y * tx - body_x * (c * ty + s * tz) + self(x, y, panel)
 
     def polynomial(self, panel: str = "right") -> np.ndarray:
         """Coefficients c_ij of W(x, y) = sum c_ij xi^i eta^j with xi = |x| / L, eta = y / b.

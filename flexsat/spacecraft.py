@@ -8,6 +8,13 @@ the right one's mirror image); ``panel_length_left`` and ``panel_width_left`` gi
 its own size, and ``panels = "right"`` flies a single wing. Both panels are the same honeycomb.
 With unequal panels or a single wing the centre of mass leaves the hub centre
 (:attr:`Spacecraft.center_of_mass`).
+
+Solar-array drive angle beta (issue #25): each panel is turned about its own long axis (the body x
+axis, through its root line y = z = 0) by beta, so a panel point at panel coordinates (x, y, z)
+sits at (+-(r0 + x), y cos beta - z sin beta, y sin beta + z cos beta) and its deflection lies along
+the rotated normal n = (0, -sin beta, cos beta): the rotation R_x(beta) of :func:`drive_rotation`.
+``drive_angle_deg`` turns both panels, ``drive_angle_left_deg`` the left one alone (default: the
+same angle). beta = 0 is the paper's spacecraft.
 """
 
 from __future__ import annotations
@@ -22,7 +29,35 @@ import numpy as np
 
 from .params import ParameterError
 
-__all__ = ["Hub", "Honeycomb", "Panel", "EquivalentPlate", "Spacecraft"]
+__all__ = ["Hub", "Honeycomb", "Panel", "EquivalentPlate", "Spacecraft", "drive_rotation"]
+
+#: The drive angles accepted, deg: one turn either way (a sun-tracking array's angle modulo 360).
+DRIVE_ANGLE_RANGE = (-360.0, 360.0)
+
+
+def drive_rotation(beta: float) -> np.ndarray:
+    """R_x(beta), the rotation of a panel turned by the drive angle beta (rad) about the body x axis.
+
+    Columns: the panel's x, y and normal axes in body axes; the normal is n = (0, -sin beta, cos beta).
+    beta = 0 gives the identity exactly.
+
+    Parameters
+    ----------
+    beta : float
+        Drive angle, rad.
+    """
+    c, s = math.cos(beta), math.sin(beta)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _drive_angle(name: str, value: object) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(value):
+        raise ParameterError(name, value, "must be a finite number of degrees")
+    lo, hi = DRIVE_ANGLE_RANGE
+    if not lo <= value <= hi:
+        raise ParameterError(name, value, f"must be in [{lo:g}, {hi:g}] deg")
+    return float(value)
 
 
 #: The range each kind of parameter is accepted in: wide enough for any spacecraft, narrow enough
@@ -275,6 +310,8 @@ PARAMETERS: dict[str, tuple[str, str, str]] = {
     "panel_length_left": ("panel_left", "length", "m (default: panel_length)"),
     "panel_width_left": ("panel_left", "width", "m (default: panel_width)"),
     "panels": ("layout", "panels", '"both" or "right" (a single wing)'),
+    "drive_angle_deg": ("drive", "drive_angle_deg", "deg, solar-array drive angle beta of both panels (0)"),
+    "drive_angle_left_deg": ("drive", "drive_angle_left_deg", "deg, the left panel's beta (default: drive_angle_deg)"),
 }
 #: ``panels`` values: both wings, or the right one alone.
 LAYOUTS = ("both", "right")
@@ -297,6 +334,10 @@ class Spacecraft:
         The left panel's geometry when it differs from the right one's.
     panels : str
         "both" or "right" (a single wing on the +x face).
+    drive_angle_deg : float
+        beta, deg: the right panel's (and, by default, the left panel's) drive angle about x.
+    drive_angle_left_deg : float, optional
+        The left panel's beta, deg, when it differs (None: ``drive_angle_deg``).
     """
 
     hub: Hub = dataclasses.field(default_factory=Hub)
@@ -304,6 +345,8 @@ class Spacecraft:
     honeycomb: Honeycomb = dataclasses.field(default_factory=Honeycomb)
     panel_left: Panel | None = None
     panels: str = "both"
+    drive_angle_deg: float = 0.0
+    drive_angle_left_deg: float | None = None
 
     def __post_init__(self) -> None:
         for name, kind in (("hub", Hub), ("panel", Panel), ("honeycomb", Honeycomb)):
@@ -316,6 +359,13 @@ class Spacecraft:
         if self.panels == "right" and self.panel_left is not None:
             raise ParameterError("panel_length_left", self.panel_left.length,
                                  "there is no left panel with panels = 'right'")
+        object.__setattr__(self, "drive_angle_deg", _drive_angle("drive_angle_deg", self.drive_angle_deg))
+        if self.drive_angle_left_deg is not None:
+            if self.panels == "right":
+                raise ParameterError("drive_angle_left_deg", self.drive_angle_left_deg,
+                                     "there is no left panel with panels = 'right'")
+            left = _drive_angle("drive_angle_left_deg", self.drive_angle_left_deg)
+            object.__setattr__(self, "drive_angle_left_deg", None if left == self.drive_angle_deg else left)
 
     @classmethod
     def table2(cls) -> Spacecraft:
@@ -348,7 +398,7 @@ class Spacecraft:
             Flat parameters, e.g. ``panel_length=4.0`` (m).
         """
         parts: dict[str, dict[str, object]] = {"hub": {}, "panel": {}, "honeycomb": {}, "panel_left": {},
-                                               "layout": {}}
+                                               "layout": {}, "drive": {}}
         for name, value in params.items():
             if name not in PARAMETERS:
                 close = difflib.get_close_matches(name, PARAMETERS, n=1)
@@ -361,6 +411,9 @@ class Spacecraft:
                 value = _inertia_triple(value)
             if value is None and component == "panel_left":
                 continue  # "same as the right panel"
+            if value is None and name == "drive_angle_left_deg":
+                parts["drive"][attr] = None  # "the same angle as the right panel"
+                continue
             parts[component][attr] = value
         panel = dataclasses.replace(self.panel, **parts["panel"])
         left = self.panel_left
@@ -374,12 +427,18 @@ class Spacecraft:
             left = None  # a single wing has no left panel (sizing one as well is refused below)
         if left == panel:
             left = None  # equal panels: the paper's symmetric spacecraft
+        beta = parts["drive"].get("drive_angle_deg", self.drive_angle_deg)
+        beta_left = parts["drive"].get("drive_angle_left_deg", self.drive_angle_left_deg)
+        if layout == "right" and "drive_angle_left_deg" not in parts["drive"]:
+            beta_left = None
         return Spacecraft(
             hub=dataclasses.replace(self.hub, **parts["hub"]),
             panel=panel,
             honeycomb=dataclasses.replace(self.honeycomb, **parts["honeycomb"]),
             panel_left=left,
             panels=layout,
+            drive_angle_deg=beta,
+            drive_angle_left_deg=beta_left,
         )
 
     def parameters(self) -> dict[str, object]:
@@ -389,6 +448,9 @@ class Spacecraft:
         for name, (component, attr, _) in PARAMETERS.items():
             if component == "layout":
                 out[name] = self.panels
+                continue
+            if component == "drive":
+                out[name] = getattr(self, attr)
                 continue
             if component == "panel_left":
                 out[name] = None if self.panel_left is None else getattr(self.panel_left, attr)
@@ -406,8 +468,19 @@ class Spacecraft:
 
     @property
     def symmetric(self) -> bool:
-        """True for two identical mirror-image panels: the paper's case, solved by symmetry blocks."""
-        return self.panels == "both" and (self.panel_left is None or self.panel_left == self.panel)
+        """True for two identical mirror-image panels at the same drive angle: the paper's case (at any
+        common beta), solved by symmetry blocks and labelled S/AS."""
+        return self.panels == "both" and (self.panel_left is None or self.panel_left == self.panel) \
+            and self.drive_angle_left_deg is None
+
+    @property
+    def drive_angles(self) -> tuple[float, ...]:
+        """Drive angle beta of each panel present (right, then left), rad."""
+        right = math.radians(self.drive_angle_deg)
+        if self.left_panel is None:
+            return (right,)
+        left = self.drive_angle_deg if self.drive_angle_left_deg is None else self.drive_angle_left_deg
+        return (right, math.radians(left))
 
     @property
     def wings(self) -> tuple[tuple[str, float, Panel], ...]:
@@ -443,20 +516,32 @@ class Spacecraft:
 
     @property
     def total_inertia(self) -> tuple[float, float, float]:
-        """Whole-spacecraft (undeformed) moments of inertia about the body axes at the hub centre, kg m^2.
+        """Whole-spacecraft (undeformed) moments of inertia about the body axes at the hub centre, kg m^2:
+        the diagonal of :attr:`inertia_tensor` (which also holds the products of inertia that panels
+        at a drive angle beta other than 0 or 90 deg bring).
+        """
+        return tuple(float(v) for v in np.diag(self.inertia_tensor))  # type: ignore[return-value]
 
-        Hand formulas for each plate of mass m, length L, width 2b, thickness 2H at distance r0:
-        I_x += m (b^2 + H^2) / 3, I_y += m ((r0 + L/2)^2 + L^2/12 + H^2/3),
-        I_z += m ((r0 + L/2)^2 + L^2/12 + b^2/3). The products of inertia vanish (each plate is
-        symmetric in y and z).
+    @property
+    def inertia_tensor(self) -> np.ndarray:
+        """Whole-spacecraft (undeformed) inertia tensor about the hub centre o, body axes, kg m^2.
+
+        Hand formulas for each plate of mass m, length L, width 2b, thickness 2H at distance r0, in the
+        panel's own axes: I_x = m (b^2 + H^2) / 3, I_y = m ((r0 + L/2)^2 + L^2/12 + H^2/3),
+        I_z = m ((r0 + L/2)^2 + L^2/12 + b^2/3), no products (the plate is symmetric in y and z);
+        turned by its drive angle beta about x it adds R_x(beta) diag(I_x, I_y, I_z) R_x(beta)', i.e.
+        I_yy = c^2 I_y + s^2 I_z, I_zz = s^2 I_y + c^2 I_z, I_yz = c s (I_y - I_z) (c = cos beta,
+        s = sin beta), to the hub's diag(J_x, J_y, J_z).
         """
         r0, h = self.hub.half_side, self.plate.half_thickness
-        ix, iy, iz = self.hub.inertia
-        for _, _, p in self.wings:
+        out = np.diag(np.asarray(self.hub.inertia, dtype=float))
+        for (_, _, p), beta in zip(self.wings, self.drive_angles, strict=True):
             m, length, b = self.mass_of(p), p.length, p.half_width
             arm = (r0 + 0.5 * length) ** 2 + length**2 / 12.0
-            ix, iy, iz = ix + m * (b**2 + h**2) / 3.0, iy + m * (arm + h**2 / 3.0), iz + m * (arm + b**2 / 3.0)
-        return (ix, iy, iz)
+            own = np.diag([m * (b**2 + h**2) / 3.0, m * (arm + h**2 / 3.0), m * (arm + b**2 / 3.0)])
+            rot = drive_rotation(beta)
+            out = out + rot @ own @ rot.T
+        return out
 
     @property
     def center_of_mass(self) -> np.ndarray:
@@ -468,9 +553,9 @@ class Spacecraft:
     @property
     def inertia_about_center_of_mass(self) -> np.ndarray:
         """The undeformed spacecraft's inertia tensor about its centre of mass c, body axes, kg m^2:
-        diag(total_inertia) - M (|c|^2 I - c c') (the parallel-axis theorem)."""
+        inertia_tensor - M (|c|^2 I - c c') (the parallel-axis theorem)."""
         c = self.center_of_mass
-        return np.diag(self.total_inertia) - self.total_mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
+        return self.inertia_tensor - self.total_mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
 
 
 def _is_number(v: object) -> bool:
