@@ -73,6 +73,19 @@ def _positive_float(name: str) -> Callable[[str], float]:
     return parse
 
 
+def _finite_float(name: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be a number") from None
+        if not np.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be a finite number")
+        return value
+
+    return parse
+
+
 def _int_range(name: str, lo: int, hi: int) -> Callable[[str], int]:
     def parse(text: str) -> int:
         try:
@@ -134,6 +147,10 @@ def _add_spacecraft_options(p: argparse.ArgumentParser) -> None:
                    help="left panel length, m (default: --length)")
     g.add_argument("--width-left", type=_positive_float("width-left"), help="left panel width, m (default: --width)")
     g.add_argument("--single-wing", action="store_true", help="the right panel only (no left panel)")
+    g.add_argument("--drive-angle", type=_finite_float("drive-angle"), metavar="BETA",
+                   help="solar-array drive angle of both panels about x, deg (0)")
+    g.add_argument("--drive-angle-left", type=_finite_float("drive-angle-left"), metavar="BETA",
+                   help="the left panel's drive angle, deg (default: --drive-angle)")
 
 
 def _add_truncation_options(p: argparse.ArgumentParser) -> None:
@@ -145,13 +162,16 @@ def spacecraft_from_args(args: argparse.Namespace) -> Spacecraft:
     params: dict[str, object] = {}
     for opt, name in (("length", "panel_length"), ("width", "panel_width"),
                       ("hub_mass", "hub_mass"), ("hub_inertia", "hub_inertia"),
-                      ("length_left", "panel_length_left"), ("width_left", "panel_width_left")):
+                      ("length_left", "panel_length_left"), ("width_left", "panel_width_left"),
+                      ("drive_angle", "drive_angle_deg"), ("drive_angle_left", "drive_angle_left_deg")):
         value = getattr(args, opt, None)
         if value is not None:
             params[name] = value
     if getattr(args, "single_wing", False):
         if "panel_length_left" in params or "panel_width_left" in params:
             raise UsageError("flexsat: error: --single-wing has no left panel: drop --length-left/--width-left")
+        if "drive_angle_left_deg" in params:
+            raise UsageError("flexsat: error: --single-wing has no left panel: drop --drive-angle-left")
         params["panels"] = "right"
     return Spacecraft.from_parameters(params)
 
@@ -193,12 +213,16 @@ def _cmd_modes(args: argparse.Namespace) -> int:
         return 0
     kind = "hub-fixed (cantilever) panel modes" if args.cantilever else "global modes"
     left = sc.left_panel
-    panels = (f"L = {sc.panel.length:g} m, 2b = {sc.panel.width:g} m" if sc.symmetric else
+    equal = sc.panels == "both" and (sc.panel_left is None or sc.panel_left == sc.panel)
+    panels = (f"L = {sc.panel.length:g} m, 2b = {sc.panel.width:g} m" if equal else
               f"right L = {sc.panel.length:g} m, 2b = {sc.panel.width:g} m; " +
               ("no left panel (single wing)" if left is None else f"left L = {left.length:g} m, 2b = {left.width:g} m")
               + f"; centre of mass x = {sc.center_of_mass[0]:.4g} m")
+    betas = [sc.drive_angle_deg] + ([] if sc.drive_angle_left_deg is None else [sc.drive_angle_left_deg])
+    drive = "" if not any(betas) else ("; drive angle beta = " + " (right), ".join(f"{b:g}" for b in betas)
+                                       + (" (left)" if len(betas) > 1 else "") + " deg")
     print(f"{kind}: {panels}, m_R = {sc.hub.mass:g} kg, "
-          f"J = {', '.join(f'{j:g}' for j in sc.hub.inertia)} kg m^2; m_t = {args.mt}, n_t = {args.nt}")
+          f"J = {', '.join(f'{j:g}' for j in sc.hub.inertia)} kg m^2{drive}; m_t = {args.mt}, n_t = {args.nt}")
     extra = "" if not args.identities else (
         f"  {'P_z':>9} {'H_x':>9} {'H_y':>9}  {'captured z/x/y inertia (cumulative)':>36}")
     print(f"{'order':>5}  {'frequency (Hz)':>14}  {'label':<8}  {'coupled':<8}{extra}".rstrip())
@@ -216,14 +240,19 @@ def _cmd_modes(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import SWEEP_PARAMETERS, sweep
+    from .sweep import SIGNED, SWEEP_PARAMETERS, sweep
 
     sc = spacecraft_from_args(args)
+    if args.parameter not in SIGNED and (args.start <= 0 or args.stop <= 0):
+        raise UsageError(f"flexsat sweep: error: --start and --stop of {args.parameter} must be > 0")
+    if args.log and args.parameter in SIGNED:
+        raise UsageError(f"flexsat sweep: error: --log does not apply to the {args.parameter} sweep (deg)")
     if args.stop <= args.start:
         raise UsageError(f"flexsat sweep: --stop={args.stop:g} must be greater than --start={args.start:g}")
     if args.scale_hub_mass and args.parameter != "hub-inertia":
         raise UsageError("flexsat sweep: error: --scale-hub-mass applies only to the hub-inertia sweep")
-    swept = {"length": "length", "hub-inertia": "hub_inertia", "length-left": "length_left"}[args.parameter]
+    swept = {"length": "length", "hub-inertia": "hub_inertia", "length-left": "length_left",
+             "drive-angle": "drive_angle", "drive-angle-left": "drive_angle_left"}[args.parameter]
     if getattr(args, swept) is not None:
         raise UsageError(f"flexsat sweep: error: --{args.parameter}: it is the swept parameter (--start .. --stop); "
                          "drop it")
@@ -255,7 +284,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         half = 0.5 * (values[k] - values[k - 1])  # the event lies between two sweep points
         print(f"  {e.kind:<8} {e.curves[0]:>8} / {e.curves[1]:<8} at {e.value:10.4g} {unit} (+- {half:.2g}) "
               f"({e.frequency_hz:.4f} Hz, gap {e.gap_hz:.2e} Hz)")
-        if half > 0.05 * abs(e.value):
+        if half > 0.05 * (abs(values[-1] - values[0]) if args.parameter in SIGNED else abs(e.value)):
             coarse.append(e)
     if coarse:
         print(f"warning: {len(coarse)} event(s) located only to within +-5 % or worse of their {args.parameter} "
@@ -312,8 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
     from .sweep import SWEEP_PARAMETERS
 
     p.add_argument("parameter", choices=list(SWEEP_PARAMETERS))
-    p.add_argument("--start", type=_positive_float("start"), required=True, help="first value (kg m^2 or m)")
-    p.add_argument("--stop", type=_positive_float("stop"), required=True, help="last value")
+    p.add_argument("--start", type=_finite_float("start"), required=True, help="first value (kg m^2, m or deg)")
+    p.add_argument("--stop", type=_finite_float("stop"), required=True, help="last value")
     p.add_argument("--points", type=_int_range("points", 2, MAX_SWEEP_POINTS), default=100,
                    help=f"N points (100; at most {MAX_SWEEP_POINTS}, about 20 s)")
     p.add_argument("--log", action="store_true", help="logarithmic spacing")

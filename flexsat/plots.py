@@ -38,7 +38,7 @@ def plot_sweep(result: SweepResult, path: str | os.PathLike) -> None:
     for e in result.events:
         ax.plot([e.value], [e.frequency_hz], "o" if e.kind == "veering" else "x", color="k", ms=6)
     unit, desc = SWEEP_PARAMETERS[result.parameter]
-    if result.values.max() / result.values.min() > 30:
+    if result.values.min() > 0 and result.values.max() / result.values.min() > 30:
         ax.set_xscale("log")
     ax.set_xlabel(f"{desc} ({unit})")
     ax.set_ylabel("frequency (Hz)")

@@ -31,7 +31,11 @@ SWEEP_PARAMETERS = {
     "hub-inertia": ("kg m^2", "J_R = J_x = J_y = J_z of the hub"),
     "length": ("m", "panel length L"),
     "length-left": ("m", "left panel length L_l (the right one fixed)"),
+    "drive-angle": ("deg", "solar-array drive angle beta of both panels"),
+    "drive-angle-left": ("deg", "the left panel's drive angle (the right one fixed)"),
 }
+#: Sweeps whose values may be zero or negative (angles); the others need values > 0.
+SIGNED = ("drive-angle", "drive-angle-left")
 
 
 def cube_hub_mass(inertia: float, half_side: float) -> float:
@@ -159,9 +163,9 @@ def sweep(
     ----------
     spacecraft : Spacecraft
         The base spacecraft; the swept parameter replaces its value.
-    parameter : {"hub-inertia", "length", "length-left"}
+    parameter : {"hub-inertia", "length", "length-left", "drive-angle", "drive-angle-left"}
     values : array_like, shape (n_points,)
-        kg m^2 or m, strictly monotonic.
+        kg m^2, m or deg (> 0 but for the angles), strictly monotonic.
     count : int
         Curves to track: the first ``count`` flexible modes at the first point.
     mt, nt : int
@@ -176,8 +180,8 @@ def sweep(
     values = np.asarray(values, dtype=float)
     if values.ndim != 1 or values.size < 2:
         raise ValueError(f"values: need at least 2 points, got {values.size}")
-    if not np.all(values > 0) or not np.all(np.isfinite(values)):
-        raise ValueError(f"values: every {parameter} must be a finite number > 0")
+    if not np.all(np.isfinite(values)) or (parameter not in SIGNED and not np.all(values > 0)):
+        raise ValueError(f"values: every {parameter} must be a finite number" + ("" if parameter in SIGNED else " > 0"))
     steps = np.diff(values)
     if not (np.all(steps > 0) or np.all(steps < 0)):
         raise ValueError("values: must be strictly increasing or decreasing")
@@ -223,6 +227,12 @@ def sweep(
 
 
 def _variant(spacecraft: Spacecraft, parameter: str, value: float, scale_hub_mass: bool) -> Spacecraft:
+    if parameter == "drive-angle":
+        return spacecraft.replace(drive_angle_deg=value, drive_angle_left_deg=None)
+    if parameter == "drive-angle-left":
+        if spacecraft.panels == "right":
+            raise ValueError("parameter='drive-angle-left': a single-wing spacecraft has no left panel")
+        return spacecraft.replace(drive_angle_left_deg=value)
     if parameter == "length":
         return spacecraft.replace(panel_length=value)
     if parameter == "length-left":

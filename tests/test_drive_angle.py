@@ -1,5 +1,6 @@
 """Solar-array drive angle beta (issue #25): the modes against symmetry theorems and hand formulas."""
 
+import json
 import math
 
 import numpy as np
@@ -155,3 +156,58 @@ def test_single_wing_has_no_left_drive_angle(table2):
     with pytest.raises(ParameterError, match="drive_angle_left_deg"):
         table2.replace(panels="right", drive_angle_left_deg=10.0)
     assert solve_global_modes(table2.replace(panels="right", drive_angle_deg=20.0), 5, 3).omega.size == 15
+
+
+def test_cli_modes_drive_angle_json_and_text(capsys):
+    """`flexsat modes --drive-angle 30`: S(1,1) coupled with y and z, the angle echoed in the parameters."""
+    from flexsat.cli import main
+
+    assert main(["modes", "--drive-angle", "30", "--json", "--count", "2", "--mt", "7", "--nt", "5"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["spacecraft"]["drive_angle_deg"] == 30.0 and data["spacecraft"]["drive_angle_left_deg"] is None
+    assert [r["coupled"] for r in data["modes"]] == [["y", "z"], ["theta_y", "theta_z"]]
+    assert main(["modes", "--drive-angle", "30", "--drive-angle-left", "-20", "--count", "1", "--mt", "5",
+                 "--nt", "3"]) == 0
+    assert "drive angle beta = 30 (right), -20 (left) deg" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["modes", "--drive-angle", "400"], "drive_angle_deg"),
+    (["modes", "--drive-angle", "nan"], "drive-angle"),
+    (["modes", "--single-wing", "--drive-angle-left", "5"], "drive-angle-left"),
+    (["sweep", "drive-angle", "--start", "0", "--stop", "90", "--log"], "--log"),
+    (["sweep", "length", "--start", "-1", "--stop", "5"], "> 0"),
+])
+def test_cli_bad_drive_angle_one_line_exit_2(argv, needle, capsys):
+    from flexsat.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
+
+
+def test_sweep_drive_angle_tracks_by_mac_on_an_anisotropic_hub(table2):
+    """Over beta the S curves (coupled with translation) stay put, AS(1,1) falls monotonically from its
+    J_y value to its J_z value (beta = 0 with J_y and J_z exchanged), and every curve keeps its label."""
+    from flexsat.sweep import sweep
+
+    sc = table2.replace(hub_inertia=ANISOTROPIC)
+    r = sweep(sc, "drive-angle", np.linspace(0.0, 90.0, 10), count=4, mt=7, nt=5)
+    i_s, i_as = r.labels.index("S(1,1)"), r.labels.index("AS(1,1)")
+    assert np.allclose(r.frequency_hz[:, i_s], r.frequency_hz[0, i_s], rtol=1e-9)
+    assert np.all(np.diff(r.frequency_hz[:, i_as]) < 0)
+    swapped = solve_global_modes(table2.replace(hub_inertia=[100.0, 140.0, 60.0]), 7, 5)
+    assert r.frequency_hz[-1, i_as] == pytest.approx(swapped.frequency_hz[1], rel=1e-9)
+    left = sweep(sc, "drive-angle-left", np.linspace(-30.0, 30.0, 5), count=3, mt=5, nt=3)
+    assert left.values[0] == -30.0 and left.frequency_hz.shape == (5, len(left.labels))
+
+
+def test_cli_sweep_drive_angle_writes_json(tmp_path, capsys):
+    from flexsat.cli import main
+
+    out = tmp_path / "sw"
+    assert main(["sweep", "drive-angle", "--start", "-45", "--stop", "45", "--points", "5", "--mt", "5", "--nt", "3",
+                 "--count", "3", "--hub-inertia", "100,60,140", "--out", str(out)]) == 0
+    data = json.loads((out / "sweep.json").read_text())
+    assert data["parameter"] == "drive-angle" and data["unit"] == "deg" and data["values"][0] == -45.0
+    assert (out / "sweep.png").exists()
