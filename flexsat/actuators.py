@@ -101,6 +101,11 @@ class Actuators:
         Bearing viscous friction coefficient, N m s/rad.
     coulomb_friction : float
         Bearing Coulomb friction torque, N m.
+    array_drive_rate_deg_s : float
+        Solar-array drive rate beta' of both panels about the body x axis, deg/s (sun tracking: one
+        turn per orbit, 360 / T_orbit, about 0.06 deg/s in low orbit); each panel starts at its
+        ``[spacecraft]`` drive angle. 0: the arrays hold still. A nonzero rate runs the turning-array
+        equations of :mod:`flexsat.drive`.
     """
 
     type: str = param("torque", "", "actuator model", choices=ACTUATOR_TYPES)
@@ -110,6 +115,9 @@ class Actuators:
     max_speed_rpm: float = param(6000.0, "rpm", "wheel speed limit", positive)
     viscous_friction: float = param(0.0, "N m s/rad", "bearing viscous friction", non_negative)
     coulomb_friction: float = param(0.0, "N m", "bearing Coulomb friction", non_negative)
+    array_drive_rate_deg_s: float = param(0.0, "deg/s", "solar-array drive rate of both panels about x",
+                                          lambda v: None if math.isfinite(v) and abs(v) <= 10.0 else
+                                          "must be a finite rate in [-10, 10] deg/s")
 
     def __post_init__(self) -> None:
         validate(self)

@@ -12,6 +12,7 @@ With every section at its default the hardware is ``plain`` and the run is today
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -49,6 +50,10 @@ class Hardware:
         The gyro's true bias at the current control instant, rad/s.
     estimates : deque of ndarray
         The filter's attitudes of the star tracker's last ``delay`` control instants, oldest first.
+    drive_rate : float
+        The arrays' drive rate beta', rad/s (``[actuators] array_drive_rate_deg_s``; 0: still).
+    drive : DriveDynamics or None
+        The turning-array equations of the run (set by the simulator's plant).
     """
 
     wheels: ReactionWheels | None
@@ -60,6 +65,8 @@ class Hardware:
     last_gyro: np.ndarray | None = None
     true_bias: np.ndarray | None = None
     estimates: deque = dataclasses.field(default_factory=deque)
+    drive_rate: float = 0.0
+    drive: object = None
 
     @classmethod
     def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
@@ -87,8 +94,16 @@ class Hardware:
         if wheels is not None and opts.method != "nonlinear":
             raise ParameterError("type", actuators.type, "reaction wheels need [simulation] method = 'nonlinear' "
                                  "(the linear model has no wheel states)")
+        rate = math.radians(actuators.array_drive_rate_deg_s)
+        if rate and opts.method != "nonlinear":
+            raise ParameterError("array_drive_rate_deg_s", actuators.array_drive_rate_deg_s,
+                                 "turning arrays need [simulation] method = 'nonlinear' (the linear model's "
+                                 "coupling is frozen at one drive angle)")
+        if rate and wheels is not None:
+            raise ParameterError("array_drive_rate_deg_s", actuators.array_drive_rate_deg_s,
+                                 "turning arrays fly with the ideal torque actuator (type = 'torque') only")
         inertia = model.attitude_matrices()[0][:3, :3]
-        out = cls(wheels, disturbances, inertia, loop.delay_steps)
+        out = cls(wheels, disturbances, inertia, loop.delay_steps, drive_rate=rate)
         if estimator.type == "mekf":
             sensors = sensors or Sensors()
             out.suite = SensorSuite(sensors, loop.dt)
@@ -99,7 +114,8 @@ class Hardware:
     @property
     def plain(self) -> bool:
         """True for the ideal loop: hub torque, true states, constant disturbance, no delay."""
-        return self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0
+        return self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0 \
+            and self.drive_rate == 0.0
 
     @property
     def constant_torque(self) -> np.ndarray:
@@ -156,6 +172,10 @@ class Hardware:
         model : ReducedModel
         rec : the simulator's recorder
         """
+        if self.drive is not None:
+            rec.momentum, rec.energy = self.drive.system_momentum_energy(
+                rec.quat, rec.pos, rec.vel, rec.body_rate, rec.modal, rec.modal_rate, rec.extra["drive_angle"])
+            return
         w = self.wheels
         rec.momentum, rec.energy = system_momentum_energy(
             model, rec.quat, rec.pos, rec.vel, rec.body_rate, rec.modal, rec.modal_rate,

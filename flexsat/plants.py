@@ -36,7 +36,7 @@ from .params import ParameterError, param, validate
 from .reduced import ReducedModel
 from .rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
 
-__all__ = ["PLANTS", "InitialState"]
+__all__ = ["PLANTS", "InitialState", "DrivePlant"]
 
 
 @dataclass(frozen=True)
@@ -370,6 +370,56 @@ class WheelPlant(NonlinearPlant):
                           self.wheel_dynamics.rhs, (self.motor, ext, u[3:]))
         n = self.y.size
         self.y, self.speed = z[:n], z[n:]
+
+
+class DrivePlant(NonlinearPlant):
+    """The large-angle plant with the solar arrays turning at a constant drive rate
+    (:class:`flexsat.drive.DriveDynamics`), state [y, beta], ``solve_ivp`` per interval (DOP853 where
+    exp-rk4 is asked for: the stepper has no drive terms).
+
+    Parameters
+    ----------
+    model : ReducedModel
+        Its global modes' spacecraft gives the initial drive angles.
+    dt : float
+        Control interval, s.
+    rate : float
+        beta', rad/s, both panels.
+    integrator : str
+        A ``solve_ivp`` method ("exp-rk4" means DOP853 here).
+    rtol, atol : float
+        ``solve_ivp`` tolerances.
+    **settings
+        The other plants' settings (``expected_steps``, ``compile``): accepted and unused.
+    """
+
+    def __init__(self, model: ReducedModel, dt: float, rate: float, integrator: str = "DOP853", rtol: float = 1e-9,
+                 atol: float = 1e-12, **settings: object) -> None:
+        super().__init__(model, dt, integrator="DOP853" if integrator == "exp-rk4" else integrator,
+                         rtol=rtol, atol=atol)
+        from .drive import DriveDynamics
+
+        self.dynamics = DriveDynamics.from_model(model, rate)
+        self.start_angles = np.array(model.modes.matrices.drive_angles[: self.dynamics.n_panels])
+
+    def reset(self, initial: InitialState) -> None:
+        """Start at ``initial``, each panel at its drive angle.
+
+        Parameters
+        ----------
+        initial : InitialState
+        """
+        super().reset(initial)
+        self.y = np.concatenate([self.y, self.start_angles])
+
+    @property
+    def drive_angle(self) -> np.ndarray:
+        """The panels' drive angles now, rad, shape (n_p,)."""
+        return self.y[12 + 2 * self.n :].copy()
+
+    def measure(self, t: float) -> Measurement:
+        """The measurement of the current state at time ``t`` (s)."""
+        return measurement(self.y[: 12 + 2 * self.n], self.quaternion(), t, self.n, self.tips)
 
 
 #: ``[simulation] method`` name -> plant class.

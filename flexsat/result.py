@@ -30,10 +30,11 @@ UNITS = {
     "estimate_sigma": "rad, rad/s (MEKF 1 sigma of [attitude error (3), bias error (3)])",
     "estimation_error": "rad (rotation vector, body axes: truth = estimate * exp(error))",
     "disturbance_torque": "N m (body axes, external, over [t_k, t_k+1))",
+    "drive_angle": "rad (each panel's solar-array drive angle about body x: right, left)",
 }
 #: The optional series, present when the run has the hardware that makes them.
 HARDWARE_SERIES = ("wheel_speed", "wheel_torque", "attitude_estimate", "gyro_bias", "gyro_bias_estimate",
-                   "estimate_sigma", "disturbance_torque")
+                   "estimate_sigma", "disturbance_torque", "drive_angle")
 INFO_UNITS = {"solve_time_s": "s", "fallback": "- (1: LQR fallback)", "tip_bound_active": "- (1: active)"}
 
 #: |T| at or above this share of the limit counts as saturated (the applied torque is at its limit).
@@ -173,6 +174,8 @@ class SimulationResult:
         The MEKF's 1 sigma of [attitude error (rad), bias error (rad/s)].
     disturbance_torque : ndarray, shape (n, 3), or None
         External torque over [t_k, t_k+1), N m, body axes.
+    drive_angle : ndarray, shape (n, n_p), or None
+        Each panel's drive angle beta (rad, right then left) while the arrays turn.
     """
 
     t: np.ndarray
@@ -204,6 +207,7 @@ class SimulationResult:
     gyro_bias_estimate: np.ndarray | None = None
     estimate_sigma: np.ndarray | None = None
     disturbance_torque: np.ndarray | None = None
+    drive_angle: np.ndarray | None = None
 
     @property
     def tip_deflection(self) -> np.ndarray:

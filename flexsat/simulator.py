@@ -27,7 +27,7 @@ from .hardware import Hardware
 from .interface import ControlContext, Controller
 from .maneuver import ReferenceSample, Slew
 from .params import int_range, param, positive, validate
-from .plants import PLANTS, InitialState, WheelPlant, measurement
+from .plants import PLANTS, DrivePlant, InitialState, WheelPlant, measurement
 from .reduced import ReducedModel
 from .result import SimulationResult
 from .rotations import error_rotvec, quat_to_rotvec
@@ -233,7 +233,10 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, n_design, 
     """The loop in Python: measure, estimate, command, delay, saturate, actuate, disturb, step."""
     steps, dt = t.size - 1, float(t[1] - t[0])
     ref_q, ref_rate, ref_acc = refs
-    if hw.wheels is not None:
+    if hw.drive_rate:
+        plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol)
+        hw.drive = plant.dynamics
+    elif hw.wheels is not None:
         plant = WheelPlant(model, dt, hw.wheels, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
                            expected_steps=steps, compile=opts.compile)
     else:
@@ -412,6 +415,8 @@ class _Recorder:
                 self.wheel_limit = hw.wheels.max_speed
                 for key in ("wheel_speed", "wheel_torque"):
                     self.extra[key] = np.zeros((n_samples, hw.wheels.count))
+            if hw.drive_rate:
+                self.extra["drive_angle"] = np.zeros((n_samples, 1 if hw.drive is None else hw.drive.n_panels))
             if hw.mekf is not None:
                 self.extra["attitude_estimate"] = np.zeros((n_samples, 4))
                 for key in ("gyro_bias", "gyro_bias_estimate"):
@@ -438,6 +443,8 @@ class _Recorder:
             x["disturbance_torque"][k] = external
         if "wheel_speed" in x:
             x["wheel_speed"][k] = plant.speed
+        if "drive_angle" in x:
+            x["drive_angle"][k] = plant.drive_angle
         if "attitude_estimate" in x:
             x["attitude_estimate"][k] = hw.mekf.quaternion
             x["gyro_bias"][k], x["gyro_bias_estimate"][k] = hw.true_bias, hw.mekf.bias

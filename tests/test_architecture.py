@@ -17,7 +17,7 @@ LAYERS = {
     "core": {"flexsat." + m for m in (
         "params", "rotations", "spacecraft", "polynomials", "assembly", "modes", "classify", "shapes",
         "cantilever", "modal_identities", "sweep", "convergence", "reduced", "dynamics", "interface", "plants",
-        "stepper", "closed_loop", "actuators", "sensors", "estimator", "disturbances", "hardware",
+        "stepper", "closed_loop", "actuators", "sensors", "estimator", "disturbances", "hardware", "drive",
         "simulator", "maneuver", "result")},
     "controllers": {"flexsat.controllers"} | {"flexsat.controllers." + m for m in (
         "base", "design", "lqr", "mpc", "pd", "shaping", "open_loop")},

@@ -1,0 +1,160 @@
+"""Turning solar arrays in the simulation (issue #25): the drive angle a state, momentum conserved, the
+reduced model against the exact hybrid-coordinate equations of the Ritz model."""
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+from scipy.integrate import solve_ivp
+
+from flexsat import Spacecraft, reduced_model, simulate, solve_global_modes
+from flexsat.actuators import Actuators
+from flexsat.assembly import drive_block
+from flexsat.drive import DriveDynamics
+from flexsat.dynamics import NonlinearDynamics
+from flexsat.params import ParameterError
+from flexsat.plants import InitialState
+from flexsat.reduced import deflection_matrix
+
+from .conftest import ZeroTorque
+
+ANISOTROPIC = [100.0, 60.0, 140.0]
+
+
+@pytest.fixture(scope="module")
+def small():
+    sc = Spacecraft.table2().replace(hub_inertia=ANISOTROPIC, drive_angle_deg=20.0)
+    modes = solve_global_modes(sc, 5, 3)
+    return modes, reduced_model(modes, 4)
+
+
+def _state(rng, n, beta):
+    return np.concatenate([rng.normal(size=12 + 2 * n) * 0.01, beta])
+
+
+def test_still_arrays_give_the_constant_mass_equations(small):
+    """beta' = 0: M(beta_0) is the reduced model's M and the right-hand side is NonlinearDynamics'."""
+    modes, model = small
+    dd = DriveDynamics.from_model(model, 0.0)
+    beta = np.array(modes.matrices.drive_angles)
+    assert np.allclose(dd.mass(beta), model.mass, rtol=0, atol=1e-12 * np.abs(model.mass).max())
+    y = _state(np.random.default_rng(1), model.n_modes, beta)
+    args = (np.eye(3), np.array([0.1, -0.2, 0.3]), np.array([0.5, 0.0, -0.1]))
+    a = dd.rhs(0.0, y, *args)[:-2]
+    b = NonlinearDynamics.from_model(model).rhs(0.0, y[:-2], *args)
+    assert np.allclose(a, b, rtol=1e-10, atol=1e-13)
+
+
+def test_all_modes_are_a_change_of_basis_of_the_exact_hybrid_coordinate_equations(small):
+    """Keeping every global mode, A = Phi eta is invertible: the reduced right-hand side mapped by Phi
+    equals the exact equations on the panels' own Ritz coefficients (any state, the arrays turning)."""
+    modes, _ = small
+    rate = math.radians(3.0)
+    full = DriveDynamics.from_matrices(modes.matrices, rate)
+    model = reduced_model(modes, modes.omega.size, damping=0.0)
+    red = DriveDynamics.from_model(model, rate)
+    phi = modes.vectors[6:]
+    n = model.n_modes
+    rng = np.random.default_rng(2)
+    y_r = _state(rng, n, np.array([0.3, -0.4]))
+    y_f = y_r.copy()
+    y_f[6 : 6 + n], y_f[12 + n : 12 + 2 * n] = phi @ y_r[6 : 6 + n], phi @ y_r[12 + n : 12 + 2 * n]
+    args = (np.eye(3), np.array([0.1, -0.2, 0.3]), np.zeros(3))
+    d_r, d_f = red.rhs(0.0, y_r, *args), full.rhs(0.0, y_f, *args)
+    assert np.allclose(d_f[:6], d_r[:6], rtol=1e-9, atol=1e-12)
+    assert np.allclose(d_f[6 + n : 12 + n], d_r[6 + n : 12 + n], rtol=1e-8, atol=1e-10)
+    assert np.allclose(d_f[12 + n : 12 + 2 * n], phi @ d_r[12 + n : 12 + 2 * n], rtol=1e-7,
+                       atol=1e-8 * np.abs(d_f[12 + n :]).max())
+
+
+def test_frozen_subspace_frequencies_are_rayleigh_ritz_upper_bounds_at_other_angles(small):
+    """The kept modes of beta_0 = 20 deg, frozen at beta = 80 deg, give Ritz upper bounds of the 80 deg
+    global modes that fall towards them as more modes are kept (Rayleigh–Ritz monotonicity)."""
+    modes, _ = small
+    exact = solve_global_modes(modes.spacecraft.replace(drive_angle_deg=80.0), 5, 3).omega[:4]
+    errors = []
+    for n in (4, 8, 16):
+        dd = DriveDynamics.from_model(reduced_model(modes, n), 0.0)
+        m = dd.mass(np.radians([80.0, 80.0]))
+        k = scipy.linalg.block_diag(np.zeros((6, 6)), dd.stiffness)
+        w2 = scipy.linalg.eigh(k, m, eigvals_only=True)[6:10]
+        assert np.all(np.sqrt(w2) >= exact * (1 - 1e-10))
+        errors.append(np.sqrt(w2) / exact - 1)
+    assert np.all(np.diff(np.array(errors), axis=0) <= 1e-12)
+    assert errors[-1].max() < 1e-3
+
+
+def test_free_motion_with_the_arrays_turning_conserves_angular_momentum(small):
+    """No torque, the arrays at 5 deg/s from 20 deg: the inertial momentum R h + r x R p (the arrays' spin
+    in h) stays constant to 1e-10 while the drive angle advances as a state, and the energy does not
+    (the drive does work)."""
+    _, model = small
+    res = simulate(model, ZeroTorque(), None, 5.0, rate_hz=10.0, integrator="DOP853", rtol=1e-12, atol=1e-14,
+                   initial=InitialState(body_rate=(0.01, -0.02, 0.015), modal=(0.01, 0.0, 0.0, 0.02)),
+                   actuators=Actuators(array_drive_rate_deg_s=5.0))
+    h = res.angular_momentum_inertial
+    assert np.abs(h - h[0]).max() <= 1e-10 * np.linalg.norm(h[0])
+    assert np.allclose(np.degrees(res.drive_angle[-1]), [45.0, 45.0], rtol=1e-12)
+    assert np.allclose(np.degrees(res.drive_angle[:, 0]), 20.0 + 5.0 * res.t, rtol=1e-12)
+    assert abs(res.energy[-1] - res.energy[0]) > 1e-3 * res.energy[0]
+    assert "drive_angle" in res.arrays()
+
+
+def test_the_arrays_spin_momentum_is_in_the_hub_balance(small):
+    """Hub at rest, arrays turning at beta': the angular momentum is the panels' spin about x, hand
+    formula beta' sum_i m_i (b^2 + H^2) / 3 (about the x axis through the roots); it is conserved, so the
+    drive's reaction torque acts on the hub."""
+    modes, model = small
+    rate = math.radians(2.0)
+    dd = DriveDynamics.from_model(model, rate)
+    y = np.concatenate([np.zeros(12 + 2 * model.n_modes), modes.matrices.drive_angles])
+    sc = modes.spacecraft
+    spin = rate * sum(sc.mass_of(p) * (p.half_width**2 + sc.plate.half_thickness**2) / 3.0 for _, _, p in sc.wings)
+    p, h, _ = dd.momenta(y)
+    assert np.allclose(h, [spin, 0.0, 0.0], rtol=1e-12, atol=1e-15) and np.allclose(p, 0.0, atol=1e-15)
+
+
+def test_turning_needs_the_nonlinear_plant_and_ideal_torque(small):
+    _, model = small
+    with pytest.raises(ParameterError, match="array_drive_rate_deg_s"):
+        simulate(model, ZeroTorque(), None, 1.0, method="linear", actuators=Actuators(array_drive_rate_deg_s=1.0))
+    with pytest.raises(ParameterError, match="array_drive_rate_deg_s"):
+        simulate(model, ZeroTorque(), None, 1.0,
+                 actuators=Actuators(type="reaction_wheels", array_drive_rate_deg_s=1.0))
+    with pytest.raises(ParameterError, match="array_drive_rate_deg_s"):
+        Actuators(array_drive_rate_deg_s=float("nan"))
+
+
+@pytest.mark.slow
+def test_reduced_model_follows_beta_to_1e4_against_the_exact_hybrid_coordinate_equations():
+    """A slew (torque about y and z, sin^2 profile out and back) with both arrays turning 20 deg: 20 of the 30 global
+    modes of the start angle at (5, 3) against all the panels' Ritz coefficients with the beta-dependent coupling,
+    within 1e-4 of the peak in tip deflection and attitude (measured: 1.9e-5 and 1.1e-7; 16 modes: 1.2e-4)."""
+    sc = Spacecraft.table2().replace(hub_inertia=ANISOTROPIC, drive_angle_deg=10.0)
+    modes = solve_global_modes(sc, 5, 3)
+    mats, rate, duration = modes.matrices, math.radians(2.0), 10.0
+
+    def torque(t):
+        s = math.sin(math.pi * t / 5.0) ** 2 * (1.0 if t < 5.0 else -1.0)
+        return np.array([0.0, 0.5 * s, 0.3 * s])
+
+    def run(dd):
+        y0 = np.concatenate([np.zeros(12 + 2 * dd.n_modes), mats.drive_angles])
+        sol = solve_ivp(lambda t, y: dd.rhs(t, y, np.eye(3), torque(t), np.zeros(3)), (0, duration), y0,
+                        method="DOP853", rtol=1e-10, atol=1e-12, t_eval=np.linspace(0, duration, 21))
+        return sol.y
+
+    full = DriveDynamics.from_matrices(mats, rate)
+    yf = run(full)
+    coef = np.stack(mats.split(np.eye(mats.size)[:, 6:]))
+    tip_full = np.vstack([deflection_matrix(modes, coef, np.array([x]), np.array([0.0]), panel)
+                          for x, panel in ((8.0, "right"), (-8.0, "left"))]) @ yf[6 : 6 + full.n_modes]
+    model = reduced_model(modes, 20, damping=0.0)
+    yr = run(DriveDynamics.from_model(model, rate))
+    tip_red = model.tip_matrix[[0, 3]] @ yr[6 : 6 + 20]
+    assert np.abs(tip_red - tip_full).max() <= 1e-4 * np.abs(tip_full).max()
+    assert np.abs(yr[3:6] - yf[3:6]).max() <= 1e-4 * np.abs(yf[3:6]).max()
+    assert np.allclose(yr[-2:], yf[-2:], rtol=1e-12)
+    assert np.abs(tip_full).max() > 1e-4  # the arrays do deflect
+    assert np.allclose(drive_block(float(yf[-1, -1])) @ drive_block(-float(yf[-1, -1])), np.eye(6))
