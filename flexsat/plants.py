@@ -418,7 +418,13 @@ class DrivePlant(NonlinearPlant):
         return self.y[12 + 2 * self.n :].copy()
 
     def measure(self, t: float) -> Measurement:
-        """The measurement of the current state at time ``t`` (s)."""
+        """The measurement of the current state (the drive angles are not measured).
+
+        Parameters
+        ----------
+        t : float
+            s.
+        """
         return measurement(self.y[: 12 + 2 * self.n], self.quaternion(), t, self.n, self.tips)
 
 
