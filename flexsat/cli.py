@@ -159,6 +159,11 @@ def _add_truncation_options(p: argparse.ArgumentParser) -> None:
 
 
 def spacecraft_from_args(args: argparse.Namespace) -> Spacecraft:
+    return Spacecraft.from_parameters(_spacecraft_params(args))
+
+
+def _spacecraft_params(args: argparse.Namespace) -> dict[str, object]:
+    """The flat spacecraft parameters the command line gives (names of ``Spacecraft.PARAMETERS``)."""
     params: dict[str, object] = {}
     for opt, name in (("length", "panel_length"), ("width", "panel_width"),
                       ("hub_mass", "hub_mass"), ("hub_inertia", "hub_inertia"),
@@ -173,7 +178,7 @@ def spacecraft_from_args(args: argparse.Namespace) -> Spacecraft:
         if "drive_angle_left_deg" in params:
             raise UsageError("flexsat: error: --single-wing has no left panel: drop --drive-angle-left")
         params["panels"] = "right"
-    return Spacecraft.from_parameters(params)
+    return params
 
 
 # ---------------------------------------------------------------- subcommands
@@ -242,7 +247,24 @@ def _cmd_modes(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import SIGNED, SWEEP_PARAMETERS, sweep
 
-    sc = spacecraft_from_args(args)
+    robust_scenario = None
+    if args.design_at is not None or args.scenario is not None:
+        if args.parameter != "drive-angle":
+            raise UsageError("flexsat sweep: error: --design-at and --scenario apply to the drive-angle sweep only")
+        if args.design_at is None:
+            raise UsageError("flexsat sweep: error: --scenario needs --design-at BETA (the design's drive angle)")
+        import dataclasses
+
+        from .scenario import default_scenario, load_scenario
+
+        robust_scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
+        given = _spacecraft_params(args)
+        if given:
+            robust_scenario = dataclasses.replace(robust_scenario,
+                                                  spacecraft=robust_scenario.spacecraft.replace(**given))
+        sc = robust_scenario.spacecraft
+    else:
+        sc = spacecraft_from_args(args)
     if args.parameter not in SIGNED and (args.start <= 0 or args.stop <= 0):
         raise UsageError(f"flexsat sweep: error: --start and --stop of {args.parameter} must be > 0")
     if args.log and args.parameter in SIGNED:
@@ -265,6 +287,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     finally:
         progress.close()
     data = result.to_dict()
+    robust = None
+    if robust_scenario is not None:
+        from .robustness import drive_angle_robustness
+
+        robust = drive_angle_robustness(robust_scenario, values, args.design_at)
+        data["robustness"] = robust.to_dict()
     out = Path(args.out)
     from .io import StagedOutputs, write_json
     from .plots import plot_sweep
@@ -291,8 +319,23 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
               f"by {args.points} points; use more --points", file=sys.stderr)
     if not result.events:
         print("  no veering or crossing among the tracked curves")
+    if robust is not None:
+        _print_robustness(robust)
     print(f"wrote {out / 'sweep.json'} and {out / 'sweep.png'}")
     return 0
+
+
+def _print_robustness(robust) -> None:
+    print(f"{robust.controller} designed at beta = {robust.design_at_deg:g} deg, sampled closed loop at "
+          f"{robust.rate_hz:g} Hz on the truth at each beta:")
+    print(f"  {'beta (deg)':>10}  {'max |z|':>9}  {'min zeta':>9}  stable")
+    for b, r, z, ok in zip(robust.angles_deg, robust.spectral_radius, robust.min_damping, robust.stable, strict=True):
+        print(f"  {b:>10.4g}  {r:>9.6f}  {z:>9.5f}  {'yes' if ok else 'NO'}")
+    bad = robust.angles_deg[~robust.stable]
+    if bad.size:
+        print(f"warning: the {robust.controller} design of beta = {robust.design_at_deg:g} deg is unstable at "
+              f"{bad.size} of {robust.angles_deg.size} drive angles ({bad.min():g} .. {bad.max():g} deg)",
+              file=sys.stderr)
 
 
 def _cmd_convergence(args: argparse.Namespace) -> int:
@@ -351,6 +394,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=_int_range("count", 1, 100), default=8, help="curves (8)")
     p.add_argument("--out", default="sweep-out", help="folder for sweep.json and sweep.png")
     p.add_argument("--json", action="store_true", help="also print the JSON")
+    p.add_argument("--design-at", type=_finite_float("design-at"), metavar="BETA",
+                   help="drive-angle sweep: also check the closed loop of a controller designed at this angle, deg, "
+                        "at every swept angle")
+    p.add_argument("--scenario", metavar="FILE.toml",
+                   help="with --design-at: the controller, model and spacecraft (default: the built-in scenario)")
     _add_spacecraft_options(p)
     _add_truncation_options(p)
     p.set_defaults(func=_cmd_sweep)

@@ -22,6 +22,7 @@ LAYERS = {
     "controllers": {"flexsat.controllers"} | {"flexsat.controllers." + m for m in (
         "base", "design", "lqr", "mpc", "pd", "shaping", "open_loop")},
     "application": {"flexsat.scenario", "flexsat.controller_types", "flexsat.run", "flexsat.dispersions",
+                    "flexsat.robustness",
                     "flexsat.campaign"},
     "adapters": {"flexsat.cli", "flexsat.cli_sim", "flexsat.cli_campaign", "flexsat.plots", "flexsat.telemetry",
                  "flexsat.io",

@@ -1,6 +1,7 @@
 """Turning solar arrays in the simulation (issue #25): the drive angle a state, momentum conserved, the
 reduced model against the exact hybrid-coordinate equations of the Ritz model."""
 
+import json
 import math
 
 import numpy as np
@@ -158,3 +159,52 @@ def test_reduced_model_follows_beta_to_1e4_against_the_exact_hybrid_coordinate_e
     assert np.allclose(yr[-2:], yf[-2:], rtol=1e-12)
     assert np.abs(tip_full).max() > 1e-4  # the arrays do deflect
     assert np.allclose(drive_block(float(yf[-1, -1])) @ drive_block(-float(yf[-1, -1])), np.eye(6))
+
+
+@pytest.fixture(scope="module")
+def small_scenario():
+    import dataclasses
+
+    from flexsat.reduced import ModelSpec
+    from flexsat.scenario import default_scenario
+
+    s = default_scenario()
+    return dataclasses.replace(s, spacecraft=s.spacecraft.replace(hub_inertia=ANISOTROPIC),
+                               model=ModelSpec(mt=5, nt=3, modes=4))
+
+
+def test_robustness_at_the_design_angle_is_the_designs_own_closed_loop(small_scenario):
+    """At beta = design angle the truth frozen there is the design model: max |z| equals the LQR's own
+    closed-loop poles (computed by the controller on its design model), and 360 deg is 0 deg."""
+    from flexsat.robustness import drive_angle_robustness
+    from flexsat.run import build_model
+
+    r = drive_angle_robustness(small_scenario, [30.0, 390.0 - 360.0, 150.0], design_at_deg=30.0)
+    at = small_scenario.spacecraft.replace(drive_angle_deg=30.0)
+    _, model = build_model(type(small_scenario)(**{**small_scenario.__dict__, "spacecraft": at}))
+    from flexsat.controllers.lqr import LQR, LQRParams
+
+    from flexsat.interface import ControlContext
+    from flexsat.maneuver import Slew
+
+    lqr = LQR(LQRParams())
+    lqr.reset(ControlContext(model=model, dt=0.1, torque_limit=np.ones(3), maneuver=Slew(), delay_steps=0))
+    assert r.spectral_radius[0] == pytest.approx(np.max(np.abs(lqr.design.poles)), rel=1e-9)
+    assert r.spectral_radius[1] == r.spectral_radius[0]
+    assert r.min_damping[2] != pytest.approx(r.min_damping[0], rel=1e-6)  # the angle moves the flexible poles
+    assert r.stable[0] and r.to_dict()["design_at_deg"] == 30.0
+
+
+def test_cli_sweep_design_at_reports_the_closed_loop_over_beta(tmp_path, capsys, small_scenario):
+    from flexsat.cli import main
+
+    out = tmp_path / "sw"
+    path = tmp_path / "s.toml"
+    path.write_text('[spacecraft]\nhub_inertia = [100.0, 60.0, 140.0]\n[model]\nmt = 5\nnt = 3\nmodes = 4\n')
+    assert main(["sweep", "drive-angle", "--start", "0", "--stop", "180", "--points", "5", "--mt", "5", "--nt", "3",
+                 "--count", "2", "--design-at", "0", "--scenario", str(path), "--out", str(out)]) == 0
+    data = json.loads((out / "sweep.json").read_text())
+    rob = data["robustness"]
+    assert rob["angles_deg"] == [0.0, 45.0, 90.0, 135.0, 180.0] and rob["stable"][0] is True
+    assert "designed at beta = 0 deg" in capsys.readouterr().out
+    assert main(["sweep", "length", "--start", "4", "--stop", "5", "--design-at", "0"]) == 2
