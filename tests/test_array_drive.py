@@ -191,7 +191,12 @@ def test_robustness_at_the_design_angle_is_the_designs_own_closed_loop(small_sce
     lqr.reset(ControlContext(model=model, dt=0.1, torque_limit=np.ones(3), maneuver=Slew(), delay_steps=0))
     assert r.spectral_radius[0] == pytest.approx(np.max(np.abs(lqr.design.poles)), rel=1e-9)
     assert r.spectral_radius[1] == r.spectral_radius[0]
-    assert r.min_damping[2] != pytest.approx(r.min_damping[0], rel=1e-6)  # the angle moves the flexible poles
+    from flexsat.robustness import closed_loop_at
+
+    z30, z150 = (np.sort_complex(np.linalg.eigvals(closed_loop_at(model, lqr.design.gain, 4, b, 0.1)[0]))
+                 for b in (30.0, 150.0))
+    assert np.allclose(z30, np.sort_complex(lqr.design.poles), atol=1e-9)
+    assert np.abs(z150 - z30).max() > 1e-3  # the angle moves the flexible poles
     assert r.stable[0] and r.to_dict()["design_at_deg"] == 30.0
 
 
