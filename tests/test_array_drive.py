@@ -213,3 +213,38 @@ def test_cli_sweep_design_at_reports_the_closed_loop_over_beta(tmp_path, capsys,
     assert rob["angles_deg"] == [0.0, 45.0, 90.0, 135.0, 180.0] and rob["stable"][0] is True
     assert "designed at beta = 0 deg" in capsys.readouterr().out
     assert main(["sweep", "length", "--start", "4", "--stop", "5", "--design-at", "0"]) == 2
+
+
+@pytest.mark.slow
+def test_lqr_slew_while_the_arrays_turn_through_a_scenario(tmp_path):
+    """At the seams: a scenario file with [spacecraft] drive_angle_deg and [actuators] array_drive_rate_deg_s
+    runs end to end (LQR designed at the start angle, the arrays turning during the slew), the drive angle
+    advances as recorded, the slew settles and the run's momentum bookkeeping uses the turning equations."""
+    from flexsat.run import run_scenario
+    from flexsat.scenario import load_scenario
+
+    path = tmp_path / "turning.toml"
+    path.write_text("[spacecraft]\ndrive_angle_deg = 30.0\nhub_inertia = [100.0, 60.0, 140.0]\n"
+                    "[model]\nmt = 5\nnt = 3\nmodes = 4\n[maneuver]\nangle_deg = 2.0\nduration = 40.0\n"
+                    "[actuators]\narray_drive_rate_deg_s = 1.0\n"
+                    "[simulation]\nt_final = 60.0\nintegrator = \"DOP853\"\n")
+    out = run_scenario(load_scenario(path))
+    res = out.result
+    assert np.allclose(np.degrees(res.drive_angle[:, 1]), 30.0 + res.t, rtol=1e-12)
+    assert out.metrics.final_pointing_error_deg < 0.05
+    assert res.angular_momentum_inertial is not None and np.all(np.isfinite(res.angular_momentum_inertial))
+
+
+def test_a_campaign_disperses_the_drive_angle(small_scenario):
+    """`[dispersions] "spacecraft.drive_angle_deg"` draws each run's array angle (and the drive rate)."""
+    from flexsat.dispersions import Dispersions, apply
+
+    d = Dispersions.from_table({"spacecraft.drive_angle_deg": {"dist": "uniform", "low": 0.0, "high": 90.0},
+                                "actuators.array_drive_rate_deg_s": {"dist": "uniform", "low": 0.0, "high": 0.1}},
+                               small_scenario)
+    draws = [d.draw(np.random.default_rng(seed), small_scenario) for seed in range(20)]
+    angles = np.array([v["spacecraft.drive_angle_deg"] for v in draws])
+    assert 0.0 <= angles.min() and angles.max() <= 90.0 and angles.std() > 10.0
+    s = apply(small_scenario, draws[0])
+    assert s.spacecraft.drive_angle_deg == draws[0]["spacecraft.drive_angle_deg"]
+    assert s.actuators.array_drive_rate_deg_s == draws[0]["actuators.array_drive_rate_deg_s"]
