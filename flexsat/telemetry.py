@@ -81,8 +81,12 @@ def panel_grid(length: float, half_width: float, nx: int = 17,
 
 
 def panel_vertices(quaternion: np.ndarray, position: np.ndarray, deflection: np.ndarray, x: np.ndarray,
-                   y: np.ndarray, side: float, hub_half_side: float, exaggeration: float) -> np.ndarray:
-    """World-frame vertices of one panel over time.
+                   y: np.ndarray, side: float, hub_half_side: float, exaggeration: float,
+                   drive_angle: float | np.ndarray = 0.0) -> np.ndarray:
+    """World-frame vertices of one panel over time, the panel turned by its drive angle about x.
+
+    A grid point (x, y) with deflection w sits at (side (r0 + x), y cos beta - w sin beta,
+    y sin beta + w cos beta) in body axes (the deflection along the panel's normal).
 
     Parameters
     ----------
@@ -96,15 +100,23 @@ def panel_vertices(quaternion: np.ndarray, position: np.ndarray, deflection: np.
         Grid in panel coordinates (x from the root).
     side : float
         +1 right panel, -1 left panel.
+    hub_half_side : float
+        r0, m.
+    exaggeration : float
+        Factor on the deflection.
+    drive_angle : float or ndarray, shape (n,)
+        beta, rad: fixed, or one per time (turning arrays).
 
     Returns
     -------
     ndarray, shape (n, n_vertices, 3)
     """
+    beta = np.broadcast_to(np.asarray(drive_angle, dtype=float), (deflection.shape[0],))[:, None]
+    w = exaggeration * deflection
     body = np.zeros((deflection.shape[0], x.size, 3))
     body[:, :, 0] = side * (hub_half_side + x)
-    body[:, :, 1] = y
-    body[:, :, 2] = exaggeration * deflection
+    body[:, :, 1] = np.cos(beta) * y - np.sin(beta) * w
+    body[:, :, 2] = np.sin(beta) * y + np.cos(beta) * w
     rot = Rotation.from_quat(quaternion).as_matrix()  # (n, 3, 3)
     return np.einsum("nij,nvj->nvi", rot, body) + position[:, None, :]
 
@@ -136,10 +148,12 @@ def _log_panels(rec, rr, run, t, exaggeration, grid) -> None:
     res, model = run.result, run.model
     sc = model.modes.spacecraft
     idx = [rr.TimeColumn(TIMELINE, duration=t)]
-    for panel, side, geometry in sc.wings:  # the panels that exist, each its own size
+    for i, (panel, side, geometry) in enumerate(sc.wings):  # the panels that exist, each its own size
         x, y, tri = panel_grid(geometry.length, geometry.half_width, *grid)
         defl = res.modal @ deflection_matrix(model.modes, model.panel_coefficients, side * x, y, panel).T
-        verts = panel_vertices(res.quaternion, res.position, defl, x, y, side, sc.hub.half_side, exaggeration)
+        beta = sc.drive_angles[i] if res.drive_angle is None else res.drive_angle[:, i]  # turning: per frame
+        verts = panel_vertices(res.quaternion, res.position, defl, x, y, side, sc.hub.half_side, exaggeration,
+                               beta)
         entity = f"world/panel_{panel}"
         rec.log(entity, rr.Mesh3D(vertex_positions=verts[0], triangle_indices=tri,
                                   vertex_colors=np.tile([[70, 110, 200]], (x.size, 1))), static=True)
@@ -344,17 +358,17 @@ def write_mode_animation(modes: GlobalModes, path: str | os.PathLike, count: int
             scale = 0.15 * length / max(max(np.abs(v).max() for v in w.values()), 1e-30)
             meta["modes"].append({"order": k + 1, "label": label, "frequency_hz": shape.frequency_hz,
                                   "scale": scale, "entity": base})
-            z0, ty = shape.rigid[2], shape.rigid[4]
-            tx = shape.rigid[3]
-            quat = Rotation.from_rotvec(np.outer(wave * scale, [tx, ty, 0.0])).as_quat()
+            quat = Rotation.from_rotvec(np.outer(wave * scale, shape.rigid[3:6])).as_quat()
             rec.log(f"{base}/hub/body", rr.Boxes3D(half_sizes=[[r0, r0, r0]]), static=True)
             rec.send_columns(f"{base}/hub", indexes=idx, columns=rr.Transform3D.columns(
-                translation=offset + np.outer(wave * scale, [0.0, 0.0, z0]), quaternion=quat))
-            for panel, (side, x, y, tri) in grids.items():
+                translation=offset + np.outer(wave * scale, [0.0, shape.rigid[1], shape.rigid[2]]), quaternion=quat))
+            for k_panel, (panel, (side, x, y, tri)) in enumerate(grids.items()):
+                beta = shape.drive_angles[k_panel]  # the panel at its drive angle, moving along its normal
+                normal = np.outer(wave * scale, w[panel])  # rigid + elastic, small-angle (Eq. 26)
                 body = np.zeros((frames, x.size, 3))
                 body[:, :, 0] = side * (r0 + x)
-                body[:, :, 1] = y
-                body[:, :, 2] = np.outer(wave * scale, w[panel])  # rigid + elastic, small-angle (Eq. 26)
+                body[:, :, 1] = np.cos(beta) * y - np.sin(beta) * normal
+                body[:, :, 2] = np.sin(beta) * y + np.cos(beta) * normal
                 verts = body + offset
                 rec.log(f"{base}/panel_{panel}", rr.Mesh3D(vertex_positions=verts[0], triangle_indices=tri),
                         static=True)

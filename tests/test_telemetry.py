@@ -240,3 +240,29 @@ def test_web_replay_servers_end_with_flexsat(recording, signal_name):
     while (listening(web) or listening(grpc)) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not listening(web) and not listening(grpc)
+
+
+def test_replay_draws_each_panel_at_its_turning_drive_angle(tmp_path):
+    """Turning arrays: the logged panel vertices at frame k are the panel grid turned by beta(t_k) about x
+    (deflection along the turned normal), then by the hub attitude; the left panel at its own angle."""
+    scenario = tmp_path / "turning.toml"
+    scenario.write_text("[spacecraft]\ndrive_angle_deg = 10.0\n[model]\nmt = 5\nnt = 3\nmodes = 4\n"
+                        "[maneuver]\nangle_deg = 1.0\nduration = 2.0\n[actuators]\narray_drive_rate_deg_s = 10.0\n"
+                        "[simulation]\nt_final = 3.0\nintegrator = \"DOP853\"\n")
+    out = tmp_path / "run"
+    assert main(["simulate", str(scenario), "--out", str(out), "--rerun", str(tmp_path / "run.rrd")]) == 0
+    ts = np.load(out / "timeseries.npz")
+    ent = _read(tmp_path / "run.rrd")
+    meta = json.loads(_column(ent["/meta"], "TextDocument:text", static=True)[0][0])
+    modes = solve_global_modes(Spacecraft.table2().replace(drive_angle_deg=10.0), 5, 3)
+    x, y, _ = panel_grid(8.0, 1.0, *meta["grid"])
+    for k in (0, 25):
+        beta = ts["drive_angle"][k]
+        assert beta[0] == pytest.approx(np.radians(10.0 + 10.0 * ts["t"][k]), rel=1e-12)
+        for i, (side, panel) in enumerate(((1.0, "right"), (-1.0, "left"))):
+            w = meta["exaggeration"] * sum(ts["modal"][k][j] * modes.shape(j)(side * x, y, panel) for j in range(4))
+            c, s = np.cos(beta[i]), np.sin(beta[i])
+            body = np.stack([side * (1.0 + x), c * y - s * w, s * y + c * w], axis=1)
+            expected = Rotation.from_quat(ts["quaternion"][k]).apply(body) + ts["position"][k]
+            logged = np.array(_column(ent[f"/world/panel_{panel}"], "Mesh3D:vertex_positions")[k])
+            assert np.allclose(logged, expected, rtol=1e-5, atol=1e-5)
