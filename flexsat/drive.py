@@ -211,6 +211,37 @@ class DriveDynamics:
         out[12 + 2 * n :] = self.rates
         return out
 
+    def drive_torque(self, y: np.ndarray, y_dot: np.ndarray) -> np.ndarray:
+        """The motor torque on each array about x that holds its rate, N m (its reaction -tau e_x acts on
+        the hub): Lagrange's equation for beta_i, tau_i = d/dt (dT/dbeta_i') - dT/dbeta_i with
+        dT/dbeta_i' = [P_i w_i + D_i eta']_theta_x, so (beta_i'' = 0)
+        tau_i = [P_i w_i' - beta_i' P_i G w_i + D_i eta'']_theta_x - w_i' G (P_i w_i + D_i eta').
+
+        Parameters
+        ----------
+        y : ndarray, shape (12 + 2 N + n_p,)
+            State.
+        y_dot : ndarray, shape (12 + 2 N + n_p,)
+            Its derivative (:meth:`rhs`).
+
+        Returns
+        -------
+        ndarray, shape (n_p,)
+        """
+        n = self.n_modes
+        nu, beta = y[6 + n : 12 + 2 * n], y[12 + 2 * n :]
+        nu_dot = y_dot[6 + n : 12 + 2 * n]
+        rigid, coupling = self._parts(beta)
+        out = np.empty(self.n_panels)
+        for i, (p_b, d_b, rate) in enumerate(zip(rigid, coupling, self.rates, strict=True)):
+            w = nu[:6].copy()
+            w[3] += rate
+            gw = _GEN @ w
+            momentum = p_b @ w + d_b @ nu[6:]
+            rate_of = p_b @ nu_dot[:6] - rate * (p_b @ gw) + d_b @ nu_dot[6:]
+            out[i] = rate_of[3] + gw @ momentum  # (G w) . m = -w' G m
+        return out
+
     def inertial_momenta(self, y: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Inertial R p (kg m/s) and R h + r_o x R p about the origin (kg m^2/s), R = R_k exp([phi]x).
 

@@ -417,6 +417,19 @@ class DrivePlant(NonlinearPlant):
         """The panels' drive angles now, rad, shape (n_p,)."""
         return self.y[12 + 2 * self.n :].copy()
 
+    def drive_torque(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> np.ndarray:
+        """The drive motors' torques on the arrays now (N m, :meth:`flexsat.drive.DriveDynamics.drive_torque`)
+        with u = [T, F] and the external torque acting on the hub.
+
+        Parameters
+        ----------
+        u : ndarray, shape (6,)
+        disturbance : ndarray, shape (3,), optional
+        """
+        u = _with_disturbance(np.asarray(u, dtype=float), disturbance)
+        y_dot = self.dynamics.rhs(self.t, self.y, quat_to_matrix(self.q), u[:3], u[3:])
+        return self.dynamics.drive_torque(self.y, y_dot)
+
     def measure(self, t: float) -> Measurement:
         """The measurement of the current state (the drive angles are not measured).
 

@@ -31,10 +31,12 @@ UNITS = {
     "estimation_error": "rad (rotation vector, body axes: truth = estimate * exp(error))",
     "disturbance_torque": "N m (body axes, external, over [t_k, t_k+1))",
     "drive_angle": "rad (each panel's solar-array drive angle about body x: right, left)",
+    "drive_torque": "N m (each drive motor's torque on its array about x at t_k; -tau e_x on the hub)",
 }
 #: The optional series, present when the run has the hardware that makes them.
 HARDWARE_SERIES = ("wheel_speed", "wheel_torque", "attitude_estimate", "gyro_bias", "gyro_bias_estimate",
-                   "estimate_sigma", "disturbance_torque", "drive_angle")
+                   "estimate_sigma", "disturbance_torque", "drive_angle",
+                   "drive_torque")
 INFO_UNITS = {"solve_time_s": "s", "fallback": "- (1: LQR fallback)", "tip_bound_active": "- (1: active)"}
 
 #: |T| at or above this share of the limit counts as saturated (the applied torque is at its limit).
@@ -176,6 +178,8 @@ class SimulationResult:
         External torque over [t_k, t_k+1), N m, body axes.
     drive_angle : ndarray, shape (n, n_p), or None
         Each panel's drive angle beta (rad, right then left) while the arrays turn.
+    drive_torque : ndarray, shape (n, n_p), or None
+        Each drive motor's torque on its array about x at t_k, N m (its reaction -tau e_x acts on the hub).
     """
 
     t: np.ndarray
@@ -208,6 +212,7 @@ class SimulationResult:
     estimate_sigma: np.ndarray | None = None
     disturbance_torque: np.ndarray | None = None
     drive_angle: np.ndarray | None = None
+    drive_torque: np.ndarray | None = None
 
     @property
     def tip_deflection(self) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 Panel coordinates follow Table 1: the right panel's x runs from its root (0) to its tip (L), the left
 panel's from its root (0) to its tip (-L); y runs over [-b, b] on both. Deflections are along the
-body z axis, in the units of the mode vector (m per unit modal coordinate for M-normalised modes).
+body z axis (along the panel's turned normal (0, -sin beta, cos beta) at a drive angle beta), in the units of the mode
+vector (m per unit modal coordinate for M-normalised modes).
 """
 
 from __future__ import annotations

@@ -260,11 +260,13 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, n_design, 
         external = hw.torque_at(float(t[k]), meas.quaternion)
         rec.store(k, meas, command, out.info)
         rec.store_hardware(k, plant, hw, external)
+        u[:3] = applied
+        u[3:] = out.force
+        if "drive_torque" in rec.extra:  # at t_k, under the torque held over [t_k, t_k+1)
+            rec.extra["drive_torque"][k] = plant.drive_torque(u, external)
         if k == steps:  # no step: what the actuators would make of the last command
             rec.store_actuation(k, plant.delivers(applied), plant)
             break
-        u[:3] = applied
-        u[3:] = out.force
         plant.step(u, external)  # distributes the command once (plant.delivered, plant.motor)
         rec.store_actuation(k, plant.delivered, plant)
         if progress is not None:
@@ -416,7 +418,8 @@ class _Recorder:
                 for key in ("wheel_speed", "wheel_torque"):
                     self.extra[key] = np.zeros((n_samples, hw.wheels.count))
             if hw.drive_rate:
-                self.extra["drive_angle"] = np.zeros((n_samples, 1 if hw.drive is None else hw.drive.n_panels))
+                for key in ("drive_angle", "drive_torque"):
+                    self.extra[key] = np.zeros((n_samples, 1 if hw.drive is None else hw.drive.n_panels))
             if hw.mekf is not None:
                 self.extra["attitude_estimate"] = np.zeros((n_samples, 4))
                 for key in ("gyro_bias", "gyro_bias_estimate"):

@@ -248,3 +248,22 @@ def test_a_campaign_disperses_the_drive_angle(small_scenario):
     s = apply(small_scenario, draws[0])
     assert s.spacecraft.drive_angle_deg == draws[0]["spacecraft.drive_angle_deg"]
     assert s.actuators.array_drive_rate_deg_s == draws[0]["actuators.array_drive_rate_deg_s"]
+
+
+def test_drive_torque_does_the_work_the_energy_gains(small):
+    """Free, undamped motion with the arrays turning: E(t) - E(0) equals the drive motors' work
+    int sum_i tau_i beta_i' dt (power balance; tau from Lagrange's equation for beta_i), to quadrature error."""
+    from scipy.integrate import simpson
+
+    _, model = small
+    dd = DriveDynamics.from_model(reduced_model(model.modes, 4, damping=0.0), math.radians(5.0))
+    y0 = _state(np.random.default_rng(3), 4, np.radians([20.0, 20.0]))
+    y0[:6] = 0.0
+    args = (np.eye(3), np.zeros(3), np.zeros(3))
+    ts = np.linspace(0.0, 2.0, 2001)
+    sol = solve_ivp(dd.rhs, (0.0, 2.0), y0, method="DOP853", rtol=1e-12, atol=1e-14, t_eval=ts, args=args)
+    energy = np.array([dd.energy(y) for y in sol.y.T])
+    power = np.array([dd.drive_torque(y, dd.rhs(0.0, y, *args)) @ dd.rates for y in sol.y.T])
+    gained = energy[-1] - energy[0]
+    assert abs(gained) > 1e-5
+    assert simpson(power, x=ts) == pytest.approx(gained, rel=1e-6)
