@@ -40,6 +40,9 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
             out.append(f"the nonlinear run is estimated at {cost / 60:.3g} min with {sim.integrator} (highest kept "
                        f"mode {model.omega.max() / (2 * np.pi):.3g} Hz sets its step); integrator = 'Radau' or "
                        "method = 'linear' is faster for a stiff model")
+    if scenario.actuators.array_drive_rate_deg_s and sim.method == "nonlinear" and sim.integrator == "exp-rk4":
+        out.append("turning arrays (array_drive_rate_deg_s) run in solve_ivp with DOP853: the exp-rk4 stepper "
+                   "has no drive terms (set integrator = 'DOP853' to say so)")
     wheels = scenario.actuators.wheels
     slew = scenario.maneuver
     if slew is None:
