@@ -145,9 +145,9 @@ class MPCParams(LQRWeights):
                                      "intervals ahead (Smith predictor)")
     modal_feedback: str = param("kalman", "", "flexible states: Kalman estimate on the design model (flight-like) "
                                 "or the truth model's (matched by shape)", choices=MODAL_FEEDBACK)
-    attitude_noise: float = param(1e-5, "rad", "attitude sensor noise (Kalman design)", positive)
-    rate_noise: float = param(1e-6, "rad/s", "rate sensor noise (Kalman design)", positive)
-    torque_noise: float = param(1e-2, "N m", "torque disturbance (Kalman design)", positive)
+    attitude_noise: float = param(1e-5, "rad", "attitude sensor noise (Kalman design)", between(1e-12, 1))
+    rate_noise: float = param(1e-6, "rad/s", "rate sensor noise (Kalman design)", between(1e-12, 1))
+    torque_noise: float = param(1e-2, "N m", "torque disturbance (Kalman design)", between(1e-12, 100))
 
 
 class MPC(Controller):

@@ -119,6 +119,11 @@ class Actuators:
         Drive the wheels' null-space speeds toward this bias, rpm (see the module docstring).
     wheel_bias_time_constant_s : float
         T_b, the biasing's time constant, s.
+    array_drive_rate_deg_s : float
+        Solar-array drive rate beta' of both panels about the body x axis, deg/s (sun tracking: one
+        turn per orbit, 360 / T_orbit, about 0.06 deg/s in low orbit); each panel starts at its
+        ``[spacecraft]`` drive angle. 0: the arrays hold still. A nonzero rate runs the turning-array
+        equations of :mod:`flexsat.drive`.
     """
 
     type: str = param("torque", "", "actuator model", choices=ACTUATOR_TYPES)
@@ -133,6 +138,8 @@ class Actuators:
                                                "(no body torque)", magnitude(1e5))
     wheel_bias_time_constant_s: float = param(60.0, "s", "time constant of the null-space biasing",
                                               between(1e-3, 1e6))
+    array_drive_rate_deg_s: float = param(0.0, "deg/s", "solar-array drive rate of both panels about x",
+                                          magnitude(10.0))
 
     def __post_init__(self) -> None:
         validate(self)

@@ -27,7 +27,7 @@ from .hardware import Hardware
 from .interface import ControlContext, Controller
 from .maneuver import ReferenceSample, Slew
 from .params import ParameterError, between, int_range, magnitude, param, require, validate
-from .plants import PLANTS, InitialState, WheelPlant, measurement
+from .plants import PLANTS, DrivePlant, InitialState, WheelPlant, measurement
 from .reduced import ReducedModel
 from .result import SimulationResult
 from .rotations import error_rotvec, quat_to_rotvec
@@ -259,7 +259,10 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     """The loop in Python: measure, estimate, command, delay, saturate, actuate, disturb, step."""
     steps, dt = t.size - 1, float(t[1] - t[0])
     ref_q, ref_rate, ref_acc = refs
-    if hw.wheels is not None:
+    if hw.drive_rate:
+        plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol)
+        hw.drive = plant.dynamics
+    elif hw.wheels is not None:
         plant = WheelPlant(model, dt, hw.wheels, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
                            expected_steps=steps, compile=opts.compile)
     else:
@@ -286,12 +289,14 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
         external = hw.torque_at(float(t[k]), meas.quaternion)
         rec.store(k, meas, command, out.info)
         rec.store_hardware(k, plant, hw, external)
+        u[:3] = applied
+        u[3:] = out.force
+        if "drive_torque" in rec.extra:  # at t_k, under the torque held over [t_k, t_k+1)
+            rec.extra["drive_torque"][k] = plant.drive_torque(u, external)
         if k == steps:  # no step: what the actuators would make of the last command
             rec.store_actuation(k, plant.delivers(applied) if applied_wheel is None else
                                 plant.delivers(applied, applied_wheel), plant)
             break
-        u[:3] = applied
-        u[3:] = out.force
         if applied_wheel is None:
             plant.step(u, external)  # distributes the command once (plant.delivered, plant.motor)
         else:
@@ -471,6 +476,9 @@ class _Recorder:
                 self.wheel_limit = hw.wheels.max_speed
                 for key in ("wheel_speed", "wheel_torque"):
                     self.extra[key] = np.zeros((n_samples, hw.wheels.count))
+            if hw.drive_rate:
+                for key in ("drive_angle", "drive_torque"):
+                    self.extra[key] = np.zeros((n_samples, 1 if hw.drive is None else hw.drive.n_panels))
             if hw.mekf is not None:
                 self.extra["attitude_estimate"] = np.zeros((n_samples, 4))
                 for key in ("gyro_bias", "gyro_bias_estimate"):
@@ -497,6 +505,8 @@ class _Recorder:
             x["disturbance_torque"][k] = external
         if "wheel_speed" in x:
             x["wheel_speed"][k] = plant.speed
+        if "drive_angle" in x:
+            x["drive_angle"][k] = plant.drive_angle
         if "attitude_estimate" in x:
             x["attitude_estimate"][k] = hw.mekf.quaternion
             x["gyro_bias"][k], x["gyro_bias_estimate"][k] = hw.true_bias, hw.mekf.bias

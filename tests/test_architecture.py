@@ -17,12 +17,13 @@ LAYERS = {
     "core": {"flexsat." + m for m in (
         "params", "rotations", "spacecraft", "polynomials", "assembly", "modes", "classify", "shapes",
         "cantilever", "modal_identities", "sweep", "convergence", "reduced", "dynamics", "interface", "plants",
-        "stepper", "closed_loop", "actuators", "sensors", "estimator", "disturbances", "hardware",
+        "stepper", "closed_loop", "actuators", "sensors", "estimator", "disturbances", "hardware", "drive",
         "simulator", "maneuver", "result")},
     "controllers": {"flexsat.controllers"} | {"flexsat.controllers." + m for m in (
         "base", "design", "lqr", "mpc", "pd", "shaping", "open_loop", "margins")},
     "application": {"flexsat.scenario", "flexsat.controller_types", "flexsat.run", "flexsat.dispersions",
                     "flexsat.requirements",
+                    "flexsat.robustness",
                     "flexsat.campaign"},
     "adapters": {"flexsat.cli", "flexsat.cli_sim", "flexsat.cli_campaign", "flexsat.plots", "flexsat.telemetry",
                  "flexsat.io",
