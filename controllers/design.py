@@ -639,10 +639,9 @@ class Observer:
             s.
         """
         dm = self.dm
-        theta, rate, acc = slew.profile(np.array([t - dm.dt, t]))
-        axis = np.asarray(slew.axis)
-        x_ref = dm.reference_states(rate[:, None] * axis[None, :], acc[:, None] * axis[None, :])
-        x_ref[0, 0:3] = (theta[0] - theta[1]) * axis
+        q, rate, acc = slew.references(np.array([t - dm.dt, t]))  # any profile, the table's too
+        x_ref = dm.reference_states(rate, acc)
+        x_ref[0, 0:3] = error_rotvec(q[1], q[0])  # the reference at t_k-1 seen from the one at t_k
         return dm.phi @ x_ref[0] - x_ref[1]
 
     def feedback(self, gain: np.ndarray, integral_gain: np.ndarray | None = None) -> Feedback:

@@ -369,7 +369,7 @@ def _refuse_inactive(scenario, key: str) -> None:
                              "sees the true state): set [estimator] type = 'mekf' or drop the dispersion")
     if section == "estimator" and scenario.estimator.type == "truth":
         raise ParameterError(key, None, "[estimator] MEKF settings have no effect with [estimator] type = 'truth'")
-    if section == "actuators" and scenario.actuators.type != "reaction_wheels":
+    if section == "actuators" and name != "array_drive_rate_deg_s" and scenario.actuators.type != "reaction_wheels":
         raise ParameterError(key, None, "[actuators] wheel settings have no effect with [actuators] type = "
                              f"{scenario.actuators.type!r} (ideal torque): set type = 'reaction_wheels'")
     slew = scenario.maneuver

@@ -108,8 +108,10 @@ class Hardware:
         if any(extra_torque):
             total = tuple(float(a + b) for a, b in zip(disturbances.torque, extra_torque, strict=True))
             disturbances = dataclasses.replace(disturbances, torque=total)
-        if sensors is not None and estimator.type != "mekf":
-            raise ParameterError("sensors", sensors, "has no effect: only an MEKF reads the sensors; give "
+        if sensors is not None and estimator.type != "mekf" and not (sensors.tip_accelerometers
+                                                                    or sensors.strain_gauges):
+            raise ParameterError("sensors", sensors, "has no effect: only an MEKF reads the star tracker and the "
+                                 "gyro, and it has no tip accelerometers or strain gauges; give "
                                  "estimator=Estimator(type='mekf') (or leave sensors out)")
         wheels = actuators.wheels
         if wheels is not None and opts.method != "nonlinear":

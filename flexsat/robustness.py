@@ -155,7 +155,15 @@ def drive_angle_robustness(scenario: Scenario, angles_deg, design_at_deg: float 
     _, truth = build_model(at)
     design = build_model(at, design=True)[1] if at.design is not None else truth
     loop = scenario.controller.loop
-    controller = scenario.controller.build()
+    spec = scenario.controller
+    if getattr(spec.params, "modal_feedback", None) == "kalman":
+        # the regulator of the LQG: its full-state gain on the truth frozen at each angle (the
+        # estimator's poles are left out; on the design model they are the regulator's plus the
+        # filter's by the separation principle)
+        import dataclasses
+
+        spec = dataclasses.replace(spec, params=dataclasses.replace(spec.params, modal_feedback="truth"))
+    controller = spec.build()
     maneuver = scenario.maneuver or Slew(angle_deg=0.0, duration=scenario.t_final)
     controller.reset(ControlContext(model=design, dt=loop.dt, torque_limit=np.array(loop.torque_limit),
                                     maneuver=maneuver, delay_steps=0))

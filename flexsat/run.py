@@ -379,7 +379,8 @@ def _simulate(scenario: Scenario, model: ReducedModel, controller, design, progr
                     atol=sim.atol, disturbance_torque=sim.disturbance_torque, progress=progress,
                     design_model=design, compile=sim.compile, delay_steps=loop.delay_steps,
                     actuators=scenario.actuators, estimator=scenario.estimator,
-                    sensors=scenario.sensors if scenario.estimator.type == "mekf" else None,
+                    sensors=scenario.sensors if scenario.estimator.type == "mekf" or scenario.sensors.tip_accelerometers
+                    or scenario.sensors.strain_gauges else None,
                     disturbances=scenario.disturbances)
 
 

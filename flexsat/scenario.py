@@ -322,8 +322,9 @@ TOP_LEVEL = ("name", "description", *SECTIONS, "design", "requirements", "disper
 
 def _kalman_off(s: dict[str, Any]) -> str | None:
     p = s["controller"].params
-    if getattr(p, "estimator", "kalman") != "kalman":
-        return "the LQR's Kalman filter is off ([controller] estimator = 'none'); set estimator = 'kalman'"
+    if getattr(p, "modal_feedback", "kalman") != "kalman":
+        return ("the controller's Kalman filter is off ([controller] modal_feedback = 'truth'); set "
+                "modal_feedback = 'kalman'")
     return None
 
 

@@ -275,7 +275,8 @@ WHEELS = "[simulation]\nt_final = 1\n[actuators]\ntype = 'reaction_wheels'\n"
     ("[simulation]\nintegrator = 'DOP853'\nmethod = 'linear'\n", "[simulation] integrator = 'DOP853': has no effect"),
     ("[simulation]\nrtol = 1e-6\n", "[simulation] rtol = 1e-06: has no effect: integrator = 'exp-rk4'"),
     ("[controller]\nintegral_weight = 5\n", "[controller] integral_weight = 5: has no effect: integral = false"),
-    ("[controller]\nattitude_noise = 1e-4\n", "[controller] attitude_noise = 0.0001: has no effect"),
+    ("[controller]\nmodal_feedback = 'truth'\nattitude_noise = 1e-4\n", "[controller] attitude_noise = 0.0001: has no "
+     "effect"),
     ("[controller]\ndelay_compensation = false\n", "[controller] delay_compensation = False: has no effect"),
     ("[disturbances]\nsinusoid_amplitude = [0, 0.01, 0]\n", "[disturbances] sinusoid_amplitude = [0, 0.01, 0]: has no "
      "effect: sinusoid_frequency_hz = 0"),
@@ -385,7 +386,7 @@ def test_sensors_without_an_mekf_are_refused_from_python():
     from flexsat.sensors import Sensors
 
     model = reduced_model(solve_global_modes(Spacecraft.table2(), 4, 2), 2)
-    with pytest.raises(ValueError, match="sensors = .*has no effect: only an MEKF reads the sensors"):
+    with pytest.raises(ValueError, match="sensors = .*has no effect: only an MEKF reads the star tracker"):
         simulate(model, PD(), None, 1.0, sensors=Sensors())
     assert simulate(model, PD(), None, 1.0, sensors=Sensors(), estimator=Estimator(type="mekf")).t[-1] == 1.0
 
