@@ -203,13 +203,27 @@ def test_a_failed_run_writes_no_recording(tmp_path, capsys):
     assert not rrd.exists() and not (tmp_path / "o").exists()
 
 
+def _wait_for_cpu(pid: int, seconds: float, timeout: float = 300.0) -> None:
+    """Until process ``pid`` has used ``seconds`` of CPU (Linux /proc/PID/stat: utime + stime)."""
+    import os
+
+    tick, start = os.sysconf("SC_CLK_TCK"), time.monotonic()
+    while time.monotonic() - start < timeout:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        if (int(fields[11]) + int(fields[12])) / tick >= seconds:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"process {pid} did not use {seconds} s of CPU in {timeout} s")
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_mid_run_keeps_the_previous_results(tmp_path, sig):
     out, before = _previous_run(tmp_path)
     slow = _write(tmp_path, "[simulation]\nintegrator = 'DOP853'\nt_final = 600\n", "slow.toml")  # ~15 s
     proc = subprocess.Popen([sys.executable, "-m", "flexsat", "simulate", str(slow), "--out", str(out)], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)  # inside the nonlinear run
+    _wait_for_cpu(proc.pid, 4.0)  # inside the nonlinear run (CPU time, not wall time: a busy machine)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err
