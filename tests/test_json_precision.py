@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from flexsat import ModelSpec, Spacecraft, load_scenario, run_scenario, solve_cantilever_modes, solve_global_modes
 from flexsat.cli import main
@@ -22,7 +23,8 @@ def _close(a, b) -> bool:
 def test_modes_json_carries_full_precision(capsys):
     assert main(["modes", "--json", "--count", "20"]) == 0
     listed = [row["frequency_hz"] for row in json.loads(capsys.readouterr().out)["modes"]]
-    api = solve_global_modes(Spacecraft.table2(), 11, 7).frequency_hz[:20]
+    with threadpool_limits(limits=1, user_api="blas"):  # the command line runs BLAS on one thread
+        api = solve_global_modes(Spacecraft.table2(), 11, 7).frequency_hz[:20]
     assert _close(listed, api)
     assert any(len(repr(f).split(".")[1]) > 6 for f in listed)  # not rounded for a table
 
@@ -30,7 +32,9 @@ def test_modes_json_carries_full_precision(capsys):
 def test_cantilever_json_carries_full_precision(capsys):
     assert main(["modes", "--cantilever", "--json", "--count", "6"]) == 0
     listed = [row["frequency_hz"] for row in json.loads(capsys.readouterr().out)["modes"]]
-    assert _close(listed, solve_cantilever_modes(Spacecraft.table2(), 11, 7).frequency_hz[:6])
+    with threadpool_limits(limits=1, user_api="blas"):  # as the command line computes them
+        api = solve_cantilever_modes(Spacecraft.table2(), 11, 7).frequency_hz[:6]
+    assert _close(listed, api)
 
 
 @pytest.mark.parametrize("suffix", [".npz", ".mat"])
@@ -38,7 +42,8 @@ def test_statespace_metadata_carries_full_precision(tmp_path, suffix):
     out = tmp_path / f"model{suffix}"
     assert main(["statespace", "--modes", "6", "--length", "7.3", "--out", str(out)]) == 0
     sc = Spacecraft.table2().replace(panel_length=7.3)
-    _, model = ModelSpec(modes=6).build(sc)
+    with threadpool_limits(limits=1, user_api="blas"):
+        _, model = ModelSpec(modes=6).build(sc)
     if suffix == ".npz":
         data = np.load(out)
         spacecraft = json.loads(str(data["spacecraft"]))
@@ -57,7 +62,8 @@ def test_summary_json_carries_full_precision(tmp_path):
                     '[simulation]\nt_final = 12.0\nmethod = "linear"\n')
     assert main(["simulate", str(path), "--out", str(tmp_path / "out")]) == 0
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    run = run_scenario(load_scenario(path))
+    with threadpool_limits(limits=1, user_api="blas"):
+        run = run_scenario(load_scenario(path))
     for key, value in run.metrics.to_dict().items():
         if isinstance(value, float):
             assert _close(summary["metrics"][key], value), key

@@ -182,7 +182,7 @@ def test_flexsat_margins_json_and_plot_and_the_summary(tmp_path, capsys):
     from flexsat.scenario import load_scenario
 
     path = tmp_path / "s.toml"
-    path.write_text('[model]\nmt = 7\nnt = 3\nmodes = 2\n[design]\nhub_mass = 320.0\n'
+    path.write_text('[model]\nmt = 7\nnt = 3\nmodes = 2\n[design]\nhub_inertia = 160.0\n'
                     '[simulation]\nmethod = "linear"\nt_final = 1.0\n')
     png = tmp_path / "loop.png"
     assert main(["margins", str(path), "--json", "--plot", str(png)]) == 0
@@ -193,9 +193,14 @@ def test_flexsat_margins_json_and_plot_and_the_summary(tmp_path, capsys):
             assert {"gain_margin_db", "gain_margin_hz", "phase_margin_deg", "crossover_hz",
                     "peak_sensitivity_db"} <= set(axis)
         assert {"alpha", "gain_db", "phase_deg"} <= set(out[which]["disk_margin"])
-    assert out["design"] != out["truth"]  # a different model, a different loop
+    # a different inertia, a different loop (the hub mass alone would not do: the symmetric
+    # spacecraft's attitude loops do not see it)
+    assert abs(out["design"]["axes"]["y"]["crossover_hz"] - out["truth"]["axes"]["y"]["crossover_hz"]) > 1e-3
     assert png.stat().st_size > 10_000
-    summary = run_scenario(load_scenario(path)).summary()
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):  # as the command line runs it (ulp-equal results)
+        summary = run_scenario(load_scenario(path)).summary()
     assert summary["controller_design"]["margins"]["truth"]["axes"]["y"]["phase_margin_deg"] == pytest.approx(
         out["truth"]["axes"]["y"]["phase_margin_deg"], abs=1e-9)
 
