@@ -446,9 +446,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     previous = signal.signal(signal.SIGTERM, _terminate) if _main_thread() else None
-    # Ctrl-C by our own handler too: a library that swaps SIGINT's handler around its calls (and
-    # restores the default one) must not end the process by the signal, past our clean-up
-    previous_int = signal.signal(signal.SIGINT, _terminate) if _main_thread() else None
     try:
         args = parser.parse_args(argv)
         # BLAS on one thread: flexsat's matrices are small (<= a few hundred), where threads only add
@@ -477,8 +474,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
-        if previous_int is not None:
-            signal.signal(signal.SIGINT, previous_int)
 
 
 def _terminate(signum, frame) -> None:
