@@ -18,7 +18,7 @@ import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from flexsat import Spacecraft
-from flexsat.sweep import sweep
+from flexsat.structure.sweep import sweep
 
 
 def _spin(seconds: float) -> None:

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from flexsat.cli import main as flexsat
+from flexsat.cli.main import main as flexsat
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -21,9 +21,9 @@ from flexsat.controllers.pd import RigidPD
 from flexsat.controllers.shaping import ShapedPD
 
 from flexsat import Spacecraft, solve_global_modes
-from flexsat.maneuver import Slew
-from flexsat.reduced import reduced_model
-from flexsat.simulator import simulate
+from flexsat.model.maneuver import Slew
+from flexsat.model.reduced import reduced_model
+from flexsat.sim.simulator import simulate
 
 
 @contextlib.contextmanager

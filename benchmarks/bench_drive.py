@@ -1,6 +1,6 @@
 """Turning solar arrays: the cost of one right-hand side of the turning-array equations
-(:class:`flexsat.drive.DriveDynamics`, M(beta) assembled and solved at each call) against the
-constant-mass :class:`flexsat.dynamics.NonlinearDynamics`, as JSON.
+(:class:`flexsat.dynamics.drive.DriveDynamics`, M(beta) assembled and solved at each call) against the
+constant-mass :class:`flexsat.dynamics.equations.NonlinearDynamics`, as JSON.
 Run: ``python benchmarks/bench_drive.py [--modes N]``.
 """
 
@@ -13,8 +13,8 @@ import timeit
 import numpy as np
 
 from flexsat import Spacecraft, reduced_model, solve_global_modes
-from flexsat.drive import DriveDynamics
-from flexsat.dynamics import NonlinearDynamics
+from flexsat.dynamics.drive import DriveDynamics
+from flexsat.dynamics.equations import NonlinearDynamics
 
 
 def main() -> None:

@@ -20,10 +20,10 @@ from pathlib import Path
 from flexsat.controllers.lqr import LQR
 
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
-from flexsat.actuators import Actuators
-from flexsat.disturbances import Disturbances
-from flexsat.estimator import Estimator
-from flexsat.sensors import Sensors
+from flexsat.hardware.actuators import Actuators
+from flexsat.hardware.disturbances import Disturbances
+from flexsat.hardware.estimator import Estimator
+from flexsat.hardware.sensors import Sensors
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_simulate import T_FINAL, _best  # noqa: E402  (the same slew, timed the same way)

@@ -14,8 +14,8 @@ import numpy as np
 import scipy.linalg
 
 from flexsat import Spacecraft, solve_global_modes
-from flexsat.assembly import system_matrices
-from flexsat.sweep import sweep
+from flexsat.structure.assembly import system_matrices
+from flexsat.structure.sweep import sweep
 
 
 def _median_time(fn, repeat: int) -> float:
@@ -29,7 +29,7 @@ def _median_time(fn, repeat: int) -> float:
 
 
 def _solve_row(sc: Spacecraft, mt: int, nt: int, repeat: int) -> dict:
-    from flexsat.modes import _solve_blocks
+    from flexsat.structure.modes import _solve_blocks
 
     mats = system_matrices(sc, mt, nt)
     k, m = mats.full()

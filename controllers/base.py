@@ -3,17 +3,17 @@
 A controller class declares
 
 ``name``
-    Its ``[controller] type`` in the table of controller types (``flexsat.controller_types``).
+    Its ``[controller] type`` in the table of controller types (``flexsat.app.controller_types``).
 ``Params``
-    A frozen dataclass of :func:`flexsat.params.param` fields whose ``__post_init__`` calls
-    :func:`flexsat.params.validate` (and any cross-field check). Its fields *are* the
+    A frozen dataclass of :func:`flexsat.common.params.param` fields whose ``__post_init__`` calls
+    :func:`flexsat.common.params.validate` (and any cross-field check). Its fields *are* the
     controller's scenario keys: the schema, defaults, units and range checks are read from it.
 ``reset(context)``
-    Design for the run (:class:`flexsat.interface.ControlContext`: model, interval, torque limit,
+    Design for the run (:class:`flexsat.model.interface.ControlContext`: model, interval, torque limit,
     maneuver) and clear the state of any previous run; raise ``ValueError`` if no valid design
     exists.
 ``__call__(t, measurement, reference)``
-    Return the :class:`flexsat.interface.ControlOutput` for the interval starting at ``t`` (s).
+    Return the :class:`flexsat.model.interface.ControlOutput` for the interval starting at ``t`` (s).
 ``design_summary()`` (optional)
     The design as JSON-ready data: gain shape, the sampled closed loop's spectral radius and slowest
     controllable time constant (:func:`flexsat.controllers.design.loop_summary`). A feedback controller
@@ -38,7 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from flexsat.params import validate
+from flexsat.common.params import validate
 
 __all__ = ["Controller"]
 

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexsat.dynamics import zoh_matrices
-from flexsat.interface import Measurement
-from flexsat.maneuver import ReferenceSample
-from flexsat.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
-from flexsat.rotations import cross3, error_rotvec
+from flexsat.common.rotations import cross3, error_rotvec
+from flexsat.dynamics.equations import zoh_matrices
+from flexsat.model.interface import Measurement
+from flexsat.model.maneuver import ReferenceSample
+from flexsat.model.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
 
 __all__ = ["DesignModel", "design_model", "check_sampled_loop", "loop_summary", "check_delay", "delayed_loop_radius",
            "StatePredictor"]
@@ -50,7 +50,7 @@ class DesignModel:
     coupling : ndarray, shape (3, N)
         The theta-eta block of M_c.
     strain : ndarray, shape (4, n), optional
-        Surface strain at each of :data:`flexsat.reduced.STRAIN_POINTS` from the state.
+        Surface strain at each of :data:`flexsat.model.reduced.STRAIN_POINTS` from the state.
     """
 
     a: np.ndarray
@@ -430,8 +430,8 @@ class Feedback:
     error state [e_att, eta, omega - omega_ref, eta'] (modal coordinates mapped into the
     controller's by ``modal_map``), or ``"sensors"``, the attitude error and rate error (and, with
     ``tip``, the six elastic tip deflections, and the mean elastic accelerations over the last
-    interval at ``accelerometers``, indices into :data:`flexsat.reduced.TIP_POINTS`, then the surface
-    strains at ``strain_gauges``, indices into :data:`flexsat.reduced.STRAIN_POINTS`).
+    interval at ``accelerometers``, indices into :data:`flexsat.model.reduced.TIP_POINTS`, then the surface
+    strains at ``strain_gauges``, indices into :data:`flexsat.model.reduced.STRAIN_POINTS`).
 
     Parameters
     ----------

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexsat.interface import ControlContext, ControlOutput, Measurement
-from flexsat.maneuver import ReferenceSample
-from flexsat.params import ParameterError, between, int_range, param, validate
-from flexsat.rotations import error_rotvec
+from flexsat.common.params import ParameterError, between, int_range, param, validate
+from flexsat.common.rotations import error_rotvec
+from flexsat.model.interface import ControlContext, ControlOutput, Measurement
+from flexsat.model.maneuver import ReferenceSample
 
 from .base import Controller
 from .design import (
@@ -258,11 +258,11 @@ def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, tor
     tip_noise : float, optional
         Tip deflection measurement noise, m; None: the tips are not measured.
     accelerometers : tuple of int
-        Tip points (indices of :data:`flexsat.reduced.TIP_POINTS`) with an accelerometer.
+        Tip points (indices of :data:`flexsat.model.reduced.TIP_POINTS`) with an accelerometer.
     accelerometer_noise : float
         Their noise, m/s^2.
     strain_gauges : tuple of int
-        Strain points (indices of :data:`flexsat.reduced.STRAIN_POINTS`) with a gauge.
+        Strain points (indices of :data:`flexsat.model.reduced.STRAIN_POINTS`) with a gauge.
     strain_noise : float
         Their noise (strain, -).
     """
@@ -281,9 +281,9 @@ def sensor_layout(tip: bool, accelerometers: tuple[int, ...] = (), strain_gauges
     tip : bool
         The six tip deflections are measured.
     accelerometers : tuple of int
-        Tip points with an accelerometer (indices of :data:`flexsat.reduced.TIP_POINTS`).
+        Tip points with an accelerometer (indices of :data:`flexsat.model.reduced.TIP_POINTS`).
     strain_gauges : tuple of int
-        Strain points with a gauge (indices of :data:`flexsat.reduced.STRAIN_POINTS`).
+        Strain points with a gauge (indices of :data:`flexsat.model.reduced.STRAIN_POINTS`).
     """
     empty = np.zeros((0, 0))
     return Feedback(empty, empty, empty, empty, "sensors", tip, tuple(accelerometers), tuple(strain_gauges))
@@ -438,11 +438,11 @@ class LQR(Controller):
         return self.observer.feedback(k[:, :n], k[:, n:] if self.params.integral else None)
 
     def affine_law(self):
-        """The full-state law without integral action or delay as an :class:`flexsat.closed_loop.AffineLaw`
+        """The full-state law without integral action or delay as an :class:`flexsat.dynamics.closed_loop.AffineLaw`
         (the simulator's compiled fast path); None otherwise."""
         if self.kf is not None or self.params.integral or self.observer.delay:
             return None
-        from flexsat.closed_loop import AffineLaw
+        from flexsat.dynamics.closed_loop import AffineLaw
 
         dm = self.dm
         return AffineLaw(self.design.gain, dm.inertia, dm.coupling, dm.modal_stiffness)

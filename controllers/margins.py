@@ -331,7 +331,7 @@ def loop_margins(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.nd
 def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 0) -> dict:
     """``summary.json`` ``controller_design.margins``: :func:`loop_margins` of the controller's
     feedback on its design model and on the truth model (full-state feedback reads the truth's
-    modes matched by shape, :func:`flexsat.reduced.match_modes`).
+    modes matched by shape, :func:`flexsat.model.reduced.match_modes`).
 
     Parameters
     ----------
@@ -344,7 +344,7 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
     delay : int
         Control intervals between a command and its application.
     """
-    from flexsat.reduced import match_modes
+    from flexsat.model.reduced import match_modes
 
     from .design import design_model
 

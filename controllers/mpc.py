@@ -33,9 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from flexsat.interface import ControlContext, ControlOutput, Measurement
-from flexsat.maneuver import ReferenceSample
-from flexsat.params import between, int_range, param
+from flexsat.common.params import between, int_range, param
+from flexsat.model.interface import ControlContext, ControlOutput, Measurement
+from flexsat.model.maneuver import ReferenceSample
 
 from .base import Controller
 from .design import Feedback, check_delay, design_model, loop_summary

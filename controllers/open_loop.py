@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexsat.interface import ControlContext, ControlOutput, Measurement
-from flexsat.maneuver import ReferenceSample, Slew
-from flexsat.params import ParameterError, param, validate
+from flexsat.common.params import ParameterError, param, validate
+from flexsat.model.interface import ControlContext, ControlOutput, Measurement
+from flexsat.model.maneuver import ReferenceSample, Slew
 
 from .base import Controller
 

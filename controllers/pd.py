@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexsat.interface import ControlContext, ControlOutput, Measurement
-from flexsat.maneuver import ReferenceSample
-from flexsat.params import between, param, validate
-from flexsat.rotations import cross3, error_rotvec
+from flexsat.common.params import between, param, validate
+from flexsat.common.rotations import cross3, error_rotvec
+from flexsat.model.interface import ControlContext, ControlOutput, Measurement
+from flexsat.model.maneuver import ReferenceSample
 
 from .base import Controller
 from .design import DesignModel, Feedback, check_delay, check_sampled_loop, design_model
@@ -86,11 +86,11 @@ class RigidPD(Controller):
         return k
 
     def affine_law(self):
-        """The PD as an :class:`flexsat.closed_loop.AffineLaw` (the compiled fast path); None for a
+        """The PD as an :class:`flexsat.dynamics.closed_loop.AffineLaw` (the compiled fast path); None for a
         subclass that shapes the reference."""
         if type(self).reference is not RigidPD.reference:
             return None
-        from flexsat.closed_loop import AffineLaw
+        from flexsat.dynamics.closed_loop import AffineLaw
 
         n = self._n_modes
         k = np.zeros((3, 6 + 2 * n))

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexsat.interface import ControlContext
-from flexsat.maneuver import ReferenceSample
-from flexsat.params import param
-from flexsat.rotations import quat_from_rotvec
+from flexsat.common.params import param
+from flexsat.common.rotations import quat_from_rotvec
+from flexsat.model.interface import ControlContext
+from flexsat.model.maneuver import ReferenceSample
 
 from .pd import PDParams, RigidPD
 

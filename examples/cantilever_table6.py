@@ -15,7 +15,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from flexsat import Spacecraft, solve_cantilever_modes, solve_global_modes
-from flexsat.plots import save_figure
+from flexsat.viz.plots import save_figure
 
 PAIRS = ((1, 1), (2, 1), (1, 2), (3, 1))
 

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flexsat.plots import plot_hardware
-from flexsat.run import run_scenario
-from flexsat.scenario import load_scenario, replace_section
+from flexsat.app.run import run_scenario
+from flexsat.app.scenario import load_scenario, replace_section
+from flexsat.viz.plots import plot_hardware
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from flexsat import Spacecraft, solve_global_modes
-from flexsat.plots import plot_mode_shapes
+from flexsat.viz.plots import plot_mode_shapes
 
 
 def main(out_dir: str | Path = "docs", quick: bool = False) -> list[Path]:

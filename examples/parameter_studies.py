@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from flexsat import Spacecraft
-from flexsat.plots import plot_sweep
-from flexsat.sweep import sweep
+from flexsat.structure.sweep import sweep
+from flexsat.viz.plots import plot_sweep
 
 
 def main(out_dir: str | Path = "docs", quick: bool = False) -> list[Path]:

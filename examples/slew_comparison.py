@@ -12,10 +12,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from flexsat import telemetry
-from flexsat.plots import plot_comparison
-from flexsat.run import run_scenario
-from flexsat.scenario import load_scenario, replace_section
+from flexsat.app.run import run_scenario
+from flexsat.app.scenario import load_scenario, replace_section
+from flexsat.viz import telemetry
+from flexsat.viz.plots import plot_comparison
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 NAMES = ("slew_y_lqr", "slew_y_mpc", "slew_y_pd", "slew_y_shaped", "slew_y_open_loop")

@@ -13,8 +13,8 @@ import sys
 from pathlib import Path
 
 from flexsat import Spacecraft, solve_global_modes
-from flexsat.convergence import convergence_study
-from flexsat.plots import plot_convergence
+from flexsat.structure.convergence import convergence_study
+from flexsat.viz.plots import plot_convergence
 
 #: Table 3, ANSYS column (Hz), Liu, Cao & Tan.
 ANSYS = (0.363, 0.912, 2.161, 2.653, 2.676, 2.823, 5.973, 6.264)

@@ -9,7 +9,7 @@ layer importing only those below it:
    first built);
 2. ``controllers/``: LQR (python-control, imported when an LQR is designed), MPC (casadi, imported
    when an MPC is built), rigid PD, shaped PD, open loop;
-3. the application layer (:mod:`flexsat.scenario`, :mod:`flexsat.controller_types`, :mod:`flexsat.run`);
+3. the application layer (:mod:`flexsat.app.scenario`, :mod:`flexsat.app.controller_types`, :mod:`flexsat.app.run`);
 4. adapters: the command line, plots (matplotlib), telemetry (rerun), file output.
 
 >>> from flexsat import Spacecraft, solve_global_modes
@@ -18,20 +18,20 @@ layer importing only those below it:
 [0.363, 0.912, 2.16, 2.652]
 """
 
-from .cantilever import CantileverModes, solve_cantilever_modes
-from .maneuver import Slew
-from .modes import GlobalModes, solve_global_modes
-from .params import ParameterError
-from .plants import PLANTS, InitialState
-from .reduced import ModelSpec, ReducedModel, reduced_model
-from .result import Metrics, SimulationResult
-from .simulator import SimulationOptions, simulate
-from .spacecraft import Honeycomb, Hub, Panel, Spacecraft
+from .common.params import ParameterError
+from .model.maneuver import Slew
+from .model.reduced import ModelSpec, ReducedModel, reduced_model
+from .sim.plants import PLANTS, InitialState
+from .sim.result import Metrics, SimulationResult
+from .sim.simulator import SimulationOptions, simulate
+from .structure.cantilever import CantileverModes, solve_cantilever_modes
+from .structure.modes import GlobalModes, solve_global_modes
+from .structure.spacecraft import Honeycomb, Hub, Panel, Spacecraft
 
 #: The application layer's names, imported on first use (PEP 562): it imports ``controllers``,
 #: which import the core, so the facade must not import it while the core is being imported.
-_APPLICATION = {"Scenario": "scenario", "ScenarioError": "scenario", "load_scenario": "scenario",
-                "default_scenario": "scenario", "run_scenario": "run", "RunOutput": "run"}
+_APPLICATION = {"Scenario": "app.scenario", "ScenarioError": "app.scenario", "load_scenario": "app.scenario",
+                "default_scenario": "app.scenario", "run_scenario": "app.run", "RunOutput": "app.run"}
 
 
 def __getattr__(name: str):

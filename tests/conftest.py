@@ -24,7 +24,7 @@ class ZeroTorque:
         pass
 
     def __call__(self, t, measurement, reference):
-        from flexsat.interface import ControlOutput
+        from flexsat.model.interface import ControlOutput
 
         return ControlOutput(torque=np.zeros(3))
 

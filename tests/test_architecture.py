@@ -12,25 +12,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: Every project module and its layer; a new module must be placed here.
-LAYERS = {
-    "core": {"flexsat." + m for m in (
-        "params", "rotations", "spacecraft", "polynomials", "assembly", "modes", "classify", "shapes",
-        "cantilever", "modal_identities", "sweep", "convergence", "reduced", "dynamics", "interface", "plants",
-        "stepper", "closed_loop", "actuators", "sensors", "estimator", "disturbances", "hardware", "drive",
-        "simulator", "maneuver", "result")},
-    "controllers": {"flexsat.controllers"} | {"flexsat.controllers." + m for m in (
-        "base", "design", "lqr", "mpc", "pd", "shaping", "open_loop", "margins")},
-    "application": {"flexsat.scenario", "flexsat.controller_types", "flexsat.run", "flexsat.dispersions",
-                    "flexsat.requirements",
-                    "flexsat.robustness",
-                    "flexsat.campaign"},
-    "adapters": {"flexsat.cli", "flexsat.cli_sim", "flexsat.cli_campaign", "flexsat.plots", "flexsat.telemetry",
-                 "flexsat.io",
-                 "flexsat.__main__"},
-    "facade": {"flexsat"},
-}
-RANK = {"core": 0, "controllers": 1, "application": 2, "adapters": 3, "facade": 4}
+#: The layers are the folders, top down: a module imports only from its own folder and the folders
+#: above it. ``flexsat`` (the facade) and ``flexsat.__main__`` sit below everything.
+FOLDERS = ("common", "structure", "model", "dynamics", "hardware", "sim", "controllers", "app", "viz", "cli")
+RANK = {name: i for i, name in enumerate(FOLDERS)} | {"facade": len(FOLDERS)}
 HEAVY = ("control", "casadi", "rerun", "matplotlib", "dask", "distributed", "tqdm")
 
 
@@ -88,12 +73,18 @@ def _runtime_graph() -> dict[str, set[str]]:
 
 
 def _layer(module: str) -> str:
-    return next(layer for layer, members in LAYERS.items() if module in members)
+    """The folder a module lives in (``flexsat.dynamics.stepper`` -> "dynamics")."""
+    parts = module.split(".")
+    if module in ("flexsat", "flexsat.__main__"):
+        return "facade"
+    return parts[1]
 
 
-def test_every_module_has_a_layer():
-    placed = set().union(*LAYERS.values())
-    assert set(_modules()) == placed
+def test_every_module_lives_in_a_layer_folder():
+    """No module sits loose at the top of flexsat/ (only the facade and ``__main__``)."""
+    loose = [m for m in _modules() if _layer(m) not in RANK]
+    assert loose == []
+    assert sorted(p.name for p in (ROOT / "flexsat").glob("*.py")) == ["__init__.py", "__main__.py"]
 
 
 def test_imports_point_down_only():
@@ -102,8 +93,17 @@ def test_imports_point_down_only():
     assert bad == []
 
 
+def test_a_folder_imports_no_layer_package_facade():
+    """A module imports the modules of a folder, not the folder's ``__init__`` (kept to a docstring)."""
+    for sub in FOLDERS[:-1]:
+        init = ROOT / ("controllers" if sub == "controllers" else f"flexsat/{sub}") / "__init__.py"
+        tree = ast.parse(init.read_text())
+        imports = [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))]
+        assert imports == [], f"{init} imports"
+
+
 def test_no_module_imports_the_facade():
-    """Inside the project, imports name the module (``flexsat.modes``), never ``from flexsat import``."""
+    """Inside the project, imports name the module (``flexsat.structure.modes``), never ``from flexsat import``."""
     users = [m for m, deps in _graph().items() if "flexsat" in deps and m != "flexsat"]
     assert users == []
 
@@ -129,11 +129,11 @@ def test_import_graph_has_no_cycle():
 def test_heavy_libraries_are_imported_only_where_used():
     """control only in flexsat.controllers.lqr, casadi only in flexsat.controllers.mpc, rerun only in telemetry,
     matplotlib only in plots (and the CLI adapters that call them)."""
-    allowed = {"control": {"flexsat.controllers.lqr", "flexsat.reduced"},
-               "casadi": {"flexsat.controllers.mpc", "flexsat.stepper", "flexsat.closed_loop"},
-               "rerun": {"flexsat.telemetry", "flexsat.cli_sim"}, "matplotlib": {"flexsat.plots"},
-               "dask": {"flexsat.cli_campaign"}, "distributed": {"flexsat.cli_campaign"},
-               "tqdm": {"flexsat.cli_campaign"}}
+    allowed = {"control": {"flexsat.controllers.lqr", "flexsat.model.reduced"},
+               "casadi": {"flexsat.controllers.mpc", "flexsat.dynamics.stepper", "flexsat.dynamics.closed_loop"},
+               "rerun": {"flexsat.viz.telemetry", "flexsat.cli.simulate"}, "matplotlib": {"flexsat.viz.plots"},
+               "dask": {"flexsat.cli.campaign"}, "distributed": {"flexsat.cli.campaign"},
+               "tqdm": {"flexsat.cli.campaign"}}
     for name, path in _modules().items():
         heavy = {m.split(".")[0] for m in _imports(name, path)} & set(HEAVY)
         for lib in heavy:
@@ -145,7 +145,7 @@ import sys
 for name in {heavy!r}:
     sys.modules[name] = None  # any import of it fails
 from flexsat import load_scenario, run_scenario
-from flexsat.scenario import replace_section
+from flexsat.app.scenario import replace_section
 sc = replace_section(load_scenario({path!r}), "simulation", t_final=20.0, method="linear")
 run = run_scenario(sc)
 print(run.scenario.controller.type, run.result.t.size, round(run.metrics.max_torque_nm, 6))
@@ -161,7 +161,7 @@ def test_pd_scenario_runs_with_the_heavy_libraries_blocked():
 
 
 def test_flexsat_modes_imports_no_heavy_library():
-    code = ("import sys; from flexsat.cli import main; main(['modes', '--count', '2']); "
+    code = ("import sys; from flexsat.cli.main import main; main(['modes', '--count', '2']); "
             f"print([m for m in {HEAVY!r} if m in sys.modules])")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert proc.stdout.strip().splitlines()[-1] == "[]"

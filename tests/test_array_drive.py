@@ -10,13 +10,13 @@ import scipy.linalg
 from scipy.integrate import solve_ivp
 
 from flexsat import Spacecraft, reduced_model, simulate, solve_global_modes
-from flexsat.actuators import Actuators
-from flexsat.assembly import drive_block
-from flexsat.drive import DriveDynamics
-from flexsat.dynamics import NonlinearDynamics
-from flexsat.params import ParameterError
-from flexsat.plants import InitialState
-from flexsat.reduced import deflection_matrix
+from flexsat.common.params import ParameterError
+from flexsat.dynamics.drive import DriveDynamics
+from flexsat.dynamics.equations import NonlinearDynamics
+from flexsat.hardware.actuators import Actuators
+from flexsat.model.reduced import deflection_matrix
+from flexsat.sim.plants import InitialState
+from flexsat.structure.assembly import drive_block
 
 from .conftest import ZeroTorque
 
@@ -165,8 +165,8 @@ def test_reduced_model_follows_beta_to_1e4_against_the_exact_hybrid_coordinate_e
 def small_scenario():
     import dataclasses
 
-    from flexsat.reduced import ModelSpec
-    from flexsat.scenario import default_scenario
+    from flexsat.app.scenario import default_scenario
+    from flexsat.model.reduced import ModelSpec
 
     s = default_scenario()
     return dataclasses.replace(s, spacecraft=s.spacecraft.replace(hub_inertia=ANISOTROPIC),
@@ -176,22 +176,22 @@ def small_scenario():
 def test_robustness_at_the_design_angle_is_the_designs_own_closed_loop(small_scenario):
     """At beta = design angle the truth frozen there is the design model: max |z| equals the LQR's own
     closed-loop poles (computed by the controller on its design model), and 360 deg is 0 deg."""
-    from flexsat.robustness import drive_angle_robustness
-    from flexsat.run import build_model
+    from flexsat.app.robustness import drive_angle_robustness
+    from flexsat.app.run import build_model
 
     r = drive_angle_robustness(small_scenario, [30.0, 390.0 - 360.0, 150.0], design_at_deg=30.0)
     at = small_scenario.spacecraft.replace(drive_angle_deg=30.0)
     _, model = build_model(type(small_scenario)(**{**small_scenario.__dict__, "spacecraft": at}))
     from flexsat.controllers.lqr import LQR, LQRParams
 
-    from flexsat.interface import ControlContext
-    from flexsat.maneuver import Slew
+    from flexsat.model.interface import ControlContext
+    from flexsat.model.maneuver import Slew
 
     lqr = LQR(LQRParams())
     lqr.reset(ControlContext(model=model, dt=0.1, torque_limit=np.ones(3), maneuver=Slew(), delay_steps=0))
     assert r.spectral_radius[0] == pytest.approx(np.max(np.abs(lqr.design.poles)), rel=1e-9)
     assert r.spectral_radius[1] == r.spectral_radius[0]
-    from flexsat.robustness import closed_loop_at
+    from flexsat.app.robustness import closed_loop_at
 
     z30, z150 = (np.sort_complex(np.linalg.eigvals(closed_loop_at(model, lqr.design.gain, 4, b, 0.1)[0]))
                  for b in (30.0, 150.0))
@@ -201,7 +201,7 @@ def test_robustness_at_the_design_angle_is_the_designs_own_closed_loop(small_sce
 
 
 def test_cli_sweep_design_at_reports_the_closed_loop_over_beta(tmp_path, capsys, small_scenario):
-    from flexsat.cli import main
+    from flexsat.cli.main import main
 
     out = tmp_path / "sw"
     path = tmp_path / "s.toml"
@@ -220,8 +220,8 @@ def test_lqr_slew_while_the_arrays_turn_through_a_scenario(tmp_path):
     """At the seams: a scenario file with [spacecraft] drive_angle_deg and [actuators] array_drive_rate_deg_s
     runs end to end (LQR designed at the start angle, the arrays turning during the slew), the drive angle
     advances as recorded, the slew settles and the run's momentum bookkeeping uses the turning equations."""
-    from flexsat.run import run_scenario
-    from flexsat.scenario import load_scenario
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import load_scenario
 
     path = tmp_path / "turning.toml"
     path.write_text("[spacecraft]\ndrive_angle_deg = 30.0\nhub_inertia = [100.0, 60.0, 140.0]\n"
@@ -237,7 +237,7 @@ def test_lqr_slew_while_the_arrays_turn_through_a_scenario(tmp_path):
 
 def test_a_campaign_disperses_the_drive_angle(small_scenario):
     """`[dispersions] "spacecraft.drive_angle_deg"` draws each run's array angle (and the drive rate)."""
-    from flexsat.dispersions import Dispersions, apply
+    from flexsat.app.dispersions import Dispersions, apply
 
     d = Dispersions.from_table({"spacecraft.drive_angle_deg": {"dist": "uniform", "low": 0.0, "high": 90.0},
                                 "actuators.array_drive_rate_deg_s": {"dist": "uniform", "low": 0.0, "high": 0.1}},

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from flexsat.cli import main
+from flexsat.cli.main import main
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 playwright = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")

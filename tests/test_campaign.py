@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsat.campaign import Campaign, clopper_pearson_lower, statistics
-from flexsat.cli import main
-from flexsat.scenario import ScenarioError, load_scenario
+from flexsat.app.campaign import Campaign, clopper_pearson_lower, statistics
+from flexsat.app.scenario import ScenarioError, load_scenario
+from flexsat.cli.main import main
 
 ROOT = Path(__file__).resolve().parent.parent
 pytest.importorskip("dask.distributed")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from flexsat import Spacecraft, solve_global_modes
-from flexsat.cli import main
+from flexsat.cli.main import main
 
 from .conftest import read_table
 

@@ -10,11 +10,11 @@ from flexsat.controllers.mpc import MPC
 from flexsat.controllers.pd import RigidPD
 from flexsat.controllers.shaping import ShapedPD, shaper
 
-from flexsat.maneuver import Slew
-from flexsat.reduced import reduced_model
-from flexsat.run import run_scenario
-from flexsat.scenario import load_scenario, replace_section
-from flexsat.simulator import InitialState, simulate
+from flexsat.app.run import run_scenario
+from flexsat.app.scenario import load_scenario, replace_section
+from flexsat.model.maneuver import Slew
+from flexsat.model.reduced import reduced_model
+from flexsat.sim.simulator import InitialState, simulate
 
 from .conftest import SCENARIOS
 
@@ -236,9 +236,9 @@ def test_lqr_rebuilt_from_the_statespace_export_by_a_python_control_user(model12
     M_theta,theta alpha_ref + omega_ref x M_theta,theta omega_ref: the same gain and torque to 1e-9."""
     import control
 
-    from flexsat.interface import ControlContext, Measurement
-    from flexsat.maneuver import ReferenceSample
-    from flexsat.rotations import error_rotvec, quat_from_rotvec
+    from flexsat.common.rotations import error_rotvec, quat_from_rotvec
+    from flexsat.model.interface import ControlContext, Measurement
+    from flexsat.model.maneuver import ReferenceSample
 
     dt, nm = 0.1, model12.n_modes
     sysd = control.c2d(model12.to_statespace(translation=False), dt, method="zoh")

@@ -11,15 +11,17 @@ import pytest
 
 #: Modules whose ``__all__`` is the public API (adapters expose only ``main``).
 PUBLIC_MODULES = (
-    "flexsat", "flexsat.params", "flexsat.rotations", "flexsat.spacecraft", "flexsat.modes", "flexsat.cantilever",
-    "flexsat.modal_identities", "flexsat.sweep", "flexsat.convergence", "flexsat.reduced", "flexsat.dynamics",
-    "flexsat.interface", "flexsat.plants", "flexsat.simulator", "flexsat.maneuver", "flexsat.result",
-    "flexsat.scenario", "flexsat.run", "flexsat.controller_types", "flexsat.dispersions", "flexsat.campaign",
-    "flexsat.stepper", "flexsat.closed_loop", "flexsat.actuators", "flexsat.sensors", "flexsat.estimator",
-    "flexsat.disturbances", "flexsat.hardware",
-    "flexsat.controllers.base", "flexsat.controllers.design", "flexsat.controllers.lqr",
-    "flexsat.controllers.mpc", "flexsat.controllers.pd", "flexsat.controllers.shaping",
-    "flexsat.controllers.open_loop", "flexsat.controllers.margins",
+    "flexsat", "flexsat.common.params", "flexsat.common.rotations", "flexsat.structure.spacecraft",
+    "flexsat.structure.modes", "flexsat.structure.cantilever", "flexsat.structure.modal_identities",
+    "flexsat.structure.sweep", "flexsat.structure.convergence", "flexsat.model.reduced",
+    "flexsat.dynamics.equations", "flexsat.model.interface", "flexsat.sim.plants", "flexsat.sim.simulator",
+    "flexsat.model.maneuver", "flexsat.sim.result", "flexsat.app.scenario", "flexsat.app.run",
+    "flexsat.app.controller_types", "flexsat.app.dispersions", "flexsat.app.campaign",
+    "flexsat.dynamics.stepper", "flexsat.dynamics.closed_loop", "flexsat.hardware.actuators",
+    "flexsat.hardware.sensors", "flexsat.hardware.estimator", "flexsat.hardware.disturbances",
+    "flexsat.hardware.suite", "flexsat.controllers.base", "flexsat.controllers.design",
+    "flexsat.controllers.lqr", "flexsat.controllers.mpc", "flexsat.controllers.pd",
+    "flexsat.controllers.shaping", "flexsat.controllers.open_loop", "flexsat.controllers.margins",
 )
 
 
@@ -98,5 +100,5 @@ def test_the_checker_finds_an_undocumented_parameter():
 
 
 def test_the_meta_test_sees_the_api():
-    assert "flexsat.simulator.simulate" in OBJECTS and "flexsat.controllers.lqr.LQR" in OBJECTS
+    assert "flexsat.sim.simulator.simulate" in OBJECTS and "flexsat.controllers.lqr.LQR" in OBJECTS
     assert len(OBJECTS) > 60

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from flexsat import solve_global_modes
-from flexsat.assembly import drive_block, system_matrices
-from flexsat.params import ParameterError
-from flexsat.spacecraft import drive_rotation
+from flexsat.common.params import ParameterError
+from flexsat.structure.assembly import drive_block, system_matrices
+from flexsat.structure.spacecraft import drive_rotation
 
 ANISOTROPIC = [100.0, 60.0, 140.0]
 
@@ -160,7 +160,7 @@ def test_single_wing_has_no_left_drive_angle(table2):
 
 def test_cli_modes_drive_angle_json_and_text(capsys):
     """`flexsat modes --drive-angle 30`: S(1,1) coupled with y and z, the angle echoed in the parameters."""
-    from flexsat.cli import main
+    from flexsat.cli.main import main
 
     assert main(["modes", "--drive-angle", "30", "--json", "--count", "2", "--mt", "7", "--nt", "5"]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -179,7 +179,7 @@ def test_cli_modes_drive_angle_json_and_text(capsys):
     (["sweep", "length", "--start", "-1", "--stop", "5"], "> 0"),
 ])
 def test_cli_bad_drive_angle_one_line_exit_2(argv, needle, capsys):
-    from flexsat.cli import main
+    from flexsat.cli.main import main
 
     assert main(argv) == 2
     err = capsys.readouterr().err
@@ -189,7 +189,7 @@ def test_cli_bad_drive_angle_one_line_exit_2(argv, needle, capsys):
 def test_sweep_drive_angle_tracks_by_mac_on_an_anisotropic_hub(table2):
     """Over beta the S curves (coupled with translation) stay put, AS(1,1) falls monotonically from its
     J_y value to its J_z value (beta = 0 with J_y and J_z exchanged), and every curve keeps its label."""
-    from flexsat.sweep import sweep
+    from flexsat.structure.sweep import sweep
 
     sc = table2.replace(hub_inertia=ANISOTROPIC)
     r = sweep(sc, "drive-angle", np.linspace(0.0, 90.0, 10), count=4, mt=7, nt=5)
@@ -203,7 +203,7 @@ def test_sweep_drive_angle_tracks_by_mac_on_an_anisotropic_hub(table2):
 
 
 def test_cli_sweep_drive_angle_writes_json(tmp_path, capsys):
-    from flexsat.cli import main
+    from flexsat.cli.main import main
 
     out = tmp_path / "sw"
     assert main(["sweep", "drive-angle", "--start", "-45", "--stop", "45", "--points", "5", "--mt", "5", "--nt", "3",

@@ -9,7 +9,7 @@ import re
 import numpy as np
 import scipy.io
 
-from flexsat.cli import main
+from flexsat.cli.main import main
 
 ARGS = ["statespace", "--mt", "7", "--nt", "3", "--modes", "4", "--no-translation"]
 

@@ -4,9 +4,9 @@ smooth across a mode crossing of the truth model (issue #22)."""
 import numpy as np
 import pytest
 
-from flexsat import reduced
-from flexsat.run import run_scenario
-from flexsat.scenario import scenario_from_dict
+from flexsat.app.run import run_scenario
+from flexsat.app.scenario import scenario_from_dict
+from flexsat.model import reduced
 
 #: Truth densities 0.1 % apart across the AS(2,1)/AS(1,2) crossing (near 2999 kg/m^3 on this model).
 DENSITIES = (2991.0, 2994.0, 2997.0, 3000.0, 3003.0, 3006.0)
@@ -53,9 +53,9 @@ def test_controllers_see_no_modal_state_unless_they_read_the_truth():
     controller that read them would fail loudly), the full-state option the shape-matched truth."""
     from flexsat.controllers.lqr import LQR
 
-    from flexsat.maneuver import Slew
-    from flexsat.run import build_model
-    from flexsat.simulator import simulate
+    from flexsat.app.run import build_model
+    from flexsat.model.maneuver import Slew
+    from flexsat.sim.simulator import simulate
 
     seen = []
 
@@ -87,7 +87,7 @@ def test_truth_feedback_matches_modes_by_shape_across_the_index_swap():
 def test_truth_feedback_warns_below_mac_09_and_refuses_an_unmatched_mode():
     """A design left panel 1 % short: RL(5,1) matches the truth at MAC 0.86, a warning naming it;
     5 % short, a design mode matches nothing (MAC < 0.5): the run is refused, naming it."""
-    from flexsat.run import build_model, modal_feedback_warnings
+    from flexsat.app.run import build_model, modal_feedback_warnings
 
     def scenario(left):
         return scenario_from_dict({"model": {"modes": 8}, "design": {"panel_length_left": left},
@@ -111,7 +111,7 @@ def test_the_accelerometer_model_is_the_zoh_step_backwards():
     from flexsat.controllers.design import design_model, measurement_matrices
     from flexsat.controllers.lqr import sensor_layout
 
-    from flexsat.run import build_model
+    from flexsat.app.run import build_model
 
     model = build_model(scenario_from_dict({"model": {"modes": 4}}))[1]
     dm = design_model(model, 0.1)
@@ -132,7 +132,7 @@ def test_the_accelerometer_model_is_the_zoh_step_backwards():
 def test_tip_accelerometers_feed_the_kalman_filter():
     """[sensors] tip_accelerometers (no MEKF needed): the filter takes 6 + 2 measurements and the
     loop flies the slew; an unknown point name is refused, naming the key."""
-    from flexsat.scenario import ScenarioError
+    from flexsat.app.scenario import ScenarioError
 
     scenario = scenario_from_dict({"model": {"modes": 4}, "sensors": {"tip_accelerometers": ["tip_right", "tip_left"],
                                                                         "accelerometer_noise": 1e-4, "seed": 3},
@@ -147,8 +147,8 @@ def test_tip_accelerometers_feed_the_kalman_filter():
 def test_strain_is_minus_the_surface_height_times_the_span_curvature():
     """Kirchhoff: eps_x = -z_s d^2 w / dx^2, z_s = h_c / 2 + h_f; against a central difference of the
     deflection at mid-span, and the left gauge mirrors the right (S modes equal, AS opposite)."""
-    from flexsat.reduced import deflection_matrix, strain_matrix
-    from flexsat.run import build_model
+    from flexsat.app.run import build_model
+    from flexsat.model.reduced import deflection_matrix, strain_matrix
 
     model = build_model(scenario_from_dict({"model": {"modes": 4}}))[1]
     craft = model.modes.spacecraft

@@ -15,17 +15,17 @@ from pathlib import Path
 
 import pytest
 
-from flexsat.actuators import Actuators
-from flexsat.cli import main
-from flexsat.controller_types import CONTROLLERS
-from flexsat.disturbances import Disturbances
-from flexsat.estimator import Estimator
-from flexsat.maneuver import Slew
-from flexsat.params import describe
-from flexsat.plants import InitialState
-from flexsat.scenario import OutputSpec
-from flexsat.sensors import Sensors
-from flexsat.simulator import ControlLoop, SimulationOptions
+from flexsat.app.controller_types import CONTROLLERS
+from flexsat.app.scenario import OutputSpec
+from flexsat.cli.main import main
+from flexsat.common.params import describe
+from flexsat.hardware.actuators import Actuators
+from flexsat.hardware.disturbances import Disturbances
+from flexsat.hardware.estimator import Estimator
+from flexsat.hardware.sensors import Sensors
+from flexsat.model.maneuver import Slew
+from flexsat.sim.plants import InitialState
+from flexsat.sim.simulator import ControlLoop, SimulationOptions
 
 hypothesis = pytest.importorskip("hypothesis")
 st = hypothesis.strategies

@@ -6,12 +6,12 @@ from flexsat.controllers.lqr import LQR
 from flexsat.controllers.pd import RigidPD
 
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
-from flexsat.actuators import Actuators, ReactionWheels
-from flexsat.disturbances import Disturbances
-from flexsat.estimator import MEKF, Estimator
-from flexsat.plants import InitialState, WheelPlant
-from flexsat.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec
-from flexsat.sensors import Sensors
+from flexsat.common.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec
+from flexsat.hardware.actuators import Actuators, ReactionWheels
+from flexsat.hardware.disturbances import Disturbances
+from flexsat.hardware.estimator import MEKF, Estimator
+from flexsat.hardware.sensors import Sensors
+from flexsat.sim.plants import InitialState, WheelPlant
 
 from .conftest import ZeroTorque
 
@@ -135,7 +135,7 @@ def test_gravity_gradient_pitch_libration_frequency(model4):
 def test_gravity_gradient_torque_formula():
     """T = 3 n^2 c x I c: zero with a principal axis to nadir; 3 n^2 (I_z - I_y) sin(th) cos(th) about x
     for a roll th (Wertz Eq. 17-52: restoring when I_y > I_z, so the minimum axis points to nadir)."""
-    from flexsat.disturbances import gravity_gradient
+    from flexsat.hardware.disturbances import gravity_gradient
 
     inertia = np.diag([100.0, 200.0, 300.0])
     n = 1e-3
@@ -228,7 +228,7 @@ def test_bad_hardware_input_names_the_parameter(model4):
 
 
 def test_scenario_sections_and_the_old_disturbance_key(tmp_path):
-    from flexsat.scenario import ScenarioError, load_scenario, scenario_from_dict
+    from flexsat.app.scenario import ScenarioError, load_scenario, scenario_from_dict
 
     sc = load_scenario("scenarios/slew_y_wheels.toml")
     assert sc.actuators.wheels is not None and sc.initial.wheel_speed_rpm == (2000.0, -2000.0, 2000.0, -2000.0)
@@ -255,8 +255,8 @@ def test_scenario_sections_and_the_old_disturbance_key(tmp_path):
 
 def test_wheel_authority_warnings():
     """A slew needing more torque or momentum than the wheels have is a warning before the run."""
-    from flexsat.run import build_model, preflight_warnings
-    from flexsat.scenario import scenario_from_dict
+    from flexsat.app.run import build_model, preflight_warnings
+    from flexsat.app.scenario import scenario_from_dict
 
     sc = scenario_from_dict({"actuators": {"type": "reaction_wheels", "max_torque": 0.1, "max_speed_rpm": 100.0},
                              "model": {"modes": 4}})
@@ -287,8 +287,8 @@ def test_compiled_wheel_stepper_matches_dop853(model4):
 
 def test_campaign_runs_draw_their_own_sensor_noise():
     """In a campaign each MEKF run has its own star tracker and gyro noise, the same on every rerun."""
-    from flexsat.campaign import Campaign
-    from flexsat.scenario import load_scenario
+    from flexsat.app.campaign import Campaign
+    from flexsat.app.scenario import load_scenario
 
     campaign = Campaign(load_scenario("scenarios/slew_x_mekf.toml"), runs=4, seed=9)
     seeds = [campaign.scenario_for(k).sensors.seed for k in range(4)]
@@ -299,8 +299,8 @@ def test_campaign_runs_draw_their_own_sensor_noise():
 
 @pytest.mark.slow  # an MEKF run with wheels, ~5 s
 def test_campaign_disperses_hardware_keys_and_reports_their_metrics():
-    from flexsat.campaign import Campaign
-    from flexsat.scenario import scenario_from_dict
+    from flexsat.app.campaign import Campaign
+    from flexsat.app.scenario import scenario_from_dict
 
     sc = scenario_from_dict({
         "estimator": {"type": "mekf"}, "actuators": {"type": "reaction_wheels"},

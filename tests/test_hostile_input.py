@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from flexsat.cli import main
+from flexsat.cli.main import main
 
 FAST = "[model]\nmt = 4\nnt = 2\nmodes = 2\n[simulation]\nt_final = 1\nmethod = 'linear'\n"
 
@@ -45,7 +45,7 @@ def test_compare_refuses_a_name_that_is_no_folder_name_and_writes_nothing(name, 
 
 
 def test_compare_commits_nothing_when_a_later_scenario_is_refused(tmp_path, capsys, monkeypatch):
-    import flexsat.run as run
+    import flexsat.app.run as run
 
     first, second = tmp_path / "a.toml", tmp_path / "b.toml"
     first.write_text("name = 'a'\n" + FAST)
@@ -66,7 +66,7 @@ def test_compare_commits_nothing_when_a_later_scenario_is_refused(tmp_path, caps
 
 
 def test_staged_outputs_keep_every_name_inside_the_folder(tmp_path):
-    from flexsat.io import StagedOutputs
+    from flexsat.common.io import StagedOutputs
 
     with pytest.raises(ValueError, match="relative"), StagedOutputs(tmp_path / "o") as staged:
         staged / "/etc/x"
@@ -78,7 +78,7 @@ def test_staged_outputs_keep_every_name_inside_the_folder(tmp_path):
 def test_a_full_disk_names_the_output_folder_not_the_staging_one(tmp_path):
     import errno
 
-    from flexsat.io import StagedOutputs
+    from flexsat.common.io import StagedOutputs
 
     with pytest.raises(OSError) as info, StagedOutputs(tmp_path / "o"):
         raise OSError(errno.ENOSPC, "No space left on device")
@@ -96,9 +96,9 @@ CAMPAIGN = FAST + "[dispersions]\n\"maneuver.angle_deg\" = { dist = \"uniform\",
 @pytest.fixture()
 def campaign_folder(tmp_path):
     """A complete 3-run campaign folder written by hand (spec, runs.csv, campaign.json): no cluster."""
-    from flexsat.campaign import Campaign
-    from flexsat.cli_campaign import SPEC, _csv_text
-    from flexsat.scenario import load_scenario
+    from flexsat.app.campaign import Campaign
+    from flexsat.app.scenario import load_scenario
+    from flexsat.cli.campaign import SPEC, _csv_text
 
     path = tmp_path / "mc.toml"
     path.write_text(CAMPAIGN)
@@ -141,7 +141,7 @@ def test_a_damaged_spec_and_another_runs_count_are_named(campaign_folder, capsys
 
 
 def test_overwrite_replaces_the_old_campaign_only_when_the_new_one_is_complete(campaign_folder, monkeypatch):
-    import flexsat.cli_campaign as cc
+    import flexsat.cli.campaign as cc
 
     path, out = campaign_folder
     before = {p.name: p.read_bytes() for p in out.iterdir()}
@@ -198,7 +198,7 @@ def test_an_unreachable_scheduler_is_refused_within_seconds(campaign_folder, tmp
 
 @pytest.mark.slow
 def test_runs_are_submitted_in_a_bounded_window_and_overwrite_commits_on_success(campaign_folder, monkeypatch):
-    import flexsat.cli_campaign as cc
+    import flexsat.cli.campaign as cc
 
     path, out = campaign_folder
     real, in_flight = cc._client, []
@@ -324,7 +324,7 @@ def test_a_setting_that_cannot_take_effect_or_is_out_of_range_is_refused(content
 
 def test_the_star_tracker_flies_at_the_rate_the_file_names():
     """10 Hz loop, 2.5 Hz tracker: a fix every 4th control instant, 25 in 10 s (k = 4, 8, ..., 100)."""
-    from flexsat.sensors import Sensors, SensorSuite
+    from flexsat.hardware.sensors import Sensors, SensorSuite
 
     suite = SensorSuite(Sensors(star_tracker_rate_hz=2.5), dt=0.1)
     fixes = [k for k in range(1, 101) if suite.star_tracker(k, [0.0, 0.0, 0.0, 1.0]) is not None]
@@ -334,15 +334,15 @@ def test_the_star_tracker_flies_at_the_rate_the_file_names():
 def test_every_section_key_declares_a_physical_range_or_a_choice():
     """Each numeric key of the hardware, loop, maneuver and output sections has both bounds (a sign
     alone is not a range): declared once, with its unit, and listed by describe()."""
-    from flexsat.actuators import Actuators
-    from flexsat.disturbances import Disturbances
-    from flexsat.estimator import Estimator
-    from flexsat.maneuver import Slew
-    from flexsat.params import describe
-    from flexsat.plants import InitialState
-    from flexsat.scenario import OutputSpec
-    from flexsat.sensors import Sensors
-    from flexsat.simulator import ControlLoop, SimulationOptions
+    from flexsat.app.scenario import OutputSpec
+    from flexsat.common.params import describe
+    from flexsat.hardware.actuators import Actuators
+    from flexsat.hardware.disturbances import Disturbances
+    from flexsat.hardware.estimator import Estimator
+    from flexsat.hardware.sensors import Sensors
+    from flexsat.model.maneuver import Slew
+    from flexsat.sim.plants import InitialState
+    from flexsat.sim.simulator import ControlLoop, SimulationOptions
 
     exempt = {"attitude_deg", "axis", "angle_deg", "window", "rtol", "atol", "axes"}  # own checks, tested elsewhere
     for cls in (Actuators, Disturbances, Estimator, Slew, InitialState, OutputSpec, Sensors, ControlLoop,
@@ -375,7 +375,7 @@ def test_the_api_checks_argument_types_at_the_boundary():
         simulate(model, PD(), None, 1.0, actuators="wheels")
     with pytest.raises(ParameterError, match="controller = 'lqr': must be a controller"):
         simulate(model, "lqr", None, 1.0)
-    from flexsat.campaign import Campaign
+    from flexsat.app.campaign import Campaign
 
     with pytest.raises(ParameterError, match="scenario = 'x.toml': must be a Scenario"):
         Campaign("x.toml", 3, 0)
@@ -385,8 +385,8 @@ def test_sensors_without_an_mekf_are_refused_from_python():
     from flexsat.controllers.pd import RigidPD as PD
 
     from flexsat import Spacecraft, reduced_model, simulate, solve_global_modes
-    from flexsat.estimator import Estimator
-    from flexsat.sensors import Sensors
+    from flexsat.hardware.estimator import Estimator
+    from flexsat.hardware.sensors import Sensors
 
     model = reduced_model(solve_global_modes(Spacecraft.table2(), 4, 2), 2)
     with pytest.raises(ValueError, match="sensors = .*has no effect: only an MEKF reads the star tracker"):
@@ -419,7 +419,7 @@ def test_replay_refuses_a_recording_cut_anywhere(small_recording, fraction, tmp_
 def test_replay_accepts_the_whole_recording_and_it_ends_with_the_marker(small_recording, capsys):
     from rerun.chunk import RrdReader
 
-    from flexsat.telemetry import END_ENTITY
+    from flexsat.viz.telemetry import END_ENTITY
 
     chunks = list(RrdReader(str(small_recording)).stream().to_chunks())
     assert str(chunks[-1].entity_path).strip("/") == END_ENTITY  # logged last, after everything else
@@ -502,7 +502,7 @@ def test_an_unresolvable_left_panel_is_named_as_the_left_one(capsys):
 def test_an_atomic_write_that_fails_names_the_target(tmp_path):
     import errno
 
-    from flexsat.io import write_atomic
+    from flexsat.common.io import write_atomic
 
     def full(path):
         raise OSError(errno.ENOSPC, "No space left on device")
@@ -513,8 +513,8 @@ def test_an_atomic_write_that_fails_names_the_target(tmp_path):
 
 
 def test_a_rigid_model_with_an_explicit_integrator_and_a_long_run_is_estimated_not_crashed(tmp_path):
-    from flexsat.run import build_model, preflight_warnings
-    from flexsat.scenario import load_scenario
+    from flexsat.app.run import build_model, preflight_warnings
+    from flexsat.app.scenario import load_scenario
 
     path = tmp_path / "rigid.toml"
     path.write_text("[model]\nmt = 4\nnt = 2\nmodes = 0\n[simulation]\nintegrator = 'DOP853'\nt_final = 200000\n")
@@ -526,7 +526,7 @@ def test_a_rigid_model_with_an_explicit_integrator_and_a_long_run_is_estimated_n
 
 
 def test_an_integration_that_fails_names_the_file_and_the_keys_that_drive_the_state(tmp_path, capsys, monkeypatch):
-    import flexsat.run as run
+    import flexsat.app.run as run
 
     def diverges(*args, **kwargs):
         raise RuntimeError("integration failed near t = 0.3 s: the state is no longer finite")

@@ -10,7 +10,7 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from flexsat import ModelSpec, Spacecraft, load_scenario, run_scenario, solve_cantilever_modes, solve_global_modes
-from flexsat.cli import main
+from flexsat.cli.main import main
 
 REL = 1e-15
 

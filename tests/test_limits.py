@@ -1,4 +1,4 @@
-"""The model's limits are rules (``flexsat.params.LIMITS``), checked before any solve, each tested
+"""The model's limits are rules (``flexsat.common.params.LIMITS``), checked before any solve, each tested
 on both sides (issue: a fresh install that works today and next year)."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from flexsat import ModelSpec, Spacecraft, solve_cantilever_modes, solve_global_modes
-from flexsat.params import LIMITS, ParameterError, check_truncation, max_aspect_ratio
+from flexsat.common.params import LIMITS, ParameterError, check_truncation, max_aspect_ratio
 
 TABLE2 = Spacecraft.table2()
 
@@ -52,12 +52,12 @@ def test_aspect_ratio_inside_the_limit_is_resolved_to_1e_6_by_both_solvers(nt):
 
 @pytest.mark.parametrize("nt", [1, 2, 3, 7, 13])
 def test_aspect_ratio_beyond_the_limit_is_refused_before_any_solve(nt, monkeypatch):
-    import flexsat.modes
+    import flexsat.structure.modes
 
     def no_solve(*args, **kwargs):
         raise AssertionError("assembled a refused spacecraft")
 
-    monkeypatch.setattr(flexsat.modes, "system_matrices", no_solve)
+    monkeypatch.setattr(flexsat.structure.modes, "system_matrices", no_solve)
     with pytest.raises(ParameterError, match=r"^panel_length = .*aspect ratio L/2b = .* must be in"):
         solve_global_modes(_panel(1.01 * max_aspect_ratio(nt)), 11, nt)
     with pytest.raises(ParameterError, match="aspect ratio"):

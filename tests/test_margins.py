@@ -9,10 +9,10 @@ from flexsat.controllers.margins import closed_loop_matrix, loop_margins
 from scipy.optimize import brentq
 
 from flexsat import Spacecraft, solve_global_modes
-from flexsat.dynamics import zoh_matrices
-from flexsat.interface import ControlContext
-from flexsat.maneuver import Slew
-from flexsat.reduced import reduced_model
+from flexsat.dynamics.equations import zoh_matrices
+from flexsat.model.interface import ControlContext
+from flexsat.model.maneuver import Slew
+from flexsat.model.reduced import reduced_model
 
 INERTIA = np.diag([120.0, 250.0, 310.0])
 WN, ZETA = 0.3, 0.7
@@ -120,9 +120,9 @@ def test_the_runtime_law_is_its_linear_feedback(model4):
     same measurements, to rounding (no saturation)."""
     from flexsat.controllers.lqr import measurement_vector
 
-    from flexsat.interface import Measurement
-    from flexsat.maneuver import ReferenceSample
-    from flexsat.rotations import quat_from_rotvec
+    from flexsat.common.rotations import quat_from_rotvec
+    from flexsat.model.interface import Measurement
+    from flexsat.model.maneuver import ReferenceSample
 
     ctrl = _designed(model4, attitude_weight=1e3)
     ctrl.limit = np.full(3, 1e9)
@@ -177,9 +177,9 @@ def test_flexsat_margins_json_and_plot_and_the_summary(tmp_path, capsys):
     model that is not the truth), the PNG written; summary.json carries the same margins."""
     import json
 
-    from flexsat.cli import main
-    from flexsat.run import run_scenario
-    from flexsat.scenario import load_scenario
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import load_scenario
+    from flexsat.cli.main import main
 
     path = tmp_path / "s.toml"
     path.write_text('[model]\nmt = 7\nnt = 3\nmodes = 2\n[design]\nhub_inertia = 160.0\n'
@@ -210,7 +210,7 @@ def test_noise_free_lqg_flies_exactly_the_full_state_loop_on_its_own_linear_mode
     and the spacecraft at rest at the start, the estimation error starts at zero and obeys
     homogeneous dynamics: on the design model's own exact linear plant the LQG's torques are the
     full-state LQR's, to rounding, with and without delay."""
-    from flexsat.simulator import simulate
+    from flexsat.sim.simulator import simulate
 
     slew = Slew.from_degrees([0, 1, 0], 10.0, 40.0)
     for delay in (0, 2):

@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
-from flexsat.cli import main
+from flexsat.cli.main import main
 
 
 def _run(tmp_path, *args):

@@ -35,7 +35,7 @@ def _env() -> dict[str, str]:
 
 def test_a_users_own_controllers_module_does_not_shadow_flexsats(tmp_path):
     work = _hostile_folder(tmp_path / "work")
-    code = ("import sys; sys.path.insert(0, ''); from flexsat.cli import main; "
+    code = ("import sys; sys.path.insert(0, ''); from flexsat.cli.main import main; "
             "raise SystemExit(main(['simulate', 'slew_y_lqr', '--t-final', '3', '--method', 'linear', "
             "'--out', 'out']))")
     proc = subprocess.run([sys.executable, "-c", code], cwd=work, env=_env(), capture_output=True, text=True)
@@ -56,8 +56,8 @@ def test_controllers_import_as_flexsat_controllers():
 
 
 def test_shipped_scenarios_are_listed_with_their_descriptions(capsys):
-    from flexsat.cli import main
-    from flexsat.scenario import load_scenario, shipped_scenarios
+    from flexsat.app.scenario import load_scenario, shipped_scenarios
+    from flexsat.cli.main import main
 
     shipped = shipped_scenarios()
     assert set(shipped) == {p.stem for p in (ROOT / "scenarios").glob("*.toml")}
@@ -72,7 +72,7 @@ def test_shipped_scenarios_are_listed_with_their_descriptions(capsys):
 
 
 def test_a_shipped_scenario_loads_by_name_and_a_local_file_wins(tmp_path, monkeypatch):
-    from flexsat.scenario import ScenarioError, load_scenario
+    from flexsat.app.scenario import ScenarioError, load_scenario
 
     assert load_scenario("slew_y_wheels").actuators.type == "reaction_wheels"
     assert load_scenario("slew_y_wheels.toml").name == "slew_y_wheels"

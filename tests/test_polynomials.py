@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.polynomial import legendre
 
-from flexsat.polynomials import length_polynomials, width_polynomials
+from flexsat.structure.polynomials import length_polynomials, width_polynomials
 
 
 @pytest.mark.parametrize("make,scale", [(length_polynomials, 8.0), (width_polynomials, 1.0),

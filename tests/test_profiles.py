@@ -10,13 +10,13 @@ import math
 import numpy as np
 import pytest
 
-from flexsat.cli import main
-from flexsat.maneuver import Slew
-from flexsat.modes import solve_global_modes
-from flexsat.params import ParameterError
-from flexsat.reduced import reduced_model
-from flexsat.scenario import ScenarioError, load_scenario
-from flexsat.spacecraft import Spacecraft
+from flexsat.app.scenario import ScenarioError, load_scenario
+from flexsat.cli.main import main
+from flexsat.common.params import ParameterError
+from flexsat.model.maneuver import Slew
+from flexsat.model.reduced import reduced_model
+from flexsat.structure.modes import solve_global_modes
+from flexsat.structure.spacecraft import Spacecraft
 
 SMALL = "[model]\nmt = 7\nnt = 3\nmodes = 4\n[simulation]\nt_final = {t}\nmethod = 'linear'\n"
 

@@ -21,7 +21,7 @@ def test_readme_block_runs_as_printed(code, monkeypatch):
 
 def test_readme_comparison_table_matches_a_real_run(tmp_path, capsys):
     """The pasted `flexsat compare scenarios/slew_x_20m_*.toml` table is what the command prints."""
-    from flexsat.cli import main
+    from flexsat.cli.main import main
 
     text = (ROOT / "README.md").read_text()
     block = text[text.index("$ flexsat compare scenarios/slew_x_20m_*.toml"):]

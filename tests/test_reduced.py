@@ -5,9 +5,9 @@ import pytest
 import scipy.linalg
 
 from flexsat import solve_global_modes
-from flexsat.dynamics import zoh_matrices
-from flexsat.modal_identities import modal_identities, select_by_inertia_fraction
-from flexsat.reduced import reduced_model
+from flexsat.dynamics.equations import zoh_matrices
+from flexsat.model.reduced import reduced_model
+from flexsat.structure.modal_identities import modal_identities, select_by_inertia_fraction
 
 
 @pytest.fixture(scope="module")

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from flexsat import Hub, Slew, Spacecraft, solve_global_modes
-from flexsat.cli import main
-from flexsat.scenario import ScenarioError, load_scenario
+from flexsat.app.scenario import ScenarioError, load_scenario
+from flexsat.cli.main import main
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -189,7 +189,7 @@ def test_a_full_disk_leaves_the_previous_sweep_whole(tmp_path, capsys, monkeypat
     def no_space(*a, **k):
         raise OSError(errno.ENOSPC, "No space left on device", str(k.get("path", a[1] if len(a) > 1 else "")))
 
-    monkeypatch.setattr("flexsat.plots.plot_sweep", no_space)
+    monkeypatch.setattr("flexsat.viz.plots.plot_sweep", no_space)
     assert main([a if a != "5" else "6" for a in args]) == 2
     assert "No space left on device" in _one_line_error(capsys)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before

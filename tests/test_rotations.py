@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from flexsat.rotations import (
+from flexsat.common.rotations import (
     cross3,
     error_rotvec,
     quat_conjugate,

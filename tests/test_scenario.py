@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsat.cli import main
-from flexsat.run import run_scenario
-from flexsat.scenario import ScenarioError, default_scenario, load_scenario, replace_section
+from flexsat.app.run import run_scenario
+from flexsat.app.scenario import ScenarioError, default_scenario, load_scenario, replace_section
+from flexsat.cli.main import main
 
 from .conftest import SCENARIOS
 
@@ -16,8 +16,8 @@ README = (Path(__file__).parent.parent / "README.md").read_text()
 
 
 def test_readme_lists_every_declared_controller_key():
-    from flexsat.controller_types import CONTROLLERS
-    from flexsat.params import describe
+    from flexsat.app.controller_types import CONTROLLERS
+    from flexsat.common.params import describe
 
     for name, cls in CONTROLLERS.items():
         assert f"| `{name}` |" in README
@@ -26,7 +26,7 @@ def test_readme_lists_every_declared_controller_key():
 
 
 def test_every_controller_type_ships_a_scenario_the_readme_names():
-    from flexsat.controller_types import CONTROLLERS
+    from flexsat.app.controller_types import CONTROLLERS
 
     types = {load_scenario(p).controller.type for p in SCENARIOS}
     assert types == set(CONTROLLERS)

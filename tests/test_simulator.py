@@ -7,11 +7,11 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from flexsat import solve_global_modes
-from flexsat.dynamics import NonlinearDynamics, bortz_rate
-from flexsat.io import write_atomic
-from flexsat.maneuver import Slew
-from flexsat.reduced import reduced_model
-from flexsat.simulator import InitialState, simulate
+from flexsat.common.io import write_atomic
+from flexsat.dynamics.equations import NonlinearDynamics, bortz_rate
+from flexsat.model.maneuver import Slew
+from flexsat.model.reduced import reduced_model
+from flexsat.sim.simulator import InitialState, simulate
 
 from .conftest import ZeroTorque
 

@@ -5,9 +5,9 @@ import pytest
 from flexsat.controllers.open_loop import OpenLoop
 
 from flexsat import InitialState, Slew, reduced_model, simulate, solve_global_modes
-from flexsat.dynamics import NonlinearDynamics
-from flexsat.interface import ControlOutput
-from flexsat.stepper import IntervalStepper, _compiler, substeps_for
+from flexsat.dynamics.equations import NonlinearDynamics
+from flexsat.dynamics.stepper import IntervalStepper, _compiler, substeps_for
+from flexsat.model.interface import ControlOutput
 
 
 @pytest.fixture(scope="module")

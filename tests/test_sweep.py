@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from flexsat.convergence import convergence_study
-from flexsat.sweep import cube_hub_mass, sweep
+from flexsat.structure.convergence import convergence_study
+from flexsat.structure.sweep import cube_hub_mass, sweep
 
 
 def test_cube_hub_of_table2():

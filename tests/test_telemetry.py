@@ -9,11 +9,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from flexsat import Spacecraft
-from flexsat.cli import main
-from flexsat.cli_sim import viewer_command
-from flexsat.modes import solve_global_modes
-from flexsat.scenario import load_scenario
-from flexsat.telemetry import panel_grid
+from flexsat.app.scenario import load_scenario
+from flexsat.cli.main import main
+from flexsat.cli.simulate import viewer_command
+from flexsat.structure.modes import solve_global_modes
+from flexsat.viz.telemetry import panel_grid
 
 rerun_chunk = pytest.importorskip("rerun.chunk")
 

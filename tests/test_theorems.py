@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexsat import Spacecraft, solve_cantilever_modes, solve_global_modes
-from flexsat.assembly import system_matrices
+from flexsat.structure.assembly import system_matrices
 
 
 def test_mass_matrix_symmetric_positive_definite(table2):

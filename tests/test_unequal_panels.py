@@ -5,11 +5,11 @@ import pytest
 from flexsat.controllers.lqr import LQR
 
 from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_cantilever_modes, solve_global_modes
-from flexsat.assembly import system_matrices
-from flexsat.cli import main
-from flexsat.plants import InitialState
-from flexsat.rotations import quat_to_matrix
-from flexsat.spacecraft import Panel
+from flexsat.cli.main import main
+from flexsat.common.rotations import quat_to_matrix
+from flexsat.sim.plants import InitialState
+from flexsat.structure.assembly import system_matrices
+from flexsat.structure.spacecraft import Panel
 
 from .conftest import ZeroTorque, read_table
 
@@ -129,8 +129,8 @@ def test_cli_modes_for_unequal_panels_and_a_single_wing(capsys):
 
 
 def test_scenario_and_sweep_take_the_left_panel(tmp_path, capsys):
-    from flexsat.run import run_scenario
-    from flexsat.scenario import ScenarioError, scenario_from_dict
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import ScenarioError, scenario_from_dict
 
     sc = scenario_from_dict({"spacecraft": {"panels": "right"}, "model": {"mt": 7, "nt": 3, "modes": 4},
                              "simulation": {"t_final": 2.0, "method": "linear"}})

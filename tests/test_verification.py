@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from scipy.stats import binom
 
-from flexsat.campaign import Campaign, clopper_pearson_lower, success_runs, verification
-from flexsat.cli import main
-from flexsat.dispersions import draw_inertia_tensor, tilt_axis
-from flexsat.rotations import error_rotvec, quat_from_rotvec
-from flexsat.scenario import ScenarioError, load_scenario
-from flexsat.sensors import Sensors, SensorSuite
+from flexsat.app.campaign import Campaign, clopper_pearson_lower, success_runs, verification
+from flexsat.app.dispersions import draw_inertia_tensor, tilt_axis
+from flexsat.app.scenario import ScenarioError, load_scenario
+from flexsat.cli.main import main
+from flexsat.common.rotations import error_rotvec, quat_from_rotvec
+from flexsat.hardware.sensors import Sensors, SensorSuite
 
 SMALL = """
 [model]
@@ -294,10 +294,10 @@ def test_hub_products_of_inertia_enter_the_rigid_block_and_vanishing_products_gi
     """M_rr's rotation block is the hub tensor plus the panels' (diagonal) moments; the condensed
     attitude inertia is the inertia about the centre of mass (parallel axes); products -> 0 give the
     symmetric spacecraft's frequencies (solved whole instead of by symmetry blocks)."""
-    from flexsat.assembly import system_matrices
-    from flexsat.modes import solve_global_modes
-    from flexsat.reduced import reduced_model
-    from flexsat.spacecraft import Spacecraft
+    from flexsat.model.reduced import reduced_model
+    from flexsat.structure.assembly import system_matrices
+    from flexsat.structure.modes import solve_global_modes
+    from flexsat.structure.spacecraft import Spacecraft
 
     base = Spacecraft.table2()
     sc = base.replace(hub_products_of_inertia=[3.0, -2.0, 1.0])

@@ -7,13 +7,13 @@ import pytest
 from flexsat.controllers.lqr import LQR
 
 from flexsat import Spacecraft, solve_global_modes
-from flexsat.actuators import RPM, Actuators, ReactionWheels, minimum_norm, null_space
-from flexsat.interface import ControlOutput
-from flexsat.maneuver import Slew
-from flexsat.reduced import reduced_model
-from flexsat.run import preflight_warnings
-from flexsat.scenario import scenario_from_dict
-from flexsat.simulator import InitialState, simulate
+from flexsat.app.run import preflight_warnings
+from flexsat.app.scenario import scenario_from_dict
+from flexsat.hardware.actuators import RPM, Actuators, ReactionWheels, minimum_norm, null_space
+from flexsat.model.interface import ControlOutput
+from flexsat.model.maneuver import Slew
+from flexsat.model.reduced import reduced_model
+from flexsat.sim.simulator import InitialState, simulate
 
 from .conftest import ZeroTorque
 
@@ -84,7 +84,7 @@ def _wheel_scenario(**actuators):
 def test_a_slew_through_zero_wheel_speed_with_coulomb_friction_is_a_warning():
     """From rest every wheel must pass zero to carry the 30 deg slew's momentum (I_y omega_max = 19.5 N m s,
     2276 rpm on the most loaded wheel); biased to 3000 rpm none does."""
-    from flexsat.run import build_model
+    from flexsat.app.run import build_model
 
     scenario = _wheel_scenario()
     model = build_model(scenario)[1]

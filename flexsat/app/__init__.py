@@ -1,0 +1,1 @@
+"""The application layer: scenarios, runs, requirements, robustness and campaigns."""

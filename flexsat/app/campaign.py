@@ -1,0 +1,264 @@
+"""Monte Carlo campaigns: dispersed runs of one scenario, reproducible run by run (application layer).
+
+Run k of a campaign of N runs with seed S draws its dispersed values (in ``[dispersions]`` order)
+and its sensor-noise seeds (the LQR Kalman variant's ``noise_seed``; with the MEKF, ``[sensors] seed``)
+from ``numpy.random.SeedSequence(S).spawn(N)[k]``, so its result depends
+on neither the number of workers, nor the order runs finish in, nor the scheduler. The controller
+designs on the nominal (undispersed) model unless ``[design]`` says otherwise; the plant is the
+dispersed truth. A run whose draw is invalid or whose integration fails is a row with status
+``failed`` and its error; the campaign goes on.
+
+>>> from flexsat.app.campaign import Campaign
+>>> from flexsat import default_scenario
+>>> campaign = Campaign(default_scenario(), runs=4, seed=1)
+>>> campaign.draw(2) == campaign.draw(2)
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..common.params import require
+from .dispersions import apply
+from .requirements import summary_metrics
+from .scenario import DesignSpec, Scenario
+
+__all__ = ["Campaign", "metric_columns", "statistics", "clopper_pearson_lower", "success_runs", "verification"]
+
+#: The metrics a campaign summarises and plots first.
+MAIN_METRICS = ("settling_time_s", "max_tracking_error_deg", "final_pointing_error_deg", "residual_tip_amplitude_m",
+                "max_torque_nm")
+
+
+def metric_columns(scenario: Scenario) -> tuple[str, ...]:
+    """The metric columns of ``runs.csv`` for this scenario's controller and hardware.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+    return summary_metrics(scenario)
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """N dispersed runs of a nominal scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The nominal scenario, with its ``[dispersions]``.
+    runs : int
+        N, >= 1.
+    seed : int
+        S, >= 0.
+    """
+
+    scenario: Scenario
+    runs: int
+    seed: int
+
+    def __post_init__(self) -> None:
+        require("scenario", self.scenario, Scenario)
+        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
+            raise ValueError(f"runs = {self.runs!r}: must be an integer >= 1")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed = {self.seed!r}: must be an integer >= 0")
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """``runs.csv``'s header: run, status, error, the dispersed columns, the metrics, then per
+        requirement its value ``req_<name>`` and ``pass_<name>`` (1 or 0)."""
+        reqs = self.scenario.requirements.names
+        return ("run", "status", "error", *self.scenario.dispersions.columns, *metric_columns(self.scenario),
+                *(f"req_{n}" for n in reqs), *(f"pass_{n}" for n in reqs))
+
+    def fingerprint(self) -> dict[str, Any]:
+        """What identifies the campaign (a folder made from another is not resumed)."""
+        return {"scenario": {k: v for k, v in self.scenario.to_dict().items() if k != "source"},
+                "runs": self.runs, "seed": self.seed}
+
+    def _child(self, k: int) -> np.random.SeedSequence:
+        if not 0 <= k < self.runs:
+            raise ValueError(f"run = {k!r}: must be in 0..{self.runs - 1}")
+        # = SeedSequence(seed).spawn(runs)[k], without spawning the other runs' children
+        return np.random.SeedSequence(self.seed, spawn_key=(k,))
+
+    def draw(self, k: int) -> dict[str, float]:
+        """Run k's dispersed values, ``"section.key"`` -> value.
+
+        Parameters
+        ----------
+        k : int
+            0-based run number.
+        """
+        rng = np.random.default_rng(self._child(k))
+        return self.scenario.dispersions.draw(rng, self.scenario)
+
+    def scenario_for(self, k: int) -> Scenario:
+        """Run k's scenario: the nominal one with its draws put in, designing on the nominal model.
+
+        Parameters
+        ----------
+        k : int
+            0-based run number.
+        """
+        nominal = self.scenario
+        truth = apply(nominal, self.draw(k))
+        design = nominal.design or DesignSpec(nominal.spacecraft, nominal.model)
+        params = truth.controller.params
+        if getattr(params, "noise_seed", None) is not None:  # each run its own sensor noise
+            seed = int(self._child(k).generate_state(1)[0])
+            truth = dataclasses.replace(truth, controller=dataclasses.replace(
+                truth.controller, params=dataclasses.replace(params, noise_seed=seed)))
+        if truth.estimator.type == "mekf":  # each run its own star tracker and gyro noise
+            seed = int(self._child(k).generate_state(2)[1])
+            truth = dataclasses.replace(truth, sensors=dataclasses.replace(truth.sensors, seed=seed))
+        if truth.simulation.compile == "auto":  # one compiled stepper serves every dispersed truth
+            truth = dataclasses.replace(truth, simulation=dataclasses.replace(truth.simulation, compile="always"))
+        return dataclasses.replace(truth, design=design, name=f"{nominal.name}_run{k}")
+
+    def row(self, k: int) -> dict[str, Any]:
+        """Run k as one ``runs.csv`` row (status ``failed`` with the error if it cannot run).
+
+        Parameters
+        ----------
+        k : int
+            0-based run number.
+        """
+        from threadpoolctl import threadpool_limits
+
+        from .run import run_scenario
+
+        row: dict[str, Any] = {"run": k, "status": "ok", "error": ""}
+        try:
+            row.update(self.scenario.dispersions.flat(self.draw(k)))
+            with threadpool_limits(limits=1, user_api="blas"):  # one BLAS thread per worker process
+                run = run_scenario(self.scenario_for(k))
+            metrics = run.metrics.to_dict()
+            values = {name: metrics.get(name) for name in metric_columns(self.scenario)}
+            bad = [n for n, v in values.items() if isinstance(v, float) and not np.isfinite(v)]
+            if bad:
+                raise ArithmeticError(f"metric {bad[0]} = {values[bad[0]]}: not a finite number")
+            row.update(values)
+            for judged in run.requirements:
+                row[f"req_{judged['name']}"] = judged["value"]
+                row[f"pass_{judged['name']}"] = int(judged["pass"])
+        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            row.update(status="failed", error=" ".join(str(exc).split())[:300])
+        return row
+
+
+def statistics(rows: list[dict[str, Any]], columns: tuple[str, ...]) -> dict[str, dict[str, float | None]]:
+    """Per metric over the ``ok`` rows: count, mean, p5, p50, p95, p99, max (None-valued runs left out).
+
+    Parameters
+    ----------
+    rows : list of dict
+    columns : tuple of str
+        The metric columns.
+    """
+    out = {}
+    for name in columns:
+        values = np.array([r[name] for r in rows if r["status"] == "ok" and r.get(name) is not None], dtype=float)
+        if values.size == 0:
+            out[name] = {"count": 0}
+            continue
+        p5, p50, p95, p99 = np.percentile(values, [5, 50, 95, 99])
+        out[name] = {"count": int(values.size), "mean": float(values.mean()), "p5": float(p5), "p50": float(p50),
+                     "p95": float(p95), "p99": float(p99), "max": float(values.max())}
+    return out
+
+
+def clopper_pearson_lower(passed: int, runs: int, confidence: float) -> float:
+    """One-sided Clopper–Pearson lower confidence bound on a success probability p from ``passed``
+    successes in ``runs`` Bernoulli trials: the p_L with P(X >= passed | p_L) = 1 - C, i.e. the
+    1 - C quantile of Beta(passed, runs - passed + 1) (0 when passed = 0; (1 - C)^(1/n) when every
+    run passed).
+
+    Parameters
+    ----------
+    passed : int
+        Successes, 0 <= passed <= runs.
+    runs : int
+        Trials, >= 1.
+    confidence : float
+        C, in (0, 1).
+
+    >>> round(clopper_pearson_lower(200, 200, 0.95), 5)
+    0.98513
+    """
+    from scipy.stats import beta
+
+    if not 0 <= passed <= runs or runs < 1:
+        raise ValueError(f"passed = {passed!r}, runs = {runs!r}: need 0 <= passed <= runs, runs >= 1")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence = {confidence!r}: must be in (0, 1)")
+    if passed == 0:
+        return 0.0
+    if passed == runs:
+        return float((1.0 - confidence) ** (1.0 / runs))
+    return float(beta.ppf(1.0 - confidence, passed, runs - passed + 1))
+
+
+def success_runs(reliability: float, confidence: float) -> int:
+    """Zero-failure runs that demonstrate ``reliability`` R at ``confidence`` C (the success-run
+    theorem): the least n with R^n <= 1 - C, n = ceil(ln(1 - C) / ln R).
+
+    Parameters
+    ----------
+    reliability, confidence : float
+        R and C, each in (0, 1).
+
+    >>> success_runs(0.99, 0.95)
+    299
+    """
+    for name, value in (("reliability", reliability), ("confidence", confidence)):
+        if not 0.0 < value < 1.0:
+            raise ValueError(f"{name} = {value!r}: must be in (0, 1)")
+    n = math.log(1.0 - confidence) / math.log(reliability)
+    return int(math.ceil(n - 1e-9))
+
+
+def verification(rows: list[dict[str, Any]], names: tuple[str, ...], confidence: float,
+                 reliability: float) -> dict[str, dict[str, Any]]:
+    """Per requirement over every run (a failed run counts as not passing): ``passed``, ``runs``,
+    ``fraction``, ``lower_bound`` (one-sided Clopper–Pearson at ``confidence``), ``confidence``,
+    ``reliability``, ``runs_needed`` (zero-failure runs for ``reliability`` at ``confidence``),
+    ``demonstrated`` (lower_bound >= reliability).
+
+    Parameters
+    ----------
+    rows : list of dict
+        ``runs.csv`` rows.
+    names : tuple of str
+        The requirement names.
+    confidence, reliability : float
+    """
+    out = {}
+    needed = success_runs(reliability, confidence)
+    for name in names:
+        passed = sum(1 for r in rows if r["status"] == "ok" and r.get(f"pass_{name}") == 1)
+        runs = len(rows)
+        lower = clopper_pearson_lower(passed, runs, confidence) if runs else 0.0
+        out[name] = {"passed": passed, "runs": runs, "fraction": passed / runs if runs else None,
+                     "lower_bound": lower, "confidence": confidence, "reliability": reliability,
+                     "runs_needed": needed, "demonstrated": lower >= reliability}
+    return out
+
+
+def run_row(campaign: Campaign, k: int) -> dict[str, Any]:
+    """``campaign.row(k)``: the task a Dask worker runs.
+
+    Parameters
+    ----------
+    campaign : Campaign
+    k : int
+    """
+    return campaign.row(k)

@@ -1,0 +1,472 @@
+"""Run a scenario end to end: modes, reduced model, controller, simulation, metrics (application layer)."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..common.params import ParameterError, field_names, require
+from ..model.reduced import ReducedModel
+from ..sim.result import Metrics, SimulationResult
+from ..sim.simulator import EXPLICIT, MAX_EXPLICIT_SECONDS, explicit_seconds, simulate
+from ..structure.modes import GlobalModes
+from .requirements import evaluate
+from .scenario import Scenario, ScenarioError
+
+#: A run estimated to take longer than this gets a warning with the estimate, s.
+SLOW_RUN_SECONDS = 60.0
+
+__all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins"]
+
+
+def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
+    """What the run cannot meet, known before it starts: the rigid torque the reference needs
+    (Euler's equation with the whole spacecraft's inertia about its centre of mass) against the
+    limit and the wheels' torque, the slew's momentum against the wheels' capacity, and a run
+    estimated to take longer than a minute.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    model : ReducedModel
+    """
+    out = []
+    loop, sim = scenario.controller.loop, scenario.simulation
+    if sim.method == "nonlinear" and sim.integrator in EXPLICIT:
+        cost = explicit_seconds(model, loop.dt, int(round(scenario.t_final / loop.dt)))
+        if SLOW_RUN_SECONDS < cost <= MAX_EXPLICIT_SECONDS:  # beyond, simulate refuses it as stiff
+            top = model.omega.max(initial=0.0) / (2 * np.pi)  # a rigid model (modes = 0) has none
+            out.append(f"the nonlinear run is estimated at {cost / 60:.3g} min with {sim.integrator} (highest kept "
+                       f"mode {top:.3g} Hz sets its step); integrator = 'Radau' or method = 'linear' is faster for a "
+                       "stiff model")
+    if scenario.actuators.array_drive_rate_deg_s and sim.method == "nonlinear" and sim.integrator == "exp-rk4":
+        out.append("turning arrays (array_drive_rate_deg_s) run in solve_ivp with DOP853: the exp-rk4 stepper "
+                   "has no drive terms (set integrator = 'DOP853' to say so)")
+    wheels = scenario.actuators.wheels
+    slew = scenario.maneuver
+    if slew is None:
+        return out
+    inertia = model.attitude_matrices()[0][:3, :3]
+    if slew.profile == "step":
+        return out  # a step asks for no reference torque: the controller regulates to the target
+    peak = _peak_torque(slew, inertia)
+    limit = scenario.controller.loop.torque_limit
+    over = [i for i in range(3) if peak[i] > limit[i]]
+    if over:
+        shortest = shortest_feasible(slew, inertia, limit)
+        out += [f"peak reference torque {peak[i]:.3g} N m about {'xyz'[i]} exceeds the {limit[i]:.3g} N m limit: "
+                f"the {slew.duration:g} s {slew.profile} slew cannot be followed" for i in over]
+        out[-1] += f"; {_feasible_text(slew, shortest)} (or raise torque_limit)"
+    if wheels is not None:
+        torque, momentum = wheels.authority()
+        t = _grid(slew)
+        need = np.abs(slew.references(t)[1] @ inertia.T).max(axis=0)  # I omega_ref, N m s
+        over = [i for i in range(3) if peak[i] > torque[i]]
+        out += [f"peak reference torque {peak[i]:.3g} N m about {'xyz'[i]} exceeds the wheels' {torque[i]:.3g} N m "
+                f"about that axis (max_torque {wheels.max_torque:g} N m per wheel)" for i in over]
+        if over:
+            out[-1] += f"; {_feasible_text(slew, shortest_feasible(slew, inertia, torque))}"
+        out += [f"the slew's peak momentum {need[i]:.3g} N m s about {axis} exceeds the wheels' {momentum[i]:.3g} "
+                f"N m s about that axis (max_speed_rpm {scenario.actuators.max_speed_rpm:g})"
+                for i, axis in enumerate("xyz") if need[i] > momentum[i]]
+        out += wheel_zero_warnings(scenario, inertia, t)
+    return out
+
+
+def _grid(slew) -> np.ndarray:
+    if slew.profile == "table":
+        return np.union1d(np.linspace(0.0, slew.duration, 2001), slew._samples[0])
+    return np.linspace(0.0, slew.duration, 2001)
+
+
+def _peak_torque(slew, inertia: np.ndarray) -> np.ndarray:
+    """max over the slew of |I alpha_ref + omega_ref x I omega_ref| per axis, N m."""
+    return np.abs(slew.required_torque(inertia, _grid(slew))).max(axis=0)
+
+
+def shortest_feasible(slew, inertia: np.ndarray, limit: np.ndarray) -> float | None:
+    """The shortest duration of the same profile whose rigid reference torque stays within ``limit``, s.
+
+    Quintic: both terms of Euler's equation scale as 1 / T^2, so T* = T sqrt(max_i peak_i / limit_i)
+    exactly. Bang-coast-bang: the largest acceleration limit within ``limit`` (bisection, to 1e-6
+    relative) at the given rate limit, and its duration. A table or a step: None (not rescalable).
+
+    Parameters
+    ----------
+    slew : Slew
+    inertia : ndarray, shape (3, 3)
+        kg m^2.
+    limit : ndarray, shape (3,)
+        N m per axis.
+    """
+    limit = np.asarray(limit, dtype=float)
+    if slew.profile == "quintic":
+        return float(slew.duration * np.sqrt(np.max(_peak_torque(slew, inertia) / limit)))
+    if slew.profile != "bang-coast-bang":
+        return None
+    lo, hi = 0.0, slew.max_accel_deg_s2
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        trial = dataclasses.replace(slew, max_accel_deg_s2=mid)
+        lo, hi = (mid, hi) if np.all(_peak_torque(trial, inertia) <= limit) else (lo, mid)
+        if hi - lo <= 1e-6 * hi:
+            break
+    return dataclasses.replace(slew, max_accel_deg_s2=lo).duration if lo > 0 else None
+
+
+def _feasible_text(slew, shortest: float | None) -> str:
+    if shortest is None:
+        return "no shorter or longer table fits: slow the table down"
+    if slew.profile == "bang-coast-bang":
+        return (f"the shortest feasible bang-coast-bang slew at {slew.max_rate_deg_s:g} deg/s takes {shortest:.4g} s "
+                "(lower max_accel_deg_s2)")
+    return f"the shortest feasible quintic slew takes {shortest:.4g} s (lengthen duration to it)"
+
+
+def predicted_wheel_speeds(wheels, inertia: np.ndarray, rate: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """The wheel speeds (rad/s) that carry the reference's body momentum: with the whole system's
+    momentum zero from rest, I omega_ref = -J A (Omega - Omega_0), the minimum-norm Omega - Omega_0 =
+    -A^+ I omega_ref / J, shape (n_times, n_w).
+
+    Parameters
+    ----------
+    wheels : ReactionWheels
+    inertia : ndarray, shape (3, 3)
+        kg m^2.
+    rate : ndarray, shape (n_times, 3)
+        Reference body rates, rad/s.
+    start : ndarray, shape (n_w,)
+        Omega_0, rad/s.
+    """
+    return start + (-(rate @ inertia.T) @ np.linalg.pinv(wheels.axes).T) / wheels.inertia
+
+
+def wheel_zero_warnings(scenario: Scenario, inertia: np.ndarray, t: np.ndarray) -> list[str]:
+    """With Coulomb friction on: the wheels the slew would drive through zero speed (where the
+    friction torque flips sign), from :func:`predicted_wheel_speeds`, starting at the initial speeds
+    (their null-space part at the bias target when ``wheel_speed_bias_rpm`` is set).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    inertia : ndarray, shape (3, 3)
+    t : ndarray
+        Times over the slew, s.
+    """
+    from ..hardware.actuators import null_space, zero_crossings
+
+    wheels = scenario.actuators.wheels
+    if wheels is None or wheels.coulomb <= 0.0 or scenario.maneuver is None:
+        return []
+    start = scenario.initial.wheel_speed(wheels.count)
+    if wheels.bias_speed is not None:
+        n = null_space(wheels.axes)
+        start = start - n @ (n.T @ start) + wheels.bias_target
+    speed = predicted_wheel_speeds(wheels, inertia, scenario.maneuver.references(t)[1], start)
+    out = []
+    for i in zero_crossings(speed):
+        k = int(np.flatnonzero((np.sign(speed[:-1, i]) != np.sign(speed[1:, i])) | (np.abs(speed[:-1, i]) < 1e-9))[0])
+        out.append(f"the slew drives wheel {i + 1} through zero speed (near t = {t[k]:.3g} s) with coulomb_friction "
+                   f"{wheels.coulomb:g} N m on: set [actuators] wheel_speed_bias_rpm (or initial wheel speeds) to "
+                   "keep it away from zero")
+    return out
+
+
+def modal_feedback_warnings(scenario: Scenario, design: ReducedModel | None, model: ReducedModel) -> list[str]:
+    """With ``modal_feedback = "truth"`` on a design model that is not the truth: the design modes
+    whose shape match in the truth (:func:`flexsat.model.reduced.match_modes`) has MAC below 0.9.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    design : ReducedModel or None
+        The controller's model (None: the truth itself).
+    model : ReducedModel
+        The truth.
+    """
+    from ..model.reduced import MAC_MATCH, match_modes
+
+    params = scenario.controller.params
+    if design is None or getattr(params, "modal_feedback", None) != "truth":
+        return []
+    match = match_modes(design, model)
+    poor = [f"{lab} (MAC {mac:.2f})" for lab, mac, i in zip(match.labels, match.mac, match.index, strict=True)
+            if 0 <= i and mac < MAC_MATCH]
+    if not poor:
+        return []
+    return [f"modal_feedback = 'truth': design mode(s) {', '.join(poor)} match the truth's shapes below MAC 0.9: "
+            "the gain acts on the wrong motion there; modal_feedback = 'kalman' estimates them instead"]
+
+
+def run_warnings(scenario: Scenario, result: SimulationResult, metrics: Metrics) -> list[str]:
+    """What the run did not meet: settling, MPC solve-time overruns, fallbacks, active tip bounds.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    result : SimulationResult
+    metrics : Metrics
+    """
+    out = []
+    dt = 1.0 / scenario.controller.loop.rate_hz
+    extra = metrics.extra
+    tol = metrics.pointing_tolerance_deg
+    if scenario.maneuver is not None and metrics.settling_time_s is None and result.t[-1] >= result.maneuver_end:
+        out.append(f"pointing never settled within {tol:g} deg in the {result.t[-1]:g} s run "
+                   f"(final pointing error {metrics.final_pointing_error_deg:.3g} deg)")
+    if extra.get("solve_overruns"):
+        out.append(f"MPC solve time exceeded the {dt:g} s control period at {extra['solve_overruns']} steps "
+                   f"(max {1e3 * extra['solve_time_max_s']:.3g} ms)")
+    if extra.get("peak_wheel_speed_fraction", 0.0) >= 0.999:
+        out.append(f"a reaction wheel reached its {scenario.actuators.max_speed_rpm:g} rpm limit: it delivered no "
+                   "more torque in that direction")
+    wheels = scenario.actuators.wheels
+    if wheels is not None and wheels.coulomb > 0.0 and result.wheel_speed is not None:
+        from ..hardware.actuators import zero_crossings
+
+        for i in zero_crossings(result.wheel_speed):
+            out.append(f"wheel {i + 1} crossed zero speed during the run with coulomb_friction {wheels.coulomb:g} N m "
+                       "on (the friction torque flips sign there)")
+    if extra.get("fallback_steps"):
+        out.append(f"MPC fell back to saturated LQR at {extra['fallback_steps']} steps (QP not solved)")
+    if extra.get("tip_bound_active_steps"):
+        end = int(np.searchsorted(result.t, result.maneuver_end - 1e-9))
+        lag = float(np.rad2deg(np.linalg.norm(result.attitude_error[min(end, result.t.size - 1)])))
+        out.append(f"tip bound {1e3 * scenario.controller.params.tip_bound:g} mm active at "
+                   f"{extra['tip_bound_active_steps']} steps; attitude lags the reference by {lag:.3g} deg at "
+                   f"the maneuver end, residual tip {1e3 * (metrics.residual_tip_amplitude_m or 0):.3g} mm")
+    return out
+
+
+@dataclass(frozen=True)
+class RunOutput:
+    """Everything one run made.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    modes : GlobalModes
+    model : ReducedModel
+    controller : object
+        The controller after the run (its design is inspectable).
+    result : SimulationResult
+    metrics : Metrics
+    warnings : tuple of str
+        What the run could not meet (each printed as a ``warning:`` line by the CLI).
+    requirements : tuple of dict
+        Each ``[[requirements]]`` entry judged on the run (:func:`flexsat.app.requirements.evaluate`).
+    """
+
+    scenario: Scenario
+    modes: GlobalModes
+    model: ReducedModel
+    controller: object
+    result: SimulationResult
+    metrics: Metrics
+    warnings: tuple[str, ...] = ()
+    requirements: tuple[dict, ...] = ()
+
+    def margins(self) -> dict:
+        """The loop margins of the controller on its design model and the truth
+        (:func:`flexsat.controllers.margins.design_and_truth_margins`)."""
+        from ..controllers.margins import design_and_truth_margins
+
+        design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
+        loop = self.scenario.controller.loop
+        return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps)
+
+    def summary(self) -> dict:
+        """``summary.json``: the resolved scenario, the model and the metrics."""
+        return {
+            "scenario": self.scenario.to_dict(),
+            "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
+                      "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
+                      "states": self.model.n_states},
+            "design_model": _design_info(self.scenario),
+            "controller_design": {**self.controller.design_summary(), "margins": self.margins()},
+            "metrics": self.metrics.to_dict(),
+            "requirements": [dict(r) for r in self.requirements],
+            "warnings": list(self.warnings),
+        }
+
+
+@functools.lru_cache(maxsize=16)
+def _built(spacecraft, spec) -> tuple[GlobalModes, ReducedModel]:
+    """Memoised per process: a campaign builds each distinct model once per worker."""
+    return spec.build(spacecraft)
+
+
+def _design_info(scenario: Scenario) -> dict | None:
+    if scenario.design is None:
+        return None
+    _, model = build_model(scenario, design=True)
+    return {"overrides": dict(scenario.design.overrides), "modes": model.n_modes,
+            "frequencies_hz": (model.omega / (2 * np.pi)).tolist()}
+
+
+def build_model(scenario: Scenario, design: bool = False) -> tuple[GlobalModes, ReducedModel]:
+    """The global modes and reduced model a scenario's ``[spacecraft]`` and ``[model]`` ask for
+    (or, with ``design``, its ``[design]`` model).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    design : bool
+        Build the model the controller designs on.
+    """
+    source = scenario.design if design and scenario.design is not None else scenario
+    try:
+        return _built(source.spacecraft, source.model)
+    except ParameterError as exc:
+        section = "design" if design and scenario.design is not None else "model"
+        raise ScenarioError(f"{scenario.source}: [{section}] {exc}") from None
+
+
+def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None = None,
+                 warn: Callable[[str], None] | None = None) -> RunOutput:
+    """Build everything the scenario names and simulate it.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    progress : callable, optional
+        ``progress(done, total)`` after each control interval.
+    warn : callable, optional
+        Called with each warning as it is found (before the run for what the reference asks,
+        after it for what the run did not meet); all are also in ``RunOutput.warnings``.
+    """
+    if isinstance(scenario, (str, os.PathLike)):
+        raise ParameterError("scenario", scenario, "must be a Scenario, not a file name: "
+                             "run_scenario(load_scenario(path))")
+    require("scenario", scenario, Scenario)
+    for name, fn in (("progress", progress), ("warn", warn)):
+        if fn is not None and not callable(fn):
+            raise ParameterError(name, fn, "must be a callable or None")
+    modes, model = build_model(scenario)
+    design = build_model(scenario, design=True)[1] if scenario.design is not None else None
+    early = preflight_warnings(scenario, model) + modal_feedback_warnings(scenario, design, model)
+    if warn is not None:
+        for text in early:
+            warn(text)
+    controller = scenario.controller.build()
+    try:
+        result = _simulate(scenario, model, controller, design, progress)
+    except ValueError as exc:  # a design or combination refused at run time: name the file and section
+        raise ScenarioError(_located(scenario, exc)) from None
+    except RuntimeError as exc:
+        if "no longer finite" not in str(exc):
+            raise
+        raise RuntimeError(f"{scenario.source}: {exc}; the keys that drive the state: {_drivers(scenario)}") from None
+    window = scenario.output.window
+    metrics = result.metrics(scenario.output.pointing_tolerance_deg, window)
+    late = run_warnings(scenario, result, metrics)
+    if warn is not None:
+        for text in late:
+            warn(text)
+    judged = tuple(evaluate(scenario.requirements, result, metrics))
+    return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late), judged)
+
+
+def _simulate(scenario: Scenario, model: ReducedModel, controller, design, progress) -> SimulationResult:
+    loop, sim = scenario.controller.loop, scenario.simulation
+    return simulate(model, controller, scenario.maneuver, scenario.t_final, loop.rate_hz, loop.torque_limit,
+                    method=sim.method, initial=scenario.initial, integrator=sim.integrator, rtol=sim.rtol,
+                    atol=sim.atol, disturbance_torque=sim.disturbance_torque, progress=progress,
+                    design_model=design, compile=sim.compile, delay_steps=loop.delay_steps,
+                    actuators=scenario.actuators, estimator=scenario.estimator,
+                    sensors=scenario.sensors if scenario.estimator.type == "mekf" or scenario.sensors.tip_accelerometers
+                    or scenario.sensors.strain_gauges else None,
+                    disturbances=scenario.disturbances)
+
+
+def _located(scenario: Scenario, exc: ValueError) -> str:
+    """``exc``'s message with the scenario's file and the section of the key it names in front (the
+    controller's section for a design the controller refused)."""
+    text = " ".join(str(exc).split())
+    if text.startswith(scenario.source) or scenario.source == "<built-in>" and text.startswith("["):
+        return text
+    if not text.startswith("["):
+        key = getattr(exc, "key", None)
+        section = next((name for name, obj in _sections(scenario) if key in field_names(type(obj))), "controller")
+        text = f"[{section}] {text}"
+    return f"{scenario.source}: {text}"
+
+
+def _sections(scenario: Scenario):
+    yield from (("controller", scenario.controller.loop), ("controller", scenario.controller.params),
+                ("simulation", scenario.simulation), ("initial", scenario.initial),
+                ("actuators", scenario.actuators), ("sensors", scenario.sensors), ("estimator", scenario.estimator),
+                ("disturbances", scenario.disturbances), ("output", scenario.output))
+    if scenario.maneuver is not None:
+        yield "maneuver", scenario.maneuver
+
+
+#: The keys whose size drives the state, by section (named when an integration fails).
+DRIVERS = {"disturbances": ("torque", "sinusoid_amplitude"), "initial": ("body_rate", "modal", "modal_rate"),
+           "actuators": ("wheel_inertia", "max_torque"), "controller": ("torque_limit", "rate_hz")}
+
+
+def _drivers(scenario: Scenario) -> str:
+    """The DRIVERS keys this scenario sets away from their defaults (or all of them), as text."""
+    from .scenario import default_scenario
+
+    default = default_scenario()
+    found = []
+    for section, keys in DRIVERS.items():
+        ours = scenario.controller.loop if section == "controller" else getattr(scenario, section)
+        base = default.controller.loop if section == "controller" else getattr(default, section)
+        found += [f"[{section}] {k} = {getattr(ours, k)!r}" for k in keys if getattr(ours, k) != getattr(base, k)]
+    return ", ".join(found) or ", ".join(f"[{s}] {'/'.join(k)}" for s, k in DRIVERS.items())
+
+
+def designed_controller(scenario: Scenario):
+    """The scenario's controller designed as a run would design it (no simulation), with the model it
+    designs on and the truth model.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    controller, design, truth
+    """
+    from ..model.interface import ControlContext
+    from ..model.maneuver import Slew
+
+    _, model = build_model(scenario)
+    design = build_model(scenario, design=True)[1] if scenario.design is not None else model
+    loop = scenario.controller.loop
+    controller = scenario.controller.build()
+    maneuver = scenario.maneuver if scenario.maneuver is not None else Slew(angle_deg=0.0,
+                                                                             duration=scenario.t_final)
+    sensors = scenario.sensors
+    try:
+        controller.reset(ControlContext(model=design, dt=loop.dt, torque_limit=np.array(loop.torque_limit),
+                                        maneuver=maneuver, delay_steps=loop.delay_steps,
+                                        accelerometers=sensors.accelerometer_points,
+                                        accelerometer_noise=sensors.accelerometer_noise,
+                                        strain_gauges=sensors.strain_points, strain_noise=sensors.strain_noise))
+    except ParameterError as exc:
+        raise ScenarioError(f"{scenario.source}: [controller] {exc}") from None
+    return controller, design, model
+
+
+def scenario_margins(scenario: Scenario) -> dict:
+    """``flexsat margins``: the loop margins of the scenario's controller on its design model and the
+    truth (:func:`flexsat.controllers.margins.design_and_truth_margins`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+    from ..controllers.margins import design_and_truth_margins
+
+    controller, design, model = designed_controller(scenario)
+    loop = scenario.controller.loop
+    return design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps)

@@ -1,0 +1,605 @@
+"""Scenario files (TOML): one typed section each, validated where the values are used.
+
+Every section is a frozen dataclass whose fields are exactly what the core takes, and whose
+``__post_init__`` holds its range checks (:mod:`flexsat.common.params`):
+
+==============  ============================================  =====================================
+section         dataclass                                     feeds
+==============  ============================================  =====================================
+[spacecraft]    :class:`flexsat.structure.spacecraft.Spacecraft`        the global modes
+[model]         :class:`flexsat.model.reduced.ModelSpec`            ``solve_global_modes``, ``reduced_model``
+[maneuver]      :class:`flexsat.model.maneuver.Slew`                the reference
+[controller]    :class:`ControllerSpec` (type, loop, params)  ``CONTROLLERS[type](params)``
+[simulation]    :class:`flexsat.sim.simulator.SimulationOptions`  ``simulate``
+[initial]       :class:`flexsat.sim.plants.InitialState`          the state at t = 0
+[actuators]     :class:`flexsat.hardware.actuators.Actuators`          ideal torque or reaction wheels
+[sensors]       :class:`flexsat.hardware.sensors.Sensors`              star tracker and gyro errors
+[estimator]     :class:`flexsat.hardware.estimator.Estimator`          truth or the MEKF
+[disturbances]  :class:`flexsat.hardware.disturbances.Disturbances`    external torques
+[output]        :class:`OutputSpec`                           ``SimulationResult.metrics``
+==============  ============================================  =====================================
+
+``[[requirements]]`` (:class:`flexsat.app.requirements.Requirements`) states what each run must meet
+(judged in ``summary.json``).
+
+An unknown key, a wrong type or an out-of-range value raises :class:`ScenarioError` (a
+``ValueError``) naming the file, the section and key, the value and what is allowed; a misspelt
+key suggests the closest valid one. Omitted keys take their declared defaults (the spacecraft's
+are Table 2's). A variant is ``dataclasses.replace``:
+
+>>> import dataclasses
+>>> sc = default_scenario()
+>>> short = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, t_final=5.0))
+>>> short.t_final, sc.t_final
+(5.0, 135.0)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import stat
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..common.params import ParameterError, as_dict, between, field_names, from_table, param, unknown_key, validate
+from ..hardware.actuators import Actuators
+from ..hardware.disturbances import Disturbances
+from ..hardware.estimator import Estimator
+from ..hardware.sensors import Sensors, star_tracker_period
+from ..model.maneuver import Slew
+from ..model.reduced import ModelSpec
+from ..sim.plants import InitialState
+from ..sim.simulator import ControlLoop, SimulationOptions
+from ..structure.spacecraft import PARAMETERS, Spacecraft
+from .controller_types import CONTROLLERS
+from .dispersions import Dispersions
+from .requirements import Requirements
+
+__all__ = ["Scenario", "ScenarioError", "ControllerSpec", "OutputSpec", "DesignSpec", "load_scenario",
+           "default_scenario", "shipped_scenarios", "scenario_path"]
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used, with the file, section, key and reason in the message."""
+
+
+#: The longest scenario name (it names a folder of ``flexsat compare``'s output).
+MAX_NAME = 100
+_NAME = re.compile(rf"[A-Za-z0-9_+][A-Za-z0-9_.+-]{{0,{MAX_NAME - 1}}}")
+_NAME_UNSAFE = re.compile(r"[^A-Za-z0-9_.+-]")
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _window(value: tuple[float, float]) -> str | None:
+    if not 0 <= value[0] < value[1] <= 1e9:
+        return "must be [t_start, t_end] with 0 <= t_start < t_end <= 1e9 (s)"
+    return None
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """What the metrics measure: the ``[output]`` section.
+
+    Parameters
+    ----------
+    pointing_tolerance_deg : float
+        Settling tolerance on the pointing error, deg.
+    window : tuple of float, optional
+        [t_start, t_end] of the RMS pointing-error window, s (default: after the maneuver).
+    """
+
+    pointing_tolerance_deg: float = param(0.01, "deg", "settling tolerance", between(0, 180, open_lo=True))
+    window: tuple[float, float] | None = param(None, "s", "[t_start, t_end] of the RMS window "
+                                               "(default: after the maneuver)", _window)
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Which controller and how it is sampled: the ``[controller]`` section.
+
+    Parameters
+    ----------
+    type : str
+        A name of :data:`flexsat.app.controller_types.CONTROLLERS`.
+    loop : ControlLoop
+        ``rate_hz`` and ``torque_limit``.
+    params : object, optional
+        The type's ``Params`` (default: its defaults).
+    """
+
+    type: str = "lqr"
+    loop: ControlLoop = field(default_factory=ControlLoop)
+    params: Any = None
+
+    def __post_init__(self) -> None:
+        if self.type not in CONTROLLERS:
+            raise ParameterError("type", self.type, f"must be one of {', '.join(CONTROLLERS)}")
+        cls = CONTROLLERS[self.type].Params
+        if self.params is None:
+            object.__setattr__(self, "params", cls())
+        elif not isinstance(self.params, cls):
+            raise ParameterError("params", self.params, f"must be a {cls.__name__} for type {self.type!r}")
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any]) -> ControllerSpec:
+        """The section from its TOML table: ``type``, the loop's keys, then the type's own keys.
+
+        Parameters
+        ----------
+        table : mapping
+        """
+        table = dict(table)
+        ctype = table.pop("type", "lqr")
+        if ctype not in CONTROLLERS:
+            raise ParameterError("type", ctype, f"must be one of {', '.join(CONTROLLERS)}")
+        params_cls = CONTROLLERS[ctype].Params
+        loop_keys, own_keys = field_names(ControlLoop), field_names(params_cls)
+        for key in table:
+            if key not in loop_keys and key not in own_keys:
+                allowed = ("type", *loop_keys, *own_keys)
+                raise ParameterError(key, table[key], unknown_key(key, allowed) + f" for type {ctype!r}")
+        loop = ControlLoop(**{k: v for k, v in table.items() if k in loop_keys})
+        return cls(ctype, loop, params_cls(**{k: v for k, v in table.items() if k in own_keys}))
+
+    def build(self):
+        """A fresh controller of this type and parameters."""
+        return CONTROLLERS[self.type](self.params)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The section as a flat TOML-like table (every default filled in)."""
+        return {"type": self.type, **as_dict(self.loop), **as_dict(self.params)}
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    """What the controller designs on, when it is not the truth: the ``[design]`` section.
+
+    The section takes any ``[spacecraft]`` or ``[model]`` key; keys it does not name come from the
+    truth (in a campaign: from the nominal, undispersed scenario). With no ``[design]`` the
+    controller designs on the truth model itself.
+
+    Parameters
+    ----------
+    spacecraft : Spacecraft
+    model : ModelSpec
+    overrides : tuple of (str, object)
+        The keys the section named, as given.
+    """
+
+    spacecraft: Spacecraft
+    model: ModelSpec
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], spacecraft: Spacecraft, model: ModelSpec) -> DesignSpec:
+        """The section from its table and the truth's spacecraft and model.
+
+        Parameters
+        ----------
+        table : mapping
+        spacecraft : Spacecraft
+        model : ModelSpec
+        """
+        model_keys = field_names(ModelSpec)
+        for key in table:
+            if key not in PARAMETERS and key not in model_keys:
+                raise ParameterError(key, table[key], unknown_key(key, (*PARAMETERS, *model_keys)))
+        sc = spacecraft.replace(**{k: v for k, v in table.items() if k in PARAMETERS})
+        over = {k: v for k, v in table.items() if k in model_keys}
+        if "inertia_fraction" in over and "modes" not in over:
+            over["modes"] = None
+        if "modes" in over and "inertia_fraction" not in over:
+            over["inertia_fraction"] = None
+        return cls(sc, dataclasses.replace(model, **over),
+                   tuple((k, list(v) if isinstance(v, tuple) else v) for k, v in table.items()))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario (all values resolved, SI units except where a name says otherwise).
+
+    Parameters
+    ----------
+    name, description : str
+    spacecraft : Spacecraft
+    model : ModelSpec
+    maneuver : Slew or None
+        None only for an open-loop torque profile given without a ``[maneuver]`` section: the run
+        has no target and reports no pointing metrics.
+    controller : ControllerSpec
+    simulation : SimulationOptions
+    initial : InitialState
+    actuators : Actuators
+    sensors : Sensors
+    estimator : Estimator
+    disturbances : Disturbances
+    output : OutputSpec
+    design : DesignSpec, optional
+        What the controller designs on (None: the truth model).
+    dispersions : Dispersions
+        The keys a campaign disperses (empty: none).
+    requirements : Requirements
+        The ``[[requirements]]`` each run is judged on (empty: none).
+    source : str
+        The file it came from (for messages).
+    """
+
+    name: str = "default"
+    description: str = ""
+    spacecraft: Spacecraft = field(default_factory=Spacecraft.table2)
+    model: ModelSpec = field(default_factory=ModelSpec)
+    maneuver: Slew | None = field(default_factory=Slew)
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    simulation: SimulationOptions = field(default_factory=SimulationOptions)
+    initial: InitialState = field(default_factory=InitialState)
+    actuators: Actuators = field(default_factory=Actuators)
+    sensors: Sensors = field(default_factory=Sensors)
+    estimator: Estimator = field(default_factory=Estimator)
+    disturbances: Disturbances = field(default_factory=Disturbances)
+    output: OutputSpec = field(default_factory=OutputSpec)
+    design: DesignSpec | None = None
+    dispersions: Dispersions = field(default_factory=Dispersions)
+    requirements: Requirements = field(default_factory=Requirements)
+    source: str = "<built-in>"
+
+    @property
+    def t_final(self) -> float:
+        """The run length, s: ``[simulation] t_final``, or the maneuver's duration + 60 s."""
+        t = self.simulation.t_final
+        return float(t) if t is not None else self.maneuver.duration + 60.0  # set when maneuver is None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved scenario, every default filled in (JSON-ready)."""
+        return {
+            "name": self.name, "description": self.description, "source": self.source,
+            "spacecraft": self.spacecraft.parameters(), "model": as_dict(self.model),
+            "maneuver": as_dict(self.maneuver) if self.maneuver is not None else None,
+            "controller": self.controller.to_dict(),
+            "simulation": {**as_dict(self.simulation), "t_final": self.t_final},
+            **{name: as_dict(getattr(self, name)) for name in HARDWARE_SECTIONS}, "output": as_dict(self.output),
+            "design": dict(self.design.overrides) if self.design is not None else None,
+            "dispersions": self.dispersions.to_dict(), "requirements": self.requirements.to_list(),
+        }
+
+
+#: The [maneuver] keys each profile derives itself (giving them would have no effect).
+DERIVED = {"bang-coast-bang": ("duration",), "step": ("duration",), "table": ("duration", "axis", "angle_deg")}
+
+
+def _maneuver_table(table: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The [maneuver] table with a relative ``table`` path taken from the scenario's folder; keys the
+    profile derives are refused."""
+    table = dict(table)
+    profile = table.get("profile", "quintic")
+    for key in DERIVED.get(profile, ()) if isinstance(profile, str) else ():
+        if key in table:
+            why = {"bang-coast-bang": "the shortest slew within max_rate_deg_s and max_accel_deg_s2",
+                   "step": "the step is at t = 0", "table": "the table's last time and quaternion"}[profile]
+            raise ParameterError(key, table[key], f"has no effect with profile = {profile!r} ({why} sets it)")
+    path = table.get("table")
+    if isinstance(path, str) and not Path(path).is_absolute() and source != "<built-in>":
+        table["table"] = str(Path(source).parent / path)
+    return table
+
+
+def _spacecraft(table: Mapping[str, Any]) -> Spacecraft:
+    for key in table:
+        if key not in PARAMETERS:
+            raise ParameterError(key, table[key], unknown_key(key, PARAMETERS))
+    return Spacecraft.from_parameters(table)
+
+
+#: Section name -> how its table becomes the section's dataclass (a new section is one entry).
+SECTIONS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
+    "spacecraft": _spacecraft,
+    "model": lambda t: from_table(ModelSpec, t),
+    "maneuver": lambda t: from_table(Slew, t),
+    "controller": ControllerSpec.from_table,
+    "simulation": lambda t: from_table(SimulationOptions, t),
+    "initial": lambda t: from_table(InitialState, t),
+    "actuators": lambda t: from_table(Actuators, t),
+    "sensors": lambda t: from_table(Sensors, t),
+    "estimator": lambda t: from_table(Estimator, t),
+    "disturbances": lambda t: from_table(Disturbances, t),
+    "output": lambda t: from_table(OutputSpec, t),
+}
+#: The sections of the attitude-control hardware (each optional, defaults unchanged).
+HARDWARE_SECTIONS = ("initial", "actuators", "sensors", "estimator", "disturbances")
+TOP_LEVEL = ("name", "description", *SECTIONS, "design", "requirements", "dispersions")
+
+
+def _kalman_off(s: dict[str, Any]) -> str | None:
+    p = s["controller"].params
+    if getattr(p, "modal_feedback", "kalman") != "kalman":
+        return ("the controller's Kalman filter is off ([controller] modal_feedback = 'truth'); set "
+                "modal_feedback = 'kalman'")
+    return None
+
+
+#: Keys a file may give that cannot take effect, in one table: (section, keys, why(sections) -> the
+#: reason, or None while they take effect). A key of the table given in a file while its reason
+#: holds is refused, naming the section and key (:func:`_ineffective`).
+INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | None]], ...] = (
+    ("actuators", ("axes", "wheel_inertia", "max_torque", "max_speed_rpm", "viscous_friction", "coulomb_friction"),
+     lambda s: None if s["actuators"].type == "reaction_wheels" else
+     "type = 'torque' applies the command to the hub and has no wheels; set type = 'reaction_wheels'"),
+    ("estimator", ("initial_bias_sigma_deg_per_h",),
+     lambda s: None if s["estimator"].type == "mekf" else "type = 'truth' runs no filter; set type = 'mekf'"),
+    ("simulation", ("integrator", "rtol", "atol", "compile"),
+     lambda s: "method = 'linear' integrates the linear model exactly, with no integrator"
+     if s["simulation"].method == "linear" else None),
+    ("simulation", ("rtol", "atol"),
+     lambda s: "integrator = 'exp-rk4' has a fixed step (the tolerances are solve_ivp's); set a solve_ivp "
+     "integrator (e.g. 'DOP853')" if s["simulation"].integrator == "exp-rk4" else None),
+    ("simulation", ("compile",),
+     lambda s: None if s["simulation"].integrator == "exp-rk4" else "only integrator = 'exp-rk4' is compiled"),
+    ("controller", ("integral_weight",),
+     lambda s: None if getattr(s["controller"].params, "integral", True) else
+     "integral = false has no integral state; set integral = true"),
+    ("controller", ("measure_tip", "attitude_noise", "rate_noise", "tip_noise", "torque_noise"), _kalman_off),
+    ("controller", ("tip_noise",),
+     lambda s: None if getattr(s["controller"].params, "measure_tip", True) else
+     "measure_tip = false measures no tip; set measure_tip = true"),
+    ("controller", ("delay_compensation",),
+     lambda s: None if s["controller"].loop.delay_steps else "delay_steps = 0: there is no delay to compensate"),
+    ("disturbances", ("sinusoid_amplitude",),
+     lambda s: "sinusoid_frequency_hz = 0: A sin(0) is no torque; give the frequency (a constant torque is "
+     "[disturbances] torque)" if s["disturbances"].sinusoid_frequency_hz == 0 else None),
+    ("disturbances", ("sinusoid_frequency_hz",),
+     lambda s: None if any(s["disturbances"].sinusoid_amplitude) else
+     "sinusoid_amplitude is zero: there is no sinusoid; give its amplitude"),
+)
+
+
+def _ineffective(data: Mapping[str, Any], sections: dict[str, Any]) -> str | None:
+    """The first key the file gives that cannot take effect (the :data:`INACTIVE` table), or None."""
+    for section, keys, why in INACTIVE:
+        table = data.get(section, {})
+        given = [k for k in keys if k in table]
+        if given:
+            reason = why(sections)
+            if reason:
+                return (f"[{section}] {given[0]} = {_show(table[given[0]])}: has no effect: {reason} "
+                        f"(or remove {given[0]})")
+    return None
+
+
+def _star_tracker_check(sections: dict[str, Any], t_final: float) -> str | None:
+    """The star tracker against the loop: its rate a divisor of the controller rate (it reports every
+    whole number of control intervals), and a first attitude that arrives within the run."""
+    sensors, rate = sections["sensors"], sections["controller"].loop.rate_hz
+    key = f"[sensors] star_tracker_rate_hz = {sensors.star_tracker_rate_hz:g}"
+    try:
+        steps = star_tracker_period(sensors.star_tracker_rate_hz, rate)
+    except ParameterError as exc:
+        return f"{key}: {exc.reason.replace('the controller rate', 'the [controller] rate_hz')}"
+    dt = 1.0 / rate
+    delay = int(round(sensors.star_tracker_delay_s / dt))
+    first = max(steps, -(-delay // steps) * steps) * dt  # the first attitude the filter folds in, s
+    if first >= t_final:
+        return (f"{key}: its first attitude (delay {sensors.star_tracker_delay_s:g} s) arrives at t = {first:g} s, "
+                f"not before the run ends (t_final = {t_final:g} s): the MEKF would fly on the gyro alone")
+    return None
+
+
+def _cross_check(sections: dict[str, Any], t_final: float) -> str | None:
+    """What two sections say against each other (known before any model is built), or None."""
+    initial, actuators = sections["initial"], sections["actuators"]
+    wheels = len(actuators.axes) if actuators.type == "reaction_wheels" else 0
+    if initial.wheel_speed_rpm is not None and len(initial.wheel_speed_rpm) != wheels:
+        return (f"[initial] wheel_speed_rpm = {list(initial.wheel_speed_rpm)}: need {wheels} values, one per "
+                "[actuators] wheel" + ("" if wheels else " (there are none: type = 'torque')"))
+    if initial.wheel_speed_rpm is not None and max(map(abs, initial.wheel_speed_rpm)) > actuators.max_speed_rpm:
+        return (f"[initial] wheel_speed_rpm = {list(initial.wheel_speed_rpm)}: beyond the [actuators] max_speed_rpm "
+                f"({actuators.max_speed_rpm:g} rpm)")
+    rate = sections["controller"].loop.rate_hz
+    if sections["estimator"].type == "mekf":
+        problem = _star_tracker_check(sections, t_final)
+        if problem:
+            return problem
+    f = sections["disturbances"].sinusoid_frequency_hz
+    if f > rate / 2:
+        return (f"[disturbances] sinusoid_frequency_hz = {f:g}: above half the [controller] rate_hz ({rate:g} Hz); "
+                "the torque is held over each control interval, so it would alias to another frequency")
+    modes = sections["model"].modes
+    for key in ("modal", "modal_rate"):
+        values = getattr(initial, key)
+        if values is not None and modes is not None and len(values) != modes:
+            return f"[initial] {key}: {len(values)} values for the {modes} kept modes ([model] modes)"
+    return None
+
+
+def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> Scenario:
+    """Validate a scenario given as nested mappings (the parsed TOML).
+
+    Parameters
+    ----------
+    data : mapping
+        Top-level ``name``, ``description`` and one table per section.
+    source : str
+        Where it came from, for messages.
+    """
+    for key in data:
+        if key not in TOP_LEVEL:
+            raise ScenarioError(f"{source}: {key}: {unknown_key(key, TOP_LEVEL)}")
+    name = data.get("name", _NAME_UNSAFE.sub("_", Path(source).stem)[:MAX_NAME] if source != "<built-in>"
+                    else "default")
+    description = data.get("description", "")
+    for key, value in (("name", name), ("description", description)):
+        if not isinstance(value, str):
+            raise ScenarioError(f"{source}: {key} = {_show(value)}: must be a string")
+    if not _NAME.fullmatch(name):
+        raise ScenarioError(f"{source}: name = {_show(name)}: must be 1..{MAX_NAME} letters, digits and _ . + - "
+                            "(not starting with . or -): `flexsat compare` makes a folder of it")
+    if len(description) > 10_000:
+        raise ScenarioError(f"{source}: description: {len(description)} characters; at most 10000")
+    sections = {}
+    for section, build in SECTIONS.items():
+        table = data.get(section, {})
+        if not isinstance(table, Mapping):
+            raise ScenarioError(f"{source}: [{section}] must be a table of key = value")
+        try:
+            if section == "maneuver":
+                table = _maneuver_table(table, source)
+            sections[section] = build(table)
+        except ValueError as exc:  # ParameterError, or a spacecraft's cross-check
+            raise ScenarioError(f"{source}: [{section}] {exc}") from None
+    ctrl = sections["controller"]
+    if (ctrl.type == "open-loop" and ctrl.params.torque_profile is None and "maneuver" in data
+            and sections["maneuver"].angle_deg == 0.0):
+        raise ScenarioError(f"{source}: [maneuver] angle_deg = 0 with an open-loop controller and no "
+                            "[controller] torque_profile: there is no slew to make a bang-bang for; give a "
+                            "torque_profile or a non-zero angle")
+    if "maneuver" not in data and ctrl.type == "open-loop" and ctrl.params.torque_profile is not None:
+        sections["maneuver"] = None  # a torque profile alone: nothing to point at
+        if sections["simulation"].t_final is None:
+            raise ScenarioError(f"{source}: [simulation] t_final: give the run length (s); with a torque "
+                                "profile and no [maneuver] there is no slew duration to default it from")
+    old = sections["simulation"].disturbance_torque
+    if any(old):  # the older home of the constant torque: moved to [disturbances]
+        if any(sections["disturbances"].torque):
+            raise ScenarioError(f"{source}: [simulation] disturbance_torque and [disturbances] torque are both set: "
+                                "give the constant torque once, in [disturbances] torque")
+        sections["disturbances"] = dataclasses.replace(sections["disturbances"], torque=old)
+        sections["simulation"] = dataclasses.replace(sections["simulation"], disturbance_torque=(0.0, 0.0, 0.0))
+    if sections["actuators"].wheels is not None and sections["simulation"].method != "nonlinear":
+        raise ScenarioError(f"{source}: [actuators] type = 'reaction_wheels' needs [simulation] method = "
+                            "'nonlinear' (the linear model has no wheel states)")
+    slew = sections["maneuver"]
+    if slew is not None and not slew.eigenaxis and ctrl.type in ("mpc", "shaped"):
+        raise ScenarioError(f"{source}: [maneuver] profile = 'table' with [controller] type = {ctrl.type!r}: the "
+                            f"{ctrl.type} controller previews an eigenaxis profile (quintic, bang-coast-bang or step)")
+    t_final = (sections["simulation"].t_final if sections["simulation"].t_final is not None
+               else (slew.duration if slew is not None else 0.0) + 60.0)
+    problem = _cross_check(sections, t_final) or _ineffective(data, sections)
+    if problem:
+        raise ScenarioError(f"{source}: {problem}")
+    modal_sensors = sections["sensors"].tip_accelerometers or sections["sensors"].strain_gauges
+    only_accelerometers = modal_sensors and not set(data.get("sensors", {})) - {
+        "tip_accelerometers", "accelerometer_noise", "strain_gauges", "strain_noise", "seed"}
+    if sections["estimator"].type == "truth" and "sensors" in data and not only_accelerometers:
+        raise ScenarioError(f"{source}: [sensors] is given but [estimator] type = 'truth' would ignore it: "
+                            "set [estimator] type = 'mekf' (or remove [sensors])")
+    scenario = Scenario(name=name, description=description, source=source, **sections)
+    scenario = _with_requirements(scenario, data, source)
+    for section in ("design", "dispersions"):
+        table = data.get(section)
+        if table is None:
+            continue
+        if not isinstance(table, Mapping):
+            raise ScenarioError(f"{source}: [{section}] must be a table of key = value")
+        try:
+            if section == "design":
+                scenario = dataclasses.replace(
+                    scenario, design=DesignSpec.from_table(table, scenario.spacecraft, scenario.model))
+            else:
+                scenario = dataclasses.replace(scenario, dispersions=Dispersions.from_table(table, scenario))
+        except ValueError as exc:
+            raise ScenarioError(f"{source}: [{section}] {exc}") from None
+    return scenario
+
+
+def shipped_scenarios() -> dict[str, Path]:
+    """The scenarios shipped with flexsat (package data ``flexsat.scenarios``), by name."""
+    import importlib.resources
+
+    folder = importlib.resources.files("flexsat.scenarios")
+    return {Path(p.name).stem: Path(str(p)) for p in sorted(folder.iterdir(), key=lambda p: p.name)
+            if p.name.endswith(".toml")}
+
+
+def scenario_path(path_or_name: str | os.PathLike) -> Path:
+    """The file a scenario argument names: the path itself if it exists, else the shipped scenario of
+    that name (``slew_y_wheels`` or ``slew_y_wheels.toml``), else the path (refused when read).
+
+    Parameters
+    ----------
+    path_or_name : str or path-like
+    """
+    path = Path(path_or_name)
+    if path.exists() or len(path.parts) != 1:
+        return path
+    return shipped_scenarios().get(path.name.removesuffix(".toml"), path)
+
+
+def _with_requirements(scenario: Scenario, data: Mapping[str, Any], source: str) -> Scenario:
+    """The scenario with its ``[[requirements]]``; the settling tolerance is the tightest pointing
+    requirement's bound unless ``[output] pointing_tolerance_deg`` is given."""
+    tables = data.get("requirements")
+    if tables is None:
+        return scenario
+    if not isinstance(tables, list):
+        raise ScenarioError(f"{source}: requirements must be an array of tables ([[requirements]])")
+    try:
+        reqs = Requirements.from_list(tables, scenario)
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: [[requirements]] {exc}") from None
+    scenario = dataclasses.replace(scenario, requirements=reqs)
+    tolerance = reqs.settling_tolerance()
+    if tolerance is not None and "pointing_tolerance_deg" not in data.get("output", {}):
+        scenario = dataclasses.replace(scenario, output=dataclasses.replace(scenario.output,
+                                                                            pointing_tolerance_deg=tolerance))
+    return scenario
+
+
+def load_scenario(path: str | os.PathLike) -> Scenario:
+    """Read and validate a scenario TOML file (UTF-8, a byte-order mark allowed), or a shipped
+    scenario by name (:func:`shipped_scenarios`; a file of that name in the working folder wins).
+
+    Parameters
+    ----------
+    path : str or path-like
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise ScenarioError(f"path = {_show(path)}: must be a str or path-like naming a scenario TOML file, "
+                            f"not {type(path).__name__}")
+    path = scenario_path(path)
+    try:
+        if not stat.S_ISREG(path.stat().st_mode):
+            raise ScenarioError(f"{path}: not a regular file (a scenario is a TOML file)")
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read the scenario ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start}); a scenario is a TOML file") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: not valid TOML (nested too deeply)") from None
+    return scenario_from_dict(data, str(path))
+
+
+def default_scenario() -> Scenario:
+    """The built-in scenario: the Table 2 spacecraft, a 30 deg rest-to-rest slew about y, every
+    other key at its default."""
+    return Scenario(name="default", description="Table 2 spacecraft, 30 deg slew about y")
+
+
+def replace_section(scenario: Scenario, section: str, **changes: Any) -> Scenario:
+    """A copy of ``scenario`` with keys of one section replaced (validated by the section).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    section : str
+        "model", "maneuver", "simulation" or "output".
+    **changes
+        New values by key.
+    """
+    return dataclasses.replace(scenario, **{section: dataclasses.replace(getattr(scenario, section), **changes)})

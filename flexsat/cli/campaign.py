@@ -1,0 +1,421 @@
+"""``flexsat campaign``: Monte Carlo on Dask, streamed, resumable, reproducible run by run (adapter)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import itertools
+import json
+import math
+import os
+import re
+import sys
+from pathlib import Path
+
+__all__: list[str] = []
+
+SPEC = "campaign-spec.json"
+ROWS = "runs.csv"
+VERIFICATION = "verification.md"
+#: Worst runs listed per requirement in verification.md.
+WORST = 5
+
+
+def _format(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _line(row: dict, columns) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([_format(row.get(c)) for c in columns])
+    return buf.getvalue()
+
+
+def _csv_text(rows: list[dict], columns) -> str:
+    """``runs.csv``: the header and the rows in order."""
+    return "".join([_line(dict(zip(columns, columns, strict=True)), columns), *(_line(r, columns) for r in rows)])
+
+
+#: The largest campaign accepted (its runs.csv is about 3 GB).
+MAX_RUNS = 10_000_000
+#: How many runs are in flight per worker thread: enough to keep every worker busy, few enough that a
+#: campaign of any size holds only a bounded window of futures.
+WINDOW_PER_WORKER = 4
+#: Seconds to wait for a --scheduler to answer.
+SCHEDULER_TIMEOUT_S = 5
+#: Seconds to wait for the first worker of a --scheduler's cluster.
+WORKERS_TIMEOUT_S = 60
+
+
+def max_workers() -> int:
+    """The most local worker processes accepted: four per core, at most 256 (more only add memory)."""
+    return min(4 * (os.cpu_count() or 1), 256)
+
+
+def _parse(value: str, column: str, where: str):
+    if column in ("status", "error"):
+        if column == "status" and value not in ("ok", "failed"):
+            raise ValueError(f"{where}: status = {value!r}: must be ok or failed")
+        return value
+    if column == "run":
+        if not value.isdigit():
+            raise ValueError(f"{where}: run = {value!r}: must be a run number")
+        return int(value)
+    if value == "":
+        return None
+    if column.startswith("pass_"):
+        if value not in ("0", "1"):
+            raise ValueError(f"{where}: {column} = {value!r}: must be 0 or 1")
+        return int(value)
+    try:
+        number = float(value)
+    except ValueError:
+        raise ValueError(f"{where}: {column} = {value!r}: not a number") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{where}: {column} = {value!r}: not a finite number")
+    return number
+
+
+def _read_rows(path: Path, columns, runs: int) -> dict[int, dict]:
+    """The complete rows of an existing runs.csv, each checked: its columns, a run number in
+    0..runs-1 given once, a status, finite numbers. A torn last line (from an interrupt) is dropped;
+    anything else wrong is a ``ValueError`` naming the file and line."""
+    if not path.exists():
+        return {}
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a runs.csv written by flexsat (not text); use --overwrite") from None
+    lines = text.splitlines(keepends=True)
+    if not lines:
+        return {}
+    if lines[0].rstrip("\n").split(",") != list(columns):
+        raise ValueError(f"{path}: line 1: the header is not this campaign's columns; use --overwrite")
+    rows: dict[int, dict] = {}
+    for n, line in enumerate(lines[1:], start=2):
+        if not line.endswith("\n"):
+            break  # torn: written when the run was interrupted
+        where = f"{path}: line {n}"
+        fields = next(csv.reader([line]), [])
+        if len(fields) != len(columns):
+            raise ValueError(f"{where}: {len(fields)} fields, the header has {len(columns)}; use --overwrite")
+        row = {c: _parse(v, c, where) for c, v in zip(columns, fields, strict=True)}
+        k = row["run"]
+        if k >= runs:
+            raise ValueError(f"{where}: run = {k}: beyond the campaign's {runs} runs (--runs {runs}: 0..{runs - 1})")
+        if k in rows:
+            raise ValueError(f"{where}: run = {k} is given twice; use --overwrite")
+        rows[k] = row
+    return rows
+
+
+def _read_spec(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a campaign spec written by flexsat ({exc}); use --overwrite") from None
+
+
+def _spec_difference(old, new) -> str:
+    """What differs between two campaign specs, in words (the option or the scenario's sections)."""
+    if not isinstance(old, dict) or set(old) != set(new):
+        return "it is not a campaign spec of this flexsat"
+    parts = [f"--{k} {old[k]} there, {new[k]} here" for k in ("runs", "seed") if old[k] != new[k]]
+    scenario_old = old["scenario"] if isinstance(old["scenario"], dict) else {}
+    changed = [k for k in new["scenario"] if scenario_old.get(k) != new["scenario"][k]]
+    if changed:
+        parts.append("the scenario's " + ", ".join(f"[{k}]" if k not in ("name", "description") else k
+                                                    for k in changed))
+    return "; ".join(parts) or "it differs"
+
+
+def _client(args):
+    import warnings
+
+    from dask.distributed import Client, LocalCluster
+
+    if args.scheduler is not None:
+        try:
+            client = Client(args.scheduler, timeout=SCHEDULER_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ValueError(f"--scheduler {args.scheduler}: no Dask scheduler answered within "
+                             f"{SCHEDULER_TIMEOUT_S} s ({type(exc).__name__})") from None
+        try:  # the scheduler answers; its workers may still be joining
+            client.wait_for_workers(1, timeout=WORKERS_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            client.close()
+            raise ValueError(f"--scheduler {args.scheduler}: the scheduler has no worker (none joined within "
+                             f"{WORKERS_TIMEOUT_S} s; {type(exc).__name__})") from None
+        return client, None
+    # The worker processes inherit a stderr that goes nowhere: a Ctrl-C reaches every process of the
+    # terminal's group, and each starting worker would print its KeyboardInterrupt traceback (29-67
+    # lines); flexsat alone reports it, in one line. A worker's failure comes back as a failed row.
+    sys.stderr.flush()
+    saved = os.dup(2)
+    quiet = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(quiet, 2)
+    os.close(quiet)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "Port 8787 is already in use": no dashboard is served
+            cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1,
+                                   processes=True, dashboard_address=None, silence_logs=50)
+            client = Client(cluster)
+    except KeyboardInterrupt:  # mid-start: stop what started (quietly), or Dask's atexit prints a traceback
+        _abandon_clusters()
+        raise
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return client, cluster
+
+
+def _abandon_clusters() -> None:
+    """Close the local clusters a Ctrl-C caught half-started, and forget them; the process is ending,
+    so the event loop's leftovers ("Task exception was never retrieved") are not logged either."""
+    import contextlib
+    import logging
+
+    for name in ("asyncio", "distributed", "tornado"):
+        logging.getLogger(name).disabled = True
+
+    from distributed.deploy.spec import SpecCluster
+
+    for cluster in list(getattr(SpecCluster, "_instances", ())):
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=5)
+        with contextlib.suppress(Exception):
+            SpecCluster._instances.discard(cluster)
+
+
+def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
+    from ..app.campaign import Campaign, run_row, verification
+    from ..app.scenario import load_scenario
+    from ..common.io import StagedOutputs, write_atomic, write_json
+
+    scenario = load_scenario(args.scenario)
+    campaign = Campaign(scenario, args.runs, args.seed)
+    out = Path(args.out)
+    if args.run is not None:  # one run alone, written as `flexsat simulate` writes it
+        if not 0 <= args.run < args.runs:
+            raise usage_error(f"flexsat campaign: error: --run={args.run}: must be in 0..{args.runs - 1}")
+        if (out / SPEC).exists() or (out / ROWS).exists():
+            raise usage_error(f"flexsat campaign: error: --run {args.run} --out {out}: that folder holds a campaign; "
+                              "give the single run its own --out")
+        from ..app.run import run_scenario
+
+        run = run_scenario(campaign.scenario_for(args.run), warn=lambda t: print(f"warning: {t}", file=sys.stderr))
+        write_run(run, out, None, {"campaign": {"run": args.run, "draws": campaign.draw(args.run)}})
+        print(f"run {args.run} of {args.runs} (seed {args.seed}) -> {args.out}")
+        return 0
+    spec = json.loads(json.dumps(campaign.fingerprint()))
+    if out.exists() and not out.is_dir():
+        raise usage_error(f"flexsat campaign: error: --out {out}: not a folder")
+    if (out / SPEC).exists() and not args.overwrite:
+        old = _read_spec(out / SPEC)
+        if old != spec:
+            raise usage_error(f"flexsat campaign: error: {out} holds another campaign ({_spec_difference(old, spec)});"
+                              " use --overwrite to replace it, or another --out")
+    elif out.exists() and any(out.iterdir()) and not args.overwrite and not (out / SPEC).exists():
+        raise usage_error(f"flexsat campaign: error: {out} is not empty and holds no campaign; use --overwrite")
+    # --overwrite: the new campaign runs in a hidden folder beside --out and replaces the old one
+    # only when it is complete (an interrupted overwrite leaves the old campaign as it was)
+    work = out.parent / f".{out.name}.overwrite" if args.overwrite else out
+    if args.overwrite and (work / SPEC).exists() and _read_spec(work / SPEC) != spec:
+        for name in (SPEC, ROWS):
+            (work / name).unlink(missing_ok=True)
+    work.mkdir(parents=True, exist_ok=True)
+    write_json(work / SPEC, spec)
+    columns = campaign.columns
+    done = _read_rows(work / ROWS, columns, args.runs)
+    write_atomic(work / ROWS, lambda p: p.write_text(_csv_text([done[k] for k in sorted(done)], columns)))
+    if len(done) < args.runs:
+        _stream(campaign, done, work / ROWS, columns, args, run_row)
+    rows = [done[k] for k in sorted(done)]
+    stats = _summary(campaign, rows)
+    stats["verification"] = verification(rows, scenario.requirements.names, args.confidence, args.reliability)
+    report = verification_report(campaign, rows, stats["verification"], args.scenario) if len(scenario.requirements) \
+        else None
+    with StagedOutputs(out) as staged:
+        (staged / ROWS).write_text(_csv_text(rows, columns))
+        write_json(staged / "campaign.json", stats)
+        if report is not None:
+            (staged / VERIFICATION).write_text(report)
+        if work != out:
+            write_json(staged / SPEC, spec)
+        from ..viz.plots import plot_campaign
+
+        figures = plot_campaign(rows, campaign, staged.dir)
+    if work != out:
+        import shutil
+
+        shutil.rmtree(work, ignore_errors=True)
+    _print(stats, out, figures, report is not None)
+    return 0
+
+
+def _stream(campaign, done, path: Path, columns, args, run_row) -> None:
+    """Run the campaign's missing runs on Dask, appending each row as it finishes; at most a window
+    of WINDOW_PER_WORKER runs per worker thread is submitted at a time (any --runs in bounded memory)."""
+    from dask.distributed import as_completed
+    from tqdm import tqdm
+
+    client, cluster = _client(args)
+    bar = tqdm(total=campaign.runs, initial=len(done), unit="run", file=sys.stderr, disable=None, leave=False)
+    try:
+        shared = client.scatter(campaign, broadcast=True)
+        threads = sum(client.nthreads().values()) or (args.workers or 1)
+        todo = (k for k in range(campaign.runs) if k not in done)
+        window = [client.submit(run_row, shared, k, pure=False) for k in itertools.islice(todo, WINDOW_PER_WORKER
+                                                                                          * threads)]
+        queue = as_completed(window)
+        del window
+        with path.open("a") as fh:
+            for future in queue:
+                row = future.result()
+                future.release()
+                k = next(todo, None)
+                if k is not None:
+                    queue.add(client.submit(run_row, shared, k, pure=False))
+                try:
+                    fh.write(_line(row, columns))  # one whole line per write: an interrupt tears nothing
+                    fh.flush()
+                except OSError as exc:  # e.g. a full disk: name the file
+                    raise OSError(exc.errno, exc.strerror, str(path)) from None
+                done[row["run"]] = row
+                bar.update(1)
+    finally:
+        bar.close()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _summary(campaign, rows) -> dict:
+    from ..app.campaign import metric_columns, statistics
+
+    failed = [{"run": r["run"], "error": r["error"]} for r in rows if r["status"] != "ok"]
+    return {"scenario": campaign.fingerprint()["scenario"], "dispersions": campaign.scenario.dispersions.to_dict(),
+            "seed": campaign.seed, "runs": campaign.runs,
+            "counts": {"ok": len(rows) - len(failed), "failed": len(failed)},
+            "metrics": statistics(rows, metric_columns(campaign.scenario)), "failures": failed}
+
+
+def _print(stats: dict, out: Path, figures, report: bool) -> None:
+    from ..app.campaign import MAIN_METRICS
+
+    counts = stats["counts"]
+    print(f"{stats['runs']} runs (seed {stats['seed']}): {counts['ok']} ok, {counts['failed']} failed")
+    print(f"{'metric':<28} {'mean':>11} {'p50':>11} {'p95':>11} {'p99':>11} {'max':>11}")
+    for name in MAIN_METRICS:
+        s = stats["metrics"].get(name, {})
+        if s.get("count"):
+            print(f"{name:<28} " + " ".join(f"{s[k]:>11.4g}" for k in ("mean", "p50", "p95", "p99", "max")))
+    for name, v in stats["verification"].items():
+        print(f"requirement {name}: {v['passed']} of {v['runs']} pass ({100 * v['fraction']:.1f} %), "
+              f"{100 * v['confidence']:g} % lower bound {100 * v['lower_bound']:.2f} %; "
+              f"{100 * v['reliability']:g} % needs {v['runs_needed']} zero-failure runs")
+    written = [out / ROWS, out / "campaign.json"] + ([out / VERIFICATION] if report else [])
+    print("wrote " + ", ".join(str(p) for p in written) + ", " + ", ".join(Path(f).name for f in figures))
+
+
+def _fmt(value) -> str:
+    if value is None or value == "":
+        return "-"
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def verification_report(campaign, rows: list[dict], stats: dict, source: str) -> str:
+    """``verification.md``: per requirement the pass count and fraction, its one-sided
+    Clopper–Pearson lower bound, the zero-failure runs the reliability needs, and the worst runs
+    with their draws (each reproducible with ``--run K``)."""
+    sc = campaign.scenario
+    reqs = {r.name: r for r in sc.requirements.items}
+    conf = next(iter(stats.values()))["confidence"]
+    rel = next(iter(stats.values()))["reliability"]
+    lines = [f"# Verification: {sc.name}", "",
+             f"{campaign.runs} runs, seed {campaign.seed}; dispersed: {', '.join(sc.dispersions.keys) or 'nothing'}. "
+             "A run that failed to run counts as not passing.", "",
+             f"Lower bound: one-sided Clopper–Pearson at {100 * conf:g} % confidence. Runs needed: zero-failure runs "
+             f"that demonstrate {100 * rel:g} % reliability at that confidence, n = ln(1 - C) / ln R.", "",
+             "| requirement | metric | bound | passed | runs | fraction | lower bound | demonstrated | runs needed |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name, v in stats.items():
+        r = reqs[name]
+        window = f", from {r.after_maneuver_s:g} s after the maneuver" if r.after_maneuver_s is not None else ""
+        lines.append(f"| {name} | {r.metric}{window} | {r.kind} {r.bound:g} | {v['passed']} | {v['runs']} | "
+                     f"{100 * v['fraction']:.2f} % | {100 * v['lower_bound']:.2f} % | "
+                     f"{'yes' if v['demonstrated'] else 'no'} | {v['runs_needed']} |")
+    columns = sc.dispersions.columns
+    for name in stats:
+        r = reqs[name]
+
+        def badness(row, r=r, name=name):
+            value = row.get(f"req_{name}")
+            if row["status"] != "ok" or value is None:
+                return float("inf")
+            return value - r.bound if r.kind == "max" else r.bound - value
+
+        worst = sorted(rows, key=lambda row: (-badness(row), row["run"]))[:WORST]
+        lines += ["", f"## Worst runs: {name} ({r.metric}, {r.kind} {r.bound:g})", "",
+                  "| run | value | pass | " + " | ".join(columns) + " |", "|---" * (3 + len(columns)) + "|"]
+        for row in worst:
+            status = "failed to run" if row["status"] != "ok" else ("yes" if row.get(f"pass_{name}") == 1 else "no")
+            lines.append(f"| {row['run']} | {_fmt(row.get(f'req_{name}'))} | {status} | "
+                         + " | ".join(_fmt(row.get(c)) for c in columns) + " |")
+        k = worst[0]["run"] if worst else 0
+        lines += ["", f"Reproduce run {k}: `flexsat campaign {source} --runs {campaign.runs} --seed {campaign.seed} "
+                  f"--run {k} --out run{k}`"]
+    return "\n".join(lines) + "\n"
+
+
+def register(sub, usage_error, write_run) -> None:
+    p = sub.add_parser("campaign", help="Monte Carlo over the scenario's [dispersions], on Dask")
+    p.add_argument("scenario", help="scenario TOML file with a [dispersions] section")
+    p.add_argument("--runs", type=int, required=True, help="N runs")
+    p.add_argument("--seed", type=int, default=0, help="S: run k draws from SeedSequence(S).spawn(N)[k] (0)")
+    p.add_argument("--out", required=True, help="folder for runs.csv, campaign.json and figures (or, with "
+                   "--run, for the run's summary.json and timeseries.npz)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, help="local Dask worker processes (the cores)")
+    g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on an existing Dask cluster")
+    p.add_argument("--run", type=int, default=None, metavar="K", help="re-run run K alone")
+    p.add_argument("--overwrite", action="store_true", help="replace a campaign of another scenario or seed")
+    p.add_argument("--confidence", type=float, default=0.95, help="confidence C of the pass-fraction lower bound "
+                   "and of the runs needed (0.95)")
+    p.add_argument("--reliability", type=float, default=0.99, help="reliability R the runs needed demonstrate (0.99)")
+    p.set_defaults(func=lambda a: _check(a, usage_error) or _cmd_campaign(a, usage_error, write_run))
+
+
+def _check(args, usage_error) -> None:
+    """The options alone and together, before the scenario is read or anything is started."""
+    def refuse(text: str) -> None:
+        raise usage_error(f"flexsat campaign: error: {text}")
+
+    if not 1 <= args.runs <= MAX_RUNS:
+        refuse(f"--runs={args.runs}: must be in 1..{MAX_RUNS}")
+    if args.seed < 0:
+        refuse(f"--seed={args.seed}: must be >= 0")
+    for name in ("confidence", "reliability"):
+        value = getattr(args, name)
+        if not 0.0 < value < 1.0:
+            refuse(f"--{name}={value!r}: must be in (0, 1), e.g. 0.95")
+    if args.workers is not None and not 1 <= args.workers <= max_workers():
+        refuse(f"--workers={args.workers}: must be in 1..{max_workers()} (four per core)")
+    if args.scheduler is not None and not (_SCHEDULER.fullmatch(args.scheduler)
+                                           and 1 <= int(args.scheduler.rsplit(":", 1)[1]) <= 65535):
+        refuse(f"--scheduler={args.scheduler!r}: give a Dask scheduler address, tcp://HOST:PORT")
+    if args.run is not None:
+        given = [o for o, v in (("--workers", args.workers), ("--scheduler", args.scheduler),
+                                ("--overwrite", args.overwrite or None)) if v is not None]
+        if given:
+            refuse(f"--run {args.run} runs in this process and writes its own folder: {', '.join(given)} would "
+                   "have no effect; drop it")
+
+
+_SCHEDULER = re.compile(r"(tcp|tls)://[A-Za-z0-9.\-]+:\d{1,5}|(tcp|tls)://\[[0-9A-Fa-f:.]+\]:\d{1,5}")

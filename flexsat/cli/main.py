@@ -1,0 +1,491 @@
+"""The ``flexsat`` command line.
+
+Every subcommand validates its arguments; bad input prints one line to stderr and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..structure.modes import MAX_TERMS
+from ..structure.spacecraft import Spacecraft
+
+__all__ = ["main"]
+
+
+class UsageError(Exception):
+    """A bad command-line argument (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, no usage block
+        raise UsageError(f"{self.prog}: error: {message}")
+
+
+class Progress:
+    """A one-line progress bar on stderr, shown only if the job runs for more than ``delay`` s."""
+
+    def __init__(self, label: str, enabled: bool = True, delay: float = 1.0) -> None:
+        self.label = label
+        self.enabled = enabled and sys.stderr.isatty()
+        self.start = time.perf_counter()
+        self.delay = delay
+        self.shown = False
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled or time.perf_counter() - self.start < self.delay:
+            return
+        width = 30
+        fill = int(width * done / max(total, 1))
+        sys.stderr.write(f"\r{self.label} [{'#' * fill}{'.' * (width - fill)}] {done}/{total}")
+        sys.stderr.flush()
+        self.shown = True
+        if done >= total:
+            self.close()
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+            self.shown = False
+
+
+# ---------------------------------------------------------------- argument types
+
+
+def _positive_float(name: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be a number") from None
+        if not np.isfinite(value) or value <= 0:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be a finite number > 0")
+        return value
+
+    return parse
+
+
+def _finite_float(name: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be a number") from None
+        if not np.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be a finite number")
+        return value
+
+    return parse
+
+
+def _int_range(name: str, lo: int, hi: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be an integer in {lo}..{hi}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be an integer in {lo}..{hi}")
+        return value
+
+    return parse
+
+
+#: The longest sweep accepted: about 20 s on two cores at (11, 7).
+MAX_SWEEP_POINTS = 10_000
+
+
+def rrd_path(text: str) -> str:
+    """A recording path: non-empty, ending in .rrd."""
+    if not text.strip() or not text.endswith(".rrd") or text.endswith("/.rrd"):
+        raise argparse.ArgumentTypeError(f"rerun={text!r}: give a file name ending in .rrd")
+    return text
+
+
+def _inertia(text: str) -> list[float]:
+    parts = text.split(",")
+    if len(parts) not in (1, 3):
+        raise argparse.ArgumentTypeError(f"hub-inertia={text!r}: give J or Jx,Jy,Jz in kg m^2")
+    parse = _positive_float("hub-inertia")
+    return [parse(p) for p in parts] * (3 if len(parts) == 1 else 1)
+
+
+def _int_list(name: str) -> Callable[[str], list[int]]:
+    def parse(text: str) -> list[int]:
+        out: list[int] = []
+        for part in text.split(","):
+            if ".." in part:
+                lo, _, hi = part.partition("..")
+                if not (lo.strip().isdigit() and hi.strip().isdigit()) or int(lo) > int(hi):
+                    raise argparse.ArgumentTypeError(f"{name}={text!r}: use a list like 3,5,7 or a range 3..13")
+                out.extend(range(int(lo), int(hi) + 1))
+            elif part.strip().isdigit() and int(part) >= 1:
+                out.append(int(part))
+            else:
+                raise argparse.ArgumentTypeError(f"{name}={text!r}: use positive integers like 3,5,7 or 3..13")
+        return out
+
+    return parse
+
+
+def _add_spacecraft_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("spacecraft (defaults: Table 2)")
+    g.add_argument("--length", type=_positive_float("length"), help="panel length L, m (8)")
+    g.add_argument("--width", type=_positive_float("width"), help="panel width 2b, m (2)")
+    g.add_argument("--hub-mass", type=_positive_float("hub-mass"), help="hub mass m_R, kg (150)")
+    g.add_argument("--hub-inertia", type=_inertia, metavar="J|Jx,Jy,Jz",
+                   help="hub principal inertia, kg m^2 (100)")
+    g.add_argument("--length-left", type=_positive_float("length-left"),
+                   help="left panel length, m (default: --length)")
+    g.add_argument("--width-left", type=_positive_float("width-left"), help="left panel width, m (default: --width)")
+    g.add_argument("--single-wing", action="store_true", help="the right panel only (no left panel)")
+    g.add_argument("--drive-angle", type=_finite_float("drive-angle"), metavar="BETA",
+                   help="solar-array drive angle of both panels about x, deg (0)")
+    g.add_argument("--drive-angle-left", type=_finite_float("drive-angle-left"), metavar="BETA",
+                   help="the left panel's drive angle, deg (default: --drive-angle)")
+
+
+def _add_truncation_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mt", type=_int_range("mt", 1, MAX_TERMS), default=11, help="length polynomials m_t (11)")
+    p.add_argument("--nt", type=_int_range("nt", 1, MAX_TERMS), default=7, help="width polynomials n_t (7)")
+
+
+def spacecraft_from_args(args: argparse.Namespace) -> Spacecraft:
+    return Spacecraft.from_parameters(_spacecraft_params(args))
+
+
+def _spacecraft_params(args: argparse.Namespace) -> dict[str, object]:
+    """The flat spacecraft parameters the command line gives (names of ``Spacecraft.PARAMETERS``)."""
+    params: dict[str, object] = {}
+    for opt, name in (("length", "panel_length"), ("width", "panel_width"),
+                      ("hub_mass", "hub_mass"), ("hub_inertia", "hub_inertia"),
+                      ("length_left", "panel_length_left"), ("width_left", "panel_width_left"),
+                      ("drive_angle", "drive_angle_deg"), ("drive_angle_left", "drive_angle_left_deg")):
+        value = getattr(args, opt, None)
+        if value is not None:
+            params[name] = value
+    if getattr(args, "single_wing", False):
+        if "panel_length_left" in params or "panel_width_left" in params:
+            raise UsageError("flexsat: error: --single-wing has no left panel: drop --length-left/--width-left")
+        if "drive_angle_left_deg" in params:
+            raise UsageError("flexsat: error: --single-wing has no left panel: drop --drive-angle-left")
+        params["panels"] = "right"
+    return params
+
+
+# ---------------------------------------------------------------- subcommands
+
+
+def _cmd_modes(args: argparse.Namespace) -> int:
+    from ..structure.cantilever import solve_cantilever_modes
+    from ..structure.modes import solve_global_modes
+
+    if args.cantilever:  # one panel on a hub that cannot move: options that cannot take effect
+        idle = [o for o, v in (("--identities", args.identities), ("--rerun", args.rerun),
+                               ("--length-left", args.length_left), ("--width-left", args.width_left),
+                               ("--single-wing", args.single_wing), ("--hub-mass", args.hub_mass),
+                               ("--hub-inertia", args.hub_inertia)) if v]
+        if idle:
+            raise UsageError(f"flexsat modes: error: --cantilever solves the right panel clamped to a fixed hub: "
+                             f"{', '.join(idle)} would have no effect (the modal identities and the animation are "
+                             "of the global modes; the left panel and the hub do not enter); drop it")
+    sc = spacecraft_from_args(args)
+    if args.cantilever:
+        result = solve_cantilever_modes(sc, args.mt, args.nt)
+        rows = result.summary(args.count)
+    else:
+        modes = solve_global_modes(sc, args.mt, args.nt)
+        rows = modes.summary(args.count)
+        if args.identities:
+            from ..structure.modal_identities import modal_identities
+
+            ident = modal_identities(modes)
+            for i, row in enumerate(rows):
+                row["momentum_z"] = float(ident.momentum[i])
+                row["angular_momentum_x"] = float(ident.angular_momentum[i, 0])
+                row["angular_momentum_y"] = float(ident.angular_momentum[i, 1])
+                row["effective_fraction"] = dict(zip(("z", "x", "y"), ident.effective_fraction[i].tolist(),
+                                                     strict=True))
+                row["cumulative_fraction"] = dict(zip(("z", "x", "y"), ident.cumulative_fraction[i].tolist(),
+                                                      strict=True))
+        if args.rerun:
+            from ..viz import telemetry
+
+            telemetry.write_mode_animation(modes, args.rerun, count=args.count)
+    if args.json:
+        out = {"mt": args.mt, "nt": args.nt, "cantilever": bool(args.cantilever),
+               "spacecraft": sc.parameters(), "modes": rows}
+        print(json.dumps(out))
+        return 0
+    kind = "hub-fixed (cantilever) panel modes" if args.cantilever else "global modes"
+    left = sc.left_panel
+    equal = sc.panels == "both" and (sc.panel_left is None or sc.panel_left == sc.panel)
+    panels = (f"L = {sc.panel.length:g} m, 2b = {sc.panel.width:g} m" if equal else
+              f"right L = {sc.panel.length:g} m, 2b = {sc.panel.width:g} m; " +
+              ("no left panel (single wing)" if left is None else f"left L = {left.length:g} m, 2b = {left.width:g} m")
+              + f"; centre of mass x = {sc.center_of_mass[0]:.4g} m")
+    betas = [sc.drive_angle_deg] + ([] if sc.drive_angle_left_deg is None else [sc.drive_angle_left_deg])
+    drive = "" if not any(betas) else ("; drive angle beta = " + " (right), ".join(f"{b:g}" for b in betas)
+                                       + (" (left)" if len(betas) > 1 else "") + " deg")
+    print(f"{kind}: {panels}, m_R = {sc.hub.mass:g} kg, "
+          f"J = {', '.join(f'{j:g}' for j in sc.hub.inertia)} kg m^2{drive}; m_t = {args.mt}, n_t = {args.nt}")
+    extra = "" if not args.identities else (
+        f"  {'P_z':>9} {'H_x':>9} {'H_y':>9}  {'captured z/x/y inertia (cumulative)':>36}")
+    print(f"{'order':>5}  {'frequency (Hz)':>14}  {'label':<8}  {'coupled':<8}{extra}".rstrip())
+    for row in rows:
+        coupled = ", ".join(row["coupled"]) or "-"
+        line = f"{row['order']:>5}  {row['frequency_hz']:>14.5f}  {row['label']:<8}  {coupled:<8}"
+        if args.identities:
+            cum = row["cumulative_fraction"]
+            line += (f"  {row['momentum_z']:>9.4f} {row['angular_momentum_x']:>9.4f} "
+                     f"{row['angular_momentum_y']:>9.4f}  {cum['z']:>11.1%} {cum['x']:>11.1%} {cum['y']:>11.1%}")
+        print(line.rstrip())
+    if args.rerun:
+        print(f"wrote {args.rerun}")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from ..structure.sweep import SIGNED, SWEEP_PARAMETERS, sweep
+
+    robust_scenario = None
+    if args.design_at is not None or args.scenario is not None:
+        if args.parameter != "drive-angle":
+            raise UsageError("flexsat sweep: error: --design-at and --scenario apply to the drive-angle sweep only")
+        if args.design_at is None:
+            raise UsageError("flexsat sweep: error: --scenario needs --design-at BETA (the design's drive angle)")
+        import dataclasses
+
+        from ..app.scenario import default_scenario, load_scenario
+
+        robust_scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
+        given = _spacecraft_params(args)
+        if given:
+            robust_scenario = dataclasses.replace(robust_scenario,
+                                                  spacecraft=robust_scenario.spacecraft.replace(**given))
+        sc = robust_scenario.spacecraft
+    else:
+        sc = spacecraft_from_args(args)
+    if args.parameter not in SIGNED and (args.start <= 0 or args.stop <= 0):
+        raise UsageError(f"flexsat sweep: error: --start and --stop of {args.parameter} must be > 0")
+    if args.log and args.parameter in SIGNED:
+        raise UsageError(f"flexsat sweep: error: --log does not apply to the {args.parameter} sweep (deg)")
+    if args.stop <= args.start:
+        raise UsageError(f"flexsat sweep: --stop={args.stop:g} must be greater than --start={args.start:g}")
+    if args.scale_hub_mass and args.parameter != "hub-inertia":
+        raise UsageError("flexsat sweep: error: --scale-hub-mass applies only to the hub-inertia sweep")
+    swept = {"length": "length", "hub-inertia": "hub_inertia", "length-left": "length_left",
+             "drive-angle": "drive_angle", "drive-angle-left": "drive_angle_left"}[args.parameter]
+    if getattr(args, swept) is not None:
+        raise UsageError(f"flexsat sweep: error: --{args.parameter}: it is the swept parameter (--start .. --stop); "
+                         "drop it")
+    spacing = np.geomspace if args.log else np.linspace
+    values = spacing(args.start, args.stop, args.points)
+    progress = Progress("sweep", enabled=not args.json)
+    try:
+        result = sweep(sc, args.parameter, values, count=args.count, mt=args.mt, nt=args.nt,
+                       scale_hub_mass=args.scale_hub_mass, progress=progress)
+    finally:
+        progress.close()
+    data = result.to_dict()
+    robust = None
+    if robust_scenario is not None:
+        from ..app.robustness import drive_angle_robustness
+
+        robust = drive_angle_robustness(robust_scenario, values, args.design_at)
+        data["robustness"] = robust.to_dict()
+    out = Path(args.out)
+    from ..common.io import StagedOutputs, write_json
+    from ..viz.plots import plot_sweep
+
+    with StagedOutputs(out) as staged:
+        write_json(staged / "sweep.json", data)
+        plot_sweep(result, staged / "sweep.png")
+    if args.json:
+        print(json.dumps(data))
+        return 0
+    unit = SWEEP_PARAMETERS[args.parameter][0]
+    print(f"swept {args.parameter} over {args.points} points ({args.start:g} .. {args.stop:g} {unit}); "
+          f"curves: {', '.join(result.labels)}")
+    coarse = []
+    for e in result.events:
+        k = int(np.clip(np.searchsorted(values, e.value), 1, values.size - 1))
+        half = 0.5 * (values[k] - values[k - 1])  # the event lies between two sweep points
+        print(f"  {e.kind:<8} {e.curves[0]:>8} / {e.curves[1]:<8} at {e.value:10.4g} {unit} (+- {half:.2g}) "
+              f"({e.frequency_hz:.4f} Hz, gap {e.gap_hz:.2e} Hz)")
+        if half > 0.05 * (abs(values[-1] - values[0]) if args.parameter in SIGNED else abs(e.value)):
+            coarse.append(e)
+    if coarse:
+        print(f"warning: {len(coarse)} event(s) located only to within +-5 % or worse of their {args.parameter} "
+              f"by {args.points} points; use more --points", file=sys.stderr)
+    if not result.events:
+        print("  no veering or crossing among the tracked curves")
+    if robust is not None:
+        _print_robustness(robust)
+    print(f"wrote {out / 'sweep.json'} and {out / 'sweep.png'}")
+    return 0
+
+
+def _print_robustness(robust) -> None:
+    print(f"{robust.controller} designed at beta = {robust.design_at_deg:g} deg, sampled closed loop at "
+          f"{robust.rate_hz:g} Hz on the truth at each beta:")
+    print(f"  {'beta (deg)':>10}  {'max |z|':>9}  {'min zeta':>9}  stable")
+    for b, r, z, ok in zip(robust.angles_deg, robust.spectral_radius, robust.min_damping, robust.stable, strict=True):
+        print(f"  {b:>10.4g}  {r:>9.6f}  {z:>9.5f}  {'yes' if ok else 'NO'}")
+    bad = robust.angles_deg[~robust.stable]
+    if bad.size:
+        print(f"warning: the {robust.controller} design of beta = {robust.design_at_deg:g} deg is unstable at "
+              f"{bad.size} of {robust.angles_deg.size} drive angles ({bad.min():g} .. {bad.max():g} deg)",
+              file=sys.stderr)
+
+
+def _cmd_convergence(args: argparse.Namespace) -> int:
+    from ..common.io import StagedOutputs, write_json
+    from ..structure.convergence import convergence_study
+    from ..viz.plots import plot_convergence
+
+    sc = spacecraft_from_args(args)
+    progress = Progress("convergence")
+    try:
+        result = convergence_study(sc, orders=args.orders, mt_values=args.mt_values,
+                                   nt_values=args.nt_values, reference=(args.ref_mt, args.ref_nt),
+                                   progress=progress)
+    finally:
+        progress.close()
+    out = Path(args.out)
+    with StagedOutputs(out) as staged:
+        write_json(staged / "convergence.json", result.to_dict())
+        plot_convergence(result, staged / "convergence.png")
+    for k, order in enumerate(result.orders):
+        print(f"frequency {order} ({result.labels[k]}): reference ({result.reference[0]}x{result.reference[1]}) = "
+              f"{result.exact_hz[k]:.5f} Hz; Rt (%) rows m_t, columns n_t")
+        print("  m_t\\n_t " + " ".join(f"{n:>8d}" for n in result.nt_values))
+        for i, mt in enumerate(result.mt_values):
+            print(f"  {mt:>7d} " + " ".join(f"{v:8.4f}" for v in result.tolerance_percent[k, i]))
+    print(f"wrote {out / 'convergence.json'} and {out / 'convergence.png'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="flexsat", description="Flexible-spacecraft global modes, models and slews.")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, required=True)
+
+    p = sub.add_parser("modes", help="global modes of the hub-plate spacecraft (Table 3, Table 5)")
+    _add_spacecraft_options(p)
+    _add_truncation_options(p)
+    p.add_argument("--count", type=_int_range("count", 1, 10000), default=8, help="modes to list (8)")
+    p.add_argument("--cantilever", action="store_true", help="hub-fixed panel modes instead (Table 6)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--identities", action="store_true",
+                   help="add modal momentum coefficients (kg^1/2, kg^1/2 m) and captured mass/inertia fractions")
+    p.add_argument("--rerun", metavar="FILE.rrd", type=rrd_path, help="write a rerun recording animating each mode")
+    p.set_defaults(func=_cmd_modes)
+
+    p = sub.add_parser("sweep", help="frequencies against hub inertia or panel length (Figs. 11-13)")
+    from ..structure.sweep import SWEEP_PARAMETERS
+
+    p.add_argument("parameter", choices=list(SWEEP_PARAMETERS))
+    p.add_argument("--start", type=_finite_float("start"), required=True, help="first value (kg m^2, m or deg)")
+    p.add_argument("--stop", type=_finite_float("stop"), required=True, help="last value")
+    p.add_argument("--points", type=_int_range("points", 2, MAX_SWEEP_POINTS), default=100,
+                   help=f"N points (100; at most {MAX_SWEEP_POINTS}, about 20 s)")
+    p.add_argument("--log", action="store_true", help="logarithmic spacing")
+    p.add_argument("--scale-hub-mass", action="store_true",
+                   help="hub-inertia sweep: m_R of a solid cube of fixed size, m_R = 6 J / (2 r0)^2")
+    p.add_argument("--count", type=_int_range("count", 1, 100), default=8, help="curves (8)")
+    p.add_argument("--out", default="sweep-out", help="folder for sweep.json and sweep.png")
+    p.add_argument("--json", action="store_true", help="also print the JSON")
+    p.add_argument("--design-at", type=_finite_float("design-at"), metavar="BETA",
+                   help="drive-angle sweep: also check the closed loop of a controller designed at this angle, deg, "
+                        "at every swept angle")
+    p.add_argument("--scenario", metavar="FILE.toml",
+                   help="with --design-at: the controller, model and spacecraft (default: the built-in scenario)")
+    _add_spacecraft_options(p)
+    _add_truncation_options(p)
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("convergence", help="relative tolerance over (m_t, n_t), Eq. (38) (Figs. 7-8)")
+    _add_spacecraft_options(p)
+    p.add_argument("--orders", type=_int_list("orders"), default=[2, 8], help="frequency orders (2,8)")
+    p.add_argument("--mt-values", type=_int_list("mt-values"), default=list(range(3, 14)),
+                   help="m_t grid (3..13)")
+    p.add_argument("--nt-values", type=_int_list("nt-values"), default=list(range(3, 14)),
+                   help="n_t grid (3..13)")
+    p.add_argument("--ref-mt", type=_int_range("ref-mt", 1, MAX_TERMS), default=13, help="reference m_t (13)")
+    p.add_argument("--ref-nt", type=_int_range("ref-nt", 1, MAX_TERMS), default=13, help="reference n_t (13)")
+    p.add_argument("--out", default="convergence-out", help="folder for convergence.json/.png")
+    p.set_defaults(func=_cmd_convergence)
+
+    from . import simulate as cli_sim
+
+    cli_sim.register(sub, _add_spacecraft_options, _add_truncation_options, UsageError, Progress,
+                     spacecraft_from_args, _positive_float, rrd_path)
+    from . import campaign as cli_campaign
+
+    cli_campaign.register(sub, UsageError, cli_sim.write_run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one ``flexsat`` command; returns the exit status (0, 1 failed, 2 bad input, 130 interrupted).
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+    """
+    from threadpoolctl import threadpool_limits
+
+    parser = build_parser()
+    previous = signal.signal(signal.SIGTERM, _terminate) if _main_thread() else None
+    try:
+        args = parser.parse_args(argv)
+        # BLAS on one thread: flexsat's matrices are small (<= a few hundred), where threads only add
+        # contention (a 100-point sweep on two busy cores: 3.2 s threaded, 0.42 s on one thread)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return int(args.func(args) or 0)
+    except UsageError as exc:
+        print(" ".join(str(exc).split()), file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print("flexsat: error: " + " ".join(str(exc).split()), file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # the reader of our output went away (e.g. `| head`): not an error of ours
+        sys.stderr.close()
+        return 0
+    except OSError as exc:  # an unreadable input or unwritable output path
+        where = f" {exc.filename}:" if exc.filename else ""
+        print(f"flexsat: error:{where} {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:  # e.g. an integration that failed
+        print("flexsat: failed: " + " ".join(str(exc).split()), file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("flexsat: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate(signum, frame) -> None:
+    """SIGTERM ends a run as Ctrl-C does: outputs not yet committed are discarded, earlier ones kept."""
+    raise KeyboardInterrupt
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

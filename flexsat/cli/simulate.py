@@ -1,0 +1,491 @@
+"""``flexsat statespace`` and ``flexsat simulate`` (the model and simulator layers of the CLI)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..sim.plants import PLANTS
+
+__all__: list[str] = []
+
+
+def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error) -> int:
+    import scipy.io
+
+    from ..common.io import write_atomic
+    from ..common.params import ParameterError
+    from ..model.reduced import ModelSpec
+
+    out = Path(args.out)
+    if out.suffix not in (".npz", ".mat"):
+        raise usage_error(f"flexsat statespace: error: --out={args.out!r}: the file must end in .npz or .mat")
+    try:
+        values = [float(v) for v in args.damping.split(",")]
+    except ValueError:
+        raise usage_error(f"flexsat statespace: error: --damping={args.damping!r}: give one ratio or one per "
+                          "mode, comma-separated, each in [0, 1)") from None
+    damping = tuple(values) if len(values) > 1 else values[0]
+    try:
+        spec = ModelSpec(mt=args.mt, nt=args.nt, modes=args.modes, inertia_fraction=args.inertia_fraction,
+                         damping=damping)
+        _, model = spec.build(spacecraft_from_args(args))
+    except ParameterError as exc:
+        option = {"modes": "--modes", "inertia_fraction": "--inertia-fraction", "damping": "--damping"}
+        raise usage_error(f"flexsat statespace: error: {option.get(exc.key, exc.key)}: {exc.reason}") from None
+    data = model.export(translation=not args.no_translation, outputs=args.outputs, dt=args.dt)
+    if out.suffix == ".npz":
+        write_atomic(out, lambda p: np.savez(p, **data))
+    else:
+        write_atomic(out, lambda p: scipy.io.savemat(p, matlab_arrays(data)))
+    print(f"wrote {out}: {data['A'].shape[0]} states ({model.n_modes} global modes: "
+          f"{', '.join(model.mode_labels[:8])}{' ...' if model.n_modes > 8 else ''}), "
+          f"{data['B'].shape[1]} inputs, {data['C'].shape[0]} outputs"
+          + ("" if not args.no_translation else "; translation condensed out (torque inputs only)")
+          + (f"; discrete, zero-order hold, Ts = {args.dt:g} s" if args.dt is not None else "")
+          + ("" if model.modes.spacecraft.symmetric else
+             f"; reference point the hub centre, centre of mass at x = {data['center_of_mass'][0]:.4g} m"))
+    return 0
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    """``flexsat scenarios``: the shipped scenarios with their descriptions."""
+    import json
+
+    from ..app.scenario import load_scenario, shipped_scenarios
+
+    found = [(name, load_scenario(path).description, path) for name, path in shipped_scenarios().items()]
+    if args.json:
+        print(json.dumps([{"name": n, "description": d, "file": str(p)} for n, d, p in found]))
+        return 0
+    width = max(len(n) for n, _, _ in found)
+    for name, description, _ in found:
+        print(f"{name:<{width}}  {description}")
+    return 0
+
+
+def matlab_arrays(data: dict) -> dict:
+    """The export as a ``.mat``: names as cell arrays, and ``StateName``/``InputName``/``OutputName``
+    (n x 1 cells) with their ``...Unit`` cells, which MATLAB's ``ss(A, B, C, D, Ts, 'StateName',
+    StateName, 'InputName', InputName, 'OutputName', OutputName)`` takes as they are."""
+    import json
+
+    mat = {k: (np.array(v, dtype=object) if v.dtype.kind == "U" and v.ndim else v) for k, v in data.items()}
+    units = json.loads(str(data["units"]))
+    for kind, key in (("State", "state_names"), ("Input", "input_names"), ("Output", "output_names")):
+        names = [str(n) for n in data[key]]
+        mat[f"{kind}Name"] = np.array(names, dtype=object).reshape(-1, 1)
+        mat[f"{kind}Unit"] = np.array([units[n] for n in names], dtype=object).reshape(-1, 1)
+    return mat
+
+
+def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
+    from ..app.run import run_scenario
+    from ..app.scenario import default_scenario, load_scenario
+
+    scenario = _overridden(load_scenario(args.scenario) if args.scenario else default_scenario(), args)
+    progress = progress_cls(f"simulate {scenario.name}")
+    t0 = time.perf_counter()
+    try:
+        run = run_scenario(scenario, progress=progress, warn=_warn(progress))
+    finally:
+        progress.close()
+    wall = time.perf_counter() - t0
+    out = Path(args.out)
+    write_run(run, out, args.rerun, {"wall_time_s": wall})
+    m = run.metrics
+    head = (f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
+            f"{scenario.t_final:g} s in {wall:.1f} s")
+    if m.final_pointing_error_deg is None:
+        body = "no maneuver (no pointing target)"
+    else:
+        settle = (f"settled {m.settling_time_s:.1f} s after the slew" if m.settling_time_s is not None
+                  else "never settled" if run.result.t[-1] >= run.result.maneuver_end else "run ends before the slew")
+        body = (f"final pointing error {m.final_pointing_error_deg:.2g} deg, {settle} (to {m.pointing_tolerance_deg:g}"
+                f" deg), max tracking error {m.max_tracking_error_deg:.2g} deg")
+    residual = (f"{1e3 * m.residual_tip_amplitude_m:.3f} mm" if m.residual_tip_amplitude_m is not None else "n/a")
+    print(f"{head} | {body}, residual tip {residual}, peak torque {m.max_torque_nm:.3f} N m{_hardware_text(m)}"
+          f"{requirements_text(run.requirements)} -> {out}")
+    return 0
+
+
+def requirements_text(judged) -> str:
+    """``, requirements 2 of 3 pass (failed: pointing)`` for the summary line (empty without any)."""
+    if not judged:
+        return ""
+    failed = [r["name"] for r in judged if not r["pass"]]
+    return (f", requirements {len(judged) - len(failed)} of {len(judged)} pass"
+            + (f" (failed: {', '.join(failed)})" if failed else ""))
+
+
+def _cmd_margins(args: argparse.Namespace) -> int:
+    import json
+
+    from ..app.run import designed_controller
+    from ..app.scenario import default_scenario, load_scenario
+
+    scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
+    from ..controllers.margins import design_and_truth_margins
+
+    controller, design, model = designed_controller(scenario)
+    loop = scenario.controller.loop
+    out = design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps)
+    if args.plot:
+        from ..viz.plots import plot_margins
+
+        plot_margins(controller, design, model, loop.dt, loop.delay_steps, args.plot)
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    if "design" not in out:
+        print(f"{scenario.name}: {out['note']}")
+        return 0
+    print(f"{scenario.name}: {scenario.controller.type} at {loop.rate_hz:g} Hz, loop broken at the plant input "
+          f"(each axis with the others closed), delay {loop.delay_steps} steps")
+    print(f"{'model':6} {'axis':4} {'GM (dB)':>8} {'at (Hz)':>8} {'PM (deg)':>9} {'fc (Hz)':>8} {'peak |S| (dB)':>13}")
+    same = out["truth"] is out["design"]
+    for which in ("design",) if same else ("design", "truth"):
+        res = out[which]
+        if not res["closed_loop_stable"]:
+            print(f"{which:6} closed loop unstable (max |z| = {res['closed_loop_spectral_radius']:.5f})")
+            continue
+        for axis, m in res["axes"].items():
+            print(f"{which:6} {axis:4} {_num(m['gain_margin_db'], '8.2f', 'inf'):>8} "
+                  f"{_num(m['gain_margin_hz'], '8.4g'):>8} {_num(m['phase_margin_deg'], '9.2f', 'inf'):>9} "
+                  f"{_num(m['crossover_hz'], '8.4g'):>8} {m['peak_sensitivity_db']:13.2f}")
+        disk = res["disk_margin"]
+        print(f"{which:6} disk alpha {disk['alpha']:.3f}: gain +-{_num(disk['gain_db'], '.2f', 'inf')} dB, phase "
+              f"+-{disk['phase_deg']:.1f} deg (at {disk['frequency_hz']:.3g} Hz)")
+    if same:
+        print("truth  = design (no [design] section: the controller designs on the truth model)")
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _hardware_text(m) -> str:
+    """The wheel and estimator metrics of the summary line (empty without that hardware)."""
+    extra, parts = m.extra, []
+    if "peak_wheel_speed_fraction" in extra:
+        parts.append(f"peak wheel speed {100 * extra['peak_wheel_speed_fraction']:.1f} % of limit")
+    if "estimation_error_max_deg" in extra:
+        parts.append(f"max estimation error {extra['estimation_error_max_deg']:.2g} deg, final bias error "
+                     f"{extra['final_bias_error_deg_per_h']:.2g} deg/h")
+    return "".join(", " + p for p in parts)
+
+
+def write_run(run, out: Path, rerun: str | None, extra: dict) -> None:
+    """A run's ``summary.json`` (with ``extra`` keys), ``timeseries.npz`` and recording, as one unit."""
+    from ..common.io import StagedOutputs, write_json
+
+    summary = {**run.summary(), **extra}
+    with StagedOutputs(out) as staged:  # summary, series and recording: all or none
+        run.result.write_npz(staged / "timeseries.npz")
+        if rerun:
+            from ..viz import telemetry
+
+            telemetry.write_simulation(run, staged.file(rerun))
+        write_json(staged / "summary.json", summary)
+
+
+def _num(value, fmt: str, none: str = "-") -> str:
+    return none if value is None else format(value, fmt)
+
+
+def _warn(progress, who: str = ""):
+    """A ``warn`` callback printing ``warning: ...`` lines on stderr (after closing a progress bar)."""
+    import sys
+
+    def warn(text: str) -> None:
+        progress.close()
+        print(f"warning: {who + ': ' if who else ''}{text}", file=sys.stderr)
+
+    return warn
+
+
+def _overridden(scenario, args: argparse.Namespace):
+    """The scenario with the command line's [simulation] overrides (--t-final, --method)."""
+    from ..app.scenario import replace_section
+
+    changes = {k: v for k, v in (("t_final", args.t_final), ("method", args.method)) if v is not None}
+    return replace_section(scenario, "simulation", **changes) if changes else scenario
+
+
+#: The files ``flexsat compare`` writes beside the scenarios' folders (no scenario may be named so).
+COMPARE_FILES = ("comparison.json", "attitude_error.png", "torque.png", "tip_deflection.png")
+
+
+def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
+    from ..app.scenario import load_scenario
+    from ..common.io import StagedOutputs, write_json
+    from ..viz.plots import plot_comparison
+
+    scenarios = [load_scenario(path) for path in args.scenarios]  # validate all before running any
+    folded = [s.name.casefold() for s in scenarios]  # one folder each, on case-insensitive file systems too
+    for i, sc in enumerate(scenarios):
+        if folded.index(folded[i]) != i:
+            other = scenarios[folded.index(folded[i])]
+            raise usage_error(f"flexsat compare: error: {sc.source} and {other.source} share the name {sc.name!r} "
+                              "(each scenario's results go to a folder of its name); give each a distinct 'name'")
+        if folded[i] in COMPARE_FILES:
+            raise usage_error(f"flexsat compare: error: {sc.source}: name = {sc.name!r} is a file compare writes; "
+                              "choose another name")
+    scenarios = [_overridden(s, args) for s in scenarios]
+    out = Path(args.out)
+    runs, rows = {}, []
+    with StagedOutputs(out) as staged:  # every run's files, the table and the plots: all or none
+        for sc in scenarios:
+            run = _compare_one(sc, progress_cls)
+            runs[sc.name] = run.result
+            rows.append({"scenario": sc.name, "controller": sc.controller.type, **run.metrics.to_dict(),
+                         "warnings": list(run.warnings)})
+            run.result.write_npz(staged / f"{sc.name}/timeseries.npz")  # each run's series, as simulate writes
+            write_json(staged / f"{sc.name}/summary.json", run.summary())
+        _print_comparison(rows)
+        write_json(staged / "comparison.json", {"runs": rows})
+        files = plot_comparison(runs, staged.dir)
+    print(f"wrote {out / 'comparison.json'}, " + ", ".join(Path(f).name for f in files))
+    return 0
+
+
+def _compare_one(sc, progress_cls):
+    """One scenario of a comparison; a refusal or failure names the scenario's file."""
+    from ..app.run import run_scenario
+    from ..app.scenario import ScenarioError
+
+    progress = progress_cls(f"{sc.name}")
+    try:
+        return run_scenario(sc, progress=progress, warn=_warn(progress, sc.name))
+    except ValueError as exc:
+        text = str(exc)
+        raise ScenarioError(text if text.startswith(sc.source) else f"{sc.source}: {text}") from None
+    except RuntimeError as exc:
+        raise RuntimeError(f"{sc.source} ({sc.name}): {exc}") from None
+    finally:
+        progress.close()
+
+
+def _print_comparison(rows: list[dict]) -> None:
+    print(f"{'scenario':<22} {'controller':<10} {'settle (s)':>10} {'track (deg)':>11} {'final (deg)':>11} "
+          f"{'resid tip (mm)':>14} {'peak T (N m)':>12} {'sat %':>6} {'solve ms med/max':>16} {'fallbacks':>9}")
+    for r in rows:
+        settle = _num(r["settling_time_s"], ".1f", "never")
+        solve = (f"{1e3 * r['solve_time_median_s']:.2f}/{1e3 * r['solve_time_max_s']:.2f}"
+                 if "solve_time_median_s" in r else "-")
+        resid = None if r["residual_tip_amplitude_m"] is None else 1e3 * r["residual_tip_amplitude_m"]
+        print(f"{r['scenario']:<22} {r['controller']:<10} {settle:>10} {_num(r['max_tracking_error_deg'], '.2e'):>11} "
+              f"{_num(r['final_pointing_error_deg'], '.2e'):>11} {_num(resid, '.4f', 'n/a'):>14} "
+              f"{r['max_torque_nm']:>12.3f} {100 * r['saturation_fraction']:>6.1f} {solve:>16} "
+              f"{str(r.get('fallback_steps', '-')):>9}")
+
+
+def viewer_url(web_port: int, grpc_port: int, host: str = "127.0.0.1") -> str:
+    """The web viewer's address for a recording served on ``grpc_port``, with the WebGL renderer
+    (the default WebGPU path fails on software-rendered browsers: "createBuffer failed").
+
+    Parameters
+    ----------
+    web_port, grpc_port : int
+    host : str
+    """
+    from urllib.parse import quote
+
+    return f"http://{host}:{web_port}/?url={quote(f'rerun+http://{host}:{grpc_port}/proxy', safe='')}&renderer=webgl"
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Linux: the viewer gets SIGTERM when flexsat dies, even by SIGKILL (prctl PR_SET_PDEATHSIG)."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+def viewer_command() -> list[str]:
+    """The rerun viewer executable: rerun-sdk's bundled binary itself (so that stopping it stops the
+    servers; ``python -m rerun`` would run it as a grandchild), or ``python -m rerun`` without it."""
+    import importlib.util
+    import os
+    import sys
+
+    if os.environ.get("RERUN_CLI_PATH"):
+        return [os.environ["RERUN_CLI_PATH"]]
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin:
+        binary = Path(spec.origin).parent / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
+        if binary.is_file():
+            return [str(binary)]
+    return [sys.executable, "-m", "rerun"]
+
+
+def _stop(child) -> None:
+    """End the viewer and anything it started (its own process group), politely then firmly."""
+    import os
+    import signal
+    import subprocess
+
+    if child.poll() is not None:
+        return
+    try:
+        os.killpg(child.pid, signal.SIGTERM)
+    except (ProcessLookupError, PermissionError, AttributeError):
+        child.terminate()
+    try:
+        child.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        child.wait()
+
+
+def _replay_options(args: argparse.Namespace, usage_error) -> tuple[object, str]:
+    """Check replay's options before anything starts: the ports only with --web, each a port number
+    and distinct, --bind an IP address. Returns the bind address and the host the URL names."""
+    import ipaddress
+    import socket
+
+    def refuse(text: str):
+        return usage_error(f"flexsat replay: error: {text}")
+
+    if not args.web:
+        given = [o for o, v in (("--port", args.port), ("--grpc-port", args.grpc_port)) if v is not None]
+        if given:
+            raise refuse(f"{', '.join(given)} without --web would have no effect (the desktop viewer serves no "
+                         "ports); add --web or drop it")
+    args.port = 9090 if args.port is None else args.port
+    args.grpc_port = 9876 if args.grpc_port is None else args.grpc_port
+    for name in ("port", "grpc_port"):
+        if not 1 <= getattr(args, name) <= 65535:
+            raise refuse(f"--{name.replace('_', '-')} {getattr(args, name)}: must be a port number in 1..65535")
+    if args.web and args.port == args.grpc_port:
+        raise refuse(f"--port and --grpc-port are both {args.port}: the web viewer and the recording need two ports")
+    try:
+        bind = ipaddress.ip_address(args.bind)
+    except ValueError:
+        raise refuse(f"--bind {args.bind!r}: must be an IP address (127.0.0.1, or 0.0.0.0 for every "
+                     "interface)") from None
+    if bind.is_loopback:
+        host = str(bind)
+    elif bind.is_unspecified:
+        host = socket.gethostname()  # every interface: the URL names this machine as others reach it
+    else:
+        host = str(bind)
+    return bind, f"[{host}]" if ":" in host else host
+
+
+def _busy_port(bind, ports) -> int | None:
+    """The first of ``ports`` that something already listens on at ``bind`` (None: all free)."""
+    import socket
+
+    family = socket.AF_INET6 if bind.version == 6 else socket.AF_INET
+    for port in ports:
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind((str(bind), port))
+            except OSError:
+                return port
+    return None
+
+
+def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
+    import os
+    import subprocess
+    import sys
+
+    from ..viz.telemetry import recording_problem
+
+    bind, host = _replay_options(args, usage_error)
+    path = Path(args.file)
+    if path.suffix != ".rrd" or not path.is_file():
+        raise usage_error(f"flexsat replay: error: {args.file!r}: no such .rrd recording")
+    problem = recording_problem(path)
+    if problem:
+        raise usage_error(f"flexsat replay: error: {args.file!r}: {problem}")
+    # The viewer is a desktop window: it needs a display (X11/Wayland) or a browser (--web-viewer)
+    cmd = [*viewer_command(), str(path), "--bind", str(bind)]
+    if args.web:
+        cmd += ["--web-viewer", "--web-viewer-port", str(args.port), "--port", str(args.grpc_port),
+                "--renderer", "webgl"]
+    if args.print_command:
+        print(" ".join(cmd))
+        return 0
+    if not args.web and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                                  or os.environ.get("WAYLAND_DISPLAY")):
+        raise usage_error(f"flexsat replay: error: no display (DISPLAY and WAYLAND_DISPLAY are unset): use --web "
+                          f"to serve the web viewer, or copy {path.name} to a desktop and run `rerun {path.name}`")
+    if args.web:
+        busy = _busy_port(bind, (args.port, args.grpc_port))
+        if busy is not None:
+            option = "--port" if busy == args.port else "--grpc-port"
+            raise usage_error(f"flexsat replay: error: {option} {busy}: already in use on {bind}; choose another")
+        if not bind.is_loopback:
+            print(f"warning: --bind {bind} serves {path.name} to every host that can reach "
+                  f"{'this machine' if bind.is_unspecified else bind}, unauthenticated", file=sys.stderr)
+        print(f"serving {path.name}: open {viewer_url(args.port, args.grpc_port, host)}  (Ctrl-C stops it)", flush=True)
+    linux = sys.platform.startswith("linux")
+    child = subprocess.Popen(cmd, preexec_fn=_die_with_parent if linux else None, start_new_session=linux)
+    try:
+        return child.wait()
+    finally:  # Ctrl-C or SIGTERM (flexsat.cli.main turns it into KeyboardInterrupt): the viewer ends with us
+        _stop(child)
+
+
+def register(sub, add_spacecraft_options, add_truncation_options, usage_error, progress_cls,
+             spacecraft_from_args, positive_float, rrd_path) -> None:
+    p = sub.add_parser("statespace", help="export the reduced model's A, B, C, D with signal names")
+    add_spacecraft_options(p)
+    add_truncation_options(p)
+    p.add_argument("--modes", type=int, default=None, help="global modes kept (12 unless --inertia-fraction)")
+    p.add_argument("--inertia-fraction", type=float, default=None,
+                   help="keep modes until this share of the panels' x/y inertia is captured (e.g. 0.95)")
+    p.add_argument("--damping", default="0.005", help="modal damping ratio: one value or one per mode, comma-separated")
+    p.add_argument("--no-translation", action="store_true",
+                   help="condense the hub translation out: 3 rotations + N modes, torque inputs (for LQR design)")
+    p.add_argument("--outputs", choices=("standard", "full-state"), default="standard",
+                   help="standard (attitude, rates, tips, modal coordinates) or full-state (every state, C = I)")
+    p.add_argument("--dt", type=positive_float("dt"), default=None, metavar="DT",
+                   help="zero-order-hold discrete model with sample time DT, s (default: continuous)")
+    p.add_argument("--out", required=True, help="FILE.npz or FILE.mat")
+    p.set_defaults(func=lambda a: _cmd_statespace(a, spacecraft_from_args, usage_error))
+
+    p = sub.add_parser("scenarios", help="list the shipped scenarios (run one by name: flexsat simulate NAME)")
+    p.add_argument("--json", action="store_true", help="print name, description and file as JSON")
+    p.set_defaults(func=_cmd_scenarios)
+
+    p = sub.add_parser("simulate", help="run a slew scenario (default: Table 2 spacecraft, 30 deg about y)")
+    p.add_argument("scenario", nargs="?", help="scenario TOML file or shipped scenario name (default: built-in)")
+    p.add_argument("--out", default="simulate-out", help="folder for summary.json and timeseries.npz")
+    p.add_argument("--t-final", type=positive_float("t-final"), help="override [simulation] t_final, s")
+    p.add_argument("--method", choices=list(PLANTS), help="override [simulation] method")
+    p.add_argument("--rerun", metavar="FILE.rrd", type=rrd_path, help="also write a rerun recording")
+    p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls))
+
+    p = sub.add_parser("margins", help="gain, phase and disk margins of a scenario's sampled loop (design and truth)")
+    p.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in)")
+    p.add_argument("--json", action="store_true", help="print the margins as JSON (summary.json's layout)")
+    p.add_argument("--plot", metavar="FILE.png", help="write the loop's Bode plot (modes marked) and Nichols chart")
+    p.set_defaults(func=_cmd_margins)
+
+    p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
+    p.add_argument("scenarios", nargs="+", help="scenario TOML files or shipped scenario names")
+    p.add_argument("--out", default="compare-out", help="folder for comparison.json and the PNG plots")
+    p.add_argument("--t-final", type=positive_float("t-final"), help="override every [simulation] t_final, s")
+    p.add_argument("--method", choices=list(PLANTS), help="override every [simulation] method")
+    p.set_defaults(func=lambda a: _cmd_compare(a, progress_cls, usage_error))
+
+    p = sub.add_parser("replay", help="open a recording (.rrd) in the rerun viewer (needs a display)")
+    p.add_argument("file", help="FILE.rrd written by --rerun")
+    p.add_argument("--web", action="store_true", help="serve the web viewer instead of opening a window")
+    p.add_argument("--print-command", action="store_true", help="print the viewer command instead of running it")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="address the viewer's servers listen on (127.0.0.1; 0.0.0.0 for every interface)")
+    p.add_argument("--port", type=int, default=None, help="web viewer HTTP port with --web (9090)")
+    p.add_argument("--grpc-port", type=int, default=None, help="port the recording is served on with --web (9876)")
+    p.set_defaults(func=lambda a: _cmd_replay(a, usage_error))
+

@@ -1,0 +1,1 @@
+"""Foundations every layer uses: parameter declaration and validation, rotations, atomic file output."""

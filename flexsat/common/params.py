@@ -1,0 +1,480 @@
+"""Declared parameters: one field per parameter, with its default, unit, doc and range check.
+
+A parameter set is a frozen dataclass whose fields are declared with :func:`param` and whose
+``__post_init__`` calls :func:`validate`; the field's annotation gives its type, its metadata the
+range check. That is the one place a value is checked: the Python API, scenario files and the
+command line all construct the same object, and every refusal is a :class:`ParameterError`
+naming the key, the value and what is allowed.
+
+>>> from dataclasses import dataclass
+>>> @dataclass(frozen=True)
+... class Gains:
+...     bandwidth: float = param(0.5, "rad/s", "closed-loop bandwidth", check=positive)
+...     def __post_init__(self):
+...         validate(self)
+>>> Gains(bandwidth=2).bandwidth
+2.0
+>>> Gains(bandwidth=-1)
+Traceback (most recent call last):
+...
+flexsat.common.params.ParameterError: bandwidth = -1: must be > 0 (closed-loop bandwidth, rad/s)
+
+:func:`from_table` builds a set from a mapping (a parsed TOML table), refusing unknown keys with
+the closest valid one, and :func:`describe` lists the fields for documentation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import types
+import typing
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ParameterError", "param", "validate", "from_table", "describe", "positive", "non_negative", "int_range",
+           "LIMITS", "check_truncation", "max_aspect_ratio", "check_aspect_ratio", "between", "magnitude", "require"]
+
+Check = Callable[[Any], "str | None"]
+
+
+class ParameterError(ValueError):
+    """A parameter value that cannot be used.
+
+    Parameters
+    ----------
+    key : str
+        The parameter's name, as a user writes it.
+    value : object
+        The value given.
+    reason : str
+        What is wrong and what is allowed.
+    doc : str, optional
+        What the parameter is (and its unit), appended in parentheses.
+    """
+
+    def __init__(self, key: str, value: Any, reason: str, doc: str = "") -> None:
+        self.key, self.value, self.reason, self.doc = key, value, reason, doc
+        super().__init__(f"{key} = {_show(value)}: {reason}" + (f" ({doc})" if doc else ""))
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def param(default: Any, unit: str, doc: str, check: Check | None = None,
+          choices: Any = None) -> Any:
+    """A dataclass field declaring one parameter (once: its default, unit, doc and range).
+
+    Parameters
+    ----------
+    default : object
+        The default value (``None`` where the parameter is optional).
+    unit : str
+        SI unit (``"-"`` for a pure number, ``""`` for a name or flag).
+    doc : str
+        What the parameter is, in a few words.
+    check : callable, optional
+        ``check(value) -> str | None``: an error text for a bad (type-converted) value.
+    choices : iterable of str, optional
+        The allowed names (a mapping's keys, e.g. a name -> class table).
+    """
+    meta = {"unit": unit, "doc": doc, "check": check, "choices": choices}
+    return dataclasses.field(default=default, metadata=meta)
+
+
+# ------------------------------------------------------------------ the model's limits
+
+#: The model's stated limits, in one table: each is a rule checked before any solve, not whatever
+#: happens to make LAPACK fail (the README lists them; tests/test_limits.py tests both sides of each).
+#:
+#: ``terms``: m_t and n_t, the polynomials per direction of Eq. (21).
+#: ``modes``: the global modes a reduced model keeps (2 (3 + 200) states keep an LQR design in seconds).
+#: ``aspect_ratio_min``: the least L/2b of a panel.
+#: ``aspect_ratio_wide_nt``, ``aspect_ratio_coefficient``: the greatest L/2b is
+#: ``aspect_ratio_coefficient / n_t**1.5`` for n_t above ``aspect_ratio_wide_nt``, else
+#: ``aspect_ratio_max``. A long narrow panel resolved by many width polynomials spreads the
+#: eigenvalues of Eq. (27) beyond double precision; measured on Table 2's hub (m_t = 11 and 20,
+#: 2b = 0.1 and 2 m), the block and dense solvers agree to 1e-6 up to about twice these values
+#: (n_t = 3: L/2b 240; 7: 56; 13: 32; 20: 12) and fail outright not far beyond.
+#: ``unit_ranges``: the range each kind of physical parameter is accepted in, wide enough for any
+#: spacecraft, narrow enough that the assembled matrices stay finite in double precision.
+LIMITS: Mapping[str, Any] = types.MappingProxyType({
+    "terms": (1, 40),
+    "modes": (0, 200),
+    "aspect_ratio_min": 1e-3,
+    "aspect_ratio_max": 5000.0,
+    "aspect_ratio_wide_nt": 2,
+    "aspect_ratio_coefficient": 600.0,
+    "unit_ranges": types.MappingProxyType({"m": (1e-6, 1e5), "kg": (1e-6, 1e15), "kg m^2": (1e-6, 1e18),
+                                           "Pa": (1e3, 1e17), "kg/m^3": (1e-3, 1e6)}),
+})
+
+
+def check_truncation(mt: Any, nt: Any) -> None:
+    """Refuse a truncation (m_t, n_t) outside ``LIMITS["terms"]``.
+
+    Parameters
+    ----------
+    mt, nt : int
+        Length and width polynomials per panel (Eq. 21).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``mt`` or ``nt``.
+    """
+    lo, hi = LIMITS["terms"]
+    for name, value in (("mt", mt), ("nt", nt)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+            raise ParameterError(name, value, f"must be an integer in {lo}..{hi} (polynomial terms of Eq. 21)")
+
+
+def max_aspect_ratio(nt: int) -> float:
+    """The greatest panel aspect ratio L/2b that ``nt`` width polynomials resolve (``LIMITS``).
+
+    Parameters
+    ----------
+    nt : int
+        Width polynomials n_t.
+    """
+    if nt <= LIMITS["aspect_ratio_wide_nt"]:
+        return LIMITS["aspect_ratio_max"]
+    return LIMITS["aspect_ratio_coefficient"] / nt**1.5
+
+
+def check_aspect_ratio(name: str, length: float, width: float, nt: int) -> None:
+    """Refuse a panel whose aspect ratio L/2b the basis cannot resolve, before any solve.
+
+    Parameters
+    ----------
+    name : str
+        The panel's length key (``panel_length`` or ``panel_length_left``).
+    length, width : float
+        L and 2b, m.
+    nt : int
+        Width polynomials n_t.
+
+    Raises
+    ------
+    ParameterError
+        Naming the key, the aspect ratio and the allowed range at this n_t.
+    """
+    ratio, lo, hi = length / width, LIMITS["aspect_ratio_min"], max_aspect_ratio(nt)
+    if not lo <= ratio <= hi:
+        fewer = next((k for k in range(nt - 1, 0, -1) if max_aspect_ratio(k) >= ratio), None)
+        hint = f"; n_t = {fewer} resolves it" if ratio > hi and fewer else ""
+        raise ParameterError(name, length, f"the aspect ratio L/2b = {ratio:.4g} (2b = {width:g} m) must be in "
+                             f"[{lo:g}, {hi:.4g}] with n_t = {nt} width polynomials{hint}", "panel length, m")
+
+
+# ------------------------------------------------------------------ range checks
+
+
+def positive(value: Any) -> str | None:
+    """A check: every number > 0.
+
+    Parameters
+    ----------
+    value : float or tuple of float
+    """
+    return None if all(v > 0 for v in _flat(value)) else "must be > 0"
+
+
+def non_negative(value: Any) -> str | None:
+    """A check: every number >= 0.
+
+    Parameters
+    ----------
+    value : float or tuple of float
+    """
+    return None if all(v >= 0 for v in _flat(value)) else "must be >= 0"
+
+
+def int_range(lo: int, hi: int) -> Check:
+    """A check: lo <= value <= hi.
+
+    Parameters
+    ----------
+    lo, hi : int
+        The bounds, inclusive.
+    """
+    def check(value: Any) -> str | None:
+        return None if lo <= value <= hi else f"must be in {lo}..{hi}"
+
+    check.range = (lo, hi, False)  # type: ignore[attr-defined]
+    return check
+
+
+def between(lo: float, hi: float, open_lo: bool = False) -> Check:
+    """A check: every number in [lo, hi] (or (lo, hi] with ``open_lo``): a physical range, not a sign.
+
+    The bounds are what a spacecraft can have, generously: a value beyond them is a typing error
+    (a unit, a sign, an exponent), and keeps ``math.sin``, ``int()``, buffer sizes and squares in
+    the numbers they can take. The range is listed by :func:`describe`.
+
+    Parameters
+    ----------
+    lo, hi : float
+        The bounds, in the parameter's unit.
+    open_lo : bool
+        Exclude ``lo`` itself (e.g. a rate that must be > 0).
+
+    >>> between(0, 10, open_lo=True)(0.0)
+    'must be in (0, 10]'
+    >>> between(-1, 1)((0.5, -0.5, 0.0)) is None
+    True
+    """
+    text = f"must be in {'(' if open_lo else '['}{lo:g}, {hi:g}]"
+
+    def check(value: Any) -> str | None:
+        ok = all((v > lo if open_lo else v >= lo) and v <= hi for v in _flat(value))
+        return None if ok else text
+
+    check.range = (lo, hi, open_lo)  # type: ignore[attr-defined]
+    return check
+
+
+def magnitude(hi: float) -> Check:
+    """A check: every component of a signed value (a torque, a rate) in [-hi, hi].
+
+    Parameters
+    ----------
+    hi : float
+        The largest magnitude, in the parameter's unit.
+    """
+    return between(-hi, hi)
+
+
+def open_unit_interval(value: Any) -> str | None:
+    """A check: 0 < value < 1."""
+    return None if 0 < value < 1 else "must be in (0, 1)"
+
+
+def _flat(value: Any) -> list:
+    if isinstance(value, tuple):
+        return [w for v in value for w in _flat(v)]
+    return [value]
+
+
+# ------------------------------------------------------------------ type conversion
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _convert(value: Any, hint: Any, depth: int = 0) -> Any:
+    """``value`` as type ``hint`` or raise ``TypeError`` with what was expected."""
+    if depth > 4:
+        raise TypeError("too deeply nested")
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        expected = []
+        for option in (a for a in args if a is not type(None)):
+            try:
+                return _convert(value, option, depth + 1)
+            except TypeError as exc:
+                expected.append(str(exc))
+        raise TypeError(" or ".join(expected))
+    if hint is float:
+        number = _number(value)
+        if number is None:
+            raise TypeError("a finite number")
+        return number
+    if hint is int:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+            raise TypeError("an integer")
+        return int(value)
+    if hint is bool:
+        if not isinstance(value, (bool, np.bool_)):
+            raise TypeError("true or false")
+        return bool(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise TypeError("a string")
+        return value
+    if origin is tuple:
+        return _convert_tuple(value, args, depth)
+    raise AssertionError(f"unsupported parameter type {hint!r}")  # pragma: no cover - a schema error
+
+
+def _convert_tuple(value: Any, args: tuple, depth: int) -> tuple:
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
+        raise TypeError(_tuple_name(args))
+    items = list(value)
+    if len(args) == 2 and args[1] is Ellipsis:
+        if not items:
+            raise TypeError(_tuple_name(args))
+        try:
+            return tuple(_convert(v, args[0], depth + 1) for v in items)
+        except TypeError:
+            raise TypeError(_tuple_name(args)) from None
+    if len(items) != len(args):
+        raise TypeError(_tuple_name(args))
+    try:
+        return tuple(_convert(v, a, depth + 1) for v, a in zip(items, args, strict=True))
+    except TypeError:
+        raise TypeError(_tuple_name(args)) from None
+
+
+def _tuple_name(args: tuple) -> str:
+    if len(args) == 2 and args[1] is Ellipsis:
+        inner = "lists of numbers" if typing.get_origin(args[0]) is tuple else "numbers"
+        return f"a list of {inner}"
+    words = {2: "two", 3: "three"}
+    return f"a list of {words.get(len(args), len(args))} numbers"
+
+
+# ------------------------------------------------------------------ the parameter set
+
+
+@typing.no_type_check
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def validate(obj: Any) -> None:
+    """Convert and check every declared field of a frozen dataclass, in place.
+
+    Call it from ``__post_init__``. Each value is converted to its annotated type (numpy scalars
+    and lists are accepted, tuples stored), then checked against its ``choices`` and ``check``.
+
+    Parameters
+    ----------
+    obj : dataclass instance
+        The parameter set being constructed.
+
+    Raises
+    ------
+    ParameterError
+        Naming the first field that is wrong.
+    """
+    hints = _hints(type(obj))
+    for f in dataclasses.fields(obj):
+        if "unit" not in f.metadata:
+            continue
+        value = getattr(obj, f.name)
+        try:
+            converted = _convert(value, hints[f.name])
+        except TypeError as exc:
+            raise ParameterError(f.name, value, f"expected {exc}", _doc(f)) from None
+        choices = f.metadata["choices"]
+        if choices is not None and converted is not None and converted not in tuple(choices):
+            raise ParameterError(f.name, value, f"must be one of {', '.join(map(str, choices))}", _doc(f))
+        check = f.metadata["check"]
+        if check is not None and converted is not None:
+            problem = check(converted)
+            if problem:
+                raise ParameterError(f.name, value, problem, _doc(f))
+        object.__setattr__(obj, f.name, converted)
+
+
+def _doc(f: dataclasses.Field) -> str:
+    unit = f.metadata["unit"]
+    return f.metadata["doc"] + (f", {unit}" if unit and unit != "-" else "")
+
+
+def require(name: str, value: Any, kind: type | tuple[type, ...], optional: bool = False) -> None:
+    """Check a public function's argument type at the boundary (not deep inside, as an AttributeError).
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, as the caller wrote it.
+    value : object
+    kind : type or tuple of type
+        What is accepted.
+    optional : bool
+        Accept None too.
+
+    Raises
+    ------
+    ParameterError
+        Naming the argument, the value and the type expected.
+
+    >>> require("spacecraft", "x", int)
+    Traceback (most recent call last):
+    ...
+    flexsat.common.params.ParameterError: spacecraft = 'x': must be a int, not str
+    """
+    if optional and value is None:
+        return
+    if not isinstance(value, kind):
+        names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
+        raise ParameterError(name, value, f"must be a {names}{' or None' if optional else ''}, "
+                                          f"not {type(value).__name__}")
+
+
+def field_names(cls: type) -> tuple[str, ...]:
+    """The declared parameter names of a parameter set class, in order."""
+    return tuple(f.name for f in dataclasses.fields(cls) if "unit" in f.metadata)
+
+
+def unknown_key(key: str, allowed: typing.Iterable[str]) -> str:
+    """The error text for an unknown key, with the closest allowed one."""
+    allowed = list(allowed)
+    close = difflib.get_close_matches(key, allowed, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return f"unknown key{hint} (allowed: {', '.join(allowed)})"
+
+
+def from_table(cls: type, table: Mapping[str, Any], **fixed: Any) -> Any:
+    """A parameter set from a mapping of its field names (a parsed TOML table).
+
+    Parameters
+    ----------
+    cls : type
+        A frozen dataclass declared with :func:`param` fields.
+    table : mapping
+        Values by field name; absent fields take their default.
+    **fixed
+        Values supplied by the caller rather than the table (not parameters a user sets).
+
+    Raises
+    ------
+    ParameterError
+        For an unknown key (with the closest valid name) or a value its field refuses.
+    """
+    if not isinstance(table, Mapping):
+        raise ParameterError("section", table, "must be a table of key = value")
+    names = field_names(cls)
+    for key in table:
+        if key not in names:
+            raise ParameterError(key, table[key], unknown_key(key, names))
+    return cls(**dict(table), **fixed)
+
+
+def describe(cls: type) -> list[dict[str, Any]]:
+    """The declared fields of a parameter set: name, default, unit, doc and choices.
+
+    Parameters
+    ----------
+    cls : type
+        A frozen dataclass declared with :func:`param` fields.
+    """
+    out = []
+    for f in dataclasses.fields(cls):
+        if "unit" in f.metadata:
+            choices = f.metadata["choices"]
+            out.append({"name": f.name, "default": f.default, "unit": f.metadata["unit"],
+                        "doc": f.metadata["doc"], "choices": tuple(choices) if choices is not None else None,
+                        "range": getattr(f.metadata["check"], "range", None)})
+    return out
+
+
+def as_dict(obj: Any) -> dict[str, Any]:
+    """The declared fields of a parameter set as JSON-ready values (tuples as lists)."""
+    def plain(v: Any) -> Any:
+        return [plain(w) for w in v] if isinstance(v, tuple) else v
+
+    return {name: plain(getattr(obj, name)) for name in field_names(type(obj))}

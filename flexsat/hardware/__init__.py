@@ -1,0 +1,1 @@
+"""Actuators, sensors, estimators and external disturbances."""

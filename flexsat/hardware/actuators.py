@@ -1,0 +1,399 @@
+"""Actuators: the ideal hub torque, or reaction wheels in the equations of motion (``[actuators]``).
+
+Reaction wheels. Wheel i spins about the body-fixed unit axis a_i (the columns of A, 3 x n_w)
+with speed Omega_i relative to the body and rotor inertia J about its spin axis. The hub's mass
+and inertia in the reduced model include the wheels as if locked; spinning them adds
+
+    T_w = sum_i J (Omega_i^2 / 2 + Omega_i a_i . omega)
+
+to the kinetic energy, so the angular momentum about the hub centre becomes h = h_M + J A Omega
+(h_M the rows of M nu) and each rotor's axial momentum is J (Omega_i + a_i . omega). The motor
+torque tau_i on rotor i (and -tau_i a_i on the hub) and the bearing friction f_i (internal too)
+give, with the Boltzmann–Hamel equations of :mod:`flexsat.dynamics.equations`,
+
+    J (Omega_i' + a_i . omega') = tau_i - f_i,
+    h' + omega x h + V x p = T_ext   (h including J A Omega),
+
+i.e. (M - J A A^T on the omega block) nu' = [F - omega x p, T_ext - omega x h - V x p
+- A (tau - f), -C eta' - K eta] and Omega' = (tau - f) / J - A^T omega'. Friction is
+f_i = b Omega_i + c tanh(Omega_i / 0.01 rad/s) (viscous b, Coulomb c, smoothed so the right-hand
+side stays Lipschitz; the fixed-step exp-rk4 integrator resolves a zero crossing only to its
+substep, to about 1e-3 of the motion against DOP853, 3e-6 without Coulomb friction: a test).
+Motors, friction and bearings are internal: with no external torque the whole system's inertial
+angular momentum R h + r_o x R p is constant.
+
+The controller's hub torque command T_c is distributed to the wheels by one replaceable function,
+``ReactionWheels.distribution`` (:func:`minimum_norm` by default): tau = -A_s^+ T_c (minimum norm
+over the wheels that may still deliver torque), scaled down uniformly when a wheel would exceed
+``max_torque``; a wheel at ``max_speed_rpm`` delivers no torque that would spin it faster (checked
+at each control instant, the command then held for the interval). A controller may instead command
+the motor torques itself (``ControlOutput.wheel_torque``), each clipped to ``max_torque``.
+
+Momentum management (``wheel_speed_bias_rpm`` b): the null space of A (A N = 0, N orthonormal, n_w - 3
+columns) holds wheel-speed patterns that store no body momentum. On top of the distributed torque
+each wheel gets the null-space torque
+
+    tau_n = -(J / T_b) N N' (Omega - Omega_b),   Omega_b = N N' (b s),
+
+s the signs of the first null-space vector (the first wheel's +1; for the pyramid Omega_b = b (1, -1,
+1, -1)) and T_b = ``wheel_bias_time_constant_s``, scaled down so no wheel exceeds ``max_torque``. Its
+reaction on the hub, -A tau_n, is zero: the body does not move, while the wheels' null-space speeds
+approach the bias (with time constant T_b), away from zero speed where Coulomb friction bites.
+
+>>> import numpy as np
+>>> rw = ReactionWheels()  # a four-wheel pyramid
+>>> tau = rw.distribute(np.array([0.0, 0.1, 0.0]), np.zeros(4))
+>>> np.round(-rw.axes @ tau, 12).tolist()
+[0.0, 0.1, 0.0]
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..common.params import ParameterError, between, magnitude, param, validate
+from ..dynamics.equations import bortz_rate, generalized_forces, rotate_by_rotvec
+from ..model.reduced import ReducedModel
+
+__all__ = ["Actuators", "ReactionWheels", "WheelDynamics", "pyramid_axes", "ACTUATOR_TYPES", "minimum_norm",
+           "null_space", "zero_crossings"]
+
+#: ``[actuators] type`` names.
+ACTUATOR_TYPES = ("torque", "reaction_wheels")
+#: Speed scale of the smoothed Coulomb friction, rad/s.
+COULOMB_SMOOTHING = 0.01
+RPM = 2.0 * math.pi / 60.0
+
+
+def pyramid_axes(elevation_deg: float = 54.7356) -> tuple[tuple[float, float, float], ...]:
+    """Four spin axes on a pyramid about body z: a_i = (cos e cos az_i, cos e sin az_i, sin e),
+    az_i = 45, 135, 225, 315 deg; the default elevation (arctan sqrt 2) gives equal authority on
+    the three axes.
+
+    Parameters
+    ----------
+    elevation_deg : float
+        Elevation of each axis above the body x-y plane, deg.
+    """
+    e = math.radians(elevation_deg)
+    return tuple((math.cos(e) * math.cos(math.radians(az)), math.cos(e) * math.sin(math.radians(az)), math.sin(e))
+                 for az in (45.0, 135.0, 225.0, 315.0))
+
+
+def _axes(value) -> str | None:
+    a = np.array(value, dtype=float)
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] < 3:
+        return "must be a list of at least three [x, y, z] spin axes"
+    if np.any(np.abs(np.linalg.norm(a, axis=1) - 1.0) > 1e-6):
+        return "each spin axis must be a unit vector (|a| = 1)"
+    if np.linalg.matrix_rank(a, tol=1e-6) < 3:
+        return "the spin axes must span the three body axes"
+    return None
+
+
+@dataclass(frozen=True)
+class Actuators:
+    """How the command reaches the hub: the ``[actuators]`` section.
+
+    Parameters
+    ----------
+    type : str
+        "torque" (the command is applied to the hub as is) or "reaction_wheels".
+    axes : tuple of (x, y, z)
+        Wheel spin axes, body axes, unit vectors (default: a four-wheel pyramid, :func:`pyramid_axes`).
+    wheel_inertia : float
+        Rotor inertia about its spin axis, kg m^2.
+    max_torque : float
+        Motor torque limit of each wheel, N m.
+    max_speed_rpm : float
+        Wheel speed limit, rpm.
+    viscous_friction : float
+        Bearing viscous friction coefficient, N m s/rad.
+    coulomb_friction : float
+        Bearing Coulomb friction torque, N m.
+    wheel_speed_bias_rpm : float, optional
+        Drive the wheels' null-space speeds toward this bias, rpm (see the module docstring).
+    wheel_bias_time_constant_s : float
+        T_b, the biasing's time constant, s.
+    array_drive_rate_deg_s : float
+        Solar-array drive rate beta' of both panels about the body x axis, deg/s (sun tracking: one
+        turn per orbit, 360 / T_orbit, about 0.06 deg/s in low orbit); each panel starts at its
+        ``[spacecraft]`` drive angle. 0: the arrays hold still. A nonzero rate runs the turning-array
+        equations of :mod:`flexsat.dynamics.drive`.
+    """
+
+    type: str = param("torque", "", "actuator model", choices=ACTUATOR_TYPES)
+    axes: tuple[tuple[float, float, float], ...] = param(pyramid_axes(), "-", "wheel spin axes, body", _axes)
+    wheel_inertia: float = param(0.05, "kg m^2", "rotor inertia about its spin axis",
+                                 between(1e-5, 10))
+    max_torque: float = param(0.25, "N m", "motor torque limit per wheel", between(1e-5, 10))
+    max_speed_rpm: float = param(6000.0, "rpm", "wheel speed limit", between(10, 1e5))
+    viscous_friction: float = param(0.0, "N m s/rad", "bearing viscous friction", between(0, 1))
+    coulomb_friction: float = param(0.0, "N m", "bearing Coulomb friction", between(0, 1))
+    wheel_speed_bias_rpm: float | None = param(None, "rpm", "drive the null-space wheel speeds toward this bias "
+                                               "(no body torque)", magnitude(1e5))
+    wheel_bias_time_constant_s: float = param(60.0, "s", "time constant of the null-space biasing",
+                                              between(1e-3, 1e6))
+    array_drive_rate_deg_s: float = param(0.0, "deg/s", "solar-array drive rate of both panels about x",
+                                          magnitude(10.0))
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.wheel_speed_bias_rpm is not None and abs(self.wheel_speed_bias_rpm) >= self.max_speed_rpm:
+            raise ParameterError("wheel_speed_bias_rpm", self.wheel_speed_bias_rpm,
+                                 f"must be below max_speed_rpm ({self.max_speed_rpm:g}) in magnitude")
+
+    @property
+    def wheels(self) -> ReactionWheels | None:
+        """The wheel set, or None for the ideal torque actuator."""
+        if self.type != "reaction_wheels":
+            return None
+        axes = np.array(self.axes, dtype=float).T
+        if self.wheel_speed_bias_rpm is not None and axes.shape[1] <= 3:
+            raise ParameterError("wheel_speed_bias_rpm", self.wheel_speed_bias_rpm,
+                                 f"needs more than three wheels (a null space); the set has {axes.shape[1]}")
+        return ReactionWheels(axes, self.wheel_inertia, self.max_torque, self.max_speed_rpm * RPM,
+                              self.viscous_friction, self.coulomb_friction,
+                              None if self.wheel_speed_bias_rpm is None else self.wheel_speed_bias_rpm * RPM,
+                              self.wheel_bias_time_constant_s)
+
+
+def null_space(axes: np.ndarray) -> np.ndarray:
+    """N, orthonormal columns with A N = 0, shape (n_w, n_w - rank A).
+
+    Parameters
+    ----------
+    axes : ndarray, shape (3, n_w)
+    """
+    import scipy.linalg
+
+    return scipy.linalg.null_space(axes)
+
+
+def minimum_norm(wheels: ReactionWheels, command: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """The default distribution: motor torques tau (N m, per wheel) whose reaction -A tau is the hub
+    torque ``command``, minimum norm over the wheels free to act (a wheel at its speed limit takes no
+    torque that would spin it faster), then scaled uniformly so no wheel exceeds ``max_torque``.
+
+    Parameters
+    ----------
+    wheels : ReactionWheels
+    command : ndarray, shape (3,)
+        Hub torque, N m, body axes.
+    speed : ndarray, shape (n_w,)
+        Wheel speeds, rad/s.
+    """
+    free = np.ones(wheels.count, dtype=bool)
+    tau = np.zeros(wheels.count)
+    for _ in range(wheels.count):
+        tau[:] = 0.0
+        if np.any(free):
+            tau[free] = -np.linalg.pinv(wheels.axes[:, free]) @ command
+        blocked = free & (np.abs(speed) >= wheels.max_speed) & (tau * speed > 0)
+        if not np.any(blocked):
+            break
+        free &= ~blocked
+    peak = float(np.max(np.abs(tau))) if tau.size else 0.0
+    if peak > wheels.max_torque:
+        tau *= wheels.max_torque / peak
+    return tau
+
+
+def zero_crossings(speed: np.ndarray) -> list[int]:
+    """The wheels whose speed passes through zero along ``speed`` (n_times, n_w), or sits at it
+    (|Omega| < 1e-9 rad/s, e.g. starting from rest), 0-based.
+
+    Parameters
+    ----------
+    speed : ndarray, shape (n_times, n_w)
+        rad/s.
+    """
+    speed = np.asarray(speed)
+    s = np.sign(speed)
+    return [i for i in range(s.shape[1]) if np.any(s[:-1, i] * s[1:, i] < 0) or np.any(np.abs(speed[:, i]) < 1e-9)]
+
+
+@dataclass(frozen=True)
+class ReactionWheels:
+    """A wheel set in SI units (see the module docstring).
+
+    Parameters
+    ----------
+    axes : ndarray, shape (3, n_w)
+        Spin axes, body axes, unit columns (A).
+    inertia : float
+        J, kg m^2.
+    max_torque : float
+        Per-wheel motor torque limit, N m.
+    max_speed : float
+        Per-wheel speed limit, rad/s.
+    viscous, coulomb : float
+        Friction b (N m s/rad) and c (N m).
+    bias_speed : float, optional
+        b, rad/s: the null-space biasing's speed (None: no biasing).
+    bias_time_constant : float
+        T_b, s.
+    distribution : callable
+        ``distribution(wheels, command, speed) -> tau``: the hub torque command (N m) to motor torques
+        (N m per wheel); :func:`minimum_norm` by default (replace it with ``dataclasses.replace``).
+    """
+
+    axes: np.ndarray = field(default_factory=lambda: np.array(pyramid_axes()).T)
+    inertia: float = 0.05
+    max_torque: float = 0.25
+    max_speed: float = 6000.0 * RPM
+    viscous: float = 0.0
+    coulomb: float = 0.0
+    bias_speed: float | None = None
+    bias_time_constant: float = 60.0
+    distribution: Callable = field(default=None)
+
+    def __post_init__(self) -> None:
+        if self.distribution is None:
+            object.__setattr__(self, "distribution", minimum_norm)
+
+    @property
+    def smoothing(self) -> float:
+        """The speed scale of the smoothed Coulomb friction, rad/s (:data:`COULOMB_SMOOTHING`)."""
+        return COULOMB_SMOOTHING
+
+    @property
+    def count(self) -> int:
+        """n_w."""
+        return self.axes.shape[1]
+
+    def authority(self) -> tuple[np.ndarray, np.ndarray]:
+        """The largest torque (N m) and momentum (N m s) the set can deliver about each body axis
+        with the minimum-norm distribution: max_torque / max|A^+ e_i| and J max_speed / max|A^+ e_i|.
+
+        Returns
+        -------
+        torque, momentum : ndarray, shape (3,)
+        """
+        share = np.abs(np.linalg.pinv(self.axes)).max(axis=0)  # max_i |(A^+ e_j)_i| per axis j
+        return self.max_torque / share, self.inertia * self.max_speed / share
+
+    def friction(self, speed: np.ndarray) -> np.ndarray:
+        """f = b Omega + c tanh(Omega / 0.01 rad/s), N m, per wheel.
+
+        Parameters
+        ----------
+        speed : ndarray, shape (n_w,)
+            rad/s, relative to the body.
+        """
+        return self.viscous * speed + self.coulomb * np.tanh(speed / COULOMB_SMOOTHING)
+
+    def distribute(self, command: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """Motor torques tau (N m, per wheel) for the hub torque ``command``: ``distribution`` (the
+        minimum norm by default, :func:`minimum_norm`) plus the null-space biasing torque.
+
+        Parameters
+        ----------
+        command : ndarray, shape (3,)
+            Hub torque, N m, body axes.
+        speed : ndarray, shape (n_w,)
+            Wheel speeds, rad/s.
+        """
+        return self.with_bias(self.distribution(self, command, speed), speed)
+
+    def commanded(self, tau: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """A controller's own motor torques (N m), each clipped to ``max_torque``, plus the biasing.
+
+        Parameters
+        ----------
+        tau : ndarray, shape (n_w,)
+        speed : ndarray, shape (n_w,)
+            rad/s.
+        """
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (self.count,) or not np.all(np.isfinite(tau)):
+            raise ValueError(f"wheel_torque {tau!r}: need {self.count} finite motor torques (N m), one per wheel")
+        return self.with_bias(np.clip(tau, -self.max_torque, self.max_torque), speed)
+
+    @property
+    def bias_target(self) -> np.ndarray | None:
+        """Omega_b = N N' (b s), rad/s (None without biasing)."""
+        if self.bias_speed is None:
+            return None
+        n = null_space(self.axes)
+        s = np.sign(n[:, 0]) * np.sign(n[0, 0] or 1.0)
+        return n @ (n.T @ (self.bias_speed * s))
+
+    def with_bias(self, tau: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """tau plus the null-space torque -(J / T_b) N N' (Omega - Omega_b), scaled to keep every wheel
+        within ``max_torque`` (the distributed torque first).
+
+        Parameters
+        ----------
+        tau : ndarray, shape (n_w,)
+        speed : ndarray, shape (n_w,)
+        """
+        if self.bias_speed is None:
+            return tau
+        n = null_space(self.axes)
+        extra = -(self.inertia / self.bias_time_constant) * (n @ (n.T @ (speed - self.bias_target)))
+        room = self.max_torque - np.abs(tau)
+        need = np.abs(extra)
+        scale = float(np.min(np.where(need > 0, np.clip(room, 0.0, None) / np.where(need > 0, need, 1.0), 1.0)))
+        return tau + min(1.0, scale) * extra
+
+
+class WheelDynamics:
+    """Right-hand side of the large-angle model with reaction wheels, for one control interval.
+
+    State [y, Omega]: y in the layout of :class:`flexsat.dynamics.equations.NonlinearDynamics`
+    ([r_o, phi, eta, V, omega, eta']) and the wheel speeds Omega (rad/s, relative to the body).
+
+    Parameters
+    ----------
+    model : ReducedModel
+    wheels : ReactionWheels
+    """
+
+    def __init__(self, model: ReducedModel, wheels: ReactionWheels) -> None:
+        self.n = model.n_modes
+        self.wheels = wheels
+        self.mass = model.mass
+        free = model.mass.copy()
+        free[3:6, 3:6] -= wheels.inertia * wheels.axes @ wheels.axes.T
+        if np.min(np.linalg.eigvalsh(0.5 * (free + free.T))) <= 0.0:
+            raise ParameterError("wheel_inertia", wheels.inertia, "too large: the hub with free wheels has no "
+                                 "positive inertia left (J A A^T must stay below the hub's inertia)")
+        self.free_inv = np.linalg.inv(free)
+        self.stiffness = np.diag(model.stiffness)[6:].copy()
+        self.damping = np.diag(model.damping_matrix)[6:].copy()
+
+    def rhs(self, t: float, z: np.ndarray, rot_start: np.ndarray, motor: np.ndarray, torque: np.ndarray,
+            force: np.ndarray) -> np.ndarray:
+        """d[y, Omega]/dt with the motor torques (N m per wheel), the external torque (N m) and force
+        (N, body axes) held; ``rot_start`` is R_k (3 x 3).
+
+        Parameters
+        ----------
+        t : float
+            s (autonomous).
+        z : ndarray, shape (12 + 2 N + n_w,)
+        rot_start : ndarray, shape (3, 3)
+        motor : ndarray, shape (n_w,)
+        torque, force : ndarray, shape (3,)
+        """
+        n, w = self.n, self.wheels
+        y, speed = z[: 12 + 2 * n], z[12 + 2 * n :]
+        nu = y[6 + n :]
+        pm = self.mass[:6] @ nu
+        pm[3:] += w.inertia * (w.axes @ speed)  # h = h_M + J A Omega
+        net = motor - w.friction(speed)
+        gen = generalized_forces(nu, pm, torque - w.axes @ net, force,
+                                 -self.damping * nu[6:] - self.stiffness * y[6 : 6 + n])
+        out = np.empty_like(z)
+        acc = self.free_inv @ gen
+        out[6 + n : 12 + 2 * n] = acc
+        out[6 : 6 + n] = nu[6:]
+        out[3:6] = bortz_rate(y[3:6], nu[3:6])
+        out[0:3] = rot_start @ rotate_by_rotvec(y[3:6], nu[:3])
+        out[12 + 2 * n :] = net / w.inertia - w.axes.T @ acc[3:6]
+        return out

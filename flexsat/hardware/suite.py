@@ -1,0 +1,226 @@
+"""The attitude-control hardware of one run: actuators, sensors, estimator, disturbances, delay.
+
+:class:`Hardware` gathers what ``[actuators]``, ``[sensors]``, ``[estimator]``,
+``[disturbances]`` and ``[controller] delay_steps`` ask for, checks the combination once, and
+gives the simulator's loop its four hooks: what the controller is shown (:meth:`Hardware.observe`:
+the truth, or the MEKF's attitude and gyro rate), the external torque
+(:meth:`Hardware.torque_at`), and, after the run, the whole system's inertial angular momentum
+and energy (:meth:`Hardware.system`, :func:`flexsat.dynamics.equations.system_momentum_energy`).
+With every section at its default the hardware is ``plain`` and the run is today's ideal loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..common.params import ParameterError
+from ..dynamics.equations import system_momentum_energy
+from ..model.interface import Measurement
+from ..model.reduced import ReducedModel
+from .actuators import Actuators, ReactionWheels
+from .disturbances import Disturbances
+from .estimator import MEKF, Estimator
+from .sensors import Sensors, SensorSuite
+
+__all__ = ["Hardware"]
+
+
+@dataclass
+class Hardware:
+    """The run's hardware (built by :meth:`build`).
+
+    Parameters
+    ----------
+    wheels : ReactionWheels or None
+    disturbances : Disturbances
+    inertia : ndarray, shape (3, 3)
+        Whole-spacecraft inertia about its centre of mass (gravity gradient), kg m^2.
+    delay : int
+        Computation delay, control intervals.
+    suite : SensorSuite or None
+    mekf : MEKF or None
+    last_gyro : ndarray, shape (3,), or None
+        The gyro sample at the previous control instant, rad/s.
+    true_bias : ndarray, shape (3,), or None
+        The gyro's true bias at the current control instant, rad/s.
+    estimates : deque of ndarray
+        The filter's attitudes of the star tracker's last ``delay`` control instants, oldest first.
+    accelerometers : ndarray, shape (n_a, N), or None
+        The tip accelerometers' rows of the tip matrix (m per unit eta).
+    accelerometer_noise : float
+        Their noise, m/s^2.
+    accel_rng : numpy.random.Generator or None
+        Their noise stream (apart from the star tracker's and gyro's).
+    last_modal_rate : ndarray or None
+        eta' at the previous control instant.
+    strain_gauges : ndarray, shape (n_s, N), or None
+        The strain gauges' strain per unit eta.
+    strain_noise : float
+        Their noise (strain).
+    drive_rate : float
+        The arrays' drive rate beta', rad/s (``[actuators] array_drive_rate_deg_s``; 0: still).
+    drive : DriveDynamics or None
+        The turning-array equations of the run (set by the simulator's plant).
+    """
+
+    wheels: ReactionWheels | None
+    disturbances: Disturbances
+    inertia: np.ndarray
+    delay: int = 0
+    suite: SensorSuite | None = None
+    mekf: MEKF | None = None
+    last_gyro: np.ndarray | None = None
+    true_bias: np.ndarray | None = None
+    estimates: deque = dataclasses.field(default_factory=deque)
+    accelerometers: np.ndarray | None = None
+    accelerometer_noise: float = 0.0
+    accel_rng: np.random.Generator | None = None
+    last_modal_rate: np.ndarray | None = None
+    strain_gauges: np.ndarray | None = None
+    strain_noise: float = 0.0
+    drive_rate: float = 0.0
+    drive: object = None
+
+    @classmethod
+    def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
+              estimator: Estimator | None, disturbances: Disturbances | None,
+              extra_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Hardware:
+        """Check the combination and build the run's hardware.
+
+        Parameters
+        ----------
+        model : ReducedModel
+        opts : SimulationOptions
+        loop : ControlLoop
+        actuators, sensors, estimator, disturbances : optional
+            The sections (None: the default).
+        extra_torque : tuple of float
+            A constant torque added to ``disturbances.torque`` (the older ``disturbance_torque``), N m.
+        """
+        actuators = actuators or Actuators()
+        estimator = estimator or Estimator()
+        disturbances = disturbances or Disturbances()
+        if any(extra_torque):
+            total = tuple(float(a + b) for a, b in zip(disturbances.torque, extra_torque, strict=True))
+            disturbances = dataclasses.replace(disturbances, torque=total)
+        if sensors is not None and estimator.type != "mekf" and not (sensors.tip_accelerometers
+                                                                    or sensors.strain_gauges):
+            raise ParameterError("sensors", sensors, "has no effect: only an MEKF reads the star tracker and the "
+                                 "gyro, and it has no tip accelerometers or strain gauges; give "
+                                 "estimator=Estimator(type='mekf') (or leave sensors out)")
+        wheels = actuators.wheels
+        if wheels is not None and opts.method != "nonlinear":
+            raise ParameterError("type", actuators.type, "reaction wheels need [simulation] method = 'nonlinear' "
+                                 "(the linear model has no wheel states)")
+        rate = math.radians(actuators.array_drive_rate_deg_s)
+        if rate and opts.method != "nonlinear":
+            raise ParameterError("array_drive_rate_deg_s", actuators.array_drive_rate_deg_s,
+                                 "turning arrays need [simulation] method = 'nonlinear' (the linear model's "
+                                 "coupling is frozen at one drive angle)")
+        if rate and wheels is not None:
+            raise ParameterError("array_drive_rate_deg_s", actuators.array_drive_rate_deg_s,
+                                 "turning arrays fly with the ideal torque actuator (type = 'torque') only")
+        inertia = model.attitude_matrices()[0][:3, :3]
+        out = cls(wheels, disturbances, inertia, loop.delay_steps, drive_rate=rate)
+        if sensors is not None and sensors.tip_accelerometers:
+            out.accelerometers = model.tip_matrix[list(sensors.accelerometer_points)]
+            out.accelerometer_noise = sensors.accelerometer_noise
+            out.accel_rng = np.random.default_rng([sensors.seed, 2])  # apart from the MEKF's stream
+        if sensors is not None and sensors.strain_gauges:
+            from ..model.reduced import strain_matrix
+
+            out.strain_gauges = strain_matrix(model, sensors.strain_points)
+            out.strain_noise = sensors.strain_noise
+            out.accel_rng = out.accel_rng or np.random.default_rng([sensors.seed, 2])
+        if estimator.type == "mekf":
+            sensors = sensors or Sensors()
+            out.suite = SensorSuite(sensors, loop.dt)
+            out.mekf = MEKF(sensors.arw, sensors.rrw, sensors.star_tracker_sigma, estimator.sigma_bias0)
+            out.estimates = deque(maxlen=out.suite.delay)
+        return out
+
+    @property
+    def plain(self) -> bool:
+        """True for the ideal loop: hub torque, true states, constant disturbance, no delay."""
+        return (self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0
+                and self.accelerometers is None and self.strain_gauges is None and self.drive_rate == 0.0)
+
+    @property
+    def constant_torque(self) -> np.ndarray:
+        """The constant part of the external torque, N m."""
+        return np.array(self.disturbances.torque, dtype=float)
+
+    def torque_at(self, t: float, quaternion: np.ndarray) -> np.ndarray:
+        """The external torque over [t, t + dt) at the true attitude, N m, body axes.
+
+        Parameters
+        ----------
+        t : float
+            s.
+        quaternion : ndarray, shape (4,)
+        """
+        return self.disturbances.torque_at(t, quaternion, self.inertia)
+
+    def observe(self, k: int, meas: Measurement, dt: float) -> Measurement:
+        """What the controller sees at control instant k: the truth, or the MEKF's attitude and the
+        bias-corrected gyro rate. The gyro is sampled at the control instants; the filter
+        propagates over the last interval with the mean of its last two samples (second-order
+        accurate while the spacecraft accelerates) and folds in a star tracker attitude when one
+        arrives.
+
+        Parameters
+        ----------
+        k : int
+        meas : Measurement
+            The true state.
+        dt : float
+            Control interval, s.
+        """
+        if self.accelerometers is not None:
+            rate = meas.modal_rate
+            prev = rate if self.last_modal_rate is None else self.last_modal_rate
+            self.last_modal_rate = rate.copy()
+            acc = self.accelerometers @ (rate - prev) / dt
+            acc = acc + self.accelerometer_noise * self.accel_rng.standard_normal(acc.size)
+            meas = dataclasses.replace(meas, acceleration=acc)
+        if self.strain_gauges is not None:
+            strain = self.strain_gauges @ meas.modal
+            strain = strain + self.strain_noise * self.accel_rng.standard_normal(strain.size)
+            meas = dataclasses.replace(meas, strain=strain)
+        if self.mekf is None:
+            return meas
+        self.true_bias = self.suite.bias.copy()
+        gyro = self.suite.gyro(meas.body_rate)
+        if k == 0:
+            self.mekf.start(self.suite.acquire(meas.quaternion))
+        else:
+            self.mekf.propagate(0.5 * (self.last_gyro + gyro), dt)
+        fix = self.suite.star_tracker(k, meas.quaternion)
+        delay = self.suite.delay
+        if fix is not None and k > 0:  # a delayed fix meets the estimate of its own time
+            self.mekf.update(fix, self.estimates[0] if delay else None)
+        self.estimates.append(self.mekf.quaternion.copy())
+        self.last_gyro = gyro
+        return dataclasses.replace(meas, quaternion=self.mekf.quaternion.copy(), body_rate=self.mekf.rate(gyro))
+
+    def system(self, model: ReducedModel, rec) -> None:
+        """Fill the recorder's whole-system inertial angular momentum and energy.
+
+        Parameters
+        ----------
+        model : ReducedModel
+        rec : the simulator's recorder
+        """
+        if self.drive is not None:
+            rec.momentum, rec.energy = self.drive.system_momentum_energy(
+                rec.quat, rec.pos, rec.vel, rec.body_rate, rec.modal, rec.modal_rate, rec.extra["drive_angle"])
+            return
+        w = self.wheels
+        rec.momentum, rec.energy = system_momentum_energy(
+            model, rec.quat, rec.pos, rec.vel, rec.body_rate, rec.modal, rec.modal_rate,
+            None if w is None else w.axes, 0.0 if w is None else w.inertia, rec.extra.get("wheel_speed"))

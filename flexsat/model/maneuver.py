@@ -1,0 +1,376 @@
+"""Slew references: the ``[maneuver]`` section's profiles.
+
+``profile`` is one of
+
+``quintic`` (default)
+    A rest-to-rest slew of ``angle`` about a fixed body axis n over ``duration`` T:
+    s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5, tau = t / T, zero rate and acceleration at both ends;
+    theta(t) = angle s(tau), omega = n theta', alpha = n theta''.
+``bang-coast-bang``
+    The shortest rest-to-rest eigenaxis slew within ``max_rate_deg_s`` w and ``max_accel_deg_s2`` a:
+    accelerate at a to the peak rate w_p = min(w, sqrt(|angle| a)), coast, decelerate at a; it
+    lasts T = |angle| / w_p + w_p / a (triangular, 2 sqrt(|angle| / a), when w is not reached).
+``step``
+    The target from t = 0 (rate and acceleration zero; T = 0: the maneuver ends at once).
+``table``
+    A user time series (``table`` = a CSV with header ``t,qx,qy,qz,qw`` and optionally
+    ``wx,wy,wz``, or an NPZ with ``t`` (n,), ``quaternion`` (n, 4) and optionally ``rate`` (n, 3)):
+    scalar-last quaternions relative to the initial attitude, slerped between samples; the body
+    rate, rad/s, interpolated linearly (when absent, from the quaternion increments,
+    omega_k+1/2 = log(q_k^-1 q_k+1) / (t_k+1 - t_k), averaged at the samples); the acceleration is
+    the rate's gradient. Before the first sample the reference holds it, after the last it holds
+    the last at rest; T is the last time, the target the last quaternion.
+
+The reference attitude is R_ref(t) relative to the initial attitude.
+
+>>> slew = Slew(axis=(0, 1, 0), angle_deg=30.0, duration=75.0)
+>>> round(float(slew.angle_profile(75.0)[0]), 6)  # theta at the end, rad
+0.523599
+>>> bcb = Slew(angle_deg=30.0, profile="bang-coast-bang", max_rate_deg_s=1.0, max_accel_deg_s2=0.1)
+>>> bcb.duration  # 30 / 1 + 1 / 0.1
+40.0
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..common.params import ParameterError, between, param, validate
+from ..common.rotations import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_rotvec
+
+PROFILES = ("quintic", "bang-coast-bang", "step", "table")
+#: The profiles whose duration follows from their other keys.
+DERIVED_DURATION = ("bang-coast-bang", "step", "table")
+
+__all__ = ["Slew", "ReferenceSample"]
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceSample:
+    """The reference at one time.
+
+    Parameters
+    ----------
+    quaternion : ndarray, shape (4,)
+        Reference attitude relative to the initial one (scalar-last unit quaternion).
+    rate : ndarray, shape (3,)
+        Body rate, rad/s.
+    acceleration : ndarray, shape (3,)
+        Body angular acceleration, rad/s^2.
+    """
+
+    quaternion: np.ndarray
+    rate: np.ndarray
+    acceleration: np.ndarray
+
+
+def _angle_range(value: float) -> str | None:
+    return None if -180.0 <= value <= 180.0 else "must be in [-180, 180] deg"
+
+
+def _nonzero_axis(value: tuple[float, float, float]) -> str | None:
+    biggest = float(np.max(np.abs(value)))  # the components are finite: scale before the norm
+    return None if biggest > 0 else "must be a non-zero, finite 3-vector in body axes"
+
+
+@dataclass(frozen=True)
+class Slew:
+    """A slew reference: the ``[maneuver]`` section of a scenario (module docstring).
+
+    Parameters
+    ----------
+    axis : tuple of float
+        Body-frame rotation axis (normalised on construction; a table's: from its last quaternion).
+    angle_deg : float
+        Slew angle, deg, in [-180, 180] (a table's: from its last quaternion).
+    duration : float, optional
+        T, s: given for ``quintic`` (default 75 s); ``bang-coast-bang``: the shortest within the
+        limits; ``step``: 0; ``table``: its last time.
+    profile : str
+        "quintic", "bang-coast-bang", "step" or "table".
+    max_rate_deg_s, max_accel_deg_s2 : float, optional
+        ``bang-coast-bang``'s rate (deg/s) and acceleration (deg/s^2) limits.
+    table : str, optional
+        ``table``'s CSV or NPZ file.
+    """
+
+    axis: tuple[float, float, float] = param((0.0, 1.0, 0.0), "-", "slew axis, body frame", _nonzero_axis)
+    angle_deg: float = param(30.0, "deg", "slew angle", _angle_range)
+    duration: float | None = param(None, "s", "slew (reference) duration (quintic; default 75 s)",
+                                   between(0.01, 1e6))
+    profile: str = param("quintic", "", "reference profile", choices=PROFILES)
+    max_rate_deg_s: float | None = param(None, "deg/s", "bang-coast-bang rate limit", between(1e-6, 1e4))
+    max_accel_deg_s2: float | None = param(None, "deg/s^2", "bang-coast-bang acceleration limit",
+                                           between(1e-8, 1e4))
+    table: str | None = param(None, "", "table profile: CSV or NPZ of t, quaternion (and rate)")
+    _samples: Any = field(default=None, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.profile in DERIVED_DURATION:  # derived below (a copy by dataclasses.replace carries the old one)
+            object.__setattr__(self, "duration", None)
+        validate(self)
+        axis = np.asarray(self.axis)
+        scaled = axis / np.max(np.abs(axis))  # no overflow for huge components
+        object.__setattr__(self, "axis", tuple(float(v) for v in scaled / np.linalg.norm(scaled)))
+        p = self.profile
+        limits = (self.max_rate_deg_s, self.max_accel_deg_s2)
+        if p != "bang-coast-bang" and any(v is not None for v in limits):
+            raise ParameterError("max_rate_deg_s", limits, f"the rate and acceleration limits belong to profile = "
+                                 f"'bang-coast-bang', not {p!r}")
+        if p != "table" and self.table is not None:
+            raise ParameterError("table", self.table, f"a table belongs to profile = 'table', not {p!r}")
+        if p == "quintic":
+            duration = 75.0 if self.duration is None else self.duration
+            if not duration > 0:
+                raise ParameterError("duration", self.duration, "must be > 0 s for a quintic slew")
+        elif p == "bang-coast-bang":
+            if any(v is None for v in limits):
+                raise ParameterError("max_rate_deg_s", limits, "bang-coast-bang needs max_rate_deg_s and "
+                                     "max_accel_deg_s2")
+            duration = _bcb_times(self.angle, math.radians(limits[0]), math.radians(limits[1]))[2]
+        elif p == "step":
+            duration = 0.0
+        else:
+            if self.table is None:
+                raise ParameterError("table", None, "profile = 'table' needs table = a CSV or NPZ file")
+            samples = self._samples if self._samples is not None else _read_table(self.table)
+            object.__setattr__(self, "_samples", samples)
+            duration = float(samples[0][-1])
+            final = quat_to_rotvec(samples[1][-1])
+            angle = float(np.linalg.norm(final))
+            if angle > 0:
+                object.__setattr__(self, "axis", tuple(float(v) for v in final / angle))
+            object.__setattr__(self, "angle_deg", math.degrees(angle))
+        object.__setattr__(self, "duration", float(duration))
+
+    @classmethod
+    def from_degrees(cls, axis, angle_deg: float, duration: float) -> Slew:
+        """A slew of ``angle_deg`` degrees about ``axis`` over ``duration`` seconds.
+
+        Parameters
+        ----------
+        axis : sequence of float
+            Body-frame axis.
+        angle_deg : float
+            deg.
+        duration : float
+            s.
+        """
+        return cls(tuple(axis), angle_deg, duration)
+
+    @classmethod
+    def from_radians(cls, axis, angle: float, duration: float) -> Slew:
+        """A slew of ``angle`` radians about ``axis`` over ``duration`` seconds.
+
+        Parameters
+        ----------
+        axis : sequence of float
+            Body-frame axis.
+        angle : float
+            rad, in [-pi, pi].
+        duration : float
+            s.
+        """
+        if not np.isfinite(angle) or abs(angle) > np.pi:
+            raise ParameterError("angle", angle, "must be in [-pi, pi] rad")
+        return cls(tuple(axis), float(np.rad2deg(angle)), duration)
+
+    @property
+    def angle(self) -> float:
+        """The slew angle, rad."""
+        return float(np.deg2rad(self.angle_deg))
+
+    @property
+    def eigenaxis(self) -> bool:
+        """True when the reference turns about the fixed ``axis`` (every profile but ``table``)."""
+        return self.profile != "table"
+
+    def angle_profile(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """theta (rad), theta' (rad/s), theta'' (rad/s^2) about ``axis`` at times ``t`` (s), each shaped
+        like t (eigenaxis profiles only).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            s.
+        """
+        t = np.asarray(t, dtype=float)
+        if self.profile == "quintic":
+            tau = np.clip(t / self.duration, 0.0, 1.0)
+            inside = (t > 0) & (t < self.duration)
+            s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+            ds = 30 * tau**2 * (1 - tau) ** 2 / self.duration
+            dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / self.duration**2
+            return self.angle * s, self.angle * ds * inside, self.angle * dds * inside
+        if self.profile == "step":
+            return np.where(t >= 0, self.angle, 0.0), np.zeros_like(t), np.zeros_like(t)
+        if self.profile == "bang-coast-bang":
+            return self._bcb(t)
+        raise ValueError("profile = 'table' has no single-axis angle profile: use references(t)")
+
+    def _bcb(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a = math.radians(self.max_accel_deg_s2)
+        peak, t1, total = _bcb_times(self.angle, math.radians(self.max_rate_deg_s), a)
+        sign, big = math.copysign(1.0, self.angle), abs(self.angle)
+        tc = np.clip(t, 0.0, total)
+        up, down = tc < t1, tc > total - t1
+        theta = np.where(up, 0.5 * a * tc**2, np.where(down, big - 0.5 * a * (total - tc) ** 2,
+                                                        0.5 * a * t1**2 + peak * (tc - t1)))
+        rate = np.where(up, a * tc, np.where(down, a * (total - tc), peak))
+        acc = np.where(up, a, np.where(down, -a, 0.0))
+        inside = (t > 0) & (t < total)
+        return sign * theta, sign * rate * inside, sign * acc * inside
+
+    def references(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The reference at many times at once: quaternions (n, 4), rates (n, 3), accelerations (n, 3).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self.profile == "table":
+            return _table_references(self._samples, t)
+        theta, rate, acc = self.angle_profile(t)
+        n = np.asarray(self.axis)
+        return quat_from_rotvec(theta[:, None] * n), rate[:, None] * n, acc[:, None] * n
+
+    def at(self, t: float) -> ReferenceSample:
+        """The reference at time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            s.
+        """
+        q, rate, acc = self.references(np.array([t]))
+        return ReferenceSample(q[0], rate[0], acc[0])
+
+    def required_torque(self, inertia: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Torque a rigid body of inertia I needs to follow the reference: Euler's equation
+        T = I alpha_ref + omega_ref x I omega_ref, shape (n, 3), N m.
+
+        Parameters
+        ----------
+        inertia : ndarray, shape (3, 3)
+            kg m^2, body axes.
+        t : ndarray, shape (n,)
+            s.
+        """
+        _, rate, acc = self.references(t)
+        return acc @ inertia.T + np.cross(rate, rate @ inertia.T)
+
+    @property
+    def final_quaternion(self) -> np.ndarray:
+        """The target attitude (scalar-last quaternion), shape (4,)."""
+        if self.profile == "table":
+            return np.array(self._samples[1][-1])
+        return quat_from_rotvec(np.asarray(self.axis) * self.angle)
+
+    @property
+    def final_rotvec(self) -> np.ndarray:
+        """The target attitude as a rotation vector, rad, shape (3,)."""
+        if self.profile == "table":
+            return quat_to_rotvec(self._samples[1][-1])
+        return np.asarray(self.axis) * self.angle
+
+    def peak_acceleration(self) -> float:
+        """max |theta''|, rad/s^2: 10 sqrt(3) / 3 |angle| / T^2 (quintic), a (bang-coast-bang), the
+        table's largest |alpha|; a step's is unbounded (inf)."""
+        if self.profile == "quintic":
+            return 10.0 * np.sqrt(3.0) / 3.0 * abs(self.angle) / self.duration**2
+        if self.profile == "bang-coast-bang":
+            return math.radians(self.max_accel_deg_s2) if self.angle else 0.0
+        if self.profile == "step":
+            return math.inf if self.angle else 0.0
+        return float(np.linalg.norm(self._samples[3], axis=1).max())
+
+
+def _bcb_times(angle: float, rate: float, accel: float) -> tuple[float, float, float]:
+    """Peak rate (rad/s), acceleration time t1 (s) and total time T (s) of the shortest rest-to-rest
+    slew of ``angle`` (rad) within ``rate`` (rad/s) and ``accel`` (rad/s^2)."""
+    big = abs(angle)
+    peak = min(rate, math.sqrt(big * accel))
+    if peak == 0.0:
+        return 0.0, 0.0, 0.0
+    t1 = peak / accel
+    return peak, t1, big / peak + t1
+
+
+def _read_table(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, quaternion, rate, acceleration) of a table profile file (module docstring)."""
+    file = Path(path)
+    try:
+        if file.suffix == ".npz":
+            with np.load(file) as data:
+                missing = [k for k in ("t", "quaternion") if k not in data]
+                if missing:
+                    raise ParameterError("table", path, f"the NPZ needs arrays t and quaternion (missing "
+                                         f"{', '.join(missing)})")
+                t, q = np.asarray(data["t"], dtype=float), np.asarray(data["quaternion"], dtype=float)
+                rate = np.asarray(data["rate"], dtype=float) if "rate" in data else None
+        elif file.suffix == ".csv":
+            with file.open() as fh:
+                header = [h.strip() for h in fh.readline().split(",")]
+            if header not in (["t", "qx", "qy", "qz", "qw"], ["t", "qx", "qy", "qz", "qw", "wx", "wy", "wz"]):
+                raise ParameterError("table", path, f"the CSV header must be t,qx,qy,qz,qw[,wx,wy,wz], not "
+                                     f"{','.join(header)}")
+            values = np.loadtxt(file, delimiter=",", skiprows=1, ndmin=2)
+            t, q = values[:, 0], values[:, 1:5]
+            rate = values[:, 5:8] if values.shape[1] == 8 else None
+        else:
+            raise ParameterError("table", path, "must be a .csv or .npz file")
+    except OSError as exc:
+        raise ParameterError("table", path, f"cannot read it ({exc.strerror or exc})") from None
+    except ValueError as exc:
+        if isinstance(exc, ParameterError):
+            raise
+        raise ParameterError("table", path, f"not a table of numbers ({exc})") from None
+    if q.ndim != 2 or q.shape[1] != 4 or t.shape != (q.shape[0],) or q.shape[0] < 2:
+        raise ParameterError("table", path, f"need t (n,) and quaternion (n, 4) with n >= 2, got t {t.shape} and "
+                             f"quaternion {q.shape}")
+    if rate is not None and rate.shape != (t.size, 3):
+        raise ParameterError("table", path, f"rate must be (n, 3) = ({t.size}, 3), got {rate.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q)) and (rate is None or np.all(np.isfinite(rate)))):
+        raise ParameterError("table", path, "has a value that is not a finite number")
+    if t[0] < 0 or np.any(np.diff(t) <= 0):
+        raise ParameterError("table", path, "the times must start at >= 0 s and increase strictly")
+    norm = np.linalg.norm(q, axis=1)
+    if np.any(np.abs(norm - 1.0) > 1e-3):
+        raise ParameterError("table", path, f"the quaternions must be unit (|q| = {norm.min():.6g}..{norm.max():.6g})")
+    q = q / norm[:, None]
+    q = _continuous(q)
+    if rate is None:
+        inc = quat_to_rotvec(quat_multiply(quat_conjugate(q[:-1]), q[1:])) / np.diff(t)[:, None]
+        rate = np.vstack([inc[:1], 0.5 * (inc[1:] + inc[:-1]), inc[-1:]])
+    acc = np.gradient(rate, t, axis=0)
+    return t, q, rate, acc
+
+
+def _continuous(q: np.ndarray) -> np.ndarray:
+    """Quaternion signs flipped so that neighbours are on the same hemisphere (q and -q agree)."""
+    out = q.copy()
+    for k in range(1, out.shape[0]):
+        if out[k] @ out[k - 1] < 0:
+            out[k] = -out[k]
+    return out
+
+
+def _table_references(samples, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Slerped quaternions and linearly interpolated rates and accelerations of a table at ``t``."""
+    times, q, rate, acc = samples
+    tc = np.clip(t, times[0], times[-1])
+    k = np.clip(np.searchsorted(times, tc, side="right") - 1, 0, times.size - 2)
+    frac = ((tc - times[k]) / (times[k + 1] - times[k]))[:, None]
+    step = quat_to_rotvec(quat_multiply(quat_conjugate(q[k]), q[k + 1]))
+    quats = quat_multiply(q[k], quat_from_rotvec(frac * step))
+    inside = ((t >= times[0]) & (t <= times[-1]))[:, None]
+    rates = (rate[k] + frac * (rate[k + 1] - rate[k])) * inside
+    accs = (acc[k] + frac * (acc[k + 1] - acc[k])) * inside
+    return quats, rates, accs

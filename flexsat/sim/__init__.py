@@ -1,0 +1,1 @@
+"""The plants, the closed-loop simulator and its results."""

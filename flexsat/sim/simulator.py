@@ -1,0 +1,531 @@
+"""The slew simulator: a controller in the loop, zero-order hold at the controller rate.
+
+The loop is the same for every plant (:data:`flexsat.sim.plants.PLANTS`): measure, ask the controller,
+saturate, record, step the plant one interval with the input held.
+
+>>> from flexsat import Spacecraft, solve_global_modes, reduced_model, Slew, simulate
+>>> from flexsat.controllers.pd import RigidPD
+>>> model = reduced_model(solve_global_modes(Spacecraft.table2(), 7, 3), 4)
+>>> res = simulate(model, RigidPD(bandwidth=0.3), Slew(angle_deg=10.0, duration=40.0), 60.0,
+...                rate_hz=10.0, torque_limit=1.0, method="linear")
+>>> res.t.shape, res.body_rate.shape
+((601,), (601, 3))
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..common.params import ParameterError, between, int_range, magnitude, param, require, validate
+from ..common.rotations import error_rotvec, quat_to_rotvec
+from ..hardware.actuators import Actuators
+from ..hardware.disturbances import Disturbances
+from ..hardware.estimator import Estimator
+from ..hardware.sensors import Sensors
+from ..hardware.suite import Hardware
+from ..model.interface import ControlContext, Controller
+from ..model.maneuver import ReferenceSample, Slew
+from ..model.reduced import ReducedModel
+from .plants import PLANTS, DrivePlant, InitialState, WheelPlant, measurement
+from .result import SimulationResult
+
+__all__ = ["simulate", "SimulationOptions", "ControlLoop"]
+
+INTEGRATORS = ("exp-rk4", "DOP853", "RK45", "Radau", "LSODA")
+EXPLICIT = ("DOP853", "RK45")
+#: The fastest controller rate accepted, Hz.
+MAX_RATE_HZ = 1000.0
+#: The longest computation delay accepted, control intervals.
+MAX_DELAY_STEPS = 100
+#: The most time-series memory one run may hold, bytes.
+MAX_SERIES_BYTES = 2 * 2**30
+#: Right-hand-side evaluations an explicit integrator spends per control interval, at least
+#: (measured: ~84 at rtol 1e-9) and per unit of omega_max dt (its stability bound, h omega <~ 3, x 12 stages).
+RHS_PER_INTERVAL, RHS_PER_OMEGA_DT = 84.0, 4.0
+RHS_SECONDS = 20e-6
+#: An explicit integration estimated to take longer than this is refused as stiff, s.
+MAX_EXPLICIT_SECONDS = 3600.0
+
+
+def _triple(value: float | tuple[float, float, float]) -> tuple[float, float, float]:
+    return tuple(value) if isinstance(value, tuple) else (float(value),) * 3
+
+
+@dataclass(frozen=True)
+class ControlLoop:
+    """The sampled loop: controller rate and actuator saturation (``[controller]`` common keys).
+
+    Parameters
+    ----------
+    rate_hz : float
+        Controller rate, Hz; the command is held between calls.
+    torque_limit : float or tuple of float
+        Per-axis torque limit, N m (one for all axes, or three); stored as three.
+    delay_steps : int
+        Computation delay: the command computed at t_k is applied over [t_k+d, t_k+d+1), d
+        intervals late (0: at once); the controllers' stability checks include it.
+    """
+
+    rate_hz: float = param(10.0, "Hz", "controller rate (at most 1000 Hz)", between(0.01, MAX_RATE_HZ))
+    torque_limit: float | tuple[float, float, float] = param(1.0, "N m", "per-axis torque limit", between(1e-6, 1e3))
+    delay_steps: int = param(0, "-", "control intervals between a command and its application",
+                             int_range(0, MAX_DELAY_STEPS))
+
+    def __post_init__(self) -> None:
+        validate(self)
+        object.__setattr__(self, "torque_limit", _triple(self.torque_limit))
+
+    @property
+    def dt(self) -> float:
+        """Control interval, s."""
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """How to simulate: the ``[simulation]`` section of a scenario.
+
+    Parameters
+    ----------
+    t_final : float, optional
+        Run length, s (a scenario defaults it to the maneuver's duration + 60 s).
+    method : str
+        Plant, a name of :data:`flexsat.sim.plants.PLANTS` ("nonlinear" or "linear").
+    integrator : str
+        The nonlinear plant's integrator: "exp-rk4" (default; :mod:`flexsat.dynamics.stepper`, the linear
+        flow exact and the large-angle remainder by RK4, compiled) or a ``solve_ivp`` method
+        ("DOP853", the reference; "RK45", "Radau", "LSODA").
+    rtol, atol : float
+        ``solve_ivp`` tolerances.
+    disturbance_torque : tuple of float
+        Constant external torque on the hub, body axes, N m, unseen by the controller (the older
+        key: a scenario moves it to ``[disturbances] torque``).
+    compile : str
+        exp-rk4's compiled stepper: "auto" (compile when the run repays it, or a library of this
+        size is cached), "always" or "never" (casadi's interpreter).
+    """
+
+    t_final: float | None = param(None, "s", "run length (default: maneuver duration + 60 s)",
+                                    between(0, 1e9, open_lo=True))
+    method: str = param("nonlinear", "", "plant model", choices=PLANTS)
+    integrator: str = param("exp-rk4", "", "nonlinear plant's integrator: exp-rk4 (compiled, exponential "
+                            "split) or a solve_ivp method (the reference)", choices=INTEGRATORS)
+    rtol: float = param(1e-9, "-", "solve_ivp relative tolerance", lambda v: None if 1e-13 <= v <= 0.1 else
+                        "must be in [1e-13, 0.1] (below 100 machine epsilons scipy cannot honour it)")
+    atol: float = param(1e-12, "-", "solve_ivp absolute tolerance", lambda v: None if 0 < v <= 1.0 else
+                        "must be in (0, 1]")
+    disturbance_torque: tuple[float, float, float] = param((0.0, 0.0, 0.0), "N m",
+                                                           "constant external torque on the hub, body axes",
+                                                           magnitude(10))
+    compile: str = param("auto", "", "exp-rk4: compile the stepper to C (auto: when the run repays it or it is "
+                         "cached)", choices=("auto", "always", "never"))
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+def _check_types(model, controller, maneuver, initial, progress, design_model, actuators, sensors, estimator,
+                 disturbances) -> None:
+    """``simulate``'s arguments by type, at the boundary (a ParameterError naming the argument)."""
+    require("model", model, ReducedModel)
+    if not (callable(controller) and callable(getattr(controller, "reset", None))):
+        raise ParameterError("controller", controller, "must be a controller: reset(context) and "
+                             "__call__(t, measurement, reference) (see flexsat.model.interface.Controller)")
+    require("maneuver", maneuver, Slew, optional=True)
+    require("initial", initial, InitialState, optional=True)
+    require("design_model", design_model, ReducedModel, optional=True)
+    for name, value, kind in (("actuators", actuators, Actuators), ("sensors", sensors, Sensors),
+                              ("estimator", estimator, Estimator), ("disturbances", disturbances, Disturbances)):
+        require(name, value, kind, optional=True)
+    if progress is not None and not callable(progress):
+        raise ParameterError("progress", progress, "must be a callable progress(done, total) or None")
+
+
+def simulate(
+    model: ReducedModel,
+    controller: Controller,
+    maneuver: Slew | None,
+    t_final: float,
+    rate_hz: float = 10.0,
+    torque_limit: float | tuple[float, float, float] = 1.0,
+    method: str = "nonlinear",
+    initial: InitialState | None = None,
+    integrator: str = "exp-rk4",
+    rtol: float = 1e-9,
+    atol: float = 1e-12,
+    disturbance_torque: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    progress: Callable[[int, int], None] | None = None,
+    design_model: ReducedModel | None = None,
+    compile: str = "auto",
+    *,
+    delay_steps: int = 0,
+    actuators: Actuators | None = None,
+    sensors: Sensors | None = None,
+    estimator: Estimator | None = None,
+    disturbances: Disturbances | None = None,
+) -> SimulationResult:
+    """Run a closed-loop (or open-loop) slew.
+
+    Parameters
+    ----------
+    model : ReducedModel
+        The plant's reduced model (and what the controller designs on).
+    controller : Controller
+        Called once per interval, see :mod:`flexsat.model.interface`.
+    maneuver : Slew or None
+        Reference passed to the controller; the metrics use its final attitude. None: hold the
+        initial attitude as the reference and report no pointing metrics (an open-loop profile).
+    t_final : float
+        Run length, s.
+    rate_hz : float
+        Controller rate, Hz; the input is held between calls.
+    torque_limit : float or tuple of float
+        Per-axis saturation, N m (finite; a large value for none).
+    method : str
+        A name of :data:`flexsat.sim.plants.PLANTS`: "nonlinear" or "linear".
+    initial : InitialState, optional
+        Initial attitude, rates, modal state and wheel speeds (default: rest at the identity).
+    integrator : str
+        The nonlinear plant's integrator: "exp-rk4" (compiled stepper) or a ``solve_ivp`` method.
+    rtol, atol : float
+        ``solve_ivp`` tolerances of the nonlinear plant.
+    disturbance_torque : tuple of float
+        Constant external torque on the hub, body axes, N m, added to ``disturbances.torque``.
+    progress : callable, optional
+        ``progress(done, total)`` after each interval.
+    design_model : ReducedModel, optional
+        The model the controller designs on, when it is not the plant's (parameter error,
+        truncation spillover). The controller then sees the plant's first N_design modal
+        coordinates (zero beyond the plant's) as its own.
+    compile : str
+        "auto", "always" or "never": whether exp-rk4's stepper is compiled.
+    delay_steps : int
+        Control intervals between a command and its application.
+    actuators : Actuators, optional
+        "torque" (default: the command acts on the hub) or reaction wheels
+        (:mod:`flexsat.hardware.actuators`; nonlinear plant only).
+    sensors : Sensors, optional
+        Star tracker and gyro errors (:mod:`flexsat.hardware.sensors`), used by an MEKF estimator.
+    estimator : Estimator, optional
+        "truth" (default) or "mekf" (:mod:`flexsat.hardware.estimator`): what the controller's attitude and
+        body rate come from.
+    disturbances : Disturbances, optional
+        External torques (:mod:`flexsat.hardware.disturbances`), unseen by the controller.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    _check_types(model, controller, maneuver, initial, progress, design_model, actuators, sensors, estimator,
+                 disturbances)
+    loop = ControlLoop(rate_hz, torque_limit, delay_steps)
+    opts = SimulationOptions(t_final, method, integrator, rtol, atol, (0.0, 0.0, 0.0), compile)
+    hw = Hardware.build(model, opts, loop, actuators, sensors, estimator, disturbances, disturbance_torque)
+    dt = loop.dt
+    steps = int(round(opts.t_final / dt))
+    if steps < 1:
+        raise ValueError(f"t_final = {opts.t_final!r}: shorter than one control interval ({dt:g} s)")
+    _check_cost(model, opts, dt, steps)
+    limit = np.array(loop.torque_limit)
+    initial = initial or InitialState()
+    reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=opts.t_final)
+    design = design_model if design_model is not None else model
+    points = sensors.accelerometer_points if sensors is not None else ()
+    controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference,
+                                    delay_steps=loop.delay_steps, accelerometers=points,
+                                    accelerometer_noise=sensors.accelerometer_noise if sensors else 1e-4,
+                                    strain_gauges=sensors.strain_points if sensors else (),
+                                    strain_noise=sensors.strain_noise if sensors else 1e-7))
+    t = np.arange(steps + 1) * dt
+    refs = reference.references(t)
+    view = controller_view(controller, design, model)
+    law = getattr(controller, "affine_law", lambda: None)()
+    rec = None
+    reads = getattr(controller, "reads_modal_state", False)
+    if (law is not None and design.n_modes == model.n_modes and (view is None or not reads)  # own modes or none
+            and hw.plain and (opts.method == "linear" or opts.integrator == "exp-rk4")):
+        rec = _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progress)
+    if rec is None:
+        rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, view, progress)
+    hw.system(model, rec)
+    return rec.result(t, refs[0], maneuver, limit, opts.method, model.mode_labels)
+
+
+def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, progress):
+    """The loop in Python: measure, estimate, command, delay, saturate, actuate, disturb, step."""
+    steps, dt = t.size - 1, float(t[1] - t[0])
+    ref_q, ref_rate, ref_acc = refs
+    if hw.drive_rate:
+        plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol)
+        hw.drive = plant.dynamics
+    elif hw.wheels is not None:
+        plant = WheelPlant(model, dt, hw.wheels, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
+                           expected_steps=steps, compile=opts.compile)
+    else:
+        plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
+                                    expected_steps=steps, compile=opts.compile)
+    plant.reset(initial)
+    rec = _Recorder(steps + 1, model.n_modes, hw)
+    u = np.zeros(6)
+    queue = [(np.zeros(3), None) for _ in range(hw.delay)]
+    name = getattr(controller, "name", type(controller).__name__)
+    for k in range(steps + 1):
+        meas = plant.measure(float(t[k]))
+        view = hw.observe(k, meas, dt)
+        out = controller(float(t[k]), seen(view) if seen else view, ReferenceSample(ref_q[k], ref_rate[k], ref_acc[k]))
+        command = np.asarray(out.torque, dtype=float)
+        if command.shape != (3,) or not np.all(np.isfinite(command)):
+            raise ValueError(f"controller {name!r} returned torque {out.torque!r}: need three finite values (N m)")
+        wheel = getattr(out, "wheel_torque", None)
+        if wheel is not None and hw.wheels is None:
+            raise ValueError(f"controller {name!r} returned wheel_torque: the run has no reaction wheels "
+                             "([actuators] type = 'reaction_wheels')")
+        queue.append((np.clip(command, -limit, limit), wheel))
+        applied, applied_wheel = queue.pop(0)
+        external = hw.torque_at(float(t[k]), meas.quaternion)
+        rec.store(k, meas, command, out.info)
+        rec.store_hardware(k, plant, hw, external)
+        u[:3] = applied
+        u[3:] = out.force
+        if "drive_torque" in rec.extra:  # at t_k, under the torque held over [t_k, t_k+1)
+            rec.extra["drive_torque"][k] = plant.drive_torque(u, external)
+        if k == steps:  # no step: what the actuators would make of the last command
+            rec.store_actuation(k, plant.delivers(applied) if applied_wheel is None else
+                                plant.delivers(applied, applied_wheel), plant)
+            break
+        if applied_wheel is None:
+            plant.step(u, external)  # distributes the command once (plant.delivered, plant.motor)
+        else:
+            plant.step(u, external, applied_wheel)
+        rec.store_actuation(k, plant.delivered, plant)
+        if progress is not None:
+            progress(k + 1, steps)
+    return rec
+
+
+def _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progress):
+    """The run through :class:`flexsat.dynamics.closed_loop.ClosedLoopStepper` (compiled), or None when it
+    is not compiled (then the Python loop, with the same result, is faster than the interpreter)."""
+    from ..common.rotations import quat_from_rotvec
+    from ..dynamics.closed_loop import ClosedLoopStepper
+
+    steps, dt = t.size - 1, float(t[1] - t[0])
+    if opts.compile == "never":
+        return None
+    try:  # "auto": only a library compiled already (compiling first would not repay itself in one run)
+        loop = ClosedLoopStepper(model, opts.method, dt, law, limit, hw.constant_torque,
+                                 compile="cached" if opts.compile == "auto" else opts.compile)
+    except ImportError:  # casadi is not importable: the Python loop needs no compiler
+        return None
+    if not loop.compiled:
+        return None
+    n = model.n_modes
+    ys = np.empty((steps + 1, model.n_states))
+    qs = np.empty((steps + 1, 4))
+    cmd, app = np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
+    ref = np.column_stack(refs)
+    loop.y[:] = initial.state(n)
+    if opts.method == "linear":
+        loop.y[3:6] = np.deg2rad(initial.attitude_deg)
+        loop.q[:] = (0.0, 0.0, 0.0, 1.0)
+    else:
+        loop.q[:] = initial.quaternion
+    for k in range(steps):
+        ys[k], qs[k] = loop.y, loop.q
+        loop.ref[:] = ref[k]
+        loop.trigger()
+        cmd[k], app[k] = loop.command, loop.applied
+        loop.y[:], loop.q[:] = loop.y_out, loop.q_out
+        if k % 64 == 63 and not np.isfinite(loop.y_out @ loop.y_out):
+            raise RuntimeError(f"integration failed near t = {t[k + 1]:g} s: the state is no longer finite")
+        if progress is not None and (k % 256 == 255 or k == steps - 1):
+            progress(k + 1, steps)
+    ys[steps], qs[steps] = loop.y, loop.q
+    if opts.method == "linear":
+        qs = quat_from_rotvec(ys[:, 3:6])
+    rec = _Recorder(steps + 1, n, hw)
+    if "disturbance_torque" in rec.extra:
+        rec.extra["disturbance_torque"][:] = hw.constant_torque
+    rec.quat, rec.pos, rec.vel = qs, ys[:, 0:3], ys[:, 6 + n : 9 + n]
+    rec.body_rate, rec.modal, rec.modal_rate = ys[:, 9 + n : 12 + n], ys[:, 6 : 6 + n], ys[:, 12 + n :]
+    rec.tips = rec.modal @ model.tip_matrix.T
+    last = controller(float(t[-1]), measurement(ys[-1], qs[-1], float(t[-1]), n, model.tip_matrix),
+                      ReferenceSample(refs[0][-1], refs[1][-1], refs[2][-1]))
+    cmd[steps] = np.asarray(last.torque, dtype=float)
+    app[steps] = np.clip(cmd[steps], -limit, limit)
+    rec.command, rec.torque = cmd, app
+    if not np.all(np.isfinite(ys)):
+        raise RuntimeError("integration failed: the state is no longer finite")
+    return rec
+
+
+def controller_view(controller, design: ReducedModel, model: ReducedModel):
+    """What the controller's measurement shows of the flexible states: None when it may see the
+    plant's own (the controller reads none, or its modes are the plant's, in order); else a map of
+    measurements to the controller's view.
+
+    A controller declaring ``reads_modal_state`` (full-state feedback on the truth) gets the truth
+    model's modal coordinates matched to its design model's modes by shape
+    (:func:`flexsat.model.reduced.match_modes`, signs aligned); a design mode without a match (MAC < 0.5)
+    is refused with a ``ValueError``. Any other controller gets NaN modal coordinates: a flight
+    computer measures none.
+
+    Parameters
+    ----------
+    controller : Controller
+    design, model : ReducedModel
+        The controller's model and the plant's.
+    """
+    from ..model.reduced import match_modes
+
+    if getattr(controller, "reads_modal_state", False):
+        if design is model:
+            return None
+        match = match_modes(design, model)
+        missing = [lab for lab, i in zip(match.labels, match.index, strict=True) if i < 0]
+        if missing:
+            raise ValueError(f"modal_feedback = 'truth': design mode(s) {', '.join(missing)} match no mode of the "
+                             "truth model by shape (MAC < 0.5); use modal_feedback = 'kalman'")
+        if match.identity:
+            return None
+        mapping = match.map
+
+        def mapped(meas):
+            return dataclasses.replace(meas, modal=mapping @ meas.modal, modal_rate=mapping @ meas.modal_rate)
+
+        return mapped
+    hidden = np.full(design.n_modes, np.nan)
+
+    def blind(meas):
+        return dataclasses.replace(meas, modal=hidden, modal_rate=hidden)
+
+    return blind
+
+
+def series_bytes(n_modes: int, samples: int) -> int:
+    """Memory the time series of a run take (the recorder and the result's derived arrays), bytes.
+
+    Parameters
+    ----------
+    n_modes : int
+    samples : int
+    """
+    return 8 * samples * (48 + 2 * n_modes)
+
+
+def explicit_seconds(model: ReducedModel, dt: float, steps: int) -> float:
+    """Estimated wall time of an explicit integrator on the nonlinear plant, s: its step is bounded
+    by the highest kept frequency (h omega_max <~ 3), so a stiff model costs ~omega_max dt evaluations.
+
+    Parameters
+    ----------
+    model : ReducedModel
+    dt : float
+        Control interval, s.
+    steps : int
+        Control intervals.
+    """
+    omega_max = float(model.omega.max()) if model.n_modes else 0.0
+    return steps * max(RHS_PER_INTERVAL, RHS_PER_OMEGA_DT * omega_max * dt) * RHS_SECONDS
+
+
+def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: int) -> None:
+    need = series_bytes(model.n_modes, steps + 1)
+    if need > MAX_SERIES_BYTES:
+        raise ValueError(f"t_final = {opts.t_final:g} s at {1 / dt:g} Hz is {steps + 1:.3g} samples, "
+                         f"{need / 2**30:.3g} GiB of time series; a run holds at most "
+                         f"{MAX_SERIES_BYTES / 2**30:g} GiB: shorten it or lower rate_hz")
+    if opts.method == "nonlinear" and opts.integrator == "exp-rk4":
+        from ..dynamics.stepper import MAX_SUBSTEPS, substeps_for
+
+        if substeps_for(model, dt) > MAX_SUBSTEPS:
+            raise ValueError(f"integrator = 'exp-rk4': the model is too stiff for its {MAX_SUBSTEPS} substeps per "
+                             f"interval (highest kept mode {model.omega.max() / (2 * np.pi):.3g} Hz); use "
+                             "integrator = 'Radau', method = 'linear' or fewer modes")
+    if opts.method == "nonlinear" and opts.integrator in EXPLICIT:
+        cost = explicit_seconds(model, dt, steps)
+        if cost > MAX_EXPLICIT_SECONDS:
+            f_max = float(model.omega.max()) / (2 * np.pi)
+            raise ValueError(f"integrator = {opts.integrator!r}: the model is stiff for an explicit integrator "
+                             f"(highest kept mode {f_max:.3g} Hz, {f_max * dt:.3g} periods per control interval): "
+                             f"about {cost / 3600:.3g} h; use integrator = 'Radau', method = 'linear' or fewer modes")
+
+
+class _Recorder:
+    """Preallocated time series, filled once per control instant."""
+
+    def __init__(self, n_samples: int, n_modes: int, hw=None) -> None:
+        self.n = n_samples
+        self.quat = np.zeros((n_samples, 4))
+        self.body_rate, self.pos, self.vel = (np.zeros((n_samples, 3)) for _ in range(3))
+        self.torque, self.command = np.zeros((n_samples, 3)), np.zeros((n_samples, 3))
+        self.modal, self.modal_rate = np.zeros((n_samples, n_modes)), np.zeros((n_samples, n_modes))
+        self.tips = np.zeros((n_samples, 6))
+        self.info: dict[str, np.ndarray] = {}
+        self.extra: dict[str, np.ndarray] = {}
+        self.momentum, self.energy = None, None
+        self.wheel_limit = None
+        if hw is not None:
+            if not hw.disturbances.constant or any(hw.disturbances.torque):
+                self.extra["disturbance_torque"] = np.zeros((n_samples, 3))
+            if hw.wheels is not None:
+                self.wheel_limit = hw.wheels.max_speed
+                for key in ("wheel_speed", "wheel_torque"):
+                    self.extra[key] = np.zeros((n_samples, hw.wheels.count))
+            if hw.drive_rate:
+                for key in ("drive_angle", "drive_torque"):
+                    self.extra[key] = np.zeros((n_samples, 1 if hw.drive is None else hw.drive.n_panels))
+            if hw.mekf is not None:
+                self.extra["attitude_estimate"] = np.zeros((n_samples, 4))
+                for key in ("gyro_bias", "gyro_bias_estimate"):
+                    self.extra[key] = np.zeros((n_samples, 3))
+                self.extra["estimate_sigma"] = np.zeros((n_samples, 6))
+
+    def store(self, k, meas, command, info) -> None:
+        self.quat[k] = meas.quaternion
+        self.body_rate[k] = meas.body_rate
+        self.pos[k] = meas.position
+        self.vel[k] = meas.velocity
+        self.command[k] = command
+        self.modal[k] = meas.modal
+        self.modal_rate[k] = meas.modal_rate
+        self.tips[k] = meas.tip
+        for key, value in info.items():
+            if key not in self.info:
+                self.info[key] = np.full(self.n, np.nan)
+            self.info[key][k] = value
+
+    def store_hardware(self, k, plant, hw, external) -> None:
+        x = self.extra
+        if "disturbance_torque" in x:
+            x["disturbance_torque"][k] = external
+        if "wheel_speed" in x:
+            x["wheel_speed"][k] = plant.speed
+        if "drive_angle" in x:
+            x["drive_angle"][k] = plant.drive_angle
+        if "attitude_estimate" in x:
+            x["attitude_estimate"][k] = hw.mekf.quaternion
+            x["gyro_bias"][k], x["gyro_bias_estimate"][k] = hw.true_bias, hw.mekf.bias
+            x["estimate_sigma"][k] = hw.mekf.sigma
+
+    def store_actuation(self, k, delivered, plant) -> None:
+        """The hub torque the actuators delivered over [t_k, t_k+1) (and the wheels' motor torques)."""
+        self.torque[k] = delivered
+        if "wheel_torque" in self.extra:
+            self.extra["wheel_torque"][k] = plant.motor
+
+    def result(self, t, ref_q, maneuver: Slew | None, limit, method, labels) -> SimulationResult:
+        target = maneuver.final_rotvec if maneuver is not None else None
+        return SimulationResult(
+            t=t, attitude=quat_to_rotvec(self.quat), quaternion=self.quat, reference=quat_to_rotvec(ref_q),
+            attitude_error=error_rotvec(ref_q, self.quat), body_rate=self.body_rate, position=self.pos,
+            velocity=self.vel, torque=self.torque, torque_command=self.command, modal=self.modal,
+            modal_rate=self.modal_rate, tip_points=self.tips, info=self.info, target=target,
+            maneuver_end=maneuver.duration if maneuver is not None else 0.0, torque_limit=limit, method=method,
+            mode_labels=labels, angular_momentum_inertial=self.momentum, energy=self.energy,
+            wheel_speed_limit=self.wheel_limit, **self.extra,
+        )

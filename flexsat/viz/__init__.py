@@ -1,0 +1,1 @@
+"""Adapters for looking at results: plots (matplotlib) and telemetry (rerun)."""

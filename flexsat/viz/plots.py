@@ -1,0 +1,367 @@
+"""PNG figures (presentation edge: the numerical core never imports this module).
+
+Uses matplotlib's object API with the Agg canvas, so no display and no global pyplot state.
+Every figure is written atomically.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from ..common.io import write_atomic
+from ..structure.convergence import ConvergenceResult
+from ..structure.modes import GlobalModes
+from ..structure.sweep import SWEEP_PARAMETERS, SweepResult
+
+__all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "plot_comparison", "plot_campaign", "plot_hardware"]
+
+
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> None:
+    """Render ``fig`` to a PNG at ``path`` atomically."""
+    FigureCanvasAgg(fig)
+    write_atomic(path, lambda p: fig.savefig(p, dpi=dpi, format="png"))
+
+
+def plot_sweep(result: SweepResult, path: str | os.PathLike) -> None:
+    """Frequencies against the swept parameter, one tracked curve per mode (Figs. 11–13)."""
+    fig = Figure(figsize=(8, 5.5), layout="constrained")
+    ax = fig.add_subplot()
+    styles = {"S": "-", "AS": "--"}
+    for i, (label, block) in enumerate(zip(result.labels, result.blocks, strict=True)):
+        ax.plot(result.values, result.frequency_hz[:, i], styles.get(block.split("/")[0], "-"), lw=1.6,
+                label=f"{label} [{block}]")
+    for e in result.events:
+        ax.plot([e.value], [e.frequency_hz], "o" if e.kind == "veering" else "x", color="k", ms=6)
+    unit, desc = SWEEP_PARAMETERS[result.parameter]
+    if result.values.min() > 0 and result.values.max() / result.values.min() > 30:
+        ax.set_xscale("log")
+    ax.set_xlabel(f"{desc} ({unit})")
+    ax.set_ylabel("frequency (Hz)")
+    ax.set_title("Global-mode frequencies, tracked by MAC (x: crossing, o: veering)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    save_figure(fig, path)
+
+
+def plot_convergence(result: ConvergenceResult, path: str | os.PathLike) -> None:
+    """Relative tolerance Rt(m_t, n_t) of Eq. (38) as heat maps on a log colour scale, one per
+    frequency order, against the finest truncation as the reference (Figs. 7–8).
+
+    Parameters
+    ----------
+    result : ConvergenceResult
+    path : str or path-like
+        The PNG to write.
+    """
+    from matplotlib.colors import LogNorm
+
+    n = len(result.orders)
+    fig = Figure(figsize=(5.0 * n, 4.2), layout="constrained")
+    tol = result.tolerance_percent
+    finite = tol[np.isfinite(tol)]  # NaN: a coarse truncation with fewer modes than the order
+    positive = finite[finite > 0]
+    floor = max(float(positive.min()), 1e-6) if positive.size else 1e-6
+    norm = LogNorm(vmin=floor, vmax=max(float(finite.max()) if finite.size else 0.0, 10 * floor))
+    for k, order in enumerate(result.orders):
+        ax = fig.add_subplot(1, n, k + 1)
+        data = np.maximum(result.tolerance_percent[k], floor)
+        image = ax.pcolormesh(result.nt_values, result.mt_values, data, norm=norm, cmap="viridis", shading="nearest")
+        ax.set_xticks(result.nt_values)
+        ax.set_yticks(result.mt_values)
+        ax.set_xlabel("$n_t$ (width polynomials)")
+        ax.set_ylabel("$m_t$ (length polynomials)")
+        label = result.labels[k] if getattr(result, "labels", None) else f"frequency {order}"
+        ax.set_title(f"{label}: Rt (%) against the {result.reference[0]}x{result.reference[1]} reference\n"
+                     f"({result.exact_hz[k]:.4f} Hz)", fontsize=9)
+        fig.colorbar(image, ax=ax, label="Rt (%), log scale")
+    save_figure(fig, path)
+
+
+def plot_mode_shapes(modes: GlobalModes, path: str | os.PathLike, count: int = 8,
+                     exaggeration: float = 1.0, grid: int = 21) -> None:
+    """The first ``count`` global mode shapes with the hub's rigid motion (Figs. 9–10).
+
+    Each panel shows the total z displacement (rigid + elastic) of both panels as a surface over
+    the body-frame (x, y) plane; the hub is drawn as the segment between the panel roots.
+    """
+    cols = 4
+    rows = int(np.ceil(count / cols))
+    fig = Figure(figsize=(4.2 * cols, 3.4 * rows), layout="constrained")
+    sc = modes.spacecraft
+    r0 = sc.hub.half_side
+    grids = {}
+    for name, side, panel in sc.wings:  # each panel its own size
+        x_loc, y_loc = np.meshgrid(np.linspace(0.0, panel.length, grid),
+                                   np.linspace(-panel.half_width, panel.half_width, max(5, grid // 3)), indexing="ij")
+        grids[name] = (side, x_loc, y_loc)
+    length = max(p.length for _, _, p in sc.wings)
+    b = max(p.half_width for _, _, p in sc.wings)
+    for k in range(min(count, modes.omega.size)):
+        shape = modes.shape(k)
+        ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
+        w = {name: shape.displacement(side * x_loc, y_loc, name) for name, (side, x_loc, y_loc) in grids.items()}
+        scale = exaggeration * 0.25 * length / max(max(np.abs(v).max() for v in w.values()), 1e-30)
+        for name, (side, x_loc, y_loc) in grids.items():
+            ax.plot_surface(side * (r0 + x_loc), y_loc, scale * w[name], cmap="coolwarm", lw=0)
+        z0, _, ty = shape.rigid[2:5]
+        hub_x = np.array([-r0, r0])
+        ax.plot(hub_x, [0, 0], scale * (z0 - hub_x * ty), color="k", lw=4)
+        ax.set_title(f"{k + 1}: {shape.label}, {shape.frequency_hz:.3f} Hz", fontsize=9)
+        ax.set_zlim(-0.4 * length, 0.4 * length)
+        ax.set_box_aspect((2 * (length + r0), 2 * b, 0.8 * length))
+        ax.set_axis_off()
+    save_figure(fig, path)
+
+
+def plot_comparison(runs: dict, out_dir: str | os.PathLike) -> list[str]:
+    """Pointing error, torque and tip deflection of several runs on shared axes.
+
+    Parameters
+    ----------
+    runs : dict of str -> SimulationResult
+    out_dir : folder for attitude_error.png, torque.png, tip_deflection.png
+
+    Returns
+    -------
+    list of str
+        The written file paths.
+    """
+    out = Path(out_dir)
+    written = []
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    for name, res in runs.items():
+        ax.semilogy(res.t, np.maximum(res.pointing_error_deg(), 1e-8), label=name)
+    ax.axhline(0.01, color="k", ls=":", lw=1, label="0.01 deg")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("pointing error to target (deg)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, out / "attitude_error.png")
+    written.append(str(out / "attitude_error.png"))
+
+    fig = Figure(figsize=(8, 6.5), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    for name, res in runs.items():
+        for i in range(3):
+            axes[i].step(res.t, res.torque[:, i], where="post", label=name)
+    for i, axis in enumerate("xyz"):
+        axes[i].set_ylabel(f"T_{axis} (N m)")
+        axes[i].grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    save_figure(fig, out / "torque.png")
+    written.append(str(out / "torque.png"))
+
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    for name, res in runs.items():
+        ax.plot(res.t, 1e3 * res.tip_deflection[:, 0], label=f"{name}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("right tip elastic deflection (mm)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, out / "tip_deflection.png")
+    written.append(str(out / "tip_deflection.png"))
+    return written
+
+
+def _failed_any(row: dict, names) -> bool:
+    return any(row.get(f"pass_{n}") == 0 for n in names)
+
+
+def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> list[str]:
+    """Histograms of the main metrics over a campaign's ok runs (runs failing a requirement stacked
+    in red, a requirement on that metric drawn at its bound), one histogram per requirement of its
+    value with the bound (``requirements.png``), and each metric against the dispersed parameter
+    that explains most of its variance (largest squared correlation).
+
+    Parameters
+    ----------
+    rows : list of dict
+        ``runs.csv`` rows.
+    campaign : Campaign
+    out_dir : str or path-like
+        Folder for ``histograms.png``, ``requirements.png`` and ``sensitivity.png``.
+    """
+    from ..app.campaign import MAIN_METRICS
+
+    out = Path(out_dir)
+    ok = [r for r in rows if r["status"] == "ok"]
+    reqs = campaign.scenario.requirements.items
+    names = [r.name for r in reqs]
+    metrics = [m for m in MAIN_METRICS if any(r.get(m) is not None for r in ok)]
+    units = {"settling_time_s": "s", "max_tracking_error_deg": "deg", "final_pointing_error_deg": "deg",
+             "residual_tip_amplitude_m": "mm", "max_torque_nm": "N m"}
+    scale = {"residual_tip_amplitude_m": 1e3}
+    files = []
+    fig = Figure(figsize=(4.2 * max(len(metrics), 1), 3.4), layout="constrained")
+    for i, name in enumerate(metrics):
+        ax = fig.add_subplot(1, len(metrics), i + 1)
+        _stacked(ax, [r for r in ok if r.get(name) is not None], name, names, scale.get(name, 1.0))
+        for req in reqs:
+            if req.metric == name:
+                ax.axvline(req.bound * scale.get(name, 1.0), color="tab:red", ls="--",
+                           label=f"{req.name}: {req.kind} {req.bound:g}")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+        ax.set_xlabel(f"{name.rsplit('_', 1)[0] if name.endswith(('_s', '_m', '_nm')) else name} ({units[name]})",
+                      fontsize=8)
+        ax.set_ylabel("runs")
+    failed = sum(_failed_any(r, names) for r in ok)
+    fig.suptitle(f"{campaign.scenario.name}: {len(ok)} of {len(rows)} runs ok"
+                 + (f", {failed} failing a requirement (red)" if names else ""), fontsize=9)
+    save_figure(fig, out / "histograms.png")
+    files.append(str(out / "histograms.png"))
+    if reqs:
+        fig = Figure(figsize=(4.2 * len(reqs), 3.4), layout="constrained")
+        for i, req in enumerate(reqs):
+            ax = fig.add_subplot(1, len(reqs), i + 1)
+            col = f"req_{req.name}"
+            _stacked(ax, [r for r in ok if r.get(col) is not None], col, [req.name], 1.0)
+            ax.axvline(req.bound, color="tab:red", ls="--", label=f"{req.kind} {req.bound:g}")
+            ax.legend(fontsize=7)
+            window = f" from {req.after_maneuver_s:g} s after" if req.after_maneuver_s is not None else ""
+            n_pass = sum(1 for r in ok if r.get(f"pass_{req.name}") == 1)
+            ax.set_title(f"{req.name}: {n_pass} of {len(rows)} pass", fontsize=8)
+            ax.set_xlabel(f"{req.metric}{window}", fontsize=8)
+            ax.set_ylabel("runs")
+        save_figure(fig, out / "requirements.png")
+        files.append(str(out / "requirements.png"))
+    keys = campaign.scenario.dispersions.columns
+    if keys and metrics:
+        fig = Figure(figsize=(4.2 * len(metrics), 3.4), layout="constrained")
+        for i, name in enumerate(metrics):
+            ax = fig.add_subplot(1, len(metrics), i + 1)
+            pts = [(r, r[name]) for r in ok if r.get(name) is not None]
+            y = np.array([v for _, v in pts], dtype=float) * scale.get(name, 1.0)
+            best, r2 = keys[0], -1.0
+            for key in keys:
+                x = np.array([r[key] for r, _ in pts], dtype=float)
+                if x.size > 2 and np.ptp(x) > 0 and np.ptp(y) > 0:
+                    c = float(np.corrcoef(x, y)[0, 1] ** 2)
+                    if c > r2:
+                        best, r2 = key, c
+            ax.plot([r[best] for r, _ in pts], y, ".", ms=3)
+            ax.set_xlabel(f"{best} (R^2 = {max(r2, 0.0):.2f})", fontsize=8)
+            ax.set_ylabel(f"{name} ({units[name]})", fontsize=8)
+        save_figure(fig, out / "sensitivity.png")
+        files.append(str(out / "sensitivity.png"))
+    return files
+
+
+def _stacked(ax, rows: list[dict], column: str, names, factor: float) -> None:
+    """A histogram of ``column``: runs passing every requirement in blue, the others in red on top."""
+    good = np.array([r[column] for r in rows if not _failed_any(r, names)], dtype=float) * factor
+    bad = np.array([r[column] for r in rows if _failed_any(r, names)], dtype=float) * factor
+    both = np.concatenate([good, bad])
+    if both.size == 0:
+        return
+    bins = np.histogram_bin_edges(both, bins=min(30, max(5, both.size // 5)))
+    ax.hist([good, bad], bins=bins, stacked=True, color=["tab:blue", "tab:red"], alpha=0.85,
+            label=["pass", "fail"] if bad.size else None)
+
+
+def plot_hardware(wheels, mekf, path: str | os.PathLike) -> None:
+    """A wheel run and an MEKF run: wheel speeds (rpm) against their limit, wheel torques (N m), the
+    estimation error (deg) against the filter's 3 sigma, and the gyro bias (deg/h), true and estimated.
+
+    Parameters
+    ----------
+    wheels, mekf : SimulationResult
+        A run with reaction wheels and a run with the MEKF.
+    path : str or path-like
+        The PNG.
+    """
+    fig = Figure(figsize=(11, 7), layout="constrained")
+    axes = fig.subplots(2, 2)
+    rpm = 60.0 / (2.0 * np.pi)
+    ax = axes[0, 0]
+    for i in range(wheels.wheel_speed.shape[1]):
+        ax.plot(wheels.t, rpm * wheels.wheel_speed[:, i], label=f"wheel {i + 1}")
+    for sign in (1.0, -1.0):
+        ax.axhline(sign * rpm * wheels.wheel_speed_limit, color="0.5", ls="--", lw=1)
+    ax.set(title="Wheel speed (rpm), limit dashed", xlabel="t (s)")
+    ax.legend(fontsize=8)
+    ax = axes[0, 1]
+    ax.plot(wheels.t, wheels.wheel_torque)
+    ax.set(title="Wheel motor torque (N m)", xlabel="t (s)")
+    ax = axes[1, 0]
+    err, sigma = np.rad2deg(mekf.estimation_error), np.rad2deg(mekf.estimate_sigma[:, :3])
+    for i, (axis, color) in enumerate(zip("xyz", ("C3", "C2", "C0"), strict=True)):
+        ax.plot(mekf.t, err[:, i], color=color, lw=0.8, label=f"error {axis}")
+        ax.plot(mekf.t, 3 * sigma[:, i], color=color, ls="--", lw=0.8)
+        ax.plot(mekf.t, -3 * sigma[:, i], color=color, ls="--", lw=0.8)
+    ax.set(title="Estimation error (deg), 3 sigma dashed", xlabel="t (s)")
+    ax.legend(fontsize=8)
+    ax = axes[1, 1]
+    per_h = np.rad2deg(1.0) * 3600.0
+    for i, (axis, color) in enumerate(zip("xyz", ("C3", "C2", "C0"), strict=True)):
+        ax.plot(mekf.t, per_h * mekf.gyro_bias[:, i], color=color, ls="--", lw=1)
+        ax.plot(mekf.t, per_h * mekf.gyro_bias_estimate[:, i], color=color, lw=1, label=f"{axis} (true dashed)")
+    ax.set(title="Gyro bias (deg/h): estimate and truth", xlabel="t (s)")
+    ax.legend(fontsize=8)
+    save_figure(fig, path)
+
+
+def plot_margins(controller, design, truth, dt: float, delay: int, path: str | os.PathLike) -> None:
+    """The loop broken at each plant input (others closed): Bode magnitude and phase with the
+    modes' frequencies marked, and the Nichols chart, on the design model (solid) and the truth
+    (dashed) (:mod:`flexsat.controllers.margins`).
+
+    Parameters
+    ----------
+    controller : Controller
+        Designed (after ``reset``), with ``feedback()``.
+    design, truth : ReducedModel
+    dt : float
+        Control interval, s.
+    delay : int
+        Control intervals of delay.
+    path : str or PathLike
+        PNG.
+    """
+    from ..controllers.design import design_model
+    from ..controllers.margins import axis_loops, frequency_grid, loop_response
+    from ..model.reduced import match_modes
+
+    fb = controller.feedback()
+    fig = Figure(figsize=(12, 7))
+    mag, ph, nic = fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 3), fig.add_subplot(1, 2, 2)
+    colors = ("tab:red", "tab:green", "tab:blue")
+    for which, model, style in (("design", design, "-"), ("truth", truth, "--")):
+        if which == "truth" and truth is design:
+            continue
+        dm = design_model(model, dt)
+        mm = match_modes(design, truth).map if (fb.measures == "state" and model is not design) else None
+        omega = frequency_grid(dt, np.linalg.eigvals(dm.phi))
+        per = axis_loops(loop_response(dm, fb, omega, delay, mm))
+        f = omega / (2 * np.pi)
+        for i, axis in enumerate("xyz"):
+            db = 20 * np.log10(np.abs(per[:, i]))
+            deg = np.degrees(np.unwrap(np.angle(per[:, i])))
+            mag.semilogx(f, db, style, color=colors[i], lw=1, label=f"{axis} ({which})")
+            ph.semilogx(f, deg, style, color=colors[i], lw=1)
+            nic.plot(deg, db, style, color=colors[i], lw=1, label=f"{axis} ({which})")
+    for hz in design.omega / (2 * np.pi):
+        if hz < 0.5 / dt:
+            for ax in (mag, ph):
+                ax.axvline(hz, color="0.8", lw=0.6, zorder=0)
+    for ax, label in ((mag, "|l| (dB)"), (ph, "arg l (deg)")):
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    ph.set_xlabel("frequency (Hz); grey: the design model's modes")
+    mag.axhline(0.0, color="k", lw=0.6)
+    mag.legend(fontsize=7, ncol=2)
+    nic.plot([-180.0], [0.0], "k+", ms=12)
+    nic.set_xlabel("arg l (deg)")
+    nic.set_ylabel("|l| (dB)")
+    nic.set_title("Nichols chart (+: the critical point)")
+    nic.grid(True, alpha=0.3)
+    fig.suptitle("loop broken at the plant input, each axis with the others closed")
+    save_figure(fig, path)
