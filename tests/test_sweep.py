@@ -79,3 +79,20 @@ def test_sect33_fig13c_second_replacement_near_30_8_m(table2):
     r = sweep(table2, "length", np.linspace(29.0, 32.0, 16), count=8, mt=9, nt=5)
     assert r.events and all(abs(e.value - 30.8) < 0.3 for e in r.events)
     assert any({"S(1,2)", "S(4,1)"} == set(e.curves) for e in r.events)  # a width mode leaves the first 8
+
+
+def test_single_wing_sweep_has_mt_nt_modes_and_a_heavy_hub_gives_the_cantilever(table2):
+    """A single wing has m_t n_t modes (one block of Eq. 21 per panel), so a sweep may track all of them and
+    no more; as the hub grows heavy (a solid cube's mass with its inertia) the root becomes a clamp and the
+    frequencies tend to the hub-fixed panel's (Table 6's cantilever, solved independently)."""
+    from flexsat.structure.cantilever import solve_cantilever_modes
+
+    wing = table2.replace(panels="right")
+    every = sweep(wing, "length", np.linspace(6.0, 8.0, 3), count=8, mt=4, nt=2)
+    assert every.sorted_hz.shape == (3, 8)
+    with pytest.raises(ValueError, match=r"count=9: the truncation \(4, 2\) with one panel has only 8 modes"):
+        sweep(wing, "length", np.linspace(6.0, 8.0, 3), count=9, mt=4, nt=2)
+    heavy = sweep(wing, "hub-inertia", np.geomspace(1e2, 1e8, 4), count=4, mt=4, nt=2, scale_hub_mass=True)
+    clamped = solve_cantilever_modes(wing, 4, 2).frequency_hz[:4]
+    assert np.allclose(heavy.sorted_hz[-1], clamped, rtol=1e-5)
+    assert not np.allclose(heavy.sorted_hz[0], clamped, rtol=1e-2)  # a light hub is no clamp

@@ -167,7 +167,8 @@ def sweep(
     values : array_like, shape (n_points,)
         kg m^2, m or deg (> 0 but for the angles), strictly monotonic.
     count : int
-        Curves to track: the first ``count`` flexible modes at the first point.
+        Curves to track: the first ``count`` flexible modes at the first point (at most the
+        spacecraft's m_t n_t modes per panel: 2 m_t n_t for two wings, m_t n_t for a single wing).
     mt, nt : int
         Truncation.
     scale_hub_mass : bool
@@ -189,9 +190,10 @@ def sweep(
         raise ValueError(f"count={count!r}: must be an integer >= 1")
     if scale_hub_mass and parameter != "hub-inertia":
         raise ValueError("scale_hub_mass: only applies to the hub-inertia sweep")
-    total = 2 * mt * nt
+    total = len(spacecraft.wings) * mt * nt  # one m_t n_t block of Eq. (21) per panel present
     if count > total:
-        raise ValueError(f"count={count!r}: the truncation ({mt}, {nt}) has only {total} modes")
+        wings = "one panel" if len(spacecraft.wings) == 1 else f"{len(spacecraft.wings)} panels"
+        raise ValueError(f"count={count!r}: the truncation ({mt}, {nt}) with {wings} has only {total} modes")
     n_track = min(count + count // 2 + 2, total)  # extra curves catch modes that enter the first count
     candidates = min(2 * n_track + 4, total)
 
