@@ -23,7 +23,7 @@ from flexsat.controllers.shaping import ShapedPD
 from flexsat import Spacecraft, solve_global_modes
 from flexsat.model.maneuver import Slew
 from flexsat.model.reduced import reduced_model
-from flexsat.sim.simulator import simulate
+from flexsat.sim.simulator import ControlLoop, RunOptions, SimulationOptions, simulate
 
 
 @contextlib.contextmanager
@@ -48,7 +48,9 @@ def main() -> dict:
         model = reduced_model(modes, n_modes)
         for solver in ("daqp", "qpoases"):
             with _stdout_to_stderr():
-                res = simulate(model, MPC(horizon=40, solver=solver), slew, 100.0, 10.0, 1.0, method="linear")
+                res = simulate(model, MPC(horizon=40, solver=solver), slew,
+                               RunOptions(simulation=SimulationOptions(t_final=100.0, method="linear"),
+                                          loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
             st = res.info["solve_time_s"][:-1]
             out["mpc_solve"][f"nx{2 * (3 + n_modes)}_N40_{solver}"] = {
                 "median_ms": 1e3 * float(np.median(st)), "max_ms": 1e3 * float(np.max(st)),
@@ -60,7 +62,8 @@ def main() -> dict:
     t_final = 60.0
     for name, ctrl in controllers.items():
         t0 = time.perf_counter()
-        simulate(model, ctrl, slew, t_final, 10.0, 1.0, method="nonlinear")
+        simulate(model, ctrl, slew, RunOptions(simulation=SimulationOptions(t_final=t_final, method="nonlinear"),
+                                               loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
         out["closed_loop_wall_per_sim_second"][name] = (time.perf_counter() - t0) / t_final
     print(json.dumps(out, indent=2))
     return out

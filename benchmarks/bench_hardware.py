@@ -19,7 +19,16 @@ from pathlib import Path
 
 from flexsat.controllers.lqr import LQR
 
-from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
+from flexsat import (
+    ControlLoop,
+    RunOptions,
+    SimulationOptions,
+    Slew,
+    Spacecraft,
+    reduced_model,
+    simulate,
+    solve_global_modes,
+)
 from flexsat.hardware.actuators import Actuators
 from flexsat.hardware.disturbances import Disturbances
 from flexsat.hardware.estimator import Estimator
@@ -37,21 +46,25 @@ def main() -> dict:
     slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=30.0, duration=75.0)
     wheels = Actuators(type="reaction_wheels", wheel_inertia=0.08, max_torque=0.6, viscous_friction=1e-5,
                        coulomb_friction=2e-3)
+    sim, loop, wheel_loop = SimulationOptions(t_final=T_FINAL), ControlLoop(10.0, 1.0), ControlLoop(10.0, 0.9)
     cases = {
-        "ideal (compiled fast path)": {},
-        "ideal, Python loop": {"compile": "never"},
-        "reaction wheels (exp-rk4, compiled)": {"actuators": wheels, "torque_limit": 0.9, "compile": "always"},
-        "reaction wheels (DOP853)": {"actuators": wheels, "integrator": "DOP853", "torque_limit": 0.9},
-        "MEKF (star tracker + gyro)": {"estimator": Estimator(type="mekf"), "sensors": Sensors()},
-        "gravity gradient 700 km": {"disturbances": Disturbances(orbit_altitude_km=700.0)},
+        "ideal (compiled fast path)": RunOptions(simulation=sim, loop=loop),
+        "ideal, Python loop": RunOptions(simulation=SimulationOptions(t_final=T_FINAL, compile="never"), loop=loop),
+        "reaction wheels (exp-rk4, compiled)": RunOptions(
+            simulation=SimulationOptions(t_final=T_FINAL, compile="always"), loop=wheel_loop, actuators=wheels),
+        "reaction wheels (DOP853)": RunOptions(simulation=SimulationOptions(t_final=T_FINAL, integrator="DOP853"),
+                                               loop=wheel_loop, actuators=wheels),
+        "MEKF (star tracker + gyro)": RunOptions(simulation=sim, loop=loop, estimator=Estimator(type="mekf"),
+                                                 sensors=Sensors()),
+        "gravity gradient 700 km": RunOptions(simulation=sim, loop=loop,
+                                              disturbances=Disturbances(orbit_altitude_km=700.0)),
     }
     out = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
            "t_final_s": T_FINAL, "modes": 12, "rate_hz": 10.0, "runs": {}}
-    for label, kw in cases.items():
-        kw = {"torque_limit": 1.0, **kw}
+    for label, options in cases.items():
 
-        def run(kw=kw):
-            simulate(model, LQR(), slew, T_FINAL, 10.0, **kw)
+        def run(options=options):
+            simulate(model, LQR(), slew, options)
 
         wall = _best(run, 1 if "DOP853" in label else args.repeat)
         out["runs"][label] = {"wall_s": wall, "times_real_time": T_FINAL / wall}

@@ -19,7 +19,16 @@ from flexsat.controllers.lqr import LQR
 from flexsat.controllers.mpc import MPC
 from flexsat.controllers.pd import RigidPD
 
-from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
+from flexsat import (
+    ControlLoop,
+    RunOptions,
+    SimulationOptions,
+    Slew,
+    Spacecraft,
+    reduced_model,
+    simulate,
+    solve_global_modes,
+)
 
 T_FINAL = 135.0
 
@@ -53,7 +62,8 @@ def main() -> dict:
 
             def run(controller=controller, kw=kw):
                 ctrl = {"lqr": LQR, "mpc": MPC, "pd": RigidPD}[controller]()
-                simulate(model, ctrl, slew, T_FINAL, 10.0, 1.0, **kw)
+                simulate(model, ctrl, slew, RunOptions(simulation=SimulationOptions(t_final=T_FINAL, **kw),
+                                                       loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
 
             wall = _best(run, 1 if "DOP853" in label or controller == "mpc" else args.repeat)
             out["runs"][f"{controller} {label}"] = {"wall_s": wall, "times_real_time": T_FINAL / wall}

@@ -20,7 +20,16 @@ import time
 import numpy as np
 from flexsat.controllers.open_loop import OpenLoop
 
-from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
+from flexsat import (
+    ControlLoop,
+    RunOptions,
+    SimulationOptions,
+    Slew,
+    Spacecraft,
+    reduced_model,
+    simulate,
+    solve_global_modes,
+)
 
 T_FINAL = 600.0
 
@@ -29,8 +38,9 @@ def flexsat_run() -> tuple[float, float]:
     sc = Spacecraft.table2()
     model = reduced_model(solve_global_modes(sc, 11, 7), 12)
     profile = [[0.0, 300.0, 0.0, 1.0, 0.0], [300.0, 600.0, 0.0, -1.0, 0.0]]
-    run = lambda: simulate(model, OpenLoop(torque_profile=profile), Slew(angle_deg=0.0, duration=1.0),  # noqa: E731
-                           T_FINAL, 10.0, 1.0)
+    options = RunOptions(simulation=SimulationOptions(t_final=T_FINAL), loop=ControlLoop(rate_hz=10.0,
+                                                                                         torque_limit=1.0))
+    run = lambda: simulate(model, OpenLoop(torque_profile=profile), Slew(angle_deg=0.0, duration=1.0), options)  # noqa: E731
     run()  # warm-up: imports and the stepper's compile
     start = time.perf_counter()
     res = run()

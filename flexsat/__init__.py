@@ -23,7 +23,7 @@ from .model.maneuver import Slew
 from .model.reduced import ModelSpec, ReducedModel, reduced_model
 from .sim.plants import PLANTS, InitialState
 from .sim.result import Metrics, SimulationResult
-from .sim.simulator import SimulationOptions, simulate
+from .sim.simulator import ControlLoop, RunOptions, SimulationOptions, simulate
 from .structure.cantilever import CantileverModes, solve_cantilever_modes
 from .structure.modes import GlobalModes, solve_global_modes
 from .structure.spacecraft import Honeycomb, Hub, Panel, Spacecraft
@@ -46,7 +46,8 @@ __all__ = [
     "Spacecraft", "Hub", "Panel", "Honeycomb",
     "GlobalModes", "solve_global_modes", "CantileverModes", "solve_cantilever_modes",
     "ModelSpec", "ReducedModel", "reduced_model",
-    "Slew", "InitialState", "SimulationOptions", "PLANTS", "simulate", "SimulationResult", "Metrics",
+    "Slew", "InitialState", "SimulationOptions", "ControlLoop", "RunOptions", "PLANTS", "simulate",
+    "SimulationResult", "Metrics",
     "Scenario", "ScenarioError", "load_scenario", "default_scenario", "run_scenario", "RunOutput",
     "ParameterError",
 ]

@@ -9,7 +9,7 @@ import pytest
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from flexsat import Spacecraft, reduced_model, simulate, solve_global_modes
+from flexsat import ControlLoop, RunOptions, SimulationOptions, Spacecraft, reduced_model, simulate, solve_global_modes
 from flexsat.common.params import ParameterError
 from flexsat.dynamics.drive import DriveDynamics
 from flexsat.dynamics.equations import NonlinearDynamics
@@ -91,9 +91,11 @@ def test_free_motion_with_the_arrays_turning_conserves_angular_momentum(small):
     in h) stays constant to 1e-10 while the drive angle advances as a state, and the energy does not
     (the drive does work)."""
     _, model = small
-    res = simulate(model, ZeroTorque(), None, 5.0, rate_hz=10.0, integrator="DOP853", rtol=1e-12, atol=1e-14,
-                   initial=InitialState(body_rate=(0.01, -0.02, 0.015), modal=(0.01, 0.0, 0.0, 0.02)),
-                   actuators=Actuators(array_drive_rate_deg_s=5.0))
+    res = simulate(model, ZeroTorque(), None,
+                   RunOptions(simulation=SimulationOptions(t_final=5.0, integrator="DOP853", rtol=1e-12, atol=1e-14),
+                              loop=ControlLoop(rate_hz=10.0),
+                              initial=InitialState(body_rate=(0.01, -0.02, 0.015), modal=(0.01, 0.0, 0.0, 0.02)),
+                              actuators=Actuators(array_drive_rate_deg_s=5.0)))
     h = res.angular_momentum_inertial
     assert np.abs(h - h[0]).max() <= 1e-10 * np.linalg.norm(h[0])
     assert np.allclose(np.degrees(res.drive_angle[-1]), [45.0, 45.0], rtol=1e-12)
@@ -119,10 +121,12 @@ def test_the_arrays_spin_momentum_is_in_the_hub_balance(small):
 def test_turning_needs_the_nonlinear_plant_and_ideal_torque(small):
     _, model = small
     with pytest.raises(ParameterError, match="array_drive_rate_deg_s"):
-        simulate(model, ZeroTorque(), None, 1.0, method="linear", actuators=Actuators(array_drive_rate_deg_s=1.0))
+        simulate(model, ZeroTorque(), None, RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear"),
+                                                       actuators=Actuators(array_drive_rate_deg_s=1.0)))
     with pytest.raises(ParameterError, match="array_drive_rate_deg_s"):
-        simulate(model, ZeroTorque(), None, 1.0,
-                 actuators=Actuators(type="reaction_wheels", array_drive_rate_deg_s=1.0))
+        simulate(model, ZeroTorque(), None,
+                 RunOptions(simulation=SimulationOptions(t_final=1.0),
+                            actuators=Actuators(type="reaction_wheels", array_drive_rate_deg_s=1.0)))
     with pytest.raises(ParameterError, match="array_drive_rate_deg_s"):
         Actuators(array_drive_rate_deg_s=float("nan"))
 

@@ -14,7 +14,7 @@ from flexsat.app.run import run_scenario
 from flexsat.app.scenario import load_scenario, replace_section
 from flexsat.model.maneuver import Slew
 from flexsat.model.reduced import reduced_model
-from flexsat.sim.simulator import InitialState, simulate
+from flexsat.sim.simulator import ControlLoop, InitialState, RunOptions, SimulationOptions, simulate
 
 from .conftest import SCENARIOS
 
@@ -78,21 +78,27 @@ def test_unconstrained_mpc_equals_lqr(model12):
     hold = Slew.from_degrees([0, 1, 0], 0.0, 10.0)  # regulation about the initial attitude
     init = InitialState(body_rate=(0.002, -0.003, 0.001), modal=tuple(0.01 * np.sin(np.arange(1, 13))))
     big = 1e3  # torque limit that never binds (the largest accepted)
-    lqr = simulate(model12, LQR(), hold, 20.0, 10.0, big, method="linear", initial=init)
-    mpc = simulate(model12, MPC(horizon=60), hold, 20.0, 10.0, big, method="linear", initial=init)
+    lqr = simulate(model12, LQR(), hold, RunOptions(simulation=SimulationOptions(t_final=20.0, method="linear"),
+                                                    loop=ControlLoop(rate_hz=10.0, torque_limit=big), initial=init))
+    mpc = simulate(model12, MPC(horizon=60), hold,
+                   RunOptions(simulation=SimulationOptions(t_final=20.0, method="linear"),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=big), initial=init))
     assert np.abs(mpc.torque).max() > 1e-3
     assert np.allclose(mpc.torque, lqr.torque, rtol=1e-6, atol=1e-9 * np.abs(lqr.torque).max())
 
 
 def test_mpc_commands_never_exceed_the_torque_limit(model12, slew):
-    res = simulate(model12, MPC(), slew, 90.0, 10.0, 0.6, method="linear")
+    res = simulate(model12, MPC(), slew, RunOptions(simulation=SimulationOptions(t_final=90.0, method="linear"),
+                                                    loop=ControlLoop(rate_hz=10.0, torque_limit=0.6)))
     assert np.abs(res.torque_command).max() <= 0.6 + 1e-9  # the QP's own command, not just the clip
     assert res.metrics().max_torque_nm == pytest.approx(0.6, abs=1e-6)  # the limit is active
     assert res.metrics().extra["fallback_steps"] == 0
 
 
 def test_mpc_torque_rate_limit_holds(model12, slew):
-    res = simulate(model12, MPC(torque_rate_limit=0.2), slew, 90.0, 10.0, 1.0, method="linear")
+    res = simulate(model12, MPC(torque_rate_limit=0.2), slew,
+                   RunOptions(simulation=SimulationOptions(t_final=90.0, method="linear"),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
     rate = np.abs(np.diff(res.torque[:-1], axis=0)).max() / 0.1
     assert rate <= 0.2 * (1 + 1e-6)
 
@@ -112,7 +118,8 @@ def test_infeasible_qp_falls_back_to_saturated_lqr_and_is_counted(model12, slew)
     """A 1 um tip bound cannot hold against an initial 1 mm vibration: every QP is infeasible."""
     init = InitialState(modal=(0.0, 0.01) + (0.0,) * 10)
     ctrl = MPC(tip_bound=1e-6)
-    res = simulate(model12, ctrl, slew, 5.0, 10.0, 1.0, method="linear", initial=init)
+    res = simulate(model12, ctrl, slew, RunOptions(simulation=SimulationOptions(t_final=5.0, method="linear"),
+                                                   loop=ControlLoop(rate_hz=10.0, torque_limit=1.0), initial=init))
     m = res.metrics()
     assert m.extra["fallback_steps"] > 0 and ctrl.fallbacks == m.extra["fallback_steps"]
     assert np.abs(res.torque_command).max() <= 1.0 + 1e-12
@@ -128,7 +135,9 @@ def default_slew_runs(model12, slew):
         out[name] = run_scenario(load_scenario(path)).metrics
     for name, ctrl in (("kalman", LQR()), ("truth", LQR(modal_feedback="truth")),
                        ("shaped", ShapedPD(shaper="ZVD", bandwidth=0.3))):
-        out[name] = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear").metrics()
+        out[name] = simulate(model12, ctrl, slew,
+                             RunOptions(simulation=SimulationOptions(t_final=135.0, method="linear"),
+                                        loop=ControlLoop(rate_hz=10.0, torque_limit=1.0))).metrics()
     return out
 
 
@@ -152,7 +161,8 @@ def test_every_shipped_feedback_design_is_a_stable_sampled_loop():
         if scenario.controller.type == "open-loop":
             continue
         method = "linear" if scenario.actuators.wheels is None else "nonlinear"  # the wheels need the full model
-        run = run_scenario(replace_section(scenario, "simulation", t_final=0.2, method=method))
+        # 0.3 s: past the 5 Hz star tracker's first attitude (a shorter MEKF run is refused, RunOptions.check)
+        run = run_scenario(replace_section(scenario, "simulation", t_final=0.3, method=method))
         design = run.controller.design_summary()
         assert design["spectral_radius"] < 1.0 and design["slowest_controllable_time_constant_s"] > 0, path.stem
 
@@ -161,7 +171,9 @@ def test_unstable_rigid_pd_is_refused_naming_rate_mode_and_a_fix(model12, slew):
     """0.5 rad/s at 10 Hz: the sampled loop has max |z| = 1.0156, driven by AS(3,1) (6.26 Hz, above
     the 5 Hz Nyquist rate); the suggested rate and bandwidth do give stable loops."""
     with pytest.raises(ValueError) as info:
-        simulate(model12, RigidPD(bandwidth=0.5), slew, 1.0, 10.0, 1.0, method="linear")
+        simulate(model12, RigidPD(bandwidth=0.5), slew,
+                 RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear"),
+                            loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
     text = str(info.value)
     assert "10 Hz is unstable (max |z| = 1.0156)" in text and "AS(3,1) (6.26 Hz, above the 5 Hz Nyquist" in text
     rate = float(re.search(r"rate_hz >= ([\d.]+)", text).group(1))
@@ -169,7 +181,8 @@ def test_unstable_rigid_pd_is_refused_naming_rate_mode_and_a_fix(model12, slew):
     assert 10 < rate < 20 and 0.25 < bandwidth < 0.5
     for kwargs, hz in (({"bandwidth": 0.5}, rate * 1.01), ({"bandwidth": bandwidth * 0.99}, 10.0)):
         ctrl = RigidPD(**kwargs)
-        simulate(model12, ctrl, slew, 1.0, hz, 1.0, method="linear")  # accepted
+        simulate(model12, ctrl, slew, RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear"),
+                                                 loop=ControlLoop(rate_hz=hz, torque_limit=1.0)))  # accepted
         assert ctrl.design["spectral_radius"] < 1.0
 
 
@@ -200,32 +213,42 @@ def test_shaped_baseline_completes_the_slew(default_slew_runs):
 
 def test_integral_action_removes_the_steady_error_of_a_constant_disturbance(model12, slew):
     """Type-1 loop: without integral action a constant torque leaves e = K_att^-1 T_d; with it, zero."""
-    kw = {"method": "linear", "disturbance_torque": (0.0, 0.02, 0.0)}
-    plain = simulate(model12, LQR(), slew, 200.0, 10.0, 1.0, **kw).metrics()
-    integ = simulate(model12, LQR(integral_weight=1e2, integral=True), slew, 200.0, 10.0, 1.0, **kw).metrics()
+    from flexsat.hardware.disturbances import Disturbances
+
+    options = RunOptions(simulation=SimulationOptions(t_final=200.0, method="linear"),
+                         loop=ControlLoop(rate_hz=10.0, torque_limit=1.0),
+                         disturbances=Disturbances(torque=(0.0, 0.02, 0.0)))
+    plain = simulate(model12, LQR(), slew, options).metrics()
+    integ = simulate(model12, LQR(integral_weight=1e2, integral=True), slew, options).metrics()
     assert plain.final_pointing_error_deg > 0.01 and plain.settling_time_s is None
     assert integ.final_pointing_error_deg < 1e-5 and integ.settling_time_s < 80.0
 
 
 def test_three_axis_slew_on_the_large_angle_plant(model12):
     slew3 = Slew.from_degrees([1.0, 1.0, 0.5], 40.0, 90.0)
-    m = simulate(model12, LQR(), slew3, 150.0, 10.0, 1.0, method="nonlinear").metrics()
+    m = simulate(model12, LQR(), slew3, RunOptions(simulation=SimulationOptions(t_final=150.0, method="nonlinear"),
+                                                   loop=ControlLoop(rate_hz=10.0, torque_limit=1.0))).metrics()
     assert m.final_pointing_error_deg < 1e-4 and m.settling_time_s < 95.0
 
 
 def test_kalman_lqr_with_sensor_noise_still_points_to_the_tolerance(model12, slew):
     """10 urad attitude and 1 urad/s rate noise (5.7e-4 deg): the estimate keeps 0.01 deg pointing."""
     ctrl = LQR(noise_seed=1)
-    res = simulate(model12, ctrl, slew, 135.0, 10.0, 1.0, method="linear")
+    res = simulate(model12, ctrl, slew, RunOptions(simulation=SimulationOptions(t_final=135.0, method="linear"),
+                                                   loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
     err = res.pointing_error_deg()[res.t > 80.0]
     assert err.max() < 0.01
     assert err.std() > 0  # the noise really reaches the loop
-    again = simulate(model12, LQR(noise_seed=1), slew, 135.0, 10.0, 1.0, method="linear")
+    again = simulate(model12, LQR(noise_seed=1), slew,
+                     RunOptions(simulation=SimulationOptions(t_final=135.0, method="linear"),
+                                loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
     assert np.array_equal(again.torque, res.torque)  # seeded: reproducible
 
 
 def test_qpoases_prints_no_banner(model12, slew, capfd):
-    simulate(model12, MPC(solver="qpoases", horizon=5), slew, 0.3, 10.0, 1.0, method="linear")
+    simulate(model12, MPC(solver="qpoases", horizon=5), slew,
+             RunOptions(simulation=SimulationOptions(t_final=0.3, method="linear"),
+                        loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
     assert capfd.readouterr().out == ""
 
 

@@ -55,7 +55,7 @@ def test_controllers_see_no_modal_state_unless_they_read_the_truth():
 
     from flexsat.app.run import build_model
     from flexsat.model.maneuver import Slew
-    from flexsat.sim.simulator import simulate
+    from flexsat.sim.simulator import RunOptions, SimulationOptions, simulate
 
     seen = []
 
@@ -66,10 +66,11 @@ def test_controllers_see_no_modal_state_unless_they_read_the_truth():
 
     model = build_model(scenario_from_dict({"model": {"modes": 4}}))[1]
     slew = Slew.from_degrees([0, 1, 0], 5.0, 10.0)
-    simulate(model, Spy(), slew, 1.0, method="linear")
+    simulate(model, Spy(), slew, RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear")))
     assert np.all(np.isnan(seen[-1]))
     seen.clear()
-    res = simulate(model, Spy(modal_feedback="truth"), slew, 1.0, method="linear", compile="never")
+    res = simulate(model, Spy(modal_feedback="truth"), slew,
+                   RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear", compile="never")))
     assert np.allclose(seen[-1], res.modal[-1])
 
 

@@ -1,11 +1,22 @@
 """Attitude-control hardware against analytic answers: reaction wheels, sensors, MEKF, disturbances, delay."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from flexsat.controllers.lqr import LQR
 from flexsat.controllers.pd import RigidPD
 
-from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
+from flexsat import (
+    ControlLoop,
+    RunOptions,
+    SimulationOptions,
+    Slew,
+    Spacecraft,
+    reduced_model,
+    simulate,
+    solve_global_modes,
+)
 from flexsat.common.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec
 from flexsat.hardware.actuators import Actuators, ReactionWheels
 from flexsat.hardware.disturbances import Disturbances
@@ -77,19 +88,21 @@ def test_momentum_conserved_with_wheels_friction_and_tumble(model4):
     act = Actuators(type="reaction_wheels", viscous_friction=2e-4, coulomb_friction=3e-3)
     init = InitialState(body_rate=(0.02, -0.015, 0.01), wheel_speed_rpm=(1500.0, -800.0, 400.0, 2500.0),
                         modal=(0.02, 0.0, 0.01, 0.0))
-    res = simulate(model4, RigidPD(), Slew(angle_deg=10.0, duration=20.0), 30.0, rate_hz=10.0, torque_limit=0.2,
-                   initial=init, integrator="DOP853", rtol=1e-12, atol=1e-14, actuators=act)
+    res = simulate(model4, RigidPD(), Slew(angle_deg=10.0, duration=20.0),
+                   RunOptions(simulation=SimulationOptions(t_final=30.0, integrator="DOP853", rtol=1e-12, atol=1e-14),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=0.2), initial=init, actuators=act))
     assert np.abs(res.wheel_torque).max() > 0.01 and np.ptp(res.wheel_speed) > 10.0  # the wheels did work
     assert _relative_drift(res.angular_momentum_inertial) < 1e-10
 
 
 def test_energy_conserved_free_wheels_and_dissipated_by_friction(model4):
     init = InitialState(body_rate=(0.01, 0.02, -0.01), wheel_speed_rpm=(1000.0, 0.0, -1000.0, 500.0))
-    kw = {"rate_hz": 5.0, "initial": init, "integrator": "DOP853", "rtol": 1e-12, "atol": 1e-14}
-    free = simulate(model4, ZeroTorque(), None, 20.0, actuators=Actuators(type="reaction_wheels"), **kw)
+    options = RunOptions(simulation=SimulationOptions(t_final=20.0, integrator="DOP853", rtol=1e-12, atol=1e-14),
+                         loop=ControlLoop(rate_hz=5.0), initial=init, actuators=Actuators(type="reaction_wheels"))
+    free = simulate(model4, ZeroTorque(), None, options)
     assert np.abs(free.energy - free.energy[0]).max() < 1e-9 * free.energy[0]
-    lossy = simulate(model4, ZeroTorque(), None, 20.0,
-                     actuators=Actuators(type="reaction_wheels", viscous_friction=1e-3), **kw)
+    lossy = simulate(model4, ZeroTorque(), None, dataclasses.replace(
+        options, actuators=Actuators(type="reaction_wheels", viscous_friction=1e-3)))
     assert np.all(np.diff(lossy.energy) < 0.0)
     assert _relative_drift(lossy.angular_momentum_inertial) < 1e-10
 
@@ -97,14 +110,16 @@ def test_energy_conserved_free_wheels_and_dissipated_by_friction(model4):
 def test_free_motion_momentum_without_wheels(model4):
     """The whole-system momentum series of a wheel-less run: constant in a free tumble."""
     init = InitialState(body_rate=(0.03, -0.02, 0.01), modal=(0.05, 0.0, 0.0, 0.02))
-    res = simulate(model4, ZeroTorque(), None, 20.0, rate_hz=5.0, initial=init, integrator="DOP853", rtol=1e-12,
-                   atol=1e-14)
+    res = simulate(model4, ZeroTorque(), None,
+                   RunOptions(simulation=SimulationOptions(t_final=20.0, integrator="DOP853", rtol=1e-12, atol=1e-14),
+                              loop=ControlLoop(rate_hz=5.0), initial=init))
     assert _relative_drift(res.angular_momentum_inertial) < 1e-10
 
 
 def test_initial_attitude_is_the_first_sample(model4):
     init = InitialState(attitude_deg=(5.0, -3.0, 2.0))
-    res = simulate(model4, RigidPD(), Slew(angle_deg=0.0, duration=10.0), 60.0, rate_hz=10.0, initial=init)
+    res = simulate(model4, RigidPD(), Slew(angle_deg=0.0, duration=10.0),
+                   RunOptions(simulation=SimulationOptions(t_final=60.0), loop=ControlLoop(rate_hz=10.0), initial=init))
     assert np.allclose(np.rad2deg(res.attitude[0]), (5.0, -3.0, 2.0))
     assert res.metrics(0.05).final_pointing_error_deg < 0.05  # the controller removes the initial error
 
@@ -120,7 +135,9 @@ def test_gravity_gradient_pitch_libration_frequency(model4):
     offset = 1.0
     init = InitialState(attitude_deg=(0.0, -90.0 + offset, 0.0), body_rate=(0.0, -n, 0.0))
     t_final = 2.2 * 2 * np.pi / expected
-    res = simulate(model4, ZeroTorque(), None, t_final, rate_hz=1.0, initial=init, disturbances=dist)
+    res = simulate(model4, ZeroTorque(), None, RunOptions(simulation=SimulationOptions(t_final=t_final),
+                                                          loop=ControlLoop(rate_hz=1.0), initial=init,
+                                                          disturbances=dist))
     lvlh = quat_from_rotvec(np.outer(-n * res.t, [0.0, 1.0, 0.0]))
     rel = quat_multiply(lvlh * np.array([-1.0, -1.0, -1.0, 1.0]), res.quaternion)
     pitch = np.rad2deg(quat_to_rotvec(rel)[:, 1]) + 90.0
@@ -148,9 +165,10 @@ def test_gravity_gradient_torque_formula():
 
 def _mekf_hold(model, seed, t_final=400.0):
     sensors = Sensors(seed=seed, gyro_bias_deg_per_h=(3.0, -2.0, 1.5))
-    return simulate(model, RigidPD(), Slew(axis=(1.0, 0.0, 0.0), angle_deg=10.0, duration=60.0), t_final,
-                    rate_hz=10.0, torque_limit=1.0, estimator=Estimator(type="mekf"), sensors=sensors,
-                    method="linear")
+    return simulate(model, RigidPD(), Slew(axis=(1.0, 0.0, 0.0), angle_deg=10.0, duration=60.0),
+                    RunOptions(simulation=SimulationOptions(t_final=t_final, method="linear"),
+                               loop=ControlLoop(rate_hz=10.0, torque_limit=1.0), sensors=sensors,
+                               estimator=Estimator(type="mekf")))
 
 
 def test_mekf_bias_converges_and_pointing_stays_within_star_tracker_sigma(model4):
@@ -192,7 +210,8 @@ def test_sensors_reproducible_with_seed(model4):
 
 def test_delay_applies_the_command_late(rigid):
     slew = Slew(angle_deg=5.0, duration=30.0)
-    res = simulate(rigid, RigidPD(), slew, 40.0, rate_hz=10.0, delay_steps=2, method="linear")
+    res = simulate(rigid, RigidPD(), slew, RunOptions(simulation=SimulationOptions(t_final=40.0, method="linear"),
+                                                      loop=ControlLoop(rate_hz=10.0, delay_steps=2)))
     assert np.allclose(res.torque[2:-1], np.clip(res.torque_command[:-3], -1.0, 1.0))
     assert np.all(res.torque[:2] == 0.0)
 
@@ -202,32 +221,38 @@ def test_delay_that_breaks_the_loop_is_refused(model4, rigid):
     (max |z| 0.9989 -> 1.077 on the four-mode model): the check refuses it, naming delay_steps. The
     rigid body keeps its margin."""
     with pytest.raises(ValueError, match=r"delay_steps = 1 .*stable up to delay_steps = 0"):
-        simulate(model4, RigidPD(), Slew(angle_deg=5.0, duration=30.0), 40.0, rate_hz=10.0, delay_steps=1)
+        simulate(model4, RigidPD(), Slew(angle_deg=5.0, duration=30.0),
+                 RunOptions(simulation=SimulationOptions(t_final=40.0), loop=ControlLoop(rate_hz=10.0, delay_steps=1)))
     with pytest.raises(ValueError, match="delay_steps = 2"):
-        simulate(model4, LQR(delay_compensation=False), Slew(angle_deg=5.0, duration=30.0), 40.0, rate_hz=10.0,
-                 delay_steps=2)
-    simulate(rigid, LQR(), Slew(angle_deg=5.0, duration=30.0), 1.0, rate_hz=10.0, delay_steps=3)
+        simulate(model4, LQR(delay_compensation=False), Slew(angle_deg=5.0, duration=30.0),
+                 RunOptions(simulation=SimulationOptions(t_final=40.0), loop=ControlLoop(rate_hz=10.0, delay_steps=2)))
+    simulate(rigid, LQR(), Slew(angle_deg=5.0, duration=30.0),
+             RunOptions(simulation=SimulationOptions(t_final=1.0), loop=ControlLoop(rate_hz=10.0, delay_steps=3)))
     from flexsat.controllers.mpc import MPC
 
     with pytest.raises(ValueError, match="mpc: with delay_steps = 2"):  # its unconstrained loop is the LQR's
-        simulate(model4, MPC(delay_compensation=False), Slew(angle_deg=5.0, duration=30.0), 1.0, rate_hz=10.0,
-                 delay_steps=2)
+        simulate(model4, MPC(delay_compensation=False), Slew(angle_deg=5.0, duration=30.0),
+                 RunOptions(simulation=SimulationOptions(t_final=1.0), loop=ControlLoop(rate_hz=10.0, delay_steps=2)))
 
 
 def test_bad_hardware_input_names_the_parameter(model4):
     with pytest.raises(ValueError, match="wheel_speed_rpm"):
-        simulate(model4, ZeroTorque(), None, 1.0, actuators=Actuators(type="reaction_wheels"),
-                 initial=InitialState(wheel_speed_rpm=(1.0, 2.0)))
+        simulate(model4, ZeroTorque(), None, RunOptions(simulation=SimulationOptions(t_final=1.0),
+                                                        initial=InitialState(wheel_speed_rpm=(1.0, 2.0)),
+                                                        actuators=Actuators(type="reaction_wheels")))
     with pytest.raises(ValueError, match="axes"):
         Actuators(type="reaction_wheels", axes=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0)))
     with pytest.raises(ValueError, match="method = 'nonlinear'"):
-        simulate(model4, ZeroTorque(), None, 1.0, method="linear", actuators=Actuators(type="reaction_wheels"))
+        simulate(model4, ZeroTorque(), None, RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear"),
+                                                        actuators=Actuators(type="reaction_wheels")))
     with pytest.raises(ValueError, match="star_tracker_rate_hz"):
-        simulate(model4, ZeroTorque(), None, 1.0, rate_hz=2.0, estimator=Estimator(type="mekf"),
-                 sensors=Sensors(star_tracker_rate_hz=10.0))
+        simulate(model4, ZeroTorque(), None, RunOptions(simulation=SimulationOptions(t_final=1.0),
+                                                        loop=ControlLoop(rate_hz=2.0),
+                                                        sensors=Sensors(star_tracker_rate_hz=10.0),
+                                                        estimator=Estimator(type="mekf")))
 
 
-def test_scenario_sections_and_the_old_disturbance_key(tmp_path):
+def test_scenario_sections_and_the_old_disturbance_key(tmp_path, model4):
     from flexsat.app.scenario import ScenarioError, load_scenario, scenario_from_dict
 
     sc = load_scenario("scenarios/slew_y_wheels.toml")
@@ -235,11 +260,11 @@ def test_scenario_sections_and_the_old_disturbance_key(tmp_path):
     mekf = load_scenario("scenarios/slew_x_mekf.toml")
     assert mekf.estimator.type == "mekf" and mekf.disturbances.orbit_altitude_km == 700.0
     old = scenario_from_dict({"simulation": {"disturbance_torque": [0.0, 0.02, 0.0]}})
-    assert old.disturbances.torque == (0.0, 0.02, 0.0) and old.simulation.disturbance_torque == (0.0, 0.0, 0.0)
+    assert old.disturbances.torque == (0.0, 0.02, 0.0) and "disturbance_torque" not in old.to_dict()["simulation"]
     with pytest.raises(ScenarioError, match="both set"):
         scenario_from_dict({"simulation": {"disturbance_torque": [0.0, 0.02, 0.0]},
                             "disturbances": {"torque": [0.01, 0.0, 0.0]}})
-    with pytest.raises(ScenarioError, match=r"\[sensors\] is given but \[estimator\] type = 'truth'"):
+    with pytest.raises(ScenarioError, match=r"\[sensors\] .*: \[estimator\] type = 'truth' would ignore it"):
         scenario_from_dict({"sensors": {"seed": 1}})
     with pytest.raises(ScenarioError, match=r"\[actuators\] max_speed_rpm = -1"):
         scenario_from_dict({"actuators": {"type": "reaction_wheels", "max_speed_rpm": -1}})
@@ -249,8 +274,9 @@ def test_scenario_sections_and_the_old_disturbance_key(tmp_path):
         scenario_from_dict({"actuators": {"type": "reaction_wheels"}, "initial": {"wheel_speed_rpm": [1, 2]}})
     with pytest.raises(ScenarioError, match=r"\[sensors\] star_tracker_rate_hz = 20: must be <= the \[controller\]"):
         scenario_from_dict({"estimator": {"type": "mekf"}, "sensors": {"star_tracker_rate_hz": 20}})
-    with pytest.raises(ScenarioError, match=r"\[initial\] modal: 2 values for the 12 kept modes"):
-        scenario_from_dict({"initial": {"modal": [0.1, 0.2]}})
+    with pytest.raises(ValueError, match=r"modal = \(0.1, 0.2\): need 4 values \(one per kept mode\)"):
+        simulate(model4, LQR(), None, RunOptions(simulation=SimulationOptions(t_final=1.0),
+                                                 initial=InitialState(modal=(0.1, 0.2))))
 
 
 def test_wheel_authority_warnings():
@@ -273,10 +299,12 @@ def test_compiled_wheel_stepper_matches_dop853(model4):
     init = InitialState(wheel_speed_rpm=(300.0, -300.0, 300.0, -300.0))
     for coulomb, tol in ((0.0, 3e-6), (2e-3, 1e-3)):  # RK4 error (h omega)^4 at h = 0.05 s; the crossing
         act = Actuators(type="reaction_wheels", viscous_friction=1e-4, coulomb_friction=coulomb, max_torque=0.6)
-        fast = simulate(model4, LQR(), slew, 50.0, rate_hz=10.0, torque_limit=0.9, actuators=act, initial=init,
-                        compile="never")
-        ref = simulate(model4, LQR(), slew, 50.0, rate_hz=10.0, torque_limit=0.9, actuators=act, initial=init,
-                       integrator="DOP853", rtol=1e-11, atol=1e-13)
+        fast = simulate(model4, LQR(), slew, RunOptions(simulation=SimulationOptions(t_final=50.0, compile="never"),
+                                                        loop=ControlLoop(rate_hz=10.0, torque_limit=0.9), initial=init,
+                                                        actuators=act))
+        ref = simulate(model4, LQR(), slew,
+            RunOptions(simulation=SimulationOptions(t_final=50.0, integrator="DOP853", rtol=1e-11, atol=1e-13),
+                       loop=ControlLoop(rate_hz=10.0, torque_limit=0.9), initial=init, actuators=act))
         assert np.any(np.diff(np.sign(ref.wheel_speed), axis=0) != 0)  # some wheel crosses zero
         for key in ("attitude", "body_rate", "modal", "wheel_speed"):
             a, b = getattr(fast, key), getattr(ref, key)
@@ -323,8 +351,10 @@ def test_mekf_delayed_star_tracker_is_compared_with_the_estimate_of_its_time(mod
     slew = Slew(axis=(1.0, 0.0, 0.0), angle_deg=10.0, duration=60.0)
     err = {}
     for delay in (0.0, 0.4):
-        res = simulate(model4, RigidPD(), slew, 200.0, rate_hz=10.0, torque_limit=1.0, method="linear",
-                       estimator=Estimator(type="mekf"), sensors=Sensors(seed=4, star_tracker_delay_s=delay))
+        res = simulate(model4, RigidPD(), slew, RunOptions(simulation=SimulationOptions(t_final=200.0, method="linear"),
+                                                           loop=ControlLoop(rate_hz=10.0, torque_limit=1.0),
+                                                           sensors=Sensors(seed=4, star_tracker_delay_s=delay),
+                                                           estimator=Estimator(type="mekf")))
         e = np.linalg.norm(res.estimation_error[50:], axis=1)
         err[delay] = np.sqrt(np.mean(e**2))
         z = res.estimation_error[50:] / res.estimate_sigma[50:, :3]
@@ -338,8 +368,9 @@ def test_sinusoidal_disturbance_is_an_impulse_the_momentum_integrates(rigid):
     momentum by its impulse sum_k R_k T_k dt (R_k the attitude at the interval's start; the body turns
     less than 1e-3 rad, so the rotation within an interval is negligible)."""
     dist = Disturbances(sinusoid_amplitude=(0.0, 0.01, 0.004), sinusoid_frequency_hz=0.05)
-    res = simulate(rigid, ZeroTorque(), None, 40.0, rate_hz=10.0, disturbances=dist, integrator="DOP853", rtol=1e-12,
-                   atol=1e-15)
+    res = simulate(rigid, ZeroTorque(), None,
+                   RunOptions(simulation=SimulationOptions(t_final=40.0, integrator="DOP853", rtol=1e-12, atol=1e-15),
+                              loop=ControlLoop(rate_hz=10.0), disturbances=dist))
     expected = np.outer(np.sin(2 * np.pi * 0.05 * res.t), [0.0, 0.01, 0.004])
     assert np.allclose(res.disturbance_torque, expected, atol=1e-15)
     inertial = np.einsum("nij,nj->ni", quat_to_matrix(res.quaternion[:-1]), res.disturbance_torque[:-1])
@@ -355,8 +386,10 @@ def test_mekf_feeds_any_controller(model4, controller):
     from flexsat.controllers.mpc import MPC
 
     ctrl = {"lqr": LQR, "mpc": MPC, "lqr-truth": lambda: LQR(modal_feedback="truth")}[controller]()
-    res = simulate(model4, ctrl, Slew(axis=(0.0, 1.0, 0.0), angle_deg=5.0, duration=40.0), 100.0, rate_hz=10.0,
-                   torque_limit=1.0, method="linear", estimator=Estimator(type="mekf"), sensors=Sensors(seed=5))
+    res = simulate(model4, ctrl, Slew(axis=(0.0, 1.0, 0.0), angle_deg=5.0, duration=40.0),
+                   RunOptions(simulation=SimulationOptions(t_final=100.0, method="linear"),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=1.0), sensors=Sensors(seed=5),
+                              estimator=Estimator(type="mekf")))
     sigma = np.deg2rad(Sensors().star_tracker_noise_deg)
     after = res.t >= 60.0
     assert np.linalg.norm(res.attitude_error[after], axis=1).max() < 5.0 * sigma
@@ -368,9 +401,11 @@ def test_lqr_smith_predictor_keeps_the_undelayed_poles_and_tracks(model4):
     cannot fly with two intervals of delay is flown, tracking within twice the undelayed error."""
     slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=10.0, duration=40.0)
     base = LQR()
-    undelayed = simulate(model4, base, slew, 80.0, rate_hz=10.0, method="linear").metrics()
+    undelayed = simulate(model4, base, slew, RunOptions(simulation=SimulationOptions(t_final=80.0, method="linear"),
+                                                        loop=ControlLoop(rate_hz=10.0))).metrics()
     ctrl = LQR()
-    delayed = simulate(model4, ctrl, slew, 80.0, rate_hz=10.0, delay_steps=2, method="linear")
+    delayed = simulate(model4, ctrl, slew, RunOptions(simulation=SimulationOptions(t_final=80.0, method="linear"),
+                                                      loop=ControlLoop(rate_hz=10.0, delay_steps=2)))
     assert ctrl.delayed_radius == pytest.approx(base.design.spectral_radius, abs=1e-9)
     m = delayed.metrics()
     assert m.max_tracking_error_deg < 2.0 * undelayed.max_tracking_error_deg
@@ -384,9 +419,11 @@ def test_mpc_plans_from_the_predicted_state_under_delay(model4):
     from flexsat.controllers.mpc import MPC
 
     slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=10.0, duration=40.0)
-    base = simulate(model4, MPC(), slew, 80.0, rate_hz=10.0, method="linear").metrics()
+    base = simulate(model4, MPC(), slew, RunOptions(simulation=SimulationOptions(t_final=80.0, method="linear"),
+                                                    loop=ControlLoop(rate_hz=10.0))).metrics()
     ctrl = MPC()
-    m = simulate(model4, ctrl, slew, 80.0, rate_hz=10.0, delay_steps=2, method="linear").metrics()
+    m = simulate(model4, ctrl, slew, RunOptions(simulation=SimulationOptions(t_final=80.0, method="linear"),
+                                                loop=ControlLoop(rate_hz=10.0, delay_steps=2))).metrics()
     assert ctrl.delayed_radius == pytest.approx(ctrl.lqr.spectral_radius, abs=1e-9)
     assert m.max_tracking_error_deg < 2.0 * base.max_tracking_error_deg
     assert m.settling_time_s == 0.0 and m.extra["fallback_steps"] == 0

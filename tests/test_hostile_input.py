@@ -358,7 +358,16 @@ def test_every_section_key_declares_a_physical_range_or_a_choice():
 
 def test_the_api_checks_argument_types_at_the_boundary():
     import flexsat
-    from flexsat import ParameterError, Spacecraft, reduced_model, run_scenario, simulate, solve_global_modes
+    from flexsat import (
+        ParameterError,
+        RunOptions,
+        SimulationOptions,
+        Spacecraft,
+        reduced_model,
+        run_scenario,
+        simulate,
+        solve_global_modes,
+    )
 
     with pytest.raises(ParameterError, match="scenario = 'x.toml': must be a Scenario, not a file name"):
         run_scenario("x.toml")
@@ -371,10 +380,12 @@ def test_the_api_checks_argument_types_at_the_boundary():
     model = reduced_model(solve_global_modes(Spacecraft.table2(), 4, 2), 2)
     from flexsat.controllers.pd import RigidPD as PD
 
-    with pytest.raises(ParameterError, match="actuators = 'wheels': must be a Actuators or None, not str"):
-        simulate(model, PD(), None, 1.0, actuators="wheels")
+    with pytest.raises(ParameterError, match="actuators = 'wheels': must be a Actuators, not str"):
+        simulate(model, PD(), None, RunOptions(simulation=SimulationOptions(t_final=1.0), actuators="wheels"))
+    with pytest.raises(ParameterError, match="options = .*: must be a RunOptions or None, not dict"):
+        simulate(model, PD(), None, {"t_final": 1.0})
     with pytest.raises(ParameterError, match="controller = 'lqr': must be a controller"):
-        simulate(model, "lqr", None, 1.0)
+        simulate(model, "lqr", None, RunOptions(simulation=SimulationOptions(t_final=1.0)))
     from flexsat.app.campaign import Campaign
 
     with pytest.raises(ParameterError, match="scenario = 'x.toml': must be a Scenario"):
@@ -384,14 +395,15 @@ def test_the_api_checks_argument_types_at_the_boundary():
 def test_sensors_without_an_mekf_are_refused_from_python():
     from flexsat.controllers.pd import RigidPD as PD
 
-    from flexsat import Spacecraft, reduced_model, simulate, solve_global_modes
+    from flexsat import RunOptions, SimulationOptions, Spacecraft, reduced_model, simulate, solve_global_modes
     from flexsat.hardware.estimator import Estimator
     from flexsat.hardware.sensors import Sensors
 
     model = reduced_model(solve_global_modes(Spacecraft.table2(), 4, 2), 2)
     with pytest.raises(ValueError, match="sensors = .*has no effect: only an MEKF reads the star tracker"):
-        simulate(model, PD(), None, 1.0, sensors=Sensors())
-    assert simulate(model, PD(), None, 1.0, sensors=Sensors(), estimator=Estimator(type="mekf")).t[-1] == 1.0
+        RunOptions(sensors=Sensors(seed=3))  # sensors set away from their defaults, and nothing reads them
+    assert simulate(model, PD(), None, RunOptions(simulation=SimulationOptions(t_final=1.0), sensors=Sensors(seed=3),
+                                                  estimator=Estimator(type="mekf"))).t[-1] == 1.0
 
 
 # ------------------------------------------------------------------ 6. replay at the rerun boundary

@@ -210,11 +210,12 @@ def test_noise_free_lqg_flies_exactly_the_full_state_loop_on_its_own_linear_mode
     and the spacecraft at rest at the start, the estimation error starts at zero and obeys
     homogeneous dynamics: on the design model's own exact linear plant the LQG's torques are the
     full-state LQR's, to rounding, with and without delay."""
-    from flexsat.sim.simulator import simulate
+    from flexsat.sim.simulator import ControlLoop, RunOptions, SimulationOptions, simulate
 
     slew = Slew.from_degrees([0, 1, 0], 10.0, 40.0)
     for delay in (0, 2):
-        runs = [simulate(model4, LQR(modal_feedback=mf), slew, 60.0, rate_hz=10.0, method="linear",
-                         delay_steps=delay, compile="never") for mf in ("kalman", "truth")]
+        runs = [simulate(model4, LQR(modal_feedback=mf), slew,
+                         RunOptions(simulation=SimulationOptions(t_final=60.0, method="linear", compile="never"),
+                                    loop=ControlLoop(rate_hz=10.0, delay_steps=delay))) for mf in ("kalman", "truth")]
         scale = np.abs(runs[1].torque).max()
         assert np.abs(runs[0].torque - runs[1].torque).max() < 1e-9 * scale

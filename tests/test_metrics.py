@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_global_modes
+from flexsat import (
+    ControlLoop,
+    RunOptions,
+    SimulationOptions,
+    Slew,
+    Spacecraft,
+    reduced_model,
+    simulate,
+    solve_global_modes,
+)
 from flexsat.cli.main import main
 
 
@@ -52,7 +61,9 @@ def test_saturation_counts_the_mpc_riding_its_limit(modes_11x7):
     from flexsat.controllers.mpc import MPC
 
     model = reduced_model(modes_11x7, 12)
-    res = simulate(model, MPC(), Slew(angle_deg=30.0, duration=40.0), 50.0, 10.0, 0.3, method="linear")
+    res = simulate(model, MPC(), Slew(angle_deg=30.0, duration=40.0),
+                   RunOptions(simulation=SimulationOptions(t_final=50.0, method="linear"),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=0.3)))
     m = res.metrics()
     assert np.abs(res.torque_command - res.torque).max() < 1e-9
     assert m.saturation_fraction == pytest.approx(np.mean(np.any(np.abs(res.torque[:-1]) >= 0.2997, axis=1)))
@@ -84,7 +95,8 @@ def test_gyroscopic_feedforward_carries_the_cross_axis_torque():
     sc = Spacecraft.table2().replace(youngs_modulus=6.89e12, hub_inertia=[100.0, 300.0, 350.0])
     model = reduced_model(solve_global_modes(sc, 7, 3), 4)
     slew = Slew(axis=(1.0, 1.0, 0.0), angle_deg=60.0, duration=60.0)
-    res = simulate(model, LQR(), slew, 60.0, 10.0, 50.0, method="nonlinear")
+    res = simulate(model, LQR(), slew, RunOptions(simulation=SimulationOptions(t_final=60.0, method="nonlinear"),
+                                                  loop=ControlLoop(rate_hz=10.0, torque_limit=50.0)))
     need = slew.required_torque(model.attitude_matrices()[0][:3, :3], res.t)
     assert np.abs(need[:, 2]).max() > 0.05  # a real cross-axis demand, N m
     assert np.abs(res.torque[:-1, 2] - need[:-1, 2]).max() < 0.05 * np.abs(need[:, 2]).max()

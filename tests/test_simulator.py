@@ -11,7 +11,7 @@ from flexsat.common.io import write_atomic
 from flexsat.dynamics.equations import NonlinearDynamics, bortz_rate
 from flexsat.model.maneuver import Slew
 from flexsat.model.reduced import reduced_model
-from flexsat.sim.simulator import InitialState, simulate
+from flexsat.sim.simulator import ControlLoop, InitialState, RunOptions, SimulationOptions, simulate
 
 from .conftest import ZeroTorque
 
@@ -62,8 +62,9 @@ def test_free_motion_conserves_inertial_angular_momentum_and_energy(model6):
     init = InitialState(body_rate=(0.05, -0.08, 0.06), velocity=(0.01, 0.0, -0.02),
                         modal=(0.01, -0.02, 0.0, 0.005, 0.0, 0.0))
     slew = Slew.from_degrees([0, 1, 0], 1.0, 10.0)
-    res = simulate(model6, ZeroTorque(), slew, 20.0, 5.0, 1.0, method="nonlinear", initial=init,
-                   integrator="DOP853", rtol=1e-12, atol=1e-14)
+    sim = SimulationOptions(t_final=20.0, method="nonlinear", integrator="DOP853", rtol=1e-12, atol=1e-14)
+    res = simulate(model6, ZeroTorque(), slew,
+                   RunOptions(simulation=sim, loop=ControlLoop(rate_hz=5.0, torque_limit=1.0), initial=init))
     h_all, e_all = [], []
     for k in range(res.t.size):
         y = np.concatenate([res.position[k], np.zeros(3), res.modal[k], res.velocity[k], res.body_rate[k],
@@ -83,7 +84,9 @@ def test_stiff_panels_give_the_rigid_body_answer(table2):
     model = reduced_model(solve_global_modes(stiff, 7, 5), 6, damping=0.0)
     slew = Slew.from_degrees([0, 1, 0], 10.0, 40.0)
     profile = [[0.0, 10.0, 0.0, 1.0, 0.0], [10.0, 20.0, 0.0, -1.0, 0.0]]
-    res = simulate(model, OpenLoop(torque_profile=profile), slew, 30.0, 10.0, 2.0, method="linear")  # stiff: exact ZOH
+    res = simulate(model, OpenLoop(torque_profile=profile), slew,
+                   RunOptions(simulation=SimulationOptions(t_final=30.0, method="linear"),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=2.0)))  # stiff: exact ZOH
     iy = stiff.total_inertia[1]
     t = res.t
     theta = np.where(t < 10, 0.5 * t**2 / iy, 50 / iy + 10 * (t - 10) / iy - 0.5 * (t - 10) ** 2 / iy)
@@ -95,8 +98,12 @@ def test_stiff_panels_give_the_rigid_body_answer(table2):
 def test_small_angles_nonlinear_equals_linear(model6):
     slew = Slew.from_degrees([1, 1, 0], 0.05, 20.0)
     profile = [[0.0, 5.0, 0.001, 0.002, -0.001], [5.0, 10.0, -0.001, -0.002, 0.001]]
-    lin = simulate(model6, OpenLoop(torque_profile=profile), slew, 30.0, 10.0, 1.0, method="linear")
-    non = simulate(model6, OpenLoop(torque_profile=profile), slew, 30.0, 10.0, 1.0, method="nonlinear")
+    lin = simulate(model6, OpenLoop(torque_profile=profile), slew,
+                   RunOptions(simulation=SimulationOptions(t_final=30.0, method="linear"),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
+    non = simulate(model6, OpenLoop(torque_profile=profile), slew,
+                   RunOptions(simulation=SimulationOptions(t_final=30.0, method="nonlinear"),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
     scale = np.abs(lin.attitude).max()  # ~2e-4 rad: second-order terms are ~1e-4 of the response
     assert np.abs(lin.attitude - non.attitude).max() < 1e-3 * scale
     assert np.abs(lin.tip_points - non.tip_points).max() < 1e-3 * np.abs(lin.tip_points).max()
@@ -106,7 +113,9 @@ def test_open_loop_bang_bang_slew_reaches_target_and_metrics(model6):
     slew = Slew.from_degrees([0, 1, 0], 30.0, 60.0)
     inertia = model6.mass[3:6, 3:6]
     prof = bang_bang_profile(slew, inertia, np.ones(3))
-    res = simulate(model6, OpenLoop(torque_profile=prof), slew, 90.0, 10.0, 1.0, method="linear")
+    res = simulate(model6, OpenLoop(torque_profile=prof), slew,
+                   RunOptions(simulation=SimulationOptions(t_final=90.0, method="linear"),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
     m = res.metrics(pointing_tolerance_deg=0.5)
     assert m.max_torque_nm == pytest.approx(1.0)
     assert m.final_pointing_error_deg < 0.5  # rigid-body profile, flexible plant: a small miss
@@ -117,7 +126,9 @@ def test_open_loop_bang_bang_slew_reaches_target_and_metrics(model6):
 
 def test_saturation_is_applied_and_reported(model6):
     slew = Slew.from_degrees([0, 1, 0], 5.0, 20.0)
-    res = simulate(model6, OpenLoop(torque_profile=[[0.0, 2.0, 0.0, 3.0, 0.0]]), slew, 4.0, 10.0, 1.0, method="linear")
+    res = simulate(model6, OpenLoop(torque_profile=[[0.0, 2.0, 0.0, 3.0, 0.0]]), slew,
+                   RunOptions(simulation=SimulationOptions(t_final=4.0, method="linear"),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
     assert np.abs(res.torque).max() == pytest.approx(1.0)
     assert res.torque_command[:, 1].max() == pytest.approx(3.0)
     assert res.metrics().saturation_fraction == pytest.approx(0.5)
@@ -125,7 +136,9 @@ def test_saturation_is_applied_and_reported(model6):
 
 def test_result_saved_atomically_as_npz(model6, tmp_path):
     slew = Slew.from_degrees([0, 1, 0], 5.0, 20.0)
-    res = simulate(model6, OpenLoop(torque_profile=[[0.0, 2.0, 0.0, 0.5, 0.0]]), slew, 3.0, 10.0, 1.0, method="linear")
+    res = simulate(model6, OpenLoop(torque_profile=[[0.0, 2.0, 0.0, 0.5, 0.0]]), slew,
+                   RunOptions(simulation=SimulationOptions(t_final=3.0, method="linear"),
+                              loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
     path = tmp_path / "ts.npz"
     write_atomic(path, res.write_npz)
     data = np.load(path)
@@ -134,12 +147,58 @@ def test_result_saved_atomically_as_npz(model6, tmp_path):
     assert list(tmp_path.iterdir()) == [path]
 
 
-@pytest.mark.parametrize("kwargs,needle", [
-    ({"rate_hz": 0.0}, "rate_hz"), ({"t_final": -1.0}, "t_final"),
-    ({"torque_limit": 0.0}, "torque_limit"), ({"method": "rk4"}, "method"),
+@pytest.mark.parametrize("section,kwargs,needle", [
+    (ControlLoop, {"rate_hz": 0.0}, "rate_hz"), (SimulationOptions, {"t_final": -1.0}, "t_final"),
+    (ControlLoop, {"torque_limit": 0.0}, "torque_limit"), (SimulationOptions, {"method": "rk4"}, "method"),
 ])
-def test_bad_simulation_arguments(model6, kwargs, needle):
-    args = {"t_final": 1.0, "rate_hz": 10.0, "torque_limit": 1.0, "method": "linear"} | kwargs
+def test_bad_simulation_arguments(section, kwargs, needle):
     with pytest.raises(ValueError, match=needle):
-        simulate(model6, ZeroTorque(), Slew.from_degrees([0, 1, 0], 5.0, 20.0), **args)
+        section(**kwargs)
 
+
+def test_simulate_takes_sections_checked_at_the_boundary(model6):
+    """simulate(model, controller, reference, options): a section of the wrong type, a flat keyword of the old
+    signature and a run with no length (no reference, no t_final) are refused naming the argument."""
+    slew = Slew.from_degrees([0, 1, 0], 5.0, 20.0)
+    with pytest.raises(ValueError, match="options = .*: must be a RunOptions or None"):
+        simulate(model6, ZeroTorque(), slew, SimulationOptions(t_final=1.0))
+    with pytest.raises(ValueError, match="loop = .*: must be a ControlLoop"):
+        RunOptions(loop=SimulationOptions())
+    with pytest.raises(TypeError, match="rate_hz"):
+        simulate(model6, ZeroTorque(), slew, rate_hz=10.0)
+    with pytest.raises(ValueError, match="t_final = None: give the run length"):
+        simulate(model6, ZeroTorque(), None)
+    default = simulate(model6, ZeroTorque(), slew, RunOptions(simulation=SimulationOptions(method="linear")))
+    assert default.t[-1] == pytest.approx(slew.duration + 60.0)  # the run length's default, as a scenario's
+
+
+
+def test_each_combination_is_checked_once_where_the_run_options_are_built():
+    """RunOptions.check is the one place sections are checked against each other: a scenario file and the
+    Python API get the same refusal, word for word."""
+    from flexsat.app.scenario import ScenarioError, scenario_from_dict
+    from flexsat.hardware.actuators import Actuators
+    from flexsat.hardware.disturbances import Disturbances
+    from flexsat.hardware.estimator import Estimator
+    from flexsat.hardware.sensors import Sensors
+
+    cases = [
+        ({"actuators": {"type": "reaction_wheels"}, "simulation": {"method": "linear"}},
+         lambda: RunOptions(simulation=SimulationOptions(method="linear"),
+                            actuators=Actuators(type="reaction_wheels"))),
+        ({"actuators": {"type": "reaction_wheels"}, "initial": {"wheel_speed_rpm": [1, 2]}},
+         lambda: RunOptions(actuators=Actuators(type="reaction_wheels"), initial=InitialState(wheel_speed_rpm=(1, 2)))),
+        ({"estimator": {"type": "mekf"}, "sensors": {"star_tracker_rate_hz": 3}},
+         lambda: RunOptions(estimator=Estimator(type="mekf"), sensors=Sensors(star_tracker_rate_hz=3))),
+        ({"estimator": {"type": "mekf"}, "sensors": {"star_tracker_rate_hz": 0.5}, "simulation": {"t_final": 1.5}},
+         lambda: RunOptions(simulation=SimulationOptions(t_final=1.5), estimator=Estimator(type="mekf"),
+                            sensors=Sensors(star_tracker_rate_hz=0.5))),
+        ({"disturbances": {"sinusoid_amplitude": [0, 0.01, 0], "sinusoid_frequency_hz": 8}},
+         lambda: RunOptions(disturbances=Disturbances(sinusoid_amplitude=(0, 0.01, 0), sinusoid_frequency_hz=8))),
+    ]
+    for table, build in cases:
+        with pytest.raises(ScenarioError) as toml:
+            scenario_from_dict(table)
+        with pytest.raises(ValueError) as python:
+            build()
+        assert str(toml.value) == f"<built-in>: {python.value}"

@@ -4,7 +4,16 @@ import numpy as np
 import pytest
 from flexsat.controllers.open_loop import OpenLoop
 
-from flexsat import InitialState, Slew, reduced_model, simulate, solve_global_modes
+from flexsat import (
+    ControlLoop,
+    InitialState,
+    RunOptions,
+    SimulationOptions,
+    Slew,
+    reduced_model,
+    simulate,
+    solve_global_modes,
+)
 from flexsat.dynamics.equations import NonlinearDynamics
 from flexsat.dynamics.stepper import IntervalStepper, _compiler, substeps_for
 from flexsat.model.interface import ControlOutput
@@ -34,9 +43,10 @@ class _Forces:
 
 def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_bang_bang_exciting_every_mode(model12):
     slew = Slew(angle_deg=1.0, duration=10.0)
-    kw = {"t_final": 20.0, "rate_hz": 10.0, "torque_limit": 2.0, "method": "nonlinear"}
-    fast = simulate(model12, _Forces(), slew, integrator="exp-rk4", **kw)
-    ref = simulate(model12, _Forces(), slew, integrator="DOP853", rtol=1e-11, atol=1e-14, **kw)
+    loop = ControlLoop(rate_hz=10.0, torque_limit=2.0)
+    fast = simulate(model12, _Forces(), slew, RunOptions(simulation=SimulationOptions(t_final=20.0), loop=loop))
+    ref = simulate(model12, _Forces(), slew, RunOptions(
+        simulation=SimulationOptions(t_final=20.0, integrator="DOP853", rtol=1e-11, atol=1e-14), loop=loop))
     assert np.abs(ref.modal).max(axis=0).min() > 0  # every kept mode moves
     att = np.abs(fast.attitude - ref.attitude).max() / np.abs(ref.attitude).max()
     tip = np.abs(fast.tip_points - ref.tip_points).max() / np.abs(ref.tip_points).max()
@@ -58,7 +68,8 @@ def test_free_tumble_keeps_momentum_and_energy_to_its_measured_accuracy(table2):
     init = InitialState(body_rate=(0.05, -0.08, 0.06), velocity=(0.01, 0.0, -0.02),
                         modal=(0.01, -0.02, 0.0, 0.005, 0.0, 0.0))
     res = simulate(model, OpenLoop(torque_profile=[[0.0, 0.1, 0.0, 0.0, 0.0]]), Slew(angle_deg=1.0, duration=10.0),
-                   20.0, 5.0, 1.0, initial=init)
+                   RunOptions(simulation=SimulationOptions(t_final=20.0),
+                              loop=ControlLoop(rate_hz=5.0, torque_limit=1.0), initial=init))
     h, e = [], []
     for k in range(res.t.size):
         y = np.concatenate([res.position[k], np.zeros(3), res.modal[k], res.velocity[k], res.body_rate[k],
@@ -88,7 +99,8 @@ def test_compiled_and_interpreted_steps_agree(model12, tmp_path, monkeypatch):
 def test_a_model_too_stiff_for_the_stepper_is_refused(table2):
     stiff = reduced_model(solve_global_modes(table2.replace(youngs_modulus=1e17), 11, 7), 12)
     with pytest.raises(ValueError, match="too stiff"):
-        simulate(stiff, OpenLoop(), Slew(), 1.0, 10.0, 1.0)
+        simulate(stiff, OpenLoop(), Slew(), RunOptions(simulation=SimulationOptions(t_final=1.0),
+                                                       loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
 
 
 @pytest.mark.skipif(_compiler() is None, reason="no C compiler on this machine")
@@ -103,11 +115,16 @@ def test_compiled_closed_loop_equals_the_python_loop(table2, method, controller)
     model = reduced_model(solve_global_modes(table2, 7, 3), 4)
     make = {"lqr": LQR, "pd": RigidPD}[controller]
     slew = Slew(axis=(0.3, 1.0, 0.2), angle_deg=40.0, duration=30.0)
-    kw = {"t_final": 40.0, "rate_hz": 10.0, "torque_limit": 0.5, "method": method,
-          "disturbance_torque": (0.01, 0.0, -0.02)}
+    from flexsat.hardware.disturbances import Disturbances
+
+    def options(compile):
+        return RunOptions(simulation=SimulationOptions(t_final=40.0, method=method, compile=compile),
+                          loop=ControlLoop(rate_hz=10.0, torque_limit=0.5),
+                          disturbances=Disturbances(torque=(0.01, 0.0, -0.02)))
+
     design = reduced_model(solve_global_modes(table2.replace(youngs_modulus=7.5e10), 7, 3), 4)  # parameter error
-    fast = simulate(model, make(), slew, compile="always", design_model=design, **kw)
-    ref = simulate(model, make(), slew, compile="never", design_model=design, **kw)
+    fast = simulate(model, make(), slew, options("always"), design_model=design)
+    ref = simulate(model, make(), slew, options("never"), design_model=design)
     assert fast.metrics().saturation_fraction > 0  # the limit is active
     for name in ("attitude", "body_rate", "torque", "torque_command", "modal", "tip_points", "position"):
         a, b = getattr(fast, name), getattr(ref, name)

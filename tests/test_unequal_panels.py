@@ -4,7 +4,17 @@ import numpy as np
 import pytest
 from flexsat.controllers.lqr import LQR
 
-from flexsat import Slew, Spacecraft, reduced_model, simulate, solve_cantilever_modes, solve_global_modes
+from flexsat import (
+    ControlLoop,
+    RunOptions,
+    SimulationOptions,
+    Slew,
+    Spacecraft,
+    reduced_model,
+    simulate,
+    solve_cantilever_modes,
+    solve_global_modes,
+)
 from flexsat.cli.main import main
 from flexsat.common.rotations import quat_to_matrix
 from flexsat.sim.plants import InitialState
@@ -98,7 +108,8 @@ def test_single_wing_slew_translates_the_hub_about_the_fixed_centre_of_mass(sing
     res = {}
     for name, sc in (("single", single), ("both", table2)):
         model = reduced_model(solve_global_modes(sc, 9, 5), 6)
-        res[name] = simulate(model, LQR(), slew, 50.0, rate_hz=10.0, torque_limit=2.0)
+        res[name] = simulate(model, LQR(), slew, RunOptions(simulation=SimulationOptions(t_final=50.0),
+                                                            loop=ControlLoop(rate_hz=10.0, torque_limit=2.0)))
     assert np.abs(res["both"].position).max() < 1e-9
     c = single.center_of_mass
     expected = c - np.einsum("nij,j->ni", quat_to_matrix(res["single"].quaternion), c)
@@ -109,8 +120,9 @@ def test_single_wing_slew_translates_the_hub_about_the_fixed_centre_of_mass(sing
 def test_single_wing_free_motion_conserves_momentum(single):
     model = reduced_model(solve_global_modes(single, 9, 5), 6)
     init = InitialState(body_rate=(0.02, -0.03, 0.01), velocity=(0.01, 0.0, -0.02), modal=(0.05, 0, 0.02, 0, 0, 0))
-    res = simulate(model, ZeroTorque(), None, 20.0, rate_hz=5.0, initial=init, integrator="DOP853", rtol=1e-12,
-                   atol=1e-14)
+    res = simulate(model, ZeroTorque(), None,
+                   RunOptions(simulation=SimulationOptions(t_final=20.0, integrator="DOP853", rtol=1e-12, atol=1e-14),
+                              loop=ControlLoop(rate_hz=5.0), initial=init))
     h = res.angular_momentum_inertial
     assert np.abs(h - h[0]).max() < 1e-10 * np.linalg.norm(h[0])
 

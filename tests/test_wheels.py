@@ -13,7 +13,7 @@ from flexsat.hardware.actuators import RPM, Actuators, ReactionWheels, minimum_n
 from flexsat.model.interface import ControlOutput
 from flexsat.model.maneuver import Slew
 from flexsat.model.reduced import reduced_model
-from flexsat.sim.simulator import InitialState, simulate
+from flexsat.sim.simulator import ControlLoop, InitialState, RunOptions, SimulationOptions, simulate
 
 from .conftest import ZeroTorque
 
@@ -38,7 +38,9 @@ def test_bias_drives_the_wheels_to_the_bias_without_moving_the_body(rigid):
     """Frictionless wheels from rest, no feedback: the null-space torque spins them to +-1000 rpm
     (time constant 20 s, torque-limited at first) while the body stays at rest to 1e-9 deg."""
     act = Actuators(type="reaction_wheels", wheel_speed_bias_rpm=1000.0, wheel_bias_time_constant_s=20.0)
-    res = simulate(rigid, ZeroTorque(), None, 200.0, rate_hz=2.0, actuators=act, integrator="DOP853")
+    res = simulate(rigid, ZeroTorque(), None,
+                   RunOptions(simulation=SimulationOptions(t_final=200.0, integrator="DOP853"),
+                              loop=ControlLoop(rate_hz=2.0), actuators=act))
     assert np.degrees(np.abs(res.attitude).max()) < 1e-9
     assert np.abs(res.body_rate).max() < 1e-12
     final = res.wheel_speed[-1] / RPM
@@ -54,14 +56,16 @@ class NullSpin(ZeroTorque):
 
 
 def test_a_controller_commands_the_wheels_directly(rigid):
-    res = simulate(rigid, NullSpin(), None, 10.0, rate_hz=2.0, actuators=Actuators(type="reaction_wheels"),
-                   integrator="DOP853")
+    res = simulate(rigid, NullSpin(), None, RunOptions(simulation=SimulationOptions(t_final=10.0, integrator="DOP853"),
+                                                       loop=ControlLoop(rate_hz=2.0),
+                                                       actuators=Actuators(type="reaction_wheels")))
     assert np.allclose(res.wheel_torque[:-1], 0.01 * np.array([1.0, -1.0, 1.0, -1.0]))
     # rotor speed J Omega' = tau (the body does not turn): 0.01 / 0.05 * 10 s = 2 rad/s
     assert np.allclose(np.abs(res.wheel_speed[-1]), 2.0, rtol=1e-9)
     assert np.abs(res.attitude).max() < 1e-12
     with pytest.raises(ValueError, match="no reaction wheels"):
-        simulate(rigid, NullSpin(), None, 1.0, rate_hz=2.0, method="linear")
+        simulate(rigid, NullSpin(), None, RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear"),
+                                                     loop=ControlLoop(rate_hz=2.0)))
 
 
 def test_the_distribution_is_replaceable(rigid):
@@ -100,8 +104,10 @@ def test_bias_with_the_lqr_slew_keeps_the_wheels_off_zero(rigid):
     act = Actuators(type="reaction_wheels", wheel_speed_bias_rpm=1000.0)
     start = InitialState(wheel_speed_rpm=(1000.0, -1000.0, 1000.0, -1000.0))
     slew = Slew.from_degrees([0, 1, 0], 2.0, 40.0)
-    plain = simulate(rigid, LQR(), slew, 50.0, rate_hz=2.0, actuators=Actuators(type="reaction_wheels"),
-                     initial=start, integrator="DOP853").metrics()
-    res = simulate(rigid, LQR(), slew, 50.0, rate_hz=2.0, actuators=act, initial=start, integrator="DOP853")
+    plain = simulate(rigid, LQR(), slew, RunOptions(simulation=SimulationOptions(t_final=50.0, integrator="DOP853"),
+                                                    loop=ControlLoop(rate_hz=2.0), initial=start,
+                                                    actuators=Actuators(type="reaction_wheels"))).metrics()
+    res = simulate(rigid, LQR(), slew, RunOptions(simulation=SimulationOptions(t_final=50.0, integrator="DOP853"),
+                                                  loop=ControlLoop(rate_hz=2.0), initial=start, actuators=act))
     assert res.metrics().max_tracking_error_deg < 1.5 * plain.max_tracking_error_deg + 1e-6
     assert np.all(np.sign(res.wheel_speed) == np.sign(res.wheel_speed[0]))

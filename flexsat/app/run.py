@@ -373,15 +373,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
 
 
 def _simulate(scenario: Scenario, model: ReducedModel, controller, design, progress) -> SimulationResult:
-    loop, sim = scenario.controller.loop, scenario.simulation
-    return simulate(model, controller, scenario.maneuver, scenario.t_final, loop.rate_hz, loop.torque_limit,
-                    method=sim.method, initial=scenario.initial, integrator=sim.integrator, rtol=sim.rtol,
-                    atol=sim.atol, disturbance_torque=sim.disturbance_torque, progress=progress,
-                    design_model=design, compile=sim.compile, delay_steps=loop.delay_steps,
-                    actuators=scenario.actuators, estimator=scenario.estimator,
-                    sensors=scenario.sensors if scenario.estimator.type == "mekf" or scenario.sensors.tip_accelerometers
-                    or scenario.sensors.strain_gauges else None,
-                    disturbances=scenario.disturbances)
+    return simulate(model, controller, scenario.maneuver, scenario.options, design_model=design, progress=progress)
 
 
 def _located(scenario: Scenario, exc: ValueError) -> str:

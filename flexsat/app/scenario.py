@@ -50,11 +50,11 @@ from ..common.params import ParameterError, as_dict, between, field_names, from_
 from ..hardware.actuators import Actuators
 from ..hardware.disturbances import Disturbances
 from ..hardware.estimator import Estimator
-from ..hardware.sensors import Sensors, star_tracker_period
+from ..hardware.sensors import Sensors
 from ..model.maneuver import Slew
 from ..model.reduced import ModelSpec
 from ..sim.plants import InitialState
-from ..sim.simulator import ControlLoop, SimulationOptions
+from ..sim.simulator import ControlLoop, RunOptions, SimulationOptions, run_length
 from ..structure.spacecraft import PARAMETERS, Spacecraft
 from .controller_types import CONTROLLERS
 from .dispersions import Dispersions
@@ -256,9 +256,17 @@ class Scenario:
 
     @property
     def t_final(self) -> float:
-        """The run length, s: ``[simulation] t_final``, or the maneuver's duration + 60 s."""
-        t = self.simulation.t_final
-        return float(t) if t is not None else self.maneuver.duration + 60.0  # set when maneuver is None
+        """The run length, s: ``[simulation] t_final``, or the maneuver's duration + 60 s
+        (:func:`flexsat.sim.simulator.run_length`)."""
+        return run_length(self.simulation, self.maneuver)
+
+    @property
+    def options(self) -> RunOptions:
+        """The sections a run is built from, as ``simulate`` takes them (the run length resolved)."""
+        simulation = dataclasses.replace(self.simulation, t_final=self.t_final)
+        return RunOptions(simulation=simulation, loop=self.controller.loop, initial=self.initial,
+                          actuators=self.actuators, sensors=self.sensors, estimator=self.estimator,
+                          disturbances=self.disturbances)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scenario, every default filled in (JSON-ready)."""
@@ -307,7 +315,7 @@ SECTIONS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "model": lambda t: from_table(ModelSpec, t),
     "maneuver": lambda t: from_table(Slew, t),
     "controller": ControllerSpec.from_table,
-    "simulation": lambda t: from_table(SimulationOptions, t),
+    "simulation": lambda t: from_table(SimulationOptions, {k: v for k, v in t.items() if k != LEGACY_TORQUE}),
     "initial": lambda t: from_table(InitialState, t),
     "actuators": lambda t: from_table(Actuators, t),
     "sensors": lambda t: from_table(Sensors, t),
@@ -315,6 +323,8 @@ SECTIONS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "disturbances": lambda t: from_table(Disturbances, t),
     "output": lambda t: from_table(OutputSpec, t),
 }
+#: The older home of ``[disturbances] torque``: accepted in ``[simulation]`` and moved at load.
+LEGACY_TORQUE = "disturbance_torque"
 #: The sections of the attitude-control hardware (each optional, defaults unchanged).
 HARDWARE_SECTIONS = ("initial", "actuators", "sensors", "estimator", "disturbances")
 TOP_LEVEL = ("name", "description", *SECTIONS, "design", "requirements", "dispersions")
@@ -337,6 +347,12 @@ INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | Non
      "type = 'torque' applies the command to the hub and has no wheels; set type = 'reaction_wheels'"),
     ("estimator", ("initial_bias_sigma_deg_per_h",),
      lambda s: None if s["estimator"].type == "mekf" else "type = 'truth' runs no filter; set type = 'mekf'"),
+    ("sensors", ("star_tracker_noise_deg", "star_tracker_rate_hz", "star_tracker_delay_s", "gyro_bias_deg_per_h",
+                 "gyro_arw_deg_per_sqrt_h", "gyro_rrw_deg_per_h_per_sqrt_h", "gyro_scale_factor_ppm",
+                 "star_tracker_misalignment_deg", "gyro_misalignment_deg"),
+     lambda s: None if s["estimator"].type == "mekf" else
+     "only an MEKF reads the star tracker and the gyro: [estimator] type = 'truth' would ignore it; set "
+     "[estimator] type = 'mekf'"),
     ("simulation", ("integrator", "rtol", "atol", "compile"),
      lambda s: "method = 'linear' integrates the linear model exactly, with no integrator"
      if s["simulation"].method == "linear" else None),
@@ -376,49 +392,18 @@ def _ineffective(data: Mapping[str, Any], sections: dict[str, Any]) -> str | Non
     return None
 
 
-def _star_tracker_check(sections: dict[str, Any], t_final: float) -> str | None:
-    """The star tracker against the loop: its rate a divisor of the controller rate (it reports every
-    whole number of control intervals), and a first attitude that arrives within the run."""
-    sensors, rate = sections["sensors"], sections["controller"].loop.rate_hz
-    key = f"[sensors] star_tracker_rate_hz = {sensors.star_tracker_rate_hz:g}"
+def _legacy_torque(simulation: Mapping[str, Any], disturbances: Disturbances, source: str) -> Disturbances:
+    """``[disturbances]`` with the older ``[simulation] disturbance_torque`` moved into its ``torque``."""
+    if LEGACY_TORQUE not in simulation:
+        return disturbances
     try:
-        steps = star_tracker_period(sensors.star_tracker_rate_hz, rate)
-    except ParameterError as exc:
-        return f"{key}: {exc.reason.replace('the controller rate', 'the [controller] rate_hz')}"
-    dt = 1.0 / rate
-    delay = int(round(sensors.star_tracker_delay_s / dt))
-    first = max(steps, -(-delay // steps) * steps) * dt  # the first attitude the filter folds in, s
-    if first >= t_final:
-        return (f"{key}: its first attitude (delay {sensors.star_tracker_delay_s:g} s) arrives at t = {first:g} s, "
-                f"not before the run ends (t_final = {t_final:g} s): the MEKF would fly on the gyro alone")
-    return None
-
-
-def _cross_check(sections: dict[str, Any], t_final: float) -> str | None:
-    """What two sections say against each other (known before any model is built), or None."""
-    initial, actuators = sections["initial"], sections["actuators"]
-    wheels = len(actuators.axes) if actuators.type == "reaction_wheels" else 0
-    if initial.wheel_speed_rpm is not None and len(initial.wheel_speed_rpm) != wheels:
-        return (f"[initial] wheel_speed_rpm = {list(initial.wheel_speed_rpm)}: need {wheels} values, one per "
-                "[actuators] wheel" + ("" if wheels else " (there are none: type = 'torque')"))
-    if initial.wheel_speed_rpm is not None and max(map(abs, initial.wheel_speed_rpm)) > actuators.max_speed_rpm:
-        return (f"[initial] wheel_speed_rpm = {list(initial.wheel_speed_rpm)}: beyond the [actuators] max_speed_rpm "
-                f"({actuators.max_speed_rpm:g} rpm)")
-    rate = sections["controller"].loop.rate_hz
-    if sections["estimator"].type == "mekf":
-        problem = _star_tracker_check(sections, t_final)
-        if problem:
-            return problem
-    f = sections["disturbances"].sinusoid_frequency_hz
-    if f > rate / 2:
-        return (f"[disturbances] sinusoid_frequency_hz = {f:g}: above half the [controller] rate_hz ({rate:g} Hz); "
-                "the torque is held over each control interval, so it would alias to another frequency")
-    modes = sections["model"].modes
-    for key in ("modal", "modal_rate"):
-        values = getattr(initial, key)
-        if values is not None and modes is not None and len(values) != modes:
-            return f"[initial] {key}: {len(values)} values for the {modes} kept modes ([model] modes)"
-    return None
+        old = Disturbances(torque=simulation[LEGACY_TORQUE]).torque  # its declaration checks it
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: [simulation] {LEGACY_TORQUE}: {exc}") from None
+    if any(old) and any(disturbances.torque):
+        raise ScenarioError(f"{source}: [simulation] disturbance_torque and [disturbances] torque are both set: "
+                            "give the constant torque once, in [disturbances] torque")
+    return dataclasses.replace(disturbances, torque=old) if any(old) else disturbances
 
 
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> Scenario:
@@ -467,32 +452,19 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         if sections["simulation"].t_final is None:
             raise ScenarioError(f"{source}: [simulation] t_final: give the run length (s); with a torque "
                                 "profile and no [maneuver] there is no slew duration to default it from")
-    old = sections["simulation"].disturbance_torque
-    if any(old):  # the older home of the constant torque: moved to [disturbances]
-        if any(sections["disturbances"].torque):
-            raise ScenarioError(f"{source}: [simulation] disturbance_torque and [disturbances] torque are both set: "
-                                "give the constant torque once, in [disturbances] torque")
-        sections["disturbances"] = dataclasses.replace(sections["disturbances"], torque=old)
-        sections["simulation"] = dataclasses.replace(sections["simulation"], disturbance_torque=(0.0, 0.0, 0.0))
-    if sections["actuators"].wheels is not None and sections["simulation"].method != "nonlinear":
-        raise ScenarioError(f"{source}: [actuators] type = 'reaction_wheels' needs [simulation] method = "
-                            "'nonlinear' (the linear model has no wheel states)")
+    sections["disturbances"] = _legacy_torque(data.get("simulation", {}), sections["disturbances"], source)
     slew = sections["maneuver"]
     if slew is not None and not slew.eigenaxis and ctrl.type in ("mpc", "shaped"):
         raise ScenarioError(f"{source}: [maneuver] profile = 'table' with [controller] type = {ctrl.type!r}: the "
                             f"{ctrl.type} controller previews an eigenaxis profile (quintic, bang-coast-bang or step)")
-    t_final = (sections["simulation"].t_final if sections["simulation"].t_final is not None
-               else (slew.duration if slew is not None else 0.0) + 60.0)
-    problem = _cross_check(sections, t_final) or _ineffective(data, sections)
+    problem = _ineffective(data, sections)
     if problem:
         raise ScenarioError(f"{source}: {problem}")
-    modal_sensors = sections["sensors"].tip_accelerometers or sections["sensors"].strain_gauges
-    only_accelerometers = modal_sensors and not set(data.get("sensors", {})) - {
-        "tip_accelerometers", "accelerometer_noise", "strain_gauges", "strain_noise", "seed"}
-    if sections["estimator"].type == "truth" and "sensors" in data and not only_accelerometers:
-        raise ScenarioError(f"{source}: [sensors] is given but [estimator] type = 'truth' would ignore it: "
-                            "set [estimator] type = 'mekf' (or remove [sensors])")
     scenario = Scenario(name=name, description=description, source=source, **sections)
+    try:
+        _ = scenario.options  # what the sections say against each other (RunOptions.check)
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
     scenario = _with_requirements(scenario, data, source)
     for section in ("design", "dispersions"):
         table = data.get(section)

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..common.params import ParameterError
 from ..dynamics.equations import system_momentum_energy
 from ..model.interface import Measurement
 from ..model.reduced import ReducedModel
@@ -88,9 +87,9 @@ class Hardware:
 
     @classmethod
     def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
-              estimator: Estimator | None, disturbances: Disturbances | None,
-              extra_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Hardware:
-        """Check the combination and build the run's hardware.
+              estimator: Estimator | None, disturbances: Disturbances | None) -> Hardware:
+        """Build the run's hardware (the sections' combination is checked by
+        :class:`flexsat.sim.simulator.RunOptions`).
 
         Parameters
         ----------
@@ -99,32 +98,12 @@ class Hardware:
         loop : ControlLoop
         actuators, sensors, estimator, disturbances : optional
             The sections (None: the default).
-        extra_torque : tuple of float
-            A constant torque added to ``disturbances.torque`` (the older ``disturbance_torque``), N m.
         """
         actuators = actuators or Actuators()
         estimator = estimator or Estimator()
         disturbances = disturbances or Disturbances()
-        if any(extra_torque):
-            total = tuple(float(a + b) for a, b in zip(disturbances.torque, extra_torque, strict=True))
-            disturbances = dataclasses.replace(disturbances, torque=total)
-        if sensors is not None and estimator.type != "mekf" and not (sensors.tip_accelerometers
-                                                                    or sensors.strain_gauges):
-            raise ParameterError("sensors", sensors, "has no effect: only an MEKF reads the star tracker and the "
-                                 "gyro, and it has no tip accelerometers or strain gauges; give "
-                                 "estimator=Estimator(type='mekf') (or leave sensors out)")
         wheels = actuators.wheels
-        if wheels is not None and opts.method != "nonlinear":
-            raise ParameterError("type", actuators.type, "reaction wheels need [simulation] method = 'nonlinear' "
-                                 "(the linear model has no wheel states)")
         rate = math.radians(actuators.array_drive_rate_deg_s)
-        if rate and opts.method != "nonlinear":
-            raise ParameterError("array_drive_rate_deg_s", actuators.array_drive_rate_deg_s,
-                                 "turning arrays need [simulation] method = 'nonlinear' (the linear model's "
-                                 "coupling is frozen at one drive angle)")
-        if rate and wheels is not None:
-            raise ParameterError("array_drive_rate_deg_s", actuators.array_drive_rate_deg_s,
-                                 "turning arrays fly with the ideal torque actuator (type = 'torque') only")
         inertia = model.attitude_matrices()[0][:3, :3]
         out = cls(wheels, disturbances, inertia, loop.delay_steps, drive_rate=rate)
         if sensors is not None and sensors.tip_accelerometers:

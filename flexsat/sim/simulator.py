@@ -4,10 +4,12 @@ The loop is the same for every plant (:data:`flexsat.sim.plants.PLANTS`): measur
 saturate, record, step the plant one interval with the input held.
 
 >>> from flexsat import Spacecraft, solve_global_modes, reduced_model, Slew, simulate
+>>> from flexsat import ControlLoop, RunOptions, SimulationOptions
 >>> from flexsat.controllers.pd import RigidPD
 >>> model = reduced_model(solve_global_modes(Spacecraft.table2(), 7, 3), 4)
->>> res = simulate(model, RigidPD(bandwidth=0.3), Slew(angle_deg=10.0, duration=40.0), 60.0,
-...                rate_hz=10.0, torque_limit=1.0, method="linear")
+>>> options = RunOptions(simulation=SimulationOptions(t_final=60.0, method="linear"),
+...                      loop=ControlLoop(rate_hz=10.0, torque_limit=1.0))
+>>> res = simulate(model, RigidPD(bandwidth=0.3), Slew(angle_deg=10.0, duration=40.0), options)
 >>> res.t.shape, res.body_rate.shape
 ((601,), (601, 3))
 """
@@ -20,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..common.params import ParameterError, between, int_range, magnitude, param, require, validate
+from ..common.params import ParameterError, between, int_range, param, require, validate
 from ..common.rotations import error_rotvec, quat_to_rotvec
 from ..hardware.actuators import Actuators
 from ..hardware.disturbances import Disturbances
@@ -33,7 +35,7 @@ from ..model.reduced import ReducedModel
 from .plants import PLANTS, DrivePlant, InitialState, WheelPlant, measurement
 from .result import SimulationResult
 
-__all__ = ["simulate", "SimulationOptions", "ControlLoop"]
+__all__ = ["simulate", "RunOptions", "SimulationOptions", "ControlLoop", "run_length"]
 
 INTEGRATORS = ("exp-rk4", "DOP853", "RK45", "Radau", "LSODA")
 EXPLICIT = ("DOP853", "RK45")
@@ -92,7 +94,7 @@ class SimulationOptions:
     Parameters
     ----------
     t_final : float, optional
-        Run length, s (a scenario defaults it to the maneuver's duration + 60 s).
+        Run length, s (default: the maneuver's duration + 60 s, :func:`run_length`).
     method : str
         Plant, a name of :data:`flexsat.sim.plants.PLANTS` ("nonlinear" or "linear").
     integrator : str
@@ -101,9 +103,6 @@ class SimulationOptions:
         ("DOP853", the reference; "RK45", "Radau", "LSODA").
     rtol, atol : float
         ``solve_ivp`` tolerances.
-    disturbance_torque : tuple of float
-        Constant external torque on the hub, body axes, N m, unseen by the controller (the older
-        key: a scenario moves it to ``[disturbances] torque``).
     compile : str
         exp-rk4's compiled stepper: "auto" (compile when the run repays it, or a library of this
         size is cached), "always" or "never" (casadi's interpreter).
@@ -118,9 +117,6 @@ class SimulationOptions:
                         "must be in [1e-13, 0.1] (below 100 machine epsilons scipy cannot honour it)")
     atol: float = param(1e-12, "-", "solve_ivp absolute tolerance", lambda v: None if 0 < v <= 1.0 else
                         "must be in (0, 1]")
-    disturbance_torque: tuple[float, float, float] = param((0.0, 0.0, 0.0), "N m",
-                                                           "constant external torque on the hub, body axes",
-                                                           magnitude(10))
     compile: str = param("auto", "", "exp-rk4: compile the stepper to C (auto: when the run repays it or it is "
                          "cached)", choices=("auto", "always", "never"))
 
@@ -128,19 +124,159 @@ class SimulationOptions:
         validate(self)
 
 
-def _check_types(model, controller, maneuver, initial, progress, design_model, actuators, sensors, estimator,
-                 disturbances) -> None:
+def run_length(simulation: SimulationOptions, reference: Slew | None) -> float:
+    """The run length, s: ``simulation.t_final``, or the reference's duration + 60 s.
+
+    Parameters
+    ----------
+    simulation : SimulationOptions
+    reference : Slew or None
+
+    Raises
+    ------
+    ParameterError
+        Naming ``t_final`` when it is not given and there is no reference to default it from.
+    """
+    if simulation.t_final is not None:
+        return float(simulation.t_final)
+    if reference is None:
+        raise ParameterError("t_final", None, "give the run length (s): with no reference (maneuver) there is no "
+                             "slew duration to default it from")
+    return reference.duration + 60.0
+
+
+def _refuse(section: str, key: str, shown: str, reason: str) -> ParameterError:
+    """A cross-check's refusal, ``[section] key = value: reason`` (``.key`` names the key)."""
+    exc = ParameterError(key, None, reason)
+    exc.args = (f"[{section}] {key} = {shown}: {reason}",)
+    return exc
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How one run is built, besides the model, the controller and the reference: the scenario's sections.
+
+    The same section objects a scenario file makes (:mod:`flexsat.app.scenario`): ``[simulation]``,
+    ``[controller]``'s loop keys, ``[initial]``, ``[actuators]``, ``[sensors]``, ``[estimator]`` and
+    ``[disturbances]``, each defaulted. Construction checks each section's type and then what the
+    sections say against each other, once for the Python API and the scenario files alike
+    (:meth:`check`).
+
+    Parameters
+    ----------
+    simulation : SimulationOptions
+        Run length, plant, integrator.
+    loop : ControlLoop
+        Controller rate, torque limit, computation delay.
+    initial : InitialState
+        Attitude, rates, modal state and wheel speeds at t = 0.
+    actuators : Actuators
+        Ideal torque or reaction wheels (nonlinear plant only), array drive.
+    sensors : Sensors
+        Star tracker and gyro (read by an MEKF), tip accelerometers and strain gauges.
+    estimator : Estimator
+        "truth" or "mekf": what the controller's attitude and body rate come from.
+    disturbances : Disturbances
+        External torques on the hub, unseen by the controller.
+
+    >>> RunOptions(loop=ControlLoop(rate_hz=2.0), estimator=Estimator(type="mekf"),
+    ...            sensors=Sensors(star_tracker_rate_hz=4.0))
+    Traceback (most recent call last):
+    ...
+    flexsat.common.params.ParameterError: [sensors] star_tracker_rate_hz = 4: must be <= the [controller] rate_hz (2 Hz)
+    """
+
+    simulation: SimulationOptions = dataclasses.field(default_factory=SimulationOptions)
+    loop: ControlLoop = dataclasses.field(default_factory=ControlLoop)
+    initial: InitialState = dataclasses.field(default_factory=InitialState)
+    actuators: Actuators = dataclasses.field(default_factory=Actuators)
+    sensors: Sensors = dataclasses.field(default_factory=Sensors)
+    estimator: Estimator = dataclasses.field(default_factory=Estimator)
+    disturbances: Disturbances = dataclasses.field(default_factory=Disturbances)
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            require(f.name, getattr(self, f.name), _SECTIONS[f.name])
+        self.check()
+
+    def check(self) -> None:
+        """What the sections say against each other, each checked here and nowhere else.
+
+        Raises
+        ------
+        ParameterError
+            ``[section] key = value: reason``, naming the first combination that cannot run.
+        """
+        sim, act, init, rate = self.simulation, self.actuators, self.initial, self.loop.rate_hz
+        wheels = act.wheels
+        count = wheels.count if wheels is not None else 0
+        try:
+            init.wheel_speed(count)  # the count's one check, named with the sections here
+        except ParameterError:
+            raise _refuse("initial", "wheel_speed_rpm", str(list(init.wheel_speed_rpm)),
+                          f"need {count} values, one per [actuators] wheel"
+                          + ("" if count else " (there are none: type = 'torque')")) from None
+        if init.wheel_speed_rpm is not None and max(map(abs, init.wheel_speed_rpm)) > act.max_speed_rpm:
+            raise _refuse("initial", "wheel_speed_rpm", str(list(init.wheel_speed_rpm)),
+                          f"beyond the [actuators] max_speed_rpm ({act.max_speed_rpm:g} rpm)")
+        if wheels is not None and sim.method != "nonlinear":
+            raise _refuse("actuators", "type", repr(act.type), "reaction wheels need [simulation] method = "
+                          "'nonlinear' (the linear model has no wheel states)")
+        if act.array_drive_rate_deg_s and sim.method != "nonlinear":
+            raise _refuse("actuators", "array_drive_rate_deg_s", f"{act.array_drive_rate_deg_s:g}",
+                          "turning arrays need [simulation] method = 'nonlinear' (the linear model's coupling "
+                          "is frozen at one drive angle)")
+        if act.array_drive_rate_deg_s and wheels is not None:
+            raise _refuse("actuators", "array_drive_rate_deg_s", f"{act.array_drive_rate_deg_s:g}",
+                          "turning arrays fly with the ideal torque actuator (type = 'torque') only")
+        modal = self.sensors.tip_accelerometers or self.sensors.strain_gauges
+        if self.estimator.type != "mekf" and not modal and self.sensors != Sensors():
+            raise _refuse("sensors", "sensors", repr(self.sensors), "has no effect: only an MEKF reads the star "
+                          "tracker and the gyro, and there are no tip accelerometers or strain gauges: [estimator] "
+                          "type = 'truth' would ignore it; set [estimator] type = 'mekf' (or leave [sensors] out)")
+        if self.estimator.type == "mekf":
+            self._check_star_tracker()
+        f = self.disturbances.sinusoid_frequency_hz
+        if f > rate / 2:
+            raise _refuse("disturbances", "sinusoid_frequency_hz", f"{f:g}", f"above half the [controller] rate_hz "
+                          f"({rate:g} Hz); the torque is held over each control interval, so it would alias to "
+                          "another frequency")
+
+    def _check_star_tracker(self) -> None:
+        """The star tracker against the loop: its rate a divisor of the controller rate (it reports every
+        whole number of control intervals), and a first attitude that arrives within the run (when its
+        length is given)."""
+        from ..hardware.sensors import star_tracker_period
+
+        sensors, rate = self.sensors, self.loop.rate_hz
+        shown = f"{sensors.star_tracker_rate_hz:g}"
+        try:
+            steps = star_tracker_period(sensors.star_tracker_rate_hz, rate)
+        except ParameterError as exc:
+            raise _refuse("sensors", "star_tracker_rate_hz", shown,
+                          exc.reason.replace("the controller rate", "the [controller] rate_hz")) from None
+        t_final, dt = self.simulation.t_final, 1.0 / rate
+        delay = int(round(sensors.star_tracker_delay_s / dt))
+        first = max(steps, -(-delay // steps) * steps) * dt  # the first attitude the filter folds in, s
+        if t_final is not None and first >= t_final:
+            raise _refuse("sensors", "star_tracker_rate_hz", shown, f"its first attitude (delay "
+                          f"{sensors.star_tracker_delay_s:g} s) arrives at t = {first:g} s, not before the run ends "
+                          f"(t_final = {t_final:g} s): the MEKF would fly on the gyro alone")
+
+
+_SECTIONS = {"simulation": SimulationOptions, "loop": ControlLoop, "initial": InitialState, "actuators": Actuators,
+             "sensors": Sensors, "estimator": Estimator, "disturbances": Disturbances}
+
+
+def _check_types(model, controller, reference, options, design_model, progress) -> None:
     """``simulate``'s arguments by type, at the boundary (a ParameterError naming the argument)."""
     require("model", model, ReducedModel)
     if not (callable(controller) and callable(getattr(controller, "reset", None))):
         raise ParameterError("controller", controller, "must be a controller: reset(context) and "
                              "__call__(t, measurement, reference) (see flexsat.model.interface.Controller)")
-    require("maneuver", maneuver, Slew, optional=True)
-    require("initial", initial, InitialState, optional=True)
+    require("reference", reference, Slew, optional=True)
+    require("options", options, RunOptions, optional=True)
     require("design_model", design_model, ReducedModel, optional=True)
-    for name, value, kind in (("actuators", actuators, Actuators), ("sensors", sensors, Sensors),
-                              ("estimator", estimator, Estimator), ("disturbances", disturbances, Disturbances)):
-        require(name, value, kind, optional=True)
     if progress is not None and not callable(progress):
         raise ParameterError("progress", progress, "must be a callable progress(done, total) or None")
 
@@ -148,25 +284,11 @@ def _check_types(model, controller, maneuver, initial, progress, design_model, a
 def simulate(
     model: ReducedModel,
     controller: Controller,
-    maneuver: Slew | None,
-    t_final: float,
-    rate_hz: float = 10.0,
-    torque_limit: float | tuple[float, float, float] = 1.0,
-    method: str = "nonlinear",
-    initial: InitialState | None = None,
-    integrator: str = "exp-rk4",
-    rtol: float = 1e-9,
-    atol: float = 1e-12,
-    disturbance_torque: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    progress: Callable[[int, int], None] | None = None,
-    design_model: ReducedModel | None = None,
-    compile: str = "auto",
+    reference: Slew | None = None,
+    options: RunOptions | None = None,
     *,
-    delay_steps: int = 0,
-    actuators: Actuators | None = None,
-    sensors: Sensors | None = None,
-    estimator: Estimator | None = None,
-    disturbances: Disturbances | None = None,
+    design_model: ReducedModel | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> SimulationResult:
     """Run a closed-loop (or open-loop) slew.
 
@@ -176,70 +298,46 @@ def simulate(
         The plant's reduced model (and what the controller designs on).
     controller : Controller
         Called once per interval, see :mod:`flexsat.model.interface`.
-    maneuver : Slew or None
-        Reference passed to the controller; the metrics use its final attitude. None: hold the
-        initial attitude as the reference and report no pointing metrics (an open-loop profile).
-    t_final : float
-        Run length, s.
-    rate_hz : float
-        Controller rate, Hz; the input is held between calls.
-    torque_limit : float or tuple of float
-        Per-axis saturation, N m (finite; a large value for none).
-    method : str
-        A name of :data:`flexsat.sim.plants.PLANTS`: "nonlinear" or "linear".
-    initial : InitialState, optional
-        Initial attitude, rates, modal state and wheel speeds (default: rest at the identity).
-    integrator : str
-        The nonlinear plant's integrator: "exp-rk4" (compiled stepper) or a ``solve_ivp`` method.
-    rtol, atol : float
-        ``solve_ivp`` tolerances of the nonlinear plant.
-    disturbance_torque : tuple of float
-        Constant external torque on the hub, body axes, N m, added to ``disturbances.torque``.
-    progress : callable, optional
-        ``progress(done, total)`` after each interval.
+    reference : Slew or None
+        The maneuver passed to the controller; the metrics use its final attitude. None: hold the
+        initial attitude as the reference and report no pointing metrics (an open-loop profile; then
+        ``options.simulation.t_final`` must be given).
+    options : RunOptions, optional
+        The run's sections (the scenario's ``[simulation]``, ``[controller]`` loop keys, ``[initial]``,
+        ``[actuators]``, ``[sensors]``, ``[estimator]``, ``[disturbances]``); default: every section at
+        its default. The run length is ``options.simulation.t_final``, or the reference's duration + 60 s.
     design_model : ReducedModel, optional
         The model the controller designs on, when it is not the plant's (parameter error,
         truncation spillover). The controller then sees the plant's first N_design modal
         coordinates (zero beyond the plant's) as its own.
-    compile : str
-        "auto", "always" or "never": whether exp-rk4's stepper is compiled.
-    delay_steps : int
-        Control intervals between a command and its application.
-    actuators : Actuators, optional
-        "torque" (default: the command acts on the hub) or reaction wheels
-        (:mod:`flexsat.hardware.actuators`; nonlinear plant only).
-    sensors : Sensors, optional
-        Star tracker and gyro errors (:mod:`flexsat.hardware.sensors`), used by an MEKF estimator.
-    estimator : Estimator, optional
-        "truth" (default) or "mekf" (:mod:`flexsat.hardware.estimator`): what the controller's attitude and
-        body rate come from.
-    disturbances : Disturbances, optional
-        External torques (:mod:`flexsat.hardware.disturbances`), unseen by the controller.
+    progress : callable, optional
+        ``progress(done, total)`` after each interval.
 
     Returns
     -------
     SimulationResult
     """
-    _check_types(model, controller, maneuver, initial, progress, design_model, actuators, sensors, estimator,
-                 disturbances)
-    loop = ControlLoop(rate_hz, torque_limit, delay_steps)
-    opts = SimulationOptions(t_final, method, integrator, rtol, atol, (0.0, 0.0, 0.0), compile)
-    hw = Hardware.build(model, opts, loop, actuators, sensors, estimator, disturbances, disturbance_torque)
+    _check_types(model, controller, reference, options, design_model, progress)
+    options = options if options is not None else RunOptions()
+    t_final = run_length(options.simulation, reference)
+    if options.simulation.t_final is None:  # the star tracker's first fix is checked against the run's length
+        options = dataclasses.replace(options, simulation=dataclasses.replace(options.simulation, t_final=t_final))
+    opts, loop, initial, sensors = options.simulation, options.loop, options.initial, options.sensors
+    initial.state(model.n_modes)  # the modal state against the kept modes, before any design
+    hw = Hardware.build(model, opts, loop, options.actuators, sensors, options.estimator, options.disturbances)
     dt = loop.dt
-    steps = int(round(opts.t_final / dt))
+    steps = int(round(t_final / dt))
     if steps < 1:
-        raise ValueError(f"t_final = {opts.t_final!r}: shorter than one control interval ({dt:g} s)")
+        raise ValueError(f"t_final = {t_final!r}: shorter than one control interval ({dt:g} s)")
     _check_cost(model, opts, dt, steps)
     limit = np.array(loop.torque_limit)
-    initial = initial or InitialState()
-    reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=opts.t_final)
+    maneuver = reference
+    reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=t_final)
     design = design_model if design_model is not None else model
-    points = sensors.accelerometer_points if sensors is not None else ()
     controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference,
-                                    delay_steps=loop.delay_steps, accelerometers=points,
-                                    accelerometer_noise=sensors.accelerometer_noise if sensors else 1e-4,
-                                    strain_gauges=sensors.strain_points if sensors else (),
-                                    strain_noise=sensors.strain_noise if sensors else 1e-7))
+                                    delay_steps=loop.delay_steps, accelerometers=sensors.accelerometer_points,
+                                    accelerometer_noise=sensors.accelerometer_noise,
+                                    strain_gauges=sensors.strain_points, strain_noise=sensors.strain_noise))
     t = np.arange(steps + 1) * dt
     refs = reference.references(t)
     view = controller_view(controller, design, model)
