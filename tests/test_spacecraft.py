@@ -5,6 +5,7 @@ import math
 import pytest
 
 from flexsat import Honeycomb, Spacecraft
+from flexsat.structure.spacecraft import PARAMETERS
 
 
 def test_eq3_eq4_equivalent_plate_of_table2():
@@ -58,3 +59,42 @@ def test_core_taller_than_panel_is_an_error():
 def test_parameters_round_trip():
     sc = Spacecraft.table2().replace(panel_length=4.0, hub_inertia=[50.0, 60.0, 70.0])
     assert Spacecraft.from_parameters(sc.parameters()) == sc
+
+
+def test_one_declaration_bounds_python_the_scenario_file_and_the_command_line():
+    """Each [spacecraft] bound is the field's declaration (params.param): Spacecraft.replace, a scenario's
+    [spacecraft] table and the command line's typed option refuse the same value with the same text."""
+    import argparse
+
+    from flexsat.app.scenario import ScenarioError, scenario_from_dict
+    from flexsat.cli.main import build_parser
+    from flexsat.common.params import LIMITS
+
+    options = {a.dest: a for a in build_parser()._subparsers._group_actions[0].choices["modes"]._actions}
+    cli = {"panel_length": "length", "panel_width": "width", "hub_mass": "hub_mass", "hub_inertia": "hub_inertia",
+           "panel_length_left": "length_left", "panel_width_left": "width_left"}
+    for key, dest in cli.items():
+        unit = PARAMETERS[key][2]
+        too_big = 10.0 * LIMITS["unit_ranges"][unit][1]
+        with pytest.raises(ValueError) as python:
+            Spacecraft.table2().replace(**{key: too_big})
+        assert str(python.value).startswith(f"{key} = {too_big!r}: must be in [")
+        with pytest.raises(ScenarioError) as toml:
+            scenario_from_dict({"spacecraft": {key: too_big}})
+        assert str(toml.value).endswith(f"[spacecraft] {python.value}")
+        with pytest.raises(argparse.ArgumentTypeError) as command_line:
+            options[dest].type(repr(too_big))
+        assert str(command_line.value) == str(python.value)
+
+
+def test_flat_keys_are_derived_from_the_declarations():
+    """spacecraft.PARAMETERS is the components' declared keys, in the order summary.json lists them."""
+    assert list(PARAMETERS) == [
+        "panel_length", "panel_width", "hub_half_side", "hub_mass", "hub_inertia", "hub_products_of_inertia",
+        "core_height", "face_thickness", "cell_size", "wall_thickness", "youngs_modulus", "density", "poisson_ratio",
+        "shear_modulus", "panel_length_left", "panel_width_left", "panels", "drive_angle_deg", "drive_angle_left_deg"]
+    assert Spacecraft.table2().replace(hub_inertia=120).hub.inertia == (120.0, 120.0, 120.0)
+    with pytest.raises(ValueError, match=r"^drive_angle_left_deg = 400: must be in \[-360, 360\]"):
+        Spacecraft.table2().replace(drive_angle_left_deg=400)
+    with pytest.raises(ValueError, match=r"^poisson_ratio = 0.5: must be in the open interval \(-1, 0.5\)"):
+        Spacecraft.table2().replace(poisson_ratio=0.5)

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..structure.modes import MAX_TERMS
-from ..structure.spacecraft import Spacecraft
+from ..common.params import arg_type
+from ..model.reduced import ModelSpec
+from ..structure.spacecraft import Hub, Panel, Spacecraft
 
 __all__ = ["main"]
 
@@ -110,14 +111,6 @@ def rrd_path(text: str) -> str:
     return text
 
 
-def _inertia(text: str) -> list[float]:
-    parts = text.split(",")
-    if len(parts) not in (1, 3):
-        raise argparse.ArgumentTypeError(f"hub-inertia={text!r}: give J or Jx,Jy,Jz in kg m^2")
-    parse = _positive_float("hub-inertia")
-    return [parse(p) for p in parts] * (3 if len(parts) == 1 else 1)
-
-
 def _int_list(name: str) -> Callable[[str], list[int]]:
     def parse(text: str) -> list[int]:
         out: list[int] = []
@@ -137,25 +130,27 @@ def _int_list(name: str) -> Callable[[str], list[int]]:
 
 
 def _add_spacecraft_options(p: argparse.ArgumentParser) -> None:
+    # each type is the declaration's own check (flexsat.common.params.arg_type): the bounds of the Python API
     g = p.add_argument_group("spacecraft (defaults: Table 2)")
-    g.add_argument("--length", type=_positive_float("length"), help="panel length L, m (8)")
-    g.add_argument("--width", type=_positive_float("width"), help="panel width 2b, m (2)")
-    g.add_argument("--hub-mass", type=_positive_float("hub-mass"), help="hub mass m_R, kg (150)")
-    g.add_argument("--hub-inertia", type=_inertia, metavar="J|Jx,Jy,Jz",
+    g.add_argument("--length", type=arg_type(Panel, "length"), help="panel length L, m (8)")
+    g.add_argument("--width", type=arg_type(Panel, "width"), help="panel width 2b, m (2)")
+    g.add_argument("--hub-mass", type=arg_type(Hub, "mass"), help="hub mass m_R, kg (150)")
+    g.add_argument("--hub-inertia", type=arg_type(Hub, "inertia"), metavar="J|Jx,Jy,Jz",
                    help="hub principal inertia, kg m^2 (100)")
-    g.add_argument("--length-left", type=_positive_float("length-left"),
+    g.add_argument("--length-left", type=arg_type(Panel, "length", "panel_length_left"),
                    help="left panel length, m (default: --length)")
-    g.add_argument("--width-left", type=_positive_float("width-left"), help="left panel width, m (default: --width)")
+    g.add_argument("--width-left", type=arg_type(Panel, "width", "panel_width_left"),
+                   help="left panel width, m (default: --width)")
     g.add_argument("--single-wing", action="store_true", help="the right panel only (no left panel)")
-    g.add_argument("--drive-angle", type=_finite_float("drive-angle"), metavar="BETA",
+    g.add_argument("--drive-angle", type=arg_type(Spacecraft, "drive_angle_deg"), metavar="BETA",
                    help="solar-array drive angle of both panels about x, deg (0)")
-    g.add_argument("--drive-angle-left", type=_finite_float("drive-angle-left"), metavar="BETA",
+    g.add_argument("--drive-angle-left", type=arg_type(Spacecraft, "drive_angle_left_deg"), metavar="BETA",
                    help="the left panel's drive angle, deg (default: --drive-angle)")
 
 
 def _add_truncation_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--mt", type=_int_range("mt", 1, MAX_TERMS), default=11, help="length polynomials m_t (11)")
-    p.add_argument("--nt", type=_int_range("nt", 1, MAX_TERMS), default=7, help="width polynomials n_t (7)")
+    p.add_argument("--mt", type=arg_type(ModelSpec, "mt"), default=11, help="length polynomials m_t (11)")
+    p.add_argument("--nt", type=arg_type(ModelSpec, "nt"), default=7, help="width polynomials n_t (7)")
 
 
 def spacecraft_from_args(args: argparse.Namespace) -> Spacecraft:
@@ -403,7 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=_int_range("count", 1, 100), default=8, help="curves (8)")
     p.add_argument("--out", default="sweep-out", help="folder for sweep.json and sweep.png")
     p.add_argument("--json", action="store_true", help="also print the JSON")
-    p.add_argument("--design-at", type=_finite_float("design-at"), metavar="BETA",
+    p.add_argument("--design-at", type=arg_type(Spacecraft, "drive_angle_deg", "design_at"), metavar="BETA",
                    help="drive-angle sweep: also check the closed loop of a controller designed at this angle, deg, "
                         "at every swept angle")
     p.add_argument("--scenario", metavar="FILE.toml",
@@ -419,8 +414,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="m_t grid (3..13)")
     p.add_argument("--nt-values", type=_int_list("nt-values"), default=list(range(3, 14)),
                    help="n_t grid (3..13)")
-    p.add_argument("--ref-mt", type=_int_range("ref-mt", 1, MAX_TERMS), default=13, help="reference m_t (13)")
-    p.add_argument("--ref-nt", type=_int_range("ref-nt", 1, MAX_TERMS), default=13, help="reference n_t (13)")
+    p.add_argument("--ref-mt", type=arg_type(ModelSpec, "mt", "ref_mt"), default=13, help="reference m_t (13)")
+    p.add_argument("--ref-nt", type=arg_type(ModelSpec, "nt", "ref_nt"), default=13, help="reference n_t (13)")
     p.add_argument("--out", default="convergence-out", help="folder for convergence.json/.png")
     p.set_defaults(func=_cmd_convergence)
 

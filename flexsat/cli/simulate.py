@@ -8,7 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..common.params import arg_type
+from ..model.reduced import ModelSpec
 from ..sim.plants import PLANTS
+from ..sim.simulator import SimulationOptions
 
 __all__: list[str] = []
 
@@ -441,8 +444,9 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p = sub.add_parser("statespace", help="export the reduced model's A, B, C, D with signal names")
     add_spacecraft_options(p)
     add_truncation_options(p)
-    p.add_argument("--modes", type=int, default=None, help="global modes kept (12 unless --inertia-fraction)")
-    p.add_argument("--inertia-fraction", type=float, default=None,
+    p.add_argument("--modes", type=arg_type(ModelSpec, "modes"), default=None,
+                   help="global modes kept (12 unless --inertia-fraction)")
+    p.add_argument("--inertia-fraction", type=arg_type(ModelSpec, "inertia_fraction"), default=None,
                    help="keep modes until this share of the panels' x/y inertia is captured (e.g. 0.95)")
     p.add_argument("--damping", default="0.005", help="modal damping ratio: one value or one per mode, comma-separated")
     p.add_argument("--no-translation", action="store_true",
@@ -461,7 +465,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p = sub.add_parser("simulate", help="run a slew scenario (default: Table 2 spacecraft, 30 deg about y)")
     p.add_argument("scenario", nargs="?", help="scenario TOML file or shipped scenario name (default: built-in)")
     p.add_argument("--out", default="simulate-out", help="folder for summary.json and timeseries.npz")
-    p.add_argument("--t-final", type=positive_float("t-final"), help="override [simulation] t_final, s")
+    p.add_argument("--t-final", type=arg_type(SimulationOptions, "t_final"), help="override [simulation] t_final, s")
     p.add_argument("--method", choices=list(PLANTS), help="override [simulation] method")
     p.add_argument("--rerun", metavar="FILE.rrd", type=rrd_path, help="also write a rerun recording")
     p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls))
@@ -475,7 +479,8 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
     p.add_argument("scenarios", nargs="+", help="scenario TOML files or shipped scenario names")
     p.add_argument("--out", default="compare-out", help="folder for comparison.json and the PNG plots")
-    p.add_argument("--t-final", type=positive_float("t-final"), help="override every [simulation] t_final, s")
+    p.add_argument("--t-final", type=arg_type(SimulationOptions, "t_final"),
+                   help="override every [simulation] t_final, s")
     p.add_argument("--method", choices=list(PLANTS), help="override every [simulation] method")
     p.set_defaults(func=lambda a: _cmd_compare(a, progress_cls, usage_error))
 

@@ -36,7 +36,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ParameterError", "param", "validate", "from_table", "describe", "positive", "non_negative", "int_range",
-           "LIMITS", "check_truncation", "max_aspect_ratio", "check_aspect_ratio", "between", "magnitude", "require"]
+           "LIMITS", "check_truncation", "max_aspect_ratio", "check_aspect_ratio", "between", "magnitude", "require",
+           "unit_range", "open_interval", "check_field", "arg_type"]
 
 Check = Callable[[Any], "str | None"]
 
@@ -67,7 +68,7 @@ def _show(value: Any) -> str:
 
 
 def param(default: Any, unit: str, doc: str, check: Check | None = None,
-          choices: Any = None) -> Any:
+          choices: Any = None, key: str | None = None) -> Any:
     """A dataclass field declaring one parameter (once: its default, unit, doc and range).
 
     Parameters
@@ -82,8 +83,13 @@ def param(default: Any, unit: str, doc: str, check: Check | None = None,
         ``check(value) -> str | None``: an error text for a bad (type-converted) value.
     choices : iterable of str, optional
         The allowed names (a mapping's keys, e.g. a name -> class table).
+    key : str, optional
+        The name a user writes, when it is not the field's (a flat spacecraft key such as
+        ``hub_mass`` for ``Hub.mass``); refusals name it.
     """
     meta = {"unit": unit, "doc": doc, "check": check, "choices": choices}
+    if key is not None:
+        meta["key"] = key
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -239,6 +245,33 @@ def between(lo: float, hi: float, open_lo: bool = False) -> Check:
     return check
 
 
+def unit_range(unit: str) -> Check:
+    """A check: every number within the range ``LIMITS["unit_ranges"]`` accepts for its unit.
+
+    Parameters
+    ----------
+    unit : str
+        "m", "kg", "kg m^2", "Pa" or "kg/m^3".
+    """
+    return between(*LIMITS["unit_ranges"][unit])
+
+
+def open_interval(lo: float, hi: float) -> Check:
+    """A check: lo < value < hi, both ends excluded (e.g. a Poisson ratio in (-1, 0.5)).
+
+    Parameters
+    ----------
+    lo, hi : float
+        The bounds, excluded.
+    """
+    text = f"must be in the open interval ({lo:g}, {hi:g})"
+
+    def check(value: Any) -> str | None:
+        return None if all(lo < v < hi for v in _flat(value)) else text
+
+    return check
+
+
 def magnitude(hi: float) -> Check:
     """A check: every component of a signed value (a torque, a rate) in [-hi, hi].
 
@@ -361,22 +394,125 @@ def validate(obj: Any) -> None:
     """
     hints = _hints(type(obj))
     for f in dataclasses.fields(obj):
-        if "unit" not in f.metadata:
-            continue
-        value = getattr(obj, f.name)
+        if "unit" in f.metadata:
+            object.__setattr__(obj, f.name, _checked(f, hints[f.name], getattr(obj, f.name)))
+
+
+def _checked(f: dataclasses.Field, hint: Any, value: Any, key: str | None = None) -> Any:
+    """``value`` converted to the field's type and checked against its choices and range."""
+    key = key or f.metadata.get("key", f.name)
+    try:
+        converted = _convert(value, hint)
+    except TypeError as exc:
+        raise ParameterError(key, value, f"expected {exc}", _doc(f)) from None
+    choices = f.metadata["choices"]
+    if choices is not None and converted is not None and converted not in tuple(choices):
+        raise ParameterError(key, value, f"must be one of {', '.join(map(str, choices))}", _doc(f))
+    check = f.metadata["check"]
+    if check is not None and converted is not None:
+        problem = check(converted)
+        if problem:
+            raise ParameterError(key, value, problem, _doc(f))
+    return converted
+
+
+def _field(cls: type, name: str) -> dataclasses.Field:
+    for f in dataclasses.fields(cls):
+        if f.name == name and "unit" in f.metadata:
+            return f
+    raise AssertionError(f"{cls.__name__} declares no parameter {name!r}")  # pragma: no cover - a schema error
+
+
+def check_field(cls: type, name: str, value: Any, key: str | None = None) -> Any:
+    """One value checked against a declared field of a parameter set, without building the set.
+
+    Parameters
+    ----------
+    cls : type
+        A frozen dataclass declared with :func:`param` fields.
+    name : str
+        The field.
+    value : object
+    key : str, optional
+        The name to refuse it under (default: the field's ``key``, else its name).
+
+    Returns
+    -------
+    The value converted to the field's type.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`validate` would for that field.
+    """
+    return _checked(_field(cls, name), _hints(cls)[name], value, key)
+
+
+def field_key(f: dataclasses.Field) -> str:
+    """The name a user writes for a declared field (its ``key``, else its name).
+
+    Parameters
+    ----------
+    f : dataclasses.Field
+    """
+    return f.metadata.get("key", f.name)
+
+
+def arg_type(cls: type, name: str, key: str | None = None) -> Callable[[str], Any]:
+    """An argparse ``type=`` for a declared field: the text parsed to the field's type (a comma list
+    for a tuple) and checked by the field's own declaration, so a command-line bound cannot differ
+    from the Python and the scenario-file bound.
+
+    Parameters
+    ----------
+    cls : type
+        A frozen dataclass declared with :func:`param` fields.
+    name : str
+        The field.
+    key : str, optional
+        The name to refuse it under (default: the field's ``key``, else its name).
+
+    >>> from flexsat.structure.spacecraft import Panel
+    >>> arg_type(Panel, "length")("4")
+    4.0
+    >>> arg_type(Panel, "length")("-4")
+    Traceback (most recent call last):
+    ...
+    argparse.ArgumentTypeError: panel_length = -4.0: must be in [1e-06, 100000] (panel length L, m)
+    """
+    import argparse
+
+    hint = _hints(cls)[name]
+
+    def parse(text: str) -> Any:
         try:
-            converted = _convert(value, hints[f.name])
-        except TypeError as exc:
-            raise ParameterError(f.name, value, f"expected {exc}", _doc(f)) from None
-        choices = f.metadata["choices"]
-        if choices is not None and converted is not None and converted not in tuple(choices):
-            raise ParameterError(f.name, value, f"must be one of {', '.join(map(str, choices))}", _doc(f))
-        check = f.metadata["check"]
-        if check is not None and converted is not None:
-            problem = check(converted)
-            if problem:
-                raise ParameterError(f.name, value, problem, _doc(f))
-        object.__setattr__(obj, f.name, converted)
+            return check_field(cls, name, _parse_text(text, hint), key)
+        except ParameterError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parse.__name__ = name  # argparse names the type in its own messages
+    return parse
+
+
+def _parse_text(text: str, hint: Any) -> Any:
+    """Command-line text as the numbers a field of type ``hint`` takes (the text itself when it is none)."""
+    def number(part: str) -> Any:
+        part = part.strip()
+        try:
+            return int(part)
+        except ValueError:
+            pass
+        try:
+            return float(part)
+        except ValueError:
+            return part
+
+    kinds = set(typing.get_args(hint)) | {hint}
+    if str in kinds:
+        return text
+    if "," in text or not ({float, int} & kinds):
+        return [number(p) for p in text.split(",")]
+    return number(text)
 
 
 def _doc(f: dataclasses.Field) -> str:

@@ -27,12 +27,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..common.params import LIMITS, ParameterError
+from ..common.params import (
+    LIMITS,
+    ParameterError,
+    between,
+    check_field,
+    field_key,
+    magnitude,
+    open_interval,
+    param,
+    require,
+    unit_range,
+    validate,
+)
 
 __all__ = ["Hub", "Honeycomb", "Panel", "EquivalentPlate", "Spacecraft", "drive_rotation"]
 
 #: The drive angles accepted, deg: one turn either way (a sun-tracking array's angle modulo 360).
 DRIVE_ANGLE_RANGE = (-360.0, 360.0)
+#: The largest product of inertia accepted, kg m^2 (the moments' own bound).
+MAX_PRODUCT = LIMITS["unit_ranges"]["kg m^2"][1]
 
 
 def drive_rotation(beta: float) -> np.ndarray:
@@ -48,31 +62,6 @@ def drive_rotation(beta: float) -> np.ndarray:
     """
     c, s = math.cos(beta), math.sin(beta)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _drive_angle(name: str, value: object) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(value):
-        raise ParameterError(name, value, "must be a finite number of degrees")
-    lo, hi = DRIVE_ANGLE_RANGE
-    if not lo <= value <= hi:
-        raise ParameterError(name, value, f"must be in [{lo:g}, {hi:g}] deg")
-    return float(value)
-
-
-#: The range each kind of parameter is accepted in (:data:`flexsat.common.params.LIMITS`).
-BOUNDS = LIMITS["unit_ranges"]
-
-
-def _positive(name: str, value: float, unit: str) -> None:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(value):
-        raise ParameterError(name, value, f"must be a finite number in {unit}")
-    if value <= 0:
-        raise ParameterError(name, value, f"must be > 0 {unit}")
-    lo, hi = BOUNDS[unit]
-    if not lo <= value <= hi:
-        raise ParameterError(name, value, f"must be in [{lo:g}, {hi:g}] {unit}")
 
 
 @dataclass(frozen=True)
@@ -92,25 +81,26 @@ class Hub:
         axes (J_xy = -int x y dm), kg m^2; zero (the default) when the body axes are principal.
     """
 
-    half_side: float = 1.0
-    mass: float = 150.0
-    inertia: tuple[float, float, float] = (100.0, 100.0, 100.0)
-    products: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    half_side: float = param(1.0, "m", "hub half side r0", unit_range("m"), key="hub_half_side")
+    mass: float = param(150.0, "kg", "hub mass m_R", unit_range("kg"), key="hub_mass")
+    inertia: float | tuple[float, float, float] = param((100.0, 100.0, 100.0), "kg m^2", "hub principal moments "
+                                                        "[Jx, Jy, Jz] (one number: all three)", unit_range("kg m^2"),
+                                                        key="hub_inertia")
+    products: tuple[float, float, float] = param((0.0, 0.0, 0.0), "kg m^2", "hub products of inertia [Jxy, Jxz, Jyz] "
+                                                 "(tensor elements)", magnitude(MAX_PRODUCT),
+                                                 key="hub_products_of_inertia")
 
     def __post_init__(self) -> None:
-        _positive("hub_half_side", self.half_side, "m")
-        _positive("hub_mass", self.mass, "kg")
-        object.__setattr__(self, "inertia", _inertia_triple(self.inertia))
-        for axis, j in zip("xyz", self.inertia, strict=True):
-            _positive(f"hub_inertia J{axis}", j, "kg m^2")
+        validate(self)
+        if isinstance(self.inertia, float):
+            object.__setattr__(self, "inertia", (self.inertia,) * 3)
         jx, jy, jz = self.inertia
         if jx > jy + jz or jy > jx + jz or jz > jx + jy:
             raise ValueError(
                 f"hub_inertia={self.inertia!r}: principal moments must satisfy the triangle "
                 "inequality (each <= sum of the other two) for a physical body"
             )
-        products = _triple("hub_products_of_inertia", self.products)
-        object.__setattr__(self, "products", products)
+        products = self.products
         if any(products):
             moments = np.linalg.eigvalsh(self.tensor)
             if moments[0] <= 0 or moments[2] > moments[0] + moments[1] * (1 + 1e-12):
@@ -138,12 +128,11 @@ class Panel:
         2b, m.
     """
 
-    length: float = 8.0
-    width: float = 2.0
+    length: float = param(8.0, "m", "panel length L", unit_range("m"), key="panel_length")
+    width: float = param(2.0, "m", "panel width 2b", unit_range("m"), key="panel_width")
 
     def __post_init__(self) -> None:
-        _positive("panel_length", self.length, "m")
-        _positive("panel_width", self.width, "m")
+        validate(self)
 
     @property
     def half_width(self) -> float:
@@ -230,32 +219,23 @@ class Honeycomb:
         G0 (= G_f), Pa; None means the isotropic value E0 / (2 (1 + mu)).
     """
 
-    core_height: float = 0.0197
-    face_thickness: float = 0.15e-3
-    cell_size: float = 6.35e-3
-    wall_thickness: float = 0.0254e-3
-    youngs_modulus: float = 6.89e10
-    density: float = 2.8e3
-    poisson_ratio: float = 0.33
-    shear_modulus: float | None = None
+    core_height: float = param(0.0197, "m", "honeycomb core height 2h_c", unit_range("m"))
+    face_thickness: float = param(0.15e-3, "m", "face sheet thickness h_f", unit_range("m"))
+    cell_size: float = param(6.35e-3, "m", "honeycomb cell size l_c", unit_range("m"))
+    wall_thickness: float = param(0.0254e-3, "m", "cell wall thickness delta_c (< 3/8 of cell_size)", unit_range("m"))
+    youngs_modulus: float = param(6.89e10, "Pa", "face sheet Young's modulus E0", unit_range("Pa"))
+    density: float = param(2.8e3, "kg/m^3", "face sheet density rho0", unit_range("kg/m^3"))
+    poisson_ratio: float = param(0.33, "-", "Poisson ratio mu", open_interval(-1.0, 0.5))
+    shear_modulus: float | None = param(None, "Pa", "face sheet shear modulus G0 (default: E0 / (2 (1 + mu)))",
+                                        unit_range("Pa"))
 
     def __post_init__(self) -> None:
-        _positive("core_height", self.core_height, "m")
-        _positive("face_thickness", self.face_thickness, "m")
-        _positive("cell_size", self.cell_size, "m")
-        _positive("wall_thickness", self.wall_thickness, "m")
-        _positive("youngs_modulus", self.youngs_modulus, "Pa")
-        _positive("density", self.density, "kg/m^3")
-        mu = self.poisson_ratio
-        if isinstance(mu, bool) or not isinstance(mu, (int, float, np.number)) or not (-1.0 < mu < 0.5):
-            raise ParameterError("poisson_ratio", mu, "must be in the open interval (-1, 0.5)")
+        validate(self)
         if self.wall_thickness >= 3.0 * self.cell_size / 8.0:
             raise ValueError(
                 f"wall_thickness={self.wall_thickness!r}: must be < 3/8 of cell_size "
                 f"({3 * self.cell_size / 8:g} m), or the core would be denser than solid (Eq. 3)"
             )
-        if self.shear_modulus is not None:
-            _positive("shear_modulus", self.shear_modulus, "Pa")
 
     @classmethod
     def from_total_height(cls, total_height: float, core_height: float, **material: float) -> Honeycomb:
@@ -270,8 +250,8 @@ class Honeycomb:
         **material
             Other Honeycomb fields (E0, rho0, ...).
         """
-        _positive("panel_height", total_height, "m")
-        _positive("core_height", core_height, "m")
+        total_height = check_field(cls, "core_height", total_height, key="panel_height")
+        core_height = check_field(cls, "core_height", core_height)
         if core_height >= total_height:
             raise ValueError(
                 f"core_height={core_height!r}: must be < panel_height={total_height!r} m "
@@ -310,28 +290,6 @@ class Honeycomb:
         )
 
 
-#: Flat parameter names (as used by the CLI and scenario files) -> (component, field, unit).
-PARAMETERS: dict[str, tuple[str, str, str]] = {
-    "panel_length": ("panel", "length", "m"),
-    "panel_width": ("panel", "width", "m"),
-    "hub_half_side": ("hub", "half_side", "m"),
-    "hub_mass": ("hub", "mass", "kg"),
-    "hub_inertia": ("hub", "inertia", "kg m^2, [Jx, Jy, Jz]"),
-    "hub_products_of_inertia": ("hub", "products", "kg m^2, [Jxy, Jxz, Jyz] (tensor elements)"),
-    "core_height": ("honeycomb", "core_height", "m"),
-    "face_thickness": ("honeycomb", "face_thickness", "m"),
-    "cell_size": ("honeycomb", "cell_size", "m"),
-    "wall_thickness": ("honeycomb", "wall_thickness", "m"),
-    "youngs_modulus": ("honeycomb", "youngs_modulus", "Pa"),
-    "density": ("honeycomb", "density", "kg/m^3"),
-    "poisson_ratio": ("honeycomb", "poisson_ratio", "-"),
-    "shear_modulus": ("honeycomb", "shear_modulus", "Pa"),
-    "panel_length_left": ("panel_left", "length", "m (default: panel_length)"),
-    "panel_width_left": ("panel_left", "width", "m (default: panel_width)"),
-    "panels": ("layout", "panels", '"both" or "right" (a single wing)'),
-    "drive_angle_deg": ("drive", "drive_angle_deg", "deg, solar-array drive angle beta of both panels (0)"),
-    "drive_angle_left_deg": ("drive", "drive_angle_left_deg", "deg, the left panel's beta (default: drive_angle_deg)"),
-}
 #: ``panels`` values: both wings, or the right one alone.
 LAYOUTS = ("both", "right")
 
@@ -363,28 +321,26 @@ class Spacecraft:
     panel: Panel = dataclasses.field(default_factory=Panel)
     honeycomb: Honeycomb = dataclasses.field(default_factory=Honeycomb)
     panel_left: Panel | None = None
-    panels: str = "both"
-    drive_angle_deg: float = 0.0
-    drive_angle_left_deg: float | None = None
+    panels: str = param("both", "", "the panels present: both, or right (a single wing)", choices=LAYOUTS)
+    drive_angle_deg: float = param(0.0, "deg", "solar-array drive angle beta of both panels",
+                                   between(*DRIVE_ANGLE_RANGE))
+    drive_angle_left_deg: float | None = param(None, "deg", "the left panel's drive angle beta (default: "
+                                               "drive_angle_deg)", between(*DRIVE_ANGLE_RANGE))
 
     def __post_init__(self) -> None:
         for name, kind in (("hub", Hub), ("panel", Panel), ("honeycomb", Honeycomb)):
-            if not isinstance(getattr(self, name), kind):
-                raise ParameterError(name, getattr(self, name), f"must be a {kind.__name__}")
-        if self.panel_left is not None and not isinstance(self.panel_left, Panel):
-            raise ParameterError("panel_left", self.panel_left, "must be a Panel")
-        if self.panels not in LAYOUTS:
-            raise ParameterError("panels", self.panels, "must be 'both' or 'right' (a single wing)")
+            require(name, getattr(self, name), kind)
+        require("panel_left", self.panel_left, Panel, optional=True)
+        validate(self)
         if self.panels == "right" and self.panel_left is not None:
             raise ParameterError("panel_length_left", self.panel_left.length,
                                  "there is no left panel with panels = 'right'")
-        object.__setattr__(self, "drive_angle_deg", _drive_angle("drive_angle_deg", self.drive_angle_deg))
         if self.drive_angle_left_deg is not None:
             if self.panels == "right":
                 raise ParameterError("drive_angle_left_deg", self.drive_angle_left_deg,
                                      "there is no left panel with panels = 'right'")
-            left = _drive_angle("drive_angle_left_deg", self.drive_angle_left_deg)
-            object.__setattr__(self, "drive_angle_left_deg", None if left == self.drive_angle_deg else left)
+            if self.drive_angle_left_deg == self.drive_angle_deg:
+                object.__setattr__(self, "drive_angle_left_deg", None)
 
     @classmethod
     def table2(cls) -> Spacecraft:
@@ -417,7 +373,7 @@ class Spacecraft:
             Flat parameters, e.g. ``panel_length=4.0`` (m).
         """
         parts: dict[str, dict[str, object]] = {"hub": {}, "panel": {}, "honeycomb": {}, "panel_left": {},
-                                               "layout": {}, "drive": {}}
+                                               "spacecraft": {}}
         for name, value in params.items():
             if name not in PARAMETERS:
                 close = difflib.get_close_matches(name, PARAMETERS, n=1)
@@ -426,29 +382,24 @@ class Spacecraft:
                     f"unknown spacecraft parameter {name!r}{hint} (allowed: {', '.join(PARAMETERS)})"
                 )
             component, attr, _ = PARAMETERS[name]
-            if name == "hub_inertia":
-                value = _inertia_triple(value)
             if value is None and component == "panel_left":
                 continue  # "same as the right panel"
-            if value is None and name == "drive_angle_left_deg":
-                parts["drive"][attr] = None  # "the same angle as the right panel"
-                continue
-            parts[component][attr] = value
+            parts[component][attr] = value  # drive_angle_left_deg = None: "the same angle as the right panel"
         panel = dataclasses.replace(self.panel, **parts["panel"])
         left = self.panel_left
         if parts["panel_left"]:
-            for attr, key in (("length", "panel_length_left"), ("width", "panel_width_left")):
-                if attr in parts["panel_left"]:
-                    _positive(key, parts["panel_left"][attr], "m")
-            left = dataclasses.replace(left if left is not None else panel, **parts["panel_left"])
-        layout = parts["layout"].get("panels", self.panels)
+            try:
+                left = dataclasses.replace(left if left is not None else panel, **parts["panel_left"])
+            except ParameterError as exc:  # the left panel's own keys
+                raise ParameterError(f"{exc.key}_left", exc.value, exc.reason, exc.doc) from None
+        layout = parts["spacecraft"].get("panels", self.panels)
         if layout == "right" and not parts["panel_left"]:
             left = None  # a single wing has no left panel (sizing one as well is refused below)
         if left == panel:
             left = None  # equal panels: the paper's symmetric spacecraft
-        beta = parts["drive"].get("drive_angle_deg", self.drive_angle_deg)
-        beta_left = parts["drive"].get("drive_angle_left_deg", self.drive_angle_left_deg)
-        if layout == "right" and "drive_angle_left_deg" not in parts["drive"]:
+        beta = parts["spacecraft"].get("drive_angle_deg", self.drive_angle_deg)
+        beta_left = parts["spacecraft"].get("drive_angle_left_deg", self.drive_angle_left_deg)
+        if layout == "right" and "drive_angle_left_deg" not in parts["spacecraft"]:
             beta_left = None
         return Spacecraft(
             hub=dataclasses.replace(self.hub, **parts["hub"]),
@@ -465,10 +416,7 @@ class Spacecraft:
         it is the right one's)."""
         out: dict[str, object] = {}
         for name, (component, attr, _) in PARAMETERS.items():
-            if component == "layout":
-                out[name] = self.panels
-                continue
-            if component == "drive":
+            if component == "spacecraft":
                 out[name] = getattr(self, attr)
                 continue
             if component == "panel_left":
@@ -577,27 +525,19 @@ class Spacecraft:
         return self.inertia_tensor - self.total_mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
 
 
-def _is_number(v: object) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+def _flat_parameters() -> dict[str, tuple[str, str, str]]:
+    """Flat key -> (component, field, unit), from the components' declarations (:func:`param` ``key``)."""
+    out: dict[str, tuple[str, str, str]] = {}
+    for component, cls in (("panel", Panel), ("hub", Hub), ("honeycomb", Honeycomb), ("panel_left", Panel),
+                           ("spacecraft", Spacecraft)):
+        for f in dataclasses.fields(cls):
+            if "unit" in f.metadata:
+                key = field_key(f) + ("_left" if component == "panel_left" else "")
+                out[key] = (component, f.name, f.metadata["unit"])
+    return out
 
 
-def _triple(name: str, value: object) -> tuple[float, float, float]:
-    try:
-        items = tuple(value)  # type: ignore[arg-type]
-    except TypeError:
-        items = ()
-    if len(items) != 3 or not all(_is_number(v) and np.isfinite(v) for v in items):
-        raise ParameterError(name, value, "must be three finite numbers, kg m^2")
-    return tuple(float(v) for v in items)  # type: ignore[return-value]
-
-
-def _inertia_triple(value: object) -> tuple[float, float, float]:
-    if _is_number(value):
-        return (float(value),) * 3
-    try:
-        items = tuple(value)  # type: ignore[arg-type]
-    except TypeError:
-        items = ()
-    if len(items) != 3 or not all(_is_number(v) for v in items):
-        raise ParameterError("hub_inertia", value, "must be one number or three [Jx, Jy, Jz], kg m^2")
-    return tuple(float(v) for v in items)  # type: ignore[return-value]
+#: Flat parameter names (as used by the CLI and scenario files) -> (component, field, unit), derived from
+#: the declarations of :class:`Panel` (and the left panel's, ``_left``), :class:`Hub`, :class:`Honeycomb`
+#: and :class:`Spacecraft`'s own ``panels`` and drive angles.
+PARAMETERS: dict[str, tuple[str, str, str]] = _flat_parameters()
