@@ -17,14 +17,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexsat.common.rotations import cross3, error_rotvec
+from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.equations import zoh_matrices
+from flexsat.model.feedforward import reference_torque
 from flexsat.model.interface import Measurement
 from flexsat.model.maneuver import ReferenceSample
 from flexsat.model.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
 
-__all__ = ["DesignModel", "design_model", "check_sampled_loop", "loop_summary", "check_delay", "delayed_loop_radius",
-           "StatePredictor"]
+__all__ = ["DesignModel", "design_model", "feedforward", "check_sampled_loop", "loop_summary", "check_delay",
+           "delayed_loop_radius", "StatePredictor"]
 
 
 @dataclass(frozen=True)
@@ -106,15 +107,15 @@ class DesignModel:
             x[3 : 3 + n] = -(ref.acceleration @ self.coupling) / self.modal_stiffness
         return x
 
-    def feedforward(self, ref: ReferenceSample) -> np.ndarray:
-        """Rigid feed-forward torque I alpha_ref + omega_ref x I omega_ref (Euler's equation of the
-        reference), N m.
+    def feedforward(self, ref: ReferenceSample, meas: Measurement) -> np.ndarray:
+        """The feed-forward torque of :func:`feedforward`, N m.
 
         Parameters
         ----------
         ref : ReferenceSample
+        meas : Measurement
         """
-        return self.inertia @ ref.acceleration + cross3(ref.rate, self.inertia @ ref.rate)
+        return feedforward(self.inertia, ref, meas)
 
     def error_state(self, meas: Measurement, ref: ReferenceSample) -> np.ndarray:
         """x_c - x_ref from a full measurement: attitude error as the rotation vector of
@@ -128,6 +129,21 @@ class DesignModel:
         x = np.concatenate([error_rotvec(ref.quaternion, meas.quaternion), meas.modal,
                             meas.body_rate, meas.modal_rate])
         return x - self.reference_state(ref)
+
+
+def feedforward(inertia: np.ndarray, ref: ReferenceSample, meas: Measurement) -> np.ndarray:
+    """The controllers' feed-forward torque T_ff = I alpha_ref + omega x (I omega + h_w), N m
+    (:func:`flexsat.model.feedforward.reference_torque`), with omega the measured body rate and h_w the
+    measured wheel momentum (the plant's rigid gyroscopic torque, cancelled).
+
+    Parameters
+    ----------
+    inertia : ndarray, shape (3, 3)
+        The spacecraft's inertia about its centre of mass, kg m^2.
+    ref : ReferenceSample
+    meas : Measurement
+    """
+    return reference_torque(inertia, ref.acceleration, meas.body_rate, meas.wheel_momentum)
 
 
 def design_model(model: ReducedModel, dt: float) -> DesignModel:
@@ -148,7 +164,7 @@ def design_model(model: ReducedModel, dt: float) -> DesignModel:
     tip[:, 3:nd] = model.tip_matrix
     strain = np.zeros((len(STRAIN_POINTS), 2 * nd))
     strain[:, 3:nd] = strain_matrix(model, tuple(range(len(STRAIN_POINTS))))
-    return DesignModel(a, b, phi, gamma, tip, mc[:3, :3].copy(), float(dt), n,
+    return DesignModel(a, b, phi, gamma, tip, model.inertia_com, float(dt), n,
                        np.diag(model.stiffness)[6:].copy(), mc[:3, 3:].copy(), strain)
 
 
@@ -591,7 +607,7 @@ class Observer:
 
         With ``reference_step`` = Phi x_ref,k-1 - x_ref,k the prior is exact for the design model
         along the reference: x_k^- = Phi x_k-1 + Gamma (v + I alpha_ref)_applied + Phi x_ref,k-1 - x_ref,k
-        (the feed-forward's gyroscopic part omega_ref x I omega_ref cancels the plant's own, which the
+        (the feed-forward's gyroscopic part omega x (I omega + h_w) cancels the plant's own, which the
         linear model does not have)
         (the error state's own motion as the reference moves); without it, x_k^- = Phi x_k-1 +
         Gamma v_applied.

@@ -3,8 +3,9 @@
 The controller tracks the slew reference with its feed-forward torque and regulates the error
 state of the design model (:mod:`flexsat.controllers.design`):
 
-    T_k = I alpha_ref - K (x_c - x_ref) [- K_i z],   z_{k+1} = z_k + dt e_att  (integral action, of the
-    measured attitude error),
+    T_k = T_ff - K (x_c - x_ref) [- K_i z],   z_{k+1} = z_k + dt e_att  (integral action, of the
+    measured attitude error),  T_ff = I alpha_ref + omega x (I omega + h_w)
+    (:func:`flexsat.controllers.design.feedforward`),
 
 with K from ``control.dlqr`` on the exact ZOH discretisation at the controller rate, weights on the
 attitude error (1/rad^2), rates (s^2/rad^2), modal coordinates and modal rates (vibration
@@ -367,7 +368,7 @@ class LQR(Controller):
     The law, each control instant k (see :mod:`flexsat.controllers.lqr` and the README's
     "The LQR as built"):
 
-        T_k = T_ff,k + v_k,  T_ff = I alpha_ref + omega_ref x I omega_ref,  v_k = -K x_k [- K_i z_k],
+        T_k = T_ff,k + v_k,  T_ff = I alpha_ref + omega x (I omega + h_w),  v_k = -K x_k [- K_i z_k],
 
     x_k the error state [e_att, eta - eta_qs, omega - omega_ref, eta'] of the design model
     (:meth:`flexsat.controllers.design.DesignModel.reference_state`: eta_qs = -K_eta^-1 M_eta,theta
@@ -483,7 +484,7 @@ class LQR(Controller):
         n = self.dm.n_states
         obs = self.observer
         aimed = self.slew.at(t + obs.delay * self.dm.dt) if obs.predictor is not None else ref  # the command's time
-        u_ff = self.dm.feedforward(aimed)
+        u_ff = self.dm.feedforward(aimed, meas)
         v = -k[:, :n] @ obs.ahead(x)
         if self.params.integral:
             v -= k[:, n:] @ self.z

@@ -1,11 +1,12 @@
 """Linear MPC (casadi) for slews with torque, torque-rate and tip-deflection limits.
 
 On the design model's ZOH discretisation (:mod:`flexsat.controllers.design`), with the error state
-x_k = x_c - x_ref and the torque T_k = I alpha_ref,k + v_k, the horizon-N problem
+x_k = x_c - x_ref and the torque T_k = T_ff,k + v_k (T_ff the controllers' feed-forward,
+:func:`flexsat.controllers.design.feedforward`), the horizon-N problem
 
     min  sum_{k<N} x_k' Q x_k + v_k' R v_k + x_N' P x_N
     s.t. x_{k+1} = Phi x_k + Gamma v_k,
-         |I alpha_ref,k + v_k| <= T_max                       (per axis),
+         |T_ff,k + v_k| <= T_max                              (per axis),
          |T_k - T_{k-1}| <= dT_max dt                          (optional),
          |tip_j(x_k + x_ref,k)| <= w_max, k = 1..N              (optional)
 
@@ -34,11 +35,12 @@ import numpy as np
 import scipy.linalg
 
 from flexsat.common.params import between, int_range, param
+from flexsat.model.feedforward import reference_torque
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
 from .base import Controller
-from .design import Feedback, check_delay, design_model, loop_summary
+from .design import Feedback, check_delay, design_model, feedforward, loop_summary
 from .lqr import MODAL_FEEDBACK, LQRWeights, build_observer, design_lqr, measurement_vector, verify_loop
 
 __all__ = ["MPC", "MPCParams"]
@@ -260,10 +262,15 @@ class MPC(Controller):
             out["delayed_spectral_radius"] = self.delayed_radius
         return out
 
-    def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Over the horizon: feed-forward torques (N, 3), reference states x_ref,k for k = 0..N
-        (N + 1, n) and the reference's drift w_k = Phi x_ref,k + Gamma T_ff,k - x_ref,k+1 (N, n),
-        which makes the predictions exact for the design model."""
+    def _reference(self, t: float, meas: Measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Over the horizon: feed-forward torques T_ff,k (N, 3), reference states x_ref,k for k = 0..N
+        (N + 1, n) and the reference's drift w_k = Phi x_ref,k + Gamma I alpha_ref,k - x_ref,k+1 (N, n),
+        which makes the predictions exact for the design model.
+
+        T_ff,0 is the controllers' feed-forward (:func:`flexsat.controllers.design.feedforward`: the
+        measured rate and wheel momentum); later steps take the reference's rate and hold the
+        measured wheel momentum (they set only the torque bounds). The drift takes the linear part
+        I alpha_ref: the gyroscopic part cancels the plant's, which the linear model does not have."""
         dm = self.dm
         times = t + dm.dt * np.arange(self.params.horizon + 1)
         theta, rate, acc = self.slew.angle_profile(times)
@@ -274,8 +281,9 @@ class MPC(Controller):
         # state's attitude entries are measured relative to it
         x_ref[:, 0:3] = (theta - theta[0])[:, None] * axis[None, :]
         omega = rate[:, None] * axis[None, :]
-        u_ff = alpha[:-1] @ dm.inertia.T + np.cross(omega[:-1], omega[:-1] @ dm.inertia.T)  # I a + w x I w
-        drift = x_ref[:-1] @ dm.phi.T + u_ff @ dm.gamma.T - x_ref[1:]
+        u_ff = reference_torque(dm.inertia, alpha[:-1], omega[:-1], meas.wheel_momentum)
+        u_ff[0] = feedforward(dm.inertia, self.slew.at(t), meas)
+        drift = x_ref[:-1] @ dm.phi.T + alpha[:-1] @ dm.inertia.T @ dm.gamma.T - x_ref[1:]
         return u_ff, x_ref, drift
 
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
@@ -286,7 +294,7 @@ class MPC(Controller):
         if obs.predictor is not None:  # the command acts d intervals from now: plan from that state
             x0 = obs.ahead(x0)
             t = t + obs.delay * self.dm.dt
-        u_ff, x_ref, drift = self._reference(t)
+        u_ff, x_ref, drift = self._reference(t, meas)
         w = drift.ravel()
         lim = np.tile(self.limit, p.horizon)
         ff = u_ff.ravel()

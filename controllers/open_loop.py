@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexsat.common.params import ParameterError, param, validate
+from flexsat.model.feedforward import reference_torque
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample, Slew
 
@@ -76,7 +77,7 @@ class OpenLoop(Controller):
             raise ParameterError("torque_profile", None, "give a torque profile: the maneuver has angle 0, "
                                  "so there is no bang-bang slew to make")
         if rows is None:
-            rows = bang_bang_profile(context.maneuver, context.model.mass[3:6, 3:6], context.torque_limit)
+            rows = bang_bang_profile(context.maneuver, context.model.inertia_com, context.torque_limit)
         rows = np.asarray(rows, dtype=float)
         self.rows = rows[np.argsort(rows[:, 0])]
 
@@ -89,19 +90,22 @@ class OpenLoop(Controller):
 def bang_bang_profile(slew: Slew, inertia: np.ndarray, torque_limit: np.ndarray) -> list[list[float]]:
     """Rigid-body time-optimal rest-to-rest profile: +T then -T about the slew axis.
 
-    The torque vector is I n theta'' scaled so that no axis exceeds its limit; each half lasts
-    t_b = sqrt(|angle| / a) with a the resulting angular acceleration (rad/s^2).
+    The torque vector is the reference torque at rest, I n theta''
+    (:func:`flexsat.model.feedforward.reference_torque` with omega = 0: the rows are constant, so the
+    gyroscopic term, zero about a principal axis, is left to the profile's user), scaled so that no
+    axis exceeds its limit; each half lasts t_b = sqrt(|angle| / a) with a the resulting angular
+    acceleration (rad/s^2).
 
     Parameters
     ----------
     slew : Slew
     inertia : ndarray, shape (3, 3)
-        kg m^2.
+        kg m^2, about the centre of mass (:attr:`flexsat.model.reduced.ReducedModel.inertia_com`).
     torque_limit : ndarray, shape (3,)
         N m per axis.
     """
     n = np.asarray(slew.axis)
-    direction = np.asarray(inertia, dtype=float) @ n  # torque per unit acceleration
+    direction = reference_torque(inertia, n, np.zeros(3))  # torque per unit acceleration
     active = np.abs(direction) > 0
     accel = float(np.min(np.asarray(torque_limit, dtype=float)[active] / np.abs(direction[active])))  # rad/s^2
     tb = float(np.sqrt(abs(slew.angle) / accel))

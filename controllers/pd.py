@@ -1,7 +1,8 @@
 """Rigid-body PD baseline, tuned as if the spacecraft were rigid.
 
-T = I alpha_ref + omega_ref x I omega_ref - I (omega_n^2 e + 2 zeta omega_n (omega - omega_ref)), with e
-the attitude error (rotation vector of R_ref^-1 R, body axes), I the whole spacecraft's inertia (kg m^2), omega_n the
+T = T_ff - I (omega_n^2 e + 2 zeta omega_n (omega - omega_ref)), T_ff = I alpha_ref + omega x (I omega + h_w) the
+controllers' feed-forward (:func:`flexsat.controllers.design.feedforward`), with e the attitude error (rotation
+vector of R_ref^-1 R, body axes), I the whole spacecraft's inertia about its centre of mass (kg m^2), omega_n the
 closed-loop bandwidth (rad/s) and zeta its damping ratio: the textbook rigid design, blind to the
 panels. Its sampled loop on the flexible model is verified at design time (a rigid design can
 be destabilised by a mode above the Nyquist rate).
@@ -14,12 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexsat.common.params import between, param, validate
-from flexsat.common.rotations import cross3, error_rotvec
+from flexsat.common.rotations import error_rotvec
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
 from .base import Controller
-from .design import DesignModel, Feedback, check_delay, check_sampled_loop, design_model
+from .design import DesignModel, Feedback, check_delay, check_sampled_loop, design_model, feedforward
 
 __all__ = ["RigidPD", "PDParams"]
 
@@ -60,7 +61,8 @@ class RigidPD(Controller):
     Params = PDParams
 
     def reset(self, context: ControlContext) -> None:
-        """Take the whole undeformed spacecraft's inertia from the model and verify the sampled loop
+        """Take the whole undeformed spacecraft's inertia about its centre of mass from the model
+        (:attr:`flexsat.model.reduced.ReducedModel.inertia_com`) and verify the sampled loop
         on the flexible model (:func:`flexsat.controllers.design.check_sampled_loop`).
 
         Parameters
@@ -68,7 +70,7 @@ class RigidPD(Controller):
         context : ControlContext
             Model, control interval, torque limit and maneuver of the run.
         """
-        self.inertia = context.model.mass[3:6, 3:6].copy()
+        self.inertia = context.model.inertia_com
         self._n_modes = context.model.n_modes
         self.design = check_sampled_loop(context.model, context.dt, self._gain, self.name, "bandwidth",
                                          self.params.bandwidth, "rad/s")
@@ -123,6 +125,6 @@ class RigidPD(Controller):
         ref = self.reference(t, ref)
         e = error_rotvec(ref.quaternion, meas.quaternion)
         wn, z = self.params.bandwidth, self.params.damping_ratio
-        torque = self.inertia @ (ref.acceleration - wn**2 * e - 2 * z * wn * (meas.body_rate - ref.rate))
-        torque += cross3(ref.rate, self.inertia @ ref.rate)  # gyroscopic term of the reference
+        feedback = self.inertia @ (wn**2 * e + 2 * z * wn * (meas.body_rate - ref.rate))
+        torque = feedforward(self.inertia, ref, meas) - feedback
         return ControlOutput(torque=torque)

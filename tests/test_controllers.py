@@ -233,7 +233,8 @@ def test_lqr_rebuilt_from_the_statespace_export_by_a_python_control_user(model12
     """The README's recipe: c2d (ZOH) of ``to_statespace(translation=False)``, ``control.dlqr`` with
     Q = diag(attitude I3, modal I_N, rate I3, modal_rate I_N), R = torque I3, the reference state
     x_ref = [0, -K_eta^-1 M_eta,theta alpha_ref, omega_ref, 0] and the feed-forward
-    M_theta,theta alpha_ref + omega_ref x M_theta,theta omega_ref: the same gain and torque to 1e-9."""
+    M_theta,theta alpha_ref + omega x M_theta,theta omega (omega measured; no wheels): the same gain and torque
+    to 1e-9."""
     import control
 
     from flexsat.common.rotations import error_rotvec, quat_from_rotvec
@@ -259,5 +260,6 @@ def test_lqr_rebuilt_from_the_statespace_export_by_a_python_control_user(model12
     x = np.concatenate([error_rotvec(ref.quaternion, meas.quaternion), meas.modal, meas.body_rate, meas.modal_rate])
     x_ref = np.concatenate([np.zeros(3), eta_qs, ref.rate, np.zeros(nm)])
     inertia = m[:3, :3]
-    torque = inertia @ ref.acceleration + np.cross(ref.rate, inertia @ ref.rate) - k_user @ (x - x_ref)
+    w = meas.body_rate
+    torque = inertia @ ref.acceleration + np.cross(w, inertia @ w) - k_user @ (x - x_ref)
     assert np.allclose(ctrl(3.0, meas, ref).torque, torque, rtol=0, atol=1e-9 * np.abs(torque).max())

@@ -26,9 +26,10 @@ __all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins
 
 def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
     """What the run cannot meet, known before it starts: the rigid torque the reference needs
-    (Euler's equation with the whole spacecraft's inertia about its centre of mass) against the
-    limit and the wheels' torque, the slew's momentum against the wheels' capacity, and a run
-    estimated to take longer than a minute.
+    (:func:`flexsat.model.feedforward.reference_torque` with the whole spacecraft's inertia about its
+    centre of mass and, on reaction wheels, the wheel momentum the reference predicts,
+    :func:`predicted_wheel_momentum`) against the limit and the wheels' torque, the slew's momentum
+    against the wheels' capacity, and a run estimated to take longer than a minute.
 
     Parameters
     ----------
@@ -51,26 +52,27 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
     slew = scenario.maneuver
     if slew is None:
         return out
-    inertia = model.attitude_matrices()[0][:3, :3]
+    inertia = model.inertia_com
     if slew.profile == "step":
         return out  # a step asks for no reference torque: the controller regulates to the target
-    peak = _peak_torque(slew, inertia)
+    total = None if wheels is None else initial_momentum(scenario, inertia)
+    peak = _peak_torque(slew, inertia, total)
     limit = scenario.controller.loop.torque_limit
     over = [i for i in range(3) if peak[i] > limit[i]]
     if over:
-        shortest = shortest_feasible(slew, inertia, limit)
+        shortest = shortest_feasible(slew, inertia, limit, total)
         out += [f"peak reference torque {peak[i]:.3g} N m about {'xyz'[i]} exceeds the {limit[i]:.3g} N m limit: "
                 f"the {slew.duration:g} s {slew.profile} slew cannot be followed" for i in over]
         out[-1] += f"; {_feasible_text(slew, shortest)} (or raise torque_limit)"
     if wheels is not None:
         torque, momentum = wheels.authority()
         t = _grid(slew)
-        need = np.abs(slew.references(t)[1] @ inertia.T).max(axis=0)  # I omega_ref, N m s
+        need = np.abs(predicted_wheel_momentum(slew, inertia, t, total)).max(axis=0)  # h_w, N m s
         over = [i for i in range(3) if peak[i] > torque[i]]
         out += [f"peak reference torque {peak[i]:.3g} N m about {'xyz'[i]} exceeds the wheels' {torque[i]:.3g} N m "
                 f"about that axis (max_torque {wheels.max_torque:g} N m per wheel)" for i in over]
         if over:
-            out[-1] += f"; {_feasible_text(slew, shortest_feasible(slew, inertia, torque))}"
+            out[-1] += f"; {_feasible_text(slew, shortest_feasible(slew, inertia, torque, total))}"
         out += [f"the slew's peak momentum {need[i]:.3g} N m s about {axis} exceeds the wheels' {momentum[i]:.3g} "
                 f"N m s about that axis (max_speed_rpm {scenario.actuators.max_speed_rpm:g})"
                 for i, axis in enumerate("xyz") if need[i] > momentum[i]]
@@ -84,16 +86,60 @@ def _grid(slew) -> np.ndarray:
     return np.linspace(0.0, slew.duration, 2001)
 
 
-def _peak_torque(slew, inertia: np.ndarray) -> np.ndarray:
-    """max over the slew of |I alpha_ref + omega_ref x I omega_ref| per axis, N m."""
-    return np.abs(slew.required_torque(inertia, _grid(slew))).max(axis=0)
+def initial_momentum(scenario: Scenario, inertia: np.ndarray) -> np.ndarray:
+    """H_0 = I omega_0 + J A Omega_0, the whole spacecraft's angular momentum at t = 0 (rigid part:
+    the initial modal rates are left out), N m s, initial body axes; None without wheels.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    inertia : ndarray, shape (3, 3)
+        kg m^2, about the centre of mass.
+    """
+    wheels = scenario.actuators.wheels
+    if wheels is None:
+        return None
+    initial = scenario.initial
+    return inertia @ np.asarray(initial.body_rate, dtype=float) + wheels.momentum(initial.wheel_speed(wheels.count))
 
 
-def shortest_feasible(slew, inertia: np.ndarray, limit: np.ndarray) -> float | None:
+def predicted_wheel_momentum(slew, inertia: np.ndarray, t: np.ndarray, total: np.ndarray | None) -> np.ndarray:
+    """The wheels' momentum along the reference: with no external torque the total momentum H_0 is
+    fixed in inertial space, so h_w(t) = R_ref(t)^T H_0 - I omega_ref(t), N m s, body axes, shape
+    (n_times, 3) (zeros on ideal torque, ``total`` None).
+
+    Parameters
+    ----------
+    slew : Slew
+    inertia : ndarray, shape (3, 3)
+        kg m^2.
+    t : ndarray, shape (n_times,)
+        s.
+    total : ndarray, shape (3,) or None
+        H_0 (:func:`initial_momentum`), N m s.
+    """
+    from ..common.rotations import quat_to_matrix
+
+    q, rate, _ = slew.references(t)
+    if total is None:
+        return np.zeros_like(rate)
+    return np.einsum("nji,j->ni", quat_to_matrix(q), total) - rate @ inertia.T
+
+
+def _peak_torque(slew, inertia: np.ndarray, total: np.ndarray | None = None) -> np.ndarray:
+    """max over the slew of |I alpha_ref + omega_ref x (I omega_ref + h_w)| per axis, N m (h_w from
+    :func:`predicted_wheel_momentum`)."""
+    t = _grid(slew)
+    return np.abs(slew.required_torque(inertia, t, predicted_wheel_momentum(slew, inertia, t, total))).max(axis=0)
+
+
+def shortest_feasible(slew, inertia: np.ndarray, limit: np.ndarray, total: np.ndarray | None = None) -> float | None:
     """The shortest duration of the same profile whose rigid reference torque stays within ``limit``, s.
 
-    Quintic: both terms of Euler's equation scale as 1 / T^2, so T* = T sqrt(max_i peak_i / limit_i)
-    exactly. Bang-coast-bang: the largest acceleration limit within ``limit`` (bisection, to 1e-6
+    Quintic: with no stored momentum (ideal torque, or wheels with H_0 = 0) every term of the
+    reference torque scales as 1 / T^2, so T* = T sqrt(max_i peak_i / limit_i) exactly; with H_0 != 0
+    the term omega_ref x R^T H_0 scales as 1 / T: T* by bisection (to 1e-6 relative) over the
+    duration. Bang-coast-bang: the largest acceleration limit within ``limit`` (bisection, to 1e-6
     relative) at the given rate limit, and its duration. A table or a step: None (not rescalable).
 
     Parameters
@@ -103,17 +149,32 @@ def shortest_feasible(slew, inertia: np.ndarray, limit: np.ndarray) -> float | N
         kg m^2.
     limit : ndarray, shape (3,)
         N m per axis.
+    total : ndarray, shape (3,), optional
+        H_0 on reaction wheels (:func:`initial_momentum`), N m s.
     """
     limit = np.asarray(limit, dtype=float)
+    if slew.profile == "quintic" and (total is None or not np.any(total)):
+        return float(slew.duration * np.sqrt(np.max(_peak_torque(slew, inertia, total) / limit)))
     if slew.profile == "quintic":
-        return float(slew.duration * np.sqrt(np.max(_peak_torque(slew, inertia) / limit)))
+        def fits(duration: float) -> bool:
+            return bool(np.all(_peak_torque(dataclasses.replace(slew, duration=duration), inertia, total) <= limit))
+
+        lo, hi = 0.0, slew.duration
+        for _ in range(60):  # the torque falls as 1 / T at least: some doubling fits
+            if fits(hi):
+                break
+            lo, hi = hi, 2.0 * hi
+        while hi - lo > 1e-6 * hi:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if fits(mid) else (mid, hi)
+        return float(hi)
     if slew.profile != "bang-coast-bang":
         return None
     lo, hi = 0.0, slew.max_accel_deg_s2
     for _ in range(60):
         mid = 0.5 * (lo + hi)
         trial = dataclasses.replace(slew, max_accel_deg_s2=mid)
-        lo, hi = (mid, hi) if np.all(_peak_torque(trial, inertia) <= limit) else (lo, mid)
+        lo, hi = (mid, hi) if np.all(_peak_torque(trial, inertia, total) <= limit) else (lo, mid)
         if hi - lo <= 1e-6 * hi:
             break
     return dataclasses.replace(slew, max_accel_deg_s2=lo).duration if lo > 0 else None

@@ -1,6 +1,8 @@
 """A compiled closed-loop step for controllers with an affine law (the simulator's fast path).
 
-A controller whose command is T = I alpha_ref + omega_ref x I omega_ref - K (x - x_ref), with x the
+A controller whose command is T = T_ff - K (x - x_ref), T_ff = I alpha_ref + omega x I omega (the one
+feed-forward, :func:`flexsat.model.feedforward.reference_torque`, at the measured rate; the fast path
+runs on ideal torque only, so h_w = 0), with x the
 design model's state [e_att, eta, omega, eta'] (e_att the rotation vector of q_ref^-1 q) and
 x_ref = [0, -(alpha_ref M_theta,eta) / omega_k^2, omega_ref, 0], declares it through
 ``affine_law()`` (:class:`AffineLaw`): the full-state LQR and the rigid PD do. Then one control
@@ -25,7 +27,8 @@ __all__ = ["AffineLaw", "ClosedLoopStepper"]
 
 @dataclass(frozen=True)
 class AffineLaw:
-    """T = I alpha_ref + omega_ref x I omega_ref - K (x - x_ref) on the design model's state.
+    """T = I alpha_ref + omega x I omega - K (x - x_ref) on the design model's state (the feed-forward
+    :func:`flexsat.model.feedforward.reference_torque` at the measured rate, no wheels).
 
     Parameters
     ----------
@@ -62,6 +65,18 @@ def _conj_mul(ca, p, q):
                       pw * qz + qw * pz + px * qy - py * qx, pw * qw - px * qx - py * qy - pz * qz)
 
 
+def _feedforward(ca):
+    """T_ff(I, alpha_ref, omega) as a casadi function, built from the one definition
+    (:func:`flexsat.model.feedforward.reference_torque` on object arrays of casadi scalars)."""
+    from ..model.feedforward import reference_torque
+
+    inertia, acc, rate = ca.SX.sym("I", 3, 3), ca.SX.sym("a", 3), ca.SX.sym("w", 3)
+    elements = np.array([[inertia[i, j] for j in range(3)] for i in range(3)], dtype=object)
+    torque = reference_torque(elements, np.array([acc[i] for i in range(3)], dtype=object),
+                              np.array([rate[i] for i in range(3)], dtype=object))
+    return ca.Function("flexsat_feedforward", [inertia, acc, rate], [ca.vertcat(*torque)])
+
+
 def _closed_function(ca, kind: str, ns: int, n: int, substeps: int, plant_shapes):
     from .stepper import _compose
 
@@ -84,8 +99,7 @@ def _closed_function(ca, kind: str, ns: int, n: int, substeps: int, plant_shapes
     e_att = _rotvec(ca, _conj_mul(ca, q_ref, q_meas))
     eta_qs = -(ca.mtimes(coupling.T, a_ref)) * kinv if n else ca.MX(0, 1)
     x_err = ca.vertcat(e_att, eta - eta_qs, omega - w_ref, eta_dot)
-    iw = ca.mtimes(inertia, w_ref)
-    command = ca.mtimes(inertia, a_ref) + ca.cross(w_ref, iw) - ca.mtimes(gain, x_err)
+    command = _feedforward(ca)(inertia, a_ref, omega) - ca.mtimes(gain, x_err)
     applied = ca.fmin(ca.fmax(command, -limit), limit)
     u = ca.vertcat(applied + dist, ca.MX.zeros(3))
     if kind == "linear":
@@ -134,7 +148,7 @@ class ClosedLoopStepper:
         kinv = 1.0 / law.modal_stiffness if n else np.zeros(0)
         data = [law.gain, law.inertia, law.coupling, kinv, limit, disturbance, *params]
         self._data = [np.asfortranarray(np.atleast_1d(np.asarray(d, dtype=float))).ravel(order="F") for d in data]
-        library = _cache_dir() / f"closed_v1_{_host()}_{kind}_n{ns}_m{n}_s{substeps}.so"
+        library = _cache_dir() / f"closed_v2_{_host()}_{kind}_n{ns}_m{n}_s{substeps}.so"
         if compile != "never" and library.exists():
             self.compiled = True
         elif compile == "cached":  # only an existing library; no compile, no interpreter

@@ -277,6 +277,16 @@ class ReactionWheels:
         share = np.abs(np.linalg.pinv(self.axes)).max(axis=0)  # max_i |(A^+ e_j)_i| per axis j
         return self.max_torque / share, self.inertia * self.max_speed / share
 
+    def momentum(self, speed: np.ndarray) -> np.ndarray:
+        """h_w = J A Omega, the wheels' angular momentum relative to the body, N m s, body axes.
+
+        Parameters
+        ----------
+        speed : ndarray, shape (n_w,)
+            rad/s, relative to the body.
+        """
+        return self.inertia * (self.axes @ np.asarray(speed, dtype=float))
+
     def friction(self, speed: np.ndarray) -> np.ndarray:
         """f = b Omega + c tanh(Omega / 0.01 rad/s), N m, per wheel.
 

@@ -50,6 +50,10 @@ class Measurement:
         last control interval, m/s^2 (empty without them).
     strain : ndarray, shape (n_strain_gauges,)
         The ``[sensors] strain_gauges``: surface strain at those points (-, empty without them).
+    wheel_momentum : ndarray, shape (3,)
+        h_w = J A Omega, the reaction wheels' angular momentum relative to the body (from their
+        tachometers), N m s, body axes; zeros on ideal torque. The feed-forward's internal momentum
+        (:func:`flexsat.model.feedforward.reference_torque`).
 
     What a controller is given is flight-like: attitude and rate from the ``[estimator]``, the
     accelerometers, and the tip deflections; ``modal`` and ``modal_rate`` are NaN unless the
@@ -66,6 +70,7 @@ class Measurement:
     tip: np.ndarray
     acceleration: np.ndarray = field(default_factory=lambda: np.zeros(0))
     strain: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wheel_momentum: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 @dataclass(frozen=True)

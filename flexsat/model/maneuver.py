@@ -42,6 +42,7 @@ import numpy as np
 
 from ..common.params import ParameterError, between, param, validate
 from ..common.rotations import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_rotvec
+from .feedforward import reference_torque
 
 PROFILES = ("quintic", "bang-coast-bang", "step", "table")
 #: The profiles whose duration follows from their other keys.
@@ -252,19 +253,23 @@ class Slew:
         q, rate, acc = self.references(np.array([t]))
         return ReferenceSample(q[0], rate[0], acc[0])
 
-    def required_torque(self, inertia: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Torque a rigid body of inertia I needs to follow the reference: Euler's equation
-        T = I alpha_ref + omega_ref x I omega_ref, shape (n, 3), N m.
+    def required_torque(self, inertia: np.ndarray, t: np.ndarray, wheel_momentum: np.ndarray | None = None
+                        ) -> np.ndarray:
+        """Torque a rigid body of inertia I carrying wheel momentum h_w needs to follow the reference:
+        Euler's equation with internal momentum T = I alpha_ref + omega_ref x (I omega_ref + h_w)
+        (:func:`flexsat.model.feedforward.reference_torque` at the reference's rate), shape (n, 3), N m.
 
         Parameters
         ----------
         inertia : ndarray, shape (3, 3)
-            kg m^2, body axes.
+            kg m^2, body axes, about the centre of mass.
         t : ndarray, shape (n,)
             s.
+        wheel_momentum : ndarray, shape (n, 3), optional
+            h_w at those times, N m s, body axes (None: zero, ideal torque).
         """
         _, rate, acc = self.references(t)
-        return acc @ inertia.T + np.cross(rate, rate @ inertia.T)
+        return reference_torque(inertia, acc, rate, wheel_momentum)
 
     @property
     def final_quaternion(self) -> np.ndarray:

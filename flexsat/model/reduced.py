@@ -109,6 +109,15 @@ class ReducedModel:
         return self.mass[:6, 6:]
 
     @property
+    def inertia_com(self) -> np.ndarray:
+        """The whole undeformed spacecraft's inertia about its centre of mass, kg m^2, body axes, shape
+        (3, 3): the theta block of M_c (:meth:`attitude_matrices`, the translation condensed out),
+        I_o - m c~^T c~ for the inertia I_o about the hub centre and the centre of mass c. The one
+        inertia of the feed-forward (:func:`flexsat.model.feedforward.reference_torque`), every
+        controller and every pre-run warning."""
+        return self.attitude_matrices()[0][:3, :3].copy()
+
+    @property
     def dof_names(self) -> tuple[str, ...]:
         return RIGID_NAMES + tuple(f"eta_{k + 1}" for k in range(self.n_modes))
 

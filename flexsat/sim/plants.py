@@ -23,6 +23,7 @@ in the [q, q'] layout of the reduced model, so a compiled stepper can replace ``
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -384,6 +385,16 @@ class WheelPlant(NonlinearPlant):
                           self.wheel_dynamics.rhs, (self.motor, ext, u[3:]))
         n = self.y.size
         self.y, self.speed = z[:n], z[n:]
+
+    def measure(self, t: float) -> Measurement:
+        """The measurement of the current state, with the wheels' momentum J A Omega (tachometers).
+
+        Parameters
+        ----------
+        t : float
+            s.
+        """
+        return dataclasses.replace(super().measure(t), wheel_momentum=self.wheels.momentum(self.speed))
 
 
 class DrivePlant(NonlinearPlant):
