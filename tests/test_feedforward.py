@@ -190,3 +190,23 @@ def test_wheel_slew_about_1_1_0_tracks_as_on_ideal_torque():
     a, b = ideal.metrics.max_tracking_error_deg, on_wheels.metrics.max_tracking_error_deg
     assert 0.005 < a < 0.015  # the issue's 0.0091 deg
     assert b < 2.0 * a, (a, b)
+
+
+def test_shortest_feasible_with_stored_momentum_is_the_limit(wheel_slew):
+    """Wheels with a net stored momentum H_0 (one wheel 500 rpm off the bias): the reference torque
+    I alpha_ref + omega_ref x R_ref^T H_0 no longer scales as 1 / T^2, and the duration the warning
+    names (bisection) is where the peak meets the limit."""
+    from flexsat.app.run import _peak_torque, build_model, initial_momentum, shortest_feasible
+
+    sc = dataclasses.replace(wheel_slew, initial=InitialState(wheel_speed_rpm=(2500.0, -2000.0, 2000.0, -2000.0)),
+                             maneuver=dataclasses.replace(wheel_slew.maneuver, duration=200.0))
+    inertia = build_model(sc)[1].inertia_com
+    total = initial_momentum(sc, inertia)
+    assert np.linalg.norm(total) > 5.0  # N m s
+    limit = np.array(sc.controller.loop.torque_limit)
+    best = shortest_feasible(sc.maneuver, inertia, limit, total)
+    at = lambda d: _peak_torque(dataclasses.replace(sc.maneuver, duration=d), inertia, total)  # noqa: E731
+    assert np.all(at(best) <= limit) and not np.all(at(best * (1 - 1e-5)) <= limit)
+    assert f"{best:.4g} s" in " ".join(_warnings(sc))
+    scaled = shortest_feasible(sc.maneuver, inertia, limit, np.zeros(3))  # as if H_0 = 0: the 1 / T^2 formula
+    assert not np.all(at(scaled) <= limit) and best > scaled  # too short with the stored momentum
