@@ -119,7 +119,7 @@ class LQRParams(LQRWeights):
     rate_noise: float = param(1e-6, "rad/s", "rate sensor noise (Kalman design)", between(1e-12, 1))
     tip_noise: float = param(1e-4, "m", "tip sensor noise (Kalman design)", between(1e-12, 1))
     torque_noise: float = param(1e-2, "N m", "torque disturbance (Kalman design)", between(1e-12, 100))
-    noise_seed: int | None = param(None, "", "add seeded sensor noise of those levels (Kalman only)",
+    noise_seed: int | None = param(None, "-", "add seeded sensor noise of those levels (Kalman only)",
                                   int_range(0, 2**63 - 1))
     delay_compensation: bool = param(True, "", "with delay_steps > 0, command for the state predicted that many "
                                      "intervals ahead (Smith predictor)")

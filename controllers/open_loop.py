@@ -8,25 +8,26 @@ import numpy as np
 
 from flexsat.interface import ControlContext, ControlOutput, Measurement
 from flexsat.maneuver import ReferenceSample, Slew
-from flexsat.params import ParameterError, param, validate
+from flexsat.params import ParameterError, between, magnitude, param, rows, validate
 
 from .base import Controller
 
 __all__ = ["OpenLoop", "OpenLoopParams", "bang_bang_profile"]
 
 
-def _profile_rows(rows: tuple[tuple[float, ...], ...]) -> str | None:
-    if any(len(r) != 5 for r in rows):
-        return "each row must be [t_start, t_end, Tx, Ty, Tz]"
-    arr = np.array(rows)
-    if np.any(arr[:, 1] <= arr[:, 0]) or np.any(arr[:, 0] < 0) or np.any(arr[:, 1] > 1e9):
-        return "each row needs 0 <= t_start < t_end <= 1e9 (s)"
-    if np.any(np.abs(arr[:, 2:]) > 1e3):
-        return "each torque Tx, Ty, Tz must be in [-1000, 1000] N m"
+def _ordered_rows(table: tuple[tuple[float, ...], ...]) -> str | None:
+    arr = np.array(table)
+    if np.any(arr[:, 1] <= arr[:, 0]):
+        return "each row needs t_start < t_end"
     arr = arr[np.argsort(arr[:, 0])]
     if np.any(arr[1:, 0] < arr[:-1, 1] - 1e-12):
         return "rows overlap in time"
     return None
+
+
+#: The profile's rows: each column's range and unit declared once (listed by describe()).
+_profile_rows = rows(("t_start", "s", between(0, 1e9)), ("t_end", "s", between(0, 1e9)),
+                     *((f"T{a}", "N m", magnitude(1e3)) for a in "xyz"), also=_ordered_rows)
 
 
 @dataclass(frozen=True)

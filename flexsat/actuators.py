@@ -127,7 +127,8 @@ class Actuators:
     """
 
     type: str = param("torque", "", "actuator model", choices=ACTUATOR_TYPES)
-    axes: tuple[tuple[float, float, float], ...] = param(pyramid_axes(), "-", "wheel spin axes, body", _axes)
+    axes: tuple[tuple[float, float, float], ...] = param(pyramid_axes(), "-", "wheel spin axes, body",
+                                                        between(-1, 1, also=_axes))
     wheel_inertia: float = param(0.05, "kg m^2", "rotor inertia about its spin axis",
                                  between(1e-5, 10))
     max_torque: float = param(0.25, "N m", "motor torque limit per wheel", between(1e-5, 10))

@@ -69,13 +69,15 @@ class ReferenceSample:
     acceleration: np.ndarray
 
 
-def _angle_range(value: float) -> str | None:
-    return None if -180.0 <= value <= 180.0 else "must be in [-180, 180] deg"
+_angle_range = between(-180.0, 180.0, note="deg")
 
 
-def _nonzero_axis(value: tuple[float, float, float]) -> str | None:
-    biggest = float(np.max(np.abs(value)))  # the components are finite: scale before the norm
-    return None if biggest > 0 else "must be a non-zero, finite 3-vector in body axes"
+def _nonzero(value: tuple[float, float, float]) -> str | None:
+    return None if any(value) else "must be a non-zero 3-vector in body axes"
+
+
+#: A slew axis: any non-zero direction (normalised where used), each component of at most 1e3.
+_nonzero_axis = between(-1e3, 1e3, also=_nonzero)
 
 
 @dataclass(frozen=True)

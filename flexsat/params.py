@@ -36,7 +36,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ParameterError", "param", "validate", "from_table", "describe", "positive", "non_negative", "int_range",
-           "LIMITS", "check_truncation", "max_aspect_ratio", "check_aspect_ratio", "between", "magnitude", "require"]
+           "LIMITS", "check_truncation", "max_aspect_ratio", "check_aspect_ratio", "between", "magnitude", "require",
+           "rows"]
 
 Check = Callable[[Any], "str | None"]
 
@@ -206,36 +207,78 @@ def int_range(lo: int, hi: int) -> Check:
     def check(value: Any) -> str | None:
         return None if lo <= value <= hi else f"must be in {lo}..{hi}"
 
-    check.range = (lo, hi, False)  # type: ignore[attr-defined]
+    check.range = (lo, hi, False, False)  # type: ignore[attr-defined]
     return check
 
 
-def between(lo: float, hi: float, open_lo: bool = False) -> Check:
-    """A check: every number in [lo, hi] (or (lo, hi] with ``open_lo``): a physical range, not a sign.
+def between(lo: float, hi: float, open_lo: bool = False, open_hi: bool = False, also: Check | None = None,
+            note: str = "") -> Check:
+    """A check: every number in [lo, hi] (``open_lo``, ``open_hi``: without that bound itself): a
+    physical range, not a sign.
 
     The bounds are what a spacecraft can have, generously: a value beyond them is a typing error
     (a unit, a sign, an exponent), and keeps ``math.sin``, ``int()``, buffer sizes and squares in
-    the numbers they can take. The range is listed by :func:`describe`.
+    the numbers they can take. The range is declared here once and listed by :func:`describe`
+    (``check.range = (lo, hi, open_lo, open_hi)``).
 
     Parameters
     ----------
     lo, hi : float
         The bounds, in the parameter's unit.
-    open_lo : bool
-        Exclude ``lo`` itself (e.g. a rate that must be > 0).
+    open_lo, open_hi : bool
+        Exclude ``lo`` (e.g. a rate that must be > 0) or ``hi`` itself.
+    also : callable, optional
+        A further check of a value inside the range (an order, a norm, a shape): its text or None.
+    note : str
+        Why the range is what it is, appended to the refusal.
 
     >>> between(0, 10, open_lo=True)(0.0)
     'must be in (0, 10]'
     >>> between(-1, 1)((0.5, -0.5, 0.0)) is None
     True
+    >>> between(0, 1, open_hi=True, note="a damping ratio")(1.0)
+    'must be in [0, 1) (a damping ratio)'
     """
-    text = f"must be in {'(' if open_lo else '['}{lo:g}, {hi:g}]"
+    text = f"must be in {'(' if open_lo else '['}{lo:g}, {hi:g}{')' if open_hi else ']'}" + (f" ({note})" if note
+                                                                                            else "")
 
     def check(value: Any) -> str | None:
-        ok = all((v > lo if open_lo else v >= lo) and v <= hi for v in _flat(value))
-        return None if ok else text
+        ok = all((v > lo if open_lo else v >= lo) and (v < hi if open_hi else v <= hi) for v in _flat(value))
+        if not ok:
+            return text
+        return also(value) if also is not None else None
 
-    check.range = (lo, hi, open_lo)  # type: ignore[attr-defined]
+    check.range = (lo, hi, open_lo, open_hi)  # type: ignore[attr-defined]
+    return check
+
+
+def rows(*columns: tuple[str, str, Check], also: Check | None = None) -> Check:
+    """A check for a table of rows (a list of lists): one ``(name, unit, check)`` per column, each
+    column's check a :func:`between` (so every column has a declared range and unit, listed by
+    :func:`describe` as ``columns``).
+
+    Parameters
+    ----------
+    *columns : tuple of (str, str, callable)
+        Each column's name, unit and check.
+    also : callable, optional
+        A further check of a table whose every value is inside its column's range (e.g. an order).
+
+    >>> rows(("t", "s", between(0, 10)), ("T", "N m", between(-1, 1)))(((0.0, 2.0),))
+    'column T = 2.0: must be in [-1, 1] (N m)'
+    """
+    def check(value: Any) -> str | None:
+        for row in value:
+            if len(row) != len(columns):
+                return f"each row must be [{', '.join(c[0] for c in columns)}]"
+            for v, (name, unit, column) in zip(row, columns, strict=True):
+                problem = column(v)
+                if problem:
+                    return f"column {name} = {v!r}: {problem} ({unit})"
+        return also(value) if also is not None else None
+
+    check.columns = tuple({"name": n, "unit": u, "range": getattr(c, "range", None)}  # type: ignore[attr-defined]
+                          for n, u, c in columns)
     return check
 
 
@@ -250,9 +293,8 @@ def magnitude(hi: float) -> Check:
     return between(-hi, hi)
 
 
-def open_unit_interval(value: Any) -> str | None:
-    """A check: 0 < value < 1."""
-    return None if 0 < value < 1 else "must be in (0, 1)"
+#: A check: 0 < value < 1 (a fraction).
+open_unit_interval = between(0, 1, open_lo=True, open_hi=True)
 
 
 def _flat(value: Any) -> list:
@@ -455,7 +497,9 @@ def from_table(cls: type, table: Mapping[str, Any], **fixed: Any) -> Any:
 
 
 def describe(cls: type) -> list[dict[str, Any]]:
-    """The declared fields of a parameter set: name, default, unit, doc and choices.
+    """The declared fields of a parameter set: name, default, unit, doc, choices, range
+    ``(lo, hi, open_lo, open_hi)`` (see :func:`between`; None for a name or flag) and, for a table
+    of rows, its columns (each a name, unit and range; see :func:`rows`).
 
     Parameters
     ----------
@@ -468,7 +512,8 @@ def describe(cls: type) -> list[dict[str, Any]]:
             choices = f.metadata["choices"]
             out.append({"name": f.name, "default": f.default, "unit": f.metadata["unit"],
                         "doc": f.metadata["doc"], "choices": tuple(choices) if choices is not None else None,
-                        "range": getattr(f.metadata["check"], "range", None)})
+                        "range": getattr(f.metadata["check"], "range", None),
+                        "columns": getattr(f.metadata["check"], "columns", None)})
     return out
 
 

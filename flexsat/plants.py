@@ -32,11 +32,15 @@ from scipy.integrate import solve_ivp
 from .actuators import RPM, WheelDynamics
 from .dynamics import NonlinearDynamics, zoh_matrices
 from .interface import Measurement
-from .params import ParameterError, magnitude, param, validate
+from .params import ParameterError, between, magnitude, param, validate
 from .reduced import ReducedModel
 from .rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
 
 __all__ = ["PLANTS", "InitialState", "DrivePlant"]
+
+
+def _half_turn(value: tuple[float, float, float]) -> str | None:
+    return None if np.linalg.norm(value) <= 180.0 else "must have |attitude_deg| <= 180 deg"
 
 
 @dataclass(frozen=True)
@@ -59,8 +63,7 @@ class InitialState:
     """
 
     attitude_deg: tuple[float, float, float] = param((0.0, 0.0, 0.0), "deg", "initial attitude (rotation vector)",
-                                                     lambda v: None if np.linalg.norm(v) <= 180.0 else
-                                                     "must have |attitude_deg| <= 180 deg")
+                                                     between(-180, 180, also=_half_turn))
     body_rate: tuple[float, float, float] = param((0.0, 0.0, 0.0), "rad/s", "initial body rates", magnitude(1))
     velocity: tuple[float, float, float] = param((0.0, 0.0, 0.0), "m/s", "initial hub velocity, body axes",
                                                   magnitude(100))

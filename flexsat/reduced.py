@@ -30,7 +30,7 @@ import numpy as np
 from .assembly import RIGID_NAMES
 from .modal_identities import select_by_inertia_fraction
 from .modes import MAX_TERMS, GlobalModes, solve_global_modes
-from .params import ParameterError, int_range, open_unit_interval, param, require, validate
+from .params import ParameterError, between, int_range, open_unit_interval, param, require, validate
 
 __all__ = ["ReducedModel", "reduced_model", "first_order", "ModelSpec", "TIP_POINTS", "ModeMatch", "match_modes",
            "shape_samples", "STRAIN_POINTS", "strain_matrix"]
@@ -588,9 +588,8 @@ def match_modes(design: ReducedModel, truth: ReducedModel) -> ModeMatch:
 MAX_MODES = 200
 
 
-def _damping_ratios(value: float | tuple[float, ...]) -> str | None:
-    values = value if isinstance(value, tuple) else (value,)
-    return None if all(0 <= v < 1 for v in values) else "damping ratios must be in [0, 1)"
+#: Modal damping ratios: in [0, 1) (an underdamped mode).
+_damping_ratios = between(0, 1, open_hi=True, note="damping ratios of underdamped modes")
 
 
 @dataclass(frozen=True)

@@ -79,10 +79,11 @@ def _show(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def _window(value: tuple[float, float]) -> str | None:
-    if not 0 <= value[0] < value[1] <= 1e9:
-        return "must be [t_start, t_end] with 0 <= t_start < t_end <= 1e9 (s)"
-    return None
+def _ordered(value: tuple[float, float]) -> str | None:
+    return None if value[0] < value[1] else "must be [t_start, t_end] with t_start < t_end"
+
+
+_window = between(0, 1e9, also=_ordered)
 
 
 @dataclass(frozen=True)

@@ -103,7 +103,7 @@ class Sensors:
                                                                       magnitude(180))
     gyro_misalignment_deg: tuple[float, float, float] = param((0.0, 0.0, 0.0), "deg", "gyro frame rotation vector",
                                                               magnitude(180))
-    seed: int = param(0, "", "noise seed", int_range(0, 2**63 - 1))
+    seed: int = param(0, "-", "noise seed", int_range(0, 2**63 - 1))
     tip_accelerometers: tuple[str, ...] | None = param(None, "", "tip points with an accelerometer (names of "
                                                        "the tip points)", lambda v: _tip_names(v))
     accelerometer_noise: float = param(1e-4, "m/s^2", "tip accelerometer noise, 1 sigma", between(0, 1e3, open_lo=True))

@@ -114,10 +114,9 @@ class SimulationOptions:
     method: str = param("nonlinear", "", "plant model", choices=PLANTS)
     integrator: str = param("exp-rk4", "", "nonlinear plant's integrator: exp-rk4 (compiled, exponential "
                             "split) or a solve_ivp method (the reference)", choices=INTEGRATORS)
-    rtol: float = param(1e-9, "-", "solve_ivp relative tolerance", lambda v: None if 1e-13 <= v <= 0.1 else
-                        "must be in [1e-13, 0.1] (below 100 machine epsilons scipy cannot honour it)")
-    atol: float = param(1e-12, "-", "solve_ivp absolute tolerance", lambda v: None if 0 < v <= 1.0 else
-                        "must be in (0, 1]")
+    rtol: float = param(1e-9, "-", "solve_ivp relative tolerance",
+                        between(1e-13, 0.1, note="below 100 machine epsilons scipy cannot honour it"))
+    atol: float = param(1e-12, "-", "solve_ivp absolute tolerance", between(0, 1, open_lo=True))
     disturbance_torque: tuple[float, float, float] = param((0.0, 0.0, 0.0), "N m",
                                                            "constant external torque on the hub, body axes",
                                                            magnitude(10))

@@ -331,26 +331,107 @@ def test_the_star_tracker_flies_at_the_rate_the_file_names():
     assert suite.period == 4 and fixes == list(range(4, 101, 4))
 
 
-def test_every_section_key_declares_a_physical_range_or_a_choice():
-    """Each numeric key of the hardware, loop, maneuver and output sections has both bounds (a sign
-    alone is not a range): declared once, with its unit, and listed by describe()."""
+#: The classes behind each entry of the scenario's section table (flexsat.scenario.SECTIONS).
+def _section_classes() -> dict[str, tuple[type, ...]]:
     from flexsat.actuators import Actuators
+    from flexsat.controller_types import CONTROLLERS
     from flexsat.disturbances import Disturbances
     from flexsat.estimator import Estimator
     from flexsat.maneuver import Slew
-    from flexsat.params import describe
     from flexsat.plants import InitialState
+    from flexsat.reduced import ModelSpec
     from flexsat.scenario import OutputSpec
     from flexsat.sensors import Sensors
     from flexsat.simulator import ControlLoop, SimulationOptions
 
-    exempt = {"attitude_deg", "axis", "angle_deg", "window", "rtol", "atol", "axes"}  # own checks, tested elsewhere
-    for cls in (Actuators, Disturbances, Estimator, Slew, InitialState, OutputSpec, Sensors, ControlLoop,
-                SimulationOptions):
-        for d in describe(cls):
-            if d["choices"] is None and d["name"] not in exempt and d["unit"] != "":
-                assert d["range"] is not None and all(abs(b) < 1e20 for b in d["range"][:2]), (cls, d["name"])
-                assert d["unit"], (cls, d["name"])
+    return {"model": (ModelSpec,), "maneuver": (Slew,), "simulation": (SimulationOptions,),
+            "controller": (ControlLoop, *dict.fromkeys(c.Params for c in CONTROLLERS.values())),
+            "initial": (InitialState,), "actuators": (Actuators,), "sensors": (Sensors,), "estimator": (Estimator,),
+            "disturbances": (Disturbances,), "output": (OutputSpec,)}
+
+
+def _kind(hint) -> str:
+    """'number', 'text' or 'flag': what a field's annotation holds (optional and tuples unwrapped)."""
+    import typing
+
+    args = [a for a in typing.get_args(hint) if a not in (type(None), Ellipsis)] or [hint]
+    kinds = {_kind(a) if typing.get_args(a) else
+             ("flag" if a is bool else "text" if a is str else "number" if a in (int, float) else repr(a))
+             for a in args}
+    assert len(kinds) == 1, (hint, kinds)
+    return kinds.pop()
+
+
+#: Text keys with no fixed list of names: a file path, and point names checked against the model built.
+FREE_TEXT = {"table", "tip_accelerometers", "strain_gauges"}
+
+
+def _finite_range(r) -> bool:
+    import math
+
+    return r is not None and len(r) == 4 and all(math.isfinite(b) and abs(b) < 1e20 for b in r[:2]) and r[0] < r[1]
+
+
+def test_every_section_key_declares_a_physical_range_or_a_choice():
+    """Every key of every section of the scenario's table (the spacecraft's keys aside: their unit
+    table LIMITS["unit_ranges"], tested in test_limits): a number has a finite-width range and a
+    unit (a table of rows: each column), a name has its list of choices, declared once with the key
+    and listed by describe(). A key added without one fails here."""
+    import typing
+
+    from flexsat.params import describe
+    from flexsat.scenario import SECTIONS
+
+    classes = _section_classes()
+    assert set(classes) == set(SECTIONS) - {"spacecraft"}  # a new section is walked here too
+    for section, group in classes.items():
+        for cls in group:
+            hints = typing.get_type_hints(cls)
+            for d in describe(cls):
+                where, kind = (section, cls.__name__, d["name"]), _kind(hints[d["name"]])
+                if kind == "number" and d["columns"] is not None:
+                    assert d["columns"] and all(_finite_range(c["range"]) and c["unit"] for c in d["columns"]), where
+                elif kind == "number":
+                    assert _finite_range(d["range"]) and d["unit"], (where, d["range"], d["unit"])
+                elif kind == "text":
+                    assert d["choices"] or d["name"] in FREE_TEXT, where
+                else:
+                    assert kind == "flag", (where, kind)
+
+
+@pytest.mark.parametrize("key", ["rtol", "atol", "axis", "angle_deg", "window", "damping", "inertia_fraction",
+                                 "attitude_deg", "axes"])
+def test_a_key_refuses_the_value_just_beyond_its_declared_range(key):
+    """The range describe() lists is the one the key enforces: the bound itself (if closed) and a
+    value inside are accepted, a value just beyond either bound is refused naming the key."""
+    import math
+
+    from flexsat.params import ParameterError, describe
+
+    cls = next(c for group in _section_classes().values() for c in group
+               if key in {d["name"] for d in describe(c)})
+    d = next(d for d in describe(cls) if d["name"] == key)
+    lo, hi, open_lo, open_hi = d["range"]
+    default = d["default"] if d["default"] is not None else (lo, hi)
+
+    def shaped(x):  # a value of the key's shape: x in every component (a window keeps its order)
+        if key == "window":
+            return (x, hi) if x < hi else (lo, x)
+        if key == "axes":
+            return tuple(tuple(x if i == j else 0.0 for j in range(3)) for i in range(3))
+        if key == "attitude_deg":
+            return (x, 0.0, 0.0)
+        return tuple(x for _ in default) if isinstance(default, tuple) else x
+
+    for bound, is_open, outward in ((lo, open_lo, -math.inf), (hi, open_hi, math.inf)):
+        beyond = math.nextafter(bound, outward) if bound else (-1e-300 if outward < 0 else 1e-300)
+        with pytest.raises(ParameterError, match=f"^{key} = "):
+            cls(**{key: shaped(beyond)})
+        if is_open:
+            with pytest.raises(ParameterError, match=f"^{key} = "):
+                cls(**{key: shaped(bound)})
+        else:
+            cls(**{key: shaped(bound)})
 
 
 # ------------------------------------------------------------------ 7. the Python API
