@@ -497,6 +497,29 @@ def test_replay_refuses_a_recording_cut_anywhere(small_recording, fraction, tmp_
     assert "incomplete" in err
 
 
+@pytest.mark.parametrize("kind", ["modes", pytest.param("simulate", marks=pytest.mark.slow)])  # slow: ~16 s
+def test_a_recording_cut_at_any_percent_or_byte_near_its_end_is_refused(kind, small_recording, tmp_path, capsys):
+    """Every cut from 50 % to 99 % (each percent) and every one of the last 64 bytes, of a mode
+    animation and of a slew recording: refused by the completeness check on this rerun-sdk (CI runs
+    it on the lowest supported, 0.41, and the newest, 0.46); the whole file is accepted."""
+    from flexsat.telemetry import recording_problem
+
+    path = small_recording
+    if kind == "simulate":
+        (tmp_path / "s.toml").write_text(FAST)
+        path = tmp_path / "s.rrd"
+        assert main(["simulate", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o"), "--rerun", str(path)]) == 0
+    data = path.read_bytes()
+    assert recording_problem(path) is None
+    cut = tmp_path / "cut.rrd"
+    accepted = []
+    for n in sorted({len(data) * k // 100 for k in range(50, 100)} | {len(data) - k for k in range(1, 65)}):
+        cut.write_bytes(data[:n])
+        if recording_problem(cut) is None:
+            accepted.append(n)
+    assert accepted == [], (len(data), accepted)
+
+
 def test_replay_accepts_the_whole_recording_and_it_ends_with_the_marker(small_recording, capsys):
     from rerun.chunk import RrdReader
 
