@@ -50,6 +50,8 @@ WINDOW_PER_WORKER = 4
 SCHEDULER_TIMEOUT_S = 5
 #: Seconds to wait for the first worker of a --scheduler's cluster.
 WORKERS_TIMEOUT_S = 60
+#: Seconds a Ctrl-C'd client and local cluster get to close.
+TEARDOWN_TIMEOUT_S = 10
 
 
 def max_workers() -> int:
@@ -176,21 +178,52 @@ def _client(args):
 
 
 def _abandon_clusters() -> None:
-    """Close the local clusters a Ctrl-C caught half-started, and forget them; the process is ending,
-    so the event loop's leftovers ("Task exception was never retrieved") are not logged either."""
-    import contextlib
-    import logging
-
-    for name in ("asyncio", "distributed", "tornado"):
-        logging.getLogger(name).disabled = True
-
+    """Close the local clusters a Ctrl-C caught half-started, and forget them (see :func:`_teardown`)."""
     from distributed.deploy.spec import SpecCluster
 
     for cluster in list(getattr(SpecCluster, "_instances", ())):
-        with contextlib.suppress(Exception):
-            cluster.close(timeout=5)
-        with contextlib.suppress(Exception):
-            SpecCluster._instances.discard(cluster)
+        _teardown(None, cluster)
+
+
+def _teardown(client, cluster) -> None:
+    """Stop a client and its local cluster after a Ctrl-C (or any failure) without a word: within
+    TEARDOWN_TIMEOUT_S, a second Ctrl-C ignored meanwhile, and nothing logged.
+
+    A worker process that the Ctrl-C ended mid-registration leaves Dask's cluster a "remove" message
+    for an address it never added: its worker-status task ends in ``KeyError`` (distributed's
+    ``Cluster._update_worker_status``), and asyncio logs "Task exception was never retrieved"
+    whenever that task is collected, which may be long after the close. The cluster's event loop
+    therefore gets an exception handler that drops everything, Dask's and asyncio's loggers are
+    off during the close, and the cluster leaves Dask's registry (its atexit close would start over).
+    """
+    import contextlib
+    import logging
+    import signal
+    import threading
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    loggers = [logging.getLogger(n) for n in ("asyncio", "distributed", "tornado")]
+    was = [lg.disabled for lg in loggers]
+    for lg in loggers:
+        lg.disabled = True
+    try:
+        for owner in (client, cluster):
+            with contextlib.suppress(Exception):  # a loop not started yet has nothing to log
+                owner.loop.asyncio_loop.set_exception_handler(lambda loop, context: None)
+        for owner in (client, cluster):
+            if owner is not None:
+                with contextlib.suppress(Exception, KeyboardInterrupt):  # a worker's own KeyboardInterrupt
+                    owner.close(timeout=TEARDOWN_TIMEOUT_S)
+        if cluster is not None:
+            from distributed.deploy.spec import SpecCluster
+
+            getattr(SpecCluster, "_instances", set()).discard(cluster)
+    finally:
+        for lg, w in zip(loggers, was, strict=True):
+            lg.disabled = w
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
@@ -266,8 +299,9 @@ def _stream(campaign, done, path: Path, columns, args, run_row) -> None:
     from tqdm import tqdm
 
     client, cluster = _client(args)
-    bar = tqdm(total=campaign.runs, initial=len(done), unit="run", file=sys.stderr, disable=None, leave=False)
+    finished, bar = False, None
     try:
+        bar = tqdm(total=campaign.runs, initial=len(done), unit="run", file=sys.stderr, disable=None, leave=False)
         shared = client.scatter(campaign, broadcast=True)
         threads = sum(client.nthreads().values()) or (args.workers or 1)
         todo = (k for k in range(campaign.runs) if k not in done)
@@ -289,11 +323,16 @@ def _stream(campaign, done, path: Path, columns, args, run_row) -> None:
                     raise OSError(exc.errno, exc.strerror, str(path)) from None
                 done[row["run"]] = row
                 bar.update(1)
+        finished = True
     finally:
-        bar.close()
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        if bar is not None:
+            bar.close()
+        if finished:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        else:  # Ctrl-C, SIGTERM or a failure: the rows so far are in the file; stop quietly
+            _teardown(client, cluster)
 
 
 def _summary(campaign, rows) -> dict:

@@ -226,32 +226,33 @@ def test_runs_are_submitted_in_a_bounded_window_and_overwrite_commits_on_success
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="open defect: Dask's asyncio sometimes logs 'Task exception was never retrieved' "
-                          "(KeyError on a worker address) beside the one line when Ctrl-C lands mid start-up",
-                   strict=False)
 @pytest.mark.parametrize("delay", [0.5, 1.5, 2.5, 3.2])
-def test_ctrl_c_while_the_workers_start_prints_one_line(campaign_folder, tmp_path, delay):
+def test_ctrl_c_while_the_workers_start_prints_one_line(campaign_folder, delay):
     """A Ctrl-C (SIGINT to the whole process group, as a terminal sends it) at several moments of the
-    cluster's start: one line, exit 130, and no process of the group left behind."""
-    import shutil
+    cluster's start, while --overwrite replaces a complete campaign: one line, exit 130, no process of
+    the group left behind, and the earlier campaign byte for byte as it was."""
     import signal
     import subprocess
     import sys
     import time
 
-    path, _ = campaign_folder
-    out = tmp_path / "n"
-    shutil.rmtree(out, ignore_errors=True)
-    proc = subprocess.Popen([sys.executable, "-m", "flexsat", "campaign", str(path), "--runs", "3", "--workers", "2",
-                             "--out", str(out)], stderr=subprocess.PIPE, text=True, start_new_session=True)
+    path, out = campaign_folder
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    proc = subprocess.Popen([sys.executable, "-m", "flexsat", "campaign", str(path), "--runs", "6", "--workers", "2",
+                             "--overwrite", "--out", str(out)], stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    spec = out.parent / f".{out.name}.overwrite" / "campaign-spec.json"
     deadline = time.monotonic() + 60
-    while not (out / "campaign-spec.json").exists() and time.monotonic() < deadline:
+    while not spec.exists() and time.monotonic() < deadline:
         time.sleep(0.05)  # the spec is written just before the cluster starts
     time.sleep(delay)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    # 130; 0 if it had finished; -2 (SIGINT: a shell shows 130) seen once in pytest, not reproduced alone
-    assert proc.returncode in (0, 130, -signal.SIGINT) and err in ("flexsat: interrupted\n", ""), err
+    if proc.returncode == 0:  # finished before the signal (a fast machine): the new campaign replaced the old
+        assert err == "" and len((out / "runs.csv").read_text().splitlines()) == 7
+    else:
+        assert proc.returncode == 130 and err == "flexsat: interrupted\n", (proc.returncode, err)
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline:
         try:
