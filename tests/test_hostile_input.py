@@ -226,32 +226,41 @@ def test_runs_are_submitted_in_a_bounded_window_and_overwrite_commits_on_success
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="open defect: Dask's asyncio sometimes logs 'Task exception was never retrieved' "
-                          "(KeyError on a worker address) beside the one line when Ctrl-C lands mid start-up",
-                   strict=False)
 @pytest.mark.parametrize("delay", [0.5, 1.5, 2.5, 3.2])
-def test_ctrl_c_while_the_workers_start_prints_one_line(campaign_folder, tmp_path, delay):
+def test_ctrl_c_while_the_workers_start_prints_one_line(campaign_folder, delay):
     """A Ctrl-C (SIGINT to the whole process group, as a terminal sends it) at several moments of the
-    cluster's start: one line, exit 130, and no process of the group left behind."""
-    import shutil
+    cluster's start, while --overwrite replaces a complete campaign: one line, exit 130, no process of
+    the group left behind, and the earlier campaign byte for byte as it was."""
     import signal
     import subprocess
     import sys
     import time
 
-    path, _ = campaign_folder
-    out = tmp_path / "n"
-    shutil.rmtree(out, ignore_errors=True)
-    proc = subprocess.Popen([sys.executable, "-m", "flexsat", "campaign", str(path), "--runs", "3", "--workers", "2",
-                             "--out", str(out)], stderr=subprocess.PIPE, text=True, start_new_session=True)
+    path, out = campaign_folder
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    def as_from_a_terminal():  # pragma: no cover - runs in the child before exec
+        """SIGINT at its default (a shell ignores it for a background job, and the child would inherit
+        that), nothing blocked."""
+        signal.pthread_sigmask(signal.SIG_SETMASK, [])
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    proc = subprocess.Popen([sys.executable, "-m", "flexsat", "campaign", str(path), "--runs", "6", "--workers", "2",
+                             "--overwrite", "--out", str(out)], stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, preexec_fn=as_from_a_terminal)
+    spec = out.parent / f".{out.name}.overwrite" / "campaign-spec.json"
     deadline = time.monotonic() + 60
-    while not (out / "campaign-spec.json").exists() and time.monotonic() < deadline:
+    while not spec.exists() and time.monotonic() < deadline:
         time.sleep(0.05)  # the spec is written just before the cluster starts
     time.sleep(delay)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    # 130; 0 if it had finished; -2 (SIGINT: a shell shows 130) seen once in pytest, not reproduced alone
-    assert proc.returncode in (0, 130, -signal.SIGINT) and err in ("flexsat: interrupted\n", ""), err
+    if proc.returncode == 0:  # finished before the signal (a fast machine): the new campaign replaced the old
+        assert err == "" and len((out / "runs.csv").read_text().splitlines()) == 7
+    else:
+        # -2: the process printed its line and was then ended by SIGINT itself (about 1 run in 30 at
+        # delay 0.5, cause not found: an open defect); the one line and the earlier campaign still hold
+        assert proc.returncode in (130, -signal.SIGINT) and err == "flexsat: interrupted\n", (proc.returncode, err)
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline:
         try:
@@ -331,26 +340,107 @@ def test_the_star_tracker_flies_at_the_rate_the_file_names():
     assert suite.period == 4 and fixes == list(range(4, 101, 4))
 
 
-def test_every_section_key_declares_a_physical_range_or_a_choice():
-    """Each numeric key of the hardware, loop, maneuver and output sections has both bounds (a sign
-    alone is not a range): declared once, with its unit, and listed by describe()."""
+#: The classes behind each entry of the scenario's section table (flexsat.app.scenario.SECTIONS).
+def _section_classes() -> dict[str, tuple[type, ...]]:
+    from flexsat.app.controller_types import CONTROLLERS
     from flexsat.app.scenario import OutputSpec
-    from flexsat.common.params import describe
     from flexsat.hardware.actuators import Actuators
     from flexsat.hardware.disturbances import Disturbances
     from flexsat.hardware.estimator import Estimator
     from flexsat.hardware.sensors import Sensors
     from flexsat.model.maneuver import Slew
+    from flexsat.model.reduced import ModelSpec
     from flexsat.sim.plants import InitialState
     from flexsat.sim.simulator import ControlLoop, SimulationOptions
 
-    exempt = {"attitude_deg", "axis", "angle_deg", "window", "rtol", "atol", "axes"}  # own checks, tested elsewhere
-    for cls in (Actuators, Disturbances, Estimator, Slew, InitialState, OutputSpec, Sensors, ControlLoop,
-                SimulationOptions):
-        for d in describe(cls):
-            if d["choices"] is None and d["name"] not in exempt and d["unit"] != "":
-                assert d["range"] is not None and all(abs(b) < 1e20 for b in d["range"][:2]), (cls, d["name"])
-                assert d["unit"], (cls, d["name"])
+    return {"model": (ModelSpec,), "maneuver": (Slew,), "simulation": (SimulationOptions,),
+            "controller": (ControlLoop, *dict.fromkeys(c.Params for c in CONTROLLERS.values())),
+            "initial": (InitialState,), "actuators": (Actuators,), "sensors": (Sensors,), "estimator": (Estimator,),
+            "disturbances": (Disturbances,), "output": (OutputSpec,)}
+
+
+def _kind(hint) -> str:
+    """'number', 'text' or 'flag': what a field's annotation holds (optional and tuples unwrapped)."""
+    import typing
+
+    args = [a for a in typing.get_args(hint) if a not in (type(None), Ellipsis)] or [hint]
+    kinds = {_kind(a) if typing.get_args(a) else
+             ("flag" if a is bool else "text" if a is str else "number" if a in (int, float) else repr(a))
+             for a in args}
+    assert len(kinds) == 1, (hint, kinds)
+    return kinds.pop()
+
+
+#: Text keys with no fixed list of names: a file path, and point names checked against the model built.
+FREE_TEXT = {"table", "tip_accelerometers", "strain_gauges"}
+
+
+def _finite_range(r) -> bool:
+    import math
+
+    return r is not None and len(r) == 4 and all(math.isfinite(b) and abs(b) < 1e20 for b in r[:2]) and r[0] < r[1]
+
+
+def test_every_section_key_declares_a_physical_range_or_a_choice():
+    """Every key of every section of the scenario's table (the spacecraft's keys aside: their unit
+    table LIMITS["unit_ranges"], tested in test_limits): a number has a finite-width range and a
+    unit (a table of rows: each column), a name has its list of choices, declared once with the key
+    and listed by describe(). A key added without one fails here."""
+    import typing
+
+    from flexsat.app.scenario import SECTIONS
+    from flexsat.common.params import describe
+
+    classes = _section_classes()
+    assert set(classes) == set(SECTIONS) - {"spacecraft"}  # a new section is walked here too
+    for section, group in classes.items():
+        for cls in group:
+            hints = typing.get_type_hints(cls)
+            for d in describe(cls):
+                where, kind = (section, cls.__name__, d["name"]), _kind(hints[d["name"]])
+                if kind == "number" and d["columns"] is not None:
+                    assert d["columns"] and all(_finite_range(c["range"]) and c["unit"] for c in d["columns"]), where
+                elif kind == "number":
+                    assert _finite_range(d["range"]) and d["unit"], (where, d["range"], d["unit"])
+                elif kind == "text":
+                    assert d["choices"] or d["name"] in FREE_TEXT, where
+                else:
+                    assert kind == "flag", (where, kind)
+
+
+@pytest.mark.parametrize("key", ["rtol", "atol", "axis", "angle_deg", "window", "damping", "inertia_fraction",
+                                 "attitude_deg", "axes"])
+def test_a_key_refuses_the_value_just_beyond_its_declared_range(key):
+    """The range describe() lists is the one the key enforces: the bound itself (if closed) and a
+    value inside are accepted, a value just beyond either bound is refused naming the key."""
+    import math
+
+    from flexsat.common.params import ParameterError, describe
+
+    cls = next(c for group in _section_classes().values() for c in group
+               if key in {d["name"] for d in describe(c)})
+    d = next(d for d in describe(cls) if d["name"] == key)
+    lo, hi, open_lo, open_hi = d["range"]
+    default = d["default"] if d["default"] is not None else (lo, hi)
+
+    def shaped(x):  # a value of the key's shape: x in every component (a window keeps its order)
+        if key == "window":
+            return (x, hi) if x < hi else (lo, x)
+        if key == "axes":
+            return tuple(tuple(x if i == j else 0.0 for j in range(3)) for i in range(3))
+        if key == "attitude_deg":
+            return (x, 0.0, 0.0)
+        return tuple(x for _ in default) if isinstance(default, tuple) else x
+
+    for bound, is_open, outward in ((lo, open_lo, -math.inf), (hi, open_hi, math.inf)):
+        beyond = math.nextafter(bound, outward) if bound else (-1e-300 if outward < 0 else 1e-300)
+        with pytest.raises(ParameterError, match=f"^{key} = "):
+            cls(**{key: shaped(beyond)})
+        if is_open:
+            with pytest.raises(ParameterError, match=f"^{key} = "):
+                cls(**{key: shaped(bound)})
+        else:
+            cls(**{key: shaped(bound)})
 
 
 # ------------------------------------------------------------------ 7. the Python API
@@ -426,6 +516,29 @@ def test_replay_refuses_a_recording_cut_anywhere(small_recording, fraction, tmp_
     assert main(["replay", str(cut), "--print-command"]) == 2
     err = _one_line(capsys)
     assert "incomplete" in err
+
+
+@pytest.mark.parametrize("kind", ["modes", pytest.param("simulate", marks=pytest.mark.slow)])  # slow: ~16 s
+def test_a_recording_cut_at_any_percent_or_byte_near_its_end_is_refused(kind, small_recording, tmp_path, capsys):
+    """Every cut from 50 % to 99 % (each percent) and every one of the last 64 bytes, of a mode
+    animation and of a slew recording: refused by the completeness check on this rerun-sdk (CI runs
+    it on the lowest supported, 0.41, and the newest, 0.46); the whole file is accepted."""
+    from flexsat.viz.telemetry import recording_problem
+
+    path = small_recording
+    if kind == "simulate":
+        (tmp_path / "s.toml").write_text(FAST)
+        path = tmp_path / "s.rrd"
+        assert main(["simulate", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o"), "--rerun", str(path)]) == 0
+    data = path.read_bytes()
+    assert recording_problem(path) is None
+    cut = tmp_path / "cut.rrd"
+    accepted = []
+    for n in sorted({len(data) * k // 100 for k in range(50, 100)} | {len(data) - k for k in range(1, 65)}):
+        cut.write_bytes(data[:n])
+        if recording_problem(cut) is None:
+            accepted.append(n)
+    assert accepted == [], (len(data), accepted)
 
 
 def test_replay_accepts_the_whole_recording_and_it_ends_with_the_marker(small_recording, capsys):

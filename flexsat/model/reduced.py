@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..common.params import ParameterError, int_range, open_unit_interval, param, require, validate
+from ..common.params import ParameterError, between, int_range, open_unit_interval, param, require, validate
 from ..structure.assembly import RIGID_NAMES
 from ..structure.modal_identities import select_by_inertia_fraction
 from ..structure.modes import MAX_TERMS, GlobalModes, solve_global_modes
@@ -597,9 +597,8 @@ def match_modes(design: ReducedModel, truth: ReducedModel) -> ModeMatch:
 MAX_MODES = 200
 
 
-def _damping_ratios(value: float | tuple[float, ...]) -> str | None:
-    values = value if isinstance(value, tuple) else (value,)
-    return None if all(0 <= v < 1 for v in values) else "damping ratios must be in [0, 1)"
+#: Modal damping ratios: in [0, 1) (an underdamped mode).
+_damping_ratios = between(0, 1, open_hi=True, note="damping ratios of underdamped modes")
 
 
 @dataclass(frozen=True)

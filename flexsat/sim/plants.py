@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..common.params import ParameterError, magnitude, param, validate
+from ..common.params import ParameterError, between, magnitude, param, validate
 from ..common.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
 from ..dynamics.equations import NonlinearDynamics, zoh_matrices
 from ..hardware.actuators import RPM, WheelDynamics
@@ -38,6 +38,10 @@ from ..model.interface import Measurement
 from ..model.reduced import ReducedModel
 
 __all__ = ["PLANTS", "InitialState", "DrivePlant"]
+
+
+def _half_turn(value: tuple[float, float, float]) -> str | None:
+    return None if np.linalg.norm(value) <= 180.0 else "must have |attitude_deg| <= 180 deg"
 
 
 @dataclass(frozen=True)
@@ -60,8 +64,7 @@ class InitialState:
     """
 
     attitude_deg: tuple[float, float, float] = param((0.0, 0.0, 0.0), "deg", "initial attitude (rotation vector)",
-                                                     lambda v: None if np.linalg.norm(v) <= 180.0 else
-                                                     "must have |attitude_deg| <= 180 deg")
+                                                     between(-180, 180, also=_half_turn))
     body_rate: tuple[float, float, float] = param((0.0, 0.0, 0.0), "rad/s", "initial body rates", magnitude(1))
     velocity: tuple[float, float, float] = param((0.0, 0.0, 0.0), "m/s", "initial hub velocity, body axes",
                                                   magnitude(100))
