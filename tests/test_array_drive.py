@@ -12,13 +12,13 @@ from scipy.integrate import solve_ivp
 from flexsat import Spacecraft, reduced_model, simulate, solve_global_modes
 from flexsat.common.params import ParameterError
 from flexsat.dynamics.drive import DriveDynamics
-from flexsat.dynamics.equations import NonlinearDynamics
 from flexsat.hardware.actuators import Actuators
 from flexsat.model.reduced import deflection_matrix
 from flexsat.sim.plants import InitialState
 from flexsat.structure.assembly import drive_block
 
 from .conftest import ZeroTorque
+from .reference_dynamics import NonlinearDynamics
 
 ANISOTROPIC = [100.0, 60.0, 140.0]
 

@@ -10,8 +10,9 @@ from flexsat.common.rotations import quat_from_rotvec, quat_multiply, quat_to_ma
 from flexsat.hardware.actuators import Actuators, ReactionWheels
 from flexsat.hardware.disturbances import Disturbances
 from flexsat.hardware.estimator import MEKF, Estimator
+from flexsat.hardware.reaction_wheels import ReactionWheelEffector
 from flexsat.hardware.sensors import Sensors
-from flexsat.sim.plants import InitialState, WheelPlant
+from flexsat.sim.plants import InitialState, NonlinearPlant
 
 from .conftest import ZeroTorque
 
@@ -54,13 +55,13 @@ def test_wheel_torque_step_equal_and_opposite_momentum(rigid):
     """A motor torque step on a rigid spacecraft at rest: the rotors gain A tau t of axial momentum and
     the body exactly the opposite; the total stays zero, and omega = -I_free^-1 A tau t."""
     rw = ReactionWheels()
-    plant = WheelPlant(rigid, 0.1, rw, rtol=1e-12, atol=1e-15)
+    plant = NonlinearPlant(rigid, 0.1, rtol=1e-12, atol=1e-15, effectors=[ReactionWheelEffector(rw)])
     plant.reset(InitialState())
     command = np.array([0.0, 0.05, 0.0])
     for _ in range(20):
         plant.step(np.r_[command, np.zeros(3)])
     t = 2.0
-    omega = plant.y[9:12]
+    omega = plant.y[plant.layout.body_rate]
     rotor = rw.inertia * rw.axes @ (plant.speed + rw.axes.T @ omega)  # sum_i a_i J (Omega_i + a_i . omega)
     body = rigid.mass[3:6, 3:6] @ omega - rw.inertia * rw.axes @ (rw.axes.T @ omega)  # locked minus rotor spin
     assert np.allclose(rotor, -command * t, rtol=1e-9, atol=1e-12)  # A tau t, tau = -A^+ T
@@ -334,18 +335,19 @@ def test_mekf_delayed_star_tracker_is_compared_with_the_estimate_of_its_time(mod
 
 
 def test_sinusoidal_disturbance_is_an_impulse_the_momentum_integrates(rigid):
-    """A wheel-imbalance torque A sin(2 pi f t), held over each interval, changes the inertial angular
-    momentum by its impulse sum_k R_k T_k dt (R_k the attitude at the interval's start; the body turns
-    less than 1e-3 rad, so the rotation within an interval is negligible)."""
+    """A wheel-imbalance torque A sin(2 pi f t), continuous inside the integrator, changes the inertial
+    angular momentum by its impulse, the integral of R(t) T(t) (Simpson's rule on the recorded samples,
+    error (2 pi f dt)^4 / 180 ~ 5e-9 of it)."""
     dist = Disturbances(sinusoid_amplitude=(0.0, 0.01, 0.004), sinusoid_frequency_hz=0.05)
     res = simulate(rigid, ZeroTorque(), None, 40.0, rate_hz=10.0, disturbances=dist, integrator="DOP853", rtol=1e-12,
                    atol=1e-15)
     expected = np.outer(np.sin(2 * np.pi * 0.05 * res.t), [0.0, 0.01, 0.004])
     assert np.allclose(res.disturbance_torque, expected, atol=1e-15)
-    inertial = np.einsum("nij,nj->ni", quat_to_matrix(res.quaternion[:-1]), res.disturbance_torque[:-1])
-    impulse = np.cumsum(inertial * 0.1, axis=0)
+    inertial = np.einsum("nij,nj->ni", quat_to_matrix(res.quaternion), res.disturbance_torque)
+    simpson = (inertial[0:-2:2] + 4 * inertial[1:-1:2] + inertial[2::2]) * (0.1 / 3.0)
+    impulse = np.cumsum(simpson, axis=0)
     assert np.abs(res.attitude).max() < 1e-3
-    assert np.abs(res.angular_momentum_inertial[1:] - impulse).max() < 1e-6 * np.abs(impulse).max()
+    assert np.abs(res.angular_momentum_inertial[2::2] - impulse).max() < 1e-6 * np.abs(impulse).max()
 
 
 @pytest.mark.parametrize("controller", ["lqr", "mpc", "lqr-truth"])

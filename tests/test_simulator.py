@@ -8,12 +8,12 @@ from scipy.spatial.transform import Rotation
 
 from flexsat import solve_global_modes
 from flexsat.common.io import write_atomic
-from flexsat.dynamics.equations import NonlinearDynamics, bortz_rate
 from flexsat.model.maneuver import Slew
 from flexsat.model.reduced import reduced_model
 from flexsat.sim.simulator import InitialState, simulate
 
 from .conftest import ZeroTorque
+from .reference_dynamics import NonlinearDynamics, bortz_rate
 
 
 @pytest.fixture(scope="module")

@@ -5,9 +5,10 @@ import pytest
 from flexsat.controllers.open_loop import OpenLoop
 
 from flexsat import InitialState, Slew, reduced_model, simulate, solve_global_modes
-from flexsat.dynamics.equations import NonlinearDynamics
 from flexsat.dynamics.stepper import IntervalStepper, _compiler, substeps_for
 from flexsat.model.interface import ControlOutput
+
+from .reference_dynamics import NonlinearDynamics
 
 
 @pytest.fixture(scope="module")

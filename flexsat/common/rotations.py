@@ -15,7 +15,101 @@ import math
 import numpy as np
 
 __all__ = ["quat_multiply", "quat_conjugate", "quat_from_rotvec", "quat_to_rotvec", "quat_to_matrix",
-           "error_rotvec", "cross3"]
+           "error_rotvec", "cross3", "MATH", "hamilton", "matrix_rows", "exp_components", "rotvec_components",
+           "cross"]
+
+
+class _MathOps:
+    """The scalar operations of the generic formulas below on Python floats: ``select`` evaluates only
+    the branch taken (a casadi namespace, :func:`flexsat.dynamics.equations.casadi_ops`, evaluates both)."""
+
+    sqrt, sin, cos, tan, atan2 = math.sqrt, math.sin, math.cos, math.tan, math.atan2
+
+    @staticmethod
+    def select(cond, when_true, when_false):
+        return when_true() if cond else when_false()
+
+    @staticmethod
+    def norm(a2):
+        """sqrt(a2) (casadi's adds 1e-300 so its derivative stays finite at 0)."""
+        return math.sqrt(a2)
+
+
+#: The generic formulas' operations on floats.
+MATH = _MathOps()
+
+
+# The generic formulas: pure arithmetic on sequences of scalars (floats or casadi SX/MX elements), the
+# transcendental functions and branches through ``ops``. Every quaternion and rotation-vector formula of
+# flexsat is written here once; the numpy functions below, the stepper and the closed loop call them.
+
+def cross(a, b) -> tuple:
+    """a x b of two 3-sequences of scalars.
+
+    Parameters
+    ----------
+    a, b : sequence of 3 scalars
+    """
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def hamilton(p, q) -> tuple:
+    """The Hamilton product p * q of scalar-last quaternions (the module docstring), as a 4-tuple.
+
+    Parameters
+    ----------
+    p, q : sequence of 4 scalars
+    """
+    px, py, pz, pw = p[0], p[1], p[2], p[3]
+    qx, qy, qz, qw = q[0], q[1], q[2], q[3]
+    return (pw * qx + qw * px + py * qz - pz * qy, pw * qy + qw * py + pz * qx - px * qz,
+            pw * qz + qw * pz + px * qy - py * qx, pw * qw - px * qx - py * qy - pz * qz)
+
+
+def matrix_rows(q) -> tuple:
+    """The rotation matrix (body to reference) of a unit quaternion, as three 3-tuples (rows).
+
+    Parameters
+    ----------
+    q : sequence of 4 scalars
+    """
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+            (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+            (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)))
+
+
+def exp_components(phi, ops=MATH) -> tuple:
+    """q(phi) = [sin(a/2) phi / a, cos(a/2)], a = |phi| (the series 1/2 - a^2/48 below 1e-4 rad).
+
+    Parameters
+    ----------
+    phi : sequence of 3 scalars
+        Rotation vector, rad.
+    ops : namespace
+        The scalar operations (:data:`MATH`, or casadi's).
+    """
+    x, y, z = phi[0], phi[1], phi[2]
+    a = ops.norm(x * x + y * y + z * z)
+    k = ops.select(a < 1e-4, lambda: 0.5 - a * a / 48.0, lambda: ops.sin(0.5 * a) / a)
+    return (k * x, k * y, k * z, ops.cos(0.5 * a))
+
+
+def rotvec_components(q, ops=MATH) -> tuple:
+    """The rotation vector of a unit quaternion, the shorter way (angle in [0, pi]), as a 3-tuple.
+
+    Parameters
+    ----------
+    q : sequence of 4 scalars
+    ops : namespace
+        The scalar operations (:data:`MATH`, or casadi's).
+    """
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    sign = ops.select(w < 0, lambda: -1.0, lambda: 1.0)
+    x, y, z, w = sign * x, sign * y, sign * z, sign * w
+    s = ops.norm(x * x + y * y + z * z)
+    k = ops.select(s < 1e-6, lambda: 2.0 / w * (1.0 - s * s / (3.0 * w * w)), lambda: 2.0 * ops.atan2(s, w) / s)
+    return (k * x, k * y, k * z)
 
 
 _CONJUGATE = np.array([-1.0, -1.0, -1.0, 1.0])
@@ -31,10 +125,7 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """
     p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
     if p.ndim == 1 and q.ndim == 1:  # one quaternion: scalar arithmetic is ~20x faster than array calls
-        px, py, pz, pw = p.tolist()
-        qx, qy, qz, qw = q.tolist()
-        return np.array([pw * qx + qw * px + py * qz - pz * qy, pw * qy + qw * py + pz * qx - px * qz,
-                         pw * qz + qw * pz + px * qy - py * qx, pw * qw - px * qx - py * qy - pz * qz])
+        return np.array(hamilton(p.tolist(), q.tolist()))
     pv, pw = p[..., :3], p[..., 3:]
     qv, qw = q[..., :3], q[..., 3:]
     vec = pw * qv + qw * pv + np.cross(pv, qv)
@@ -64,10 +155,7 @@ def quat_from_rotvec(phi: np.ndarray) -> np.ndarray:
     """
     phi = np.asarray(phi, dtype=float)
     if phi.ndim == 1:
-        x, y, z = phi.tolist()
-        a = math.sqrt(x * x + y * y + z * z)
-        k = 0.5 - a * a / 48.0 if a < 1e-4 else math.sin(0.5 * a) / a
-        return np.array([k * x, k * y, k * z, math.cos(0.5 * a)])
+        return np.array(exp_components(phi.tolist()))
     angle = np.linalg.norm(phi, axis=-1, keepdims=True)
     small = angle < 1e-4
     safe = np.where(small, 1.0, angle)
@@ -85,12 +173,7 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     """
     q = np.asarray(q, dtype=float)
     if q.ndim == 1:
-        x, y, z, w = q.tolist()
-        if w < 0:
-            x, y, z, w = -x, -y, -z, -w
-        s = math.sqrt(x * x + y * y + z * z)
-        k = 2.0 / w * (1.0 - s * s / (3.0 * w * w)) if s < 1e-6 else 2.0 * math.atan2(s, w) / s
-        return np.array([k * x, k * y, k * z])
+        return np.array(rotvec_components(q.tolist()))
     q = np.where(q[..., 3:] < 0, -q, q)  # the shorter rotation
     vec, w = q[..., :3], q[..., 3:]
     s = np.linalg.norm(vec, axis=-1, keepdims=True)
@@ -110,16 +193,8 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """
     q = np.asarray(q, dtype=float)
     if q.ndim == 1:
-        x, y, z, w = q.tolist()
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    rows = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
+        return np.array(matrix_rows(q.tolist()))
+    rows = matrix_rows((q[..., 0], q[..., 1], q[..., 2], q[..., 3]))
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
@@ -130,9 +205,7 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ----------
     a, b : ndarray, shape (3,)
     """
-    ax, ay, az = np.asarray(a, dtype=float).tolist()
-    bx, by, bz = np.asarray(b, dtype=float).tolist()
-    return np.array([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
+    return np.array(cross(np.asarray(a, dtype=float).tolist(), np.asarray(b, dtype=float).tolist()))
 
 
 def error_rotvec(q_ref: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -17,8 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common.rotations import hamilton, rotvec_components
 from ..model.reduced import ReducedModel
-from .stepper import _build_library, _cache_dir, _compiler, _function, _host, substeps_for
+from .equations import Equations, casadi_ops
+from .stepper import _build_library, _cache_dir, _compiler, _compose, _function, _host, substeps_for
 
 __all__ = ["AffineLaw", "ClosedLoopStepper"]
 
@@ -46,25 +48,17 @@ class AffineLaw:
 
 
 def _rotvec(ca, q):
-    """The rotation vector of a unit quaternion, the shorter way (as flexsat.common.rotations.quat_to_rotvec)."""
-    sign = ca.if_else(q[3] < 0, -1.0, 1.0)
-    v, w = sign * q[0:3], sign * q[3]
-    s = ca.norm_2(v)
-    k = ca.if_else(s < 1e-6, 2.0 / w * (1.0 - s * s / (3.0 * w * w)), 2.0 * ca.atan2(s, w) / (s + 1e-300))
-    return k * v
+    """The rotation vector of a unit quaternion, the shorter way (:func:`flexsat.common.rotations.rotvec_components`
+    on casadi symbols)."""
+    return ca.vertcat(*rotvec_components([q[i] for i in range(4)], casadi_ops(ca)))
 
 
 def _conj_mul(ca, p, q):
-    """p^-1 * q for unit quaternions."""
-    px, py, pz, pw = -p[0], -p[1], -p[2], p[3]
-    qx, qy, qz, qw = q[0], q[1], q[2], q[3]
-    return ca.vertcat(pw * qx + qw * px + py * qz - pz * qy, pw * qy + qw * py + pz * qx - px * qz,
-                      pw * qz + qw * pz + px * qy - py * qx, pw * qw - px * qx - py * qy - pz * qz)
+    """p^-1 * q for unit quaternions (:func:`flexsat.common.rotations.hamilton`)."""
+    return ca.vertcat(*hamilton([-p[0], -p[1], -p[2], p[3]], [q[i] for i in range(4)]))
 
 
-def _closed_function(ca, kind: str, ns: int, n: int, substeps: int, plant_shapes):
-    from .stepper import _compose
-
+def _closed_function(ca, kind: str, ns: int, n: int, substeps: int, plant_shapes, eq: Equations | None = None):
     y = ca.MX.sym("y", ns)
     q = ca.MX.sym("q", 4)
     ref = ca.MX.sym("ref", 10)  # q_ref (4), omega_ref (3), alpha_ref (3)
@@ -92,8 +86,8 @@ def _closed_function(ca, kind: str, ns: int, n: int, substeps: int, plant_shapes
         phi, gam = plant
         y_next, q_next = ca.mtimes(phi, y) + ca.mtimes(gam, u), q
     else:
-        step = _function(ca, ns, n, substeps, plant_shapes)
-        y_next, q_next = step(y, q, u, *plant)
+        step = _function(ca, eq, substeps)
+        y_next, q_next = step(y, q, u, 0.0, *plant)
     inputs = [y, q, ref, gain, inertia, coupling, kinv, limit, dist, *plant]
     return ca.Function("flexsat_closed", inputs, [y_next, q_next, command, applied])
 
@@ -123,25 +117,27 @@ class ClosedLoopStepper:
         from .stepper import plant_parameters
 
         ns, n = model.n_states, model.n_modes
+        eq = None
         if kind == "linear":
             substeps = 0
             a, b, _, _ = model.state_space_matrices()
             params = [np.asarray(m, dtype=float) for m in zoh_matrices(a, b, dt)]
         else:
             substeps = substeps_for(model, dt)
-            params = plant_parameters(model, dt, substeps)
+            eq = Equations(model)
+            params = plant_parameters(eq, dt, substeps)
         shapes = [p.shape if p.ndim == 2 else (p.size, 1) for p in params]
         kinv = 1.0 / law.modal_stiffness if n else np.zeros(0)
         data = [law.gain, law.inertia, law.coupling, kinv, limit, disturbance, *params]
         self._data = [np.asfortranarray(np.atleast_1d(np.asarray(d, dtype=float))).ravel(order="F") for d in data]
-        library = _cache_dir() / f"closed_v1_{_host()}_{kind}_n{ns}_m{n}_s{substeps}.so"
+        library = _cache_dir() / f"closed_v2_{_host()}_{kind}_n{ns}_m{n}_s{substeps}.so"
         if compile != "never" and library.exists():
             self.compiled = True
         elif compile == "cached":  # only an existing library; no compile, no interpreter
             self.compiled = False
             return
         else:
-            function = _closed_function(ca, kind, ns, n, substeps, shapes)
+            function = _closed_function(ca, kind, ns, n, substeps, shapes, eq)
             self.compiled = bool(compile != "never" and _compiler() and _build_library(ca, function, library))
         self.function = ca.external("flexsat_closed", str(library)) if self.compiled else function
         self.y, self.q, self.ref = np.zeros(ns), np.zeros(4), np.zeros(10)

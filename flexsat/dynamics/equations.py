@@ -27,251 +27,392 @@ zero-order hold, x_{k+1} = Phi x_k + Gamma u_k with [Phi Gamma] from one matrix 
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
-from ..common.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
+from ..common.rotations import MATH, cross, matrix_rows
 from ..model.reduced import ReducedModel, zoh_matrices
+from .effector import Effector, Terms
 
-__all__ = ["NonlinearDynamics", "zoh_matrices"]
+__all__ = ["Equations", "zoh_matrices", "casadi_ops", "bortz_rate", "rotate_by_rotvec"]
+
+
+def casadi_ops(ca) -> SimpleNamespace:
+    """The scalar operations of the generic formulas (:data:`flexsat.common.rotations.MATH`'s) on casadi
+    symbols: both branches of ``select`` are built and ``if_else`` picks one.
+
+    Parameters
+    ----------
+    ca : module
+        casadi.
+    """
+    return SimpleNamespace(sqrt=ca.sqrt, sin=ca.sin, cos=ca.cos, tan=ca.tan, atan2=ca.atan2,
+                           select=lambda c, a, b: ca.if_else(c, a(), b()), norm=lambda a2: ca.sqrt(a2 + 1e-300))
+
+
+def bortz_components(phi, omega, ops=MATH) -> tuple:
+    """phi' for R = R_k exp([phi]x) and body rate omega: Bortz's equation (the inverse right Jacobian),
+
+    phi' = omega + phi x omega / 2 + c(|phi|) phi x (phi x omega), c(a) = (1 - (a/2) cot(a/2)) / a^2
+
+    (the series 1/12 + a^2/720 below a^2 = 1e-8), generic over floats and casadi (a 3-tuple), rad/s.
+    """
+    a2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+
+    def exact():
+        a = ops.norm(a2)
+        return (1.0 - 0.5 * a / ops.tan(0.5 * a)) / a2
+
+    c = ops.select(a2 < 1e-8, lambda: 1.0 / 12.0 + a2 / 720.0, exact)
+    d = cross(phi, omega)
+    e = cross(phi, d)
+    return tuple(omega[i] + 0.5 * d[i] + c * e[i] for i in range(3))
+
+
+def rodrigues_components(phi, v, ops=MATH) -> tuple:
+    """exp([phi]x) v by Rodrigues' formula, v + (sin a / a) phi x v + ((1 - cos a) / a^2) phi x (phi x v)
+    (series below a^2 = 1e-8), generic over floats and casadi (a 3-tuple)."""
+    a2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    small = a2 < 1e-8
+    sa = ops.select(small, lambda: 1.0 - a2 / 6.0, lambda: ops.sin(ops.norm(a2)) / ops.norm(a2))
+    ca_ = ops.select(small, lambda: 0.5 - a2 / 24.0, lambda: (1.0 - ops.cos(ops.norm(a2))) / a2)
+    d = cross(phi, v)
+    e = cross(phi, d)
+    return tuple(v[i] + sa * d[i] + ca_ * e[i] for i in range(3))
 
 
 def bortz_rate(phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """phi' for R = R_k exp([phi]x) and body rate omega: Bortz's equation (the inverse right Jacobian).
-
-    phi' = omega + phi x omega / 2 + c(|phi|) phi x (phi x omega), c(a) = (1 - (a/2) cot(a/2)) / a^2.
+    """:func:`bortz_components` on numpy 3-vectors, shape (3,), rad/s.
 
     Parameters
     ----------
     phi : ndarray, shape (3,)
-        Rotation vector since the start of the interval, rad.
+        rad.
     omega : ndarray, shape (3,)
-        Body rate, rad/s.
-
-    Returns
-    -------
-    ndarray, shape (3,)
         rad/s.
     """
-    ax, ay, az = np.asarray(phi, dtype=float).tolist()
-    wx, wy, wz = np.asarray(omega, dtype=float).tolist()
-    a2 = ax * ax + ay * ay + az * az
-    if a2 < 1e-8:
-        c = 1.0 / 12.0 + a2 / 720.0
-    else:
-        a = math.sqrt(a2)
-        c = (1.0 - 0.5 * a / math.tan(0.5 * a)) / a2
-    cx, cy, cz = ay * wz - az * wy, az * wx - ax * wz, ax * wy - ay * wx  # phi x omega
-    return np.array([wx + 0.5 * cx + c * (ay * cz - az * cy), wy + 0.5 * cy + c * (az * cx - ax * cz),
-                     wz + 0.5 * cz + c * (ax * cy - ay * cx)])
+    return np.array(bortz_components(np.asarray(phi, dtype=float).tolist(), np.asarray(omega, dtype=float).tolist()))
 
 
 def rotate_by_rotvec(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """exp([phi]x) v by Rodrigues' formula: v + (sin a / a) phi x v + ((1 - cos a) / a^2) phi x (phi x v).
+    """:func:`rodrigues_components` on numpy 3-vectors, shape (3,).
 
     Parameters
     ----------
     phi : ndarray, shape (3,)
-        Rotation vector, rad.
+        rad.
     v : ndarray, shape (3,)
     """
-    ax, ay, az = np.asarray(phi, dtype=float).tolist()
-    a2 = ax * ax + ay * ay + az * az
-    if a2 < 1e-8:
-        sa, ca = 1.0 - a2 / 6.0, 0.5 - a2 / 24.0
-    else:
-        a = math.sqrt(a2)
-        sa, ca = math.sin(a) / a, (1.0 - math.cos(a)) / a2
-    vx, vy, vz = np.asarray(v, dtype=float).tolist()
-    dx, dy, dz = ay * vz - az * vy, az * vx - ax * vz, ax * vy - ay * vx  # phi x v
-    return np.array([vx + sa * dx + ca * (ay * dz - az * dy), vy + sa * dy + ca * (az * dx - ax * dz),
-                     vz + sa * dz + ca * (ax * dy - ay * dx)])
+    return np.array(rodrigues_components(np.asarray(phi, dtype=float).tolist(), np.asarray(v, dtype=float).tolist()))
 
 
 def generalized_forces(nu: np.ndarray, momenta: np.ndarray, torque, force, modal: np.ndarray) -> np.ndarray:
     """The right-hand side of M nu' = [F - omega x p, T - omega x h - V x p, modal] (the module
-    docstring's Boltzmann–Hamel equations), with scalar cross products (np.cross costs ~10 us a call).
+    docstring's Boltzmann–Hamel equations) on numpy arrays: :func:`gyroscopic` (for the turning arrays
+    of :mod:`flexsat.dynamics.drive`, whose mass matrix is not constant).
 
     Parameters
     ----------
     nu : ndarray, shape (6 + N,)
         [V (m/s), omega (rad/s), eta'].
     momenta : ndarray, shape (6,)
-        [p (kg m/s), h (kg m^2/s)], body axes (h including any wheel momentum).
+        [p (kg m/s), h (kg m^2/s)], body axes.
     torque, force : array_like, shape (3,)
         N m and N, body axes.
     modal : ndarray, shape (N,)
         The modal rows, -C eta' - K eta.
     """
-    vx, vy, vz, wx, wy, wz = nu[:6].tolist()
-    px, py, pz, hx, hy, hz = momenta.tolist()
-    fx, fy, fz = force
-    tx, ty, tz = torque
     gen = np.empty(6 + modal.size)
-    gen[0] = fx - (wy * pz - wz * py)
-    gen[1] = fy - (wz * px - wx * pz)
-    gen[2] = fz - (wx * py - wy * px)
-    gen[3] = tx - (wy * hz - wz * hy) - (vy * pz - vz * py)
-    gen[4] = ty - (wz * hx - wx * hz) - (vz * px - vx * pz)
-    gen[5] = tz - (wx * hy - wy * hx) - (vx * py - vy * px)
+    gen[:6] = gyroscopic(nu[:6].tolist(), momenta.tolist(), list(torque), list(force))
     gen[6:] = modal
     return gen
 
 
-@dataclass(frozen=True)
-class NonlinearDynamics:
-    """Right-hand side of the large-angle model for one control interval.
-
-    State layout y = [r_o (3, m, inertial), phi (3, rad), eta (N), V (3, m/s, body),
-    omega (3, rad/s, body), eta' (N)], shape (12 + 2 N,): the reduced model's [q, q'] order, so
-    that at rest the Jacobian is its A matrix.
-
-    Parameters
-    ----------
-    mass, mass_inv : ndarray, shape (6 + N, 6 + N)
-        M and M^-1 of the reduced model.
-    modal_stiffness : ndarray, shape (N,)
-        omega_k^2, 1/s^2.
-    modal_damping : ndarray, shape (N,)
-        2 zeta_k omega_k, 1/s.
-    """
-
-    mass: np.ndarray
-    mass_inv: np.ndarray
-    modal_stiffness: np.ndarray  # (N,) omega_k^2
-    modal_damping: np.ndarray  # (N,) 2 zeta_k omega_k
-
-    @classmethod
-    def from_model(cls, model: ReducedModel) -> NonlinearDynamics:
-        """The right-hand side of ``model`` (M, its inverse, the modal stiffness and damping).
-
-        Parameters
-        ----------
-        model : ReducedModel
-        """
-        return cls(model.mass, np.linalg.inv(model.mass), np.diag(model.stiffness)[6:].copy(),
-                   np.diag(model.damping_matrix)[6:].copy())
-
-    @property
-    def n_modes(self) -> int:
-        return self.modal_stiffness.size
-
-    def momenta(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Body-frame linear momentum p (kg m/s) and angular momentum h about o (kg m^2/s).
-
-        Parameters
-        ----------
-        y : ndarray, shape (12 + 2 N,)
-            State.
-        """
-        pm = self.mass[:6] @ y[6 + self.n_modes :]
-        return pm[:3], pm[3:]
-
-    def rhs(self, t: float, y: np.ndarray, rot_start: np.ndarray, torque: np.ndarray,
-            force: np.ndarray) -> np.ndarray:
-        """dy/dt at time t (s), with R_k = ``rot_start`` (3x3) and the torque (N m) and force (N)
-        held, body axes. Written with scalar cross products: it is called ~10^5 times a run.
-
-        Parameters
-        ----------
-        t : float
-            s (the equations are autonomous).
-        y : ndarray, shape (12 + 2 N,)
-            State.
-        rot_start : ndarray, shape (3, 3)
-            R_k.
-        torque : ndarray, shape (3,)
-            N m, body axes.
-        force : ndarray, shape (3,)
-            N, body axes.
-        """
-        n = self.n_modes
-        nu = y[6 + n :]
-        eta_dot = nu[6:]
-        gen = generalized_forces(nu, self.mass[:6] @ nu, torque, force,
-                                 -self.modal_damping * eta_dot - self.modal_stiffness * y[6 : 6 + n])
-        out = np.empty_like(y)
-        out[6 + n :] = self.mass_inv @ gen
-        out[6 : 6 + n] = eta_dot
-        phi = y[3:6]
-        out[3:6] = bortz_rate(phi, nu[3:6])
-        out[0:3] = rot_start @ rotate_by_rotvec(phi, nu[:3])  # r_o' = R_k exp([phi]x) V
-        return out
-
-    def energy(self, y: np.ndarray) -> float:
-        """T + U, J.
-
-        Parameters
-        ----------
-        y : ndarray, shape (12 + 2 N,)
-            State.
-        """
-        n = self.n_modes
-        nu = y[6 + n :]
-        eta = y[6 : 6 + n]
-        return 0.5 * float(nu @ self.mass @ nu) + 0.5 * float(eta @ (self.modal_stiffness * eta))
-
-    def inertial_momenta(self, y: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Inertial linear momentum R p (kg m/s) and angular momentum R h + r_o x R p about the
-        origin (kg m^2/s), with R = R_k exp([phi]x) and R_k given as a quaternion.
-
-        Parameters
-        ----------
-        y : ndarray, shape (12 + 2 N,)
-            State.
-        quaternion : ndarray, shape (4,)
-            R_k, the attitude at the start of the interval.
-        """
-        p, h = self.momenta(y)
-        rot = quat_to_matrix(quat_multiply(quaternion, quat_from_rotvec(y[3:6])))
-        rp = rot @ p
-        return rp, rot @ h + np.cross(y[0:3], rp)
+def gyroscopic(nu6, momenta, torque, force) -> tuple:
+    """[F - omega x p, T - omega x h - V x p] (a 6-tuple), generic over floats and casadi: the rigid
+    rows of the Boltzmann–Hamel equations (the module docstring)."""
+    v, w = nu6[0:3], nu6[3:6]
+    p, h = momenta[0:3], momenta[3:6]
+    wp, wh, vp = cross(w, p), cross(w, h), cross(v, p)
+    return tuple([force[i] - wp[i] for i in range(3)] + [torque[i] - wh[i] - vp[i] for i in range(3)])
 
 
-def system_momentum_energy(model: ReducedModel, quaternion: np.ndarray, position: np.ndarray, velocity: np.ndarray,
-                           body_rate: np.ndarray, modal: np.ndarray, modal_rate: np.ndarray,
-                           wheel_axes: np.ndarray | None = None, wheel_inertia: float = 0.0,
-                           wheel_speed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Whole-system inertial angular momentum and mechanical energy along a run (time along axis 0).
+class Equations:
+    """The equations of motion of the reduced model with its effectors, written once in casadi SX.
 
-    H = R (h_M + J A Omega) + r_o x R p about the inertial origin (the hub centre's initial
-    position), with [p, h_M] = M[:6] nu, nu = [V, omega, eta'] (the module docstring; the wheel
-    term of :mod:`flexsat.hardware.actuators`), and
-    E = nu' M nu / 2 + sum_k omega_k^2 eta_k^2 / 2 + J sum_i (Omega_i^2 / 2 + Omega_i a_i . omega).
+    State y = [r_o (3, m), phi (3, rad), eta (N), V (3, m/s, body), omega (3, rad/s, body), eta' (N),
+    then each effector's states], input u = [T (3, N m), F (3, N), then each effector's inputs]. The
+    right-hand side (the module docstring, with the effectors' momentum, mass and forces added)
+
+        p, h = M[:6] nu + sum dp, dh;
+        M_f nu' = [F - omega x p, T - omega x h - V x p, -C eta' - K eta] + sum (F_e, T_e, 0),
+        M_f = M + sum M_e;   phi' = Bortz(phi, omega);   r~' = exp([phi]x) V;   effector rates,
+
+    is one symbolic expression ``f(y, u, t, q_k, data)`` with the position r~ in the frame of R_k = q_k;
+    from it come the ``solve_ivp`` right-hand side (inertial position, r_o' = R_k r~'; :meth:`rhs`), the
+    linear part A y + B u + c at rest (:meth:`linear_part`, the stepper's exact flow), the stepper's
+    remainder g = f - A y - B u - c (:mod:`flexsat.dynamics.stepper`) and the inertial momentum and
+    energy (:meth:`momentum_energy`).
 
     Parameters
     ----------
     model : ReducedModel
-    quaternion : ndarray, shape (n, 4)
-        Attitude R, scalar-last.
-    position : ndarray, shape (n, 3)
-        r_o, m (inertial).
-    velocity, body_rate : ndarray, shape (n, 3)
-        V (m/s) and omega (rad/s), body axes.
-    modal, modal_rate : ndarray, shape (n, N)
-    wheel_axes : ndarray, shape (3, n_w), optional
-    wheel_inertia : float
-        J, kg m^2.
-    wheel_speed : ndarray, shape (n, n_w), optional
-        Omega, rad/s.
-
-    Returns
-    -------
-    H : ndarray, shape (n, 3)
-        N m s (kg m^2/s), inertial.
-    E : ndarray, shape (n,)
-        J.
+    effectors : sequence of Effector
     """
-    nu = np.column_stack([velocity, body_rate, modal_rate])
-    pm = nu @ model.mass[:6].T
-    p, h = pm[:, :3], pm[:, 3:].copy()
-    energy = 0.5 * np.einsum("ij,ij->i", nu @ model.mass, nu)
-    energy += 0.5 * (modal**2) @ np.diag(model.stiffness)[6:]
-    if wheel_axes is not None and wheel_speed is not None:
-        h += wheel_inertia * wheel_speed @ wheel_axes.T
-        energy += wheel_inertia * np.sum(0.5 * wheel_speed**2 + wheel_speed * (body_rate @ wheel_axes), axis=1)
-    rot = quat_to_matrix(quaternion)
-    rp = np.einsum("nij,nj->ni", rot, p)
-    return np.einsum("nij,nj->ni", rot, h) + np.cross(position, rp), energy
+
+    def __init__(self, model: ReducedModel, effectors=()) -> None:
+        from .layout import StateLayout
+
+        self.model = model
+        self.effectors = tuple(effectors)
+        for e in self.effectors:
+            if not isinstance(e, Effector):
+                raise TypeError(f"effector {e!r}: not a flexsat.dynamics.effector.Effector")
+        self.layout = StateLayout(model.n_modes, self.effectors)
+        self.n = model.n_modes
+        self.n_states = self.layout.size
+        self.n_inputs = 6 + sum(len(e.input_names()) for e in self.effectors)
+        nd = 6 + self.n
+        free = model.mass.copy()
+        for e in self.effectors:
+            extra = e.mass(nd)
+            if extra is not None:
+                free = free + extra
+        if np.min(np.linalg.eigvalsh(0.5 * (free + free.T))) <= 0.0:
+            names = ", ".join(e.name for e in self.effectors if e.mass(nd) is not None)
+            raise ValueError(f"the mass matrix with the effectors ({names}) is not positive definite: an effector "
+                             "takes more inertia than the hub has (e.g. wheel_inertia too large)")
+        self.free_mass = free
+        core = [model.mass[:6], np.linalg.inv(free), np.diag(model.stiffness)[6:, None].copy(),
+                np.diag(model.damping_matrix)[6:, None].copy()]
+        self.data = [np.atleast_2d(np.asarray(d, dtype=float)) for d in core]
+        self.data += [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors for d in e.data()]
+        self.shapes = [d.shape for d in self.data]
+        self.tag = "_".join(e.tag() for e in self.effectors)
+        self._functions = {}
+
+    # -- the one symbolic definition -------------------------------------------------------------------
+
+    def symbols(self, ca):
+        """Fresh SX symbols (y, u, t, q_k, data list).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        """
+        return (ca.SX.sym("y", self.n_states), ca.SX.sym("u", self.n_inputs), ca.SX.sym("t"), ca.SX.sym("q", 4),
+                [ca.SX.sym(f"d{i}", *shape) for i, shape in enumerate(self.shapes)])
+
+    def _terms(self, ca, y, u, t, q, data, effectors):
+        """The Terms of each effector (in ``effectors``, a subset of the plant's, in order)."""
+        ops = casadi_ops(ca)
+        n, lay = self.n, self.layout
+        phi = [y[3 + i] for i in range(3)]
+        rows = matrix_rows([q[i] for i in range(4)])
+
+        def to_body(v):  # R^T v = exp(-[phi]x) R_k^T v
+            local = [rows[0][i] * v[0] + rows[1][i] * v[1] + rows[2][i] * v[2] for i in range(3)]
+            return rodrigues_components([-a for a in phi], local, ops)
+
+        out, d, ui = [], 4, 6
+        for e in self.effectors:
+            k = len(e.data())
+            ni = len(e.input_names())
+            sl = lay.effector(e)
+            terms = Terms(ca, ops, t, y[lay.velocity], y[lay.body_rate], y[lay.modal], y[lay.modal_rate],
+                          y[sl], u[ui : ui + ni], data[d : d + k], to_body)
+            d, ui = d + k, ui + ni
+            if e in effectors:
+                out.append((e, terms))
+        return out, ops, phi, n
+
+    def expression(self, ca, y, u, t, q, data, effectors=None):
+        """f(y, u, t, q_k) with the position in the frame of R_k (the class docstring), SX, shape (n_states,).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        y, u, t, q : SX
+            State, input, time (s) and R_k (scalar-last quaternion).
+        data : list of SX
+            Shaped as ``self.shapes``.
+        effectors : sequence of Effector, optional
+            The subset of the plant's effectors to include (default all).
+        """
+        effectors = self.effectors if effectors is None else tuple(effectors)
+        terms, ops, phi, n = self._terms(ca, y, u, t, q, data, effectors)
+        lay = self.layout
+        m6, minv, stiff, damp = data[:4]
+        nu = y[lay.nu]
+        pm = ca.mtimes(m6, nu)
+        torque, force = u[0:3], u[3:6]
+        for e, s in terms:
+            mom = e.momentum(s)
+            if mom is not None:
+                dp, dh = mom
+                pm = pm + ca.vertcat(ca.SX.zeros(3) if dp is None else dp, ca.SX.zeros(3) if dh is None else dh)
+            fr = e.force(s)
+            if fr is not None:
+                f_e, t_e = fr
+                force = force if f_e is None else force + f_e
+                torque = torque if t_e is None else torque + t_e
+        rigid = gyroscopic([nu[i] for i in range(6)], [pm[i] for i in range(6)], [torque[i] for i in range(3)],
+                           [force[i] for i in range(3)])
+        gen = ca.vertcat(*rigid, -damp * y[lay.modal_rate] - stiff * y[lay.modal])
+        acc = ca.mtimes(minv, gen)
+        v, w = [nu[i] for i in range(3)], [nu[3 + i] for i in range(3)]
+        parts = [ca.vertcat(*rodrigues_components(phi, v, ops)), ca.vertcat(*bortz_components(phi, w, ops)),
+                 y[lay.modal_rate], acc]
+        rates = {e: e.rates(s, acc) for e, s in terms}
+        for e in self.effectors:  # every effector's states, zero rates for those left out
+            parts.append(rates[e] if e in rates else ca.SX.zeros(len(e.state_names())))
+        return ca.vertcat(*parts)
+
+    def function(self, ca, name: str = "f"):
+        """The casadi Function (name, in order): "f" (y, u, t, q, *data) -> f (position in the frame of R_k),
+        "rhs" the same with the inertial position rate, "linear" (*data) -> (A, B, c) the linear part at
+        rest, "system" (y, q, *data) -> (H inertial, E).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        name : str
+        """
+        if name in self._functions:
+            return self._functions[name]
+        y, u, t, q, data = self.symbols(ca)
+        if name == "f":
+            fn = ca.Function("f", [y, u, t, q, *data], [self.expression(ca, y, u, t, q, data)])
+        elif name == "rhs":
+            f = self.expression(ca, y, u, t, q, data)
+            rows = matrix_rows([q[i] for i in range(4)])
+            r_dot = ca.vertcat(*[rows[i][0] * f[0] + rows[i][1] * f[1] + rows[i][2] * f[2] for i in range(3)])
+            fn = ca.Function("rhs", [t, y, q, u, *data], [ca.vertcat(r_dot, f[3:])])
+        elif name == "linear":
+            steady = [e for e in self.effectors if not e.time_varying]
+            f = self.expression(ca, y, u, t, q, data, steady)
+            at = ca.vertcat(y, u, q, t)
+            rest = ca.vertcat(ca.DM.zeros(self.n_states + self.n_inputs), ca.DM([0, 0, 0, 1]), 0.0)
+            outs = [ca.substitute(expr, at, rest) for expr in (ca.jacobian(f, y), ca.jacobian(f, u), f)]
+            fn = ca.Function("linear", data, outs)
+        elif name == "system":
+            fn = ca.Function("system", [y, q, *data], list(self._system(ca, y, q, data)))
+        else:
+            raise ValueError(f"function {name!r}: one of 'f', 'rhs', 'linear', 'system'")
+        self._functions[name] = fn
+        return fn
+
+    def _system(self, ca, y, q, data):
+        """H = R (h + sum dh) + r_o x R (p + sum dp) and E = nu' M nu / 2 + eta' K eta / 2 + sum E_e."""
+        lay = self.layout
+        t = ca.SX.sym("t")
+        u = ca.SX.zeros(self.n_inputs)
+        terms, ops, phi, n = self._terms(ca, y, u, t, q, data, self.effectors)
+        m6, stiff = data[0], data[2]
+        nu = y[lay.nu]
+        pm = ca.mtimes(m6, nu)
+        full = self.model.mass  # the locked-effector M (constant): its quadratic form as numbers
+        energy = 0.5 * ca.dot(nu, ca.mtimes(ca.DM(full), nu)) + 0.5 * ca.dot(stiff * y[lay.modal], y[lay.modal])
+        for e, s in terms:
+            mom = e.momentum(s)
+            if mom is not None:
+                dp, dh = mom
+                pm = pm + ca.vertcat(ca.SX.zeros(3) if dp is None else dp, ca.SX.zeros(3) if dh is None else dh)
+            en = e.energy(s)
+            if en is not None:
+                energy = energy + en
+        rows = matrix_rows([q[i] for i in range(4)])
+
+        def rot(v):
+            return [rows[i][0] * v[0] + rows[i][1] * v[1] + rows[i][2] * v[2] for i in range(3)]
+
+        rp = rot([pm[i] for i in range(3)])
+        rh = rot([pm[3 + i] for i in range(3)])
+        r = [y[i] for i in range(3)]
+        rxp = cross(r, rp)
+        return ca.vertcat(*[rh[i] + rxp[i] for i in range(3)]), energy
+
+    # -- numbers ---------------------------------------------------------------------------------------
+
+    def linear_part(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A, B, c of f ~ A y + B u + c at rest (y = 0, u = 0, R = I, t = 0), the time-varying effectors
+        left out and the others with their ``linear_data``: the reduced model's state space (with the
+        effectors' linear terms) and the constant forces.
+
+        Returns
+        -------
+        A : ndarray, shape (n_states, n_states)
+        B : ndarray, shape (n_states, n_inputs)
+        c : ndarray, shape (n_states,)
+        """
+        import casadi as ca
+
+        data = self.data[:4] + [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors
+                                 for d in e.linear_data()]
+        a, b, c = self.function(ca, "linear")(*data)
+        return np.array(a), np.array(b), np.array(c).ravel()
+
+    def rhs(self) -> RightHandSide:
+        """The ``solve_ivp`` right-hand side ``f(t, y, q_k, u)`` (inertial position rate), compiled or
+        interpreted by casadi through ``Function.buffer``."""
+        import casadi as ca
+
+        return RightHandSide(self.function(ca, "rhs"), self.n_states, self.n_inputs, self.data)
+
+    def momentum_energy(self, states: np.ndarray, quaternions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Whole-system inertial angular momentum about the inertial origin (N m s) and mechanical energy
+        (J) along a run (time along axis 0): H = R (h + sum dh) + r_o x R p, E = T + U (:meth:`function`
+        "system").
+
+        Parameters
+        ----------
+        states : ndarray, shape (n, n_states)
+            phi = 0 (the attitude in the quaternions).
+        quaternions : ndarray, shape (n, 4)
+        """
+        import casadi as ca
+
+        fn = self.function(ca, "system")
+        count = states.shape[0]
+        mapped = fn.map(count)
+        h, e = mapped(states.T, quaternions.T, *[np.asarray(d) for d in self.data])
+        return np.array(h).T, np.array(e).ravel()
+
+
+class RightHandSide:
+    """dy/dt = f(t, y, q_k, u) for ``solve_ivp``: a casadi Function called through ``Function.buffer``
+    (~2 µs a call) on preallocated arrays.
+
+    Parameters
+    ----------
+    function : casadi.Function
+        (t, y, q, u, *data) -> dy/dt.
+    n_states, n_inputs : int
+    data : list of ndarray
+    """
+
+    def __init__(self, function, n_states: int, n_inputs: int, data) -> None:
+        self.function = function
+        self._t, self._y, self._q, self._u = np.zeros(1), np.zeros(n_states), np.zeros(4), np.zeros(n_inputs)
+        self._out = np.zeros(n_states)
+        self._data = [np.asfortranarray(d, dtype=float).ravel(order="F") for d in data]
+        self._buffer, self._trigger = function.buffer()
+        for i, arr in enumerate([self._t, self._y, self._q, self._u, *self._data]):
+            self._buffer.set_arg(i, memoryview(arr))
+        self._buffer.set_res(0, memoryview(self._out))
+
+    def hold(self, quaternion: np.ndarray, u: np.ndarray) -> None:
+        """Set R_k (scalar-last quaternion) and the input held over the interval."""
+        self._q[:] = quaternion
+        self._u[:] = u
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        """dy/dt at time t (s), state y (:class:`Equations` layout), with the held R_k and u."""
+        self._t[0] = t
+        self._y[:] = y
+        self._trigger()
+        return self._out.copy()

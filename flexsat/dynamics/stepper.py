@@ -1,13 +1,15 @@
 """A compiled fixed-step integrator for the large-angle model: one control interval per call.
 
-The large-angle model of :class:`flexsat.dynamics.equations.NonlinearDynamics` is split as y' = A y + B u + g(y):
-A, B the reduced model's linear dynamics, stepped exactly with the held input (the ZOH matrices of
-:func:`flexsat.dynamics.equations.zoh_matrices`, so no mode limits the step), and g the large-angle
-remainder (gyroscopic terms, Bortz kinematics, the rotation of the hub velocity; written in casadi
-SX), integrated by Lawson's RK4 over ``substeps`` equal steps of the interval (h omega_max <= 1).
-Position is carried in the frame of the interval's start, so g depends on neither R_k nor u. The
-result is one function
-``step(y, q_k, u) -> (y(t_k + dt), q_k+1)`` that also composes the attitude quaternion.
+The large-angle model f of :class:`flexsat.dynamics.equations.Equations` (with its effectors) is split as
+y' = A y + B u + c + g(y, t): A, B, c its linear part at rest (derived from f,
+:meth:`~flexsat.dynamics.equations.Equations.linear_part`: the reduced model's state space with the
+effectors' linear terms and the constant forces), stepped exactly with the held input (the ZOH matrices
+of :func:`flexsat.dynamics.equations.zoh_matrices`, so no mode limits the step), and g = f - A y - B u - c
+the remainder (gyroscopic terms, Bortz kinematics, the rotation of the hub velocity, friction, the
+time- and attitude-dependent disturbances), integrated by Lawson's RK4 over ``substeps`` equal steps of
+the interval (h omega_max <= 1), each stage at its own time and attitude. Position is carried in the
+frame of the interval's start. The result is one function
+``step(y, q_k, u, t_k) -> (y(t_k + dt), q_k+1)`` that also composes the attitude quaternion.
 
 The model enters as data (the ZOH matrices, rows of M and M^-1, h), so one compiled function serves
 every model of the same size: it is compiled to C with the system compiler and loaded back
@@ -32,8 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..common.rotations import exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
-from .equations import zoh_matrices
+from .equations import Equations, casadi_ops, zoh_matrices
 
 __all__ = ["IntervalStepper", "substeps_for"]
 
@@ -63,181 +66,119 @@ def substeps_for(model: ReducedModel, dt: float) -> int:
     return max(2, math.ceil(omega_max * dt / H_OMEGA))
 
 
-def _remainder(ca, n: int, mass6, minv6, y, wheels=None):
-    """g = f(y) - (A y + B u): what the large-angle model adds to the linear one, in the frame of
-    the interval's start (r~' = exp([phi]x) V; so g is independent of R_k and of the input):
-
-        g = [exp([phi]x) V - V, phi'(Bortz) - omega, 0, M^-1 [-omega x p, -omega x h - V x p, 0]].
-
-    With reaction wheels (``wheels`` = (A, [J, b, c, s]), the state ending in the wheel speeds Omega;
-    :mod:`flexsat.hardware.actuators`) h includes J A Omega, M^-1 is the free-wheel one, the bearing friction
-    f(Omega) enters the torque rows as +A f, and the wheel rows get -f / J - A' (omega' part of g).
-    """
-    nw = 0 if wheels is None else wheels[0].shape[1]
-    nu = y[6 + n : 12 + 2 * n]
-    pm = ca.mtimes(mass6, nu)
-    p, h = pm[:3], pm[3:]
-    v, w = nu[:3], nu[3:6]
-    if nw:
-        axes, coef = wheels
-        speed = y[12 + 2 * n :]
-        h = h + coef[0] * ca.mtimes(axes, speed)
-        friction = coef[1] * speed + coef[2] * ca.tanh(speed / coef[3])
-        gyro = ca.vertcat(-ca.cross(w, p), -ca.cross(w, h) - ca.cross(v, p) + ca.mtimes(axes, friction))
-    else:
-        gyro = ca.vertcat(-ca.cross(w, p), -ca.cross(w, h) - ca.cross(v, p))
-    acc = ca.mtimes(minv6, gyro)
-    phi = y[3:6]
-    a2 = ca.dot(phi, phi)
-    a = ca.sqrt(a2 + 1e-300)
-    small = a2 < 1e-8
-    c = ca.if_else(small, 1.0 / 12.0 + a2 / 720.0, (1.0 - 0.5 * a / ca.tan(0.5 * a)) / a2)
-    sa = ca.if_else(small, 1.0 - a2 / 6.0, ca.sin(a) / a)
-    ca_ = ca.if_else(small, 0.5 - a2 / 24.0, (1.0 - ca.cos(a)) / a2)
-    cross = ca.cross(phi, w)
-    d = ca.cross(phi, v)
-    out = ca.vertcat(sa * d + ca_ * ca.cross(phi, d), 0.5 * cross + c * ca.cross(phi, cross), ca.DM.zeros(n), acc)
-    if nw:
-        out = ca.vertcat(out, -friction / coef[0] - ca.mtimes(axes.T, acc[3:6]))
-    return out
-
-
-def _function(ca, ns: int, n_modes: int, substeps: int, shapes, n_wheels: int = 0):
-    """The interval step as a casadi Function of (y, R_k, u, E_h, G_h, E_h/2, G_h/2, M[:6], M^-1[:, :6], h
-    [, A, (J, b, c, s)]): with ``n_wheels`` the state ends in the wheel speeds and u in the motor torques."""
+def _function(ca, eq: Equations, substeps: int):
+    """The interval step as a casadi Function of (y, R_k, u, t_k, E_h, G_h, E_h/2, G_h/2, A, [B c], h, *data):
+    y(t_k + dt) and R_k+1 by ``substeps`` Lawson RK4 substeps of y' = A y + [B c] [u; 1] + g(y, t),
+    g = f - A y - [B c] [u; 1] with f the one symbolic right-hand side of ``eq``
+    (:meth:`flexsat.dynamics.equations.Equations.expression`, the position in the frame of R_k), evaluated
+    at each stage's time and attitude."""
+    ns, ni = eq.n_states, eq.n_inputs
     x = ca.SX.sym("x", ns)
-    v = ca.SX.sym("u", 6 + n_wheels)
-    names = ("e1", "g1", "e2", "g2", "m6", "mi6", "h", "axes", "wheel")[: len(shapes)]
-    syms = [ca.SX.sym(name, *shape) for name, shape in zip(names, shapes, strict=True)]
-    e1, g1, e2, g2, mass6, minv6, hh = syms[:7]
-    wheels = (syms[7], syms[8]) if n_wheels else None
+    v = ca.SX.sym("u", ni)
+    tt = ca.SX.sym("t")
+    qq = ca.SX.sym("q", 4)
+    flows = [ca.SX.sym(name, *shape) for name, shape in zip(("e1", "g1", "e2", "g2", "a", "b"),
+                                                             [(ns, ns), (ns, ni + 1)] * 3, strict=True)]
+    e1, g1, e2, g2, a, b = flows
+    hh = ca.SX.sym("h")
+    data = [ca.SX.sym(f"d{i}", *shape) for i, shape in enumerate(eq.shapes)]
+    va = ca.vertcat(v, 1.0)
+    lin_u = ca.mtimes(b, va)
 
-    def g(z):
-        return _remainder(ca, n_modes, mass6, minv6, z, wheels)
+    def g(z, time):
+        return eq.expression(ca, z, v, time, qq, data) - ca.mtimes(a, z) - lin_u
 
     # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4
-    ex2 = ca.mtimes(e2, x) + ca.mtimes(g2, v)
-    ex1 = ca.mtimes(e1, x) + ca.mtimes(g1, v)
-    k1 = g(x)
-    k2 = g(ex2 + 0.5 * hh * ca.mtimes(e2, k1))
-    k3 = g(ex2 + 0.5 * hh * k2)
-    k4 = g(ex1 + hh * ca.mtimes(e2, k3))
+    ex2 = ca.mtimes(e2, x) + ca.mtimes(g2, va)
+    ex1 = ca.mtimes(e1, x) + ca.mtimes(g1, va)
+    k1 = g(x, tt)
+    k2 = g(ex2 + 0.5 * hh * ca.mtimes(e2, k1), tt + 0.5 * hh)
+    k3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
+    k4 = g(ex1 + hh * ca.mtimes(e2, k3), tt + hh)
     nxt = ex1 + (hh / 6.0) * (ca.mtimes(e1, k1) + 2.0 * ca.mtimes(e2, k2 + k3) + k4)
-    substep = ca.Function("substep", [x, v, *syms], [nxt])
+    substep = ca.Function("substep", [x, v, tt, qq, *flows, hh, *data], [nxt])
     y = ca.MX.sym("y", ns)
     q = ca.MX.sym("q", 4)  # R_k as a scalar-last unit quaternion
-    u = ca.MX.sym("u", 6 + n_wheels)
-    mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate(shapes)]
+    u = ca.MX.sym("u", ni)
+    t0 = ca.MX.sym("t0")
+    mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate([(ns, ns), (ns, ni + 1)] * 3 + [(1, 1)] + eq.shapes)]
+    h = mx[6]
     rot = _matrix(ca, q)
     z = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
-    for _ in range(substeps):  # calls of one substep function: the code does not grow with them
-        z = substep(z, u, *mx)
+    for j in range(substeps):  # calls of one substep function: the code does not grow with them
+        z = substep(z, u, t0 + j * h, q, *mx)
     q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
     z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
-    return ca.Function("flexsat_step", [y, q, u, *mx], [z, q_next])
+    return ca.Function("flexsat_step", [y, q, u, t0, *mx], [z, q_next])
 
 
 def _matrix(ca, q):
-    """The rotation matrix of a scalar-last unit quaternion (as :func:`flexsat.common.rotations.quat_to_matrix`)."""
-    x, y, z, w = q[0], q[1], q[2], q[3]
-    return ca.vertcat(
-        ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
-        ca.horzcat(2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
-        ca.horzcat(2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)))
+    """The rotation matrix of a scalar-last unit quaternion (:func:`flexsat.common.rotations.matrix_rows`)."""
+    return ca.vertcat(*[ca.horzcat(*row) for row in matrix_rows([q[i] for i in range(4)])])
 
 
 def _compose(ca, q, phi):
-    """q * exp(phi), normalised (as :func:`flexsat.common.rotations.quat_multiply` of ``quat_from_rotvec``)."""
-    a = ca.sqrt(ca.dot(phi, phi))
-    k = ca.if_else(a < 1e-4, 0.5 - a * a / 48.0, ca.sin(0.5 * a) / (a + 1e-300))
-    px, py, pz, pw = q[0], q[1], q[2], q[3]
-    qx, qy, qz, qw = k * phi[0], k * phi[1], k * phi[2], ca.cos(0.5 * a)
-    out = ca.vertcat(pw * qx + qw * px + py * qz - pz * qy, pw * qy + qw * py + pz * qx - px * qz,
-                     pw * qz + qw * pz + px * qy - py * qx, pw * qw - px * qx - py * qy - pz * qz)
+    """q * exp(phi), normalised (:func:`flexsat.common.rotations.hamilton` of ``exp_components``)."""
+    ops = casadi_ops(ca)
+    out = ca.vertcat(*hamilton([q[i] for i in range(4)], exp_components([phi[i] for i in range(3)], ops)))
     return out / ca.norm_2(out)
 
 
-def plant_parameters(model: ReducedModel, dt: float, substeps: int, wheels=None) -> list[np.ndarray]:
-    """The data of the step function: E_h, G_h, E_h/2, G_h/2 (exact linear flows), M[:6], M^-1[:, :6], h
-    (and with reaction wheels their axes A and [J, b, c, s], s the Coulomb smoothing speed).
+def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray]:
+    """The data of the step function: E_h, G_h, E_h/2, G_h/2 (the exact flows of the linear part
+    A y + [B c] [u; 1], :meth:`flexsat.dynamics.equations.Equations.linear_part`), A, [B c], h, then the
+    equations' data.
 
     Parameters
     ----------
-    model : ReducedModel
+    eq : Equations
     dt : float
         Control interval, s.
     substeps : int
-    wheels : ReactionWheels, optional
     """
     h = dt / substeps
-    if wheels is None:
-        a, b, _, _ = model.state_space_matrices()
-        minv = np.linalg.inv(model.mass)
-    else:
-        a, b, minv = wheel_linear_system(model, wheels)
+    a, b, c = eq.linear_part()
+    b = np.column_stack([b, c])
     e1, g1 = zoh_matrices(a, b, h)
     e2, g2 = zoh_matrices(a, b, 0.5 * h)
-    out = [e1, g1, e2, g2, model.mass[:6], minv[:, :6], np.array([[h]])]
-    if wheels is not None:
-        out += [wheels.axes, np.array([[wheels.inertia], [wheels.viscous], [wheels.coulomb], [wheels.smoothing]])]
-    return out
+    return [e1, g1, e2, g2, a, b, np.array([[h]]), *eq.data]
 
 
-def wheel_linear_system(model: ReducedModel, wheels) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The linear part of the model with reaction wheels, state [q, q', Omega], input [T, F, tau]:
-    M_f q'' + C q' + K q = B_q [T - A tau, F] with M_f the free-wheel mass matrix (M - J A A' on the
-    omega block), and Omega' = tau / J - A' omega' (:mod:`flexsat.hardware.actuators`).
-
-    Parameters
-    ----------
-    model : ReducedModel
-    wheels : ReactionWheels
-
-    Returns
-    -------
-    A : ndarray, shape (2 (6 + N) + n_w, same)
-    B : ndarray, shape (same, 6 + n_w)
-    M_f^-1 : ndarray, shape (6 + N, 6 + N)
-    """
-    from ..model.reduced import first_order
-
-    axes, inertia = wheels.axes, wheels.inertia
-    nw, nd = axes.shape[1], model.n_dof
-    free = model.mass.copy()
-    free[3:6, 3:6] -= inertia * axes @ axes.T
-    bq = np.zeros((nd, 6 + nw))
-    bq[:, :6] = model.input_matrix
-    bq[:, 6:] = -model.input_matrix[:, 0:3] @ axes  # the motors' reaction on the hub, -A tau
-    a_q, b_q = first_order(free, model.damping_matrix, model.stiffness, bq)
-    ns = 2 * nd
-    a = np.zeros((ns + nw, ns + nw))
-    b = np.zeros((ns + nw, 6 + nw))
-    a[:ns, :ns], b[:ns] = a_q, b_q
-    omega_rows = slice(nd + 3, nd + 6)
-    a[ns:, :ns] = -axes.T @ a_q[omega_rows]
-    b[ns:] = -axes.T @ b_q[omega_rows]
-    b[ns:, 6:] += np.eye(nw) / inertia
-    return a, b, np.linalg.inv(free)
-
-
-def _host() -> str:
+def _host(effectors=()) -> str:
     """This machine and this code, for the cache name: -march=native builds must not be shared across
     CPUs (a home folder shared by a cluster's nodes), and a library generated by another version of
-    the equations (this package's modules that build them) or of casadi must never be loaded."""
+    the equations (the modules that build them, :func:`generating_files`) or of casadi must never be loaded."""
     node = "".join(c if c.isalnum() else "-" for c in platform.node())[:40] or "host"
-    return f"{node}_{_code_tag()}"
+    return f"{node}_{_code_tag(effectors)}"
 
 
-def _code_tag() -> str:
-    """A digest of casadi's version and of the modules that generate the compiled functions."""
+#: The modules (below flexsat/) whose code generates every compiled function; each effector's own
+#: module is added by :func:`generating_files`.
+GENERATING = ("dynamics/stepper.py", "dynamics/closed_loop.py", "dynamics/equations.py", "dynamics/effector.py",
+              "dynamics/layout.py", "common/rotations.py")
+
+
+def generating_files(effectors=()) -> list[Path]:
+    """The source files the compiled code of a plant with ``effectors`` is generated from."""
+    import inspect
+
+    here = Path(__file__).resolve().parent.parent
+    files = [here / name for name in GENERATING]
+    for e in effectors:
+        path = Path(inspect.getfile(type(e))).resolve()
+        if path not in files:
+            files.append(path)
+    return files
+
+
+def _code_tag(effectors=()) -> str:
+    """A digest of casadi's version and of the files that generate the compiled functions."""
     import hashlib
     from importlib.metadata import version
 
     digest = hashlib.sha256(version("casadi").encode())
-    here = Path(__file__).resolve().parent.parent
-    for name in ("dynamics/stepper.py", "dynamics/closed_loop.py", "hardware/actuators.py", "dynamics/equations.py",
-                 "common/rotations.py"):
-        digest.update((here / name).read_bytes())
+    for path in generating_files(effectors):
+        digest.update(path.read_bytes())
     return digest.hexdigest()[:12]
 
 
@@ -270,7 +211,7 @@ def _compiler() -> str | None:
 
 
 class IntervalStepper:
-    """y(t_k + dt) from y(t_k) with the torque and force held, RK4 over equal substeps.
+    """y(t_k + dt) from y(t_k) with the input held, Lawson RK4 over equal substeps.
 
     Parameters
     ----------
@@ -280,64 +221,64 @@ class IntervalStepper:
     expected_steps : int
         How many intervals the run takes (decides whether compiling pays).
     compile : {"auto", "always", "never"}
-        "auto": compile when a compiler exists and the interpreted run would exceed 1.5 s, or the
+        "auto": compile when a compiler exists and the interpreted run would exceed 1 s, or the
         library is cached already.
-    wheels : ReactionWheels, optional
-        Reaction wheels: the state ends in their speeds (rad/s) and the input in their motor
-        torques (N m), :func:`wheel_linear_system`.
+    effectors : sequence of Effector
+        The plant's effectors (:mod:`flexsat.dynamics.effector`): reaction wheels append their speeds to
+        the state and their motor torques to the input; disturbances act inside the substeps.
     """
 
     def __init__(self, model: ReducedModel, dt: float, expected_steps: int = 0, compile: str = "auto",
-                 wheels=None) -> None:
+                 effectors=()) -> None:
         import casadi as ca
 
-        nw = 0 if wheels is None else wheels.count
-        self.n_states = ns = model.n_states + nw
+        eq = Equations(model, effectors)
+        self.equations, self.layout = eq, eq.layout
+        self.n_states = ns = eq.n_states
         self.substeps = substeps_for(model, dt)
         # the model enters as data, so one compiled function serves every model of this size
-        params = plant_parameters(model, dt, self.substeps, wheels)
+        params = plant_parameters(eq, dt, self.substeps)
         self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in params]
-        shapes = [m.shape for m in params]
-        tag = f"_w{nw}" if nw else ""
-        library = _cache_dir() / f"step_v2_{_host()}_n{ns}_m{model.n_modes}_s{self.substeps}{tag}.so"
+        tag = f"_{eq.tag}" if eq.tag else ""
+        library = _cache_dir() / f"step_v3_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
         want = compile == "always" or (compile == "auto" and (library.exists() or interpreted > COMPILE_ABOVE_S))
         if want and library.exists():  # cached: load it, no graph to build
             self.compiled = True
         else:
-            function = _function(ca, ns, model.n_modes, self.substeps, shapes, nw)
+            function = _function(ca, eq, self.substeps)
             self.compiled = bool(want and _compiler() and _build_library(ca, function, library))
         self.function = ca.external("flexsat_step", str(library)) if self.compiled else function
         self._y = np.zeros(self.n_states)
         self._q = np.zeros(4)
-        self._u = np.zeros(6 + nw)
+        self._u = np.zeros(eq.n_inputs)
+        self._t = np.zeros(1)
         self._out = np.zeros(self.n_states)
         self._q_out = np.zeros(4)
         self._buffer, self._trigger = self.function.buffer()
-        self._buffer.set_arg(0, memoryview(self._y))
-        self._buffer.set_arg(1, memoryview(self._q))
-        self._buffer.set_arg(2, memoryview(self._u))
+        for i, arr in enumerate([self._y, self._q, self._u, self._t, *self._params]):
+            self._buffer.set_arg(i, memoryview(arr))
         self._buffer.set_res(0, memoryview(self._out))
         self._buffer.set_res(1, memoryview(self._q_out))
-        for i, param in enumerate(self._params):
-            self._buffer.set_arg(3 + i, memoryview(param))
 
-    def step(self, y: np.ndarray, quaternion: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One control interval.
+    def step(self, y: np.ndarray, quaternion: np.ndarray, u: np.ndarray,
+             t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """One control interval from t_k = ``t``.
 
         Parameters
         ----------
-        y : ndarray, shape (12 + 2 N [+ n_w],)
-            State at t_k (phi = 0), :class:`flexsat.dynamics.equations.NonlinearDynamics` layout (then the
-            wheel speeds).
+        y : ndarray, shape (n_states,)
+            State at t_k (phi = 0), in the layout ``self.layout``.
         quaternion : ndarray, shape (4,)
             R_k, scalar-last.
-        u : ndarray, shape (6 [+ n_w],)
-            [T (N m), F (N)], body axes, held (then the motor torques, N m).
+        u : ndarray, shape (6 + effector inputs,)
+            [T (N m), F (N)], body axes, held (then the effectors' inputs, e.g. motor torques, N m).
+        t : float
+            t_k, s (the time-varying effectors' clock).
 
         Returns
         -------
-        y : ndarray, shape (12 + 2 N,)
+        y : ndarray, shape (n_states,)
             At t_k + dt, phi = 0 again (new arrays).
         quaternion : ndarray, shape (4,)
             R_k+1 = R_k exp([phi]x), unit.
@@ -345,5 +286,6 @@ class IntervalStepper:
         self._y[:] = y
         self._q[:] = quaternion
         self._u[:] = u
+        self._t[0] = t
         self._trigger()
         return self._out.copy(), self._q_out.copy()

@@ -9,7 +9,8 @@ and inertia in the reduced model include the wheels as if locked; spinning them 
 to the kinetic energy, so the angular momentum about the hub centre becomes h = h_M + J A Omega
 (h_M the rows of M nu) and each rotor's axial momentum is J (Omega_i + a_i . omega). The motor
 torque tau_i on rotor i (and -tau_i a_i on the hub) and the bearing friction f_i (internal too)
-give, with the Boltzmann–Hamel equations of :mod:`flexsat.dynamics.equations`,
+give, with the Boltzmann–Hamel equations of :mod:`flexsat.dynamics.equations` (the effector of
+:mod:`flexsat.hardware.reaction_wheels` writes these terms, once),
 
     J (Omega_i' + a_i . omega') = tau_i - f_i,
     h' + omega x h + V x p = T_ext   (h including J A Omega),
@@ -56,10 +57,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..common.params import ParameterError, between, magnitude, param, validate
-from ..dynamics.equations import bortz_rate, generalized_forces, rotate_by_rotvec
-from ..model.reduced import ReducedModel
 
-__all__ = ["Actuators", "ReactionWheels", "WheelDynamics", "pyramid_axes", "ACTUATOR_TYPES", "minimum_norm",
+__all__ = ["Actuators", "ReactionWheels", "pyramid_axes", "ACTUATOR_TYPES", "minimum_norm",
            "null_space", "zero_crossings"]
 
 #: ``[actuators] type`` names.
@@ -340,60 +339,3 @@ class ReactionWheels:
         need = np.abs(extra)
         scale = float(np.min(np.where(need > 0, np.clip(room, 0.0, None) / np.where(need > 0, need, 1.0), 1.0)))
         return tau + min(1.0, scale) * extra
-
-
-class WheelDynamics:
-    """Right-hand side of the large-angle model with reaction wheels, for one control interval.
-
-    State [y, Omega]: y in the layout of :class:`flexsat.dynamics.equations.NonlinearDynamics`
-    ([r_o, phi, eta, V, omega, eta']) and the wheel speeds Omega (rad/s, relative to the body).
-
-    Parameters
-    ----------
-    model : ReducedModel
-    wheels : ReactionWheels
-    """
-
-    def __init__(self, model: ReducedModel, wheels: ReactionWheels) -> None:
-        self.n = model.n_modes
-        self.wheels = wheels
-        self.mass = model.mass
-        free = model.mass.copy()
-        free[3:6, 3:6] -= wheels.inertia * wheels.axes @ wheels.axes.T
-        if np.min(np.linalg.eigvalsh(0.5 * (free + free.T))) <= 0.0:
-            raise ParameterError("wheel_inertia", wheels.inertia, "too large: the hub with free wheels has no "
-                                 "positive inertia left (J A A^T must stay below the hub's inertia)")
-        self.free_inv = np.linalg.inv(free)
-        self.stiffness = np.diag(model.stiffness)[6:].copy()
-        self.damping = np.diag(model.damping_matrix)[6:].copy()
-
-    def rhs(self, t: float, z: np.ndarray, rot_start: np.ndarray, motor: np.ndarray, torque: np.ndarray,
-            force: np.ndarray) -> np.ndarray:
-        """d[y, Omega]/dt with the motor torques (N m per wheel), the external torque (N m) and force
-        (N, body axes) held; ``rot_start`` is R_k (3 x 3).
-
-        Parameters
-        ----------
-        t : float
-            s (autonomous).
-        z : ndarray, shape (12 + 2 N + n_w,)
-        rot_start : ndarray, shape (3, 3)
-        motor : ndarray, shape (n_w,)
-        torque, force : ndarray, shape (3,)
-        """
-        n, w = self.n, self.wheels
-        y, speed = z[: 12 + 2 * n], z[12 + 2 * n :]
-        nu = y[6 + n :]
-        pm = self.mass[:6] @ nu
-        pm[3:] += w.inertia * (w.axes @ speed)  # h = h_M + J A Omega
-        net = motor - w.friction(speed)
-        gen = generalized_forces(nu, pm, torque - w.axes @ net, force,
-                                 -self.damping * nu[6:] - self.stiffness * y[6 : 6 + n])
-        out = np.empty_like(z)
-        acc = self.free_inv @ gen
-        out[6 + n : 12 + 2 * n] = acc
-        out[6 : 6 + n] = nu[6:]
-        out[3:6] = bortz_rate(y[3:6], nu[3:6])
-        out[0:3] = rot_start @ rotate_by_rotvec(y[3:6], nu[:3])
-        out[12 + 2 * n :] = net / w.inertia - w.axes.T @ acc[3:6]
-        return out

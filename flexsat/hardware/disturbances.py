@@ -13,8 +13,11 @@
   (LVLH) frame at t = 0: x along the velocity, z to nadir, y to the negative orbit normal, so the
   nadir direction turns about y at -n: c_ref(t) = (-sin nt, 0, cos nt).
 
-The torque is evaluated at each control instant from the true attitude and held over the
-interval (the orbit periods are thousands of control intervals). Near the LVLH attitude a rigid
+Each is an effector of the equations of motion (:mod:`flexsat.dynamics.effector`; :meth:`Disturbances.effectors`),
+evaluated inside the integrator, continuous in time and attitude: the gravity gradient at every stage
+of every substep, at its time t and attitude R = R_k exp([phi]x); the sinusoid through its phase
+states (an exact oscillator, :class:`SinusoidalTorque`). The recorded ``disturbance_torque`` is its value at the
+control instants. Near the LVLH attitude a rigid
 spacecraft librates in pitch at n sqrt(3 (I_x - I_z) / I_y), i.e. sqrt(3) n when I_x - I_z = I_y.
 
 >>> import numpy as np
@@ -31,9 +34,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..common.params import between, magnitude, param, validate
-from ..common.rotations import quat_to_matrix
+from ..common.rotations import cross, quat_to_matrix
+from ..dynamics.effector import Effector, Terms
 
-__all__ = ["Disturbances", "gravity_gradient", "EARTH_MU", "EARTH_RADIUS"]
+__all__ = ["Disturbances", "gravity_gradient", "EARTH_MU", "EARTH_RADIUS", "ConstantTorque", "SinusoidalTorque",
+           "GravityGradient"]
 
 EARTH_MU = 3.986004418e14  # m^3/s^2
 EARTH_RADIUS = 6378137.0  # m
@@ -98,6 +103,148 @@ class Disturbances:
             out += gravity_gradient(self.orbit_rate, t, quaternion, inertia)
         return out
 
+    def effectors(self, inertia: np.ndarray) -> list[Effector]:
+        """The disturbances as effectors of the equations of motion (none for the parts that are zero).
+
+        Parameters
+        ----------
+        inertia : ndarray, shape (3, 3)
+            Whole-spacecraft inertia about its centre of mass (gravity gradient), kg m^2.
+        """
+        out: list[Effector] = []
+        if any(self.torque):
+            out.append(ConstantTorque(self.torque))
+        if any(self.sinusoid_amplitude) and self.sinusoid_frequency_hz > 0:
+            out.append(SinusoidalTorque(self.sinusoid_amplitude, self.sinusoid_frequency_hz))
+        if self.orbit_altitude_km is not None:
+            out.append(GravityGradient(self.orbit_rate, inertia))
+        return out
+
+
+class ConstantTorque(Effector):
+    """A constant body torque T_c on the hub (in the stepper's exact linear part: the constant term c).
+
+    Parameters
+    ----------
+    torque : tuple of float
+        N m, body axes.
+    """
+
+    name = block = "constant_torque"
+
+    def __init__(self, torque) -> None:
+        self.torque = np.array(torque, dtype=float)
+
+    def data(self) -> list[np.ndarray]:
+        """Its numbers, the compiled code's data."""
+        return [self.torque[:, None]]
+
+    def force(self, s: Terms):
+        """(None, T_c): the torque on the hub.
+
+        Parameters
+        ----------
+        s : Terms
+        """
+        return None, s.p[0]
+
+
+class SinusoidalTorque(Effector):
+    """A body torque A sin(Omega t) (N m; A per axis, Omega = 2 pi f) on the hub, continuous in time.
+
+    The phase is carried as two states s = sin(Omega t), c = cos(Omega t) with s' = Omega c, c' = -Omega s
+    (a harmonic oscillator, starting at (0, 1)) and the torque is A s: all linear, so the exp-rk4 stepper's
+    exact linear flow integrates the sinusoid exactly at any frequency and ``solve_ivp`` to its tolerance.
+
+    Parameters
+    ----------
+    amplitude : tuple of float
+        A, N m per body axis.
+    frequency_hz : float
+        f, Hz.
+    """
+
+    name = block = "sinusoidal_torque"
+
+    def __init__(self, amplitude, frequency_hz: float) -> None:
+        self.amplitude = np.array(amplitude, dtype=float)
+        self.frequency_hz = float(frequency_hz)
+
+    def state_names(self) -> tuple[str, ...]:
+        """(sin, cos) of the phase Omega t."""
+        return ("sinusoid_sin", "sinusoid_cos")
+
+    def initial_state(self) -> np.ndarray:
+        """(0, 1): sin and cos of 0."""
+        return np.array([0.0, 1.0])
+
+    def data(self) -> list[np.ndarray]:
+        """Its numbers, the compiled code's data."""
+        return [self.amplitude[:, None], np.array([[2.0 * math.pi * self.frequency_hz]])]
+
+    def force(self, s: Terms):
+        """(None, A s): the torque on the hub, s = sin(Omega t) its phase state.
+
+        Parameters
+        ----------
+        s : Terms
+        """
+        return None, s.p[0] * s.x[0]
+
+    def rates(self, s: Terms, acceleration):
+        """(Omega c, -Omega s).
+
+        Parameters
+        ----------
+        s : Terms
+        acceleration : SX
+            nu' (unused).
+        """
+        omega = s.p[1]
+        return s.ca.vertcat(omega * s.x[1], -omega * s.x[0])
+
+
+class GravityGradient(Effector):
+    """T_gg = 3 n^2 c x (I c) (module docstring) at the integrator's t and attitude R = R_k exp([phi]x).
+
+    Parameters
+    ----------
+    orbit_rate : float
+        n, rad/s.
+    inertia : ndarray, shape (3, 3)
+        Whole-spacecraft inertia about its centre of mass, kg m^2.
+    """
+
+    name = block = "gravity_gradient"
+    time_varying = True
+
+    def __init__(self, orbit_rate: float, inertia: np.ndarray) -> None:
+        self.orbit_rate = float(orbit_rate)
+        self.inertia = np.array(inertia, dtype=float)
+
+    def data(self) -> list[np.ndarray]:
+        """Its numbers, the compiled code's data."""
+        return [np.array([[self.orbit_rate]]), self.inertia]
+
+    def force(self, s: Terms):
+        """(None, T_gg) at the stage's time and attitude.
+
+        Parameters
+        ----------
+        s : Terms
+        """
+        n, inertia = s.p
+        nadir = (-s.ca.sin(n * s.t), 0.0, s.ca.cos(n * s.t))
+        return None, s.ca.vertcat(*gravity_gradient_components(n, s.to_body(nadir), inertia))
+
+
+def gravity_gradient_components(n, c, inertia) -> tuple:
+    """3 n^2 c x (I c) (a 3-tuple), generic over floats and casadi: c the unit nadir vector in body axes
+    (a 3-sequence), ``inertia`` indexable as inertia[i, j], kg m^2 (Wertz Eq. 17-52)."""
+    ic = [inertia[i, 0] * c[0] + inertia[i, 1] * c[1] + inertia[i, 2] * c[2] for i in range(3)]
+    k = 3.0 * n * n
+    return tuple(k * a for a in cross(c, ic))
+
 
 def gravity_gradient(n: float, t: float, quaternion: np.ndarray, inertia: np.ndarray) -> np.ndarray:
     """T_gg = 3 n^2 c x (I c) with c the nadir direction in body axes (module docstring), N m.
@@ -114,4 +261,4 @@ def gravity_gradient(n: float, t: float, quaternion: np.ndarray, inertia: np.nda
     """
     nadir = np.array([-math.sin(n * t), 0.0, math.cos(n * t)])
     c = quat_to_matrix(quaternion).T @ nadir
-    return 3.0 * n * n * np.cross(c, inertia @ c)
+    return np.array(gravity_gradient_components(n, c.tolist(), np.asarray(inertia, dtype=float)))

@@ -5,7 +5,7 @@
 gives the simulator's loop its four hooks: what the controller is shown (:meth:`Hardware.observe`:
 the truth, or the MEKF's attitude and gyro rate), the external torque
 (:meth:`Hardware.torque_at`), and, after the run, the whole system's inertial angular momentum
-and energy (:meth:`Hardware.system`, :func:`flexsat.dynamics.equations.system_momentum_energy`).
+and energy (:meth:`Hardware.system`, :meth:`flexsat.dynamics.equations.Equations.momentum_energy`).
 With every section at its default the hardware is ``plain`` and the run is today's ideal loop.
 """
 
@@ -19,15 +19,26 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..common.params import ParameterError
-from ..dynamics.equations import system_momentum_energy
+from ..dynamics.equations import Equations
 from ..model.interface import Measurement
 from ..model.reduced import ReducedModel
 from .actuators import Actuators, ReactionWheels
 from .disturbances import Disturbances
 from .estimator import MEKF, Estimator
+from .reaction_wheels import ReactionWheelEffector
 from .sensors import Sensors, SensorSuite
 
 __all__ = ["Hardware"]
+
+
+def _casadi_available() -> bool:
+    """Whether casadi (a declared dependency) can be imported, without importing it."""
+    from importlib.util import find_spec
+
+    try:
+        return find_spec("casadi") is not None
+    except ValueError:  # blocked: sys.modules["casadi"] is None
+        return False
 
 
 @dataclass
@@ -155,8 +166,16 @@ class Hardware:
         """The constant part of the external torque, N m."""
         return np.array(self.disturbances.torque, dtype=float)
 
+    @property
+    def effectors(self) -> list:
+        """The effectors of the run's equations of motion (:mod:`flexsat.dynamics.effector`): the reaction
+        wheels, then the disturbances (evaluated inside the integrator)."""
+        out = [] if self.wheels is None else [ReactionWheelEffector(self.wheels)]
+        return out + self.disturbances.effectors(self.inertia)
+
     def torque_at(self, t: float, quaternion: np.ndarray) -> np.ndarray:
-        """The external torque over [t, t + dt) at the true attitude, N m, body axes.
+        """The external torque at time t and the attitude ``quaternion``, N m, body axes (recorded at the
+        control instants; held over [t, t + dt) by the plants that take it as a held input).
 
         Parameters
         ----------
@@ -209,7 +228,9 @@ class Hardware:
         return dataclasses.replace(meas, quaternion=self.mekf.quaternion.copy(), body_rate=self.mekf.rate(gyro))
 
     def system(self, model: ReducedModel, rec) -> None:
-        """Fill the recorder's whole-system inertial angular momentum and energy.
+        """Fill the recorder's whole-system inertial angular momentum and energy (from the symbolic
+        definition, :meth:`flexsat.dynamics.equations.Equations.momentum_energy`; left None where casadi
+        cannot be imported).
 
         Parameters
         ----------
@@ -220,7 +241,11 @@ class Hardware:
             rec.momentum, rec.energy = self.drive.system_momentum_energy(
                 rec.quat, rec.pos, rec.vel, rec.body_rate, rec.modal, rec.modal_rate, rec.extra["drive_angle"])
             return
-        w = self.wheels
-        rec.momentum, rec.energy = system_momentum_energy(
-            model, rec.quat, rec.pos, rec.vel, rec.body_rate, rec.modal, rec.modal_rate,
-            None if w is None else w.axes, 0.0 if w is None else w.inertia, rec.extra.get("wheel_speed"))
+        if not _casadi_available():  # a stripped environment (the architecture test): no H and E series
+            return
+        effectors = [] if self.wheels is None else [ReactionWheelEffector(self.wheels)]
+        eq = Equations(model, effectors)
+        parts = [rec.pos, np.zeros_like(rec.pos), rec.modal, rec.vel, rec.body_rate, rec.modal_rate]
+        if self.wheels is not None:
+            parts.append(rec.extra["wheel_speed"])
+        rec.momentum, rec.energy = eq.momentum_energy(np.column_stack(parts), rec.quat)

@@ -31,12 +31,13 @@ from scipy.integrate import solve_ivp
 
 from ..common.params import ParameterError, magnitude, param, validate
 from ..common.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
-from ..dynamics.equations import NonlinearDynamics, zoh_matrices
-from ..hardware.actuators import RPM, WheelDynamics
+from ..dynamics.equations import zoh_matrices
+from ..dynamics.layout import StateLayout
+from ..hardware.actuators import RPM
 from ..model.interface import Measurement
 from ..model.reduced import ReducedModel
 
-__all__ = ["PLANTS", "InitialState", "DrivePlant"]
+__all__ = ["PLANTS", "InitialState", "NonlinearPlant", "LinearPlant", "DrivePlant"]
 
 
 @dataclass(frozen=True)
@@ -114,11 +115,12 @@ class InitialState:
 
 
 def measurement(y: np.ndarray, quaternion: np.ndarray, t: float, n_modes: int, tips: np.ndarray) -> Measurement:
-    """The :class:`~flexsat.model.interface.Measurement` of a state y = [r_o, attitude, eta, V, omega, eta'].
+    """The :class:`~flexsat.model.interface.Measurement` of a state y = [r_o, attitude, eta, V, omega, eta', ...]
+    (:class:`flexsat.dynamics.layout.StateLayout`).
 
     Parameters
     ----------
-    y : ndarray, shape (12 + 2 N,)
+    y : ndarray, shape (12 + 2 N [+ effector states],)
     quaternion : ndarray, shape (4,)
         The attitude.
     t : float
@@ -128,10 +130,10 @@ def measurement(y: np.ndarray, quaternion: np.ndarray, t: float, n_modes: int, t
     tips : ndarray, shape (6, N)
         Tip deflection per unit modal coordinate, m.
     """
-    n = n_modes
-    eta = y[6 : 6 + n].copy()
-    return Measurement(t, quaternion, y[9 + n : 12 + n].copy(), y[0:3].copy(), y[6 + n : 9 + n].copy(), eta,
-                       y[12 + n :].copy(), tips @ eta)
+    lay = StateLayout(n_modes)
+    eta = y[lay.modal].copy()
+    return Measurement(t, quaternion, y[lay.body_rate].copy(), y[lay.position].copy(), y[lay.velocity].copy(), eta,
+                       y[lay.modal_rate].copy(), tips @ eta)
 
 
 def _with_disturbance(u: np.ndarray, disturbance: np.ndarray | None) -> np.ndarray:
@@ -140,12 +142,19 @@ def _with_disturbance(u: np.ndarray, disturbance: np.ndarray | None) -> np.ndarr
 
 
 class _Plant:
-    """The shared part: state y = [r_o, attitude, eta, V, omega, eta'] and its measurement."""
+    """The shared part: state y = [r_o, attitude, eta, V, omega, eta'] and its measurement.
+
+    ``holds_disturbance``: True for a plant that takes the external torque as a held input
+    (``step(u, disturbance)``); False for one whose effectors evaluate it inside the integrator.
+    """
+
+    holds_disturbance = True
 
     def __init__(self, model: ReducedModel, dt: float) -> None:
         self.n = model.n_modes
         self.dt = float(dt)
         self.tips = model.tip_matrix
+        self.layout = StateLayout(self.n)
         self.y = np.zeros(model.n_states)
 
     def quaternion(self) -> np.ndarray:  # pragma: no cover - each plant defines it
@@ -166,7 +175,15 @@ class _Plant:
 
 
 class NonlinearPlant(_Plant):
-    """Large-angle plant, ``solve_ivp`` per interval.
+    """The large-angle plant: the reduced model and its effectors (:class:`flexsat.dynamics.equations.Equations`),
+    stepped one control interval at a time by the exp-rk4 stepper (:mod:`flexsat.dynamics.stepper`) or one
+    ``solve_ivp`` call on the generated right-hand side, the input held; the attitude is a quaternion
+    composed interval by interval with the rotation vector integrated inside it.
+
+    With a :class:`~flexsat.hardware.reaction_wheels.ReactionWheelEffector` among the effectors the hub
+    torque command is distributed to the wheels at each step (:meth:`delivers`); disturbance effectors
+    (:meth:`flexsat.hardware.disturbances.Disturbances.effectors`) act inside the integrator, at every
+    stage's time and attitude.
 
     Parameters
     ----------
@@ -181,29 +198,56 @@ class NonlinearPlant(_Plant):
         Intervals the run will take (whether compiling the stepper pays).
     compile : str
         "auto", "always" or "never" (see :class:`flexsat.dynamics.stepper.IntervalStepper`).
+    effectors : sequence of Effector
+        :mod:`flexsat.dynamics.effector` (reaction wheels, disturbances).
     """
 
+    holds_disturbance = False
+
     def __init__(self, model: ReducedModel, dt: float, integrator: str = "exp-rk4", rtol: float = 1e-9,
-                 atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto") -> None:
+                 atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto", effectors=()) -> None:
+        from ..dynamics.equations import Equations
+        from ..hardware.reaction_wheels import ReactionWheelEffector
+
         super().__init__(model, dt)
-        self.dynamics = NonlinearDynamics.from_model(model)
+        self.equations = Equations(model, effectors)
+        self.layout = self.equations.layout
         self.integrator, self.rtol, self.atol = integrator, rtol, atol
-        self.stepper = None
+        wheel = [e for e in self.equations.effectors if isinstance(e, ReactionWheelEffector)]
+        self.wheels = wheel[0].wheels if wheel else None
+        self.stepper = self.rhs = None
         if integrator == "exp-rk4":
             from ..dynamics.stepper import IntervalStepper
 
-            self.stepper = IntervalStepper(model, dt, expected_steps, compile)
+            self.stepper = IntervalStepper(model, dt, expected_steps, compile, self.equations.effectors)
+        else:
+            self.rhs = self.equations.rhs()
+        self.u = np.zeros(self.equations.n_inputs)
+        self.speed = np.zeros(0 if self.wheels is None else self.wheels.count)
+        self.motor = np.zeros_like(self.speed)
 
     def reset(self, initial: InitialState) -> None:
-        """Start at ``initial`` (phi = 0 in y, the attitude in the quaternion).
+        """Start at ``initial`` (phi = 0 in y, the attitude in the quaternion; the wheels at its
+        ``wheel_speed_rpm``).
 
         Parameters
         ----------
         initial : InitialState
         """
-        self.y = initial.state(self.n)
+        self.z = np.zeros(self.layout.size)
+        for e in self.equations.effectors:
+            self.z[self.layout.effector(e)] = e.initial_state()
+        self.z[self.layout.reduced] = initial.state(self.n)
+        if self.wheels is not None:
+            self.z[self.layout.wheel_speed] = initial.wheel_speed(self.wheels.count)
+            self.motor = np.zeros(self.wheels.count)
+        self._split()
         self.q = initial.quaternion
         self.t = 0.0
+
+    def _split(self) -> None:
+        self.y = self.z[self.layout.reduced].copy()
+        self.speed = self.z[self.layout.wheel_speed].copy()
 
     def quaternion(self) -> np.ndarray:
         """The current attitude (scalar-last quaternion).
@@ -214,39 +258,73 @@ class NonlinearPlant(_Plant):
         """
         return self.q.copy()
 
-    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> None:
-        """Advance by dt with u = [T, F] and the external torque held; raises RuntimeError if the
+    def delivers(self, torque: np.ndarray, wheel_torque: np.ndarray | None = None) -> np.ndarray:
+        """The hub torque the actuators deliver for the command (N m): all of it on the ideal actuator;
+        with reaction wheels -A tau, tau distributed within their torque and speed limits
+        (:meth:`flexsat.hardware.actuators.ReactionWheels.distribute`), or the controller's own motor
+        torques (:meth:`~flexsat.hardware.actuators.ReactionWheels.commanded`).
+
+        Parameters
+        ----------
+        torque : ndarray, shape (3,)
+        wheel_torque : ndarray, shape (n_w,), optional
+            Motor torques, N m (replace the distribution of ``torque``).
+        """
+        if self.wheels is None:
+            return np.array(torque, dtype=float)
+        if wheel_torque is not None:
+            self.motor = self.wheels.commanded(wheel_torque, self.speed)
+        else:
+            self.motor = self.wheels.distribute(np.asarray(torque, dtype=float), self.speed)
+        return -self.wheels.axes @ self.motor
+
+    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None,
+             wheel_torque: np.ndarray | None = None) -> None:
+        """Advance by dt with u = [T, F] held (N m, N, body axes: the actuators' command); with
+        reaction wheels they take the hub torque within their limits (or the motor torques
+        ``wheel_torque``). The disturbances are the plant's effectors; raises RuntimeError if the
         integration fails.
 
         Parameters
         ----------
         u : ndarray, shape (6,)
-            [T (N m), F (N)], body axes: the actuators' command.
-        disturbance : ndarray, shape (3,), optional
-            External torque, N m, body axes.
+        disturbance : None
+            Not taken: this plant evaluates its disturbance effectors inside the integrator.
+        wheel_torque : ndarray, shape (n_w,), optional
+            Motor torques, N m.
         """
-        self.delivered = u[:3].copy()
-        u = _with_disturbance(u, disturbance)
-        self.y = self._advance(self.y, u, self.dynamics.rhs, (u[:3], u[3:]))
+        if disturbance is not None:
+            raise ValueError("the nonlinear plant takes its disturbances as effectors (inside the integrator), "
+                             "not as a held torque")
+        self.delivered = self.delivers(u[:3], wheel_torque)
+        self.u[:] = 0.0
+        self.u[3:6] = u[3:6]
+        if self.wheels is None:
+            self.u[0:3] = u[:3]
+        else:
+            self.u[6 : 6 + self.wheels.count] = self.motor
+        self.z = self._advance(self.z, self.u)
+        self._split()
 
-    def _advance(self, z: np.ndarray, stepper_input: np.ndarray, rhs, args: tuple) -> np.ndarray:
-        """One interval of the state z (phi = 0 at its start): by the compiled stepper with
-        ``stepper_input`` held, or by ``solve_ivp`` on ``rhs(t, z, R_k, *args)``. Composes the attitude
-        quaternion and returns z at t_k + dt with phi = 0 again; raises RuntimeError on failure."""
+    def _advance(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """One interval of the state z (phi = 0 at its start) with u held: by the compiled stepper or by
+        ``solve_ivp`` on the generated right-hand side. Composes the attitude quaternion and returns z at
+        t_k + dt with phi = 0 again; raises RuntimeError on failure."""
         t0, t1 = self.t, self.t + self.dt
         if self.stepper is not None:
-            z, q = self.stepper.step(z, self.q, stepper_input)
+            z, q = self.stepper.step(z, self.q, u, t0)
             if not math.isfinite(float(z @ z)):
                 raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: the state is no longer finite")
         else:
-            sol = solve_ivp(rhs, (t0, t1), z, method=self.integrator, rtol=self.rtol, atol=self.atol,
-                            args=(quat_to_matrix(self.q), *args))
+            self.rhs.hold(self.q, u)
+            sol = solve_ivp(self.rhs, (t0, t1), z, method=self.integrator, rtol=self.rtol, atol=self.atol)
             if not sol.success:
                 raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
             z = sol.y[:, -1].copy()
-            q = quat_multiply(self.q, quat_from_rotvec(z[3:6]))
+            att = self.layout.attitude
+            q = quat_multiply(self.q, quat_from_rotvec(z[att]))
             q /= np.linalg.norm(q)
-            z[3:6] = 0.0
+            z[att] = 0.0
         self.q, self.t = q, t1
         return z
 
@@ -301,95 +379,11 @@ class LinearPlant(_Plant):
         self.y = self.phi @ self.y + self.gamma @ _with_disturbance(u, disturbance)
 
 
-class WheelPlant(NonlinearPlant):
-    """The large-angle plant with reaction wheels (:mod:`flexsat.hardware.actuators`), state [y, Omega]: the
-    exp-rk4 stepper with the wheel states (compiled, :func:`flexsat.dynamics.stepper.wheel_linear_system`)
-    or ``solve_ivp`` per interval; the hub torque command is distributed to the wheels at each step.
-
-    Parameters
-    ----------
-    model : ReducedModel
-    dt : float
-        Control interval, s.
-    wheels : ReactionWheels
-    integrator : str
-        "exp-rk4" or a ``solve_ivp`` method.
-    rtol, atol : float
-        ``solve_ivp`` tolerances.
-    expected_steps : int
-        Intervals the run will take (whether compiling the stepper pays).
-    compile : str
-        "auto", "always" or "never" (see :class:`flexsat.dynamics.stepper.IntervalStepper`).
-    """
-
-    def __init__(self, model: ReducedModel, dt: float, wheels, integrator: str = "exp-rk4", rtol: float = 1e-9,
-                 atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto") -> None:
-        super().__init__(model, dt, integrator="DOP853" if integrator == "exp-rk4" else integrator,
-                         rtol=rtol, atol=atol)
-        self.integrator = integrator
-        self.wheels = wheels
-        self.wheel_dynamics = WheelDynamics(model, wheels)
-        if integrator == "exp-rk4":
-            from ..dynamics.stepper import IntervalStepper
-
-            self.stepper = IntervalStepper(model, dt, expected_steps, compile, wheels=wheels)
-        self.speed = np.zeros(wheels.count)
-        self.motor = np.zeros(wheels.count)
-
-    def reset(self, initial: InitialState) -> None:
-        """Start at ``initial``, the wheels at its ``wheel_speed_rpm``.
-
-        Parameters
-        ----------
-        initial : InitialState
-        """
-        super().reset(initial)
-        self.speed = initial.wheel_speed(self.wheels.count)
-        self.motor = np.zeros(self.wheels.count)
-
-    def delivers(self, torque: np.ndarray, wheel_torque: np.ndarray | None = None) -> np.ndarray:
-        """The hub torque -A tau the wheels deliver for the command (N m), tau distributed within
-        their torque and speed limits (:meth:`flexsat.hardware.actuators.ReactionWheels.distribute`), or the
-        controller's own motor torques (:meth:`~flexsat.hardware.actuators.ReactionWheels.commanded`).
-
-        Parameters
-        ----------
-        torque : ndarray, shape (3,)
-        wheel_torque : ndarray, shape (n_w,), optional
-            Motor torques, N m (replace the distribution of ``torque``).
-        """
-        if wheel_torque is not None:
-            self.motor = self.wheels.commanded(wheel_torque, self.speed)
-        else:
-            self.motor = self.wheels.distribute(np.asarray(torque, dtype=float), self.speed)
-        return -self.wheels.axes @ self.motor
-
-    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None,
-             wheel_torque: np.ndarray | None = None) -> None:
-        """Advance by dt: the wheels take the hub torque u[:3] (N m) within their torque and speed
-        limits (or the motor torques ``wheel_torque``); the force u[3:] (N) and the external torque
-        act on the hub.
-
-        Parameters
-        ----------
-        u : ndarray, shape (6,)
-        disturbance : ndarray, shape (3,), optional
-            External torque, N m, body axes.
-        wheel_torque : ndarray, shape (n_w,), optional
-            Motor torques, N m.
-        """
-        self.delivered = self.delivers(u[:3], wheel_torque)
-        ext = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float)
-        z = self._advance(np.concatenate([self.y, self.speed]), np.concatenate([ext, u[3:6], self.motor]),
-                          self.wheel_dynamics.rhs, (self.motor, ext, u[3:]))
-        n = self.y.size
-        self.y, self.speed = z[:n], z[n:]
-
-
-class DrivePlant(NonlinearPlant):
+class DrivePlant(_Plant):
     """The large-angle plant with the solar arrays turning at a constant drive rate
-    (:class:`flexsat.dynamics.drive.DriveDynamics`), state [y, beta], ``solve_ivp`` per interval (DOP853 where
-    exp-rk4 is asked for: the stepper has no drive terms).
+    (:class:`flexsat.dynamics.drive.DriveDynamics`, its own numpy equations: the mass matrix turns with the
+    arrays), state [y, beta], one ``solve_ivp`` call per interval with the external torque held (the
+    drive has no exp-rk4 stepper: "exp-rk4" runs DOP853, said in the run's ``integrator``).
 
     Parameters
     ----------
@@ -400,21 +394,22 @@ class DrivePlant(NonlinearPlant):
     rate : float
         beta', rad/s, both panels.
     integrator : str
-        A ``solve_ivp`` method ("exp-rk4" means DOP853 here).
+        A ``solve_ivp`` method ("exp-rk4": DOP853).
     rtol, atol : float
         ``solve_ivp`` tolerances.
-    **settings
-        The other plants' settings (``expected_steps``, ``compile``): accepted and unused.
     """
 
     def __init__(self, model: ReducedModel, dt: float, rate: float, integrator: str = "DOP853", rtol: float = 1e-9,
-                 atol: float = 1e-12, **settings: object) -> None:
-        super().__init__(model, dt, integrator="DOP853" if integrator == "exp-rk4" else integrator,
-                         rtol=rtol, atol=atol)
+                 atol: float = 1e-12) -> None:
         from ..dynamics.drive import DriveDynamics
 
+        super().__init__(model, dt)
+        self.integrator = "DOP853" if integrator == "exp-rk4" else integrator
+        self.rtol, self.atol = rtol, atol
         self.dynamics = DriveDynamics.from_model(model, rate)
         self.start_angles = np.array(model.modes.matrices.drive_angles[: self.dynamics.n_panels])
+        self.layout = StateLayout(self.n, extra=(("drive_angle", tuple(f"drive_angle_{i + 1}" for i in
+                                                                        range(self.dynamics.n_panels))),))
 
     def reset(self, initial: InitialState) -> None:
         """Start at ``initial``, each panel at its drive angle.
@@ -423,13 +418,43 @@ class DrivePlant(NonlinearPlant):
         ----------
         initial : InitialState
         """
-        super().reset(initial)
-        self.y = np.concatenate([self.y, self.start_angles])
+        self.y = np.concatenate([initial.state(self.n), self.start_angles])
+        self.q = initial.quaternion
+        self.t = 0.0
+
+    def quaternion(self) -> np.ndarray:
+        """The current attitude (scalar-last quaternion), shape (4,)."""
+        return self.q.copy()
+
+    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> None:
+        """Advance by dt with u = [T, F] and the external torque held; raises RuntimeError if the
+        integration fails.
+
+        Parameters
+        ----------
+        u : ndarray, shape (6,)
+            [T (N m), F (N)], body axes.
+        disturbance : ndarray, shape (3,), optional
+            External torque, N m, body axes.
+        """
+        self.delivered = u[:3].copy()
+        u = _with_disturbance(u, disturbance)
+        t0, t1 = self.t, self.t + self.dt
+        sol = solve_ivp(self.dynamics.rhs, (t0, t1), self.y, method=self.integrator, rtol=self.rtol, atol=self.atol,
+                        args=(quat_to_matrix(self.q), u[:3], u[3:]))
+        if not sol.success:
+            raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
+        z = sol.y[:, -1].copy()
+        att = self.layout.attitude
+        q = quat_multiply(self.q, quat_from_rotvec(z[att]))
+        self.q, self.t = q / np.linalg.norm(q), t1
+        z[att] = 0.0
+        self.y = z
 
     @property
     def drive_angle(self) -> np.ndarray:
         """The panels' drive angles now, rad, shape (n_p,)."""
-        return self.y[12 + 2 * self.n :].copy()
+        return self.y[self.layout.drive_angle].copy()
 
     def drive_torque(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> np.ndarray:
         """The drive motors' torques on the arrays now (N m, :meth:`flexsat.dynamics.drive.DriveDynamics.drive_torque`)
@@ -452,7 +477,7 @@ class DrivePlant(NonlinearPlant):
         t : float
             s.
         """
-        return measurement(self.y[: 12 + 2 * self.n], self.quaternion(), t, self.n, self.tips)
+        return measurement(self.y[self.layout.reduced], self.quaternion(), t, self.n, self.tips)
 
 
 #: ``[simulation] method`` name -> plant class.

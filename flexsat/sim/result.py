@@ -161,7 +161,8 @@ class SimulationResult:
         Labels of the kept modes.
     angular_momentum_inertial : ndarray, shape (n, 3)
         Whole-system angular momentum (hub, panels, wheels) in the inertial frame about the inertial
-        origin (the hub centre's initial position), N m s (:func:`flexsat.dynamics.equations.system_momentum_energy`).
+        origin (the hub centre's initial position), N m s
+        (:meth:`flexsat.dynamics.equations.Equations.momentum_energy`).
     energy : ndarray, shape (n,)
         Whole-system kinetic plus elastic energy, J.
     wheel_speed, wheel_torque : ndarray, shape (n, n_w), or None

@@ -30,7 +30,7 @@ from ..hardware.suite import Hardware
 from ..model.interface import ControlContext, Controller
 from ..model.maneuver import ReferenceSample, Slew
 from ..model.reduced import ReducedModel
-from .plants import PLANTS, DrivePlant, InitialState, WheelPlant, measurement
+from .plants import PLANTS, DrivePlant, InitialState, measurement
 from .result import SimulationResult
 
 __all__ = ["simulate", "SimulationOptions", "ControlLoop"]
@@ -262,12 +262,11 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     if hw.drive_rate:
         plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol)
         hw.drive = plant.dynamics
-    elif hw.wheels is not None:
-        plant = WheelPlant(model, dt, hw.wheels, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
-                           expected_steps=steps, compile=opts.compile)
-    else:
-        plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
-                                    expected_steps=steps, compile=opts.compile)
+    else:  # a plant is the model and its effectors (the wheels, the disturbances)
+        cls = PLANTS[opts.method]
+        effectors = {} if cls.holds_disturbance else {"effectors": hw.effectors}
+        plant = cls(model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol, expected_steps=steps,
+                    compile=opts.compile, **effectors)
     plant.reset(initial)
     rec = _Recorder(steps + 1, model.n_modes, hw)
     u = np.zeros(6)
@@ -297,10 +296,11 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
             rec.store_actuation(k, plant.delivers(applied) if applied_wheel is None else
                                 plant.delivers(applied, applied_wheel), plant)
             break
+        held = external if plant.holds_disturbance else None  # else the plant's effectors, inside the integrator
         if applied_wheel is None:
-            plant.step(u, external)  # distributes the command once (plant.delivered, plant.motor)
+            plant.step(u, held)  # distributes the command once (plant.delivered, plant.motor)
         else:
-            plant.step(u, external, applied_wheel)
+            plant.step(u, held, applied_wheel)
         rec.store_actuation(k, plant.delivered, plant)
         if progress is not None:
             progress(k + 1, steps)

@@ -1,0 +1,129 @@
+"""Effectors: what a piece of hardware or an environment adds to the equations of motion.
+
+Modelled on Basilisk's ``stateEffector`` (mass properties, momentum and energy contributions,
+derivatives): an effector adds, to the reduced model's equations of
+:mod:`flexsat.dynamics.equations`,
+
+* its own states (``state_names``, appended to the state after [r_o, phi, eta, V, omega, eta'], in
+  the order of the plant's effector list) and inputs (``input_names``, appended to u = [T, F]);
+* a constant contribution to the mass matrix of the accelerations (``mass``, numeric: the free-wheel
+  M - J A A^T is the wheels' -J A A^T on the omega block);
+* body momentum (``momentum``: added to p and h in the gyroscopic terms and the inertial momentum),
+  kinetic energy (``energy``), generalized forces (``force``: a body force and torque on the hub)
+  and its states' derivatives (``rates``, given the accelerations nu');
+
+all but ``mass`` as casadi SX expressions of a :class:`Terms` (the state, the input, the time and the
+attitude R = R_k exp([phi]x) inside the integrator). The effector's numbers enter as data
+(``data``), so one compiled function serves every effector of the same sizes (``tag``).
+
+An effector that depends on the time or the attitude (``time_varying``) stays out of the linear part
+of the exponential-split stepper; the others' linearization at rest (with ``linear_data``) is part of it.
+
+The registry of the effectors by name is :data:`flexsat.hardware.effectors.EFFECTORS`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Effector", "Terms"]
+
+
+@dataclass
+class Terms:
+    """The symbols an effector's expressions are written in (casadi SX), inside one evaluation of f.
+
+    Attributes
+    ----------
+    ca : module
+        casadi.
+    ops : namespace
+        The scalar operations of the generic formulas (:func:`flexsat.dynamics.equations.casadi_ops`).
+    t : SX
+        Time, s.
+    velocity, body_rate : SX, shape (3,)
+        V (m/s) and omega (rad/s), body axes.
+    modal, modal_rate : SX, shape (N,)
+        eta, eta'.
+    x, u : SX
+        The effector's own states and inputs.
+    p : list of SX
+        The effector's data, shaped as ``Effector.data()``.
+    to_body : callable
+        ``to_body(v)``: R^T v, a reference-frame 3-vector (sequence of scalars) in body axes (a 3-tuple),
+        R = R_k exp([phi]x) the attitude now.
+    """
+
+    ca: object
+    ops: object
+    t: object
+    velocity: object
+    body_rate: object
+    modal: object
+    modal_rate: object
+    x: object
+    u: object
+    p: list
+    to_body: object
+
+
+class Effector:
+    """The base class: an effector that adds nothing (see the module docstring for the contract).
+
+    A subclass overrides what it contributes; every method's default is "nothing".
+    """
+
+    #: Its registry name (:data:`flexsat.hardware.effectors.EFFECTORS`).
+    name = "effector"
+    #: The name of its block of states in :class:`flexsat.dynamics.layout.StateLayout` (e.g. "wheel_speed").
+    block = "effector"
+    #: True when its terms depend on the time or the attitude (then not in the stepper's linear part).
+    time_varying = False
+
+    def state_names(self) -> tuple[str, ...]:
+        """Names of its states, in order (appended to the plant's state)."""
+        return ()
+
+    def input_names(self) -> tuple[str, ...]:
+        """Names of its inputs, in order (appended to u = [T, F])."""
+        return ()
+
+    def initial_state(self) -> np.ndarray:
+        """Its states at t = 0 (default zeros; the plant may set them from the run's initial state)."""
+        return np.zeros(len(self.state_names()))
+
+    def data(self) -> list[np.ndarray]:
+        """Its numbers (2-D float arrays), the compiled code's data."""
+        return []
+
+    def linear_data(self) -> list[np.ndarray]:
+        """Its data for the stepper's linear part at rest (default ``data()``): an effector whose
+        linearization at rest is a poor guide away from rest (the wheels' Coulomb friction) zeroes those
+        terms here, and the remainder keeps them whole."""
+        return self.data()
+
+    def tag(self) -> str:
+        """What the compiled code depends on: the name and the sizes (not the values)."""
+        return f"{self.name}{len(self.state_names())}"
+
+    def mass(self, n_dof: int) -> np.ndarray | None:
+        """Its contribution to the mass matrix of the accelerations, shape (6 + N, 6 + N), or None."""
+        return None
+
+    def momentum(self, s: Terms):
+        """(dp, dh): its body linear (kg m/s) and angular (kg m^2/s, about the hub centre) momentum, or None."""
+        return None
+
+    def force(self, s: Terms):
+        """(F, T): the body force (N) and torque (N m) it puts on the hub (either may be None), or None."""
+        return None
+
+    def rates(self, s: Terms, acceleration):
+        """Its states' derivatives given nu' (SX, shape (6 + N,)); an empty column without states."""
+        return s.ca.SX(0, 1)
+
+    def energy(self, s: Terms):
+        """Its kinetic energy beyond nu' M nu / 2, J, or None."""
+        return None

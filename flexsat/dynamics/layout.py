@@ -1,0 +1,96 @@
+"""The named state layout of a plant (python-control's named signals and ``find_state`` are the model).
+
+The state of the large-angle plant is the reduced model's [q, q'] with the rigid coordinates split
+and the effectors' states appended:
+
+    y = [r_o (3), phi (3), eta (N), V (3), omega (3), eta' (N), block_1, block_2, ...]
+
+(r_o the hub position, m; phi the attitude, rad; eta the modal coordinates; V and omega the hub
+velocity and body rate, body axes; then each effector's block of states, e.g. ``wheel_speed``, rad/s,
+or the arrays' ``drive_angle``, rad). Every offset into a state vector is taken from here.
+
+>>> lay = StateLayout(2)
+>>> lay.body_rate, lay.find("omega_y"), lay.size
+(slice(11, 14, None), 12, 16)
+>>> lay.names[6:8]
+('eta_1', 'eta_2')
+"""
+
+from __future__ import annotations
+
+__all__ = ["StateLayout"]
+
+
+class StateLayout:
+    """Slices and names of a plant's state.
+
+    Parameters
+    ----------
+    n_modes : int
+        N, the kept modes.
+    effectors : sequence of Effector
+        Their blocks follow the reduced model's states, in order (``Effector.block`` names each).
+    extra : sequence of (str, tuple of str)
+        Further blocks (name, state names) after the effectors' (e.g. the arrays' drive angles).
+    """
+
+    def __init__(self, n_modes: int, effectors=(), extra=()) -> None:
+        n = int(n_modes)
+        self.n_modes = n
+        self.position = slice(0, 3)
+        self.attitude = slice(3, 6)
+        self.modal = slice(6, 6 + n)
+        self.velocity = slice(6 + n, 9 + n)
+        self.body_rate = slice(9 + n, 12 + n)
+        self.modal_rate = slice(12 + n, 12 + 2 * n)
+        #: q = [r_o, phi, eta] and nu = q' = [V, omega, eta'].
+        self.coordinates = slice(0, 6 + n)
+        self.nu = slice(6 + n, 12 + 2 * n)
+        #: The reduced model's [q, q'] (what the linear plant and the design models carry).
+        self.reduced = slice(0, 12 + 2 * n)
+        axes = ("x", "y", "z")
+        names = ([f"r_{a}" for a in axes] + [f"phi_{a}" for a in axes] + [f"eta_{k + 1}" for k in range(n)]
+                 + [f"v_{a}" for a in axes] + [f"omega_{a}" for a in axes] + [f"eta_dot_{k + 1}" for k in range(n)])
+        self._blocks: dict[str, slice] = {}
+        self._by_effector: dict[int, slice] = {}
+        start = len(names)
+        blocks = [(e.block, tuple(e.state_names()), e) for e in effectors] + [(b, tuple(s), None) for b, s in extra]
+        for block, states, owner in blocks:
+            sl = slice(start, start + len(states))
+            if block in self._blocks:
+                raise ValueError(f"state block {block!r} appears twice (two effectors of one kind)")
+            self._blocks[block] = sl
+            if owner is not None:
+                self._by_effector[id(owner)] = sl
+            names += list(states)
+            start += len(states)
+        self.names: tuple[str, ...] = tuple(names)
+        self.size = len(names)
+
+    def block(self, name: str) -> slice:
+        """The slice of a block of effector states by name; an empty slice at the end when absent."""
+        return self._blocks.get(name, slice(self.size, self.size))
+
+    def effector(self, effector) -> slice:
+        """The slice of one effector's states."""
+        return self._by_effector[id(effector)]
+
+    @property
+    def wheel_speed(self) -> slice:
+        """The reaction wheels' speeds (rad/s, relative to the body), empty without wheels."""
+        return self.block("wheel_speed")
+
+    @property
+    def drive_angle(self) -> slice:
+        """The arrays' drive angles (rad), empty when they do not turn."""
+        return self.block("drive_angle")
+
+    def find(self, name: str) -> int:
+        """The index of the state called ``name`` (``names``); ValueError naming the choices if none."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise ValueError(f"state {name!r}: not in this layout; the states are {', '.join(self.names)}") from None
+
+    def __repr__(self) -> str:
+        return f"StateLayout(n_modes={self.n_modes}, states={self.size})"

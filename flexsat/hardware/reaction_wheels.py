@@ -1,0 +1,85 @@
+"""Reaction wheels as an effector of the equations of motion (:mod:`flexsat.dynamics.effector`).
+
+Wheel i spins about the body-fixed unit axis a_i (the columns of A, 3 x n_w) with speed Omega_i
+relative to the body and rotor inertia J (the hub's mass properties include the wheels as if
+locked; :mod:`flexsat.hardware.actuators` has the wheel set and its torque distribution). The
+effector adds
+
+* the states Omega (``wheel_speed``, rad/s) and the inputs tau (motor torques, N m);
+* the momentum dh = J A Omega, so h = h_M + J A Omega;
+* the kinetic energy J sum_i (Omega_i^2 / 2 + Omega_i a_i . omega);
+* the mass-matrix term -J A A^T on the omega block (M_f = M - J A A^T, the free-wheel mass matrix);
+* the torque -A (tau - f) on the hub, f_i = b Omega_i + c tanh(Omega_i / s) the bearing friction
+  (viscous b, Coulomb c smoothed over s = 0.01 rad/s);
+* Omega' = (tau - f) / J - A^T omega'  (each rotor: J (Omega_i' + a_i . omega') = tau_i - f_i).
+
+Motors, friction and bearings are internal: with no external torque the whole system's inertial
+angular momentum is constant (a test).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..dynamics.effector import Effector, Terms
+
+__all__ = ["ReactionWheelEffector"]
+
+
+class ReactionWheelEffector(Effector):
+    """A reaction-wheel set in the equations of motion (the module docstring).
+
+    Parameters
+    ----------
+    wheels : ReactionWheels
+        :class:`flexsat.hardware.actuators.ReactionWheels` (axes, J, friction b and c, smoothing s).
+    """
+
+    name = "reaction_wheels"
+    block = "wheel_speed"
+
+    def __init__(self, wheels) -> None:
+        self.wheels = wheels
+
+    def state_names(self) -> tuple[str, ...]:
+        return tuple(f"wheel_speed_{i + 1}" for i in range(self.wheels.count))
+
+    def input_names(self) -> tuple[str, ...]:
+        return tuple(f"wheel_torque_{i + 1}" for i in range(self.wheels.count))
+
+    def data(self) -> list[np.ndarray]:
+        w = self.wheels
+        return [np.asarray(w.axes, dtype=float), np.array([[w.inertia], [w.viscous], [w.coulomb], [w.smoothing]])]
+
+    def linear_data(self) -> list[np.ndarray]:
+        """Friction left out of the stepper's linear part (tanh(Omega / s) linearized at rest would put
+        c / s of damping on wheels spinning far from zero): the remainder carries all of it."""
+        w = self.wheels
+        return [np.asarray(w.axes, dtype=float), np.array([[w.inertia], [0.0], [0.0], [w.smoothing]])]
+
+    def mass(self, n_dof: int) -> np.ndarray:
+        w = self.wheels
+        out = np.zeros((n_dof, n_dof))
+        out[3:6, 3:6] = -w.inertia * w.axes @ w.axes.T
+        return out
+
+    def _friction(self, s: Terms):
+        coef = s.p[1]
+        return coef[1] * s.x + coef[2] * s.ca.tanh(s.x / coef[3])
+
+    def momentum(self, s: Terms):
+        axes, coef = s.p
+        return None, coef[0] * s.ca.mtimes(axes, s.x)
+
+    def force(self, s: Terms):
+        axes = s.p[0]
+        return None, -s.ca.mtimes(axes, s.u - self._friction(s))
+
+    def rates(self, s: Terms, acceleration):
+        axes, coef = s.p
+        return (s.u - self._friction(s)) / coef[0] - s.ca.mtimes(axes.T, acceleration[3:6])
+
+    def energy(self, s: Terms):
+        axes, coef = s.p
+        ca = s.ca
+        return coef[0] * (0.5 * ca.dot(s.x, s.x) + ca.dot(s.x, ca.mtimes(axes.T, s.body_rate)))
