@@ -113,3 +113,33 @@ def test_compiled_closed_loop_equals_the_python_loop(table2, method, controller)
     for name in ("attitude", "body_rate", "torque", "torque_command", "modal", "tip_points", "position"):
         a, b = getattr(fast, name), getattr(ref, name)
         assert np.allclose(a, b, rtol=1e-10, atol=1e-12 * max(np.abs(b).max(), 1e-30)), name
+
+
+@pytest.mark.skipif(_compiler() is None, reason="no C compiler on this machine")
+def test_the_compiled_path_runs_when_a_compiler_exists(table2, tmp_path, monkeypatch):
+    """"auto" on a run long enough to repay the compile: the stepper is the compiled library."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    model = reduced_model(solve_global_modes(table2, 5, 3), 2)
+    stepper = IntervalStepper(model, 0.1, expected_steps=10**6)
+    assert stepper.compiled is True
+    assert type(stepper.function).__name__ == "Function" and list(tmp_path.rglob("step_v3_*.so"))
+
+
+def test_the_cache_key_covers_every_file_that_generates_the_compiled_code(monkeypatch):
+    """The library name's digest reads the equations, the effector contract, the layout, the rotations,
+    the stepper and closed loop, and each effector's own module; editing any of them changes it."""
+    from pathlib import Path
+
+    import flexsat.dynamics.stepper as st
+    from flexsat.hardware.actuators import ReactionWheels
+    from flexsat.hardware.disturbances import GravityGradient
+    from flexsat.hardware.reaction_wheels import ReactionWheelEffector
+
+    effs = [ReactionWheelEffector(ReactionWheels()), GravityGradient(1e-3, np.eye(3))]
+    names = {p.name for p in st.generating_files(effs)}
+    assert {"equations.py", "effector.py", "layout.py", "rotations.py", "stepper.py", "closed_loop.py",
+            "reaction_wheels.py", "disturbances.py"} <= names
+    before = st._code_tag(effs)
+    real = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes", lambda p: real(p) + (b"#" if p.name == "reaction_wheels.py" else b""))
+    assert st._code_tag(effs) != before

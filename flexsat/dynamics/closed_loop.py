@@ -20,6 +20,7 @@ import numpy as np
 from ..common.rotations import hamilton, rotvec_components
 from ..model.reduced import ReducedModel
 from .equations import Equations, casadi_ops
+from .layout import StateLayout
 from .stepper import _build_library, _cache_dir, _compiler, _compose, _function, _host, substeps_for
 
 __all__ = ["AffineLaw", "ClosedLoopStepper"]
@@ -70,11 +71,12 @@ def _closed_function(ca, kind: str, ns: int, n: int, substeps: int, plant_shapes
     dist = ca.MX.sym("dist", 3)
     plant = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate(plant_shapes)]
     if kind == "linear":
-        q_meas = _compose(ca, ca.DM([0.0, 0.0, 0.0, 1.0]), y[3:6])
+        q_meas = _compose(ca, ca.DM([0.0, 0.0, 0.0, 1.0]), y[StateLayout(n).attitude])
     else:
         q_meas = q
     q_ref, w_ref, a_ref = ref[0:4], ref[4:7], ref[7:10]
-    eta, omega, eta_dot = y[6 : 6 + n], y[9 + n : 12 + n], y[12 + n :]
+    lay = StateLayout(n)
+    eta, omega, eta_dot = y[lay.modal], y[lay.body_rate], y[lay.modal_rate]
     e_att = _rotvec(ca, _conj_mul(ca, q_ref, q_meas))
     eta_qs = -(ca.mtimes(coupling.T, a_ref)) * kinv if n else ca.MX(0, 1)
     x_err = ca.vertcat(e_att, eta - eta_qs, omega - w_ref, eta_dot)

@@ -33,6 +33,7 @@ hybrid-coordinate equations of the Ritz model, the reference the reduced model i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -40,6 +41,7 @@ from ..common.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
 from ..model.reduced import ReducedModel
 from ..structure.assembly import SystemMatrices, drive_block
 from .equations import bortz_rate, generalized_forces, rotate_by_rotvec
+from .layout import StateLayout
 
 __all__ = ["DriveDynamics"]
 
@@ -127,6 +129,12 @@ class DriveDynamics:
     def n_panels(self) -> int:
         return len(self.panel_rigid)
 
+    @cached_property
+    def layout(self) -> StateLayout:
+        """The state's named slices ([r_o, phi, eta, V, omega, eta'] then the block ``drive_angle``)."""
+        names = tuple(f"drive_angle_{i + 1}" for i in range(self.n_panels))
+        return StateLayout(self.n_modes, extra=(("drive_angle", names),))
+
     def _parts(self, beta: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
         rigid, coupling = [], []
         for p0, d0, b in zip(self.panel_rigid, self.panel_coupling, beta.tolist(), strict=True):
@@ -181,8 +189,8 @@ class DriveDynamics:
         ----------
         y : ndarray, shape (12 + 2 N + n_p,)
         """
-        n = self.n_modes
-        _, pr, pe, _ = self._assemble(y[6 + n : 12 + 2 * n], y[12 + 2 * n :])
+        lay = self.layout
+        _, pr, pe, _ = self._assemble(y[lay.nu], y[lay.drive_angle])
         return pr[:3], pr[3:], pe
 
     def rhs(self, t: float, y: np.ndarray, rot_start: np.ndarray, torque: np.ndarray,
@@ -198,17 +206,17 @@ class DriveDynamics:
         torque, force : ndarray, shape (3,)
             Body axes.
         """
-        n = self.n_modes
-        eta, nu, beta = y[6 : 6 + n], y[6 + n : 12 + 2 * n], y[12 + 2 * n :]
+        lay = self.layout
+        eta, nu, beta = y[lay.modal], y[lay.nu], y[lay.drive_angle]
         mass, pr, _, drive = self._assemble(nu, beta)
         gen = generalized_forces(nu, pr, torque, force, -self.damping @ nu[6:] - self.stiffness @ eta)
         out = np.empty_like(y)
-        out[6 + n : 12 + 2 * n] = np.linalg.solve(mass, gen - drive)
-        out[6 : 6 + n] = nu[6:]
-        phi = y[3:6]
-        out[3:6] = bortz_rate(phi, nu[3:6])
-        out[0:3] = rot_start @ rotate_by_rotvec(phi, nu[:3])
-        out[12 + 2 * n :] = self.rates
+        out[lay.nu] = np.linalg.solve(mass, gen - drive)
+        out[lay.modal] = nu[6:]
+        phi = y[lay.attitude]
+        out[lay.attitude] = bortz_rate(phi, nu[3:6])
+        out[lay.position] = rot_start @ rotate_by_rotvec(phi, nu[:3])
+        out[lay.drive_angle] = self.rates
         return out
 
     def drive_torque(self, y: np.ndarray, y_dot: np.ndarray) -> np.ndarray:
@@ -228,9 +236,9 @@ class DriveDynamics:
         -------
         ndarray, shape (n_p,)
         """
-        n = self.n_modes
-        nu, beta = y[6 + n : 12 + 2 * n], y[12 + 2 * n :]
-        nu_dot = y_dot[6 + n : 12 + 2 * n]
+        lay = self.layout
+        nu, beta = y[lay.nu], y[lay.drive_angle]
+        nu_dot = y_dot[lay.nu]
         rigid, coupling = self._parts(beta)
         out = np.empty(self.n_panels)
         for i, (p_b, d_b, rate) in enumerate(zip(rigid, coupling, self.rates, strict=True)):
@@ -252,9 +260,10 @@ class DriveDynamics:
             R_k.
         """
         p, h, _ = self.momenta(y)
-        rot = quat_to_matrix(quat_multiply(quaternion, quat_from_rotvec(y[3:6])))
+        lay = self.layout
+        rot = quat_to_matrix(quat_multiply(quaternion, quat_from_rotvec(y[lay.attitude])))
         rp = rot @ p
-        return rp, rot @ h + np.cross(y[0:3], rp)
+        return rp, rot @ h + np.cross(y[lay.position], rp)
 
     def energy(self, y: np.ndarray) -> float:
         """T + U, J: T = nu_ext' M_ext nu_ext / 2 over [V, omega, eta', beta'] (the arrays' spin
@@ -264,8 +273,8 @@ class DriveDynamics:
         ----------
         y : ndarray, shape (12 + 2 N + n_p,)
         """
-        n = self.n_modes
-        nu, beta = y[6 + n : 12 + 2 * n], y[12 + 2 * n :]
+        lay = self.layout
+        nu, beta = y[lay.nu], y[lay.drive_angle]
         rigid, coupling = self._parts(beta)
         eta_dot = nu[6:]
         kinetic = 0.5 * (nu[:6] @ self.hub @ nu[:6] + eta_dot @ self.flexible_mass @ eta_dot)
@@ -273,7 +282,7 @@ class DriveDynamics:
             w = nu[:6].copy()
             w[3] += rate
             kinetic += 0.5 * w @ p_b @ w + w @ d_b @ eta_dot
-        eta = y[6 : 6 + n]
+        eta = y[lay.modal]
         return float(kinetic + 0.5 * eta @ self.stiffness @ eta)
 
     def system_momentum_energy(self, quaternion: np.ndarray, position: np.ndarray, velocity: np.ndarray,

@@ -354,7 +354,7 @@ class LinearPlant(_Plant):
         initial : InitialState
         """
         self.y = initial.state(self.n)
-        self.y[3:6] = np.deg2rad(initial.attitude_deg)
+        self.y[self.layout.attitude] = np.deg2rad(initial.attitude_deg)
 
     def quaternion(self) -> np.ndarray:
         """The attitude (scalar-last quaternion) of the rotation-vector state.
@@ -363,7 +363,7 @@ class LinearPlant(_Plant):
         -------
         ndarray, shape (4,)
         """
-        return quat_from_rotvec(self.y[3:6])
+        return quat_from_rotvec(self.y[self.layout.attitude])
 
     def step(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> None:
         """Advance by dt with u = [T, F] and the external torque held.

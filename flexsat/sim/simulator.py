@@ -22,6 +22,7 @@ import numpy as np
 
 from ..common.params import ParameterError, between, int_range, magnitude, param, require, validate
 from ..common.rotations import error_rotvec, quat_to_rotvec
+from ..dynamics.layout import StateLayout
 from ..hardware.actuators import Actuators
 from ..hardware.disturbances import Disturbances
 from ..hardware.estimator import Estimator
@@ -330,7 +331,7 @@ def _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progres
     ref = np.column_stack(refs)
     loop.y[:] = initial.state(n)
     if opts.method == "linear":
-        loop.y[3:6] = np.deg2rad(initial.attitude_deg)
+        loop.y[StateLayout(n).attitude] = np.deg2rad(initial.attitude_deg)
         loop.q[:] = (0.0, 0.0, 0.0, 1.0)
     else:
         loop.q[:] = initial.quaternion
@@ -346,12 +347,13 @@ def _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progres
             progress(k + 1, steps)
     ys[steps], qs[steps] = loop.y, loop.q
     if opts.method == "linear":
-        qs = quat_from_rotvec(ys[:, 3:6])
+        qs = quat_from_rotvec(ys[:, StateLayout(n).attitude])
     rec = _Recorder(steps + 1, n, hw)
     if "disturbance_torque" in rec.extra:
         rec.extra["disturbance_torque"][:] = hw.constant_torque
-    rec.quat, rec.pos, rec.vel = qs, ys[:, 0:3], ys[:, 6 + n : 9 + n]
-    rec.body_rate, rec.modal, rec.modal_rate = ys[:, 9 + n : 12 + n], ys[:, 6 : 6 + n], ys[:, 12 + n :]
+    lay = StateLayout(n)
+    rec.quat, rec.pos, rec.vel = qs, ys[:, lay.position], ys[:, lay.velocity]
+    rec.body_rate, rec.modal, rec.modal_rate = ys[:, lay.body_rate], ys[:, lay.modal], ys[:, lay.modal_rate]
     rec.tips = rec.modal @ model.tip_matrix.T
     last = controller(float(t[-1]), measurement(ys[-1], qs[-1], float(t[-1]), n, model.tip_matrix),
                       ReferenceSample(refs[0][-1], refs[1][-1], refs[2][-1]))
