@@ -19,6 +19,7 @@ import numpy as np
 
 from flexsat.common.rotations import cross3, error_rotvec
 from flexsat.dynamics.equations import zoh_matrices
+from flexsat.dynamics.layout import AttitudeLayout
 from flexsat.model.interface import Measurement
 from flexsat.model.maneuver import ReferenceSample
 from flexsat.model.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
@@ -84,12 +85,12 @@ class DesignModel:
         -------
         ndarray, shape (n_times, n_states)
         """
-        n = self.n_modes
+        n, lay = self.n_modes, AttitudeLayout(self.n_modes)
         rate = np.atleast_2d(rate)
         x = np.zeros((rate.shape[0], self.n_states))
-        x[:, 3 + n : 6 + n] = rate
+        x[:, lay.body_rate] = rate
         if n:
-            x[:, 3 : 3 + n] = -(np.atleast_2d(acceleration) @ self.coupling) / self.modal_stiffness
+            x[:, lay.modal] = -(np.atleast_2d(acceleration) @ self.coupling) / self.modal_stiffness
         return x
 
     def reference_state(self, ref: ReferenceSample) -> np.ndarray:
@@ -99,11 +100,11 @@ class DesignModel:
         ----------
         ref : ReferenceSample
         """
-        n = self.n_modes
+        n, lay = self.n_modes, AttitudeLayout(self.n_modes)
         x = np.zeros(self.n_states)
-        x[3 + n : 6 + n] = ref.rate
+        x[lay.body_rate] = ref.rate
         if n:
-            x[3 : 3 + n] = -(ref.acceleration @ self.coupling) / self.modal_stiffness
+            x[lay.modal] = -(ref.acceleration @ self.coupling) / self.modal_stiffness
         return x
 
     def feedforward(self, ref: ReferenceSample) -> np.ndarray:
@@ -225,7 +226,8 @@ def unstable_mode(dm: DesignModel, poles: np.ndarray, vectors: np.ndarray, label
     n = dm.n_modes
     if n == 0:
         return "the rigid attitude"
-    energy = omega**2 * np.abs(v[3 : 3 + n]) ** 2 + np.abs(v[6 + n : 6 + 2 * n]) ** 2  # modal T + U, x 2
+    lay = AttitudeLayout(n)
+    energy = omega**2 * np.abs(v[lay.modal]) ** 2 + np.abs(v[lay.modal_rate]) ** 2  # modal T + U, x 2
     j = int(np.argmax(energy))
     f_hz, nyquist = omega[j] / (2 * np.pi), 0.5 / dm.dt
     above = f", above the {nyquist:g} Hz Nyquist rate" if f_hz > nyquist else ""

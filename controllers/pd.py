@@ -15,6 +15,7 @@ import numpy as np
 
 from flexsat.common.params import between, param, validate
 from flexsat.common.rotations import cross3, error_rotvec
+from flexsat.dynamics.layout import AttitudeLayout
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
@@ -82,7 +83,7 @@ class RigidPD(Controller):
         n, z = dm.n_modes, self.params.damping_ratio
         k = np.zeros((3, dm.n_states))
         k[:, 0:3] = self.inertia * bandwidth**2
-        k[:, 3 + n : 6 + n] = self.inertia * 2 * z * bandwidth
+        k[:, AttitudeLayout(n).body_rate] = self.inertia * 2 * z * bandwidth
         return k
 
     def affine_law(self):
@@ -95,7 +96,7 @@ class RigidPD(Controller):
         n = self._n_modes
         k = np.zeros((3, 6 + 2 * n))
         k[:, 0:3] = self.inertia * self.params.bandwidth**2
-        k[:, 3 + n : 6 + n] = self.inertia * 2 * self.params.damping_ratio * self.params.bandwidth
+        k[:, AttitudeLayout(n).body_rate] = self.inertia * 2 * self.params.damping_ratio * self.params.bandwidth
         return AffineLaw(k, self.inertia, np.zeros((3, n)), np.ones(n))
 
     def feedback(self) -> Feedback:

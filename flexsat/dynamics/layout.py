@@ -18,7 +18,7 @@ or the arrays' ``drive_angle``, rad). Every offset into a state vector is taken 
 
 from __future__ import annotations
 
-__all__ = ["StateLayout"]
+__all__ = ["StateLayout", "AttitudeLayout"]
 
 
 class StateLayout:
@@ -94,3 +94,28 @@ class StateLayout:
 
     def __repr__(self) -> str:
         return f"StateLayout(n_modes={self.n_modes}, states={self.size})"
+
+
+class AttitudeLayout:
+    """Slices of the controllers' design state [theta (3), eta (N), omega (3), eta' (N)] (the attitude
+    block of the reduced model, the translation condensed out; ``flexsat.controllers.design``).
+
+    >>> AttitudeLayout(2).body_rate
+    slice(5, 8, None)
+
+    Parameters
+    ----------
+    n_modes : int
+        N, the kept modes.
+    """
+
+    def __init__(self, n_modes: int) -> None:
+        n = int(n_modes)
+        self.n_modes = n
+        self.attitude = slice(0, 3)
+        self.modal = slice(3, 3 + n)
+        self.body_rate = slice(3 + n, 6 + n)
+        self.modal_rate = slice(6 + n, 6 + 2 * n)
+        self.size = 6 + 2 * n
+        self.names = (("theta_x", "theta_y", "theta_z") + tuple(f"eta_{k + 1}" for k in range(n))
+                      + ("omega_x", "omega_y", "omega_z") + tuple(f"eta_dot_{k + 1}" for k in range(n)))
