@@ -404,15 +404,10 @@ def _cross_check(sections: dict[str, Any], t_final: float) -> str | None:
     if initial.wheel_speed_rpm is not None and max(map(abs, initial.wheel_speed_rpm)) > actuators.max_speed_rpm:
         return (f"[initial] wheel_speed_rpm = {list(initial.wheel_speed_rpm)}: beyond the [actuators] max_speed_rpm "
                 f"({actuators.max_speed_rpm:g} rpm)")
-    rate = sections["controller"].loop.rate_hz
     if sections["estimator"].type == "mekf":
         problem = _star_tracker_check(sections, t_final)
         if problem:
             return problem
-    f = sections["disturbances"].sinusoid_frequency_hz
-    if f > rate / 2:
-        return (f"[disturbances] sinusoid_frequency_hz = {f:g}: above half the [controller] rate_hz ({rate:g} Hz); "
-                "the torque is held over each control interval, so it would alias to another frequency")
     modes = sections["model"].modes
     for key in ("modal", "modal_rate"):
         values = getattr(initial, key)
