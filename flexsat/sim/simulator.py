@@ -24,6 +24,7 @@ import numpy as np
 
 from ..common.params import ParameterError, between, int_range, param, require, validate
 from ..common.rotations import error_rotvec, quat_to_rotvec
+from ..dynamics.layout import StateLayout
 from ..hardware.actuators import Actuators
 from ..hardware.disturbances import Disturbances
 from ..hardware.estimator import Estimator
@@ -32,7 +33,7 @@ from ..hardware.suite import Hardware
 from ..model.interface import ControlContext, Controller
 from ..model.maneuver import ReferenceSample, Slew
 from ..model.reduced import ReducedModel
-from .plants import PLANTS, DrivePlant, InitialState, WheelPlant, measurement
+from .plants import PLANTS, DrivePlant, InitialState, measurement
 from .result import SimulationResult
 
 __all__ = ["simulate", "RunOptions", "SimulationOptions", "ControlLoop", "run_length"]
@@ -206,7 +207,7 @@ class RunOptions:
         ParameterError
             ``[section] key = value: reason``, naming the first combination that cannot run.
         """
-        sim, act, init, rate = self.simulation, self.actuators, self.initial, self.loop.rate_hz
+        sim, act, init = self.simulation, self.actuators, self.initial
         wheels = act.wheels
         count = wheels.count if wheels is not None else 0
         try:
@@ -235,11 +236,6 @@ class RunOptions:
                           "type = 'truth' would ignore it; set [estimator] type = 'mekf' (or leave [sensors] out)")
         if self.estimator.type == "mekf":
             self._check_star_tracker()
-        f = self.disturbances.sinusoid_frequency_hz
-        if f > rate / 2:
-            raise _refuse("disturbances", "sinusoid_frequency_hz", f"{f:g}", f"above half the [controller] rate_hz "
-                          f"({rate:g} Hz); the torque is held over each control interval, so it would alias to "
-                          "another frequency")
 
     def _check_star_tracker(self) -> None:
         """The star tracker against the loop: its rate a divisor of the controller rate (it reports every
@@ -359,12 +355,11 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     if hw.drive_rate:
         plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol)
         hw.drive = plant.dynamics
-    elif hw.wheels is not None:
-        plant = WheelPlant(model, dt, hw.wheels, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
-                           expected_steps=steps, compile=opts.compile)
-    else:
-        plant = PLANTS[opts.method](model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
-                                    expected_steps=steps, compile=opts.compile)
+    else:  # a plant is the model and its effectors (the wheels, the disturbances)
+        cls = PLANTS[opts.method]
+        effectors = {} if cls.holds_disturbance else {"effectors": hw.effectors}
+        plant = cls(model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol, expected_steps=steps,
+                    compile=opts.compile, **effectors)
     plant.reset(initial)
     rec = _Recorder(steps + 1, model.n_modes, hw)
     u = np.zeros(6)
@@ -394,10 +389,11 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
             rec.store_actuation(k, plant.delivers(applied) if applied_wheel is None else
                                 plant.delivers(applied, applied_wheel), plant)
             break
+        held = external if plant.holds_disturbance else None  # else the plant's effectors, inside the integrator
         if applied_wheel is None:
-            plant.step(u, external)  # distributes the command once (plant.delivered, plant.motor)
+            plant.step(u, held)  # distributes the command once (plant.delivered, plant.motor)
         else:
-            plant.step(u, external, applied_wheel)
+            plant.step(u, held, applied_wheel)
         rec.store_actuation(k, plant.delivered, plant)
         if progress is not None:
             progress(k + 1, steps)
@@ -427,7 +423,7 @@ def _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progres
     ref = np.column_stack(refs)
     loop.y[:] = initial.state(n)
     if opts.method == "linear":
-        loop.y[3:6] = np.deg2rad(initial.attitude_deg)
+        loop.y[StateLayout(n).attitude] = np.deg2rad(initial.attitude_deg)
         loop.q[:] = (0.0, 0.0, 0.0, 1.0)
     else:
         loop.q[:] = initial.quaternion
@@ -443,12 +439,13 @@ def _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progres
             progress(k + 1, steps)
     ys[steps], qs[steps] = loop.y, loop.q
     if opts.method == "linear":
-        qs = quat_from_rotvec(ys[:, 3:6])
+        qs = quat_from_rotvec(ys[:, StateLayout(n).attitude])
     rec = _Recorder(steps + 1, n, hw)
     if "disturbance_torque" in rec.extra:
         rec.extra["disturbance_torque"][:] = hw.constant_torque
-    rec.quat, rec.pos, rec.vel = qs, ys[:, 0:3], ys[:, 6 + n : 9 + n]
-    rec.body_rate, rec.modal, rec.modal_rate = ys[:, 9 + n : 12 + n], ys[:, 6 : 6 + n], ys[:, 12 + n :]
+    lay = StateLayout(n)
+    rec.quat, rec.pos, rec.vel = qs, ys[:, lay.position], ys[:, lay.velocity]
+    rec.body_rate, rec.modal, rec.modal_rate = ys[:, lay.body_rate], ys[:, lay.modal], ys[:, lay.modal_rate]
     rec.tips = rec.modal @ model.tip_matrix.T
     last = controller(float(t[-1]), measurement(ys[-1], qs[-1], float(t[-1]), n, model.tip_matrix),
                       ReferenceSample(refs[0][-1], refs[1][-1], refs[2][-1]))
