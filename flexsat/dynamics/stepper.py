@@ -49,8 +49,9 @@ H_OMEGA = 1.0
 MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
 COMPILE_ABOVE_S = 1.0
-#: Interpreted cost per substep and mode, measured (~24 µs per substep at 12 modes), s.
-VM_SECONDS_PER_SUBSTEP = 2.0e-6
+#: Interpreted cost per substep and mode, s (was 2e-6, ~24 µs per substep at 12 modes, for the hand-written
+#: remainder; the remainder derived from f, g = f - A y - B u - c, costs 1.8x that interpreted, measured).
+VM_SECONDS_PER_SUBSTEP = 3.6e-6
 
 
 def substeps_for(model: ReducedModel, dt: float) -> int:
@@ -83,10 +84,12 @@ def _function(ca, eq: Equations, substeps: int):
     hh = ca.SX.sym("h")
     data = [ca.SX.sym(f"d{i}", *shape) for i, shape in enumerate(eq.shapes)]
     va = ca.vertcat(v, 1.0)
-    lin_u = ca.mtimes(b, va)
+    nd = eq.layout.nu.start  # the coordinate rows of the linear part are q' = nu (plant_parameters checks)
+    lin_u = ca.mtimes(b[nd:, :], va)
 
     def g(z, time):
-        return eq.expression(ca, z, v, time, qq, data) - ca.mtimes(a, z) - lin_u
+        lin = ca.vertcat(z[nd : 2 * nd], ca.mtimes(a[nd:, :], z) + lin_u)
+        return eq.expression(ca, z, v, time, qq, data) - lin
 
     # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4
     ex2 = ca.mtimes(e2, x) + ca.mtimes(g2, va)
@@ -96,7 +99,7 @@ def _function(ca, eq: Equations, substeps: int):
     k3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
     k4 = g(ex1 + hh * ca.mtimes(e2, k3), tt + hh)
     nxt = ex1 + (hh / 6.0) * (ca.mtimes(e1, k1) + 2.0 * ca.mtimes(e2, k2 + k3) + k4)
-    substep = ca.Function("substep", [x, v, tt, qq, *flows, hh, *data], [nxt])
+    substep = ca.Function("substep", [x, v, tt, qq, *flows, hh, *data], [nxt], {"cse": True})
     y = ca.MX.sym("y", ns)
     q = ca.MX.sym("q", 4)  # R_k as a scalar-last unit quaternion
     u = ca.MX.sym("u", ni)
@@ -139,6 +142,12 @@ def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray
     h = dt / substeps
     a, b, c = eq.linear_part()
     b = np.column_stack([b, c])
+    nd = eq.layout.nu.start
+    kinematic = np.zeros((nd, a.shape[1]))
+    kinematic[:, nd : 2 * nd] = np.eye(nd)
+    if not (np.array_equal(a[:nd], kinematic) and not b[:nd].any()):  # _function relies on it
+        raise ValueError("the linear part's coordinate rows are not q' = nu: an effector adds a force to a "
+                         "coordinate rate")
     e1, g1 = zoh_matrices(a, b, h)
     e2, g2 = zoh_matrices(a, b, 0.5 * h)
     return [e1, g1, e2, g2, a, b, np.array([[h]]), *eq.data]
