@@ -408,6 +408,11 @@ def _cross_check(sections: dict[str, Any], t_final: float) -> str | None:
         problem = _star_tracker_check(sections, t_final)
         if problem:
             return problem
+    f, rate = sections["disturbances"].sinusoid_frequency_hz, sections["controller"].loop.rate_hz
+    if f > rate / 2 and sections["simulation"].method == "linear":
+        return (f"[disturbances] sinusoid_frequency_hz = {f:g}: above half the [controller] rate_hz ({rate:g} Hz) "
+                "with method = 'linear', which holds the torque over each control interval (it would alias); the "
+                "nonlinear plant takes the sinusoid continuously")
     modes = sections["model"].modes
     for key in ("modal", "modal_rate"):
         values = getattr(initial, key)
