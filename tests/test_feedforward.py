@@ -11,10 +11,11 @@ import pytest
 from flexsat import Slew, Spacecraft, reduced_model, solve_global_modes
 from flexsat.app.controller_types import CONTROLLERS
 from flexsat.hardware.actuators import RPM, ReactionWheels
+from flexsat.hardware.reaction_wheels import ReactionWheelEffector
 from flexsat.model.feedforward import reference_torque
 from flexsat.model.interface import ControlContext
 from flexsat.model.maneuver import ReferenceSample
-from flexsat.sim.plants import InitialState, WheelPlant
+from flexsat.sim.plants import InitialState, NonlinearPlant
 
 # a rigid spacecraft: stiff panels, an asymmetric hub, no kept mode
 RIGID = Spacecraft.table2().replace(youngs_modulus=6.89e12, hub_inertia=[100.0, 300.0, 350.0])
@@ -76,7 +77,7 @@ def test_wheel_feedforward_is_euler_with_internal_momentum(rigid):
     speed_rpm = (1000.0, -500.0, 2000.0)
     w = np.array([0.01, 0.02, -0.005])  # rad/s
     alpha = np.array([1e-3, -2e-3, 5e-4])  # rad/s^2
-    plant = WheelPlant(rigid, 0.1, wheels, integrator="DOP853")
+    plant = NonlinearPlant(rigid, 0.1, integrator="DOP853", effectors=[ReactionWheelEffector(wheels)])
     plant.reset(InitialState(body_rate=tuple(w), wheel_speed_rpm=speed_rpm))
     meas = plant.measure(0.0)
     h = 0.1 * np.array(speed_rpm) * RPM
@@ -97,7 +98,7 @@ def test_mpc_feedforward_is_euler_with_internal_momentum(rigid):
     from flexsat.controllers.mpc import MPC
 
     wheels = ReactionWheels(axes=np.eye(3), inertia=0.1, max_torque=1.0)
-    plant = WheelPlant(rigid, 0.1, wheels, integrator="DOP853")
+    plant = NonlinearPlant(rigid, 0.1, integrator="DOP853", effectors=[ReactionWheelEffector(wheels)])
     w = np.array([0.003, -0.002, 0.001])
     plant.reset(InitialState(body_rate=tuple(w), wheel_speed_rpm=(1500.0, 300.0, -800.0)))
     meas = plant.measure(3.0)

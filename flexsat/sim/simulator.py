@@ -236,6 +236,11 @@ class RunOptions:
                           "type = 'truth' would ignore it; set [estimator] type = 'mekf' (or leave [sensors] out)")
         if self.estimator.type == "mekf":
             self._check_star_tracker()
+        f, rate = self.disturbances.sinusoid_frequency_hz, self.loop.rate_hz
+        if f > rate / 2 and sim.method == "linear":
+            raise _refuse("disturbances", "sinusoid_frequency_hz", f"{f:g}", f"above half the [controller] rate_hz "
+                          f"({rate:g} Hz) with method = 'linear', which holds the torque over each control interval "
+                          "(it would alias); the nonlinear plant takes the sinusoid continuously")
 
     def _check_star_tracker(self) -> None:
         """The star tracker against the loop: its rate a divisor of the controller rate (it reports every
