@@ -109,21 +109,53 @@ class Effector:
         return f"{self.name}{len(self.state_names())}"
 
     def mass(self, n_dof: int) -> np.ndarray | None:
-        """Its contribution to the mass matrix of the accelerations, shape (6 + N, 6 + N), or None."""
+        """Its contribution to the mass matrix of the accelerations, shape (6 + N, 6 + N), or None.
+
+        Parameters
+        ----------
+        n_dof : int
+            6 + N, the reduced model's degrees of freedom.
+        """
         return None
 
     def momentum(self, s: Terms):
-        """(dp, dh): its body linear (kg m/s) and angular (kg m^2/s, about the hub centre) momentum, or None."""
+        """(dp, dh): its body linear (kg m/s) and angular (kg m^2/s, about the hub centre) momentum, or None.
+
+        Parameters
+        ----------
+        s : Terms
+            The symbols of this evaluation of f.
+        """
         return None
 
     def force(self, s: Terms):
-        """(F, T): the body force (N) and torque (N m) it puts on the hub (either may be None), or None."""
+        """(F, T): the body force (N) and torque (N m) it puts on the hub (either may be None), or None.
+
+        Parameters
+        ----------
+        s : Terms
+            The symbols of this evaluation of f.
+        """
         return None
 
     def rates(self, s: Terms, acceleration):
-        """Its states' derivatives given nu' (SX, shape (6 + N,)); an empty column without states."""
+        """Its states' derivatives given nu' (SX, shape (6 + N,)); an empty column without states.
+
+        Parameters
+        ----------
+        s : Terms
+            The symbols of this evaluation of f.
+        acceleration : SX, shape (6 + N,)
+            nu' = [V', omega', eta''].
+        """
         return s.ca.SX(0, 1)
 
     def energy(self, s: Terms):
-        """Its kinetic energy beyond nu' M nu / 2, J, or None."""
+        """Its kinetic energy beyond nu' M nu / 2, J, or None.
+
+        Parameters
+        ----------
+        s : Terms
+            The symbols of this evaluation of f.
+        """
         return None

@@ -68,11 +68,23 @@ class StateLayout:
         self.size = len(names)
 
     def block(self, name: str) -> slice:
-        """The slice of a block of effector states by name; an empty slice at the end when absent."""
+        """The slice of a block of effector states by name; an empty slice at the end when absent.
+
+        Parameters
+        ----------
+        name : str
+            The block's name (an effector's ``block``, e.g. "wheel_speed").
+        """
         return self._blocks.get(name, slice(self.size, self.size))
 
     def effector(self, effector) -> slice:
-        """The slice of one effector's states."""
+        """The slice of one effector's states.
+
+        Parameters
+        ----------
+        effector : Effector
+            One of the layout's effectors.
+        """
         return self._by_effector[id(effector)]
 
     @property
@@ -86,7 +98,13 @@ class StateLayout:
         return self.block("drive_angle")
 
     def find(self, name: str) -> int:
-        """The index of the state called ``name`` (``names``); ValueError naming the choices if none."""
+        """The index of the state called ``name`` (``names``); ValueError naming the choices if none.
+
+        Parameters
+        ----------
+        name : str
+            A state's name, e.g. "omega_y".
+        """
         try:
             return self.names.index(name)
         except ValueError:

@@ -42,12 +42,15 @@ class ReactionWheelEffector(Effector):
         self.wheels = wheels
 
     def state_names(self) -> tuple[str, ...]:
+        """The wheel speeds Omega_i (rad/s, relative to the body)."""
         return tuple(f"wheel_speed_{i + 1}" for i in range(self.wheels.count))
 
     def input_names(self) -> tuple[str, ...]:
+        """The motor torques tau_i (N m)."""
         return tuple(f"wheel_torque_{i + 1}" for i in range(self.wheels.count))
 
     def data(self) -> list[np.ndarray]:
+        """The spin axes A (3 x n_w) and [J, b, c, s] (rotor inertia, viscous and Coulomb friction, smoothing speed)."""
         w = self.wheels
         return [np.asarray(w.axes, dtype=float), np.array([[w.inertia], [w.viscous], [w.coulomb], [w.smoothing]])]
 
@@ -58,6 +61,13 @@ class ReactionWheelEffector(Effector):
         return [np.asarray(w.axes, dtype=float), np.array([[w.inertia], [0.0], [0.0], [w.smoothing]])]
 
     def mass(self, n_dof: int) -> np.ndarray:
+        """-J A A^T on the omega block: the free-wheel mass matrix M - J A A^T.
+
+        Parameters
+        ----------
+        n_dof : int
+            6 + N.
+        """
         w = self.wheels
         out = np.zeros((n_dof, n_dof))
         out[3:6, 3:6] = -w.inertia * w.axes @ w.axes.T
@@ -68,18 +78,48 @@ class ReactionWheelEffector(Effector):
         return coef[1] * s.x + coef[2] * s.ca.tanh(s.x / coef[3])
 
     def momentum(self, s: Terms):
+        """(None, J A Omega): the rotors' momentum relative to the body, about the hub centre.
+
+        Parameters
+        ----------
+        s : Terms
+            The symbols of this evaluation of f.
+        """
         axes, coef = s.p
         return None, coef[0] * s.ca.mtimes(axes, s.x)
 
     def force(self, s: Terms):
+        """(None, -A (tau - f)): the motors' and bearings' reaction on the hub.
+
+        Parameters
+        ----------
+        s : Terms
+            The symbols of this evaluation of f.
+        """
         axes = s.p[0]
         return None, -s.ca.mtimes(axes, s.u - self._friction(s))
 
     def rates(self, s: Terms, acceleration):
+        """Omega' = (tau - f) / J - A^T omega'.
+
+        Parameters
+        ----------
+        s : Terms
+            The symbols of this evaluation of f.
+        acceleration : SX, shape (6 + N,)
+            nu'.
+        """
         axes, coef = s.p
         return (s.u - self._friction(s)) / coef[0] - s.ca.mtimes(axes.T, acceleration[3:6])
 
     def energy(self, s: Terms):
+        """J sum_i (Omega_i^2 / 2 + Omega_i a_i . omega), J.
+
+        Parameters
+        ----------
+        s : Terms
+            The symbols of this evaluation of f.
+        """
         axes, coef = s.p
         ca = s.ca
         return coef[0] * (0.5 * ca.dot(s.x, s.x) + ca.dot(s.x, ca.mtimes(axes.T, s.body_rate)))
