@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from flexsat import Spacecraft, reduced_model, simulate, solve_global_modes
+from flexsat import ControlLoop, RunOptions, SimulationOptions, Spacecraft, reduced_model, simulate, solve_global_modes
 from flexsat.common.rotations import quat_from_rotvec, quat_to_matrix, quat_to_rotvec
 from flexsat.dynamics.equations import Equations
 from flexsat.dynamics.layout import StateLayout
@@ -139,7 +139,9 @@ def test_sinusoid_at_and_above_half_the_loop_rate_acts_as_the_analytic_rigid_bod
     amp = 0.5
     dist = Disturbances(sinusoid_amplitude=(0.0, amp, 0.0), sinusoid_frequency_hz=frequency)
     kw = {"rtol": 1e-12, "atol": 1e-15} if integrator == "DOP853" else {}
-    res = simulate(rigid, ZeroTorque(), None, 2.0, rate_hz=10.0, disturbances=dist, integrator=integrator, **kw)
+    opts = RunOptions(simulation=SimulationOptions(t_final=2.0, integrator=integrator, **kw),
+                      loop=ControlLoop(rate_hz=10.0), disturbances=dist)
+    res = simulate(rigid, ZeroTorque(), None, opts)
     inertia = rigid.attitude_matrices()[0][1, 1]
     w = 2 * np.pi * frequency
     rate = amp * (1 - np.cos(w * res.t)) / (w * inertia)
@@ -187,8 +189,9 @@ def test_gravity_gradient_3_orbits_700km_agrees_with_an_independent_integration_
     init = InitialState(attitude_deg=(0.0, -90.0 + 2.0, 0.0), body_rate=(0.0, -n, 0.0))
     t_final = 3 * 2 * np.pi / n
     kw = {"rtol": 1e-12, "atol": 1e-15} if integrator == "DOP853" else {}
-    res = simulate(rigid, ZeroTorque(), None, t_final, rate_hz=0.2, initial=init, disturbances=dist,
-                   integrator=integrator, **kw)
+    opts = RunOptions(simulation=SimulationOptions(t_final=t_final, integrator=integrator, **kw),
+                      loop=ControlLoop(rate_hz=0.2), initial=init, disturbances=dist)
+    res = simulate(rigid, ZeroTorque(), None, opts)
     ref = _gg_reference(inertia, n, init.quaternion, np.array(init.body_rate), res.t)
     apart = np.rad2deg(np.linalg.norm(quat_to_rotvec(_relative(ref, res.quaternion)), axis=1))
     lvlh = quat_from_rotvec(np.outer(-n * res.t, [0.0, 1.0, 0.0]))

@@ -116,8 +116,9 @@ def test_lqg_closed_loop_poles_are_the_regulator_and_estimator_poles(model4):
 
 
 def test_the_runtime_law_is_its_linear_feedback(model4):
-    """The LQG controller's torques (about the feed-forward) equal its Feedback state-space law fed the
-    same measurements, to rounding (no saturation)."""
+    """The LQG controller's torques about the feed-forward equal its Feedback state-space law fed the
+    same measurements, to rounding (no saturation). At rest the feed-forward is the gyroscopic
+    omega x I omega of the measured rate (second order: zero in the linear law)."""
     from flexsat.controllers.lqr import measurement_vector
 
     from flexsat.common.rotations import quat_from_rotvec
@@ -136,7 +137,7 @@ def test_the_runtime_law_is_its_linear_feedback(model4):
         meas = Measurement(0.1 * k, quat_from_rotvec(1e-3 * rng.standard_normal(3)), 1e-4 * rng.standard_normal(3),
                            np.zeros(3), np.zeros(3), nan, nan, np.zeros(6))
         y = measurement_vector(ctrl.dm, ctrl.observer.layout, meas, ref)
-        v = ctrl(0.1 * k, meas, ref).torque
+        v = ctrl(0.1 * k, meas, ref).torque - ctrl.dm.feedforward(ref, meas)
         v_law = fb.c @ xc + fb.d @ y
         xc = fb.a @ xc + fb.b @ y
         assert np.allclose(v, v_law, rtol=1e-9, atol=1e-12)

@@ -85,8 +85,14 @@ def test_a_long_narrow_panel_resolves_with_fewer_width_polynomials():
     assert np.all(np.isfinite(modes.omega)) and modes.omega[0] > 0
 
 
-def test_overflowing_axis_is_normalised():
-    assert Slew(axis=(1e308, 1e308, 0.0)).axis == pytest.approx((2**-0.5, 2**-0.5, 0.0))
+def test_overflowing_axis_is_refused_naming_the_key_and_a_large_one_normalised():
+    """An axis is a direction: any length within its declared range is normalised (no overflow in the
+    norm); 1e308 is beyond the range and refused naming the key, never an OverflowError."""
+    from flexsat.common.params import ParameterError
+
+    assert Slew(axis=(1e3, 1e3, 0.0)).axis == pytest.approx((2**-0.5, 2**-0.5, 0.0))
+    with pytest.raises(ParameterError, match="^axis = "):
+        Slew(axis=(1e308, 1e308, 0.0))
 
 
 @pytest.mark.parametrize("args", [

@@ -193,8 +193,10 @@ def test_each_combination_is_checked_once_where_the_run_options_are_built():
         ({"estimator": {"type": "mekf"}, "sensors": {"star_tracker_rate_hz": 0.5}, "simulation": {"t_final": 1.5}},
          lambda: RunOptions(simulation=SimulationOptions(t_final=1.5), estimator=Estimator(type="mekf"),
                             sensors=Sensors(star_tracker_rate_hz=0.5))),
-        ({"disturbances": {"sinusoid_amplitude": [0, 0.01, 0], "sinusoid_frequency_hz": 8}},
-         lambda: RunOptions(disturbances=Disturbances(sinusoid_amplitude=(0, 0.01, 0), sinusoid_frequency_hz=8))),
+        ({"disturbances": {"sinusoid_amplitude": [0, 0.01, 0], "sinusoid_frequency_hz": 8},
+          "simulation": {"method": "linear"}},
+         lambda: RunOptions(simulation=SimulationOptions(method="linear"),
+                            disturbances=Disturbances(sinusoid_amplitude=(0, 0.01, 0), sinusoid_frequency_hz=8))),
     ]
     for table, build in cases:
         with pytest.raises(ScenarioError) as toml:

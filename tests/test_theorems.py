@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from flexsat import Spacecraft, solve_cantilever_modes, solve_global_modes
+from flexsat.common.params import max_aspect_ratio
 from flexsat.structure.assembly import system_matrices
 
 
@@ -92,6 +93,8 @@ spacecraft_params = st.fixed_dictionaries({
 @given(params=spacecraft_params, mt=st.integers(2, 8), nt=st.integers(2, 6))
 def test_rayleigh_ritz_frequencies_non_increasing_as_terms_are_added(params, mt, nt):
     """Nested admissible spaces: each Ritz frequency is an upper bound that can only decrease."""
+    # within the aspect ratio n_t + 1 width polynomials resolve (panel_width is 2b; params.LIMITS)
+    assume(params["panel_length"] / params["panel_width"] <= max_aspect_ratio(nt + 1))
     sc = Spacecraft.from_parameters(params)
     base = solve_global_modes(sc, mt, nt).omega
     more_m = solve_global_modes(sc, mt + 1, nt).omega
