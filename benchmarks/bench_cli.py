@@ -4,6 +4,7 @@ Each case runs the CLI as a user does (a new process, the shipped scenario, outp
 ``XDG_CACHE_HOME`` pointing at an empty folder, so the first run pays every compile:
 
 * ``cold_s``: the first 15 s run on the empty cache (compiles included);
+* ``first_long_s``: the first 615 s run after it (it compiles what a long run repays, "auto");
 * ``fixed_s``: a 15 s run on the warm cache (start-up, design, checks, outputs: the fixed cost);
 * ``times_real_time``: (T_long - T_short) / (wall_long - wall_short) on the warm cache, with
   T_long = 615 s and T_short = 15 s, so the fixed cost cancels and what is left is the stepping.
@@ -55,10 +56,12 @@ def case(name: str, repeat: int) -> dict:
         args = CASES[name]
         out = Path(tmp) / "out"
         cold = _wall([*args, "--t-final", str(T_SHORT)], env, out)
+        compiled = _wall([*args, "--t-final", str(T_LONG)], env, out)  # a long run compiles what it repays
         short = min(_wall([*args, "--t-final", str(T_SHORT)], env, out) for _ in range(repeat))
         long = min(_wall([*args, "--t-final", str(T_LONG)], env, out) for _ in range(repeat))
     stepping = max(long - short, 1e-9)
-    return {"scenario": args[0] if args else "built-in default", "cold_s": cold, "fixed_s": short,
+    return {"scenario": args[0] if args else "built-in default", "cold_s": cold, "first_long_s": compiled,
+            "fixed_s": short,
             "long_s": long, "times_real_time": (T_LONG - T_SHORT) / stepping}
 
 
