@@ -429,13 +429,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, *, exiting: bool = False) -> int:
     """Run one ``flexsat`` command; returns the exit status (0, 1 failed, 2 bad input, 130 interrupted).
 
     Parameters
     ----------
     argv : sequence of str, optional
         The arguments (default: ``sys.argv[1:]``).
+    exiting : bool
+        The process ends with this command (:func:`script`): once interrupted, a further Ctrl-C is
+        ignored, so that a second SIGINT during the clean-up or the exit cannot turn the status 130
+        into death by the signal (-2) after the one line is printed.
     """
     from threadpoolctl import threadpool_limits
 
@@ -464,11 +468,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("flexsat: failed: " + " ".join(str(exc).split()), file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        if exiting and _main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         print("flexsat: interrupted", file=sys.stderr)
         return 130
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def script() -> None:
+    """The ``flexsat`` console command: :func:`main` on ``sys.argv``, then exit with its status."""
+    sys.exit(main(exiting=True))
 
 
 def _terminate(signum, frame) -> None:
@@ -483,4 +494,4 @@ def _main_thread() -> bool:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    script()
