@@ -663,3 +663,18 @@ def test_an_integration_that_fails_names_the_file_and_the_keys_that_drive_the_st
     err = _one_line(capsys)
     assert str(path) in err and "[disturbances] torque = (0.0, 9.0, 0.0)" in err
     assert "[initial] body_rate = (0.0, 0.9, 0.0)" in err and not (tmp_path / "o").exists()
+
+
+def test_an_output_window_after_the_run_is_one_line_naming_file_section_and_key(tmp_path, capsys):
+    """Found by the fuzz test: ``[output] window = [2, 3]`` with ``--t-final 1`` holds no sample of the run;
+    refused in one line naming the file, [output] and the key, and nothing is written."""
+    from flexsat.cli.main import main
+
+    path = tmp_path / "s.toml"
+    path.write_text("[model]\nmt = 4\nnt = 2\nmodes = 2\n[simulation]\nmethod = 'linear'\n"
+                    "[output]\nwindow = [2.0, 3.0]\n")
+    code = main(["simulate", str(path), "--out", str(tmp_path / "out"), "--t-final", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert f"{path}: [output] window = (2.0, 3.0): contains no sample of the run" in err
+    assert not (tmp_path / "out").exists()

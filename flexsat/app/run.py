@@ -423,8 +423,10 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
         if "no longer finite" not in str(exc):
             raise
         raise RuntimeError(f"{scenario.source}: {exc}; the keys that drive the state: {_drivers(scenario)}") from None
-    window = scenario.output.window
-    metrics = result.metrics(scenario.output.pointing_tolerance_deg, window)
+    try:  # e.g. an [output] window that holds no sample of the run: named with the file and section
+        metrics = result.metrics(scenario.output.pointing_tolerance_deg, scenario.output.window)
+    except ValueError as exc:
+        raise ScenarioError(_located(scenario, exc)) from None
     late = run_warnings(scenario, result, metrics)
     if warn is not None:
         for text in late:

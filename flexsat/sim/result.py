@@ -8,6 +8,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from ..common.params import ParameterError
 from ..common.rotations import error_rotvec, quat_from_rotvec
 from ..model.reduced import TIP_POINTS
 
@@ -251,12 +252,12 @@ class SimulationResult:
             [t_start, t_end] of the RMS window, s.
         """
         if not pointing_tolerance_deg > 0:
-            raise ValueError(f"pointing_tolerance_deg = {pointing_tolerance_deg!r}: must be > 0 deg")
+            raise ParameterError("pointing_tolerance_deg", pointing_tolerance_deg, "must be > 0 deg")
         t, end = self.t, self.maneuver_end
         lo, hi = window if window is not None else (min(end, t[-1]), t[-1])
         inside = (t >= lo - 1e-9) & (t <= hi + 1e-9)
         if not np.any(inside):
-            raise ValueError(f"window = {window!r}: contains no sample of the run (0..{t[-1]:g} s)")
+            raise ParameterError("window", window, f"contains no sample of the run (0..{t[-1]:g} s)")
         final = tracking = settle = slew_settle = rms = None
         if self.target is not None:
             err = self.pointing_error_deg()
