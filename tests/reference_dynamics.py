@@ -248,7 +248,7 @@ class WheelDynamics:
         nu = y[6 + n :]
         pm = self.mass[:6] @ nu
         pm[3:] += w.inertia * (w.axes @ speed)  # h = h_M + J A Omega
-        net = motor - w.friction(speed)
+        net = motor - (w.viscous * speed + w.coulomb * np.tanh(speed / 0.01))  # written here: independent
         gen = generalized_forces(nu, pm, torque - w.axes @ net, force,
                                  -self.damping * nu[6:] - self.stiffness * y[6 : 6 + n])
         out = np.empty_like(z)

@@ -162,6 +162,24 @@ class Actuators:
                               self.wheel_bias_time_constant_s)
 
 
+def bearing_friction(speed, viscous, coulomb, smoothing, tanh=np.tanh):
+    """f = b Omega + c tanh(Omega / s), N m per wheel (the module docstring): the one formula, on numpy
+    arrays or, with ``tanh=casadi.tanh``, on the wheel effector's symbols.
+
+    Parameters
+    ----------
+    speed : ndarray or SX, shape (n_w,)
+        Omega, rad/s, relative to the body.
+    viscous, coulomb : float or SX
+        b (N m s/rad) and c (N m).
+    smoothing : float or SX
+        s, rad/s.
+    tanh : callable
+        The hyperbolic tangent of the array kind.
+    """
+    return viscous * speed + coulomb * tanh(speed / smoothing)
+
+
 def null_space(axes: np.ndarray) -> np.ndarray:
     """N, orthonormal columns with A N = 0, shape (n_w, n_w - rank A).
 
@@ -295,7 +313,7 @@ class ReactionWheels:
         speed : ndarray, shape (n_w,)
             rad/s, relative to the body.
         """
-        return self.viscous * speed + self.coulomb * np.tanh(speed / COULOMB_SMOOTHING)
+        return bearing_friction(speed, self.viscous, self.coulomb, self.smoothing)
 
     def distribute(self, command: np.ndarray, speed: np.ndarray) -> np.ndarray:
         """Motor torques tau (N m, per wheel) for the hub torque ``command``: ``distribution`` (the

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..dynamics.effector import Effector, Terms
+from .actuators import bearing_friction
 
 __all__ = ["ReactionWheelEffector"]
 
@@ -75,7 +76,7 @@ class ReactionWheelEffector(Effector):
 
     def _friction(self, s: Terms):
         coef = s.p[1]
-        return coef[1] * s.x + coef[2] * s.ca.tanh(s.x / coef[3])
+        return bearing_friction(s.x, coef[1], coef[2], coef[3], s.ca.tanh)
 
     def momentum(self, s: Terms):
         """(None, J A Omega): the rotors' momentum relative to the body, about the hub centre.
