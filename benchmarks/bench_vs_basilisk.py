@@ -95,7 +95,8 @@ def basilisk_run(dt: float) -> tuple[float, float] | None:
     sim.ExecuteSimulation()
     wall = time.perf_counter() - start
     sigma = np.array(body.scStateOutMsg.read().sigma_BN)
-    angle = float(np.rad2deg(4 * np.arctan(np.linalg.norm(sigma))))
+    # the principal angle about y, signed as flexsat's attitude[:, 1] (the rotation is about y only)
+    angle = float(np.rad2deg(4 * np.arctan(np.linalg.norm(sigma)))) * float(np.sign(sigma[1]) or 1.0)
     return wall, angle
 
 
