@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexsat.common.cache import memoized
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.equations import zoh_matrices
 from flexsat.dynamics.layout import AttitudeLayout
@@ -560,17 +561,33 @@ def design_kalman_filter(dm: DesignModel, fb: Feedback, noise: np.ndarray, torqu
     torque_noise : float
         N m.
     """
-    import scipy.linalg
-
     h, feed = measurement_matrices(fb, dm)
     rn = np.diag(np.square(noise))
     qn = torque_noise**2 * dm.gamma @ dm.gamma.T + 1e-12 * np.eye(dm.n_states)
-    p = scipy.linalg.solve_discrete_are(dm.phi.T, h.T, qn, rn)
+    p = discrete_are(dm.phi.T, h.T, qn, rn)
     gain = p @ h.T @ np.linalg.inv(h @ p @ h.T + rn)
     out = KalmanDesign(gain, h, feed, np.asarray(noise, dtype=float))
     if not out.spectral_radius(dm) < 1.0:
         raise ValueError("Kalman filter: the estimator is not stable for these noise levels")
     return out
+
+
+def discrete_are(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.solve_discrete_are(a, b, q, r)``: the stabilising X of
+    X = A'XA - A'XB (R + B'XB)^-1 B'XA + Q, read from the artefact cache (:mod:`flexsat.common.cache`,
+    keyed by the four matrices) when solved before (scipy is imported on a miss only).
+
+    Parameters
+    ----------
+    a, b, q, r : ndarray
+    """
+    def solve() -> dict:
+        import scipy.linalg
+
+        return {"x": scipy.linalg.solve_discrete_are(a, b, q, r)}
+
+    arrays = tuple(np.ascontiguousarray(m, dtype=float) for m in (a, b, q, r))
+    return memoized("dare", arrays, solve, (__file__,), ("scipy",))["x"]
 
 
 class Observer:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexsat.common.cache import memoized
 from flexsat.common.params import ParameterError, between, int_range, param, validate
 from flexsat.common.rotations import error_rotvec
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
@@ -223,20 +224,25 @@ def checked_dlqr(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarra
     max_spectral_radius : float
         Largest admissible |z|.
     """
-    import control  # python-control is imported only when an LQR is designed
+    def solve() -> dict:
+        import control  # python-control is imported only when an LQR is designed (a cache miss)
 
-    try:
-        gain, riccati, _ = control.dlqr(phi, gamma, q, r)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        raise ValueError(f"LQR weights admit no stabilising solution ({exc}); weight every "
-                         "uncontrolled-but-stabilisable state, or add damping") from None
-    gain = np.asarray(gain)
+        try:
+            k, s, _ = control.dlqr(phi, gamma, q, r)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise ValueError(f"LQR weights admit no stabilising solution ({exc}); weight every "
+                             "uncontrolled-but-stabilisable state, or add damping") from None
+        return {"gain": np.asarray(k, dtype=float), "riccati": np.asarray(s, dtype=float)}
+
+    arrays = tuple(np.asarray(m, dtype=float) for m in (phi, gamma, q, r))
+    found = memoized("dlqr", arrays, solve, (__file__,), ("control", "scipy"))
+    gain, riccati = found["gain"], found["riccati"]
     poles = np.linalg.eigvals(phi - gamma @ gain)  # checked here, not taken on trust
     radius = float(np.max(np.abs(poles)))
     if not radius < max_spectral_radius:
         raise ValueError(f"LQR weights give a marginal closed loop (max |z| = {radius:.9f} >= "
                          f"{max_spectral_radius}); increase the attitude/rate weights")
-    return gain, np.asarray(riccati), poles
+    return gain, riccati, poles
 
 
 def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, torque_noise: float,

@@ -38,6 +38,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexsat.common.cache import memoized
+
 from .design import DesignModel, Feedback, measurement_matrices
 
 __all__ = ["loop_margins", "design_and_truth_margins", "closed_loop_matrix", "loop_response", "axis_loops",
@@ -307,8 +309,18 @@ def loop_margins(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.nd
     -------
     dict
         ``{"closed_loop_stable", "closed_loop_spectral_radius", "axes": {"x": {...}, ...},
-        "disk_margin": {...}}``.
+        "disk_margin": {...}}``; read from the artefact cache (:mod:`flexsat.common.cache`, keyed by
+        every argument) when computed before.
     """
+    from . import design
+
+    inputs = (dm, fb, int(delay), modal_map, extra_poles)
+    return memoized("margins", inputs, lambda: {"margins": _loop_margins(dm, fb, delay, modal_map, extra_poles)},
+                    (__file__, design.__file__), ("scipy",))["margins"]
+
+
+def _loop_margins(dm: DesignModel, fb: Feedback, delay: int, modal_map: np.ndarray | None,
+                  extra_poles: np.ndarray | None) -> dict:
     cl = np.linalg.eigvals(closed_loop_matrix(dm, fb, delay, modal_map))
     radius = float(np.max(np.abs(cl)))
     out = {"closed_loop_stable": bool(radius < 1.0), "closed_loop_spectral_radius": radius}

@@ -32,7 +32,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from flexsat.common.params import between, int_range, param
 from flexsat.model.feedforward import reference_torque
@@ -219,6 +218,8 @@ class MPC(Controller):
         m, big_n = 3, p.horizon
         p_term = lqr.riccati  # the LQR's own Riccati solution: without active constraints MPC = LQR
         sx, su, sw = condensed_matrices(dm.phi, dm.gamma, big_n)
+        import scipy.linalg
+
         qbar = scipy.linalg.block_diag(*([lqr.q] * (big_n - 1) + [p_term]))
         rbar = np.kron(np.eye(big_n), lqr.r)
         # cost x0'Q x0 + X' Qbar X + V' Rbar V with X = Sx x0 + Su V

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common.cache import memoized
 from ..common.params import ParameterError, between, int_range, open_unit_interval, param, require, validate
 from ..structure.assembly import RIGID_NAMES
 from ..structure.modal_identities import select_by_inertia_fraction
@@ -316,7 +317,9 @@ class ReducedModel:
 
 def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation: Phi = e^{A dt}, Gamma = int_0^dt e^{A s} ds B, from
-    [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] dt).
+    [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] dt); read from the artefact cache
+    (:mod:`flexsat.common.cache`, keyed by A, B and dt) when computed before (scipy is imported on a
+    miss only).
 
     Parameters
     ----------
@@ -325,14 +328,20 @@ def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, n
     dt : float
         Hold interval, s.
     """
-    import scipy.linalg
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
 
-    n, m = b.shape
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n] = a * dt
-    aug[:n, n:] = b * dt
-    e = scipy.linalg.expm(aug)
-    return e[:n, :n], e[:n, n:]
+    def compute() -> dict:
+        import scipy.linalg
+
+        n, m = b.shape
+        aug = np.zeros((n + m, n + m))
+        aug[:n, :n] = a * dt
+        aug[:n, n:] = b * dt
+        e = scipy.linalg.expm(aug)
+        return {"phi": e[:n, :n], "gamma": e[:n, n:]}
+
+    out = memoized("zoh", (a, b, float(dt)), compute, (__file__,), ("scipy",))
+    return out["phi"], out["gamma"]
 
 
 def _signal_unit(name: str) -> str:

@@ -28,7 +28,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ..common.params import ParameterError, between, magnitude, param, validate
 from ..common.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
@@ -335,6 +334,8 @@ class NonlinearPlant(_Plant):
                 raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: the state is no longer finite")
         else:
             self.rhs.hold(self.q, u)
+            from scipy.integrate import solve_ivp  # scipy only for the solve_ivp methods
+
             sol = solve_ivp(self.rhs, (t0, t1), z, method=self.integrator, rtol=self.rtol, atol=self.atol)
             if not sol.success:
                 raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
@@ -458,6 +459,8 @@ class DrivePlant(_Plant):
         self.delivered = u[:3].copy()
         u = _with_disturbance(u, disturbance)
         t0, t1 = self.t, self.t + self.dt
+        from scipy.integrate import solve_ivp
+
         sol = solve_ivp(self.dynamics.rhs, (t0, t1), self.y, method=self.integrator, rtol=self.rtol, atol=self.atol,
                         args=(quat_to_matrix(self.q), u[:3], u[3:]))
         if not sol.success:

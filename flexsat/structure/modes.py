@@ -28,8 +28,8 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
+from ..common.cache import memoized
 from ..common.params import LIMITS, check_aspect_ratio, check_truncation, require
 from .assembly import Basis, SystemMatrices, system_matrices
 from .classify import ModeLabel, classify
@@ -226,7 +226,7 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
 
 def _solve_dense(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     k, m = mats.full()
-    omega2, vecs = scipy.linalg.eigh(k, m, check_finite=False)
+    omega2, vecs = generalized_eigh(k, m)
     n_rigid = int(np.sum(omega2 < RIGID_TOLERANCE * omega2[-1]))
     if n_rigid != 6:
         raise RuntimeError(f"expected six rigid modes, found {n_rigid}: the system matrices are defective")
@@ -296,11 +296,31 @@ def stiffness_first_eigh(k: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.n
     matter) keep full relative precision even when the truncation's spectrum spans many decades
     (narrow or long panels, high n_t). The highest modes take the rounding instead.
     """
-    lam, a = scipy.linalg.eigh(m, k, check_finite=False)  # a' K a = 1
+    lam, a = generalized_eigh(m, k)  # a' K a = 1
     lam, a = lam[::-1], a[:, ::-1]
     if lam[-1] <= 0:
         raise RuntimeError("the stiffness matrix of a block is not positive definite")
     return 1.0 / lam, a / np.sqrt(lam)  # a' M a = lambda a' K a = 1 after dividing by sqrt(lambda)
+
+
+def generalized_eigh(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``scipy.linalg.eigh(a, b)``: eigenvalues ascending and b-normalised vectors of a x = lambda b x,
+    read from the artefact cache (:mod:`flexsat.common.cache`) when these exact matrices were solved
+    before (scipy is imported on a miss only).
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (n, n)
+        Symmetric; b positive definite.
+    """
+    def solve() -> dict:
+        import scipy.linalg
+
+        w, v = scipy.linalg.eigh(a, b, check_finite=False)
+        return {"values": w, "vectors": v}
+
+    out = memoized("eigh", (a, b), solve, (__file__,), ("scipy",))
+    return out["values"], out["vectors"]
 
 
 def _check_blocks_independent(couplings: list, mrr_inv: np.ndarray) -> None:

@@ -19,7 +19,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from .modes import GlobalModes, solve_global_modes
 from .spacecraft import Spacecraft
@@ -214,6 +213,8 @@ def sweep(
             blocks = [_block(modes, i) for i in range(n_track)]
         else:
             mac = (prev_shapes @ shapes.T) ** 2
+            from scipy.optimize import linear_sum_assignment
+
             _, pick = linear_sum_assignment(-mac)
         tracked[k] = freq[pick]
         prev_shapes = shapes[pick]

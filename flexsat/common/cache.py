@@ -1,0 +1,243 @@
+"""A disk cache of computed artefacts (eigensolutions, ZOH matrices, designs, margins), so that a run
+does not recompute, or import the library that computes, what an earlier run with the same inputs
+already computed.
+
+Each entry is one ``.npz`` file (read with ``allow_pickle=False``) under
+``$XDG_CACHE_HOME/flexsat/artefacts/<kind>/`` (the folder of the compiled libraries,
+:func:`cache_dir`), named by the sha256 of
+
+* the kind (the computation's name),
+* a code tag (:func:`code_tag`): flexsat's version, the libraries' versions and the bytes of the
+  source files that compute it, so an entry made by other code is never read, and
+* exactly its inputs (:func:`digest`): each array's dtype, shape and bytes, each scalar's type and
+  ``repr`` (exact for floats), each dataclass's type and fields, in order.
+
+An entry holds the arrays by name and its other values (numbers, strings, None, lists, dicts) as
+one JSON text (key ``__json__``; floats round-trip exactly through ``repr``), and its own key
+(``__key__``), checked on reading. It is written atomically (a temporary file beside it, then
+``os.replace``), so two processes writing the same entry leave one whole entry; an entry that cannot
+be read (truncated, corrupt, another key) is a miss: recomputed and overwritten, never an error.
+``FLEXSAT_CACHE=off`` (or ``0``, ``no``, ``false``) disables reading and writing.
+
+A value is returned as the entry decodes, hit or miss (and with the cache off): arrays contiguous,
+numbers Python floats and ints, so a run that computed a value and a run that read it back are the
+same run to the last digit.
+
+>>> import numpy as np
+>>> a = np.arange(3.0)
+>>> digest(a) == digest(a.copy()) != digest(a.astype(np.float32))
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import io
+import json
+import os
+import tempfile
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["cache_dir", "enabled", "digest", "code_tag", "installed_version", "memoized", "entry_path"]
+
+#: Values of ``FLEXSAT_CACHE`` that turn the cache off.
+OFF = ("off", "0", "no", "false")
+
+
+def enabled() -> bool:
+    """False when the environment variable ``FLEXSAT_CACHE`` is ``off`` (or ``0``, ``no``, ``false``)."""
+    return os.environ.get("FLEXSAT_CACHE", "on").strip().lower() not in OFF
+
+
+def cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/flexsat`` (default ``~/.cache/flexsat``): the compiled libraries and the artefacts."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "flexsat"
+
+
+def _feed(h, obj) -> None:
+    """Hash ``obj`` unambiguously: a type tag, then its content (see the module docstring)."""
+    if isinstance(obj, (np.ndarray, np.generic)):
+        a = np.ascontiguousarray(obj)
+        if a.dtype.hasobject:
+            raise TypeError("cache key: object arrays have no stable bytes")
+        h.update(f"A{a.dtype.str}{a.shape}|".encode())
+        h.update(a.tobytes())
+    elif obj is None or isinstance(obj, (bool, int, float, complex, str)):
+        h.update(f"{type(obj).__name__}:{obj!r}|".encode())
+    elif isinstance(obj, (tuple, list)):
+        h.update(f"{type(obj).__name__}{len(obj)}[".encode())
+        for item in obj:
+            _feed(h, item)
+        h.update(b"]")
+    elif isinstance(obj, Mapping):
+        h.update(f"M{len(obj)}{{".encode())
+        for k in sorted(obj, key=repr):
+            _feed(h, k)
+            _feed(h, obj[k])
+        h.update(b"}")
+    elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        h.update(f"D{type(obj).__module__}.{type(obj).__qualname__}(".encode())
+        for f in dataclasses.fields(obj):
+            h.update(f"{f.name}=".encode())
+            _feed(h, getattr(obj, f.name))
+        h.update(b")")
+    else:
+        raise TypeError(f"cache key: cannot hash a {type(obj).__name__}")
+
+
+def digest(*parts) -> str:
+    """The sha256 (hex) of ``parts``: arrays, scalars, strings, None, tuples, lists, dicts, dataclasses."""
+    h = hashlib.sha256()
+    _feed(h, parts)
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=64)
+def code_tag(files: tuple[str, ...], libraries: tuple[str, ...] = ()) -> str:
+    """A digest of flexsat's version, the ``libraries``' installed versions and the bytes of ``files``
+    (the source that computes an artefact); memoised per process.
+
+    Parameters
+    ----------
+    files : tuple of str
+        Source files (``__file__`` of the modules that compute the artefact).
+    libraries : tuple of str
+        Distributions whose version enters (e.g. ``("scipy",)``).
+    """
+    h = hashlib.sha256()
+    for name in ("flexsat", *libraries):
+        h.update(f"{name}={installed_version(name)};".encode())
+    for path in (__file__, *files):  # this module too: it defines the entries' format
+        h.update(Path(path).read_bytes())
+    return h.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=64)
+def installed_version(name: str) -> str:
+    """The installed version of distribution ``name`` ("?" if none): from the name of its
+    ``<name>-<version>.dist-info`` folder on ``sys.path`` (what ``importlib.metadata.version`` would
+    parse the metadata file for, at ~10 ms a call), else from ``importlib.metadata``.
+
+    Parameters
+    ----------
+    name : str
+    """
+    import re
+    import sys
+
+    wanted = re.sub(r"[-_.]+", "_", name).lower()
+    for folder in sys.path:
+        try:
+            entries = os.listdir(folder or ".")
+        except OSError:
+            continue
+        for entry in entries:
+            if entry.endswith(".dist-info") and "-" in entry:
+                dist, _, ver = entry[: -len(".dist-info")].partition("-")
+                if re.sub(r"[-_.]+", "_", dist).lower() == wanted:
+                    return ver
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "?"
+
+
+def entry_path(kind: str, key: str) -> Path:
+    """Where the entry of ``kind`` with ``key`` lives."""
+    return cache_dir() / "artefacts" / kind / f"{key}.npz"
+
+
+def _encode(key: str, value: Mapping) -> bytes:
+    arrays, other = {}, {}
+    for name, v in value.items():
+        if name.startswith("__"):
+            raise ValueError(f"cache value {name!r}: names starting with '__' are reserved")
+        if isinstance(v, np.ndarray):
+            if v.dtype.hasobject:
+                raise TypeError(f"cache value {name!r}: object arrays cannot be stored")
+            arrays[name] = v
+        else:
+            other[name] = v
+    buf = io.BytesIO()
+    np.savez(buf, __key__=np.array(key), __json__=np.array(json.dumps(other, default=_plain)), **arrays)
+    return buf.getvalue()
+
+
+def _plain(obj):
+    """JSON for numpy scalars (a float64 is stored as the float it is)."""
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cache value: cannot store a {type(obj).__name__}")
+
+
+def _decode(data: bytes | Path, key: str) -> dict | None:
+    """The entry's values, or None when it is unreadable or holds another key."""
+    try:
+        with np.load(io.BytesIO(data) if isinstance(data, bytes) else data, allow_pickle=False) as z:
+            if str(z["__key__"]) != key:
+                return None
+            out = json.loads(str(z["__json__"]))
+            for name in z.files:
+                if not name.startswith("__"):
+                    out[name] = z[name]
+        return out
+    except Exception:  # noqa: BLE001 - a truncated or corrupt entry of any kind is a miss, never an error
+        return None
+
+
+def _write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically; a cache that cannot be written is silently skipped."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except OSError:
+        pass
+
+
+def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tuple[str, ...],
+             libraries: tuple[str, ...] = ()) -> dict:
+    """``compute()`` (a mapping of names to arrays and JSON values), read from the cache when an
+    earlier call with the same ``kind``, code and ``inputs`` stored it, else computed and stored.
+
+    Parameters
+    ----------
+    kind : str
+        The computation's name (a folder of the cache).
+    inputs : tuple
+        Exactly what the computation depends on (hashed by :func:`digest`).
+    compute : callable
+        Returns the values; an exception it raises propagates, nothing stored.
+    files, libraries : tuple of str
+        The code that computes it (:func:`code_tag`).
+
+    Returns
+    -------
+    dict
+        The values as an entry decodes (hit or miss alike; see the module docstring).
+    """
+    key = digest(kind, code_tag(tuple(files), tuple(libraries)), inputs)
+    use = enabled()
+    path = entry_path(kind, key)
+    if use and path.is_file():
+        found = _decode(path, key)
+        if found is not None:
+            return found
+    data = _encode(key, compute())
+    if use:
+        _write(path, data)
+    return _decode(data, key)
