@@ -1,0 +1,274 @@
+"""The artefact cache (flexsat.common.cache): a hit is the fresh computation bit for bit, a changed
+input or a damaged entry is a miss, concurrent writers leave one whole entry, and a warm default
+``flexsat simulate`` imports none of the heavy libraries and writes the same numbers (issue 23)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexsat.common import cache
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def tmp_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv("FLEXSAT_CACHE", raising=False)
+    return tmp_path / "flexsat" / "artefacts"
+
+
+def _counted(values):
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return values
+
+    return compute, calls
+
+
+def _entries(root: Path, kind: str) -> list[Path]:
+    return sorted((root / kind).iterdir()) if (root / kind).exists() else []
+
+
+def test_zoh_hit_equals_a_fresh_expm_bit_for_bit(tmp_cache):
+    import scipy.linalg
+
+    from flexsat.model.reduced import zoh_matrices
+
+    rng = np.random.default_rng(1)
+    a, b, dt = rng.normal(size=(6, 6)), rng.normal(size=(6, 3)), 0.1
+    aug = np.zeros((9, 9))
+    aug[:6, :6], aug[:6, 6:] = a * dt, b * dt
+    fresh = scipy.linalg.expm(aug)  # the definition, computed here
+    miss = zoh_matrices(a, b, dt)
+    assert len(_entries(tmp_cache, "zoh")) == 1
+    hit = zoh_matrices(a, b, dt)
+    for got in (miss, hit):
+        assert got[0].tobytes() == np.ascontiguousarray(fresh[:6, :6]).tobytes()
+        assert got[1].tobytes() == np.ascontiguousarray(fresh[:6, 6:]).tobytes()
+
+
+def test_eigh_hit_equals_scipy_and_the_modes_are_unchanged(tmp_cache, monkeypatch):
+    """The global modes from a warm cache equal those solved with the cache off, to the bit."""
+    from flexsat.structure.modes import solve_global_modes
+    from flexsat.structure.spacecraft import Spacecraft
+
+    sc = Spacecraft.table2()
+    monkeypatch.setenv("FLEXSAT_CACHE", "off")
+    off = solve_global_modes(sc, 5, 3)
+    monkeypatch.delenv("FLEXSAT_CACHE")
+    assert not tmp_cache.exists()  # off: nothing written
+    cold = solve_global_modes(sc, 5, 3)
+    warm = solve_global_modes(sc, 5, 3)
+    assert len(_entries(tmp_cache, "eigh")) == 4  # the four symmetry blocks
+    for got in (cold, warm):
+        assert got.omega.tobytes() == off.omega.tobytes()
+        assert got.vectors.tobytes() == off.vectors.tobytes()
+
+
+def test_a_changed_input_misses(tmp_cache):
+    a = np.eye(3)
+    compute, calls = _counted({"x": np.arange(3.0), "s": 1.5})
+    first = cache.memoized("t", (a, 0.1), compute, (__file__,))
+    cache.memoized("t", (a, 0.1), compute, (__file__,))
+    assert len(calls) == 1 and first["s"] == 1.5 and np.array_equal(first["x"], np.arange(3.0))
+    for changed in ((a * (1 + 2**-52), 0.1), (a, 0.1 + 2**-55), (a.astype(np.float32), 0.1), (a.reshape(1, 9), 0.1),
+                    (a, np.float64(0.1))):
+        cache.memoized("t", changed, compute, (__file__,))
+    assert len(calls) == 6
+    cache.memoized("other", (a, 0.1), compute, (__file__,))  # another kind
+    assert len(calls) == 7
+
+
+def test_a_changed_code_tag_misses(tmp_cache, tmp_path):
+    src = tmp_path / "mod.py"
+    src.write_text("x = 1\n")
+    compute, calls = _counted({"v": 1})
+    cache.memoized("t", (1,), compute, (str(src),))
+    src.write_text("x = 2\n")
+    cache.code_tag.cache_clear()
+    cache.memoized("t", (1,), compute, (str(src),))
+    assert len(calls) == 2
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "other_key"])
+def test_a_damaged_entry_is_a_miss_and_is_rewritten(tmp_cache, damage):
+    compute, calls = _counted({"x": np.linspace(0, 1, 1000), "n": 3})
+    cache.memoized("t", (7,), compute, (__file__,))
+    (path,) = _entries(tmp_cache, "t")
+    data = path.read_bytes()
+    if damage == "truncate":
+        path.write_bytes(data[: len(data) // 2])
+    elif damage == "garbage":
+        path.write_bytes(b"\x00not an npz" * 50)
+    elif damage == "empty":
+        path.write_bytes(b"")
+    else:  # a whole entry of another key under this name
+        compute2, _ = _counted({"x": np.zeros(2), "n": 0})
+        cache.memoized("t", (8,), compute2, (__file__,))
+        other = next(p for p in _entries(tmp_cache, "t") if p != path)
+        path.write_bytes(other.read_bytes())
+    got = cache.memoized("t", (7,), compute, (__file__,))
+    assert len(calls) == 2 and got["n"] == 3 and np.array_equal(got["x"], np.linspace(0, 1, 1000))
+    cache.memoized("t", (7,), compute, (__file__,))
+    assert len(calls) == 2  # rewritten whole: the next call hits
+
+
+def test_an_unwritable_cache_is_skipped(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))  # a file where the folder should be
+    compute, calls = _counted({"v": 2.5})
+    assert cache.memoized("t", (1,), compute, (__file__,))["v"] == 2.5
+    assert cache.memoized("t", (1,), compute, (__file__,))["v"] == 2.5
+    assert len(calls) == 2
+
+
+def test_values_round_trip_exactly(tmp_cache):
+    values = {"f": 0.1 + 0.2, "tiny": 5e-324, "neg0": -0.0, "big": 1.7976931348623157e308, "i": 2**62, "b": True,
+              "none": None, "nested": {"a": [1.0 / 3.0, None, "x"]}, "np": np.float64(2.0) / 3.0,
+              "c": np.array([1 + 2j, 3.5 - 1e-300j]), "fortran": np.asfortranarray(np.arange(6.0).reshape(2, 3)),
+              "view": np.arange(10.0)[::-3]}
+    compute, _ = _counted(values)
+    miss = cache.memoized("t", (0,), compute, (__file__,))
+    hit = cache.memoized("t", (0,), compute, (__file__,))
+    for got in (miss, hit):
+        assert repr(got["f"]) == repr(values["f"]) and got["tiny"] == 5e-324 and str(got["neg0"]) == "-0.0"
+        assert got["big"] == values["big"] and got["i"] == 2**62 and got["b"] is True and got["none"] is None
+        assert got["nested"] == {"a": [1.0 / 3.0, None, "x"]} and got["np"] == 2.0 / 3.0
+        for k in ("c", "fortran", "view"):
+            assert got[k].dtype == values[k].dtype and np.array_equal(got[k], values[k])
+    assert miss.keys() == hit.keys()
+
+
+def test_cache_off_recomputes_and_writes_nothing(tmp_cache, monkeypatch):
+    monkeypatch.setenv("FLEXSAT_CACHE", "off")
+    compute, calls = _counted({"v": 1})
+    cache.memoized("t", (1,), compute, (__file__,))
+    cache.memoized("t", (1,), compute, (__file__,))
+    assert len(calls) == 2 and not tmp_cache.exists()
+
+
+WRITER = textwrap.dedent("""
+    import sys
+    import numpy as np
+    from flexsat.common import cache
+    big = np.random.default_rng(0).normal(size=(400, 400))  # 1.3 MB: a write takes a while
+    for _ in range(int(sys.argv[1])):
+        path = cache.entry_path("race", cache.digest("race", cache.code_tag((), ()), (1,)))
+        cache._write(path, cache._encode(cache.digest("race", cache.code_tag((), ()), (1,)), {"big": big}))
+    print(path)
+""")
+
+
+def test_two_processes_writing_one_entry_leave_one_good_entry(tmp_cache):
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_cache.parent.parent))
+    procs = [subprocess.Popen([sys.executable, "-c", WRITER, "15"], env=env, stdout=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    paths = {p.communicate(timeout=60)[0].strip() for p in procs}
+    assert all(p.returncode == 0 for p in procs) and len(paths) == 1
+    files = sorted((tmp_cache / "race").iterdir())
+    assert [f.name for f in files] == [Path(paths.pop()).name]  # one entry, no temporary file left
+    key = files[0].stem
+    got = cache._decode(files[0], key)
+    assert got is not None
+    assert np.array_equal(got["big"], np.random.default_rng(0).normal(size=(400, 400)))
+
+
+def test_digest_of_dataclasses_and_containers():
+    from flexsat.structure.spacecraft import Spacecraft
+
+    a, b = Spacecraft.table2(), Spacecraft.table2()
+    assert cache.digest(a) == cache.digest(b)
+    assert cache.digest(a) != cache.digest(a.replace(hub_mass=151.0))
+    assert cache.digest((1, 2)) != cache.digest([1, 2]) != cache.digest((1.0, 2.0))
+    assert cache.digest({"a": 1, "b": 2}) == cache.digest({"b": 2, "a": 1})
+    with pytest.raises(TypeError, match="cannot hash"):
+        cache.digest(object())
+
+
+HEAVY = ("scipy", "control", "matplotlib", "rerun", "dask", "distributed", "tqdm", "rich")
+
+CLI_RUN = textwrap.dedent("""
+    import json, sys
+    from flexsat.cli.main import main
+    status = main(["simulate", "--t-final", "15", "--out", sys.argv[1]])
+    print(json.dumps({"status": status, "modules": sorted(sys.modules)}))
+""")
+
+
+@pytest.mark.slow
+def test_warm_default_simulate_imports_no_heavy_library_and_writes_the_same_numbers(tmp_path):
+    """The issue's check: `flexsat simulate --t-final 15` twice on a fresh XDG_CACHE_HOME; the second
+    run imports none of scipy, control, matplotlib, rerun, dask, tqdm, rich, and its summary.json and
+    timeseries.npz equal the first's (the wall time aside) to the last digit."""
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
+    env.pop("FLEXSAT_CACHE", None)
+    runs = []
+    for name in ("cold", "warm"):
+        proc = subprocess.run([sys.executable, "-c", CLI_RUN, str(tmp_path / name)], env=env, capture_output=True,
+                              text=True, cwd=tmp_path, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    assert [r["status"] for r in runs] == [0, 0]
+    assert "scipy" in {m.split(".")[0] for m in runs[0]["modules"]}  # the cold run did compute
+    loaded = {m.split(".")[0] for m in runs[1]["modules"]}
+    assert loaded & set(HEAVY) == set()
+    summaries = [json.loads((tmp_path / name / "summary.json").read_text()) for name in ("cold", "warm")]
+    for s in summaries:
+        s.pop("wall_time_s")
+    assert summaries[0] == summaries[1]
+    assert (tmp_path / "cold/timeseries.npz").read_bytes() == (tmp_path / "warm/timeseries.npz").read_bytes()
+    assert sorted(p.name for p in (tmp_path / "warm").iterdir()) == ["summary.json", "timeseries.npz"]
+
+
+def test_import_flexsat_and_the_cli_import_no_heavy_library():
+    code = ("import sys, json; import flexsat; import flexsat.cli.main; from flexsat.cli.main import build_parser; "
+            "build_parser(); print(json.dumps(sorted(sys.modules)))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    loaded = {m.split(".")[0] for m in json.loads(proc.stdout)}
+    assert loaded & set(HEAVY) == set()
+
+
+def test_lqr_kalman_and_margins_hits_equal_fresh_designs(tmp_cache):
+    """checked_dlqr, the Kalman filter's Riccati solution and the loop margins, read back from the
+    cache, equal python-control's and scipy's answers and the uncached margins exactly."""
+    import control
+    import scipy.linalg
+    from flexsat.controllers.design import design_model, discrete_are
+    from flexsat.controllers.lqr import LQR, checked_dlqr
+    from flexsat.controllers.margins import _loop_margins, loop_margins
+
+    from flexsat.model.interface import ControlContext
+    from flexsat.model.maneuver import Slew
+    from flexsat.model.reduced import ModelSpec
+    from flexsat.structure.spacecraft import Spacecraft
+
+    _, model = ModelSpec(mt=5, nt=3, modes=2).build(Spacecraft.table2())
+    dm = design_model(model, 0.1)
+    q, r = np.eye(dm.n_states), 0.1 * np.eye(3)
+    k0, s0, _ = control.dlqr(dm.phi, dm.gamma, q, r)
+    for _ in range(2):  # miss, then hit
+        k, s, poles = checked_dlqr(dm.phi, dm.gamma, q, r)
+        assert k.tobytes() == np.ascontiguousarray(k0).tobytes() and s.tobytes() == np.ascontiguousarray(s0).tobytes()
+        assert np.array_equal(poles, np.linalg.eigvals(dm.phi - dm.gamma @ k0))
+    h = np.eye(dm.n_states)[:6]
+    qn, rn = dm.gamma @ dm.gamma.T + 1e-12 * np.eye(dm.n_states), 1e-6 * np.eye(6)
+    x0 = scipy.linalg.solve_discrete_are(dm.phi.T, h.T, qn, rn)
+    for _ in range(2):
+        assert discrete_are(dm.phi.T, h.T, qn, rn).tobytes() == np.ascontiguousarray(x0).tobytes()
+    lqr = LQR()
+    lqr.reset(ControlContext(model=model, dt=0.1, torque_limit=np.full(3, 1.0), maneuver=Slew(angle_deg=1.0)))
+    fresh = _loop_margins(lqr.dm, lqr.feedback(), 0, None, None)
+    assert loop_margins(lqr.dm, lqr.feedback()) == fresh == loop_margins(lqr.dm, lqr.feedback())
+    assert {p.parent.name for p in tmp_cache.glob("*/*.npz")} == {"dlqr", "dare", "margins", "zoh", "eigh"}
