@@ -89,16 +89,20 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     from ..app.run import run_scenario
     from ..app.scenario import default_scenario, load_scenario
 
+    start = time.perf_counter()
     scenario = _overridden(load_scenario(args.scenario) if args.scenario else default_scenario(), args)
     progress = progress_cls(f"simulate {scenario.name}")
+    phases = PhaseTimes(progress) if profiling() else None
     t0 = time.perf_counter()
     try:
-        run = run_scenario(scenario, progress=progress, warn=_warn(progress))
+        run = run_scenario(scenario, progress=phases or progress, warn=_warn(progress))
     finally:
         progress.close()
     wall = time.perf_counter() - t0
     out = Path(args.out)
     write_run(run, out, args.rerun, {"wall_time_s": wall})
+    if phases is not None:
+        phases.report(start, t0, t0 + wall, time.perf_counter())
     m = run.metrics
     head = (f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
             f"{scenario.t_final:g} s in {wall:.1f} s")
@@ -113,6 +117,53 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     print(f"{head} | {body}, residual tip {residual}, peak torque {m.max_torque_nm:.3f} N m{_hardware_text(m)}"
           f"{requirements_text(run.requirements)} -> {out}")
     return 0
+
+
+def profiling() -> bool:
+    """``FLEXSAT_PROFILE`` set (and not ``0``/``off``): ``flexsat simulate`` prints its phases to stderr."""
+    import os
+
+    return os.environ.get("FLEXSAT_PROFILE", "").strip().lower() not in ("", "0", "off", "no", "false")
+
+
+class PhaseTimes:
+    """A progress callback that also times the run's phases (``FLEXSAT_PROFILE``): the control
+    intervals' stepping is the time from the first interval's report to the last's, scaled by
+    n / (n - 1); what runs before the first report (model, design, plant set-up, one interval, less
+    that interval) is the set-up.
+
+    Parameters
+    ----------
+    progress : callable
+        The progress bar it forwards to.
+    """
+
+    def __init__(self, progress) -> None:
+        self.progress = progress
+        self.first = self.last = None
+        self.intervals = 0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if self.first is None:
+            self.first, self.first_done = now, done
+        self.last, self.intervals = now, done
+        self.progress(done, total)
+
+    def report(self, start: float, run_start: float, run_end: float, end: float) -> None:
+        """Print ``profile: ...`` (s) to stderr: scenario, set-up, stepping, after the run, outputs."""
+        import sys
+
+        if self.first is None or self.intervals <= self.first_done:
+            stepping, setup = 0.0, (self.first or run_end) - run_start
+        else:
+            per = (self.last - self.first) / (self.intervals - self.first_done)
+            stepping = per * self.intervals
+            setup = self.first - run_start - per * self.first_done
+        parts = {"scenario": run_start - start, "setup": setup, "stepping": stepping,
+                 "after_run": run_end - (self.last or run_end), "outputs": end - run_end, "in_command": end - start}
+        print("profile: " + ", ".join(f"{k} {v:.4f} s" for k, v in parts.items())
+              + f" ({self.intervals} intervals)", file=sys.stderr)
 
 
 def requirements_text(judged) -> str:

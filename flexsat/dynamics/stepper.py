@@ -185,7 +185,8 @@ def generating_files(effectors=()) -> list[Path]:
 def _code_tag(effectors=()) -> str:
     """A digest of casadi's version and of the files that generate the compiled functions."""
     import hashlib
-    from importlib.metadata import version
+
+    from ..common.cache import installed_version as version  # no importlib.metadata (~50 ms) on a warm run
 
     digest = hashlib.sha256(version("casadi").encode())
     for path in generating_files(effectors):
