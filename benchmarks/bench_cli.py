@@ -7,7 +7,12 @@ Each case runs the CLI as a user does (a new process, the shipped scenario, outp
 * ``first_long_s``: the first 615 s run after it (it compiles what a long run repays, "auto");
 * ``fixed_s``: a 15 s run on the warm cache (start-up, design, checks, outputs: the fixed cost);
 * ``times_real_time``: (T_long - T_short) / (wall_long - wall_short) on the warm cache, with
-  T_long = 615 s and T_short = 15 s, so the fixed cost cancels and what is left is the stepping.
+  T_long = 615 s and T_short = 15 s, so the fixed cost cancels and what is left is the stepping;
+* ``breakdown``: one more warm 15 s run with ``FLEXSAT_PROFILE=1`` (the command's phases, printed on
+  stderr: scenario, set-up, stepping, after the run, outputs) and one with ``python -X importtime``
+  (``imports_s``, the top-level imports' cumulative time, and ``heavy_imported``, which of scipy,
+  control, matplotlib, rerun, dask, tqdm, rich it imported: none on a warm cache);
+  ``fixed_without_stepping_s`` = wall - stepping, the fixed cost with the run's own stepping taken out.
 
 Cases: the built-in default (nonlinear LQG), ``campaign_slew_y`` (four reaction wheels, star tracker,
 gyro, MEKF, a design model ≠ the truth) and ``slew_y_mpc`` (MPC). Best of ``--repeat`` on the warm
@@ -49,6 +54,45 @@ def _wall(args: list[str], env: dict, out: Path) -> float:
     return wall
 
 
+HEAVY = ("scipy", "control", "matplotlib", "rerun", "dask", "distributed", "tqdm", "rich")
+
+
+def _profiled(args: list[str], env: dict, out: Path) -> dict:
+    """One run with ``FLEXSAT_PROFILE=1``: its wall time and the phases it prints, s."""
+    start = time.perf_counter()
+    proc = subprocess.run([*_flexsat(), "simulate", *args, "--out", str(out)], env=dict(env, FLEXSAT_PROFILE="1"),
+                          capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    line = next((x for x in proc.stderr.splitlines() if x.startswith("profile: ")), None)
+    if proc.returncode != 0 or line is None:
+        raise RuntimeError(f"flexsat simulate {' '.join(args)} (profiled) failed: {proc.stderr.strip()[-400:]}")
+    phases = {}
+    for part in line.removeprefix("profile: ").split(" (")[0].split(", "):
+        name, value, _ = part.split()
+        phases[name] = float(value)
+    return {"wall_s": wall, "phases_s": phases, "outside_command_s": wall - phases["in_command"],
+            "fixed_without_stepping_s": wall - phases["stepping"]}
+
+
+def _import_times(args: list[str], env: dict, out: Path) -> dict:
+    """One run under ``python -X importtime``: the top-level imports' total, s, and the heavy libraries it loaded."""
+    proc = subprocess.run([sys.executable, "-X", "importtime", "-m", "flexsat", "simulate", *args, "--out", str(out)],
+                          env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"flexsat simulate {' '.join(args)} (-X importtime) failed: {proc.stderr.strip()[-400:]}")
+    total, loaded = 0, set()
+    for line in proc.stderr.splitlines():
+        if not line.startswith("import time:") or "|" not in line:
+            continue
+        _, cumulative, name = line.split("|", 2)
+        if not cumulative.strip().isdigit():
+            continue  # the header
+        loaded.add(name.strip().split(".")[0])
+        if name.startswith(" ") and not name.startswith("   "):  # depth 1: a top-level import
+            total += int(cumulative)
+    return {"imports_s": total * 1e-6, "heavy_imported": sorted(loaded & set(HEAVY))}
+
+
 def case(name: str, repeat: int) -> dict:
     """Cold, fixed and stepping cost of one case (see the module docstring)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -59,10 +103,12 @@ def case(name: str, repeat: int) -> dict:
         compiled = _wall([*args, "--t-final", str(T_LONG)], env, out)  # a long run compiles what it repays
         short = min(_wall([*args, "--t-final", str(T_SHORT)], env, out) for _ in range(repeat))
         long = min(_wall([*args, "--t-final", str(T_LONG)], env, out) for _ in range(repeat))
+        breakdown = {**_profiled([*args, "--t-final", str(T_SHORT)], env, out),
+                     **_import_times([*args, "--t-final", str(T_SHORT)], env, out)}
     stepping = max(long - short, 1e-9)
     return {"scenario": args[0] if args else "built-in default", "cold_s": cold, "first_long_s": compiled,
             "fixed_s": short,
-            "long_s": long, "times_real_time": (T_LONG - T_SHORT) / stepping}
+            "long_s": long, "times_real_time": (T_LONG - T_SHORT) / stepping, "breakdown": breakdown}
 
 
 def basilisk() -> dict | None:

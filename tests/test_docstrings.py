@@ -23,7 +23,7 @@ PUBLIC_MODULES = (
     "flexsat.controllers.lqr", "flexsat.controllers.mpc", "flexsat.controllers.pd",
     "flexsat.controllers.shaping", "flexsat.controllers.open_loop", "flexsat.controllers.margins",
     "flexsat.dynamics.effector", "flexsat.dynamics.layout", "flexsat.hardware.reaction_wheels",
-    "flexsat.hardware.effectors", "flexsat.model.feedforward",
+    "flexsat.hardware.effectors", "flexsat.model.feedforward", "flexsat.common.cache",
 )
 
 

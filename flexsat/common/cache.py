@@ -92,7 +92,13 @@ def _feed(h, obj) -> None:
 
 
 def digest(*parts) -> str:
-    """The sha256 (hex) of ``parts``: arrays, scalars, strings, None, tuples, lists, dicts, dataclasses."""
+    """The sha256 (hex) of ``parts``: arrays, scalars, strings, None, tuples, lists, dicts, dataclasses.
+
+    Parameters
+    ----------
+    *parts
+        What to hash; anything else raises ``TypeError``.
+    """
     h = hashlib.sha256()
     _feed(h, parts)
     return h.hexdigest()
@@ -151,7 +157,15 @@ def installed_version(name: str) -> str:
 
 
 def entry_path(kind: str, key: str) -> Path:
-    """Where the entry of ``kind`` with ``key`` lives."""
+    """Where the entry of ``kind`` with ``key`` lives.
+
+    Parameters
+    ----------
+    kind : str
+        The computation's name.
+    key : str
+        The entry's digest (:func:`digest` of the kind, the code tag and the inputs).
+    """
     return cache_dir() / "artefacts" / kind / f"{key}.npz"
 
 
