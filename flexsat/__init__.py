@@ -18,28 +18,33 @@ layer importing only those below it:
 [0.363, 0.912, 2.16, 2.652]
 """
 
-from .common.params import ParameterError
-from .model.maneuver import Slew
-from .model.reduced import ModelSpec, ReducedModel, reduced_model
-from .sim.plants import PLANTS, InitialState
-from .sim.result import Metrics, SimulationResult
-from .sim.simulator import ControlLoop, RunOptions, SimulationOptions, simulate
-from .structure.cantilever import CantileverModes, solve_cantilever_modes
-from .structure.modes import GlobalModes, solve_global_modes
-from .structure.spacecraft import Honeycomb, Hub, Panel, Spacecraft
-
-#: The application layer's names, imported on first use (PEP 562): it imports ``controllers``,
-#: which import the core, so the facade must not import it while the core is being imported.
-_APPLICATION = {"Scenario": "app.scenario", "ScenarioError": "app.scenario", "load_scenario": "app.scenario",
-                "default_scenario": "app.scenario", "run_scenario": "app.run", "RunOutput": "app.run"}
+#: Every public name and the module that defines it, imported on first use (PEP 562), so that
+#: ``import flexsat`` (and the command line, which lives in the package) loads only what a command
+#: uses; the application layer imports ``controllers``, which import the core.
+_LAZY = {"ParameterError": "common.params", "Slew": "model.maneuver",
+         "ModelSpec": "model.reduced", "ReducedModel": "model.reduced", "reduced_model": "model.reduced",
+         "PLANTS": "sim.plants", "InitialState": "sim.plants",
+         "Metrics": "sim.result", "SimulationResult": "sim.result",
+         "ControlLoop": "sim.simulator", "RunOptions": "sim.simulator", "SimulationOptions": "sim.simulator",
+         "simulate": "sim.simulator",
+         "CantileverModes": "structure.cantilever", "solve_cantilever_modes": "structure.cantilever",
+         "GlobalModes": "structure.modes", "solve_global_modes": "structure.modes",
+         "Honeycomb": "structure.spacecraft", "Hub": "structure.spacecraft", "Panel": "structure.spacecraft",
+         "Spacecraft": "structure.spacecraft",
+         "Scenario": "app.scenario", "ScenarioError": "app.scenario", "load_scenario": "app.scenario",
+         "default_scenario": "app.scenario", "run_scenario": "app.run", "RunOutput": "app.run"}
 
 
 def __getattr__(name: str):
-    if name in _APPLICATION:
+    if name in _LAZY:
         import importlib
 
-        return getattr(importlib.import_module(f".{_APPLICATION[name]}", __name__), name)
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module 'flexsat' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
 
 
 __all__ = [
