@@ -218,9 +218,10 @@ class MPC(Controller):
         m, big_n = 3, p.horizon
         p_term = lqr.riccati  # the LQR's own Riccati solution: without active constraints MPC = LQR
         sx, su, sw = condensed_matrices(dm.phi, dm.gamma, big_n)
-        import scipy.linalg
-
-        qbar = scipy.linalg.block_diag(*([lqr.q] * (big_n - 1) + [p_term]))
+        n = lqr.q.shape[0]
+        qbar = np.zeros((big_n * n, big_n * n))  # block diagonal: Q on the first N - 1 blocks, P last
+        for i in range(big_n):
+            qbar[i * n:(i + 1) * n, i * n:(i + 1) * n] = lqr.q if i < big_n - 1 else p_term
         rbar = np.kron(np.eye(big_n), lqr.r)
         # cost x0'Q x0 + X' Qbar X + V' Rbar V with X = Sx x0 + Su V
         self.h = 2.0 * (su.T @ qbar @ su + rbar)

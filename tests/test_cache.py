@@ -272,3 +272,16 @@ def test_lqr_kalman_and_margins_hits_equal_fresh_designs(tmp_cache):
     fresh = _loop_margins(lqr.dm, lqr.feedback(), 0, None, None)
     assert loop_margins(lqr.dm, lqr.feedback()) == fresh == loop_margins(lqr.dm, lqr.feedback())
     assert {p.parent.name for p in tmp_cache.glob("*/*.npz")} == {"dlqr", "dare", "margins", "zoh", "eigh"}
+
+
+def test_assignment_hit_equals_linear_sum_assignment(tmp_cache):
+    from scipy.optimize import linear_sum_assignment
+
+    from flexsat.model.reduced import assignment
+
+    cost = np.random.default_rng(3).random((7, 9))
+    rows0, cols0 = linear_sum_assignment(cost)
+    for _ in range(2):  # miss, then hit
+        rows, cols = assignment(cost)
+        assert np.array_equal(rows, rows0) and np.array_equal(cols, cols0) and cols.dtype == cols0.dtype
+    assert len(_entries(tmp_cache, "assignment")) == 1

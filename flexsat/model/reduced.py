@@ -575,6 +575,25 @@ class ModeMatch:
         return self.map.shape[1] == n and bool(np.allclose(self.map, np.eye(n)))
 
 
+def assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``scipy.optimize.linear_sum_assignment(cost)``: the rows and columns of the minimum-cost
+    assignment, read from the artefact cache (:mod:`flexsat.common.cache`, keyed by ``cost``) when
+    solved before (scipy is imported on a miss only).
+
+    Parameters
+    ----------
+    cost : ndarray, shape (n, m)
+    """
+    def solve() -> dict:
+        from scipy.optimize import linear_sum_assignment
+
+        rows, cols = linear_sum_assignment(cost)
+        return {"rows": rows, "cols": cols}
+
+    out = memoized("assignment", (np.asarray(cost, dtype=float),), solve, (__file__,), ("scipy",))
+    return out["rows"], out["cols"]
+
+
 def match_modes(design: ReducedModel, truth: ReducedModel) -> ModeMatch:
     """Match each design mode to one truth mode by shape: the assignment (Hungarian) maximising the
     total MAC, each pair's sign aligned so the shapes correlate positively.
@@ -583,8 +602,6 @@ def match_modes(design: ReducedModel, truth: ReducedModel) -> ModeMatch:
     ----------
     design, truth : ReducedModel
     """
-    from scipy.optimize import linear_sum_assignment
-
     a, b = shape_samples(design), shape_samples(truth)
     na, nb = a.shape[1], b.shape[1]
     cross = a.T @ b
@@ -594,7 +611,7 @@ def match_modes(design: ReducedModel, truth: ReducedModel) -> ModeMatch:
     value = np.zeros(na)
     mapping = np.zeros((na, nb))
     if na and nb:
-        rows, cols = linear_sum_assignment(-mac)
+        rows, cols = assignment(-mac)
         for r, c in zip(rows, cols, strict=True):
             if mac[r, c] >= MAC_NONE:
                 index[r], value[r] = c, mac[r, c]
