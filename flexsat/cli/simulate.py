@@ -101,8 +101,7 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     wall = time.perf_counter() - t0
     out = Path(args.out)
     write_run(run, out, args.rerun, {"wall_time_s": wall})
-    if phases is not None:
-        phases.report(start, t0, t0 + wall, time.perf_counter())
+    written = time.perf_counter()
     m = run.metrics
     head = (f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
             f"{scenario.t_final:g} s in {wall:.1f} s")
@@ -116,6 +115,8 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     residual = (f"{1e3 * m.residual_tip_amplitude_m:.3f} mm" if m.residual_tip_amplitude_m is not None else "n/a")
     print(f"{head} | {body}, residual tip {residual}, peak torque {m.max_torque_nm:.3f} N m{_hardware_text(m)}"
           f"{requirements_text(run.requirements)} -> {out}")
+    if phases is not None:
+        phases.report(start, t0, t0 + wall, written)
     return 0
 
 
