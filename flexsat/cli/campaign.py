@@ -292,16 +292,34 @@ def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
     return 0
 
 
+class _NoBar:
+    """The progress bar where none is shown (stderr not a terminal)."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _bar(total: int, initial: int):
+    """A tqdm bar on stderr when it is a terminal (tqdm imported only then), else a :class:`_NoBar`."""
+    if not sys.stderr.isatty():
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="run", file=sys.stderr, leave=False)
+
+
 def _stream(campaign, done, path: Path, columns, args, run_row) -> None:
     """Run the campaign's missing runs on Dask, appending each row as it finishes; at most a window
     of WINDOW_PER_WORKER runs per worker thread is submitted at a time (any --runs in bounded memory)."""
     from dask.distributed import as_completed
-    from tqdm import tqdm
 
     client, cluster = _client(args)
     finished, bar = False, None
     try:
-        bar = tqdm(total=campaign.runs, initial=len(done), unit="run", file=sys.stderr, disable=None, leave=False)
+        bar = _bar(campaign.runs, len(done))
         shared = client.scatter(campaign, broadcast=True)
         threads = sum(client.nthreads().values()) or (args.workers or 1)
         todo = (k for k in range(campaign.runs) if k not in done)
