@@ -64,16 +64,20 @@ def test_eigh_hit_equals_scipy_and_the_modes_are_unchanged(tmp_cache, monkeypatc
     from flexsat.structure.spacecraft import Spacecraft
 
     sc = Spacecraft.table2()
+    plain = solve_global_modes(sc, 5, 3)  # no cache (the default: sweeps and studies)
+    assert not tmp_cache.exists()
     monkeypatch.setenv("FLEXSAT_CACHE", "off")
-    off = solve_global_modes(sc, 5, 3)
+    off = solve_global_modes(sc, 5, 3, cache=True)
     monkeypatch.delenv("FLEXSAT_CACHE")
     assert not tmp_cache.exists()  # off: nothing written
-    cold = solve_global_modes(sc, 5, 3)
-    warm = solve_global_modes(sc, 5, 3)
-    assert len(_entries(tmp_cache, "eigh")) == 4  # the four symmetry blocks
-    for got in (cold, warm):
-        assert got.omega.tobytes() == off.omega.tobytes()
-        assert got.vectors.tobytes() == off.vectors.tobytes()
+    cold = solve_global_modes(sc, 5, 3, cache=True)
+    warm = solve_global_modes(sc, 5, 3, cache=True)
+    assert len(_entries(tmp_cache, "modes")) == 1
+    for got in (off, cold, warm):
+        for name in ("omega", "vectors", "rigid_vectors"):
+            assert getattr(got, name).tobytes() == np.ascontiguousarray(getattr(plain, name)).tobytes()
+    solve_global_modes(sc.replace(hub_mass=151.0), 5, 3, cache=True)  # another spacecraft: another entry
+    assert len(_entries(tmp_cache, "modes")) == 2
 
 
 def test_a_changed_input_misses(tmp_cache):
@@ -271,7 +275,7 @@ def test_lqr_kalman_and_margins_hits_equal_fresh_designs(tmp_cache):
     lqr.reset(ControlContext(model=model, dt=0.1, torque_limit=np.full(3, 1.0), maneuver=Slew(angle_deg=1.0)))
     fresh = _loop_margins(lqr.dm, lqr.feedback(), 0, None, None)
     assert loop_margins(lqr.dm, lqr.feedback()) == fresh == loop_margins(lqr.dm, lqr.feedback())
-    assert {p.parent.name for p in tmp_cache.glob("*/*.npz")} == {"dlqr", "dare", "margins", "zoh", "eigh"}
+    assert {p.parent.name for p in tmp_cache.glob("*/*.npz")} == {"dlqr", "dare", "margins", "zoh"}
 
 
 def test_assignment_hit_equals_linear_sum_assignment(tmp_cache):
@@ -285,3 +289,17 @@ def test_assignment_hit_equals_linear_sum_assignment(tmp_cache):
         rows, cols = assignment(cost)
         assert np.array_equal(rows, rows0) and np.array_equal(cols, cols0) and cols.dtype == cols0.dtype
     assert len(_entries(tmp_cache, "assignment")) == 1
+
+
+def test_prune_keeps_the_most_recently_used(tmp_cache):
+    for i in range(6):
+        compute, _ = _counted({"i": i})
+        cache.memoized("p", (i,), compute, (__file__,))
+    paths = {i: cache.entry_path("p", cache.digest("p", cache.code_tag((__file__,), ()), (i,))) for i in range(6)}
+    for i, path in paths.items():
+        os.utime(path, (1000.0 + i, 1000.0 + i))  # written in order 0..5
+    compute, calls = _counted({"i": 0})
+    cache.memoized("p", (0,), compute, (__file__,))  # a hit refreshes entry 0
+    assert calls == [] and cache.prune("p", keep=3) == 3
+    assert sorted(i for i, p in paths.items() if p.exists()) == [0, 4, 5]
+    assert cache.prune("p", keep=3) == 0 and cache.prune("absent") == 0

@@ -358,8 +358,9 @@ class RunOutput:
 
 @functools.lru_cache(maxsize=16)
 def _built(spacecraft, spec) -> tuple[GlobalModes, ReducedModel]:
-    """Memoised per process: a campaign builds each distinct model once per worker."""
-    return spec.build(spacecraft)
+    """Memoised per process (a campaign builds each distinct model once per worker), the eigen-solution
+    on disk across runs (the artefact cache)."""
+    return spec.build(spacecraft, cache=True)
 
 
 def _design_info(scenario: Scenario) -> dict | None:

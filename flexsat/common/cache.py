@@ -17,7 +17,10 @@ one JSON text (key ``__json__``; floats round-trip exactly through ``repr``), an
 (``__key__``), checked on reading. It is written atomically (a temporary file beside it, then
 ``os.replace``), so two processes writing the same entry leave one whole entry; an entry that cannot
 be read (truncated, corrupt, another key) is a miss: recomputed and overwritten, never an error.
-``FLEXSAT_CACHE=off`` (or ``0``, ``no``, ``false``) disables reading and writing.
+``FLEXSAT_CACHE=off`` (or ``0``, ``no``, ``false``) disables reading and writing. Each kind keeps
+at most :data:`MAX_ENTRIES` entries: a hit refreshes its entry's time, and about one write in 16
+removes the least recently used beyond the bound (:func:`prune`), so a campaign over dispersed
+models cannot fill the disk.
 
 A value is returned as the entry decodes, hit or miss (and with the cache off): arrays contiguous,
 numbers Python floats and ints, so a run that computed a value and a run that read it back are the
@@ -31,6 +34,7 @@ True
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -43,10 +47,12 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["cache_dir", "enabled", "digest", "code_tag", "installed_version", "memoized", "entry_path"]
+__all__ = ["cache_dir", "enabled", "digest", "code_tag", "installed_version", "memoized", "entry_path", "prune"]
 
 #: Values of ``FLEXSAT_CACHE`` that turn the cache off.
 OFF = ("off", "0", "no", "false")
+#: The most entries kept of each kind (the least recently used beyond are removed).
+MAX_ENTRIES = 1000
 
 
 def enabled() -> bool:
@@ -223,6 +229,33 @@ def _write(path: Path, data: bytes) -> None:
         pass
 
 
+def prune(kind: str, keep: int = MAX_ENTRIES) -> int:
+    """Remove the least recently used entries of ``kind`` beyond ``keep``; returns how many went.
+
+    Parameters
+    ----------
+    kind : str
+        The computation's name.
+    keep : int
+        Entries to keep.
+    """
+    try:
+        entries = [e for e in os.scandir(cache_dir() / "artefacts" / kind) if e.name.endswith(".npz")]
+        if len(entries) <= keep:
+            return 0
+        entries.sort(key=lambda e: e.stat().st_mtime)  # oldest first
+    except OSError:  # e.g. another process pruning at the same time
+        return 0
+    removed = 0
+    for entry in entries[: len(entries) - keep]:
+        try:
+            os.unlink(entry.path)
+            removed += 1
+        except OSError:
+            pass
+    return removed
+
+
 def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tuple[str, ...],
              libraries: tuple[str, ...] = ()) -> dict:
     """``compute()`` (a mapping of names to arrays and JSON values), read from the cache when an
@@ -250,8 +283,12 @@ def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tu
     if use and path.is_file():
         found = _decode(path, key)
         if found is not None:
+            with contextlib.suppress(OSError):
+                os.utime(path)  # recently used: the last to be pruned
             return found
     data = _encode(key, compute())
     if use:
         _write(path, data)
+        if key[0] == "0":  # about one write in 16
+            prune(kind)
     return _decode(data, key)

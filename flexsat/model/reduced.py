@@ -660,14 +660,16 @@ class ModelSpec:
         if self.modes is None and self.inertia_fraction is None:
             object.__setattr__(self, "modes", 12)
 
-    def build(self, spacecraft) -> tuple[GlobalModes, ReducedModel]:
+    def build(self, spacecraft, *, cache: bool = False) -> tuple[GlobalModes, ReducedModel]:
         """The global modes of ``spacecraft`` at (mt, nt) and the reduced model this spec keeps.
 
         Parameters
         ----------
         spacecraft : Spacecraft
+        cache : bool
+            The eigen-solution through the artefact cache (:func:`flexsat.structure.modes.solve_global_modes`).
         """
-        modes = solve_global_modes(spacecraft, self.mt, self.nt)
+        modes = solve_global_modes(spacecraft, self.mt, self.nt, cache=cache)
         if self.inertia_fraction is not None:
             return modes, reduced_model(modes, damping=self.damping, inertia_fraction=self.inertia_fraction)
         if self.modes > modes.omega.size:

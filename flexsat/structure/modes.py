@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -41,6 +42,9 @@ __all__ = ["GlobalModes", "solve_global_modes"]
 METHODS = ("auto", "block", "whole", "dense")
 #: The largest m_t and n_t accepted (the polynomials lose precision beyond).
 MAX_TERMS = LIMITS["terms"][1]
+#: The source files that compute an eigen-solution from the spacecraft (the cache's code tag).
+SOLUTION_FILES = tuple(str(Path(__file__).with_name(n)) for n in ("modes.py", "assembly.py", "polynomials.py",
+                                                                   "spacecraft.py"))
 #: Eigenvalues below this fraction of the largest count as rigid (zero-frequency) in the dense path.
 RIGID_TOLERANCE = 1e-13
 
@@ -178,7 +182,8 @@ def check_basis_limits(spacecraft: Spacecraft, mt: int, nt: int) -> None:
             check_aspect_ratio(key, panel.length, panel.width, nt)
 
 
-def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method: str = "auto") -> GlobalModes:
+def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method: str = "auto", *,
+                       cache: bool = False) -> GlobalModes:
     """Solve Eq. (27) for the global modes with m_t x n_t polynomial terms per panel.
 
     Parameters
@@ -189,6 +194,11 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     method : {"auto", "block", "whole", "dense"}
         Symmetry-split, whole condensed, or one dense ``eigh`` (see module docstring); "auto": the
         blocks for equal panels, the whole condensed problem otherwise.
+    cache : bool
+        Read the eigen-solution from the artefact cache (:mod:`flexsat.common.cache`, keyed by the
+        spacecraft, mt, nt and method) when solved before, and store it otherwise (a run's model: the
+        next run skips the solve and scipy's import); off for the studies that solve many
+        spacecraft once each (sweeps, convergence).
 
     Returns
     -------
@@ -206,7 +216,13 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     with np.errstate(all="ignore"):  # a panel the basis cannot resolve is reported below, not warned about
         try:
             mats = system_matrices(spacecraft, mt, nt)
-            omega2, vectors, rigid = SOLVERS[method](mats)
+            if cache:
+                sol = memoized("modes", (spacecraft, int(mt), int(nt), method),
+                               lambda: dict(zip(("omega2", "vectors", "rigid"), SOLVERS[method](mats), strict=True)),
+                               SOLUTION_FILES, ("scipy",))
+                omega2, vectors, rigid = sol["omega2"], sol["vectors"], sol["rigid"]
+            else:
+                omega2, vectors, rigid = SOLVERS[method](mats)
             ok = bool(np.all(np.isfinite(omega2)) and np.all(np.isfinite(vectors)) and omega2.min() > 0)
         except (RuntimeError, np.linalg.LinAlgError, ValueError):
             ok = False
@@ -304,23 +320,17 @@ def stiffness_first_eigh(k: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def generalized_eigh(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``scipy.linalg.eigh(a, b)``: eigenvalues ascending and b-normalised vectors of a x = lambda b x,
-    read from the artefact cache (:mod:`flexsat.common.cache`) when these exact matrices were solved
-    before (scipy is imported on a miss only).
+    """``scipy.linalg.eigh(a, b)``: eigenvalues ascending and b-normalised vectors of a x = lambda b x
+    (scipy imported on the first call).
 
     Parameters
     ----------
     a, b : ndarray, shape (n, n)
         Symmetric; b positive definite.
     """
-    def solve() -> dict:
-        import scipy.linalg
+    import scipy.linalg
 
-        w, v = scipy.linalg.eigh(a, b, check_finite=False)
-        return {"values": w, "vectors": v}
-
-    out = memoized("eigh", (a, b), solve, (__file__,), ("scipy",))
-    return out["values"], out["vectors"]
+    return scipy.linalg.eigh(a, b, check_finite=False)
 
 
 def _check_blocks_independent(couplings: list, mrr_inv: np.ndarray) -> None:
