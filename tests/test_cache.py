@@ -303,3 +303,30 @@ def test_prune_keeps_the_most_recently_used(tmp_cache):
     assert calls == [] and cache.prune("p", keep=3) == 3
     assert sorted(i for i, p in paths.items() if p.exists()) == [0, 4, 5]
     assert cache.prune("p", keep=3) == 0 and cache.prune("absent") == 0
+
+
+def test_flexsat_profile_phases_add_up_to_the_command(tmp_path, monkeypatch, capsys):
+    """FLEXSAT_PROFILE=1: one ``profile:`` line after the summary line, its phases summing to the
+    command's time (they partition it) and the intervals those of the run (1 s at 10 Hz)."""
+    from flexsat.cli.main import main
+
+    monkeypatch.setenv("FLEXSAT_PROFILE", "1")
+    assert main(["simulate", "--t-final", "1", "--method", "linear", "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    line = err[-1]
+    assert line.startswith("profile: ") and line.endswith("(10 intervals)")
+    phases = {p.split()[0]: float(p.split()[1]) for p in line.removeprefix("profile: ").split(" (")[0].split(", ")}
+    assert list(phases) == ["scenario", "setup", "stepping", "after_run", "outputs", "in_command"]
+    assert all(v >= 0 for k, v in phases.items() if k != "setup")
+    total = sum(v for k, v in phases.items() if k != "in_command")
+    assert abs(total - phases["in_command"]) <= 6e-4  # five values rounded to 1e-4 s
+    monkeypatch.setenv("FLEXSAT_PROFILE", "0")
+    assert main(["simulate", "--t-final", "1", "--method", "linear", "--out", str(tmp_path / "out")]) == 0
+    assert "profile:" not in capsys.readouterr().err
+
+
+def test_campaign_bar_off_a_terminal_imports_no_tqdm():
+    code = ("import sys; from flexsat.cli.campaign import _bar, _NoBar; b = _bar(10, 0); b.update(1); b.close(); "
+            "print(isinstance(b, _NoBar), 'tqdm' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert proc.stdout.split() == ["True", "False"]
