@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common.cache import memoized
 from ..common.params import ParameterError, between, int_range, open_unit_interval, param, require, validate
 from ..structure.assembly import RIGID_NAMES
 from ..structure.modal_identities import select_by_inertia_fraction
@@ -316,7 +317,9 @@ class ReducedModel:
 
 def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation: Phi = e^{A dt}, Gamma = int_0^dt e^{A s} ds B, from
-    [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] dt).
+    [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] dt); read from the artefact cache
+    (:mod:`flexsat.common.cache`, keyed by A, B and dt) when computed before (scipy is imported on a
+    miss only).
 
     Parameters
     ----------
@@ -325,14 +328,20 @@ def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, n
     dt : float
         Hold interval, s.
     """
-    import scipy.linalg
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
 
-    n, m = b.shape
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n] = a * dt
-    aug[:n, n:] = b * dt
-    e = scipy.linalg.expm(aug)
-    return e[:n, :n], e[:n, n:]
+    def compute() -> dict:
+        import scipy.linalg
+
+        n, m = b.shape
+        aug = np.zeros((n + m, n + m))
+        aug[:n, :n] = a * dt
+        aug[:n, n:] = b * dt
+        e = scipy.linalg.expm(aug)
+        return {"phi": e[:n, :n], "gamma": e[:n, n:]}
+
+    out = memoized("zoh", (a, b, float(dt)), compute, (__file__,), ("scipy",))
+    return out["phi"], out["gamma"]
 
 
 def _signal_unit(name: str) -> str:
@@ -566,6 +575,25 @@ class ModeMatch:
         return self.map.shape[1] == n and bool(np.allclose(self.map, np.eye(n)))
 
 
+def assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``scipy.optimize.linear_sum_assignment(cost)``: the rows and columns of the minimum-cost
+    assignment, read from the artefact cache (:mod:`flexsat.common.cache`, keyed by ``cost``) when
+    solved before (scipy is imported on a miss only).
+
+    Parameters
+    ----------
+    cost : ndarray, shape (n, m)
+    """
+    def solve() -> dict:
+        from scipy.optimize import linear_sum_assignment
+
+        rows, cols = linear_sum_assignment(cost)
+        return {"rows": rows, "cols": cols}
+
+    out = memoized("assignment", (np.asarray(cost, dtype=float),), solve, (__file__,), ("scipy",))
+    return out["rows"], out["cols"]
+
+
 def match_modes(design: ReducedModel, truth: ReducedModel) -> ModeMatch:
     """Match each design mode to one truth mode by shape: the assignment (Hungarian) maximising the
     total MAC, each pair's sign aligned so the shapes correlate positively.
@@ -574,8 +602,6 @@ def match_modes(design: ReducedModel, truth: ReducedModel) -> ModeMatch:
     ----------
     design, truth : ReducedModel
     """
-    from scipy.optimize import linear_sum_assignment
-
     a, b = shape_samples(design), shape_samples(truth)
     na, nb = a.shape[1], b.shape[1]
     cross = a.T @ b
@@ -585,7 +611,7 @@ def match_modes(design: ReducedModel, truth: ReducedModel) -> ModeMatch:
     value = np.zeros(na)
     mapping = np.zeros((na, nb))
     if na and nb:
-        rows, cols = linear_sum_assignment(-mac)
+        rows, cols = assignment(-mac)
         for r, c in zip(rows, cols, strict=True):
             if mac[r, c] >= MAC_NONE:
                 index[r], value[r] = c, mac[r, c]
@@ -634,14 +660,16 @@ class ModelSpec:
         if self.modes is None and self.inertia_fraction is None:
             object.__setattr__(self, "modes", 12)
 
-    def build(self, spacecraft) -> tuple[GlobalModes, ReducedModel]:
+    def build(self, spacecraft, *, cache: bool = False) -> tuple[GlobalModes, ReducedModel]:
         """The global modes of ``spacecraft`` at (mt, nt) and the reduced model this spec keeps.
 
         Parameters
         ----------
         spacecraft : Spacecraft
+        cache : bool
+            The eigen-solution through the artefact cache (:func:`flexsat.structure.modes.solve_global_modes`).
         """
-        modes = solve_global_modes(spacecraft, self.mt, self.nt)
+        modes = solve_global_modes(spacecraft, self.mt, self.nt, cache=cache)
         if self.inertia_fraction is not None:
             return modes, reduced_model(modes, damping=self.damping, inertia_fraction=self.inertia_fraction)
         if self.modes > modes.omega.size:

@@ -26,10 +26,11 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
-import scipy.linalg
 
+from ..common.cache import memoized
 from ..common.params import LIMITS, check_aspect_ratio, check_truncation, require
 from .assembly import Basis, SystemMatrices, system_matrices
 from .classify import ModeLabel, classify
@@ -41,6 +42,9 @@ __all__ = ["GlobalModes", "solve_global_modes"]
 METHODS = ("auto", "block", "whole", "dense")
 #: The largest m_t and n_t accepted (the polynomials lose precision beyond).
 MAX_TERMS = LIMITS["terms"][1]
+#: The source files that compute an eigen-solution from the spacecraft (the cache's code tag).
+SOLUTION_FILES = tuple(str(Path(__file__).with_name(n)) for n in ("modes.py", "assembly.py", "polynomials.py",
+                                                                   "spacecraft.py"))
 #: Eigenvalues below this fraction of the largest count as rigid (zero-frequency) in the dense path.
 RIGID_TOLERANCE = 1e-13
 
@@ -178,7 +182,8 @@ def check_basis_limits(spacecraft: Spacecraft, mt: int, nt: int) -> None:
             check_aspect_ratio(key, panel.length, panel.width, nt)
 
 
-def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method: str = "auto") -> GlobalModes:
+def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method: str = "auto", *,
+                       cache: bool = False) -> GlobalModes:
     """Solve Eq. (27) for the global modes with m_t x n_t polynomial terms per panel.
 
     Parameters
@@ -189,6 +194,11 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     method : {"auto", "block", "whole", "dense"}
         Symmetry-split, whole condensed, or one dense ``eigh`` (see module docstring); "auto": the
         blocks for equal panels, the whole condensed problem otherwise.
+    cache : bool
+        Read the eigen-solution from the artefact cache (:mod:`flexsat.common.cache`, keyed by the
+        spacecraft, mt, nt and method) when solved before, and store it otherwise (a run's model: the
+        next run skips the solve and scipy's import); off for the studies that solve many
+        spacecraft once each (sweeps, convergence).
 
     Returns
     -------
@@ -206,7 +216,13 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
     with np.errstate(all="ignore"):  # a panel the basis cannot resolve is reported below, not warned about
         try:
             mats = system_matrices(spacecraft, mt, nt)
-            omega2, vectors, rigid = SOLVERS[method](mats)
+            if cache:
+                sol = memoized("modes", (spacecraft, int(mt), int(nt), method),
+                               lambda: dict(zip(("omega2", "vectors", "rigid"), SOLVERS[method](mats), strict=True)),
+                               SOLUTION_FILES, ("scipy",))
+                omega2, vectors, rigid = sol["omega2"], sol["vectors"], sol["rigid"]
+            else:
+                omega2, vectors, rigid = SOLVERS[method](mats)
             ok = bool(np.all(np.isfinite(omega2)) and np.all(np.isfinite(vectors)) and omega2.min() > 0)
         except (RuntimeError, np.linalg.LinAlgError, ValueError):
             ok = False
@@ -226,7 +242,7 @@ def solve_global_modes(spacecraft: Spacecraft, mt: int = 11, nt: int = 7, method
 
 def _solve_dense(mats: SystemMatrices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     k, m = mats.full()
-    omega2, vecs = scipy.linalg.eigh(k, m, check_finite=False)
+    omega2, vecs = generalized_eigh(k, m)
     n_rigid = int(np.sum(omega2 < RIGID_TOLERANCE * omega2[-1]))
     if n_rigid != 6:
         raise RuntimeError(f"expected six rigid modes, found {n_rigid}: the system matrices are defective")
@@ -296,11 +312,25 @@ def stiffness_first_eigh(k: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.n
     matter) keep full relative precision even when the truncation's spectrum spans many decades
     (narrow or long panels, high n_t). The highest modes take the rounding instead.
     """
-    lam, a = scipy.linalg.eigh(m, k, check_finite=False)  # a' K a = 1
+    lam, a = generalized_eigh(m, k)  # a' K a = 1
     lam, a = lam[::-1], a[:, ::-1]
     if lam[-1] <= 0:
         raise RuntimeError("the stiffness matrix of a block is not positive definite")
     return 1.0 / lam, a / np.sqrt(lam)  # a' M a = lambda a' K a = 1 after dividing by sqrt(lambda)
+
+
+def generalized_eigh(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``scipy.linalg.eigh(a, b)``: eigenvalues ascending and b-normalised vectors of a x = lambda b x
+    (scipy imported on the first call).
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (n, n)
+        Symmetric; b positive definite.
+    """
+    import scipy.linalg
+
+    return scipy.linalg.eigh(a, b, check_finite=False)
 
 
 def _check_blocks_independent(couplings: list, mrr_inv: np.ndarray) -> None:
