@@ -242,6 +242,18 @@ class Equations:
         effectors : sequence of Effector, optional
             The subset of the plant's effectors to include (default all).
         """
+        parts = self.parts(ca, y, u, t, q, data, effectors)
+        return ca.vertcat(parts.position_rate, parts.attitude_rate, parts.modal_rate, parts.acceleration(),
+                          parts.effector_rates(parts.acceleration()))
+
+    def parts(self, ca, y, u, t, q, data, effectors=None) -> SimpleNamespace:
+        """The pieces of f (:meth:`expression`) before M_f^-1 is applied, for the stepper's remainder:
+        ``position_rate`` r~' = exp([phi]x) V, ``attitude_rate`` phi' (Bortz), ``modal_rate`` eta',
+        ``forces`` the generalized forces [F - omega x p, T - omega x h - V x p, -C eta' - K eta] with the
+        effectors' (SX, shape (6 + N,)), ``acceleration()`` nu' = M_f^-1 forces and
+        ``effector_rates(acc)`` the effectors' state rates given nu' (zero for those left out).
+        Arguments as :meth:`expression`.
+        """
         effectors = self.effectors if effectors is None else tuple(effectors)
         terms, ops, phi, n = self._terms(ca, y, u, t, q, data, effectors)
         lay = self.layout
@@ -262,19 +274,29 @@ class Equations:
         rigid = gyroscopic([nu[i] for i in range(6)], [pm[i] for i in range(6)], [torque[i] for i in range(3)],
                            [force[i] for i in range(3)])
         gen = ca.vertcat(*rigid, -damp * y[lay.modal_rate] - stiff * y[lay.modal])
-        acc = ca.mtimes(minv, gen)
         v, w = [nu[i] for i in range(3)], [nu[3 + i] for i in range(3)]
-        parts = [ca.vertcat(*rodrigues_components(phi, v, ops)), ca.vertcat(*bortz_components(phi, w, ops)),
-                 y[lay.modal_rate], acc]
-        rates = {e: e.rates(s, acc) for e, s in terms}
-        for e in self.effectors:  # every effector's states, zero rates for those left out
-            parts.append(rates[e] if e in rates else ca.SX.zeros(len(e.state_names())))
-        return ca.vertcat(*parts)
+        memo = {}
+
+        def acceleration():
+            if "acc" not in memo:
+                memo["acc"] = ca.mtimes(minv, gen)
+            return memo["acc"]
+
+        def effector_rates(acc):
+            rates = {e: e.rates(s, acc) for e, s in terms}
+            return ca.vertcat(ca.SX(0, 1), *[rates[e] if e in rates else ca.SX.zeros(len(e.state_names()))
+                                             for e in self.effectors])
+
+        return SimpleNamespace(position_rate=ca.vertcat(*rodrigues_components(phi, v, ops)),
+                               attitude_rate=ca.vertcat(*bortz_components(phi, w, ops)),
+                               modal_rate=y[lay.modal_rate], forces=gen, acceleration=acceleration,
+                               effector_rates=effector_rates)
 
     def function(self, ca, name: str = "f"):
         """The casadi Function (name, in order): "f" (y, u, t, q, *data) -> f (position in the frame of R_k),
         "rhs" the same with the inertial position rate, "linear" (*data) -> (A, B, c) the linear part at
-        rest, "system" (y, q, *data) -> (H inertial, E).
+        rest, "forces_linear" (*data) -> (G_y, G_u, G_c) the generalized forces' (:meth:`parts`) linear
+        part at rest, "system" (y, q, *data) -> (H inertial, E).
 
         Parameters
         ----------
@@ -299,12 +321,70 @@ class Equations:
             rest = ca.vertcat(ca.DM.zeros(self.n_states + self.n_inputs), ca.DM([0, 0, 0, 1]), 0.0)
             outs = [ca.substitute(expr, at, rest) for expr in (ca.jacobian(f, y), ca.jacobian(f, u), f)]
             fn = ca.Function("linear", data, outs)
+        elif name == "forces_linear":
+            steady = [e for e in self.effectors if not e.time_varying]
+            gen = self.parts(ca, y, u, t, q, data, steady).forces
+            at = ca.vertcat(y, u, q, t)
+            rest = ca.vertcat(ca.DM.zeros(self.n_states + self.n_inputs), ca.DM([0, 0, 0, 1]), 0.0)
+            outs = [ca.substitute(expr, at, rest) for expr in (ca.jacobian(gen, y), ca.jacobian(gen, u), gen)]
+            fn = ca.Function("forces_linear", data, outs)
         elif name == "system":
             fn = ca.Function("system", [y, q, *data], list(self._system(ca, y, q, data)))
         else:
-            raise ValueError(f"function {name!r}: one of 'f', 'rhs', 'linear', 'system'")
+            raise ValueError(f"function {name!r}: one of 'f', 'rhs', 'linear', 'forces_linear', 'system'")
         self._functions[name] = fn
         return fn
+
+    def _body_momenta(self, ca, y, q, data, terms):
+        """[p + sum dp, h + sum dh] (body axes), SX, shape (6,)."""
+        pm = ca.mtimes(data[0], y[self.layout.nu])
+        for e, s in terms:
+            mom = e.momentum(s)
+            if mom is not None:
+                dp, dh = mom
+                pm = pm + ca.vertcat(ca.SX.zeros(3) if dp is None else dp, ca.SX.zeros(3) if dh is None else dh)
+        return pm
+
+    def local_momentum(self, ca, y, q, data):
+        """The inertial angular momentum about the inertial origin in the frame of R_k = q,
+        R_k^T H = exp([phi]x) (h + sum dh) + r~ x exp([phi]x) (p + sum dp) (r~ = R_k^T r_o; the module
+        docstring's invariant), SX, shape (3,): the stepper's projection (:mod:`flexsat.dynamics.stepper`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        y, q : SX
+            State (phi the rotation since R_k, the position in the frame of R_k) and R_k.
+        data : list of SX
+        """
+        t = ca.SX.sym("t")
+        terms, ops, phi, n = self._terms(ca, y, ca.SX.zeros(self.n_inputs), t, q, data, self.effectors)
+        pm = self._body_momenta(ca, y, q, data, terms)
+        rp = rodrigues_components(phi, [pm[i] for i in range(3)], ops)
+        rh = rodrigues_components(phi, [pm[3 + i] for i in range(3)], ops)
+        rxp = cross([y[i] for i in range(3)], rp)
+        out = ca.vertcat(*[rh[i] + rxp[i] for i in range(3)])
+        if ca.depends_on(out, t):
+            raise ValueError("an effector's momentum depends on the time: the stepper's projection needs H(y)")
+        return out
+
+    def forces_linear_part(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """G_y, G_u, G_c of the generalized forces Q (:meth:`parts`) ~ G_y y + G_u u + G_c at rest, as
+        :meth:`linear_part` (A = [0 I; M_f^-1 G_y] on the rate rows).
+
+        Returns
+        -------
+        G_y : ndarray, shape (6 + N, n_states)
+        G_u : ndarray, shape (6 + N, n_inputs)
+        G_c : ndarray, shape (6 + N,)
+        """
+        import casadi as ca
+
+        data = self.data[:4] + [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors
+                                 for d in e.linear_data()]
+        gy, gu, gc = self.function(ca, "forces_linear")(*data)
+        return np.array(gy), np.array(gu), np.array(gc).ravel()
 
     def _system(self, ca, y, q, data):
         """H = R (h + sum dh) + r_o x R (p + sum dp) and E = nu' M nu / 2 + eta' K eta / 2 + sum E_e."""

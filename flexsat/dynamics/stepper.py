@@ -68,51 +68,121 @@ def substeps_for(model: ReducedModel, dt: float) -> int:
 
 
 def _function(ca, eq: Equations, substeps: int):
-    """The interval step as a casadi Function of (y, R_k, u, t_k, E_h, G_h, E_h/2, G_h/2, A, [B c], h, *data):
-    y(t_k + dt) and R_k+1 by ``substeps`` Lawson RK4 substeps of y' = A y + [B c] [u; 1] + g(y, t),
-    g = f - A y - [B c] [u; 1] with f the one symbolic right-hand side of ``eq``
-    (:meth:`flexsat.dynamics.equations.Equations.expression`, the position in the frame of R_k), evaluated
-    at each stage's time and attitude."""
+    """The interval step as a casadi Function of (y, R_k, u, t_k, *plant_parameters): y(t_k + dt) and
+    R_k+1 by ``substeps`` Lawson RK4 substeps of y' = A y + [B c] [u; 1] + g(y, t), then the momentum
+    projection (:func:`_project`).
+
+    The remainder g = f - A y - [B c] [u; 1] is taken from the pieces of the one right-hand side
+    (:meth:`flexsat.dynamics.equations.Equations.parts`) where it is not structurally zero:
+
+    * coordinate rows (A's are q' = nu): r~' - V = exp([phi]x) V - V, phi' - omega (Bortz), eta' - eta' = 0;
+    * rate rows: M_f nu' = Q(y, u, t), so nu' - A_nu y - ... = M_f^-1 (Q - Q_lin) with Q_lin = G [y; u; 1]
+      Q's linear part at rest; Q's modal rows -C eta' - K eta are linear in y with the linear part's
+      own data, so Q - Q_lin is zero there (checked structurally here) and only M_f^-1's first six
+      columns are applied to the six rigid rows;
+    * effector rows: their rates at the full nu' = M_f^-1 Q minus their rows of the linear part.
+    """
     ns, ni = eq.n_states, eq.n_inputs
+    ne = ns - eq.layout.reduced.stop
     x = ca.SX.sym("x", ns)
     v = ca.SX.sym("u", ni)
     tt = ca.SX.sym("t")
     qq = ca.SX.sym("q", 4)
-    flows = [ca.SX.sym(name, *shape) for name, shape in zip(("e1", "g1", "e2", "g2", "a", "b"),
-                                                             [(ns, ns), (ns, ni + 1)] * 3, strict=True)]
-    e1, g1, e2, g2, a, b = flows
+    e1, e2 = ca.SX.sym("e1", ns, ns), ca.SX.sym("e2", ns, ns)
+    g1, g2 = ca.SX.sym("g1", ns, ni + 1), ca.SX.sym("g2", ns, ni + 1)
+    lin6 = ca.SX.sym("lin6", 6, ns + ni + 1)  # Q's rigid rows at rest: [G_y G_u G_c]
+    lin_e = ca.SX.sym("lin_e", ne, ns + ni + 1)  # the effector rows of [A B c]
     hh = ca.SX.sym("h")
     data = [ca.SX.sym(f"d{i}", *shape) for i, shape in enumerate(eq.shapes)]
     va = ca.vertcat(v, 1.0)
-    nd = eq.layout.nu.start  # the coordinate rows of the linear part are q' = nu (plant_parameters checks)
-    lin_u = ca.mtimes(b[nd:, :], va)
+    minv6 = data[1][:, :6]
+
+    z0 = ca.SX.sym("z", ns)
+    t_s = ca.SX.sym("ts")
+    parts = eq.parts(ca, z0, v, t_s, qq, data)
+    _check_modal_rows_linear(ca, eq, parts.forces, z0, v, t_s, qq, data)
+    lay = eq.layout
+    zva = ca.vertcat(z0, va)
+    nu_g = ca.mtimes(minv6, parts.forces[:6] - ca.mtimes(lin6, zva))
+    rows = [parts.position_rate - z0[lay.velocity], parts.attitude_rate - z0[lay.body_rate], ca.SX.zeros(eq.n), nu_g]
+    if ne:
+        rows.append(parts.effector_rates(parts.acceleration()) - ca.mtimes(lin_e, zva))
+    f_full = eq.expression(ca, z0, v, t_s, qq, data)
+    hloc = eq.local_momentum(ca, z0, qq, data)
+    remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, *data],
+                            [ca.vertcat(*rows), ca.jtimes(hloc, z0, f_full)])
 
     def g(z, time):
-        lin = ca.vertcat(z[nd : 2 * nd], ca.mtimes(a[nd:, :], z) + lin_u)
-        return eq.expression(ca, z, v, time, qq, data) - lin
+        return remainder(z, v, time, qq, lin6, lin_e, *data)
 
-    # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4
+    # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4; the
+    # inertial momentum's rate (in the frame of R_k) integrated with the same stages, for the projection
     ex2 = ca.mtimes(e2, x) + ca.mtimes(g2, va)
     ex1 = ca.mtimes(e1, x) + ca.mtimes(g1, va)
-    k1 = g(x, tt)
-    k2 = g(ex2 + 0.5 * hh * ca.mtimes(e2, k1), tt + 0.5 * hh)
-    k3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
-    k4 = g(ex1 + hh * ca.mtimes(e2, k3), tt + hh)
+    k1, d1 = g(x, tt)
+    k2, d2 = g(ex2 + 0.5 * hh * ca.mtimes(e2, k1), tt + 0.5 * hh)
+    k3, d3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
+    k4, d4 = g(ex1 + hh * ca.mtimes(e2, k3), tt + hh)
     nxt = ex1 + (hh / 6.0) * (ca.mtimes(e1, k1) + 2.0 * ca.mtimes(e2, k2 + k3) + k4)
-    substep = ca.Function("substep", [x, v, tt, qq, *flows, hh, *data], [nxt], {"cse": True})
+    impulse = (hh / 6.0) * (d1 + 2.0 * (d2 + d3) + d4)
+    flows = [e1, g1, e2, g2, lin6, lin_e, hh]
+    substep = ca.Function("substep", [x, v, tt, qq, *flows, *data], [nxt, impulse], {"cse": True})
     y = ca.MX.sym("y", ns)
     q = ca.MX.sym("q", 4)  # R_k as a scalar-last unit quaternion
     u = ca.MX.sym("u", ni)
     t0 = ca.MX.sym("t0")
-    mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate([(ns, ns), (ns, ni + 1)] * 3 + [(1, 1)] + eq.shapes)]
+    mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate(_shapes(eq))]
     h = mx[6]
     rot = _matrix(ca, q)
     z = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
+    momentum = ca.Function("momentum", [z0, qq, *data], [hloc])
+    target = momentum(z, q, *mx[7:])
     for j in range(substeps):  # calls of one substep function: the code does not grow with them
-        z = substep(z, u, t0 + j * h, q, *mx)
+        z, dh = substep(z, u, t0 + j * h, q, *mx)
+        target = target + dh
+    z = _project(ca, eq)(z, q, target, *mx[7:])
     q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
     z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
     return ca.Function("flexsat_step", [y, q, u, t0, *mx], [z, q_next])
+
+
+def _shapes(eq: Equations) -> list[tuple[int, int]]:
+    """The shapes of :func:`plant_parameters`' arrays."""
+    ns, ni = eq.n_states, eq.n_inputs
+    ne = ns - eq.layout.reduced.stop
+    return ([(ns, ns), (ns, ni + 1)] * 2 + [(6, ns + ni + 1), (ne, ns + ni + 1), (1, 1)] + list(eq.shapes))
+
+
+def _check_modal_rows_linear(ca, eq: Equations, forces, z, v, t, q, data) -> None:
+    """The modal rows of the generalized forces are affine in (y, u) and free of the time, the attitude
+    and the effectors' data (so equal to their linear part at rest): the remainder drops them."""
+    modal = forces[6:]
+    jac = ca.jacobian(modal, ca.vertcat(z, v))
+    second = ca.jacobian(ca.vec(jac), ca.vertcat(z, v))
+    extra = ca.vertcat(t, q, *[ca.vec(d) for d in data[4:]])
+    if second.nnz() or (modal.numel() and ca.depends_on(modal, extra)):
+        raise ValueError("the modal rows of the generalized forces are not linear at rest: an effector adds a "
+                         "modal force (the stepper's remainder assumes -C eta' - K eta)")
+
+
+def _project(ca, eq: Equations):
+    """The momentum projection (Hairer, Lubich & Wanner, Geometric Numerical Integration, IV.4): after the
+    substeps, the body rate omega is corrected by one Newton step so that the inertial angular momentum
+    (in the frame of R_k, :meth:`flexsat.dynamics.equations.Equations.local_momentum`) equals its value at
+    the interval's start plus its rate dH/dt = (dH/dy) f integrated with the RK4 stages (the external
+    impulse: zero in free motion, so H is kept to rounding there; O(h^5) otherwise, so the order stays).
+    H is affine in omega, so the Newton step is exact."""
+    ns = eq.n_states
+    z = ca.SX.sym("z", ns)
+    q = ca.SX.sym("q", 4)
+    target = ca.SX.sym("H", 3)
+    data = [ca.SX.sym(f"d{i}", *shape) for i, shape in enumerate(eq.shapes)]
+    hloc = eq.local_momentum(ca, z, q, data)
+    w = eq.layout.body_rate
+    jac = ca.jacobian(hloc, z[w])
+    delta = ca.solve(jac, target - hloc)
+    out = ca.vertcat(z[: w.start], z[w] + delta, z[w.stop :])
+    return ca.Function("project", [z, q, target, *data], [out], {"cse": True})
 
 
 def _matrix(ca, q):
@@ -129,8 +199,9 @@ def _compose(ca, q, phi):
 
 def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray]:
     """The data of the step function: E_h, G_h, E_h/2, G_h/2 (the exact flows of the linear part
-    A y + [B c] [u; 1], :meth:`flexsat.dynamics.equations.Equations.linear_part`), A, [B c], h, then the
-    equations' data.
+    A y + [B c] [u; 1], :meth:`flexsat.dynamics.equations.Equations.linear_part`), the generalized forces'
+    rigid rows at rest [G_y G_u G_c] (6 rows, :meth:`~flexsat.dynamics.equations.Equations.forces_linear_part`),
+    the effector rows of [A B c], h, then the equations' data.
 
     Parameters
     ----------
@@ -148,9 +219,13 @@ def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray
     if not (np.array_equal(a[:nd], kinematic) and not b[:nd].any()):  # _function relies on it
         raise ValueError("the linear part's coordinate rows are not q' = nu: an effector adds a force to a "
                          "coordinate rate")
+    gy, gu, gc = eq.forces_linear_part()
     e1, g1 = zoh_matrices(a, b, h)
     e2, g2 = zoh_matrices(a, b, 0.5 * h)
-    return [e1, g1, e2, g2, a, b, np.array([[h]]), *eq.data]
+    lin6 = np.column_stack([gy[:6], gu[:6], gc[:6]])
+    ab = np.column_stack([a, b])
+    lin_e = ab[eq.layout.reduced.stop :]
+    return [e1, g1, e2, g2, lin6, lin_e, np.array([[h]]), *eq.data]
 
 
 def _host(effectors=()) -> str:
