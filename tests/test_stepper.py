@@ -14,7 +14,7 @@ from flexsat import (
     simulate,
     solve_global_modes,
 )
-from flexsat.dynamics.stepper import IntervalStepper, _compiler, substeps_for
+from flexsat.dynamics.stepper import H_OMEGA, RATE_REF, IntervalStepper, _compiler, rate_bound, substeps_for
 from flexsat.model.interface import ControlOutput
 
 from .reference_dynamics import NonlinearDynamics
@@ -55,10 +55,16 @@ def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_bang_bang_exciting_ever
     assert att < 1e-6 and tip < 1e-6 and pos < 1e-6
 
 
-def test_substeps_follow_the_highest_kept_mode(model12):
-    """h omega_max <= 1: 8 substeps for the default 12 modes (11.9 Hz) at 10 Hz."""
-    assert substeps_for(model12, 0.1) == int(np.ceil(model12.omega.max() * 0.1))
+def test_substeps_follow_the_highest_kept_mode_and_the_rate_bound(model12):
+    """h omega_max <= H_OMEGA without a rate bound (9 substeps for the default 12 modes, 11.9 Hz, at 10 Hz);
+    with one, h omega_max <= min(H_OMEGA_MAX, H_OMEGA sqrt(RATE_REF / rate)): 2 for a slow slew."""
+    w = model12.omega.max() * 0.1
+    assert substeps_for(model12, 0.1) == int(np.ceil(w / H_OMEGA))
     assert substeps_for(model12, 0.01) == 2
+    assert substeps_for(model12, 0.1, rate=RATE_REF) == int(np.ceil(w / H_OMEGA))
+    assert substeps_for(model12, 0.1, rate=RATE_REF / 4) == int(np.ceil(w / (2 * H_OMEGA)))
+    assert substeps_for(model12, 0.1, rate=0.0) == substeps_for(model12, 0.1, rate=1e-9) == 2
+    assert rate_bound((0.0, 0.3, 0.4), [[0.0, 0.0, 0.1], [0.0, 0.2, 0.0]]) == pytest.approx(0.7)
 
 
 def test_free_tumble_keeps_momentum_and_energy_to_its_measured_accuracy(table2):
@@ -139,7 +145,7 @@ def test_the_compiled_path_runs_when_a_compiler_exists(table2, tmp_path, monkeyp
     model = reduced_model(solve_global_modes(table2, 5, 3), 2)
     stepper = IntervalStepper(model, 0.1, expected_steps=10**6)
     assert stepper.compiled is True
-    assert type(stepper.function).__name__ == "Function" and list(tmp_path.rglob("step_v3_*.so"))
+    assert type(stepper.function).__name__ == "Function" and list(tmp_path.rglob("step_v4_*.so"))
 
 
 def test_the_cache_key_covers_every_file_that_generates_the_compiled_code(monkeypatch):

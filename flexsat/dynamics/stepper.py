@@ -38,33 +38,63 @@ from ..common.rotations import exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
 from .equations import Equations, casadi_ops, zoh_matrices
 
-__all__ = ["IntervalStepper", "substeps_for"]
+__all__ = ["IntervalStepper", "substeps_for", "rate_bound"]
 
-#: Largest h omega_max of a substep. The linear flow is exact, so this bounds only how fast the
-#: modal momenta inside the remainder (omega x delta eta') turn within a substep. Measured: at 1.0 a
-#: free tumble at 0.1 rad/s with large modal motion keeps H to 5e-6 (DOP853: 1e-9) and an
-#: all-axis bang-bang slew matches DOP853 to ~1e-9 of its peak; the error falls as (h omega)^4.5.
-H_OMEGA = 1.0
+#: Largest h omega_max of a substep when the run's body rates are not known. The linear flow is exact, so
+#: this bounds only how fast the modal momenta inside the remainder (omega x M_omega,eta eta') turn within a
+#: substep; the remainder is proportional to the body rate, so with a rate bound rho the substeps may be
+#: longer (:func:`substeps_for`). Measured (12 modes, 10 Hz, against DOP853 at rtol 1e-12): a free tumble
+#: at 0.1 rad/s with large modal motion and the wheels spun up, 20 s, at h omega_max = 0.93 is within
+#: 7.6e-7 of each signal's peak (modal), 5e-8 at 0.47; the error falls as (h omega)^4.5.
+H_OMEGA = 0.9
+#: The body rate at which h omega_max = ``H_OMEGA`` keeps the error below 1e-6 of the peak, rad/s: with a
+#: rate bound rho, h omega_max <= H_OMEGA sqrt(RATE_REF / rho) (the measured error grows as rho^2
+#: (h omega)^4: an all-axis bang-bang at 0.0065 rad/s is within 4.8e-7 at h omega_max = 3.7).
+RATE_REF = 0.1
+#: The largest h omega_max whatever the rates (RK4 on the remainder's modal content stays stable).
+H_OMEGA_MAX = 3.8
 #: The most substeps per interval; a stiffer model is refused for this integrator (use Radau).
 MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
 COMPILE_ABOVE_S = 1.0
-#: Interpreted cost per substep and mode, s (was 2e-6, ~24 µs per substep at 12 modes, for the hand-written
-#: remainder; the remainder derived from f, g = f - A y - B u - c, costs 1.8x that interpreted, measured).
+#: Interpreted cost per substep and mode, s (measured at 12 modes: see README "Speed"; the remainder
+#: from the generalized forces and the momentum projection).
 VM_SECONDS_PER_SUBSTEP = 3.6e-6
 
 
-def substeps_for(model: ReducedModel, dt: float) -> int:
-    """Substeps per control interval: h omega_max <= 1 (at least 2).
+def substeps_for(model: ReducedModel, dt: float, rate: float | None = None) -> int:
+    """Substeps per control interval (at least 2): h omega_max <= ``H_OMEGA`` without a rate bound,
+    h omega_max <= min(H_OMEGA_MAX, H_OMEGA sqrt(RATE_REF / rate)) with one.
 
     Parameters
     ----------
     model : ReducedModel
     dt : float
         Control interval, s.
+    rate : float, optional
+        A bound on the body rate the run reaches, rad/s (:func:`rate_bound`).
     """
     omega_max = float(model.omega.max()) if model.n_modes else 0.0
-    return max(2, math.ceil(omega_max * dt / H_OMEGA))
+    limit = H_OMEGA
+    if rate is not None:
+        limit = H_OMEGA_MAX if rate <= 0.0 else min(H_OMEGA_MAX, H_OMEGA * math.sqrt(RATE_REF / rate))
+    return max(2, math.ceil(omega_max * dt / limit))
+
+
+def rate_bound(initial_rate, reference_rate) -> float:
+    """The body rate a run is expected to reach, rad/s: |omega(0)| + max |omega_ref(t)| (the reference's
+    peak rate on top of the initial rate; the error model of :func:`substeps_for`).
+
+    Parameters
+    ----------
+    initial_rate : array_like, shape (3,)
+        rad/s.
+    reference_rate : array_like, shape (n, 3)
+        The reference's body rates over the run, rad/s.
+    """
+    ref = np.asarray(reference_rate, dtype=float).reshape(-1, 3)
+    peak = float(np.linalg.norm(ref, axis=1).max()) if ref.size else 0.0
+    return float(np.linalg.norm(np.asarray(initial_rate, dtype=float))) + peak
 
 
 def _function(ca, eq: Equations, substeps: int):
@@ -312,21 +342,23 @@ class IntervalStepper:
     effectors : sequence of Effector
         The plant's effectors (:mod:`flexsat.dynamics.effector`): reaction wheels append their speeds to
         the state and their motor torques to the input; disturbances act inside the substeps.
+    rate : float, optional
+        A bound on the run's body rate, rad/s (:func:`rate_bound`): fewer substeps (:func:`substeps_for`).
     """
 
     def __init__(self, model: ReducedModel, dt: float, expected_steps: int = 0, compile: str = "auto",
-                 effectors=()) -> None:
+                 effectors=(), rate: float | None = None) -> None:
         import casadi as ca
 
         eq = Equations(model, effectors)
         self.equations, self.layout = eq, eq.layout
         self.n_states = ns = eq.n_states
-        self.substeps = substeps_for(model, dt)
+        self.substeps = substeps_for(model, dt, rate)
         # the model enters as data, so one compiled function serves every model of this size
         params = plant_parameters(eq, dt, self.substeps)
         self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in params]
         tag = f"_{eq.tag}" if eq.tag else ""
-        library = _cache_dir() / f"step_v3_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
+        library = _cache_dir() / f"step_v4_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
         want = compile == "always" or (compile == "auto" and (library.exists() or interpreted > COMPILE_ABOVE_S))
         if want and library.exists():  # cached: load it, no graph to build

@@ -204,12 +204,15 @@ class NonlinearPlant(_Plant):
         "auto", "always" or "never" (see :class:`flexsat.dynamics.stepper.IntervalStepper`).
     effectors : sequence of Effector
         :mod:`flexsat.dynamics.effector` (reaction wheels, disturbances).
+    rate : float, optional
+        A bound on the run's body rate, rad/s: the stepper's substeps (:func:`flexsat.dynamics.stepper.substeps_for`).
     """
 
     holds_disturbance = False
 
     def __init__(self, model: ReducedModel, dt: float, integrator: str = "exp-rk4", rtol: float = 1e-9,
-                 atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto", effectors=()) -> None:
+                 atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto", effectors=(),
+                 rate: float | None = None) -> None:
         from ..dynamics.equations import Equations
         from ..hardware.reaction_wheels import ReactionWheelEffector
 
@@ -223,7 +226,7 @@ class NonlinearPlant(_Plant):
         if integrator == "exp-rk4":
             from ..dynamics.stepper import IntervalStepper
 
-            self.stepper = IntervalStepper(model, dt, expected_steps, compile, self.equations.effectors)
+            self.stepper = IntervalStepper(model, dt, expected_steps, compile, self.equations.effectors, rate)
         else:
             self.rhs = self.equations.rhs()
         self.u = np.zeros(self.equations.n_inputs)

@@ -363,6 +363,10 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     else:  # a plant is the model and its effectors (the wheels, the disturbances)
         cls = PLANTS[opts.method]
         effectors = {} if cls.holds_disturbance else {"effectors": hw.effectors}
+        if opts.method == "nonlinear":  # the rates the run reaches choose the stepper's substeps
+            from ..dynamics.stepper import rate_bound
+
+            effectors["rate"] = rate_bound(initial.body_rate, ref_rate)
         plant = cls(model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol, expected_steps=steps,
                     compile=opts.compile, **effectors)
     plant.reset(initial)
