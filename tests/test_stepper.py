@@ -166,3 +166,54 @@ def test_the_cache_key_covers_every_file_that_generates_the_compiled_code(monkey
     real = Path.read_bytes
     monkeypatch.setattr(Path, "read_bytes", lambda p: real(p) + (b"#" if p.name == "reaction_wheels.py" else b""))
     assert st._code_tag(effs) != before
+
+
+def _tumble(modes, n_modes, t_final, **sim):
+    """A free tumble at 0.11 rad/s with large modal motion and four wheels spun up (no ideal torque, the
+    motors idle: the wheels' friction is internal), undamped."""
+    from flexsat.hardware.actuators import Actuators
+
+    from .conftest import ZeroTorque
+
+    model = reduced_model(modes, n_modes, damping=0.0)
+    init = InitialState(body_rate=(0.05, -0.08, 0.06), modal=tuple([0.02, -0.03, 0.01, 0.02] + [0.0] * (n_modes - 4)),
+                        wheel_speed_rpm=(1000.0, -800.0, 600.0, -400.0))
+    act = Actuators(type="reaction_wheels", viscous_friction=1e-4, coulomb_friction=0.0, max_torque=0.6)
+    return simulate(model, ZeroTorque(), None, RunOptions(simulation=SimulationOptions(t_final=t_final, **sim),
+                    loop=ControlLoop(rate_hz=10.0, torque_limit=0.9), initial=init, actuators=act))
+
+
+@pytest.mark.slow
+def test_free_motion_conserves_angular_momentum_1e10(modes_11x7):
+    """Noether: with no external torque the inertial angular momentum (hub, panels, wheels, about the
+    inertial origin; Equations.momentum_energy) is constant. The projection keeps it to rounding over a
+    120 s tumble with the wheels spun up and large modal motion (measured 5e-15 relative; 4.2e-7 before)."""
+    res = _tumble(modes_11x7, 6, 120.0, compile="never")
+    assert np.abs(res.modal).max() > 0.01 and np.abs(res.wheel_speed).min() > 10.0  # large motion, wheels spinning
+    h = res.angular_momentum_inertial
+    assert np.abs(h - h[0]).max() < 1e-10 * np.linalg.norm(h[0])
+
+
+@pytest.mark.slow
+def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_large_modal_motion_free_tumble(modes_11x7):
+    """12 modes, 20 s, the wheels spun up: attitude, tip deflection, wheel speed and the modal coordinates
+    within 1e-6 of each signal's peak against DOP853 at rtol 1e-12 (the substeps from the 0.11 rad/s
+    initial rate: h omega_max = 0.85)."""
+    fast = _tumble(modes_11x7, 12, 20.0, compile="never")
+    ref = _tumble(modes_11x7, 12, 20.0, integrator="DOP853", rtol=1e-12, atol=1e-14)
+    for key in ("attitude", "tip_points", "wheel_speed", "modal", "body_rate"):
+        a, b = getattr(fast, key), getattr(ref, key)
+        assert np.abs(a - b).max() < 1e-6 * np.abs(b).max(), key
+
+
+def test_forced_motion_is_not_biased_by_the_projection(model12):
+    """With a torque and a force the momentum changes by the external impulse: the stepper's H follows
+    the DOP853 reference's to 1e-7 of its range (the projection's target integrates dH/dt with the stages)."""
+    slew = Slew(angle_deg=1.0, duration=10.0)
+    loop = ControlLoop(rate_hz=10.0, torque_limit=2.0)
+    fast = simulate(model12, _Forces(), slew, RunOptions(simulation=SimulationOptions(t_final=10.0), loop=loop))
+    ref = simulate(model12, _Forces(), slew, RunOptions(
+        simulation=SimulationOptions(t_final=10.0, integrator="DOP853", rtol=1e-11, atol=1e-14), loop=loop))
+    a, b = fast.angular_momentum_inertial, ref.angular_momentum_inertial
+    assert np.ptp(b, axis=0).max() > 1.0  # N m s: forced
+    assert np.abs(a - b).max() < 1e-7 * np.ptp(b, axis=0).max()
