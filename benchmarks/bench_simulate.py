@@ -4,7 +4,9 @@ Each entry runs the same slew (30 deg about y in 75 s, Table 2 spacecraft) side 
 process, best of ``--repeat`` runs after one warm-up (imports, the stepper's compile, caches):
 the large-angle plant with the exp-rk4 stepper compiled and interpreted, with the DOP853 reference, and the
 exact linear plant, under LQR, MPC and the rigid PD. ``times_real_time`` is simulated seconds per
-wall second. Run: ``python benchmarks/bench_simulate.py [--repeat N]``.
+wall second. ``step_cost`` is the compiled plant step alone (``IntervalStepper.step``, µs per 0.1 s
+interval, best of ``--repeat`` batches of 2,000 calls) at 4 and 12 modes, with the substeps of the default
+slew's rate bound and of no bound. Run: ``python benchmarks/bench_simulate.py [--repeat N] [--step-only]``.
 """
 
 from __future__ import annotations
@@ -43,14 +45,46 @@ def _best(fn, repeat: int) -> float:
     return min(walls)
 
 
+def step_cost(repeat: int, slew: Slew) -> dict:
+    """µs per interval of the compiled plant step, {modes: {"rate bound"|"no bound": {...}}}."""
+    import numpy as np
+
+    from flexsat.dynamics.stepper import IntervalStepper, rate_bound
+
+    t = np.arange(0.0, T_FINAL, 0.1)
+    rate = rate_bound((0.0, 0.0, 0.0), slew.references(t)[1])
+    out = {}
+    for modes in (4, 12):
+        model = reduced_model(solve_global_modes(Spacecraft.table2(), 11, 7), modes)
+        out[modes] = {}
+        for label, bound in (("rate bound", rate), ("no bound", None)):
+            stepper = IntervalStepper(model, 0.1, compile="always", rate=bound)
+            y = np.zeros(model.n_states)
+            y[model.n_states // 2 + 4] = 0.01
+            q, u = np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.1, 0.2, 0.0, 0.0, 0.0, 0.0])
+
+            def calls(stepper=stepper, y=y, q=q, u=u):
+                for _ in range(2000):
+                    stepper.step(y, q, u)
+
+            wall = _best(calls, repeat)
+            out[modes][label] = {"rate_rad_s": bound, "substeps": stepper.substeps, "compiled": stepper.compiled,
+                                 "us_per_interval": wall / 2000 * 1e6}
+    return out
+
+
 def main() -> dict:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--step-only", action="store_true", help="only the compiled plant step's cost")
     args = parser.parse_args()
     model = reduced_model(solve_global_modes(Spacecraft.table2(), 11, 7), 12)
     slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=30.0, duration=75.0)
     out = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-           "t_final_s": T_FINAL, "modes": 12, "rate_hz": 10.0, "runs": {}}
+           "t_final_s": T_FINAL, "modes": 12, "rate_hz": 10.0, "step_cost": step_cost(args.repeat, slew), "runs": {}}
+    if args.step_only:
+        print(json.dumps(out, indent=2))
+        return out
     cases = [("nonlinear exp-rk4", {"method": "nonlinear", "integrator": "exp-rk4", "compile": "always"}),
              ("nonlinear exp-rk4 interpreted", {"method": "nonlinear", "integrator": "exp-rk4", "compile": "never"}),
              ("nonlinear DOP853", {"method": "nonlinear", "integrator": "DOP853"}),

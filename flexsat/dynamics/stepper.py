@@ -46,7 +46,7 @@ __all__ = ["IntervalStepper", "substeps_for", "rate_bound"]
 #: longer (:func:`substeps_for`). Measured (12 modes, 10 Hz, against DOP853 at rtol 1e-12): a free tumble
 #: at 0.1 rad/s with large modal motion and the wheels spun up, 20 s, at h omega_max = 0.93 is within
 #: 7.6e-7 of each signal's peak (modal), 5e-8 at 0.47; the error falls as (h omega)^4.5.
-H_OMEGA = 0.9
+H_OMEGA = 0.93
 #: The body rate at which h omega_max = ``H_OMEGA`` keeps the error below 1e-6 of the peak, rad/s: with a
 #: rate bound rho, h omega_max <= H_OMEGA sqrt(RATE_REF / rho) (the measured error grows as rho^2
 #: (h omega)^4: an all-axis bang-bang at 0.0065 rad/s is within 4.8e-7 at h omega_max = 3.7).
