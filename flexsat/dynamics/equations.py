@@ -345,7 +345,7 @@ class Equations:
                 pm = pm + ca.vertcat(ca.SX.zeros(3) if dp is None else dp, ca.SX.zeros(3) if dh is None else dh)
         return pm
 
-    def local_momentum(self, ca, y, q, data):
+    def local_momentum(self, ca, y, q, data, momenta=None):
         """The inertial angular momentum about the inertial origin in the frame of R_k = q,
         R_k^T H = exp([phi]x) (h + sum dh) + r~ x exp([phi]x) (p + sum dp) (r~ = R_k^T r_o; the module
         docstring's invariant), SX, shape (3,): the stepper's projection (:mod:`flexsat.dynamics.stepper`).
@@ -357,17 +357,26 @@ class Equations:
         y, q : SX
             State (phi the rotation since R_k, the position in the frame of R_k) and R_k.
         data : list of SX
+        momenta : SX, shape (6,), optional
+            Body [p, h] to use instead of the state's (:meth:`body_momenta`): H is linear in them.
         """
-        t = ca.SX.sym("t")
-        terms, ops, phi, n = self._terms(ca, y, ca.SX.zeros(self.n_inputs), t, q, data, self.effectors)
-        pm = self._body_momenta(ca, y, q, data, terms)
+        pm = self.body_momenta(ca, y, q, data) if momenta is None else momenta
+        phi = [y[3 + i] for i in range(3)]
+        ops = casadi_ops(ca)
         rp = rodrigues_components(phi, [pm[i] for i in range(3)], ops)
         rh = rodrigues_components(phi, [pm[3 + i] for i in range(3)], ops)
         rxp = cross([y[i] for i in range(3)], rp)
-        out = ca.vertcat(*[rh[i] + rxp[i] for i in range(3)])
-        if ca.depends_on(out, t):
+        return ca.vertcat(*[rh[i] + rxp[i] for i in range(3)])
+
+    def body_momenta(self, ca, y, q, data):
+        """[p + sum dp, h + sum dh], body axes (kg m/s, kg m^2/s about the hub centre), SX, shape (6,);
+        ValueError if an effector's momentum depends on the time."""
+        t = ca.SX.sym("t")
+        terms, ops, phi, n = self._terms(ca, y, ca.SX.zeros(self.n_inputs), t, q, data, self.effectors)
+        pm = self._body_momenta(ca, y, q, data, terms)
+        if ca.depends_on(pm, t):
             raise ValueError("an effector's momentum depends on the time: the stepper's projection needs H(y)")
-        return out
+        return pm
 
     def forces_linear_part(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """G_y, G_u, G_c of the generalized forces Q (:meth:`parts`) ~ G_y y + G_u u + G_c at rest, as

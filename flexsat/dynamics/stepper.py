@@ -118,10 +118,10 @@ def _function(ca, eq: Equations, substeps: int):
     v = ca.SX.sym("u", ni)
     tt = ca.SX.sym("t")
     qq = ca.SX.sym("q", 4)
-    e1, e2 = ca.SX.sym("e1", ns, ns), ca.SX.sym("e2", ns, ns)
-    g1, g2 = ca.SX.sym("g1", ns, ni + 1), ca.SX.sym("g2", ns, ni + 1)
+    e2, g2 = ca.SX.sym("e2", ns, ns), ca.SX.sym("g2", ns, ni + 1)
     lin6 = ca.SX.sym("lin6", 6, ns + ni + 1)  # Q's rigid rows at rest: [G_y G_u G_c]
     lin_e = ca.SX.sym("lin_e", ne, ns + ni + 1)  # the effector rows of [A B c]
+    rate_map = ca.SX.sym("P", 6, 6 + eq.n)  # d[p; h]/dt = P Q + (the terms without nu')
     hh = ca.SX.sym("h")
     data = [ca.SX.sym(f"d{i}", *shape) for i, shape in enumerate(eq.shapes)]
     va = ca.vertcat(v, 1.0)
@@ -137,50 +137,79 @@ def _function(ca, eq: Equations, substeps: int):
     rows = [parts.position_rate - z0[lay.velocity], parts.attitude_rate - z0[lay.body_rate], ca.SX.zeros(eq.n), nu_g]
     if ne:
         rows.append(parts.effector_rates(parts.acceleration()) - ca.mtimes(lin_e, zva))
-    f_full = eq.expression(ca, z0, v, t_s, qq, data)
-    hloc = eq.local_momentum(ca, z0, qq, data)
-    remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, *data],
-                            [ca.vertcat(*rows), ca.jtimes(hloc, z0, f_full)])
+    remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, *data],
+                            [ca.vertcat(*rows), _momentum_rate(ca, eq, parts, z0, qq, data, rate_map)])
 
     def g(z, time):
-        return remainder(z, v, time, qq, lin6, lin_e, *data)
+        return remainder(z, v, time, qq, lin6, lin_e, rate_map, *data)
 
-    # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4; the
-    # inertial momentum's rate (in the frame of R_k) integrated with the same stages, for the projection
-    ex2 = ca.mtimes(e2, x) + ca.mtimes(g2, va)
-    ex1 = ca.mtimes(e1, x) + ca.mtimes(g1, va)
+    # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4, written
+    # with the half-step flow alone (E_h = E_h/2^2: five products by E_h/2 a substep); the inertial
+    # momentum's rate (in the frame of R_k) integrated with the same stages, for the projection
+    half = ca.mtimes(g2, va)
+    ex2 = ca.mtimes(e2, x) + half  # exp(A h/2) x with the held input
     k1, d1 = g(x, tt)
-    k2, d2 = g(ex2 + 0.5 * hh * ca.mtimes(e2, k1), tt + 0.5 * hh)
+    ek1 = ca.mtimes(e2, k1)
+    k2, d2 = g(ex2 + 0.5 * hh * ek1, tt + 0.5 * hh)
     k3, d3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
+    ex1 = ca.mtimes(e2, ex2) + half  # exp(A h) x
     k4, d4 = g(ex1 + hh * ca.mtimes(e2, k3), tt + hh)
-    nxt = ex1 + (hh / 6.0) * (ca.mtimes(e1, k1) + 2.0 * ca.mtimes(e2, k2 + k3) + k4)
+    nxt = ex1 + ca.mtimes(e2, (hh / 6.0) * (ek1 + 2.0 * (k2 + k3))) + (hh / 6.0) * k4
     impulse = (hh / 6.0) * (d1 + 2.0 * (d2 + d3) + d4)
-    flows = [e1, g1, e2, g2, lin6, lin_e, hh]
+    flows = [e2, g2, lin6, lin_e, rate_map, hh]
     substep = ca.Function("substep", [x, v, tt, qq, *flows, *data], [nxt, impulse], {"cse": True})
     y = ca.MX.sym("y", ns)
     q = ca.MX.sym("q", 4)  # R_k as a scalar-last unit quaternion
     u = ca.MX.sym("u", ni)
     t0 = ca.MX.sym("t0")
     mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate(_shapes(eq))]
-    h = mx[6]
+    nf = len(flows)
+    h = mx[nf - 1]
     rot = _matrix(ca, q)
     z = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
-    momentum = ca.Function("momentum", [z0, qq, *data], [hloc])
-    target = momentum(z, q, *mx[7:])
+    momentum = ca.Function("momentum", [z0, qq, *data], [eq.local_momentum(ca, z0, qq, data)])
+    target = momentum(z, q, *mx[nf:])
     for j in range(substeps):  # calls of one substep function: the code does not grow with them
         z, dh = substep(z, u, t0 + j * h, q, *mx)
         target = target + dh
-    z = _project(ca, eq)(z, q, target, *mx[7:])
+    z = _project(ca, eq)(z, q, target, *mx[nf:])
     q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
     z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
     return ca.Function("flexsat_step", [y, q, u, t0, *mx], [z, q_next])
+
+
+def _momentum_rate(ca, eq: Equations, parts, z, q, data, rate_map):
+    """dH/dt (in the frame of R_k) = (dH/dy) f: the derivative along f with nu' = 0 (the kinematics and
+    the effectors' own rates), plus H's linear map of d[p; h]/dt's nu' part, P Q (P = D M_f^-1,
+    :func:`_momenta_rate_map`), so that M_f^-1 is never applied in full."""
+    acc = ca.SX.sym("acc", 6 + eq.n)
+    direction = ca.vertcat(parts.position_rate, parts.attitude_rate, parts.modal_rate, acc,
+                           parts.effector_rates(acc))
+    free = ca.substitute(ca.jtimes(eq.local_momentum(ca, z, q, data), z, direction), acc, ca.DM.zeros(acc.shape))
+    return free + eq.local_momentum(ca, z, q, data, momenta=ca.mtimes(rate_map, parts.forces))
+
+
+def _momenta_rate_map(eq: Equations) -> np.ndarray:
+    """P = D M_f^-1, D the constant map from nu' to d[p; h]/dt (the body momenta are linear in nu and in
+    the effectors' states, whose rates are affine in nu'; checked), shape (6, 6 + N)."""
+    import casadi as ca
+
+    y, u, t, q, data = eq.symbols(ca)
+    acc = ca.SX.sym("acc", 6 + eq.n)
+    parts = eq.parts(ca, y, u, t, q, data)
+    direction = ca.vertcat(ca.SX.zeros(eq.layout.nu.start), acc, parts.effector_rates(acc))
+    d = ca.jacobian(ca.jtimes(eq.body_momenta(ca, y, q, data), y, direction), acc)
+    if ca.depends_on(d, ca.vertcat(y, u, t, q)):
+        raise ValueError("the body momenta's rate is not linear in nu' with constant coefficients: an effector's "
+                         "momentum or rates do not fit the stepper's projection")
+    return np.array(ca.Function("D", data, [d])(*eq.data)) @ np.asarray(eq.data[1])  # data[1] is M_f^-1
 
 
 def _shapes(eq: Equations) -> list[tuple[int, int]]:
     """The shapes of :func:`plant_parameters`' arrays."""
     ns, ni = eq.n_states, eq.n_inputs
     ne = ns - eq.layout.reduced.stop
-    return ([(ns, ns), (ns, ni + 1)] * 2 + [(6, ns + ni + 1), (ne, ns + ni + 1), (1, 1)] + list(eq.shapes))
+    return [(ns, ns), (ns, ni + 1), (6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (1, 1), *eq.shapes]
 
 
 def _check_modal_rows_linear(ca, eq: Equations, forces, z, v, t, q, data) -> None:
@@ -228,10 +257,11 @@ def _compose(ca, q, phi):
 
 
 def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray]:
-    """The data of the step function: E_h, G_h, E_h/2, G_h/2 (the exact flows of the linear part
+    """The data of the step function: E_h/2, G_h/2 (the exact half-substep flow of the linear part
     A y + [B c] [u; 1], :meth:`flexsat.dynamics.equations.Equations.linear_part`), the generalized forces'
     rigid rows at rest [G_y G_u G_c] (6 rows, :meth:`~flexsat.dynamics.equations.Equations.forces_linear_part`),
-    the effector rows of [A B c], h, then the equations' data.
+    the effector rows of [A B c], the momenta's rate map P (:func:`_momenta_rate_map`), h, then the
+    equations' data.
 
     Parameters
     ----------
@@ -250,12 +280,11 @@ def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray
         raise ValueError("the linear part's coordinate rows are not q' = nu: an effector adds a force to a "
                          "coordinate rate")
     gy, gu, gc = eq.forces_linear_part()
-    e1, g1 = zoh_matrices(a, b, h)
     e2, g2 = zoh_matrices(a, b, 0.5 * h)
     lin6 = np.column_stack([gy[:6], gu[:6], gc[:6]])
     ab = np.column_stack([a, b])
     lin_e = ab[eq.layout.reduced.stop :]
-    return [e1, g1, e2, g2, lin6, lin_e, np.array([[h]]), *eq.data]
+    return [e2, g2, lin6, lin_e, _momenta_rate_map(eq), np.array([[h]]), *eq.data]
 
 
 def _host(effectors=()) -> str:
