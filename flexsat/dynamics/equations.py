@@ -251,8 +251,8 @@ class Equations:
         ``position_rate`` r~' = exp([phi]x) V, ``attitude_rate`` phi' (Bortz), ``modal_rate`` eta',
         ``forces`` the generalized forces [F - omega x p, T - omega x h - V x p, -C eta' - K eta] with the
         effectors' (SX, shape (6 + N,)), ``acceleration()`` nu' = M_f^-1 forces and
-        ``effector_rates(acc)`` the effectors' state rates given nu' (zero for those left out).
-        Arguments as :meth:`expression`.
+        ``effector_rates(acc)`` the effectors' state rates given nu' (zero for those left out) and
+        ``momenta`` the body [p + sum dp, h + sum dh] (:meth:`body_momenta`). Arguments as :meth:`expression`.
         """
         effectors = self.effectors if effectors is None else tuple(effectors)
         terms, ops, phi, n = self._terms(ca, y, u, t, q, data, effectors)
@@ -290,7 +290,7 @@ class Equations:
         return SimpleNamespace(position_rate=ca.vertcat(*rodrigues_components(phi, v, ops)),
                                attitude_rate=ca.vertcat(*bortz_components(phi, w, ops)),
                                modal_rate=y[lay.modal_rate], forces=gen, acceleration=acceleration,
-                               effector_rates=effector_rates)
+                               effector_rates=effector_rates, momenta=pm)
 
     def function(self, ca, name: str = "f"):
         """The casadi Function (name, in order): "f" (y, u, t, q, *data) -> f (position in the frame of R_k),

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..common.rotations import exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
-from .equations import Equations, casadi_ops, zoh_matrices
+from .equations import Equations, casadi_ops, rodrigues_components, zoh_matrices
 
 __all__ = ["IntervalStepper", "substeps_for", "rate_bound"]
 
@@ -179,14 +179,38 @@ def _function(ca, eq: Equations, substeps: int):
 
 
 def _momentum_rate(ca, eq: Equations, parts, z, q, data, rate_map):
-    """dH/dt (in the frame of R_k) = (dH/dy) f: the derivative along f with nu' = 0 (the kinematics and
-    the effectors' own rates), plus H's linear map of d[p; h]/dt's nu' part, P Q (P = D M_f^-1,
-    :func:`_momenta_rate_map`), so that M_f^-1 is never applied in full."""
-    acc = ca.SX.sym("acc", 6 + eq.n)
-    direction = ca.vertcat(parts.position_rate, parts.attitude_rate, parts.modal_rate, acc,
-                           parts.effector_rates(acc))
-    free = ca.substitute(ca.jtimes(eq.local_momentum(ca, z, q, data), z, direction), acc, ca.DM.zeros(acc.shape))
-    return free + eq.local_momentum(ca, z, q, data, momenta=ca.mtimes(rate_map, parts.forces))
+    """dH/dt (in the frame of R_k) = (dH/dy) f by the chain rule on
+    :meth:`~flexsat.dynamics.equations.Equations.local_momentum`, H = exp([phi]x) K with
+    K = h_b + rho x p_b the momentum about the origin in body axes, rho = exp(-[phi]x) r~:
+    d/dt exp([phi]x) = exp([phi]x) [omega x] (Bortz's equation) and r~' = exp([phi]x) V give
+
+        dH/dt = exp([phi]x) (K' + omega x K),  K' = h_b' + (V - omega x rho) x p_b + rho x p_b',
+
+    with [p_b; h_b]' = P Q (P = D M_f^-1, :func:`_momenta_rate_map`, so that M_f^-1 is never applied in
+    full) plus the effectors' own rates at nu' = 0."""
+    from ..common.rotations import cross
+
+    lay = eq.layout
+    ops = casadi_ops(ca)
+    phi = [z[3 + i] for i in range(3)]
+    pm = parts.momenta
+    dpm = ca.mtimes(rate_map, parts.forces)
+    if lay.size > lay.reduced.stop:  # the effectors' states' own rates (nu' = 0)
+        acc0 = ca.SX.zeros(6 + eq.n)
+        direction = ca.vertcat(ca.SX.zeros(lay.reduced.stop), parts.effector_rates(acc0))
+        dpm = dpm + ca.jtimes(pm, z, direction)
+    w = [z[lay.body_rate][i] for i in range(3)]
+    vel = [z[lay.velocity][i] for i in range(3)]
+    p, h = [pm[i] for i in range(3)], [pm[3 + i] for i in range(3)]
+    dp, dh = [dpm[i] for i in range(3)], [dpm[3 + i] for i in range(3)]
+    rho = rodrigues_components([-a for a in phi], [z[i] for i in range(3)], ops)
+    wr = cross(w, rho)
+    rho_dot = [vel[i] - wr[i] for i in range(3)]
+    rp, rdp, rdotp = cross(rho, p), cross(rho, dp), cross(rho_dot, p)
+    k = [h[i] + rp[i] for i in range(3)]
+    wk = cross(w, k)
+    body = [dh[i] + rdotp[i] + rdp[i] + wk[i] for i in range(3)]
+    return ca.vertcat(*rodrigues_components(phi, body, ops))
 
 
 def _momenta_rate_map(eq: Equations) -> np.ndarray:
