@@ -197,8 +197,8 @@ def test_free_motion_conserves_angular_momentum_1e10(modes_11x7):
 @pytest.mark.slow
 def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_large_modal_motion_free_tumble(modes_11x7):
     """12 modes, 20 s, the wheels spun up: attitude, tip deflection, wheel speed and the modal coordinates
-    within 1e-6 of each signal's peak against DOP853 at rtol 1e-12 (the substeps from the 0.11 rad/s
-    initial rate: h omega_max = 0.85)."""
+    within 1e-6 of each signal's peak against DOP853 at rtol 1e-12 (9 substeps from the 0.11 rad/s
+    initial rate: h omega_max = 0.83)."""
     fast = _tumble(modes_11x7, 12, 20.0, compile="never")
     ref = _tumble(modes_11x7, 12, 20.0, integrator="DOP853", rtol=1e-12, atol=1e-14)
     for key in ("attitude", "tip_points", "wheel_speed", "modal", "body_rate"):

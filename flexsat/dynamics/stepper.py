@@ -7,14 +7,26 @@ effectors' linear terms and the constant forces), stepped exactly with the held 
 of :func:`flexsat.dynamics.equations.zoh_matrices`, so no mode limits the step), and g = f - A y - B u - c
 the remainder (gyroscopic terms, Bortz kinematics, the rotation of the hub velocity, friction, the
 time- and attitude-dependent disturbances), integrated by Lawson's RK4 over ``substeps`` equal steps of
-the interval (h omega_max <= 1), each stage at its own time and attitude. Position is carried in the
-frame of the interval's start. The result is one function
+the interval, each stage at its own time and attitude. g is taken from the pieces of f before M_f^-1
+(:meth:`~flexsat.dynamics.equations.Equations.parts`, see :func:`_function`): its modal rows are zero by
+structure, so a stage applies only M_f^-1's six rigid columns, and a substep five products by E_h/2.
+
+The substeps follow the rates the run reaches (:func:`substeps_for`, :func:`rate_bound`): the remainder is
+proportional to the body rate, so a slow slew needs h omega_max ~ 2.5 (3 substeps at 12 modes and 10 Hz)
+where an unknown rate needs h omega_max <= ``H_OMEGA``.
+
+After the substeps the body rate is projected (:func:`_project`) so that the inertial angular momentum
+equals its start value plus dH/dt integrated with the same RK4 stages: conserved to rounding in free
+motion (a 120 s tumble with the wheels spun up keeps it to 5e-15 relative; 4.2e-7 without), and
+unbiased when forced (the impulse is integrated to the method's order).
+
+Position is carried in the frame of the interval's start. The result is one function
 ``step(y, q_k, u, t_k) -> (y(t_k + dt), q_k+1)`` that also composes the attitude quaternion.
 
-The model enters as data (the ZOH matrices, rows of M and M^-1, h), so one compiled function serves
-every model of the same size: it is compiled to C with the system compiler and loaded back
-(``casadi.external``) when a compiler exists and the run is long enough to repay the compile (about
-a second, once per state size and substep count: the shared library is cached under
+The model enters as data (:func:`plant_parameters`: the ZOH matrices, rows of M and M^-1, h), so one
+compiled function serves every model of the same size: it is compiled to C with the system compiler and
+loaded back (``casadi.external``) when a compiler exists and the run is long enough to repay the compile
+(about a second, once per state size and substep count: the shared library is cached under
 ``$XDG_CACHE_HOME/flexsat``, so a Monte Carlo campaign over dispersed models compiles once);
 otherwise casadi's virtual machine evaluates it. Calls go through ``Function.buffer`` (~2 µs) on
 preallocated float arrays.
@@ -51,15 +63,16 @@ H_OMEGA = 0.93
 #: rate bound rho, h omega_max <= H_OMEGA sqrt(RATE_REF / rho) (the measured error grows as rho^2
 #: (h omega)^4: an all-axis bang-bang at 0.0065 rad/s is within 4.8e-7 at h omega_max = 3.7).
 RATE_REF = 0.1
-#: The largest h omega_max whatever the rates (RK4 on the remainder's modal content stays stable).
+#: The largest h omega_max whatever the rates (the longest substep tested against DOP853: the bang-bang at 3.7).
 H_OMEGA_MAX = 3.8
 #: The most substeps per interval; a stiffer model is refused for this integrator (use Radau).
 MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
 COMPILE_ABOVE_S = 1.0
-#: Interpreted cost per substep and mode, s (measured at 12 modes: see README "Speed"; the remainder
-#: from the generalized forces and the momentum projection).
-VM_SECONDS_PER_SUBSTEP = 3.6e-6
+#: Interpreted cost per substep and mode, s: measured at 12 modes on the 2-core machine under load,
+#: 203 µs a substep (the stepper before the remainder was taken from the generalized forces: 460 µs,
+#: measured alongside; it was set to 3.6e-6 then).
+VM_SECONDS_PER_SUBSTEP = 1.7e-5
 
 
 def substeps_for(model: ReducedModel, dt: float, rate: float | None = None) -> int:
@@ -380,7 +393,8 @@ def _compiler() -> str | None:
 
 
 class IntervalStepper:
-    """y(t_k + dt) from y(t_k) with the input held, Lawson RK4 over equal substeps.
+    """y(t_k + dt) from y(t_k) with the input held, Lawson RK4 over equal substeps, the angular
+    momentum projected (the module docstring).
 
     Parameters
     ----------
