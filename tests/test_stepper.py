@@ -217,3 +217,27 @@ def test_forced_motion_is_not_biased_by_the_projection(model12):
     a, b = fast.angular_momentum_inertial, ref.angular_momentum_inertial
     assert np.ptp(b, axis=0).max() > 1.0  # N m s: forced
     assert np.abs(a - b).max() < 1e-7 * np.ptp(b, axis=0).max()
+
+
+@pytest.mark.slow
+def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_wheel_slew(table2):
+    """A 20 deg LQR slew on four wheels spun up to +-300 rpm with viscous friction (4 modes, 10 Hz, the
+    substeps from the rate bound): attitude, tip deflection and wheel speeds within 1e-6 of each
+    signal's peak against DOP853 at rtol 1e-12 (the Coulomb zero crossing is test_hardware's)."""
+    from flexsat.controllers.lqr import LQR
+
+    from flexsat.hardware.actuators import Actuators
+
+    model = reduced_model(solve_global_modes(table2, 7, 3), 4)
+    slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=20.0, duration=40.0)
+    act = Actuators(type="reaction_wheels", viscous_friction=1e-4, coulomb_friction=0.0, max_torque=0.6)
+
+    def run(**sim):
+        return simulate(model, LQR(), slew, RunOptions(simulation=SimulationOptions(t_final=50.0, **sim),
+                        loop=ControlLoop(rate_hz=10.0, torque_limit=0.9), actuators=act,
+                        initial=InitialState(wheel_speed_rpm=(300.0, -300.0, 300.0, -300.0))))
+
+    fast, ref = run(compile="never"), run(integrator="DOP853", rtol=1e-12, atol=1e-14)
+    for key in ("attitude", "tip_points", "wheel_speed"):
+        a, b = getattr(fast, key), getattr(ref, key)
+        assert np.abs(a - b).max() < 1e-6 * np.abs(b).max(), key

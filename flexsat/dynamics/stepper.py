@@ -16,8 +16,8 @@ proportional to the body rate, so a slow slew needs h omega_max ~ 2.5 (3 substep
 where an unknown rate needs h omega_max <= ``H_OMEGA``.
 
 After the substeps the body rate is projected (:func:`_project`) so that the inertial angular momentum
-equals its start value plus dH/dt integrated with the same RK4 stages: conserved to rounding in free
-motion (a 120 s tumble with the wheels spun up keeps it to 5e-15 relative; 4.2e-7 without), and
+equals its start value plus the impulse, dH/dt integrated alongside by the same Lawson RK4: conserved to
+rounding in free motion (a 120 s tumble with the wheels spun up keeps it to 5e-15 relative; 4.2e-7 without), and
 unbiased when forced (the impulse is integrated to the method's order).
 
 Position is carried in the frame of the interval's start. The result is one function
@@ -135,6 +135,9 @@ def _function(ca, eq: Equations, substeps: int):
     lin6 = ca.SX.sym("lin6", 6, ns + ni + 1)  # Q's rigid rows at rest: [G_y G_u G_c]
     lin_e = ca.SX.sym("lin_e", ne, ns + ni + 1)  # the effector rows of [A B c]
     rate_map = ca.SX.sym("P", 6, 6 + eq.n)  # d[p; h]/dt = P Q + (the terms without nu')
+    w2, wg2 = ca.SX.sym("w2", 3, ns), ca.SX.sym("wg2", 3, ni + 1)  # the momentum rows of the half flow
+    hlin = ca.SX.sym("hlin", 3, ns + ni + 1)  # dH/dt's linear part at rest [C_H D_H e_H]
+    hx = ca.SX.sym("H", 3)
     hh = ca.SX.sym("h")
     data = [ca.SX.sym(f"d{i}", *shape) for i, shape in enumerate(eq.shapes)]
     va = ca.vertcat(v, 1.0)
@@ -150,16 +153,19 @@ def _function(ca, eq: Equations, substeps: int):
     rows = [parts.position_rate - z0[lay.velocity], parts.attitude_rate - z0[lay.body_rate], ca.SX.zeros(eq.n), nu_g]
     if ne:
         rows.append(parts.effector_rates(parts.acceleration()) - ca.mtimes(lin_e, zva))
-    remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, *data],
-                            [ca.vertcat(*rows), _momentum_rate(ca, eq, parts, z0, qq, data, rate_map)])
+    hdot = _momentum_rate(ca, eq, parts, z0, qq, data, rate_map) - ca.mtimes(hlin, zva)
+    remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, hlin, *data], [ca.vertcat(*rows), hdot])
 
     def g(z, time):
-        return remainder(z, v, time, qq, lin6, lin_e, rate_map, *data)
+        return remainder(z, v, time, qq, lin6, lin_e, rate_map, hlin, *data)
 
     # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4, written
     # with the half-step flow alone (E_h = E_h/2^2: five products by E_h/2 a substep); the inertial
-    # momentum's rate (in the frame of R_k) integrated with the same stages, for the projection
+    # momentum H (in the frame of R_k) carried along as three more states, H' = dH/dt, by the same
+    # Lawson RK4 (its linear part at rest, e.g. a torque of the held input or of a linear effector state,
+    # exact with the flow), for the projection
     half = ca.mtimes(g2, va)
+    half_h = ca.mtimes(wg2, va)
     ex2 = ca.mtimes(e2, x) + half  # exp(A h/2) x with the held input
     k1, d1 = g(x, tt)
     ek1 = ca.mtimes(e2, k1)
@@ -167,10 +173,13 @@ def _function(ca, eq: Equations, substeps: int):
     k3, d3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
     ex1 = ca.mtimes(e2, ex2) + half  # exp(A h) x
     k4, d4 = g(ex1 + hh * ca.mtimes(e2, k3), tt + hh)
-    nxt = ex1 + ca.mtimes(e2, (hh / 6.0) * (ek1 + 2.0 * (k2 + k3))) + (hh / 6.0) * k4
-    impulse = (hh / 6.0) * (d1 + 2.0 * (d2 + d3) + d4)
-    flows = [e2, g2, lin6, lin_e, rate_map, hh]
-    substep = ca.Function("substep", [x, v, tt, qq, *flows, *data], [nxt, impulse], {"cse": True})
+    inner = (hh / 6.0) * (ek1 + 2.0 * (k2 + k3))
+    nxt = ex1 + ca.mtimes(e2, inner) + (hh / 6.0) * k4
+    h_ex1 = hx + ca.mtimes(w2, x + ex2) + 2.0 * half_h  # the flow's momentum rows, twice
+    h_inner = (hh / 6.0) * (ca.mtimes(w2, k1) + d1 + 2.0 * (d2 + d3))
+    h_next = h_ex1 + ca.mtimes(w2, inner) + h_inner + (hh / 6.0) * d4
+    flows = [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh]
+    substep = ca.Function("substep", [x, hx, v, tt, qq, *flows, *data], [nxt, h_next], {"cse": True})
     y = ca.MX.sym("y", ns)
     q = ca.MX.sym("q", 4)  # R_k as a scalar-last unit quaternion
     u = ca.MX.sym("u", ni)
@@ -183,8 +192,7 @@ def _function(ca, eq: Equations, substeps: int):
     momentum = ca.Function("momentum", [z0, qq, *data], [eq.local_momentum(ca, z0, qq, data)])
     target = momentum(z, q, *mx[nf:])
     for j in range(substeps):  # calls of one substep function: the code does not grow with them
-        z, dh = substep(z, u, t0 + j * h, q, *mx)
-        target = target + dh
+        z, target = substep(z, target, u, t0 + j * h, q, *mx)
     z = _project(ca, eq)(z, q, target, *mx[nf:])
     q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
     z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
@@ -226,6 +234,24 @@ def _momentum_rate(ca, eq: Equations, parts, z, q, data, rate_map):
     return ca.vertcat(*rodrigues_components(phi, body, ops))
 
 
+def _momentum_rate_linear(eq: Equations, rate_map: np.ndarray) -> np.ndarray:
+    """[C_H D_H e_H]: dH/dt (:func:`_momentum_rate`) ~ C_H y + D_H u + e_H at rest, the time-varying
+    effectors left out and the others with their ``linear_data`` (as :meth:`Equations.linear_part`),
+    shape (3, n_states + n_inputs + 1)."""
+    import casadi as ca
+
+    y, u, t, q, data = eq.symbols(ca)
+    steady = [e for e in eq.effectors if not e.time_varying]
+    hd = _momentum_rate(ca, eq, eq.parts(ca, y, u, t, q, data, steady), y, q, data, ca.DM(rate_map))
+    at = ca.vertcat(y, u, q, t)
+    rest = ca.vertcat(ca.DM.zeros(eq.n_states + eq.n_inputs), ca.DM([0, 0, 0, 1]), 0.0)
+    outs = [ca.substitute(expr, at, rest) for expr in (ca.jacobian(hd, y), ca.jacobian(hd, u), hd)]
+    lin = [np.atleast_2d(np.asarray(d, dtype=float)) for d in eq.data[:4]]
+    lin += [np.atleast_2d(np.asarray(d, dtype=float)) for e in eq.effectors for d in e.linear_data()]
+    cy, cu, ce = ca.Function("hlin", data, outs)(*lin)
+    return np.column_stack([np.array(cy), np.array(cu), np.array(ce)])
+
+
 def _momenta_rate_map(eq: Equations) -> np.ndarray:
     """P = D M_f^-1, D the constant map from nu' to d[p; h]/dt (the body momenta are linear in nu and in
     the effectors' states, whose rates are affine in nu'; checked), shape (6, 6 + N)."""
@@ -246,7 +272,8 @@ def _shapes(eq: Equations) -> list[tuple[int, int]]:
     """The shapes of :func:`plant_parameters`' arrays."""
     ns, ni = eq.n_states, eq.n_inputs
     ne = ns - eq.layout.reduced.stop
-    return [(ns, ns), (ns, ni + 1), (6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (1, 1), *eq.shapes]
+    return [(ns, ns), (ns, ni + 1), (6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (3, ns), (3, ni + 1),
+            (3, ns + ni + 1), (1, 1), *eq.shapes]
 
 
 def _check_modal_rows_linear(ca, eq: Equations, forces, z, v, t, q, data) -> None:
@@ -264,10 +291,11 @@ def _check_modal_rows_linear(ca, eq: Equations, forces, z, v, t, q, data) -> Non
 def _project(ca, eq: Equations):
     """The momentum projection (Hairer, Lubich & Wanner, Geometric Numerical Integration, IV.4): after the
     substeps, the body rate omega is corrected by one Newton step so that the inertial angular momentum
-    (in the frame of R_k, :meth:`flexsat.dynamics.equations.Equations.local_momentum`) equals its value at
-    the interval's start plus its rate dH/dt = (dH/dy) f integrated with the RK4 stages (the external
-    impulse: zero in free motion, so H is kept to rounding there; O(h^5) otherwise, so the order stays).
-    H is affine in omega, so the Newton step is exact."""
+    (in the frame of R_k, :meth:`flexsat.dynamics.equations.Equations.local_momentum`) equals the target
+    H carried along the substeps as three more states, H' = dH/dt (:func:`_momentum_rate`), by the same
+    Lawson RK4 (its linear part at rest exact with the flow: a held torque, a linear effector state such
+    as the sinusoid's phase). In free motion dH/dt is zero, so H is kept to rounding; when forced the
+    target has the method's order, so the order stays. H is affine in omega, so the Newton step is exact."""
     ns = eq.n_states
     z = ca.SX.sym("z", ns)
     q = ca.SX.sym("q", 4)
@@ -297,8 +325,9 @@ def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray
     """The data of the step function: E_h/2, G_h/2 (the exact half-substep flow of the linear part
     A y + [B c] [u; 1], :meth:`flexsat.dynamics.equations.Equations.linear_part`), the generalized forces'
     rigid rows at rest [G_y G_u G_c] (6 rows, :meth:`~flexsat.dynamics.equations.Equations.forces_linear_part`),
-    the effector rows of [A B c], the momenta's rate map P (:func:`_momenta_rate_map`), h, then the
-    equations' data.
+    the effector rows of [A B c], the momenta's rate map P (:func:`_momenta_rate_map`), the momentum rows
+    of the half flow of [y; H] (W_h/2, WG_h/2) and dH/dt's linear part [C_H D_H e_H]
+    (:func:`_momentum_rate_linear`), h, then the equations' data.
 
     Parameters
     ----------
@@ -317,11 +346,16 @@ def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray
         raise ValueError("the linear part's coordinate rows are not q' = nu: an effector adds a force to a "
                          "coordinate rate")
     gy, gu, gc = eq.forces_linear_part()
-    e2, g2 = zoh_matrices(a, b, 0.5 * h)
     lin6 = np.column_stack([gy[:6], gu[:6], gc[:6]])
     ab = np.column_stack([a, b])
     lin_e = ab[eq.layout.reduced.stop :]
-    return [e2, g2, lin6, lin_e, _momenta_rate_map(eq), np.array([[h]]), *eq.data]
+    rate_map = _momenta_rate_map(eq)
+    hlin = _momentum_rate_linear(eq, rate_map)
+    ns = a.shape[0]
+    a_aug = np.block([[a, np.zeros((ns, 3))], [hlin[:, :ns], np.zeros((3, 3))]])
+    b_aug = np.vstack([b, hlin[:, ns:]])
+    e2, g2 = zoh_matrices(a_aug, b_aug, 0.5 * h)  # [y; H], H' = C_H y + [D_H e_H] [u; 1] + ...
+    return [e2[:ns, :ns], g2[:ns], lin6, lin_e, rate_map, e2[ns:, :ns], g2[ns:], hlin, np.array([[h]]), *eq.data]
 
 
 def _host(effectors=()) -> str:
