@@ -208,7 +208,8 @@ def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_large_modal_motion_free
 
 def test_forced_motion_is_not_biased_by_the_projection(model12):
     """With a torque and a force the momentum changes by the external impulse: the stepper's H follows
-    the DOP853 reference's to 1e-7 of its range (the projection's target integrates dH/dt with the stages)."""
+    the DOP853 reference's to 1e-7 of its range (the projection's target carries dH/dt through the same
+    Lawson RK4)."""
     slew = Slew(angle_deg=1.0, duration=10.0)
     loop = ControlLoop(rate_hz=10.0, torque_limit=2.0)
     fast = simulate(model12, _Forces(), slew, RunOptions(simulation=SimulationOptions(t_final=10.0), loop=loop))

@@ -123,10 +123,13 @@ class ClosedLoopStepper:
         Torque limit (N m) and constant disturbance torque (N m).
     compile : {"always", "cached", "never"}
         "cached": use a compiled library only if one of this size exists already.
+    rate : float, optional
+        A bound on the run's body rate, rad/s: the stepper's substeps
+        (:func:`flexsat.dynamics.stepper.substeps_for`, as the Python loop's plant).
     """
 
     def __init__(self, model: ReducedModel, kind: str, dt: float, law: AffineLaw, limit: np.ndarray,
-                 disturbance: np.ndarray, compile: str = "auto") -> None:
+                 disturbance: np.ndarray, compile: str = "auto", rate: float | None = None) -> None:
         import casadi as ca
 
         from .equations import zoh_matrices
@@ -139,7 +142,7 @@ class ClosedLoopStepper:
             a, b, _, _ = model.state_space_matrices()
             params = [np.asarray(m, dtype=float) for m in zoh_matrices(a, b, dt)]
         else:
-            substeps = substeps_for(model, dt)
+            substeps = substeps_for(model, dt, rate)
             eq = Equations(model)
             params = plant_parameters(eq, dt, substeps)
         shapes = [p.shape if p.ndim == 2 else (p.size, 1) for p in params]

@@ -237,7 +237,7 @@ def _momentum_rate(ca, eq: Equations, parts, z, q, data, rate_map):
 def _momentum_rate_linear(eq: Equations, rate_map: np.ndarray) -> np.ndarray:
     """[C_H D_H e_H]: dH/dt (:func:`_momentum_rate`) ~ C_H y + D_H u + e_H at rest, the time-varying
     effectors left out and the others with their ``linear_data`` (as :meth:`Equations.linear_part`),
-    shape (3, n_states + n_inputs + 1)."""
+    C_H on the effectors' states only, shape (3, n_states + n_inputs + 1)."""
     import casadi as ca
 
     y, u, t, q, data = eq.symbols(ca)
@@ -249,7 +249,11 @@ def _momentum_rate_linear(eq: Equations, rate_map: np.ndarray) -> np.ndarray:
     lin = [np.atleast_2d(np.asarray(d, dtype=float)) for d in eq.data[:4]]
     lin += [np.atleast_2d(np.asarray(d, dtype=float)) for e in eq.effectors for d in e.linear_data()]
     cy, cu, ce = ca.Function("hlin", data, outs)(*lin)
-    return np.column_stack([np.array(cy), np.array(cu), np.array(ce)])
+    cy = np.array(cy)
+    # on the reduced model's states dH/dt is only the rotation of the forces (zero in free motion): left to
+    # the remainder, so a constant torque split as an effector (c) or as an input (u) steps alike
+    cy[:, : eq.layout.reduced.stop] = 0.0
+    return np.column_stack([cy, np.array(cu), np.array(ce)])
 
 
 def _momenta_rate_map(eq: Equations) -> np.ndarray:

@@ -419,8 +419,11 @@ def _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progres
     if opts.compile == "never":
         return None
     try:  # "auto": only a library compiled already (compiling first would not repay itself in one run)
+        from ..dynamics.stepper import rate_bound
+
         loop = ClosedLoopStepper(model, opts.method, dt, law, limit, hw.constant_torque,
-                                 compile="cached" if opts.compile == "auto" else opts.compile)
+                                 compile="cached" if opts.compile == "auto" else opts.compile,
+                                 rate=rate_bound(initial.body_rate, refs[1]))  # the Python loop's substeps
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None
     if not loop.compiled:
