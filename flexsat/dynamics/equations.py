@@ -252,7 +252,18 @@ class Equations:
         ``forces`` the generalized forces [F - omega x p, T - omega x h - V x p, -C eta' - K eta] with the
         effectors' (SX, shape (6 + N,)), ``acceleration()`` nu' = M_f^-1 forces and
         ``effector_rates(acc)`` the effectors' state rates given nu' (zero for those left out) and
-        ``momenta`` the body [p + sum dp, h + sum dh] (:meth:`body_momenta`). Arguments as :meth:`expression`.
+        ``momenta`` the body [p + sum dp, h + sum dh] (:meth:`body_momenta`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        y, u, t, q : SX
+            State, input, time (s) and R_k (scalar-last quaternion).
+        data : list of SX
+            Shaped as ``self.shapes``.
+        effectors : sequence of Effector, optional
+            The subset of the plant's effectors to include (default all).
         """
         effectors = self.effectors if effectors is None else tuple(effectors)
         terms, ops, phi, n = self._terms(ca, y, u, t, q, data, effectors)
@@ -370,7 +381,16 @@ class Equations:
 
     def body_momenta(self, ca, y, q, data):
         """[p + sum dp, h + sum dh], body axes (kg m/s, kg m^2/s about the hub centre), SX, shape (6,);
-        ValueError if an effector's momentum depends on the time."""
+        ValueError if an effector's momentum depends on the time.
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        y, q : SX
+            State and R_k.
+        data : list of SX
+        """
         t = ca.SX.sym("t")
         terms, ops, phi, n = self._terms(ca, y, ca.SX.zeros(self.n_inputs), t, q, data, self.effectors)
         pm = self._body_momenta(ca, y, q, data, terms)
