@@ -14,7 +14,7 @@ from flexsat import (
     simulate,
     solve_global_modes,
 )
-from flexsat.dynamics.stepper import IntervalStepper, _compiler, substeps_for
+from flexsat.dynamics.stepper import H_OMEGA, RATE_REF, IntervalStepper, _compiler, rate_bound, substeps_for
 from flexsat.model.interface import ControlOutput
 
 from .reference_dynamics import NonlinearDynamics
@@ -55,10 +55,16 @@ def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_bang_bang_exciting_ever
     assert att < 1e-6 and tip < 1e-6 and pos < 1e-6
 
 
-def test_substeps_follow_the_highest_kept_mode(model12):
-    """h omega_max <= 1: 8 substeps for the default 12 modes (11.9 Hz) at 10 Hz."""
-    assert substeps_for(model12, 0.1) == int(np.ceil(model12.omega.max() * 0.1))
+def test_substeps_follow_the_highest_kept_mode_and_the_rate_bound(model12):
+    """h omega_max <= H_OMEGA without a rate bound (9 substeps for the default 12 modes, 11.9 Hz, at 10 Hz);
+    with one, h omega_max <= min(H_OMEGA_MAX, H_OMEGA sqrt(RATE_REF / rate)): 2 for a slow slew."""
+    w = model12.omega.max() * 0.1
+    assert substeps_for(model12, 0.1) == int(np.ceil(w / H_OMEGA))
     assert substeps_for(model12, 0.01) == 2
+    assert substeps_for(model12, 0.1, rate=RATE_REF) == int(np.ceil(w / H_OMEGA))
+    assert substeps_for(model12, 0.1, rate=RATE_REF / 4) == int(np.ceil(w / (2 * H_OMEGA)))
+    assert substeps_for(model12, 0.1, rate=0.0) == substeps_for(model12, 0.1, rate=1e-9) == 2
+    assert rate_bound((0.0, 0.3, 0.4), [[0.0, 0.0, 0.1], [0.0, 0.2, 0.0]]) == pytest.approx(0.7)
 
 
 def test_free_tumble_keeps_momentum_and_energy_to_its_measured_accuracy(table2):
@@ -139,7 +145,7 @@ def test_the_compiled_path_runs_when_a_compiler_exists(table2, tmp_path, monkeyp
     model = reduced_model(solve_global_modes(table2, 5, 3), 2)
     stepper = IntervalStepper(model, 0.1, expected_steps=10**6)
     assert stepper.compiled is True
-    assert type(stepper.function).__name__ == "Function" and list(tmp_path.rglob("step_v3_*.so"))
+    assert type(stepper.function).__name__ == "Function" and list(tmp_path.rglob("step_v4_*.so"))
 
 
 def test_the_cache_key_covers_every_file_that_generates_the_compiled_code(monkeypatch):
@@ -160,3 +166,79 @@ def test_the_cache_key_covers_every_file_that_generates_the_compiled_code(monkey
     real = Path.read_bytes
     monkeypatch.setattr(Path, "read_bytes", lambda p: real(p) + (b"#" if p.name == "reaction_wheels.py" else b""))
     assert st._code_tag(effs) != before
+
+
+def _tumble(modes, n_modes, t_final, **sim):
+    """A free tumble at 0.11 rad/s with large modal motion and four wheels spun up (no ideal torque, the
+    motors idle: the wheels' friction is internal), undamped."""
+    from flexsat.hardware.actuators import Actuators
+
+    from .conftest import ZeroTorque
+
+    model = reduced_model(modes, n_modes, damping=0.0)
+    init = InitialState(body_rate=(0.05, -0.08, 0.06), modal=tuple([0.02, -0.03, 0.01, 0.02] + [0.0] * (n_modes - 4)),
+                        wheel_speed_rpm=(1000.0, -800.0, 600.0, -400.0))
+    act = Actuators(type="reaction_wheels", viscous_friction=1e-4, coulomb_friction=0.0, max_torque=0.6)
+    return simulate(model, ZeroTorque(), None, RunOptions(simulation=SimulationOptions(t_final=t_final, **sim),
+                    loop=ControlLoop(rate_hz=10.0, torque_limit=0.9), initial=init, actuators=act))
+
+
+@pytest.mark.slow
+def test_free_motion_conserves_angular_momentum_1e10(modes_11x7):
+    """Noether: with no external torque the inertial angular momentum (hub, panels, wheels, about the
+    inertial origin; Equations.momentum_energy) is constant. The projection keeps it to rounding over a
+    120 s tumble with the wheels spun up and large modal motion (measured 5e-15 relative; 4.2e-7 before)."""
+    res = _tumble(modes_11x7, 6, 120.0, compile="never")
+    assert np.abs(res.modal).max() > 0.01 and np.abs(res.wheel_speed).min() > 10.0  # large motion, wheels spinning
+    h = res.angular_momentum_inertial
+    assert np.abs(h - h[0]).max() < 1e-10 * np.linalg.norm(h[0])
+
+
+@pytest.mark.slow
+def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_large_modal_motion_free_tumble(modes_11x7):
+    """12 modes, 20 s, the wheels spun up: attitude, tip deflection, wheel speed and the modal coordinates
+    within 1e-6 of each signal's peak against DOP853 at rtol 1e-12 (9 substeps from the 0.11 rad/s
+    initial rate: h omega_max = 0.83)."""
+    fast = _tumble(modes_11x7, 12, 20.0, compile="never")
+    ref = _tumble(modes_11x7, 12, 20.0, integrator="DOP853", rtol=1e-12, atol=1e-14)
+    for key in ("attitude", "tip_points", "wheel_speed", "modal", "body_rate"):
+        a, b = getattr(fast, key), getattr(ref, key)
+        assert np.abs(a - b).max() < 1e-6 * np.abs(b).max(), key
+
+
+def test_forced_motion_is_not_biased_by_the_projection(model12):
+    """With a torque and a force the momentum changes by the external impulse: the stepper's H follows
+    the DOP853 reference's to 1e-7 of its range (the projection's target carries dH/dt through the same
+    Lawson RK4)."""
+    slew = Slew(angle_deg=1.0, duration=10.0)
+    loop = ControlLoop(rate_hz=10.0, torque_limit=2.0)
+    fast = simulate(model12, _Forces(), slew, RunOptions(simulation=SimulationOptions(t_final=10.0), loop=loop))
+    ref = simulate(model12, _Forces(), slew, RunOptions(
+        simulation=SimulationOptions(t_final=10.0, integrator="DOP853", rtol=1e-11, atol=1e-14), loop=loop))
+    a, b = fast.angular_momentum_inertial, ref.angular_momentum_inertial
+    assert np.ptp(b, axis=0).max() > 1.0  # N m s: forced
+    assert np.abs(a - b).max() < 1e-7 * np.ptp(b, axis=0).max()
+
+
+@pytest.mark.slow
+def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_wheel_slew(table2):
+    """A 20 deg LQR slew on four wheels spun up to +-300 rpm with viscous friction (4 modes, 10 Hz, the
+    substeps from the rate bound): attitude, tip deflection and wheel speeds within 1e-6 of each
+    signal's peak against DOP853 at rtol 1e-12 (the Coulomb zero crossing is test_hardware's)."""
+    from flexsat.controllers.lqr import LQR
+
+    from flexsat.hardware.actuators import Actuators
+
+    model = reduced_model(solve_global_modes(table2, 7, 3), 4)
+    slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=20.0, duration=40.0)
+    act = Actuators(type="reaction_wheels", viscous_friction=1e-4, coulomb_friction=0.0, max_torque=0.6)
+
+    def run(**sim):
+        return simulate(model, LQR(), slew, RunOptions(simulation=SimulationOptions(t_final=50.0, **sim),
+                        loop=ControlLoop(rate_hz=10.0, torque_limit=0.9), actuators=act,
+                        initial=InitialState(wheel_speed_rpm=(300.0, -300.0, 300.0, -300.0))))
+
+    fast, ref = run(compile="never"), run(integrator="DOP853", rtol=1e-12, atol=1e-14)
+    for key in ("attitude", "tip_points", "wheel_speed"):
+        a, b = getattr(fast, key), getattr(ref, key)
+        assert np.abs(a - b).max() < 1e-6 * np.abs(b).max(), key

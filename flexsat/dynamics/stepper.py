@@ -7,14 +7,26 @@ effectors' linear terms and the constant forces), stepped exactly with the held 
 of :func:`flexsat.dynamics.equations.zoh_matrices`, so no mode limits the step), and g = f - A y - B u - c
 the remainder (gyroscopic terms, Bortz kinematics, the rotation of the hub velocity, friction, the
 time- and attitude-dependent disturbances), integrated by Lawson's RK4 over ``substeps`` equal steps of
-the interval (h omega_max <= 1), each stage at its own time and attitude. Position is carried in the
-frame of the interval's start. The result is one function
+the interval, each stage at its own time and attitude. g is taken from the pieces of f before M_f^-1
+(:meth:`~flexsat.dynamics.equations.Equations.parts`, see :func:`_function`): its modal rows are zero by
+structure, so a stage applies only M_f^-1's six rigid columns, and a substep five products by E_h/2.
+
+The substeps follow the rates the run reaches (:func:`substeps_for`, :func:`rate_bound`): the remainder is
+proportional to the body rate, so a slow slew needs h omega_max ~ 2.5 (3 substeps at 12 modes and 10 Hz)
+where an unknown rate needs h omega_max <= ``H_OMEGA``.
+
+After the substeps the body rate is projected (:func:`_project`) so that the inertial angular momentum
+equals its start value plus the impulse, dH/dt integrated alongside by the same Lawson RK4: conserved to
+rounding in free motion (a 120 s tumble with the wheels spun up keeps it to 5e-15 relative; 4.2e-7 without), and
+unbiased when forced (the impulse is integrated to the method's order).
+
+Position is carried in the frame of the interval's start. The result is one function
 ``step(y, q_k, u, t_k) -> (y(t_k + dt), q_k+1)`` that also composes the attitude quaternion.
 
-The model enters as data (the ZOH matrices, rows of M and M^-1, h), so one compiled function serves
-every model of the same size: it is compiled to C with the system compiler and loaded back
-(``casadi.external``) when a compiler exists and the run is long enough to repay the compile (about
-a second, once per state size and substep count: the shared library is cached under
+The model enters as data (:func:`plant_parameters`: the ZOH matrices, rows of M and M^-1, h), so one
+compiled function serves every model of the same size: it is compiled to C with the system compiler and
+loaded back (``casadi.external``) when a compiler exists and the run is long enough to repay the compile
+(about a second, once per state size and substep count: the shared library is cached under
 ``$XDG_CACHE_HOME/flexsat``, so a Monte Carlo campaign over dispersed models compiles once);
 otherwise casadi's virtual machine evaluates it. Calls go through ``Function.buffer`` (~2 µs) on
 preallocated float arrays.
@@ -36,83 +48,269 @@ import numpy as np
 
 from ..common.rotations import exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
-from .equations import Equations, casadi_ops, zoh_matrices
+from .equations import Equations, casadi_ops, rodrigues_components, zoh_matrices
 
-__all__ = ["IntervalStepper", "substeps_for"]
+__all__ = ["IntervalStepper", "substeps_for", "rate_bound"]
 
-#: Largest h omega_max of a substep. The linear flow is exact, so this bounds only how fast the
-#: modal momenta inside the remainder (omega x delta eta') turn within a substep. Measured: at 1.0 a
-#: free tumble at 0.1 rad/s with large modal motion keeps H to 5e-6 (DOP853: 1e-9) and an
-#: all-axis bang-bang slew matches DOP853 to ~1e-9 of its peak; the error falls as (h omega)^4.5.
-H_OMEGA = 1.0
+#: Largest h omega_max of a substep when the run's body rates are not known. The linear flow is exact, so
+#: this bounds only how fast the modal momenta inside the remainder (omega x M_omega,eta eta') turn within a
+#: substep; the remainder is proportional to the body rate, so with a rate bound rho the substeps may be
+#: longer (:func:`substeps_for`). Measured (12 modes, 10 Hz, against DOP853 at rtol 1e-12): a free tumble
+#: at 0.1 rad/s with large modal motion and the wheels spun up, 20 s, at h omega_max = 0.93 is within
+#: 7.6e-7 of each signal's peak (modal), 5e-8 at 0.47; the error falls as (h omega)^4.5.
+H_OMEGA = 0.93
+#: The body rate at which h omega_max = ``H_OMEGA`` keeps the error below 1e-6 of the peak, rad/s: with a
+#: rate bound rho, h omega_max <= H_OMEGA sqrt(RATE_REF / rho) (the measured error grows as rho^2
+#: (h omega)^4: an all-axis bang-bang at 0.0065 rad/s is within 4.8e-7 at h omega_max = 3.7).
+RATE_REF = 0.1
+#: The largest h omega_max whatever the rates (the longest substep tested against DOP853: the bang-bang at 3.7).
+H_OMEGA_MAX = 3.8
 #: The most substeps per interval; a stiffer model is refused for this integrator (use Radau).
 MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
 COMPILE_ABOVE_S = 1.0
-#: Interpreted cost per substep and mode, s (was 2e-6, ~24 µs per substep at 12 modes, for the hand-written
-#: remainder; the remainder derived from f, g = f - A y - B u - c, costs 1.8x that interpreted, measured).
-VM_SECONDS_PER_SUBSTEP = 3.6e-6
+#: Interpreted cost per substep and mode, s: measured at 12 modes on the 2-core machine under load,
+#: 203 µs a substep (the stepper before the remainder was taken from the generalized forces: 460 µs,
+#: measured alongside; it was set to 3.6e-6 then).
+VM_SECONDS_PER_SUBSTEP = 1.7e-5
 
 
-def substeps_for(model: ReducedModel, dt: float) -> int:
-    """Substeps per control interval: h omega_max <= 1 (at least 2).
+def substeps_for(model: ReducedModel, dt: float, rate: float | None = None) -> int:
+    """Substeps per control interval (at least 2): h omega_max <= ``H_OMEGA`` without a rate bound,
+    h omega_max <= min(H_OMEGA_MAX, H_OMEGA sqrt(RATE_REF / rate)) with one.
 
     Parameters
     ----------
     model : ReducedModel
     dt : float
         Control interval, s.
+    rate : float, optional
+        A bound on the body rate the run reaches, rad/s (:func:`rate_bound`).
     """
     omega_max = float(model.omega.max()) if model.n_modes else 0.0
-    return max(2, math.ceil(omega_max * dt / H_OMEGA))
+    limit = H_OMEGA
+    if rate is not None:
+        limit = H_OMEGA_MAX if rate <= 0.0 else min(H_OMEGA_MAX, H_OMEGA * math.sqrt(RATE_REF / rate))
+    return max(2, math.ceil(omega_max * dt / limit))
+
+
+def rate_bound(initial_rate, reference_rate) -> float:
+    """The body rate a run is expected to reach, rad/s: |omega(0)| + max |omega_ref(t)| (the reference's
+    peak rate on top of the initial rate; the error model of :func:`substeps_for`).
+
+    Parameters
+    ----------
+    initial_rate : array_like, shape (3,)
+        rad/s.
+    reference_rate : array_like, shape (n, 3)
+        The reference's body rates over the run, rad/s.
+    """
+    ref = np.asarray(reference_rate, dtype=float).reshape(-1, 3)
+    peak = float(np.linalg.norm(ref, axis=1).max()) if ref.size else 0.0
+    return float(np.linalg.norm(np.asarray(initial_rate, dtype=float))) + peak
 
 
 def _function(ca, eq: Equations, substeps: int):
-    """The interval step as a casadi Function of (y, R_k, u, t_k, E_h, G_h, E_h/2, G_h/2, A, [B c], h, *data):
-    y(t_k + dt) and R_k+1 by ``substeps`` Lawson RK4 substeps of y' = A y + [B c] [u; 1] + g(y, t),
-    g = f - A y - [B c] [u; 1] with f the one symbolic right-hand side of ``eq``
-    (:meth:`flexsat.dynamics.equations.Equations.expression`, the position in the frame of R_k), evaluated
-    at each stage's time and attitude."""
+    """The interval step as a casadi Function of (y, R_k, u, t_k, *plant_parameters): y(t_k + dt) and
+    R_k+1 by ``substeps`` Lawson RK4 substeps of y' = A y + [B c] [u; 1] + g(y, t), then the momentum
+    projection (:func:`_project`).
+
+    The remainder g = f - A y - [B c] [u; 1] is taken from the pieces of the one right-hand side
+    (:meth:`flexsat.dynamics.equations.Equations.parts`) where it is not structurally zero:
+
+    * coordinate rows (A's are q' = nu): r~' - V = exp([phi]x) V - V, phi' - omega (Bortz), eta' - eta' = 0;
+    * rate rows: M_f nu' = Q(y, u, t), so nu' - A_nu y - ... = M_f^-1 (Q - Q_lin) with Q_lin = G [y; u; 1]
+      Q's linear part at rest; Q's modal rows -C eta' - K eta are linear in y with the linear part's
+      own data, so Q - Q_lin is zero there (checked structurally here) and only M_f^-1's first six
+      columns are applied to the six rigid rows;
+    * effector rows: their rates at the full nu' = M_f^-1 Q minus their rows of the linear part.
+    """
     ns, ni = eq.n_states, eq.n_inputs
+    ne = ns - eq.layout.reduced.stop
     x = ca.SX.sym("x", ns)
     v = ca.SX.sym("u", ni)
     tt = ca.SX.sym("t")
     qq = ca.SX.sym("q", 4)
-    flows = [ca.SX.sym(name, *shape) for name, shape in zip(("e1", "g1", "e2", "g2", "a", "b"),
-                                                             [(ns, ns), (ns, ni + 1)] * 3, strict=True)]
-    e1, g1, e2, g2, a, b = flows
+    e2, g2 = ca.SX.sym("e2", ns, ns), ca.SX.sym("g2", ns, ni + 1)
+    lin6 = ca.SX.sym("lin6", 6, ns + ni + 1)  # Q's rigid rows at rest: [G_y G_u G_c]
+    lin_e = ca.SX.sym("lin_e", ne, ns + ni + 1)  # the effector rows of [A B c]
+    rate_map = ca.SX.sym("P", 6, 6 + eq.n)  # d[p; h]/dt = P Q + (the terms without nu')
+    w2, wg2 = ca.SX.sym("w2", 3, ns), ca.SX.sym("wg2", 3, ni + 1)  # the momentum rows of the half flow
+    hlin = ca.SX.sym("hlin", 3, ns + ni + 1)  # dH/dt's linear part at rest [C_H D_H e_H]
+    hx = ca.SX.sym("H", 3)
     hh = ca.SX.sym("h")
     data = [ca.SX.sym(f"d{i}", *shape) for i, shape in enumerate(eq.shapes)]
     va = ca.vertcat(v, 1.0)
-    nd = eq.layout.nu.start  # the coordinate rows of the linear part are q' = nu (plant_parameters checks)
-    lin_u = ca.mtimes(b[nd:, :], va)
+    minv6 = data[1][:, :6]
+
+    z0 = ca.SX.sym("z", ns)
+    t_s = ca.SX.sym("ts")
+    parts = eq.parts(ca, z0, v, t_s, qq, data)
+    _check_modal_rows_linear(ca, eq, parts.forces, z0, v, t_s, qq, data)
+    lay = eq.layout
+    zva = ca.vertcat(z0, va)
+    nu_g = ca.mtimes(minv6, parts.forces[:6] - ca.mtimes(lin6, zva))
+    rows = [parts.position_rate - z0[lay.velocity], parts.attitude_rate - z0[lay.body_rate], ca.SX.zeros(eq.n), nu_g]
+    if ne:
+        rows.append(parts.effector_rates(parts.acceleration()) - ca.mtimes(lin_e, zva))
+    hdot = _momentum_rate(ca, eq, parts, z0, qq, data, rate_map) - ca.mtimes(hlin, zva)
+    remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, hlin, *data], [ca.vertcat(*rows), hdot])
 
     def g(z, time):
-        lin = ca.vertcat(z[nd : 2 * nd], ca.mtimes(a[nd:, :], z) + lin_u)
-        return eq.expression(ca, z, v, time, qq, data) - lin
+        return remainder(z, v, time, qq, lin6, lin_e, rate_map, hlin, *data)
 
-    # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4
-    ex2 = ca.mtimes(e2, x) + ca.mtimes(g2, va)
-    ex1 = ca.mtimes(e1, x) + ca.mtimes(g1, va)
-    k1 = g(x, tt)
-    k2 = g(ex2 + 0.5 * hh * ca.mtimes(e2, k1), tt + 0.5 * hh)
-    k3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
-    k4 = g(ex1 + hh * ca.mtimes(e2, k3), tt + hh)
-    nxt = ex1 + (hh / 6.0) * (ca.mtimes(e1, k1) + 2.0 * ca.mtimes(e2, k2 + k3) + k4)
-    substep = ca.Function("substep", [x, v, tt, qq, *flows, hh, *data], [nxt], {"cse": True})
+    # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4, written
+    # with the half-step flow alone (E_h = E_h/2^2: five products by E_h/2 a substep); the inertial
+    # momentum H (in the frame of R_k) carried along as three more states, H' = dH/dt, by the same
+    # Lawson RK4 (its linear part at rest, e.g. a torque of the held input or of a linear effector state,
+    # exact with the flow), for the projection
+    half = ca.mtimes(g2, va)
+    half_h = ca.mtimes(wg2, va)
+    ex2 = ca.mtimes(e2, x) + half  # exp(A h/2) x with the held input
+    k1, d1 = g(x, tt)
+    ek1 = ca.mtimes(e2, k1)
+    k2, d2 = g(ex2 + 0.5 * hh * ek1, tt + 0.5 * hh)
+    k3, d3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
+    ex1 = ca.mtimes(e2, ex2) + half  # exp(A h) x
+    k4, d4 = g(ex1 + hh * ca.mtimes(e2, k3), tt + hh)
+    inner = (hh / 6.0) * (ek1 + 2.0 * (k2 + k3))
+    nxt = ex1 + ca.mtimes(e2, inner) + (hh / 6.0) * k4
+    h_ex1 = hx + ca.mtimes(w2, x + ex2) + 2.0 * half_h  # the flow's momentum rows, twice
+    h_inner = (hh / 6.0) * (ca.mtimes(w2, k1) + d1 + 2.0 * (d2 + d3))
+    h_next = h_ex1 + ca.mtimes(w2, inner) + h_inner + (hh / 6.0) * d4
+    flows = [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh]
+    substep = ca.Function("substep", [x, hx, v, tt, qq, *flows, *data], [nxt, h_next], {"cse": True})
     y = ca.MX.sym("y", ns)
     q = ca.MX.sym("q", 4)  # R_k as a scalar-last unit quaternion
     u = ca.MX.sym("u", ni)
     t0 = ca.MX.sym("t0")
-    mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate([(ns, ns), (ns, ni + 1)] * 3 + [(1, 1)] + eq.shapes)]
-    h = mx[6]
+    mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate(_shapes(eq))]
+    nf = len(flows)
+    h = mx[nf - 1]
     rot = _matrix(ca, q)
     z = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
+    momentum = ca.Function("momentum", [z0, qq, *data], [eq.local_momentum(ca, z0, qq, data)])
+    target = momentum(z, q, *mx[nf:])
     for j in range(substeps):  # calls of one substep function: the code does not grow with them
-        z = substep(z, u, t0 + j * h, q, *mx)
+        z, target = substep(z, target, u, t0 + j * h, q, *mx)
+    z = _project(ca, eq)(z, q, target, *mx[nf:])
     q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
     z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
     return ca.Function("flexsat_step", [y, q, u, t0, *mx], [z, q_next])
+
+
+def _momentum_rate(ca, eq: Equations, parts, z, q, data, rate_map):
+    """dH/dt (in the frame of R_k) = (dH/dy) f by the chain rule on
+    :meth:`~flexsat.dynamics.equations.Equations.local_momentum`, H = exp([phi]x) K with
+    K = h_b + rho x p_b the momentum about the origin in body axes, rho = exp(-[phi]x) r~:
+    d/dt exp([phi]x) = exp([phi]x) [omega x] (Bortz's equation) and r~' = exp([phi]x) V give
+
+        dH/dt = exp([phi]x) (K' + omega x K),  K' = h_b' + (V - omega x rho) x p_b + rho x p_b',
+
+    with [p_b; h_b]' = P Q (P = D M_f^-1, :func:`_momenta_rate_map`, so that M_f^-1 is never applied in
+    full) plus the effectors' own rates at nu' = 0."""
+    from ..common.rotations import cross
+
+    lay = eq.layout
+    ops = casadi_ops(ca)
+    phi = [z[3 + i] for i in range(3)]
+    pm = parts.momenta
+    dpm = ca.mtimes(rate_map, parts.forces)
+    if lay.size > lay.reduced.stop:  # the effectors' states' own rates (nu' = 0)
+        acc0 = ca.SX.zeros(6 + eq.n)
+        direction = ca.vertcat(ca.SX.zeros(lay.reduced.stop), parts.effector_rates(acc0))
+        dpm = dpm + ca.jtimes(pm, z, direction)
+    w = [z[lay.body_rate][i] for i in range(3)]
+    vel = [z[lay.velocity][i] for i in range(3)]
+    p, h = [pm[i] for i in range(3)], [pm[3 + i] for i in range(3)]
+    dp, dh = [dpm[i] for i in range(3)], [dpm[3 + i] for i in range(3)]
+    rho = rodrigues_components([-a for a in phi], [z[i] for i in range(3)], ops)
+    wr = cross(w, rho)
+    rho_dot = [vel[i] - wr[i] for i in range(3)]
+    rp, rdp, rdotp = cross(rho, p), cross(rho, dp), cross(rho_dot, p)
+    k = [h[i] + rp[i] for i in range(3)]
+    wk = cross(w, k)
+    body = [dh[i] + rdotp[i] + rdp[i] + wk[i] for i in range(3)]
+    return ca.vertcat(*rodrigues_components(phi, body, ops))
+
+
+def _momentum_rate_linear(eq: Equations, rate_map: np.ndarray) -> np.ndarray:
+    """[C_H D_H e_H]: dH/dt (:func:`_momentum_rate`) ~ C_H y + D_H u + e_H at rest, the time-varying
+    effectors left out and the others with their ``linear_data`` (as :meth:`Equations.linear_part`),
+    C_H on the effectors' states only, shape (3, n_states + n_inputs + 1)."""
+    import casadi as ca
+
+    y, u, t, q, data = eq.symbols(ca)
+    steady = [e for e in eq.effectors if not e.time_varying]
+    hd = _momentum_rate(ca, eq, eq.parts(ca, y, u, t, q, data, steady), y, q, data, ca.DM(rate_map))
+    at = ca.vertcat(y, u, q, t)
+    rest = ca.vertcat(ca.DM.zeros(eq.n_states + eq.n_inputs), ca.DM([0, 0, 0, 1]), 0.0)
+    outs = [ca.substitute(expr, at, rest) for expr in (ca.jacobian(hd, y), ca.jacobian(hd, u), hd)]
+    lin = [np.atleast_2d(np.asarray(d, dtype=float)) for d in eq.data[:4]]
+    lin += [np.atleast_2d(np.asarray(d, dtype=float)) for e in eq.effectors for d in e.linear_data()]
+    cy, cu, ce = ca.Function("hlin", data, outs)(*lin)
+    cy = np.array(cy)
+    # on the reduced model's states dH/dt is only the rotation of the forces (zero in free motion): left to
+    # the remainder, so a constant torque split as an effector (c) or as an input (u) steps alike
+    cy[:, : eq.layout.reduced.stop] = 0.0
+    return np.column_stack([cy, np.array(cu), np.array(ce)])
+
+
+def _momenta_rate_map(eq: Equations) -> np.ndarray:
+    """P = D M_f^-1, D the constant map from nu' to d[p; h]/dt (the body momenta are linear in nu and in
+    the effectors' states, whose rates are affine in nu'; checked), shape (6, 6 + N)."""
+    import casadi as ca
+
+    y, u, t, q, data = eq.symbols(ca)
+    acc = ca.SX.sym("acc", 6 + eq.n)
+    parts = eq.parts(ca, y, u, t, q, data)
+    direction = ca.vertcat(ca.SX.zeros(eq.layout.nu.start), acc, parts.effector_rates(acc))
+    d = ca.jacobian(ca.jtimes(eq.body_momenta(ca, y, q, data), y, direction), acc)
+    if ca.depends_on(d, ca.vertcat(y, u, t, q)):
+        raise ValueError("the body momenta's rate is not linear in nu' with constant coefficients: an effector's "
+                         "momentum or rates do not fit the stepper's projection")
+    return np.array(ca.Function("D", data, [d])(*eq.data)) @ np.asarray(eq.data[1])  # data[1] is M_f^-1
+
+
+def _shapes(eq: Equations) -> list[tuple[int, int]]:
+    """The shapes of :func:`plant_parameters`' arrays."""
+    ns, ni = eq.n_states, eq.n_inputs
+    ne = ns - eq.layout.reduced.stop
+    return [(ns, ns), (ns, ni + 1), (6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (3, ns), (3, ni + 1),
+            (3, ns + ni + 1), (1, 1), *eq.shapes]
+
+
+def _check_modal_rows_linear(ca, eq: Equations, forces, z, v, t, q, data) -> None:
+    """The modal rows of the generalized forces are affine in (y, u) and free of the time, the attitude
+    and the effectors' data (so equal to their linear part at rest): the remainder drops them."""
+    modal = forces[6:]
+    jac = ca.jacobian(modal, ca.vertcat(z, v))
+    second = ca.jacobian(ca.vec(jac), ca.vertcat(z, v))
+    extra = ca.vertcat(t, q, *[ca.vec(d) for d in data[4:]])
+    if second.nnz() or (modal.numel() and ca.depends_on(modal, extra)):
+        raise ValueError("the modal rows of the generalized forces are not linear at rest: an effector adds a "
+                         "modal force (the stepper's remainder assumes -C eta' - K eta)")
+
+
+def _project(ca, eq: Equations):
+    """The momentum projection (Hairer, Lubich & Wanner, Geometric Numerical Integration, IV.4): after the
+    substeps, the body rate omega is corrected by one Newton step so that the inertial angular momentum
+    (in the frame of R_k, :meth:`flexsat.dynamics.equations.Equations.local_momentum`) equals the target
+    H carried along the substeps as three more states, H' = dH/dt (:func:`_momentum_rate`), by the same
+    Lawson RK4 (its linear part at rest exact with the flow: a held torque, a linear effector state such
+    as the sinusoid's phase). In free motion dH/dt is zero, so H is kept to rounding; when forced the
+    target has the method's order, so the order stays. H is affine in omega, so the Newton step is exact."""
+    ns = eq.n_states
+    z = ca.SX.sym("z", ns)
+    q = ca.SX.sym("q", 4)
+    target = ca.SX.sym("H", 3)
+    data = [ca.SX.sym(f"d{i}", *shape) for i, shape in enumerate(eq.shapes)]
+    hloc = eq.local_momentum(ca, z, q, data)
+    w = eq.layout.body_rate
+    jac = ca.jacobian(hloc, z[w])
+    delta = ca.solve(jac, target - hloc)
+    out = ca.vertcat(z[: w.start], z[w] + delta, z[w.stop :])
+    return ca.Function("project", [z, q, target, *data], [out], {"cse": True})
 
 
 def _matrix(ca, q):
@@ -128,9 +326,12 @@ def _compose(ca, q, phi):
 
 
 def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray]:
-    """The data of the step function: E_h, G_h, E_h/2, G_h/2 (the exact flows of the linear part
-    A y + [B c] [u; 1], :meth:`flexsat.dynamics.equations.Equations.linear_part`), A, [B c], h, then the
-    equations' data.
+    """The data of the step function: E_h/2, G_h/2 (the exact half-substep flow of the linear part
+    A y + [B c] [u; 1], :meth:`flexsat.dynamics.equations.Equations.linear_part`), the generalized forces'
+    rigid rows at rest [G_y G_u G_c] (6 rows, :meth:`~flexsat.dynamics.equations.Equations.forces_linear_part`),
+    the effector rows of [A B c], the momenta's rate map P (:func:`_momenta_rate_map`), the momentum rows
+    of the half flow of [y; H] (W_h/2, WG_h/2) and dH/dt's linear part [C_H D_H e_H]
+    (:func:`_momentum_rate_linear`), h, then the equations' data.
 
     Parameters
     ----------
@@ -148,9 +349,17 @@ def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray
     if not (np.array_equal(a[:nd], kinematic) and not b[:nd].any()):  # _function relies on it
         raise ValueError("the linear part's coordinate rows are not q' = nu: an effector adds a force to a "
                          "coordinate rate")
-    e1, g1 = zoh_matrices(a, b, h)
-    e2, g2 = zoh_matrices(a, b, 0.5 * h)
-    return [e1, g1, e2, g2, a, b, np.array([[h]]), *eq.data]
+    gy, gu, gc = eq.forces_linear_part()
+    lin6 = np.column_stack([gy[:6], gu[:6], gc[:6]])
+    ab = np.column_stack([a, b])
+    lin_e = ab[eq.layout.reduced.stop :]
+    rate_map = _momenta_rate_map(eq)
+    hlin = _momentum_rate_linear(eq, rate_map)
+    ns = a.shape[0]
+    a_aug = np.block([[a, np.zeros((ns, 3))], [hlin[:, :ns], np.zeros((3, 3))]])
+    b_aug = np.vstack([b, hlin[:, ns:]])
+    e2, g2 = zoh_matrices(a_aug, b_aug, 0.5 * h)  # [y; H], H' = C_H y + [D_H e_H] [u; 1] + ...
+    return [e2[:ns, :ns], g2[:ns], lin6, lin_e, rate_map, e2[ns:, :ns], g2[ns:], hlin, np.array([[h]]), *eq.data]
 
 
 def _host(effectors=()) -> str:
@@ -223,7 +432,8 @@ def _compiler() -> str | None:
 
 
 class IntervalStepper:
-    """y(t_k + dt) from y(t_k) with the input held, Lawson RK4 over equal substeps.
+    """y(t_k + dt) from y(t_k) with the input held, Lawson RK4 over equal substeps, the angular
+    momentum projected (the module docstring).
 
     Parameters
     ----------
@@ -238,21 +448,23 @@ class IntervalStepper:
     effectors : sequence of Effector
         The plant's effectors (:mod:`flexsat.dynamics.effector`): reaction wheels append their speeds to
         the state and their motor torques to the input; disturbances act inside the substeps.
+    rate : float, optional
+        A bound on the run's body rate, rad/s (:func:`rate_bound`): fewer substeps (:func:`substeps_for`).
     """
 
     def __init__(self, model: ReducedModel, dt: float, expected_steps: int = 0, compile: str = "auto",
-                 effectors=()) -> None:
+                 effectors=(), rate: float | None = None) -> None:
         import casadi as ca
 
         eq = Equations(model, effectors)
         self.equations, self.layout = eq, eq.layout
         self.n_states = ns = eq.n_states
-        self.substeps = substeps_for(model, dt)
+        self.substeps = substeps_for(model, dt, rate)
         # the model enters as data, so one compiled function serves every model of this size
         params = plant_parameters(eq, dt, self.substeps)
         self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in params]
         tag = f"_{eq.tag}" if eq.tag else ""
-        library = _cache_dir() / f"step_v3_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
+        library = _cache_dir() / f"step_v4_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
         want = compile == "always" or (compile == "auto" and (library.exists() or interpreted > COMPILE_ABOVE_S))
         if want and library.exists():  # cached: load it, no graph to build
