@@ -41,6 +41,10 @@ s the signs of the first null-space vector (the first wheel's +1; for the pyrami
 reaction on the hub, -A tau_n, is zero: the body does not move, while the wheels' null-space speeds
 approach the bias (with time constant T_b), away from zero speed where Coulomb friction bites.
 
+The distribution, the biasing and the clip of a controller's motor torques are written once on an array
+namespace (:mod:`flexsat.hardware.arrays`: :func:`minimum_norm_torque`, :func:`bias_torque`), for numpy
+and for the compiled loop's stage (:mod:`flexsat.hardware.stages`).
+
 >>> import numpy as np
 >>> rw = ReactionWheels()  # a four-wheel pyramid
 >>> tau = rw.distribute(np.array([0.0, 0.1, 0.0]), np.zeros(4))
@@ -57,9 +61,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..common.params import ParameterError, between, magnitude, param, validate
+from .arrays import NUMPY
 
 __all__ = ["Actuators", "ReactionWheels", "pyramid_axes", "ACTUATOR_TYPES", "minimum_norm",
-           "null_space", "zero_crossings"]
+           "null_space", "zero_crossings", "PinvTable", "minimum_norm_torque", "bias_torque"]
 
 #: ``[actuators] type`` names.
 ACTUATOR_TYPES = ("torque", "reaction_wheels")
@@ -192,10 +197,104 @@ def null_space(axes: np.ndarray) -> np.ndarray:
     return scipy.linalg.null_space(axes)
 
 
+class PinvTable:
+    """-A_f^+ for a set of free wheels, scattered into the free rows (zero rows for the others), shape
+    (n_w, 3); indexed by the free set's mask sum_i free_i 2^i (bit i: wheel i free), computed on first use.
+
+    Parameters
+    ----------
+    axes : ndarray, shape (3, n_w)
+    """
+
+    def __init__(self, axes: np.ndarray) -> None:
+        self.axes = np.asarray(axes, dtype=float)
+        self.count = self.axes.shape[1]
+        self._known: dict[int, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return 2**self.count
+
+    def __getitem__(self, mask: int) -> np.ndarray:
+        if mask not in self._known:
+            free = np.array([(mask >> i) & 1 for i in range(self.count)], dtype=bool)
+            entry = np.zeros((self.count, 3))
+            if np.any(free):
+                entry[free] = -np.linalg.pinv(self.axes[:, free])
+            self._known[mask] = entry
+        return self._known[mask]
+
+    def all(self) -> list[np.ndarray]:
+        """Every entry, mask 0 to 2^n_w - 1."""
+        return [self[m] for m in range(len(self))]
+
+
+def minimum_norm_torque(ops, table, command, speed, max_speed, max_torque, count: int):
+    """The minimum-norm distribution (:func:`minimum_norm`) on an array namespace: tau = -A_f^+ T_c over the
+    free wheels, a wheel at its speed limit that the torque would spin faster blocked and the rest
+    redistributed (at most n_w rounds), then tau scaled by max_torque / max|tau| when that is below 1.
+
+    Parameters
+    ----------
+    ops : namespace
+        :data:`flexsat.hardware.arrays.NUMPY` or :func:`~flexsat.hardware.arrays.casadi_arrays`.
+    table : sequence of matrix (n_w, 3)
+        :class:`PinvTable` (or its entries as symbols).
+    command : vector (3,)
+        T_c, N m.
+    speed : vector (n_w,)
+        Omega, rad/s.
+    max_speed, max_torque : scalar
+        rad/s, N m.
+    count : int
+        n_w.
+    """
+    free = ops.vec([1.0] * count)
+    tau = None
+    for _ in range(count):
+        flags = ops.elements(free)
+        tau = ops.mtimes(ops.pick(table, sum(flags[i] * 2**i for i in range(count))), command)
+        blocked = free * ops.flag(ops.abs(speed) >= max_speed) * ops.flag(tau * speed > 0)
+        if ops.settled(blocked):
+            break
+        free = free * (1.0 - blocked)
+    peak = ops.vmax(ops.abs(tau))
+    # both branches are evaluated (casadi builds both): the divisor is peak wherever it is taken
+    return ops.where(peak > max_torque, tau * (max_torque / ops.fmax(peak, max_torque)), tau)
+
+
+def bias_torque(ops, tau, speed, null, target, gain, max_torque):
+    """tau plus the null-space torque -(J / T_b) N N' (Omega - Omega_b), scaled to keep every wheel within
+    ``max_torque`` (the module docstring), N m.
+
+    Parameters
+    ----------
+    ops : namespace
+    tau : vector (n_w,)
+        The distributed torque, N m.
+    speed : vector (n_w,)
+        rad/s.
+    null : matrix (n_w, n_w - 3)
+        N.
+    target : vector (n_w,)
+        Omega_b, rad/s.
+    gain : scalar
+        J / T_b, kg m^2 / s.
+    max_torque : scalar
+        N m.
+    """
+    extra = -gain * ops.mtimes(null, ops.mtimes(ops.T(null), speed - target))
+    room = max_torque - ops.abs(tau)
+    need = ops.abs(extra)
+    positive = need > 0
+    scale = ops.vmin(ops.ewhere(positive, ops.emax(room, 0.0) / ops.ewhere(positive, need, 1.0), 1.0))
+    return tau + ops.fmin(1.0, scale) * extra
+
+
 def minimum_norm(wheels: ReactionWheels, command: np.ndarray, speed: np.ndarray) -> np.ndarray:
     """The default distribution: motor torques tau (N m, per wheel) whose reaction -A tau is the hub
     torque ``command``, minimum norm over the wheels free to act (a wheel at its speed limit takes no
-    torque that would spin it faster), then scaled uniformly so no wheel exceeds ``max_torque``.
+    torque that would spin it faster), then scaled uniformly so no wheel exceeds ``max_torque``
+    (:func:`minimum_norm_torque` on numpy).
 
     Parameters
     ----------
@@ -205,20 +304,8 @@ def minimum_norm(wheels: ReactionWheels, command: np.ndarray, speed: np.ndarray)
     speed : ndarray, shape (n_w,)
         Wheel speeds, rad/s.
     """
-    free = np.ones(wheels.count, dtype=bool)
-    tau = np.zeros(wheels.count)
-    for _ in range(wheels.count):
-        tau[:] = 0.0
-        if np.any(free):
-            tau[free] = -np.linalg.pinv(wheels.axes[:, free]) @ command
-        blocked = free & (np.abs(speed) >= wheels.max_speed) & (tau * speed > 0)
-        if not np.any(blocked):
-            break
-        free &= ~blocked
-    peak = float(np.max(np.abs(tau))) if tau.size else 0.0
-    if peak > wheels.max_torque:
-        tau *= wheels.max_torque / peak
-    return tau
+    return minimum_norm_torque(NUMPY, wheels.pinv_table, np.asarray(command, dtype=float),
+                               np.asarray(speed, dtype=float), wheels.max_speed, wheels.max_torque, wheels.count)
 
 
 def zero_crossings(speed: np.ndarray) -> list[int]:
@@ -273,6 +360,20 @@ class ReactionWheels:
     def __post_init__(self) -> None:
         if self.distribution is None:
             object.__setattr__(self, "distribution", minimum_norm)
+
+    @property
+    def pinv_table(self) -> PinvTable:
+        """-A_f^+ of every free set (:class:`PinvTable`), made once per wheel set."""
+        if "_pinv_table" not in self.__dict__:
+            object.__setattr__(self, "_pinv_table", PinvTable(self.axes))
+        return self.__dict__["_pinv_table"]
+
+    @property
+    def null(self) -> np.ndarray:
+        """N, the null space of A (:func:`null_space`), made once per wheel set."""
+        if "_null" not in self.__dict__:
+            object.__setattr__(self, "_null", null_space(self.axes))
+        return self.__dict__["_null"]
 
     @property
     def smoothing(self) -> float:
@@ -340,14 +441,14 @@ class ReactionWheels:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (self.count,) or not np.all(np.isfinite(tau)):
             raise ValueError(f"wheel_torque {tau!r}: need {self.count} finite motor torques (N m), one per wheel")
-        return self.with_bias(np.clip(tau, -self.max_torque, self.max_torque), speed)
+        return self.with_bias(NUMPY.clip(tau, -self.max_torque, self.max_torque), speed)
 
     @property
     def bias_target(self) -> np.ndarray | None:
         """Omega_b = N N' (b s), rad/s (None without biasing)."""
         if self.bias_speed is None:
             return None
-        n = null_space(self.axes)
+        n = self.null
         s = np.sign(n[:, 0]) * np.sign(n[0, 0] or 1.0)
         return n @ (n.T @ (self.bias_speed * s))
 
@@ -362,9 +463,5 @@ class ReactionWheels:
         """
         if self.bias_speed is None:
             return tau
-        n = null_space(self.axes)
-        extra = -(self.inertia / self.bias_time_constant) * (n @ (n.T @ (speed - self.bias_target)))
-        room = self.max_torque - np.abs(tau)
-        need = np.abs(extra)
-        scale = float(np.min(np.where(need > 0, np.clip(room, 0.0, None) / np.where(need > 0, need, 1.0), 1.0)))
-        return tau + min(1.0, scale) * extra
+        return bias_torque(NUMPY, tau, np.asarray(speed, dtype=float), self.null, self.bias_target,
+                           self.inertia / self.bias_time_constant, self.max_torque)

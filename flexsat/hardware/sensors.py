@@ -20,6 +20,10 @@ tracker reports q_m = q exp(phi_st) exp(n_st) (a constant attitude offset the es
 see) and the gyro measures R(phi_g)^T omega before its scale factor (a rate error across axes).
 
 Everything is drawn from one ``numpy.random.Generator`` seeded with ``seed``: a run is reproducible.
+Per control instant k the draws are, in order: n_v (3), n_u (3), at k = 0 the first fix's n_st (3),
+and n_st (3) when the tracker samples (:func:`star_tracker_samples`), so a compiled loop can draw them
+before the run (:mod:`flexsat.hardware.stages`). The formulas (:func:`gyro_output`, :func:`bias_walk`,
+:func:`tracker_attitude`) are written once on an array namespace (:mod:`flexsat.hardware.arrays`).
 
 >>> import numpy as np
 >>> suite = SensorSuite(Sensors(seed=1), dt=0.1)
@@ -37,9 +41,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..common.params import ParameterError, between, int_range, magnitude, param, validate
-from ..common.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
+from ..common.rotations import exp_components, hamilton, quat_from_rotvec, quat_to_matrix
+from .arrays import NUMPY
 
-__all__ = ["Sensors", "SensorSuite", "star_tracker_period"]
+__all__ = ["Sensors", "SensorSuite", "star_tracker_period", "gyro_output", "bias_walk", "tracker_attitude",
+           "star_tracker_samples"]
 
 DEG_PER_H = math.radians(1.0) / 3600.0  # rad/s
 ARW_UNIT = math.radians(1.0) / 60.0  # deg/sqrt(h) -> rad/sqrt(s)
@@ -176,6 +182,66 @@ def star_tracker_period(rate_hz: float, loop_rate_hz: float) -> int:
     return int(round(period))
 
 
+def gyro_output(ops, body_rate, frame, scale, bias, noise):
+    """omega_m = (1 + s) R(phi_g)' omega + beta + noise (the module docstring), rad/s.
+
+    Parameters
+    ----------
+    ops : namespace
+        :data:`flexsat.hardware.arrays.NUMPY` or :func:`~flexsat.hardware.arrays.casadi_arrays`.
+    body_rate : vector (3,)
+        omega, rad/s.
+    frame : matrix (3, 3)
+        R(phi_g), the gyro frame.
+    scale : vector (3,)
+        1 + s.
+    bias : vector (3,)
+        beta, rad/s.
+    noise : vector (3,)
+        sqrt(sigma_v^2 / dt) n_v, rad/s.
+    """
+    return scale * ops.mtimes(ops.T(frame), body_rate) + bias + noise
+
+
+def bias_walk(bias, step):
+    """beta_k+1 = beta_k + sqrt(sigma_u^2 dt) n_u (``step`` the second term), rad/s.
+
+    Parameters
+    ----------
+    bias, step : vector (3,)
+        rad/s.
+    """
+    return bias + step
+
+
+def tracker_attitude(ops, quaternion, offset, noise):
+    """q_m = q exp(phi_st) exp(n_st): the true attitude through the misaligned tracker, with noise.
+
+    Parameters
+    ----------
+    ops : namespace
+    quaternion : vector (4,)
+        The true attitude when the tracker looked.
+    offset : vector (4,)
+        exp(phi_st).
+    noise : vector (3,)
+        sigma_st n_st, rad.
+    """
+    seen = hamilton(ops.elements(quaternion), ops.elements(offset))
+    return ops.vec(hamilton(seen, exp_components(ops.elements(noise), ops.scalar)))
+
+
+def star_tracker_samples(k: int, period: int, delay: int) -> bool:
+    """Whether the star tracker reports at control instant k (every ``period`` instants, once its first
+    attitude ``delay`` instants old has arrived).
+
+    Parameters
+    ----------
+    k, period, delay : int
+    """
+    return not (k % period or k < delay)
+
+
 def _tip_names(value) -> str | None:
     return _point_names(value, "TIP_POINTS")
 
@@ -221,8 +287,8 @@ class SensorSuite:
         """
         spec = self.spec
         noise = spec.arw / math.sqrt(self.dt) * self.rng.standard_normal(3)
-        out = self.scale * (self.gyro_frame.T @ body_rate) + self.bias + noise
-        self.bias = self.bias + spec.rrw * math.sqrt(self.dt) * self.rng.standard_normal(3)
+        out = gyro_output(NUMPY, np.asarray(body_rate, dtype=float), self.gyro_frame, self.scale, self.bias, noise)
+        self.bias = bias_walk(self.bias, spec.rrw * math.sqrt(self.dt) * self.rng.standard_normal(3))
         return out
 
     def acquire(self, quaternion: np.ndarray) -> np.ndarray:
@@ -233,8 +299,7 @@ class SensorSuite:
         quaternion : ndarray, shape (4,)
         """
         noise = self.spec.star_tracker_sigma * self.rng.standard_normal(3)
-        offset = quat_multiply(np.asarray(quaternion, dtype=float), self.tracker_offset)
-        return quat_multiply(offset, quat_from_rotvec(noise))
+        return tracker_attitude(NUMPY, np.asarray(quaternion, dtype=float), self.tracker_offset, noise)
 
     def star_tracker(self, k: int, quaternion: np.ndarray) -> np.ndarray | None:
         """The star tracker's attitude at control instant k (None between its updates or before its
@@ -247,7 +312,7 @@ class SensorSuite:
         quaternion : ndarray, shape (4,)
         """
         self.history.append(np.asarray(quaternion, dtype=float).copy())
-        if k % self.period or k < self.delay:
+        if not star_tracker_samples(k, self.period, self.delay):
             return None
         noise = self.spec.star_tracker_sigma * self.rng.standard_normal(3)
-        return quat_multiply(quat_multiply(self.history[0], self.tracker_offset), quat_from_rotvec(noise))
+        return tracker_attitude(NUMPY, self.history[0], self.tracker_offset, noise)
