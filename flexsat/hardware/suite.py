@@ -22,12 +22,46 @@ from ..dynamics.equations import Equations
 from ..model.interface import Measurement
 from ..model.reduced import ReducedModel
 from .actuators import Actuators, ReactionWheels
+from .arrays import NUMPY
 from .disturbances import Disturbances
 from .estimator import MEKF, Estimator
 from .reaction_wheels import ReactionWheelEffector
 from .sensors import Sensors, SensorSuite
 
-__all__ = ["Hardware"]
+__all__ = ["Hardware", "modal_acceleration", "modal_strain"]
+
+
+def modal_acceleration(ops, rows, rate, previous, dt, noise):
+    """The tip accelerometers' output T_tip (eta'_k - eta'_k-1) / dt + noise, m/s^2
+    (:class:`flexsat.hardware.sensors.Sensors`), on an array namespace (:mod:`flexsat.hardware.arrays`).
+
+    Parameters
+    ----------
+    ops : namespace
+    rows : matrix (n_a, N)
+        The accelerometers' rows of the tip matrix, m per unit eta.
+    rate, previous : vector (N,)
+        eta' now and at the previous control instant.
+    dt : scalar
+        s.
+    noise : vector (n_a,)
+        m/s^2.
+    """
+    return ops.mtimes(rows, rate - previous) / dt + noise
+
+
+def modal_strain(ops, rows, modal, noise):
+    """The strain gauges' output S eta + noise (strain), on an array namespace.
+
+    Parameters
+    ----------
+    ops : namespace
+    rows : matrix (n_s, N)
+        Strain per unit eta.
+    modal : vector (N,)
+    noise : vector (n_s,)
+    """
+    return ops.mtimes(rows, modal) + noise
 
 
 def _casadi_available() -> bool:
@@ -183,12 +217,12 @@ class Hardware:
             rate = meas.modal_rate
             prev = rate if self.last_modal_rate is None else self.last_modal_rate
             self.last_modal_rate = rate.copy()
-            acc = self.accelerometers @ (rate - prev) / dt
-            acc = acc + self.accelerometer_noise * self.accel_rng.standard_normal(acc.size)
+            noise = self.accelerometer_noise * self.accel_rng.standard_normal(self.accelerometers.shape[0])
+            acc = modal_acceleration(NUMPY, self.accelerometers, rate, prev, dt, noise)
             meas = dataclasses.replace(meas, acceleration=acc)
         if self.strain_gauges is not None:
-            strain = self.strain_gauges @ meas.modal
-            strain = strain + self.strain_noise * self.accel_rng.standard_normal(strain.size)
+            noise = self.strain_noise * self.accel_rng.standard_normal(self.strain_gauges.shape[0])
+            strain = modal_strain(NUMPY, self.strain_gauges, meas.modal, noise)
             meas = dataclasses.replace(meas, strain=strain)
         if self.mekf is None:
             return meas
