@@ -64,7 +64,7 @@ from ..common.params import ParameterError, between, magnitude, param, validate
 from .arrays import NUMPY
 
 __all__ = ["Actuators", "ReactionWheels", "pyramid_axes", "ACTUATOR_TYPES", "minimum_norm",
-           "null_space", "zero_crossings", "PinvTable", "minimum_norm_torque", "bias_torque"]
+           "null_space", "zero_crossings", "PinvTable", "minimum_norm_torque", "bias_torque", "wheel_momentum"]
 
 #: ``[actuators] type`` names.
 ACTUATOR_TYPES = ("torque", "reaction_wheels")
@@ -226,6 +226,21 @@ class PinvTable:
     def all(self) -> list[np.ndarray]:
         """Every entry, mask 0 to 2^n_w - 1."""
         return [self[m] for m in range(len(self))]
+
+
+def wheel_momentum(ops, axes, inertia, speed):
+    """h_w = J A Omega, N m s, body axes (the tachometers), on an array namespace (:mod:`flexsat.hardware.arrays`).
+
+    Parameters
+    ----------
+    ops : namespace
+    axes : matrix (3, n_w)
+    inertia : scalar
+        J, kg m^2.
+    speed : vector (n_w,)
+        rad/s.
+    """
+    return inertia * ops.mtimes(axes, speed)
 
 
 def minimum_norm_torque(ops, table, command, speed, max_speed, max_torque, count: int):
@@ -404,7 +419,7 @@ class ReactionWheels:
         speed : ndarray, shape (n_w,)
             rad/s, relative to the body.
         """
-        return self.inertia * (self.axes @ np.asarray(speed, dtype=float))
+        return wheel_momentum(NUMPY, self.axes, self.inertia, np.asarray(speed, dtype=float))
 
     def friction(self, speed: np.ndarray) -> np.ndarray:
         """f = b Omega + c tanh(Omega / 0.01 rad/s), N m, per wheel.

@@ -11,6 +11,8 @@ both loops to rounding:
   :meth:`flexsat.hardware.suite.Hardware.observe`. Writes ``seen_quaternion``, ``seen_rate``; records
   ``attitude_estimate``, ``gyro_bias``, ``gyro_bias_estimate``, ``estimate_sigma``.
 * :class:`ModalSensorStage`: the tip accelerometers and strain gauges (writes ``acceleration``, ``strain``).
+* :class:`WheelTachometer`: the wheels' momentum J A Omega the controller reads (``wheel_momentum``,
+  :meth:`flexsat.sim.plants.NonlinearPlant.measure`).
 * :class:`WheelActuator`: the held command clipped to the torque limit and distributed to the wheels
   (:func:`~flexsat.hardware.actuators.minimum_norm_torque`, the null-space biasing
   :func:`~flexsat.hardware.actuators.bias_torque`), or the controller's own motor torques clipped; writes
@@ -29,13 +31,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .actuators import bias_torque, minimum_norm, minimum_norm_torque
+from .actuators import bias_torque, minimum_norm, minimum_norm_torque, wheel_momentum
 from .arrays import casadi_arrays
 from .estimator import mekf_propagate, mekf_residual, mekf_start, mekf_update
 from .sensors import bias_walk, gyro_output, star_tracker_samples, tracker_attitude
 from .suite import modal_acceleration, modal_strain
 
-__all__ = ["MekfStage", "ModalSensorStage", "WheelActuator", "HardwareStages", "hardware_stages"]
+__all__ = ["MekfStage", "ModalSensorStage", "WheelTachometer", "WheelActuator", "HardwareStages", "hardware_stages"]
 
 _IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 
@@ -183,6 +185,37 @@ class ModalSensorStage:
         return out, (rate if self.n_acc else memory)
 
 
+class WheelTachometer:
+    """The wheels' momentum h_w = J A Omega from the plant's wheel speeds
+    (:func:`~flexsat.hardware.actuators.wheel_momentum`), written as ``wheel_momentum`` for the controller's
+    feed-forward (as the Python loop's measurement).
+
+    Parameters
+    ----------
+    wheels : ReactionWheels
+    """
+
+    reads = ("wheel_speed",)
+    writes = {"wheel_momentum": 3}
+    records: dict = {}
+    n_memory = n_sequence = 0
+
+    def __init__(self, wheels) -> None:
+        self.key = f"tachometer{wheels.count}"
+        self.data = [np.asarray(wheels.axes, dtype=float), np.array([wheels.inertia])]
+
+    def memory0(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def sequence(self, t: np.ndarray) -> np.ndarray:
+        return np.zeros((np.asarray(t).size, 0))
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        """:func:`~flexsat.hardware.actuators.wheel_momentum` on casadi symbols."""
+        axes, inertia = data
+        return {"wheel_momentum": wheel_momentum(casadi_arrays(ca), axes, inertia, signals["wheel_speed"])}, memory
+
+
 class WheelActuator:
     """The reaction wheels' command distribution of :meth:`flexsat.sim.plants.NonlinearPlant.delivers`, as a
     stage: the held hub-torque command clipped to the loop's limit (as the Python loop's queue), then
@@ -291,7 +324,7 @@ def hardware_stages(hw, model, dt: float, limit, motor_commands: bool = False) -
         return None
     if hw.wheels is not None and hw.wheels.distribution is not minimum_norm:
         return None
-    observe = []
+    observe = [] if hw.wheels is None else [WheelTachometer(hw.wheels)]
     if hw.accelerometers is not None or hw.strain_gauges is not None:
         observe.append(ModalSensorStage(hw, dt))
     observe.append(MekfStage(hw, dt) if hw.mekf is not None else TruthSensor())
