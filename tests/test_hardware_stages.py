@@ -141,3 +141,38 @@ def test_modal_sensor_stage_equals_the_python_loop(model3):
         out, mem = step({"modal": res.modal[k], "modal_rate": res.modal_rate[k]}, mem, seq[k])
         np.testing.assert_allclose(out["acceleration"], want.acceleration, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(out["strain"], want.strain, rtol=1e-12, atol=1e-18)
+
+
+@pytest.fixture(scope="session")
+def loop_cache(tmp_path_factory):
+    """A session-scoped compile cache (the compiled closed loop is built once per session)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("cache")))
+        yield
+
+
+@pytest.mark.slow  # compiles one closed loop with the MEKF and the wheels (~30 s on 2 cores)
+def test_campaign_slew_y_on_the_compiled_loop_equals_the_python_loop(loop_cache):
+    """scenarios/campaign_slew_y.toml (four wheels with friction, star tracker and gyro through the MEKF, the LQR
+    with its Kalman filter designed on a stiffer model with fewer modes) cut to 20 s on 3 modes: the compiled
+    closed loop gives the Python loop's run, every series to 1e-10 of its scale, from the same seed."""
+    pytest.importorskip("flexsat.dynamics.loop")  # the compiled loop's framework
+    from pathlib import Path
+
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).parent.parent / "scenarios" / "campaign_slew_y.toml")
+    design = dataclasses.replace(sc.design, model=dataclasses.replace(sc.design.model, modes=2))
+    sc = dataclasses.replace(sc, model=dataclasses.replace(sc.model, modes=3), design=design)
+    runs = {}
+    for compile in ("never", "always"):
+        simulation = dataclasses.replace(sc.simulation, t_final=20.0, compile=compile)
+        runs[compile] = run_scenario(dataclasses.replace(sc, simulation=simulation)).result
+    python, compiled = runs["never"], runs["always"]
+    assert (python.loop, compiled.loop) == ("python", "compiled")
+    for name in ("quaternion", "body_rate", "modal", "torque_command", "torque", "wheel_speed", "wheel_torque",
+                 "attitude_estimate", "gyro_bias", "gyro_bias_estimate", "estimate_sigma", "tip_points"):
+        want = getattr(python, name)
+        np.testing.assert_allclose(getattr(compiled, name), want, rtol=0, atol=1e-10 * np.abs(want).max(), err_msg=name)
+    assert np.abs(python.wheel_torque).max() > 0.1 and np.ptp(python.gyro_bias_estimate) > 1e-7

@@ -301,7 +301,7 @@ class HardwareStages:
         return [*self.observe, controller, *self.actuate]
 
 
-def hardware_stages(hw, model, dt: float, limit, motor_commands: bool = False) -> HardwareStages | None:
+def hardware_stages(hw, dt: float, limit, motor_commands: bool = False) -> HardwareStages | None:
     """The stages of ``hw`` (a fresh :class:`~flexsat.hardware.suite.Hardware`, before its run), or None when a
     part has none (turning arrays, a custom wheel distribution, motor commands under a delay): then the
     run takes the Python loop.
@@ -309,8 +309,6 @@ def hardware_stages(hw, model, dt: float, limit, motor_commands: bool = False) -
     Parameters
     ----------
     hw : Hardware
-    model : ReducedModel
-        The plant.
     dt : float
         Control interval, s.
     limit : ndarray, shape (3,)
