@@ -176,3 +176,30 @@ def test_campaign_slew_y_on_the_compiled_loop_equals_the_python_loop(loop_cache)
         want = getattr(python, name)
         np.testing.assert_allclose(getattr(compiled, name), want, rtol=0, atol=1e-10 * np.abs(want).max(), err_msg=name)
     assert np.abs(python.wheel_torque).max() > 0.1 and np.ptp(python.gyro_bias_estimate) > 1e-7
+
+
+@pytest.mark.slow  # compiles one closed loop with the wheels and the three disturbances (~30 s on 2 cores)
+def test_disturbances_with_wheels_on_the_compiled_loop_equal_the_python_loop(model3, loop_cache):
+    """A constant torque, a sinusoid and the gravity gradient (effectors inside the plant's step) on a wheeled
+    spacecraft under the PD: the compiled loop's run and its recorded ``disturbance_torque`` are the Python
+    loop's to 1e-10 of their scale."""
+    pytest.importorskip("flexsat.dynamics.loop")
+    from flexsat.hardware.disturbances import Disturbances
+    from flexsat.sim.plants import InitialState
+
+    runs = {}
+    for compile in ("never", "always"):
+        opts = RunOptions(simulation=SimulationOptions(t_final=20.0, compile=compile),
+                          loop=ControlLoop(rate_hz=10.0, torque_limit=0.3),
+                          actuators=Actuators(type="reaction_wheels", coulomb_friction=1e-3, viscous_friction=1e-5),
+                          initial=InitialState(wheel_speed_rpm=(500.0, -500.0, 500.0, -500.0)),
+                          disturbances=Disturbances(torque=(1e-3, -2e-3, 5e-4), orbit_altitude_km=500.0,
+                                                    sinusoid_amplitude=(0.0, 2e-3, 1e-3), sinusoid_frequency_hz=0.5))
+        runs[compile] = simulate(model3, RigidPD(bandwidth=0.3), Slew(axis=(1.0, 0.0, 0.0), angle_deg=20.0,
+                                                                       duration=15.0), opts)
+    python, compiled = runs["never"], runs["always"]
+    assert (python.loop, compiled.loop) == ("python", "compiled")
+    for name in ("quaternion", "body_rate", "modal", "torque", "wheel_speed", "wheel_torque", "disturbance_torque"):
+        want = getattr(python, name)
+        np.testing.assert_allclose(getattr(compiled, name), want, rtol=0, atol=1e-10 * np.abs(want).max(), err_msg=name)
+    assert np.ptp(python.disturbance_torque[:, 1]) > 3e-3  # the sinusoid and the gravity gradient were flown
