@@ -151,11 +151,13 @@ def loop_cache(tmp_path_factory):
         yield
 
 
-@pytest.mark.slow  # compiles one closed loop with the MEKF and the wheels (~30 s on 2 cores)
-def test_campaign_slew_y_on_the_compiled_loop_equals_the_python_loop(loop_cache):
+@pytest.mark.slow  # compiles one closed loop with the MEKF and the wheels per case (~30 s on 2 cores)
+@pytest.mark.parametrize("tracker_delay_s, delay_steps", [(0.0, 0), (0.3, 2)])
+def test_campaign_slew_y_on_the_compiled_loop_equals_the_python_loop(loop_cache, tracker_delay_s, delay_steps):
     """scenarios/campaign_slew_y.toml (four wheels with friction, star tracker and gyro through the MEKF, the LQR
-    with its Kalman filter designed on a stiffer model with fewer modes) cut to 20 s on 3 modes: the compiled
-    closed loop gives the Python loop's run, every series to 1e-10 of its scale, from the same seed."""
+    with its Kalman filter designed on a stiffer model with fewer modes) cut to 20 s on 3 modes, as shipped and
+    with a 0.3 s old star tracker attitude and a two-interval computation delay: the compiled closed loop gives
+    the Python loop's run, every series to 1e-10 of its scale, from the same seed."""
     pytest.importorskip("flexsat.dynamics.loop")  # the compiled loop's framework
     from pathlib import Path
 
@@ -164,7 +166,10 @@ def test_campaign_slew_y_on_the_compiled_loop_equals_the_python_loop(loop_cache)
 
     sc = load_scenario(Path(__file__).parent.parent / "scenarios" / "campaign_slew_y.toml")
     design = dataclasses.replace(sc.design, model=dataclasses.replace(sc.design.model, modes=2))
-    sc = dataclasses.replace(sc, model=dataclasses.replace(sc.model, modes=3), design=design)
+    sc = dataclasses.replace(sc, model=dataclasses.replace(sc.model, modes=3), design=design,
+                             sensors=dataclasses.replace(sc.sensors, star_tracker_delay_s=tracker_delay_s))
+    sc = dataclasses.replace(sc, controller=dataclasses.replace(
+        sc.controller, loop=dataclasses.replace(sc.controller.loop, delay_steps=delay_steps)))
     runs = {}
     for compile in ("never", "always"):
         simulation = dataclasses.replace(sc.simulation, t_final=20.0, compile=compile)
