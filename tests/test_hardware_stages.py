@@ -208,3 +208,16 @@ def test_disturbances_with_wheels_on_the_compiled_loop_equal_the_python_loop(mod
         want = getattr(python, name)
         np.testing.assert_allclose(getattr(compiled, name), want, rtol=0, atol=1e-10 * np.abs(want).max(), err_msg=name)
     assert np.ptp(python.disturbance_torque[:, 1]) > 3e-3  # the sinusoid and the gravity gradient were flown
+
+
+def test_a_stage_key_changes_with_its_formulas(monkeypatch):
+    """The stages' keys (the compiled library's cache name) carry the text of the modules their formulas
+    come from: editing a formula cannot load a library built from the old one."""
+    from flexsat.hardware import stages
+
+    wheels = Actuators(type="reaction_wheels").wheels
+    before = WheelActuator(wheels, np.ones(3)).key
+    real = stages.Path.read_bytes
+    monkeypatch.setattr(stages.Path, "read_bytes",
+                        lambda self: real(self) + (b"#" if self.name == "estimator.py" else b""))
+    assert WheelActuator(wheels, np.ones(3)).key != before

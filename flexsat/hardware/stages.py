@@ -26,8 +26,10 @@ are effectors of the plant's step.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -40,6 +42,19 @@ from .suite import modal_acceleration, modal_strain
 __all__ = ["MekfStage", "ModalSensorStage", "WheelTachometer", "WheelActuator", "HardwareStages", "hardware_stages"]
 
 _IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+#: The modules (below flexsat/) whose formulas the stages generate: their text is part of each stage's ``key``,
+#: so a compiled library is rebuilt when a formula changes.
+GENERATING = ("hardware/arrays.py", "hardware/estimator.py", "hardware/sensors.py", "hardware/actuators.py",
+              "hardware/suite.py", "common/rotations.py", "dynamics/equations.py")
+
+
+def _formulas_digest() -> str:
+    """12 hex digits of the generating modules' text (:data:`GENERATING`)."""
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for name in GENERATING:
+        digest.update((root / name).read_bytes())
+    return digest.hexdigest()[:12]
 
 
 class MekfStage:
@@ -69,7 +84,7 @@ class MekfStage:
         suite, mekf = hw.suite, hw.mekf
         self.suite, self.delay, self.period, self.dt = suite, suite.delay, suite.period, float(dt)
         self.n_memory = 49 + 8 * self.delay
-        self.key = f"mekf_d{self.delay}"
+        self.key = f"mekf_d{self.delay}_{_formulas_digest()}"
         spec = suite.spec
         self.bias0 = np.array(spec.gyro_bias_deg_per_h) * (math.radians(1.0) / 3600.0)
         coef = [spec.arw / math.sqrt(self.dt), spec.rrw * math.sqrt(self.dt), spec.star_tracker_sigma,
@@ -147,7 +162,7 @@ class ModalSensorStage:
         self.writes = {**({"acceleration": self.n_acc} if self.n_acc else {}),
                        **({"strain": self.n_strain} if self.n_strain else {})}
         self.records = {}
-        self.key = f"modal_a{self.n_acc}_s{self.n_strain}"
+        self.key = f"modal_a{self.n_acc}_s{self.n_strain}_{_formulas_digest()}"
         self.data = [hw.accelerometers if self.n_acc else np.zeros((1, 1)),
                      hw.strain_gauges if self.n_strain else np.zeros((1, 1)),
                      np.array([hw.accelerometer_noise, hw.strain_noise, self.dt])]
@@ -201,7 +216,7 @@ class WheelTachometer:
     n_memory = n_sequence = 0
 
     def __init__(self, wheels) -> None:
-        self.key = f"tachometer{wheels.count}"
+        self.key = f"tachometer{wheels.count}_{_formulas_digest()}"
         self.data = [np.asarray(wheels.axes, dtype=float), np.array([wheels.inertia])]
 
     def memory0(self) -> np.ndarray:
@@ -244,7 +259,8 @@ class WheelActuator:
         self.reads = ("held_command", "wheel_speed", *(("wheel_command",) if motor_commands else ()))
         self.writes = {"plant_input": 6 + n, "delivered": 3, "wheel_torque": n}
         self.records = {"wheel_torque": n}
-        self.key = f"wheels{n}_{'motor' if motor_commands else 'hub'}_{'bias' if self.biased else 'nobias'}"
+        self.key = (f"wheels{n}_{'motor' if motor_commands else 'hub'}_{'bias' if self.biased else 'nobias'}_"
+                    f"{_formulas_digest()}")
         self.data = [np.asarray(limit, dtype=float), np.asarray(wheels.axes, dtype=float),
                      np.vstack(wheels.pinv_table.all()), np.array([wheels.max_speed, wheels.max_torque])]
         if self.biased:
