@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -57,7 +57,30 @@ def _formulas_digest() -> str:
     return digest.hexdigest()[:12]
 
 
-class MekfStage:
+class _HardwareStage:
+    """The defaults of :class:`flexsat.dynamics.loop.Stage`'s contract (no memory, sequence, records or info; zero
+    memory and an empty sequence), for the hardware's stages. (Once the framework is in the tree, this can be
+    that base class.)"""
+
+    n_memory = 0
+    n_sequence = 0
+    reads: tuple = ()
+    writes: dict = {}
+    records: dict = {}
+    info: dict = {}
+    key = ""
+    data: list = []
+
+    def memory0(self) -> np.ndarray:
+        """The memory at t_0, shape (n_memory,)."""
+        return np.zeros(self.n_memory)
+
+    def sequence(self, t: np.ndarray) -> np.ndarray:
+        """The per-instant data at the instants ``t`` (s), shape (t.size, n_sequence)."""
+        return np.zeros((np.asarray(t).size, self.n_sequence))
+
+
+class MekfStage(_HardwareStage):
     """The gyro, the star tracker and the MEKF of :meth:`flexsat.hardware.suite.Hardware.observe`, as a stage.
 
     Memory: q_hat (4), beta_hat (3), P (36, column-major), the last gyro sample (3), the true gyro bias
@@ -137,7 +160,7 @@ class MekfStage:
         return out, memory_next
 
 
-class ModalSensorStage:
+class ModalSensorStage(_HardwareStage):
     """The tip accelerometers and strain gauges of :meth:`flexsat.hardware.suite.Hardware.observe`, as a stage.
 
     Memory: eta' of the previous instant (N). Sequence: the accelerometers' and the gauges' standard
@@ -161,7 +184,6 @@ class ModalSensorStage:
         self.n_sequence = self.n_acc + self.n_strain + 1
         self.writes = {**({"acceleration": self.n_acc} if self.n_acc else {}),
                        **({"strain": self.n_strain} if self.n_strain else {})}
-        self.records = {}
         self.key = f"modal_a{self.n_acc}_s{self.n_strain}_{_formulas_digest()}"
         self.data = [hw.accelerometers if self.n_acc else np.zeros((1, 1)),
                      hw.strain_gauges if self.n_strain else np.zeros((1, 1)),
@@ -200,7 +222,7 @@ class ModalSensorStage:
         return out, (rate if self.n_acc else memory)
 
 
-class WheelTachometer:
+class WheelTachometer(_HardwareStage):
     """The wheels' momentum h_w = J A Omega from the plant's wheel speeds
     (:func:`~flexsat.hardware.actuators.wheel_momentum`), written as ``wheel_momentum`` for the controller's
     feed-forward (as the Python loop's measurement).
@@ -212,18 +234,10 @@ class WheelTachometer:
 
     reads = ("wheel_speed",)
     writes = {"wheel_momentum": 3}
-    records: dict = {}
-    n_memory = n_sequence = 0
 
     def __init__(self, wheels) -> None:
         self.key = f"tachometer{wheels.count}_{_formulas_digest()}"
         self.data = [np.asarray(wheels.axes, dtype=float), np.array([wheels.inertia])]
-
-    def memory0(self) -> np.ndarray:
-        return np.zeros(0)
-
-    def sequence(self, t: np.ndarray) -> np.ndarray:
-        return np.zeros((np.asarray(t).size, 0))
 
     def symbolic(self, ca, signals, memory, seq, data):
         """:func:`~flexsat.hardware.actuators.wheel_momentum` on casadi symbols."""
@@ -231,7 +245,7 @@ class WheelTachometer:
         return {"wheel_momentum": wheel_momentum(casadi_arrays(ca), axes, inertia, signals["wheel_speed"])}, memory
 
 
-class WheelActuator:
+class WheelActuator(_HardwareStage):
     """The reaction wheels' command distribution of :meth:`flexsat.sim.plants.NonlinearPlant.delivers`, as a
     stage: the held hub-torque command clipped to the loop's limit (as the Python loop's queue), then
     distributed within the wheels' torque and speed limits plus the null-space biasing; or, with
@@ -246,9 +260,6 @@ class WheelActuator:
     motor_commands : bool
         The controller writes ``wheel_command`` (motor torques, N m) instead of a distributed hub torque.
     """
-
-    n_memory = 0
-    n_sequence = 0
 
     def __init__(self, wheels, limit, motor_commands: bool = False) -> None:
         if wheels.distribution is not minimum_norm:
@@ -265,12 +276,6 @@ class WheelActuator:
                      np.vstack(wheels.pinv_table.all()), np.array([wheels.max_speed, wheels.max_torque])]
         if self.biased:
             self.data += [wheels.null, wheels.bias_target, np.array([wheels.inertia / wheels.bias_time_constant])]
-
-    def memory0(self) -> np.ndarray:
-        return np.zeros(0)
-
-    def sequence(self, t: np.ndarray) -> np.ndarray:
-        return np.zeros((np.asarray(t).size, 0))
 
     def symbolic(self, ca, signals, memory, seq, data):
         """:func:`~flexsat.hardware.actuators.minimum_norm_torque` and
@@ -291,14 +296,14 @@ class WheelActuator:
         return {"plant_input": plant_input, "delivered": -ca.mtimes(axes, tau), "wheel_torque": tau}, memory
 
 
-@dataclass(frozen=True)
-class HardwareStages:
-    """The compiled stages of a run's hardware, in the loop's order around the controller's stage.
+class HardwareStages(NamedTuple):
+    """The compiled stages of a run's hardware, in the loop's order around the controller's stage (a pair:
+    ``observe, actuate = hardware_stages(...)``).
 
     Parameters
     ----------
     observe : list
-        What the controller is shown: the sensors and the estimator (the framework's truth sensor when empty).
+        What the controller is shown: the sensors and the estimator (the framework's truth sensor when no MEKF).
     actuate : list
         After the controller: the computation delay, then the actuator (writing ``plant_input`` and
         ``delivered``).
