@@ -48,7 +48,7 @@ and for the compiled loop's stage (:mod:`flexsat.hardware.stages`).
 >>> import numpy as np
 >>> rw = ReactionWheels()  # a four-wheel pyramid
 >>> tau = rw.distribute(np.array([0.0, 0.1, 0.0]), np.zeros(4))
->>> np.round(-rw.axes @ tau, 12).tolist()
+>>> (np.round(-rw.axes @ tau, 12) + 0.0).tolist()  # + 0.0: no signed zero
 [0.0, 0.1, 0.0]
 """
 
@@ -198,7 +198,7 @@ def null_space(axes: np.ndarray) -> np.ndarray:
 
 
 class PinvTable:
-    """-A_f^+ for a set of free wheels, scattered into the free rows (zero rows for the others), shape
+    """A_f^+ for a set of free wheels, scattered into the free rows (zero rows for the others), shape
     (n_w, 3); indexed by the free set's mask sum_i free_i 2^i (bit i: wheel i free), computed on first use.
 
     Parameters
@@ -219,7 +219,7 @@ class PinvTable:
             free = np.array([(mask >> i) & 1 for i in range(self.count)], dtype=bool)
             entry = np.zeros((self.count, 3))
             if np.any(free):
-                entry[free] = -np.linalg.pinv(self.axes[:, free])
+                entry[free] = np.linalg.pinv(self.axes[:, free])
             self._known[mask] = entry
         return self._known[mask]
 
@@ -253,7 +253,7 @@ def minimum_norm_torque(ops, table, command, speed, max_speed, max_torque, count
     ops : namespace
         :data:`flexsat.hardware.arrays.NUMPY` or :func:`~flexsat.hardware.arrays.casadi_arrays`.
     table : sequence of matrix (n_w, 3)
-        :class:`PinvTable` (or its entries as symbols).
+        :class:`PinvTable` (A_f^+ per free set; or its entries as symbols).
     command : vector (3,)
         T_c, N m.
     speed : vector (n_w,)
@@ -267,7 +267,7 @@ def minimum_norm_torque(ops, table, command, speed, max_speed, max_torque, count
     tau = None
     for _ in range(count):
         flags = ops.elements(free)
-        tau = ops.mtimes(ops.pick(table, sum(flags[i] * 2**i for i in range(count))), command)
+        tau = -ops.mtimes(ops.pick(table, sum(flags[i] * 2**i for i in range(count))), command)
         blocked = free * ops.flag(ops.abs(speed) >= max_speed) * ops.flag(tau * speed > 0)
         if ops.settled(blocked):
             break
