@@ -212,12 +212,14 @@ def test_disturbances_with_wheels_on_the_compiled_loop_equal_the_python_loop(mod
 
 def test_a_stage_key_changes_with_its_formulas(monkeypatch):
     """The stages' keys (the compiled library's cache name) carry the text of the modules their formulas
-    come from: editing a formula cannot load a library built from the old one."""
+    come from, as imported: editing a formula cannot load a library built from the old one."""
     from flexsat.hardware import stages
 
     wheels = Actuators(type="reaction_wheels").wheels
     before = WheelActuator(wheels, np.ones(3)).key
+    assert stages.FORMULAS in before and stages.FORMULAS == stages._formulas_digest()
     real = stages.Path.read_bytes
     monkeypatch.setattr(stages.Path, "read_bytes",
                         lambda self: real(self) + (b"#" if self.name == "estimator.py" else b""))
+    monkeypatch.setattr(stages, "FORMULAS", stages._formulas_digest())
     assert WheelActuator(wheels, np.ones(3)).key != before

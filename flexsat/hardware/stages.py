@@ -57,6 +57,11 @@ def _formulas_digest() -> str:
     return digest.hexdigest()[:12]
 
 
+#: The digest of the formulas as imported (read once, when they are: a file edited while a process runs cannot
+#: label a library built from the code that process loaded).
+FORMULAS = _formulas_digest()
+
+
 class _HardwareStage:
     """The defaults of :class:`flexsat.dynamics.loop.Stage`'s contract (no memory, sequence, records or info; zero
     memory and an empty sequence), for the hardware's stages. (Once the framework is in the tree, this can be
@@ -107,7 +112,7 @@ class MekfStage(_HardwareStage):
         suite, mekf = hw.suite, hw.mekf
         self.suite, self.delay, self.period, self.dt = suite, suite.delay, suite.period, float(dt)
         self.n_memory = 49 + 8 * self.delay
-        self.key = f"mekf_d{self.delay}_{_formulas_digest()}"
+        self.key = f"mekf_d{self.delay}_{FORMULAS}"
         spec = suite.spec
         self.bias0 = np.array(spec.gyro_bias_deg_per_h) * (math.radians(1.0) / 3600.0)
         coef = [spec.arw / math.sqrt(self.dt), spec.rrw * math.sqrt(self.dt), spec.star_tracker_sigma,
@@ -184,7 +189,7 @@ class ModalSensorStage(_HardwareStage):
         self.n_sequence = self.n_acc + self.n_strain + 1
         self.writes = {**({"acceleration": self.n_acc} if self.n_acc else {}),
                        **({"strain": self.n_strain} if self.n_strain else {})}
-        self.key = f"modal_a{self.n_acc}_s{self.n_strain}_{_formulas_digest()}"
+        self.key = f"modal_a{self.n_acc}_s{self.n_strain}_{FORMULAS}"
         self.data = [hw.accelerometers if self.n_acc else np.zeros((1, 1)),
                      hw.strain_gauges if self.n_strain else np.zeros((1, 1)),
                      np.array([hw.accelerometer_noise, hw.strain_noise, self.dt])]
@@ -236,7 +241,7 @@ class WheelTachometer(_HardwareStage):
     writes = {"wheel_momentum": 3}
 
     def __init__(self, wheels) -> None:
-        self.key = f"tachometer{wheels.count}_{_formulas_digest()}"
+        self.key = f"tachometer{wheels.count}_{FORMULAS}"
         self.data = [np.asarray(wheels.axes, dtype=float), np.array([wheels.inertia])]
 
     def symbolic(self, ca, signals, memory, seq, data):
@@ -271,7 +276,7 @@ class WheelActuator(_HardwareStage):
         self.writes = {"plant_input": 6 + n, "delivered": 3, "wheel_torque": n}
         self.records = {"wheel_torque": n}
         self.key = (f"wheels{n}_{'motor' if motor_commands else 'hub'}_{'bias' if self.biased else 'nobias'}_"
-                    f"{_formulas_digest()}")
+                    f"{FORMULAS}")
         self.data = [np.asarray(limit, dtype=float), np.asarray(wheels.axes, dtype=float),
                      np.vstack(wheels.pinv_table.all()), np.array([wheels.max_speed, wheels.max_torque])]
         if self.biased:
