@@ -156,6 +156,19 @@ def _function(ca, eq: Equations, substeps: int):
     hdot = _momentum_rate(ca, eq, parts, z0, qq, data, rate_map) - ca.mtimes(hlin, zva)
     remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, hlin, *data], [ca.vertcat(*rows), hdot])
 
+    # the substep as an MX graph calling two SX functions: the remainder (common subexpressions shared)
+    # and the product by a flow matrix, unrolled once and called five times a substep (one SX graph
+    # unrolled every product: ~24k lines of C and 10-20 s of compile; MX's own products are sparse
+    # loops, 1.5x slower)
+    symbolic = qq, data  # the SX symbols, for the functions built below
+    e_sym, x_sym = ca.SX.sym("e", ns, ns), ca.SX.sym("x", ns)
+    product = ca.Function("flow_product", [e_sym, x_sym], [ca.mtimes(e_sym, x_sym)])
+    x, hx, v, tt, qq = (ca.MX.sym(f"s{i}", *s.shape) for i, s in enumerate((x, hx, v, tt, qq)))
+    e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh = (ca.MX.sym(f"f{i}", *s.shape) for i, s in
+                                                        enumerate((e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh)))
+    data = [ca.MX.sym(f"d{i}", *d.shape) for i, d in enumerate(data)]
+    va = ca.vertcat(v, 1.0)
+
     def g(z, time):
         return remainder(z, v, time, qq, lin6, lin_e, rate_map, hlin, *data)
 
@@ -166,20 +179,21 @@ def _function(ca, eq: Equations, substeps: int):
     # exact with the flow), for the projection
     half = ca.mtimes(g2, va)
     half_h = ca.mtimes(wg2, va)
-    ex2 = ca.mtimes(e2, x) + half  # exp(A h/2) x with the held input
+    ex2 = product(e2, x) + half  # exp(A h/2) x with the held input
     k1, d1 = g(x, tt)
-    ek1 = ca.mtimes(e2, k1)
+    ek1 = product(e2, k1)
     k2, d2 = g(ex2 + 0.5 * hh * ek1, tt + 0.5 * hh)
     k3, d3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
-    ex1 = ca.mtimes(e2, ex2) + half  # exp(A h) x
-    k4, d4 = g(ex1 + hh * ca.mtimes(e2, k3), tt + hh)
+    ex1 = product(e2, ex2) + half  # exp(A h) x
+    k4, d4 = g(ex1 + hh * product(e2, k3), tt + hh)
     inner = (hh / 6.0) * (ek1 + 2.0 * (k2 + k3))
-    nxt = ex1 + ca.mtimes(e2, inner) + (hh / 6.0) * k4
+    nxt = ex1 + product(e2, inner) + (hh / 6.0) * k4
     h_ex1 = hx + ca.mtimes(w2, x + ex2) + 2.0 * half_h  # the flow's momentum rows, twice
     h_inner = (hh / 6.0) * (ca.mtimes(w2, k1) + d1 + 2.0 * (d2 + d3))
     h_next = h_ex1 + ca.mtimes(w2, inner) + h_inner + (hh / 6.0) * d4
     flows = [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh]
-    substep = ca.Function("substep", [x, hx, v, tt, qq, *flows, *data], [nxt, h_next], {"cse": True})
+    substep = ca.Function("substep", [x, hx, v, tt, qq, *flows, *data], [nxt, h_next])
+    qq, data = symbolic
     y = ca.MX.sym("y", ns)
     q = ca.MX.sym("q", 4)  # R_k as a scalar-last unit quaternion
     u = ca.MX.sym("u", ni)
