@@ -448,6 +448,21 @@ class LQR(Controller):
         dm = self.dm
         return AffineLaw(self.design.gain, dm.inertia, dm.coupling, dm.modal_stiffness)
 
+    def compiled_stage(self, run):
+        """The law as a :class:`flexsat.controllers.stages.LQRStage` (the compiled closed loop); None when the
+        measurement carries accelerometers or strain gauges (they run the Python loop).
+
+        Parameters
+        ----------
+        run : flexsat.dynamics.loop.LoopContext
+        """
+        layout = self.observer.layout
+        if layout.accelerometers or layout.strain_gauges:
+            return None
+        from .stages import LQRStage
+
+        return LQRStage(self, run)
+
     def design_summary(self) -> dict:
         """Gain shape and the verified sampled closed loop (and the estimator's) for ``summary.json``."""
         out = {"gain_shape": list(self.design.gain.shape), "modal_feedback": self.params.modal_feedback,

@@ -82,6 +82,17 @@ class OpenLoop(Controller):
         rows = np.asarray(rows, dtype=float)
         self.rows = rows[np.argsort(rows[:, 0])]
 
+    def compiled_stage(self, run):
+        """The profile as a :class:`flexsat.controllers.stages.ProfileStage` (the compiled closed loop).
+
+        Parameters
+        ----------
+        run : flexsat.dynamics.loop.LoopContext
+        """
+        from .stages import ProfileStage
+
+        return ProfileStage(self)
+
     def __call__(self, t: float, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
         hit = np.flatnonzero((self.rows[:, 0] <= t + 1e-12) & (t + 1e-12 < self.rows[:, 1]))
         torque = self.rows[hit[0], 2:].copy() if hit.size else np.zeros(3)

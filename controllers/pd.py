@@ -101,6 +101,18 @@ class RigidPD(Controller):
         k[:, AttitudeLayout(n).body_rate] = self.inertia * 2 * self.params.damping_ratio * self.params.bandwidth
         return AffineLaw(k, self.inertia, np.zeros((3, n)), np.ones(n))
 
+    def compiled_stage(self, run):
+        """The law as a :class:`flexsat.controllers.stages.PDStage` (the compiled closed loop): a subclass
+        that shapes the reference gives its reference per instant.
+
+        Parameters
+        ----------
+        run : flexsat.dynamics.loop.LoopContext
+        """
+        from .stages import PDStage
+
+        return PDStage(self, shaped=type(self).reference is not RigidPD.reference)
+
     def feedback(self) -> Feedback:
         """The PD as a static law on [attitude error, rate error]: v = -I (omega_n^2 e + 2 zeta omega_n e')."""
         wn, z = self.params.bandwidth, self.params.damping_ratio

@@ -18,12 +18,27 @@ casadi is imported here, when a loop is first built.
 
 from __future__ import annotations
 
+import hashlib
+import inspect
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
 import numpy as np
 
-__all__ = ["Stage", "SIGNALS", "CHUNK"]
+from ..common.rotations import hamilton, rotvec_components
+from .equations import casadi_ops
+from .layout import StateLayout
 
-#: Control intervals per compiled call (the mapped chunk); a run is ceil((steps + 1) / CHUNK) calls.
-CHUNK = 256
+__all__ = ["Stage", "SIGNALS", "CHUNK", "CompiledLoop", "TruthSensor", "Delay", "IdealTorque", "LoopContext",
+           "rotvec", "conj_mul", "feedforward"]
+
+#: Control intervals per compiled call: progress is reported and the state checked for finiteness between calls.
+CHUNK = 2048
 
 #: The signal vocabulary: name -> size (N the modes, n_w the wheels; "N"/"n_w" resolved per run).
 SIGNALS = {
@@ -36,6 +51,8 @@ SIGNALS = {
     "seen_quaternion": 4, "seen_rate": 3,
     # the controller's output
     "command": 3, "wheel_command": "n_w",
+    # the command the actuators get this interval (after the computation delay; default: ``command``)
+    "held_command": 3,
     # after delay and actuators
     "plant_input": "6+n_w", "delivered": 3,
 }
@@ -121,3 +138,400 @@ class Stage:
     def symbolic(self, ca, signals: dict, memory, seq, data: list) -> tuple[dict, object]:
         """The written signals and the next memory as casadi SX expressions (see the class docstring)."""
         raise NotImplementedError
+
+
+def rotvec(ca, q):
+    """The rotation vector of a unit quaternion, the shorter way (:func:`flexsat.common.rotations.rotvec_components`
+    on casadi symbols)."""
+    return ca.vertcat(*rotvec_components([q[i] for i in range(4)], casadi_ops(ca)))
+
+
+def conj_mul(ca, p, q):
+    """p^-1 * q for unit quaternions (:func:`flexsat.common.rotations.hamilton`)."""
+    return ca.vertcat(*hamilton([-p[0], -p[1], -p[2], p[3]], [q[i] for i in range(4)]))
+
+
+def feedforward(ca, inertia, acceleration, rate, wheel_momentum):
+    """T_ff = I alpha + omega x (I omega + h_w) on casadi symbols, from the one definition
+    (:func:`flexsat.model.feedforward.reference_torque` on object arrays of casadi scalars)."""
+    from ..model.feedforward import reference_torque
+
+    elements = np.array([[inertia[i, j] for j in range(3)] for i in range(3)], dtype=object)
+
+    def column(v):
+        return np.array([v[i] for i in range(3)], dtype=object)
+
+    torque = reference_torque(elements, column(acceleration), column(rate), column(wheel_momentum))
+    return ca.vertcat(*torque)
+
+
+@dataclass(frozen=True)
+class LoopContext:
+    """What a controller's compiled stage may know of the run besides its own design.
+
+    Parameters
+    ----------
+    model : ReducedModel
+        The plant (truth) model: its modal signals are the plant's.
+    dt : float
+        Control interval, s.
+    modal_map : ndarray, shape (N_design, N), optional
+        The controller's modal coordinates from the plant's (``modal_feedback = "truth"`` on another
+        model, :func:`flexsat.model.reduced.match_modes`); None: the identity.
+    """
+
+    model: object
+    dt: float
+    modal_map: np.ndarray | None = None
+
+
+class TruthSensor(Stage):
+    """The default sensor: the controller is shown the true attitude and rate (``seen_* = truth``)."""
+
+    reads = ("quaternion", "body_rate")
+    writes = {"seen_quaternion": 4, "seen_rate": 3}
+    key = "truth"
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        return {"seen_quaternion": signals["quaternion"], "seen_rate": signals["body_rate"]}, memory
+
+
+class Delay(Stage):
+    """The computation delay: the command issued at t_k is held over [t_k+d, t_k+d+1); zero before
+    (the Python loop's queue of d commands, oldest first, as the memory).
+
+    Parameters
+    ----------
+    steps : int
+        d >= 1, control intervals.
+    """
+
+    reads = ("command",)
+    writes = {"held_command": 3}
+
+    def __init__(self, steps: int) -> None:
+        self.steps = int(steps)
+        self.n_memory = 3 * self.steps
+        self.key = f"delay{self.steps}"
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        return {"held_command": memory[0:3]}, ca.vertcat(memory[3:], signals["command"])
+
+
+class IdealTorque(Stage):
+    """The ideal torque actuator: each axis of the held command clipped at the limit, delivered whole.
+
+    Parameters
+    ----------
+    limit : ndarray, shape (3,)
+        Per-axis torque limit, N m.
+    """
+
+    reads = ("held_command",)
+    writes = {"plant_input": 6, "delivered": 3}
+    key = "ideal"
+
+    def __init__(self, limit) -> None:
+        self.data = [np.asarray(limit, dtype=float).reshape(3, 1)]
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        limit = data[0]
+        applied = ca.fmin(ca.fmax(signals["held_command"], -limit), limit)
+        return {"plant_input": ca.vertcat(applied, ca.SX.zeros(3)), "delivered": applied}, memory
+
+
+_DRIVER = r"""
+#include <stdlib.h>
+#include <string.h>
+int flexsat_loop_abi(void) { return FLEXSAT_ABI; }
+/* n intervals from (y, q, mem): records rec[k] of each instant, state advanced in place. */
+int flexsat_loop_run(int n, const casadi_real* const* data, casadi_real* y, casadi_real* q, casadi_real* mem,
+                     const casadi_real* t, const casadi_real* ref, const casadi_real* seq, casadi_real* rec) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  int k, i, flag = 0;
+  flexsat_interval_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 6 + NDATA ? sz_arg : 6 + NDATA));
+  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 4 ? sz_res : 4));
+  casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw + 1));
+  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w + NS + 4 + NM + 1));
+  casadi_real* yn = w + sz_w;
+  casadi_real* qn = yn + NS;
+  casadi_real* mn = qn + 4;
+  for (i = 0; i < NDATA; ++i) arg[6 + i] = data[i];
+  for (k = 0; k < n && !flag; ++k) {
+    arg[0] = y; arg[1] = q; arg[2] = mem; arg[3] = t + k; arg[4] = ref + 10 * k; arg[5] = seq + NSEQ * k;
+    res[0] = yn; res[1] = qn; res[2] = mn; res[3] = rec + NREC * k;
+    flag = flexsat_interval(arg, res, iw, w, 0);
+    memcpy(y, yn, sizeof(casadi_real) * NS);
+    memcpy(q, qn, sizeof(casadi_real) * 4);
+    if (NM) memcpy(mem, mn, sizeof(casadi_real) * NM);
+  }
+  free(arg); free(res); free(iw); free(w);
+  return flag;
+}
+"""
+#: Bumped when the driver's calling convention changes: a cached library of another ABI is rebuilt.
+ABI = 1
+_SAID: set = set()  # the once-per-process notes already printed
+
+
+def _note_once(text: str) -> None:
+    if text not in _SAID:
+        _SAID.add(text)
+        print(text, file=sys.stderr)
+
+
+class CompiledLoop:
+    """The whole closed loop of a run, compiled: the stages and the plant's step per interval, looped in C.
+
+    The interval function (casadi) maps (y_k, q_k, memory_k, t_k, ref_k, seq_k, data) to (y_k+1, q_k+1,
+    memory_k+1, record_k); it is generated to C together with a driver loop over the intervals
+    (``flexsat_loop_run``), compiled once per host and structure (the stages' keys, the sizes, the
+    substeps; the data are inputs) and cached under ``$XDG_CACHE_HOME/flexsat``; a run calls the
+    driver once per :data:`CHUNK` intervals through ctypes, with pointers to preallocated arrays.
+
+    Parameters
+    ----------
+    model : ReducedModel
+        The plant.
+    kind : {"nonlinear", "linear"}
+    dt : float
+        Control interval, s.
+    stages : list of Stage
+        In order: sensors/estimators, the controller, the delay, the actuator (the one writing
+        ``plant_input`` and ``delivered``).
+    effectors : sequence of Effector
+        The nonlinear plant's effectors (:mod:`flexsat.dynamics.effector`).
+    disturbance : ndarray, shape (3,)
+        The linear plant's constant external torque, N m (held with the input).
+    compile : {"auto", "always"}
+        "auto": compile on the first run of this structure (one line on stderr), load later; "always":
+        the same, but a failure to compile raises ``RuntimeError``.
+    label : str
+        What the note on stderr calls the loop (e.g. "lqr+kalman").
+
+    Attributes
+    ----------
+    compiled : bool
+        False when no C compiler exists (then the caller runs the Python loop).
+    """
+
+    def __init__(self, model, kind: str, dt: float, stages: list, effectors=(), disturbance=None,
+                 compile: str = "auto", label: str = "") -> None:
+        from .stepper import _cache_dir, _compiler, _host
+
+        self.model, self.kind, self.dt, self.stages = model, kind, float(dt), list(stages)
+        self.effectors = list(effectors) if kind == "nonlinear" else []
+        n = model.n_modes
+        self._plant(model, kind, dt, disturbance)
+        self.n_memory = sum(s.n_memory for s in self.stages)
+        self.n_sequence = sum(s.n_sequence for s in self.stages)
+        self.record_sizes = {"y": self.ns, "q": 4, "command": 3, "delivered": 3}
+        for s in self.stages:
+            self.record_sizes.update(s.records)
+        self.n_record = sum(self.record_sizes.values())
+        self.data = [np.asfortranarray(np.atleast_2d(np.asarray(d, dtype=float).T).T) for s in self.stages
+                     for d in s.data] + [np.asfortranarray(p) for p in self.params]
+        structure = [(type(s).__qualname__, s.key, s.n_memory, s.n_sequence, sorted(s.records.items()))
+                     for s in self.stages]
+        digest = hashlib.sha256(repr((ABI, kind, self.ns, n, self.substeps, self.n_inputs, structure,
+                                      [d.shape for d in self.data])).encode())
+        for path in sorted({inspect.getfile(type(s)) for s in self.stages}):
+            digest.update(Path(path).read_bytes())
+        self.library = _cache_dir() / f"loop_v1_{_host(self.effectors)}_{kind}_m{n}_{digest.hexdigest()[:12]}.so"
+        self.compiled = False
+        if not _compiler():
+            if compile == "always":
+                raise RuntimeError("compile = 'always': no C compiler found ($CC, cc, gcc, clang)")
+            _note_once("note: no C compiler found ($CC, cc, gcc, clang): running interpreted")
+            return
+        self._lib = self._load()
+        if self._lib is None:
+            start = time.perf_counter()
+            ok = self._build(_compiler())
+            if ok:
+                self._lib = self._load()
+            if self._lib is None:
+                if compile == "always":
+                    raise RuntimeError(f"compile = 'always': compiling the closed loop failed ({self.library})")
+                _note_once("note: compiling the closed loop failed: running the Python loop")
+                return
+            where = str(self.library.parent).replace(os.path.expanduser("~"), "~", 1)
+            print(f"note: compiling the closed loop ({label or 'controller'}, {n} modes, {kind}) for this machine, "
+                  f"once: {time.perf_counter() - start:.1f} s (cached in {where})", file=sys.stderr)
+        self.compiled = True
+
+    def _plant(self, model, kind, dt, disturbance) -> None:
+        from .equations import Equations, zoh_matrices
+        from .stepper import _function, plant_parameters, substeps_for
+
+        if kind == "linear":
+            a, b, _, _ = model.state_space_matrices()
+            phi, gamma = zoh_matrices(a, b, dt)
+            dist = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float)
+            self.params = [phi, gamma, dist.reshape(3, 1)]
+            self.ns, self.n_inputs, self.substeps, self.layout = phi.shape[0], 6, 0, StateLayout(model.n_modes)
+            self._step = None
+        else:
+            eq = Equations(model, self.effectors)
+            self.substeps = substeps_for(model, dt)
+            self.params = [np.asarray(p, dtype=float).reshape(p.shape if p.ndim == 2 else (p.size, 1))
+                           for p in plant_parameters(eq, dt, self.substeps)]
+            self.ns, self.n_inputs, self.layout = eq.n_states, eq.n_inputs, eq.layout
+            self._step = lambda ca: _function(ca, eq, self.substeps)
+
+    def _signals(self, ca, y, q, t, ref):
+        """The plant's and the reference's signals at t_k (SX)."""
+        lay, n = self.layout, self.model.n_modes
+        if self.kind == "linear":
+            from .stepper import _compose
+
+            q = _compose(ca, ca.DM([0.0, 0.0, 0.0, 1.0]), y[lay.attitude])
+        modal = y[lay.modal] if n else ca.SX(0, 1)
+        tips = ca.DM(self.model.tip_matrix) if n else ca.DM.zeros(6, 0)
+        out = {"t": t, "quaternion": q, "body_rate": y[lay.body_rate], "position": y[lay.position],
+               "velocity": y[lay.velocity], "modal": modal, "modal_rate": y[lay.modal_rate] if n else ca.SX(0, 1),
+               "tip": ca.mtimes(tips, modal) if n else ca.SX.zeros(6), "wheel_momentum": ca.SX.zeros(3),
+               "ref_quaternion": ref[0:4], "ref_rate": ref[4:7], "ref_acceleration": ref[7:10]}
+        wheel = getattr(lay, "wheel_speed", None)
+        if wheel is not None and wheel.stop > wheel.start:
+            out["wheel_speed"] = y[wheel]
+        return out
+
+    def function(self, ca):
+        """The interval as a casadi Function (y, q, memory, t, ref, seq, *data) -> (y+, q+, memory+, record)."""
+        y, q = ca.SX.sym("y", self.ns), ca.SX.sym("q", 4)
+        mem, t = ca.SX.sym("mem", self.n_memory), ca.SX.sym("t")
+        ref, seq = ca.SX.sym("ref", 10), ca.SX.sym("seq", self.n_sequence)
+        data = [ca.SX.sym(f"d{i}", *d.shape) for i, d in enumerate(self.data)]
+        signals = self._signals(ca, y, q, t, ref)
+        nxt, im, iq, idat = [], 0, 0, 0
+        for s in self.stages:
+            own = data[idat: idat + len(s.data)]
+            idat += len(s.data)
+            m, z = mem[im: im + s.n_memory], seq[iq: iq + s.n_sequence]
+            im, iq = im + s.n_memory, iq + s.n_sequence
+            if "held_command" in s.reads and "held_command" not in signals:
+                signals["held_command"] = signals["command"]
+            written, m_next = s.symbolic(ca, signals, m, z, own)
+            for name, size in s.writes.items():
+                if written[name].shape != (size, 1):
+                    raise ValueError(f"stage {type(s).__name__} wrote {name} of shape {written[name].shape}, "
+                                     f"declared ({size}, 1)")
+            signals.update(written)
+            nxt.append(m_next)
+        record = ca.vertcat(y, signals["quaternion"], signals["command"], signals["delivered"],
+                            *[signals[name] for s in self.stages for name in s.records])
+        chain = ca.Function("flexsat_chain", [y, q, mem, t, ref, seq, *data],
+                            [signals["plant_input"], ca.vertcat(*nxt) if nxt else ca.SX(0, 1), record], {"cse": True})
+        my, mq, mm, mt = ca.MX.sym("y", self.ns), ca.MX.sym("q", 4), ca.MX.sym("mem", self.n_memory), ca.MX.sym("t")
+        mref, mseq = ca.MX.sym("ref", 10), ca.MX.sym("seq", self.n_sequence)
+        mdata = [ca.MX.sym(f"d{i}", *d.shape) for i, d in enumerate(self.data)]
+        u, m_next, rec = chain(my, mq, mm, mt, mref, mseq, *mdata)
+        plant = mdata[len(mdata) - len(self.params):]
+        if self.kind == "linear":
+            phi, gamma, dist = plant
+            y_next = ca.mtimes(phi, my) + ca.mtimes(gamma, u + ca.vertcat(dist, ca.MX.zeros(3)))
+            q_next = mq
+        else:
+            y_next, q_next = self._step(ca)(my, mq, u, mt, *plant)
+        return ca.Function("flexsat_interval", [my, mq, mm, mt, mref, mseq, *mdata], [y_next, q_next, m_next, rec])
+
+    def _load(self):
+        """The cached library, or None (absent, truncated, corrupt or of another ABI: then it is removed)."""
+        import ctypes
+
+        if not self.library.exists():
+            return None
+        try:
+            lib = ctypes.CDLL(str(self.library))
+            if lib.flexsat_loop_abi() != ABI:
+                raise OSError("ABI")
+        except (OSError, AttributeError):
+            self.library.unlink(missing_ok=True)
+            return None
+        lib.flexsat_loop_run.restype = ctypes.c_int
+        return lib
+
+    def _build(self, compiler: str) -> bool:
+        import casadi as ca
+
+        self.library.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=self.library.parent) as tmp:
+            gen = ca.CodeGenerator("flexsat_interval.c")
+            gen.add(self.function(ca))
+            gen.generate(tmp + os.sep)
+            src = Path(tmp) / "flexsat_interval.c"
+            defines = (f"#define FLEXSAT_ABI {ABI}\n#define NDATA {len(self.data)}\n#define NS {self.ns}\n"
+                       f"#define NM {self.n_memory}\n#define NSEQ {self.n_sequence}\n#define NREC {self.n_record}\n")
+            src.write_text(src.read_text() + defines + _DRIVER)
+            target = Path(tmp) / self.library.name
+            cmd = [compiler, "-O3", "-march=native", "-fPIC", "-shared", str(src), "-o", str(target)]
+            if subprocess.run(cmd, capture_output=True).returncode != 0:
+                return False
+            os.replace(target, self.library)
+        return True
+
+    def run(self, t: np.ndarray, refs, y0: np.ndarray, q0: np.ndarray, progress=None) -> dict:
+        """The whole run: every instant of ``t`` recorded (the plant's step after the last one discarded).
+
+        Parameters
+        ----------
+        t : ndarray, shape (steps + 1,)
+            The control instants, s.
+        refs : tuple of ndarray
+            The reference's quaternions (steps + 1, 4), rates and accelerations (steps + 1, 3).
+        y0 : ndarray, shape (n_states,)
+        q0 : ndarray, shape (4,)
+        progress : callable, optional
+            ``progress(done, steps)`` after each chunk.
+
+        Returns
+        -------
+        dict of str to ndarray
+            "y" (steps + 1, n_states), "q", "command", "delivered" and each stage's records, time along axis 0.
+
+        Raises
+        ------
+        RuntimeError
+            When the state stops being finite.
+        """
+        import ctypes
+
+        steps = t.size - 1
+        total = steps + 1
+        ref = np.ascontiguousarray(np.column_stack(refs), dtype=float)
+        seq = np.ascontiguousarray(np.column_stack([s.sequence(t) for s in self.stages]
+                                                   + [np.zeros((total, 0))]), dtype=float)
+        y, q = np.array(y0, dtype=float), np.array(q0, dtype=float)
+        mem = np.concatenate([np.asarray(s.memory0(), dtype=float) for s in self.stages] + [np.zeros(0)])
+        rec = np.empty((total, self.n_record))
+        tt = np.ascontiguousarray(t, dtype=float)
+        keep = [np.ascontiguousarray(d.ravel(order="F")) for d in self.data]
+        dp = ctypes.POINTER(ctypes.c_double)
+        data = (dp * max(len(keep), 1))(*[d.ctypes.data_as(dp) for d in keep])
+        scratch = np.zeros(1)
+
+        def ptr(a):
+            return (a if a.size else scratch).ctypes.data_as(dp)
+
+        done = 0
+        while done < total:
+            n = min(CHUNK, total - done)
+            flag = self._lib.flexsat_loop_run(ctypes.c_int(n), data, ptr(y), ptr(q), ptr(mem), ptr(tt[done:]),
+                                              ptr(ref[done:]), ptr(seq[done:]) if seq.shape[1] else ptr(scratch),
+                                              ptr(rec[done:]))
+            if flag:
+                raise RuntimeError(f"the compiled closed loop failed (status {flag})")
+            block = rec[done: done + n, : self.ns]
+            if not np.all(np.isfinite(block)):
+                bad = done + int(np.flatnonzero(~np.all(np.isfinite(block), axis=1))[0])
+                raise RuntimeError(f"integration failed near t = {t[bad]:g} s: the state is no longer finite")
+            done += n
+            if progress is not None:
+                progress(min(done, steps), steps)
+        out, i = {}, 0
+        for name, size in self.record_sizes.items():
+            out[name] = rec[:, i: i + size]
+            i += size
+        return out

@@ -182,6 +182,8 @@ class SimulationResult:
         Each panel's drive angle beta (rad, right then left) while the arrays turn.
     drive_torque : ndarray, shape (n, n_p), or None
         Each drive motor's torque on its array about x at t_k, N m (its reaction -tau e_x acts on the hub).
+    loop : str
+        Which loop ran: "compiled" (:mod:`flexsat.dynamics.loop`) or "python" (the reference loop).
     """
 
     t: np.ndarray
@@ -215,6 +217,7 @@ class SimulationResult:
     disturbance_torque: np.ndarray | None = None
     drive_angle: np.ndarray | None = None
     drive_torque: np.ndarray | None = None
+    loop: str = "python"
 
     @property
     def tip_deflection(self) -> np.ndarray:

@@ -33,7 +33,7 @@ from ..hardware.suite import Hardware
 from ..model.interface import ControlContext, Controller
 from ..model.maneuver import ReferenceSample, Slew
 from ..model.reduced import ReducedModel
-from .plants import PLANTS, DrivePlant, InitialState, measurement
+from .plants import PLANTS, DrivePlant, InitialState
 from .result import SimulationResult
 
 __all__ = ["simulate", "RunOptions", "SimulationOptions", "ControlLoop", "run_length"]
@@ -341,16 +341,12 @@ def simulate(
     t = np.arange(steps + 1) * dt
     refs = reference.references(t)
     view = controller_view(controller, design, model)
-    law = getattr(controller, "affine_law", lambda: None)()
-    rec = None
-    reads = getattr(controller, "reads_modal_state", False)
-    if (law is not None and design.n_modes == model.n_modes and (view is None or not reads)  # own modes or none
-            and hw.plain and (opts.method == "linear" or opts.integrator == "exp-rk4")):
-        rec = _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progress)
+    rec = _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress)
+    loop_kind = "compiled" if rec is not None else "python"
     if rec is None:
         rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, view, progress)
     hw.system(model, rec)
-    return rec.result(t, refs[0], maneuver, limit, opts.method, model.mode_labels)
+    return dataclasses.replace(rec.result(t, refs[0], maneuver, limit, opts.method, model.mode_labels), loop=loop_kind)
 
 
 def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, progress):
@@ -405,60 +401,70 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     return rec
 
 
-def _fast_run(model, controller, law, opts, t, refs, limit, hw, initial, progress):
-    """The run through :class:`flexsat.dynamics.closed_loop.ClosedLoopStepper` (compiled), or None when it
-    is not compiled (then the Python loop, with the same result, is faster than the interpreter)."""
-    from ..common.rotations import quat_from_rotvec
-    from ..dynamics.closed_loop import ClosedLoopStepper
+def _hardware_stages(hw, opts, limit) -> list | None:
+    """The compiled stages of the run's sensors/estimator and actuators, or None when some part of the
+    hardware has none yet (then the Python loop runs): the truth sensor, the delay, the ideal torque."""
+    from ..dynamics.loop import Delay, IdealTorque, TruthSensor
 
-    steps, dt = t.size - 1, float(t[1] - t[0])
-    if opts.compile == "never":
+    if (hw.wheels is not None or hw.mekf is not None or hw.accelerometers is not None
+            or hw.strain_gauges is not None or hw.drive_rate):
         return None
-    try:  # "auto": only a library compiled already (compiling first would not repay itself in one run)
-        loop = ClosedLoopStepper(model, opts.method, dt, law, limit, hw.constant_torque,
-                                 compile="cached" if opts.compile == "auto" else opts.compile)
+    if opts.method == "linear" and not hw.disturbances.constant:  # the linear plant holds a constant one only
+        return None
+    return [TruthSensor(), *([Delay(hw.delay)] if hw.delay else []), IdealTorque(limit)]
+
+
+def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress):
+    """The run on the compiled closed loop (:class:`flexsat.dynamics.loop.CompiledLoop`), or None when it
+    cannot run there: ``compile = "never"``, a controller without a compiled stage (``compiled_stage``),
+    hardware without one, a ``solve_ivp`` integrator, casadi missing, or no C compiler (said once)."""
+    if opts.compile == "never" or (opts.method == "nonlinear" and opts.integrator != "exp-rk4"):
+        return None
+    if opts.method not in ("nonlinear", "linear"):
+        return None
+    declare = getattr(controller, "compiled_stage", None)
+    if declare is None:
+        return None
+    from ..dynamics.loop import CompiledLoop, LoopContext
+    modal_map = None
+    if getattr(controller, "reads_modal_state", False) and design is not model:
+        from ..model.reduced import match_modes
+
+        match = match_modes(design, model)
+        modal_map = None if match.identity else match.map
+    stage = declare(LoopContext(model, float(t[1] - t[0]), modal_map))
+    hardware = _hardware_stages(hw, opts, limit)
+    if stage is None or hardware is None:
+        return None
+    stages = [*hardware[:-1], stage, hardware[-1]]
+    try:
+        loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=hw.effectors,
+                            disturbance=hw.constant_torque, compile=opts.compile, label=getattr(stage, "label", ""))
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None
     if not loop.compiled:
         return None
     n = model.n_modes
-    ys = np.empty((steps + 1, model.n_states))
-    qs = np.empty((steps + 1, 4))
-    cmd, app = np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
-    ref = np.column_stack(refs)
-    loop.y[:] = initial.state(n)
-    if opts.method == "linear":
-        loop.y[StateLayout(n).attitude] = np.deg2rad(initial.attitude_deg)
-        loop.q[:] = (0.0, 0.0, 0.0, 1.0)
-    else:
-        loop.q[:] = initial.quaternion
-    for k in range(steps):
-        ys[k], qs[k] = loop.y, loop.q
-        loop.ref[:] = ref[k]
-        loop.trigger()
-        cmd[k], app[k] = loop.command, loop.applied
-        loop.y[:], loop.q[:] = loop.y_out, loop.q_out
-        if k % 64 == 63 and not np.isfinite(loop.y_out @ loop.y_out):
-            raise RuntimeError(f"integration failed near t = {t[k + 1]:g} s: the state is no longer finite")
-        if progress is not None and (k % 256 == 255 or k == steps - 1):
-            progress(k + 1, steps)
-    ys[steps], qs[steps] = loop.y, loop.q
-    if opts.method == "linear":
-        qs = quat_from_rotvec(ys[:, StateLayout(n).attitude])
-    rec = _Recorder(steps + 1, n, hw)
-    if "disturbance_torque" in rec.extra:
-        rec.extra["disturbance_torque"][:] = hw.constant_torque
     lay = StateLayout(n)
-    rec.quat, rec.pos, rec.vel = qs, ys[:, lay.position], ys[:, lay.velocity]
-    rec.body_rate, rec.modal, rec.modal_rate = ys[:, lay.body_rate], ys[:, lay.modal], ys[:, lay.modal_rate]
+    y0 = initial.state(n)
+    if opts.method == "linear":
+        y0[lay.attitude] = np.deg2rad(initial.attitude_deg)
+        q0 = np.array([0.0, 0.0, 0.0, 1.0])
+    else:
+        q0 = initial.quaternion
+    out = loop.run(t, refs, y0, q0, progress)
+    ys = out["y"]
+    rec = _Recorder(t.size, n, hw)
+    rec.quat, rec.pos, rec.vel = out["q"].copy(), ys[:, lay.position].copy(), ys[:, lay.velocity].copy()
+    rec.body_rate, rec.modal = ys[:, lay.body_rate].copy(), ys[:, lay.modal].copy()
+    rec.modal_rate = ys[:, lay.modal_rate].copy()
     rec.tips = rec.modal @ model.tip_matrix.T
-    last = controller(float(t[-1]), measurement(ys[-1], qs[-1], float(t[-1]), n, model.tip_matrix),
-                      ReferenceSample(refs[0][-1], refs[1][-1], refs[2][-1]))
-    cmd[steps] = np.asarray(last.torque, dtype=float)
-    app[steps] = np.clip(cmd[steps], -limit, limit)
-    rec.command, rec.torque = cmd, app
-    if not np.all(np.isfinite(ys)):
-        raise RuntimeError("integration failed: the state is no longer finite")
+    rec.command, rec.torque = out["command"].copy(), out["delivered"].copy()
+    for s in stages:
+        for name in s.records:
+            rec.extra[name] = out[name].copy()
+    if "disturbance_torque" in rec.extra:
+        rec.extra["disturbance_torque"][:] = [hw.torque_at(float(tk), qk) for tk, qk in zip(t, rec.quat, strict=True)]
     return rec
 
 

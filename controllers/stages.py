@@ -1,0 +1,223 @@
+"""The controllers' compiled stages (:class:`flexsat.dynamics.loop.Stage`): the same laws as their
+``__call__``, as casadi expressions for the compiled closed loop (:mod:`flexsat.dynamics.loop`).
+
+Each stage reads what the controller is shown (``seen_quaternion``, ``seen_rate``, the truth's modal
+signals for ``modal_feedback = "truth"``), the reference, and writes ``command``; the gains and
+matrices are data, so one compiled library serves every design of the same structure.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexsat.common.rotations import error_rotvec
+from flexsat.dynamics.loop import Stage, conj_mul, feedforward, rotvec
+
+__all__ = ["LQRStage", "PDStage", "ProfileStage"]
+
+
+def _col(ca, m):
+    return m if m.shape[1] == 1 else ca.reshape(m, m.numel(), 1)
+
+
+class LQRStage(Stage):
+    """:class:`flexsat.controllers.lqr.LQR` (and its observer, :class:`flexsat.controllers.design.Observer`)
+    as a stage: the measurement vector (the error state on the truth, or the sensors' attitude and rate
+    errors and tip deflections, plus the seeded noise), the steady-state Kalman update with the
+    reference's step, the Smith predictor, the integral of the measured attitude error, the
+    feed-forward at the (delay-aimed) reference, and the issued-command history.
+
+    Memory: [x_hat (n), started (1), v history (3 (d + 1), newest first), feed-forward history
+    (3 (d + 1)), z (3, with integral)]. Sequence per instant: [noise (n_y, when seeded), reference step
+    Phi x_ref,k-1 - x_ref,k (n, with the filter), the aimed reference acceleration (3)].
+
+    Parameters
+    ----------
+    lqr : LQR
+        A reset LQR (its design, observer and slew).
+    run : LoopContext
+    """
+
+    def __init__(self, lqr, run) -> None:
+        p, obs, dm = lqr.params, lqr.observer, lqr.dm
+        self.lqr, self.dm, self.obs = lqr, dm, obs
+        n, d = dm.n_states, obs.delay
+        self.n, self.d = n, d
+        self.kalman = obs.kf is not None
+        self.integral = bool(p.integral)
+        self.predict = obs.predictor is not None
+        self.tip = bool(obs.layout.tip) and self.kalman
+        self.noise = lqr.rng is not None
+        self.ny = obs.kf.h.shape[0] if self.kalman else n
+        self.n_memory = n + 1 + 6 * (d + 1) + (3 if self.integral else 0)
+        self.n_sequence = (self.ny if self.noise else 0) + (n if self.kalman else 0) + 3
+        nm = dm.n_modes
+        mm = np.eye(nm) if run.modal_map is None else np.asarray(run.modal_map, dtype=float)
+        self.nplant = mm.shape[1]
+        gain = lqr.design.gain
+        kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
+        qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))  # eta_qs = qs alpha_ref
+        self.data = [gain[:, :n], gain[:, n:] if self.integral else np.zeros((3, 3)), dm.inertia, qs, mm,
+                     lqr.limit.reshape(3, 1), dm.phi, dm.gamma]
+        if self.kalman:
+            self.data += [obs.kf.gain, obs.kf.h, obs.kf.feed, dm.tip[:, :] if self.tip else np.zeros((6, n))]
+        if self.predict:
+            self.data += [obs.predictor.phi_d, obs.predictor.inputs]
+        self.reads = ("seen_quaternion", "seen_rate", "modal", "modal_rate", "tip", "wheel_momentum",
+                      "ref_quaternion", "ref_rate", "ref_acceleration")
+        self.writes = {"command": 3}
+        self.key = (f"lqr_n{n}_m{nm}_p{self.nplant}_d{d}_k{int(self.kalman)}_i{int(self.integral)}"
+                    f"_s{int(self.predict)}_t{int(self.tip)}_w{int(self.noise)}_y{self.ny}")
+        self.label = "lqr" + ("+kalman" if self.kalman else "") + ("+integral" if self.integral else "")
+
+    def memory0(self) -> np.ndarray:
+        return np.zeros(self.n_memory)
+
+    def sequence(self, t: np.ndarray) -> np.ndarray:
+        dm, lqr, parts = self.dm, self.lqr, []
+        if self.noise:  # the same stream the controller draws, one measurement vector per instant
+            rng = np.random.default_rng(lqr.params.noise_seed)
+            parts.append(lqr.kf.noise * rng.standard_normal((t.size, self.ny)))
+        if self.kalman:  # Observer.reference_step at every instant, vectorised
+            q0, r0, a0 = lqr.slew.references(t - dm.dt)
+            q1, r1, a1 = lqr.slew.references(t)
+            x0 = dm.reference_states(r0, a0)
+            x0[:, 0:3] = error_rotvec(q1, q0)
+            parts.append(x0 @ dm.phi.T - dm.reference_states(r1, a1))
+        if self.predict:  # the feed-forward aims at the command's own time
+            parts.append(lqr.slew.references(t + self.d * dm.dt)[2])
+        else:
+            parts.append(lqr.slew.references(t)[2])
+        return np.column_stack(parts)
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        n, d, ny = self.n, self.d, self.ny
+        gain, gain_i, inertia, qs, mm, limit, phi, gamma = data[:8]
+        rest = data[8:]
+        nm = self.dm.n_modes
+        q_ref, w_ref, a_ref = signals["ref_quaternion"], signals["ref_rate"], signals["ref_acceleration"]
+        e_att = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
+        eta_qs = ca.mtimes(qs, a_ref) if nm else ca.SX(0, 1)
+        if self.kalman:
+            lk, h, feed, tipm = rest[:4]
+            rest = rest[4:]
+            parts = [e_att, signals["seen_rate"] - w_ref]
+            if self.tip:
+                x_ref = ca.vertcat(ca.SX.zeros(3), eta_qs, w_ref, ca.SX.zeros(nm))
+                parts.append(signals["tip"] - ca.mtimes(tipm, x_ref))
+            y = ca.vertcat(*parts)
+        else:
+            modal = ca.mtimes(mm, signals["modal"]) if nm else ca.SX(0, 1)
+            modal_rate = ca.mtimes(mm, signals["modal_rate"]) if nm else ca.SX(0, 1)
+            y = ca.vertcat(e_att, modal - eta_qs, signals["seen_rate"] - w_ref, modal_rate)
+        iq = 0
+        if self.noise:
+            y = y + seq[0:ny]
+            iq = ny
+        x_hat, started = memory[0:n], memory[n]
+        hist = memory[n + 1: n + 1 + 3 * (d + 1)]
+        ffh = memory[n + 1 + 3 * (d + 1): n + 1 + 6 * (d + 1)]
+        applied = hist[3 * d: 3 * d + 3]
+        if self.kalman:
+            step = seq[iq: iq + n]
+            iq += n
+            prior = ca.mtimes(phi, x_hat) + ca.mtimes(gamma, applied) + ca.mtimes(gamma, ffh[3 * d: 3 * d + 3]) + step
+            prior = ca.if_else(started > 0.5, prior, ca.SX.zeros(n))
+            x = prior + ca.mtimes(lk, y - ca.mtimes(h, prior) - ca.mtimes(feed, applied))
+        else:
+            x = y
+        aimed = seq[iq: iq + 3]
+        if self.predict:
+            phi_d, inputs = rest[:2]
+            older = ca.vertcat(*[hist[3 * j: 3 * j + 3] for j in range(d - 1, -1, -1)])
+            ahead = ca.mtimes(phi_d, x) + ca.mtimes(inputs, older)
+        else:
+            ahead = x
+        u_ff = feedforward(ca, inertia, aimed, signals["seen_rate"], signals["wheel_momentum"])
+        v = -ca.mtimes(gain, ahead)
+        nxt_z = []
+        if self.integral:
+            z = memory[n + 1 + 6 * (d + 1):]
+            v = v - ca.mtimes(gain_i, z)
+            nxt_z = [z + self.dm.dt * y[0:3]]
+        torque = u_ff + v
+        issued = ca.fmin(ca.fmax(torque, -limit), limit) - u_ff
+        new_hist = ca.vertcat(issued, hist[: 3 * d]) if d else issued
+        ff_now = ca.mtimes(inertia, aimed)
+        new_ffh = ca.vertcat(ff_now, ffh[: 3 * d]) if d else ff_now
+        memory_next = ca.vertcat(x if self.kalman else ca.SX.zeros(n), 1.0, new_hist, new_ffh, *nxt_z)
+        return {"command": torque}, memory_next
+
+
+class PDStage(Stage):
+    """:class:`flexsat.controllers.pd.RigidPD` (and the shaped PD) as a stage:
+    T = T_ff(I, alpha_r, omega, h_w) - I (omega_n^2 e + 2 zeta omega_n (omega - omega_r)), with the
+    reference (q_r, omega_r, alpha_r) the slew's or, for a shaping subclass, its shaped reference as the
+    per-instant sequence (``controller.reference(t, ref)``).
+
+    Parameters
+    ----------
+    pd : RigidPD
+        A reset PD.
+    shaped : bool
+        The reference is the controller's own (:meth:`RigidPD.reference`), given as the sequence.
+    """
+
+    reads = ("seen_quaternion", "seen_rate", "wheel_momentum", "ref_quaternion", "ref_rate", "ref_acceleration")
+    writes = {"command": 3}
+
+    def __init__(self, pd, shaped: bool) -> None:
+        self.pd, self.shaped = pd, bool(shaped)
+        wn, z = pd.params.bandwidth, pd.params.damping_ratio
+        self.data = [pd.inertia, pd.inertia * wn**2, pd.inertia * (2 * z * wn)]
+        self.n_sequence = 10 if self.shaped else 0
+        self.key = f"pd_shaped{int(self.shaped)}"
+        self.label = "shaped-pd" if self.shaped else "pd"
+
+    def sequence(self, t: np.ndarray) -> np.ndarray:
+        if not self.shaped:
+            return np.zeros((t.size, 0))
+        from flexsat.model.maneuver import ReferenceSample
+
+        slew = self.pd.slew
+        q, r, a = slew.references(t)
+        rows = []
+        for k in range(t.size):
+            s = self.pd.reference(float(t[k]), ReferenceSample(q[k], r[k], a[k]))
+            rows.append(np.concatenate([s.quaternion, s.rate, s.acceleration]))
+        return np.array(rows)
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        inertia, kp, kd = data
+        if self.shaped:
+            q_ref, w_ref, a_ref = seq[0:4], seq[4:7], seq[7:10]
+        else:
+            q_ref, w_ref, a_ref = signals["ref_quaternion"], signals["ref_rate"], signals["ref_acceleration"]
+        e = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
+        fb = ca.mtimes(kp, e) + ca.mtimes(kd, signals["seen_rate"] - w_ref)
+        torque = feedforward(ca, inertia, a_ref, signals["seen_rate"], signals["wheel_momentum"]) - fb
+        return {"command": torque}, memory
+
+
+class ProfileStage(Stage):
+    """A command known before the run (open loop): the controller's torque at each instant as the sequence.
+
+    Parameters
+    ----------
+    controller : OpenLoop
+        A reset open-loop controller (its command depends on t only).
+    """
+
+    n_sequence = 3
+    writes = {"command": 3}
+    key = "profile"
+    label = "open-loop"
+
+    def __init__(self, controller) -> None:
+        self.controller = controller
+
+    def sequence(self, t: np.ndarray) -> np.ndarray:
+        return np.array([np.asarray(self.controller(float(tk), None, None).torque, dtype=float) for tk in t])
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        return {"command": seq}, memory
