@@ -401,9 +401,10 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     return rec
 
 
-def _hardware_stages(hw, opts, limit) -> list | None:
-    """The compiled stages of the run's sensors/estimator and actuators, or None when some part of the
-    hardware has none yet (then the Python loop runs): the truth sensor, the delay, the ideal torque."""
+def _hardware_stages(hw, opts, limit) -> tuple[list, list] | None:
+    """The compiled stages of the run's sensors/estimator (before the controller) and of its delay and
+    actuators (after it), or None when some part of the hardware has none yet (then the Python loop
+    runs): the truth sensor; the delay, the ideal torque."""
     from ..dynamics.loop import Delay, IdealTorque, TruthSensor
 
     if (hw.wheels is not None or hw.mekf is not None or hw.accelerometers is not None
@@ -411,7 +412,7 @@ def _hardware_stages(hw, opts, limit) -> list | None:
         return None
     if opts.method == "linear" and not hw.disturbances.constant:  # the linear plant holds a constant one only
         return None
-    return [TruthSensor(), *([Delay(hw.delay)] if hw.delay else []), IdealTorque(limit)]
+    return [TruthSensor()], [*([Delay(hw.delay)] if hw.delay else []), IdealTorque(limit)]
 
 
 def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress):
@@ -436,7 +437,7 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
     hardware = _hardware_stages(hw, opts, limit)
     if stage is None or hardware is None:
         return None
-    stages = [*hardware[:-1], stage, hardware[-1]]
+    stages = [*hardware[0], stage, *hardware[1]]
     try:
         loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=hw.effectors,
                             disturbance=hw.constant_torque, compile=opts.compile, label=getattr(stage, "label", ""))
