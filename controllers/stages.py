@@ -90,7 +90,9 @@ class LQRStage(Stage):
             parts.append(lqr.slew.references(t)[2])
         return np.column_stack(parts)
 
-    def symbolic(self, ca, signals, memory, seq, data):
+    def _estimate(self, ca, signals, memory, seq, data):
+        """The measurement vector y_k and the observer's estimate x_k (Observer.estimate), SX; the
+        unused sequence and data after the observer's."""
         n, d, ny = self.n, self.d, self.ny
         gain, gain_i, inertia, qs, mm, limit, phi, gamma = data[:8]
         rest = data[8:]
@@ -127,13 +129,33 @@ class LQRStage(Stage):
         else:
             x = y
         aimed = seq[iq: iq + 3]
+        iq += 3
         if self.predict:
             phi_d, inputs = rest[:2]
+            rest = rest[2:]
             older = ca.vertcat(*[hist[3 * j: 3 * j + 3] for j in range(d - 1, -1, -1)])
             ahead = ca.mtimes(phi_d, x) + ca.mtimes(inputs, older)
         else:
             ahead = x
         u_ff = feedforward(ca, inertia, aimed, signals["seen_rate"], signals["wheel_momentum"])
+        return y, x, ahead, aimed, u_ff, seq[iq:], rest
+
+    def _issue(self, ca, memory, x, torque, u_ff, aimed, data):
+        """The observer's next memory after the command ``torque`` (Observer.issue of its saturated feedback part)."""
+        n, d = self.n, self.d
+        inertia, limit = data[2], data[5]
+        hist = memory[n + 1: n + 1 + 3 * (d + 1)]
+        ffh = memory[n + 1 + 3 * (d + 1): n + 1 + 6 * (d + 1)]
+        issued = ca.fmin(ca.fmax(torque, -limit), limit) - u_ff
+        new_hist = ca.vertcat(issued, hist[: 3 * d]) if d else issued
+        ff_now = ca.mtimes(inertia, aimed)
+        new_ffh = ca.vertcat(ff_now, ffh[: 3 * d]) if d else ff_now
+        return ca.vertcat(x if self.kalman else ca.SX.zeros(n), 1.0, new_hist, new_ffh)
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        n, d = self.n, self.d
+        gain, gain_i = data[0], data[1]
+        y, x, ahead, aimed, u_ff, _, _ = self._estimate(ca, signals, memory, seq, data)
         v = -ca.mtimes(gain, ahead)
         nxt_z = []
         if self.integral:
@@ -141,12 +163,7 @@ class LQRStage(Stage):
             v = v - ca.mtimes(gain_i, z)
             nxt_z = [z + self.dm.dt * y[0:3]]
         torque = u_ff + v
-        issued = ca.fmin(ca.fmax(torque, -limit), limit) - u_ff
-        new_hist = ca.vertcat(issued, hist[: 3 * d]) if d else issued
-        ff_now = ca.mtimes(inertia, aimed)
-        new_ffh = ca.vertcat(ff_now, ffh[: 3 * d]) if d else ff_now
-        memory_next = ca.vertcat(x if self.kalman else ca.SX.zeros(n), 1.0, new_hist, new_ffh, *nxt_z)
-        return {"command": torque}, memory_next
+        return {"command": torque}, ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), *nxt_z)
 
 
 class PDStage(Stage):
