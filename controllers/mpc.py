@@ -208,6 +208,21 @@ class MPC(Controller):
         """The unconstrained loop (the LQR gain on the observer's state) as a :class:`Feedback`."""
         return self.observer.feedback(self.k_lqr)
 
+    def compiled_stage(self, run):
+        """The MPC as a :class:`flexsat.controllers.stages.MPCStage` (the compiled closed loop: its unconstrained
+        step compiled, its QP in Python where a bound binds); None with accelerometers or strain gauges.
+
+        Parameters
+        ----------
+        run : flexsat.dynamics.loop.LoopContext
+        """
+        layout = self.observer.layout
+        if layout.accelerometers or layout.strain_gauges:
+            return None
+        from .stages import MPCStage
+
+        return MPCStage(self, run)
+
     def _design(self, context: ControlContext) -> dict:
         """The LQR and the condensed QP for this design model, interval, limit and parameters."""
         import casadi  # imported only when an MPC is built

@@ -238,3 +238,179 @@ class ProfileStage(Stage):
 
     def symbolic(self, ca, signals, memory, seq, data):
         return {"command": seq}, memory
+
+
+class MPCStage(LQRStage):
+    """:class:`flexsat.controllers.mpc.MPC` as a stage: its unconstrained step on the compiled loop, its QP in
+    Python where a bound binds.
+
+    Each instant the stage computes the observer's estimate (the LQR's: :meth:`LQRStage._estimate`, with
+    the Smith predictor when the MPC has one) and the unconstrained minimiser of the condensed QP,
+    V* = -H^-1 (G_x x_0 + G_w w) = M_x x_0 + V_w (V_w the reference drift's part, known before the run,
+    per instant in the sequence), and checks it against every bound of the QP exactly as
+    :meth:`MPC.__call__` does (torque limits about the feed-forward, the torque-rate rows with the last
+    applied torque, the tip rows). Feasible: V* is the QP's optimum (the QP is convex) and T = T_ff,0 + V*_0.
+    Infeasible: the stage writes ``stop``; the compiled call returns at that instant, :meth:`resolve`
+    sets the Python MPC's state from the stage's memory (the observer's estimate, histories, the last
+    applied torque) and calls it (its QP with the existing casadi solver, or its LQR fallback), and the
+    instant is re-run with that torque forced (the sequence's force flag), so the run equals the
+    Python loop's. Memory: the observer's (:class:`LQRStage`) then the last applied torque (3).
+
+    Parameters
+    ----------
+    mpc : MPC
+        A reset MPC.
+    run : LoopContext
+    """
+
+    def __init__(self, mpc, run) -> None:
+        p, obs, dm = mpc.params, mpc.observer, mpc.dm
+        self.lqr, self.mpc, self.dm, self.obs = None, mpc, dm, obs
+        n, d = dm.n_states, obs.delay
+        self.n, self.d, self.horizon = n, d, p.horizon
+        self.kalman, self.integral, self.noise = obs.kf is not None, False, False
+        self.predict = obs.predictor is not None
+        self.tip = bool(obs.layout.tip) and self.kalman
+        self.ny = obs.kf.h.shape[0] if self.kalman else n
+        self.rate = p.torque_rate_limit is not None
+        self.bound = p.tip_bound is not None
+        big = 3 * p.horizon
+        self.n_memory = n + 1 + 6 * (d + 1) + 3
+        self.n_sequence = (n if self.kalman else 0) + 3 + big + (big - 3) + (6 * p.horizon if self.bound else 0) + 4
+        nm = dm.n_modes
+        mm = np.eye(nm) if run.modal_map is None else np.asarray(run.modal_map, dtype=float)
+        kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
+        qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))
+        self.data = [mpc.k_lqr, np.zeros((3, 3)), dm.inertia, qs, mm, mpc.limit.reshape(3, 1), dm.phi, dm.gamma]
+        if self.kalman:
+            self.data += [obs.kf.gain, obs.kf.h, obs.kf.feed, np.zeros((6, n))]
+        if self.predict:
+            self.data += [obs.predictor.phi_d, obs.predictor.inputs]
+        self.data += [-mpc.h_inv @ mpc.g_x]
+        if self.rate:
+            self.data += [np.array([[p.torque_rate_limit * dm.dt]])]
+        if self.bound:
+            self.data += [mpc.tip_sx, mpc.tip_su]
+        self.reads = ("seen_quaternion", "seen_rate", "modal", "modal_rate", "tip", "wheel_momentum",
+                      "ref_quaternion", "ref_rate", "ref_acceleration")
+        self.writes = {"command": 3, "stop": 1, "tip_bound_active": 1}
+        self.info = {"tip_bound_active": 1} if self.bound else {}
+        self.key = (f"mpc_n{n}_m{nm}_p{mm.shape[1]}_d{d}_k{int(self.kalman)}_s{int(self.predict)}_N{p.horizon}"
+                    f"_r{int(self.rate)}_b{int(self.bound)}")
+        self.label = "mpc" + ("+kalman" if self.kalman else "")
+        self.resolved: dict[int, dict] = {}
+        self.tip_active = None
+
+    def sequence(self, t: np.ndarray) -> np.ndarray:
+        from flexsat.model.feedforward import reference_torque
+
+        mpc, dm, big_n = self.mpc, self.dm, self.horizon
+        slew = mpc.slew
+        parts = []
+        if self.kalman:  # Observer.reference_step at t_k
+            q0, r0, a0 = slew.references(t - dm.dt)
+            q1, r1, a1 = slew.references(t)
+            x0 = dm.reference_states(r0, a0)
+            x0[:, 0:3] = error_rotvec(q1, q0)
+            parts.append(x0 @ dm.phi.T - dm.reference_states(r1, a1))
+        aimed = t + (self.d * dm.dt if self.predict else 0.0)  # the plan's time
+        parts.append(slew.references(aimed)[2])
+        mw = -mpc.h_inv @ mpc.g_w
+        axis = np.asarray(slew.axis)
+        rows_vw, rows_ff, rows_tip = [], [], []
+        for lo in range(0, t.size, 256):  # MPC._reference over the horizon, vectorised, in blocks
+            ta = aimed[lo: lo + 256]
+            m = ta.size
+            times = ta[:, None] + dm.dt * np.arange(big_n + 1)[None, :]
+            theta, rate, acc = (v.reshape(m, big_n + 1) for v in slew.angle_profile(times.ravel()))
+            alpha = acc[..., None] * axis
+            omega = rate[..., None] * axis
+            x_ref = dm.reference_states(omega.reshape(-1, 3), alpha.reshape(-1, 3)).reshape(m, big_n + 1, -1)
+            x_ref[..., 0:3] = (theta - theta[:, :1])[..., None] * axis
+            u_ff = reference_torque(dm.inertia, alpha[:, :-1].reshape(-1, 3), omega[:, :-1].reshape(-1, 3),
+                                    np.zeros(3)).reshape(m, big_n, 3)
+            drift = x_ref[:, :-1] @ dm.phi.T + alpha[:, :-1] @ dm.inertia.T @ dm.gamma.T - x_ref[:, 1:]
+            w = drift.reshape(m, -1)
+            rows_vw.append(w @ mw.T)
+            rows_ff.append(u_ff[:, 1:].reshape(m, -1))
+            if self.bound:
+                rows_tip.append(w @ mpc.tip_sw.T + (x_ref[:, 1:] @ mpc.tip_ref.T).reshape(m, -1))
+        parts += [np.vstack(rows_vw), np.vstack(rows_ff)]
+        if self.bound:
+            parts.append(np.vstack(rows_tip))
+        parts.append(np.zeros((t.size, 4)))  # force flag, forced torque
+        self.resolved = {}
+        return np.column_stack(parts)
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        big = 3 * self.horizon
+        y, x, x0, aimed, u_ff, rest, drest = self._estimate(ca, signals, memory, seq, data)
+        limit = data[5]
+        vw, ffr = rest[0:big], rest[big: 2 * big - 3]
+        rest = rest[2 * big - 3:]
+        mx = drest[0]
+        drest = drest[1:]
+        v = ca.mtimes(mx, x0) + vw
+        ff = ca.vertcat(u_ff, ffr)
+        lim = ca.repmat(limit, self.horizon, 1)
+        lbx, ubx = -lim - ff, lim - ff
+        ok = ca.logic_and(ca.mmax(lbx - v) <= 0, ca.mmax(v - ubx) <= 0)
+        t_prev = memory[self.n_memory - 3:]
+        if self.rate:
+            step = drest[0]
+            drest = drest[1:]
+            shift = ff - ca.vertcat(t_prev, ff[:-3])
+            dv = v - ca.vertcat(ca.SX.zeros(3), v[:-3])
+            ok = ca.logic_and(ok, ca.logic_and(ca.mmax(-step - shift - dv) <= 0, ca.mmax(dv - step + shift) <= 0))
+        active = ca.SX(0.0)
+        if self.bound:
+            tip_sx, tip_su = drest[0], drest[1]
+            base = ca.mtimes(tip_sx, x0) + rest[0: 6 * self.horizon]
+            rest = rest[6 * self.horizon:]
+            tv = ca.mtimes(tip_su, v)
+            ok = ca.logic_and(ok, ca.logic_and(ca.mmax(-1.0 - base - tv) <= 0, ca.mmax(tv - 1.0 + base) <= 0))
+            active = ca.if_else(ca.mmax(ca.fabs(base + tv)) >= 0.999, 1.0, 0.0)
+        force, forced = rest[0], rest[1:4]
+        torque = ca.if_else(force > 0.5, forced, u_ff + v[0:3])
+        stop = ca.if_else(force > 0.5, 0.0, 1.0 - ok)
+        clipped = ca.fmin(ca.fmax(torque, -limit), limit)
+        nxt = ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), clipped)
+        return {"command": torque, "stop": stop, "tip_bound_active": active}, nxt
+
+    def resolve(self, k: int, memory: np.ndarray, seen, row: np.ndarray) -> np.ndarray:
+        """Instant k in Python (the QP, or the LQR fallback): the MPC's state set from ``memory``, its torque
+        returned as the forced command of instant k's sequence row."""
+        mpc, obs, n, d = self.mpc, self.obs, self.n, self.d
+        obs.x_hat = memory[0:n].copy()
+        obs.started = bool(memory[n] > 0.5)
+        obs.history = memory[n + 1: n + 1 + 3 * (d + 1)].reshape(d + 1, 3).copy()
+        obs.feedforward = memory[n + 1 + 3 * (d + 1): n + 1 + 6 * (d + 1)].reshape(d + 1, 3).copy()
+        mpc.t_prev = memory[-3:].copy()
+        t = float(seen.t)
+        ref = mpc.slew.at(t)
+        out = mpc(t, seen, ref)
+        self.resolved[k] = dict(out.info)
+        return np.concatenate([row[:-4], [1.0], np.asarray(out.torque, dtype=float)])
+
+    def info_series(self, n: int, seconds: float, compiled: dict) -> dict:
+        """The MPC's ``info`` series: at the compiled instants the unconstrained step was optimal (no fallback)
+        and its time is the compiled loop's wall time per interval (plant included: an upper bound);
+        at the resolved instants, the Python MPC's own.
+
+        Parameters
+        ----------
+        n : int
+            Instants.
+        seconds : float
+            The compiled loop's wall time per interval, s.
+        compiled : dict of str to ndarray
+            The stage's ``info`` signals recorded at every instant.
+        """
+        out = {"solve_time_s": np.full(n, seconds), "fallback": np.zeros(n)}
+        if self.bound:
+            out["tip_bound_active"] = np.asarray(compiled["tip_bound_active"], dtype=float).copy()
+        for k, info in self.resolved.items():
+            for key, value in info.items():
+                if key in out:
+                    out[key][k] = value
+        return out

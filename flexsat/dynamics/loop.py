@@ -53,6 +53,8 @@ SIGNALS = {
     "command": 3, "wheel_command": "n_w",
     # the command the actuators get this interval (after the computation delay; default: ``command``)
     "held_command": 3,
+    # > 0.5: stop before this instant, for the stage's ``resolve`` (default 0)
+    "stop": 1,
     # after delay and actuators
     "plant_input": "6+n_w", "delivered": 3,
 }
@@ -87,6 +89,9 @@ class Stage:
         (``SimulationResult`` keyword of that name, e.g. ``wheel_speed``, ``attitude_estimate``,
         ``gyro_bias``, ``gyro_bias_estimate``, ``estimate_sigma``), shape (steps + 1, size). A record
         must be a signal the stage writes (write a memory slice as a signal to record it).
+    info : dict of str to int
+        Like ``records`` (size 1 each), kept in the result's ``info`` (the controller's diagnostics,
+        e.g. ``tip_bound_active``).
     key : str
         What fixes its symbolic structure (sizes, flags, not numbers), for the compiled library's
         cache name: two stages with the same class and key must give the same expressions for any
@@ -109,6 +114,17 @@ class Stage:
         symbols shaped like ``self.data``. Returns the signals it writes (each an SX column of the
         declared size) and its next memory (SX column (n_memory,), the memory at t_k+1).
 
+    resolve(k, memory, measurement, row) -> ndarray, shape (n_sequence,) (only a stage that writes ``stop``)
+        A stage may write the signal ``stop`` (1): where it is > 0.5 the compiled call returns *before*
+        instant k is applied (plant, memories and records still at t_k). The framework then calls
+        ``resolve`` with the stage's memory at t_k and what the controller is shown at t_k (a
+        :class:`flexsat.model.interface.Measurement`) and its sequence row at k; the stage does that
+        instant in Python (e.g. the MPC's QP) and returns its new sequence row for instant k, which
+        must make the instant go through (e.g. a "forced command" flag and value); the call resumes at
+        k. ``info_series(n, seconds, compiled)`` (optional) then gives the controller's ``info``
+        series (n instants; ``seconds`` the compiled loop's wall time per
+        interval; the stage's recorded ``info`` signals as a third argument).
+
     Notes
     -----
     Semantics per instant k (the Python loop's): the stage sees the plant at t_k (before the step),
@@ -124,6 +140,7 @@ class Stage:
     reads: tuple[str, ...] = ()
     writes: dict[str, int] = {}
     records: dict[str, int] = {}
+    info: dict[str, int] = {}
     key: str = ""
     data: list[np.ndarray] = []
 
@@ -244,34 +261,37 @@ _DRIVER = r"""
 #include <stdlib.h>
 #include <string.h>
 int flexsat_loop_abi(void) { return FLEXSAT_ABI; }
-/* n intervals from (y, q, mem): records rec[k] of each instant, state advanced in place. */
+/* up to n intervals from (y, q, mem): records rec[k] of each instant, state advanced in place; returns the
+   intervals done (fewer than n where a stage said stop), or -1 when the casadi function failed. */
 int flexsat_loop_run(int n, const casadi_real* const* data, casadi_real* y, casadi_real* q, casadi_real* mem,
                      const casadi_real* t, const casadi_real* ref, const casadi_real* seq, casadi_real* rec) {
   casadi_int sz_arg, sz_res, sz_iw, sz_w;
   int k, i, flag = 0;
   flexsat_interval_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
   const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 6 + NDATA ? sz_arg : 6 + NDATA));
-  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 4 ? sz_res : 4));
+  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 5 ? sz_res : 5));
   casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw + 1));
-  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w + NS + 4 + NM + 1));
+  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w + NS + 4 + NM + 2));
   casadi_real* yn = w + sz_w;
   casadi_real* qn = yn + NS;
-  casadi_real* mn = qn + 4;
+  casadi_real* stop = qn + 4;
+  casadi_real* mn = stop + 1;
   for (i = 0; i < NDATA; ++i) arg[6 + i] = data[i];
-  for (k = 0; k < n && !flag; ++k) {
+  for (k = 0; k < n; ++k) {
     arg[0] = y; arg[1] = q; arg[2] = mem; arg[3] = t + k; arg[4] = ref + 10 * k; arg[5] = seq + NSEQ * k;
-    res[0] = yn; res[1] = qn; res[2] = mn; res[3] = rec + NREC * k;
-    flag = flexsat_interval(arg, res, iw, w, 0);
+    res[0] = yn; res[1] = qn; res[2] = mn; res[3] = rec + NREC * k; res[4] = stop;
+    if (flexsat_interval(arg, res, iw, w, 0)) { flag = -1; break; }
+    if (*stop > 0.5) break;
     memcpy(y, yn, sizeof(casadi_real) * NS);
     memcpy(q, qn, sizeof(casadi_real) * 4);
     if (NM) memcpy(mem, mn, sizeof(casadi_real) * NM);
   }
   free(arg); free(res); free(iw); free(w);
-  return flag;
+  return flag ? flag : k;
 }
 """
 #: Bumped when the driver's calling convention changes: a cached library of another ABI is rebuilt.
-ABI = 1
+ABI = 2
 _SAID: set = set()  # the once-per-process notes already printed
 
 
@@ -329,10 +349,12 @@ class CompiledLoop:
         self.record_sizes = {"y": self.ns, "q": 4, "command": 3, "delivered": 3}
         for s in self.stages:
             self.record_sizes.update(s.records)
+            self.record_sizes.update(s.info)
         self.n_record = sum(self.record_sizes.values())
         self.data = [np.asfortranarray(np.atleast_2d(np.asarray(d, dtype=float).T).T) for s in self.stages
                      for d in s.data] + [np.asfortranarray(p) for p in self.params]
-        structure = [(type(s).__qualname__, s.key, s.n_memory, s.n_sequence, sorted(s.records.items()))
+        structure = [(type(s).__qualname__, s.key, s.n_memory, s.n_sequence, sorted(s.records.items()),
+                      sorted(s.info.items()))
                      for s in self.stages]
         digest = hashlib.sha256(repr((ABI, kind, self.ns, n, self.substeps, self.n_inputs, structure,
                                       [d.shape for d in self.data])).encode())
@@ -421,13 +443,15 @@ class CompiledLoop:
             signals.update(written)
             nxt.append(m_next)
         record = ca.vertcat(y, signals["quaternion"], signals["command"], signals["delivered"],
-                            *[signals[name] for s in self.stages for name in s.records])
+                            *[signals[name] for s in self.stages for name in (*s.records, *s.info)])
+        stop = signals.get("stop", ca.SX(0.0))
         chain = ca.Function("flexsat_chain", [y, q, mem, t, ref, seq, *data],
-                            [signals["plant_input"], ca.vertcat(*nxt) if nxt else ca.SX(0, 1), record], {"cse": True})
+                            [signals["plant_input"], ca.vertcat(*nxt) if nxt else ca.SX(0, 1), record, stop],
+                            {"cse": True})
         my, mq, mm, mt = ca.MX.sym("y", self.ns), ca.MX.sym("q", 4), ca.MX.sym("mem", self.n_memory), ca.MX.sym("t")
         mref, mseq = ca.MX.sym("ref", 10), ca.MX.sym("seq", self.n_sequence)
         mdata = [ca.MX.sym(f"d{i}", *d.shape) for i, d in enumerate(self.data)]
-        u, m_next, rec = chain(my, mq, mm, mt, mref, mseq, *mdata)
+        u, m_next, rec, stop = chain(my, mq, mm, mt, mref, mseq, *mdata)
         plant = mdata[len(mdata) - len(self.params):]
         if self.kind == "linear":
             phi, gamma, dist = plant
@@ -435,7 +459,8 @@ class CompiledLoop:
             q_next = mq
         else:
             y_next, q_next = self._step(ca)(my, mq, u, mt, *plant)
-        return ca.Function("flexsat_interval", [my, mq, mm, mt, mref, mseq, *mdata], [y_next, q_next, m_next, rec])
+        return ca.Function("flexsat_interval", [my, mq, mm, mt, mref, mseq, *mdata],
+                           [y_next, q_next, m_next, rec, stop])
 
     def _load(self):
         """The cached library, or None (absent, truncated, corrupt or of another ABI: then it is removed)."""
@@ -472,7 +497,7 @@ class CompiledLoop:
             os.replace(target, self.library)
         return True
 
-    def run(self, t: np.ndarray, refs, y0: np.ndarray, q0: np.ndarray, progress=None) -> dict:
+    def run(self, t: np.ndarray, refs, y0: np.ndarray, q0: np.ndarray, progress=None, measure=None) -> dict:
         """The whole run: every instant of ``t`` recorded (the plant's step after the last one discarded).
 
         Parameters
@@ -485,6 +510,9 @@ class CompiledLoop:
         q0 : ndarray, shape (4,)
         progress : callable, optional
             ``progress(done, steps)`` after each chunk.
+        measure : callable, optional
+            ``measure(k, y, q)``: what the controller is shown at instant k (a Measurement), for a
+            stage's ``resolve`` (needed only with a stage that writes ``stop``).
 
         Returns
         -------
@@ -515,21 +543,33 @@ class CompiledLoop:
         def ptr(a):
             return (a if a.size else scratch).ctypes.data_as(dp)
 
-        done = 0
+        stopper = [(s, sum(x.n_memory for x in self.stages[:i]), sum(x.n_sequence for x in self.stages[:i]))
+                   for i, s in enumerate(self.stages) if "stop" in s.writes]
+        done, seconds = 0, 0.0
         while done < total:
             n = min(CHUNK, total - done)
-            flag = self._lib.flexsat_loop_run(ctypes.c_int(n), data, ptr(y), ptr(q), ptr(mem), ptr(tt[done:]),
-                                              ptr(ref[done:]), ptr(seq[done:]) if seq.shape[1] else ptr(scratch),
-                                              ptr(rec[done:]))
-            if flag:
-                raise RuntimeError(f"the compiled closed loop failed (status {flag})")
-            block = rec[done: done + n, : self.ns]
+            start = time.perf_counter()
+            k = self._lib.flexsat_loop_run(ctypes.c_int(n), data, ptr(y), ptr(q), ptr(mem), ptr(tt[done:]),
+                                           ptr(ref[done:]), ptr(seq[done:]) if seq.shape[1] else ptr(scratch),
+                                           ptr(rec[done:]))
+            seconds += time.perf_counter() - start
+            if k < 0:
+                raise RuntimeError(f"the compiled closed loop failed near t = {t[done]:g} s")
+            block = rec[done: done + k, : self.ns]
             if not np.all(np.isfinite(block)):
                 bad = done + int(np.flatnonzero(~np.all(np.isfinite(block), axis=1))[0])
                 raise RuntimeError(f"integration failed near t = {t[bad]:g} s: the state is no longer finite")
-            done += n
+            done += k
+            if k < n:  # a stage stopped at instant `done`: it resolves that instant in Python
+                stage, m0, s0 = stopper[0]
+                seen = measure(done, y.copy(), q.copy())
+                row = seq[done, s0: s0 + stage.n_sequence].copy()
+                memory = mem[m0: m0 + stage.n_memory].copy()
+                seq[done, s0: s0 + stage.n_sequence] = stage.resolve(done, memory, seen, row)
+                continue
             if progress is not None:
                 progress(min(done, steps), steps)
+        self.seconds_per_interval = seconds / total
         out, i = {}, 0
         for name, size in self.record_sizes.items():
             out[name] = rec[:, i: i + size]

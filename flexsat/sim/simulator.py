@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..common.params import ParameterError, between, int_range, param, require, validate
-from ..common.rotations import error_rotvec, quat_to_rotvec
+from ..common.rotations import error_rotvec, quat_from_rotvec, quat_to_rotvec
 from ..dynamics.layout import StateLayout
 from ..hardware.actuators import Actuators
 from ..hardware.disturbances import Disturbances
@@ -33,7 +33,7 @@ from ..hardware.suite import Hardware
 from ..model.interface import ControlContext, Controller
 from ..model.maneuver import ReferenceSample, Slew
 from ..model.reduced import ReducedModel
-from .plants import PLANTS, DrivePlant, InitialState
+from .plants import PLANTS, DrivePlant, InitialState, measurement
 from .result import SimulationResult
 
 __all__ = ["simulate", "RunOptions", "SimulationOptions", "ControlLoop", "run_length"]
@@ -453,7 +453,15 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
         q0 = np.array([0.0, 0.0, 0.0, 1.0])
     else:
         q0 = initial.quaternion
-    out = loop.run(t, refs, y0, q0, progress)
+    seen = controller_view(controller, design, model)
+
+    def measure(k, y, q):  # what the controller is shown at instant k (a stage's resolve)
+        if opts.method == "linear":
+            q = quat_from_rotvec(y[lay.attitude])
+        meas = measurement(y, q, float(t[k]), n, model.tip_matrix)
+        return seen(meas) if seen else meas
+
+    out = loop.run(t, refs, y0, q0, progress, measure)
     ys = out["y"]
     rec = _Recorder(t.size, n, hw)
     rec.quat, rec.pos, rec.vel = out["q"].copy(), ys[:, lay.position].copy(), ys[:, lay.velocity].copy()
@@ -464,6 +472,10 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
     for s in stages:
         for name in s.records:
             rec.extra[name] = out[name].copy()
+        compiled = {name: out[name][:, 0].copy() for name in s.info}
+        rec.info.update(compiled)
+        if hasattr(s, "info_series"):
+            rec.info.update(s.info_series(t.size, loop.seconds_per_interval, compiled))
     if "disturbance_torque" in rec.extra:
         rec.extra["disturbance_torque"][:] = [hw.torque_at(float(tk), qk) for tk, qk in zip(t, rec.quat, strict=True)]
     return rec
