@@ -438,15 +438,12 @@ class LQR(Controller):
         k = self.design.gain
         return self.observer.feedback(k[:, :n], k[:, n:] if self.params.integral else None)
 
-    def affine_law(self):
-        """The full-state law without integral action or delay as an :class:`flexsat.dynamics.closed_loop.AffineLaw`
-        (the simulator's compiled fast path); None otherwise."""
+    def full_state_gain(self) -> np.ndarray | None:
+        """K (3, 2 (3 + N)) of T = T_ff - K (x - x_ref) on the design model's error state, for the full-state law
+        without integral action or delay (the drive-angle robustness check); None otherwise."""
         if self.kf is not None or self.params.integral or self.observer.delay:
             return None
-        from flexsat.dynamics.closed_loop import AffineLaw
-
-        dm = self.dm
-        return AffineLaw(self.design.gain, dm.inertia, dm.coupling, dm.modal_stiffness)
+        return self.design.gain
 
     def compiled_stage(self, run):
         """The law as a :class:`flexsat.controllers.stages.LQRStage` (the compiled closed loop); None when the

@@ -88,18 +88,16 @@ class RigidPD(Controller):
         k[:, AttitudeLayout(n).body_rate] = self.inertia * 2 * z * bandwidth
         return k
 
-    def affine_law(self):
-        """The PD as an :class:`flexsat.dynamics.closed_loop.AffineLaw` (the compiled fast path); None for a
-        subclass that shapes the reference."""
+    def full_state_gain(self) -> np.ndarray | None:
+        """K (3, 2 (3 + N)) of the PD as state feedback on the design model's error state (the drive-angle
+        robustness check); None for a subclass that shapes the reference."""
         if type(self).reference is not RigidPD.reference:
             return None
-        from flexsat.dynamics.closed_loop import AffineLaw
-
         n = self._n_modes
         k = np.zeros((3, 6 + 2 * n))
         k[:, 0:3] = self.inertia * self.params.bandwidth**2
         k[:, AttitudeLayout(n).body_rate] = self.inertia * 2 * self.params.damping_ratio * self.params.bandwidth
-        return AffineLaw(k, self.inertia, np.zeros((3, n)), np.ones(n))
+        return k
 
     def compiled_stage(self, run):
         """The law as a :class:`flexsat.controllers.stages.PDStage` (the compiled closed loop): a subclass

@@ -70,10 +70,14 @@ class LQRStage(Stage):
                     f"_s{int(self.predict)}_t{int(self.tip)}_w{int(self.noise)}_y{self.ny}")
         self.label = "lqr" + ("+kalman" if self.kalman else "") + ("+integral" if self.integral else "")
 
-    def memory0(self) -> np.ndarray:
-        return np.zeros(self.n_memory)
-
     def sequence(self, t: np.ndarray) -> np.ndarray:
+        """The per-instant data at the instants ``t`` (see the class docstring).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
         dm, lqr, parts = self.dm, self.lqr, []
         if self.noise:  # the same stream the controller draws, one measurement vector per instant
             rng = np.random.default_rng(lqr.params.noise_seed)
@@ -153,6 +157,16 @@ class LQRStage(Stage):
         return ca.vertcat(x if self.kalman else ca.SX.zeros(n), 1.0, new_hist, new_ffh)
 
     def symbolic(self, ca, signals, memory, seq, data):
+        """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
         n, d = self.n, self.d
         gain, gain_i = data[0], data[1]
         y, x, ahead, aimed, u_ff, _, _ = self._estimate(ca, signals, memory, seq, data)
@@ -192,6 +206,13 @@ class PDStage(Stage):
         self.label = "shaped-pd" if self.shaped else "pd"
 
     def sequence(self, t: np.ndarray) -> np.ndarray:
+        """The per-instant data at the instants ``t`` (see the class docstring).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
         if not self.shaped:
             return np.zeros((t.size, 0))
         from flexsat.model.maneuver import ReferenceSample
@@ -205,6 +226,16 @@ class PDStage(Stage):
         return np.array(rows)
 
     def symbolic(self, ca, signals, memory, seq, data):
+        """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
         inertia, kp, kd = data
         if self.shaped:
             q_ref, w_ref, a_ref = seq[0:4], seq[4:7], seq[7:10]
@@ -234,9 +265,26 @@ class ProfileStage(Stage):
         self.controller = controller
 
     def sequence(self, t: np.ndarray) -> np.ndarray:
+        """The per-instant data at the instants ``t`` (see the class docstring).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
         return np.array([np.asarray(self.controller(float(tk), None, None).torque, dtype=float) for tk in t])
 
     def symbolic(self, ca, signals, memory, seq, data):
+        """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
         return {"command": seq}, memory
 
 
@@ -302,6 +350,13 @@ class MPCStage(LQRStage):
         self.tip_active = None
 
     def sequence(self, t: np.ndarray) -> np.ndarray:
+        """The per-instant data at the instants ``t`` (see the class docstring).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
         from flexsat.model.feedforward import reference_torque
 
         mpc, dm, big_n = self.mpc, self.dm, self.horizon
@@ -343,6 +398,16 @@ class MPCStage(LQRStage):
         return np.column_stack(parts)
 
     def symbolic(self, ca, signals, memory, seq, data):
+        """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
         big = 3 * self.horizon
         y, x, x0, aimed, u_ff, rest, drest = self._estimate(ca, signals, memory, seq, data)
         limit = data[5]
@@ -379,7 +444,17 @@ class MPCStage(LQRStage):
 
     def resolve(self, k: int, memory: np.ndarray, seen, row: np.ndarray) -> np.ndarray:
         """Instant k in Python (the QP, or the LQR fallback): the MPC's state set from ``memory``, its torque
-        returned as the forced command of instant k's sequence row."""
+        returned as the forced command of instant k's sequence row.
+
+        Parameters
+        ----------
+        k : int
+        memory : ndarray, shape (n_memory,)
+        seen : Measurement
+            What the controller is shown at t_k.
+        row : ndarray, shape (n_sequence,)
+            The sequence row at k.
+        """
         mpc, obs, n, d = self.mpc, self.obs, self.n, self.d
         obs.x_hat = memory[0:n].copy()
         obs.started = bool(memory[n] > 0.5)

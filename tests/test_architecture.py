@@ -130,8 +130,7 @@ def test_heavy_libraries_are_imported_only_where_used():
     """control only in flexsat.controllers.lqr, casadi only in flexsat.controllers.mpc, rerun only in telemetry,
     matplotlib only in plots (and the CLI adapters that call them)."""
     allowed = {"control": {"flexsat.controllers.lqr", "flexsat.model.reduced"},
-               "casadi": {"flexsat.controllers.mpc", "flexsat.dynamics.stepper", "flexsat.dynamics.closed_loop",
-                          "flexsat.dynamics.loop",
+               "casadi": {"flexsat.controllers.mpc", "flexsat.dynamics.stepper", "flexsat.dynamics.loop",
                           "flexsat.dynamics.equations"},
                "rerun": {"flexsat.viz.telemetry", "flexsat.cli.simulate"}, "matplotlib": {"flexsat.viz.plots"},
                "dask": {"flexsat.cli.campaign"}, "distributed": {"flexsat.cli.campaign"},

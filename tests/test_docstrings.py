@@ -17,7 +17,7 @@ PUBLIC_MODULES = (
     "flexsat.dynamics.equations", "flexsat.model.interface", "flexsat.sim.plants", "flexsat.sim.simulator",
     "flexsat.model.maneuver", "flexsat.sim.result", "flexsat.app.scenario", "flexsat.app.run",
     "flexsat.app.controller_types", "flexsat.app.dispersions", "flexsat.app.campaign",
-    "flexsat.dynamics.stepper", "flexsat.dynamics.closed_loop", "flexsat.hardware.actuators",
+    "flexsat.dynamics.stepper", "flexsat.dynamics.loop", "flexsat.controllers.stages", "flexsat.hardware.actuators",
     "flexsat.hardware.sensors", "flexsat.hardware.estimator", "flexsat.hardware.disturbances",
     "flexsat.hardware.suite", "flexsat.controllers.base", "flexsat.controllers.design",
     "flexsat.controllers.lqr", "flexsat.controllers.mpc", "flexsat.controllers.pd",

@@ -128,8 +128,6 @@ def test_every_controller_uses_the_centre_of_mass_inertia(single_wing):
         else:
             inertia = controller.inertia if hasattr(controller, "inertia") else controller.dm.inertia
             assert np.allclose(inertia, expected, rtol=1e-9), name
-            if hasattr(controller, "affine_law") and controller.affine_law() is not None:
-                assert np.allclose(controller.affine_law().inertia, expected, rtol=1e-9), name
         seen.add(name)
     assert seen == set(CONTROLLERS)
 

@@ -154,7 +154,7 @@ def test_the_cache_key_covers_every_file_that_generates_the_compiled_code(monkey
 
     effs = [ReactionWheelEffector(ReactionWheels()), GravityGradient(1e-3, np.eye(3))]
     names = {p.name for p in st.generating_files(effs)}
-    assert {"equations.py", "effector.py", "layout.py", "rotations.py", "stepper.py", "closed_loop.py",
+    assert {"equations.py", "effector.py", "layout.py", "rotations.py", "stepper.py", "loop.py",
             "reaction_wheels.py", "disturbances.py"} <= names
     before = st._code_tag(effs)
     real = Path.read_bytes

@@ -7,7 +7,7 @@ coordinates (:meth:`flexsat.dynamics.drive.DriveDynamics.mass`, the coordinates 
 uses), frozen at that angle (the drive is slow against the modes: 0.06 deg/s against 0.3 Hz),
 translation condensed (:meth:`flexsat.model.reduced.ReducedModel.attitude_matrices`) and sampled with a
 zero-order hold at the control interval. The controller's linear feedback K (its
-:class:`flexsat.dynamics.closed_loop.AffineLaw`) sees the truth's first N_design modal coordinates, as in the
+``full_state_gain()``) sees the truth's first N_design modal coordinates, as in the
 simulator, so the sampled closed loop is
 
     x_{k+1} = (Phi(beta) - Gamma(beta) K S) x_k,
@@ -167,13 +167,13 @@ def drive_angle_robustness(scenario: Scenario, angles_deg, design_at_deg: float 
     maneuver = scenario.maneuver or Slew(angle_deg=0.0, duration=scenario.t_final)
     controller.reset(ControlContext(model=design, dt=loop.dt, torque_limit=np.array(loop.torque_limit),
                                     maneuver=maneuver, delay_steps=0))
-    law = getattr(controller, "affine_law", lambda: None)()
-    if law is None:
+    gain = getattr(controller, "full_state_gain", lambda: None)()
+    if gain is None:
         raise ParameterError("type", scenario.controller.type, "the robustness check needs a linear full-state "
                              "feedback (lqr without kalman or integral action, pd)")
     radius, damping = np.empty(angles.size), np.empty(angles.size)
     for k, b in enumerate(angles):
-        z = np.linalg.eigvals(closed_loop_at(truth, law.gain, design.n_modes, float(b), loop.dt)[0])
+        z = np.linalg.eigvals(closed_loop_at(truth, gain, design.n_modes, float(b), loop.dt)[0])
         s = np.log(z.astype(complex)) / loop.dt
         radius[k] = np.max(np.abs(z))
         damping[k] = np.min(-s.real / np.abs(s))

@@ -145,32 +145,73 @@ class Stage:
     data: list[np.ndarray] = []
 
     def memory0(self) -> np.ndarray:
-        """The memory at t_0, shape (n_memory,)."""
+        """The memory at t_0, shape (n_memory,) (zeros unless a stage says otherwise)."""
         return np.zeros(self.n_memory)
 
     def sequence(self, t: np.ndarray) -> np.ndarray:
-        """The per-instant data at the instants ``t`` (s), shape (t.size, n_sequence)."""
+        """The per-instant data at the instants ``t``, shape (t.size, n_sequence).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
         return np.zeros((np.asarray(t).size, self.n_sequence))
 
     def symbolic(self, ca, signals: dict, memory, seq, data: list) -> tuple[dict, object]:
-        """The written signals and the next memory as casadi SX expressions (see the class docstring)."""
+        """The written signals and the next memory as casadi SX expressions (see the class docstring).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
         raise NotImplementedError
 
 
 def rotvec(ca, q):
     """The rotation vector of a unit quaternion, the shorter way (:func:`flexsat.common.rotations.rotvec_components`
-    on casadi symbols)."""
+    on casadi symbols).
+
+    Parameters
+    ----------
+    ca : module
+        casadi.
+    q : SX, shape (4, 1)
+        Scalar-last.
+    """
     return ca.vertcat(*rotvec_components([q[i] for i in range(4)], casadi_ops(ca)))
 
 
 def conj_mul(ca, p, q):
-    """p^-1 * q for unit quaternions (:func:`flexsat.common.rotations.hamilton`)."""
+    """p^-1 * q for unit quaternions (:func:`flexsat.common.rotations.hamilton`).
+
+    Parameters
+    ----------
+    ca : module
+        casadi.
+    p, q : SX, shape (4, 1)
+        Scalar-last.
+    """
     return ca.vertcat(*hamilton([-p[0], -p[1], -p[2], p[3]], [q[i] for i in range(4)]))
 
 
 def feedforward(ca, inertia, acceleration, rate, wheel_momentum):
     """T_ff = I alpha + omega x (I omega + h_w) on casadi symbols, from the one definition
-    (:func:`flexsat.model.feedforward.reference_torque` on object arrays of casadi scalars)."""
+    (:func:`flexsat.model.feedforward.reference_torque` on object arrays of casadi scalars).
+
+    Parameters
+    ----------
+    ca : module
+        casadi.
+    inertia : SX, shape (3, 3)
+        kg m^2.
+    acceleration, rate, wheel_momentum : SX, shape (3, 1)
+        rad/s^2, rad/s, N m s.
+    """
     from ..model.feedforward import reference_torque
 
     elements = np.array([[inertia[i, j] for j in range(3)] for i in range(3)], dtype=object)
@@ -210,6 +251,16 @@ class TruthSensor(Stage):
     key = "truth"
 
     def symbolic(self, ca, signals, memory, seq, data):
+        """The written signals and the next memory as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
         return {"seen_quaternion": signals["quaternion"], "seen_rate": signals["body_rate"]}, memory
 
 
@@ -232,6 +283,16 @@ class Delay(Stage):
         self.key = f"delay{self.steps}"
 
     def symbolic(self, ca, signals, memory, seq, data):
+        """The written signals and the next memory as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
         return {"held_command": memory[0:3]}, ca.vertcat(memory[3:], signals["command"])
 
 
@@ -252,6 +313,16 @@ class IdealTorque(Stage):
         self.data = [np.asarray(limit, dtype=float).reshape(3, 1)]
 
     def symbolic(self, ca, signals, memory, seq, data):
+        """The written signals and the next memory as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
         limit = data[0]
         applied = ca.fmin(ca.fmax(signals["held_command"], -limit), limit)
         return {"plant_input": ca.vertcat(applied, ca.SX.zeros(3)), "delivered": applied}, memory
@@ -421,7 +492,13 @@ class CompiledLoop:
         return out
 
     def function(self, ca):
-        """The interval as a casadi Function (y, q, memory, t, ref, seq, *data) -> (y+, q+, memory+, record)."""
+        """The interval as a casadi Function (y, q, memory, t, ref, seq, *data) -> (y+, q+, memory+, record, stop).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        """
         y, q = ca.SX.sym("y", self.ns), ca.SX.sym("q", 4)
         mem, t = ca.SX.sym("mem", self.n_memory), ca.SX.sym("t")
         ref, seq = ca.SX.sym("ref", 10), ca.SX.sym("seq", self.n_sequence)

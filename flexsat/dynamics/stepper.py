@@ -163,7 +163,7 @@ def _host(effectors=()) -> str:
 
 #: The modules (below flexsat/) whose code generates every compiled function; each effector's own
 #: module is added by :func:`generating_files`.
-GENERATING = ("dynamics/stepper.py", "dynamics/closed_loop.py", "dynamics/loop.py", "dynamics/equations.py",
+GENERATING = ("dynamics/stepper.py", "dynamics/loop.py", "dynamics/equations.py",
               "dynamics/effector.py",
               "dynamics/layout.py", "common/rotations.py",
               "model/feedforward.py",  # the compiled closed loop's feed-forward is generated from it

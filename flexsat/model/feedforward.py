@@ -61,7 +61,7 @@ def reference_torque(inertia: np.ndarray, acceleration: np.ndarray, rate: np.nda
     ndarray, shape of ``acceleration`` broadcast with ``rate``
 
     Object arrays of casadi scalars give the symbolic torque (the compiled closed loop,
-    :mod:`flexsat.dynamics.closed_loop`, builds its law from this function so).
+    :mod:`flexsat.dynamics.loop`, builds its laws from this function so).
     """
     inertia, acceleration, rate = np.asarray(inertia), np.asarray(acceleration), np.asarray(rate)
     momentum = rate @ inertia.T
