@@ -43,3 +43,16 @@ def table2() -> Spacecraft:
 @pytest.fixture(scope="session")
 def modes_11x7(table2):
     return solve_global_modes(table2, 11, 7)
+
+
+@pytest.fixture(scope="session")
+def loop_cache(tmp_path_factory):
+    """One temporary compile cache ($XDG_CACHE_HOME) for the session's compiled-loop tests: each structure
+    compiles once (a few seconds) and later tests load it."""
+    import os
+
+    path = tmp_path_factory.mktemp("loop-cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("XDG_CACHE_HOME", str(path))
+        yield path
+    os.environ.get("XDG_CACHE_HOME")  # restored by the context

@@ -105,8 +105,12 @@ class SimulationOptions:
     rtol, atol : float
         ``solve_ivp`` tolerances.
     compile : str
-        exp-rk4's compiled stepper: "auto" (compile when the run repays it, or a library of this
-        size is cached), "always" or "never" (casadi's interpreter).
+        "auto" (default): the run is the compiled closed loop (:mod:`flexsat.dynamics.loop`; compiled to C on
+        the first run of its structure and size, with one note on stderr, loaded later) whenever the
+        controller and the hardware have compiled stages and the plant is "linear" or exp-rk4; else the
+        Python loop, its exp-rk4 stepper compiled when the run repays it. With no C compiler: the Python
+        loop (said once). "always": the same, a failed compile an error, the Python loop's stepper
+        compiled. "never": the Python loop with casadi's interpreted stepper (the reference).
     """
 
     t_final: float | None = param(None, "s", "run length (default: maneuver duration + 60 s)",
@@ -117,8 +121,8 @@ class SimulationOptions:
     rtol: float = param(1e-9, "-", "solve_ivp relative tolerance",
                         between(1e-13, 0.1, note="below 100 machine epsilons scipy cannot honour it"))
     atol: float = param(1e-12, "-", "solve_ivp absolute tolerance", between(0, 1, open_lo=True))
-    compile: str = param("auto", "", "exp-rk4: compile the stepper to C (auto: when the run repays it or it is "
-                         "cached)", choices=("auto", "always", "never"))
+    compile: str = param("auto", "", "compile the closed loop to C (auto: on the first run of its structure, then "
+                         "cached; never: the Python loop, interpreted)", choices=("auto", "always", "never"))
 
     def __post_init__(self) -> None:
         validate(self)
