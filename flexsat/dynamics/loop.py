@@ -574,6 +574,25 @@ class CompiledLoop:
             os.replace(target, self.library)
         return True
 
+    def state0(self, reduced: np.ndarray, wheel_speed: np.ndarray | None = None) -> np.ndarray:
+        """The plant's whole state at t_0: the reduced model's ``reduced`` (12 + 2 N), each effector's own
+        initial states (e.g. a sinusoid's phase) and the wheel speeds (rad/s), as the Python plant's reset.
+
+        Parameters
+        ----------
+        reduced : ndarray, shape (12 + 2 N,)
+        wheel_speed : ndarray, shape (n_w,), optional
+        """
+        if self.kind == "linear":
+            return np.array(reduced, dtype=float)
+        y = np.zeros(self.ns)
+        for e in self.effectors:
+            y[self.layout.effector(e)] = e.initial_state()
+        y[self.layout.reduced] = reduced
+        if wheel_speed is not None:
+            y[self.layout.wheel_speed] = wheel_speed
+        return y
+
     def run(self, t: np.ndarray, refs, y0: np.ndarray, q0: np.ndarray, progress=None, measure=None) -> dict:
         """The whole run: every instant of ``t`` recorded (the plant's step after the last one discarded).
 
@@ -584,6 +603,7 @@ class CompiledLoop:
         refs : tuple of ndarray
             The reference's quaternions (steps + 1, 4), rates and accelerations (steps + 1, 3).
         y0 : ndarray, shape (n_states,)
+            The whole state (:meth:`state0`).
         q0 : ndarray, shape (4,)
         progress : callable, optional
             ``progress(done, steps)`` after each chunk.
@@ -610,6 +630,13 @@ class CompiledLoop:
                                                    + [np.zeros((total, 0))]), dtype=float)
         y, q = np.array(y0, dtype=float), np.array(q0, dtype=float)
         mem = np.concatenate([np.asarray(s.memory0(), dtype=float) for s in self.stages] + [np.zeros(0)])
+        # the C loop trusts these sizes: check them once here
+        if y.shape != (self.ns,) or q.shape != (4,) or mem.shape != (self.n_memory,):
+            raise ValueError(f"state {y.shape}, quaternion {q.shape}, memory {mem.shape}: need ({self.ns},), (4,), "
+                             f"({self.n_memory},)")
+        if ref.shape != (total, 10) or seq.shape != (total, self.n_sequence):
+            raise ValueError(f"reference {ref.shape}, sequence {seq.shape}: need ({total}, 10), "
+                             f"({total}, {self.n_sequence}) (each stage's sequence(t) one row per instant)")
         rec = np.empty((total, self.n_record))
         tt = np.ascontiguousarray(t, dtype=float)
         keep = [np.ascontiguousarray(d.ravel(order="F")) for d in self.data]
