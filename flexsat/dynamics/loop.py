@@ -539,11 +539,25 @@ class CompiledLoop:
         return ca.Function("flexsat_interval", [my, mq, mm, mt, mref, mseq, *mdata],
                            [y_next, q_next, m_next, rec, stop])
 
+    def _digest_file(self) -> Path:
+        return self.library.with_suffix(".sha256")
+
     def _load(self):
-        """The cached library, or None (absent, truncated, corrupt or of another ABI: then it is removed)."""
+        """The cached library, or None (absent, truncated, corrupt or of another ABI: then it is removed).
+
+        A library is loaded only when its SHA-256 matches the one written beside it after its build (a
+        truncated shared object can load and crash on first use: it is never mapped)."""
         import ctypes
 
         if not self.library.exists():
+            return None
+        digest = self._digest_file()
+        try:
+            good = digest.read_text().strip() == hashlib.sha256(self.library.read_bytes()).hexdigest()
+        except OSError:
+            good = False
+        if not good:
+            self.library.unlink(missing_ok=True)
             return None
         try:
             lib = ctypes.CDLL(str(self.library))
@@ -571,7 +585,10 @@ class CompiledLoop:
             cmd = [compiler, "-O3", "-march=native", "-fPIC", "-shared", str(src), "-o", str(target)]
             if subprocess.run(cmd, capture_output=True).returncode != 0:
                 return False
+            stamp = Path(tmp) / "digest"
+            stamp.write_text(hashlib.sha256(target.read_bytes()).hexdigest())
             os.replace(target, self.library)
+            os.replace(stamp, self._digest_file())
         return True
 
     def state0(self, reduced: np.ndarray, wheel_speed: np.ndarray | None = None) -> np.ndarray:
