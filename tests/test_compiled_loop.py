@@ -148,7 +148,7 @@ def _small_run(compile="auto"):
     from flexsat import Spacecraft
 
     model = reduced_model(solve_global_modes(Spacecraft.table2(), 5, 3), 2)
-    opts = RunOptions(simulation=SimulationOptions(t_final=3.0, compile=compile),
+    opts = RunOptions(simulation=SimulationOptions(t_final=25.0, compile=compile),
                       loop=ControlLoop(rate_hz=10.0, torque_limit=0.5))
     return simulate(model, RigidPD(bandwidth=0.2), Slew(angle_deg=5.0, duration=2.0), opts)
 
@@ -189,6 +189,23 @@ def test_first_run_compiles_with_one_note_the_second_loads_silently_a_damaged_li
 
 def test_compile_never_is_the_python_loop(loop_cache):
     assert _small_run("never").loop == "python"
+
+
+def test_a_short_run_compiles_nothing_but_loads_a_compiled_library(model3, loop_cache, capsys):
+    """Under "auto" a run shorter than COMPILE_FROM_STEPS intervals runs the Python loop, silently, unless
+    its structure is compiled already (then it loads it)."""
+    from flexsat.dynamics.loop import COMPILE_FROM_STEPS
+
+    def run(t_final, bandwidth):
+        opts = RunOptions(simulation=SimulationOptions(t_final=t_final),
+                          loop=ControlLoop(rate_hz=10.0, torque_limit=(0.5, 0.5, 0.4)))
+        return simulate(model3, ShapedPD(bandwidth=bandwidth, shaper="ZV"), Slew(angle_deg=5.0, duration=2.0),
+                        opts).loop
+
+    short = (COMPILE_FROM_STEPS - 1) / 10.0
+    assert run(short, 0.2) == "python" and "note:" not in capsys.readouterr().err
+    assert run(COMPILE_FROM_STEPS / 10.0, 0.2) == "compiled"
+    assert run(short, 0.25) == "compiled"  # the same structure, another design: loaded
 
 
 def test_no_compiler_runs_the_python_loop_and_says_so_once(loop_cache, monkeypatch, capsys):

@@ -37,6 +37,10 @@ from .layout import StateLayout
 __all__ = ["Stage", "SIGNALS", "CHUNK", "CompiledLoop", "TruthSensor", "Delay", "IdealTorque", "LoopContext",
            "rotvec", "conj_mul", "feedforward"]
 
+#: A run of fewer control intervals than this compiles no new library under ``compile = "auto"`` (a
+#: compile takes ~5 s at 2 modes, ~40 s of CPU at 12; the Python loop does 200 intervals in ~0.1 s):
+#: it loads one compiled already, else runs the Python loop.
+COMPILE_FROM_STEPS = 200
 #: Control intervals per compiled call: progress is reported and the state checked for finiteness between calls.
 CHUNK = 2048
 
@@ -395,9 +399,10 @@ class CompiledLoop:
         The nonlinear plant's effectors (:mod:`flexsat.dynamics.effector`).
     disturbance : ndarray, shape (3,)
         The linear plant's constant external torque, N m (held with the input).
-    compile : {"auto", "always"}
+    compile : {"auto", "always", "cached"}
         "auto": compile on the first run of this structure (one line on stderr), load later; "always":
-        the same, but a failure to compile raises ``RuntimeError``.
+        the same, but a failure to compile raises ``RuntimeError``; "cached": load a library compiled
+        already, else ``compiled`` is False (silently).
     label : str
         What the note on stderr calls the loop (e.g. "lqr+kalman").
 
@@ -439,6 +444,8 @@ class CompiledLoop:
             _note_once("note: no C compiler found ($CC, cc, gcc, clang): running interpreted")
             return
         self._lib = self._load()
+        if self._lib is None and compile == "cached":
+            return
         if self._lib is None:
             start = time.perf_counter()
             ok = self._build(_compiler())

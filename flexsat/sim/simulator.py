@@ -106,7 +106,9 @@ class SimulationOptions:
         ``solve_ivp`` tolerances.
     compile : str
         "auto" (default): the run is the compiled closed loop (:mod:`flexsat.dynamics.loop`; compiled to C on
-        the first run of its structure and size, with one note on stderr, loaded later) whenever the
+        the first run of its structure and size of at least
+        :data:`~flexsat.dynamics.loop.COMPILE_FROM_STEPS` intervals, with one note on stderr, loaded
+        later, shorter runs included) whenever the
         controller and the hardware have compiled stages and the plant is "linear" or exp-rk4; else the
         Python loop, its exp-rk4 stepper compiled when the run repays it. With no C compiler: the Python
         loop (said once). "always": the same, a failed compile an error, the Python loop's stepper
@@ -442,9 +444,12 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
     if stage is None or hardware is None:
         return None
     stages = [*hardware[0], stage, *hardware[1]]
+    from ..dynamics.loop import COMPILE_FROM_STEPS
+
+    mode = "cached" if opts.compile == "auto" and t.size - 1 < COMPILE_FROM_STEPS else opts.compile
     try:
         loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=hw.effectors,
-                            disturbance=hw.constant_torque, compile=opts.compile, label=getattr(stage, "label", ""))
+                            disturbance=hw.constant_torque, compile=mode, label=getattr(stage, "label", ""))
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None
     if not loop.compiled:
