@@ -191,15 +191,17 @@ def test_compile_never_is_the_python_loop(loop_cache):
     assert _small_run("never").loop == "python"
 
 
-def test_a_short_run_compiles_nothing_but_loads_a_compiled_library(model3, loop_cache, capsys):
+def test_a_short_run_compiles_nothing_but_loads_a_compiled_library(table2, loop_cache, capsys):
     """Under "auto" a run shorter than COMPILE_FROM_STEPS intervals runs the Python loop, silently, unless
     its structure is compiled already (then it loads it)."""
     from flexsat.dynamics.loop import COMPILE_FROM_STEPS
 
+    model1 = reduced_model(solve_global_modes(table2, 5, 3), 1)  # a size no other test compiles
+
     def run(t_final, bandwidth):
         opts = RunOptions(simulation=SimulationOptions(t_final=t_final),
                           loop=ControlLoop(rate_hz=10.0, torque_limit=(0.5, 0.5, 0.4)))
-        return simulate(model3, ShapedPD(bandwidth=bandwidth, shaper="ZV"), Slew(angle_deg=5.0, duration=2.0),
+        return simulate(model1, ShapedPD(bandwidth=bandwidth, shaper="ZV"), Slew(angle_deg=5.0, duration=2.0),
                         opts).loop
 
     short = (COMPILE_FROM_STEPS - 1) / 10.0
