@@ -1,0 +1,491 @@
+"""The controllers' compiled stages (:class:`flexsat.dynamics.loop.Stage`): the same laws as their
+``__call__``, as casadi expressions for the compiled closed loop (:mod:`flexsat.dynamics.loop`).
+
+Each stage reads what the controller is shown (``seen_quaternion``, ``seen_rate``, the truth's modal
+signals for ``modal_feedback = "truth"``), the reference, and writes ``command``; the gains and
+matrices are data, so one compiled library serves every design of the same structure.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexsat.common.rotations import error_rotvec
+from flexsat.dynamics.loop import Stage, conj_mul, feedforward, rotvec
+
+__all__ = ["LQRStage", "PDStage", "ProfileStage"]
+
+
+def _col(ca, m):
+    return m if m.shape[1] == 1 else ca.reshape(m, m.numel(), 1)
+
+
+class LQRStage(Stage):
+    """:class:`flexsat.controllers.lqr.LQR` (and its observer, :class:`flexsat.controllers.design.Observer`)
+    as a stage: the measurement vector (the error state on the truth, or the sensors' attitude and rate
+    errors and tip deflections, plus the seeded noise), the steady-state Kalman update with the
+    reference's step, the Smith predictor, the integral of the measured attitude error, the
+    feed-forward at the (delay-aimed) reference, and the issued-command history.
+
+    Memory: [x_hat (n), started (1), v history (3 (d + 1), newest first), feed-forward history
+    (3 (d + 1)), z (3, with integral)]. Sequence per instant: [noise (n_y, when seeded), reference step
+    Phi x_ref,k-1 - x_ref,k (n, with the filter), the aimed reference acceleration (3)].
+
+    Parameters
+    ----------
+    lqr : LQR
+        A reset LQR (its design, observer and slew).
+    run : LoopContext
+    """
+
+    def __init__(self, lqr, run) -> None:
+        p, obs, dm = lqr.params, lqr.observer, lqr.dm
+        self.lqr, self.dm, self.obs = lqr, dm, obs
+        n, d = dm.n_states, obs.delay
+        self.n, self.d = n, d
+        self.kalman = obs.kf is not None
+        self.integral = bool(p.integral)
+        self.predict = obs.predictor is not None
+        self.tip = bool(obs.layout.tip) and self.kalman
+        self.noise = lqr.rng is not None
+        self.ny = obs.kf.h.shape[0] if self.kalman else n
+        self.n_memory = n + 1 + 6 * (d + 1) + (3 if self.integral else 0)
+        self.n_sequence = (self.ny if self.noise else 0) + (n if self.kalman else 0) + 3
+        nm = dm.n_modes
+        mm = np.eye(nm) if run.modal_map is None else np.asarray(run.modal_map, dtype=float)
+        self.nplant = mm.shape[1]
+        gain = lqr.design.gain
+        kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
+        qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))  # eta_qs = qs alpha_ref
+        self.data = [gain[:, :n], gain[:, n:] if self.integral else np.zeros((3, 3)), dm.inertia, qs, mm,
+                     lqr.limit.reshape(3, 1), dm.phi, dm.gamma]
+        if self.kalman:
+            self.data += [obs.kf.gain, obs.kf.h, obs.kf.feed, dm.tip[:, :] if self.tip else np.zeros((6, n))]
+        if self.predict:
+            self.data += [obs.predictor.phi_d, obs.predictor.inputs]
+        self.reads = ("seen_quaternion", "seen_rate", "modal", "modal_rate", "tip", "wheel_momentum",
+                      "ref_quaternion", "ref_rate", "ref_acceleration")
+        self.writes = {"command": 3}
+        self.key = (f"lqr_n{n}_m{nm}_p{self.nplant}_d{d}_k{int(self.kalman)}_i{int(self.integral)}"
+                    f"_s{int(self.predict)}_t{int(self.tip)}_w{int(self.noise)}_y{self.ny}")
+        self.label = "lqr" + ("+kalman" if self.kalman else "") + ("+integral" if self.integral else "")
+
+    def sequence(self, t: np.ndarray) -> np.ndarray:
+        """The per-instant data at the instants ``t`` (see the class docstring).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
+        dm, lqr, parts = self.dm, self.lqr, []
+        if self.noise:  # the same stream the controller draws, one measurement vector per instant
+            rng = np.random.default_rng(lqr.params.noise_seed)
+            parts.append(lqr.kf.noise * rng.standard_normal((t.size, self.ny)))
+        if self.kalman:  # Observer.reference_step at every instant, vectorised
+            q0, r0, a0 = lqr.slew.references(t - dm.dt)
+            q1, r1, a1 = lqr.slew.references(t)
+            x0 = dm.reference_states(r0, a0)
+            x0[:, 0:3] = error_rotvec(q1, q0)
+            parts.append(x0 @ dm.phi.T - dm.reference_states(r1, a1))
+        if self.predict:  # the feed-forward aims at the command's own time
+            parts.append(lqr.slew.references(t + self.d * dm.dt)[2])
+        else:
+            parts.append(lqr.slew.references(t)[2])
+        return np.column_stack(parts)
+
+    def _estimate(self, ca, signals, memory, seq, data):
+        """The measurement vector y_k and the observer's estimate x_k (Observer.estimate), SX; the
+        unused sequence and data after the observer's."""
+        n, d, ny = self.n, self.d, self.ny
+        gain, gain_i, inertia, qs, mm, limit, phi, gamma = data[:8]
+        rest = data[8:]
+        nm = self.dm.n_modes
+        q_ref, w_ref, a_ref = signals["ref_quaternion"], signals["ref_rate"], signals["ref_acceleration"]
+        e_att = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
+        eta_qs = ca.mtimes(qs, a_ref) if nm else ca.SX(0, 1)
+        if self.kalman:
+            lk, h, feed, tipm = rest[:4]
+            rest = rest[4:]
+            parts = [e_att, signals["seen_rate"] - w_ref]
+            if self.tip:
+                x_ref = ca.vertcat(ca.SX.zeros(3), eta_qs, w_ref, ca.SX.zeros(nm))
+                parts.append(signals["tip"] - ca.mtimes(tipm, x_ref))
+            y = ca.vertcat(*parts)
+        else:
+            modal = ca.mtimes(mm, signals["modal"]) if nm else ca.SX(0, 1)
+            modal_rate = ca.mtimes(mm, signals["modal_rate"]) if nm else ca.SX(0, 1)
+            y = ca.vertcat(e_att, modal - eta_qs, signals["seen_rate"] - w_ref, modal_rate)
+        iq = 0
+        if self.noise:
+            y = y + seq[0:ny]
+            iq = ny
+        x_hat, started = memory[0:n], memory[n]
+        hist = memory[n + 1: n + 1 + 3 * (d + 1)]
+        ffh = memory[n + 1 + 3 * (d + 1): n + 1 + 6 * (d + 1)]
+        applied = hist[3 * d: 3 * d + 3]
+        if self.kalman:
+            step = seq[iq: iq + n]
+            iq += n
+            prior = ca.mtimes(phi, x_hat) + ca.mtimes(gamma, applied) + ca.mtimes(gamma, ffh[3 * d: 3 * d + 3]) + step
+            prior = ca.if_else(started > 0.5, prior, ca.SX.zeros(n))
+            x = prior + ca.mtimes(lk, y - ca.mtimes(h, prior) - ca.mtimes(feed, applied))
+        else:
+            x = y
+        aimed = seq[iq: iq + 3]
+        iq += 3
+        if self.predict:
+            phi_d, inputs = rest[:2]
+            rest = rest[2:]
+            older = ca.vertcat(*[hist[3 * j: 3 * j + 3] for j in range(d - 1, -1, -1)])
+            ahead = ca.mtimes(phi_d, x) + ca.mtimes(inputs, older)
+        else:
+            ahead = x
+        u_ff = feedforward(ca, inertia, aimed, signals["seen_rate"], signals["wheel_momentum"])
+        return y, x, ahead, aimed, u_ff, seq[iq:], rest
+
+    def _issue(self, ca, memory, x, torque, u_ff, aimed, data):
+        """The observer's next memory after the command ``torque`` (Observer.issue of its saturated feedback part)."""
+        n, d = self.n, self.d
+        inertia, limit = data[2], data[5]
+        hist = memory[n + 1: n + 1 + 3 * (d + 1)]
+        ffh = memory[n + 1 + 3 * (d + 1): n + 1 + 6 * (d + 1)]
+        issued = ca.fmin(ca.fmax(torque, -limit), limit) - u_ff
+        new_hist = ca.vertcat(issued, hist[: 3 * d]) if d else issued
+        ff_now = ca.mtimes(inertia, aimed)
+        new_ffh = ca.vertcat(ff_now, ffh[: 3 * d]) if d else ff_now
+        return ca.vertcat(x if self.kalman else ca.SX.zeros(n), 1.0, new_hist, new_ffh)
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
+        n, d = self.n, self.d
+        gain, gain_i = data[0], data[1]
+        y, x, ahead, aimed, u_ff, _, _ = self._estimate(ca, signals, memory, seq, data)
+        v = -ca.mtimes(gain, ahead)
+        nxt_z = []
+        if self.integral:
+            z = memory[n + 1 + 6 * (d + 1):]
+            v = v - ca.mtimes(gain_i, z)
+            nxt_z = [z + self.dm.dt * y[0:3]]
+        torque = u_ff + v
+        return {"command": torque}, ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), *nxt_z)
+
+
+class PDStage(Stage):
+    """:class:`flexsat.controllers.pd.RigidPD` (and the shaped PD) as a stage:
+    T = T_ff(I, alpha_r, omega, h_w) - I (omega_n^2 e + 2 zeta omega_n (omega - omega_r)), with the
+    reference (q_r, omega_r, alpha_r) the slew's or, for a shaping subclass, its shaped reference as the
+    per-instant sequence (``controller.reference(t, ref)``).
+
+    Parameters
+    ----------
+    pd : RigidPD
+        A reset PD.
+    shaped : bool
+        The reference is the controller's own (:meth:`RigidPD.reference`), given as the sequence.
+    """
+
+    reads = ("seen_quaternion", "seen_rate", "wheel_momentum", "ref_quaternion", "ref_rate", "ref_acceleration")
+    writes = {"command": 3}
+
+    def __init__(self, pd, shaped: bool) -> None:
+        self.pd, self.shaped = pd, bool(shaped)
+        wn, z = pd.params.bandwidth, pd.params.damping_ratio
+        self.data = [pd.inertia, pd.inertia * wn**2, pd.inertia * (2 * z * wn)]
+        self.n_sequence = 10 if self.shaped else 0
+        self.key = f"pd_shaped{int(self.shaped)}"
+        self.label = "shaped-pd" if self.shaped else "pd"
+
+    def sequence(self, t: np.ndarray) -> np.ndarray:
+        """The per-instant data at the instants ``t`` (see the class docstring).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
+        if not self.shaped:
+            return np.zeros((t.size, 0))
+        from flexsat.model.maneuver import ReferenceSample
+
+        slew = self.pd.slew
+        q, r, a = slew.references(t)
+        rows = []
+        for k in range(t.size):
+            s = self.pd.reference(float(t[k]), ReferenceSample(q[k], r[k], a[k]))
+            rows.append(np.concatenate([s.quaternion, s.rate, s.acceleration]))
+        return np.array(rows)
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
+        inertia, kp, kd = data
+        if self.shaped:
+            q_ref, w_ref, a_ref = seq[0:4], seq[4:7], seq[7:10]
+        else:
+            q_ref, w_ref, a_ref = signals["ref_quaternion"], signals["ref_rate"], signals["ref_acceleration"]
+        e = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
+        fb = ca.mtimes(kp, e) + ca.mtimes(kd, signals["seen_rate"] - w_ref)
+        torque = feedforward(ca, inertia, a_ref, signals["seen_rate"], signals["wheel_momentum"]) - fb
+        return {"command": torque}, memory
+
+
+class ProfileStage(Stage):
+    """A command known before the run (open loop): the controller's torque at each instant as the sequence.
+
+    Parameters
+    ----------
+    controller : OpenLoop
+        A reset open-loop controller (its command depends on t only).
+    """
+
+    n_sequence = 3
+    writes = {"command": 3}
+    key = "profile"
+    label = "open-loop"
+
+    def __init__(self, controller) -> None:
+        self.controller = controller
+
+    def sequence(self, t: np.ndarray) -> np.ndarray:
+        """The per-instant data at the instants ``t`` (see the class docstring).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
+        return np.array([np.asarray(self.controller(float(tk), None, None).torque, dtype=float) for tk in t])
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
+        return {"command": seq}, memory
+
+
+class MPCStage(LQRStage):
+    """:class:`flexsat.controllers.mpc.MPC` as a stage: its unconstrained step on the compiled loop, its QP in
+    Python where a bound binds.
+
+    Each instant the stage computes the observer's estimate (the LQR's: :meth:`LQRStage._estimate`, with
+    the Smith predictor when the MPC has one) and the unconstrained minimiser of the condensed QP,
+    V* = -H^-1 (G_x x_0 + G_w w) = M_x x_0 + V_w (V_w the reference drift's part, known before the run,
+    per instant in the sequence), and checks it against every bound of the QP exactly as
+    :meth:`MPC.__call__` does (torque limits about the feed-forward, the torque-rate rows with the last
+    applied torque, the tip rows). Feasible: V* is the QP's optimum (the QP is convex) and T = T_ff,0 + V*_0.
+    Infeasible: the stage writes ``stop``; the compiled call returns at that instant, :meth:`resolve`
+    sets the Python MPC's state from the stage's memory (the observer's estimate, histories, the last
+    applied torque) and calls it (its QP with the existing casadi solver, or its LQR fallback), and the
+    instant is re-run with that torque forced (the sequence's force flag), so the run equals the
+    Python loop's. Memory: the observer's (:class:`LQRStage`) then the last applied torque (3).
+
+    Parameters
+    ----------
+    mpc : MPC
+        A reset MPC.
+    run : LoopContext
+    """
+
+    def __init__(self, mpc, run) -> None:
+        p, obs, dm = mpc.params, mpc.observer, mpc.dm
+        self.lqr, self.mpc, self.dm, self.obs = None, mpc, dm, obs
+        n, d = dm.n_states, obs.delay
+        self.n, self.d, self.horizon = n, d, p.horizon
+        self.kalman, self.integral, self.noise = obs.kf is not None, False, False
+        self.predict = obs.predictor is not None
+        self.tip = bool(obs.layout.tip) and self.kalman
+        self.ny = obs.kf.h.shape[0] if self.kalman else n
+        self.rate = p.torque_rate_limit is not None
+        self.bound = p.tip_bound is not None
+        big = 3 * p.horizon
+        self.n_memory = n + 1 + 6 * (d + 1) + 3
+        self.n_sequence = (n if self.kalman else 0) + 3 + big + (big - 3) + (6 * p.horizon if self.bound else 0) + 4
+        nm = dm.n_modes
+        mm = np.eye(nm) if run.modal_map is None else np.asarray(run.modal_map, dtype=float)
+        kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
+        qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))
+        self.data = [mpc.k_lqr, np.zeros((3, 3)), dm.inertia, qs, mm, mpc.limit.reshape(3, 1), dm.phi, dm.gamma]
+        if self.kalman:
+            self.data += [obs.kf.gain, obs.kf.h, obs.kf.feed, np.zeros((6, n))]
+        if self.predict:
+            self.data += [obs.predictor.phi_d, obs.predictor.inputs]
+        self.data += [-mpc.h_inv @ mpc.g_x]
+        if self.rate:
+            self.data += [np.array([[p.torque_rate_limit * dm.dt]])]
+        if self.bound:
+            self.data += [mpc.tip_sx, mpc.tip_su]
+        self.reads = ("seen_quaternion", "seen_rate", "modal", "modal_rate", "tip", "wheel_momentum",
+                      "ref_quaternion", "ref_rate", "ref_acceleration")
+        self.writes = {"command": 3, "stop": 1, "tip_bound_active": 1}
+        self.info = {"tip_bound_active": 1} if self.bound else {}
+        self.key = (f"mpc_n{n}_m{nm}_p{mm.shape[1]}_d{d}_k{int(self.kalman)}_s{int(self.predict)}_N{p.horizon}"
+                    f"_r{int(self.rate)}_b{int(self.bound)}")
+        self.label = "mpc" + ("+kalman" if self.kalman else "")
+        self.resolved: dict[int, dict] = {}
+        self.tip_active = None
+
+    def sequence(self, t: np.ndarray) -> np.ndarray:
+        """The per-instant data at the instants ``t`` (see the class docstring).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            s.
+        """
+        from flexsat.model.feedforward import reference_torque
+
+        mpc, dm, big_n = self.mpc, self.dm, self.horizon
+        slew = mpc.slew
+        parts = []
+        if self.kalman:  # Observer.reference_step at t_k
+            q0, r0, a0 = slew.references(t - dm.dt)
+            q1, r1, a1 = slew.references(t)
+            x0 = dm.reference_states(r0, a0)
+            x0[:, 0:3] = error_rotvec(q1, q0)
+            parts.append(x0 @ dm.phi.T - dm.reference_states(r1, a1))
+        aimed = t + (self.d * dm.dt if self.predict else 0.0)  # the plan's time
+        parts.append(slew.references(aimed)[2])
+        mw = -mpc.h_inv @ mpc.g_w
+        axis = np.asarray(slew.axis)
+        rows_vw, rows_ff, rows_tip = [], [], []
+        for lo in range(0, t.size, 256):  # MPC._reference over the horizon, vectorised, in blocks
+            ta = aimed[lo: lo + 256]
+            m = ta.size
+            times = ta[:, None] + dm.dt * np.arange(big_n + 1)[None, :]
+            theta, rate, acc = (v.reshape(m, big_n + 1) for v in slew.angle_profile(times.ravel()))
+            alpha = acc[..., None] * axis
+            omega = rate[..., None] * axis
+            x_ref = dm.reference_states(omega.reshape(-1, 3), alpha.reshape(-1, 3)).reshape(m, big_n + 1, -1)
+            x_ref[..., 0:3] = (theta - theta[:, :1])[..., None] * axis
+            u_ff = reference_torque(dm.inertia, alpha[:, :-1].reshape(-1, 3), omega[:, :-1].reshape(-1, 3),
+                                    np.zeros(3)).reshape(m, big_n, 3)
+            drift = x_ref[:, :-1] @ dm.phi.T + alpha[:, :-1] @ dm.inertia.T @ dm.gamma.T - x_ref[:, 1:]
+            w = drift.reshape(m, -1)
+            rows_vw.append(w @ mw.T)
+            rows_ff.append(u_ff[:, 1:].reshape(m, -1))
+            if self.bound:
+                rows_tip.append(w @ mpc.tip_sw.T + (x_ref[:, 1:] @ mpc.tip_ref.T).reshape(m, -1))
+        parts += [np.vstack(rows_vw), np.vstack(rows_ff)]
+        if self.bound:
+            parts.append(np.vstack(rows_tip))
+        parts.append(np.zeros((t.size, 4)))  # force flag, forced torque
+        self.resolved = {}
+        return np.column_stack(parts)
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
+        big = 3 * self.horizon
+        y, x, x0, aimed, u_ff, rest, drest = self._estimate(ca, signals, memory, seq, data)
+        limit = data[5]
+        vw, ffr = rest[0:big], rest[big: 2 * big - 3]
+        rest = rest[2 * big - 3:]
+        mx = drest[0]
+        drest = drest[1:]
+        v = ca.mtimes(mx, x0) + vw
+        ff = ca.vertcat(u_ff, ffr)
+        lim = ca.repmat(limit, self.horizon, 1)
+        lbx, ubx = -lim - ff, lim - ff
+        ok = ca.logic_and(ca.mmax(lbx - v) <= 0, ca.mmax(v - ubx) <= 0)
+        t_prev = memory[self.n_memory - 3:]
+        if self.rate:
+            step = drest[0]
+            drest = drest[1:]
+            shift = ff - ca.vertcat(t_prev, ff[:-3])
+            dv = v - ca.vertcat(ca.SX.zeros(3), v[:-3])
+            ok = ca.logic_and(ok, ca.logic_and(ca.mmax(-step - shift - dv) <= 0, ca.mmax(dv - step + shift) <= 0))
+        active = ca.SX(0.0)
+        if self.bound:
+            tip_sx, tip_su = drest[0], drest[1]
+            base = ca.mtimes(tip_sx, x0) + rest[0: 6 * self.horizon]
+            rest = rest[6 * self.horizon:]
+            tv = ca.mtimes(tip_su, v)
+            ok = ca.logic_and(ok, ca.logic_and(ca.mmax(-1.0 - base - tv) <= 0, ca.mmax(tv - 1.0 + base) <= 0))
+            active = ca.if_else(ca.mmax(ca.fabs(base + tv)) >= 0.999, 1.0, 0.0)
+        force, forced = rest[0], rest[1:4]
+        torque = ca.if_else(force > 0.5, forced, u_ff + v[0:3])
+        stop = ca.if_else(force > 0.5, 0.0, 1.0 - ok)
+        clipped = ca.fmin(ca.fmax(torque, -limit), limit)
+        nxt = ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), clipped)
+        return {"command": torque, "stop": stop, "tip_bound_active": active}, nxt
+
+    def resolve(self, k: int, memory: np.ndarray, seen, row: np.ndarray) -> np.ndarray:
+        """Instant k in Python (the QP, or the LQR fallback): the MPC's state set from ``memory``, its torque
+        returned as the forced command of instant k's sequence row.
+
+        Parameters
+        ----------
+        k : int
+        memory : ndarray, shape (n_memory,)
+        seen : Measurement
+            What the controller is shown at t_k.
+        row : ndarray, shape (n_sequence,)
+            The sequence row at k.
+        """
+        mpc, obs, n, d = self.mpc, self.obs, self.n, self.d
+        obs.x_hat = memory[0:n].copy()
+        obs.started = bool(memory[n] > 0.5)
+        obs.history = memory[n + 1: n + 1 + 3 * (d + 1)].reshape(d + 1, 3).copy()
+        obs.feedforward = memory[n + 1 + 3 * (d + 1): n + 1 + 6 * (d + 1)].reshape(d + 1, 3).copy()
+        mpc.t_prev = memory[-3:].copy()
+        t = float(seen.t)
+        ref = mpc.slew.at(t)
+        out = mpc(t, seen, ref)
+        self.resolved[k] = dict(out.info)
+        return np.concatenate([row[:-4], [1.0], np.asarray(out.torque, dtype=float)])
+
+    def info_series(self, n: int, seconds: float, compiled: dict) -> dict:
+        """The MPC's ``info`` series: at the compiled instants the unconstrained step was optimal (no fallback)
+        and its time is the compiled loop's wall time per interval (plant included: an upper bound);
+        at the resolved instants, the Python MPC's own.
+
+        Parameters
+        ----------
+        n : int
+            Instants.
+        seconds : float
+            The compiled loop's wall time per interval, s.
+        compiled : dict of str to ndarray
+            The stage's ``info`` signals recorded at every instant.
+        """
+        out = {"solve_time_s": np.full(n, seconds), "fallback": np.zeros(n)}
+        if self.bound:
+            out["tip_bound_active"] = np.asarray(compiled["tip_bound_active"], dtype=float).copy()
+        for k, info in self.resolved.items():
+            for key, value in info.items():
+                if key in out:
+                    out[key][k] = value
+        return out
