@@ -405,6 +405,9 @@ class CompiledLoop:
         already, else ``compiled`` is False (silently).
     label : str
         What the note on stderr calls the loop (e.g. "lqr+kalman").
+    rate : float, optional
+        The body rate the run can reach, rad/s (:func:`flexsat.dynamics.stepper.rate_bound`): the
+        exp-rk4 step's substeps, as the Python loop's plant takes them.
 
     Attributes
     ----------
@@ -413,13 +416,13 @@ class CompiledLoop:
     """
 
     def __init__(self, model, kind: str, dt: float, stages: list, effectors=(), disturbance=None,
-                 compile: str = "auto", label: str = "") -> None:
+                 compile: str = "auto", label: str = "", rate: float | None = None) -> None:
         from .stepper import _cache_dir, _compiler, _host
 
         self.model, self.kind, self.dt, self.stages = model, kind, float(dt), list(stages)
         self.effectors = list(effectors) if kind == "nonlinear" else []
         n = model.n_modes
-        self._plant(model, kind, dt, disturbance)
+        self._plant(model, kind, dt, disturbance, rate)
         self.n_memory = sum(s.n_memory for s in self.stages)
         self.n_sequence = sum(s.n_sequence for s in self.stages)
         self.record_sizes = {"y": self.ns, "q": 4, "command": 3, "delivered": 3}
@@ -461,7 +464,7 @@ class CompiledLoop:
                   f"once: {time.perf_counter() - start:.1f} s (cached in {where})", file=sys.stderr)
         self.compiled = True
 
-    def _plant(self, model, kind, dt, disturbance) -> None:
+    def _plant(self, model, kind, dt, disturbance, rate=None) -> None:
         from .equations import Equations, zoh_matrices
         from .stepper import _function, plant_parameters, substeps_for
 
@@ -474,7 +477,7 @@ class CompiledLoop:
             self._step = None
         else:
             eq = Equations(model, self.effectors)
-            self.substeps = substeps_for(model, dt)
+            self.substeps = substeps_for(model, dt, rate=rate)
             self.params = [np.asarray(p, dtype=float).reshape(p.shape if p.ndim == 2 else (p.size, 1))
                            for p in plant_parameters(eq, dt, self.substeps)]
             self.ns, self.n_inputs, self.layout = eq.n_states, eq.n_inputs, eq.layout

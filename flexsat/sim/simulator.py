@@ -411,18 +411,15 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     return rec
 
 
-def _hardware_stages(hw, opts, limit) -> tuple[list, list] | None:
+def _hardware_stages(hw, opts, dt, limit, motor_commands=False):
     """The compiled stages of the run's sensors/estimator (before the controller) and of its delay and
-    actuators (after it), or None when some part of the hardware has none yet (then the Python loop
-    runs): the truth sensor; the delay, the ideal torque."""
-    from ..dynamics.loop import Delay, IdealTorque, TruthSensor
+    actuators (after it) (:func:`flexsat.hardware.stages.hardware_stages`), or None when some part of the
+    hardware has none (then the Python loop runs)."""
+    from ..hardware.stages import hardware_stages
 
-    if (hw.wheels is not None or hw.mekf is not None or hw.accelerometers is not None
-            or hw.strain_gauges is not None or hw.drive_rate):
-        return None
-    if opts.method == "linear" and not hw.disturbances.constant:  # the linear plant holds a constant one only
-        return None
-    return [TruthSensor()], [*([Delay(hw.delay)] if hw.delay else []), IdealTorque(limit)]
+    if opts.method == "linear" and (not hw.disturbances.constant or hw.wheels is not None):
+        return None  # the linear plant holds a constant disturbance only, and has no wheel states
+    return hardware_stages(hw, dt, limit, motor_commands)
 
 
 def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress):
@@ -444,16 +441,21 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
         match = match_modes(design, model)
         modal_map = None if match.identity else match.map
     stage = declare(LoopContext(model, float(t[1] - t[0]), modal_map))
-    hardware = _hardware_stages(hw, opts, limit)
-    if stage is None or hardware is None:
+    if stage is None:
+        return None
+    hardware = _hardware_stages(hw, opts, float(t[1] - t[0]), limit, "wheel_command" in stage.writes)
+    if hardware is None:
         return None
     stages = [*hardware[0], stage, *hardware[1]]
     from ..dynamics.loop import COMPILE_FROM_STEPS
 
     mode = "cached" if opts.compile == "auto" and t.size - 1 < COMPILE_FROM_STEPS else opts.compile
     try:
+        from ..dynamics.stepper import rate_bound
+
         loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=hw.effectors,
-                            disturbance=hw.constant_torque, compile=mode, label=getattr(stage, "label", ""))
+                            disturbance=hw.constant_torque, compile=mode, label=getattr(stage, "label", ""),
+                            rate=rate_bound(initial.body_rate, refs[1]))  # the Python loop's substeps
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None
     if not loop.compiled:
@@ -483,6 +485,9 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
     rec.modal_rate = ys[:, lay.modal_rate].copy()
     rec.tips = rec.modal @ model.tip_matrix.T
     rec.command, rec.torque = out["command"].copy(), out["delivered"].copy()
+    wheel = getattr(loop.layout, "wheel_speed", None)
+    if "wheel_speed" in rec.extra and wheel is not None:
+        rec.extra["wheel_speed"] = ys[:, wheel].copy()
     for s in stages:
         for name in s.records:
             rec.extra[name] = out[name].copy()
