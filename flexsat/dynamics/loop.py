@@ -429,6 +429,8 @@ class CompiledLoop:
         for s in self.stages:
             self.record_sizes.update(s.records)
             self.record_sizes.update(s.info)
+        if kind == "nonlinear":  # the whole system's inertial momentum and energy at each instant
+            self.record_sizes.update({"momentum": 3, "energy": 1})
         self.n_record = sum(self.record_sizes.values())
         self.data = [np.asfortranarray(np.atleast_2d(np.asarray(d, dtype=float).T).T) for s in self.stages
                      for d in s.data] + [np.asfortranarray(p) for p in self.params]
@@ -476,7 +478,7 @@ class CompiledLoop:
             self.ns, self.n_inputs, self.substeps, self.layout = phi.shape[0], 6, 0, StateLayout(model.n_modes)
             self._step = None
         else:
-            eq = Equations(model, self.effectors)
+            self._eq = eq = Equations(model, self.effectors)
             self.substeps = substeps_for(model, dt, rate=rate)
             self.params = [np.asarray(p, dtype=float).reshape(p.shape if p.ndim == 2 else (p.size, 1))
                            for p in plant_parameters(eq, dt, self.substeps)]
@@ -529,8 +531,11 @@ class CompiledLoop:
                                      f"declared ({size}, 1)")
             signals.update(written)
             nxt.append(m_next)
+        system = []
+        if self.kind == "nonlinear":  # H and E (Equations.momentum_energy), the equations' data last
+            system = self._eq.function(ca, "system")(y, q, *data[len(data) - len(self._eq.data):])
         record = ca.vertcat(y, signals["quaternion"], signals["command"], signals["delivered"],
-                            *[signals[name] for s in self.stages for name in (*s.records, *s.info)])
+                            *[signals[name] for s in self.stages for name in (*s.records, *s.info)], *system)
         stop = signals.get("stop", ca.SX(0.0))
         chain = ca.Function("flexsat_chain", [y, q, mem, t, ref, seq, *data],
                             [signals["plant_input"], ca.vertcat(*nxt) if nxt else ca.SX(0, 1), record, stop],
@@ -677,6 +682,8 @@ class CompiledLoop:
         stopper = [(s, sum(x.n_memory for x in self.stages[:i]), sum(x.n_sequence for x in self.stages[:i]))
                    for i, s in enumerate(self.stages) if "stop" in s.writes]
         done, seconds = 0, 0.0
+        if progress is not None:  # the stepping starts (a progress bar, FLEXSAT_PROFILE's stepping phase)
+            progress(0, steps)
         while done < total:
             n = min(CHUNK, total - done)
             start = time.perf_counter()

@@ -340,6 +340,30 @@ def _compose(ca, q, phi):
 
 
 def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray]:
+    """The data of the step function (:func:`_plant_parameters`), read from the artefact cache
+    (:func:`flexsat.common.cache.memoized`) when a run of the same model, effectors, interval and substeps
+    computed them already (they take casadi's linear part and expm: ~0.2 s a run).
+
+    Parameters
+    ----------
+    eq : Equations
+    dt : float
+        Control interval, s.
+    substeps : int
+    """
+    from ..common.cache import memoized
+
+    linear = [np.atleast_2d(np.asarray(d, dtype=float)) for e in eq.effectors for d in e.linear_data()]
+    inputs = (eq.tag, [type(e).__qualname__ for e in eq.effectors], list(eq.data), linear, float(dt), int(substeps))
+    files = tuple(str(f) for f in generating_files(eq.effectors))
+    count = 9  # the flows and maps before the equations' own data
+    out = memoized("plant_parameters", inputs,
+                   lambda: {f"p{i}": a for i, a in enumerate(_plant_parameters(eq, dt, substeps)[:count])},
+                   files, ("casadi", "scipy"))
+    return [np.asarray(out[f"p{i}"]) for i in range(count)] + list(eq.data)
+
+
+def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray]:
     """The data of the step function: E_h/2, G_h/2 (the exact half-substep flow of the linear part
     A y + [B c] [u; 1], :meth:`flexsat.dynamics.equations.Equations.linear_part`), the generalized forces'
     rigid rows at rest [G_y G_u G_c] (6 rows, :meth:`~flexsat.dynamics.equations.Equations.forces_linear_part`),

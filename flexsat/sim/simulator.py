@@ -347,15 +347,27 @@ def simulate(
     t = np.arange(steps + 1) * dt
     refs = reference.references(t)
     view = controller_view(controller, design, model)
-    rec = _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress)
+    rate = _rate_bound(initial, reference, refs)
+    rec = _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress, rate)
     loop_kind = "compiled" if rec is not None else "python"
     if rec is None:
-        rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, view, progress)
-    hw.system(model, rec)
+        rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, view, progress, rate)
+    if rec.momentum is None:  # the compiled loop records them itself
+        hw.system(model, rec)
     return dataclasses.replace(rec.result(t, refs[0], maneuver, limit, opts.method, model.mode_labels), loop=loop_kind)
 
 
-def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, progress):
+def _rate_bound(initial, reference: Slew, refs) -> float:
+    """The body rate the run can reach (:func:`flexsat.dynamics.stepper.rate_bound`, the exp-rk4 step's
+    substeps) from the reference's rates over the run and over its whole maneuver: the same for a run cut
+    short as for the whole one, so runs of any length share one compiled library."""
+    from ..dynamics.stepper import rate_bound
+
+    whole = reference.references(np.linspace(0.0, reference.duration, 1001))[1]
+    return rate_bound(initial.body_rate, np.vstack([refs[1], whole]))
+
+
+def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, progress, rate=None):
     """The loop in Python: measure, estimate, command, delay, saturate, actuate, disturb, step."""
     steps, dt = t.size - 1, float(t[1] - t[0])
     ref_q, ref_rate, ref_acc = refs
@@ -366,9 +378,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
         cls = PLANTS[opts.method]
         effectors = {} if cls.holds_disturbance else {"effectors": hw.effectors}
         if opts.method == "nonlinear":  # the rates the run reaches choose the stepper's substeps
-            from ..dynamics.stepper import rate_bound
-
-            effectors["rate"] = rate_bound(initial.body_rate, ref_rate)
+            effectors["rate"] = rate
         plant = cls(model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol, expected_steps=steps,
                     compile=opts.compile, **effectors)
     plant.reset(initial)
@@ -422,7 +432,7 @@ def _hardware_stages(hw, opts, dt, limit, motor_commands=False):
     return hardware_stages(hw, dt, limit, motor_commands)
 
 
-def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress):
+def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress, rate=None):
     """The run on the compiled closed loop (:class:`flexsat.dynamics.loop.CompiledLoop`), or None when it
     cannot run there: ``compile = "never"``, a controller without a compiled stage (``compiled_stage``),
     hardware without one, a ``solve_ivp`` integrator, casadi missing, or no C compiler (said once)."""
@@ -451,11 +461,9 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
 
     mode = "cached" if opts.compile == "auto" and t.size - 1 < COMPILE_FROM_STEPS else opts.compile
     try:
-        from ..dynamics.stepper import rate_bound
-
         loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=hw.effectors,
                             disturbance=hw.constant_torque, compile=mode, label=getattr(stage, "label", ""),
-                            rate=rate_bound(initial.body_rate, refs[1]))  # the Python loop's substeps
+                            rate=rate)
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None
     if not loop.compiled:
@@ -485,6 +493,8 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
     rec.modal_rate = ys[:, lay.modal_rate].copy()
     rec.tips = rec.modal @ model.tip_matrix.T
     rec.command, rec.torque = out["command"].copy(), out["delivered"].copy()
+    if "momentum" in out and not hw.drive_rate:  # else Hardware.system computes them after the run
+        rec.momentum, rec.energy = out["momentum"].copy(), out["energy"][:, 0].copy()
     wheel = getattr(loop.layout, "wheel_speed", None)
     if "wheel_speed" in rec.extra and wheel is not None:
         rec.extra["wheel_speed"] = ys[:, wheel].copy()
