@@ -97,6 +97,7 @@ def case(name: str, repeat: int) -> dict:
     """Cold, fixed and stepping cost of one case (see the module docstring)."""
     with tempfile.TemporaryDirectory() as tmp:
         env = dict(os.environ, XDG_CACHE_HOME=str(Path(tmp) / "cache"))
+        env.pop("PYTHONDONTWRITEBYTECODE", None)  # a user's Python keeps its bytecode cache
         args = CASES[name]
         out = Path(tmp) / "out"
         cold = _wall([*args, "--t-final", str(T_SHORT)], env, out)

@@ -37,6 +37,12 @@ from .effector import Effector, Terms
 
 __all__ = ["Equations", "zoh_matrices", "casadi_ops", "bortz_rate", "rotate_by_rotvec"]
 
+#: The most structures whose casadi Functions a process keeps (:meth:`Equations.function`).
+MAX_STRUCTURES = 32
+#: The casadi Functions of each structure, built once per process: pure functions of the data (the model
+#: enters as data), so a campaign over dispersed models builds them once, not once a run.
+_BY_STRUCTURE: dict = {}
+
 
 def casadi_ops(ca) -> SimpleNamespace:
     """The scalar operations of the generic formulas (:data:`flexsat.common.rotations.MATH`'s) on casadi
@@ -317,6 +323,36 @@ class Equations:
         """
         if name in self._functions:
             return self._functions[name]
+        fn = self.shared(name, lambda: self._build_function(ca, name))
+        self._functions[name] = fn
+        return fn
+
+    @property
+    def structure(self) -> tuple:
+        """What fixes the symbolic form of every Function of these equations: the sizes, the effectors'
+        types and tags (their numbers are data)."""
+        return (self.n, tuple(self.shapes), self.tag, tuple(type(e).__qualname__ for e in self.effectors),
+                tuple(e.time_varying for e in self.effectors))
+
+    def shared(self, name: str, build):
+        """``build()`` (a casadi Function of the data), built once per process for this structure.
+
+        Parameters
+        ----------
+        name : str
+            The Function's name within the structure.
+        build : callable
+            Builds it (pure: the model enters only as the Function's data inputs).
+        """
+        key = (name, self.structure)
+        fn = _BY_STRUCTURE.get(key)
+        if fn is None:
+            if len(_BY_STRUCTURE) >= MAX_STRUCTURES * 8:
+                _BY_STRUCTURE.clear()
+            fn = _BY_STRUCTURE[key] = build()
+        return fn
+
+    def _build_function(self, ca, name: str):
         y, u, t, q, data = self.symbols(ca)
         if name == "f":
             fn = ca.Function("f", [y, u, t, q, *data], [self.expression(ca, y, u, t, q, data)])
@@ -343,7 +379,6 @@ class Equations:
             fn = ca.Function("system", [y, q, *data], list(self._system(ca, y, q, data)))
         else:
             raise ValueError(f"function {name!r}: one of 'f', 'rhs', 'linear', 'forces_linear', 'system'")
-        self._functions[name] = fn
         return fn
 
     def _body_momenta(self, ca, y, q, data, terms):

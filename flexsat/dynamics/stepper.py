@@ -254,15 +254,19 @@ def _momentum_rate_linear(eq: Equations, rate_map: np.ndarray) -> np.ndarray:
     C_H on the effectors' states only, shape (3, n_states + n_inputs + 1)."""
     import casadi as ca
 
-    y, u, t, q, data = eq.symbols(ca)
-    steady = [e for e in eq.effectors if not e.time_varying]
-    hd = _momentum_rate(ca, eq, eq.parts(ca, y, u, t, q, data, steady), y, q, data, ca.DM(rate_map))
-    at = ca.vertcat(y, u, q, t)
-    rest = ca.vertcat(ca.DM.zeros(eq.n_states + eq.n_inputs), ca.DM([0, 0, 0, 1]), 0.0)
-    outs = [ca.substitute(expr, at, rest) for expr in (ca.jacobian(hd, y), ca.jacobian(hd, u), hd)]
+    def build():
+        y, u, t, q, data = eq.symbols(ca)
+        steady = [e for e in eq.effectors if not e.time_varying]
+        pmap = ca.SX.sym("P", 6, 6 + eq.n)
+        hd = _momentum_rate(ca, eq, eq.parts(ca, y, u, t, q, data, steady), y, q, data, pmap)
+        at = ca.vertcat(y, u, q, t)
+        rest = ca.vertcat(ca.DM.zeros(eq.n_states + eq.n_inputs), ca.DM([0, 0, 0, 1]), 0.0)
+        outs = [ca.substitute(expr, at, rest) for expr in (ca.jacobian(hd, y), ca.jacobian(hd, u), hd)]
+        return ca.Function("hlin", [pmap, *data], outs)
+
     lin = [np.atleast_2d(np.asarray(d, dtype=float)) for d in eq.data[:4]]
     lin += [np.atleast_2d(np.asarray(d, dtype=float)) for e in eq.effectors for d in e.linear_data()]
-    cy, cu, ce = ca.Function("hlin", data, outs)(*lin)
+    cy, cu, ce = eq.shared("hlin", build)(rate_map, *lin)
     cy = np.array(cy)
     # on the reduced model's states dH/dt is only the rotation of the forces (zero in free motion): left to
     # the remainder, so a constant torque split as an effector (c) or as an input (u) steps alike
@@ -275,15 +279,18 @@ def _momenta_rate_map(eq: Equations) -> np.ndarray:
     the effectors' states, whose rates are affine in nu'; checked), shape (6, 6 + N)."""
     import casadi as ca
 
-    y, u, t, q, data = eq.symbols(ca)
-    acc = ca.SX.sym("acc", 6 + eq.n)
-    parts = eq.parts(ca, y, u, t, q, data)
-    direction = ca.vertcat(ca.SX.zeros(eq.layout.nu.start), acc, parts.effector_rates(acc))
-    d = ca.jacobian(ca.jtimes(eq.body_momenta(ca, y, q, data), y, direction), acc)
-    if ca.depends_on(d, ca.vertcat(y, u, t, q)):
-        raise ValueError("the body momenta's rate is not linear in nu' with constant coefficients: an effector's "
-                         "momentum or rates do not fit the stepper's projection")
-    return np.array(ca.Function("D", data, [d])(*eq.data)) @ np.asarray(eq.data[1])  # data[1] is M_f^-1
+    def build():
+        y, u, t, q, data = eq.symbols(ca)
+        acc = ca.SX.sym("acc", 6 + eq.n)
+        parts = eq.parts(ca, y, u, t, q, data)
+        direction = ca.vertcat(ca.SX.zeros(eq.layout.nu.start), acc, parts.effector_rates(acc))
+        d = ca.jacobian(ca.jtimes(eq.body_momenta(ca, y, q, data), y, direction), acc)
+        if ca.depends_on(d, ca.vertcat(y, u, t, q)):
+            raise ValueError("the body momenta's rate is not linear in nu' with constant coefficients: an effector's "
+                             "momentum or rates do not fit the stepper's projection")
+        return ca.Function("D", data, [d])
+
+    return np.array(eq.shared("D", build)(*eq.data)) @ np.asarray(eq.data[1])  # data[1] is M_f^-1
 
 
 def _shapes(eq: Equations) -> list[tuple[int, int]]:

@@ -476,7 +476,7 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
         q0 = np.array([0.0, 0.0, 0.0, 1.0])
     else:
         q0 = initial.quaternion
-    y0 = loop.state0(y0)
+    y0 = loop.state0(y0, initial.wheel_speed(hw.wheels.count) if hw.wheels is not None else None)
     seen = controller_view(controller, design, model)
 
     def measure(k, y, q):  # what the controller is shown at instant k (a stage's resolve)
