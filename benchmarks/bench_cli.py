@@ -36,6 +36,10 @@ from pathlib import Path
 
 CASES = {"default": [], "wheels": ["campaign_slew_y"], "mpc": ["slew_y_mpc"]}
 T_SHORT, T_LONG = 15.0, 615.0
+#: Issue #23's targets: times real time per case, the warm 15 s run's wall time (s), the default against
+#: Basilisk at dt 0.01 s; the JSON says which the run met.
+TARGETS = {"default": 10000.0, "wheels": 3000.0, "mpc": 1000.0}
+FIXED_TARGET_S, BASILISK_TARGET = 0.5, 30.0
 
 
 def _flexsat() -> list[str]:
@@ -145,6 +149,14 @@ def main() -> dict:
         default = result["cases"].get("default")
         if default is not None:
             result["default_vs_basilisk_dt_0.01"] = default["times_real_time"] / peer["dt_0.01"]["times_real_time"]
+    met = {n: {"times_real_time": TARGETS[n], "met": c["times_real_time"] >= TARGETS[n]}
+           for n, c in result["cases"].items()}
+    if "default" in result["cases"]:
+        met["fixed_s"] = {"target": FIXED_TARGET_S, "met": result["cases"]["default"]["fixed_s"] <= FIXED_TARGET_S}
+    if "default_vs_basilisk_dt_0.01" in result:
+        met["vs_basilisk_dt_0.01"] = {"target": BASILISK_TARGET,
+                                      "met": result["default_vs_basilisk_dt_0.01"] >= BASILISK_TARGET}
+    result["targets"] = met
     print(json.dumps(result, indent=2))
     return result
 
