@@ -116,7 +116,7 @@ def _given_keys(data: dict) -> set[str]:
 
 
 def _contract(data: dict, root: Path, capsys) -> None:
-    """simulate the file: a valid result (summary.json, timeseries.npz, only warnings on stderr) or
+    """simulate the file: a valid result (summary.json, timeseries.npz, only warnings and a first compile's note on stderr) or
     one line naming the file and a section or key it gives; nothing outside --out, nothing left over."""
     path = root / "s.toml"
     path.write_text(_toml(data))
@@ -128,7 +128,8 @@ def _contract(data: dict, root: Path, capsys) -> None:
         summary = json.loads((out / "summary.json").read_text())  # strict JSON, every metric finite or null
         assert summary["scenario"]["simulation"]["t_final"] == 1.0
         assert written == {"s.toml", "out", "out/summary.json", "out/timeseries.npz"}, written
-        assert all(line.startswith("warning: ") for line in err.splitlines()), err
+        # warnings, and the one-line note of a first compile (issue #23: said once, on stderr)
+        assert all(line.startswith(("warning: ", "note: compiling the closed loop")) for line in err.splitlines()), err
         return
     assert code in (1, 2), (code, err)
     assert err.count("\n") == 1 and "Traceback" not in err, err
