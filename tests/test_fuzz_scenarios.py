@@ -116,7 +116,8 @@ def _given_keys(data: dict) -> set[str]:
 
 
 def _contract(data: dict, root: Path, capsys) -> None:
-    """simulate the file: a valid result (summary.json, timeseries.npz, only warnings and a first compile's note on stderr) or
+    """simulate the file: a valid result (summary.json, timeseries.npz, only warnings and a first compile's note on
+    stderr) or
     one line naming the file and a section or key it gives; nothing outside --out, nothing left over."""
     path = root / "s.toml"
     path.write_text(_toml(data))
