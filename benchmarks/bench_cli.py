@@ -4,10 +4,11 @@ Each case runs the CLI as a user does (a new process, the shipped scenario, outp
 ``XDG_CACHE_HOME`` pointing at an empty folder, so the first run pays every compile:
 
 * ``cold_s``: the first 15 s run on the empty cache (compiles included);
-* ``first_long_s``: the first 615 s run after it (it compiles what a long run repays, "auto");
+* ``first_long_s``: the first 3615 s run after it (it compiles what a long run repays, "auto");
 * ``fixed_s``: a 15 s run on the warm cache (start-up, design, checks, outputs: the fixed cost);
 * ``times_real_time``: (T_long - T_short) / (wall_long - wall_short) on the warm cache, with
-  T_long = 615 s and T_short = 15 s, so the fixed cost cancels and what is left is the stepping;
+  T_long = 3615 s (the stepping, not the noise of the fixed cost, dominates) and T_short = 15 s, so the
+  fixed cost cancels and what is left is the stepping;
 * ``breakdown``: one more warm 15 s run with ``FLEXSAT_PROFILE=1`` (the command's phases, printed on
   stderr: scenario, set-up, stepping, after the run, outputs) and one with ``python -X importtime``
   (``imports_s``, the top-level imports' cumulative time, and ``heavy_imported``, which of scipy,
@@ -35,7 +36,7 @@ import time
 from pathlib import Path
 
 CASES = {"default": [], "wheels": ["campaign_slew_y"], "mpc": ["slew_y_mpc"]}
-T_SHORT, T_LONG = 15.0, 615.0
+T_SHORT, T_LONG = 15.0, 3615.0
 #: Issue #23's targets: times real time per case, the warm 15 s run's wall time (s), the default against
 #: Basilisk at dt 0.01 s; the JSON says which the run met.
 TARGETS = {"default": 10000.0, "wheels": 3000.0, "mpc": 1000.0}

@@ -344,10 +344,12 @@ class SimulationResult:
         return out
 
     def write_npz(self, path: str | os.PathLike) -> None:
-        """Write :meth:`arrays` to ``path`` (.npz); ``flexsat.common.io.write_atomic`` makes it atomic.
+        """Write :meth:`arrays` to ``path`` (.npz, uncompressed: zlib took 1.2 s of a 3615 s run's 2.8 s, the
+        stepping 1.1 s; about 0.3 MB per simulated minute at 12 modes and 10 Hz);
+        ``flexsat.common.io.write_atomic`` makes it atomic.
 
         Parameters
         ----------
         path : str or path-like
         """
-        np.savez_compressed(path, **self.arrays())
+        np.savez(path, **self.arrays())
