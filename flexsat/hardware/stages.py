@@ -33,6 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..dynamics.loop import Stage
 from .actuators import bias_torque, minimum_norm, minimum_norm_torque, wheel_momentum
 from .arrays import casadi_arrays
 from .estimator import mekf_propagate, mekf_residual, mekf_start, mekf_update
@@ -62,30 +63,7 @@ def _formulas_digest() -> str:
 FORMULAS = _formulas_digest()
 
 
-class _HardwareStage:
-    """The defaults of :class:`flexsat.dynamics.loop.Stage`'s contract (no memory, sequence, records or info; zero
-    memory and an empty sequence), for the hardware's stages. (Once the framework is in the tree, this can be
-    that base class.)"""
-
-    n_memory = 0
-    n_sequence = 0
-    reads: tuple = ()
-    writes: dict = {}
-    records: dict = {}
-    info: dict = {}
-    key = ""
-    data: list = []
-
-    def memory0(self) -> np.ndarray:
-        """The memory at t_0, shape (n_memory,)."""
-        return np.zeros(self.n_memory)
-
-    def sequence(self, t: np.ndarray) -> np.ndarray:
-        """The per-instant data at the instants ``t`` (s), shape (t.size, n_sequence)."""
-        return np.zeros((np.asarray(t).size, self.n_sequence))
-
-
-class MekfStage(_HardwareStage):
+class MekfStage(Stage):
     """The gyro, the star tracker and the MEKF of :meth:`flexsat.hardware.suite.Hardware.observe`, as a stage.
 
     Memory: q_hat (4), beta_hat (3), P (36, column-major), the last gyro sample (3), the true gyro bias
@@ -165,7 +143,7 @@ class MekfStage(_HardwareStage):
         return out, memory_next
 
 
-class ModalSensorStage(_HardwareStage):
+class ModalSensorStage(Stage):
     """The tip accelerometers and strain gauges of :meth:`flexsat.hardware.suite.Hardware.observe`, as a stage.
 
     Memory: eta' of the previous instant (N). Sequence: the accelerometers' and the gauges' standard
@@ -227,7 +205,7 @@ class ModalSensorStage(_HardwareStage):
         return out, (rate if self.n_acc else memory)
 
 
-class WheelTachometer(_HardwareStage):
+class WheelTachometer(Stage):
     """The wheels' momentum h_w = J A Omega from the plant's wheel speeds
     (:func:`~flexsat.hardware.actuators.wheel_momentum`), written as ``wheel_momentum`` for the controller's
     feed-forward (as the Python loop's measurement).
@@ -250,7 +228,7 @@ class WheelTachometer(_HardwareStage):
         return {"wheel_momentum": wheel_momentum(casadi_arrays(ca), axes, inertia, signals["wheel_speed"])}, memory
 
 
-class WheelActuator(_HardwareStage):
+class WheelActuator(Stage):
     """The reaction wheels' command distribution of :meth:`flexsat.sim.plants.NonlinearPlant.delivers`, as a
     stage: the held hub-torque command clipped to the loop's limit (as the Python loop's queue), then
     distributed within the wheels' torque and speed limits plus the null-space biasing; or, with
