@@ -56,6 +56,22 @@ def _rows(folder: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+def _same_rows(a: list[dict], b: list[dict], rtol: float = 1e-12) -> None:
+    """The same runs, columns, statuses and draws (exactly), the metrics to ``rtol``: two processes'
+    floating point may differ in the last digit (a BLAS kernel's path with its arrays' alignment)."""
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b, strict=True):
+        assert list(ra) == list(rb) and ra["run"] == rb["run"] and ra["status"] == rb["status"], (ra, rb)
+        for key, va in ra.items():
+            vb = rb[key]
+            try:
+                fa, fb = float(va), float(vb)
+            except ValueError:
+                assert va == vb, (key, va, vb)
+                continue
+            assert fa == fb or abs(fa - fb) <= rtol * max(abs(fa), abs(fb)), (ra["run"], key, va, vb)
+
+
 def test_draws_have_the_declared_statistics_and_are_reproducible(scenario_file):
     """5 % relative normal on E: mean E0, std 0.05 E0 (4000 draws: within 4 standard errors); uniform in
     [8, 12] deg with mean 10; run k's draw does not depend on which runs are drawn before it."""
@@ -206,7 +222,7 @@ def test_campaign_on_a_dask_scheduler_equals_the_local_one_row_for_row(scenario_
                 proc.wait(timeout=30)
     assert main(["campaign", str(scenario_file), "--runs", "5", "--seed", "9", "--workers", "2",
                  "--out", str(tmp_path / "local")]) == 0
-    assert _rows(tmp_path / "remote") == _rows(tmp_path / "local")
+    _same_rows(_rows(tmp_path / "remote"), _rows(tmp_path / "local"))
 
 
 @pytest.mark.slow  # a Dask cluster
@@ -231,7 +247,7 @@ def test_ctrl_c_leaves_whole_rows_and_the_resumed_campaign_equals_an_uninterrupt
     assert not (out / "campaign.json").exists()
     assert main([*args, "--workers", "2"]) == 0
     assert main([*args[:-1], str(tmp_path / "clean"), "--workers", "2"]) == 0
-    assert _rows(out) == _rows(tmp_path / "clean")
+    _same_rows(_rows(out), _rows(tmp_path / "clean"))
 
 
 def test_shipped_campaign_has_wheels_mekf_a_design_unlike_truth_and_requirements():
