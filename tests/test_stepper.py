@@ -145,7 +145,7 @@ def test_the_compiled_path_runs_when_a_compiler_exists(table2, tmp_path, monkeyp
     model = reduced_model(solve_global_modes(table2, 5, 3), 2)
     stepper = IntervalStepper(model, 0.1, expected_steps=10**6)
     assert stepper.compiled is True
-    assert type(stepper.function).__name__ == "Function" and list(tmp_path.rglob("step_v4_*.so"))
+    assert type(stepper.function).__name__ == "Function" and list(tmp_path.rglob("step_v5_*.so"))
 
 
 def test_the_cache_key_covers_every_file_that_generates_the_compiled_code(monkeypatch):
@@ -242,3 +242,31 @@ def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_wheel_slew(table2):
     for key in ("attitude", "tip_points", "wheel_speed"):
         a, b = getattr(fast, key), getattr(ref, key)
         assert np.abs(a - b).max() < 1e-6 * np.abs(b).max(), key
+
+
+@pytest.mark.skipif(_compiler() is None, reason="no C compiler on this machine")
+def test_one_compiled_step_serves_every_substep_count_up_to_its_capacity(model12, tmp_path, monkeypatch):
+    """The substep count is data: 9 substeps (rate RATE_REF) and 12 (2 RATE_REF) share the capacity 16,
+    so the second stepper loads the first one's library; each equals the interpreted step with its own
+    count to rounding, and the two counts give different steps (the count is used, not the capacity)."""
+    from flexsat.dynamics.stepper import capacity_for
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert [substeps_for(model12, 0.1, rate=r) for r in (RATE_REF, 2 * RATE_REF)] == [9, 12]
+    assert capacity_for(9) == capacity_for(12) == 16
+    rng = np.random.default_rng(3)
+    steps = {}
+    for rate in (RATE_REF, 2 * RATE_REF):
+        fast = IntervalStepper(model12, 0.1, compile="always", rate=rate)
+        slow = IntervalStepper(model12, 0.1, compile="never", rate=rate)
+        assert fast.compiled and not slow.compiled
+        y = np.zeros(fast.n_states)
+        y[fast.layout.body_rate] = [0.05, -0.02, 0.03]
+        y[fast.layout.modal] = 1e-3 * rng.standard_normal(model12.n_modes)
+        q, u = np.array([0.1, 0.2, -0.1, 0.97]) / np.linalg.norm([0.1, 0.2, -0.1, 0.97]), np.full(6, 0.3)
+        a, b = fast.step(y, q, u, 0.0), slow.step(y, q, u, 0.0)
+        for x, z in zip(a, b, strict=True):
+            assert np.allclose(x, z, rtol=1e-12, atol=1e-15)
+        steps[rate] = a[0]
+    assert len(list(tmp_path.rglob("step_v5_*.so"))) == 1
+    assert not np.allclose(steps[RATE_REF], steps[2 * RATE_REF], rtol=1e-12, atol=0)

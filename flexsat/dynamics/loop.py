@@ -382,7 +382,8 @@ class CompiledLoop:
     The interval function (casadi) maps (y_k, q_k, memory_k, t_k, ref_k, seq_k, data) to (y_k+1, q_k+1,
     memory_k+1, record_k); it is generated to C together with a driver loop over the intervals
     (``flexsat_loop_run``), compiled once per host and structure (the stages' keys, the sizes, the
-    substeps; the data are inputs) and cached under ``$XDG_CACHE_HOME/flexsat``; a run calls the
+    substeps' capacity, :func:`~flexsat.dynamics.stepper.capacity_for`; the data, the substep count
+    among them, are inputs) and cached under ``$XDG_CACHE_HOME/flexsat``; a run calls the
     driver once per :data:`CHUNK` intervals through ctypes, with pointers to preallocated arrays.
 
     Parameters
@@ -437,7 +438,7 @@ class CompiledLoop:
         structure = [(type(s).__qualname__, s.key, s.n_memory, s.n_sequence, sorted(s.records.items()),
                       sorted(s.info.items()))
                      for s in self.stages]
-        digest = hashlib.sha256(repr((ABI, kind, self.ns, n, self.substeps, self.n_inputs, structure,
+        digest = hashlib.sha256(repr((ABI, kind, self.ns, n, self.capacity, self.n_inputs, structure,
                                       [d.shape for d in self.data])).encode())
         for path in sorted({inspect.getfile(type(s)) for s in self.stages}):
             digest.update(Path(path).read_bytes())
@@ -468,22 +469,24 @@ class CompiledLoop:
 
     def _plant(self, model, kind, dt, disturbance, rate=None) -> None:
         from .equations import Equations, zoh_matrices
-        from .stepper import _function, plant_parameters, substeps_for
+        from .stepper import _function, capacity_for, plant_parameters, substeps_for
 
         if kind == "linear":
             a, b, _, _ = model.state_space_matrices()
             phi, gamma = zoh_matrices(a, b, dt)
             dist = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float)
             self.params = [phi, gamma, dist.reshape(3, 1)]
-            self.ns, self.n_inputs, self.substeps, self.layout = phi.shape[0], 6, 0, StateLayout(model.n_modes)
+            self.ns, self.n_inputs, self.layout = phi.shape[0], 6, StateLayout(model.n_modes)
+            self.substeps = self.capacity = 0
             self._step = None
         else:
             self._eq = eq = Equations(model, self.effectors)
             self.substeps = substeps_for(model, dt, rate=rate)
+            self.capacity = capacity_for(self.substeps)  # the count is data: one library per capacity
             self.params = [np.asarray(p, dtype=float).reshape(p.shape if p.ndim == 2 else (p.size, 1))
                            for p in plant_parameters(eq, dt, self.substeps)]
             self.ns, self.n_inputs, self.layout = eq.n_states, eq.n_inputs, eq.layout
-            self._step = lambda ca: _function(ca, eq, self.substeps)
+            self._step = lambda ca: _function(ca, eq, self.capacity)
 
     def _signals(self, ca, y, q, t, ref):
         """The plant's and the reference's signals at t_k (SX)."""

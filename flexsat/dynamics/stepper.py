@@ -26,8 +26,9 @@ Position is carried in the frame of the interval's start. The result is one func
 The model enters as data (:func:`plant_parameters`: the ZOH matrices, rows of M and M^-1, h), so one
 compiled function serves every model of the same size: it is compiled to C with the system compiler and
 loaded back (``casadi.external``) when a compiler exists and the run is long enough to repay the compile
-(about a second, once per state size and substep count: the shared library is cached under
-``$XDG_CACHE_HOME/flexsat``, so a Monte Carlo campaign over dispersed models compiles once);
+(about a second, once per state size and substep capacity, :func:`capacity_for`: the count is data;
+the shared library is cached under ``$XDG_CACHE_HOME/flexsat``, so a Monte Carlo campaign over
+dispersed models and slew angles compiles once);
 otherwise casadi's virtual machine evaluates it. Calls go through ``Function.buffer`` (~2 µs) on
 preallocated float arrays.
 
@@ -50,7 +51,7 @@ from ..common.rotations import exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
 from .equations import Equations, casadi_ops, rodrigues_components, zoh_matrices
 
-__all__ = ["IntervalStepper", "substeps_for", "rate_bound"]
+__all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound"]
 
 #: Largest h omega_max of a substep when the run's body rates are not known. The linear flow is exact, so
 #: this bounds only how fast the modal momenta inside the remainder (omega x M_omega,eta eta') turn within a
@@ -94,6 +95,17 @@ def substeps_for(model: ReducedModel, dt: float, rate: float | None = None) -> i
     return max(2, math.ceil(omega_max * dt / limit))
 
 
+def capacity_for(substeps: int) -> int:
+    """The substeps a compiled step function has room for: the least power of two >= ``substeps`` (at
+    least 2). The count itself is data, so models and rates whose counts share a capacity share one
+    library (a campaign's dispersed stiffness and slew angle, a sweep).
+
+    >>> [capacity_for(n) for n in (2, 3, 4, 5, 9, 64)]
+    [2, 4, 4, 8, 16, 64]
+    """
+    return max(2, 1 << (int(substeps) - 1).bit_length())
+
+
 def rate_bound(initial_rate, reference_rate) -> float:
     """The body rate a run is expected to reach, rad/s: |omega(0)| + max |omega_ref(t)| (the reference's
     peak rate on top of the initial rate; the error model of :func:`substeps_for`).
@@ -110,9 +122,10 @@ def rate_bound(initial_rate, reference_rate) -> float:
     return float(np.linalg.norm(np.asarray(initial_rate, dtype=float))) + peak
 
 
-def _function(ca, eq: Equations, substeps: int):
+def _function(ca, eq: Equations, capacity: int):
     """The interval step as a casadi Function of (y, R_k, u, t_k, *plant_parameters): y(t_k + dt) and
-    R_k+1 by ``substeps`` Lawson RK4 substeps of y' = A y + [B c] [u; 1] + g(y, t), then the momentum
+    R_k+1 by n Lawson RK4 substeps (n <= ``capacity`` is data, :func:`plant_parameters`; see
+    :func:`capacity_for`) of y' = A y + [B c] [u; 1] + g(y, t), then the momentum
     projection (:func:`_project`).
 
     The remainder g = f - A y - [B c] [u; 1] is taken from the pieces of the one right-hand side
@@ -193,6 +206,9 @@ def _function(ca, eq: Equations, substeps: int):
     h_next = h_ex1 + ca.mtimes(w2, inner) + h_inner + (hh / 6.0) * d4
     flows = [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh]
     substep = ca.Function("substep", [x, hx, v, tt, qq, *flows, *data], [nxt, h_next])
+    # past the count (data): the switch's default, the state passed through
+    skip = ca.Function("skip", [x, hx, v, tt, qq, *flows, *data], [x, hx])
+    maybe = ca.Function.conditional("maybe_substep", [substep], skip)
     qq, data = symbolic
     y = ca.MX.sym("y", ns)
     q = ca.MX.sym("q", 4)  # R_k as a scalar-last unit quaternion
@@ -204,10 +220,14 @@ def _function(ca, eq: Equations, substeps: int):
     rot = _matrix(ca, q)
     z = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
     momentum = ca.Function("momentum", [z0, qq, *data], [eq.local_momentum(ca, z0, qq, data)])
-    target = momentum(z, q, *mx[nf:])
-    for j in range(substeps):  # calls of one substep function: the code does not grow with them
-        z, target = substep(z, target, u, t0 + j * h, q, *mx)
-    z = _project(ca, eq)(z, q, target, *mx[nf:])
+    target = momentum(z, q, *mx[nf + 1:])
+    # the substep count is data (p9): `capacity` calls of one function, those past the count skipped (a
+    # switch, so one library serves every count up to its capacity: a campaign's dispersed models and
+    # rates compile once)
+    count = mx[nf]
+    for j in range(capacity):  # calls of one substep function: the code does not grow with them
+        z, target = maybe(float(j) >= count, z, target, u, t0 + j * h, q, *mx[:nf], *mx[nf + 1:])
+    z = _project(ca, eq)(z, q, target, *mx[nf + 1:])
     q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
     z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
     return ca.Function("flexsat_step", [y, q, u, t0, *mx], [z, q_next])
@@ -298,7 +318,7 @@ def _shapes(eq: Equations) -> list[tuple[int, int]]:
     ns, ni = eq.n_states, eq.n_inputs
     ne = ns - eq.layout.reduced.stop
     return [(ns, ns), (ns, ni + 1), (6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (3, ns), (3, ni + 1),
-            (3, ns + ni + 1), (1, 1), *eq.shapes]
+            (3, ns + ni + 1), (1, 1), (1, 1), *eq.shapes]
 
 
 def _check_modal_rows_linear(ca, eq: Equations, forces, z, v, t, q, data) -> None:
@@ -363,7 +383,7 @@ def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray
     linear = [np.atleast_2d(np.asarray(d, dtype=float)) for e in eq.effectors for d in e.linear_data()]
     inputs = (eq.tag, [type(e).__qualname__ for e in eq.effectors], list(eq.data), linear, float(dt), int(substeps))
     files = tuple(str(f) for f in generating_files(eq.effectors))
-    count = 9  # the flows and maps before the equations' own data
+    count = 10  # the flows, maps, h and the substep count before the equations' own data
     out = memoized("plant_parameters", inputs,
                    lambda: {f"p{i}": a for i, a in enumerate(_plant_parameters(eq, dt, substeps)[:count])},
                    files, ("casadi", "scipy"))
@@ -376,7 +396,7 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     rigid rows at rest [G_y G_u G_c] (6 rows, :meth:`~flexsat.dynamics.equations.Equations.forces_linear_part`),
     the effector rows of [A B c], the momenta's rate map P (:func:`_momenta_rate_map`), the momentum rows
     of the half flow of [y; H] (W_h/2, WG_h/2) and dH/dt's linear part [C_H D_H e_H]
-    (:func:`_momentum_rate_linear`), h, then the equations' data.
+    (:func:`_momentum_rate_linear`), h = dt / substeps (s), the substep count, then the equations' data.
 
     Parameters
     ----------
@@ -404,7 +424,8 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     a_aug = np.block([[a, np.zeros((ns, 3))], [hlin[:, :ns], np.zeros((3, 3))]])
     b_aug = np.vstack([b, hlin[:, ns:]])
     e2, g2 = zoh_matrices(a_aug, b_aug, 0.5 * h)  # [y; H], H' = C_H y + [D_H e_H] [u; 1] + ...
-    return [e2[:ns, :ns], g2[:ns], lin6, lin_e, rate_map, e2[ns:, :ns], g2[ns:], hlin, np.array([[h]]), *eq.data]
+    return [e2[:ns, :ns], g2[:ns], lin6, lin_e, rate_map, e2[ns:, :ns], g2[ns:], hlin, np.array([[h]]),
+            np.array([[float(substeps)]]), *eq.data]
 
 
 def _host(effectors=()) -> str:
@@ -510,13 +531,14 @@ class IntervalStepper:
         params = plant_parameters(eq, dt, self.substeps)
         self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in params]
         tag = f"_{eq.tag}" if eq.tag else ""
-        library = _cache_dir() / f"step_v4_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}_s{self.substeps}.so"
+        library = _cache_dir() / (f"step_v5_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}"
+                                   f"_c{capacity_for(self.substeps)}.so")
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
         want = compile == "always" or (compile == "auto" and (library.exists() or interpreted > COMPILE_ABOVE_S))
         if want and library.exists():  # cached: load it, no graph to build
             self.compiled = True
         else:
-            function = _function(ca, eq, self.substeps)
+            function = _function(ca, eq, capacity_for(self.substeps))
             self.compiled = bool(want and _compiler() and _build_library(ca, function, library))
         self.function = ca.external("flexsat_step", str(library)) if self.compiled else function
         self._y = np.zeros(self.n_states)
