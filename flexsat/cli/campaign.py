@@ -139,6 +139,7 @@ def _spec_difference(old, new) -> str:
 def _client(args):
     import warnings
 
+    import dask
     from dask.distributed import Client, LocalCluster
 
     if args.scheduler is not None:
@@ -163,7 +164,9 @@ def _client(args):
     os.dup2(quiet, 2)
     os.close(quiet)
     try:
-        with warnings.catch_warnings():
+        # no dashboard, so nobody reads the workers' statistical profiler: off (it samples each worker's
+        # stacks every 10 ms, ~20 ms of a default run's ~120 ms, benchmarks/bench_campaign.py)
+        with warnings.catch_warnings(), dask.config.set({"distributed.worker.profile.enabled": False}):
             warnings.simplefilter("ignore")  # "Port 8787 is already in use": no dashboard is served
             cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1,
                                    processes=True, dashboard_address=None, silence_logs=50)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import types
 import typing
@@ -412,8 +413,10 @@ def _tuple_name(args: tuple) -> str:
 # ------------------------------------------------------------------ the parameter set
 
 
+@functools.cache
 @typing.no_type_check
 def _hints(cls: type) -> dict[str, Any]:
+    """The class's resolved annotations (cached: resolving them takes ~0.4 ms, each instance built)."""
     return typing.get_type_hints(cls)
 
 

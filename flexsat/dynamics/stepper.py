@@ -100,6 +100,11 @@ def capacity_for(substeps: int) -> int:
     least 2). The count itself is data, so models and rates whose counts share a capacity share one
     library (a campaign's dispersed stiffness and slew angle, a sweep).
 
+    Parameters
+    ----------
+    substeps : int
+        The substeps per interval, >= 1 (:func:`substeps_for`).
+
     >>> [capacity_for(n) for n in (2, 3, 4, 5, 9, 64)]
     [2, 4, 4, 8, 16, 64]
     """
