@@ -21,9 +21,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 import os
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -557,25 +555,17 @@ class CompiledLoop:
         return ca.Function("flexsat_interval", [my, mq, mm, mt, mref, mseq, *mdata],
                            [y_next, q_next, m_next, rec, stop])
 
-    def _digest_file(self) -> Path:
-        return self.library.with_suffix(".sha256")
-
     def _load(self):
         """The cached library, or None (absent, truncated, corrupt or of another ABI: then it is removed).
 
-        A library is loaded only when its SHA-256 matches the one written beside it after its build (a
-        truncated shared object can load and crash on first use: it is never mapped)."""
+        A library is loaded only when its SHA-256 matches the one written beside it after its build
+        (:func:`flexsat.dynamics.build.verified`: a truncated shared object can load and crash on first
+        use, so it is never mapped)."""
         import ctypes
 
-        if not self.library.exists():
-            return None
-        digest = self._digest_file()
-        try:
-            good = digest.read_text().strip() == hashlib.sha256(self.library.read_bytes()).hexdigest()
-        except OSError:
-            good = False
-        if not good:
-            self.library.unlink(missing_ok=True)
+        from .build import verified
+
+        if not verified(self.library):
             return None
         try:
             lib = ctypes.CDLL(str(self.library))
@@ -590,24 +580,11 @@ class CompiledLoop:
     def _build(self, compiler: str) -> bool:
         import casadi as ca
 
-        self.library.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=self.library.parent) as tmp:
-            gen = ca.CodeGenerator("flexsat_interval.c")
-            gen.add(self.function(ca))
-            gen.generate(tmp + os.sep)
-            src = Path(tmp) / "flexsat_interval.c"
-            defines = (f"#define FLEXSAT_ABI {ABI}\n#define NDATA {len(self.data)}\n#define NS {self.ns}\n"
-                       f"#define NM {self.n_memory}\n#define NSEQ {self.n_sequence}\n#define NREC {self.n_record}\n")
-            src.write_text(src.read_text() + defines + _DRIVER)
-            target = Path(tmp) / self.library.name
-            cmd = [compiler, "-O3", "-march=native", "-fPIC", "-shared", str(src), "-o", str(target)]
-            if subprocess.run(cmd, capture_output=True).returncode != 0:
-                return False
-            stamp = Path(tmp) / "digest"
-            stamp.write_text(hashlib.sha256(target.read_bytes()).hexdigest())
-            os.replace(target, self.library)
-            os.replace(stamp, self._digest_file())
-        return True
+        from .build import compile_function
+
+        defines = (f"#define FLEXSAT_ABI {ABI}\n#define NDATA {len(self.data)}\n#define NS {self.ns}\n"
+                   f"#define NM {self.n_memory}\n#define NSEQ {self.n_sequence}\n#define NREC {self.n_record}\n")
+        return compile_function(ca, self.function(ca), self.library, compiler, defines + _DRIVER)
 
     def state0(self, reduced: np.ndarray, wheel_speed: np.ndarray | None = None) -> np.ndarray:
         """The plant's whole state at t_0: the reduced model's ``reduced`` (12 + 2 N), each effector's own

@@ -41,14 +41,13 @@ import math
 import os
 import platform
 import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..common.rotations import exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
+from .build import compile_function, verified
 from .equations import Equations, casadi_ops, rodrigues_components, zoh_matrices
 
 __all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound"]
@@ -443,7 +442,7 @@ def _host(effectors=()) -> str:
 
 #: The modules (below flexsat/) whose code generates every compiled function; each effector's own
 #: module is added by :func:`generating_files`.
-GENERATING = ("dynamics/stepper.py", "dynamics/loop.py", "dynamics/equations.py",
+GENERATING = ("dynamics/stepper.py", "dynamics/loop.py", "dynamics/equations.py", "dynamics/build.py",
               "dynamics/effector.py",
               "dynamics/layout.py", "common/rotations.py",
               "model/feedforward.py",  # the compiled closed loop's feed-forward is generated from it
@@ -475,28 +474,10 @@ def _code_tag(effectors=()) -> str:
     return digest.hexdigest()[:12]
 
 
-def _build_library(ca, function, library: Path) -> bool:
-    """Generate C for ``function``, compile it to ``library`` (atomically); False if compiling fails."""
-    if library.exists():
-        return True
-    library.parent.mkdir(parents=True, exist_ok=True)
-    name = function.name()
-    with tempfile.TemporaryDirectory(dir=library.parent) as tmp:
-        gen = ca.CodeGenerator(f"{name}.c")
-        gen.add(function)
-        gen.generate(tmp + os.sep)
-        target = Path(tmp) / library.name
-        cmd = [_compiler(), "-O3", "-march=native", "-fPIC", "-shared", str(Path(tmp) / f"{name}.c"),
-               "-o", str(target)]
-        if subprocess.run(cmd, capture_output=True).returncode != 0:
-            return False
-        os.replace(target, library)
-    return True
-
-
 def _cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "flexsat"
+    from ..common.cache import cache_dir
+
+    return cache_dir()
 
 
 def _compiler() -> str | None:
@@ -539,12 +520,14 @@ class IntervalStepper:
         library = _cache_dir() / (f"step_v5_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}"
                                    f"_c{capacity_for(self.substeps)}.so")
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
-        want = compile == "always" or (compile == "auto" and (library.exists() or interpreted > COMPILE_ABOVE_S))
-        if want and library.exists():  # cached: load it, no graph to build
+        cached = verified(library)  # whole (its SHA-256), else removed
+        want = compile == "always" or (compile == "auto" and (cached or interpreted > COMPILE_ABOVE_S))
+        if want and cached:  # load it, no graph to build
             self.compiled = True
         else:
             function = _function(ca, eq, capacity_for(self.substeps))
-            self.compiled = bool(want and _compiler() and _build_library(ca, function, library))
+            compiler = _compiler() if want else None
+            self.compiled = bool(compiler and compile_function(ca, function, library, compiler))
         self.function = ca.external("flexsat_step", str(library)) if self.compiled else function
         self._y = np.zeros(self.n_states)
         self._q = np.zeros(4)
