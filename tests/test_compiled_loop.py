@@ -221,21 +221,3 @@ def test_no_compiler_runs_the_python_loop_and_says_so_once(loop_cache, monkeypat
     err = capsys.readouterr().err
     assert err.count("note: no C compiler found ($CC, cc, gcc, clang): running interpreted") == 1
 
-
-def test_a_cached_library_is_loaded_only_when_its_bytes_hash_to_its_digest(tmp_path):
-    """flexsat.dynamics.build.verified: whole -> True; truncated, or without its digest -> removed, False."""
-    import hashlib
-
-    from flexsat.dynamics.build import digest_path, verified
-
-    lib = tmp_path / "x.so"
-    data = bytes(range(256)) * 64
-    lib.write_bytes(data)
-    digest_path(lib).write_text(hashlib.sha256(data).hexdigest())
-    assert verified(lib) and lib.exists()
-    lib.write_bytes(data[:1000])  # truncated
-    assert not verified(lib) and not lib.exists()
-    lib.write_bytes(data)
-    digest_path(lib).unlink()
-    assert not verified(lib) and not lib.exists()
-    assert not verified(tmp_path / "absent.so")

@@ -1,0 +1,64 @@
+"""The compiled libraries' build (flexsat.dynamics.build): the generated dense products rewritten as
+column loops, the digest that guards loading."""
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from flexsat.dynamics.build import compile_function, digest_path, vectorized, verified
+from flexsat.dynamics.stepper import _compiler
+
+ca = pytest.importorskip("casadi")
+
+
+def _product(n):
+    e, x = ca.SX.sym("e", n, n), ca.SX.sym("x", n)
+    return ca.Function("flow_product", [e, x], [ca.mtimes(e, x)])
+
+
+def test_casadis_generated_dense_product_is_rewritten_once(tmp_path):
+    """The installed casadi's C for the stepper's product (a dependency, as in the step function, and
+    alone) is found and rewritten; a product of another shape or name is left alone."""
+    e, x = ca.MX.sym("e", 9, 9), ca.MX.sym("x", 9)
+    outer = ca.Function("outer", [e, x], [_product(9)(e, x) + 1.0])
+    for fn in (outer, _product(9)):
+        gen = ca.CodeGenerator("t.c")
+        gen.add(fn)
+        gen.generate(str(tmp_path) + "/")
+        source = (tmp_path / "t.c").read_text()
+        out, count = vectorized(source)
+        assert count == 1 and "flexsat.dynamics.build.vectorized" in out
+    a, b = ca.SX.sym("a", 3, 4), ca.SX.sym("b", 4)
+    gen = ca.CodeGenerator("r.c")
+    gen.add(ca.Function("flow_product", [a, b], [ca.mtimes(a, b)]))
+    gen.generate(str(tmp_path) + "/")
+    assert vectorized((tmp_path / "r.c").read_text())[1] == 0  # not square: casadi's code stays
+
+
+@pytest.mark.skipif(_compiler() is None, reason="no C compiler on this machine")
+def test_the_compiled_column_loop_is_the_product_to_rounding(tmp_path):
+    """E x against numpy's for a random 36 x 36 E (the default model's state size), and zero inputs."""
+    lib = tmp_path / "p.so"
+    assert compile_function(ca, _product(36), lib, _compiler()) and verified(lib)
+    f = ca.external("flow_product", str(lib))
+    rng = np.random.default_rng(0)
+    e, x = rng.standard_normal((36, 36)), rng.standard_normal(36)
+    z = np.asarray(f(e, x)).ravel()
+    assert np.allclose(z, e @ x, rtol=0, atol=1e-13 * np.abs(e).sum(axis=1).max() * np.abs(x).max())
+    assert not np.asarray(f(np.zeros((36, 36)), x)).any()
+
+
+def test_a_cached_library_is_loaded_only_when_its_bytes_hash_to_its_digest(tmp_path):
+    """Whole -> True; truncated, or without its digest -> removed, False."""
+    lib = tmp_path / "x.so"
+    data = bytes(range(256)) * 64
+    lib.write_bytes(data)
+    digest_path(lib).write_text(hashlib.sha256(data).hexdigest())
+    assert verified(lib) and lib.exists()
+    lib.write_bytes(data[:1000])  # truncated
+    assert not verified(lib) and not lib.exists()
+    lib.write_bytes(data)
+    digest_path(lib).unlink()
+    assert not verified(lib) and not lib.exists()
+    assert not verified(tmp_path / "absent.so")
