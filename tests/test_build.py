@@ -12,8 +12,8 @@ from flexsat.dynamics.stepper import _compiler
 ca = pytest.importorskip("casadi")
 
 
-def _product(n):
-    e, x = ca.SX.sym("e", n, n), ca.SX.sym("x", n)
+def _product(n, m=None):
+    e, x = ca.SX.sym("e", m or n, n), ca.SX.sym("x", n)
     return ca.Function("flow_product", [e, x], [ca.mtimes(e, x)])
 
 
@@ -29,24 +29,27 @@ def test_casadis_generated_dense_product_is_rewritten_once(tmp_path):
         source = (tmp_path / "t.c").read_text()
         out, count = vectorized(source)
         assert count == 1 and "flexsat.dynamics.build.vectorized" in out
-    a, b = ca.SX.sym("a", 3, 4), ca.SX.sym("b", 4)
+    a, b = ca.SX.sym("a", ca.Sparsity.lower(4)), ca.SX.sym("b", 4)
     gen = ca.CodeGenerator("r.c")
     gen.add(ca.Function("flow_product", [a, b], [ca.mtimes(a, b)]))
     gen.generate(str(tmp_path) + "/")
-    assert vectorized((tmp_path / "r.c").read_text())[1] == 0  # not square: casadi's code stays
+    assert vectorized((tmp_path / "r.c").read_text())[1] == 0  # a sparse matrix: casadi's code stays
 
 
 @pytest.mark.skipif(_compiler() is None, reason="no C compiler on this machine")
-def test_the_compiled_column_loop_is_the_product_to_rounding(tmp_path):
-    """E x against numpy's for a random 36 x 36 E (the default model's state size), and zero inputs."""
+@pytest.mark.parametrize("shape", [(36, 36), (6, 43), (3, 36)])
+def test_the_compiled_column_loop_is_the_product_to_rounding(tmp_path, shape):
+    """E x against numpy's for random E of the stepper's shapes (the default model's flow matrix, the
+    rigid rows of the forces' linear part, the momentum rows of the flow), and a zero E."""
+    m, n = shape
     lib = tmp_path / "p.so"
-    assert compile_function(ca, _product(36), lib, _compiler()) and verified(lib)
+    assert compile_function(ca, _product(n, m), lib, _compiler()) and verified(lib)
     f = ca.external("flow_product", str(lib))
     rng = np.random.default_rng(0)
-    e, x = rng.standard_normal((36, 36)), rng.standard_normal(36)
+    e, x = rng.standard_normal((m, n)), rng.standard_normal(n)
     z = np.asarray(f(e, x)).ravel()
     assert np.allclose(z, e @ x, rtol=0, atol=1e-13 * np.abs(e).sum(axis=1).max() * np.abs(x).max())
-    assert not np.asarray(f(np.zeros((36, 36)), x)).any()
+    assert not np.asarray(f(np.zeros((m, n)), x)).any()
 
 
 def test_a_cached_library_is_loaded_only_when_its_bytes_hash_to_its_digest(tmp_path):

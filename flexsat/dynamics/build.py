@@ -29,7 +29,7 @@ from pathlib import Path
 
 __all__ = ["compile_function", "verified", "digest_path", "vectorized"]
 
-#: The casadi Functions (by name) that are a dense product z = E x, E (n, n) dense, x (n,): their
+#: The casadi Functions (by name) that are a dense product z = E x, E (m, n) dense, x (n,): their
 #: generated bodies are replaced (:func:`vectorized`).
 DENSE_PRODUCTS = ("flow_product",)
 
@@ -38,17 +38,17 @@ _SIGNATURE = ("static int {f}(const casadi_real** arg, casadi_real** res, casadi
 _COLUMN_LOOP = """  /* z = E x by columns (flexsat.dynamics.build.vectorized): per element the sum over k in order */
   const casadi_real* e = arg[0];
   const casadi_real* x = arg[1];
-  casadi_real acc[{n}];
+  casadi_real acc[{m}];
   int j, k;
-  for (j = 0; j < {n}; ++j) acc[j] = 0;
+  for (j = 0; j < {m}; ++j) acc[j] = 0;
   if (e && x) {{
     for (k = 0; k < {n}; ++k) {{
       const casadi_real xk = x[k];
-      const casadi_real* c = e + {n} * k;
-      for (j = 0; j < {n}; ++j) acc[j] += c[j] * xk;
+      const casadi_real* c = e + {m} * k;
+      for (j = 0; j < {m}; ++j) acc[j] += c[j] * xk;
     }}
   }}
-  if (res[0]) for (j = 0; j < {n}; ++j) res[0][j] = acc[j];
+  if (res[0]) for (j = 0; j < {m}; ++j) res[0][j] = acc[j];
   return 0;
 """
 
@@ -88,10 +88,10 @@ def vectorized(source: str, names=DENSE_PRODUCTS) -> tuple[str, int]:
     """``source`` with the body of each generated dense product z = E x named in ``names`` replaced by a
     column loop, and how many were replaced.
 
-    casadi generates such a product (an SX Function of a dense (n, n) symbol and an (n,) one) as n
+    casadi generates such a product (an SX Function of a dense (m, n) symbol and an (n,) one) as m
     chains of n dependent scalar multiply-adds, which the C compiler may not reorder; the column loop
     adds the same products in the same order per element (k = 0 .. n-1; a fused multiply-add may round
-    differently, as in casadi's code compiled with -march=native), n elements at a time.
+    differently, as in casadi's code compiled with -march=native), m elements at a time.
 
     Parameters
     ----------
@@ -107,13 +107,12 @@ def vectorized(source: str, names=DENSE_PRODUCTS) -> tuple[str, int]:
                              r"casadi_real\* w, int mem\) \{\n.*?\n\}\n", re.DOTALL)
 
         def body(m):
-            n = {int(g) for g in m.groups()[:4]}
-            if len(n) != 1:  # not a square product: leave casadi's code
+            rows, cols, size_x, size_z = (int(g) for g in m.groups()[:4])
+            if size_x != cols or size_z != rows or not rows or not cols:  # not z = E x: casadi's code stays
                 return m.group(0)
-            size = n.pop()
             count[0] += 1
             head = m.group(0).split("\n", 1)[0] + "\n"
-            return head + _SIGNATURE.format(f=m.group(5)) + _COLUMN_LOOP.format(n=size) + "}\n"
+            return head + _SIGNATURE.format(f=m.group(5)) + _COLUMN_LOOP.format(m=rows, n=cols) + "}\n"
 
         source = pattern.sub(body, source)
     return source, count[0]

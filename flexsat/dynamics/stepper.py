@@ -126,6 +126,18 @@ def rate_bound(initial_rate, reference_rate) -> float:
     return float(np.linalg.norm(np.asarray(initial_rate, dtype=float))) + peak
 
 
+def _dense(ca, a, x):
+    """a @ x for a dense data matrix ``a`` (SX or MX) as a call of a Function named ``flow_product``,
+    which the build rewrites as a vectorized column loop (:func:`flexsat.dynamics.build.vectorized`);
+    inside an SX graph the call stays a call with casadi >= 3.8 (``never_inline``; older casadi
+    inlines it: the same products, unrolled)."""
+    m, n = a.shape
+    if m == 0 or n == 0:
+        return ca.mtimes(a, x)
+    sa, sx = ca.SX.sym("a", m, n), ca.SX.sym("x", n)
+    return ca.Function("flow_product", [sa, sx], [ca.mtimes(sa, sx)], {"never_inline": True})(a, x)
+
+
 def _function(ca, eq: Equations, capacity: int):
     """The interval step as a casadi Function of (y, R_k, u, t_k, *plant_parameters): y(t_k + dt) and
     R_k+1 by n Lawson RK4 substeps (n <= ``capacity`` is data, :func:`plant_parameters`; see
@@ -166,11 +178,11 @@ def _function(ca, eq: Equations, capacity: int):
     _check_modal_rows_linear(ca, eq, parts.forces, z0, v, t_s, qq, data)
     lay = eq.layout
     zva = ca.vertcat(z0, va)
-    nu_g = ca.mtimes(minv6, parts.forces[:6] - ca.mtimes(lin6, zva))
+    nu_g = _dense(ca, minv6, parts.forces[:6] - _dense(ca, lin6, zva))
     rows = [parts.position_rate - z0[lay.velocity], parts.attitude_rate - z0[lay.body_rate], ca.SX.zeros(eq.n), nu_g]
     if ne:
-        rows.append(parts.effector_rates(parts.acceleration()) - ca.mtimes(lin_e, zva))
-    hdot = _momentum_rate(ca, eq, parts, z0, qq, data, rate_map) - ca.mtimes(hlin, zva)
+        rows.append(parts.effector_rates(parts.acceleration()) - _dense(ca, lin_e, zva))
+    hdot = _momentum_rate(ca, eq, parts, z0, qq, data, rate_map) - _dense(ca, hlin, zva)
     remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, hlin, *data], [ca.vertcat(*rows), hdot])
 
     # the substep as an MX graph calling two SX functions: the remainder (common subexpressions shared)
@@ -194,8 +206,8 @@ def _function(ca, eq: Equations, capacity: int):
     # momentum H (in the frame of R_k) carried along as three more states, H' = dH/dt, by the same
     # Lawson RK4 (its linear part at rest, e.g. a torque of the held input or of a linear effector state,
     # exact with the flow), for the projection
-    half = ca.mtimes(g2, va)
-    half_h = ca.mtimes(wg2, va)
+    half = _dense(ca, g2, va)
+    half_h = _dense(ca, wg2, va)
     ex2 = product(e2, x) + half  # exp(A h/2) x with the held input
     k1, d1 = g(x, tt)
     ek1 = product(e2, k1)
@@ -205,9 +217,9 @@ def _function(ca, eq: Equations, capacity: int):
     k4, d4 = g(ex1 + hh * product(e2, k3), tt + hh)
     inner = (hh / 6.0) * (ek1 + 2.0 * (k2 + k3))
     nxt = ex1 + product(e2, inner) + (hh / 6.0) * k4
-    h_ex1 = hx + ca.mtimes(w2, x + ex2) + 2.0 * half_h  # the flow's momentum rows, twice
-    h_inner = (hh / 6.0) * (ca.mtimes(w2, k1) + d1 + 2.0 * (d2 + d3))
-    h_next = h_ex1 + ca.mtimes(w2, inner) + h_inner + (hh / 6.0) * d4
+    h_ex1 = hx + _dense(ca, w2, x + ex2) + 2.0 * half_h  # the flow's momentum rows, twice
+    h_inner = (hh / 6.0) * (_dense(ca, w2, k1) + d1 + 2.0 * (d2 + d3))
+    h_next = h_ex1 + _dense(ca, w2, inner) + h_inner + (hh / 6.0) * d4
     flows = [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh]
     substep = ca.Function("substep", [x, hx, v, tt, qq, *flows, *data], [nxt, h_next])
     # past the count (data): the switch's default, the state passed through
@@ -253,7 +265,7 @@ def _momentum_rate(ca, eq: Equations, parts, z, q, data, rate_map):
     ops = casadi_ops(ca)
     phi = [z[3 + i] for i in range(3)]
     pm = parts.momenta
-    dpm = ca.mtimes(rate_map, parts.forces)
+    dpm = _dense(ca, rate_map, parts.forces)
     if lay.size > lay.reduced.stop:  # the effectors' states' own rates (nu' = 0)
         acc0 = ca.SX.zeros(6 + eq.n)
         direction = ca.vertcat(ca.SX.zeros(lay.reduced.stop), parts.effector_rates(acc0))
