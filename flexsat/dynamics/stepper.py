@@ -37,6 +37,7 @@ casadi is imported here, when a stepper is first built.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import platform
@@ -134,8 +135,17 @@ def _dense(ca, a, x):
     m, n = a.shape
     if m == 0 or n == 0:
         return ca.mtimes(a, x)
+    return _product_function(m, n)(a, x)
+
+
+@functools.cache
+def _product_function(m: int, n: int):
+    """The Function ``flow_product`` of a dense (m, n) matrix and an (n,) vector (one per shape, so a
+    generated file has one copy of each)."""
+    import casadi as ca
+
     sa, sx = ca.SX.sym("a", m, n), ca.SX.sym("x", n)
-    return ca.Function("flow_product", [sa, sx], [ca.mtimes(sa, sx)], {"never_inline": True})(a, x)
+    return ca.Function("flow_product", [sa, sx], [ca.mtimes(sa, sx)], {"never_inline": True})
 
 
 def _function(ca, eq: Equations, capacity: int):
@@ -185,13 +195,12 @@ def _function(ca, eq: Equations, capacity: int):
     hdot = _momentum_rate(ca, eq, parts, z0, qq, data, rate_map) - _dense(ca, hlin, zva)
     remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, hlin, *data], [ca.vertcat(*rows), hdot])
 
-    # the substep as an MX graph calling two SX functions: the remainder (common subexpressions shared)
-    # and the product by a flow matrix, unrolled once and called five times a substep (one SX graph
-    # unrolled every product: ~24k lines of C and 10-20 s of compile; MX's own products are sparse
-    # loops, 1.5x slower)
+    # the substep as an MX graph calling SX functions: the remainder (common subexpressions shared) and
+    # the products by the flow matrices, five a substep (one SX graph unrolled every product: ~24k lines
+    # of C and 10-20 s of compile); each product a call of flow_product, which the build writes as a
+    # vectorized column loop (flexsat.dynamics.build.vectorized: 7x casadi's unrolled code)
     symbolic = qq, data  # the SX symbols, for the functions built below
-    e_sym, x_sym = ca.SX.sym("e", ns, ns), ca.SX.sym("x", ns)
-    product = ca.Function("flow_product", [e_sym, x_sym], [ca.mtimes(e_sym, x_sym)])
+    product = _product_function(ns, ns)
     x, hx, v, tt, qq = (ca.MX.sym(f"s{i}", *s.shape) for i, s in enumerate((x, hx, v, tt, qq)))
     e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh = (ca.MX.sym(f"f{i}", *s.shape) for i, s in
                                                         enumerate((e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh)))
