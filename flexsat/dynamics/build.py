@@ -9,7 +9,7 @@ Both compiled paths use it: the stepper's interval step (:mod:`flexsat.dynamics.
   that finds the library finds its digest.
 * :func:`vectorized` rewrites the generated body of each dense matrix-vector product named
   ``flow_product`` (the stepper's products by the flow matrices, five a substep) as a column loop the C
-  compiler vectorizes: the same sums in the same order per element, ~6x faster than casadi's unrolled
+  compiler vectorizes: the same sums in the same order per element, 7-9x faster than casadi's unrolled
   scalar code (0.85 us against 0.12 us at 36 states, 1.5 us against 0.17 us at 40;
   ``benchmarks/bench_flow_product.py``, 2026-12-17).
 * :func:`verified` is the only door to a cached library: it is whole when its bytes hash to the digest
