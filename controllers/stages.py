@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexsat.common.rotations import error_rotvec
+from flexsat.dynamics.build import dense_product
 from flexsat.dynamics.loop import Stage, conj_mul, feedforward, rotvec
 
 __all__ = ["LQRStage", "PDStage", "ProfileStage"]
@@ -127,9 +128,10 @@ class LQRStage(Stage):
         if self.kalman:
             step = seq[iq: iq + n]
             iq += n
-            prior = ca.mtimes(phi, x_hat) + ca.mtimes(gamma, applied) + ca.mtimes(gamma, ffh[3 * d: 3 * d + 3]) + step
+            prior = (dense_product(ca, phi, x_hat) + dense_product(ca, gamma, applied)
+                     + dense_product(ca, gamma, ffh[3 * d: 3 * d + 3]) + step)
             prior = ca.if_else(started > 0.5, prior, ca.SX.zeros(n))
-            x = prior + ca.mtimes(lk, y - ca.mtimes(h, prior) - ca.mtimes(feed, applied))
+            x = prior + dense_product(ca, lk, y - dense_product(ca, h, prior) - dense_product(ca, feed, applied))
         else:
             x = y
         aimed = seq[iq: iq + 3]
@@ -138,7 +140,7 @@ class LQRStage(Stage):
             phi_d, inputs = rest[:2]
             rest = rest[2:]
             older = ca.vertcat(*[hist[3 * j: 3 * j + 3] for j in range(d - 1, -1, -1)])
-            ahead = ca.mtimes(phi_d, x) + ca.mtimes(inputs, older)
+            ahead = dense_product(ca, phi_d, x) + dense_product(ca, inputs, older)
         else:
             ahead = x
         u_ff = feedforward(ca, inertia, aimed, signals["seen_rate"], signals["wheel_momentum"])
@@ -170,7 +172,7 @@ class LQRStage(Stage):
         n, d = self.n, self.d
         gain, gain_i = data[0], data[1]
         y, x, ahead, aimed, u_ff, _, _ = self._estimate(ca, signals, memory, seq, data)
-        v = -ca.mtimes(gain, ahead)
+        v = -dense_product(ca, gain, ahead)
         nxt_z = []
         if self.integral:
             z = memory[n + 1 + 6 * (d + 1):]
@@ -415,7 +417,7 @@ class MPCStage(LQRStage):
         rest = rest[2 * big - 3:]
         mx = drest[0]
         drest = drest[1:]
-        v = ca.mtimes(mx, x0) + vw
+        v = dense_product(ca, mx, x0) + vw
         ff = ca.vertcat(u_ff, ffr)
         lim = ca.repmat(limit, self.horizon, 1)
         lbx, ubx = -lim - ff, lim - ff
@@ -430,9 +432,9 @@ class MPCStage(LQRStage):
         active = ca.SX(0.0)
         if self.bound:
             tip_sx, tip_su = drest[0], drest[1]
-            base = ca.mtimes(tip_sx, x0) + rest[0: 6 * self.horizon]
+            base = dense_product(ca, tip_sx, x0) + rest[0: 6 * self.horizon]
             rest = rest[6 * self.horizon:]
-            tv = ca.mtimes(tip_su, v)
+            tv = dense_product(ca, tip_su, v)
             ok = ca.logic_and(ok, ca.logic_and(ca.mmax(-1.0 - base - tv) <= 0, ca.mmax(tv - 1.0 + base) <= 0))
             active = ca.if_else(ca.mmax(ca.fabs(base + tv)) >= 0.999, 1.0, 0.0)
         force, forced = rest[0], rest[1:4]

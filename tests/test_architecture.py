@@ -131,7 +131,7 @@ def test_heavy_libraries_are_imported_only_where_used():
     matplotlib only in plots (and the CLI adapters that call them)."""
     allowed = {"control": {"flexsat.controllers.lqr", "flexsat.model.reduced"},
                "casadi": {"flexsat.controllers.mpc", "flexsat.dynamics.stepper", "flexsat.dynamics.loop",
-                          "flexsat.dynamics.equations"},
+                          "flexsat.dynamics.build", "flexsat.dynamics.equations"},
                "rerun": {"flexsat.viz.telemetry", "flexsat.cli.simulate"}, "matplotlib": {"flexsat.viz.plots"},
                "dask": {"flexsat.cli.campaign"}, "distributed": {"flexsat.cli.campaign"},
                "tqdm": {"flexsat.cli.campaign"}}

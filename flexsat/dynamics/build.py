@@ -20,6 +20,7 @@ Both compiled paths use it: the stepper's interval step (:mod:`flexsat.dynamics.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import re
@@ -27,7 +28,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-__all__ = ["compile_function", "verified", "digest_path", "vectorized"]
+__all__ = ["compile_function", "verified", "digest_path", "vectorized", "dense_product"]
 
 #: The casadi Functions (by name) that are a dense product z = E x, E (m, n) dense, x (n,): their
 #: generated bodies are replaced (:func:`vectorized`).
@@ -82,6 +83,35 @@ def verified(library: Path) -> bool:
     if not good:
         library.unlink(missing_ok=True)
     return good
+
+
+def dense_product(ca, a, x):
+    """a @ x for a dense data matrix ``a`` (SX or MX, shape (m, n)) and ``x`` (n,), as a call of the
+    Function ``flow_product`` of that shape, which :func:`compile_function` writes as a vectorized
+    column loop (:func:`vectorized`). Inside an SX graph the call stays a call with casadi >= 3.8
+    (``never_inline``); older casadi inlines it: the same products, unrolled.
+
+    Parameters
+    ----------
+    ca : module
+        casadi.
+    a : SX or MX, shape (m, n)
+    x : SX or MX, shape (n, 1)
+    """
+    m, n = a.shape
+    if m == 0 or n == 0:
+        return ca.mtimes(a, x)
+    return _product_function(m, n)(a, x)
+
+
+@functools.cache
+def _product_function(m: int, n: int):
+    """The Function ``flow_product`` of a dense (m, n) matrix and an (n,) vector (one per shape, so a
+    generated file has one copy of each)."""
+    import casadi as ca
+
+    sa, sx = ca.SX.sym("a", m, n), ca.SX.sym("x", n)
+    return ca.Function("flow_product", [sa, sx], [ca.mtimes(sa, sx)], {"never_inline": True})
 
 
 def vectorized(source: str, names=DENSE_PRODUCTS) -> tuple[str, int]:

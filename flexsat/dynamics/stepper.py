@@ -37,7 +37,6 @@ casadi is imported here, when a stepper is first built.
 
 from __future__ import annotations
 
-import functools
 import math
 import os
 import platform
@@ -48,7 +47,7 @@ import numpy as np
 
 from ..common.rotations import exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
-from .build import compile_function, verified
+from .build import _product_function, compile_function, dense_product, verified
 from .equations import Equations, casadi_ops, rodrigues_components, zoh_matrices
 
 __all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound"]
@@ -128,24 +127,8 @@ def rate_bound(initial_rate, reference_rate) -> float:
 
 
 def _dense(ca, a, x):
-    """a @ x for a dense data matrix ``a`` (SX or MX) as a call of a Function named ``flow_product``,
-    which the build rewrites as a vectorized column loop (:func:`flexsat.dynamics.build.vectorized`);
-    inside an SX graph the call stays a call with casadi >= 3.8 (``never_inline``; older casadi
-    inlines it: the same products, unrolled)."""
-    m, n = a.shape
-    if m == 0 or n == 0:
-        return ca.mtimes(a, x)
-    return _product_function(m, n)(a, x)
-
-
-@functools.cache
-def _product_function(m: int, n: int):
-    """The Function ``flow_product`` of a dense (m, n) matrix and an (n,) vector (one per shape, so a
-    generated file has one copy of each)."""
-    import casadi as ca
-
-    sa, sx = ca.SX.sym("a", m, n), ca.SX.sym("x", n)
-    return ca.Function("flow_product", [sa, sx], [ca.mtimes(sa, sx)], {"never_inline": True})
+    """a @ x as a call of the vectorized product (:func:`flexsat.dynamics.build.dense_product`)."""
+    return dense_product(ca, a, x)
 
 
 def _function(ca, eq: Equations, capacity: int):
@@ -200,7 +183,7 @@ def _function(ca, eq: Equations, capacity: int):
     # of C and 10-20 s of compile); each product a call of flow_product, which the build writes as a
     # vectorized column loop (flexsat.dynamics.build.vectorized: 7x casadi's unrolled code)
     symbolic = qq, data  # the SX symbols, for the functions built below
-    product = _product_function(ns, ns)
+    product = _product_function(ns, ns)  # the flow matrix's, called five times a substep
     x, hx, v, tt, qq = (ca.MX.sym(f"s{i}", *s.shape) for i, s in enumerate((x, hx, v, tt, qq)))
     e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh = (ca.MX.sym(f"f{i}", *s.shape) for i, s in
                                                         enumerate((e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh)))
