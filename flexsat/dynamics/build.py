@@ -130,22 +130,23 @@ def vectorized(source: str, names=DENSE_PRODUCTS) -> tuple[str, int]:
     names : sequence of str
         The Functions' names (each must be a dense product, checked from casadi's signature comment).
     """
-    count = [0]
+    count = 0
     for name in names:
         pattern = re.compile(r"/\* " + re.escape(name) + r":\(i0\[(\d+)x(\d+)\],i1\[(\d+)\]\)->\(o0\[(\d+)\]\) \*/\n"
                              r"static int (\w+)\(const casadi_real\*\* arg, casadi_real\*\* res, casadi_int\* iw, "
                              r"casadi_real\* w, int mem\) \{\n.*?\n\}\n", re.DOTALL)
 
         def body(m):
+            nonlocal count
             rows, cols, size_x, size_z = (int(g) for g in m.groups()[:4])
             if size_x != cols or size_z != rows or not rows or not cols:  # not z = E x: casadi's code stays
                 return m.group(0)
-            count[0] += 1
+            count += 1
             head = m.group(0).split("\n", 1)[0] + "\n"
             return head + _SIGNATURE.format(f=m.group(5)) + _COLUMN_LOOP.format(m=rows, n=cols) + "}\n"
 
         source = pattern.sub(body, source)
-    return source, count[0]
+    return source, count
 
 
 def compile_function(ca, function, library: Path, compiler: str, extra_source: str = "") -> bool:

@@ -416,7 +416,8 @@ class CompiledLoop:
 
     def __init__(self, model, kind: str, dt: float, stages: list, effectors=(), disturbance=None,
                  compile: str = "auto", label: str = "", rate: float | None = None) -> None:
-        from .stepper import _cache_dir, _compiler, _host
+        from ..common.cache import cache_dir
+        from .stepper import _compiler, _host
 
         self.model, self.kind, self.dt, self.stages = model, kind, float(dt), list(stages)
         self.effectors = list(effectors) if kind == "nonlinear" else []
@@ -440,7 +441,7 @@ class CompiledLoop:
                                       [d.shape for d in self.data])).encode())
         for path in sorted({inspect.getfile(type(s)) for s in self.stages}):
             digest.update(Path(path).read_bytes())
-        self.library = _cache_dir() / f"loop_v1_{_host(self.effectors)}_{kind}_m{n}_{digest.hexdigest()[:12]}.so"
+        self.library = cache_dir() / f"loop_v1_{_host(self.effectors)}_{kind}_m{n}_{digest.hexdigest()[:12]}.so"
         self.compiled = False
         if not _compiler():
             if compile == "always":

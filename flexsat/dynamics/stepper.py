@@ -45,9 +45,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..common.cache import cache_dir
 from ..common.rotations import exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
-from .build import _product_function, compile_function, dense_product, verified
+from .build import compile_function, dense_product, verified
 from .equations import Equations, casadi_ops, rodrigues_components, zoh_matrices
 
 __all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound"]
@@ -126,11 +127,6 @@ def rate_bound(initial_rate, reference_rate) -> float:
     return float(np.linalg.norm(np.asarray(initial_rate, dtype=float))) + peak
 
 
-def _dense(ca, a, x):
-    """a @ x as a call of the vectorized product (:func:`flexsat.dynamics.build.dense_product`)."""
-    return dense_product(ca, a, x)
-
-
 def _function(ca, eq: Equations, capacity: int):
     """The interval step as a casadi Function of (y, R_k, u, t_k, *plant_parameters): y(t_k + dt) and
     R_k+1 by n Lawson RK4 substeps (n <= ``capacity`` is data, :func:`plant_parameters`; see
@@ -171,11 +167,11 @@ def _function(ca, eq: Equations, capacity: int):
     _check_modal_rows_linear(ca, eq, parts.forces, z0, v, t_s, qq, data)
     lay = eq.layout
     zva = ca.vertcat(z0, va)
-    nu_g = _dense(ca, minv6, parts.forces[:6] - _dense(ca, lin6, zva))
+    nu_g = dense_product(ca, minv6, parts.forces[:6] - dense_product(ca, lin6, zva))
     rows = [parts.position_rate - z0[lay.velocity], parts.attitude_rate - z0[lay.body_rate], ca.SX.zeros(eq.n), nu_g]
     if ne:
-        rows.append(parts.effector_rates(parts.acceleration()) - _dense(ca, lin_e, zva))
-    hdot = _momentum_rate(ca, eq, parts, z0, qq, data, rate_map) - _dense(ca, hlin, zva)
+        rows.append(parts.effector_rates(parts.acceleration()) - dense_product(ca, lin_e, zva))
+    hdot = _momentum_rate(ca, eq, parts, z0, qq, data, rate_map) - dense_product(ca, hlin, zva)
     remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, hlin, *data], [ca.vertcat(*rows), hdot])
 
     # the substep as an MX graph calling SX functions: the remainder (common subexpressions shared) and
@@ -183,7 +179,10 @@ def _function(ca, eq: Equations, capacity: int):
     # of C and 10-20 s of compile); each product a call of flow_product, which the build writes as a
     # vectorized column loop (flexsat.dynamics.build.vectorized: 7x casadi's unrolled code)
     symbolic = qq, data  # the SX symbols, for the functions built below
-    product = _product_function(ns, ns)  # the flow matrix's, called five times a substep
+
+    def product(e, z):  # by the flow matrix, five times a substep
+        return dense_product(ca, e, z)
+
     x, hx, v, tt, qq = (ca.MX.sym(f"s{i}", *s.shape) for i, s in enumerate((x, hx, v, tt, qq)))
     e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh = (ca.MX.sym(f"f{i}", *s.shape) for i, s in
                                                         enumerate((e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh)))
@@ -198,8 +197,8 @@ def _function(ca, eq: Equations, capacity: int):
     # momentum H (in the frame of R_k) carried along as three more states, H' = dH/dt, by the same
     # Lawson RK4 (its linear part at rest, e.g. a torque of the held input or of a linear effector state,
     # exact with the flow), for the projection
-    half = _dense(ca, g2, va)
-    half_h = _dense(ca, wg2, va)
+    half = dense_product(ca, g2, va)
+    half_h = dense_product(ca, wg2, va)
     ex2 = product(e2, x) + half  # exp(A h/2) x with the held input
     k1, d1 = g(x, tt)
     ek1 = product(e2, k1)
@@ -209,9 +208,9 @@ def _function(ca, eq: Equations, capacity: int):
     k4, d4 = g(ex1 + hh * product(e2, k3), tt + hh)
     inner = (hh / 6.0) * (ek1 + 2.0 * (k2 + k3))
     nxt = ex1 + product(e2, inner) + (hh / 6.0) * k4
-    h_ex1 = hx + _dense(ca, w2, x + ex2) + 2.0 * half_h  # the flow's momentum rows, twice
-    h_inner = (hh / 6.0) * (_dense(ca, w2, k1) + d1 + 2.0 * (d2 + d3))
-    h_next = h_ex1 + _dense(ca, w2, inner) + h_inner + (hh / 6.0) * d4
+    h_ex1 = hx + dense_product(ca, w2, x + ex2) + 2.0 * half_h  # the flow's momentum rows, twice
+    h_inner = (hh / 6.0) * (dense_product(ca, w2, k1) + d1 + 2.0 * (d2 + d3))
+    h_next = h_ex1 + dense_product(ca, w2, inner) + h_inner + (hh / 6.0) * d4
     flows = [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh]
     substep = ca.Function("substep", [x, hx, v, tt, qq, *flows, *data], [nxt, h_next])
     # past the count (data): the switch's default, the state passed through
@@ -257,7 +256,7 @@ def _momentum_rate(ca, eq: Equations, parts, z, q, data, rate_map):
     ops = casadi_ops(ca)
     phi = [z[3 + i] for i in range(3)]
     pm = parts.momenta
-    dpm = _dense(ca, rate_map, parts.forces)
+    dpm = dense_product(ca, rate_map, parts.forces)
     if lay.size > lay.reduced.stop:  # the effectors' states' own rates (nu' = 0)
         acc0 = ca.SX.zeros(6 + eq.n)
         direction = ca.vertcat(ca.SX.zeros(lay.reduced.stop), parts.effector_rates(acc0))
@@ -478,12 +477,6 @@ def _code_tag(effectors=()) -> str:
     return digest.hexdigest()[:12]
 
 
-def _cache_dir() -> Path:
-    from ..common.cache import cache_dir
-
-    return cache_dir()
-
-
 def _compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc") or shutil.which("clang")
 
@@ -521,15 +514,15 @@ class IntervalStepper:
         params = plant_parameters(eq, dt, self.substeps)
         self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in params]
         tag = f"_{eq.tag}" if eq.tag else ""
-        library = _cache_dir() / (f"step_v5_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}"
-                                   f"_c{capacity_for(self.substeps)}.so")
+        capacity = capacity_for(self.substeps)
+        library = cache_dir() / f"step_v5_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}_c{capacity}.so"
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
-        cached = verified(library)  # whole (its SHA-256), else removed
+        cached = compile != "never" and verified(library)  # whole (its SHA-256), else removed
         want = compile == "always" or (compile == "auto" and (cached or interpreted > COMPILE_ABOVE_S))
         if want and cached:  # load it, no graph to build
             self.compiled = True
         else:
-            function = _function(ca, eq, capacity_for(self.substeps))
+            function = _function(ca, eq, capacity)
             compiler = _compiler() if want else None
             self.compiled = bool(compiler and compile_function(ca, function, library, compiler))
         self.function = ca.external("flexsat_step", str(library)) if self.compiled else function
