@@ -412,12 +412,21 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     modes, model = build_model(scenario)
     design = build_model(scenario, design=True)[1] if scenario.design is not None else None
     early = preflight_warnings(scenario, model) + modal_feedback_warnings(scenario, design, model)
-    if warn is not None:
-        for text in early:
-            warn(text)
+    pending = list(early) if warn is not None else []
+
+    def said():  # the early warnings, once the run is accepted: a refused design is one error line alone
+        while pending:
+            warn(pending.pop(0))
+
+    def stepping(done, total):
+        said()
+        if progress is not None:
+            progress(done, total)
+
     controller = scenario.controller.build()
     try:
-        result = _simulate(scenario, model, controller, design, progress)
+        result = _simulate(scenario, model, controller, design, stepping if pending else progress)
+        said()
     except ValueError as exc:  # a design or combination refused at run time: name the file and section
         raise ScenarioError(_located(scenario, exc)) from None
     except RuntimeError as exc:
