@@ -399,8 +399,9 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     progress : callable, optional
         ``progress(done, total)`` after each control interval.
     warn : callable, optional
-        Called with each warning as it is found (before the run for what the reference asks,
-        after it for what the run did not meet); all are also in ``RunOutput.warnings``.
+        Called with each warning (what the reference asks: once the run is accepted, as its stepping
+        starts, so a refused design is its error alone; what the run did not meet: after it); all are
+        also in ``RunOutput.warnings``.
     """
     if isinstance(scenario, (str, os.PathLike)):
         raise ParameterError("scenario", scenario, "must be a Scenario, not a file name: "
