@@ -14,7 +14,34 @@ from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.build import dense_product
 from flexsat.dynamics.loop import Stage, conj_mul, feedforward, rotvec
 
-__all__ = ["LQRStage", "PDStage", "ProfileStage"]
+__all__ = ["LQRStage", "PDStage", "ProfileStage", "reference_steps"]
+
+
+def reference_steps(slew, dm, t: np.ndarray) -> np.ndarray:
+    """:meth:`flexsat.controllers.design.Observer.reference_step` at every instant of ``t``, vectorised:
+    Phi x_ref(t_k - dt) - x_ref(t_k), the attitude rows of x_ref(t_k - dt) the error of q_ref(t_k - dt)
+    against q_ref(t_k) (x_ref: :meth:`~flexsat.controllers.design.DesignModel.reference_states`), shape
+    (t.size, n). Zero where the reference rests at both instants (same attitude, no rate, no
+    acceleration): only the other rows are computed (a long run's hour at rest costs nothing).
+
+    Parameters
+    ----------
+    slew : Slew
+    dm : DesignModel
+    t : ndarray, shape (n,)
+        s.
+    """
+    q0, r0, a0 = slew.references(t - dm.dt)
+    q1, r1, a1 = slew.references(t)
+    moving = np.any(q0 != q1, axis=1) | np.any(r0 != 0.0, axis=1) | np.any(a0 != 0.0, axis=1)
+    moving |= np.any(r1 != 0.0, axis=1) | np.any(a1 != 0.0, axis=1)
+    out = np.zeros((t.size, dm.n_states))
+    rows = np.flatnonzero(moving)
+    if rows.size:
+        x0 = dm.reference_states(r0[rows], a0[rows])
+        x0[:, 0:3] = error_rotvec(q1[rows], q0[rows])
+        out[rows] = x0 @ dm.phi.T - dm.reference_states(r1[rows], a1[rows])
+    return out
 
 
 def _col(ca, m):
@@ -84,11 +111,7 @@ class LQRStage(Stage):
             rng = np.random.default_rng(lqr.params.noise_seed)
             parts.append(lqr.kf.noise * rng.standard_normal((t.size, self.ny)))
         if self.kalman:  # Observer.reference_step at every instant, vectorised
-            q0, r0, a0 = lqr.slew.references(t - dm.dt)
-            q1, r1, a1 = lqr.slew.references(t)
-            x0 = dm.reference_states(r0, a0)
-            x0[:, 0:3] = error_rotvec(q1, q0)
-            parts.append(x0 @ dm.phi.T - dm.reference_states(r1, a1))
+            parts.append(reference_steps(lqr.slew, dm, t))
         if self.predict:  # the feed-forward aims at the command's own time
             parts.append(lqr.slew.references(t + self.d * dm.dt)[2])
         else:
@@ -365,11 +388,7 @@ class MPCStage(LQRStage):
         slew = mpc.slew
         parts = []
         if self.kalman:  # Observer.reference_step at t_k
-            q0, r0, a0 = slew.references(t - dm.dt)
-            q1, r1, a1 = slew.references(t)
-            x0 = dm.reference_states(r0, a0)
-            x0[:, 0:3] = error_rotvec(q1, q0)
-            parts.append(x0 @ dm.phi.T - dm.reference_states(r1, a1))
+            parts.append(reference_steps(slew, dm, t))
         aimed = t + (self.d * dm.dt if self.predict else 0.0)  # the plan's time
         parts.append(slew.references(aimed)[2])
         mw = -mpc.h_inv @ mpc.g_w

@@ -158,3 +158,24 @@ def test_warning_names_the_shortest_feasible_bang_coast_bang(tmp_path, capsys, i
     shortest = Slew(angle_deg=30.0, profile="bang-coast-bang", max_rate_deg_s=1.0, max_accel_deg_s2=a).duration
     err = capsys.readouterr().err
     assert "exceeds the 1 N m limit" in err and f"at 1 deg/s takes {shortest:.4g} s" in err
+
+
+@pytest.mark.parametrize("slew", [Slew(axis=(0.0, 1.0, 0.0), angle_deg=30.0, duration=75.0),
+                                  Slew(angle_deg=-30.0, profile="bang-coast-bang", max_rate_deg_s=1.0,
+                                       max_accel_deg_s2=0.1),
+                                  Slew(angle_deg=20.0, profile="step")], ids=lambda s: s.profile)
+def test_references_at_rest_are_the_profile_at_each_instant(slew):
+    """references(t) fills the rests before t = 0 and from t = duration on from one instant each: every row
+    equals the profile evaluated at that instant alone (``at``), the rests at the start and at the target."""
+    t = np.concatenate([[-3.0, -0.5], np.arange(0.0, slew.duration + 200.0, 0.25)])
+    q, rate, acc = slew.references(t)
+    for k in range(t.size):
+        one = slew.at(float(t[k]))
+        assert np.array_equal(q[k], one.quaternion) and np.array_equal(rate[k], one.rate)
+        assert np.array_equal(acc[k], one.acceleration)
+    after = t >= slew.duration
+    assert np.allclose(q[after], slew.final_quaternion, atol=1e-15) and not rate[after].any() and not acc[after].any()
+    assert np.array_equal(q[0], [0.0, 0.0, 0.0, 1.0]) and not rate[t < 0].any()
+    shuffled = np.random.default_rng(0).permutation(t.size)  # any order: the same rows
+    again = slew.references(t[shuffled])
+    assert all(np.array_equal(a[shuffled], b) for a, b in zip((q, rate, acc), again, strict=True))

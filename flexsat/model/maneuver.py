@@ -240,6 +240,22 @@ class Slew:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         if self.profile == "table":
             return _table_references(self._samples, t)
+        # an eigenaxis profile is at rest before t = 0 and from t = duration on: evaluated where it moves
+        # and at one instant of each rest, which fills the rest (the same numbers, elementwise: a long
+        # run's hour after the slew costs a copy, not the profile and a quaternion per instant)
+        if t.size < 2 or not (t[0] < 0.0 or t[-1] >= self.duration) or np.any(t[1:] < t[:-1]):
+            return self._eigenaxis(t)  # all moving, or not in time order
+        start, stop = np.searchsorted(t, [0.0, self.duration])  # t[:start] < 0 <= t[start:stop] < duration
+        sampled = self._eigenaxis(np.concatenate([t[start:stop], [-1.0, self.duration]]))
+        out = []
+        for a in sampled:
+            full = np.tile(a[-1], (t.size, 1))  # (a row broadcast into a slice is ~5x slower than tile)
+            full[:start], full[start:stop] = a[-2], a[:-2]
+            out.append(full)
+        return tuple(out)
+
+    def _eigenaxis(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`references` of an eigenaxis profile at every time of ``t`` (s)."""
         theta, rate, acc = self.angle_profile(t)
         n = np.asarray(self.axis)
         return quat_from_rotvec(theta[:, None] * n), rate[:, None] * n, acc[:, None] * n
