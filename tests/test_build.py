@@ -37,10 +37,11 @@ def test_casadis_generated_dense_product_is_rewritten_once(tmp_path):
 
 
 @pytest.mark.skipif(_compiler() is None, reason="no C compiler on this machine")
-@pytest.mark.parametrize("shape", [(36, 36), (6, 43), (3, 36)])
+@pytest.mark.parametrize("shape", [(36, 36), (6, 43), (3, 36), (6, 18), (8, 9), (6, 6), (9, 12)])
 def test_the_compiled_column_loop_is_the_product_to_rounding(tmp_path, shape):
     """E x against numpy's for random E of the stepper's shapes (the default model's flow matrix, the
-    rigid rows of the forces' linear part, the momentum rows of the flow), and a zero E."""
+    rigid rows of the forces' linear part, the momentum rows of the flow, the momenta's rate map), the
+    few-row products in partial sums with each remainder of columns (3, 0, 2, 1), and a zero E."""
     m, n = shape
     lib = tmp_path / "p.so"
     assert compile_function(ca, _product(n, m), lib, _compiler()) and verified(lib)

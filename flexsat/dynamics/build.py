@@ -9,9 +9,12 @@ Both compiled paths use it: the stepper's interval step (:mod:`flexsat.dynamics.
   that finds the library finds its digest.
 * :func:`vectorized` rewrites the generated body of each dense matrix-vector product named
   ``flow_product`` (the stepper's products by the flow matrices, five a substep) as a column loop the C
-  compiler vectorizes: the same sums in the same order per element, 7-9x faster than casadi's unrolled
-  scalar code (0.85 us against 0.12 us at 36 states, 1.5 us against 0.17 us at 40;
-  ``benchmarks/bench_flow_product.py``, 2026-12-17).
+  compiler vectorizes: the same sums in the same order per element (few rows: in four partial sums),
+  7-9x faster than casadi's unrolled scalar code (0.85 us against 0.12 us at 36 states, 1.5 us against 0.17 us at 40;
+  ``benchmarks/bench_flow_product.py``, 2026-12-17). A product of at most eight rows (the forces' and
+  the momentum's rigid rows, 6 x 43) is one chain of dependent multiply-adds per element, so its columns
+  are split among four partial sums added at the end (the same products, summed in another order):
+  the default closed loop's interval 16.2 -> 12.9 us (measured alongside, 2026-12-17).
 * :func:`verified` is the only door to a cached library: it is whole when its bytes hash to the digest
   written after its build. A truncated or foreign file (an interrupted copy, a full disk) is removed
   and reported absent, so it is rebuilt instead of being mapped (a truncated shared object can load
@@ -50,6 +53,33 @@ _COLUMN_LOOP = """  /* z = E x by columns (flexsat.dynamics.build.vectorized): p
     }}
   }}
   if (res[0]) for (j = 0; j < {m}; ++j) res[0][j] = acc[j];
+  return 0;
+"""
+#: At most this many rows, a product is a few short columns: one chain of n dependent multiply-adds per
+#: element is the product's latency, so the columns are split among ``_LANES`` partial sums.
+_SHORT = 8
+_LANES = 4  # the final sum of _SPLIT_LOOP is written for four
+_SPLIT_LOOP = """  /* z = E x by columns in {lanes} interleaved partial sums (flexsat.dynamics.build.vectorized) */
+  const casadi_real* e = arg[0];
+  const casadi_real* x = arg[1];
+  casadi_real acc[{lanes}][{m}];
+  int i, j, k;
+  for (i = 0; i < {lanes}; ++i) for (j = 0; j < {m}; ++j) acc[i][j] = 0;
+  if (e && x) {{
+    for (k = 0; k < {whole}; k += {lanes}) {{
+      for (i = 0; i < {lanes}; ++i) {{
+        const casadi_real xk = x[k + i];
+        const casadi_real* c = e + {m} * (k + i);
+        for (j = 0; j < {m}; ++j) acc[i][j] += c[j] * xk;
+      }}
+    }}
+    for (i = 0; i < {rest}; ++i) {{
+      const casadi_real xk = x[{whole} + i];
+      const casadi_real* c = e + {m} * ({whole} + i);
+      for (j = 0; j < {m}; ++j) acc[i][j] += c[j] * xk;
+    }}
+  }}
+  if (res[0]) for (j = 0; j < {m}; ++j) res[0][j] = (acc[0][j] + acc[1][j]) + (acc[2][j] + acc[3][j]);
   return 0;
 """
 
@@ -121,7 +151,9 @@ def vectorized(source: str, names=DENSE_PRODUCTS) -> tuple[str, int]:
     casadi generates such a product (an SX Function of a dense (m, n) symbol and an (n,) one) as m
     chains of n dependent scalar multiply-adds, which the C compiler may not reorder; the column loop
     adds the same products in the same order per element (k = 0 .. n-1; a fused multiply-add may round
-    differently, as in casadi's code compiled with -march=native), m elements at a time.
+    differently, as in casadi's code compiled with -march=native), m elements at a time. A product of at
+    most ``_SHORT`` rows adds them in ``_LANES`` partial sums (columns k = i mod 4), added pairwise at
+    the end: the same products in another order, so it rounds differently (to ~1e-16 relative).
 
     Parameters
     ----------
@@ -143,7 +175,9 @@ def vectorized(source: str, names=DENSE_PRODUCTS) -> tuple[str, int]:
                 return m.group(0)
             count += 1
             head = m.group(0).split("\n", 1)[0] + "\n"
-            return head + _SIGNATURE.format(f=m.group(5)) + _COLUMN_LOOP.format(m=rows, n=cols) + "}\n"
+            loop = _SPLIT_LOOP if rows <= _SHORT and cols >= 2 * _LANES else _COLUMN_LOOP
+            code = loop.format(m=rows, n=cols, lanes=_LANES, whole=cols - cols % _LANES, rest=cols % _LANES)
+            return head + _SIGNATURE.format(f=m.group(5)) + code + "}\n"
 
         source = pattern.sub(body, source)
     return source, count
