@@ -144,15 +144,20 @@ def test_values_round_trip_exactly(tmp_cache):
               "c": np.array([1 + 2j, 3.5 - 1e-300j]), "fortran": np.asfortranarray(np.arange(6.0).reshape(2, 3)),
               "view": np.arange(10.0)[::-3]}
     compute, _ = _counted(values)
-    miss = cache.memoized("t", (0,), compute, (__file__,))
-    hit = cache.memoized("t", (0,), compute, (__file__,))
-    for got in (miss, hit):
+    miss = cache.memoized("t", (0,), compute, (__file__,))  # as it would decode, without reading it
+    hit = cache.memoized("t", (0,), compute, (__file__,))  # from this process's memory
+    cache._RECENT.clear()
+    disk = cache.memoized("t", (0,), compute, (__file__,))  # read from the .npz
+    for got in (miss, hit, disk):
         assert repr(got["f"]) == repr(values["f"]) and got["tiny"] == 5e-324 and str(got["neg0"]) == "-0.0"
         assert got["big"] == values["big"] and got["i"] == 2**62 and got["b"] is True and got["none"] is None
         assert got["nested"] == {"a": [1.0 / 3.0, None, "x"]} and got["np"] == 2.0 / 3.0
+        assert type(got["np"]) is float
         for k in ("c", "fortran", "view"):
             assert got[k].dtype == values[k].dtype and np.array_equal(got[k], values[k])
-    assert miss.keys() == hit.keys()
+            assert got[k].flags.f_contiguous == disk[k].flags.f_contiguous
+            assert got[k].flags.c_contiguous == disk[k].flags.c_contiguous
+    assert list(miss) == list(hit) == list(disk)
 
 
 def test_cache_off_recomputes_and_writes_nothing(tmp_cache, monkeypatch):
@@ -330,3 +335,24 @@ def test_campaign_bar_off_a_terminal_imports_no_tqdm():
             "print(isinstance(b, _NoBar), 'tqdm' in sys.modules)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert proc.stdout.split() == ["True", "False"]
+
+
+def test_a_repeated_hit_is_served_from_memory_as_a_copy(tmp_cache, monkeypatch):
+    """A process reads an unchanged entry once: later hits are copies of the decoded values (a caller's
+    change does not reach the next hit); a file changed on disk is read again."""
+    compute, calls = _counted({"x": np.linspace(0, 1, 50), "info": {"a": [1, 2]}})
+    first = cache.memoized("t", (1,), compute, (__file__,))
+    reads = []
+    decode = cache._decode
+    monkeypatch.setattr(cache, "_decode", lambda data, key: reads.append(1) or decode(data, key))
+    second = cache.memoized("t", (1,), compute, (__file__,))
+    second["x"][:] = -1.0
+    second["info"]["a"].append(3)
+    third = cache.memoized("t", (1,), compute, (__file__,))
+    assert len(calls) == 1 and not reads  # neither recomputed nor read from disk
+    for got in (first, third):
+        assert np.array_equal(got["x"], np.linspace(0, 1, 50)) and got["info"] == {"a": [1, 2]}
+    (path,) = _entries(tmp_cache, "t")
+    path.write_bytes(path.read_bytes()[:40])  # damaged behind the process's back: read, a miss, recomputed
+    fourth = cache.memoized("t", (1,), compute, (__file__,))
+    assert reads and len(calls) == 2 and np.array_equal(fourth["x"], np.linspace(0, 1, 50))

@@ -150,7 +150,8 @@ def test_the_compiled_path_runs_when_a_compiler_exists(table2, tmp_path, monkeyp
 
 def test_the_cache_key_covers_every_file_that_generates_the_compiled_code(monkeypatch):
     """The library name's digest reads the equations, the effector contract, the layout, the rotations,
-    the stepper and closed loop, and each effector's own module; editing any of them changes it."""
+    the stepper and closed loop, and each effector's own module; editing any of them changes it for the
+    next process (a process reads them once)."""
     from pathlib import Path
 
     import flexsat.dynamics.stepper as st
@@ -165,7 +166,11 @@ def test_the_cache_key_covers_every_file_that_generates_the_compiled_code(monkey
     before = st._code_tag(effs)
     real = Path.read_bytes
     monkeypatch.setattr(Path, "read_bytes", lambda p: real(p) + (b"#" if p.name == "reaction_wheels.py" else b""))
+    assert st._code_tag(effs) == before  # read once per process: the code as this process imported it
+    st._files_tag.cache_clear()  # a new process, after the edit
     assert st._code_tag(effs) != before
+    monkeypatch.undo()
+    st._files_tag.cache_clear()
 
 
 def _tumble(modes, n_modes, t_final, **sim):

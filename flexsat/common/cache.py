@@ -24,7 +24,10 @@ models cannot fill the disk.
 
 A value is returned as the entry decodes, hit or miss (and with the cache off): arrays contiguous,
 numbers Python floats and ints, so a run that computed a value and a run that read it back are the
-same run to the last digit.
+same run to the last digit. A process keeps the last :data:`RECENT_KEPT` entries it read or wrote
+decoded, each with its file's size and time: a hit on an unchanged file is served from memory (a
+copy; reading an ``.npz`` costs ~3 ms, ~15 ms of a campaign run's setup), a changed or removed file
+is read again.
 
 >>> import numpy as np
 >>> a = np.arange(3.0)
@@ -35,6 +38,7 @@ True
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import functools
 import hashlib
@@ -42,6 +46,7 @@ import io
 import json
 import os
 import tempfile
+from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
@@ -53,6 +58,10 @@ __all__ = ["cache_dir", "enabled", "digest", "code_tag", "installed_version", "m
 OFF = ("off", "0", "no", "false")
 #: The most entries kept of each kind (the least recently used beyond are removed).
 MAX_ENTRIES = 1000
+#: The most decoded entries a process keeps in memory (:func:`memoized`).
+RECENT_KEPT = 64
+#: path -> ((size, mtime_ns), values) of the entries this process read or wrote last, oldest first.
+_RECENT: OrderedDict = OrderedDict()
 
 
 def enabled() -> bool:
@@ -281,14 +290,69 @@ def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tu
     use = enabled()
     path = entry_path(kind, key)
     if use and path.is_file():
-        found = _decode(path, key)
+        found = _remembered(path)
+        if found is None:
+            found = _decode(path, key)
         if found is not None:
             with contextlib.suppress(OSError):
                 os.utime(path)  # recently used: the last to be pruned
-            return found
-    data = _encode(key, compute())
+            _remember(path, found)
+            return _copy(found)
+    value = compute()
+    data = _encode(key, value)
+    found = _as_decoded(value)
     if use:
         _write(path, data)
+        _remember(path, found)
         if key[0] == "0":  # about one write in 16
             prune(kind)
-    return _decode(data, key)
+    return _copy(found)
+
+
+def _as_decoded(value: Mapping) -> dict:
+    """``value`` as :func:`_decode` reads it back from :func:`_encode` (without the ~3 ms of reading an
+    ``.npz``): each array a copy in the layout ``np.save`` writes (Fortran order kept, anything else
+    C-contiguous), the other values through the same JSON text."""
+    arrays, other = {}, {}
+    for name, v in value.items():
+        if isinstance(v, np.ndarray):
+            fortran = v.flags.f_contiguous and not v.flags.c_contiguous
+            arrays[name] = np.array(v, order="F" if fortran else "C", copy=True)
+        else:
+            other[name] = v
+    out = json.loads(json.dumps(other, default=_plain))
+    out.update(arrays)
+    return out
+
+
+def _stamp(path: Path) -> tuple[int, int] | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_size, st.st_mtime_ns
+
+
+def _remembered(path: Path) -> dict | None:
+    """The values this process decoded for ``path``, when its file is unchanged since, else None."""
+    item = _RECENT.get(path)
+    if item is None or item[0] != _stamp(path):
+        return None
+    _RECENT.move_to_end(path)
+    return item[1]
+
+
+def _remember(path: Path, values: dict) -> None:
+    stamp = _stamp(path)
+    if stamp is None:
+        _RECENT.pop(path, None)
+        return
+    _RECENT[path] = (stamp, values)
+    _RECENT.move_to_end(path)
+    while len(_RECENT) > RECENT_KEPT:
+        _RECENT.popitem(last=False)
+
+
+def _copy(values: dict) -> dict:
+    """A copy the caller may change (arrays copied, other values deep-copied)."""
+    return {k: v.copy() if isinstance(v, np.ndarray) else copy.deepcopy(v) for k, v in values.items()}

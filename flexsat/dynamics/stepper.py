@@ -37,6 +37,7 @@ casadi is imported here, when a stepper is first built.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import platform
@@ -466,14 +467,20 @@ def generating_files(effectors=()) -> list[Path]:
 
 
 def _code_tag(effectors=()) -> str:
-    """A digest of casadi's version and of the files that generate the compiled functions."""
+    """A digest of casadi's version and of the files that generate the compiled functions (memoised per
+    process and set of files, as :func:`flexsat.common.cache.code_tag`: hashing them took ~1.5 ms a run)."""
+    return _files_tag(tuple(str(p) for p in generating_files(effectors)))
+
+
+@functools.lru_cache(maxsize=64)
+def _files_tag(files: tuple[str, ...]) -> str:
     import hashlib
 
     from ..common.cache import installed_version as version  # no importlib.metadata (~50 ms) on a warm run
 
     digest = hashlib.sha256(version("casadi").encode())
-    for path in generating_files(effectors):
-        digest.update(path.read_bytes())
+    for path in files:
+        digest.update(Path(path).read_bytes())
     return digest.hexdigest()[:12]
 
 

@@ -231,14 +231,17 @@ def tracker_attitude(ops, quaternion, offset, noise):
     return ops.vec(hamilton(seen, exp_components(ops.elements(noise), ops.scalar)))
 
 
-def star_tracker_samples(k: int, period: int, delay: int) -> bool:
+def star_tracker_samples(k, period: int, delay: int):
     """Whether the star tracker reports at control instant k (every ``period`` instants, once its first
-    attitude ``delay`` instants old has arrived).
+    attitude ``delay`` instants old has arrived): a bool, or a bool array for an array of instants.
 
     Parameters
     ----------
-    k, period, delay : int
+    k : int or ndarray of int
+    period, delay : int
     """
+    if isinstance(k, np.ndarray):
+        return (k % period == 0) & (k >= delay)
     return not (k % period or k < delay)
 
 

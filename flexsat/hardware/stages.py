@@ -106,15 +106,21 @@ class MekfStage(Stage):
         """The standard normals of :class:`flexsat.hardware.sensors.SensorSuite`, drawn in its order from a
         generator seeded as its own, and the two flags (class docstring)."""
         rng = np.random.default_rng(self.suite.spec.seed)
-        out = np.zeros((np.asarray(t).size, self.n_sequence))
-        for k in range(out.shape[0]):
-            out[k, 0:3], out[k, 3:6] = rng.standard_normal(3), rng.standard_normal(3)
-            if k == 0:
-                out[k, 6:9] = rng.standard_normal(3)
-            samples = star_tracker_samples(k, self.period, self.delay)
-            if samples:
-                out[k, 9:12] = rng.standard_normal(3)
-            out[k, 12], out[k, 13] = float(k == 0), float(samples and k > 0)
+        n = np.asarray(t).size
+        out = np.zeros((n, self.n_sequence))
+        k = np.arange(n)
+        samples = star_tracker_samples(k, self.period, self.delay)
+        # per instant, in order: the gyro's 3 + 3, the tracker's start 3 (k = 0), the tracker's fix 3 (when
+        # it samples); one draw of them all is the same stream (a Generator's normals one after another)
+        counts = 6 + 3 * (k == 0) + 3 * samples
+        draws = rng.standard_normal(int(counts.sum()))
+        start = np.cumsum(counts) - counts
+        out[:, 0:6] = draws[start[:, None] + np.arange(6)]
+        if n:
+            out[0, 6:9] = draws[6:9]
+        fixes = np.flatnonzero(samples)
+        out[fixes, 9:12] = draws[(start[fixes] + counts[fixes] - 3)[:, None] + np.arange(3)]
+        out[:, 12], out[:, 13] = k == 0, samples & (k > 0)
         return out
 
     def symbolic(self, ca, signals, memory, seq, data):
@@ -180,13 +186,11 @@ class ModalSensorStage(Stage):
         """The noise of ``hw.accel_rng`` (a generator seeded as the Hardware's own), in its order."""
         seed = self.hw.accel_rng.bit_generator.seed_seq  # the Hardware's generator, not yet drawn from
         rng = np.random.default_rng(seed)
-        out = np.zeros((np.asarray(t).size, self.n_sequence))
-        for k in range(out.shape[0]):
-            if self.n_acc:
-                out[k, : self.n_acc] = rng.standard_normal(self.n_acc)
-            if self.n_strain:
-                out[k, self.n_acc: self.n_acc + self.n_strain] = rng.standard_normal(self.n_strain)
-            out[k, -1] = float(k == 0)
+        n, width = np.asarray(t).size, self.n_acc + self.n_strain
+        out = np.zeros((n, self.n_sequence))
+        # per instant the accelerometers' then the gauges' normals: one draw of them all, row by row
+        out[:, :width] = rng.standard_normal((n, width))
+        out[:, -1] = np.arange(n) == 0
         return out
 
     def symbolic(self, ca, signals, memory, seq, data):

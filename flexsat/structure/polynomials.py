@@ -23,7 +23,7 @@ in Rayleigh–Ritz method", J. Sound Vib. 102(4), 493–499 (1985).
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.polynomial import Polynomial
@@ -65,6 +65,9 @@ class OrthogonalPolynomials:
     b_coef: np.ndarray  # B_k, Eq. (23), k = 1 .. count - 1
     c_coef: np.ndarray  # C_k, Eq. (23), k = 2 .. count - 1 (index 0 unused)
     norms: np.ndarray  # sqrt(int psi_k^2 ds), Eq. (24)
+    #: The members' values at the point sets asked for already (:meth:`values`): the polynomials are fixed,
+    #: so a campaign's runs over one geometry evaluate them once.
+    _values: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
     def build(
@@ -96,6 +99,8 @@ class OrthogonalPolynomials:
             c_coef[k] = float(weights @ (s_nodes * prev * cur)) / prev_sq if k > 0 else 0.0
             prev, cur = cur, (s_nodes - b_coef[k]) * cur - c_coef[k] * prev
             prev_sq = cur_sq
+        for a in (b_coef, c_coef, norms):  # the basis is shared (length_polynomials): never changed
+            a.flags.writeable = False
         return cls(
             count=int(count),
             first=first,
@@ -146,7 +151,14 @@ class OrthogonalPolynomials:
             ``out[d, k]`` is d^d phi_{k+1} / dx^d, in m^(-1/2 - d).
         """
         x = np.asarray(x, dtype=float).ravel()
-        vals = self.scaled_values(x / self.scale, derivatives)
+        key = (int(derivatives), x.tobytes())
+        vals = self._values.get(key)
+        if vals is None:
+            vals = self.scaled_values(x / self.scale, derivatives)
+            vals.flags.writeable = False
+            if len(self._values) >= VALUES_KEPT:
+                self._values.pop(next(iter(self._values)))  # the oldest
+            self._values[key] = vals
         factors = self.scale ** (-0.5 - np.arange(derivatives + 1))
         return vals * factors[:, None, None]
 
@@ -171,6 +183,10 @@ class OrthogonalPolynomials:
         return out
 
 
+#: Point sets whose values a basis keeps (:meth:`OrthogonalPolynomials.values`).
+VALUES_KEPT = 32
+
+
 @functools.lru_cache(maxsize=64)
 def _legendre_gauss(n: int) -> tuple[np.ndarray, np.ndarray]:
     nodes, weights = np.polynomial.legendre.leggauss(n)
@@ -187,8 +203,10 @@ def _gauss(interval: tuple[float, float], n: int) -> tuple[np.ndarray, np.ndarra
     return lo + half * (nodes + 1.0), half * weights
 
 
+@functools.lru_cache(maxsize=64)
 def length_polynomials(count: int, length: float) -> OrthogonalPolynomials:
-    """Members phi_m(x) along a panel, clamped at the root x = 0 and free at the tip x = L.
+    """Members phi_m(x) along a panel, clamped at the root x = 0 and free at the tip x = L (one object per
+    count and length: a campaign over materials and masses builds each basis once).
 
     ``x`` is the distance from the root, 0 <= x <= L (m); the left panel's functions are the mirror
     image, phi^(2)(x) = phi^(1)(-x) (Table 1).
@@ -196,6 +214,8 @@ def length_polynomials(count: int, length: float) -> OrthogonalPolynomials:
     return OrthogonalPolynomials.build(count, CANTILEVER_FIRST_MEMBER, (0.0, 1.0), length)
 
 
+@functools.lru_cache(maxsize=64)
 def width_polynomials(count: int, half_width: float) -> OrthogonalPolynomials:
-    """Members phi_n(y) across a free-free panel width, -b <= y <= b (m), first member 1."""
+    """Members phi_n(y) across a free-free panel width, -b <= y <= b (m), first member 1 (one object per
+    count and half-width)."""
     return OrthogonalPolynomials.build(count, FREE_FREE_FIRST_MEMBER, (-1.0, 1.0), half_width)
