@@ -382,19 +382,39 @@ class MPCStage(LQRStage):
         t : ndarray, shape (n,)
             s.
         """
-        from flexsat.model.feedforward import reference_torque
-
-        mpc, dm, big_n = self.mpc, self.dm, self.horizon
-        slew = mpc.slew
+        dm, slew = self.dm, self.mpc.slew
         parts = []
         if self.kalman:  # Observer.reference_step at t_k
             parts.append(reference_steps(slew, dm, t))
         aimed = t + (self.d * dm.dt if self.predict else 0.0)  # the plan's time
         parts.append(slew.references(aimed)[2])
+        # the horizon's rows where it meets the slew [0, duration); elsewhere the reference rests over the
+        # whole horizon, so each rest's rows are those of one of its instants (a long run's hour at the
+        # target costs a copy, not a horizon per instant)
+        span = self.horizon * dm.dt
+        before, after = aimed + span < 0.0, aimed >= slew.duration
+        moving = np.flatnonzero(~(before | after))
+        sampled = np.concatenate([aimed[moving], [-span - 1.0, slew.duration]])
+        rows = self._horizon_rows(sampled)
+        which = np.full(t.size, moving.size + 1)  # after: the last sampled row
+        which[before] = moving.size
+        which[moving] = np.arange(moving.size)
+        parts += [r[which] for r in rows]
+        parts.append(np.zeros((t.size, 4)))  # force flag, forced torque
+        self.resolved = {}
+        return np.column_stack(parts)
+
+    def _horizon_rows(self, aimed: np.ndarray) -> list[np.ndarray]:
+        """MPC._reference over the horizon from each plan time of ``aimed`` (s), vectorised in blocks: the
+        rows [v_w, u_ff (from the second interval), tip terms (with the tip bound)], each (aimed.size, .)."""
+        from flexsat.model.feedforward import reference_torque
+
+        mpc, dm, big_n = self.mpc, self.dm, self.horizon
+        slew = mpc.slew
         mw = -mpc.h_inv @ mpc.g_w
         axis = np.asarray(slew.axis)
         rows_vw, rows_ff, rows_tip = [], [], []
-        for lo in range(0, t.size, 256):  # MPC._reference over the horizon, vectorised, in blocks
+        for lo in range(0, aimed.size, 256):
             ta = aimed[lo: lo + 256]
             m = ta.size
             times = ta[:, None] + dm.dt * np.arange(big_n + 1)[None, :]
@@ -411,12 +431,8 @@ class MPCStage(LQRStage):
             rows_ff.append(u_ff[:, 1:].reshape(m, -1))
             if self.bound:
                 rows_tip.append(w @ mpc.tip_sw.T + (x_ref[:, 1:] @ mpc.tip_ref.T).reshape(m, -1))
-        parts += [np.vstack(rows_vw), np.vstack(rows_ff)]
-        if self.bound:
-            parts.append(np.vstack(rows_tip))
-        parts.append(np.zeros((t.size, 4)))  # force flag, forced torque
-        self.resolved = {}
-        return np.column_stack(parts)
+        out = [np.vstack(rows_vw), np.vstack(rows_ff)]
+        return out + [np.vstack(rows_tip)] if self.bound else out
 
     def symbolic(self, ca, signals, memory, seq, data):
         """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).

@@ -339,7 +339,8 @@ def test_campaign_bar_off_a_terminal_imports_no_tqdm():
 
 def test_a_repeated_hit_is_served_from_memory_as_a_copy(tmp_cache, monkeypatch):
     """A process reads an unchanged entry once: later hits are copies of the decoded values (a caller's
-    change does not reach the next hit); a file changed on disk is read again."""
+    change does not reach the next hit), also after another process's hit touched the file; a file
+    changed on disk is read again."""
     compute, calls = _counted({"x": np.linspace(0, 1, 50), "info": {"a": [1, 2]}})
     first = cache.memoized("t", (1,), compute, (__file__,))
     reads = []
@@ -350,9 +351,12 @@ def test_a_repeated_hit_is_served_from_memory_as_a_copy(tmp_cache, monkeypatch):
     second["info"]["a"].append(3)
     third = cache.memoized("t", (1,), compute, (__file__,))
     assert len(calls) == 1 and not reads  # neither recomputed nor read from disk
+    (path,) = _entries(tmp_cache, "t")
+    os.utime(path, ns=(1, 1))  # another process's hit changes the file's times only: still from memory
+    cache.memoized("t", (1,), compute, (__file__,))
+    assert not reads
     for got in (first, third):
         assert np.array_equal(got["x"], np.linspace(0, 1, 50)) and got["info"] == {"a": [1, 2]}
-    (path,) = _entries(tmp_cache, "t")
     path.write_bytes(path.read_bytes()[:40])  # damaged behind the process's back: read, a miss, recomputed
     fourth = cache.memoized("t", (1,), compute, (__file__,))
     assert reads and len(calls) == 2 and np.array_equal(fourth["x"], np.linspace(0, 1, 50))

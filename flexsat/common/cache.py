@@ -25,9 +25,9 @@ models cannot fill the disk.
 A value is returned as the entry decodes, hit or miss (and with the cache off): arrays contiguous,
 numbers Python floats and ints, so a run that computed a value and a run that read it back are the
 same run to the last digit. A process keeps the last :data:`RECENT_KEPT` entries it read or wrote
-decoded, each with its file's size and time: a hit on an unchanged file is served from memory (a
-copy; reading an ``.npz`` costs ~3 ms, ~15 ms of a campaign run's setup), a changed or removed file
-is read again.
+decoded, each with its file's inode and size: a hit on the same file is served from memory (a copy;
+reading an ``.npz`` costs ~3 ms, ~15 ms of a campaign run's setup), a rewritten, truncated or removed
+one is read again.
 
 >>> import numpy as np
 >>> a = np.arange(3.0)
@@ -60,7 +60,7 @@ OFF = ("off", "0", "no", "false")
 MAX_ENTRIES = 1000
 #: The most decoded entries a process keeps in memory (:func:`memoized`).
 RECENT_KEPT = 64
-#: path -> ((size, mtime_ns), values) of the entries this process read or wrote last, oldest first.
+#: path -> ((inode, size), values) of the entries this process read or wrote last, oldest first.
 _RECENT: OrderedDict = OrderedDict()
 
 
@@ -326,11 +326,13 @@ def _as_decoded(value: Mapping) -> dict:
 
 
 def _stamp(path: Path) -> tuple[int, int] | None:
+    """The file's inode and size: an entry is written whole under a new inode (:func:`_write`), and a hit
+    changes only its times (another process's hit must not make this one's memory stale)."""
     try:
         st = path.stat()
     except OSError:
         return None
-    return st.st_size, st.st_mtime_ns
+    return st.st_ino, st.st_size
 
 
 def _remembered(path: Path) -> dict | None:
