@@ -126,11 +126,16 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
     if p.ndim == 1 and q.ndim == 1:  # one quaternion: scalar arithmetic is ~20x faster than array calls
         return np.array(hamilton(p.tolist(), q.tolist()))
-    pv, pw = p[..., :3], p[..., 3:]
-    qv, qw = q[..., :3], q[..., 3:]
-    vec = pw * qv + qw * pv + np.cross(pv, qv)
-    scalar = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
-    return np.concatenate([vec, scalar], axis=-1)
+    px, py, pz, pw = (p[..., i] for i in range(4))
+    qx, qy, qz, qw = (q[..., i] for i in range(4))
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    # p_w q_v + q_w p_v + p_v x q_v and p_w q_w - p_v . q_v, component by component (half the time of
+    # np.cross and a concatenation, the same sums)
+    out[..., 0] = (pw * qx + qw * px) + (py * qz - pz * qy)
+    out[..., 1] = (pw * qy + qw * py) + (pz * qx - px * qz)
+    out[..., 2] = (pw * qz + qw * pz) + (px * qy - py * qx)
+    out[..., 3] = pw * qw - ((px * qx + py * qy) + pz * qz)
+    return out
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
@@ -174,13 +179,16 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.ndim == 1:
         return np.array(rotvec_components(q.tolist()))
-    q = np.where(q[..., 3:] < 0, -q, q)  # the shorter rotation
+    q = q * np.where(q[..., 3:] < 0, -1.0, 1.0)  # the shorter rotation (a sign flip, exact)
     vec, w = q[..., :3], q[..., 3:]
-    s = np.linalg.norm(vec, axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(s, w)
+    x, y, z = q[..., 0:1], q[..., 1:2], q[..., 2:3]
+    s = np.sqrt((x * x + y * y) + z * z)  # |vec| as np.linalg.norm sums it, without its temporaries
     small = s < 1e-6  # then w ~ 1: angle / s = 2 atan(s/w) / s ~ (2 / w) (1 - s^2 / (3 w^2))
-    w_safe = np.where(small, w, 1.0)
-    scale = np.where(small, 2.0 / w_safe * (1.0 - s**2 / (3.0 * w_safe**2)), angle / np.where(small, 1.0, s))
+    with np.errstate(divide="ignore", invalid="ignore"):  # s = 0 rows: replaced by the series below
+        scale = 2.0 * np.arctan2(s, w) / s
+    if small.any():  # the few rows near the identity
+        ws, ss = w[small], s[small]
+        scale[small] = 2.0 / ws * (1.0 - ss**2 / (3.0 * ws**2))
     return scale * vec
 
 
