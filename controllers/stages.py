@@ -21,8 +21,10 @@ def reference_steps(slew, dm, t: np.ndarray) -> np.ndarray:
     """:meth:`flexsat.controllers.design.Observer.reference_step` at every instant of ``t``, vectorised:
     Phi x_ref(t_k - dt) - x_ref(t_k), the attitude rows of x_ref(t_k - dt) the error of q_ref(t_k - dt)
     against q_ref(t_k) (x_ref: :meth:`~flexsat.controllers.design.DesignModel.reference_states`), shape
-    (t.size, n). Zero where the reference rests at both instants (same attitude, no rate, no
-    acceleration): only the other rows are computed (a long run's hour at rest costs nothing).
+    (t.size, n). The reference states are zero where the reference rests at both instants (same
+    attitude, no rate, no acceleration): only the other rows are computed (a long run's hour at rest
+    costs two zero arrays), and the product by Phi is taken over all rows as before (BLAS may round a
+    row differently in a product of another number of rows).
 
     Parameters
     ----------
@@ -35,13 +37,13 @@ def reference_steps(slew, dm, t: np.ndarray) -> np.ndarray:
     q1, r1, a1 = slew.references(t)
     moving = np.any(q0 != q1, axis=1) | np.any(r0 != 0.0, axis=1) | np.any(a0 != 0.0, axis=1)
     moving |= np.any(r1 != 0.0, axis=1) | np.any(a1 != 0.0, axis=1)
-    out = np.zeros((t.size, dm.n_states))
     rows = np.flatnonzero(moving)
+    x0, x1 = np.zeros((t.size, dm.n_states)), np.zeros((t.size, dm.n_states))
     if rows.size:
-        x0 = dm.reference_states(r0[rows], a0[rows])
-        x0[:, 0:3] = error_rotvec(q1[rows], q0[rows])
-        out[rows] = x0 @ dm.phi.T - dm.reference_states(r1[rows], a1[rows])
-    return out
+        x0[rows] = dm.reference_states(r0[rows], a0[rows])
+        x0[rows, 0:3] = error_rotvec(q1[rows], q0[rows])
+        x1[rows] = dm.reference_states(r1[rows], a1[rows])
+    return x0 @ dm.phi.T - x1
 
 
 def _col(ca, m):
@@ -388,51 +390,50 @@ class MPCStage(LQRStage):
             parts.append(reference_steps(slew, dm, t))
         aimed = t + (self.d * dm.dt if self.predict else 0.0)  # the plan's time
         parts.append(slew.references(aimed)[2])
-        # the horizon's rows where it meets the slew [0, duration); elsewhere the reference rests over the
-        # whole horizon, so each rest's rows are those of one of its instants (a long run's hour at the
-        # target costs a copy, not a horizon per instant)
+        # MPC._reference over the horizon, in blocks of 256 plan times: a block whose horizons all miss the
+        # slew [0, duration) rests over every horizon, so its rows are those of one resting instant (each
+        # exactly zero; a long run's hour at the target costs a copy, not a horizon per instant); the
+        # others are computed whole, as before (BLAS may round a row differently in a smaller product)
         span = self.horizon * dm.dt
-        before, after = aimed + span < 0.0, aimed >= slew.duration
-        moving = np.flatnonzero(~(before | after))
-        sampled = np.concatenate([aimed[moving], [-span - 1.0, slew.duration]])
-        rows = self._horizon_rows(sampled)
-        which = np.full(t.size, moving.size + 1)  # after: the last sampled row
-        which[before] = moving.size
-        which[moving] = np.arange(moving.size)
-        parts += [r[which] for r in rows]
+        resting = (aimed + span < 0.0) | (aimed >= slew.duration)
+        rest = self._horizon_rows(np.array([-span - 1.0, slew.duration]))
+        blocks = []
+        for lo in range(0, t.size, 256):
+            if resting[lo: lo + 256].all():
+                pick = np.where(aimed[lo: lo + 256] < 0.0, 0, 1)
+                blocks.append([r[pick] for r in rest])
+            else:
+                blocks.append(self._horizon_rows(aimed[lo: lo + 256]))
+        width = len(rest)
+        parts += [np.vstack([b[i] for b in blocks]) if blocks else rest[i][:0] for i in range(width)]
         parts.append(np.zeros((t.size, 4)))  # force flag, forced torque
         self.resolved = {}
         return np.column_stack(parts)
 
-    def _horizon_rows(self, aimed: np.ndarray) -> list[np.ndarray]:
-        """MPC._reference over the horizon from each plan time of ``aimed`` (s), vectorised in blocks: the
-        rows [v_w, u_ff (from the second interval), tip terms (with the tip bound)], each (aimed.size, .)."""
+    def _horizon_rows(self, ta: np.ndarray) -> list[np.ndarray]:
+        """MPC._reference over the horizon from each plan time of ``ta`` (s, at most 256), vectorised: the
+        rows [v_w, u_ff (from the second interval), tip terms (with the tip bound)], each (ta.size, .)."""
         from flexsat.model.feedforward import reference_torque
 
         mpc, dm, big_n = self.mpc, self.dm, self.horizon
         slew = mpc.slew
         mw = -mpc.h_inv @ mpc.g_w
         axis = np.asarray(slew.axis)
-        rows_vw, rows_ff, rows_tip = [], [], []
-        for lo in range(0, aimed.size, 256):
-            ta = aimed[lo: lo + 256]
-            m = ta.size
-            times = ta[:, None] + dm.dt * np.arange(big_n + 1)[None, :]
-            theta, rate, acc = (v.reshape(m, big_n + 1) for v in slew.angle_profile(times.ravel()))
-            alpha = acc[..., None] * axis
-            omega = rate[..., None] * axis
-            x_ref = dm.reference_states(omega.reshape(-1, 3), alpha.reshape(-1, 3)).reshape(m, big_n + 1, -1)
-            x_ref[..., 0:3] = (theta - theta[:, :1])[..., None] * axis
-            u_ff = reference_torque(dm.inertia, alpha[:, :-1].reshape(-1, 3), omega[:, :-1].reshape(-1, 3),
-                                    np.zeros(3)).reshape(m, big_n, 3)
-            drift = x_ref[:, :-1] @ dm.phi.T + alpha[:, :-1] @ dm.inertia.T @ dm.gamma.T - x_ref[:, 1:]
-            w = drift.reshape(m, -1)
-            rows_vw.append(w @ mw.T)
-            rows_ff.append(u_ff[:, 1:].reshape(m, -1))
-            if self.bound:
-                rows_tip.append(w @ mpc.tip_sw.T + (x_ref[:, 1:] @ mpc.tip_ref.T).reshape(m, -1))
-        out = [np.vstack(rows_vw), np.vstack(rows_ff)]
-        return out + [np.vstack(rows_tip)] if self.bound else out
+        m = ta.size
+        times = ta[:, None] + dm.dt * np.arange(big_n + 1)[None, :]
+        theta, rate, acc = (v.reshape(m, big_n + 1) for v in slew.angle_profile(times.ravel()))
+        alpha = acc[..., None] * axis
+        omega = rate[..., None] * axis
+        x_ref = dm.reference_states(omega.reshape(-1, 3), alpha.reshape(-1, 3)).reshape(m, big_n + 1, -1)
+        x_ref[..., 0:3] = (theta - theta[:, :1])[..., None] * axis
+        u_ff = reference_torque(dm.inertia, alpha[:, :-1].reshape(-1, 3), omega[:, :-1].reshape(-1, 3),
+                                np.zeros(3)).reshape(m, big_n, 3)
+        drift = x_ref[:, :-1] @ dm.phi.T + alpha[:, :-1] @ dm.inertia.T @ dm.gamma.T - x_ref[:, 1:]
+        w = drift.reshape(m, -1)
+        out = [w @ mw.T, u_ff[:, 1:].reshape(m, -1)]
+        if self.bound:
+            out.append(w @ mpc.tip_sw.T + (x_ref[:, 1:] @ mpc.tip_ref.T).reshape(m, -1))
+        return out
 
     def symbolic(self, ca, signals, memory, seq, data):
         """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).

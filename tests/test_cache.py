@@ -148,6 +148,10 @@ def test_values_round_trip_exactly(tmp_cache):
     hit = cache.memoized("t", (0,), compute, (__file__,))  # from this process's memory
     cache._RECENT.clear()
     disk = cache.memoized("t", (0,), compute, (__file__,))  # read from the .npz
+    (path,) = _entries(tmp_cache, "t")
+    with np.load(path) as stored:  # the layout np.load gives (Fortran order kept), which every path returns
+        layout = {k: (stored[k].flags.f_contiguous, stored[k].flags.c_contiguous) for k in ("c", "fortran", "view")}
+    assert layout["fortran"] == (True, False)
     for got in (miss, hit, disk):
         assert repr(got["f"]) == repr(values["f"]) and got["tiny"] == 5e-324 and str(got["neg0"]) == "-0.0"
         assert got["big"] == values["big"] and got["i"] == 2**62 and got["b"] is True and got["none"] is None
@@ -155,8 +159,7 @@ def test_values_round_trip_exactly(tmp_cache):
         assert type(got["np"]) is float
         for k in ("c", "fortran", "view"):
             assert got[k].dtype == values[k].dtype and np.array_equal(got[k], values[k])
-            assert got[k].flags.f_contiguous == disk[k].flags.f_contiguous
-            assert got[k].flags.c_contiguous == disk[k].flags.c_contiguous
+            assert (got[k].flags.f_contiguous, got[k].flags.c_contiguous) == layout[k]
     assert list(miss) == list(hit) == list(disk)
 
 

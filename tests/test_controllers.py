@@ -286,3 +286,26 @@ def test_lqr_rebuilt_from_the_statespace_export_by_a_python_control_user(model12
     w = meas.body_rate
     torque = inertia @ ref.acceleration + np.cross(w, inertia @ w) - k_user @ (x - x_ref)
     assert np.allclose(ctrl(3.0, meas, ref).torque, torque, rtol=0, atol=1e-9 * np.abs(torque).max())
+
+
+@pytest.mark.parametrize("profile", ["quintic", "bang-coast-bang", "step"])
+def test_reference_steps_are_the_observers_step_at_each_instant(model12, profile):
+    """The compiled stages' vectorised Kalman reference step (only the moving rows computed) is
+    Observer.reference_step at every instant, to rounding, and exactly zero where the reference rests."""
+    from types import SimpleNamespace
+
+    from flexsat.controllers.design import Observer
+    from flexsat.controllers.stages import reference_steps
+
+    dm = design_model(model12, 0.1)
+    slew = {"quintic": Slew(axis=(0.0, 1.0, 0.0), angle_deg=30.0, duration=2.6),
+            "bang-coast-bang": Slew(axis=(1.0, 0.0, 0.0), angle_deg=-10.0, profile="bang-coast-bang",
+                                    max_rate_deg_s=5.0, max_accel_deg_s2=8.0),
+            "step": Slew(axis=(0.0, 0.0, 1.0), angle_deg=5.0, profile="step")}[profile]
+    t = np.arange(-5, 80) * 0.1
+    got = reference_steps(slew, dm, t)
+    want = np.array([Observer.reference_step(SimpleNamespace(dm=dm), slew, float(tk)) for tk in t])
+    scale = np.abs(want).max()
+    assert scale > 0 and np.allclose(got, want, rtol=0, atol=1e-13 * scale)
+    rest = (t < 0) | (t - 0.1 >= slew.duration)
+    assert rest.sum() > 10 and not got[rest].any() and np.all(np.abs(want[rest]) <= 1e-13 * scale)

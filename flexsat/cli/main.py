@@ -478,8 +478,15 @@ def main(argv: Sequence[str] | None = None, *, exiting: bool = False) -> int:
 
 
 def script() -> None:
-    """The ``flexsat`` console command: :func:`main` on ``sys.argv``, then exit with its status."""
-    sys.exit(main(exiting=True))
+    """The ``flexsat`` console command: :func:`main` on ``sys.argv``, then exit with its status.
+
+    Once the command has returned (its outputs committed, or discarded when interrupted), a Ctrl-C is
+    ignored: one arriving while the interpreter tears down (Dask's threads, weak-reference callbacks)
+    would print a stray traceback after the command's own last line."""
+    status = main(exiting=True)
+    if _main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(status)
 
 
 def _terminate(signum, frame) -> None:

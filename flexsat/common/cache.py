@@ -46,6 +46,7 @@ import io
 import json
 import os
 import tempfile
+import threading
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -62,6 +63,7 @@ MAX_ENTRIES = 1000
 RECENT_KEPT = 64
 #: path -> ((inode, size), values) of the entries this process read or wrote last, oldest first.
 _RECENT: OrderedDict = OrderedDict()
+_RECENT_LOCK = threading.Lock()
 
 
 def enabled() -> bool:
@@ -327,7 +329,9 @@ def _as_decoded(value: Mapping) -> dict:
 
 def _stamp(path: Path) -> tuple[int, int] | None:
     """The file's inode and size: an entry is written whole under a new inode (:func:`_write`), and a hit
-    changes only its times (another process's hit must not make this one's memory stale)."""
+    changes only its times (another process's hit must not make this one's memory stale). An entry is
+    named by its content's digest, so a file that keeps both (an in-place rewrite of the same size, a
+    reused inode) holds the same values."""
     try:
         st = path.stat()
     except OSError:
@@ -337,24 +341,28 @@ def _stamp(path: Path) -> tuple[int, int] | None:
 
 def _remembered(path: Path) -> dict | None:
     """The values this process decoded for ``path``, when its file is unchanged since, else None."""
-    item = _RECENT.get(path)
-    if item is None or item[0] != _stamp(path):
-        return None
-    _RECENT.move_to_end(path)
-    return item[1]
+    stamp = _stamp(path)
+    with _RECENT_LOCK:  # a threaded scheduler's tasks share the memory
+        item = _RECENT.get(path)
+        if item is None or item[0] != stamp:
+            return None
+        _RECENT.move_to_end(path)
+        return item[1]
 
 
 def _remember(path: Path, values: dict) -> None:
     stamp = _stamp(path)
-    if stamp is None:
-        _RECENT.pop(path, None)
-        return
-    _RECENT[path] = (stamp, values)
-    _RECENT.move_to_end(path)
-    while len(_RECENT) > RECENT_KEPT:
-        _RECENT.popitem(last=False)
+    with _RECENT_LOCK:
+        if stamp is None:
+            _RECENT.pop(path, None)
+            return
+        _RECENT[path] = (stamp, values)
+        _RECENT.move_to_end(path)
+        while len(_RECENT) > RECENT_KEPT:
+            _RECENT.popitem(last=False)
 
 
 def _copy(values: dict) -> dict:
-    """A copy the caller may change (arrays copied, other values deep-copied)."""
-    return {k: v.copy() if isinstance(v, np.ndarray) else copy.deepcopy(v) for k, v in values.items()}
+    """A copy the caller may change (arrays copied in their layout, as ``np.load`` gives them: Fortran order
+    kept; other values deep-copied)."""
+    return {k: v.copy(order="K") if isinstance(v, np.ndarray) else copy.deepcopy(v) for k, v in values.items()}

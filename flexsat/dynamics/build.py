@@ -55,10 +55,11 @@ _COLUMN_LOOP = """  /* z = E x by columns (flexsat.dynamics.build.vectorized): p
   if (res[0]) for (j = 0; j < {m}; ++j) res[0][j] = acc[j];
   return 0;
 """
-#: At most this many rows, a product is a few short columns: one chain of n dependent multiply-adds per
-#: element is the product's latency, so the columns are split among ``_LANES`` partial sums.
+#: At most this many rows (and at least 2 ``_LANES`` columns), a product is a few short columns: one chain
+#: of n dependent multiply-adds per element is the product's latency, so the columns are split among
+#: ``_LANES`` partial sums, added pairwise at the end (:func:`_pairwise`).
 _SHORT = 8
-_LANES = 4  # the final sum of _SPLIT_LOOP is written for four
+_LANES = 4
 _SPLIT_LOOP = """  /* z = E x by columns in {lanes} interleaved partial sums (flexsat.dynamics.build.vectorized) */
   const casadi_real* e = arg[0];
   const casadi_real* x = arg[1];
@@ -79,9 +80,17 @@ _SPLIT_LOOP = """  /* z = E x by columns in {lanes} interleaved partial sums (fl
       for (j = 0; j < {m}; ++j) acc[i][j] += c[j] * xk;
     }}
   }}
-  if (res[0]) for (j = 0; j < {m}; ++j) res[0][j] = (acc[0][j] + acc[1][j]) + (acc[2][j] + acc[3][j]);
+  if (res[0]) for (j = 0; j < {m}; ++j) res[0][j] = {total};
   return 0;
 """
+
+
+def _pairwise(terms: list[str]) -> str:
+    """The C sum of ``terms`` as a balanced tree: (a + b) + (c + d) for four."""
+    if len(terms) == 1:
+        return terms[0]
+    half = len(terms) // 2
+    return f"({_pairwise(terms[:half])} + {_pairwise(terms[half:])})"
 
 
 def digest_path(library: Path) -> Path:
@@ -152,8 +161,9 @@ def vectorized(source: str, names=DENSE_PRODUCTS) -> tuple[str, int]:
     chains of n dependent scalar multiply-adds, which the C compiler may not reorder; the column loop
     adds the same products in the same order per element (k = 0 .. n-1; a fused multiply-add may round
     differently, as in casadi's code compiled with -march=native), m elements at a time. A product of at
-    most ``_SHORT`` rows adds them in ``_LANES`` partial sums (columns k = i mod 4), added pairwise at
-    the end: the same products in another order, so it rounds differently (to ~1e-16 relative).
+    most ``_SHORT`` rows and at least 2 ``_LANES`` columns adds them in ``_LANES`` partial sums (columns
+    k = i mod 4), added pairwise at the end: the same products in another order, so it rounds
+    differently (to ~1e-16 relative).
 
     Parameters
     ----------
@@ -176,7 +186,9 @@ def vectorized(source: str, names=DENSE_PRODUCTS) -> tuple[str, int]:
             count += 1
             head = m.group(0).split("\n", 1)[0] + "\n"
             loop = _SPLIT_LOOP if rows <= _SHORT and cols >= 2 * _LANES else _COLUMN_LOOP
-            code = loop.format(m=rows, n=cols, lanes=_LANES, whole=cols - cols % _LANES, rest=cols % _LANES)
+            total = _pairwise([f"acc[{i}][j]" for i in range(_LANES)])
+            code = loop.format(m=rows, n=cols, lanes=_LANES, whole=cols - cols % _LANES, rest=cols % _LANES,
+                               total=total)
             return head + _SIGNATURE.format(f=m.group(5)) + code + "}\n"
 
         source = pattern.sub(body, source)

@@ -243,8 +243,8 @@ class Slew:
         # an eigenaxis profile is at rest before t = 0 and from t = duration on: evaluated where it moves
         # and at one instant of each rest, which fills the rest (the same numbers, elementwise: a long
         # run's hour after the slew costs a copy, not the profile and a quaternion per instant)
-        if t.size < 2 or not (t[0] < 0.0 or t[-1] >= self.duration) or np.any(t[1:] < t[:-1]):
-            return self._eigenaxis(t)  # all moving, or not in time order
+        if t.size < 2 or not (t[0] < 0.0 or t[-1] >= self.duration) or not np.all(t[1:] >= t[:-1]):
+            return self._eigenaxis(t)  # all moving, or not in time order (or a NaN)
         start, stop = np.searchsorted(t, [0.0, self.duration])  # t[:start] < 0 <= t[start:stop] < duration
         sampled = self._eigenaxis(np.concatenate([t[start:stop], [-1.0, self.duration]]))
         out = []

@@ -23,6 +23,7 @@ in Rayleigh–Ritz method", J. Sound Vib. 102(4), 493–499 (1985).
 from __future__ import annotations
 
 import functools
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,6 +69,18 @@ class OrthogonalPolynomials:
     #: The members' values at the point sets asked for already (:meth:`values`): the polynomials are fixed,
     #: so a campaign's runs over one geometry evaluate them once.
     _values: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __getstate__(self) -> dict:
+        """Pickled without the kept values (a basis sent to a worker does not carry them)."""
+        state = dict(self.__dict__)
+        state["_values"] = {}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        for name in ("b_coef", "c_coef", "norms"):
+            state[name] = np.array(state[name])
+            state[name].flags.writeable = False
+        self.__dict__.update(state)
 
     @classmethod
     def build(
@@ -156,9 +169,10 @@ class OrthogonalPolynomials:
         if vals is None:
             vals = self.scaled_values(x / self.scale, derivatives)
             vals.flags.writeable = False
-            if len(self._values) >= VALUES_KEPT:
-                self._values.pop(next(iter(self._values)))  # the oldest
-            self._values[key] = vals
+            with _VALUES_LOCK:  # a threaded scheduler's tasks may share the basis
+                while len(self._values) >= VALUES_KEPT:
+                    self._values.pop(next(iter(self._values)))  # the oldest
+                self._values[key] = vals
         factors = self.scale ** (-0.5 - np.arange(derivatives + 1))
         return vals * factors[:, None, None]
 
@@ -185,6 +199,7 @@ class OrthogonalPolynomials:
 
 #: Point sets whose values a basis keeps (:meth:`OrthogonalPolynomials.values`).
 VALUES_KEPT = 32
+_VALUES_LOCK = threading.Lock()
 
 
 @functools.lru_cache(maxsize=64)
@@ -203,7 +218,6 @@ def _gauss(interval: tuple[float, float], n: int) -> tuple[np.ndarray, np.ndarra
     return lo + half * (nodes + 1.0), half * weights
 
 
-@functools.lru_cache(maxsize=64)
 def length_polynomials(count: int, length: float) -> OrthogonalPolynomials:
     """Members phi_m(x) along a panel, clamped at the root x = 0 and free at the tip x = L (one object per
     count and length: a campaign over materials and masses builds each basis once).
@@ -211,11 +225,25 @@ def length_polynomials(count: int, length: float) -> OrthogonalPolynomials:
     ``x`` is the distance from the root, 0 <= x <= L (m); the left panel's functions are the mirror
     image, phi^(2)(x) = phi^(1)(-x) (Table 1).
     """
-    return OrthogonalPolynomials.build(count, CANTILEVER_FIRST_MEMBER, (0.0, 1.0), length)
+    return _built(_count(count), "length", float(length))
 
 
-@functools.lru_cache(maxsize=64)
 def width_polynomials(count: int, half_width: float) -> OrthogonalPolynomials:
     """Members phi_n(y) across a free-free panel width, -b <= y <= b (m), first member 1 (one object per
     count and half-width)."""
-    return OrthogonalPolynomials.build(count, FREE_FREE_FIRST_MEMBER, (-1.0, 1.0), half_width)
+    return _built(_count(count), "width", float(half_width))
+
+
+def _count(count) -> int:
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+        raise ValueError(f"count={count!r}: the number of polynomials must be an integer >= 1")
+    return int(count)
+
+
+#: The two families: first member and scaled interval.
+_FAMILIES = {"length": (CANTILEVER_FIRST_MEMBER, (0.0, 1.0)), "width": (FREE_FREE_FIRST_MEMBER, (-1.0, 1.0))}
+
+
+@functools.lru_cache(maxsize=64)
+def _built(count: int, family: str, scale: float) -> OrthogonalPolynomials:
+    return OrthogonalPolynomials.build(count, *_FAMILIES[family], scale)
