@@ -156,3 +156,22 @@ def test_scenario_and_sweep_take_the_left_panel(tmp_path, capsys):
     assert main(["sweep", "length-left", "--start", "3", "--stop", "6", "--points", "4", "--mt", "7", "--nt", "3",
                  "--count", "3", "--out", str(tmp_path / "sw")]) == 0
     assert "swept length-left" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("which", ["equal", "unequal", "single"])
+def test_the_lowest_modes_labels_alone_are_the_whole_labellings_prefix(which, table2, unequal, single):
+    """A label depends on its own mode and on the modes below it (the order m counts its family in
+    ascending frequency): labelling only the lowest k modes (a reduced model's) gives the first k labels
+    of the whole labelling, for every k, with equal panels, unequal panels and a single wing (the same
+    names, orders and couplings; the energy shares to rounding, summed over arrays of another size)."""
+    craft = {"equal": table2, "unequal": unequal, "single": single}[which]
+    whole = solve_global_modes(craft, 7, 3).labels
+    for k in (0, 1, 5, 12, len(whole) - 1, len(whole), len(whole) + 2):
+        fresh = solve_global_modes(craft, 7, 3)  # a new object: nothing labelled yet
+        assert "labels" not in fresh.__dict__
+        got = fresh.labels_upto(k)
+        assert len(got) == min(k, len(whole))
+        for a, b in zip(got, whole[:k], strict=True):
+            assert (a.name, a.coupled) == (b.name, b.coupled)
+            assert np.allclose([a.symmetric_share, *a.rigid_share], [b.symmetric_share, *b.rigid_share],
+                               rtol=1e-13, atol=1e-300)

@@ -139,7 +139,8 @@ class ReducedModel:
 
     @property
     def mode_labels(self) -> tuple[str, ...]:
-        return tuple(self.modes.labels[k].name for k in self.kept)
+        labels = self.modes.labels_upto(int(max(self.kept)) + 1 if len(self.kept) else 0)
+        return tuple(labels[k].name for k in self.kept)
 
     def state_space_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(A, B, C, D) of x' = A x + B u, y = C x + D u with x = [q, q'].

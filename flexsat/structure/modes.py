@@ -79,10 +79,29 @@ class GlobalModes:
     def labels(self) -> tuple[ModeLabel, ...]:
         """S/AS(m, n) (equal panels) or R/L/RL(m, n) (unequal panels, a single wing) and the rigid
         coupling of each flexible mode (Table 5), computed on first use."""
+        return self._classified(self.vectors)
+
+    def labels_upto(self, count: int) -> tuple[ModeLabel, ...]:
+        """``labels[:count]``, classifying only the first ``count`` modes when the others are not labelled
+        yet (a label depends on its own mode and, through the order m that counts its family in ascending
+        frequency, on the modes below it only): a reduced model of 12 modes labels 12, not every Ritz mode.
+        The names, orders and couplings are the whole labelling's; the energy shares equal its to
+        rounding (summed over arrays of another size).
+
+        Parameters
+        ----------
+        count : int
+            How many of the lowest modes, >= 0.
+        """
+        if "labels" in self.__dict__ or count >= self.vectors.shape[1]:
+            return self.labels[:count]
+        return self._classified(self.vectors[:, : max(int(count), 0)])
+
+    def _classified(self, vectors: np.ndarray) -> tuple[ModeLabel, ...]:
         hub = self.spacecraft.hub
         hub_mass = np.array([hub.mass] * 3 + list(hub.inertia))
-        right, left = self.matrices.split(self.vectors)
-        return tuple(classify(np.moveaxis(right, -1, 0), np.moveaxis(left, -1, 0), self.vectors[:6], hub_mass,
+        right, left = self.matrices.split(vectors)
+        return tuple(classify(np.moveaxis(right, -1, 0), np.moveaxis(left, -1, 0), vectors[:6], hub_mass,
                               symmetric=self.spacecraft.symmetric))
 
     @property
