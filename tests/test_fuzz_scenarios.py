@@ -165,3 +165,18 @@ def test_the_toml_writer_round_trips():
     assert tomllib.loads(_toml(data)) == data
     assert math.isnan(tomllib.loads(_toml({"a": {"v": float("nan")}}))["a"]["v"])
     assert Path(__file__).name.startswith("test_")
+
+
+def test_the_fuzzed_scenario_whose_tolerance_no_step_can_meet_is_refused(tmp_path, capsys):
+    """CI's random fuzz drew atol = 2.95e-109 with DOP853 and turning arrays: the run collapsed its steps
+    (over 20 min for 1 s). atol below 1e-15 is refused, one line naming the key, nothing written."""
+    data = {"model": {"mt": 4, "nt": 2, "modes": 2},
+            "controller": {"type": "pd", "rate_hz": 723.8122818961725, "bandwidth": 44.322366209024324},
+            "simulation": {"atol": 2.950252592584471e-109, "integrator": "DOP853"},
+            "actuators": {"array_drive_rate_deg_s": -1.0597219989975866, "type": "torque"},
+            "maneuver": {"axis": [2.717581583697631e-284, -757.9298393853157, 365.4468473069958]}}
+    path = tmp_path / "s.toml"
+    path.write_text(_toml(data))
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out"), "--t-final", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "atol" in err and "1e-15" in err and not (tmp_path / "out").exists(), err

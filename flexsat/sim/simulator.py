@@ -122,7 +122,9 @@ class SimulationOptions:
                             "split) or a solve_ivp method (the reference)", choices=INTEGRATORS)
     rtol: float = param(1e-9, "-", "solve_ivp relative tolerance",
                         between(1e-13, 0.1, note="below 100 machine epsilons scipy cannot honour it"))
-    atol: float = param(1e-12, "-", "solve_ivp absolute tolerance", between(0, 1, open_lo=True))
+    atol: float = param(1e-12, "-", "solve_ivp absolute tolerance",
+                        between(1e-15, 1, note="below it a state that stays at zero within rounding cannot "
+                                               "meet it and the step collapses"))
     compile: str = param("auto", "", "compile the closed loop to C (auto: on the first run of its structure, then "
                          "cached; never: the Python loop, interpreted)", choices=("auto", "always", "never"))
 
