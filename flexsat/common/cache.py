@@ -295,10 +295,11 @@ def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tu
         found = _remembered(path)
         if found is None:
             found = _decode(path, key)
+            if found is not None:
+                _remember(path, found)
         if found is not None:
             with contextlib.suppress(OSError):
                 os.utime(path)  # recently used: the last to be pruned
-            _remember(path, found)
             return _copy(found)
     value = compute()
     data = _encode(key, value)

@@ -180,10 +180,6 @@ def _function(ca, eq: Equations, capacity: int):
     # of C and 10-20 s of compile); each product a call of flow_product, which the build writes as a
     # vectorized column loop (flexsat.dynamics.build.vectorized: 7x casadi's unrolled code)
     symbolic = qq, data  # the SX symbols, for the functions built below
-
-    def product(e, z):  # by the flow matrix, five times a substep
-        return dense_product(ca, e, z)
-
     x, hx, v, tt, qq = (ca.MX.sym(f"s{i}", *s.shape) for i, s in enumerate((x, hx, v, tt, qq)))
     e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh = (ca.MX.sym(f"f{i}", *s.shape) for i, s in
                                                         enumerate((e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh)))
@@ -200,15 +196,15 @@ def _function(ca, eq: Equations, capacity: int):
     # exact with the flow), for the projection
     half = dense_product(ca, g2, va)
     half_h = dense_product(ca, wg2, va)
-    ex2 = product(e2, x) + half  # exp(A h/2) x with the held input
+    ex2 = dense_product(ca, e2, x) + half  # exp(A h/2) x with the held input
     k1, d1 = g(x, tt)
-    ek1 = product(e2, k1)
+    ek1 = dense_product(ca, e2, k1)
     k2, d2 = g(ex2 + 0.5 * hh * ek1, tt + 0.5 * hh)
     k3, d3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
-    ex1 = product(e2, ex2) + half  # exp(A h) x
-    k4, d4 = g(ex1 + hh * product(e2, k3), tt + hh)
+    ex1 = dense_product(ca, e2, ex2) + half  # exp(A h) x
+    k4, d4 = g(ex1 + hh * dense_product(ca, e2, k3), tt + hh)
     inner = (hh / 6.0) * (ek1 + 2.0 * (k2 + k3))
-    nxt = ex1 + product(e2, inner) + (hh / 6.0) * k4
+    nxt = ex1 + dense_product(ca, e2, inner) + (hh / 6.0) * k4
     h_ex1 = hx + dense_product(ca, w2, x + ex2) + 2.0 * half_h  # the flow's momentum rows, twice
     h_inner = (hh / 6.0) * (dense_product(ca, w2, k1) + d1 + 2.0 * (d2 + d3))
     h_next = h_ex1 + dense_product(ca, w2, inner) + h_inner + (hh / 6.0) * d4

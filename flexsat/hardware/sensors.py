@@ -240,9 +240,7 @@ def star_tracker_samples(k, period: int, delay: int):
     k : int or ndarray of int
     period, delay : int
     """
-    if isinstance(k, np.ndarray):
-        return (k % period == 0) & (k >= delay)
-    return not (k % period or k < delay)
+    return (k % period == 0) & (k >= delay)
 
 
 def _tip_names(value) -> str | None:

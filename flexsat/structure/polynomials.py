@@ -87,8 +87,7 @@ class OrthogonalPolynomials:
         cls, count: int, first: Polynomial, interval: tuple[float, float], scale: float
     ) -> OrthogonalPolynomials:
         """Run the Gram–Schmidt recurrence of Eqs. (22)–(23) for ``count`` members."""
-        if not isinstance(count, (int, np.integer)) or count < 1:
-            raise ValueError(f"count={count!r}: the number of polynomials must be an integer >= 1")
+        count = _count(count)
         if not scale > 0:
             raise ValueError(f"scale={scale!r}: the length scale must be > 0 m")
         s_nodes, weights = _gauss(interval, first.degree() + count + 2)
