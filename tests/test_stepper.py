@@ -14,7 +14,16 @@ from flexsat import (
     simulate,
     solve_global_modes,
 )
-from flexsat.dynamics.stepper import H_OMEGA, RATE_REF, IntervalStepper, _compiler, rate_bound, substeps_for
+from flexsat.dynamics.stepper import (
+    H_OMEGA,
+    RATE_MARGIN,
+    RATE_REF,
+    IntervalStepper,
+    _compiler,
+    rate_bound,
+    slow_rate,
+    substeps_for,
+)
 from flexsat.model.interface import ControlOutput
 
 from .reference_dynamics import NonlinearDynamics
@@ -65,6 +74,59 @@ def test_substeps_follow_the_highest_kept_mode_and_the_rate_bound(model12):
     assert substeps_for(model12, 0.1, rate=RATE_REF / 4) == int(np.ceil(w / (2 * H_OMEGA)))
     assert substeps_for(model12, 0.1, rate=0.0) == substeps_for(model12, 0.1, rate=1e-9) == 2
     assert rate_bound((0.0, 0.3, 0.4), [[0.0, 0.0, 0.1], [0.0, 0.2, 0.0]]) == pytest.approx(0.7)
+
+
+def test_slow_rate_is_where_the_rule_gives_that_many_substeps(model12):
+    """slow_rate(n) is the largest rate at which substeps_for gives n (for n at least the rate-0 count):
+    just below it n substeps, just above n + 1."""
+    fewest = substeps_for(model12, 0.1, rate=0.0)
+    for n in range(fewest, fewest + 4):
+        rho = slow_rate(model12, 0.1, n)
+        assert substeps_for(model12, 0.1, rate=rho * (1 - 1e-9)) == n
+        assert substeps_for(model12, 0.1, rate=rho * (1 + 1e-9)) == n + 1
+
+
+def test_an_interval_below_the_slow_rate_takes_the_fewest_substeps(model12):
+    """A stepper built for a fast slew (4 substeps) steps an interval that starts below
+    slow_rate / RATE_MARGIN exactly as the stepper with the fewest substeps (2, rate 0) does, and one that
+    starts above it as its own 4 substeps (different from 2 by more than rounding)."""
+    fast = IntervalStepper(model12, 0.1, compile="never", rate=0.02)
+    rest = IntervalStepper(model12, 0.1, compile="never", rate=0.0)
+    assert (fast.substeps, rest.substeps) == (4, 2)
+    threshold = slow_rate(model12, 0.1, 2) / RATE_MARGIN
+    rng = np.random.default_rng(7)
+    q, u = np.array([0.1, 0.2, -0.1, 0.97]) / np.linalg.norm([0.1, 0.2, -0.1, 0.97]), np.full(6, 0.3)
+    for rate, same in ((0.99 * threshold, True), (1.01 * threshold, False)):
+        y = np.zeros(fast.n_states)
+        y[fast.layout.body_rate] = rate * np.array([0.48, 0.6, 0.64])
+        y[fast.layout.modal] = 1e-3 * rng.standard_normal(model12.n_modes)
+        a, b = fast.step(y, q, u, 0.0)[0], rest.step(y, q, u, 0.0)[0]
+        assert np.array_equal(a, b) == same
+        if not same:
+            assert np.abs(a - b).max() > 1e-12 * np.abs(a).max()
+
+
+def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_where_the_substeps_follow_the_rate(model12):
+    """An LQR slew of 10 deg in 20 s on 12 modes, then 10 s at rest: 4 substeps where the body rate is
+    above slow_rate / RATE_MARGIN, 2 below it (both occur); attitude, body rate, tip deflection and the
+    modal coordinates within 1e-6 of each signal's peak against DOP853 at rtol 1e-12."""
+    from flexsat.controllers.lqr import LQR
+
+    slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=10.0, duration=20.0)
+
+    def run(**sim):
+        return simulate(model12, LQR(), slew, RunOptions(simulation=SimulationOptions(t_final=30.0, **sim),
+                                                         loop=ControlLoop(rate_hz=10.0, torque_limit=2.0)))
+
+    fast, ref = run(compile="never"), run(integrator="DOP853", rtol=1e-12, atol=1e-14)
+    rates = np.linalg.norm(fast.body_rate, axis=1)[:-1]
+    threshold = slow_rate(model12, 0.1, 2) / RATE_MARGIN
+    ref_rate = slew.references(np.linspace(0.0, 20.0, 201))[1]
+    assert substeps_for(model12, 0.1, rate=rate_bound((0, 0, 0), ref_rate)) == 4
+    assert (rates > threshold).sum() > 50 and (rates <= threshold).sum() > 100  # both sets of substeps ran
+    for key in ("attitude", "body_rate", "tip_points", "modal"):
+        a, b = getattr(fast, key), getattr(ref, key)
+        assert np.abs(a - b).max() < 1e-6 * np.abs(b).max(), key
 
 
 def test_free_tumble_keeps_momentum_and_energy_to_its_measured_accuracy(table2):

@@ -13,7 +13,11 @@ structure, so a stage applies only M_f^-1's six rigid columns, and a substep fiv
 
 The substeps follow the rates the run reaches (:func:`substeps_for`, :func:`rate_bound`): the remainder is
 proportional to the body rate, so a slow slew needs h omega_max ~ 2.5 (3 substeps at 12 modes and 10 Hz)
-where an unknown rate needs h omega_max <= ``H_OMEGA``.
+where an unknown rate needs h omega_max <= ``H_OMEGA``. They also follow the rate interval by interval: the
+step function carries a second, slow set of flows for the fewest substeps (:func:`substeps_for` at rate 0,
+2 at 12 modes and 10 Hz), and an interval that starts with |omega| below 1 / ``RATE_MARGIN`` of the rate at
+which they meet the same rule (:func:`slow_rate`) takes it (a switch on the state, so the compiled and the
+interpreted step agree): the hour at rest after a slew steps at 2 substeps, the slew at its own count.
 
 After the substeps the body rate is projected (:func:`_project`) so that the inertial angular momentum
 equals its start value plus the impulse, dH/dt integrated alongside by the same Lawson RK4: conserved to
@@ -67,6 +71,15 @@ H_OMEGA = 0.93
 RATE_REF = 0.1
 #: The largest h omega_max whatever the rates (the longest substep tested against DOP853: the bang-bang at 3.7).
 H_OMEGA_MAX = 3.8
+#: An interval takes the fewest substeps (:func:`substeps_for` at rate 0) when its body rate at the start is
+#: below 1 / RATE_MARGIN of the rate at which they meet the rule (:func:`slow_rate`): the margin covers the
+#: rate's change within the interval.
+RATE_MARGIN = 2.0
+#: The step function's flows that depend on the substep length (E_h/2, G_h/2, W_h/2, WG_h/2, h: indices
+#: into its first ten parameters), given twice: for the run's substeps and for the slow set.
+SLOW_FLOWS = (0, 1, 5, 6, 8)
+#: The step function's parameters before the equations' own data (:func:`plant_parameters`).
+N_PLANT = 10 + len(SLOW_FLOWS) + 2
 #: The most substeps per interval; a stiffer model is refused for this integrator (use Radau).
 MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
@@ -220,18 +233,34 @@ def _function(ca, eq: Equations, capacity: int):
     t0 = ca.MX.sym("t0")
     mx = [ca.MX.sym(f"p{i}", *shape) for i, shape in enumerate(_shapes(eq))]
     nf = len(flows)
-    h = mx[nf - 1]
+    own = mx[N_PLANT:]  # the equations' data
     rot = _matrix(ca, q)
     z = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
     momentum = ca.Function("momentum", [z0, qq, *data], [eq.local_momentum(ca, z0, qq, data)])
-    target = momentum(z, q, *mx[nf + 1:])
-    # the substep count is data (p9): `capacity` calls of one function, those past the count skipped (a
-    # switch, so one library serves every count up to its capacity: a campaign's dispersed models and
-    # rates compile once)
-    count = mx[nf]
-    for j in range(capacity):  # calls of one substep function: the code does not grow with them
-        z, target = maybe(float(j) >= count, z, target, u, t0 + j * h, q, *mx[:nf], *mx[nf + 1:])
-    z = _project(ca, eq)(z, q, target, *mx[nf + 1:])
+    target = momentum(z, q, *own)
+
+    def substeps(name, flow, count):
+        """The interval's substeps with the flows ``flow`` and the count ``count`` (data): ``capacity``
+        calls of one function, those past the count skipped (a switch, so one library serves every count
+        up to its capacity: a campaign's dispersed models and rates compile once)."""
+        zs, hs, ts = ca.MX.sym("z", ns), ca.MX.sym("H", 3), ca.MX.sym("tk")
+        za, ha = zs, hs
+        for j in range(capacity):  # calls of one substep function: the code does not grow with them
+            za, ha = maybe(float(j) >= count, za, ha, u, ts + j * flow[nf - 1], q, *flow, *own)
+        return ca.Function(name, [zs, hs, ts, u, q, *mx], [za, ha])
+
+    # two sets of substeps (p0-p9 the run's, p10-p15 the slow set's, :func:`plant_parameters`): an interval
+    # that starts below the slow set's rate (p16) takes the slow set, the others the run's (a switch)
+    slow_flow = list(mx[:nf])
+    for i, j in enumerate(SLOW_FLOWS):
+        slow_flow[j] = mx[nf + 1 + i]
+    fast = substeps("substeps", mx[:nf], mx[nf])
+    slow = substeps("substeps_slow", slow_flow, mx[nf + 1 + len(SLOW_FLOWS)])
+    by_rate = ca.Function.conditional("substeps_by_rate", [fast], slow)
+    lay = eq.layout
+    is_slow = ca.norm_2(z[lay.body_rate]) <= mx[N_PLANT - 1]
+    z, target = by_rate(is_slow, z, target, t0, u, q, *mx)
+    z = _project(ca, eq)(z, q, target, *own)
     q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
     z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
     return ca.Function("flexsat_step", [y, q, u, t0, *mx], [z, q_next])
@@ -321,8 +350,9 @@ def _shapes(eq: Equations) -> list[tuple[int, int]]:
     """The shapes of :func:`plant_parameters`' arrays."""
     ns, ni = eq.n_states, eq.n_inputs
     ne = ns - eq.layout.reduced.stop
-    return [(ns, ns), (ns, ni + 1), (6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (3, ns), (3, ni + 1),
-            (3, ns + ni + 1), (1, 1), (1, 1), *eq.shapes]
+    run = [(ns, ns), (ns, ni + 1), (6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (3, ns), (3, ni + 1),
+           (3, ns + ni + 1), (1, 1), (1, 1)]
+    return [*run, *(run[i] for i in SLOW_FLOWS), (1, 1), (1, 1), *eq.shapes]
 
 
 def _check_modal_rows_linear(ca, eq: Equations, forces, z, v, t, q, data) -> None:
@@ -387,11 +417,37 @@ def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray
     linear = [np.atleast_2d(np.asarray(d, dtype=float)) for e in eq.effectors for d in e.linear_data()]
     inputs = (eq.tag, [type(e).__qualname__ for e in eq.effectors], list(eq.data), linear, float(dt), int(substeps))
     files = tuple(str(f) for f in generating_files(eq.effectors))
-    count = 10  # the flows, maps, h and the substep count before the equations' own data
     out = memoized("plant_parameters", inputs,
-                   lambda: {f"p{i}": a for i, a in enumerate(_plant_parameters(eq, dt, substeps)[:count])},
+                   lambda: {f"p{i}": a for i, a in enumerate(_plant_parameters(eq, dt, substeps)[:N_PLANT])},
                    files, ("casadi", "scipy"))
-    return [np.asarray(out[f"p{i}"]) for i in range(count)] + list(eq.data)
+    return [np.asarray(out[f"p{i}"]) for i in range(N_PLANT)] + list(eq.data)
+
+
+def slow_rate(model: ReducedModel, dt: float, substeps: int) -> float:
+    """The largest body rate at which ``substeps`` substeps a control interval meet :func:`substeps_for`'s
+    rule, rad/s: rho with h omega_max = H_OMEGA sqrt(RATE_REF / rho), h = dt / substeps (inf without modes;
+    meaningful for ``substeps`` >= :func:`substeps_for` (model, dt, 0), where h omega_max <= ``H_OMEGA_MAX``).
+
+    Parameters
+    ----------
+    model : ReducedModel
+    dt : float
+        Control interval, s.
+    substeps : int
+    """
+    w = float(model.omega.max()) * dt if model.n_modes else 0.0
+    return math.inf if w == 0.0 else RATE_REF * (H_OMEGA * substeps / w) ** 2
+
+
+def _flows(eq: Equations, dt: float, substeps: int, a: np.ndarray, b: np.ndarray, hlin: np.ndarray) -> list:
+    """E_h/2, G_h/2, W_h/2, WG_h/2 and h (s) for ``substeps`` substeps of ``dt``: the exact half-substep
+    flow of [y; H] under [A B c] and dH/dt's linear part (:func:`_plant_parameters`)."""
+    h = dt / substeps
+    ns = a.shape[0]
+    a_aug = np.block([[a, np.zeros((ns, 3))], [hlin[:, :ns], np.zeros((3, 3))]])
+    b_aug = np.vstack([b, hlin[:, ns:]])
+    e2, g2 = zoh_matrices(a_aug, b_aug, 0.5 * h)  # [y; H], H' = C_H y + [D_H e_H] [u; 1] + ...
+    return [e2[:ns, :ns], g2[:ns], e2[ns:, :ns], g2[ns:], np.array([[h]])]
 
 
 def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray]:
@@ -400,7 +456,10 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     rigid rows at rest [G_y G_u G_c] (6 rows, :meth:`~flexsat.dynamics.equations.Equations.forces_linear_part`),
     the effector rows of [A B c], the momenta's rate map P (:func:`_momenta_rate_map`), the momentum rows
     of the half flow of [y; H] (W_h/2, WG_h/2) and dH/dt's linear part [C_H D_H e_H]
-    (:func:`_momentum_rate_linear`), h = dt / substeps (s), the substep count, then the equations' data.
+    (:func:`_momentum_rate_linear`), h = dt / substeps (s), the substep count; then the slow set (E_h/2,
+    G_h/2, W_h/2, WG_h/2, h and the count of the fewest substeps, :func:`substeps_for` at rate 0) and the
+    rate below which an interval takes it, rad/s (:data:`RATE_MARGIN`; -1 when the slow set is the run's);
+    then the equations' data.
 
     Parameters
     ----------
@@ -409,7 +468,6 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
         Control interval, s.
     substeps : int
     """
-    h = dt / substeps
     a, b, c = eq.linear_part()
     b = np.column_stack([b, c])
     nd = eq.layout.nu.start
@@ -424,12 +482,13 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     lin_e = ab[eq.layout.reduced.stop :]
     rate_map = _momenta_rate_map(eq)
     hlin = _momentum_rate_linear(eq, rate_map)
-    ns = a.shape[0]
-    a_aug = np.block([[a, np.zeros((ns, 3))], [hlin[:, :ns], np.zeros((3, 3))]])
-    b_aug = np.vstack([b, hlin[:, ns:]])
-    e2, g2 = zoh_matrices(a_aug, b_aug, 0.5 * h)  # [y; H], H' = C_H y + [D_H e_H] [u; 1] + ...
-    return [e2[:ns, :ns], g2[:ns], lin6, lin_e, rate_map, e2[ns:, :ns], g2[ns:], hlin, np.array([[h]]),
-            np.array([[float(substeps)]]), *eq.data]
+    e2, g2, w2, wg2, h = flow = _flows(eq, dt, substeps, a, b, hlin)
+    fewest = substeps_for(eq.model, dt, rate=0.0)
+    slow, rho = flow, -1.0
+    if fewest < substeps:
+        slow, rho = _flows(eq, dt, fewest, a, b, hlin), slow_rate(eq.model, dt, fewest) / RATE_MARGIN
+    return [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, h, np.array([[float(substeps)]]),
+            *slow, np.array([[float(min(fewest, substeps))]]), np.array([[rho]]), *eq.data]
 
 
 def _host(effectors=()) -> str:
