@@ -18,13 +18,13 @@ True
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ..common.blas import one_blas_thread
 from ..common.params import require
 from .dispersions import apply
 from .requirements import summary_metrics
@@ -138,7 +138,7 @@ class Campaign:
         row: dict[str, Any] = {"run": k, "status": "ok", "error": ""}
         try:
             row.update(self.scenario.dispersions.flat(self.draw(k)))
-            with _blas().limit(limits=1, user_api="blas"):  # one BLAS thread per worker process
+            with one_blas_thread():  # one BLAS thread per run: a worker beside others
                 run = run_scenario(self.scenario_for(k))
             metrics = run.metrics.to_dict()
             values = {name: metrics.get(name) for name in metric_columns(self.scenario)}
@@ -152,15 +152,6 @@ class Campaign:
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
             row.update(status="failed", error=" ".join(str(exc).split())[:300])
         return row
-
-
-@functools.lru_cache(maxsize=1)
-def _blas():
-    """This process's threadpoolctl controller, found once (finding the BLAS libraries costs ~4 ms, a
-    run's worth of setup, each time)."""
-    from threadpoolctl import ThreadpoolController
-
-    return ThreadpoolController()
 
 
 def statistics(rows: list[dict[str, Any]], columns: tuple[str, ...]) -> dict[str, dict[str, float | None]]:

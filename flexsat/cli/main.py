@@ -441,15 +441,14 @@ def main(argv: Sequence[str] | None = None, *, exiting: bool = False) -> int:
         ignored, so that a second SIGINT during the clean-up or the exit cannot turn the status 130
         into death by the signal (-2) after the one line is printed.
     """
-    from threadpoolctl import threadpool_limits
+    from ..common.blas import one_blas_thread
 
     parser = build_parser()
     previous = signal.signal(signal.SIGTERM, _terminate) if _main_thread() else None
     try:
         args = parser.parse_args(argv)
-        # BLAS on one thread: flexsat's matrices are small (<= a few hundred), where threads only add
-        # contention (a 100-point sweep on two busy cores: 3.2 s threaded, 0.42 s on one thread)
-        with threadpool_limits(limits=1, user_api="blas"):
+        # BLAS on one thread, scipy's too when a command loads it (flexsat.common.blas)
+        with one_blas_thread():
             return int(args.func(args) or 0)
     except UsageError as exc:
         print(" ".join(str(exc).split()), file=sys.stderr)
