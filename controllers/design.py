@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexsat.common.cache import memoized
+from flexsat.common.cache import memoized, remembered
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.equations import zoh_matrices
 from flexsat.dynamics.layout import AttitudeLayout
@@ -149,7 +149,8 @@ def feedforward(inertia: np.ndarray, ref: ReferenceSample, meas: Measurement) ->
 
 
 def design_model(model: ReducedModel, dt: float) -> DesignModel:
-    """Condense the translation out of ``model`` and discretise it with a ZOH of ``dt`` s.
+    """Condense the translation out of ``model`` and discretise it with a ZOH of ``dt`` s (once per model
+    object and ``dt`` in a process, :func:`flexsat.common.cache.remembered`: its arrays are read-only).
 
     Parameters
     ----------
@@ -157,6 +158,10 @@ def design_model(model: ReducedModel, dt: float) -> DesignModel:
     dt : float
         Control interval, s.
     """
+    return remembered(model, ("design_model", float(dt)), lambda: _design_model(model, float(dt)))
+
+
+def _design_model(model: ReducedModel, dt: float) -> DesignModel:
     n = model.n_modes
     mc, cc, kc, bc = model.attitude_matrices()
     a, b = first_order(mc, cc, kc, bc)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexsat.common.cache import memoized
+from flexsat.common.cache import digest, memoized, remembered
 from flexsat.common.params import ParameterError, between, int_range, param, validate
 from flexsat.common.rotations import error_rotvec
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
@@ -181,7 +181,8 @@ def _augmented(dm: DesignModel, integral: bool) -> tuple[np.ndarray, np.ndarray]
 
 def design_lqr(dm: DesignModel, weights: LQRWeights | None = None, integral: bool = False,
                max_spectral_radius: float = 1.0 - 1e-6) -> LQRDesign:
-    """Discrete LQR on the design model; raises if the loop is not strictly stable.
+    """Discrete LQR on the design model; raises if the loop is not strictly stable (designed once per design
+    model object and weights in a process, :func:`flexsat.common.cache.remembered`).
 
     Parameters
     ----------
@@ -193,6 +194,11 @@ def design_lqr(dm: DesignModel, weights: LQRWeights | None = None, integral: boo
         Largest admissible |z| of the closed loop.
     """
     weights = weights if weights is not None else LQRWeights()
+    key = ("lqr", weights, bool(integral), float(max_spectral_radius))
+    return remembered(dm, key, lambda: _design_lqr(dm, weights, bool(integral), float(max_spectral_radius)))
+
+
+def _design_lqr(dm: DesignModel, weights: LQRWeights, integral: bool, max_spectral_radius: float) -> LQRDesign:
     n, nm = dm.n_states, dm.n_modes
     q = np.zeros(n)
     q[0:3] = weights.attitude_weight
@@ -273,6 +279,16 @@ def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, tor
     strain_noise : float
         Their noise (strain, -).
     """
+    key = ("kalman", float(attitude_noise), float(rate_noise), float(torque_noise),
+           None if tip_noise is None else float(tip_noise), tuple(accelerometers), float(accelerometer_noise),
+           tuple(strain_gauges), float(strain_noise))
+    return remembered(dm, key, lambda: _design_kalman(dm, attitude_noise, rate_noise, torque_noise, tip_noise,
+                                                      accelerometers, accelerometer_noise, strain_gauges,
+                                                      strain_noise))
+
+
+def _design_kalman(dm, attitude_noise, rate_noise, torque_noise, tip_noise, accelerometers, accelerometer_noise,
+                   strain_gauges, strain_noise) -> KalmanDesign:
     fb = sensor_layout(tip_noise is not None, accelerometers, strain_gauges)
     noise = np.r_[np.full(3, attitude_noise), np.full(3, rate_noise),
                   np.full(6 if tip_noise is not None else 0, tip_noise or 0.0),
@@ -360,7 +376,10 @@ def verify_loop(dm: DesignModel, fb: Feedback, delay: int, who: str) -> float:
     """
     from .margins import closed_loop_matrix
 
-    radius = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(dm, fb, delay)))))
+    def radius_of() -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(dm, fb, delay)))))
+
+    radius = remembered(dm, ("loop", digest(fb), int(delay)), radius_of)  # once per design and law
     if not radius < 1.0 - 1e-9:
         raise ValueError(f"{who}: the sampled loop with its estimator and {delay} intervals of delay is unstable on "
                          f"its design model (max |z| = {radius:.6f}); lower the gains or the delay")

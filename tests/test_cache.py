@@ -4,6 +4,7 @@ input or a damaged entry is a miss, concurrent writers leave one whole entry, an
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -363,3 +364,66 @@ def test_a_repeated_hit_is_served_from_memory_as_a_copy(tmp_cache, monkeypatch):
     path.write_bytes(path.read_bytes()[:40])  # damaged behind the process's back: read, a miss, recomputed
     fourth = cache.memoized("t", (1,), compute, (__file__,))
     assert reads and len(calls) == 2 and np.array_equal(fourth["x"], np.linspace(0, 1, 50))
+
+
+def test_remembered_computes_once_per_owner_and_key_and_forgets_a_dead_owner():
+    """remembered: one computation per (owner, key) while the owner lives, shared read-only; another key
+    or owner computes again; an exception keeps nothing; a collected owner's entries go."""
+    import gc
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class Owner:
+        a: np.ndarray
+
+    calls = []
+
+    def compute(tag):
+        def run():
+            calls.append(tag)
+            return Owner(np.arange(3.0))
+        return run
+
+    first, second = Owner(np.zeros(2)), Owner(np.zeros(2))  # equal, not the same: known by identity
+    x = cache.remembered(first, "k", compute("a"))
+    assert cache.remembered(first, "k", compute("b")) is x and calls == ["a"]
+    assert not x.a.flags.writeable
+    assert cache.remembered(first, "other", compute("c")) is not x
+    assert cache.remembered(second, "k", compute("d")) is not x and calls == ["a", "c", "d"]
+
+    def fail():
+        calls.append("fail")
+        raise ValueError("refused")
+
+    for _ in range(2):
+        with pytest.raises(ValueError, match="refused"):
+            cache.remembered(first, "bad", fail)
+    assert calls.count("fail") == 2
+    gone, kept = id(first), id(second)
+    del first
+    gc.collect()
+    assert gone not in cache._OWNED and kept in cache._OWNED
+
+
+def test_a_campaign_designs_once_on_its_nominal_model(tmp_cache, monkeypatch):
+    """Runs of one campaign in one process design the LQR and its Kalman filter once (the nominal design
+    model is one object), and a run's row is the same whether it designed or reused the design."""
+    import flexsat.controllers.lqr as lqr
+
+    from flexsat.app.campaign import Campaign
+    from flexsat.app.scenario import load_scenario
+
+    counts = {"lqr": 0, "kalman": 0}
+    for name, fn in (("lqr", lqr._design_lqr), ("kalman", lqr._design_kalman)):
+        def counted(*args, fn=fn, name=name, **kw):
+            counts[name] += 1
+            return fn(*args, **kw)
+        monkeypatch.setattr(lqr, f"_design_{name}", counted)
+    scenario = load_scenario(Path(__file__).parent.parent / "benchmarks" / "campaign_slew_y_light.toml")
+    scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(scenario.simulation, t_final=20.0),
+                                   model=dataclasses.replace(scenario.model, damping=0.00731))  # a model new here
+    campaign = Campaign(scenario, runs=3, seed=4)
+    rows = [campaign.row(k) for k in (0, 1, 2, 0)]
+    assert all(r["status"] == "ok" for r in rows)
+    assert counts == {"lqr": 1, "kalman": 1}
+    assert rows[3] == rows[0]

@@ -47,9 +47,11 @@ import json
 import os
 import tempfile
 import threading
+import weakref
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -367,3 +369,58 @@ def _copy(values: dict) -> dict:
     """A copy the caller may change (arrays copied in their layout, as ``np.load`` gives them: Fortran order
     kept; other values deep-copied)."""
     return {k: v.copy(order="K") if isinstance(v, np.ndarray) else copy.deepcopy(v) for k, v in values.items()}
+
+
+#: What :func:`remembered` keeps: id(owner) -> {"owner": weak reference, key: value, ...}.
+_OWNED: dict[int, dict] = {}
+_OWNED_LOCK = threading.Lock()
+
+
+def remembered(owner, key, compute: Callable[[], Any]):
+    """``compute()``, computed once for ``owner`` and ``key`` in this process and kept while ``owner``
+    lives: what a campaign's runs derive again and again from the one nominal model they design on
+    (its design model, LQR gain, Kalman filter, the loop's check), ~10 ms a run.
+
+    ``owner`` is an immutable object (a frozen dataclass: a :class:`~flexsat.model.reduced.ReducedModel`, a
+    design model) known by identity, so nothing is hashed; ``key`` (hashable) names the computation and
+    its other inputs. The value is shared by every caller, so its arrays (and those of a dataclass or
+    tuple of them) are made read-only. An exception from ``compute`` propagates; nothing is kept.
+
+    Parameters
+    ----------
+    owner : object
+        Weakly referenceable.
+    key : hashable
+    compute : callable
+    """
+    oid = id(owner)
+    with _OWNED_LOCK:
+        memo = _OWNED.get(oid)
+        if memo is None or memo["owner"]() is not owner:
+            memo = {"owner": weakref.ref(owner, lambda _, oid=oid: _forget(oid))}
+            _OWNED[oid] = memo
+        if key in memo:
+            return memo[key]
+    value = compute()
+    _read_only(value)
+    with _OWNED_LOCK:
+        memo[key] = value
+    return value
+
+
+def _forget(oid: int) -> None:
+    with _OWNED_LOCK:
+        memo = _OWNED.get(oid)
+        if memo is not None and memo["owner"]() is None:
+            del _OWNED[oid]
+
+
+def _read_only(value) -> None:
+    if isinstance(value, np.ndarray):
+        value.flags.writeable = False
+    elif isinstance(value, (tuple, list)):
+        for v in value:
+            _read_only(v)
+    elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+        for f in dataclasses.fields(value):
+            _read_only(getattr(value, f.name))
