@@ -22,9 +22,9 @@ def reference_steps(slew, dm, t: np.ndarray) -> np.ndarray:
     Phi x_ref(t_k - dt) - x_ref(t_k), the attitude rows of x_ref(t_k - dt) the error of q_ref(t_k - dt)
     against q_ref(t_k) (x_ref: :meth:`~flexsat.controllers.design.DesignModel.reference_states`), shape
     (t.size, n). The reference states are zero where the reference rests at both instants (same
-    attitude, no rate, no acceleration): only the other rows are computed (a long run's hour at rest
-    costs two zero arrays), and the product by Phi is taken over all rows as before (BLAS may round a
-    row differently in a product of another number of rows).
+    attitude, no rate, no acceleration), and so is the step: only the other rows are computed, the
+    product by Phi too (a long run's hour at rest costs a zero array; BLAS may round a row of a product
+    of fewer rows differently, ~1e-16 relative).
 
     Parameters
     ----------
@@ -38,12 +38,12 @@ def reference_steps(slew, dm, t: np.ndarray) -> np.ndarray:
     moving = np.any(q0 != q1, axis=1) | np.any(r0 != 0.0, axis=1) | np.any(a0 != 0.0, axis=1)
     moving |= np.any(r1 != 0.0, axis=1) | np.any(a1 != 0.0, axis=1)
     rows = np.flatnonzero(moving)
-    x0, x1 = np.zeros((t.size, dm.n_states)), np.zeros((t.size, dm.n_states))
+    out = np.zeros((t.size, dm.n_states))
     if rows.size:
-        x0[rows] = dm.reference_states(r0[rows], a0[rows])
-        x0[rows, 0:3] = error_rotvec(q1[rows], q0[rows])
-        x1[rows] = dm.reference_states(r1[rows], a1[rows])
-    return x0 @ dm.phi.T - x1
+        x0 = dm.reference_states(r0[rows], a0[rows])
+        x0[:, 0:3] = error_rotvec(q1[rows], q0[rows])
+        out[rows] = x0 @ dm.phi.T - dm.reference_states(r1[rows], a1[rows])
+    return out
 
 
 def _col(ca, m):

@@ -238,11 +238,16 @@ class SimulationResult:
         return error_rotvec(self.attitude_estimate, self.quaternion)
 
     def pointing_error_deg(self) -> np.ndarray:
-        """Angle to the final target attitude, deg, shape (n,) (NaN where the run has no target)."""
-        if self.target is None:
-            return np.full(self.t.size, np.nan)
-        err = error_rotvec(quat_from_rotvec(self.target), self.quaternion)
-        return np.rad2deg(np.linalg.norm(err, axis=-1))
+        """Angle to the final target attitude, deg, shape (n,) (NaN where the run has no target); computed
+        once per result (the metrics and the arrays both need it), a new array each call."""
+        kept = self.__dict__.get("_pointing_error_deg")
+        if kept is None:
+            if self.target is None:
+                kept = np.full(self.t.size, np.nan)
+            else:
+                kept = np.rad2deg(np.linalg.norm(error_rotvec(quat_from_rotvec(self.target), self.quaternion), axis=-1))
+            object.__setattr__(self, "_pointing_error_deg", kept)  # not a field: replace() starts afresh
+        return kept.copy()
 
     def metrics(self, pointing_tolerance_deg: float = 0.01, window: tuple[float, float] | None = None) -> Metrics:
         """Metrics over the run (see :class:`Metrics`); ``window`` (s) defaults to [end of maneuver, end of run].
