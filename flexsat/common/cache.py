@@ -18,9 +18,10 @@ one JSON text (key ``__json__``; floats round-trip exactly through ``repr``), an
 ``os.replace``), so two processes writing the same entry leave one whole entry; an entry that cannot
 be read (truncated, corrupt, another key) is a miss: recomputed and overwritten, never an error.
 ``FLEXSAT_CACHE=off`` (or ``0``, ``no``, ``false``) disables reading and writing. Each kind keeps
-at most :data:`MAX_ENTRIES` entries: a hit refreshes its entry's time, and about one write in 16
-removes the least recently used beyond the bound (:func:`prune`), so a campaign over dispersed
-models cannot fill the disk.
+at most about :data:`MAX_ENTRIES` entries: a hit refreshes its entry's time, and about one write in 64
+removes the least recently used beyond the bound (:func:`prune`: it lists and stats the folder, ~12 ms at
+1000 entries, so a campaign writing ~4 entries a run paid ~3 ms a run at one in 16), so a campaign over
+dispersed models cannot fill the disk.
 
 A value is returned as the entry decodes, hit or miss (and with the cache off): arrays contiguous,
 numbers Python floats and ints, so a run that computed a value and a run that read it back are the
@@ -309,7 +310,7 @@ def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tu
     if use:
         _write(path, data)
         _remember(path, found)
-        if key[0] == "0":  # about one write in 16
+        if key[:2] < "04":  # about one write in 64 (the digest is uniform)
             prune(kind)
     return _copy(found)
 
