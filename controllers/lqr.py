@@ -19,6 +19,7 @@ deflections), as a flight system must: modal coordinates are not measured.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -194,7 +195,10 @@ def design_lqr(dm: DesignModel, weights: LQRWeights | None = None, integral: boo
         Largest admissible |z| of the closed loop.
     """
     weights = weights if weights is not None else LQRWeights()
-    key = ("lqr", weights, bool(integral), float(max_spectral_radius))
+    # only what the design reads: an LQRParams' or MPCParams' other fields (a campaign run's noise seed, the
+    # horizon) do not change it
+    key = ("lqr", tuple(float(getattr(weights, f.name)) for f in dataclasses.fields(LQRWeights)), bool(integral),
+           float(max_spectral_radius))
     return remembered(dm, key, lambda: _design_lqr(dm, weights, bool(integral), float(max_spectral_radius)))
 
 

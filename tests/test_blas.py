@@ -37,3 +37,28 @@ def test_a_blas_that_loads_inside_the_block_starts_on_one_thread():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
     count, ok = out.split()
     assert int(count) >= 1 and ok == "True", out  # pip wheels: numpy's and scipy's, two
+
+
+def test_blocks_nest_and_overlap_in_threads_and_the_last_to_close_restores():
+    import threading
+
+    env = {name: os.environ.get(name) for name in ENV}
+    entered, release = threading.Event(), threading.Event()
+
+    def other():
+        with one_blas_thread():
+            entered.set()
+            release.wait(10)
+
+    t = threading.Thread(target=other)
+    with one_blas_thread():
+        t.start()
+        assert entered.wait(10)
+        with one_blas_thread():  # nested
+            pass
+        assert all(os.environ[name] == "1" for name in ENV)
+    assert all(os.environ[name] == "1" for name in ENV)  # the other thread's block is still open
+    assert all(i["num_threads"] == 1 for i in threadpool_info() if i["user_api"] == "blas")
+    release.set()
+    t.join(10)
+    assert {name: os.environ.get(name) for name in ENV} == env

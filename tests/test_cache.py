@@ -427,3 +427,46 @@ def test_a_campaign_designs_once_on_its_nominal_model(tmp_cache, monkeypatch):
     assert all(r["status"] == "ok" for r in rows)
     assert counts == {"lqr": 1, "kalman": 1}
     assert rows[3] == rows[0]
+
+
+def test_remembered_survives_a_value_that_is_an_owner_dropped_under_its_lock():
+    """Two callers computing one key (here nested): the first one's value is kept and returned to both, and
+    the second's, itself an owner of entries, is dropped without deadlocking on its weakref callback."""
+    import threading
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class Owner:
+        x: int
+
+    model, results = Owner(1), []
+
+    def inner():
+        design = Owner(2)
+        cache.remembered(design, "gain", lambda: np.zeros(3))
+        return design
+
+    def outer():
+        results.append(cache.remembered(model, "design", inner))  # another caller stores it meanwhile
+        return Owner(3)
+
+    worker = threading.Thread(target=lambda: results.append(cache.remembered(model, "design", outer)), daemon=True)
+    worker.start()
+    worker.join(timeout=20)
+    assert not worker.is_alive(), "remembered deadlocked"
+    assert len(results) == 2 and results[0] is results[1] and results[0].x == 2
+
+
+def test_design_lqr_is_kept_across_parameters_that_do_not_change_it(tmp_cache):
+    """An LQR's noise seed, modal feedback and the like do not enter its gain: one design for them all."""
+    from flexsat.controllers.design import design_model
+    from flexsat.controllers.lqr import LQRParams, design_lqr
+
+    from flexsat.model.reduced import ModelSpec
+    from flexsat.structure.spacecraft import Spacecraft
+
+    _, model = ModelSpec(mt=5, nt=3, modes=2).build(Spacecraft.table2())
+    dm = design_model(model, 0.1)
+    a = design_lqr(dm, LQRParams(noise_seed=1))
+    assert design_lqr(dm, LQRParams(noise_seed=2)) is design_lqr(dm, LQRParams(modal_feedback="truth")) is a
+    assert design_lqr(dm, LQRParams(attitude_weight=2e4)) is not a

@@ -15,6 +15,7 @@ import contextlib
 import functools
 import os
 import sys
+import threading
 from collections.abc import Iterator
 
 __all__ = ["one_blas_thread", "ENV"]
@@ -37,19 +38,34 @@ def _found(modules: int):
     return ThreadpoolController()
 
 
+#: The blocks open in this process (threads may overlap them: the first sets, the last restores).
+_OPEN = {"depth": 0, "saved": {}, "limit": None}
+_OPEN_LOCK = threading.Lock()
+
+
 @contextlib.contextmanager
 def one_blas_thread() -> Iterator[None]:
     """Run the block with every BLAS on one thread: those loaded already limited (threadpoolctl), one that
     loads inside the block started with one thread (:data:`ENV` set for the block, restored after it;
-    such a library keeps its one thread afterwards)."""
-    saved = {name: os.environ.get(name) for name in ENV}
-    os.environ.update(dict.fromkeys(ENV, "1"))
+    such a library keeps its one thread afterwards). The limit and the variables are the process's: blocks
+    may nest or overlap in threads, the first to open sets them and the last to close restores them."""
+    with _OPEN_LOCK:
+        if _OPEN["depth"] == 0:
+            _OPEN["saved"] = {name: os.environ.get(name) for name in ENV}
+            os.environ.update(dict.fromkeys(ENV, "1"))
+            limit = _controller().limit(limits=1, user_api="blas")
+            _OPEN["limit"] = limit
+        _OPEN["depth"] += 1
     try:
-        with _controller().limit(limits=1, user_api="blas"):
-            yield
+        yield
     finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
+        with _OPEN_LOCK:
+            _OPEN["depth"] -= 1
+            if _OPEN["depth"] == 0:
+                _OPEN["limit"].restore_original_limits()
+                for name, value in _OPEN["saved"].items():
+                    if value is None:
+                        os.environ.pop(name, None)
+                    else:
+                        os.environ[name] = value
+                _OPEN["limit"], _OPEN["saved"] = None, {}

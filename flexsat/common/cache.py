@@ -374,7 +374,7 @@ def _copy(values: dict) -> dict:
 
 #: What :func:`remembered` keeps: id(owner) -> {"owner": weak reference, key: value, ...}.
 _OWNED: dict[int, dict] = {}
-_OWNED_LOCK = threading.Lock()
+_OWNED_LOCK = threading.RLock()  # a value dropped under it may be an owner: its callback re-enters
 
 
 def remembered(owner, key, compute: Callable[[], Any]):
@@ -395,18 +395,19 @@ def remembered(owner, key, compute: Callable[[], Any]):
     compute : callable
     """
     oid = id(owner)
+    stale = None  # a replaced memo is dropped after the lock is released
     with _OWNED_LOCK:
         memo = _OWNED.get(oid)
         if memo is None or memo["owner"]() is not owner:
-            memo = {"owner": weakref.ref(owner, lambda _, oid=oid: _forget(oid))}
+            stale, memo = memo, {"owner": weakref.ref(owner, lambda _, oid=oid: _forget(oid))}
             _OWNED[oid] = memo
         if key in memo:
             return memo[key]
+    del stale
     value = compute()
     _read_only(value)
     with _OWNED_LOCK:
-        memo[key] = value
-    return value
+        return memo.setdefault(key, value)  # two callers computing at once: the first one's is shared
 
 
 def _forget(oid: int) -> None:
@@ -414,6 +415,7 @@ def _forget(oid: int) -> None:
         memo = _OWNED.get(oid)
         if memo is not None and memo["owner"]() is None:
             del _OWNED[oid]
+    del memo  # its values (owners themselves, maybe) go after the lock
 
 
 def _read_only(value) -> None:
