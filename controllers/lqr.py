@@ -261,7 +261,8 @@ def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, tor
                   strain_noise: float = 1e-7) -> KalmanDesign:
     """Kalman filter from attitude (rad) and rate (rad/s) measurements, optionally the six tip
     deflections (m) and tip accelerometers (m/s^2), with process noise on the torque (N m)
-    (:func:`flexsat.controllers.design.design_kalman_filter`).
+    (:func:`flexsat.controllers.design.design_kalman_filter`), designed once per design model object and
+    noise levels in a process (:func:`flexsat.common.cache.remembered`).
 
     Parameters
     ----------

@@ -145,7 +145,8 @@ def _function(ca, eq: Equations, capacity: int):
     """The interval step as a casadi Function of (y, R_k, u, t_k, *plant_parameters): y(t_k + dt) and
     R_k+1 by n Lawson RK4 substeps (n <= ``capacity`` is data, :func:`plant_parameters`; see
     :func:`capacity_for`) of y' = A y + [B c] [u; 1] + g(y, t), then the momentum
-    projection (:func:`_project`).
+    projection (:func:`_project`). n and the flows are the run's, or the slow set's when the interval
+    starts with |omega| at or below the slow set's rate (:func:`slow_rate`, ``RATE_MARGIN``).
 
     The remainder g = f - A y - [B c] [u; 1] is taken from the pieces of the one right-hand side
     (:meth:`flexsat.dynamics.equations.Equations.parts`) where it is not structurally zero:
@@ -257,7 +258,6 @@ def _function(ca, eq: Equations, capacity: int):
     fast = substeps("substeps", mx[:nf], mx[nf])
     slow = substeps("substeps_slow", slow_flow, mx[nf + 1 + len(SLOW_FLOWS)])
     by_rate = ca.Function.conditional("substeps_by_rate", [fast], slow)
-    lay = eq.layout
     is_slow = ca.norm_2(z[lay.body_rate]) <= mx[N_PLANT - 1]
     z, target = by_rate(is_slow, z, target, t0, u, q, *mx)
     z = _project(ca, eq)(z, q, target, *own)

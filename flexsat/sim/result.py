@@ -229,25 +229,29 @@ class SimulationResult:
         """True where an axis's applied torque is at its limit (|T| >= 0.999 T_max), shape (n, 3)."""
         return np.abs(self.torque) >= SATURATION_SHARE * self.torque_limit
 
+    def _once(self, name: str, compute):
+        """``compute()``, computed once per result (the metrics and the arrays both need the derived series;
+        kept outside the fields, so ``dataclasses.replace`` starts afresh), a new array each call."""
+        kept = self.__dict__.get(name)
+        if kept is None:
+            kept = compute()
+            object.__setattr__(self, name, kept)
+        return kept.copy()
+
     @property
     def estimation_error(self) -> np.ndarray | None:
         """Rotation vector e with truth = estimate * exp(e), rad, body axes, shape (n, 3) (None
         without an estimator)."""
         if self.attitude_estimate is None:
             return None
-        return error_rotvec(self.attitude_estimate, self.quaternion)
+        return self._once("_estimation_error", lambda: error_rotvec(self.attitude_estimate, self.quaternion))
 
     def pointing_error_deg(self) -> np.ndarray:
-        """Angle to the final target attitude, deg, shape (n,) (NaN where the run has no target); computed
-        once per result (the metrics and the arrays both need it), a new array each call."""
-        kept = self.__dict__.get("_pointing_error_deg")
-        if kept is None:
-            if self.target is None:
-                kept = np.full(self.t.size, np.nan)
-            else:
-                kept = np.rad2deg(np.linalg.norm(error_rotvec(quat_from_rotvec(self.target), self.quaternion), axis=-1))
-            object.__setattr__(self, "_pointing_error_deg", kept)  # not a field: replace() starts afresh
-        return kept.copy()
+        """Angle to the final target attitude, deg, shape (n,) (NaN where the run has no target)."""
+        if self.target is None:
+            return np.full(self.t.size, np.nan)
+        return self._once("_pointing_error_deg", lambda: np.rad2deg(np.linalg.norm(
+            error_rotvec(quat_from_rotvec(self.target), self.quaternion), axis=-1)))
 
     def metrics(self, pointing_tolerance_deg: float = 0.01, window: tuple[float, float] | None = None) -> Metrics:
         """Metrics over the run (see :class:`Metrics`); ``window`` (s) defaults to [end of maneuver, end of run].
