@@ -225,6 +225,38 @@ def test_runs_are_submitted_in_a_bounded_window_and_overwrite_commits_on_success
     assert not (out.parent / f".{out.name}.overwrite").exists()
 
 
+def test_a_ctrl_c_python_would_swallow_in_a_callback_still_interrupts_the_command():
+    """A KeyboardInterrupt raised in a finalizer (as a Ctrl-C landing in an import's module-lock callback is) is
+    only printed by Python ("Exception ignored ...") and the program runs on: CI saw a campaign end with status 0
+    and that line. The command's hook (script) raises it again as SIGINT, outside the callback."""
+    import subprocess
+    import sys
+
+    code = """if True:
+        import signal, sys, time
+        from flexsat.cli.main import _redeliver
+        sys.unraisablehook = _redeliver
+        class Finalizer:
+            def __del__(self):
+                raise KeyboardInterrupt
+        try:
+            Finalizer()
+            for _ in range(100):
+                time.sleep(0.01)
+            print("lost")
+        except KeyboardInterrupt:
+            print("interrupted")
+        class Other:
+            def __del__(self):
+                raise ValueError("from a finalizer")
+        Other()
+    """
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.split() == ["interrupted"], proc.stderr
+    # anything but a KeyboardInterrupt goes to Python's own hook, as before
+    assert proc.stderr.count("Exception ignored") == 1 and "ValueError: from a finalizer" in proc.stderr
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("delay", [0.5, 1.5, 2.5, 3.2])
 def test_ctrl_c_while_the_workers_start_prints_one_line(campaign_folder, delay):

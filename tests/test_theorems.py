@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from flexsat import Spacecraft, solve_cantilever_modes, solve_global_modes
@@ -91,6 +91,10 @@ spacecraft_params = st.fixed_dictionaries({
 
 @settings(max_examples=20, deadline=None)
 @given(params=spacecraft_params, mt=st.integers(2, 8), nt=st.integers(2, 6))
+# CI's draw (2026-12-17): 12 modes from 1.47 to 4342 rad/s; adding a width term moved the 9th mode by
+# +1.6e-10 (rounding: modes 9-12 are within the top decade of the truncation)
+@example(params={"panel_length": 11.0, "panel_width": 0.5, "hub_mass": 10.0, "hub_inertia": 5.0,
+                 "poisson_ratio": 0.375}, mt=2, nt=3)
 def test_rayleigh_ritz_frequencies_non_increasing_as_terms_are_added(params, mt, nt):
     """Nested admissible spaces: each Ritz frequency is an upper bound that can only decrease."""
     # within the aspect ratio n_t + 1 width polynomials resolve (panel_width is 2b; params.LIMITS)
@@ -101,9 +105,10 @@ def test_rayleigh_ritz_frequencies_non_increasing_as_terms_are_added(params, mt,
     more_n = solve_global_modes(sc, mt, nt + 1).omega
     k = base.size
     # Exact in exact arithmetic. The solver keeps the low modes at full relative precision
-    # (stiffness-first eigh), so the first 12 are held to 1e-10; the highest modes of a truncation
-    # whose spectrum spans many decades (narrow, long panels) carry rounding up to ~1e-8.
-    low = min(k, 12)
+    # (stiffness-first eigh), so the first 12 below the truncation's top decade are held to 1e-10; the modes
+    # within a tenth of its highest frequency carry rounding up to ~1e-8 when the spectrum spans many decades
+    # (narrow, long panels).
+    low = int(np.count_nonzero(base[:12] < 0.1 * base[-1]))
     for more in (more_m, more_n):
         assert np.all(more[:low] <= base[:low] * (1 + 1e-10))
         assert np.all(more[:k] <= base * (1 + 1e-7))

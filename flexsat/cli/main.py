@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
@@ -102,6 +103,8 @@ def _int_range(name: str, lo: int, hi: int) -> Callable[[str], int]:
 
 #: The longest sweep accepted: about 20 s on two cores at (11, 7).
 MAX_SWEEP_POINTS = 10_000
+#: Seconds after which a Ctrl-C lost in a callback is sent again (:func:`_redeliver`).
+REDELIVER_S = 0.005
 
 
 def rrd_path(text: str) -> str:
@@ -479,13 +482,33 @@ def main(argv: Sequence[str] | None = None, *, exiting: bool = False) -> int:
 def script() -> None:
     """The ``flexsat`` console command: :func:`main` on ``sys.argv``, then exit with its status.
 
+    A Ctrl-C that lands inside a weak-reference callback or a finalizer (an import's module lock, for one) is
+    "ignored" by Python: printed as ``Exception ignored ... KeyboardInterrupt`` and lost, so the command would
+    run on and end with status 0. :func:`_redeliver` sends it again, to be raised outside the callback.
     Once the command has returned (its outputs committed, or discarded when interrupted), a Ctrl-C is
     ignored: one arriving while the interpreter tears down (Dask's threads, weak-reference callbacks)
     would print a stray traceback after the command's own last line."""
+    if _main_thread():
+        sys.unraisablehook = _redeliver
     status = main(exiting=True)
     if _main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.exit(status)
+
+
+def _redeliver(unraisable, default=sys.unraisablehook) -> None:
+    """``sys.unraisablehook`` of the command: a KeyboardInterrupt raised where Python cannot propagate it is
+    sent again as SIGINT a few milliseconds later, from a timer thread (raised in the hook it would be lost
+    too), so it lands outside the callback (nothing if SIGINT is ignored by then); anything else goes to the
+    default hook."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+        import threading
+
+        timer = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signal.SIGINT))
+        timer.daemon = True
+        timer.start()
+        return
+    default(unraisable)
 
 
 def _terminate(signum, frame) -> None:
