@@ -66,7 +66,10 @@ def test_controllers_see_no_modal_state_unless_they_read_the_truth():
 
     model = build_model(scenario_from_dict({"model": {"modes": 4}}))[1]
     slew = Slew.from_degrees([0, 1, 0], 5.0, 10.0)
-    simulate(model, Spy(), slew, RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear")))
+    # the Python loop, where the spy sees what the controller is shown (a compiled loop cached by an earlier
+    # run would not call it)
+    simulate(model, Spy(), slew, RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear",
+                                                                         compile="never")))
     assert np.all(np.isnan(seen[-1]))
     seen.clear()
     res = simulate(model, Spy(modal_feedback="truth"), slew,

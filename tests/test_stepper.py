@@ -14,14 +14,18 @@ from flexsat import (
     simulate,
     solve_global_modes,
 )
+from flexsat.dynamics import stepper
 from flexsat.dynamics.stepper import (
     H_OMEGA,
-    RATE_MARGIN,
+    H_OMEGA_REST,
     RATE_REF,
+    REST_RATE,
     IntervalStepper,
     _compiler,
+    interval_rate,
+    modal_rate,
     rate_bound,
-    slow_rate,
+    rest_substeps,
     substeps_for,
 )
 from flexsat.model.interface import ControlOutput
@@ -76,54 +80,114 @@ def test_substeps_follow_the_highest_kept_mode_and_the_rate_bound(model12):
     assert rate_bound((0.0, 0.3, 0.4), [[0.0, 0.0, 0.1], [0.0, 0.2, 0.0]]) == pytest.approx(0.7)
 
 
-def test_slow_rate_is_where_the_rule_gives_that_many_substeps(model12):
-    """slow_rate(n) is the largest rate at which substeps_for gives n (for n at least the rate-0 count):
-    just below it n substeps, just above n + 1."""
-    fewest = substeps_for(model12, 0.1, rate=0.0)
-    for n in range(fewest, fewest + 4):
-        rho = slow_rate(model12, 0.1, n)
-        assert substeps_for(model12, 0.1, rate=rho * (1 - 1e-9)) == n
-        assert substeps_for(model12, 0.1, rate=rho * (1 + 1e-9)) == n + 1
+def test_rest_substeps_follow_the_highest_kept_mode(model12):
+    """h omega_max <= H_OMEGA_REST at rest: one substep for the default 12 modes (11.9 Hz) at 10 Hz, two at 5 Hz."""
+    w = model12.omega.max()
+    assert rest_substeps(model12, 0.1) == int(np.ceil(0.1 * w / H_OMEGA_REST)) == 1
+    assert rest_substeps(model12, 0.2) == int(np.ceil(0.2 * w / H_OMEGA_REST)) == 2
+    assert rest_substeps(model12, 0.001) == 1
 
 
-def test_an_interval_below_the_slow_rate_takes_the_fewest_substeps(model12):
-    """A stepper built for a fast slew (4 substeps) steps an interval that starts below
-    slow_rate / RATE_MARGIN exactly as the stepper with the fewest substeps (2, rate 0) does, and one that
-    starts above it as its own 4 substeps (different from 2 by more than rounding)."""
+def test_modal_rate_covers_the_hub_rate_a_free_oscillation_drives(model12):
+    """Momentum exchange (M_rr nu_r + delta eta' = const): a free, undamped spacecraft released from rest with
+    its panels deflected rotates its hub; modal_rate of the initial modal state is at least the peak |omega| of
+    the whole oscillation (DOP853), and the rate bound adds it."""
+    from .conftest import ZeroTorque
+
+    model = reduced_model(model12.modes, 12, damping=0.0)
+    rng = np.random.default_rng(3)
+    for k in range(2):
+        eta, eta_dot = 0.02 * rng.standard_normal(12), 0.05 * k * rng.standard_normal(12)
+        init = InitialState(modal=tuple(eta), modal_rate=tuple(eta_dot))
+        res = simulate(model, ZeroTorque(), None, RunOptions(
+            simulation=SimulationOptions(t_final=10.0, integrator="DOP853", rtol=1e-10, atol=1e-13),
+            loop=ControlLoop(rate_hz=10.0, torque_limit=0.9), initial=init))
+        peak = np.linalg.norm(res.body_rate, axis=1).max()
+        assert 0.01 < peak <= modal_rate(model, eta, eta_dot)
+    assert rate_bound((0.0, 0.3, 0.4), [[0.0, 0.0, 0.1]], modal=0.25) == pytest.approx(0.85)
+    assert modal_rate(model, np.zeros(12), np.zeros(12)) == 0.0
+    assert interval_rate((0.0, 3e-5, 4e-5), np.zeros(12), np.zeros(12), model) == pytest.approx(5e-5)
+
+
+def _one_substep(monkeypatch):
+    """Every stepper built after it takes one substep a run (so no rest set)."""
+    monkeypatch.setattr(stepper, "substeps_for", lambda model, dt, rate=None: 1)
+    monkeypatch.setenv("FLEXSAT_CACHE", "off")  # the plant data of one substep must not be kept
+
+
+def test_an_interval_at_rest_takes_the_rest_set(model12, monkeypatch):
+    """A stepper built for a fast slew (4 substeps) steps an interval whose rate estimate (|omega| + the modal
+    motion's share) starts at or below REST_RATE exactly as a one-substep stepper does, and one above it (the
+    same small |omega| with the panels ringing) as its own 4 substeps (different by more than rounding)."""
     fast = IntervalStepper(model12, 0.1, compile="never", rate=0.02)
-    rest = IntervalStepper(model12, 0.1, compile="never", rate=0.0)
-    assert (fast.substeps, rest.substeps) == (4, 2)
-    threshold = slow_rate(model12, 0.1, 2) / RATE_MARGIN
-    rng = np.random.default_rng(7)
+    _one_substep(monkeypatch)
+    one = IntervalStepper(model12, 0.1, compile="never", rate=0.0)
+    assert (fast.substeps, one.substeps, rest_substeps(model12, 0.1)) == (4, 1, 1)
     q, u = np.array([0.1, 0.2, -0.1, 0.97]) / np.linalg.norm([0.1, 0.2, -0.1, 0.97]), np.full(6, 0.3)
-    for rate, same in ((0.99 * threshold, True), (1.01 * threshold, False)):
+    direction = np.array([0.48, 0.6, 0.64])
+    for rate, eta, same in ((0.99 * REST_RATE, 0.0, True), (1.01 * REST_RATE, 0.0, False),
+                            (0.5 * REST_RATE, 1e-4, False)):
         y = np.zeros(fast.n_states)
-        y[fast.layout.body_rate] = rate * np.array([0.48, 0.6, 0.64])
-        y[fast.layout.modal] = 1e-3 * rng.standard_normal(model12.n_modes)
-        a, b = fast.step(y, q, u, 0.0)[0], rest.step(y, q, u, 0.0)[0]
+        y[fast.layout.body_rate] = rate * direction
+        y[fast.layout.modal] = eta
+        at_rest = interval_rate(y[fast.layout.body_rate], y[fast.layout.modal], y[fast.layout.modal_rate],
+                                model12) <= REST_RATE
+        assert at_rest == same
+        a, b = fast.step(y, q, u, 0.0)[0], one.step(y, q, u, 0.0)[0]
         assert np.array_equal(a, b) == same
         if not same:
             assert np.abs(a - b).max() > 1e-12 * np.abs(a).max()
 
 
+def _bang_bang(model12, scale: float, **sim):
+    """The bang-bang of PROFILE with its torques and forces scaled by ``scale``, 20 s."""
+    profile = [[t0, t1, *(scale * np.array(v))] for t0, t1, *v in PROFILE]
+
+    class Scaled(_Forces):
+        def reset(self, context):
+            self.inner = OpenLoop(torque_profile=profile)
+            self.inner.reset(context)
+
+    return simulate(model12, Scaled(), Slew(angle_deg=1.0, duration=10.0), RunOptions(
+        simulation=SimulationOptions(t_final=20.0, **sim), loop=ControlLoop(rate_hz=10.0, torque_limit=2.0)))
+
+
+@pytest.mark.slow
+def test_one_substep_at_h_omega_rest_is_off_by_under_2e_3_of_the_peak_per_rad_s(model12, monkeypatch):
+    """The evidence for the rest set (H_OMEGA_REST, REST_RATE): the all-axis bang-bang exciting every mode,
+    every interval at one substep (h omega_max = 7.47), against DOP853 at rtol 1e-11, at peak rates 1.4e-3 and
+    3.5e-4 rad/s: attitude, tip, position, modal coordinates and body rate off by under 2e-3 of each signal's
+    peak per rad/s of the peak rate (the error is linear in the rate), so a run at REST_RATE is within 1e-7."""
+    _one_substep(monkeypatch)
+    for scale in (0.2, 0.05):
+        fast = _bang_bang(model12, scale, compile="never")
+        ref = _bang_bang(model12, scale, integrator="DOP853", rtol=1e-11, atol=1e-14)
+        rate = np.linalg.norm(ref.body_rate, axis=1).max()
+        assert 3e-4 < rate < 1.5e-3 and np.abs(ref.modal).max(axis=0).min() > 0
+        for key in ("attitude", "tip_points", "position", "modal", "body_rate"):
+            a, b = getattr(fast, key), getattr(ref, key)
+            assert np.abs(a - b).max() < 2e-3 * rate * np.abs(b).max(), key
+    assert 2e-3 * REST_RATE < 1.001e-7  # 1e-7 at REST_RATE
+
+
 def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_where_the_substeps_follow_the_rate(model12):
-    """An LQR slew of 10 deg in 20 s on 12 modes, then 10 s at rest: 4 substeps where the body rate is
-    above slow_rate / RATE_MARGIN, 2 below it (both occur); attitude, body rate, tip deflection and the
-    modal coordinates within 1e-6 of each signal's peak against DOP853 at rtol 1e-12."""
+    """An LQR slew of 10 deg in 20 s on 12 modes, then 40 s at rest: 4 substeps while the rate estimate is
+    above REST_RATE, one at rest (both occur); attitude, body rate, tip deflection and the modal coordinates
+    within 1e-6 of each signal's peak against DOP853 at rtol 1e-12."""
     from flexsat.controllers.lqr import LQR
 
     slew = Slew(axis=(0.0, 1.0, 0.0), angle_deg=10.0, duration=20.0)
 
     def run(**sim):
-        return simulate(model12, LQR(), slew, RunOptions(simulation=SimulationOptions(t_final=30.0, **sim),
+        return simulate(model12, LQR(), slew, RunOptions(simulation=SimulationOptions(t_final=60.0, **sim),
                                                          loop=ControlLoop(rate_hz=10.0, torque_limit=2.0)))
 
     fast, ref = run(compile="never"), run(integrator="DOP853", rtol=1e-12, atol=1e-14)
-    rates = np.linalg.norm(fast.body_rate, axis=1)[:-1]
-    threshold = slow_rate(model12, 0.1, 2) / RATE_MARGIN
+    rates = np.array([interval_rate(w, e, ed, model12) for w, e, ed in
+                      zip(fast.body_rate, fast.modal, fast.modal_rate, strict=True)])[:-1]
     ref_rate = slew.references(np.linspace(0.0, 20.0, 201))[1]
     assert substeps_for(model12, 0.1, rate=rate_bound((0, 0, 0), ref_rate)) == 4
-    assert (rates > threshold).sum() > 50 and (rates <= threshold).sum() > 100  # both sets of substeps ran
+    assert (rates > REST_RATE).sum() > 150 and (rates <= REST_RATE).sum() > 100  # both sets of substeps ran
     for key in ("attitude", "body_rate", "tip_points", "modal"):
         a, b = getattr(fast, key), getattr(ref, key)
         assert np.abs(a - b).max() < 1e-6 * np.abs(b).max(), key
@@ -259,6 +323,34 @@ def test_free_motion_conserves_angular_momentum_1e10(modes_11x7):
     assert np.abs(res.modal).max() > 0.01 and np.abs(res.wheel_speed).min() > 10.0  # large motion, wheels spinning
     h = res.angular_momentum_inertial
     assert np.abs(h - h[0]).max() < 1e-10 * np.linalg.norm(h[0])
+
+
+@pytest.mark.slow
+def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_on_a_slow_tumble_with_ringing_panels(modes_11x7):
+    """A tumble started at 1e-4 rad/s with the panels deflected (every mode) and the wheels spun up: the modes
+    drive the hub to ~0.04 rad/s. Within 1e-6 of each signal's peak against DOP853 at rtol 1e-12: the rate
+    bound counts the modal motion's share (modal_rate; without it the run took the substeps of 1e-4 rad/s and
+    the rest set at each rate zero crossing, and was off by 2e-5)."""
+    from flexsat.hardware.actuators import Actuators
+
+    from .conftest import ZeroTorque
+
+    model = reduced_model(modes_11x7, 12, damping=0.0)
+    direction = np.array([0.05, -0.08, 0.06]) / np.linalg.norm([0.05, -0.08, 0.06])
+    init = InitialState(body_rate=tuple(1e-4 * direction),
+                        modal=(0.02, -0.03, 0.01, 0.02, 0.01, -0.01, 0.005, 0.005, -0.003, 0.003, 0.002, -0.002),
+                        wheel_speed_rpm=(1000.0, -800.0, 600.0, -400.0))
+    act = Actuators(type="reaction_wheels", viscous_friction=1e-4, coulomb_friction=0.0, max_torque=0.6)
+
+    def run(**sim):
+        return simulate(model, ZeroTorque(), None, RunOptions(simulation=SimulationOptions(t_final=10.0, **sim),
+                        loop=ControlLoop(rate_hz=10.0, torque_limit=0.9), initial=init, actuators=act))
+
+    fast, ref = run(compile="never"), run(integrator="DOP853", rtol=1e-12, atol=1e-14)
+    assert np.linalg.norm(ref.body_rate, axis=1).max() > 0.02
+    for key in ("attitude", "tip_points", "wheel_speed", "modal", "body_rate"):
+        a, b = getattr(fast, key), getattr(ref, key)
+        assert np.abs(a - b).max() < 1e-6 * np.abs(b).max(), key
 
 
 @pytest.mark.slow

@@ -13,11 +13,13 @@ structure, so a stage applies only M_f^-1's six rigid columns, and a substep fiv
 
 The substeps follow the rates the run reaches (:func:`substeps_for`, :func:`rate_bound`): the remainder is
 proportional to the body rate, so a slow slew needs h omega_max ~ 2.5 (3 substeps at 12 modes and 10 Hz)
-where an unknown rate needs h omega_max <= ``H_OMEGA``. They also follow the rate interval by interval: the
-step function carries a second, slow set of flows for the fewest substeps (:func:`substeps_for` at rate 0,
-2 at 12 modes and 10 Hz), and an interval that starts with |omega| below 1 / ``RATE_MARGIN`` of the rate at
-which they meet the same rule (:func:`slow_rate`) takes it (a switch on the state, so the compiled and the
-interpreted step agree): the hour at rest after a slew steps at 2 substeps, the slew at its own count.
+where an unknown rate needs h omega_max <= ``H_OMEGA``. The rate a run reaches counts the hub rate its
+initial modal motion can drive through the coupling (:func:`modal_rate`). The substeps also follow the rate
+interval by interval: the step function carries a second set of flows, the rest set (:func:`rest_substeps`:
+one substep at 12 modes and 10 Hz, h omega_max <= ``H_OMEGA_REST``), which an interval takes when its rate
+estimate at the start, |omega| plus the modal motion's share (:func:`interval_rate`), is at most
+``REST_RATE`` (a switch on the state, so the compiled and the interpreted step agree): the hour at rest after
+a slew steps at one substep, the slew at its own count.
 
 After the substeps the body rate is projected (:func:`_project`) so that the inertial angular momentum
 equals its start value plus the impulse, dH/dt integrated alongside by the same Lawson RK4: conserved to
@@ -56,7 +58,8 @@ from ..model.reduced import ReducedModel
 from .build import compile_function, dense_product, verified
 from .equations import Equations, casadi_ops, rodrigues_components, zoh_matrices
 
-__all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound"]
+__all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound", "modal_rate", "interval_rate",
+           "rest_substeps"]
 
 #: Largest h omega_max of a substep when the run's body rates are not known. The linear flow is exact, so
 #: this bounds only how fast the modal momenta inside the remainder (omega x M_omega,eta eta') turn within a
@@ -71,15 +74,19 @@ H_OMEGA = 0.93
 RATE_REF = 0.1
 #: The largest h omega_max whatever the rates (the longest substep tested against DOP853: the bang-bang at 3.7).
 H_OMEGA_MAX = 3.8
-#: An interval takes the fewest substeps (:func:`substeps_for` at rate 0) when its body rate at the start is
-#: below 1 / RATE_MARGIN of the rate at which they meet the rule (:func:`slow_rate`): the margin covers the
-#: rate's change within the interval.
-RATE_MARGIN = 2.0
+#: The longest substep at rest (h omega_max) of the rest set (:func:`rest_substeps`): tested against DOP853 at
+#: 7.47 (one substep of the 12-mode default at 10 Hz; an all-axis bang-bang exciting every mode, forced to one
+#: substep, is off by 1.6e-3 of each signal's peak per rad/s of its peak rate, linear in the rate).
+H_OMEGA_REST = 7.5
+#: An interval whose rate estimate (:func:`interval_rate`) starts at or below this takes the rest set, rad/s: at
+#: 1.6e-3 per rad/s (:data:`H_OMEGA_REST`) a run at this rate is within 1e-7 of the peak. The hour after a slew
+#: (1e-9 to 1e-5 rad/s, the MEKF's noise included) takes it; a slew, a tumble and a ringing panel do not.
+REST_RATE = 5e-5
 #: The step function's flows that depend on the substep length (E_h/2, G_h/2, W_h/2, WG_h/2, h: indices
-#: into its first ten parameters), given twice: for the run's substeps and for the slow set.
+#: into its first ten parameters), given twice: for the run's substeps and for the rest set.
 SLOW_FLOWS = (0, 1, 5, 6, 8)
 #: The step function's parameters before the equations' own data (:func:`plant_parameters`).
-N_PLANT = 10 + len(SLOW_FLOWS) + 2
+N_PLANT = 10 + len(SLOW_FLOWS) + 3
 #: The most substeps per interval; a stiffer model is refused for this integrator (use Radau).
 MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
@@ -125,9 +132,10 @@ def capacity_for(substeps: int) -> int:
     return max(2, 1 << (int(substeps) - 1).bit_length())
 
 
-def rate_bound(initial_rate, reference_rate) -> float:
+def rate_bound(initial_rate, reference_rate, modal: float = 0.0) -> float:
     """The body rate a run is expected to reach, rad/s: |omega(0)| + max |omega_ref(t)| (the reference's
-    peak rate on top of the initial rate; the error model of :func:`substeps_for`).
+    peak rate on top of the initial rate; the error model of :func:`substeps_for`) + the hub rate the
+    initial modal motion can drive (``modal``, :func:`modal_rate`).
 
     Parameters
     ----------
@@ -135,18 +143,77 @@ def rate_bound(initial_rate, reference_rate) -> float:
         rad/s.
     reference_rate : array_like, shape (n, 3)
         The reference's body rates over the run, rad/s.
+    modal : float
+        :func:`modal_rate` of the initial modal state, rad/s.
     """
     ref = np.asarray(reference_rate, dtype=float).reshape(-1, 3)
     peak = float(np.linalg.norm(ref, axis=1).max()) if ref.size else 0.0
-    return float(np.linalg.norm(np.asarray(initial_rate, dtype=float))) + peak
+    return float(np.linalg.norm(np.asarray(initial_rate, dtype=float))) + peak + float(modal)
+
+
+def modal_rate_weights(model: ReducedModel) -> np.ndarray:
+    """w with :func:`modal_rate` = sqrt(sum w [eta; eta']^2): c^2 omega_i^2 on eta_i, c^2 on eta'_i, where
+    c = ||(M_rr^-1 delta)_theta||_2 is the hub rate per unit modal rate when the modes exchange momentum with
+    the hub alone (M_rr omega_r + delta eta' = 0, delta = M_ra Phi_A the coupling), shape (2 N,).
+
+    Parameters
+    ----------
+    model : ReducedModel
+    """
+    if not model.n_modes:
+        return np.zeros(0)
+    gain = np.linalg.solve(model.mass[:6, :6], model.coupling)[3:6]
+    c2 = float(np.linalg.norm(gain, 2)) ** 2
+    return np.concatenate([c2 * np.asarray(model.omega, dtype=float) ** 2, np.full(model.n_modes, c2)])
+
+
+def modal_rate(model: ReducedModel, eta, eta_dot) -> float:
+    """The hub rate the modal motion (eta, eta') can drive, rad/s: c sqrt(eta'^T eta' + eta^T Omega^2 eta), the
+    modal energy's largest modal rate times the coupling's gain c (:func:`modal_rate_weights`).
+
+    Parameters
+    ----------
+    model : ReducedModel
+    eta, eta_dot : array_like, shape (N,)
+        kg^1/2 m and kg^1/2 m/s.
+    """
+    x = np.concatenate([np.asarray(eta, dtype=float).ravel(), np.asarray(eta_dot, dtype=float).ravel()])
+    return float(np.sqrt(modal_rate_weights(model) @ x**2))
+
+
+def interval_rate(omega, eta, eta_dot, model: ReducedModel) -> float:
+    """An interval's rate estimate, rad/s: |omega| + :func:`modal_rate` (what the step's switch to the rest set
+    compares with ``REST_RATE``).
+
+    Parameters
+    ----------
+    omega : array_like, shape (3,)
+        rad/s.
+    eta, eta_dot : array_like, shape (N,)
+    model : ReducedModel
+    """
+    return float(np.linalg.norm(np.asarray(omega, dtype=float))) + modal_rate(model, eta, eta_dot)
+
+
+def rest_substeps(model: ReducedModel, dt: float) -> int:
+    """The rest set's substeps per interval (at least 1): h omega_max <= ``H_OMEGA_REST``.
+
+    Parameters
+    ----------
+    model : ReducedModel
+    dt : float
+        Control interval, s.
+    """
+    omega_max = float(model.omega.max()) if model.n_modes else 0.0
+    return max(1, math.ceil(omega_max * dt / H_OMEGA_REST))
 
 
 def _function(ca, eq: Equations, capacity: int):
     """The interval step as a casadi Function of (y, R_k, u, t_k, *plant_parameters): y(t_k + dt) and
     R_k+1 by n Lawson RK4 substeps (n <= ``capacity`` is data, :func:`plant_parameters`; see
     :func:`capacity_for`) of y' = A y + [B c] [u; 1] + g(y, t), then the momentum
-    projection (:func:`_project`). n and the flows are the run's, or the slow set's when the interval
-    starts with |omega| at or below the slow set's rate (:func:`slow_rate`, ``RATE_MARGIN``).
+    projection (:func:`_project`). n and the flows are the run's, or the rest set's (:func:`rest_substeps`)
+    when the interval's rate estimate at its start (:func:`interval_rate`) is at most ``REST_RATE``.
 
     The remainder g = f - A y - [B c] [u; 1] is taken from the pieces of the one right-hand side
     (:meth:`flexsat.dynamics.equations.Equations.parts`) where it is not structurally zero:
@@ -250,16 +317,19 @@ def _function(ca, eq: Equations, capacity: int):
             za, ha = maybe(float(j) >= count, za, ha, u, ts + j * flow[nf - 1], q, *flow, *own)
         return ca.Function(name, [zs, hs, ts, u, q, *mx], [za, ha])
 
-    # two sets of substeps (p0-p9 the run's, p10-p15 the slow set's, :func:`plant_parameters`): an interval
-    # that starts below the slow set's rate (p16) takes the slow set, the others the run's (a switch)
-    slow_flow = list(mx[:nf])
+    # two sets of substeps (p0-p9 the run's, p10-p15 the rest set's, :func:`plant_parameters`): an interval
+    # whose rate estimate (interval_rate: |omega| + the modal motion's share, weights p18) is at most p16 takes
+    # the rest set, the others the run's (a switch)
+    rest_flow = list(mx[:nf])
     for i, j in enumerate(SLOW_FLOWS):
-        slow_flow[j] = mx[nf + 1 + i]
+        rest_flow[j] = mx[nf + 1 + i]
     fast = substeps("substeps", mx[:nf], mx[nf])
-    slow = substeps("substeps_slow", slow_flow, mx[nf + 1 + len(SLOW_FLOWS)])
-    by_rate = ca.Function.conditional("substeps_by_rate", [fast], slow)
-    is_slow = ca.norm_2(z[lay.body_rate]) <= mx[N_PLANT - 1]
-    z, target = by_rate(is_slow, z, target, t0, u, q, *mx)
+    rest = substeps("substeps_rest", rest_flow, mx[nf + 1 + len(SLOW_FLOWS)])
+    by_rate = ca.Function.conditional("substeps_by_rate", [fast], rest)
+    modal = ca.vertcat(z[lay.modal], z[lay.modal_rate])
+    estimate = ca.norm_2(z[lay.body_rate]) + ca.sqrt(ca.sum1(mx[N_PLANT - 1] * modal**2))
+    at_rest = estimate <= mx[N_PLANT - 2]
+    z, target = by_rate(at_rest, z, target, t0, u, q, *mx)
     z = _project(ca, eq)(z, q, target, *own)
     q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
     z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
@@ -352,7 +422,7 @@ def _shapes(eq: Equations) -> list[tuple[int, int]]:
     ne = ns - eq.layout.reduced.stop
     run = [(ns, ns), (ns, ni + 1), (6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (3, ns), (3, ni + 1),
            (3, ns + ni + 1), (1, 1), (1, 1)]
-    return [*run, *(run[i] for i in SLOW_FLOWS), (1, 1), (1, 1), *eq.shapes]
+    return [*run, *(run[i] for i in SLOW_FLOWS), (1, 1), (1, 1), (2 * eq.n, 1), *eq.shapes]
 
 
 def _check_modal_rows_linear(ca, eq: Equations, forces, z, v, t, q, data) -> None:
@@ -423,22 +493,6 @@ def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray
     return [np.asarray(out[f"p{i}"]) for i in range(N_PLANT)] + list(eq.data)
 
 
-def slow_rate(model: ReducedModel, dt: float, substeps: int) -> float:
-    """The largest body rate at which ``substeps`` substeps a control interval meet :func:`substeps_for`'s
-    rule, rad/s: rho with h omega_max = H_OMEGA sqrt(RATE_REF / rho), h = dt / substeps (inf without modes;
-    meaningful for ``substeps`` >= :func:`substeps_for` (model, dt, 0), where h omega_max <= ``H_OMEGA_MAX``).
-
-    Parameters
-    ----------
-    model : ReducedModel
-    dt : float
-        Control interval, s.
-    substeps : int
-    """
-    w = float(model.omega.max()) * dt if model.n_modes else 0.0
-    return math.inf if w == 0.0 else RATE_REF * (H_OMEGA * substeps / w) ** 2
-
-
 def _flows(eq: Equations, dt: float, substeps: int, a: np.ndarray, b: np.ndarray, hlin: np.ndarray) -> list:
     """E_h/2, G_h/2, W_h/2, WG_h/2 and h (s) for ``substeps`` substeps of ``dt``: the exact half-substep
     flow of [y; H] under [A B c] and dH/dt's linear part (:func:`_plant_parameters`)."""
@@ -456,10 +510,10 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     rigid rows at rest [G_y G_u G_c] (6 rows, :meth:`~flexsat.dynamics.equations.Equations.forces_linear_part`),
     the effector rows of [A B c], the momenta's rate map P (:func:`_momenta_rate_map`), the momentum rows
     of the half flow of [y; H] (W_h/2, WG_h/2) and dH/dt's linear part [C_H D_H e_H]
-    (:func:`_momentum_rate_linear`), h = dt / substeps (s), the substep count; then the slow set (E_h/2,
-    G_h/2, W_h/2, WG_h/2, h and the count of the fewest substeps, :func:`substeps_for` at rate 0) and the
-    rate below which an interval takes it, rad/s (:data:`RATE_MARGIN`; -1 when the slow set is the run's);
-    then the equations' data.
+    (:func:`_momentum_rate_linear`), h = dt / substeps (s), the substep count; then the rest set (E_h/2,
+    G_h/2, W_h/2, WG_h/2, h and the count of :func:`rest_substeps`), the rate estimate at or below which an
+    interval takes it, rad/s (``REST_RATE``; -1 when the rest set is the run's) and the estimate's weights
+    (:func:`modal_rate_weights`, (2 N, 1)); then the equations' data.
 
     Parameters
     ----------
@@ -483,12 +537,13 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     rate_map = _momenta_rate_map(eq)
     hlin = _momentum_rate_linear(eq, rate_map)
     e2, g2, w2, wg2, h = flow = _flows(eq, dt, substeps, a, b, hlin)
-    fewest = substeps_for(eq.model, dt, rate=0.0)
-    slow, rho = flow, -1.0
+    fewest = rest_substeps(eq.model, dt)
+    rest, rho = flow, -1.0
     if fewest < substeps:
-        slow, rho = _flows(eq, dt, fewest, a, b, hlin), slow_rate(eq.model, dt, fewest) / RATE_MARGIN
+        rest, rho = _flows(eq, dt, fewest, a, b, hlin), REST_RATE
+    weights = modal_rate_weights(eq.model).reshape(-1, 1)
     return [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, h, np.array([[float(substeps)]]),
-            *slow, np.array([[float(min(fewest, substeps))]]), np.array([[rho]]), *eq.data]
+            *rest, np.array([[float(min(fewest, substeps))]]), np.array([[rho]]), weights, *eq.data]
 
 
 def _host(effectors=()) -> str:

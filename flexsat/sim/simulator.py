@@ -349,7 +349,7 @@ def simulate(
     t = np.arange(steps + 1) * dt
     refs = reference.references(t)
     view = controller_view(controller, design, model)
-    rate = _rate_bound(initial, reference, refs)
+    rate = _rate_bound(model, initial, reference, refs)
     rec = _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress, rate)
     loop_kind = "compiled" if rec is not None else "python"
     if rec is None:
@@ -359,14 +359,18 @@ def simulate(
     return dataclasses.replace(rec.result(t, refs[0], maneuver, limit, opts.method, model.mode_labels), loop=loop_kind)
 
 
-def _rate_bound(initial, reference: Slew, refs) -> float:
+def _rate_bound(model, initial, reference: Slew, refs) -> float:
     """The body rate the run can reach (:func:`flexsat.dynamics.stepper.rate_bound`, the exp-rk4 step's
-    substeps) from the reference's rates over the run and over its whole maneuver: the same for a run cut
-    short as for the whole one, so runs of any length share one compiled library."""
-    from ..dynamics.stepper import rate_bound
+    substeps) from the initial rate and modal motion and the reference's rates over the run and over its
+    whole maneuver: the same for a run cut short as for the whole one, so runs of any length share one
+    compiled library."""
+    from ..dynamics.stepper import modal_rate, rate_bound
 
     whole = reference.references(np.linspace(0.0, reference.duration, 1001))[1]
-    return rate_bound(initial.body_rate, np.vstack([refs[1], whole]))
+    x = initial.state(model.n_modes)
+    nd = model.n_dof
+    return rate_bound(initial.body_rate, np.vstack([refs[1], whole]),
+                      modal_rate(model, x[6:nd], x[nd + 6:]))
 
 
 def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, progress, rate=None):
