@@ -117,8 +117,8 @@ def _one_substep(monkeypatch):
 
 def test_an_interval_at_rest_takes_the_rest_set(model12, monkeypatch):
     """A stepper built for a fast slew (4 substeps) steps an interval whose rate estimate (|omega| + the modal
-    motion's share) starts at or below REST_RATE exactly as a one-substep stepper does, and one above it (the
-    same small |omega| with the panels ringing) as its own 4 substeps (different by more than rounding)."""
+    motion's share) starts at or below REST_RATE as a one-substep stepper does (to rounding), and one above it
+    (the same small |omega| with the panels ringing) as its own 4 substeps (different by more than 1e-10)."""
     fast = IntervalStepper(model12, 0.1, compile="never", rate=0.02)
     _one_substep(monkeypatch)
     one = IntervalStepper(model12, 0.1, compile="never", rate=0.0)
@@ -134,9 +134,11 @@ def test_an_interval_at_rest_takes_the_rest_set(model12, monkeypatch):
                                 model12) <= REST_RATE
         assert at_rest == same
         a, b = fast.step(y, q, u, 0.0)[0], one.step(y, q, u, 0.0)[0]
-        assert np.array_equal(a, b) == same
+        # the rest set's flow is the fast set's to the 4th power (e^{4 A tau} = (e^{A tau})^4), the
+        # one-substep stepper's its own expm: equal to rounding
+        assert (np.abs(a - b).max() <= 1e-13 * np.abs(a).max()) == same
         if not same:
-            assert np.abs(a - b).max() > 1e-12 * np.abs(a).max()
+            assert np.abs(a - b).max() > 1e-10 * np.abs(a).max()
 
 
 def _bang_bang(model12, scale: float, **sim):

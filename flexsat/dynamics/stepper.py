@@ -493,15 +493,23 @@ def plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray
     return [np.asarray(out[f"p{i}"]) for i in range(N_PLANT)] + list(eq.data)
 
 
-def _flows(eq: Equations, dt: float, substeps: int, a: np.ndarray, b: np.ndarray, hlin: np.ndarray) -> list:
-    """E_h/2, G_h/2, W_h/2, WG_h/2 and h (s) for ``substeps`` substeps of ``dt``: the exact half-substep
-    flow of [y; H] under [A B c] and dH/dt's linear part (:func:`_plant_parameters`)."""
-    h = dt / substeps
+def _half_flow(a: np.ndarray, b: np.ndarray, hlin: np.ndarray, tau: float) -> np.ndarray:
+    """The exact flow over ``tau`` (s) of [y; H] under [A B c] and dH/dt's linear part, with the held input
+    as states: [[E, G], [0, I]] = expm([[A_aug, B_aug], [0, 0]] tau) (:func:`zoh_matrices`), shape
+    (n + 3 + m, n + 3 + m)."""
     ns = a.shape[0]
     a_aug = np.block([[a, np.zeros((ns, 3))], [hlin[:, :ns], np.zeros((3, 3))]])
     b_aug = np.vstack([b, hlin[:, ns:]])
-    e2, g2 = zoh_matrices(a_aug, b_aug, 0.5 * h)  # [y; H], H' = C_H y + [D_H e_H] [u; 1] + ...
-    return [e2[:ns, :ns], g2[:ns], e2[ns:, :ns], g2[ns:], np.array([[h]])]
+    e, g = zoh_matrices(a_aug, b_aug, tau)  # [y; H], H' = C_H y + [D_H e_H] [u; 1] + ...
+    m = b_aug.shape[1]
+    return np.block([[e, g], [np.zeros((m, e.shape[1])), np.eye(m)]])
+
+
+def _flows(full: np.ndarray, ns: int, h: float) -> list:
+    """E_h/2, G_h/2, W_h/2, WG_h/2 and h (s) from the half-substep flow ``full`` (:func:`_half_flow`)."""
+    n = ns + 3
+    e2, g2 = full[:n, :n], full[:n, n:]
+    return [np.ascontiguousarray(x) for x in (e2[:ns, :ns], g2[:ns], e2[ns:, :ns], g2[ns:])] + [np.array([[h]])]
 
 
 def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray]:
@@ -536,11 +544,15 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     lin_e = ab[eq.layout.reduced.stop :]
     rate_map = _momenta_rate_map(eq)
     hlin = _momentum_rate_linear(eq, rate_map)
-    e2, g2, w2, wg2, h = flow = _flows(eq, dt, substeps, a, b, hlin)
+    ns = a.shape[0]
+    full = _half_flow(a, b, hlin, 0.5 * dt / substeps)
+    e2, g2, w2, wg2, h = flow = _flows(full, ns, dt / substeps)
     fewest = rest_substeps(eq.model, dt)
     rest, rho = flow, -1.0
     if fewest < substeps:
-        rest, rho = _flows(eq, dt, fewest, a, b, hlin), REST_RATE
+        k, r = divmod(substeps, fewest)  # e^{A k tau} = (e^{A tau})^k: the rest set's flow without a second expm
+        longer = np.linalg.matrix_power(full, k) if r == 0 else _half_flow(a, b, hlin, 0.5 * dt / fewest)
+        rest, rho = _flows(longer, ns, dt / fewest), REST_RATE
     weights = modal_rate_weights(eq.model).reshape(-1, 1)
     return [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, h, np.array([[float(substeps)]]),
             *rest, np.array([[float(min(fewest, substeps))]]), np.array([[rho]]), weights, *eq.data]
