@@ -172,6 +172,52 @@ def test_cache_off_recomputes_and_writes_nothing(tmp_cache, monkeypatch):
     assert len(calls) == 2 and not tmp_cache.exists()
 
 
+def test_unsaved_reads_but_writes_nothing_and_returns_the_written_values(tmp_cache):
+    """Inside cache.unsaved() a hit is read, a miss computed and not written; the values equal what a written
+    entry decodes to (Fortran order kept, numbers through the same JSON text), and the block is this context's
+    alone (a thread outside it writes)."""
+    import threading
+
+    value = {"a": np.asfortranarray(np.arange(6.0).reshape(2, 3)), "n": 3, "x": [0.1, None]}
+    compute, calls = _counted(value)
+    written = cache.memoized("u", (1,), compute, (__file__,))  # written
+    with cache.unsaved():
+        hit = cache.memoized("u", (1,), compute, (__file__,))
+        miss = cache.memoized("u", (2,), compute, (__file__,))
+        elsewhere = threading.Thread(target=cache.memoized, args=("u", (3,), compute, (__file__,)))
+        elsewhere.start()
+        elsewhere.join()
+    assert len(calls) == 3  # (1,) written, (2,) unsaved, (3,) in the other thread
+    files = sorted(p.name for p in (tmp_cache / "u").iterdir())
+    assert len(files) == 2  # (1,) and (3,), not (2,)
+    for got in (hit, miss):
+        assert got.keys() == written.keys() and got["n"] == 3 and got["x"] == [0.1, None]
+        assert np.array_equal(got["a"], value["a"]) and got["a"].flags.f_contiguous
+    with cache.unsaved():
+        cache.memoized("u", (4,), compute, (__file__,))
+    cache.memoized("u", (4,), compute, (__file__,))  # after the block: written again
+    assert len(list((tmp_cache / "u").iterdir())) == 3
+
+
+def test_a_campaign_run_writes_no_entry_of_its_own(tmp_cache):
+    """A campaign row's dispersed modes and plant data are not written (no other run reads them): two rows of
+    a warm campaign add no entry."""
+    from flexsat.app.campaign import Campaign
+    from flexsat.app.scenario import load_scenario
+
+    scenario = load_scenario(Path(__file__).parent.parent / "benchmarks" / "campaign_slew_y_light.toml")
+    scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(scenario.simulation, t_final=10.0))
+    campaign = Campaign(scenario, runs=3, seed=4)
+    assert campaign.row(0)["status"] == "ok"
+
+    def entries():
+        return sorted(str(p) for p in tmp_cache.rglob("*.npz"))
+
+    before = entries()
+    rows = [campaign.row(k) for k in (1, 2)]
+    assert all(r["status"] == "ok" for r in rows) and entries() == before
+
+
 WRITER = textwrap.dedent("""
     import sys
     import numpy as np

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from ..common.blas import one_blas_thread
+from ..common.cache import unsaved
 from ..common.params import require
 from .dispersions import apply
 from .requirements import summary_metrics
@@ -138,7 +139,9 @@ class Campaign:
         row: dict[str, Any] = {"run": k, "status": "ok", "error": ""}
         try:
             row.update(self.scenario.dispersions.flat(self.draw(k)))
-            with one_blas_thread():  # one BLAS thread per run: a worker beside others
+            # one BLAS thread per run (a worker beside others); the run's own dispersed entries (its modes, plant
+            # data) are not written to the artefact cache: no other run reads them
+            with one_blas_thread(), unsaved():
                 run = run_scenario(self.scenario_for(k))
             metrics = run.metrics.to_dict()
             values = {name: metrics.get(name) for name in metric_columns(self.scenario)}
@@ -253,7 +256,7 @@ def verification(rows: list[dict[str, Any]], names: tuple[str, ...], confidence:
 
 
 def run_row(campaign: Campaign, k: int) -> dict[str, Any]:
-    """``campaign.row(k)``: the task a Dask worker runs.
+    """``campaign.row(k)``.
 
     Parameters
     ----------
@@ -261,3 +264,15 @@ def run_row(campaign: Campaign, k: int) -> dict[str, Any]:
     k : int
     """
     return campaign.row(k)
+
+
+def run_rows(campaign: Campaign, ks: list[int]) -> list[dict[str, Any]]:
+    """``[campaign.row(k) for k in ks]``: the task a Dask worker runs (a batch of runs, so the scheduler's
+    cost, ~10 ms a task on 2 cores, is paid once a batch).
+
+    Parameters
+    ----------
+    campaign : Campaign
+    ks : list of int
+    """
+    return [campaign.row(k) for k in ks]

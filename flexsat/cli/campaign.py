@@ -43,9 +43,14 @@ def _csv_text(rows: list[dict], columns) -> str:
 
 #: The largest campaign accepted (its runs.csv is about 3 GB).
 MAX_RUNS = 10_000_000
-#: How many runs are in flight per worker thread: enough to keep every worker busy, few enough that a
+#: How many tasks are in flight per worker thread: enough to keep every worker busy, few enough that a
 #: campaign of any size holds only a bounded window of futures.
 WINDOW_PER_WORKER = 4
+#: The most runs a task carries (:func:`batch_size`): the scheduler and the client cost ~10 ms a task on
+#: 2 cores (a quarter of a run), paid once a batch.
+BATCH_MAX = 16
+#: Tasks per worker thread a campaign is cut into at least (load balance: the last tasks finish together).
+TASKS_PER_THREAD = 8
 #: Seconds to wait for a --scheduler to answer.
 SCHEDULER_TIMEOUT_S = 5
 #: Seconds to wait for the first worker of a --scheduler's cluster.
@@ -230,7 +235,7 @@ def _teardown(client, cluster) -> None:
 
 
 def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
-    from ..app.campaign import Campaign, run_row, verification
+    from ..app.campaign import Campaign, run_rows, verification
     from ..app.scenario import load_scenario
     from ..common.io import StagedOutputs, write_atomic, write_json
 
@@ -271,7 +276,7 @@ def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
     done = _read_rows(work / ROWS, columns, args.runs)
     write_atomic(work / ROWS, lambda p: p.write_text(_csv_text([done[k] for k in sorted(done)], columns)))
     if len(done) < args.runs:
-        _stream(campaign, done, work / ROWS, columns, args, run_row)
+        _stream(campaign, done, work / ROWS, columns, args, run_rows)
     rows = [done[k] for k in sorted(done)]
     stats = _summary(campaign, rows)
     stats["verification"] = verification(rows, scenario.requirements.names, args.confidence, args.reliability)
@@ -314,9 +319,34 @@ def _bar(total: int, initial: int):
     return tqdm(total=total, initial=initial, unit="run", file=sys.stderr, leave=False)
 
 
-def _stream(campaign, done, path: Path, columns, args, run_row) -> None:
-    """Run the campaign's missing runs on Dask, appending each row as it finishes; at most a window
-    of WINDOW_PER_WORKER runs per worker thread is submitted at a time (any --runs in bounded memory)."""
+def batch_size(runs: int, threads: int) -> int:
+    """Runs per task: at most ``BATCH_MAX``, and few enough that ``runs`` make ``TASKS_PER_THREAD`` tasks per
+    worker thread.
+
+    Parameters
+    ----------
+    runs : int
+        The runs to do.
+    threads : int
+        The cluster's worker threads.
+
+    >>> batch_size(1000, 2), batch_size(100, 2), batch_size(6, 2)
+    (16, 6, 1)
+    """
+    return max(1, min(BATCH_MAX, runs // (TASKS_PER_THREAD * max(threads, 1))))
+
+
+def _batches(runs: int, done, size: int):
+    """The runs of 0..runs-1 not in ``done``, in lists of ``size`` (the last shorter), lazily."""
+    todo = (k for k in range(runs) if k not in done)
+    while batch := list(itertools.islice(todo, size)):
+        yield batch
+
+
+def _stream(campaign, done, path: Path, columns, args, run_rows) -> None:
+    """Run the campaign's missing runs on Dask in batches (:func:`batch_size`), appending each row as its
+    batch finishes; at most a window of WINDOW_PER_WORKER tasks per worker thread is submitted at a time
+    (any --runs in bounded memory)."""
     from dask.distributed import as_completed
 
     client, cluster = _client(args)
@@ -325,25 +355,26 @@ def _stream(campaign, done, path: Path, columns, args, run_row) -> None:
         bar = _bar(campaign.runs, len(done))
         shared = client.scatter(campaign, broadcast=True)
         threads = sum(client.nthreads().values()) or (args.workers or 1)
-        todo = (k for k in range(campaign.runs) if k not in done)
-        window = [client.submit(run_row, shared, k, pure=False) for k in itertools.islice(todo, WINDOW_PER_WORKER
-                                                                                          * threads)]
+        todo = _batches(campaign.runs, done, batch_size(campaign.runs - len(done), threads))
+        window = [client.submit(run_rows, shared, ks, pure=False) for ks in itertools.islice(todo, WINDOW_PER_WORKER
+                                                                                             * threads)]
         queue = as_completed(window)
         del window
         with path.open("a") as fh:
             for future in queue:
-                row = future.result()
+                rows = future.result()
                 future.release()
-                k = next(todo, None)
-                if k is not None:
-                    queue.add(client.submit(run_row, shared, k, pure=False))
-                try:
-                    fh.write(_line(row, columns))  # one whole line per write: an interrupt tears nothing
-                    fh.flush()
-                except OSError as exc:  # e.g. a full disk: name the file
-                    raise OSError(exc.errno, exc.strerror, str(path)) from None
-                done[row["run"]] = row
-                bar.update(1)
+                ks = next(todo, None)
+                if ks is not None:
+                    queue.add(client.submit(run_rows, shared, ks, pure=False))
+                for row in rows:
+                    try:
+                        fh.write(_line(row, columns))  # one whole line per write: an interrupt tears nothing
+                        fh.flush()
+                    except OSError as exc:  # e.g. a full disk: name the file
+                        raise OSError(exc.errno, exc.strerror, str(path)) from None
+                    done[row["run"]] = row
+                bar.update(len(rows))
         finished = True
     finally:
         if bar is not None:

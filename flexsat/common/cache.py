@@ -17,7 +17,8 @@ one JSON text (key ``__json__``; floats round-trip exactly through ``repr``), an
 (``__key__``), checked on reading. It is written atomically (a temporary file beside it, then
 ``os.replace``), so two processes writing the same entry leave one whole entry; an entry that cannot
 be read (truncated, corrupt, another key) is a miss: recomputed and overwritten, never an error.
-``FLEXSAT_CACHE=off`` (or ``0``, ``no``, ``false``) disables reading and writing. Each kind keeps
+``FLEXSAT_CACHE=off`` (or ``0``, ``no``, ``false``) disables reading and writing; inside
+:func:`unsaved` (a campaign's runs) entries are read but none is written. Each kind keeps
 at most about :data:`MAX_ENTRIES` entries: a hit refreshes its entry's time, and about one write in 64
 removes the least recently used beyond the bound (:func:`prune`: it lists and stats the folder, ~12 ms at
 1000 entries, so a campaign writing ~4 entries a run paid ~3 ms a run at one in 16), so a campaign over
@@ -39,6 +40,7 @@ True
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import copy
 import dataclasses
 import functools
@@ -56,7 +58,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["cache_dir", "enabled", "digest", "code_tag", "installed_version", "memoized", "entry_path", "prune"]
+__all__ = ["cache_dir", "enabled", "digest", "code_tag", "installed_version", "memoized", "entry_path", "prune",
+           "unsaved"]
 
 #: Values of ``FLEXSAT_CACHE`` that turn the cache off.
 OFF = ("off", "0", "no", "false")
@@ -67,6 +70,8 @@ RECENT_KEPT = 64
 #: path -> ((inode, size), values) of the entries this process read or wrote last, oldest first.
 _RECENT: OrderedDict = OrderedDict()
 _RECENT_LOCK = threading.Lock()
+#: True inside :func:`unsaved`: a miss is computed and not written (a campaign run's dispersed entries).
+_UNSAVED: contextvars.ContextVar[bool] = contextvars.ContextVar("flexsat_cache_unsaved", default=False)
 
 
 def enabled() -> bool:
@@ -305,14 +310,26 @@ def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tu
                 os.utime(path)  # recently used: the last to be pruned
             return _copy(found)
     value = compute()
-    data = _encode(key, value)
     found = _as_decoded(value)
-    if use:
-        _write(path, data)
+    if use and not _UNSAVED.get():
+        _write(path, _encode(key, value))
         _remember(path, found)
         if key[:2] < "04":  # about one write in 64 (the digest is uniform)
             prune(kind)
     return _copy(found)
+
+
+@contextlib.contextmanager
+def unsaved():
+    """Inside the block (this thread or task: a context variable) :func:`memoized` reads the cache but writes no
+    new entry: what a campaign run computes for its own dispersed model (its modes, plant data, ZOH
+    matrices) is never read again, and encoding and writing it cost ~5 ms of a ~40 ms run. The values
+    returned are the same as when written (:func:`_as_decoded`)."""
+    token = _UNSAVED.set(True)
+    try:
+        yield
+    finally:
+        _UNSAVED.reset(token)
 
 
 def _as_decoded(value: Mapping) -> dict:
