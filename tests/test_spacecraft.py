@@ -98,3 +98,30 @@ def test_flat_keys_are_derived_from_the_declarations():
         Spacecraft.table2().replace(drive_angle_left_deg=400)
     with pytest.raises(ValueError, match=r"^poisson_ratio = 0.5: must be in the open interval \(-1, 0.5\)"):
         Spacecraft.table2().replace(poisson_ratio=0.5)
+
+
+def test_panel_matrices_from_kept_terms_equal_a_fresh_assembly_bit_for_bit(table2, monkeypatch):
+    """The panel's Kronecker terms are kept per basis (assembly._panel_terms): a spacecraft of another
+    material and hub mass on the same basis reuses them, and its K, M and coupling equal an assembly on a
+    fresh basis (polynomials built anew, nothing kept) bit for bit."""
+    import numpy as np
+
+    from flexsat.structure import assembly
+    from flexsat.structure.assembly import Basis, panel_matrices
+    from flexsat.structure.polynomials import _FAMILIES, OrthogonalPolynomials
+
+    cached = Basis.build(table2, 5, 3)
+    panel_matrices(table2, cached)
+    calls = []
+    real = assembly._integrals_1d
+    monkeypatch.setattr(assembly, "_integrals_1d", lambda *a, **k: calls.append(1) or real(*a, **k))
+    other = table2.replace(youngs_modulus=7.3e10, hub_mass=table2.hub.mass * 1.07)
+    kept = panel_matrices(other, Basis.build(other, 5, 3))
+    assert calls == []  # the terms were kept
+    fresh_basis = Basis(x=OrthogonalPolynomials.build(5, *_FAMILIES["length"], cached.x.scale),
+                        y=OrthogonalPolynomials.build(3, *_FAMILIES["width"], cached.y.scale))
+    fresh = panel_matrices(other, fresh_basis)
+    assert calls  # a new basis forms its own
+    for name in ("stiffness", "mass", "coupling"):
+        assert np.array_equal(getattr(kept, name), getattr(fresh, name)), name
+

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common.cache import remembered
 from ..common.params import check_truncation
 from .polynomials import OrthogonalPolynomials, length_polynomials, width_polynomials
 from .spacecraft import Spacecraft, drive_rotation
@@ -234,28 +235,50 @@ def _integrals_1d(poly: OrthogonalPolynomials, offset: float = 0.0) -> dict[str,
     }
 
 
+def _panel_terms(basis: Basis, offset: float) -> dict[str, np.ndarray]:
+    """The Kronecker products of the 1-D integrals that :func:`panel_matrices` weighs by the plate's constants:
+    they depend on the basis and the hub's half side ``offset`` (m) only, so they are kept per process for
+    the basis's polynomials (:func:`flexsat.common.cache.remembered`; the bases are built once per process):
+    a campaign over materials and masses forms them once (~1.5 ms a run)."""
+
+    def compute():
+        ix = _integrals_1d(basis.x, offset=offset)
+        iy = _integrals_1d(basis.y)
+        yq, wq = basis.y.quadrature()
+        y1 = basis.y.values(yq, derivatives=0)[0] @ (wq * yq)  # int y phi_n
+        return basis.y, {
+            "22.00": np.kron(ix["22"], iy["00"]), "00.22": np.kron(ix["00"], iy["22"]),
+            "20.20": np.kron(ix["20"].T, iy["20"]) + np.kron(ix["20"], iy["20"].T),
+            "11.11": np.kron(ix["11"], iy["11"]), "11.00": np.kron(ix["11"], iy["00"]),
+            "00.11": np.kron(ix["00"], iy["11"]), "00.00": np.kron(ix["00"], iy["00"]),
+            "0.0": np.kron(ix["0"], iy["0"]), "x0.0": np.kron(ix["x0"], iy["0"]), "1.0": np.kron(ix["1"], iy["0"]),
+            "0.1": np.kron(ix["0"], iy["1"]), "0.y": np.kron(ix["0"], y1),
+        }
+
+    # the value holds the width polynomials, so their id is not reused while it is kept
+    y, terms = remembered(basis.x, ("panel_terms", id(basis.y), float(offset)), compute)
+    return terms if y is basis.y else compute()[1]
+
+
 def panel_matrices(spacecraft: Spacecraft, basis: Basis) -> PanelMatrices:
-    """The right panel's K_77 (Eq. 30), M_77 (Eq. 36) and coupling rows (Eq. 34), via Kronecker products."""
+    """The right panel's K_77 (Eq. 30), M_77 (Eq. 36) and coupling rows (Eq. 34), via Kronecker products
+    (:func:`_panel_terms`)."""
     plate = spacecraft.plate
     h = plate.half_thickness
     rho = plate.density
-    ix = _integrals_1d(basis.x, offset=spacecraft.hub.half_side)
-    iy = _integrals_1d(basis.y)
+    t = _panel_terms(basis, spacecraft.hub.half_side)
     bend = 2.0 / 3.0 * h**3
     stiffness = bend * (
-        plate.q11 * np.kron(ix["22"], iy["00"])
-        + plate.q12 * (np.kron(ix["20"].T, iy["20"]) + np.kron(ix["20"], iy["20"].T))
-        + plate.q11 * np.kron(ix["00"], iy["22"])  # Q22 = Q11 for the isotropic plate
-        + 4.0 * plate.q66 * np.kron(ix["11"], iy["11"])
+        plate.q11 * t["22.00"]
+        + plate.q12 * t["20.20"]
+        + plate.q11 * t["00.22"]  # Q22 = Q11 for the isotropic plate
+        + 4.0 * plate.q66 * t["11.11"]
     )
-    mass = rho * (bend * (np.kron(ix["11"], iy["00"]) + np.kron(ix["00"], iy["11"]))
-                  + 2.0 * h * np.kron(ix["00"], iy["00"]))
-    yq, wq = basis.y.quadrature()
-    y1 = basis.y.values(yq, derivatives=0)[0] @ (wq * yq)  # int y phi_n
+    mass = rho * (bend * (t["11.00"] + t["00.11"]) + 2.0 * h * t["00.00"])
     coupling = np.zeros((6, basis.size))
-    coupling[2] = rho * 2.0 * h * np.kron(ix["0"], iy["0"])
-    coupling[3] = rho * (2.0 * h * np.kron(ix["0"], y1) + bend * np.kron(ix["0"], iy["1"]))
-    coupling[4] = -rho * (2.0 * h * np.kron(ix["x0"], iy["0"]) + bend * np.kron(ix["1"], iy["0"]))
+    coupling[2] = rho * 2.0 * h * t["0.0"]
+    coupling[3] = rho * (2.0 * h * t["0.y"] + bend * t["0.1"])
+    coupling[4] = -rho * (2.0 * h * t["x0.0"] + bend * t["1.0"])
     return PanelMatrices(stiffness=0.5 * (stiffness + stiffness.T), mass=0.5 * (mass + mass.T),
                          coupling=coupling)
 

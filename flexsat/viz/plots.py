@@ -263,7 +263,7 @@ def _stacked(ax, rows: list[dict], column: str, names, factor: float) -> None:
     if both.size == 0:
         return
     bins = np.histogram_bin_edges(both, bins=min(30, max(5, both.size // 5)))
-    ax.hist([good, bad], bins=bins, stacked=True, color=["tab:blue", "tab:red"], alpha=0.85,
+    ax.hist([good, bad], bins=bins, stacked=True, histtype="stepfilled", color=["tab:blue", "tab:red"], alpha=0.85,
             label=["pass", "fail"] if bad.size else None)
 
 
