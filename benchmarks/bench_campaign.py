@@ -26,8 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _campaign(runs: int, workers: int, out: Path, env: dict) -> tuple[float, dict]:
     """Wall time of one ``flexsat campaign`` and its campaign.json."""
-    exe = shutil.which("flexsat")
-    cmd = [exe] if exe else [sys.executable, "-m", "flexsat"]
+    cmd = [sys.executable, "-m", "flexsat"]  # this interpreter's flexsat, not another install's
     start = time.perf_counter()
     proc = subprocess.run([*cmd, "campaign", str(ROOT / "benchmarks" / "campaign_slew_y_light.toml"), "--runs",
                            str(runs), "--seed", "1", "--workers", str(workers), "--out", str(out)], env=env,

@@ -103,7 +103,8 @@ def test_flat_keys_are_derived_from_the_declarations():
 def test_panel_matrices_from_kept_terms_equal_a_fresh_assembly_bit_for_bit(table2, monkeypatch):
     """The panel's Kronecker terms are kept per basis (assembly._panel_terms): a spacecraft of another
     material and hub mass on the same basis reuses them, and its K, M and coupling equal an assembly on a
-    fresh basis (polynomials built anew, nothing kept) bit for bit."""
+    fresh basis (polynomials built anew, its terms formed anew) bit for bit. (The terms' formulas are held to
+    the paper by test_table3 and test_table5.)"""
     import numpy as np
 
     from flexsat.structure import assembly

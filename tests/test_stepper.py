@@ -89,24 +89,41 @@ def test_rest_substeps_follow_the_highest_kept_mode(model12):
 
 
 def test_modal_rate_covers_the_hub_rate_a_free_oscillation_drives(model12):
-    """Momentum exchange (M_rr nu_r + delta eta' = const): a free, undamped spacecraft released from rest with
-    its panels deflected rotates its hub; modal_rate of the initial modal state is at least the peak |omega| of
-    the whole oscillation (DOP853), and the rate bound adds it."""
+    """Momentum exchange (M_rr nu_r + delta eta' = const): a free, undamped spacecraft released with its hub
+    at rest and its panels deflected or moving rotates its hub by G (eta'(0) - eta'(t)), G the rotation rows
+    of M_rr^-1 delta; modal_rate of the initial modal state is at least the peak |omega| of the whole
+    oscillation (DOP853): panels deflected, deflected and moving, and moving along G's strongest direction
+    (the case the energy term alone misses by 1.9x); the rate bound adds it."""
     from .conftest import ZeroTorque
 
     model = reduced_model(model12.modes, 12, damping=0.0)
     rng = np.random.default_rng(3)
-    for k in range(2):
-        eta, eta_dot = 0.02 * rng.standard_normal(12), 0.05 * k * rng.standard_normal(12)
+    gain = np.linalg.solve(model.mass[:6, :6], model.coupling)[3:6]
+    strongest = np.linalg.svd(gain)[2][0]
+    cases = [(0.02 * rng.standard_normal(12), np.zeros(12)),
+             (0.02 * rng.standard_normal(12), 0.05 * rng.standard_normal(12)),
+             (np.zeros(12), 0.05 * strongest)]
+    for eta, eta_dot in cases:
         init = InitialState(modal=tuple(eta), modal_rate=tuple(eta_dot))
         res = simulate(model, ZeroTorque(), None, RunOptions(
             simulation=SimulationOptions(t_final=10.0, integrator="DOP853", rtol=1e-10, atol=1e-13),
             loop=ControlLoop(rate_hz=10.0, torque_limit=0.9), initial=init))
         peak = np.linalg.norm(res.body_rate, axis=1).max()
-        assert 0.01 < peak <= modal_rate(model, eta, eta_dot)
+        assert 1e-3 < peak <= modal_rate(model, eta, eta_dot)
     assert rate_bound((0.0, 0.3, 0.4), [[0.0, 0.0, 0.1]], modal=0.25) == pytest.approx(0.85)
     assert modal_rate(model, np.zeros(12), np.zeros(12)) == 0.0
     assert interval_rate((0.0, 3e-5, 4e-5), np.zeros(12), np.zeros(12), model) == pytest.approx(5e-5)
+
+
+def test_an_initial_state_needing_more_than_max_substeps_is_refused(model12):
+    """The rate bound counts the initial modal motion: panels deflected by 10 kg^1/2 m would need hundreds of
+    exp-rk4 substeps per interval, so the run is refused in one line naming what to change."""
+    from .conftest import ZeroTorque
+
+    init = InitialState(modal=(0.0,) * 11 + (10.0,))
+    with pytest.raises(ValueError, match=r"substeps per interval.*initial\.modal"):
+        simulate(model12, ZeroTorque(), None, RunOptions(simulation=SimulationOptions(t_final=1.0),
+                                                          loop=ControlLoop(rate_hz=10.0), initial=init))
 
 
 def _one_substep(monkeypatch):
@@ -169,7 +186,7 @@ def test_one_substep_at_h_omega_rest_is_off_by_under_2e_3_of_the_peak_per_rad_s(
         for key in ("attitude", "tip_points", "position", "modal", "body_rate"):
             a, b = getattr(fast, key), getattr(ref, key)
             assert np.abs(a - b).max() < 2e-3 * rate * np.abs(b).max(), key
-    assert 2e-3 * REST_RATE < 1.001e-7  # 1e-7 at REST_RATE
+    assert 2e-3 * REST_RATE < 1.001e-7  # REST_RATE may rise only with new evidence: 1e-7 at it
 
 
 def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_where_the_substeps_follow_the_rate(model12):

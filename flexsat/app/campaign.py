@@ -140,7 +140,7 @@ class Campaign:
         try:
             row.update(self.scenario.dispersions.flat(self.draw(k)))
             # one BLAS thread per run (a worker beside others); the run's own dispersed entries (its modes, plant
-            # data) are not written to the artefact cache: no other run reads them
+            # data) are not written to the artefact cache (cache.unsaved: no other run reads them)
             with one_blas_thread(), unsaved():
                 run = run_scenario(self.scenario_for(k))
             metrics = run.metrics.to_dict()

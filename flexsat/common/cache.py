@@ -323,8 +323,9 @@ def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tu
 def unsaved():
     """Inside the block (this thread or task: a context variable) :func:`memoized` reads the cache but writes no
     new entry: what a campaign run computes for its own dispersed model (its modes, plant data, ZOH
-    matrices) is never read again, and encoding and writing it cost ~5 ms of a ~40 ms run. The values
-    returned are the same as when written (:func:`_as_decoded`)."""
+    matrices) is, when the draws touch the model, read by no other run, and encoding and writing it cost
+    ~5 ms of a ~40 ms run (a campaign whose draws leave the model alone recomputes its plant data each
+    run, ~6 ms). The values returned are the same as when written (:func:`_as_decoded`)."""
     token = _UNSAVED.set(True)
     try:
         yield
@@ -440,6 +441,9 @@ def _read_only(value) -> None:
         value.flags.writeable = False
     elif isinstance(value, (tuple, list)):
         for v in value:
+            _read_only(v)
+    elif isinstance(value, Mapping):
+        for v in value.values():
             _read_only(v)
     elif dataclasses.is_dataclass(value) and not isinstance(value, type):
         for f in dataclasses.fields(value):

@@ -80,13 +80,14 @@ H_OMEGA_MAX = 3.8
 H_OMEGA_REST = 7.5
 #: An interval whose rate estimate (:func:`interval_rate`) starts at or below this takes the rest set, rad/s: at
 #: 1.6e-3 per rad/s (:data:`H_OMEGA_REST`) a run at this rate is within 1e-7 of the peak. The hour after a slew
-#: (1e-9 to 1e-5 rad/s, the MEKF's noise included) takes it; a slew, a tumble and a ringing panel do not.
+#: (1e-9 to 1e-5 rad/s, the MEKF's noise included) takes it; a slew (but its first interval from rest, and an
+#: interval that starts at a rate reversal: the rate they gain is alpha dt), a tumble and a ringing panel do not.
 REST_RATE = 5e-5
 #: The step function's flows that depend on the substep length (E_h/2, G_h/2, W_h/2, WG_h/2, h: indices
 #: into its first ten parameters), given twice: for the run's substeps and for the rest set.
-SLOW_FLOWS = (0, 1, 5, 6, 8)
+REST_FLOWS = (0, 1, 5, 6, 8)
 #: The step function's parameters before the equations' own data (:func:`plant_parameters`).
-N_PLANT = 10 + len(SLOW_FLOWS) + 3
+N_PLANT = 10 + len(REST_FLOWS) + 3
 #: The most substeps per interval; a stiffer model is refused for this integrator (use Radau).
 MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
@@ -152,9 +153,10 @@ def rate_bound(initial_rate, reference_rate, modal: float = 0.0) -> float:
 
 
 def modal_rate_weights(model: ReducedModel) -> np.ndarray:
-    """w with :func:`modal_rate` = sqrt(sum w [eta; eta']^2): c^2 omega_i^2 on eta_i, c^2 on eta'_i, where
-    c = ||(M_rr^-1 delta)_theta||_2 is the hub rate per unit modal rate when the modes exchange momentum with
-    the hub alone (M_rr omega_r + delta eta' = 0, delta = M_ra Phi_A the coupling), shape (2 N,).
+    """w with :func:`modal_rate` = sqrt(sum w_2 eta'^2) + sqrt(sum w [eta; eta']^2), w = (c^2 omega_i^2 on eta_i,
+    c^2 on eta'_i), where c = ||(M_rr^-1 delta)_theta||_2 is the hub rate per unit modal rate when the modes
+    exchange momentum with the hub alone (M_rr nu_r + delta eta' = const, delta = M_ra Phi_A the coupling),
+    shape (2 N,).
 
     Parameters
     ----------
@@ -168,8 +170,10 @@ def modal_rate_weights(model: ReducedModel) -> np.ndarray:
 
 
 def modal_rate(model: ReducedModel, eta, eta_dot) -> float:
-    """The hub rate the modal motion (eta, eta') can drive, rad/s: c sqrt(eta'^T eta' + eta^T Omega^2 eta), the
-    modal energy's largest modal rate times the coupling's gain c (:func:`modal_rate_weights`).
+    """The hub rate the modal motion (eta, eta') can drive, rad/s: c (|eta'| + sqrt(eta'^T eta' + eta^T Omega^2 eta)).
+    With the momentum M_rr nu_r + delta eta' fixed, the hub's rate changes by c |eta'(t) - eta'(0)| at most,
+    and |eta'(t)| is at most the modal energy's sqrt(eta'^T eta' + eta^T Omega^2 eta) (c:
+    :func:`modal_rate_weights`).
 
     Parameters
     ----------
@@ -177,8 +181,10 @@ def modal_rate(model: ReducedModel, eta, eta_dot) -> float:
     eta, eta_dot : array_like, shape (N,)
         kg^1/2 m and kg^1/2 m/s.
     """
-    x = np.concatenate([np.asarray(eta, dtype=float).ravel(), np.asarray(eta_dot, dtype=float).ravel()])
-    return float(np.sqrt(modal_rate_weights(model) @ x**2))
+    w = modal_rate_weights(model)
+    eta_dot = np.asarray(eta_dot, dtype=float).ravel()
+    x = np.concatenate([np.asarray(eta, dtype=float).ravel(), eta_dot])
+    return float(np.sqrt(w[model.n_modes:] @ eta_dot**2) + np.sqrt(w @ x**2))
 
 
 def interval_rate(omega, eta, eta_dot, model: ReducedModel) -> float:
@@ -318,16 +324,18 @@ def _function(ca, eq: Equations, capacity: int):
         return ca.Function(name, [zs, hs, ts, u, q, *mx], [za, ha])
 
     # two sets of substeps (p0-p9 the run's, p10-p15 the rest set's, :func:`plant_parameters`): an interval
-    # whose rate estimate (interval_rate: |omega| + the modal motion's share, weights p18) is at most p16 takes
+    # whose rate estimate (interval_rate: |omega| + the modal motion's share, weights p17) is at most p16 takes
     # the rest set, the others the run's (a switch)
     rest_flow = list(mx[:nf])
-    for i, j in enumerate(SLOW_FLOWS):
+    for i, j in enumerate(REST_FLOWS):
         rest_flow[j] = mx[nf + 1 + i]
     fast = substeps("substeps", mx[:nf], mx[nf])
-    rest = substeps("substeps_rest", rest_flow, mx[nf + 1 + len(SLOW_FLOWS)])
+    rest = substeps("substeps_rest", rest_flow, mx[nf + 1 + len(REST_FLOWS)])
     by_rate = ca.Function.conditional("substeps_by_rate", [fast], rest)
     modal = ca.vertcat(z[lay.modal], z[lay.modal_rate])
-    estimate = ca.norm_2(z[lay.body_rate]) + ca.sqrt(ca.sum1(mx[N_PLANT - 1] * modal**2))
+    weights = mx[N_PLANT - 1]  # modal_rate_weights: c^2 Omega^2 on eta, c^2 on eta'
+    estimate = (ca.norm_2(z[lay.body_rate]) + ca.sqrt(ca.sum1(weights[eq.n:] * z[lay.modal_rate] ** 2))
+                + ca.sqrt(ca.sum1(weights * modal**2)))
     at_rest = estimate <= mx[N_PLANT - 2]
     z, target = by_rate(at_rest, z, target, t0, u, q, *mx)
     z = _project(ca, eq)(z, q, target, *own)
@@ -422,7 +430,7 @@ def _shapes(eq: Equations) -> list[tuple[int, int]]:
     ne = ns - eq.layout.reduced.stop
     run = [(ns, ns), (ns, ni + 1), (6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (3, ns), (3, ni + 1),
            (3, ns + ni + 1), (1, 1), (1, 1)]
-    return [*run, *(run[i] for i in SLOW_FLOWS), (1, 1), (1, 1), (2 * eq.n, 1), *eq.shapes]
+    return [*run, *(run[i] for i in REST_FLOWS), (1, 1), (1, 1), (2 * eq.n, 1), *eq.shapes]
 
 
 def _check_modal_rows_linear(ca, eq: Equations, forces, z, v, t, q, data) -> None:

@@ -350,6 +350,7 @@ def simulate(
     refs = reference.references(t)
     view = controller_view(controller, design, model)
     rate = _rate_bound(model, initial, reference, refs)
+    _check_substeps(model, opts, dt, rate)
     rec = _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress, rate)
     loop_kind = "compiled" if rec is not None else "python"
     if rec is None:
@@ -606,6 +607,21 @@ def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: 
             raise ValueError(f"integrator = {opts.integrator!r}: the model is stiff for an explicit integrator "
                              f"(highest kept mode {f_max:.3g} Hz, {f_max * dt:.3g} periods per control interval): "
                              f"about {cost / 3600:.3g} h; use integrator = 'Radau', method = 'linear' or fewer modes")
+
+
+def _check_substeps(model: ReducedModel, opts: SimulationOptions, dt: float, rate: float) -> None:
+    """The exp-rk4 run's substeps for its rate bound (:func:`_rate_bound`: the initial rate and modal motion and
+    the reference's rates) within ``MAX_SUBSTEPS``, else a ValueError naming what to change."""
+    if opts.method != "nonlinear" or opts.integrator != "exp-rk4":
+        return
+    from ..dynamics.stepper import MAX_SUBSTEPS, substeps_for
+
+    need = substeps_for(model, dt, rate)
+    if need > MAX_SUBSTEPS:
+        raise ValueError(f"integrator = 'exp-rk4': the run can reach {rate:.3g} rad/s (the initial body rate and "
+                         f"modal state and the maneuver's rates), which needs {need} substeps per interval, more "
+                         f"than its {MAX_SUBSTEPS}; use a smaller initial state (initial.body_rate, initial.modal, "
+                         "initial.modal_rate), integrator = 'DOP853' or 'Radau', or a higher rate_hz")
 
 
 class _Recorder:
