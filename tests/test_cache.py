@@ -199,9 +199,23 @@ def test_unsaved_reads_but_writes_nothing_and_returns_the_written_values(tmp_cac
     assert len(list((tmp_cache / "u").iterdir())) == 3
 
 
+def test_unsaved_kinds_keeps_only_those_kinds_from_the_disk(tmp_cache):
+    compute, calls = _counted({"v": np.arange(3.0)})
+    with cache.unsaved(("a",)):
+        cache.memoized("a", (1,), compute, (__file__,))
+        cache.memoized("b", (1,), compute, (__file__,))
+        with cache.unsaved(("c",)):  # nested: both blocks' kinds
+            cache.memoized("a", (2,), compute, (__file__,))
+            cache.memoized("c", (1,), compute, (__file__,))
+        cache.memoized("c", (2,), compute, (__file__,))
+    assert len(calls) == 5
+    assert [len(_entries(tmp_cache, k)) for k in "abc"] == [0, 1, 1]
+
+
 def test_a_campaign_run_writes_no_entry_of_its_own(tmp_cache):
     """A campaign row's dispersed modes and plant data are not written (no other run reads them): two rows of
-    a warm campaign add no entry."""
+    a warm campaign add no entry. The nominal design's entries (LQR, Kalman filter) are written by the first,
+    so a later campaign's workers read them instead of importing python-control."""
     from flexsat.app.campaign import Campaign
     from flexsat.app.scenario import load_scenario
 
@@ -214,6 +228,8 @@ def test_a_campaign_run_writes_no_entry_of_its_own(tmp_cache):
         return sorted(str(p) for p in tmp_cache.rglob("*.npz"))
 
     before = entries()
+    assert _entries(tmp_cache, "dlqr") and _entries(tmp_cache, "dare")  # the nominal design, written
+    assert not _entries(tmp_cache, "plant_parameters")  # the truth's, not
     rows = [campaign.row(k) for k in (1, 2)]
     assert all(r["status"] == "ok" for r in rows) and entries() == before
 

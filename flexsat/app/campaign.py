@@ -48,6 +48,11 @@ def metric_columns(scenario: Scenario) -> tuple[str, ...]:
     return summary_metrics(scenario)
 
 
+#: The artefact-cache kinds a campaign run computes for its own dispersed truth (:func:`flexsat.common.cache.unsaved`):
+#: its modes, ZOH matrices, plant data and design-to-truth mode assignment.
+TRUTH_KINDS = ("modes", "zoh", "plant_parameters", "assignment")
+
+
 @dataclass(frozen=True)
 class Campaign:
     """N dispersed runs of a nominal scenario.
@@ -139,9 +144,9 @@ class Campaign:
         row: dict[str, Any] = {"run": k, "status": "ok", "error": ""}
         try:
             row.update(self.scenario.dispersions.flat(self.draw(k)))
-            # one BLAS thread per run (a worker beside others); the run's own dispersed entries (its modes, plant
-            # data) are not written to the artefact cache (cache.unsaved: no other run reads them)
-            with one_blas_thread(), unsaved():
+            # one BLAS thread per run (a worker beside others); the entries of the run's own dispersed truth are not
+            # written to the artefact cache (no other run reads them), the nominal design's are
+            with one_blas_thread(), unsaved(TRUTH_KINDS):
                 run = run_scenario(self.scenario_for(k))
             metrics = run.metrics.to_dict()
             values = {name: metrics.get(name) for name in metric_columns(self.scenario)}

@@ -319,6 +319,21 @@ def _bar(total: int, initial: int):
     return tqdm(total=total, initial=initial, unit="run", file=sys.stderr, leave=False)
 
 
+def _preload_figures() -> None:
+    """Import the figures' library (matplotlib, ~0.8 s) in a thread while the runs go on, so the main process,
+    which only waits for rows then (and imports nothing), does not pay it after the last run (an import error
+    is raised again, and reported, where the figures are drawn)."""
+    import threading
+
+    def load() -> None:
+        try:
+            from ..viz import plots  # noqa: F401
+        except Exception:  # noqa: BLE001 - the plotting step imports it again and reports the error
+            pass
+
+    threading.Thread(target=load, name="flexsat-preload-figures", daemon=True).start()
+
+
 def batch_size(runs: int, threads: int) -> int:
     """Runs per task: at most ``BATCH_MAX``, and few enough that ``runs`` make ``TASKS_PER_THREAD`` tasks per
     worker thread.
@@ -353,6 +368,7 @@ def _stream(campaign, done, path: Path, columns, args, run_rows) -> None:
     finished, bar = False, None
     try:
         bar = _bar(campaign.runs, len(done))
+        _preload_figures()  # after Dask's and tqdm's imports: the two threads never import at once
         shared = client.scatter(campaign, broadcast=True)
         threads = sum(client.nthreads().values()) or (args.workers or 1)
         todo = _batches(campaign.runs, done, batch_size(campaign.runs - len(done), threads))

@@ -18,7 +18,7 @@ one JSON text (key ``__json__``; floats round-trip exactly through ``repr``), an
 ``os.replace``), so two processes writing the same entry leave one whole entry; an entry that cannot
 be read (truncated, corrupt, another key) is a miss: recomputed and overwritten, never an error.
 ``FLEXSAT_CACHE=off`` (or ``0``, ``no``, ``false``) disables reading and writing; inside
-:func:`unsaved` (a campaign's runs) entries are read but none is written. Each kind keeps
+:func:`unsaved` (a campaign's runs) entries are read but none of the given kinds is written. Each kind keeps
 at most about :data:`MAX_ENTRIES` entries: a hit refreshes its entry's time, and about one write in 64
 removes the least recently used beyond the bound (:func:`prune`: it lists and stats the folder, ~12 ms at
 1000 entries, so a campaign writing ~4 entries a run paid ~3 ms a run at one in 16), so a campaign over
@@ -70,8 +70,9 @@ RECENT_KEPT = 64
 #: path -> ((inode, size), values) of the entries this process read or wrote last, oldest first.
 _RECENT: OrderedDict = OrderedDict()
 _RECENT_LOCK = threading.Lock()
-#: True inside :func:`unsaved`: a miss is computed and not written (a campaign run's dispersed entries).
-_UNSAVED: contextvars.ContextVar[bool] = contextvars.ContextVar("flexsat_cache_unsaved", default=False)
+#: The kinds :func:`unsaved` keeps from the disk in this context ("*": every kind): a miss is computed and
+#: not written (a campaign run's dispersed entries).
+_UNSAVED: contextvars.ContextVar[frozenset] = contextvars.ContextVar("flexsat_cache_unsaved", default=frozenset())
 
 
 def enabled() -> bool:
@@ -311,7 +312,8 @@ def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tu
             return _copy(found)
     value = compute()
     found = _as_decoded(value)
-    if use and not _UNSAVED.get():
+    unsaved_kinds = _UNSAVED.get()
+    if use and kind not in unsaved_kinds and "*" not in unsaved_kinds:
         _write(path, _encode(key, value))
         _remember(path, found)
         if key[:2] < "04":  # about one write in 64 (the digest is uniform)
@@ -320,13 +322,21 @@ def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tu
 
 
 @contextlib.contextmanager
-def unsaved():
+def unsaved(kinds=None):
     """Inside the block (this thread or task: a context variable) :func:`memoized` reads the cache but writes no
-    new entry: what a campaign run computes for its own dispersed model (its modes, plant data, ZOH
-    matrices) is, when the draws touch the model, read by no other run, and encoding and writing it cost
-    ~5 ms of a ~40 ms run (a campaign whose draws leave the model alone recomputes its plant data each
-    run, ~6 ms). The values returned are the same as when written (:func:`_as_decoded`)."""
-    token = _UNSAVED.set(True)
+    new entry of ``kinds`` (default: any kind). A campaign run keeps what it computes for its own dispersed
+    truth (its modes, plant data, ZOH matrices, mode assignment: read by no other run when the draws touch
+    the model; encoding and writing them cost ~5 ms of a ~40 ms run) from the disk, and writes the nominal
+    design's entries (LQR, Kalman filter, margins), which every later campaign's workers then read instead of
+    importing python-control (~1.8 s a worker). The values returned are the same as when written
+    (:func:`_as_decoded`).
+
+    Parameters
+    ----------
+    kinds : sequence of str, optional
+        The kinds (the first argument of :func:`memoized`) not to write.
+    """
+    token = _UNSAVED.set(_UNSAVED.get() | frozenset(("*",) if kinds is None else kinds))
     try:
         yield
     finally:
