@@ -220,7 +220,8 @@ def test_a_campaign_run_writes_no_entry_of_its_own(tmp_cache):
     from flexsat.app.scenario import load_scenario
 
     scenario = load_scenario(Path(__file__).parent.parent / "benchmarks" / "campaign_slew_y_light.toml")
-    scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(scenario.simulation, t_final=10.0))
+    scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(scenario.simulation, t_final=10.0),
+                                   model=dataclasses.replace(scenario.model, damping=0.00419))  # a design new here
     campaign = Campaign(scenario, runs=3, seed=4)
     assert campaign.row(0)["status"] == "ok"
 
