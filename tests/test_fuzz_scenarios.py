@@ -180,3 +180,16 @@ def test_the_fuzzed_scenario_whose_tolerance_no_step_can_meet_is_refused(tmp_pat
     assert main(["simulate", str(path), "--out", str(tmp_path / "out"), "--t-final", "1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "atol" in err and "1e-15" in err and not (tmp_path / "out").exists(), err
+
+
+def test_the_fuzzed_scenario_whose_window_misses_the_run_is_refused_in_one_line(tmp_path, capsys):
+    """CI's random fuzz drew an [output] window of 2..3 s for a 1 s run on under-powered wheels: the reference's
+    torque warning was printed, and then the window refused after the run (two lines). The window is checked
+    against the run's instants before the run: one line naming it, nothing written."""
+    data = {"model": {"mt": 4, "nt": 2, "modes": 2}, "controller": {"type": "lqr"}, "output": {"window": [2.0, 3.0]},
+            "initial": {"attitude_deg": [0.0, 0.0, 0.0]}, "actuators": {"type": "reaction_wheels"}}
+    path = tmp_path / "s.toml"
+    path.write_text(_toml(data))
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out"), "--t-final", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "[output] window" in err and not (tmp_path / "out").exists(), err

@@ -12,8 +12,8 @@ import numpy as np
 
 from ..common.params import ParameterError, field_names, require
 from ..model.reduced import ReducedModel
-from ..sim.result import Metrics, SimulationResult
-from ..sim.simulator import EXPLICIT, MAX_EXPLICIT_SECONDS, explicit_seconds, simulate
+from ..sim.result import Metrics, SimulationResult, window_samples
+from ..sim.simulator import EXPLICIT, MAX_EXPLICIT_SECONDS, explicit_seconds, sample_times, simulate
 from ..structure.modes import GlobalModes
 from .requirements import evaluate
 from .scenario import Scenario, ScenarioError
@@ -426,6 +426,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
 
     controller = scenario.controller.build()
     try:
+        if scenario.output.window is not None:  # refused before the run and its warnings: one line
+            window_samples(sample_times(scenario.options, scenario.maneuver), scenario.output.window, 0.0)
         result = _simulate(scenario, model, controller, design, stepping if pending else progress)
         said()
     except ValueError as exc:  # a design or combination refused at run time: name the file and section

@@ -12,7 +12,7 @@ from ..common.params import ParameterError
 from ..common.rotations import error_rotvec, quat_from_rotvec
 from ..model.reduced import TIP_POINTS
 
-__all__ = ["SimulationResult", "Metrics"]
+__all__ = ["SimulationResult", "Metrics", "window_samples"]
 
 
 #: The unit of each ``timeseries.npz`` array ("-": a number, a name or a label).
@@ -120,6 +120,25 @@ def settle_instant(t: np.ndarray, error: np.ndarray, tolerance: float) -> float 
     if outside[-1] == t.size - 1:
         return None
     return float(t[outside[-1] + 1])
+
+
+def window_samples(t: np.ndarray, window: tuple[float, float] | None, maneuver_end: float) -> np.ndarray:
+    """Which samples of ``t`` (s) the metrics' RMS window holds: [t_start, t_end] = ``window`` (s), or [end of
+    maneuver, end of run]; a ParameterError naming ``window`` when it holds none.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        The run's instants, s.
+    window : tuple of float or None
+    maneuver_end : float
+        s.
+    """
+    lo, hi = window if window is not None else (min(maneuver_end, t[-1]), t[-1])
+    inside = (t >= lo - 1e-9) & (t <= hi + 1e-9)
+    if not np.any(inside):
+        raise ParameterError("window", window, f"contains no sample of the run (0..{t[-1]:g} s)")
+    return inside
 
 
 @dataclass(frozen=True)
@@ -266,10 +285,8 @@ class SimulationResult:
         if not pointing_tolerance_deg > 0:
             raise ParameterError("pointing_tolerance_deg", pointing_tolerance_deg, "must be > 0 deg")
         t, end = self.t, self.maneuver_end
+        inside = window_samples(t, window, end)
         lo, hi = window if window is not None else (min(end, t[-1]), t[-1])
-        inside = (t >= lo - 1e-9) & (t <= hi + 1e-9)
-        if not np.any(inside):
-            raise ParameterError("window", window, f"contains no sample of the run (0..{t[-1]:g} s)")
         final = tracking = settle = slew_settle = rms = None
         if self.target is not None:
             err = self.pointing_error_deg()

@@ -36,7 +36,7 @@ from ..model.reduced import ReducedModel
 from .plants import PLANTS, DrivePlant, InitialState, measurement
 from .result import SimulationResult
 
-__all__ = ["simulate", "RunOptions", "SimulationOptions", "ControlLoop", "run_length"]
+__all__ = ["simulate", "RunOptions", "SimulationOptions", "ControlLoop", "run_length", "sample_times"]
 
 INTEGRATORS = ("exp-rk4", "DOP853", "RK45", "Radau", "LSODA")
 EXPLICIT = ("DOP853", "RK45")
@@ -151,6 +151,23 @@ def run_length(simulation: SimulationOptions, reference: Slew | None) -> float:
         raise ParameterError("t_final", None, "give the run length (s): with no reference (maneuver) there is no "
                              "slew duration to default it from")
     return reference.duration + 60.0
+
+
+def sample_times(options: RunOptions, reference: Slew | None) -> np.ndarray:
+    """The run's control instants, s: k dt for k = 0 .. round(run_length / dt) (:func:`run_length`, dt = 1 /
+    rate_hz), shape (steps + 1,); a ValueError naming ``t_final`` when it is shorter than one interval.
+
+    Parameters
+    ----------
+    options : RunOptions
+    reference : Slew or None
+    """
+    t_final = run_length(options.simulation, reference)
+    dt = options.loop.dt
+    steps = int(round(t_final / dt))
+    if steps < 1:
+        raise ValueError(f"t_final = {t_final!r}: shorter than one control interval ({dt:g} s)")
+    return np.arange(steps + 1) * dt
 
 
 def _refuse(section: str, key: str, shown: str, reason: str) -> ParameterError:
@@ -334,9 +351,8 @@ def simulate(
     initial.state(model.n_modes)  # the modal state against the kept modes, before any design
     hw = Hardware.build(model, opts, loop, options.actuators, sensors, options.estimator, options.disturbances)
     dt = loop.dt
-    steps = int(round(t_final / dt))
-    if steps < 1:
-        raise ValueError(f"t_final = {t_final!r}: shorter than one control interval ({dt:g} s)")
+    t = sample_times(options, reference)
+    steps = t.size - 1
     _check_cost(model, opts, dt, steps)
     limit = np.array(loop.torque_limit)
     maneuver = reference
@@ -346,7 +362,6 @@ def simulate(
                                     delay_steps=loop.delay_steps, accelerometers=sensors.accelerometer_points,
                                     accelerometer_noise=sensors.accelerometer_noise,
                                     strain_gauges=sensors.strain_points, strain_noise=sensors.strain_noise))
-    t = np.arange(steps + 1) * dt
     refs = reference.references(t)
     view = controller_view(controller, design, model)
     rate = _rate_bound(model, initial, reference, refs)
