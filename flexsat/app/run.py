@@ -427,7 +427,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     controller = scenario.controller.build()
     try:
         if scenario.output.window is not None:  # refused before the run and its warnings: one line
-            window_samples(sample_times(scenario.options, scenario.maneuver), scenario.output.window, 0.0)
+            window_samples(sample_times(scenario.options, scenario.maneuver, model.n_modes), scenario.output.window,
+                           0.0)
         result = _simulate(scenario, model, controller, design, stepping if pending else progress)
         said()
     except ValueError as exc:  # a design or combination refused at run time: name the file and section

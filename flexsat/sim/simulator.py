@@ -153,20 +153,28 @@ def run_length(simulation: SimulationOptions, reference: Slew | None) -> float:
     return reference.duration + 60.0
 
 
-def sample_times(options: RunOptions, reference: Slew | None) -> np.ndarray:
+def sample_times(options: RunOptions, reference: Slew | None, n_modes: int) -> np.ndarray:
     """The run's control instants, s: k dt for k = 0 .. round(run_length / dt) (:func:`run_length`, dt = 1 /
-    rate_hz), shape (steps + 1,); a ValueError naming ``t_final`` when it is shorter than one interval.
+    rate_hz), shape (steps + 1,); a ValueError naming ``t_final`` when it is shorter than one interval or its
+    time series would exceed ``MAX_SERIES_BYTES``.
 
     Parameters
     ----------
     options : RunOptions
     reference : Slew or None
+    n_modes : int
+        The kept modes (the series' size).
     """
     t_final = run_length(options.simulation, reference)
     dt = options.loop.dt
     steps = int(round(t_final / dt))
     if steps < 1:
         raise ValueError(f"t_final = {t_final!r}: shorter than one control interval ({dt:g} s)")
+    need = series_bytes(n_modes, steps + 1)
+    if need > MAX_SERIES_BYTES:  # refused before anything of its size is allocated
+        raise ValueError(f"t_final = {t_final:g} s at {1 / dt:g} Hz is {steps + 1:.3g} samples, "
+                         f"{need / 2**30:.3g} GiB of time series; a run holds at most "
+                         f"{MAX_SERIES_BYTES / 2**30:g} GiB: shorten it or lower rate_hz")
     return np.arange(steps + 1) * dt
 
 
@@ -351,7 +359,7 @@ def simulate(
     initial.state(model.n_modes)  # the modal state against the kept modes, before any design
     hw = Hardware.build(model, opts, loop, options.actuators, sensors, options.estimator, options.disturbances)
     dt = loop.dt
-    t = sample_times(options, reference)
+    t = sample_times(options, reference, model.n_modes)
     steps = t.size - 1
     _check_cost(model, opts, dt, steps)
     limit = np.array(loop.torque_limit)
@@ -603,11 +611,6 @@ def explicit_seconds(model: ReducedModel, dt: float, steps: int) -> float:
 
 
 def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: int) -> None:
-    need = series_bytes(model.n_modes, steps + 1)
-    if need > MAX_SERIES_BYTES:
-        raise ValueError(f"t_final = {opts.t_final:g} s at {1 / dt:g} Hz is {steps + 1:.3g} samples, "
-                         f"{need / 2**30:.3g} GiB of time series; a run holds at most "
-                         f"{MAX_SERIES_BYTES / 2**30:g} GiB: shorten it or lower rate_hz")
     if opts.method == "nonlinear" and opts.integrator == "exp-rk4":
         from ..dynamics.stepper import MAX_SUBSTEPS, substeps_for
 
