@@ -260,17 +260,6 @@ def verification(rows: list[dict[str, Any]], names: tuple[str, ...], confidence:
     return out
 
 
-def run_row(campaign: Campaign, k: int) -> dict[str, Any]:
-    """``campaign.row(k)``.
-
-    Parameters
-    ----------
-    campaign : Campaign
-    k : int
-    """
-    return campaign.row(k)
-
-
 def run_rows(campaign: Campaign, ks: list[int]) -> list[dict[str, Any]]:
     """``[campaign.row(k) for k in ks]``: the task a Dask worker runs (a batch of runs, so the scheduler's
     cost, ~10 ms a task on 2 cores, is paid once a batch).
