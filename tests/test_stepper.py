@@ -115,6 +115,33 @@ def test_modal_rate_covers_the_hub_rate_a_free_oscillation_drives(model12):
     assert interval_rate((0.0, 3e-5, 4e-5), np.zeros(12), np.zeros(12), model) == pytest.approx(5e-5)
 
 
+def test_the_rest_switch_and_interval_rate_are_one_formula_the_docstring_s(model12):
+    """The compiled step's switch to the rest set (casadi) and interval_rate (floats) evaluate one generic formula
+    (rate_estimate_components): equal to rounding on random states, and equal to its definition
+    |omega| + c (|eta'| + sqrt(eta'^T eta' + eta^T Omega^2 eta)), c = ||(M_rr^-1 delta)_theta||_2, written here with
+    numpy's norms."""
+    import casadi as ca
+
+    from flexsat.dynamics.equations import Equations
+
+    eq = Equations(model12)
+    switch = stepper._rate_estimate(ca, eq)
+    weights = stepper.modal_rate_weights(model12)
+    c = np.linalg.norm(np.linalg.solve(model12.mass[:6, :6], model12.coupling)[3:6], 2)
+    rng = np.random.default_rng(11)
+    lay = eq.layout
+    for scale in (1e-9, 1e-5, 1e-2):
+        z = scale * rng.standard_normal(eq.n_states)
+        omega, eta, eta_dot = z[lay.body_rate], z[lay.modal], z[lay.modal_rate]
+        floats = interval_rate(omega, eta, eta_dot, model12)
+        compiled = float(switch(z, weights))
+        energy = np.sqrt(eta_dot @ eta_dot + eta @ (model12.omega**2 * eta))
+        definition = np.linalg.norm(omega) + c * (np.linalg.norm(eta_dot) + energy)
+        assert compiled == pytest.approx(floats, rel=1e-15, abs=0.0)
+        assert floats == pytest.approx(definition, rel=1e-12)
+        assert modal_rate(model12, eta, eta_dot) == pytest.approx(definition - np.linalg.norm(omega), rel=1e-12)
+
+
 def test_an_initial_state_needing_more_than_max_substeps_is_refused(model12):
     """The rate bound counts the initial modal motion: panels deflected by 10 kg^1/2 m would need hundreds of
     exp-rk4 substeps per interval, so the run is refused in one line naming what to change."""

@@ -53,13 +53,13 @@ from pathlib import Path
 import numpy as np
 
 from ..common.cache import cache_dir
-from ..common.rotations import exp_components, hamilton, matrix_rows
+from ..common.rotations import MATH, exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
 from .build import compile_function, dense_product, verified
 from .equations import Equations, casadi_ops, rodrigues_components, zoh_matrices
 
 __all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound", "modal_rate", "interval_rate",
-           "rest_substeps"]
+           "rate_estimate_components", "rest_substeps"]
 
 #: Largest h omega_max of a substep when the run's body rates are not known. The linear flow is exact, so
 #: this bounds only how fast the modal momenta inside the remainder (omega x M_omega,eta eta') turn within a
@@ -169,11 +169,39 @@ def modal_rate_weights(model: ReducedModel) -> np.ndarray:
     return np.concatenate([c2 * np.asarray(model.omega, dtype=float) ** 2, np.full(model.n_modes, c2)])
 
 
+def rate_estimate_components(omega, eta, eta_dot, weights, ops=MATH):
+    """|omega| + c (|eta'| + sqrt(eta'^T eta' + eta^T Omega^2 eta)), rad/s, written once for floats and casadi:
+    :func:`modal_rate` (omega zero), :func:`interval_rate` and the compiled step's switch to the rest set. The
+    terms are summed left to right.
+
+    Parameters
+    ----------
+    omega : sequence of 3 scalars
+        rad/s.
+    eta, eta_dot : sequences of N scalars
+        kg^1/2 m and kg^1/2 m/s.
+    weights : sequence of 2 N scalars
+        :func:`modal_rate_weights`: c^2 omega_i^2 on eta_i, c^2 on eta'_i.
+    ops : namespace
+        The scalar operations: :data:`flexsat.common.rotations.MATH` (floats) or
+        :func:`flexsat.dynamics.equations.casadi_ops`.
+    """
+    n = len(eta)
+    kinetic = 0.0
+    for i in range(n):
+        kinetic = kinetic + weights[n + i] * eta_dot[i] * eta_dot[i]
+    total = kinetic
+    for i in range(n):
+        total = total + weights[i] * eta[i] * eta[i]
+    spin = omega[0] * omega[0] + omega[1] * omega[1] + omega[2] * omega[2]
+    return ops.sqrt(spin) + ops.sqrt(kinetic) + ops.sqrt(total)
+
+
 def modal_rate(model: ReducedModel, eta, eta_dot) -> float:
-    """The hub rate the modal motion (eta, eta') can drive, rad/s: c (|eta'| + sqrt(eta'^T eta' + eta^T Omega^2 eta)).
-    With the momentum M_rr nu_r + delta eta' fixed, the hub's rate changes by c |eta'(t) - eta'(0)| at most,
-    and |eta'(t)| is at most the modal energy's sqrt(eta'^T eta' + eta^T Omega^2 eta) (c:
-    :func:`modal_rate_weights`).
+    """The hub rate the modal motion (eta, eta') can drive, rad/s: c (|eta'| + sqrt(eta'^T eta' + eta^T Omega^2 eta))
+    (:func:`rate_estimate_components` with omega = 0). With the momentum M_rr nu_r + delta eta' fixed, the hub's
+    rate changes by c |eta'(t) - eta'(0)| at most, and |eta'(t)| is at most the modal energy's
+    sqrt(eta'^T eta' + eta^T Omega^2 eta) (c: :func:`modal_rate_weights`).
 
     Parameters
     ----------
@@ -181,15 +209,12 @@ def modal_rate(model: ReducedModel, eta, eta_dot) -> float:
     eta, eta_dot : array_like, shape (N,)
         kg^1/2 m and kg^1/2 m/s.
     """
-    w = modal_rate_weights(model)
-    eta_dot = np.asarray(eta_dot, dtype=float).ravel()
-    x = np.concatenate([np.asarray(eta, dtype=float).ravel(), eta_dot])
-    return float(np.sqrt(w[model.n_modes:] @ eta_dot**2) + np.sqrt(w @ x**2))
+    return interval_rate((0.0, 0.0, 0.0), eta, eta_dot, model)
 
 
 def interval_rate(omega, eta, eta_dot, model: ReducedModel) -> float:
-    """An interval's rate estimate, rad/s: |omega| + :func:`modal_rate` (what the step's switch to the rest set
-    compares with ``REST_RATE``).
+    """An interval's rate estimate, rad/s: |omega| + :func:`modal_rate` (:func:`rate_estimate_components`: what the
+    step's switch to the rest set compares with ``REST_RATE``).
 
     Parameters
     ----------
@@ -198,7 +223,8 @@ def interval_rate(omega, eta, eta_dot, model: ReducedModel) -> float:
     eta, eta_dot : array_like, shape (N,)
     model : ReducedModel
     """
-    return float(np.linalg.norm(np.asarray(omega, dtype=float))) + modal_rate(model, eta, eta_dot)
+    floats = [np.asarray(v, dtype=float).ravel().tolist() for v in (omega, eta, eta_dot)]
+    return float(rate_estimate_components(*floats, modal_rate_weights(model).tolist()))
 
 
 def rest_substeps(model: ReducedModel, dt: float) -> int:
@@ -332,16 +358,22 @@ def _function(ca, eq: Equations, capacity: int):
     fast = substeps("substeps", mx[:nf], mx[nf])
     rest = substeps("substeps_rest", rest_flow, mx[nf + 1 + len(REST_FLOWS)])
     by_rate = ca.Function.conditional("substeps_by_rate", [fast], rest)
-    modal = ca.vertcat(z[lay.modal], z[lay.modal_rate])
-    weights = mx[N_PLANT - 1]  # modal_rate_weights: c^2 Omega^2 on eta, c^2 on eta'
-    estimate = (ca.norm_2(z[lay.body_rate]) + ca.sqrt(ca.sum1(weights[eq.n:] * z[lay.modal_rate] ** 2))
-                + ca.sqrt(ca.sum1(weights * modal**2)))
+    estimate = _rate_estimate(ca, eq)(z, mx[N_PLANT - 1])  # weights: modal_rate_weights
     at_rest = estimate <= mx[N_PLANT - 2]
     z, target = by_rate(at_rest, z, target, t0, u, q, *mx)
     z = _project(ca, eq)(z, q, target, *own)
     q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
     z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
     return ca.Function("flexsat_step", [y, q, u, t0, *mx], [z, q_next])
+
+
+def _rate_estimate(ca, eq: Equations):
+    """The interval's rate estimate (:func:`rate_estimate_components`) as an SX Function of (z, weights)."""
+    lay = eq.layout
+    z, w = ca.SX.sym("z", eq.n_states), ca.SX.sym("w", 2 * eq.n)
+    parts = [[z[i] for i in range(s.start, s.stop)] for s in (lay.body_rate, lay.modal, lay.modal_rate)]
+    out = rate_estimate_components(*parts, [w[i] for i in range(2 * eq.n)], casadi_ops(ca))
+    return ca.Function("rate_estimate", [z, w], [out])
 
 
 def _momentum_rate(ca, eq: Equations, parts, z, q, data, rate_map):
@@ -585,15 +617,21 @@ GENERATING = ("dynamics/stepper.py", "dynamics/loop.py", "dynamics/equations.py"
 
 def generating_files(effectors=()) -> list[Path]:
     """The source files the compiled code of a plant with ``effectors`` is generated from."""
+    return list(_generating_files(tuple(type(e) for e in effectors)))
+
+
+@functools.lru_cache(maxsize=64)
+def _generating_files(types: tuple[type, ...]) -> tuple[Path, ...]:
+    """:func:`generating_files` per tuple of effector classes (memoised: resolving the paths took ~0.5 ms a run)."""
     import inspect
 
     here = Path(__file__).resolve().parent.parent
     files = [here / name for name in GENERATING]
-    for e in effectors:
-        path = Path(inspect.getfile(type(e))).resolve()
+    for kind in types:
+        path = Path(inspect.getfile(kind)).resolve()
         if path not in files:
             files.append(path)
-    return files
+    return tuple(files)
 
 
 def _code_tag(effectors=()) -> str:
