@@ -18,6 +18,7 @@ casadi is imported here, when a loop is first built.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import os
@@ -368,6 +369,16 @@ ABI = 2
 _SAID: set = set()  # the once-per-process notes already printed
 
 
+@functools.lru_cache(maxsize=64)
+def _sources_digest(paths: tuple[str, ...]) -> bytes:
+    """The SHA-256 of the files ``paths`` (the stages' modules, for a library's name), memoised per process
+    (as :func:`flexsat.dynamics.stepper._files_tag`)."""
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(Path(path).read_bytes())
+    return digest.digest()
+
+
 def _note_once(text: str) -> None:
     if text not in _SAID:
         _SAID.add(text)
@@ -439,8 +450,7 @@ class CompiledLoop:
                      for s in self.stages]
         digest = hashlib.sha256(repr((ABI, kind, self.ns, n, self.capacity, self.n_inputs, structure,
                                       [d.shape for d in self.data])).encode())
-        for path in sorted({inspect.getfile(type(s)) for s in self.stages}):
-            digest.update(Path(path).read_bytes())
+        digest.update(_sources_digest(tuple(sorted({inspect.getfile(type(s)) for s in self.stages}))))
         self.library = cache_dir() / f"loop_v1_{_host(self.effectors)}_{kind}_m{n}_{digest.hexdigest()[:12]}.so"
         self.compiled = False
         if not _compiler():
