@@ -120,9 +120,9 @@ def predicted_wheel_momentum(slew, inertia: np.ndarray, t: np.ndarray, total: np
     """
     from ..common.rotations import quat_to_matrix
 
-    q, rate, _ = slew.references(t)
     if total is None:
-        return np.zeros_like(rate)
+        return np.zeros((np.size(t), 3))
+    q, rate, _ = slew.references(t)
     return np.einsum("nji,j->ni", quat_to_matrix(q), total) - rate @ inertia.T
 
 

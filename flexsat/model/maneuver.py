@@ -81,6 +81,10 @@ def _nonzero(value: tuple[float, float, float]) -> str | None:
 _nonzero_axis = between(-1e3, 1e3, also=_nonzero)
 
 
+#: How many time grids' references a :class:`Slew` remembers (:meth:`Slew.references`).
+REFERENCE_MEMO = 4
+
+
 @dataclass(frozen=True)
 class Slew:
     """A slew reference: the ``[maneuver]`` section of a scenario (module docstring).
@@ -112,6 +116,8 @@ class Slew:
                                            between(1e-8, 1e4))
     table: str | None = param(None, "", "table profile: CSV or NPZ of t, quaternion (and rate)")
     _samples: Any = field(default=None, init=False, compare=False, repr=False)
+    #: :meth:`references` of the last ``REFERENCE_MEMO`` time grids (read-only arrays; not pickled)
+    _memo: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.profile in DERIVED_DURATION:  # derived below (a copy by dataclasses.replace carries the old one)
@@ -229,8 +235,15 @@ class Slew:
         inside = (t > 0) & (t < total)
         return sign * theta, sign * rate * inside, sign * acc * inside
 
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_memo"] = {}  # a pickled slew (a campaign's scenario sent to the workers) carries no memo
+        return state
+
     def references(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The reference at many times at once: quaternions (n, 4), rates (n, 3), accelerations (n, 3).
+        """The reference at many times at once: quaternions (n, 4), rates (n, 3), accelerations (n, 3),
+        read-only (the last ``REFERENCE_MEMO`` grids are remembered: a run asks for its instants' reference
+        for the loop, the rate bound, the preflight checks and the controller's sequence).
 
         Parameters
         ----------
@@ -238,6 +251,19 @@ class Slew:
             s.
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
+        key = t.tobytes()
+        out = self._memo.get(key)
+        if out is None:
+            out = self._references(t)
+            for a in out:
+                a.flags.writeable = False
+            if len(self._memo) >= REFERENCE_MEMO:
+                self._memo.pop(next(iter(self._memo)))
+            self._memo[key] = out
+        return out
+
+    def _references(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`references`, computed."""
         if self.profile == "table":
             return _table_references(self._samples, t)
         # an eigenaxis profile is at rest before t = 0 and from t = duration on: evaluated where it moves
