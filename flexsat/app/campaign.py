@@ -269,4 +269,5 @@ def run_rows(campaign: Campaign, ks: list[int]) -> list[dict[str, Any]]:
     campaign : Campaign
     ks : list of int
     """
-    return [campaign.row(k) for k in ks]
+    with one_blas_thread(), unsaved(TRUTH_KINDS):  # set once a batch (each row's own blocks nest in these)
+        return [campaign.row(k) for k in ks]
