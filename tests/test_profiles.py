@@ -179,3 +179,27 @@ def test_references_at_rest_are_the_profile_at_each_instant(slew):
     shuffled = np.random.default_rng(0).permutation(t.size)  # any order: the same rows
     again = slew.references(t[shuffled])
     assert all(np.array_equal(a[shuffled], b) for a, b in zip((q, rate, acc), again, strict=True))
+
+
+def test_remembered_references_are_read_only_copies_of_the_computed_ones_and_not_pickled():
+    """references(t) remembers its last REFERENCE_MEMO grids: a second call returns the same values, read-only
+    (a caller writing into them fails loudly instead of changing the next caller's reference); the oldest
+    grid is forgotten first; a pickled slew carries no memo and computes the same values again."""
+    import pickle
+
+    from flexsat.model.maneuver import REFERENCE_MEMO
+
+    slew = Slew(axis=(0.3, 1.0, 0.2), angle_deg=40.0, duration=30.0)
+    t = np.arange(0.0, 60.0, 0.1)
+    first = slew.references(t)
+    fresh = Slew(axis=(0.3, 1.0, 0.2), angle_deg=40.0, duration=30.0)._references(t)
+    assert all(np.array_equal(a, b) for a, b in zip(first, fresh, strict=True))
+    assert slew.references(t.copy())[0] is first[0]
+    with pytest.raises(ValueError, match="read-only"):
+        first[1][0, 0] = 1.0
+    for k in range(REFERENCE_MEMO):
+        slew.references(t + k + 1.0)
+    assert slew.references(t)[0] is not first[0]  # forgotten, computed again
+    copy = pickle.loads(pickle.dumps(slew))
+    assert copy._memo == {} and copy == slew
+    assert all(np.array_equal(a, b) for a, b in zip(copy.references(t), first, strict=True))
