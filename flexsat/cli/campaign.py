@@ -141,6 +141,18 @@ def _spec_difference(old, new) -> str:
     return "; ".join(parts) or "it differs"
 
 
+def worker_start_method() -> str:
+    """How the local cluster starts its worker processes: ``fork`` on Linux unless Dask is configured otherwise
+    (``distributed.worker.multiprocessing-method`` set to other than its default ``spawn``), else Dask's setting. A
+    forked worker starts with this process's imports (Dask's, numpy, flexsat's): a 2-worker cluster starts in
+    ~0.2 s and closes in ~0.05 s, against ~0.9 s and ~0.2 s spawned (measured on the 2-core machine). macOS and
+    Windows spawn (fork is unsafe or absent there)."""
+    import dask
+
+    configured = dask.config.get("distributed.worker.multiprocessing-method", "spawn")
+    return "fork" if sys.platform.startswith("linux") and configured == "spawn" else configured
+
+
 def _client(args):
     import warnings
 
@@ -170,8 +182,11 @@ def _client(args):
     os.close(quiet)
     try:
         # no dashboard, so nobody reads the workers' statistical profiler: off (it samples each worker's
-        # stacks every 10 ms, ~20 ms of a default run's ~120 ms, benchmarks/bench_campaign.py)
-        with warnings.catch_warnings(), dask.config.set({"distributed.worker.profile.enabled": False}):
+        # stacks every 10 ms, ~20 ms of a default run's ~120 ms, benchmarks/bench_campaign.py); on Linux the
+        # worker processes are forked (:func:`worker_start_method`)
+        config = {"distributed.worker.profile.enabled": False,
+                  "distributed.worker.multiprocessing-method": worker_start_method()}
+        with warnings.catch_warnings(), dask.config.set(config):
             warnings.simplefilter("ignore")  # "Port 8787 is already in use": no dashboard is served
             cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1,
                                    processes=True, dashboard_address=None, silence_logs=50)
