@@ -276,3 +276,18 @@ def test_one_short_run_of_the_shipped_campaign_is_a_complete_row():
     run = camp.scenario_for(3)
     assert run.spacecraft.hub.tensor[0, 1] == row["spacecraft.hub_inertia.xy"]
     assert run.sensors.star_tracker_misalignment_deg != (0.0, 0.0, 0.0)
+
+
+def test_local_workers_are_forked_on_linux_unless_dask_says_otherwise(monkeypatch):
+    """worker_start_method: fork on Linux when Dask's multiprocessing-method is its default (spawn), Dask's own
+    setting when configured otherwise, spawn off Linux."""
+    import dask
+
+    from flexsat.cli import campaign as cli
+
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert cli.worker_start_method() == "fork"
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+        assert cli.worker_start_method() == "forkserver"
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert cli.worker_start_method() == "spawn"
