@@ -376,7 +376,8 @@ class Equations:
             outs = [ca.substitute(expr, at, rest) for expr in (ca.jacobian(gen, y), ca.jacobian(gen, u), gen)]
             fn = ca.Function("forces_linear", data, outs)
         elif name == "system":
-            fn = ca.Function("system", [y, q, *data], list(self._system(ca, y, q, data)))
+            fn = ca.Function("system", [y, q, *data], list(self._system(ca, y, q, data)),
+                             {"cse": True})
         else:
             raise ValueError(f"function {name!r}: one of 'f', 'rhs', 'linear', 'forces_linear', 'system'")
         return fn

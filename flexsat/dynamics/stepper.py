@@ -286,7 +286,8 @@ def _function(ca, eq: Equations, capacity: int):
     if ne:
         rows.append(parts.effector_rates(parts.acceleration()) - dense_product(ca, lin_e, zva))
     hdot = _momentum_rate(ca, eq, parts, z0, qq, data, rate_map) - dense_product(ca, hlin, zva)
-    remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, hlin, *data], [ca.vertcat(*rows), hdot])
+    remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, hlin, *data], [ca.vertcat(*rows), hdot],
+                           {"cse": True})
 
     # the substep as an MX graph calling SX functions: the remainder (common subexpressions shared) and
     # the products by the flow matrices, five a substep (one SX graph unrolled every product: ~24k lines
@@ -336,7 +337,8 @@ def _function(ca, eq: Equations, capacity: int):
     own = mx[N_PLANT:]  # the equations' data
     rot = _matrix(ca, q)
     z = ca.vertcat(ca.mtimes(rot.T, y[0:3]), y[3:])  # position in the frame of R_k
-    momentum = ca.Function("momentum", [z0, qq, *data], [eq.local_momentum(ca, z0, qq, data)])
+    momentum = ca.Function("momentum", [z0, qq, *data], [eq.local_momentum(ca, z0, qq, data)],
+                           {"cse": True})
     target = momentum(z, q, *own)
 
     def substeps(name, flow, count):
