@@ -299,9 +299,15 @@ def rigid_mass_matrix(spacecraft: Spacecraft, basis: Basis | tuple[tuple[float, 
         One basis for two equal panels, or each present panel's side (+1 right, -1 left) and basis.
     """
     panels = ((1.0, basis), (-1.0, basis)) if isinstance(basis, Basis) else basis
+    return _rigid_sum(spacecraft, tuple(panel_rigid_mass(spacecraft, side, b) for side, b in panels))
+
+
+def _rigid_sum(spacecraft: Spacecraft, parts: tuple[np.ndarray, ...]) -> np.ndarray:
+    """M_rr from the panels' shares at beta = 0 (:func:`panel_rigid_mass`): the hub's plus each share turned by
+    its drive angle."""
     out = hub_rigid_mass(spacecraft)
-    for (side, panel_basis), beta in zip(panels, spacecraft.drive_angles, strict=True):
-        out = out + rotate_rigid(panel_rigid_mass(spacecraft, side, panel_basis), beta)
+    for part, beta in zip(parts, spacecraft.drive_angles, strict=True):
+        out = out + rotate_rigid(part, beta)
     return out
 
 
@@ -373,7 +379,7 @@ def system_matrices(spacecraft: Spacecraft, mt: int, nt: int) -> SystemMatrices:
     wings = ((1.0, basis),) + (((-1.0, left_basis),) if left_basis is not None else ())
     parts = tuple(panel_rigid_mass(spacecraft, side, b) for side, b in wings)
     angles = spacecraft.drive_angles
-    return SystemMatrices(basis=basis, panel=panel, rigid_mass=rigid_mass_matrix(spacecraft, wings),
+    return SystemMatrices(basis=basis, panel=panel, rigid_mass=_rigid_sum(spacecraft, parts),
                           left_basis=left_basis, left_panel=left_panel,
                           drive_angles=angles + (0.0,) * (2 - len(angles)), hub_mass=hub_rigid_mass(spacecraft),
                           panel_rigid=parts)
