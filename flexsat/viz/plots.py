@@ -200,7 +200,7 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
              "residual_tip_amplitude_m": "mm", "max_torque_nm": "N m"}
     scale = {"residual_tip_amplitude_m": 1e3}
     files = []
-    fig = Figure(figsize=(4.2 * max(len(metrics), 1), 3.4), layout="constrained")
+    fig = _panel_row(len(metrics))
     for i, name in enumerate(metrics):
         ax = fig.add_subplot(1, len(metrics), i + 1)
         _stacked(ax, [r for r in ok if r.get(name) is not None], name, names, scale.get(name, 1.0))
@@ -219,7 +219,7 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
     save_figure(fig, out / "histograms.png")
     files.append(str(out / "histograms.png"))
     if reqs:
-        fig = Figure(figsize=(4.2 * len(reqs), 3.4), layout="constrained")
+        fig = _panel_row(len(reqs))
         for i, req in enumerate(reqs):
             ax = fig.add_subplot(1, len(reqs), i + 1)
             col = f"req_{req.name}"
@@ -235,7 +235,7 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
         files.append(str(out / "requirements.png"))
     keys = campaign.scenario.dispersions.columns
     if keys and metrics:
-        fig = Figure(figsize=(4.2 * len(metrics), 3.4), layout="constrained")
+        fig = _panel_row(len(metrics))
         for i, name in enumerate(metrics):
             ax = fig.add_subplot(1, len(metrics), i + 1)
             pts = [(r, r[name]) for r in ok if r.get(name) is not None]
@@ -253,6 +253,22 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
         save_figure(fig, out / "sensitivity.png")
         files.append(str(out / "sensitivity.png"))
     return files
+
+
+#: The campaign figures' margins, in: left, right, bottom, top, and between panels (a fixed layout: matplotlib's
+#: constrained layout took ~0.9 s of a 1000-run campaign's ~1.7 s of figures).
+_MARGINS_IN = (0.75, 0.15, 0.5, 0.45, 0.8)
+
+
+def _panel_row(n: int) -> Figure:
+    """A figure of ``n`` panels side by side, 4.2 in x 3.4 in each, laid out by :data:`_MARGINS_IN`."""
+    left, right, bottom, top, gap = _MARGINS_IN
+    width, height = 4.2 * max(n, 1), 3.4
+    fig = Figure(figsize=(width, height))
+    panel = (width - left - right - gap * (max(n, 1) - 1)) / max(n, 1)
+    fig.subplots_adjust(left=left / width, right=1.0 - right / width, bottom=bottom / height, top=1.0 - top / height,
+                        wspace=gap / panel)
+    return fig
 
 
 def _stacked(ax, rows: list[dict], column: str, names, factor: float) -> None:
