@@ -116,8 +116,12 @@ class Campaign:
         k : int
             0-based run number.
         """
+        return self._scenario_with(k, self.draw(k))
+
+    def _scenario_with(self, k: int, draws: dict[str, float]) -> Scenario:
+        """:meth:`scenario_for` from run k's draws (:meth:`draw`)."""
         nominal = self.scenario
-        truth = apply(nominal, self.draw(k))
+        truth = apply(nominal, draws)
         design = nominal.design or DesignSpec(nominal.spacecraft, nominal.model)
         params = truth.controller.params
         if getattr(params, "noise_seed", None) is not None:  # each run its own sensor noise
@@ -143,11 +147,12 @@ class Campaign:
 
         row: dict[str, Any] = {"run": k, "status": "ok", "error": ""}
         try:
-            row.update(self.scenario.dispersions.flat(self.draw(k)))
+            draws = self.draw(k)
+            row.update(self.scenario.dispersions.flat(draws))
             # one BLAS thread per run (a worker beside others); the entries of the run's own dispersed truth are not
             # written to the artefact cache (no other run reads them), the nominal design's are
             with one_blas_thread(), unsaved(TRUTH_KINDS):
-                run = run_scenario(self.scenario_for(k))
+                run = run_scenario(self._scenario_with(k, draws))
             metrics = run.metrics.to_dict()
             values = {name: metrics.get(name) for name in metric_columns(self.scenario)}
             bad = [n for n, v in values.items() if isinstance(v, float) and not np.isfinite(v)]
