@@ -346,11 +346,19 @@ def _number(value: Any) -> float | None:
     return value if math.isfinite(value) else None
 
 
+@functools.cache
+def _parts(hint: Any) -> tuple[Any, tuple]:
+    """``typing.get_origin(hint), typing.get_args(hint)`` (memoised: a scenario's sections validate ~50 fields)."""
+    return typing.get_origin(hint), typing.get_args(hint)
+
+
 def _convert(value: Any, hint: Any, depth: int = 0) -> Any:
     """``value`` as type ``hint`` or raise ``TypeError`` with what was expected."""
     if depth > 4:
         raise TypeError("too deeply nested")
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is float and type(value) is float and math.isfinite(value):  # the common case, as _number gives it
+        return value
+    origin, args = _parts(hint)
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
