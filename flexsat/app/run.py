@@ -66,7 +66,7 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
         out[-1] += f"; {_feasible_text(slew, shortest)} (or raise torque_limit)"
     if wheels is not None:
         torque, momentum = wheels.authority()
-        t = _grid(slew)
+        t = slew.check_times()
         need = np.abs(predicted_wheel_momentum(slew, inertia, t, total)).max(axis=0)  # h_w, N m s
         over = [i for i in range(3) if peak[i] > torque[i]]
         out += [f"peak reference torque {peak[i]:.3g} N m about {'xyz'[i]} exceeds the wheels' {torque[i]:.3g} N m "
@@ -78,12 +78,6 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
                 for i, axis in enumerate("xyz") if need[i] > momentum[i]]
         out += wheel_zero_warnings(scenario, inertia, t)
     return out
-
-
-def _grid(slew) -> np.ndarray:
-    if slew.profile == "table":
-        return np.union1d(np.linspace(0.0, slew.duration, 2001), slew._samples[0])
-    return np.linspace(0.0, slew.duration, 2001)
 
 
 def initial_momentum(scenario: Scenario, inertia: np.ndarray) -> np.ndarray:
@@ -129,7 +123,7 @@ def predicted_wheel_momentum(slew, inertia: np.ndarray, t: np.ndarray, total: np
 def _peak_torque(slew, inertia: np.ndarray, total: np.ndarray | None = None) -> np.ndarray:
     """max over the slew of |I alpha_ref + omega_ref x (I omega_ref + h_w)| per axis, N m (h_w from
     :func:`predicted_wheel_momentum`)."""
-    t = _grid(slew)
+    t = slew.check_times()
     return np.abs(slew.required_torque(inertia, t, predicted_wheel_momentum(slew, inertia, t, total))).max(axis=0)
 
 

@@ -83,6 +83,8 @@ _nonzero_axis = between(-1e3, 1e3, also=_nonzero)
 
 #: How many time grids' references a :class:`Slew` remembers (:meth:`Slew.references`).
 REFERENCE_MEMO = 4
+#: The instants over a slew its whole-slew checks sample (:meth:`Slew.check_times`).
+CHECK_POINTS = 2001
 
 
 @dataclass(frozen=True)
@@ -239,6 +241,13 @@ class Slew:
         state = dict(self.__dict__)
         state["_memo"] = {}  # a pickled slew (a campaign's scenario sent to the workers) carries no memo
         return state
+
+    def check_times(self) -> np.ndarray:
+        """The instants the whole-slew checks sample, s: ``CHECK_POINTS`` over [0, duration] (a table's own
+        samples added): the peak reference torque and wheel momentum before a run, the peak rate of the
+        stepper's rate bound."""
+        grid = np.linspace(0.0, self.duration, CHECK_POINTS)
+        return np.union1d(grid, self._samples[0]) if self.profile == "table" else grid
 
     def references(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The reference at many times at once: quaternions (n, 4), rates (n, 3), accelerations (n, 3),

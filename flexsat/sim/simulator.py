@@ -390,7 +390,7 @@ def _rate_bound(model, initial, reference: Slew, refs) -> float:
     compiled library."""
     from ..dynamics.stepper import modal_rate, rate_bound
 
-    whole = reference.references(np.linspace(0.0, reference.duration, 1001))[1]
+    whole = reference.references(reference.check_times())[1]
     x = initial.state(model.n_modes)
     nd = model.n_dof
     return rate_bound(initial.body_rate, np.vstack([refs[1], whole]),
