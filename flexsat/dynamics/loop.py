@@ -663,12 +663,13 @@ class CompiledLoop:
         rec = np.empty((total, self.n_record))
         tt = np.ascontiguousarray(t, dtype=float)
         keep = [np.ascontiguousarray(d.ravel(order="F")) for d in self.data]
-        dp = ctypes.POINTER(ctypes.c_double)
-        data = (dp * max(len(keep), 1))(*[d.ctypes.data_as(dp) for d in keep])
         scratch = np.zeros(1)
+        # the driver's ``const double* const* data``: the arrays' addresses (kept alive by ``keep``) in one array
+        addresses = np.array([d.ctypes.data for d in keep] or [scratch.ctypes.data], dtype=np.uintp)
+        data = ctypes.c_void_p(addresses.ctypes.data)
 
         def ptr(a):
-            return (a if a.size else scratch).ctypes.data_as(dp)
+            return ctypes.c_void_p((a if a.size else scratch).ctypes.data)
 
         stopper = [(s, sum(x.n_memory for x in self.stages[:i]), sum(x.n_sequence for x in self.stages[:i]))
                    for i, s in enumerate(self.stages) if "stop" in s.writes]
