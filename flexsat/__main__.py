@@ -1,5 +1,5 @@
 """``python -m flexsat``."""
 
-from .cli.main import script
+from .cli import script
 
 script()
