@@ -40,7 +40,6 @@ import dataclasses
 import os
 import re
 import stat
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -549,6 +548,8 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start}); a scenario is a TOML file") from None
+    import tomllib  # here: the built-in scenario reads no file (its regular expressions take ~4 ms to compile)
+
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
