@@ -123,3 +123,29 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     assert json.loads((work / "wheels-out" / "summary.json").read_text())["metrics"]["peak_wheel_speed_fraction"] > 0
     run("modes", "--count", "3", "--rerun", "m.rrd")
     assert (work / "m.rrd").read_bytes()[:4] == b"RRF2"
+
+
+def test_the_console_command_sets_the_collectors_thresholds_before_its_imports():
+    """flexsat.cli.script (the console command and python -m flexsat) sets GC_THRESHOLDS before it imports numpy
+    and the rest of the command; importing flexsat.cli changes nothing (a library user keeps Python's)."""
+    code = """
+import builtins, gc, sys
+default = gc.get_threshold()
+import flexsat.cli as cli
+assert gc.get_threshold() == default and "numpy" not in sys.modules
+seen, real = {}, builtins.__import__
+def spy(name, *args, **kwargs):
+    if name.startswith("numpy"):
+        seen.setdefault("numpy", gc.get_threshold())
+    return real(name, *args, **kwargs)
+builtins.__import__ = spy
+sys.argv = ["flexsat", "--help"]
+try:
+    cli.script()
+except SystemExit:
+    pass
+print(seen["numpy"] == cli.GC_THRESHOLDS != default)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "True"
