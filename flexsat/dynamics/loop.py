@@ -18,14 +18,12 @@ casadi is imported here, when a loop is first built.
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import inspect
 import os
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -369,16 +367,6 @@ ABI = 2
 _SAID: set = set()  # the once-per-process notes already printed
 
 
-@functools.lru_cache(maxsize=64)
-def _sources_digest(paths: tuple[str, ...]) -> bytes:
-    """The SHA-256 of the files ``paths`` (the stages' modules, for a library's name), memoised per process
-    (as :func:`flexsat.dynamics.stepper._files_tag`)."""
-    digest = hashlib.sha256()
-    for path in paths:
-        digest.update(Path(path).read_bytes())
-    return digest.digest()
-
-
 def _note_once(text: str) -> None:
     if text not in _SAID:
         _SAID.add(text)
@@ -428,7 +416,7 @@ class CompiledLoop:
     def __init__(self, model, kind: str, dt: float, stages: list, effectors=(), disturbance=None,
                  compile: str = "auto", label: str = "", rate: float | None = None) -> None:
         from ..common.cache import cache_dir
-        from .stepper import _compiler, _host
+        from .stepper import _compiler, _files_tag, _host
 
         self.model, self.kind, self.dt, self.stages = model, kind, float(dt), list(stages)
         self.effectors = list(effectors) if kind == "nonlinear" else []
@@ -450,7 +438,8 @@ class CompiledLoop:
                      for s in self.stages]
         digest = hashlib.sha256(repr((ABI, kind, self.ns, n, self.capacity, self.n_inputs, structure,
                                       [d.shape for d in self.data])).encode())
-        digest.update(_sources_digest(tuple(sorted({inspect.getfile(type(s)) for s in self.stages}))))
+        # the stages' modules (their digest memoised per process, as the generating files')
+        digest.update(_files_tag(tuple(sorted({inspect.getfile(type(s)) for s in self.stages}))).encode())
         self.library = cache_dir() / f"loop_v1_{_host(self.effectors)}_{kind}_m{n}_{digest.hexdigest()[:12]}.so"
         self.compiled = False
         if not _compiler():
