@@ -263,9 +263,10 @@ _MARGINS_IN = (0.75, 0.15, 0.5, 0.45, 0.8)
 def _panel_row(n: int) -> Figure:
     """A figure of ``n`` panels side by side, 4.2 in x 3.4 in each, laid out by :data:`_MARGINS_IN`."""
     left, right, bottom, top, gap = _MARGINS_IN
-    width, height = 4.2 * max(n, 1), 3.4
+    n = max(n, 1)
+    width, height = 4.2 * n, 3.4
     fig = Figure(figsize=(width, height))
-    panel = (width - left - right - gap * (max(n, 1) - 1)) / max(n, 1)
+    panel = (width - left - right - gap * (n - 1)) / n
     fig.subplots_adjust(left=left / width, right=1.0 - right / width, bottom=bottom / height, top=1.0 - top / height,
                         wspace=gap / panel)
     return fig
