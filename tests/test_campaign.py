@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -278,16 +279,95 @@ def test_one_short_run_of_the_shipped_campaign_is_a_complete_row():
     assert run.sensors.star_tracker_misalignment_deg != (0.0, 0.0, 0.0)
 
 
-def test_local_workers_are_forked_on_linux_unless_dask_says_otherwise(monkeypatch):
-    """worker_start_method: fork on Linux when Dask's multiprocessing-method is its default (spawn), Dask's own
-    setting when configured otherwise, spawn off Linux."""
+def test_local_workers_come_from_a_fork_server_on_linux_unless_dask_says_otherwise(monkeypatch):
+    """worker_start_method: forkserver on Linux when Dask's multiprocessing-method is its default (spawn), Dask's
+    own setting when configured otherwise, spawn off Linux."""
     import dask
 
     from flexsat.cli import campaign as cli
 
     monkeypatch.setattr(sys, "platform", "linux")
-    assert cli.worker_start_method() == "fork"
-    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
-        assert cli.worker_start_method() == "forkserver"
+    assert cli.worker_start_method() == "forkserver"
+    with dask.config.set({"distributed.worker.multiprocessing-method": "fork"}):
+        assert cli.worker_start_method() == "fork"
     monkeypatch.setattr(sys, "platform", "darwin")
     assert cli.worker_start_method() == "spawn"
+
+
+def _worker_view(queue) -> None:
+    """In a process started by the fork server: its parent, the preloaded modules it has, its SIGINT handler, its
+    collector's thresholds."""
+    import gc
+    import signal
+
+    from flexsat.cli.campaign import WORKER_PRELOAD
+
+    queue.put((os.getppid(), [m for m in WORKER_PRELOAD if m in sys.modules], signal.getsignal(signal.SIGINT),
+               gc.get_threshold()))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the fork server is Linux's start method here")
+def test_the_fork_server_is_single_threaded_and_its_workers_have_the_run_modules():
+    """start_worker_server: the process the local workers are forked from has one thread (a fork of this
+    process would copy Dask's threads' locks without the threads) and has imported WORKER_PRELOAD, which
+    a worker started from it then has without importing them; SIGINT is ignored there (a Ctrl-C is the
+    command's to handle), the command's collector thresholds set, and this process's SIGINT untouched."""
+    import multiprocessing
+    from multiprocessing import forkserver
+
+    from flexsat.cli import campaign as cli
+
+    cli.start_worker_server()
+    ctx = multiprocessing.get_context("forkserver")
+    queue = ctx.Queue()
+    worker = ctx.Process(target=_worker_view, args=(queue,), name="probe")
+    worker.start()
+    import signal
+
+    from flexsat.cli import GC_THRESHOLDS
+
+    handler = signal.getsignal(signal.SIGINT)
+    parent, modules, sigint, thresholds = queue.get(timeout=60)
+    worker.join(10)
+    server = forkserver._forkserver._forkserver_pid
+    assert parent == server != os.getpid()
+    assert modules == list(cli.WORKER_PRELOAD)
+    assert sigint == signal.SIG_IGN and thresholds == GC_THRESHOLDS and signal.getsignal(signal.SIGINT) is handler
+    assert len(os.listdir(f"/proc/{server}/task")) == 1
+
+
+def _stuck(ready) -> None:
+    """A child that outlives a polite end: SIGTERM ignored, asleep."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    ready.set()
+    time.sleep(60)
+
+
+def test_reap_workers_kills_a_stuck_dask_worker_and_leaves_other_children():
+    """_reap_workers: a local worker still alive after the cluster's close gets SIGTERM, and SIGKILL after the
+    timeout if it ignores that (multiprocessing's exit handler would wait on it for ever); one that ends on
+    SIGTERM is not waited for; a child not named as Dask's is not touched."""
+    import multiprocessing
+
+    from flexsat.cli import campaign as cli
+
+    ctx = multiprocessing.get_context("spawn")
+    ready = [ctx.Event(), ctx.Event()]
+    worker = ctx.Process(target=_stuck, args=(ready[0],), name="Dask Worker process (from Nanny)")
+    other = ctx.Process(target=_stuck, args=(ready[1],), name="not-a-worker")
+    polite = ctx.Process(target=time.sleep, args=(60,), name="Dask Worker process (from Nanny)")
+    for p in (worker, other, polite):
+        p.start()
+    assert all(r.wait(60) for r in ready)  # SIGTERM ignored by now
+    try:
+        start = time.monotonic()
+        cli._reap_workers(0.5)
+        assert not worker.is_alive() and worker.exitcode == -9
+        assert not polite.is_alive() and polite.exitcode == -15
+        assert 0.5 <= time.monotonic() - start < 10
+        assert other.is_alive()
+    finally:
+        other.kill()
+        other.join(10)

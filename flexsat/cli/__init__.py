@@ -2,7 +2,8 @@
 
 #: The console command's cyclic garbage collector (:func:`script`): a young generation of 100,000 objects instead of
 #: Python's 700, set before the imports (a warm 15 s `flexsat simulate` spent 22 ms of its ~0.45 s in 58 young and
-#: 5 middle collections, most during the imports; a campaign's forked workers inherit it: ~0.4 ms a run).
+#: 5 middle collections, most during the imports; a campaign's local workers get it too,
+#: :mod:`flexsat.cli.worker_server`: ~0.4 ms a run).
 GC_THRESHOLDS = (100_000, 50, 100)
 
 

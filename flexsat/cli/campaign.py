@@ -57,6 +57,8 @@ SCHEDULER_TIMEOUT_S = 5
 WORKERS_TIMEOUT_S = 60
 #: Seconds a Ctrl-C'd client and local cluster get to close.
 TEARDOWN_TIMEOUT_S = 10
+#: Seconds a local worker process still alive after that close gets to end on SIGTERM before it is killed.
+REAP_TIMEOUT_S = 2
 
 
 def max_workers() -> int:
@@ -141,16 +143,58 @@ def _spec_difference(old, new) -> str:
     return "; ".join(parts) or "it differs"
 
 
+#: The modules the fork server imports before it forks a local worker (:func:`start_worker_server`): SIGINT
+#: ignored first (:mod:`flexsat.cli.worker_server`), then what a campaign run loads (Dask's worker, numpy,
+#: casadi, flexsat's run and its compiled loop's stages).
+WORKER_PRELOAD = ("flexsat.cli.worker_server", "distributed", "numpy", "casadi", "flexsat.app.campaign",
+                  "flexsat.app.run", "flexsat.dynamics.loop", "flexsat.controllers.stages", "flexsat.hardware.stages")
+
+
 def worker_start_method() -> str:
-    """How the local cluster starts its worker processes: ``fork`` on Linux unless Dask is configured otherwise
-    (``distributed.worker.multiprocessing-method`` set to other than its default ``spawn``), else Dask's setting. A
-    forked worker starts with this process's imports (Dask's, numpy, flexsat's): a 2-worker cluster starts in
-    ~0.2 s and closes in ~0.05 s, against ~0.9 s and ~0.2 s spawned (measured on the 2-core machine). macOS and
-    Windows spawn (fork is unsafe or absent there)."""
+    """How the local cluster starts its worker processes: ``forkserver`` on Linux unless Dask is configured
+    otherwise (``distributed.worker.multiprocessing-method`` set to other than its default ``spawn``), else
+    Dask's setting. macOS and Windows spawn. Not ``fork``: this process runs Dask's event loop and offload
+    threads, and a child forked from it inherits their locks and executors without the threads (a worker a
+    Ctrl-C reached mid-start hung in its asyncio shutdown, about 1 start in 30)."""
     import dask
 
     configured = dask.config.get("distributed.worker.multiprocessing-method", "spawn")
-    return "fork" if sys.platform.startswith("linux") and configured == "spawn" else configured
+    return "forkserver" if sys.platform.startswith("linux") and configured == "spawn" else configured
+
+
+def start_worker_server() -> None:
+    """Start the fork server the local workers are forked from (:func:`worker_start_method` ``forkserver``), now,
+    so that it imports :data:`WORKER_PRELOAD` on another core while this process reads the scenario and imports
+    Dask: each worker then starts as a fork of a single-threaded process that has them, with none of this
+    process's threads. A 2-worker cluster started ~1.3 s after its scheduler when spawned; see
+    ``benchmarks/bench_campaign.py`` for the measured start.
+
+    The server and its workers ignore SIGINT (:mod:`flexsat.cli.worker_server`): a Ctrl-C is this process's to
+    handle. The server's stderr goes nowhere; it inherits this process's environment (one BLAS thread,
+    :mod:`flexsat.common.blas`) and ends when this process does. Nothing is done for another start method,
+    or if the server runs already."""
+    if worker_start_method() != "forkserver":
+        return
+    from multiprocessing import forkserver
+
+    forkserver.set_forkserver_preload(list(WORKER_PRELOAD))
+    with _stderr_to_devnull():
+        forkserver.ensure_running()
+
+
+class _stderr_to_devnull:
+    """File descriptor 2 on ``/dev/null`` for the block (for the processes started in it), restored after."""
+
+    def __enter__(self) -> None:
+        sys.stderr.flush()
+        self._saved = os.dup(2)
+        quiet = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(quiet, 2)
+        os.close(quiet)
+
+    def __exit__(self, *exc) -> None:
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
 
 
 def _client(args):
@@ -173,30 +217,25 @@ def _client(args):
                              f"{WORKERS_TIMEOUT_S} s; {type(exc).__name__})") from None
         return client, None
     # The worker processes inherit a stderr that goes nowhere: a Ctrl-C reaches every process of the
-    # terminal's group, and each starting worker would print its KeyboardInterrupt traceback (29-67
-    # lines); flexsat alone reports it, in one line. A worker's failure comes back as a failed row.
-    sys.stderr.flush()
-    saved = os.dup(2)
-    quiet = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(quiet, 2)
-    os.close(quiet)
-    try:
-        # no dashboard, so nobody reads the workers' statistical profiler: off (it samples each worker's
-        # stacks every 10 ms, ~20 ms of a default run's ~120 ms, benchmarks/bench_campaign.py); on Linux the
-        # worker processes are forked (:func:`worker_start_method`)
-        config = {"distributed.worker.profile.enabled": False,
-                  "distributed.worker.multiprocessing-method": worker_start_method()}
-        with warnings.catch_warnings(), dask.config.set(config):
-            warnings.simplefilter("ignore")  # "Port 8787 is already in use": no dashboard is served
-            cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1,
-                                   processes=True, dashboard_address=None, silence_logs=50)
-            client = Client(cluster)
-    except KeyboardInterrupt:  # mid-start: stop what started (quietly), or Dask's atexit prints a traceback
-        _abandon_clusters()
-        raise
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+    # terminal's group, and a starting worker that has SIGINT (any start method but the fork server's) would
+    # print its KeyboardInterrupt traceback (29-67 lines); flexsat alone reports it, in one line. A worker's
+    # failure comes back as a failed row.
+    with _stderr_to_devnull():
+        try:
+            # no dashboard, so nobody reads the workers' statistical profiler: off (it samples each worker's
+            # stacks every 10 ms, ~20 ms of a default run's ~120 ms, benchmarks/bench_campaign.py); on Linux the
+            # workers are forked from a fork server (:func:`worker_start_method`, :func:`start_worker_server`)
+            config = {"distributed.worker.profile.enabled": False,
+                      "distributed.worker.multiprocessing-method": worker_start_method()}
+            with warnings.catch_warnings(), dask.config.set(config):
+                warnings.simplefilter("ignore")  # "Port 8787 is already in use": no dashboard is served
+                start_worker_server()  # started already by the command: a no-op then
+                cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1,
+                                       processes=True, dashboard_address=None, silence_logs=50)
+                client = Client(cluster)
+        except KeyboardInterrupt:  # mid-start: stop what started (quietly), or Dask's atexit prints a traceback
+            _abandon_clusters()
+            raise
     return client, cluster
 
 
@@ -242,6 +281,7 @@ def _teardown(client, cluster) -> None:
             from distributed.deploy.spec import SpecCluster
 
             getattr(SpecCluster, "_instances", set()).discard(cluster)
+            _reap_workers(REAP_TIMEOUT_S)
     finally:
         for lg, w in zip(loggers, was, strict=True):
             lg.disabled = w
@@ -249,7 +289,27 @@ def _teardown(client, cluster) -> None:
             signal.signal(signal.SIGINT, previous)
 
 
+def _reap_workers(timeout: float) -> None:
+    """End the local Dask worker processes (children of this process) still alive after their cluster's close:
+    SIGTERM, then SIGKILL to those still alive ``timeout`` s later. A worker abandoned mid-start by a Ctrl-C
+    is never closed by its nanny, and multiprocessing's exit handler would wait on it."""
+    import multiprocessing
+    import time
+
+    workers = [p for p in multiprocessing.active_children() if p.name.startswith("Dask Worker")]
+    for process in workers:
+        process.terminate()
+    deadline = time.monotonic() + timeout
+    for process in workers:
+        process.join(max(0.0, deadline - time.monotonic()))
+        if process.is_alive():
+            process.kill()
+            process.join(timeout)
+
+
 def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
+    if args.run is None and args.scheduler is None:
+        start_worker_server()  # its imports beside this process's reading and design (no-op off Linux)
     from ..app.campaign import Campaign, run_rows, verification
     from ..app.scenario import load_scenario
     from ..common.io import StagedOutputs, write_atomic, write_json
