@@ -225,6 +225,31 @@ def test_runs_are_submitted_in_a_bounded_window_and_overwrite_commits_on_success
     assert not (out.parent / f".{out.name}.overwrite").exists()
 
 
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_sigterm_interrupts_the_command_and_ends_a_process_forked_from_it_at_once():
+    """_terminate: SIGTERM is a Ctrl-C in the command's own process (a KeyboardInterrupt); a process forked from
+    it (Dask's workers when configured to fork) inherits the handler, and there SIGTERM takes its default
+    action, so that the command's exit never waits on a worker that lost the KeyboardInterrupt."""
+    import functools
+    import signal
+
+    from flexsat.cli.main import _terminate
+
+    handler = functools.partial(_terminate, owner=os.getpid())
+    with pytest.raises(KeyboardInterrupt):
+        handler(signal.SIGTERM, None)
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        try:
+            signal.signal(signal.SIGTERM, handler)
+            os.kill(os.getpid(), signal.SIGTERM)
+            signal.sigtimedwait([], 5)
+        finally:
+            os._exit(3)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGTERM, status
+
+
 def test_a_ctrl_c_python_would_swallow_in_a_callback_still_interrupts_the_command():
     """A KeyboardInterrupt raised in a finalizer (as a Ctrl-C landing in an import's module-lock callback is) is
     only printed by Python ("Exception ignored ...") and the program runs on: CI saw a campaign end with status 0

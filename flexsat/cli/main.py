@@ -6,6 +6,7 @@ Every subcommand validates its arguments; bad input prints one line to stderr an
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import signal
@@ -447,7 +448,8 @@ def main(argv: Sequence[str] | None = None, *, exiting: bool = False) -> int:
     from ..common.blas import one_blas_thread
 
     parser = build_parser()
-    previous = signal.signal(signal.SIGTERM, _terminate) if _main_thread() else None
+    previous = signal.signal(signal.SIGTERM, functools.partial(_terminate, owner=os.getpid())) \
+        if _main_thread() else None
     try:
         args = parser.parse_args(argv)
         # BLAS on one thread, scipy's too when a command loads it (flexsat.common.blas)
@@ -489,19 +491,20 @@ def script() -> None:
     ignored: one arriving while the interpreter tears down (Dask's threads, weak-reference callbacks)
     would print a stray traceback after the command's own last line."""
     if _main_thread():
-        sys.unraisablehook = _redeliver
+        sys.unraisablehook = functools.partial(_redeliver, owner=os.getpid())
     status = main(exiting=True)
     if _main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.exit(status)
 
 
-def _redeliver(unraisable, default=sys.unraisablehook) -> None:
+def _redeliver(unraisable, default=sys.unraisablehook, owner: int | None = None) -> None:
     """``sys.unraisablehook`` of the command: a KeyboardInterrupt raised where Python cannot propagate it is
     sent again as SIGINT a few milliseconds later, from a timer thread (raised in the hook it would be lost
     too), so it lands outside the callback (nothing if SIGINT is ignored by then); anything else goes to the
-    default hook."""
-    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+    default hook. ``owner`` is the command's process id: a process forked from it (a campaign's Dask worker,
+    :func:`flexsat.cli.campaign.worker_start_method`) inherits the hook and gets Python's default instead."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt) and owner in (None, os.getpid()):
         import threading
 
         timer = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signal.SIGINT))
@@ -511,8 +514,17 @@ def _redeliver(unraisable, default=sys.unraisablehook) -> None:
     default(unraisable)
 
 
-def _terminate(signum, frame) -> None:
-    """SIGTERM ends a run as Ctrl-C does: outputs not yet committed are discarded, earlier ones kept."""
+def _terminate(signum, frame, owner: int | None = None) -> None:
+    """SIGTERM ends a run as Ctrl-C does: outputs not yet committed are discarded, earlier ones kept.
+
+    ``owner`` is the command's process id. A process forked from it (a campaign's Dask worker) inherits this
+    handler; there SIGTERM takes its default action again, at once: the worker ends as a spawned one would.
+    (Raised as a KeyboardInterrupt, it could land in a worker already winding down from a Ctrl-C and be lost,
+    and the command's exit would wait on that worker for ever.)"""
+    if owner not in (None, os.getpid()):
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+        return
     raise KeyboardInterrupt
 
 
