@@ -345,6 +345,67 @@ def _stuck(ready) -> None:
     time.sleep(60)
 
 
+class _Closing:
+    """A client or cluster whose close logs on Dask's logger and, for the first, sends this process SIGINT."""
+
+    def __init__(self, calls, name, interrupt):
+        self.calls, self.name, self.interrupt = calls, name, interrupt
+
+    def close(self):
+        import logging
+        import signal
+
+        if self.interrupt:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler has run by now
+        logging.getLogger("distributed.batched").error("Batched Comm Closed")
+        self.calls.append(self.name)
+
+
+def test_a_ctrl_c_during_the_last_close_is_raised_after_it_and_dask_logs_nothing(caplog):
+    """_close (the campaign's close after its last row): a Ctrl-C arriving inside the client's close lets the
+    cluster's close run too and is raised once both are done; Dask's loggers say nothing meanwhile (CI saw
+    "Batched Comm Closed" and its traceback after a Ctrl-C cut the close short); the handlers are restored."""
+    import logging
+    import signal
+
+    from flexsat.cli import campaign as cli
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    calls = []
+    with caplog.at_level(logging.INFO), pytest.raises(KeyboardInterrupt):
+        cli._close(_Closing(calls, "client", True), _Closing(calls, "cluster", False))
+    assert calls == ["client", "cluster"] and caplog.records == []
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+    assert not logging.getLogger("distributed").disabled
+    calls.clear()
+    with caplog.at_level(logging.INFO):
+        cli._close(_Closing(calls, "client", False), None)  # no signal: nothing raised
+    assert calls == ["client"] and caplog.records == []
+
+
+def test_signals_deferred_raise_at_a_second_signal_and_never_mask_an_error():
+    """_SignalsDeferred: one SIGTERM waits for the block's end; a second signal raises at once (a close that
+    hangs still gives way to Ctrl-C); an exception of the block's own goes through unchanged."""
+    import signal
+
+    from flexsat.cli.campaign import _SignalsDeferred
+
+    reached = []
+    with pytest.raises(KeyboardInterrupt), _SignalsDeferred():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+        reached.append("after one")
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+        reached.append("after two")
+    assert reached == ["after one"]
+    with pytest.raises(ValueError, match="its own"), _SignalsDeferred():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+        raise ValueError("its own")
+
+
 def test_reap_workers_kills_a_stuck_dask_worker_and_leaves_other_children():
     """_reap_workers: a local worker still alive after the cluster's close gets SIGTERM, and SIGKILL after the
     timeout if it ignores that (multiprocessing's exit handler would wait on it for ever); one that ends on

@@ -247,6 +247,69 @@ def _abandon_clusters() -> None:
         _teardown(None, cluster)
 
 
+def _close(client, cluster) -> None:
+    """Close a client and its local cluster after the campaign's last row, whole: Dask's loggers off meanwhile,
+    and a Ctrl-C or SIGTERM arriving during the close raised as a KeyboardInterrupt once it is done (raised
+    inside it, it left the cluster half-closed and Dask logging its workers' closed connections)."""
+    with _SignalsDeferred(), _loggers_off():
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+class _SignalsDeferred:
+    """SIGINT and SIGTERM noted during the block (in the main thread) and raised as a KeyboardInterrupt when it
+    ends normally; a second one raises it at once (a close that hangs still gives way). In another thread,
+    nothing changes."""
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __enter__(self) -> None:
+        import signal
+        import threading
+
+        self._caught, self._previous = [], {}
+        if threading.current_thread() is threading.main_thread():
+            for name in self.SIGNALS:
+                number = getattr(signal, name)
+                self._previous[number] = signal.signal(number, self._note)
+
+    def _note(self, signum, frame) -> None:
+        self._caught.append(signum)
+        if len(self._caught) > 1:
+            raise KeyboardInterrupt
+
+    def __exit__(self, kind, value, traceback) -> None:
+        import signal
+
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+        if self._caught and kind is None:
+            raise KeyboardInterrupt
+
+
+class _loggers_off:
+    """Dask's, asyncio's and tornado's loggers disabled for the block, with every child logger (a disabled
+    parent still passes on a child's records: ``distributed.batched`` printed through ``distributed``'s
+    handler), as they were after."""
+
+    NAMES = ("asyncio", "distributed", "tornado")
+
+    def __enter__(self) -> None:
+        import logging
+
+        known = list(logging.Logger.manager.loggerDict)
+        names = {n for n in known if n.split(".", 1)[0] in self.NAMES} | set(self.NAMES)
+        self._loggers = [logging.getLogger(n) for n in sorted(names)]
+        self._was = [lg.disabled for lg in self._loggers]
+        for lg in self._loggers:
+            lg.disabled = True
+
+    def __exit__(self, *exc) -> None:
+        for lg, was in zip(self._loggers, self._was, strict=True):
+            lg.disabled = was
+
+
 def _teardown(client, cluster) -> None:
     """Stop a client and its local cluster after a Ctrl-C (or any failure) without a word: within
     TEARDOWN_TIMEOUT_S, a second Ctrl-C ignored meanwhile, and nothing logged.
@@ -259,32 +322,26 @@ def _teardown(client, cluster) -> None:
     off during the close, and the cluster leaves Dask's registry (its atexit close would start over).
     """
     import contextlib
-    import logging
     import signal
     import threading
 
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-    loggers = [logging.getLogger(n) for n in ("asyncio", "distributed", "tornado")]
-    was = [lg.disabled for lg in loggers]
-    for lg in loggers:
-        lg.disabled = True
     try:
-        for owner in (client, cluster):
-            with contextlib.suppress(Exception):  # a loop not started yet has nothing to log
-                owner.loop.asyncio_loop.set_exception_handler(lambda loop, context: None)
-        for owner in (client, cluster):
-            if owner is not None:
-                with contextlib.suppress(Exception, KeyboardInterrupt):  # a worker's own KeyboardInterrupt
-                    owner.close(timeout=TEARDOWN_TIMEOUT_S)
-        if cluster is not None:
-            from distributed.deploy.spec import SpecCluster
+        with _loggers_off():
+            for owner in (client, cluster):
+                with contextlib.suppress(Exception):  # a loop not started yet has nothing to log
+                    owner.loop.asyncio_loop.set_exception_handler(lambda loop, context: None)
+            for owner in (client, cluster):
+                if owner is not None:
+                    with contextlib.suppress(Exception, KeyboardInterrupt):  # a worker's own KeyboardInterrupt
+                        owner.close(timeout=TEARDOWN_TIMEOUT_S)
+            if cluster is not None:
+                from distributed.deploy.spec import SpecCluster
 
-            getattr(SpecCluster, "_instances", set()).discard(cluster)
-            _reap_workers(REAP_TIMEOUT_S)
+                getattr(SpecCluster, "_instances", set()).discard(cluster)
+                _reap_workers(REAP_TIMEOUT_S)
     finally:
-        for lg, w in zip(loggers, was, strict=True):
-            lg.disabled = w
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
 
@@ -471,9 +528,7 @@ def _stream(campaign, done, path: Path, columns, args, run_rows) -> None:
         if bar is not None:
             bar.close()
         if finished:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            _close(client, cluster)
         else:  # Ctrl-C, SIGTERM or a failure: the rows so far are in the file; stop quietly
             _teardown(client, cluster)
 
