@@ -336,6 +336,36 @@ def test_the_fork_server_is_single_threaded_and_its_workers_have_the_run_modules
     assert len(os.listdir(f"/proc/{server}/task")) == 1
 
 
+def _dask_settings(keys):
+    """In a worker: its Dask settings for ``keys``."""
+    import dask
+
+    return [dask.config.get(k) for k in keys]
+
+
+def test_the_local_cluster_and_its_workers_run_with_the_campaign_settings():
+    """_client: the workers of the local cluster get LOCAL_CLUSTER_CONFIG (a worker process is started with the
+    nanny's copy of the settings; set after, they would reach only the command's process), one thread each,
+    and this process's settings are as they were after it."""
+    import argparse
+
+    import dask
+
+    from flexsat.cli import campaign as cli
+
+    keys = list(cli.LOCAL_CLUSTER_CONFIG)
+    before = [dask.config.get(k, None) for k in keys]
+    client, cluster = cli._client(argparse.Namespace(workers=2, scheduler=None))
+    try:
+        seen = client.run(_dask_settings, keys)
+        threads = client.nthreads()
+    finally:
+        cli._close(client, cluster)
+    assert len(seen) == 2 and all(v == list(cli.LOCAL_CLUSTER_CONFIG.values()) for v in seen.values()), seen
+    assert sorted(threads.values()) == [1, 1]
+    assert [dask.config.get(k, None) for k in keys] == before
+
+
 def _stuck(ready) -> None:
     """A child that outlives a polite end: SIGTERM ignored, asleep."""
     import signal

@@ -145,9 +145,23 @@ def _spec_difference(old, new) -> str:
 
 #: The modules the fork server imports before it forks a local worker (:func:`start_worker_server`): SIGINT
 #: ignored first (:mod:`flexsat.cli.worker_server`), then what a campaign run loads (Dask's worker, numpy,
-#: casadi, flexsat's run and its compiled loop's stages).
-WORKER_PRELOAD = ("flexsat.cli.worker_server", "distributed", "numpy", "casadi", "flexsat.app.campaign",
-                  "flexsat.app.run", "flexsat.dynamics.loop", "flexsat.controllers.stages", "flexsat.hardware.stages")
+#: casadi, flexsat's run and its compiled loop's stages, and what the first run imported then: scipy.linalg
+#: and threadpoolctl, ~0.4 s of that run's ~0.5 s).
+WORKER_PRELOAD = ("flexsat.cli.worker_server", "distributed", "numpy", "scipy.linalg", "threadpoolctl", "casadi",
+                  "flexsat.app.campaign", "flexsat.app.run", "flexsat.dynamics.loop", "flexsat.controllers.stages",
+                  "flexsat.hardware.stages")
+
+
+#: Dask settings of the local cluster (its workers get them too). No dashboard is served, so nothing reads what
+#: Dask samples for it, and on a campaign's cores every sample is taken from the runs: the workers' statistical
+#: profiler off (it sampled each worker's stacks every 10 ms, ~20 ms of a run's ~120 ms then), the event loops'
+#: health tick every 1 s instead of 20 ms, the system monitor (psutil: CPU, memory, disk and network counters)
+#: every 10 s instead of 0.5 s, and each worker's memory checked by its nanny every 1 s instead of 0.1 s (still
+#: paused and restarted at Dask's fractions of its limit). The command's own process spent ~0.7 s less CPU in a
+#: 1000-run campaign of ~17 s on 2 cores (benchmarks/bench_campaign.py).
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                        "distributed.admin.system-monitor.interval": "10s",
+                        "distributed.worker.memory.monitor-interval": "1s"}
 
 
 def worker_start_method() -> str:
@@ -222,11 +236,9 @@ def _client(args):
     # failure comes back as a failed row.
     with _stderr_to_devnull():
         try:
-            # no dashboard, so nobody reads the workers' statistical profiler: off (it samples each worker's
-            # stacks every 10 ms, ~20 ms of a default run's ~120 ms, benchmarks/bench_campaign.py); on Linux the
-            # workers are forked from a fork server (:func:`worker_start_method`, :func:`start_worker_server`)
-            config = {"distributed.worker.profile.enabled": False,
-                      "distributed.worker.multiprocessing-method": worker_start_method()}
+            # on Linux the workers are forked from a fork server (:func:`worker_start_method`,
+            # :func:`start_worker_server`)
+            config = {**LOCAL_CLUSTER_CONFIG, "distributed.worker.multiprocessing-method": worker_start_method()}
             with warnings.catch_warnings(), dask.config.set(config):
                 warnings.simplefilter("ignore")  # "Port 8787 is already in use": no dashboard is served
                 start_worker_server()  # started already by the command: a no-op then
