@@ -187,6 +187,34 @@ def test_first_run_compiles_with_one_note_the_second_loads_silently_a_damaged_li
     assert libs[0].stat().st_size > 1000
 
 
+def test_a_loaded_library_is_verified_once_per_process_and_again_when_its_file_changes(loop_cache, monkeypatch):
+    """CompiledLoop._load: a campaign's later runs reuse the library the first verified and mapped (its bytes
+    were read and hashed each run); a file whose modification time changed (rebuilt, replaced) is verified
+    again; the compiler is looked up once per ($CC, $PATH)."""
+    import flexsat.dynamics.build as build
+    import flexsat.dynamics.stepper as st
+
+    calls = []
+
+    def counting(library, verify=build.verified):
+        calls.append(library)
+        return verify(library)
+
+    assert _small_run(compile="always").loop == "compiled"
+    monkeypatch.setattr(build, "verified", counting)
+    assert _small_run().loop == "compiled"
+    assert [p for p in calls if p.name.startswith("loop_")] == []
+    for library in loop_cache.rglob("loop_v1_*.so"):  # this run's among them
+        os.utime(library, ns=(library.stat().st_atime_ns, library.stat().st_mtime_ns + 1_000_000))
+    assert _small_run().loop == "compiled"
+    assert len([p for p in calls if p.name.startswith("loop_")]) == 1
+    st._find_compiler.cache_clear()
+    assert st._compiler() == st._compiler() is not None and st._find_compiler.cache_info().misses == 1
+    monkeypatch.setenv("PATH", "")
+    monkeypatch.delenv("CC", raising=False)
+    assert st._compiler() is None  # another $PATH: looked up again
+
+
 def test_compile_never_is_the_python_loop(loop_cache):
     assert _small_run("never").loop == "python"
 

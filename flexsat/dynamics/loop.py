@@ -18,12 +18,14 @@ casadi is imported here, when a loop is first built.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import os
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -373,6 +375,29 @@ def _note_once(text: str) -> None:
         print(text, file=sys.stderr)
 
 
+@functools.lru_cache(maxsize=16)
+def _loaded(path: str, inode: int, mtime_ns: int, size: int):
+    """:meth:`CompiledLoop._load` of the file ``path`` as it is (its inode, modification time and size, so a
+    library rebuilt or replaced is verified again): verified, mapped and its ABI checked once per process (a
+    campaign run read and hashed the library again each time), else removed and None."""
+    import ctypes
+
+    from .build import verified
+
+    library = Path(path)
+    if not verified(library):
+        return None
+    try:
+        lib = ctypes.CDLL(path)
+        if lib.flexsat_loop_abi() != ABI:
+            raise OSError("ABI")
+    except (OSError, AttributeError):
+        library.unlink(missing_ok=True)
+        return None
+    lib.flexsat_loop_run.restype = ctypes.c_int
+    return lib
+
+
 class CompiledLoop:
     """The whole closed loop of a run, compiled: the stages and the plant's step per interval, looped in C.
 
@@ -560,22 +585,12 @@ class CompiledLoop:
 
         A library is loaded only when its SHA-256 matches the one written beside it after its build
         (:func:`flexsat.dynamics.build.verified`: a truncated shared object can load and crash on first
-        use, so it is never mapped)."""
-        import ctypes
-
-        from .build import verified
-
-        if not verified(self.library):
-            return None
+        use, so it is never mapped); once per process and file (:func:`_loaded`)."""
         try:
-            lib = ctypes.CDLL(str(self.library))
-            if lib.flexsat_loop_abi() != ABI:
-                raise OSError("ABI")
-        except (OSError, AttributeError):
-            self.library.unlink(missing_ok=True)
+            st = self.library.stat()
+        except OSError:
             return None
-        lib.flexsat_loop_run.restype = ctypes.c_int
-        return lib
+        return _loaded(str(self.library), st.st_ino, st.st_mtime_ns, st.st_size)
 
     def _build(self, compiler: str) -> bool:
         import casadi as ca

@@ -655,7 +655,14 @@ def _files_tag(files: tuple[str, ...]) -> str:
 
 
 def _compiler() -> str | None:
-    return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc") or shutil.which("clang")
+    """The C compiler: ``$CC`` (default ``cc``), else gcc, else clang on ``$PATH``, or None; looked up once per
+    process and ($CC, $PATH) (a campaign run searched the path eight times)."""
+    return _find_compiler(os.environ.get("CC", "cc"), os.environ.get("PATH"))
+
+
+@functools.lru_cache(maxsize=8)
+def _find_compiler(cc: str, path: str | None) -> str | None:
+    return shutil.which(cc, path=path) or shutil.which("gcc", path=path) or shutil.which("clang", path=path)
 
 
 class IntervalStepper:
