@@ -296,14 +296,15 @@ def test_local_workers_come_from_a_fork_server_on_linux_unless_dask_says_otherwi
 
 def _worker_view(queue) -> None:
     """In a process started by the fork server: its parent, the preloaded modules it has, its SIGINT handler, its
-    collector's thresholds."""
+    collector's thresholds, two of its environment variables."""
     import gc
     import signal
 
     from flexsat.cli.campaign import WORKER_PRELOAD
 
+    environ = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "MALLOC_TRIM_THRESHOLD_")}
     queue.put((os.getppid(), [m for m in WORKER_PRELOAD if m in sys.modules], signal.getsignal(signal.SIGINT),
-               gc.get_threshold()))
+               gc.get_threshold(), environ))
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the fork server is Linux's start method here")
@@ -327,13 +328,16 @@ def test_the_fork_server_is_single_threaded_and_its_workers_have_the_run_modules
     from flexsat.cli import GC_THRESHOLDS
 
     handler = signal.getsignal(signal.SIGINT)
-    parent, modules, sigint, thresholds = queue.get(timeout=60)
+    parent, modules, sigint, thresholds, environ = queue.get(timeout=60)
     worker.join(10)
     server = forkserver._forkserver._forkserver_pid
     assert parent == server != os.getpid()
     assert modules == list(cli.WORKER_PRELOAD)
     assert sigint == signal.SIG_IGN and thresholds == GC_THRESHOLDS and signal.getsignal(signal.SIGINT) is handler
-    assert len(os.listdir(f"/proc/{server}/task")) == 1
+    assert len(os.listdir(f"/proc/{server}/task")) == 1  # one BLAS thread, whoever started the server
+    # Dask's pre-spawn environment, which a forked worker could not take any more
+    trim = cli.pre_spawn_environ()["MALLOC_TRIM_THRESHOLD_"]
+    assert environ == {"OPENBLAS_NUM_THREADS": "1", "MALLOC_TRIM_THRESHOLD_": trim}
 
 
 def _dask_settings(keys):
@@ -343,6 +347,7 @@ def _dask_settings(keys):
     return [dask.config.get(k) for k in keys]
 
 
+@pytest.mark.slow
 def test_the_local_cluster_and_its_workers_run_with_the_campaign_settings():
     """_client: the workers of the local cluster get LOCAL_CLUSTER_CONFIG (a worker process is started with the
     nanny's copy of the settings; set after, they would reach only the command's process), one thread each,
@@ -376,20 +381,27 @@ def _stuck(ready) -> None:
 
 
 class _Closing:
-    """A client or cluster whose close logs on Dask's logger and, for the first, sends this process SIGINT."""
+    """A client or cluster whose close logs on Dask's logger, then sends this process SIGINT (``interrupt``) or
+    fails (``fail``)."""
 
-    def __init__(self, calls, name, interrupt):
-        self.calls, self.name, self.interrupt = calls, name, interrupt
+    def __init__(self, calls, name, interrupt, fail=False):
+        self.calls, self.name, self.interrupt, self.fail = calls, name, interrupt, fail
 
-    def close(self):
+    def close(self, timeout=None):
         import logging
         import signal
 
+        from flexsat.cli.campaign import TEARDOWN_TIMEOUT_S
+
+        assert timeout == TEARDOWN_TIMEOUT_S
         if self.interrupt:
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.05)  # the handler has run by now
         logging.getLogger("distributed.batched").error("Batched Comm Closed")
         self.calls.append(self.name)
+        if self.fail:
+            self.fail = False  # the teardown's second close succeeds
+            raise TimeoutError("the close timed out")
 
 
 def test_a_ctrl_c_during_the_last_close_is_raised_after_it_and_dask_logs_nothing(caplog):
@@ -405,13 +417,33 @@ def test_a_ctrl_c_during_the_last_close_is_raised_after_it_and_dask_logs_nothing
     calls = []
     with caplog.at_level(logging.INFO), pytest.raises(KeyboardInterrupt):
         cli._close(_Closing(calls, "client", True), _Closing(calls, "cluster", False))
-    assert calls == ["client", "cluster"] and caplog.records == []
+    assert calls[:2] == ["client", "cluster"] and caplog.records == []  # both closed (then the teardown's)
     assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
     assert not logging.getLogger("distributed").disabled
     calls.clear()
     with caplog.at_level(logging.INFO):
         cli._close(_Closing(calls, "client", False), None)  # no signal: nothing raised
     assert calls == ["client"] and caplog.records == []
+
+
+def test_a_close_that_fails_after_the_last_row_is_a_warning_and_a_ctrl_c_during_it_still_interrupts(capsys):
+    """_close: a close that fails or times out ends in the teardown with one warning line (the rows are all
+    written: the campaign goes on); a Ctrl-C noted before that failure is raised after the teardown."""
+    import signal
+
+    from flexsat.cli import campaign as cli
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    calls = []
+    cli._close(_Closing(calls, "client", False, fail=True), _Closing(calls, "cluster", False))
+    err = capsys.readouterr().err
+    assert err == "warning: the local cluster did not close (TimeoutError); its workers were ended\n"
+    assert calls[:2] == ["client", "client"]  # the close, then the teardown's
+    calls.clear()
+    with pytest.raises(KeyboardInterrupt):
+        cli._close(_Closing(calls, "client", True, fail=True), None)
+    assert capsys.readouterr().err.startswith("warning: the local cluster did not close (TimeoutError)")
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
 
 
 def test_signals_deferred_raise_at_a_second_signal_and_never_mask_an_error():

@@ -156,9 +156,9 @@ WORKER_PRELOAD = ("flexsat.cli.worker_server", "distributed", "numpy", "scipy.li
 #: Dask samples for it, and on a campaign's cores every sample is taken from the runs: the workers' statistical
 #: profiler off (it sampled each worker's stacks every 10 ms, ~20 ms of a run's ~120 ms then), the event loops'
 #: health tick every 1 s instead of 20 ms, the system monitor (psutil: CPU, memory, disk and network counters)
-#: every 10 s instead of 0.5 s, and each worker's memory checked by its nanny every 1 s instead of 0.1 s (still
-#: paused and restarted at Dask's fractions of its limit). The command's own process spent ~0.7 s less CPU in a
-#: 1000-run campaign of ~17 s on 2 cores (benchmarks/bench_campaign.py).
+#: every 10 s instead of 0.5 s, and each worker's memory checked (by its nanny and by itself) every 1 s instead
+#: of 0.1 s (still spilled, paused and restarted at Dask's fractions of its limit). The command's own process
+#: spent ~0.7 s less CPU in a 1000-run campaign of ~17 s on 2 cores (benchmarks/bench_campaign.py).
 LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
                         "distributed.admin.system-monitor.interval": "10s",
                         "distributed.worker.memory.monitor-interval": "1s"}
@@ -184,16 +184,51 @@ def start_worker_server() -> None:
     ``benchmarks/bench_campaign.py`` for the measured start.
 
     The server and its workers ignore SIGINT (:mod:`flexsat.cli.worker_server`): a Ctrl-C is this process's to
-    handle. The server's stderr goes nowhere; it inherits this process's environment (one BLAS thread,
-    :mod:`flexsat.common.blas`) and ends when this process does. Nothing is done for another start method,
-    or if the server runs already."""
+    handle. The server's stderr goes nowhere; it is started with the environment Dask gives a worker before
+    it starts (``distributed.nanny.pre-spawn-environ``: one OpenMP and BLAS thread, glibc's trim threshold,
+    the hash seed), which a forked worker could not take any more, and with one BLAS thread whoever calls
+    (:func:`flexsat.common.blas.one_blas_thread`). It ends when this process does. Nothing is done for another
+    start method, or if the server runs already (the first start's environment and modules stand)."""
     if worker_start_method() != "forkserver":
         return
     from multiprocessing import forkserver
 
+    from ..common.blas import one_blas_thread
+
     forkserver.set_forkserver_preload(list(WORKER_PRELOAD))
-    with _stderr_to_devnull():
+    with one_blas_thread(), _environ(pre_spawn_environ()), _stderr_to_devnull():
         forkserver.ensure_running()
+
+
+def pre_spawn_environ() -> dict[str, str]:
+    """The variables Dask sets for a worker process before it starts (``distributed.nanny.pre-spawn-environ``,
+    this process's own value first, as Dask's nanny reads them; ``PYTHONHASHSEED`` 6640 unless set, as the
+    nanny's)."""
+    import dask
+
+    config = dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}
+    environ = {k: os.environ.get(k, str(v)) for k, v in config.items() if v is not None}
+    if environ.get("PYTHONHASHSEED") in (None, "0"):
+        environ["PYTHONHASHSEED"] = "6640"
+    return environ
+
+
+class _environ:
+    """``os.environ`` updated with ``values`` for the block, as it was after."""
+
+    def __init__(self, values: dict[str, str]) -> None:
+        self._values = values
+
+    def __enter__(self) -> None:
+        self._saved = {k: os.environ.get(k) for k in self._values}
+        os.environ.update(self._values)
+
+    def __exit__(self, *exc) -> None:
+        for k, v in self._saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 class _stderr_to_devnull:
@@ -244,6 +279,7 @@ def _client(args):
                 start_worker_server()  # started already by the command: a no-op then
                 cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1,
                                        processes=True, dashboard_address=None, silence_logs=50)
+                _keep_preload()
                 client = Client(cluster)
         except KeyboardInterrupt:  # mid-start: stop what started (quietly), or Dask's atexit prints a traceback
             _abandon_clusters()
@@ -262,11 +298,24 @@ def _abandon_clusters() -> None:
 def _close(client, cluster) -> None:
     """Close a client and its local cluster after the campaign's last row, whole: Dask's loggers off meanwhile,
     and a Ctrl-C or SIGTERM arriving during the close raised as a KeyboardInterrupt once it is done (raised
-    inside it, it left the cluster half-closed and Dask logging its workers' closed connections)."""
-    with _SignalsDeferred(), _loggers_off():
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    inside it, it left the cluster half-closed and Dask logging its workers' closed connections). Each close
+    has TEARDOWN_TIMEOUT_S; one that fails or times out, or a second signal, ends in :func:`_teardown` (a
+    ``warning:`` line for a failed close: the rows are complete, the campaign goes on)."""
+    deferred = _SignalsDeferred()
+    try:
+        with _loggers_off(), deferred:
+            client.close(timeout=TEARDOWN_TIMEOUT_S)
+            if cluster is not None:
+                cluster.close(timeout=TEARDOWN_TIMEOUT_S)
+    except KeyboardInterrupt:
+        _teardown(client, cluster)
+        raise
+    except Exception as exc:  # noqa: BLE001 - any failure of the close: the workers are ended all the same
+        _teardown(client, cluster)
+        print(f"warning: the local cluster did not close ({type(exc).__name__}); its workers were ended",
+              file=sys.stderr)
+        if deferred.caught:
+            raise KeyboardInterrupt from None
 
 
 class _SignalsDeferred:
@@ -290,6 +339,11 @@ class _SignalsDeferred:
         self._caught.append(signum)
         if len(self._caught) > 1:
             raise KeyboardInterrupt
+
+    @property
+    def caught(self) -> bool:
+        """Whether a signal arrived during the block."""
+        return bool(self._caught)
 
     def __exit__(self, kind, value, traceback) -> None:
         import signal
@@ -324,7 +378,7 @@ class _loggers_off:
 
 def _teardown(client, cluster) -> None:
     """Stop a client and its local cluster after a Ctrl-C (or any failure) without a word: within
-    TEARDOWN_TIMEOUT_S, a second Ctrl-C ignored meanwhile, and nothing logged.
+    TEARDOWN_TIMEOUT_S, a second Ctrl-C or a SIGTERM ignored meanwhile, and nothing logged.
 
     A worker process that the Ctrl-C ended mid-registration leaves Dask's cluster a "remove" message
     for an address it never added: its worker-status task ends in ``KeyError`` (distributed's
@@ -338,7 +392,7 @@ def _teardown(client, cluster) -> None:
     import threading
 
     main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    previous = {n: signal.signal(n, signal.SIG_IGN) for n in (signal.SIGINT, signal.SIGTERM)} if main else {}
     try:
         with _loggers_off():
             for owner in (client, cluster):
@@ -354,14 +408,25 @@ def _teardown(client, cluster) -> None:
                 getattr(SpecCluster, "_instances", set()).discard(cluster)
                 _reap_workers(REAP_TIMEOUT_S)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+
+def _keep_preload() -> None:
+    """:data:`WORKER_PRELOAD` as the fork server's modules again: Dask's first nanny sets its own list
+    (``distributed.utils.get_mp_context``), which a fork server started again (after the first one died)
+    would import instead, without :mod:`flexsat.cli.worker_server`."""
+    if worker_start_method() == "forkserver":
+        from multiprocessing import forkserver
+
+        forkserver.set_forkserver_preload(list(WORKER_PRELOAD))
 
 
 def _reap_workers(timeout: float) -> None:
-    """End the local Dask worker processes (children of this process) still alive after their cluster's close:
-    SIGTERM, then SIGKILL to those still alive ``timeout`` s later. A worker abandoned mid-start by a Ctrl-C
-    is never closed by its nanny, and multiprocessing's exit handler would wait on it."""
+    """End every local Dask worker process this process started (multiprocessing's children, a fork server's
+    workers among them) still alive after its cluster's close: SIGTERM, then SIGKILL to those still alive
+    ``timeout`` s later. A worker abandoned mid-start by a Ctrl-C is never closed by its nanny, and
+    multiprocessing's exit handler would wait on it."""
     import multiprocessing
     import time
 

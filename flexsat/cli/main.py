@@ -502,8 +502,9 @@ def _redeliver(unraisable, default=sys.unraisablehook, owner: int | None = None)
     """``sys.unraisablehook`` of the command: a KeyboardInterrupt raised where Python cannot propagate it is
     sent again as SIGINT a few milliseconds later, from a timer thread (raised in the hook it would be lost
     too), so it lands outside the callback (nothing if SIGINT is ignored by then); anything else goes to the
-    default hook. ``owner`` is the command's process id: a process forked from it (a campaign's Dask worker,
-    :func:`flexsat.cli.campaign.worker_start_method`) inherits the hook and gets Python's default instead."""
+    default hook. ``owner`` is the command's process id: a process forked from it (a campaign's Dask worker
+    when Dask is set to fork, :func:`flexsat.cli.campaign.worker_start_method`) inherits the hook and gets
+    Python's default instead."""
     if isinstance(unraisable.exc_value, KeyboardInterrupt) and owner in (None, os.getpid()):
         import threading
 
@@ -517,8 +518,9 @@ def _redeliver(unraisable, default=sys.unraisablehook, owner: int | None = None)
 def _terminate(signum, frame, owner: int | None = None) -> None:
     """SIGTERM ends a run as Ctrl-C does: outputs not yet committed are discarded, earlier ones kept.
 
-    ``owner`` is the command's process id. A process forked from it (a campaign's Dask worker) inherits this
-    handler; there SIGTERM takes its default action again, at once: the worker ends as a spawned one would.
+    ``owner`` is the command's process id. A process forked from it (a campaign's Dask worker when Dask is set
+    to fork) inherits this handler; there SIGTERM takes its default action again, at once: the worker ends as a
+    spawned one would.
     (Raised as a KeyboardInterrupt, it could land in a worker already winding down from a Ctrl-C and be lost,
     and the command's exit would wait on that worker for ever.)"""
     if owner not in (None, os.getpid()):

@@ -377,9 +377,11 @@ def _note_once(text: str) -> None:
 
 @functools.lru_cache(maxsize=16)
 def _loaded(path: str, inode: int, mtime_ns: int, size: int):
-    """:meth:`CompiledLoop._load` of the file ``path`` as it is (its inode, modification time and size, so a
-    library rebuilt or replaced is verified again): verified, mapped and its ABI checked once per process (a
-    campaign run read and hashed the library again each time), else removed and None."""
+    """:meth:`CompiledLoop._load` of the file ``path`` as it is (its inode, modification time and size):
+    verified, mapped and its ABI checked once per process (a campaign run read and hashed the library again
+    each time), else removed and None. A file rebuilt or replaced at the same path is verified again, but
+    this process keeps the library it mapped first (``dlopen`` of a path already loaded returns that one); a
+    library's name carries a digest of everything that generates it, so the two are the same code."""
     import ctypes
 
     from .build import verified
