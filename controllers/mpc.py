@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import contextlib
 import io
-import os
 import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from flexsat.common.io import fd_redirected
 from flexsat.common.params import between, int_range, param
 from flexsat.model.feedforward import reference_torque
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
@@ -52,17 +52,12 @@ def _c_stdout_silenced():
     """Silence standard output at both levels: ``sys.stdout`` (casadi routes its messages there) and
     file descriptor 1 (where a C library writes directly)."""
     sys.stdout.flush()
-    saved = os.dup(1)
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 1)
-        with contextlib.redirect_stdout(io.StringIO()):
-            yield
-    finally:
-        _flush_c_stdio()  # what the library buffered goes to /dev/null too
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(null)
+    with fd_redirected(1):
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                yield
+        finally:
+            _flush_c_stdio()  # what the library buffered goes to /dev/null too
 
 
 #: Per process: (design model, its MPC design) by (id(model), dt, params, limit). A campaign's runs

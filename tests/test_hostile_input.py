@@ -75,6 +75,26 @@ def test_staged_outputs_keep_every_name_inside_the_folder(tmp_path):
     assert _tree(tmp_path) == set()
 
 
+def test_fd_redirected_points_a_descriptor_elsewhere_for_the_block_and_restores_it_after_an_error(tmp_path):
+    """fd_redirected: what is written on the descriptor during the block lands in the target (or nowhere), the
+    descriptor is the original again afterwards, an error included, and no descriptor is left open."""
+    from flexsat.common.io import fd_redirected
+
+    out = tmp_path / "out"
+    before = os.fstat(1)
+    opened = len(os.listdir("/proc/self/fd")) if os.path.isdir("/proc/self/fd") else None
+    with out.open("wb") as fh, pytest.raises(ValueError), fd_redirected(1, fh.fileno()):
+        os.write(1, b"captured\n")
+        raise ValueError("inside")
+    assert out.read_bytes() == b"captured\n"
+    with fd_redirected(1):
+        os.write(1, b"nowhere\n")
+    after = os.fstat(1)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+    if opened is not None:
+        assert len(os.listdir("/proc/self/fd")) == opened
+
+
 def test_a_full_disk_names_the_output_folder_not_the_staging_one(tmp_path):
     import errno
 

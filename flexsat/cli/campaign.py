@@ -195,7 +195,7 @@ def start_worker_server() -> None:
 
     from ..common.blas import one_blas_thread
 
-    forkserver.set_forkserver_preload(list(WORKER_PRELOAD))
+    _set_preload()
     with one_blas_thread(), _environ(pre_spawn_environ()), _stderr_to_devnull():
         forkserver.ensure_running()
 
@@ -231,19 +231,12 @@ class _environ:
                 os.environ[k] = v
 
 
-class _stderr_to_devnull:
+def _stderr_to_devnull():
     """File descriptor 2 on ``/dev/null`` for the block (for the processes started in it), restored after."""
+    from ..common.io import fd_redirected
 
-    def __enter__(self) -> None:
-        sys.stderr.flush()
-        self._saved = os.dup(2)
-        quiet = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(quiet, 2)
-        os.close(quiet)
-
-    def __exit__(self, *exc) -> None:
-        os.dup2(self._saved, 2)
-        os.close(self._saved)
+    sys.stderr.flush()
+    return fd_redirected(2)
 
 
 def _client(args):
@@ -273,13 +266,15 @@ def _client(args):
         try:
             # on Linux the workers are forked from a fork server (:func:`worker_start_method`,
             # :func:`start_worker_server`)
-            config = {**LOCAL_CLUSTER_CONFIG, "distributed.worker.multiprocessing-method": worker_start_method()}
+            method = worker_start_method()
+            config = {**LOCAL_CLUSTER_CONFIG, "distributed.worker.multiprocessing-method": method}
             with warnings.catch_warnings(), dask.config.set(config):
                 warnings.simplefilter("ignore")  # "Port 8787 is already in use": no dashboard is served
                 start_worker_server()  # started already by the command: a no-op then
                 cluster = LocalCluster(n_workers=args.workers or os.cpu_count() or 1, threads_per_worker=1,
                                        processes=True, dashboard_address=None, silence_logs=50)
-                _keep_preload()
+                if method == "forkserver":
+                    _set_preload()
                 client = Client(cluster)
         except KeyboardInterrupt:  # mid-start: stop what started (quietly), or Dask's atexit prints a traceback
             _abandon_clusters()
@@ -412,14 +407,14 @@ def _teardown(client, cluster) -> None:
             signal.signal(number, handler)
 
 
-def _keep_preload() -> None:
-    """:data:`WORKER_PRELOAD` as the fork server's modules again: Dask's first nanny sets its own list
-    (``distributed.utils.get_mp_context``), which a fork server started again (after the first one died)
-    would import instead, without :mod:`flexsat.cli.worker_server`."""
-    if worker_start_method() == "forkserver":
-        from multiprocessing import forkserver
+def _set_preload() -> None:
+    """:data:`WORKER_PRELOAD` as the fork server's modules: before the server starts, and again after the
+    cluster's start, since Dask's first nanny sets its own list (``distributed.utils.get_mp_context``), which a
+    fork server started again (after the first one died) would import instead, without
+    :mod:`flexsat.cli.worker_server`."""
+    from multiprocessing import forkserver
 
-        forkserver.set_forkserver_preload(list(WORKER_PRELOAD))
+    forkserver.set_forkserver_preload(list(WORKER_PRELOAD))
 
 
 def _reap_workers(timeout: float) -> None:

@@ -12,7 +12,7 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["write_atomic", "write_json", "StagedOutputs", "inside"]
+__all__ = ["write_atomic", "write_json", "StagedOutputs", "inside", "fd_redirected"]
 
 
 @contextlib.contextmanager
@@ -39,6 +39,30 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+@contextlib.contextmanager
+def fd_redirected(fd: int, target: int | None = None) -> Iterator[None]:
+    """File descriptor ``fd`` (1 or 2: what C code and child processes write to) pointed at the open
+    descriptor ``target`` for the block, or at ``/dev/null`` when None, and restored after.
+
+    Parameters
+    ----------
+    fd : int
+        The descriptor to redirect.
+    target : int, optional
+        An open descriptor (e.g. a temporary file's ``fileno()``); None: ``/dev/null``.
+    """
+    saved = os.dup(fd)
+    null = os.open(os.devnull, os.O_WRONLY) if target is None else None
+    try:
+        os.dup2(null if target is None else target, fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        if null is not None:
+            os.close(null)
 
 
 def _umask() -> int:

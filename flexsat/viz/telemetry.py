@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..common.io import atomic_path
+from ..common.io import atomic_path, fd_redirected
 from ..common.rotations import quat_to_rotvec
 from ..model.reduced import TIP_POINTS, deflection_matrix
 from ..structure.modes import GlobalModes
@@ -182,14 +182,11 @@ def _stderr_captured():
 
     sys.stderr.flush()
     lines: list[str] = []
-    saved = os.dup(2)
     with tempfile.TemporaryFile(mode="w+b") as tmp:
-        os.dup2(tmp.fileno(), 2)
         try:
-            yield lines
+            with fd_redirected(2, tmp.fileno()):
+                yield lines
         finally:
-            os.dup2(saved, 2)
-            os.close(saved)
             tmp.seek(0)
             lines += tmp.read().decode("utf-8", "replace").splitlines()
 
