@@ -475,3 +475,28 @@ def test_one_compiled_step_serves_every_substep_count_up_to_its_capacity(model12
         steps[rate] = a[0]
     assert len(list(tmp_path.rglob("step_v5_*.so"))) == 1
     assert not np.allclose(steps[RATE_REF], steps[2 * RATE_REF], rtol=1e-12, atol=0)
+
+
+def test_evaluate_equals_a_casadi_call_with_sparse_outputs_filled_in():
+    """equations.evaluate (Function.buffer) gives what a numpy call of the Function gives, structural zeros
+    included, and refuses arguments of the wrong number or size."""
+    import casadi as ca
+
+    from flexsat.dynamics.equations import evaluate
+
+    a, x = ca.SX.sym("a", 3, 2), ca.SX.sym("x", 2)
+    product = ca.mtimes(a, x)
+    fn = ca.Function("f", [a, x], [ca.jacobian(product, x), ca.jacobian(product, a), product])
+    assert not fn.sparsity_out(1).is_dense()  # the case filled in
+    rng = np.random.default_rng(3)
+    av, xv = rng.standard_normal((3, 2)), rng.standard_normal(2)
+    got = evaluate(fn, av, xv)
+    want = [np.array(v) for v in fn(av, xv)]
+    assert [g.shape for g in got] == [(3, 2), (3, 6), (3, 1)]
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    np.testing.assert_array_equal(got[0], av)  # d(a x)/dx = a
+    with pytest.raises(ValueError, match="argument 1 has 3 values"):
+        evaluate(fn, av, np.zeros(3))
+    with pytest.raises(ValueError, match="1 arguments for 2 inputs"):
+        evaluate(fn, av)

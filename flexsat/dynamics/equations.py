@@ -27,6 +27,7 @@ zero-order hold, x_{k+1} = Phi x_k + Gamma u_k with [Phi Gamma] from one matrix 
 
 from __future__ import annotations
 
+import weakref
 from types import SimpleNamespace
 
 import numpy as np
@@ -35,13 +36,15 @@ from ..common.rotations import MATH, cross, matrix_rows
 from ..model.reduced import ReducedModel, zoh_matrices
 from .effector import Effector, Terms
 
-__all__ = ["Equations", "zoh_matrices", "casadi_ops", "bortz_rate", "rotate_by_rotvec"]
+__all__ = ["Equations", "zoh_matrices", "casadi_ops", "bortz_rate", "rotate_by_rotvec", "evaluate"]
 
 #: The most structures whose casadi Functions a process keeps (:meth:`Equations.function`).
 MAX_STRUCTURES = 32
 #: The casadi Functions of each structure, built once per process: pure functions of the data (the model
 #: enters as data), so a campaign over dispersed models builds them once, not once a run.
 _BY_STRUCTURE: dict = {}
+#: casadi Function -> what :func:`evaluate` reads of it (:func:`_signature`), while the Function lives.
+_SIGNATURES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def casadi_ops(ca) -> SimpleNamespace:
@@ -55,6 +58,65 @@ def casadi_ops(ca) -> SimpleNamespace:
     """
     return SimpleNamespace(sqrt=ca.sqrt, sin=ca.sin, cos=ca.cos, tan=ca.tan, atan2=ca.atan2,
                            select=lambda c, a, b: ca.if_else(c, a(), b()), norm=lambda a2: ca.sqrt(a2 + 1e-300))
+
+
+def _signature(function) -> tuple:
+    """What :func:`evaluate` needs of ``function``, read once per Function (each query is a 1-3 us call into
+    casadi): the inputs' sizes and densities, and per output its nonzeros, its shape and where they go."""
+    found = _SIGNATURES.get(function)
+    if found is None:
+        inputs = tuple((function.numel_in(i), function.sparsity_in(i).is_dense(), function.size1_in(i),
+                        function.size2_in(i)) for i in range(function.n_in()))
+        outputs = []
+        for i in range(function.n_out()):
+            sp = function.sparsity_out(i)
+            where = None if sp.is_dense() else np.asarray(sp.find(), dtype=np.intp)
+            outputs.append((sp.nnz(), (sp.size1(), sp.size2()), where))
+        found = _SIGNATURES[function] = (inputs, tuple(outputs))
+    return found
+
+
+def evaluate(function, *args) -> list[np.ndarray]:
+    """``function(*args)`` of a casadi Function on float arrays, each output a dense float array of its
+    (rows, columns), through ``Function.buffer``: ~10 us a call where numpy arguments cost 40-90 us each way
+    (their conversion to and from DM; a run's plant data take four such calls, ~0.8 ms).
+
+    Parameters
+    ----------
+    function : casadi.Function
+        Its inputs dense; an output of another sparsity has its structural zeros filled in.
+    *args : array_like
+        One per input, of the input's shape (a vector may be flat).
+
+    Raises
+    ------
+    ValueError
+        When the arguments do not match the inputs in number or size.
+    """
+    inputs, outputs = _signature(function)
+    if len(args) != len(inputs):
+        raise ValueError(f"{function.name()}: {len(args)} arguments for {len(inputs)} inputs")
+    buffer, trigger = function.buffer()
+    keep = []
+    for i, (a, (numel, dense, rows, cols)) in enumerate(zip(args, inputs, strict=True)):
+        column = np.ascontiguousarray(np.asarray(a, dtype=float).ravel(order="F"))  # casadi is column-major
+        if column.size != numel or not dense:
+            raise ValueError(f"{function.name()}: argument {i} has {column.size} values, the input is "
+                             f"{rows} x {cols} {'dense' if dense else 'sparse'}")
+        keep.append(column)
+        buffer.set_arg(i, memoryview(column))
+    nonzeros = [np.empty(nnz) for nnz, _, _ in outputs]
+    for i, nz in enumerate(nonzeros):
+        buffer.set_res(i, memoryview(nz))
+    trigger()
+    out = []
+    for nz, (_, shape, where) in zip(nonzeros, outputs, strict=True):
+        dense = nz
+        if where is not None:
+            dense = np.zeros(shape[0] * shape[1])
+            dense[where] = nz
+        out.append(dense.reshape(shape, order="F"))
+    return out
 
 
 def bortz_components(phi, omega, ops=MATH) -> tuple:
@@ -448,8 +510,8 @@ class Equations:
 
         data = self.data[:4] + [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors
                                  for d in e.linear_data()]
-        gy, gu, gc = self.function(ca, "forces_linear")(*data)
-        return np.array(gy), np.array(gu), np.array(gc).ravel()
+        gy, gu, gc = evaluate(self.function(ca, "forces_linear"), *data)
+        return gy, gu, gc.ravel()
 
     def _system(self, ca, y, q, data):
         """H = R (h + sum dh) + r_o x R (p + sum dp) and E = nu' M nu / 2 + eta' K eta / 2 + sum E_e."""
@@ -498,8 +560,8 @@ class Equations:
 
         data = self.data[:4] + [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors
                                  for d in e.linear_data()]
-        a, b, c = self.function(ca, "linear")(*data)
-        return np.array(a), np.array(b), np.array(c).ravel()
+        a, b, c = evaluate(self.function(ca, "linear"), *data)
+        return a, b, c.ravel()
 
     def rhs(self) -> RightHandSide:
         """The ``solve_ivp`` right-hand side ``f(t, y, q_k, u)`` (inertial position rate), compiled or

@@ -56,7 +56,7 @@ from ..common.cache import cache_dir
 from ..common.rotations import MATH, exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
 from .build import compile_function, dense_product, verified
-from .equations import Equations, casadi_ops, rodrigues_components, zoh_matrices
+from .equations import Equations, casadi_ops, evaluate, rodrigues_components, zoh_matrices
 
 __all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound", "modal_rate", "interval_rate",
            "rate_estimate_components", "rest_substeps"]
@@ -431,12 +431,11 @@ def _momentum_rate_linear(eq: Equations, rate_map: np.ndarray) -> np.ndarray:
 
     lin = [np.atleast_2d(np.asarray(d, dtype=float)) for d in eq.data[:4]]
     lin += [np.atleast_2d(np.asarray(d, dtype=float)) for e in eq.effectors for d in e.linear_data()]
-    cy, cu, ce = eq.shared("hlin", build)(rate_map, *lin)
-    cy = np.array(cy)
+    cy, cu, ce = evaluate(eq.shared("hlin", build), rate_map, *lin)
     # on the reduced model's states dH/dt is only the rotation of the forces (zero in free motion): left to
     # the remainder, so a constant torque split as an effector (c) or as an input (u) steps alike
     cy[:, : eq.layout.reduced.stop] = 0.0
-    return np.column_stack([cy, np.array(cu), np.array(ce)])
+    return np.column_stack([cy, cu, ce])
 
 
 def _momenta_rate_map(eq: Equations) -> np.ndarray:
@@ -455,7 +454,7 @@ def _momenta_rate_map(eq: Equations) -> np.ndarray:
                              "momentum or rates do not fit the stepper's projection")
         return ca.Function("D", data, [d])
 
-    return np.array(eq.shared("D", build)(*eq.data)) @ np.asarray(eq.data[1])  # data[1] is M_f^-1
+    return evaluate(eq.shared("D", build), *eq.data)[0] @ np.asarray(eq.data[1])  # data[1] is M_f^-1
 
 
 def _shapes(eq: Equations) -> list[tuple[int, int]]:
