@@ -318,7 +318,8 @@ def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tu
         _remember(path, found)
         if key[:2] < "04":  # about one write in 64 (the digest is uniform)
             prune(kind)
-    return _copy(found)
+        return _copy(found)
+    return found  # neither written nor remembered: the caller's own copy already
 
 
 @contextlib.contextmanager

@@ -209,6 +209,8 @@ def modal_rate(model: ReducedModel, eta, eta_dot) -> float:
     eta, eta_dot : array_like, shape (N,)
         kg^1/2 m and kg^1/2 m/s.
     """
+    if not (np.any(eta) or np.any(eta_dot)):  # at rest: zero, without the weights
+        return 0.0
     return interval_rate((0.0, 0.0, 0.0), eta, eta_dot, model)
 
 
