@@ -24,7 +24,7 @@ __all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "plot_compariso
 def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> None:
     """Render ``fig`` to a PNG at ``path`` atomically."""
     FigureCanvasAgg(fig)
-    write_atomic(path, lambda p: fig.savefig(p, dpi=dpi, format="png"))
+    write_atomic(path, lambda p: fig.savefig(p, dpi=dpi, format="png", pil_kwargs={"compress_level": 1}))
 
 
 def plot_sweep(result: SweepResult, path: str | os.PathLike) -> None:
@@ -202,7 +202,7 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
     files = []
     fig = _panel_row(len(metrics))
     for i, name in enumerate(metrics):
-        ax = fig.add_subplot(1, len(metrics), i + 1)
+        ax = _panel(fig, len(metrics), i)
         _stacked(ax, [r for r in ok if r.get(name) is not None], name, names, scale.get(name, 1.0))
         for req in reqs:
             if req.metric == name:
@@ -221,7 +221,7 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
     if reqs:
         fig = _panel_row(len(reqs))
         for i, req in enumerate(reqs):
-            ax = fig.add_subplot(1, len(reqs), i + 1)
+            ax = _panel(fig, len(reqs), i)
             col = f"req_{req.name}"
             _stacked(ax, [r for r in ok if r.get(col) is not None], col, [req.name], 1.0)
             ax.axvline(req.bound, color="tab:red", ls="--", label=f"{req.kind} {req.bound:g}")
@@ -237,7 +237,7 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
     if keys and metrics:
         fig = _panel_row(len(metrics))
         for i, name in enumerate(metrics):
-            ax = fig.add_subplot(1, len(metrics), i + 1)
+            ax = _panel(fig, len(metrics), i)
             pts = [(r, r[name]) for r in ok if r.get(name) is not None]
             y = np.array([v for _, v in pts], dtype=float) * scale.get(name, 1.0)
             best, r2 = keys[0], -1.0
@@ -258,6 +258,8 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
 #: The campaign figures' margins, in: left, right, bottom, top, and between panels (a fixed layout: matplotlib's
 #: constrained layout took ~0.9 s of a 1000-run campaign's ~1.7 s of figures).
 _MARGINS_IN = (0.75, 0.15, 0.5, 0.45, 0.8)
+#: The most intervals between ticks on a campaign panel's axis (:func:`_panel`).
+_TICKS = 5
 
 
 def _panel_row(n: int) -> Figure:
@@ -270,6 +272,17 @@ def _panel_row(n: int) -> Figure:
     fig.subplots_adjust(left=left / width, right=1.0 - right / width, bottom=bottom / height, top=1.0 - top / height,
                         wspace=gap / panel)
     return fig
+
+
+def _panel(fig: Figure, n: int, i: int):
+    """Panel i of the n of a :func:`_panel_row` figure, with at most ``_TICKS`` + 1 ticks an axis (matplotlib's
+    own choice for a 4 in panel is up to 9: each tick is a line pair and a text, most of a figure's drawing)."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax = fig.add_subplot(1, n, i + 1)
+    ax.xaxis.set_major_locator(MaxNLocator(_TICKS))
+    ax.yaxis.set_major_locator(MaxNLocator(_TICKS))
+    return ax
 
 
 def _stacked(ax, rows: list[dict], column: str, names, factor: float) -> None:
