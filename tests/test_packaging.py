@@ -149,3 +149,32 @@ print(seen["numpy"] == cli.GC_THRESHOLDS != default)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-1] == "True"
+
+
+def test_the_console_command_exits_with_its_status_after_every_exit_handler(tmp_path):
+    """flexsat.cli.script ends the process with the command's status (flexsat.cli._Exit) once the exit handlers
+    registered after it (the command's imports': Dask's, multiprocessing's, logging's) have run, its output
+    flushed; a reader that went away is not an error (status 0, as main() says for a broken pipe)."""
+    marker = tmp_path / "handler-ran"
+    code = f"""
+import atexit, sys
+import flexsat.cli as cli
+import flexsat.cli.main as main
+def command():
+    atexit.register(lambda: open({str(marker)!r}, "w").write("yes"))
+    print("out " * 5000)  # more than a pipe's buffer holds unread
+    sys.exit(3)
+main.script = command
+cli.script()
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=120)
+    assert proc.returncode == 3, proc.stderr
+    assert proc.stdout.strip() == ("out " * 5000).strip() and proc.stderr == ""
+    assert marker.read_text() == "yes"
+    # `flexsat modes | head -c 1`: the reader goes away before the output is flushed
+    head = subprocess.Popen([sys.executable, "-m", "flexsat", "modes"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=_env())
+    head.stdout.read(1)
+    head.stdout.close()
+    assert head.wait(timeout=120) == 0
+    assert head.stderr.read() == b""
