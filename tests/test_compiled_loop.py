@@ -16,7 +16,16 @@ from flexsat.controllers.open_loop import OpenLoop
 from flexsat.controllers.pd import RigidPD
 from flexsat.controllers.shaping import ShapedPD
 
-from flexsat import ControlLoop, RunOptions, SimulationOptions, Slew, reduced_model, simulate, solve_global_modes
+from flexsat import (
+    ControlLoop,
+    InitialState,
+    RunOptions,
+    SimulationOptions,
+    Slew,
+    reduced_model,
+    simulate,
+    solve_global_modes,
+)
 from flexsat.dynamics.stepper import _compiler
 from flexsat.hardware.disturbances import Disturbances
 
@@ -38,14 +47,14 @@ def design3(table2):
 
 
 def _pair(model, make, method="nonlinear", delay=0, disturbances=None, design=None, limit=0.5, t_final=20.0,
-          slew=None):
+          slew=None, initial=None):
     """The same run on the compiled loop ("auto") and on the Python loop ("never")."""
     slew = slew or Slew(axis=(0.3, 1.0, 0.2), angle_deg=30.0, duration=12.0)
     out = []
     for compile in ("auto", "never"):
         opts = RunOptions(simulation=SimulationOptions(t_final=t_final, method=method, compile=compile),
                           loop=ControlLoop(rate_hz=10.0, torque_limit=limit, delay_steps=delay),
-                          disturbances=disturbances or Disturbances())
+                          disturbances=disturbances or Disturbances(), initial=initial or InitialState())
         out.append(simulate(model, make(), slew, opts, design_model=design))
     return out
 
@@ -90,6 +99,85 @@ def test_compiled_loop_equals_the_python_loop(case, model3, design3, loop_cache)
     if case.startswith(("lqr", "pd")):
         assert fast.metrics().saturation_fraction > 0  # the limit binds somewhere
     _assert_same(fast, ref)
+
+
+def _energy(result, model):
+    """E = nu' M nu / 2 + eta' K eta / 2 recomputed from a run's time series (no effectors), J."""
+    nu = np.column_stack([result.velocity, result.body_rate, result.modal_rate])
+    stiff = np.diag(model.stiffness)[6:]
+    return 0.5 * np.einsum("ki,ij,kj->k", nu, model.mass, nu) + 0.5 * (result.modal**2 * stiff).sum(axis=1)
+
+
+def test_the_equations_functions_hold_no_number_of_their_model(table2, model3, monkeypatch):
+    """Each casadi Function of the equations a process shares by structure (Equations.function, built once for
+    the first model of a structure) and the stepper's interval step are the same for another model of it:
+    every number of the model is an input (the energy's mass matrix once was not)."""
+    import casadi as ca
+
+    import flexsat.dynamics.equations as equations
+    from flexsat.dynamics.stepper import _function
+
+    other = reduced_model(solve_global_modes(table2.replace(hub_mass=300.0, youngs_modulus=8.0e10), 7, 3), 3)
+    texts = []
+    for truth in (model3, other):
+        monkeypatch.setattr(equations, "_BY_STRUCTURE", {})
+        eq = equations.Equations(truth)
+        texts.append([eq.function(ca, name).serialize() for name in ("f", "rhs", "linear", "forces_linear", "system")]
+                     + [_function(ca, eq, 4).serialize()])
+    assert texts[0] == texts[1]
+
+
+@pytest.mark.parametrize("hardware", ["ideal", "wheels-mekf"])
+def test_the_compiled_loop_holds_no_number_of_its_model(table2, model3, hardware, monkeypatch):
+    """The closed loop compiled for a model is the same code for any model of its structure (the library is
+    cached by structure): the interval Functions built for two truths (another hub mass, stiffness and so
+    modes, the same design) serialize alike, every number of the model entering as data. (The truth's tip
+    matrix and its mass matrix, for the energy, were once written into the code.)"""
+    import flexsat.dynamics.equations as equations
+    from flexsat.dynamics.loop import CompiledLoop
+    from flexsat.hardware.actuators import Actuators
+    from flexsat.hardware.estimator import Estimator
+    from flexsat.hardware.sensors import Sensors
+
+    other = reduced_model(solve_global_modes(table2.replace(hub_mass=300.0, youngs_modulus=8.0e10), 7, 3), 3)
+    built = []
+
+    def capture(self, compiler):
+        built.append(self.function(__import__("casadi")).serialize())
+        return False  # nothing compiled: the run goes on in the Python loop
+
+    monkeypatch.setattr(CompiledLoop, "_load", lambda self: None)
+    monkeypatch.setattr(CompiledLoop, "_build", capture)
+    extra = {}
+    if hardware == "wheels-mekf":
+        extra = dict(actuators=Actuators(type="reaction_wheels"), sensors=Sensors(seed=3),
+                     estimator=Estimator(type="mekf"))
+    for truth in (model3, other):
+        monkeypatch.setattr(equations, "_BY_STRUCTURE", {})  # each truth builds its own shared Functions
+        opts = RunOptions(simulation=SimulationOptions(t_final=25.0, compile="auto"),
+                          loop=ControlLoop(rate_hz=10.0, torque_limit=0.5), **extra)
+        simulate(truth, LQR(measure_tip=True), Slew(axis=(0.3, 1.0, 0.2), angle_deg=30.0, duration=12.0), opts,
+                 design_model=model3)
+    assert len(built) == 2 and built[0] == built[1]
+
+
+def test_one_compiled_library_serves_every_truth_of_its_structure(table2, model3, loop_cache):
+    """Design != truth across runs: the library compiled for one model (model3) runs another of the same
+    structure (heavier hub, stiffer panels; a campaign's dispersed truth) as the Python loop runs it, the
+    tip deflections the LQG measures and the recorded energy being that truth's own (both were the
+    compiling model's numbers, written into the C), and the energy equals nu' M nu / 2 + eta' K eta / 2
+    of the run's series."""
+    other = reduced_model(solve_global_modes(table2.replace(hub_mass=300.0, youngs_modulus=8.0e10), 7, 3), 3)
+    assert np.abs(other.mass - model3.mass)[6:, 6:].max() > 1e-2  # the two differ where the test looks
+    assert np.abs(other.tip_matrix - model3.tip_matrix).max() > 1e-3
+    make = lambda: LQR(measure_tip=True)  # noqa: E731
+    ringing = InitialState(modal=(0.02, -0.01, 0.015), modal_rate=(0.01, 0.02, -0.01))  # every mode moving
+    _pair(model3, make, initial=ringing)  # the structure's library, compiled for model3 (or loaded)
+    fast, ref = _pair(other, make, initial=ringing)
+    _assert_same(fast, ref)
+    for run in (fast, ref):
+        want = _energy(run, other)
+        assert np.max(np.abs(run.energy - want)) <= 1e-12 * np.abs(want).max()
 
 
 @pytest.mark.slow

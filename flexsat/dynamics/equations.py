@@ -375,7 +375,7 @@ class Equations:
         """The casadi Function (name, in order): "f" (y, u, t, q, *data) -> f (position in the frame of R_k),
         "rhs" the same with the inertial position rate, "linear" (*data) -> (A, B, c) the linear part at
         rest, "forces_linear" (*data) -> (G_y, G_u, G_c) the generalized forces' (:meth:`parts`) linear
-        part at rest, "system" (y, q, *data) -> (H inertial, E).
+        part at rest, "system" (y, q, M, *data) -> (H inertial, E) with M the reduced model's mass matrix.
 
         Parameters
         ----------
@@ -438,7 +438,8 @@ class Equations:
             outs = [ca.substitute(expr, at, rest) for expr in (ca.jacobian(gen, y), ca.jacobian(gen, u), gen)]
             fn = ca.Function("forces_linear", data, outs)
         elif name == "system":
-            fn = ca.Function("system", [y, q, *data], list(self._system(ca, y, q, data)),
+            mass = ca.SX.sym("M", *self.model.mass.shape)
+            fn = ca.Function("system", [y, q, mass, *data], list(self._system(ca, y, q, data, mass)),
                              {"cse": True})
         else:
             raise ValueError(f"function {name!r}: one of 'f', 'rhs', 'linear', 'forces_linear', 'system'")
@@ -513,8 +514,10 @@ class Equations:
         gy, gu, gc = evaluate(self.function(ca, "forces_linear"), *data)
         return gy, gu, gc.ravel()
 
-    def _system(self, ca, y, q, data):
-        """H = R (h + sum dh) + r_o x R (p + sum dp) and E = nu' M nu / 2 + eta' K eta / 2 + sum E_e."""
+    def _system(self, ca, y, q, data, mass):
+        """H = R (h + sum dh) + r_o x R (p + sum dp) and E = nu' M nu / 2 + eta' K eta / 2 + sum E_e, with M the
+        locked-effector mass matrix ``mass`` (the reduced model's, an input: one Function serves every model of
+        the structure)."""
         lay = self.layout
         t = ca.SX.sym("t")
         u = ca.SX.zeros(self.n_inputs)
@@ -522,8 +525,7 @@ class Equations:
         m6, stiff = data[0], data[2]
         nu = y[lay.nu]
         pm = ca.mtimes(m6, nu)
-        full = self.model.mass  # the locked-effector M (constant): its quadratic form as numbers
-        energy = 0.5 * ca.dot(nu, ca.mtimes(ca.DM(full), nu)) + 0.5 * ca.dot(stiff * y[lay.modal], y[lay.modal])
+        energy = 0.5 * ca.dot(nu, ca.mtimes(mass, nu)) + 0.5 * ca.dot(stiff * y[lay.modal], y[lay.modal])
         for e, s in terms:
             mom = e.momentum(s)
             if mom is not None:
@@ -586,7 +588,7 @@ class Equations:
         fn = self.function(ca, "system")
         count = states.shape[0]
         mapped = fn.map(count)
-        h, e = mapped(states.T, quaternions.T, *[np.asarray(d) for d in self.data])
+        h, e = mapped(states.T, quaternions.T, self.model.mass, *[np.asarray(d) for d in self.data])
         return np.array(h).T, np.array(e).ravel()
 
 

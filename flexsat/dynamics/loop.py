@@ -407,7 +407,9 @@ class CompiledLoop:
     memory_k+1, record_k); it is generated to C together with a driver loop over the intervals
     (``flexsat_loop_run``), compiled once per host and structure (the stages' keys, the sizes, the
     substeps' capacity, :func:`~flexsat.dynamics.stepper.capacity_for`; the data, the substep count
-    among them, are inputs) and cached under ``$XDG_CACHE_HOME/flexsat``; a run calls the
+    among them, are inputs: the stages', the model's tip matrix and mass matrix (the ``tip`` signal, the
+    recorded energy) and the plant's, so no number of a model is in the code) and cached under
+    ``$XDG_CACHE_HOME/flexsat``; a run calls the
     driver once per :data:`CHUNK` intervals through ctypes, with pointers to preallocated arrays.
 
     Parameters
@@ -458,8 +460,15 @@ class CompiledLoop:
         if kind == "nonlinear":  # the whole system's inertial momentum and energy at each instant
             self.record_sizes.update({"momentum": 3, "energy": 1})
         self.n_record = sum(self.record_sizes.values())
+        # the model's own numbers the signals and the records use (the truth's tip matrix, its mass matrix for the
+        # energy) are data like the stages' and the plant's: one library serves every model of the structure
+        own = [model.tip_matrix] if n else []
+        if kind == "nonlinear":
+            own.append(model.mass)
+        self.n_stage_data = sum(len(s.data) for s in self.stages)
         self.data = [np.asfortranarray(np.atleast_2d(np.asarray(d, dtype=float).T).T) for s in self.stages
-                     for d in s.data] + [np.asfortranarray(p) for p in self.params]
+                     for d in s.data] + [np.asfortranarray(np.asarray(d, dtype=float)) for d in own] + \
+            [np.asfortranarray(p) for p in self.params]
         structure = [(type(s).__qualname__, s.key, s.n_memory, s.n_sequence, sorted(s.records.items()),
                       sorted(s.info.items()))
                      for s in self.stages]
@@ -513,15 +522,14 @@ class CompiledLoop:
             self.ns, self.n_inputs, self.layout = eq.n_states, eq.n_inputs, eq.layout
             self._step = lambda ca: _function(ca, eq, self.capacity)
 
-    def _signals(self, ca, y, q, t, ref):
-        """The plant's and the reference's signals at t_k (SX)."""
+    def _signals(self, ca, y, q, t, ref, tips):
+        """The plant's and the reference's signals at t_k (SX); ``tips`` the truth's tip matrix (SX data, (6, N))."""
         lay, n = self.layout, self.model.n_modes
         if self.kind == "linear":
             from .stepper import _compose
 
             q = _compose(ca, ca.DM([0.0, 0.0, 0.0, 1.0]), y[lay.attitude])
         modal = y[lay.modal] if n else ca.SX(0, 1)
-        tips = ca.DM(self.model.tip_matrix) if n else ca.DM.zeros(6, 0)
         out = {"t": t, "quaternion": q, "body_rate": y[lay.body_rate], "position": y[lay.position],
                "velocity": y[lay.velocity], "modal": modal, "modal_rate": y[lay.modal_rate] if n else ca.SX(0, 1),
                "tip": ca.mtimes(tips, modal) if n else ca.SX.zeros(6), "wheel_momentum": ca.SX.zeros(3),
@@ -543,7 +551,8 @@ class CompiledLoop:
         mem, t = ca.SX.sym("mem", self.n_memory), ca.SX.sym("t")
         ref, seq = ca.SX.sym("ref", 10), ca.SX.sym("seq", self.n_sequence)
         data = [ca.SX.sym(f"d{i}", *d.shape) for i, d in enumerate(self.data)]
-        signals = self._signals(ca, y, q, t, ref)
+        model_data = data[self.n_stage_data: len(data) - len(self.params)]  # [tip matrix (N > 0)], [M (nonlinear)]
+        signals = self._signals(ca, y, q, t, ref, model_data[0] if self.model.n_modes else None)
         nxt, im, iq, idat = [], 0, 0, 0
         for s in self.stages:
             own = data[idat: idat + len(s.data)]
@@ -561,7 +570,7 @@ class CompiledLoop:
             nxt.append(m_next)
         system = []
         if self.kind == "nonlinear":  # H and E (Equations.momentum_energy), the equations' data last
-            system = self._eq.function(ca, "system")(y, q, *data[len(data) - len(self._eq.data):])
+            system = self._eq.function(ca, "system")(y, q, model_data[-1], *data[len(data) - len(self._eq.data):])
         record = ca.vertcat(y, signals["quaternion"], signals["command"], signals["delivered"],
                             *[signals[name] for s in self.stages for name in (*s.records, *s.info)], *system)
         stop = signals.get("stop", ca.SX(0.0))
