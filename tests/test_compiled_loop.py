@@ -127,8 +127,18 @@ def test_the_equations_functions_hold_no_number_of_their_model(table2, model3, m
     assert texts[0] == texts[1]
 
 
-@pytest.mark.parametrize("hardware", ["ideal", "wheels-mekf"])
-def test_the_compiled_loop_holds_no_number_of_its_model(table2, model3, hardware, monkeypatch):
+NO_NUMBER_CASES = {
+    "lqg-tips": ("ideal", lambda: LQR(measure_tip=True), 0),
+    "lqg-tips-wheels-mekf": ("wheels-mekf", lambda: LQR(measure_tip=True), 0),
+    "lqr-truth-integral-delay": ("ideal", lambda: LQR(modal_feedback="truth", integral=True), 2),
+    "pd": ("ideal", lambda: RigidPD(bandwidth=0.3), 1),
+    "shaped-pd": ("ideal", lambda: ShapedPD(bandwidth=0.3), 0),
+    "mpc": ("ideal", lambda: MPC(horizon=10), 0),
+}
+
+
+@pytest.mark.parametrize("case", sorted(NO_NUMBER_CASES))
+def test_the_compiled_loop_holds_no_number_of_its_model(table2, model3, case, monkeypatch):
     """The closed loop compiled for a model is the same code for any model of its structure (the library is
     cached by structure): the interval Functions built for two truths (another hub mass, stiffness and so
     modes, the same design) serialize alike, every number of the model entering as data. (The truth's tip
@@ -148,6 +158,7 @@ def test_the_compiled_loop_holds_no_number_of_its_model(table2, model3, hardware
 
     monkeypatch.setattr(CompiledLoop, "_load", lambda self: None)
     monkeypatch.setattr(CompiledLoop, "_build", capture)
+    hardware, make, delay = NO_NUMBER_CASES[case]
     extra = {}
     if hardware == "wheels-mekf":
         extra = dict(actuators=Actuators(type="reaction_wheels"), sensors=Sensors(seed=3),
@@ -155,9 +166,8 @@ def test_the_compiled_loop_holds_no_number_of_its_model(table2, model3, hardware
     for truth in (model3, other):
         monkeypatch.setattr(equations, "_BY_STRUCTURE", {})  # each truth builds its own shared Functions
         opts = RunOptions(simulation=SimulationOptions(t_final=25.0, compile="auto"),
-                          loop=ControlLoop(rate_hz=10.0, torque_limit=0.5), **extra)
-        simulate(truth, LQR(measure_tip=True), Slew(axis=(0.3, 1.0, 0.2), angle_deg=30.0, duration=12.0), opts,
-                 design_model=model3)
+                          loop=ControlLoop(rate_hz=10.0, torque_limit=0.5, delay_steps=delay), **extra)
+        simulate(truth, make(), Slew(axis=(0.3, 1.0, 0.2), angle_deg=30.0, duration=12.0), opts, design_model=model3)
     assert len(built) == 2 and built[0] == built[1]
 
 
