@@ -14,7 +14,12 @@ Both compiled paths use it: the stepper's interval step (:mod:`flexsat.dynamics.
   ``benchmarks/bench_flow_product.py``, 2026-12-17). A product of at most eight rows (the forces' and
   the momentum's rigid rows, 6 x 43) is one chain of dependent multiply-adds per element, so its columns
   are split among four partial sums added at the end (the same products, summed in another order):
-  the default closed loop's interval 16.2 -> 12.9 us (measured alongside, 2026-12-17).
+  the default closed loop's interval 16.2 -> 12.9 us (measured alongside, 2026-12-17). The vector x is read
+  one element at a time (a ``volatile`` pointer): inside an SX Function (the stepper's remainder, four
+  products a call) casadi's code stores a call's arguments into its work vector one by one just before the
+  call, and a vector load of values just stored as scalars stalls on store forwarding; read element by
+  element, the campaign's closed loop took ~13 % less time (9.5-10.5 ms against 10.8-12.4 ms a 135 s run,
+  alternated, 2026-12-24).
 * :func:`verified` is the only door to a cached library: it is whole when its bytes hash to the digest
   written after its build. A truncated or foreign file (an interrupted copy, a full disk) is removed
   and reported absent, so it is rebuilt instead of being mapped (a truncated shared object can load
@@ -41,7 +46,7 @@ _SIGNATURE = ("static int {f}(const casadi_real** arg, casadi_real** res, casadi
               "int mem) {{\n")
 _COLUMN_LOOP = """  /* z = E x by columns (flexsat.dynamics.build.vectorized): per element the sum over k in order */
   const casadi_real* e = arg[0];
-  const casadi_real* x = arg[1];
+  const volatile casadi_real* x = arg[1];
   casadi_real acc[{m}];
   int j, k;
   for (j = 0; j < {m}; ++j) acc[j] = 0;
@@ -62,7 +67,7 @@ _SHORT = 8
 _LANES = 4
 _SPLIT_LOOP = """  /* z = E x by columns in {lanes} interleaved partial sums (flexsat.dynamics.build.vectorized) */
   const casadi_real* e = arg[0];
-  const casadi_real* x = arg[1];
+  const volatile casadi_real* x = arg[1];
   casadi_real acc[{lanes}][{m}];
   int i, j, k;
   for (i = 0; i < {lanes}; ++i) for (j = 0; j < {m}; ++j) acc[i][j] = 0;
@@ -163,7 +168,8 @@ def vectorized(source: str, names=DENSE_PRODUCTS) -> tuple[str, int]:
     differently, as in casadi's code compiled with -march=native), m elements at a time. A product of at
     most ``_SHORT`` rows and at least 2 ``_LANES`` columns adds them in ``_LANES`` partial sums (columns
     k = i mod 4), added pairwise at the end: the same products in another order, so it rounds
-    differently (to ~1e-16 relative).
+    differently (to ~1e-16 relative). x is read through a ``volatile`` pointer, one element a load (the
+    module docstring: its elements were often just stored one by one).
 
     Parameters
     ----------
