@@ -88,7 +88,7 @@ class LQRStage(Stage):
         kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
         qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))  # eta_qs = qs alpha_ref
         self.data = [gain[:, :n], gain[:, n:] if self.integral else np.zeros((3, 3)), dm.inertia, qs, mm,
-                     lqr.limit.reshape(3, 1), dm.phi, dm.gamma]
+                     lqr.limit.reshape(3, 1), dm.phi, dm.gamma, np.array([[dm.dt]])]
         if self.kalman:
             self.data += [obs.kf.gain, obs.kf.h, obs.kf.feed, dm.tip[:, :] if self.tip else np.zeros((6, n))]
         if self.predict:
@@ -124,8 +124,8 @@ class LQRStage(Stage):
         """The measurement vector y_k and the observer's estimate x_k (Observer.estimate), SX; the
         unused sequence and data after the observer's."""
         n, d, ny = self.n, self.d, self.ny
-        gain, gain_i, inertia, qs, mm, limit, phi, gamma = data[:8]
-        rest = data[8:]
+        gain, gain_i, inertia, qs, mm, limit, phi, gamma, _ = data[:9]
+        rest = data[9:]
         nm = self.dm.n_modes
         q_ref, w_ref, a_ref = signals["ref_quaternion"], signals["ref_rate"], signals["ref_acceleration"]
         e_att = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
@@ -202,7 +202,7 @@ class LQRStage(Stage):
         if self.integral:
             z = memory[n + 1 + 6 * (d + 1):]
             v = v - ca.mtimes(gain_i, z)
-            nxt_z = [z + self.dm.dt * y[0:3]]
+            nxt_z = [z + data[8] * y[0:3]]  # the interval as data, as every number of the design
         torque = u_ff + v
         return {"command": torque}, ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), *nxt_z)
 
@@ -356,7 +356,8 @@ class MPCStage(LQRStage):
         mm = np.eye(nm) if run.modal_map is None else np.asarray(run.modal_map, dtype=float)
         kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
         qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))
-        self.data = [mpc.k_lqr, np.zeros((3, 3)), dm.inertia, qs, mm, mpc.limit.reshape(3, 1), dm.phi, dm.gamma]
+        self.data = [mpc.k_lqr, np.zeros((3, 3)), dm.inertia, qs, mm, mpc.limit.reshape(3, 1), dm.phi, dm.gamma,
+                     np.array([[dm.dt]])]  # LQRStage's first nine (the interval unused: no integral action)
         if self.kalman:
             self.data += [obs.kf.gain, obs.kf.h, obs.kf.feed, np.zeros((6, n))]
         if self.predict:

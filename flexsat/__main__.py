@@ -1,5 +1,5 @@
 """``python -m flexsat``."""
 
-from .cli import script
+from .cli import console
 
-script()
+console()

@@ -135,14 +135,18 @@ NO_NUMBER_CASES = {
     "shaped-pd": ("ideal", lambda: ShapedPD(bandwidth=0.3), 0),
     "mpc": ("ideal", lambda: MPC(horizon=10), 0),
 }
+#: The control rates of the two runs, Hz: the interval is a number of the design too (the integral action's
+#: z' = z + dt e once had it in the code).
+NO_NUMBER_RATES = (10.0, 20.0)
 
 
 @pytest.mark.parametrize("case", sorted(NO_NUMBER_CASES))
 def test_the_compiled_loop_holds_no_number_of_its_model(table2, model3, case, monkeypatch):
-    """The closed loop compiled for a model is the same code for any model of its structure (the library is
-    cached by structure): the interval Functions built for two truths (another hub mass, stiffness and so
-    modes, the same design) serialize alike, every number of the model entering as data. (The truth's tip
-    matrix and its mass matrix, for the energy, were once written into the code.)"""
+    """The closed loop compiled for a model is the same code for any model and rate of its structure (the library
+    is cached by structure): the interval Functions built for two truths (another hub mass, stiffness and so
+    modes) at two control rates serialize alike, every number of the model and the design entering as data.
+    (The truth's tip matrix, its mass matrix for the energy and the integral action's interval were once
+    written into the code.)"""
     import flexsat.dynamics.equations as equations
     from flexsat.dynamics.loop import CompiledLoop
     from flexsat.hardware.actuators import Actuators
@@ -163,10 +167,10 @@ def test_the_compiled_loop_holds_no_number_of_its_model(table2, model3, case, mo
     if hardware == "wheels-mekf":
         extra = dict(actuators=Actuators(type="reaction_wheels"), sensors=Sensors(seed=3),
                      estimator=Estimator(type="mekf"))
-    for truth in (model3, other):
+    for truth, rate in zip((model3, other), NO_NUMBER_RATES, strict=True):
         monkeypatch.setattr(equations, "_BY_STRUCTURE", {})  # each truth builds its own shared Functions
         opts = RunOptions(simulation=SimulationOptions(t_final=25.0, compile="auto"),
-                          loop=ControlLoop(rate_hz=10.0, torque_limit=0.5, delay_steps=delay), **extra)
+                          loop=ControlLoop(rate_hz=rate, torque_limit=0.5, delay_steps=delay), **extra)
         simulate(truth, make(), Slew(axis=(0.3, 1.0, 0.2), angle_deg=30.0, duration=12.0), opts, design_model=model3)
     assert len(built) == 2 and built[0] == built[1]
 

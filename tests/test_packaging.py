@@ -152,29 +152,41 @@ print(seen["numpy"] == cli.GC_THRESHOLDS != default)
 
 
 def test_the_console_command_exits_with_its_status_after_every_exit_handler(tmp_path):
-    """flexsat.cli.script ends the process with the command's status (flexsat.cli._Exit) once the exit handlers
-    registered after it (the command's imports': Dask's, multiprocessing's, logging's) have run, its output
-    flushed; a reader that went away is not an error (status 0, as main() says for a broken pipe)."""
+    """flexsat.cli.console (the console command, python -m flexsat) ends the process with the command's status
+    (flexsat.cli._Exit) once the exit handlers registered after it (the command's imports': Dask's,
+    multiprocessing's, logging's) have run, its output flushed; a reader that went away is not an error
+    (status 0, as main() says for a broken pipe); with a handler registered before it (coverage run) and for
+    a program calling script(), Python's own exit."""
     marker = tmp_path / "handler-ran"
-    code = f"""
+    code = """
 import atexit, sys
 import flexsat.cli as cli
 import flexsat.cli.main as main
 def command():
-    atexit.register(lambda: open({str(marker)!r}, "w").write("yes"))
+    atexit.register(lambda: open(sys.argv[1], "a").write("late "))
     print("out " * 5000)  # more than a pipe's buffer holds unread
     sys.exit(3)
 main.script = command
-cli.script()
+if sys.argv[2] == "early":
+    atexit.register(lambda: open(sys.argv[1], "a").write("early "))
+if sys.argv[2] == "program":
+    try:
+        cli.script()
+    except SystemExit:
+        pass
+    sys.exit(5)
+cli.console()
 """
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=120)
-    assert proc.returncode == 3, proc.stderr
-    assert proc.stdout.strip() == ("out " * 5000).strip() and proc.stderr == ""
-    assert marker.read_text() == "yes"
-    # `flexsat modes | head -c 1`: the reader goes away before the output is flushed
+    for case, status, ran in (("plain", 3, "late "), ("early", 3, "late early "), ("program", 5, "late ")):
+        marker.unlink(missing_ok=True)
+        proc = subprocess.run([sys.executable, "-c", code, str(marker), case], capture_output=True, text=True,
+                              env=_env(), timeout=120)
+        assert proc.returncode == status, (case, proc.stderr)
+        assert proc.stdout.strip() == ("out " * 5000).strip() and proc.stderr == "", case
+        assert marker.read_text() == ran, case
+    # `flexsat modes | head -c 0`: the reader goes away before the output is flushed
     head = subprocess.Popen([sys.executable, "-m", "flexsat", "modes"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             env=_env())
-    head.stdout.read(1)
     head.stdout.close()
     assert head.wait(timeout=120) == 0
     assert head.stderr.read() == b""

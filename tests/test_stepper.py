@@ -496,7 +496,10 @@ def test_evaluate_equals_a_casadi_call_with_sparse_outputs_filled_in():
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)
     np.testing.assert_array_equal(got[0], av)  # d(a x)/dx = a
-    with pytest.raises(ValueError, match="argument 1 has 3 values"):
+    with pytest.raises(ValueError, match=r"argument 1 has shape \(3,\)"):
         evaluate(fn, av, np.zeros(3))
+    with pytest.raises(ValueError, match=r"argument 0 has shape \(2, 3\)"):  # a transposed matrix of the same size
+        evaluate(fn, av.T, xv)
+    np.testing.assert_array_equal(evaluate(fn, av, xv.reshape(2, 1))[2], got[2])  # a column as (2, 1)
     with pytest.raises(ValueError, match="1 arguments for 2 inputs"):
         evaluate(fn, av)

@@ -7,34 +7,43 @@
 GC_THRESHOLDS = (100_000, 50, 100)
 
 
-def script() -> None:
-    """The ``flexsat`` console command and ``python -m flexsat``: the collector's thresholds
-    (:data:`GC_THRESHOLDS`), then :func:`flexsat.cli.main.script`, whose exit status ends the process through
-    :class:`_Exit` once every exit handler has run. It owns the process it runs in (a program calls
-    :func:`flexsat.cli.main.main` instead)."""
+def console() -> None:
+    """The ``flexsat`` console command and ``python -m flexsat``, which own their process: :func:`script`, the
+    process then ended with the command's status by :class:`_Exit` once every other exit handler has run (not
+    when a handler was registered before, e.g. under ``coverage run``: then Python's own exit)."""
     import atexit
-    import gc
 
-    gc.set_threshold(*GC_THRESHOLDS)
-    end = _Exit()
-    atexit.register(end)  # the first registered: called last, after the handlers of everything imported later
-    from .main import script as command
-
+    end = None
+    if getattr(atexit, "_ncallbacks", lambda: 1)() == 0:  # the first handler: called last
+        end = _Exit()
+        atexit.register(end)
     try:
-        command()
+        script()
     except SystemExit as exc:
-        end.status = exc.code
+        if end is not None:
+            end.status = exc.code
         raise
 
 
+def script() -> None:
+    """The command line: the collector's thresholds (:data:`GC_THRESHOLDS`), then
+    :func:`flexsat.cli.main.script` (it raises ``SystemExit`` with the command's status)."""
+    import gc
+
+    gc.set_threshold(*GC_THRESHOLDS)
+    from .main import script as command
+
+    command()
+
+
 class _Exit:
-    """The command's last exit handler: with the command's exit status known (it returned and raised
-    ``SystemExit`` with an int), the standard streams are flushed and the process ends with that status,
-    without the interpreter's teardown of every module and object (~0.3 s after a campaign, which has
-    imported Dask, matplotlib and scipy). By then the command has committed or discarded its outputs and
-    closed its files, its threads have been joined, and every other exit handler (multiprocessing's, Dask's,
-    logging's, the weak-reference finalizers) has run. Anything else (an exception escaping the command)
-    leaves the interpreter's own exit as it is."""
+    """The console command's last exit handler (:func:`console`): with the command's exit status known (an int,
+    or None), the C and Python standard streams are flushed and the process ends with that status, without the
+    interpreter's teardown of every module and object (~0.3 s after a campaign, which has imported Dask,
+    matplotlib and scipy). By then the command has committed or discarded its outputs and closed its files,
+    its threads have been joined, and every other exit handler (multiprocessing's, Dask's, logging's, the
+    weak-reference finalizers) has run. Anything else (an exception escaping the command) leaves the
+    interpreter's own exit as it is."""
 
     def __init__(self) -> None:
         self.status = "unset"
@@ -55,4 +64,10 @@ class _Exit:
                 pass
             except (OSError, ValueError):  # e.g. a full disk: Python's own exit says 120
                 status = status or 120
+        try:  # what C libraries wrote with stdio (the interpreter's exit would flush it too)
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError, TypeError):  # no C library by that name (Windows)
+            pass
         os._exit(status)

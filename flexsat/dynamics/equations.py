@@ -91,7 +91,9 @@ def evaluate(function, *args) -> list[np.ndarray]:
     Raises
     ------
     ValueError
-        When the arguments do not match the inputs in number or size.
+        When the arguments do not match the inputs in number or shape.
+    RuntimeError
+        When the evaluation fails.
     """
     inputs, outputs = _signature(function)
     if len(args) != len(inputs):
@@ -99,16 +101,20 @@ def evaluate(function, *args) -> list[np.ndarray]:
     buffer, trigger = function.buffer()
     keep = []
     for i, (a, (numel, dense, rows, cols)) in enumerate(zip(args, inputs, strict=True)):
-        column = np.ascontiguousarray(np.asarray(a, dtype=float).ravel(order="F"))  # casadi is column-major
-        if column.size != numel or not dense:
-            raise ValueError(f"{function.name()}: argument {i} has {column.size} values, the input is "
+        a = np.asarray(a, dtype=float)
+        vector = a.ndim <= 1 and (rows == 1 or cols == 1)  # a flat vector (or a scalar) for a row or column
+        if not dense or (a.shape != (rows, cols) and not (vector and a.size == numel)):
+            raise ValueError(f"{function.name()}: argument {i} has shape {a.shape}, the input is "
                              f"{rows} x {cols} {'dense' if dense else 'sparse'}")
+        column = np.ascontiguousarray(a.ravel(order="F"))  # casadi is column-major
         keep.append(column)
         buffer.set_arg(i, memoryview(column))
     nonzeros = [np.empty(nnz) for nnz, _, _ in outputs]
     for i, nz in enumerate(nonzeros):
         buffer.set_res(i, memoryview(nz))
     trigger()
+    if buffer.ret():
+        raise RuntimeError(f"{function.name()}: the evaluation failed (status {buffer.ret()})")
     out = []
     for nz, (_, shape, where) in zip(nonzeros, outputs, strict=True):
         dense = nz
