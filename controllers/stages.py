@@ -46,6 +46,22 @@ def reference_steps(slew, dm, t: np.ndarray) -> np.ndarray:
     return out
 
 
+def _observer_data(dm, obs, run, gain, gain_i, limit, tip: bool) -> list[np.ndarray]:
+    """The data of :class:`LQRStage` (and :class:`MPCStage`) up to their own: [K, K_i, I, qs (eta_qs = qs
+    alpha_ref), the modal map, the torque limit, Phi, Gamma, dt (s)], then the Kalman filter's [L, H, feed, the
+    tip rows (zeros without ``tip``)] and the Smith predictor's [Phi^d, inputs] where the observer has them."""
+    n, nm = dm.n_states, dm.n_modes
+    mm = np.eye(nm) if run.modal_map is None else np.asarray(run.modal_map, dtype=float)
+    kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
+    qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))
+    data = [gain, gain_i, dm.inertia, qs, mm, np.asarray(limit).reshape(3, 1), dm.phi, dm.gamma, np.array([[dm.dt]])]
+    if obs.kf is not None:
+        data += [obs.kf.gain, obs.kf.h, obs.kf.feed, dm.tip[:, :] if tip else np.zeros((6, n))]
+    if obs.predictor is not None:
+        data += [obs.predictor.phi_d, obs.predictor.inputs]
+    return data
+
+
 def _col(ca, m):
     return m if m.shape[1] == 1 else ca.reshape(m, m.numel(), 1)
 
@@ -81,22 +97,14 @@ class LQRStage(Stage):
         self.ny = obs.kf.h.shape[0] if self.kalman else n
         self.n_memory = n + 1 + 6 * (d + 1) + (3 if self.integral else 0)
         self.n_sequence = (self.ny if self.noise else 0) + (n if self.kalman else 0) + 3
-        nm = dm.n_modes
-        mm = np.eye(nm) if run.modal_map is None else np.asarray(run.modal_map, dtype=float)
-        self.nplant = mm.shape[1]
         gain = lqr.design.gain
-        kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
-        qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))  # eta_qs = qs alpha_ref
-        self.data = [gain[:, :n], gain[:, n:] if self.integral else np.zeros((3, 3)), dm.inertia, qs, mm,
-                     lqr.limit.reshape(3, 1), dm.phi, dm.gamma, np.array([[dm.dt]])]
-        if self.kalman:
-            self.data += [obs.kf.gain, obs.kf.h, obs.kf.feed, dm.tip[:, :] if self.tip else np.zeros((6, n))]
-        if self.predict:
-            self.data += [obs.predictor.phi_d, obs.predictor.inputs]
+        self.data = _observer_data(dm, obs, run, gain[:, :n], gain[:, n:] if self.integral else np.zeros((3, 3)),
+                                   lqr.limit, self.tip)
+        self.nplant = self.data[4].shape[1]
         self.reads = ("seen_quaternion", "seen_rate", "modal", "modal_rate", "tip", "wheel_momentum",
                       "ref_quaternion", "ref_rate", "ref_acceleration")
         self.writes = {"command": 3}
-        self.key = (f"lqr_n{n}_m{nm}_p{self.nplant}_d{d}_k{int(self.kalman)}_i{int(self.integral)}"
+        self.key = (f"lqr_n{n}_m{dm.n_modes}_p{self.nplant}_d{d}_k{int(self.kalman)}_i{int(self.integral)}"
                     f"_s{int(self.predict)}_t{int(self.tip)}_w{int(self.noise)}_y{self.ny}")
         self.label = "lqr" + ("+kalman" if self.kalman else "") + ("+integral" if self.integral else "")
 
@@ -352,16 +360,7 @@ class MPCStage(LQRStage):
         big = 3 * p.horizon
         self.n_memory = n + 1 + 6 * (d + 1) + 3
         self.n_sequence = (n if self.kalman else 0) + 3 + big + (big - 3) + (6 * p.horizon if self.bound else 0) + 4
-        nm = dm.n_modes
-        mm = np.eye(nm) if run.modal_map is None else np.asarray(run.modal_map, dtype=float)
-        kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
-        qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))
-        self.data = [mpc.k_lqr, np.zeros((3, 3)), dm.inertia, qs, mm, mpc.limit.reshape(3, 1), dm.phi, dm.gamma,
-                     np.array([[dm.dt]])]  # LQRStage's first nine (the interval unused: no integral action)
-        if self.kalman:
-            self.data += [obs.kf.gain, obs.kf.h, obs.kf.feed, np.zeros((6, n))]
-        if self.predict:
-            self.data += [obs.predictor.phi_d, obs.predictor.inputs]
+        self.data = _observer_data(dm, obs, run, mpc.k_lqr, np.zeros((3, 3)), mpc.limit, False)
         self.data += [-mpc.h_inv @ mpc.g_x]
         if self.rate:
             self.data += [np.array([[p.torque_rate_limit * dm.dt]])]
@@ -371,8 +370,8 @@ class MPCStage(LQRStage):
                       "ref_quaternion", "ref_rate", "ref_acceleration")
         self.writes = {"command": 3, "stop": 1, "tip_bound_active": 1}
         self.info = {"tip_bound_active": 1} if self.bound else {}
-        self.key = (f"mpc_n{n}_m{nm}_p{mm.shape[1]}_d{d}_k{int(self.kalman)}_s{int(self.predict)}_N{p.horizon}"
-                    f"_r{int(self.rate)}_b{int(self.bound)}")
+        self.key = (f"mpc_n{n}_m{dm.n_modes}_p{self.data[4].shape[1]}_d{d}_k{int(self.kalman)}_s{int(self.predict)}"
+                    f"_N{p.horizon}_r{int(self.rate)}_b{int(self.bound)}")
         self.label = "mpc" + ("+kalman" if self.kalman else "")
         self.resolved: dict[int, dict] = {}
         self.tip_active = None
