@@ -515,9 +515,7 @@ class Equations:
         """
         import casadi as ca
 
-        data = self.data[:4] + [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors
-                                 for d in e.linear_data()]
-        gy, gu, gc = evaluate(self.function(ca, "forces_linear"), *data)
+        gy, gu, gc = evaluate(self.function(ca, "forces_linear"), *self.rest_data())
         return gy, gu, gc.ravel()
 
     def _system(self, ca, y, q, data, mass):
@@ -553,6 +551,12 @@ class Equations:
 
     # -- numbers ---------------------------------------------------------------------------------------
 
+    def rest_data(self) -> list[np.ndarray]:
+        """The data of the linear parts at rest (:meth:`linear_part`, :meth:`forces_linear_part`, the stepper's
+        dH/dt): the model's four arrays, then each effector's ``linear_data``."""
+        return self.data[:4] + [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors
+                                for d in e.linear_data()]
+
     def linear_part(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A, B, c of f ~ A y + B u + c at rest (y = 0, u = 0, R = I, t = 0), the time-varying effectors
         left out and the others with their ``linear_data``: the reduced model's state space (with the
@@ -566,9 +570,7 @@ class Equations:
         """
         import casadi as ca
 
-        data = self.data[:4] + [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors
-                                 for d in e.linear_data()]
-        a, b, c = evaluate(self.function(ca, "linear"), *data)
+        a, b, c = evaluate(self.function(ca, "linear"), *self.rest_data())
         return a, b, c.ravel()
 
     def rhs(self) -> RightHandSide:

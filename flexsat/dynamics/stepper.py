@@ -431,9 +431,7 @@ def _momentum_rate_linear(eq: Equations, rate_map: np.ndarray) -> np.ndarray:
         outs = [ca.substitute(expr, at, rest) for expr in (ca.jacobian(hd, y), ca.jacobian(hd, u), hd)]
         return ca.Function("hlin", [pmap, *data], outs)
 
-    lin = [np.atleast_2d(np.asarray(d, dtype=float)) for d in eq.data[:4]]
-    lin += [np.atleast_2d(np.asarray(d, dtype=float)) for e in eq.effectors for d in e.linear_data()]
-    cy, cu, ce = evaluate(eq.shared("hlin", build), rate_map, *lin)
+    cy, cu, ce = evaluate(eq.shared("hlin", build), rate_map, *eq.rest_data())
     # on the reduced model's states dH/dt is only the rotation of the forces (zero in free motion): left to
     # the remainder, so a constant torque split as an effector (c) or as an input (u) steps alike
     cy[:, : eq.layout.reduced.stop] = 0.0
