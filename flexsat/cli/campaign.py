@@ -224,11 +224,9 @@ class _environ:
         os.environ.update(self._values)
 
     def __exit__(self, *exc) -> None:
-        for k, v in self._saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+        from ..common.blas import restore_environ
+
+        restore_environ(self._saved)
 
 
 def _stderr_to_devnull():

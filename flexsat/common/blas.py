@@ -18,7 +18,7 @@ import sys
 import threading
 from collections.abc import Iterator
 
-__all__ = ["one_blas_thread", "ENV"]
+__all__ = ["one_blas_thread", "ENV", "restore_environ"]
 
 #: The variables the BLAS libraries threadpoolctl limits as "blas" read when they load.
 ENV = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS", "FLEXIBLAS_NUM_THREADS")
@@ -63,9 +63,20 @@ def one_blas_thread() -> Iterator[None]:
             _OPEN["depth"] -= 1
             if _OPEN["depth"] == 0:
                 _OPEN["limit"].restore_original_limits()
-                for name, value in _OPEN["saved"].items():
-                    if value is None:
-                        os.environ.pop(name, None)
-                    else:
-                        os.environ[name] = value
+                restore_environ(_OPEN["saved"])
                 _OPEN["limit"], _OPEN["saved"] = None, {}
+
+
+def restore_environ(saved: dict[str, str | None]) -> None:
+    """Put environment variables back as ``saved`` holds them (name -> value; None: the variable was unset).
+
+    Parameters
+    ----------
+    saved : dict of str to str or None
+        ``{name: os.environ.get(name)}`` taken before they were changed.
+    """
+    for name, value in saved.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
