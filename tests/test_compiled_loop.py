@@ -29,6 +29,8 @@ from flexsat import (
 from flexsat.dynamics.stepper import _compiler
 from flexsat.hardware.disturbances import Disturbances
 
+from .reference_dynamics import system_momentum_energy
+
 pytestmark = pytest.mark.skipif(_compiler() is None, reason="no C compiler on this machine")
 
 SERIES = ("quaternion", "body_rate", "modal", "modal_rate", "torque", "torque_command", "tip_points", "position",
@@ -99,13 +101,6 @@ def test_compiled_loop_equals_the_python_loop(case, model3, design3, loop_cache)
     if case.startswith(("lqr", "pd")):
         assert fast.metrics().saturation_fraction > 0  # the limit binds somewhere
     _assert_same(fast, ref)
-
-
-def _energy(result, model):
-    """E = nu' M nu / 2 + eta' K eta / 2 recomputed from a run's time series (no effectors), J."""
-    nu = np.column_stack([result.velocity, result.body_rate, result.modal_rate])
-    stiff = np.diag(model.stiffness)[6:]
-    return 0.5 * np.einsum("ki,ij,kj->k", nu, model.mass, nu) + 0.5 * (result.modal**2 * stiff).sum(axis=1)
 
 
 def test_the_equations_functions_hold_no_number_of_their_model(table2, model3, monkeypatch):
@@ -190,7 +185,8 @@ def test_one_compiled_library_serves_every_truth_of_its_structure(table2, model3
     fast, ref = _pair(other, make, initial=ringing)
     _assert_same(fast, ref)
     for run in (fast, ref):
-        want = _energy(run, other)
+        want = system_momentum_energy(other, run.quaternion, run.position, run.velocity, run.body_rate, run.modal,
+                                      run.modal_rate)[1]
         assert np.max(np.abs(run.energy - want)) <= 1e-12 * np.abs(want).max()
 
 
