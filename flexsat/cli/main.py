@@ -20,6 +20,7 @@ import numpy as np
 from ..common.params import arg_type
 from ..model.reduced import ModelSpec
 from ..structure.spacecraft import Hub, Panel, Spacecraft
+from .outputs import check_outputs, output_folder, rrd_path
 
 __all__ = ["main"]
 
@@ -106,13 +107,6 @@ def _int_range(name: str, lo: int, hi: int) -> Callable[[str], int]:
 MAX_SWEEP_POINTS = 10_000
 #: Seconds after which a Ctrl-C lost in a callback is sent again (:func:`_redeliver`).
 REDELIVER_S = 0.005
-
-
-def rrd_path(text: str) -> str:
-    """A recording path: non-empty, ending in .rrd."""
-    if not text.strip() or not text.endswith(".rrd") or text.endswith("/.rrd"):
-        raise argparse.ArgumentTypeError(f"rerun={text!r}: give a file name ending in .rrd")
-    return text
 
 
 def _int_list(name: str) -> Callable[[str], list[int]]:
@@ -255,6 +249,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from ..structure.sweep import SIGNED, SWEEP_PARAMETERS, sweep
 
+    check_outputs("--out", args.out, ("sweep.json", "sweep.png"))
     robust_scenario = None
     if args.design_at is not None or args.scenario is not None:
         if args.parameter != "drive-angle":
@@ -351,6 +346,7 @@ def _cmd_convergence(args: argparse.Namespace) -> int:
     from ..structure.convergence import convergence_study
     from ..viz.plots import plot_convergence
 
+    check_outputs("--out", args.out, ("convergence.json", "convergence.png"))
     sc = spacecraft_from_args(args)
     progress = Progress("convergence")
     try:
@@ -400,7 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale-hub-mass", action="store_true",
                    help="hub-inertia sweep: m_R of a solid cube of fixed size, m_R = 6 J / (2 r0)^2")
     p.add_argument("--count", type=_int_range("count", 1, 100), default=8, help="curves (8)")
-    p.add_argument("--out", default="sweep-out", help="folder for sweep.json and sweep.png")
+    p.add_argument("--out", type=output_folder, default="sweep-out", help="folder for sweep.json and sweep.png")
     p.add_argument("--json", action="store_true", help="also print the JSON")
     p.add_argument("--design-at", type=arg_type(Spacecraft, "drive_angle_deg", "design_at"), metavar="BETA",
                    help="drive-angle sweep: also check the closed loop of a controller designed at this angle, deg, "
@@ -420,7 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="n_t grid (3..13)")
     p.add_argument("--ref-mt", type=arg_type(ModelSpec, "mt", "ref_mt"), default=13, help="reference m_t (13)")
     p.add_argument("--ref-nt", type=arg_type(ModelSpec, "nt", "ref_nt"), default=13, help="reference n_t (13)")
-    p.add_argument("--out", default="convergence-out", help="folder for convergence.json/.png")
+    p.add_argument("--out", type=output_folder, default="convergence-out", help="folder for convergence.json/.png")
     p.set_defaults(func=_cmd_convergence)
 
     from . import simulate as cli_sim

@@ -12,6 +12,7 @@ from ..common.params import arg_type
 from ..model.reduced import ModelSpec
 from ..sim.plants import PLANTS
 from ..sim.simulator import SimulationOptions
+from .outputs import check_outputs, output_file, output_folder
 
 __all__: list[str] = []
 
@@ -24,8 +25,6 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     from ..model.reduced import ModelSpec
 
     out = Path(args.out)
-    if out.suffix not in (".npz", ".mat"):
-        raise usage_error(f"flexsat statespace: error: --out={args.out!r}: the file must end in .npz or .mat")
     try:
         values = [float(v) for v in args.damping.split(",")]
     except ValueError:
@@ -90,6 +89,7 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     from ..app.scenario import default_scenario, load_scenario
 
     start = time.perf_counter()
+    check_outputs("--out", args.out, RUN_FILES)
     scenario = _overridden(load_scenario(args.scenario) if args.scenario else default_scenario(), args)
     progress = progress_cls(f"simulate {scenario.name}")
     phases = PhaseTimes(progress) if profiling() else None
@@ -232,18 +232,23 @@ def _hardware_text(m) -> str:
     return "".join(", " + p for p in parts)
 
 
+#: The files a run writes in its folder (:func:`write_run`).
+RUN_FILES = ("summary.json", "timeseries.npz")
+
+
 def write_run(run, out: Path, rerun: str | None, extra: dict) -> None:
     """A run's ``summary.json`` (with ``extra`` keys), ``timeseries.npz`` and recording, as one unit."""
     from ..common.io import StagedOutputs, write_json
 
     summary = {**run.summary(), **extra}
+    summary_name, series_name = RUN_FILES
     with StagedOutputs(out) as staged:  # summary, series and recording: all or none
-        run.result.write_npz(staged / "timeseries.npz")
+        run.result.write_npz(staged / series_name)
         if rerun:
             from ..viz import telemetry
 
             telemetry.write_simulation(run, staged.file(rerun))
-        write_json(staged / "summary.json", summary)
+        write_json(staged / summary_name, summary)
 
 
 def _num(value, fmt: str, none: str = "-") -> str:
@@ -288,6 +293,7 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
         if folded[i] in COMPARE_FILES:
             raise usage_error(f"flexsat compare: error: {sc.source}: name = {sc.name!r} is a file compare writes; "
                               "choose another name")
+    check_outputs("--out", args.out, COMPARE_FILES + tuple(f"{s.name}/{f}" for s in scenarios for f in RUN_FILES))
     scenarios = [_overridden(s, args) for s in scenarios]
     out = Path(args.out)
     runs, rows = {}, []
@@ -297,8 +303,9 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
             runs[sc.name] = run.result
             rows.append({"scenario": sc.name, "controller": sc.controller.type, **run.metrics.to_dict(),
                          "warnings": list(run.warnings)})
-            run.result.write_npz(staged / f"{sc.name}/timeseries.npz")  # each run's series, as simulate writes
-            write_json(staged / f"{sc.name}/summary.json", run.summary())
+            summary_name, series_name = RUN_FILES  # each run's summary and series, as simulate writes them
+            run.result.write_npz(staged / f"{sc.name}/{series_name}")
+            write_json(staged / f"{sc.name}/{summary_name}", run.summary())
         _print_comparison(rows)
         write_json(staged / "comparison.json", {"runs": rows})
         files = plot_comparison(runs, staged.dir)
@@ -507,7 +514,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
                    help="standard (attitude, rates, tips, modal coordinates) or full-state (every state, C = I)")
     p.add_argument("--dt", type=positive_float("dt"), default=None, metavar="DT",
                    help="zero-order-hold discrete model with sample time DT, s (default: continuous)")
-    p.add_argument("--out", required=True, help="FILE.npz or FILE.mat")
+    p.add_argument("--out", required=True, type=output_file(".npz", ".mat"), help="FILE.npz or FILE.mat")
     p.set_defaults(func=lambda a: _cmd_statespace(a, spacecraft_from_args, usage_error))
 
     p = sub.add_parser("scenarios", help="list the shipped scenarios (run one by name: flexsat simulate NAME)")
@@ -516,7 +523,8 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
 
     p = sub.add_parser("simulate", help="run a slew scenario (default: Table 2 spacecraft, 30 deg about y)")
     p.add_argument("scenario", nargs="?", help="scenario TOML file or shipped scenario name (default: built-in)")
-    p.add_argument("--out", default="simulate-out", help="folder for summary.json and timeseries.npz")
+    p.add_argument("--out", type=output_folder, default="simulate-out",
+                   help="folder for summary.json and timeseries.npz")
     p.add_argument("--t-final", type=arg_type(SimulationOptions, "t_final"), help="override [simulation] t_final, s")
     p.add_argument("--method", choices=list(PLANTS), help="override [simulation] method")
     p.add_argument("--rerun", metavar="FILE.rrd", type=rrd_path, help="also write a rerun recording")
@@ -525,12 +533,14 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p = sub.add_parser("margins", help="gain, phase and disk margins of a scenario's sampled loop (design and truth)")
     p.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in)")
     p.add_argument("--json", action="store_true", help="print the margins as JSON (summary.json's layout)")
-    p.add_argument("--plot", metavar="FILE.png", help="write the loop's Bode plot (modes marked) and Nichols chart")
+    p.add_argument("--plot", metavar="FILE.png", type=output_file(".png"),
+                   help="write the loop's Bode plot (modes marked) and Nichols chart")
     p.set_defaults(func=_cmd_margins)
 
     p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
     p.add_argument("scenarios", nargs="+", help="scenario TOML files or shipped scenario names")
-    p.add_argument("--out", default="compare-out", help="folder for comparison.json and the PNG plots")
+    p.add_argument("--out", type=output_folder, default="compare-out",
+                   help="folder for comparison.json and the PNG plots")
     p.add_argument("--t-final", type=arg_type(SimulationOptions, "t_final"),
                    help="override every [simulation] t_final, s")
     p.add_argument("--method", choices=list(PLANTS), help="override every [simulation] method")

@@ -8,37 +8,112 @@ import json
 import os
 import shutil
 import signal
+import stat
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["write_atomic", "write_json", "StagedOutputs", "inside", "fd_redirected"]
+__all__ = ["write_atomic", "write_json", "StagedOutputs", "inside", "fd_redirected", "output_problem", "check_output"]
+
+
+#: Characters of a target's name kept in its staging folder's name (a 255-byte name would overflow with the prefix).
+STAGING_NAME_CHARS = 40
+
+
+def output_problem(path: str | os.PathLike, folder: bool = False) -> str | None:
+    """Why ``path`` may not be written as an output, or None: it is a new name, or an existing regular file
+    (``folder``: an existing folder). Its last component is not followed: a symbolic link is refused whatever it
+    points at, and so are a FIFO, a socket, a device, a folder where a file is meant and a file where a folder is.
+
+    >>> output_problem("no/such/file.png") is None
+    True
+    """
+    try:
+        mode = os.lstat(path).st_mode
+    except (OSError, ValueError):  # absent (or unreachable: the writer reports that, naming the path)
+        return None
+    if stat.S_ISDIR(mode) and folder or stat.S_ISREG(mode) and not folder:
+        return None
+    kinds = ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISDIR, "a folder"), (stat.S_ISREG, "a file"),
+             (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
+             (stat.S_ISBLK, "a block device"))
+    kind = next((name for test, name in kinds if test(mode)), "not a regular file")
+    want = "a folder" if folder else "a regular file"
+    return f"is {kind}, not {want}: give {want} or a new name"
+
+
+def check_output(path: str | os.PathLike, folder: bool = False) -> None:
+    """Raise an ``OSError`` naming ``path`` if it may not be written (:func:`output_problem`)."""
+    problem = output_problem(path, folder)
+    if problem is not None:
+        code = errno.ENOTDIR if folder else errno.EISDIR if os.path.isdir(path) else errno.EEXIST
+        raise OSError(code, problem, str(path))
+
+
+def renamed(exc: BaseException, names: list[tuple[str, str]], default: str | None = None) -> BaseException | None:
+    """``exc`` naming each target instead of its staging path (``names``: (staging path, target) pairs), or None
+    when it names none. An ``OSError`` that names no file at all names ``default`` (if given); the text of any other
+    exception has its staging paths replaced (kept as it is when its type takes other arguments than a message)."""
+    pairs = sorted(((str(a), str(b)) for a, b in names), key=lambda p: -len(p[0]))  # a file before its folder
+
+    def swap(text):
+        if not isinstance(text, str):
+            return text
+        for staged, target in pairs:
+            text = text.replace(staged, target)
+        return text
+
+    if isinstance(exc, OSError):
+        first, second = swap(exc.filename), swap(exc.filename2)
+        if not exc.filename and default is not None:
+            first = default
+        if (first, second) == (exc.filename, exc.filename2):
+            return None
+        return OSError(exc.errno, swap(exc.strerror) or str(exc), first, None, second)
+    text = str(exc)
+    if swap(text) == text:
+        return None
+    try:
+        return type(exc)(swap(text))
+    except Exception:  # an exception type that takes other arguments: keep it as it is
+        return None
+
+
+def private_folder(target: Path, tag: str) -> Path:
+    """A new folder beside ``target`` for its creator alone to stage in and remove (``tempfile.mkdtemp``: a fresh
+    name, mode 0700), named ``.NAME.TAG`` and random characters (``NAME`` cut to :data:`STAGING_NAME_CHARS`)."""
+    return Path(tempfile.mkdtemp(prefix=f".{target.name[:STAGING_NAME_CHARS]}.{tag}", dir=target.parent))
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success it replaces ``path``, on error it is removed.
+    """Yield a staging path for ``path``; on success it replaces ``path``, on error nothing is replaced.
 
-    ``suffix`` (default: the target's) is kept so that writers that append or check extensions
-    (``numpy.savez``, ``matplotlib``) behave.
+    ``path`` must be a regular file or a new name (:func:`output_problem`; checked on entry and again just before
+    the replace, which never replaces a FIFO, a device, a socket, a link or a folder). The staging path is
+    ``path``'s own name (or its stem with ``suffix``) in a private folder beside it, created here and removed here
+    with whatever a writer left in it (``numpy.savez`` and ``matplotlib`` append or check extensions). Errors name
+    ``path``, never the staging path.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix if suffix is not None else target.suffix,
-                               dir=target.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
+    check_output(target)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        folder = private_folder(target, "")
+    except OSError as exc:
+        raise renamed(exc, [], str(target)) or exc from None
+    tmp_path = folder / (target.name if suffix is None else f"{Path(target.name).stem}{suffix}")
     try:
         yield tmp_path
+        check_output(target)
         os.replace(tmp_path, target)
-    except OSError as exc:  # name the target, never the temporary file
-        if not exc.filename or str(exc.filename) == str(tmp_path):
-            raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from None
-        raise
+    except Exception as exc:  # name the target, never the staging path
+        better = renamed(exc, [(tmp_path, target), (folder, target.parent)], str(target))
+        if better is None:
+            raise
+        raise better from None
     finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @contextlib.contextmanager
@@ -135,11 +210,11 @@ class StagedOutputs:
 
     def __init__(self, out_dir: str | os.PathLike) -> None:
         self.out = Path(out_dir)
-        if self.out.exists() and not self.out.is_dir():
-            raise NotADirectoryError(errno.ENOTDIR, "not a folder", str(self.out))
+        check_output(self.out, folder=True)
         self.out.parent.mkdir(parents=True, exist_ok=True)
-        self.dir = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
+        self.dir = private_folder(self.out, "partial-")
         self.extra: list[tuple[Path, Path]] = []
+        self.folders: list[Path] = []  # the private folders of the files outside the folder
 
     def __truediv__(self, name: str) -> Path:
         path = self.dir / inside(name)
@@ -147,13 +222,15 @@ class StagedOutputs:
         return path
 
     def file(self, target: str | os.PathLike) -> Path:
-        """A staging path for ``target`` outside the folder (e.g. a recording elsewhere)."""
+        """A staging path for ``target`` outside the folder (e.g. a recording elsewhere): its own name in a
+        private folder beside it. ``target`` must be a regular file or a new name (:func:`output_problem`)."""
         target = Path(target)
+        check_output(target)
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix, dir=target.parent)
-        os.close(fd)
-        self.extra.append((target, Path(tmp)))
-        return Path(tmp)
+        folder = private_folder(target, "")
+        self.folders.append(folder)
+        self.extra.append((target, folder / target.name))
+        return folder / target.name
 
     def _moves(self) -> list[tuple[Path, Path]]:
         files = sorted((p for p in self.dir.rglob("*") if p.is_file()),
@@ -162,11 +239,15 @@ class StagedOutputs:
         return sorted(moves, key=lambda m: m[0].name in INDEX_FILES)
 
     def commit(self) -> None:
-        """Move every staged file into place (checked first: a target that is a folder stops all)."""
+        """Move every staged file into place. Every target is checked first (:func:`output_problem`: a regular
+        file or a new name, inside the folder under folders that are no links): one that is not stops all."""
         moves = self._moves()
+        check_output(self.out, folder=True)
         for target, _ in moves:
-            if target.is_dir():
-                raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(target))
+            if self.out in target.parents:
+                for folder in reversed(target.relative_to(self.out).parents[:-1]):
+                    check_output(self.out / folder, folder=True)
+            check_output(target)
         held = {signal.SIGINT, signal.SIGTERM}
         old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
         try:
@@ -178,10 +259,9 @@ class StagedOutputs:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def discard(self) -> None:
-        """Remove everything staged."""
-        shutil.rmtree(self.dir, ignore_errors=True)
-        for _, staged in self.extra:
-            staged.unlink(missing_ok=True)
+        """Remove everything staged (the folders this object created, nothing else)."""
+        for folder in [self.dir, *self.folders]:
+            shutil.rmtree(folder, ignore_errors=True)
 
     def __enter__(self) -> StagedOutputs:
         return self
@@ -196,21 +276,9 @@ class StagedOutputs:
         self.discard()
         if exc is None:
             return
-        names = [(str(staged), str(target)) for target, staged in self.extra] + [(str(self.dir), str(self.out))]
-        if isinstance(exc, OSError):
-            name = str(exc.filename) if exc.filename else ""
-            for staged, target in names:
-                if name.startswith(staged):
-                    raise OSError(exc.errno, exc.strerror or str(exc), target + name[len(staged):]) from None
-            if not name:  # no file named at all ("No space left on device"): the folder being written
-                raise OSError(exc.errno, exc.strerror or str(exc), str(self.out)) from None
-            return
-        text = str(exc)
-        for staged, target in names:  # never show a hidden staging name
-            text = text.replace(staged, target)
-        if text != str(exc):
-            try:
-                replaced = type(exc)(text)
-            except Exception:  # an exception type that takes other arguments: keep it as it is
-                return
-            raise replaced from None
+        names = [(staged, target) for target, staged in self.extra] + [(self.dir, self.out)]
+        names += [(staged.parent, target.parent) for target, staged in self.extra]
+        # an OSError naming no file at all ("No space left on device"): the folder being written
+        better = renamed(exc, names, str(self.out))
+        if better is not None:
+            raise better from None
