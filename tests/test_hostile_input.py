@@ -228,7 +228,8 @@ def test_runs_are_submitted_in_a_bounded_window_and_overwrite_commits_on_success
         submit = client.submit
 
         def tracked(*a, **kw):
-            lines = len((out.parent / f".{out.name}.overwrite" / "runs.csv").read_text().splitlines()) - 1
+            work, = out.parent.glob(f".{out.name}.overwrite-*")  # the command's private folder
+            lines = len((work / "runs.csv").read_text().splitlines()) - 1
             in_flight.append(len(in_flight) + 1 - lines)
             return submit(*a, **kw)
 
@@ -242,7 +243,7 @@ def test_runs_are_submitted_in_a_bounded_window_and_overwrite_commits_on_success
     assert len(in_flight) == 6 and max(in_flight) <= 3  # the window of 2, plus the one just finishing
     rows = (out / "runs.csv").read_text().splitlines()
     assert len(rows) == 7 and json.loads((out / "campaign-spec.json").read_text())["seed"] == 4
-    assert not (out.parent / f".{out.name}.overwrite").exists()
+    assert not list(out.parent.glob(f".{out.name}.overwrite*"))
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
@@ -324,9 +325,8 @@ def test_ctrl_c_while_the_workers_start_prints_one_line(campaign_folder, delay):
     proc = subprocess.Popen([sys.executable, "-m", "flexsat", "campaign", str(path), "--runs", "6", "--workers", "2",
                              "--overwrite", "--out", str(out)], stderr=subprocess.PIPE, text=True,
                             start_new_session=True, preexec_fn=as_from_a_terminal)
-    spec = out.parent / f".{out.name}.overwrite" / "campaign-spec.json"
     deadline = time.monotonic() + 60
-    while not spec.exists() and time.monotonic() < deadline:
+    while not list(out.parent.glob(f".{out.name}.overwrite-*/campaign-spec.json")) and time.monotonic() < deadline:
         time.sleep(0.05)  # the spec is written just before the cluster starts
     time.sleep(delay)
     os.killpg(proc.pid, signal.SIGINT)

@@ -18,6 +18,8 @@ __all__: list[str] = []
 SPEC = "campaign-spec.json"
 ROWS = "runs.csv"
 VERIFICATION = "verification.md"
+#: The files a campaign writes in its folder (the figures: :func:`flexsat.viz.plots.plot_campaign`).
+CAMPAIGN_FILES = (SPEC, ROWS, "campaign.json", VERIFICATION, "histograms.png", "requirements.png", "sensitivity.png")
 #: Worst runs listed per requirement in verification.md.
 WORST = 5
 
@@ -435,11 +437,14 @@ def _reap_workers(timeout: float) -> None:
 
 
 def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
+    from .outputs import check_outputs
+    from .simulate import RUN_FILES
+
+    check_outputs("--out", args.out, RUN_FILES if args.run is not None else CAMPAIGN_FILES)
     if args.run is None and args.scheduler is None:
         start_worker_server()  # its imports beside this process's reading and design (no-op off Linux)
-    from ..app.campaign import Campaign, run_rows, verification
+    from ..app.campaign import Campaign, run_rows
     from ..app.scenario import load_scenario
-    from ..common.io import StagedOutputs, write_atomic, write_json
 
     scenario = load_scenario(args.scenario)
     campaign = Campaign(scenario, args.runs, args.seed)
@@ -457,8 +462,6 @@ def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
         print(f"run {args.run} of {args.runs} (seed {args.seed}) -> {args.out}")
         return 0
     spec = json.loads(json.dumps(campaign.fingerprint()))
-    if out.exists() and not out.is_dir():
-        raise usage_error(f"flexsat campaign: error: --out {out}: not a folder")
     if (out / SPEC).exists() and not args.overwrite:
         old = _read_spec(out / SPEC)
         if old != spec:
@@ -466,12 +469,35 @@ def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
                               " use --overwrite to replace it, or another --out")
     elif out.exists() and any(out.iterdir()) and not args.overwrite and not (out / SPEC).exists():
         raise usage_error(f"flexsat campaign: error: {out} is not empty and holds no campaign; use --overwrite")
-    # --overwrite: the new campaign runs in a hidden folder beside --out and replaces the old one
-    # only when it is complete (an interrupted overwrite leaves the old campaign as it was)
-    work = out.parent / f".{out.name}.overwrite" if args.overwrite else out
-    if args.overwrite and (work / SPEC).exists() and _read_spec(work / SPEC) != spec:
-        for name in (SPEC, ROWS):
-            (work / name).unlink(missing_ok=True)
+    # --overwrite: the new campaign runs in a private folder beside --out (made here, removed here, whatever
+    # happens) and replaces the old one only when it is complete (an interrupted overwrite leaves the old
+    # campaign as it was)
+    if not args.overwrite:
+        return _campaign_in(out, out, campaign, spec, args, run_rows)
+    import shutil
+
+    from ..common.io import private_folder, renamed
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = private_folder(out, "overwrite-")
+    try:
+        return _campaign_in(work, out, campaign, spec, args, run_rows)
+    except Exception as exc:  # name --out, never the private folder
+        better = renamed(exc, [(work, out)])
+        if better is None:
+            raise
+        raise better from None
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _campaign_in(work: Path, out: Path, campaign, spec: dict, args, run_rows) -> int:
+    """Run the campaign's missing runs with the spec and the rows in ``work`` (``out`` itself, or the private
+    folder of an --overwrite), then write the results into ``out`` as one unit."""
+    from ..app.campaign import verification
+    from ..common.io import StagedOutputs, write_atomic, write_json
+
+    scenario = campaign.scenario
     work.mkdir(parents=True, exist_ok=True)
     write_json(work / SPEC, spec)
     columns = campaign.columns
@@ -494,10 +520,6 @@ def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
         from ..viz.plots import plot_campaign
 
         figures = plot_campaign(rows, campaign, staged.dir)
-    if work != out:
-        import shutil
-
-        shutil.rmtree(work, ignore_errors=True)
     _print(stats, out, figures, report is not None)
     return 0
 
@@ -682,12 +704,14 @@ def verification_report(campaign, rows: list[dict], stats: dict, source: str) ->
 
 
 def register(sub, usage_error, write_run) -> None:
+    from .outputs import output_folder
+
     p = sub.add_parser("campaign", help="Monte Carlo over the scenario's [dispersions], on Dask")
     p.add_argument("scenario", help="scenario TOML file with a [dispersions] section")
     p.add_argument("--runs", type=int, required=True, help="N runs")
     p.add_argument("--seed", type=int, default=0, help="S: run k draws from SeedSequence(S).spawn(N)[k] (0)")
-    p.add_argument("--out", required=True, help="folder for runs.csv, campaign.json and figures (or, with "
-                   "--run, for the run's summary.json and timeseries.npz)")
+    p.add_argument("--out", required=True, type=output_folder, help="folder for runs.csv, campaign.json and figures "
+                   "(or, with --run, for the run's summary.json and timeseries.npz)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--workers", type=int, default=None, help="local Dask worker processes (the cores)")
     g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on an existing Dask cluster")
