@@ -13,7 +13,8 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["write_atomic", "write_json", "StagedOutputs", "inside", "fd_redirected", "output_problem", "check_output"]
+__all__ = ["write_atomic", "write_json", "StagedOutputs", "inside", "fd_redirected", "output_problem", "check_output",
+           "renamed", "private_folder"]
 
 
 #: Characters of a target's name kept in its staging folder's name (a 255-byte name would overflow with the prefix).
