@@ -31,8 +31,14 @@ misalignment rotation vector phi0 becomes the composition exp(phi0) exp(d), d ~ 
 (angle_deg^2 / 3) I).
 
 A draw that makes the scenario invalid (a negative length) fails that run, not the campaign. A
+dispersion that cannot take effect, or would not fly as recorded, is refused, naming the key: a
 key of hardware the scenario does not fly (``[sensors]`` under ``[estimator] type = 'truth'``,
-``[actuators]`` under ideal torque) is refused, naming the section.
+``[actuators]`` under ideal torque), any key the scenario file itself may not give there (the
+scenario's ``INACTIVE`` table: e.g. ``integral_weight`` with ``integral = false``), a relative
+dispersion of a zero nominal (nominal x factor is 0), ``hub_products_of_inertia`` beside an
+``inertia_tensor`` (which draws the products itself), and an ``inertia_tensor`` std of which more
+than ``MAX_REDRAWN`` of the draws would be drawn again (the distribution flown would no longer be
+the one declared: ``std = 5`` flew moments of 5x nominal on average).
 """
 
 from __future__ import annotations
@@ -49,7 +55,7 @@ from ..common.params import ParameterError, field_names, unknown_key
 from ..common.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec
 from ..structure.spacecraft import PARAMETERS
 
-__all__ = ["Dispersion", "Dispersions", "draw_inertia_tensor", "tilt_axis"]
+__all__ = ["Dispersion", "Dispersions", "draw_inertia_tensor", "redrawn_share", "tilt_axis", "dispersible"]
 
 DISTRIBUTIONS = ("normal", "uniform", "inertia_tensor", "misalignment")
 FIELDS = ("dist", "mean", "std", "low", "high", "relative", "misalignment_deg", "angle_deg")
@@ -57,10 +63,21 @@ SECTIONS = ("spacecraft", "model", "maneuver", "controller", "simulation", "init
             "estimator", "disturbances", "output")
 #: Keys a campaign sets itself (each run its own noise): dispersing them would have no effect.
 SEEDED = ("sensors.seed", "controller.noise_seed")
+#: [sensors] keys of the modal sensors, read by the controller's Kalman filter with or without an MEKF.
+MODAL_SENSORS = ("tip_accelerometers", "accelerometer_noise", "strain_gauges", "strain_noise")
 TENSOR_COLUMNS = ("xx", "yy", "zz", "xy", "xz", "yz")
 AXES = ("x", "y", "z")
 #: Tries before an inertia-tensor draw that keeps failing the triangle inequality is refused.
 MAX_TRIES = 1000
+#: The largest share of inertia-tensor draws that may be drawn again (not positive, or breaking the
+#: triangle inequality): beyond it the truncation visibly moves the distribution (at 1 % the mean
+#: moment moves by ~0.1 %).
+MAX_REDRAWN = 0.01
+#: Standard normal triples the redrawn share is estimated on (fixed: the same verdict every load;
+#: its standard error at 1 % is 0.07 %).
+REDRAW_SAMPLES = 20_000
+#: [spacecraft] keys an ``inertia_tensor`` dispersion of hub_inertia draws as well.
+TENSOR_ALSO = ("spacecraft.hub_products_of_inertia",)
 
 
 def _is_number(value: Any) -> bool:
@@ -118,6 +135,25 @@ def draw_inertia_tensor(rng: np.random.Generator, nominal: np.ndarray, std: floa
     axes = quat_to_matrix(quat_from_rotvec(phi)) @ v0
     tensor = axes @ np.diag(j) @ axes.T
     return 0.5 * (tensor + tensor.T), j, phi
+
+
+def redrawn_share(nominal: np.ndarray, std: float) -> tuple[float, np.ndarray]:
+    """The share of :func:`draw_inertia_tensor`'s first draws that it would draw again (a principal
+    moment <= 0, or j_max > j_a + j_b), on ``REDRAW_SAMPLES`` fixed standard normal triples, and the
+    mean principal moments of the kept ones over the nominal's (the distortion; NaN if none is kept).
+
+    Parameters
+    ----------
+    nominal : ndarray, shape (3, 3)
+        J0, kg m^2.
+    std : float
+        Relative 1 sigma of the principal moments.
+    """
+    j0 = np.linalg.eigvalsh(0.5 * (nominal + nominal.T))
+    j = j0 * (1.0 + std * np.random.default_rng(0).standard_normal((REDRAW_SAMPLES, 3)))
+    kept = (j.min(axis=1) > 0) & (2.0 * j.max(axis=1) <= j.sum(axis=1))
+    ratio = j[kept].mean(axis=0) / j0 if kept.any() else np.full(3, np.nan)
+    return 1.0 - float(kept.mean()), ratio
 
 
 def tilt_axis(rng: np.random.Generator, axis: np.ndarray, angle_deg: float) -> np.ndarray:
@@ -283,9 +319,14 @@ class Dispersions:
         """
         items, columns = [], []
         for key, spec in table.items():
-            nominal = nominal_value(scenario, key)
-            _refuse_inactive(scenario, key)
-            kind = _kind(key, nominal)
+            try:
+                nominal = nominal_value(scenario, key)
+                _refuse_inactive(scenario, key)
+                kind = _kind(key, nominal)
+            except ParameterError as exc:  # shown as the entry given, not as "key = None"
+                if exc.key != key:
+                    raise
+                raise ParameterError(key, dict(spec) if isinstance(spec, Mapping) else spec, exc.reason) from None
             if not isinstance(spec, Mapping):
                 raise ParameterError(key, spec, "must be an inline table, e.g. { dist = 'normal', std = 0.1 }")
             for name in spec:
@@ -301,6 +342,7 @@ class Dispersions:
                 raise ParameterError(f"{key}.dist", item.dist, "the wheel axes take dist = 'misalignment'")
             if kind == "scalar" and any(_is_vector(getattr(item, n)) for n in ("mean", "std", "low", "high")):
                 raise ParameterError(key, dict(spec), "is a number: give one mean/std/low/high, not three")
+            _refuse_distorted(item, nominal, scenario, spec)
             items.append(item)
             if item.dist == "inertia_tensor":
                 columns += [f"{key}.{c}" for c in TENSOR_COLUMNS]
@@ -310,6 +352,13 @@ class Dispersions:
                 columns += [f"{key}.{c}" for c in AXES]
             else:
                 columns.append(key)
+        tensor = [d.key for d in items if d.dist == "inertia_tensor"]
+        also = [d.key for d in items if d.key in TENSOR_ALSO]
+        if tensor and also:
+            raise ParameterError(also[0], dict(table[also[0]]), f"{tensor[0]} has dist = 'inertia_tensor', which draws "
+                                 "the whole hub tensor, its products of inertia too (the later one would fly, both "
+                                 "be recorded): drop this dispersion (the tensor's misalignment_deg disperses the "
+                                 f"products), or disperse {tensor[0]} with dist = 'normal' per axis")
         return cls(tuple(items), tuple(columns))
 
     def draw(self, rng: np.random.Generator, scenario) -> dict[str, Any]:
@@ -359,12 +408,43 @@ class Dispersions:
                 for d in self.items}
 
 
+def _refuse_distorted(item: Dispersion, nominal: Any, scenario, spec: Mapping[str, Any]) -> None:
+    """A dispersion that would not fly as declared is refused: a relative one of a zero nominal (an
+    axis of it), an inertia tensor of which more than MAX_REDRAWN of the draws would be drawn again."""
+    key = item.key
+    if item.relative and item.dist in ("normal", "uniform"):
+        values = np.atleast_1d(np.asarray(nominal, dtype=float))
+        zero = [AXES[i] if values.size == 3 else "" for i in np.flatnonzero(values == 0.0)]
+        if zero:
+            where = f"its {', '.join(zero)} axis is 0" if values.size == 3 else "it is 0"
+            raise ParameterError(key, dict(spec), f"relative = true draws nominal x factor, and {where} here "
+                                 f"(nominal {_show_nominal(nominal)}): every run would fly 0; give the values in the "
+                                 "key's own unit (relative = false)")
+    if item.dist == "inertia_tensor":
+        share, ratio = redrawn_share(scenario.spacecraft.hub.tensor, item.std)
+        if share > MAX_REDRAWN:
+            mean = "none kept" if np.isnan(ratio).all() else f"mean moments {np.round(ratio, 2).tolist()} x nominal"
+            raise ParameterError(f"{key}.std", item.std, f"{100 * share:.0f} % of the draws would break positivity or "
+                                 "the triangle inequality (j_max <= j_a + j_b) and be drawn again, so the moments "
+                                 f"flown would not have the declared distribution ({mean}); at most "
+                                 f"{100 * MAX_REDRAWN:g} % may be: give a smaller std (principal moments "
+                                 f"{np.round(np.linalg.eigvalsh(scenario.spacecraft.hub.tensor), 6).tolist()} kg m^2)")
+
+
+def _show_nominal(nominal: Any) -> str:
+    return str(list(nominal)) if isinstance(nominal, tuple) else f"{nominal:g}"
+
+
 def _refuse_inactive(scenario, key: str) -> None:
-    """A key that cannot take effect in this scenario is refused, naming the section."""
+    """A key that cannot take effect in this scenario is refused, naming the section: the keys a
+    campaign seeds, hardware the scenario does not fly, then any rule of the scenario's INACTIVE
+    table (what a file may not give is not dispersed either)."""
+    from .scenario import DERIVED, INACTIVE  # (the scenario module imports this one)
+
     section, name = _split(key)
     if key in SEEDED:
         raise ParameterError(key, None, "a campaign gives each run its own noise seed; this key cannot be dispersed")
-    if section == "sensors" and scenario.estimator.type == "truth":
+    if section == "sensors" and name not in MODAL_SENSORS and scenario.estimator.type == "truth":
         raise ParameterError(key, None, "[sensors] has no effect with [estimator] type = 'truth' (the controller "
                              "sees the true state): set [estimator] type = 'mekf' or drop the dispersion")
     if section == "estimator" and scenario.estimator.type == "truth":
@@ -374,14 +454,14 @@ def _refuse_inactive(scenario, key: str) -> None:
                              f"{scenario.actuators.type!r} (ideal torque): set type = 'reaction_wheels'")
     slew = scenario.maneuver
     if section == "maneuver" and slew is not None:
-        derived = {"bang-coast-bang": ("duration",), "step": ("duration",),
-                   "table": ("duration", "axis", "angle_deg")}.get(slew.profile, ())
         limits = ("max_rate_deg_s", "max_accel_deg_s2")
-        if name in derived or (name in limits and slew.profile != "bang-coast-bang"):
+        if name in DERIVED.get(slew.profile, ()) or (name in limits and slew.profile != "bang-coast-bang"):
             raise ParameterError(key, None, f"[maneuver] {name} has no effect with profile = {slew.profile!r}")
-    if key == "disturbances.sinusoid_frequency_hz" and not any(scenario.disturbances.sinusoid_amplitude):
-        raise ParameterError(key, None, "[disturbances] sinusoid_frequency_hz has no effect: sinusoid_amplitude "
-                             "is zero")
+    sections = {s: getattr(scenario, s) for s in SECTIONS}
+    for rule_section, names, why in INACTIVE:
+        reason = why(sections) if rule_section == section and name in names else None
+        if reason:
+            raise ParameterError(key, None, f"[{section}] {name} has no effect: {reason} (or drop the dispersion)")
 
 
 def _split(key: str) -> tuple[str, str]:
@@ -415,8 +495,48 @@ def nominal_value(scenario, key: str) -> Any:
         value = getattr(target, name)
     if isinstance(value, list):
         value = tuple(value)
-    _kind(key, value)
+    try:
+        _kind(key, value)
+    except ParameterError:
+        what = "not set in this scenario (None): give it a value to disperse it" if value is None else \
+            f"{_short(value)} here"
+        raise ParameterError(key, value, f"is not a number or a three-vector ({what}); only those, and "
+                             f"actuators.axes, can be dispersed; [{section}] keys that can be dispersed here: "
+                             f"{', '.join(dispersible(scenario, section)) or 'none'}") from None
     return value
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def dispersible(scenario, section: str) -> tuple[str, ...]:
+    """The keys of one section whose value in ``scenario`` can be dispersed (a number, three, or the
+    wheel axes), in declaration order.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    section : str
+        A name of :data:`SECTIONS`.
+    """
+    if section == "spacecraft":
+        values = scenario.spacecraft.parameters()
+    elif section == "controller":
+        loop, own = scenario.controller.loop, scenario.controller.params
+        values = {n: getattr(loop, n) for n in field_names(type(loop))} | {n: getattr(own, n)
+                                                                          for n in field_names(type(own))}
+    else:
+        target = getattr(scenario, section)
+        values = {n: getattr(target, n) for n in field_names(type(target))} if target is not None else {}
+    out = []
+    for name, value in values.items():
+        value = tuple(value) if isinstance(value, list) else value
+        key = f"{section}.{name}"
+        if key not in SEEDED and (_is_number(value) or _is_vector(value) or key == "actuators.axes"):
+            out.append(name)
+    return tuple(out)
 
 
 def apply(scenario, values: Mapping[str, Any]):

@@ -51,7 +51,7 @@ from ..hardware.disturbances import Disturbances
 from ..hardware.estimator import Estimator
 from ..hardware.sensors import Sensors
 from ..model.maneuver import Slew
-from ..model.reduced import ModelSpec
+from ..model.reduced import STRAIN_POINTS, TIP_POINTS, ModelSpec
 from ..sim.plants import InitialState
 from ..sim.simulator import ControlLoop, RunOptions, SimulationOptions, run_length
 from ..structure.spacecraft import PARAMETERS, Spacecraft
@@ -338,13 +338,43 @@ def _kalman_off(s: dict[str, Any]) -> str | None:
     return None
 
 
+#: The controller types whose Kalman filter reads the tip accelerometers and strain gauges.
+MODAL_READERS = ("lqr", "mpc")
+
+
+def _modal_unread(s: dict[str, Any]) -> str | None:
+    ctrl = s["controller"]
+    if ctrl.type not in MODAL_READERS:
+        return (f"[controller] type = {ctrl.type!r} reads no tip accelerometer or strain gauge (only the Kalman "
+                f"filter of {' and '.join(repr(t) for t in MODAL_READERS)} does); set type = 'lqr' or 'mpc'")
+    return _kalman_off(s)
+
+
+def _on_missing_panel(key: str, points) -> Callable[[dict[str, Any]], str | None]:
+    """The reason a sensor point list cannot take effect on a single wing: its points on the left panel."""
+    left = {name for name, panel, *_ in points if panel == "left"}
+
+    def why(s: dict[str, Any]) -> str | None:
+        missing = [n for n in getattr(s["sensors"], key) or () if n in left]
+        if s["spacecraft"].panels == "right" and missing:
+            return (f"{', '.join(missing)} on the left panel, which [spacecraft] panels = 'right' does not fly; "
+                    "use the right panel's points")
+        return None
+
+    return why
+
+
 #: Keys a file may give that cannot take effect, in one table: (section, keys, why(sections) -> the
 #: reason, or None while they take effect). A key of the table given in a file while its reason
 #: holds is refused, naming the section and key (:func:`_ineffective`).
 INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | None]], ...] = (
-    ("actuators", ("axes", "wheel_inertia", "max_torque", "max_speed_rpm", "viscous_friction", "coulomb_friction"),
+    ("actuators", ("axes", "wheel_inertia", "max_torque", "max_speed_rpm", "viscous_friction", "coulomb_friction",
+                   "wheel_speed_bias_rpm", "wheel_bias_time_constant_s"),
      lambda s: None if s["actuators"].type == "reaction_wheels" else
      "type = 'torque' applies the command to the hub and has no wheels; set type = 'reaction_wheels'"),
+    ("actuators", ("wheel_bias_time_constant_s",),
+     lambda s: None if s["actuators"].wheel_speed_bias_rpm is not None else
+     "no wheel_speed_bias_rpm: the wheels are not biased; give wheel_speed_bias_rpm"),
     ("estimator", ("initial_bias_sigma_deg_per_h",),
      lambda s: None if s["estimator"].type == "mekf" else "type = 'truth' runs no filter; set type = 'mekf'"),
     ("sensors", ("star_tracker_noise_deg", "star_tracker_rate_hz", "star_tracker_delay_s", "gyro_bias_deg_per_h",
@@ -353,6 +383,13 @@ INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | Non
      lambda s: None if s["estimator"].type == "mekf" else
      "only an MEKF reads the star tracker and the gyro: [estimator] type = 'truth' would ignore it; set "
      "[estimator] type = 'mekf'"),
+    ("sensors", ("tip_accelerometers", "accelerometer_noise", "strain_gauges", "strain_noise"), _modal_unread),
+    ("sensors", ("accelerometer_noise",),
+     lambda s: None if s["sensors"].tip_accelerometers else "there are no tip_accelerometers; give them"),
+    ("sensors", ("strain_noise",),
+     lambda s: None if s["sensors"].strain_gauges else "there are no strain_gauges; give them"),
+    ("sensors", ("tip_accelerometers",), _on_missing_panel("tip_accelerometers", TIP_POINTS)),
+    ("sensors", ("strain_gauges",), _on_missing_panel("strain_gauges", STRAIN_POINTS)),
     ("simulation", ("integrator", "rtol", "atol", "compile"),
      lambda s: "method = 'linear' integrates the linear model exactly, with no integrator"
      if s["simulation"].method == "linear" else None),
