@@ -1,5 +1,6 @@
 """Controllers against analytic answers and on the default slew (issue: controllers)."""
 
+import dataclasses
 import re
 
 import numpy as np
@@ -10,6 +11,7 @@ from flexsat.controllers.mpc import MPC
 from flexsat.controllers.pd import RigidPD
 from flexsat.controllers.shaping import ShapedPD, shaper
 
+from flexsat.app.requirements import Requirements
 from flexsat.app.run import run_scenario
 from flexsat.app.scenario import load_scenario, replace_section
 from flexsat.model.maneuver import Slew
@@ -161,7 +163,9 @@ def test_every_shipped_feedback_design_is_a_stable_sampled_loop():
         if scenario.controller.type == "open-loop":
             continue
         method = "linear" if scenario.actuators.wheels is None else "nonlinear"  # the wheels need the full model
-        # 0.3 s: past the 5 Hz star tracker's first attitude (a shorter MEKF run is refused, RunOptions.check)
+        # 0.3 s: past the 5 Hz star tracker's first attitude (a shorter MEKF run is refused, RunOptions.check);
+        # the requirements' windows (after the maneuver) would start after it ends, refused too
+        scenario = dataclasses.replace(scenario, requirements=Requirements())
         run = run_scenario(replace_section(scenario, "simulation", t_final=0.3, method=method))
         design = run.controller.design_summary()
         assert design["spectral_radius"] < 1.0 and design["slowest_controllable_time_constant_s"] > 0, path.stem

@@ -1,11 +1,13 @@
 """Scenario files: every shipped scenario loads and runs; malformed ones give documented errors."""
 
+import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from flexsat.app.requirements import Requirements
 from flexsat.app.run import run_scenario
 from flexsat.app.scenario import ScenarioError, default_scenario, load_scenario, replace_section
 from flexsat.cli.main import main
@@ -38,6 +40,8 @@ def test_every_controller_type_ships_a_scenario_the_readme_names():
 def test_every_scenario_loads_and_runs(path):
     loaded = load_scenario(path)
     method = "linear" if loaded.actuators.wheels is None else "nonlinear"  # the wheels need the full model
+    # 3 s: the requirements' windows (after the maneuver) would start after the run ends, refused
+    loaded = dataclasses.replace(loaded, requirements=Requirements())
     scenario = replace_section(loaded, "simulation", t_final=3.0, method=method)
     run = run_scenario(scenario)
     assert run.result.t[-1] == pytest.approx(3.0)

@@ -1,7 +1,8 @@
 """Monte Carlo campaigns: dispersed runs of one scenario, reproducible run by run (application layer).
 
 Run k of a campaign of N runs with seed S draws its dispersed values (in ``[dispersions]`` order)
-and its sensor-noise seeds (the LQR Kalman variant's ``noise_seed``; with the MEKF, ``[sensors] seed``)
+and its sensor-noise seeds (the LQR Kalman variant's ``noise_seed``; with the MEKF or modal sensors,
+``[sensors] seed``)
 from ``numpy.random.SeedSequence(S).spawn(N)[k]``, so its result depends
 on neither the number of workers, nor the order runs finish in, nor the scheduler. The controller
 designs on the nominal (undispersed) model unless ``[design]`` says otherwise; the plant is the
@@ -86,6 +87,22 @@ class Campaign:
         return ("run", "status", "error", *self.scenario.dispersions.columns, *metric_columns(self.scenario),
                 *(f"req_{n}" for n in reqs), *(f"pass_{n}" for n in reqs))
 
+    @property
+    def noise_seeds(self) -> tuple[str, ...]:
+        """The seeds each run draws its own of: the LQR Kalman variant's ``controller.noise_seed`` (when
+        given), and ``sensors.seed`` when something reads noisy sensors (an MEKF, or tip accelerometers
+        or strain gauges)."""
+        sc = self.scenario
+        out = ("controller.noise_seed",) if getattr(sc.controller.params, "noise_seed", None) is not None else ()
+        if sc.estimator.type == "mekf" or sc.sensors.tip_accelerometers or sc.sensors.strain_gauges:
+            out += ("sensors.seed",)
+        return out
+
+    @property
+    def varies(self) -> bool:
+        """Whether the runs differ at all (dispersed keys or their own noise); False: N identical runs."""
+        return bool(self.scenario.dispersions.items or self.noise_seeds)
+
     def fingerprint(self) -> dict[str, Any]:
         """What identifies the campaign (a folder made from another is not resumed)."""
         return {"scenario": {k: v for k, v in self.scenario.to_dict().items() if k != "source"},
@@ -123,12 +140,12 @@ class Campaign:
         nominal = self.scenario
         truth = apply(nominal, draws)
         design = nominal.design or DesignSpec(nominal.spacecraft, nominal.model)
-        params = truth.controller.params
-        if getattr(params, "noise_seed", None) is not None:  # each run its own sensor noise
+        params, seeds = truth.controller.params, self.noise_seeds
+        if "controller.noise_seed" in seeds:  # each run its own sensor noise
             seed = int(self._child(k).generate_state(1)[0])
             truth = dataclasses.replace(truth, controller=dataclasses.replace(
                 truth.controller, params=dataclasses.replace(params, noise_seed=seed)))
-        if truth.estimator.type == "mekf":  # each run its own star tracker and gyro noise
+        if "sensors.seed" in seeds:  # each run its own star tracker, gyro and modal-sensor noise
             seed = int(self._child(k).generate_state(2)[1])
             truth = dataclasses.replace(truth, sensors=dataclasses.replace(truth.sensors, seed=seed))
         if truth.simulation.compile == "auto":  # one compiled stepper serves every dispersed truth
@@ -221,7 +238,7 @@ def clopper_pearson_lower(passed: int, runs: int, confidence: float) -> float:
 
 def success_runs(reliability: float, confidence: float) -> int:
     """Zero-failure runs that demonstrate ``reliability`` R at ``confidence`` C (the success-run
-    theorem): the least n with R^n <= 1 - C, n = ceil(ln(1 - C) / ln R).
+    theorem): the least n with R^n <= 1 - C, n = ceil(ln(1 - C) / ln R), at least 1.
 
     Parameters
     ----------
@@ -234,8 +251,10 @@ def success_runs(reliability: float, confidence: float) -> int:
     for name, value in (("reliability", reliability), ("confidence", confidence)):
         if not 0.0 < value < 1.0:
             raise ValueError(f"{name} = {value!r}: must be in (0, 1)")
-    n = math.log(1.0 - confidence) / math.log(reliability)
-    return int(math.ceil(n - 1e-9))
+    # ln(1 - C) by log1p: 1 - 1e-300 is 1.0 in floats, which said 0 runs; at least one run for any C > 0
+    # (R^0 = 1 > 1 - C); a quotient a hair above a whole number (rounding) is that number
+    n = math.log1p(-confidence) / math.log(reliability)
+    return max(1, int(math.ceil(n * (1.0 - 1e-12))))
 
 
 def verification(rows: list[dict[str, Any]], names: tuple[str, ...], confidence: float,

@@ -437,10 +437,9 @@ def _show_nominal(nominal: Any) -> str:
 
 def _refuse_inactive(scenario, key: str) -> None:
     """A key that cannot take effect in this scenario is refused, naming the section: the keys a
-    campaign seeds, hardware the scenario does not fly, then any rule of the scenario's INACTIVE
-    table (what a file may not give is not dispersed either)."""
-    from .scenario import DERIVED, INACTIVE  # (the scenario module imports this one)
-
+    campaign seeds, hardware the scenario does not fly, then what the scenario file may not give
+    there either (:meth:`flexsat.app.scenario.Scenario.inactive_reason`: its INACTIVE table and the
+    maneuver profile's derived keys)."""
     section, name = _split(key)
     if key in SEEDED:
         raise ParameterError(key, None, "a campaign gives each run its own noise seed; this key cannot be dispersed")
@@ -453,15 +452,12 @@ def _refuse_inactive(scenario, key: str) -> None:
         raise ParameterError(key, None, "[actuators] wheel settings have no effect with [actuators] type = "
                              f"{scenario.actuators.type!r} (ideal torque): set type = 'reaction_wheels'")
     slew = scenario.maneuver
-    if section == "maneuver" and slew is not None:
-        limits = ("max_rate_deg_s", "max_accel_deg_s2")
-        if name in DERIVED.get(slew.profile, ()) or (name in limits and slew.profile != "bang-coast-bang"):
-            raise ParameterError(key, None, f"[maneuver] {name} has no effect with profile = {slew.profile!r}")
-    sections = {s: getattr(scenario, s) for s in SECTIONS}
-    for rule_section, names, why in INACTIVE:
-        reason = why(sections) if rule_section == section and name in names else None
-        if reason:
-            raise ParameterError(key, None, f"[{section}] {name} has no effect: {reason} (or drop the dispersion)")
+    if section == "maneuver" and slew is not None and name in ("max_rate_deg_s", "max_accel_deg_s2") \
+            and slew.profile != "bang-coast-bang":
+        raise ParameterError(key, None, f"[maneuver] {name} has no effect with profile = {slew.profile!r}")
+    reason = scenario.inactive_reason(section, name)
+    if reason:
+        raise ParameterError(key, None, f"[{section}] {name} has no effect: {reason} (or drop the dispersion)")
 
 
 def _split(key: str) -> tuple[str, str]:

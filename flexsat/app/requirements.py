@@ -56,6 +56,10 @@ TIME_SERIES: dict[str, tuple[str, str, Callable[[SimulationResult], np.ndarray]]
     "wheel_speed_fraction": ("-", "largest |wheel speed| / limit (needs reaction wheels)", lambda r: np.abs(
         r.wheel_speed).max(axis=1) / r.wheel_speed_limit),
 }
+#: What measures the pointing at the maneuver's target: no value on a run with no target (an open-loop
+#: torque profile without [maneuver]), so a requirement on one of them could never pass.
+TARGET_METRICS = ("pointing_error_deg", "final_pointing_error_deg", "max_tracking_error_deg", "settling_time_s",
+                  "slew_settle_time_s", "rms_pointing_error_deg")
 _NOT_METRICS = ("pointing_tolerance_deg", "window_s", "extra")
 BASE_METRICS = tuple(f.name for f in dataclasses.fields(Metrics) if f.name not in _NOT_METRICS)
 MPC_METRICS = ("solve_time_median_s", "solve_time_max_s", "solve_overruns", "fallback_steps")
@@ -232,17 +236,25 @@ class Requirements:
                     hint = " (this scenario's hardware or controller does not report it)"
                 raise ParameterError(f"{req.name}.metric", req.metric, "unknown metric" + hint + "; time series: "
                                      f"{', '.join(series)}; summary metrics: {', '.join(summary)}")
-            if req.after_maneuver_s is not None:
-                if req.metric not in series:
-                    raise ParameterError(f"{req.name}.after_maneuver_s", req.after_maneuver_s,
-                                         f"a window applies to a time series, not the summary metric {req.metric!r}")
-                end = scenario.maneuver.duration if scenario.maneuver is not None else 0.0
-                if end + req.after_maneuver_s > scenario.t_final:
-                    raise ParameterError(f"{req.name}.after_maneuver_s", req.after_maneuver_s,
-                                         f"the window starts at {end + req.after_maneuver_s:g} s, after the run "
-                                         f"ends ({scenario.t_final:g} s)")
+            if req.after_maneuver_s is not None and req.metric not in series:
+                raise ParameterError(f"{req.name}.after_maneuver_s", req.after_maneuver_s,
+                                     f"a window applies to a time series, not the summary metric {req.metric!r}")
+            _check(req, scenario)
             items.append(req)
         return cls(tuple(items))
+
+    def check(self, scenario) -> None:
+        """Refuse a requirement the run of ``scenario`` could not judge (a ``ParameterError`` naming it):
+        a window that starts after the run ends, a pointing metric on a run with no target. Checked
+        when the file is read and again on the scenario that flies (``--t-final``, a campaign's
+        dispersed duration or run length).
+
+        Parameters
+        ----------
+        scenario : Scenario
+        """
+        for req in self.items:
+            _check(req, scenario)
 
     def settling_tolerance(self) -> float | None:
         """The tightest ``max`` on ``pointing_error_deg`` (the settling tolerance it implies), deg."""
@@ -252,6 +264,21 @@ class Requirements:
     def to_list(self) -> list[dict[str, Any]]:
         """The requirements as JSON-ready data."""
         return [{k: v for k, v in dataclasses.asdict(r).items() if v is not None} for r in self.items]
+
+
+def _check(req: Requirement, scenario) -> None:
+    """:meth:`Requirements.check` for one requirement."""
+    if scenario.maneuver is None and req.metric in TARGET_METRICS:
+        raise ParameterError(f"{req.name}.metric", req.metric, "the run has no target ([controller] torque_profile "
+                             "with no [maneuver]): nothing points, so the requirement could never pass; bound "
+                             "tracking_error_deg, body_rate_deg_s or tip_deflection_m, or give a [maneuver]")
+    if req.after_maneuver_s is not None:
+        end = scenario.maneuver.duration if scenario.maneuver is not None else 0.0
+        if end + req.after_maneuver_s > scenario.t_final:
+            raise ParameterError(f"{req.name}.after_maneuver_s", req.after_maneuver_s,
+                                 f"the window starts at {end + req.after_maneuver_s:g} s (the maneuver's end, "
+                                 f"{end:g} s, + {req.after_maneuver_s:g} s), after the run ends "
+                                 f"({scenario.t_final:g} s): it would hold no sample")
 
 
 def evaluate(requirements: Requirements, result: SimulationResult, metrics: Metrics) -> list[dict[str, Any]]:

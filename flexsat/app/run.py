@@ -404,6 +404,10 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     for name, fn in (("progress", progress), ("warn", warn)):
         if fn is not None and not callable(fn):
             raise ParameterError(name, fn, "must be a callable or None")
+    try:  # the run as it flies (--t-final, a campaign's draws) against what its requirements judge
+        scenario.requirements.check(scenario)
+    except ValueError as exc:
+        raise ScenarioError(_located(scenario, ValueError(f"[[requirements]] {exc}"))) from None
     modes, model = build_model(scenario)
     design = build_model(scenario, design=True)[1] if scenario.design is not None else None
     early = preflight_warnings(scenario, model) + modal_feedback_warnings(scenario, design, model)

@@ -268,6 +268,24 @@ class Scenario:
                           actuators=self.actuators, sensors=self.sensors, estimator=self.estimator,
                           disturbances=self.disturbances)
 
+    def inactive_reason(self, section: str, key: str) -> str | None:
+        """Why ``[section] key`` cannot take effect in this scenario, or None: the reason of the first
+        :data:`INACTIVE` rule of it that holds, or the maneuver profile deriving it (:data:`DERIVED`).
+
+        Parameters
+        ----------
+        section, key : str
+            E.g. "controller", "integral_weight".
+        """
+        if section == "maneuver" and self.maneuver is not None and key in DERIVED.get(self.maneuver.profile, ()):
+            return f"profile = {self.maneuver.profile!r} sets it"
+        sections = {name: getattr(self, name) for name in SECTIONS}
+        for rule_section, keys, why in INACTIVE:
+            reason = why(sections) if rule_section == section and key in keys else None
+            if reason:
+                return reason
+        return None
+
     def to_dict(self) -> dict[str, Any]:
         """The resolved scenario, every default filled in (JSON-ready)."""
         return {

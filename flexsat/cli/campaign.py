@@ -443,6 +443,15 @@ def _cmd_campaign(args: argparse.Namespace, usage_error, write_run) -> int:
 
     scenario = load_scenario(args.scenario)
     campaign = Campaign(scenario, args.runs, args.seed)
+    if args.run is None and not scenario.dispersions.items:
+        if not campaign.varies and args.runs > 1:
+            raise usage_error(f"flexsat campaign: error: {scenario.source}: no [dispersions] and no sensor noise: the "
+                              f"{args.runs} runs would be identical (and verification would count one run "
+                              f"{args.runs} times); give the scenario a [dispersions] section, or run it once with "
+                              "`flexsat simulate`")
+        if campaign.varies:
+            print(f"note: {scenario.source}: no [dispersions]: the runs differ only in their own sensor noise "
+                  f"({', '.join(campaign.noise_seeds)})", file=sys.stderr)
     out = Path(args.out)
     if args.run is not None:  # one run alone, written as `flexsat simulate` writes it
         if not 0 <= args.run < args.runs:
@@ -712,6 +721,10 @@ def _check(args, usage_error) -> None:
         value = getattr(args, name)
         if not 0.0 < value < 1.0:
             refuse(f"--{name}={value!r}: must be in (0, 1), e.g. 0.95")
+    if args.confidence < 0.5:
+        print(f"warning: --confidence={args.confidence!r}: a lower bound at under 50 % confidence lies above the true "
+              "pass probability in more than half of the campaigns (its runs needed: at least 1); 0.9 to 0.99 is usual",
+              file=sys.stderr)
     if args.workers is not None and not 1 <= args.workers <= max_workers():
         refuse(f"--workers={args.workers}: must be in 1..{max_workers()} (four per core)")
     if args.scheduler is not None and not (_SCHEDULER.fullmatch(args.scheduler)
