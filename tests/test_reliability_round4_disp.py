@@ -98,6 +98,16 @@ def test_a_moderate_inertia_tensor_std_is_kept():
     assert d.keys == ("spacecraft.hub_inertia",)
 
 
+def test_an_inertia_tensor_that_disperses_nothing_is_refused():
+    """std = 0 and no misalignment_deg: every run flew the nominal tensor, recorded as dispersed."""
+    sc = scenario_from_dict(SMALL)
+    with pytest.raises(ValueError, match="nothing is dispersed"):
+        Dispersions.from_table({"spacecraft.hub_inertia": {"dist": "inertia_tensor", "std": 0.0}}, sc)
+    d = Dispersions.from_table({"spacecraft.hub_inertia": {"dist": "inertia_tensor", "std": 0.0,
+                                                            "misalignment_deg": 1.0}}, sc)
+    assert d.keys == ("spacecraft.hub_inertia",)
+
+
 def test_a_nominal_tensor_at_the_triangle_limit_is_refused_at_any_std():
     """Principal moments (100, 100, 200) sit on j_max = j_a + j_b: half of every draw's neighbourhood
     is not physical, so even a small std truncates the distribution at the nominal."""
@@ -261,7 +271,7 @@ def test_a_relative_dispersion_of_a_vector_with_one_zero_axis_is_refused_naming_
     sc = scenario_from_dict(_merge(SMALL, {"disturbances": {"torque": [1e-4, 0.0, 2e-4]}}))
     with pytest.raises(ValueError, match="disturbances.torque") as info:
         Dispersions.from_table({"disturbances.torque": {"dist": "normal", "std": 0.1, "relative": True}}, sc)
-    assert " y " in str(info.value) or "y axis" in str(info.value)
+    assert "its y axis is 0" in str(info.value)
 
 
 @pytest.mark.parametrize("key,needle", [

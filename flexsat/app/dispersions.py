@@ -247,6 +247,9 @@ class Dispersion:
                 raise ParameterError(f"{self.key}.dist", self.dist, "inertia_tensor applies to spacecraft.hub_inertia")
             if not (_is_number(self.std) and self.std >= 0):
                 raise ParameterError(f"{self.key}.std", self.std, "give the principal moments' relative sigma >= 0")
+            if self.std == 0 and not self.misalignment_deg:
+                raise ParameterError(f"{self.key}.std", self.std, "with no misalignment_deg nothing is dispersed: "
+                                     "give std > 0 or misalignment_deg > 0")
         if self.dist == "misalignment" and not (self.angle_deg and self.angle_deg > 0):
             raise ParameterError(f"{self.key}.angle_deg", self.angle_deg, "a misalignment needs angle_deg > 0")
 
@@ -416,7 +419,8 @@ def _refuse_distorted(item: Dispersion, nominal: Any, scenario, spec: Mapping[st
         values = np.atleast_1d(np.asarray(nominal, dtype=float))
         zero = [AXES[i] if values.size == 3 else "" for i in np.flatnonzero(values == 0.0)]
         if zero:
-            where = f"its {', '.join(zero)} axis is 0" if values.size == 3 else "it is 0"
+            where = ("it is 0" if values.size != 3 else f"its {zero[0]} axis is 0" if len(zero) == 1
+                     else f"its {', '.join(zero)} axes are 0")
             raise ParameterError(key, dict(spec), f"relative = true draws nominal x factor, and {where} here "
                                  f"(nominal {_show_nominal(nominal)}): every run would fly 0; give the values in the "
                                  "key's own unit (relative = false)")
