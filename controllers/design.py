@@ -250,6 +250,8 @@ def unstable_mode(dm: DesignModel, poles: np.ndarray, vectors: np.ndarray, label
         return "the rigid attitude"
     lay = AttitudeLayout(n)
     energy = omega**2 * np.abs(v[lay.modal]) ** 2 + np.abs(v[lay.modal_rate]) ** 2  # modal T + U, x 2
+    if not energy.sum() > 0:  # the unstable motion has no modal part
+        return "the rigid attitude"
     j = int(np.argmax(energy))
     f_hz, nyquist = omega[j] / (2 * np.pi), 0.5 / dm.dt
     above = f", above the {nyquist:g} Hz Nyquist rate" if f_hz > nyquist else ""
@@ -469,6 +471,10 @@ class Feedback:
         y includes the elastic accelerations (m/s^2) at these tip points.
     strain_gauges : tuple of int
         y includes the surface strains (-) at these strain points.
+    queue : tuple of int
+        (start, slots): the states start .. start + 3 slots hold the commands' feedback parts v_k-1, ...,
+        v_k-slots (the first slot's rows of a and b are c and d, each next slot the one before): then
+        exactly z^-(j+1) v, which :func:`flexsat.controllers.margins.controller_response` uses; (0, 0): none.
     """
 
     a: np.ndarray
@@ -479,6 +485,7 @@ class Feedback:
     tip: bool = False
     accelerometers: tuple[int, ...] = ()
     strain_gauges: tuple[int, ...] = ()
+    queue: tuple[int, int] = (0, 0)
 
 
 def measurement_matrices(fb: Feedback, dm: DesignModel, modal_map: np.ndarray | None = None
@@ -569,7 +576,8 @@ def design_kalman_filter(dm: DesignModel, fb: Feedback, noise: np.ndarray, torqu
     h, feed = measurement_matrices(fb, dm)
     rn = np.diag(np.square(noise))
     qn = torque_noise**2 * dm.gamma @ dm.gamma.T + 1e-12 * np.eye(dm.n_states)
-    p = discrete_are(dm.phi.T, h.T, qn, rn)
+    p = discrete_are(dm.phi.T, h.T, qn, rn, "Kalman filter", "change the noise levels (torque_noise, "
+                     "attitude_noise, rate_noise, tip_noise) or use modal_feedback = 'truth'")
     gain = p @ h.T @ np.linalg.inv(h @ p @ h.T + rn)
     out = KalmanDesign(gain, h, feed, np.asarray(noise, dtype=float))
     if not out.spectral_radius(dm) < 1.0:
@@ -577,22 +585,102 @@ def design_kalman_filter(dm: DesignModel, fb: Feedback, noise: np.ndarray, torqu
     return out
 
 
-def discrete_are(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """``scipy.linalg.solve_discrete_are(a, b, q, r)``: the stabilising X of
-    X = A'XA - A'XB (R + B'XB)^-1 B'XA + Q, read from the artefact cache (:mod:`flexsat.common.cache`,
-    keyed by the four matrices) when solved before (scipy is imported on a miss only).
+def discrete_are(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, who: str = "Riccati equation",
+                 fix: str = "change the weights") -> np.ndarray:
+    """The stabilising X of X = A'XA - A'XB (R + B'XB)^-1 B'XA + Q (:func:`stabilizing_dare`), read from the
+    artefact cache (:mod:`flexsat.common.cache`, keyed by the four matrices) when solved before (scipy is
+    imported on a miss only).
 
     Parameters
     ----------
     a, b, q, r : ndarray
+    who, fix : str
+        The refusal's subject and what to change (:func:`stabilizing_dare`).
     """
-    def solve() -> dict:
-        import scipy.linalg
-
-        return {"x": scipy.linalg.solve_discrete_are(a, b, q, r)}
-
     arrays = tuple(np.ascontiguousarray(m, dtype=float) for m in (a, b, q, r))
-    return memoized("dare", arrays, solve, (__file__,), ("scipy",))["x"]
+    return memoized("dare", arrays, lambda: {"x": stabilizing_dare(*arrays, who, fix)}, (__file__,), ("scipy",))["x"]
+
+
+def stabilizing_dare(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, who: str, fix: str) -> np.ndarray:
+    """The stabilising X of the discrete Riccati equation X = A'XA - A'XB (R + B'XB)^-1 B'XA + Q (the LQR's with
+    (Phi, Gamma), the Kalman filter's with (Phi', H')): the one guard of every Riccati solve of the controllers.
+
+    ``scipy.linalg.solve_discrete_are`` first (its answer as it is). Its ordered QZ can fail on a badly scaled
+    pencil ("Reordering of (A, B) failed ...": e.g. a 1 m panel's modes, 22-160 Hz, sampled at 10 Hz, with
+    noise variances of 1e-12); then the same equation with Q and R divided by max |R_ii| (X scales back, the
+    gain K = (R + B'XB)^-1 B'XA is unchanged), then the structure-preserving doubling algorithm (Huang, Li & Lin,
+    *Structure-Preserving Doubling Algorithms for Nonlinear Matrix Equations*, SIAM, 2018:
+    A_k+1 = A_k (I + G_k H_k)^-1 A_k, G_k+1 = G_k + A_k (I + G_k H_k)^-1 G_k A_k',
+    H_k+1 = H_k + A_k' H_k (I + G_k H_k)^-1 A_k from A, B R^-1 B', Q; H_k -> X). A fallback's X is kept only
+    if it is finite, solves the equation to 1e-8 (relative) and leaves A - B K strictly stable.
+
+    Parameters
+    ----------
+    a, b, q, r : ndarray
+        Shapes (n, n), (n, m), (n, n), (m, m).
+    who : str
+        What is designed ("LQR weights", "Kalman filter"), the refusal's subject.
+    fix : str
+        What to change, the refusal's end.
+
+    Raises
+    ------
+    ValueError
+        ``"{who}: the Riccati equation has no stabilising solution (...); {fix}"`` when no solver finds one.
+    """
+    import scipy.linalg
+
+    try:
+        x = scipy.linalg.solve_discrete_are(a, b, q, r)
+        if np.all(np.isfinite(x)):
+            return x
+        first = "scipy's solution is not finite"
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        first = " ".join(str(exc).split())
+    scale = float(np.max(np.abs(np.diag(r)))) or 1.0
+    for solve in (lambda: scale * scipy.linalg.solve_discrete_are(a, b, q / scale, r / scale),
+                  lambda: _doubling(a, b, q, r)):
+        try:
+            x = solve()
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        if _is_stabilising(a, b, q, r, x):
+            return x
+    raise ValueError(f"{who}: the Riccati equation has no stabilising solution (scipy: {first}; neither a rescaled "
+                     f"solve nor the doubling algorithm found one); {fix}")
+
+
+def _doubling(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, sweeps: int = 80) -> np.ndarray:
+    """X of the discrete Riccati equation by the structured doubling algorithm (:func:`stabilizing_dare`):
+    each sweep squares the closed loop's contraction, so ~log2(log(eps) / log(max |z|)) sweeps."""
+    n = a.shape[0]
+    ak, gk, hk = a.copy(), b @ np.linalg.solve(r, b.T), q.copy()
+    gk, hk = (gk + gk.T) / 2, (hk + hk.T) / 2
+    for _ in range(sweeps):
+        w = np.eye(n) + gk @ hk
+        wa, wg = np.linalg.solve(w, ak), np.linalg.solve(w, gk)
+        h_next = hk + ak.T @ hk @ wa
+        gk, ak = gk + ak @ wg @ ak.T, ak @ wa
+        gk, h_next = (gk + gk.T) / 2, (h_next + h_next.T) / 2
+        if not np.all(np.isfinite(h_next)):
+            raise np.linalg.LinAlgError("the doubling iteration diverged")
+        done = np.linalg.norm(h_next - hk) <= 1e-14 * np.linalg.norm(h_next)
+        hk = h_next
+        if done:
+            return hk
+    raise np.linalg.LinAlgError("the doubling iteration did not converge")
+
+
+def _is_stabilising(a, b, q, r, x) -> bool:
+    """x is finite, solves the discrete Riccati equation to 1e-8 relative to its terms and A - B K is strictly
+    stable (K = (R + B'XB)^-1 B'XA)."""
+    if not np.all(np.isfinite(x)):
+        return False
+    bxa = b.T @ x @ a
+    gain = np.linalg.solve(r + b.T @ x @ b, bxa)
+    residual = a.T @ x @ a - bxa.T @ gain + q - x
+    size = np.linalg.norm(a.T @ x @ a) + np.linalg.norm(q) + np.linalg.norm(x)
+    return bool(np.linalg.norm(residual) <= 1e-8 * size and np.max(np.abs(np.linalg.eigvals(a - b @ gain))) < 1.0)
 
 
 class Observer:
@@ -735,4 +823,4 @@ class Observer:
             a[npri + nh :, npri + nh :] = np.eye(3)
             b[npri + nh :, :3] += dm.dt * np.eye(3)
         return Feedback(a, b, c, dd, self.layout.measures, self.layout.tip, self.layout.accelerometers,
-                        self.layout.strain_gauges)
+                        self.layout.strain_gauges, (npri, d + 1))

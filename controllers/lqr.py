@@ -30,6 +30,7 @@ from flexsat.common.rotations import error_rotvec
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
+from . import design as design_module
 from .base import Controller
 from .design import (
     DesignModel,
@@ -40,6 +41,8 @@ from .design import (
     design_kalman_filter,
     design_model,
     loop_summary,
+    stabilizing_dare,
+    uncontrollable,
 )
 
 __all__ = ["verify_loop", "LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman",
@@ -66,7 +69,9 @@ class LQRWeights:
         On the attitude-error integral (with integral action), 1/(rad s)^2.
     """
 
-    attitude_weight: float = param(1e4, "1/rad^2", "LQR weight on attitude error", between(0, 1e12))
+    attitude_weight: float = param(1e4, "1/rad^2", "LQR weight on attitude error",
+                                   between(0, 1e12, open_lo=True, note="an unweighted attitude leaves the rigid "
+                                           "rotation out of the cost: no gain stabilises it"))
     rate_weight: float = param(1e5, "s^2/rad^2", "weight on rate error", between(0, 1e12))
     modal_weight: float = param(1.0, "1/(kg m^2)", "weight on modal coordinates (vibration)",
                                  between(0, 1e12))
@@ -129,6 +134,9 @@ class LQRParams(LQRWeights):
 
     def __post_init__(self) -> None:
         validate(self)
+        if self.integral and self.integral_weight == 0:
+            raise ParameterError("integral_weight", self.integral_weight, "must be > 0 with integral = true: an "
+                                 "unweighted integral is left out of the cost and marginal (|z| = 1)")
         if self.noise_seed is not None and self.modal_feedback != "kalman":
             raise ParameterError("noise_seed", self.noise_seed,
                                  "sensor noise applies to the Kalman filter (modal_feedback = 'kalman')")
@@ -220,10 +228,13 @@ def _design_lqr(dm: DesignModel, weights: LQRWeights, integral: bool, max_spectr
 
 def checked_dlqr(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarray,
                  max_spectral_radius: float = 1.0 - 1e-6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``control.dlqr``: gain K (u = -K x), Riccati solution S and closed-loop poles, verified stable.
+    """``control.dlqr``'s answer: gain K = (R + Gamma'S Gamma)^-1 Gamma'S Phi (u = -K x), Riccati solution S
+    (:func:`flexsat.controllers.design.stabilizing_dare`, the Kalman filter's guard too: scipy's solve, then
+    its fallbacks) and closed-loop poles, verified stable.
 
-    Raises ``ValueError`` if max |eig(phi - gamma K)| >= ``max_spectral_radius``: python-control can
-    return a marginal loop (e.g. an unweighted rigid mode) without complaint.
+    Raises ``ValueError`` if no stabilising solution exists, or if max |eig(phi - gamma K)| >=
+    ``max_spectral_radius``: a Riccati solver can return a marginal loop (e.g. an unweighted rigid mode)
+    without complaint.
 
     Parameters
     ----------
@@ -235,23 +246,31 @@ def checked_dlqr(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarra
         Largest admissible |z|.
     """
     def solve() -> dict:
-        import control  # python-control is imported only when an LQR is designed (a cache miss)
+        import scipy.linalg  # imported only when an LQR is designed (a cache miss)
 
-        try:
-            k, s, _ = control.dlqr(phi, gamma, q, r)
-        except (ValueError, np.linalg.LinAlgError) as exc:
-            raise ValueError(f"LQR weights admit no stabilising solution ({exc}); weight every "
-                             "uncontrolled-but-stabilisable state, or add damping") from None
+        s = stabilizing_dare(phi, gamma, q, r, "LQR weights", "weight every uncontrolled-but-stabilisable state "
+                             "(attitude_weight, rate_weight, modal_weight, modal_rate_weight), or give the modes "
+                             "damping ([model] damping)")
+        k = scipy.linalg.solve(gamma.T @ s @ gamma + r, gamma.T @ s @ phi)  # as control.dlqr computes it
         return {"gain": np.asarray(k, dtype=float), "riccati": np.asarray(s, dtype=float)}
 
     arrays = tuple(np.asarray(m, dtype=float) for m in (phi, gamma, q, r))
-    found = memoized("dlqr", arrays, solve, (__file__,), ("control", "scipy"))
+    phi, gamma, q, r = arrays
+    found = memoized("dlqr", arrays, solve, (__file__, design_module.__file__), ("scipy",))
     gain, riccati = found["gain"], found["riccati"]
     poles = np.linalg.eigvals(phi - gamma @ gain)  # checked here, not taken on trust
     radius = float(np.max(np.abs(poles)))
-    if not radius < max_spectral_radius:
+    if not np.isfinite(radius) or not radius < max_spectral_radius:
+        unreached = np.isfinite(radius) and np.all(uncontrollable(phi - gamma @ gain, gamma)[
+            np.abs(np.linalg.eig(phi - gamma @ gain)[0]) >= max_spectral_radius])  # in eig's order
+        if unreached:
+            fix = ("the torque cannot reach that motion (an uncontrollable mode, as good as undamped): no weight "
+                   "damps it; give the modes damping ([model] damping) or keep fewer modes ([model] modes)")
+        else:
+            fix = ("increase the attitude/rate weights relative to torque_weight (attitude_weight, rate_weight; "
+                   "integral_weight with integral; modal_weight, modal_rate_weight)")
         raise ValueError(f"LQR weights give a marginal closed loop (max |z| = {radius:.9f} >= "
-                         f"{max_spectral_radius}); increase the attitude/rate weights")
+                         f"{max_spectral_radius}); {fix}")
     return gain, riccati, poles
 
 

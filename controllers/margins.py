@@ -15,10 +15,12 @@ Sect. 9.2: loop-at-a-time),
 
 and its gain margin (the smallest gain increase, -20 log10 |l_i| where l_i crosses the negative real
 axis with |l_i| < 1; ``gain_reduction_margin_db`` where |l_i| > 1), phase margin (min |180 deg + arg l_i|
-where |l_i| = 1), crossover and peak sensitivity max |1 / (1 + l_i)| are found on a log grid from
-1e-4 Hz to the Nyquist rate, refined near every open- and closed-loop pole (so a resonance of damping
-zeta is resolved), each crossing then solved to 1e-12 by Brent's method on the exact response, never
-from python-control's ``stability_margins`` of a sampled loop.
+where |l_i| = 1: the smallest phase change, lag or lead, that makes the loop unstable, >= 0; a note says when
+it is a lead), crossover and peak sensitivity max |1 / (1 + l_i)| are found on a log grid from
+1e-4 Hz (lower when the loop's low-frequency asymptote lies lower: :func:`low_end`) to the Nyquist rate,
+refined near every open- and closed-loop pole (so a resonance of damping zeta is resolved), each crossing
+then solved to 1e-12 by Brent's method on the exact response, never from python-control's
+``stability_margins`` of a sampled loop.
 
 The MIMO disk margin (Seiler, Packard & Gahinet, "An introduction to disk margins", IEEE Control
 Systems 40(5), 2020, Eq. 12 with sigma = 0): simultaneous, independent gain and phase variations
@@ -43,7 +45,8 @@ from flexsat.common.cache import memoized
 from .design import DesignModel, Feedback, measurement_matrices
 
 __all__ = ["loop_margins", "design_and_truth_margins", "closed_loop_matrix", "loop_response", "axis_loops",
-           "plant_matrices", "siso_margins", "disk_margin", "frequency_grid"]
+           "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
+           "controller_response"]
 
 AXES = "xyz"
 #: The grid's lowest frequency, Hz.
@@ -123,9 +126,53 @@ def _response(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray | None,
     return out
 
 
+def controller_response(fb: Feedback, z: np.ndarray) -> np.ndarray:
+    """C(z) = c (z I - a)^-1 b + d of the controller, shape (n_z, 3, n_y), its command queue
+    (``fb.queue``: h_j = v_k-1-j = z^-(j+1) v) eliminated: with r the other states,
+
+        v = c_r r + Cq v + d y,   (z I - a_rr) r = Aq v + b_r y,   Cq = sum_j c_j z^-(j+1), Aq = sum_j a_r,j z^-(j+1),
+
+    so C = (I - Cq - G Aq)^-1 (G b_r + d), G = c_r (z I - a_rr)^-1: a solve of the n_r states at each z,
+    not of n_r + 3 (d + 1) (a delay of 100 intervals is 303 queue states). The general solve when the
+    queue's rows are not the shift that ``fb.queue`` declares.
+
+    Parameters
+    ----------
+    fb : Feedback
+    z : ndarray of complex
+    """
+    start, slots = fb.queue
+    nq = 3 * slots
+    q = np.arange(start, start + nq)
+    shift = np.zeros((nq, fb.a.shape[0]))
+    if slots:
+        shift[:3] = fb.c
+        shift[3:, q[:-3]] = np.eye(nq - 3)
+    rows_b = np.zeros((nq, fb.b.shape[1]))
+    rows_b[:3] = fb.d if slots else 0.0
+    if not slots or not (np.array_equal(fb.a[q], shift) and np.array_equal(fb.b[q], rows_b)):
+        return _response(fb.a, fb.b, fb.c, fb.d, z)
+    r = np.setdiff1d(np.arange(fb.a.shape[0]), q)
+    powers = np.power.outer(1.0 / z, np.arange(1, slots + 1))  # z^-(j+1), (n_z, slots)
+    cq = np.einsum("kj,ajb->kab", powers, fb.c[:, q].reshape(3, slots, 3))
+    aq = np.einsum("kj,ajb->kab", powers, fb.a[np.ix_(r, q)].reshape(r.size, slots, 3))
+    n_y = fb.b.shape[1]
+    if r.size:
+        rhs = np.concatenate([aq, np.broadcast_to(fb.b[r], (z.size, r.size, n_y))], axis=2)
+        x = np.linalg.solve(z[:, None, None] * np.eye(r.size) - fb.a[np.ix_(r, r)], rhs)
+        g = fb.c[:, r] @ x  # (n_z, 3, 3 + n_y)
+        g_aq, g_b = g[:, :, :3], g[:, :, 3:]
+    else:
+        g_aq, g_b = np.zeros((z.size, 3, 3)), np.zeros((z.size, 3, n_y))
+    return np.linalg.solve(np.eye(3) - cq - g_aq, g_b + fb.d)
+
+
 def loop_response(dm: DesignModel, fb: Feedback, omega: np.ndarray, delay: int = 0,
                   modal_map: np.ndarray | None = None) -> np.ndarray:
-    """L(exp(j omega dt)) = -C P, the loop broken at the plant input, shape (n_omega, 3, 3).
+    """L(exp(j omega dt)) = -C P z^-d, the loop broken at the plant input, shape (n_omega, 3, 3): a command
+    applied d intervals late is the delay-free plant's input delayed by d samples, exactly z^-d
+    (:func:`plant_matrices`' d-state queue gives the same response, at the cost of 3 d more states at
+    every frequency).
 
     Parameters
     ----------
@@ -134,11 +181,14 @@ def loop_response(dm: DesignModel, fb: Feedback, omega: np.ndarray, delay: int =
     omega : ndarray
         rad/s, in (0, pi / dt].
     """
-    phi, gamma, h = plant_matrices(dm, fb, delay, modal_map)
+    phi, gamma, h = plant_matrices(dm, fb, 0, modal_map)  # the delay-free plant; the delay is the factor z^-d
     z = np.exp(1j * np.asarray(omega, dtype=float) * dm.dt)
     p = _response(phi, gamma, h, None, z)
-    c = _response(fb.a, fb.b, fb.c, fb.d, z)
-    return -(c @ p)
+    c = controller_response(fb, z)
+    loop = -(c @ p)
+    if delay:
+        loop *= np.exp(-1j * int(delay) * np.asarray(omega, dtype=float) * dm.dt)[:, None, None]
+    return loop
 
 
 def axis_loops(loop: np.ndarray) -> np.ndarray:
@@ -157,9 +207,9 @@ def axis_loops(loop: np.ndarray) -> np.ndarray:
     return out
 
 
-def frequency_grid(dt: float, poles: np.ndarray) -> np.ndarray:
-    """The dense grid, rad/s: log-spaced from F_MIN_HZ to the Nyquist rate pi / dt (included),
-    plus 81 points across +-10 half-power bandwidths of each pole z (s = ln z / dt).
+def frequency_grid(dt: float, poles: np.ndarray, lowest: float | None = None) -> np.ndarray:
+    """The dense grid, rad/s: log-spaced from F_MIN_HZ (or ``lowest``, :func:`low_end`) to the Nyquist
+    rate pi / dt (included), plus 81 points across +-10 half-power bandwidths of each pole z (s = ln z / dt).
 
     Parameters
     ----------
@@ -167,9 +217,11 @@ def frequency_grid(dt: float, poles: np.ndarray) -> np.ndarray:
         s.
     poles : ndarray of complex
         Discrete poles to resolve.
+    lowest : float, optional
+        The grid's lowest frequency, rad/s (default 2 pi F_MIN_HZ).
     """
     nyq = np.pi / dt
-    lo = 2 * np.pi * F_MIN_HZ
+    lo = 2 * np.pi * F_MIN_HZ if lowest is None else min(float(lowest), 2 * np.pi * F_MIN_HZ)
     count = int(POINTS_PER_DECADE * np.log10(nyq / lo)) + 2
     grid = [np.geomspace(lo, nyq, count)]
     s = np.log(np.asarray(poles, dtype=complex)[np.abs(poles) > 1e-12]) / dt
@@ -178,6 +230,45 @@ def frequency_grid(dt: float, poles: np.ndarray) -> np.ndarray:
             width = max(sigma, 1e-5 * w)
             grid.append(np.clip(w + width * np.linspace(-10.0, 10.0, 81), lo, nyq))
     return np.unique(np.concatenate(grid))
+
+
+def low_end(loops_of, dt: float) -> tuple[float, bool]:
+    """The lowest frequency (rad/s) the grid must reach so that no gain or phase crossing of the loops
+    lies below it: from 2 pi F_MIN_HZ down a decade at a time until, over the window [w / 100, w] of
+    every loop, log |l| is linear in log w (its slope per decade the same to 0.01 in both decades) and the
+    phase constant (to 0.01 rad a decade): the loop's low-frequency asymptote l ~ c (j w)^-k, which
+    crosses neither |l| = 1 nor the real axis further down when |l| - 1 and Im l keep their signs in the
+    window and |l| moves away from 1 as w falls. (A PD of bandwidth w_n on a rigid body crosses over at
+    ~1.5 w_n: at w_n = 1e-5 rad/s, 2e-6 Hz, below the fixed grid's 1e-4 Hz.)
+
+    Parameters
+    ----------
+    loops_of : callable
+        ``loops_of(omega)`` -> the loops at those frequencies (rad/s), shape (n_omega, n_loops).
+    dt : float
+        The sampling interval, s: the search stops at omega dt = 1e-12 (z = exp(j omega dt) is 1 to rounding
+        below).
+
+    Returns
+    -------
+    (omega, found) : (float, bool)
+        ``found`` false: the floor was reached before the asymptote.
+    """
+    w, floor = 2 * np.pi * F_MIN_HZ, 1e-12 / dt
+    while w / 100 > floor:
+        window = np.array([w, w / 10, w / 100])
+        resp = loops_of(window)
+        mag = np.log10(np.abs(resp))
+        phase = np.unwrap(np.angle(resp), axis=0)
+        slope = np.diff(mag, axis=0)  # per decade, going down
+        settled = (np.abs(slope[1] - slope[0]) < 0.01) & np.all(np.abs(np.diff(phase, axis=0)) < 0.01, axis=0)
+        sided = np.all(np.sign(mag) == np.sign(mag[0]), axis=0) & np.all(np.sign(resp.imag) == np.sign(resp.imag[0]),
+                                                                         axis=0)
+        away = np.where(mag[2] >= 0, slope[1] >= -1e-3, slope[1] <= 1e-3)
+        if np.all(settled & sided & away):
+            return float(w), True
+        w /= 10
+    return float(w), False
 
 
 def _roots(f, omega: np.ndarray, values: np.ndarray) -> list[float]:
@@ -223,10 +314,13 @@ def siso_margins(l_of, omega: np.ndarray, values: np.ndarray) -> dict:
     pms = []
     for w in gain:
         ph = np.degrees(np.angle(l_of(np.array([w]))[0]))
-        pm = (180.0 + ph + 180.0) % 360.0 - 180.0
+        pm = (180.0 + ph + 180.0) % 360.0 - 180.0  # the phase lag (> 0) or lead (< 0) that puts l(w) on -1
         pms.append((abs(pm), pm, w))
     if pms:
-        _, pm, wc = min(pms)
+        pm, signed, wc = min(pms)
+        if signed < 0:
+            notes.append(f"phase margin to a phase lead: the phase at the {wc / two_pi:.4g} Hz crossover is "
+                         f"{-180.0 - pm:.2f} deg, past -180 (a loop stable with several crossings)")
     else:
         pm = wc = None
         notes.append("phase margin infinite: |l| never crosses 1")
@@ -328,14 +422,21 @@ def _loop_margins(dm: DesignModel, fb: Feedback, delay: int, modal_map: np.ndarr
         out["note"] = "the closed loop is unstable on this model: margins are undefined"
         return out
     poles = np.concatenate([cl, np.linalg.eigvals(dm.phi), [] if extra_poles is None else extra_poles])
-    omega = frequency_grid(dm.dt, poles)
+
+    def loops(w):
+        return axis_loops(loop_response(dm, fb, w, delay, modal_map))
 
     def l_axis(i):
-        return lambda w: axis_loops(loop_response(dm, fb, w, delay, modal_map))[:, i]
+        return lambda w: loops(w)[:, i]
 
+    lowest, found = low_end(loops, dm.dt)
+    omega = frequency_grid(dm.dt, poles, lowest)
     loop = loop_response(dm, fb, omega, delay, modal_map)
     per_axis = axis_loops(loop)
     out["axes"] = {AXES[i]: siso_margins(l_axis(i), omega, per_axis[:, i]) for i in range(3)}
+    if not found:
+        out["note"] = (f"the loop's low-frequency asymptote was not reached above {lowest / (2 * np.pi):.3g} Hz: "
+                       "a crossing below it is not searched")
     out["disk_margin"] = disk_margin(loop, omega)
     return out
 

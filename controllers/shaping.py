@@ -56,8 +56,11 @@ def first_coupled_mode(context: ControlContext) -> int:
     model = context.model
     axis = np.asarray(context.maneuver.axis)
     coupling = np.abs(axis @ model.coupling[3:6])
-    if coupling.size == 0 or coupling.max() == 0:
-        raise ValueError("shaped: no kept mode couples with rotation about the slew axis")
+    if coupling.size == 0 or not coupling.max() > 1e-9 * np.abs(model.coupling[3:6]).max(initial=0.0):
+        kept = f"none of the {model.n_modes} kept modes" if model.n_modes else "no mode is kept and none"
+        raise ValueError(f"shaped: {kept} couples with rotation about the slew axis ([maneuver] axis = "
+                         f"{np.round(axis, 6).tolist()}): there is nothing to shape; keep more modes ([model] modes) "
+                         "or use type = 'pd'")
     return int(np.flatnonzero(coupling > 1e-3 * coupling.max())[0])
 
 

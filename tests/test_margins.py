@@ -75,9 +75,20 @@ def test_a_delay_lowers_the_phase_margin_by_wc_tau(delay):
 
 
 def test_a_loop_with_no_gain_crossover_reports_null_with_a_note():
-    """PD at w_n = 1e-5 rad/s: |l| ~ 2 zeta w_n / w < 0.03 from 1e-4 Hz up, so there is no gain
-    crossover: the phase margin is null, with a note."""
-    res = loop_margins(rigid_design(0.1), pd_feedback(wn=1e-5))
+    """A body held by a spring, theta'' = -w0^2 theta - 2 zeta0 w0 theta' + T / J, under the attitude feedback
+    T = -J g theta: l = g / (w0^2 - w^2 + 2 j zeta0 w0 w) (continuous), |l| <= g / (2 zeta0 w0 sqrt(w0^2 -
+    zeta0^2 w0^2)) ~ 0.05 everywhere (the ZOH changes it by ~(w dt)^2), so there is no gain crossover at any
+    frequency: the phase margin is null, with a note. (A PD on the rigid body at w_n = 1e-5 rad/s, this test
+    before, does cross over, at 1.5e-5 rad/s: tests/test_reliability_round4_ctl.py.)"""
+    w0, zeta0, g, dt = 1.0, 0.5, 0.05, 0.1
+    a = np.zeros((6, 6))
+    a[0:3, 3:6] = np.eye(3)
+    a[3:6, 0:3], a[3:6, 3:6] = -w0**2 * np.eye(3), -2 * zeta0 * w0 * np.eye(3)
+    b = np.vstack([np.zeros((3, 3)), np.linalg.inv(INERTIA)])
+    phi, gamma = zoh_matrices(a, b, dt)
+    dm = DesignModel(a, b, phi, gamma, np.zeros((6, 6)), INERTIA, dt, 0, np.zeros(0), np.zeros((3, 0)))
+    d = -np.hstack([INERTIA * g, np.zeros((3, 3))])
+    res = loop_margins(dm, Feedback(np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), d, "sensors"))
     m = res["axes"]["x"]
     assert res["closed_loop_stable"] and m["phase_margin_deg"] is None and "phase margin infinite" in m["note"]
 

@@ -515,8 +515,8 @@ def designed_controller(scenario: Scenario):
                                         accelerometers=sensors.accelerometer_points,
                                         accelerometer_noise=sensors.accelerometer_noise,
                                         strain_gauges=sensors.strain_points, strain_noise=sensors.strain_noise))
-    except ParameterError as exc:
-        raise ScenarioError(f"{scenario.source}: [controller] {exc}") from None
+    except ValueError as exc:  # a design refused (a ParameterError too): named with the file and section, as a run
+        raise ScenarioError(_located(scenario, exc)) from None
     return controller, design, model
 
 

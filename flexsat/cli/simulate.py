@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common.params import arg_type
-from ..model.reduced import ModelSpec
+from ..model.reduced import EXPORT_MAX_DT_S, ModelSpec
 from ..sim.plants import PLANTS
 from ..sim.simulator import SimulationOptions
 
@@ -39,7 +39,10 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     except ParameterError as exc:
         option = {"modes": "--modes", "inertia_fraction": "--inertia-fraction", "damping": "--damping"}
         raise usage_error(f"flexsat statespace: error: {option.get(exc.key, exc.key)}: {exc.reason}") from None
-    data = model.export(translation=not args.no_translation, outputs=args.outputs, dt=args.dt)
+    try:
+        data = model.export(translation=not args.no_translation, outputs=args.outputs, dt=args.dt)
+    except ParameterError as exc:
+        raise usage_error(f"flexsat statespace: error: --dt {args.dt:g}: {exc.reason}") from None
     if out.suffix == ".npz":
         write_atomic(out, lambda p: np.savez(p, **data))
     else:
@@ -176,7 +179,7 @@ def requirements_text(judged) -> str:
             + (f" (failed: {', '.join(failed)})" if failed else ""))
 
 
-def _cmd_margins(args: argparse.Namespace) -> int:
+def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
     import json
 
     from ..app.run import designed_controller
@@ -188,6 +191,9 @@ def _cmd_margins(args: argparse.Namespace) -> int:
     controller, design, model = designed_controller(scenario)
     loop = scenario.controller.loop
     out = design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps)
+    if args.plot and "design" not in out:  # no loop: nothing to plot (without --plot: the note, exit 0)
+        raise usage_error(f"flexsat margins: error: --plot {args.plot}: nothing to plot: {scenario.name} has "
+                          f"{out['note']}")
     if args.plot:
         from ..viz.plots import plot_margins
 
@@ -506,7 +512,8 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--outputs", choices=("standard", "full-state"), default="standard",
                    help="standard (attitude, rates, tips, modal coordinates) or full-state (every state, C = I)")
     p.add_argument("--dt", type=positive_float("dt"), default=None, metavar="DT",
-                   help="zero-order-hold discrete model with sample time DT, s (default: continuous)")
+                   help=f"zero-order-hold discrete model with sample time DT, s, in (0, {EXPORT_MAX_DT_S:g}] "
+                   "(default: continuous)")
     p.add_argument("--out", required=True, help="FILE.npz or FILE.mat")
     p.set_defaults(func=lambda a: _cmd_statespace(a, spacecraft_from_args, usage_error))
 
@@ -526,7 +533,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in)")
     p.add_argument("--json", action="store_true", help="print the margins as JSON (summary.json's layout)")
     p.add_argument("--plot", metavar="FILE.png", help="write the loop's Bode plot (modes marked) and Nichols chart")
-    p.set_defaults(func=_cmd_margins)
+    p.set_defaults(func=lambda a: _cmd_margins(a, usage_error))
 
     p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
     p.add_argument("scenarios", nargs="+", help="scenario TOML files or shipped scenario names")

@@ -36,6 +36,10 @@ from ..structure.modes import MAX_TERMS, GlobalModes, solve_global_modes
 __all__ = ["ReducedModel", "reduced_model", "first_order", "ModelSpec", "TIP_POINTS", "ModeMatch", "match_modes",
            "shape_samples", "STRAIN_POINTS", "strain_matrix"]
 
+#: The longest sample time :meth:`ReducedModel.export` discretises, s (11.6 days: a hold of every mode for
+#: thousands of periods is no attitude model, and the rigid Gamma ~ dt^2 / 2 I^-1 overflows past ~1e150 s).
+EXPORT_MAX_DT_S = 1e6
+
 INPUT_NAMES = ("T_x", "T_y", "T_z", "F_x", "F_y", "F_z")
 #: The tip points whose elastic deflection is an output: (name, panel, x / L, y / b).
 TIP_POINTS = (
@@ -268,12 +272,13 @@ class ReducedModel:
             The model's outputs (attitude, rates, tips, modal coordinates), or every state (C = I,
             D = 0: the rigid and modal coordinates and their rates).
         dt : float, optional
-            Sample time of a zero-order-hold discrete model, s (> 0).
+            Sample time of a zero-order-hold discrete model, s, in (0, :data:`EXPORT_MAX_DT_S`]; a
+            ``ParameterError`` when its discretisation is not finite.
         """
         if outputs not in ("standard", "full-state"):
             raise ParameterError("outputs", outputs, "must be 'standard' or 'full-state'")
-        if dt is not None and not (np.isfinite(dt) and dt > 0):
-            raise ParameterError("dt", dt, "must be a sample time > 0 s")
+        if dt is not None and not (np.isfinite(dt) and 0 < dt <= EXPORT_MAX_DT_S):
+            raise ParameterError("dt", dt, f"must be a sample time in (0, {EXPORT_MAX_DT_S:g}] s")
         if translation:
             a, b, c, d = self.state_space_matrices()
             second = (self.mass, self.damping_matrix, self.stiffness, self.input_matrix)
@@ -284,8 +289,14 @@ class ReducedModel:
             states, inputs, output_names = self.attitude_names()
         if outputs == "full-state":
             c, d, output_names = np.eye(a.shape[0]), np.zeros((a.shape[0], b.shape[1])), states
+        if not all(np.all(np.isfinite(m)) for m in (a, b, c, d)):
+            raise ValueError("the reduced model's state-space matrices are not finite: check the spacecraft's "
+                             "parameters")
         if dt is not None:
             a, b = zoh_matrices(a, b, dt)
+            if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):  # never written as NaN or inf
+                raise ParameterError("dt", dt, f"the zero-order-hold discretisation is not finite at this sample "
+                                     f"time; give a shorter one, in (0, {EXPORT_MAX_DT_S:g}] s")
         units = {name: _signal_unit(name) for name in (*states, *inputs, *output_names)}
         return {
             "A": a, "B": b, "C": c, "D": d, "Ts": np.array(0.0 if dt is None else float(dt)),
