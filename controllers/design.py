@@ -605,14 +605,15 @@ def stabilizing_dare(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
     """The stabilising X of the discrete Riccati equation X = A'XA - A'XB (R + B'XB)^-1 B'XA + Q (the LQR's with
     (Phi, Gamma), the Kalman filter's with (Phi', H')): the one guard of every Riccati solve of the controllers.
 
-    ``scipy.linalg.solve_discrete_are`` first (its answer as it is). Its ordered QZ can fail on a badly scaled
-    pencil ("Reordering of (A, B) failed ...": e.g. a 1 m panel's modes, 22-160 Hz, sampled at 10 Hz, with
-    noise variances of 1e-12); then the same equation with Q and R divided by max |R_ii| (X scales back, the
-    gain K = (R + B'XB)^-1 B'XA is unchanged), then the structure-preserving doubling algorithm (Huang, Li & Lin,
-    *Structure-Preserving Doubling Algorithms for Nonlinear Matrix Equations*, SIAM, 2018:
-    A_k+1 = A_k (I + G_k H_k)^-1 A_k, G_k+1 = G_k + A_k (I + G_k H_k)^-1 G_k A_k',
-    H_k+1 = H_k + A_k' H_k (I + G_k H_k)^-1 A_k from A, B R^-1 B', Q; H_k -> X). A fallback's X is kept only
-    if it is finite, solves the equation to 1e-8 (relative) and leaves A - B K strictly stable.
+    ``scipy.linalg.solve_discrete_are`` first (its answer as it is when A - B K is strictly stable). Its
+    ordered QZ can fail on a badly scaled pencil ("Reordering of (A, B) failed ...": e.g. a 1 m panel's
+    modes, 22-160 Hz, sampled at 10 Hz, with noise variances of 1e-12); then the same equation with Q and R
+    divided by max |R_ii| (X scales back, the gain K = (R + B'XB)^-1 B'XA is unchanged), then the
+    structure-preserving doubling algorithm (Huang, Li & Lin, *Structure-Preserving Doubling Algorithms for
+    Nonlinear Matrix Equations*, SIAM, 2018: A_k+1 = A_k (I + G_k H_k)^-1 A_k,
+    G_k+1 = G_k + A_k (I + G_k H_k)^-1 G_k A_k', H_k+1 = H_k + A_k' H_k (I + G_k H_k)^-1 A_k from A,
+    B R^-1 B', Q; H_k -> X). A fallback's X is kept only if it is finite, solves the equation to 1e-8
+    (relative) and leaves A - B K strictly stable.
 
     Parameters
     ----------
@@ -632,9 +633,9 @@ def stabilizing_dare(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
 
     try:
         x = scipy.linalg.solve_discrete_are(a, b, q, r)
-        if np.all(np.isfinite(x)):
+        if _is_stabilising(a, b, q, r, x, residual=False):
             return x
-        first = "scipy's solution is not finite"
+        first = "its solution does not stabilise"
     except (ValueError, np.linalg.LinAlgError) as exc:
         first = " ".join(str(exc).split())
     scale = float(np.max(np.abs(np.diag(r)))) or 1.0
@@ -671,16 +672,19 @@ def _doubling(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, sweeps
     raise np.linalg.LinAlgError("the doubling iteration did not converge")
 
 
-def _is_stabilising(a, b, q, r, x) -> bool:
-    """x is finite, solves the discrete Riccati equation to 1e-8 relative to its terms and A - B K is strictly
-    stable (K = (R + B'XB)^-1 B'XA)."""
+def _is_stabilising(a, b, q, r, x, residual: bool = True) -> bool:
+    """x is finite, A - B K is strictly stable (K = (R + B'XB)^-1 B'XA) and, with ``residual``, x solves the
+    discrete Riccati equation to 1e-8 relative to its terms."""
     if not np.all(np.isfinite(x)):
         return False
     bxa = b.T @ x @ a
     gain = np.linalg.solve(r + b.T @ x @ b, bxa)
-    residual = a.T @ x @ a - bxa.T @ gain + q - x
-    size = np.linalg.norm(a.T @ x @ a) + np.linalg.norm(q) + np.linalg.norm(x)
-    return bool(np.linalg.norm(residual) <= 1e-8 * size and np.max(np.abs(np.linalg.eigvals(a - b @ gain))) < 1.0)
+    if not np.max(np.abs(np.linalg.eigvals(a - b @ gain))) < 1.0:
+        return False
+    if not residual:
+        return True
+    rest = a.T @ x @ a - bxa.T @ gain + q - x
+    return bool(np.linalg.norm(rest) <= 1e-8 * (np.linalg.norm(a.T @ x @ a) + np.linalg.norm(q) + np.linalg.norm(x)))
 
 
 class Observer:
