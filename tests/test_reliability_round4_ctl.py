@@ -337,3 +337,16 @@ def test_margins_of_a_100_interval_delay_run():
     res = out["design"]
     assert res["closed_loop_stable"] and out["delay_steps"] == 100
     assert all(m["phase_margin_deg"] is not None and m["phase_margin_deg"] > 0 for m in res["axes"].values())
+
+
+def test_mpc_refuses_the_integral_weight_it_never_uses(tmp_path, capsys):
+    """The MPC inherits LQRWeights' integral_weight but has no integral action: the key is refused as one
+    that cannot take effect, naming the controller type, instead of being accepted and ignored."""
+    from flexsat.cli.main import main
+
+    path = tmp_path / "mpc.toml"
+    path.write_text("[controller]\ntype = 'mpc'\nintegral_weight = 3.0\n")
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "integral_weight" in err and "type = 'mpc'" in err, err
+    assert not (tmp_path / "out").exists()

@@ -417,8 +417,9 @@ INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | Non
     ("simulation", ("compile",),
      lambda s: None if s["simulation"].integrator == "exp-rk4" else "only integrator = 'exp-rk4' is compiled"),
     ("controller", ("integral_weight",),
-     lambda s: None if getattr(s["controller"].params, "integral", True) else
-     "integral = false has no integral state; set integral = true"),
+     lambda s: None if getattr(s["controller"].params, "integral", False) else
+     "integral = false has no integral state; set integral = true" if hasattr(s["controller"].params, "integral")
+     else f"type = '{s['controller'].type}' has no integral action (its weight is unused)"),
     ("controller", ("measure_tip", "attitude_noise", "rate_noise", "tip_noise", "torque_noise"), _kalman_off),
     ("controller", ("tip_noise",),
      lambda s: None if getattr(s["controller"].params, "measure_tip", True) else
