@@ -22,6 +22,10 @@ A controller class declares
     Its linear law about the reference as a :class:`flexsat.controllers.design.Feedback` (from its
     measurement vector to its feedback torque): what the loop margins are computed on
     (:mod:`flexsat.controllers.margins`).
+``reset_filter(context)`` / ``filtered(torque)`` (provided)
+    The structural filters of ``context.filters`` (:mod:`flexsat.controllers.filters`) on the torque
+    command: ``reset`` calls ``reset_filter`` first, ``__call__`` returns ``filtered(T)`` (and feeds
+    any estimator that filtered command), ``feedback()`` includes the filter in series.
 ``reads_modal_state`` (optional, default False)
     True only for a law that reads the truth model's modal coordinates; every other controller is
     shown NaN for them, as a flight computer measures none.
@@ -64,6 +68,8 @@ class Controller:
 
     name: str = ""
     Params: type = NoParams
+    #: The structural filter cascade on the torque command (None: no filter), built by :meth:`reset_filter`.
+    command_filter = None
 
     def __init__(self, params: Any = None, **fields: Any) -> None:
         if params is not None and fields:
@@ -78,3 +84,24 @@ class Controller:
     def design_summary(self) -> dict:
         """What ``summary.json`` records of the design (gains, closed-loop poles); empty by default."""
         return {}
+
+    def reset_filter(self, context: Any) -> None:
+        """Build ``context.filters`` (:class:`flexsat.controllers.filters.CommandFilter`) at the control
+        interval, state zero; None without filters.
+
+        Parameters
+        ----------
+        context : ControlContext
+        """
+        from .filters import CommandFilter
+
+        self.command_filter = CommandFilter.build(getattr(context, "filters", ()), context.dt)
+
+    def filtered(self, torque: Any) -> Any:
+        """The command the filter puts out for the command ``torque`` (N m, shape (3,)), its state advanced
+        one interval; ``torque`` itself without filters."""
+        return torque if self.command_filter is None else self.command_filter.step(torque)
+
+    def filter_summary(self) -> dict:
+        """``{"structural_filter": ...}`` for ``design_summary`` (empty without filters)."""
+        return {} if self.command_filter is None else {"structural_filter": self.command_filter.summary()}

@@ -220,8 +220,9 @@ def loop_summary(phi_cl: np.ndarray, gamma: np.ndarray, dt: float) -> dict[str, 
     """
     poles = np.linalg.eigvals(phi_cl)
     skip = uncontrollable(phi_cl, gamma)
-    s = np.log(poles.astype(complex)) / dt
-    reached = s[~skip] if np.any(~skip) else s
+    zero = poles == 0  # a pole at 0 (a one-step memory of the loop) has no time constant
+    s = np.log(np.where(zero, 1.0, poles).astype(complex)) / dt
+    reached = s[~skip & ~zero] if np.any(~skip & ~zero) else s
     return {"spectral_radius": float(np.max(np.abs(poles))),
             "slowest_controllable_time_constant_s": float(1.0 / np.min(np.abs(reached.real))),
             "uncontrollable_poles": int(np.sum(skip)),
@@ -381,6 +382,35 @@ def check_delay(phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, delay: int
     hint = f"stable up to delay_steps = {stable}" if stable is not None else "not stable even without delay"
     raise ValueError(f"{who}: with delay_steps = {delay} ({delay * dt:g} s) the sampled loop is unstable "
                      f"(max |z| = {radius:.4f}); {hint}, or lower the gains")
+
+
+def filtered_loop_check(dm: DesignModel, fb: Feedback, delay: int, who: str) -> dict[str, float]:
+    """:func:`loop_summary` of the whole sampled loop of ``fb`` (its structural filter included) on ``dm``
+    (:func:`flexsat.controllers.margins.closed_loop_matrix`), a ``ValueError`` naming the filters when it
+    is not strictly stable.
+
+    Parameters
+    ----------
+    dm : DesignModel
+    fb : Feedback
+        The law with its filter.
+    delay : int
+        Control intervals.
+    who : str
+        The controller's name.
+    """
+    from .margins import closed_loop_matrix, plant_matrices
+
+    a = closed_loop_matrix(dm, fb, delay)
+    radius = float(np.max(np.abs(np.linalg.eigvals(a))))
+    if not radius < 1.0 - 1e-9:
+        raise ValueError(f"{who}: the sampled loop with its structural filters ([controller] filters) and {delay} "
+                         f"intervals of delay is unstable on its design model (max |z| = {radius:.6f}); change the "
+                         "filters or lower the gains")
+    gamma = np.zeros((a.shape[0], 3))
+    plant_gamma = plant_matrices(dm, fb, delay)[1]
+    gamma[: plant_gamma.shape[0]] = plant_gamma
+    return {**loop_summary(a, gamma, dm.dt), "closed_loop_spectral_radius": radius}
 
 
 @dataclass
@@ -776,21 +806,29 @@ class Observer:
         x_ref[0, 0:3] = error_rotvec(q[1], q[0])  # the reference at t_k-1 seen from the one at t_k
         return dm.phi @ x_ref[0] - x_ref[1]
 
-    def feedback(self, gain: np.ndarray, integral_gain: np.ndarray | None = None) -> Feedback:
+    def feedback(self, gain: np.ndarray, integral_gain: np.ndarray | None = None, filt=None) -> Feedback:
         """The linear law v_k = -K x_k(+d) [- K_i z_k], z_k+1 = z_k + dt y_att,k (the measured attitude
         error: an estimate's would keep the bias an unmodelled constant torque leaves), as a :class:`Feedback`
-        on the controller state [x_k^- (with a filter), v_k-1 .. v_k-1-d, z (with integral)].
+        on the controller state [x_k^- (with a filter), v_k-1 .. v_k-1-d, z (with integral), x_f (with a
+        structural filter)].
+
+        With a structural filter ``filt`` (:class:`flexsat.controllers.filters.CommandFilter`) the law's
+        output u_k = -K x_k(+d) [- K_i z_k] goes through it, v_k = C_f x_f,k + D_f u_k,
+        x_f,k+1 = A_f x_f,k + B_f u_k, and v_k, the filtered command, is what the history records and the
+        Kalman prior and the predictor are fed (as the run feeds them the command really issued).
 
         Parameters
         ----------
         gain : ndarray, shape (3, n)
         integral_gain : ndarray, shape (3, 3), optional
+        filt : CommandFilter, optional
         """
         dm, d, n = self.dm, self.delay, self.dm.n_states
         h_y = self.kf.h.shape[0] if self.kf is not None else n
         npri = n if self.kf is not None else 0
         nh, ni = 3 * (d + 1), 3 if integral_gain is not None else 0
-        nc = npri + nh + ni
+        nf = 0 if filt is None else filt.a.shape[0]
+        nc = npri + nh + ni + nf
         # x_hat = ex xc + ey y
         ex, ey = np.zeros((n, nc)), np.zeros((n, h_y))
         if self.kf is not None:
@@ -810,8 +848,14 @@ class Observer:
             uy = self.predictor.phi_d @ ey
         c, dd = -gain @ ux, -gain @ uy
         if ni:
-            c[:, npri + nh :] -= integral_gain
+            c[:, npri + nh : npri + nh + ni] -= integral_gain
         a, b = np.zeros((nc, nc)), np.zeros((nc, h_y))
+        if nf:  # u = c xc + dd y through the structural filter: v = C_f x_f + D_f u
+            fs = slice(nc - nf, nc)
+            a[fs], b[fs] = filt.b @ c, filt.b @ dd
+            a[fs, fs] += filt.a
+            c, dd = filt.d @ c, filt.d @ dd
+            c[:, fs] += filt.c
         if self.kf is not None:  # next prior: Phi x_hat + Gamma v_k-d
             a[:n] = dm.phi @ ex
             b[:n] = dm.phi @ ey
@@ -824,7 +868,8 @@ class Observer:
         for j in range(d):
             a[npri + 3 * (j + 1) : npri + 3 * (j + 2), npri + 3 * j : npri + 3 * j + 3] = np.eye(3)
         if ni:  # the integral of the measured attitude error (y's first three entries in either layout)
-            a[npri + nh :, npri + nh :] = np.eye(3)
-            b[npri + nh :, :3] += dm.dt * np.eye(3)
+            zs = slice(npri + nh, npri + nh + ni)
+            a[zs, zs] = np.eye(3)
+            b[zs, :3] += dm.dt * np.eye(3)
         return Feedback(a, b, c, dd, self.layout.measures, self.layout.tip, self.layout.accelerometers,
                         self.layout.strain_gauges, (npri, d + 1))

@@ -453,6 +453,7 @@ class LQR(Controller):
             Model, control interval, torque limit and maneuver of the run.
         """
         p = self.params
+        self.reset_filter(context)
         self.dm = design_model(context.model, context.dt)
         self.design = design_lqr(self.dm, p, p.integral)
         d = context.delay_steps
@@ -482,15 +483,16 @@ class LQR(Controller):
         return phi - gamma @ self.design.gain, gamma
 
     def feedback(self) -> Feedback:
-        """The linear feedback law (estimator, predictor and gain) as a :class:`Feedback` (the margins')."""
+        """The linear feedback law (estimator, predictor, gain and structural filter) as a :class:`Feedback`
+        (the margins')."""
         n = self.dm.n_states
         k = self.design.gain
-        return self.observer.feedback(k[:, :n], k[:, n:] if self.params.integral else None)
+        return self.observer.feedback(k[:, :n], k[:, n:] if self.params.integral else None, self.command_filter)
 
     def full_state_gain(self) -> np.ndarray | None:
         """K (3, 2 (3 + N)) of T = T_ff - K (x - x_ref) on the design model's error state, for the full-state law
-        without integral action or delay (the drive-angle robustness check); None otherwise."""
-        if self.kf is not None or self.params.integral or self.observer.delay:
+        without integral action, delay or structural filter (the drive-angle robustness check); None otherwise."""
+        if self.kf is not None or self.params.integral or self.observer.delay or self.command_filter is not None:
             return None
         return self.design.gain
 
@@ -519,6 +521,7 @@ class LQR(Controller):
         if self.kf is not None:
             out["estimator_spectral_radius"] = self.kf.spectral_radius(self.dm)
             out["estimator_measurements"] = int(self.kf.h.shape[0])
+        out.update(self.filter_summary())
         return out
 
     def state(self, meas: Measurement, ref: ReferenceSample, t: float | None = None) -> np.ndarray:
@@ -550,7 +553,8 @@ class LQR(Controller):
         if self.params.integral:
             v -= k[:, n:] @ self.z
             self.z = self.z + self.dm.dt * self.measured_attitude  # the sensed error: no estimator bias
-        torque = u_ff + v
-        # the filter's linear model takes the feed-forward's I alpha_ref (its gyroscopic part cancels omega x I omega)
+        torque = self.filtered(u_ff + v)  # the structural filter's output: what is commanded, and what the
+        # estimator is fed; the filter's linear model takes the feed-forward's I alpha_ref (its gyroscopic part
+        # cancels omega x I omega)
         obs.issue(np.clip(torque, -self.limit, self.limit) - u_ff, self.dm.inertia @ aimed.acceleration)
         return ControlOutput(torque=torque)

@@ -169,6 +169,7 @@ class MPC(Controller):
         context : ControlContext
             Model, control interval, torque limit and maneuver of the run.
         """
+        self.reset_filter(context)
         key = (id(context.model), context.dt, self.params, tuple(np.asarray(context.torque_limit).tolist()))
         cached = _DESIGNS.get(key)
         if cached is None or cached[0] is not context.model:
@@ -199,19 +200,21 @@ class MPC(Controller):
         return self.params.modal_feedback == "truth"
 
     def feedback(self) -> Feedback:
-        """The unconstrained loop (the LQR gain on the observer's state) as a :class:`Feedback`."""
-        return self.observer.feedback(self.k_lqr)
+        """The unconstrained loop (the LQR gain on the observer's state, the structural filter after it) as a
+        :class:`Feedback`."""
+        return self.observer.feedback(self.k_lqr, filt=self.command_filter)
 
     def compiled_stage(self, run):
         """The MPC as a :class:`flexsat.controllers.stages.MPCStage` (the compiled closed loop: its unconstrained
-        step compiled, its QP in Python where a bound binds); None with accelerometers or strain gauges.
+        step compiled, its QP in Python where a bound binds); None with accelerometers, strain gauges or a
+        structural filter (those run the Python loop).
 
         Parameters
         ----------
         run : flexsat.dynamics.loop.LoopContext
         """
         layout = self.observer.layout
-        if layout.accelerometers or layout.strain_gauges:
+        if layout.accelerometers or layout.strain_gauges or self.command_filter is not None:
             return None
         from .stages import MPCStage
 
@@ -269,7 +272,8 @@ class MPC(Controller):
         out = {"gain_shape": list(self.k_lqr.shape), "modal_feedback": self.params.modal_feedback,
                **loop_summary(closed, self.dm.gamma, self.dm.dt),
                "horizon": self.params.horizon, "qp_variables": int(self.h.shape[0]),
-               "qp_constraints": int(self.a.shape[0]), "closed_loop_spectral_radius": self.loop_radius}
+               "qp_constraints": int(self.a.shape[0]), "closed_loop_spectral_radius": self.loop_radius,
+               **self.filter_summary()}
         if self.delayed_radius is not None:
             out["delayed_spectral_radius"] = self.delayed_radius
         return out
@@ -344,6 +348,11 @@ class MPC(Controller):
         else:  # saturated LQR for this step
             self.fallbacks += 1
             torque = np.clip(u_ff[0] - self.k_lqr @ x0, -self.limit, self.limit)
-        self.t_prev = np.clip(torque, -self.limit, self.limit)
-        obs.issue(self.t_prev - u_ff[0], self.dm.inertia @ self.slew.at(t).acceleration)  # I alpha_ref (linear part)
+        self.t_prev = np.clip(torque, -self.limit, self.limit)  # the plan's last torque (its rate limit's start)
+        if self.command_filter is not None:  # the structural filter's output is commanded, and fed to the estimator
+            torque = self.filtered(torque)
+            issued = np.clip(torque, -self.limit, self.limit)
+        else:
+            issued = self.t_prev
+        obs.issue(issued - u_ff[0], self.dm.inertia @ self.slew.at(t).acceleration)  # I alpha_ref (linear part)
         return ControlOutput(torque=torque, info=info)

@@ -73,6 +73,7 @@ class OpenLoop(Controller):
         context : ControlContext
             Model, control interval, torque limit and maneuver of the run.
         """
+        self.reset_filter(context)
         rows = self.params.torque_profile
         if rows is None and context.maneuver.angle == 0.0:
             raise ParameterError("torque_profile", None, "give a torque profile: the maneuver has angle 0, "
@@ -93,10 +94,13 @@ class OpenLoop(Controller):
 
         return ProfileStage(self)
 
-    def __call__(self, t: float, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
+    def profile(self, t: float) -> np.ndarray:
+        """The profile's torque at ``t`` (s), N m, before any structural filter."""
         hit = np.flatnonzero((self.rows[:, 0] <= t + 1e-12) & (t + 1e-12 < self.rows[:, 1]))
-        torque = self.rows[hit[0], 2:].copy() if hit.size else np.zeros(3)
-        return ControlOutput(torque=torque)
+        return self.rows[hit[0], 2:].copy() if hit.size else np.zeros(3)
+
+    def __call__(self, t: float, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
+        return ControlOutput(torque=self.filtered(self.profile(t)))
 
 
 def bang_bang_profile(slew: Slew, inertia: np.ndarray, torque_limit: np.ndarray) -> list[list[float]]:

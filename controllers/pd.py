@@ -21,7 +21,16 @@ from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
 from .base import Controller
-from .design import DesignModel, Feedback, check_delay, check_sampled_loop, design_model, feedforward
+from .design import (
+    DesignModel,
+    Feedback,
+    check_delay,
+    check_sampled_loop,
+    design_model,
+    feedforward,
+    filtered_loop_check,
+)
+from .filters import series
 
 __all__ = ["RigidPD", "PDParams"]
 
@@ -71,8 +80,13 @@ class RigidPD(Controller):
         context : ControlContext
             Model, control interval, torque limit and maneuver of the run.
         """
+        self.reset_filter(context)
         self.inertia = context.model.inertia_com
         self._n_modes = context.model.n_modes
+        if self.command_filter is not None:  # the loop with the filter in series, delay included
+            self.design = filtered_loop_check(design_model(context.model, context.dt), self.feedback(),
+                                              context.delay_steps, self.name)
+            return
         self.design = check_sampled_loop(context.model, context.dt, self._gain, self.name, "bandwidth",
                                          self.params.bandwidth, "rad/s")
         if context.delay_steps:
@@ -90,8 +104,8 @@ class RigidPD(Controller):
 
     def full_state_gain(self) -> np.ndarray | None:
         """K (3, 2 (3 + N)) of the PD as state feedback on the design model's error state (the drive-angle
-        robustness check); None for a subclass that shapes the reference."""
-        if type(self).reference is not RigidPD.reference:
+        robustness check); None for a subclass that shapes the reference, or with a structural filter."""
+        if type(self).reference is not RigidPD.reference or self.command_filter is not None:
             return None
         n = self._n_modes
         k = np.zeros((3, 6 + 2 * n))
@@ -112,14 +126,16 @@ class RigidPD(Controller):
         return PDStage(self, shaped=type(self).reference is not RigidPD.reference)
 
     def feedback(self) -> Feedback:
-        """The PD as a static law on [attitude error, rate error]: v = -I (omega_n^2 e + 2 zeta omega_n e')."""
+        """The PD as a static law on [attitude error, rate error]: v = -I (omega_n^2 e + 2 zeta omega_n e'), the
+        structural filter in series (:func:`flexsat.controllers.filters.series`: its state the law's)."""
         wn, z = self.params.bandwidth, self.params.damping_ratio
         d = -np.hstack([self.inertia * wn**2, self.inertia * 2 * z * wn])
-        return Feedback(np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), d, "sensors")
+        return series(Feedback(np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((3, 0)), d, "sensors"),
+                      self.command_filter)
 
     def design_summary(self) -> dict:
         """The sampled closed loop of the rigid design on the flexible model (``summary.json``)."""
-        return {"gain_shape": [3, 6], **self.design}
+        return {"gain_shape": [3, 6], **self.design, **self.filter_summary()}
 
     def reference(self, t: float, ref: ReferenceSample) -> ReferenceSample:
         """The reference the PD tracks (the slew's; a subclass may shape it).
@@ -138,4 +154,4 @@ class RigidPD(Controller):
         wn, z = self.params.bandwidth, self.params.damping_ratio
         feedback = self.inertia @ (wn**2 * e + 2 * z * wn * (meas.body_rate - ref.rate))
         torque = feedforward(self.inertia, ref, meas) - feedback
-        return ControlOutput(torque=torque)
+        return ControlOutput(torque=self.filtered(torque))

@@ -62,6 +62,25 @@ def _observer_data(dm, obs, run, gain, gain_i, limit, tip: bool) -> list[np.ndar
     return data
 
 
+def _filter_parts(controller) -> tuple[int, list[np.ndarray]]:
+    """(3 m, [A_f, B_f, C_f, D_f]) of the controller's structural filter (:mod:`flexsat.controllers.filters`),
+    (0, []) without one: the stage's memory ends with the filter's state, its data with the matrices."""
+    filt = getattr(controller, "command_filter", None)
+    if filt is None:
+        return 0, []
+    return filt.a.shape[0], [filt.a, filt.b, filt.c, filt.d]
+
+
+def _filtered(ca, data, state, torque):
+    """The filter's output and next state on casadi symbols (:func:`flexsat.controllers.filters.filter_step`,
+    the Python loop's formula): ``data`` [A_f, B_f, C_f, D_f], ``state`` x_f,k."""
+    from flexsat.hardware.arrays import casadi_arrays
+
+    from .filters import filter_step
+
+    return filter_step(casadi_arrays(ca), *data, state, torque)
+
+
 def _col(ca, m):
     return m if m.shape[1] == 1 else ca.reshape(m, m.numel(), 1)
 
@@ -74,8 +93,10 @@ class LQRStage(Stage):
     feed-forward at the (delay-aimed) reference, and the issued-command history.
 
     Memory: [x_hat (n), started (1), v history (3 (d + 1), newest first), feed-forward history
-    (3 (d + 1)), z (3, with integral)]. Sequence per instant: [noise (n_y, when seeded), reference step
-    Phi x_ref,k-1 - x_ref,k (n, with the filter), the aimed reference acceleration (3)].
+    (3 (d + 1)), z (3, with integral), x_f (3 m, the structural filter's state, with ``[controller] filters``)].
+    Sequence per instant: [noise (n_y, when seeded), reference step Phi x_ref,k-1 - x_ref,k (n, with the
+    Kalman filter), the aimed reference acceleration (3)]. The command is the structural filter's output,
+    and that is what the history (the estimator's input) records.
 
     Parameters
     ----------
@@ -95,18 +116,21 @@ class LQRStage(Stage):
         self.tip = bool(obs.layout.tip) and self.kalman
         self.noise = lqr.rng is not None
         self.ny = obs.kf.h.shape[0] if self.kalman else n
-        self.n_memory = n + 1 + 6 * (d + 1) + (3 if self.integral else 0)
+        self.nf, fdata = _filter_parts(lqr)
+        self.n_memory = n + 1 + 6 * (d + 1) + (3 if self.integral else 0) + self.nf
         self.n_sequence = (self.ny if self.noise else 0) + (n if self.kalman else 0) + 3
         gain = lqr.design.gain
         self.data = _observer_data(dm, obs, run, gain[:, :n], gain[:, n:] if self.integral else np.zeros((3, 3)),
-                                   lqr.limit, self.tip)
+                                   lqr.limit, self.tip) + fdata
         self.nplant = self.data[4].shape[1]
         self.reads = ("seen_quaternion", "seen_rate", "modal", "modal_rate", "tip", "wheel_momentum",
                       "ref_quaternion", "ref_rate", "ref_acceleration")
         self.writes = {"command": 3}
         self.key = (f"lqr_n{n}_m{dm.n_modes}_p{self.nplant}_d{d}_k{int(self.kalman)}_i{int(self.integral)}"
-                    f"_s{int(self.predict)}_t{int(self.tip)}_w{int(self.noise)}_y{self.ny}")
-        self.label = "lqr" + ("+kalman" if self.kalman else "") + ("+integral" if self.integral else "")
+                    f"_s{int(self.predict)}_t{int(self.tip)}_w{int(self.noise)}_y{self.ny}"
+                    + (f"_f{self.nf}" if self.nf else ""))
+        self.label = ("lqr" + ("+kalman" if self.kalman else "") + ("+integral" if self.integral else "")
+                      + ("+filter" if self.nf else ""))
 
     def sequence(self, t: np.ndarray) -> np.ndarray:
         """The per-instant data at the instants ``t`` (see the class docstring).
@@ -204,14 +228,17 @@ class LQRStage(Stage):
         """
         n, d = self.n, self.d
         gain, gain_i = data[0], data[1]
-        y, x, ahead, aimed, u_ff, _, _ = self._estimate(ca, signals, memory, seq, data)
+        y, x, ahead, aimed, u_ff, _, rest = self._estimate(ca, signals, memory, seq, data)
         v = -dense_product(ca, gain, ahead)
         nxt_z = []
         if self.integral:
-            z = memory[n + 1 + 6 * (d + 1):]
+            z = memory[n + 1 + 6 * (d + 1): n + 1 + 6 * (d + 1) + 3]
             v = v - ca.mtimes(gain_i, z)
             nxt_z = [z + data[8] * y[0:3]]  # the interval as data, as every number of the design
         torque = u_ff + v
+        if self.nf:  # the structural filter's output is the command, and what the estimator is fed
+            torque, xf = _filtered(ca, rest[-4:], memory[self.n_memory - self.nf:], torque)
+            nxt_z.append(xf)
         return {"command": torque}, ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), *nxt_z)
 
 
@@ -219,7 +246,8 @@ class PDStage(Stage):
     """:class:`flexsat.controllers.pd.RigidPD` (and the shaped PD) as a stage:
     T = T_ff(I, alpha_r, omega, h_w) - I (omega_n^2 e + 2 zeta omega_n (omega - omega_r)), with the
     reference (q_r, omega_r, alpha_r) the slew's or, for a shaping subclass, its shaped reference as the
-    per-instant sequence (``controller.reference(t, ref)``).
+    per-instant sequence (``controller.reference(t, ref)``), through the structural filter when there is one
+    (memory: its state x_f, 3 m).
 
     Parameters
     ----------
@@ -235,10 +263,11 @@ class PDStage(Stage):
     def __init__(self, pd, shaped: bool) -> None:
         self.pd, self.shaped = pd, bool(shaped)
         wn, z = pd.params.bandwidth, pd.params.damping_ratio
-        self.data = [pd.inertia, pd.inertia * wn**2, pd.inertia * (2 * z * wn)]
+        self.n_memory, fdata = _filter_parts(pd)
+        self.data = [pd.inertia, pd.inertia * wn**2, pd.inertia * (2 * z * wn)] + fdata
         self.n_sequence = 10 if self.shaped else 0
-        self.key = f"pd_shaped{int(self.shaped)}"
-        self.label = "shaped-pd" if self.shaped else "pd"
+        self.key = f"pd_shaped{int(self.shaped)}" + (f"_f{self.n_memory}" if self.n_memory else "")
+        self.label = ("shaped-pd" if self.shaped else "pd") + ("+filter" if self.n_memory else "")
 
     def sequence(self, t: np.ndarray) -> np.ndarray:
         """The per-instant data at the instants ``t`` (see the class docstring).
@@ -271,7 +300,7 @@ class PDStage(Stage):
         memory, seq : SX
         data : list of SX
         """
-        inertia, kp, kd = data
+        inertia, kp, kd = data[:3]
         if self.shaped:
             q_ref, w_ref, a_ref = seq[0:4], seq[4:7], seq[7:10]
         else:
@@ -279,11 +308,15 @@ class PDStage(Stage):
         e = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
         fb = ca.mtimes(kp, e) + ca.mtimes(kd, signals["seen_rate"] - w_ref)
         torque = feedforward(ca, inertia, a_ref, signals["seen_rate"], signals["wheel_momentum"]) - fb
+        if self.n_memory:
+            torque, memory = _filtered(ca, data[3:], memory, torque)
         return {"command": torque}, memory
 
 
 class ProfileStage(Stage):
-    """A command known before the run (open loop): the controller's torque at each instant as the sequence.
+    """A command known before the run (open loop): the controller's torque at each instant as the sequence
+    (:meth:`flexsat.controllers.open_loop.OpenLoop.profile`), through the structural filter when there is one
+    (memory: its state x_f, 3 m).
 
     Parameters
     ----------
@@ -298,6 +331,9 @@ class ProfileStage(Stage):
 
     def __init__(self, controller) -> None:
         self.controller = controller
+        self.n_memory, self.data = _filter_parts(controller)
+        if self.n_memory:
+            self.key, self.label = f"profile_f{self.n_memory}", "open-loop+filter"
 
     def sequence(self, t: np.ndarray) -> np.ndarray:
         """The per-instant data at the instants ``t`` (see the class docstring).
@@ -307,7 +343,7 @@ class ProfileStage(Stage):
         t : ndarray, shape (n,)
             s.
         """
-        return np.array([np.asarray(self.controller(float(tk), None, None).torque, dtype=float) for tk in t])
+        return np.array([np.asarray(self.controller.profile(float(tk)), dtype=float) for tk in t]).reshape(-1, 3)
 
     def symbolic(self, ca, signals, memory, seq, data):
         """The command (and next memory) as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
@@ -320,6 +356,9 @@ class ProfileStage(Stage):
         memory, seq : SX
         data : list of SX
         """
+        if self.n_memory:
+            torque, memory = _filtered(ca, data, memory, seq)
+            return {"command": torque}, memory
         return {"command": seq}, memory
 
 

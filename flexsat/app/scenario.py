@@ -145,7 +145,7 @@ class ControllerSpec:
         if ctype not in CONTROLLERS:
             raise ParameterError("type", ctype, f"must be one of {', '.join(CONTROLLERS)}")
         params_cls = CONTROLLERS[ctype].Params
-        loop_keys, own_keys = field_names(ControlLoop), field_names(params_cls)
+        loop_keys, own_keys = (*field_names(ControlLoop), "filters"), field_names(params_cls)
         for key in table:
             if key not in loop_keys and key not in own_keys:
                 allowed = ("type", *loop_keys, *own_keys)
@@ -159,7 +159,10 @@ class ControllerSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """The section as a flat TOML-like table (every default filled in)."""
-        return {"type": self.type, **as_dict(self.loop), **as_dict(self.params)}
+        out = {"type": self.type, **as_dict(self.loop), **as_dict(self.params)}
+        if self.loop.filters:
+            out["filters"] = [f.to_dict() for f in self.loop.filters]
+        return out
 
 
 @dataclass(frozen=True)

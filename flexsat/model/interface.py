@@ -98,6 +98,10 @@ class ControlContext:
         The strain points (indices of :data:`flexsat.model.reduced.STRAIN_POINTS`) the measurement carries.
     strain_noise : float
         Their noise, 1 sigma (strain).
+    filters : tuple of FilterSpec
+        The structural filters on the torque command (:mod:`flexsat.controllers.filters`): a controller
+        of :class:`flexsat.controllers.base.Controller` applies them to its command (and feeds its
+        estimator the filtered command).
     """
 
     model: ReducedModel
@@ -109,6 +113,7 @@ class ControlContext:
     accelerometer_noise: float = 1e-4
     strain_gauges: tuple[int, ...] = ()
     strain_noise: float = 1e-7
+    filters: tuple = ()
 
 
 @dataclass(frozen=True, slots=True)

@@ -71,16 +71,25 @@ class ControlLoop:
     delay_steps : int
         Computation delay: the command computed at t_k is applied over [t_k+d, t_k+d+1), d
         intervals late (0: at once); the controllers' stability checks include it.
+    filters : tuple of FilterSpec
+        Structural filters on the controller's torque command, in cascade
+        (:mod:`flexsat.controllers.filters`; an array of tables ``{ type = "notch", frequency_hz,
+        width_hz, depth_db }`` / ``{ type = "lowpass", frequency_hz, order, damping }`` in a scenario);
+        empty: none.
     """
 
     rate_hz: float = param(10.0, "Hz", "controller rate (at most 1000 Hz)", between(0.01, MAX_RATE_HZ))
     torque_limit: float | tuple[float, float, float] = param(1.0, "N m", "per-axis torque limit", between(1e-6, 1e3))
     delay_steps: int = param(0, "-", "control intervals between a command and its application",
                              int_range(0, MAX_DELAY_STEPS))
+    filters: tuple = ()
 
     def __post_init__(self) -> None:
+        from ..controllers.filters import parse_filters
+
         validate(self)
         object.__setattr__(self, "torque_limit", _triple(self.torque_limit))
+        object.__setattr__(self, "filters", parse_filters(self.filters, self.rate_hz))
 
     @property
     def dt(self) -> float:
@@ -367,9 +376,14 @@ def simulate(
     reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=t_final)
     design = design_model if design_model is not None else model
     controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference,
-                                    delay_steps=loop.delay_steps, accelerometers=sensors.accelerometer_points,
+                                    delay_steps=loop.delay_steps, filters=loop.filters,
+                                    accelerometers=sensors.accelerometer_points,
                                     accelerometer_noise=sensors.accelerometer_noise,
                                     strain_gauges=sensors.strain_points, strain_noise=sensors.strain_noise))
+    if loop.filters and getattr(controller, "command_filter", None) is None:
+        raise ParameterError("filters", [f.to_dict() for f in loop.filters],
+                             f"controller {getattr(controller, 'name', type(controller).__name__)!r} does not apply "
+                             "structural filters (flexsat.controllers.base.Controller's reset_filter and filtered do)")
     refs = reference.references(t)
     view = controller_view(controller, design, model)
     rate = _rate_bound(model, initial, reference, refs)
