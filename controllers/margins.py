@@ -3,7 +3,9 @@
 The plant is a design model (:mod:`flexsat.controllers.design`) seen by the controller's sensors,
 y_k = H x_k + D u_k-1 (:func:`~flexsat.controllers.design.measurement_matrices`), with the command
 applied ``delay`` intervals late; the controller is its linear :class:`~flexsat.controllers.design.Feedback`
-(u_k = v_k, saturation aside). At z = exp(j omega dt), 0 < omega <= pi / dt,
+(u_k = v_k, saturation aside), its structural filter (``[controller] filters``,
+:mod:`flexsat.controllers.filters`) included: the loop broken at the plant input sees it in series.
+At z = exp(j omega dt), 0 < omega <= pi / dt,
 
     P(z) = H_p (z I - Phi_p)^-1 Gamma_p,   C(z) = c (z I - a)^-1 b + d,   L(z) = -C(z) P(z)  (3 x 3),
 
@@ -470,7 +472,11 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
     dm_design = design_model(design, dt)
     dm_truth = dm_design if design is truth else design_model(truth, dt)
     on_design = loop_margins(dm_design, fb, delay)
-    return {"design": on_design,
-            "truth": on_design if design is truth else loop_margins(dm_truth, fb, delay, modal_map),
-            "broken_at": "plant input, each axis with the others closed; disk margin: all inputs at once",
-            "delay_steps": int(delay)}
+    out = {"design": on_design,
+           "truth": on_design if design is truth else loop_margins(dm_truth, fb, delay, modal_map),
+           "broken_at": "plant input, each axis with the others closed; disk margin: all inputs at once",
+           "delay_steps": int(delay)}
+    filt = getattr(controller, "command_filter", None)
+    if filt is not None:  # in the loop (controller.feedback() has it in series): said with the margins
+        out["structural_filter"] = filt.summary()
+    return out

@@ -206,6 +206,9 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
         return 0
     print(f"{scenario.name}: {scenario.controller.type} at {loop.rate_hz:g} Hz, loop broken at the plant input "
           f"(each axis with the others closed), delay {loop.delay_steps} steps")
+    if "structural_filter" in out:
+        print("structural filters on the torque command (in the loop): " + ", ".join(
+            _filter_text(f) for f in out["structural_filter"]["filters"]))
     print(f"{'model':6} {'axis':4} {'GM (dB)':>8} {'at (Hz)':>8} {'PM (deg)':>9} {'fc (Hz)':>8} {'peak |S| (dB)':>13}")
     same = out["truth"] is out["design"]
     for which in ("design",) if same else ("design", "truth"):
@@ -225,6 +228,15 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
     if args.plot:
         print(f"wrote {args.plot}")
     return 0
+
+
+def _filter_text(f: dict) -> str:
+    """One filter of ``[controller] filters`` as text, e.g. 'notch 3.705 Hz (width 1 Hz, depth 20 dB)'."""
+    if f["type"] == "notch":
+        return f"notch {f['frequency_hz']:g} Hz (width {f['width_hz']:g} Hz, depth {f['depth_db']:g} dB)"
+    order = f["order"]
+    damping = f", damping {f['damping']:.3g}" if order == 2 else ""
+    return f"lowpass {f['frequency_hz']:g} Hz (order {order}{damping})"
 
 
 def _hardware_text(m) -> str:
