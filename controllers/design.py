@@ -384,35 +384,6 @@ def check_delay(phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, delay: int
                      f"(max |z| = {radius:.4f}); {hint}, or lower the gains")
 
 
-def filtered_loop_check(dm: DesignModel, fb: Feedback, delay: int, who: str) -> dict[str, float]:
-    """:func:`loop_summary` of the whole sampled loop of ``fb`` (its structural filter included) on ``dm``
-    (:func:`flexsat.controllers.margins.closed_loop_matrix`), a ``ValueError`` naming the filters when it
-    is not strictly stable.
-
-    Parameters
-    ----------
-    dm : DesignModel
-    fb : Feedback
-        The law with its filter.
-    delay : int
-        Control intervals.
-    who : str
-        The controller's name.
-    """
-    from .margins import closed_loop_matrix, plant_matrices
-
-    a = closed_loop_matrix(dm, fb, delay)
-    radius = float(np.max(np.abs(np.linalg.eigvals(a))))
-    if not radius < 1.0 - 1e-9:
-        raise ValueError(f"{who}: the sampled loop with its structural filters ([controller] filters) and {delay} "
-                         f"intervals of delay is unstable on its design model (max |z| = {radius:.6f}); change the "
-                         "filters or lower the gains")
-    gamma = np.zeros((a.shape[0], 3))
-    plant_gamma = plant_matrices(dm, fb, delay)[1]
-    gamma[: plant_gamma.shape[0]] = plant_gamma
-    return {**loop_summary(a, gamma, dm.dt), "closed_loop_spectral_radius": radius}
-
-
 @dataclass
 class StatePredictor:
     """The state a command issued now will meet, d intervals ahead (a Smith predictor):

@@ -48,7 +48,7 @@ from .design import DesignModel, Feedback, measurement_matrices
 
 __all__ = ["loop_margins", "design_and_truth_margins", "closed_loop_matrix", "loop_response", "axis_loops",
            "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
-           "controller_response"]
+           "controller_response", "filtered_loop_check"]
 
 AXES = "xyz"
 #: The grid's lowest frequency, Hz.
@@ -109,6 +109,35 @@ def closed_loop_matrix(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map:
     a[npl:, :npl] = fb.b @ h
     a[npl:, npl:] = fb.a
     return a
+
+
+def filtered_loop_check(dm: DesignModel, fb: Feedback, delay: int, who: str) -> dict[str, float]:
+    """:func:`loop_summary` of the whole sampled loop of ``fb`` (its structural filter included) on ``dm``
+    (:func:`closed_loop_matrix`), a ``ValueError`` naming the filters when it
+    is not strictly stable.
+
+    Parameters
+    ----------
+    dm : DesignModel
+    fb : Feedback
+        The law with its filter.
+    delay : int
+        Control intervals.
+    who : str
+        The controller's name.
+    """
+    from .design import loop_summary
+
+    a = closed_loop_matrix(dm, fb, delay)
+    radius = float(np.max(np.abs(np.linalg.eigvals(a))))
+    if not radius < 1.0 - 1e-9:
+        raise ValueError(f"{who}: the sampled loop with its structural filters ([controller] filters) and {delay} "
+                         f"intervals of delay is unstable on its design model (max |z| = {radius:.6f}); change the "
+                         "filters or lower the gains")
+    gamma = np.zeros((a.shape[0], 3))
+    plant_gamma = plant_matrices(dm, fb, delay)[1]
+    gamma[: plant_gamma.shape[0]] = plant_gamma
+    return {**loop_summary(a, gamma, dm.dt), "closed_loop_spectral_radius": radius}
 
 
 def _response(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray | None, z: np.ndarray) -> np.ndarray:

@@ -28,9 +28,9 @@ from .design import (
     check_sampled_loop,
     design_model,
     feedforward,
-    filtered_loop_check,
 )
 from .filters import series
+from .margins import filtered_loop_check
 
 __all__ = ["RigidPD", "PDParams"]
 

@@ -127,9 +127,10 @@ def test_import_graph_has_no_cycle():
 
 
 def test_heavy_libraries_are_imported_only_where_used():
-    """control only in flexsat.controllers.lqr, casadi only in flexsat.controllers.mpc, rerun only in telemetry,
-    matplotlib only in plots (and the CLI adapters that call them)."""
-    allowed = {"control": {"flexsat.controllers.lqr", "flexsat.model.reduced"},
+    """control only in flexsat.controllers.lqr (and the state-space exports of the model and of the structural
+    filter), casadi only in flexsat.controllers.mpc, rerun only in telemetry, matplotlib only in plots (and the CLI
+    adapters that call them)."""
+    allowed = {"control": {"flexsat.controllers.lqr", "flexsat.model.reduced", "flexsat.controllers.filters"},
                "casadi": {"flexsat.controllers.mpc", "flexsat.dynamics.stepper", "flexsat.dynamics.loop",
                           "flexsat.dynamics.build", "flexsat.dynamics.equations"},
                "rerun": {"flexsat.viz.telemetry", "flexsat.cli.simulate"}, "matplotlib": {"flexsat.viz.plots"},

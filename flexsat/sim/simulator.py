@@ -72,10 +72,9 @@ class ControlLoop:
         Computation delay: the command computed at t_k is applied over [t_k+d, t_k+d+1), d
         intervals late (0: at once); the controllers' stability checks include it.
     filters : tuple of FilterSpec
-        Structural filters on the controller's torque command, in cascade
-        (:mod:`flexsat.controllers.filters`; an array of tables ``{ type = "notch", frequency_hz,
-        width_hz, depth_db }`` / ``{ type = "lowpass", frequency_hz, order, damping }`` in a scenario);
-        empty: none.
+        Structural filters on the controller's torque command, in cascade (:mod:`flexsat.controllers.filters`,
+        :mod:`flexsat.sim.command_filters`; an array of tables ``{ type = "notch", frequency_hz, width_hz,
+        depth_db }`` / ``{ type = "lowpass", frequency_hz, order, damping }`` in a scenario); empty: none.
     """
 
     rate_hz: float = param(10.0, "Hz", "controller rate (at most 1000 Hz)", between(0.01, MAX_RATE_HZ))
@@ -85,7 +84,7 @@ class ControlLoop:
     filters: tuple = ()
 
     def __post_init__(self) -> None:
-        from ..controllers.filters import parse_filters
+        from .command_filters import parse_filters
 
         validate(self)
         object.__setattr__(self, "torque_limit", _triple(self.torque_limit))
