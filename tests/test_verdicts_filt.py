@@ -15,6 +15,7 @@ from flexsat.controllers.design import design_model
 from flexsat.controllers.filters import CommandFilter, FilterSpec, series
 from flexsat.controllers.lqr import LQR
 from flexsat.controllers.margins import closed_loop_matrix, loop_response
+from flexsat.controllers.mpc import MPC
 from flexsat.controllers.open_loop import OpenLoop
 from flexsat.controllers.pd import RigidPD
 
@@ -98,15 +99,16 @@ def test_tustin_prewarp_maps_every_frequency_to_the_prototype():
     assert np.allclose([den[1], num[1]], [2 * w * 0.4 / 2.6, 2 * w * 0.4 / 2.6 * 10 ** (-17 / 20)], rtol=1e-14)
 
 
-def test_the_kalman_filter_is_fed_the_filtered_command(model3):
+@pytest.mark.parametrize("make", [LQR, lambda: MPC(horizon=10)], ids=["lqg", "mpc"])
+def test_the_kalman_filter_is_fed_the_filtered_command(model3, make):
     """The separation principle: with the estimator's prior fed the command the plant really gets (the filter's
     output), the estimation error obeys e+ = Phi (I - L H) e, so the loop's poles include the Kalman filter's
     eig((I - L H) Phi) exactly; with the filter put after a law whose estimator is fed the unfiltered command
     they do not (the test can fail)."""
     dm = design_model(model3, DT)
     specs = (NOTCH, FilterSpec("lowpass", 3.0))
-    lqg = _reset(LQR(), model3, specs)
-    kf = lqg.kf
+    lqg = _reset(make(), model3, specs)
+    kf = lqg.observer.kf
     estimator = np.linalg.eigvals((np.eye(dm.n_states) - kf.gain @ kf.h) @ dm.phi)
     poles = np.linalg.eigvals(closed_loop_matrix(dm, lqg.feedback()))
     assert np.max(np.abs(poles)) < 1.0  # the default's LQG with a notch and a lowpass stays stable
@@ -115,7 +117,7 @@ def test_the_kalman_filter_is_fed_the_filtered_command(model3):
         return np.min(np.abs(p[:, None] - z[None, :]), axis=0)
 
     assert np.max(nearest(poles, estimator)) < 1e-8
-    wrong = series(_reset(LQR(), model3).feedback(), lqg.command_filter)  # estimator fed the unfiltered command
+    wrong = series(_reset(make(), model3).feedback(), lqg.command_filter)  # estimator fed the unfiltered command
     assert np.max(nearest(np.linalg.eigvals(closed_loop_matrix(dm, wrong)), estimator)) > 1e-4
 
 
@@ -132,17 +134,19 @@ def test_default_lqg_with_a_notch_stays_stable():
     assert out["structural_filter"]["filters"][0]["frequency_hz"] == 3.705
 
 
-def test_simulated_loop_with_a_filter_is_closed_loop_matrix(model3):
-    """The linear plant's run of the PD with a notch and a lowpass, from a small attitude offset at rest: its
-    sampled attitude is the propagation x_k+1 = A_cl x_k of closed_loop_matrix (plant, last input, filter state
-    zero at t = 0) to 1e-5 of its size (the feed-forward's omega x I omega, second order in the rates, is the
-    rest); without the filter in A_cl it is not (the filter moves the response by far more)."""
+@pytest.mark.parametrize("make", [RigidPD, LQR], ids=["pd", "lqg"])
+def test_simulated_loop_with_a_filter_is_closed_loop_matrix(model3, make):
+    """The linear plant's run of the PD (and the LQG: its Kalman prior fed the filtered command) with a notch and
+    a lowpass, from a small attitude offset at rest: its sampled attitude is the propagation x_k+1 = A_cl x_k of
+    closed_loop_matrix (plant, last input, controller and filter states zero at t = 0) to 1e-5 of its size (the
+    feed-forward's omega x I omega, second order in the rates, is the rest); without the filter in A_cl it is
+    not (the filter moves the response by far more)."""
     specs = (NOTCH, FilterSpec("lowpass", 2.0, order=1))
     theta0 = np.array([2e-5, -1e-5, 3e-5])  # rad
     opts = RunOptions(simulation=SimulationOptions(t_final=30.0, method="linear", compile="never"),
                       loop=ControlLoop(rate_hz=1 / DT, torque_limit=10.0, filters=specs),
                       initial=InitialState(attitude_deg=tuple(np.degrees(theta0))))
-    result = run(model3, RigidPD(), Slew(angle_deg=0.0, duration=30.0), opts)
+    result = run(model3, make(), Slew(angle_deg=0.0, duration=30.0), opts)
     from flexsat.common.rotations import quat_to_rotvec
 
     simulated = quat_to_rotvec(result.quaternion)
@@ -159,8 +163,8 @@ def test_simulated_loop_with_a_filter_is_closed_loop_matrix(model3):
         return np.array(out)
 
     scale = np.abs(simulated).max()
-    assert np.max(np.abs(propagated(_reset(RigidPD(), model3, specs).feedback()) - simulated)) < 1e-5 * scale
-    assert np.max(np.abs(propagated(_reset(RigidPD(), model3).feedback()) - simulated)) > 1e-3 * scale
+    assert np.max(np.abs(propagated(_reset(make(), model3, specs).feedback()) - simulated)) < 1e-5 * scale
+    assert np.max(np.abs(propagated(_reset(make(), model3).feedback()) - simulated)) > 1e-3 * scale
 
 
 @pytest.mark.parametrize("make", [RigidPD, LQR, lambda: LQR(integral=True), OpenLoop],
