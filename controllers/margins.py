@@ -44,8 +44,8 @@ from flexsat.common.cache import memoized
 
 from .design import DesignModel, Feedback, measurement_matrices
 
-__all__ = ["loop_margins", "design_and_truth_margins", "closed_loop_matrix", "loop_response", "axis_loops",
-           "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
+__all__ = ["loop_margins", "design_and_truth_margins", "truth_modal_map", "closed_loop_matrix", "loop_response",
+           "axis_loops", "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
            "controller_response"]
 
 AXES = "xyz"
@@ -441,6 +441,23 @@ def _loop_margins(dm: DesignModel, fb: Feedback, delay: int, modal_map: np.ndarr
     return out
 
 
+def truth_modal_map(fb: Feedback, design, truth) -> np.ndarray | None:
+    """The ``modal_map`` of the controller's loop flown on ``truth``: full-state feedback reads the truth's
+    modes matched by shape to the design's (:func:`flexsat.model.reduced.match_modes`); None (the identity)
+    for a sensor-fed controller or when the controller designs on the truth.
+
+    Parameters
+    ----------
+    fb : Feedback
+    design, truth : ReducedModel
+    """
+    if fb.measures != "state" or design is truth:
+        return None
+    from flexsat.model.reduced import match_modes
+
+    return match_modes(design, truth).map
+
+
 def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 0) -> dict:
     """``summary.json`` ``controller_design.margins``: :func:`loop_margins` of the controller's
     feedback on its design model and on the truth model (full-state feedback reads the truth's
@@ -457,16 +474,12 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
     delay : int
         Control intervals between a command and its application.
     """
-    from flexsat.model.reduced import match_modes
-
     from .design import design_model
 
     if not hasattr(controller, "feedback"):
         return {"note": "no feedback loop (open loop): no margins"}
     fb = controller.feedback()
-    modal_map = None
-    if fb.measures == "state" and design is not truth:
-        modal_map = match_modes(design, truth).map
+    modal_map = truth_modal_map(fb, design, truth)
     dm_design = design_model(design, dt)
     dm_truth = dm_design if design is truth else design_model(truth, dt)
     on_design = loop_margins(dm_design, fb, delay)

@@ -21,7 +21,7 @@ from .scenario import Scenario, ScenarioError
 #: A run estimated to take longer than this gets a warning with the estimate, s.
 SLOW_RUN_SECONDS = 60.0
 
-__all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins"]
+__all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins", "scenario_robustness"]
 
 
 def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
@@ -335,6 +335,15 @@ class RunOutput:
         loop = self.scenario.controller.loop
         return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps)
 
+    def robustness(self) -> dict:
+        """The intervals of modal frequency and damping scale over which the loop as flown on the truth stays
+        stable (:func:`flexsat.app.robustness.modal_robustness`; cached, so computed once per design)."""
+        from .robustness import modal_robustness
+
+        design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
+        loop = self.scenario.controller.loop
+        return modal_robustness(self.controller, design, self.model, loop.dt, loop.delay_steps)
+
     def summary(self) -> dict:
         """``summary.json``: the resolved scenario, the model and the metrics."""
         return {
@@ -343,7 +352,8 @@ class RunOutput:
                       "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
                       "states": self.model.n_states},
             "design_model": _design_info(self.scenario),
-            "controller_design": {**self.controller.design_summary(), "margins": self.margins()},
+            "controller_design": {**self.controller.design_summary(), "margins": self.margins(),
+                                  "robustness": self.robustness()},
             "metrics": self.metrics.to_dict(),
             "requirements": [dict(r) for r in self.requirements],
             "warnings": list(self.warnings),
@@ -537,3 +547,22 @@ def scenario_margins(scenario: Scenario) -> dict:
     controller, design, model = designed_controller(scenario)
     loop = scenario.controller.loop
     return design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps)
+
+
+def scenario_robustness(scenario: Scenario) -> tuple[dict, object]:
+    """``flexsat robustness``: the intervals of modal frequency and damping scale over which the scenario's
+    controller, designed as a run designs it, stays stable on the truth
+    (:func:`flexsat.app.robustness.modal_robustness`), and the loop it checked
+    (:class:`flexsat.app.robustness.ModalLoop`, None for an open loop) for the curves of a plot.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+    from .robustness import ModalLoop, modal_robustness
+
+    controller, design, model = designed_controller(scenario)
+    loop = scenario.controller.loop
+    out = modal_robustness(controller, design, model, loop.dt, loop.delay_steps)
+    checked = ModalLoop(controller, design, model, loop.dt, loop.delay_steps) if "modes" in out else None
+    return out, checked

@@ -227,6 +227,59 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
     return 0
 
 
+def _cmd_robustness(args: argparse.Namespace, usage_error) -> int:
+    import json
+    import sys
+
+    from ..app.run import scenario_robustness
+    from ..app.scenario import default_scenario, load_scenario
+
+    scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
+    out, checked = scenario_robustness(scenario)
+    if args.plot and checked is None:
+        raise usage_error(f"flexsat robustness: error: --plot {args.plot}: nothing to plot: {scenario.name} has "
+                          f"{out['note']}")
+    if "modes" in out and not out["nominal_stable"]:
+        print(f"warning: {scenario.name}: {out['note']}", file=sys.stderr)
+    if args.plot:
+        from ..app.robustness import robustness_curves
+        from ..viz.plots import plot_robustness
+
+        plot_robustness(out, robustness_curves(checked), args.plot,
+                        title=f"{scenario.name}: {scenario.controller.type} as flown on the truth")
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    if "modes" not in out:
+        print(f"{scenario.name}: {out['note']}")
+        return 0
+    loop = scenario.controller.loop
+    lo, hi = out["search"]["scale_bounds"]
+    print(f"{scenario.name}: {scenario.controller.type} at {loop.rate_hz:g} Hz as flown on the truth, delay "
+          f"{loop.delay_steps} steps: nominal max |z| = {out['nominal_spectral_radius']:.6f} "
+          f"({'stable' if out['nominal_stable'] else 'UNSTABLE'})")
+    if not out["nominal_stable"]:
+        print(f"{scenario.name}: {out['note']}")
+        return 0
+    print(f"stable for frequency scale s in [lo, hi] (omega_k -> s omega_k, zeta_k held, the others nominal), "
+          f"searched over [{lo:g}, {hi:g}]; *: stable up to the search's bound")
+
+    def ends(entry) -> str:
+        a, b = entry["stable_scale"]
+        return (f"{a:7.4f}{'*' if entry['lo_limited_by_search'] else ' '} "
+                f"{b:7.4f}{'*' if entry['hi_limited_by_search'] else ' '}")
+
+    print(f"{'mode':>4} {'label':8} {'f (Hz)':>8} {'s lo':>8} {'s hi':>8} {'f lo (Hz)':>10} {'f hi (Hz)':>10}")
+    for m in out["modes"]:
+        f_lo, f_hi = m["stable_frequency_hz"]
+        print(f"{m['mode']:4d} {m['label']:8} {m['frequency_hz']:8.4f} {ends(m)} {f_lo:10.4f} {f_hi:10.4f}")
+    print(f"{'all modes together':22} {ends(out['all_modes'])}")
+    print(f"{'damping ratios (all)':22} {ends(out['damping'])}")
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
+
+
 def _hardware_text(m) -> str:
     """The wheel and estimator metrics of the summary line (empty without that hardware)."""
     extra, parts = m.extra, []
@@ -543,6 +596,14 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--plot", metavar="FILE.png", type=output_file(".png"),
                    help="write the loop's Bode plot (modes marked) and Nichols chart")
     p.set_defaults(func=lambda a: _cmd_margins(a, usage_error))
+
+    p = sub.add_parser("robustness", help="the modal frequency and damping scales over which the loop as flown "
+                                          "on the truth stays stable")
+    p.add_argument("scenario", nargs="?", help="scenario TOML file or shipped scenario name (default: built-in)")
+    p.add_argument("--json", action="store_true", help="print the intervals as JSON (summary.json's layout)")
+    p.add_argument("--plot", metavar="FILE.png", type=output_file(".png"),
+                   help="write the spectral radius against the scale, each mode and all together")
+    p.set_defaults(func=lambda a: _cmd_robustness(a, usage_error))
 
     p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
     p.add_argument("scenarios", nargs="+", help="scenario TOML files or shipped scenario names")

@@ -22,6 +22,7 @@ A single wing's left tip points are absent and their deflection rows are zero.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 
@@ -309,6 +310,41 @@ class ReducedModel:
             "reference_point": np.array("hub centre o (body axes)"),
             "center_of_mass": self.modes.spacecraft.center_of_mass,
         }
+
+    def with_modal(self, frequency_scale=1.0, damping_scale=1.0) -> ReducedModel:
+        """This model with its kept modes' frequencies omega_k scaled to s_k omega_k and damping ratios
+        zeta_k to r_k zeta_k, the mode shapes (mass matrix, input, tip and panel coefficients) unchanged:
+        K_red = diag(0, (s_k omega_k)^2), C_red = diag(0, 2 r_k zeta_k s_k omega_k).
+
+        Exact in the free-free modes: mode k's vector phi_k = [r_k; e_k] has M phi_k = [0; e_k] (the
+        rigid rows' momentum is zero), so K' phi_k = (s_k omega_k)^2 M phi_k and C' phi_k =
+        2 r_k zeta_k s_k omega_k M phi_k: mode k keeps its shape at the new frequency and damping, the
+        others are untouched. The modal error every FE model has (``flexsat robustness``).
+
+        Parameters
+        ----------
+        frequency_scale : float or array_like, shape (N,)
+            s_k > 0, one for every kept mode or one per mode, -.
+        damping_scale : float or array_like, shape (N,)
+            r_k >= 0, likewise, -; the product r_k zeta_k may reach 1 or more (an overdamped mode).
+        """
+        n = self.n_modes
+        scales = []
+        for name, value, low in (("frequency_scale", frequency_scale, "> 0"), ("damping_scale", damping_scale,
+                                                                              ">= 0")):
+            arr = np.asarray(value, dtype=float)
+            if arr.ndim == 0:
+                arr = np.full(n, float(arr))
+            if arr.shape != (n,):
+                raise ParameterError(name, value, f"must be one value or one per kept mode ({n})")
+            if not np.all(np.isfinite(arr)) or np.any(arr <= 0 if low == "> 0" else arr < 0):
+                raise ParameterError(name, value, f"must be finite and {low}")
+            scales.append(arr)
+        omega, zeta = self.omega * scales[0], self.zeta * scales[1]
+        stiffness, damping = self.stiffness.copy(), self.damping_matrix.copy()
+        stiffness[6:, 6:] = np.diag(omega**2)
+        damping[6:, 6:] = np.diag(2.0 * zeta * omega)
+        return dataclasses.replace(self, omega=omega, zeta=zeta, stiffness=stiffness, damping_matrix=damping)
 
     def deflection(self, eta: np.ndarray, x: np.ndarray, y: np.ndarray, panel: str) -> np.ndarray:
         """Elastic panel deflection (m) at panel coordinates for modal coordinates ``eta``.

@@ -18,7 +18,8 @@ from ..structure.convergence import ConvergenceResult
 from ..structure.modes import GlobalModes
 from ..structure.sweep import SWEEP_PARAMETERS, SweepResult
 
-__all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "plot_comparison", "plot_campaign", "plot_hardware"]
+__all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "plot_comparison", "plot_campaign", "plot_hardware",
+           "plot_robustness"]
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> None:
@@ -394,4 +395,63 @@ def plot_margins(controller, design, truth, dt: float, delay: int, path: str | o
     nic.set_title("Nichols chart (+: the critical point)")
     nic.grid(True, alpha=0.3)
     fig.suptitle("loop broken at the plant input, each axis with the others closed")
+    save_figure(fig, path)
+
+
+def plot_robustness(result: dict, curves: dict, path: str | os.PathLike, title: str = "") -> None:
+    """The sampled closed loop's spectral radius max |z| against the modal frequency scale s, one panel per
+    kept mode (the others nominal) and one for all modes together, and one against the damping scale: the
+    stable interval containing s = 1 shaded, s = 1 marked, |z| = 1 drawn
+    (:func:`flexsat.app.robustness.modal_robustness`, :func:`~flexsat.app.robustness.robustness_curves`).
+
+    Parameters
+    ----------
+    result : dict
+        ``modal_robustness``'s output (the intervals).
+    curves : dict
+        ``robustness_curves``' output (max |z| on the search grid).
+    path : str or PathLike
+        PNG.
+    title : str
+    """
+    panels = [(f"{m['label']} ({m['frequency_hz']:.3g} Hz)", curves["modes"][k], m) for k, m in
+              enumerate(result["modes"])]
+    panels += [("all modes together", curves["all_modes"], result["all_modes"]),
+               ("all damping ratios (scale of zeta)", curves["damping"], result["damping"])]
+    cols = 4
+    rows = -(-len(panels) // cols)
+    fig = Figure(figsize=(3.4 * cols, 2.3 * rows + 0.8))
+    s = curves["scale"]
+    nominal = result["nominal_spectral_radius"]
+    for i, (name, radius, entry) in enumerate(panels):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        if entry["stable_scale"] is not None:
+            lo, hi = entry["stable_scale"]
+            ax.axvspan(lo, hi, color="tab:green", alpha=0.15, lw=0)
+            ax.set_title(f"{name}\nstable in [{lo:.4f}, {hi:.4f}]", fontsize=8)
+        else:
+            ax.set_title(f"{name}\nnominal unstable", fontsize=8, color="tab:red")
+        ax.semilogx(s, radius, color="k", lw=1)
+        unstable = np.where(radius >= 1.0, radius, np.nan)
+        ax.semilogx(s, unstable, color="tab:red", lw=1.5)
+        ax.axhline(1.0, color="tab:red", lw=0.6, ls="--")
+        ax.axvline(1.0, color="tab:blue", lw=0.8)
+        top = max(1.01, min(float(np.nanmax(radius)), 1.05))
+        ax.set_ylim(min(nominal, 1.0) - 0.3 * (top - 1.0) - 0.002, top)
+        ax.set_xlim(s[0], s[-1])
+        ticks = [0.5, 0.7, 1.0, 1.4, 2.0]
+        ax.set_xticks([t for t in ticks if s[0] <= t <= s[-1]])
+        ax.set_xticklabels([f"{t:g}" for t in ticks if s[0] <= t <= s[-1]], fontsize=7)
+        ax.xaxis.set_minor_formatter("")
+        ax.tick_params(labelsize=7)
+        ax.grid(True, which="both", alpha=0.3)
+        if i % cols == 0:
+            ax.set_ylabel("max |z|", fontsize=8)
+        if i + cols >= len(panels):  # nothing below it
+            ax.set_xlabel("damping scale r (zeta_k -> r zeta_k)" if i == len(panels) - 1
+                          else "frequency scale s (omega_k -> s omega_k)", fontsize=8)
+    fig.suptitle((title + "\n" if title else "") + "spectral radius of the sampled closed loop against the modal "
+                 "scale (one mode, the others nominal); green: the stable interval containing 1 (blue), "
+                 "red: |z| >= 1 (clipped at 1.05)", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     save_figure(fig, path)
