@@ -26,8 +26,8 @@ from flexsat.model.interface import Measurement
 from flexsat.model.maneuver import ReferenceSample
 from flexsat.model.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
 
-__all__ = ["DesignModel", "design_model", "feedforward", "check_sampled_loop", "loop_summary", "check_delay",
-           "delayed_loop_radius", "StatePredictor"]
+__all__ = ["DesignModel", "design_model", "with_modal_dynamics", "feedforward", "check_sampled_loop", "loop_summary",
+           "check_delay", "delayed_loop_radius", "StatePredictor"]
 
 
 @dataclass(frozen=True)
@@ -173,6 +173,25 @@ def _design_model(model: ReducedModel, dt: float) -> DesignModel:
     strain[:, 3:nd] = strain_matrix(model, tuple(range(len(STRAIN_POINTS))))
     return DesignModel(a, b, phi, gamma, tip, model.inertia_com, float(dt), n,
                        np.diag(model.stiffness)[6:].copy(), mc[:3, 3:].copy(), strain)
+
+
+def with_modal_dynamics(dm: DesignModel, model: ReducedModel) -> DesignModel:
+    """``design_model(model, dm.dt)`` for a ``model`` that differs from the one ``dm`` was built from only in its
+    modal frequencies and damping (:meth:`flexsat.model.reduced.ReducedModel.with_modal`: the mass, input, tip
+    and strain matrices the same), ~3 times faster: a, b, phi, gamma and the modal stiffness rebuilt, the rest
+    kept (``flexsat robustness`` builds ~2,000 of them).
+
+    Parameters
+    ----------
+    dm : DesignModel
+        The design model of the unscaled model.
+    model : ReducedModel
+    """
+    import dataclasses
+
+    a, b = first_order(*model.attitude_matrices())
+    phi, gamma = zoh_matrices(a, b, dm.dt)
+    return dataclasses.replace(dm, a=a, b=b, phi=phi, gamma=gamma, modal_stiffness=np.diag(model.stiffness)[6:].copy())
 
 
 def uncontrollable(phi_cl: np.ndarray, gamma: np.ndarray, tol: float = 1e-7) -> np.ndarray:

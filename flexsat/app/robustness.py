@@ -217,19 +217,21 @@ class ModalLoop:
     """
 
     def __init__(self, controller, design: ReducedModel, truth: ReducedModel, dt: float, delay: int = 0) -> None:
+        from ..controllers.design import design_model
         from ..controllers.margins import truth_modal_map
 
         self.fb = controller.feedback()
         self.truth, self.dt, self.delay = truth, float(dt), int(delay)
         self.modal_map = truth_modal_map(self.fb, design, truth)
+        self.nominal = design_model(truth, self.dt)
 
     def matrix(self, frequency_scale=1.0, damping_scale=1.0) -> np.ndarray:
         """The closed loop's matrix on the truth :meth:`~flexsat.model.reduced.ReducedModel.with_modal` scaled."""
-        from ..controllers.design import design_model
+        from ..controllers.design import with_modal_dynamics
         from ..controllers.margins import closed_loop_matrix
 
         model = self.truth.with_modal(frequency_scale, damping_scale)
-        return closed_loop_matrix(design_model(model, self.dt), self.fb, self.delay, self.modal_map)
+        return closed_loop_matrix(with_modal_dynamics(self.nominal, model), self.fb, self.delay, self.modal_map)
 
     def radius(self, frequency_scales, damping_scales) -> np.ndarray:
         """max |z| of the loop at each pair of scales (each a scalar or one per mode), shape (n,)."""
@@ -325,11 +327,10 @@ def modal_robustness(controller, design: ReducedModel, truth: ReducedModel, dt: 
     from ..common.cache import memoized
     from ..controllers import design as design_module
     from ..controllers import margins as margins_module
-    from ..controllers.design import design_model
     from ..model import reduced as reduced_module
 
     loop = ModalLoop(controller, design, truth, dt, delay)
-    inputs = (design_model(truth, float(dt)), truth.omega, truth.zeta, loop.fb, loop.delay, loop.modal_map,
+    inputs = (loop.nominal, truth.omega, truth.zeta, loop.fb, loop.delay, loop.modal_map,
               SCALE_BOUNDS, GRID_RATIO, SCALE_TOL)
     files = (__file__, margins_module.__file__, design_module.__file__, reduced_module.__file__)
     return memoized("robustness", inputs, lambda: {"robustness": _modal_robustness(loop)}, files,
