@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from flexsat.app.robustness import GRID_RATIO, SCALE_BOUNDS, modal_robustness, scale_grid
+from flexsat.app.modal_robustness import GRID_RATIO, SCALE_BOUNDS, modal_robustness, scale_grid
 from flexsat.app.run import designed_controller
 from flexsat.app.scenario import default_scenario, load_scenario, scenario_from_dict
 from flexsat.cli.main import main

@@ -337,8 +337,8 @@ class RunOutput:
 
     def robustness(self) -> dict:
         """The intervals of modal frequency and damping scale over which the loop as flown on the truth stays
-        stable (:func:`flexsat.app.robustness.modal_robustness`; cached, so computed once per design)."""
-        from .robustness import modal_robustness
+        stable (:func:`flexsat.app.modal_robustness.modal_robustness`; cached, so computed once per design)."""
+        from .modal_robustness import modal_robustness
 
         design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
         loop = self.scenario.controller.loop
@@ -552,14 +552,14 @@ def scenario_margins(scenario: Scenario) -> dict:
 def scenario_robustness(scenario: Scenario) -> tuple[dict, object]:
     """``flexsat robustness``: the intervals of modal frequency and damping scale over which the scenario's
     controller, designed as a run designs it, stays stable on the truth
-    (:func:`flexsat.app.robustness.modal_robustness`), and the loop it checked
-    (:class:`flexsat.app.robustness.ModalLoop`, None for an open loop) for the curves of a plot.
+    (:func:`flexsat.app.modal_robustness.modal_robustness`), and the loop it checked
+    (:class:`flexsat.app.modal_robustness.ModalLoop`, None for an open loop) for the curves of a plot.
 
     Parameters
     ----------
     scenario : Scenario
     """
-    from .robustness import ModalLoop, modal_robustness
+    from .modal_robustness import ModalLoop, modal_robustness
 
     controller, design, model = designed_controller(scenario)
     loop = scenario.controller.loop

@@ -242,7 +242,7 @@ def _cmd_robustness(args: argparse.Namespace, usage_error) -> int:
     if "modes" in out and not out["nominal_stable"]:
         print(f"warning: {scenario.name}: {out['note']}", file=sys.stderr)
     if args.plot:
-        from ..app.robustness import robustness_curves
+        from ..app.modal_robustness import robustness_curves
         from ..viz.plots import plot_robustness
 
         plot_robustness(out, robustness_curves(checked), args.plot,

@@ -402,7 +402,7 @@ def plot_robustness(result: dict, curves: dict, path: str | os.PathLike, title: 
     """The sampled closed loop's spectral radius max |z| against the modal frequency scale s, one panel per
     kept mode (the others nominal) and one for all modes together, and one against the damping scale: the
     stable interval containing s = 1 shaded, s = 1 marked, |z| = 1 drawn
-    (:func:`flexsat.app.robustness.modal_robustness`, :func:`~flexsat.app.robustness.robustness_curves`).
+    (:func:`flexsat.app.modal_robustness.modal_robustness`, :func:`~flexsat.app.modal_robustness.robustness_curves`).
 
     Parameters
     ----------
