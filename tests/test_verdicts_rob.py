@@ -247,3 +247,17 @@ def test_robustness_refuses_a_plot_name_and_an_open_loop_plot_in_one_line(tmp_pa
     err = capsys.readouterr().err
     assert "nothing to plot" in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "o.png").exists()
     assert main(["robustness", "slew_y_open_loop"]) == 0 and "open loop" in capsys.readouterr().out
+
+
+def test_robustness_plot_onto_a_folder_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    from flexsat.app import run
+
+    def work(*a, **k):
+        raise AssertionError("the command worked before refusing its output")
+
+    monkeypatch.setattr(run, "scenario_robustness", work)
+    folder = tmp_path / "f.png"
+    folder.mkdir()
+    assert main(["robustness", "--plot", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "--plot" in err and len(err.strip().splitlines()) == 1 and folder.is_dir()
