@@ -261,3 +261,18 @@ def test_robustness_plot_onto_a_folder_is_refused_before_any_work(tmp_path, caps
     assert main(["robustness", "--plot", str(folder)]) == 2
     err = capsys.readouterr().err
     assert "--plot" in err and len(err.strip().splitlines()) == 1 and folder.is_dir()
+
+
+def test_with_modal_dynamics_is_design_model_of_the_scaled_truth(default_design):
+    """The fast path the search builds its ~1,850 loops with equals the project's design model of the scaled
+    truth, array for array, to the bit."""
+    import dataclasses
+
+    from flexsat.controllers.design import design_model, with_modal_dynamics
+
+    truth, dt = default_design[2], default_design[3]
+    scaled = truth.with_modal(np.linspace(0.7, 1.3, truth.n_modes), 1.7)
+    fast, full = with_modal_dynamics(design_model(truth, dt), scaled), design_model(scaled, dt)
+    for f in dataclasses.fields(full):
+        a, b = getattr(fast, f.name), getattr(full, f.name)
+        assert (np.array_equal(a, b) if isinstance(b, np.ndarray) else a == b), f.name
