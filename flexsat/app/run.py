@@ -56,7 +56,7 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
     if slew.profile == "step":
         return out  # a step asks for no reference torque: the controller regulates to the target
     total = None if wheels is None else initial_momentum(scenario, inertia)
-    peak = _peak_torque(slew, inertia, total)
+    peak = _peak_torque(slew, inertia, total, scenario.controller.loop.dt)
     limit = scenario.controller.loop.torque_limit
     over = [i for i in range(3) if peak[i] > limit[i]]
     if over:
@@ -120,11 +120,23 @@ def predicted_wheel_momentum(slew, inertia: np.ndarray, t: np.ndarray, total: np
     return np.einsum("nji,j->ni", quat_to_matrix(q), total) - rate @ inertia.T
 
 
-def _peak_torque(slew, inertia: np.ndarray, total: np.ndarray | None = None) -> np.ndarray:
+def _peak_torque(slew, inertia: np.ndarray, total: np.ndarray | None = None, dt: float | None = None) -> np.ndarray:
     """max over the slew of |I alpha_ref + omega_ref x (I omega_ref + h_w)| per axis, N m (h_w from
-    :func:`predicted_wheel_momentum`)."""
+    :func:`predicted_wheel_momentum`). A table's rate may step (from rest onto its first sample's rate at its
+    first time, from its last back to rest, between samples closer than a control interval): with the control
+    interval ``dt`` (s) given, alpha_ref is also taken as the change of rate over each interval, as the loop
+    meets it (a step of d omega asks for I d omega / dt)."""
     t = slew.check_times()
-    return np.abs(slew.required_torque(inertia, t, predicted_wheel_momentum(slew, inertia, t, total))).max(axis=0)
+    peak = np.abs(slew.required_torque(inertia, t, predicted_wheel_momentum(slew, inertia, t, total))).max(axis=0)
+    if dt is None or slew.profile != "table":
+        return peak
+    from ..model.feedforward import reference_torque
+
+    grid = np.arange(-1, int(np.ceil(slew.duration / dt)) + 2) * dt  # one interval at rest on either side
+    _, rate, _ = slew.references(grid)
+    stepped = reference_torque(inertia, np.diff(rate, axis=0) / dt, rate[1:],
+                               predicted_wheel_momentum(slew, inertia, grid[1:], total))
+    return np.maximum(peak, np.abs(stepped).max(axis=0))
 
 
 def shortest_feasible(slew, inertia: np.ndarray, limit: np.ndarray, total: np.ndarray | None = None) -> float | None:
@@ -176,7 +188,8 @@ def shortest_feasible(slew, inertia: np.ndarray, limit: np.ndarray, total: np.nd
 
 def _feasible_text(slew, shortest: float | None) -> str:
     if shortest is None:
-        return "no shorter or longer table fits: slow the table down"
+        return ("no shorter or longer table fits: slow the table down (and start and end it at rest: a rate step "
+                "asks for I d omega / dt within one control interval)")
     if slew.profile == "bang-coast-bang":
         return (f"the shortest feasible bang-coast-bang slew at {slew.max_rate_deg_s:g} deg/s takes {shortest:.4g} s "
                 "(lower max_accel_deg_s2)")

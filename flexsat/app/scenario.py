@@ -39,7 +39,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-import stat
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -302,6 +301,15 @@ def _maneuver_table(table: Mapping[str, Any], source: str) -> dict[str, Any]:
     return table
 
 
+def _as_given(exc: ValueError, given: Mapping[str, Any], resolved: Mapping[str, Any]) -> ValueError:
+    """A refusal of the [maneuver] ``table`` naming the path as the file wrote it (and the file read, when the
+    scenario's folder was prefixed), not only the resolved path."""
+    if not (isinstance(exc, ParameterError) and exc.key == "table" and "table" in given
+            and given["table"] != resolved.get("table")):
+        return exc
+    return ParameterError("table", given["table"], f"{exc.reason} (the file {resolved['table']})")
+
+
 def _spacecraft(table: Mapping[str, Any]) -> Spacecraft:
     for key in table:
         if key not in PARAMETERS:
@@ -435,11 +443,14 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         table = data.get(section, {})
         if not isinstance(table, Mapping):
             raise ScenarioError(f"{source}: [{section}] must be a table of key = value")
+        given = table
         try:
             if section == "maneuver":
                 table = _maneuver_table(table, source)
             sections[section] = build(table)
         except ValueError as exc:  # ParameterError, or a spacecraft's cross-check
+            if section == "maneuver":
+                exc = _as_given(exc, given, table)
             raise ScenarioError(f"{source}: [{section}] {exc}") from None
     ctrl = sections["controller"]
     if (ctrl.type == "open-loop" and ctrl.params.torque_profile is None and "maneuver" in data
@@ -537,11 +548,13 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     if not isinstance(path, (str, os.PathLike)):
         raise ScenarioError(f"path = {_show(path)}: must be a str or path-like naming a scenario TOML file, "
                             f"not {type(path).__name__}")
+    from ..common.inputs import MAX_SCENARIO_BYTES, InputFileError, read_input
+
     path = scenario_path(path)
     try:
-        if not stat.S_ISREG(path.stat().st_mode):
-            raise ScenarioError(f"{path}: not a regular file (a scenario is a TOML file)")
-        raw = path.read_bytes()
+        raw = read_input(path, MAX_SCENARIO_BYTES)
+    except InputFileError as exc:
+        raise ScenarioError(f"{path}: {exc}; a scenario is a TOML file") from None
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read the scenario ({exc.strerror})") from None
     try:

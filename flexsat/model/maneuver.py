@@ -361,35 +361,38 @@ def _bcb_times(angle: float, rate: float, accel: float) -> tuple[float, float, f
     return peak, t1, big / peak + t1
 
 
+#: The arrays a table profile's NPZ holds (``rate`` optional) and the columns of its CSV's header.
+NPZ_ARRAYS = ("t", "quaternion", "rate")
+CSV_HEADERS = (("t", "qx", "qy", "qz", "qw"), ("t", "qx", "qy", "qz", "qw", "wx", "wy", "wz"))
+
+
 def _read_table(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(t, quaternion, rate, acceleration) of a table profile file (module docstring)."""
+    """(t, quaternion, rate, acceleration) of a table profile file (module docstring), read only when it is a
+    regular file of at most :data:`~flexsat.common.inputs.MAX_TABLE_BYTES` (its NPZ arrays too, uncompressed)."""
+    import io
+    import zipfile
+
+    from ..common.inputs import MAX_TABLE_BYTES, InputFileError, read_input
+
     file = Path(path)
+    if file.suffix not in (".npz", ".csv"):
+        raise ParameterError("table", path, "must be a .csv or .npz file")
     try:
-        if file.suffix == ".npz":
-            with np.load(file) as data:
-                missing = [k for k in ("t", "quaternion") if k not in data]
-                if missing:
-                    raise ParameterError("table", path, f"the NPZ needs arrays t and quaternion (missing "
-                                         f"{', '.join(missing)})")
-                t, q = np.asarray(data["t"], dtype=float), np.asarray(data["quaternion"], dtype=float)
-                rate = np.asarray(data["rate"], dtype=float) if "rate" in data else None
-        elif file.suffix == ".csv":
-            with file.open() as fh:
-                header = [h.strip() for h in fh.readline().split(",")]
-            if header not in (["t", "qx", "qy", "qz", "qw"], ["t", "qx", "qy", "qz", "qw", "wx", "wy", "wz"]):
-                raise ParameterError("table", path, f"the CSV header must be t,qx,qy,qz,qw[,wx,wy,wz], not "
-                                     f"{','.join(header)}")
-            values = np.loadtxt(file, delimiter=",", skiprows=1, ndmin=2)
-            t, q = values[:, 0], values[:, 1:5]
-            rate = values[:, 5:8] if values.shape[1] == 8 else None
-        else:
-            raise ParameterError("table", path, "must be a .csv or .npz file")
+        raw = read_input(file, MAX_TABLE_BYTES)
+    except InputFileError as exc:
+        raise ParameterError("table", path, f"{exc}; a table profile is a .csv or .npz file") from None
     except OSError as exc:
         raise ParameterError("table", path, f"cannot read it ({exc.strerror or exc})") from None
-    except ValueError as exc:
-        if isinstance(exc, ParameterError):
-            raise
-        raise ParameterError("table", path, f"not a table of numbers ({exc})") from None
+    try:
+        if file.suffix == ".npz":
+            t, q, rate = _npz_table(io.BytesIO(raw), path, MAX_TABLE_BYTES)
+        else:
+            t, q, rate = _csv_table(raw, path)
+    except ParameterError:
+        raise
+    except (ValueError, EOFError, OSError, KeyError, zipfile.BadZipFile) as exc:  # an empty or truncated file
+        what = "an NPZ of arrays t, quaternion (and rate)" if file.suffix == ".npz" else "a table of numbers"
+        raise ParameterError("table", path, f"not {what} ({exc or type(exc).__name__})") from None
     if q.ndim != 2 or q.shape[1] != 4 or t.shape != (q.shape[0],) or q.shape[0] < 2:
         raise ParameterError("table", path, f"need t (n,) and quaternion (n, 4) with n >= 2, got t {t.shape} and "
                              f"quaternion {q.shape}")
@@ -409,6 +412,62 @@ def _read_table(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
         rate = np.vstack([inc[:1], 0.5 * (inc[1:] + inc[:-1]), inc[-1:]])
     acc = np.gradient(rate, t, axis=0)
     return t, q, rate, acc
+
+
+def _npz_table(data, path: str, limit: int):
+    """t, quaternion and rate (or None) of an NPZ table: exactly the arrays of :data:`NPZ_ARRAYS`."""
+    import zipfile
+
+    z = np.load(data, allow_pickle=False)
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise ParameterError("table", path, "not an NPZ archive (np.savez) of arrays t, quaternion (and rate)")
+    with z:
+        size = sum(info.file_size for info in z.zip.infolist())
+        if size > limit:
+            raise ParameterError("table", path, f"its arrays take {size} bytes uncompressed: larger than the "
+                                 f"{limit} bytes read")
+        found = list(z.files)
+        missing = [k for k in NPZ_ARRAYS[:2] if k not in found]
+        unknown = [k for k in found if k not in NPZ_ARRAYS]
+        if missing or unknown:
+            raise ParameterError("table", path, f"the NPZ holds arrays {', '.join(found) or 'none'}; it needs t and "
+                                 "quaternion, and optionally rate" + (f" (missing {', '.join(missing)})" if missing
+                                                                     else f" (not {', '.join(unknown)})"))
+        try:
+            t, q = np.asarray(z["t"], dtype=float), np.asarray(z["quaternion"], dtype=float)
+            rate = np.asarray(z["rate"], dtype=float) if "rate" in found else None
+        except zipfile.BadZipFile as exc:
+            raise ValueError(str(exc)) from None
+    return t, q, rate
+
+
+def _csv_table(raw: bytes, path: str):
+    """t, quaternion and rate (or None) of a CSV table: a header of :data:`CSV_HEADERS`, rows of as many
+    numbers."""
+    import io
+    import warnings
+
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ParameterError("table", path, f"not UTF-8 text (byte {exc.start}); a CSV table is text") from None
+    first, _, rest = text.partition("\n")
+    header = tuple(h.strip() for h in first.split(","))
+    if header not in CSV_HEADERS:
+        raise ParameterError("table", path, f"the CSV header must be t,qx,qy,qz,qw[,wx,wy,wz], not "
+                             f"{','.join(header)}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "input contained no data": refused below
+        values = np.loadtxt(io.StringIO(rest), delimiter=",", ndmin=2)
+    if values.size == 0:
+        raise ParameterError("table", path, "has a header and no rows of numbers")
+    if values.shape[1] != len(header):
+        fits = [",".join(h) for h in CSV_HEADERS if len(h) == values.shape[1]]
+        raise ParameterError("table", path, f"the header names {len(header)} columns ({','.join(header)}) but the "
+                             f"rows have {values.shape[1]}: give {len(header)} numbers a row"
+                             + (f", or the header {fits[0]}" if fits else ""))
+    t, q = values[:, 0], values[:, 1:5]
+    return t, q, (values[:, 5:8] if len(header) == 8 else None)
 
 
 def _continuous(q: np.ndarray) -> np.ndarray:
