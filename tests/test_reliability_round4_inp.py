@@ -178,3 +178,20 @@ def test_a_table_at_rest_at_both_ends_within_the_limit_gives_no_torque_warning(t
                                      "table = 't.npz'\n")
     scenario = load_scenario(tmp_path / "s.toml")
     assert not [w for w in preflight_warnings(scenario, build_model(scenario)[1]) if "torque" in w]
+
+
+# ------------------------------------------------------------------ 3. a local NAME.toml wins
+
+
+def test_a_local_name_toml_wins_over_the_shipped_scenario_of_that_name(tmp_path, monkeypatch):
+    """The README: "a file of that name in the working folder comes first"; ``slew_y_wheels`` ran the shipped
+    one although ``slew_y_wheels.toml`` was here."""
+    from flexsat.app.scenario import scenario_path, shipped_scenarios
+
+    assert "slew_y_wheels" in shipped_scenarios()
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "slew_y_wheels.toml").write_text('name = "mine"\ndescription = "the local one"\n' + FAST)
+    assert scenario_path("slew_y_wheels") == Path("slew_y_wheels.toml")
+    assert load_scenario("slew_y_wheels").description == "the local one"
+    assert load_scenario("slew_y_wheels.toml").description == "the local one"
+    assert load_scenario("slew_y_pd").source == str(shipped_scenarios()["slew_y_pd"])  # no local file: shipped

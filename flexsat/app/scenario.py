@@ -504,8 +504,9 @@ def shipped_scenarios() -> dict[str, Path]:
 
 
 def scenario_path(path_or_name: str | os.PathLike) -> Path:
-    """The file a scenario argument names: the path itself if it exists, else the shipped scenario of
-    that name (``slew_y_wheels`` or ``slew_y_wheels.toml``), else the path (refused when read).
+    """The file a scenario argument names: the path itself if it exists, else ``NAME.toml`` in the working
+    folder (a file of that name comes first, as the README says), else the shipped scenario of that name
+    (``slew_y_wheels`` or ``slew_y_wheels.toml``), else the path (refused when read).
 
     Parameters
     ----------
@@ -514,6 +515,9 @@ def scenario_path(path_or_name: str | os.PathLike) -> Path:
     path = Path(path_or_name)
     if path.exists() or len(path.parts) != 1:
         return path
+    local = path.with_name(path.name + ".toml")
+    if path.suffix != ".toml" and os.path.lexists(local):
+        return local
     return shipped_scenarios().get(path.name.removesuffix(".toml"), path)
 
 
