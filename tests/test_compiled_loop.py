@@ -280,8 +280,9 @@ def test_first_run_compiles_with_one_note_the_second_loads_silently_a_damaged_li
     libs = list((tmp_path / "flexsat").glob("loop_v1_*.so"))
     assert len(libs) == 1
     libs[0].write_bytes(libs[0].read_bytes()[:1000])  # truncated
-    third = run()
-    assert len(third) == 1 and third[0].startswith("note: compiling the closed loop")
+    third = run()  # why it compiles again, then the compile
+    assert len(third) == 2 and third[0].startswith("note: the cached library ") and "is damaged (its bytes do not " \
+        "match its digest): removed" in third[0] and third[1].startswith("note: compiling the closed loop")
     assert libs[0].stat().st_size > 1000
 
 

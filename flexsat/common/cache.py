@@ -16,7 +16,9 @@ An entry holds the arrays by name and its other values (numbers, strings, None, 
 one JSON text (key ``__json__``; floats round-trip exactly through ``repr``), and its own key
 (``__key__``), checked on reading. It is written atomically (a temporary file beside it, then
 ``os.replace``), so two processes writing the same entry leave one whole entry; an entry that cannot
-be read (truncated, corrupt, another key) is a miss: recomputed and overwritten, never an error.
+be read (truncated, corrupt, another key, not a regular file of at most
+:data:`~flexsat.common.inputs.MAX_CACHE_BYTES`) is a miss: recomputed and overwritten, never an error (one
+``note:`` line); a cache that cannot be written (read-only, full) is a ``note:`` line, and the run goes on.
 ``FLEXSAT_CACHE=off`` (or ``0``, ``no``, ``false``) disables reading and writing; inside
 :func:`unsaved` (a campaign's runs) entries are read but none of the given kinds is written. Each kind keeps
 at most about :data:`MAX_ENTRIES` entries: a hit refreshes its entry's time, and about one write in 64
@@ -219,9 +221,14 @@ def _plain(obj):
 
 
 def _decode(data: bytes | Path, key: str) -> dict | None:
-    """The entry's values, or None when it is unreadable or holds another key."""
+    """The entry's values, or None when it is unreadable (not a regular file of at most
+    :data:`~flexsat.common.inputs.MAX_CACHE_BYTES`, truncated, corrupt) or holds another key."""
+    from .inputs import MAX_CACHE_BYTES, read_input
+
     try:
-        with np.load(io.BytesIO(data) if isinstance(data, bytes) else data, allow_pickle=False) as z:
+        if not isinstance(data, bytes):
+            data = read_input(data, MAX_CACHE_BYTES)
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
             if str(z["__key__"]) != key:
                 return None
             out = json.loads(str(z["__json__"]))
@@ -234,7 +241,8 @@ def _decode(data: bytes | Path, key: str) -> dict | None:
 
 
 def _write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically; a cache that cannot be written is silently skipped."""
+    """Write ``data`` to ``path`` atomically; a cache that cannot be written (read-only, full, not a folder) is
+    skipped with one ``note:`` line per folder and reason."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -245,8 +253,16 @@ def _write(path: Path, data: bytes) -> None:
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
-    except OSError:
-        pass
+    except OSError as exc:
+        from .inputs import note_once
+
+        note_once(f"note: the artefact cache {_shown(path.parent.parent)} cannot be written "
+                  f"({exc.strerror or exc}): computing without it")
+
+
+def _shown(folder: Path) -> str:
+    """``folder`` with the home folder as ``~``."""
+    return str(folder).replace(os.path.expanduser("~"), "~", 1)
 
 
 def prune(kind: str, keep: int = MAX_ENTRIES) -> int:
@@ -306,6 +322,11 @@ def memoized(kind: str, inputs: tuple, compute: Callable[[], Mapping], files: tu
             found = _decode(path, key)
             if found is not None:
                 _remember(path, found)
+            else:
+                from .inputs import note_once
+
+                note_once(f"note: the artefact cache entry {_shown(path)} cannot be read (damaged, or not a "
+                          "regular file): recomputed")
         if found is not None:
             with contextlib.suppress(OSError):
                 os.utime(path)  # recently used: the last to be pruned

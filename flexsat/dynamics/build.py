@@ -28,6 +28,7 @@ Both compiled paths use it: the stepper's interval step (:mod:`flexsat.dynamics.
 
 from __future__ import annotations
 
+import errno
 import functools
 import hashlib
 import os
@@ -36,7 +37,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-__all__ = ["compile_function", "verified", "digest_path", "vectorized", "dense_product"]
+__all__ = ["compile_function", "verified", "discard", "unusable", "digest_path", "vectorized", "dense_product"]
 
 #: The casadi Functions (by name) that are a dense product z = E x, E (m, n) dense, x (n,): their
 #: generated bodies are replaced (:func:`vectorized`).
@@ -117,16 +118,62 @@ def verified(library: Path) -> bool:
     library : Path
         A shared library in the cache.
     """
+    from ..common.inputs import MAX_CACHE_BYTES, InputFileError, read_input
+
     library = Path(library)
-    if not library.exists():
+    if not os.path.lexists(library):
         return False
     try:
-        good = digest_path(library).read_text().strip() == hashlib.sha256(library.read_bytes()).hexdigest()
-    except OSError:
-        good = False
+        stamp = read_input(digest_path(library), DIGEST_BYTES).decode("ascii", "replace").strip()
+        good = stamp == hashlib.sha256(read_input(library, MAX_CACHE_BYTES)).hexdigest()
+        why = "its bytes do not match its digest"
+    except (OSError, InputFileError) as exc:
+        good, why = False, getattr(exc, "strerror", None) or str(exc)
     if not good:
-        library.unlink(missing_ok=True)
+        discard(library, why)
     return good
+
+
+def unusable(folder: Path, exc: OSError) -> None:
+    """One ``note:`` line (once per process): the compile cache ``folder`` cannot be used (read-only, full, not
+    a folder), so the run takes the Python loop and the interpreted step.
+
+    Parameters
+    ----------
+    folder : Path
+    exc : OSError
+        Why.
+    """
+    from ..common.inputs import note_once
+
+    where = str(folder).replace(os.path.expanduser("~"), "~", 1)
+    note_once(f"note: the compile cache {where} cannot be used ({exc.strerror or exc}): running the Python loop, "
+              "interpreted")
+
+
+#: The most bytes of a digest file read (64 hex digits).
+DIGEST_BYTES = 4096
+
+
+def discard(library: Path, why: str) -> None:
+    """Remove the damaged cached ``library``, saying so in one ``note:`` line; a cache that cannot be changed
+    (read-only) is said too, never an error.
+
+    Parameters
+    ----------
+    library : Path
+    why : str
+        What is wrong with it.
+    """
+    from ..common.inputs import note_once
+
+    where = str(library).replace(os.path.expanduser("~"), "~", 1)
+    try:
+        Path(library).unlink(missing_ok=True)
+        note_once(f"note: the cached library {where} is damaged ({why}): removed, rebuilt when compiled")
+    except OSError as exc:
+        note_once(f"note: the cached library {where} is damaged ({why}) and cannot be removed "
+                  f"({exc.strerror or exc}): not used")
 
 
 def dense_product(ca, a, x):
@@ -228,7 +275,10 @@ def compile_function(ca, function, library: Path, compiler: str, extra_source: s
         src.write_text(vectorized(src.read_text())[0] + extra_source)
         target = Path(tmp) / library.name
         cmd = [compiler, "-O3", "-march=native", "-fPIC", "-shared", str(src), "-o", str(target)]
-        if subprocess.run(cmd, capture_output=True).returncode != 0:
+        done = subprocess.run(cmd, capture_output=True)
+        if done.returncode != 0:
+            if b"No space left on device" in done.stderr:  # the cache's disk is full, not the code wrong
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(library.parent))
             return False
         stamp = Path(tmp) / "digest"
         stamp.write_text(hashlib.sha256(target.read_bytes()).hexdigest())

@@ -18,6 +18,7 @@ casadi is imported here, when a loop is first built.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import inspect
@@ -370,9 +371,9 @@ _SAID: set = set()  # the once-per-process notes already printed
 
 
 def _note_once(text: str) -> None:
-    if text not in _SAID:
-        _SAID.add(text)
-        print(text, file=sys.stderr)
+    from ..common.inputs import note_once
+
+    note_once(text, _SAID)
 
 
 @functools.lru_cache(maxsize=16)
@@ -384,7 +385,7 @@ def _loaded(path: str, inode: int, mtime_ns: int, size: int):
     library's name carries a digest of everything that generates it, so the two are the same code."""
     import ctypes
 
-    from .build import verified
+    from .build import discard, verified
 
     library = Path(path)
     if not verified(library):
@@ -393,8 +394,12 @@ def _loaded(path: str, inode: int, mtime_ns: int, size: int):
         lib = ctypes.CDLL(path)
         if lib.flexsat_loop_abi() != ABI:
             raise OSError("ABI")
-    except (OSError, AttributeError):
-        library.unlink(missing_ok=True)
+    except (OSError, AttributeError) as exc:
+        if str(exc) != "ABI":
+            discard(library, f"it does not load: {exc}")
+        else:  # an older build of the same name: replaced quietly
+            with contextlib.suppress(OSError):
+                library.unlink(missing_ok=True)
         return None
     lib.flexsat_loop_run.restype = ctypes.c_int
     return lib
@@ -483,22 +488,31 @@ class CompiledLoop:
                 raise RuntimeError("compile = 'always': no C compiler found ($CC, cc, gcc, clang)")
             _note_once("note: no C compiler found ($CC, cc, gcc, clang): running interpreted")
             return
-        self._lib = self._load()
-        if self._lib is None and compile == "cached":
+        seconds = None  # the compile's wall time, when this run compiled
+        try:
+            self._lib = self._load()
+            if self._lib is None and compile == "cached":
+                return
+            if self._lib is None:
+                start = time.perf_counter()
+                if self._build(_compiler()):
+                    self._lib = self._load()
+                seconds = time.perf_counter() - start
+        except OSError as exc:  # a cache that cannot be used (read-only, full, not a folder): a note, not a failure
+            from .build import unusable
+
+            unusable(self.library.parent, exc)
+            self._lib = None
             return
         if self._lib is None:
-            start = time.perf_counter()
-            ok = self._build(_compiler())
-            if ok:
-                self._lib = self._load()
-            if self._lib is None:
-                if compile == "always":
-                    raise RuntimeError(f"compile = 'always': compiling the closed loop failed ({self.library})")
-                _note_once("note: compiling the closed loop failed: running the Python loop")
-                return
+            if compile == "always":
+                raise RuntimeError(f"compile = 'always': compiling the closed loop failed ({self.library})")
+            _note_once("note: compiling the closed loop failed: running the Python loop")
+            return
+        if seconds is not None:
             where = str(self.library.parent).replace(os.path.expanduser("~"), "~", 1)
             print(f"note: compiling the closed loop ({label or 'controller'}, {n} modes, {kind}) for this machine, "
-                  f"once: {time.perf_counter() - start:.1f} s (cached in {where})", file=sys.stderr)
+                  f"once: {seconds:.1f} s (cached in {where})", file=sys.stderr)
         self.compiled = True
 
     def _plant(self, model, kind, dt, disturbance, rate=None) -> None:

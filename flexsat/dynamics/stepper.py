@@ -55,7 +55,7 @@ import numpy as np
 from ..common.cache import cache_dir
 from ..common.rotations import MATH, exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
-from .build import compile_function, dense_product, verified
+from .build import compile_function, dense_product, discard, unusable, verified
 from .equations import Equations, casadi_ops, evaluate, rodrigues_components, zoh_matrices
 
 __all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound", "modal_rate", "interval_rate",
@@ -702,13 +702,25 @@ class IntervalStepper:
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
         cached = compile != "never" and verified(library)  # whole (its SHA-256), else removed
         want = compile == "always" or (compile == "auto" and (cached or interpreted > COMPILE_ABOVE_S))
+        function = None
         if want and cached:  # load it, no graph to build
             self.compiled = True
         else:
             function = _function(ca, eq, capacity)
             compiler = _compiler() if want else None
-            self.compiled = bool(compiler and compile_function(ca, function, library, compiler))
-        self.function = ca.external("flexsat_step", str(library)) if self.compiled else function
+            try:
+                self.compiled = bool(compiler and compile_function(ca, function, library, compiler))
+            except OSError as exc:  # a cache that cannot be used (read-only, full): a note, the interpreted step
+                unusable(library.parent, exc)
+                self.compiled = False
+        if self.compiled:
+            try:
+                self.function = ca.external("flexsat_step", str(library))
+            except RuntimeError as exc:  # a library that passed its digest and does not load
+                discard(library, f"it does not load: {(str(exc).strip().splitlines() or [''])[-1]}")
+                self.compiled = False
+        if not self.compiled:
+            self.function = function if function is not None else _function(ca, eq, capacity)
         self._y = np.zeros(self.n_states)
         self._q = np.zeros(4)
         self._u = np.zeros(eq.n_inputs)
