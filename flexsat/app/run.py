@@ -348,8 +348,20 @@ class RunOutput:
         loop = self.scenario.controller.loop
         return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps)
 
+    @property
+    def integrator(self) -> str:
+        """The integrator that flew: the linear plant's exact ZOH ("exact"), else ``[simulation] integrator``, but
+        DOP853 for turning arrays (their drive has no exp-rk4 stepper)."""
+        sim = self.scenario.simulation
+        if sim.method == "linear":
+            return "exact"
+        if self.scenario.actuators.array_drive_rate_deg_s and sim.integrator == "exp-rk4":
+            return "DOP853"
+        return sim.integrator
+
     def summary(self) -> dict:
-        """``summary.json``: the resolved scenario, the model and the metrics."""
+        """``summary.json``: the resolved scenario, the model, the metrics and what ran (``run``: the loop,
+        "compiled" or "python", and the integrator)."""
         return {
             "scenario": self.scenario.to_dict(),
             "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
@@ -358,6 +370,7 @@ class RunOutput:
             "design_model": _design_info(self.scenario),
             "controller_design": {**self.controller.design_summary(), "margins": self.margins()},
             "metrics": self.metrics.to_dict(),
+            "run": {"loop": self.result.loop, "integrator": self.integrator},
             "requirements": [dict(r) for r in self.requirements],
             "warnings": list(self.warnings),
         }

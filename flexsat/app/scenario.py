@@ -369,6 +369,9 @@ INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | Non
      "integrator (e.g. 'DOP853')" if s["simulation"].integrator == "exp-rk4" else None),
     ("simulation", ("compile",),
      lambda s: None if s["simulation"].integrator == "exp-rk4" else "only integrator = 'exp-rk4' is compiled"),
+    ("simulation", ("compile",),
+     lambda s: "turning arrays ([actuators] array_drive_rate_deg_s) fly the Python loop in solve_ivp (DOP853), "
+     "nothing of it is compiled" if s["actuators"].array_drive_rate_deg_s else None),
     ("controller", ("integral_weight",),
      lambda s: None if getattr(s["controller"].params, "integral", True) else
      "integral = false has no integral state; set integral = true"),
