@@ -567,7 +567,7 @@ def test_sensors_without_an_mekf_are_refused_from_python():
     from flexsat.hardware.sensors import Sensors
 
     model = reduced_model(solve_global_modes(Spacecraft.table2(), 4, 2), 2)
-    with pytest.raises(ValueError, match="sensors = .*has no effect: only an MEKF reads the star tracker"):
+    with pytest.raises(ValueError, match=r"\[sensors\] seed = 3: has no effect: only an MEKF reads the star tracker"):
         RunOptions(sensors=Sensors(seed=3))  # sensors set away from their defaults, and nothing reads them
     assert simulate(model, PD(), None, RunOptions(simulation=SimulationOptions(t_final=1.0), sensors=Sensors(seed=3),
                                                   estimator=Estimator(type="mekf"))).t[-1] == 1.0

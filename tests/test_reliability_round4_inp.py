@@ -6,6 +6,7 @@ run goes on; the record says which loop ran."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -195,3 +196,252 @@ def test_a_local_name_toml_wins_over_the_shipped_scenario_of_that_name(tmp_path,
     assert load_scenario("slew_y_wheels").description == "the local one"
     assert load_scenario("slew_y_wheels.toml").description == "the local one"
     assert load_scenario("slew_y_pd").source == str(shipped_scenarios()["slew_y_pd"])  # no local file: shipped
+
+
+# ------------------------------------------------------------------ 5. a cache that cannot be used is a note
+
+
+def _small_run(compile: str = "auto"):
+    """A 2-mode nonlinear run of 250 intervals on a compiled PD stage (as tests/test_compiled_loop.py's)."""
+    from flexsat.controllers.pd import RigidPD
+
+    from flexsat import Spacecraft, reduced_model, solve_global_modes
+    from flexsat.model.maneuver import Slew
+    from flexsat.sim.simulator import ControlLoop, RunOptions, SimulationOptions, simulate
+
+    model = reduced_model(solve_global_modes(Spacecraft.table2(), 5, 3), 2)
+    opts = RunOptions(simulation=SimulationOptions(t_final=25.0, compile=compile),
+                      loop=ControlLoop(rate_hz=10.0, torque_limit=0.5))
+    return simulate(model, RigidPD(bandwidth=0.2), Slew(angle_deg=5.0, duration=2.0), opts)
+
+
+@pytest.fixture(scope="module")
+def compiled_cache(tmp_path_factory):
+    """A compile cache holding the small run's closed loop (compiled once for the module)."""
+    from flexsat.dynamics.stepper import _compiler
+
+    if not _compiler():
+        pytest.skip("no C compiler")
+    root = tmp_path_factory.mktemp("compiled")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("XDG_CACHE_HOME", str(root))
+        assert _small_run().loop == "compiled"
+    return root
+
+
+@pytest.fixture
+def own_cache(compiled_cache, tmp_path, monkeypatch):
+    """A copy of the compiled cache for one test (its library may be damaged), as $XDG_CACHE_HOME, with the
+    once-per-process notes forgotten; returns the closed loop's library."""
+    import shutil
+
+    import flexsat.common.inputs as inputs
+    import flexsat.dynamics.loop as lp
+
+    root = tmp_path / "cache"
+    shutil.copytree(compiled_cache, root)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(root))
+    monkeypatch.setattr(lp, "_SAID", set())
+    monkeypatch.setattr(inputs, "_SAID", set())
+    lp._loaded.cache_clear()
+    (library,) = (root / "flexsat").glob("loop_v1_*.so")
+    return library
+
+
+def _notes(err: str) -> list[str]:
+    return [line for line in err.splitlines() if line.startswith("note:")]
+
+
+@pytest.mark.parametrize("compile", ["auto", "always"])
+def test_a_read_only_compile_cache_runs_the_python_loop_with_one_note(compile, tmp_path, monkeypatch, capsys):
+    import errno
+
+    import flexsat.common.inputs as inputs
+    import flexsat.dynamics.build as build
+    import flexsat.dynamics.loop as lp
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(lp, "_SAID", set())
+    monkeypatch.setattr(inputs, "_SAID", set())
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(tmp_path / "flexsat"))
+
+    monkeypatch.setattr(build.tempfile, "TemporaryDirectory", read_only)
+    assert _small_run(compile).loop == "python"
+    notes = _notes(capsys.readouterr().err)
+    assert notes == [f"note: the compile cache {tmp_path / 'flexsat'} cannot be used (Read-only file system): "
+                     "running the Python loop, interpreted"], notes
+
+
+def test_a_full_compile_cache_runs_the_python_loop_with_one_note(tmp_path, monkeypatch, capsys):
+    import errno
+    import pathlib
+
+    import flexsat.common.inputs as inputs
+    import flexsat.dynamics.loop as lp
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(lp, "_SAID", set())
+    monkeypatch.setattr(inputs, "_SAID", set())
+
+    def full(self, *args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
+
+    monkeypatch.setattr(pathlib.Path, "write_text", full)  # the generated source and the digest
+    assert _small_run("always").loop == "python"
+    notes = _notes(capsys.readouterr().err)
+    assert len(notes) == 1, notes
+    assert "cannot be used (No space left on device): running the Python loop, interpreted" in notes[0]
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage_with_its_digest", "wrong_digest", "no_digest"])
+def test_a_damaged_compiled_library_is_noted_removed_and_the_run_goes_on(damage, own_cache, monkeypatch, capsys):
+    import hashlib
+
+    import flexsat.dynamics.loop as lp
+    from flexsat.dynamics.build import digest_path
+
+    data = own_cache.read_bytes()
+    if damage == "truncated":
+        own_cache.write_bytes(data[: len(data) // 3])
+    elif damage == "garbage_with_its_digest":  # passes the digest check, does not load
+        own_cache.write_bytes(b"\x7fELF" + os.urandom(4000))
+        digest_path(own_cache).write_text(hashlib.sha256(own_cache.read_bytes()).hexdigest())
+    elif damage == "wrong_digest":
+        digest_path(own_cache).write_text("0" * 64)
+    else:
+        digest_path(own_cache).unlink()
+    builds = []
+    monkeypatch.setattr(lp.CompiledLoop, "_build", lambda self, compiler: builds.append(1) and False)
+    assert _small_run().loop == "python"  # rebuilding it failed (here): the Python loop
+    notes = _notes(capsys.readouterr().err)
+    assert builds == [1] and not own_cache.exists()
+    assert len(notes) == 2 and notes[0].startswith(f"note: the cached library {own_cache} is damaged ("), notes
+    assert notes[0].endswith("): removed, rebuilt when compiled")
+
+
+def test_a_damaged_compiled_library_is_rebuilt(own_cache, capsys):
+    own_cache.write_bytes(own_cache.read_bytes()[:1000])
+    assert _small_run().loop == "compiled"
+    notes = _notes(capsys.readouterr().err)
+    assert "its bytes do not match its digest" in notes[0] and "compiling the closed loop" in notes[1], notes
+
+
+def test_a_damaged_library_in_a_read_only_cache_runs_the_python_loop(own_cache, monkeypatch, capsys):
+    import errno
+    import pathlib
+
+    import flexsat.dynamics.build as build
+
+    own_cache.write_bytes(own_cache.read_bytes()[:1000])
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(own_cache.parent))
+
+    monkeypatch.setattr(pathlib.Path, "unlink", read_only)
+    monkeypatch.setattr(build.tempfile, "TemporaryDirectory", read_only)
+    assert _small_run("always").loop == "python"
+    notes = _notes(capsys.readouterr().err)
+    assert notes[0] == (f"note: the cached library {own_cache} is damaged (its bytes do not match its digest) and "
+                        "cannot be removed (Read-only file system): not used"), notes
+    assert len(notes) == 2 and notes[1].endswith("cannot be used (Read-only file system): running the Python loop, "
+                                                 "interpreted")
+
+
+@pytest.fixture
+def hang_guard():
+    """SIGALRM after GUARD_S: a read that blocks (a FIFO without a writer) fails the test instead of hanging."""
+    import signal
+
+    def expired(signum, frame):
+        raise TimeoutError(f"blocked for {GUARD_S} s")
+
+    old = signal.signal(signal.SIGALRM, expired)
+    signal.alarm(GUARD_S)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, old)
+
+
+def test_a_fifo_as_the_compiled_library_is_not_read(own_cache, hang_guard, capsys):
+    own_cache.unlink()
+    os.mkfifo(own_cache)
+    from flexsat.dynamics.build import verified
+
+    assert not verified(own_cache) and not own_cache.exists()
+    assert "not a regular file (a FIFO)" in capsys.readouterr().err
+
+
+def test_an_artefact_cache_that_cannot_be_written_is_one_note(tmp_path, monkeypatch, capsys):
+    import errno
+
+    import flexsat.common.cache as cache
+    import flexsat.common.inputs as inputs
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv("FLEXSAT_CACHE", raising=False)
+    monkeypatch.setattr(inputs, "_SAID", set())
+    real = os.fdopen
+
+    class Full:
+        def __init__(self, fd, mode):
+            self.f = real(fd, mode)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+        def write(self, data):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(cache.os, "fdopen", Full)
+    for key in range(3):
+        assert cache.memoized("t", (key,), lambda: {"v": 2.5}, (__file__,))["v"] == 2.5
+    notes = _notes(capsys.readouterr().err)
+    assert notes == [f"note: the artefact cache {tmp_path / 'flexsat' / 'artefacts'} cannot be written (No space "
+                     "left on device): computing without it"], notes
+    assert not list((tmp_path / "flexsat" / "artefacts" / "t").iterdir())  # no temporary file left
+
+
+def test_a_damaged_artefact_entry_is_one_note_and_recomputed(tmp_path, monkeypatch, capsys):
+    import flexsat.common.cache as cache
+    import flexsat.common.inputs as inputs
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv("FLEXSAT_CACHE", raising=False)
+    monkeypatch.setattr(inputs, "_SAID", set())
+    cache.memoized("t", (1,), lambda: {"v": np.arange(100.0)}, (__file__,))
+    (entry,) = (tmp_path / "flexsat" / "artefacts" / "t").iterdir()
+    entry.write_bytes(entry.read_bytes()[:50])
+    assert np.array_equal(cache.memoized("t", (1,), lambda: {"v": np.arange(100.0)}, (__file__,))["v"],
+                          np.arange(100.0))
+    notes = _notes(capsys.readouterr().err)
+    assert len(notes) == 1 and notes[0].startswith(f"note: the artefact cache entry {entry} cannot be read"), notes
+
+
+# ------------------------------------------------------------------ 6. what is recorded is what flew
+
+DRIVE = ("[model]\nmt = 4\nnt = 2\nmodes = 2\n[maneuver]\nangle_deg = 1.0\nduration = 2.0\n[simulation]\n"
+         "t_final = 2\n{compile}[actuators]\narray_drive_rate_deg_s = 1.0\n[controller]\ntype = 'pd'\n")
+
+
+@pytest.mark.parametrize("compile", ["always", "auto", "never"])
+def test_compile_with_turning_arrays_is_refused_saying_nothing_is_compiled(compile, tmp_path):
+    (tmp_path / "s.toml").write_text(DRIVE.format(compile=f"compile = '{compile}'\n"))
+    with pytest.raises(ScenarioError, match=rf"s\.toml: \[simulation\] compile = '{compile}': has no effect: "
+                                            r"turning arrays .* nothing of it is compiled \(or remove compile\)"):
+        load_scenario(tmp_path / "s.toml")
+
+
+def test_summary_records_the_loop_and_the_integrator_that_ran(tmp_path, capsys):
+    (tmp_path / "s.toml").write_text(DRIVE.format(compile=""))
+    assert main(["simulate", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")]) == 0
+    run = json.loads((tmp_path / "o" / "summary.json").read_text())["run"]
+    assert run == {"loop": "python", "integrator": "DOP853"}
+    (tmp_path / "l.toml").write_text(FAST)
+    assert main(["simulate", str(tmp_path / "l.toml"), "--out", str(tmp_path / "l")]) == 0
+    run = json.loads((tmp_path / "l" / "summary.json").read_text())["run"]
+    assert run["integrator"] == "exact" and run["loop"] in ("compiled", "python")

@@ -130,8 +130,10 @@ class Slew:
         object.__setattr__(self, "axis", tuple(float(v) for v in scaled / np.linalg.norm(scaled)))
         p = self.profile
         limits = (self.max_rate_deg_s, self.max_accel_deg_s2)
+        names = ("max_rate_deg_s", "max_accel_deg_s2")
         if p != "bang-coast-bang" and any(v is not None for v in limits):
-            raise ParameterError("max_rate_deg_s", limits, f"the rate and acceleration limits belong to profile = "
+            given = next(i for i, v in enumerate(limits) if v is not None)  # the key given, not its pair
+            raise ParameterError(names[given], limits[given], f"the rate and acceleration limits belong to profile = "
                                  f"'bang-coast-bang', not {p!r}")
         if p != "table" and self.table is not None:
             raise ParameterError("table", self.table, f"a table belongs to profile = 'table', not {p!r}")
@@ -141,8 +143,9 @@ class Slew:
                 raise ParameterError("duration", self.duration, "must be > 0 s for a quintic slew")
         elif p == "bang-coast-bang":
             if any(v is None for v in limits):
-                raise ParameterError("max_rate_deg_s", limits, "bang-coast-bang needs max_rate_deg_s and "
-                                     "max_accel_deg_s2")
+                missing = next(i for i, v in enumerate(limits) if v is None)
+                raise ParameterError(names[missing], None, "profile = 'bang-coast-bang' needs max_rate_deg_s and "
+                                     "max_accel_deg_s2 (give it)")
             duration = _bcb_times(self.angle, math.radians(limits[0]), math.radians(limits[1]))[2]
         elif p == "step":
             duration = 0.0

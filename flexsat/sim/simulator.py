@@ -264,7 +264,12 @@ class RunOptions:
                           "turning arrays fly with the ideal torque actuator (type = 'torque') only")
         modal = self.sensors.tip_accelerometers or self.sensors.strain_gauges
         if self.estimator.type != "mekf" and not modal and self.sensors != Sensors():
-            raise _refuse("sensors", "sensors", repr(self.sensors), "has no effect: only an MEKF reads the star "
+            default = Sensors()  # the refusal names the first key given away from its default, not the section
+            key = next(f.name for f in dataclasses.fields(Sensors) if getattr(self.sensors, f.name) != getattr(
+                default, f.name))
+            value = getattr(self.sensors, key)
+            raise _refuse("sensors", key, repr(list(value) if isinstance(value, tuple) else value),
+                          "has no effect: only an MEKF reads the star "
                           "tracker and the gyro, and there are no tip accelerometers or strain gauges: [estimator] "
                           "type = 'truth' would ignore it; set [estimator] type = 'mekf' (or leave [sensors] out)")
         if self.estimator.type == "mekf":
