@@ -445,3 +445,57 @@ def test_summary_records_the_loop_and_the_integrator_that_ran(tmp_path, capsys):
     assert main(["simulate", str(tmp_path / "l.toml"), "--out", str(tmp_path / "l")]) == 0
     run = json.loads((tmp_path / "l" / "summary.json").read_text())["run"]
     assert run["integrator"] == "exact" and run["loop"] in ("compiled", "python")
+
+
+# ------------------------------------------------------------------ 4. refusals name what the file holds
+
+
+@pytest.mark.parametrize(("text", "needle"), [
+    ("[maneuver]\nmax_accel_deg_s2 = 0.1\n", "[maneuver] max_accel_deg_s2 = 0.1: the rate and acceleration limits "
+                                             "belong to profile = 'bang-coast-bang', not 'quintic'"),
+    ("[maneuver]\nprofile = 'bang-coast-bang'\nmax_rate_deg_s = 1.0\n",
+     "[maneuver] max_accel_deg_s2 = None (the default, not in the file): profile = 'bang-coast-bang' needs"),
+    ("[sensors]\nseed = 2\n", "[sensors] seed = 2: has no effect: only an MEKF reads the star tracker"),
+    ("[simulation]\nt_final = 0.1\n[estimator]\ntype = 'mekf'\n",
+     "[sensors] star_tracker_rate_hz = 5 (the default, not in the file): its first attitude"),
+])
+def test_a_refusal_names_the_key_the_file_gives_or_says_it_is_a_default(text, needle, tmp_path):
+    (tmp_path / "s.toml").write_text("[model]\nmt = 4\nnt = 2\nmodes = 2\n" + text)
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario(tmp_path / "s.toml")
+    assert str(caught.value).startswith(f"{tmp_path / 's.toml'}: ") and needle in str(caught.value), caught.value
+
+
+hypothesis = pytest.importorskip("hypothesis")
+from .test_fuzz_scenarios import _toml, scenarios  # noqa: E402 - after the skip without hypothesis
+
+SMALL = {"mt": 4, "nt": 2, "modes": 2}
+
+
+@hypothesis.settings(max_examples=25, deadline=None, derandomize=True, database=None,
+                     suppress_health_check=[hypothesis.HealthCheck.function_scoped_fixture,
+                                            hypothesis.HealthCheck.too_slow])
+@hypothesis.given(drawn=scenarios())
+@hypothesis.example(drawn={"model": dict(SMALL), "controller": {"type": "shaped"}, "sensors": {"seed": 2}})
+@hypothesis.example(drawn={"model": dict(SMALL), "controller": {"type": "pd"}, "maneuver": {"max_accel_deg_s2": 5.0}})
+@hypothesis.example(drawn={"model": dict(SMALL), "controller": {"type": "pd"}, "simulation": {"t_final": 1e-140},
+                           "estimator": {"type": "mekf"}})
+def test_fuzzed_refusals_name_the_file_and_a_key_it_gives_or_say_it_is_a_default(drawn, tmp_path_factory, capsys):
+    """Over the fuzzed scenarios of tests/test_fuzz_scenarios.py: a refusal ``[section] key = value: ...`` names
+    the file, and a key of that section the file gives, or says the value is the default."""
+    import re
+
+    root = tmp_path_factory.mktemp("fuzz")
+    path = root / "s.toml"
+    path.write_text(_toml(drawn))
+    code = main(["simulate", str(path), "--out", str(root / "out"), "--t-final", "1"])
+    err = capsys.readouterr().err
+    if code == 0:
+        return
+    line = err.strip().removeprefix("flexsat: error: ")
+    assert line.startswith(f"{path}: "), err  # the file
+    named = re.match(r"\[(\w+)\] (\w+) = (.*?): ", line.removeprefix(f"{path}: "))
+    if named:
+        section, key = named.group(1), named.group(2)
+        assert key in drawn.get(section, {}) or "(the default, not in the file)" in line or (
+            section, key) == ("controller", "type"), (err, drawn)

@@ -310,6 +310,22 @@ def _as_given(exc: ValueError, given: Mapping[str, Any], resolved: Mapping[str, 
     return ParameterError("table", given["table"], f"{exc.reason} (the file {resolved['table']})")
 
 
+_NAMED = re.compile(r"\[(\w+)\] (\w+) = (.*?): ")
+
+
+def _defaulted(text: str, data: Mapping[str, Any]) -> str:
+    """A refusal ``[section] key = value: reason`` whose key the file does not give, said to be the default
+    (``key = value (the default, not in the file): reason``): the user looks for what they wrote."""
+    named = _NAMED.match(text)
+    if named is None:
+        return text
+    section, key = named.group(1), named.group(2)
+    table = data.get(section, {})
+    if not isinstance(table, Mapping) or key in table or (section == "simulation" and key == LEGACY_TORQUE):
+        return text
+    return text[: named.end() - 2] + " (the default, not in the file)" + text[named.end() - 2:]
+
+
 def _spacecraft(table: Mapping[str, Any]) -> Spacecraft:
     for key in table:
         if key not in PARAMETERS:
@@ -454,7 +470,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         except ValueError as exc:  # ParameterError, or a spacecraft's cross-check
             if section == "maneuver":
                 exc = _as_given(exc, given, table)
-            raise ScenarioError(f"{source}: [{section}] {exc}") from None
+            raise ScenarioError(f"{source}: {_defaulted(f'[{section}] {exc}', data)}") from None
     ctrl = sections["controller"]
     if (ctrl.type == "open-loop" and ctrl.params.torque_profile is None and "maneuver" in data
             and sections["maneuver"].angle_deg == 0.0):
@@ -478,7 +494,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     try:
         _ = scenario.options  # what the sections say against each other (RunOptions.check)
     except ValueError as exc:
-        raise ScenarioError(f"{source}: {exc}") from None
+        raise ScenarioError(f"{source}: {_defaulted(str(exc), data)}") from None
     scenario = _with_requirements(scenario, data, source)
     for section in ("design", "dispersions"):
         table = data.get(section)
