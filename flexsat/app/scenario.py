@@ -39,7 +39,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-import stat
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -323,6 +322,31 @@ def _maneuver_table(table: Mapping[str, Any], source: str) -> dict[str, Any]:
     return table
 
 
+def _as_given(exc: ValueError, given: Mapping[str, Any], resolved: Mapping[str, Any]) -> ValueError:
+    """A refusal of the [maneuver] ``table`` naming the path as the file wrote it (and the file read, when the
+    scenario's folder was prefixed), not only the resolved path."""
+    if not (isinstance(exc, ParameterError) and exc.key == "table" and "table" in given
+            and given["table"] != resolved.get("table")):
+        return exc
+    return ParameterError("table", given["table"], f"{exc.reason} (the file {resolved['table']})")
+
+
+_NAMED = re.compile(r"\[(\w+)\] (\w+) = (.*?): ")
+
+
+def _defaulted(text: str, data: Mapping[str, Any]) -> str:
+    """A refusal ``[section] key = value: reason`` whose key the file does not give, said to be the default
+    (``key = value (the default, not in the file): reason``): the user looks for what they wrote."""
+    named = _NAMED.match(text)
+    if named is None:
+        return text
+    section, key = named.group(1), named.group(2)
+    table = data.get(section, {})
+    if not isinstance(table, Mapping) or key in table or (section == "simulation" and key == LEGACY_TORQUE):
+        return text
+    return text[: named.end() - 2] + " (the default, not in the file)" + text[named.end() - 2:]
+
+
 def _spacecraft(table: Mapping[str, Any]) -> Spacecraft:
     for key in table:
         if key not in PARAMETERS:
@@ -419,6 +443,9 @@ INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | Non
      "integrator (e.g. 'DOP853')" if s["simulation"].integrator == "exp-rk4" else None),
     ("simulation", ("compile",),
      lambda s: None if s["simulation"].integrator == "exp-rk4" else "only integrator = 'exp-rk4' is compiled"),
+    ("simulation", ("compile",),
+     lambda s: "turning arrays ([actuators] array_drive_rate_deg_s) fly the Python loop in solve_ivp (DOP853), "
+     "nothing of it is compiled" if s["actuators"].array_drive_rate_deg_s else None),
     ("controller", ("integral_weight",),
      lambda s: None if getattr(s["controller"].params, "integral", False) else
      "integral = false has no integral state; set integral = true" if hasattr(s["controller"].params, "integral")
@@ -494,12 +521,15 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         table = data.get(section, {})
         if not isinstance(table, Mapping):
             raise ScenarioError(f"{source}: [{section}] must be a table of key = value")
+        given = table
         try:
             if section == "maneuver":
                 table = _maneuver_table(table, source)
             sections[section] = build(table)
         except ValueError as exc:  # ParameterError, or a spacecraft's cross-check
-            raise ScenarioError(f"{source}: [{section}] {exc}") from None
+            if section == "maneuver":
+                exc = _as_given(exc, given, table)
+            raise ScenarioError(f"{source}: {_defaulted(f'[{section}] {exc}', data)}") from None
     ctrl = sections["controller"]
     if (ctrl.type == "open-loop" and ctrl.params.torque_profile is None and "maneuver" in data
             and sections["maneuver"].angle_deg == 0.0):
@@ -523,7 +553,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     try:
         _ = scenario.options  # what the sections say against each other (RunOptions.check)
     except ValueError as exc:
-        raise ScenarioError(f"{source}: {exc}") from None
+        raise ScenarioError(f"{source}: {_defaulted(str(exc), data)}") from None
     scenario = _with_requirements(scenario, data, source)
     for section in ("design", "dispersions"):
         table = data.get(section)
@@ -552,8 +582,9 @@ def shipped_scenarios() -> dict[str, Path]:
 
 
 def scenario_path(path_or_name: str | os.PathLike) -> Path:
-    """The file a scenario argument names: the path itself if it exists, else the shipped scenario of
-    that name (``slew_y_wheels`` or ``slew_y_wheels.toml``), else the path (refused when read).
+    """The file a scenario argument names: the path itself if it exists, else ``NAME.toml`` in the working
+    folder (a file of that name comes first, as the README says), else the shipped scenario of that name
+    (``slew_y_wheels`` or ``slew_y_wheels.toml``), else the path (refused when read).
 
     Parameters
     ----------
@@ -562,6 +593,9 @@ def scenario_path(path_or_name: str | os.PathLike) -> Path:
     path = Path(path_or_name)
     if path.exists() or len(path.parts) != 1:
         return path
+    local = path.with_name(path.name + ".toml")
+    if path.suffix != ".toml" and os.path.lexists(local):
+        return local
     return shipped_scenarios().get(path.name.removesuffix(".toml"), path)
 
 
@@ -596,11 +630,13 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     if not isinstance(path, (str, os.PathLike)):
         raise ScenarioError(f"path = {_show(path)}: must be a str or path-like naming a scenario TOML file, "
                             f"not {type(path).__name__}")
+    from ..common.inputs import MAX_SCENARIO_BYTES, InputFileError, read_input
+
     path = scenario_path(path)
     try:
-        if not stat.S_ISREG(path.stat().st_mode):
-            raise ScenarioError(f"{path}: not a regular file (a scenario is a TOML file)")
-        raw = path.read_bytes()
+        raw = read_input(path, MAX_SCENARIO_BYTES)
+    except InputFileError as exc:
+        raise ScenarioError(f"{path}: {exc}; a scenario is a TOML file") from None
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read the scenario ({exc.strerror})") from None
     try:
