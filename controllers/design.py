@@ -27,7 +27,7 @@ from flexsat.model.maneuver import ReferenceSample
 from flexsat.model.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
 
 __all__ = ["DesignModel", "design_model", "feedforward", "check_sampled_loop", "loop_summary", "check_delay",
-           "delayed_loop_radius", "StatePredictor"]
+           "delayed_loop_radius", "StatePredictor", "design_kalman_filter", "kalman_process_noise"]
 
 
 @dataclass(frozen=True)
@@ -559,9 +559,25 @@ class KalmanDesign:
         return float(np.max(np.abs(np.linalg.eigvals((np.eye(dm.n_states) - self.gain @ self.h) @ dm.phi))))
 
 
-def design_kalman_filter(dm: DesignModel, fb: Feedback, noise: np.ndarray, torque_noise: float) -> KalmanDesign:
-    """The Kalman filter of ``fb``'s sensors on ``dm``: process noise torque_noise^2 Gamma Gamma' (plus
-    1e-12 I), measurement noise diag(noise^2); raises ``ValueError`` if the estimator is not stable.
+def design_kalman_filter(dm: DesignModel, fb: Feedback, noise: np.ndarray, torque_noise: float,
+                         modal_process_noise: float = 0.0) -> KalmanDesign:
+    """The steady-state Kalman filter of ``fb``'s sensors on ``dm`` (measurement-update form, :class:`KalmanDesign`);
+    raises ``ValueError`` if the estimator is not stable.
+
+    Discrete noise model over each control interval dt (the README's "The Kalman filter as built"):
+
+        x_k+1 = Phi x_k + Gamma (u_k + w_k) + E w_eta,k,   y_k = H x_k + D u_k-1 + v_k,
+
+    w_k a white torque sequence held over each interval (zero-order hold, as the command), 1 sigma
+    ``torque_noise`` (N m) on each axis; w_eta,k a white change of each modal coordinate eta over one interval,
+    1 sigma ``modal_process_noise`` (kg^1/2 m), E = [0; I_N; 0; 0] (the modal coordinates' rows); v_k white,
+    1 sigma ``noise`` per measurement. So
+
+        Q = torque_noise^2 Gamma Gamma' + modal_process_noise^2 E E',   R = diag(noise^2),
+
+    P the stabilising solution of P = Phi P Phi' - Phi P H' (H P H' + R)^-1 H P Phi' + Q (the prior covariance,
+    :func:`stabilizing_dare`; ``control.dlqe(Phi, [Gamma, E], H, diag(torque_noise^2 I3, modal_process_noise^2
+    I_N), R)`` returns the same P), and L = P H' (H P H' + R)^-1. Nothing else is added to Q.
 
     Parameters
     ----------
@@ -569,20 +585,42 @@ def design_kalman_filter(dm: DesignModel, fb: Feedback, noise: np.ndarray, torqu
     fb : Feedback
         Its ``measures`` must be "sensors".
     noise : ndarray, shape (n_y,)
-        1-sigma noise of each measurement (rad, rad/s, m, m/s^2).
+        1-sigma noise of each measurement, per sample (rad, rad/s, m, m/s^2, strain).
     torque_noise : float
-        N m.
+        1 sigma of the held torque disturbance per interval and axis, N m.
+    modal_process_noise : float
+        1 sigma of each modal coordinate's unmodelled change over one interval, kg^1/2 m (0: none).
     """
     h, feed = measurement_matrices(fb, dm)
     rn = np.diag(np.square(noise))
-    qn = torque_noise**2 * dm.gamma @ dm.gamma.T + 1e-12 * np.eye(dm.n_states)
+    qn = kalman_process_noise(dm, torque_noise, modal_process_noise)
     p = discrete_are(dm.phi.T, h.T, qn, rn, "Kalman filter", "change the noise levels (torque_noise, "
-                     "attitude_noise, rate_noise, tip_noise) or use modal_feedback = 'truth'")
+                     "modal_process_noise, attitude_noise, rate_noise, tip_noise), give the modes damping "
+                     "([model] damping) or use modal_feedback = 'truth'")
     gain = p @ h.T @ np.linalg.inv(h @ p @ h.T + rn)
     out = KalmanDesign(gain, h, feed, np.asarray(noise, dtype=float))
     if not out.spectral_radius(dm) < 1.0:
         raise ValueError("Kalman filter: the estimator is not stable for these noise levels")
     return out
+
+
+def kalman_process_noise(dm: DesignModel, torque_noise: float, modal_process_noise: float = 0.0) -> np.ndarray:
+    """Q = torque_noise^2 Gamma Gamma' + modal_process_noise^2 E E' of :func:`design_kalman_filter`, shape (n, n):
+    the covariance of the discrete process noise over one control interval.
+
+    Parameters
+    ----------
+    dm : DesignModel
+    torque_noise : float
+        N m, 1 sigma per axis, held over the interval.
+    modal_process_noise : float
+        kg^1/2 m, 1 sigma per modal coordinate per interval.
+    """
+    qn = float(torque_noise) ** 2 * dm.gamma @ dm.gamma.T
+    lay = AttitudeLayout(dm.n_modes)
+    modal = np.arange(dm.n_states)[lay.modal]
+    qn[modal, modal] += float(modal_process_noise) ** 2
+    return qn
 
 
 def discrete_are(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, who: str = "Riccati equation",

@@ -108,7 +108,13 @@ class LQRParams(LQRWeights):
     attitude_noise, rate_noise, tip_noise : float
         Sensor noise standard deviations for the Kalman design: rad, rad/s, m.
     torque_noise : float
-        Process noise on the torque for the Kalman design, N m.
+        Process noise of the Kalman design: 1 sigma of a white torque held over each control interval, per
+        axis, N m (Q gains torque_noise^2 Gamma Gamma').
+    modal_process_noise : float
+        Process noise of the Kalman design on each modal coordinate: 1 sigma of its unmodelled change over
+        one control interval, kg^1/2 m (Q gains modal_process_noise^2 on each eta's diagonal entry; the
+        default 1e-6 is the one-step prediction error of the default slew's residual AS(1,1) vibration,
+        4.6e-5 kg^1/2 m at 0.91 Hz, under a 2.5 % frequency error: 0.025 x 5.73 rad/s x 0.1 s x 4.6e-5).
     noise_seed : int, optional
         With the Kalman filter, add seeded white noise of those levels to its measurements.
     delay_compensation : bool
@@ -127,6 +133,8 @@ class LQRParams(LQRWeights):
     rate_noise: float = param(1e-6, "rad/s", "rate sensor noise (Kalman design)", between(1e-12, 1))
     tip_noise: float = param(1e-4, "m", "tip sensor noise (Kalman design)", between(1e-12, 1))
     torque_noise: float = param(1e-2, "N m", "torque disturbance (Kalman design)", between(1e-12, 100))
+    modal_process_noise: float = param(1e-6, "kg^1/2 m", "modal process noise per control interval (Kalman design)",
+                                       between(0, 1))
     noise_seed: int | None = param(None, "-", "add seeded sensor noise of those levels (Kalman only)",
                                   int_range(0, 2**63 - 1))
     delay_compensation: bool = param(True, "", "with delay_steps > 0, command for the state predicted that many "
@@ -277,7 +285,7 @@ def checked_dlqr(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarra
 def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, torque_noise: float,
                   tip_noise: float | None = None, accelerometers: tuple[int, ...] = (),
                   accelerometer_noise: float = 1e-4, strain_gauges: tuple[int, ...] = (),
-                  strain_noise: float = 1e-7) -> KalmanDesign:
+                  strain_noise: float = 1e-7, modal_process_noise: float = 0.0) -> KalmanDesign:
     """Kalman filter from attitude (rad) and rate (rad/s) measurements, optionally the six tip
     deflections (m) and tip accelerometers (m/s^2), with process noise on the torque (N m)
     (:func:`flexsat.controllers.design.design_kalman_filter`), designed once per design model object and
@@ -291,7 +299,7 @@ def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, tor
     rate_noise : float
         Rate measurement noise, rad/s.
     torque_noise : float
-        Process noise on the torque, N m.
+        Process noise on the torque, N m (1 sigma, held over each interval).
     tip_noise : float, optional
         Tip deflection measurement noise, m; None: the tips are not measured.
     accelerometers : tuple of int
@@ -302,22 +310,24 @@ def design_kalman(dm: DesignModel, attitude_noise: float, rate_noise: float, tor
         Strain points (indices of :data:`flexsat.model.reduced.STRAIN_POINTS`) with a gauge.
     strain_noise : float
         Their noise (strain, -).
+    modal_process_noise : float
+        Process noise on each modal coordinate, kg^1/2 m per control interval (1 sigma).
     """
     key = ("kalman", float(attitude_noise), float(rate_noise), float(torque_noise),
            None if tip_noise is None else float(tip_noise), tuple(accelerometers), float(accelerometer_noise),
-           tuple(strain_gauges), float(strain_noise))
+           tuple(strain_gauges), float(strain_noise), float(modal_process_noise))
     return remembered(dm, key, lambda: _design_kalman(dm, attitude_noise, rate_noise, torque_noise, tip_noise,
                                                       accelerometers, accelerometer_noise, strain_gauges,
-                                                      strain_noise))
+                                                      strain_noise, modal_process_noise))
 
 
 def _design_kalman(dm, attitude_noise, rate_noise, torque_noise, tip_noise, accelerometers, accelerometer_noise,
-                   strain_gauges, strain_noise) -> KalmanDesign:
+                   strain_gauges, strain_noise, modal_process_noise=0.0) -> KalmanDesign:
     fb = sensor_layout(tip_noise is not None, accelerometers, strain_gauges)
     noise = np.r_[np.full(3, attitude_noise), np.full(3, rate_noise),
                   np.full(6 if tip_noise is not None else 0, tip_noise or 0.0),
                   np.full(len(accelerometers), accelerometer_noise), np.full(len(strain_gauges), strain_noise)]
-    return design_kalman_filter(dm, fb, noise, torque_noise)
+    return design_kalman_filter(dm, fb, noise, torque_noise, modal_process_noise)
 
 
 def sensor_layout(tip: bool, accelerometers: tuple[int, ...] = (), strain_gauges: tuple[int, ...] = ()) -> Feedback:
@@ -379,7 +389,8 @@ def build_observer(dm: DesignModel, p, context: ControlContext, predict: bool) -
         return Observer(dm, layout, None, context.delay_steps, predict)
     tip = bool(getattr(p, "measure_tip", False))
     kf = design_kalman(dm, p.attitude_noise, p.rate_noise, p.torque_noise, p.tip_noise if tip else None,
-                       context.accelerometers, context.accelerometer_noise, context.strain_gauges, context.strain_noise)
+                       context.accelerometers, context.accelerometer_noise, context.strain_gauges, context.strain_noise,
+                       p.modal_process_noise)
     return Observer(dm, sensor_layout(tip, context.accelerometers, context.strain_gauges), kf, context.delay_steps,
                     predict)
 

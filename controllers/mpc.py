@@ -128,8 +128,8 @@ class MPCParams(LQRWeights):
     modal_feedback : str
         "kalman" (default): plan from the Kalman filter's estimate on the design model (the LQR's);
         "truth": from the truth model's modal coordinates matched by shape.
-    attitude_noise, rate_noise, torque_noise : float
-        The Kalman design's sensor and process noise: rad, rad/s, N m.
+    attitude_noise, rate_noise, torque_noise, modal_process_noise : float
+        The Kalman design's sensor and process noise: rad, rad/s, N m, kg^1/2 m (as the LQR's).
     """
 
     horizon: int = param(40, "-", "prediction horizon, control steps (at most 100: ~10 ms a solve)",
@@ -144,6 +144,8 @@ class MPCParams(LQRWeights):
     attitude_noise: float = param(1e-5, "rad", "attitude sensor noise (Kalman design)", between(1e-12, 1))
     rate_noise: float = param(1e-6, "rad/s", "rate sensor noise (Kalman design)", between(1e-12, 1))
     torque_noise: float = param(1e-2, "N m", "torque disturbance (Kalman design)", between(1e-12, 100))
+    modal_process_noise: float = param(1e-6, "kg^1/2 m", "modal process noise per control interval (Kalman design)",
+                                       between(0, 1))
 
 
 class MPC(Controller):

@@ -419,7 +419,8 @@ INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | Non
     ("controller", ("integral_weight",),
      lambda s: None if getattr(s["controller"].params, "integral", True) else
      "integral = false has no integral state; set integral = true"),
-    ("controller", ("measure_tip", "attitude_noise", "rate_noise", "tip_noise", "torque_noise"), _kalman_off),
+    ("controller", ("measure_tip", "attitude_noise", "rate_noise", "tip_noise", "torque_noise",
+                    "modal_process_noise"), _kalman_off),
     ("controller", ("tip_noise",),
      lambda s: None if getattr(s["controller"].params, "measure_tip", True) else
      "measure_tip = false measures no tip; set measure_tip = true"),
