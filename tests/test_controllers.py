@@ -123,7 +123,9 @@ def test_infeasible_qp_falls_back_to_saturated_lqr_and_is_counted(model12, slew)
     res = simulate(model12, ctrl, slew, RunOptions(simulation=SimulationOptions(t_final=5.0, method="linear"),
                                                    loop=ControlLoop(rate_hz=10.0, torque_limit=1.0), initial=init))
     m = res.metrics()
-    assert m.extra["fallback_steps"] > 0 and ctrl.fallbacks == m.extra["fallback_steps"]
+    # the metric counts the applied steps: the controller's last call (at t_final) is recorded, not applied
+    assert m.extra["fallback_steps"] > 0 and ctrl.fallbacks == int(np.nansum(res.info["fallback"]))
+    assert m.extra["fallback_steps"] == int(np.nansum(res.info["fallback"][:-1]))
     assert np.abs(res.torque_command).max() <= 1.0 + 1e-12
 
 

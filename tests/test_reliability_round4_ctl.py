@@ -223,7 +223,8 @@ def test_a_stable_truth_with_a_crossing_past_minus_180_has_a_positive_phase_marg
     the phase at -186 deg, and is stable (max |z| < 1). margins printed PM = -6.04 deg, which reads
     unstable (once the guarded Kalman design let it be designed at all: scipy's "Reordering ... failed"
     before); the phase margin is the smallest phase change that destabilises, lag or lead: +6.04 deg, a
-    lead, said in a note. Checked against the crossings of l on a dense grid of 60,000 points."""
+    lead, said in a note (7.44 deg since the filter's process noise is the documented torque and modal noise). Checked
+    against the crossings of l bracketed on a dense grid of 60,000 points, each solved on the exact response."""
     data = {"spacecraft": {"panel_length": 8.0}, "model": {"mt": 5, "nt": 3, "modes": 8},
             "design": {"panel_length": 7.2, "modes": 4}, "controller": {"type": "lqr", "rate_hz": 5.0}}
     sc = scenario_from_dict(data)
@@ -243,11 +244,17 @@ def test_a_stable_truth_with_a_crossing_past_minus_180_has_a_positive_phase_marg
     w = np.geomspace(2 * np.pi * 1e-3, np.pi / dm.dt, 60_000)
     ly = axis_loops(margins_module.loop_response(dm, fb, w, 0, mm))[:, 1]
     cross = np.flatnonzero(np.diff(np.sign(np.abs(ly) - 1.0)) != 0)
-    wrapped = (180.0 + np.degrees(np.angle(ly[cross])) + 180.0) % 360.0 - 180.0
+
+    def l_y(x):
+        return axis_loops(margins_module.loop_response(dm, fb, np.array([x]), 0, mm))[0, 1]
+
+    # each grid bracket's crossing solved on the exact response (the phase moves ~0.1 deg between grid points)
+    roots = np.array([brentq(lambda x: abs(l_y(x)) - 1.0, w[c], w[c + 1], xtol=1e-13) for c in cross])
+    wrapped = (180.0 + np.degrees(np.angle([l_y(x) for x in roots])) + 180.0) % 360.0 - 180.0
     k = int(np.argmin(np.abs(wrapped)))
     assert wrapped[k] < 0  # the nearest crossing is past -180: a phase lead destabilises
-    assert m["phase_margin_deg"] == pytest.approx(abs(wrapped[k]), abs=0.05)
-    assert m["crossover_hz"] == pytest.approx(w[cross[k]] / (2 * np.pi), rel=3e-4)
+    assert m["phase_margin_deg"] == pytest.approx(abs(wrapped[k]), abs=1e-6)
+    assert m["crossover_hz"] == pytest.approx(roots[k] / (2 * np.pi), rel=1e-9)
 
 
 # ---------------------------------------------------------------- 5. statespace --dt
