@@ -90,16 +90,19 @@ def plant_matrices(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.
     return phi, gamma, hp
 
 
-def closed_loop_matrix(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None
-                       ) -> np.ndarray:
+def closed_loop_matrix(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None,
+                       plant: tuple | None = None) -> np.ndarray:
     """The sampled closed loop of plant and controller, on [plant state, controller state].
 
     Parameters
     ----------
     dm, fb, delay, modal_map
         As :func:`plant_matrices`.
+    plant : (Phi_p, Gamma_p, H_p), optional
+        The plant instead of :func:`plant_matrices`' (delay-free: e.g. :func:`flexsat.controllers.flown.flown_plant`'s,
+        the truth with its wheels, sensors and MEKF); ``delay`` intervals are queued in front of it.
     """
-    phi, gamma, h = plant_matrices(dm, fb, delay, modal_map)
+    phi, gamma, h = plant_matrices(dm, fb, delay, modal_map) if plant is None else _delayed(plant, delay)
     npl, nc = phi.shape[0], fb.a.shape[0]
     a = np.zeros((npl + nc, npl + nc))
     a[:npl, :npl] = phi + gamma @ fb.d @ h
@@ -107,6 +110,23 @@ def closed_loop_matrix(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map:
     a[npl:, :npl] = fb.b @ h
     a[npl:, npl:] = fb.a
     return a
+
+
+def _delayed(plant: tuple, delay: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Phi, Gamma, H) of ``plant`` with its input ``delay`` intervals late (a queue of 3 d states in front)."""
+    phi0, gamma0, h0 = (np.asarray(m, dtype=float) for m in plant)
+    d = int(delay)
+    if not d:
+        return phi0, gamma0, h0
+    n = phi0.shape[0]
+    size = n + 3 * d
+    phi, gamma = np.zeros((size, size)), np.zeros((size, 3))
+    phi[:n, :n] = phi0
+    phi[:n, n + 3 * (d - 1) :] = gamma0  # the oldest command in flight enters the plant
+    for j in range(d - 1):
+        phi[n + 3 * (j + 1) : n + 3 * (j + 2), n + 3 * j : n + 3 * j + 3] = np.eye(3)
+    gamma[n : n + 3] = np.eye(3)
+    return phi, gamma, np.hstack([h0, np.zeros((h0.shape[0], 3 * d))])
 
 
 def _response(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray | None, z: np.ndarray) -> np.ndarray:
@@ -168,7 +188,7 @@ def controller_response(fb: Feedback, z: np.ndarray) -> np.ndarray:
 
 
 def loop_response(dm: DesignModel, fb: Feedback, omega: np.ndarray, delay: int = 0,
-                  modal_map: np.ndarray | None = None) -> np.ndarray:
+                  modal_map: np.ndarray | None = None, plant: tuple | None = None) -> np.ndarray:
     """L(exp(j omega dt)) = -C P z^-d, the loop broken at the plant input, shape (n_omega, 3, 3): a command
     applied d intervals late is the delay-free plant's input delayed by d samples, exactly z^-d
     (:func:`plant_matrices`' d-state queue gives the same response, at the cost of 3 d more states at
@@ -180,8 +200,10 @@ def loop_response(dm: DesignModel, fb: Feedback, omega: np.ndarray, delay: int =
         As :func:`plant_matrices`.
     omega : ndarray
         rad/s, in (0, pi / dt].
+    plant : (Phi_p, Gamma_p, H_p), optional
+        The delay-free plant instead of :func:`plant_matrices`' (:func:`closed_loop_matrix`).
     """
-    phi, gamma, h = plant_matrices(dm, fb, 0, modal_map)  # the delay-free plant; the delay is the factor z^-d
+    phi, gamma, h = plant_matrices(dm, fb, 0, modal_map) if plant is None else plant  # the delay is z^-d
     z = np.exp(1j * np.asarray(omega, dtype=float) * dm.dt)
     p = _response(phi, gamma, h, None, z)
     c = controller_response(fb, z)
@@ -383,7 +405,7 @@ def disk_margin(loop: np.ndarray, omega: np.ndarray) -> dict:
 
 
 def loop_margins(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None,
-                 extra_poles: np.ndarray | None = None) -> dict:
+                 extra_poles: np.ndarray | None = None, plant: tuple | None = None) -> dict:
     """Per-axis margins (the others closed) and the MIMO disk margin of the loop on ``dm``.
 
     Parameters
@@ -398,6 +420,8 @@ def loop_margins(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.nd
         controller's (shape match).
     extra_poles : ndarray of complex, optional
         More discrete poles to resolve on the grid.
+    plant : (Phi_p, Gamma_p, H_p), optional
+        The delay-free plant instead of :func:`plant_matrices`' (:func:`closed_loop_matrix`).
 
     Returns
     -------
@@ -408,14 +432,16 @@ def loop_margins(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.nd
     """
     from . import design
 
-    inputs = (dm, fb, int(delay), modal_map, extra_poles)
-    return memoized("margins", inputs, lambda: {"margins": _loop_margins(dm, fb, delay, modal_map, extra_poles)},
+    plant = None if plant is None else tuple(np.asarray(m, dtype=float) for m in plant)
+    inputs = (dm, fb, int(delay), modal_map, extra_poles) + (() if plant is None else plant)
+    return memoized("margins", inputs, lambda: {"margins": _loop_margins(dm, fb, delay, modal_map, extra_poles,
+                                                                         plant)},
                     (__file__, design.__file__), ("scipy",))["margins"]
 
 
 def _loop_margins(dm: DesignModel, fb: Feedback, delay: int, modal_map: np.ndarray | None,
-                  extra_poles: np.ndarray | None) -> dict:
-    cl = np.linalg.eigvals(closed_loop_matrix(dm, fb, delay, modal_map))
+                  extra_poles: np.ndarray | None, plant: tuple | None = None) -> dict:
+    cl = np.linalg.eigvals(closed_loop_matrix(dm, fb, delay, modal_map, plant))
     radius = float(np.max(np.abs(cl)))
     out = {"closed_loop_stable": bool(radius < 1.0), "closed_loop_spectral_radius": radius}
     if radius >= 1.0:
@@ -424,14 +450,14 @@ def _loop_margins(dm: DesignModel, fb: Feedback, delay: int, modal_map: np.ndarr
     poles = np.concatenate([cl, np.linalg.eigvals(dm.phi), [] if extra_poles is None else extra_poles])
 
     def loops(w):
-        return axis_loops(loop_response(dm, fb, w, delay, modal_map))
+        return axis_loops(loop_response(dm, fb, w, delay, modal_map, plant))
 
     def l_axis(i):
         return lambda w: loops(w)[:, i]
 
     lowest, found = low_end(loops, dm.dt)
     omega = frequency_grid(dm.dt, poles, lowest)
-    loop = loop_response(dm, fb, omega, delay, modal_map)
+    loop = loop_response(dm, fb, omega, delay, modal_map, plant)
     per_axis = axis_loops(loop)
     out["axes"] = {AXES[i]: siso_margins(l_axis(i), omega, per_axis[:, i]) for i in range(3)}
     if not found:
@@ -441,10 +467,12 @@ def _loop_margins(dm: DesignModel, fb: Feedback, delay: int, modal_map: np.ndarr
     return out
 
 
-def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 0) -> dict:
+def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 0, hardware=None) -> dict:
     """``summary.json`` ``controller_design.margins``: :func:`loop_margins` of the controller's
     feedback on its design model and on the truth model (full-state feedback reads the truth's
-    modes matched by shape, :func:`flexsat.model.reduced.match_modes`).
+    modes matched by shape, :func:`flexsat.model.reduced.match_modes`); the truth loop is the one that flies,
+    with the run's wheels, gyro, star tracker and MEKF linearised (:func:`flexsat.controllers.flown.flown_plant`;
+    ``truth.flown`` says what it includes).
 
     Parameters
     ----------
@@ -456,10 +484,14 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
         Control interval, s.
     delay : int
         Control intervals between a command and its application.
+    hardware : Scenario or object, optional
+        Anything with the run's ``actuators``, ``sensors``, ``estimator`` and ``t_final`` (a
+        :class:`~flexsat.app.scenario.Scenario`); None: ideal torque and the true attitude and rate.
     """
     from flexsat.model.reduced import match_modes
 
     from .design import design_model
+    from .flown import flown_plant
 
     if not hasattr(controller, "feedback"):
         return {"note": "no feedback loop (open loop): no margins"}
@@ -470,7 +502,18 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
     dm_design = design_model(design, dt)
     dm_truth = dm_design if design is truth else design_model(truth, dt)
     on_design = loop_margins(dm_design, fb, delay)
+    flown = None
+    if hardware is not None:
+        flown = flown_plant(dm_truth, fb, truth, modal_map, hardware.actuators, hardware.sensors, hardware.estimator,
+                            hardware.t_final)
+        if not flown.includes["wheels"] and flown.includes["estimator"] == "truth":
+            flown = None  # ideal torque, the true states: the plain truth loop
+    if flown is None:
+        on_truth = on_design if design is truth else loop_margins(dm_truth, fb, delay, modal_map)
+    else:
+        on_truth = {**loop_margins(dm_truth, fb, delay, modal_map, plant=(flown.phi, flown.gamma, flown.h)),
+                    "flown": flown.includes}
     return {"design": on_design,
-            "truth": on_design if design is truth else loop_margins(dm_truth, fb, delay, modal_map),
+            "truth": on_truth,
             "broken_at": "plant input, each axis with the others closed; disk margin: all inputs at once",
             "delay_steps": int(delay)}

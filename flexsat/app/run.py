@@ -333,7 +333,7 @@ class RunOutput:
 
         design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
         loop = self.scenario.controller.loop
-        return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps)
+        return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps, self.scenario)
 
     def summary(self) -> dict:
         """``summary.json``: the resolved scenario, the model and the metrics."""
@@ -536,4 +536,4 @@ def scenario_margins(scenario: Scenario) -> dict:
 
     controller, design, model = designed_controller(scenario)
     loop = scenario.controller.loop
-    return design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps)
+    return design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps, scenario)

@@ -190,7 +190,7 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
 
     controller, design, model = designed_controller(scenario)
     loop = scenario.controller.loop
-    out = design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps)
+    out = design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps, scenario)
     if args.plot and "design" not in out:  # no loop: nothing to plot (without --plot: the note, exit 0)
         raise usage_error(f"flexsat margins: error: --plot {args.plot}: nothing to plot: {scenario.name} has "
                           f"{out['note']}")

@@ -1,0 +1,217 @@
+"""The loop that flies, linearised about rest: the truth model with its reaction wheels, the star tracker, the gyro
+and the MEKF in front of the controller's own linear law (:class:`~flexsat.controllers.design.Feedback`).
+
+One function, :func:`flown_plant`, builds the sampled plant the controller sees, x_k+1 = Phi x_k + Gamma u_k,
+y_k = H x_k (u_k the hub-torque command, y_k the controller's measurement vector), on the state
+
+    [truth (the design state of the truth model [theta, eta, theta', eta']),
+     u_k-1 (the command applied over the last interval), MEKF (a_k-1, b_k-1, g_k-1)],
+
+each part named in :attr:`FlownPlant.parts`; :func:`flexsat.controllers.margins.loop_margins` takes it as its
+``plant`` (the truth margins of ``flexsat margins``) and :meth:`FlownPlant.closed_loop` closes it with the law
+(the spectral radius of the flown loop).
+
+Linearised, small errors about rest (the reference still, the true gyro bias a constant that drops out):
+
+* **Wheels** (``[actuators] type = "reaction_wheels"``): the hub's free-wheel inertia M_f = M - J A A' and the
+  torque -A (tau - b Omega) on it, each rotor J (Omega' + a_i' omega') = tau_i - b Omega_i
+  (:mod:`flexsat.hardware.reaction_wheels`), tau = -A^+ u - (J / T_b) N N' Omega (the minimum-norm distribution
+  on the same axes, no wheel at a limit; the null-space biasing, with no hub reaction). About rest the angular
+  momentum stays zero, so A Omega = -M_theta q' / J and the friction is the hub damping -(b / J) M_theta q'; the
+  null-space speeds reach nothing the controller sees (:func:`_wheel_truth`). Coulomb friction is a constant
+  torque away from zero speed: no small-signal part (as the stepper's linear part leaves it out).
+* **Gyro**: g_k = (1 + s) R(phi_g)' omega_k, sampled at the control instants.
+* **MEKF** (:mod:`flexsat.hardware.estimator`): a_k^- = a_k-1 + dt ((g_k-1 + g_k) / 2 - b_k-1),
+  z = theta_k - a_k^-, a_k = a_k^- + K_a z, b_k = b_k-1 + K_b z; the controller sees a_k and g_k - b_k. [K_a; K_b]
+  is the MEKF's gain **at its last star tracker update of a run of** ``t_final`` (its covariance recursion at rest
+  is deterministic: it is the steady-state gain once the gyro's rate random walk has set it). With the star
+  tracker every p > 1 control intervals the loop is p-periodic; the time-invariant loop here applies K / p at
+  every interval (the same correction per unit time: exact as p K_a -> 0; the shipped 5 Hz trackers on 10 Hz loops
+  have K_a ~ 0.04). A star tracker delay is not modelled (noted).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .design import DesignModel, Feedback, measurement_matrices
+
+__all__ = ["FlownPlant", "flown_plant", "mekf_gain"]
+
+
+@dataclass(frozen=True)
+class FlownPlant:
+    """The sampled plant the controller flies (:func:`flown_plant`).
+
+    Attributes
+    ----------
+    phi, gamma, h : ndarray
+        x_k+1 = phi x_k + gamma u_k, y_k = h x_k (u_k the command, N m; y_k the controller's measurement).
+    parts : dict of str to slice
+        The state's parts: "truth", "applied" (u_k-1), "mekf" (when flown).
+    includes : dict
+        What is in it: ``wheels`` (bool), ``estimator`` ("truth" or "mekf"), ``star_tracker_period`` (control
+        intervals), ``mekf_gain`` ([[K_a], [K_b]] per update, 6 x 3), ``approximations`` (list of str).
+    """
+
+    phi: np.ndarray
+    gamma: np.ndarray
+    h: np.ndarray
+    parts: dict = field(default_factory=dict)
+    includes: dict = field(default_factory=dict)
+
+    def closed_loop(self, fb: Feedback) -> np.ndarray:
+        """The sampled closed loop with the law ``fb`` (u_k = c xc_k + d y_k, xc_k+1 = a xc_k + b y_k) on
+        [plant state, controller state].
+
+        Parameters
+        ----------
+        fb : Feedback
+        """
+        npl, nc = self.phi.shape[0], fb.a.shape[0]
+        a = np.zeros((npl + nc, npl + nc))
+        a[:npl, :npl] = self.phi + self.gamma @ fb.d @ self.h
+        a[:npl, npl:] = self.gamma @ fb.c
+        a[npl:, :npl] = fb.b @ self.h
+        a[npl:, npl:] = fb.a
+        return a
+
+
+def mekf_gain(sensors, estimator, dt: float, t_final: float) -> np.ndarray:
+    """[K_a; K_b] (6 x 3) of the MEKF's last star tracker update in a run of ``t_final`` s at rest: the covariance
+    recursion of :func:`flexsat.hardware.estimator.mekf_propagate` (omega_hat = 0) and
+    :func:`~flexsat.hardware.estimator.mekf_update` from P0 = diag(sigma_st^2 I, sigma_beta0^2 I), a fix every
+    star tracker period.
+
+    Parameters
+    ----------
+    sensors : Sensors
+    estimator : Estimator
+    dt : float
+        Control interval, s.
+    t_final : float
+        s.
+    """
+    from flexsat.hardware.sensors import star_tracker_period, star_tracker_samples
+
+    period = star_tracker_period(sensors.star_tracker_rate_hz, 1.0 / dt)
+    delay = int(round(sensors.star_tracker_delay_s / dt))
+    sv2, su2, r = sensors.arw**2, sensors.rrw**2, sensors.star_tracker_sigma**2
+    eye, zero = np.eye(3), np.zeros((3, 3))
+    phi = np.block([[eye, -dt * eye], [zero, eye]])
+    qa, qb, qc = (sv2 * dt + su2 * dt**3 / 3.0) * eye, -(su2 * dt**2 / 2.0) * eye, su2 * dt * eye
+    q = np.block([[qa, qb], [qb, qc]])
+    p = np.diag([r] * 3 + [estimator.sigma_bias0**2] * 3)
+    gain = np.zeros((6, 3))
+    for k in range(1, max(1, int(round(t_final / dt))) + 1):
+        p = phi @ p @ phi.T + q
+        if star_tracker_samples(k, period, delay):
+            gain = np.linalg.solve(p[:3, :3] + r * eye, p[:3, :]).T
+            ikh = np.eye(6) - np.hstack([gain, np.zeros((6, 3))])
+            p = ikh @ p @ ikh.T + r * gain @ gain.T
+    return gain
+
+
+def _wheel_truth(model, wheels, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, Gamma) of the truth's design state flown on ``wheels``, ZOH at dt (the module docstring): on the
+    motion about rest the whole angular momentum stays zero, M_theta q' + J A Omega = 0 (M_theta the theta rows of
+    the locked mass matrix), so A Omega = -M_theta q' / J; the hub, M_f q'' + C q' + K q = B (u + b A Omega), sees
+    the viscous friction as -(b / J) M_theta q'. The null-space speeds N' Omega reach neither the hub (A N = 0) nor
+    its friction: they drop out."""
+    from flexsat.dynamics.equations import zoh_matrices
+    from flexsat.model.reduced import first_order
+
+    mc, cc, kc, bc = model.attitude_matrices()
+    axes, j, visc = np.asarray(wheels.axes, dtype=float), float(wheels.inertia), float(wheels.viscous)
+    m_f = mc.copy()
+    m_f[:3, :3] -= j * axes @ axes.T
+    damping = cc + (visc / j) * bc @ mc[:3, :]
+    a, b = first_order(m_f, damping, kc, bc @ axes @ np.linalg.pinv(axes))
+    return zoh_matrices(a, b, dt)
+
+
+def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray | None = None, actuators=None,
+                sensors=None, estimator=None, t_final: float = 0.0) -> FlownPlant:
+    """The plant the controller ``fb`` flies on the truth ``dm`` (the module docstring): one definition for the
+    truth margins and the truth loop's spectral radius.
+
+    Parameters
+    ----------
+    dm : DesignModel
+        The truth's design model at the control interval.
+    fb : Feedback
+        The controller's law (only its measurement layout is read here).
+    model : ReducedModel, optional
+        The truth model (needed with wheels).
+    modal_map : ndarray, optional
+        Full-state feedback on a truth other than the design: :func:`measurement_matrices`.
+    actuators, sensors, estimator : optional
+        The scenario's ``[actuators]``, ``[sensors]``, ``[estimator]`` (None: ideal torque, the true states).
+    t_final : float
+        The run's length, s (the MEKF's gain at its end).
+    """
+    h_x, feed = measurement_matrices(fb, dm, modal_map)
+    n, dt = dm.n_states, dm.dt
+    wheels = None if actuators is None else actuators.wheels
+    if wheels is not None and model is None:
+        raise ValueError("flown_plant: the wheels need the truth model (model=...)")
+    phi_t, gam_t = (dm.phi, dm.gamma) if wheels is None else _wheel_truth(model, wheels, dt)
+    nt = phi_t.shape[0]
+    mekf = estimator is not None and estimator.type == "mekf"
+    nm = 9 if mekf else 0
+    size = nt + 3 + nm
+    truth, applied, est = slice(0, nt), slice(nt, nt + 3), slice(nt + 3, size)
+    phi, gamma = np.zeros((size, size)), np.zeros((size, 3))
+    phi[truth, truth] = phi_t
+    gamma[truth] = gam_t
+    gamma[applied] = np.eye(3)
+    h = np.zeros((h_x.shape[0], size))
+    h[:, :n] = h_x
+    h[:, applied] = feed
+    parts = {"truth": slice(0, n), "applied": applied}
+    includes = {"wheels": wheels is not None, "estimator": "mekf" if mekf else "truth", "approximations": []}
+    if wheels is not None:
+        includes["approximations"].append("wheels linearised about rest: no torque or speed limit reached, the "
+                                          "angular momentum zero, Coulomb friction a constant torque")
+    if mekf:
+        from flexsat.hardware.sensors import Sensors, star_tracker_period
+
+        sensors = sensors or Sensors()
+        gain = mekf_gain(sensors, estimator, dt, t_final)
+        period = star_tracker_period(sensors.star_tracker_rate_hz, 1.0 / dt)
+        k_a, k_b = gain[:3] / period, gain[3:] / period
+        from flexsat.common.rotations import quat_from_rotvec, quat_to_matrix
+
+        frame = quat_to_matrix(quat_from_rotvec(np.deg2rad(sensors.gyro_misalignment_deg)))
+        g = (1.0 + 1e-6 * np.asarray(sensors.gyro_scale_factor_ppm, dtype=float))[:, None] * frame.T
+        lay_theta, lay_rate = slice(0, 3), slice(3 + dm.n_modes, 6 + dm.n_modes)
+        # rows over the whole state: theta_k, g_k, and the MEKF's stored a, b, g
+        eye = np.eye(size)
+        theta, gyro = eye[lay_theta], g @ eye[lay_rate]
+        a_prev, b_prev, g_prev = eye[nt + 3 : nt + 6], eye[nt + 6 : nt + 9], eye[nt + 9 : nt + 12]
+        prior = a_prev + dt * (0.5 * g_prev + 0.5 * gyro - b_prev)
+        resid = theta - prior
+        a_now, b_now = prior + k_a @ resid, b_prev + k_b @ resid
+        phi[est] = np.vstack([a_now, b_now, gyro])  # stored at k + 1: a_k, b_k, g_k, from the state at k
+        # the controller's attitude and rate rows read the estimate instead of the truth
+        for r in range(h_x.shape[0]):
+            row = h_x[r]
+            hit = np.flatnonzero(row)
+            if hit.size == 1 and row[hit[0]] == 1.0 and hit[0] < 3:
+                h[r] = a_now[hit[0]]
+            elif hit.size == 1 and row[hit[0]] == 1.0 and lay_rate.start <= hit[0] < lay_rate.stop:
+                i = hit[0] - lay_rate.start
+                h[r] = gyro[i] - b_now[i]
+        parts["mekf"] = est
+        includes.update({"star_tracker_period": period, "mekf_gain": gain.tolist()})
+        if period > 1:
+            includes["approximations"].append(f"the star tracker every {period} control intervals: the MEKF's "
+                                              f"correction K / {period} applied at every interval (time-invariant)")
+        if sensors.star_tracker_delay_s > 0:
+            includes["approximations"].append("the star tracker's delay is not modelled")
+    if not math.isfinite(float(np.abs(phi).max())):
+        raise ValueError("flown_plant: the linearised loop is not finite")
+    return FlownPlant(phi, gamma, h, parts, includes)
