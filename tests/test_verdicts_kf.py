@@ -8,6 +8,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -104,3 +106,90 @@ def test_a_filter_without_a_stabilising_riccati_solution_is_refused_naming_its_n
     text = str(info.value)
     assert text.startswith("Kalman filter: ") and "\n" not in text
     assert "modal_process_noise" in text and "[model] damping" in text
+
+
+# ---------------------------------------------------------------- 2. margins of the loop that flies
+
+AT_REST_ON_HARDWARE = {
+    "maneuver": {"angle_deg": 0.0, "duration": 10.0},
+    "controller": {"type": "lqr", "rate_hz": 10.0, "torque_limit": 0.9},
+    "actuators": {"type": "reaction_wheels", "wheel_inertia": 0.08, "max_torque": 0.6, "max_speed_rpm": 6000.0,
+                  "viscous_friction": 1e-5, "coulomb_friction": 2e-3, "wheel_speed_bias_rpm": 2000.0},
+    "initial": {"wheel_speed_rpm": [2000.0, -2000.0, 2000.0, -2000.0]},
+    "sensors": {"star_tracker_rate_hz": 10.0, "gyro_bias_deg_per_h": [0.0, 0.0, 0.0]},
+    "estimator": {"type": "mekf"},
+    "simulation": {"t_final": 100.0, "method": "nonlinear"},
+}
+
+
+def test_margins_include_the_mekf_and_the_wheels_that_fly():
+    """slew_y_wheels' and slew_x_mekf's truth margins were the ideal loop's (truth = design): now the truth loop
+    is the flown one, and says what it includes."""
+    from flexsat.app.run import scenario_margins
+    from flexsat.app.scenario import load_scenario
+
+    wheels = scenario_margins(load_scenario("slew_y_wheels"))
+    assert wheels["truth"] is not wheels["design"] and wheels["truth"]["flown"]["wheels"]
+    mekf = scenario_margins(load_scenario("slew_x_mekf"))["truth"]["flown"]
+    assert mekf["estimator"] == "mekf" and mekf["star_tracker_period"] == 2
+    assert any("K / 2" in a for a in mekf["approximations"])
+
+
+def test_the_simulated_loop_gain_by_sine_injection_matches_margins_loop():
+    """Sine injection at the plant input (Skogestad & Postlethwaite 2005, Sect. 2.4: the loop broken at the input,
+    l = -u_c / (u_c + d) with the others closed), in the nonlinear simulation at rest on wheels, gyro, star tracker
+    and MEKF with the LQG: two tones d_k = A sin(2 pi f t_k) added to the y command (held, as the command is; the
+    controller does not know them), one at the crossover, one at the first flexible crossing (~0.83 Hz), each an
+    integer number of cycles in a window of whole samples after 30 s; the DFT of u_c and u_c + d at each f. Within
+    0.5 dB and 3 deg of margins' truth loop (the flown plant) at that frequency."""
+    from flexsat.controllers.design import design_model
+    from flexsat.controllers.flown import flown_plant
+    from flexsat.controllers.lqr import LQR
+    from flexsat.controllers.margins import axis_loops, design_and_truth_margins, loop_response
+    from scipy.optimize import brentq
+
+    from flexsat.model.interface import ControlOutput
+    from flexsat.sim.simulator import simulate
+
+    sc = scenario_from_dict(AT_REST_ON_HARDWARE)
+    ctl, design, truth = designed_controller(sc)
+    dt = sc.controller.loop.dt
+    margins = design_and_truth_margins(ctl, design, truth, dt, 0, sc)["truth"]
+    assert margins["flown"]["wheels"] and margins["flown"]["estimator"] == "mekf"
+    dm, fb = design_model(truth, dt), ctl.feedback()
+    fp = flown_plant(dm, fb, truth, None, sc.actuators, sc.sensors, sc.estimator, sc.t_final)
+
+    def l_y(f_hz):
+        return axis_loops(loop_response(dm, fb, np.array([2 * np.pi * f_hz]), 0, None, (fp.phi, fp.gamma, fp.h)))[0, 1]
+
+    f_c = margins["axes"]["y"]["crossover_hz"]
+    f_flex = brentq(lambda f: abs(l_y(f)) - 1.0, 2.0 * f_c, 0.9)  # the first crossing above the rigid one
+    assert 0.7 < f_flex < 0.9
+    settle, window = 30.0, round(4 / f_c / dt) * dt  # whole samples, ~4 cycles of the crossover
+    tones = [(0.2, 4 / window), (0.05, round(f_flex * window) / window)]
+
+    class Injected(LQR):
+        def compiled_stage(self, run):
+            return None  # the Python loop: the injection is added here
+
+        def __call__(self, t, meas, ref):
+            u = super().__call__(t, meas, ref).torque
+            d = sum(a * np.sin(2 * np.pi * f * t) for a, f in tones)
+            self.log.append((t, u[1], d))
+            return ControlOutput(torque=u + np.array([0.0, d, 0.0]))
+
+    inj = Injected(ctl.params)
+    inj.log = []
+    opts = sc.options
+    opts = replace(opts, simulation=replace(opts.simulation, t_final=settle + window + 0.2))
+    simulate(truth, inj, sc.maneuver, opts)
+    t, uc, d = np.array(inj.log).T
+    keep = (t >= settle - 1e-6) & (t < settle + window - dt / 2)
+    assert keep.sum() == round(window / dt)
+    for (_, f), near in zip(tones, (f_c, f_flex), strict=True):
+        assert abs(f - near) < 0.5 / window + 1e-3 * near
+        e = np.exp(-2j * np.pi * f * t[keep])
+        u_c, u_d = (uc[keep] * e).sum(), (d[keep] * e).sum()
+        measured, model = -u_c / (u_c + u_d), l_y(f)
+        assert abs(20 * np.log10(abs(measured) / abs(model))) < 0.5
+        assert abs(np.degrees(np.angle(measured / model))) < 3.0
