@@ -449,15 +449,17 @@ def _loop_margins(dm: DesignModel, fb: Feedback, delay: int, modal_map: np.ndarr
         return out
     poles = np.concatenate([cl, np.linalg.eigvals(dm.phi), [] if extra_poles is None else extra_poles])
 
+    flown = {} if plant is None else {"plant": plant}
+
     def loops(w):
-        return axis_loops(loop_response(dm, fb, w, delay, modal_map, plant))
+        return axis_loops(loop_response(dm, fb, w, delay, modal_map, **flown))
 
     def l_axis(i):
         return lambda w: loops(w)[:, i]
 
     lowest, found = low_end(loops, dm.dt)
     omega = frequency_grid(dm.dt, poles, lowest)
-    loop = loop_response(dm, fb, omega, delay, modal_map, plant)
+    loop = loop_response(dm, fb, omega, delay, modal_map, **flown)
     per_axis = axis_loops(loop)
     out["axes"] = {AXES[i]: siso_margins(l_axis(i), omega, per_axis[:, i]) for i in range(3)}
     if not found:

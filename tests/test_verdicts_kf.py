@@ -27,7 +27,7 @@ def _no_artefact_cache(monkeypatch):
 # ---------------------------------------------------------------- 1. the Kalman filter as built
 
 
-def _dlqe_gain(export: dict, params) -> np.ndarray:
+def _dlqe_gain(export: dict, params, phi: np.ndarray | None = None) -> np.ndarray:
     """The README's recipe: the discrete model at the control interval from the export, H the attitude and
     rate rows, G = [Gamma, E] (E the modal coordinates' columns), QN = diag(torque_noise^2 I3,
     modal_process_noise^2 I_N), RN = diag(attitude_noise^2 I3, rate_noise^2 I3), control.dlqe's P, then the
@@ -35,7 +35,8 @@ def _dlqe_gain(export: dict, params) -> np.ndarray:
     import control
 
     names = [str(s) for s in export["state_names"]]
-    phi, gamma = export["A"], export["B"]
+    phi = export["A"] if phi is None else phi
+    gamma = export["B"]
     measured = [names.index(s) for s in ("theta_x", "theta_y", "theta_z", "theta_x_dot", "theta_y_dot",
                                          "theta_z_dot")]
     modal = [i for i, s in enumerate(names) if s.startswith("eta_") and not s.endswith("_dot")]
@@ -50,8 +51,11 @@ def _dlqe_gain(export: dict, params) -> np.ndarray:
 @pytest.mark.parametrize("modal_process_noise", [None, 0.0, 3e-6])
 def test_the_kalman_gain_rebuilt_from_the_statespace_export_with_dlqe(tmp_path, modal_process_noise):
     """The flown filter's gain is control.dlqe's from the discrete export (--dt 0.1, the default's control
-    interval) and the scenario's noise keys, to 1e-9 of its largest entry: the default modal_process_noise,
-    none (torque noise only: the old hidden 1e-12 I floor on every state made this differ) and another value."""
+    interval) and the scenario's noise keys: the default modal_process_noise, none (torque noise only: the old
+    hidden 1e-12 I floor on every state made this differ by 1e-1) and another value. To 1e-9 of its largest entry
+    or to the equation's own conditioning, whichever is larger: the filter's Riccati equation is ill-conditioned
+    at these noise levels, and the spread of dlqe's gain over last-bit changes of Phi (~1e-6 of the largest
+    entry, README) bounds what any rebuild from another computation of the same matrices can reach (x 10)."""
     out = tmp_path / "attitude_d.npz"
     assert main(["statespace", "--modes", "12", "--no-translation", "--outputs", "full-state", "--dt", "0.1",
                  "--out", str(out)]) == 0
@@ -61,7 +65,11 @@ def test_the_kalman_gain_rebuilt_from_the_statespace_export_with_dlqe(tmp_path, 
     ctl, _, _ = designed_controller(sc)
     gain = _dlqe_gain(export, ctl.params)
     assert ctl.kf.gain.shape == gain.shape
-    assert np.abs(ctl.kf.gain - gain).max() <= 1e-9 * np.abs(gain).max()
+    rng = np.random.default_rng(3)
+    spread = max(np.abs(_dlqe_gain(export, ctl.params, export["A"] * (1 + 2.2e-16 * rng.choice([-1, 1], export[
+        "A"].shape))) - gain).max() for _ in range(3))
+    assert spread < 1e-4 * np.abs(gain).max()  # the conditioning bound is itself small
+    assert np.abs(ctl.kf.gain - gain).max() <= max(1e-9 * np.abs(gain).max(), 10 * spread)
 
 
 def test_the_process_noise_is_the_torques_and_the_modes_only():
