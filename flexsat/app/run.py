@@ -346,7 +346,7 @@ class RunOutput:
 
         design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
         loop = self.scenario.controller.loop
-        return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps)
+        return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps, self.scenario)
 
     def robustness(self) -> dict:
         """The intervals of modal frequency and damping scale over which the loop as flown on the truth stays
@@ -572,7 +572,7 @@ def scenario_margins(scenario: Scenario) -> dict:
 
     controller, design, model = designed_controller(scenario)
     loop = scenario.controller.loop
-    return design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps)
+    return design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps, scenario)
 
 
 def scenario_robustness(scenario: Scenario) -> tuple[dict, object]:
