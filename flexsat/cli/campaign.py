@@ -244,9 +244,10 @@ def _client(args):
     from dask.distributed import Client, LocalCluster
 
     if args.scheduler is not None:
+        _probe_scheduler(args.scheduler)
         try:
             client = Client(args.scheduler, timeout=SCHEDULER_TIMEOUT_S)
-        except (OSError, TimeoutError, ValueError) as exc:
+        except Exception as exc:  # noqa: BLE001 - whatever answered is no scheduler we can use
             raise ValueError(f"--scheduler {args.scheduler}: no Dask scheduler answered within "
                              f"{SCHEDULER_TIMEOUT_S} s ({type(exc).__name__})") from None
         try:  # the scheduler answers; its workers may still be joining
@@ -278,6 +279,33 @@ def _client(args):
             _abandon_clusters()
             raise
     return client, cluster
+
+
+def _probe_scheduler(address: str) -> None:
+    """A ``ValueError`` (one line) unless a Dask scheduler at ``address`` completes Dask's handshake within
+    SCHEDULER_TIMEOUT_S: a port that refuses, a server that is not Dask's (an HTTP proxy's reply read as a
+    message length asked numpy for 3 EiB), one that never answers (Dask's own handshake waits for ever), and a
+    ``tls://`` address without Dask's TLS configuration (Dask's TypeError) were each a traceback or a hang."""
+    import asyncio
+
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    connection_args = Security().get_connection_args("client")
+    if address.startswith("tls://") and connection_args.get("ssl_context") is None:
+        raise ValueError(f"--scheduler {address}: tls:// needs Dask's TLS configuration (distributed.comm.tls.ca-file, "
+                         "distributed.comm.tls.client.cert and .key), which is not set; set it, or give tcp://HOST:PORT")
+
+    async def handshake() -> None:
+        comm = await connect(address, timeout=SCHEDULER_TIMEOUT_S, **connection_args)
+        await comm.close()
+
+    try:
+        asyncio.run(asyncio.wait_for(handshake(), SCHEDULER_TIMEOUT_S))
+    except Exception as exc:  # noqa: BLE001 - refused, timed out, or not Dask's protocol
+        raise ValueError(f"--scheduler {address}: no Dask scheduler answered within {SCHEDULER_TIMEOUT_S} s "
+                         f"({type(exc).__name__}); give the address of a running `dask scheduler`, "
+                         "tcp://HOST:PORT or, with Dask's TLS configuration, tls://HOST:PORT") from None
 
 
 def _abandon_clusters() -> None:

@@ -20,6 +20,7 @@ import numpy as np
 from ..common.params import arg_type
 from ..model.reduced import ModelSpec
 from ..structure.spacecraft import Hub, Panel, Spacecraft
+from . import INTERRUPTED, INTERRUPTED_STATUS, interrupted_early
 
 __all__ = ["main"]
 
@@ -451,6 +452,7 @@ def main(argv: Sequence[str] | None = None, *, exiting: bool = False) -> int:
     previous = signal.signal(signal.SIGTERM, functools.partial(_terminate, owner=os.getpid())) \
         if _main_thread() else None
     try:
+        _handle_sigint()
         args = parser.parse_args(argv)
         # BLAS on one thread, scipy's too when a command loads it (flexsat.common.blas)
         with one_blas_thread():
@@ -474,8 +476,8 @@ def main(argv: Sequence[str] | None = None, *, exiting: bool = False) -> int:
     except KeyboardInterrupt:
         if exiting and _main_thread():
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-        print("flexsat: interrupted", file=sys.stderr)
-        return 130
+        print(INTERRUPTED, file=sys.stderr)
+        return INTERRUPTED_STATUS
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
@@ -528,6 +530,15 @@ def _terminate(signum, frame, owner: int | None = None) -> None:
         os.kill(os.getpid(), signum)
         return
     raise KeyboardInterrupt
+
+
+def _handle_sigint() -> None:
+    """From here on a Ctrl-C is the command's to handle, as a KeyboardInterrupt (outputs not committed are
+    discarded, :func:`main` prints the one line): SIGINT back to Python's handler from the console command's
+    :func:`flexsat.cli.interrupted_early`, which ended the process at once during the imports. Any other handler
+    (a program's, or SIGINT ignored) is left as it is."""
+    if signal.getsignal(signal.SIGINT) is interrupted_early:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _main_thread() -> bool:

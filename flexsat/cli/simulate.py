@@ -398,6 +398,49 @@ def _stop(child) -> None:
         child.wait()
 
 
+def display_problem(environ) -> str | None:
+    """Why the desktop viewer could open no window under ``environ`` (Linux), or None when a display answers:
+    DISPLAY and WAYLAND_DISPLAY unset, or neither's server accepting a connection (the viewer itself then
+    printed four lines of its logs and winit's "Failed to open connection to X server"). X11: the local socket
+    /tmp/.X11-unix/XN (also Linux's abstract one) or TCP port 6000 + N of DISPLAY's host; Wayland: the socket
+    WAYLAND_DISPLAY names, in XDG_RUNTIME_DIR when relative."""
+    import os
+    import re
+    import socket
+
+    x11, wayland = environ.get("DISPLAY"), environ.get("WAYLAND_DISPLAY")
+    if not x11 and not wayland:
+        return "DISPLAY and WAYLAND_DISPLAY are unset"
+
+    def answers(family, address) -> bool:
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.settimeout(2.0)
+            try:
+                s.connect(address)
+            except OSError:
+                return False
+            return True
+
+    if wayland:
+        where = wayland if os.path.isabs(wayland) else os.path.join(environ.get("XDG_RUNTIME_DIR", ""), wayland)
+        if answers(socket.AF_UNIX, where):
+            return None
+    if x11:
+        match = re.fullmatch(r"(?P<host>[^:]*):(?P<number>\d+)(\.\d+)?", x11)
+        if match:
+            host, number = match["host"], int(match["number"])
+            if host in ("", "unix"):
+                sockets = [f"/tmp/.X11-unix/X{number}", f"\0/tmp/.X11-unix/X{number}"]
+                if any(answers(socket.AF_UNIX, a) for a in sockets):
+                    return None
+            if host not in ("unix",) and answers(socket.AF_INET, (host or "127.0.0.1", 6000 + number)):
+                return None
+        elif x11.startswith("/") and answers(socket.AF_UNIX, x11.split(":")[0]):  # macOS launchd style
+            return None
+    given = " and ".join(f"{k}={v}" for k, v in (("DISPLAY", x11), ("WAYLAND_DISPLAY", wayland)) if v)
+    return f"{given}: no display server answers"
+
+
 def _replay_options(args: argparse.Namespace, usage_error) -> tuple[object, str]:
     """Check replay's options before anything starts: the ports only with --web, each a port number
     and distinct, --bind an IP address. Returns the bind address and the host the URL names."""
@@ -470,10 +513,12 @@ def _cmd_replay(args: argparse.Namespace, usage_error) -> int:
     if args.print_command:
         print(" ".join(cmd))
         return 0
-    if not args.web and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                                  or os.environ.get("WAYLAND_DISPLAY")):
-        raise usage_error(f"flexsat replay: error: no display (DISPLAY and WAYLAND_DISPLAY are unset): use --web "
-                          f"to serve the web viewer, or copy {path.name} to a desktop and run `rerun {path.name}`")
+    if not args.web and sys.platform.startswith("linux"):
+        problem = display_problem(os.environ)
+        if problem:
+            raise usage_error(f"flexsat replay: error: no display ({problem}): use --web to serve the web viewer, "
+                              f"or set DISPLAY to a running X server, or copy {path.name} to a desktop and run "
+                              f"`rerun {path.name}`")
     if args.web:
         busy = _busy_port(bind, (args.port, args.grpc_port))
         if busy is not None:

@@ -357,8 +357,13 @@ class Spacecraft:
         Parameters
         ----------
         params : mapping
-            Flat parameter names to values.
+            Flat parameter names to values; anything else raises :class:`ParameterError` (a ``ValueError``)
+            naming ``params``, the value and what is allowed, as the constructors' argument checks do.
         """
+        if not isinstance(params, Mapping):
+            raise ParameterError("params", params, "must be a mapping of spacecraft parameter names to values, "
+                                 f"e.g. {{'panel_length': 4.0}} (names: {', '.join(PARAMETERS)}), "
+                                 f"not {type(params).__name__}")
         return cls.table2().replace(**dict(params))
 
     def replace(self, **params: object) -> Spacecraft:
