@@ -226,25 +226,44 @@ def test_campaign_on_a_dask_scheduler_equals_the_local_one_row_for_row(scenario_
     _same_rows(_rows(tmp_path / "remote"), _rows(tmp_path / "local"))
 
 
+#: The console command with a hook (a ``python -c`` program): once the campaign has written ``sys.argv[1]`` rows,
+#: the main process prints "rows written" and waits for the Ctrl-C, so that the signal lands mid-campaign
+#: whatever the machine's speed (the 16 runs used to finish before a signal sent after 4 rows on a busy machine).
+CTRL_C_AFTER_ROWS = """if True:
+    import sys, time
+    import flexsat.cli.campaign as campaign
+    after = int(sys.argv.pop(1))
+    class Bar:
+        rows = 0
+        def update(self, n=1):
+            self.rows += n
+            if self.rows >= after:
+                print("rows written", flush=True)
+                while True:
+                    time.sleep(1)  # until the Ctrl-C
+        def close(self):
+            pass
+    campaign._bar = lambda total, initial: Bar()
+    from flexsat.cli import console
+    sys.argv[0] = "flexsat"
+    console()
+"""
+
+
 @pytest.mark.slow  # a Dask cluster
 def test_ctrl_c_leaves_whole_rows_and_the_resumed_campaign_equals_an_uninterrupted_one(scenario_file, tmp_path):
     import signal
 
-    slow = tmp_path / "slow.toml"  # ~0.3 s a run on the large-angle DOP853 reference: time to interrupt
-    slow.write_text(SCENARIO.replace('method = "linear"', 'method = "nonlinear"\nintegrator = "DOP853"'))
     out = tmp_path / "c"
-    args = ["campaign", str(slow), "--runs", "16", "--seed", "5", "--out", str(out)]
-    proc = subprocess.Popen([sys.executable, "-m", "flexsat", *args, "--workers", "1"], cwd=ROOT,
+    args = ["campaign", str(scenario_file), "--runs", "16", "--seed", "5", "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-c", CTRL_C_AFTER_ROWS, "4", *args, "--workers", "1"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
-    while time.time() < deadline and (not (out / "runs.csv").exists()
-                                      or len((out / "runs.csv").read_text().splitlines()) < 4):
-        time.sleep(0.2)
+    assert proc.stdout.readline() == "rows written\n"  # the event: 4 rows in runs.csv, no more to come
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and err == "flexsat: interrupted\n", err
     text = (out / "runs.csv").read_text()
-    assert text.endswith("\n") and 3 <= len(text.splitlines()) - 1 < 16  # whole rows only, some missing
+    assert text.endswith("\n") and 4 <= len(text.splitlines()) - 1 < 16  # whole rows only, some missing
     assert not (out / "campaign.json").exists()
     assert main([*args, "--workers", "2"]) == 0
     assert main([*args[:-1], str(tmp_path / "clean"), "--workers", "2"]) == 0
@@ -395,8 +414,7 @@ class _Closing:
 
         assert timeout == TEARDOWN_TIMEOUT_S
         if self.interrupt:
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.05)  # the handler has run by now
+            signal.raise_signal(signal.SIGINT)  # to this thread: the handler has run when it returns
         logging.getLogger("distributed.batched").error("Batched Comm Closed")
         self.calls.append(self.name)
         if self.fail:
@@ -454,17 +472,16 @@ def test_signals_deferred_raise_at_a_second_signal_and_never_mask_an_error():
     from flexsat.cli.campaign import _SignalsDeferred
 
     reached = []
+    # signal.raise_signal: to this thread, its handler run before it returns (os.kill and a 50 ms sleep let the
+    # handler run late, in another thread's delivery, on a busy machine)
     with pytest.raises(KeyboardInterrupt), _SignalsDeferred():
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(0.05)
+        signal.raise_signal(signal.SIGTERM)
         reached.append("after one")
-        os.kill(os.getpid(), signal.SIGINT)
-        time.sleep(0.05)
+        signal.raise_signal(signal.SIGINT)
         reached.append("after two")
     assert reached == ["after one"]
     with pytest.raises(ValueError, match="its own"), _SignalsDeferred():
-        os.kill(os.getpid(), signal.SIGINT)
-        time.sleep(0.05)
+        signal.raise_signal(signal.SIGINT)
         raise ValueError("its own")
 
 

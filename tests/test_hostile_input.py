@@ -286,7 +286,8 @@ def test_a_ctrl_c_python_would_swallow_in_a_callback_still_interrupts_the_comman
                 raise KeyboardInterrupt
         try:
             Finalizer()
-            for _ in range(100):
+            deadline = time.monotonic() + 120  # the event: the KeyboardInterrupt sent again (a busy machine
+            while time.monotonic() < deadline:  # started the timer's thread after the 1 s this loop waited)
                 time.sleep(0.01)
             print("lost")
         except KeyboardInterrupt:
