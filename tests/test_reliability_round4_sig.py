@@ -33,11 +33,26 @@ def _as_from_a_terminal() -> None:  # pragma: no cover - runs in the child befor
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+#: An import hook that writes the line "started" on stdout when the command begins to import numpy: inside
+#: console(), so that no line of the test's program runs after it (a marker written by the program just before
+#: console() let a Ctrl-C sent at once land on the program's own next line when the machine was busy).
+MARKER = """
+class Marker:
+    def find_spec(self, name, path=None, target=None):
+        if name == "numpy":
+            sys.meta_path.remove(self)
+            os.write(1, b"started\\n")
+        return None
+sys.meta_path.insert(0, Marker())
+"""
+
+
 def _console(prelude: str = "", marker: bool = False) -> str:
     """A ``python -c`` program that is the console script (``from flexsat.cli import console; console()``), with
-    ``prelude`` run first and, with ``marker``, the line "started" on stdout just before ``console()``."""
-    return (f"import os, signal, sys\n{prelude}\nfrom flexsat.cli import console\nsys.argv[0] = 'flexsat'\n"
-            + ("os.write(1, b'started\\n')\n" if marker else "") + "console()\n")
+    ``prelude`` run first and, with ``marker``, the line "started" on stdout as the command begins to import
+    numpy (:data:`MARKER`)."""
+    return (f"import os, signal, sys\n{prelude}\n{MARKER if marker else ''}\nfrom flexsat.cli import console\n"
+            "sys.argv[0] = 'flexsat'\nconsole()\n")
 
 
 def _run(code: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -91,9 +106,9 @@ command.main = main
 
 
 def test_a_ctrl_c_at_any_instant_of_a_command_is_a_normal_finish_or_one_line_and_130():
-    """SIGINT at a sweep of instants after the console script has imported flexsat.cli (the event: the line
-    "started" read from its stdout), through the imports of numpy and scipy, the solve and the exit: each run
-    either finishes normally or prints the one line with status 130 (the sweep's delays decide only which)."""
+    """SIGINT at a sweep of instants after the command has begun to import numpy (the event: the line "started"
+    read from its stdout), through the imports of numpy and scipy, the solve and the exit: each run either
+    finishes normally or prints the one line with status 130 (the sweep's delays decide only which)."""
     outcomes = []
     for delay in (0.0, 0.0005, 0.001, 0.002, 0.004, 0.008, 0.015, 0.03, 0.05, 0.08, 0.12, 0.17, 0.23, 0.3, 0.4,
                   0.55, 0.75, 1.0):
@@ -109,7 +124,7 @@ def test_a_ctrl_c_at_any_instant_of_a_command_is_a_normal_finish_or_one_line_and
 
 def test_a_command_started_with_sigint_ignored_keeps_it_ignored():
     """A command started with SIGINT ignored (``nohup``, a background job) is not made interruptible by the
-    console's early handler: a SIGINT during its imports changes nothing."""
+    console's early handler: a SIGINT during its imports (of numpy: the line "started") changes nothing."""
     def ignored():  # pragma: no cover - runs in the child before exec
         signal.pthread_sigmask(signal.SIG_SETMASK, [])
         signal.signal(signal.SIGINT, signal.SIG_IGN)

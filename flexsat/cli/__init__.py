@@ -7,18 +7,12 @@
 GC_THRESHOLDS = (100_000, 50, 100)
 
 
-#: The one line a Ctrl-C (or SIGTERM) prints, wherever it lands (:func:`flexsat.cli.main.main` prints it too).
-INTERRUPTED = "flexsat: interrupted"
-#: The exit status of an interrupted command (128 + SIGINT, as a shell reports a Ctrl-C).
-INTERRUPTED_STATUS = 130
-
-
 def console() -> None:
     """The ``flexsat`` console command and ``python -m flexsat``, which own their process: :func:`script`, the
     process then ended with the command's status by :class:`_Exit` once every other exit handler has run (not
     when a handler was registered before, e.g. under ``coverage run``: then Python's own exit).
 
-    A Ctrl-C is one line and status 130 at any instant from here on: first thing, :func:`interrupted_early`
+    A Ctrl-C is one line and status 130 at any instant from here on: first thing, :func:`.interrupt.interrupted_early`
     takes SIGINT (unless the process was started with it ignored), so a Ctrl-C during the imports (~0.35 s of
     numpy, scipy, casadi, Dask, in which a KeyboardInterrupt printed its traceback from wherever it landed, or
     was lost in an import's callback) ends the process at once: nothing is written yet. The command hands
@@ -26,6 +20,8 @@ def console() -> None:
     and a KeyboardInterrupt that still escapes it (one landing after the command returned) is the same line."""
     try:
         import signal
+
+        from .interrupt import INTERRUPTED_STATUS, interrupted_early, say_interrupted
 
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             signal.signal(signal.SIGINT, interrupted_early)
@@ -45,30 +41,12 @@ def console() -> None:
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C cannot cut the line short
             if end is not None:
                 end.status = INTERRUPTED_STATUS
-            _say_interrupted()
+            say_interrupted()
             raise SystemExit(INTERRUPTED_STATUS) from None
     except KeyboardInterrupt:  # before the handler was set (the first instructions here)
+        from .interrupt import interrupted_early
+
         interrupted_early()
-
-
-def interrupted_early(signum=None, frame=None) -> None:
-    """The console command's SIGINT handler until the command's own handling begins (:func:`console`): the one
-    line on stderr, and the process ends with status 130 at once, without exit handlers (nothing has been
-    written, nothing started)."""
-    import os
-
-    _say_interrupted()
-    os._exit(INTERRUPTED_STATUS)
-
-
-def _say_interrupted() -> None:
-    """The one line (:data:`INTERRUPTED`), written straight to file descriptor 2 (no buffer a signal could cut)."""
-    import os
-
-    try:
-        os.write(2, (INTERRUPTED + "\n").encode())
-    except OSError:  # stderr closed or its reader gone: nothing to tell
-        pass
 
 
 def script() -> None:

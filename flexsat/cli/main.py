@@ -20,7 +20,7 @@ import numpy as np
 from ..common.params import arg_type
 from ..model.reduced import ModelSpec
 from ..structure.spacecraft import Hub, Panel, Spacecraft
-from . import INTERRUPTED, INTERRUPTED_STATUS, interrupted_early
+from .interrupt import INTERRUPTED, INTERRUPTED_STATUS, interrupted_early
 
 __all__ = ["main"]
 
@@ -535,8 +535,8 @@ def _terminate(signum, frame, owner: int | None = None) -> None:
 def _handle_sigint() -> None:
     """From here on a Ctrl-C is the command's to handle, as a KeyboardInterrupt (outputs not committed are
     discarded, :func:`main` prints the one line): SIGINT back to Python's handler from the console command's
-    :func:`flexsat.cli.interrupted_early`, which ended the process at once during the imports. Any other handler
-    (a program's, or SIGINT ignored) is left as it is."""
+    :func:`flexsat.cli.interrupt.interrupted_early`, which ended the process at once during the imports. Any
+    other handler (a program's, or SIGINT ignored) is left as it is."""
     if signal.getsignal(signal.SIGINT) is interrupted_early:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
