@@ -10,19 +10,43 @@ GC_THRESHOLDS = (100_000, 50, 100)
 def console() -> None:
     """The ``flexsat`` console command and ``python -m flexsat``, which own their process: :func:`script`, the
     process then ended with the command's status by :class:`_Exit` once every other exit handler has run (not
-    when a handler was registered before, e.g. under ``coverage run``: then Python's own exit)."""
-    import atexit
+    when a handler was registered before, e.g. under ``coverage run``: then Python's own exit).
 
-    end = None
-    if getattr(atexit, "_ncallbacks", lambda: 1)() == 0:  # the first handler: called last
-        end = _Exit()
-        atexit.register(end)
+    A Ctrl-C is one line and status 130 at any instant from here on: first thing, :func:`.interrupt.interrupted_early`
+    takes SIGINT (unless the process was started with it ignored), so a Ctrl-C during the imports (~0.35 s of
+    numpy, scipy, casadi, Dask, in which a KeyboardInterrupt printed its traceback from wherever it landed, or
+    was lost in an import's callback) ends the process at once: nothing is written yet. The command hands
+    SIGINT back to Python's KeyboardInterrupt where its own handling begins (:func:`flexsat.cli.main.main`),
+    and a KeyboardInterrupt that still escapes it (one landing after the command returned) is the same line."""
     try:
-        script()
-    except SystemExit as exc:
-        if end is not None:
-            end.status = exc.code
-        raise
+        import signal
+
+        from .interrupt import INTERRUPTED_STATUS, interrupted_early, say_interrupted
+
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, interrupted_early)
+        import atexit
+
+        end = None
+        if getattr(atexit, "_ncallbacks", lambda: 1)() == 0:  # the first handler: called last
+            end = _Exit()
+            atexit.register(end)
+        try:
+            script()
+        except SystemExit as exc:
+            if end is not None:
+                end.status = exc.code
+            raise
+        except KeyboardInterrupt:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C cannot cut the line short
+            if end is not None:
+                end.status = INTERRUPTED_STATUS
+            say_interrupted()
+            raise SystemExit(INTERRUPTED_STATUS) from None
+    except KeyboardInterrupt:  # before the handler was set (the first instructions here)
+        from .interrupt import interrupted_early
+
+        interrupted_early()
 
 
 def script() -> None:
