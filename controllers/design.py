@@ -27,7 +27,7 @@ from flexsat.model.maneuver import ReferenceSample
 from flexsat.model.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
 
 __all__ = ["DesignModel", "design_model", "feedforward", "check_sampled_loop", "loop_summary", "check_delay",
-           "delayed_loop_radius", "StatePredictor"]
+           "delayed_loop_radius", "StatePredictor", "measurement_matrices", "measurement_state_feed"]
 
 
 @dataclass(frozen=True)
@@ -491,11 +491,28 @@ class Feedback:
 def measurement_matrices(fb: Feedback, dm: DesignModel, modal_map: np.ndarray | None = None
                          ) -> tuple[np.ndarray, np.ndarray]:
     """H and D with y_k = H x_k + D u_k-1 on the design model ``dm`` (u_k-1 the torque applied over
-    the last interval, N m), for the measurement vector of ``fb``.
+    the last interval, N m), for the measurement vector of ``fb``: D = E Gamma of
+    :func:`measurement_state_feed` (the interval's input w_k-1 = Gamma u_k-1 under a ZOH).
+
+    Parameters
+    ----------
+    fb, dm, modal_map
+        As :func:`measurement_state_feed`.
+    """
+    h, e = measurement_state_feed(fb, dm, modal_map)
+    return h, e @ dm.gamma
+
+
+def measurement_state_feed(fb: Feedback, dm: DesignModel, modal_map: np.ndarray | None = None
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """H and E with y_k = H x_k + E w_k-1 on the design model ``dm``, w_k-1 = x_k - Phi x_k-1 the state
+    increment the inputs drove over the last interval (whatever their timing: a ZOH gives Gamma u_k-1, a
+    transport delay :func:`flexsat.controllers.margins.delay_split`'s two terms), for the measurement
+    vector of ``fb``.
 
     An accelerometer reports the mean elastic acceleration over the interval,
-    T_tip (eta'_k - eta'_k-1) / dt, and x_k-1 = Phi^-1 (x_k - Gamma u_k-1) (the ZOH step backwards),
-    so H = T_tip S (I - Phi^-1) / dt and D = T_tip S Phi^-1 Gamma / dt, S selecting eta'.
+    T_tip (eta'_k - eta'_k-1) / dt, and x_k-1 = Phi^-1 (x_k - w_k-1) (the step backwards),
+    so H = T_tip S (I - Phi^-1) / dt and E = T_tip S Phi^-1 / dt, S selecting eta'.
 
     Parameters
     ----------
@@ -515,22 +532,22 @@ def measurement_matrices(fb: Feedback, dm: DesignModel, modal_map: np.ndarray | 
         h[3 : 3 + nc, 3 : 3 + nm] = mm
         h[3 + nc : 6 + nc, 3 + nm : 6 + nm] = np.eye(3)
         h[6 + nc :, 6 + nm :] = mm
-        return h, np.zeros((h.shape[0], 3))
+        return h, np.zeros((h.shape[0], n))
     rows = [np.eye(n)[0:3], np.eye(n)[3 + nm : 6 + nm]]
-    feed = [np.zeros((6, 3))]
+    feed = [np.zeros((6, n))]
     if fb.tip:
         rows.append(dm.tip)
-        feed.append(np.zeros((6, 3)))
+        feed.append(np.zeros((6, n)))
     if fb.accelerometers:
         tip = dm.tip[list(fb.accelerometers), 3 : 3 + nm]
         select = np.zeros((nm, n))
         select[:, 6 + nm :] = np.eye(nm)
         back = np.linalg.inv(dm.phi)
         rows.append(tip @ select @ (np.eye(n) - back) / dm.dt)
-        feed.append(tip @ select @ back @ dm.gamma / dm.dt)
+        feed.append(tip @ select @ back / dm.dt)
     if fb.strain_gauges:
         rows.append(dm.strain[list(fb.strain_gauges)])
-        feed.append(np.zeros((len(fb.strain_gauges), 3)))
+        feed.append(np.zeros((len(fb.strain_gauges), n)))
     return np.vstack(rows), np.vstack(feed)
 
 

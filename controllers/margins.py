@@ -42,11 +42,12 @@ import numpy as np
 
 from flexsat.common.cache import memoized
 
-from .design import DesignModel, Feedback, measurement_matrices
+from .design import DesignModel, Feedback, measurement_matrices, measurement_state_feed
 
 __all__ = ["loop_margins", "design_and_truth_margins", "closed_loop_matrix", "loop_response", "axis_loops",
            "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
-           "controller_response"]
+           "controller_response", "delay_split", "delayed_plant_matrices", "delayed_closed_loop_matrix",
+           "delayed_loop_response", "crossing_delays", "all_axes_delay_margin"]
 
 AXES = "xyz"
 #: The grid's lowest frequency, Hz.
@@ -99,7 +100,11 @@ def closed_loop_matrix(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map:
     dm, fb, delay, modal_map
         As :func:`plant_matrices`.
     """
-    phi, gamma, h = plant_matrices(dm, fb, delay, modal_map)
+    return _closed(*plant_matrices(dm, fb, delay, modal_map), fb)
+
+
+def _closed(phi: np.ndarray, gamma: np.ndarray, h: np.ndarray, fb: Feedback) -> np.ndarray:
+    """The plant (phi, gamma, h: x+ = phi x + gamma u, y = h x) closed by the controller ``fb``."""
     npl, nc = phi.shape[0], fb.a.shape[0]
     a = np.zeros((npl + nc, npl + nc))
     a[:npl, :npl] = phi + gamma @ fb.d @ h
@@ -107,6 +112,104 @@ def closed_loop_matrix(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map:
     a[npl:, :npl] = fb.b @ h
     a[npl:, npl:] = fb.a
     return a
+
+
+def delay_split(dm: DesignModel, delay_s: float) -> tuple[int, np.ndarray, np.ndarray]:
+    """A transport delay tau = (d + f) dt (0 <= f < 1) of the zero-order-held input, exactly (the modified
+    z-transform): over [k dt, (k + 1) dt] the plant receives u_k-d-1 for the first f dt and u_k-d after, so
+
+        x_k+1 = Phi x_k + Gamma1 u_k-d + Gamma2 u_k-d-1,
+        Gamma1 = G((1 - f) dt),  Gamma2 = e^{A (1 - f) dt} G(f dt),  G(h) = int_0^h e^{A s} ds B
+
+    (Gamma1 + Gamma2 = Gamma; f = 0: Gamma1 = Gamma, Gamma2 = 0, the integer delay z^-d).
+
+    Parameters
+    ----------
+    dm : DesignModel
+        Its continuous (a, b) and sampled (phi, gamma) matrices and dt.
+    delay_s : float
+        tau, s, >= 0.
+
+    Returns
+    -------
+    (d, Gamma1, Gamma2) : (int, ndarray, ndarray)
+    """
+    ratio = float(delay_s) / dm.dt
+    if not np.isfinite(ratio) or ratio < 0:
+        raise ValueError(f"delay_s = {delay_s!r}: a transport delay is a finite number of seconds >= 0")
+    d = int(np.floor(ratio))
+    f = ratio - d
+    if f > 1.0 - 1e-12:
+        d, f = d + 1, 0.0
+    if f < 1e-12:
+        return d, dm.gamma, np.zeros_like(dm.gamma)
+    import scipy.linalg
+
+    n, m = dm.b.shape
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n], aug[:n, n:] = dm.a, dm.b
+    late = scipy.linalg.expm(aug * (1.0 - f) * dm.dt)  # [[e^{A (1-f) dt}, G((1-f) dt)], [0, I]]
+    early = scipy.linalg.expm(aug * f * dm.dt)
+    return d, late[:n, n:], late[:n, :n] @ early[:n, n:]
+
+
+def _splits(dm: DesignModel, delays_s) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """:func:`delay_split` of each input's delay (three; one computation per distinct delay)."""
+    delays = np.broadcast_to(np.asarray(delays_s, dtype=float), (3,))
+    done = {}
+    for tau in delays:
+        if float(tau) not in done:
+            done[float(tau)] = delay_split(dm, float(tau))
+    return [done[float(tau)] for tau in delays]
+
+
+def delayed_plant_matrices(dm: DesignModel, fb: Feedback, delays_s, modal_map: np.ndarray | None = None
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Phi_p, Gamma_p, H_p) of the plant with input j held and applied ``delays_s[j]`` seconds late, any delay
+    >= 0 realised exactly (:func:`delay_split`): state [x, u_k-1, ..., u_k-m] (m = max d_j + 2, so that
+    the interval's input w_k-1 = x_k - Phi x_k-1 of an accelerometer's reading,
+    :func:`~flexsat.controllers.design.measurement_state_feed`, is a state), input the command u_k, output y_k.
+    Whole intervals give :func:`plant_matrices`' dynamics (its d).
+
+    Parameters
+    ----------
+    dm, fb, modal_map
+        As :func:`plant_matrices`.
+    delays_s : float or array_like, shape (3,)
+        Each input's delay, s, >= 0.
+    """
+    h, e = measurement_state_feed(fb, dm, modal_map)
+    n = dm.n_states
+    splits = _splits(dm, delays_s)
+    m = max(d for d, _, _ in splits) + 2
+    size = n + 3 * m
+    phi, gamma, hp = np.zeros((size, size)), np.zeros((size, 3)), np.zeros((h.shape[0], size))
+    phi[:n, :n] = dm.phi
+    gamma[n : n + 3] = np.eye(3)  # u_k becomes the state u_k-1
+    for j in range(1, m):
+        phi[n + 3 * j : n + 3 * j + 3, n + 3 * j - 3 : n + 3 * j] = np.eye(3)
+    hp[:, :n] = h
+    for j, (d, g1, g2) in enumerate(splits):
+        for lag, g in ((d, g1[:, j]), (d + 1, g2[:, j])):
+            if lag == 0:
+                gamma[:n, j] += g
+            else:
+                phi[:n, n + 3 * (lag - 1) + j] += g
+            hp[:, n + 3 * lag + j] += e @ g  # w_k-1 holds u_k-1-lag
+    return phi, gamma, hp
+
+
+def delayed_closed_loop_matrix(dm: DesignModel, fb: Feedback, delays_s, modal_map: np.ndarray | None = None
+                               ) -> np.ndarray:
+    """The sampled closed loop with the inputs delayed by ``delays_s`` (exactly: :func:`delayed_plant_matrices`),
+    on [plant state, controller state]: its spectral radius says whether that delay destabilises the loop.
+
+    Parameters
+    ----------
+    dm, fb, delays_s, modal_map
+        As :func:`delayed_plant_matrices`.
+    """
+    return _closed(*delayed_plant_matrices(dm, fb, delays_s, modal_map), fb)
 
 
 def _response(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray | None, z: np.ndarray) -> np.ndarray:
@@ -189,6 +292,35 @@ def loop_response(dm: DesignModel, fb: Feedback, omega: np.ndarray, delay: int =
     if delay:
         loop *= np.exp(-1j * int(delay) * np.asarray(omega, dtype=float) * dm.dt)[:, None, None]
     return loop
+
+
+def delayed_loop_response(dm: DesignModel, fb: Feedback, omega: np.ndarray, delays_s,
+                          modal_map: np.ndarray | None = None) -> np.ndarray:
+    """L(exp(j omega dt)) = -C P_tau, the loop broken at the plant input with input j applied ``delays_s[j]``
+    seconds late, exactly (the sampled response of :func:`delayed_plant_matrices`): with
+    :func:`delay_split`'s (d_j, Gamma1, Gamma2), the input's column of the plant is
+
+        P_tau,j(z) = [H (z I - Phi)^-1 + E z^-1] (Gamma1_j + Gamma2_j z^-1) z^-d_j
+
+    (H, E of :func:`~flexsat.controllers.design.measurement_state_feed`); whole intervals give
+    :func:`loop_response` (z^-d), a fraction of one is not the factor exp(-j omega tau) (the aliases of the
+    held input are delayed too).
+
+    Parameters
+    ----------
+    dm, fb, delays_s, modal_map
+        As :func:`delayed_plant_matrices`.
+    omega : ndarray
+        rad/s, in (0, pi / dt].
+    """
+    h, e = measurement_state_feed(fb, dm, modal_map)
+    z = np.exp(1j * np.atleast_1d(np.asarray(omega, dtype=float)) * dm.dt)
+    g = np.empty((z.size, dm.n_states, 3), dtype=complex)
+    for j, (d, g1, g2) in enumerate(_splits(dm, delays_s)):
+        g[:, :, j] = (g1[:, j][None, :] + g2[:, j][None, :] / z[:, None]) * (z ** -d)[:, None]
+    x = np.linalg.solve(z[:, None, None] * np.eye(dm.n_states) - dm.phi, g)
+    p = h @ x + (e @ g) / z[:, None, None]
+    return -(controller_response(fb, z) @ p)
 
 
 def axis_loops(loop: np.ndarray) -> np.ndarray:
@@ -283,8 +415,124 @@ def _roots(f, omega: np.ndarray, values: np.ndarray) -> list[float]:
     return out
 
 
-def siso_margins(l_of, omega: np.ndarray, values: np.ndarray) -> dict:
-    """Gain, phase margins, crossover and peak sensitivity of one loop l (see the module docstring).
+def _lag(value: complex) -> float:
+    """The phase lag (rad, in [0, 2 pi)) that puts ``value`` on the negative real axis: a delay tau lags a loop
+    by omega tau, so the lag that reaches -1 from a point of unit gain at phase phi is (phi + pi) mod 2 pi (a
+    phase below -180 deg, a lead of |PM|, needs a lag of 2 pi - |PM|)."""
+    return float((np.angle(value) + np.pi) % (2 * np.pi))
+
+
+def _delay_root(value_of, w0: float, base: complex, nyq: float) -> tuple[float, float] | None:
+    """The smallest delay tau >= 0 (s) and frequency w (rad/s) near the unit-gain point w0 at which the delayed
+    loop quantity ``value_of(w, tau)`` (complex) is -1, solved for (w, tau) together (MINPACK's hybrid Newton
+    on log(-value) = 0, from the exp(-j w tau) estimate tau0 = lag / w0, then tau0 + 2 pi / w0 if that root is
+    negative; ``base`` the unit-gain value at w0); None when no root with 0 < w < nyq is found (one at the Nyquist
+    rate is :func:`_nyquist_delay`'s).
+    """
+    from scipy.optimize import root
+
+    for turn in (0, 1):
+        tau0 = (_lag(base) + 2 * np.pi * turn) / w0
+
+        def resid(x, tau0=tau0):
+            w = w0 * np.exp(x[0])
+            if not w < nyq:
+                return [1e3 * (1 + x[0]), 1e3]
+            v = value_of(w, max(tau0 + x[1] / w0, 0.0))
+            r = np.log(-v) if v != 0 else complex(1e3)
+            return [r.real, r.imag]
+
+        sol = root(resid, [0.0, 0.0], method="hybr", options={"xtol": 1e-13})
+        w, tau = w0 * np.exp(sol.x[0]), tau0 + sol.x[1] / w0
+        if tau >= -1e-12 * max(tau0, 1.0) and w < nyq and np.max(np.abs(resid(sol.x, tau0))) < 1e-8:
+            return max(float(tau), 0.0), float(w)
+        if tau >= 0.0:
+            break
+    return None
+
+
+def _nyquist_delay(real_of, nyq: float, count: int = 65) -> float | None:
+    """The smallest delay tau in [0, 2 dt) (s, dt = pi / nyq) with ``real_of(tau)`` = 0, where ``real_of`` is
+    1 + l (or det(I + L)) at the Nyquist rate z = -1: a real pole reaching -1. The sampled response of a real loop
+    is real at z = -1 whatever the delay, and a held input's delay by (d + f) dt multiplies it by (-1)^d, so the
+    pattern repeats every 2 dt and [0, 2 dt) holds the smallest root (scanned at ``count`` points, then Brent).
+    None when there is no root (or the quantity is not real: a loop whose delay is the factor exp(-j w tau)).
+    """
+    from scipy.optimize import brentq
+
+    dt = np.pi / nyq
+    taus = np.linspace(0.0, 2 * dt, count)
+    vals = np.array([real_of(t) for t in taus])
+    if np.max(np.abs(vals.imag)) > 1e-9 * max(1.0, np.max(np.abs(vals))):
+        return None
+    g = vals.real
+    for k in range(count - 1):
+        if g[k] == 0.0:
+            return float(taus[k])
+        if g[k] * g[k + 1] < 0:
+            return float(brentq(lambda t: real_of(t).real, taus[k], taus[k + 1], xtol=1e-15, rtol=1e-14))
+    return None
+
+
+def crossing_delays(value_of, crossings: list[tuple[float, complex]], nyq: float, nyquist_of=None) -> dict:
+    """Every unit-gain crossing of a loop quantity (l_i, or an eigenvalue of L) with its phase margin and the
+    smallest extra delay that puts it on -1 there, and the delay margin over them all.
+
+    Parameters
+    ----------
+    value_of : callable
+        ``value_of(w, tau)``: the quantity at w (rad/s, scalar) with an extra delay tau (s) on the loop; for a
+        sampled loop with a held input, the exact delayed response (:func:`delayed_loop_response`), else
+        ``l(w) exp(-j w tau)``.
+    crossings : list of (float, complex)
+        Where the quantity has unit gain (rad/s) and its value there (undelayed).
+    nyq : float
+        The Nyquist rate pi / dt, rad/s.
+    nyquist_of : callable, optional
+        ``nyquist_of(tau)``: 1 + l (or det(I + L)) at z = -1 with the delay tau (:func:`_nyquist_delay`).
+
+    Returns
+    -------
+    dict
+        ``gain_crossings_hz`` (each ``{frequency_hz, phase_deg, phase_margin_deg, delay_margin_s}``: the phase in
+        (-180, 180] deg, the margin signed, > 0 a lag and < 0 a lead to the nearest -180 - k 360 deg, the delay
+        the smallest >= 0 that destabilises through that crossing), ``delay_margin_s`` (their minimum, with the
+        Nyquist rate's) and ``delay_margin_hz`` (where the loop then has a pole on the unit circle); a
+        ``note`` for a crossing whose delay was not refined (its exp(-j w tau) estimate stands).
+    """
+    two_pi = 2 * np.pi
+    rows, candidates, notes = [], [], []
+    for w, v in crossings:
+        pm = (np.degrees(np.angle(v)) + 360.0) % 360.0 - 180.0
+        found = _delay_root(value_of, w, v, nyq)
+        if found is None:
+            tau, at = _lag(v) / w, w
+            notes.append(f"the delay margin at the {w / two_pi:.4g} Hz crossing is its exp(-j w tau) estimate "
+                         "(no root of the delayed sampled loop found near it)")
+        else:
+            tau, at = found
+        rows.append({"frequency_hz": float(w / two_pi), "phase_deg": float(np.degrees(np.angle(v))),
+                     "phase_margin_deg": float(pm), "delay_margin_s": float(tau)})
+        candidates.append((tau, at))
+    if nyquist_of is not None:
+        tau = _nyquist_delay(nyquist_of, nyq)
+        if tau is not None:
+            candidates.append((tau, nyq))
+    out = {"gain_crossings_hz": rows}
+    if candidates:
+        tau, at = min(candidates)
+        out.update(delay_margin_s=float(tau), delay_margin_hz=float(at / two_pi))
+    else:
+        out.update(delay_margin_s=None, delay_margin_hz=None)
+        notes.append("delay margin infinite: no unit-gain crossing")
+    if notes:
+        out["note"] = "; ".join(notes)
+    return out
+
+
+def siso_margins(l_of, omega: np.ndarray, values: np.ndarray, l_delayed=None) -> dict:
+    """Gain, phase margins, crossover and peak sensitivity of one loop l (see the module docstring), and every
+    unit-gain crossing with its delay margin (:func:`crossing_delays`).
 
     Parameters
     ----------
@@ -294,6 +542,9 @@ def siso_margins(l_of, omega: np.ndarray, values: np.ndarray) -> dict:
         The grid, rad/s, increasing; its last point is the Nyquist rate.
     values : ndarray of complex
         l on the grid.
+    l_delayed : callable, optional
+        ``l_delayed(w, tau)``: l at w (rad/s, scalar) with the input delayed tau (s) more, exactly (a sampled
+        loop's held input: :func:`delayed_loop_response`); default l(w) exp(-j w tau).
     """
     two_pi = 2 * np.pi
     notes = []
@@ -324,6 +575,17 @@ def siso_margins(l_of, omega: np.ndarray, values: np.ndarray) -> dict:
     else:
         pm = wc = None
         notes.append("phase margin infinite: |l| never crosses 1")
+    if l_delayed is None:
+        def l_delayed(w, tau):
+            return complex(l_of(np.array([w]))[0] * np.exp(-1j * w * tau))
+        nyquist_of = None
+    else:
+        def nyquist_of(tau):
+            return 1.0 + l_delayed(float(omega[-1]), tau)
+    delays = crossing_delays(l_delayed, [(w, complex(l_of(np.array([w]))[0])) for w in gain], float(omega[-1]),
+                             nyquist_of)
+    if "note" in delays:
+        notes.append(delays.pop("note"))
     sens = np.abs(1.0 / (1.0 + values))
     out = {"gain_margin_db": None if gm is None else float(gm[0]),
            "gain_margin_hz": None if gm is None else gm[1] / two_pi,
@@ -331,7 +593,7 @@ def siso_margins(l_of, omega: np.ndarray, values: np.ndarray) -> dict:
            "phase_margin_deg": None if pm is None else float(pm),
            "crossover_hz": None if wc is None else wc / two_pi,
            "peak_sensitivity_db": float(20 * np.log10(sens.max())),
-           "peak_sensitivity_hz": float(omega[int(np.argmax(sens))] / two_pi)}
+           "peak_sensitivity_hz": float(omega[int(np.argmax(sens))] / two_pi), **delays}
     if notes:
         out["note"] = "; ".join(notes)
     return out
@@ -361,22 +623,90 @@ def _mu_upper(m: np.ndarray) -> np.ndarray:
     return np.minimum(full, bal)
 
 
-def disk_margin(loop: np.ndarray, omega: np.ndarray) -> dict:
-    """The symmetric MIMO disk margin of the loop at the plant input (see the module docstring).
+def all_axes_delay_margin(loop_of, omega: np.ndarray, loop: np.ndarray, loop_delayed=None) -> dict:
+    """The smallest delay tau common to every input that destabilises the loop: det(I + L_tau(w)) = 0 for some
+    w, i.e. an eigenvalue lambda(w) of L_tau at -1. With L_tau = L exp(-j w tau) that is an eigenvalue of L of
+    unit modulus rotated onto -1 (tau = ((arg lambda + pi) mod 2 pi) / w, :func:`crossing_delays`); the unit-modulus
+    points are where prod_k (|lambda_k| - 1) changes sign on the grid (a symmetric function of the eigenvalues,
+    continuous however they are ordered), solved by Brent, and each delay is then solved on the exactly
+    delayed loop ``loop_delayed`` (the eigenvalue nearest -1), with the Nyquist rate's real poles.
+
+    Parameters
+    ----------
+    loop_of : callable
+        ``loop_of(omega)`` -> L at those rad/s, shape (n_omega, 3, 3).
+    omega : ndarray
+        The grid, rad/s, increasing; its last point the Nyquist rate.
+    loop : ndarray, shape (n_omega, 3, 3)
+        L on the grid.
+    loop_delayed : callable, optional
+        ``loop_delayed(w, tau)`` -> L (3, 3) at w (rad/s, scalar) with every input delayed tau (s) more, exactly
+        (:func:`delayed_loop_response`); default L(w) exp(-j w tau).
+
+    Returns
+    -------
+    dict
+        As :func:`crossing_delays` (the crossings where an eigenvalue of L has unit modulus).
+    """
+    nyq = float(omega[-1])
+    lam = np.linalg.eigvals(loop)
+
+    def off_unit(w):
+        return float(np.prod(np.abs(np.linalg.eigvals(loop_of(np.array([w]))[0])) - 1.0))
+
+    crossings = []
+    for w in _roots(off_unit, omega, np.prod(np.abs(lam) - 1.0, axis=1)):
+        ev = np.linalg.eigvals(loop_of(np.array([w]))[0])
+        crossings.append((w, complex(ev[int(np.argmin(np.abs(np.abs(ev) - 1.0)))])))
+    if loop_delayed is None:
+        def loop_delayed(w, tau):
+            return loop_of(np.array([w]))[0] * np.exp(-1j * w * tau)
+        nyquist_of = None
+    else:
+        def nyquist_of(tau):
+            return complex(np.linalg.det(np.eye(3) + loop_delayed(nyq, tau)))
+
+    def nearest(w, tau):
+        ev = np.linalg.eigvals(loop_delayed(w, tau))
+        return complex(ev[int(np.argmin(np.abs(ev + 1.0)))])
+
+    return crossing_delays(nearest, crossings, nyq, nyquist_of)
+
+
+def disk_margin(loop: np.ndarray, omega: np.ndarray, loop_of=None) -> dict:
+    """The symmetric MIMO disk margin of the loop at the plant input (see the module docstring): the peak of
+    mu(S - I / 2) on the grid, refined (with ``loop_of``) by a bounded Brent search between the grid's
+    neighbours of each of its three highest local peaks.
 
     Parameters
     ----------
     loop : ndarray, shape (n_omega, 3, 3)
     omega : ndarray
         rad/s.
+    loop_of : callable, optional
+        ``loop_of(omega)`` -> L at those rad/s (exact); without it the grid's peak.
     """
-    s = np.linalg.inv(np.eye(3) + loop)
-    mu = _mu_upper(s - 0.5 * np.eye(3))
+    from scipy.optimize import minimize_scalar
+
+    def mu_of(lp):
+        return _mu_upper(np.linalg.inv(np.eye(3) + lp) - 0.5 * np.eye(3))
+
+    mu = mu_of(loop)
     k = int(np.argmax(mu))
-    alpha = float(1.0 / mu[k])
+    peak, at = float(mu[k]), float(omega[k])
+    if loop_of is not None:
+        inner = (mu[1:-1] >= mu[:-2]) & (mu[1:-1] >= mu[2:])
+        local = np.concatenate([[mu[0] > mu[1]], inner, [mu[-1] > mu[-2]]]) if mu.size > 2 else np.ones(mu.size, bool)
+        for j in sorted(np.flatnonzero(local), key=lambda i: -mu[i])[:3]:
+            lo, hi = omega[max(j - 1, 0)], omega[min(j + 1, omega.size - 1)]
+            res = minimize_scalar(lambda w: -float(mu_of(loop_of(np.array([w])))[0]), bounds=(lo, hi),
+                                  method="bounded", options={"xatol": 1e-13 * hi})
+            if -res.fun > peak:
+                peak, at = float(-res.fun), float(res.x)
+    alpha = float(1.0 / peak)
     gain_db = float(20 * np.log10((2 + alpha) / (2 - alpha))) if alpha < 2 else None
     out = {"alpha": alpha, "gain_db": gain_db, "phase_deg": float(np.degrees(2 * np.arctan(alpha / 2))),
-           "frequency_hz": float(omega[k] / (2 * np.pi))}
+           "frequency_hz": at / (2 * np.pi)}
     if gain_db is None:
         out["note"] = "alpha >= 2: the disk includes every gain increase (gain margin infinite)"
     return out
@@ -429,15 +759,28 @@ def _loop_margins(dm: DesignModel, fb: Feedback, delay: int, modal_map: np.ndarr
     def l_axis(i):
         return lambda w: loops(w)[:, i]
 
+    base = int(delay) * dm.dt
+
+    def l_delayed(i):  # axis i's input delayed tau more, exactly (the other inputs as they are)
+        return lambda w, tau: complex(axis_loops(delayed_loop_response(
+            dm, fb, np.array([w]), [base + (tau if j == i else 0.0) for j in range(3)], modal_map))[0, i])
+
+    def every_delayed(w, tau):
+        return delayed_loop_response(dm, fb, np.array([w]), [base + tau] * 3, modal_map)[0]
+
+    def loop_of(w):
+        return loop_response(dm, fb, w, delay, modal_map)
+
     lowest, found = low_end(loops, dm.dt)
     omega = frequency_grid(dm.dt, poles, lowest)
-    loop = loop_response(dm, fb, omega, delay, modal_map)
+    loop = loop_of(omega)
     per_axis = axis_loops(loop)
-    out["axes"] = {AXES[i]: siso_margins(l_axis(i), omega, per_axis[:, i]) for i in range(3)}
+    out["axes"] = {AXES[i]: siso_margins(l_axis(i), omega, per_axis[:, i], l_delayed(i)) for i in range(3)}
+    out["all_axes"] = all_axes_delay_margin(loop_of, omega, loop, every_delayed)
     if not found:
         out["note"] = (f"the loop's low-frequency asymptote was not reached above {lowest / (2 * np.pi):.3g} Hz: "
                        "a crossing below it is not searched")
-    out["disk_margin"] = disk_margin(loop, omega)
+    out["disk_margin"] = disk_margin(loop, omega, loop_of)
     return out
 
 
