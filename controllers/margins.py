@@ -47,7 +47,8 @@ from .design import DesignModel, Feedback, measurement_matrices, measurement_sta
 __all__ = ["loop_margins", "design_and_truth_margins", "closed_loop_matrix", "loop_response", "axis_loops",
            "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
            "controller_response", "delay_split", "delayed_plant_matrices", "delayed_closed_loop_matrix",
-           "delayed_loop_response", "crossing_delays", "all_axes_delay_margin"]
+           "delayed_loop_response", "crossing_delays", "all_axes_delay_margin", "crossing_modes", "margin_warnings",
+           "alias_hz"]
 
 AXES = "xyz"
 #: The grid's lowest frequency, Hz.
@@ -712,6 +713,114 @@ def disk_margin(loop: np.ndarray, omega: np.ndarray, loop_of=None) -> dict:
     return out
 
 
+def alias_hz(frequency_hz, dt: float):
+    """Where a sampled loop sees a motion of ``frequency_hz`` (Hz): folded into [0, 1 / (2 dt)] about multiples of
+    the sampling rate 1 / dt.
+
+    Parameters
+    ----------
+    frequency_hz : float or ndarray
+    dt : float
+        The sampling interval, s.
+    """
+    fs = 1.0 / dt
+    f = np.asarray(frequency_hz, dtype=float)
+    return np.abs(f - fs * np.round(f / fs))
+
+
+def crossing_modes(crossings: list[dict], omega: np.ndarray, gain: np.ndarray, dm: DesignModel, axis: int) -> None:
+    """Mark each 0 dB crossing of axis ``axis``'s loop (in place) as the rigid crossover or a mode's: the lowest
+    crossing where |l| falls (a rigid body's loop falls from infinity) is the rigid crossover (``mode_index``
+    None); every other bounds a band where |l| > 1 (from a rising crossing to the next one, or to the
+    Nyquist rate; to a falling one from the one before), a resonance lifted above 0 dB, stable only through
+    its phase (phase-stabilised), matched to the mode whose frequency as the loop sees it (:func:`alias_hz`)
+    is nearest the band's peak of |l|, among the modes the axis's torque couples to (``dm.coupling``).
+    Adds ``mode_index`` (into the model's modes), ``mode_hz`` (its frequency, Hz) and ``alias_hz`` (where the
+    sampled loop sees it; the same below the Nyquist rate).
+
+    Parameters
+    ----------
+    crossings : list of dict
+        :func:`crossing_delays`' ``gain_crossings_hz`` of that axis, in increasing frequency.
+    omega : ndarray
+        The grid, rad/s.
+    gain : ndarray
+        |l| on the grid.
+    dm : DesignModel
+        The model of the loop.
+    axis : int
+    """
+    freqs = [c["frequency_hz"] * 2 * np.pi for c in crossings]
+    k = np.clip(np.searchsorted(omega, freqs) - 1, 0, omega.size - 2)
+    rising = [bool(gain[j + 1] > gain[j]) for j in k]
+    rigid = next((n for n, r in enumerate(rising) if not r), None)
+    if rigid is not None and rigid > 0:
+        rigid = None  # |l| < 1 below the lowest crossing: no rigid crossover
+    hz = np.sqrt(np.maximum(dm.modal_stiffness, 0.0)) / (2 * np.pi)
+    seen = alias_hz(hz, dm.dt)
+    couple = np.abs(dm.coupling[axis]) if dm.n_modes else np.zeros(0)
+    pool = np.flatnonzero(couple > 1e-9 * couple.max()) if couple.size and couple.max() > 0 else np.arange(dm.n_modes)
+    for n, c in enumerate(crossings):
+        c.update(mode_index=None, mode_hz=None, alias_hz=None)
+        if n == rigid or not pool.size:
+            continue
+        if rising[n]:
+            lo, hi = freqs[n], freqs[n + 1] if n + 1 < len(freqs) else omega[-1]
+        else:
+            lo, hi = freqs[n - 1] if n > 0 else omega[0], freqs[n]
+        band = (omega >= lo) & (omega <= hi)
+        peak = omega[band][np.argmax(gain[band])] / (2 * np.pi) if band.any() else freqs[n] / (2 * np.pi)
+        m = int(pool[np.argmin(np.abs(seen[pool] - peak))])
+        c.update(mode_index=m, mode_hz=float(hz[m]), alias_hz=float(seen[m]))
+
+
+def margin_warnings(res: dict, dt: float, which: str, labels=None) -> list[str]:
+    """What an engineer signing the loop must be told about :func:`loop_margins`' result ``res``: a delay
+    margin under two control intervals (per axis and for a common delay on every input), and 0 dB
+    crossings above the rigid crossover (phase-stabilised modes, named by ``labels`` when given).
+
+    Parameters
+    ----------
+    res : dict
+        :func:`loop_margins`.
+    dt : float
+        The control interval, s.
+    which : str
+        "design" or "truth" (the model named in the text).
+    labels : sequence of str, optional
+        The model's mode labels (``mode_index`` into them).
+    """
+    out = []
+    if not res.get("closed_loop_stable"):
+        return out
+    limit = 2 * dt
+    for axis, m in res["axes"].items():
+        dm_s = m.get("delay_margin_s")
+        if dm_s is not None and dm_s < limit:
+            out.append(f"margins on the {which} model, {axis} axis: delay margin {dm_s:.4g} s (a pole reaches the unit "
+                       f"circle at {m['delay_margin_hz']:.4g} Hz) is under two {dt:g} s control intervals: an "
+                       "unmodelled delay that long destabilises the loop")
+        upper = [c for c in m.get("gain_crossings_hz", []) if c.get("mode_index") is not None]
+        if upper:
+            parts = []
+            for index in dict.fromkeys(c["mode_index"] for c in upper):
+                at = [c for c in upper if c["mode_index"] == index]
+                name = labels[index] if labels is not None else f"mode {index + 1}"
+                first = at[0]
+                seen = f", aliased to {first['alias_hz']:.4g} Hz" if first["alias_hz"] != first["mode_hz"] else ""
+                where = " and ".join(format(c["frequency_hz"], ".4g") for c in at)
+                parts.append(f"{name} ({first['mode_hz']:.4g} Hz{seen}) at {where} Hz")
+            rigid = next((c for c in m["gain_crossings_hz"] if c.get("mode_index") is None), None)
+            above = f" above the rigid crossover {rigid['frequency_hz']:.4g} Hz" if rigid else ""
+            out.append(f"margins on the {which} model, {axis} axis: 0 dB crossings{above}: {'; '.join(parts)}: "
+                       "phase-stabilised mode(s), stable only through the loop's phase there")
+    every = res.get("all_axes", {}).get("delay_margin_s")
+    if every is not None and every < limit:
+        out.append(f"margins on the {which} model: a common delay of {every:.4g} s on every input (under two {dt:g} s "
+                   f"control intervals) destabilises the loop at {res['all_axes']['delay_margin_hz']:.4g} Hz")
+    return out
+
+
 def loop_margins(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None,
                  extra_poles: np.ndarray | None = None) -> dict:
     """Per-axis margins (the others closed) and the MIMO disk margin of the loop on ``dm``.
@@ -776,6 +885,8 @@ def _loop_margins(dm: DesignModel, fb: Feedback, delay: int, modal_map: np.ndarr
     loop = loop_of(omega)
     per_axis = axis_loops(loop)
     out["axes"] = {AXES[i]: siso_margins(l_axis(i), omega, per_axis[:, i], l_delayed(i)) for i in range(3)}
+    for i in range(3):
+        crossing_modes(out["axes"][AXES[i]]["gain_crossings_hz"], omega, np.abs(per_axis[:, i]), dm, i)
     out["all_axes"] = all_axes_delay_margin(loop_of, omega, loop, every_delayed)
     if not found:
         out["note"] = (f"the loop's low-frequency asymptote was not reached above {lowest / (2 * np.pi):.3g} Hz: "
@@ -813,7 +924,14 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
     dm_design = design_model(design, dt)
     dm_truth = dm_design if design is truth else design_model(truth, dt)
     on_design = loop_margins(dm_design, fb, delay)
-    return {"design": on_design,
-            "truth": on_design if design is truth else loop_margins(dm_truth, fb, delay, modal_map),
-            "broken_at": "plant input, each axis with the others closed; disk margin: all inputs at once",
-            "delay_steps": int(delay)}
+    on_truth = on_design if design is truth else loop_margins(dm_truth, fb, delay, modal_map)
+    warnings = margin_warnings(on_design, dt, "design", design.mode_labels)
+    if on_truth is not on_design:
+        warnings += margin_warnings(on_truth, dt, "truth", truth.mode_labels)
+    for res, model in ((on_design, design), (on_truth, truth)):
+        for m in res.get("axes", {}).values():
+            for c in m["gain_crossings_hz"]:
+                c["mode"] = None if c["mode_index"] is None else model.mode_labels[c["mode_index"]]
+    return {"design": on_design, "truth": on_truth,
+            "broken_at": "plant input, each axis with the others closed; disk margin and all_axes: all inputs at once",
+            "delay_steps": int(delay), "warnings": warnings}

@@ -336,17 +336,19 @@ class RunOutput:
         return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps)
 
     def summary(self) -> dict:
-        """``summary.json``: the resolved scenario, the model and the metrics."""
+        """``summary.json``: the resolved scenario, the model and the metrics; its ``warnings`` the run's and the
+        margins' (:func:`flexsat.controllers.margins.margin_warnings`)."""
+        margins = self.margins()
         return {
             "scenario": self.scenario.to_dict(),
             "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
                       "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
                       "states": self.model.n_states},
             "design_model": _design_info(self.scenario),
-            "controller_design": {**self.controller.design_summary(), "margins": self.margins()},
+            "controller_design": {**self.controller.design_summary(), "margins": margins},
             "metrics": self.metrics.to_dict(),
             "requirements": [dict(r) for r in self.requirements],
-            "warnings": list(self.warnings),
+            "warnings": list(self.warnings) + list(margins.get("warnings", ())),
         }
 
 

@@ -104,6 +104,9 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     wall = time.perf_counter() - t0
     out = Path(args.out)
     write_run(run, out, args.rerun, {"wall_time_s": wall})
+    warn = _warn(progress)
+    for text in run.margins().get("warnings", ()):  # in summary.json's warnings too
+        warn(text)
     written = time.perf_counter()
     m = run.metrics
     head = (f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
@@ -181,6 +184,7 @@ def requirements_text(judged) -> str:
 
 def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
     import json
+    import sys
 
     from ..app.run import designed_controller
     from ..app.scenario import default_scenario, load_scenario
@@ -198,6 +202,8 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
         from ..viz.plots import plot_margins
 
         plot_margins(controller, design, model, loop.dt, loop.delay_steps, args.plot)
+    for text in out.get("warnings", ()):
+        print(f"warning: {text}", file=sys.stderr)
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
@@ -206,8 +212,10 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
         return 0
     print(f"{scenario.name}: {scenario.controller.type} at {loop.rate_hz:g} Hz, loop broken at the plant input "
           f"(each axis with the others closed), delay {loop.delay_steps} steps")
-    print(f"{'model':6} {'axis':4} {'GM (dB)':>8} {'at (Hz)':>8} {'PM (deg)':>9} {'fc (Hz)':>8} {'peak |S| (dB)':>13}")
+    print(f"{'model':6} {'axis':4} {'GM (dB)':>8} {'at (Hz)':>8} {'PM (deg)':>9} {'fc (Hz)':>8} {'DM (s)':>8} "
+          f"{'at (Hz)':>8} {'peak |S| (dB)':>13}")
     same = out["truth"] is out["design"]
+    crossings = []
     for which in ("design",) if same else ("design", "truth"):
         res = out[which]
         if not res["closed_loop_stable"]:
@@ -216,10 +224,23 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
         for axis, m in res["axes"].items():
             print(f"{which:6} {axis:4} {_num(m['gain_margin_db'], '8.2f', 'inf'):>8} "
                   f"{_num(m['gain_margin_hz'], '8.4g'):>8} {_num(m['phase_margin_deg'], '9.2f', 'inf'):>9} "
-                  f"{_num(m['crossover_hz'], '8.4g'):>8} {m['peak_sensitivity_db']:13.2f}")
+                  f"{_num(m['crossover_hz'], '8.4g'):>8} {_num(m['delay_margin_s'], '8.4g', 'inf'):>8} "
+                  f"{_num(m['delay_margin_hz'], '8.4g'):>8} {m['peak_sensitivity_db']:13.2f}")
+            crossings.append(f"{which:6} {axis:4} " + (", ".join(
+                f"{c['frequency_hz']:.4g}{' ' + c['mode'] if c.get('mode') else ''} ({c['phase_margin_deg']:.1f}, "
+                f"{c['delay_margin_s']:.3g})" for c in m["gain_crossings_hz"]) or "none"))
+        every = res["all_axes"]
+        print(f"{which:6} all  delay margin {_num(every['delay_margin_s'], '.4g', 'inf')} s"
+              + (f" at {every['delay_margin_hz']:.4g} Hz" if every["delay_margin_hz"] is not None else "")
+              + " (a common delay on every input)")
         disk = res["disk_margin"]
         print(f"{which:6} disk alpha {disk['alpha']:.3f}: gain +-{_num(disk['gain_db'], '.2f', 'inf')} dB, phase "
               f"+-{disk['phase_deg']:.1f} deg (at {disk['frequency_hz']:.3g} Hz)")
+    if crossings:
+        print("0 dB crossings, Hz (mode above the rigid crossover) (phase margin deg, > 0 a lag, < 0 a lead; "
+              "delay margin s):")
+        for line in crossings:
+            print(line)
     if same:
         print("truth  = design (no [design] section: the controller designs on the truth model)")
     if args.plot:
@@ -537,7 +558,8 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--rerun", metavar="FILE.rrd", type=rrd_path, help="also write a rerun recording")
     p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls))
 
-    p = sub.add_parser("margins", help="gain, phase and disk margins of a scenario's sampled loop (design and truth)")
+    p = sub.add_parser("margins", help="gain, phase, delay and disk margins of a scenario's sampled loop, every 0 dB "
+                       "crossing (design and truth)")
     p.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in)")
     p.add_argument("--json", action="store_true", help="print the margins as JSON (summary.json's layout)")
     p.add_argument("--plot", metavar="FILE.png", type=output_file(".png"),
