@@ -201,11 +201,15 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
     if args.plot:
         from ..viz.plots import plot_margins
 
-        plot_margins(controller, design, model, loop.dt, loop.delay_steps, args.plot)
-    for text in out.get("warnings", ()):
-        print(f"warning: {text}", file=sys.stderr)
+        plot_margins(controller, design, model, loop.dt, loop.delay_steps, args.plot, out)
+    def warned():  # after what they qualify
+        sys.stdout.flush()
+        for text in out.get("warnings", ()):
+            print(f"warning: {text}", file=sys.stderr)
+
     if args.json:
         print(json.dumps(out, indent=1))
+        warned()
         return 0
     if "design" not in out:
         print(f"{scenario.name}: {out['note']}")
@@ -245,6 +249,7 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
         print("truth  = design (no [design] section: the controller designs on the truth model)")
     if args.plot:
         print(f"wrote {args.plot}")
+    warned()
     return 0
 
 

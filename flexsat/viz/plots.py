@@ -339,10 +339,15 @@ def plot_hardware(wheels, mekf, path: str | os.PathLike) -> None:
     save_figure(fig, path)
 
 
-def plot_margins(controller, design, truth, dt: float, delay: int, path: str | os.PathLike) -> None:
-    """The loop broken at each plant input (others closed): Bode magnitude and phase with the
-    modes' frequencies marked, and the Nichols chart, on the design model (solid) and the truth
-    (dashed) (:mod:`flexsat.controllers.margins`).
+def plot_margins(controller, design, truth, dt: float, delay: int, path: str | os.PathLike,
+                 margins: dict | None = None) -> None:
+    """The loop broken at each plant input (others closed), on the design model (solid) and the truth (dashed)
+    (:mod:`flexsat.controllers.margins`): Bode magnitude and unwrapped phase with the design model's modes
+    marked (grey; a mode above the Nyquist rate dashed at the frequency the sampled loop sees it, its alias),
+    sigma_max of the sensitivity S = (I + L)^-1 and of T = I - S at the plant input, and a Nichols chart per
+    axis with the critical points at -180 - k 360 deg for every k its unwrapped phase covers, every 0 dB
+    crossing annotated with its phase margin and delay margin (and mode), the phase margin's crossing (PM),
+    the gain margin's phase crossing (GM, an arrow to 0 dB) and the delay margin's crossing (DM) marked.
 
     Parameters
     ----------
@@ -355,43 +360,131 @@ def plot_margins(controller, design, truth, dt: float, delay: int, path: str | o
         Control intervals of delay.
     path : str or PathLike
         PNG.
+    margins : dict, optional
+        :func:`~flexsat.controllers.margins.design_and_truth_margins` of the same loop (computed when not given).
     """
     from ..controllers.design import design_model
-    from ..controllers.margins import axis_loops, frequency_grid, loop_response
+    from ..controllers.margins import alias_hz, axis_loops, design_and_truth_margins, frequency_grid, loop_response
     from ..model.reduced import match_modes
 
+    if margins is None:
+        margins = design_and_truth_margins(controller, design, truth, dt, delay)
     fb = controller.feedback()
-    fig = Figure(figsize=(12, 7))
-    mag, ph, nic = fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 3), fig.add_subplot(1, 2, 2)
+    fig = Figure(figsize=(16, 12), layout="constrained")
+    grid = fig.add_gridspec(3, 2, width_ratios=(1.0, 1.0))
+    mag, ph, sens = (fig.add_subplot(grid[r, 0]) for r in range(3))
+    mag.sharex(ph)
+    sens.sharex(ph)
+    nichols = [fig.add_subplot(grid[r, 1]) for r in range(3)]
     colors = ("tab:red", "tab:green", "tab:blue")
-    for which, model, style in (("design", design, "-"), ("truth", truth, "--")):
-        if which == "truth" and truth is design:
-            continue
+    nyq_hz = 0.5 / dt
+    models = [("design", design, "-")] + ([] if truth is design else [("truth", truth, "--")])
+    for which, model, style in models:
         dm = design_model(model, dt)
         mm = match_modes(design, truth).map if (fb.measures == "state" and model is not design) else None
         omega = frequency_grid(dt, np.linalg.eigvals(dm.phi))
-        per = axis_loops(loop_response(dm, fb, omega, delay, mm))
+        loop = loop_response(dm, fb, omega, delay, mm)
+        per = axis_loops(loop)
         f = omega / (2 * np.pi)
+        s_mat = np.linalg.inv(np.eye(3) + loop)
+        t_mat = np.eye(3) - s_mat
+        for name, mat, color in (("S", s_mat, "k"), ("T", t_mat, "tab:purple")):
+            sig = np.linalg.svd(mat, compute_uv=False)[:, 0]
+            sens.semilogx(f, 20 * np.log10(sig), style, color=color, lw=1.1, label=f"sigma_max({name}) ({which})")
+        res = margins[which]
         for i, axis in enumerate("xyz"):
             db = 20 * np.log10(np.abs(per[:, i]))
             deg = np.degrees(np.unwrap(np.angle(per[:, i])))
             mag.semilogx(f, db, style, color=colors[i], lw=1, label=f"{axis} ({which})")
             ph.semilogx(f, deg, style, color=colors[i], lw=1)
-            nic.plot(deg, db, style, color=colors[i], lw=1, label=f"{axis} ({which})")
-    for hz in design.omega / (2 * np.pi):
-        if hz < 0.5 / dt:
-            for ax in (mag, ph):
-                ax.axvline(hz, color="0.8", lw=0.6, zorder=0)
-    for ax, label in ((mag, "|l| (dB)"), (ph, "arg l (deg)")):
-        ax.set_ylabel(label)
+            _nichols_axis(nichols[i], deg, db, f, res.get("axes", {}).get(axis), which, style, colors[i])
+    coupling = design_model(design, dt).coupling
+    coupled = np.abs(coupling).max(axis=0) > 1e-9 * max(np.abs(coupling).max(), 1e-300) if design.n_modes else []
+    lowest = [c["frequency_hz"] for which, _, _ in models for m in margins[which].get("axes", {}).values()
+              for c in m["gain_crossings_hz"]]
+    shown = 0
+    for hz, label, seen_by in zip(design.omega / (2 * np.pi), design.mode_labels, coupled, strict=True):
+        seen = float(alias_hz(hz, dt))
+        folded = hz > nyq_hz
+        tint = "tab:orange" if folded else "0.6"
+        for ax in (mag, ph, sens):
+            ax.axvline(seen, color=tint if seen_by else "0.9", lw=0.7, ls="--" if folded else "-", zorder=0)
+        if not seen_by:  # a mode no torque excites: not in the loop
+            continue
+        text = f"{label} {hz:.3g} Hz" + (f" -> {seen:.3g} (aliased)" if folded else "")
+        mag.annotate(text, (seen, 0.99 - 0.3 * (shown % 2)), xycoords=("data", "axes fraction"), rotation=90,
+                     fontsize=6.5, va="top", ha="right", color="tab:orange" if folded else "0.3")
+        shown += 1
+    mag.set_xlim(min(lowest) / 10 if lowest else mag.get_xlim()[0], nyq_hz * 1.1)
+    for ax in (mag, ph, sens):
+        ax.axvline(nyq_hz, color="k", lw=0.8, ls=":")
         ax.grid(True, which="both", alpha=0.3)
-    ph.set_xlabel("frequency (Hz); grey: the design model's modes")
+    mag.set_ylabel("|l| (dB)")
     mag.axhline(0.0, color="k", lw=0.6)
-    mag.legend(fontsize=7, ncol=2)
-    nic.plot([-180.0], [0.0], "k+", ms=12)
-    nic.set_xlabel("arg l (deg)")
-    nic.set_ylabel("|l| (dB)")
-    nic.set_title("Nichols chart (+: the critical point)")
-    nic.grid(True, alpha=0.3)
-    fig.suptitle("loop broken at the plant input, each axis with the others closed")
+    mag.legend(fontsize=7, ncol=2, loc="lower left")
+    mag.set_ylim(max(mag.get_ylim()[0], -80.0), min(mag.get_ylim()[1], 80.0))
+    mag.set_title("|l|, others closed; grey: modes the torques excite; orange dashed: above Nyquist "
+                  f"({nyq_hz:g} Hz, dotted), at its alias", fontsize=9)
+    ph.set_ylabel("arg l, unwrapped (deg)")
+    sens.set_ylabel("dB")
+    sens.set_xlabel("frequency (Hz)")
+    sens.axhline(0.0, color="k", lw=0.6)
+    sens.legend(fontsize=7, ncol=2, loc="lower left")
+    sens.set_ylim(max(sens.get_ylim()[0], -60.0), sens.get_ylim()[1])
+    sens.set_title("sigma_max of S = (I + L)^-1 and T = L (I + L)^-1 at the plant input", fontsize=9)
+    fig.suptitle("loop broken at the plant input: Bode, sensitivity and Nichols (solid design, dashed truth); "
+                 "crossings: frequency, mode, phase margin (> 0 lag, < 0 lead), delay margin")
     save_figure(fig, path)
+
+
+def _nichols_axis(ax, deg: np.ndarray, db: np.ndarray, f: np.ndarray, res: dict | None, which: str, style: str,
+                  color: str) -> None:
+    """One axis's Nichols curve with its critical points, crossings and GM/PM/DM markers (:func:`plot_margins`)."""
+    axis = "xyz"[("tab:red", "tab:green", "tab:blue").index(color)]
+    ax.plot(deg, db, style, color=color, lw=1, label=f"{axis} ({which})")
+    lo, hi = float(np.min(deg)), float(np.max(deg))
+    ks = range(int(np.ceil((-180.0 - hi) / 360.0)), int(np.floor((-180.0 - lo) / 360.0)) + 1)
+    for k in ks:
+        ax.plot([-180.0 - 360.0 * k], [0.0], "k+", ms=11, mew=1.5)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_ylim(-40.0, 40.0)
+    ax.set_xlim(lo - 30.0, hi + 30.0)
+    ax.set_xlabel("arg l, unwrapped (deg); +: critical points -180 - k 360")
+    ax.set_ylabel("|l| (dB)")
+    ax.grid(True, alpha=0.3)
+    if res is None:
+        ax.legend(fontsize=7)
+        return
+    logf = np.log(f)
+    rows = res.get("gain_crossings_hz", [])
+    pm_at = res.get("crossover_hz")
+    dm_s = res.get("delay_margin_s")
+    for n, c in enumerate(rows):
+        x = float(np.interp(np.log(c["frequency_hz"]), logf, deg))
+        ax.plot([x], [0.0], "o", color=color, ms=4, mfc="none" if which == "truth" else color)
+        mode = f" {c['mode']}" if c.get("mode") else ""
+        text = (f"{c['frequency_hz']:.3g} Hz{mode}\nPM {c['phase_margin_deg']:.1f}, DM {c['delay_margin_s']:.3g} s")
+        up = (n % 2 == 0) != (which == "truth")
+        ax.annotate(text, (x, 0.0), xytext=(6, (14 + 8 * (n % 3)) * (1 if up else -1)), textcoords="offset points",
+                    fontsize=6.5, color="k" if which == "design" else "0.4", ha="left", va="bottom" if up else "top",
+                    arrowprops={"arrowstyle": "-", "lw": 0.4, "color": "0.5"})
+        if pm_at is not None and abs(c["frequency_hz"] - pm_at) < 1e-12 * pm_at:
+            target = x - c["phase_margin_deg"]
+            ax.annotate("", (target, 0.0), xytext=(x, 0.0), arrowprops={"arrowstyle": "->", "color": color, "lw": 1.2})
+            ax.text((x + target) / 2, 1.0, "PM", color=color, fontsize=7, ha="center", va="bottom")
+        if dm_s is not None and c["delay_margin_s"] == dm_s:
+            ax.plot([x], [0.0], "*", color=color, ms=12, mec="k", mew=0.5)
+            ax.text(x, -2.5, "DM", color=color, fontsize=7, ha="center", va="top")
+    gm, gm_hz = res.get("gain_margin_db"), res.get("gain_margin_hz")
+    if gm is not None and gm_hz is not None:
+        x = float(np.interp(np.log(gm_hz), logf, deg))
+        ax.annotate("", (x, 0.0), xytext=(x, -gm), arrowprops={"arrowstyle": "->", "color": color, "lw": 1.2})
+        ax.plot([x], [-gm], "s", color=color, ms=4)
+        ax.text(x + 4, -gm / 2, f"GM {gm:.1f} dB\n{gm_hz:.3g} Hz", color=color, fontsize=6.5, va="center")
+    if which != "design":
+        ax.legend(fontsize=7, loc="lower right")
+        return
+    ax.set_title(f"Nichols, {axis} axis (design): DM {'inf' if dm_s is None else f'{dm_s:.3g} s'}"
+                 + ("" if res.get("phase_margin_deg") is None else f", PM {res['phase_margin_deg']:.1f} deg")
+                 + ("" if gm is None else f", GM {gm:.1f} dB"), fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
