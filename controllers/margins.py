@@ -439,8 +439,11 @@ def _delay_root(value_of, w0: float, base: complex, nyq: float) -> tuple[float, 
             w = w0 * np.exp(x[0])
             if not w < nyq:
                 return [1e3 * (1 + x[0]), 1e3]
-            v = value_of(w, max(tau0 + x[1] / w0, 0.0))
-            r = np.log(-v) if v != 0 else complex(1e3)
+            try:  # the search may step onto a pole of the loop or of the others' closed loop
+                v = complex(value_of(w, max(tau0 + x[1] / w0, 0.0)))
+            except np.linalg.LinAlgError:
+                return [1e3, 1e3]
+            r = np.log(-v) if v != 0 and np.isfinite(v) else complex(1e3)
             return [r.real, r.imag]
 
         sol = root(resid, [0.0, 0.0], method="hybr", options={"xtol": 1e-13})
@@ -463,8 +466,11 @@ def _nyquist_delay(real_of, nyq: float, count: int = 65) -> float | None:
 
     dt = np.pi / nyq
     taus = np.linspace(0.0, 2 * dt, count)
-    vals = np.array([real_of(t) for t in taus])
-    if np.max(np.abs(vals.imag)) > 1e-9 * max(1.0, np.max(np.abs(vals))):
+    try:
+        vals = np.array([real_of(t) for t in taus])
+    except np.linalg.LinAlgError:  # the others' closed loop singular at z = -1: no verdict there
+        return None
+    if not np.all(np.isfinite(vals)) or np.max(np.abs(vals.imag)) > 1e-9 * max(1.0, np.max(np.abs(vals))):
         return None
     g = vals.real
     for k in range(count - 1):
@@ -735,8 +741,9 @@ def crossing_modes(crossings: list[dict], omega: np.ndarray, gain: np.ndarray, d
     Nyquist rate; to a falling one from the one before), a resonance lifted above 0 dB, stable only through
     its phase (phase-stabilised), matched to the mode whose frequency as the loop sees it (:func:`alias_hz`)
     is nearest the band's peak of |l|, among the modes the axis's torque couples to (``dm.coupling``).
-    Adds ``mode_index`` (into the model's modes), ``mode_hz`` (its frequency, Hz) and ``alias_hz`` (where the
-    sampled loop sees it; the same below the Nyquist rate).
+    Adds ``phase_stabilised`` (every crossing but the rigid crossover), ``mode_index`` (into the model's modes;
+    None for the rigid crossover or when the model has no mode to match), ``mode_hz`` (its frequency, Hz) and
+    ``alias_hz`` (where the sampled loop sees it; the same below the Nyquist rate).
 
     Parameters
     ----------
@@ -761,7 +768,7 @@ def crossing_modes(crossings: list[dict], omega: np.ndarray, gain: np.ndarray, d
     couple = np.abs(dm.coupling[axis]) if dm.n_modes else np.zeros(0)
     pool = np.flatnonzero(couple > 1e-9 * couple.max()) if couple.size and couple.max() > 0 else np.arange(dm.n_modes)
     for n, c in enumerate(crossings):
-        c.update(mode_index=None, mode_hz=None, alias_hz=None)
+        c.update(phase_stabilised=n != rigid, mode_index=None, mode_hz=None, alias_hz=None)
         if n == rigid or not pool.size:
             continue
         if rising[n]:
@@ -800,17 +807,20 @@ def margin_warnings(res: dict, dt: float, which: str, labels=None) -> list[str]:
             out.append(f"margins on the {which} model, {axis} axis: delay margin {dm_s:.4g} s (a pole reaches the unit "
                        f"circle at {m['delay_margin_hz']:.4g} Hz) is under two {dt:g} s control intervals: an "
                        "unmodelled delay that long destabilises the loop")
-        upper = [c for c in m.get("gain_crossings_hz", []) if c.get("mode_index") is not None]
+        upper = [c for c in m.get("gain_crossings_hz", []) if c.get("phase_stabilised")]
         if upper:
             parts = []
             for index in dict.fromkeys(c["mode_index"] for c in upper):
                 at = [c for c in upper if c["mode_index"] == index]
+                where = " and ".join(format(c["frequency_hz"], ".4g") for c in at)
+                if index is None:
+                    parts.append(f"{where} Hz (no mode matched)")
+                    continue
                 name = labels[index] if labels is not None else f"mode {index + 1}"
                 first = at[0]
                 seen = f", aliased to {first['alias_hz']:.4g} Hz" if first["alias_hz"] != first["mode_hz"] else ""
-                where = " and ".join(format(c["frequency_hz"], ".4g") for c in at)
                 parts.append(f"{name} ({first['mode_hz']:.4g} Hz{seen}) at {where} Hz")
-            rigid = next((c for c in m["gain_crossings_hz"] if c.get("mode_index") is None), None)
+            rigid = next((c for c in m["gain_crossings_hz"] if not c.get("phase_stabilised")), None)
             above = f" above the rigid crossover {rigid['frequency_hz']:.4g} Hz" if rigid else ""
             out.append(f"margins on the {which} model, {axis} axis: 0 dB crossings{above}: {'; '.join(parts)}: "
                        "phase-stabilised mode(s), stable only through the loop's phase there")

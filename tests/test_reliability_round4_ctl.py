@@ -292,7 +292,9 @@ def _augmented_loop_response(dm, fb, omega, delay=0, modal_map=None):
 
 
 def _numbers(res: dict) -> list[float]:
-    out = [res["closed_loop_spectral_radius"], *res["disk_margin"].values()]
+    """The margins' numbers, but the disk margin's frequency: a refined peak's location is fixed only to ~sqrt(eps)
+    (the peak's value to eps), compared on its own."""
+    out = [res["closed_loop_spectral_radius"], *(v for k, v in res["disk_margin"].items() if k != "frequency_hz")]
     for m in res["axes"].values():
         out += [v for k, v in m.items() if k != "note"]
     return [v for v in out if isinstance(v, float)]
@@ -325,6 +327,7 @@ def test_margins_with_the_delay_as_z_to_the_minus_d_equal_the_state_augmented_lo
     slow = margins_module._loop_margins(dm, fb, delay, None, None)
     assert fast["closed_loop_stable"] and len(_numbers(fast)) == len(_numbers(slow))
     np.testing.assert_allclose(_numbers(fast), _numbers(slow), rtol=1e-9, atol=1e-9)
+    assert fast["disk_margin"]["frequency_hz"] == pytest.approx(slow["disk_margin"]["frequency_hz"], rel=1e-6)
 
 
 def test_margins_of_a_100_interval_delay_run():

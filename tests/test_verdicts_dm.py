@@ -309,3 +309,39 @@ def test_summary_json_carries_the_margin_warnings(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     margin = [w for w in summary["warnings"] if w.startswith("margins on the design model")]
     assert margin and all(f"warning: {w}" in err for w in margin)
+
+
+def test_a_delay_that_destabilises_through_minus_one_is_found_at_the_nyquist_rate():
+    """A rigid LQG at 0.5 Hz with one interval of delay: a fraction of a further interval sends a real pole
+    through z = -1 (the delayed loop stays real at the Nyquist rate, no 0 dB crossing there); its delay margin
+    is found there, and the closed loop's largest eigenvalue is -1 -+ at DM (1 -+ 1e-6). (The search had stepped
+    onto a singular point of the other axes' closed loop: 'flexsat: error: Singular matrix'.)"""
+    from flexsat.app.run import designed_controller
+    from flexsat.app.scenario import scenario_from_dict
+
+    sc = scenario_from_dict({"spacecraft": {"panel_length": 0.5}, "model": {"mt": 2, "nt": 1, "modes": 0},
+                             "controller": {"type": "lqr", "rate_hz": 0.5, "delay_steps": 1,
+                                            "modal_feedback": "kalman"}})
+    controller, design, _ = designed_controller(sc)
+    dt = 2.0
+    dm, fb = design_model(design, dt), controller.feedback()
+    res = loop_margins(dm, fb, 1)
+    y = res["axes"]["y"]
+    assert y["delay_margin_hz"] == pytest.approx(0.25, rel=1e-12)  # the Nyquist rate
+    assert all(c["delay_margin_s"] > y["delay_margin_s"] for c in y["gain_crossings_hz"])
+    for eps in (-1e-6, 1e-6):
+        ev = np.linalg.eigvals(delayed_closed_loop_matrix(dm, fb, [dt, dt + y["delay_margin_s"] * (1 + eps), dt]))
+        top = ev[np.argmax(np.abs(ev))]
+        assert abs(top.imag) < 1e-9 and top.real < 0 and (abs(top) < 1.0) == (eps < 0)
+    assert [c["phase_stabilised"] for c in y["gain_crossings_hz"]] == [False, True]
+
+
+def test_flexsat_margins_on_the_nyquist_case_exits_0(tmp_path, capsys):
+    from flexsat.cli.main import main
+
+    path = tmp_path / "s.toml"
+    path.write_text('[spacecraft]\npanel_length = 0.5\n[model]\nmt = 2\nnt = 1\nmodes = 0\n[controller]\n'
+                    'type = "lqr"\nrate_hz = 0.5\ndelay_steps = 1\nmodal_feedback = "kalman"\n')
+    assert main(["margins", str(path)]) == 0
+    err = capsys.readouterr().err
+    assert "y axis: 0 dB crossings above the rigid crossover" in err and "(no mode matched)" in err
