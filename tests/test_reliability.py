@@ -163,9 +163,11 @@ def test_stiff_model_is_estimated_and_refused_for_explicit_integrators(tmp_path,
 # ------------------------------------------------------------------ torn or lost output
 
 
-def _previous_run(tmp_path):
+def _previous_run(tmp_path, capsys=None):
     out = tmp_path / "run"
     assert main(["simulate", "--t-final", "2", "--method", "linear", "--out", str(out)]) == 0
+    if capsys is not None:
+        capsys.readouterr()  # its output (the margins' warnings), not the next command's
     return out, {p.name: p.read_bytes() for p in out.iterdir()}
 
 
@@ -175,7 +177,7 @@ def _no_strays(folder: Path):
 
 
 def test_a_failing_write_replaces_nothing_and_names_the_target(tmp_path, capsys):
-    out, before = _previous_run(tmp_path)
+    out, before = _previous_run(tmp_path, capsys)
     (out / "timeseries.npz").unlink()
     (out / "timeseries.npz").mkdir()
     assert main(["simulate", "--t-final", "3", "--method", "linear", "--out", str(out)]) == 2

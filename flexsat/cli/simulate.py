@@ -103,9 +103,9 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
         progress.close()
     wall = time.perf_counter() - t0
     out = Path(args.out)
-    write_run(run, out, args.rerun, {"wall_time_s": wall})
+    summary = write_run(run, out, args.rerun, {"wall_time_s": wall})
     warn = _warn(progress)
-    for text in run.margins().get("warnings", ()):  # in summary.json's warnings too
+    for text in summary["controller_design"]["margins"].get("warnings", ()):  # in summary.json's warnings too
         warn(text)
     written = time.perf_counter()
     m = run.metrics
@@ -268,8 +268,9 @@ def _hardware_text(m) -> str:
 RUN_FILES = ("summary.json", "timeseries.npz")
 
 
-def write_run(run, out: Path, rerun: str | None, extra: dict) -> None:
-    """A run's ``summary.json`` (with ``extra`` keys), ``timeseries.npz`` and recording, as one unit."""
+def write_run(run, out: Path, rerun: str | None, extra: dict) -> dict:
+    """A run's ``summary.json`` (with ``extra`` keys), ``timeseries.npz`` and recording, as one unit; returns the
+    summary."""
     from ..common.io import StagedOutputs, write_json
 
     summary = {**run.summary(), **extra}
@@ -281,6 +282,7 @@ def write_run(run, out: Path, rerun: str | None, extra: dict) -> None:
 
             telemetry.write_simulation(run, staged.file(rerun))
         write_json(staged / summary_name, summary)
+    return summary
 
 
 def _num(value, fmt: str, none: str = "-") -> str:
