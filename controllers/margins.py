@@ -149,9 +149,10 @@ def delay_split(dm: DesignModel, delay_s: float) -> tuple[int, np.ndarray, np.nd
     n, m = dm.b.shape
     aug = np.zeros((n + m, n + m))
     aug[:n, :n], aug[:n, n:] = dm.a, dm.b
-    late = scipy.linalg.expm(aug * (1.0 - f) * dm.dt)  # [[e^{A (1-f) dt}, G((1-f) dt)], [0, I]]
-    early = scipy.linalg.expm(aug * f * dm.dt)
-    return d, late[:n, n:], late[:n, :n] @ early[:n, n:]
+    early = scipy.linalg.expm(aug * f * dm.dt)  # [[e^{A f dt}, G(f dt)], [0, I]]
+    # e^{A (1-f) dt} = Phi e^{-A f dt}, so Gamma2 = Phi e^{-A f dt} G(f dt) and Gamma1 = Gamma - Gamma2
+    gamma2 = dm.phi @ np.linalg.solve(early[:n, :n], early[:n, n:])
+    return d, dm.gamma - gamma2, gamma2
 
 
 def _splits(dm: DesignModel, delays_s) -> list[tuple[int, np.ndarray, np.ndarray]]:
@@ -455,7 +456,7 @@ def _delay_root(value_of, w0: float, base: complex, nyq: float) -> tuple[float, 
     return None
 
 
-def _nyquist_delay(real_of, nyq: float, count: int = 65) -> float | None:
+def _nyquist_delay(real_of, nyq: float, count: int = 33) -> float | None:
     """The smallest delay tau in [0, 2 dt) (s, dt = pi / nyq) with ``real_of(tau)`` = 0, where ``real_of`` is
     1 + l (or det(I + L)) at the Nyquist rate z = -1: a real pole reaching -1. The sampled response of a real loop
     is real at z = -1 whatever the delay, and a held input's delay by (d + f) dt multiplies it by (-1)^d, so the

@@ -24,6 +24,8 @@ from flexsat.controllers.margins import (
     siso_margins,
 )
 
+from flexsat.dynamics.equations import zoh_matrices
+
 from .test_margins import pd_feedback, rigid_design
 
 DT = 0.1
@@ -114,8 +116,8 @@ def test_delay_split_is_the_held_input_integrated():
     a = dm.a.copy()
     a[0:3, 0:3] = -0.3 * np.eye(3)  # not nilpotent, so the exponential matters
     a[3:6, 0:3] = -2.0 * np.eye(3)
-    dm = type(dm)(a, dm.b, scipy.linalg.expm(a * DT), dm.gamma, dm.tip, dm.inertia, DT, 0, np.zeros(0),
-                  np.zeros((3, 0)))
+    phi, gamma = zoh_matrices(a, dm.b, DT)
+    dm = type(dm)(a, dm.b, phi, gamma, dm.tip, dm.inertia, DT, 0, np.zeros(0), np.zeros((3, 0)))
     for tau, d_exact in ((0.0, 0), (0.037, 0), (0.1, 1), (0.2731, 2)):
         d, g1, g2 = delay_split(dm, tau)
         f = tau / DT - d_exact
