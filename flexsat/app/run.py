@@ -370,19 +370,21 @@ class RunOutput:
 
     def summary(self) -> dict:
         """``summary.json``: the resolved scenario, the model, the metrics and what ran (``run``: the loop,
-        "compiled" or "python", and the integrator)."""
+        "compiled" or "python", and the integrator); its ``warnings`` the run's and the margins'
+        (:func:`flexsat.controllers.margins.margin_warnings`)."""
+        margins = self.margins()
         return {
             "scenario": self.scenario.to_dict(),
             "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
                       "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
                       "states": self.model.n_states},
             "design_model": _design_info(self.scenario),
-            "controller_design": {**self.controller.design_summary(), "margins": self.margins(),
+            "controller_design": {**self.controller.design_summary(), "margins": margins,
                                   "robustness": self.robustness()},
             "metrics": self.metrics.to_dict(),
             "run": {"loop": self.result.loop, "integrator": self.integrator},
             "requirements": [dict(r) for r in self.requirements],
-            "warnings": list(self.warnings),
+            "warnings": list(self.warnings) + list(margins.get("warnings", ())),
         }
 
 
