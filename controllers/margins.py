@@ -49,8 +49,8 @@ from .design import DesignModel, Feedback, measurement_matrices, measurement_sta
 __all__ = ["loop_margins", "design_and_truth_margins", "truth_modal_map", "closed_loop_matrix", "loop_response",
            "axis_loops", "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
            "controller_response", "filtered_loop_check", "delay_split", "delayed_plant_matrices",
-           "delayed_closed_loop_matrix", "delayed_loop_response", "crossing_delays", "all_axes_delay_margin", "crossing_modes", "margin_warnings",
-           "alias_hz"]
+           "delayed_closed_loop_matrix", "delayed_loop_response", "crossing_delays", "all_axes_delay_margin",
+           "crossing_modes", "margin_warnings", "alias_hz"]
 
 AXES = "xyz"
 #: The grid's lowest frequency, Hz.

@@ -182,11 +182,13 @@ def test_default_y_loop_crosses_five_times_and_its_delay_margin_is_under_one_int
     """The issue's five crossings of the default y loop (0.063, 0.839, 1.009, 2.605, 2.715 Hz) and its
     delay margin at the 2.715 Hz crossing (AS(2,1)), under one 0.1 s interval: the closed loop with the y input
     delayed exactly is stable just below it and unstable just above; one whole interval on every input gives
-    the issue's |z| = 1.0045 (plant_matrices' z^-1 queue, an independent realisation)."""
+    the issue's |z| = 1.0045 (plant_matrices' z^-1 queue, an independent realisation). The issue measured
+    them with the Kalman filter's hidden 1e-12 I floor; its explicit modal_process_noise moves the crossings
+    by up to 6 mHz (0.0616, 0.8335, 1.003, 2.604, 2.714 Hz)."""
     dm, fb, res, design = default_loop
     y = res["axes"]["y"]
     found = [c["frequency_hz"] for c in y["gain_crossings_hz"]]
-    assert found == pytest.approx([0.063, 0.839, 1.009, 2.605, 2.715], abs=1e-3)
+    assert found == pytest.approx([0.063, 0.839, 1.009, 2.605, 2.715], abs=1e-2)
     assert y["delay_margin_s"] < DT
     assert y["delay_margin_s"] == y["gain_crossings_hz"][4]["delay_margin_s"]
     assert [design.mode_labels[c["mode_index"]] if c["mode_index"] is not None else None
