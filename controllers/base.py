@@ -98,8 +98,14 @@ class Controller:
         self.command_filter = CommandFilter.build(getattr(context, "filters", ()), context.dt)
 
     def filtered(self, torque: Any) -> Any:
-        """The command the filter puts out for the command ``torque`` (N m, shape (3,)), its state advanced
-        one interval; ``torque`` itself without filters."""
+        """The command the filter puts out for the command ``torque``, its state advanced one interval;
+        ``torque`` itself without filters.
+
+        Parameters
+        ----------
+        torque : array_like, shape (3,)
+            The law's command, N m.
+        """
         return torque if self.command_filter is None else self.command_filter.step(torque)
 
     def filter_summary(self) -> dict:
