@@ -95,7 +95,13 @@ class OpenLoop(Controller):
         return ProfileStage(self)
 
     def profile(self, t: float) -> np.ndarray:
-        """The profile's torque at ``t`` (s), N m, before any structural filter."""
+        """The profile's torque, N m, before any structural filter.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        """
         hit = np.flatnonzero((self.rows[:, 0] <= t + 1e-12) & (t + 1e-12 < self.rows[:, 1]))
         return self.rows[hit[0], 2:].copy() if hit.size else np.zeros(3)
 
