@@ -33,7 +33,8 @@ from ..common.rotations import hamilton, rotvec_components
 from .equations import casadi_ops
 from .layout import StateLayout
 
-__all__ = ["Stage", "SIGNALS", "CHUNK", "CompiledLoop", "TruthSensor", "Delay", "IdealTorque", "LoopContext",
+__all__ = ["Stage", "SIGNALS", "CHUNK", "CompiledLoop", "TruthSensor", "Delay", "TransportLag", "IdealTorque",
+           "LoopContext",
            "rotvec", "conj_mul", "feedforward"]
 
 #: A run of fewer control intervals than this compiles no new library under ``compile = "auto"`` (a
@@ -60,6 +61,8 @@ SIGNALS = {
     "stop": 1,
     # after delay and actuators
     "plant_input": "6+n_w", "delivered": 3,
+    # the plant's input over [t_k, t_k + f dt) under a transport delay's fraction f (:class:`TransportLag`)
+    "early_input": "6+n_w",
 }
 
 
@@ -299,6 +302,39 @@ class Delay(Stage):
         return {"held_command": memory[0:3]}, ca.vertcat(memory[3:], signals["command"])
 
 
+class TransportLag(Stage):
+    """The fraction f of a transport delay (``[actuators] transport_delay_s``, its whole intervals are in
+    :class:`Delay`'s queue): the plant holds the previous interval's input over [t_k, t_k + f dt), written as
+    ``early_input`` (the memory: the last ``plant_input``, zero before t_0); the framework then steps the
+    interval in two pieces (:class:`CompiledLoop`'s ``fraction``). Placed after the actuator.
+
+    Parameters
+    ----------
+    n_inputs : int
+        The plant input's size, 6 + n_w.
+    """
+
+    reads = ("plant_input",)
+
+    def __init__(self, n_inputs: int) -> None:
+        self.n_memory = int(n_inputs)
+        self.writes = {"early_input": self.n_memory}
+        self.key = f"lag{self.n_memory}"
+
+    def symbolic(self, ca, signals, memory, seq, data):
+        """The written signals and the next memory as casadi expressions (:meth:`flexsat.dynamics.loop.Stage.symbolic`).
+
+        Parameters
+        ----------
+        ca : module
+            casadi.
+        signals : dict of str to SX
+        memory, seq : SX
+        data : list of SX
+        """
+        return {"early_input": memory}, signals["plant_input"]
+
+
 class IdealTorque(Stage):
     """The ideal torque actuator: each axis of the held command clipped at the limit, delivered whole.
 
@@ -435,6 +471,11 @@ class CompiledLoop:
     rate : float, optional
         The body rate the run can reach, rad/s (:func:`flexsat.dynamics.stepper.rate_bound`): the
         exp-rk4 step's substeps, as the Python loop's plant takes them.
+    fraction : float
+        f, 0 <= f < 1, a transport delay's part of an interval: the plant steps [t_k, t_k + f dt) under the
+        stages' ``early_input`` (:class:`TransportLag`), then the rest under ``plant_input`` (the linear
+        plant by :func:`flexsat.model.reduced.split_zoh`, the nonlinear one by two calls of its step at
+        the whole interval's substeps; f dt is data, so one library serves every f > 0).
 
     Attributes
     ----------
@@ -443,11 +484,15 @@ class CompiledLoop:
     """
 
     def __init__(self, model, kind: str, dt: float, stages: list, effectors=(), disturbance=None,
-                 compile: str = "auto", label: str = "", rate: float | None = None) -> None:
+                 compile: str = "auto", label: str = "", rate: float | None = None, fraction: float = 0.0) -> None:
         from ..common.cache import cache_dir
         from .stepper import _compiler, _files_tag, _host
 
         self.model, self.kind, self.dt, self.stages = model, kind, float(dt), list(stages)
+        self.fraction = float(fraction)
+        if bool(self.fraction) != any("early_input" in s.writes for s in self.stages):
+            raise ValueError(f"fraction = {self.fraction!r}: a split interval needs a stage writing early_input "
+                             "(TransportLag), and that stage a fraction > 0")
         self.effectors = list(effectors) if kind == "nonlinear" else []
         n = model.n_modes
         self._plant(model, kind, dt, disturbance, rate)
@@ -472,8 +517,8 @@ class CompiledLoop:
         structure = [(type(s).__qualname__, s.key, s.n_memory, s.n_sequence, sorted(s.records.items()),
                       sorted(s.info.items()))
                      for s in self.stages]
-        digest = hashlib.sha256(repr((ABI, kind, self.ns, n, self.capacity, self.n_inputs, structure,
-                                      [d.shape for d in self.data])).encode())
+        digest = hashlib.sha256(repr((ABI, kind, self.ns, n, self.capacity, self.n_inputs, bool(self.fraction),
+                                      structure, [d.shape for d in self.data])).encode())
         # the stages' modules (their digest memoised per process, as the generating files')
         digest.update(_files_tag(tuple(sorted({inspect.getfile(type(s)) for s in self.stages}))).encode())
         self.library = cache_dir() / f"loop_v1_{_host(self.effectors)}_{kind}_m{n}_{digest.hexdigest()[:12]}.so"
@@ -503,13 +548,18 @@ class CompiledLoop:
 
     def _plant(self, model, kind, dt, disturbance, rate=None) -> None:
         from .equations import Equations, zoh_matrices
-        from .stepper import _function, capacity_for, plant_parameters, substeps_for
+        from .stepper import N_PLANT, _function, capacity_for, plant_parameters, substeps_for
 
+        f = self.fraction
         if kind == "linear":
+            from ..model.reduced import split_zoh
+
             a, b, _, _ = model.state_space_matrices()
             phi, gamma = zoh_matrices(a, b, dt)
             dist = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float)
             self.params = [phi, gamma, dist.reshape(3, 1)]
+            if f:  # [Phi, Gamma, d, Gamma_early, Gamma_late]
+                self.params += list(split_zoh(a, b, dt, f)[1:])
             self.ns, self.n_inputs, self.layout = phi.shape[0], 6, StateLayout(model.n_modes)
             self.substeps = self.capacity = 0
             self._step = None
@@ -517,8 +567,12 @@ class CompiledLoop:
             self._eq = eq = Equations(model, self.effectors)
             self.substeps = substeps_for(model, dt, rate=rate)
             self.capacity = capacity_for(self.substeps)  # the count is data: one library per capacity
+            params = plant_parameters(eq, dt, self.substeps)
+            if f:  # the pieces' data at the interval's substeps: [first's own, f dt, second's with the equations']
+                params = [*plant_parameters(eq, f * dt, self.substeps)[:N_PLANT], np.array([[f * dt]]),
+                          *plant_parameters(eq, (1.0 - f) * dt, self.substeps)]
             self.params = [np.asarray(p, dtype=float).reshape(p.shape if p.ndim == 2 else (p.size, 1))
-                           for p in plant_parameters(eq, dt, self.substeps)]
+                           for p in params]
             self.ns, self.n_inputs, self.layout = eq.n_states, eq.n_inputs, eq.layout
             self._step = lambda ca: _function(ca, eq, self.capacity)
 
@@ -574,18 +628,31 @@ class CompiledLoop:
         record = ca.vertcat(y, signals["quaternion"], signals["command"], signals["delivered"],
                             *[signals[name] for s in self.stages for name in (*s.records, *s.info)], *system)
         stop = signals.get("stop", ca.SX(0.0))
+        early = signals.get("early_input", signals["plant_input"])
         chain = ca.Function("flexsat_chain", [y, q, mem, t, ref, seq, *data],
-                            [signals["plant_input"], ca.vertcat(*nxt) if nxt else ca.SX(0, 1), record, stop],
+                            [signals["plant_input"], ca.vertcat(*nxt) if nxt else ca.SX(0, 1), record, stop, early],
                             {"cse": True})
         my, mq, mm, mt = ca.MX.sym("y", self.ns), ca.MX.sym("q", 4), ca.MX.sym("mem", self.n_memory), ca.MX.sym("t")
         mref, mseq = ca.MX.sym("ref", 10), ca.MX.sym("seq", self.n_sequence)
         mdata = [ca.MX.sym(f"d{i}", *d.shape) for i, d in enumerate(self.data)]
-        u, m_next, rec, stop = chain(my, mq, mm, mt, mref, mseq, *mdata)
+        u, m_next, rec, stop, u_early = chain(my, mq, mm, mt, mref, mseq, *mdata)
         plant = mdata[len(mdata) - len(self.params):]
         if self.kind == "linear":
-            phi, gamma, dist = plant
-            y_next = ca.mtimes(phi, my) + ca.mtimes(gamma, u + ca.vertcat(dist, ca.MX.zeros(3)))
+            phi, gamma, dist = plant[:3]
+            held = ca.vertcat(dist, ca.MX.zeros(3))
+            if self.fraction:  # the input split at f dt (split_zoh), the disturbance held over the whole interval
+                y_next = ca.mtimes(phi, my) + ca.mtimes(gamma, held) + ca.mtimes(plant[3], u_early) \
+                    + ca.mtimes(plant[4], u)
+            else:
+                y_next = ca.mtimes(phi, my) + ca.mtimes(gamma, u + held)
             q_next = mq
+        elif self.fraction:  # two pieces: [t_k, t_k + f dt) under the early input, then the rest
+            from .stepper import N_PLANT
+
+            step = self._step(ca)
+            first, offset, second = [*plant[:N_PLANT], *plant[2 * N_PLANT + 1:]], plant[N_PLANT], plant[N_PLANT + 1:]
+            y_mid, q_mid = step(my, mq, u_early, mt, *first)
+            y_next, q_next = step(y_mid, q_mid, u, mt + offset, *second)
         else:
             y_next, q_next = self._step(ca)(my, mq, u, mt, *plant)
         return ca.Function("flexsat_interval", [my, mq, mm, mt, mref, mseq, *mdata],

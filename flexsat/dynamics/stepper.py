@@ -683,16 +683,19 @@ class IntervalStepper:
         the state and their motor torques to the input; disturbances act inside the substeps.
     rate : float, optional
         A bound on the run's body rate, rad/s (:func:`rate_bound`): fewer substeps (:func:`substeps_for`).
+    substeps : int, optional
+        The substeps over ``dt`` (default :func:`substeps_for`): a piece of a split control interval (a
+        transport delay's fraction, :class:`flexsat.sim.plants.NonlinearPlant`) takes the whole interval's.
     """
 
     def __init__(self, model: ReducedModel, dt: float, expected_steps: int = 0, compile: str = "auto",
-                 effectors=(), rate: float | None = None) -> None:
+                 effectors=(), rate: float | None = None, substeps: int | None = None) -> None:
         import casadi as ca
 
         eq = Equations(model, effectors)
         self.equations, self.layout = eq, eq.layout
         self.n_states = ns = eq.n_states
-        self.substeps = substeps_for(model, dt, rate)
+        self.substeps = substeps_for(model, dt, rate) if substeps is None else int(substeps)
         # the model enters as data, so one compiled function serves every model of this size
         params = plant_parameters(eq, dt, self.substeps)
         self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in params]

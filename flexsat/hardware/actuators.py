@@ -63,7 +63,7 @@ import numpy as np
 from ..common.params import ParameterError, between, magnitude, param, validate
 from .arrays import NUMPY
 
-__all__ = ["Actuators", "ReactionWheels", "pyramid_axes", "ACTUATOR_TYPES", "minimum_norm",
+__all__ = ["Actuators", "transport_split", "ReactionWheels", "pyramid_axes", "ACTUATOR_TYPES", "minimum_norm",
            "null_space", "zero_crossings", "PinvTable", "minimum_norm_torque", "bias_torque", "wheel_momentum"]
 
 #: ``[actuators] type`` names.
@@ -71,6 +71,32 @@ ACTUATOR_TYPES = ("torque", "reaction_wheels")
 #: Speed scale of the smoothed Coulomb friction, rad/s.
 COULOMB_SMOOTHING = 0.01
 RPM = 2.0 * math.pi / 60.0
+
+
+#: A transport delay within this many control intervals of a whole number of them is that number (0.3 s / 0.1 s
+#: is 2.9999999999999996 in floats: three whole intervals, not two and a split one).
+WHOLE_INTERVALS_TOL = 1e-9
+
+
+def transport_split(delay_s: float, dt: float) -> tuple[int, float]:
+    """tau = (d + f) dt: the whole control intervals d and the fraction f (0 <= f < 1) of a transport delay
+    tau (``[actuators] transport_delay_s``), f snapped to 0 within ``WHOLE_INTERVALS_TOL``.
+
+    Parameters
+    ----------
+    delay_s : float
+        tau, s (>= 0).
+    dt : float
+        Control interval, s.
+
+    >>> transport_split(0.3, 0.1), transport_split(0.25, 0.1)[0]
+    ((3, 0.0), 2)
+    """
+    steps = float(delay_s) / float(dt)
+    whole = round(steps)
+    if abs(steps - whole) <= WHOLE_INTERVALS_TOL:
+        return int(whole), 0.0
+    return int(steps // 1), float(steps - steps // 1)
 
 
 def pyramid_axes(elevation_deg: float = 54.7356) -> tuple[tuple[float, float, float], ...]:
@@ -128,6 +154,12 @@ class Actuators:
         turn per orbit, 360 / T_orbit, about 0.06 deg/s in low orbit); each panel starts at its
         ``[spacecraft]`` drive angle. 0: the arrays hold still. A nonzero rate runs the turning-array
         equations of :mod:`flexsat.dynamics.drive`.
+    transport_delay_s : float
+        tau, an unmodelled transport delay the plant (the truth) applies to every command, s (>= 0, any value,
+        not only whole control intervals): the command issued at t_k reaches the hub torque, or the wheels'
+        motors, at t_k + tau. The controller's design does not know it (its known computation delay is
+        ``[controller] delay_steps``). With tau = (d + f) dt, 0 <= f < 1, the actuators' queue holds the d
+        whole intervals and the plant holds the previous interval's input over [t_k, t_k + f dt).
     """
 
     type: str = param("torque", "", "actuator model", choices=ACTUATOR_TYPES)
@@ -145,6 +177,8 @@ class Actuators:
                                               between(1e-3, 1e6))
     array_drive_rate_deg_s: float = param(0.0, "deg/s", "solar-array drive rate of both panels about x",
                                           magnitude(10.0))
+    transport_delay_s: float = param(0.0, "s", "unmodelled transport delay of every command, applied by the plant "
+                                     "(unknown to the controller's design)", between(0, 60))
 
     def __post_init__(self) -> None:
         validate(self)

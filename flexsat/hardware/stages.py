@@ -292,8 +292,9 @@ class HardwareStages(NamedTuple):
     observe : list
         What the controller is shown: the sensors and the estimator (the framework's truth sensor when no MEKF).
     actuate : list
-        After the controller: the computation delay, then the actuator (writing ``plant_input`` and
-        ``delivered``).
+        After the controller: the computation delay (with the transport delay's whole intervals), then the
+        actuator (writing ``plant_input`` and ``delivered``), then the transport delay's fraction
+        (:class:`~flexsat.dynamics.loop.TransportLag`).
     """
 
     observe: list
@@ -324,7 +325,7 @@ def hardware_stages(hw, dt: float, limit, motor_commands: bool = False) -> Hardw
     motor_commands : bool
         The controller's stage writes ``wheel_command``.
     """
-    from ..dynamics.loop import Delay, IdealTorque, TruthSensor
+    from ..dynamics.loop import Delay, IdealTorque, TransportLag, TruthSensor
 
     if hw.drive_rate or (motor_commands and (hw.wheels is None or hw.delay)):
         return None
@@ -336,4 +337,6 @@ def hardware_stages(hw, dt: float, limit, motor_commands: bool = False) -> Hardw
     observe.append(MekfStage(hw, dt) if hw.mekf is not None else TruthSensor())
     actuate = [Delay(hw.delay)] if hw.delay else []
     actuate.append(IdealTorque(limit) if hw.wheels is None else WheelActuator(hw.wheels, limit, motor_commands))
+    if hw.fraction:  # a transport delay's part of an interval: the plant's previous input, held over f dt
+        actuate.append(TransportLag(6 + (0 if hw.wheels is None else hw.wheels.count)))
     return HardwareStages(observe, actuate)

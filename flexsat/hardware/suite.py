@@ -21,7 +21,7 @@ import numpy as np
 from ..dynamics.equations import Equations
 from ..model.interface import Measurement
 from ..model.reduced import ReducedModel
-from .actuators import Actuators, ReactionWheels
+from .actuators import Actuators, ReactionWheels, transport_split
 from .arrays import NUMPY
 from .disturbances import Disturbances
 from .estimator import MEKF, Estimator
@@ -85,7 +85,12 @@ class Hardware:
     inertia : ndarray, shape (3, 3)
         Whole-spacecraft inertia about its centre of mass (gravity gradient), kg m^2.
     delay : int
-        Computation delay, control intervals.
+        The actuators' queue, control intervals: the computation delay (``[controller] delay_steps``) plus the
+        whole intervals of the transport delay (``[actuators] transport_delay_s``,
+        :func:`~flexsat.hardware.actuators.transport_split`).
+    fraction : float
+        The transport delay's fraction of an interval f (0 <= f < 1): the plant holds the previous interval's
+        input over [t_k, t_k + f dt) (its ``fraction``).
     suite : SensorSuite or None
     mekf : MEKF or None
     last_gyro : ndarray, shape (3,), or None
@@ -116,6 +121,7 @@ class Hardware:
     disturbances: Disturbances
     inertia: np.ndarray
     delay: int = 0
+    fraction: float = 0.0
     suite: SensorSuite | None = None
     mekf: MEKF | None = None
     last_gyro: np.ndarray | None = None
@@ -150,7 +156,8 @@ class Hardware:
         wheels = actuators.wheels
         rate = math.radians(actuators.array_drive_rate_deg_s)
         inertia = model.attitude_matrices()[0][:3, :3]
-        out = cls(wheels, disturbances, inertia, loop.delay_steps, drive_rate=rate)
+        whole, fraction = transport_split(actuators.transport_delay_s, loop.dt)
+        out = cls(wheels, disturbances, inertia, loop.delay_steps + whole, fraction, drive_rate=rate)
         if sensors is not None and sensors.tip_accelerometers:
             out.accelerometers = model.tip_matrix[list(sensors.accelerometer_points)]
             out.accelerometer_noise = sensors.accelerometer_noise
@@ -172,6 +179,7 @@ class Hardware:
     def plain(self) -> bool:
         """True for the ideal loop: hub torque, true states, constant disturbance, no delay."""
         return (self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0
+                and self.fraction == 0.0
                 and self.accelerometers is None and self.strain_gauges is None and self.drive_rate == 0.0)
 
     @property

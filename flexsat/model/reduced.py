@@ -34,7 +34,7 @@ from ..structure.modal_identities import select_by_inertia_fraction
 from ..structure.modes import MAX_TERMS, GlobalModes, solve_global_modes
 
 __all__ = ["ReducedModel", "reduced_model", "first_order", "ModelSpec", "TIP_POINTS", "ModeMatch", "match_modes",
-           "shape_samples", "STRAIN_POINTS", "strain_matrix"]
+           "shape_samples", "STRAIN_POINTS", "strain_matrix", "split_zoh"]
 
 #: The longest sample time :meth:`ReducedModel.export` discretises, s (11.6 days: a hold of every mode for
 #: thousands of periods is no attitude model, and the rigid Gamma ~ dt^2 / 2 I^-1 overflows past ~1e150 s).
@@ -354,6 +354,35 @@ def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, n
 
     out = memoized("zoh", (a, b, float(dt)), compute, (__file__,), ("scipy",))
     return out["phi"], out["gamma"]
+
+
+def split_zoh(a: np.ndarray, b: np.ndarray, dt: float, fraction: float = 0.0
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hold of an input that arrives ``fraction`` f of the interval late (a transport delay's part of an
+    interval): over [0, f dt) the previous input u_-, then u, so x(dt) = Phi x + Gamma_early u_- + Gamma_late u
+    with Phi = e^{A dt}, Gamma_early = e^{A (1 - f) dt} Gamma(f dt), Gamma_late = Gamma((1 - f) dt) and
+    Gamma(h) = int_0^h e^{A s} ds B (:func:`zoh_matrices`; Gamma_early + Gamma_late = Gamma(dt)). f = 0:
+    Gamma_early = 0, Gamma_late = Gamma(dt).
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, n)
+    b : ndarray, shape (n, m)
+    dt : float
+        Hold interval, s.
+    fraction : float
+        f, 0 <= f < 1.
+
+    Returns
+    -------
+    phi, gamma_early, gamma_late : ndarray
+    """
+    phi, gamma = zoh_matrices(a, b, dt)
+    if not fraction:
+        return phi, np.zeros_like(gamma), gamma
+    phi_a, gamma_a = zoh_matrices(a, b, fraction * dt)
+    phi_b, gamma_b = zoh_matrices(a, b, (1.0 - fraction) * dt)
+    return phi, phi_b @ gamma_a, gamma_b
 
 
 def _signal_unit(name: str) -> str:

@@ -17,7 +17,9 @@ run as ``cls(model, dt, integrator=..., rtol=..., atol=...)`` (a plant uses the 
 settings it needs); ``reset(initial)`` puts it at the initial state; ``step(u, disturbance)``
 advances it by ``dt`` with the input u = [T (3, N m), F (3, N)] (body axes) and the external torque
 held; ``delivers(T)`` is the hub torque its actuators make of a command; ``measure(t)`` returns
-the :class:`~flexsat.model.interface.Measurement` of its current state. The state stays plain arrays
+the :class:`~flexsat.model.interface.Measurement` of its current state. A plant built with ``fraction`` f > 0
+(the part of an interval of ``[actuators] transport_delay_s``) holds its previous interval's input over
+[t_k, t_k + f dt) and the new one after (``step`` splits the interval there). The state stays plain arrays
 in the [q, q'] layout of the reduced model, so a compiled stepper can replace ``step`` without touching the loop.
 """
 
@@ -205,13 +207,17 @@ class NonlinearPlant(_Plant):
         :mod:`flexsat.dynamics.effector` (reaction wheels, disturbances).
     rate : float, optional
         A bound on the run's body rate, rad/s: the stepper's substeps (:func:`flexsat.dynamics.stepper.substeps_for`).
+    fraction : float
+        f, 0 <= f < 1: the input (after the wheels' distribution) arrives f dt late; each interval is stepped
+        in two pieces, [t_k, t_k + f dt) under the previous interval's input, then the rest (the exp-rk4
+        stepper's pieces take the whole interval's substeps).
     """
 
     holds_disturbance = False
 
     def __init__(self, model: ReducedModel, dt: float, integrator: str = "exp-rk4", rtol: float = 1e-9,
                  atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto", effectors=(),
-                 rate: float | None = None) -> None:
+                 rate: float | None = None, fraction: float = 0.0) -> None:
         from ..dynamics.equations import Equations
         from ..hardware.reaction_wheels import ReactionWheelEffector
 
@@ -222,13 +228,19 @@ class NonlinearPlant(_Plant):
         wheel = [e for e in self.equations.effectors if isinstance(e, ReactionWheelEffector)]
         self.wheels = wheel[0].wheels if wheel else None
         self.stepper = self.rhs = None
+        self.fraction = float(fraction)
         if integrator == "exp-rk4":
             from ..dynamics.stepper import IntervalStepper
 
             self.stepper = IntervalStepper(model, dt, expected_steps, compile, self.equations.effectors, rate)
+            if self.fraction:  # the two pieces of a split interval, at the whole interval's substeps (its library)
+                self.pieces = [IntervalStepper(model, h, expected_steps, compile, self.equations.effectors, rate,
+                                               substeps=self.stepper.substeps)
+                               for h in (self.fraction * dt, (1.0 - self.fraction) * dt)]
         else:
             self.rhs = self.equations.rhs()
         self.u = np.zeros(self.equations.n_inputs)
+        self.u_previous = np.zeros_like(self.u)
         self.speed = np.zeros(0 if self.wheels is None else self.wheels.count)
         self.motor = np.zeros_like(self.speed)
 
@@ -250,6 +262,7 @@ class NonlinearPlant(_Plant):
         self._split()
         self.q = initial.quaternion
         self.t = 0.0
+        self.u_previous = np.zeros_like(self.u)
 
     def _split(self) -> None:
         self.y = self.z[self.layout.reduced].copy()
@@ -324,25 +337,34 @@ class NonlinearPlant(_Plant):
         else:
             self.u[6 : 6 + self.wheels.count] = self.motor
         self.z = self._advance(self.z, self.u)
+        self.u_previous = self.u.copy()
         self._split()
 
     def _advance(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """One interval of the state z (phi = 0 at its start) with u held: by the compiled stepper or by
-        ``solve_ivp`` on the generated right-hand side. Composes the attitude quaternion and returns z at
-        t_k + dt with phi = 0 again; raises RuntimeError on failure."""
+        """One interval of the state z (phi = 0 at its start) with u held (with a ``fraction``, the previous
+        interval's input over its first f dt): by the compiled stepper or by ``solve_ivp`` on the generated
+        right-hand side. Composes the attitude quaternion and returns z at t_k + dt with phi = 0 again;
+        raises RuntimeError on failure."""
         t0, t1 = self.t, self.t + self.dt
+        mid = t0 + self.fraction * self.dt
         if self.stepper is not None:
-            z, q = self.stepper.step(z, self.q, u, t0)
+            q = self.q
+            pieces = zip(self.pieces, (self.u_previous, u), (t0, mid), strict=True) if self.fraction else \
+                ((self.stepper, u, t0),)
+            for stepper, held, start in pieces:
+                z, q = stepper.step(z, q, held, start)
             if not math.isfinite(float(z @ z)):
                 raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: the state is no longer finite")
         else:
-            self.rhs.hold(self.q, u)
             from scipy.integrate import solve_ivp  # scipy only for the solve_ivp methods
 
-            sol = solve_ivp(self.rhs, (t0, t1), z, method=self.integrator, rtol=self.rtol, atol=self.atol)
-            if not sol.success:
-                raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
-            z = sol.y[:, -1].copy()
+            pieces = ((self.u_previous, t0, mid), (u, mid, t1)) if self.fraction else ((u, t0, t1),)
+            for held, start, end in pieces:  # the rotation vector carries on from R_k across the pieces
+                self.rhs.hold(self.q, held)
+                sol = solve_ivp(self.rhs, (start, end), z, method=self.integrator, rtol=self.rtol, atol=self.atol)
+                if not sol.success:
+                    raise RuntimeError(f"integration failed on [{start:g}, {end:g}] s: {sol.message}")
+                z = sol.y[:, -1].copy()
             att = self.layout.attitude
             q = quat_multiply(self.q, quat_from_rotvec(z[att]))
             q /= np.linalg.norm(q)
@@ -359,14 +381,22 @@ class LinearPlant(_Plant):
     model : ReducedModel
     dt : float
         Control interval, s.
+    fraction : float
+        f, 0 <= f < 1: the input arrives f dt late, x_{k+1} = Phi x_k + Gamma_early u_k-1 + Gamma_late u_k
+        (:func:`flexsat.model.reduced.split_zoh`; the external torque held over the whole interval).
     **integrator_settings
         Accepted and unused: the step is exact.
     """
 
-    def __init__(self, model: ReducedModel, dt: float, **integrator_settings: object) -> None:
+    def __init__(self, model: ReducedModel, dt: float, fraction: float = 0.0, **integrator_settings: object) -> None:
+        from ..model.reduced import split_zoh
+
         super().__init__(model, dt)
         a, b, _, _ = model.state_space_matrices()
         self.phi, self.gamma = zoh_matrices(a, b, self.dt)
+        self.fraction = float(fraction)
+        _, self.gamma_early, self.gamma_late = split_zoh(a, b, self.dt, self.fraction)
+        self.u_previous = np.zeros(self.gamma.shape[1])
 
     def reset(self, initial: InitialState) -> None:
         """Start at ``initial`` (the attitude as the rotation-vector state).
@@ -377,6 +407,7 @@ class LinearPlant(_Plant):
         """
         self.y = initial.state(self.n)
         self.y[self.layout.attitude] = np.deg2rad(initial.attitude_deg)
+        self.u_previous = np.zeros(self.gamma.shape[1])
 
     def quaternion(self) -> np.ndarray:
         """The attitude (scalar-last quaternion) of the rotation-vector state.
@@ -398,7 +429,13 @@ class LinearPlant(_Plant):
             External torque, N m, body axes.
         """
         self.delivered = u[:3].copy()
-        self.y = self.phi @ self.y + self.gamma @ _with_disturbance(u, disturbance)
+        if not self.fraction:
+            self.y = self.phi @ self.y + self.gamma @ _with_disturbance(u, disturbance)
+            return
+        u = np.asarray(u, dtype=float)
+        held = self.gamma[:, :3] @ disturbance if disturbance is not None else 0.0
+        self.y = self.phi @ self.y + self.gamma_early @ self.u_previous + self.gamma_late @ u + held
+        self.u_previous = u.copy()
 
 
 class DrivePlant(_Plant):
@@ -419,10 +456,13 @@ class DrivePlant(_Plant):
         A ``solve_ivp`` method ("exp-rk4": DOP853).
     rtol, atol : float
         ``solve_ivp`` tolerances.
+    fraction : float
+        f, 0 <= f < 1: the input [T, F] arrives f dt late (two ``solve_ivp`` calls an interval, the previous
+        interval's input over the first f dt; the external torque held over the whole interval).
     """
 
     def __init__(self, model: ReducedModel, dt: float, rate: float, integrator: str = "DOP853", rtol: float = 1e-9,
-                 atol: float = 1e-12) -> None:
+                 atol: float = 1e-12, fraction: float = 0.0) -> None:
         from ..dynamics.drive import DriveDynamics
 
         super().__init__(model, dt)
@@ -430,6 +470,8 @@ class DrivePlant(_Plant):
         self.rtol, self.atol = rtol, atol
         self.dynamics = DriveDynamics.from_model(model, rate)
         self.start_angles = np.array(model.modes.matrices.drive_angles[: self.dynamics.n_panels])
+        self.fraction = float(fraction)
+        self.u_previous = np.zeros(6)
         self.layout = StateLayout(self.n, extra=(("drive_angle", tuple(f"drive_angle_{i + 1}" for i in
                                                                         range(self.dynamics.n_panels))),))
 
@@ -443,6 +485,7 @@ class DrivePlant(_Plant):
         self.y = np.concatenate([initial.state(self.n), self.start_angles])
         self.q = initial.quaternion
         self.t = 0.0
+        self.u_previous = np.zeros(6)
 
     def quaternion(self) -> np.ndarray:
         """The current attitude (scalar-last quaternion), shape (4,)."""
@@ -460,15 +503,20 @@ class DrivePlant(_Plant):
             External torque, N m, body axes.
         """
         self.delivered = u[:3].copy()
-        u = _with_disturbance(u, disturbance)
         t0, t1 = self.t, self.t + self.dt
+        mid = t0 + self.fraction * self.dt
+        pieces = ((self.u_previous, t0, mid), (u, mid, t1)) if self.fraction else ((u, t0, t1),)
         from scipy.integrate import solve_ivp
 
-        sol = solve_ivp(self.dynamics.rhs, (t0, t1), self.y, method=self.integrator, rtol=self.rtol, atol=self.atol,
-                        args=(quat_to_matrix(self.q), u[:3], u[3:]))
-        if not sol.success:
-            raise RuntimeError(f"integration failed on [{t0:g}, {t1:g}] s: {sol.message}")
-        z = sol.y[:, -1].copy()
+        z, rot = self.y, quat_to_matrix(self.q)
+        for held, start, end in pieces:
+            held = _with_disturbance(np.asarray(held, dtype=float), disturbance)
+            sol = solve_ivp(self.dynamics.rhs, (start, end), z, method=self.integrator, rtol=self.rtol,
+                            atol=self.atol, args=(rot, held[:3], held[3:]))
+            if not sol.success:
+                raise RuntimeError(f"integration failed on [{start:g}, {end:g}] s: {sol.message}")
+            z = sol.y[:, -1].copy()
+        self.u_previous = np.array(u, dtype=float)
         att = self.layout.attitude
         q = quat_multiply(self.q, quat_from_rotvec(z[att]))
         self.q, self.t = q / np.linalg.norm(q), t1

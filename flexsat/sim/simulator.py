@@ -262,6 +262,16 @@ class RunOptions:
         if act.array_drive_rate_deg_s and wheels is not None:
             raise _refuse("actuators", "array_drive_rate_deg_s", f"{act.array_drive_rate_deg_s:g}",
                           "turning arrays fly with the ideal torque actuator (type = 'torque') only")
+        if act.transport_delay_s:
+            from ..hardware.actuators import transport_split
+
+            whole, fraction = transport_split(act.transport_delay_s, self.loop.dt)
+            queue = self.loop.delay_steps + whole + (fraction > 0.0)
+            if queue > MAX_DELAY_STEPS:
+                raise _refuse("actuators", "transport_delay_s", f"{act.transport_delay_s:g}",
+                              f"{whole + fraction:.6g} control intervals at the [controller] rate_hz "
+                              f"({self.loop.rate_hz:g} Hz), with delay_steps = {self.loop.delay_steps}: the commands "
+                              f"in flight are at most {MAX_DELAY_STEPS} intervals")
         modal = self.sensors.tip_accelerometers or self.sensors.strain_gauges
         if self.estimator.type != "mekf" and not modal and self.sensors != Sensors():
             raise _refuse("sensors", "sensors", repr(self.sensors), "has no effect: only an MEKF reads the star "
@@ -398,11 +408,13 @@ def _rate_bound(model, initial, reference: Slew, refs) -> float:
 
 
 def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, progress, rate=None):
-    """The loop in Python: measure, estimate, command, delay, saturate, actuate, disturb, step."""
+    """The loop in Python: measure, estimate, command, delay, saturate, actuate, disturb, step (the queue holds
+    the computation delay and the transport delay's whole intervals, the plant its fraction)."""
     steps, dt = t.size - 1, float(t[1] - t[0])
     ref_q, ref_rate, ref_acc = refs
     if hw.drive_rate:
-        plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol)
+        plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
+                           fraction=hw.fraction)
         hw.drive = plant.dynamics
     else:  # a plant is the model and its effectors (the wheels, the disturbances)
         cls = PLANTS[opts.method]
@@ -410,7 +422,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
         if opts.method == "nonlinear":  # the rates the run reaches choose the stepper's substeps
             effectors["rate"] = rate
         plant = cls(model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol, expected_steps=steps,
-                    compile=opts.compile, **effectors)
+                    compile=opts.compile, fraction=hw.fraction, **effectors)
     plant.reset(initial)
     rec = _Recorder(steps + 1, model.n_modes, hw)
     u = np.zeros(6)
@@ -493,7 +505,7 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
     try:
         loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=hw.effectors,
                             disturbance=hw.constant_torque, compile=mode, label=getattr(stage, "label", ""),
-                            rate=rate)
+                            rate=rate, fraction=hw.fraction)
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None
     if not loop.compiled:
