@@ -44,8 +44,8 @@ from flexsat.common.cache import memoized
 
 from .design import DesignModel, Feedback, measurement_matrices
 
-__all__ = ["loop_margins", "design_and_truth_margins", "closed_loop_matrix", "loop_response", "axis_loops",
-           "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
+__all__ = ["loop_margins", "design_and_truth_margins", "closed_loop_matrix", "truth_loop", "loop_response",
+           "axis_loops", "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
            "controller_response"]
 
 AXES = "xyz"
@@ -55,10 +55,16 @@ F_MIN_HZ = 1e-4
 POINTS_PER_DECADE = 400
 
 
-def plant_matrices(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def plant_matrices(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None,
+                   fraction: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Phi_p, Gamma_p, H_p) of the plant the controller sees: state [x, u applied over the last
     interval, the d commands in flight], input the command u_k, output y_k.
+
+    With ``fraction`` f > 0 (a transport delay's part of an interval, ``[actuators] transport_delay_s``) the
+    input arrives (d + f) intervals late: x_k+1 = Phi x_k + Gamma_early u_k-d-1 + Gamma_late u_k-d
+    (:func:`flexsat.model.reduced.split_zoh`), on the state [x, u_k-1 .. u_k-d-1 (newest first), u_k-d-2]
+    and y_k = H x_k + D_early u_k-d-2 + D_late u_k-d-1 (the measurement's D of each part of the last
+    interval's hold, :func:`~flexsat.controllers.design.measurement_matrices` of Gamma_early and Gamma_late).
 
     Parameters
     ----------
@@ -68,7 +74,11 @@ def plant_matrices(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.
         d, control intervals.
     modal_map : ndarray, optional
         See :func:`~flexsat.controllers.design.measurement_matrices`.
+    fraction : float
+        f, 0 <= f < 1.
     """
+    if fraction:
+        return _split_plant_matrices(dm, fb, int(delay), modal_map, float(fraction))
     h, feed = measurement_matrices(fb, dm, modal_map)
     n, d = dm.n_states, int(delay)
     size = n + 3 + 3 * d
@@ -90,16 +100,47 @@ def plant_matrices(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.
     return phi, gamma, hp
 
 
-def closed_loop_matrix(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None
-                       ) -> np.ndarray:
+def _split_plant_matrices(dm: DesignModel, fb: Feedback, d: int, modal_map, f: float):
+    """:func:`plant_matrices` with a fraction f > 0 of an interval in the delay."""
+    import dataclasses
+
+    from flexsat.model.reduced import split_zoh
+
+    _, early, late = split_zoh(dm.a, dm.b, dm.dt, f)
+    h, feed_early = measurement_matrices(fb, dataclasses.replace(dm, gamma=early), modal_map)
+    feed_late = measurement_matrices(fb, dataclasses.replace(dm, gamma=late), modal_map)[1]
+    n = dm.n_states
+    size = n + 3 * (d + 1) + 3
+    queue = [slice(n + 3 * j, n + 3 * j + 3) for j in range(d + 1)]  # u_k-1 .. u_k-d-1
+    last = slice(n + 3 * (d + 1), size)  # u_k-d-2
+    phi, gamma = np.zeros((size, size)), np.zeros((size, 3))
+    phi[:n, :n] = dm.phi
+    phi[:n, queue[d]] = early
+    if d:
+        phi[:n, queue[d - 1]] = late
+    else:
+        gamma[:n] = late
+    gamma[queue[0]] = np.eye(3)
+    for j in range(d):
+        phi[queue[j + 1], queue[j]] = np.eye(3)
+    phi[last, queue[d]] = np.eye(3)
+    hp = np.zeros((h.shape[0], size))
+    hp[:, :n] = h
+    hp[:, last] = feed_early
+    hp[:, queue[d]] = feed_late
+    return phi, gamma, hp
+
+
+def closed_loop_matrix(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None,
+                       fraction: float = 0.0) -> np.ndarray:
     """The sampled closed loop of plant and controller, on [plant state, controller state].
 
     Parameters
     ----------
-    dm, fb, delay, modal_map
+    dm, fb, delay, modal_map, fraction
         As :func:`plant_matrices`.
     """
-    phi, gamma, h = plant_matrices(dm, fb, delay, modal_map)
+    phi, gamma, h = plant_matrices(dm, fb, delay, modal_map, fraction)
     npl, nc = phi.shape[0], fb.a.shape[0]
     a = np.zeros((npl + nc, npl + nc))
     a[:npl, :npl] = phi + gamma @ fb.d @ h
@@ -474,3 +515,58 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
             "truth": on_design if design is truth else loop_margins(dm_truth, fb, delay, modal_map),
             "broken_at": "plant input, each axis with the others closed; disk margin: all inputs at once",
             "delay_steps": int(delay)}
+
+
+def truth_loop(controller, design, truth, dt: float, delay: int = 0, transport_s: float = 0.0) -> dict | None:
+    """The loop that flies, linearised: the controller's feedback (its estimator included) on the truth model
+    with the computation delay and the transport delay ``[actuators] transport_delay_s`` exactly (its whole
+    intervals as states, its fraction by the split hold, :func:`plant_matrices`); the loop of
+    :func:`design_and_truth_margins`' truth (``closed_loop_stable``) with the delay the plant applies.
+
+    Parameters
+    ----------
+    controller : Controller
+        After ``reset``; one without ``feedback()`` (open loop) has no loop: None.
+    design, truth : ReducedModel
+    dt : float
+        Control interval, s.
+    delay : int
+        The computation delay, control intervals.
+    transport_s : float
+        tau, s.
+
+    Returns
+    -------
+    dict or None
+        ``spectral_radius`` (max |z| of the closed loop), ``stable`` (< 1), ``delay_steps``,
+        ``transport_delay_s``, and ``least_stable``: the eigenvalue of largest |z|, its ``abs_z``,
+        ``frequency_hz`` (|arg z| / (2 pi dt)), ``mode``, the truth's flexible mode with the most energy in the
+        eigenvector (omega_i^2 |eta_i|^2 + |eta_i'|^2; None on a rigid model), and ``modal_energy_fraction``,
+        the flexible modes' share of that energy and the rigid body's (omega^T I omega, I the whole
+        spacecraft's inertia; the coupling's cross terms left out).
+    """
+    from flexsat.hardware.actuators import transport_split
+    from flexsat.model.reduced import match_modes
+
+    from .design import design_model
+
+    if not hasattr(controller, "feedback"):
+        return None
+    fb = controller.feedback()
+    modal_map = None
+    if fb.measures == "state" and design is not truth:
+        modal_map = match_modes(design, truth).map
+    dm = design_model(truth, dt)
+    whole, fraction = transport_split(transport_s, dt)
+    values, vectors = np.linalg.eig(closed_loop_matrix(dm, fb, int(delay) + whole, modal_map, fraction))
+    i = int(np.argmax(np.abs(values)))
+    radius, z, v = float(np.abs(values[i])), values[i], vectors[:, i]
+    n = dm.n_modes
+    rigid = float(np.real(np.conj(v[3 + n: 6 + n]) @ dm.inertia @ v[3 + n: 6 + n]))
+    modal = np.array([dm.modal_stiffness[j] * abs(v[3 + j]) ** 2 + abs(v[6 + n + j]) ** 2 for j in range(n)])
+    total = rigid + float(modal.sum())
+    return {"spectral_radius": radius, "stable": bool(radius < 1.0), "delay_steps": int(delay),
+            "transport_delay_s": float(transport_s),
+            "least_stable": {"abs_z": radius, "frequency_hz": float(abs(np.angle(z)) / (2 * np.pi * dt)),
+                             "mode": truth.mode_labels[int(np.argmax(modal))] if n else None,
+                             "modal_energy_fraction": float(modal.sum() / total) if total > 0 else 0.0}}

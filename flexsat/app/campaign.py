@@ -32,7 +32,8 @@ from .dispersions import apply
 from .requirements import summary_metrics
 from .scenario import DesignSpec, Scenario
 
-__all__ = ["Campaign", "metric_columns", "statistics", "clopper_pearson_lower", "success_runs", "verification"]
+__all__ = ["Campaign", "metric_columns", "statistics", "clopper_pearson_lower", "success_runs", "verification",
+           "unstable", "unstable_truths", "TRUTH_RADIUS"]
 
 #: The metrics a campaign summarises and plots first.
 MAIN_METRICS = ("settling_time_s", "max_tracking_error_deg", "final_pointing_error_deg", "residual_tip_amplitude_m",
@@ -47,6 +48,46 @@ def metric_columns(scenario: Scenario) -> tuple[str, ...]:
     scenario : Scenario
     """
     return summary_metrics(scenario)
+
+
+#: ``runs.csv``'s column of the truth loop's spectral radius: a run at or above 1 fails every requirement.
+TRUTH_RADIUS = "truth_spectral_radius"
+
+
+def unstable(row: dict[str, Any]) -> bool:
+    """Whether a ``runs.csv`` row's truth loop is unstable (``truth_spectral_radius`` >= 1).
+
+    Parameters
+    ----------
+    row : dict
+    """
+    radius = row.get(TRUTH_RADIUS)
+    return row["status"] == "ok" and radius is not None and radius != "" and float(radius) >= 1.0
+
+
+def unstable_truths(rows: list[dict[str, Any]], requirements) -> dict[str, Any]:
+    """``campaign.json`` ``unstable_truth``: the runs whose truth loop is unstable (each fails every requirement,
+    reason ``unstable``): ``runs`` (how many), ``passing_series`` (how many of them the time series alone would
+    pass on every requirement: value within its bound), ``max_spectral_radius`` and ``list`` (run,
+    ``truth_spectral_radius``, ``passing_series``), the largest radius first.
+
+    Parameters
+    ----------
+    rows : list of dict
+        ``runs.csv`` rows.
+    requirements : Requirements
+    """
+    def series_pass(row) -> bool:
+        for r in requirements.items:
+            value = row.get(f"req_{r.name}")
+            if value is None or value == "" or not (value <= r.bound if r.kind == "max" else value >= r.bound):
+                return False
+        return True
+
+    bad = sorted((r for r in rows if unstable(r)), key=lambda r: (-float(r[TRUTH_RADIUS]), r["run"]))
+    listed = [{"run": r["run"], TRUTH_RADIUS: float(r[TRUTH_RADIUS]), "passing_series": series_pass(r)} for r in bad]
+    return {"runs": len(listed), "passing_series": sum(x["passing_series"] for x in listed),
+            "max_spectral_radius": listed[0][TRUTH_RADIUS] if listed else None, "list": listed}
 
 
 #: The artefact-cache kinds a campaign run computes for its own dispersed truth (:func:`flexsat.common.cache.unsaved`):
@@ -81,11 +122,13 @@ class Campaign:
 
     @property
     def columns(self) -> tuple[str, ...]:
-        """``runs.csv``'s header: run, status, error, the dispersed columns, the metrics, then per
-        requirement its value ``req_<name>`` and ``pass_<name>`` (1 or 0)."""
+        """``runs.csv``'s header: run, status, error, the dispersed columns, the metrics, the truth loop's spectral
+        radius ``truth_spectral_radius`` (:func:`flexsat.controllers.margins.truth_loop`; empty for an open
+        loop), then per requirement its value ``req_<name>`` and ``pass_<name>`` (1 or 0; 0 on an unstable
+        truth)."""
         reqs = self.scenario.requirements.names
         return ("run", "status", "error", *self.scenario.dispersions.columns, *metric_columns(self.scenario),
-                *(f"req_{n}" for n in reqs), *(f"pass_{n}" for n in reqs))
+                TRUTH_RADIUS, *(f"req_{n}" for n in reqs), *(f"pass_{n}" for n in reqs))
 
     @property
     def noise_seeds(self) -> tuple[str, ...]:
@@ -176,6 +219,7 @@ class Campaign:
             if bad:
                 raise ArithmeticError(f"metric {bad[0]} = {values[bad[0]]}: not a finite number")
             row.update(values)
+            row[TRUTH_RADIUS] = run.truth_spectral_radius
             for judged in run.requirements:
                 row[f"req_{judged['name']}"] = judged["value"]
                 row[f"pass_{judged['name']}"] = int(judged["pass"])
@@ -259,7 +303,8 @@ def success_runs(reliability: float, confidence: float) -> int:
 
 def verification(rows: list[dict[str, Any]], names: tuple[str, ...], confidence: float,
                  reliability: float) -> dict[str, dict[str, Any]]:
-    """Per requirement over every run (a failed run counts as not passing): ``passed``, ``runs``,
+    """Per requirement over every run (a failed run counts as not passing, a run whose truth loop is unstable
+    too): ``passed``, ``runs``, ``unstable`` (the runs it failed for an unstable truth loop, :func:`unstable`),
     ``fraction``, ``lower_bound`` (one-sided Clopper–Pearson at ``confidence``), ``confidence``,
     ``reliability``, ``runs_needed`` (zero-failure runs for ``reliability`` at ``confidence``),
     ``demonstrated`` (lower_bound >= reliability).
@@ -275,10 +320,11 @@ def verification(rows: list[dict[str, Any]], names: tuple[str, ...], confidence:
     out = {}
     needed = success_runs(reliability, confidence)
     for name in names:
-        passed = sum(1 for r in rows if r["status"] == "ok" and r.get(f"pass_{name}") == 1)
+        passed = sum(1 for r in rows if r["status"] == "ok" and r.get(f"pass_{name}") == 1 and not unstable(r))
         runs = len(rows)
         lower = clopper_pearson_lower(passed, runs, confidence) if runs else 0.0
-        out[name] = {"passed": passed, "runs": runs, "fraction": passed / runs if runs else None,
+        out[name] = {"passed": passed, "runs": runs, "unstable": sum(1 for r in rows if unstable(r)),
+                     "fraction": passed / runs if runs else None,
                      "lower_bound": lower, "confidence": confidence, "reliability": reliability,
                      "runs_needed": needed, "demonstrated": lower >= reliability}
     return out

@@ -281,14 +281,29 @@ def _check(req: Requirement, scenario) -> None:
                                  f"({scenario.t_final:g} s): it would hold no sample")
 
 
-def evaluate(requirements: Requirements, result: SimulationResult, metrics: Metrics) -> list[dict[str, Any]]:
-    """Each requirement judged on one run: ``{name, metric, kind, bound, value, margin, pass}``.
+#: The reason a requirement fails whatever its value: the run's truth loop is unstable (its spectral radius >= 1,
+#: :func:`flexsat.controllers.margins.truth_loop`), so what its time series show is a transient that grows past the
+#: run's end.
+UNSTABLE = "unstable"
+
+
+def evaluate(requirements: Requirements, result: SimulationResult, metrics: Metrics,
+             unstable: bool = False) -> list[dict[str, Any]]:
+    """Each requirement judged on one run: ``{name, metric, kind, bound, value, margin, pass}``; on a run whose
+    truth loop is ``unstable`` every one fails, with ``reason = "unstable"`` (value and margin kept: what the
+    run's time series alone would say).
 
     Parameters
     ----------
     requirements : Requirements
     result : SimulationResult
     metrics : Metrics
+    unstable : bool
+        The run's truth loop is unstable.
     """
     values = metrics.to_dict()
-    return [r.judge(r.measure(result, values)) for r in requirements.items]
+    judged = [r.judge(r.measure(result, values)) for r in requirements.items]
+    if unstable:
+        for j in judged:
+            j.update({"pass": False, "reason": UNSTABLE})
+    return judged

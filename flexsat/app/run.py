@@ -21,7 +21,7 @@ from .scenario import Scenario, ScenarioError
 #: A run estimated to take longer than this gets a warning with the estimate, s.
 SLOW_RUN_SECONDS = 60.0
 
-__all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins"]
+__all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins", "flown_loop"]
 
 
 def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
@@ -314,7 +314,11 @@ class RunOutput:
     warnings : tuple of str
         What the run could not meet (each printed as a ``warning:`` line by the CLI).
     requirements : tuple of dict
-        Each ``[[requirements]]`` entry judged on the run (:func:`flexsat.app.requirements.evaluate`).
+        Each ``[[requirements]]`` entry judged on the run (:func:`flexsat.app.requirements.evaluate`): all
+        failed with ``reason = "unstable"`` when the truth loop is unstable.
+    truth_loop : dict or None
+        The flown loop linearised (:func:`flexsat.controllers.margins.truth_loop`: its spectral radius with
+        the transport delay, the least stable eigenvalue); None for an open loop.
     """
 
     scenario: Scenario
@@ -325,6 +329,12 @@ class RunOutput:
     metrics: Metrics
     warnings: tuple[str, ...] = ()
     requirements: tuple[dict, ...] = ()
+    truth_loop: dict | None = None
+
+    @property
+    def truth_spectral_radius(self) -> float | None:
+        """max |z| of the flown loop linearised (``runs.csv``'s ``truth_spectral_radius``), None for an open loop."""
+        return None if self.truth_loop is None else self.truth_loop["spectral_radius"]
 
     def margins(self) -> dict:
         """The loop margins of the controller on its design model and the truth
@@ -343,7 +353,8 @@ class RunOutput:
                       "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
                       "states": self.model.n_states},
             "design_model": _design_info(self.scenario),
-            "controller_design": {**self.controller.design_summary(), "margins": self.margins()},
+            "controller_design": {**self.controller.design_summary(), "margins": self.margins(),
+                                  "truth_loop": self.truth_loop},
             "metrics": self.metrics.to_dict(),
             "requirements": [dict(r) for r in self.requirements],
             "warnings": list(self.warnings),
@@ -439,12 +450,54 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
         metrics = result.metrics(scenario.output.pointing_tolerance_deg, scenario.output.window)
     except ValueError as exc:
         raise ScenarioError(_located(scenario, exc)) from None
-    late = run_warnings(scenario, result, metrics)
+    loop = flown_loop(scenario, controller, design, model)
+    late = run_warnings(scenario, result, metrics) + unstable_truth_warnings(scenario, loop)
     if warn is not None:
         for text in late:
             warn(text)
-    judged = tuple(evaluate(scenario.requirements, result, metrics))
-    return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late), judged)
+    judged = tuple(evaluate(scenario.requirements, result, metrics, unstable=loop is not None and not loop["stable"]))
+    return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late), judged, loop)
+
+
+def flown_loop(scenario: Scenario, controller, design: ReducedModel | None, model: ReducedModel) -> dict | None:
+    """The run's truth loop linearised (:func:`flexsat.controllers.margins.truth_loop`): the controller (after
+    its reset) on the truth ``model`` with ``[controller] delay_steps`` and ``[actuators] transport_delay_s``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : Controller
+    design : ReducedModel or None
+        The controller's model (None: the truth).
+    model : ReducedModel
+        The truth.
+    """
+    from ..controllers.margins import truth_loop
+
+    loop = scenario.controller.loop
+    return truth_loop(controller, design if design is not None else model, model, loop.dt, loop.delay_steps,
+                      scenario.actuators.transport_delay_s)
+
+
+def unstable_truth_warnings(scenario: Scenario, loop: dict | None) -> list[str]:
+    """A truth loop that is not stable (:func:`flown_loop`): its spectral radius and least stable eigenvalue.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    loop : dict or None
+        :func:`flown_loop`.
+    """
+    if loop is None or loop["stable"]:
+        return []
+    worst = loop["least_stable"]
+    mode = "" if worst["mode"] is None else (f", mostly {worst['mode']} ({100 * worst['modal_energy_fraction']:.0f} % "
+                                              "of its energy in the flexible modes)")
+    delay = scenario.actuators.transport_delay_s
+    return [f"the truth loop is unstable: spectral radius {loop['spectral_radius']:.6g} (max |z| of the flown loop "
+            f"linearised{f', with the {delay:g} s transport delay' if delay else ''}); least stable mode "
+            f"{worst['frequency_hz']:.4g} Hz{mode}: its motion grows past the run's end"
+            + ("; every requirement fails (reason 'unstable')" if scenario.requirements.names else "")]
 
 
 def _simulate(scenario: Scenario, model: ReducedModel, controller, design, progress) -> SimulationResult:

@@ -635,12 +635,13 @@ def _stream(campaign, done, path: Path, columns, args, run_rows) -> None:
 
 
 def _summary(campaign, rows) -> dict:
-    from ..app.campaign import metric_columns, statistics
+    from ..app.campaign import metric_columns, statistics, unstable_truths
 
     failed = [{"run": r["run"], "error": r["error"]} for r in rows if r["status"] != "ok"]
     return {"scenario": campaign.fingerprint()["scenario"], "dispersions": campaign.scenario.dispersions.to_dict(),
             "seed": campaign.seed, "runs": campaign.runs,
             "counts": {"ok": len(rows) - len(failed), "failed": len(failed)},
+            "unstable_truth": unstable_truths(rows, campaign.scenario.requirements),
             "metrics": statistics(rows, metric_columns(campaign.scenario)), "failures": failed}
 
 
@@ -649,6 +650,12 @@ def _print(stats: dict, out: Path, figures, report: bool) -> None:
 
     counts = stats["counts"]
     print(f"{stats['runs']} runs (seed {stats['seed']}): {counts['ok']} ok, {counts['failed']} failed")
+    bad = stats["unstable_truth"]
+    if bad["runs"]:
+        print(f"warning: {bad['runs']} runs have an unstable truth loop (max |z| up to "
+              f"{bad['max_spectral_radius']:.6g}; "
+              f"{bad['passing_series']} of them within every bound over the run): each fails every requirement",
+              file=sys.stderr)
     print(f"{'metric':<28} {'mean':>11} {'p50':>11} {'p95':>11} {'p99':>11} {'max':>11}")
     for name in MAIN_METRICS:
         s = stats["metrics"].get(name, {})
@@ -676,34 +683,49 @@ def verification_report(campaign, rows: list[dict], stats: dict, source: str) ->
     reqs = {r.name: r for r in sc.requirements.items}
     conf = next(iter(stats.values()))["confidence"]
     rel = next(iter(stats.values()))["reliability"]
+    from ..app.campaign import TRUTH_RADIUS, unstable, unstable_truths
+
     lines = [f"# Verification: {sc.name}", "",
              f"{campaign.runs} runs, seed {campaign.seed}; dispersed: {', '.join(sc.dispersions.keys) or 'nothing'}. "
-             "A run that failed to run counts as not passing.", "",
-             f"Lower bound: one-sided Clopper–Pearson at {100 * conf:g} % confidence. Runs needed: zero-failure runs "
-             f"that demonstrate {100 * rel:g} % reliability at that confidence, n = ln(1 - C) / ln R.", "",
-             "| requirement | metric | bound | passed | runs | fraction | lower bound | demonstrated | runs needed |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "A run that failed to run counts as not passing; so does a run whose truth loop is unstable "
+             f"({TRUTH_RADIUS} >= 1: the flown loop linearised grows, whatever its time series show).", ""]
+    bad = unstable_truths(rows, sc.requirements)
+    columns = sc.dispersions.columns
+    lines += [f"## Unstable truth: {bad['runs']} of {len(rows)} runs", ""]
+    if bad["runs"]:
+        by_run = {row["run"]: row for row in rows}
+        lines += [f"{bad['passing_series']} of them are within every requirement's bound over the run (the growth is "
+                  "too slow to show in it); each fails every requirement with the reason `unstable`.", "",
+                  f"| run | {TRUTH_RADIUS} | within every bound | " + " | ".join(columns) + " |",
+                  "|---" * (3 + len(columns)) + "|"]
+        lines += [f"| {x['run']} | {x[TRUTH_RADIUS]:.6g} | {'yes' if x['passing_series'] else 'no'} | "
+                  + " | ".join(_fmt(by_run[x["run"]].get(c)) for c in columns) + " |" for x in bad["list"]]
+        lines.append("")
+    lines += [f"Lower bound: one-sided Clopper–Pearson at {100 * conf:g} % confidence. Runs needed: zero-failure runs "
+              f"that demonstrate {100 * rel:g} % reliability at that confidence, n = ln(1 - C) / ln R.", "",
+              "| requirement | metric | bound | passed | unstable | runs | fraction | lower bound | demonstrated | "
+              "runs needed |", "|---|---|---|---|---|---|---|---|---|---|"]
     for name, v in stats.items():
         r = reqs[name]
         window = f", from {r.after_maneuver_s:g} s after the maneuver" if r.after_maneuver_s is not None else ""
-        lines.append(f"| {name} | {r.metric}{window} | {r.kind} {r.bound:g} | {v['passed']} | {v['runs']} | "
-                     f"{100 * v['fraction']:.2f} % | {100 * v['lower_bound']:.2f} % | "
+        lines.append(f"| {name} | {r.metric}{window} | {r.kind} {r.bound:g} | {v['passed']} | {v['unstable']} | "
+                     f"{v['runs']} | {100 * v['fraction']:.2f} % | {100 * v['lower_bound']:.2f} % | "
                      f"{'yes' if v['demonstrated'] else 'no'} | {v['runs_needed']} |")
-    columns = sc.dispersions.columns
     for name in stats:
         r = reqs[name]
 
-        def badness(row, r=r, name=name):
+        def badness(row, r=r, name=name):  # (unstable truth or not run first, then by the value's excess)
             value = row.get(f"req_{name}")
             if row["status"] != "ok" or value is None:
-                return float("inf")
-            return value - r.bound if r.kind == "max" else r.bound - value
+                return (1, float("inf"))
+            return (int(unstable(row)), value - r.bound if r.kind == "max" else r.bound - value)
 
-        worst = sorted(rows, key=lambda row: (-badness(row), row["run"]))[:WORST]
+        worst = sorted(rows, key=lambda row: (-badness(row)[0], -badness(row)[1], row["run"]))[:WORST]
         lines += ["", f"## Worst runs: {name} ({r.metric}, {r.kind} {r.bound:g})", "",
                   "| run | value | pass | " + " | ".join(columns) + " |", "|---" * (3 + len(columns)) + "|"]
         for row in worst:
-            status = "failed to run" if row["status"] != "ok" else ("yes" if row.get(f"pass_{name}") == 1 else "no")
+            status = "failed to run" if row["status"] != "ok" else "no (unstable truth)" if unstable(row) else (
+                "yes" if row.get(f"pass_{name}") == 1 else "no")
             lines.append(f"| {row['run']} | {_fmt(row.get(f'req_{name}'))} | {status} | "
                          + " | ".join(_fmt(row.get(c)) for c in columns) + " |")
         k = worst[0]["run"] if worst else 0

@@ -171,12 +171,14 @@ class PhaseTimes:
 
 
 def requirements_text(judged) -> str:
-    """``, requirements 2 of 3 pass (failed: pointing)`` for the summary line (empty without any)."""
+    """``, requirements 2 of 3 pass (failed: pointing)`` for the summary line (empty without any); ``(failed:
+    unstable truth)`` when every one failed for the reason ``unstable``."""
     if not judged:
         return ""
     failed = [r["name"] for r in judged if not r["pass"]]
+    why = "unstable truth" if all(r.get("reason") == "unstable" for r in judged) else ", ".join(failed)
     return (f", requirements {len(judged) - len(failed)} of {len(judged)} pass"
-            + (f" (failed: {', '.join(failed)})" if failed else ""))
+            + (f" (failed: {why})" if failed else ""))
 
 
 def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
