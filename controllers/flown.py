@@ -115,13 +115,12 @@ def mekf_gain(sensors, estimator, dt: float, t_final: float) -> np.ndarray:
     return gain
 
 
-def _wheel_truth(model, wheels, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Phi, Gamma) of the truth's design state flown on ``wheels``, ZOH at dt (the module docstring): on the
+def _wheel_truth(model, wheels) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the truth's design state flown on ``wheels``, continuous (the module docstring): on the
     motion about rest the whole angular momentum stays zero, M_theta q' + J A Omega = 0 (M_theta the theta rows of
     the locked mass matrix), so A Omega = -M_theta q' / J; the hub, M_f q'' + C q' + K q = B (u + b A Omega), sees
     the viscous friction as -(b / J) M_theta q'. The null-space speeds N' Omega reach neither the hub (A N = 0) nor
     its friction: they drop out."""
-    from flexsat.dynamics.equations import zoh_matrices
     from flexsat.model.reduced import first_order
 
     mc, cc, kc, bc = model.attitude_matrices()
@@ -129,12 +128,11 @@ def _wheel_truth(model, wheels, dt: float) -> tuple[np.ndarray, np.ndarray]:
     m_f = mc.copy()
     m_f[:3, :3] -= j * axes @ axes.T
     damping = cc + (visc / j) * bc @ mc[:3, :]
-    a, b = first_order(m_f, damping, kc, bc @ axes @ np.linalg.pinv(axes))
-    return zoh_matrices(a, b, dt)
+    return first_order(m_f, damping, kc, bc @ axes @ np.linalg.pinv(axes))
 
 
 def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray | None = None, actuators=None,
-                sensors=None, estimator=None, t_final: float = 0.0) -> FlownPlant:
+                sensors=None, estimator=None, t_final: float = 0.0, fraction: float = 0.0) -> FlownPlant:
     """The plant the controller ``fb`` flies on the truth ``dm`` (the module docstring): one definition for the
     truth margins and the truth loop's spectral radius.
 
@@ -152,13 +150,24 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
         The scenario's ``[actuators]``, ``[sensors]``, ``[estimator]`` (None: ideal torque, the true states).
     t_final : float
         The run's length, s (the MEKF's gain at its end).
+    fraction : float
+        f, 0 <= f < 1: the command reaches the truth f dt into the interval (the fraction of a transport delay,
+        ``[actuators] transport_delay_s``; its whole intervals are queued in front, :func:`closed_loop_matrix`),
+        x_k+1 = Phi x_k + Gamma_early u_k-1 + Gamma_late u_k (:func:`flexsat.model.reduced.split_zoh`; u_k-1 is
+        the ``applied`` state). A tip accelerometer's feed-through keeps the whole interval's hold (noted).
     """
+    from flexsat.model.reduced import split_zoh
+
     h_x, feed = measurement_matrices(fb, dm, modal_map)
     n, dt = dm.n_states, dm.dt
     wheels = None if actuators is None else actuators.wheels
     if wheels is not None and model is None:
         raise ValueError("flown_plant: the wheels need the truth model (model=...)")
-    phi_t, gam_t = (dm.phi, dm.gamma) if wheels is None else _wheel_truth(model, wheels, dt)
+    a_t, b_t = (dm.a, dm.b) if wheels is None else _wheel_truth(model, wheels)
+    if wheels is None and not fraction:
+        phi_t, early, gam_t = dm.phi, None, dm.gamma
+    else:
+        phi_t, early, gam_t = split_zoh(a_t, b_t, dt, float(fraction))
     nt = phi_t.shape[0]
     mekf = estimator is not None and estimator.type == "mekf"
     nm = 9 if mekf else 0
@@ -167,12 +176,18 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
     phi, gamma = np.zeros((size, size)), np.zeros((size, 3))
     phi[truth, truth] = phi_t
     gamma[truth] = gam_t
+    if fraction:
+        phi[truth, applied] = early  # the last command, over the first f dt of the interval
     gamma[applied] = np.eye(3)
     h = np.zeros((h_x.shape[0], size))
     h[:, :n] = h_x
     h[:, applied] = feed
     parts = {"truth": slice(0, n), "applied": applied}
-    includes = {"wheels": wheels is not None, "estimator": "mekf" if mekf else "truth", "approximations": []}
+    includes = {"wheels": wheels is not None, "estimator": "mekf" if mekf else "truth", "approximations": [],
+                "transport_fraction": float(fraction)}
+    if fraction and np.any(feed):
+        includes["approximations"].append("a fractional transport delay: the accelerometers' feed-through of the "
+                                          "interval's input taken with the whole interval's hold")
     if wheels is not None:
         includes["approximations"].append("wheels linearised about rest: no torque or speed limit reached, the "
                                           "angular momentum zero, Coulomb friction a constant torque")

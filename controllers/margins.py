@@ -46,8 +46,8 @@ from flexsat.common.cache import memoized
 
 from .design import DesignModel, Feedback, measurement_matrices, measurement_state_feed
 
-__all__ = ["loop_margins", "design_and_truth_margins", "truth_modal_map", "closed_loop_matrix", "loop_response",
-           "axis_loops", "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
+__all__ = ["loop_margins", "design_and_truth_margins", "truth_modal_map", "truth_loop", "closed_loop_matrix",
+           "loop_response", "axis_loops", "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
            "controller_response", "filtered_loop_check", "delay_split", "delayed_plant_matrices",
            "delayed_closed_loop_matrix", "delayed_loop_response", "crossing_delays", "all_axes_delay_margin",
            "crossing_modes", "margin_warnings", "alias_hz"]
@@ -62,7 +62,8 @@ POINTS_PER_DECADE = 400
 def plant_matrices(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Phi_p, Gamma_p, H_p) of the plant the controller sees: state [x, u applied over the last
-    interval, the d commands in flight], input the command u_k, output y_k.
+    interval, the d commands in flight], input the command u_k, output y_k (a fraction of an interval in
+    the delay: :func:`delayed_plant_matrices`).
 
     Parameters
     ----------
@@ -186,24 +187,19 @@ def delay_split(dm: DesignModel, delay_s: float) -> tuple[int, np.ndarray, np.nd
     -------
     (d, Gamma1, Gamma2) : (int, ndarray, ndarray)
     """
+    from flexsat.common.cache import unsaved
+    from flexsat.hardware.actuators import transport_split
+    from flexsat.model.reduced import split_zoh
+
     ratio = float(delay_s) / dm.dt
     if not np.isfinite(ratio) or ratio < 0:
         raise ValueError(f"delay_s = {delay_s!r}: a transport delay is a finite number of seconds >= 0")
-    d = int(np.floor(ratio))
-    f = ratio - d
-    if f > 1.0 - 1e-12:
-        d, f = d + 1, 0.0
-    if f < 1e-12:
+    d, f = transport_split(delay_s, dm.dt)
+    if not f:
         return d, dm.gamma, np.zeros_like(dm.gamma)
-    import scipy.linalg
-
-    n, m = dm.b.shape
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n], aug[:n, n:] = dm.a, dm.b
-    early = scipy.linalg.expm(aug * f * dm.dt)  # [[e^{A f dt}, G(f dt)], [0, I]]
-    # e^{A (1-f) dt} = Phi e^{-A f dt}, so Gamma2 = Phi e^{-A f dt} G(f dt) and Gamma1 = Gamma - Gamma2
-    gamma2 = dm.phi @ np.linalg.solve(early[:n, :n], early[:n, n:])
-    return d, dm.gamma - gamma2, gamma2
+    with unsaved(("zoh",)):  # a margin's search tries many fractions: none is worth a cache entry
+        _, early, late = split_zoh(dm.a, dm.b, dm.dt, f)
+    return d, late, early
 
 
 def _splits(dm: DesignModel, delays_s) -> list[tuple[int, np.ndarray, np.ndarray]]:
@@ -1043,3 +1039,66 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
     if filt is not None:  # in the loop (controller.feedback() has it in series): said with the margins
         out["structural_filter"] = filt.summary()
     return out
+
+
+def truth_loop(controller, design, truth, dt: float, delay: int = 0, transport_s: float = 0.0,
+               hardware=None) -> dict | None:
+    """The loop that flies, linearised: the controller's feedback (its estimator included) on the truth model
+    as flown (:func:`flexsat.controllers.flown.flown_plant`: the run's wheels, gyro and MEKF where
+    ``hardware`` has them, as the truth margins take them), with the computation delay and the transport
+    delay ``[actuators] transport_delay_s`` exactly (its whole intervals queued as states, its fraction by
+    the split hold); the loop whose spectral radius decides whether a run's truth is stable.
+
+    Parameters
+    ----------
+    controller : Controller
+        After ``reset``; one without ``feedback()`` (open loop) has no loop: None.
+    design, truth : ReducedModel
+    dt : float
+        Control interval, s.
+    delay : int
+        The computation delay, control intervals.
+    transport_s : float
+        tau, s.
+    hardware : Scenario or object, optional
+        Anything with the run's ``actuators``, ``sensors``, ``estimator`` and ``t_final``; None: ideal torque
+        and the true attitude and rate.
+
+    Returns
+    -------
+    dict or None
+        ``spectral_radius`` (max |z| of the closed loop), ``stable`` (< 1), ``delay_steps``,
+        ``transport_delay_s``, ``includes`` (what the linearised loop holds, :attr:`FlownPlant.includes`) and
+        ``least_stable``: the eigenvalue of largest |z|, its ``abs_z``, ``frequency_hz`` (|arg z| / (2 pi dt)),
+        ``mode``, the truth's flexible mode with the most energy in the eigenvector
+        (omega_i^2 |eta_i|^2 + |eta_i'|^2; None on a rigid model), and ``modal_energy_fraction``, the flexible
+        modes' share of that energy and the rigid body's (omega^T I omega, I the whole spacecraft's inertia;
+        the coupling's cross terms left out).
+    """
+    from flexsat.hardware.actuators import transport_split
+
+    from .design import design_model
+    from .flown import flown_plant
+
+    if not hasattr(controller, "feedback"):
+        return None
+    fb = controller.feedback()
+    modal_map = truth_modal_map(fb, design, truth)
+    dm = design_model(truth, dt)
+    whole, fraction = transport_split(transport_s, dt)
+    kit = {} if hardware is None else {"actuators": hardware.actuators, "sensors": hardware.sensors,
+                                       "estimator": hardware.estimator, "t_final": hardware.t_final}
+    flown = flown_plant(dm, fb, truth, modal_map, fraction=fraction, **kit)
+    values, vectors = np.linalg.eig(closed_loop_matrix(dm, fb, int(delay) + whole, modal_map,
+                                                       plant=(flown.phi, flown.gamma, flown.h)))
+    i = int(np.argmax(np.abs(values)))
+    radius, z, v = float(np.abs(values[i])), values[i], vectors[:, i]
+    n = dm.n_modes
+    rigid = float(np.real(np.conj(v[3 + n: 6 + n]) @ dm.inertia @ v[3 + n: 6 + n]))
+    modal = np.array([dm.modal_stiffness[j] * abs(v[3 + j]) ** 2 + abs(v[6 + n + j]) ** 2 for j in range(n)])
+    total = rigid + float(modal.sum())
+    return {"spectral_radius": radius, "stable": bool(radius < 1.0), "delay_steps": int(delay),
+            "transport_delay_s": float(transport_s), "includes": flown.includes,
+            "least_stable": {"abs_z": radius, "frequency_hz": float(abs(np.angle(z)) / (2 * np.pi * dt)),
+                             "mode": truth.mode_labels[int(np.argmax(modal))] if n else None,
+                             "modal_energy_fraction": float(modal.sum() / total) if total > 0 else 0.0}}
