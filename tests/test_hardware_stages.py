@@ -17,6 +17,7 @@ from flexsat import (
     simulate,
     solve_global_modes,
 )
+from flexsat.app.requirements import Requirements
 from flexsat.hardware.actuators import Actuators
 from flexsat.hardware.estimator import Estimator
 from flexsat.hardware.sensors import Sensors
@@ -173,7 +174,8 @@ def test_campaign_slew_y_on_the_compiled_loop_equals_the_python_loop(loop_cache,
     runs = {}
     for compile in ("never", "always"):
         simulation = dataclasses.replace(sc.simulation, t_final=20.0, compile=compile)
-        runs[compile] = run_scenario(dataclasses.replace(sc, simulation=simulation)).result
+        # 20 s: its requirements' windows (from 105 s) are left out, as a run that short refuses them
+        runs[compile] = run_scenario(dataclasses.replace(sc, simulation=simulation, requirements=Requirements())).result
     python, compiled = runs["never"], runs["always"]
     assert (python.loop, compiled.loop) == ("python", "compiled")
     for name in ("quaternion", "body_rate", "modal", "torque_command", "torque", "wheel_speed", "wheel_torque",
