@@ -32,6 +32,7 @@ Linearised, small errors about rest (the reference still, the true gyro bias a c
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -95,24 +96,35 @@ def mekf_gain(sensors, estimator, dt: float, t_final: float) -> np.ndarray:
     t_final : float
         s.
     """
-    from flexsat.hardware.sensors import star_tracker_period, star_tracker_samples
+    from flexsat.hardware.sensors import star_tracker_period
 
     period = star_tracker_period(sensors.star_tracker_rate_hz, 1.0 / dt)
     delay = int(round(sensors.star_tracker_delay_s / dt))
-    sv2, su2, r = sensors.arw**2, sensors.rrw**2, sensors.star_tracker_sigma**2
-    eye, zero = np.eye(3), np.zeros((3, 3))
-    phi = np.block([[eye, -dt * eye], [zero, eye]])
-    qa, qb, qc = (sv2 * dt + su2 * dt**3 / 3.0) * eye, -(su2 * dt**2 / 2.0) * eye, su2 * dt * eye
-    q = np.block([[qa, qb], [qb, qc]])
-    p = np.diag([r] * 3 + [estimator.sigma_bias0**2] * 3)
-    gain = np.zeros((6, 3))
-    for k in range(1, max(1, int(round(t_final / dt))) + 1):
-        p = phi @ p @ phi.T + q
+    k_a, k_b = _mekf_gain(period, delay, sensors.arw**2, sensors.rrw**2, sensors.star_tracker_sigma**2,
+                          estimator.sigma_bias0**2, float(dt), max(1, int(round(t_final / dt))))
+    return np.vstack([k_a * np.eye(3), k_b * np.eye(3)])
+
+
+@functools.lru_cache(maxsize=64)
+def _mekf_gain(period: int, delay: int, sv2: float, su2: float, r: float, sb2: float, dt: float, steps: int
+               ) -> tuple[float, float]:
+    """(K_a, K_b) of :func:`mekf_gain`: the MEKF's covariance is P = P2 (x) I3 (each axis alike: the noises are
+    isotropic, Phi = [[1, -dt], [0, 1]] (x) I3), so the recursion runs on the 2 x 2 P2 in floats (~1 ms for
+    a 135 s run, against ~25 ms on the 6 x 6; memoised per process: a campaign's runs share it), the update in
+    Joseph's form, P <- (I - K H) P (I - K H)' + r K K'."""
+    from flexsat.hardware.sensors import star_tracker_samples
+
+    qa, qb, qc = sv2 * dt + su2 * dt**3 / 3.0, -(su2 * dt**2 / 2.0), su2 * dt
+    p11, p12, p22 = r, 0.0, sb2
+    k_a = k_b = 0.0
+    for k in range(1, steps + 1):
+        p11, p12, p22 = p11 - 2.0 * dt * p12 + dt * dt * p22 + qa, p12 - dt * p22 + qb, p22 + qc
         if star_tracker_samples(k, period, delay):
-            gain = np.linalg.solve(p[:3, :3] + r * eye, p[:3, :]).T
-            ikh = np.eye(6) - np.hstack([gain, np.zeros((6, 3))])
-            p = ikh @ p @ ikh.T + r * gain @ gain.T
-    return gain
+            k_a, k_b = p11 / (p11 + r), p12 / (p11 + r)
+            c = 1.0 - k_a
+            p11, p12, p22 = (c * c * p11 + r * k_a * k_a, c * (p12 - k_b * p11) + r * k_a * k_b,
+                             p22 - 2.0 * k_b * p12 + k_b * k_b * p11 + r * k_b * k_b)
+    return k_a, k_b
 
 
 def _wheel_truth(model, wheels) -> tuple[np.ndarray, np.ndarray]:

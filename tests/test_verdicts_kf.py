@@ -201,3 +201,33 @@ def test_the_simulated_loop_gain_by_sine_injection_matches_margins_loop():
         measured, model = -u_c / (u_c + u_d), l_y(f)
         assert abs(20 * np.log10(abs(measured) / abs(model))) < 0.5
         assert abs(np.degrees(np.angle(measured / model))) < 3.0
+
+
+@pytest.mark.parametrize("name", ["campaign_slew_y", "slew_x_mekf"])
+def test_mekf_gain_on_2x2_equals_the_6x6_joseph_recursion(name):
+    """The flown loop's MEKF gain runs its covariance recursion on the 2 x 2 per-axis block (P = P2 (x) I3): it
+    equals the 6 x 6 recursion of mekf_propagate / mekf_update (Joseph's form), written out here, to 1e-12."""
+    from flexsat.controllers.flown import mekf_gain
+
+    from flexsat.app.scenario import load_scenario
+    from flexsat.hardware.sensors import star_tracker_period, star_tracker_samples
+
+    sc = load_scenario(name)
+    sensors, estimator, dt = sc.sensors, sc.estimator, sc.controller.loop.dt
+    period = star_tracker_period(sensors.star_tracker_rate_hz, 1.0 / dt)
+    delay = int(round(sensors.star_tracker_delay_s / dt))
+    sv2, su2, r = sensors.arw**2, sensors.rrw**2, sensors.star_tracker_sigma**2
+    eye, zero = np.eye(3), np.zeros((3, 3))
+    phi = np.block([[eye, -dt * eye], [zero, eye]])
+    qa, qb, qc = (sv2 * dt + su2 * dt**3 / 3.0) * eye, -(su2 * dt**2 / 2.0) * eye, su2 * dt * eye
+    q = np.block([[qa, qb], [qb, qc]])
+    p = np.diag([r] * 3 + [estimator.sigma_bias0**2] * 3)
+    want = np.zeros((6, 3))
+    for k in range(1, int(round(sc.t_final / dt)) + 1):
+        p = phi @ p @ phi.T + q
+        if star_tracker_samples(k, period, delay):
+            want = np.linalg.solve(p[:3, :3] + r * eye, p[:3, :]).T
+            ikh = np.eye(6) - np.hstack([want, np.zeros((6, 3))])
+            p = ikh @ p @ ikh.T + r * want @ want.T
+    got = mekf_gain(sensors, estimator, dt, sc.t_final)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
