@@ -21,7 +21,8 @@ from .scenario import Scenario, ScenarioError
 #: A run estimated to take longer than this gets a warning with the estimate, s.
 SLOW_RUN_SECONDS = 60.0
 
-__all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins", "scenario_robustness"]
+__all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins", "scenario_robustness",
+           "loop_criteria"]
 
 
 def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
@@ -373,6 +374,9 @@ class RunOutput:
         "compiled" or "python", and the integrator); its ``warnings`` the run's and the margins'
         (:func:`flexsat.controllers.margins.margin_warnings`)."""
         margins = self.margins()
+        robustness = self.robustness()
+        design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
+        criteria = loop_criteria(self.scenario, self.controller, design, self.model, margins, robustness)
         return {
             "scenario": self.scenario.to_dict(),
             "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
@@ -380,11 +384,11 @@ class RunOutput:
                       "states": self.model.n_states},
             "design_model": _design_info(self.scenario),
             "controller_design": {**self.controller.design_summary(), "margins": margins,
-                                  "robustness": self.robustness()},
+                                  "robustness": robustness, "criteria": criteria},
             "metrics": self.metrics.to_dict(),
             "run": {"loop": self.result.loop, "integrator": self.integrator},
             "requirements": [dict(r) for r in self.requirements],
-            "warnings": list(self.warnings) + list(margins.get("warnings", ())),
+            "warnings": list(self.warnings) + list(margins.get("warnings", ())) + list(criteria.get("warnings", ())),
         }
 
 
@@ -575,6 +579,38 @@ def scenario_margins(scenario: Scenario) -> dict:
     controller, design, model = designed_controller(scenario)
     loop = scenario.controller.loop
     return design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps, scenario)
+
+
+def loop_criteria(scenario: Scenario, controller, design: ReducedModel, model: ReducedModel, margins: dict,
+                  robustness: dict | None = None) -> dict:
+    """``summary.json`` ``controller_design.criteria`` and ``flexsat margins``' criteria: the verdicts of
+    ``[controller] criteria`` (:func:`flexsat.controllers.criteria.criteria_verdicts`) from the loop's
+    ``margins`` and its modal robustness on the truth (``robustness``, computed when not given) and on the design
+    model (the same when the controller designs on the truth); their ``warnings``, one per failed criterion.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : Controller
+        Designed (:func:`designed_controller`).
+    design, model : ReducedModel
+        The model it designs on and the truth.
+    margins : dict
+        :func:`flexsat.controllers.margins.design_and_truth_margins` of the same loop.
+    robustness : dict, optional
+        :func:`flexsat.app.modal_robustness.modal_robustness` on the truth.
+    """
+    from ..controllers.criteria import criteria_verdicts
+    from .modal_robustness import modal_robustness
+
+    if "design" not in margins:
+        return criteria_verdicts(margins, None, None, scenario.controller.loop.dt, scenario.controller.criteria)
+    loop = scenario.controller.loop
+    if robustness is None:
+        robustness = modal_robustness(controller, design, model, loop.dt, loop.delay_steps)
+    on_design = robustness if design is model else modal_robustness(controller, design, design, loop.dt,
+                                                                     loop.delay_steps)
+    return criteria_verdicts(margins, robustness, on_design, loop.dt, scenario.controller.criteria)
 
 
 def scenario_robustness(scenario: Scenario) -> tuple[dict, object]:

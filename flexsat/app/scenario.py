@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from ..common.params import ParameterError, as_dict, between, field_names, from_table, param, unknown_key, validate
+from ..controllers.criteria import parse_criteria
 from ..hardware.actuators import Actuators
 from ..hardware.disturbances import Disturbances
 from ..hardware.estimator import Estimator
@@ -116,13 +117,19 @@ class ControllerSpec:
         ``rate_hz`` and ``torque_limit``.
     params : object, optional
         The type's ``Params`` (default: its defaults).
+    criteria : DesignCriteria, optional
+        ``[controller] criteria``: the bounds its loop must meet on the design model and the truth
+        (:mod:`flexsat.controllers.criteria`; a table of any of its keys in a scenario); default: GM 6 dB,
+        PM 30 deg, delay margin 2 intervals, frequency scale [0.9, 1.1], damping scale [0.5, 2].
     """
 
     type: str = "lqr"
     loop: ControlLoop = field(default_factory=ControlLoop)
     params: Any = None
+    criteria: Any = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "criteria", parse_criteria(self.criteria))
         if self.type not in CONTROLLERS:
             raise ParameterError("type", self.type, f"must be one of {', '.join(CONTROLLERS)}")
         cls = CONTROLLERS[self.type].Params
@@ -144,13 +151,14 @@ class ControllerSpec:
         if ctype not in CONTROLLERS:
             raise ParameterError("type", ctype, f"must be one of {', '.join(CONTROLLERS)}")
         params_cls = CONTROLLERS[ctype].Params
+        criteria = parse_criteria(table.pop("criteria", None))
         loop_keys, own_keys = (*field_names(ControlLoop), "filters"), field_names(params_cls)
         for key in table:
             if key not in loop_keys and key not in own_keys:
-                allowed = ("type", *loop_keys, *own_keys)
+                allowed = ("type", *loop_keys, *own_keys, "criteria")
                 raise ParameterError(key, table[key], unknown_key(key, allowed) + f" for type {ctype!r}")
         loop = ControlLoop(**{k: v for k, v in table.items() if k in loop_keys})
-        return cls(ctype, loop, params_cls(**{k: v for k, v in table.items() if k in own_keys}))
+        return cls(ctype, loop, params_cls(**{k: v for k, v in table.items() if k in own_keys}), criteria)
 
     def build(self):
         """A fresh controller of this type and parameters."""
@@ -161,6 +169,7 @@ class ControllerSpec:
         out = {"type": self.type, **as_dict(self.loop), **as_dict(self.params)}
         if self.loop.filters:
             out["filters"] = [f.to_dict() for f in self.loop.filters]
+        out["criteria"] = self.criteria.to_dict()
         return out
 
 

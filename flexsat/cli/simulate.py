@@ -107,6 +107,8 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     warn = _warn(progress)
     for text in summary["controller_design"]["margins"].get("warnings", ()):  # in summary.json's warnings too
         warn(text)
+    for text in summary["controller_design"]["criteria"].get("warnings", ()):
+        warn(text)
     written = time.perf_counter()
     m = run.metrics
     head = (f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
@@ -186,7 +188,7 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
     import json
     import sys
 
-    from ..app.run import designed_controller
+    from ..app.run import designed_controller, loop_criteria
     from ..app.scenario import default_scenario, load_scenario
 
     scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
@@ -195,6 +197,8 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
     controller, design, model = designed_controller(scenario)
     loop = scenario.controller.loop
     out = design_and_truth_margins(controller, design, model, loop.dt, loop.delay_steps, scenario)
+    if "design" in out:
+        out["criteria"] = loop_criteria(scenario, controller, design, model, out)
     if args.plot and "design" not in out:  # no loop: nothing to plot (without --plot: the note, exit 0)
         raise usage_error(f"flexsat margins: error: --plot {args.plot}: nothing to plot: {scenario.name} has "
                           f"{out['note']}")
@@ -204,7 +208,7 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
         plot_margins(controller, design, model, loop.dt, loop.delay_steps, args.plot, out)
     def warned():  # after what they qualify
         sys.stdout.flush()
-        for text in out.get("warnings", ()):
+        for text in (*out.get("warnings", ()), *out.get("criteria", {}).get("warnings", ())):
             print(f"warning: {text}", file=sys.stderr)
 
     if args.json:
@@ -250,10 +254,44 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
             print(line)
     if same:
         print("truth  = design (no [design] section: the controller designs on the truth model)")
+    _print_criteria(out["criteria"], ("gain_margin_db", "phase_margin_deg", "delay_margin_intervals",
+                                      "frequency_scale", "damping_scale"))
     if args.plot:
         print(f"wrote {args.plot}")
     warned()
     return 0
+
+
+def _print_criteria(verdicts: dict, names: tuple[str, ...]) -> None:
+    """The design criteria (:func:`flexsat.controllers.criteria.criteria_verdicts`) named in ``names``, one line
+    per criterion and model: the worst value over its axes or modes, the bound and the verdict."""
+    if "design" not in verdicts:
+        return
+    units = {"gain_margin_db": "dB", "phase_margin_deg": "deg", "delay_margin_intervals": "intervals",
+             "frequency_scale": "", "damping_scale": ""}
+    print(f"design criteria (bounds from [controller] criteria): {'PASSED' if verdicts['passed'] else 'FAILED'}")
+    for which in ("design",) if verdicts["same_model"] else ("design", "truth"):
+        found = verdicts[which]["criteria"]
+        if not found[0]["passed"]:
+            print(f"{which:6} {'closed loop':24} unstable: every criterion fails")
+            continue
+        for name in names:
+            rows = [v for v in found if v["criterion"] == name]
+            if not rows:
+                continue
+            bound = rows[0]["bound"]
+            if isinstance(bound, list):
+                failed = [v for v in rows if not v["passed"]]
+                text = "all contain it" if not failed else ", ".join(
+                    f"{v['where']} " + ("none" if v["value"] is None else f"[{v['value'][0]:.3f}, {v['value'][1]:.3f}]")
+                    for v in failed)
+                print(f"{which:6} {name:24} over [{bound[0]:g}, {bound[1]:g}]: {text} "
+                      f"({'pass' if not failed else 'FAIL'})")
+                continue
+            worst = min(rows, key=lambda v: float("inf") if v["value"] is None else v["value"])
+            value = "inf" if worst["value"] is None else f"{worst['value']:.3g}"
+            print(f"{which:6} {name:24} {value:>8} {units[name]:9} >= {bound:g} (least: {worst['where']}) "
+                  f"{'pass' if all(v['passed'] for v in rows) else 'FAIL'}")
 
 
 def _filter_text(f: dict) -> str:
