@@ -175,8 +175,9 @@ def criteria_verdicts(margins: dict, robustness_truth: dict | None, robustness_d
     Returns
     -------
     dict
-        ``{"bounds": {...}, "same_model": bool (the truth's verdicts are the design's), "passed": bool, "design": {"passed", "criteria": [{"criterion", "where", "value",
-        "bound", "passed"}, ...]}, "truth": {...}, "warnings": [...]}`` (:func:`criteria_warnings`);
+        ``{"bounds": {...}, "same_model": bool (the truth's verdicts are the design's), "passed": bool,
+        "design": {"passed", "criteria": [{"criterion", "where", "value", "bound", "passed"}, ...]},
+        "truth": {...}, "warnings": [...]}`` (:func:`criteria_warnings`);
         ``{"note": ...}`` for a loop without feedback.
     """
     c = criteria or DesignCriteria()

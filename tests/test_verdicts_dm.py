@@ -5,6 +5,7 @@ fractional-delay split against the held input integrated, the disk margin's refi
 grid, the phase-stabilised modes named in a warning, and the command line's layout."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,6 +30,8 @@ from flexsat.dynamics.equations import zoh_matrices
 from .test_margins import pd_feedback, rigid_design
 
 DT = 0.1
+#: The default scenario before issue 35's retune: the loop these tests reproduce the issue's findings on.
+BEFORE = str(Path(__file__).parent / "data" / "issue35_default_before.toml")
 
 
 def radius(a: np.ndarray) -> float:
@@ -37,11 +40,12 @@ def radius(a: np.ndarray) -> float:
 
 @pytest.fixture(scope="module")
 def default_loop():
-    """The default scenario's LQG on its model (design = truth), as `flexsat margins` builds it."""
+    """The pre-retune default scenario's LQG (tests/data/issue35_default_before.toml) on its model (design = truth),
+    as `flexsat margins` builds it."""
     from flexsat.app.run import designed_controller
-    from flexsat.app.scenario import default_scenario
+    from flexsat.app.scenario import load_scenario
 
-    controller, design, _ = designed_controller(default_scenario())
+    controller, design, _ = designed_controller(load_scenario(BEFORE))
     dm = design_model(design, DT)
     fb = controller.feedback()
     return dm, fb, loop_margins(dm, fb), design
@@ -287,7 +291,7 @@ def test_flexsat_margins_warns_and_reports_every_crossing(capsys):
     the JSON has delay_margin_s, gain_crossings_hz (objects) per axis and all_axes; the text a DM column."""
     from flexsat.cli.main import main
 
-    assert main(["margins", "--json"]) == 0
+    assert main(["margins", BEFORE, "--json"]) == 0
     captured = capsys.readouterr()
     out = json.loads(captured.out)
     y = out["design"]["axes"]["y"]
@@ -298,7 +302,7 @@ def test_flexsat_margins_warns_and_reports_every_crossing(capsys):
     assert any("y axis: delay margin" in line and "under two 0.1 s control intervals" in line for line in lines)
     assert any("y axis: 0 dB crossings above the rigid crossover" in line and "AS(2,1)" in line for line in lines)
     assert out["warnings"] == [line.removeprefix("warning: ") for line in lines]
-    assert main(["margins"]) == 0
+    assert main(["margins", BEFORE]) == 0
     text = capsys.readouterr().out
     assert "DM (s)" in text and "2.715 AS(2,1)" in text
 
@@ -308,7 +312,7 @@ def test_summary_json_carries_the_margin_warnings(tmp_path, capsys):
     from flexsat.cli.main import main
 
     out = tmp_path / "run"
-    assert main(["simulate", "--t-final", "0.5", "--method", "linear", "--out", str(out)]) == 0
+    assert main(["simulate", BEFORE, "--t-final", "0.5", "--method", "linear", "--out", str(out)]) == 0
     err = capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     margin = [w for w in summary["warnings"] if w.startswith("margins on the design model")]

@@ -10,6 +10,7 @@ controller's feedback matrices, never from ``design_model`` or ``closed_loop_mat
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,10 +18,13 @@ import scipy.linalg
 
 from flexsat.app.modal_robustness import GRID_RATIO, SCALE_BOUNDS, modal_robustness, scale_grid
 from flexsat.app.run import designed_controller
-from flexsat.app.scenario import default_scenario, load_scenario, scenario_from_dict
+from flexsat.app.scenario import load_scenario, scenario_from_dict
 from flexsat.cli.main import main
 from flexsat.common.params import ParameterError
 from flexsat.structure.spacecraft import Spacecraft
+
+#: The default scenario before issue 35's retune (the design the issue measured).
+BEFORE = str(Path(__file__).parent / "data" / "issue35_default_before.toml")
 
 EPS = 1e-3  # the issue's resolution in scale
 
@@ -73,7 +77,7 @@ def independent_radius(controller, truth, dt: float, which, s: float, delay: int
 
 @pytest.fixture(scope="module")
 def default_design():
-    sc = default_scenario()
+    sc = load_scenario(BEFORE)
     controller, design, truth = designed_controller(sc)
     loop = sc.controller.loop
     return controller, design, truth, loop.dt, loop.delay_steps, modal_robustness(controller, design, truth,

@@ -437,11 +437,14 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
         for sc in scenarios:
             run = _compare_one(sc, progress_cls)
             runs[sc.name] = run.result
+            summary = run.summary()
+            verdicts = summary["controller_design"]["criteria"]
             rows.append({"scenario": sc.name, "controller": sc.controller.type, **run.metrics.to_dict(),
+                         "criteria_passed": verdicts.get("passed"), "criteria_failed": verdicts.get("warnings", []),
                          "warnings": list(run.warnings)})
             summary_name, series_name = RUN_FILES  # each run's summary and series, as simulate writes them
             run.result.write_npz(staged / f"{sc.name}/{series_name}")
-            write_json(staged / f"{sc.name}/{summary_name}", run.summary())
+            write_json(staged / f"{sc.name}/{summary_name}", summary)
         _print_comparison(rows)
         write_json(staged / "comparison.json", {"runs": rows})
         files = plot_comparison(runs, staged.dir)
