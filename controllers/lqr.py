@@ -72,10 +72,12 @@ class LQRWeights:
     attitude_weight: float = param(1e4, "1/rad^2", "LQR weight on attitude error",
                                    between(0, 1e12, open_lo=True, note="an unweighted attitude leaves the rigid "
                                            "rotation out of the cost: no gain stabilises it"))
-    rate_weight: float = param(1e5, "s^2/rad^2", "weight on rate error", between(0, 1e12))
+    rate_weight: float = param(2e3, "s^2/rad^2", "weight on rate error (2e3: the default meets [controller] criteria; "
+                               "1e5 before issue 35 left a 0.095 s delay margin)", between(0, 1e12))
     modal_weight: float = param(1.0, "1/(kg m^2)", "weight on modal coordinates (vibration)",
                                  between(0, 1e12))
-    modal_rate_weight: float = param(1e2, "s^2/(kg m^2)", "weight on modal rates", between(0, 1e12))
+    modal_rate_weight: float = param(1.0, "s^2/(kg m^2)", "weight on modal rates (1: the modes gain-stabilised; 1e2 "
+                                     "before issue 35)", between(0, 1e12))
     torque_weight: float = param(1.0, "1/(N m)^2", "weight on torque", between(1e-12, 1e12))
     integral_weight: float = param(1e2, "1/(rad s)^2", "weight on the attitude-error integral (with integral)",
                                    between(0, 1e12))
