@@ -201,7 +201,9 @@ def test_default_y_loop_crosses_five_times_and_its_delay_margin_is_under_one_int
     for eps, stable in ((-1e-7, True), (1e-7, False)):
         a = delayed_closed_loop_matrix(dm, fb, [0.0, tau * (1 + eps), 0.0])
         assert (radius(a) < 1.0) is stable
-    assert radius(closed_loop_matrix(dm, fb, 1)) == pytest.approx(1.0045, abs=5e-5)
+    # the issue measured 1.0045 with the Kalman filter's old hidden 1e-12 I floor; the explicit
+    # modal_process_noise (1e-6) gives 1.0029: still unstable with one interval of delay
+    assert radius(closed_loop_matrix(dm, fb, 1)) == pytest.approx(1.0029, abs=5e-5)
     every = res["all_axes"]["delay_margin_s"]
     assert radius(delayed_closed_loop_matrix(dm, fb, every * (1 - 1e-7))) < 1.0
     assert radius(delayed_closed_loop_matrix(dm, fb, every * (1 + 1e-7))) > 1.0
@@ -301,10 +303,11 @@ def test_flexsat_margins_warns_and_reports_every_crossing(capsys):
     lines = [line for line in captured.err.splitlines() if line.startswith("warning: ")]
     assert any("y axis: delay margin" in line and "under two 0.1 s control intervals" in line for line in lines)
     assert any("y axis: 0 dB crossings above the rigid crossover" in line and "AS(2,1)" in line for line in lines)
-    assert out["warnings"] == [line.removeprefix("warning: ") for line in lines]
+    assert out["warnings"] + out["criteria"]["warnings"] == [line.removeprefix("warning: ") for line in lines]
     assert main(["margins", BEFORE]) == 0
     text = capsys.readouterr().out
-    assert "DM (s)" in text and "2.715 AS(2,1)" in text
+    # the issue's 2.715 Hz was measured with the old hidden 1e-12 I floor in the Kalman filter: 2.714 Hz now
+    assert "DM (s)" in text and "2.714 AS(2,1)" in text
 
 
 def test_summary_json_carries_the_margin_warnings(tmp_path, capsys):

@@ -25,6 +25,9 @@ from flexsat.structure.spacecraft import Spacecraft
 
 #: The default scenario before issue 35's retune (the design the issue measured).
 BEFORE = str(Path(__file__).parent / "data" / "issue35_default_before.toml")
+#: Its [controller] weights (the ones the default had before the retune).
+OLD_WEIGHTS = {"type": "lqr", "attitude_weight": 1e4, "rate_weight": 1e5, "modal_weight": 1.0, "modal_rate_weight": 1e2,
+               "torque_weight": 1.0}
 
 EPS = 1e-3  # the issue's resolution in scale
 
@@ -182,7 +185,7 @@ def test_default_lqg_loses_stability_where_issue_35_says(default_design):
 def test_the_commanded_delay_is_in_the_loop():
     """delay_steps = 1 uncompensated: the ends are the stability changes of the loop with one command in
     flight (and not of the undelayed loop: its radius differs)."""
-    sc = scenario_from_dict({"controller": {"delay_steps": 1, "delay_compensation": False}})
+    sc = scenario_from_dict({"controller": {**OLD_WEIGHTS, "delay_steps": 1, "delay_compensation": False}})
     controller, design, truth = designed_controller(sc)
     dt = sc.controller.loop.dt
     result = modal_robustness(controller, design, truth, dt, 1)
@@ -203,9 +206,11 @@ def test_a_rigid_pd_on_the_truth_against_the_independent_loop():
 
 
 def test_an_unstable_nominal_truth_has_no_interval():
-    """The truth's panels 10 % softer than the design's: every frequency 5 % low, beyond the default's 4.25 %."""
+    """The truth's panels 10 % softer than the design's: every frequency 5 % low, beyond the pre-retune default's
+    4.25 % (tests/data/issue35_default_before.toml's weights)."""
     e = Spacecraft.table2().parameters()["youngs_modulus"]
-    sc = scenario_from_dict({"spacecraft": {"youngs_modulus": 0.9 * e}, "design": {"youngs_modulus": e}})
+    sc = scenario_from_dict({"spacecraft": {"youngs_modulus": 0.9 * e}, "design": {"youngs_modulus": e},
+                             "controller": OLD_WEIGHTS})
     controller, design, truth = designed_controller(sc)
     loop = sc.controller.loop
     result = modal_robustness(controller, design, truth, loop.dt, loop.delay_steps)
