@@ -10,6 +10,7 @@ controller's feedback matrices, never from ``design_model`` or ``closed_loop_mat
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,10 +18,16 @@ import scipy.linalg
 
 from flexsat.app.modal_robustness import GRID_RATIO, SCALE_BOUNDS, modal_robustness, scale_grid
 from flexsat.app.run import designed_controller
-from flexsat.app.scenario import default_scenario, load_scenario, scenario_from_dict
+from flexsat.app.scenario import load_scenario, scenario_from_dict
 from flexsat.cli.main import main
 from flexsat.common.params import ParameterError
 from flexsat.structure.spacecraft import Spacecraft
+
+#: The default scenario before issue 35's retune (the design the issue measured).
+BEFORE = str(Path(__file__).parent / "data" / "issue35_default_before.toml")
+#: Its [controller] weights (the ones the default had before the retune).
+OLD_WEIGHTS = {"type": "lqr", "attitude_weight": 1e4, "rate_weight": 1e5, "modal_weight": 1.0, "modal_rate_weight": 1e2,
+               "torque_weight": 1.0}
 
 EPS = 1e-3  # the issue's resolution in scale
 
@@ -73,7 +80,7 @@ def independent_radius(controller, truth, dt: float, which, s: float, delay: int
 
 @pytest.fixture(scope="module")
 def default_design():
-    sc = default_scenario()
+    sc = load_scenario(BEFORE)
     controller, design, truth = designed_controller(sc)
     loop = sc.controller.loop
     return controller, design, truth, loop.dt, loop.delay_steps, modal_robustness(controller, design, truth,
@@ -178,7 +185,7 @@ def test_default_lqg_loses_stability_where_issue_35_says(default_design):
 def test_the_commanded_delay_is_in_the_loop():
     """delay_steps = 1 uncompensated: the ends are the stability changes of the loop with one command in
     flight (and not of the undelayed loop: its radius differs)."""
-    sc = scenario_from_dict({"controller": {"delay_steps": 1, "delay_compensation": False}})
+    sc = scenario_from_dict({"controller": {**OLD_WEIGHTS, "delay_steps": 1, "delay_compensation": False}})
     controller, design, truth = designed_controller(sc)
     dt = sc.controller.loop.dt
     result = modal_robustness(controller, design, truth, dt, 1)
@@ -199,9 +206,11 @@ def test_a_rigid_pd_on_the_truth_against_the_independent_loop():
 
 
 def test_an_unstable_nominal_truth_has_no_interval():
-    """The truth's panels 10 % softer than the design's: every frequency 5 % low, beyond the default's 4.25 %."""
+    """The truth's panels 10 % softer than the design's: every frequency 5 % low, beyond the pre-retune default's
+    4.25 % (tests/data/issue35_default_before.toml's weights)."""
     e = Spacecraft.table2().parameters()["youngs_modulus"]
-    sc = scenario_from_dict({"spacecraft": {"youngs_modulus": 0.9 * e}, "design": {"youngs_modulus": e}})
+    sc = scenario_from_dict({"spacecraft": {"youngs_modulus": 0.9 * e}, "design": {"youngs_modulus": e},
+                             "controller": OLD_WEIGHTS})
     controller, design, truth = designed_controller(sc)
     loop = sc.controller.loop
     result = modal_robustness(controller, design, truth, loop.dt, loop.delay_steps)
