@@ -220,20 +220,21 @@ def test_delay_applies_the_command_late(rigid):
 def test_delay_that_breaks_the_loop_is_refused(model4, rigid):
     """One interval of delay destabilises the lightly damped panel mode the PD's rate feedback damps
     (max |z| 0.9989 -> 1.077 on the four-mode model): the check refuses it, naming delay_steps. The
-    rigid body keeps its margin."""
+    rigid body keeps its margin. The uncompensated LQR (and the MPC, whose unconstrained loop is the LQR's) keeps
+    its loop up to three intervals since issue 35's retune (delay margin 3.2 intervals) and is refused at four."""
     with pytest.raises(ValueError, match=r"delay_steps = 1 .*stable up to delay_steps = 0"):
         simulate(model4, RigidPD(), Slew(angle_deg=5.0, duration=30.0),
                  RunOptions(simulation=SimulationOptions(t_final=40.0), loop=ControlLoop(rate_hz=10.0, delay_steps=1)))
-    with pytest.raises(ValueError, match="delay_steps = 2"):
+    with pytest.raises(ValueError, match="delay_steps = 4 .*stable up to delay_steps = 3"):
         simulate(model4, LQR(delay_compensation=False), Slew(angle_deg=5.0, duration=30.0),
-                 RunOptions(simulation=SimulationOptions(t_final=40.0), loop=ControlLoop(rate_hz=10.0, delay_steps=2)))
+                 RunOptions(simulation=SimulationOptions(t_final=40.0), loop=ControlLoop(rate_hz=10.0, delay_steps=4)))
     simulate(rigid, LQR(), Slew(angle_deg=5.0, duration=30.0),
              RunOptions(simulation=SimulationOptions(t_final=1.0), loop=ControlLoop(rate_hz=10.0, delay_steps=3)))
     from flexsat.controllers.mpc import MPC
 
-    with pytest.raises(ValueError, match="mpc: with delay_steps = 2"):  # its unconstrained loop is the LQR's
+    with pytest.raises(ValueError, match="mpc: with delay_steps = 4"):  # its unconstrained loop is the LQR's
         simulate(model4, MPC(delay_compensation=False), Slew(angle_deg=5.0, duration=30.0),
-                 RunOptions(simulation=SimulationOptions(t_final=1.0), loop=ControlLoop(rate_hz=10.0, delay_steps=2)))
+                 RunOptions(simulation=SimulationOptions(t_final=1.0), loop=ControlLoop(rate_hz=10.0, delay_steps=4)))
 
 
 def test_bad_hardware_input_names_the_parameter(model4):

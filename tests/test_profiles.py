@@ -55,7 +55,8 @@ def test_step_is_the_target_from_t_zero_and_the_loop_settles(tmp_path):
     q, w, a = slew.references(np.array([0.0, 5.0]))
     assert slew.duration == 0.0 and np.allclose(q, slew.final_quaternion) and not w.any() and not a.any()
     path = tmp_path / "step.toml"
-    path.write_text(SMALL.format(t=80.0) + "[maneuver]\nprofile = 'step'\nangle_deg = 2.0\n")
+    # 100 s: the torque-limited step settles to 0.01 deg 57 s in, and below 1e-3 deg by ~81 s (0.00013 deg at 100 s)
+    path.write_text(SMALL.format(t=100.0) + "[maneuver]\nprofile = 'step'\nangle_deg = 2.0\n")
     assert main(["simulate", str(path), "--out", str(tmp_path / "o")]) == 0
     m = json.loads((tmp_path / "o" / "summary.json").read_text())["metrics"]
     assert m["max_tracking_error_deg"] == pytest.approx(2.0) and m["final_pointing_error_deg"] < 1e-3
