@@ -247,7 +247,7 @@ def test_the_transport_delay_is_in_the_scenario_documentation():
 
 UNSTABLE_TOML = """
 [actuators]
-transport_delay_s = 0.1
+transport_delay_s = 0.4
 [simulation]
 t_final = 30
 method = "linear"
@@ -274,11 +274,12 @@ def unstable_run(tmp_path_factory):
 
 
 def test_an_unstable_truth_fails_every_requirement_its_time_series_would_pass(unstable_run):
-    """The default LQG with one unmodelled interval of delay (the issue: |z| = 1.0045 at 2.715 Hz): 30 s of a
-    100 deg/s and 1 m bound pass on the series, and fail, reason 'unstable'."""
+    """The default LQG with four unmodelled intervals of delay (past its 0.32 s delay margin since issue 35's
+    retune: |z| = 1.0025 at 0.92 Hz, AS(1,1); before it, one interval gave the issue's 1.0045 at 2.715 Hz): 30 s
+    of a 100 deg/s and 1 m bound pass on the series, and fail, reason 'unstable'."""
     _, summary = unstable_run
     loop = summary["controller_design"]["truth_loop"]
-    assert loop["spectral_radius"] > 1.0 and not loop["stable"] and loop["transport_delay_s"] == 0.1
+    assert loop["spectral_radius"] > 1.0 and not loop["stable"] and loop["transport_delay_s"] == 0.4
     for judged in summary["requirements"]:
         assert judged["margin"] > 0  # the series alone would pass
         assert judged["pass"] is False and judged["reason"] == "unstable"
