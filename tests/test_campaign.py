@@ -135,15 +135,20 @@ def test_local_campaign_streams_rows_summarises_and_reruns_one(scenario_file, tm
             assert stats["metrics"][name][key] == pytest.approx(value, rel=1e-15, abs=0.0), (name, key)
     for name in ("histograms.png", "sensitivity.png", "requirements.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
-    # verification: the pass column recomputed from the metric, the bound from the pass count
-    assert [int(r["pass_tip"]) for r in rows] == [int(float(r["residual_tip_amplitude_m"]) <= 2.0e-3) for r in rows]
+    # verification: the pass column recomputed from the metric and the truth loop's stability (a run whose truth
+    # loop is unstable, max |z| >= 1, fails whatever its series), the bound from the pass count
+    radius = [float(r["truth_spectral_radius"]) for r in rows]
+    assert [int(r["pass_tip"]) for r in rows] == [int(float(r["residual_tip_amplitude_m"]) <= 2.0e-3 and rho < 1.0)
+                                                   for r, rho in zip(rows, radius, strict=True)]
     v = stats["verification"]["tip"]
-    passed = sum(int(r["pass_tip"]) for r in rows)
-    assert (v["passed"], v["runs"], v["runs_needed"]) == (passed, 6, 299) and 0 < passed < 6
+    passed, unstable = sum(int(r["pass_tip"]) for r in rows), sum(rho >= 1.0 for rho in radius)
+    assert (v["passed"], v["unstable"], v["runs"], v["runs_needed"]) == (passed, unstable, 6, 299) and 0 < passed < 6
     assert v["lower_bound"] == pytest.approx(clopper_pearson_lower(passed, 6, 0.95))
+    assert stats["unstable_truth"]["runs"] == unstable
     report = (out / "verification.md").read_text()
     worst = max(range(6), key=lambda k: float(rows[k]["residual_tip_amplitude_m"]))
-    assert f"| tip | residual_tip_amplitude_m | max 0.002 | {passed} | 6 |" in report
+    assert f"| tip | residual_tip_amplitude_m | max 0.002 | {passed} | {unstable} | 6 |" in report
+    assert f"## Unstable truth: {unstable} of 6 runs" in report
     assert f"--run {worst} --out run{worst}" in report
     # --run K alone writes what simulate writes; its metrics equal row K
     assert main(["campaign", str(scenario_file), "--runs", "6", "--seed", "3", "--run", "4",

@@ -148,14 +148,32 @@ def default_slew_runs(model12, slew):
 def test_default_slew_comparison_is_what_the_readme_reports(default_slew_runs):
     """On the gentle 75 s slew every stable design settles at the slew's end without saturating; the
     residual vibration is set by the reference and its feed-forward, so the stable rigid PD leaves
-    what the LQR leaves, and the MPC (whose predictions include the reference) about half."""
+    what the LQR leaves (within 10 %), and the MPC (whose predictions include the reference) clearly less
+    (by more than that 10 %: 0.029 against 0.036 mm). How much less depends on the LQR weights the MPC
+    inherits: on the pre-retune weights of issue 35 (tests/data/issue35_default_before.toml: rate 1e5,
+    modal rate 1e2) it left about half (0.019 mm), as the README says."""
+    import tomllib
+    from pathlib import Path
+
     lqr, mpc, pd = default_slew_runs["lqr"], default_slew_runs["mpc"], default_slew_runs["pd"]
     for m in (lqr, mpc, pd):
         assert m.settling_time_s is not None and m.settling_time_s < 1.0
         assert m.final_pointing_error_deg < 0.01 and m.saturation_fraction == 0.0
         assert m.max_torque_nm <= 1.0 + 1e-9
     assert pd.residual_tip_amplitude_m == pytest.approx(lqr.residual_tip_amplitude_m, rel=0.1)
-    assert mpc.residual_tip_amplitude_m < 0.75 * lqr.residual_tip_amplitude_m
+    assert mpc.residual_tip_amplitude_m < 0.9 * lqr.residual_tip_amplitude_m
+
+    with open(Path(__file__).parent / "data" / "issue35_default_before.toml", "rb") as f:
+        weights = tomllib.load(f)["controller"]
+    weights = {k: weights[k] for k in ("attitude_weight", "rate_weight", "modal_weight", "modal_rate_weight",
+                                       "torque_weight")}
+    before = {}
+    for name in ("lqr", "mpc"):
+        scenario = load_scenario([p for p in SCENARIOS if p.stem == f"slew_y_{name}"][0])
+        params = dataclasses.replace(scenario.controller.params, **weights)
+        before[name] = run_scenario(replace_section(scenario, "controller", params=params)).metrics
+    assert before["mpc"].settling_time_s is not None and before["mpc"].saturation_fraction == 0.0
+    assert 0.4 < before["mpc"].residual_tip_amplitude_m / before["lqr"].residual_tip_amplitude_m < 0.6
 
 
 def test_every_shipped_feedback_design_is_a_stable_sampled_loop():
@@ -263,7 +281,8 @@ def test_lqr_rebuilt_from_the_statespace_export_by_a_python_control_user(model12
     Q = diag(attitude I3, modal I_N, rate I3, modal_rate I_N), R = torque I3, the reference state
     x_ref = [0, -K_eta^-1 M_eta,theta alpha_ref, omega_ref, 0] and the feed-forward
     M_theta,theta alpha_ref + omega x M_theta,theta omega (omega measured; no wheels): the same gain and torque
-    to 1e-9."""
+    to 1e-9. The weights are the controller's own defaults (LQRWeights, read from its params, so the recipe
+    follows a retune such as issue 35's), and they are checked to be LQRWeights' defaults."""
     import control
 
     from flexsat.common.rotations import error_rotvec, quat_from_rotvec
@@ -271,10 +290,13 @@ def test_lqr_rebuilt_from_the_statespace_export_by_a_python_control_user(model12
     from flexsat.model.maneuver import ReferenceSample
 
     dt, nm = 0.1, model12.n_modes
-    sysd = control.c2d(model12.to_statespace(translation=False), dt, method="zoh")
-    q = np.diag([1e4] * 3 + [1.0] * nm + [1e5] * 3 + [1e2] * nm)
-    k_user, _, _ = control.dlqr(sysd.A, sysd.B, q, np.eye(3))
     ctrl = LQR(modal_feedback="truth")
+    p = ctrl.params
+    defaults = {f.name: f.default for f in dataclasses.fields(LQRWeights)}
+    assert all(getattr(p, name) == value for name, value in defaults.items())
+    sysd = control.c2d(model12.to_statespace(translation=False), dt, method="zoh")
+    q = np.diag([p.attitude_weight] * 3 + [p.modal_weight] * nm + [p.rate_weight] * 3 + [p.modal_rate_weight] * nm)
+    k_user, _, _ = control.dlqr(sysd.A, sysd.B, q, p.torque_weight * np.eye(3))
     ctrl.reset(ControlContext(model12, dt, np.full(3, 1e3), Slew.from_degrees([0, 1, 0], 30.0, 75.0)))
     assert np.abs(k_user - ctrl.design.gain).max() <= 1e-9 * np.abs(k_user).max()
 

@@ -1,6 +1,9 @@
 """Flight-like feedback: what a controller sees, the truth's modes matched by shape, and metrics
 smooth across a mode crossing of the truth model (issue #22)."""
 
+import tomllib
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -12,10 +15,17 @@ from flexsat.model import reduced
 DENSITIES = (2991.0, 2994.0, 2997.0, 3000.0, 3003.0, 3006.0)
 
 
-def _run(density: float, modal_feedback: str):
+#: The pre-retune default LQR's weights (issue 35; tests/data/issue35_default_before.toml), the design the
+#: campaign that found the index-match jump ran on.
+with open(Path(__file__).parent / "data" / "issue35_default_before.toml", "rb") as _f:
+    BEFORE_WEIGHTS = {k: v for k, v in tomllib.load(_f)["controller"].items() if k.endswith("_weight")}
+
+
+def _run(density: float, modal_feedback: str, weights: dict | None = None):
     scenario = scenario_from_dict({"spacecraft": {"density": density}, "model": {"modes": 8},
                                    "design": {"density": 2800.0},  # designed on the nominal panels
-                                   "controller": {"type": "lqr", "modal_feedback": modal_feedback},
+                                   "controller": {"type": "lqr", "modal_feedback": modal_feedback,
+                                                  **(weights or {})},
                                    "simulation": {"method": "linear", "t_final": 100.0}})
     return run_scenario(scenario)
 
@@ -38,14 +48,19 @@ def test_metrics_change_smoothly_across_the_as12_as21_crossing(modal_feedback):
 
 def test_index_matched_truth_feedback_would_jump(monkeypatch):
     """The defect the shape match removes: feeding the truth's modal coordinates back by index, the
-    gain hits the wrong modes once the order swaps, and the metrics jump."""
+    gain hits the wrong modes once the order swaps, and the tracking error jumps by more than 10 % between
+    draws 0.1 % apart (here 85 %). The counter-example is the campaign's, found on the pre-retune default
+    LQR, so it runs on issue 35's pre-retune weights (rate 1e5, modal rate 1e2). On the retuned default
+    (rate 2e3, modal rate 1) the index-matched jump is 7.6 % (the shape-matched one 1.5 %): still there,
+    but under the 10 % the smooth test allows, so it would not tell the defect from the smooth case."""
     def by_index(design, truth):
         n = design.n_modes
         return reduced.ModeMatch(np.arange(n), np.ones(n), np.eye(n, truth.n_modes), design.mode_labels)
 
     monkeypatch.setattr(reduced, "match_modes", by_index)
-    runs = [_run(rho, "truth") for rho in (2997.0, 3000.0)]
-    assert _jumps(runs) > 0.10
+    runs = [_run(rho, "truth", BEFORE_WEIGHTS) for rho in (2997.0, 3000.0)]
+    track = [r.metrics.max_tracking_error_deg for r in runs]
+    assert abs(track[1] - track[0]) / track[0] > 0.10
 
 
 def test_controllers_see_no_modal_state_unless_they_read_the_truth():

@@ -147,9 +147,10 @@ def test_the_simulated_loop_gain_by_sine_injection_matches_margins_loop():
     """Sine injection at the plant input (Skogestad & Postlethwaite 2005, Sect. 2.4: the loop broken at the input,
     l = -u_c / (u_c + d) with the others closed), in the nonlinear simulation at rest on wheels, gyro, star tracker
     and MEKF with the LQG: two tones d_k = A sin(2 pi f t_k) added to the y command (held, as the command is; the
-    controller does not know them), one at the crossover, one at the first flexible crossing (~0.83 Hz), each an
-    integer number of cycles in a window of whole samples after 30 s; the DFT of u_c and u_c + d at each f. Within
-    0.5 dB and 3 deg of margins' truth loop (the flown plant) at that frequency."""
+    controller does not know them), one at the crossover, one at the first flexible crossing (AS(1,1)'s, 0.90 Hz on
+    the default LQG since issue 35's retune, 0.83 Hz before it), each an integer number of cycles in a window of
+    whole samples after 30 s; the DFT of u_c and u_c + d at each f. Within 0.5 dB and 3 deg of margins' truth loop
+    (the flown plant) at that frequency."""
     from flexsat.controllers.design import design_model
     from flexsat.controllers.flown import flown_plant
     from flexsat.controllers.lqr import LQR
@@ -171,8 +172,11 @@ def test_the_simulated_loop_gain_by_sine_injection_matches_margins_loop():
         return axis_loops(loop_response(dm, fb, np.array([2 * np.pi * f_hz]), 0, None, (fp.phi, fp.gamma, fp.h)))[0, 1]
 
     f_c = margins["axes"]["y"]["crossover_hz"]
-    f_flex = brentq(lambda f: abs(l_y(f)) - 1.0, 2.0 * f_c, 0.9)  # the first crossing above the rigid one
-    assert 0.7 < f_flex < 0.9
+    flexible = [c for c in margins["axes"]["y"]["gain_crossings_hz"] if c["mode"] is not None]
+    assert flexible and flexible[0]["mode"] == "AS(1,1)" and 0.85 < flexible[0]["mode_hz"] < 0.95
+    # the first crossing above the rigid one, found afresh on l_y below the AS(1,1) resonance (|l_y| > 1 there)
+    f_flex = brentq(lambda f: abs(l_y(f)) - 1.0, 2.0 * f_c, flexible[0]["mode_hz"])
+    assert f_flex == pytest.approx(flexible[0]["frequency_hz"], abs=1e-3) and 0.8 < f_flex < 0.95
     settle, window = 30.0, round(4 / f_c / dt) * dt  # whole samples, ~4 cycles of the crossover
     tones = [(0.2, 4 / window), (0.05, round(f_flex * window) / window)]
 
