@@ -228,6 +228,9 @@ def _wait_for_cpu(pid: int, seconds: float, timeout: float = 300.0) -> None:
             fields = fh.read().rsplit(")", 1)[1].split()
         if (int(fields[11]) + int(fields[12])) / tick >= seconds:
             return
+        if fields[0] in ("Z", "X"):  # it ended before: the run was shorter than the test needs
+            raise AssertionError(f"process {pid} ended after {(int(fields[11]) + int(fields[12])) / tick:.2f} s "
+                                 f"of CPU, before {seconds} s")
         time.sleep(0.05)
     raise AssertionError(f"process {pid} did not use {seconds} s of CPU in {timeout} s")
 
@@ -235,7 +238,7 @@ def _wait_for_cpu(pid: int, seconds: float, timeout: float = 300.0) -> None:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_mid_run_keeps_the_previous_results(tmp_path, sig):
     out, before = _previous_run(tmp_path)
-    slow = _write(tmp_path, "[simulation]\nintegrator = 'DOP853'\nt_final = 600\n", "slow.toml")  # ~15 s
+    slow = _write(tmp_path, "[simulation]\nintegrator = 'DOP853'\nt_final = 3000\n", "slow.toml")  # ~18 s of CPU
     proc = subprocess.Popen([sys.executable, "-m", "flexsat", "simulate", str(slow), "--out", str(out)], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_fresh_signals)
     _wait_for_cpu(proc.pid, 4.0)  # inside the nonlinear run (CPU time, not wall time: a busy machine)
