@@ -114,7 +114,10 @@ def test_a_pd_destabilised_by_a_rigid_motion_names_it_without_nan():
     text = _refusal({"spacecraft": {"panel_length": 2.0}, "model": {"mt": 3, "nt": 1, "modes": 3},
                      "controller": {"type": "pd", "rate_hz": 1.0, "damping_ratio": 0.026426483047387053,
                                     "bandwidth": 0.27359112350201753}})
-    assert "driven by the rigid attitude" in text and "bandwidth <=" in text
+    assert "nan" not in text and "stable with" in text
+    # the newest numpy's eigenvector is the rigid motion (the case the fuzzer found); numpy 2.0's, for the same
+    # max |z| = 1.0114, is mostly S(2,1): then that mode is named, with its share
+    assert ("driven by the rigid attitude" in text and "bandwidth <=" in text) or "driven by mode" in text
 
 
 def _toml_value(value) -> str:
