@@ -5,6 +5,7 @@ campaign's verification numbers are right at every confidence."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -14,7 +15,7 @@ from hypothesis import strategies as st
 
 from flexsat.app.campaign import Campaign, success_runs
 from flexsat.app.dispersions import SECTIONS, Dispersions, draw_inertia_tensor, nominal_value
-from flexsat.app.requirements import Requirements
+from flexsat.app.requirements import WINDOW_AFTER_END, Requirements
 from flexsat.app.scenario import INACTIVE, ScenarioError, scenario_from_dict
 from flexsat.cli.main import main
 
@@ -325,29 +326,40 @@ def test_modal_sensor_noise_differs_run_to_run_without_an_mekf():
 WINDOWED = [{"name": "settled", "metric": "pointing_error_deg", "max": 0.5, "after_maneuver_s": 15.0}]
 
 
-def test_a_requirement_window_past_t_final_from_the_command_line_is_refused(tmp_path, capsys):
+def test_a_requirement_window_past_t_final_from_the_command_line_warns_and_fails_it(tmp_path, capsys):
+    """--t-final 30 moves the window (from 35 s) past the run's end: not silent any more, a warning naming the
+    requirement, where its window starts and where the run ends, and the requirement failed with that reason."""
     path = tmp_path / "s.toml"
     path.write_text(SMALL_TOML + '[[requirements]]\nname = "settled"\nmetric = "pointing_error_deg"\nmax = 0.5\n'
                     'after_maneuver_s = 15.0\n')
-    assert main(["simulate", str(path), "--t-final", "30", "--out", str(tmp_path / "o")]) == 2
-    err = _one_line(capsys)
-    assert "settled" in err and "35 s" in err and "30 s" in err and not (tmp_path / "o").exists()
+    assert main(["simulate", str(path), "--t-final", "30", "--out", str(tmp_path / "o")]) == 0
+    lines = [x for x in capsys.readouterr().err.splitlines() if "[[requirements]] settled" in x]
+    assert len(lines) == 1 and lines[0].startswith("warning:") and "35 s" in lines[0] and "30 s" in lines[0]
+    (judged,) = json.loads((tmp_path / "o" / "summary.json").read_text())["requirements"]
+    assert judged["pass"] is False and judged["value"] is None and judged["reason"] == WINDOW_AFTER_END
 
 
-def test_a_requirement_window_past_a_dispersed_runs_end_fails_that_run_naming_it():
+def test_a_requirement_window_past_a_dispersed_runs_end_fails_that_requirement_naming_why():
     sc = scenario_from_dict({**SMALL, "requirements": WINDOWED})
     d = Dispersions.from_table({"maneuver.duration": {"dist": "uniform", "low": 26.0, "high": 30.0}}, sc)
     camp = Campaign(dataclasses.replace(sc, dispersions=d), runs=2, seed=0)
     row = camp.row(0)
-    assert row["status"] == "failed" and "settled" in row["error"] and "40 s" in row["error"]
+    assert row["status"] == "ok" and row["req_settled"] is None and row["pass_settled"] == 0
+    drawn = camp.scenario_for(0)
+    assert drawn.maneuver.duration + 15.0 > drawn.t_final  # the draw moved the window past the run's end
+    (warned,) = drawn.requirements.window_warnings(drawn)
+    assert "settled" in warned and "40 s" in warned
 
 
 def test_the_window_check_is_one_function():
     sc = scenario_from_dict({**SMALL, "requirements": WINDOWED})
     short = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, t_final=30.0))
     sc.requirements.check(sc)
-    with pytest.raises(ValueError, match="settled"):
+    assert sc.requirements.window_warnings(sc) == []
+    with pytest.raises(ValueError, match="settled") as info:
         short.requirements.check(short)
+    (warned,) = short.requirements.window_warnings(short)
+    assert str(info.value).split(": ", 1)[1] in warned  # the same text: one function, _window_problem
 
 
 @pytest.mark.parametrize("metric", ["pointing_error_deg", "final_pointing_error_deg", "settling_time_s",

@@ -246,8 +246,8 @@ class Requirements:
     def check(self, scenario) -> None:
         """Refuse a requirement the run of ``scenario`` could not judge (a ``ParameterError`` naming it):
         a window that starts after the run ends, a pointing metric on a run with no target. Checked
-        when the file is read and again on the scenario that flies (``--t-final``, a campaign's
-        dispersed duration or run length).
+        when the file is read; the scenario that flies (``--t-final``, a campaign's dispersed duration or
+        run length) is checked by :meth:`window_warnings`.
 
         Parameters
         ----------
@@ -255,6 +255,23 @@ class Requirements:
         """
         for req in self.items:
             _check(req, scenario)
+
+    def window_warnings(self, scenario) -> list[str]:
+        """One ``warning:`` text per requirement whose window starts after the run of ``scenario`` ends
+        (``--t-final`` or a campaign's draws moved it there): :func:`evaluate` fails it with the reason
+        :data:`WINDOW_AFTER_END`.
+
+        Parameters
+        ----------
+        scenario : Scenario
+        """
+        out = []
+        for req in self.items:
+            problem = _window_problem(req, scenario)
+            if problem is not None:
+                out.append(f"[[requirements]] {req.name}.after_maneuver_s = {req.after_maneuver_s:g}: {problem}; "
+                           "it fails this run")
+        return out
 
     def settling_tolerance(self) -> float | None:
         """The tightest ``max`` on ``pointing_error_deg`` (the settling tolerance it implies), deg."""
@@ -272,26 +289,37 @@ def _check(req: Requirement, scenario) -> None:
         raise ParameterError(f"{req.name}.metric", req.metric, "the run has no target ([controller] torque_profile "
                              "with no [maneuver]): nothing points, so the requirement could never pass; bound "
                              "tracking_error_deg, body_rate_deg_s or tip_deflection_m, or give a [maneuver]")
-    if req.after_maneuver_s is not None:
-        end = scenario.maneuver.duration if scenario.maneuver is not None else 0.0
-        if end + req.after_maneuver_s > scenario.t_final:
-            raise ParameterError(f"{req.name}.after_maneuver_s", req.after_maneuver_s,
-                                 f"the window starts at {end + req.after_maneuver_s:g} s (the maneuver's end, "
-                                 f"{end:g} s, + {req.after_maneuver_s:g} s), after the run ends "
-                                 f"({scenario.t_final:g} s): it would hold no sample")
+    problem = _window_problem(req, scenario)
+    if problem is not None:
+        raise ParameterError(f"{req.name}.after_maneuver_s", req.after_maneuver_s, problem)
+
+
+def _window_problem(req: Requirement, scenario) -> str | None:
+    """Why ``req``'s window holds no sample of the run of ``scenario`` (it starts after the run ends), or None."""
+    if req.after_maneuver_s is None:
+        return None
+    end = scenario.maneuver.duration if scenario.maneuver is not None else 0.0
+    if end + req.after_maneuver_s <= scenario.t_final:
+        return None
+    return (f"the window starts at {end + req.after_maneuver_s:g} s (the maneuver's end, {end:g} s, + "
+            f"{req.after_maneuver_s:g} s), after the run ends ({scenario.t_final:g} s): it would hold no sample")
 
 
 #: The reason a requirement fails whatever its value: the run's truth loop is unstable (its spectral radius >= 1,
 #: :func:`flexsat.controllers.margins.truth_loop`), so what its time series show is a transient that grows past the
 #: run's end.
 UNSTABLE = "unstable"
+#: The reason a requirement fails with no value: its window starts after the run ends (``--t-final`` or a
+#: campaign's draws shortened the run: :meth:`Requirements.window_warnings`).
+WINDOW_AFTER_END = "window after the run's end"
 
 
 def evaluate(requirements: Requirements, result: SimulationResult, metrics: Metrics,
              unstable: bool = False) -> list[dict[str, Any]]:
     """Each requirement judged on one run: ``{name, metric, kind, bound, value, margin, pass}``; on a run whose
     truth loop is ``unstable`` every one fails, with ``reason = "unstable"`` (value and margin kept: what the
-    run's time series alone would say).
+    run's time series alone would say); a window that starts after the run's end fails with no value and
+    ``reason`` :data:`WINDOW_AFTER_END`.
 
     Parameters
     ----------
@@ -303,6 +331,9 @@ def evaluate(requirements: Requirements, result: SimulationResult, metrics: Metr
     """
     values = metrics.to_dict()
     judged = [r.judge(r.measure(result, values)) for r in requirements.items]
+    for r, j in zip(requirements.items, judged, strict=True):
+        if r.after_maneuver_s is not None and result.maneuver_end + r.after_maneuver_s > result.t[-1] + 1e-9:
+            j["reason"] = WINDOW_AFTER_END  # no sample: failed, and said why
     if unstable:
         for j in judged:
             j.update({"pass": False, "reason": UNSTABLE})

@@ -456,13 +456,10 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     for name, fn in (("progress", progress), ("warn", warn)):
         if fn is not None and not callable(fn):
             raise ParameterError(name, fn, "must be a callable or None")
-    try:  # the run as it flies (--t-final, a campaign's draws) against what its requirements judge
-        scenario.requirements.check(scenario)
-    except ValueError as exc:
-        raise ScenarioError(_located(scenario, ValueError(f"[[requirements]] {exc}"))) from None
     modes, model = build_model(scenario)
     design = build_model(scenario, design=True)[1] if scenario.design is not None else None
-    early = preflight_warnings(scenario, model) + modal_feedback_warnings(scenario, design, model)
+    early = (scenario.requirements.window_warnings(scenario)  # the run as it flies (--t-final, draws)
+             + preflight_warnings(scenario, model) + modal_feedback_warnings(scenario, design, model))
     pending = list(early) if warn is not None else []
 
     def said():  # the early warnings, once the run is accepted: a refused design is one error line alone
