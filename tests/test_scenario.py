@@ -40,7 +40,7 @@ def test_every_controller_type_ships_a_scenario_the_readme_names():
 def test_every_scenario_loads_and_runs(path):
     loaded = load_scenario(path)
     method = "linear" if loaded.actuators.wheels is None else "nonlinear"  # the wheels need the full model
-    # 3 s: the requirements' windows (after the maneuver) would start after the run ends, refused
+    # 3 s: the requirements' windows (after the maneuver) would start after the run ends: left out
     loaded = dataclasses.replace(loaded, requirements=Requirements())
     scenario = replace_section(loaded, "simulation", t_final=3.0, method=method)
     run = run_scenario(scenario)
