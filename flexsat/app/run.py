@@ -350,23 +350,27 @@ class RunOutput:
         """max |z| of the flown loop linearised (``runs.csv``'s ``truth_spectral_radius``), None for an open loop."""
         return None if self.truth_loop is None else self.truth_loop["spectral_radius"]
 
+    @property
+    def design_model(self) -> ReducedModel:
+        """The model the controller designed on (``[design]``'s, built once per process), the truth without one."""
+        return build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
+
     def margins(self) -> dict:
         """The loop margins of the controller on its design model and the truth
         (:func:`flexsat.controllers.margins.design_and_truth_margins`)."""
         from ..controllers.margins import design_and_truth_margins
 
-        design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
         loop = self.scenario.controller.loop
-        return design_and_truth_margins(self.controller, design, self.model, loop.dt, loop.delay_steps, self.scenario)
+        return design_and_truth_margins(self.controller, self.design_model, self.model, loop.dt, loop.delay_steps,
+                                        self.scenario)
 
     def robustness(self) -> dict:
         """The intervals of modal frequency and damping scale over which the loop as flown on the truth stays
         stable (:func:`flexsat.app.modal_robustness.modal_robustness`; cached, so computed once per design)."""
         from .modal_robustness import modal_robustness
 
-        design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
         loop = self.scenario.controller.loop
-        return modal_robustness(self.controller, design, self.model, loop.dt, loop.delay_steps)
+        return modal_robustness(self.controller, self.design_model, self.model, loop.dt, loop.delay_steps)
 
     @property
     def integrator(self) -> str:
@@ -385,8 +389,7 @@ class RunOutput:
         (:func:`flexsat.controllers.margins.margin_warnings`)."""
         margins = self.margins()
         robustness = self.robustness()
-        design = build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
-        criteria = loop_criteria(self.scenario, self.controller, design, self.model, margins, robustness)
+        criteria = loop_criteria(self.scenario, self.controller, self.design_model, self.model, margins, robustness)
         return {
             "scenario": self.scenario.to_dict(),
             "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
