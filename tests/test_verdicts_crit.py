@@ -46,17 +46,23 @@ def test_the_pre_retune_default_fails_the_delay_and_frequency_criteria():
     assert y["value"] < 1.0 and y["bound"] == 2.0
 
 
-NOT_YET = pytest.mark.xfail(strict=True, reason="not retuned yet: frequency_scale fails (a mode stable only from "
-                             "0.906 / 0.938 of its frequency)")
-LQG_SCENARIOS = ["slew_y_lqr.toml", "slew_y_lqr_kalman.toml", "slew_y_wheels.toml", "slew_y_mpc.toml",
-                 "slew_y_mpc_tip_bound.toml", pytest.param("slew_y_lqr_integral.toml", marks=NOT_YET),
-                 pytest.param("slew_y_single_wing.toml", marks=NOT_YET)]
+def _closed_loop(path: Path) -> bool:
+    return load_scenario(path).controller.type != "open-loop"
 
 
-@pytest.mark.parametrize("name", LQG_SCENARIOS)
+#: Every shipped scenario with feedback (the open loop has no criteria): issue 35 asks each to meet them.
+SHIPPED = sorted(p.name for p in SCENARIOS.glob("*.toml") if _closed_loop(p))
+
+
+def test_every_shipped_scenario_but_the_open_loop_is_judged():
+    assert len(SHIPPED) == len(list(SCENARIOS.glob("*.toml"))) - 1 and "slew_y_open_loop.toml" not in SHIPPED
+
+
+@pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_closed_loop_scenario_meets_the_criteria(name):
     v = verdicts(load_scenario(SCENARIOS / name))
     assert v["passed"], failed(v)
+    assert v["design"]["passed"] and v["truth"]["passed"]
 
 
 def test_the_default_slew_tracks_within_0p01_deg_with_residual_tip_under_0p1_mm():

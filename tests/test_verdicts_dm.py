@@ -256,11 +256,17 @@ def test_the_disk_margin_peak_is_refined_to_a_dense_grid(default_loop):
     above the coarse grid's (a peak read off the grid is optimistic)."""
     from flexsat.controllers.margins import _mu_upper
 
+    import tomllib
+
     from flexsat.app.run import designed_controller
-    from flexsat.app.scenario import load_scenario
+    from flexsat.app.scenario import scenario_from_dict, shipped_scenarios
     from flexsat.model.reduced import match_modes
 
-    controller, design, truth = designed_controller(load_scenario("campaign_slew_y"))
+    # campaign_slew_y as issue 35 found it (modal_process_noise 1e-6, before its retune to 3e-6), where the grid
+    # read alpha 0.44 % high
+    data = tomllib.loads(Path(shipped_scenarios()["campaign_slew_y"]).read_text())
+    data["controller"]["modal_process_noise"] = 1e-6
+    controller, design, truth = designed_controller(scenario_from_dict(data))
     fb = controller.feedback()
     dm = design_model(truth, DT)
     mm = match_modes(design, truth).map if fb.measures == "state" else None
