@@ -27,7 +27,8 @@ from typing import Any
 
 from flexsat.common.params import ParameterError, as_dict, param, unknown_key, validate
 
-__all__ = ["DesignCriteria", "parse_criteria", "criteria_verdicts", "criteria_warnings", "CRITERIA"]
+__all__ = ["DesignCriteria", "parse_criteria", "criteria_verdicts", "criteria_warnings", "CRITERIA",
+           "ROBUSTNESS_CRITERIA"]
 
 
 def _interval(value: Any) -> str | None:
@@ -71,6 +72,9 @@ class DesignCriteria:
 
 #: The criteria's names, the keys of ``[controller] criteria``.
 CRITERIA = ("gain_margin_db", "phase_margin_deg", "delay_margin_intervals", "frequency_scale", "damping_scale")
+#: The criteria judged on the modal robustness (the rest, and ``closed_loop_stable``, on the margins alone): a
+#: search may judge the margins first and compute the robustness only for a loop that passes them.
+ROBUSTNESS_CRITERIA = ("frequency_scale", "damping_scale")
 
 
 def parse_criteria(value: Any, key: str = "criteria") -> DesignCriteria:

@@ -433,6 +433,13 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
                               "choose another name")
     check_outputs("--out", args.out, COMPARE_FILES + tuple(f"{s.name}/{f}" for s in scenarios for f in RUN_FILES))
     scenarios = [_overridden(s, args) for s in scenarios]
+    tunings = {}
+    if args.tune:  # before any run: each baseline at its best tuning meeting the criteria the others are held to
+        for i, sc in enumerate(scenarios):
+            tuning = _tune_one(sc, progress_cls)
+            if tuning is not None:
+                tunings[sc.name] = tuning
+                scenarios[i] = tuning.scenario(sc)
     out = Path(args.out)
     runs, rows = {}, []
     with StagedOutputs(out) as staged:  # every run's files, the table and the plots: all or none
@@ -441,9 +448,10 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
             runs[sc.name] = run.result
             summary = run.summary()
             verdicts = summary["controller_design"]["criteria"]
+            tuning = tunings.get(sc.name)
             rows.append({"scenario": sc.name, "controller": sc.controller.type, **run.metrics.to_dict(),
                          "criteria_passed": verdicts.get("passed"), "criteria_failed": verdicts.get("warnings", []),
-                         "warnings": list(run.warnings)})
+                         "tuning": None if tuning is None else tuning.to_dict(), "warnings": list(run.warnings)})
             summary_name, series_name = RUN_FILES  # each run's summary and series, as simulate writes them
             run.result.write_npz(staged / f"{sc.name}/{series_name}")
             write_json(staged / f"{sc.name}/{summary_name}", summary)
@@ -452,6 +460,37 @@ def _cmd_compare(args: argparse.Namespace, progress_cls, usage_error) -> int:
         files = plot_comparison(runs, staged.dir)
     print(f"wrote {out / 'comparison.json'}, " + ", ".join(Path(f).name for f in files))
     return 0
+
+
+def _tune_one(sc, progress_cls):
+    """``compare --tune`` of one scenario: its bandwidth tuned under its ``[controller] criteria``
+    (:func:`flexsat.app.tuning.tune_bandwidth`) and said in one line (stdout; a ``warning:`` on stderr when no
+    value in the range meets them, the scenario then running as given); None for a type without a bandwidth
+    (left as given). A failure names the scenario's file."""
+    import sys
+
+    from ..app.scenario import ScenarioError
+    from ..app.tuning import tunable, tune_bandwidth
+
+    if not tunable(sc):
+        return None
+    progress = progress_cls(f"{sc.name} tuning")
+    try:
+        t = tune_bandwidth(sc, progress=progress)
+    except ValueError as exc:
+        text = str(exc)
+        raise ScenarioError(text if text.startswith(sc.source) else f"{sc.source}: {text}") from None
+    finally:
+        progress.close()
+    searched = f"[{t.lo:.4g}, {t.hi:.4g}] {t.unit}"
+    if t.tuned is None:
+        print(f"warning: {sc.name}: no {t.parameter} in {searched} meets the [controller] criteria on design and "
+              f"truth ({t.evaluations} evaluations); it runs as given ({t.given:.4g} {t.unit})", file=sys.stderr)
+    else:
+        top = "" if t.failed_above is not None else f", the top of the range searched {searched}"
+        print(f"tuned {sc.name}: {t.parameter} {t.given:.4g} -> {t.tuned:.4g} {t.unit}, the largest meeting "
+              f"[controller] criteria on design and truth{top} ({t.evaluations} evaluations)")
+    return t
 
 
 def _compare_one(sc, progress_cls):
@@ -740,6 +779,9 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--t-final", type=arg_type(SimulationOptions, "t_final"),
                    help="override every [simulation] t_final, s")
     p.add_argument("--method", choices=list(PLANTS), help="override every [simulation] method")
+    p.add_argument("--tune", action="store_true",
+                   help="first tune each rigid baseline (pd, shaped): the largest bandwidth in [given/10, 2 x given] "
+                        "meeting its [controller] criteria on design and truth")
     p.set_defaults(func=lambda a: _cmd_compare(a, progress_cls, usage_error))
 
     p = sub.add_parser("replay", help="open a recording (.rrd) in the rerun viewer (needs a display)")
