@@ -78,6 +78,14 @@ def test_top_of_the_range_passing_is_the_tuning():
     assert t.tuned == 0.15 and t.failed_above is None and t.evaluations == 1
 
 
+def test_a_default_end_past_the_parameters_range_is_the_given_value():
+    """bandwidth <= 100 rad/s: given 80, the search runs over [8, 80], not to 160 (every design there refused:
+    its sampled loop is unstable at 10 Hz)."""
+    sc = apply(load_scenario(PD), {"controller.bandwidth": 80.0})
+    t = tune_bandwidth(sc, rtol=0.05)
+    assert (t.lo, t.hi, t.tuned) == (8.0, 80.0, None) and t.evaluations == 12
+
+
 def test_types_without_a_bandwidth_are_refused():
     with pytest.raises(ValueError, match=r"\[controller\] type = 'lqr': has no bandwidth to tune"):
         tune_bandwidth(default_scenario())

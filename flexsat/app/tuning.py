@@ -137,8 +137,8 @@ def tune_bandwidth(scenario: Scenario, *, lo: float | None = None, hi: float | N
     scenario : Scenario
         With a controller type that has a ``bandwidth`` (``pd``, ``shaped``).
     lo, hi : float, optional
-        The range searched, rad/s (default: a tenth of the given bandwidth and twice it); 0 < lo <= hi, within
-        the parameter's own range.
+        The range searched, rad/s (default: a tenth of the given bandwidth and twice it, the given value where
+        that is past the parameter's own range); 0 < lo <= hi, within that range.
     rtol : float
         The bisection's end: passing and failing values within a factor 1 + rtol, in (0, 1].
     progress : callable, optional
@@ -161,15 +161,19 @@ def tune_bandwidth(scenario: Scenario, *, lo: float | None = None, hi: float | N
     rtol = _range("rtol", rtol, 0.0)
     if rtol > 1.0:
         raise ParameterError("rtol", rtol, "must be in (0, 1]")
-    lo = given / 10.0 if lo is None else _range("lo", lo, 0.0)
-    hi = 2.0 * given if hi is None else _range("hi", hi, 0.0)
+    ends = {}
+    for name, value, default in (("lo", lo, given / 10.0), ("hi", hi, 2.0 * given)):
+        x = default if value is None else _range(name, value, 0.0)
+        try:  # refused as the parameter itself would refuse it; a default past its range: the given value
+            _with_value(scenario, TUNED_PARAMETER, x)
+        except ParameterError as exc:
+            if value is not None:
+                raise ParameterError(name, value, f"[controller] {exc}") from None
+            x = given
+        ends[name] = x
+    lo, hi = ends["lo"], ends["hi"]
     if hi < lo:
         raise ParameterError("hi", hi, f"must be >= lo = {lo:g}")
-    for name, value in (("lo", lo), ("hi", hi)):  # each refused as the parameter itself would refuse it
-        try:
-            _with_value(scenario, TUNED_PARAMETER, value)
-        except ParameterError as exc:
-            raise ParameterError(name, value, f"[controller] {exc}") from None
 
     n = max(1, math.ceil(math.log(hi / lo) / math.log(SCAN_RATIO) - 1e-12)) if hi > lo else 0
     grid = [hi] + [hi * (lo / hi) ** (i / n) for i in range(1, n + 1)] if n else [hi]
