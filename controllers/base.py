@@ -22,10 +22,12 @@ A controller class declares
     Its linear law about the reference as a :class:`flexsat.controllers.design.Feedback` (from its
     measurement vector to its feedback torque): what the loop margins are computed on
     (:mod:`flexsat.controllers.margins`).
-``reset_filter(context)`` / ``filtered(torque)`` (provided)
+``reset_filter(context)`` / ``commanded(T_ff, v)`` / ``filtered(torque)`` (provided)
     The structural filters of ``context.filters`` (:mod:`flexsat.controllers.filters`) on the torque
-    command: ``reset`` calls ``reset_filter`` first, ``__call__`` returns ``filtered(T)`` (and feeds
-    any estimator that filtered command), ``feedback()`` includes the filter in series.
+    command: ``reset`` calls ``reset_filter`` first, ``__call__`` returns ``commanded(T_ff, v)``, the
+    filter placed as ``context.filter_on`` says (F(T_ff + v) or T_ff + F(v)), and feeds any estimator that
+    command; ``feedback()`` includes the filter in series (the same for both placements). A controller
+    without feedback sets ``has_feedback = False``: ``filter_on = "feedback"`` is refused for it.
 ``reads_modal_state`` (optional, default False)
     True only for a law that reads the truth model's modal coordinates; every other controller is
     shown NaN for them, as a flight computer measures none.
@@ -70,6 +72,10 @@ class Controller:
     Params: type = NoParams
     #: The structural filter cascade on the torque command (None: no filter), built by :meth:`reset_filter`.
     command_filter = None
+    #: Where it acts (``[controller] filter_on``, :data:`flexsat.sim.command_filters.FILTER_ON`).
+    filter_on = "command"
+    #: False for a law with no feedback (its command all feed-forward): ``filter_on = "feedback"`` is refused.
+    has_feedback = True
 
     def __init__(self, params: Any = None, **fields: Any) -> None:
         if params is not None and fields:
@@ -95,7 +101,26 @@ class Controller:
         """
         from .filters import CommandFilter
 
-        self.command_filter = CommandFilter.build(getattr(context, "filters", ()), context.dt)
+        filter_on = getattr(context, "filter_on", "command")
+        self.check_filter_on(filter_on)
+        self.filter_on = filter_on
+        self.command_filter = CommandFilter.build(getattr(context, "filters", ()), context.dt, filter_on)
+
+    @classmethod
+    def check_filter_on(cls, filter_on: str) -> None:
+        """A ``ParameterError`` naming ``filter_on`` for "feedback" on a controller without feedback
+        (``has_feedback`` False), the one refusal the scenario's ``[controller]`` and :meth:`reset_filter` raise.
+
+        Parameters
+        ----------
+        filter_on : str
+            "command" or "feedback".
+        """
+        from flexsat.common.params import ParameterError
+
+        if filter_on == "feedback" and not cls.has_feedback:
+            raise ParameterError("filter_on", filter_on, f"type = {cls.name!r} has no feedback (its command is all "
+                                 "feed-forward) for the structural filters to act on; use filter_on = 'command'")
 
     def filtered(self, torque: Any) -> Any:
         """The command the filter puts out for the command ``torque``, its state advanced one interval;
@@ -107,6 +132,20 @@ class Controller:
             The law's command, N m.
         """
         return torque if self.command_filter is None else self.command_filter.step(torque)
+
+    def commanded(self, feedforward: Any, feedback: Any) -> Any:
+        """The torque commanded for the feed-forward T_ff,k and the feedback v_k (N m, shape (3,)), the filter
+        placed as ``filter_on`` says: F(T_ff,k + v_k) ("command"), T_ff,k + F(v_k) ("feedback"), T_ff,k + v_k
+        without filters; the filter's state advanced one interval.
+
+        Parameters
+        ----------
+        feedforward, feedback : array_like, shape (3,)
+            N m.
+        """
+        if self.command_filter is None or self.filter_on == "command":
+            return self.filtered(feedforward + feedback)
+        return feedforward + self.command_filter.step(feedback)
 
     def filter_summary(self) -> dict:
         """``{"structural_filter": ...}`` for ``design_summary`` (empty without filters)."""

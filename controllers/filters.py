@@ -1,11 +1,15 @@
 """Structural filters on the controller's torque command: ``[controller] filters``.
 
-A cascade of discrete filters, the same on each of the three axes, applied to the whole torque
-command T_k = T_ff,k + v_k the controller issues (feed-forward and feedback together: one place, for
-every controller type, open loop included). The command the filter puts out is what the actuators
-get, what the Kalman filter's prior and the Smith predictor are fed (the torque really commanded,
-so the estimator's prediction stays that of the plant) and what the margins see in series with the
-law (:meth:`flexsat.controllers.design.Observer.feedback`, :func:`series`).
+A cascade of discrete filters F, the same on each of the three axes, applied by default to the whole
+torque command T_k = T_ff,k + v_k the controller issues (feed-forward and feedback together: one place,
+for every controller type, open loop included): T_k = F(T_ff,k + v_k). With ``[controller] filter_on =
+"feedback"`` it acts on the feedback v_k only and the feed-forward bypasses it (a two-degree-of-freedom
+structure): T_k = T_ff,k + F(v_k) (:meth:`flexsat.controllers.base.Controller.commanded`; refused for the
+open loop, which has no feedback). The command so formed is what the actuators get, what the Kalman
+filter's prior and the Smith predictor are fed (the torque really commanded, so the estimator's
+prediction stays that of the plant) and what the margins see in series with the law
+(:meth:`flexsat.controllers.design.Observer.feedback`, :func:`series`): the same law for both
+placements, as the feed-forward is exogenous to the loop.
 
 Each filter is defined in continuous time, at f = ``frequency_hz`` (omega = 2 pi f, rad/s):
 
@@ -48,7 +52,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flexsat.sim.command_filters import FILTER_TYPES, FilterSpec, parse_filters
+from flexsat.sim.command_filters import FILTER_ON, FILTER_TYPES, FilterSpec, parse_filters
 
 __all__ = ["FilterSpec", "CommandFilter", "parse_filters", "filter_step", "series", "FILTER_TYPES"]
 
@@ -113,9 +117,10 @@ class CommandFilter:
     dt: float
     specs: tuple = ()
     state: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    filter_on: str = "command"
 
     @classmethod
-    def build(cls, specs, dt: float) -> CommandFilter | None:
+    def build(cls, specs, dt: float, filter_on: str = "command") -> CommandFilter | None:
         """The cascade of ``specs`` (in order) at the interval ``dt``; None for no filter.
 
         Parameters
@@ -123,6 +128,9 @@ class CommandFilter:
         specs : sequence of FilterSpec
         dt : float
             s.
+        filter_on : str
+            Where the controller places it (:data:`flexsat.sim.command_filters.FILTER_ON`): what
+            :meth:`summary` says; the cascade is the same.
         """
         specs = tuple(specs or ())
         if not specs:
@@ -133,7 +141,7 @@ class CommandFilter:
             siso = part if siso is None else _cascade(siso, part)
         eye = np.eye(3)
         a, b, c, d = (np.kron(eye, m) for m in siso)
-        return cls(a, b, c, d, float(dt), specs, np.zeros(a.shape[0]))
+        return cls(a, b, c, d, float(dt), specs, np.zeros(a.shape[0]), filter_on)
 
     @property
     def order(self) -> int:
@@ -170,9 +178,10 @@ class CommandFilter:
                           outputs=[f"T_{ax}" for ax in "xyz"], states=states, name="structural_filter")
 
     def summary(self) -> dict:
-        """What ``summary.json`` records: the specs, states per axis and the discrete matrices' size."""
+        """What ``summary.json`` and ``margins`` record: the specs, states per axis, and where the filter acts
+        (``filter_on`` and its text, :data:`flexsat.sim.command_filters.FILTER_ON`)."""
         return {"filters": [s.to_dict() for s in self.specs], "states_per_axis": self.order,
-                "applied_to": "torque command (feed-forward + feedback)"}
+                "filter_on": self.filter_on, "applied_to": FILTER_ON[self.filter_on]}
 
 
 def series(fb, filt: CommandFilter | None):

@@ -566,8 +566,8 @@ class LQR(Controller):
         if self.params.integral:
             v -= k[:, n:] @ self.z
             self.z = self.z + self.dm.dt * self.measured_attitude  # the sensed error: no estimator bias
-        torque = self.filtered(u_ff + v)  # the structural filter's output: what is commanded, and what the
-        # estimator is fed; the filter's linear model takes the feed-forward's I alpha_ref (its gyroscopic part
-        # cancels omega x I omega)
+        torque = self.commanded(u_ff, v)  # through the structural filter (F(u_ff + v) or u_ff + F(v)): what is
+        # commanded, and what the estimator is fed; the filter's linear model takes the feed-forward's I alpha_ref
+        # (its gyroscopic part cancels omega x I omega)
         obs.issue(np.clip(torque, -self.limit, self.limit) - u_ff, self.dm.inertia @ aimed.acceleration)
         return ControlOutput(torque=torque)

@@ -352,7 +352,8 @@ class MPC(Controller):
             torque = np.clip(u_ff[0] - self.k_lqr @ x0, -self.limit, self.limit)
         self.t_prev = np.clip(torque, -self.limit, self.limit)  # the plan's last torque (its rate limit's start)
         if self.command_filter is not None:  # the structural filter's output is commanded, and fed to the estimator
-            torque = self.filtered(torque)
+            # filter_on = "feedback": the plan's feedback is its command minus the feed-forward it is built about
+            torque = self.filtered(torque) if self.filter_on == "command" else self.commanded(u_ff[0], torque - u_ff[0])
             issued = np.clip(torque, -self.limit, self.limit)
         else:
             issued = self.t_prev

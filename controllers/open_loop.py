@@ -52,7 +52,8 @@ class OpenLoopParams:
 
 class OpenLoop(Controller):
     """Applies the profile: the torque of the row whose [t_start, t_end) contains t, zero outside
-    every row. With no profile, :func:`bang_bang_profile` is made when the run starts.
+    every row. With no profile, :func:`bang_bang_profile` is made when the run starts. It has no feedback:
+    ``[controller] filter_on = "feedback"`` is refused (its structural filters act on the profile).
 
     Parameters
     ----------
@@ -63,6 +64,7 @@ class OpenLoop(Controller):
     """
 
     name = "open-loop"
+    has_feedback = False
     Params = OpenLoopParams
 
     def reset(self, context: ControlContext) -> None:

@@ -153,5 +153,5 @@ class RigidPD(Controller):
         e = error_rotvec(ref.quaternion, meas.quaternion)
         wn, z = self.params.bandwidth, self.params.damping_ratio
         feedback = self.inertia @ (wn**2 * e + 2 * z * wn * (meas.body_rate - ref.rate))
-        torque = feedforward(self.inertia, ref, meas) - feedback
-        return ControlOutput(torque=self.filtered(torque))
+        # T = T_ff - I (...) through the structural filter placed as filter_on says (F(T) or T_ff + F(v))
+        return ControlOutput(torque=self.commanded(feedforward(self.inertia, ref, meas), -feedback))

@@ -71,6 +71,25 @@ def _filter_parts(controller) -> tuple[int, list[np.ndarray]]:
     return filt.a.shape[0], [filt.a, filt.b, filt.c, filt.d]
 
 
+def _filter_key(controller) -> str:
+    """The stage key's part for the structural filter: "" without one, ``_f<3 m>`` on the command,
+    ``_f<3 m>v`` on the feedback (``[controller] filter_on``: a different expression, a different build)."""
+    filt = getattr(controller, "command_filter", None)
+    if filt is None:
+        return ""
+    return f"_f{filt.a.shape[0]}" + ("v" if controller.filter_on == "feedback" else "")
+
+
+def _commanded(ca, filter_on, data, state, feedforward, feedback):
+    """(T_k, x_f,k+1) on casadi symbols, the filter placed as :meth:`flexsat.controllers.base.Controller.commanded`
+    places it: F(T_ff + v) ("command") or T_ff + F(v) ("feedback"); ``data`` [A_f, B_f, C_f, D_f], ``state``
+    x_f,k."""
+    if filter_on == "feedback":
+        out, nxt = _filtered(ca, data, state, feedback)
+        return feedforward + out, nxt
+    return _filtered(ca, data, state, feedforward + feedback)
+
+
 def _filtered(ca, data, state, torque):
     """The filter's output and next state on casadi symbols (:func:`flexsat.controllers.filters.filter_step`,
     the Python loop's formula): ``data`` [A_f, B_f, C_f, D_f], ``state`` x_f,k."""
@@ -95,8 +114,9 @@ class LQRStage(Stage):
     Memory: [x_hat (n), started (1), v history (3 (d + 1), newest first), feed-forward history
     (3 (d + 1)), z (3, with integral), x_f (3 m, the structural filter's state, with ``[controller] filters``)].
     Sequence per instant: [noise (n_y, when seeded), reference step Phi x_ref,k-1 - x_ref,k (n, with the
-    Kalman filter), the aimed reference acceleration (3)]. The command is the structural filter's output,
-    and that is what the history (the estimator's input) records.
+    Kalman filter), the aimed reference acceleration (3)]. The command is through the structural filter,
+    F(T_ff + v) or T_ff + F(v) (``[controller] filter_on``), and that is what the history (the estimator's input)
+    records.
 
     Parameters
     ----------
@@ -128,7 +148,7 @@ class LQRStage(Stage):
         self.writes = {"command": 3}
         self.key = (f"lqr_n{n}_m{dm.n_modes}_p{self.nplant}_d{d}_k{int(self.kalman)}_i{int(self.integral)}"
                     f"_s{int(self.predict)}_t{int(self.tip)}_w{int(self.noise)}_y{self.ny}"
-                    + (f"_f{self.nf}" if self.nf else ""))
+                    + _filter_key(lqr))
         self.label = ("lqr" + ("+kalman" if self.kalman else "") + ("+integral" if self.integral else "")
                       + ("+filter" if self.nf else ""))
 
@@ -237,7 +257,7 @@ class LQRStage(Stage):
             nxt_z = [z + data[8] * y[0:3]]  # the interval as data, as every number of the design
         torque = u_ff + v
         if self.nf:  # the structural filter's output is the command, and what the estimator is fed
-            torque, xf = _filtered(ca, rest[-4:], memory[self.n_memory - self.nf:], torque)
+            torque, xf = _commanded(ca, self.lqr.filter_on, rest[-4:], memory[self.n_memory - self.nf:], u_ff, v)
             nxt_z.append(xf)
         return {"command": torque}, ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), *nxt_z)
 
@@ -247,7 +267,7 @@ class PDStage(Stage):
     T = T_ff(I, alpha_r, omega, h_w) - I (omega_n^2 e + 2 zeta omega_n (omega - omega_r)), with the
     reference (q_r, omega_r, alpha_r) the slew's or, for a shaping subclass, its shaped reference as the
     per-instant sequence (``controller.reference(t, ref)``), through the structural filter when there is one
-    (memory: its state x_f, 3 m).
+    (memory: its state x_f, 3 m), on the whole command or on the feedback only (``[controller] filter_on``).
 
     Parameters
     ----------
@@ -266,7 +286,7 @@ class PDStage(Stage):
         self.n_memory, fdata = _filter_parts(pd)
         self.data = [pd.inertia, pd.inertia * wn**2, pd.inertia * (2 * z * wn)] + fdata
         self.n_sequence = 10 if self.shaped else 0
-        self.key = f"pd_shaped{int(self.shaped)}" + (f"_f{self.n_memory}" if self.n_memory else "")
+        self.key = f"pd_shaped{int(self.shaped)}" + _filter_key(pd)
         self.label = ("shaped-pd" if self.shaped else "pd") + ("+filter" if self.n_memory else "")
 
     def sequence(self, t: np.ndarray) -> np.ndarray:
@@ -307,9 +327,11 @@ class PDStage(Stage):
             q_ref, w_ref, a_ref = signals["ref_quaternion"], signals["ref_rate"], signals["ref_acceleration"]
         e = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
         fb = ca.mtimes(kp, e) + ca.mtimes(kd, signals["seen_rate"] - w_ref)
-        torque = feedforward(ca, inertia, a_ref, signals["seen_rate"], signals["wheel_momentum"]) - fb
-        if self.n_memory:
-            torque, memory = _filtered(ca, data[3:], memory, torque)
+        t_ff = feedforward(ca, inertia, a_ref, signals["seen_rate"], signals["wheel_momentum"])
+        if self.n_memory:  # through the structural filter, placed as filter_on says
+            torque, memory = _commanded(ca, self.pd.filter_on, data[3:], memory, t_ff, -fb)
+        else:
+            torque = t_ff - fb
         return {"command": torque}, memory
 
 

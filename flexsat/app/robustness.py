@@ -166,7 +166,8 @@ def drive_angle_robustness(scenario: Scenario, angles_deg, design_at_deg: float 
     controller = spec.build()
     maneuver = scenario.maneuver or Slew(angle_deg=0.0, duration=scenario.t_final)
     controller.reset(ControlContext(model=design, dt=loop.dt, torque_limit=np.array(loop.torque_limit),
-                                    maneuver=maneuver, delay_steps=0, filters=loop.filters))
+                                    maneuver=maneuver, delay_steps=0, filters=loop.filters,
+                                    filter_on=loop.filter_on))
     gain = getattr(controller, "full_state_gain", lambda: None)()
     if gain is None:
         raise ParameterError("type", scenario.controller.type, "the robustness check needs a linear full-state "

@@ -611,6 +611,7 @@ def designed_controller(scenario: Scenario):
     try:
         controller.reset(ControlContext(model=design, dt=loop.dt, torque_limit=np.array(loop.torque_limit),
                                         maneuver=maneuver, delay_steps=loop.delay_steps, filters=loop.filters,
+                                        filter_on=loop.filter_on,
                                         accelerometers=sensors.accelerometer_points,
                                         accelerometer_noise=sensors.accelerometer_noise,
                                         strain_gauges=sensors.strain_points, strain_noise=sensors.strain_noise))

@@ -114,7 +114,8 @@ class ControllerSpec:
     type : str
         A name of :data:`flexsat.app.controller_types.CONTROLLERS`.
     loop : ControlLoop
-        ``rate_hz`` and ``torque_limit``.
+        ``rate_hz``, ``torque_limit``, ``delay_steps``, ``filters`` and ``filter_on`` ("feedback" refused, naming
+        ``filter_on``, for a type without feedback: the open loop).
     params : object, optional
         The type's ``Params`` (default: its defaults).
     criteria : DesignCriteria, optional
@@ -137,6 +138,9 @@ class ControllerSpec:
             object.__setattr__(self, "params", cls())
         elif not isinstance(self.params, cls):
             raise ParameterError("params", self.params, f"must be a {cls.__name__} for type {self.type!r}")
+        check = getattr(CONTROLLERS[self.type], "check_filter_on", None)
+        if check is not None:  # filter_on = "feedback" on a law without feedback (the open loop)
+            check(self.loop.filter_on)
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any]) -> ControllerSpec:
@@ -165,10 +169,13 @@ class ControllerSpec:
         return CONTROLLERS[self.type](self.params)
 
     def to_dict(self) -> dict[str, Any]:
-        """The section as a flat TOML-like table (every default filled in)."""
+        """The section as a flat TOML-like table (every default filled in; ``filters`` and ``filter_on`` only
+        with filters: a scenario without them reads as it did before they existed, its campaign fingerprint too)."""
         out = {"type": self.type, **as_dict(self.loop), **as_dict(self.params)}
         if self.loop.filters:
             out["filters"] = [f.to_dict() for f in self.loop.filters]
+        else:  # no filters to place (the file may not give it: INACTIVE), as before the key existed
+            del out["filter_on"]
         out["criteria"] = self.criteria.to_dict()
         return out
 
@@ -464,6 +471,8 @@ INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | Non
     ("controller", ("tip_noise",),
      lambda s: None if getattr(s["controller"].params, "measure_tip", True) else
      "measure_tip = false measures no tip; set measure_tip = true"),
+    ("controller", ("filter_on",),
+     lambda s: None if s["controller"].loop.filters else "there are no filters to place; give [controller] filters"),
     ("controller", ("delay_compensation",),
      lambda s: None if s["controller"].loop.delay_steps else "delay_steps = 0: there is no delay to compensate"),
     ("disturbances", ("sinusoid_amplitude",),

@@ -223,7 +223,9 @@ def _cmd_margins(args: argparse.Namespace, usage_error) -> int:
     print(f"{scenario.name}: {scenario.controller.type} at {loop.rate_hz:g} Hz, loop broken at the plant input "
           f"(each axis with the others closed), delay {loop.delay_steps} steps")
     if "structural_filter" in out:
-        print("structural filters on the torque command (in the loop): " + ", ".join(
+        where = ("the feedback only, the feed-forward bypassing them: T = T_ff + F(v)"
+                 if out["structural_filter"].get("filter_on") == "feedback" else "the torque command")
+        print(f"structural filters on {where} (in the loop): " + ", ".join(
             _filter_text(f) for f in out["structural_filter"]["filters"]))
     print(f"{'model':6} {'axis':4} {'GM (dB)':>8} {'at (Hz)':>8} {'PM (deg)':>9} {'fc (Hz)':>8} {'DM (s)':>8} "
           f"{'at (Hz)':>8} {'peak |S| (dB)':>13}")

@@ -102,6 +102,9 @@ class ControlContext:
         The structural filters on the torque command (:mod:`flexsat.controllers.filters`): a controller
         of :class:`flexsat.controllers.base.Controller` applies them to its command (and feeds its
         estimator the filtered command).
+    filter_on : str
+        Where they act (``[controller] filter_on``): "command", T_k = F(T_ff,k + v_k), or "feedback",
+        T_k = T_ff,k + F(v_k) (the feed-forward bypassing them).
     """
 
     model: ReducedModel
@@ -114,6 +117,7 @@ class ControlContext:
     strain_gauges: tuple[int, ...] = ()
     strain_noise: float = 1e-7
     filters: tuple = ()
+    filter_on: str = "command"
 
 
 @dataclass(frozen=True, slots=True)

@@ -15,12 +15,18 @@ import numpy as np
 
 from ..common.params import ParameterError, between, int_range, param, unknown_key, validate
 
-__all__ = ["FilterSpec", "parse_filters", "FILTER_TYPES", "MAX_FILTERS"]
+__all__ = ["FilterSpec", "parse_filters", "FILTER_TYPES", "FILTER_ON", "MAX_FILTERS"]
 
 #: The filter types and the keys each takes (besides ``type`` and ``frequency_hz``).
 FILTER_TYPES = {"notch": ("width_hz", "depth_db"), "lowpass": ("order", "damping")}
 #: The most filters in one cascade.
 MAX_FILTERS = 16
+#: Where the cascade F acts (``[controller] filter_on``), and what that is: on the whole command T_k = T_ff,k + v_k
+#: ("command", the default), or on the feedback v_k only, the feed-forward bypassing it ("feedback": a
+#: two-degree-of-freedom structure). The loop margins are the same for both: the feed-forward is exogenous.
+#: T = F(T_ff + v) and T = T_ff + F(v) respectively.
+FILTER_ON = {"command": "torque command (feed-forward + feedback)",
+             "feedback": "feedback only (the feed-forward bypasses it)"}
 
 
 @dataclass(frozen=True)

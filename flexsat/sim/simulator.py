@@ -33,6 +33,7 @@ from ..hardware.suite import Hardware
 from ..model.interface import ControlContext, Controller
 from ..model.maneuver import ReferenceSample, Slew
 from ..model.reduced import ReducedModel
+from .command_filters import FILTER_ON
 from .plants import PLANTS, DrivePlant, InitialState, measurement
 from .result import SimulationResult
 
@@ -75,6 +76,10 @@ class ControlLoop:
         Structural filters on the controller's torque command, in cascade (:mod:`flexsat.controllers.filters`,
         :mod:`flexsat.sim.command_filters`; an array of tables ``{ type = "notch", frequency_hz, width_hz,
         depth_db }`` / ``{ type = "lowpass", frequency_hz, order, damping }`` in a scenario); empty: none.
+    filter_on : str
+        Where the filters act (:data:`flexsat.sim.command_filters.FILTER_ON`): "command" (default), the whole
+        command T_k = F(T_ff,k + v_k); "feedback", the feedback only, T_k = T_ff,k + F(v_k) (the feed-forward
+        bypasses them; refused for a controller without feedback). The loop margins are the same for both.
     """
 
     rate_hz: float = param(10.0, "Hz", "controller rate (at most 1000 Hz)", between(0.01, MAX_RATE_HZ))
@@ -82,6 +87,8 @@ class ControlLoop:
     delay_steps: int = param(0, "-", "control intervals between a command and its application",
                              int_range(0, MAX_DELAY_STEPS))
     filters: tuple = ()
+    filter_on: str = param("command", "", "where the structural filters act: the whole command T = F(T_ff + v) or "
+                           "the feedback only, T = T_ff + F(v)", choices=tuple(FILTER_ON))
 
     def __post_init__(self) -> None:
         from .command_filters import parse_filters
@@ -391,7 +398,7 @@ def simulate(
     design = design_model if design_model is not None else model
     controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference,
                                     delay_steps=loop.delay_steps, filters=loop.filters,
-                                    accelerometers=sensors.accelerometer_points,
+                                    filter_on=loop.filter_on, accelerometers=sensors.accelerometer_points,
                                     accelerometer_noise=sensors.accelerometer_noise,
                                     strain_gauges=sensors.strain_points, strain_noise=sensors.strain_noise))
     if loop.filters and getattr(controller, "command_filter", None) is None:
