@@ -254,9 +254,9 @@ def test_a_mimo_common_delay_is_an_eigenvalue_of_l_rotated_onto_minus_one():
 def test_the_disk_margin_peak_is_refined_to_a_dense_grid(default_loop):
     """The refined alpha equals the peak of mu on a grid 1000 times denser around it, to 1e-6, and is never
     above the coarse grid's (a peak read off the grid is optimistic)."""
-    from flexsat.controllers.margins import _mu_upper
-
     import tomllib
+
+    from flexsat.controllers.margins import _mu_upper
 
     from flexsat.app.run import designed_controller
     from flexsat.app.scenario import scenario_from_dict, shipped_scenarios
