@@ -27,7 +27,7 @@ def _run(tmp_path, *args):
 
 
 def test_summary_metrics_recomputed_from_the_time_series(tmp_path):
-    summary, ts = _run(tmp_path, "scenarios/slew_x_20m_pd.toml", "--method", "linear")
+    summary, ts = _run(tmp_path, "scenarios/slew_x_20m_pd.toml", "--method", "linear", "--t-final", "200")
     m, t = summary["metrics"], ts["t"]
     tol, end = m["pointing_tolerance_deg"], float(ts["maneuver_end"])
     # pointing error: angle between attitude and target, from the quaternions (scipy as the reference)
@@ -38,7 +38,7 @@ def test_summary_metrics_recomputed_from_the_time_series(tmp_path):
     settle_abs = t[outside[-1] + 1]  # first instant from which it stays within tolerance
     assert m["slew_settle_time_s"] == pytest.approx(settle_abs)
     assert m["settling_time_s"] == pytest.approx(max(0.0, settle_abs - end))
-    assert m["settling_time_s"] > 5  # this baseline really settles after the slew
+    assert m["settling_time_s"] > 5  # this baseline really settles after the slew (94 s: 0.033 rad/s, criteria-tuned)
     during = t <= end
     track = np.rad2deg(np.linalg.norm(ts["attitude_error"][during], axis=1)).max()
     assert m["max_tracking_error_deg"] == pytest.approx(track)

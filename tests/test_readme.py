@@ -25,10 +25,15 @@ def test_readme_comparison_table_matches_a_real_run(tmp_path, capsys):
 
     text = (ROOT / "README.md").read_text()
     block = text[text.index("$ flexsat compare scenarios/slew_x_20m_*.toml"):]
-    pasted = [ln for ln in block.splitlines()[1:5]]
+    lines = block.splitlines()[1:]
+    lines = lines[: next(i for i, ln in enumerate(lines) if ln.startswith("wrote "))]
+    pasted = [ln for ln in lines if not ln.startswith("warning:")]  # stdout; the warnings are stderr's
     paths = sorted(str(p) for p in (ROOT / "scenarios").glob("slew_x_20m_*.toml"))
     assert main(["compare", *paths, "--out", str(tmp_path)]) == 0
-    printed = capsys.readouterr().out.splitlines()
+    captured = capsys.readouterr()
+    printed = captured.out.splitlines()
+    assert [ln for ln in captured.err.splitlines() if ln.startswith("warning:")] == [
+        ln for ln in lines if ln.startswith("warning:")]
     assert printed[0] == pasted[0]
     for ours, theirs in zip(printed[1:4], pasted[1:4], strict=True):
         a, b = ours.split(), theirs.split()

@@ -197,7 +197,9 @@ def test_the_commanded_delay_is_in_the_loop():
 
 
 def test_a_rigid_pd_on_the_truth_against_the_independent_loop():
-    sc = load_scenario("slew_y_pd")
+    """The unfiltered rigid PD (slew_y_pd before its retune: 0.3 rad/s, no roll-off), which leans on the panels'
+    damping: its damping scale has a lower end inside the search."""
+    sc = load_scenario(Path(__file__).parent / "data" / "issue35_slew_y_pd_before.toml")
     controller, design, truth = designed_controller(sc)
     loop = sc.controller.loop
     result = modal_robustness(controller, design, truth, loop.dt, loop.delay_steps)

@@ -18,7 +18,8 @@ from flexsat.app.scenario import default_scenario, load_scenario, scenario_from_
 from flexsat.app.tuning import Tuning, tune_bandwidth
 from flexsat.cli.main import main
 
-PD = Path(__file__).parent.parent / "scenarios" / "slew_y_pd.toml"
+#: slew_y_pd as shipped before its retune (0.3 rad/s, no filter): what the tuner is tested on.
+PD = Path(__file__).parent / "data" / "issue35_slew_y_pd_before.toml"
 LOWPASS = [{"type": "lowpass", "frequency_hz": 0.12, "order": 2}]
 
 
@@ -63,7 +64,7 @@ def test_tuned_bandwidth_meets_the_criteria_and_the_failing_value_above_it_does_
 
 
 def test_no_bandwidth_meeting_the_criteria_gives_none():
-    """slew_y_pd as shipped (no filter) has a delay margin under one interval from 0.2 to 0.3 rad/s."""
+    """slew_y_pd as shipped before its retune (no filter) has a delay margin under one interval from 0.2 to 0.3 rad/s."""
     sc = load_scenario(PD)
     t = tune_bandwidth(sc, lo=0.2, hi=0.3, rtol=0.05)
     assert t.tuned is None and t.failed_above is None and t.verdicts is None
@@ -126,7 +127,7 @@ def test_compare_tune_prints_the_tuning_and_records_it(tmp_path, capsys):
 
 
 def test_compare_tune_warns_when_no_bandwidth_meets_the_criteria(tmp_path, capsys, monkeypatch):
-    """The shipped slew_y_pd fails the criteria everywhere: searched over [0.2, 0.3] here to keep it short."""
+    """slew_y_pd before its retune fails the criteria everywhere: searched over [0.2, 0.3] here to keep it short."""
     monkeypatch.setattr(tuning, "tune_bandwidth", functools.partial(tune_bandwidth, lo=0.2, hi=0.3, rtol=0.05))
     out = tmp_path / "cmp"
     assert main(["compare", str(PD), "--tune", "--t-final", "4", "--method", "linear", "--out", str(out)]) == 0
