@@ -64,7 +64,7 @@ def test_tuned_bandwidth_meets_the_criteria_and_the_failing_value_above_it_does_
 
 
 def test_no_bandwidth_meeting_the_criteria_gives_none():
-    """slew_y_pd as shipped before its retune (no filter) has a delay margin under one interval from 0.2 to 0.3 rad/s."""
+    """slew_y_pd before its retune (no filter) has a delay margin under one interval from 0.2 to 0.3 rad/s."""
     sc = load_scenario(PD)
     t = tune_bandwidth(sc, lo=0.2, hi=0.3, rtol=0.05)
     assert t.tuned is None and t.failed_above is None and t.verdicts is None
