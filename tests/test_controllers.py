@@ -147,9 +147,10 @@ def default_slew_runs(model12, slew):
 
 def test_default_slew_comparison_is_what_the_readme_reports(default_slew_runs):
     """On the gentle 75 s slew every stable design settles at the slew's end without saturating; the
-    residual vibration is set by the reference and its feed-forward, so the stable rigid PD leaves
-    what the LQR leaves (within 10 %), and the MPC (whose predictions include the reference) clearly less
-    (by more than that 10 %: 0.029 against 0.036 mm). How much less depends on the LQR weights the MPC
+    residual vibration is set by the reference and its feed-forward more than by the feedback: the rigid PD held
+    to the design criteria (0.197 rad/s behind its 0.12 Hz roll-off, issue 35) leaves 0.050 mm against the
+    LQR's 0.036 mm (the 0.3 rad/s PD without roll-off left what the LQR leaves, within 10 %), and the MPC (whose
+    predictions include the reference) clearly less (by more than 10 %: 0.029 against 0.036 mm). How much less depends on the LQR weights the MPC
     inherits: on the pre-retune weights of issue 35 (tests/data/issue35_default_before.toml: rate 1e5,
     modal rate 1e2) it left about half (0.019 mm), as the README says."""
     import tomllib
@@ -160,7 +161,7 @@ def test_default_slew_comparison_is_what_the_readme_reports(default_slew_runs):
         assert m.settling_time_s is not None and m.settling_time_s < 1.0
         assert m.final_pointing_error_deg < 0.01 and m.saturation_fraction == 0.0
         assert m.max_torque_nm <= 1.0 + 1e-9
-    assert pd.residual_tip_amplitude_m == pytest.approx(lqr.residual_tip_amplitude_m, rel=0.1)
+    assert 1.2 < pd.residual_tip_amplitude_m / lqr.residual_tip_amplitude_m < 1.6
     assert mpc.residual_tip_amplitude_m < 0.9 * lqr.residual_tip_amplitude_m
 
     with open(Path(__file__).parent / "data" / "issue35_default_before.toml", "rb") as f:
