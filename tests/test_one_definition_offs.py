@@ -1,0 +1,208 @@
+"""No literal state offsets outside the layouts (issue 36): an offset into a state, a rates vector or a
+compiled stage's memory is taken from :mod:`flexsat.dynamics.layout` by name (python-control's
+``find_state`` style), not written as ``x[nd + 6:]`` or ``memory[49: 49 + 4 * d]``.
+
+The checker walks the AST of every module of the package (``flexsat/`` and ``controllers/``) except
+the layout module itself and flags a line when one of its slices (a subscript's ``a:b``, also the
+ranges of ``np.r_[...]``) has a bound that is
+
+- **R1** arithmetic that combines an integer literal with a *state size*: the literal a summand next
+  to a state size (``nd + 3``, ``6 + nm``, ``n + 1 + 3 * (d + 1)``, ``self.n_memory - 3``) or a factor
+  of one (``3 * d``, ``2 * nd``);
+- **R2** a non-zero integer literal while the slice's other bound holds a state size (``x[6:nd]``,
+  ``tip[:, 3:nd]``);
+- **R3** a non-zero integer literal in a slice of a compiled stage's ``memory`` (``memory[43:46]``).
+
+A *state size* is a name (or an attribute) among :data:`STATE_SIZES`: the state counts (n, nd, nm,
+n_design, ...), the delay d and the wheel ``count``. Honest slices are not flagged: ``[:3]`` of a
+3-vector or ``u[3:6]`` of [T, F] (no state size), ``shape[0]``, differences ``a[1:] - a[:-1]``, the
+blocks of a stacked horizon ``k * n:(k + 1) * n`` (the literal belongs to the counter, not to a size),
+chunks ``lo: lo + 256``.
+
+What is left is in :data:`ALLOWED` (flagged lines per module); it may only shrink: a module with
+fewer flagged lines than allowed fails too, until its entry is lowered (or removed).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: The layout modules, where the offsets are defined.
+LAYOUT_MODULES = ("flexsat/dynamics/layout.py",)
+
+#: Names (or attribute names) that stand for a state's size or a block count of one.
+STATE_SIZES = frozenset({"n", "nd", "nm", "nc", "nt", "nx", "nh", "npri", "n_design", "n_modes", "n_dof",
+                         "n_states", "d", "delay", "count", "n_memory", "nf"})
+
+#: Names of the compiled stages' memory vectors (R3).
+MEMORY_NAMES = frozenset({"memory"})
+
+#: The literal state offsets left, flagged lines per module (before issue 36: 62 lines in 12 modules).
+ALLOWED = {
+    "controllers/design.py": 14,
+    "controllers/flown.py": 1,
+    "controllers/lqr.py": 3,
+    "controllers/margins.py": 11,
+    "controllers/stages.py": 13,
+    "flexsat/app/robustness.py": 1,
+    "flexsat/dynamics/loop.py": 1,
+    "flexsat/dynamics/stepper.py": 1,
+    "flexsat/hardware/stages.py": 3,
+    "flexsat/model/reduced.py": 10,
+    "flexsat/sim/plants.py": 3,
+    "flexsat/sim/simulator.py": 1,
+}
+
+
+def _is_int(node) -> bool:
+    return isinstance(node, ast.Constant) and type(node.value) is int
+
+
+def _mentions_size(node) -> bool:
+    """Whether the expression holds a state size (a name or an attribute in STATE_SIZES)."""
+    for sub in ast.walk(node):
+        if isinstance(sub, ast.Name) and sub.id in STATE_SIZES:
+            return True
+        if isinstance(sub, ast.Attribute) and sub.attr in STATE_SIZES:
+            return True
+    return False
+
+
+def _is_size(node) -> bool:
+    return (isinstance(node, ast.Name) and node.id in STATE_SIZES) or (
+        isinstance(node, ast.Attribute) and node.attr in STATE_SIZES)
+
+
+def _terms(node) -> list:
+    """The summands of an expression (a - b gives a and b)."""
+    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Add | ast.Sub):
+        return _terms(node.left) + _terms(node.right)
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+        return _terms(node.operand)
+    return [node]
+
+
+def _factors(node) -> list:
+    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Mult):
+        return _factors(node.left) + _factors(node.right)
+    return [node]
+
+
+def _r1(bound) -> bool:
+    """R1: an integer literal as a summand next to a state size, or as a factor of one."""
+    if not isinstance(bound, ast.BinOp):
+        return False
+    terms = _terms(bound)
+    sized = any(_is_size(t) for t in terms)
+    literal = any(any(_is_int(f) for f in _factors(t)) for t in terms)
+    scaled = any(any(_is_int(f) for f in _factors(t)) and any(_mentions_size(f) for f in _factors(t)) for t in terms)
+    return (sized and literal) or scaled
+
+
+def _literal(bound) -> bool:
+    """A non-zero integer literal (-3 included)."""
+    if isinstance(bound, ast.UnaryOp) and isinstance(bound.op, ast.USub):
+        bound = bound.operand
+    return _is_int(bound) and bound.value != 0
+
+
+def flagged_slice(sl: ast.Slice, target=None) -> bool:
+    """Whether a slice is a literal state offset (R1, R2, R3 of the module docstring).
+
+    Parameters
+    ----------
+    sl : ast.Slice
+    target : ast.expr, optional
+        What is subscripted (for R3).
+    """
+    bounds = [b for b in (sl.lower, sl.upper) if b is not None]
+    if any(_r1(b) for b in bounds):
+        return True
+    if len(bounds) == 2 and any(_literal(b) for b in bounds) and any(_mentions_size(b) for b in bounds):
+        return True
+    return isinstance(target, ast.Name) and target.id in MEMORY_NAMES and any(_literal(b) for b in bounds)
+
+
+def flagged_lines(source: str) -> list[int]:
+    """The lines of ``source`` with a literal state offset (sorted, each once).
+
+    Parameters
+    ----------
+    source : str
+        A module's text.
+    """
+    lines = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Subscript):
+            parts = node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice]
+            for part in parts:
+                if isinstance(part, ast.Slice) and flagged_slice(part, node.value):
+                    lines.add(part.lineno)
+    return sorted(lines)
+
+
+def _modules() -> dict[str, Path]:
+    paths = [p for pkg in ("flexsat", "controllers") for p in sorted((ROOT / pkg).rglob("*.py"))]
+    return {p.relative_to(ROOT).as_posix(): p for p in paths if p.relative_to(ROOT).as_posix() not in LAYOUT_MODULES}
+
+
+def _found() -> dict[str, list[int]]:
+    out = {}
+    for name, path in _modules().items():
+        hits = flagged_lines(path.read_text())
+        if hits:
+            out[name] = hits
+    return out
+
+
+@pytest.mark.parametrize("snippet", [
+    "estimates, truths = memory[49: 49 + 4 * d], memory[49 + 4 * d: 49 + 8 * d]",
+    "modal_rate(model, x[6:nd], x[nd + 6:])",
+    "self.u[6 : 6 + self.wheels.count] = self.motor",
+    "pick = np.r_[0:3, 3 : 3 + n_design, nd : nd + 3, nd + 3 : nd + 3 + n_design]",
+    "q[3 + nm : 6 + nm] = weights.rate_weight",
+    "hist = memory[n + 1: n + 1 + 3 * (d + 1)]",
+    "gamma[n + 3 * d :] = np.eye(3)",
+    "tip[:, 3:nd] = model.tip_matrix",
+    "q, bias = memory[0:4], memory[4:7]",
+    "t_prev = memory[self.n_memory - 3:]",
+])
+def test_the_checker_flags_a_literal_state_offset(snippet):
+    assert flagged_lines(snippet) == [1]
+
+
+@pytest.mark.parametrize("snippet", [
+    "torque, force = u[:3], u[3:6]",
+    "rate = np.diff(x, axis=0)[1:] - x[:-1]",
+    "rows = matrix.shape[0]",
+    "su[k * n : (k + 1) * n, j * m : (j + 1) * m] = block",
+    "ok = resting[lo: lo + 256].all()",
+    "x_hat = memory[0:n]",
+    "y = x[lay.modal_rate]",
+    "tail = couplings[i + 1 :]",
+    "text = text[: named.end() - 2]",
+])
+def test_the_checker_passes_an_honest_slice(snippet):
+    assert flagged_lines(snippet) == []
+
+
+def test_literal_state_offsets_only_shrink():
+    """Each module has exactly the flagged lines ALLOWED: more is a new literal offset (take it from
+    flexsat.dynamics.layout), fewer means lowering its entry."""
+    found = _found()
+    counts = {name: len(lines) for name, lines in found.items()}
+    allowed = {name: c for name, c in ALLOWED.items() if c}
+    over = {name: found[name] for name in counts if counts[name] > allowed.get(name, 0)}
+    assert not over, f"new literal state offsets (module: lines); use flexsat.dynamics.layout: {over}"
+    under = {name: (counts.get(name, 0), c) for name, c in allowed.items() if counts.get(name, 0) < c}
+    assert not under, f"fewer literal offsets than ALLOWED (module: (found, allowed)); lower ALLOWED: {under}"
+
+
+def test_the_layout_modules_exist():
+    for name in LAYOUT_MODULES:
+        assert (ROOT / name).is_file(), name
