@@ -166,12 +166,12 @@ def _design_model(model: ReducedModel, dt: float) -> DesignModel:
     n = model.n_modes
     mc, cc, kc, bc = model.attitude_matrices()
     a, b = first_order(mc, cc, kc, bc)
-    nd = 3 + n
+    lay = AttitudeLayout(n)
     phi, gamma = zoh_matrices(a, b, dt)
-    tip = np.zeros((6, 2 * nd))
-    tip[:, 3:nd] = model.tip_matrix
-    strain = np.zeros((len(STRAIN_POINTS), 2 * nd))
-    strain[:, 3:nd] = strain_matrix(model, tuple(range(len(STRAIN_POINTS))))
+    tip = np.zeros((6, lay.size))
+    tip[:, lay.modal] = model.tip_matrix
+    strain = np.zeros((len(STRAIN_POINTS), lay.size))
+    strain[:, lay.modal] = strain_matrix(model, tuple(range(len(STRAIN_POINTS))))
     return DesignModel(a, b, phi, gamma, tip, model.inertia_com, float(dt), n,
                        np.diag(model.stiffness)[6:].copy(), mc[:3, 3:].copy(), strain)
 
@@ -544,25 +544,25 @@ def measurement_state_feed(fb: Feedback, dm: DesignModel, modal_map: np.ndarray 
         The controller's modal coordinates from the model's (full-state feedback on another model);
         default: the identity.
     """
-    n, nm = dm.n_states, dm.n_modes
+    n, nm, lay = dm.n_states, dm.n_modes, AttitudeLayout(dm.n_modes)
     if fb.measures == "state":
         mm = np.eye(nm) if modal_map is None else modal_map
-        nc = mm.shape[0]
-        h = np.zeros((2 * (3 + nc), n))
-        h[0:3, 0:3] = np.eye(3)
-        h[3 : 3 + nc, 3 : 3 + nm] = mm
-        h[3 + nc : 6 + nc, 3 + nm : 6 + nm] = np.eye(3)
-        h[6 + nc :, 6 + nm :] = mm
+        seen = AttitudeLayout(mm.shape[0])  # the controller's states
+        h = np.zeros((seen.size, n))
+        h[seen.attitude, lay.attitude] = np.eye(3)
+        h[seen.modal, lay.modal] = mm
+        h[seen.body_rate, lay.body_rate] = np.eye(3)
+        h[seen.modal_rate, lay.modal_rate] = mm
         return h, np.zeros((h.shape[0], n))
-    rows = [np.eye(n)[0:3], np.eye(n)[3 + nm : 6 + nm]]
+    rows = [np.eye(n)[lay.attitude], np.eye(n)[lay.body_rate]]
     feed = [np.zeros((6, n))]
     if fb.tip:
         rows.append(dm.tip)
         feed.append(np.zeros((6, n)))
     if fb.accelerometers:
-        tip = dm.tip[list(fb.accelerometers), 3 : 3 + nm]
+        tip = dm.tip[list(fb.accelerometers), lay.modal]
         select = np.zeros((nm, n))
-        select[:, 6 + nm :] = np.eye(nm)
+        select[:, lay.modal_rate] = np.eye(nm)
         back = np.linalg.inv(dm.phi)
         rows.append(tip @ select @ (np.eye(n) - back) / dm.dt)
         feed.append(tip @ select @ back / dm.dt)

@@ -27,6 +27,7 @@ import numpy as np
 from flexsat.common.cache import digest, memoized, remembered
 from flexsat.common.params import ParameterError, between, int_range, param, validate
 from flexsat.common.rotations import error_rotvec
+from flexsat.dynamics.layout import AttitudeLayout
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
@@ -221,12 +222,12 @@ def design_lqr(dm: DesignModel, weights: LQRWeights | None = None, integral: boo
 
 
 def _design_lqr(dm: DesignModel, weights: LQRWeights, integral: bool, max_spectral_radius: float) -> LQRDesign:
-    n, nm = dm.n_states, dm.n_modes
+    n, lay = dm.n_states, AttitudeLayout(dm.n_modes)
     q = np.zeros(n)
-    q[0:3] = weights.attitude_weight
-    q[3 : 3 + nm] = weights.modal_weight
-    q[3 + nm : 6 + nm] = weights.rate_weight
-    q[6 + nm :] = weights.modal_rate_weight
+    q[lay.attitude] = weights.attitude_weight
+    q[lay.modal] = weights.modal_weight
+    q[lay.body_rate] = weights.rate_weight
+    q[lay.modal_rate] = weights.modal_rate_weight
     if integral:
         q = np.concatenate([q, np.full(3, weights.integral_weight)])
     qm = np.diag(q)

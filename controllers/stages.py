@@ -12,6 +12,7 @@ import numpy as np
 
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.build import dense_product
+from flexsat.dynamics.layout import MemoryLayout
 from flexsat.dynamics.loop import Stage, conj_mul, feedforward, rotvec
 
 __all__ = ["LQRStage", "PDStage", "ProfileStage", "reference_steps"]
@@ -81,6 +82,29 @@ def _filtered(ca, data, state, torque):
     return filter_step(casadi_arrays(ca), *data, state, torque)
 
 
+def _observer_memory(n: int, d: int, integral: bool = False, nf: int = 0, last_torque: bool = False) -> MemoryLayout:
+    """The memory of :class:`LQRStage` (and :class:`MPCStage`), by block: x_hat (n), started (1), the issued
+    commands v of the last d intervals (``history``, 3 d, newest first) and the one applied now (``applied``,
+    3), the feed-forward likewise (``feedforward``, ``feedforward_applied``), z (``integral``, 3 with the
+    integral), x_f (``filter``, the structural filter's state) and the last applied torque (``last_torque``,
+    3, the MPC's).
+
+    Parameters
+    ----------
+    n : int
+        The design state's size.
+    d : int
+        The observer's delay, control intervals.
+    integral : bool
+    nf : int
+        The structural filter's states (0 without).
+    last_torque : bool
+    """
+    return MemoryLayout([("x_hat", n), ("started", 1), ("history", 3 * d), ("applied", 3), ("feedforward", 3 * d),
+                         ("feedforward_applied", 3), ("integral", 3 if integral else 0), ("filter", nf),
+                         ("last_torque", 3 if last_torque else 0)])
+
+
 def _col(ca, m):
     return m if m.shape[1] == 1 else ca.reshape(m, m.numel(), 1)
 
@@ -92,8 +116,8 @@ class LQRStage(Stage):
     reference's step, the Smith predictor, the integral of the measured attitude error, the
     feed-forward at the (delay-aimed) reference, and the issued-command history.
 
-    Memory: [x_hat (n), started (1), v history (3 (d + 1), newest first), feed-forward history
-    (3 (d + 1)), z (3, with integral), x_f (3 m, the structural filter's state, with ``[controller] filters``)].
+    Memory (:func:`_observer_memory`): [x_hat (n), started (1), v history (3 (d + 1), newest first), feed-forward
+    history (3 (d + 1)), z (3, with integral), x_f (3 m, the structural filter's state, with ``[controller] filters``)].
     Sequence per instant: [noise (n_y, when seeded), reference step Phi x_ref,k-1 - x_ref,k (n, with the
     Kalman filter), the aimed reference acceleration (3)]. The command is the structural filter's output,
     and that is what the history (the estimator's input) records.
@@ -117,7 +141,8 @@ class LQRStage(Stage):
         self.noise = lqr.rng is not None
         self.ny = obs.kf.h.shape[0] if self.kalman else n
         self.nf, fdata = _filter_parts(lqr)
-        self.n_memory = n + 1 + 6 * (d + 1) + (3 if self.integral else 0) + self.nf
+        self.memory_layout = _observer_memory(n, d, self.integral, self.nf)
+        self.n_memory = self.memory_layout.size
         self.n_sequence = (self.ny if self.noise else 0) + (n if self.kalman else 0) + 3
         gain = lqr.design.gain
         self.data = _observer_data(dm, obs, run, gain[:, :n], gain[:, n:] if self.integral else np.zeros((3, 3)),
@@ -178,15 +203,14 @@ class LQRStage(Stage):
         if self.noise:
             y = y + seq[0:ny]
             iq = ny
-        x_hat, started = memory[0:n], memory[n]
-        hist = memory[n + 1: n + 1 + 3 * (d + 1)]
-        ffh = memory[n + 1 + 3 * (d + 1): n + 1 + 6 * (d + 1)]
-        applied = hist[3 * d: 3 * d + 3]
+        lay = self.memory_layout
+        x_hat, started = memory[lay["x_hat"]], memory[lay.index("started")]
+        hist, applied = memory[lay["history"]], memory[lay["applied"]]
         if self.kalman:
             step = seq[iq: iq + n]
             iq += n
             prior = (dense_product(ca, phi, x_hat) + dense_product(ca, gamma, applied)
-                     + dense_product(ca, gamma, ffh[3 * d: 3 * d + 3]) + step)
+                     + dense_product(ca, gamma, memory[lay["feedforward_applied"]]) + step)
             prior = ca.if_else(started > 0.5, prior, ca.SX.zeros(n))
             x = prior + dense_product(ca, lk, y - dense_product(ca, h, prior) - dense_product(ca, feed, applied))
         else:
@@ -205,14 +229,12 @@ class LQRStage(Stage):
 
     def _issue(self, ca, memory, x, torque, u_ff, aimed, data):
         """The observer's next memory after the command ``torque`` (Observer.issue of its saturated feedback part)."""
-        n, d = self.n, self.d
+        n, d, lay = self.n, self.d, self.memory_layout
         inertia, limit = data[2], data[5]
-        hist = memory[n + 1: n + 1 + 3 * (d + 1)]
-        ffh = memory[n + 1 + 3 * (d + 1): n + 1 + 6 * (d + 1)]
         issued = ca.fmin(ca.fmax(torque, -limit), limit) - u_ff
-        new_hist = ca.vertcat(issued, hist[: 3 * d]) if d else issued
+        new_hist = ca.vertcat(issued, memory[lay["history"]]) if d else issued
         ff_now = ca.mtimes(inertia, aimed)
-        new_ffh = ca.vertcat(ff_now, ffh[: 3 * d]) if d else ff_now
+        new_ffh = ca.vertcat(ff_now, memory[lay["feedforward"]]) if d else ff_now
         return ca.vertcat(x if self.kalman else ca.SX.zeros(n), 1.0, new_hist, new_ffh)
 
     def symbolic(self, ca, signals, memory, seq, data):
@@ -226,18 +248,17 @@ class LQRStage(Stage):
         memory, seq : SX
         data : list of SX
         """
-        n, d = self.n, self.d
         gain, gain_i = data[0], data[1]
         y, x, ahead, aimed, u_ff, _, rest = self._estimate(ca, signals, memory, seq, data)
         v = -dense_product(ca, gain, ahead)
         nxt_z = []
         if self.integral:
-            z = memory[n + 1 + 6 * (d + 1): n + 1 + 6 * (d + 1) + 3]
+            z = memory[self.memory_layout["integral"]]
             v = v - ca.mtimes(gain_i, z)
             nxt_z = [z + data[8] * y[0:3]]  # the interval as data, as every number of the design
         torque = u_ff + v
         if self.nf:  # the structural filter's output is the command, and what the estimator is fed
-            torque, xf = _filtered(ca, rest[-4:], memory[self.n_memory - self.nf:], torque)
+            torque, xf = _filtered(ca, rest[-4:], memory[self.memory_layout["filter"]], torque)
             nxt_z.append(xf)
         return {"command": torque}, ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), *nxt_z)
 
@@ -397,7 +418,8 @@ class MPCStage(LQRStage):
         self.rate = p.torque_rate_limit is not None
         self.bound = p.tip_bound is not None
         big = 3 * p.horizon
-        self.n_memory = n + 1 + 6 * (d + 1) + 3
+        self.memory_layout = _observer_memory(n, d, last_torque=True)
+        self.n_memory = self.memory_layout.size
         self.n_sequence = (n if self.kalman else 0) + 3 + big + (big - 3) + (6 * p.horizon if self.bound else 0) + 4
         self.data = _observer_data(dm, obs, run, mpc.k_lqr, np.zeros((3, 3)), mpc.limit, False)
         self.data += [-mpc.h_inv @ mpc.g_x]
@@ -497,7 +519,7 @@ class MPCStage(LQRStage):
         lim = ca.repmat(limit, self.horizon, 1)
         lbx, ubx = -lim - ff, lim - ff
         ok = ca.logic_and(ca.mmax(lbx - v) <= 0, ca.mmax(v - ubx) <= 0)
-        t_prev = memory[self.n_memory - 3:]
+        t_prev = memory[self.memory_layout["last_torque"]]
         if self.rate:
             step = drest[0]
             drest = drest[1:]
@@ -532,12 +554,12 @@ class MPCStage(LQRStage):
         row : ndarray, shape (n_sequence,)
             The sequence row at k.
         """
-        mpc, obs, n, d = self.mpc, self.obs, self.n, self.d
-        obs.x_hat = memory[0:n].copy()
-        obs.started = bool(memory[n] > 0.5)
-        obs.history = memory[n + 1: n + 1 + 3 * (d + 1)].reshape(d + 1, 3).copy()
-        obs.feedforward = memory[n + 1 + 3 * (d + 1): n + 1 + 6 * (d + 1)].reshape(d + 1, 3).copy()
-        mpc.t_prev = memory[-3:].copy()
+        mpc, obs, d, lay = self.mpc, self.obs, self.d, self.memory_layout
+        obs.x_hat = memory[lay["x_hat"]].copy()
+        obs.started = bool(memory[lay.index("started")] > 0.5)
+        obs.history = memory[lay.span("history", "applied")].reshape(d + 1, 3).copy()
+        obs.feedforward = memory[lay.span("feedforward", "feedforward_applied")].reshape(d + 1, 3).copy()
+        mpc.t_prev = memory[lay["last_torque"]].copy()
         t = float(seen.t)
         ref = mpc.slew.at(t)
         out = mpc(t, seen, ref)

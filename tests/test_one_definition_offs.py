@@ -44,18 +44,11 @@ MEMORY_NAMES = frozenset({"memory"})
 
 #: The literal state offsets left, flagged lines per module (before issue 36: 62 lines in 12 modules).
 ALLOWED = {
-    "controllers/design.py": 14,
+    "controllers/design.py": 6,
     "controllers/flown.py": 1,
-    "controllers/lqr.py": 3,
     "controllers/margins.py": 11,
-    "controllers/stages.py": 13,
-    "flexsat/app/robustness.py": 1,
-    "flexsat/dynamics/loop.py": 1,
     "flexsat/dynamics/stepper.py": 1,
-    "flexsat/hardware/stages.py": 3,
     "flexsat/model/reduced.py": 10,
-    "flexsat/sim/plants.py": 3,
-    "flexsat/sim/simulator.py": 1,
 }
 
 
@@ -206,3 +199,86 @@ def test_literal_state_offsets_only_shrink():
 def test_the_layout_modules_exist():
     for name in LAYOUT_MODULES:
         assert (ROOT / name).is_file(), name
+
+
+# -- the layouts the offsets now come from -------------------------------------------------------------
+
+
+def test_the_rates_layout_is_the_state_layouts_nu_block():
+    from flexsat.dynamics.layout import RatesLayout, StateLayout
+
+    for n in (0, 1, 5):
+        state, rates = StateLayout(n), RatesLayout(n)
+        nu = list(range(state.size))[state.nu]
+        for name in ("velocity", "body_rate", "modal_rate"):
+            assert nu[getattr(rates, name)] == list(range(state.size))[getattr(state, name)], (n, name)
+        assert rates.size == len(nu)
+        q = list(range(state.size))[state.coordinates]
+        assert q[rates.modal] == list(range(state.size))[state.modal]
+
+
+def test_a_memory_layout_names_its_blocks_and_refuses_a_twin():
+    from flexsat.dynamics.layout import MemoryLayout
+
+    lay = MemoryLayout([("a", 2), ("b", 0), ("c", 3)])
+    assert (lay["a"], lay["b"], lay["c"], lay.size) == (slice(0, 2), slice(2, 2), slice(2, 5), 5)
+    assert lay.span("a", "c") == slice(0, 5) and "b" in lay and "d" not in lay
+    with pytest.raises(KeyError, match="'d': not in this layout; the blocks are a, b, c"):
+        lay["d"]
+    with pytest.raises(ValueError, match="'a' appears twice"):
+        MemoryLayout([("a", 1), ("a", 2)])
+
+
+def test_the_design_states_are_picked_out_of_the_truths_by_name():
+    """AttitudeLayout.indices gives what robustness.py wrote as np.r_[0:3, 3:3 + n_d, nd:nd + 3, ...]."""
+    import numpy as np
+
+    from flexsat.dynamics.layout import AttitudeLayout
+
+    for n, n_design in ((4, 2), (3, 3), (5, 0)):
+        nd = 3 + n
+        old = np.r_[0:3, 3 : 3 + n_design, nd : nd + 3, nd + 3 : nd + 3 + n_design]
+        assert AttitudeLayout(n).indices(AttitudeLayout(n_design)) == old.tolist()
+    with pytest.raises(ValueError, match="'eta_3': not in this layout"):
+        AttitudeLayout(2).indices(AttitudeLayout(3))
+
+
+def test_the_observer_memory_is_the_stage_memory():
+    """The blocks of the LQR/MPC stages' memory add up to the sizes they had as literals
+    (n + 1 + 6 (d + 1) [+ 3 integral] [+ n_f] [+ 3 last torque])."""
+    from flexsat.controllers.stages import _observer_memory
+
+    for n, d, integral, nf, last in ((8, 0, False, 0, False), (30, 2, True, 6, False), (30, 3, False, 0, True)):
+        lay = _observer_memory(n, d, integral, nf, last)
+        assert lay.size == n + 1 + 6 * (d + 1) + 3 * integral + nf + 3 * last
+        assert lay.span("history", "applied") == slice(n + 1, n + 1 + 3 * (d + 1))
+        assert lay.span("feedforward", "feedforward_applied") == slice(n + 1 + 3 * (d + 1), n + 1 + 6 * (d + 1))
+
+
+def test_the_mekf_memory_layout_is_its_initial_memory():
+    """The MEKF stage's named blocks cover its memory0 (49 + 8 d values) in order."""
+    import numpy as np
+
+    from flexsat.dynamics.layout import MemoryLayout
+
+    for d in (0, 3):
+        lay = MemoryLayout([("quaternion", 4), ("bias", 3), ("covariance", 36), ("last_gyro", 3), ("true_bias", 3),
+                            ("estimates", 4 * d), ("truths", 4 * d)])
+        assert lay.size == 49 + 8 * d and lay["truths"] == slice(49 + 4 * d, 49 + 8 * d)
+        assert np.array_equal(np.arange(lay.size)[lay["covariance"]], np.arange(7, 43))
+
+
+def test_the_plant_input_layout_puts_the_motor_torques_after_t_and_f():
+    """u = [T, F, tau]: the nonlinear plant writes the wheels' motor torques where Equations.inputs says."""
+    from flexsat import Spacecraft, reduced_model, solve_global_modes
+    from flexsat.dynamics.equations import Equations
+    from flexsat.hardware.actuators import ReactionWheels
+    from flexsat.hardware.reaction_wheels import ReactionWheelEffector
+
+    model = reduced_model(solve_global_modes(Spacecraft.table2(), 7, 3), 2)
+    wheels = ReactionWheelEffector(ReactionWheels())
+    eq = Equations(model, [wheels])
+    count = len(wheels.input_names())
+    assert (eq.inputs["torque"], eq.inputs["force"]) == (slice(0, 3), slice(3, 6))
+    assert eq.inputs["reaction_wheels"] == slice(6, 6 + count) and eq.n_inputs == eq.inputs.size == 6 + count
+    assert Equations(model, []).inputs.size == 6

@@ -31,6 +31,7 @@ import numpy as np
 from ..common.params import ParameterError
 from ..dynamics.drive import DriveDynamics
 from ..dynamics.equations import zoh_matrices
+from ..dynamics.layout import AttitudeLayout
 from ..model.interface import ControlContext
 from ..model.maneuver import Slew
 from ..model.reduced import ReducedModel, first_order
@@ -125,9 +126,9 @@ def closed_loop_at(truth: ReducedModel, gain: np.ndarray, n_design: int, beta_de
     turned = dataclasses.replace(truth, mass=drive.mass(beta))
     a, b = first_order(*turned.attitude_matrices())
     phi, gamma = zoh_matrices(a, b, dt)
-    nd = 3 + n
-    pick = np.r_[0:3, 3 : 3 + n_design, nd : nd + 3, nd + 3 : nd + 3 + n_design]
-    select = np.zeros((pick.size, 2 * nd))
+    lay = AttitudeLayout(n)
+    pick = np.array(lay.indices(AttitudeLayout(n_design)), dtype=int)  # the design's states, by name
+    select = np.zeros((pick.size, lay.size))
     select[np.arange(pick.size), pick] = 1.0
     return phi - gamma @ gain @ select, phi, gamma
 

@@ -236,7 +236,7 @@ class Equations:
     """
 
     def __init__(self, model: ReducedModel, effectors=()) -> None:
-        from .layout import StateLayout
+        from .layout import MemoryLayout, StateLayout
 
         self.model = model
         self.effectors = tuple(effectors)
@@ -246,7 +246,10 @@ class Equations:
         self.layout = StateLayout(model.n_modes, self.effectors)
         self.n = model.n_modes
         self.n_states = self.layout.size
-        self.n_inputs = 6 + sum(len(e.input_names()) for e in self.effectors)
+        #: u = [T (3), F (3)] then each effector's inputs, by its name (e.g. "reaction_wheels": the motor torques).
+        self.inputs = MemoryLayout([("torque", 3), ("force", 3)]
+                                   + [(e.name, len(e.input_names())) for e in self.effectors if e.input_names()])
+        self.n_inputs = self.inputs.size
         nd = 6 + self.n
         free = model.mass.copy()
         for e in self.effectors:

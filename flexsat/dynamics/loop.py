@@ -32,7 +32,7 @@ import numpy as np
 
 from ..common.rotations import hamilton, rotvec_components
 from .equations import casadi_ops
-from .layout import StateLayout
+from .layout import MemoryLayout, StateLayout
 
 __all__ = ["Stage", "SIGNALS", "CHUNK", "CompiledLoop", "TruthSensor", "Delay", "TransportLag", "IdealTorque",
            "LoopContext",
@@ -286,7 +286,9 @@ class Delay(Stage):
 
     def __init__(self, steps: int) -> None:
         self.steps = int(steps)
-        self.n_memory = 3 * self.steps
+        #: The queue: the command issued d intervals ago (applied now), then the d - 1 later ones.
+        self.memory_layout = MemoryLayout([("oldest", 3), ("later", 3 * (self.steps - 1))])
+        self.n_memory = self.memory_layout.size
         self.key = f"delay{self.steps}"
 
     def symbolic(self, ca, signals, memory, seq, data):
@@ -300,7 +302,8 @@ class Delay(Stage):
         memory, seq : SX
         data : list of SX
         """
-        return {"held_command": memory[0:3]}, ca.vertcat(memory[3:], signals["command"])
+        lay = self.memory_layout
+        return {"held_command": memory[lay["oldest"]]}, ca.vertcat(memory[lay["later"]], signals["command"])
 
 
 class TransportLag(Stage):

@@ -33,6 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..dynamics.layout import MemoryLayout
 from ..dynamics.loop import Stage
 from .actuators import bias_torque, minimum_norm, minimum_norm_torque, wheel_momentum
 from .arrays import casadi_arrays
@@ -89,7 +90,9 @@ class MekfStage(Stage):
     def __init__(self, hw, dt: float) -> None:
         suite, mekf = hw.suite, hw.mekf
         self.suite, self.delay, self.period, self.dt = suite, suite.delay, suite.period, float(dt)
-        self.n_memory = 49 + 8 * self.delay
+        self.memory_layout = MemoryLayout([("quaternion", 4), ("bias", 3), ("covariance", 36), ("last_gyro", 3),
+                                           ("true_bias", 3), ("estimates", 4 * self.delay), ("truths", 4 * self.delay)])
+        self.n_memory = self.memory_layout.size
         self.key = f"mekf_d{self.delay}_{FORMULAS}"
         spec = suite.spec
         self.bias0 = np.array(spec.gyro_bias_deg_per_h) * (math.radians(1.0) / 3600.0)
@@ -129,9 +132,10 @@ class MekfStage(Stage):
         ops, d = casadi_arrays(ca), self.delay
         frame, scale, offset, coef = data
         k_v, k_u, s_st, s_v, s_u, s_b0, dt = (coef[i] for i in range(7))
-        q, bias, p = memory[0:4], memory[4:7], ca.reshape(memory[7:43], 6, 6)
-        last_gyro, true_bias = memory[43:46], memory[46:49]
-        estimates, truths = memory[49: 49 + 4 * d], memory[49 + 4 * d: 49 + 8 * d]
+        lay = self.memory_layout
+        q, bias, p = memory[lay["quaternion"]], memory[lay["bias"]], ca.reshape(memory[lay["covariance"]], 6, 6)
+        last_gyro, true_bias = memory[lay["last_gyro"]], memory[lay["true_bias"]]
+        estimates, truths = memory[lay["estimates"]], memory[lay["truths"]]
         first, fix = seq[12], seq[13]
         quaternion = signals["quaternion"]
         gyro = gyro_output(ops, signals["body_rate"], frame, scale, true_bias, k_v * seq[0:3])

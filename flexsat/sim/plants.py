@@ -107,15 +107,15 @@ class InitialState:
         n_modes : int
             N, the kept modes.
         """
-        x = np.zeros(2 * (6 + n_modes))
-        nd = 6 + n_modes
-        for key, values, start in (("modal", self.modal, 6), ("modal_rate", self.modal_rate, nd + 6)):
+        lay = StateLayout(n_modes)
+        x = np.zeros(lay.reduced.stop)
+        for key, values, block in (("modal", self.modal, lay.modal), ("modal_rate", self.modal_rate, lay.modal_rate)):
             if values is not None:
                 if len(values) != n_modes:
                     raise ParameterError(key, values, f"need {n_modes} values (one per kept mode)")
-                x[start : start + n_modes] = values
-        x[nd : nd + 3] = self.velocity
-        x[nd + 3 : nd + 6] = self.body_rate
+                x[block] = values
+        x[lay.velocity] = self.velocity
+        x[lay.body_rate] = self.body_rate
         return x
 
 
@@ -330,12 +330,13 @@ class NonlinearPlant(_Plant):
             raise ValueError("the nonlinear plant takes its disturbances as effectors (inside the integrator), "
                              "not as a held torque")
         self.delivered = self.delivers(u[:3], wheel_torque)
+        inputs = self.equations.inputs
         self.u[:] = 0.0
-        self.u[3:6] = u[3:6]
+        self.u[inputs["force"]] = u[inputs["force"]]
         if self.wheels is None:
-            self.u[0:3] = u[:3]
+            self.u[inputs["torque"]] = u[inputs["torque"]]
         else:
-            self.u[6 : 6 + self.wheels.count] = self.motor
+            self.u[inputs["reaction_wheels"]] = self.motor
         self.z = self._advance(self.z, self.u)
         self.u_previous = self.u.copy()
         self._split()

@@ -419,10 +419,9 @@ def _rate_bound(model, initial, reference: Slew, refs) -> float:
     from ..dynamics.stepper import modal_rate, rate_bound
 
     whole = reference.references(reference.check_times())[1]
-    x = initial.state(model.n_modes)
-    nd = model.n_dof
+    x, lay = initial.state(model.n_modes), StateLayout(model.n_modes)
     return rate_bound(initial.body_rate, np.vstack([refs[1], whole]),
-                      modal_rate(model, x[6:nd], x[nd + 6:]))
+                      modal_rate(model, x[lay.modal], x[lay.modal_rate]))
 
 
 def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, progress, rate=None):
