@@ -38,6 +38,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexsat.dynamics.layout import AttitudeLayout
+
 from .design import DesignModel, Feedback, measurement_matrices
 
 __all__ = ["FlownPlant", "flown_plant", "mekf_gain"]
@@ -214,10 +216,10 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
 
         frame = quat_to_matrix(quat_from_rotvec(np.deg2rad(sensors.gyro_misalignment_deg)))
         g = (1.0 + 1e-6 * np.asarray(sensors.gyro_scale_factor_ppm, dtype=float))[:, None] * frame.T
-        lay_theta, lay_rate = slice(0, 3), slice(3 + dm.n_modes, 6 + dm.n_modes)
+        lay = AttitudeLayout(dm.n_modes)
         # rows over the whole state: theta_k, g_k, and the MEKF's stored a, b, g
         eye = np.eye(size)
-        theta, gyro = eye[lay_theta], g @ eye[lay_rate]
+        theta, gyro = eye[lay.attitude], g @ eye[lay.body_rate]
         a_prev, b_prev, g_prev = eye[nt + 3 : nt + 6], eye[nt + 6 : nt + 9], eye[nt + 9 : nt + 12]
         prior = a_prev + dt * (0.5 * g_prev + 0.5 * gyro - b_prev)
         resid = theta - prior
@@ -229,8 +231,8 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
             hit = np.flatnonzero(row)
             if hit.size == 1 and row[hit[0]] == 1.0 and hit[0] < 3:
                 h[r] = a_now[hit[0]]
-            elif hit.size == 1 and row[hit[0]] == 1.0 and lay_rate.start <= hit[0] < lay_rate.stop:
-                i = hit[0] - lay_rate.start
+            elif hit.size == 1 and row[hit[0]] == 1.0 and lay.body_rate.start <= hit[0] < lay.body_rate.stop:
+                i = hit[0] - lay.body_rate.start
                 h[r] = gyro[i] - b_now[i]
         parts["mekf"] = est
         includes.update({"star_tracker_period": period, "mekf_gain": gain.tolist()})

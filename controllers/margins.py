@@ -43,6 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexsat.common.cache import memoized
+from flexsat.dynamics.layout import AttitudeLayout, MemoryLayout
 
 from .design import DesignModel, Feedback, measurement_matrices, measurement_state_feed
 
@@ -57,6 +58,12 @@ AXES = "xyz"
 F_MIN_HZ = 1e-4
 #: Log-spaced grid points per decade (on top of those clustered at each pole).
 POINTS_PER_DECADE = 400
+
+
+def _queue(n: int, slots: int, last: bool = False) -> MemoryLayout:
+    """The state [x (n), the commands in flight (``flight_0`` the newest, ..., 3 each), the last interval's
+    input (``last_input``, 3, with ``last``)] of a plant with its input delayed by ``slots`` intervals."""
+    return MemoryLayout([("x", n)] + [(f"flight_{j}", 3) for j in range(slots)] + [("last_input", 3 if last else 0)])
 
 
 def plant_matrices(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.ndarray | None = None
@@ -75,23 +82,24 @@ def plant_matrices(dm: DesignModel, fb: Feedback, delay: int = 0, modal_map: np.
         See :func:`~flexsat.controllers.design.measurement_matrices`.
     """
     h, feed = measurement_matrices(fb, dm, modal_map)
-    n, d = dm.n_states, int(delay)
-    size = n + 3 + 3 * d
+    d = int(delay)
+    lay = _queue(dm.n_states, d, last=True)
+    x, last, size = lay["x"], lay["last_input"], lay.size
     phi, gamma = np.zeros((size, size)), np.zeros((size, 3))
-    applied = slice(n + 3 * d - 3, n + 3 * d) if d else None  # the oldest command in flight
-    phi[:n, :n] = dm.phi
+    applied = lay[f"flight_{d - 1}"] if d else None  # the oldest command in flight
+    phi[x, x] = dm.phi
     if d:
-        phi[:n, applied] = dm.gamma
-        phi[n + 3 * d :, applied] = np.eye(3)  # it becomes "the last interval's input"
+        phi[x, applied] = dm.gamma
+        phi[last, applied] = np.eye(3)  # it becomes "the last interval's input"
         for j in range(d - 1):
-            phi[n + 3 * (j + 1) : n + 3 * (j + 2), n + 3 * j : n + 3 * j + 3] = np.eye(3)
-        gamma[n : n + 3] = np.eye(3)
+            phi[lay[f"flight_{j + 1}"], lay[f"flight_{j}"]] = np.eye(3)
+        gamma[lay["flight_0"]] = np.eye(3)
     else:
-        gamma[:n] = dm.gamma
-        gamma[n + 3 * d :] = np.eye(3)
+        gamma[x] = dm.gamma
+        gamma[last] = np.eye(3)
     hp = np.zeros((h.shape[0], size))
-    hp[:, :n] = h
-    hp[:, n + 3 * d :] = feed
+    hp[:, x] = h
+    hp[:, last] = feed
     return phi, gamma, hp
 
 
@@ -156,14 +164,14 @@ def _delayed(plant: tuple, delay: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     d = int(delay)
     if not d:
         return phi0, gamma0, h0
-    n = phi0.shape[0]
-    size = n + 3 * d
+    lay = _queue(phi0.shape[0], d)
+    x, size = lay["x"], lay.size
     phi, gamma = np.zeros((size, size)), np.zeros((size, 3))
-    phi[:n, :n] = phi0
-    phi[:n, n + 3 * (d - 1) :] = gamma0  # the oldest command in flight enters the plant
+    phi[x, x] = phi0
+    phi[x, lay[f"flight_{d - 1}"]] = gamma0  # the oldest command in flight enters the plant
     for j in range(d - 1):
-        phi[n + 3 * (j + 1) : n + 3 * (j + 2), n + 3 * j : n + 3 * j + 3] = np.eye(3)
-    gamma[n : n + 3] = np.eye(3)
+        phi[lay[f"flight_{j + 1}"], lay[f"flight_{j}"]] = np.eye(3)
+    gamma[lay["flight_0"]] = np.eye(3)
     return phi, gamma, np.hstack([h0, np.zeros((h0.shape[0], 3 * d))])
 
 
@@ -1093,9 +1101,9 @@ def truth_loop(controller, design, truth, dt: float, delay: int = 0, transport_s
                                                        plant=(flown.phi, flown.gamma, flown.h)))
     i = int(np.argmax(np.abs(values)))
     radius, z, v = float(np.abs(values[i])), values[i], vectors[:, i]
-    n = dm.n_modes
-    rigid = float(np.real(np.conj(v[3 + n: 6 + n]) @ dm.inertia @ v[3 + n: 6 + n]))
-    modal = np.array([dm.modal_stiffness[j] * abs(v[3 + j]) ** 2 + abs(v[6 + n + j]) ** 2 for j in range(n)])
+    n, lay = dm.n_modes, AttitudeLayout(dm.n_modes)
+    rigid = float(np.real(np.conj(v[lay.body_rate]) @ dm.inertia @ v[lay.body_rate]))
+    modal = dm.modal_stiffness * np.abs(v[lay.modal]) ** 2 + np.abs(v[lay.modal_rate]) ** 2
     total = rigid + float(modal.sum())
     return {"spectral_radius": radius, "stable": bool(radius < 1.0), "delay_steps": int(delay),
             "transport_delay_s": float(transport_s), "includes": flown.includes,

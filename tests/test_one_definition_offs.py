@@ -4,7 +4,7 @@ compiled stage's memory is taken from :mod:`flexsat.dynamics.layout` by name (py
 
 The checker walks the AST of every module of the package (``flexsat/`` and ``controllers/``) except
 the layout module itself and flags a line when one of its slices (a subscript's ``a:b``, also the
-ranges of ``np.r_[...]``) has a bound that is
+ranges of ``np.r_[...]`` and a ``slice(a, b)`` written out) has a bound that is
 
 - **R1** arithmetic that combines an integer literal with a *state size*: the literal a summand next
   to a state size (``nd + 3``, ``6 + nm``, ``n + 1 + 3 * (d + 1)``, ``self.n_memory - 3``) or a factor
@@ -42,12 +42,11 @@ STATE_SIZES = frozenset({"n", "nd", "nm", "nc", "nt", "nx", "nh", "npri", "n_des
 #: Names of the compiled stages' memory vectors (R3).
 MEMORY_NAMES = frozenset({"memory"})
 
-#: The literal state offsets left, flagged lines per module (before issue 36: 62 lines in 12 modules).
+#: The literal state offsets left, flagged lines per module (before issue 36: 65 lines in 12 modules).
 ALLOWED = {
     "controllers/design.py": 6,
-    "controllers/flown.py": 1,
-    "controllers/margins.py": 11,
-    "flexsat/dynamics/stepper.py": 1,
+    "controllers/flown.py": 2,
+    "controllers/margins.py": 2,
     "flexsat/model/reduced.py": 10,
 }
 
@@ -131,6 +130,10 @@ def flagged_lines(source: str) -> list[int]:
     """
     lines = set()
     for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "slice" \
+                and len(node.args) == 2 and not node.keywords:  # slice(a, b) written out
+            if flagged_slice(ast.Slice(lower=node.args[0], upper=node.args[1])):
+                lines.add(node.lineno)
         if isinstance(node, ast.Subscript):
             parts = node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice]
             for part in parts:
@@ -162,6 +165,7 @@ def _found() -> dict[str, list[int]]:
     "hist = memory[n + 1: n + 1 + 3 * (d + 1)]",
     "gamma[n + 3 * d :] = np.eye(3)",
     "tip[:, 3:nd] = model.tip_matrix",
+    "lay_rate = slice(3 + dm.n_modes, 6 + dm.n_modes)",
     "q, bias = memory[0:4], memory[4:7]",
     "t_prev = memory[self.n_memory - 3:]",
 ])

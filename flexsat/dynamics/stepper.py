@@ -575,7 +575,7 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     b = np.column_stack([b, c])
     nd = eq.layout.nu.start
     kinematic = np.zeros((nd, a.shape[1]))
-    kinematic[:, nd : 2 * nd] = np.eye(nd)
+    kinematic[:, eq.layout.nu] = np.eye(nd)
     if not (np.array_equal(a[:nd], kinematic) and not b[:nd].any()):  # _function relies on it
         raise ValueError("the linear part's coordinate rows are not q' = nu: an effector adds a force to a "
                          "coordinate rate")
