@@ -169,6 +169,14 @@ class _Plant:
         """The measurement of the current state at time ``t`` (s)."""
         return measurement(self.y, self.quaternion(), t, self.n, self.tips)
 
+    def _interval(self) -> tuple[float, float]:
+        """The interval the next step covers, [k dt, (k + 1) dt] (s), and the clock moved on to its end: the run's
+        sample times (:func:`flexsat.sim.simulator.sample_times`) exactly, where a sum of dt drifts (1.5e-8 s after
+        88,900 intervals at 10 Hz)."""
+        k = self.k
+        self.k, self.t = k + 1, (k + 1) * self.dt
+        return k * self.dt, self.t
+
     def delivers(self, torque: np.ndarray) -> np.ndarray:
         """The hub torque the actuators deliver for the command ``torque`` (N m): all of it.
 
@@ -261,7 +269,7 @@ class NonlinearPlant(_Plant):
             self.motor = np.zeros(self.wheels.count)
         self._split()
         self.q = initial.quaternion
-        self.t = 0.0
+        self.k, self.t = 0, 0.0
         self.u_previous = np.zeros_like(self.u)
 
     def _split(self) -> None:
@@ -345,7 +353,7 @@ class NonlinearPlant(_Plant):
         interval's input over its first f dt): by the compiled stepper or by ``solve_ivp`` on the generated
         right-hand side. Composes the attitude quaternion and returns z at t_k + dt with phi = 0 again;
         raises RuntimeError on failure."""
-        t0, t1 = self.t, self.t + self.dt
+        t0, t1 = self._interval()
         mid = t0 + self.fraction * self.dt
         if self.stepper is not None:
             q = self.q
@@ -369,7 +377,7 @@ class NonlinearPlant(_Plant):
             q = quat_multiply(self.q, quat_from_rotvec(z[att]))
             q /= np.linalg.norm(q)
             z[att] = 0.0
-        self.q, self.t = q, t1
+        self.q = q
         return z
 
 
@@ -484,7 +492,7 @@ class DrivePlant(_Plant):
         """
         self.y = np.concatenate([initial.state(self.n), self.start_angles])
         self.q = initial.quaternion
-        self.t = 0.0
+        self.k, self.t = 0, 0.0
         self.u_previous = np.zeros(6)
 
     def quaternion(self) -> np.ndarray:
@@ -503,7 +511,7 @@ class DrivePlant(_Plant):
             External torque, N m, body axes.
         """
         self.delivered = u[:3].copy()
-        t0, t1 = self.t, self.t + self.dt
+        t0, t1 = self._interval()
         mid = t0 + self.fraction * self.dt
         pieces = ((self.u_previous, t0, mid), (u, mid, t1)) if self.fraction else ((u, t0, t1),)
         from scipy.integrate import solve_ivp
@@ -519,7 +527,7 @@ class DrivePlant(_Plant):
         self.u_previous = np.array(u, dtype=float)
         att = self.layout.attitude
         q = quat_multiply(self.q, quat_from_rotvec(z[att]))
-        self.q, self.t = q / np.linalg.norm(q), t1
+        self.q = q / np.linalg.norm(q)
         z[att] = 0.0
         self.y = z
 
