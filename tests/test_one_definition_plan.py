@@ -55,3 +55,31 @@ def test_plant_clock_has_no_drift_after_88900_intervals_at_10_hz(modes, monkeypa
         p.step(np.zeros(6))
     assert spans[-1] == (88_899 * 0.1, 8890.0) and p.t == 8890.0
     assert all(s == (k * 0.1, (k + 1) * 0.1) for k, s in enumerate(spans))
+
+
+def test_rigid_dop853_run_estimated_above_an_hour_is_refused_by_name(tmp_path):
+    """A rigid model (modes = 0) on DOP853 estimated above an hour: a refusal naming [simulation] integrator and the
+    run's length as the cost (it failed with numpy's "zero-size array to reduction operation maximum", under
+    [controller])."""
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import ScenarioError, scenario_from_dict
+
+    scenario = scenario_from_dict({"model": {"modes": 0}, "simulation": {"integrator": "DOP853", "t_final": 300000.0}},
+                                  source="rigid.toml")
+    with pytest.raises(ScenarioError) as err:
+        run_scenario(scenario)
+    text = str(err.value)
+    assert text.startswith("rigid.toml: [simulation] integrator = 'DOP853': the run's 3000000 control intervals take "
+                           "about 1.4 h") and "a rigid model" in text and "shorter t_final" in text
+
+
+def test_stiff_dop853_refusal_names_the_simulation_section():
+    """The stiff case keeps its text, named under [simulation] (it was put under [controller])."""
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import ScenarioError, scenario_from_dict
+
+    scenario = scenario_from_dict({"controller": {"rate_hz": 0.1},
+                                   "simulation": {"integrator": "DOP853", "t_final": 2e6}}, source="stiff.toml")
+    with pytest.raises(ScenarioError, match=r"^stiff.toml: \[simulation\] integrator = 'DOP853': the model is stiff "
+                                            r"for an explicit integrator \(highest kept mode"):
+        run_scenario(scenario)

@@ -650,11 +650,19 @@ def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: 
                              "integrator = 'Radau', method = 'linear' or fewer modes")
     if opts.method == "nonlinear" and opts.integrator in EXPLICIT:
         cost = explicit_seconds(model, dt, steps)
-        if cost > MAX_EXPLICIT_SECONDS:
-            f_max = float(model.omega.max()) / (2 * np.pi)
-            raise ValueError(f"integrator = {opts.integrator!r}: the model is stiff for an explicit integrator "
-                             f"(highest kept mode {f_max:.3g} Hz, {f_max * dt:.3g} periods per control interval): "
-                             f"about {cost / 3600:.3g} h; use integrator = 'Radau', method = 'linear' or fewer modes")
+        if cost <= MAX_EXPLICIT_SECONDS:
+            return
+        f_max = float(model.omega.max(initial=0.0)) / (2 * np.pi)  # a rigid model (modes = 0) has none
+        if RHS_PER_OMEGA_DT * 2 * np.pi * f_max * dt > RHS_PER_INTERVAL:  # the highest mode sets the step
+            raise ParameterError("integrator", opts.integrator, f"the model is stiff for an explicit integrator "
+                                 f"(highest kept mode {f_max:.3g} Hz, {f_max * dt:.3g} periods per control interval): "
+                                 f"about {cost / 3600:.3g} h; use integrator = 'Radau', method = 'linear' or fewer "
+                                 "modes")
+        kept = f"highest kept mode {f_max:.3g} Hz" if model.n_modes else "a rigid model"
+        raise ParameterError("integrator", opts.integrator, f"the run's {steps} control intervals take about "
+                             f"{cost / 3600:.3g} h at {RHS_PER_INTERVAL:g} right-hand-side evaluations each ({kept}, "
+                             "not stiff: the run's length sets the cost); use integrator = 'exp-rk4', method = "
+                             "'linear' or a shorter t_final")
 
 
 def _check_substeps(model: ReducedModel, opts: SimulationOptions, dt: float, rate: float) -> None:
