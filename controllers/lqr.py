@@ -509,6 +509,13 @@ class LQR(Controller):
             return None
         return self.design.gain
 
+    def python_loop_reason(self) -> str | None:
+        """Why the LQR has no compiled stage (:meth:`compiled_stage` None: the run takes the Python loop), or None."""
+        layout = self.observer.layout
+        if layout.accelerometers or layout.strain_gauges:
+            return "the LQR reading tip accelerometers or strain gauges has no compiled stage"
+        return None
+
     def compiled_stage(self, run):
         """The law as a :class:`flexsat.controllers.stages.LQRStage` (the compiled closed loop); None when the
         measurement carries accelerometers or strain gauges (they run the Python loop).
@@ -517,8 +524,7 @@ class LQR(Controller):
         ----------
         run : flexsat.dynamics.loop.LoopContext
         """
-        layout = self.observer.layout
-        if layout.accelerometers or layout.strain_gauges:
+        if self.python_loop_reason():
             return None
         from .stages import LQRStage
 

@@ -966,7 +966,7 @@ def _loop_margins(dm: DesignModel, fb: Feedback, delay: int, modal_map: np.ndarr
     return out
 
 
-def truth_modal_map(fb: Feedback, design, truth) -> np.ndarray | None:
+def truth_modal_map(fb: Feedback, design, truth, match=None) -> np.ndarray | None:
     """The ``modal_map`` of the controller's loop flown on ``truth``: full-state feedback reads the truth's
     modes matched by shape to the design's (:func:`flexsat.model.reduced.match_modes`); None (the identity)
     for a sensor-fed controller or when the controller designs on the truth.
@@ -975,12 +975,14 @@ def truth_modal_map(fb: Feedback, design, truth) -> np.ndarray | None:
     ----------
     fb : Feedback
     design, truth : ReducedModel
+    match : ModeMatch, optional
+        ``match_modes(design, truth)`` made already (a run's plan, :attr:`flexsat.sim.plan.RunPlan.match`).
     """
     if fb.measures != "state" or design is truth:
         return None
     from flexsat.model.reduced import match_modes
 
-    return match_modes(design, truth).map
+    return (match if match is not None else match_modes(design, truth)).map
 
 
 def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 0, hardware=None) -> dict:
@@ -1042,7 +1044,7 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
 
 
 def truth_loop(controller, design, truth, dt: float, delay: int = 0, transport_s: float = 0.0,
-               hardware=None) -> dict | None:
+               hardware=None, match=None) -> dict | None:
     """The loop that flies, linearised: the controller's feedback (its estimator included) on the truth model
     as flown (:func:`flexsat.controllers.flown.flown_plant`: the run's wheels, gyro and MEKF where
     ``hardware`` has them, as the truth margins take them), with the computation delay and the transport
@@ -1063,6 +1065,8 @@ def truth_loop(controller, design, truth, dt: float, delay: int = 0, transport_s
     hardware : Scenario or object, optional
         Anything with the run's ``actuators``, ``sensors``, ``estimator`` and ``t_final``; None: ideal torque
         and the true attitude and rate.
+    match : ModeMatch, optional
+        The design's modes matched in the truth, made already (:func:`truth_modal_map`).
 
     Returns
     -------
@@ -1083,7 +1087,7 @@ def truth_loop(controller, design, truth, dt: float, delay: int = 0, transport_s
     if not hasattr(controller, "feedback"):
         return None
     fb = controller.feedback()
-    modal_map = truth_modal_map(fb, design, truth)
+    modal_map = truth_modal_map(fb, design, truth, match)
     dm = design_model(truth, dt)
     whole, fraction = transport_split(transport_s, dt)
     kit = {} if hardware is None else {"actuators": hardware.actuators, "sensors": hardware.sensors,

@@ -206,6 +206,15 @@ class MPC(Controller):
         :class:`Feedback`."""
         return self.observer.feedback(self.k_lqr, filt=self.command_filter)
 
+    def python_loop_reason(self) -> str | None:
+        """Why the MPC has no compiled stage (:meth:`compiled_stage` None: the run takes the Python loop), or None."""
+        layout = self.observer.layout
+        if layout.accelerometers or layout.strain_gauges:
+            return "the MPC reading tip accelerometers or strain gauges has no compiled stage"
+        if self.command_filter is not None:
+            return "the MPC with a structural filter has no compiled stage"
+        return None
+
     def compiled_stage(self, run):
         """The MPC as a :class:`flexsat.controllers.stages.MPCStage` (the compiled closed loop: its unconstrained
         step compiled, its QP in Python where a bound binds); None with accelerometers, strain gauges or a
@@ -215,8 +224,7 @@ class MPC(Controller):
         ----------
         run : flexsat.dynamics.loop.LoopContext
         """
-        layout = self.observer.layout
-        if layout.accelerometers or layout.strain_gauges or self.command_filter is not None:
+        if self.python_loop_reason():
             return None
         from .stages import MPCStage
 

@@ -83,3 +83,105 @@ def test_stiff_dop853_refusal_names_the_simulation_section():
     with pytest.raises(ScenarioError, match=r"^stiff.toml: \[simulation\] integrator = 'DOP853': the model is stiff "
                                             r"for an explicit integrator \(highest kept mode"):
         run_scenario(scenario)
+
+
+def _counting(monkeypatch) -> dict:
+    """Count what a run derives: the mode matching, the reference's evaluations (by grid), the sample times, the
+    check grid, the explicit cost and the RunOptions built."""
+    import flexsat.app.run as run
+    import flexsat.model.reduced as reduced
+    import flexsat.sim.plan as plan
+    import flexsat.sim.simulator as simulator
+    from flexsat.model.maneuver import Slew
+
+    calls = {"match_modes": 0, "sample_times": 0, "check_times": 0, "explicit_seconds": 0, "RunOptions": 0,
+             "grids": []}
+
+    def counted(owner, name, key, grids=False):
+        original = getattr(owner, name)
+
+        def wrapper(*args, **kwargs):
+            calls[key] += 1
+            if grids:
+                calls["grids"].append(np.asarray(args[1]).tobytes())
+            return original(*args, **kwargs)
+
+        monkeypatch.setattr(owner, name, wrapper)
+
+    counted(reduced, "match_modes", "match_modes")
+    for owner in (simulator, run):  # and wherever it was imported by name
+        for name in ("sample_times", "explicit_seconds"):
+            if hasattr(owner, name):
+                counted(owner, name, name)
+    counted(Slew, "check_times", "check_times")
+    calls["references"] = 0
+    counted(Slew, "_references", "references", grids=True)
+    check = simulator.RunOptions.check
+
+    def built(self):
+        calls["RunOptions"] += 1
+        check(self)
+
+    monkeypatch.setattr(simulator.RunOptions, "check", built)
+    assert plan.plan_run  # the one place a run is planned
+    return calls
+
+
+def test_a_run_matches_its_modes_and_samples_its_reference_once(monkeypatch):
+    """run_scenario with a [design] model and modal_feedback = 'truth' (the pre-flight's MAC check, the compiled
+    stage's modal map, the controller's view, the flown truth loop): match_modes once (it ran 5 times), each grid of
+    the reference evaluated once, the check grid once (2), the sample times once; scenario.options built once
+    (a new RunOptions on every access)."""
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import scenario_from_dict
+
+    scenario = scenario_from_dict({"design": {"panel_length": 9.5}, "controller": {"modal_feedback": "truth"},
+                                   "simulation": {"t_final": 3.0}})
+    assert scenario.options is scenario.options
+    calls = _counting(monkeypatch)
+    run_scenario(scenario)
+    assert calls["match_modes"] == 1 and calls["sample_times"] == 1 and calls["check_times"] == 1
+    assert calls["references"] == len(set(calls["grids"])) == 2  # the sample times and the check grid
+    assert calls["RunOptions"] == 0
+
+
+def test_a_dop853_run_estimates_its_cost_once(monkeypatch):
+    """The explicit integrator's cost: once per run (the pre-flight's slow-run warning and simulate's refusal each
+    estimated it)."""
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import scenario_from_dict
+
+    scenario = scenario_from_dict({"model": {"modes": 0}, "simulation": {"integrator": "DOP853", "t_final": 3.0}})
+    calls = _counting(monkeypatch)
+    out = run_scenario(scenario)
+    assert calls["explicit_seconds"] == 1 and calls["sample_times"] == 1
+    assert out.summary()["run"] == {"loop": "python", "reason": "integrator = 'DOP853' runs in solve_ivp",
+                                    "integrator": "DOP853"}
+
+
+def test_summary_and_simulate_say_why_the_python_loop_ran(tmp_path, capsys):
+    """An MPC with a structural filter: summary.json's run says the Python loop ran and why, and flexsat simulate's
+    line says it; the default run says compiled, with no reason."""
+    import json
+
+    from flexsat.cli.main import main
+
+    (tmp_path / "f.toml").write_text('name = "filtered"\n[controller]\ntype = "mpc"\nfilters = [{ type = "notch", '
+                                     'frequency_hz = 1.3, width_hz = 0.4, depth_db = 17.0 }]\n[simulation]\n'
+                                     't_final = 2.0\nmethod = "linear"\n')
+    assert main(["simulate", str(tmp_path / "f.toml"), "--out", str(tmp_path / "f")]) == 0
+    reason = "the MPC with a structural filter has no compiled stage"
+    run = json.loads((tmp_path / "f" / "summary.json").read_text())["run"]
+    assert run == {"loop": "python", "reason": reason, "integrator": "exact"}
+    assert f"filtered: mpc, 12 modes, linear on the Python loop ({reason}), 2 s in " in capsys.readouterr().out
+
+
+def test_turning_arrays_say_their_hardware_has_no_compiled_stage():
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import scenario_from_dict
+
+    scenario = scenario_from_dict({"model": {"modes": 2}, "actuators": {"array_drive_rate_deg_s": 0.06},
+                                   "simulation": {"t_final": 0.5}})
+    result = run_scenario(scenario).result
+    assert (result.loop, result.loop_reason) == ("python", "turning arrays (array_drive_rate_deg_s) have no compiled "
+                                                           "stage")

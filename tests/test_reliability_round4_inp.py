@@ -440,7 +440,8 @@ def test_summary_records_the_loop_and_the_integrator_that_ran(tmp_path, capsys):
     (tmp_path / "s.toml").write_text(DRIVE.format(compile=""))
     assert main(["simulate", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")]) == 0
     run = json.loads((tmp_path / "o" / "summary.json").read_text())["run"]
-    assert run == {"loop": "python", "integrator": "DOP853"}
+    assert run == {"loop": "python", "reason": "turning arrays (array_drive_rate_deg_s) have no compiled stage",
+                   "integrator": "DOP853"}
     (tmp_path / "l.toml").write_text(FAST)
     assert main(["simulate", str(tmp_path / "l.toml"), "--out", str(tmp_path / "l")]) == 0
     run = json.loads((tmp_path / "l" / "summary.json").read_text())["run"]

@@ -12,8 +12,9 @@ import numpy as np
 
 from ..common.params import ParameterError, field_names, require
 from ..model.reduced import ReducedModel
+from ..sim.plan import RunPlan, plan_run
 from ..sim.result import Metrics, SimulationResult, window_samples
-from ..sim.simulator import EXPLICIT, MAX_EXPLICIT_SECONDS, explicit_seconds, sample_times, simulate
+from ..sim.simulator import MAX_EXPLICIT_SECONDS, simulate
 from ..structure.modes import GlobalModes
 from .requirements import evaluate
 from .scenario import Scenario, ScenarioError
@@ -25,7 +26,7 @@ __all__ = ["RunOutput", "run_scenario", "designed_controller", "scenario_margins
            "flown_loop", "loop_criteria"]
 
 
-def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
+def preflight_warnings(scenario: Scenario, model: ReducedModel, plan: RunPlan | None = None) -> list[str]:
     """What the run cannot meet, known before it starts: the rigid torque the reference needs
     (:func:`flexsat.model.feedforward.reference_torque` with the whole spacecraft's inertia about its
     centre of mass and, on reaction wheels, the wheel momentum the reference predicts,
@@ -36,16 +37,20 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
     ----------
     scenario : Scenario
     model : ReducedModel
+    plan : RunPlan, optional
+        The run's plan (:func:`flexsat.sim.plan.plan_run`: its cost and its reference sampled once); default:
+        planned here.
     """
     out = []
-    loop, sim = scenario.controller.loop, scenario.simulation
-    if sim.method == "nonlinear" and sim.integrator in EXPLICIT:
-        cost = explicit_seconds(model, loop.dt, int(round(scenario.t_final / loop.dt)))
-        if SLOW_RUN_SECONDS < cost <= MAX_EXPLICIT_SECONDS:  # beyond, simulate refuses it as stiff
-            top = model.omega.max(initial=0.0) / (2 * np.pi)  # a rigid model (modes = 0) has none
-            out.append(f"the nonlinear run is estimated at {cost / 60:.3g} min with {sim.integrator} (highest kept "
-                       f"mode {top:.3g} Hz sets its step); integrator = 'Radau' or method = 'linear' is faster for a "
-                       "stiff model")
+    sim = scenario.simulation
+    if plan is None:
+        plan = plan_run(model, scenario.maneuver, scenario.options)
+    cost = plan.explicit_cost
+    if cost is not None and SLOW_RUN_SECONDS < cost <= MAX_EXPLICIT_SECONDS:  # beyond, simulate refuses it
+        top = model.omega.max(initial=0.0) / (2 * np.pi)
+        why = (f"highest kept mode {top:.3g} Hz sets its step); integrator = 'Radau' or method = 'linear' is "
+               "faster for a stiff model") if model.n_modes else "a rigid model: its length sets it)"
+        out.append(f"the nonlinear run is estimated at {cost / 60:.3g} min with {sim.integrator} ({why}")
     if scenario.actuators.array_drive_rate_deg_s and sim.method == "nonlinear" and sim.integrator == "exp-rk4":
         out.append("turning arrays (array_drive_rate_deg_s) run in solve_ivp with DOP853: the exp-rk4 stepper "
                    "has no drive terms (set integrator = 'DOP853' to say so)")
@@ -57,23 +62,23 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel) -> list[str]:
     if slew.profile == "step":
         return out  # a step asks for no reference torque: the controller regulates to the target
     total = None if wheels is None else initial_momentum(scenario, inertia)
-    peak = _peak_torque(slew, inertia, total, scenario.controller.loop.dt)
+    t = plan.check_t
+    peak = _peak_torque(slew, inertia, total, scenario.controller.loop.dt, t)
     limit = scenario.controller.loop.torque_limit
     over = [i for i in range(3) if peak[i] > limit[i]]
     if over:
-        shortest = shortest_feasible(slew, inertia, limit, total)
+        shortest = shortest_feasible(slew, inertia, limit, total, t)
         out += [f"peak reference torque {peak[i]:.3g} N m about {'xyz'[i]} exceeds the {limit[i]:.3g} N m limit: "
                 f"the {slew.duration:g} s {slew.profile} slew cannot be followed" for i in over]
         out[-1] += f"; {_feasible_text(slew, shortest)} (or raise torque_limit)"
     if wheels is not None:
         torque, momentum = wheels.authority()
-        t = slew.check_times()
         need = np.abs(predicted_wheel_momentum(slew, inertia, t, total)).max(axis=0)  # h_w, N m s
         over = [i for i in range(3) if peak[i] > torque[i]]
         out += [f"peak reference torque {peak[i]:.3g} N m about {'xyz'[i]} exceeds the wheels' {torque[i]:.3g} N m "
                 f"about that axis (max_torque {wheels.max_torque:g} N m per wheel)" for i in over]
         if over:
-            out[-1] += f"; {_feasible_text(slew, shortest_feasible(slew, inertia, torque, total))}"
+            out[-1] += f"; {_feasible_text(slew, shortest_feasible(slew, inertia, torque, total, t))}"
         out += [f"the slew's peak momentum {need[i]:.3g} N m s about {axis} exceeds the wheels' {momentum[i]:.3g} "
                 f"N m s about that axis (max_speed_rpm {scenario.actuators.max_speed_rpm:g})"
                 for i, axis in enumerate("xyz") if need[i] > momentum[i]]
@@ -121,13 +126,15 @@ def predicted_wheel_momentum(slew, inertia: np.ndarray, t: np.ndarray, total: np
     return np.einsum("nji,j->ni", quat_to_matrix(q), total) - rate @ inertia.T
 
 
-def _peak_torque(slew, inertia: np.ndarray, total: np.ndarray | None = None, dt: float | None = None) -> np.ndarray:
+def _peak_torque(slew, inertia: np.ndarray, total: np.ndarray | None = None, dt: float | None = None,
+                 t: np.ndarray | None = None) -> np.ndarray:
     """max over the slew of |I alpha_ref + omega_ref x (I omega_ref + h_w)| per axis, N m (h_w from
-    :func:`predicted_wheel_momentum`). A table's rate may step (from rest onto its first sample's rate at its
+    :func:`predicted_wheel_momentum`), at ``t`` (s; default the slew's check times, as the run's plan holds them).
+    A table's rate may step (from rest onto its first sample's rate at its
     first time, from its last back to rest, between samples closer than a control interval): with the control
     interval ``dt`` (s) given, alpha_ref is also taken as the change of rate over each interval, as the loop
     meets it (a step of d omega asks for I d omega / dt)."""
-    t = slew.check_times()
+    t = slew.check_times() if t is None else t
     peak = np.abs(slew.required_torque(inertia, t, predicted_wheel_momentum(slew, inertia, t, total))).max(axis=0)
     if dt is None or slew.profile != "table":
         return peak
@@ -140,7 +147,8 @@ def _peak_torque(slew, inertia: np.ndarray, total: np.ndarray | None = None, dt:
     return np.maximum(peak, np.abs(stepped).max(axis=0))
 
 
-def shortest_feasible(slew, inertia: np.ndarray, limit: np.ndarray, total: np.ndarray | None = None) -> float | None:
+def shortest_feasible(slew, inertia: np.ndarray, limit: np.ndarray, total: np.ndarray | None = None,
+                      t: np.ndarray | None = None) -> float | None:
     """The shortest duration of the same profile whose rigid reference torque stays within ``limit``, s.
 
     Quintic: with no stored momentum (ideal torque, or wheels with H_0 = 0) every term of the
@@ -158,10 +166,12 @@ def shortest_feasible(slew, inertia: np.ndarray, limit: np.ndarray, total: np.nd
         N m per axis.
     total : ndarray, shape (3,), optional
         H_0 on reaction wheels (:func:`initial_momentum`), N m s.
+    t : ndarray, optional
+        ``slew``'s check times (s), when sampled already.
     """
     limit = np.asarray(limit, dtype=float)
     if slew.profile == "quintic" and (total is None or not np.any(total)):
-        return float(slew.duration * np.sqrt(np.max(_peak_torque(slew, inertia, total) / limit)))
+        return float(slew.duration * np.sqrt(np.max(_peak_torque(slew, inertia, total, t=t) / limit)))
     if slew.profile == "quintic":
         def fits(duration: float) -> bool:
             return bool(np.all(_peak_torque(dataclasses.replace(slew, duration=duration), inertia, total) <= limit))
@@ -246,7 +256,8 @@ def wheel_zero_warnings(scenario: Scenario, inertia: np.ndarray, t: np.ndarray) 
     return out
 
 
-def modal_feedback_warnings(scenario: Scenario, design: ReducedModel | None, model: ReducedModel) -> list[str]:
+def modal_feedback_warnings(scenario: Scenario, design: ReducedModel | None, model: ReducedModel,
+                            plan: RunPlan | None = None) -> list[str]:
     """With ``modal_feedback = "truth"`` on a design model that is not the truth: the design modes
     whose shape match in the truth (:func:`flexsat.model.reduced.match_modes`) has MAC below 0.9.
 
@@ -257,13 +268,15 @@ def modal_feedback_warnings(scenario: Scenario, design: ReducedModel | None, mod
         The controller's model (None: the truth itself).
     model : ReducedModel
         The truth.
+    plan : RunPlan, optional
+        The run's plan: its mode matching, made once per run.
     """
     from ..model.reduced import MAC_MATCH, match_modes
 
     params = scenario.controller.params
-    if design is None or getattr(params, "modal_feedback", None) != "truth":
-        return []
-    match = match_modes(design, model)
+    if design is None or design is model or getattr(params, "modal_feedback", None) != "truth":
+        return []  # the design model built as the truth's own (the same object): every MAC is 1
+    match = plan.match if plan is not None else match_modes(design, model)
     poor = [f"{lab} (MAC {mac:.2f})" for lab, mac, i in zip(match.labels, match.mac, match.index, strict=True)
             if 0 <= i and mac < MAC_MATCH]
     if not poor:
@@ -385,7 +398,8 @@ class RunOutput:
 
     def summary(self) -> dict:
         """``summary.json``: the resolved scenario, the model, the metrics and what ran (``run``: the loop,
-        "compiled" or "python", and the integrator); its ``warnings`` the run's and the margins'
+        "compiled" or "python", the ``reason`` the Python loop ran (None on the compiled loop), and the
+        integrator); its ``warnings`` the run's and the margins'
         (:func:`flexsat.controllers.margins.margin_warnings`)."""
         margins = self.margins()
         robustness = self.robustness()
@@ -399,7 +413,7 @@ class RunOutput:
             "controller_design": {**self.controller.design_summary(), "margins": margins,
                                   "robustness": robustness, "criteria": criteria, "truth_loop": self.truth_loop},
             "metrics": self.metrics.to_dict(),
-            "run": {"loop": self.result.loop, "integrator": self.integrator},
+            "run": {"loop": self.result.loop, "reason": self.result.loop_reason or None, "integrator": self.integrator},
             "requirements": [dict(r) for r in self.requirements],
             "warnings": list(self.warnings) + list(margins.get("warnings", ())) + list(criteria.get("warnings", ())),
         }
@@ -461,8 +475,12 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
             raise ParameterError(name, fn, "must be a callable or None")
     modes, model = build_model(scenario)
     design = build_model(scenario, design=True)[1] if scenario.design is not None else None
+    try:  # the run planned once: what the pre-flight checks, the run and its summary read
+        plan = plan_run(model, scenario.maneuver, scenario.options, design)
+    except ValueError as exc:
+        raise ScenarioError(_located(scenario, exc)) from None
     early = (scenario.requirements.window_warnings(scenario)  # the run as it flies (--t-final, draws)
-             + preflight_warnings(scenario, model) + modal_feedback_warnings(scenario, design, model))
+             + preflight_warnings(scenario, model, plan) + modal_feedback_warnings(scenario, design, model, plan))
     pending = list(early) if warn is not None else []
 
     def said():  # the early warnings, once the run is accepted: a refused design is one error line alone
@@ -477,9 +495,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     controller = scenario.controller.build()
     try:
         if scenario.output.window is not None:  # refused before the run and its warnings: one line
-            window_samples(sample_times(scenario.options, scenario.maneuver, model.n_modes), scenario.output.window,
-                           0.0)
-        result = _simulate(scenario, model, controller, design, stepping if pending else progress)
+            window_samples(plan.t, scenario.output.window, 0.0)
+        result = _simulate(scenario, model, controller, design, stepping if pending else progress, plan)
         said()
     except ValueError as exc:  # a design or combination refused at run time: name the file and section
         raise ScenarioError(_located(scenario, exc)) from None
@@ -491,7 +508,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
         metrics = result.metrics(scenario.output.pointing_tolerance_deg, scenario.output.window)
     except ValueError as exc:
         raise ScenarioError(_located(scenario, exc)) from None
-    loop = flown_loop(scenario, controller, design, model)
+    loop = flown_loop(scenario, controller, design, model, plan)
     late = run_warnings(scenario, result, metrics) + unstable_truth_warnings(scenario, loop)
     if warn is not None:
         for text in late:
@@ -500,7 +517,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late), judged, loop)
 
 
-def flown_loop(scenario: Scenario, controller, design: ReducedModel | None, model: ReducedModel) -> dict | None:
+def flown_loop(scenario: Scenario, controller, design: ReducedModel | None, model: ReducedModel,
+               plan: RunPlan | None = None) -> dict | None:
     """The run's truth loop linearised (:func:`flexsat.controllers.margins.truth_loop`): the controller (after
     its reset) on the truth ``model`` as flown (its wheels, gyro and MEKF linearised) with ``[controller]
     delay_steps`` and ``[actuators] transport_delay_s``.
@@ -513,12 +531,15 @@ def flown_loop(scenario: Scenario, controller, design: ReducedModel | None, mode
         The controller's model (None: the truth).
     model : ReducedModel
         The truth.
+    plan : RunPlan, optional
+        The run's plan: its mode matching, made once per run.
     """
     from ..controllers.margins import truth_loop
 
     loop = scenario.controller.loop
     return truth_loop(controller, design if design is not None else model, model, loop.dt, loop.delay_steps,
-                      scenario.actuators.transport_delay_s, hardware=scenario)
+                      scenario.actuators.transport_delay_s, hardware=scenario,
+                      match=plan.match if plan is not None and design is not None else None)
 
 
 def unstable_truth_warnings(scenario: Scenario, loop: dict | None) -> list[str]:
@@ -542,8 +563,9 @@ def unstable_truth_warnings(scenario: Scenario, loop: dict | None) -> list[str]:
             + ("; every requirement fails (reason 'unstable')" if scenario.requirements.names else "")]
 
 
-def _simulate(scenario: Scenario, model: ReducedModel, controller, design, progress) -> SimulationResult:
-    return simulate(model, controller, scenario.maneuver, scenario.options, design_model=design, progress=progress)
+def _simulate(scenario: Scenario, model: ReducedModel, controller, design, progress, plan=None) -> SimulationResult:
+    return simulate(model, controller, scenario.maneuver, scenario.options, design_model=design, progress=progress,
+                    plan=plan)
 
 
 def _located(scenario: Scenario, exc: ValueError) -> str:

@@ -37,6 +37,7 @@ are Table 2's). A variant is ``dataclasses.replace``:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import re
 from collections.abc import Callable, Mapping
@@ -271,9 +272,11 @@ class Scenario:
         (:func:`flexsat.sim.simulator.run_length`)."""
         return run_length(self.simulation, self.maneuver)
 
-    @property
+    @functools.cached_property
     def options(self) -> RunOptions:
-        """The sections a run is built from, as ``simulate`` takes them (the run length resolved)."""
+        """The sections a run is built from, as ``simulate`` takes them (the run length resolved): built and checked
+        (:meth:`flexsat.sim.simulator.RunOptions.check`) on first use, then the same object (the scenario is
+        frozen)."""
         simulation = dataclasses.replace(self.simulation, t_final=self.t_final)
         return RunOptions(simulation=simulation, loop=self.controller.loop, initial=self.initial,
                           actuators=self.actuators, sensors=self.sensors, estimator=self.estimator,

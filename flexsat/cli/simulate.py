@@ -111,8 +111,9 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
         warn(text)
     written = time.perf_counter()
     m = run.metrics
-    head = (f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}, "
-            f"{scenario.t_final:g} s in {wall:.1f} s")
+    loop = f" on the Python loop ({run.result.loop_reason})" if run.result.loop == "python" else ""  # summary's run
+    head = (f"{scenario.name}: {scenario.controller.type}, {run.model.n_modes} modes, {scenario.simulation.method}"
+            f"{loop}, {scenario.t_final:g} s in {wall:.1f} s")
     if m.final_pointing_error_deg is None:
         body = "no maneuver (no pointing target)"
     else:

@@ -528,6 +528,7 @@ class CompiledLoop:
         digest.update(_files_tag(tuple(sorted({inspect.getfile(type(s)) for s in self.stages}))).encode())
         self.library = cache_dir() / f"loop_v1_{_host(self.effectors)}_{kind}_m{n}_{digest.hexdigest()[:12]}.so"
         self.compiled = False
+        self.reason = "no C compiler"  # why the loop is not compiled (the run's loop_reason), until it is
         if not _compiler():
             if compile == "always":
                 raise RuntimeError("compile = 'always': no C compiler found ($CC, cc, gcc, clang)")
@@ -537,6 +538,8 @@ class CompiledLoop:
         try:
             self._lib = self._load()
             if self._lib is None and compile == "cached":
+                self.reason = (f"a run shorter than {COMPILE_FROM_STEPS} control intervals loads a compiled loop only, "
+                               "and none of its structure is cached")
                 return
             if self._lib is None:
                 start = time.perf_counter()
@@ -548,17 +551,19 @@ class CompiledLoop:
 
             unusable(self.library.parent, exc)
             self._lib = None
+            self.reason = "the compile cache cannot be used"
             return
         if self._lib is None:
             if compile == "always":
                 raise RuntimeError(f"compile = 'always': compiling the closed loop failed ({self.library})")
             _note_once("note: compiling the closed loop failed: running the Python loop")
+            self.reason = "compiling the closed loop failed"
             return
         if seconds is not None:
             where = str(self.library.parent).replace(os.path.expanduser("~"), "~", 1)
             print(f"note: compiling the closed loop ({label or 'controller'}, {n} modes, {kind}) for this machine, "
                   f"once: {seconds:.1f} s (cached in {where})", file=sys.stderr)
-        self.compiled = True
+        self.compiled, self.reason = True, None
 
     def _plant(self, model, kind, dt, disturbance, rate=None) -> None:
         from .equations import Equations, zoh_matrices

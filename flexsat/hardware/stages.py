@@ -310,6 +310,26 @@ class HardwareStages(NamedTuple):
         return [*self.observe, controller, *self.actuate]
 
 
+def no_stage_reason(hw, motor_commands: bool = False) -> str | None:
+    """Why a part of ``hw`` has no compiled stage (the run takes the Python loop), or None.
+
+    Parameters
+    ----------
+    hw : Hardware
+    motor_commands : bool
+        The controller's stage writes ``wheel_command``.
+    """
+    if hw.drive_rate:
+        return "turning arrays (array_drive_rate_deg_s) have no compiled stage"
+    if motor_commands and hw.wheels is None:
+        return "the controller's motor commands need reaction wheels"
+    if motor_commands and hw.delay:
+        return "motor commands under a computation or transport delay have no compiled stage"
+    if hw.wheels is not None and hw.wheels.distribution is not minimum_norm:
+        return "a custom wheel distribution has no compiled stage"
+    return None
+
+
 def hardware_stages(hw, dt: float, limit, motor_commands: bool = False) -> HardwareStages | None:
     """The stages of ``hw`` (a fresh :class:`~flexsat.hardware.suite.Hardware`, before its run), or None when a
     part has none (turning arrays, a custom wheel distribution, motor commands under a delay): then the
@@ -327,9 +347,7 @@ def hardware_stages(hw, dt: float, limit, motor_commands: bool = False) -> Hardw
     """
     from ..dynamics.loop import Delay, IdealTorque, TransportLag, TruthSensor
 
-    if hw.drive_rate or (motor_commands and (hw.wheels is None or hw.delay)):
-        return None
-    if hw.wheels is not None and hw.wheels.distribution is not minimum_norm:
+    if no_stage_reason(hw, motor_commands):
         return None
     observe = [] if hw.wheels is None else [WheelTachometer(hw.wheels)]
     if hw.accelerometers is not None or hw.strain_gauges is not None:

@@ -203,6 +203,9 @@ class SimulationResult:
         Each drive motor's torque on its array about x at t_k, N m (its reaction -tau e_x acts on the hub).
     loop : str
         Which loop ran: "compiled" (:mod:`flexsat.dynamics.loop`) or "python" (the reference loop).
+    loop_reason : str
+        Why the Python loop ran (e.g. "the MPC with a structural filter has no compiled stage"); empty on the
+        compiled loop.
     """
 
     t: np.ndarray
@@ -237,6 +240,7 @@ class SimulationResult:
     drive_angle: np.ndarray | None = None
     drive_torque: np.ndarray | None = None
     loop: str = "python"
+    loop_reason: str = ""
 
     @property
     def tip_deflection(self) -> np.ndarray:

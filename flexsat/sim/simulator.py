@@ -345,6 +345,7 @@ def simulate(
     *,
     design_model: ReducedModel | None = None,
     progress: Callable[[int, int], None] | None = None,
+    plan=None,
 ) -> SimulationResult:
     """Run a closed-loop (or open-loop) slew.
 
@@ -368,28 +369,38 @@ def simulate(
         coordinates (zero beyond the plant's) as its own.
     progress : callable, optional
         ``progress(done, total)`` after each interval.
+    plan : RunPlan, optional
+        The run planned already (:func:`flexsat.sim.plan.plan_run` of the same model, reference, options and design
+        model: ``run_scenario`` plans once for its pre-flight checks and the run); default: planned here.
 
     Returns
     -------
     SimulationResult
+        Its ``loop`` says which loop ran, ``loop_reason`` why the Python loop did (empty on the compiled loop).
     """
     _check_types(model, controller, reference, options, design_model, progress)
-    options = options if options is not None else RunOptions()
-    t_final = run_length(options.simulation, reference)
+    if plan is not None and (plan.model is not model or plan.maneuver is not reference
+                             or plan.design is not (design_model if design_model is not None else model)):
+        raise ParameterError("plan", plan, "was planned for another model, design model or reference "
+                             "(flexsat.sim.plan.plan_run of this run's arguments)")
+    options = options if options is not None else plan.options if plan is not None else RunOptions()
     if options.simulation.t_final is None:  # the star tracker's first fix is checked against the run's length
+        t_final = run_length(options.simulation, reference)
         options = dataclasses.replace(options, simulation=dataclasses.replace(options.simulation, t_final=t_final))
-    opts, loop, initial, sensors = options.simulation, options.loop, options.initial, options.sensors
+    initial = options.initial
     initial.state(model.n_modes)  # the modal state against the kept modes, before any design
-    hw = Hardware.build(model, opts, loop, options.actuators, sensors, options.estimator, options.disturbances)
-    dt = loop.dt
-    t = sample_times(options, reference, model.n_modes)
-    steps = t.size - 1
-    _check_cost(model, opts, dt, steps)
+    hw = Hardware.build(model, options.simulation, options.loop, options.actuators, options.sensors,
+                        options.estimator, options.disturbances)
+    if plan is None:
+        from .plan import plan_run
+
+        plan = plan_run(model, reference, options, design_model)
+    opts, loop, sensors = plan.options.simulation, plan.options.loop, plan.options.sensors
+    dt, t, refs = loop.dt, plan.t, plan.refs
+    _check_cost(model, opts, dt, plan.steps, plan.explicit_cost)
     limit = np.array(loop.torque_limit)
-    maneuver = reference
-    reference = maneuver if maneuver is not None else Slew(angle_deg=0.0, duration=t_final)
-    design = design_model if design_model is not None else model
-    controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=reference,
+    design = plan.design
+    controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=plan.reference,
                                     delay_steps=loop.delay_steps, filters=loop.filters,
                                     accelerometers=sensors.accelerometer_points,
                                     accelerometer_noise=sensors.accelerometer_noise,
@@ -398,27 +409,25 @@ def simulate(
         raise ParameterError("filters", [f.to_dict() for f in loop.filters],
                              f"controller {getattr(controller, 'name', type(controller).__name__)!r} does not apply "
                              "structural filters (flexsat.controllers.base.Controller's reset_filter and filtered do)")
-    refs = reference.references(t)
-    view = controller_view(controller, design, model)
-    rate = _rate_bound(model, initial, reference, refs)
-    _check_substeps(model, opts, dt, rate)
-    rec = _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress, rate)
-    loop_kind = "compiled" if rec is not None else "python"
+    view = controller_view(controller, design, model, plan)
+    _check_substeps(model, opts, dt, plan.rate)
+    rec, reason = _compiled_run(plan, controller, hw, limit, progress, view)
     if rec is None:
-        rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, view, progress, rate)
+        rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, view, progress, plan.rate)
     if rec.momentum is None:  # the compiled loop records them itself
         hw.system(model, rec)
-    return dataclasses.replace(rec.result(t, refs[0], maneuver, limit, opts.method, model.mode_labels), loop=loop_kind)
+    return dataclasses.replace(rec.result(t, refs[0], reference, limit, opts.method, model.mode_labels),
+                               loop="python" if reason else "compiled", loop_reason=reason or "")
 
 
-def _rate_bound(model, initial, reference: Slew, refs) -> float:
+def _rate_bound(model, initial, check_refs, refs) -> float:
     """The body rate the run can reach (:func:`flexsat.dynamics.stepper.rate_bound`, the exp-rk4 step's
     substeps) from the initial rate and modal motion and the reference's rates over the run and over its
     whole maneuver: the same for a run cut short as for the whole one, so runs of any length share one
     compiled library."""
     from ..dynamics.stepper import modal_rate, rate_bound
 
-    whole = reference.references(reference.check_times())[1]
+    whole = check_refs[1]  # the reference over its check grid (flexsat.sim.plan.RunPlan.check_refs)
     x = initial.state(model.n_modes)
     nd = model.n_dof
     return rate_bound(initial.body_rate, np.vstack([refs[1], whole]),
@@ -483,39 +492,41 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
 
 def _hardware_stages(hw, opts, dt, limit, motor_commands=False):
     """The compiled stages of the run's sensors/estimator (before the controller) and of its delay and
-    actuators (after it) (:func:`flexsat.hardware.stages.hardware_stages`), or None when some part of the
+    actuators (after it) (:func:`flexsat.hardware.stages.hardware_stages`), or the reason some part of the
     hardware has none (then the Python loop runs)."""
-    from ..hardware.stages import hardware_stages
+    from ..hardware.stages import hardware_stages, no_stage_reason
 
-    if opts.method == "linear" and (not hw.disturbances.constant or hw.wheels is not None):
-        return None  # the linear plant holds a constant disturbance only, and has no wheel states
-    return hardware_stages(hw, dt, limit, motor_commands)
+    if opts.method == "linear" and hw.wheels is not None:
+        return "the linear plant has no wheel states"
+    if opts.method == "linear" and not hw.disturbances.constant:
+        return "the linear plant holds a constant disturbance only"
+    return no_stage_reason(hw, motor_commands) or hardware_stages(hw, dt, limit, motor_commands)
 
 
-def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, progress, rate=None):
-    """The run on the compiled closed loop (:class:`flexsat.dynamics.loop.CompiledLoop`), or None when it
-    cannot run there: ``compile = "never"``, a controller without a compiled stage (``compiled_stage``),
-    hardware without one, a ``solve_ivp`` integrator, casadi missing, or no C compiler (said once)."""
-    if opts.compile == "never" or (opts.method == "nonlinear" and opts.integrator != "exp-rk4"):
-        return None
-    if opts.method not in ("nonlinear", "linear"):
-        return None
+def _compiled_run(plan, controller, hw, limit, progress, seen):
+    """The run on the compiled closed loop (:class:`flexsat.dynamics.loop.CompiledLoop`) and None, or None and the
+    reason it cannot run there: ``compile = "never"``, a ``solve_ivp`` integrator (``plan.python_reason``), a
+    controller without a compiled stage (``compiled_stage``, or one that declines it: its ``python_loop_reason``),
+    hardware without one, casadi missing, or no C compiler (said once)."""
+    if plan.python_reason:
+        return None, plan.python_reason
+    model, t, refs, initial = plan.model, plan.t, plan.refs, plan.options.initial
+    opts = plan.options.simulation
+    name = getattr(controller, "name", type(controller).__name__)
     declare = getattr(controller, "compiled_stage", None)
     if declare is None:
-        return None
+        return None, f"controller {name!r} has no compiled stage (compiled_stage)"
     from ..dynamics.loop import CompiledLoop, LoopContext
     modal_map = None
-    if getattr(controller, "reads_modal_state", False) and design is not model:
-        from ..model.reduced import match_modes
-
-        match = match_modes(design, model)
-        modal_map = None if match.identity else match.map
+    if getattr(controller, "reads_modal_state", False) and plan.match is not None:
+        modal_map = None if plan.match.identity else plan.match.map
     stage = declare(LoopContext(model, float(t[1] - t[0]), modal_map))
     if stage is None:
-        return None
+        why = getattr(controller, "python_loop_reason", None)
+        return None, (why() if callable(why) else None) or f"controller {name!r} declined a compiled stage"
     hardware = _hardware_stages(hw, opts, float(t[1] - t[0]), limit, "wheel_command" in stage.writes)
-    if hardware is None:
-        return None
+    if isinstance(hardware, str):
+        return None, hardware
     stages = [*hardware[0], stage, *hardware[1]]
     from ..dynamics.loop import COMPILE_FROM_STEPS
 
@@ -523,11 +534,11 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
     try:
         loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=hw.effectors,
                             disturbance=hw.constant_torque, compile=mode, label=getattr(stage, "label", ""),
-                            rate=rate, fraction=hw.fraction)
+                            rate=plan.rate, fraction=hw.fraction)
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
-        return None
+        return None, "casadi is not importable"
     if not loop.compiled:
-        return None
+        return None, loop.reason
     n = model.n_modes
     lay = StateLayout(n)
     y0 = initial.state(n)
@@ -537,7 +548,6 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
     else:
         q0 = initial.quaternion
     y0 = loop.state0(y0, initial.wheel_speed(hw.wheels.count) if hw.wheels is not None else None)
-    seen = controller_view(controller, design, model)
 
     def measure(k, y, q):  # what the controller is shown at instant k (a stage's resolve)
         if opts.method == "linear":
@@ -567,10 +577,10 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
             rec.info.update(s.info_series(t.size, loop.seconds_per_interval, compiled))
     if "disturbance_torque" in rec.extra:
         rec.extra["disturbance_torque"][:] = [hw.torque_at(float(tk), qk) for tk, qk in zip(t, rec.quat, strict=True)]
-    return rec
+    return rec, None
 
 
-def controller_view(controller, design: ReducedModel, model: ReducedModel):
+def controller_view(controller, design: ReducedModel, model: ReducedModel, plan=None):
     """What the controller's measurement shows of the flexible states: None when it may see the
     plant's own (the controller reads none, or its modes are the plant's, in order); else a map of
     measurements to the controller's view.
@@ -586,13 +596,15 @@ def controller_view(controller, design: ReducedModel, model: ReducedModel):
     controller : Controller
     design, model : ReducedModel
         The controller's model and the plant's.
+    plan : RunPlan, optional
+        The run's plan (:mod:`flexsat.sim.plan`): its mode matching, made once per run.
     """
     from ..model.reduced import match_modes
 
     if getattr(controller, "reads_modal_state", False):
         if design is model:
             return None
-        match = match_modes(design, model)
+        match = plan.match if plan is not None else match_modes(design, model)
         missing = [lab for lab, i in zip(match.labels, match.index, strict=True) if i < 0]
         if missing:
             raise ValueError(f"modal_feedback = 'truth': design mode(s) {', '.join(missing)} match no mode of the "
@@ -640,7 +652,11 @@ def explicit_seconds(model: ReducedModel, dt: float, steps: int) -> float:
     return steps * max(RHS_PER_INTERVAL, RHS_PER_OMEGA_DT * omega_max * dt) * RHS_SECONDS
 
 
-def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: int) -> None:
+def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: int, cost: float | None = None
+                ) -> None:
+    """The integrator against the model: exp-rk4's substeps within ``MAX_SUBSTEPS``, an explicit ``solve_ivp``
+    integrator's estimated wall time (``cost``, s: :attr:`flexsat.sim.plan.RunPlan.explicit_cost`, else estimated
+    here) within ``MAX_EXPLICIT_SECONDS``; else a ParameterError naming ``integrator``."""
     if opts.method == "nonlinear" and opts.integrator == "exp-rk4":
         from ..dynamics.stepper import MAX_SUBSTEPS, substeps_for
 
@@ -649,7 +665,7 @@ def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: 
                              f"interval (highest kept mode {model.omega.max() / (2 * np.pi):.3g} Hz); use "
                              "integrator = 'Radau', method = 'linear' or fewer modes")
     if opts.method == "nonlinear" and opts.integrator in EXPLICIT:
-        cost = explicit_seconds(model, dt, steps)
+        cost = explicit_seconds(model, dt, steps) if cost is None else cost
         if cost <= MAX_EXPLICIT_SECONDS:
             return
         f_max = float(model.omega.max(initial=0.0)) / (2 * np.pi)  # a rigid model (modes = 0) has none
