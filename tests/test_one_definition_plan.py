@@ -123,7 +123,7 @@ def _counting(monkeypatch) -> dict:
         check(self)
 
     monkeypatch.setattr(simulator.RunOptions, "check", built)
-    assert plan.plan_run  # the one place a run is planned
+    assert simulator.plan_run and plan.RunPlan  # the one place a run is planned
     return calls
 
 

@@ -12,9 +12,9 @@ import numpy as np
 
 from ..common.params import ParameterError, field_names, require
 from ..model.reduced import ReducedModel
-from ..sim.plan import RunPlan, plan_run
+from ..sim.plan import RunPlan
 from ..sim.result import Metrics, SimulationResult, window_samples
-from ..sim.simulator import MAX_EXPLICIT_SECONDS, simulate
+from ..sim.simulator import MAX_EXPLICIT_SECONDS, plan_run, simulate
 from ..structure.modes import GlobalModes
 from .requirements import evaluate
 from .scenario import Scenario, ScenarioError
@@ -38,7 +38,7 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel, plan: RunPlan | 
     scenario : Scenario
     model : ReducedModel
     plan : RunPlan, optional
-        The run's plan (:func:`flexsat.sim.plan.plan_run`: its cost and its reference sampled once); default:
+        The run's plan (:func:`flexsat.sim.simulator.plan_run`: its cost and its reference sampled once); default:
         planned here.
     """
     out = []

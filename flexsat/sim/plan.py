@@ -3,12 +3,11 @@
 The models and their mode matching, the sample times, the reference sampled on them and on the whole-slew check
 grid, the explicit integrator's cost, the rate bound of the exp-rk4 substeps and the loop the options allow (with
 the reason when it is the Python loop). ``run_scenario``'s pre-flight checks, :func:`flexsat.sim.simulator.simulate`
-and the summary read the same plan (:func:`plan_run`).
+and the summary read the same plan (:func:`flexsat.sim.simulator.plan_run`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -17,12 +16,12 @@ import numpy as np
 from ..model.maneuver import Slew
 from ..model.reduced import ModeMatch, ReducedModel
 
-__all__ = ["RunPlan", "plan_run"]
+__all__ = ["RunPlan"]
 
 
 @dataclass(frozen=True, eq=False)
 class RunPlan:
-    """One run's derived inputs, computed once (:func:`plan_run`).
+    """One run's derived inputs, computed once (:func:`flexsat.sim.simulator.plan_run`).
 
     Parameters
     ----------
@@ -82,7 +81,7 @@ class RunPlan:
         return None if self.design is self.model else match_modes(self.design, self.model)
 
 
-def _python_reason(opts) -> str | None:
+def python_reason(opts) -> str | None:
     """Why ``[simulation]`` alone keeps the run on the Python loop, or None."""
     if opts.compile == "never":
         return "compile = 'never'"
@@ -91,37 +90,3 @@ def _python_reason(opts) -> str | None:
     if opts.method not in ("nonlinear", "linear"):
         return f"method = {opts.method!r} has no compiled plant"
     return None
-
-
-def plan_run(model: ReducedModel, reference: Slew | None, options, design_model: ReducedModel | None = None
-             ) -> RunPlan:
-    """Plan a run: the run length resolved, the sample times and the reference on them and on the check grid, the
-    mode matching, the explicit cost and the rate bound, each computed here once. Raises what
-    :func:`flexsat.sim.simulator.sample_times` raises (a ``t_final`` that cannot run).
-
-    Parameters
-    ----------
-    model : ReducedModel
-        The truth.
-    reference : Slew or None
-    options : RunOptions
-    design_model : ReducedModel, optional
-        The controller's model, when not the truth.
-    """
-    from .simulator import EXPLICIT, _rate_bound, explicit_seconds, run_length, sample_times
-
-    t_final = run_length(options.simulation, reference)
-    if options.simulation.t_final is None:  # the star tracker's first fix is checked against the run's length
-        options = dataclasses.replace(options, simulation=dataclasses.replace(options.simulation, t_final=t_final))
-    t = sample_times(options, reference, model.n_modes)
-    followed = reference if reference is not None else Slew(angle_deg=0.0, duration=t_final)
-    refs = followed.references(t)
-    check_t = followed.check_times()
-    check_refs = followed.references(check_t)
-    design = design_model if design_model is not None else model
-    opts = options.simulation
-    cost = explicit_seconds(model, options.loop.dt, t.size - 1) \
-        if opts.method == "nonlinear" and opts.integrator in EXPLICIT else None
-    return RunPlan(model=model, design=design, maneuver=reference, reference=followed, options=options, t=t,
-                   refs=refs, check_t=check_t, check_refs=check_refs, explicit_cost=cost,
-                   rate=_rate_bound(model, options.initial, check_refs, refs), python_reason=_python_reason(opts))

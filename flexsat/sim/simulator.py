@@ -33,10 +33,11 @@ from ..hardware.suite import Hardware
 from ..model.interface import ControlContext, Controller
 from ..model.maneuver import ReferenceSample, Slew
 from ..model.reduced import ReducedModel
+from .plan import RunPlan, python_reason
 from .plants import PLANTS, DrivePlant, InitialState, measurement
 from .result import SimulationResult
 
-__all__ = ["simulate", "RunOptions", "SimulationOptions", "ControlLoop", "run_length", "sample_times"]
+__all__ = ["simulate", "RunOptions", "SimulationOptions", "ControlLoop", "run_length", "sample_times", "plan_run"]
 
 INTEGRATORS = ("exp-rk4", "DOP853", "RK45", "Radau", "LSODA")
 EXPLICIT = ("DOP853", "RK45")
@@ -345,7 +346,7 @@ def simulate(
     *,
     design_model: ReducedModel | None = None,
     progress: Callable[[int, int], None] | None = None,
-    plan=None,
+    plan: RunPlan | None = None,
 ) -> SimulationResult:
     """Run a closed-loop (or open-loop) slew.
 
@@ -370,7 +371,7 @@ def simulate(
     progress : callable, optional
         ``progress(done, total)`` after each interval.
     plan : RunPlan, optional
-        The run planned already (:func:`flexsat.sim.plan.plan_run` of the same model, reference, options and design
+        The run planned already (:func:`plan_run` of the same model, reference, options and design
         model: ``run_scenario`` plans once for its pre-flight checks and the run); default: planned here.
 
     Returns
@@ -382,7 +383,7 @@ def simulate(
     if plan is not None and (plan.model is not model or plan.maneuver is not reference
                              or plan.design is not (design_model if design_model is not None else model)):
         raise ParameterError("plan", plan, "was planned for another model, design model or reference "
-                             "(flexsat.sim.plan.plan_run of this run's arguments)")
+                             "(flexsat.sim.simulator.plan_run of this run's arguments)")
     options = options if options is not None else plan.options if plan is not None else RunOptions()
     if options.simulation.t_final is None:  # the star tracker's first fix is checked against the run's length
         t_final = run_length(options.simulation, reference)
@@ -392,8 +393,6 @@ def simulate(
     hw = Hardware.build(model, options.simulation, options.loop, options.actuators, options.sensors,
                         options.estimator, options.disturbances)
     if plan is None:
-        from .plan import plan_run
-
         plan = plan_run(model, reference, options, design_model)
     opts, loop, sensors = plan.options.simulation, plan.options.loop, plan.options.sensors
     dt, t, refs = loop.dt, plan.t, plan.refs
@@ -418,6 +417,38 @@ def simulate(
         hw.system(model, rec)
     return dataclasses.replace(rec.result(t, refs[0], reference, limit, opts.method, model.mode_labels),
                                loop="python" if reason else "compiled", loop_reason=reason or "")
+
+
+def plan_run(model: ReducedModel, reference: Slew | None, options, design_model: ReducedModel | None = None
+             ) -> RunPlan:
+    """Plan a run: the run length resolved, the sample times and the reference on them and on the check grid, the
+    mode matching, the explicit cost and the rate bound, each computed here once. Raises what
+    :func:`flexsat.sim.simulator.sample_times` raises (a ``t_final`` that cannot run).
+
+    Parameters
+    ----------
+    model : ReducedModel
+        The truth.
+    reference : Slew or None
+    options : RunOptions
+    design_model : ReducedModel, optional
+        The controller's model, when not the truth.
+    """
+    t_final = run_length(options.simulation, reference)
+    if options.simulation.t_final is None:  # the star tracker's first fix is checked against the run's length
+        options = dataclasses.replace(options, simulation=dataclasses.replace(options.simulation, t_final=t_final))
+    t = sample_times(options, reference, model.n_modes)
+    followed = reference if reference is not None else Slew(angle_deg=0.0, duration=t_final)
+    refs = followed.references(t)
+    check_t = followed.check_times()
+    check_refs = followed.references(check_t)
+    design = design_model if design_model is not None else model
+    opts = options.simulation
+    cost = explicit_seconds(model, options.loop.dt, t.size - 1) \
+        if opts.method == "nonlinear" and opts.integrator in EXPLICIT else None
+    return RunPlan(model=model, design=design, maneuver=reference, reference=followed, options=options, t=t,
+                   refs=refs, check_t=check_t, check_refs=check_refs, explicit_cost=cost,
+                   rate=_rate_bound(model, options.initial, check_refs, refs), python_reason=python_reason(opts))
 
 
 def _rate_bound(model, initial, check_refs, refs) -> float:
