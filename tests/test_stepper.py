@@ -354,8 +354,9 @@ def test_the_cache_key_covers_the_modules_a_stage_reaches_only_through_others(mo
     flexsat.controllers) is in the key, none of the application's, CLI's, structure's or viewer's."""
     from pathlib import Path
 
-    import flexsat
     import flexsat.controllers
+
+    import flexsat
     import flexsat.dynamics.stepper as st
 
     root = Path(flexsat.__file__).resolve().parent
