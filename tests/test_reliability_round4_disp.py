@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from flexsat.app.campaign import Campaign, success_runs
 from flexsat.app.dispersions import SECTIONS, Dispersions, draw_inertia_tensor, nominal_value
 from flexsat.app.requirements import WINDOW_AFTER_END, Requirements
-from flexsat.app.scenario import INACTIVE, ScenarioError, scenario_from_dict
+from flexsat.app.scenario import ScenarioError, inactive_rules, scenario_from_dict
 from flexsat.cli.main import main
 
 SMALL = {"model": {"mt": 7, "nt": 3, "modes": 4}, "maneuver": {"angle_deg": 10.0, "duration": 20.0},
@@ -141,7 +141,7 @@ def _inactive_dispersible():
     out = []
     for i, extra in enumerate(CONDITIONS):
         sc = scenario_from_dict(_merge(SMALL, extra))
-        for section, keys, why in INACTIVE:
+        for section, keys, why in inactive_rules():
             if not why(_sections(sc)):
                 continue
             for name in keys:

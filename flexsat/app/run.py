@@ -568,22 +568,36 @@ def _sections(scenario: Scenario):
         yield "maneuver", scenario.maneuver
 
 
-#: The keys whose size drives the state, by section (named when an integration fails).
-DRIVERS = {"disturbances": ("torque", "sinusoid_amplitude"), "initial": ("body_rate", "modal", "modal_rate"),
-           "actuators": ("wheel_inertia", "max_torque"), "controller": ("torque_limit", "rate_hz")}
+#: The keys whose size drives the state, by section (named when an integration fails), besides each registered
+#: effector's ``drivers`` (:func:`drivers`).
+DRIVERS = {"initial": ("body_rate", "modal", "modal_rate"), "controller": ("torque_limit", "rate_hz")}
+
+
+def drivers() -> list[tuple[str, str | None, tuple[str, ...]]]:
+    """(section, effector name or None, keys): every registered effector's ``drivers`` (in its section), then
+    :data:`DRIVERS`."""
+    from ..hardware.effectors import registered
+
+    own = [(cls.section, name, tuple(cls.drivers)) for name, cls in registered().items() if cls.drivers]
+    return own + [(section, None, keys) for section, keys in DRIVERS.items()]
 
 
 def _drivers(scenario: Scenario) -> str:
-    """The DRIVERS keys this scenario sets away from their defaults (or all of them), as text."""
+    """The :func:`drivers` keys this scenario sets away from their defaults (or all of them), as text."""
     from .scenario import default_scenario
 
     default = default_scenario()
+    own = dict(scenario.effector_settings)
     found = []
-    for section, keys in DRIVERS.items():
-        ours = scenario.controller.loop if section == "controller" else getattr(scenario, section)
-        base = default.controller.loop if section == "controller" else getattr(default, section)
+    for section, name, keys in drivers():
+        if name is not None and name in own:
+            ours, base = own[name], type(own[name])()
+        elif section == "controller":
+            ours, base = scenario.controller.loop, default.controller.loop
+        else:
+            ours, base = getattr(scenario, section), getattr(default, section)
         found += [f"[{section}] {k} = {getattr(ours, k)!r}" for k in keys if getattr(ours, k) != getattr(base, k)]
-    return ", ".join(found) or ", ".join(f"[{s}] {'/'.join(k)}" for s, k in DRIVERS.items())
+    return ", ".join(found) or ", ".join(f"[{s}] {'/'.join(k)}" for s, _, k in drivers())
 
 
 def designed_controller(scenario: Scenario):

@@ -60,7 +60,7 @@ from .dispersions import Dispersions
 from .requirements import Requirements
 
 __all__ = ["Scenario", "ScenarioError", "ControllerSpec", "OutputSpec", "DesignSpec", "load_scenario",
-           "default_scenario", "shipped_scenarios", "scenario_path"]
+           "default_scenario", "shipped_scenarios", "scenario_path", "describe_section", "inactive_rules"]
 
 
 class ScenarioError(ValueError):
@@ -243,6 +243,9 @@ class Scenario:
         The keys a campaign disperses (empty: none).
     requirements : Requirements
         The ``[[requirements]]`` each run is judged on (empty: none).
+    effector_settings : tuple of (str, object)
+        The own ``Settings`` of each registered effector that declares them (effector name, settings; their
+        keys are in the effector's section, :mod:`flexsat.hardware.effectors`).
     source : str
         The file it came from (for messages).
     """
@@ -263,6 +266,7 @@ class Scenario:
     design: DesignSpec | None = None
     dispersions: Dispersions = field(default_factory=Dispersions)
     requirements: Requirements = field(default_factory=Requirements)
+    effector_settings: tuple = ()
     source: str = "<built-in>"
 
     @property
@@ -277,11 +281,11 @@ class Scenario:
         simulation = dataclasses.replace(self.simulation, t_final=self.t_final)
         return RunOptions(simulation=simulation, loop=self.controller.loop, initial=self.initial,
                           actuators=self.actuators, sensors=self.sensors, estimator=self.estimator,
-                          disturbances=self.disturbances)
+                          disturbances=self.disturbances, effector_settings=self.effector_settings)
 
     def inactive_reason(self, section: str, key: str) -> str | None:
         """Why ``[section] key`` cannot take effect in this scenario, or None: the reason of the first
-        :data:`INACTIVE` rule of it that holds, or the maneuver profile deriving it (:data:`DERIVED`).
+        :func:`inactive_rules` rule of it that holds, or the maneuver profile deriving it (:data:`DERIVED`).
 
         Parameters
         ----------
@@ -290,16 +294,16 @@ class Scenario:
         """
         if section == "maneuver" and self.maneuver is not None and key in DERIVED.get(self.maneuver.profile, ()):
             return f"profile = {self.maneuver.profile!r} sets it"
-        sections = {name: getattr(self, name) for name in SECTIONS}
-        for rule_section, keys, why in INACTIVE:
+        sections = {name: getattr(self, name) for name in SECTIONS} | dict(self.effector_settings)
+        for rule_section, keys, why in inactive_rules():
             reason = why(sections) if rule_section == section and key in keys else None
             if reason:
                 return reason
         return None
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved scenario, every default filled in (JSON-ready)."""
-        return {
+        """The resolved scenario, every default filled in (JSON-ready; each effector's own keys in its section)."""
+        out = {
             "name": self.name, "description": self.description, "source": self.source,
             "spacecraft": self.spacecraft.parameters(), "model": as_dict(self.model),
             "maneuver": as_dict(self.maneuver) if self.maneuver is not None else None,
@@ -309,6 +313,14 @@ class Scenario:
             "design": dict(self.design.overrides) if self.design is not None else None,
             "dispersions": self.dispersions.to_dict(), "requirements": self.requirements.to_list(),
         }
+        if self.effector_settings:
+            from ..hardware.effectors import registered
+
+            effectors = registered()
+            for name, settings in self.effector_settings:
+                section = effectors[name].section if name in effectors else name
+                out.setdefault(section, {}).update(as_dict(settings))
+        return out
 
 
 #: The [maneuver] keys each profile derives itself (giving them would have no effect).
@@ -377,6 +389,51 @@ SECTIONS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "disturbances": lambda t: from_table(Disturbances, t),
     "output": lambda t: from_table(OutputSpec, t),
 }
+#: The sections that are one parameter set (their keys that class's fields, :func:`describe_section`).
+SECTION_CLASSES: dict[str, type] = {"model": ModelSpec, "maneuver": Slew, "simulation": SimulationOptions,
+                                    "initial": InitialState, "actuators": Actuators, "sensors": Sensors,
+                                    "estimator": Estimator, "disturbances": Disturbances, "output": OutputSpec}
+
+
+def describe_section(section: str) -> list[dict[str, Any]]:
+    """The keys of ``section`` as :func:`flexsat.common.params.describe` lists them: its own class's, then each
+    registered effector's own ``Settings`` in it (:func:`flexsat.hardware.effectors.registered`), each entry with
+    the ``effector`` that declares it (None: the section's own).
+
+    Parameters
+    ----------
+    section : str
+        A section of :data:`SECTION_CLASSES`, or one a registered effector declares.
+    """
+    from ..common.params import describe
+    from ..hardware.effectors import registered
+
+    cls = SECTION_CLASSES.get(section)
+    out = [{**d, "effector": None} for d in describe(cls)] if cls is not None else []
+    for name, eff in registered().items():
+        if eff.section == section and eff.Settings is not None:
+            out += [{**d, "effector": name} for d in describe(eff.Settings)]
+    return out
+
+
+def _effector_keys(section: str, table: Mapping[str, Any], own: dict) -> Mapping[str, Any]:
+    """``table`` without the keys of the registered effectors' own ``Settings`` in ``section`` (each built into
+    ``own``, by effector name); a key neither the section's class nor an effector declares is refused with the
+    closest of all of them."""
+    from ..hardware.effectors import own_settings, registered
+
+    if not any(cls.section == section and cls.Settings is not None for cls in registered().values()):
+        return table
+    mine = field_names(SECTION_CLASSES[section]) if section in SECTION_CLASSES else ()
+    allowed = (*mine, *(d["name"] for d in describe_section(section) if d["effector"] is not None))
+    for key in table:
+        if key not in allowed:
+            raise ParameterError(key, table[key], unknown_key(key, allowed))
+    rest, built = own_settings(section, table)
+    own.update(built)
+    return rest
+
+
 #: The older home of ``[disturbances] torque``: accepted in ``[simulation]`` and moved at load.
 LEGACY_TORQUE = "disturbance_torque"
 #: The sections of the attitude-control hardware (each optional, defaults unchanged).
@@ -420,15 +477,9 @@ def _on_missing_panel(key: str, points) -> Callable[[dict[str, Any]], str | None
 
 #: Keys a file may give that cannot take effect, in one table: (section, keys, why(sections) -> the
 #: reason, or None while they take effect). A key of the table given in a file while its reason
-#: holds is refused, naming the section and key (:func:`_ineffective`).
+#: holds is refused, naming the section and key (:func:`_ineffective`). The effectors' own rules
+#: (``Effector.inactive``: the wheels', the sinusoid's) join it in :func:`inactive_rules`.
 INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | None]], ...] = (
-    ("actuators", ("axes", "wheel_inertia", "max_torque", "max_speed_rpm", "viscous_friction", "coulomb_friction",
-                   "wheel_speed_bias_rpm", "wheel_bias_time_constant_s"),
-     lambda s: None if s["actuators"].type == "reaction_wheels" else
-     "type = 'torque' applies the command to the hub and has no wheels; set type = 'reaction_wheels'"),
-    ("actuators", ("wheel_bias_time_constant_s",),
-     lambda s: None if s["actuators"].wheel_speed_bias_rpm is not None else
-     "no wheel_speed_bias_rpm: the wheels are not biased; give wheel_speed_bias_rpm"),
     ("estimator", ("initial_bias_sigma_deg_per_h",),
      lambda s: None if s["estimator"].type == "mekf" else "type = 'truth' runs no filter; set type = 'mekf'"),
     ("sensors", ("star_tracker_noise_deg", "star_tracker_rate_hz", "star_tracker_delay_s", "gyro_bias_deg_per_h",
@@ -466,18 +517,21 @@ INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | Non
      "measure_tip = false measures no tip; set measure_tip = true"),
     ("controller", ("delay_compensation",),
      lambda s: None if s["controller"].loop.delay_steps else "delay_steps = 0: there is no delay to compensate"),
-    ("disturbances", ("sinusoid_amplitude",),
-     lambda s: "sinusoid_frequency_hz = 0: A sin(0) is no torque; give the frequency (a constant torque is "
-     "[disturbances] torque)" if s["disturbances"].sinusoid_frequency_hz == 0 else None),
-    ("disturbances", ("sinusoid_frequency_hz",),
-     lambda s: None if any(s["disturbances"].sinusoid_amplitude) else
-     "sinusoid_amplitude is zero: there is no sinusoid; give its amplitude"),
 )
 
 
+def inactive_rules() -> tuple:
+    """Every rule of keys that cannot take effect: each registered effector's (``Effector.inactive``, on its
+    section; :func:`flexsat.hardware.effectors.registered`), then :data:`INACTIVE`."""
+    from ..hardware.effectors import registered
+
+    own = tuple((cls.section, keys, why) for cls in registered().values() for keys, why in cls.inactive)
+    return own + INACTIVE
+
+
 def _ineffective(data: Mapping[str, Any], sections: dict[str, Any]) -> str | None:
-    """The first key the file gives that cannot take effect (the :data:`INACTIVE` table), or None."""
-    for section, keys, why in INACTIVE:
+    """The first key the file gives that cannot take effect (:func:`inactive_rules`), or None."""
+    for section, keys, why in inactive_rules():
         table = data.get(section, {})
         given = [k for k in keys if k in table]
         if given:
@@ -512,9 +566,14 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     source : str
         Where it came from, for messages.
     """
+    from ..hardware.effectors import registered
+
+    effector_sections = sorted({cls.section for cls in registered().values()
+                                if cls.section is not None and cls.section not in SECTIONS})
+    top_level = (*TOP_LEVEL, *effector_sections)
     for key in data:
-        if key not in TOP_LEVEL:
-            raise ScenarioError(f"{source}: {key}: {unknown_key(key, TOP_LEVEL)}")
+        if key not in top_level:
+            raise ScenarioError(f"{source}: {key}: {unknown_key(key, top_level)}")
     name = data.get("name", _NAME_UNSAFE.sub("_", Path(source).stem)[:MAX_NAME] if source != "<built-in>"
                     else "default")
     description = data.get("description", "")
@@ -526,8 +585,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
                             "(not starting with . or -): `flexsat compare` makes a folder of it")
     if len(description) > 10_000:
         raise ScenarioError(f"{source}: description: {len(description)} characters; at most 10000")
-    sections = {}
-    for section, build in SECTIONS.items():
+    sections, own = {}, {}
+    for section in (*SECTIONS, *effector_sections):
         table = data.get(section, {})
         if not isinstance(table, Mapping):
             raise ScenarioError(f"{source}: [{section}] must be a table of key = value")
@@ -535,7 +594,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
         try:
             if section == "maneuver":
                 table = _maneuver_table(table, source)
-            sections[section] = build(table)
+            table = _effector_keys(section, table, own)
+            if section in SECTIONS:
+                sections[section] = SECTIONS[section](table)
         except ValueError as exc:  # ParameterError, or a spacecraft's cross-check
             if section == "maneuver":
                 exc = _as_given(exc, given, table)
@@ -556,10 +617,11 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
     if slew is not None and not slew.eigenaxis and ctrl.type in ("mpc", "shaped"):
         raise ScenarioError(f"{source}: [maneuver] profile = 'table' with [controller] type = {ctrl.type!r}: the "
                             f"{ctrl.type} controller previews an eigenaxis profile (quintic, bang-coast-bang or step)")
-    problem = _ineffective(data, sections)
+    problem = _ineffective(data, sections | own)
     if problem:
         raise ScenarioError(f"{source}: {problem}")
-    scenario = Scenario(name=name, description=description, source=source, **sections)
+    scenario = Scenario(name=name, description=description, source=source, effector_settings=tuple(own.items()),
+                        **sections)
     try:
         _ = scenario.options  # what the sections say against each other (RunOptions.check)
     except ValueError as exc:

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..common.rotations import MATH, cross, matrix_rows
 from ..model.reduced import ReducedModel, zoh_matrices
-from .effector import Effector, Terms
+from .effector import Effector, Terms, reference_to_body
 
 __all__ = ["Equations", "zoh_matrices", "casadi_ops", "bortz_rate", "rotate_by_rotvec", "evaluate"]
 
@@ -287,7 +287,7 @@ class Equations:
         rows = matrix_rows([q[i] for i in range(4)])
 
         def to_body(v):  # R^T v = exp(-[phi]x) R_k^T v
-            local = [rows[0][i] * v[0] + rows[1][i] * v[1] + rows[2][i] * v[2] for i in range(3)]
+            local = reference_to_body(rows, v)
             return rodrigues_components([-a for a in phi], local, ops)
 
         out, d, ui = [], 4, 6

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..common.params import between, magnitude, param, validate
-from ..common.rotations import cross, quat_to_matrix
+from ..common.rotations import cross
 from ..dynamics.effector import Effector, Terms
 
 __all__ = ["Disturbances", "gravity_gradient", "EARTH_MU", "EARTH_RADIUS", "ConstantTorque", "SinusoidalTorque",
@@ -73,35 +73,11 @@ class Disturbances:
         validate(self)
 
     @property
-    def constant(self) -> bool:
-        """True when the torque does not change over the run (only the constant part is set)."""
-        return self.orbit_altitude_km is None and not any(self.sinusoid_amplitude)
-
-    @property
     def orbit_rate(self) -> float:
         """n, rad/s (0 without an orbit)."""
         if self.orbit_altitude_km is None:
             return 0.0
         return math.sqrt(EARTH_MU / (EARTH_RADIUS + 1e3 * self.orbit_altitude_km) ** 3)
-
-    def torque_at(self, t: float, quaternion: np.ndarray, inertia: np.ndarray) -> np.ndarray:
-        """The external torque at time t (s) and attitude ``quaternion``, N m, body axes.
-
-        Parameters
-        ----------
-        t : float
-            s.
-        quaternion : ndarray, shape (4,)
-            Attitude relative to the reference (LVLH at t = 0) frame.
-        inertia : ndarray, shape (3, 3)
-            Whole-spacecraft inertia about its centre of mass, kg m^2.
-        """
-        out = np.array(self.torque, dtype=float)
-        if any(self.sinusoid_amplitude):
-            out += np.array(self.sinusoid_amplitude) * math.sin(2.0 * math.pi * self.sinusoid_frequency_hz * t)
-        if self.orbit_altitude_km is not None:
-            out += gravity_gradient(self.orbit_rate, t, quaternion, inertia)
-        return out
 
     def effectors(self, inertia: np.ndarray) -> list[Effector]:
         """The disturbances as effectors of the equations of motion (none for the parts that are zero).
@@ -111,14 +87,9 @@ class Disturbances:
         inertia : ndarray, shape (3, 3)
             Whole-spacecraft inertia about its centre of mass (gravity gradient), kg m^2.
         """
-        out: list[Effector] = []
-        if any(self.torque):
-            out.append(ConstantTorque(self.torque))
-        if any(self.sinusoid_amplitude) and self.sinusoid_frequency_hz > 0:
-            out.append(SinusoidalTorque(self.sinusoid_amplitude, self.sinusoid_frequency_hz))
-        if self.orbit_altitude_km is not None:
-            out.append(GravityGradient(self.orbit_rate, inertia))
-        return out
+        from .effectors import build_effectors
+
+        return build_effectors({"disturbances": self}, inertia)
 
 
 class ConstantTorque(Effector):
@@ -131,6 +102,20 @@ class ConstantTorque(Effector):
     """
 
     name = block = "constant_torque"
+    section, keys, drivers = "disturbances", ("torque",), ("torque",)
+
+    @classmethod
+    def from_settings(cls, settings: Disturbances, sections, inertia) -> ConstantTorque | None:
+        """T_c = ``[disturbances] torque``, when any component is non-zero.
+
+        Parameters
+        ----------
+        settings : Disturbances
+        sections : mapping
+        inertia : ndarray
+            Unused.
+        """
+        return cls(settings.torque) if any(settings.torque) else None
 
     def __init__(self, torque) -> None:
         self.torque = np.array(torque, dtype=float)
@@ -165,6 +150,30 @@ class SinusoidalTorque(Effector):
     """
 
     name = block = "sinusoidal_torque"
+    section, keys, drivers = "disturbances", ("sinusoid_amplitude", "sinusoid_frequency_hz"), ("sinusoid_amplitude",)
+    inactive = (
+        (("sinusoid_amplitude",),
+         lambda s: "sinusoid_frequency_hz = 0: A sin(0) is no torque; give the frequency (a constant torque is "
+         "[disturbances] torque)" if s["disturbances"].sinusoid_frequency_hz == 0 else None),
+        (("sinusoid_frequency_hz",),
+         lambda s: None if any(s["disturbances"].sinusoid_amplitude) else
+         "sinusoid_amplitude is zero: there is no sinusoid; give its amplitude"),
+    )
+
+    @classmethod
+    def from_settings(cls, settings: Disturbances, sections, inertia) -> SinusoidalTorque | None:
+        """A sin(2 pi f t) from ``sinusoid_amplitude`` and ``sinusoid_frequency_hz``, when both are non-zero.
+
+        Parameters
+        ----------
+        settings : Disturbances
+        sections : mapping
+        inertia : ndarray
+            Unused.
+        """
+        if any(settings.sinusoid_amplitude) and settings.sinusoid_frequency_hz > 0:
+            return cls(settings.sinusoid_amplitude, settings.sinusoid_frequency_hz)
+        return None
 
     def __init__(self, amplitude, frequency_hz: float) -> None:
         self.amplitude = np.array(amplitude, dtype=float)
@@ -177,6 +186,17 @@ class SinusoidalTorque(Effector):
     def initial_state(self) -> np.ndarray:
         """(0, 1): sin and cos of 0."""
         return np.array([0.0, 1.0])
+
+    def state_at(self, t: float) -> np.ndarray:
+        """(sin Omega t, cos Omega t): the phase states at t (s), for the plants that hold the torque.
+
+        Parameters
+        ----------
+        t : float
+            s.
+        """
+        phase = 2.0 * math.pi * self.frequency_hz * t
+        return np.array([math.sin(phase), math.cos(phase)])
 
     def data(self) -> list[np.ndarray]:
         """Its numbers, the compiled code's data."""
@@ -217,6 +237,20 @@ class GravityGradient(Effector):
 
     name = block = "gravity_gradient"
     time_varying = True
+    section, keys = "disturbances", ("orbit_altitude_km",)
+
+    @classmethod
+    def from_settings(cls, settings: Disturbances, sections, inertia) -> GravityGradient | None:
+        """T_gg on the circular orbit at ``orbit_altitude_km``, when it is given.
+
+        Parameters
+        ----------
+        settings : Disturbances
+        sections : mapping
+        inertia : ndarray, shape (3, 3)
+            Whole-spacecraft inertia about its centre of mass, kg m^2.
+        """
+        return None if settings.orbit_altitude_km is None else cls(settings.orbit_rate, inertia)
 
     def __init__(self, orbit_rate: float, inertia: np.ndarray) -> None:
         self.orbit_rate = float(orbit_rate)
@@ -247,7 +281,8 @@ def gravity_gradient_components(n, c, inertia) -> tuple:
 
 
 def gravity_gradient(n: float, t: float, quaternion: np.ndarray, inertia: np.ndarray) -> np.ndarray:
-    """T_gg = 3 n^2 c x (I c) with c the nadir direction in body axes (module docstring), N m.
+    """T_gg = 3 n^2 c x (I c) with c the nadir direction in body axes (module docstring), N m: the
+    :class:`GravityGradient` effector's symbolic force evaluated (:class:`flexsat.dynamics.effector.Forces`).
 
     Parameters
     ----------
@@ -259,6 +294,6 @@ def gravity_gradient(n: float, t: float, quaternion: np.ndarray, inertia: np.nda
     inertia : ndarray, shape (3, 3)
         kg m^2.
     """
-    nadir = np.array([-math.sin(n * t), 0.0, math.cos(n * t)])
-    c = quat_to_matrix(quaternion).T @ nadir
-    return np.array(gravity_gradient_components(n, c.tolist(), np.asarray(inertia, dtype=float)))
+    from ..dynamics.effector import Forces
+
+    return Forces([GravityGradient(n, inertia)])(t, np.asarray(quaternion, dtype=float))[1]

@@ -38,6 +38,30 @@ class ReactionWheelEffector(Effector):
 
     name = "reaction_wheels"
     block = "wheel_speed"
+    section = "actuators"
+    keys = ("type", "axes", "wheel_inertia", "max_torque", "max_speed_rpm", "viscous_friction", "coulomb_friction",
+            "wheel_speed_bias_rpm", "wheel_bias_time_constant_s")
+    drivers = ("wheel_inertia", "max_torque")
+    inactive = (
+        (keys[1:], lambda s: None if s["actuators"].type == "reaction_wheels" else
+         "type = 'torque' applies the command to the hub and has no wheels; set type = 'reaction_wheels'"),
+        (("wheel_bias_time_constant_s",), lambda s: None if s["actuators"].wheel_speed_bias_rpm is not None else
+         "no wheel_speed_bias_rpm: the wheels are not biased; give wheel_speed_bias_rpm"),
+    )
+
+    @classmethod
+    def from_settings(cls, settings, sections, inertia):
+        """The wheels of ``[actuators] type = 'reaction_wheels'`` (:attr:`Actuators.wheels`), else None.
+
+        Parameters
+        ----------
+        settings : Actuators
+        sections : mapping
+        inertia : ndarray
+            Unused.
+        """
+        wheels = settings.wheels
+        return None if wheels is None else cls(wheels)
 
     def __init__(self, wheels) -> None:
         self.wheels = wheels

@@ -3,8 +3,8 @@
 :class:`Hardware` gathers what ``[actuators]``, ``[sensors]``, ``[estimator]``,
 ``[disturbances]`` and ``[controller] delay_steps`` ask for, checks the combination once, and
 gives the simulator's loop its four hooks: what the controller is shown (:meth:`Hardware.observe`:
-the truth, or the MEKF's attitude and gyro rate), the external torque
-(:meth:`Hardware.torque_at`), and, after the run, the whole system's inertial angular momentum
+the truth, or the MEKF's attitude and gyro rate), the external torque (:meth:`Hardware.torque_at`,
+generated from the effectors' symbolic forces), and, after the run, the whole system's inertial angular momentum
 and energy (:meth:`Hardware.system`, :meth:`flexsat.dynamics.equations.Equations.momentum_energy`).
 With every section at its default the hardware is ``plain`` and the run is today's ideal loop.
 """
@@ -115,6 +115,13 @@ class Hardware:
         The arrays' drive rate beta', rad/s (``[actuators] array_drive_rate_deg_s``; 0: still).
     drive : DriveDynamics or None
         The turning-array equations of the run (set by the simulator's plant).
+    sections : dict
+        The sections the effectors are built from (``"actuators"``, ``"disturbances"``; default: the
+        disturbances alone).
+    effector_settings : dict
+        Effector name -> its own ``Settings`` (:func:`flexsat.hardware.effectors.build_effectors`).
+    n_modes : int
+        N, the modal coordinates the external forces may read.
     """
 
     wheels: ReactionWheels | None
@@ -135,10 +142,16 @@ class Hardware:
     strain_noise: float = 0.0
     drive_rate: float = 0.0
     drive: object = None
+    sections: dict = dataclasses.field(default_factory=dict)
+    effector_settings: dict = dataclasses.field(default_factory=dict)
+    n_modes: int = 0
+    _forces: object = dataclasses.field(default=None, repr=False)
+    _effectors: list | None = dataclasses.field(default=None, repr=False)
 
     @classmethod
     def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
-              estimator: Estimator | None, disturbances: Disturbances | None) -> Hardware:
+              estimator: Estimator | None, disturbances: Disturbances | None,
+              effector_settings=None) -> Hardware:
         """Build the run's hardware (the sections' combination is checked by
         :class:`flexsat.sim.simulator.RunOptions`).
 
@@ -149,6 +162,8 @@ class Hardware:
         loop : ControlLoop
         actuators, sensors, estimator, disturbances : optional
             The sections (None: the default).
+        effector_settings : mapping, optional
+            Effector name -> its own ``Settings`` (``RunOptions.effector_settings``).
         """
         actuators = actuators or Actuators()
         estimator = estimator or Estimator()
@@ -157,7 +172,9 @@ class Hardware:
         rate = math.radians(actuators.array_drive_rate_deg_s)
         inertia = model.attitude_matrices()[0][:3, :3]
         whole, fraction = transport_split(actuators.transport_delay_s, loop.dt)
-        out = cls(wheels, disturbances, inertia, loop.delay_steps + whole, fraction, drive_rate=rate)
+        out = cls(wheels, disturbances, inertia, loop.delay_steps + whole, fraction, drive_rate=rate,
+                  sections={"actuators": actuators, "disturbances": disturbances},
+                  effector_settings=dict(effector_settings or {}), n_modes=model.n_modes)
         if sensors is not None and sensors.tip_accelerometers:
             out.accelerometers = model.tip_matrix[list(sensors.accelerometer_points)]
             out.accelerometer_noise = sensors.accelerometer_noise
@@ -178,33 +195,96 @@ class Hardware:
     @property
     def plain(self) -> bool:
         """True for the ideal loop: hub torque, true states, constant disturbance, no delay."""
-        return (self.wheels is None and self.mekf is None and self.disturbances.constant and self.delay == 0
+        return (self.wheels is None and self.mekf is None and self.constant and self.delay == 0
                 and self.fraction == 0.0
                 and self.accelerometers is None and self.strain_gauges is None and self.drive_rate == 0.0)
 
     @property
-    def constant_torque(self) -> np.ndarray:
-        """The constant part of the external torque, N m."""
-        return np.array(self.disturbances.torque, dtype=float)
+    def effectors(self) -> list:
+        """The effectors of the run's equations of motion (:mod:`flexsat.dynamics.effector`), built by walking the
+        registry (:func:`flexsat.hardware.effectors.build_effectors`): the reaction wheels, then the disturbances
+        (evaluated inside the integrator), then any other registered effector the settings switch on."""
+        if self._effectors is None:
+            from .effectors import build_effectors
+
+            sections = self.sections or {"disturbances": self.disturbances}
+            built = build_effectors(sections, self.inertia, self.effector_settings)
+            if "actuators" not in sections and self.wheels is not None:  # built by hand, without the sections
+                built.insert(0, ReactionWheelEffector(self.wheels))
+            self._effectors = built
+        return list(self._effectors)
 
     @property
-    def effectors(self) -> list:
-        """The effectors of the run's equations of motion (:mod:`flexsat.dynamics.effector`): the reaction
-        wheels, then the disturbances (evaluated inside the integrator)."""
-        out = [] if self.wheels is None else [ReactionWheelEffector(self.wheels)]
-        return out + self.disturbances.effectors(self.inertia)
+    def forces(self):
+        """The external effectors' summed force and torque (:class:`flexsat.dynamics.effector.Forces`), built
+        once."""
+        if self._forces is None:
+            from ..dynamics.effector import Forces
 
-    def torque_at(self, t: float, quaternion: np.ndarray) -> np.ndarray:
+            self._forces = Forces(self.effectors, self.n_modes)
+        return self._forces
+
+    @property
+    def disturbed(self) -> bool:
+        """True when some external effector (one without inputs: a disturbance) is on."""
+        return any(not e.input_names() for e in self.effectors)
+
+    @property
+    def constant(self) -> bool:
+        """True when the external torque cannot change over the run: every external effector's force depends on
+        nothing but its data (derived from the symbolic forces, :attr:`Forces.constant`) and none is a body
+        force (the plants that hold the disturbance hold a torque)."""
+        if not self.disturbed:
+            return True
+        return self.forces.all_constant and not any(self.forces.has_force)
+
+    @property
+    def constant_torque(self) -> np.ndarray:
+        """The constant external torque, N m (with :attr:`constant`: all of it; else its constant effectors')."""
+        if not self.disturbed:
+            return np.zeros(3)
+        forces = self.forces
+        parts = [e for e, c in zip(forces.effectors, forces.constant, strict=True) if c]
+        if len(parts) == len(forces.effectors):
+            return forces(0.0, np.array([0.0, 0.0, 0.0, 1.0]))[1]
+        from ..dynamics.effector import Forces
+
+        return Forces(parts, self.n_modes)(0.0, np.array([0.0, 0.0, 0.0, 1.0]))[1]
+
+    def torque_at(self, t: float, quaternion: np.ndarray, motion=None) -> np.ndarray:
         """The external torque at time t and the attitude ``quaternion``, N m, body axes (recorded at the
-        control instants; held over [t, t + dt) by the plants that take it as a held input).
+        control instants; held over [t, t + dt) by the plants that take it as a held input): the external
+        effectors' symbolic forces evaluated (:class:`flexsat.dynamics.effector.Forces`).
 
         Parameters
         ----------
         t : float
             s.
         quaternion : ndarray, shape (4,)
+        motion : Measurement, optional
+            The velocity, body rate and modal state an effector's force may read (default: at rest).
         """
-        return self.disturbances.torque_at(t, quaternion, self.inertia)
+        if not self.disturbed:
+            return np.zeros(3)
+        return self.forces(t, quaternion, motion)[1]
+
+    def held_torque(self, t: float, quaternion: np.ndarray, motion=None) -> np.ndarray:
+        """:meth:`torque_at` for a plant that holds the disturbance as an input (the linear and turning-array
+        plants): a ValueError, naming the effector, for one that puts a body force on the hub (dropped there).
+
+        Parameters
+        ----------
+        t : float
+            s.
+        quaternion : ndarray, shape (4,)
+        motion : Measurement, optional
+        """
+        if self.disturbed:
+            pushing = [e.name for e, f in zip(self.forces.effectors, self.forces.has_force, strict=True) if f]
+            if pushing:
+                raise ValueError(f"effector {pushing[0]!r} puts a body force on the hub: the linear and turning-array "
+                                 "plants hold only an external torque; use method = 'nonlinear' with still arrays")
+        return self.torque_at(t, quaternion, motion)
 
     def observe(self, k: int, meas: Measurement, dt: float) -> Measurement:
         """What the controller sees at control instant k: the truth, or the MEKF's attitude and the

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -219,6 +220,8 @@ class RunOptions:
         "truth" or "mekf": what the controller's attitude and body rate come from.
     disturbances : Disturbances
         External torques on the hub, unseen by the controller.
+    effector_settings : tuple of (str, object)
+        The own ``Settings`` of registered effectors (name, settings; :mod:`flexsat.hardware.effectors`).
 
     >>> RunOptions(loop=ControlLoop(rate_hz=2.0), estimator=Estimator(type="mekf"),
     ...            sensors=Sensors(star_tracker_rate_hz=4.0))
@@ -234,6 +237,7 @@ class RunOptions:
     sensors: Sensors = dataclasses.field(default_factory=Sensors)
     estimator: Estimator = dataclasses.field(default_factory=Estimator)
     disturbances: Disturbances = dataclasses.field(default_factory=Disturbances)
+    effector_settings: tuple = ()
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -321,7 +325,7 @@ class RunOptions:
 
 
 _SECTIONS = {"simulation": SimulationOptions, "loop": ControlLoop, "initial": InitialState, "actuators": Actuators,
-             "sensors": Sensors, "estimator": Estimator, "disturbances": Disturbances}
+             "sensors": Sensors, "estimator": Estimator, "disturbances": Disturbances, "effector_settings": tuple}
 
 
 def _check_types(model, controller, reference, options, design_model, progress) -> None:
@@ -380,7 +384,8 @@ def simulate(
         options = dataclasses.replace(options, simulation=dataclasses.replace(options.simulation, t_final=t_final))
     opts, loop, initial, sensors = options.simulation, options.loop, options.initial, options.sensors
     initial.state(model.n_modes)  # the modal state against the kept modes, before any design
-    hw = Hardware.build(model, opts, loop, options.actuators, sensors, options.estimator, options.disturbances)
+    hw = Hardware.build(model, opts, loop, options.actuators, sensors, options.estimator, options.disturbances,
+                        dict(options.effector_settings))
     dt = loop.dt
     t = sample_times(options, reference, model.n_modes)
     steps = t.size - 1
@@ -459,7 +464,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
                              "([actuators] type = 'reaction_wheels')")
         queue.append((np.clip(command, -limit, limit), wheel))
         applied, applied_wheel = queue.pop(0)
-        external = hw.torque_at(float(t[k]), meas.quaternion)
+        external = (hw.held_torque if plant.holds_disturbance else hw.torque_at)(float(t[k]), meas.quaternion, meas)
         rec.store(k, meas, command, out.info)
         rec.store_hardware(k, plant, hw, external)
         u[:3] = applied
@@ -487,8 +492,8 @@ def _hardware_stages(hw, opts, dt, limit, motor_commands=False):
     hardware has none (then the Python loop runs)."""
     from ..hardware.stages import hardware_stages
 
-    if opts.method == "linear" and (not hw.disturbances.constant or hw.wheels is not None):
-        return None  # the linear plant holds a constant disturbance only, and has no wheel states
+    if opts.method == "linear" and (not hw.constant or hw.wheels is not None):
+        return None  # the linear plant holds a constant disturbance only (derived: Hardware.constant), no wheel states
     return hardware_stages(hw, dt, limit, motor_commands)
 
 
@@ -566,7 +571,10 @@ def _compiled_run(model, design, controller, opts, hw, t, refs, limit, initial, 
         if hasattr(s, "info_series"):
             rec.info.update(s.info_series(t.size, loop.seconds_per_interval, compiled))
     if "disturbance_torque" in rec.extra:
-        rec.extra["disturbance_torque"][:] = [hw.torque_at(float(tk), qk) for tk, qk in zip(t, rec.quat, strict=True)]
+        motion = [SimpleNamespace(velocity=v, body_rate=w, modal=m, modal_rate=r) for v, w, m, r in
+                  zip(rec.vel, rec.body_rate, rec.modal, rec.modal_rate, strict=True)]
+        rec.extra["disturbance_torque"][:] = [hw.torque_at(float(tk), qk, mk)
+                                              for tk, qk, mk in zip(t, rec.quat, motion, strict=True)]
     return rec
 
 
@@ -687,7 +695,7 @@ class _Recorder:
         self.momentum, self.energy = None, None
         self.wheel_limit = None
         if hw is not None:
-            if not hw.disturbances.constant or any(hw.disturbances.torque):
+            if hw.disturbed:
                 self.extra["disturbance_torque"] = np.zeros((n_samples, 3))
             if hw.wheels is not None:
                 self.wheel_limit = hw.wheels.max_speed
