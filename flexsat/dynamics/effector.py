@@ -28,7 +28,8 @@ and the run by walking the registry :func:`flexsat.hardware.effectors.registered
 * :meth:`Effector.from_settings`: the effector a run's settings ask for, or None while it is off;
 * ``inactive``: rules ``(keys, why(sections))`` as :data:`flexsat.app.scenario.INACTIVE`'s, the keys of
   its section it makes ineffective (a file giving one while ``why`` returns a reason is refused);
-* ``drivers``: the keys whose size drives the state (named when an integration fails).
+* ``drivers``: the keys whose size drives the state (named when an integration fails);
+* :meth:`Effector.example`: a typical instance, on which a test checks every registered effector.
 
 Whether its force is constant over an interval (the compiled linear loop holds it with the input) is
 derived from its symbolic ``force``, never declared (:class:`Forces`): a force that depends on nothing
@@ -132,6 +133,12 @@ class Effector:
             The whole spacecraft's inertia about its centre of mass, kg m^2.
         """
         return None
+
+    @classmethod
+    def example(cls) -> Effector:
+        """A typical instance: the effector-contract test (tests/test_one_definition_eff.py) checks every registered
+        effector on it."""
+        raise NotImplementedError(f"effector {cls.name!r}: declare example(), the contract test's instance")
 
     def state_at(self, t: float) -> np.ndarray:
         """Its states at time t (s) for a plant that does not integrate them (the linear and turning-array plants

@@ -117,6 +117,11 @@ class ConstantTorque(Effector):
         """
         return cls(settings.torque) if any(settings.torque) else None
 
+    @classmethod
+    def example(cls) -> ConstantTorque:
+        """0.01, -0.02, 0.03 N m."""
+        return cls((0.01, -0.02, 0.03))
+
     def __init__(self, torque) -> None:
         self.torque = np.array(torque, dtype=float)
 
@@ -174,6 +179,11 @@ class SinusoidalTorque(Effector):
         if any(settings.sinusoid_amplitude) and settings.sinusoid_frequency_hz > 0:
             return cls(settings.sinusoid_amplitude, settings.sinusoid_frequency_hz)
         return None
+
+    @classmethod
+    def example(cls) -> SinusoidalTorque:
+        """(0.1, 0.2, 0) N m at 1.5 Hz."""
+        return cls((0.1, 0.2, 0.0), 1.5)
 
     def __init__(self, amplitude, frequency_hz: float) -> None:
         self.amplitude = np.array(amplitude, dtype=float)
@@ -251,6 +261,12 @@ class GravityGradient(Effector):
             Whole-spacecraft inertia about its centre of mass, kg m^2.
         """
         return None if settings.orbit_altitude_km is None else cls(settings.orbit_rate, inertia)
+
+    @classmethod
+    def example(cls) -> GravityGradient:
+        """At 500 km, a 700/800/1400 kg m^2 spacecraft with a product of inertia."""
+        return cls(Disturbances(orbit_altitude_km=500.0).orbit_rate,
+                   np.array([[700.0, 5.0, 0.0], [5.0, 800.0, -3.0], [0.0, -3.0, 1400.0]]))
 
     def __init__(self, orbit_rate: float, inertia: np.ndarray) -> None:
         self.orbit_rate = float(orbit_rate)

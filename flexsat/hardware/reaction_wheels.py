@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..dynamics.effector import Effector, Terms
-from .actuators import bearing_friction
+from .actuators import ReactionWheels, bearing_friction
 
 __all__ = ["ReactionWheelEffector"]
 
@@ -62,6 +62,11 @@ class ReactionWheelEffector(Effector):
         """
         wheels = settings.wheels
         return None if wheels is None else cls(wheels)
+
+    @classmethod
+    def example(cls):
+        """The default pyramid with viscous and Coulomb friction."""
+        return cls(ReactionWheels(viscous=1e-3, coulomb=2e-3))
 
     def __init__(self, wheels) -> None:
         self.wheels = wheels
