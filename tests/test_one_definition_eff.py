@@ -13,8 +13,8 @@ from flexsat import ControlLoop, RunOptions, SimulationOptions, Spacecraft, redu
 from flexsat.app.scenario import ScenarioError, describe_section, scenario_from_dict
 from flexsat.common.params import describe
 from flexsat.common.rotations import quat_from_rotvec, quat_to_matrix
-from flexsat.dynamics.effector import Effector, Forces
-from flexsat.dynamics.equations import Equations
+from flexsat.dynamics.effector import Effector
+from flexsat.dynamics.equations import Equations, Forces
 from flexsat.hardware import effectors as registry
 from flexsat.hardware.disturbances import Disturbances
 from flexsat.hardware.effectors import EFFECTORS, registered

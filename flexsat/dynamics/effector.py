@@ -32,8 +32,8 @@ and the run by walking the registry :func:`flexsat.hardware.effectors.registered
 * :meth:`Effector.example`: a typical instance, on which a test checks every registered effector.
 
 Whether its force is constant over an interval (the compiled linear loop holds it with the input) is
-derived from its symbolic ``force``, never declared (:class:`Forces`): a force that depends on nothing
-but the effector's data is constant; any other keeps the run off the compiled linear loop.
+derived from its symbolic ``force``, never declared (:class:`flexsat.dynamics.equations.Forces`): a
+force that depends on nothing but the effector's data is constant; any other keeps the run off the compiled linear loop.
 
 The registry of the effectors by name is :data:`flexsat.hardware.effectors.EFFECTORS`.
 """
@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Effector", "Terms", "Forces", "reference_to_body"]
+__all__ = ["Effector", "Terms", "reference_to_body"]
 
 
 @dataclass
@@ -236,103 +236,13 @@ class Effector:
 
 
 def reference_to_body(rows, v) -> tuple:
-    """R^T v (a 3-tuple) for R given by its ``rows`` (:func:`flexsat.common.rotations.matrix_rows`), a
-    reference-frame 3-vector ``v`` in body axes; generic over floats and casadi."""
-    return tuple(rows[0][i] * v[0] + rows[1][i] * v[1] + rows[2][i] * v[2] for i in range(3))
-
-
-#: (N, each external effector's type, tag and sizes) -> (Function, constant, has_force), built once per process.
-_FORCES: dict = {}
-
-
-class Forces:
-    """The summed body force and torque of effectors on the hub, generated from their symbolic ``force`` (the
-    one definition: no numpy twin), evaluated on numpy at a time, an attitude and a motion; and which of
-    them is constant (its force depends on nothing but its data).
-
-    Effectors with inputs (actuators: the reaction wheels) are left out: the rest are the external forces.
+    """R^T v (a 3-tuple): a reference-frame 3-vector in body axes; generic over floats and casadi.
 
     Parameters
     ----------
-    effectors : sequence of Effector
-    n_modes : int
-        N, the modal coordinates the Terms carry.
-
-    Attributes
-    ----------
-    effectors : list of Effector
-        The external effectors, in order.
-    constant : list of bool
-        Per effector: its force depends on nothing but its data (not on t, the attitude, the motion or its states).
-    has_force : list of bool
-        Per effector: it gives a body force (not only a torque) on the hub.
+    rows : sequence of 3 sequences
+        R by its rows (:func:`flexsat.common.rotations.matrix_rows`).
+    v : sequence of 3 scalars
+        In the reference frame.
     """
-
-    def __init__(self, effectors, n_modes: int = 0) -> None:
-        self.effectors = [e for e in effectors if not e.input_names()]
-        self.n_modes = int(n_modes)
-        self.data = [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors for d in e.data()]
-        key = (self.n_modes, tuple((type(e).__module__, type(e).__qualname__, e.tag(), len(e.state_names()),
-                                    tuple(np.atleast_2d(d).shape for d in e.data())) for e in self.effectors))
-        if key not in _FORCES:
-            if len(_FORCES) >= 64:
-                _FORCES.clear()
-            _FORCES[key] = self._build()
-        self.function, self.constant, self.has_force = _FORCES[key]
-
-    def _build(self):
-        """(Function, constant, has_force) of this structure (the numbers are data)."""
-        import casadi as ca
-
-        from ..common.rotations import matrix_rows
-        from .equations import casadi_ops
-
-        ops, sx = casadi_ops(ca), ca.SX.sym
-        t, q, v, w = sx("t"), sx("q", 4), sx("V", 3), sx("omega", 3)
-        eta, eta_rate = sx("eta", self.n_modes), sx("eta_rate", self.n_modes)
-        rows = matrix_rows([q[i] for i in range(4)])
-        states, data, constant, has_force = [], [], [], []
-        force, torque = ca.SX.zeros(3), ca.SX.zeros(3)
-        for k, e in enumerate(self.effectors):
-            x = sx(f"x{k}", len(e.state_names()))
-            own = [sx(f"p{k}_{i}", *np.atleast_2d(d).shape) for i, d in enumerate(e.data())]
-            states.append(x)
-            data += own
-            terms = Terms(ca, ops, t, v, w, eta, eta_rate, x, ca.SX(0, 1), own, lambda r: reference_to_body(rows, r))
-            f_e, t_e = e.force(terms) or (None, None)
-            has_force.append(f_e is not None)
-            f_e = ca.SX.zeros(3) if f_e is None else ca.SX(f_e)
-            t_e = ca.SX.zeros(3) if t_e is None else ca.SX(t_e)
-            constant.append(not ca.depends_on(ca.vertcat(f_e, t_e), ca.vertcat(t, q, v, w, eta, eta_rate, x)))
-            force, torque = force + f_e, torque + t_e
-        function = ca.Function("external_forces", [t, q, v, w, eta, eta_rate, ca.vertcat(*states), *data],
-                               [force, torque])
-        return function, constant, has_force
-
-    @property
-    def all_constant(self) -> bool:
-        """True when every external force is constant (none, too)."""
-        return all(self.constant)
-
-    def __call__(self, t: float, quaternion, motion=None) -> tuple[np.ndarray, np.ndarray]:
-        """(F, T): the summed body force (N) and torque (N m) at time t, the attitude ``quaternion`` and the
-        ``motion`` (anything with ``velocity``, ``body_rate``, ``modal``, ``modal_rate``, e.g. a Measurement;
-        None: at rest), each effector's states at t from :meth:`Effector.state_at`.
-
-        Parameters
-        ----------
-        t : float
-            s.
-        quaternion : ndarray, shape (4,)
-        motion : object, optional
-        """
-        from .equations import evaluate
-
-        n = self.n_modes
-        if motion is None:
-            v, w, eta, eta_rate = np.zeros(3), np.zeros(3), np.zeros(n), np.zeros(n)
-        else:
-            v, w, eta, eta_rate = motion.velocity, motion.body_rate, motion.modal, motion.modal_rate
-        x = np.concatenate([np.zeros(0), *[np.asarray(e.state_at(t), dtype=float) for e in self.effectors]])
-        f, tq = evaluate(self.function, t, quaternion, v, w, eta, eta_rate, x, *self.data)
-        return f.ravel(), tq.ravel()
+    return tuple(rows[0][i] * v[0] + rows[1][i] * v[1] + rows[2][i] * v[2] for i in range(3))

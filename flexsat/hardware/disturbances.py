@@ -80,16 +80,19 @@ class Disturbances:
         return math.sqrt(EARTH_MU / (EARTH_RADIUS + 1e3 * self.orbit_altitude_km) ** 3)
 
     def effectors(self, inertia: np.ndarray) -> list[Effector]:
-        """The disturbances as effectors of the equations of motion (none for the parts that are zero).
+        """The section's own disturbances as effectors of the equations of motion (none for the parts that are
+        zero), each from its :meth:`~flexsat.dynamics.effector.Effector.from_settings`; a run's whole list,
+        with the wheels and any other registered effector, is :attr:`flexsat.hardware.suite.Hardware.effectors`.
 
         Parameters
         ----------
         inertia : ndarray, shape (3, 3)
             Whole-spacecraft inertia about its centre of mass (gravity gradient), kg m^2.
         """
-        from .effectors import build_effectors
-
-        return build_effectors({"disturbances": self}, inertia)
+        sections = {"disturbances": self}
+        built = [cls.from_settings(self, sections, inertia) for cls in (ConstantTorque, SinusoidalTorque,
+                                                                         GravityGradient)]
+        return [e for e in built if e is not None]
 
 
 class ConstantTorque(Effector):
@@ -298,7 +301,7 @@ def gravity_gradient_components(n, c, inertia) -> tuple:
 
 def gravity_gradient(n: float, t: float, quaternion: np.ndarray, inertia: np.ndarray) -> np.ndarray:
     """T_gg = 3 n^2 c x (I c) with c the nadir direction in body axes (module docstring), N m: the
-    :class:`GravityGradient` effector's symbolic force evaluated (:class:`flexsat.dynamics.effector.Forces`).
+    :class:`GravityGradient` effector's symbolic force evaluated (:class:`flexsat.dynamics.equations.Forces`).
 
     Parameters
     ----------
@@ -310,6 +313,6 @@ def gravity_gradient(n: float, t: float, quaternion: np.ndarray, inertia: np.nda
     inertia : ndarray, shape (3, 3)
         kg m^2.
     """
-    from ..dynamics.effector import Forces
+    from ..dynamics.equations import Forces
 
     return Forces([GravityGradient(n, inertia)])(t, np.asarray(quaternion, dtype=float))[1]

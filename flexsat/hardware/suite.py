@@ -145,8 +145,8 @@ class Hardware:
     sections: dict = dataclasses.field(default_factory=dict)
     effector_settings: dict = dataclasses.field(default_factory=dict)
     n_modes: int = 0
-    _forces: object = dataclasses.field(default=None, repr=False)
-    _effectors: list | None = dataclasses.field(default=None, repr=False)
+    _forces: object = dataclasses.field(default=None, init=False, repr=False)
+    _effectors: list | None = dataclasses.field(default=None, init=False, repr=False)
 
     @classmethod
     def build(cls, model: ReducedModel, opts, loop, actuators: Actuators | None, sensors: Sensors | None,
@@ -216,10 +216,10 @@ class Hardware:
 
     @property
     def forces(self):
-        """The external effectors' summed force and torque (:class:`flexsat.dynamics.effector.Forces`), built
+        """The external effectors' summed force and torque (:class:`flexsat.dynamics.equations.Forces`), built
         once."""
         if self._forces is None:
-            from ..dynamics.effector import Forces
+            from ..dynamics.equations import Forces
 
             self._forces = Forces(self.effectors, self.n_modes)
         return self._forces
@@ -247,14 +247,14 @@ class Hardware:
         parts = [e for e, c in zip(forces.effectors, forces.constant, strict=True) if c]
         if len(parts) == len(forces.effectors):
             return forces(0.0, np.array([0.0, 0.0, 0.0, 1.0]))[1]
-        from ..dynamics.effector import Forces
+        from ..dynamics.equations import Forces
 
         return Forces(parts, self.n_modes)(0.0, np.array([0.0, 0.0, 0.0, 1.0]))[1]
 
     def torque_at(self, t: float, quaternion: np.ndarray, motion=None) -> np.ndarray:
         """The external torque at time t and the attitude ``quaternion``, N m, body axes (recorded at the
         control instants; held over [t, t + dt) by the plants that take it as a held input): the external
-        effectors' symbolic forces evaluated (:class:`flexsat.dynamics.effector.Forces`).
+        effectors' symbolic forces evaluated (:class:`flexsat.dynamics.equations.Forces`).
 
         Parameters
         ----------
