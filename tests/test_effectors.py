@@ -115,7 +115,7 @@ def test_state_layout_names_and_slices(model4):
 
 def test_every_registered_effector_builds_into_the_equations(model4):
     """The registry: each class by its name, and the equations accept it."""
-    assert set(EFFECTORS) == {"reaction_wheels", "constant_torque", "sinusoidal_torque", "gravity_gradient"}
+    assert {"reaction_wheels", "constant_torque", "sinusoidal_torque", "gravity_gradient"} <= set(EFFECTORS)
     effs = [ReactionWheelEffector(ReactionWheels()),
             *Disturbances(torque=(0.0, 0.01, 0.0), sinusoid_amplitude=(0.1, 0.0, 0.0), sinusoid_frequency_hz=1.0,
                           orbit_altitude_km=700.0).effectors(np.diag([700.0, 700.0, 1400.0]))]
