@@ -665,7 +665,8 @@ class Forces:
     def __init__(self, effectors, n_modes: int = 0) -> None:
         self.effectors = [e for e in effectors if not e.input_names()]
         self.n_modes = int(n_modes)
-        self.data = [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors for d in e.data()]
+        data = [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors for d in e.data()]
+        self.data = np.concatenate([np.zeros(0), *[d.ravel(order="F") for d in data]])  # casadi is column-major
         key = (self.n_modes, tuple((type(e).__module__, type(e).__qualname__, e.tag(), len(e.state_names()),
                                     tuple(np.atleast_2d(d).shape for d in e.data())) for e in self.effectors))
         if key not in _FORCES:
@@ -696,8 +697,9 @@ class Forces:
             t_e = ca.SX.zeros(3) if t_e is None else ca.SX(t_e)
             constant.append(not ca.depends_on(ca.vertcat(f_e, t_e), ca.vertcat(t, q, v, w, eta, eta_rate, x)))
             force, torque = force + f_e, torque + t_e
-        function = ca.Function("external_forces", [t, q, v, w, eta, eta_rate, ca.vertcat(*states), *data],
-                               [force, torque])
+        point = ca.vertcat(t, q, v, w, eta, eta_rate, *states)
+        function = ca.Function("external_forces", [point, ca.vertcat(ca.SX(0, 1), *[ca.vec(d) for d in data])],
+                               [ca.vertcat(force, torque)])
         return function, constant, has_force
 
     @property
@@ -718,10 +720,17 @@ class Forces:
         motion : object, optional
         """
         n = self.n_modes
-        if motion is None:
-            v, w, eta, eta_rate = np.zeros(3), np.zeros(3), np.zeros(n), np.zeros(n)
-        else:
-            v, w, eta, eta_rate = motion.velocity, motion.body_rate, motion.modal, motion.modal_rate
-        x = np.concatenate([np.zeros(0), *[np.asarray(e.state_at(t), dtype=float) for e in self.effectors]])
-        f, tq = evaluate(self.function, t, quaternion, v, w, eta, eta_rate, x, *self.data)
-        return f.ravel(), tq.ravel()
+        point = np.zeros(11 + 2 * n + sum(len(e.state_names()) for e in self.effectors))  # [t, q, V, omega, ...]
+        point[0] = t
+        point[1:5] = quaternion
+        if motion is not None:
+            point[5:8], point[8:11] = motion.velocity, motion.body_rate
+            point[11:11 + n], point[11 + n:11 + 2 * n] = motion.modal, motion.modal_rate
+        i = 11 + 2 * n
+        for e in self.effectors:
+            k = len(e.state_names())
+            if k:
+                point[i:i + k] = e.state_at(t)
+                i += k
+        out = evaluate(self.function, point, self.data)[0].ravel()
+        return out[:3], out[3:]
