@@ -292,3 +292,41 @@ def test_a_broken_entry_point_is_a_clear_error_naming_it(monkeypatch, capsys, tm
     assert not (tmp_path / "out").exists()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "entry point dipole" in err[0], err
+
+
+class Thrust(Effector):
+    """A test effector: a constant body force on the hub (no torque)."""
+
+    name = block = "thrust"
+    section, keys = "disturbances", ("torque",)
+
+    @classmethod
+    def from_settings(cls, settings, sections, inertia):
+        """On with [disturbances] torque."""
+        return cls() if any(settings.torque) else None
+
+    @classmethod
+    def example(cls):
+        """The one instance."""
+        return cls()
+
+    def data(self):
+        """Its force, N."""
+        return [np.array([[0.01], [0.0], [0.0]])]
+
+    def force(self, s):
+        """(F, None)."""
+        return s.p[0], None
+
+
+def test_a_body_force_is_refused_on_the_plants_that_hold_a_torque(monkeypatch, model2):
+    """The linear plant holds an external torque only: an effector's body force would be dropped there, so the run
+    is refused naming it (the nonlinear plant takes it inside the integrator)."""
+    monkeypatch.setitem(EFFECTORS, "thrust", Thrust)
+    opts = RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear"), loop=ControlLoop(rate_hz=10.0),
+                      disturbances=Disturbances(torque=(0.001, 0.0, 0.0)))
+    with pytest.raises(ValueError, match="effector 'thrust' puts a body force on the hub"):
+        simulate(model2, _quiet(), None, opts)
+    res = simulate(model2, _quiet(), None, RunOptions(simulation=SimulationOptions(t_final=1.0), loop=opts.loop,
+                                                       disturbances=opts.disturbances))
+    assert res.velocity[-1, 0] > 0  # pushed along x
