@@ -19,6 +19,22 @@ attitude R = R_k exp([phi]x) inside the integrator). The effector's numbers ente
 An effector that depends on the time or the attitude (``time_varying``) stays out of the linear part
 of the exponential-split stepper; the others' linearization at rest (with ``linear_data``) is part of it.
 
+An effector also declares where a run's settings switch it on (class attributes, read by the scenario
+and the run by walking the registry :func:`flexsat.hardware.effectors.registered`):
+
+* ``section``: the scenario section its keys are in (e.g. "disturbances");
+* ``Settings``: a frozen dataclass of :func:`flexsat.common.params.param` fields (unit, doc, range), its
+  own keys of that section; or None when it reads keys of the section's own dataclass, listed in ``keys``;
+* :meth:`Effector.from_settings`: the effector a run's settings ask for, or None while it is off;
+* ``inactive``: rules ``(keys, why(sections))`` as :data:`flexsat.app.scenario.INACTIVE`'s, the keys of
+  its section it makes ineffective (a file giving one while ``why`` returns a reason is refused);
+* ``drivers``: the keys whose size drives the state (named when an integration fails);
+* :meth:`Effector.example`: a typical instance, on which a test checks every registered effector.
+
+Whether its force is constant over an interval (the compiled linear loop holds it with the input) is
+derived from its symbolic ``force``, never declared (:class:`flexsat.dynamics.equations.Forces`): a
+force that depends on nothing but the effector's data is constant; any other keeps the run off the compiled linear loop.
+
 The registry of the effectors by name is :data:`flexsat.hardware.effectors.EFFECTORS`.
 """
 
@@ -28,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Effector", "Terms"]
+__all__ = ["Effector", "Terms", "reference_to_body"]
 
 
 @dataclass
@@ -81,6 +97,64 @@ class Effector:
     block = "effector"
     #: True when its terms depend on the time or the attitude (then not in the stepper's linear part).
     time_varying = False
+    #: The scenario section its keys are in (None: no settings, e.g. an effector built by hand).
+    section: str | None = None
+    #: Its own keys of ``section``: a frozen dataclass of ``param`` fields (None: it reads ``keys`` of the
+    #: section's own dataclass).
+    Settings: type | None = None
+    #: The keys of ``section`` it reads (with ``Settings``: its fields, :meth:`settings_keys`).
+    keys: tuple[str, ...] = ()
+    #: The keys of ``section`` it makes ineffective: ``(keys, why(sections) -> reason or None)``; ``sections``
+    #: maps each scenario section to its object and each registered effector with ``Settings`` to its own.
+    inactive: tuple = ()
+    #: The keys of ``section`` whose size drives the state (named when an integration fails).
+    drivers: tuple[str, ...] = ()
+
+    @classmethod
+    def settings_keys(cls) -> tuple[str, ...]:
+        """The keys of its section it reads: ``Settings``' fields, or ``keys``."""
+        if cls.Settings is not None:
+            from ..common.params import field_names
+
+            return field_names(cls.Settings)
+        return tuple(cls.keys)
+
+    @classmethod
+    def from_settings(cls, settings, sections, inertia) -> Effector | None:
+        """The effector a run's settings ask for, or None while it is off (the default: never built).
+
+        Parameters
+        ----------
+        settings : object
+            Its ``Settings`` (when it declares them), else its section's object (e.g. ``Disturbances``).
+        sections : mapping
+            Every section by name (e.g. ``sections["disturbances"]``).
+        inertia : ndarray, shape (3, 3)
+            The whole spacecraft's inertia about its centre of mass, kg m^2.
+        """
+        return None
+
+    @classmethod
+    def example(cls) -> Effector:
+        """A typical instance: the effector-contract test (tests/test_one_definition_eff.py) checks every registered
+        effector on it."""
+        raise NotImplementedError(f"effector {cls.name!r}: declare example(), the contract test's instance")
+
+    def state_at(self, t: float) -> np.ndarray:
+        """Its states at time t (s) for a plant that does not integrate them (the linear and turning-array plants
+        hold the external torque at the control instants): an effector whose states are a function of the time
+        alone gives them here; the default is its initial state when it has none, else a ValueError.
+
+        Parameters
+        ----------
+        t : float
+            s.
+        """
+        if self.state_names():
+            raise ValueError(f"effector {self.name!r}: its states {', '.join(self.state_names())} are not a "
+                             "function of the time alone (no state_at): the linear and turning-array plants cannot "
+                             "hold its torque; use method = 'nonlinear' with still arrays")
+        return self.initial_state()
 
     def state_names(self) -> tuple[str, ...]:
         """Names of its states, in order (appended to the plant's state)."""
@@ -159,3 +233,16 @@ class Effector:
             The symbols of this evaluation of f.
         """
         return None
+
+
+def reference_to_body(rows, v) -> tuple:
+    """R^T v (a 3-tuple): a reference-frame 3-vector in body axes; generic over floats and casadi.
+
+    Parameters
+    ----------
+    rows : sequence of 3 sequences
+        R by its rows (:func:`flexsat.common.rotations.matrix_rows`).
+    v : sequence of 3 scalars
+        In the reference frame.
+    """
+    return tuple(rows[0][i] * v[0] + rows[1][i] * v[1] + rows[2][i] * v[2] for i in range(3))
