@@ -152,7 +152,8 @@ def test_default_slew_comparison_is_what_the_readme_reports(default_slew_runs):
     LQR's 0.036 mm (the 0.3 rad/s PD without roll-off left what the LQR leaves, within 10 %), and the MPC (whose
     predictions include the reference) clearly less (by more than 10 %: 0.029 against 0.036 mm). How much less
     depends on the LQR weights the MPC inherits: on the pre-retune weights of issue 35
-    (tests/data/issue35_default_before.toml: rate 1e5, modal rate 1e2) it left about half (0.019 mm), as the README says."""
+    (tests/data/issue35_default_before.toml: rate 1e5, modal rate 1e2) it left about half (0.019 mm), as the
+    README says."""
     import tomllib
     from pathlib import Path
 
