@@ -725,7 +725,7 @@ def test_a_rigid_model_with_an_explicit_integrator_and_a_long_run_is_estimated_n
     _, model = build_model(scenario)
     assert model.n_modes == 0
     text = " ".join(preflight_warnings(scenario, model))
-    assert "estimated at" in text and "highest kept mode 0 Hz" in text
+    assert "estimated at" in text and "a rigid model: its length sets it" in text
 
 
 def test_an_integration_that_fails_names_the_file_and_the_keys_that_drive_the_state(tmp_path, capsys, monkeypatch):
