@@ -43,7 +43,7 @@ def _angle_deg(q1, q2):
 def test_a_10_hz_sinusoid_acts_on_a_turning_array_run_at_10_hz(modes):
     """A 0.5 N m, 10 Hz torque about y on a 10 Hz loop: sampled at the control instants it is sin(2 pi k) = 0 and
     vanished from the turning-array run. Acting inside the integrator it turns the spacecraft as on still arrays
-    (its integral (1 - cos 2 pi f t) / (2 pi f) drifts the attitude by A t / (I 2 pi f), ~0.03 deg in 10 s)."""
+    (its integral (1 - cos 2 pi f t) / (2 pi f) drifts the attitude by A t / (I 2 pi f), ~0.003 deg in 10 s)."""
     model = reduced_model(modes, 4)
     sine = Disturbances(sinusoid_amplitude=(0.0, 0.5, 0.0), sinusoid_frequency_hz=10.0)
 
@@ -52,8 +52,8 @@ def test_a_10_hz_sinusoid_acts_on_a_turning_array_run_at_10_hz(modes):
         return np.array([_angle_deg(a, b) for a, b in zip(with_it.quaternion, without.quaternion, strict=True)])
 
     turning, still = effect(0.06), effect(0.0)
-    assert still[-1] > 0.01  # the sinusoid's drift on still arrays (the nonlinear plant's effectors)
-    assert turning[-1] > 0.01, "the 10 Hz sinusoid vanished from the turning-array run"
+    assert still[-1] > 2e-3  # the sinusoid's drift on still arrays (the nonlinear plant's effectors)
+    assert turning[-1] > 2e-3, "the 10 Hz sinusoid vanished from the turning-array run"
     assert np.abs(turning - still).max() < 0.02 * still[-1]  # the arrays turn 0.6 deg in 10 s
 
 
@@ -82,7 +82,8 @@ def _rigid_turning_reference(modes, rate, t_final, initial, orbit_rate):
         c = rot.T @ np.array([-math.sin(orbit_rate * t), 0.0, math.cos(orbit_rate * t)])
         torque = 3.0 * orbit_rate**2 * np.cross(c, inertia @ c)
         wx = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-        return np.concatenate([(rot @ wx).ravel(), -np.cross(w, m[:3]), torque - np.cross(w, m[3:]) - np.cross(v, m[:3])])
+        h_rate = torque - np.cross(w, m[3:]) - np.cross(v, m[:3])
+        return np.concatenate([(rot @ wx).ravel(), -np.cross(w, m[:3]), h_rate])
 
     m0 = sum(p @ spin for p in panels(beta0))
     y0 = np.concatenate([quat_to_matrix(initial.quaternion).ravel(), m0])
