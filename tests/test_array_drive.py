@@ -11,14 +11,13 @@ from scipy.integrate import solve_ivp
 
 from flexsat import ControlLoop, RunOptions, SimulationOptions, Spacecraft, reduced_model, simulate, solve_global_modes
 from flexsat.common.params import ParameterError
-from flexsat.dynamics.drive import DriveDynamics
 from flexsat.hardware.actuators import Actuators
 from flexsat.model.reduced import deflection_matrix
 from flexsat.sim.plants import InitialState
 from flexsat.structure.assembly import drive_block
 
 from .conftest import ZeroTorque
-from .reference_dynamics import NonlinearDynamics
+from .reference_dynamics import DriveDynamics, NonlinearDynamics
 
 ANISOTROPIC = [100.0, 60.0, 140.0]
 

@@ -107,3 +107,37 @@ def test_gravity_gradient_on_turning_rigid_arrays_matches_an_independent_integra
     moved = _angle_deg(initial.quaternion, res.quaternion[-1])
     assert moved > 3.0
     assert error < 1e-8, f"{error:.3g} deg off the independent integration"
+
+
+def test_the_turning_arrays_effector_is_the_numpy_hybrid_coordinate_equations(modes):
+    """The TurningArrays effector in Equations (mass matrix, momenta, velocity forces, motor torque) against the numpy
+    equations flexsat.dynamics.drive had (tests/reference_dynamics.DriveDynamics) on random states, the arrays
+    turned away from their start angles, with a torque and a force on the hub."""
+    from flexsat.dynamics.drive import TurningArrays
+    from flexsat.dynamics.equations import Equations
+    from flexsat.sim.plants import DrivePlant
+
+    from .reference_dynamics import DriveDynamics
+
+    model = reduced_model(modes, 4)
+    rate = math.radians(3.0)
+    arrays = TurningArrays.from_model(model, rate)
+    eq = Equations(model, [arrays])
+    ref = DriveDynamics.from_model(model, rate)
+    rhs = eq.rhs()
+    torque, force = np.array([0.1, -0.2, 0.3]), np.array([0.5, 0.0, -0.1])
+    rhs.hold(np.array([0.0, 0.0, 0.0, 1.0]), np.concatenate([torque, force]))
+    rng = np.random.default_rng(3)
+    plant = DrivePlant(model, 0.1, rate)
+    plant.reset(InitialState())
+    for _ in range(5):
+        turned = rng.normal(size=2)
+        y = np.concatenate([rng.normal(size=12 + 2 * model.n_modes) * 0.05, turned])
+        y_ref = np.concatenate([y[:-2], arrays.angles(turned)])
+        expected = ref.rhs(0.0, y_ref, np.eye(3), torque, force)
+        assert np.allclose(rhs(0.0, y), expected, rtol=1e-10, atol=1e-12)
+        plant.z, plant.q, plant.t = y.copy(), np.array([0.0, 0.0, 0.0, 1.0]), 0.0
+        assert np.allclose(plant.drive_torque(np.concatenate([torque, force])), ref.drive_torque(y_ref, expected),
+                           rtol=1e-9, atol=1e-12)
+        assert np.allclose(arrays.turned_mass(model, arrays.angles(turned)), ref.mass(arrays.angles(turned)),
+                           rtol=0, atol=1e-12 * np.abs(model.mass).max())

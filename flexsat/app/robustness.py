@@ -3,7 +3,7 @@
 A controller is designed once, on the scenario's design model with both panels at ``design_at_deg``;
 during an orbit the arrays turn, and the same gains fly at every angle beta. At each beta the truth
 is the scenario's truth model with the panels' coupling turned to beta in the design angle's modal
-coordinates (:meth:`flexsat.dynamics.drive.DriveDynamics.mass`, the coordinates the turning-array simulation
+coordinates (:meth:`flexsat.dynamics.drive.TurningArrays.turned_mass`, the coordinates the turning-array simulation
 uses), frozen at that angle (the drive is slow against the modes: 0.06 deg/s against 0.3 Hz),
 translation condensed (:meth:`flexsat.model.reduced.ReducedModel.attitude_matrices`) and sampled with a
 zero-order hold at the control interval. The controller's linear feedback K (its
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..common.params import ParameterError
-from ..dynamics.drive import DriveDynamics
+from ..dynamics.drive import TurningArrays
 from ..dynamics.equations import zoh_matrices
 from ..dynamics.layout import AttitudeLayout
 from ..model.interface import ControlContext
@@ -121,9 +121,8 @@ def closed_loop_at(truth: ReducedModel, gain: np.ndarray, n_design: int, beta_de
     n = truth.n_modes
     if n_design > n:
         raise ParameterError("modes", n_design, f"the design keeps more modes than the truth's {n}")
-    drive = DriveDynamics.from_model(truth, 0.0)
-    beta = np.radians([beta_deg] * drive.n_panels)
-    turned = dataclasses.replace(truth, mass=drive.mass(beta))
+    arrays = TurningArrays.from_model(truth, 0.0)
+    turned = dataclasses.replace(truth, mass=arrays.turned_mass(truth, np.radians(beta_deg)))
     a, b = first_order(*turned.attitude_matrices())
     phi, gamma = zoh_matrices(a, b, dt)
     lay = AttitudeLayout(n)

@@ -8,6 +8,11 @@ derivatives): an effector adds, to the reduced model's equations of
   the order of the plant's effector list) and inputs (``input_names``, appended to u = [T, F]);
 * a constant contribution to the mass matrix of the accelerations (``mass``, numeric: the free-wheel
   M - J A A^T is the wheels' -J A A^T on the omega block);
+* a contribution to the mass matrix that depends on its states (``mass_change``, symbolic: the turning arrays'
+  M(beta) - M(beta_0); zero on the modal block) and the generalized forces of its changing mass
+  (``velocity_forces``: -dM/dt nu's share, on every row [F, T, modal]); with one, nu' solves the state's
+  mass matrix, and every effector's Terms carry the whole spacecraft's inertia change about its centre of
+  mass (``inertia_change``: what the gravity gradient adds to its inertia);
 * body momentum (``momentum``: added to p and h in the gyroscopic terms and the inertial momentum),
   kinetic energy (``energy``), generalized forces (``force``: a body force and torque on the hub)
   and its states' derivatives (``rates``, given the accelerations nu');
@@ -70,6 +75,9 @@ class Terms:
     to_body : callable
         ``to_body(v)``: R^T v, a reference-frame 3-vector (sequence of scalars) in body axes (a 3-tuple),
         R = R_k exp([phi]x) the attitude now.
+    inertia_change : SX, shape (3, 3), or None
+        The change of the whole spacecraft's inertia about its centre of mass that the effectors' state-dependent
+        mass makes (``Effector.mass_change``; kg m^2), None when no effector changes the mass.
     """
 
     ca: object
@@ -83,6 +91,7 @@ class Terms:
     u: object
     p: list
     to_body: object
+    inertia_change: object = None
 
 
 class Effector:
@@ -189,6 +198,28 @@ class Effector:
         ----------
         n_dof : int
             6 + N, the reduced model's degrees of freedom.
+        """
+        return None
+
+    def mass_change(self, s: Terms):
+        """Its contribution to the mass matrix of the accelerations that depends on its states (SX, shape
+        (6 + N, 6 + N), zero on the modal block [6:, 6:]), or None (the default: ``mass`` alone).
+
+        Parameters
+        ----------
+        s : Terms
+            The symbols of this evaluation of f.
+        """
+        return None
+
+    def velocity_forces(self, s: Terms):
+        """The generalized forces its state-dependent mass adds on every row [F, T, modal] (SX, shape (6 + N,)):
+        the part of d/dt of the momenta that is not M nu', or None.
+
+        Parameters
+        ----------
+        s : Terms
+            The symbols of this evaluation of f.
         """
         return None
 

@@ -265,6 +265,14 @@ class Equations:
                 np.diag(model.damping_matrix)[6:, None].copy()]
         self.data = [np.atleast_2d(np.asarray(d, dtype=float)) for d in core]
         self.data += [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors for d in e.data()]
+        #: An effector's mass changes with its states (the turning arrays): nu' solves M_f + sum dM_e(y) by the
+        #: rigid block's Schur complement, from M_f's rigid rows and the modal block's inverse (data after the
+        #: effectors'; the modal block does not change).
+        self.varying_mass = any(type(e).mass_change is not Effector.mass_change for e in self.effectors)
+        if self.varying_mass:
+            self.data.append(free[:6].copy())
+            if self.n:
+                self.data.append(np.linalg.inv(free[6:, 6:]))
         self.shapes = [d.shape for d in self.data]
         self.tag = "_".join(e.tag() for e in self.effectors)
         self._functions = {}
@@ -293,7 +301,7 @@ class Equations:
             local = reference_to_body(rows, v)
             return rodrigues_components([-a for a in phi], local, ops)
 
-        out, d, ui = [], 4, 6
+        out, d, ui, every = [], 4, 6, []
         for e in self.effectors:
             k = len(e.data())
             ni = len(e.input_names())
@@ -301,8 +309,20 @@ class Equations:
             terms = Terms(ca, ops, t, y[lay.velocity], y[lay.body_rate], y[lay.modal], y[lay.modal_rate],
                           y[sl], u[ui : ui + ni], data[d : d + k], to_body)
             d, ui = d + k, ui + ni
+            every.append((e, terms))
             if e in effectors:
                 out.append((e, terms))
+        self._mass_change = None
+        if self.varying_mass:
+            changes = [c for c in (e.mass_change(s) for e, s in every) if c is not None]
+            change = changes[0]
+            for c in changes[1:]:
+                change = change + c
+            self._mass_change = change
+            base = data[d][:, :6]
+            inertia = _condensed_inertia(ca, base + change[:6, :6]) - _condensed_inertia(ca, base)
+            for _, s in every:
+                s.inertia_change = inertia
         return out, ops, phi, n
 
     def expression(self, ca, y, u, t, q, data, effectors=None):
@@ -362,12 +382,17 @@ class Equations:
         rigid = gyroscopic([nu[i] for i in range(6)], [pm[i] for i in range(6)], [torque[i] for i in range(3)],
                            [force[i] for i in range(3)])
         gen = ca.vertcat(*rigid, -damp * y[lay.modal_rate] - stiff * y[lay.modal])
+        for e, s in terms:
+            extra = e.velocity_forces(s)
+            if extra is not None:
+                gen = gen + extra
         v, w = [nu[i] for i in range(3)], [nu[3 + i] for i in range(3)]
         memo = {}
+        change = self._mass_change
 
         def acceleration():
             if "acc" not in memo:
-                memo["acc"] = ca.mtimes(minv, gen)
+                memo["acc"] = ca.mtimes(minv, gen) if change is None else self._solve_varying(ca, data, change, gen)
             return memo["acc"]
 
         def effector_rates(acc):
@@ -379,6 +404,20 @@ class Equations:
                                attitude_rate=ca.vertcat(*bortz_components(phi, w, ops)),
                                modal_rate=y[lay.modal_rate], forces=gen, acceleration=acceleration,
                                effector_rates=effector_rates, momenta=pm)
+
+    def _solve_varying(self, ca, data, change, gen):
+        """nu' = (M_f + dM)^-1 gen with dM (``change``) zero on the modal block: by the Schur complement of the
+        constant modal block E, S = A - B E^-1 B' (6 x 6), a_r = S^-1 (g_r - B E^-1 g_e), a_e = E^-1 (g_e - B' a_r),
+        [A B] = M_f[:6] + dM[:6] (SX, shape (6 + N,))."""
+        n = self.n
+        top = data[-2 if n else -1] + change[:6, :]
+        a, g_r = top[:, :6], gen[:6]
+        if not n:
+            return ca.solve(a, g_r)
+        b, e_inv, g_e = top[:, 6:], data[-1], gen[6:]
+        be = ca.mtimes(b, e_inv)
+        a_r = ca.solve(a - ca.mtimes(be, b.T), g_r - ca.mtimes(be, g_e))
+        return ca.vertcat(a_r, ca.mtimes(e_inv, g_e - ca.mtimes(b.T, a_r)))
 
     def function(self, ca, name: str = "f"):
         """The casadi Function (name, in order): "f" (y, u, t, q, *data) -> f (position in the frame of R_k),
@@ -601,6 +640,12 @@ class Equations:
         mapped = fn.map(count)
         h, e = mapped(states.T, quaternions.T, self.model.mass, *[np.asarray(d) for d in self.data])
         return np.array(h).T, np.array(e).ravel()
+
+
+def _condensed_inertia(ca, rigid):
+    """The inertia about the centre of mass of a rigid mass matrix [[m I, S'], [S, J_o]] (SX, 6 x 6):
+    J_o - S m^-1 S' (as :meth:`flexsat.model.reduced.ReducedModel.attitude_matrices`), SX, shape (3, 3)."""
+    return rigid[3:, 3:] - ca.mtimes(rigid[3:, :3], ca.solve(rigid[:3, :3], rigid[:3, 3:]))
 
 
 class RightHandSide:

@@ -238,7 +238,9 @@ class SinusoidalTorque(Effector):
 
 
 class GravityGradient(Effector):
-    """T_gg = 3 n^2 c x (I c) (module docstring) at the integrator's t and attitude R = R_k exp([phi]x).
+    """T_gg = 3 n^2 c x (I c) (module docstring) at the integrator's t and attitude R = R_k exp([phi]x), I the
+    inertia of the current mass properties (with turning arrays the given one plus the change since t = 0,
+    ``Terms.inertia_change``).
 
     Parameters
     ----------
@@ -287,6 +289,8 @@ class GravityGradient(Effector):
         s : Terms
         """
         n, inertia = s.p
+        if s.inertia_change is not None:  # turning arrays: the inertia of the current drive angles
+            inertia = inertia + s.inertia_change
         nadir = (-s.ca.sin(n * s.t), 0.0, s.ca.cos(n * s.t))
         return None, s.ca.vertcat(*gravity_gradient_components(n, s.to_body(nadir), inertia))
 

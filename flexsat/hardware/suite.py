@@ -113,8 +113,9 @@ class Hardware:
         Their noise (strain).
     drive_rate : float
         The arrays' drive rate beta', rad/s (``[actuators] array_drive_rate_deg_s``; 0: still).
-    drive : DriveDynamics or None
-        The turning-array equations of the run (set by the simulator's plant).
+    drive : TurningArrays or None
+        The turning arrays' effector of the run (:class:`flexsat.dynamics.drive.TurningArrays`, set by the
+        simulator's plant).
     sections : dict
         The sections the effectors are built from (``"actuators"``, ``"disturbances"``; default: the
         disturbances alone).
@@ -338,15 +339,14 @@ class Hardware:
         model : ReducedModel
         rec : the simulator's recorder
         """
-        if self.drive is not None:
-            rec.momentum, rec.energy = self.drive.system_momentum_energy(
-                rec.quat, rec.pos, rec.vel, rec.body_rate, rec.modal, rec.modal_rate, rec.extra["drive_angle"])
-            return
         if not _casadi_available():  # a stripped environment (the architecture test): no H and E series
             return
         effectors = [] if self.wheels is None else [ReactionWheelEffector(self.wheels)]
-        eq = Equations(model, effectors)
         parts = [rec.pos, np.zeros_like(rec.pos), rec.modal, rec.vel, rec.body_rate, rec.modal_rate]
         if self.wheels is not None:
             parts.append(rec.extra["wheel_speed"])
+        if self.drive is not None:  # the turning arrays' effector (its states: the angles turned since t = 0)
+            effectors.append(self.drive)
+            parts.append(rec.extra["drive_angle"] - self.drive.start)
+        eq = Equations(model, effectors)
         rec.momentum, rec.energy = eq.momentum_energy(np.column_stack(parts), rec.quat)

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..common.params import ParameterError, between, magnitude, param, validate
-from ..common.rotations import quat_from_rotvec, quat_multiply, quat_to_matrix
+from ..common.rotations import quat_from_rotvec, quat_multiply
 from ..dynamics.equations import zoh_matrices
 from ..dynamics.layout import StateLayout
 from ..hardware.actuators import RPM
@@ -447,11 +447,13 @@ class LinearPlant(_Plant):
         self.u_previous = u.copy()
 
 
-class DrivePlant(_Plant):
-    """The large-angle plant with the solar arrays turning at a constant drive rate
-    (:class:`flexsat.dynamics.drive.DriveDynamics`, its own numpy equations: the mass matrix turns with the
-    arrays), state [y, beta], one ``solve_ivp`` call per interval with the external torque held (the
-    drive has no exp-rk4 stepper: "exp-rk4" runs DOP853, said in the run's ``integrator``).
+class DrivePlant(NonlinearPlant):
+    """The large-angle plant with the solar arrays turning at a constant drive rate: the reduced model's
+    :class:`~flexsat.dynamics.equations.Equations` with the :class:`~flexsat.dynamics.drive.TurningArrays`
+    effector (the drive angles as states, the mass matrix turning with them) after the run's own effectors, so
+    that the disturbances act inside the integrator at every stage's time and attitude and with the current
+    drive angles' inertia; one ``solve_ivp`` call per interval (the exp-rk4 stepper takes no state-dependent
+    mass: "exp-rk4" runs DOP853, said in the run's ``integrator``).
 
     Parameters
     ----------
@@ -467,98 +469,56 @@ class DrivePlant(_Plant):
         ``solve_ivp`` tolerances.
     fraction : float
         f, 0 <= f < 1: the input [T, F] arrives f dt late (two ``solve_ivp`` calls an interval, the previous
-        interval's input over the first f dt; the external torque held over the whole interval).
+        interval's input over the first f dt).
+    effectors : sequence of Effector
+        The run's own effectors (:attr:`flexsat.hardware.suite.Hardware.effectors`: the disturbances).
     """
 
     def __init__(self, model: ReducedModel, dt: float, rate: float, integrator: str = "DOP853", rtol: float = 1e-9,
-                 atol: float = 1e-12, fraction: float = 0.0) -> None:
-        from ..dynamics.drive import DriveDynamics
+                 atol: float = 1e-12, fraction: float = 0.0, effectors=(), **unused: object) -> None:
+        from ..dynamics.drive import TurningArrays
 
-        super().__init__(model, dt)
-        self.integrator = "DOP853" if integrator == "exp-rk4" else integrator
-        self.rtol, self.atol = rtol, atol
-        self.dynamics = DriveDynamics.from_model(model, rate)
-        self.start_angles = np.array(model.modes.matrices.drive_angles[: self.dynamics.n_panels])
-        self.fraction = float(fraction)
-        self.u_previous = np.zeros(6)
-        self.layout = StateLayout(self.n, extra=(("drive_angle", tuple(f"drive_angle_{i + 1}" for i in
-                                                                        range(self.dynamics.n_panels))),))
-
-    def reset(self, initial: InitialState) -> None:
-        """Start at ``initial``, each panel at its drive angle.
-
-        Parameters
-        ----------
-        initial : InitialState
-        """
-        self.y = np.concatenate([initial.state(self.n), self.start_angles])
-        self.q = initial.quaternion
-        self.k, self.t = 0, 0.0
-        self.u_previous = np.zeros(6)
-
-    def quaternion(self) -> np.ndarray:
-        """The current attitude (scalar-last quaternion), shape (4,)."""
-        return self.q.copy()
-
-    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> None:
-        """Advance by dt with u = [T, F] and the external torque held; raises RuntimeError if the
-        integration fails.
-
-        Parameters
-        ----------
-        u : ndarray, shape (6,)
-            [T (N m), F (N)], body axes.
-        disturbance : ndarray, shape (3,), optional
-            External torque, N m, body axes.
-        """
-        self.delivered = u[:3].copy()
-        t0, t1 = self._interval()
-        mid = t0 + self.fraction * self.dt
-        pieces = ((self.u_previous, t0, mid), (u, mid, t1)) if self.fraction else ((u, t0, t1),)
-        from scipy.integrate import solve_ivp
-
-        z, rot = self.y, quat_to_matrix(self.q)
-        for held, start, end in pieces:
-            held = _with_disturbance(np.asarray(held, dtype=float), disturbance)
-            sol = solve_ivp(self.dynamics.rhs, (start, end), z, method=self.integrator, rtol=self.rtol,
-                            atol=self.atol, args=(rot, held[:3], held[3:]))
-            if not sol.success:
-                raise RuntimeError(f"integration failed on [{start:g}, {end:g}] s: {sol.message}")
-            z = sol.y[:, -1].copy()
-        self.u_previous = np.array(u, dtype=float)
-        att = self.layout.attitude
-        q = quat_multiply(self.q, quat_from_rotvec(z[att]))
-        self.q = q / np.linalg.norm(q)
-        z[att] = 0.0
-        self.y = z
+        self.arrays = TurningArrays.from_model(model, rate)
+        super().__init__(model, dt, integrator="DOP853" if integrator == "exp-rk4" else integrator, rtol=rtol,
+                         atol=atol, effectors=[*effectors, self.arrays], fraction=fraction)
+        self._torque = None
 
     @property
     def drive_angle(self) -> np.ndarray:
         """The panels' drive angles now, rad, shape (n_p,)."""
-        return self.y[self.layout.drive_angle].copy()
+        return self.arrays.angles(self.z[self.layout.effector(self.arrays)])
 
     def drive_torque(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> np.ndarray:
-        """The drive motors' torques on the arrays now (N m, :meth:`flexsat.dynamics.drive.DriveDynamics.drive_torque`)
-        with u = [T, F] and the external torque acting on the hub.
+        """The drive motors' torques on the arrays now (N m, :meth:`flexsat.dynamics.drive.TurningArrays.motor_torque`)
+        with u = [T, F] on the hub and the effectors (the disturbances) at the current state.
 
         Parameters
         ----------
         u : ndarray, shape (6,)
-        disturbance : ndarray, shape (3,), optional
+        disturbance : None
+            Not taken (the disturbances are effectors); accepted for the loop's call.
         """
-        u = _with_disturbance(np.asarray(u, dtype=float), disturbance)
-        y_dot = self.dynamics.rhs(self.t, self.y, quat_to_matrix(self.q), u[:3], u[3:])
-        return self.dynamics.drive_torque(self.y, y_dot)
+        import casadi as ca
 
-    def measure(self, t: float) -> Measurement:
-        """The measurement of the current state (the drive angles are not measured).
+        from ..dynamics.equations import evaluate
 
-        Parameters
-        ----------
-        t : float
-            s.
-        """
-        return measurement(self.y[self.layout.reduced], self.quaternion(), t, self.n, self.tips)
+        eq = self.equations
+        if self._torque is None:
+            def build():
+                y, v, t, q, data = eq.symbols(ca)
+                parts = eq.parts(ca, y, v, t, q, data)
+                terms = dict(eq._terms(ca, y, v, t, q, data, [self.arrays])[0])
+                return ca.Function("drive_torque", [y, v, t, q, *data],
+                                   [self.arrays.motor_torque(terms[self.arrays], parts.acceleration())])
+
+            self._torque = eq.shared("drive_torque", build)
+        held = np.zeros(eq.n_inputs)
+        held[eq.inputs["force"]] = u[3:6]
+        if self.wheels is None:
+            held[eq.inputs["torque"]] = u[:3]
+        else:
+            held[eq.inputs["reaction_wheels"]] = self.motor
+        return evaluate(self._torque, self.z, held, self.t, self.q, *eq.data)[0].ravel()
 
 
 #: ``[simulation] method`` name -> plant class.

@@ -482,8 +482,8 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     ref_q, ref_rate, ref_acc = refs
     if hw.drive_rate:
         plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
-                           fraction=hw.fraction)
-        hw.drive = plant.dynamics
+                           fraction=hw.fraction, effectors=hw.effectors)
+        hw.drive = plant.arrays
     else:  # a plant is the model and its effectors (the wheels, the disturbances)
         cls = PLANTS[opts.method]
         effectors = {} if cls.holds_disturbance else {"effectors": hw.effectors}
