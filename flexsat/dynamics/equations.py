@@ -181,28 +181,6 @@ def rotate_by_rotvec(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.array(rodrigues_components(np.asarray(phi, dtype=float).tolist(), np.asarray(v, dtype=float).tolist()))
 
 
-def generalized_forces(nu: np.ndarray, momenta: np.ndarray, torque, force, modal: np.ndarray) -> np.ndarray:
-    """The right-hand side of M nu' = [F - omega x p, T - omega x h - V x p, modal] (the module
-    docstring's Boltzmann–Hamel equations) on numpy arrays: :func:`gyroscopic` (for the turning arrays
-    of :mod:`flexsat.dynamics.drive`, whose mass matrix is not constant).
-
-    Parameters
-    ----------
-    nu : ndarray, shape (6 + N,)
-        [V (m/s), omega (rad/s), eta'].
-    momenta : ndarray, shape (6,)
-        [p (kg m/s), h (kg m^2/s)], body axes.
-    torque, force : array_like, shape (3,)
-        N m and N, body axes.
-    modal : ndarray, shape (N,)
-        The modal rows, -C eta' - K eta.
-    """
-    gen = np.empty(6 + modal.size)
-    gen[:6] = gyroscopic(nu[:6].tolist(), momenta.tolist(), list(torque), list(force))
-    gen[6:] = modal
-    return gen
-
-
 def gyroscopic(nu6, momenta, torque, force) -> tuple:
     """[F - omega x p, T - omega x h - V x p] (a 6-tuple), generic over floats and casadi: the rigid
     rows of the Boltzmann–Hamel equations (the module docstring)."""

@@ -152,8 +152,8 @@ class Actuators:
     array_drive_rate_deg_s : float
         Solar-array drive rate beta' of both panels about the body x axis, deg/s (sun tracking: one
         turn per orbit, 360 / T_orbit, about 0.06 deg/s in low orbit); each panel starts at its
-        ``[spacecraft]`` drive angle. 0: the arrays hold still. A nonzero rate runs the turning-array
-        equations of :mod:`flexsat.dynamics.drive`.
+        ``[spacecraft]`` drive angle. 0: the arrays hold still. A nonzero rate adds the turning arrays'
+        effector (:class:`flexsat.dynamics.drive.TurningArrays`) to the equations of motion.
     transport_delay_s : float
         tau, an unmodelled transport delay the plant (the truth) applies to every command, s (>= 0, any value,
         not only whole control intervals): the command issued at t_k reaches the hub torque, or the wheels'

@@ -270,8 +270,8 @@ class Hardware:
         return self.forces(t, quaternion, motion)[1]
 
     def held_torque(self, t: float, quaternion: np.ndarray, motion=None) -> np.ndarray:
-        """:meth:`torque_at` for a plant that holds the disturbance as an input (the linear and turning-array
-        plants): a ValueError, naming the effector, for one that puts a body force on the hub (dropped there).
+        """:meth:`torque_at` for a plant that holds the disturbance as an input (the linear
+        plant): a ValueError, naming the effector, for one that puts a body force on the hub (dropped there).
 
         Parameters
         ----------
@@ -283,8 +283,8 @@ class Hardware:
         if self.disturbed:
             pushing = [e.name for e, f in zip(self.forces.effectors, self.forces.has_force, strict=True) if f]
             if pushing:
-                raise ValueError(f"effector {pushing[0]!r} puts a body force on the hub: the linear and turning-array "
-                                 "plants hold only an external torque; use method = 'nonlinear' with still arrays")
+                raise ValueError(f"effector {pushing[0]!r} puts a body force on the hub: the linear plant holds "
+                                 "only an external torque; use method = 'nonlinear'")
         return self.torque_at(t, quaternion, motion)
 
     def observe(self, k: int, meas: Measurement, dt: float) -> Measurement:
