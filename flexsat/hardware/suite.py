@@ -113,8 +113,9 @@ class Hardware:
         Their noise (strain).
     drive_rate : float
         The arrays' drive rate beta', rad/s (``[actuators] array_drive_rate_deg_s``; 0: still).
-    drive : DriveDynamics or None
-        The turning-array equations of the run (set by the simulator's plant).
+    drive : TurningArrays or None
+        The turning arrays' effector of the run (:class:`flexsat.dynamics.drive.TurningArrays`, set by the
+        simulator's plant).
     sections : dict
         The sections the effectors are built from (``"actuators"``, ``"disturbances"``; default: the
         disturbances alone).
@@ -269,8 +270,8 @@ class Hardware:
         return self.forces(t, quaternion, motion)[1]
 
     def held_torque(self, t: float, quaternion: np.ndarray, motion=None) -> np.ndarray:
-        """:meth:`torque_at` for a plant that holds the disturbance as an input (the linear and turning-array
-        plants): a ValueError, naming the effector, for one that puts a body force on the hub (dropped there).
+        """:meth:`torque_at` for a plant that holds the disturbance as an input (the linear
+        plant): a ValueError, naming the effector, for one that puts a body force on the hub (dropped there).
 
         Parameters
         ----------
@@ -282,8 +283,8 @@ class Hardware:
         if self.disturbed:
             pushing = [e.name for e, f in zip(self.forces.effectors, self.forces.has_force, strict=True) if f]
             if pushing:
-                raise ValueError(f"effector {pushing[0]!r} puts a body force on the hub: the linear and turning-array "
-                                 "plants hold only an external torque; use method = 'nonlinear' with still arrays")
+                raise ValueError(f"effector {pushing[0]!r} puts a body force on the hub: the linear plant holds "
+                                 "only an external torque; use method = 'nonlinear'")
         return self.torque_at(t, quaternion, motion)
 
     def observe(self, k: int, meas: Measurement, dt: float) -> Measurement:
@@ -338,15 +339,14 @@ class Hardware:
         model : ReducedModel
         rec : the simulator's recorder
         """
-        if self.drive is not None:
-            rec.momentum, rec.energy = self.drive.system_momentum_energy(
-                rec.quat, rec.pos, rec.vel, rec.body_rate, rec.modal, rec.modal_rate, rec.extra["drive_angle"])
-            return
         if not _casadi_available():  # a stripped environment (the architecture test): no H and E series
             return
         effectors = [] if self.wheels is None else [ReactionWheelEffector(self.wheels)]
-        eq = Equations(model, effectors)
         parts = [rec.pos, np.zeros_like(rec.pos), rec.modal, rec.vel, rec.body_rate, rec.modal_rate]
         if self.wheels is not None:
             parts.append(rec.extra["wheel_speed"])
+        if self.drive is not None:  # the turning arrays' effector (its states: the angles turned since t = 0)
+            effectors.append(self.drive)
+            parts.append(rec.extra["drive_angle"] - self.drive.start)
+        eq = Equations(model, effectors)
         rec.momentum, rec.energy = eq.momentum_energy(np.column_stack(parts), rec.quat)
