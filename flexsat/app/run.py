@@ -14,7 +14,8 @@ from ..common.params import ParameterError, field_names, require
 from ..model.reduced import ReducedModel
 from ..sim.plan import RunPlan
 from ..sim.result import Metrics, SimulationResult, window_samples
-from ..sim.simulator import MAX_EXPLICIT_SECONDS, plan_run, simulate
+from ..sim.rules import MAX_EXPLICIT_SECONDS
+from ..sim.simulator import plan_run, simulate
 from ..structure.modes import GlobalModes
 from .requirements import evaluate
 from .scenario import Scenario, ScenarioError

@@ -52,8 +52,9 @@ from ..hardware.disturbances import Disturbances
 from ..hardware.estimator import Estimator
 from ..hardware.sensors import Sensors
 from ..model.maneuver import Slew
-from ..model.reduced import STRAIN_POINTS, TIP_POINTS, ModelSpec
+from ..model.reduced import ModelSpec
 from ..sim.plants import InitialState
+from ..sim.rules import check, inactive_rules
 from ..sim.simulator import ControlLoop, RunOptions, SimulationOptions, run_length
 from ..structure.spacecraft import PARAMETERS, Spacecraft
 from .controller_types import CONTROLLERS
@@ -451,106 +452,15 @@ HARDWARE_SECTIONS = ("initial", "actuators", "sensors", "estimator", "disturbanc
 TOP_LEVEL = ("name", "description", *SECTIONS, "design", "requirements", "dispersions")
 
 
-def _kalman_off(s: dict[str, Any]) -> str | None:
-    p = s["controller"].params
-    if getattr(p, "modal_feedback", "kalman") != "kalman":
-        return ("the controller's Kalman filter is off ([controller] modal_feedback = 'truth'); set "
-                "modal_feedback = 'kalman'")
-    return None
-
-
-#: The controller types whose Kalman filter reads the tip accelerometers and strain gauges.
-MODAL_READERS = ("lqr", "mpc")
-
-
-def _modal_unread(s: dict[str, Any]) -> str | None:
-    ctrl = s["controller"]
-    if ctrl.type not in MODAL_READERS:
-        return (f"[controller] type = {ctrl.type!r} reads no tip accelerometer or strain gauge (only the Kalman "
-                f"filter of {' and '.join(repr(t) for t in MODAL_READERS)} does); set type = 'lqr' or 'mpc'")
-    return _kalman_off(s)
-
-
-def _on_missing_panel(key: str, points) -> Callable[[dict[str, Any]], str | None]:
-    """The reason a sensor point list cannot take effect on a single wing: its points on the left panel."""
-    left = {name for name, panel, *_ in points if panel == "left"}
-
-    def why(s: dict[str, Any]) -> str | None:
-        missing = [n for n in getattr(s["sensors"], key) or () if n in left]
-        if s["spacecraft"].panels == "right" and missing:
-            return (f"{', '.join(missing)} on the left panel, which [spacecraft] panels = 'right' does not fly; "
-                    "use the right panel's points")
-        return None
-
-    return why
-
-
-#: Keys a file may give that cannot take effect, in one table: (section, keys, why(sections) -> the
-#: reason, or None while they take effect). A key of the table given in a file while its reason
-#: holds is refused, naming the section and key (:func:`_ineffective`). The effectors' own rules
-#: (``Effector.inactive``: the wheels', the sinusoid's) join it in :func:`inactive_rules`.
-INACTIVE: tuple[tuple[str, tuple[str, ...], Callable[[dict[str, Any]], str | None]], ...] = (
-    ("estimator", ("initial_bias_sigma_deg_per_h",),
-     lambda s: None if s["estimator"].type == "mekf" else "type = 'truth' runs no filter; set type = 'mekf'"),
-    ("sensors", ("star_tracker_noise_deg", "star_tracker_rate_hz", "star_tracker_delay_s", "gyro_bias_deg_per_h",
-                 "gyro_arw_deg_per_sqrt_h", "gyro_rrw_deg_per_h_per_sqrt_h", "gyro_scale_factor_ppm",
-                 "star_tracker_misalignment_deg", "gyro_misalignment_deg"),
-     lambda s: None if s["estimator"].type == "mekf" else
-     "only an MEKF reads the star tracker and the gyro: [estimator] type = 'truth' would ignore it; set "
-     "[estimator] type = 'mekf'"),
-    ("sensors", ("tip_accelerometers", "accelerometer_noise", "strain_gauges", "strain_noise"), _modal_unread),
-    ("sensors", ("accelerometer_noise",),
-     lambda s: None if s["sensors"].tip_accelerometers else "there are no tip_accelerometers; give them"),
-    ("sensors", ("strain_noise",),
-     lambda s: None if s["sensors"].strain_gauges else "there are no strain_gauges; give them"),
-    ("sensors", ("tip_accelerometers",), _on_missing_panel("tip_accelerometers", TIP_POINTS)),
-    ("sensors", ("strain_gauges",), _on_missing_panel("strain_gauges", STRAIN_POINTS)),
-    ("simulation", ("integrator", "rtol", "atol", "compile"),
-     lambda s: "method = 'linear' integrates the linear model exactly, with no integrator"
-     if s["simulation"].method == "linear" else None),
-    ("simulation", ("rtol", "atol"),
-     lambda s: "integrator = 'exp-rk4' has a fixed step (the tolerances are solve_ivp's); set a solve_ivp "
-     "integrator (e.g. 'DOP853')" if s["simulation"].integrator == "exp-rk4" else None),
-    ("simulation", ("compile",),
-     lambda s: None if s["simulation"].integrator == "exp-rk4" else "only integrator = 'exp-rk4' is compiled"),
-    ("simulation", ("compile",),
-     lambda s: "turning arrays ([actuators] array_drive_rate_deg_s) fly the Python loop in solve_ivp (DOP853), "
-     "nothing of it is compiled" if s["actuators"].array_drive_rate_deg_s else None),
-    ("controller", ("integral_weight",),
-     lambda s: None if getattr(s["controller"].params, "integral", False) else
-     "integral = false has no integral state; set integral = true" if hasattr(s["controller"].params, "integral")
-     else f"type = '{s['controller'].type}' has no integral action (its weight is unused)"),
-    ("controller", ("measure_tip", "attitude_noise", "rate_noise", "tip_noise", "torque_noise",
-                    "modal_process_noise"), _kalman_off),
-    ("controller", ("tip_noise",),
-     lambda s: None if getattr(s["controller"].params, "measure_tip", True) else
-     "measure_tip = false measures no tip; set measure_tip = true"),
-    ("controller", ("filter_on",),
-     lambda s: None if s["controller"].loop.filters else "there are no filters to place; give [controller] filters"),
-    ("controller", ("delay_compensation",),
-     lambda s: None if s["controller"].loop.delay_steps else "delay_steps = 0: there is no delay to compensate"),
-)
-
-
-def inactive_rules() -> tuple:
-    """Every rule of keys that cannot take effect: each registered effector's (``Effector.inactive``, on its
-    section; :func:`flexsat.hardware.effectors.registered`), then :data:`INACTIVE`."""
-    from ..hardware.effectors import registered
-
-    own = tuple((cls.section, keys, why) for cls in registered().values() for keys, why in cls.inactive)
-    return own + INACTIVE
-
-
 def _ineffective(data: Mapping[str, Any], sections: dict[str, Any]) -> str | None:
-    """The first key the file gives that cannot take effect (:func:`inactive_rules`), or None."""
-    for section, keys, why in inactive_rules():
-        table = data.get(section, {})
-        given = [k for k in keys if k in table]
+    """The first key the file gives that cannot take effect (:func:`flexsat.sim.rules.inactive_rules`), or None."""
+    for rule in inactive_rules():
+        table = data.get(rule.section, {})
+        given = [k for k in rule.keys if k in table]
         if given:
-            reason = why(sections)
+            reason = rule.why(sections)
             if reason:
-                return (f"[{section}] {given[0]} = {_show(table[given[0]])}: has no effect: {reason} "
-                        f"(or remove {given[0]})")
+                return rule.message(given[0], _show(table[given[0]]), reason)
     return None
 
 
@@ -614,21 +524,13 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<built-in>") -> S
                 exc = _as_given(exc, given, table)
             raise ScenarioError(f"{source}: {_defaulted(f'[{section}] {exc}', data)}") from None
     ctrl = sections["controller"]
-    if (ctrl.type == "open-loop" and ctrl.params.torque_profile is None and "maneuver" in data
-            and sections["maneuver"].angle_deg == 0.0):
-        raise ScenarioError(f"{source}: [maneuver] angle_deg = 0 with an open-loop controller and no "
-                            "[controller] torque_profile: there is no slew to make a bang-bang for; give a "
-                            "torque_profile or a non-zero angle")
     if "maneuver" not in data and ctrl.type == "open-loop" and ctrl.params.torque_profile is not None:
         sections["maneuver"] = None  # a torque profile alone: nothing to point at
-        if sections["simulation"].t_final is None:
-            raise ScenarioError(f"{source}: [simulation] t_final: give the run length (s); with a torque "
-                                "profile and no [maneuver] there is no slew duration to default it from")
     sections["disturbances"] = _legacy_torque(data.get("simulation", {}), sections["disturbances"], source)
-    slew = sections["maneuver"]
-    if slew is not None and not slew.eigenaxis and ctrl.type in ("mpc", "shaped"):
-        raise ScenarioError(f"{source}: [maneuver] profile = 'table' with [controller] type = {ctrl.type!r}: the "
-                            f"{ctrl.type} controller previews an eigenaxis profile (quintic, bang-coast-bang or step)")
+    try:
+        check("scenario", sections)  # the maneuver against the controller and the run length (flexsat.sim.rules)
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
     problem = _ineffective(data, sections | own)
     if problem:
         raise ScenarioError(f"{source}: {problem}")

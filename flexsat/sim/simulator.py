@@ -38,23 +38,18 @@ from .command_filters import FILTER_ON
 from .plan import RunPlan, python_reason
 from .plants import PLANTS, DrivePlant, InitialState, measurement
 from .result import SimulationResult
+from .rules import EXPLICIT, MAX_DELAY_STEPS, RHS_PER_INTERVAL, RHS_PER_OMEGA_DT, check
 
 __all__ = ["simulate", "RunOptions", "SimulationOptions", "ControlLoop", "run_length", "sample_times", "plan_run"]
 
 INTEGRATORS = ("exp-rk4", "DOP853", "RK45", "Radau", "LSODA")
-EXPLICIT = ("DOP853", "RK45")
 #: The fastest controller rate accepted, Hz.
 MAX_RATE_HZ = 1000.0
-#: The longest computation delay accepted, control intervals.
-MAX_DELAY_STEPS = 100
 #: The most time-series memory one run may hold, bytes.
 MAX_SERIES_BYTES = 2 * 2**30
-#: Right-hand-side evaluations an explicit integrator spends per control interval, at least
-#: (measured: ~84 at rtol 1e-9) and per unit of omega_max dt (its stability bound, h omega <~ 3, x 12 stages).
-RHS_PER_INTERVAL, RHS_PER_OMEGA_DT = 84.0, 4.0
+#: Wall time of one right-hand-side evaluation of an explicit integrator, s (its evaluations per interval and the
+#: longest run accepted: :mod:`flexsat.sim.rules`).
 RHS_SECONDS = 20e-6
-#: An explicit integration estimated to take longer than this is refused as stiff, s.
-MAX_EXPLICIT_SECONDS = 3600.0
 
 
 def _triple(value: float | tuple[float, float, float]) -> tuple[float, float, float]:
@@ -195,13 +190,6 @@ def sample_times(options: RunOptions, reference: Slew | None, n_modes: int) -> n
     return np.arange(steps + 1) * dt
 
 
-def _refuse(section: str, key: str, shown: str, reason: str) -> ParameterError:
-    """A cross-check's refusal, ``[section] key = value: reason`` (``.key`` names the key)."""
-    exc = ParameterError(key, None, reason)
-    exc.args = (f"[{section}] {key} = {shown}: {reason}",)
-    return exc
-
-
 @dataclass(frozen=True)
 class RunOptions:
     """How one run is built, besides the model, the controller and the reference: the scenario's sections.
@@ -253,83 +241,14 @@ class RunOptions:
         self.check()
 
     def check(self) -> None:
-        """What the sections say against each other, each checked here and nowhere else.
+        """What the sections say against each other: the ``options`` rules of :mod:`flexsat.sim.rules`.
 
         Raises
         ------
         ParameterError
             ``[section] key = value: reason``, naming the first combination that cannot run.
         """
-        sim, act, init = self.simulation, self.actuators, self.initial
-        wheels = act.wheels
-        count = wheels.count if wheels is not None else 0
-        try:
-            init.wheel_speed(count)  # the count's one check, named with the sections here
-        except ParameterError:
-            raise _refuse("initial", "wheel_speed_rpm", str(list(init.wheel_speed_rpm)),
-                          f"need {count} values, one per [actuators] wheel"
-                          + ("" if count else " (there are none: type = 'torque')")) from None
-        if init.wheel_speed_rpm is not None and max(map(abs, init.wheel_speed_rpm)) > act.max_speed_rpm:
-            raise _refuse("initial", "wheel_speed_rpm", str(list(init.wheel_speed_rpm)),
-                          f"beyond the [actuators] max_speed_rpm ({act.max_speed_rpm:g} rpm)")
-        if wheels is not None and sim.method != "nonlinear":
-            raise _refuse("actuators", "type", repr(act.type), "reaction wheels need [simulation] method = "
-                          "'nonlinear' (the linear model has no wheel states)")
-        if act.array_drive_rate_deg_s and sim.method != "nonlinear":
-            raise _refuse("actuators", "array_drive_rate_deg_s", f"{act.array_drive_rate_deg_s:g}",
-                          "turning arrays need [simulation] method = 'nonlinear' (the linear model's coupling "
-                          "is frozen at one drive angle)")
-        if act.array_drive_rate_deg_s and wheels is not None:
-            raise _refuse("actuators", "array_drive_rate_deg_s", f"{act.array_drive_rate_deg_s:g}",
-                          "turning arrays fly with the ideal torque actuator (type = 'torque') only")
-        if act.transport_delay_s:
-            from ..hardware.actuators import transport_split
-
-            whole, fraction = transport_split(act.transport_delay_s, self.loop.dt)
-            queue = self.loop.delay_steps + whole + (fraction > 0.0)
-            if queue > MAX_DELAY_STEPS:
-                raise _refuse("actuators", "transport_delay_s", f"{act.transport_delay_s:g}",
-                              f"{whole + fraction:.6g} control intervals at the [controller] rate_hz "
-                              f"({self.loop.rate_hz:g} Hz), with delay_steps = {self.loop.delay_steps}: the commands "
-                              f"in flight are at most {MAX_DELAY_STEPS} intervals")
-        modal = self.sensors.tip_accelerometers or self.sensors.strain_gauges
-        if self.estimator.type != "mekf" and not modal and self.sensors != Sensors():
-            default = Sensors()  # the refusal names the first key given away from its default, not the section
-            key = next(f.name for f in dataclasses.fields(Sensors) if getattr(self.sensors, f.name) != getattr(
-                default, f.name))
-            value = getattr(self.sensors, key)
-            raise _refuse("sensors", key, repr(list(value) if isinstance(value, tuple) else value),
-                          "has no effect: only an MEKF reads the star "
-                          "tracker and the gyro, and there are no tip accelerometers or strain gauges: [estimator] "
-                          "type = 'truth' would ignore it; set [estimator] type = 'mekf' (or leave [sensors] out)")
-        if self.estimator.type == "mekf":
-            self._check_star_tracker()
-        f, rate = self.disturbances.sinusoid_frequency_hz, self.loop.rate_hz
-        if f > rate / 2 and sim.method == "linear":
-            raise _refuse("disturbances", "sinusoid_frequency_hz", f"{f:g}", f"above half the [controller] rate_hz "
-                          f"({rate:g} Hz) with method = 'linear', which holds the torque over each control interval "
-                          "(it would alias); the nonlinear plant takes the sinusoid continuously")
-
-    def _check_star_tracker(self) -> None:
-        """The star tracker against the loop: its rate a divisor of the controller rate (it reports every
-        whole number of control intervals), and a first attitude that arrives within the run (when its
-        length is given)."""
-        from ..hardware.sensors import star_tracker_period
-
-        sensors, rate = self.sensors, self.loop.rate_hz
-        shown = f"{sensors.star_tracker_rate_hz:g}"
-        try:
-            steps = star_tracker_period(sensors.star_tracker_rate_hz, rate)
-        except ParameterError as exc:
-            raise _refuse("sensors", "star_tracker_rate_hz", shown,
-                          exc.reason.replace("the controller rate", "the [controller] rate_hz")) from None
-        t_final, dt = self.simulation.t_final, 1.0 / rate
-        delay = int(round(sensors.star_tracker_delay_s / dt))
-        first = max(steps, -(-delay // steps) * steps) * dt  # the first attitude the filter folds in, s
-        if t_final is not None and first >= t_final:
-            raise _refuse("sensors", "star_tracker_rate_hz", shown, f"its first attitude (delay "
-                          f"{sensors.star_tracker_delay_s:g} s) arrives at t = {first:g} s, not before the run ends "
-                          f"(t_final = {t_final:g} s): the MEKF would fly on the gyro alone")
+        check("options", {f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
 
 
 _SECTIONS = {"simulation": SimulationOptions, "loop": ControlLoop, "initial": InitialState, "actuators": Actuators,
@@ -407,7 +326,8 @@ def simulate(
         plan = plan_run(model, reference, options, design_model)
     opts, loop, sensors = plan.options.simulation, plan.options.loop, plan.options.sensors
     dt, t, refs = loop.dt, plan.t, plan.refs
-    _check_cost(model, opts, dt, plan.steps, plan.explicit_cost)
+    check("plan", {"simulation": opts, "model": model, "dt": dt, "steps": plan.steps, "cost": plan.explicit_cost,
+                   "rate": plan.rate})  # the integrator against the model and the run (flexsat.sim.rules)
     limit = np.array(loop.torque_limit)
     design = plan.design
     controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=plan.reference,
@@ -420,7 +340,6 @@ def simulate(
                              f"controller {getattr(controller, 'name', type(controller).__name__)!r} does not apply "
                              "structural filters (flexsat.controllers.base.Controller's reset_filter and filtered do)")
     view = controller_view(controller, design, model, plan)
-    _check_substeps(model, opts, dt, plan.rate)
     rec, reason = _compiled_run(plan, controller, hw, limit, progress, view)
     if rec is None:
         rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, view, progress, plan.rate)
@@ -694,50 +613,6 @@ def explicit_seconds(model: ReducedModel, dt: float, steps: int) -> float:
     """
     omega_max = float(model.omega.max()) if model.n_modes else 0.0
     return steps * max(RHS_PER_INTERVAL, RHS_PER_OMEGA_DT * omega_max * dt) * RHS_SECONDS
-
-
-def _check_cost(model: ReducedModel, opts: SimulationOptions, dt: float, steps: int, cost: float | None = None
-                ) -> None:
-    """The integrator against the model: exp-rk4's substeps within ``MAX_SUBSTEPS``, an explicit ``solve_ivp``
-    integrator's estimated wall time (``cost``, s: :attr:`flexsat.sim.plan.RunPlan.explicit_cost`, else estimated
-    here) within ``MAX_EXPLICIT_SECONDS``; else a ParameterError naming ``integrator``."""
-    if opts.method == "nonlinear" and opts.integrator == "exp-rk4":
-        from ..dynamics.stepper import MAX_SUBSTEPS, substeps_for
-
-        if substeps_for(model, dt) > MAX_SUBSTEPS:
-            raise ValueError(f"integrator = 'exp-rk4': the model is too stiff for its {MAX_SUBSTEPS} substeps per "
-                             f"interval (highest kept mode {model.omega.max() / (2 * np.pi):.3g} Hz); use "
-                             "integrator = 'Radau', method = 'linear' or fewer modes")
-    if opts.method == "nonlinear" and opts.integrator in EXPLICIT:
-        cost = explicit_seconds(model, dt, steps) if cost is None else cost
-        if cost <= MAX_EXPLICIT_SECONDS:
-            return
-        f_max = float(model.omega.max(initial=0.0)) / (2 * np.pi)  # a rigid model (modes = 0) has none
-        if RHS_PER_OMEGA_DT * 2 * np.pi * f_max * dt > RHS_PER_INTERVAL:  # the highest mode sets the step
-            raise ParameterError("integrator", opts.integrator, f"the model is stiff for an explicit integrator "
-                                 f"(highest kept mode {f_max:.3g} Hz, {f_max * dt:.3g} periods per control interval): "
-                                 f"about {cost / 3600:.3g} h; use integrator = 'Radau', method = 'linear' or fewer "
-                                 "modes")
-        kept = f"highest kept mode {f_max:.3g} Hz" if model.n_modes else "a rigid model"
-        raise ParameterError("integrator", opts.integrator, f"the run's {steps} control intervals take about "
-                             f"{cost / 3600:.3g} h at {RHS_PER_INTERVAL:g} right-hand-side evaluations each ({kept}, "
-                             "not stiff: the run's length sets the cost); use integrator = 'exp-rk4', method = "
-                             "'linear' or a shorter t_final")
-
-
-def _check_substeps(model: ReducedModel, opts: SimulationOptions, dt: float, rate: float) -> None:
-    """The exp-rk4 run's substeps for its rate bound (:func:`_rate_bound`: the initial rate and modal motion and
-    the reference's rates) within ``MAX_SUBSTEPS``, else a ValueError naming what to change."""
-    if opts.method != "nonlinear" or opts.integrator != "exp-rk4":
-        return
-    from ..dynamics.stepper import MAX_SUBSTEPS, substeps_for
-
-    need = substeps_for(model, dt, rate)
-    if need > MAX_SUBSTEPS:
-        raise ValueError(f"integrator = 'exp-rk4': the run can reach {rate:.3g} rad/s (the initial body rate and "
-                         f"modal state and the maneuver's rates), which needs {need} substeps per interval, more "
-                         f"than its {MAX_SUBSTEPS}; use a smaller initial state (initial.body_rate, initial.modal, "
-                         "initial.modal_rate), integrator = 'DOP853' or 'Radau', or a higher rate_hz")
 
 
 class _Recorder:
