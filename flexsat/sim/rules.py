@@ -429,8 +429,8 @@ def rules(stage: str) -> tuple[Rule, ...]:
     if stage == "inactive":
         from ..hardware.effectors import registered
 
-        own = tuple(_inactive(f"{name}: {', '.join(keys)}", cls.section, tuple(keys), why)
-                    for name, cls in registered().items() for keys, why in cls.inactive)
+        own = tuple(_inactive(f"{name}: {i}", cls.section, tuple(keys), why)
+                    for name, cls in registered().items() for i, (keys, why) in enumerate(cls.inactive))
     return own + tuple(r for r in RULES if r.stage == stage)
 
 
