@@ -34,7 +34,7 @@ A draw that makes the scenario invalid (a negative length) fails that run, not t
 dispersion that cannot take effect, or would not fly as recorded, is refused, naming the key: a
 key of hardware the scenario does not fly (``[sensors]`` under ``[estimator] type = 'truth'``,
 ``[actuators]`` under ideal torque), any key the scenario file itself may not give there (the
-scenario's ``INACTIVE`` table: e.g. ``integral_weight`` with ``integral = false``), a relative
+``inactive`` rules of :data:`flexsat.sim.rules.RULES`: e.g. ``integral_weight`` with ``integral = false``), a relative
 dispersion of a zero nominal (nominal x factor is 0), ``hub_products_of_inertia`` beside an
 ``inertia_tensor`` (which draws the products itself), and an ``inertia_tensor`` std of which more
 than ``MAX_REDRAWN`` of the draws would be drawn again (the distribution flown would no longer be
@@ -442,7 +442,7 @@ def _show_nominal(nominal: Any) -> str:
 def _refuse_inactive(scenario, key: str) -> None:
     """A key that cannot take effect in this scenario is refused, naming the section: the keys a
     campaign seeds, hardware the scenario does not fly, then what the scenario file may not give
-    there either (:meth:`flexsat.app.scenario.Scenario.inactive_reason`: its INACTIVE table and the
+    there either (:meth:`flexsat.app.scenario.Scenario.inactive_reason`: the inactive rules and the
     maneuver profile's derived keys)."""
     section, name = _split(key)
     if key in SEEDED:

@@ -176,7 +176,7 @@ class ControllerSpec:
         out = {"type": self.type, **as_dict(self.loop), **as_dict(self.params)}
         if self.loop.filters:
             out["filters"] = [f.to_dict() for f in self.loop.filters]
-        else:  # no filters to place (the file may not give it: INACTIVE), as before the key existed
+        else:  # no filters to place (the file may not give it: flexsat.sim.rules), as before the key existed
             del out["filter_on"]
         out["criteria"] = self.criteria.to_dict()
         return out
@@ -296,7 +296,8 @@ class Scenario:
 
     def inactive_reason(self, section: str, key: str) -> str | None:
         """Why ``[section] key`` cannot take effect in this scenario, or None: the reason of the first
-        :func:`inactive_rules` rule of it that holds, or the maneuver profile deriving it (:data:`DERIVED`).
+        :func:`flexsat.sim.rules.inactive_rules` rule of it that holds, or the maneuver profile deriving it
+        (:data:`DERIVED`).
 
         Parameters
         ----------

@@ -26,8 +26,8 @@ and the run by walking the registry :func:`flexsat.hardware.effectors.registered
 * ``Settings``: a frozen dataclass of :func:`flexsat.common.params.param` fields (unit, doc, range), its
   own keys of that section; or None when it reads keys of the section's own dataclass, listed in ``keys``;
 * :meth:`Effector.from_settings`: the effector a run's settings ask for, or None while it is off;
-* ``inactive``: rules ``(keys, why(sections))`` as :data:`flexsat.app.scenario.INACTIVE`'s, the keys of
-  its section it makes ineffective (a file giving one while ``why`` returns a reason is refused);
+* ``inactive``: rules ``(keys, why(sections))`` as the ``inactive`` rules of :data:`flexsat.sim.rules.RULES`,
+  the keys of its section it makes ineffective (a file giving one while ``why`` returns a reason is refused);
 * ``drivers``: the keys whose size drives the state (named when an integration fails);
 * :meth:`Effector.example`: a typical instance, on which a test checks every registered effector.
 
