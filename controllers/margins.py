@@ -239,20 +239,21 @@ def delayed_plant_matrices(dm: DesignModel, fb: Feedback, delays_s, modal_map: n
     n = dm.n_states
     splits = _splits(dm, delays_s)
     m = max(d for d, _, _ in splits) + 2
-    size = n + 3 * m
-    phi, gamma, hp = np.zeros((size, size)), np.zeros((size, 3)), np.zeros((h.shape[0], size))
-    phi[:n, :n] = dm.phi
-    gamma[n : n + 3] = np.eye(3)  # u_k becomes the state u_k-1
-    for j in range(1, m):
-        phi[n + 3 * j : n + 3 * j + 3, n + 3 * j - 3 : n + 3 * j] = np.eye(3)
-    hp[:, :n] = h
+    lay = MemoryLayout([("x", n), *((f"u{k}", 3) for k in range(1, m + 1))])  # block u{k} holds u_k-k
+    x = lay["x"]
+    phi, gamma, hp = np.zeros((lay.size, lay.size)), np.zeros((lay.size, 3)), np.zeros((h.shape[0], lay.size))
+    phi[x, x] = dm.phi
+    gamma[lay["u1"]] = np.eye(3)  # u_k becomes the state u_k-1
+    for k in range(2, m + 1):
+        phi[lay[f"u{k}"], lay[f"u{k - 1}"]] = np.eye(3)
+    hp[:, x] = h
     for j, (d, g1, g2) in enumerate(splits):
         for lag, g in ((d, g1[:, j]), (d + 1, g2[:, j])):
             if lag == 0:
-                gamma[:n, j] += g
+                gamma[x, j] += g
             else:
-                phi[:n, n + 3 * (lag - 1) + j] += g
-            hp[:, n + 3 * lag + j] += e @ g  # w_k-1 holds u_k-1-lag
+                phi[x, lay[f"u{lag}"].start + j] += g
+            hp[:, lay[f"u{lag + 1}"].start + j] += e @ g  # w_k-1 holds u_k-1-lag
     return phi, gamma, hp
 
 

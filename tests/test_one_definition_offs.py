@@ -46,7 +46,6 @@ MEMORY_NAMES = frozenset({"memory"})
 ALLOWED = {
     "controllers/design.py": 6,
     "controllers/flown.py": 2,
-    "controllers/margins.py": 2,
     "flexsat/model/reduced.py": 10,
 }
 
