@@ -700,6 +700,12 @@ class Forces:
                 _FORCES.clear()
             _FORCES[key] = self._build()
         self.function, self.constant, self.has_force = _FORCES[key]
+        from .layout import MemoryLayout
+
+        #: The function's point, [t, q, V, omega, eta, eta', each effector's states], by name.
+        self.point = MemoryLayout([("t", 1), ("quaternion", 4), ("velocity", 3), ("body_rate", 3),
+                                   ("modal", self.n_modes), ("modal_rate", self.n_modes)]
+                                  + [(f"x{k}", len(e.state_names())) for k, e in enumerate(self.effectors)])
 
     def _build(self):
         """(Function, constant, has_force) of this structure (the numbers are data)."""
@@ -745,18 +751,15 @@ class Forces:
         quaternion : ndarray, shape (4,)
         motion : object, optional
         """
-        n = self.n_modes
-        point = np.zeros(11 + 2 * n + sum(len(e.state_names()) for e in self.effectors))  # [t, q, V, omega, ...]
-        point[0] = t
-        point[1:5] = quaternion
+        lay = self.point
+        point = np.zeros(lay.size)
+        point[lay.index("t")] = t
+        point[lay["quaternion"]] = quaternion
         if motion is not None:
-            point[5:8], point[8:11] = motion.velocity, motion.body_rate
-            point[11:11 + n], point[11 + n:11 + 2 * n] = motion.modal, motion.modal_rate
-        i = 11 + 2 * n
-        for e in self.effectors:
-            k = len(e.state_names())
-            if k:
-                point[i:i + k] = e.state_at(t)
-                i += k
+            for name in ("velocity", "body_rate", "modal", "modal_rate"):
+                point[lay[name]] = getattr(motion, name)
+        for k, e in enumerate(self.effectors):
+            if e.state_names():
+                point[lay[f"x{k}"]] = e.state_at(t)
         out = evaluate(self.function, point, self.data)[0].ravel()
         return out[:3], out[3:]
