@@ -230,17 +230,8 @@ class TurningArrays(Effector):
             The model this effector was built from.
         beta : float or array_like, shape (n_p,)
         """
-        import casadi as ca
+        from .equations import mass_change_at
 
-        from .equations import casadi_ops, evaluate
-
-        n = model.n_modes
-        x = ca.SX.sym("x", self.n_panels)
-        params = [ca.SX.sym(f"p{i}", *d.shape) for i, d in enumerate(self.data())]
-        zero = ca.SX.zeros(n)
-        terms = Terms(ca, casadi_ops(ca), 0.0, ca.SX.zeros(3), ca.SX.zeros(3), zero, zero, x, ca.SX(0, 1), params, None)
-        fn = ca.Function("turned_mass", [x, *params], [self.mass_change(terms)])
         turned = np.broadcast_to(np.asarray(beta, dtype=float), (self.n_panels,)) - self.start
-        change = evaluate(fn, turned, *self.data())[0]
-        mass = model.mass + change
+        mass = model.mass + mass_change_at(self, model.n_modes, turned)
         return 0.5 * (mass + mass.T)

@@ -440,6 +440,30 @@ class Equations:
             fn = _BY_STRUCTURE[key] = build()
         return fn
 
+    def effector_output(self, name: str, effector, output):
+        """A casadi Function (y, u, t, q, *data) -> ``output(terms, parts)`` of one of this plant's effectors
+        (``terms`` its :class:`flexsat.dynamics.effector.Terms`, ``parts`` :meth:`parts`), built once per process
+        for this structure (:meth:`shared`): e.g. the turning arrays' motor torque from the accelerations.
+
+        Parameters
+        ----------
+        name : str
+            The Function's name within the structure.
+        effector : Effector
+            One of ``self.effectors``.
+        output : callable
+            (terms, parts) -> its symbolic value.
+        """
+        import casadi as ca
+
+        def build():
+            y, u, t, q, data = self.symbols(ca)
+            parts = self.parts(ca, y, u, t, q, data)
+            terms = dict(self._terms(ca, y, u, t, q, data, [effector])[0])
+            return ca.Function(name, [y, u, t, q, *data], [output(terms[effector], parts)])
+
+        return self.shared(name, build)
+
     def _build_function(self, ca, name: str):
         y, u, t, q, data = self.symbols(ca)
         if name == "f":
@@ -763,3 +787,27 @@ class Forces:
                 point[lay[f"x{k}"]] = e.state_at(t)
         out = evaluate(self.function, point, self.data)[0].ravel()
         return out[:3], out[3:]
+
+
+def mass_change_at(effector: Effector, n_modes: int, states) -> np.ndarray:
+    """An effector's change of the mass matrix (:meth:`flexsat.dynamics.effector.Effector.mass_change`) evaluated at
+    its ``states`` (e.g. the turning arrays' angles turned, rad), shape (6 + N, 6 + N); casadi is imported here, in
+    the equations, not in the effector's module.
+
+    Parameters
+    ----------
+    effector : Effector
+        One with a ``mass_change``.
+    n_modes : int
+        N, the reduced model's kept modes.
+    states : array_like
+        The effector's states.
+    """
+    import casadi as ca
+
+    x = ca.SX.sym("x", len(effector.state_names()))
+    params = [ca.SX.sym(f"p{i}", *np.atleast_2d(d).shape) for i, d in enumerate(effector.data())]
+    zero = ca.SX.zeros(int(n_modes))
+    terms = Terms(ca, casadi_ops(ca), 0.0, ca.SX.zeros(3), ca.SX.zeros(3), zero, zero, x, ca.SX(0, 1), params, None)
+    fn = ca.Function("mass_change", [x, *params], [effector.mass_change(terms)])
+    return np.asarray(evaluate(fn, np.asarray(states, dtype=float), *effector.data())[0])

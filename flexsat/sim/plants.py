@@ -472,6 +472,8 @@ class DrivePlant(NonlinearPlant):
         interval's input over the first f dt).
     effectors : sequence of Effector
         The run's own effectors (:attr:`flexsat.hardware.suite.Hardware.effectors`: the disturbances).
+    **unused : object
+        The other plants' keywords (the exp-rk4 stepper's), accepted and ignored: DOP853 steps adaptively.
     """
 
     def __init__(self, model: ReducedModel, dt: float, rate: float, integrator: str = "DOP853", rtol: float = 1e-9,
@@ -498,20 +500,13 @@ class DrivePlant(NonlinearPlant):
         disturbance : None
             Not taken (the disturbances are effectors); accepted for the loop's call.
         """
-        import casadi as ca
-
         from ..dynamics.equations import evaluate
 
         eq = self.equations
         if self._torque is None:
-            def build():
-                y, v, t, q, data = eq.symbols(ca)
-                parts = eq.parts(ca, y, v, t, q, data)
-                terms = dict(eq._terms(ca, y, v, t, q, data, [self.arrays])[0])
-                return ca.Function("drive_torque", [y, v, t, q, *data],
-                                   [self.arrays.motor_torque(terms[self.arrays], parts.acceleration())])
-
-            self._torque = eq.shared("drive_torque", build)
+            self._torque = eq.effector_output("drive_torque", self.arrays,
+                                              lambda terms, parts: self.arrays.motor_torque(terms,
+                                                                                            parts.acceleration()))
         held = np.zeros(eq.n_inputs)
         held[eq.inputs["force"]] = u[3:6]
         if self.wheels is None:
