@@ -117,15 +117,11 @@ def test_the_arrays_spin_momentum_is_in_the_hub_balance(small):
     assert np.allclose(h, [spin, 0.0, 0.0], rtol=1e-12, atol=1e-15) and np.allclose(p, 0.0, atol=1e-15)
 
 
-def test_turning_needs_the_nonlinear_plant_and_ideal_torque(small):
+def test_turning_needs_the_nonlinear_plant(small):
     _, model = small
     with pytest.raises(ParameterError, match="array_drive_rate_deg_s"):
         simulate(model, ZeroTorque(), None, RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear"),
                                                        actuators=Actuators(array_drive_rate_deg_s=1.0)))
-    with pytest.raises(ParameterError, match="array_drive_rate_deg_s"):
-        simulate(model, ZeroTorque(), None,
-                 RunOptions(simulation=SimulationOptions(t_final=1.0),
-                            actuators=Actuators(type="reaction_wheels", array_drive_rate_deg_s=1.0)))
     with pytest.raises(ParameterError, match="array_drive_rate_deg_s"):
         Actuators(array_drive_rate_deg_s=float("nan"))
 

@@ -141,9 +141,6 @@ TRIGGERS = {
                                                          simulation=SimulationOptions(method="linear")),
                                                 "[actuators] array_drive_rate_deg_s = 0.1: turning arrays need "
                                                 "[simulation] method = 'nonlinear'", "frozen at one drive angle"),
-    "turning arrays fly the ideal torque actuator": (
-        _options(actuators=Actuators(type="reaction_wheels", array_drive_rate_deg_s=0.1)),
-        "[actuators] array_drive_rate_deg_s = 0.1: turning arrays fly with the ideal torque actuator", "only"),
     "the commands in flight within the delay queue": (_options(actuators=Actuators(transport_delay_s=20.0)),
                                                       "[actuators] transport_delay_s = 20: 200 control intervals at "
                                                       "the [controller] rate_hz (10 Hz)", "at most 100 intervals"),

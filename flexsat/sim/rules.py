@@ -314,10 +314,6 @@ _OPTIONS = (
          "at one drive angle)" if s["actuators"].array_drive_rate_deg_s and s["simulation"].method != "nonlinear"
          else None,
          show=lambda s: f"{s['actuators'].array_drive_rate_deg_s:g}"),
-    Rule("turning arrays fly the ideal torque actuator", "options", "actuators", ("array_drive_rate_deg_s",),
-         lambda s: "turning arrays fly with the ideal torque actuator (type = 'torque') only"
-         if s["actuators"].array_drive_rate_deg_s and s["actuators"].wheels is not None else None,
-         show=lambda s: f"{s['actuators'].array_drive_rate_deg_s:g}"),
     Rule("the commands in flight within the delay queue", "options", "actuators", ("transport_delay_s",),
          _transport_queue, show=lambda s: f"{s['actuators'].transport_delay_s:g}"),
     Rule("sensors need a reader", "options", "sensors", tuple(f.name for f in dataclasses.fields(Sensors)),
