@@ -3,15 +3,19 @@ torques as inputs of the same equations), and the recorded disturbance torque of
 the integrator applied (at the control instant, with the inertia of the current drive angles)."""
 
 
+import math
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from flexsat import ControlLoop, RunOptions, SimulationOptions, Spacecraft, reduced_model, simulate, solve_global_modes
+from flexsat.common.rotations import quat_to_matrix
 from flexsat.hardware.actuators import Actuators
 from flexsat.hardware.disturbances import Disturbances
 from flexsat.model.maneuver import Slew
 from flexsat.sim.plants import InitialState
+from flexsat.structure.assembly import drive_block
 
 from .conftest import ZeroTorque
 
@@ -78,3 +82,55 @@ def test_a_controlled_slew_on_wheels_with_turning_arrays_tracks_as_on_the_ideal_
     assert wheels.metrics().max_tracking_error_deg == pytest.approx(ideal.metrics().max_tracking_error_deg, rel=0.01)
     assert np.abs(wheels.wheel_speed).max() > 10.0  # rad/s: the wheels took the slew's momentum
     assert wheels.drive_angle is not None and np.all(np.isfinite(wheels.drive_torque))
+
+
+def _turned_inertia(modes, beta) -> np.ndarray:
+    """The whole spacecraft's inertia about its centre of mass with the panels at the drive angles ``beta`` (rad),
+    kg m^2, from the hub's and the turned panels' rigid mass matrices M = M_hub + sum_i B(beta_i) P_i B(beta_i)'
+    (:func:`flexsat.structure.assembly.drive_block`): J_o - S m^-1 S'."""
+    mats = modes.matrices
+    mass = mats.hub_mass + sum(drive_block(b) @ p @ drive_block(b).T for b, p in zip(beta, mats.panel_rigid,
+                                                                                      strict=True))
+    return mass[3:, 3:] - mass[3:, :3] @ np.linalg.solve(mass[:3, :3], mass[:3, 3:])
+
+
+def test_the_recorded_gravity_gradient_of_a_turning_array_run_has_the_current_drive_angles_inertia(modes):
+    """The gravity gradient on a flexible spacecraft tumbling 300 s from 26 deg off LVLH, the arrays turning 150 deg:
+    the recorded disturbance torque at each control instant is 3 n^2 c x (I(beta) c), recomputed here from the
+    recorded attitude (c = R' nadir(t)) and the recorded drive angles (the hub's and the turned panels' mass), to
+    1e-12 of its peak (measured 9e-19 N m of 2.9e-3 N m). Evaluated with the inertia of the starting drive angles it
+    was 4.0e-5 N m off (1.4 % of its peak)."""
+    model = reduced_model(modes, 4)
+    dist = Disturbances(orbit_altitude_km=300.0)
+    res = simulate(model, ZeroTorque(), None, _options(300.0, 1.0, Actuators(array_drive_rate_deg_s=0.5), dist,
+                                                       InitialState(attitude_deg=(10.0, 20.0, -15.0)), rtol=1e-9,
+                                                       atol=1e-12))
+    assert np.allclose(_turned_inertia(modes, res.drive_angle[0]), model.inertia_com, rtol=1e-12, atol=0.0)
+    n = dist.orbit_rate
+    expected = []
+    for t, q, beta in zip(res.t, res.quaternion, res.drive_angle, strict=True):
+        c = quat_to_matrix(q).T @ np.array([-math.sin(n * t), 0.0, math.cos(n * t)])
+        expected.append(3.0 * n**2 * np.cross(c, _turned_inertia(modes, beta) @ c))
+    expected = np.array(expected)
+    peak = np.abs(expected).max()
+    assert math.degrees(res.drive_angle[-1, 0] - res.drive_angle[0, 0]) == pytest.approx(150.0, rel=1e-9)
+    error = np.abs(res.disturbance_torque - expected).max()
+    assert error < 1e-12 * peak, f"the recorded torque is {error:.3g} N m off (peak {peak:.3g} N m)"
+
+
+def test_the_external_forces_of_a_mass_changing_effector_need_the_rigid_mass(modes):
+    """Forces with the turning arrays (they change the mass: the gravity gradient's inertia) refuses to build
+    without the rigid mass matrix they change, naming it; with it, the drive's angles default to beta' t."""
+    from flexsat.dynamics.drive import TurningArrays
+    from flexsat.dynamics.equations import Forces
+    from flexsat.hardware.disturbances import GravityGradient
+
+    model = reduced_model(modes, 4)
+    arrays = TurningArrays.from_model(model, math.radians(0.5))
+    gg = GravityGradient(Disturbances(orbit_altitude_km=300.0).orbit_rate, model.inertia_com)
+    with pytest.raises(ValueError, match="'turning_arrays' changes the mass: give the rigid mass matrix"):
+        Forces([gg, arrays], model.n_modes)
+    forces = Forces([gg, arrays], model.n_modes, mass=model.mass[:6, :6])
+    q = np.array([0.1, -0.2, 0.05, 1.0]) / np.linalg.norm([0.1, -0.2, 0.05, 1.0])
+    assert np.array_equal(forces(100.0, q)[1], forces(100.0, q, states={arrays: arrays.state_at(100.0)})[1])
+    assert not np.allclose(forces(100.0, q)[1], Forces([gg], model.n_modes)(100.0, q)[1], rtol=1e-3, atol=0.0)

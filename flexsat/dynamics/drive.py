@@ -185,6 +185,16 @@ class TurningArrays(Effector):
                 total += ca.dot(nu6, ca.mtimes(d - d0, s.modal_rate)) + ca.dot(r, ca.mtimes(d, s.modal_rate))
         return total
 
+    def state_at(self, t: float) -> np.ndarray:
+        """delta_i(t) = beta_i' t, rad: the angles turned at the constant drive rates (a function of the time alone).
+
+        Parameters
+        ----------
+        t : float
+            s.
+        """
+        return self.drive_rates * float(t)
+
     def rates(self, s: Terms, acceleration):
         """delta_i' = beta_i'."""
         return s.p[0][:, 1]

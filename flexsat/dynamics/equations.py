@@ -670,31 +670,46 @@ class Forces:
     one definition: no numpy twin), evaluated on numpy at a time, an attitude and a motion; and which of
     them is constant (its force depends on nothing but its data).
 
-    Effectors with inputs (actuators: the reaction wheels) are left out: the rest are the external forces.
+    Effectors with inputs (actuators: the reaction wheels) are left out: the rest are the external forces. An
+    effector whose mass changes with its states (``Effector.mass_change``: the turning arrays) puts no force on
+    the hub but gives the others the inertia change it makes (``Terms.inertia_change``, as in :class:`Equations`:
+    the gravity gradient with the inertia of the current drive angles); it needs ``mass``.
 
     Parameters
     ----------
     effectors : sequence of Effector
     n_modes : int
         N, the modal coordinates the Terms carry.
+    mass : ndarray, shape (6, 6), optional
+        The reduced model's rigid mass matrix M_rr (kg, kg m, kg m^2) the mass changes are added to; needed with
+        an effector that changes the mass.
 
     Attributes
     ----------
     effectors : list of Effector
         The external effectors, in order.
+    carriers : list of Effector
+        The effectors whose mass changes with their states, in order.
     constant : list of bool
         Per effector: its force depends on nothing but its data (not on t, the attitude, the motion or its states).
     has_force : list of bool
         Per effector: it gives a body force (not only a torque) on the hub.
     """
 
-    def __init__(self, effectors, n_modes: int = 0) -> None:
-        self.effectors = [e for e in effectors if not e.input_names()]
+    def __init__(self, effectors, n_modes: int = 0, mass=None) -> None:
+        external = [e for e in effectors if not e.input_names()]
+        self.carriers = [e for e in external if type(e).mass_change is not Effector.mass_change]
+        self.effectors = [e for e in external if e not in self.carriers]
         self.n_modes = int(n_modes)
-        data = [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors for d in e.data()]
-        self.data = np.concatenate([np.zeros(0), *[d.ravel(order="F") for d in data]])  # casadi is column-major
-        key = (self.n_modes, tuple((type(e).__module__, type(e).__qualname__, e.tag(), len(e.state_names()),
-                                    tuple(np.atleast_2d(d).shape for d in e.data())) for e in self.effectors))
+        if self.carriers and mass is None:
+            raise ValueError(f"Forces: effector {self.carriers[0].name!r} changes the mass: give the rigid mass "
+                             "matrix (mass)")
+        tail = [np.asarray(mass, dtype=float).reshape(6, 6)] if self.carriers else []
+        data = [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors + self.carriers for d in e.data()]
+        self.data = np.concatenate([np.zeros(0), *[d.ravel(order="F") for d in data + tail]])  # column-major
+        key = (self.n_modes, *[tuple((type(e).__module__, type(e).__qualname__, e.tag(), len(e.state_names()),
+                                      tuple(np.atleast_2d(d).shape for d in e.data())) for e in group)
+                               for group in (self.effectors, self.carriers)])
         if key not in _FORCES:
             if len(_FORCES) >= 64:
                 _FORCES.clear()
@@ -702,10 +717,11 @@ class Forces:
         self.function, self.constant, self.has_force = _FORCES[key]
         from .layout import MemoryLayout
 
-        #: The function's point, [t, q, V, omega, eta, eta', each effector's states], by name.
+        #: The function's point, [t, q, V, omega, eta, eta', each effector's states, each carrier's], by name.
         self.point = MemoryLayout([("t", 1), ("quaternion", 4), ("velocity", 3), ("body_rate", 3),
                                    ("modal", self.n_modes), ("modal_rate", self.n_modes)]
-                                  + [(f"x{k}", len(e.state_names())) for k, e in enumerate(self.effectors)])
+                                  + [(f"x{k}", len(e.state_names())) for k, e in enumerate(self.effectors)]
+                                  + [(f"m{k}", len(e.state_names())) for k, e in enumerate(self.carriers)])
 
     def _build(self):
         """(Function, constant, has_force) of this structure (the numbers are data)."""
@@ -715,22 +731,38 @@ class Forces:
         t, q, v, w = sx("t"), sx("q", 4), sx("V", 3), sx("omega", 3)
         eta, eta_rate = sx("eta", self.n_modes), sx("eta_rate", self.n_modes)
         rows = matrix_rows([q[i] for i in range(4)])
-        states, data, constant, has_force = [], [], [], []
+
+        def terms_of(x, own):
+            return Terms(ca, ops, t, v, w, eta, eta_rate, x, ca.SX(0, 1), own, lambda r: reference_to_body(rows, r))
+
+        def parts(group, prefix):
+            out = [(e, sx(f"{prefix}{k}", len(e.state_names())),
+                    [sx(f"{prefix}{k}_{i}", *np.atleast_2d(d).shape) for i, d in enumerate(e.data())])
+                   for k, e in enumerate(group)]
+            return out, [x for _, x, _ in out], [d for _, _, own in out for d in own]
+
+        forcing, states, data = parts(self.effectors, "p")
+        carried, carried_states, carried_data = parts(self.carriers, "c")
+        inertia, base = None, []
+        if carried:
+            base = [sx("mass", 6, 6)]
+            change = sum((e.mass_change(terms_of(x, own)) for e, x, own in carried), ca.SX.zeros(6 + self.n_modes,
+                                                                                              6 + self.n_modes))
+            inertia = _condensed_inertia(ca, base[0] + change[:6, :6]) - _condensed_inertia(ca, base[0])
+        constant, has_force = [], []
         force, torque = ca.SX.zeros(3), ca.SX.zeros(3)
-        for k, e in enumerate(self.effectors):
-            x = sx(f"x{k}", len(e.state_names()))
-            own = [sx(f"p{k}_{i}", *np.atleast_2d(d).shape) for i, d in enumerate(e.data())]
-            states.append(x)
-            data += own
-            terms = Terms(ca, ops, t, v, w, eta, eta_rate, x, ca.SX(0, 1), own, lambda r: reference_to_body(rows, r))
+        for e, x, own in forcing:
+            terms = terms_of(x, own)
+            terms.inertia_change = inertia
             f_e, t_e = e.force(terms) or (None, None)
             has_force.append(f_e is not None)
             f_e = ca.SX.zeros(3) if f_e is None else ca.SX(f_e)
             t_e = ca.SX.zeros(3) if t_e is None else ca.SX(t_e)
             constant.append(not ca.depends_on(ca.vertcat(f_e, t_e), ca.vertcat(t, q, v, w, eta, eta_rate, x)))
             force, torque = force + f_e, torque + t_e
-        point = ca.vertcat(t, q, v, w, eta, eta_rate, *states)
-        function = ca.Function("external_forces", [point, ca.vertcat(ca.SX(0, 1), *[ca.vec(d) for d in data])],
+        point = ca.vertcat(t, q, v, w, eta, eta_rate, *states, *carried_states)
+        function = ca.Function("external_forces", [point, ca.vertcat(ca.SX(0, 1), *[ca.vec(d) for d in
+                                                                                    data + carried_data + base])],
                                [ca.vertcat(force, torque)])
         return function, constant, has_force
 
@@ -739,10 +771,10 @@ class Forces:
         """True when every external force is constant (none, too)."""
         return all(self.constant)
 
-    def __call__(self, t: float, quaternion, motion=None) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, t: float, quaternion, motion=None, states=None) -> tuple[np.ndarray, np.ndarray]:
         """(F, T): the summed body force (N) and torque (N m) at time t, the attitude ``quaternion`` and the
         ``motion`` (anything with ``velocity``, ``body_rate``, ``modal``, ``modal_rate``, e.g. a Measurement;
-        None: at rest), each effector's states at t from :meth:`Effector.state_at`.
+        None: at rest), each effector's states from ``states`` or at t from :meth:`Effector.state_at`.
 
         Parameters
         ----------
@@ -750,6 +782,8 @@ class Forces:
             s.
         quaternion : ndarray, shape (4,)
         motion : object, optional
+        states : mapping, optional
+            Effector -> its states now (a plant's: e.g. the turning arrays' angles turned), ndarray.
         """
         lay = self.point
         point = np.zeros(lay.size)
@@ -758,8 +792,10 @@ class Forces:
         if motion is not None:
             for name in ("velocity", "body_rate", "modal", "modal_rate"):
                 point[lay[name]] = getattr(motion, name)
-        for k, e in enumerate(self.effectors):
-            if e.state_names():
-                point[lay[f"x{k}"]] = e.state_at(t)
+        states = states or {}
+        for prefix, group in (("x", self.effectors), ("m", self.carriers)):
+            for k, e in enumerate(group):
+                if e.state_names():
+                    point[lay[f"{prefix}{k}"]] = states[e] if e in states else e.state_at(t)
         out = evaluate(self.function, point, self.data)[0].ravel()
         return out[:3], out[3:]

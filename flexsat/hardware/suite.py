@@ -123,6 +123,9 @@ class Hardware:
         Effector name -> its own ``Settings`` (:func:`flexsat.hardware.effectors.build_effectors`).
     n_modes : int
         N, the modal coordinates the external forces may read.
+    rigid_mass : ndarray, shape (6, 6), or None
+        The reduced model's rigid mass matrix M_rr, the one the turning arrays' mass change is added to (the
+        external forces' inertia with :attr:`drive`).
     """
 
     wheels: ReactionWheels | None
@@ -146,6 +149,7 @@ class Hardware:
     sections: dict = dataclasses.field(default_factory=dict)
     effector_settings: dict = dataclasses.field(default_factory=dict)
     n_modes: int = 0
+    rigid_mass: np.ndarray | None = None
     _forces: object = dataclasses.field(default=None, init=False, repr=False)
     _effectors: list | None = dataclasses.field(default=None, init=False, repr=False)
 
@@ -175,7 +179,8 @@ class Hardware:
         whole, fraction = transport_split(actuators.transport_delay_s, loop.dt)
         out = cls(wheels, disturbances, inertia, loop.delay_steps + whole, fraction, drive_rate=rate,
                   sections={"actuators": actuators, "disturbances": disturbances},
-                  effector_settings=dict(effector_settings or {}), n_modes=model.n_modes)
+                  effector_settings=dict(effector_settings or {}), n_modes=model.n_modes,
+                  rigid_mass=model.mass[:6, :6].copy())
         if sensors is not None and sensors.tip_accelerometers:
             out.accelerometers = model.tip_matrix[list(sensors.accelerometer_points)]
             out.accelerometer_noise = sensors.accelerometer_noise
@@ -218,11 +223,12 @@ class Hardware:
     @property
     def forces(self):
         """The external effectors' summed force and torque (:class:`flexsat.dynamics.equations.Forces`), built
-        once."""
-        if self._forces is None:
+        once (again once the turning arrays' :attr:`drive` is set: the inertia of their current angles)."""
+        if self._forces is None or (self.drive is not None and self.drive not in self._forces.carriers):
             from ..dynamics.equations import Forces
 
-            self._forces = Forces(self.effectors, self.n_modes)
+            drive = [] if self.drive is None else [self.drive]
+            self._forces = Forces([*self.effectors, *drive], self.n_modes, mass=self.rigid_mass)
         return self._forces
 
     @property
@@ -252,10 +258,11 @@ class Hardware:
 
         return Forces(parts, self.n_modes)(0.0, np.array([0.0, 0.0, 0.0, 1.0]))[1]
 
-    def torque_at(self, t: float, quaternion: np.ndarray, motion=None) -> np.ndarray:
+    def torque_at(self, t: float, quaternion: np.ndarray, motion=None, states=None) -> np.ndarray:
         """The external torque at time t and the attitude ``quaternion``, N m, body axes (recorded at the
         control instants; held over [t, t + dt) by the plants that take it as a held input): the external
-        effectors' symbolic forces evaluated (:class:`flexsat.dynamics.equations.Forces`).
+        effectors' symbolic forces evaluated (:class:`flexsat.dynamics.equations.Forces`), with the turning
+        arrays' (:attr:`drive`) inertia at their angles in ``states``.
 
         Parameters
         ----------
@@ -264,10 +271,12 @@ class Hardware:
         quaternion : ndarray, shape (4,)
         motion : Measurement, optional
             The velocity, body rate and modal state an effector's force may read (default: at rest).
+        states : mapping, optional
+            Effector -> its states now (the plant's; default :meth:`~flexsat.dynamics.effector.Effector.state_at`).
         """
         if not self.disturbed:
             return np.zeros(3)
-        return self.forces(t, quaternion, motion)[1]
+        return self.forces(t, quaternion, motion, states)[1]
 
     def held_torque(self, t: float, quaternion: np.ndarray, motion=None) -> np.ndarray:
         """:meth:`torque_at` for a plant that holds the disturbance as an input (the linear

@@ -285,6 +285,11 @@ class NonlinearPlant(_Plant):
         """
         return self.q.copy()
 
+    def carried_states(self) -> dict:
+        """Effector -> its states now, for the effectors whose mass changes with them (the external forces'
+        inertia, :meth:`flexsat.hardware.suite.Hardware.torque_at`): none here."""
+        return {}
+
     def measure(self, t: float) -> Measurement:
         """The measurement of the current state at time ``t`` (s), with reaction wheels their momentum
         J A Omega (N m s, body axes: the tachometers).
@@ -482,6 +487,10 @@ class DrivePlant(NonlinearPlant):
         super().__init__(model, dt, integrator="DOP853" if integrator == "exp-rk4" else integrator, rtol=rtol,
                          atol=atol, effectors=[*effectors, self.arrays], fraction=fraction)
         self._torque = None
+
+    def carried_states(self) -> dict:
+        """{turning arrays: the angles turned since t = 0 now} (rad)."""
+        return {self.arrays: self.z[self.layout.effector(self.arrays)].copy()}
 
     @property
     def drive_angle(self) -> np.ndarray:

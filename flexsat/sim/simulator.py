@@ -428,7 +428,8 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
                              "([actuators] type = 'reaction_wheels')")
         queue.append((np.clip(command, -limit, limit), wheel))
         applied, applied_wheel = queue.pop(0)
-        external = (hw.held_torque if plant.holds_disturbance else hw.torque_at)(float(t[k]), meas.quaternion, meas)
+        external = hw.held_torque(float(t[k]), meas.quaternion, meas) if plant.holds_disturbance else \
+            hw.torque_at(float(t[k]), meas.quaternion, meas, plant.carried_states())  # the current drive angles
         rec.store(k, meas, command, out.info)
         rec.store_hardware(k, plant, hw, external)
         u[:3] = applied
