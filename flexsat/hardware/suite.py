@@ -125,7 +125,7 @@ class Hardware:
         N, the modal coordinates the external forces may read.
     rigid_mass : ndarray, shape (6, 6), or None
         The reduced model's rigid mass matrix M_rr, the one the turning arrays' mass change is added to (the
-        external forces' inertia with :attr:`drive`).
+        external forces' inertia with :attr:`drive`; set with it by the simulator's plant).
     """
 
     wheels: ReactionWheels | None
@@ -179,8 +179,7 @@ class Hardware:
         whole, fraction = transport_split(actuators.transport_delay_s, loop.dt)
         out = cls(wheels, disturbances, inertia, loop.delay_steps + whole, fraction, drive_rate=rate,
                   sections={"actuators": actuators, "disturbances": disturbances},
-                  effector_settings=dict(effector_settings or {}), n_modes=model.n_modes,
-                  rigid_mass=model.mass[:6, :6].copy())
+                  effector_settings=dict(effector_settings or {}), n_modes=model.n_modes)
         if sensors is not None and sensors.tip_accelerometers:
             out.accelerometers = model.tip_matrix[list(sensors.accelerometer_points)]
             out.accelerometer_noise = sensors.accelerometer_noise

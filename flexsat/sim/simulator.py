@@ -402,7 +402,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     if hw.drive_rate:
         plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
                            fraction=hw.fraction, effectors=hw.effectors)
-        hw.drive = plant.arrays
+        hw.drive, hw.rigid_mass = plant.arrays, model.mass[:6, :6].copy()  # the recorded torques' inertia
     else:  # a plant is the model and its effectors (the wheels, the disturbances)
         cls = PLANTS[opts.method]
         effectors = {} if cls.holds_disturbance else {"effectors": hw.effectors}
