@@ -37,8 +37,8 @@ def _options(t_final, rate_hz, actuators, disturbances=None, initial=None, rtol=
 def test_turning_arrays_on_reaction_wheels_conserve_the_total_angular_momentum_in_free_motion(modes):
     """No control torque and no disturbance, the wheels spinning (the body tumbling slowly) while the arrays turn
     at 3 deg/s for 20 s: the drive motors' and the wheels' torques are internal, so the recorded inertial angular
-    momentum (the body's, the arrays' spin and the wheels') stays what it was, to 1e-9 of it, while the wheels and
-    the body exchange it (they were refused together)."""
+    momentum (the body's, the arrays' spin and the wheels') stays what it was, to 1e-12 of it (measured 7e-16),
+    while the wheels and the body exchange it (they were refused together)."""
     model = reduced_model(modes, 4)
     start = InitialState(body_rate=(0.002, -0.001, 0.003), wheel_speed_rpm=(300.0, -200.0, 100.0, 50.0))
     res = simulate(model, ZeroTorque(), None, _options(20.0, 5.0, Actuators(type="reaction_wheels",
@@ -49,7 +49,7 @@ def test_turning_arrays_on_reaction_wheels_conserve_the_total_angular_momentum_i
     assert np.degrees(res.drive_angle[-1] - res.drive_angle[0]) == pytest.approx(60.0, rel=1e-9)
     size = np.linalg.norm(h[0])
     drift = np.abs(h - h[0]).max()
-    assert drift < 1e-9 * size, f"total momentum drifted {drift:.3g} of {size:.3g} N m s"
+    assert drift < 1e-12 * size, f"total momentum drifted {drift:.3g} of {size:.3g} N m s"
     assert np.abs(res.body_rate - res.body_rate[0]).max() > 1e-4  # the body's motion is not trivially still
 
 
