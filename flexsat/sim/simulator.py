@@ -402,7 +402,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     if hw.drive_rate:
         plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
                            fraction=hw.fraction, effectors=hw.effectors)
-        hw.drive = plant.arrays
+        hw.drive, hw.rigid_mass = plant.arrays, model.mass[:6, :6].copy()  # the recorded torques' inertia
     else:  # a plant is the model and its effectors (the wheels, the disturbances)
         cls = PLANTS[opts.method]
         effectors = {} if cls.holds_disturbance else {"effectors": hw.effectors}
@@ -428,7 +428,8 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
                              "([actuators] type = 'reaction_wheels')")
         queue.append((np.clip(command, -limit, limit), wheel))
         applied, applied_wheel = queue.pop(0)
-        external = (hw.held_torque if plant.holds_disturbance else hw.torque_at)(float(t[k]), meas.quaternion, meas)
+        external = hw.held_torque(float(t[k]), meas.quaternion, meas) if plant.holds_disturbance else \
+            hw.torque_at(float(t[k]), meas.quaternion, meas, plant.carried_states())  # the current drive angles
         rec.store(k, meas, command, out.info)
         rec.store_hardware(k, plant, hw, external)
         u[:3] = applied
