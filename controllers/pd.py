@@ -17,6 +17,7 @@ import numpy as np
 from flexsat.common.params import between, param, validate
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.layout import AttitudeLayout
+from flexsat.hardware.arrays import NUMPY
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
@@ -30,9 +31,11 @@ from .design import (
     feedforward,
 )
 from .filters import series
+from .laws import pd_feedback
 from .margins import filtered_loop_check
 
 __all__ = ["RigidPD", "PDParams"]
+
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,9 @@ class RigidPD(Controller):
         """
         self.reset_filter(context)
         self.inertia = context.model.inertia_com
+        wn, z = self.params.bandwidth, self.params.damping_ratio
+        #: (K_p, K_d) of :func:`pd_feedback`: I omega_n^2 (N m/rad), I 2 zeta omega_n (N m s/rad).
+        self.gains = (self.inertia * wn**2, self.inertia * (2 * z * wn))
         self._n_modes = context.model.n_modes
         if self.command_filter is not None:  # the loop with the filter in series, delay included
             self.design = filtered_loop_check(design_model(context.model, context.dt), self.feedback(),
@@ -150,8 +156,6 @@ class RigidPD(Controller):
 
     def __call__(self, t: float, meas: Measurement, ref: ReferenceSample) -> ControlOutput:
         ref = self.reference(t, ref)
-        e = error_rotvec(ref.quaternion, meas.quaternion)
-        wn, z = self.params.bandwidth, self.params.damping_ratio
-        feedback = self.inertia @ (wn**2 * e + 2 * z * wn * (meas.body_rate - ref.rate))
-        # T = T_ff - I (...) through the structural filter placed as filter_on says (F(T) or T_ff + F(v))
-        return ControlOutput(torque=self.commanded(feedforward(self.inertia, ref, meas), -feedback))
+        v = pd_feedback(NUMPY, *self.gains, error_rotvec(ref.quaternion, meas.quaternion), meas.body_rate - ref.rate)
+        # T = T_ff + v through the structural filter placed as filter_on says (F(T) or T_ff + F(v))
+        return ControlOutput(torque=self.commanded(feedforward(self.inertia, ref, meas), v))

@@ -14,6 +14,9 @@ from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.build import dense_product
 from flexsat.dynamics.layout import MemoryLayout
 from flexsat.dynamics.loop import Stage, conj_mul, feedforward, rotvec
+from flexsat.hardware.arrays import casadi_arrays
+
+from .laws import pd_feedback
 
 __all__ = ["LQRStage", "PDStage", "ProfileStage", "reference_steps"]
 
@@ -94,8 +97,6 @@ def _commanded(ca, filter_on, data, state, feedforward, feedback):
 def _filtered(ca, data, state, torque):
     """The filter's output and next state on casadi symbols (:func:`flexsat.controllers.filters.filter_step`,
     the Python loop's formula): ``data`` [A_f, B_f, C_f, D_f], ``state`` x_f,k."""
-    from flexsat.hardware.arrays import casadi_arrays
-
     from .filters import filter_step
 
     return filter_step(casadi_arrays(ca), *data, state, torque)
@@ -303,9 +304,8 @@ class PDStage(Stage):
 
     def __init__(self, pd, shaped: bool) -> None:
         self.pd, self.shaped = pd, bool(shaped)
-        wn, z = pd.params.bandwidth, pd.params.damping_ratio
         self.n_memory, fdata = _filter_parts(pd)
-        self.data = [pd.inertia, pd.inertia * wn**2, pd.inertia * (2 * z * wn)] + fdata
+        self.data = [pd.inertia, *pd.gains] + fdata
         self.n_sequence = 10 if self.shaped else 0
         self.key = f"pd_shaped{int(self.shaped)}" + _filter_key(pd)
         self.label = ("shaped-pd" if self.shaped else "pd") + ("+filter" if self.n_memory else "")
@@ -347,12 +347,12 @@ class PDStage(Stage):
         else:
             q_ref, w_ref, a_ref = signals["ref_quaternion"], signals["ref_rate"], signals["ref_acceleration"]
         e = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
-        fb = ca.mtimes(kp, e) + ca.mtimes(kd, signals["seen_rate"] - w_ref)
+        v = pd_feedback(casadi_arrays(ca), kp, kd, e, signals["seen_rate"] - w_ref)
         t_ff = feedforward(ca, inertia, a_ref, signals["seen_rate"], signals["wheel_momentum"])
         if self.n_memory:  # through the structural filter, placed as filter_on says
-            torque, memory = _commanded(ca, self.pd.filter_on, data[3:], memory, t_ff, -fb)
+            torque, memory = _commanded(ca, self.pd.filter_on, data[3:], memory, t_ff, v)
         else:
-            torque = t_ff - fb
+            torque = t_ff + v
         return {"command": torque}, memory
 
 

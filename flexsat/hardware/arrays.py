@@ -4,7 +4,9 @@ Each formula of the gyro, the star tracker, the MEKF and the wheels' command dis
 on an ``ops`` namespace (:data:`NUMPY`, or :func:`casadi_arrays` for the compiled loop's stages,
 :mod:`flexsat.hardware.stages`): vectors are numpy 1-d arrays or casadi column vectors, matrices 2-d
 arrays or casadi matrices, and a branch is ``ops.where(condition, a, b)`` (numpy takes the branch,
-casadi builds both and ``if_else`` picks one). Quaternion formulas go through the scalar formulas of
+casadi builds both and ``if_else`` picks one), and ``ops.dense(a, x)`` is a @ x for a dense data matrix (on
+casadi :func:`flexsat.dynamics.build.dense_product`, a vectorised column loop in the generated code; ``mtimes``
+writes the product out). Quaternion formulas go through the scalar formulas of
 :mod:`flexsat.common.rotations` (``ops.scalar``: :data:`~flexsat.common.rotations.MATH` or
 :func:`flexsat.dynamics.equations.casadi_ops`), so the numpy path keeps the arithmetic it had.
 
@@ -38,6 +40,7 @@ NUMPY = SimpleNamespace(
     zeros=lambda r, c=1: np.zeros((r, c)) if c != 1 else np.zeros(r),
     block=lambda rows: np.block(rows),
     mtimes=lambda a, b: a @ b,
+    dense=lambda a, x: a @ x,
     T=lambda a: a.T,
     solve=np.linalg.solve,
     sqrt=np.sqrt,
@@ -69,6 +72,7 @@ def casadi_arrays(ca) -> SimpleNamespace:
     ca : module
         casadi.
     """
+    from ..dynamics.build import dense_product
     from ..dynamics.equations import casadi_ops
 
     return SimpleNamespace(
@@ -80,6 +84,7 @@ def casadi_arrays(ca) -> SimpleNamespace:
         zeros=lambda r, c=1: ca.SX.zeros(r, c),
         block=lambda rows: ca.blockcat(rows),
         mtimes=ca.mtimes,
+        dense=lambda a, x: dense_product(ca, a, x),
         T=lambda a: a.T,
         solve=ca.solve,
         sqrt=ca.sqrt,
