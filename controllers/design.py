@@ -21,10 +21,13 @@ from flexsat.common.cache import memoized, remembered
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.equations import zoh_matrices
 from flexsat.dynamics.layout import AttitudeLayout
+from flexsat.hardware.arrays import NUMPY
 from flexsat.model.feedforward import reference_torque
 from flexsat.model.interface import Measurement
 from flexsat.model.maneuver import ReferenceSample
 from flexsat.model.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
+
+from .laws import kalman_update, predicted
 
 __all__ = ["DesignModel", "design_model", "with_modal_dynamics", "feedforward", "check_sampled_loop", "loop_summary",
            "check_delay", "delayed_loop_radius", "StatePredictor", "design_kalman_filter", "kalman_process_noise",
@@ -813,22 +816,19 @@ class Observer:
         if self.kf is None:
             self.x_hat = np.asarray(y, dtype=float)
             return self.x_hat
-        applied = self.history[self.delay]
-        if self.started:
-            prior = self.dm.phi @ self.x_hat + self.dm.gamma @ applied
-            if reference_step is not None:
-                prior = prior + self.dm.gamma @ self.feedforward[self.delay] + reference_step
-        else:
-            prior = np.zeros(self.dm.n_states)
+        kf = self.kf
+        self.x_hat = kalman_update(NUMPY, self.dm.phi, self.dm.gamma, kf.gain, kf.h, kf.feed, self.x_hat,
+                                   self.history[self.delay], self.started, y, self.feedforward[self.delay],
+                                   reference_step)
         self.started = True
-        self.x_hat = prior + self.kf.gain @ (y - self.kf.h @ prior - self.kf.feed @ applied)
         return self.x_hat
 
     def ahead(self, x: np.ndarray) -> np.ndarray:
         """The state the command now will meet: x itself, or predicted ``delay`` intervals ahead."""
         if self.predictor is None:
             return x
-        return self.predictor.phi_d @ x + self.predictor.inputs @ self.history[self.delay - 1 :: -1].ravel()
+        older = self.history[self.delay - 1 :: -1].ravel()  # v_k-d, ..., v_k-1
+        return predicted(NUMPY, self.predictor.phi_d, self.predictor.inputs, x, older)
 
     def issue(self, v: np.ndarray, feedforward: np.ndarray | None = None) -> None:
         """The feedback part (N m) of the command just issued (after saturation), and its feed-forward."""

@@ -13,7 +13,7 @@ Vectors are numpy 1-d arrays or casadi column vectors, matrices numpy 2-d arrays
 
 from __future__ import annotations
 
-__all__ = ["pd_feedback"]
+__all__ = ["pd_feedback", "kalman_update", "predicted", "lqr_feedback", "integral_step", "issued"]
 
 
 def pd_feedback(ops, kp, kd, error, rate_error):
@@ -35,3 +35,104 @@ def pd_feedback(ops, kp, kd, error, rate_error):
     """
     return -(ops.mtimes(kp, error) + ops.mtimes(kd, rate_error))
 
+
+def kalman_update(ops, phi, gamma, gain, h, feed, x_hat, applied, started, y, feedforward=None, step=None):
+    """The steady-state Kalman filter's estimate x_k = x_k^- + L (y_k - H x_k^- - D v_applied) of the
+    error state (:meth:`flexsat.controllers.design.Observer.estimate` on numpy, the LQR's and the MPC's compiled
+    stages on casadi symbols), with the prior x_k^- = Phi x_k-1 + Gamma v_applied [+ Gamma I alpha_applied
+    + Phi x_ref,k-1 - x_ref,k] once ``started``, zero before the first instant.
+
+    Parameters
+    ----------
+    ops : namespace
+        :data:`flexsat.hardware.arrays.NUMPY` or :func:`flexsat.hardware.arrays.casadi_arrays`.
+    phi, gamma : array, shape (n, n), (n, 3)
+        The design model's step (Phi, Gamma).
+    gain, h, feed : array, shape (n, n_y), (n_y, n), (n_y, 3)
+        The filter's gain L, measurement matrix H and feed-through D.
+    x_hat : array, shape (n,)
+        The last estimate x_k-1.
+    applied : array, shape (3,)
+        The feedback torque applied over the last interval, N m.
+    started : bool or SX
+        Whether there is a last estimate (False at the first instant: the prior is zero).
+    y : array, shape (n_y,)
+        The measurement vector y_k.
+    feedforward : array, shape (3,), optional
+        The feed-forward's linear part I alpha_ref applied over the last interval, N m (with ``step``).
+    step : array, shape (n,), optional
+        The reference's step Phi x_ref,k-1 - x_ref,k; None: the prior leaves the reference out.
+    """
+    prior = ops.dense(phi, x_hat) + ops.dense(gamma, applied)
+    if step is not None:
+        prior = prior + ops.dense(gamma, feedforward) + step
+    prior = ops.where(started, prior, ops.zeros(phi.shape[0]))
+    return prior + ops.dense(gain, y - ops.dense(h, prior) - ops.dense(feed, applied))
+
+
+def predicted(ops, phi_d, inputs, x, older):
+    """The Smith predictor's state d intervals ahead, x_k+d = Phi^d x_k + sum_j Phi^(d-1-j) Gamma v_k-d+j
+    (:meth:`flexsat.controllers.design.Observer.ahead`, the stages' ``_estimate``).
+
+    Parameters
+    ----------
+    ops : namespace
+    phi_d, inputs : array, shape (n, n), (n, 3 d)
+        :class:`flexsat.controllers.design.StatePredictor`'s Phi^d and input map.
+    x : array, shape (n,)
+        The estimate x_k.
+    older : array, shape (3 d,)
+        The issued feedback torques [v_k-d, ..., v_k-1] (oldest first), N m.
+    """
+    return ops.dense(phi_d, x) + ops.dense(inputs, older)
+
+
+def lqr_feedback(ops, gain, x, integral_gain=None, z=None):
+    """The LQR's feedback torque v_k = -K x_k [- K_i z_k], N m (:meth:`flexsat.controllers.lqr.LQR.__call__`,
+    :class:`flexsat.controllers.stages.LQRStage`).
+
+    Parameters
+    ----------
+    ops : namespace
+    gain : array, shape (3, n)
+        K, on the (predicted) error state.
+    x : array, shape (n,)
+    integral_gain : array, shape (3, 3), optional
+        K_i, with integral action.
+    z : array, shape (3,), optional
+        The attitude-error integral z_k, rad s.
+    """
+    v = -ops.dense(gain, x)
+    if integral_gain is not None:
+        v = v - ops.mtimes(integral_gain, z)
+    return v
+
+
+def integral_step(ops, z, dt, error):
+    """z_k+1 = z_k + dt e_k, the integral of the measured attitude error (rad s; ``dt`` s, ``error`` rad).
+
+    Parameters
+    ----------
+    ops : namespace
+    z, error : array, shape (3,)
+    dt : float or SX
+    """
+    return z + dt * error
+
+
+def issued(ops, torque, feedforward, limit, inertia, acceleration):
+    """What the observer records of the command just issued (:meth:`flexsat.controllers.design.Observer.issue`):
+    its feedback part after saturation, clip(T_k, -limit, limit) - T_ff,k (N m), and the feed-forward's linear
+    part I alpha_ref (N m; its gyroscopic part cancels the plant's, which the linear model does not have).
+
+    Parameters
+    ----------
+    ops : namespace
+    torque, feedforward, limit : array, shape (3,)
+        The command T_k, its feed-forward T_ff,k and the torque limit, N m.
+    inertia : array, shape (3, 3)
+        kg m^2.
+    acceleration : array, shape (3,)
+        The (aimed) reference's acceleration alpha_ref, rad/s^2.
+    """
+    return ops.clip(torque, -limit, limit) - feedforward, ops.mtimes(inertia, acceleration)

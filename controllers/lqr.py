@@ -28,6 +28,7 @@ from flexsat.common.cache import digest, memoized, remembered
 from flexsat.common.params import ParameterError, between, int_range, param, validate
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.layout import AttitudeLayout
+from flexsat.hardware.arrays import NUMPY
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
@@ -45,6 +46,7 @@ from .design import (
     stabilizing_dare,
     uncontrollable,
 )
+from .laws import integral_step, issued, lqr_feedback
 
 __all__ = ["verify_loop", "LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman",
            "sensor_layout", "measurement_vector", "build_observer", "MODAL_FEEDBACK"]
@@ -569,12 +571,13 @@ class LQR(Controller):
         obs = self.observer
         aimed = self.slew.at(t + obs.delay * self.dm.dt) if obs.predictor is not None else ref  # the command's time
         u_ff = self.dm.feedforward(aimed, meas)
-        v = -k[:, :n] @ obs.ahead(x)
         if self.params.integral:
-            v -= k[:, n:] @ self.z
-            self.z = self.z + self.dm.dt * self.measured_attitude  # the sensed error: no estimator bias
+            v = lqr_feedback(NUMPY, k[:, :n], obs.ahead(x), k[:, n:], self.z)
+            self.z = integral_step(NUMPY, self.z, self.dm.dt, self.measured_attitude)  # the sensed error: no bias
+        else:
+            v = lqr_feedback(NUMPY, k[:, :n], obs.ahead(x))
         torque = self.commanded(u_ff, v)  # through the structural filter (F(u_ff + v) or u_ff + F(v)): what is
         # commanded, and what the estimator is fed; the filter's linear model takes the feed-forward's I alpha_ref
         # (its gyroscopic part cancels omega x I omega)
-        obs.issue(np.clip(torque, -self.limit, self.limit) - u_ff, self.dm.inertia @ aimed.acceleration)
+        obs.issue(*issued(NUMPY, torque, u_ff, self.limit, self.dm.inertia, aimed.acceleration))
         return ControlOutput(torque=torque)

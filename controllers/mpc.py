@@ -34,12 +34,14 @@ import numpy as np
 
 from flexsat.common.io import fd_redirected
 from flexsat.common.params import between, int_range, param
+from flexsat.hardware.arrays import NUMPY
 from flexsat.model.feedforward import reference_torque
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
 from .base import Controller
 from .design import Feedback, check_delay, design_model, feedforward, loop_summary
+from .laws import issued
 from .lqr import MODAL_FEEDBACK, LQRWeights, build_observer, design_lqr, measurement_vector, verify_loop
 
 __all__ = ["MPC", "MPCParams"]
@@ -362,8 +364,5 @@ class MPC(Controller):
         if self.command_filter is not None:  # the structural filter's output is commanded, and fed to the estimator
             # filter_on = "feedback": the plan's feedback is its command minus the feed-forward it is built about
             torque = self.filtered(torque) if self.filter_on == "command" else self.commanded(u_ff[0], torque - u_ff[0])
-            issued = np.clip(torque, -self.limit, self.limit)
-        else:
-            issued = self.t_prev
-        obs.issue(issued - u_ff[0], self.dm.inertia @ self.slew.at(t).acceleration)  # I alpha_ref (linear part)
+        obs.issue(*issued(NUMPY, torque, u_ff[0], self.limit, self.dm.inertia, self.slew.at(t).acceleration))
         return ControlOutput(torque=torque, info=info)

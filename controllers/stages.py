@@ -16,7 +16,7 @@ from flexsat.dynamics.layout import MemoryLayout
 from flexsat.dynamics.loop import Stage, conj_mul, feedforward, rotvec
 from flexsat.hardware.arrays import casadi_arrays
 
-from .laws import pd_feedback
+from .laws import integral_step, issued, kalman_update, lqr_feedback, pd_feedback, predicted
 
 __all__ = ["LQRStage", "PDStage", "ProfileStage", "reference_steps"]
 
@@ -227,13 +227,12 @@ class LQRStage(Stage):
         lay = self.memory_layout
         x_hat, started = memory[lay["x_hat"]], memory[lay.index("started")]
         hist, applied = memory[lay["history"]], memory[lay["applied"]]
+        ops = casadi_arrays(ca)
         if self.kalman:
             step = seq[iq: iq + n]
             iq += n
-            prior = (dense_product(ca, phi, x_hat) + dense_product(ca, gamma, applied)
-                     + dense_product(ca, gamma, memory[lay["feedforward_applied"]]) + step)
-            prior = ca.if_else(started > 0.5, prior, ca.SX.zeros(n))
-            x = prior + dense_product(ca, lk, y - dense_product(ca, h, prior) - dense_product(ca, feed, applied))
+            x = kalman_update(ops, phi, gamma, lk, h, feed, x_hat, applied, started > 0.5, y,
+                              memory[lay["feedforward_applied"]], step)
         else:
             x = y
         aimed = seq[iq: iq + 3]
@@ -242,7 +241,7 @@ class LQRStage(Stage):
             phi_d, inputs = rest[:2]
             rest = rest[2:]
             older = ca.vertcat(*[hist[3 * j: 3 * j + 3] for j in range(d - 1, -1, -1)])
-            ahead = dense_product(ca, phi_d, x) + dense_product(ca, inputs, older)
+            ahead = predicted(ops, phi_d, inputs, x, older)
         else:
             ahead = x
         u_ff = feedforward(ca, inertia, aimed, signals["seen_rate"], signals["wheel_momentum"])
@@ -251,10 +250,8 @@ class LQRStage(Stage):
     def _issue(self, ca, memory, x, torque, u_ff, aimed, data):
         """The observer's next memory after the command ``torque`` (Observer.issue of its saturated feedback part)."""
         n, d, lay = self.n, self.d, self.memory_layout
-        inertia, limit = data[2], data[5]
-        issued = ca.fmin(ca.fmax(torque, -limit), limit) - u_ff
-        new_hist = ca.vertcat(issued, memory[lay["history"]]) if d else issued
-        ff_now = ca.mtimes(inertia, aimed)
+        v, ff_now = issued(casadi_arrays(ca), torque, u_ff, data[5], data[2], aimed)
+        new_hist = ca.vertcat(v, memory[lay["history"]]) if d else v
         new_ffh = ca.vertcat(ff_now, memory[lay["feedforward"]]) if d else ff_now
         return ca.vertcat(x if self.kalman else ca.SX.zeros(n), 1.0, new_hist, new_ffh)
 
@@ -269,14 +266,15 @@ class LQRStage(Stage):
         memory, seq : SX
         data : list of SX
         """
-        gain, gain_i = data[0], data[1]
+        gain, gain_i, ops = data[0], data[1], casadi_arrays(ca)
         y, x, ahead, aimed, u_ff, _, rest = self._estimate(ca, signals, memory, seq, data)
-        v = -dense_product(ca, gain, ahead)
         nxt_z = []
         if self.integral:
             z = memory[self.memory_layout["integral"]]
-            v = v - ca.mtimes(gain_i, z)
-            nxt_z = [z + data[8] * y[0:3]]  # the interval as data, as every number of the design
+            v = lqr_feedback(ops, gain, ahead, gain_i, z)
+            nxt_z = [integral_step(ops, z, data[8], y[0:3])]  # the interval as data, as every number of the design
+        else:
+            v = lqr_feedback(ops, gain, ahead)
         torque = u_ff + v
         if self.nf:  # the structural filter's output is the command, and what the estimator is fed
             torque, xf = _commanded(ca, self.lqr.filter_on, rest[-4:], memory[self.memory_layout["filter"]], u_ff, v)

@@ -64,3 +64,55 @@ def test_the_pd_law_on_numpy_equals_the_law_on_casadi(seed):
     inertia, wn, z = np.diag([3e3, 4e3, 5e3]), 0.2, 0.7
     np.testing.assert_allclose(laws.pd_feedback(NUMPY, inertia * wn**2, inertia * (2 * z * wn), e, de),
                                -inertia @ (wn**2 * e + 2 * z * wn * de), rtol=1e-14)
+
+
+def test_the_lqr_and_its_observer_are_one_set_of_functions_called_by_the_python_call_and_the_compiled_stage():
+    from flexsat.controllers.design import Observer
+    from flexsat.controllers.lqr import LQR
+    from flexsat.controllers.mpc import MPC
+
+    # the Kalman update and the Smith predictor: the Observer's numpy methods and the stage's estimate
+    assert "kalman_update" in _calls(Observer.estimate) and "kalman_update" in _calls(stages.LQRStage._estimate)
+    assert "predicted" in _calls(Observer.ahead) and "predicted" in _calls(stages.LQRStage._estimate)
+    assert _products(Observer.estimate) == _products(Observer.ahead) == 0
+    assert not _calls(stages.LQRStage._estimate) & {"dense_product", "dense"}  # the observer's products: the laws'
+    # the feedback, the integral and what the observer records of the command
+    for name in ("lqr_feedback", "integral_step", "issued"):
+        assert name in _calls(LQR.__call__), name
+    assert {"lqr_feedback", "integral_step"} <= _calls(stages.LQRStage.symbolic)
+    assert "issued" in _calls(stages.LQRStage._issue) and "issued" in _calls(MPC.__call__)
+    assert _products(LQR.__call__) == _products(stages.LQRStage.symbolic) == _products(stages.LQRStage._issue) == 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("started", [True, False])
+def test_the_observer_laws_on_numpy_equal_the_laws_on_casadi(seed, started):
+    rng = np.random.default_rng(seed)
+    n, ny, d = 12, 6, 2
+    phi, gamma = np.eye(n) + 0.01 * rng.normal(size=(n, n)), rng.normal(size=(n, 3))
+    gain, h, feed = rng.normal(size=(n, ny)), rng.normal(size=(ny, n)), rng.normal(size=(ny, 3))
+    x_hat, applied, ff, step, y = (rng.normal(size=k) for k in (n, 3, 3, n, ny))
+
+    def update(ops, *a):
+        return laws.kalman_update(ops, *a[:7], started, *a[7:])
+
+    arrays = (phi, gamma, gain, h, feed, x_hat, applied, y, ff, step)
+    expected = update(NUMPY, *arrays)
+    np.testing.assert_allclose(_on_casadi(update, *arrays), expected, rtol=1e-14, atol=1e-14 * np.abs(expected).max())
+    if not started:  # the first instant: no prior
+        np.testing.assert_array_equal(expected, gain @ (y - feed @ applied))
+    phi_d, inputs, older = rng.normal(size=(n, n)), rng.normal(size=(n, 3 * d)), rng.normal(size=3 * d)
+    np.testing.assert_allclose(_on_casadi(laws.predicted, phi_d, inputs, x_hat, older),
+                               laws.predicted(NUMPY, phi_d, inputs, x_hat, older), rtol=1e-14, atol=1e-13)
+    k, ki, z, e = rng.normal(size=(3, n)), rng.normal(size=(3, 3)), rng.normal(size=3), rng.normal(size=3)
+    np.testing.assert_allclose(_on_casadi(laws.lqr_feedback, k, x_hat), laws.lqr_feedback(NUMPY, k, x_hat),
+                               rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(_on_casadi(laws.lqr_feedback, k, x_hat, ki, z),
+                               laws.lqr_feedback(NUMPY, k, x_hat, ki, z), rtol=1e-14, atol=1e-14)
+    np.testing.assert_array_equal(_on_casadi(lambda ops, z, dt, e: laws.integral_step(ops, z, dt, e), z,
+                                             np.array([0.1]), e), laws.integral_step(NUMPY, z, 0.1, e))
+    torque, limit, inertia = 2 * rng.normal(size=3), np.array([1.0, 0.5, 2.0]), rng.normal(size=(3, 3))
+    got = _on_casadi(laws.issued, torque, z, limit, inertia, e)
+    want = laws.issued(NUMPY, torque, z, limit, inertia, e)
+    np.testing.assert_array_equal(got[0], want[0])  # saturation: exact
+    np.testing.assert_allclose(got[1], want[1], rtol=1e-15, atol=1e-15)
