@@ -49,7 +49,7 @@ from .design import (
 from .laws import integral_step, issued, lqr_feedback
 
 __all__ = ["verify_loop", "LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman",
-           "sensor_layout", "measurement_vector", "build_observer", "MODAL_FEEDBACK"]
+           "sensor_layout", "measurement_vector", "build_observer", "MODAL_FEEDBACK", "ObserverStaged"]
 
 
 @dataclass(frozen=True)
@@ -426,7 +426,39 @@ def verify_loop(dm: DesignModel, fb: Feedback, delay: int, who: str) -> float:
     return radius
 
 
-class LQR(Controller):
+class ObserverStaged:
+    """The compiled stage of a controller acting on an :class:`~flexsat.controllers.design.Observer` (the LQR's and
+    the MPC's, written once): ``stage`` names its class in :mod:`flexsat.controllers.stages`, built as
+    ``stage(controller, run)``; a measurement with tip accelerometers or strain gauges has none (the run takes the
+    Python loop, :meth:`python_loop_reason` says why)."""
+
+    #: The stage's class name in :mod:`flexsat.controllers.stages`.
+    stage = ""
+
+    def python_loop_reason(self) -> str | None:
+        """Why the controller has no compiled stage (:meth:`compiled_stage` None: the run takes the Python loop), or
+        None."""
+        layout = self.observer.layout
+        if layout.accelerometers or layout.strain_gauges:
+            return f"the {self.name.upper()} reading tip accelerometers or strain gauges has no compiled stage"
+        return None
+
+    def compiled_stage(self, run):
+        """The law as its stage (:attr:`stage`, the compiled closed loop); None when :meth:`python_loop_reason`
+        gives a reason.
+
+        Parameters
+        ----------
+        run : flexsat.dynamics.loop.LoopContext
+        """
+        if self.python_loop_reason():
+            return None
+        from . import stages
+
+        return getattr(stages, self.stage)(self, run)
+
+
+class LQR(ObserverStaged, Controller):
     """LQR slew controller with feed-forward, optional integral action, on a Kalman estimate (LQG)
     by default.
 
@@ -453,6 +485,7 @@ class LQR(Controller):
 
     name = "lqr"
     Params = LQRParams
+    stage = "LQRStage"
     design: LQRDesign | None = None
 
     @property
@@ -511,27 +544,6 @@ class LQR(Controller):
         if self.kf is not None or self.params.integral or self.observer.delay or self.command_filter is not None:
             return None
         return self.design.gain
-
-    def python_loop_reason(self) -> str | None:
-        """Why the LQR has no compiled stage (:meth:`compiled_stage` None: the run takes the Python loop), or None."""
-        layout = self.observer.layout
-        if layout.accelerometers or layout.strain_gauges:
-            return "the LQR reading tip accelerometers or strain gauges has no compiled stage"
-        return None
-
-    def compiled_stage(self, run):
-        """The law as a :class:`flexsat.controllers.stages.LQRStage` (the compiled closed loop); None when the
-        measurement carries accelerometers or strain gauges (they run the Python loop).
-
-        Parameters
-        ----------
-        run : flexsat.dynamics.loop.LoopContext
-        """
-        if self.python_loop_reason():
-            return None
-        from .stages import LQRStage
-
-        return LQRStage(self, run)
 
     def design_summary(self) -> dict:
         """Gain shape and the verified sampled closed loop (and the estimator's) for ``summary.json``."""

@@ -42,7 +42,15 @@ from flexsat.model.maneuver import ReferenceSample
 from .base import Controller
 from .design import Feedback, check_delay, design_model, feedforward, loop_summary
 from .laws import issued
-from .lqr import MODAL_FEEDBACK, LQRWeights, build_observer, design_lqr, measurement_vector, verify_loop
+from .lqr import (
+    MODAL_FEEDBACK,
+    LQRWeights,
+    ObserverStaged,
+    build_observer,
+    design_lqr,
+    measurement_vector,
+    verify_loop,
+)
 
 __all__ = ["MPC", "MPCParams"]
 
@@ -150,7 +158,7 @@ class MPCParams(LQRWeights):
                                        between(0, 1))
 
 
-class MPC(Controller):
+class MPC(ObserverStaged, Controller):
     """Condensed linear MPC (see the module docstring).
 
     Parameters
@@ -163,6 +171,7 @@ class MPC(Controller):
 
     name = "mpc"
     Params = MPCParams
+    stage = "MPCStage"
 
     def reset(self, context: ControlContext) -> None:
         """Design the LQR (gain and terminal weight) and build the condensed QP once (reused for the same
@@ -209,28 +218,12 @@ class MPC(Controller):
         return self.observer.feedback(self.k_lqr, filt=self.command_filter)
 
     def python_loop_reason(self) -> str | None:
-        """Why the MPC has no compiled stage (:meth:`compiled_stage` None: the run takes the Python loop), or None."""
-        layout = self.observer.layout
-        if layout.accelerometers or layout.strain_gauges:
-            return "the MPC reading tip accelerometers or strain gauges has no compiled stage"
-        if self.command_filter is not None:
-            return "the MPC with a structural filter has no compiled stage"
-        return None
-
-    def compiled_stage(self, run):
-        """The MPC as a :class:`flexsat.controllers.stages.MPCStage` (the compiled closed loop: its unconstrained
-        step compiled, its QP in Python where a bound binds); None with accelerometers, strain gauges or a
-        structural filter (those run the Python loop).
-
-        Parameters
-        ----------
-        run : flexsat.dynamics.loop.LoopContext
-        """
-        if self.python_loop_reason():
-            return None
-        from .stages import MPCStage
-
-        return MPCStage(self, run)
+        """Why the MPC has no compiled stage (:class:`flexsat.controllers.stages.MPCStage`: its unconstrained step
+        compiled, its QP in Python where a bound binds), or None: the observer's reasons, and a structural filter."""
+        reason = super().python_loop_reason()
+        if reason is None and self.command_filter is not None:
+            reason = "the MPC with a structural filter has no compiled stage"
+        return reason
 
     def _design(self, context: ControlContext) -> dict:
         """The LQR and the condensed QP for this design model, interval, limit and parameters."""

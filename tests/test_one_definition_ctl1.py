@@ -116,3 +116,13 @@ def test_the_observer_laws_on_numpy_equal_the_laws_on_casadi(seed, started):
     want = laws.issued(NUMPY, torque, z, limit, inertia, e)
     np.testing.assert_array_equal(got[0], want[0])  # saturation: exact
     np.testing.assert_allclose(got[1], want[1], rtol=1e-15, atol=1e-15)
+
+
+def test_compiled_stage_is_written_once_for_the_lqr_and_the_mpc():
+    from flexsat.controllers.lqr import LQR, ObserverStaged
+    from flexsat.controllers.mpc import MPC
+
+    assert LQR.compiled_stage is MPC.compiled_stage is ObserverStaged.compiled_stage
+    assert "compiled_stage" not in vars(LQR) and "compiled_stage" not in vars(MPC)
+    assert "python_loop_reason" not in vars(LQR)  # the MPC adds the structural filter to the observer's reasons
+    assert (getattr(stages, LQR.stage), getattr(stages, MPC.stage)) == (stages.LQRStage, stages.MPCStage)
