@@ -13,7 +13,8 @@ Vectors are numpy 1-d arrays or casadi column vectors, matrices numpy 2-d arrays
 
 from __future__ import annotations
 
-__all__ = ["pd_feedback", "kalman_update", "predicted", "lqr_feedback", "integral_step", "issued"]
+__all__ = ["pd_feedback", "kalman_update", "predicted", "lqr_feedback", "integral_step", "issued", "torque_rows",
+           "rate_rows", "tip_rows", "within", "tip_bound_active"]
 
 
 def pd_feedback(ops, kp, kd, error, rate_error):
@@ -136,3 +137,77 @@ def issued(ops, torque, feedforward, limit, inertia, acceleration):
         The (aimed) reference's acceleration alpha_ref, rad/s^2.
     """
     return ops.clip(torque, -limit, limit) - feedforward, ops.mtimes(inertia, acceleration)
+
+
+def torque_rows(ops, v, feedforward, limit):
+    """The torque limits of the MPC's condensed QP on its plan V (N m, 3 N): (V, -limit - T_ff, limit - T_ff), the
+    bounds about the feed-forward (``limit`` tiled over the horizon), as :func:`within` reads them.
+
+    Parameters
+    ----------
+    ops : namespace
+    v, feedforward, limit : array, shape (3 N,)
+        N m.
+    """
+    return v, -limit - feedforward, limit - feedforward
+
+
+def rate_rows(ops, v, feedforward, last_torque, step):
+    """The torque-rate rows of the MPC's QP: (D V, lower, upper), D V = v_k - v_k-1 (the first row v_0), about the
+    feed-forward's own steps shift = T_ff,k - T_ff,k-1 (the first from the last applied torque): -step - shift
+    <= D V <= step - shift, ``step`` = torque_rate_limit dt (N m).
+
+    Parameters
+    ----------
+    ops : namespace
+    v, feedforward : array, shape (3 N,)
+        N m.
+    last_torque : array, shape (3,)
+        The torque applied over the last interval, N m.
+    step : float or SX
+        N m.
+    """
+    shift = feedforward - ops.cat(last_torque, feedforward[:-3])
+    return v - ops.cat(ops.zeros(3), v[:-3]), -step - shift, step - shift
+
+
+def tip_rows(ops, tip_v, base):
+    """The tip rows of the MPC's QP, scaled by the bound: (S_u V, -1 - base, 1 - base), ``base`` the predicted
+    tips' part that V does not move (S_x x_0 + S_w w + the reference's).
+
+    Parameters
+    ----------
+    ops : namespace
+    tip_v, base : array, shape (6 N,)
+    """
+    return tip_v, -1.0 - base, 1.0 - base
+
+
+def within(ops, *rows):
+    """Whether lower <= value <= upper in every entry of every (value, lower, upper) of ``rows``
+    (:func:`torque_rows`, :func:`rate_rows`, :func:`tip_rows`): the MPC's unconstrained minimiser is the QP's
+    optimum when it is (:meth:`flexsat.controllers.mpc.MPC.__call__`, :class:`flexsat.controllers.stages.MPCStage`);
+    a bool on numpy, a 0/1 expression on casadi.
+
+    Parameters
+    ----------
+    ops : namespace
+    *rows : tuple of 3 arrays
+    """
+    ok = None
+    for value, lower, upper in rows:  # max(lower - value) <= 0 iff lower <= value (a NaN fails)
+        met = ops.both(ops.vmax(lower - value) <= 0, ops.vmax(value - upper) <= 0)
+        ok = met if ok is None else ops.both(ok, met)
+    return ok
+
+
+def tip_bound_active(ops, tip_v, base):
+    """1.0 when the plan's predicted tip deflection is within 0.1 % of the bound somewhere in the horizon
+    (max |base + S_u V| >= 0.999, scaled by the bound), else 0.0.
+
+    Parameters
+    ----------
+    ops : namespace
+    tip_v, base : array, shape (6 N,)
+    """
+    return ops.where(ops.vmax(ops.abs(base + tip_v)) >= 0.999, 1.0, 0.0)

@@ -41,7 +41,7 @@ from flexsat.model.maneuver import ReferenceSample
 
 from .base import Controller
 from .design import Feedback, check_delay, design_model, feedforward, loop_summary
-from .laws import issued
+from .laws import issued, rate_rows, tip_bound_active, tip_rows, torque_rows, within
 from .lqr import (
     MODAL_FEEDBACK,
     LQRWeights,
@@ -317,29 +317,20 @@ class MPC(ObserverStaged, Controller):
             t = t + obs.delay * self.dm.dt
         u_ff, x_ref, drift = self._reference(t, meas)
         w = drift.ravel()
-        lim = np.tile(self.limit, p.horizon)
         ff = u_ff.ravel()
-        lbx, ubx = -lim - ff, lim - ff
-        lba, uba = [], []
-        if p.torque_rate_limit is not None:
-            step = p.torque_rate_limit * self.dm.dt
-            # (ff_k + v_k) - (ff_{k-1} + v_{k-1}); the first uses the previous applied torque
-            shift = ff - np.concatenate([self.t_prev, ff[:-3]])
-            lba.append(-step - shift)
-            uba.append(step - shift)
-        if p.tip_bound is not None:
-            base = self.tip_sx @ x0 + self.tip_sw @ w + (x_ref[1:] @ self.tip_ref.T).ravel()
-            lba.append(-1.0 - base)
-            uba.append(1.0 - base)
         start = time.perf_counter()
         g = self.g_x @ x0 + self.g_w @ w
-        lba_all = np.concatenate(lba) if lba else np.zeros(0)
-        uba_all = np.concatenate(uba) if uba else np.zeros(0)
         v = -self.h_inv @ g  # the unconstrained minimiser: if it is feasible it is the QP's optimum
-        av = self.a @ v
-        ok = bool(np.all(v >= lbx) and np.all(v <= ubx) and np.all(av >= lba_all) and np.all(av <= uba_all))
-        if not ok:  # a constraint binds: the active-set solver
-            sol = self.qp(h=self.h, g=g, a=self.a, lbx=lbx, ubx=ubx, lba=lba_all, uba=uba_all)
+        rows = [torque_rows(NUMPY, v, ff, np.tile(self.limit, p.horizon))]  # the QP's bounds, as the stage's
+        if p.torque_rate_limit is not None:  # (ff_k + v_k) - (ff_k-1 + v_k-1); the first from the applied torque
+            rows.append(rate_rows(NUMPY, v, ff, self.t_prev, p.torque_rate_limit * self.dm.dt))
+        if p.tip_bound is not None:
+            base = self.tip_sx @ x0 + self.tip_sw @ w + (x_ref[1:] @ self.tip_ref.T).ravel()
+            rows.append(tip_rows(NUMPY, self.tip_su @ v, base))
+        ok = within(NUMPY, *rows)
+        if not ok:  # a constraint binds: the active-set solver (the rows of self.a: the rate rows, the tip rows)
+            lba, uba = (np.concatenate([r[i] for r in rows[1:]]) if rows[1:] else np.zeros(0) for i in (1, 2))
+            sol = self.qp(h=self.h, g=g, a=self.a, lbx=rows[0][1], ubx=rows[0][2], lba=lba, uba=uba)
             ok = bool(self.qp.stats()["success"])
             v = np.asarray(sol["x"]).ravel()
         elapsed = time.perf_counter() - start
@@ -349,7 +340,7 @@ class MPC(ObserverStaged, Controller):
         if ok:
             torque = u_ff[0] + v[:3]
             if p.tip_bound is not None:  # predicted |tip| within 0.1 % of the bound somewhere in the horizon
-                info["tip_bound_active"] = float(np.max(np.abs(base + self.tip_su @ v)) >= 0.999)
+                info["tip_bound_active"] = tip_bound_active(NUMPY, self.tip_su @ v, base)
         else:  # saturated LQR for this step
             self.fallbacks += 1
             torque = np.clip(u_ff[0] - self.k_lqr @ x0, -self.limit, self.limit)

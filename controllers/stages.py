@@ -16,7 +16,19 @@ from flexsat.dynamics.layout import MemoryLayout
 from flexsat.dynamics.loop import Stage, conj_mul, feedforward, rotvec
 from flexsat.hardware.arrays import casadi_arrays
 
-from .laws import integral_step, issued, kalman_update, lqr_feedback, pd_feedback, predicted
+from .laws import (
+    integral_step,
+    issued,
+    kalman_update,
+    lqr_feedback,
+    pd_feedback,
+    predicted,
+    rate_rows,
+    tip_bound_active,
+    tip_rows,
+    torque_rows,
+    within,
+)
 
 __all__ = ["LQRStage", "PDStage", "ProfileStage", "reference_steps"]
 
@@ -527,7 +539,7 @@ class MPCStage(LQRStage):
         memory, seq : SX
         data : list of SX
         """
-        big = 3 * self.horizon
+        big, ops = 3 * self.horizon, casadi_arrays(ca)
         y, x, x0, aimed, u_ff, rest, drest = self._estimate(ca, signals, memory, seq, data)
         limit = data[5]
         vw, ffr = rest[0:big], rest[big: 2 * big - 3]
@@ -536,24 +548,19 @@ class MPCStage(LQRStage):
         drest = drest[1:]
         v = dense_product(ca, mx, x0) + vw
         ff = ca.vertcat(u_ff, ffr)
-        lim = ca.repmat(limit, self.horizon, 1)
-        lbx, ubx = -lim - ff, lim - ff
-        ok = ca.logic_and(ca.mmax(lbx - v) <= 0, ca.mmax(v - ubx) <= 0)
-        t_prev = memory[self.memory_layout["last_torque"]]
+        rows = [torque_rows(ops, v, ff, ca.repmat(limit, self.horizon, 1))]
         if self.rate:
-            step = drest[0]
+            rows.append(rate_rows(ops, v, ff, memory[self.memory_layout["last_torque"]], drest[0]))
             drest = drest[1:]
-            shift = ff - ca.vertcat(t_prev, ff[:-3])
-            dv = v - ca.vertcat(ca.SX.zeros(3), v[:-3])
-            ok = ca.logic_and(ok, ca.logic_and(ca.mmax(-step - shift - dv) <= 0, ca.mmax(dv - step + shift) <= 0))
         active = ca.SX(0.0)
         if self.bound:
             tip_sx, tip_su = drest[0], drest[1]
             base = dense_product(ca, tip_sx, x0) + rest[0: 6 * self.horizon]
             rest = rest[6 * self.horizon:]
             tv = dense_product(ca, tip_su, v)
-            ok = ca.logic_and(ok, ca.logic_and(ca.mmax(-1.0 - base - tv) <= 0, ca.mmax(tv - 1.0 + base) <= 0))
-            active = ca.if_else(ca.mmax(ca.fabs(base + tv)) >= 0.999, 1.0, 0.0)
+            rows.append(tip_rows(ops, tv, base))
+            active = tip_bound_active(ops, tv, base)
+        ok = within(ops, *rows)
         force, forced = rest[0], rest[1:4]
         torque = ca.if_else(force > 0.5, forced, u_ff + v[0:3])
         stop = ca.if_else(force > 0.5, 0.0, 1.0 - ok)

@@ -126,3 +126,42 @@ def test_compiled_stage_is_written_once_for_the_lqr_and_the_mpc():
     assert "compiled_stage" not in vars(LQR) and "compiled_stage" not in vars(MPC)
     assert "python_loop_reason" not in vars(LQR)  # the MPC adds the structural filter to the observer's reasons
     assert (getattr(stages, LQR.stage), getattr(stages, MPC.stage)) == (stages.LQRStage, stages.MPCStage)
+
+
+def test_the_mpc_bounds_check_is_one_set_of_functions_called_by_the_python_call_and_the_compiled_stage():
+    from flexsat.controllers.mpc import MPC
+
+    for name in ("torque_rows", "rate_rows", "tip_rows", "within", "tip_bound_active"):
+        assert name in _calls(MPC.__call__) and name in _calls(stages.MPCStage.symbolic), name
+    # neither writes a bound's comparison itself (np.all, mmax, logic_and): the laws do
+    assert not _calls(MPC.__call__) & {"all", "mmax", "logic_and"}
+    assert not _calls(stages.MPCStage.symbolic) & {"all", "mmax", "logic_and"}
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_mpc_bounds_on_numpy_equal_the_bounds_on_casadi_and_mean_every_entry_within(seed):
+    rng = np.random.default_rng(seed)
+    big = 3 * 4
+    v, ff, lim, last = 0.3 * rng.normal(size=big), 0.3 * rng.normal(size=big), np.full(big, 0.6), rng.normal(size=3)
+    tip_v, base = 0.4 * rng.normal(size=6 * 4), 0.4 * rng.normal(size=6 * 4)
+    step = np.array([0.4 + 0.2 * seed])
+
+    def check(ops, v, ff, lim, last, step, tip_v, base):
+        rows = (laws.torque_rows(ops, v, ff, lim), laws.rate_rows(ops, v, ff, last, step[0]),
+                laws.tip_rows(ops, tip_v, base))
+        return ops.where(laws.within(ops, *rows), 1.0, 0.0), laws.tip_bound_active(ops, tip_v, base)
+
+    arrays = (v, ff, lim, last, step, tip_v, base)
+    got = [float(g[0]) for g in _on_casadi(check, *arrays)]
+    assert got == [float(w) for w in check(NUMPY, *arrays)]
+    # what "within" means: every row's lower <= value <= upper
+    dv = v - np.r_[np.zeros(3), v[:-3]]
+    shift = ff - np.r_[last, ff[:-3]]
+    every = (np.all(np.abs(v + ff) <= lim) and np.all(np.abs(dv + shift) <= step[0] * (1 + 1e-12))
+             and np.all(np.abs(tip_v + base) <= 1.0))
+    assert got[0] == float(every) or np.isclose(np.max(np.abs(dv + shift)), step[0])
+    assert got[1] == float(np.max(np.abs(tip_v + base)) >= 0.999)
+    for scale, expected in ((0.0, True), (10.0, False)):  # all inside and far outside, on both backends
+        arrays = (scale * v, 0 * ff, lim, 0 * last, step, scale * tip_v, 0 * base)
+        assert check(NUMPY, *arrays)[0] == float(expected) == float(_on_casadi(check, *arrays)[0][0])
+    assert not laws.within(NUMPY, (np.array([np.nan]), np.zeros(1), np.ones(1)))  # a NaN is never within
