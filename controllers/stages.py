@@ -1,5 +1,6 @@
 """The controllers' compiled stages (:class:`flexsat.dynamics.loop.Stage`): the same laws as their
-``__call__``, as casadi expressions for the compiled closed loop (:mod:`flexsat.dynamics.loop`).
+``__call__`` (:mod:`flexsat.controllers.laws`, each written once on an array namespace), as casadi expressions
+for the compiled closed loop (:mod:`flexsat.dynamics.loop`).
 
 Each stage reads what the controller is shown (``seen_quaternion``, ``seen_rate``, the truth's modal
 signals for ``modal_feedback = "truth"``), the reference, and writes ``command``; the gains and

@@ -1,13 +1,13 @@
 """The array operations of the hardware's formulas, on numpy or on casadi symbols: one definition, two backends.
 
-Each formula of the gyro, the star tracker, the MEKF and the wheels' command distribution is written once
-on an ``ops`` namespace (:data:`NUMPY`, or :func:`casadi_arrays` for the compiled loop's stages,
-:mod:`flexsat.hardware.stages`): vectors are numpy 1-d arrays or casadi column vectors, matrices 2-d
-arrays or casadi matrices, and a branch is ``ops.where(condition, a, b)`` (numpy takes the branch,
-casadi builds both and ``if_else`` picks one), and ``ops.dense(a, x)`` is a @ x for a dense data matrix (on
-casadi :func:`flexsat.dynamics.build.dense_product`, a vectorised column loop in the generated code; ``mtimes``
-writes the product out). Quaternion formulas go through the scalar formulas of
-:mod:`flexsat.common.rotations` (``ops.scalar``: :data:`~flexsat.common.rotations.MATH` or
+Each formula of the gyro, the star tracker, the MEKF, the wheels' command distribution and the controllers' laws
+(:mod:`flexsat.controllers.laws`) is written once on an ``ops`` namespace (:data:`NUMPY`, or :func:`casadi_arrays`
+for the compiled loop's stages, :mod:`flexsat.hardware.stages`, :mod:`flexsat.controllers.stages`): vectors are
+numpy 1-d arrays or casadi column vectors, matrices 2-d arrays or casadi matrices, a branch is
+``ops.where(condition, a, b)`` (numpy takes the branch, casadi builds both and ``if_else`` picks one), and
+``ops.dense(a, x)`` is a @ x for a dense data matrix (on casadi :func:`flexsat.dynamics.build.dense_product`, a
+vectorised column loop in the generated code; ``mtimes`` writes the product out). Quaternion formulas go through
+the scalar formulas of :mod:`flexsat.common.rotations` (``ops.scalar``: :data:`~flexsat.common.rotations.MATH` or
 :func:`flexsat.dynamics.equations.casadi_ops`), so the numpy path keeps the arithmetic it had.
 
 >>> import numpy as np
