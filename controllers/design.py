@@ -27,7 +27,7 @@ from flexsat.model.interface import Measurement
 from flexsat.model.maneuver import ReferenceSample
 from flexsat.model.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
 
-from .laws import kalman_update, predicted
+from .laws import kalman_update, predicted, quasi_static, reference_state, state_measurement
 
 __all__ = ["DesignModel", "design_model", "with_modal_dynamics", "feedforward", "check_sampled_loop", "loop_summary",
            "check_delay", "delayed_loop_radius", "StatePredictor", "design_kalman_filter", "kalman_process_noise",
@@ -106,12 +106,19 @@ class DesignModel:
         ----------
         ref : ReferenceSample
         """
-        n, lay = self.n_modes, AttitudeLayout(self.n_modes)
-        x = np.zeros(self.n_states)
-        x[lay.body_rate] = ref.rate
-        if n:
-            x[lay.modal] = -(ref.acceleration @ self.coupling) / self.modal_stiffness
-        return x
+        return reference_state(NUMPY, AttitudeLayout(self.n_modes), self.quasi_static(ref.acceleration), ref.rate)
+
+    def quasi_static(self, acceleration: np.ndarray) -> np.ndarray:
+        """eta_qs = -K_eta^-1 M_eta,theta' alpha_ref (:func:`flexsat.controllers.laws.quasi_static`), shape (N,).
+
+        Parameters
+        ----------
+        acceleration : ndarray, shape (3,)
+            rad/s^2.
+        """
+        if not self.n_modes:
+            return np.zeros(0)
+        return quasi_static(NUMPY, self.coupling, self.modal_stiffness, acceleration)
 
     def feedforward(self, ref: ReferenceSample, meas: Measurement) -> np.ndarray:
         """The feed-forward torque of :func:`feedforward`, N m.
@@ -132,9 +139,9 @@ class DesignModel:
         meas : Measurement
         ref : ReferenceSample
         """
-        x = np.concatenate([error_rotvec(ref.quaternion, meas.quaternion), meas.modal,
-                            meas.body_rate, meas.modal_rate])
-        return x - self.reference_state(ref)
+        return state_measurement(NUMPY, AttitudeLayout(self.n_modes), error_rotvec(ref.quaternion, meas.quaternion),
+                                 meas.body_rate - ref.rate, meas.modal, meas.modal_rate,
+                                 self.quasi_static(ref.acceleration))
 
 
 def feedforward(inertia: np.ndarray, ref: ReferenceSample, meas: Measurement) -> np.ndarray:

@@ -14,7 +14,8 @@ Vectors are numpy 1-d arrays or casadi column vectors, matrices numpy 2-d arrays
 from __future__ import annotations
 
 __all__ = ["pd_feedback", "kalman_update", "predicted", "lqr_feedback", "integral_step", "issued", "torque_rows",
-           "rate_rows", "tip_rows", "within", "tip_bound_active"]
+           "rate_rows", "tip_rows", "within", "tip_bound_active", "quasi_static", "reference_state",
+           "state_measurement", "sensor_measurement"]
 
 
 def pd_feedback(ops, kp, kd, error, rate_error):
@@ -211,3 +212,82 @@ def tip_bound_active(ops, tip_v, base):
     tip_v, base : array, shape (6 N,)
     """
     return ops.where(ops.vmax(ops.abs(base + tip_v)) >= 0.999, 1.0, 0.0)
+
+
+def quasi_static(ops, coupling, stiffness, acceleration):
+    """eta_qs = -K_eta^-1 M_eta,theta' alpha_ref, the modal deflection the reference's acceleration holds
+    (kg^1/2 m; :meth:`flexsat.controllers.design.DesignModel.reference_state`, the stages' measurement).
+
+    Parameters
+    ----------
+    ops : namespace
+    coupling : array, shape (3, N)
+        M_eta,theta' of the design model (``DesignModel.coupling``).
+    stiffness : array, shape (N,)
+        The modal stiffnesses K_eta (``DesignModel.modal_stiffness``).
+    acceleration : array, shape (3,)
+        alpha_ref, rad/s^2.
+    """
+    return -ops.T(ops.mtimes(ops.T(acceleration), coupling)) / stiffness
+
+
+def reference_state(ops, layout, eta_qs, rate):
+    """x_ref = [0, eta_qs, omega_ref, 0] on the design state's blocks (``layout``,
+    :class:`flexsat.dynamics.layout.AttitudeLayout`): the error frame's attitude, the quasi-static deflection
+    (:func:`quasi_static`), the reference rate (rad/s), no modal rate.
+
+    Parameters
+    ----------
+    ops : namespace
+    layout : AttitudeLayout
+    eta_qs : array, shape (N,)
+    rate : array, shape (3,)
+    """
+    x = ops.zeros(layout.size)
+    x[layout.body_rate] = rate
+    if layout.n_modes:
+        x[layout.modal] = eta_qs
+    return x
+
+
+def state_measurement(ops, layout, error, rate_error, modal, modal_rate, eta_qs):
+    """The measurement vector of ``modal_feedback = "truth"``: the whole error state x_c - x_ref =
+    [e, eta - eta_qs, omega - omega_ref, eta'] on ``layout``'s blocks.
+
+    Parameters
+    ----------
+    ops : namespace
+    layout : AttitudeLayout
+    error, rate_error : array, shape (3,)
+        The attitude error (rad) and omega - omega_ref (rad/s).
+    modal, modal_rate, eta_qs : array, shape (N,)
+        The (mapped) modal coordinates and rates of the truth, the quasi-static deflection.
+    """
+    x = ops.zeros(layout.size)
+    x[layout.attitude] = error
+    x[layout.body_rate] = rate_error
+    if layout.n_modes:
+        x[layout.modal] = modal - eta_qs
+        x[layout.modal_rate] = modal_rate
+    return x
+
+
+def sensor_measurement(ops, error, rate_error, tip=None, tip_matrix=None, x_ref=None):
+    """The measurement vector of the Kalman filter's sensors (:func:`flexsat.controllers.design.measurement_matrices`'
+    order): [e (rad), omega - omega_ref (rad/s)], then, with ``tip``, the six tip deflections less their quasi-static
+    reference, tip - T x_ref (m); the Python loop's accelerometers and strain gauges follow.
+
+    Parameters
+    ----------
+    ops : namespace
+    error, rate_error : array, shape (3,)
+    tip : array, shape (6,), optional
+        m.
+    tip_matrix : array, shape (6, n), optional
+        The design model's tip rows T.
+    x_ref : array, shape (n,), optional
+        :func:`reference_state`.
+    """
+    if tip is None:
+        return ops.cat(error, rate_error)
+    return ops.cat(error, rate_error, tip - ops.mtimes(tip_matrix, x_ref))

@@ -46,7 +46,7 @@ from .design import (
     stabilizing_dare,
     uncontrollable,
 )
-from .laws import integral_step, issued, lqr_feedback
+from .laws import integral_step, issued, lqr_feedback, sensor_measurement
 
 __all__ = ["verify_loop", "LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman",
            "sensor_layout", "measurement_vector", "build_observer", "MODAL_FEEDBACK", "ObserverStaged"]
@@ -366,9 +366,9 @@ def measurement_vector(dm: DesignModel, layout: Feedback, meas: Measurement, ref
     """
     if layout.measures == "state":
         return dm.error_state(meas, ref)
-    parts = [error_rotvec(ref.quaternion, meas.quaternion), meas.body_rate - ref.rate]
-    if layout.tip:
-        parts.append(meas.tip - dm.tip @ dm.reference_state(ref))
+    e = error_rotvec(ref.quaternion, meas.quaternion)
+    tip = (meas.tip, dm.tip, dm.reference_state(ref)) if layout.tip else ()
+    parts = [sensor_measurement(NUMPY, e, meas.body_rate - ref.rate, *tip)]
     if layout.accelerometers:
         parts.append(np.asarray(meas.acceleration, dtype=float))
     if layout.strain_gauges:

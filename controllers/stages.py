@@ -13,7 +13,7 @@ import numpy as np
 
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.build import dense_product
-from flexsat.dynamics.layout import MemoryLayout
+from flexsat.dynamics.layout import AttitudeLayout, MemoryLayout
 from flexsat.dynamics.loop import Stage, conj_mul, feedforward, rotvec
 from flexsat.hardware.arrays import casadi_arrays
 
@@ -24,7 +24,11 @@ from .laws import (
     lqr_feedback,
     pd_feedback,
     predicted,
+    quasi_static,
     rate_rows,
+    reference_state,
+    sensor_measurement,
+    state_measurement,
     tip_bound_active,
     tip_rows,
     torque_rows,
@@ -64,14 +68,15 @@ def reference_steps(slew, dm, t: np.ndarray) -> np.ndarray:
 
 
 def _observer_data(dm, obs, run, gain, gain_i, limit, tip: bool) -> list[np.ndarray]:
-    """The data of :class:`LQRStage` (and :class:`MPCStage`) up to their own: [K, K_i, I, qs (eta_qs = qs
-    alpha_ref), the modal map, the torque limit, Phi, Gamma, dt (s)], then the Kalman filter's [L, H, feed, the
-    tip rows (zeros without ``tip``)] and the Smith predictor's [Phi^d, inputs] where the observer has them."""
+    """The data of :class:`LQRStage` (and :class:`MPCStage`) up to their own: [K, K_i, I, M_eta,theta' (3, N), the
+    modal map, the torque limit, Phi, Gamma, dt (s), K_eta (N, 1)] (eta_qs: :func:`~.laws.quasi_static`),
+    then the Kalman filter's [L, H, feed, the tip rows (zeros without ``tip``)] and the Smith predictor's [Phi^d,
+    inputs] where the observer has them."""
     n, nm = dm.n_states, dm.n_modes
     mm = np.eye(nm) if run.modal_map is None else np.asarray(run.modal_map, dtype=float)
-    kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
-    qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))
-    data = [gain, gain_i, dm.inertia, qs, mm, np.asarray(limit).reshape(3, 1), dm.phi, dm.gamma, np.array([[dm.dt]])]
+    data = [gain, gain_i, dm.inertia, np.asarray(dm.coupling, dtype=float).reshape(3, nm), mm,
+            np.asarray(limit).reshape(3, 1), dm.phi, dm.gamma, np.array([[dm.dt]]),
+            np.asarray(dm.modal_stiffness, dtype=float).reshape(nm, 1)]
     if obs.kf is not None:
         data += [obs.kf.gain, obs.kf.h, obs.kf.feed, dm.tip[:, :] if tip else np.zeros((6, n))]
     if obs.predictor is not None:
@@ -215,24 +220,21 @@ class LQRStage(Stage):
         """The measurement vector y_k and the observer's estimate x_k (Observer.estimate), SX; the
         unused sequence and data after the observer's."""
         n, d, ny = self.n, self.d, self.ny
-        gain, gain_i, inertia, qs, mm, limit, phi, gamma, _ = data[:9]
-        rest = data[9:]
-        nm = self.dm.n_modes
+        gain, gain_i, inertia, coupling, mm, limit, phi, gamma, _, stiffness = data[:10]
+        rest = data[10:]
+        nm, ops, lay = self.dm.n_modes, casadi_arrays(ca), AttitudeLayout(self.dm.n_modes)
         q_ref, w_ref, a_ref = signals["ref_quaternion"], signals["ref_rate"], signals["ref_acceleration"]
         e_att = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
-        eta_qs = ca.mtimes(qs, a_ref) if nm else ca.SX(0, 1)
+        eta_qs = quasi_static(ops, coupling, stiffness, a_ref) if nm else ca.SX(0, 1)
         if self.kalman:
             lk, h, feed, tipm = rest[:4]
             rest = rest[4:]
-            parts = [e_att, signals["seen_rate"] - w_ref]
-            if self.tip:
-                x_ref = ca.vertcat(ca.SX.zeros(3), eta_qs, w_ref, ca.SX.zeros(nm))
-                parts.append(signals["tip"] - ca.mtimes(tipm, x_ref))
-            y = ca.vertcat(*parts)
+            tip = (signals["tip"], tipm, reference_state(ops, lay, eta_qs, w_ref)) if self.tip else ()
+            y = sensor_measurement(ops, e_att, signals["seen_rate"] - w_ref, *tip)
         else:
             modal = ca.mtimes(mm, signals["modal"]) if nm else ca.SX(0, 1)
             modal_rate = ca.mtimes(mm, signals["modal_rate"]) if nm else ca.SX(0, 1)
-            y = ca.vertcat(e_att, modal - eta_qs, signals["seen_rate"] - w_ref, modal_rate)
+            y = state_measurement(ops, lay, e_att, signals["seen_rate"] - w_ref, modal, modal_rate, eta_qs)
         iq = 0
         if self.noise:
             y = y + seq[0:ny]
@@ -240,7 +242,6 @@ class LQRStage(Stage):
         lay = self.memory_layout
         x_hat, started = memory[lay["x_hat"]], memory[lay.index("started")]
         hist, applied = memory[lay["history"]], memory[lay["applied"]]
-        ops = casadi_arrays(ca)
         if self.kalman:
             step = seq[iq: iq + n]
             iq += n

@@ -165,3 +165,47 @@ def test_the_mpc_bounds_on_numpy_equal_the_bounds_on_casadi_and_mean_every_entry
         arrays = (scale * v, 0 * ff, lim, 0 * last, step, scale * tip_v, 0 * base)
         assert check(NUMPY, *arrays)[0] == float(expected) == float(_on_casadi(check, *arrays)[0][0])
     assert not laws.within(NUMPY, (np.array([np.nan]), np.zeros(1), np.ones(1)))  # a NaN is never within
+
+
+def test_the_measurement_vector_is_one_set_of_functions_called_by_the_python_call_and_the_compiled_stage():
+    from flexsat.controllers.design import DesignModel
+    from flexsat.controllers.lqr import measurement_vector
+
+    assert "sensor_measurement" in _calls(measurement_vector)
+    assert "state_measurement" in _calls(DesignModel.error_state)
+    assert {"reference_state", "quasi_static"} <= _calls(DesignModel.reference_state) | _calls(DesignModel.quasi_static)
+    assert {"sensor_measurement", "state_measurement", "reference_state", "quasi_static"} <= _calls(
+        stages.LQRStage._estimate)
+    src = inspect.getsource(stages.LQRStage._estimate)
+    assert "zeros(3), eta_qs" not in src and "modal - eta_qs" not in src  # no second x_ref or y of its own
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_measurement_laws_on_numpy_equal_the_laws_on_casadi(seed):
+    from flexsat.dynamics.layout import AttitudeLayout
+
+    rng = np.random.default_rng(seed)
+    nm = 4
+    lay = AttitudeLayout(nm)
+    coupling, stiffness, acc = rng.normal(size=(3, nm)), 1.0 + rng.random(nm), rng.normal(size=3)
+    rate, e, de = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+    modal, modal_rate, tip = rng.normal(size=nm), rng.normal(size=nm), rng.normal(size=6)
+    tipm = rng.normal(size=(6, 6 + 2 * nm))
+
+    def measured(ops, coupling, stiffness, acc, rate, e, de, modal, modal_rate, tip, tipm):
+        eta = laws.quasi_static(ops, coupling, stiffness, acc)
+        x_ref = laws.reference_state(ops, lay, eta, rate)
+        return (eta, x_ref, laws.state_measurement(ops, lay, e, de, modal, modal_rate, eta),
+                laws.sensor_measurement(ops, e, de), laws.sensor_measurement(ops, e, de, tip, tipm, x_ref))
+
+    arrays = (coupling, stiffness, acc, rate, e, de, modal, modal_rate, tip, tipm)
+    want = measured(NUMPY, *arrays)
+    for got, w in zip(_on_casadi(measured, *arrays), want, strict=True):
+        np.testing.assert_allclose(got, w, rtol=1e-14, atol=1e-14 * max(np.abs(w).max(), 1.0))
+    eta, x_ref, y_state, y_sensors, y_tip = want
+    np.testing.assert_array_equal(eta, -(acc @ coupling) / stiffness)  # the design model's formula, bit for bit
+    assert np.array_equal(x_ref[lay.modal], eta) and np.array_equal(x_ref[lay.body_rate], rate)
+    assert not x_ref[lay.attitude].any() and not x_ref[lay.modal_rate].any()
+    np.testing.assert_array_equal(y_state, np.r_[e, modal - eta, de, modal_rate])
+    np.testing.assert_array_equal(y_sensors, np.r_[e, de])
+    np.testing.assert_array_equal(y_tip, np.r_[e, de, tip - tipm @ x_ref])
