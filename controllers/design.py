@@ -21,10 +21,13 @@ from flexsat.common.cache import memoized, remembered
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.equations import zoh_matrices
 from flexsat.dynamics.layout import AttitudeLayout
+from flexsat.hardware.arrays import NUMPY
 from flexsat.model.feedforward import reference_torque
 from flexsat.model.interface import Measurement
 from flexsat.model.maneuver import ReferenceSample
 from flexsat.model.reduced import STRAIN_POINTS, ReducedModel, first_order, strain_matrix
+
+from .laws import kalman_update, predicted, quasi_static, reference_state, state_measurement
 
 __all__ = ["DesignModel", "design_model", "with_modal_dynamics", "feedforward", "check_sampled_loop", "loop_summary",
            "check_delay", "delayed_loop_radius", "StatePredictor", "design_kalman_filter", "kalman_process_noise",
@@ -103,12 +106,19 @@ class DesignModel:
         ----------
         ref : ReferenceSample
         """
-        n, lay = self.n_modes, AttitudeLayout(self.n_modes)
-        x = np.zeros(self.n_states)
-        x[lay.body_rate] = ref.rate
-        if n:
-            x[lay.modal] = -(ref.acceleration @ self.coupling) / self.modal_stiffness
-        return x
+        return reference_state(NUMPY, AttitudeLayout(self.n_modes), self.quasi_static(ref.acceleration), ref.rate)
+
+    def quasi_static(self, acceleration: np.ndarray) -> np.ndarray:
+        """eta_qs = -K_eta^-1 M_eta,theta' alpha_ref (:func:`flexsat.controllers.laws.quasi_static`), shape (N,).
+
+        Parameters
+        ----------
+        acceleration : ndarray, shape (3,)
+            rad/s^2.
+        """
+        if not self.n_modes:
+            return np.zeros(0)
+        return quasi_static(NUMPY, self.coupling, self.modal_stiffness, acceleration)
 
     def feedforward(self, ref: ReferenceSample, meas: Measurement) -> np.ndarray:
         """The feed-forward torque of :func:`feedforward`, N m.
@@ -129,9 +139,9 @@ class DesignModel:
         meas : Measurement
         ref : ReferenceSample
         """
-        x = np.concatenate([error_rotvec(ref.quaternion, meas.quaternion), meas.modal,
-                            meas.body_rate, meas.modal_rate])
-        return x - self.reference_state(ref)
+        return state_measurement(NUMPY, AttitudeLayout(self.n_modes), error_rotvec(ref.quaternion, meas.quaternion),
+                                 meas.body_rate - ref.rate, meas.modal, meas.modal_rate,
+                                 self.quasi_static(ref.acceleration))
 
 
 def feedforward(inertia: np.ndarray, ref: ReferenceSample, meas: Measurement) -> np.ndarray:
@@ -813,22 +823,19 @@ class Observer:
         if self.kf is None:
             self.x_hat = np.asarray(y, dtype=float)
             return self.x_hat
-        applied = self.history[self.delay]
-        if self.started:
-            prior = self.dm.phi @ self.x_hat + self.dm.gamma @ applied
-            if reference_step is not None:
-                prior = prior + self.dm.gamma @ self.feedforward[self.delay] + reference_step
-        else:
-            prior = np.zeros(self.dm.n_states)
+        kf = self.kf
+        self.x_hat = kalman_update(NUMPY, self.dm.phi, self.dm.gamma, kf.gain, kf.h, kf.feed, self.x_hat,
+                                   self.history[self.delay], self.started, y, self.feedforward[self.delay],
+                                   reference_step)
         self.started = True
-        self.x_hat = prior + self.kf.gain @ (y - self.kf.h @ prior - self.kf.feed @ applied)
         return self.x_hat
 
     def ahead(self, x: np.ndarray) -> np.ndarray:
         """The state the command now will meet: x itself, or predicted ``delay`` intervals ahead."""
         if self.predictor is None:
             return x
-        return self.predictor.phi_d @ x + self.predictor.inputs @ self.history[self.delay - 1 :: -1].ravel()
+        older = self.history[self.delay - 1 :: -1].ravel()  # v_k-d, ..., v_k-1
+        return predicted(NUMPY, self.predictor.phi_d, self.predictor.inputs, x, older)
 
     def issue(self, v: np.ndarray, feedforward: np.ndarray | None = None) -> None:
         """The feedback part (N m) of the command just issued (after saturation), and its feed-forward."""

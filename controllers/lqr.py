@@ -28,6 +28,7 @@ from flexsat.common.cache import digest, memoized, remembered
 from flexsat.common.params import ParameterError, between, int_range, param, validate
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.layout import AttitudeLayout
+from flexsat.hardware.arrays import NUMPY
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
@@ -45,9 +46,10 @@ from .design import (
     stabilizing_dare,
     uncontrollable,
 )
+from .laws import integral_step, issued, lqr_feedback, sensor_measurement
 
 __all__ = ["verify_loop", "LQR", "LQRParams", "LQRWeights", "LQRDesign", "design_lqr", "checked_dlqr", "design_kalman",
-           "sensor_layout", "measurement_vector", "build_observer", "MODAL_FEEDBACK"]
+           "sensor_layout", "measurement_vector", "build_observer", "MODAL_FEEDBACK", "ObserverStaged"]
 
 
 @dataclass(frozen=True)
@@ -364,9 +366,9 @@ def measurement_vector(dm: DesignModel, layout: Feedback, meas: Measurement, ref
     """
     if layout.measures == "state":
         return dm.error_state(meas, ref)
-    parts = [error_rotvec(ref.quaternion, meas.quaternion), meas.body_rate - ref.rate]
-    if layout.tip:
-        parts.append(meas.tip - dm.tip @ dm.reference_state(ref))
+    e = error_rotvec(ref.quaternion, meas.quaternion)
+    tip = (meas.tip, dm.tip, dm.reference_state(ref)) if layout.tip else ()
+    parts = [sensor_measurement(NUMPY, e, meas.body_rate - ref.rate, *tip)]
     if layout.accelerometers:
         parts.append(np.asarray(meas.acceleration, dtype=float))
     if layout.strain_gauges:
@@ -424,7 +426,39 @@ def verify_loop(dm: DesignModel, fb: Feedback, delay: int, who: str) -> float:
     return radius
 
 
-class LQR(Controller):
+class ObserverStaged:
+    """The compiled stage of a controller acting on an :class:`~flexsat.controllers.design.Observer` (the LQR's and
+    the MPC's, written once): ``stage`` names its class in :mod:`flexsat.controllers.stages`, built as
+    ``stage(controller, run)``; a measurement with tip accelerometers or strain gauges has none (the run takes the
+    Python loop, :meth:`python_loop_reason` says why)."""
+
+    #: The stage's class name in :mod:`flexsat.controllers.stages`.
+    stage = ""
+
+    def python_loop_reason(self) -> str | None:
+        """Why the controller has no compiled stage (:meth:`compiled_stage` None: the run takes the Python loop), or
+        None."""
+        layout = self.observer.layout
+        if layout.accelerometers or layout.strain_gauges:
+            return f"the {self.name.upper()} reading tip accelerometers or strain gauges has no compiled stage"
+        return None
+
+    def compiled_stage(self, run):
+        """The law as its stage (:attr:`stage`, the compiled closed loop); None when :meth:`python_loop_reason`
+        gives a reason.
+
+        Parameters
+        ----------
+        run : flexsat.dynamics.loop.LoopContext
+        """
+        if self.python_loop_reason():
+            return None
+        from . import stages
+
+        return getattr(stages, self.stage)(self, run)
+
+
+class LQR(ObserverStaged, Controller):
     """LQR slew controller with feed-forward, optional integral action, on a Kalman estimate (LQG)
     by default.
 
@@ -451,6 +485,7 @@ class LQR(Controller):
 
     name = "lqr"
     Params = LQRParams
+    stage = "LQRStage"
     design: LQRDesign | None = None
 
     @property
@@ -510,27 +545,6 @@ class LQR(Controller):
             return None
         return self.design.gain
 
-    def python_loop_reason(self) -> str | None:
-        """Why the LQR has no compiled stage (:meth:`compiled_stage` None: the run takes the Python loop), or None."""
-        layout = self.observer.layout
-        if layout.accelerometers or layout.strain_gauges:
-            return "the LQR reading tip accelerometers or strain gauges has no compiled stage"
-        return None
-
-    def compiled_stage(self, run):
-        """The law as a :class:`flexsat.controllers.stages.LQRStage` (the compiled closed loop); None when the
-        measurement carries accelerometers or strain gauges (they run the Python loop).
-
-        Parameters
-        ----------
-        run : flexsat.dynamics.loop.LoopContext
-        """
-        if self.python_loop_reason():
-            return None
-        from .stages import LQRStage
-
-        return LQRStage(self, run)
-
     def design_summary(self) -> dict:
         """Gain shape and the verified sampled closed loop (and the estimator's) for ``summary.json``."""
         out = {"gain_shape": list(self.design.gain.shape), "modal_feedback": self.params.modal_feedback,
@@ -569,12 +583,13 @@ class LQR(Controller):
         obs = self.observer
         aimed = self.slew.at(t + obs.delay * self.dm.dt) if obs.predictor is not None else ref  # the command's time
         u_ff = self.dm.feedforward(aimed, meas)
-        v = -k[:, :n] @ obs.ahead(x)
         if self.params.integral:
-            v -= k[:, n:] @ self.z
-            self.z = self.z + self.dm.dt * self.measured_attitude  # the sensed error: no estimator bias
+            v = lqr_feedback(NUMPY, k[:, :n], obs.ahead(x), k[:, n:], self.z)
+            self.z = integral_step(NUMPY, self.z, self.dm.dt, self.measured_attitude)  # the sensed error: no bias
+        else:
+            v = lqr_feedback(NUMPY, k[:, :n], obs.ahead(x))
         torque = self.commanded(u_ff, v)  # through the structural filter (F(u_ff + v) or u_ff + F(v)): what is
         # commanded, and what the estimator is fed; the filter's linear model takes the feed-forward's I alpha_ref
         # (its gyroscopic part cancels omega x I omega)
-        obs.issue(np.clip(torque, -self.limit, self.limit) - u_ff, self.dm.inertia @ aimed.acceleration)
+        obs.issue(*issued(NUMPY, torque, u_ff, self.limit, self.dm.inertia, aimed.acceleration))
         return ControlOutput(torque=torque)

@@ -34,13 +34,23 @@ import numpy as np
 
 from flexsat.common.io import fd_redirected
 from flexsat.common.params import between, int_range, param
+from flexsat.hardware.arrays import NUMPY
 from flexsat.model.feedforward import reference_torque
 from flexsat.model.interface import ControlContext, ControlOutput, Measurement
 from flexsat.model.maneuver import ReferenceSample
 
 from .base import Controller
 from .design import Feedback, check_delay, design_model, feedforward, loop_summary
-from .lqr import MODAL_FEEDBACK, LQRWeights, build_observer, design_lqr, measurement_vector, verify_loop
+from .laws import issued, rate_rows, tip_bound_active, tip_rows, torque_rows, within
+from .lqr import (
+    MODAL_FEEDBACK,
+    LQRWeights,
+    ObserverStaged,
+    build_observer,
+    design_lqr,
+    measurement_vector,
+    verify_loop,
+)
 
 __all__ = ["MPC", "MPCParams"]
 
@@ -148,7 +158,7 @@ class MPCParams(LQRWeights):
                                        between(0, 1))
 
 
-class MPC(Controller):
+class MPC(ObserverStaged, Controller):
     """Condensed linear MPC (see the module docstring).
 
     Parameters
@@ -161,6 +171,7 @@ class MPC(Controller):
 
     name = "mpc"
     Params = MPCParams
+    stage = "MPCStage"
 
     def reset(self, context: ControlContext) -> None:
         """Design the LQR (gain and terminal weight) and build the condensed QP once (reused for the same
@@ -207,28 +218,12 @@ class MPC(Controller):
         return self.observer.feedback(self.k_lqr, filt=self.command_filter)
 
     def python_loop_reason(self) -> str | None:
-        """Why the MPC has no compiled stage (:meth:`compiled_stage` None: the run takes the Python loop), or None."""
-        layout = self.observer.layout
-        if layout.accelerometers or layout.strain_gauges:
-            return "the MPC reading tip accelerometers or strain gauges has no compiled stage"
-        if self.command_filter is not None:
-            return "the MPC with a structural filter has no compiled stage"
-        return None
-
-    def compiled_stage(self, run):
-        """The MPC as a :class:`flexsat.controllers.stages.MPCStage` (the compiled closed loop: its unconstrained
-        step compiled, its QP in Python where a bound binds); None with accelerometers, strain gauges or a
-        structural filter (those run the Python loop).
-
-        Parameters
-        ----------
-        run : flexsat.dynamics.loop.LoopContext
-        """
-        if self.python_loop_reason():
-            return None
-        from .stages import MPCStage
-
-        return MPCStage(self, run)
+        """Why the MPC has no compiled stage (:class:`flexsat.controllers.stages.MPCStage`: its unconstrained step
+        compiled, its QP in Python where a bound binds), or None: the observer's reasons, and a structural filter."""
+        reason = super().python_loop_reason()
+        if reason is None and self.command_filter is not None:
+            reason = "the MPC with a structural filter has no compiled stage"
+        return reason
 
     def _design(self, context: ControlContext) -> dict:
         """The LQR and the condensed QP for this design model, interval, limit and parameters."""
@@ -322,29 +317,20 @@ class MPC(Controller):
             t = t + obs.delay * self.dm.dt
         u_ff, x_ref, drift = self._reference(t, meas)
         w = drift.ravel()
-        lim = np.tile(self.limit, p.horizon)
         ff = u_ff.ravel()
-        lbx, ubx = -lim - ff, lim - ff
-        lba, uba = [], []
-        if p.torque_rate_limit is not None:
-            step = p.torque_rate_limit * self.dm.dt
-            # (ff_k + v_k) - (ff_{k-1} + v_{k-1}); the first uses the previous applied torque
-            shift = ff - np.concatenate([self.t_prev, ff[:-3]])
-            lba.append(-step - shift)
-            uba.append(step - shift)
-        if p.tip_bound is not None:
-            base = self.tip_sx @ x0 + self.tip_sw @ w + (x_ref[1:] @ self.tip_ref.T).ravel()
-            lba.append(-1.0 - base)
-            uba.append(1.0 - base)
         start = time.perf_counter()
         g = self.g_x @ x0 + self.g_w @ w
-        lba_all = np.concatenate(lba) if lba else np.zeros(0)
-        uba_all = np.concatenate(uba) if uba else np.zeros(0)
         v = -self.h_inv @ g  # the unconstrained minimiser: if it is feasible it is the QP's optimum
-        av = self.a @ v
-        ok = bool(np.all(v >= lbx) and np.all(v <= ubx) and np.all(av >= lba_all) and np.all(av <= uba_all))
-        if not ok:  # a constraint binds: the active-set solver
-            sol = self.qp(h=self.h, g=g, a=self.a, lbx=lbx, ubx=ubx, lba=lba_all, uba=uba_all)
+        rows = [torque_rows(NUMPY, v, ff, np.tile(self.limit, p.horizon))]  # the QP's bounds, as the stage's
+        if p.torque_rate_limit is not None:  # (ff_k + v_k) - (ff_k-1 + v_k-1); the first from the applied torque
+            rows.append(rate_rows(NUMPY, v, ff, self.t_prev, p.torque_rate_limit * self.dm.dt))
+        if p.tip_bound is not None:
+            base = self.tip_sx @ x0 + self.tip_sw @ w + (x_ref[1:] @ self.tip_ref.T).ravel()
+            rows.append(tip_rows(NUMPY, self.tip_su @ v, base))
+        ok = within(NUMPY, *rows)
+        if not ok:  # a constraint binds: the active-set solver (the rows of self.a: the rate rows, the tip rows)
+            lba, uba = (np.concatenate([r[i] for r in rows[1:]]) if rows[1:] else np.zeros(0) for i in (1, 2))
+            sol = self.qp(h=self.h, g=g, a=self.a, lbx=rows[0][1], ubx=rows[0][2], lba=lba, uba=uba)
             ok = bool(self.qp.stats()["success"])
             v = np.asarray(sol["x"]).ravel()
         elapsed = time.perf_counter() - start
@@ -354,7 +340,7 @@ class MPC(Controller):
         if ok:
             torque = u_ff[0] + v[:3]
             if p.tip_bound is not None:  # predicted |tip| within 0.1 % of the bound somewhere in the horizon
-                info["tip_bound_active"] = float(np.max(np.abs(base + self.tip_su @ v)) >= 0.999)
+                info["tip_bound_active"] = tip_bound_active(NUMPY, self.tip_su @ v, base)
         else:  # saturated LQR for this step
             self.fallbacks += 1
             torque = np.clip(u_ff[0] - self.k_lqr @ x0, -self.limit, self.limit)
@@ -362,8 +348,5 @@ class MPC(Controller):
         if self.command_filter is not None:  # the structural filter's output is commanded, and fed to the estimator
             # filter_on = "feedback": the plan's feedback is its command minus the feed-forward it is built about
             torque = self.filtered(torque) if self.filter_on == "command" else self.commanded(u_ff[0], torque - u_ff[0])
-            issued = np.clip(torque, -self.limit, self.limit)
-        else:
-            issued = self.t_prev
-        obs.issue(issued - u_ff[0], self.dm.inertia @ self.slew.at(t).acceleration)  # I alpha_ref (linear part)
+        obs.issue(*issued(NUMPY, torque, u_ff[0], self.limit, self.dm.inertia, self.slew.at(t).acceleration))
         return ControlOutput(torque=torque, info=info)

@@ -1,5 +1,6 @@
 """The controllers' compiled stages (:class:`flexsat.dynamics.loop.Stage`): the same laws as their
-``__call__``, as casadi expressions for the compiled closed loop (:mod:`flexsat.dynamics.loop`).
+``__call__`` (:mod:`flexsat.controllers.laws`, each written once on an array namespace), as casadi expressions
+for the compiled closed loop (:mod:`flexsat.dynamics.loop`).
 
 Each stage reads what the controller is shown (``seen_quaternion``, ``seen_rate``, the truth's modal
 signals for ``modal_feedback = "truth"``), the reference, and writes ``command``; the gains and
@@ -12,8 +13,27 @@ import numpy as np
 
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.build import dense_product
-from flexsat.dynamics.layout import MemoryLayout
+from flexsat.dynamics.layout import AttitudeLayout, MemoryLayout
 from flexsat.dynamics.loop import Stage, conj_mul, feedforward, rotvec
+from flexsat.hardware.arrays import casadi_arrays
+
+from .laws import (
+    integral_step,
+    issued,
+    kalman_update,
+    lqr_feedback,
+    pd_feedback,
+    predicted,
+    quasi_static,
+    rate_rows,
+    reference_state,
+    sensor_measurement,
+    state_measurement,
+    tip_bound_active,
+    tip_rows,
+    torque_rows,
+    within,
+)
 
 __all__ = ["LQRStage", "PDStage", "ProfileStage", "reference_steps"]
 
@@ -48,14 +68,15 @@ def reference_steps(slew, dm, t: np.ndarray) -> np.ndarray:
 
 
 def _observer_data(dm, obs, run, gain, gain_i, limit, tip: bool) -> list[np.ndarray]:
-    """The data of :class:`LQRStage` (and :class:`MPCStage`) up to their own: [K, K_i, I, qs (eta_qs = qs
-    alpha_ref), the modal map, the torque limit, Phi, Gamma, dt (s)], then the Kalman filter's [L, H, feed, the
-    tip rows (zeros without ``tip``)] and the Smith predictor's [Phi^d, inputs] where the observer has them."""
+    """The data of :class:`LQRStage` (and :class:`MPCStage`) up to their own: [K, K_i, I, M_eta,theta' (3, N), the
+    modal map, the torque limit, Phi, Gamma, dt (s), K_eta (N, 1)] (eta_qs: :func:`~.laws.quasi_static`),
+    then the Kalman filter's [L, H, feed, the tip rows (zeros without ``tip``)] and the Smith predictor's [Phi^d,
+    inputs] where the observer has them."""
     n, nm = dm.n_states, dm.n_modes
     mm = np.eye(nm) if run.modal_map is None else np.asarray(run.modal_map, dtype=float)
-    kinv = 1.0 / dm.modal_stiffness if nm else np.zeros(0)
-    qs = -(dm.coupling.T * kinv[:, None]) if nm else np.zeros((0, 3))
-    data = [gain, gain_i, dm.inertia, qs, mm, np.asarray(limit).reshape(3, 1), dm.phi, dm.gamma, np.array([[dm.dt]])]
+    data = [gain, gain_i, dm.inertia, np.asarray(dm.coupling, dtype=float).reshape(3, nm), mm,
+            np.asarray(limit).reshape(3, 1), dm.phi, dm.gamma, np.array([[dm.dt]]),
+            np.asarray(dm.modal_stiffness, dtype=float).reshape(nm, 1)]
     if obs.kf is not None:
         data += [obs.kf.gain, obs.kf.h, obs.kf.feed, dm.tip[:, :] if tip else np.zeros((6, n))]
     if obs.predictor is not None:
@@ -94,8 +115,6 @@ def _commanded(ca, filter_on, data, state, feedforward, feedback):
 def _filtered(ca, data, state, torque):
     """The filter's output and next state on casadi symbols (:func:`flexsat.controllers.filters.filter_step`,
     the Python loop's formula): ``data`` [A_f, B_f, C_f, D_f], ``state`` x_f,k."""
-    from flexsat.hardware.arrays import casadi_arrays
-
     from .filters import filter_step
 
     return filter_step(casadi_arrays(ca), *data, state, torque)
@@ -201,24 +220,21 @@ class LQRStage(Stage):
         """The measurement vector y_k and the observer's estimate x_k (Observer.estimate), SX; the
         unused sequence and data after the observer's."""
         n, d, ny = self.n, self.d, self.ny
-        gain, gain_i, inertia, qs, mm, limit, phi, gamma, _ = data[:9]
-        rest = data[9:]
-        nm = self.dm.n_modes
+        gain, gain_i, inertia, coupling, mm, limit, phi, gamma, _, stiffness = data[:10]
+        rest = data[10:]
+        nm, ops, lay = self.dm.n_modes, casadi_arrays(ca), AttitudeLayout(self.dm.n_modes)
         q_ref, w_ref, a_ref = signals["ref_quaternion"], signals["ref_rate"], signals["ref_acceleration"]
         e_att = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
-        eta_qs = ca.mtimes(qs, a_ref) if nm else ca.SX(0, 1)
+        eta_qs = quasi_static(ops, coupling, stiffness, a_ref) if nm else ca.SX(0, 1)
         if self.kalman:
             lk, h, feed, tipm = rest[:4]
             rest = rest[4:]
-            parts = [e_att, signals["seen_rate"] - w_ref]
-            if self.tip:
-                x_ref = ca.vertcat(ca.SX.zeros(3), eta_qs, w_ref, ca.SX.zeros(nm))
-                parts.append(signals["tip"] - ca.mtimes(tipm, x_ref))
-            y = ca.vertcat(*parts)
+            tip = (signals["tip"], tipm, reference_state(ops, lay, eta_qs, w_ref)) if self.tip else ()
+            y = sensor_measurement(ops, e_att, signals["seen_rate"] - w_ref, *tip)
         else:
             modal = ca.mtimes(mm, signals["modal"]) if nm else ca.SX(0, 1)
             modal_rate = ca.mtimes(mm, signals["modal_rate"]) if nm else ca.SX(0, 1)
-            y = ca.vertcat(e_att, modal - eta_qs, signals["seen_rate"] - w_ref, modal_rate)
+            y = state_measurement(ops, lay, e_att, signals["seen_rate"] - w_ref, modal, modal_rate, eta_qs)
         iq = 0
         if self.noise:
             y = y + seq[0:ny]
@@ -229,10 +245,8 @@ class LQRStage(Stage):
         if self.kalman:
             step = seq[iq: iq + n]
             iq += n
-            prior = (dense_product(ca, phi, x_hat) + dense_product(ca, gamma, applied)
-                     + dense_product(ca, gamma, memory[lay["feedforward_applied"]]) + step)
-            prior = ca.if_else(started > 0.5, prior, ca.SX.zeros(n))
-            x = prior + dense_product(ca, lk, y - dense_product(ca, h, prior) - dense_product(ca, feed, applied))
+            x = kalman_update(ops, phi, gamma, lk, h, feed, x_hat, applied, started > 0.5, y,
+                              memory[lay["feedforward_applied"]], step)
         else:
             x = y
         aimed = seq[iq: iq + 3]
@@ -241,7 +255,7 @@ class LQRStage(Stage):
             phi_d, inputs = rest[:2]
             rest = rest[2:]
             older = ca.vertcat(*[hist[3 * j: 3 * j + 3] for j in range(d - 1, -1, -1)])
-            ahead = dense_product(ca, phi_d, x) + dense_product(ca, inputs, older)
+            ahead = predicted(ops, phi_d, inputs, x, older)
         else:
             ahead = x
         u_ff = feedforward(ca, inertia, aimed, signals["seen_rate"], signals["wheel_momentum"])
@@ -250,10 +264,8 @@ class LQRStage(Stage):
     def _issue(self, ca, memory, x, torque, u_ff, aimed, data):
         """The observer's next memory after the command ``torque`` (Observer.issue of its saturated feedback part)."""
         n, d, lay = self.n, self.d, self.memory_layout
-        inertia, limit = data[2], data[5]
-        issued = ca.fmin(ca.fmax(torque, -limit), limit) - u_ff
-        new_hist = ca.vertcat(issued, memory[lay["history"]]) if d else issued
-        ff_now = ca.mtimes(inertia, aimed)
+        v, ff_now = issued(casadi_arrays(ca), torque, u_ff, data[5], data[2], aimed)
+        new_hist = ca.vertcat(v, memory[lay["history"]]) if d else v
         new_ffh = ca.vertcat(ff_now, memory[lay["feedforward"]]) if d else ff_now
         return ca.vertcat(x if self.kalman else ca.SX.zeros(n), 1.0, new_hist, new_ffh)
 
@@ -268,14 +280,15 @@ class LQRStage(Stage):
         memory, seq : SX
         data : list of SX
         """
-        gain, gain_i = data[0], data[1]
+        gain, gain_i, ops = data[0], data[1], casadi_arrays(ca)
         y, x, ahead, aimed, u_ff, _, rest = self._estimate(ca, signals, memory, seq, data)
-        v = -dense_product(ca, gain, ahead)
         nxt_z = []
         if self.integral:
             z = memory[self.memory_layout["integral"]]
-            v = v - ca.mtimes(gain_i, z)
-            nxt_z = [z + data[8] * y[0:3]]  # the interval as data, as every number of the design
+            v = lqr_feedback(ops, gain, ahead, gain_i, z)
+            nxt_z = [integral_step(ops, z, data[8], y[0:3])]  # the interval as data, as every number of the design
+        else:
+            v = lqr_feedback(ops, gain, ahead)
         torque = u_ff + v
         if self.nf:  # the structural filter's output is the command, and what the estimator is fed
             torque, xf = _commanded(ca, self.lqr.filter_on, rest[-4:], memory[self.memory_layout["filter"]], u_ff, v)
@@ -303,9 +316,8 @@ class PDStage(Stage):
 
     def __init__(self, pd, shaped: bool) -> None:
         self.pd, self.shaped = pd, bool(shaped)
-        wn, z = pd.params.bandwidth, pd.params.damping_ratio
         self.n_memory, fdata = _filter_parts(pd)
-        self.data = [pd.inertia, pd.inertia * wn**2, pd.inertia * (2 * z * wn)] + fdata
+        self.data = [pd.inertia, *pd.gains] + fdata
         self.n_sequence = 10 if self.shaped else 0
         self.key = f"pd_shaped{int(self.shaped)}" + _filter_key(pd)
         self.label = ("shaped-pd" if self.shaped else "pd") + ("+filter" if self.n_memory else "")
@@ -347,12 +359,12 @@ class PDStage(Stage):
         else:
             q_ref, w_ref, a_ref = signals["ref_quaternion"], signals["ref_rate"], signals["ref_acceleration"]
         e = rotvec(ca, conj_mul(ca, q_ref, signals["seen_quaternion"]))
-        fb = ca.mtimes(kp, e) + ca.mtimes(kd, signals["seen_rate"] - w_ref)
+        v = pd_feedback(casadi_arrays(ca), kp, kd, e, signals["seen_rate"] - w_ref)
         t_ff = feedforward(ca, inertia, a_ref, signals["seen_rate"], signals["wheel_momentum"])
         if self.n_memory:  # through the structural filter, placed as filter_on says
-            torque, memory = _commanded(ca, self.pd.filter_on, data[3:], memory, t_ff, -fb)
+            torque, memory = _commanded(ca, self.pd.filter_on, data[3:], memory, t_ff, v)
         else:
-            torque = t_ff - fb
+            torque = t_ff + v
         return {"command": torque}, memory
 
 
@@ -529,7 +541,7 @@ class MPCStage(LQRStage):
         memory, seq : SX
         data : list of SX
         """
-        big = 3 * self.horizon
+        big, ops = 3 * self.horizon, casadi_arrays(ca)
         y, x, x0, aimed, u_ff, rest, drest = self._estimate(ca, signals, memory, seq, data)
         limit = data[5]
         vw, ffr = rest[0:big], rest[big: 2 * big - 3]
@@ -538,24 +550,19 @@ class MPCStage(LQRStage):
         drest = drest[1:]
         v = dense_product(ca, mx, x0) + vw
         ff = ca.vertcat(u_ff, ffr)
-        lim = ca.repmat(limit, self.horizon, 1)
-        lbx, ubx = -lim - ff, lim - ff
-        ok = ca.logic_and(ca.mmax(lbx - v) <= 0, ca.mmax(v - ubx) <= 0)
-        t_prev = memory[self.memory_layout["last_torque"]]
+        rows = [torque_rows(ops, v, ff, ca.repmat(limit, self.horizon, 1))]
         if self.rate:
-            step = drest[0]
+            rows.append(rate_rows(ops, v, ff, memory[self.memory_layout["last_torque"]], drest[0]))
             drest = drest[1:]
-            shift = ff - ca.vertcat(t_prev, ff[:-3])
-            dv = v - ca.vertcat(ca.SX.zeros(3), v[:-3])
-            ok = ca.logic_and(ok, ca.logic_and(ca.mmax(-step - shift - dv) <= 0, ca.mmax(dv - step + shift) <= 0))
         active = ca.SX(0.0)
         if self.bound:
             tip_sx, tip_su = drest[0], drest[1]
             base = dense_product(ca, tip_sx, x0) + rest[0: 6 * self.horizon]
             rest = rest[6 * self.horizon:]
             tv = dense_product(ca, tip_su, v)
-            ok = ca.logic_and(ok, ca.logic_and(ca.mmax(-1.0 - base - tv) <= 0, ca.mmax(tv - 1.0 + base) <= 0))
-            active = ca.if_else(ca.mmax(ca.fabs(base + tv)) >= 0.999, 1.0, 0.0)
+            rows.append(tip_rows(ops, tv, base))
+            active = tip_bound_active(ops, tv, base)
+        ok = within(ops, *rows)
         force, forced = rest[0], rest[1:4]
         torque = ca.if_else(force > 0.5, forced, u_ff + v[0:3])
         stop = ca.if_else(force > 0.5, 0.0, 1.0 - ok)

@@ -1,11 +1,13 @@
 """The array operations of the hardware's formulas, on numpy or on casadi symbols: one definition, two backends.
 
-Each formula of the gyro, the star tracker, the MEKF and the wheels' command distribution is written once
-on an ``ops`` namespace (:data:`NUMPY`, or :func:`casadi_arrays` for the compiled loop's stages,
-:mod:`flexsat.hardware.stages`): vectors are numpy 1-d arrays or casadi column vectors, matrices 2-d
-arrays or casadi matrices, and a branch is ``ops.where(condition, a, b)`` (numpy takes the branch,
-casadi builds both and ``if_else`` picks one). Quaternion formulas go through the scalar formulas of
-:mod:`flexsat.common.rotations` (``ops.scalar``: :data:`~flexsat.common.rotations.MATH` or
+Each formula of the gyro, the star tracker, the MEKF, the wheels' command distribution and the controllers' laws
+(:mod:`flexsat.controllers.laws`) is written once on an ``ops`` namespace (:data:`NUMPY`, or :func:`casadi_arrays`
+for the compiled loop's stages, :mod:`flexsat.hardware.stages`, :mod:`flexsat.controllers.stages`): vectors are
+numpy 1-d arrays or casadi column vectors, matrices 2-d arrays or casadi matrices, a branch is
+``ops.where(condition, a, b)`` (numpy takes the branch, casadi builds both and ``if_else`` picks one), and
+``ops.dense(a, x)`` is a @ x for a dense data matrix (on casadi :func:`flexsat.dynamics.build.dense_product`, a
+vectorised column loop in the generated code; ``mtimes`` writes the product out). Quaternion formulas go through
+the scalar formulas of :mod:`flexsat.common.rotations` (``ops.scalar``: :data:`~flexsat.common.rotations.MATH` or
 :func:`flexsat.dynamics.equations.casadi_ops`), so the numpy path keeps the arithmetic it had.
 
 >>> import numpy as np
@@ -38,12 +40,14 @@ NUMPY = SimpleNamespace(
     zeros=lambda r, c=1: np.zeros((r, c)) if c != 1 else np.zeros(r),
     block=lambda rows: np.block(rows),
     mtimes=lambda a, b: a @ b,
+    dense=lambda a, x: a @ x,
     T=lambda a: a.T,
     solve=np.linalg.solve,
     sqrt=np.sqrt,
     abs=np.abs,
     diag=np.diag,
     where=_np_where,
+    both=lambda a, b: bool(a) and bool(b),
     fmin=min,
     fmax=max,
     clip=np.clip,
@@ -69,6 +73,7 @@ def casadi_arrays(ca) -> SimpleNamespace:
     ca : module
         casadi.
     """
+    from ..dynamics.build import dense_product
     from ..dynamics.equations import casadi_ops
 
     return SimpleNamespace(
@@ -80,12 +85,14 @@ def casadi_arrays(ca) -> SimpleNamespace:
         zeros=lambda r, c=1: ca.SX.zeros(r, c),
         block=lambda rows: ca.blockcat(rows),
         mtimes=ca.mtimes,
+        dense=lambda a, x: dense_product(ca, a, x),
         T=lambda a: a.T,
         solve=ca.solve,
         sqrt=ca.sqrt,
         abs=ca.fabs,
         diag=ca.diag,
         where=ca.if_else,
+        both=ca.logic_and,
         fmin=ca.fmin,
         fmax=ca.fmax,
         clip=lambda v, lo, hi: ca.fmin(ca.fmax(v, lo), hi),
