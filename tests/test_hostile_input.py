@@ -378,8 +378,6 @@ WHEELS = "[simulation]\nt_final = 1\n[actuators]\ntype = 'reaction_wheels'\n"
     (MEKF + "[sensors]\nstar_tracker_rate_hz = 0.5\n[simulation]\nt_final = 1.5\n",
      "[sensors] star_tracker_rate_hz = 0.5: its first attitude (delay 0 s) arrives at t = 2 s"),
     (MEKF + "[sensors]\nstar_tracker_delay_s = 5\n[simulation]\nt_final = 4\n", "arrives at t = 5 s"),
-    ("[disturbances]\nsinusoid_amplitude = [0, 0.01, 0]\nsinusoid_frequency_hz = 8\n[simulation]\nmethod = 'linear'\n",
-     "[disturbances] sinusoid_frequency_hz = 8: above half the [controller] rate_hz"),
     # physical ranges, not signs (the overflow and domain errors)
     (MEKF + "[sensors]\nstar_tracker_rate_hz = 1e-308\n",
      "[sensors] star_tracker_rate_hz = 1e-308: must be in [0.001, 1000]"),

@@ -319,14 +319,18 @@ class Thrust(Effector):
         return s.p[0], None
 
 
-def test_a_body_force_is_refused_on_the_plants_that_hold_a_torque(monkeypatch, model2):
-    """The linear plant holds an external torque only: an effector's body force would be dropped there, so the run
-    is refused naming it (the nonlinear plant takes it inside the integrator)."""
+def test_a_body_force_pushes_the_linear_plant_as_the_nonlinear_one(monkeypatch, model2):
+    """The linear plant is Equations linearised: an effector's constant body force is in its constant term c (it
+    was refused there, held as a torque only), on the Python and the compiled linear loop, and pushes the hub as on
+    the nonlinear plant."""
     monkeypatch.setitem(EFFECTORS, "thrust", Thrust)
-    opts = RunOptions(simulation=SimulationOptions(t_final=1.0, method="linear"), loop=ControlLoop(rate_hz=10.0),
-                      disturbances=Disturbances(torque=(0.001, 0.0, 0.0)))
-    with pytest.raises(ValueError, match="effector 'thrust' puts a body force on the hub"):
-        simulate(model2, _quiet(), None, opts)
-    res = simulate(model2, _quiet(), None, RunOptions(simulation=SimulationOptions(t_final=1.0), loop=opts.loop,
-                                                       disturbances=opts.disturbances))
-    assert res.velocity[-1, 0] > 0  # pushed along x
+    runs = {}
+    for method, compile in (("linear", "never"), ("linear", "always"), ("nonlinear", "auto")):
+        runs[method, compile] = simulate(model2, _quiet(), None, RunOptions(
+            simulation=SimulationOptions(t_final=1.0, method=method, compile=compile), loop=ControlLoop(rate_hz=10.0),
+            disturbances=Disturbances(torque=(0.001, 0.0, 0.0))))
+    assert runs["linear", "never"].loop == "python" and runs["linear", "always"].loop == "compiled"
+    v = runs["nonlinear", "auto"].velocity[-1, 0]
+    assert v > 0  # pushed along x
+    for key in (("linear", "never"), ("linear", "always")):
+        assert abs(runs[key].velocity[-1, 0] - v) <= 1e-6 * v, key

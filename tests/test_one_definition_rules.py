@@ -12,7 +12,6 @@ import pytest
 from flexsat.app.run import run_scenario
 from flexsat.app.scenario import ScenarioError, inactive_rules, scenario_from_dict
 from flexsat.hardware.actuators import Actuators
-from flexsat.hardware.disturbances import Disturbances
 from flexsat.hardware.estimator import Estimator
 from flexsat.hardware.sensors import Sensors
 from flexsat.model.maneuver import Slew
@@ -157,10 +156,6 @@ TRIGGERS = {
         _options(estimator=MEKF, sensors=Sensors(star_tracker_rate_hz=0.1),
                  simulation=SimulationOptions(t_final=5.0)),
         "[sensors] star_tracker_rate_hz = 0.1: its first attitude (delay 0 s) arrives at t = 10 s", "gyro alone"),
-    "a sinusoid on the linear plant below half the controller rate": (
-        _options(simulation=SimulationOptions(method="linear"),
-                 disturbances=Disturbances(sinusoid_amplitude=(0.1, 0.0, 0.0), sinusoid_frequency_hz=6.0)),
-        "[disturbances] sinusoid_frequency_hz = 6: above half the [controller] rate_hz (10 Hz)", "it would alias"),
     "exp-rk4's substeps for the model": (_run({"controller": {"rate_hz": 0.05}, "simulation": {"t_final": 100.0}}),
                                          "f.toml: [simulation] integrator = 'exp-rk4': the model is too stiff for "
                                          "its 64 substeps per interval", "fewer modes"),

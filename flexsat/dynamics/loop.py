@@ -32,7 +32,7 @@ import numpy as np
 
 from ..common.rotations import hamilton, rotvec_components
 from .equations import casadi_ops
-from .layout import MemoryLayout, StateLayout
+from .layout import MemoryLayout
 
 __all__ = ["Stage", "SIGNALS", "CHUNK", "CompiledLoop", "TruthSensor", "Delay", "TransportLag", "IdealTorque",
            "LoopContext",
@@ -467,9 +467,9 @@ class CompiledLoop:
         In order: sensors/estimators, the controller, the delay, the actuator (the one writing
         ``plant_input`` and ``delivered``).
     effectors : sequence of Effector
-        The nonlinear plant's effectors (:mod:`flexsat.dynamics.effector`).
-    disturbance : ndarray, shape (3,)
-        The linear plant's constant external torque, N m (held with the input).
+        The plant's effectors (:mod:`flexsat.dynamics.effector`); the linear plant takes the external ones that are
+        not time-varying, in its linear part (:class:`flexsat.sim.plants.LinearPlant`: a constant force, a
+        sinusoid's phase states).
     compile : {"auto", "always", "cached"}
         "auto": compile on the first run of this structure (one line on stderr), load later; "always":
         the same, but a failure to compile raises ``RuntimeError``; "cached": load a library compiled
@@ -491,7 +491,7 @@ class CompiledLoop:
         False when no C compiler exists (then the caller runs the Python loop).
     """
 
-    def __init__(self, model, kind: str, dt: float, stages: list, effectors=(), disturbance=None,
+    def __init__(self, model, kind: str, dt: float, stages: list, effectors=(),
                  compile: str = "auto", label: str = "", rate: float | None = None, fraction: float = 0.0) -> None:
         from ..common.cache import cache_dir
         from .stepper import _compiler, _files_tag, _host
@@ -501,9 +501,10 @@ class CompiledLoop:
         if bool(self.fraction) != any("early_input" in s.writes for s in self.stages):
             raise ValueError(f"fraction = {self.fraction!r}: a split interval needs a stage writing early_input "
                              "(TransportLag), and that stage a fraction > 0")
-        self.effectors = list(effectors) if kind == "nonlinear" else []
+        self.effectors = list(effectors) if kind == "nonlinear" else \
+            [e for e in effectors if not e.input_names() and not e.time_varying]
         n = model.n_modes
-        self._plant(model, kind, dt, disturbance, rate)
+        self._plant(model, kind, dt, rate)
         self.n_memory = sum(s.n_memory for s in self.stages)
         self.n_sequence = sum(s.n_sequence for s in self.stages)
         self.record_sizes = {"y": self.ns, "q": 4, "command": 3, "delivered": 3}
@@ -568,7 +569,7 @@ class CompiledLoop:
                   f"once: {seconds:.1f} s (cached in {where})", file=sys.stderr)
         self.compiled, self.reason = True, None
 
-    def _plant(self, model, kind, dt, disturbance, rate=None) -> None:
+    def _plant(self, model, kind, dt, rate=None) -> None:
         from .equations import Equations, zoh_matrices
         from .stepper import N_PLANT, _function, capacity_for, plant_parameters, substeps_for
 
@@ -576,13 +577,14 @@ class CompiledLoop:
         if kind == "linear":
             from ..model.reduced import split_zoh
 
-            a, b, _, _ = model.state_space_matrices()
-            phi, gamma = zoh_matrices(a, b, dt)
-            dist = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float)
-            self.params = [phi, gamma, dist.reshape(3, 1)]
-            if f:  # [Phi, Gamma, d, Gamma_early, Gamma_late]
-                self.params += list(split_zoh(a, b, dt, f)[1:])
-            self.ns, self.n_inputs, self.layout = phi.shape[0], 6, StateLayout(model.n_modes)
+            eq = Equations(model, self.effectors)  # linearised at rest, the constant forces on a unit input
+            a, b, c = eq.linear_part()
+            w = np.column_stack([b, c])
+            phi, gamma = zoh_matrices(a, w, dt)
+            self.params = [phi, gamma]
+            if f:  # [Phi, Gamma, Gamma_early, Gamma_late]
+                self.params += list(split_zoh(a, w, dt, f)[1:])
+            self.ns, self.n_inputs, self.layout = eq.n_states, 6, eq.layout
             self.substeps = self.capacity = 0
             self._step = None
         else:
@@ -660,13 +662,13 @@ class CompiledLoop:
         u, m_next, rec, stop, u_early = chain(my, mq, mm, mt, mref, mseq, *mdata)
         plant = mdata[len(mdata) - len(self.params):]
         if self.kind == "linear":
-            phi, gamma, dist = plant[:3]
-            held = ca.vertcat(dist, ca.MX.zeros(3))
-            if self.fraction:  # the input split at f dt (split_zoh), the disturbance held over the whole interval
-                y_next = ca.mtimes(phi, my) + ca.mtimes(gamma, held) + ca.mtimes(plant[3], u_early) \
-                    + ca.mtimes(plant[4], u)
+            phi, gamma = plant[:2]
+            one = ca.MX.ones(1)  # the constant forces' input
+            if self.fraction:  # the input split at f dt (split_zoh), the constant forces over the whole interval
+                y_next = ca.mtimes(phi, my) + ca.mtimes(plant[2], ca.vertcat(u_early, one)) \
+                    + ca.mtimes(plant[3], ca.vertcat(u, one))
             else:
-                y_next = ca.mtimes(phi, my) + ca.mtimes(gamma, u + held)
+                y_next = ca.mtimes(phi, my) + ca.mtimes(gamma, ca.vertcat(u, one))
             q_next = mq
         elif self.fraction:  # two pieces: [t_k, t_k + f dt) under the early input, then the rest
             from .stepper import N_PLANT
@@ -710,13 +712,11 @@ class CompiledLoop:
         reduced : ndarray, shape (12 + 2 N,)
         wheel_speed : ndarray, shape (n_w,), optional
         """
-        if self.kind == "linear":
-            return np.array(reduced, dtype=float)
         y = np.zeros(self.ns)
         for e in self.effectors:
             y[self.layout.effector(e)] = e.initial_state()
         y[self.layout.reduced] = reduced
-        if wheel_speed is not None:
+        if wheel_speed is not None and self.kind != "linear":
             y[self.layout.wheel_speed] = wheel_speed
         return y
 

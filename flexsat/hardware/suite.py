@@ -234,7 +234,7 @@ class Hardware:
     def constant(self) -> bool:
         """True when the external torque cannot change over the run: every external effector's force depends on
         nothing but its data (derived from the symbolic forces, :attr:`Forces.constant`) and none is a body
-        force (the plants that hold the disturbance hold a torque)."""
+        force (the ideal loop applies a hub torque)."""
         if not self.disturbed:
             return True
         return self.forces.all_constant and not any(self.forces.has_force)
@@ -254,7 +254,7 @@ class Hardware:
 
     def torque_at(self, t: float, quaternion: np.ndarray, motion=None) -> np.ndarray:
         """The external torque at time t and the attitude ``quaternion``, N m, body axes (recorded at the
-        control instants; held over [t, t + dt) by the plants that take it as a held input): the external
+        control instants; the plants evaluate their effectors themselves): the external
         effectors' symbolic forces evaluated (:class:`flexsat.dynamics.equations.Forces`).
 
         Parameters
@@ -268,24 +268,6 @@ class Hardware:
         if not self.disturbed:
             return np.zeros(3)
         return self.forces(t, quaternion, motion)[1]
-
-    def held_torque(self, t: float, quaternion: np.ndarray, motion=None) -> np.ndarray:
-        """:meth:`torque_at` for a plant that holds the disturbance as an input (the linear
-        plant): a ValueError, naming the effector, for one that puts a body force on the hub (dropped there).
-
-        Parameters
-        ----------
-        t : float
-            s.
-        quaternion : ndarray, shape (4,)
-        motion : Measurement, optional
-        """
-        if self.disturbed:
-            pushing = [e.name for e, f in zip(self.forces.effectors, self.forces.has_force, strict=True) if f]
-            if pushing:
-                raise ValueError(f"effector {pushing[0]!r} puts a body force on the hub: the linear plant holds "
-                                 "only an external torque; use method = 'nonlinear'")
-        return self.torque_at(t, quaternion, motion)
 
     def observe(self, k: int, meas: Measurement, dt: float) -> Measurement:
         """What the controller sees at control instant k: the truth, or the MEKF's attitude and the

@@ -9,18 +9,19 @@ scenario's validation come from this table.
     control interval with the input held; the attitude is a quaternion composed interval by
     interval with the rotation vector integrated inside it.
 ``"linear"``
-    The reduced model's state space stepped exactly with the matrix exponential
-    (:func:`flexsat.dynamics.equations.zoh_matrices`): the fast path, valid for small angles.
+    The same equations linearised about rest, the disturbances with them, the linear part stepped exactly with the
+    matrix exponential (:func:`flexsat.dynamics.equations.zoh_matrices`): the fast path, valid for small angles.
 
 The implementer's contract (what :func:`flexsat.simulate` relies on): a plant is built once per
 run as ``cls(model, dt, integrator=..., rtol=..., atol=...)`` (a plant uses the integrator
-settings it needs); ``reset(initial)`` puts it at the initial state; ``step(u, disturbance)``
-advances it by ``dt`` with the input u = [T (3, N m), F (3, N)] (body axes) and the external torque
-held; ``delivers(T)`` is the hub torque its actuators make of a command; ``measure(t)`` returns
-the :class:`~flexsat.model.interface.Measurement` of its current state. A plant built with ``fraction`` f > 0
-(the part of an interval of ``[actuators] transport_delay_s``) holds its previous interval's input over
-[t_k, t_k + f dt) and the new one after (``step`` splits the interval there). The state stays plain arrays
-in the [q, q'] layout of the reduced model, so a compiled stepper can replace ``step`` without touching the loop.
+settings it needs, ``effectors``: the run's, the disturbances among them); ``reset(initial)`` puts it at the
+initial state; ``step(u)`` advances it by ``dt`` with the input u = [T (3, N m), F (3, N)] (body axes) held, the
+disturbances evaluated by the plant itself; ``delivers(T)`` is the hub torque its actuators make of a command;
+``measure(t)`` returns the :class:`~flexsat.model.interface.Measurement` of its current state. A plant built
+with ``fraction`` f > 0 (the part of an interval of ``[actuators] transport_delay_s``) holds its previous
+interval's input over [t_k, t_k + f dt) and the new one after (``step`` splits the interval there). The state
+stays plain arrays in the [q, q'] layout of the reduced model (then the effectors' states), so a compiled stepper
+can replace ``step`` without touching the loop.
 """
 
 from __future__ import annotations
@@ -141,19 +142,8 @@ def measurement(y: np.ndarray, quaternion: np.ndarray, t: float, n_modes: int, t
                        y[lay.modal_rate].copy(), tips @ eta)
 
 
-def _with_disturbance(u: np.ndarray, disturbance: np.ndarray | None) -> np.ndarray:
-    """u = [T, F] with the external torque added to T (ideal actuators: both act on the hub)."""
-    return u if disturbance is None else np.concatenate([u[:3] + disturbance, u[3:]])
-
-
 class _Plant:
-    """The shared part: state y = [r_o, attitude, eta, V, omega, eta'] and its measurement.
-
-    ``holds_disturbance``: True for a plant that takes the external torque as a held input
-    (``step(u, disturbance)``); False for one whose effectors evaluate it inside the integrator.
-    """
-
-    holds_disturbance = True
+    """The shared part: state y = [r_o, attitude, eta, V, omega, eta'] and its measurement."""
 
     def __init__(self, model: ReducedModel, dt: float) -> None:
         self.n = model.n_modes
@@ -220,8 +210,6 @@ class NonlinearPlant(_Plant):
         in two pieces, [t_k, t_k + f dt) under the previous interval's input, then the rest (the exp-rk4
         stepper's pieces take the whole interval's substeps).
     """
-
-    holds_disturbance = False
 
     def __init__(self, model: ReducedModel, dt: float, integrator: str = "exp-rk4", rtol: float = 1e-9,
                  atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto", effectors=(),
@@ -383,7 +371,13 @@ class NonlinearPlant(_Plant):
 
 
 class LinearPlant(_Plant):
-    """The reduced model's state space under an exact zero-order hold, x_{k+1} = Phi x_k + Gamma u_k.
+    """:class:`~flexsat.dynamics.equations.Equations` linearised about rest (y = 0, u = 0, R = I, t = 0), its
+    effectors with it: y' = A y + B u + c + g(t, y), with A, B, c its linear part
+    (:meth:`~flexsat.dynamics.equations.Equations.linear_part`: the reduced model's state space, the effectors'
+    states such as a sinusoid's phase, the constant forces in c) stepped exactly under the held input, and g the
+    time-varying effectors' force and torque on the hub (e.g. the gravity gradient) evaluated at each stage's time
+    and state (the attitude the rotation-vector state's), integrated by Lawson's RK4 over the interval: the
+    disturbances act as on the nonlinear plant, not held at the control instant.
 
     Parameters
     ----------
@@ -392,31 +386,55 @@ class LinearPlant(_Plant):
         Control interval, s.
     fraction : float
         f, 0 <= f < 1: the input arrives f dt late, x_{k+1} = Phi x_k + Gamma_early u_k-1 + Gamma_late u_k
-        (:func:`flexsat.model.reduced.split_zoh`; the external torque held over the whole interval).
+        (:func:`flexsat.model.reduced.split_zoh`; the forces c act over the whole interval).
+    effectors : sequence of Effector
+        The run's effectors (:attr:`flexsat.hardware.suite.Hardware.effectors`); those with inputs (the reaction
+        wheels) are left out: the linear plant has no wheel states.
     **integrator_settings
-        Accepted and unused: the step is exact.
+        Accepted and unused: the linear part is stepped exactly.
     """
 
-    def __init__(self, model: ReducedModel, dt: float, fraction: float = 0.0, **integrator_settings: object) -> None:
+    def __init__(self, model: ReducedModel, dt: float, fraction: float = 0.0, effectors=(),
+                 **integrator_settings: object) -> None:
+        from ..dynamics.equations import Equations, Forces
         from ..model.reduced import split_zoh
 
         super().__init__(model, dt)
-        a, b, _, _ = model.state_space_matrices()
-        self.phi, self.gamma = zoh_matrices(a, b, self.dt)
+        external = [e for e in effectors if not e.input_names()]
+        self.equations = eq = Equations(model, [e for e in external if not e.time_varying])
+        self.layout = eq.layout
+        a, b, c = eq.linear_part()
+        w = np.column_stack([b, c])  # the held inputs [T, F, 1]: the constant forces ride on a unit input
+        self.phi, self.gamma = zoh_matrices(a, w, self.dt)
         self.fraction = float(fraction)
-        _, self.gamma_early, self.gamma_late = split_zoh(a, b, self.dt, self.fraction)
-        self.u_previous = np.zeros(self.gamma.shape[1])
+        _, self.gamma_early, self.gamma_late = split_zoh(a, w, self.dt, self.fraction)
+        varying = [e for e in external if e.time_varying]
+        self.forces = Forces(varying, self.n) if varying else None
+        if self.forces is not None:  # the remainder's hub columns and the flows of the pieces Lawson's RK4 steps
+            self.hub = np.column_stack([b[:, eq.inputs["force"]], b[:, eq.inputs["torque"]]])
+            pieces = (self.fraction * self.dt, (1.0 - self.fraction) * self.dt) if self.fraction else (self.dt,)
+            self.flows = {h: (*zoh_matrices(a, w, h), *zoh_matrices(a, w, h / 2)) for h in pieces}
+        self.u_previous = self._rest_input()
+
+    def _rest_input(self) -> np.ndarray:
+        """[T, F, 1] before the first command: no input, the constant forces on."""
+        return np.append(np.zeros(6), 1.0)
 
     def reset(self, initial: InitialState) -> None:
-        """Start at ``initial`` (the attitude as the rotation-vector state).
+        """Start at ``initial`` (the attitude as the rotation-vector state, each effector at its initial state).
 
         Parameters
         ----------
         initial : InitialState
         """
-        self.y = initial.state(self.n)
-        self.y[self.layout.attitude] = np.deg2rad(initial.attitude_deg)
-        self.u_previous = np.zeros(self.gamma.shape[1])
+        self.z = np.zeros(self.layout.size)
+        for e in self.equations.effectors:
+            self.z[self.layout.effector(e)] = e.initial_state()
+        self.z[self.layout.reduced] = initial.state(self.n)
+        self.z[self.layout.attitude] = np.deg2rad(initial.attitude_deg)
+        self.y = self.z[self.layout.reduced].copy()
+        self.k, self.t = 0, 0.0
+        self.u_previous = self._rest_input()
 
     def quaternion(self) -> np.ndarray:
         """The attitude (scalar-last quaternion) of the rotation-vector state.
@@ -427,24 +445,59 @@ class LinearPlant(_Plant):
         """
         return quat_from_rotvec(self.y[self.layout.attitude])
 
-    def step(self, u: np.ndarray, disturbance: np.ndarray | None = None) -> None:
-        """Advance by dt with u = [T, F] and the external torque held.
+    def _remainder(self, t: float, z: np.ndarray) -> np.ndarray:
+        """g(t, z): the time-varying effectors' force and torque at t and the state z, as state rates."""
+        from types import SimpleNamespace
+
+        lay = self.layout
+        motion = SimpleNamespace(velocity=z[lay.velocity], body_rate=z[lay.body_rate], modal=z[lay.modal],
+                                 modal_rate=z[lay.modal_rate])
+        force, torque = self.forces(t, quat_from_rotvec(z[lay.attitude]), motion)
+        return self.hub @ np.concatenate([force, torque])
+
+    def _piece(self, z: np.ndarray, w: np.ndarray, t0: float, h: float) -> np.ndarray:
+        """z after h (s) from t0 with the inputs w held: Lawson's RK4 on the remainder, the linear flow exact
+        (z' = A z + W w + g: k1 = g(t0, z), k2 = g(t0 + h/2, Phi_h/2 (z + h k1 / 2) + Gamma_h/2 w), k3 = g(t0 + h/2,
+        Phi_h/2 z + Gamma_h/2 w + h k2 / 2), k4 = g(t0 + h, Phi_h z + Gamma_h w + h Phi_h/2 k3), z+ = Phi_h z +
+        Gamma_h w + h (Phi_h k1 + 2 Phi_h/2 (k2 + k3) + k4) / 6)."""
+        phi, gamma, half, gamma_half = self.flows[h]
+        free, free_half = phi @ z + gamma @ w, half @ z + gamma_half @ w
+        k1 = self._remainder(t0, z)
+        k2 = self._remainder(t0 + h / 2, half @ (z + h / 2 * k1) + gamma_half @ w)
+        k3 = self._remainder(t0 + h / 2, free_half + h / 2 * k2)
+        k4 = self._remainder(t0 + h, free + h * (half @ k3))
+        return free + h / 6 * (phi @ k1 + 2.0 * (half @ (k2 + k3)) + k4)
+
+    def step(self, u: np.ndarray, disturbance: None = None) -> None:
+        """Advance by dt with u = [T, F] held (N m, N, body axes: the actuators' command); the disturbances are
+        the plant's effectors.
 
         Parameters
         ----------
         u : ndarray, shape (6,)
             [T (N m), F (N)], body axes: the actuators' command.
-        disturbance : ndarray, shape (3,), optional
-            External torque, N m, body axes.
+        disturbance : None
+            Not taken: this plant evaluates its disturbance effectors itself.
         """
-        self.delivered = u[:3].copy()
-        if not self.fraction:
-            self.y = self.phi @ self.y + self.gamma @ _with_disturbance(u, disturbance)
-            return
-        u = np.asarray(u, dtype=float)
-        held = self.gamma[:, :3] @ disturbance if disturbance is not None else 0.0
-        self.y = self.phi @ self.y + self.gamma_early @ self.u_previous + self.gamma_late @ u + held
-        self.u_previous = u.copy()
+        if disturbance is not None:
+            raise ValueError("the linear plant takes its disturbances as effectors, not as a held torque")
+        self.delivered = np.array(u[:3], dtype=float)
+        w = np.append(np.asarray(u, dtype=float), 1.0)
+        t0, _ = self._interval()
+        if self.forces is not None:
+            z = self.z
+            pieces = ((self.u_previous, t0, self.fraction * self.dt),
+                      (w, t0 + self.fraction * self.dt, (1.0 - self.fraction) * self.dt)) if self.fraction else \
+                ((w, t0, self.dt),)
+            for held, start, h in pieces:
+                z = self._piece(z, held, start, h)
+            self.z = z
+        elif self.fraction:
+            self.z = self.phi @ self.z + self.gamma_early @ self.u_previous + self.gamma_late @ w
+        else:
+            self.z = self.phi @ self.z + self.gamma @ w
+        self.u_previous = w
+        self.y = self.z[self.layout.reduced].copy()
 
 
 class DrivePlant(NonlinearPlant):

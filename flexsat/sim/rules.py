@@ -326,13 +326,6 @@ _OPTIONS = (
          ("star_tracker_rate_hz",), _star_tracker_rate, show=lambda s: f"{s['sensors'].star_tracker_rate_hz:g}"),
     Rule("the star tracker's first attitude within the run", "options", "sensors", ("star_tracker_rate_hz",),
          _star_tracker_first, show=lambda s: f"{s['sensors'].star_tracker_rate_hz:g}"),
-    Rule("a sinusoid on the linear plant below half the controller rate", "options", "disturbances",
-         ("sinusoid_frequency_hz",),
-         lambda s: f"above half the [controller] rate_hz ({s['loop'].rate_hz:g} Hz) with method = 'linear', which "
-         "holds the torque over each control interval (it would alias); the nonlinear plant takes the sinusoid "
-         "continuously" if s["disturbances"].sinusoid_frequency_hz > s["loop"].rate_hz / 2
-         and s["simulation"].method == "linear" else None,
-         show=lambda s: f"{s['disturbances'].sinusoid_frequency_hz:g}"),
 )
 
 

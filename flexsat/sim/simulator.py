@@ -405,7 +405,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
         hw.drive = plant.arrays
     else:  # a plant is the model and its effectors (the wheels, the disturbances)
         cls = PLANTS[opts.method]
-        effectors = {} if cls.holds_disturbance else {"effectors": hw.effectors}
+        effectors = {"effectors": hw.effectors}
         if opts.method == "nonlinear":  # the rates the run reaches choose the stepper's substeps
             effectors["rate"] = rate
         plant = cls(model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol, expected_steps=steps,
@@ -428,7 +428,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
                              "([actuators] type = 'reaction_wheels')")
         queue.append((np.clip(command, -limit, limit), wheel))
         applied, applied_wheel = queue.pop(0)
-        external = (hw.held_torque if plant.holds_disturbance else hw.torque_at)(float(t[k]), meas.quaternion, meas)
+        external = hw.torque_at(float(t[k]), meas.quaternion, meas)  # recorded; the plant evaluates its own
         rec.store(k, meas, command, out.info)
         rec.store_hardware(k, plant, hw, external)
         u[:3] = applied
@@ -439,11 +439,10 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
             rec.store_actuation(k, plant.delivers(applied) if applied_wheel is None else
                                 plant.delivers(applied, applied_wheel), plant)
             break
-        held = external if plant.holds_disturbance else None  # else the plant's effectors, inside the integrator
         if applied_wheel is None:
-            plant.step(u, held)  # distributes the command once (plant.delivered, plant.motor)
+            plant.step(u)  # distributes the command once (plant.delivered, plant.motor)
         else:
-            plant.step(u, held, applied_wheel)
+            plant.step(u, None, applied_wheel)
         rec.store_actuation(k, plant.delivered, plant)
         if progress is not None:
             progress(k + 1, steps)
@@ -458,8 +457,9 @@ def _hardware_stages(hw, opts, dt, limit, motor_commands=False):
 
     if opts.method == "linear" and hw.wheels is not None:
         return "the linear plant has no wheel states"
-    if opts.method == "linear" and not hw.constant:  # derived from the effectors' symbolic forces
-        return "the linear plant holds a constant disturbance only"
+    varying = [e.name for e in hw.effectors if e.time_varying and not e.input_names()]
+    if opts.method == "linear" and varying:  # the Python linear plant integrates them (LinearPlant)
+        return f"the compiled linear plant has no time-varying effector ({', '.join(varying)})"
     return no_stage_reason(hw, motor_commands) or hardware_stages(hw, dt, limit, motor_commands)
 
 
@@ -493,7 +493,7 @@ def _compiled_run(plan, controller, hw, limit, progress, seen):
     mode = "cached" if opts.compile == "auto" and t.size - 1 < COMPILE_FROM_STEPS else opts.compile
     try:
         loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=hw.effectors,
-                            disturbance=hw.constant_torque, compile=mode, label=getattr(stage, "label", ""),
+                            compile=mode, label=getattr(stage, "label", ""),
                             rate=plan.rate, fraction=hw.fraction)
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None, "casadi is not importable"
