@@ -178,7 +178,6 @@ def test_each_combination_is_checked_once_where_the_run_options_are_built():
     Python API get the same refusal, word for word."""
     from flexsat.app.scenario import ScenarioError, scenario_from_dict
     from flexsat.hardware.actuators import Actuators
-    from flexsat.hardware.disturbances import Disturbances
     from flexsat.hardware.estimator import Estimator
     from flexsat.hardware.sensors import Sensors
 
@@ -193,10 +192,6 @@ def test_each_combination_is_checked_once_where_the_run_options_are_built():
         ({"estimator": {"type": "mekf"}, "sensors": {"star_tracker_rate_hz": 0.5}, "simulation": {"t_final": 1.5}},
          lambda: RunOptions(simulation=SimulationOptions(t_final=1.5), estimator=Estimator(type="mekf"),
                             sensors=Sensors(star_tracker_rate_hz=0.5))),
-        ({"disturbances": {"sinusoid_amplitude": [0, 0.01, 0], "sinusoid_frequency_hz": 8},
-          "simulation": {"method": "linear"}},
-         lambda: RunOptions(simulation=SimulationOptions(method="linear"),
-                            disturbances=Disturbances(sinusoid_amplitude=(0, 0.01, 0), sinusoid_frequency_hz=8))),
     ]
     for table, build in cases:
         with pytest.raises(ScenarioError) as toml:

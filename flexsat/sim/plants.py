@@ -374,7 +374,8 @@ class LinearPlant(_Plant):
     """:class:`~flexsat.dynamics.equations.Equations` linearised about rest (y = 0, u = 0, R = I, t = 0), its
     effectors with it: y' = A y + B u + c + g(t, y), with A, B, c its linear part
     (:meth:`~flexsat.dynamics.equations.Equations.linear_part`: the reduced model's state space, the effectors'
-    states such as a sinusoid's phase, the constant forces in c) stepped exactly under the held input, and g the
+    states such as a sinusoid's phase, the constant forces in c; with no effector the reduced model's state space,
+    equal to it to 1e-12 and built without casadi) stepped exactly under the held input, and g the
     time-varying effectors' force and torque on the hub (e.g. the gravity gradient) evaluated at each stage's time
     and state (the attitude the rotation-vector state's), integrated by Lawson's RK4 over the interval: the
     disturbances act as on the nonlinear plant, not held at the control instant.
@@ -403,7 +404,11 @@ class LinearPlant(_Plant):
         external = [e for e in effectors if not e.input_names()]
         self.equations = eq = Equations(model, [e for e in external if not e.time_varying])
         self.layout = eq.layout
-        a, b, c = eq.linear_part()
+        if eq.effectors:
+            a, b, c = eq.linear_part()
+        else:  # the reduced model's state space: Equations' Jacobians at rest (to 1e-12), on numpy (casadi unneeded)
+            a, b, _, _ = model.state_space_matrices()
+            c = np.zeros(a.shape[0])
         w = np.column_stack([b, c])  # the held inputs [T, F, 1]: the constant forces ride on a unit input
         self.phi, self.gamma = zoh_matrices(a, w, self.dt)
         self.fraction = float(fraction)
