@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flexsat.dynamics.layout import AttitudeLayout
+from flexsat.dynamics.layout import AttitudeLayout, MemoryLayout
 
 from .design import DesignModel, Feedback, measurement_matrices
 
@@ -185,8 +185,9 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
     nt = phi_t.shape[0]
     mekf = estimator is not None and estimator.type == "mekf"
     nm = 9 if mekf else 0
-    size = nt + 3 + nm
-    truth, applied, est = slice(0, nt), slice(nt, nt + 3), slice(nt + 3, size)
+    x = MemoryLayout([("truth", nt), ("applied", 3), *[(name, nm // 3) for name in ("a", "b", "g")]])  # MEKF's a, b, g
+    size = x.size
+    truth, applied, est = x["truth"], x["applied"], x.span("a", "g")
     phi, gamma = np.zeros((size, size)), np.zeros((size, 3))
     phi[truth, truth] = phi_t
     gamma[truth] = gam_t
@@ -220,7 +221,7 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
         # rows over the whole state: theta_k, g_k, and the MEKF's stored a, b, g
         eye = np.eye(size)
         theta, gyro = eye[lay.attitude], g @ eye[lay.body_rate]
-        a_prev, b_prev, g_prev = eye[nt + 3 : nt + 6], eye[nt + 6 : nt + 9], eye[nt + 9 : nt + 12]
+        a_prev, b_prev, g_prev = eye[x["a"]], eye[x["b"]], eye[x["g"]]
         prior = a_prev + dt * (0.5 * g_prev + 0.5 * gyro - b_prev)
         resid = theta - prior
         a_now, b_now = prior + k_a @ resid, b_prev + k_b @ resid

@@ -22,7 +22,7 @@ PUBLIC_MODULES = (
     "flexsat.hardware.suite", "flexsat.controllers.base", "flexsat.controllers.design",
     "flexsat.controllers.lqr", "flexsat.controllers.mpc", "flexsat.controllers.pd",
     "flexsat.controllers.shaping", "flexsat.controllers.open_loop", "flexsat.controllers.margins",
-    "flexsat.dynamics.effector", "flexsat.dynamics.layout", "flexsat.hardware.reaction_wheels",
+    "flexsat.dynamics.effector", "flexsat.common.layout", "flexsat.hardware.reaction_wheels",
     "flexsat.hardware.effectors", "flexsat.model.feedforward", "flexsat.common.cache",
 )
 

@@ -1,5 +1,5 @@
 """No literal state offsets outside the layouts (issue 36): an offset into a state, a rates vector or a
-compiled stage's memory is taken from :mod:`flexsat.dynamics.layout` by name (python-control's
+compiled stage's memory is taken from :mod:`flexsat.common.layout` by name (python-control's
 ``find_state`` style), not written as ``x[nd + 6:]`` or ``memory[49: 49 + 4 * d]``.
 
 The checker walks the AST of every module of the package (``flexsat/`` and ``controllers/``) except
@@ -33,7 +33,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 #: The layout modules, where the offsets are defined.
-LAYOUT_MODULES = ("flexsat/dynamics/layout.py",)
+LAYOUT_MODULES = ("flexsat/common/layout.py",)
 
 #: Names (or attribute names) that stand for a state's size or a block count of one.
 STATE_SIZES = frozenset({"n", "nd", "nm", "nc", "nt", "nx", "nh", "npri", "n_design", "n_modes", "n_dof",
@@ -45,8 +45,6 @@ MEMORY_NAMES = frozenset({"memory"})
 #: The literal state offsets left, flagged lines per module (before issue 36: 65 lines in 12 modules).
 ALLOWED = {
     "controllers/design.py": 6,
-    "controllers/flown.py": 2,
-    "flexsat/model/reduced.py": 10,
 }
 
 
@@ -189,12 +187,12 @@ def test_the_checker_passes_an_honest_slice(snippet):
 
 def test_literal_state_offsets_only_shrink():
     """Each module has exactly the flagged lines ALLOWED: more is a new literal offset (take it from
-    flexsat.dynamics.layout), fewer means lowering its entry."""
+    flexsat.common.layout), fewer means lowering its entry."""
     found = _found()
     counts = {name: len(lines) for name, lines in found.items()}
     allowed = {name: c for name, c in ALLOWED.items() if c}
     over = {name: found[name] for name in counts if counts[name] > allowed.get(name, 0)}
-    assert not over, f"new literal state offsets (module: lines); use flexsat.dynamics.layout: {over}"
+    assert not over, f"new literal state offsets (module: lines); use flexsat.common.layout: {over}"
     under = {name: (counts.get(name, 0), c) for name, c in allowed.items() if counts.get(name, 0) < c}
     assert not under, f"fewer literal offsets than ALLOWED (module: (found, allowed)); lower ALLOWED: {under}"
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..common.cache import memoized
+from ..common.layout import AttitudeLayout, MemoryLayout, StateLayout
 from ..common.params import ParameterError, between, int_range, open_unit_interval, param, require, validate
 from ..structure.assembly import RIGID_NAMES
 from ..structure.modal_identities import select_by_inertia_fraction
@@ -162,14 +163,15 @@ class ReducedModel:
 
     def output_matrix(self) -> np.ndarray:
         """C of the named outputs (see :attr:`output_names`), shape (18 + N, 2 (6 + N))."""
-        n, nm = self.n_dof, self.n_modes
-        c = np.zeros((18 + nm, 2 * n))
-        c[0:3, 3:6] = np.eye(3)  # attitude angles
-        c[3:6, n + 3 : n + 6] = np.eye(3)  # body rates (linear: theta')
-        c[6:9, 0:3] = np.eye(3)  # hub position
-        c[9:12, n : n + 3] = np.eye(3)  # hub velocity
-        c[12:18, 6:n] = self.tip_matrix
-        c[18:, 6:n] = np.eye(nm)
+        nm, x = self.n_modes, StateLayout(self.n_modes)
+        y = _outputs(nm, translation=True)
+        c = np.zeros((y.size, x.reduced.stop))
+        c[y["attitude"], x.attitude] = np.eye(3)  # attitude angles
+        c[y["body_rate"], x.body_rate] = np.eye(3)  # body rates (linear: theta')
+        c[y["position"], x.position] = np.eye(3)  # hub position
+        c[y["velocity"], x.velocity] = np.eye(3)  # hub velocity
+        c[y["tip"], x.modal] = self.tip_matrix
+        c[y["modal"], x.modal] = np.eye(nm)
         return c
 
     def attitude_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -185,8 +187,8 @@ class ReducedModel:
         M_c, C_c, K_c : ndarray, shape (3 + N, 3 + N)
         B_c : ndarray, shape (3 + N, 3)
         """
-        n = self.n_modes
-        keep, trans = np.r_[3:6, 6 : 6 + n], np.r_[0:3]
+        q = StateLayout(self.n_modes)  # the coordinates [r_o, theta, eta]
+        keep, trans = np.r_[q.attitude, q.modal], np.r_[q.position]
         m = self.mass
         mc = m[np.ix_(keep, keep)] - m[np.ix_(keep, trans)] @ np.linalg.solve(m[np.ix_(trans, trans)],
                                                                                m[np.ix_(trans, keep)])
@@ -212,14 +214,15 @@ class ReducedModel:
             Attitude, rates, the six tip deflections (m) and the modal coordinates.
         D : ndarray, shape (12 + N, 3)
         """
-        nm, nd = self.n_modes, 3 + self.n_modes
+        nm, x = self.n_modes, AttitudeLayout(self.n_modes)
         a, b = first_order(*self.attitude_matrices())
-        c = np.zeros((12 + nm, 2 * nd))
-        c[0:3, 0:3] = np.eye(3)
-        c[3:6, nd : nd + 3] = np.eye(3)
-        c[6:12, 3:nd] = self.tip_matrix
-        c[12:, 3:nd] = np.eye(nm)
-        return a, b, c, np.zeros((12 + nm, 3))
+        y = _outputs(nm, translation=False)
+        c = np.zeros((y.size, a.shape[0]))
+        c[y["attitude"], x.attitude] = np.eye(3)
+        c[y["body_rate"], x.body_rate] = np.eye(3)
+        c[y["tip"], x.modal] = self.tip_matrix
+        c[y["modal"], x.modal] = np.eye(nm)
+        return a, b, c, np.zeros((y.size, 3))
 
     def to_statespace(self, name: str = "flexsat", translation: bool = True, inputs=None, outputs=None):
         """The model as a ``control.StateSpace`` with named states, inputs and outputs.
@@ -363,6 +366,14 @@ class ReducedModel:
         return np.asarray(eta) @ deflection_matrix(self.modes, self.panel_coefficients, x, y, panel).T
 
 
+def _outputs(n_modes: int, translation: bool) -> MemoryLayout:
+    """The rows of the named outputs (:attr:`ReducedModel.output_names`; without ``translation`` those of
+    :meth:`ReducedModel.attitude_state_space`): attitude, body rates, [hub position, velocity,] the six tip
+    deflections, the modal coordinates."""
+    hub = [("position", 3), ("velocity", 3)] if translation else []
+    return MemoryLayout([("attitude", 3), ("body_rate", 3), *hub, ("tip", len(TIP_POINTS)), ("modal", n_modes)])
+
+
 def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation: Phi = e^{A dt}, Gamma = int_0^dt e^{A s} ds B, from
     [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] dt); read from the artefact cache
@@ -471,13 +482,15 @@ def first_order(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray,
     B : ndarray, shape (2 n, m)
     """
     n, m = inputs.shape
+    x = MemoryLayout([("q", n), ("rate", n)])  # the state [q, q']
+    cols = MemoryLayout([("stiffness", n), ("damping", n), ("inputs", m)])  # M^-1 [K, C, B]
     minv = np.linalg.solve(mass, np.hstack([stiffness, damping, inputs]))
-    a = np.zeros((2 * n, 2 * n))
-    a[:n, n:] = np.eye(n)
-    a[n:, :n] = -minv[:, :n]
-    a[n:, n:] = -minv[:, n : 2 * n]
-    b = np.zeros((2 * n, m))
-    b[n:] = minv[:, 2 * n :]
+    a = np.zeros((x.size, x.size))
+    a[x["q"], x["rate"]] = np.eye(n)
+    a[x["rate"], x["q"]] = -minv[:, cols["stiffness"]]
+    a[x["rate"], x["rate"]] = -minv[:, cols["damping"]]
+    b = np.zeros((x.size, m))
+    b[x["rate"]] = minv[:, cols["inputs"]]
     return a, b
 
 
