@@ -36,7 +36,8 @@ from ..common.rotations import MATH, cross, matrix_rows
 from ..model.reduced import ReducedModel, zoh_matrices
 from .effector import Effector, Terms, reference_to_body
 
-__all__ = ["Equations", "Forces", "zoh_matrices", "casadi_ops", "bortz_rate", "rotate_by_rotvec", "evaluate"]
+__all__ = ["Equations", "Forces", "zoh_matrices", "casadi_ops", "bortz_rate", "rotate_by_rotvec", "evaluate",
+           "linear_plant"]
 
 #: The most structures whose casadi Functions a process keeps (:meth:`Equations.function`).
 MAX_STRUCTURES = 32
@@ -663,6 +664,34 @@ class RightHandSide:
 
 #: (N, each external effector's type, tag and sizes) -> (Function, constant, has_force), built once per process.
 _FORCES: dict = {}
+
+
+def linear_plant(model: ReducedModel, effectors=()) -> tuple[Equations, np.ndarray, np.ndarray]:
+    """The linear plant's equations (:class:`flexsat.sim.plants.LinearPlant`, the compiled linear loop): Equations
+    of the model and the external effectors that are not time-varying, linearised about rest, y' = A y + W [u, 1]
+    with W = [B, c] (the constant forces ride on a unit input). With no such effector A, B are the reduced model's
+    state space (:meth:`~flexsat.model.reduced.ReducedModel.state_space_matrices`, the Jacobians at rest to 1e-12),
+    on numpy: no casadi.
+
+    Parameters
+    ----------
+    model : ReducedModel
+    effectors : sequence of Effector
+        The run's; those with inputs (wheels) and the time-varying ones are left out.
+
+    Returns
+    -------
+    equations : Equations
+    A : ndarray, shape (n_states, n_states)
+    W : ndarray, shape (n_states, 7)
+    """
+    eq = Equations(model, [e for e in effectors if not e.input_names() and not e.time_varying])
+    if eq.effectors:
+        a, b, c = eq.linear_part()
+    else:
+        a, b, _, _ = model.state_space_matrices()
+        c = np.zeros(a.shape[0])
+    return eq, a, np.column_stack([b, c])
 
 
 class Forces:

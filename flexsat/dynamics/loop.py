@@ -570,16 +570,14 @@ class CompiledLoop:
         self.compiled, self.reason = True, None
 
     def _plant(self, model, kind, dt, rate=None) -> None:
-        from .equations import Equations, zoh_matrices
+        from .equations import Equations, linear_plant, zoh_matrices
         from .stepper import N_PLANT, _function, capacity_for, plant_parameters, substeps_for
 
         f = self.fraction
         if kind == "linear":
             from ..model.reduced import split_zoh
 
-            eq = Equations(model, self.effectors)  # linearised at rest, the constant forces on a unit input
-            a, b, c = eq.linear_part()
-            w = np.column_stack([b, c])
+            eq, a, w = linear_plant(model, self.effectors)  # linearised at rest, the constant forces on a unit input
             phi, gamma = zoh_matrices(a, w, dt)
             self.params = [phi, gamma]
             if f:  # [Phi, Gamma, Gamma_early, Gamma_late]

@@ -397,23 +397,16 @@ class LinearPlant(_Plant):
 
     def __init__(self, model: ReducedModel, dt: float, fraction: float = 0.0, effectors=(),
                  **integrator_settings: object) -> None:
-        from ..dynamics.equations import Equations, Forces
+        from ..dynamics.equations import Forces, linear_plant
         from ..model.reduced import split_zoh
 
         super().__init__(model, dt)
-        external = [e for e in effectors if not e.input_names()]
-        self.equations = eq = Equations(model, [e for e in external if not e.time_varying])
-        self.layout = eq.layout
-        if eq.effectors:
-            a, b, c = eq.linear_part()
-        else:  # the reduced model's state space: Equations' Jacobians at rest (to 1e-12), on numpy (casadi unneeded)
-            a, b, _, _ = model.state_space_matrices()
-            c = np.zeros(a.shape[0])
-        w = np.column_stack([b, c])  # the held inputs [T, F, 1]: the constant forces ride on a unit input
+        eq, a, w = linear_plant(model, effectors)  # W = [B, c], the held inputs [T, F, 1]
+        b, self.equations, self.layout = w[:, :-1], eq, eq.layout
         self.phi, self.gamma = zoh_matrices(a, w, self.dt)
         self.fraction = float(fraction)
         _, self.gamma_early, self.gamma_late = split_zoh(a, w, self.dt, self.fraction)
-        varying = [e for e in external if e.time_varying]
+        varying = [e for e in effectors if e.time_varying and not e.input_names()]
         self.forces = Forces(varying, self.n) if varying else None
         if self.forces is not None:  # the remainder's hub columns and the flows of the pieces Lawson's RK4 steps
             self.hub = np.column_stack([b[:, eq.inputs["force"]], b[:, eq.inputs["torque"]]])
