@@ -150,9 +150,10 @@ class Effector:
         raise NotImplementedError(f"effector {cls.name!r}: declare example(), the contract test's instance")
 
     def state_at(self, t: float) -> np.ndarray:
-        """Its states at time t (s) for a plant that does not integrate them (the linear plant holds the external
-        torque at the control instants): an effector whose states are a function of the time alone gives them here;
-        the default is its initial state when it has none, else a ValueError.
+        """Its states at time t (s) where they are not integrated (:class:`flexsat.dynamics.equations.Forces`: the
+        recorded external torque, a time-varying effector on the linear plant): an effector whose states are a
+        function of the time alone gives them here; the default is its initial state when it has none, else a
+        ValueError.
 
         Parameters
         ----------
@@ -161,8 +162,8 @@ class Effector:
         """
         if self.state_names():
             raise ValueError(f"effector {self.name!r}: its states {', '.join(self.state_names())} are not a "
-                             "function of the time alone (no state_at): the linear plant cannot "
-                             "hold its torque; use method = 'nonlinear'")
+                             "function of the time alone (no state_at): its force cannot be evaluated "
+                             "outside the integrator")
         return self.initial_state()
 
     def state_names(self) -> tuple[str, ...]:
