@@ -20,7 +20,7 @@ import numpy as np
 from flexsat.common.cache import memoized, remembered
 from flexsat.common.rotations import error_rotvec
 from flexsat.dynamics.equations import zoh_matrices
-from flexsat.dynamics.layout import AttitudeLayout
+from flexsat.dynamics.layout import AttitudeLayout, MemoryLayout
 from flexsat.hardware.arrays import NUMPY
 from flexsat.model.feedforward import reference_torque
 from flexsat.model.interface import Measurement
@@ -773,6 +773,26 @@ def _is_stabilising(a, b, q, r, x, residual: bool = True) -> bool:
     return bool(np.linalg.norm(rest) <= 1e-8 * (np.linalg.norm(a.T @ x @ a) + np.linalg.norm(q) + np.linalg.norm(x)))
 
 
+def controller_state(n_prior: int, d: int, integral: bool = False, nf: int = 0) -> MemoryLayout:
+    """The state of :meth:`Observer.feedback`'s linear controller, by block: the filter's prior x_k^- (``prior``,
+    n with a Kalman filter, else 0), the issued commands' feedback parts v_k-1, ..., v_k-1-d (``v_k-1`` ..
+    ``v_k-{d+1}``, 3 each, newest first), z (``integral``, 3 with integral action) and x_f (``filter``, the
+    structural filter's state).
+
+    Parameters
+    ----------
+    n_prior : int
+        The prior's size (the design state's with a filter, 0 without).
+    d : int
+        The observer's delay, control intervals.
+    integral : bool
+    nf : int
+        The structural filter's states (0 without).
+    """
+    return MemoryLayout([("prior", n_prior)] + [(f"v_k-{j + 1}", 3) for j in range(d + 1)]
+                        + [("integral", 3 if integral else 0), ("filter", nf)])
+
+
 class Observer:
     """What a state-feedback controller acts on, at run time and as a linear law.
 
@@ -834,7 +854,7 @@ class Observer:
         """The state the command now will meet: x itself, or predicted ``delay`` intervals ahead."""
         if self.predictor is None:
             return x
-        older = self.history[self.delay - 1 :: -1].ravel()  # v_k-d, ..., v_k-1
+        older = self.history[: self.delay][::-1].ravel()  # v_k-d, ..., v_k-1
         return predicted(NUMPY, self.predictor.phi_d, self.predictor.inputs, x, older)
 
     def issue(self, v: np.ndarray, feedforward: np.ndarray | None = None) -> None:
@@ -878,16 +898,16 @@ class Observer:
         """
         dm, d, n = self.dm, self.delay, self.dm.n_states
         h_y = self.kf.h.shape[0] if self.kf is not None else n
-        npri = n if self.kf is not None else 0
-        nh, ni = 3 * (d + 1), 3 if integral_gain is not None else 0
-        nf = 0 if filt is None else filt.a.shape[0]
-        nc = npri + nh + ni + nf
+        ni, nf = integral_gain is not None, 0 if filt is None else filt.a.shape[0]
+        lay = controller_state(n if self.kf is not None else 0, d, ni, nf)
+        nc, prior = lay.size, lay["prior"]
+        v = [lay[f"v_k-{j + 1}"] for j in range(d + 1)]  # the history's slots, v_k-1 .. v_k-1-d
         # x_hat = ex xc + ey y
         ex, ey = np.zeros((n, nc)), np.zeros((n, h_y))
         if self.kf is not None:
             ikh = np.eye(n) - self.kf.gain @ self.kf.h
-            ex[:, :n] = ikh
-            ex[:, npri + 3 * d : npri + nh] = -self.kf.gain @ self.kf.feed
+            ex[:, prior] = ikh
+            ex[:, v[d]] = -self.kf.gain @ self.kf.feed
             ey[:] = self.kf.gain
         else:
             ey[:] = np.eye(n)
@@ -895,34 +915,33 @@ class Observer:
         if self.predictor is not None:
             hist = np.zeros((3 * d, nc))  # [v_k-d, ..., v_k-1] from the history slots
             for j in range(d):
-                slot = d - 1 - j
-                hist[3 * j : 3 * j + 3, npri + 3 * slot : npri + 3 * slot + 3] = np.eye(3)
+                hist[3 * j : 3 * j + 3, v[d - 1 - j]] = np.eye(3)
             ux = self.predictor.phi_d @ ex + self.predictor.inputs @ hist
             uy = self.predictor.phi_d @ ey
         c, dd = -gain @ ux, -gain @ uy
         if ni:
-            c[:, npri + nh : npri + nh + ni] -= integral_gain
+            c[:, lay["integral"]] -= integral_gain
         a, b = np.zeros((nc, nc)), np.zeros((nc, h_y))
         if nf:  # u = c xc + dd y through the structural filter: v = C_f x_f + D_f u
-            fs = slice(nc - nf, nc)
+            fs = lay["filter"]
             a[fs], b[fs] = filt.b @ c, filt.b @ dd
             a[fs, fs] += filt.a
             c, dd = filt.d @ c, filt.d @ dd
             c[:, fs] += filt.c
         if self.kf is not None:  # next prior: Phi x_hat + Gamma v_k-d
-            a[:n] = dm.phi @ ex
-            b[:n] = dm.phi @ ey
+            a[prior] = dm.phi @ ex
+            b[prior] = dm.phi @ ey
             if d == 0:
-                a[:n] += dm.gamma @ c
-                b[:n] += dm.gamma @ dd
+                a[prior] += dm.gamma @ c
+                b[prior] += dm.gamma @ dd
             else:
-                a[:n, npri + 3 * (d - 1) : npri + 3 * d] += dm.gamma
-        a[npri : npri + 3], b[npri : npri + 3] = c, dd  # the history shifts, v_k enters
+                a[prior, v[d - 1]] += dm.gamma
+        a[v[0]], b[v[0]] = c, dd  # the history shifts, v_k enters
         for j in range(d):
-            a[npri + 3 * (j + 1) : npri + 3 * (j + 2), npri + 3 * j : npri + 3 * j + 3] = np.eye(3)
+            a[v[j + 1], v[j]] = np.eye(3)
         if ni:  # the integral of the measured attitude error (y's first three entries in either layout)
-            zs = slice(npri + nh, npri + nh + ni)
+            zs = lay["integral"]
             a[zs, zs] = np.eye(3)
             b[zs, :3] += dm.dt * np.eye(3)
         return Feedback(a, b, c, dd, self.layout.measures, self.layout.tip, self.layout.accelerometers,
-                        self.layout.strain_gauges, (npri, d + 1))
+                        self.layout.strain_gauges, (v[0].start, d + 1))

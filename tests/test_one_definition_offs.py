@@ -42,10 +42,8 @@ STATE_SIZES = frozenset({"n", "nd", "nm", "nc", "nt", "nx", "nh", "npri", "n_des
 #: Names of the compiled stages' memory vectors (R3).
 MEMORY_NAMES = frozenset({"memory"})
 
-#: The literal state offsets left, flagged lines per module (before issue 36: 65 lines in 12 modules).
-ALLOWED = {
-    "controllers/design.py": 6,
-}
+#: The literal state offsets left, flagged lines per module (before issue 36: 65 lines in 12 modules; none now).
+ALLOWED: dict[str, int] = {}
 
 
 def _is_int(node) -> bool:
