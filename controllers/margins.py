@@ -994,7 +994,8 @@ def truth_modal_map(fb: Feedback, design, truth, match=None) -> np.ndarray | Non
     return (match if match is not None else match_modes(design, truth)).map
 
 
-def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 0, hardware=None) -> dict:
+def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 0, hardware=None,
+                             match=None) -> dict:
     """``summary.json`` ``controller_design.margins``: :func:`loop_margins` of the controller's
     feedback on its design model and on the truth model (full-state feedback reads the truth's
     modes matched by shape, :func:`flexsat.model.reduced.match_modes`); the truth loop is the one that flies,
@@ -1014,6 +1015,8 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
     hardware : Scenario or object, optional
         Anything with the run's ``actuators``, ``sensors``, ``estimator`` and ``t_final`` (a
         :class:`~flexsat.app.scenario.Scenario`); None: ideal torque and the true attitude and rate.
+    match : ModeMatch, optional
+        The design's modes matched in the truth, made already (a run's plan, :func:`truth_modal_map`).
     """
     from .design import design_model
     from .flown import flown_plant
@@ -1021,7 +1024,7 @@ def design_and_truth_margins(controller, design, truth, dt: float, delay: int = 
     if not hasattr(controller, "feedback"):
         return {"note": "no feedback loop (open loop): no margins"}
     fb = controller.feedback()
-    modal_map = truth_modal_map(fb, design, truth)
+    modal_map = truth_modal_map(fb, design, truth, match)
     dm_design = design_model(design, dt)
     dm_truth = dm_design if design is truth else design_model(truth, dt)
     on_design = loop_margins(dm_design, fb, delay)

@@ -145,6 +145,23 @@ def test_a_run_matches_its_modes_and_samples_its_reference_once(monkeypatch):
     assert calls["RunOptions"] == 0
 
 
+def test_flexsat_simulate_of_a_design_scenario_matches_its_modes_once(tmp_path, monkeypatch):
+    """A whole `flexsat simulate` of a scenario with a [design] model and modal_feedback = 'truth': the run, its truth
+    loop and its summary.json (the margins on the truth, the modal robustness) read the plan's mode matching, once
+    (the summary's margins and robustness each matched again: 3)."""
+    import json
+
+    from flexsat.cli.main import main
+
+    (tmp_path / "d.toml").write_text('name = "designed"\n[design]\npanel_length = 9.5\n[controller]\n'
+                                     'modal_feedback = "truth"\n[simulation]\nt_final = 3.0\n')
+    calls = _counting(monkeypatch)
+    assert main(["simulate", str(tmp_path / "d.toml"), "--out", str(tmp_path / "d")]) == 0
+    assert calls["match_modes"] == 1
+    design = json.loads((tmp_path / "d" / "summary.json").read_text())["controller_design"]
+    assert "truth" in design["margins"] and design["robustness"]["nominal_stable"]
+
+
 def test_a_dop853_run_estimates_its_cost_once(monkeypatch):
     """The explicit integrator's cost: once per run (the pre-flight's slow-run warning and simulate's refusal each
     estimated it)."""

@@ -45,15 +45,19 @@ class ModalLoop:
         Control interval, s.
     delay : int
         Control intervals between a command and its application.
+    match : ModeMatch, optional
+        The design's modes matched in the truth, made already (a run's plan,
+        :func:`flexsat.controllers.margins.truth_modal_map`).
     """
 
-    def __init__(self, controller, design: ReducedModel, truth: ReducedModel, dt: float, delay: int = 0) -> None:
+    def __init__(self, controller, design: ReducedModel, truth: ReducedModel, dt: float, delay: int = 0,
+                 match=None) -> None:
         from ..controllers.design import design_model
         from ..controllers.margins import truth_modal_map
 
         self.fb = controller.feedback()
         self.truth, self.dt, self.delay = truth, float(dt), int(delay)
-        self.modal_map = truth_modal_map(self.fb, design, truth)
+        self.modal_map = truth_modal_map(self.fb, design, truth, match)
         self.nominal = design_model(truth, self.dt)
 
     def matrix(self, frequency_scale=1.0, damping_scale=1.0) -> np.ndarray:
@@ -129,7 +133,8 @@ def _interval(loop: ModalLoop, which, down: np.ndarray, up: np.ndarray) -> dict:
     return {"stable_scale": [lo, hi], "lo_limited_by_search": lo_limited, "hi_limited_by_search": hi_limited}
 
 
-def modal_robustness(controller, design: ReducedModel, truth: ReducedModel, dt: float, delay: int = 0) -> dict:
+def modal_robustness(controller, design: ReducedModel, truth: ReducedModel, dt: float, delay: int = 0,
+                     match=None) -> dict:
     """``flexsat robustness`` and ``summary.json`` ``controller_design.robustness``: the intervals of modal
     frequency and damping scale over which the loop as flown stays stable (module docstring).
 
@@ -143,6 +148,8 @@ def modal_robustness(controller, design: ReducedModel, truth: ReducedModel, dt: 
         Control interval, s.
     delay : int
         Control intervals between a command and its application.
+    match : ModeMatch, optional
+        The design's modes matched in the truth, made already (:class:`ModalLoop`).
 
     Returns
     -------
@@ -160,7 +167,7 @@ def modal_robustness(controller, design: ReducedModel, truth: ReducedModel, dt: 
     from ..controllers import margins as margins_module
     from ..model import reduced as reduced_module
 
-    loop = ModalLoop(controller, design, truth, dt, delay)
+    loop = ModalLoop(controller, design, truth, dt, delay, match)
     inputs = (loop.nominal, truth.omega, truth.zeta, loop.fb, loop.delay, loop.modal_map,
               SCALE_BOUNDS, GRID_RATIO, SCALE_TOL)
     files = (__file__, margins_module.__file__, design_module.__file__, reduced_module.__file__)

@@ -347,6 +347,9 @@ class RunOutput:
     truth_loop : dict or None
         The flown loop linearised (:func:`flexsat.controllers.margins.truth_loop`: its spectral radius with
         the transport delay, the least stable eigenvalue); None for an open loop.
+    plan : RunPlan or None
+        The run's plan (:func:`flexsat.sim.simulator.plan_run`): the summary's margins and robustness read its
+        design model and its mode matching (None: derived again).
     """
 
     scenario: Scenario
@@ -358,6 +361,7 @@ class RunOutput:
     warnings: tuple[str, ...] = ()
     requirements: tuple[dict, ...] = ()
     truth_loop: dict | None = None
+    plan: RunPlan | None = None
 
     @property
     def truth_spectral_radius(self) -> float | None:
@@ -367,6 +371,8 @@ class RunOutput:
     @property
     def design_model(self) -> ReducedModel:
         """The model the controller designed on (``[design]``'s, built once per process), the truth without one."""
+        if self.plan is not None:
+            return self.plan.design
         return build_model(self.scenario, design=True)[1] if self.scenario.design is not None else self.model
 
     def margins(self) -> dict:
@@ -376,7 +382,7 @@ class RunOutput:
 
         loop = self.scenario.controller.loop
         return design_and_truth_margins(self.controller, self.design_model, self.model, loop.dt, loop.delay_steps,
-                                        self.scenario)
+                                        self.scenario, self._match)
 
     def robustness(self) -> dict:
         """The intervals of modal frequency and damping scale over which the loop as flown on the truth stays
@@ -384,7 +390,13 @@ class RunOutput:
         from .modal_robustness import modal_robustness
 
         loop = self.scenario.controller.loop
-        return modal_robustness(self.controller, self.design_model, self.model, loop.dt, loop.delay_steps)
+        return modal_robustness(self.controller, self.design_model, self.model, loop.dt, loop.delay_steps,
+                                self._match)
+
+    @property
+    def _match(self):
+        """The plan's mode matching (None without a plan: matched where needed)."""
+        return None if self.plan is None else self.plan.match
 
     @property
     def integrator(self) -> str:
@@ -515,7 +527,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
         for text in late:
             warn(text)
     judged = tuple(evaluate(scenario.requirements, result, metrics, unstable=loop is not None and not loop["stable"]))
-    return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late), judged, loop)
+    return RunOutput(scenario, modes, model, controller, result, metrics, tuple(early + late), judged, loop, plan)
 
 
 def flown_loop(scenario: Scenario, controller, design: ReducedModel | None, model: ReducedModel,
