@@ -174,14 +174,3 @@ def test_summary_and_simulate_say_why_the_python_loop_ran(tmp_path, capsys):
     run = json.loads((tmp_path / "f" / "summary.json").read_text())["run"]
     assert run == {"loop": "python", "reason": reason, "integrator": "exact"}
     assert f"filtered: mpc, 12 modes, linear on the Python loop ({reason}), 2 s in " in capsys.readouterr().out
-
-
-def test_turning_arrays_say_their_hardware_has_no_compiled_stage():
-    from flexsat.app.run import run_scenario
-    from flexsat.app.scenario import scenario_from_dict
-
-    scenario = scenario_from_dict({"model": {"modes": 2}, "actuators": {"array_drive_rate_deg_s": 0.06},
-                                   "simulation": {"t_final": 0.5}})
-    result = run_scenario(scenario).result
-    assert (result.loop, result.loop_reason) == ("python", "turning arrays (array_drive_rate_deg_s) have no compiled "
-                                                           "stage")

@@ -429,19 +429,18 @@ DRIVE = ("[model]\nmt = 4\nnt = 2\nmodes = 2\n[maneuver]\nangle_deg = 1.0\ndurat
 
 
 @pytest.mark.parametrize("compile", ["always", "auto", "never"])
-def test_compile_with_turning_arrays_is_refused_saying_nothing_is_compiled(compile, tmp_path):
+def test_compile_with_turning_arrays_is_taken(compile, tmp_path):
+    """Turning arrays fly the exp-rk4 stepper and the compiled loop (issue 36): compile has an effect (it was refused,
+    "nothing of it is compiled")."""
     (tmp_path / "s.toml").write_text(DRIVE.format(compile=f"compile = '{compile}'\n"))
-    with pytest.raises(ScenarioError, match=rf"s\.toml: \[simulation\] compile = '{compile}': has no effect: "
-                                            r"turning arrays .* nothing of it is compiled \(or remove compile\)"):
-        load_scenario(tmp_path / "s.toml")
+    assert load_scenario(tmp_path / "s.toml").simulation.compile == compile
 
 
 def test_summary_records_the_loop_and_the_integrator_that_ran(tmp_path, capsys):
     (tmp_path / "s.toml").write_text(DRIVE.format(compile=""))
     assert main(["simulate", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")]) == 0
     run = json.loads((tmp_path / "o" / "summary.json").read_text())["run"]
-    assert run == {"loop": "python", "reason": "turning arrays (array_drive_rate_deg_s) have no compiled stage",
-                   "integrator": "DOP853"}
+    assert run["integrator"] == "exp-rk4" and "turning arrays" not in (run["reason"] or "")
     (tmp_path / "l.toml").write_text(FAST)
     assert main(["simulate", str(tmp_path / "l.toml"), "--out", str(tmp_path / "l")]) == 0
     run = json.loads((tmp_path / "l" / "summary.json").read_text())["run"]

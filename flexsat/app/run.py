@@ -52,9 +52,6 @@ def preflight_warnings(scenario: Scenario, model: ReducedModel, plan: RunPlan | 
         why = (f"highest kept mode {top:.3g} Hz sets its step); integrator = 'Radau' or method = 'linear' is "
                "faster for a stiff model") if model.n_modes else "a rigid model: its length sets it)"
         out.append(f"the nonlinear run is estimated at {cost / 60:.3g} min with {sim.integrator} ({why}")
-    if scenario.actuators.array_drive_rate_deg_s and sim.method == "nonlinear" and sim.integrator == "exp-rk4":
-        out.append("turning arrays (array_drive_rate_deg_s) run in solve_ivp with DOP853: the exp-rk4 stepper "
-                   "has no drive terms (set integrator = 'DOP853' to say so)")
     wheels = scenario.actuators.wheels
     slew = scenario.maneuver
     if slew is None:
@@ -388,13 +385,10 @@ class RunOutput:
 
     @property
     def integrator(self) -> str:
-        """The integrator that flew: the linear plant's exact ZOH ("exact"), else ``[simulation] integrator``, but
-        DOP853 for turning arrays (their drive has no exp-rk4 stepper)."""
+        """The integrator that flew: the linear plant's exact ZOH ("exact"), else ``[simulation] integrator``."""
         sim = self.scenario.simulation
         if sim.method == "linear":
             return "exact"
-        if self.scenario.actuators.array_drive_rate_deg_s and sim.integrator == "exp-rk4":
-            return "DOP853"
         return sim.integrator
 
     def summary(self) -> dict:

@@ -230,6 +230,18 @@ class TurningArrays(Effector):
             out.append(rate_of[3] + ca.dot(gw, momentum))
         return ca.vertcat(*out)
 
+    def torque_function(self, eq):
+        """The casadi Function (y, u, t, q, *data) -> :meth:`motor_torque` (N m, shape (n_p, 1)) of the equations
+        ``eq`` this effector is among (:meth:`flexsat.dynamics.equations.Equations.effector_output`: built once per
+        process and structure), at the accelerations of the state and the held input.
+
+        Parameters
+        ----------
+        eq : Equations
+        """
+        return eq.effector_output("drive_torque", self, lambda terms, parts: self.motor_torque(terms,
+                                                                                               parts.acceleration()))
+
     def turned_mass(self, model: ReducedModel, beta) -> np.ndarray:
         """The reduced model's mass matrix with the panels at the drive angles ``beta`` (rad, one per panel, or one
         for all), M(beta_0) + :meth:`mass_change` evaluated, shape (6 + N, 6 + N).

@@ -598,9 +598,11 @@ class Equations:
 
     def rest_data(self) -> list[np.ndarray]:
         """The data of the linear parts at rest (:meth:`linear_part`, :meth:`forces_linear_part`, the stepper's
-        dH/dt): the model's four arrays, then each effector's ``linear_data``."""
+        dH/dt): the model's four arrays, then each effector's ``linear_data``, then the varying mass matrix's
+        rigid rows and modal block inverse (with an effector whose mass changes with its states)."""
+        extra = (1 + bool(self.n)) if self.varying_mass else 0
         return self.data[:4] + [np.atleast_2d(np.asarray(d, dtype=float)) for e in self.effectors
-                                for d in e.linear_data()]
+                                for d in e.linear_data()] + self.data[len(self.data) - extra:]
 
     def linear_part(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A, B, c of f ~ A y + B u + c at rest (y = 0, u = 0, R = I, t = 0), the time-varying effectors

@@ -511,7 +511,13 @@ class CompiledLoop:
         for s in self.stages:
             self.record_sizes.update(s.records)
             self.record_sizes.update(s.info)
-        if kind == "nonlinear":  # the whole system's inertial momentum and energy at each instant
+        #: With an effector whose mass changes with its states (the turning arrays) the plant's input is recorded
+        #: instead of the momentum and energy: the drive torque under it and the system's momentum and energy are
+        #: evaluated after the run (the simulator; fewer instructions to compile).
+        self.records_input = kind == "nonlinear" and self._eq.varying_mass
+        if self.records_input:
+            self.record_sizes["plant_input"] = self.n_inputs
+        elif kind == "nonlinear":  # the whole system's inertial momentum and energy at each instant
             self.record_sizes.update({"momentum": 3, "energy": 1})
         self.n_record = sum(self.record_sizes.values())
         # the model's own numbers the signals and the records use (the truth's tip matrix, its mass matrix for the
@@ -645,10 +651,11 @@ class CompiledLoop:
             signals.update(written)
             nxt.append(m_next)
         system = []
-        if self.kind == "nonlinear":  # H and E (Equations.momentum_energy), the equations' data last
+        if self.kind == "nonlinear" and not self.records_input:  # H and E (Equations.momentum_energy), its data last
             system = self._eq.function(ca, "system")(y, q, model_data[-1], *data[len(data) - len(self._eq.data):])
         record = ca.vertcat(y, signals["quaternion"], signals["command"], signals["delivered"],
-                            *[signals[name] for s in self.stages for name in (*s.records, *s.info)], *system)
+                            *[signals[name] for s in self.stages for name in (*s.records, *s.info)], *system,
+                            *([signals["plant_input"]] if self.records_input else []))
         stop = signals.get("stop", ca.SX(0.0))
         early = signals.get("early_input", signals["plant_input"])
         chain = ca.Function("flexsat_chain", [y, q, mem, t, ref, seq, *data],

@@ -258,6 +258,10 @@ def _function(ca, eq: Equations, capacity: int):
       own data, so Q - Q_lin is zero there (checked structurally here) and only M_f^-1's first six
       columns are applied to the six rigid rows;
     * effector rows: their rates at the full nu' = M_f^-1 Q minus their rows of the linear part.
+
+    With an effector whose mass changes with its states (``Equations.varying_mass``: the turning arrays) M_f
+    depends on y and the effector adds modal forces, so the rate rows' remainder is nu' (solved at the stage's
+    mass matrix) minus the rate rows of [A B c], and dH/dt is taken along f directly (:func:`_momentum_rate`).
     """
     ns, ni = eq.n_states, eq.n_inputs
     ne = ns - eq.layout.reduced.stop
@@ -266,7 +270,9 @@ def _function(ca, eq: Equations, capacity: int):
     tt = ca.SX.sym("t")
     qq = ca.SX.sym("q", 4)
     e2, g2 = ca.SX.sym("e2", ns, ns), ca.SX.sym("g2", ns, ni + 1)
-    lin6 = ca.SX.sym("lin6", 6, ns + ni + 1)  # Q's rigid rows at rest: [G_y G_u G_c]
+    varying = eq.varying_mass
+    # Q's rigid rows at rest [G_y G_u G_c]; with a varying mass matrix the rate rows of [A B c]
+    lin6 = ca.SX.sym("lin6", 6 + eq.n if varying else 6, ns + ni + 1)
     lin_e = ca.SX.sym("lin_e", ne, ns + ni + 1)  # the effector rows of [A B c]
     rate_map = ca.SX.sym("P", 6, 6 + eq.n)  # d[p; h]/dt = P Q + (the terms without nu')
     w2, wg2 = ca.SX.sym("w2", 3, ns), ca.SX.sym("wg2", 3, ni + 1)  # the momentum rows of the half flow
@@ -280,10 +286,13 @@ def _function(ca, eq: Equations, capacity: int):
     z0 = ca.SX.sym("z", ns)
     t_s = ca.SX.sym("ts")
     parts = eq.parts(ca, z0, v, t_s, qq, data)
-    _check_modal_rows_linear(ca, eq, parts.forces, z0, v, t_s, qq, data)
     lay = eq.layout
     zva = ca.vertcat(z0, va)
-    nu_g = dense_product(ca, minv6, parts.forces[:6] - dense_product(ca, lin6, zva))
+    if varying:  # M_f(y) nu' = Q: the rate rows' remainder is nu' minus their linear part
+        nu_g = parts.acceleration() - dense_product(ca, lin6, zva)
+    else:
+        _check_modal_rows_linear(ca, eq, parts.forces, z0, v, t_s, qq, data)
+        nu_g = dense_product(ca, minv6, parts.forces[:6] - dense_product(ca, lin6, zva))
     rows = [parts.position_rate - z0[lay.velocity], parts.attitude_rate - z0[lay.body_rate], ca.SX.zeros(eq.n), nu_g]
     if ne:
         rows.append(parts.effector_rates(parts.acceleration()) - dense_product(ca, lin_e, zva))
@@ -389,15 +398,21 @@ def _momentum_rate(ca, eq: Equations, parts, z, q, data, rate_map):
         dH/dt = exp([phi]x) (K' + omega x K),  K' = h_b' + (V - omega x rho) x p_b + rho x p_b',
 
     with [p_b; h_b]' = P Q (P = D M_f^-1, :func:`_momenta_rate_map`, so that M_f^-1 is never applied in
-    full) plus the effectors' own rates at nu' = 0."""
+    full) plus the effectors' own rates at nu' = 0; with a varying mass matrix (``Equations.varying_mass``)
+    [p_b; h_b]' = (d[p_b; h_b]/dy) f (``rate_map`` unused)."""
     from ..common.rotations import cross
 
     lay = eq.layout
     ops = casadi_ops(ca)
     phi = [z[3 + i] for i in range(3)]
     pm = parts.momenta
-    dpm = dense_product(ca, rate_map, parts.forces)
-    if lay.size > lay.reduced.stop:  # the effectors' states' own rates (nu' = 0)
+    if eq.varying_mass:  # d[p; h]/dt along f: the momenta's rate is not P Q with a constant P
+        acc = parts.acceleration()
+        rates = ca.vertcat(parts.position_rate, parts.attitude_rate, parts.modal_rate, acc, parts.effector_rates(acc))
+        dpm = ca.jtimes(pm, z, rates)
+    else:
+        dpm = dense_product(ca, rate_map, parts.forces)
+    if lay.size > lay.reduced.stop and not eq.varying_mass:  # the effectors' states' own rates (nu' = 0)
         acc0 = ca.SX.zeros(6 + eq.n)
         direction = ca.vertcat(ca.SX.zeros(lay.reduced.stop), parts.effector_rates(acc0))
         dpm = dpm + ca.jtimes(pm, z, direction)
@@ -461,7 +476,8 @@ def _shapes(eq: Equations) -> list[tuple[int, int]]:
     """The shapes of :func:`plant_parameters`' arrays."""
     ns, ni = eq.n_states, eq.n_inputs
     ne = ns - eq.layout.reduced.stop
-    run = [(ns, ns), (ns, ni + 1), (6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (3, ns), (3, ni + 1),
+    rows6 = 6 + eq.n if eq.varying_mass else 6  # lin6: Q's rigid rows, or the rate rows of [A B c]
+    run = [(ns, ns), (ns, ni + 1), (rows6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (3, ns), (3, ni + 1),
            (3, ns + ni + 1), (1, 1), (1, 1)]
     return [*run, *(run[i] for i in REST_FLOWS), (1, 1), (1, 1), (2 * eq.n, 1), *eq.shapes]
 
@@ -579,18 +595,21 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     if not (np.array_equal(a[:nd], kinematic) and not b[:nd].any()):  # _function relies on it
         raise ValueError("the linear part's coordinate rows are not q' = nu: an effector adds a force to a "
                          "coordinate rate")
-    gy, gu, gc = eq.forces_linear_part()
-    lin6 = np.column_stack([gy[:6], gu[:6], gc[:6]])
     ab = np.column_stack([a, b])
+    if eq.varying_mass:  # the rate rows of [A B c] (_function); dH/dt along f, no rate map
+        lin6, rate_map = ab[eq.layout.nu], np.zeros((6, 6 + eq.n))
+    else:
+        gy, gu, gc = eq.forces_linear_part()
+        lin6 = np.column_stack([gy[:6], gu[:6], gc[:6]])
+        rate_map = _momenta_rate_map(eq)
     lin_e = ab[eq.layout.reduced.stop :]
-    rate_map = _momenta_rate_map(eq)
     hlin = _momentum_rate_linear(eq, rate_map)
     ns = a.shape[0]
     full = _half_flow(a, b, hlin, 0.5 * dt / substeps)
     e2, g2, w2, wg2, h = flow = _flows(full, ns, dt / substeps)
     fewest = rest_substeps(eq.model, dt)
     rest, rho = flow, -1.0
-    if fewest < substeps:
+    if fewest < substeps and not eq.varying_mass:  # the rest set's rate estimate does not see a varying mass
         k, r = divmod(substeps, fewest)  # e^{A k tau} = (e^{A tau})^k: the rest set's flow without a second expm
         longer = np.linalg.matrix_power(full, k) if r == 0 else _half_flow(a, b, hlin, 0.5 * dt / fewest)
         rest, rho = _flows(longer, ns, dt / fewest), REST_RATE

@@ -323,8 +323,6 @@ def no_stage_reason(hw, motor_commands: bool = False) -> str | None:
     motor_commands : bool
         The controller's stage writes ``wheel_command``.
     """
-    if hw.drive_rate:
-        return "turning arrays (array_drive_rate_deg_s) have no compiled stage"
     if motor_commands and hw.wheels is None:
         return "the controller's motor commands need reaction wheels"
     if motor_commands and hw.delay:
@@ -336,7 +334,7 @@ def no_stage_reason(hw, motor_commands: bool = False) -> str | None:
 
 def hardware_stages(hw, dt: float, limit, motor_commands: bool = False) -> HardwareStages | None:
     """The stages of ``hw`` (a fresh :class:`~flexsat.hardware.suite.Hardware`, before its run), or None when a
-    part has none (turning arrays, a custom wheel distribution, motor commands under a delay): then the
+    part has none (a custom wheel distribution, motor commands under a delay): then the
     run takes the Python loop.
 
     Parameters

@@ -504,13 +504,22 @@ class LinearPlant(_Plant):
         self.y = self.z[self.layout.reduced].copy()
 
 
+#: The rate bound the exp-rk4 stepper's substeps take with turning arrays (:class:`DrivePlant`, the compiled loop's):
+#: None, the bound-free h omega_max <= ``H_OMEGA`` (:func:`flexsat.dynamics.stepper.substeps_for`). The remainder
+#: then holds the mass matrix's change with the angle turned (the linear part is the starting angle's), which the
+#: rate bound's error model (the remainder proportional to the body rate) does not cover: the README's sun-tracking
+#: slew (8 deg turned, 12 modes, 10 Hz) at the rate bound's 4 substeps is 2.4e-6 of its peak modal motion off DOP853
+#: at rtol 1e-10 (still arrays 1.3e-8), 5.8e-7 at 6, 4.1e-8 at 12; the bound-free rule takes 9.
+TURNING_SUBSTEPS_RATE = None
+
+
 class DrivePlant(NonlinearPlant):
     """The large-angle plant with the solar arrays turning at a constant drive rate: the reduced model's
     :class:`~flexsat.dynamics.equations.Equations` with the :class:`~flexsat.dynamics.drive.TurningArrays`
     effector (the drive angles as states, the mass matrix turning with them) after the run's own effectors, so
     that the disturbances act inside the integrator at every stage's time and attitude and with the current
-    drive angles' inertia; one ``solve_ivp`` call per interval (the exp-rk4 stepper takes no state-dependent
-    mass: "exp-rk4" runs DOP853, said in the run's ``integrator``).
+    drive angles' inertia; stepped by the exp-rk4 stepper (its remainder with the mass matrix of each stage's drive
+    angles, :mod:`flexsat.dynamics.stepper`) or one ``solve_ivp`` call per interval.
 
     Parameters
     ----------
@@ -521,25 +530,27 @@ class DrivePlant(NonlinearPlant):
     rate : float
         beta', rad/s, both panels.
     integrator : str
-        A ``solve_ivp`` method ("exp-rk4": DOP853).
+        "exp-rk4" or a ``solve_ivp`` method (:class:`NonlinearPlant`).
     rtol, atol : float
         ``solve_ivp`` tolerances.
     fraction : float
-        f, 0 <= f < 1: the input [T, F] arrives f dt late (two ``solve_ivp`` calls an interval, the previous
-        interval's input over the first f dt).
+        f, 0 <= f < 1: the input [T, F] arrives f dt late (the previous interval's input over the first f dt).
     effectors : sequence of Effector
         The run's own effectors (:attr:`flexsat.hardware.suite.Hardware.effectors`: the disturbances).
-    **unused : object
-        The other plants' keywords (the exp-rk4 stepper's), accepted and ignored: DOP853 steps adaptively.
+    expected_steps, compile : int, str
+        The exp-rk4 stepper's (:class:`NonlinearPlant`). Its substeps are those of an unknown body rate
+        (:func:`flexsat.dynamics.stepper.substeps_for` without a rate bound, :data:`TURNING_SUBSTEPS_RATE`).
     """
 
     def __init__(self, model: ReducedModel, dt: float, rate: float, integrator: str = "DOP853", rtol: float = 1e-9,
-                 atol: float = 1e-12, fraction: float = 0.0, effectors=(), **unused: object) -> None:
+                 atol: float = 1e-12, fraction: float = 0.0, effectors=(), expected_steps: int = 0,
+                 compile: str = "auto") -> None:
         from ..dynamics.drive import TurningArrays
 
         self.arrays = TurningArrays.from_model(model, rate)
-        super().__init__(model, dt, integrator="DOP853" if integrator == "exp-rk4" else integrator, rtol=rtol,
-                         atol=atol, effectors=[*effectors, self.arrays], fraction=fraction)
+        super().__init__(model, dt, integrator=integrator, rtol=rtol, atol=atol, expected_steps=expected_steps,
+                         compile=compile, effectors=[*effectors, self.arrays], fraction=fraction,
+                         rate=TURNING_SUBSTEPS_RATE)
         self._torque = None
 
     def carried_states(self) -> dict:
@@ -565,9 +576,7 @@ class DrivePlant(NonlinearPlant):
 
         eq = self.equations
         if self._torque is None:
-            self._torque = eq.effector_output("drive_torque", self.arrays,
-                                              lambda terms, parts: self.arrays.motor_torque(terms,
-                                                                                            parts.acceleration()))
+            self._torque = self.arrays.torque_function(eq)
         held = np.zeros(eq.n_inputs)
         held[eq.inputs["force"]] = u[3:6]
         if self.wheels is None:

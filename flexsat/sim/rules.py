@@ -175,9 +175,6 @@ _INACTIVE = (
               "integrator (e.g. 'DOP853')" if s["simulation"].integrator == "exp-rk4" else None),
     _inactive("only exp-rk4 is compiled", "simulation", ("compile",),
               lambda s: None if s["simulation"].integrator == "exp-rk4" else "only integrator = 'exp-rk4' is compiled"),
-    _inactive("turning arrays are not compiled", "simulation", ("compile",),
-              lambda s: "turning arrays ([actuators] array_drive_rate_deg_s) fly the Python loop in solve_ivp "
-              "(DOP853), nothing of it is compiled" if s["actuators"].array_drive_rate_deg_s else None),
     _inactive("the integral weight needs an integral state", "controller", ("integral_weight",), _integral_unused),
     _inactive("the Kalman filter's keys need it on", "controller",
               ("measure_tip", "attitude_noise", "rate_noise", "tip_noise", "torque_noise", "modal_process_noise"),

@@ -401,7 +401,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
     ref_q, ref_rate, ref_acc = refs
     if hw.drive_rate:
         plant = DrivePlant(model, dt, hw.drive_rate, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol,
-                           fraction=hw.fraction, effectors=hw.effectors)
+                           fraction=hw.fraction, effectors=hw.effectors, expected_steps=steps, compile=opts.compile)
         hw.drive, hw.rigid_mass = plant.arrays, model.mass[:6, :6].copy()  # the recorded torques' inertia
     else:  # a plant is the model and its effectors (the wheels, the disturbances)
         cls = PLANTS[opts.method]
@@ -492,10 +492,18 @@ def _compiled_run(plan, controller, hw, limit, progress, seen):
     from ..dynamics.loop import COMPILE_FROM_STEPS
 
     mode = "cached" if opts.compile == "auto" and t.size - 1 < COMPILE_FROM_STEPS else opts.compile
+    effectors, rate, arrays = hw.effectors, plan.rate, None
+    if hw.drive_rate:  # the turning arrays after the run's effectors, the substeps as the Python loop's plant's
+        from ..dynamics.drive import TurningArrays
+        from .plants import TURNING_SUBSTEPS_RATE
+
+        arrays = TurningArrays.from_model(model, hw.drive_rate)
+        hw.drive, hw.rigid_mass = arrays, model.mass[:6, :6].copy()  # the recorded torques' inertia
+        effectors, rate = [*hw.effectors, arrays], TURNING_SUBSTEPS_RATE
     try:
-        loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=hw.effectors,
+        loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=effectors,
                             compile=mode, label=getattr(stage, "label", ""),
-                            rate=plan.rate, fraction=hw.fraction)
+                            rate=rate, fraction=hw.fraction)
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None, "casadi is not importable"
     if not loop.compiled:
@@ -536,11 +544,21 @@ def _compiled_run(plan, controller, hw, limit, progress, seen):
         rec.info.update(compiled)
         if hasattr(s, "info_series"):
             rec.info.update(s.info_series(t.size, loop.seconds_per_interval, compiled))
+    turned = None if arrays is None else ys[:, loop.layout.effector(arrays)]
+    if arrays is not None:  # the angles, and the motors' torques at t_k under the input held over [t_k, t_k+1)
+        from ..dynamics.equations import evaluate
+
+        eq, torque = loop._eq, arrays.torque_function(loop._eq)
+        rec.extra["drive_angle"] = arrays.angles(turned)
+        rec.extra["drive_torque"] = np.array([evaluate(torque, yk, uk, float(tk), qk, *eq.data)[0].ravel()
+                                              for yk, uk, tk, qk in zip(ys, out["plant_input"], t, out["q"],
+                                                                        strict=True)])
     if "disturbance_torque" in rec.extra:
         motion = [SimpleNamespace(velocity=v, body_rate=w, modal=m, modal_rate=r) for v, w, m, r in
                   zip(rec.vel, rec.body_rate, rec.modal, rec.modal_rate, strict=True)]
-        rec.extra["disturbance_torque"][:] = [hw.torque_at(float(tk), qk, mk)
-                                              for tk, qk, mk in zip(t, rec.quat, motion, strict=True)]
+        states = [None] * t.size if arrays is None else [{arrays: x} for x in turned]
+        rec.extra["disturbance_torque"][:] = [hw.torque_at(float(tk), qk, mk, sk)
+                                              for tk, qk, mk, sk in zip(t, rec.quat, motion, states, strict=True)]
     return rec, None
 
 
