@@ -93,12 +93,14 @@ def _turning_run(compile, actuator):
     return run_scenario(scenario).result
 
 
-@pytest.mark.parametrize("actuator", ["torque"])
+@pytest.mark.parametrize("actuator", ["torque", "reaction_wheels"])
 def test_turning_arrays_fly_the_compiled_loop_as_the_python_loop_flies_them(actuator):
     """Turning arrays (3 deg/s, under the gravity gradient) on the compiled closed loop (they took the Python loop:
     "turning arrays have no compiled stage"), recording what the Python loop records of the same exp-RK4 step: the
-    drive angles, the motors' torques under the input held over [t_k, t_k+1), the disturbance torque with the
-    inertia of the current drive angles, the system's momentum and energy (measured: within 3e-15 of the peaks)."""
+    drive angles, the motors' torques under the input held over [t_k, t_k+1) (the Python loop took the previous
+    interval's wheel motor torques: 3.4e-2 of the peak off), the disturbance torque with the inertia of the current
+    drive angles, the system's momentum and energy (measured: within 3e-15 of the peaks; the drive torque on the
+    wheels 2e-11)."""
     fast, slow = _turning_run("always", actuator), _turning_run("never", actuator)
     assert fast.loop == "compiled" and not fast.loop_reason
     assert slow.loop == "python"

@@ -435,6 +435,8 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
         u[:3] = applied
         u[3:] = out.force
         if "drive_torque" in rec.extra:  # at t_k, under the torque held over [t_k, t_k+1)
+            if hw.wheels is not None:  # that interval's motor torques (the step distributes them alike)
+                plant.delivers(applied) if applied_wheel is None else plant.delivers(applied, applied_wheel)
             rec.extra["drive_torque"][k] = plant.drive_torque(u, external)
         if k == steps:  # no step: what the actuators would make of the last command
             rec.store_actuation(k, plant.delivers(applied) if applied_wheel is None else
