@@ -212,16 +212,22 @@ def test_disturbances_with_wheels_on_the_compiled_loop_equal_the_python_loop(mod
     assert np.ptp(python.disturbance_torque[:, 1]) > 3e-3  # the sinusoid and the gravity gradient were flown
 
 
-def test_a_stage_key_changes_with_its_formulas(monkeypatch):
-    """The stages' keys (the compiled library's cache name) carry the text of the modules their formulas
-    come from, as imported: editing a formula cannot load a library built from the old one."""
-    from flexsat.hardware import stages
+def test_the_library_name_changes_with_the_stages_formulas(monkeypatch):
+    """The compiled library's name carries the text of every module the stages' formulas come from, as imported
+    (flexsat.dynamics.stepper.generating_files: all of flexsat/hardware among them; one digest, not a second one
+    in each stage's key): editing the estimator cannot load a library built from the old one."""
+    from pathlib import Path
 
+    import flexsat.dynamics.stepper as st
+
+    names = {p.name for p in st.generating_files()}
+    assert {"estimator.py", "sensors.py", "actuators.py", "arrays.py", "suite.py", "stages.py"} <= names
     wheels = Actuators(type="reaction_wheels").wheels
-    before = WheelActuator(wheels, np.ones(3)).key
-    assert stages.FORMULAS in before and stages.FORMULAS == stages._formulas_digest()
-    real = stages.Path.read_bytes
-    monkeypatch.setattr(stages.Path, "read_bytes",
-                        lambda self: real(self) + (b"#" if self.name == "estimator.py" else b""))
-    monkeypatch.setattr(stages, "FORMULAS", stages._formulas_digest())
-    assert WheelActuator(wheels, np.ones(3)).key != before
+    assert "_" + st._code_tag() not in WheelActuator(wheels, np.ones(3)).key  # the name's digest, once
+    before = st._host()
+    real = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes", lambda self: real(self) + (b"#" if self.name == "estimator.py" else b""))
+    st._files_tag.cache_clear()  # a new process, after the edit
+    assert st._host() != before
+    monkeypatch.undo()
+    st._files_tag.cache_clear()

@@ -26,9 +26,7 @@ are effectors of the plant's step.
 
 from __future__ import annotations
 
-import hashlib
 import math
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -44,24 +42,6 @@ from .suite import modal_acceleration, modal_strain
 __all__ = ["MekfStage", "ModalSensorStage", "WheelTachometer", "WheelActuator", "HardwareStages", "hardware_stages"]
 
 _IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
-#: The modules (below flexsat/) whose formulas the stages generate: their text is part of each stage's ``key``,
-#: so a compiled library is rebuilt when a formula changes.
-GENERATING = ("hardware/arrays.py", "hardware/estimator.py", "hardware/sensors.py", "hardware/actuators.py",
-              "hardware/suite.py", "common/rotations.py", "dynamics/equations.py")
-
-
-def _formulas_digest() -> str:
-    """12 hex digits of the generating modules' text (:data:`GENERATING`)."""
-    root = Path(__file__).resolve().parent.parent
-    digest = hashlib.sha256()
-    for name in GENERATING:
-        digest.update((root / name).read_bytes())
-    return digest.hexdigest()[:12]
-
-
-#: The digest of the formulas as imported (read once, when they are: a file edited while a process runs cannot
-#: label a library built from the code that process loaded).
-FORMULAS = _formulas_digest()
 
 
 class MekfStage(Stage):
@@ -93,7 +73,7 @@ class MekfStage(Stage):
         self.memory_layout = MemoryLayout([("quaternion", 4), ("bias", 3), ("covariance", 36), ("last_gyro", 3),
                                            ("true_bias", 3), ("estimates", 4 * self.delay), ("truths", 4 * self.delay)])
         self.n_memory = self.memory_layout.size
-        self.key = f"mekf_d{self.delay}_{FORMULAS}"
+        self.key = f"mekf_d{self.delay}"
         spec = suite.spec
         self.bias0 = np.array(spec.gyro_bias_deg_per_h) * (math.radians(1.0) / 3600.0)
         coef = [spec.arw / math.sqrt(self.dt), spec.rrw * math.sqrt(self.dt), spec.star_tracker_sigma,
@@ -177,7 +157,7 @@ class ModalSensorStage(Stage):
         self.n_sequence = self.n_acc + self.n_strain + 1
         self.writes = {**({"acceleration": self.n_acc} if self.n_acc else {}),
                        **({"strain": self.n_strain} if self.n_strain else {})}
-        self.key = f"modal_a{self.n_acc}_s{self.n_strain}_{FORMULAS}"
+        self.key = f"modal_a{self.n_acc}_s{self.n_strain}"
         self.data = [hw.accelerometers if self.n_acc else np.zeros((1, 1)),
                      hw.strain_gauges if self.n_strain else np.zeros((1, 1)),
                      np.array([hw.accelerometer_noise, hw.strain_noise, self.dt])]
@@ -227,7 +207,7 @@ class WheelTachometer(Stage):
     writes = {"wheel_momentum": 3}
 
     def __init__(self, wheels) -> None:
-        self.key = f"tachometer{wheels.count}_{FORMULAS}"
+        self.key = f"tachometer{wheels.count}"
         self.data = [np.asarray(wheels.axes, dtype=float), np.array([wheels.inertia])]
 
     def symbolic(self, ca, signals, memory, seq, data):
@@ -261,8 +241,7 @@ class WheelActuator(Stage):
         self.reads = ("held_command", "wheel_speed", *(("wheel_command",) if motor_commands else ()))
         self.writes = {"plant_input": 6 + n, "delivered": 3, "wheel_torque": n}
         self.records = {"wheel_torque": n}
-        self.key = (f"wheels{n}_{'motor' if motor_commands else 'hub'}_{'bias' if self.biased else 'nobias'}_"
-                    f"{FORMULAS}")
+        self.key = f"wheels{n}_{'motor' if motor_commands else 'hub'}_{'bias' if self.biased else 'nobias'}"
         self.data = [np.asarray(limit, dtype=float), np.asarray(wheels.axes, dtype=float),
                      np.vstack(wheels.pinv_table.all()), np.array([wheels.max_speed, wheels.max_torque])]
         if self.biased:
