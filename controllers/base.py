@@ -143,9 +143,18 @@ class Controller:
         feedforward, feedback : array_like, shape (3,)
             N m.
         """
-        if self.command_filter is None or self.filter_on == "command":
-            return self.filtered(feedforward + feedback)
-        return feedforward + self.command_filter.step(feedback)
+        if self.command_filter is None:
+            return feedforward + feedback
+        import numpy as np
+
+        from flexsat.hardware.arrays import NUMPY
+
+        from .filters import placed_step
+
+        f = self.command_filter
+        out, f.state = placed_step(NUMPY, self.filter_on, f.a, f.b, f.c, f.d, f.state,
+                                   np.asarray(feedforward, float), np.asarray(feedback, float))
+        return out
 
     def filter_summary(self) -> dict:
         """``{"structural_filter": ...}`` for ``design_summary`` (empty without filters)."""

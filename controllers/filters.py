@@ -54,7 +54,7 @@ import numpy as np
 
 from flexsat.sim.command_filters import FILTER_ON, FILTER_TYPES, FilterSpec, parse_filters
 
-__all__ = ["FilterSpec", "CommandFilter", "parse_filters", "filter_step", "series", "FILTER_TYPES"]
+__all__ = ["FilterSpec", "CommandFilter", "parse_filters", "filter_step", "placed_step", "series", "FILTER_TYPES"]
 
 
 def _siso(b: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -94,6 +94,29 @@ def filter_step(ops, a, b, c, d, x, u):
     """
     return ops.mtimes(c, x) + ops.mtimes(d, u), ops.mtimes(a, x) + ops.mtimes(b, u)
 
+
+
+def placed_step(ops, filter_on, a, b, c, d, x, feedforward, feedback):
+    """One step of the cascade placed as ``[controller] filter_on`` says, on the array namespace ``ops``:
+    (T_k, x_f,k+1) with T_k = F(T_ff,k + v_k) ("command") or T_ff,k + F(v_k) ("feedback"), F :func:`filter_step`;
+    the one definition of the placement both loops use.
+
+    Parameters
+    ----------
+    ops : SimpleNamespace
+        :data:`flexsat.hardware.arrays.NUMPY` or :func:`flexsat.hardware.arrays.casadi_arrays`.
+    filter_on : {"command", "feedback"}
+    a, b, c, d : matrix
+        The cascade's (A_f, B_f, C_f, D_f) on three axes.
+    x : vector
+        Its state x_f,k.
+    feedforward, feedback : vector, shape (3,)
+        T_ff,k and v_k, N m.
+    """
+    if filter_on == "feedback":
+        out, nxt = filter_step(ops, a, b, c, d, x, feedback)
+        return feedforward + out, nxt
+    return filter_step(ops, a, b, c, d, x, feedforward + feedback)
 
 @dataclass
 class CommandFilter:

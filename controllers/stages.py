@@ -103,13 +103,11 @@ def _filter_key(controller) -> str:
 
 
 def _commanded(ca, filter_on, data, state, feedforward, feedback):
-    """(T_k, x_f,k+1) on casadi symbols, the filter placed as :meth:`flexsat.controllers.base.Controller.commanded`
-    places it: F(T_ff + v) ("command") or T_ff + F(v) ("feedback"); ``data`` [A_f, B_f, C_f, D_f], ``state``
-    x_f,k."""
-    if filter_on == "feedback":
-        out, nxt = _filtered(ca, data, state, feedback)
-        return feedforward + out, nxt
-    return _filtered(ca, data, state, feedforward + feedback)
+    """(T_k, x_f,k+1) on casadi symbols (:func:`flexsat.controllers.filters.placed_step`, the Python loop's
+    placement): ``data`` [A_f, B_f, C_f, D_f], ``state`` x_f,k."""
+    from .filters import placed_step
+
+    return placed_step(casadi_arrays(ca), filter_on, *data, state, feedforward, feedback)
 
 
 def _filtered(ca, data, state, torque):
