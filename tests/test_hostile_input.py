@@ -427,12 +427,14 @@ def _section_classes() -> dict[str, tuple[type, ...]]:
     from flexsat.model.maneuver import Slew
     from flexsat.model.reduced import ModelSpec
     from flexsat.sim.plants import InitialState
+    from flexsat.sim.pointing import PointingSpec
     from flexsat.sim.simulator import ControlLoop, SimulationOptions
 
     return {"model": (ModelSpec,), "maneuver": (Slew,), "simulation": (SimulationOptions,),
             "controller": (ControlLoop, *dict.fromkeys(c.Params for c in CONTROLLERS.values())),
             "initial": (InitialState,), "actuators": (Actuators,), "sensors": (Sensors,), "estimator": (Estimator,),
-            "disturbances": (Disturbances,), "output": (OutputSpec,)}
+            "disturbances": (Disturbances,), "output": (OutputSpec,),
+            "pointing": (PointingSpec,)}
 
 
 def _kind(hint) -> str:

@@ -54,6 +54,7 @@ from ..hardware.sensors import Sensors
 from ..model.maneuver import Slew
 from ..model.reduced import ModelSpec
 from ..sim.plants import InitialState
+from ..sim.pointing import PointingSpec
 from ..sim.rules import check, inactive_rules
 from ..sim.simulator import ControlLoop, RunOptions, SimulationOptions, run_length
 from ..structure.spacecraft import PARAMETERS, Spacecraft
@@ -246,6 +247,8 @@ class Scenario:
     estimator : Estimator
     disturbances : Disturbances
     output : OutputSpec
+    pointing : PointingSpec
+        The line of sight and the windows of the pointing-error indices.
     design : DesignSpec, optional
         What the controller designs on (None: the truth model).
     dispersions : Dispersions
@@ -272,6 +275,7 @@ class Scenario:
     estimator: Estimator = field(default_factory=Estimator)
     disturbances: Disturbances = field(default_factory=Disturbances)
     output: OutputSpec = field(default_factory=OutputSpec)
+    pointing: PointingSpec = field(default_factory=PointingSpec)
     design: DesignSpec | None = None
     dispersions: Dispersions = field(default_factory=Dispersions)
     requirements: Requirements = field(default_factory=Requirements)
@@ -322,6 +326,7 @@ class Scenario:
             "controller": self.controller.to_dict(),
             "simulation": {**as_dict(self.simulation), "t_final": self.t_final},
             **{name: as_dict(getattr(self, name)) for name in HARDWARE_SECTIONS}, "output": as_dict(self.output),
+            "pointing": as_dict(self.pointing),
             "design": dict(self.design.overrides) if self.design is not None else None,
             "dispersions": self.dispersions.to_dict(), "requirements": self.requirements.to_list(),
         }
@@ -400,11 +405,13 @@ SECTIONS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "estimator": lambda t: from_table(Estimator, t),
     "disturbances": lambda t: from_table(Disturbances, t),
     "output": lambda t: from_table(OutputSpec, t),
+    "pointing": lambda t: from_table(PointingSpec, t),
 }
 #: The sections that are one parameter set (their keys that class's fields, :func:`describe_section`).
 SECTION_CLASSES: dict[str, type] = {"model": ModelSpec, "maneuver": Slew, "simulation": SimulationOptions,
                                     "initial": InitialState, "actuators": Actuators, "sensors": Sensors,
-                                    "estimator": Estimator, "disturbances": Disturbances, "output": OutputSpec}
+                                    "estimator": Estimator, "disturbances": Disturbances, "output": OutputSpec,
+                                    "pointing": PointingSpec}
 
 
 def describe_section(section: str) -> list[dict[str, Any]]:
