@@ -155,7 +155,7 @@ def test_an_initial_state_needing_more_than_max_substeps_is_refused(model12):
 
 def _one_substep(monkeypatch):
     """Every stepper built after it takes one substep a run (so no rest set)."""
-    monkeypatch.setattr(stepper, "substeps_for", lambda model, dt, rate=None: 1)
+    monkeypatch.setattr(stepper, "substeps_for", lambda model, dt, rate=None, forcing=0.0: 1)
     monkeypatch.setenv("FLEXSAT_CACHE", "off")  # the plant data of one substep must not be kept
 
 

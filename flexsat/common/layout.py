@@ -32,7 +32,7 @@ class StateLayout:
     n_modes : int
         N, the kept modes.
     effectors : sequence of Effector
-        Their blocks follow the reduced model's states, in order (``Effector.block`` names each).
+        Their blocks follow the reduced model's states, in order (``Effector.blocks`` names each effector's).
     extra : sequence of (str, tuple of str)
         Further blocks (name, state names) after the effectors' (e.g. the arrays' drive angles).
     """
@@ -57,16 +57,17 @@ class StateLayout:
         self._blocks: dict[str, slice] = {}
         self._by_effector: dict[int, slice] = {}
         start = len(names)
-        blocks = [(e.block, tuple(e.state_names()), e) for e in effectors] + [(b, tuple(s), None) for b, s in extra]
-        for block, states, owner in blocks:
-            sl = slice(start, start + len(states))
-            if block in self._blocks:
-                raise ValueError(f"state block {block!r} appears twice (two effectors of one kind)")
-            self._blocks[block] = sl
+        owned = [(e.blocks(), e) for e in effectors] + [(((b, tuple(s)),), None) for b, s in extra]
+        for parts, owner in owned:
+            first = start
+            for block, states in parts:
+                if block in self._blocks:
+                    raise ValueError(f"state block {block!r} appears twice (two effectors of one kind)")
+                self._blocks[block] = slice(start, start + len(states))
+                names += list(states)
+                start += len(states)
             if owner is not None:
-                self._by_effector[id(owner)] = sl
-            names += list(states)
-            start += len(states)
+                self._by_effector[id(owner)] = slice(first, start)
         self.names: tuple[str, ...] = tuple(names)
         self.size = len(names)
 

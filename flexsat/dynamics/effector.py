@@ -5,7 +5,8 @@ derivatives): an effector adds, to the reduced model's equations of
 :mod:`flexsat.dynamics.equations`,
 
 * its own states (``state_names``, appended to the state after [r_o, phi, eta, V, omega, eta'], in
-  the order of the plant's effector list) and inputs (``input_names``, appended to u = [T, F]);
+  the order of the plant's effector list; ``blocks`` names their consecutive blocks, by default one,
+  ``block``) and inputs (``input_names``, appended to u = [T, F]);
 * a constant contribution to the mass matrix of the accelerations (``mass``, numeric: the free-wheel
   M - J A A^T is the wheels' -J A A^T on the omega block);
 * a contribution to the mass matrix that depends on its states (``mass_change``, symbolic: the turning arrays'
@@ -40,6 +41,10 @@ Whether its force is constant over an interval (the compiled linear loop holds i
 derived from its symbolic ``force``, never declared (:class:`flexsat.dynamics.equations.Forces`): a
 force that depends on nothing but the effector's data is constant; any other keeps the run off the compiled linear loop.
 
+An effector whose force oscillates at a frequency of its own (the wheels' imbalance at the wheel speed) declares a
+bound on it (``forcing_frequency``, rad/s): the exp-rk4 stepper's substeps resolve it as they resolve the highest
+mode (:func:`forcing_frequency` of the plant's effectors, :func:`flexsat.dynamics.stepper.substeps_for`).
+
 The registry of the effectors by name is :data:`flexsat.hardware.effectors.EFFECTORS`.
 """
 
@@ -49,7 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Effector", "Terms", "reference_to_body"]
+__all__ = ["Effector", "Terms", "reference_to_body", "forcing_frequency"]
 
 
 @dataclass
@@ -174,6 +179,16 @@ class Effector:
         """Names of its inputs, in order (appended to u = [T, F])."""
         return ()
 
+    def blocks(self) -> tuple[tuple[str, tuple[str, ...]], ...]:
+        """Its states as consecutive named blocks ((block name, state names), ...): by default one, ``block``
+        (:class:`flexsat.common.layout.StateLayout` names each)."""
+        return ((self.block, tuple(self.state_names())),)
+
+    def forcing_frequency(self) -> float:
+        """A bound on the angular frequency at which its force oscillates by itself (rad/s; default 0: none), which
+        the exp-rk4 stepper's substeps resolve (:func:`flexsat.dynamics.stepper.substeps_for`)."""
+        return 0.0
+
     def initial_state(self) -> np.ndarray:
         """Its states at t = 0 (default zeros; the plant may set them from the run's initial state)."""
         return np.zeros(len(self.state_names()))
@@ -278,3 +293,13 @@ def reference_to_body(rows, v) -> tuple:
         In the reference frame.
     """
     return tuple(rows[0][i] * v[0] + rows[1][i] * v[1] + rows[2][i] * v[2] for i in range(3))
+
+
+def forcing_frequency(effectors) -> float:
+    """The highest :meth:`Effector.forcing_frequency` of ``effectors``, rad/s (0 without any).
+
+    Parameters
+    ----------
+    effectors : sequence of Effector
+    """
+    return max((float(e.forcing_frequency()) for e in effectors), default=0.0)

@@ -576,6 +576,7 @@ class CompiledLoop:
         self.compiled, self.reason = True, None
 
     def _plant(self, model, kind, dt, rate=None) -> None:
+        from .effector import forcing_frequency
         from .equations import Equations, linear_plant, zoh_matrices
         from .stepper import N_PLANT, _function, capacity_for, plant_parameters, substeps_for
 
@@ -593,7 +594,7 @@ class CompiledLoop:
             self._step = None
         else:
             self._eq = eq = Equations(model, self.effectors)
-            self.substeps = substeps_for(model, dt, rate=rate)
+            self.substeps = substeps_for(model, dt, rate=rate, forcing=forcing_frequency(self.effectors))
             self.capacity = capacity_for(self.substeps)  # the count is data: one library per capacity
             params = plant_parameters(eq, dt, self.substeps)
             if f:  # the pieces' data at the interval's substeps: [first's own, f dt, second's with the equations']

@@ -56,6 +56,7 @@ from ..common.cache import cache_dir
 from ..common.rotations import MATH, exp_components, hamilton, matrix_rows
 from ..model.reduced import ReducedModel
 from .build import compile_function, dense_product, discard, unusable, verified
+from .effector import forcing_frequency
 from .equations import Equations, casadi_ops, evaluate, rodrigues_components, zoh_matrices
 
 __all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound", "modal_rate", "interval_rate",
@@ -92,15 +93,21 @@ N_PLANT = 10 + len(REST_FLOWS) + 3
 MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
 COMPILE_ABOVE_S = 1.0
+#: h omega_f per substep for an effector's own forcing frequency (the wheels' imbalance at the wheel speed): the
+#: remainder carries it, integrated by RK4 (:func:`substeps_for`).
+H_FORCING = 0.5
+
 #: Interpreted cost per substep and mode, s: measured at 12 modes on the 2-core machine under load,
 #: 203 µs a substep (the stepper before the remainder was taken from the generalized forces: 460 µs,
 #: measured alongside; it was set to 3.6e-6 then).
 VM_SECONDS_PER_SUBSTEP = 1.7e-5
 
 
-def substeps_for(model: ReducedModel, dt: float, rate: float | None = None) -> int:
+def substeps_for(model: ReducedModel, dt: float, rate: float | None = None, forcing: float = 0.0) -> int:
     """Substeps per control interval (at least 2): h omega_max <= ``H_OMEGA`` without a rate bound,
-    h omega_max <= min(H_OMEGA_MAX, H_OMEGA sqrt(RATE_REF / rate)) with one.
+    h omega_max <= min(H_OMEGA_MAX, H_OMEGA sqrt(RATE_REF / rate)) with one; omega_max the highest kept
+    mode, and h omega_f <= ``H_FORCING`` for the effectors' forcing frequency omega_f (a forcing is in the
+    remainder, which RK4 integrates: no rate bound relaxes it).
 
     Parameters
     ----------
@@ -109,12 +116,15 @@ def substeps_for(model: ReducedModel, dt: float, rate: float | None = None) -> i
         Control interval, s.
     rate : float, optional
         A bound on the body rate the run reaches, rad/s (:func:`rate_bound`).
+    forcing : float
+        The highest frequency the effectors force at by themselves, rad/s
+        (:func:`flexsat.dynamics.effector.forcing_frequency`; the wheels' imbalance at their speed limit).
     """
     omega_max = float(model.omega.max()) if model.n_modes else 0.0
     limit = H_OMEGA
     if rate is not None:
         limit = H_OMEGA_MAX if rate <= 0.0 else min(H_OMEGA_MAX, H_OMEGA * math.sqrt(RATE_REF / rate))
-    return max(2, math.ceil(omega_max * dt / limit))
+    return max(2, math.ceil(omega_max * dt / limit), math.ceil(float(forcing) * dt / H_FORCING))
 
 
 def capacity_for(substeps: int) -> int:
@@ -229,17 +239,20 @@ def interval_rate(omega, eta, eta_dot, model: ReducedModel) -> float:
     return float(rate_estimate_components(*floats, modal_rate_weights(model).tolist()))
 
 
-def rest_substeps(model: ReducedModel, dt: float) -> int:
-    """The rest set's substeps per interval (at least 1): h omega_max <= ``H_OMEGA_REST``.
+def rest_substeps(model: ReducedModel, dt: float, forcing: float = 0.0) -> int:
+    """The rest set's substeps per interval (at least 1): h omega_max <= ``H_OMEGA_REST``, and h omega_f <=
+    ``H_FORCING`` for the effectors' forcing frequency (a hub at rest still feels the wheels' imbalance).
 
     Parameters
     ----------
     model : ReducedModel
     dt : float
         Control interval, s.
+    forcing : float
+        rad/s (:func:`flexsat.dynamics.effector.forcing_frequency`).
     """
     omega_max = float(model.omega.max()) if model.n_modes else 0.0
-    return max(1, math.ceil(omega_max * dt / H_OMEGA_REST))
+    return max(1, math.ceil(omega_max * dt / H_OMEGA_REST), math.ceil(float(forcing) * dt / H_FORCING))
 
 
 def _function(ca, eq: Equations, capacity: int):
@@ -607,7 +620,7 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     ns = a.shape[0]
     full = _half_flow(a, b, hlin, 0.5 * dt / substeps)
     e2, g2, w2, wg2, h = flow = _flows(full, ns, dt / substeps)
-    fewest = rest_substeps(eq.model, dt)
+    fewest = rest_substeps(eq.model, dt, forcing_frequency(eq.effectors))
     rest, rho = flow, -1.0
     if fewest < substeps and not eq.varying_mass:  # the rest set's rate estimate does not see a varying mass
         k, r = divmod(substeps, fewest)  # e^{A k tau} = (e^{A tau})^k: the rest set's flow without a second expm
@@ -719,7 +732,8 @@ class IntervalStepper:
         eq = Equations(model, effectors)
         self.equations, self.layout = eq, eq.layout
         self.n_states = ns = eq.n_states
-        self.substeps = substeps_for(model, dt, rate) if substeps is None else int(substeps)
+        self.substeps = substeps_for(model, dt, rate, forcing_frequency(eq.effectors)) if substeps is None \
+            else int(substeps)
         # the model enters as data, so one compiled function serves every model of this size
         params = plant_parameters(eq, dt, self.substeps)
         self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in params]

@@ -56,7 +56,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -154,6 +154,16 @@ class Actuators:
         turn per orbit, 360 / T_orbit, about 0.06 deg/s in low orbit); each panel starts at its
         ``[spacecraft]`` drive angle. 0: the arrays hold still. A nonzero rate adds the turning arrays'
         effector (:class:`flexsat.dynamics.drive.TurningArrays`) to the equations of motion.
+    static_imbalance_kg_m : tuple of float, optional
+        U_s, each wheel's static imbalance (rotor mass times its centre-of-mass offset from the spin axis), kg m,
+        one per wheel (None: balanced): the force U_s Omega^2 rotating in the wheel's plane at the wheel angle
+        (Basilisk's ``JitterSimple``; :mod:`flexsat.hardware.reaction_wheels`).
+    dynamic_imbalance_kg_m2 : tuple of float, optional
+        U_d, each wheel's dynamic imbalance (the rotor's product of inertia between its spin axis and a transverse
+        axis), kg m^2, one per wheel (None: balanced): the torque U_d Omega^2 rotating in the wheel's plane.
+    wheel_positions_m : tuple of (x, y, z), optional
+        Each wheel's centre relative to the hub centre, body axes, m (None: every wheel at the hub centre, so the
+        static imbalance's force has no moment arm): the static imbalance's torque r_i x F_i.
     transport_delay_s : float
         tau, an unmodelled transport delay the plant (the truth) applies to every command, s (>= 0, any value,
         not only whole control intervals): the command issued at t_k reaches the hub torque, or the wheels'
@@ -179,9 +189,24 @@ class Actuators:
                                           magnitude(10.0))
     transport_delay_s: float = param(0.0, "s", "unmodelled transport delay of every command, applied by the plant "
                                      "(unknown to the controller's design)", between(0, 60))
+    static_imbalance_kg_m: tuple[float, ...] | None = param(None, "kg m", "static imbalance of each wheel (force "
+                                                            "U_s Omega^2 in the wheel's plane), one per wheel",
+                                                            between(0, 1e-2))
+    dynamic_imbalance_kg_m2: tuple[float, ...] | None = param(None, "kg m^2", "dynamic imbalance of each wheel "
+                                                              "(torque U_d Omega^2 in the wheel's plane), one per "
+                                                              "wheel", between(0, 1e-2))
+    wheel_positions_m: tuple[tuple[float, float, float], ...] | None = param(
+        None, "m", "each wheel's centre from the hub centre, body axes (the static imbalance's moment arm; none: "
+        "at the hub centre)", magnitude(100))
 
     def __post_init__(self) -> None:
         validate(self)
+        for key in ("static_imbalance_kg_m", "dynamic_imbalance_kg_m2", "wheel_positions_m"):
+            value = getattr(self, key)
+            if value is not None and len(value) != len(self.axes):
+                raise ParameterError(key, value, f"need {len(self.axes)} values (one per wheel of axes)")
+        if self.wheel_positions_m is not None and np.shape(self.wheel_positions_m)[1:] != (3,):
+            raise ParameterError("wheel_positions_m", self.wheel_positions_m, "must be a list of [x, y, z], m")
         if self.wheel_speed_bias_rpm is not None and abs(self.wheel_speed_bias_rpm) >= self.max_speed_rpm:
             raise ParameterError("wheel_speed_bias_rpm", self.wheel_speed_bias_rpm,
                                  f"must be below max_speed_rpm ({self.max_speed_rpm:g}) in magnitude")
@@ -198,7 +223,17 @@ class Actuators:
         return ReactionWheels(axes, self.wheel_inertia, self.max_torque, self.max_speed_rpm * RPM,
                               self.viscous_friction, self.coulomb_friction,
                               None if self.wheel_speed_bias_rpm is None else self.wheel_speed_bias_rpm * RPM,
-                              self.wheel_bias_time_constant_s)
+                              self.wheel_bias_time_constant_s, **self._imbalance(axes.shape[1]))
+
+    def _imbalance(self, count: int) -> dict:
+        """The wheel set's imbalance fields (:class:`ReactionWheels`) from the keys: none while both are zero."""
+        static = np.zeros(count) if self.static_imbalance_kg_m is None else np.array(self.static_imbalance_kg_m)
+        dynamic = np.zeros(count) if self.dynamic_imbalance_kg_m2 is None else np.array(self.dynamic_imbalance_kg_m2)
+        if not (static.any() or dynamic.any()):
+            return {}
+        positions = np.zeros((3, count)) if self.wheel_positions_m is None else \
+            np.array(self.wheel_positions_m, dtype=float).T
+        return {"static_imbalance": static, "dynamic_imbalance": dynamic, "positions": positions}
 
 
 def bearing_friction(speed, viscous, coulomb, smoothing, tanh=np.tanh):
@@ -394,6 +429,11 @@ class ReactionWheels:
     distribution : callable
         ``distribution(wheels, command, speed) -> tau``: the hub torque command (N m) to motor torques
         (N m per wheel); :func:`minimum_norm` by default (replace it with ``dataclasses.replace``).
+    static_imbalance, dynamic_imbalance : ndarray, shape (n_w,), optional
+        U_s (kg m) and U_d (kg m^2) per wheel (None: balanced wheels;
+        :mod:`flexsat.hardware.reaction_wheels`).
+    positions : ndarray, shape (3, n_w), optional
+        The wheels' centres from the hub centre, body axes, m (None: at the hub centre).
     """
 
     axes: np.ndarray = field(default_factory=lambda: np.array(pyramid_axes()).T)
@@ -405,6 +445,9 @@ class ReactionWheels:
     bias_speed: float | None = None
     bias_time_constant: float = 60.0
     distribution: Callable = field(default=None)
+    static_imbalance: np.ndarray | None = None
+    dynamic_imbalance: np.ndarray | None = None
+    positions: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.distribution is None:
@@ -433,6 +476,19 @@ class ReactionWheels:
     def count(self) -> int:
         """n_w."""
         return self.axes.shape[1]
+
+    @property
+    def imbalanced(self) -> bool:
+        """True when a wheel has a static or dynamic imbalance (the effector then carries the wheel angles)."""
+        return any(u is not None and np.any(u) for u in (self.static_imbalance, self.dynamic_imbalance))
+
+    @property
+    def balanced(self) -> ReactionWheels:
+        """The same set without the imbalance (its momentum and energy are the set's: the imbalance's are not in
+        the bookkeeping, :mod:`flexsat.hardware.reaction_wheels`)."""
+        if not self.imbalanced:
+            return self
+        return replace(self, static_imbalance=None, dynamic_imbalance=None, positions=None)
 
     def authority(self) -> tuple[np.ndarray, np.ndarray]:
         """The largest torque (N m) and momentum (N m s) the set can deliver about each body axis

@@ -331,7 +331,8 @@ class Hardware:
         """
         if not _casadi_available():  # a stripped environment (the architecture test): no H and E series
             return
-        effectors = [] if self.wheels is None else [ReactionWheelEffector(self.wheels)]
+        # the balanced wheels: the imbalance's momentum is not in the bookkeeping (flexsat.hardware.reaction_wheels)
+        effectors = [] if self.wheels is None else [ReactionWheelEffector(self.wheels.balanced)]
         parts = [rec.pos, np.zeros_like(rec.pos), rec.modal, rec.vel, rec.body_rate, rec.modal_rate]
         if self.wheels is not None:
             parts.append(rec.extra["wheel_speed"])
