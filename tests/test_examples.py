@@ -75,8 +75,24 @@ def _check_hardware(out: str) -> None:
     assert "estimation_error_max_deg" in next(ln for ln in out.splitlines() if ln.startswith("slew_x_mekf"))
 
 
+def _check_wheel_imbalance_sweep(out: str) -> None:
+    """The jitter peaks where the wheel harmonic meets a kept mode of the model (recomputed here, not read): within
+    half the sweep's step of the nearest mode's frequency, and it stands above the sweep's ends (a resonance)."""
+    import numpy as np
+
+    from flexsat import Spacecraft, reduced_model, solve_global_modes
+
+    rows = [(float(f), float(v)) for f, v in re.findall(r"harmonic\s+([\d.]+) Hz\s+jitter\s+([\d.e+-]+)", out)]
+    harmonics, jitter = np.array(rows).T
+    modes = reduced_model(solve_global_modes(Spacecraft.table2(), 7, 3), 4).omega / (2 * np.pi)
+    peak = harmonics[np.argmax(jitter)]
+    step = np.diff(harmonics).min()
+    assert np.abs(modes - peak).min() <= 0.5 * step + 1e-9, (peak, modes)
+    assert jitter.max() > 5 * max(jitter[0], jitter[-1])
+
+
 CHECKS = {"cantilever_table6": _check_cantilever_table6, "mode_shapes": _check_mode_shapes,
-          "hardware_in_the_loop": _check_hardware,
+          "hardware_in_the_loop": _check_hardware, "wheel_imbalance_sweep": _check_wheel_imbalance_sweep,
           "parameter_studies": _check_parameter_studies, "table3_convergence": _check_table3,
           "slew_comparison": _check_slew_comparison}
 

@@ -94,7 +94,8 @@ MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
 COMPILE_ABOVE_S = 1.0
 #: h omega_f per substep for an effector's own forcing frequency (the wheels' imbalance at the wheel speed): the
-#: remainder carries it, integrated by RK4 (:func:`substeps_for`).
+#: remainder carries it, integrated by RK4 (:func:`substeps_for`). Measured: a free rigid hub under a dynamic
+#: imbalance at 2870 rpm, 10 Hz, keeps the closed-form body rate to 4.1e-5 of its amplitude (DOP853: 4.8e-6).
 H_FORCING = 0.5
 
 #: Interpreted cost per substep and mode, s: measured at 12 modes on the 2-core machine under load,

@@ -24,6 +24,7 @@ entry here (and a trigger in tests/test_one_definition_rules.py, which checks ev
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -383,6 +384,23 @@ def _substeps_for_rate(s: Mapping[str, Any]) -> str | None:
             "rate_hz")
 
 
+def _substeps_for_forcing(s: Mapping[str, Any]) -> str | None:
+    """The exp-rk4 run's substeps for the effectors' own forcing frequency (the wheels' imbalance at their speed
+    limit, :func:`flexsat.dynamics.effector.forcing_frequency`) within ``MAX_SUBSTEPS``."""
+    sim, forcing = s["simulation"], s.get("forcing", 0.0)
+    if sim.method != "nonlinear" or sim.integrator != "exp-rk4" or not forcing:
+        return None
+    from ..dynamics.stepper import H_FORCING, MAX_SUBSTEPS
+
+    need = math.ceil(forcing * s["dt"] / H_FORCING)
+    if need <= MAX_SUBSTEPS:
+        return None
+    return (f"the wheels' imbalance forces the hub at up to {forcing / (2 * np.pi):.3g} Hz (the wheel speed limit, "
+            f"[actuators] max_speed_rpm = {forcing * 30 / np.pi:g}), which needs {need} substeps per interval, more "
+            f"than its {MAX_SUBSTEPS}; use a lower max_speed_rpm, a higher rate_hz or integrator = 'DOP853' or "
+            "'Radau'")
+
+
 def _plan(name: str, why) -> Rule:
     return Rule(name, "plan", "simulation", ("integrator",), why, show=lambda s: repr(s["simulation"].integrator),
                 text="{key} = {value}: {reason}")
@@ -393,6 +411,7 @@ _PLAN = (
     _plan("an explicit integrator on a stiff model", _stiff_for_explicit),
     _plan("an explicit integrator on a long run", _long_for_explicit),
     _plan("exp-rk4's substeps for the run's rates", _substeps_for_rate),
+    _plan("exp-rk4's substeps for the wheels' imbalance", _substeps_for_forcing),
 )
 
 #: Every rule relating settings of different sections, by stage (:data:`STAGES`), each stage's in the order

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..common.params import ParameterError, between, int_range, param, require, validate
 from ..common.rotations import error_rotvec, quat_from_rotvec, quat_to_rotvec
+from ..dynamics.effector import forcing_frequency
 from ..dynamics.layout import StateLayout
 from ..hardware.actuators import Actuators
 from ..hardware.disturbances import Disturbances
@@ -326,8 +327,9 @@ def simulate(
         plan = plan_run(model, reference, options, design_model)
     opts, loop, sensors = plan.options.simulation, plan.options.loop, plan.options.sensors
     dt, t, refs = loop.dt, plan.t, plan.refs
+    # the integrator against the model and the run (flexsat.sim.rules)
     check("plan", {"simulation": opts, "model": model, "dt": dt, "steps": plan.steps, "cost": plan.explicit_cost,
-                   "rate": plan.rate})  # the integrator against the model and the run (flexsat.sim.rules)
+                   "rate": plan.rate, "forcing": forcing_frequency(hw.effectors)})
     limit = np.array(loop.torque_limit)
     design = plan.design
     controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=plan.reference,
