@@ -165,6 +165,14 @@ TRIGGERS = {
                                                      "simulation": {"t_final": 4.0}}),
                                                "f.toml: [simulation] integrator = 'exp-rk4': the run can reach 1.01 "
                                                "rad/s", "needs 128 substeps per interval, more than its 64"),
+    "reaction_wheels: 2": (_file({"actuators": {"type": "reaction_wheels", "wheel_positions_m": [[0, 0, 0]] * 4}}),
+                           "f.toml: [actuators] wheel_positions_m = [[0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]: has "
+                           "no effect:", "no static_imbalance_kg_m"),
+    "exp-rk4's substeps for the wheels' imbalance": (
+        _run({"actuators": {"type": "reaction_wheels", "dynamic_imbalance_kg_m2": [1e-6, 0, 0, 0]},
+              "simulation": {"t_final": 1.0}}),
+        "f.toml: [simulation] integrator = 'exp-rk4': the wheels' imbalance forces the hub at up to 100 Hz",
+        "needs 126 substeps per interval, more than its 64"),
 }
 
 
@@ -208,6 +216,7 @@ def test_inactive_rules_unpack_as_before():
 def test_the_exp_rk4_substep_refusals_name_the_simulation_section():
     """A scenario's exp-rk4 refusals are ParameterErrors naming integrator: '[simulation] integrator = ...' (they
     were plain ValueErrors, put under [controller])."""
-    for name in ("exp-rk4's substeps for the model", "exp-rk4's substeps for the run's rates"):
+    for name in ("exp-rk4's substeps for the model", "exp-rk4's substeps for the run's rates",
+                 "exp-rk4's substeps for the wheels' imbalance"):
         with pytest.raises(ScenarioError, match=r"^f\.toml: \[simulation\] integrator = 'exp-rk4': "):
             TRIGGERS[name][0](None)
