@@ -187,3 +187,31 @@ def test_imbalance_keys_are_one_per_wheel_and_resolved_by_exp_rk4(rigid):
     with pytest.raises(ParameterError, match=r"max_speed_rpm = 6000.*126 substeps.*more than its 64"):
         _run(rigid, act, 2, t_final=0.2)
     assert _run(rigid, act, 2, "DOP853", t_final=0.2).body_rate.shape == (3, 3)
+
+
+def test_an_imbalanced_wheel_slew_runs_the_same_on_the_python_and_the_compiled_loop():
+    """One definition on both loops: the LQR slew on the pyramid wheels (friction, biasing) with static and dynamic
+    imbalances at an offset position, the Python loop's interpreted exp-rk4 step and the compiled closed loop
+    agree to rounding (1e-10 of the peak rate), and the imbalance moves the run (against the balanced one)."""
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import scenario_from_dict
+
+    actuators = {"type": "reaction_wheels", "max_speed_rpm": 2900.0, "coulomb_friction": 1e-3,
+                 "wheel_speed_bias_rpm": 2000.0, "dynamic_imbalance_kg_m2": [1e-5, 0.0, 0.0, 2e-5],
+                 "static_imbalance_kg_m": [0.0, 2e-5, 0.0, 0.0],
+                 "wheel_positions_m": [[0.3, 0.3, 0.2], [0.3, -0.3, 0.2], [-0.3, -0.3, 0.2], [-0.3, 0.3, 0.2]]}
+    data = {"model": {"modes": 2}, "controller": {"type": "lqr"}, "maneuver": {"angle_deg": 5.0, "duration": 10.0},
+            "initial": {"wheel_speed_rpm": [2000.0, -2000.0, 2000.0, -2000.0]}, "actuators": actuators}
+    runs = {}
+    for compile in ("never", "always"):
+        data["simulation"] = {"t_final": 12.0, "compile": compile}
+        runs[compile] = run_scenario(scenario_from_dict(data)).result
+    python, compiled = runs["never"], runs["always"]
+    assert (python.loop, compiled.loop) == ("python", "compiled")
+    peak = np.abs(python.body_rate).max()
+    assert np.abs(python.body_rate - compiled.body_rate).max() <= 1e-10 * peak
+    assert np.abs(python.wheel_speed - compiled.wheel_speed).max() <= 1e-10 * np.abs(python.wheel_speed).max()
+    balanced = {k: v for k, v in actuators.items() if "imbalance" not in k and k != "wheel_positions_m"}
+    data["actuators"], data["simulation"] = balanced, {"t_final": 12.0}
+    plain = run_scenario(scenario_from_dict(data)).result
+    assert np.abs(plain.body_rate - compiled.body_rate).max() > 1e-3 * peak
