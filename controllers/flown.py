@@ -28,6 +28,22 @@ Linearised, small errors about rest (the reference still, the true gyro bias a c
   tracker every p > 1 control intervals the loop is p-periodic; the time-invariant loop here applies K / p at
   every interval (the same correction per unit time: exact as p K_a -> 0; the shipped 5 Hz trackers on 10 Hz loops
   have K_a ~ 0.04). A star tracker delay is not modelled (noted).
+
+The noise that flies, as white unit inputs w_k of each source s (:attr:`FlownPlant.noise`): x_k+1 = ... + G_s w_k,
+y_k = ... + E_s w_k (the same draw reaches the next state and the measurement of its instant):
+
+* **Star tracker**: theta_k + sigma_st n_st in the MEKF's residual (with the tracker every p intervals, the
+  time-invariant loop's K / p at every interval carries sqrt(p) sigma_st: the same injected variance per unit
+  time).
+* **Gyro angle random walk**: g_k + (sigma_v / sqrt(dt)) n_v (:class:`flexsat.hardware.sensors.SensorSuite`).
+* **Gyro rate random walk**: the bias beta_k walks by Delta_k = sqrt(sigma_u^2 dt) n_u; on the state's bias-free
+  parts (g_k - beta_k, b_k - beta_k: the true bias drops out) it enters as dt Delta_k / 2 in the prior and
+  -Delta_k in the bias estimate.
+* **Tip accelerometers, strain gauges** (``[sensors]``) and the controller's own measurement noise (``measurement_
+  noise``: the LQR's seeded ``attitude_noise``, ``rate_noise``, ... on its measurement vector): E only.
+
+:meth:`FlownPlant.torque_input` gives the sampled input of a sinusoidal hub torque (``[disturbances]
+sinusoid_*``), exactly (not held).
 """
 
 from __future__ import annotations
@@ -58,6 +74,11 @@ class FlownPlant:
     includes : dict
         What is in it: ``wheels`` (bool), ``estimator`` ("truth" or "mekf"), ``star_tracker_period`` (control
         intervals), ``mekf_gain`` ([[K_a], [K_b]] per update, 6 x 3), ``approximations`` (list of str).
+    noise : dict of str to (ndarray, ndarray)
+        Each noise source's (G, E) on unit white inputs: x_k+1 = ... + G w_k, y_k = ... + E w_k (the module
+        docstring); only the sources with a non-zero level.
+    continuous : (ndarray, ndarray) or None
+        (A, B_T) of the truth part, continuous: x' = A x + B_T T for a hub torque T, N m (the disturbances').
     """
 
     phi: np.ndarray
@@ -65,6 +86,31 @@ class FlownPlant:
     h: np.ndarray
     parts: dict = field(default_factory=dict)
     includes: dict = field(default_factory=dict)
+    noise: dict = field(default_factory=dict)
+    continuous: tuple | None = None
+
+    def torque_input(self, omega: float, dt: float) -> np.ndarray:
+        """The sampled plant's input of a hub torque Re(T e^(j omega t)): x_k+1 = phi x_k + ... + Re(G_T T
+        e^(j omega k dt)), exactly over the interval (the torque not held), G_T = int_0^dt e^(A (dt - s))
+        B_T e^(j omega s) ds (the top right block of exp([[A, B_T], [0, j omega I]] dt)), shape (n, 3), complex.
+
+        Parameters
+        ----------
+        omega : float
+            rad/s.
+        dt : float
+            The control interval, s.
+        """
+        from scipy.linalg import expm
+
+        a, b = self.continuous
+        nt = a.shape[0]
+        big = np.zeros((nt + 3, nt + 3), dtype=complex)
+        big[:nt, :nt], big[:nt, nt:] = a, b
+        big[nt:, nt:] = 1j * float(omega) * np.eye(3)
+        out = np.zeros((self.phi.shape[0], 3), dtype=complex)
+        out[:nt] = expm(big * float(dt))[:nt, nt:]
+        return out
 
     def closed_loop(self, fb: Feedback) -> np.ndarray:
         """The sampled closed loop with the law ``fb`` (u_k = c xc_k + d y_k, xc_k+1 = a xc_k + b y_k) on
@@ -134,7 +180,7 @@ def _wheel_truth(model, wheels) -> tuple[np.ndarray, np.ndarray]:
     motion about rest the whole angular momentum stays zero, M_theta q' + J A Omega = 0 (M_theta the theta rows of
     the locked mass matrix), so A Omega = -M_theta q' / J; the hub, M_f q'' + C q' + K q = B (u + b A Omega), sees
     the viscous friction as -(b / J) M_theta q'. The null-space speeds N' Omega reach neither the hub (A N = 0) nor
-    its friction: they drop out."""
+    its friction: they drop out. Third: the input matrix of a torque on the hub itself (a disturbance)."""
     from flexsat.model.reduced import first_order
 
     mc, cc, kc, bc = model.attitude_matrices()
@@ -142,11 +188,13 @@ def _wheel_truth(model, wheels) -> tuple[np.ndarray, np.ndarray]:
     m_f = mc.copy()
     m_f[:3, :3] -= j * axes @ axes.T
     damping = cc + (visc / j) * bc @ mc[:3, :]
-    return first_order(m_f, damping, kc, bc @ axes @ np.linalg.pinv(axes))
+    a, b = first_order(m_f, damping, kc, np.hstack([bc @ axes @ np.linalg.pinv(axes), bc]))
+    return a, b[:, :3], b[:, 3:]
 
 
 def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray | None = None, actuators=None,
-                sensors=None, estimator=None, t_final: float = 0.0, fraction: float = 0.0) -> FlownPlant:
+                sensors=None, estimator=None, t_final: float = 0.0, fraction: float = 0.0,
+                measurement_noise: np.ndarray | None = None) -> FlownPlant:
     """The plant the controller ``fb`` flies on the truth ``dm`` (the module docstring): one definition for the
     truth margins and the truth loop's spectral radius.
 
@@ -169,6 +217,9 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
         ``[actuators] transport_delay_s``; its whole intervals are queued in front, :func:`closed_loop_matrix`),
         x_k+1 = Phi x_k + Gamma_early u_k-1 + Gamma_late u_k (:func:`flexsat.model.reduced.split_zoh`; u_k-1 is
         the ``applied`` state). A tip accelerometer's feed-through keeps the whole interval's hold (noted).
+    measurement_noise : ndarray, optional
+        1 sigma of the white noise the controller adds to each entry of its measurement vector (the LQR's
+        seeded ``attitude_noise``, ``rate_noise``, ...), per sample: the source "controller measurement".
     """
     from flexsat.model.reduced import split_zoh
 
@@ -177,14 +228,14 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
     wheels = None if actuators is None else actuators.wheels
     if wheels is not None and model is None:
         raise ValueError("flown_plant: the wheels need the truth model (model=...)")
-    a_t, b_t = (dm.a, dm.b) if wheels is None else _wheel_truth(model, wheels)
+    a_t, b_t, b_hub = (dm.a, dm.b, dm.b) if wheels is None else _wheel_truth(model, wheels)
     if wheels is None and not fraction:
         phi_t, early, gam_t = dm.phi, None, dm.gamma
     else:
         phi_t, early, gam_t = split_zoh(a_t, b_t, dt, float(fraction))
     nt = phi_t.shape[0]
     mekf = estimator is not None and estimator.type == "mekf"
-    nm = 9 if mekf else 0
+    nm = nw = 9 if mekf else 0  # the MEKF's states; its noise inputs n_st, n_v, Delta
     x = MemoryLayout([("truth", nt), ("applied", 3), *[(name, nm // 3) for name in ("a", "b", "g")]])  # MEKF's a, b, g
     size = x.size
     truth, applied, est = x["truth"], x["applied"], x.span("a", "g")
@@ -198,6 +249,7 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
     h[:, :n] = h_x
     h[:, applied] = feed
     parts = {"truth": slice(0, n), "applied": applied}
+    noise = _measurement_sources(fb, h.shape[0], size, sensors, measurement_noise)
     includes = {"wheels": wheels is not None, "estimator": "mekf" if mekf else "truth", "approximations": [],
                 "transport_fraction": float(fraction)}
     if fraction and np.any(feed):
@@ -219,22 +271,35 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
         g = (1.0 + 1e-6 * np.asarray(sensors.gyro_scale_factor_ppm, dtype=float))[:, None] * frame.T
         lay = AttitudeLayout(dm.n_modes)
         # rows over the whole state: theta_k, g_k, and the MEKF's stored a, b, g
-        eye = np.eye(size)
-        theta, gyro = eye[lay.attitude], g @ eye[lay.body_rate]
-        a_prev, b_prev, g_prev = eye[x["a"]], eye[x["b"]], eye[x["g"]]
-        prior = a_prev + dt * (0.5 * g_prev + 0.5 * gyro - b_prev)
+        # rows over [the whole state, the noise inputs (n_st, n_v, n_u: unit normal, 3 each)]
+        eye = np.eye(size + nw)
+        n_st, n_v, n_u = (eye[size + 3 * i: size + 3 * i + 3] for i in range(3))
+        walk = sensors.rrw * math.sqrt(dt) * n_u  # Delta_k = beta_k - beta_k-1
+        theta = eye[lay.attitude] + math.sqrt(period) * sensors.star_tracker_sigma * n_st
+        gyro = g @ eye[lay.body_rate] + sensors.arw / math.sqrt(dt) * n_v
+        a_prev, b_prev, g_prev = eye[x["a"]], eye[x["b"]], eye[x["g"]]  # g, b: their bias-free parts
+        prior = a_prev + dt * (0.5 * g_prev + 0.5 * gyro - b_prev) + 0.5 * dt * walk
         resid = theta - prior
-        a_now, b_now = prior + k_a @ resid, b_prev + k_b @ resid
-        phi[est] = np.vstack([a_now, b_now, gyro])  # stored at k + 1: a_k, b_k, g_k, from the state at k
+        a_now, b_now = prior + k_a @ resid, b_prev + k_b @ resid - walk
+        rows = np.vstack([a_now, b_now, gyro])  # stored at k + 1: a_k, b_k, g_k, from the state at k
+        phi[est] = rows[:, :size]
+        e_est = np.zeros((h.shape[0], nw))
         # the controller's attitude and rate rows read the estimate instead of the truth
         for r in range(h_x.shape[0]):
             row = h_x[r]
             hit = np.flatnonzero(row)
             if hit.size == 1 and row[hit[0]] == 1.0 and hit[0] < 3:
-                h[r] = a_now[hit[0]]
+                h[r], e_est[r] = a_now[hit[0], :size], a_now[hit[0], size:]
             elif hit.size == 1 and row[hit[0]] == 1.0 and lay.body_rate.start <= hit[0] < lay.body_rate.stop:
                 i = hit[0] - lay.body_rate.start
-                h[r] = gyro[i] - b_now[i]
+                seen = gyro[i] - b_now[i]
+                h[r], e_est[r] = seen[:size], seen[size:]
+        for i, name in enumerate(("star tracker", "gyro angle random walk", "gyro rate random walk")):
+            g_s = np.zeros((size, 3))
+            g_s[est] = rows[:, size + 3 * i: size + 3 * i + 3]
+            e_s = e_est[:, 3 * i: 3 * i + 3]
+            if np.any(g_s) or np.any(e_s):  # a level of zero: no source
+                noise[name] = (g_s, e_s)
         parts["mekf"] = est
         includes.update({"star_tracker_period": period, "mekf_gain": gain.tolist()})
         if period > 1:
@@ -244,4 +309,31 @@ def flown_plant(dm: DesignModel, fb: Feedback, model=None, modal_map: np.ndarray
             includes["approximations"].append("the star tracker's delay is not modelled")
     if not math.isfinite(float(np.abs(phi).max())):
         raise ValueError("flown_plant: the linearised loop is not finite")
-    return FlownPlant(phi, gamma, h, parts, includes)
+    b_torque = np.zeros((phi_t.shape[0], 3))
+    b_torque[:] = b_hub
+    return FlownPlant(phi, gamma, h, parts, includes, noise, (np.asarray(a_t, dtype=float), b_torque))
+
+
+def _measurement_sources(fb: Feedback, ny: int, size: int, sensors, measurement_noise) -> dict:
+    """The noise sources that reach only the controller's measurement vector (E; G = 0), on unit inputs: the
+    tip accelerometers' and strain gauges' of ``[sensors]`` (on their rows) and the controller's own."""
+    out = {}
+    start = 6 + (6 if fb.tip else 0)
+    spans = (("tip accelerometers", len(fb.accelerometers), getattr(sensors, "accelerometer_noise", 0.0),
+              bool(getattr(sensors, "tip_accelerometers", False))),
+             ("strain gauges", len(fb.strain_gauges), getattr(sensors, "strain_noise", 0.0),
+              bool(getattr(sensors, "strain_gauges", False))))
+    for name, count, sigma, flown in spans:
+        if count and flown and sigma > 0:
+            e = np.zeros((ny, count))
+            e[start: start + count] = sigma * np.eye(count)
+            out[name] = (np.zeros((size, count)), e)
+        start += count
+    if measurement_noise is not None:
+        sigma = np.asarray(measurement_noise, dtype=float)
+        if sigma.shape != (ny,):
+            raise ValueError(f"flown_plant: measurement_noise has {sigma.size} entries, the measurement vector {ny}")
+        keep = np.flatnonzero(sigma)
+        if keep.size:
+            out["controller measurement"] = (np.zeros((size, keep.size)), np.diag(sigma)[:, keep])
+    return out

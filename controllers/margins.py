@@ -51,7 +51,7 @@ __all__ = ["loop_margins", "design_and_truth_margins", "truth_modal_map", "truth
            "loop_response", "axis_loops", "plant_matrices", "siso_margins", "disk_margin", "frequency_grid", "low_end",
            "controller_response", "filtered_loop_check", "delay_split", "delayed_plant_matrices",
            "delayed_closed_loop_matrix", "delayed_loop_response", "crossing_delays", "all_axes_delay_margin",
-           "crossing_modes", "margin_warnings", "alias_hz"]
+           "crossing_modes", "margin_warnings", "alias_hz", "flown_closed_loop", "closed_loop_input"]
 
 AXES = "xyz"
 #: The grid's lowest frequency, Hz.
@@ -1091,22 +1091,10 @@ def truth_loop(controller, design, truth, dt: float, delay: int = 0, transport_s
         modes' share of that energy and the rigid body's (omega^T I omega, I the whole spacecraft's inertia;
         the coupling's cross terms left out).
     """
-    from flexsat.hardware.actuators import transport_split
-
-    from .design import design_model
-    from .flown import flown_plant
-
     if not hasattr(controller, "feedback"):
         return None
-    fb = controller.feedback()
-    modal_map = truth_modal_map(fb, design, truth, match)
-    dm = design_model(truth, dt)
-    whole, fraction = transport_split(transport_s, dt)
-    kit = {} if hardware is None else {"actuators": hardware.actuators, "sensors": hardware.sensors,
-                                       "estimator": hardware.estimator, "t_final": hardware.t_final}
-    flown = flown_plant(dm, fb, truth, modal_map, fraction=fraction, **kit)
-    values, vectors = np.linalg.eig(closed_loop_matrix(dm, fb, int(delay) + whole, modal_map,
-                                                       plant=(flown.phi, flown.gamma, flown.h)))
+    dm, fb, flown, slots, a = flown_closed_loop(controller, design, truth, dt, delay, transport_s, hardware, match)
+    values, vectors = np.linalg.eig(a)
     i = int(np.argmax(np.abs(values)))
     radius, z, v = float(np.abs(values[i])), values[i], vectors[:, i]
     n, lay = dm.n_modes, AttitudeLayout(dm.n_modes)
@@ -1118,3 +1106,56 @@ def truth_loop(controller, design, truth, dt: float, delay: int = 0, transport_s
             "least_stable": {"abs_z": radius, "frequency_hz": float(abs(np.angle(z)) / (2 * np.pi * dt)),
                              "mode": truth.mode_labels[int(np.argmax(modal))] if n else None,
                              "modal_energy_fraction": float(modal.sum() / total) if total > 0 else 0.0}}
+
+
+def flown_closed_loop(controller, design, truth, dt: float, delay: int = 0, transport_s: float = 0.0, hardware=None,
+               match=None, measurement_noise: np.ndarray | None = None) -> tuple:
+    """The loop that flies (:func:`truth_loop`'s): (dm, fb, flown, slots, A) with dm the truth's design model, fb
+    the controller's feedback, flown its :class:`~flexsat.controllers.flown.FlownPlant` (its noise sources, the
+    controller's own ``measurement_noise`` among them), slots the whole intervals of delay queued in front of it
+    and A the sampled closed loop (:func:`closed_loop_matrix`) on [plant, queue, controller state].
+
+    Parameters
+    ----------
+    controller, design, truth, dt, delay, transport_s, hardware, match
+        As :func:`truth_loop` (the controller has ``feedback()``).
+    measurement_noise : ndarray, optional
+        :func:`~flexsat.controllers.flown.flown_plant`'s.
+    """
+    from flexsat.hardware.actuators import transport_split
+
+    from .design import design_model
+    from .flown import flown_plant
+
+    fb = controller.feedback()
+    modal_map = truth_modal_map(fb, design, truth, match)
+    dm = design_model(truth, dt)
+    whole, fraction = transport_split(transport_s, dt)
+    kit = {} if hardware is None else {"actuators": hardware.actuators, "sensors": hardware.sensors,
+                                       "estimator": hardware.estimator, "t_final": hardware.t_final}
+    flown = flown_plant(dm, fb, truth, modal_map, fraction=fraction, measurement_noise=measurement_noise, **kit)
+    slots = int(delay) + whole
+    a = closed_loop_matrix(dm, fb, slots, modal_map, plant=(flown.phi, flown.gamma, flown.h))
+    return dm, fb, flown, slots, a
+
+
+def closed_loop_input(plant: tuple, fb: Feedback, delay: int, g: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """The input matrix of the closed loop :func:`closed_loop_matrix` (``plant`` given, ``delay`` intervals queued)
+    for an input w_k that reaches the plant's next state and its measurement now, x_k+1 = Phi x_k + Gamma u_k +
+    G w_k, y_k = H x_k + E w_k: [G + Gamma_q d E; 0 (the queue); b E] on [plant, queue, controller state]
+    (u_k = c xc_k + d y_k, xc_k+1 = a xc_k + b y_k; Gamma_q the delayed plant's input, :func:`_delayed`).
+
+    Parameters
+    ----------
+    plant : (Phi, Gamma, H)
+        The delay-free plant.
+    fb : Feedback
+    delay : int
+        Whole intervals queued in front of the plant.
+    g, e : ndarray
+        G (n_plant, m) and E (n_y, m); complex allowed (a phasor's).
+    """
+    phi, gamma, _ = _delayed(plant, delay)
+    g_q = np.zeros((phi.shape[0], g.shape[1]), dtype=np.result_type(g, e, float))
+    g_q[: g.shape[0]] = g
+    return np.vstack([g_q + gamma @ fb.d @ e, fb.b @ e])

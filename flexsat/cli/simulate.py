@@ -307,6 +307,37 @@ def _filter_text(f: dict) -> str:
     damping = f", damping {f['damping']:.3g}" if order == 2 else ""
     return f"lowpass {f['frequency_hz']:g} Hz (order {order}{damping})"
 
+def _cmd_noise(args: argparse.Namespace) -> int:
+    """``flexsat noise``: the predicted jitter at rest (:func:`flexsat.app.noise.predict_noise`)."""
+    import json
+
+    from ..app.noise import AXES, predict_noise
+    from ..app.scenario import default_scenario, load_scenario
+
+    scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
+    pred = predict_noise(scenario)
+    if args.plot:
+        from ..viz.plots import plot_noise
+
+        plot_noise(pred, args.plot, title=f"{scenario.name}: predicted attitude error at rest")
+    out = pred.to_dict()
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    loop = scenario.controller.loop
+    print(f"{scenario.name}: {scenario.controller.type} at {loop.rate_hz:g} Hz as flown on the truth, at rest "
+          f"({out['states']} states, max |z| = {out['spectral_radius']:.6f}); 1 sigma, urad; RPE over "
+          f"{pred.window_s:g} s")
+    print(f"{'source':24} " + " ".join(f"{'sigma ' + a:>8} {'RPE ' + a:>8}" for a in AXES) + "  share y")
+    rows = [(name, src["axes"]) for name, src in out["sources"].items()]
+    for name, axes in rows:
+        print(f"{name:24} " + " ".join(f"{1e6 * axes[a]['sigma_rad']:8.4g} {1e6 * axes[a]['rpe_rad']:8.4g}"
+                                       for a in AXES) + f"  {100 * axes['y']['share']:6.1f} %")
+    print(f"{'total':24} " + " ".join(f"{1e6 * out['axes'][a]['sigma_rad']:8.4g} {1e6 * out['axes'][a]['rpe_rad']:8.4g}"
+                                      for a in AXES))
+    return 0
+
+
 def _cmd_robustness(args: argparse.Namespace, usage_error) -> int:
     import json
     import sys
@@ -774,6 +805,14 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--plot", metavar="FILE.png", type=output_file(".png"),
                    help="write the spectral radius against the scale, each mode and all together")
     p.set_defaults(func=lambda a: _cmd_robustness(a, usage_error))
+
+    p = sub.add_parser("noise", help="the jitter at rest predicted from the noise sources: the steady-state "
+                                     "attitude error, its RPE over [pointing] window_s and each source's share")
+    p.add_argument("scenario", nargs="?", help="scenario TOML file or shipped scenario name (default: built-in)")
+    p.add_argument("--json", action="store_true", help="print the prediction as JSON")
+    p.add_argument("--plot", metavar="FILE.png", type=output_file(".png"),
+                   help="write the PSD per axis and its cumulative RMS (modes marked) and the RPE against the window")
+    p.set_defaults(func=_cmd_noise)
 
     p = sub.add_parser("compare", help="run several scenarios and compare their metrics and plots")
     p.add_argument("scenarios", nargs="+", help="scenario TOML files or shipped scenario names")

@@ -547,3 +547,56 @@ def _nichols_axis(ax, deg: np.ndarray, db: np.ndarray, f: np.ndarray, res: dict 
                  + ("" if res.get("phase_margin_deg") is None else f", PM {res['phase_margin_deg']:.1f} deg")
                  + ("" if gm is None else f", GM {gm:.1f} dB"), fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
+
+
+def plot_noise(pred, path: str | os.PathLike, title: str = "") -> None:
+    """The predicted attitude error at rest (:class:`flexsat.app.noise.NoisePrediction`): per axis the one-sided
+    PSD of the white sources (rad^2/Hz, log-log) with the truth's modes marked (grey) and each sinusoid's line
+    (red, its variance |Y|^2 / 2 as text), the cumulative RMS sqrt(int_0^f S df) (lines included at their
+    frequency) on a second axis; then the RPE's 1 sigma against the window length Dt, the ``[pointing] window_s``
+    marked.
+
+    Parameters
+    ----------
+    pred : NoisePrediction
+    path : str or PathLike
+        PNG.
+    title : str
+    """
+    fig = Figure(figsize=(9, 10), layout="constrained")
+    axes = fig.subplots(4, 1)
+    f = pred.frequency_hz
+    positive = f > 0
+    from ..controllers.jitter import Spectrum
+
+    cumulative = Spectrum(f, pred.psd).cumulative()
+    for i, name in enumerate("xyz"):
+        ax = axes[i]
+        ax.loglog(f[positive], pred.psd[positive, i], lw=1.2, color="C0", label=f"PSD {name}")
+        for _label, fm in pred.modes_hz:
+            if f[positive][0] <= fm <= f[-1]:
+                ax.axvline(fm, color="0.8", lw=0.7, zorder=0)
+        total = cumulative[:, i].copy()
+        for f0, var in pred.lines:
+            ax.axvline(f0, color="C3", lw=1.2)
+            ax.text(f0, ax.get_ylim()[1], f" {1e6 * np.sqrt(var[i]):.3g} urad", color="C3", va="top", fontsize=7)
+            total[f >= f0] += var[i]
+        ax.set_ylabel(f"S_{name} (rad^2/Hz)")
+        twin = ax.twinx()
+        twin.semilogx(f[positive], 1e6 * np.sqrt(total[positive]), color="C1", lw=1.2, label="cumulative RMS")
+        twin.set_ylabel("cumulative RMS (urad)", color="C1")
+        ax.set_title(f"axis {name}: sigma {1e6 * pred.sigma_rad[i]:.4g} urad, RPE({pred.window_s:g} s) "
+                     f"{1e6 * pred.rpe_rad[i]:.4g} urad (grey: modes)", fontsize=9)
+    axes[2].set_xlabel("frequency (Hz)")
+    windows, rpe = pred.rpe_curve
+    ax = axes[3]
+    for i, name in enumerate("xyz"):
+        ax.semilogx(windows, 1e6 * rpe[:, i], lw=1.4, label=name)
+    ax.axvline(pred.window_s, color="0.5", ls="--", lw=1)
+    ax.set_xlabel("window Dt (s)")
+    ax.set_ylabel("RPE 1 sigma (urad)")
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    save_figure(fig, path)
