@@ -184,6 +184,9 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
     if kf is not None and measured is None:
         notes.append("[controller] noise_seed not set: the run adds no measurement noise, none predicted")
     notes.append("no random disturbance torque in [disturbances]: none predicted")
+    if dist.orbit_altitude_km is not None or any(dist.torque):
+        notes.append("the constant torque and the gravity gradient (deterministic, slow: an offset, not jitter) are "
+                     "left out")
     info = {"states": int(a.shape[0]), "spectral_radius": radius, "lyapunov_seconds": seconds,
             "psd_integral_rad2": {ax: float(v) for ax, v in zip(AXES, sum((s.integral() for s in each.values()),
                                                                           np.zeros(3)), strict=True)},

@@ -573,6 +573,9 @@ def plot_noise(pred, path: str | os.PathLike, title: str = "") -> None:
     for i, name in enumerate("xyz"):
         ax = axes[i]
         ax.loglog(f[positive], pred.psd[positive, i], lw=1.2, color="C0", label=f"PSD {name}")
+        top = float(pred.psd[positive, i].max())
+        if top > 0:
+            ax.set_ylim(top * 1e-12, top * 10)  # twelve decades: a zero at the Nyquist rate would take the rest
         for _label, fm in pred.modes_hz:
             if f[positive][0] <= fm <= f[-1]:
                 ax.axvline(fm, color="0.8", lw=0.7, zorder=0)
