@@ -46,6 +46,33 @@ def test_prediction_matches_a_long_seeded_simulation_within_15_percent():
     assert np.all(pred.rpe_rad < 0.7 * pred.sigma_rad)  # the window removes the low frequencies: a real cut
 
 
+def test_mekf_sources_match_a_long_seeded_run_within_15_percent(tmp_path):
+    """slew_x_mekf at rest (its gravity gradient and initial offset taken out, linear plant, 2060 s): the star
+    tracker's and the gyro's noise through the MEKF and the PD, sigma (about the run's mean: the MEKF's bias
+    offset is no jitter) and RPE over 10 s per axis from 300 s, against flexsat noise."""
+    from flexsat.app.noise import predict_noise
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import load_scenario
+
+    text = (ROOT / "scenarios" / "slew_x_mekf.toml").read_text()
+    edits = (("orbit_altitude_km = 700.0", ""), ("attitude_deg = [0.05, -0.03, 0.02]", "attitude_deg = [0, 0, 0]"),
+             ("t_final = 600.0", "t_final = 2060.0"), ('method = "nonlinear"', 'method = "linear"'))
+    for old, new in edits:
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "mekf_rest.toml"
+    path.write_text(text)
+    sc = load_scenario(path)
+    pred = predict_noise(sc)
+    assert set(pred.sources) == {"star tracker", "gyro angle random walk", "gyro rate random walk"}
+    res = run_scenario(sc).result
+    e = res.attitude_error[res.t >= 300.0]
+    e = e - e.mean(axis=0)
+    dt = float(res.t[1] - res.t[0])
+    np.testing.assert_allclose(e.std(axis=0), pred.sigma_rad, rtol=0.15)
+    np.testing.assert_allclose(np.sqrt(np.mean(_windowed(e, dt, 10.0) ** 2, axis=0)), pred.rpe_rad, rtol=0.15)
+
+
 @pytest.fixture(scope="module")
 def mekf_with_sinusoid(tmp_path_factory):
     """slew_x_mekf (star tracker, gyro ARW and RRW into an MEKF, PD) with a sinusoidal torque added."""
