@@ -73,6 +73,24 @@ def test_mekf_sources_match_a_long_seeded_run_within_15_percent(tmp_path):
     np.testing.assert_allclose(np.sqrt(np.mean(_windowed(e, dt, 10.0) ** 2, axis=0)), pred.rpe_rad, rtol=0.15)
 
 
+def test_tip_accelerometer_noise_matches_a_seeded_run():
+    """[sensors] tip_accelerometers (tip_right, tip_left, 1e-3 m/s^2) into the LQG's Kalman filter, 4 modes, linear
+    plant: the pitch jitter they cause (the only source), predicted against 775 s at rest of a seeded run, 15 %."""
+    from flexsat.app.noise import predict_noise
+    from flexsat.app.run import run_scenario
+    from flexsat.app.scenario import scenario_from_dict
+
+    sc = scenario_from_dict({"model": {"modes": 4},
+                             "sensors": {"tip_accelerometers": ["tip_right", "tip_left"], "accelerometer_noise": 1e-3,
+                                         "seed": 3},
+                             "simulation": {"method": "linear", "t_final": 1075.0}})
+    pred = predict_noise(sc)
+    assert list(pred.sources) == ["tip accelerometers"]
+    res = run_scenario(sc).result
+    e = res.attitude_error[res.t >= 300.0]
+    assert np.sqrt(np.mean(e[:, 1] ** 2)) == pytest.approx(pred.sigma_rad[1], rel=0.15)
+
+
 @pytest.fixture(scope="module")
 def mekf_with_sinusoid(tmp_path_factory):
     """slew_x_mekf (star tracker, gyro ARW and RRW into an MEKF, PD) with a sinusoidal torque added."""
