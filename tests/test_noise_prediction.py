@@ -24,7 +24,7 @@ def _windowed(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
 
 
 def test_prediction_matches_a_long_seeded_simulation_within_15_percent():
-    """slew_y_noise (the LQG, attitude_noise 1e-5 rad, rate_noise 1e-6 rad/s, 12 modes, linear plant, 2000 s at
+    """slew_y_noise (the LQG, attitude_noise 1e-5 rad, rate_noise 1e-6 rad/s, 12 modes, nonlinear plant, 2000 s at
     rest): the 1 sigma attitude error and the RPE over 10 s per axis, from the run's time series after [pointing]
     start_after_s, against flexsat noise."""
     from flexsat.app.noise import predict_noise
