@@ -135,9 +135,10 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
     dist = scenario.disturbances
     sinusoid = any(dist.sinusoid_amplitude) and dist.sinusoid_frequency_hz > 0
     if not inputs and not sinusoid:
-        raise _refuse(scenario, "no noise source to predict from: set [controller] noise_seed (the LQR's "
-                                "attitude_noise, rate_noise on its measurements), [estimator] type = 'mekf' (the "
-                                "[sensors] noise) or [disturbances] sinusoid_amplitude")
+        seeded = "[controller] noise_seed (its attitude_noise, rate_noise on its measurements), " if kf is not None \
+            and hasattr(scenario.controller.params, "noise_seed") else ""
+        raise _refuse(scenario, f"no noise source to predict from: set {seeded}[estimator] type = 'mekf' (the "
+                                "[sensors] noise), [sensors] tip_accelerometers or [disturbances] sinusoid_amplitude")
     c = np.zeros((3, a.shape[0]))
     c[:, :3] = np.eye(3)  # the truth's attitude error, the state's first three entries
     start = time.perf_counter()
