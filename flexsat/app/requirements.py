@@ -60,11 +60,11 @@ TIME_SERIES: dict[str, tuple[str, str, Callable[[SimulationResult], np.ndarray]]
 #: torque profile without [maneuver]), so a requirement on one of them could never pass.
 TARGET_METRICS = ("pointing_error_deg", "final_pointing_error_deg", "max_tracking_error_deg", "settling_time_s",
                   "slew_settle_time_s", "rms_pointing_error_deg")
-_NOT_METRICS = ("pointing_tolerance_deg", "window_s", "extra")
+_NOT_METRICS = ("pointing_tolerance_deg", "window_s", "extra", "pointing")
 BASE_METRICS = tuple(f.name for f in dataclasses.fields(Metrics) if f.name not in _NOT_METRICS)
 MPC_METRICS = ("solve_time_median_s", "solve_time_max_s", "solve_overruns", "fallback_steps")
 WHEEL_METRICS = ("peak_wheel_speed_fraction",)
-MEKF_METRICS = ("estimation_error_max_deg", "estimation_error_rms_deg", "final_bias_error_deg_per_h")
+MEKF_METRICS = ("estimation_error_max_deg", "estimation_error_rms_deg", "final_bias_error_deg_per_h", "ake_deg")
 
 
 def summary_metrics(scenario) -> tuple[str, ...]:

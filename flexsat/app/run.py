@@ -320,7 +320,28 @@ def run_warnings(scenario: Scenario, result: SimulationResult, metrics: Metrics)
         out.append(f"tip bound {1e3 * scenario.controller.params.tip_bound:g} mm active at "
                    f"{extra['tip_bound_active_steps']} steps; attitude lags the reference by {lag:.3g} deg at "
                    f"the maneuver end, residual tip {1e3 * (metrics.residual_tip_amplitude_m or 0):.3g} mm")
-    return out
+    return out + pointing_warnings(scenario, metrics)
+
+
+def pointing_warnings(scenario: Scenario, metrics: Metrics) -> list[str]:
+    """A pointing-error index the run's evaluation span is too short for (``summary.json`` ``pointing.missing``
+    says it always): a ``warning:`` where the scenario asks for it, by a ``[pointing]`` section that differs
+    from the defaults or a requirement that bounds it (the default run's 60 s after its slew holds no two windows
+    60 s apart, and asks for no drift error).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    metrics : Metrics
+    """
+    from ..sim.pointing import NO_ESTIMATE, PointingSpec
+
+    if metrics.pointing is None:
+        return []
+    asked = {r.metric for r in scenario.requirements.items}
+    own = scenario.pointing != PointingSpec()
+    return [f"{key} has no value: {why}" for key, why in metrics.pointing.missing.items()
+            if why != NO_ESTIMATE and (own or key in asked)]
 
 
 @dataclass(frozen=True)
@@ -420,6 +441,7 @@ class RunOutput:
             "controller_design": {**self.controller.design_summary(), "margins": margins,
                                   "robustness": robustness, "criteria": criteria, "truth_loop": self.truth_loop},
             "metrics": self.metrics.to_dict(),
+            "pointing": self.metrics.pointing.to_dict() if self.metrics.pointing is not None else None,
             "run": {"loop": self.result.loop, "reason": self.result.loop_reason or None, "integrator": self.integrator},
             "requirements": [dict(r) for r in self.requirements],
             "warnings": list(self.warnings) + list(margins.get("warnings", ())) + list(criteria.get("warnings", ())),
@@ -512,7 +534,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
             raise
         raise RuntimeError(f"{scenario.source}: {exc}; the keys that drive the state: {_drivers(scenario)}") from None
     try:  # e.g. an [output] window that holds no sample of the run: named with the file and section
-        metrics = result.metrics(scenario.output.pointing_tolerance_deg, scenario.output.window)
+        metrics = result.metrics(scenario.output.pointing_tolerance_deg, scenario.output.window, scenario.pointing)
     except ValueError as exc:
         raise ScenarioError(_located(scenario, exc)) from None
     loop = flown_loop(scenario, controller, design, model, plan)

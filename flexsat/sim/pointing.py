@@ -9,9 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..common.params import between, param, validate
+import numpy as np
 
-__all__ = ["PointingSpec"]
+from ..common.params import ParameterError, between, param, validate
+from ..common.rotations import quat_from_rotvec, quat_to_matrix
+
+__all__ = ["PointingSpec", "PointingIndices", "pointing_indices", "sight_angle", "across_sight", "window_of",
+           "relative_error", "drift_error"]
 
 
 def _nonzero(value: tuple[float, float, float]) -> str | None:
@@ -44,3 +48,263 @@ class PointingSpec:
 
     def __post_init__(self) -> None:
         validate(self)
+        ratio = self.drift_interval_s / self.window_s
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ParameterError("drift_interval_s", self.drift_interval_s,
+                                 f"must be a whole multiple (>= 1) of window_s = {self.window_s:g} s: the drift "
+                                 "error compares the means of windows drift_interval_s / window_s windows apart")
+
+    @property
+    def line_of_sight(self) -> np.ndarray:
+        """The boresight as a unit vector, body frame, shape (3,)."""
+        b = np.asarray(self.boresight, dtype=float)
+        return b / np.linalg.norm(b)
+
+    @property
+    def drift_windows(self) -> int:
+        """j = drift_interval_s / window_s: how many windows apart the drift error's two windows are."""
+        return int(round(self.drift_interval_s / self.window_s))
+
+
+#: The axes' names in the ``pointing`` block, in body-axis order.
+AXES = ("x", "y", "z")
+
+
+def sight_angle(rotvec: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The angle between b and R(phi) b, rad, shape (n,): exact, for any rotation phi (rad, shape (n, 3)).
+
+    With phi the rotation vector of R_ref^-1 R it is the angle between the actual line of sight R b and the
+    target's R_ref b (a rotation keeps angles); with phi the estimation error, between the true and the estimated
+    line of sight.
+
+    Parameters
+    ----------
+    rotvec : ndarray, shape (n, 3)
+        rad.
+    b : ndarray, shape (3,)
+        Unit line of sight, body frame.
+    """
+    seen = quat_to_matrix(quat_from_rotvec(np.asarray(rotvec, dtype=float))) @ b
+    return np.arctan2(np.linalg.norm(np.cross(b, seen), axis=-1), seen @ b)
+
+
+def across_sight(rotvec: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The error rotation's component perpendicular to the line of sight b, in an orthonormal basis (u, v) of the
+    plane perpendicular to b (u along the body axis least aligned with b, made perpendicular), rad, shape (n, 2).
+    Its norm is the boresight's small-angle error; a rotation about b moves no line of sight.
+
+    Parameters
+    ----------
+    rotvec : ndarray, shape (n, 3)
+        rad.
+    b : ndarray, shape (3,)
+        Unit line of sight.
+    """
+    axis = np.eye(3)[int(np.argmin(np.abs(b)))]
+    u = axis - (axis @ b) * b
+    u /= np.linalg.norm(u)
+    v = np.cross(b, u)
+    return np.asarray(rotvec, dtype=float) @ np.stack([u, v], axis=1)
+
+
+def window_of(t: np.ndarray, start: float, window_s: float) -> tuple[np.ndarray, int]:
+    """Each sample's window k (consecutive, non-overlapping windows of length ``window_s`` from ``start``: window
+    k holds start + k window_s <= t < start + (k + 1) window_s), -1 for samples before ``start`` or in the last,
+    partial window; and the number K of whole windows (those the samples cover: the last sample, held one sample
+    interval, reaches the window's end).
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        The run's instants (uniform), s.
+    start : float
+        The evaluation start, s.
+    window_s : float
+        s.
+    """
+    h = float(t[1] - t[0]) if t.size > 1 else 0.0
+    whole = int(np.floor((t[-1] + h - start) / window_s + 1e-9)) if t[-1] >= start - 1e-9 else 0
+    k = np.floor((t - start) / window_s + 1e-9).astype(int)
+    k[(t < start - 1e-9) | (k >= whole)] = -1
+    return k, max(whole, 0)
+
+
+def window_means(x: np.ndarray, k: np.ndarray, count: int) -> np.ndarray:
+    """The mean of ``x`` over each window 0..count-1 (:func:`window_of`), shape (count, d).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, d)
+    k : ndarray of int, shape (n,)
+    count : int
+    """
+    inside = k >= 0
+    sums = np.zeros((count, x.shape[1]))
+    np.add.at(sums, k[inside], x[inside])
+    return sums / np.bincount(k[inside], minlength=count)[:, None]
+
+
+def relative_error(x: np.ndarray, k: np.ndarray, count: int) -> np.ndarray:
+    """RPE: x minus the mean of x over the window that holds the sample, for the samples of whole windows,
+    shape (m, d).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, d)
+    k : ndarray of int, shape (n,)
+        :func:`window_of`.
+    count : int
+    """
+    inside = k >= 0
+    return x[inside] - window_means(x, k, count)[k[inside]]
+
+
+def drift_error(x: np.ndarray, k: np.ndarray, count: int, j: int) -> np.ndarray:
+    """PDE: m_(i+j) - m_i, the change of the windowed mean between windows j apart, shape (count - j, d).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, d)
+    k : ndarray of int, shape (n,)
+        :func:`window_of`.
+    count : int
+    j : int
+        Windows apart (``drift_interval_s / window_s``).
+    """
+    m = window_means(x, k, count)
+    return m[j:] - m[:-j]
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x**2)))
+
+
+def _peak_sigma(values: np.ndarray | None) -> dict[str, float | None]:
+    """{max, sigma} of |values| (rad; values shape (m,)), None for none."""
+    if values is None or values.size == 0:
+        return {"max": None, "sigma": None}
+    return {"max": float(np.max(np.abs(values))), "sigma": _rms(values)}
+
+
+@dataclass(frozen=True)
+class PointingIndices:
+    """The pointing-error indices of one run over its evaluation span (ECSS-E-ST-60-10C), rad.
+
+    Attributes
+    ----------
+    spec : PointingSpec
+    start_s : float
+        The evaluation start: the maneuver's end + ``start_after_s``, s.
+    samples : int
+        Samples in the evaluation span.
+    windows : int
+        Whole windows of ``window_s`` in it.
+    boresight : dict
+        ``{ape, rpe, pde, ake}`` each ``{max, sigma}`` (rad) of the line of sight's error.
+    axes : dict
+        Per body axis ``x``, ``y``, ``z``: ``{ape, rpe, pde, ake}`` each ``{max, sigma}`` (rad).
+    missing : dict
+        Index name (``ape_deg`` ...) -> why it has no value.
+    """
+
+    spec: PointingSpec
+    start_s: float
+    samples: int
+    windows: int
+    boresight: dict
+    axes: dict
+    missing: dict
+
+    def metric(self, name: str) -> float | None:
+        """The boresight's max of ``name`` (``ape``, ``rpe``, ``pde``, ``ake``), deg (None: no value).
+
+        Parameters
+        ----------
+        name : str
+        """
+        value = self.boresight[name]["max"]
+        return None if value is None else float(np.rad2deg(value))
+
+    def to_dict(self) -> dict:
+        """``summary.json`` ``pointing``: the spec, the span, and per axis and for the boresight each index's
+        max and 1 sigma (RMS over its samples), deg; ``missing`` says why an index has none."""
+        def deg(block):
+            return {f"{name}_{stat}_deg": None if v is None else float(np.rad2deg(v))
+                    for name, stats in block.items() for stat, v in stats.items()}
+
+        return {"boresight_unit": self.spec.line_of_sight.tolist(), "window_s": self.spec.window_s,
+                "drift_interval_s": self.spec.drift_interval_s, "start_s": self.start_s, "samples": self.samples,
+                "windows": self.windows, "boresight": deg(self.boresight),
+                "axes": {a: deg(v) for a, v in self.axes.items()}, "missing": dict(self.missing)}
+
+
+#: Why a run has no knowledge error: what flies no estimator whose estimate the result records.
+NO_ESTIMATE = ("no estimator's attitude estimate is recorded: only [estimator] type = 'mekf' records one (the LQR's "
+               "Kalman filter estimates inside the controller, and its estimate is not in the result)")
+
+
+def pointing_indices(t: np.ndarray, error: np.ndarray, spec: PointingSpec, start: float,
+                     knowledge: np.ndarray | None = None) -> PointingIndices:
+    """APE, RPE(window_s), PDE(drift_interval_s) and AKE over t >= ``start``, per axis and for the boresight.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        The run's (uniform) instants, s.
+    error : ndarray, shape (n, 3)
+        The pointing error e(t): rotation vector of R_target^-1 R, body axes, rad.
+    spec : PointingSpec
+    start : float
+        The evaluation start, s.
+    knowledge : ndarray, shape (n, 3), optional
+        The estimation error (truth = estimate exp(e_k)), rad; None: no estimator flies.
+    """
+    t, error = np.asarray(t, dtype=float), np.asarray(error, dtype=float)
+    b, inside = spec.line_of_sight, t >= start - 1e-9
+    k, count = window_of(t, start, spec.window_s)
+    j = spec.drift_windows
+    missing = _missing(t, start, spec, int(inside.sum()), count, knowledge is None)
+    perp = across_sight(error, b)
+    rel = relative_error(error, k, count) if count else None
+    rel_b = relative_error(perp, k, count) if count else None
+    drift = drift_error(error, k, count, j) if count > j else None
+    drift_b = drift_error(perp, k, count, j) if count > j else None
+    span = error[inside] if inside.any() else None
+    known = knowledge[inside] if knowledge is not None and inside.any() else None
+
+    def column(x, i):
+        return None if x is None else x[:, i]
+
+    axes = {a: {"ape": _peak_sigma(column(span, i)), "rpe": _peak_sigma(column(rel, i)),
+                "pde": _peak_sigma(column(drift, i)), "ake": _peak_sigma(column(known, i))}
+            for i, a in enumerate(AXES)}
+    bore = {"ape": _peak_sigma(None if span is None else sight_angle(span, b)),
+            "rpe": _peak_sigma(None if rel_b is None else np.linalg.norm(rel_b, axis=1)),
+            "pde": _peak_sigma(None if drift_b is None else np.linalg.norm(drift_b, axis=1)),
+            "ake": _peak_sigma(None if known is None else sight_angle(known, b))}
+    return PointingIndices(spec, float(start), int(inside.sum()), count, bore, axes, missing)
+
+
+def _missing(t: np.ndarray, start: float, spec: PointingSpec, samples: int, count: int,
+             no_estimate: bool) -> dict[str, str]:
+    """Why each index that has no value has none (the span it would need)."""
+    h = float(t[1] - t[0]) if t.size > 1 else 0.0
+    held = max(0.0, t[-1] + h - start)
+    span = (f"the evaluation span from t = {start:g} s (the maneuver's end + [pointing] start_after_s = "
+            f"{spec.start_after_s:g} s) to the run's end, {t[-1]:g} s, covers {held:g} s")
+    out = {}
+    if samples == 0:
+        out["ape_deg"] = f"{span}: it holds no sample; it needs the run to reach t = {start:g} s"
+    if count == 0:
+        out["rpe_deg"] = (f"{span}: it holds no whole [pointing] window_s = {spec.window_s:g} s window; it needs "
+                          f"{spec.window_s:g} s")
+    if count <= spec.drift_windows:
+        need = (spec.drift_windows + 1) * spec.window_s
+        out["pde_deg"] = (f"{span}: it holds {count} whole window(s) of [pointing] window_s = {spec.window_s:g} s, "
+                          f"and two windows [pointing] drift_interval_s = {spec.drift_interval_s:g} s apart need "
+                          f"{need:g} s")
+    if no_estimate:
+        out["ake_deg"] = NO_ESTIMATE
+    elif samples == 0:
+        out["ake_deg"] = out["ape_deg"]
+    return out

@@ -11,6 +11,7 @@ import numpy as np
 from ..common.params import ParameterError
 from ..common.rotations import error_rotvec, quat_from_rotvec
 from ..model.reduced import TIP_POINTS
+from .pointing import PointingIndices, PointingSpec, pointing_indices
 
 __all__ = ["SimulationResult", "Metrics", "window_samples"]
 
@@ -74,8 +75,14 @@ class Metrics:
         The settling tolerance used, deg.
     window_s : tuple of float
         The RMS window used, s.
+    ape_deg, rpe_deg, pde_deg : float or None
+        The boresight's absolute pointing error, relative pointing error over ``[pointing] window_s`` and drift
+        error over ``drift_interval_s``, each its max over the evaluation span, deg (None: the span is too short;
+        ``pointing.missing`` says why). ``ake_deg``, the knowledge error, is in ``extra`` where an MEKF flies.
     extra : dict
         Controller metrics (MPC solve times, fallbacks, overruns).
+    pointing : PointingIndices or None
+        Every pointing-error index, per axis and for the boresight (``summary.json`` ``pointing``).
     """
 
     final_pointing_error_deg: float | None
@@ -88,7 +95,11 @@ class Metrics:
     saturation_fraction: float
     pointing_tolerance_deg: float
     window_s: tuple[float, float]
+    ape_deg: float | None = None
+    rpe_deg: float | None = None
+    pde_deg: float | None = None
     extra: dict[str, float] = field(default_factory=dict)
+    pointing: PointingIndices | None = field(default=None, compare=False, repr=False)
 
     def to_dict(self) -> dict[str, object]:
         """The metrics as JSON-ready data (``summary.json`` ``metrics``).
@@ -97,7 +108,7 @@ class Metrics:
         -------
         dict
         """
-        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("extra", "pointing")}
         out["window_s"] = list(self.window_s)
         out.update(self.extra)
         return out
@@ -269,14 +280,35 @@ class SimulationResult:
             return None
         return self._once("_estimation_error", lambda: error_rotvec(self.attitude_estimate, self.quaternion))
 
+    def pointing_error(self) -> np.ndarray:
+        """The pointing error e(t): rotation vector of R_target^-1 R (body axes, rad, shape (n, 3)); without a
+        target, the attitude error to the reference."""
+        if self.target is None:
+            return self.attitude_error.copy()
+        return self._once("_pointing_error", lambda: error_rotvec(quat_from_rotvec(self.target), self.quaternion))
+
     def pointing_error_deg(self) -> np.ndarray:
         """Angle to the final target attitude, deg, shape (n,) (NaN where the run has no target)."""
         if self.target is None:
             return np.full(self.t.size, np.nan)
-        return self._once("_pointing_error_deg", lambda: np.rad2deg(np.linalg.norm(
-            error_rotvec(quat_from_rotvec(self.target), self.quaternion), axis=-1)))
+        return self._once("_pointing_error_deg", lambda: np.rad2deg(np.linalg.norm(self.pointing_error(), axis=-1)))
 
-    def metrics(self, pointing_tolerance_deg: float = 0.01, window: tuple[float, float] | None = None) -> Metrics:
+    def pointing_indices(self, spec: PointingSpec | None = None) -> PointingIndices:
+        """The pointing-error indices (:func:`flexsat.sim.pointing.pointing_indices`) of :meth:`pointing_error`
+        over t >= the maneuver's end + ``spec.start_after_s``; the knowledge error from the MEKF's
+        :attr:`estimation_error` (None without one).
+
+        Parameters
+        ----------
+        spec : PointingSpec, optional
+            The ``[pointing]`` section (default: its defaults).
+        """
+        spec = PointingSpec() if spec is None else spec
+        return pointing_indices(self.t, self.pointing_error(), spec, self.maneuver_end + spec.start_after_s,
+                                self.estimation_error)
+
+    def metrics(self, pointing_tolerance_deg: float = 0.01, window: tuple[float, float] | None = None,
+                pointing: PointingSpec | None = None) -> Metrics:
         """Metrics over the run (see :class:`Metrics`); ``window`` (s) defaults to [end of maneuver, end of run].
 
         Parameters
@@ -285,6 +317,8 @@ class SimulationResult:
             Settling tolerance, deg.
         window : tuple of float, optional
             [t_start, t_end] of the RMS window, s.
+        pointing : PointingSpec, optional
+            The line of sight and windows of the pointing-error indices (default: ``[pointing]``'s defaults).
         """
         if not pointing_tolerance_deg > 0:
             raise ParameterError("pointing_tolerance_deg", pointing_tolerance_deg, "must be > 0 deg")
@@ -303,13 +337,18 @@ class SimulationResult:
         after = t >= end - 1e-9
         residual = float(np.abs(self.tip_points[after]).max()) if np.any(after) else None
         at_limit = np.any(self.saturated, axis=1)[:-1]
+        indices = self.pointing_indices(pointing)
+        extra = self._controller_metrics()
+        if self.estimation_error is not None:
+            extra["ake_deg"] = indices.metric("ake")
         return Metrics(
             final_pointing_error_deg=final, max_tracking_error_deg=tracking, settling_time_s=settle,
             slew_settle_time_s=slew_settle, residual_tip_amplitude_m=residual, rms_pointing_error_deg=rms,
             max_torque_nm=float(np.abs(self.torque[:-1]).max()) if t.size > 1 else 0.0,
             saturation_fraction=float(np.mean(at_limit)) if at_limit.size else 0.0,
             pointing_tolerance_deg=float(pointing_tolerance_deg), window_s=(float(lo), float(hi)),
-            extra=self._controller_metrics(),
+            ape_deg=indices.metric("ape"), rpe_deg=indices.metric("rpe"), pde_deg=indices.metric("pde"),
+            extra=extra, pointing=indices,
         )
 
     def _controller_metrics(self) -> dict[str, float]:
