@@ -92,7 +92,7 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     from ..app.scenario import default_scenario, load_scenario
 
     start = time.perf_counter()
-    check_outputs("--out", args.out, RUN_FILES)
+    check_outputs("--out", args.out, RUN_FILES + ((POINTING_PLOT,) if args.plots else ()))
     scenario = _overridden(load_scenario(args.scenario) if args.scenario else default_scenario(), args)
     progress = progress_cls(f"simulate {scenario.name}")
     phases = PhaseTimes(progress) if profiling() else None
@@ -103,7 +103,7 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
         progress.close()
     wall = time.perf_counter() - t0
     out = Path(args.out)
-    summary = write_run(run, out, args.rerun, {"wall_time_s": wall})
+    summary = write_run(run, out, args.rerun, {"wall_time_s": wall}, plots=args.plots)
     warn = _warn(progress)
     for text in summary["controller_design"]["margins"].get("warnings", ()):  # in summary.json's warnings too
         warn(text)
@@ -373,17 +373,23 @@ def _hardware_text(m) -> str:
 
 #: The files a run writes in its folder (:func:`write_run`).
 RUN_FILES = ("summary.json", "timeseries.npz")
+#: ``flexsat simulate --plots``: the pointing error's PSD, cumulative RMS and RPE against the window, per axis.
+POINTING_PLOT = "pointing.png"
 
 
-def write_run(run, out: Path, rerun: str | None, extra: dict) -> dict:
-    """A run's ``summary.json`` (with ``extra`` keys), ``timeseries.npz`` and recording, as one unit; returns the
-    summary."""
+def write_run(run, out: Path, rerun: str | None, extra: dict, plots: bool = False) -> dict:
+    """A run's ``summary.json`` (with ``extra`` keys), ``timeseries.npz``, recording and (``plots``) its
+    :data:`POINTING_PLOT`, as one unit; returns the summary."""
     from ..common.io import StagedOutputs, write_json
 
     summary = {**run.summary(), **extra}
     summary_name, series_name = RUN_FILES
-    with StagedOutputs(out) as staged:  # summary, series and recording: all or none
+    with StagedOutputs(out) as staged:  # summary, series, recording and plots: all or none
         run.result.write_npz(staged / series_name)
+        if plots:
+            from ..viz.plots import plot_pointing
+
+            plot_pointing(run.result, run.scenario.pointing, run.model.omega / (2 * np.pi), staged / POINTING_PLOT)
         if rerun:
             from ..viz import telemetry
 
@@ -757,6 +763,8 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--t-final", type=arg_type(SimulationOptions, "t_final"), help="override [simulation] t_final, s")
     p.add_argument("--method", choices=list(PLANTS), help="override [simulation] method")
     p.add_argument("--rerun", metavar="FILE.rrd", type=rrd_path, help="also write a rerun recording")
+    p.add_argument("--plots", action="store_true", help=f"also write {POINTING_PLOT}: per axis the pointing error's "
+                   "PSD and cumulative RMS (modes marked) and the RPE against the window length")
     p.set_defaults(func=lambda a: _cmd_simulate(a, progress_cls))
 
     p = sub.add_parser("margins", help="gain, phase, delay and disk margins of a scenario's sampled loop, every 0 dB "

@@ -15,7 +15,7 @@ from ..common.params import ParameterError, between, param, validate
 from ..common.rotations import quat_from_rotvec, quat_to_matrix
 
 __all__ = ["PointingSpec", "PointingIndices", "pointing_indices", "sight_angle", "across_sight", "window_of",
-           "relative_error", "drift_error"]
+           "relative_error", "drift_error", "pointing_psd", "cumulative_rms", "rpe_by_window"]
 
 
 def _nonzero(value: tuple[float, float, float]) -> str | None:
@@ -307,4 +307,77 @@ def _missing(t: np.ndarray, start: float, spec: PointingSpec, samples: int, coun
         out["ake_deg"] = NO_ESTIMATE
     elif samples == 0:
         out["ake_deg"] = out["ape_deg"]
+    return out
+
+
+def pointing_psd(t: np.ndarray, x: np.ndarray, segment_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The one-sided power spectral density of a pointing error by Welch's method (``scipy.signal.welch``: Hann
+    segments overlapping by half, no detrending, so the mean's power is in the lowest bins), per column. For a
+    stationary error its integral is the mean square (the APE's 1 sigma squared; tested to a few per cent on white
+    noise and a sinusoid); a transient that decays at the span's start is weighed down by the first segment's
+    taper (start the span after it: ``[pointing] start_after_s``). One definition for ``simulate --plots`` and the
+    noise prediction's comparison.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Uniform instants, s.
+    x : ndarray, shape (n,) or (n, d)
+        The error, rad.
+    segment_s : float, optional
+        Welch's segment length, s (default: max(256 samples, the span / 8), at most the span).
+
+    Returns
+    -------
+    f : ndarray, shape (m,)
+        Hz.
+    psd : ndarray, shape (m,) or (m, d)
+        rad^2/Hz.
+    """
+    from scipy.signal import welch
+
+    t, x = np.asarray(t, dtype=float), np.asarray(x, dtype=float)
+    if t.size < 2:
+        raise ParameterError("t", t.size, "a spectrum needs at least 2 samples")
+    h = float(t[1] - t[0])
+    per = max(256, t.size // 8) if segment_s is None else int(round(segment_s / h))
+    f, psd = welch(x, fs=1.0 / h, window="hann", nperseg=min(max(per, 2), t.size), detrend=False, axis=0)
+    return f, psd
+
+
+def cumulative_rms(f: np.ndarray, psd: np.ndarray) -> np.ndarray:
+    """sqrt of the PSD's integral from 0 to each frequency (rectangles of the bin width: Welch's sum), rad; its
+    last value is the error's RMS.
+
+    Parameters
+    ----------
+    f : ndarray, shape (m,)
+        Uniform frequencies, Hz.
+    psd : ndarray, shape (m,) or (m, d)
+        rad^2/Hz.
+    """
+    df = float(f[1] - f[0]) if f.size > 1 else 0.0
+    return np.sqrt(np.cumsum(psd, axis=0) * df)
+
+
+def rpe_by_window(t: np.ndarray, x: np.ndarray, start: float, windows_s: np.ndarray) -> np.ndarray:
+    """The RPE's 1 sigma (RMS over the samples of whole windows, :func:`relative_error`) for each window length,
+    per column (NaN where no whole window fits), rad, shape (len(windows_s), d).
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        s.
+    x : ndarray, shape (n, d)
+        rad.
+    start : float
+        The evaluation start, s.
+    windows_s : ndarray
+        Window lengths, s.
+    """
+    out = np.full((len(windows_s), x.shape[1]), np.nan)
+    for i, w in enumerate(windows_s):
+        k, count = window_of(t, start, float(w))
+        if count:
+            out[i] = np.sqrt(np.mean(relative_error(x, k, count) ** 2, axis=0))
     return out

@@ -14,12 +14,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..common.io import write_atomic
+from ..common.params import ParameterError
 from ..structure.convergence import ConvergenceResult
 from ..structure.modes import GlobalModes
 from ..structure.sweep import SWEEP_PARAMETERS, SweepResult
 
 __all__ = ["plot_sweep", "plot_convergence", "plot_mode_shapes", "plot_comparison", "plot_campaign", "plot_hardware",
-           "plot_robustness"]
+           "plot_robustness", "plot_pointing"]
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> None:
@@ -547,3 +548,64 @@ def _nichols_axis(ax, deg: np.ndarray, db: np.ndarray, f: np.ndarray, res: dict 
                  + ("" if res.get("phase_margin_deg") is None else f", PM {res['phase_margin_deg']:.1f} deg")
                  + ("" if gm is None else f", GM {gm:.1f} dB"), fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
+
+
+def plot_pointing(result, spec, frequencies_hz, path: str | os.PathLike) -> None:
+    """Per axis (rows x, y, z) over the pointing indices' evaluation span: the pointing error's PSD
+    (:func:`flexsat.sim.pointing.pointing_psd`) and its cumulative RMS against frequency with the model's modes
+    marked (below the Nyquist frequency), and the RPE's 1 sigma and the APE's against the window length.
+
+    Parameters
+    ----------
+    result : SimulationResult
+    spec : PointingSpec
+        ``[pointing]``: the evaluation start and the window marked.
+    frequencies_hz : array_like
+        The model's modal frequencies, Hz.
+    path : str or path-like
+        The PNG.
+    """
+    from ..sim.pointing import AXES, cumulative_rms, pointing_psd, rpe_by_window
+
+    start = result.maneuver_end + spec.start_after_s
+    inside = result.t >= start - 1e-9
+    t, e = result.t[inside], result.pointing_error()[inside]
+    if t.size < 2:
+        raise ParameterError("[pointing] start_after_s", spec.start_after_s,
+                             f"the evaluation span from {start:g} s holds {t.size} sample(s): nothing to plot")
+    urad = 1e6
+    f, psd = pointing_psd(t, e)
+    cum = cumulative_rms(f, psd)
+    h = float(t[1] - t[0])
+    span = t[-1] + h - t[0]
+    windows = np.unique(np.geomspace(2 * h, span, 30))
+    rpe = rpe_by_window(t, e, t[0], windows)
+    nyquist = 0.5 / h
+    modes = [fm for fm in np.asarray(frequencies_hz, dtype=float) if 0 < fm < nyquist]
+    fig = Figure(figsize=(12, 8.5), layout="constrained")
+    axes = fig.subplots(3, 3)
+    for i, axis in enumerate(AXES):
+        ax = axes[i, 0]
+        ax.loglog(f[1:], urad**2 * psd[1:, i] + 1e-300, lw=0.9)
+        ax.set(ylabel=f"{axis}: PSD (µrad²/Hz)")
+        ax = axes[i, 1]
+        ax.semilogx(f[1:], urad * cum[1:, i], lw=1.2)
+        ax.axhline(urad * np.sqrt(np.mean(e[:, i] ** 2)), color="0.5", ls=":", lw=1, label="RMS of the series")
+        ax.set(ylabel=f"{axis}: cumulative RMS (µrad)")
+        for col in (0, 1):
+            for fm in modes:
+                axes[i, col].axvline(fm, color="tab:red", lw=0.6, alpha=0.5)
+        ax = axes[i, 2]
+        ax.loglog(windows, urad * rpe[:, i] + 1e-300, "o-", ms=3, lw=1, label="RPE 1 sigma")
+        ax.axhline(urad * np.sqrt(np.mean(e[:, i] ** 2)), color="0.5", ls=":", lw=1, label="APE 1 sigma")
+        ax.axvline(spec.window_s, color="tab:green", ls="--", lw=1, label=f"window_s = {spec.window_s:g} s")
+        ax.set(ylabel=f"{axis}: RPE (µrad)")
+    axes[0, 1].legend(fontsize=7)
+    axes[0, 2].legend(fontsize=7)
+    axes[0, 0].set_title("pointing-error PSD (modes red)")
+    axes[0, 1].set_title("cumulative RMS from 0 Hz (Welch: a stationary error's)")
+    axes[0, 2].set_title("RPE against the window length")
+    for col, label in enumerate(("frequency (Hz)", "frequency (Hz)", "window (s)")):
+        axes[2, col].set_xlabel(label)
+    fig.suptitle(f"Pointing error from t = {start:g} s ({t.size} samples, {span:g} s)", fontsize=10)
+    save_figure(fig, path)

@@ -18,7 +18,13 @@ Entity tree of a simulation recording
 ``world/panel_left``             Mesh3D in world coordinates: the undeformed panel moved with the hub
                                  plus the elastic deflection (modal superposition, Eq. 21) times
                                  ``exaggeration``
+``world/boresight``              Arrows3D per step: the line of sight R b from the hub centre, one span long
+``world/boresight_trace``        LineStrips3D (static): the path of the line of sight's tip in the inertial frame
+``world/boresight_target``       Arrows3D (static): the target's line of sight R_target b (runs with a target)
 ``plots/pointing/error``         angle to the target, deg; ``plots/pointing/tolerance`` the tolerance
+``plots/boresight/angle``        angle between the line of sight and the target's, µrad; ``across``: the error's
+                                 components across b (u, v of :func:`flexsat.sim.pointing.across_sight`), µrad;
+                                 ``indices/<ape|rpe|pde|ake>`` the run's boresight indices (max), µrad
 ``plots/attitude/{attitude,reference,error}``  rotation vectors (x, y, z), deg (``estimate``: the MEKF's)
 ``plots/rates``                  body rates (x, y, z), deg/s
 ``plots/torque/{applied,command}``  torque (x, y, z), N m; ``plots/torque/limit`` +-limit
@@ -265,6 +271,36 @@ def _log_signals(rec, rr, run, t) -> None:
     _log_hardware(rec, rr, res, t)
 
 
+def _log_boresight(rec, rr, run, t, length: float) -> None:
+    """The line of sight (``[pointing] boresight``) drawn from the hub, its tip's trace, and its error and the
+    run's indices as series (µrad)."""
+    from ..common.rotations import quat_from_rotvec, quat_to_matrix
+    from ..sim.pointing import across_sight, sight_angle
+
+    res, spec = run.result, run.scenario.pointing
+    b = spec.line_of_sight
+    sight = length * (quat_to_matrix(res.quaternion) @ b)
+    rec.send_columns("world/boresight", indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=rr.Arrows3D.columns(
+        origins=res.position, vectors=sight))
+    rec.log("world/boresight", rr.Arrows3D.from_fields(colors=[[240, 200, 40]]), static=True)
+    rec.log("world/boresight_trace", rr.LineStrips3D([res.position + sight], colors=[[240, 200, 40]], radii=0.01),
+            static=True)
+    if res.target is not None:
+        rec.log("world/boresight_target", rr.Arrows3D(origins=[res.position[0]], vectors=[
+            length * (quat_to_matrix(quat_from_rotvec(res.target)) @ b)], colors=[[150, 150, 150]]), static=True)
+    error, urad = res.pointing_error(), 1e6
+    _series(rec, rr, "plots/boresight/angle", t, urad * sight_angle(error, b), ["line of sight to target"],
+            [[240, 200, 40]])
+    _series(rec, rr, "plots/boresight/across", t, urad * across_sight(error, b), ["across u", "across v"],
+            [AXIS_COLORS[0], AXIS_COLORS[2]])
+    indices = run.metrics.pointing
+    for name in ("ape", "rpe", "pde", "ake"):
+        value = None if indices is None else indices.boresight[name]["max"]
+        if value is not None:
+            _series(rec, rr, f"plots/boresight/indices/{name}", t, np.full(t.size, urad * value),
+                    [f"{name.upper()} {urad * value:.4g} µrad"], [[150] * 3], 1.0)
+
+
 def _log_hardware(rec, rr, res, t) -> None:
     if res.wheel_speed is not None:
         rpm = 60.0 / (2.0 * np.pi)
@@ -310,6 +346,7 @@ def simulation_blueprint(run, exaggeration: float):
         return rrb.TimeSeriesView(origin=origin, name=name, contents=contents, axis_x=whole, plot_legend=legend)
 
     views = [view("plots/pointing", "Pointing error (deg)"),
+             view("plots/boresight", "Boresight error and indices (µrad)"),
              view("plots/torque", "Torque (N m)", ["$origin/applied", "$origin/limit"]),
              view("plots/tip", "Tip deflection (mm)"),
              view("plots/rates", "Body rates (deg/s)"),
@@ -371,6 +408,7 @@ def write_simulation(run, path: str | os.PathLike, exaggeration: float | None = 
         rec.send_columns("world/hub", indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=rr.Transform3D.columns(
             translation=res.position, quaternion=res.quaternion))
         _log_panels(rec, rr, run, t, exaggeration, grid)
+        _log_boresight(rec, rr, run, t, max(r0 + p.length for _, _, p in sc.wings))
         _log_signals(rec, rr, run, t)
         _close(rec)
     return path
