@@ -246,3 +246,12 @@ def test_knowledge_error_requirement_needs_an_estimator(tmp_path):
     path.write_text(SMALL + '[[requirements]]\nname = "know"\nmetric = "ake_deg"\nmax = 1.0\n')
     with pytest.raises(ScenarioError, match="ake_deg.*does not report it"):
         load_scenario(path)
+
+
+def test_a_span_after_the_run_leaves_every_index_none_and_plots_nothing_with_warnings(tmp_path, capsys):
+    """[pointing] start_after_s past the run's end: APE, RPE, PDE none, each a warning; --plots says it cannot."""
+    summary, _, err = _simulate(tmp_path, SMALL + "[pointing]\nstart_after_s = 50.0\n", capsys, "--plots")
+    assert [summary["metrics"][k] for k in ("ape_deg", "rpe_deg", "pde_deg")] == [None, None, None]
+    assert "warning: ape_deg has no value" in err and "needs the run to reach t = 70 s" in err
+    assert "warning: --plots:" in err and "pointing.png not written" in err
+    assert not (tmp_path / "o" / "pointing.png").exists() and (tmp_path / "o" / "summary.json").exists()

@@ -103,8 +103,13 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
         progress.close()
     wall = time.perf_counter() - t0
     out = Path(args.out)
-    summary = write_run(run, out, args.rerun, {"wall_time_s": wall}, plots=args.plots)
     warn = _warn(progress)
+    plots = args.plots and run.metrics.pointing.samples >= 2
+    if args.plots and not plots:
+        warn(f"--plots: the pointing indices' evaluation span holds {run.metrics.pointing.samples} sample(s) (from "
+             f"t = {run.metrics.pointing.start_s:g} s, [pointing] start_after_s after the maneuver, to the run's end, "
+             f"{run.result.t[-1]:g} s): no spectrum, {POINTING_PLOT} not written")
+    summary = write_run(run, out, args.rerun, {"wall_time_s": wall}, plots=plots)
     for text in summary["controller_design"]["margins"].get("warnings", ()):  # in summary.json's warnings too
         warn(text)
     for text in summary["controller_design"]["criteria"].get("warnings", ()):
