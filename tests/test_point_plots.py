@@ -84,3 +84,6 @@ def test_replay_draws_the_line_of_sight_and_its_indices(tmp_path, capsys):
     for name in ("ape", "rpe", "pde"):
         logged = ent[(f"/plots/boresight/indices/{name}", "Scalars:scalars")][0][0]
         assert logged == pytest.approx(1e6 * np.deg2rad(summary["metrics"][f"{name}_deg"]), rel=1e-6)
+    from .test_telemetry import _view_names
+
+    assert "Boresight error and indices (µrad)" in _view_names(tmp_path / "r.rrd")
