@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..common.params import ParameterError, between, param, validate
-from ..common.rotations import quat_from_rotvec, quat_to_matrix
 
 __all__ = ["PointingSpec", "PointingIndices", "pointing_indices", "sight_angle", "across_sight", "window_of",
            "relative_error", "drift_error", "pointing_psd", "cumulative_rms", "rpe_by_window"]
@@ -84,7 +83,12 @@ def sight_angle(rotvec: np.ndarray, b: np.ndarray) -> np.ndarray:
     b : ndarray, shape (3,)
         Unit line of sight, body frame.
     """
-    seen = quat_to_matrix(quat_from_rotvec(np.asarray(rotvec, dtype=float))) @ b
+    phi = np.asarray(rotvec, dtype=float)
+    theta = np.linalg.norm(phi, axis=-1, keepdims=True)
+    # Rodrigues: R b = b cos(theta) + (phi x b) sin(theta)/theta + phi (phi . b) (1 - cos(theta))/theta^2, the
+    # quotients as sinc (no branch at theta = 0)
+    seen = (b * np.cos(theta) + np.cross(phi, b) * np.sinc(theta / np.pi)
+            + phi * (phi @ b)[:, None] * 0.5 * np.sinc(theta / (2 * np.pi)) ** 2)
     return np.arctan2(np.linalg.norm(np.cross(b, seen), axis=-1), seen @ b)
 
 
@@ -139,9 +143,9 @@ def window_means(x: np.ndarray, k: np.ndarray, count: int) -> np.ndarray:
     count : int
     """
     inside = k >= 0
-    sums = np.zeros((count, x.shape[1]))
-    np.add.at(sums, k[inside], x[inside])
-    return sums / np.bincount(k[inside], minlength=count)[:, None]
+    kk, xs = k[inside], x[inside]
+    sums = np.stack([np.bincount(kk, weights=xs[:, i], minlength=count) for i in range(x.shape[1])], axis=1)
+    return sums / np.bincount(kk, minlength=count)[:, None]
 
 
 def relative_error(x: np.ndarray, k: np.ndarray, count: int) -> np.ndarray:
