@@ -84,12 +84,14 @@ def sight_angle(rotvec: np.ndarray, b: np.ndarray) -> np.ndarray:
         Unit line of sight, body frame.
     """
     phi = np.asarray(rotvec, dtype=float)
-    theta = np.linalg.norm(phi, axis=-1, keepdims=True)
-    # Rodrigues: R b = b cos(theta) + (phi x b) sin(theta)/theta + phi (phi . b) (1 - cos(theta))/theta^2, the
-    # quotients as sinc (no branch at theta = 0)
-    seen = (b * np.cos(theta) + np.cross(phi, b) * np.sinc(theta / np.pi)
-            + phi * (phi @ b)[:, None] * 0.5 * np.sinc(theta / (2 * np.pi)) ** 2)
-    return np.arctan2(np.linalg.norm(np.cross(b, seen), axis=-1), seen @ b)
+    theta = np.linalg.norm(phi, axis=-1)
+    # Rodrigues: R b = b cos(theta) + (phi x b) S + phi (phi . b) C, S = sin(theta)/theta, C = (1 - cos(theta))/theta^2
+    # (as sinc: no branch at theta = 0). With p = phi . b and phi_perp = phi - p b: b . R b = cos(theta) + C p^2 and
+    # b x R b = S phi_perp + C p (b x phi_perp), two orthogonal terms of norms S |phi_perp| and C |p| |phi_perp|.
+    along = phi @ b
+    across = np.linalg.norm(phi - along[:, None] * b, axis=-1)
+    sin_q, cos_q = np.sinc(theta / np.pi), 0.5 * np.sinc(theta / (2 * np.pi)) ** 2
+    return np.arctan2(across * np.hypot(sin_q, cos_q * along), np.cos(theta) + cos_q * along**2)
 
 
 def across_sight(rotvec: np.ndarray, b: np.ndarray) -> np.ndarray:
