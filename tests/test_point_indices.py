@@ -255,3 +255,12 @@ def test_a_span_after_the_run_leaves_every_index_none_and_plots_nothing_with_war
     assert "warning: ape_deg has no value" in err and "needs the run to reach t = 70 s" in err
     assert "warning: --plots:" in err and "pointing.png not written" in err
     assert not (tmp_path / "o" / "pointing.png").exists() and (tmp_path / "o" / "summary.json").exists()
+
+
+def test_a_window_shorter_than_two_control_periods_is_refused_before_the_run(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(SMALL + "[pointing]\nwindow_s = 0.15\ndrift_interval_s = 0.15\n")
+    assert main(["simulate", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "[pointing] window_s = 0.15" in err and "0.2 s" in err
+    assert not (tmp_path / "o").exists()

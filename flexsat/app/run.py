@@ -525,6 +525,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     try:
         if scenario.output.window is not None:  # refused before the run and its warnings: one line
             window_samples(plan.t, scenario.output.window, 0.0)
+        scenario.pointing.check_sampling(plan.t)
         result = _simulate(scenario, model, controller, design, stepping if pending else progress, plan)
         said()
     except ValueError as exc:  # a design or combination refused at run time: name the file and section
@@ -614,7 +615,7 @@ def _sections(scenario: Scenario):
     yield from (("controller", scenario.controller.loop), ("controller", scenario.controller.params),
                 ("simulation", scenario.simulation), ("initial", scenario.initial),
                 ("actuators", scenario.actuators), ("sensors", scenario.sensors), ("estimator", scenario.estimator),
-                ("disturbances", scenario.disturbances), ("output", scenario.output))
+                ("disturbances", scenario.disturbances), ("output", scenario.output), ("pointing", scenario.pointing))
     if scenario.maneuver is not None:
         yield "maneuver", scenario.maneuver
 

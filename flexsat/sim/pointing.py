@@ -53,6 +53,21 @@ class PointingSpec:
                                  f"must be a whole multiple (>= 1) of window_s = {self.window_s:g} s: the drift "
                                  "error compares the means of windows drift_interval_s / window_s windows apart")
 
+    def check_sampling(self, t: np.ndarray) -> None:
+        """Refuse a window shorter than the run's sample interval (a ParameterError naming ``window_s``): its
+        windows would hold one sample or none, so no relative error and no mean to compare.
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            The run's (uniform) instants, s.
+        """
+        h = float(t[1] - t[0]) if len(t) > 1 else 0.0
+        if self.window_s < 2 * h * (1 - 1e-9):
+            raise ParameterError("window_s", self.window_s, f"must be at least two of the run's sample intervals, "
+                                 f"{2 * h:g} s (the control period {h:g} s): a window of one sample has no relative "
+                                 "error")
+
     @property
     def line_of_sight(self) -> np.ndarray:
         """The boresight as a unit vector, body frame, shape (3,)."""
