@@ -78,7 +78,8 @@ class Metrics:
     ape_deg, rpe_deg, pde_deg : float or None
         The boresight's absolute pointing error, relative pointing error over ``[pointing] window_s`` and drift
         error over ``drift_interval_s``, each its max over the evaluation span, deg (None: the span is too short;
-        ``pointing.missing`` says why). ``ake_deg``, the knowledge error, is in ``extra`` where an MEKF flies.
+        ``pointing.missing`` says why). ``ake_deg``, the knowledge error, is in ``extra`` where an MEKF flies (and the
+        span holds a sample).
     extra : dict
         Controller metrics (MPC solve times, fallbacks, overruns).
     pointing : PointingIndices or None
@@ -339,7 +340,7 @@ class SimulationResult:
         at_limit = np.any(self.saturated, axis=1)[:-1]
         indices = self.pointing_indices(pointing)
         extra = self._controller_metrics()
-        if self.estimation_error is not None:
+        if indices.metric("ake") is not None:  # an MEKF flies and the span holds a sample (else pointing.missing)
             extra["ake_deg"] = indices.metric("ake")
         return Metrics(
             final_pointing_error_deg=final, max_tracking_error_deg=tracking, settling_time_s=settle,
