@@ -33,7 +33,8 @@ from .requirements import summary_metrics
 from .scenario import DesignSpec, Scenario
 
 __all__ = ["Campaign", "metric_columns", "statistics", "clopper_pearson_lower", "success_runs", "verification",
-           "unstable", "unstable_truths", "TRUTH_RADIUS"]
+           "unstable", "unstable_truths", "TRUTH_RADIUS", "imbalanced_speed_columns", "mode_frequencies",
+           "JITTER_METRICS"]
 
 #: The metrics a campaign summarises and plots first.
 MAIN_METRICS = ("settling_time_s", "max_tracking_error_deg", "final_pointing_error_deg", "residual_tip_amplitude_m",
@@ -48,6 +49,42 @@ def metric_columns(scenario: Scenario) -> tuple[str, ...]:
     scenario : Scenario
     """
     return summary_metrics(scenario)
+
+
+#: The pointing-jitter metrics a campaign plots against an imbalanced wheel's dispersed speed (``wheel_speed.png``).
+JITTER_METRICS = ("ape_deg", "rpe_deg", "rms_pointing_error_deg")
+
+
+def imbalanced_speed_columns(scenario: Scenario) -> tuple[str, ...]:
+    """The ``runs.csv`` columns of the dispersed initial speeds of the wheels that carry an imbalance
+    (``initial.wheel_speed_rpm.x`` for wheel 1, ``.y`` and ``.z`` for wheels 2 and 3): empty when no wheel is
+    imbalanced or ``initial.wheel_speed_rpm`` is not dispersed.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+    act = scenario.actuators
+    if act.type != "reaction_wheels" or "initial.wheel_speed_rpm" not in scenario.dispersions.keys:
+        return ()
+    static = act.static_imbalance_kg_m or ()
+    dynamic = act.dynamic_imbalance_kg_m2 or ()
+    count = max(len(static), len(dynamic))
+    carry = [i for i in range(count) if (i < len(static) and static[i]) or (i < len(dynamic) and dynamic[i])]
+    return tuple(f"initial.wheel_speed_rpm.{'xyz'[i]}" for i in carry if i < 3)
+
+
+def mode_frequencies(scenario: Scenario) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The nominal truth model's flexible-mode frequencies, Hz, shape (n,), and their labels (``AS(1,1)`` ...).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+    from .run import build_model
+
+    model = build_model(scenario)[1]
+    return model.omega / (2.0 * np.pi), tuple(model.mode_labels)
 
 
 #: ``runs.csv``'s column of the truth loop's spectral radius: a run at or above 1 fails every requirement.

@@ -11,7 +11,9 @@ Each entry names a scenario key as ``"section.key"`` and a distribution::
     "sensors.star_tracker_misalignment_deg" = { dist = "misalignment", angle_deg = 0.01 }
 
 ``normal`` and ``uniform`` disperse a number, or a three-vector per axis (``mean``, ``std``,
-``low``, ``high`` one number for every axis or three). With ``relative = true`` the mean (default
+``low``, ``high`` one number for every axis or three; a uniform axis with ``low = high`` is held at that
+value, as in ``"initial.wheel_speed_rpm" = { dist = "uniform", low = [40, 0, 0], high = [70, 0, 0] }``:
+one wheel's speed dispersed, the other two at rest). With ``relative = true`` the mean (default
 1), low and high are factors of the nominal value and the drawn value is nominal x factor;
 otherwise they are values in the key's own unit (the mean defaults to the nominal value). An
 integer key is rounded to the nearest integer before the run, and recorded as flown.
@@ -196,7 +198,8 @@ class Dispersion:
         Normal: mean (default: the nominal value, or 1 if relative) and standard deviation (> 0);
         inertia_tensor: ``std`` is the relative sigma of the principal moments.
     low, high : float or tuple of float, optional
-        Uniform: the bounds, low < high.
+        Uniform: the bounds, low < high (per axis of a three-vector low <= high, low < high on at least one: an
+        axis with low = high flies that value in every run, e.g. one wheel's speed dispersed, the others held).
     relative : bool
         mean/low/high are factors of the nominal value.
     misalignment_deg : float, optional
@@ -240,8 +243,10 @@ class Dispersion:
         if self.dist == "normal" and (self.std is None or not np.all(np.asarray(self.std) > 0)):
             raise ParameterError(f"{self.key}.std", self.std, "a normal dispersion needs std > 0")
         if self.dist == "uniform" and (self.low is None or self.high is None
-                                       or not np.all(np.asarray(self.low) < np.asarray(self.high))):
-            raise ParameterError(f"{self.key}.low", (self.low, self.high), "a uniform dispersion needs low < high")
+                                       or not np.all(np.asarray(self.low) <= np.asarray(self.high))
+                                       or not np.any(np.asarray(self.low) < np.asarray(self.high))):
+            raise ParameterError(f"{self.key}.low", (self.low, self.high), "a uniform dispersion needs low < high "
+                                 "(per axis low <= high, an axis with low = high held there, and low < high on one)")
         if self.dist == "inertia_tensor":
             if self.key != "spacecraft.hub_inertia":
                 raise ParameterError(f"{self.key}.dist", self.dist, "inertia_tensor applies to spacecraft.hub_inertia")

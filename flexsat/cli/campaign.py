@@ -19,7 +19,8 @@ SPEC = "campaign-spec.json"
 ROWS = "runs.csv"
 VERIFICATION = "verification.md"
 #: The files a campaign writes in its folder (the figures: :func:`flexsat.viz.plots.plot_campaign`).
-CAMPAIGN_FILES = (SPEC, ROWS, "campaign.json", VERIFICATION, "histograms.png", "requirements.png", "sensitivity.png")
+CAMPAIGN_FILES = (SPEC, ROWS, "campaign.json", VERIFICATION, "histograms.png", "requirements.png", "sensitivity.png",
+                  "wheel_speed.png")
 #: Worst runs listed per requirement in verification.md.
 WORST = 5
 

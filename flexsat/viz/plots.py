@@ -180,8 +180,9 @@ def _failed_any(row: dict, names) -> bool:
 def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> list[str]:
     """Histograms of the main metrics over a campaign's ok runs (runs failing a requirement stacked
     in red, a requirement on that metric drawn at its bound), one histogram per requirement of its
-    value with the bound (``requirements.png``), and each metric against the dispersed parameter
-    that explains most of its variance (largest squared correlation).
+    value with the bound (``requirements.png``), each metric against the dispersed parameter
+    that explains most of its variance (largest squared correlation), and where an imbalanced wheel's
+    speed is dispersed the jitter metrics against its harmonic with the modes marked (``wheel_speed.png``).
 
     Parameters
     ----------
@@ -189,7 +190,7 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
         ``runs.csv`` rows.
     campaign : Campaign
     out_dir : str or path-like
-        Folder for ``histograms.png``, ``requirements.png`` and ``sensitivity.png``.
+        Folder for ``histograms.png``, ``requirements.png``, ``sensitivity.png`` and ``wheel_speed.png``.
     """
     from ..app.campaign import MAIN_METRICS
 
@@ -254,7 +255,43 @@ def plot_campaign(rows: list[dict], campaign, out_dir: str | os.PathLike) -> lis
             ax.set_ylabel(f"{name} ({units[name]})", fontsize=8)
         save_figure(fig, out / "sensitivity.png")
         files.append(str(out / "sensitivity.png"))
+    files += _plot_wheel_speed(ok, campaign, out)
     return files
+
+
+def _plot_wheel_speed(ok: list[dict], campaign, out: Path) -> list[str]:
+    """``wheel_speed.png``: the pointing-jitter metrics (:data:`flexsat.app.campaign.JITTER_METRICS`) of the ok
+    runs against each imbalanced wheel's dispersed speed as its harmonic |Omega| / 2 pi (Hz), the nominal truth
+    model's modes in that band marked; nothing when no imbalanced wheel's speed is dispersed (the file list)."""
+    from ..app.campaign import JITTER_METRICS, imbalanced_speed_columns, mode_frequencies
+
+    columns = [c for c in imbalanced_speed_columns(campaign.scenario)
+               if len({r.get(c) for r in ok if r.get(c) is not None}) > 1]
+    metrics = [m for m in JITTER_METRICS if any(r.get(m) is not None for r in ok)]
+    if not columns or not metrics:
+        return []
+    modes, labels = mode_frequencies(campaign.scenario)
+    fig = _panel_row(len(columns))
+    for i, col in enumerate(columns):
+        ax = _panel(fig, len(columns), i)
+        pts = sorted((abs(float(r[col])) / 60.0, r) for r in ok if r.get(col) is not None)
+        f = np.array([p[0] for p in pts])
+        for name in metrics:
+            y = np.array([np.nan if r.get(name) is None else float(r[name]) for _, r in pts])
+            ax.semilogy(f, 3600.0 * y, ".-", ms=4, lw=0.8, label=name.removesuffix("_deg"))
+        for hz, label in zip(modes, labels, strict=True):
+            if f[0] <= hz <= f[-1]:
+                ax.axvline(hz, color="0.5", ls="--", lw=0.8)
+                ax.annotate(f" {label} {hz:.3f} Hz", (hz, 0.03), xycoords=("data", "axes fraction"), fontsize=7,
+                            ha="left", va="bottom", color="0.35")
+        wheel = "xyz".index(col[-1]) + 1
+        ax.set_xlabel(f"wheel {wheel} harmonic |Omega| / 2 pi, Hz (rpm / 60)", fontsize=8)
+        ax.set_ylabel("pointing error, arcsec", fontsize=8)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{campaign.scenario.name}: {len(ok)} ok runs\njitter against the imbalanced wheel's speed "
+                 "(dashed: the modes)", fontsize=8)
+    save_figure(fig, out / "wheel_speed.png")
+    return [str(out / "wheel_speed.png")]
 
 
 #: The campaign figures' margins, in: left, right, bottom, top, and between panels (a fixed layout: matplotlib's
