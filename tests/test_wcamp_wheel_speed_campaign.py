@@ -35,7 +35,7 @@ def _closed_loop_modes_hz(scenario) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.slow
-def test_the_jitter_peaks_at_the_wheel_speed_whose_harmonic_meets_the_closed_loop_panel_mode(tmp_path):
+def test_the_jitter_peaks_at_the_wheel_speed_whose_harmonic_meets_the_closed_loop_panel_mode(tmp_path, capsys):
     pytest.importorskip("dask.distributed")
     from flexsat.cli.main import main
 
@@ -60,6 +60,16 @@ def test_the_jitter_peaks_at_the_wheel_speed_whose_harmonic_meets_the_closed_loo
         assert int(np.argmax(jitter)) == nearest, (metric, harmonic[np.argmax(jitter)], mode)
         assert jitter[nearest] > 5.0 * jitter[ends].max(), metric
     assert (out / "wheel_speed.png").read_bytes()[:4] == b"\x89PNG"
+    printed = capsys.readouterr().out
+    peak = rows[nearest]
+    assert (f"jitter peak: rpe_deg {float(peak['rpe_deg']):.4g} deg at run {peak['run']}, {SPEED} = "
+            f"{float(peak[SPEED]):.4g} rpm") in printed
+    from flexsat.app.run import build_model
+
+    model = build_model(load_scenario(SCENARIO))[1]
+    panel = model.omega[list(model.mode_labels).index("AS(1,1)")] / (2 * np.pi)
+    assert abs(panel - mode) < 0.01 * mode and f"the model's modes there: AS(1,1) {panel:.4g} Hz" in printed
+    assert any(line.split()[0] == "rpe_deg" for line in printed.splitlines())
 
 
 def test_a_uniform_three_vector_dispersion_holds_an_axis_given_low_equal_to_high():

@@ -558,7 +558,9 @@ def _campaign_in(work: Path, out: Path, campaign, spec: dict, args, run_rows) ->
         from ..viz.plots import plot_campaign
 
         figures = plot_campaign(rows, campaign, staged.dir)
-    _print(stats, out, figures, report is not None)
+    jitter = _jitter_metrics(campaign)
+    _print(stats, out, figures, report is not None, jitter)
+    _print_jitter_peak(campaign, rows)
     return 0
 
 
@@ -674,7 +676,7 @@ def _summary(campaign, rows) -> dict:
             "metrics": statistics(rows, metric_columns(campaign.scenario)), "failures": failed}
 
 
-def _print(stats: dict, out: Path, figures, report: bool) -> None:
+def _print(stats: dict, out: Path, figures, report: bool, extra: tuple[str, ...] = ()) -> None:
     from ..app.campaign import MAIN_METRICS
 
     counts = stats["counts"]
@@ -686,7 +688,7 @@ def _print(stats: dict, out: Path, figures, report: bool) -> None:
               f"{bad['passing_series']} of them within every bound over the run): each fails every requirement",
               file=sys.stderr)
     print(f"{'metric':<28} {'mean':>11} {'p50':>11} {'p95':>11} {'p99':>11} {'max':>11}")
-    for name in MAIN_METRICS:
+    for name in MAIN_METRICS + tuple(m for m in extra if m not in MAIN_METRICS):
         s = stats["metrics"].get(name, {})
         if s.get("count"):
             print(f"{name:<28} " + " ".join(f"{s[k]:>11.4g}" for k in ("mean", "p50", "p95", "p99", "max")))
@@ -696,6 +698,33 @@ def _print(stats: dict, out: Path, figures, report: bool) -> None:
               f"{100 * v['reliability']:g} % needs {v['runs_needed']} zero-failure runs")
     written = [out / ROWS, out / "campaign.json"] + ([out / VERIFICATION] if report else [])
     print("wrote " + ", ".join(str(p) for p in written) + ", " + ", ".join(Path(f).name for f in figures))
+
+
+def _jitter_metrics(campaign) -> tuple[str, ...]:
+    """The jitter metrics the summary prints beside the main ones: where an imbalanced wheel's speed is dispersed."""
+    from ..app.campaign import JITTER_METRICS, imbalanced_speed_columns
+
+    return JITTER_METRICS if imbalanced_speed_columns(campaign.scenario) else ()
+
+
+def _print_jitter_peak(campaign, rows: list[dict]) -> None:
+    """Where an imbalanced wheel's speed is dispersed: the run of the largest RPE, its wheel speed and harmonic
+    |Omega| / 2 pi, and the nominal truth model's modes within the band of harmonics flown (the modes
+    ``wheel_speed.png`` marks)."""
+    from ..app.campaign import imbalanced_speed_columns, mode_frequencies
+
+    ok = [r for r in rows if r["status"] == "ok" and r.get("rpe_deg") is not None]
+    for col in imbalanced_speed_columns(campaign.scenario):
+        speeds = [abs(float(r[col])) for r in ok if r.get(col) is not None]
+        if len(set(speeds)) < 2:
+            continue
+        peak = max(ok, key=lambda r: float(r["rpe_deg"]))
+        lo, hi = min(speeds) / 60.0, max(speeds) / 60.0
+        modes, labels = mode_frequencies(campaign.scenario)
+        inside = [f"{label} {hz:.4g} Hz" for hz, label in zip(modes, labels, strict=True) if lo <= hz <= hi]
+        print(f"jitter peak: rpe_deg {float(peak['rpe_deg']):.4g} deg at run {peak['run']}, {col} = "
+              f"{float(peak[col]):.4g} rpm (harmonic {abs(float(peak[col])) / 60.0:.4g} Hz); harmonics flown "
+              f"{lo:.4g}-{hi:.4g} Hz, the model's modes there: {', '.join(inside) or 'none'}")
 
 
 def _fmt(value) -> str:
