@@ -270,18 +270,102 @@ def delayed_closed_loop_matrix(dm: DesignModel, fb: Feedback, delays_s, modal_ma
     return _closed(*delayed_plant_matrices(dm, fb, delays_s, modal_map), fb)
 
 
-def _response(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray | None, z: np.ndarray) -> np.ndarray:
-    """c (z I - a)^-1 b (+ d) at each z, shape (n_z, rows c, cols b), in chunks."""
+#: A matrix of at least this many states is decomposed once (:func:`_decompose`) for its frequency responses
+#: instead of solved densely at each frequency (the same method for every z of a matrix, so that a grid and the
+#: root searches refining it agree; the default model's matrices, < 64 states, are solved as before).
+DECOMPOSE_FROM = 64
+#: The largest condition number of the decomposition's similarity accepted (else the dense solve at each z).
+DECOMPOSE_COND = 1e6
+#: Eigenvalues closer than this (relative to max(1, |lambda|)) are kept together in a small dense block.
+CLUSTER_TOL = 1e-6
+_DECOMPOSED: dict = {}
+
+
+def _dense_response(a: np.ndarray, b: np.ndarray, c: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """c (z I - a)^-1 b by a dense solve at each z, in chunks of ~2e6 matrix entries, shape (n_z, rows c, cols b)."""
     out = np.empty((z.size, c.shape[0], b.shape[1]), dtype=complex)
+    eye = np.eye(a.shape[0])
+    step = max(1, int(2e6 // (a.shape[0] ** 2)))
+    for i in range(0, z.size, step):
+        zz = z[i : i + step]
+        m = zz[:, None, None] * eye - a
+        out[i : i + step] = c @ np.linalg.solve(m, np.broadcast_to(b, (zz.size, *b.shape)))
+    return out
+
+
+def _decompose(a: np.ndarray):
+    """a = W blockdiag(T11, diag(lam)) W^-1, or None when that is ill-conditioned: a complex Schur form with the
+    clustered eigenvalues (a rigid body's repeated 1, a queue's 0: Jordan blocks) ordered first into the small
+    block T11, decoupled from the rest by a Sylvester solve, and the rest (distinct eigenvalues) diagonalised.
+    Returns (W, W^-1, T11, lam); O(n^3) once, then :func:`_response` is O(n) per frequency and right-hand side."""
+    import scipy.linalg
+
+    n = a.shape[0]
+    w = np.linalg.eigvals(a)
+    gap = np.abs(w[:, None] - w[None, :])
+    np.fill_diagonal(gap, np.inf)
+    clustered = np.min(gap, axis=1) < CLUSTER_TOL * np.maximum(1.0, np.abs(w))
+    marks = w[clustered]
+
+    def first(x):
+        return bool(marks.size) and bool(np.min(np.abs(marks - x)) < 1e3 * CLUSTER_TOL * max(1.0, abs(x)))
+
+    t, q, k = scipy.linalg.schur(a, output="complex", sort=first)
+    if k > max(8, n // 4):
+        return None
+    x = scipy.linalg.solve_sylvester(t[:k, :k], -t[k:, k:], -t[:k, k:]) if k else np.zeros((0, n - k))
+    lam, v = np.linalg.eig(t[k:, k:])
+    s = np.eye(n, dtype=complex)
+    s[:k, k:] = x
+    vb = np.eye(n, dtype=complex)
+    vb[k:, k:] = v
+    wmat = q @ s @ vb
+    try:
+        winv = np.linalg.solve(vb, np.linalg.solve(s, q.conj().T))
+    except np.linalg.LinAlgError:
+        return None
+    if not np.linalg.norm(wmat, 2) * np.linalg.norm(winv, 2) <= DECOMPOSE_COND:
+        return None
+    rebuilt = (wmat[:, :k] @ t[:k, :k] @ winv[:k] + (wmat[:, k:] * lam) @ winv[k:]).real
+    if not np.linalg.norm(rebuilt - a) <= 1e-11 * max(np.linalg.norm(a), 1.0):
+        return None
+    return wmat, winv, t[:k, :k], lam
+
+
+def _decomposed(a: np.ndarray):
+    """:func:`_decompose` of ``a``, remembered for the last few matrices (a margin's search asks the same plant
+    and controller again and again)."""
+    key = (a.shape, a.tobytes())
+    if key not in _DECOMPOSED:
+        if len(_DECOMPOSED) >= 8:
+            _DECOMPOSED.pop(next(iter(_DECOMPOSED)))
+        _DECOMPOSED[key] = _decompose(a)
+    return _DECOMPOSED[key]
+
+
+def _response(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray | None, z: np.ndarray) -> np.ndarray:
+    """c (z I - a)^-1 b (+ d) at each z, shape (n_z, rows c, cols b).
+
+    For ``a`` of :data:`DECOMPOSE_FROM` states or more, from one decomposition of ``a`` (:func:`_decompose`:
+    O(n^3) once, then O(n) per frequency and column, no (n_z, n, n) array), when it is well conditioned; else a
+    dense solve at each z (O(n^3) each)."""
+    z = np.asarray(z)
     if a.shape[0] == 0:
-        out[:] = 0.0
-    else:
-        eye = np.eye(a.shape[0])
-        step = max(1, int(2e6 // (a.shape[0] ** 2)))
+        out = np.zeros((z.size, c.shape[0], b.shape[1]), dtype=complex)
+    elif a.shape[0] >= DECOMPOSE_FROM and (parts := _decomposed(a)) is not None:
+        wmat, winv, t11, lam = parts
+        k = t11.shape[0]
+        left, right = c @ wmat, winv @ b
+        out = np.empty((z.size, c.shape[0], b.shape[1]), dtype=complex)
+        step = max(1, int(2e6 // (lam.size * c.shape[0] + 1)))
         for i in range(0, z.size, step):
             zz = z[i : i + step]
-            m = zz[:, None, None] * eye - a
-            out[i : i + step] = c @ np.linalg.solve(m, np.broadcast_to(b, (zz.size, *b.shape)))
+            out[i : i + step] = (left[None, :, k:] / (zz[:, None] - lam[None, :])[:, None, :]) @ right[k:]
+        if k:
+            m = z[:, None, None] * np.eye(k) - t11
+            out += left[:, :k] @ np.linalg.solve(m, np.broadcast_to(right[:k], (z.size, *right[:k].shape)))
+    else:
+        out = _dense_response(a, b, c, z)
     if d is not None:
         out += d
     return out
@@ -316,12 +400,20 @@ def controller_response(fb: Feedback, z: np.ndarray) -> np.ndarray:
     r = np.setdiff1d(np.arange(fb.a.shape[0]), q)
     powers = np.power.outer(1.0 / z, np.arange(1, slots + 1))  # z^-(j+1), (n_z, slots)
     cq = np.einsum("kj,ajb->kab", powers, fb.c[:, q].reshape(3, slots, 3))
-    aq = np.einsum("kj,ajb->kab", powers, fb.a[np.ix_(r, q)].reshape(r.size, slots, 3))
     n_y = fb.b.shape[1]
-    if r.size:
+    if r.size >= DECOMPOSE_FROM:  # G [a_r,j ... | b_r] on the constant columns, then Aq's powers of z^-1 after
+        rhs = np.concatenate([fb.a[np.ix_(r, q)], fb.b[r]], axis=1)
+        g = _response(fb.a[np.ix_(r, r)], rhs, fb.c[:, r], None, z)  # (n_z, 3, 3 slots + n_y)
+        g_aq = np.einsum("kj,kajb->kab", powers, g[:, :, :nq].reshape(z.size, 3, slots, 3))
+        g_b = g[:, :, nq:]
+    elif r.size:
+        aq = np.einsum("kj,ajb->kab", powers, fb.a[np.ix_(r, q)].reshape(r.size, slots, 3))
         rhs = np.concatenate([aq, np.broadcast_to(fb.b[r], (z.size, r.size, n_y))], axis=2)
-        x = np.linalg.solve(z[:, None, None] * np.eye(r.size) - fb.a[np.ix_(r, r)], rhs)
-        g = fb.c[:, r] @ x  # (n_z, 3, 3 + n_y)
+        g = np.empty((z.size, 3, 3 + n_y), dtype=complex)
+        step = max(1, int(2e6 // r.size**2))  # chunks: no (n_z, n_r, n_r) array
+        for i in range(0, z.size, step):
+            m = z[i : i + step, None, None] * np.eye(r.size) - fb.a[np.ix_(r, r)]
+            g[i : i + step] = fb.c[:, r] @ np.linalg.solve(m, rhs[i : i + step])
         g_aq, g_b = g[:, :, :3], g[:, :, 3:]
     else:
         g_aq, g_b = np.zeros((z.size, 3, 3)), np.zeros((z.size, 3, n_y))
@@ -375,11 +467,18 @@ def delayed_loop_response(dm: DesignModel, fb: Feedback, omega: np.ndarray, dela
     """
     h, e = measurement_state_feed(fb, dm, modal_map)
     z = np.exp(1j * np.atleast_1d(np.asarray(omega, dtype=float)) * dm.dt)
+    splits = _splits(dm, delays_s)
     g = np.empty((z.size, dm.n_states, 3), dtype=complex)
-    for j, (d, g1, g2) in enumerate(_splits(dm, delays_s)):
+    for j, (d, g1, g2) in enumerate(splits):
         g[:, :, j] = (g1[:, j][None, :] + g2[:, j][None, :] / z[:, None]) * (z ** -d)[:, None]
-    x = np.linalg.solve(z[:, None, None] * np.eye(dm.n_states) - dm.phi, g)
-    p = h @ x + (e @ g) / z[:, None, None]
+    if dm.n_states >= DECOMPOSE_FROM:  # H (z I - Phi)^-1 on the constant columns [Gamma1_j | Gamma2_j], then combined
+        cols = np.stack([np.stack([g1[:, j], g2[:, j]], axis=1) for j, (_, g1, g2) in enumerate(splits)], axis=1)
+        hx = _response(dm.phi, cols.reshape(dm.n_states, 6), h, None, z).reshape(z.size, h.shape[0], 3, 2)
+        lag = np.stack([z ** -d for d, _, _ in splits], axis=1)  # (n_z, 3)
+        p = (hx[..., 0] + hx[..., 1] / z[:, None, None]) * lag[:, None, :]
+    else:
+        p = h @ np.linalg.solve(z[:, None, None] * np.eye(dm.n_states) - dm.phi, g)
+    p = p + (e @ g) / z[:, None, None]
     return -(controller_response(fb, z) @ p)
 
 
