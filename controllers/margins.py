@@ -407,13 +407,14 @@ def controller_response(fb: Feedback, z: np.ndarray) -> np.ndarray:
         g_aq = np.einsum("kj,kajb->kab", powers, g[:, :, :nq].reshape(z.size, 3, slots, 3))
         g_b = g[:, :, nq:]
     elif r.size:
-        aq = np.einsum("kj,ajb->kab", powers, fb.a[np.ix_(r, q)].reshape(r.size, slots, 3))
-        rhs = np.concatenate([aq, np.broadcast_to(fb.b[r], (z.size, r.size, n_y))], axis=2)
+        a_rq, a_rr = fb.a[np.ix_(r, q)].reshape(r.size, slots, 3), fb.a[np.ix_(r, r)]
         g = np.empty((z.size, 3, 3 + n_y), dtype=complex)
-        step = max(1, int(2e6 // r.size**2))  # chunks: no (n_z, n_r, n_r) array
+        step = max(1, int(1e6 // r.size**2))  # chunks: no (n_z, n_r, n_r) array
         for i in range(0, z.size, step):
-            m = z[i : i + step, None, None] * np.eye(r.size) - fb.a[np.ix_(r, r)]
-            g[i : i + step] = fb.c[:, r] @ np.linalg.solve(m, rhs[i : i + step])
+            aq = np.einsum("kj,ajb->kab", powers[i : i + step], a_rq)
+            rhs = np.concatenate([aq, np.broadcast_to(fb.b[r], (aq.shape[0], r.size, n_y))], axis=2)
+            m = z[i : i + step, None, None] * np.eye(r.size) - a_rr
+            g[i : i + step] = fb.c[:, r] @ np.linalg.solve(m, rhs)
         g_aq, g_b = g[:, :, :3], g[:, :, 3:]
     else:
         g_aq, g_b = np.zeros((z.size, 3, 3)), np.zeros((z.size, 3, n_y))
