@@ -105,3 +105,28 @@ def test_controller_response_holds_no_array_of_a_matrix_per_frequency(states):
     finally:
         tracemalloc.stop()
     assert peak < 160e6
+
+
+def test_momentum_energy_in_chunks_equals_one_map_over_the_run():
+    """Equations.momentum_energy mapped in chunks of MOMENTUM_CHUNK (the last padded) gives the numbers of one
+    map over all the samples, bit for bit (70 samples: two whole chunks and a padded one)."""
+    import casadi as ca
+
+    from flexsat import Spacecraft, solve_global_modes
+    from flexsat.dynamics import equations
+    from flexsat.model.reduced import reduced_model
+
+    model = reduced_model(solve_global_modes(Spacecraft.table2(), 11, 7), 6)
+    eq = equations.Equations(model, [])
+    rng = np.random.default_rng(3)
+    count, n = 70, 2 * (6 + model.n_modes)
+    states = 1e-2 * rng.standard_normal((count, n))
+    states[:, :3] = 0.0  # phi = 0: the attitude in the quaternions
+    quats = rng.standard_normal((count, 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    h, e = eq.momentum_energy(states, quats)
+    fn = eq.function(ca, "system").map(count)
+    h_all, e_all = fn(states.T, quats.T, model.mass, *[np.asarray(d) for d in eq.data])
+    assert equations.MOMENTUM_CHUNK < count
+    np.testing.assert_array_equal(h, np.array(h_all).T)
+    np.testing.assert_array_equal(e, np.array(e_all).ravel())

@@ -47,6 +47,10 @@ _BY_STRUCTURE: dict = {}
 #: casadi Function -> what :func:`evaluate` reads of it (:func:`_signature`), while the Function lives.
 _SIGNATURES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
+#: Samples per call of :meth:`Equations.momentum_energy`'s mapped function (one map over a whole run built in
+#: time growing with its length: 1351 samples at 96 modes 12.6 s, in chunks of 32 1.9 s, the same numbers).
+MOMENTUM_CHUNK = 32
+
 
 def casadi_ops(ca) -> SimpleNamespace:
     """The scalar operations of the generic formulas (:data:`flexsat.common.rotations.MATH`'s) on casadi
@@ -642,9 +646,18 @@ class Equations:
 
         fn = self.function(ca, "system")
         count = states.shape[0]
-        mapped = fn.map(count)
-        h, e = mapped(states.T, quaternions.T, self.model.mass, *[np.asarray(d) for d in self.data])
-        return np.array(h).T, np.array(e).ravel()
+        chunk = min(count, MOMENTUM_CHUNK)  # a map over the whole run costs ~2 ms a sample to build at 48 modes
+        mapped = fn.map(chunk)
+        data = [self.model.mass, *[np.asarray(d) for d in self.data]]
+        h, e = np.empty((count, 3)), np.empty(count)
+        for i in range(0, count, chunk):
+            x, q = states[i : i + chunk], quaternions[i : i + chunk]
+            k = x.shape[0]
+            if k < chunk:  # the last chunk padded with its last sample, the padding dropped
+                x, q = np.vstack([x, np.repeat(x[-1:], chunk - k, 0)]), np.vstack([q, np.repeat(q[-1:], chunk - k, 0)])
+            hk, ek = mapped(x.T, q.T, *data)
+            h[i : i + k], e[i : i + k] = np.array(hk).T[:k], np.array(ek).ravel()[:k]
+        return h, e
 
 
 def _condensed_inertia(ca, rigid):
