@@ -13,9 +13,12 @@ times, s:
   ``robustness_estimate_s`` = (modes + 2) x 142 x the cost of one closed-loop matrix and its eigenvalues (142 grid
   points per interval when it is stable over the whole search, the bisections left out);
 * ``criteria_s``: the criteria's verdicts from those (with the robustness computed);
-* ``simulate_s``: the run (plan, compile of the closed loop, 135 s of stepping): nonlinear, or, where the
-  nonlinear default is refused, ``[simulation] method = "linear"`` (``refused`` holds the message);
-* ``peak_rss_mb``: the process's peak resident memory.
+* ``simulate_s``: the run (plan, compile of the closed loop, 135 s of stepping, its series): nonlinear, or, where
+  the nonlinear default is refused, ``[simulation] method = "linear"`` (``refused`` holds the message);
+  ``simulate_again_s`` the same run with the closed loop compiled (the difference: the compile);
+* ``times_real_time``: (3615 - 15) s / (wall of a 3615 s run - wall of a 15 s run), compiled (the stepping and
+  the series, per simulated second), and ``ms_per_interval`` its cost per 0.1 s control interval;
+* ``peak_rss_mb``: the process's peak resident memory, and ``peak_rss_after_mb`` after each phase.
 
 Run: ``python benchmarks/bench_fixed_cost.py [--modes 12,24,40,96,200] [--robustness-up-to 40]``.
 """
@@ -59,6 +62,26 @@ def _timed(fn):
     return value, time.perf_counter() - start
 
 
+def _rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _stepping(scenario, run, out: dict) -> None:
+    """``simulate_again_s``, ``times_real_time`` and ``ms_per_interval`` of ``scenario`` (compiled already)."""
+    from flexsat.app import run as app_run
+    from flexsat.app.scenario import replace_section
+
+    controller, design, model = app_run.designed_controller(scenario)
+    _, out["simulate_again_s"] = _timed(lambda: run(scenario, model, controller, design, None))
+    walls = {}
+    for t_final in (15.0, 3615.0):
+        changed = replace_section(scenario, "simulation", t_final=t_final)
+        walls[t_final] = min(_timed(lambda c=changed: run(c, model, controller, design, None))[1] for _ in range(2))
+    stepping = walls[3615.0] - walls[15.0]
+    out["times_real_time"] = 3600.0 / stepping if stepping > 0.01 else None  # else below the timer's noise
+    out["ms_per_interval"] = 1e3 * stepping / (3600.0 / scenario.controller.loop.dt)
+
+
 def one(modes: int, robustness_up_to: int, folder: Path) -> dict:
     """The phases of one size, in this process (module docstring)."""
     from flexsat.controllers.margins import design_and_truth_margins
@@ -73,18 +96,22 @@ def one(modes: int, robustness_up_to: int, folder: Path) -> dict:
     path = folder / f"modes_{modes}.toml"
     path.write_text(scenario_text(modes))
     out: dict = {"modes": modes, "basis": list(basis(modes))}
+    rss = out["peak_rss_after_mb"] = {}
     with one_blas_thread():
         scenario = load_scenario(str(path))
         spec = scenario.model
         gm, out["modal_solve_s"] = _timed(lambda: solve_global_modes(scenario.spacecraft, spec.mt, spec.nt))
         out["ritz_size"] = int(gm.omega.size)
+        rss["modal_solve"] = _rss_mb()
         _, out["reduced_model_s"] = _timed(lambda: reduced_model(gm, modes, damping=spec.damping))
         app_run.build_model(scenario)  # the run's own (cached) copy, not timed again
         (controller, design, model), out["design_s"] = _timed(lambda: app_run.designed_controller(scenario))
         out["states"] = int(model.n_states)
+        rss["design"] = _rss_mb()
         loop = scenario.controller.loop
         margins, out["margins_s"] = _timed(lambda: design_and_truth_margins(controller, design, model, loop.dt,
                                                                            loop.delay_steps))
+        rss["margins"] = _rss_mb()
         if modes <= robustness_up_to:
             robust, out["robustness_s"] = _timed(lambda: modal_robustness(controller, design, model, loop.dt,
                                                                           loop.delay_steps))
@@ -97,17 +124,20 @@ def one(modes: int, robustness_up_to: int, folder: Path) -> dict:
             out["robustness_estimate_s"] = (modes + 2) * GRID_POINTS * per / 4
         out["closed_loop_states"] = int(ModalLoop(controller, design, model, loop.dt,
                                                   loop.delay_steps).matrix().shape[0])
+        rss["robustness"] = _rss_mb()
         try:
             _, out["simulate_s"] = _timed(lambda: app_run._simulate(scenario, model, controller, design, None))
             out["method"] = "nonlinear"
         except ValueError as exc:
             out["refused"] = str(exc)
             path.write_text(scenario_text(modes, "linear"))
-            linear = load_scenario(str(path))
-            controller, design, model = app_run.designed_controller(linear)
-            _, out["simulate_s"] = _timed(lambda: app_run._simulate(linear, model, controller, design, None))
+            scenario = load_scenario(str(path))
+            controller, design, model = app_run.designed_controller(scenario)
+            _, out["simulate_s"] = _timed(lambda: app_run._simulate(scenario, model, controller, design, None))
             out["method"] = "linear"
-    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        rss["simulate"] = _rss_mb()
+        _stepping(scenario, app_run._simulate, out)
+    out["peak_rss_mb"] = _rss_mb()
     return out
 
 

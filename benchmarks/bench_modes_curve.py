@@ -7,8 +7,9 @@ user runs it (``python -m flexsat simulate FILE --out DIR``, a new process) on a
 
 * ``cold_s``: the first 15 s run on the empty cache (modal solve, design, compiles, margins, robustness, outputs);
 * ``fixed_s``: the same run again, warm (what every run pays: start-up, cached design, checks, outputs);
-* ``times_real_time``: (T_long - T_short) / (wall_long - wall_short), warm, T_long = 3615 s, T_short = 15 s
-  (the fixed cost cancels: the stepping's real-time factor, as :mod:`bench_cli`);
+* ``times_real_time``: (T_long - T_short) / (wall_long - wall_short), warm, best of two each, T_short = 15 s,
+  T_long = 3615 s, or 36015 s where the 3615 s run's stepping took < 0.3 s (the fixed cost cancels: the
+  stepping's real-time factor, as :mod:`bench_cli`; null when the difference is below 10 ms, the noise);
 * ``peak_rss_mb``: the largest resident memory of the cold run (``os.wait4``'s rusage of that child);
 * ``refused``: the CLI's error line where a size is refused (nothing else is run for it), ``timed_out_s``
   where a run took longer than ``--timeout``.
@@ -33,7 +34,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_fixed_cost import basis, scenario_text  # noqa: E402
 
 MODES = (6, 12, 24, 48, 96, 200)
-T_SHORT, T_LONG = 15.0, 3615.0
+T_SHORT = 15.0
+#: The long runs, s: the second (10 times longer) only where the first's stepping took < MIN_STEPPING_S.
+T_LONGS = (3615.0, 36015.0)
+MIN_STEPPING_S = 0.3
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 
 
@@ -89,38 +93,43 @@ def case(modes: int | None, timeout: float) -> dict:
         try:
             out["cold_s"], out["peak_rss_mb"] = _run([*args, "--t-final", str(T_SHORT)], env, timeout)
             short = min(_run([*args, "--t-final", str(T_SHORT)], env, timeout)[0] for _ in range(2))
-            long = _run([*args, "--t-final", str(T_LONG)], env, timeout)[0]  # compiles what a long run repays
-            long = min(long, _run([*args, "--t-final", str(T_LONG)], env, timeout)[0])
+            for t_long in T_LONGS:  # the next, longer, only while the stepping is lost in the noise
+                long = _run([*args, "--t-final", str(t_long)], env, timeout)[0]  # compiles what a long run repays
+                long = min(long, _run([*args, "--t-final", str(t_long)], env, timeout)[0])
+                if long - short > MIN_STEPPING_S:
+                    break
         except Refused as exc:
             out["refused"] = str(exc)
             return out
         except TimedOut as exc:
             out["timed_out_s"] = float(exc.args[0])
             return out
-    out["fixed_s"], out["long_s"] = short, long
-    out["times_real_time"] = (T_LONG - T_SHORT) / max(long - short, 1e-9)
+    out["fixed_s"], out["long_s"], out["t_long_s"] = short, long, t_long
+    # below 10 ms the stepping is lost in the runs' noise
+    out["times_real_time"] = (t_long - T_SHORT) / (long - short) if long - short > 0.01 else None
     return out
 
 
 def plot(rows: list[dict], peer: dict, path: Path) -> None:
     """Real-time factor, cold and warm fixed cost and peak memory against the mode count, to ``path`` (PNG)."""
+    import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(11, 3.6), layout="constrained")
     axes = fig.subplots(1, 3)
-    ran = [r for r in rows if "times_real_time" in r]
+    ran = [r for r in rows if "fixed_s" in r]
     m = [r["modes"] for r in ran]
     panels = ((axes[0], [("times_real_time", "stepping")], "times real time"),
               (axes[1], [("cold_s", "cold (empty cache)"), ("fixed_s", "warm")], "fixed cost, s"),
               (axes[2], [("peak_rss_mb", "cold run")], "peak memory, MB"))
     for ax, keys, label in panels:
         for key, name in keys:
-            ax.plot(m, [r[key] for r in ran], "o-", label=name)
-            if key in peer:
+            ax.plot(m, [r[key] if r.get(key) is not None else np.nan for r in ran], "o-", label=name)
+            if peer.get(key) is not None:
                 ax.plot([peer["modes"]], [peer[key]], "k*", ms=10)
         for r in rows:
-            if "times_real_time" not in r:
+            if "fixed_s" not in r:
                 ax.axvline(r["modes"], color="0.7", ls=":")
                 ax.text(r["modes"], 0.5, " refused" if "refused" in r else " timed out", rotation=90,
                         transform=ax.get_xaxis_transform(), color="0.4", fontsize=8, va="center")
@@ -153,7 +162,7 @@ def main() -> dict:
         rows.append(case(modes, args.timeout))
         print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     result = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-              "t_short_s": T_SHORT, "t_long_s": T_LONG, "peer_builtin_default": peer, "sizes": rows}
+              "t_short_s": T_SHORT, "peer_builtin_default": peer, "sizes": rows}
     if args.plot:
         plot(rows, peer, args.plot)
         result["plot"] = str(args.plot)
