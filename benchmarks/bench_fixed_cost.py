@@ -16,8 +16,9 @@ times, s:
 * ``simulate_s``: the run (plan, compile of the closed loop, 135 s of stepping, its series): nonlinear, or, where
   the nonlinear default is refused, ``[simulation] method = "linear"`` (``refused`` holds the message);
   ``simulate_again_s`` the same run with the closed loop compiled (the difference: the compile);
-* ``times_real_time``: (3615 - 15) s / (wall of a 3615 s run - wall of a 15 s run), compiled (the stepping and
-  the series, per simulated second), and ``ms_per_interval`` its cost per 0.1 s control interval;
+* ``times_real_time``: (T - 15) s / (wall of a T s run - wall of a 15 s run), compiled, best of two each (the
+  stepping and the series, per simulated second), T = 615 s, or 3615 s where that stepping took < 0.3 s, and
+  ``ms_per_interval`` its cost per 0.1 s control interval;
 * ``peak_rss_mb``: the process's peak resident memory, and ``peak_rss_after_mb`` after each phase.
 
 Run: ``python benchmarks/bench_fixed_cost.py [--modes 12,24,40,96,200] [--robustness-up-to 40]``.
@@ -73,13 +74,18 @@ def _stepping(scenario, run, out: dict) -> None:
 
     controller, design, model = app_run.designed_controller(scenario)
     _, out["simulate_again_s"] = _timed(lambda: run(scenario, model, controller, design, None))
-    walls = {}
-    for t_final in (15.0, 3615.0):
+    def wall(t_final: float) -> float:
         changed = replace_section(scenario, "simulation", t_final=t_final)
-        walls[t_final] = min(_timed(lambda c=changed: run(c, model, controller, design, None))[1] for _ in range(2))
-    stepping = walls[3615.0] - walls[15.0]
-    out["times_real_time"] = 3600.0 / stepping if stepping > 0.01 else None  # else below the timer's noise
-    out["ms_per_interval"] = 1e3 * stepping / (3600.0 / scenario.controller.loop.dt)
+        return min(_timed(lambda: run(changed, model, controller, design, None))[1] for _ in range(2))
+
+    short = wall(15.0)
+    for t_long in (615.0, 3615.0):  # the longer only while the stepping is lost in the noise
+        stepping = wall(t_long) - short
+        if stepping > 0.3:
+            break
+    out["stepping_t_final_s"] = t_long
+    out["times_real_time"] = (t_long - 15.0) / stepping if stepping > 0.01 else None  # else below the noise
+    out["ms_per_interval"] = 1e3 * stepping / ((t_long - 15.0) / scenario.controller.loop.dt)
 
 
 def one(modes: int, robustness_up_to: int, folder: Path) -> dict:

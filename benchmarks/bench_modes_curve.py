@@ -134,7 +134,8 @@ def plot(rows: list[dict], peer: dict, path: Path) -> None:
                 ax.text(r["modes"], 0.5, " refused" if "refused" in r else " timed out", rotation=90,
                         transform=ax.get_xaxis_transform(), color="0.4", fontsize=8, va="center")
         ax.set_xscale("log")
-        ax.set_yscale("log")
+        if key != "peak_rss_mb":
+            ax.set_yscale("log")
         ax.set_xlabel("[model] modes")
         ax.set_ylabel(label)
         ax.grid(True, which="both", alpha=0.3)
