@@ -205,9 +205,38 @@ def delay_split(dm: DesignModel, delay_s: float) -> tuple[int, np.ndarray, np.nd
     d, f = transport_split(delay_s, dm.dt)
     if not f:
         return d, dm.gamma, np.zeros_like(dm.gamma)
+    if dm.n_states >= DECOMPOSE_FROM and (parts := _decomposed(dm.a)) is not None:
+        early, late = _split_decomposed(parts, dm.b, dm.dt, f)  # O(n^2) a fraction, not two expm of n + 3
+        return d, late, early
     with unsaved(("zoh",)):  # a margin's search tries many fractions: none is worth a cache entry
         _, early, late = split_zoh(dm.a, dm.b, dm.dt, f)
     return d, late, early
+
+
+def _split_decomposed(parts, b: np.ndarray, dt: float, f: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`flexsat.model.reduced.split_zoh`'s (Gamma_early, Gamma_late) from :func:`_decompose`'s
+    A = W blockdiag(T11, diag(lam)) W^-1: Gamma(h) = W blockdiag(int_0^h e^{T11 s} ds, diag((e^{lam h} - 1) / lam))
+    W^-1 B (the small block by the expm of its augmented matrix) and Gamma_early = e^{A (1 - f) dt} Gamma(f dt)."""
+    import scipy.linalg
+
+    wmat, winv, t11, lam = parts
+    k, m = t11.shape[0], b.shape[1]
+    right = winv @ b
+
+    def held(h: float) -> tuple[np.ndarray, np.ndarray]:
+        """(e^{D h}, int_0^h e^{D s} ds W^-1 B) in the decomposed coordinates (D the block-diagonal form)."""
+        aug = np.zeros((k + m, k + m), dtype=complex)
+        aug[:k, :k], aug[:k, k:] = t11 * h, right[:k] * h
+        e11 = scipy.linalg.expm(aug)
+        x = lam * h
+        small = np.abs(x) < 1e-8
+        phi = np.where(small, h * (1 + x / 2), np.expm1(x) / np.where(small, 1.0, lam))
+        return (e11[:k, :k], np.exp(x)), np.vstack([e11[:k, k:], phi[:, None] * right[k:]])
+
+    _, g_early = held(f * dt)
+    (e11, e2), g_late = held((1.0 - f) * dt)
+    early = np.vstack([e11 @ g_early[:k], e2[:, None] * g_early[k:]])
+    return (wmat @ early).real, (wmat @ g_late).real
 
 
 def _splits(dm: DesignModel, delays_s) -> list[tuple[int, np.ndarray, np.ndarray]]:

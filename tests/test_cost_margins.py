@@ -130,3 +130,29 @@ def test_momentum_energy_in_chunks_equals_one_map_over_the_run():
     assert equations.MOMENTUM_CHUNK < count
     np.testing.assert_array_equal(h, np.array(h_all).T)
     np.testing.assert_array_equal(e, np.array(e_all).ravel())
+
+
+def test_delay_split_from_the_decomposition_equals_the_expm_of_split_zoh(monkeypatch):
+    """At 30 modes (66 design states, decomposed) the delay margin's split of the hold at a fraction f of the
+    interval equals flexsat.model.reduced.split_zoh's (two expm of the augmented matrix) to 1e-9, without
+    calling it (its ~700 calls were 14 of the 26 s of the margins at 96 modes)."""
+    from flexsat.controllers.design import design_model
+
+    from flexsat import Spacecraft, solve_global_modes
+    from flexsat.model import reduced as reduced_module
+    from flexsat.model.reduced import reduced_model, split_zoh
+
+    dm = design_model(reduced_model(solve_global_modes(Spacecraft.table2(), 13, 9), 30), DT)
+    assert dm.n_states >= margins.DECOMPOSE_FROM
+    fractions = (0.013, 0.5, 0.97)
+    want = [split_zoh(dm.a, dm.b, dm.dt, f)[1:] for f in fractions]
+
+    def refused(*args, **kwargs):
+        raise AssertionError("split_zoh called")
+
+    monkeypatch.setattr(reduced_module, "split_zoh", refused)
+    for f, (early, late) in zip(fractions, want, strict=True):
+        d, got_late, got_early = margins.delay_split(dm, (2 + f) * DT)
+        assert d == 2
+        np.testing.assert_allclose(got_early, early, rtol=0, atol=1e-9 * np.abs(early).max())
+        np.testing.assert_allclose(got_late, late, rtol=0, atol=1e-9 * np.abs(late).max())
