@@ -40,6 +40,8 @@ stable has no margins (``closed_loop_stable`` false).
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from flexsat.common.cache import memoized
@@ -308,6 +310,7 @@ DECOMPOSE_COND = 1e6
 #: Eigenvalues closer than this (relative to max(1, |lambda|)) are kept together in a small dense block.
 CLUSTER_TOL = 1e-6
 _DECOMPOSED: dict = {}
+_DECOMPOSED_LOCK = threading.Lock()
 
 
 def _dense_response(a: np.ndarray, b: np.ndarray, c: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -365,11 +368,15 @@ def _decomposed(a: np.ndarray):
     """:func:`_decompose` of ``a``, remembered for the last few matrices (a margin's search asks the same plant
     and controller again and again)."""
     key = (a.shape, a.tobytes())
-    if key not in _DECOMPOSED:
-        if len(_DECOMPOSED) >= 8:
+    with _DECOMPOSED_LOCK:  # a campaign's threads share the module
+        if key in _DECOMPOSED:
+            return _DECOMPOSED[key]
+    parts = _decompose(a)
+    with _DECOMPOSED_LOCK:
+        while len(_DECOMPOSED) >= 8:
             _DECOMPOSED.pop(next(iter(_DECOMPOSED)))
-        _DECOMPOSED[key] = _decompose(a)
-    return _DECOMPOSED[key]
+        _DECOMPOSED[key] = parts
+    return parts
 
 
 def _response(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray | None, z: np.ndarray) -> np.ndarray:
