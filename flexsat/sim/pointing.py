@@ -70,8 +70,10 @@ class PointingSpec:
 
     @property
     def line_of_sight(self) -> np.ndarray:
-        """The boresight as a unit vector, body frame, shape (3,)."""
+        """The boresight as a unit vector, body frame, shape (3,) (scaled by its largest component first: |b|^2 of
+        a tiny boresight, ~1e-300, underflows)."""
         b = np.asarray(self.boresight, dtype=float)
+        b = b / np.max(np.abs(b))
         return b / np.linalg.norm(b)
 
     @property
