@@ -204,12 +204,14 @@ def test_an_index_the_span_is_too_short_for_is_none_with_a_warning_naming_the_sp
 
 def test_the_defaults_ask_for_no_index_so_a_missing_drift_is_said_in_the_summary_only(tmp_path, capsys):
     """The default [pointing] on a 20.1 s span: PDE none, the reason in summary.json, no warning; a requirement on
-    it asks for it: then the warning."""
+    it asks for it: refused in a file that runs 40 s (tests/test_rev38_index_requirements.py), and a file that runs
+    100 s flown for 40 s (--t-final) gives the warning."""
     summary, _, err = _simulate(tmp_path, SMALL, capsys)
     assert summary["metrics"]["pde_deg"] is None and "need 70 s" in summary["pointing"]["missing"]["pde_deg"]
     assert "has no value" not in err
     req = '[[requirements]]\nname = "drift"\nmetric = "pde_deg"\nmax = 1.0\n'
-    summary, _, err = _simulate(tmp_path, SMALL + req, capsys)
+    summary, _, err = _simulate(tmp_path, SMALL.replace("t_final = 40.0", "t_final = 100.0") + req, capsys,
+                                "--t-final", "40")
     assert "warning: pde_deg has no value" in err
     judged = summary["requirements"][0]
     assert judged["value"] is None and judged["pass"] is False

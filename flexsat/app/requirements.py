@@ -245,7 +245,8 @@ class Requirements:
 
     def check(self, scenario) -> None:
         """Refuse a requirement the run of ``scenario`` could not judge (a ``ParameterError`` naming it):
-        a window that starts after the run ends, a pointing metric on a run with no target. Checked
+        a window that starts after the run ends, a pointing metric on a run with no target, a pointing index
+        (``ape_deg``, ``rpe_deg``, ``pde_deg``) whose ``[pointing]`` span the run cannot hold. Checked
         when the file is read; the scenario that flies (``--t-final``, a campaign's dispersed duration or
         run length) is checked by :meth:`window_warnings`.
 
@@ -292,6 +293,27 @@ def _check(req: Requirement, scenario) -> None:
     problem = _window_problem(req, scenario)
     if problem is not None:
         raise ParameterError(f"{req.name}.after_maneuver_s", req.after_maneuver_s, problem)
+    problem = _index_problem(req, scenario)
+    if problem is not None:
+        raise ParameterError(f"{req.name}.metric", req.metric, f"{problem}: the requirement could never pass; "
+                             "lengthen [simulation] t_final or shorten [pointing] window_s, drift_interval_s or "
+                             "start_after_s")
+
+
+#: The pointing indices whose value needs a span of the run ([pointing]: :func:`flexsat.sim.pointing.span_missing`).
+INDEX_METRICS = ("ape_deg", "rpe_deg", "pde_deg")
+
+
+def _index_problem(req: Requirement, scenario) -> str | None:
+    """Why the pointing index ``req`` bounds has no value on the run of ``scenario`` as its file states it (its
+    ``[pointing]`` span too short for the index), or None."""
+    if req.metric not in INDEX_METRICS:
+        return None
+    from ..sim.pointing import span_missing
+
+    end = scenario.maneuver.duration if scenario.maneuver is not None else 0.0
+    spec = scenario.pointing
+    return span_missing(spec, end + spec.start_after_s, scenario.t_final, scenario.controller.loop.dt).get(req.metric)
 
 
 def _window_problem(req: Requirement, scenario) -> str | None:

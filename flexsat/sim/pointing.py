@@ -14,7 +14,8 @@ import numpy as np
 from ..common.params import ParameterError, between, param, validate
 
 __all__ = ["PointingSpec", "PointingIndices", "pointing_indices", "sight_angle", "across_sight", "window_of",
-           "relative_error", "drift_error", "pointing_psd", "cumulative_rms", "rpe_by_window"]
+           "whole_windows", "span_missing", "relative_error", "drift_error",
+           "pointing_psd", "cumulative_rms", "rpe_by_window"]
 
 
 def _nonzero(value: tuple[float, float, float]) -> str | None:
@@ -146,10 +147,24 @@ def window_of(t: np.ndarray, start: float, window_s: float) -> tuple[np.ndarray,
         s.
     """
     h = float(t[1] - t[0]) if t.size > 1 else 0.0
-    whole = int(np.floor((t[-1] + h - start) / window_s + 1e-9)) if t[-1] >= start - 1e-9 else 0
+    whole = whole_windows(start, float(t[-1]), h, window_s)
     k = np.floor((t - start) / window_s + 1e-9).astype(int)
     k[(t < start - 1e-9) | (k >= whole)] = -1
-    return k, max(whole, 0)
+    return k, whole
+
+
+def whole_windows(start: float, t_end: float, h: float, window_s: float) -> int:
+    """K, the whole windows of ``window_s`` from ``start`` in a run sampled every ``h`` to ``t_end`` (its last
+    sample held one interval: :func:`window_of`).
+
+    Parameters
+    ----------
+    start, t_end, h, window_s : float
+        s.
+    """
+    if t_end < start - 1e-9:
+        return 0
+    return max(int(np.floor((t_end + h - start) / window_s + 1e-9)), 0)
 
 
 def window_means(x: np.ndarray, k: np.ndarray, count: int) -> np.ndarray:
@@ -286,7 +301,8 @@ def pointing_indices(t: np.ndarray, error: np.ndarray, spec: PointingSpec, start
     b, inside = spec.line_of_sight, t >= start - 1e-9
     k, count = window_of(t, start, spec.window_s)
     j = spec.drift_windows
-    missing = _missing(t, start, spec, int(inside.sum()), count, knowledge is None)
+    h = float(t[1] - t[0]) if t.size > 1 else 0.0
+    missing = span_missing(spec, start, float(t[-1]), h, knowledge is None)
     perp = across_sight(error, b)
     rel = relative_error(error, k, count) if count else None
     rel_b = relative_error(perp, k, count) if count else None
@@ -308,15 +324,29 @@ def pointing_indices(t: np.ndarray, error: np.ndarray, spec: PointingSpec, start
     return PointingIndices(spec, float(start), int(inside.sum()), count, bore, axes, missing)
 
 
-def _missing(t: np.ndarray, start: float, spec: PointingSpec, samples: int, count: int,
-             no_estimate: bool) -> dict[str, str]:
-    """Why each index that has no value has none (the span it would need)."""
-    h = float(t[1] - t[0]) if t.size > 1 else 0.0
-    held = max(0.0, t[-1] + h - start)
+def span_missing(spec: PointingSpec, start: float, t_end: float, h: float,
+                 no_estimate: bool = False) -> dict[str, str]:
+    """Why each index that has no value on a run sampled every ``h`` to ``t_end`` has none (the span it would need),
+    index name (``ape_deg`` ...) -> reason: what :attr:`PointingIndices.missing` holds, and what a requirement on
+    an index checks before the run.
+
+    Parameters
+    ----------
+    spec : PointingSpec
+    start : float
+        The evaluation start, s.
+    t_end, h : float
+        The run's last instant and its sample interval, s.
+    no_estimate : bool
+        No estimator's estimate is recorded (no knowledge error).
+    """
+    count = whole_windows(start, t_end, h, spec.window_s)
+    held = max(0.0, t_end + h - start)
     span = (f"the evaluation span from t = {start:g} s (the maneuver's end + [pointing] start_after_s = "
-            f"{spec.start_after_s:g} s) to the run's end, {t[-1]:g} s, covers {held:g} s")
+            f"{spec.start_after_s:g} s) to the run's end, {t_end:g} s, covers {held:g} s")
     out = {}
-    if samples == 0:
+    samples = t_end >= start - 1e-9
+    if not samples:
         out["ape_deg"] = f"{span}: it holds no sample; it needs the run to reach t = {start:g} s"
     if count == 0:
         out["rpe_deg"] = (f"{span}: it holds no whole [pointing] window_s = {spec.window_s:g} s window; it needs "
@@ -328,7 +358,7 @@ def _missing(t: np.ndarray, start: float, spec: PointingSpec, samples: int, coun
                           f"{need:g} s")
     if no_estimate:
         out["ake_deg"] = NO_ESTIMATE
-    elif samples == 0:
+    elif not samples:
         out["ake_deg"] = out["ape_deg"]
     return out
 
