@@ -20,8 +20,9 @@ windows consecutive; the uniform-position-in-window average of the mean's remova
 
     sigma_RPE^2 = int S(f) (1 - sinc^2(pi f Dt)) df,   sinc(x) = sin(x) / x,
 
-evaluated here as sigma^2 - int S(f) sinc^2(pi f Dt) df (the Lyapunov variance exact, only the low-passed part
-from the grid) plus each line's (|Y|^2 / 2) (1 - sinc^2(pi f_0 Dt)).
+for a continuous error; sampled every dt, the window's mean of N = Dt / dt samples keeps (sin(pi f N dt) / (N sin(pi
+f dt)))^2 instead of sinc^2 (:func:`window_sinc2`). Evaluated here as sigma^2 - int S(f) K(f) df (the Lyapunov
+variance exact, only the low-passed part from the grid) plus each line's (|Y|^2 / 2) (1 - K(f_0)).
 """
 
 from __future__ import annotations
@@ -155,21 +156,30 @@ def line_response(a: np.ndarray, g: np.ndarray, c: np.ndarray, omega: float, dt:
     return c @ x
 
 
-def window_sinc2(frequency_hz, window_s: float):
-    """sinc^2(pi f Dt), sinc(x) = sin(x) / x: the share of a component at f that the mean over windows of Dt keeps
-    (averaged over the position in the window).
+def window_sinc2(frequency_hz, window_s: float, dt: float | None = None):
+    """The share of a component at f that the mean over windows of Dt keeps (averaged over the position in the
+    window): sinc^2(pi f Dt), sinc(x) = sin(x) / x, for a continuous error; for one sampled every dt, the mean of
+    N = Dt / dt samples, (sin(pi f N dt) / (N sin(pi f dt)))^2 (the Fejer kernel: what the run's windowed means
+    keep; sinc^2 overstates a 2-sample window's RPE of white-ish noise by ~10 %, and tends to it as N grows).
 
     Parameters
     ----------
     frequency_hz : float or ndarray
     window_s : float
         Dt, s.
+    dt : float, optional
+        The sample interval, s (None: continuous).
     """
-    return np.sinc(np.asarray(frequency_hz, dtype=float) * float(window_s)) ** 2  # numpy's sinc(x) = sin(pi x)/(pi x)
+    f = np.asarray(frequency_hz, dtype=float)
+    kept = np.sinc(f * float(window_s))  # numpy's sinc(x) = sin(pi x) / (pi x)
+    if dt is not None:
+        kept = kept / np.sinc(f * float(dt))
+    return kept**2
 
 
-def rpe_variance(variance: np.ndarray, spectrum: Spectrum, window_s: float) -> np.ndarray:
-    """sigma_RPE^2 = sigma^2 - int S(f) sinc^2(pi f Dt) df per output (the module docstring), >= 0.
+def rpe_variance(variance: np.ndarray, spectrum: Spectrum, window_s: float, dt: float | None = None) -> np.ndarray:
+    """sigma_RPE^2 = sigma^2 - int S(f) K(f) df per output (the module docstring; K = :func:`window_sinc2`, sampled
+    every ``dt`` when given), >= 0.
 
     Parameters
     ----------
@@ -178,6 +188,8 @@ def rpe_variance(variance: np.ndarray, spectrum: Spectrum, window_s: float) -> n
     spectrum : Spectrum
     window_s : float
         Dt, s.
+    dt : float, optional
+        The sample interval of the error whose windowed means are removed, s (None: continuous).
     """
-    kept = spectrum.integral(window_sinc2(spectrum.frequency_hz, window_s))
+    kept = spectrum.integral(window_sinc2(spectrum.frequency_hz, window_s, dt))
     return np.maximum(np.asarray(variance, dtype=float) - kept, 0.0)

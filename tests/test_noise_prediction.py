@@ -145,8 +145,8 @@ def test_sinusoid_line_against_a_nonlinear_run(tmp_path):
     np.testing.assert_allclose(sim[:2], pred.sigma_rad[:2], rtol=0.02)
     assert sim[2] < 1e-3 * sim[0] and pred.sigma_rad[2] < 1e-6 * pred.sigma_rad[0]
     src = pred.sources["sinusoid"]
-    np.testing.assert_allclose(src["rpe_variance_rad2"], src["variance_rad2"] * (1 - np.sinc(0.37 * 10.0) ** 2),
-                               rtol=1e-12)
+    kept = (np.sinc(0.37 * 10.0) / np.sinc(0.37 * pred.dt)) ** 2  # the mean of 10 s / dt samples
+    np.testing.assert_allclose(src["rpe_variance_rad2"], src["variance_rad2"] * (1 - kept), rtol=1e-12)
 
 
 def test_cli_json_and_plot(tmp_path, capsys):

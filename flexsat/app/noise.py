@@ -165,12 +165,12 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
         lines.append((float(dist.sinusoid_frequency_hz), var))
 
     def rpe(window_len: float) -> dict[str, np.ndarray]:
-        out = {name: rpe_variance(sources[name]["variance_rad2"], spec, window_len) for name, spec in each.items()}
+        out = {name: rpe_variance(sources[name]["variance_rad2"], spec, window_len, dt) for name, spec in each.items()}
         for name, src in sources.items():
             if src["kind"] == "line":
                 from ..controllers.jitter import window_sinc2
 
-                out[name] = src["variance_rad2"] * (1.0 - window_sinc2(src["frequency_hz"], window_len))
+                out[name] = src["variance_rad2"] * (1.0 - window_sinc2(src["frequency_hz"], window_len, dt))
         return out
 
     for name, value in rpe(window).items():
