@@ -160,7 +160,8 @@ def window_sinc2(frequency_hz, window_s: float, dt: float | None = None):
     """The share of a component at f that the mean over windows of Dt keeps (averaged over the position in the
     window): sinc^2(pi f Dt), sinc(x) = sin(x) / x, for a continuous error; for one sampled every dt, the mean of
     N = Dt / dt samples, (sin(pi f N dt) / (N sin(pi f dt)))^2 (the Fejer kernel: what the run's windowed means
-    keep; sinc^2 overstates a 2-sample window's RPE of white-ish noise by ~10 %, and tends to it as N grows).
+    keep; sinc^2 overstates a 2-sample window's RPE of white-ish noise by ~10 %, and tends to it as N grows),
+    evaluated at f's alias in [-1 / (2 dt), 1 / (2 dt)] (the same for a whole N; 1 at multiples of the sample rate).
 
     Parameters
     ----------
@@ -171,10 +172,10 @@ def window_sinc2(frequency_hz, window_s: float, dt: float | None = None):
         The sample interval, s (None: continuous).
     """
     f = np.asarray(frequency_hz, dtype=float)
-    kept = np.sinc(f * float(window_s))  # numpy's sinc(x) = sin(pi x) / (pi x)
-    if dt is not None:
-        kept = kept / np.sinc(f * float(dt))
-    return kept**2
+    if dt is None:
+        return np.sinc(f * float(window_s)) ** 2  # numpy's sinc(x) = sin(pi x) / (pi x)
+    alias = f - np.round(f * float(dt)) / float(dt)  # the samples' frequency, |f_a| <= 1 / (2 dt): no 0 / 0
+    return (np.sinc(alias * float(window_s)) / np.sinc(alias * float(dt))) ** 2
 
 
 def rpe_variance(variance: np.ndarray, spectrum: Spectrum, window_s: float, dt: float | None = None) -> np.ndarray:

@@ -76,14 +76,19 @@ def test_predicted_rpe_is_the_sampled_windows_rpe_from_the_autocovariance(loop, 
     np.testing.assert_allclose(got, _exact_rpe(a, b, c, samples), rtol=2e-3)
 
 
-def test_a_line_keeps_the_sampled_kernel_share(loop):
+@pytest.mark.parametrize("n", [4, 100])
+@pytest.mark.parametrize("f0", [1.3, 5.0, 10.0, 13.7, 25.0, 500.0])
+def test_a_line_keeps_the_sampled_kernel_share(f0, n):
     """A sinusoid sampled every dt: the mean over N samples of cos(w k dt + p) keeps, averaged over the phase,
-    (sin(N w dt / 2) / (N sin(w dt / 2)))^2 of its variance (summed by hand here)."""
+    (sin(N w dt / 2) / (N sin(w dt / 2)))^2 of its variance (summed by hand here), in [0, 1] at any frequency:
+    at the sample rate and its multiples (10, 500 Hz at 10 Hz) the samples are a constant and the mean keeps all
+    (the ratio of two vanishing sincs gave 0.026 at 10 Hz and 5.1 at 500 Hz: a negative RPE variance, and flexsat
+    noise failed with 'math domain error')."""
     from flexsat.controllers.jitter import window_sinc2
 
-    dt, n, f0 = 0.1, 4, 1.3
+    dt = 0.1
     phases = np.linspace(0, 2 * np.pi, 4001)[:-1]
     k = np.arange(n)
     means = np.cos(2 * np.pi * f0 * dt * k[None, :] + phases[:, None]).mean(axis=1)
     kept = np.mean(means**2) / 0.5
-    assert window_sinc2(f0, n * dt, dt) == pytest.approx(kept, rel=1e-9)
+    assert window_sinc2(f0, n * dt, dt) == pytest.approx(kept, rel=1e-9, abs=1e-12)
