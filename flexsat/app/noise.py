@@ -57,7 +57,9 @@ class NoisePrediction:
         The truth's modes, for the plot.
     info : dict
         ``states`` (closed-loop size), ``spectral_radius``, ``psd_integral_rad2`` (the grid's check against the
-        Lyapunov variance), ``seconds`` (wall time of the Lyapunov solves), ``includes``, ``notes``.
+        Lyapunov variance), ``seconds`` (wall time of the Lyapunov solves), ``includes``, ``notes``, ``warnings``
+        (the scenario's jitter sources left out of the prediction: ``flexsat noise`` prints each as a
+        ``warning:`` line).
     """
 
     sigma_rad: np.ndarray
@@ -92,6 +94,17 @@ def _refuse(scenario: Scenario, text: str) -> ValueError:
     from .scenario import ScenarioError
 
     return ScenarioError(f"{scenario.source}: {text}")
+
+
+def _unpredicted(scenario: Scenario) -> list[str]:
+    """The jitter sources ``scenario`` flies that the prediction leaves out (each a ``warning:`` text): the reaction
+    wheels' imbalance (a force and a torque at each wheel's speed, not at rest)."""
+    wheels = scenario.actuators.wheels
+    if wheels is None or not wheels.imbalanced:
+        return []
+    return ["the wheels' imbalance ([actuators] static_imbalance_kg_m, dynamic_imbalance_kg_m2: a force and a torque "
+            "at each wheel's speed) is not predicted; simulate it (flexsat simulate, "
+            "examples/wheel_imbalance_sweep.py)"]
 
 
 def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePrediction:
@@ -134,11 +147,13 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
     inputs = {name: closed_loop_input(plant, fb, slots, g, e) for name, (g, e) in flown.noise.items()}
     dist = scenario.disturbances
     sinusoid = any(dist.sinusoid_amplitude) and dist.sinusoid_frequency_hz > 0
+    unpredicted = _unpredicted(scenario)
     if not inputs and not sinusoid:
         seeded = "[controller] noise_seed (its attitude_noise, rate_noise on its measurements), " if kf is not None \
             and hasattr(scenario.controller.params, "noise_seed") else ""
         raise _refuse(scenario, f"no noise source to predict from: set {seeded}[estimator] type = 'mekf' (the "
-                                "[sensors] noise), [sensors] tip_accelerometers or [disturbances] sinusoid_amplitude")
+                                "[sensors] noise), [sensors] tip_accelerometers or [disturbances] sinusoid_amplitude"
+                      + "".join(f"; {text}" for text in unpredicted))
     c = np.zeros((3, a.shape[0]))
     c[:, :3] = np.eye(3)  # the truth's attitude error, the state's first three entries
     start = time.perf_counter()
@@ -192,7 +207,7 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
             "psd_integral_rad2": {ax: float(v) for ax, v in zip(AXES, sum((s.integral() for s in each.values()),
                                                                           np.zeros(3)), strict=True)},
             "white_variance_rad2": {ax: float(v) for ax, v in zip(AXES, white, strict=True)},
-            "includes": flown.includes, "notes": notes}
+            "includes": flown.includes, "notes": notes, "warnings": unpredicted}
     modes = [(label, float(f)) for label, f in zip(model.mode_labels, model.omega / (2 * np.pi), strict=True)]
     return NoisePrediction(np.sqrt(total), np.sqrt(total_rpe), window, dt, sources, omega / (2 * np.pi), psd, lines,
                            (np.array(CURVE_WINDOWS_S), curve), modes, info)

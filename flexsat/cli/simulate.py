@@ -313,14 +313,18 @@ def _filter_text(f: dict) -> str:
     return f"lowpass {f['frequency_hz']:g} Hz (order {order}{damping})"
 
 def _cmd_noise(args: argparse.Namespace) -> int:
-    """``flexsat noise``: the predicted jitter at rest (:func:`flexsat.app.noise.predict_noise`)."""
+    """``flexsat noise``: the predicted jitter at rest (:func:`flexsat.app.noise.predict_noise`); the sources it
+    leaves out as ``warning:`` lines."""
     import json
+    import sys
 
     from ..app.noise import AXES, predict_noise
     from ..app.scenario import default_scenario, load_scenario
 
     scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
     pred = predict_noise(scenario)
+    for text in pred.info.get("warnings", ()):
+        print(f"warning: {scenario.name}: {text}", file=sys.stderr)
     if args.plot:
         from ..viz.plots import plot_noise
 
