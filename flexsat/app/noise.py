@@ -52,7 +52,8 @@ class NoisePrediction:
     lines : list of (float, ndarray)
         The sinusoids' (frequency Hz, variance per axis rad^2).
     rpe_curve : (ndarray, ndarray)
-        The windows (s) and the RPE's 1 sigma per axis (rad, shape (n, 3)) at each.
+        The windows (s; those of :data:`CURVE_WINDOWS_S` of two control intervals or more) and the RPE's 1 sigma per
+        axis (rad, shape (n, 3)) at each.
     modes_hz : list of (str, float)
         The truth's modes, for the plot.
     info : dict
@@ -123,6 +124,7 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
     """
     from ..controllers.jitter import line_response, output_spectrum, rpe_variance, steady_covariance
     from ..controllers.margins import closed_loop_input, flown_closed_loop, frequency_grid
+    from ..sim.pointing import check_window
     from .run import designed_controller
 
     window = float(scenario.pointing.window_s if window_s is None else window_s)
@@ -138,6 +140,13 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
                                          scenario.actuators.transport_delay_s, hardware=scenario,
                                          measurement_noise=measured)
     dt = dm.dt
+    try:  # the run's refusal: a window of under two samples has no relative error
+        check_window(window, dt)
+    except ValueError as exc:
+        from .run import _located
+        from .scenario import ScenarioError
+
+        raise ScenarioError(_located(scenario, exc)) from None
     values = np.linalg.eigvals(a)
     radius = float(np.max(np.abs(values)))
     if not radius < 1.0 - 1e-9:
@@ -193,7 +202,8 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
     total = sum(s["variance_rad2"] for s in sources.values())
     total_rpe = sum(s["rpe_variance_rad2"] for s in sources.values())
     psd = sum(spec.psd for spec in each.values()) if each else np.zeros((omega.size, 3))
-    curve = np.array([np.sqrt(sum(rpe(w).values())) for w in CURVE_WINDOWS_S])
+    windows = [w for w in CURVE_WINDOWS_S if w >= 2 * dt * (1 - 1e-9)]  # as window_s: two samples or more
+    curve = np.array([np.sqrt(sum(rpe(w).values())) for w in windows])
     white = sum((s["variance_rad2"] for s in sources.values() if s["kind"] == "white"), np.zeros(3))
     notes = ["the loop linearised about rest (the run's maneuver over); e is the truth's attitude error at the "
              "control instants", *flown.includes.get("approximations", ())]
@@ -210,4 +220,4 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
             "includes": flown.includes, "notes": notes, "warnings": unpredicted}
     modes = [(label, float(f)) for label, f in zip(model.mode_labels, model.omega / (2 * np.pi), strict=True)]
     return NoisePrediction(np.sqrt(total), np.sqrt(total_rpe), window, dt, sources, omega / (2 * np.pi), psd, lines,
-                           (np.array(CURVE_WINDOWS_S), curve), modes, info)
+                           (np.array(windows), curve), modes, info)

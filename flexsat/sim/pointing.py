@@ -14,7 +14,7 @@ import numpy as np
 from ..common.params import ParameterError, between, param, validate
 
 __all__ = ["PointingSpec", "PointingIndices", "pointing_indices", "sight_angle", "across_sight", "window_of",
-           "whole_windows", "span_missing", "relative_error", "drift_error",
+           "whole_windows", "span_missing", "check_window", "relative_error", "drift_error",
            "pointing_psd", "cumulative_rms", "rpe_by_window"]
 
 
@@ -63,11 +63,7 @@ class PointingSpec:
         t : ndarray, shape (n,)
             The run's (uniform) instants, s.
         """
-        h = float(t[1] - t[0]) if len(t) > 1 else 0.0
-        if self.window_s < 2 * h * (1 - 1e-9):
-            raise ParameterError("window_s", self.window_s, f"must be at least two of the run's sample intervals, "
-                                 f"{2 * h:g} s (the control period {h:g} s): a window of one sample has no relative "
-                                 "error")
+        check_window(self.window_s, float(t[1] - t[0]) if len(t) > 1 else 0.0)
 
     @property
     def line_of_sight(self) -> np.ndarray:
@@ -81,6 +77,20 @@ class PointingSpec:
     def drift_windows(self) -> int:
         """j = drift_interval_s / window_s: how many windows apart the drift error's two windows are."""
         return int(round(self.drift_interval_s / self.window_s))
+
+
+def check_window(window_s: float, h: float) -> None:
+    """Refuse an RPE window shorter than two sample intervals ``h`` (a ParameterError naming ``window_s``): the run's
+    (:meth:`PointingSpec.check_sampling`) and ``flexsat noise``'s.
+
+    Parameters
+    ----------
+    window_s, h : float
+        s.
+    """
+    if window_s < 2 * h * (1 - 1e-9):
+        raise ParameterError("window_s", window_s, f"must be at least two of the run's sample intervals, {2 * h:g} s "
+                             f"(the control period {h:g} s): a window of one sample has no relative error")
 
 
 #: The axes' names in the ``pointing`` block, in body-axis order.
