@@ -108,8 +108,10 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
     if args.plots and not plots:
         warn(f"--plots: the pointing indices' evaluation span holds {run.metrics.pointing.samples} sample(s) (from "
              f"t = {run.metrics.pointing.start_s:g} s, [pointing] start_after_s after the maneuver, to the run's end, "
-             f"{run.result.t[-1]:g} s): no spectrum, {POINTING_PLOT} not written")
-    summary = write_run(run, out, args.rerun, {"wall_time_s": wall}, plots=plots)
+             f"{run.result.t[-1]:g} s): no spectrum, {POINTING_PLOT} not written"
+             + (" (the earlier run's removed)" if (out / POINTING_PLOT).is_file() else ""))
+    summary = write_run(run, out, args.rerun, {"wall_time_s": wall}, plots=plots,
+                        drop=(POINTING_PLOT,) if args.plots and not plots else ())
     for text in summary["controller_design"]["margins"].get("warnings", ()):  # in summary.json's warnings too
         warn(text)
     for text in summary["controller_design"]["criteria"].get("warnings", ()):
@@ -417,15 +419,18 @@ RUN_FILES = ("summary.json", "timeseries.npz")
 POINTING_PLOT = "pointing.png"
 
 
-def write_run(run, out: Path, rerun: str | None, extra: dict, plots: bool = False) -> dict:
+def write_run(run, out: Path, rerun: str | None, extra: dict, plots: bool = False, drop: tuple[str, ...] = ()) -> dict:
     """A run's ``summary.json`` (with ``extra`` keys), ``timeseries.npz``, recording and (``plots``) its
-    :data:`POINTING_PLOT`, as one unit; returns the summary."""
+    :data:`POINTING_PLOT`, as one unit, removing the folder's files ``drop`` with it (an earlier run's plot this
+    one could not draw); returns the summary."""
     from ..common.io import StagedOutputs, write_json
 
     summary = {**run.summary(), **extra}
     summary_name, series_name = RUN_FILES
     with StagedOutputs(out) as staged:  # summary, series, recording and plots: all or none
         run.result.write_npz(staged / series_name)
+        for name in drop:
+            staged.remove(name)
         if plots:
             from ..viz.plots import plot_pointing
 

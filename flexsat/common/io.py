@@ -216,6 +216,7 @@ class StagedOutputs:
         self.dir = private_folder(self.out, "partial-")
         self.extra: list[tuple[Path, Path]] = []
         self.folders: list[Path] = []  # the private folders of the files outside the folder
+        self.removed: list[Path] = []  # the folder's files these results supersede
 
     def __truediv__(self, name: str) -> Path:
         path = self.dir / inside(name)
@@ -233,6 +234,17 @@ class StagedOutputs:
         self.extra.append((target, folder / target.name))
         return folder / target.name
 
+    def remove(self, name: str) -> None:
+        """Remove the folder's file ``name`` with the commit (an earlier result these supersede and do not
+        rewrite, e.g. a plot this run could not draw); nothing is removed on an error or an interrupt.
+
+        Parameters
+        ----------
+        name : str
+            A path inside the folder.
+        """
+        self.removed.append(self.out / inside(name))
+
     def _moves(self) -> list[tuple[Path, Path]]:
         files = sorted((p for p in self.dir.rglob("*") if p.is_file()),
                        key=lambda p: (p.name in INDEX_FILES, len(p.parts), str(p)))
@@ -249,9 +261,13 @@ class StagedOutputs:
                 for folder in reversed(target.relative_to(self.out).parents[:-1]):
                     check_output(self.out / folder, folder=True)
             check_output(target)
+        for target in self.removed:
+            check_output(target)
         held = {signal.SIGINT, signal.SIGTERM}
         old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
         try:
+            for target in self.removed:
+                target.unlink(missing_ok=True)
             for target, staged in moves:
                 target.parent.mkdir(parents=True, exist_ok=True)
                 os.chmod(staged, 0o666 & ~_umask())
