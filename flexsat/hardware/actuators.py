@@ -202,8 +202,8 @@ class Actuators:
     def __post_init__(self) -> None:
         validate(self)
         for key in ("static_imbalance_kg_m", "dynamic_imbalance_kg_m2", "wheel_positions_m"):
-            value = getattr(self, key)
-            if value is not None and len(value) != len(self.axes):
+            value = getattr(self, key)  # on the torque actuator: has no effect (the effector's inactive rule)
+            if self.type == "reaction_wheels" and value is not None and len(value) != len(self.axes):
                 raise ParameterError(key, value, f"need {len(self.axes)} values (one per wheel of axes)")
         if self.wheel_positions_m is not None and np.shape(self.wheel_positions_m)[1:] != (3,):
             raise ParameterError("wheel_positions_m", self.wheel_positions_m, "must be a list of [x, y, z], m")
