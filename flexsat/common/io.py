@@ -82,8 +82,12 @@ def renamed(exc: BaseException, names: list[tuple[str, str]], default: str | Non
 
 def private_folder(target: Path, tag: str) -> Path:
     """A new folder beside ``target`` for its creator alone to stage in and remove (``tempfile.mkdtemp``: a fresh
-    name, mode 0700), named ``.NAME.TAG`` and random characters (``NAME`` cut to :data:`STAGING_NAME_CHARS`)."""
-    return Path(tempfile.mkdtemp(prefix=f".{target.name[:STAGING_NAME_CHARS]}.{tag}", dir=target.parent))
+    name, mode 0700), named ``.NAME.TAG`` and random characters (``NAME`` cut to :data:`STAGING_NAME_CHARS`). An
+    ``OSError`` names ``target``, never the staging folder's random name."""
+    try:
+        return Path(tempfile.mkdtemp(prefix=f".{target.name[:STAGING_NAME_CHARS]}.{tag}", dir=target.parent))
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(target)) from None
 
 
 @contextlib.contextmanager
