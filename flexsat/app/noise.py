@@ -52,12 +52,15 @@ class NoisePrediction:
     lines : list of (float, ndarray)
         The sinusoids' (frequency Hz, variance per axis rad^2).
     rpe_curve : (ndarray, ndarray)
-        The windows (s) and the RPE's 1 sigma per axis (rad, shape (n, 3)) at each.
+        The windows (s; those of :data:`CURVE_WINDOWS_S` of two control intervals or more) and the RPE's 1 sigma per
+        axis (rad, shape (n, 3)) at each.
     modes_hz : list of (str, float)
         The truth's modes, for the plot.
     info : dict
         ``states`` (closed-loop size), ``spectral_radius``, ``psd_integral_rad2`` (the grid's check against the
-        Lyapunov variance), ``seconds`` (wall time of the Lyapunov solves), ``includes``, ``notes``.
+        Lyapunov variance), ``seconds`` (wall time of the Lyapunov solves), ``includes``, ``notes``, ``warnings``
+        (the scenario's jitter sources left out of the prediction: ``flexsat noise`` prints each as a
+        ``warning:`` line).
     """
 
     sigma_rad: np.ndarray
@@ -94,6 +97,17 @@ def _refuse(scenario: Scenario, text: str) -> ValueError:
     return ScenarioError(f"{scenario.source}: {text}")
 
 
+def _unpredicted(scenario: Scenario) -> list[str]:
+    """The jitter sources ``scenario`` flies that the prediction leaves out (each a ``warning:`` text): the reaction
+    wheels' imbalance (a force and a torque at each wheel's speed, not at rest)."""
+    wheels = scenario.actuators.wheels
+    if wheels is None or not wheels.imbalanced:
+        return []
+    return ["the wheels' imbalance ([actuators] static_imbalance_kg_m, dynamic_imbalance_kg_m2: a force and a torque "
+            "at each wheel's speed) is not predicted; simulate it (flexsat simulate, "
+            "examples/wheel_imbalance_sweep.py)"]
+
+
 def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePrediction:
     """The steady-state jitter of ``scenario``'s loop at rest (the module docstring).
 
@@ -110,6 +124,7 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
     """
     from ..controllers.jitter import line_response, output_spectrum, rpe_variance, steady_covariance
     from ..controllers.margins import closed_loop_input, flown_closed_loop, frequency_grid
+    from ..sim.pointing import check_window
     from .run import designed_controller
 
     window = float(scenario.pointing.window_s if window_s is None else window_s)
@@ -125,6 +140,13 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
                                          scenario.actuators.transport_delay_s, hardware=scenario,
                                          measurement_noise=measured)
     dt = dm.dt
+    try:  # the run's refusal: a window of under two samples has no relative error
+        check_window(window, dt)
+    except ValueError as exc:
+        from .run import _located
+        from .scenario import ScenarioError
+
+        raise ScenarioError(_located(scenario, exc)) from None
     values = np.linalg.eigvals(a)
     radius = float(np.max(np.abs(values)))
     if not radius < 1.0 - 1e-9:
@@ -134,11 +156,13 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
     inputs = {name: closed_loop_input(plant, fb, slots, g, e) for name, (g, e) in flown.noise.items()}
     dist = scenario.disturbances
     sinusoid = any(dist.sinusoid_amplitude) and dist.sinusoid_frequency_hz > 0
+    unpredicted = _unpredicted(scenario)
     if not inputs and not sinusoid:
         seeded = "[controller] noise_seed (its attitude_noise, rate_noise on its measurements), " if kf is not None \
             and hasattr(scenario.controller.params, "noise_seed") else ""
         raise _refuse(scenario, f"no noise source to predict from: set {seeded}[estimator] type = 'mekf' (the "
-                                "[sensors] noise), [sensors] tip_accelerometers or [disturbances] sinusoid_amplitude")
+                                "[sensors] noise), [sensors] tip_accelerometers or [disturbances] sinusoid_amplitude"
+                      + "".join(f"; {text}" for text in unpredicted))
     c = np.zeros((3, a.shape[0]))
     c[:, :3] = np.eye(3)  # the truth's attitude error, the state's first three entries
     start = time.perf_counter()
@@ -165,12 +189,12 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
         lines.append((float(dist.sinusoid_frequency_hz), var))
 
     def rpe(window_len: float) -> dict[str, np.ndarray]:
-        out = {name: rpe_variance(sources[name]["variance_rad2"], spec, window_len) for name, spec in each.items()}
+        out = {name: rpe_variance(sources[name]["variance_rad2"], spec, window_len, dt) for name, spec in each.items()}
         for name, src in sources.items():
             if src["kind"] == "line":
                 from ..controllers.jitter import window_sinc2
 
-                out[name] = src["variance_rad2"] * (1.0 - window_sinc2(src["frequency_hz"], window_len))
+                out[name] = src["variance_rad2"] * (1.0 - window_sinc2(src["frequency_hz"], window_len, dt))
         return out
 
     for name, value in rpe(window).items():
@@ -178,7 +202,8 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
     total = sum(s["variance_rad2"] for s in sources.values())
     total_rpe = sum(s["rpe_variance_rad2"] for s in sources.values())
     psd = sum(spec.psd for spec in each.values()) if each else np.zeros((omega.size, 3))
-    curve = np.array([np.sqrt(sum(rpe(w).values())) for w in CURVE_WINDOWS_S])
+    windows = [w for w in CURVE_WINDOWS_S if w >= 2 * dt * (1 - 1e-9)]  # as window_s: two samples or more
+    curve = np.array([np.sqrt(sum(rpe(w).values())) for w in windows])
     white = sum((s["variance_rad2"] for s in sources.values() if s["kind"] == "white"), np.zeros(3))
     notes = ["the loop linearised about rest (the run's maneuver over); e is the truth's attitude error at the "
              "control instants", *flown.includes.get("approximations", ())]
@@ -192,7 +217,7 @@ def predict_noise(scenario: Scenario, window_s: float | None = None) -> NoisePre
             "psd_integral_rad2": {ax: float(v) for ax, v in zip(AXES, sum((s.integral() for s in each.values()),
                                                                           np.zeros(3)), strict=True)},
             "white_variance_rad2": {ax: float(v) for ax, v in zip(AXES, white, strict=True)},
-            "includes": flown.includes, "notes": notes}
+            "includes": flown.includes, "notes": notes, "warnings": unpredicted}
     modes = [(label, float(f)) for label, f in zip(model.mode_labels, model.omega / (2 * np.pi), strict=True)]
     return NoisePrediction(np.sqrt(total), np.sqrt(total_rpe), window, dt, sources, omega / (2 * np.pi), psd, lines,
-                           (np.array(CURVE_WINDOWS_S), curve), modes, info)
+                           (np.array(windows), curve), modes, info)
