@@ -149,7 +149,8 @@ TRIGGERS = {
         _options(estimator=MEKF, sensors=Sensors(star_tracker_rate_hz=0.1),
                  simulation=SimulationOptions(t_final=5.0)),
         "[sensors] star_tracker_rate_hz = 0.1: its first attitude (delay 0 s) arrives at t = 10 s", "gyro alone"),
-    "exp-rk4's substeps for the model": (_run({"controller": {"rate_hz": 0.05}, "simulation": {"t_final": 100.0}}),
+    "exp-rk4's substeps for the model": (_run({"controller": {"rate_hz": 0.05}, "simulation": {"t_final": 100.0},
+                                               "actuators": {"array_drive_rate_deg_s": 0.01}}),
                                          "f.toml: [simulation] integrator = 'exp-rk4': the model is too stiff for "
                                          "its 64 substeps per interval", "fewer modes"),
     "an explicit integrator on a stiff model": (_run({"controller": {"rate_hz": 0.1},

@@ -155,7 +155,7 @@ def test_an_initial_state_needing_more_than_max_substeps_is_refused(model12):
 
 def _one_substep(monkeypatch):
     """Every stepper built after it takes one substep a run (so no rest set)."""
-    monkeypatch.setattr(stepper, "substeps_for", lambda model, dt, rate=None: 1)
+    monkeypatch.setattr(stepper, "substeps_for", lambda model, dt, rate=None, frequency=None: 1)
     monkeypatch.setenv("FLEXSAT_CACHE", "off")  # the plant data of one substep must not be kept
 
 
@@ -278,10 +278,15 @@ def test_compiled_and_interpreted_steps_agree(model12, tmp_path, monkeypatch):
 
 
 def test_a_model_too_stiff_for_the_stepper_is_refused(table2):
+    """Where the substeps follow omega_max (turning arrays: the bound-free count), a model too stiff for 64 is
+    refused naming how many modes would run; a slew from rest on the same model runs (test_scale_stepper)."""
+    from flexsat.hardware.actuators import Actuators
+
     stiff = reduced_model(solve_global_modes(table2.replace(youngs_modulus=1e17), 11, 7), 12)
-    with pytest.raises(ValueError, match="too stiff"):
+    with pytest.raises(ValueError, match=r"too stiff.*; 0 modes would run"):
         simulate(stiff, OpenLoop(), Slew(), RunOptions(simulation=SimulationOptions(t_final=1.0),
-                                                       loop=ControlLoop(rate_hz=10.0, torque_limit=1.0)))
+                                                       loop=ControlLoop(rate_hz=10.0, torque_limit=1.0),
+                                                       actuators=Actuators(array_drive_rate_deg_s=0.1)))
 
 
 @pytest.mark.skipif(_compiler() is None, reason="no C compiler on this machine")
@@ -319,7 +324,7 @@ def test_the_compiled_path_runs_when_a_compiler_exists(table2, tmp_path, monkeyp
     model = reduced_model(solve_global_modes(table2, 5, 3), 2)
     stepper = IntervalStepper(model, 0.1, expected_steps=10**6)
     assert stepper.compiled is True
-    assert type(stepper.function).__name__ == "Function" and list(tmp_path.rglob("step_v5_*.so"))
+    assert type(stepper.function).__name__ == "Function" and list(tmp_path.rglob("step_v6_*.so"))
 
 
 def test_the_cache_key_covers_every_file_that_generates_the_compiled_code(monkeypatch):
@@ -502,7 +507,7 @@ def test_one_compiled_step_serves_every_substep_count_up_to_its_capacity(model12
         for x, z in zip(a, b, strict=True):
             assert np.allclose(x, z, rtol=1e-12, atol=1e-15)
         steps[rate] = a[0]
-    assert len(list(tmp_path.rglob("step_v5_*.so"))) == 1
+    assert len(list(tmp_path.rglob("step_v6_*.so"))) == 1
     assert not np.allclose(steps[RATE_REF], steps[2 * RATE_REF], rtol=1e-12, atol=0)
 
 

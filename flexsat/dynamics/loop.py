@@ -484,6 +484,9 @@ class CompiledLoop:
         stages' ``early_input`` (:class:`TransportLag`), then the rest under ``plant_input`` (the linear
         plant by :func:`flexsat.model.reduced.split_zoh`, the nonlinear one by two calls of its step at
         the whole interval's substeps; f dt is data, so one library serves every f > 0).
+    frequency : float, optional
+        The frequency the exp-rk4 step's remainder carries with ``rate``, rad/s
+        (:func:`flexsat.dynamics.stepper.remainder_frequency`; default omega_max).
 
     Attributes
     ----------
@@ -492,7 +495,8 @@ class CompiledLoop:
     """
 
     def __init__(self, model, kind: str, dt: float, stages: list, effectors=(),
-                 compile: str = "auto", label: str = "", rate: float | None = None, fraction: float = 0.0) -> None:
+                 compile: str = "auto", label: str = "", rate: float | None = None, fraction: float = 0.0,
+                 frequency: float | None = None) -> None:
         from ..common.cache import cache_dir
         from .stepper import _compiler, _files_tag, _host
 
@@ -504,7 +508,7 @@ class CompiledLoop:
         self.effectors = list(effectors) if kind == "nonlinear" else \
             [e for e in effectors if not e.input_names() and not e.time_varying]
         n = model.n_modes
-        self._plant(model, kind, dt, rate)
+        self._plant(model, kind, dt, rate, frequency)
         self.n_memory = sum(s.n_memory for s in self.stages)
         self.n_sequence = sum(s.n_sequence for s in self.stages)
         self.record_sizes = {"y": self.ns, "q": 4, "command": 3, "delivered": 3}
@@ -575,7 +579,7 @@ class CompiledLoop:
                   f"once: {seconds:.1f} s (cached in {where})", file=sys.stderr)
         self.compiled, self.reason = True, None
 
-    def _plant(self, model, kind, dt, rate=None) -> None:
+    def _plant(self, model, kind, dt, rate=None, frequency=None) -> None:
         from .equations import Equations, linear_plant, zoh_matrices
         from .stepper import N_PLANT, _function, capacity_for, plant_parameters, substeps_for
 
@@ -593,7 +597,7 @@ class CompiledLoop:
             self._step = None
         else:
             self._eq = eq = Equations(model, self.effectors)
-            self.substeps = substeps_for(model, dt, rate=rate)
+            self.substeps = substeps_for(model, dt, rate=rate, frequency=frequency)
             self.capacity = capacity_for(self.substeps)  # the count is data: one library per capacity
             params = plant_parameters(eq, dt, self.substeps)
             if f:  # the pieces' data at the interval's substeps: [first's own, f dt, second's with the equations']

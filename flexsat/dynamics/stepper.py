@@ -59,7 +59,7 @@ from .build import compile_function, dense_product, discard, unusable, verified
 from .equations import Equations, casadi_ops, evaluate, rodrigues_components, zoh_matrices
 
 __all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound", "modal_rate", "interval_rate",
-           "rate_estimate_components", "rest_substeps"]
+           "rate_estimate_components", "rest_substeps", "remainder_frequency"]
 
 #: Largest h omega_max of a substep when the run's body rates are not known. The linear flow is exact, so
 #: this bounds only how fast the modal momenta inside the remainder (omega x M_omega,eta eta') turn within a
@@ -68,6 +68,12 @@ __all__ = ["IntervalStepper", "substeps_for", "capacity_for", "rate_bound", "mod
 #: at 0.1 rad/s with large modal motion and the wheels spun up, 20 s, at h omega_max = 0.93 is within
 #: 7.6e-7 of each signal's peak (modal), 5e-8 at 0.47; the error falls as (h omega)^4.5.
 H_OMEGA = 0.93
+#: The largest rotation of a substep at the run's rate bound, rad (:func:`substeps_for` with the remainder's
+#: frequency): the remainder's oscillation from the modes the motion itself excites (a spin at 0.11 rad/s from rest
+#: drives the first modes to 0.023 kg^1/2 m) grows as (h rate)^4 with little dependence on the kept modes. Measured
+#: against DOP853 at rtol 1e-12, 20 s from rest at 0.11 rad/s, undamped, peak modal error at h rate = 1.4e-3:
+#: 8.6e-7 (12 modes, 4 substeps: 2.75e-3) ... (see the commit); the Lawson RK4 before needed h omega_max <= 0.9.
+H_ANGLE = 1.5e-3
 #: The body rate at which h omega_max = ``H_OMEGA`` keeps the error below 1e-6 of the peak, rad/s: with a
 #: rate bound rho, h omega_max <= H_OMEGA sqrt(RATE_REF / rho) (the measured error grows as rho^2
 #: (h omega)^4: an all-axis bang-bang at 0.0065 rad/s is within 4.8e-7 at h omega_max = 3.7).
@@ -83,11 +89,13 @@ H_OMEGA_REST = 7.5
 #: (1e-9 to 1e-5 rad/s, the MEKF's noise included) takes it; a slew (but its first interval from rest, and an
 #: interval that starts at a rate reversal: the rate they gain is alpha dt), a tumble and a ringing panel do not.
 REST_RATE = 5e-5
-#: The step function's flows that depend on the substep length (E_h/2, G_h/2, W_h/2, WG_h/2, h: indices
-#: into its first ten parameters), given twice: for the run's substeps and for the rest set.
-REST_FLOWS = (0, 1, 5, 6, 8)
+#: The step function's flows that depend on the substep length (E_h/2, G_h/2, W_h/2, WG_h/2, Krogstad's five
+#: weights, h: indices into its first fifteen parameters), given twice: for the run's substeps and for the rest set.
+REST_FLOWS = (0, 1, 5, 6, 8, 9, 10, 11, 12, 13)
+#: The step function's flows (E_h/2 .. h) before the substep count.
+N_FLOWS = 14
 #: The step function's parameters before the equations' own data (:func:`plant_parameters`).
-N_PLANT = 10 + len(REST_FLOWS) + 3
+N_PLANT = N_FLOWS + 1 + len(REST_FLOWS) + 3
 #: The most substeps per interval; a stiffer model is refused for this integrator (use Radau).
 MAX_SUBSTEPS = 64
 #: Compile when the interpreted run would take longer than this, s (compiling takes ~1 s, once).
@@ -98,9 +106,12 @@ COMPILE_ABOVE_S = 1.0
 VM_SECONDS_PER_SUBSTEP = 1.7e-5
 
 
-def substeps_for(model: ReducedModel, dt: float, rate: float | None = None) -> int:
-    """Substeps per control interval (at least 2): h omega_max <= ``H_OMEGA`` without a rate bound,
-    h omega_max <= min(H_OMEGA_MAX, H_OMEGA sqrt(RATE_REF / rate)) with one.
+def substeps_for(model: ReducedModel, dt: float, rate: float | None = None, frequency: float | None = None) -> int:
+    """Substeps per control interval (at least 2): h omega_max <= ``H_OMEGA`` without a rate bound; with one,
+    h omega_g <= min(H_OMEGA_MAX, H_OMEGA sqrt(RATE_REF / rate)), omega_g the frequency the initial modal motion
+    gives the remainder (``frequency``, :func:`remainder_frequency`; omega_max when not given), and with the
+    frequency also h rate <= ``H_ANGLE`` (the modes the motion itself excites), or the count with omega_max if
+    fewer (each rule measured sufficient against DOP853).
 
     Parameters
     ----------
@@ -109,12 +120,45 @@ def substeps_for(model: ReducedModel, dt: float, rate: float | None = None) -> i
         Control interval, s.
     rate : float, optional
         A bound on the body rate the run reaches, rad/s (:func:`rate_bound`).
+    frequency : float, optional
+        The remainder's frequency, rad/s (:func:`remainder_frequency`); only with ``rate``.
     """
     omega_max = float(model.omega.max()) if model.n_modes else 0.0
-    limit = H_OMEGA
-    if rate is not None:
-        limit = H_OMEGA_MAX if rate <= 0.0 else min(H_OMEGA_MAX, H_OMEGA * math.sqrt(RATE_REF / rate))
-    return max(2, math.ceil(omega_max * dt / limit))
+    if rate is None:
+        return max(2, math.ceil(omega_max * dt / H_OMEGA))
+    limit = H_OMEGA_MAX if rate <= 0.0 else min(H_OMEGA_MAX, H_OMEGA * math.sqrt(RATE_REF / rate))
+    bound = max(2, math.ceil(omega_max * dt / limit))  # the Lawson RK4's rule, which the scheme meets as well
+    if frequency is None:
+        return bound
+    return min(bound, max(2, math.ceil(float(frequency) * dt / limit), math.ceil(max(rate, 0.0) * dt / H_ANGLE)))
+
+
+def remainder_frequency(model: ReducedModel, eta, eta_dot) -> float:
+    """The frequency the remainder carries along the run, rad/s: the fourth-power mean of the kept frequencies
+    weighted by each mode's share of :func:`modal_rate` in the initial modal state, (sum s_i omega_i^4 / sum s_i)^1/4
+    with s_i = c (|eta'_i| + sqrt(eta'_i^2 + omega_i^2 eta_i^2)); zero with the modes at rest.
+
+    Krogstad's scheme approximates the remainder along the trajectory (:func:`_function`), so its error follows the
+    remainder's own oscillation, the gyroscopic and Coriolis terms of the modal rates (omega x delta eta', ...), not
+    omega_max: a mode ringing at omega_i with hub-rate share s_i costs ~ s_i (h omega_i)^4 (the error of the sum is
+    that of one mode at omega_g). Modes excited by the run's own torques ring with the reference's rate and are
+    covered by its share of the rate bound (measured: the LQR slew of 30 deg at 48 and 200 modes at 1 substep,
+    h omega_max = 63 and 312, within 1e-10 of DOP853; the free tumble with four modes ringing at 0.11 rad/s is
+    off by the same 9e-6 of its peak modal motion at 4 substeps with 12 and 48 modes kept, the Lawson RK4 before
+    it by 1.1e-5 and 1.6e-4).
+
+    Parameters
+    ----------
+    model : ReducedModel
+    eta, eta_dot : array_like, shape (N,)
+        The initial modal state, kg^1/2 m and kg^1/2 m/s.
+    """
+    eta, eta_dot = (np.asarray(v, dtype=float).ravel() for v in (eta, eta_dot))
+    if not (eta.any() or eta_dot.any()):
+        return 0.0
+    omega = np.asarray(model.omega, dtype=float)
+    share = np.abs(eta_dot) + np.sqrt(eta_dot**2 + (omega * eta) ** 2)
+    return float((np.sum(share * omega**4) / np.sum(share)) ** 0.25)
 
 
 def capacity_for(substeps: int) -> int:
@@ -281,7 +325,6 @@ def _function(ca, eq: Equations, capacity: int):
     hh = ca.SX.sym("h")
     data = [ca.SX.sym(f"d{i}", *shape) for i, shape in enumerate(eq.shapes)]
     va = ca.vertcat(v, 1.0)
-    minv6 = data[1][:, :6]
 
     z0 = ca.SX.sym("z", ns)
     t_s = ca.SX.sym("ts")
@@ -292,48 +335,57 @@ def _function(ca, eq: Equations, capacity: int):
         nu_g = parts.acceleration() - dense_product(ca, lin6, zva)
     else:
         _check_modal_rows_linear(ca, eq, parts.forces, z0, v, t_s, qq, data)
-        nu_g = dense_product(ca, minv6, parts.forces[:6] - dense_product(ca, lin6, zva))
-    rows = [parts.position_rate - z0[lay.velocity], parts.attitude_rate - z0[lay.body_rate], ca.SX.zeros(eq.n), nu_g]
+        nu_g = parts.forces[:6] - dense_product(ca, lin6, zva)  # M_f^-1's rigid columns: in the weights
+    # the remainder's compact rows r (g = P r, :func:`_remainder_map`): the kinematic rows, the rigid forces' rows
+    # before M_f^-1 (or, with a varying mass, the rate rows), the effector rows; the modal coordinate rows are zero
+    rows = [parts.position_rate - z0[lay.velocity], parts.attitude_rate - z0[lay.body_rate], nu_g]
     if ne:
         rows.append(parts.effector_rates(parts.acceleration()) - dense_product(ca, lin_e, zva))
     hdot = _momentum_rate(ca, eq, parts, z0, qq, data, rate_map) - dense_product(ca, hlin, zva)
-    remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, hlin, *data], [ca.vertcat(*rows), hdot],
+    remainder = ca.Function("g", [z0, v, t_s, qq, lin6, lin_e, rate_map, hlin, *data], [ca.vertcat(*rows, hdot)],
                            {"cse": True})
 
     # the substep as an MX graph calling SX functions: the remainder (common subexpressions shared) and
-    # the products by the flow matrices, five a substep (one SX graph unrolled every product: ~24k lines
-    # of C and 10-20 s of compile); each product a call of flow_product, which the build writes as a
-    # vectorized column loop (flexsat.dynamics.build.vectorized: 7x casadi's unrolled code)
+    # the products by the flow matrices (one SX graph unrolled every product: ~24k lines of C and 10-20 s of
+    # compile); each product a call of flow_product, which the build writes as a vectorized column loop
+    # (flexsat.dynamics.build.vectorized: 7x casadi's unrolled code)
     symbolic = qq, data  # the SX symbols, for the functions built below
+    nr = _n_remainder(eq)
     x, hx, v, tt, qq = (ca.MX.sym(f"s{i}", *s.shape) for i, s in enumerate((x, hx, v, tt, qq)))
-    e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh = (ca.MX.sym(f"f{i}", *s.shape) for i, s in
-                                                        enumerate((e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh)))
+    e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin = (ca.MX.sym(f"f{i}", *s.shape) for i, s in
+                                                    enumerate((e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin)))
+    a1, a2, c1, c2, c3 = (ca.MX.sym(f"phi{i}", ns + 3, nr) for i in range(5))
+    hh = ca.MX.sym("h")
     data = [ca.MX.sym(f"d{i}", *d.shape) for i, d in enumerate(data)]
     va = ca.vertcat(v, 1.0)
 
     def g(z, time):
         return remainder(z, v, time, qq, lin6, lin_e, rate_map, hlin, *data)
 
-    # one Lawson RK4 substep: the linear flow (with the held input) exact, the remainder by RK4, written
-    # with the half-step flow alone (E_h = E_h/2^2: five products by E_h/2 a substep); the inertial
-    # momentum H (in the frame of R_k) carried along as three more states, H' = dH/dt, by the same
-    # Lawson RK4 (its linear part at rest, e.g. a torque of the held input or of a linear effector state,
-    # exact with the flow), for the projection
+    # one substep of Krogstad's exponential Runge-Kutta (ETDRK4-B, stiff order 4 in the remainder): the linear
+    # flow with the held input exact (E_h = E_h/2^2: two products by E_h/2 a substep), the remainder [r; dH/dt]
+    # approximated along the trajectory and weighted by the phi-functions of [y; H]'s linear part applied to
+    # the remainder's map (the n x (12 + effectors) matrices a1 .. c3 of :func:`_etd_weights`), so the substep
+    # does not follow the highest kept mode; the inertial momentum H (in the frame of R_k) carried along as
+    # three more states, H' = dH/dt, for the projection
     half = dense_product(ca, g2, va)
     half_h = dense_product(ca, wg2, va)
     ex2 = dense_product(ca, e2, x) + half  # exp(A h/2) x with the held input
-    k1, d1 = g(x, tt)
-    ek1 = dense_product(ca, e2, k1)
-    k2, d2 = g(ex2 + 0.5 * hh * ek1, tt + 0.5 * hh)
-    k3, d3 = g(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
     ex1 = dense_product(ca, e2, ex2) + half  # exp(A h) x
-    k4, d4 = g(ex1 + hh * dense_product(ca, e2, k3), tt + hh)
-    inner = (hh / 6.0) * (ek1 + 2.0 * (k2 + k3))
-    nxt = ex1 + dense_product(ca, e2, inner) + (hh / 6.0) * k4
-    h_ex1 = hx + dense_product(ca, w2, x + ex2) + 2.0 * half_h  # the flow's momentum rows, twice
-    h_inner = (hh / 6.0) * (dense_product(ca, w2, k1) + d1 + 2.0 * (d2 + d3))
-    h_next = h_ex1 + dense_product(ca, w2, inner) + h_inner + (hh / 6.0) * d4
-    flows = [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, hh]
+    lin2 = ca.vertcat(ex2, hx + dense_product(ca, w2, x) + half_h)  # [y; H] along the linear flow
+    lin1 = ca.vertcat(ex1, lin2[ns:] + dense_product(ca, w2, ex2) + half_h)
+    r0 = g(x, tt)
+    ya = lin2 + dense_product(ca, a1, r0)
+    ra = g(ya[:ns], tt + 0.5 * hh)
+    yb = ya + dense_product(ca, a2, ra - r0)
+    rb = g(yb[:ns], tt + 0.5 * hh)
+    base = lin1 + dense_product(ca, c1, r0)
+    yc = base + dense_product(ca, c2, 2.0 * (rb - r0))
+    rc = g(yc[:ns], tt + hh)
+    out = base + dense_product(ca, c2, 2.0 * (ra + rb) - 3.0 * r0 - rc) \
+        + dense_product(ca, c3, 4.0 * (r0 + rc - ra - rb))
+    nxt, h_next = out[:ns], out[ns:]
+    flows = [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, a1, a2, c1, c2, c3, hh]
     substep = ca.Function("substep", [x, hx, v, tt, qq, *flows, *data], [nxt, h_next])
     # past the count (data): the switch's default, the state passed through
     skip = ca.Function("skip", [x, hx, v, tt, qq, *flows, *data], [x, hx])
@@ -477,8 +529,9 @@ def _shapes(eq: Equations) -> list[tuple[int, int]]:
     ns, ni = eq.n_states, eq.n_inputs
     ne = ns - eq.layout.reduced.stop
     rows6 = 6 + eq.n if eq.varying_mass else 6  # lin6: Q's rigid rows, or the rate rows of [A B c]
+    nr = _n_remainder(eq)
     run = [(ns, ns), (ns, ni + 1), (rows6, ns + ni + 1), (ne, ns + ni + 1), (6, 6 + eq.n), (3, ns), (3, ni + 1),
-           (3, ns + ni + 1), (1, 1), (1, 1)]
+           (3, ns + ni + 1), *[(ns + 3, nr)] * 5, (1, 1), (1, 1)]
     return [*run, *(run[i] for i in REST_FLOWS), (1, 1), (1, 1), (2 * eq.n, 1), *eq.shapes]
 
 
@@ -562,11 +615,61 @@ def _half_flow(a: np.ndarray, b: np.ndarray, hlin: np.ndarray, tau: float) -> np
     return np.block([[e, g], [np.zeros((m, e.shape[1])), np.eye(m)]])
 
 
-def _flows(full: np.ndarray, ns: int, h: float) -> list:
-    """E_h/2, G_h/2, W_h/2, WG_h/2 and h (s) from the half-substep flow ``full`` (:func:`_half_flow`)."""
+def _n_remainder(eq: Equations) -> int:
+    """The remainder's compact rows [r; dH/dt] (:func:`_remainder_map`): 6 kinematic, 6 rigid forces (6 + N rate
+    rows with a varying mass matrix), the effectors' and 3 of the momentum's."""
+    ne = eq.n_states - eq.layout.reduced.stop
+    return 6 + (6 + eq.n if eq.varying_mass else 6) + ne + 3
+
+
+def _remainder_map(eq: Equations) -> np.ndarray:
+    """P with [g; dH/dt] = P [r; dH/dt], r the remainder's compact rows (:func:`_function`): the kinematic rows
+    (position, attitude) as they are, M_f^-1's six rigid columns on the rigid forces' remainder (the rate rows
+    themselves with a varying mass matrix), the effector rows and dH/dt as they are, shape
+    (n_states + 3, :func:`_n_remainder`)."""
+    lay, ns = eq.layout, eq.n_states
+    out = np.zeros((ns + 3, _n_remainder(eq)))
+    out[:6, :6] = np.eye(6)
+    if eq.varying_mass:
+        out[lay.nu, 6: 12 + eq.n] = np.eye(6 + eq.n)
+        col = 12 + eq.n
+    else:
+        out[lay.nu, 6:12] = np.asarray(eq.data[1], dtype=float)[:, :6]  # data[1] is M_f^-1
+        col = 12
+    rest = ns - lay.reduced.stop + 3  # the effector rows, then dH/dt
+    out[lay.reduced.stop:, col: col + rest] = np.eye(rest)
+    return out
+
+
+def _etd_weights(a_aug: np.ndarray, remainder_map: np.ndarray, h: float) -> list[np.ndarray]:
+    """The weights of Krogstad's scheme (:func:`_function`) on the remainder's compact rows: (h/2) phi_1(A h/2) P,
+    h phi_2(A h/2) P, h phi_1(A h) P, h phi_2(A h) P, h phi_3(A h) P, with A = ``a_aug`` the linear part of
+    [y; H] and P = ``remainder_map`` (:func:`_remainder_map`); phi_k(X) P from one exponential each of
+    [[X, P, 0, 0], [0, 0, I, 0], [0, 0, 0, I], 0] (its first block row: e^X, phi_1(X) P, phi_2(X) P, phi_3(X) P;
+    Al-Mohy & Higham 2011, Sec. 2), h in s."""
+    from scipy.linalg import expm
+
+    n, m = remainder_map.shape
+    out = []
+    for tau, orders in ((0.5 * h, (1, 2)), (h, (1, 2, 3))):
+        big = np.zeros((n + 3 * m, n + 3 * m))
+        big[:n, :n] = a_aug * tau
+        big[:n, n: n + m] = remainder_map
+        big[n: n + m, n + m: n + 2 * m] = np.eye(m)
+        big[n + m: n + 2 * m, n + 2 * m:] = np.eye(m)
+        top = expm(big)[:n]
+        scale = {1: tau, 2: h, 3: h}  # (h/2) phi_1(A h/2); h phi_2(A h/2); h phi_k(A h)
+        out += [np.ascontiguousarray(scale[k] * top[:, n + (k - 1) * m: n + k * m]) for k in orders]
+    return out
+
+
+def _flows(full: np.ndarray, ns: int, h: float, a_aug: np.ndarray, remainder_map: np.ndarray) -> list:
+    """E_h/2, G_h/2, W_h/2, WG_h/2 from the half-substep flow ``full`` (:func:`_half_flow`), the weights of
+    :func:`_etd_weights` and h (s)."""
     n = ns + 3
     e2, g2 = full[:n, :n], full[:n, n:]
-    return [np.ascontiguousarray(x) for x in (e2[:ns, :ns], g2[:ns], e2[ns:, :ns], g2[ns:])] + [np.array([[h]])]
+    return [np.ascontiguousarray(x) for x in (e2[:ns, :ns], g2[:ns], e2[ns:, :ns], g2[ns:])] + \
+        _etd_weights(a_aug, remainder_map, h) + [np.array([[h]])]
 
 
 def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarray]:
@@ -605,16 +708,18 @@ def _plant_parameters(eq: Equations, dt: float, substeps: int) -> list[np.ndarra
     lin_e = ab[eq.layout.reduced.stop :]
     hlin = _momentum_rate_linear(eq, rate_map)
     ns = a.shape[0]
+    a_aug = np.block([[a, np.zeros((ns, 3))], [hlin[:, :ns], np.zeros((3, 3))]])
+    pmap = _remainder_map(eq)
     full = _half_flow(a, b, hlin, 0.5 * dt / substeps)
-    e2, g2, w2, wg2, h = flow = _flows(full, ns, dt / substeps)
+    e2, g2, w2, wg2, *weights_h, h = flow = _flows(full, ns, dt / substeps, a_aug, pmap)
     fewest = rest_substeps(eq.model, dt)
     rest, rho = flow, -1.0
     if fewest < substeps and not eq.varying_mass:  # the rest set's rate estimate does not see a varying mass
         k, r = divmod(substeps, fewest)  # e^{A k tau} = (e^{A tau})^k: the rest set's flow without a second expm
         longer = np.linalg.matrix_power(full, k) if r == 0 else _half_flow(a, b, hlin, 0.5 * dt / fewest)
-        rest, rho = _flows(longer, ns, dt / fewest), REST_RATE
+        rest, rho = _flows(longer, ns, dt / fewest, a_aug, pmap), REST_RATE
     weights = modal_rate_weights(eq.model).reshape(-1, 1)
-    return [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, h, np.array([[float(substeps)]]),
+    return [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, *weights_h, h, np.array([[float(substeps)]]),
             *rest, np.array([[float(min(fewest, substeps))]]), np.array([[rho]]), weights, *eq.data]
 
 
@@ -710,22 +815,25 @@ class IntervalStepper:
     substeps : int, optional
         The substeps over ``dt`` (default :func:`substeps_for`): a piece of a split control interval (a
         transport delay's fraction, :class:`flexsat.sim.plants.NonlinearPlant`) takes the whole interval's.
+    frequency : float, optional
+        The remainder's frequency with ``rate``, rad/s (:func:`remainder_frequency`; default omega_max).
     """
 
     def __init__(self, model: ReducedModel, dt: float, expected_steps: int = 0, compile: str = "auto",
-                 effectors=(), rate: float | None = None, substeps: int | None = None) -> None:
+                 effectors=(), rate: float | None = None, substeps: int | None = None,
+                 frequency: float | None = None) -> None:
         import casadi as ca
 
         eq = Equations(model, effectors)
         self.equations, self.layout = eq, eq.layout
         self.n_states = ns = eq.n_states
-        self.substeps = substeps_for(model, dt, rate) if substeps is None else int(substeps)
+        self.substeps = substeps_for(model, dt, rate, frequency) if substeps is None else int(substeps)
         # the model enters as data, so one compiled function serves every model of this size
         params = plant_parameters(eq, dt, self.substeps)
         self._params = [np.asfortranarray(m, dtype=float).ravel(order="F") for m in params]
         tag = f"_{eq.tag}" if eq.tag else ""
         capacity = capacity_for(self.substeps)
-        library = cache_dir() / f"step_v5_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}_c{capacity}.so"
+        library = cache_dir() / f"step_v6_{_host(eq.effectors)}{tag}_n{ns}_m{model.n_modes}_c{capacity}.so"
         interpreted = expected_steps * self.substeps * VM_SECONDS_PER_SUBSTEP * max(model.n_modes, 1)
         cached = compile != "never" and verified(library)  # whole (its SHA-256), else removed
         want = compile == "always" or (compile == "auto" and (cached or interpreted > COMPILE_ABOVE_S))

@@ -51,6 +51,9 @@ class RunPlan:
     python_reason : str or None
         Why the options alone keep the run off the compiled closed loop (None: they allow it; the controller and
         the hardware decide the rest, said in ``SimulationResult.loop_reason``).
+    frequency : float or None
+        The frequency the exp-rk4 step's remainder carries, rad/s (:func:`flexsat.dynamics.stepper.remainder_frequency`
+        of the initial modal state; None: omega_max).
     """
 
     model: ReducedModel
@@ -65,6 +68,7 @@ class RunPlan:
     explicit_cost: float | None
     rate: float
     python_reason: str | None
+    frequency: float | None = None
 
     @property
     def steps(self) -> int:

@@ -211,6 +211,8 @@ class NonlinearPlant(_Plant):
         :mod:`flexsat.dynamics.effector` (reaction wheels, disturbances).
     rate : float, optional
         A bound on the run's body rate, rad/s: the stepper's substeps (:func:`flexsat.dynamics.stepper.substeps_for`).
+    frequency : float, optional
+        The remainder's frequency with ``rate``, rad/s (:func:`flexsat.dynamics.stepper.remainder_frequency`).
     fraction : float
         f, 0 <= f < 1: the input (after the wheels' distribution) arrives f dt late; each interval is stepped
         in two pieces, [t_k, t_k + f dt) under the previous interval's input, then the rest (the exp-rk4
@@ -219,7 +221,7 @@ class NonlinearPlant(_Plant):
 
     def __init__(self, model: ReducedModel, dt: float, integrator: str = "exp-rk4", rtol: float = 1e-9,
                  atol: float = 1e-12, expected_steps: int = 0, compile: str = "auto", effectors=(),
-                 rate: float | None = None, fraction: float = 0.0) -> None:
+                 rate: float | None = None, fraction: float = 0.0, frequency: float | None = None) -> None:
         from ..dynamics.equations import Equations
         from ..hardware.reaction_wheels import ReactionWheelEffector
 
@@ -234,7 +236,8 @@ class NonlinearPlant(_Plant):
         if integrator == "exp-rk4":
             from ..dynamics.stepper import IntervalStepper
 
-            self.stepper = IntervalStepper(model, dt, expected_steps, compile, self.equations.effectors, rate)
+            self.stepper = IntervalStepper(model, dt, expected_steps, compile, self.equations.effectors, rate,
+                                           frequency=frequency)
             if self.fraction:  # the two pieces of a split interval, at the whole interval's substeps (its library)
                 self.pieces = [IntervalStepper(model, h, expected_steps, compile, self.equations.effectors, rate,
                                                substeps=self.stepper.substeps)

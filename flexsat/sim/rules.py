@@ -324,17 +324,19 @@ _OPTIONS = (
 
 # ----------------------------------------------------------------------------------------------- plan
 def _stiff_for_exp_rk4(s: Mapping[str, Any]) -> str | None:
-    """exp-rk4's substeps for the model within ``MAX_SUBSTEPS``."""
+    """exp-rk4's bound-free substeps for the model within ``MAX_SUBSTEPS``: a run whose substeps do not follow its
+    rate bound (``frequency`` None: the turning arrays); the others' are :func:`_substeps_for_rate`'s."""
     sim, model = s["simulation"], s["model"]
-    if sim.method != "nonlinear" or sim.integrator != "exp-rk4":
+    if sim.method != "nonlinear" or sim.integrator != "exp-rk4" or s.get("frequency") is not None:
         return None
-    from ..dynamics.stepper import MAX_SUBSTEPS, substeps_for
+    from ..dynamics.stepper import H_OMEGA, MAX_SUBSTEPS, substeps_for
 
     if substeps_for(model, s["dt"]) <= MAX_SUBSTEPS:
         return None
+    fits = int(np.count_nonzero(model.omega * s["dt"] <= MAX_SUBSTEPS * H_OMEGA))  # omega sorted ascending
     return (f"the model is too stiff for its {MAX_SUBSTEPS} substeps per interval (highest kept mode "
-            f"{model.omega.max() / (2 * np.pi):.3g} Hz); use integrator = 'Radau', method = 'linear' "
-            "or fewer modes")
+            f"{model.omega.max() / (2 * np.pi):.3g} Hz; {fits} modes would run); use integrator = 'Radau', "
+            "method = 'linear' or fewer modes")
 
 
 def _explicit_refused(s: Mapping[str, Any]) -> tuple[float, float] | None:
@@ -374,7 +376,7 @@ def _substeps_for_rate(s: Mapping[str, Any]) -> str | None:
         return None
     from ..dynamics.stepper import MAX_SUBSTEPS, substeps_for
 
-    need = substeps_for(s["model"], s["dt"], rate)
+    need = substeps_for(s["model"], s["dt"], rate, s.get("frequency"))
     if need <= MAX_SUBSTEPS:
         return None
     return (f"the run can reach {rate:.3g} rad/s (the initial body rate and modal state and the maneuver's rates), "

@@ -326,8 +326,9 @@ def simulate(
         plan = plan_run(model, reference, options, design_model)
     opts, loop, sensors = plan.options.simulation, plan.options.loop, plan.options.sensors
     dt, t, refs = loop.dt, plan.t, plan.refs
+    # the integrator against the model and the run (flexsat.sim.rules); turning arrays take the bound-free substeps
     check("plan", {"simulation": opts, "model": model, "dt": dt, "steps": plan.steps, "cost": plan.explicit_cost,
-                   "rate": plan.rate})  # the integrator against the model and the run (flexsat.sim.rules)
+                   "rate": plan.rate, "frequency": None if hw.drive_rate else plan.frequency})
     limit = np.array(loop.torque_limit)
     design = plan.design
     controller.reset(ControlContext(model=design, dt=dt, torque_limit=limit, maneuver=plan.reference,
@@ -342,7 +343,8 @@ def simulate(
     view = controller_view(controller, design, model, plan)
     rec, reason = _compiled_run(plan, controller, hw, limit, progress, view)
     if rec is None:
-        rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, view, progress, plan.rate)
+        rec = _python_run(model, controller, opts, hw, t, refs, limit, initial, view, progress, plan.rate,
+                          plan.frequency)
     if rec.momentum is None:  # the compiled loop records them itself
         hw.system(model, rec)
     return dataclasses.replace(rec.result(t, refs[0], reference, limit, opts.method, model.mode_labels),
@@ -378,7 +380,8 @@ def plan_run(model: ReducedModel, reference: Slew | None, options, design_model:
         if opts.method == "nonlinear" and opts.integrator in EXPLICIT else None
     return RunPlan(model=model, design=design, maneuver=reference, reference=followed, options=options, t=t,
                    refs=refs, check_t=check_t, check_refs=check_refs, explicit_cost=cost,
-                   rate=_rate_bound(model, options.initial, check_refs, refs), python_reason=python_reason(opts))
+                   rate=_rate_bound(model, options.initial, check_refs, refs), python_reason=python_reason(opts),
+                   frequency=_remainder_frequency(model, options.initial))
 
 
 def _rate_bound(model, initial, check_refs, refs) -> float:
@@ -394,7 +397,16 @@ def _rate_bound(model, initial, check_refs, refs) -> float:
                       modal_rate(model, x[lay.modal], x[lay.modal_rate]))
 
 
-def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, progress, rate=None):
+def _remainder_frequency(model, initial) -> float:
+    """The frequency the exp-rk4 step's remainder carries from the initial modal state, rad/s
+    (:func:`flexsat.dynamics.stepper.remainder_frequency`)."""
+    from ..dynamics.stepper import remainder_frequency
+
+    x, lay = initial.state(model.n_modes), StateLayout(model.n_modes)
+    return remainder_frequency(model, x[lay.modal], x[lay.modal_rate])
+
+
+def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, progress, rate=None, frequency=None):
     """The loop in Python: measure, estimate, command, delay, saturate, actuate, disturb, step (the queue holds
     the computation delay and the transport delay's whole intervals, the plant its fraction)."""
     steps, dt = t.size - 1, float(t[1] - t[0])
@@ -407,7 +419,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
         cls = PLANTS[opts.method]
         effectors = {"effectors": hw.effectors}
         if opts.method == "nonlinear":  # the rates the run reaches choose the stepper's substeps
-            effectors["rate"] = rate
+            effectors["rate"], effectors["frequency"] = rate, frequency
         plant = cls(model, dt, integrator=opts.integrator, rtol=opts.rtol, atol=opts.atol, expected_steps=steps,
                     compile=opts.compile, fraction=hw.fraction, **effectors)
     plant.reset(initial)
@@ -494,18 +506,18 @@ def _compiled_run(plan, controller, hw, limit, progress, seen):
     from ..dynamics.loop import COMPILE_FROM_STEPS
 
     mode = "cached" if opts.compile == "auto" and t.size - 1 < COMPILE_FROM_STEPS else opts.compile
-    effectors, rate, arrays = hw.effectors, plan.rate, None
+    effectors, rate, frequency, arrays = hw.effectors, plan.rate, plan.frequency, None
     if hw.drive_rate:  # the turning arrays after the run's effectors, the substeps as the Python loop's plant's
         from ..dynamics.drive import TurningArrays
         from .plants import TURNING_SUBSTEPS_RATE
 
         arrays = TurningArrays.from_model(model, hw.drive_rate)
         hw.drive, hw.rigid_mass = arrays, model.mass[:6, :6].copy()  # the recorded torques' inertia
-        effectors, rate = [*hw.effectors, arrays], TURNING_SUBSTEPS_RATE
+        effectors, rate, frequency = [*hw.effectors, arrays], TURNING_SUBSTEPS_RATE, None
     try:
         loop = CompiledLoop(model, opts.method, float(t[1] - t[0]), stages, effectors=effectors,
                             compile=mode, label=getattr(stage, "label", ""),
-                            rate=rate, fraction=hw.fraction)
+                            rate=rate, fraction=hw.fraction, frequency=frequency)
     except ImportError:  # casadi is not importable: the Python loop needs no compiler
         return None, "casadi is not importable"
     if not loop.compiled:
