@@ -6,23 +6,27 @@ y' = A y + B u + c + g(y, t): A, B, c its linear part at rest (derived from f,
 effectors' linear terms and the constant forces), stepped exactly with the held input (the ZOH matrices
 of :func:`flexsat.dynamics.equations.zoh_matrices`, so no mode limits the step), and g = f - A y - B u - c
 the remainder (gyroscopic terms, Bortz kinematics, the rotation of the hub velocity, friction, the
-time- and attitude-dependent disturbances), integrated by Lawson's RK4 over ``substeps`` equal steps of
-the interval, each stage at its own time and attitude. g is taken from the pieces of f before M_f^-1
-(:meth:`~flexsat.dynamics.equations.Equations.parts`, see :func:`_function`): its modal rows are zero by
-structure, so a stage applies only M_f^-1's six rigid columns, and a substep five products by E_h/2.
+time- and attitude-dependent disturbances), integrated by Krogstad's exponential RK4 (ETDRK4-B, stiff order 4;
+Krogstad 2005, J. Comput. Phys. 203) over ``substeps`` equal steps of the interval, each stage at its own time and
+attitude: g is approximated along the trajectory and weighted by the phi-functions of h A, so the error follows
+the frequencies g itself carries (the modal rates in its gyroscopic and Coriolis terms), not the highest kept mode
+(Lawson's RK4, before, integrated g in the frame rotating with exp(-A t), which oscillates at omega_max). g is
+taken from the pieces of f before M_f^-1 (:meth:`~flexsat.dynamics.equations.Equations.parts`, see
+:func:`_function`): its modal rows are zero by structure, so g = P r with 15 compact rows r (M_f^-1's six rigid
+columns in P), the weights phi_k(h A) P are n x 15, and a substep takes two products by E_h/2.
 
-The substeps follow the rates the run reaches (:func:`substeps_for`, :func:`rate_bound`): the remainder is
-proportional to the body rate, so a slow slew needs h omega_max ~ 2.5 (3 substeps at 12 modes and 10 Hz)
-where an unknown rate needs h omega_max <= ``H_OMEGA``. The rate a run reaches counts the hub rate its
-initial modal motion can drive through the coupling (:func:`modal_rate`). The substeps also follow the rate
-interval by interval: the step function carries a second set of flows, the rest set (:func:`rest_substeps`:
-one substep at 12 modes and 10 Hz, h omega_max <= ``H_OMEGA_REST``), which an interval takes when its rate
-estimate at the start, |omega| plus the modal motion's share (:func:`interval_rate`), is at most
-``REST_RATE`` (a switch on the state, so the compiled and the interpreted step agree): the hour at rest after
+The substeps follow the rates the run reaches (:func:`substeps_for`, :func:`rate_bound`) and the frequency its
+initial modal motion gives the remainder (:func:`remainder_frequency`): a slew from rest takes 2 substeps at 10 Hz
+whatever the modes kept, where an unknown rate and state need h omega_max <= ``H_OMEGA``. The rate a run reaches
+counts the hub rate its initial modal motion can drive through the coupling (:func:`modal_rate`). The substeps
+also follow the rate interval by interval: the step function carries a second set of flows, the rest set
+(:func:`rest_substeps`: one substep at 12 modes and 10 Hz, h omega_max <= ``H_OMEGA_REST``), which an interval
+takes when its rate estimate at the start, |omega| plus the modal motion's share (:func:`interval_rate`), is at
+most ``REST_RATE`` (a switch on the state, so the compiled and the interpreted step agree): the hour at rest after
 a slew steps at one substep, the slew at its own count.
 
 After the substeps the body rate is projected (:func:`_project`) so that the inertial angular momentum
-equals its start value plus the impulse, dH/dt integrated alongside by the same Lawson RK4: conserved to
+equals its start value plus the impulse, dH/dt integrated alongside by the same scheme: conserved to
 rounding in free motion (a 120 s tumble with the wheels spun up keeps it to 5e-15 relative; 4.2e-7 without), and
 unbiased when forced (the impulse is integrated to the method's order).
 
@@ -71,8 +75,9 @@ H_OMEGA = 0.93
 #: The largest rotation of a substep at the run's rate bound, rad (:func:`substeps_for` with the remainder's
 #: frequency): the remainder's oscillation from the modes the motion itself excites (a spin at 0.11 rad/s from rest
 #: drives the first modes to 0.023 kg^1/2 m) grows as (h rate)^4 with little dependence on the kept modes. Measured
-#: against DOP853 at rtol 1e-12, 20 s from rest at 0.11 rad/s, undamped, peak modal error at h rate = 1.4e-3:
-#: 8.6e-7 (12 modes, 4 substeps: 2.75e-3) ... (see the commit); the Lawson RK4 before needed h omega_max <= 0.9.
+#: against DOP853 at rtol 1e-12, 20 s from rest at 0.11 rad/s, undamped, peak modal error: 12 modes, 4 substeps
+#: (h rate = 2.75e-3) 8.6e-7; 48 modes, 4 substeps 3.5e-6, 8 substeps (1.4e-3) 1.1e-7; 200 modes, 4 substeps
+#: 2.5e-6; the rule with omega_max took 9, and 71 (refused) at 48 modes.
 H_ANGLE = 1.5e-3
 #: The body rate at which h omega_max = ``H_OMEGA`` keeps the error below 1e-6 of the peak, rad/s: with a
 #: rate bound rho, h omega_max <= H_OMEGA sqrt(RATE_REF / rho) (the measured error grows as rho^2
@@ -127,7 +132,7 @@ def substeps_for(model: ReducedModel, dt: float, rate: float | None = None, freq
     if rate is None:
         return max(2, math.ceil(omega_max * dt / H_OMEGA))
     limit = H_OMEGA_MAX if rate <= 0.0 else min(H_OMEGA_MAX, H_OMEGA * math.sqrt(RATE_REF / rate))
-    bound = max(2, math.ceil(omega_max * dt / limit))  # the Lawson RK4's rule, which the scheme meets as well
+    bound = max(2, math.ceil(omega_max * dt / limit))  # Lawson's RK4's rule, which this scheme meets as well
     if frequency is None:
         return bound
     return min(bound, max(2, math.ceil(float(frequency) * dt / limit), math.ceil(max(rate, 0.0) * dt / H_ANGLE)))
@@ -288,7 +293,7 @@ def rest_substeps(model: ReducedModel, dt: float) -> int:
 
 def _function(ca, eq: Equations, capacity: int):
     """The interval step as a casadi Function of (y, R_k, u, t_k, *plant_parameters): y(t_k + dt) and
-    R_k+1 by n Lawson RK4 substeps (n <= ``capacity`` is data, :func:`plant_parameters`; see
+    R_k+1 by n substeps of Krogstad's exponential RK4 (n <= ``capacity`` is data, :func:`plant_parameters`; see
     :func:`capacity_for`) of y' = A y + [B c] [u; 1] + g(y, t), then the momentum
     projection (:func:`_project`). n and the flows are the run's, or the rest set's (:func:`rest_substeps`)
     when the interval's rate estimate at its start (:func:`interval_rate`) is at most ``REST_RATE``.
@@ -552,7 +557,7 @@ def _project(ca, eq: Equations):
     substeps, the body rate omega is corrected by one Newton step so that the inertial angular momentum
     (in the frame of R_k, :meth:`flexsat.dynamics.equations.Equations.local_momentum`) equals the target
     H carried along the substeps as three more states, H' = dH/dt (:func:`_momentum_rate`), by the same
-    Lawson RK4 (its linear part at rest exact with the flow: a held torque, a linear effector state such
+    exponential RK4 (its linear part at rest exact with the flow: a held torque, a linear effector state such
     as the sinusoid's phase). In free motion dH/dt is zero, so H is kept to rounding; when forced the
     target has the method's order, so the order stays. H is affine in omega, so the Newton step is exact."""
     ns = eq.n_states
@@ -794,7 +799,7 @@ def _find_compiler(cc: str, path: str | None) -> str | None:
 
 
 class IntervalStepper:
-    """y(t_k + dt) from y(t_k) with the input held, Lawson RK4 over equal substeps, the angular
+    """y(t_k + dt) from y(t_k) with the input held, Krogstad's exponential RK4 over equal substeps, the angular
     momentum projected (the module docstring).
 
     Parameters
