@@ -79,8 +79,8 @@ def _slew(model, t_final=40.0, **sim):
 
 def test_the_nonlinear_slew_at_48_modes_runs_exp_rk4_within_the_issue_s_tolerances(modes_11x7):
     """48 modes (101 Hz; refused before, 'too stiff for its 64 substeps'), on the compiled path: attitude within
-    1e-6 (relative) and tip within 1e-5 of its peak against DOP853 at rtol 1e-10 (measured 1e-14 and 4e-11 at 2
-    substeps, h omega_max = 32)."""
+    1e-6 (relative) and tip within 1e-5 of its peak against DOP853 at rtol 1e-10 (measured 1e-14 and 4e-11 at 1 to
+    4 substeps; at 96 modes, 2 substeps: 6.4e-14 and 2.2e-9; at 200 modes, 496 Hz: 4.9e-15 and 8.5e-11)."""
     model = reduced_model(modes_11x7, 48)
     fast = _slew(model)
     ref = _slew(model, integrator="DOP853", rtol=1e-10, atol=1e-13)
