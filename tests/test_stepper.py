@@ -217,9 +217,10 @@ def test_one_substep_at_h_omega_rest_is_off_by_under_2e_3_of_the_peak_per_rad_s(
 
 
 def test_exp_rk4_matches_dop853_to_1e_6_of_the_peak_where_the_substeps_follow_the_rate(model12):
-    """An LQR slew of 10 deg in 20 s on 12 modes, then 60 s at rest: 4 substeps while the rate estimate is
-    above REST_RATE, one at rest (both occur, each over more than 100 intervals); attitude, body rate, tip
-    deflection and the modal coordinates within 1e-6 of each signal's peak against DOP853 at rtol 1e-12.
+    """An LQR slew of 10 deg in 20 s on 12 modes, then 60 s at rest: 2 substeps (h rate <= H_ANGLE; 4 by the
+    omega_max rule) while the rate estimate is above REST_RATE, one at rest (both occur, each over more than 100
+    intervals); attitude, body rate, tip deflection and the modal coordinates within 1e-6 of each signal's peak
+    against DOP853 at rtol 1e-12.
     The default LQR's residual vibration keeps the rate estimate above REST_RATE until 56.4 s since the
     retune of issue 35 (45 s before it, on modal rate weight 1e2 rather than 1): 80 s leaves 24 s at rest."""
     from flexsat.controllers.lqr import LQR
