@@ -51,15 +51,16 @@ def _errors(model, rate):
 
 
 def test_turning_arrays_on_exp_rk4_match_dop853_as_still_arrays_do(model):
-    """Sun-tracking arrays (0.06 deg/s) on the exp-RK4 stepper are as close to DOP853 as still arrays (measured: still
-    7.3e-10 attitude / 8.1e-8 modal, turning 7.5e-10 / 8.5e-8 of the peaks); at 3 deg/s (30 deg in the 10 s) within
-    1e-6 / 1e-4 (measured 3.5e-8 / 9.2e-6: the linear part is the starting angle's). They ran DOP853 whatever the
-    integrator."""
+    """Sun-tracking arrays (0.06 deg/s) on the exp-RK4 stepper are within the still arrays' bounds of DOP853, 1e-8
+    attitude / 1e-6 modal of the peaks (measured: turning 7.5e-10 / 8.5e-8 on Lawson's RK4, which a varying mass
+    matrix keeps; still arrays 6.0e-10 / 4.1e-9 on Krogstad's since issue 37, 7.3e-10 / 8.1e-8 on Lawson's before, and
+    the turning arrays on Krogstad's 8.8e-10 / 2.7e-7); at 3 deg/s (30 deg in the 10 s) within 1e-6 / 1e-4
+    (measured 3.5e-8 / 9.2e-6: the linear part is the starting angle's). They ran DOP853 whatever the integrator."""
     still = _errors(model, None)
     sun = _errors(model, np.radians(0.06))
     fast = _errors(model, np.radians(3.0))
     assert still[0] < 1e-8 and still[1] < 1e-6, still
-    assert sun[0] < 2.0 * still[0] and sun[1] < 2.0 * still[1], (sun, still)
+    assert sun[0] < 1e-8 and sun[1] < 1e-6 and sun[0] < 2.0 * still[0], (sun, still)
     assert fast[0] < 1e-6 and fast[1] < 1e-4, fast
 
 

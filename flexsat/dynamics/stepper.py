@@ -13,7 +13,8 @@ the frequencies g itself carries (the modal rates in its gyroscopic and Coriolis
 (Lawson's RK4, before, integrated g in the frame rotating with exp(-A t), which oscillates at omega_max). g is
 taken from the pieces of f before M_f^-1 (:meth:`~flexsat.dynamics.equations.Equations.parts`, see
 :func:`_function`): its modal rows are zero by structure, so g = P r with 15 compact rows r (M_f^-1's six rigid
-columns in P), the weights phi_k(h A) P are n x 15, and a substep takes two products by E_h/2.
+columns in P), the weights phi_k(h A) P are n x 15, and a substep takes two products by E_h/2. A varying mass
+matrix (the turning arrays) keeps Lawson's RK4 (:func:`_lawson`).
 
 The substeps follow the rates the run reaches (:func:`substeps_for`, :func:`rate_bound`) and the frequency its
 initial modal motion gives the remainder (:func:`remainder_frequency`): a slew from rest takes 2 substeps at 10 Hz
@@ -376,20 +377,10 @@ def _function(ca, eq: Equations, capacity: int):
     half = dense_product(ca, g2, va)
     half_h = dense_product(ca, wg2, va)
     ex2 = dense_product(ca, e2, x) + half  # exp(A h/2) x with the held input
-    ex1 = dense_product(ca, e2, ex2) + half  # exp(A h) x
-    lin2 = ca.vertcat(ex2, hx + dense_product(ca, w2, x) + half_h)  # [y; H] along the linear flow
-    lin1 = ca.vertcat(ex1, lin2[ns:] + dense_product(ca, w2, ex2) + half_h)
-    r0 = g(x, tt)
-    ya = lin2 + dense_product(ca, a1, r0)
-    ra = g(ya[:ns], tt + 0.5 * hh)
-    yb = ya + dense_product(ca, a2, ra - r0)
-    rb = g(yb[:ns], tt + 0.5 * hh)
-    base = lin1 + dense_product(ca, c1, r0)
-    yc = base + dense_product(ca, c2, 2.0 * (rb - r0))
-    rc = g(yc[:ns], tt + hh)
-    out = base + dense_product(ca, c2, 2.0 * (ra + rb) - 3.0 * r0 - rc) \
-        + dense_product(ca, c3, 4.0 * (r0 + rc - ra - rb))
-    nxt, h_next = out[:ns], out[ns:]
+    if varying:
+        nxt, h_next = _lawson(ca, eq, g, x, hx, tt, hh, e2, w2, ex2, half, half_h)
+    else:
+        nxt, h_next = _krogstad(ca, ns, g, x, hx, tt, hh, e2, w2, ex2, half, half_h, (a1, a2, c1, c2, c3))
     flows = [e2, g2, lin6, lin_e, rate_map, w2, wg2, hlin, a1, a2, c1, c2, c3, hh]
     substep = ca.Function("substep", [x, hx, v, tt, qq, *flows, *data], [nxt, h_next])
     # past the count (data): the switch's default, the state passed through
@@ -435,6 +426,55 @@ def _function(ca, eq: Equations, capacity: int):
     q_next = _compose(ca, q, z[3:6])  # R_k+1 = R_k exp([phi]x), renormalised
     z = ca.vertcat(ca.mtimes(rot, z[0:3]), ca.MX.zeros(3), z[6:])  # phi restarts at zero
     return ca.Function("flexsat_step", [y, q, u, t0, *mx], [z, q_next])
+
+
+def _krogstad(ca, ns, g, x, hx, tt, hh, e2, w2, ex2, half, half_h, weights):
+    """One substep of Krogstad's ETDRK4-B on [y; H] (:func:`_function`): ``g`` the compact remainder [r; dH/dt],
+    ``weights`` (h/2) phi_1(A h/2) P, h phi_2(A h/2) P, h phi_1(A h) P, h phi_2(A h) P, h phi_3(A h) P
+    (:func:`_etd_weights`), ``ex2`` = exp(A h/2) x with the held input (``half``, ``half_h``: the held input's
+    flow over h/2)."""
+    a1, a2, c1, c2, c3 = weights
+    ex1 = dense_product(ca, e2, ex2) + half  # exp(A h) x
+    lin2 = ca.vertcat(ex2, hx + dense_product(ca, w2, x) + half_h)  # [y; H] along the linear flow
+    lin1 = ca.vertcat(ex1, lin2[ns:] + dense_product(ca, w2, ex2) + half_h)
+    r0 = g(x, tt)
+    ya = lin2 + dense_product(ca, a1, r0)
+    ra = g(ya[:ns], tt + 0.5 * hh)
+    yb = ya + dense_product(ca, a2, ra - r0)
+    rb = g(yb[:ns], tt + 0.5 * hh)
+    base = lin1 + dense_product(ca, c1, r0)
+    yc = base + dense_product(ca, c2, 2.0 * (rb - r0))
+    rc = g(yc[:ns], tt + hh)
+    out = base + dense_product(ca, c2, 2.0 * (ra + rb) - 3.0 * r0 - rc) \
+        + dense_product(ca, c3, 4.0 * (r0 + rc - ra - rb))
+    return out[:ns], out[ns:]
+
+
+def _lawson(ca, eq: Equations, g, x, hx, tt, hh, e2, w2, ex2, half, half_h):
+    """One substep of Lawson's RK4 on [y; H], for a varying mass matrix (the turning arrays): their remainder holds
+    the mass matrix's change with the angle turned, a term linear in the modal state at the modal frequencies, which
+    the rotating frame takes better (the sun-tracking slew of test_one_definition_rk4t, peak modal error against
+    DOP853: Lawson 8.5e-8, Krogstad 2.7e-7). The compact remainder's rows are spread to the state's (P = I but on
+    the modal coordinates, :func:`_remainder_map`); five products by E_h/2 a substep (E_h = E_h/2^2)."""
+    lay, ns = eq.layout, eq.n_states
+
+    def full(z, time):
+        r = g(z, time)
+        nu = lay.nu.stop - lay.nu.start
+        rows = ca.vertcat(r[:6], ca.MX.zeros(eq.n), r[6: 6 + nu], r[6 + nu: 6 + nu + ns - lay.reduced.stop])
+        return rows, r[r.shape[0] - 3:]
+
+    k1, d1 = full(x, tt)
+    ek1 = dense_product(ca, e2, k1)
+    k2, d2 = full(ex2 + 0.5 * hh * ek1, tt + 0.5 * hh)
+    k3, d3 = full(ex2 + 0.5 * hh * k2, tt + 0.5 * hh)
+    ex1 = dense_product(ca, e2, ex2) + half  # exp(A h) x
+    k4, d4 = full(ex1 + hh * dense_product(ca, e2, k3), tt + hh)
+    inner = (hh / 6.0) * (ek1 + 2.0 * (k2 + k3))
+    nxt = ex1 + dense_product(ca, e2, inner) + (hh / 6.0) * k4
+    h_ex1 = hx + dense_product(ca, w2, x + ex2) + 2.0 * half_h  # the flow's momentum rows, twice
+    h_inner = (hh / 6.0) * (dense_product(ca, w2, k1) + d1 + 2.0 * (d2 + d3))
+    return nxt, h_ex1 + dense_product(ca, w2, inner) + h_inner + (hh / 6.0) * d4
 
 
 def _rate_estimate(ca, eq: Equations):
