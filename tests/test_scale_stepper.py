@@ -59,7 +59,7 @@ def test_the_error_of_a_ringing_tumble_does_not_follow_the_highest_kept_mode(mod
     orig = stepper.substeps_for
     for n in (12, 48):
         ref = _tumble(modes_11x7, n, 20.0, integrator="DOP853", rtol=1e-12, atol=1e-14)
-        stepper.substeps_for = lambda model, dt, rate=None, frequency=None: 4
+        stepper.substeps_for = lambda model, dt, rate=None, frequency=None, forcing=0.0: 4
         try:
             fast = _tumble(modes_11x7, n, 20.0, compile="always")
         finally:

@@ -13,6 +13,7 @@ import numpy as np
 from ..common.params import ParameterError, field_names, require
 from ..model.reduced import ReducedModel
 from ..sim.plan import RunPlan
+from ..sim.pointing import PointingSpec
 from ..sim.result import Metrics, SimulationResult, window_samples
 from ..sim.rules import MAX_EXPLICIT_SECONDS
 from ..sim.simulator import plan_run, simulate
@@ -334,7 +335,7 @@ def pointing_warnings(scenario: Scenario, metrics: Metrics) -> list[str]:
     scenario : Scenario
     metrics : Metrics
     """
-    from ..sim.pointing import NO_ESTIMATE, PointingSpec
+    from ..sim.pointing import NO_ESTIMATE
 
     if metrics.pointing is None:
         return []
@@ -525,7 +526,9 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     try:
         if scenario.output.window is not None:  # refused before the run and its warnings: one line
             window_samples(plan.t, scenario.output.window, 0.0)
-        scenario.pointing.check_sampling(plan.t)
+        asked = {"rpe_deg", "pde_deg"} & {r.metric for r in scenario.requirements.items}
+        if scenario.pointing != PointingSpec() or asked:  # asked for: refused; else missing, summary.json says why
+            scenario.pointing.check_sampling(plan.t)
         result = _simulate(scenario, model, controller, design, stepping if pending else progress, plan)
         said()
     except ValueError as exc:  # a design or combination refused at run time: name the file and section

@@ -309,9 +309,10 @@ def pointing_indices(t: np.ndarray, error: np.ndarray, spec: PointingSpec, start
     """
     t, error = np.asarray(t, dtype=float), np.asarray(error, dtype=float)
     b, inside = spec.line_of_sight, t >= start - 1e-9
-    k, count = window_of(t, start, spec.window_s)
-    j = spec.drift_windows
     h = float(t[1] - t[0]) if t.size > 1 else 0.0
+    k, count = window_of(t, start, spec.window_s)
+    count = count if spec.window_s >= 2 * h * (1 - 1e-9) else 0  # a window of one sample: no relative error
+    j = spec.drift_windows
     missing = span_missing(spec, start, float(t[-1]), h, knowledge is None)
     perp = across_sight(error, b)
     rel = relative_error(error, k, count) if count else None
@@ -358,10 +359,14 @@ def span_missing(spec: PointingSpec, start: float, t_end: float, h: float,
     samples = t_end >= start - 1e-9
     if not samples:
         out["ape_deg"] = f"{span}: it holds no sample; it needs the run to reach t = {start:g} s"
-    if count == 0:
+    if spec.window_s < 2 * h * (1 - 1e-9):
+        short = (f"[pointing] window_s = {spec.window_s:g} s is under two of the run's sample intervals "
+                 f"({2 * h:g} s): a window of one sample has no relative error")
+        out["rpe_deg"] = out["pde_deg"] = short
+    elif count == 0:
         out["rpe_deg"] = (f"{span}: it holds no whole [pointing] window_s = {spec.window_s:g} s window; it needs "
                           f"{spec.window_s:g} s")
-    if count <= spec.drift_windows:
+    if count <= spec.drift_windows and "pde_deg" not in out:
         need = (spec.drift_windows + 1) * spec.window_s
         out["pde_deg"] = (f"{span}: it holds {count} whole window(s) of [pointing] window_s = {spec.window_s:g} s, "
                           f"and two windows [pointing] drift_interval_s = {spec.drift_interval_s:g} s apart need "
