@@ -25,6 +25,8 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,7 +35,10 @@ from ..common.layout import AttitudeLayout, MemoryLayout, StateLayout
 from ..common.params import ParameterError, between, int_range, open_unit_interval, param, require, validate
 from ..structure.assembly import RIGID_NAMES
 from ..structure.modal_identities import select_by_inertia_fraction
-from ..structure.modes import MAX_TERMS, GlobalModes, solve_global_modes
+from ..structure.modes import MAX_TERMS, SOLUTION_FILES, GlobalModes, solve_global_modes
+
+if TYPE_CHECKING:
+    from ..structure.convergence import BasisChoice
 
 __all__ = ["ReducedModel", "reduced_model", "first_order", "ModelSpec", "TIP_POINTS", "ModeMatch", "match_modes",
            "shape_samples", "STRAIN_POINTS", "strain_matrix", "split_zoh"]
@@ -709,6 +714,10 @@ def match_modes(design: ReducedModel, truth: ReducedModel) -> ModeMatch:
     return ModeMatch(index, value, mapping, design.mode_labels)
 
 
+#: The code that chooses and checks a Ritz basis (the cache's code tag of :meth:`ModelSpec.basis`).
+BASIS_FILES = SOLUTION_FILES + (str(Path(__file__).parent.parent / "structure" / "convergence.py"),
+                                str(Path(__file__).parent.parent / "structure" / "modal_identities.py"))
+
 #: The most modes a scenario keeps: 2 (3 + 200) states keep an LQR design within seconds.
 MAX_MODES = 200
 
@@ -723,8 +732,10 @@ class ModelSpec:
 
     Parameters
     ----------
-    mt, nt : int
-        Length and width polynomials m_t, n_t of the Ritz basis (Eq. 21).
+    mt, nt : int, optional
+        Length and width polynomials m_t, n_t of the Ritz basis (Eq. 21). Neither given: chosen from the
+        kept modes (:meth:`basis`: the paper's (11, 7) when it resolves them, else the smallest basis of
+        :func:`flexsat.structure.convergence.resolving_basis` that does); one given: the other the paper's.
     modes : int, optional
         Global modes kept, lowest first (12 when ``inertia_fraction`` is not given; at most 200,
         beyond which a controller design takes minutes).
@@ -734,8 +745,9 @@ class ModelSpec:
         Modal damping ratio zeta, one for all kept modes or one per mode, in [0, 1).
     """
 
-    mt: int = param(11, "-", "length polynomials m_t", int_range(1, MAX_TERMS))
-    nt: int = param(7, "-", "width polynomials n_t", int_range(1, MAX_TERMS))
+    mt: int | None = param(None, "-", "length polynomials m_t (11 or, for more modes than (11, 7) resolves, "
+                           "the smallest basis that resolves them)", int_range(1, MAX_TERMS))
+    nt: int | None = param(None, "-", "width polynomials n_t (7, or as mt)", int_range(1, MAX_TERMS))
     modes: int | None = param(None, "-", "global modes kept (12 unless inertia_fraction is given; at most "
                               f"{MAX_MODES})", int_range(0, MAX_MODES))
     inertia_fraction: float | None = param(None, "-", "keep modes until this share of the panels' x/y "
@@ -759,13 +771,72 @@ class ModelSpec:
         cache : bool
             The eigen-solution through the artefact cache (:func:`flexsat.structure.modes.solve_global_modes`).
         """
-        modes = solve_global_modes(spacecraft, self.mt, self.nt, cache=cache)
+        choice = self.basis(spacecraft, cache=cache)
+        modes = solve_global_modes(spacecraft, choice.mt, choice.nt, cache=cache)
         if self.inertia_fraction is not None:
             return modes, reduced_model(modes, damping=self.damping, inertia_fraction=self.inertia_fraction)
         if self.modes > modes.omega.size:
-            raise ParameterError("modes", self.modes, f"the truncation ({self.mt}, {self.nt}) has only "
+            raise ParameterError("modes", self.modes, f"the truncation ({choice.mt}, {choice.nt}) has only "
                                  f"{modes.omega.size} global modes")
         try:
             return modes, reduced_model(modes, self.modes, damping=self.damping)
         except ValueError as exc:  # e.g. a damping list of the wrong length
             raise ParameterError("damping", self.damping, str(exc).split(": ", 1)[-1]) from None
+
+    @property
+    def basis_given(self) -> bool:
+        """True when the file gives ``mt`` or ``nt`` (the basis is then checked, not chosen)."""
+        return self.mt is not None or self.nt is not None
+
+    def basis(self, spacecraft, *, cache: bool = False) -> BasisChoice:
+        """The Ritz basis this spec builds on and how well it resolves the kept modes: their frequencies
+        against the next larger basis' (:func:`flexsat.structure.convergence.check_basis`), chosen
+        (:func:`flexsat.structure.convergence.resolving_basis`) when the spec gives neither mt nor nt.
+        Memoised in the artefact cache with ``cache`` (the search's own solves are not stored).
+
+        Parameters
+        ----------
+        spacecraft : Spacecraft
+        cache : bool
+
+        Raises
+        ------
+        ParameterError
+            Naming ``modes`` (or ``inertia_fraction``) when no basis within the limits resolves them.
+        """
+        from ..structure.convergence import BasisChoice as Choice
+
+        def compute() -> dict:
+            return dataclasses.asdict(self._basis(spacecraft))
+
+        if not cache:
+            return Choice(**compute())
+        found = memoized("basis", (spacecraft, self.mt, self.nt, self.modes, self.inertia_fraction), compute,
+                         BASIS_FILES, ("scipy",))
+        return Choice(**{k: tuple(v) if isinstance(v, list) else v for k, v in found.items()})
+
+    def _basis(self, spacecraft) -> BasisChoice:
+        from ..structure.convergence import PAPER_BASIS, check_basis, resolving_basis
+
+        key = "modes" if self.inertia_fraction is None else "inertia_fraction"
+        value = self.modes if self.inertia_fraction is None else self.inertia_fraction
+        if not self.basis_given:
+            return resolving_basis(spacecraft, self._kept, key=key, value=value)
+        mt, nt = self.mt or PAPER_BASIS[0], self.nt or PAPER_BASIS[1]
+        choice = check_basis(spacecraft, mt, nt, self._kept)
+        if choice.resolves:
+            return choice
+        try:
+            better = resolving_basis(spacecraft, self._kept, key=key, value=value)
+        except ParameterError as exc:
+            return dataclasses.replace(choice, instead=None, refusal=exc.reason)
+        return dataclasses.replace(choice, instead=(better.mt, better.nt))
+
+    def _kept(self, modes: GlobalModes) -> int:
+        """How many of ``modes``' lowest modes this spec keeps (more than it has where the basis falls short)."""
+        if self.inertia_fraction is None:
+            return int(self.modes)
+        try:
+            return select_by_inertia_fraction(modes, self.inertia_fraction)
+        except ValueError:
+            return modes.omega.size + 1
