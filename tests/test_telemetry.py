@@ -73,7 +73,8 @@ def test_logged_vertices_equal_the_modal_superposition_from_the_result_file(reco
     meta = json.loads(_column(ent["/meta"], "TextDocument:text", static=True)[0][0])
     exag = meta["exaggeration"]
     scenario = load_scenario([p for p in SCENARIOS if p.stem == "slew_y_mpc"][0])
-    modes = solve_global_modes(scenario.spacecraft, scenario.model.mt, scenario.model.nt)
+    basis = scenario.model.basis(scenario.spacecraft)
+    modes = solve_global_modes(scenario.spacecraft, basis.mt, basis.nt)
     x, y, _ = panel_grid(8.0, 1.0, *meta["grid"])
     k = 87  # t = 8.7 s
     eta = ts["modal"][k]

@@ -436,7 +436,7 @@ class RunOutput:
             "scenario": self.scenario.to_dict(),
             "model": {"modes": self.model.n_modes, "labels": list(self.model.mode_labels),
                       "frequencies_hz": (self.model.omega / (2 * np.pi)).tolist(),
-                      "states": self.model.n_states},
+                      "states": self.model.n_states, "basis": basis_choice(self.scenario).to_dict()},
             "design_model": _design_info(self.scenario),
             "controller_design": {**self.controller.design_summary(), "margins": margins,
                                   "robustness": robustness, "criteria": criteria, "truth_loop": self.truth_loop},
@@ -461,6 +461,29 @@ def _design_info(scenario: Scenario) -> dict | None:
     _, model = build_model(scenario, design=True)
     return {"overrides": dict(scenario.design.overrides), "modes": model.n_modes,
             "frequencies_hz": (model.omega / (2 * np.pi)).tolist()}
+
+
+def basis_choice(scenario: Scenario, design: bool = False):
+    """The Ritz basis the scenario's model (or, with ``design``, its ``[design]`` model) is built on and how
+    well it resolves the kept modes (:meth:`flexsat.model.reduced.ModelSpec.basis`, cached as the modes are).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    design : bool
+    """
+    source = scenario.design if design and scenario.design is not None else scenario
+    return source.model.basis(source.spacecraft, cache=True)
+
+
+def basis_warnings(scenario: Scenario) -> list[str]:
+    """A ``warning:`` text for each given ``[model]`` (or ``[design]``) mt, nt that does not resolve the kept
+    modes (:meth:`flexsat.structure.convergence.BasisChoice.warning`)."""
+    texts = [basis_choice(scenario).warning("model")]
+    if scenario.design is not None and (scenario.design.spacecraft, scenario.design.model) != (
+            scenario.spacecraft, scenario.model):
+        texts.append(basis_choice(scenario, design=True).warning("design"))
+    return [t for t in texts if t]
 
 
 def build_model(scenario: Scenario, design: bool = False) -> tuple[GlobalModes, ReducedModel]:
@@ -509,7 +532,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     except ValueError as exc:
         raise ScenarioError(_located(scenario, exc)) from None
     early = (scenario.requirements.window_warnings(scenario)  # the run as it flies (--t-final, draws)
-             + preflight_warnings(scenario, model, plan) + modal_feedback_warnings(scenario, design, model, plan))
+             + basis_warnings(scenario) + preflight_warnings(scenario, model, plan)
+             + modal_feedback_warnings(scenario, design, model, plan))
     pending = list(early) if warn is not None else []
 
     def said():  # the early warnings, once the run is accepted: a refused design is one error line alone
