@@ -102,3 +102,33 @@ def test_basis_refused_beyond_the_largest_basis():
     ModelSpec(modes=most).basis(narrow)  # that many are resolved
     with pytest.raises(ParameterError):
         ModelSpec(modes=most + 1).basis(narrow)
+
+
+def test_basis_refusal_through_the_cli(tmp_path):
+    """flexsat simulate of 200 modes on the narrow panel: one error line naming [model] modes, exit 2."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(f"[spacecraft]\npanel_width = {8.0 / 30!r}\n[model]\nmodes = 200\n")
+    run = subprocess.run([sys.executable, "-m", "flexsat", "simulate", str(scenario), "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert run.returncode == 2 and run.stderr.count("\n") == 1 and "Traceback" not in run.stderr, run.stderr
+    assert "[model] modes = 200: the largest Ritz basis" in run.stderr and "resolves at most" in run.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_basis_flexsat_modes_lists_resolved_modes():
+    """flexsat modes --count 48 without --mt/--nt lists them on the basis that resolves them, and says so;
+    --count 8 stays on (11, 7) with its header as before."""
+    import json
+
+
+    run = subprocess.run([sys.executable, "-m", "flexsat", "modes", "--count", "48", "--json"],
+                         capture_output=True, text=True)
+    out = json.loads(run.stdout)
+    assert (out["mt"], out["nt"]) == (17, 13) and out["basis"]["chosen"] and out["basis"]["resolves"]
+    assert len(out["modes"]) == 48
+    text = subprocess.run([sys.executable, "-m", "flexsat", "modes"], capture_output=True, text=True).stdout
+    assert text.splitlines()[0].endswith("m_t = 11, n_t = 7")
+    run = subprocess.run([sys.executable, "-m", "flexsat", "modes", "--count", "48", "--mt", "11", "--nt", "7"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0 and run.stderr.startswith("warning: flexsat modes: --mt, --nt = (11, 7) do not")
+    assert "(17, 13) resolves them" in run.stderr

@@ -13,7 +13,7 @@ import pytest
 
 from flexsat.cli.main import main
 
-FAST = "[model]\nmt = 4\nnt = 2\nmodes = 2\n[simulation]\nt_final = 1\nmethod = 'linear'\n"
+FAST = "[model]\nmodes = 2\n[simulation]\nt_final = 1\nmethod = 'linear'\n"
 
 
 def _one_line(capsys) -> str:

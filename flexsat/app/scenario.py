@@ -317,11 +317,22 @@ class Scenario:
                 return reason
         return None
 
+    def _model_dict(self) -> dict[str, Any]:
+        """``[model]`` resolved: mt, nt those of the basis it builds on (:meth:`ModelSpec.basis`, cached)."""
+        out = as_dict(self.model)
+        if not self.model.basis_given:
+            try:
+                choice = self.model.basis(self.spacecraft, cache=True)
+                out.update(mt=choice.mt, nt=choice.nt)
+            except ValueError:  # refused: the run says why
+                pass
+        return out
+
     def to_dict(self) -> dict[str, Any]:
         """The resolved scenario, every default filled in (JSON-ready; each effector's own keys in its section)."""
         out = {
             "name": self.name, "description": self.description, "source": self.source,
-            "spacecraft": self.spacecraft.parameters(), "model": as_dict(self.model),
+            "spacecraft": self.spacecraft.parameters(), "model": self._model_dict(),
             "maneuver": as_dict(self.maneuver) if self.maneuver is not None else None,
             "controller": self.controller.to_dict(),
             "simulation": {**as_dict(self.simulation), "t_final": self.t_final},

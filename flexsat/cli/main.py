@@ -148,8 +148,36 @@ def _add_spacecraft_options(p: argparse.ArgumentParser) -> None:
 
 
 def _add_truncation_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--mt", type=arg_type(ModelSpec, "mt"), default=11, help="length polynomials m_t (11)")
-    p.add_argument("--nt", type=arg_type(ModelSpec, "nt"), default=7, help="width polynomials n_t (7)")
+    p.add_argument("--mt", type=arg_type(ModelSpec, "mt"), default=None,
+                   help="length polynomials m_t (11; modes, statespace: the basis that resolves the modes)")
+    p.add_argument("--nt", type=arg_type(ModelSpec, "nt"), default=None, help="width polynomials n_t (7; as --mt)")
+
+
+def _truncation(args: argparse.Namespace) -> tuple[int, int]:
+    """--mt, --nt, each the paper's 11, 7 when not given."""
+    return (11 if args.mt is None else args.mt), (7 if args.nt is None else args.nt)
+
+
+def _modes_basis(args: argparse.Namespace, sc: Spacecraft) -> tuple[int, int, dict | None]:
+    """``flexsat modes``' basis: --mt/--nt as given (checked on the listed modes), or the one that resolves them
+    (:meth:`flexsat.model.reduced.ModelSpec.basis`; (11, 7) and a warning where no basis resolves that many)."""
+    from ..common.params import ParameterError
+    from ..model.reduced import MAX_MODES
+
+    if args.cantilever:
+        return (*_truncation(args), None)
+    spec = ModelSpec(mt=args.mt, nt=args.nt, modes=min(args.count, MAX_MODES))
+    try:
+        choice = spec.basis(sc)
+    except ParameterError as exc:
+        print(f"warning: flexsat modes: --count {args.count}: {exc.reason}; listed on (11, 7)", file=sys.stderr)
+        return 11, 7, None
+    if choice.warning() is not None:
+        print(f"warning: flexsat modes: --mt, --nt = ({choice.mt}, {choice.nt}) do not resolve the {choice.modes} "
+              f"listed modes: {choice.reason.split(': ', 1)[1]}"
+              + (f"; ({choice.instead[0]}, {choice.instead[1]}) resolves them" if choice.instead else ""),
+              file=sys.stderr)
+    return choice.mt, choice.nt, choice.to_dict()
 
 
 def spacecraft_from_args(args: argparse.Namespace) -> Spacecraft:
@@ -192,6 +220,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
                              f"{', '.join(idle)} would have no effect (the modal identities and the animation are "
                              "of the global modes; the left panel and the hub do not enter); drop it")
     sc = spacecraft_from_args(args)
+    args.mt, args.nt, basis = _modes_basis(args, sc)
     if args.cantilever:
         result = solve_cantilever_modes(sc, args.mt, args.nt)
         rows = result.summary(args.count)
@@ -215,7 +244,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
 
             telemetry.write_mode_animation(modes, args.rerun, count=args.count)
     if args.json:
-        out = {"mt": args.mt, "nt": args.nt, "cantilever": bool(args.cantilever),
+        out = {"mt": args.mt, "nt": args.nt, "basis": basis, "cantilever": bool(args.cantilever),
                "spacecraft": sc.parameters(), "modes": rows}
         print(json.dumps(out))
         return 0
@@ -230,7 +259,8 @@ def _cmd_modes(args: argparse.Namespace) -> int:
     drive = "" if not any(betas) else ("; drive angle beta = " + " (right), ".join(f"{b:g}" for b in betas)
                                        + (" (left)" if len(betas) > 1 else "") + " deg")
     print(f"{kind}: {panels}, m_R = {sc.hub.mass:g} kg, "
-          f"J = {', '.join(f'{j:g}' for j in sc.hub.inertia)} kg m^2{drive}; m_t = {args.mt}, n_t = {args.nt}")
+          f"J = {', '.join(f'{j:g}' for j in sc.hub.inertia)} kg m^2{drive}; m_t = {args.mt}, n_t = {args.nt}"
+          + (f" ({basis['reason']})" if basis and ((args.mt, args.nt) != (11, 7) or not basis["resolves"]) else ""))
     extra = "" if not args.identities else (
         f"  {'P_z':>9} {'H_x':>9} {'H_y':>9}  {'captured z/x/y inertia (cumulative)':>36}")
     print(f"{'order':>5}  {'frequency (Hz)':>14}  {'label':<8}  {'coupled':<8}{extra}".rstrip())
@@ -286,7 +316,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     values = spacing(args.start, args.stop, args.points)
     progress = Progress("sweep", enabled=not args.json)
     try:
-        result = sweep(sc, args.parameter, values, count=args.count, mt=args.mt, nt=args.nt,
+        result = sweep(sc, args.parameter, values, count=args.count, mt=_truncation(args)[0], nt=_truncation(args)[1],
                        scale_hub_mass=args.scale_hub_mass, progress=progress)
     finally:
         progress.close()

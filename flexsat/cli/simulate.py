@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -34,7 +35,12 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     try:
         spec = ModelSpec(mt=args.mt, nt=args.nt, modes=args.modes, inertia_fraction=args.inertia_fraction,
                          damping=damping)
-        _, model = spec.build(spacecraft_from_args(args))
+        sc = spacecraft_from_args(args)
+        _, model = spec.build(sc)
+        text = spec.basis(sc).warning()
+        if text:
+            print("warning: flexsat statespace: " + text.replace("[model] mt, nt", "--mt, --nt").replace(
+                "drop mt and nt", "drop --mt and --nt"), file=sys.stderr)
     except ParameterError as exc:
         option = {"modes": "--modes", "inertia_fraction": "--inertia-fraction", "damping": "--damping"}
         raise usage_error(f"flexsat statespace: error: {option.get(exc.key, exc.key)}: {exc.reason}") from None
