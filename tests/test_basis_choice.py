@@ -128,7 +128,21 @@ def test_basis_flexsat_modes_lists_resolved_modes():
     assert len(out["modes"]) == 48
     text = subprocess.run([sys.executable, "-m", "flexsat", "modes"], capture_output=True, text=True).stdout
     assert text.splitlines()[0].endswith("m_t = 11, n_t = 7")
-    run = subprocess.run([sys.executable, "-m", "flexsat", "modes", "--count", "48", "--mt", "11", "--nt", "7"],
-                         capture_output=True, text=True)
-    assert run.returncode == 0 and run.stderr.startswith("warning: flexsat modes: --mt, --nt = (11, 7) do not")
+    run = subprocess.run([sys.executable, "-m", "flexsat", "modes", "--count", "48", "--mt", "11", "--nt", "7",
+                          "--json"], capture_output=True, text=True)  # a truncation study: as asked
+    assert run.returncode == 0 and json.loads(run.stdout)["basis"] is None and json.loads(run.stdout)["mt"] == 11
+
+
+def test_basis_statespace_chooses_and_warns(tmp_path):
+    """flexsat statespace --modes 48 exports the resolving basis; --mt 11 --nt 7 warns once written."""
+    import numpy as np
+
+    run = subprocess.run([sys.executable, "-m", "flexsat", "statespace", "--modes", "48", "--out",
+                          str(tmp_path / "a.npz")], capture_output=True, text=True)
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+    assert (int(np.load(tmp_path / "a.npz")["mt"]), int(np.load(tmp_path / "a.npz")["nt"])) == (17, 13)
+    run = subprocess.run([sys.executable, "-m", "flexsat", "statespace", "--modes", "48", "--mt", "11", "--nt", "7",
+                          "--out", str(tmp_path / "b.npz")], capture_output=True, text=True)
+    assert run.returncode == 0 and run.stderr.count("\n") == 1
+    assert run.stderr.startswith("warning: flexsat statespace: --mt, --nt = (11, 7) do not resolve the 48 kept")
     assert "(17, 13) resolves them" in run.stderr

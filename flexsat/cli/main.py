@@ -159,24 +159,22 @@ def _truncation(args: argparse.Namespace) -> tuple[int, int]:
 
 
 def _modes_basis(args: argparse.Namespace, sc: Spacecraft) -> tuple[int, int, dict | None]:
-    """``flexsat modes``' basis: --mt/--nt as given (checked on the listed modes), or the one that resolves them
+    """``flexsat modes``' basis: --mt/--nt as given (the paper's 11, 7 for the one not given; a truncation
+    study lists what it asks), or, with neither, the one that resolves the modes listed
     (:meth:`flexsat.model.reduced.ModelSpec.basis`; (11, 7) and a warning where no basis resolves that many)."""
     from ..common.params import ParameterError
     from ..model.reduced import MAX_MODES
 
-    if args.cantilever:
+    if args.cantilever or args.mt is not None or args.nt is not None:
         return (*_truncation(args), None)
-    spec = ModelSpec(mt=args.mt, nt=args.nt, modes=min(args.count, MAX_MODES))
+    spec = ModelSpec(modes=min(args.count, MAX_MODES))
     try:
         choice = spec.basis(sc)
     except ParameterError as exc:
+        if exc.key != "modes":
+            raise
         print(f"warning: flexsat modes: --count {args.count}: {exc.reason}; listed on (11, 7)", file=sys.stderr)
         return 11, 7, None
-    if choice.warning() is not None:
-        print(f"warning: flexsat modes: --mt, --nt = ({choice.mt}, {choice.nt}) do not resolve the {choice.modes} "
-              f"listed modes: {choice.reason.split(': ', 1)[1]}"
-              + (f"; ({choice.instead[0]}, {choice.instead[1]}) resolves them" if choice.instead else ""),
-              file=sys.stderr)
     return choice.mt, choice.nt, choice.to_dict()
 
 

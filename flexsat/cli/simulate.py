@@ -37,10 +37,7 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
                          damping=damping)
         sc = spacecraft_from_args(args)
         _, model = spec.build(sc)
-        text = spec.basis(sc).warning()
-        if text:
-            print("warning: flexsat statespace: " + text.replace("[model] mt, nt", "--mt, --nt").replace(
-                "drop mt and nt", "drop --mt and --nt"), file=sys.stderr)
+        unresolved = spec.basis(sc).warning()
     except ParameterError as exc:
         option = {"modes": "--modes", "inertia_fraction": "--inertia-fraction", "damping": "--damping"}
         raise usage_error(f"flexsat statespace: error: {option.get(exc.key, exc.key)}: {exc.reason}") from None
@@ -52,6 +49,9 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
         write_atomic(out, lambda p: np.savez(p, **data))
     else:
         write_atomic(out, lambda p: scipy.io.savemat(p, matlab_arrays(data)))
+    if unresolved:  # once written: a refusal stays one line
+        print("warning: flexsat statespace: " + unresolved.replace("[model] mt, nt", "--mt, --nt").replace(
+            "drop mt and nt", "drop --mt and --nt").replace("the run goes on", "the model is built"), file=sys.stderr)
     print(f"wrote {out}: {data['A'].shape[0]} states ({model.n_modes} global modes: "
           f"{', '.join(model.mode_labels[:8])}{' ...' if model.n_modes > 8 else ''}), "
           f"{data['B'].shape[1]} inputs, {data['C'].shape[0]} outputs"
