@@ -423,6 +423,7 @@ def test_a_long_output_name_is_written_and_no_staging_name_is_shown(tmp_path, ca
     name = "a" * 250 + ".npz"
     assert main(["statespace", "--mt", "3", "--nt", "3", "--out", name]) == 0
     assert [p.name for p in tmp_path.iterdir()] == [name]
+    capsys.readouterr()  # the written run's warning: (3, 3) does not resolve its 12 modes
     too_long = "b" * 260 + ".npz"
     assert main(["statespace", "--mt", "3", "--nt", "3", "--out", too_long]) == 2
     err = _one_line(capsys)
