@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -34,7 +35,9 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
     try:
         spec = ModelSpec(mt=args.mt, nt=args.nt, modes=args.modes, inertia_fraction=args.inertia_fraction,
                          damping=damping)
-        _, model = spec.build(spacecraft_from_args(args))
+        sc = spacecraft_from_args(args)
+        _, model = spec.build(sc)
+        unresolved = spec.basis(sc).warning()
     except ParameterError as exc:
         option = {"modes": "--modes", "inertia_fraction": "--inertia-fraction", "damping": "--damping"}
         raise usage_error(f"flexsat statespace: error: {option.get(exc.key, exc.key)}: {exc.reason}") from None
@@ -46,6 +49,9 @@ def _cmd_statespace(args: argparse.Namespace, spacecraft_from_args, usage_error)
         write_atomic(out, lambda p: np.savez(p, **data))
     else:
         write_atomic(out, lambda p: scipy.io.savemat(p, matlab_arrays(data)))
+    if unresolved:  # once written: a refusal stays one line
+        print("warning: flexsat statespace: " + unresolved.replace("[model] mt, nt", "--mt, --nt").replace(
+            "drop mt and nt", "drop --mt and --nt").replace("the run goes on", "the model is built"), file=sys.stderr)
     print(f"wrote {out}: {data['A'].shape[0]} states ({model.n_modes} global modes: "
           f"{', '.join(model.mode_labels[:8])}{' ...' if model.n_modes > 8 else ''}), "
           f"{data['B'].shape[1]} inputs, {data['C'].shape[0]} outputs"
