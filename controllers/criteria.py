@@ -15,7 +15,10 @@ Each criterion has a value, a bound and ``passed``:
   interval of frequency scale ``stable_scale``; passed when it contains the bound interval.
 - ``damping_scale``: the stable interval of all damping ratios scaled together; passed when it contains the bound.
 
-A loop that is unstable on a model fails every criterion there (value None). The truth's robustness is the
+A loop that is unstable on a model fails every criterion there (value None). A robustness search skipped
+(``[output] modal_robustness``: "auto" on a large loop, "none") leaves ``frequency_scale`` and ``damping_scale``
+not evaluated: ``passed`` None, ``verdict`` "not evaluated" (never a pass), and the whole ``passed`` None unless
+another criterion fails; a ``warning:`` for each such criterion the scenario names. The truth's robustness is the
 loop as flown scaled; the design's, the controller on its own design model scaled (the same numbers when the
 controller designs on the truth).
 """
@@ -139,6 +142,11 @@ def _model_verdicts(res: dict, robust: dict | None, dt: float, c: DesignCriteria
         return scale, ok
 
     lo_hi = list(c.frequency_scale)
+    if robust is not None and "skipped" in robust:
+        return out + [{"criterion": name, "where": where, "value": None, "bound": bound, "passed": None,
+                       "verdict": "not evaluated", "note": robust["note"]}
+                      for name, where, bound in (("frequency_scale", "modes", lo_hi),
+                                                 ("damping_scale", "damping", list(c.damping_scale)))]
     if robust is None or "modes" not in robust:
         for name, where, bound in (("frequency_scale", "modes", lo_hi), ("damping_scale", "damping",
                                                                           list(c.damping_scale))):
@@ -158,8 +166,14 @@ def _model_verdicts(res: dict, robust: dict | None, dt: float, c: DesignCriteria
     return out
 
 
+def _passed(found: list[dict]) -> bool | None:
+    """False if a criterion failed, else None if one was not evaluated, else True."""
+    values = [v["passed"] for v in found]
+    return False if False in values else None if None in values else True
+
+
 def criteria_verdicts(margins: dict, robustness_truth: dict | None, robustness_design: dict | None, dt: float,
-                      criteria: DesignCriteria | None = None) -> dict:
+                      criteria: DesignCriteria | None = None, given: tuple[str, ...] = ()) -> dict:
     """The verdict of each criterion (module docstring) on the design model and on the truth: the one place
     they are computed (``flexsat margins``, ``flexsat robustness``, ``summary.json``
     ``controller_design.criteria``).
@@ -170,17 +184,21 @@ def criteria_verdicts(margins: dict, robustness_truth: dict | None, robustness_d
         :func:`flexsat.controllers.margins.design_and_truth_margins`.
     robustness_truth, robustness_design : dict or None
         :func:`flexsat.app.modal_robustness.modal_robustness` of the loop on the truth and on the design model
-        (the same dict when the controller designs on the truth); None: not computed (those criteria fail).
+        (the same dict when the controller designs on the truth); None: not computed (those criteria fail); a
+        search skipped (its ``skipped`` entry): those criteria not evaluated.
     dt : float
         The control interval, s.
     criteria : DesignCriteria, optional
         The bounds (default: :class:`DesignCriteria`'s).
+    given : tuple of str
+        The criteria the scenario named (``[controller] criteria``): one not evaluated is a warning.
 
     Returns
     -------
     dict
         ``{"bounds": {...}, "same_model": bool (the truth's verdicts are the design's), "passed": bool,
-        "design": {"passed", "criteria": [{"criterion", "where", "value", "bound", "passed"}, ...]},
+        "design": {"passed", "criteria": [{"criterion", "where", "value", "bound", "passed"}, ...]}, ``passed``
+        None where not evaluated (module docstring),
         "truth": {...}, "warnings": [...]}`` (:func:`criteria_warnings`);
         ``{"note": ...}`` for a loop without feedback.
     """
@@ -191,9 +209,28 @@ def criteria_verdicts(margins: dict, robustness_truth: dict | None, robustness_d
     out: dict = {"bounds": c.to_dict(), "same_model": same}
     for which, robust in (("design", robustness_design), ("truth", robustness_truth)):
         found = _model_verdicts(margins[which], robust, dt, c)
-        out[which] = {"passed": all(v["passed"] for v in found), "criteria": found}
-    out["passed"] = out["design"]["passed"] and out["truth"]["passed"]
-    out["warnings"] = criteria_warnings(out)
+        out[which] = {"passed": _passed(found), "criteria": found}
+    out["passed"] = _passed([out["design"], out["truth"]])
+    out["warnings"] = criteria_warnings(out) + _not_evaluated(out, (robustness_design, robustness_truth), given)
+    return out
+
+
+def _not_evaluated(verdicts: dict, robust: tuple, given: tuple[str, ...]) -> list[str]:
+    """A warning for each criterion named in ``given`` that a skipped robustness search left not evaluated."""
+    out = []
+    for which, found in (("design", robust[0]), ("truth", robust[1])):
+        if which == "truth" and verdicts["same_model"] or found is None or "skipped" not in found:
+            continue
+        skipped = found["skipped"]
+        why = ('[output] modal_robustness = "none"' if skipped["setting"] == "none" else
+               f"its closed loop has {skipped['closed_loop_states']} states, above the "
+               f"{skipped['max_auto_states']} that modal_robustness = \"auto\" searches, "
+               f"~{skipped['estimated_s']:.0f} s")
+        model = "design model (the truth)" if verdicts["same_model"] else f"{which} model"
+        for name in ROBUSTNESS_CRITERIA:
+            if name in given:
+                out.append(f"design criterion {name} not evaluated on the {model}: the modal robustness search was "
+                           f'skipped ({why}); set [output] modal_robustness = "full" to evaluate it')
     return out
 
 
@@ -226,7 +263,7 @@ def criteria_warnings(verdicts: dict) -> list[str]:
         if which not in verdicts:
             continue
         for v in verdicts[which]["criteria"]:
-            if v["passed"]:
+            if v["passed"] or v["passed"] is None:  # passed, or not evaluated (_not_evaluated)
                 continue
             bound = v["bound"]
             b0, b1 = (bound if isinstance(bound, list) else (0, 0))

@@ -11,6 +11,12 @@ and all damping ratios together: the connected interval of scale containing 1 ov
 max |z| < 1, found on a log grid over :data:`SCALE_BOUNDS` (neighbours at most :data:`GRID_RATIO` apart)
 walked outward from s = 1 to its first unstable point, then by bisection between it and the last stable one
 to :data:`SCALE_TOL`; the reported end is the bracket's stable side.
+
+That search costs about (N + 2) x 140 eigen-solves of the closed loop (4 N + 18 states for the LQG): O(N^4),
+hours at 96-200 modes. ``[output] modal_robustness`` (:data:`ROBUSTNESS_SETTINGS`) says what a run computes:
+"full" the search, "auto" (the default) the search up to :data:`MAX_AUTO_STATES` closed-loop states and above
+only the nominal spectral radius, the skip said in the result (the loop's size, the estimated time from the
+nominal solve's measured cost, how to get it), "none" nothing; ``flexsat robustness`` always searches.
 """
 
 from __future__ import annotations
@@ -20,7 +26,8 @@ import numpy as np
 from ..model.reduced import ReducedModel
 
 __all__ = ["ModalLoop", "modal_robustness", "robustness_curves", "scale_grid", "SCALE_BOUNDS", "GRID_RATIO",
-           "SCALE_TOL"]
+           "SCALE_TOL", "ROBUSTNESS_SETTINGS", "MAX_AUTO_STATES", "estimated_solves", "search_cost",
+           "duration_text"]
 
 #: The range of scale searched, for the frequencies and the damping ratios, -.
 SCALE_BOUNDS = (0.5, 2.0)
@@ -29,6 +36,13 @@ SCALE_BOUNDS = (0.5, 2.0)
 GRID_RATIO = 1.01
 #: The bisection's bracket on each end of an interval, in scale.
 SCALE_TOL = 1e-4
+#: ``[output] modal_robustness``: the whole search, the search while the loop is small, nothing.
+ROBUSTNESS_SETTINGS = ("auto", "full", "none")
+#: The largest closed loop (states) "auto" searches: every shipped scenario (<= 69) and 24 modes of LQG with
+#: up to 10 steps of delay (4 N + 21 + 3 delay <= 147; 22 s at 24 modes) as before; 40 modes (178) took 127-188 s.
+MAX_AUTO_STATES = 150
+#: How ``summary.json`` says to get a skipped search.
+FULL_HOW = '[output] modal_robustness = "full" or `flexsat robustness`'
 
 
 class ModalLoop:
@@ -134,7 +148,7 @@ def _interval(loop: ModalLoop, which, down: np.ndarray, up: np.ndarray) -> dict:
 
 
 def modal_robustness(controller, design: ReducedModel, truth: ReducedModel, dt: float, delay: int = 0,
-                     match=None) -> dict:
+                     match=None, setting: str = "full", progress=None, announce=None) -> dict:
     """``flexsat robustness`` and ``summary.json`` ``controller_design.robustness``: the intervals of modal
     frequency and damping scale over which the loop as flown stays stable (module docstring).
 
@@ -150,6 +164,14 @@ def modal_robustness(controller, design: ReducedModel, truth: ReducedModel, dt: 
         Control intervals between a command and its application.
     match : ModeMatch, optional
         The design's modes matched in the truth, made already (:class:`ModalLoop`).
+    setting : str
+        One of :data:`ROBUSTNESS_SETTINGS` (``[output] modal_robustness``): "full" searches, "auto" searches a
+        loop of at most :data:`MAX_AUTO_STATES` states, "none" computes nothing.
+    progress : callable, optional
+        ``progress(done, total)`` after each interval the search finds (N + 2 of them).
+    announce : callable, optional
+        ``announce(cost)`` before a search of a loop larger than :data:`MAX_AUTO_STATES` (the ``skipped``
+        entry's numbers: its size, the solves and the estimated time).
 
     Returns
     -------
@@ -158,25 +180,90 @@ def modal_robustness(controller, design: ReducedModel, truth: ReducedModel, dt: 
         "stable_scale", "stable_frequency_hz", "lo_limited_by_search", "hi_limited_by_search"}, ...],
         "all_modes": {...}, "damping": {...}, "search": {...}, "delay_steps"}``; ``stable_scale`` is
         ``[lo, hi]`` (null when the nominal loop is unstable); read from the artefact cache when computed
-        before (keyed by the truth's sampled model, its modes, the feedback and the delay).
+        before (keyed by the truth's sampled model, its modes, the feedback and the delay). A search not made
+        has no ``modes``: ``{"skipped": {"setting", ...}, "note"}`` (with "auto" also ``nominal_stable``,
+        ``nominal_spectral_radius``, ``delay_steps`` and the ``skipped`` loop's ``closed_loop_states``,
+        ``max_auto_states``, ``estimated_solves``, ``seconds_per_solve``, ``estimated_s``, ``how``).
     """
     if not hasattr(controller, "feedback"):
         return {"note": "no feedback loop (open loop): no robustness to check"}
+    if setting not in ROBUSTNESS_SETTINGS:
+        raise ValueError(f"modal_robustness: setting = {setting!r}: must be one of {', '.join(ROBUSTNESS_SETTINGS)}")
+    if setting == "none":
+        return {"skipped": {"setting": "none", "how": FULL_HOW},
+                "note": f'the modal robustness is not computed ([output] modal_robustness = "none"); {FULL_HOW}'}
     from ..common.cache import memoized
     from ..controllers import design as design_module
     from ..controllers import margins as margins_module
     from ..model import reduced as reduced_module
 
     loop = ModalLoop(controller, design, truth, dt, delay, match)
+    if setting == "auto":
+        cost = search_cost(loop)
+        if cost["closed_loop_states"] > MAX_AUTO_STATES:
+            return _skipped(loop, cost)
     inputs = (loop.nominal, truth.omega, truth.zeta, loop.fb, loop.delay, loop.modal_map,
               SCALE_BOUNDS, GRID_RATIO, SCALE_TOL)
     files = (__file__, margins_module.__file__, design_module.__file__, reduced_module.__file__)
-    return memoized("robustness", inputs, lambda: {"robustness": _modal_robustness(loop)}, files,
-                    ("scipy",))["robustness"]
+    return memoized("robustness", inputs, lambda: {"robustness": _modal_robustness(loop, progress, announce)},
+                    files, ("scipy",))["robustness"]
 
 
-def _modal_robustness(loop: ModalLoop) -> dict:
+def estimated_solves(n_modes: int) -> int:
+    """The eigen-solves of the search over ``n_modes`` modes, about: each of its N + 2 intervals walks both
+    halves of :func:`scale_grid` (140 scales besides s = 1; fewer where it meets an unstable scale, plus ~14 of
+    bisection)."""
+    down, up = scale_grid()
+    return (int(n_modes) + 2) * (down.size + up.size - 2)
+
+
+def search_cost(loop: ModalLoop) -> dict:
+    """The nominal loop's spectral radius (:meth:`ModalLoop.radius_at` 1, the same number) with what a search
+    would cost: ``{"nominal_spectral_radius", "closed_loop_states", "estimated_solves", "seconds_per_solve"
+    (this solve's, its matrix's build included, s), "estimated_s"}``."""
+    import time
+
+    from ..common.cache import unsaved
+
+    start = time.perf_counter()
+    with unsaved(("zoh",)):
+        mat = loop.matrix()
+    radius = float(np.max(np.abs(np.linalg.eigvals(mat[None]))))
+    per_solve = time.perf_counter() - start
+    solves = estimated_solves(loop.truth.n_modes)
+    return {"nominal_spectral_radius": radius, "closed_loop_states": int(mat.shape[0]), "estimated_solves": solves,
+            "seconds_per_solve": per_solve, "estimated_s": solves * per_solve}
+
+
+def duration_text(seconds: float) -> str:
+    """``seconds`` as a rounded duration: '40 s', '12 min', '1.5 h'."""
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _skipped(loop: ModalLoop, cost: dict) -> dict:
+    """The result of "auto" on a loop too large to search: the nominal spectral radius and why not more."""
+    radius, n = cost["nominal_spectral_radius"], cost["closed_loop_states"]
+    note = (f"the modal robustness search is skipped: the closed loop has {n} states (> {MAX_AUTO_STATES}), its "
+            f"search ~{cost['estimated_solves']} eigen-solves of {cost['seconds_per_solve']:.2g} s, "
+            f"~{duration_text(cost['estimated_s'])}; only the nominal spectral radius ({radius:.6g}) computed; "
+            f"for the intervals: {FULL_HOW}")
+    skipped = {"setting": "auto", "closed_loop_states": n, "max_auto_states": MAX_AUTO_STATES,
+               "estimated_solves": cost["estimated_solves"], "seconds_per_solve": cost["seconds_per_solve"],
+               "estimated_s": cost["estimated_s"], "how": FULL_HOW}
+    return {"nominal_stable": radius < 1.0, "nominal_spectral_radius": radius, "delay_steps": loop.delay,
+            "skipped": skipped, "note": note}
+
+
+def _modal_robustness(loop: ModalLoop, progress=None, announce=None) -> dict:
     truth = loop.truth
+    if announce is not None:
+        cost = search_cost(loop)
+        if cost["closed_loop_states"] > MAX_AUTO_STATES:
+            announce(cost)
     nominal = float(loop.radius_at("all_modes", 1.0)[0])
     search = {"scale_bounds": list(SCALE_BOUNDS), "grid_ratio": GRID_RATIO, "tolerance": SCALE_TOL}
     out: dict = {"nominal_stable": nominal < 1.0, "nominal_spectral_radius": nominal, "delay_steps": loop.delay,
@@ -192,13 +279,20 @@ def _modal_robustness(loop: ModalLoop) -> dict:
         out["all_modes"], out["damping"] = dict(empty), dict(empty)
         return out
     down, up = scale_grid()
+    total = len(modes) + 2
     out["modes"] = []
     for k, m in enumerate(modes):
         found = _interval(loop, k, down, up)
         band = [s * m["frequency_hz"] for s in found["stable_scale"]]
         out["modes"].append({**m, **found, "stable_frequency_hz": band})
+        if progress is not None:
+            progress(k + 1, total)
     out["all_modes"] = _interval(loop, "all_modes", down, up)
+    if progress is not None:
+        progress(total - 1, total)
     out["damping"] = _interval(loop, "damping", down, up)
+    if progress is not None:
+        progress(total, total)
     return out
 
 

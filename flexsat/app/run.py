@@ -404,12 +404,13 @@ class RunOutput:
 
     def robustness(self) -> dict:
         """The intervals of modal frequency and damping scale over which the loop as flown on the truth stays
-        stable (:func:`flexsat.app.modal_robustness.modal_robustness`; cached, so computed once per design)."""
+        stable (:func:`flexsat.app.modal_robustness.modal_robustness`; cached, so computed once per design), as
+        ``[output] modal_robustness`` asks (its "auto" skips the search of a large loop)."""
         from .modal_robustness import modal_robustness
 
         loop = self.scenario.controller.loop
         return modal_robustness(self.controller, self.design_model, self.model, loop.dt, loop.delay_steps,
-                                self._match)
+                                self._match, self.scenario.output.modal_robustness)
 
     @property
     def _match(self):
@@ -706,7 +707,9 @@ def loop_criteria(scenario: Scenario, controller, design: ReducedModel, model: R
     """``summary.json`` ``controller_design.criteria`` and ``flexsat margins``' criteria: the verdicts of
     ``[controller] criteria`` (:func:`flexsat.controllers.criteria.criteria_verdicts`) from the loop's
     ``margins`` and its modal robustness on the truth (``robustness``, computed when not given) and on the design
-    model (the same when the controller designs on the truth); their ``warnings``, one per failed criterion.
+    model (the same when the controller designs on the truth), each as ``[output] modal_robustness`` asks; their
+    ``warnings``, one per failed criterion and one per criterion the scenario names that a skipped search leaves
+    not evaluated.
 
     Parameters
     ----------
@@ -723,30 +726,36 @@ def loop_criteria(scenario: Scenario, controller, design: ReducedModel, model: R
     from ..controllers.criteria import criteria_verdicts
     from .modal_robustness import modal_robustness
 
+    spec = scenario.controller
     if "design" not in margins:
-        return criteria_verdicts(margins, None, None, scenario.controller.loop.dt, scenario.controller.criteria)
-    loop = scenario.controller.loop
+        return criteria_verdicts(margins, None, None, spec.loop.dt, spec.criteria)
+    loop, setting = spec.loop, scenario.output.modal_robustness
     if robustness is None:
-        robustness = modal_robustness(controller, design, model, loop.dt, loop.delay_steps)
+        robustness = modal_robustness(controller, design, model, loop.dt, loop.delay_steps, setting=setting)
     on_design = robustness if design is model else modal_robustness(controller, design, design, loop.dt,
-                                                                     loop.delay_steps)
-    return criteria_verdicts(margins, robustness, on_design, loop.dt, scenario.controller.criteria)
+                                                                     loop.delay_steps, setting=setting)
+    return criteria_verdicts(margins, robustness, on_design, loop.dt, spec.criteria, spec.criteria_given)
 
 
-def scenario_robustness(scenario: Scenario) -> tuple[dict, object]:
+def scenario_robustness(scenario: Scenario, progress=None, announce=None) -> tuple[dict, object]:
     """``flexsat robustness``: the intervals of modal frequency and damping scale over which the scenario's
     controller, designed as a run designs it, stays stable on the truth
     (:func:`flexsat.app.modal_robustness.modal_robustness`), and the loop it checked
-    (:class:`flexsat.app.modal_robustness.ModalLoop`, None for an open loop) for the curves of a plot.
+    (:class:`flexsat.app.modal_robustness.ModalLoop`, None for an open loop) for the curves of a plot. It searches
+    whatever ``[output] modal_robustness`` says (the on-demand analysis).
 
     Parameters
     ----------
     scenario : Scenario
+    progress, announce : callable, optional
+        :func:`~flexsat.app.modal_robustness.modal_robustness`'s: after each interval, and the estimated cost
+        before a large loop's search.
     """
     from .modal_robustness import ModalLoop, modal_robustness
 
     controller, design, model = designed_controller(scenario)
     loop = scenario.controller.loop
-    out = modal_robustness(controller, design, model, loop.dt, loop.delay_steps)
+    out = modal_robustness(controller, design, model, loop.dt, loop.delay_steps, progress=progress,
+                           announce=announce)
     checked = ModalLoop(controller, design, model, loop.dt, loop.delay_steps) if "modes" in out else None
     return out, checked

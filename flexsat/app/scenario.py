@@ -60,6 +60,7 @@ from ..sim.simulator import ControlLoop, RunOptions, SimulationOptions, run_leng
 from ..structure.spacecraft import PARAMETERS, Spacecraft
 from .controller_types import CONTROLLERS
 from .dispersions import Dispersions
+from .modal_robustness import MAX_AUTO_STATES, ROBUSTNESS_SETTINGS
 from .requirements import Requirements
 
 __all__ = ["Scenario", "ScenarioError", "ControllerSpec", "OutputSpec", "DesignSpec", "load_scenario",
@@ -98,11 +99,20 @@ class OutputSpec:
         Settling tolerance on the pointing error, deg.
     window : tuple of float, optional
         [t_start, t_end] of the RMS pointing-error window, s (default: after the maneuver).
+    modal_robustness : str
+        ``summary.json`` ``controller_design.robustness`` (:func:`flexsat.app.modal_robustness.modal_robustness`):
+        "full" the whole search, "auto" the same up to
+        :data:`~flexsat.app.modal_robustness.MAX_AUTO_STATES` closed-loop states and above only the nominal
+        spectral radius (the skip said in the summary and a ``note:``), "none" not computed.
     """
 
     pointing_tolerance_deg: float = param(0.01, "deg", "settling tolerance", between(0, 180, open_lo=True))
     window: tuple[float, float] | None = param(None, "s", "[t_start, t_end] of the RMS window "
                                                "(default: after the maneuver)", _window)
+    modal_robustness: str = param("auto", "", "summary.json's modal robustness: full, auto (full up to "
+                                  f"{MAX_AUTO_STATES} closed-loop states, else the nominal spectral radius only) "
+                                  "or none",
+                                  choices=ROBUSTNESS_SETTINGS)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -125,12 +135,16 @@ class ControllerSpec:
         ``[controller] criteria``: the bounds its loop must meet on the design model and the truth
         (:mod:`flexsat.controllers.criteria`; a table of any of its keys in a scenario); default: GM 6 dB,
         PM 30 deg, delay margin 2 intervals, frequency scale [0.9, 1.1], damping scale [0.5, 2].
+    criteria_given : tuple of str
+        The keys of ``[controller] criteria`` the scenario named (a criterion the run cannot evaluate is a
+        ``warning:`` only when asked for).
     """
 
     type: str = "lqr"
     loop: ControlLoop = field(default_factory=ControlLoop)
     params: Any = None
     criteria: Any = None
+    criteria_given: tuple = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "criteria", parse_criteria(self.criteria))
@@ -158,14 +172,16 @@ class ControllerSpec:
         if ctype not in CONTROLLERS:
             raise ParameterError("type", ctype, f"must be one of {', '.join(CONTROLLERS)}")
         params_cls = CONTROLLERS[ctype].Params
+        given = table.get("criteria")
         criteria = parse_criteria(table.pop("criteria", None))
+        given = tuple(str(k) for k in given) if hasattr(given, "keys") else ()
         loop_keys, own_keys = (*field_names(ControlLoop), "filters"), field_names(params_cls)
         for key in table:
             if key not in loop_keys and key not in own_keys:
                 allowed = ("type", *loop_keys, *own_keys, "criteria")
                 raise ParameterError(key, table[key], unknown_key(key, allowed) + f" for type {ctype!r}")
         loop = ControlLoop(**{k: v for k, v in table.items() if k in loop_keys})
-        return cls(ctype, loop, params_cls(**{k: v for k, v in table.items() if k in own_keys}), criteria)
+        return cls(ctype, loop, params_cls(**{k: v for k, v in table.items() if k in own_keys}), criteria, given)
 
     def build(self):
         """A fresh controller of this type and parameters."""

@@ -88,6 +88,8 @@ def matlab_arrays(data: dict) -> dict:
 
 
 def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
+    import sys
+
     from ..app.run import run_scenario
     from ..app.scenario import default_scenario, load_scenario
 
@@ -110,6 +112,9 @@ def _cmd_simulate(args: argparse.Namespace, progress_cls) -> int:
              f"t = {run.metrics.pointing.start_s:g} s, [pointing] start_after_s after the maneuver, to the run's end, "
              f"{run.result.t[-1]:g} s): no spectrum, {POINTING_PLOT} not written")
     summary = write_run(run, out, args.rerun, {"wall_time_s": wall}, plots=plots)
+    robust = summary["controller_design"]["robustness"]
+    if robust.get("skipped", {}).get("setting") == "auto":  # a degraded summary: said, with how to get it
+        print(f"note: {scenario.name}: {robust['note']}", file=sys.stderr)
     for text in summary["controller_design"]["margins"].get("warnings", ()):  # in summary.json's warnings too
         warn(text)
     for text in summary["controller_design"]["criteria"].get("warnings", ()):
@@ -279,7 +284,8 @@ def _print_criteria(verdicts: dict, names: tuple[str, ...]) -> None:
         return
     units = {"gain_margin_db": "dB", "phase_margin_deg": "deg", "delay_margin_intervals": "intervals",
              "frequency_scale": "", "damping_scale": ""}
-    print(f"design criteria (bounds from [controller] criteria): {'PASSED' if verdicts['passed'] else 'FAILED'}")
+    overall = {True: "PASSED", False: "FAILED", None: "NOT EVALUATED (the modal robustness not searched)"}
+    print(f"design criteria (bounds from [controller] criteria): {overall[verdicts['passed']]}")
     for which in ("design",) if verdicts["same_model"] else ("design", "truth"):
         found = verdicts[which]["criteria"]
         if not found[0]["passed"]:
@@ -291,12 +297,14 @@ def _print_criteria(verdicts: dict, names: tuple[str, ...]) -> None:
                 continue
             bound = rows[0]["bound"]
             if isinstance(bound, list):
-                failed = [v for v in rows if not v["passed"]]
+                failed = [v for v in rows if v["passed"] is False]
                 text = "all contain it" if not failed else ", ".join(
                     f"{v['where']} " + ("none" if v["value"] is None else f"[{v['value'][0]:.3f}, {v['value'][1]:.3f}]")
                     for v in failed)
+                if any(v["passed"] is None for v in rows):
+                    text, failed = "not evaluated (the modal robustness not searched)", None
                 print(f"{which:6} {name:24} over [{bound[0]:g}, {bound[1]:g}]: {text} "
-                      f"({'pass' if not failed else 'FAIL'})")
+                      f"({'FAIL' if failed else 'pass' if failed is not None else 'not evaluated'})")
                 continue
             worst = min(rows, key=lambda v: float("inf") if v["value"] is None else v["value"])
             value = "inf" if worst["value"] is None else f"{worst['value']:.3g}"
@@ -343,15 +351,26 @@ def _cmd_noise(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_robustness(args: argparse.Namespace, usage_error) -> int:
+def _cmd_robustness(args: argparse.Namespace, usage_error, progress_cls) -> int:
     import json
     import sys
 
+    from ..app.modal_robustness import duration_text
     from ..app.run import scenario_robustness
     from ..app.scenario import default_scenario, load_scenario
 
     scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
-    out, checked = scenario_robustness(scenario)
+
+    def announce(cost: dict) -> None:  # a large loop: what the search will cost, before it starts
+        print(f"note: {scenario.name}: searching the modal robustness of a {cost['closed_loop_states']}-state closed "
+              f"loop: ~{cost['estimated_solves']} eigen-solves of {cost['seconds_per_solve']:.2g} s, "
+              f"~{duration_text(cost['estimated_s'])}", file=sys.stderr)
+
+    progress = progress_cls(f"robustness {scenario.name}")
+    try:
+        out, checked = scenario_robustness(scenario, progress, announce)
+    finally:
+        progress.close()
     if args.plot and checked is None:
         raise usage_error(f"flexsat robustness: error: --plot {args.plot}: nothing to plot: {scenario.name} has "
                           f"{out['note']}")
@@ -817,7 +836,7 @@ def register(sub, add_spacecraft_options, add_truncation_options, usage_error, p
     p.add_argument("--json", action="store_true", help="print the intervals as JSON (summary.json's layout)")
     p.add_argument("--plot", metavar="FILE.png", type=output_file(".png"),
                    help="write the spectral radius against the scale, each mode and all together")
-    p.set_defaults(func=lambda a: _cmd_robustness(a, usage_error))
+    p.set_defaults(func=lambda a: _cmd_robustness(a, usage_error, progress_cls))
 
     p = sub.add_parser("noise", help="the jitter at rest predicted from the noise sources: the steady-state "
                                      "attitude error, its RPE over [pointing] window_s and each source's share")
