@@ -219,16 +219,22 @@ def estimated_solves(n_modes: int) -> int:
 
 def search_cost(loop: ModalLoop) -> dict:
     """The nominal loop's spectral radius (:meth:`ModalLoop.radius_at` 1, the same number) with what a search
-    would cost: ``{"nominal_spectral_radius", "closed_loop_states", "estimated_solves", "seconds_per_solve"
-    (this solve's, its matrix's build included, s), "estimated_s"}``."""
+    would cost: ``{"nominal_spectral_radius", "closed_loop_states", "estimated_solves", "seconds_per_solve",
+    "estimated_s"}``;
+    ``seconds_per_solve`` (s) timed on one of the search's steps (every frequency scaled to the grid's first
+    scale below 1: a fresh zero-order hold and an eigen-solve, as each step; the nominal's hold is cached), after
+    one untimed step."""
     import time
 
     from ..common.cache import unsaved
 
-    start = time.perf_counter()
     with unsaved(("zoh",)):
         mat = loop.matrix()
-    radius = float(np.max(np.abs(np.linalg.eigvals(mat[None]))))
+    radius = float(np.max(np.abs(np.linalg.eigvals(mat[None]))))  # radius_at("all_modes", 1.0)'s
+    down, up = scale_grid()
+    loop.radius_at("all_modes", up[1])  # the first scaled hold pays a one-off ~0.15 s: not a step's cost
+    start = time.perf_counter()
+    loop.radius_at("all_modes", down[1])
     per_solve = time.perf_counter() - start
     solves = estimated_solves(loop.truth.n_modes)
     return {"nominal_spectral_radius": radius, "closed_loop_states": int(mat.shape[0]), "estimated_solves": solves,
