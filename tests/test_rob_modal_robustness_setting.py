@@ -180,3 +180,12 @@ def test_robustness_announces_a_large_search_and_reports_progress(monkeypatch, c
     assert main(["robustness"]) == 0
     err = capsys.readouterr().err
     assert "note: default: searching the modal robustness of a 66-state closed loop: ~1960 eigen-solves" in err
+
+
+def test_margins_prints_the_criteria_the_skip_leaves_as_not_evaluated(monkeypatch, capsys):
+    monkeypatch.setattr(mr, "MAX_AUTO_STATES", 60)
+    assert main(["margins"]) == 0
+    out = capsys.readouterr().out
+    assert "design criteria (bounds from [controller] criteria): NOT EVALUATED" in out
+    rows = [line for line in out.splitlines() if "scale" in line and line.startswith("design")]
+    assert len(rows) == 2 and all(line.endswith("(not evaluated)") for line in rows)

@@ -302,7 +302,7 @@ def _print_criteria(verdicts: dict, names: tuple[str, ...]) -> None:
                     f"{v['where']} " + ("none" if v["value"] is None else f"[{v['value'][0]:.3f}, {v['value'][1]:.3f}]")
                     for v in failed)
                 if any(v["passed"] is None for v in rows):
-                    text, failed = "not evaluated (the modal robustness not searched)", None
+                    text, failed = "the modal robustness not searched", None
                 print(f"{which:6} {name:24} over [{bound[0]:g}, {bound[1]:g}]: {text} "
                       f"({'FAIL' if failed else 'pass' if failed is not None else 'not evaluated'})")
                 continue
