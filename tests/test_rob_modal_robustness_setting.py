@@ -189,3 +189,11 @@ def test_margins_prints_the_criteria_the_skip_leaves_as_not_evaluated(monkeypatc
     assert "design criteria (bounds from [controller] criteria): NOT EVALUATED" in out
     rows = [line for line in out.splitlines() if "scale" in line and line.startswith("design")]
     assert len(rows) == 2 and all(line.endswith("(not evaluated)") for line in rows)
+
+
+def test_the_default_setting_leaves_the_scenarios_dict_and_campaign_fingerprint_as_before():
+    """As ``filter_on`` without filters: a scenario that does not give the key reads as before it existed."""
+    assert default_scenario().to_dict()["output"] == {"pointing_tolerance_deg": 0.01, "window": None}
+    full = scenario_from_dict({"output": {"modal_robustness": "full"}})
+    assert full.to_dict()["output"]["modal_robustness"] == "full"
+    assert full.output.modal_robustness == "full" and default_scenario().output.modal_robustness == "auto"

@@ -334,14 +334,19 @@ class Scenario:
         return None
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved scenario, every default filled in (JSON-ready; each effector's own keys in its section)."""
+        """The resolved scenario, every default filled in (JSON-ready; each effector's own keys in its section),
+        but ``[output] modal_robustness`` only when not "auto": a scenario without it reads as it did before the key
+        existed, its campaign fingerprint too."""
+        output = as_dict(self.output)
+        if output["modal_robustness"] == "auto":
+            del output["modal_robustness"]
         out = {
             "name": self.name, "description": self.description, "source": self.source,
             "spacecraft": self.spacecraft.parameters(), "model": as_dict(self.model),
             "maneuver": as_dict(self.maneuver) if self.maneuver is not None else None,
             "controller": self.controller.to_dict(),
             "simulation": {**as_dict(self.simulation), "t_final": self.t_final},
-            **{name: as_dict(getattr(self, name)) for name in HARDWARE_SECTIONS}, "output": as_dict(self.output),
+            **{name: as_dict(getattr(self, name)) for name in HARDWARE_SECTIONS}, "output": output,
             "pointing": as_dict(self.pointing),
             "design": dict(self.design.overrides) if self.design is not None else None,
             "dispersions": self.dispersions.to_dict(), "requirements": self.requirements.to_list(),
