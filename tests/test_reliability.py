@@ -153,11 +153,15 @@ def test_convergence_orders_beyond_a_coarse_truncation_write_strict_json(tmp_pat
 
 
 def test_stiff_model_is_estimated_and_refused_for_explicit_integrators(tmp_path, capsys):
-    path = _write(tmp_path, "[spacecraft]\ndensity = 1e-3\n[simulation]\nt_final = 2000\n")
+    """Light panels (kHz modes): refused at once for DOP853, naming Radau; the default exp-rk4 (Krogstad's exponential
+    RK4 since issue 37: the stiff linear modes exactly, the remainder's substeps by its own frequency) runs it."""
+    stiff = "[spacecraft]\ndensity = 1e-3\n[simulation]\nt_final = 2000\n"
+    path = _write(tmp_path, stiff + 'integrator = "DOP853"\n')
     start = time.perf_counter()
     assert main(["simulate", str(path), "--out", str(tmp_path / "o")]) == 2
     err = _one_line_error(capsys)
     assert "stiff" in err and "Radau" in err and time.perf_counter() - start < 20
+    assert main(["simulate", str(_write(tmp_path, stiff)), "--out", str(tmp_path / "o")]) == 0
 
 
 # ------------------------------------------------------------------ torn or lost output

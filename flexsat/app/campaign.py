@@ -128,8 +128,8 @@ def unstable_truths(rows: list[dict[str, Any]], requirements) -> dict[str, Any]:
 
 
 #: The artefact-cache kinds a campaign run computes for its own dispersed truth (:func:`flexsat.common.cache.unsaved`):
-#: its modes, ZOH matrices, plant data and design-to-truth mode assignment.
-TRUTH_KINDS = ("modes", "zoh", "plant_parameters", "assignment")
+#: its modes and their Ritz basis, ZOH matrices, plant data and design-to-truth mode assignment.
+TRUTH_KINDS = ("modes", "basis", "zoh", "plant_parameters", "assignment")
 
 
 @dataclass(frozen=True)

@@ -198,10 +198,8 @@ def modal_robustness(controller, design: ReducedModel, truth: ReducedModel, dt: 
     from ..model import reduced as reduced_module
 
     loop = ModalLoop(controller, design, truth, dt, delay, match)
-    if setting == "auto":
-        cost = search_cost(loop)
-        if cost["closed_loop_states"] > MAX_AUTO_STATES:
-            return _skipped(loop, cost)
+    if setting == "auto" and closed_loop_states(loop) > MAX_AUTO_STATES:  # the size first: timed only to skip
+        return _skipped(loop, search_cost(loop))
     inputs = (loop.nominal, truth.omega, truth.zeta, loop.fb, loop.delay, loop.modal_map,
               SCALE_BOUNDS, GRID_RATIO, SCALE_TOL)
     files = (__file__, margins_module.__file__, design_module.__file__, reduced_module.__file__)
@@ -215,6 +213,14 @@ def estimated_solves(n_modes: int) -> int:
     bisection)."""
     down, up = scale_grid()
     return (int(n_modes) + 2) * (down.size + up.size - 2)
+
+
+def closed_loop_states(loop: ModalLoop) -> int:
+    """The states of the nominal closed loop (the size "auto" decides on), from its matrix (its hold the run's)."""
+    from ..common.cache import unsaved
+
+    with unsaved(("zoh",)):
+        return int(loop.matrix().shape[0])
 
 
 def search_cost(loop: ModalLoop) -> dict:

@@ -694,13 +694,15 @@ def _remainder_map(eq: Equations) -> np.ndarray:
     (n_states + 3, :func:`_n_remainder`)."""
     lay, ns = eq.layout, eq.n_states
     out = np.zeros((ns + 3, _n_remainder(eq)))
-    out[:6, :6] = np.eye(6)
+    kin = lay.attitude.stop  # the kinematic rows (position, attitude), first
+    out[:kin, :kin] = np.eye(kin)
     if eq.varying_mass:
-        out[lay.nu, 6: 12 + eq.n] = np.eye(6 + eq.n)
-        col = 12 + eq.n
+        rates = lay.nu.stop - lay.nu.start
+        out[lay.nu, kin: kin + rates] = np.eye(rates)
     else:
-        out[lay.nu, 6:12] = np.asarray(eq.data[1], dtype=float)[:, :6]  # data[1] is M_f^-1
-        col = 12
+        rates = lay.body_rate.stop - lay.velocity.start  # the six rigid columns of data[1], M_f^-1
+        out[lay.nu, kin: kin + rates] = np.asarray(eq.data[1], dtype=float)[:, :rates]
+    col = kin + rates
     rest = ns - lay.reduced.stop + 3  # the effector rows, then dH/dt
     out[lay.reduced.stop:, col: col + rest] = np.eye(rest)
     return out
@@ -714,17 +716,17 @@ def _etd_weights(a_aug: np.ndarray, remainder_map: np.ndarray, h: float) -> list
     Al-Mohy & Higham 2011, Sec. 2), h in s."""
     from scipy.linalg import expm
 
-    n, m = remainder_map.shape
+    rows, m = remainder_map.shape
     out = []
     for tau, orders in ((0.5 * h, (1, 2)), (h, (1, 2, 3))):
-        big = np.zeros((n + 3 * m, n + 3 * m))
-        big[:n, :n] = a_aug * tau
-        big[:n, n: n + m] = remainder_map
-        big[n: n + m, n + m: n + 2 * m] = np.eye(m)
-        big[n + m: n + 2 * m, n + 2 * m:] = np.eye(m)
-        top = expm(big)[:n]
+        big = np.zeros((rows + 3 * m, rows + 3 * m))
+        big[:rows, :rows] = a_aug * tau
+        big[:rows, rows: rows + m] = remainder_map
+        big[rows: rows + m, rows + m: rows + 2 * m] = np.eye(m)
+        big[rows + m: rows + 2 * m, rows + 2 * m:] = np.eye(m)
+        top = expm(big)[:rows]
         scale = {1: tau, 2: h, 3: h}  # (h/2) phi_1(A h/2); h phi_2(A h/2); h phi_k(A h)
-        out += [np.ascontiguousarray(scale[k] * top[:, n + (k - 1) * m: n + k * m]) for k in orders]
+        out += [np.ascontiguousarray(scale[k] * top[:, rows + (k - 1) * m: rows + k * m]) for k in orders]
     return out
 
 
