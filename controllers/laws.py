@@ -15,7 +15,7 @@ from __future__ import annotations
 
 __all__ = ["pd_feedback", "kalman_update", "predicted", "lqr_feedback", "integral_step", "issued", "torque_rows",
            "rate_rows", "tip_rows", "within", "tip_bound_active", "quasi_static", "reference_state",
-           "state_measurement", "sensor_measurement"]
+           "state_measurement", "sensor_measurement", "mapped_modes"]
 
 
 def pd_feedback(ops, kp, kd, error, rate_error):
@@ -270,6 +270,21 @@ def state_measurement(ops, layout, error, rate_error, modal, modal_rate, eta_qs)
         x[layout.modal] = modal - eta_qs
         x[layout.modal_rate] = modal_rate
     return x
+
+
+def mapped_modes(ops, mapping, modal, modal_rate):
+    """The truth's modal coordinates and rates in the design's modes, (M eta, M eta') with ``mapping`` M the
+    modal map (:func:`flexsat.model.reduced.match_modes`, ``ModeMatch.map``; the identity when they match): a dense
+    data product (``ops.dense``), so the compiled stage calls the product instead of writing N^2 multiply-adds.
+
+    Parameters
+    ----------
+    ops : namespace
+    mapping : array, shape (N_design, N)
+    modal, modal_rate : array, shape (N,)
+        The truth's modal coordinates (-) and rates (1/s).
+    """
+    return ops.dense(mapping, modal), ops.dense(mapping, modal_rate)
 
 
 def sensor_measurement(ops, error, rate_error, tip=None, tip_matrix=None, x_ref=None):

@@ -22,6 +22,7 @@ from .laws import (
     issued,
     kalman_update,
     lqr_feedback,
+    mapped_modes,
     pd_feedback,
     predicted,
     quasi_static,
@@ -230,8 +231,8 @@ class LQRStage(Stage):
             tip = (signals["tip"], tipm, reference_state(ops, lay, eta_qs, w_ref)) if self.tip else ()
             y = sensor_measurement(ops, e_att, signals["seen_rate"] - w_ref, *tip)
         else:
-            modal = ca.mtimes(mm, signals["modal"]) if nm else ca.SX(0, 1)
-            modal_rate = ca.mtimes(mm, signals["modal_rate"]) if nm else ca.SX(0, 1)
+            modal, modal_rate = mapped_modes(ops, mm, signals["modal"], signals["modal_rate"]) if nm \
+                else (ca.SX(0, 1), ca.SX(0, 1))
             y = state_measurement(ops, lay, e_att, signals["seen_rate"] - w_ref, modal, modal_rate, eta_qs)
         iq = 0
         if self.noise:

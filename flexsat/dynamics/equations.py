@@ -34,6 +34,7 @@ import numpy as np
 
 from ..common.rotations import MATH, cross, matrix_rows
 from ..model.reduced import ReducedModel, zoh_matrices
+from .build import dense_product
 from .effector import Effector, Terms, reference_to_body
 
 __all__ = ["Equations", "Forces", "zoh_matrices", "casadi_ops", "bortz_rate", "rotate_by_rotvec", "evaluate",
@@ -578,7 +579,9 @@ class Equations:
         m6, stiff = data[0], data[2]
         nu = y[lay.nu]
         pm = ca.mtimes(m6, nu)
-        energy = 0.5 * ca.dot(nu, ca.mtimes(mass, nu)) + 0.5 * ca.dot(stiff * y[lay.modal], y[lay.modal])
+        # M nu as a call of the never-inlined dense product (the mass matrix a pointer), not (6 + N)^2 scalar
+        # multiply-adds written into every Function that records the energy (the compiled loop's chain)
+        energy = 0.5 * ca.dot(nu, dense_product(ca, mass, nu)) + 0.5 * ca.dot(stiff * y[lay.modal], y[lay.modal])
         for e, s in terms:
             mom = e.momentum(s)
             if mom is not None:
