@@ -53,6 +53,12 @@ SCENARIOS = {
 }
 
 
+#: casadi before 3.8 inlines a never-inlined call inside an SX graph (:func:`flexsat.dynamics.build.dense_product`):
+#: the products are then written out, n^2, by design of that casadi (the README's "Large models" says so).
+OLD_CASADI = tuple(int(p) for p in ca.__version__.split(".")[:2]) < (3, 8)
+
+
+@pytest.mark.skipif(OLD_CASADI, reason=f"casadi {ca.__version__} < 3.8 inlines the dense products (unrolled, n^2)")
 @pytest.mark.parametrize("scenario", sorted(SCENARIOS))
 def test_chain_grows_linearly_with_the_modes(monkeypatch, tmp_path, capsys, scenario):
     """24 -> 48 modes (the plant state 1.8 times as long) multiplies the chain's computing instructions by at most
