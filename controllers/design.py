@@ -850,6 +850,14 @@ class Observer:
         self.started = True
         return self.x_hat
 
+    def attitude_estimate(self) -> np.ndarray | None:
+        """The Kalman filter's estimate of the attitude error at this instant (after :meth:`estimate`): x_hat's
+        attitude block, the rotation vector of R_ref^-1 R (body axes, rad, shape (3,)); None without a Kalman
+        filter (the measured state is acted on: nothing is estimated)."""
+        if self.kf is None:
+            return None
+        return self.x_hat[AttitudeLayout(self.dm.n_modes).attitude].copy()
+
     def ahead(self, x: np.ndarray) -> np.ndarray:
         """The state the command now will meet: x itself, or predicted ``delay`` intervals ahead."""
         if self.predictor is None:

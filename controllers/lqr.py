@@ -457,6 +457,12 @@ class ObserverStaged:
 
         return getattr(stages, self.stage)(self, run)
 
+    def attitude_estimate(self) -> np.ndarray | None:
+        """The Kalman filter's attitude-error estimate at the last instant commanded (rad, body axes, shape (3,);
+        :meth:`flexsat.controllers.design.Observer.attitude_estimate`), None without a Kalman filter: what the run
+        records as ``controller_attitude_estimate``."""
+        return self.observer.attitude_estimate()
+
 
 class LQR(ObserverStaged, Controller):
     """LQR slew controller with feed-forward, optional integral action, on a Kalman estimate (LQG)

@@ -189,11 +189,23 @@ class LQRStage(Stage):
         self.reads = ("seen_quaternion", "seen_rate", "modal", "modal_rate", "tip", "wheel_momentum",
                       "ref_quaternion", "ref_rate", "ref_acceleration")
         self.writes = {"command": 3}
+        self._record_estimate()
         self.key = (f"lqr_n{n}_m{dm.n_modes}_p{self.nplant}_d{d}_k{int(self.kalman)}_i{int(self.integral)}"
                     f"_s{int(self.predict)}_t{int(self.tip)}_w{int(self.noise)}_y{self.ny}"
                     + _filter_key(lqr))
         self.label = ("lqr" + ("+kalman" if self.kalman else "") + ("+integral" if self.integral else "")
                       + ("+filter" if self.nf else ""))
+
+    def _record_estimate(self) -> None:
+        """With the Kalman filter, write and record ``controller_attitude_estimate`` (3): the attitude block of the
+        estimate x_hat at t_k (the memory's next ``x_hat``), what the Python loop records from
+        :meth:`flexsat.controllers.design.Observer.attitude_estimate`."""
+        self.records = {"controller_attitude_estimate": 3} if self.kalman else {}
+        self.writes = self.writes | self.records
+
+    def _estimated(self, x) -> dict:
+        """The recorded signals of the estimate x (SX, the design state): its attitude block, with the Kalman filter."""
+        return {name: x[AttitudeLayout(self.dm.n_modes).attitude] for name in self.records}
 
     def sequence(self, t: np.ndarray) -> np.ndarray:
         """The per-instant data at the instants ``t`` (see the class docstring).
@@ -292,7 +304,8 @@ class LQRStage(Stage):
         if self.nf:  # the structural filter's output is the command, and what the estimator is fed
             torque, xf = _commanded(ca, self.lqr.filter_on, rest[-4:], memory[self.memory_layout["filter"]], u_ff, v)
             nxt_z.append(xf)
-        return {"command": torque}, ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), *nxt_z)
+        nxt = ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), *nxt_z)
+        return {"command": torque, **self._estimated(x)}, nxt
 
 
 class PDStage(Stage):
@@ -463,6 +476,7 @@ class MPCStage(LQRStage):
         self.reads = ("seen_quaternion", "seen_rate", "modal", "modal_rate", "tip", "wheel_momentum",
                       "ref_quaternion", "ref_rate", "ref_acceleration")
         self.writes = {"command": 3, "stop": 1, "tip_bound_active": 1}
+        self._record_estimate()
         self.info = {"tip_bound_active": 1} if self.bound else {}
         self.key = (f"mpc_n{n}_m{dm.n_modes}_p{self.data[4].shape[1]}_d{d}_k{int(self.kalman)}_s{int(self.predict)}"
                     f"_N{p.horizon}_r{int(self.rate)}_b{int(self.bound)}")
@@ -567,7 +581,7 @@ class MPCStage(LQRStage):
         stop = ca.if_else(force > 0.5, 0.0, 1.0 - ok)
         clipped = ca.fmin(ca.fmax(torque, -limit), limit)
         nxt = ca.vertcat(self._issue(ca, memory, x, torque, u_ff, aimed, data), clipped)
-        return {"command": torque, "stop": stop, "tip_bound_active": active}, nxt
+        return {"command": torque, "stop": stop, "tip_bound_active": active, **self._estimated(x)}, nxt
 
     def resolve(self, k: int, memory: np.ndarray, seen, row: np.ndarray) -> np.ndarray:
         """Instant k in Python (the QP, or the LQR fallback): the MPC's state set from ``memory``, its torque

@@ -81,7 +81,21 @@ def summary_metrics(scenario) -> tuple[str, ...]:
         extra += WHEEL_METRICS
     if scenario.estimator.type == "mekf":
         extra += MEKF_METRICS
+    elif kalman_controller(scenario):
+        extra += ("ake_deg",)
     return BASE_METRICS + extra
+
+
+def kalman_controller(scenario) -> bool:
+    """The scenario's controller estimates the attitude with a Kalman filter (an LQR or MPC with ``modal_feedback =
+    "kalman"``): its run records ``controller_attitude_estimate`` and reports ``ake_deg``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+    return (scenario.controller.type in ("lqr", "mpc")
+            and getattr(scenario.controller.params, "modal_feedback", None) == "kalman")
 
 
 def time_series(scenario) -> tuple[str, ...]:

@@ -287,8 +287,8 @@ class PointingIndices:
 
 
 #: Why a run has no knowledge error: what flies no estimator whose estimate the result records.
-NO_ESTIMATE = ("no estimator's attitude estimate is recorded: only [estimator] type = 'mekf' records one (the LQR's "
-               "Kalman filter estimates inside the controller, and its estimate is not in the result)")
+NO_ESTIMATE = ("no estimator's attitude estimate is recorded: neither [estimator] type = 'mekf' nor a controller "
+               "with a Kalman filter (the LQR's or the MPC's estimator = 'kalman') flies")
 
 
 def pointing_indices(t: np.ndarray, error: np.ndarray, spec: PointingSpec, start: float,
@@ -305,7 +305,8 @@ def pointing_indices(t: np.ndarray, error: np.ndarray, spec: PointingSpec, start
     start : float
         The evaluation start, s.
     knowledge : ndarray, shape (n, 3), optional
-        The estimation error (truth = estimate exp(e_k)), rad; None: no estimator flies.
+        The knowledge error, rad: the MEKF's estimation error (truth = estimate exp(e_k)), or the controller's
+        Kalman filter's e - e_hat (the attitude error minus its estimate); None: no estimator flies.
     """
     t, error = np.asarray(t, dtype=float), np.asarray(error, dtype=float)
     b, inside = spec.line_of_sight, t >= start - 1e-9

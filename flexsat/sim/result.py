@@ -34,11 +34,13 @@ UNITS = {
     "disturbance_torque": "N m (body axes, external, over [t_k, t_k+1))",
     "drive_angle": "rad (each panel's solar-array drive angle about body x: right, left)",
     "drive_torque": "N m (each drive motor's torque on its array about x at t_k; -tau e_x on the hub)",
+    "controller_attitude_estimate": "rad (the controller's Kalman filter's estimate of the attitude error, rotation "
+                                    "vector of R_ref^-1 R, body axes, at t_k)",
 }
 #: The optional series, present when the run has the hardware that makes them.
 HARDWARE_SERIES = ("wheel_speed", "wheel_torque", "attitude_estimate", "gyro_bias", "gyro_bias_estimate",
                    "estimate_sigma", "disturbance_torque", "drive_angle",
-                   "drive_torque")
+                   "drive_torque", "controller_attitude_estimate")
 INFO_UNITS = {"solve_time_s": "s", "fallback": "- (1: LQR fallback)", "tip_bound_active": "- (1: active)"}
 
 #: |T| at or above this share of the limit counts as saturated (the applied torque is at its limit).
@@ -78,8 +80,9 @@ class Metrics:
     ape_deg, rpe_deg, pde_deg : float or None
         The boresight's absolute pointing error, relative pointing error over ``[pointing] window_s`` and drift
         error over ``drift_interval_s``, each its max over the evaluation span, deg (None: the span is too short;
-        ``pointing.missing`` says why). ``ake_deg``, the knowledge error, is in ``extra`` where an MEKF flies (and the
-        span holds a sample).
+        ``pointing.missing`` says why). ``ake_deg``, the knowledge error, is in ``extra`` where an estimator flies (an
+        MEKF, else the controller's Kalman filter: :meth:`SimulationResult.knowledge_error`) and the span holds a
+        sample.
     extra : dict
         Controller metrics (MPC solve times, fallbacks, overruns).
     pointing : PointingIndices or None
@@ -213,6 +216,9 @@ class SimulationResult:
         Each panel's drive angle beta (rad, right then left) while the arrays turn.
     drive_torque : ndarray, shape (n, n_p), or None
         Each drive motor's torque on its array about x at t_k, N m (its reaction -tau e_x acts on the hub).
+    controller_attitude_estimate : ndarray, shape (n, 3), or None
+        The controller's Kalman filter's estimate e_hat of the attitude error (the LQG's and the MPC's x_hat
+        attitude block: the rotation vector of R_ref^-1 R, body axes) at each control instant, rad.
     loop : str
         Which loop ran: "compiled" (:mod:`flexsat.dynamics.loop`) or "python" (the reference loop).
     loop_reason : str
@@ -251,6 +257,7 @@ class SimulationResult:
     disturbance_torque: np.ndarray | None = None
     drive_angle: np.ndarray | None = None
     drive_torque: np.ndarray | None = None
+    controller_attitude_estimate: np.ndarray | None = None
     loop: str = "python"
     loop_reason: str = ""
 
@@ -281,6 +288,23 @@ class SimulationResult:
             return None
         return self._once("_estimation_error", lambda: error_rotvec(self.attitude_estimate, self.quaternion))
 
+    @property
+    def controller_knowledge_error(self) -> np.ndarray | None:
+        """The controller's knowledge error e_k = e - e_hat: the true attitude error to the reference
+        (:attr:`attitude_error`) minus its Kalman filter's estimate (:attr:`controller_attitude_estimate`), rad, body
+        axes, shape (n, 3) (None without a Kalman filter in the controller)."""
+        if self.controller_attitude_estimate is None:
+            return None
+        return self.attitude_error - self.controller_attitude_estimate
+
+    def knowledge_error(self) -> np.ndarray | None:
+        """The knowledge error the AKE is computed from, rad, shape (n, 3): the MEKF's :attr:`estimation_error` where
+        an MEKF flies (it takes precedence: it is the attitude the controller is shown), else the controller's
+        :attr:`controller_knowledge_error` (the LQG's or the MPC's Kalman filter), else None."""
+        if self.estimation_error is not None:
+            return self.estimation_error
+        return self.controller_knowledge_error
+
     def pointing_error(self) -> np.ndarray:
         """The pointing error e(t): rotation vector of R_target^-1 R (body axes, rad, shape (n, 3)); without a
         target, the attitude error to the reference."""
@@ -296,8 +320,8 @@ class SimulationResult:
 
     def pointing_indices(self, spec: PointingSpec | None = None) -> PointingIndices:
         """The pointing-error indices (:func:`flexsat.sim.pointing.pointing_indices`) of :meth:`pointing_error`
-        over t >= the maneuver's end + ``spec.start_after_s``; the knowledge error from the MEKF's
-        :attr:`estimation_error` (None without one).
+        over t >= the maneuver's end + ``spec.start_after_s``; the knowledge error from :meth:`knowledge_error` (the
+        MEKF's, else the controller's Kalman filter's; None without either).
 
         Parameters
         ----------
@@ -306,7 +330,7 @@ class SimulationResult:
         """
         spec = PointingSpec() if spec is None else spec
         return pointing_indices(self.t, self.pointing_error(), spec, self.maneuver_end + spec.start_after_s,
-                                self.estimation_error)
+                                self.knowledge_error())
 
     def metrics(self, pointing_tolerance_deg: float = 0.01, window: tuple[float, float] | None = None,
                 pointing: PointingSpec | None = None) -> Metrics:
@@ -340,7 +364,7 @@ class SimulationResult:
         at_limit = np.any(self.saturated, axis=1)[:-1]
         indices = self.pointing_indices(pointing)
         extra = self._controller_metrics()
-        if indices.metric("ake") is not None:  # an MEKF flies and the span holds a sample (else pointing.missing)
+        if indices.metric("ake") is not None:  # an estimator flies and the span holds a sample (else pointing.missing)
             extra["ake_deg"] = indices.metric("ake")
         return Metrics(
             final_pointing_error_deg=final, max_tracking_error_deg=tracking, settling_time_s=settle,

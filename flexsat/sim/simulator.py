@@ -446,6 +446,7 @@ def _python_run(model, controller, opts, hw, t, refs, limit, initial, seen, prog
         external = hw.torque_at(float(t[k]), meas.quaternion, meas, plant.carried_states())
         rec.store(k, meas, command, out.info)
         rec.store_hardware(k, plant, hw, external)
+        rec.store_estimate(k, controller)
         u[:3] = applied
         u[3:] = out.force
         if "drive_torque" in rec.extra:  # at t_k, under the torque held over [t_k, t_k+1)
@@ -706,6 +707,17 @@ class _Recorder:
             x["attitude_estimate"][k] = hw.mekf.quaternion
             x["gyro_bias"][k], x["gyro_bias_estimate"][k] = hw.true_bias, hw.mekf.bias
             x["estimate_sigma"][k] = hw.mekf.sigma
+
+    def store_estimate(self, k, controller) -> None:
+        """The controller's own attitude-error estimate at t_k (its Kalman filter's, ``attitude_estimate()``), when it
+        has one: ``controller_attitude_estimate``."""
+        estimate = getattr(controller, "attitude_estimate", None)
+        value = estimate() if callable(estimate) else None
+        if value is None:
+            return
+        if "controller_attitude_estimate" not in self.extra:
+            self.extra["controller_attitude_estimate"] = np.zeros((self.n, 3))
+        self.extra["controller_attitude_estimate"][k] = value
 
     def store_actuation(self, k, delivered, plant) -> None:
         """The hub torque the actuators delivered over [t_k, t_k+1) (and the wheels' motor torques)."""
