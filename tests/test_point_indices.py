@@ -168,7 +168,8 @@ def test_indices_of_a_run_recomputed_from_its_time_series(tmp_path, capsys):
         assert got["pde_max_deg"] == pytest.approx(np.rad2deg(np.abs(_pde(e[:, [i]], per, j)).max()), rel=1e-9,
                                                    abs=1e-14)
     assert m["ape_deg"] > 0 and m["rpe_deg"] > 0 and m["pde_deg"] > 0
-    assert "ake_deg" not in m and p["axes"]["y"]["ake_max_deg"] is None and "mekf" in p["missing"]["ake_deg"]
+    # the LQG's Kalman filter flies: its knowledge error (tests/test_ake_controller_kalman.py recomputes it)
+    assert m["ake_deg"] >= 0 and p["axes"]["y"]["ake_max_deg"] is not None and "ake_deg" not in p["missing"]
     assert "has no value" not in err
 
 
@@ -199,7 +200,7 @@ def test_an_index_the_span_is_too_short_for_is_none_with_a_warning_naming_the_sp
     assert len(lines) == 2 and all(x.startswith("warning: ") for x in lines)
     assert "rpe_deg" in lines[0] and "covers 20.1 s" in lines[0] and "it needs 30 s" in lines[0]
     assert "pde_deg" in lines[1] and "need 60 s" in lines[1]
-    assert set(summary["pointing"]["missing"]) == {"rpe_deg", "pde_deg", "ake_deg"}
+    assert set(summary["pointing"]["missing"]) == {"rpe_deg", "pde_deg"}
 
 
 def test_the_defaults_ask_for_no_index_so_a_missing_drift_is_said_in_the_summary_only(tmp_path, capsys):
@@ -244,8 +245,10 @@ def test_rpe_requirement_is_judged_and_verified_in_a_campaign(tmp_path, capsys):
 
 
 def test_knowledge_error_requirement_needs_an_estimator(tmp_path):
+    """No MEKF and an LQR on the truth's state (no Kalman filter): nothing estimates, an AKE requirement is refused."""
     path = tmp_path / "s.toml"
-    path.write_text(SMALL + '[[requirements]]\nname = "know"\nmetric = "ake_deg"\nmax = 1.0\n')
+    path.write_text(SMALL + '[controller]\nmodal_feedback = "truth"\n'
+                    '[[requirements]]\nname = "know"\nmetric = "ake_deg"\nmax = 1.0\n')
     with pytest.raises(ScenarioError, match="ake_deg.*does not report it"):
         load_scenario(path)
 
