@@ -104,3 +104,21 @@ def test_the_default_controllers_run_reports_ake_in_the_summary_and_the_series(t
     assert "ake_deg" not in summary["pointing"]["missing"]
     assert summary["requirements"][0]["value"] == summary["metrics"]["ake_deg"]
     assert json.loads(str(ts["units"]))["controller_attitude_estimate"].startswith("rad")
+
+
+def test_the_mekf_takes_precedence_over_the_controllers_kalman_filter(model3):
+    """An LQG behind an MEKF: both estimates are recorded, the AKE is the MEKF's (the attitude the controller is
+    shown), and the controller's own knowledge error is still there to read."""
+    from flexsat.hardware.estimator import Estimator
+    from flexsat.hardware.sensors import Sensors
+
+    opts = RunOptions(simulation=SimulationOptions(t_final=30.0, method="linear", compile="never"),
+                      loop=ControlLoop(rate_hz=10.0, torque_limit=0.5), sensors=Sensors(seed=3),
+                      estimator=Estimator(type="mekf"))
+    run = simulate(model3, LQR(), Slew(axis=(0.0, 1.0, 0.0), angle_deg=2.0, duration=12.0), opts)
+    assert run.attitude_estimate is not None and run.controller_attitude_estimate is not None
+    assert np.array_equal(run.knowledge_error(), run.estimation_error)
+    after = run.t >= run.maneuver_end - 1e-9
+    mekf = np.abs(run.estimation_error[after]).max(axis=0)
+    assert run.metrics().pointing.axes["y"]["ake"]["max"] == pytest.approx(mekf[1], rel=1e-12)
+    assert not np.allclose(run.controller_knowledge_error[after], run.estimation_error[after])
