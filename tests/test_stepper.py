@@ -17,7 +17,6 @@ from flexsat import (
 from flexsat.dynamics import stepper
 from flexsat.dynamics.stepper import (
     H_OMEGA,
-    H_OMEGA_REST,
     RATE_REF,
     REST_RATE,
     IntervalStepper,
@@ -80,12 +79,10 @@ def test_substeps_follow_the_highest_kept_mode_and_the_rate_bound(model12):
     assert rate_bound((0.0, 0.3, 0.4), [[0.0, 0.0, 0.1], [0.0, 0.2, 0.0]]) == pytest.approx(0.7)
 
 
-def test_rest_substeps_follow_the_highest_kept_mode(model12):
-    """h omega_max <= H_OMEGA_REST at rest: one substep for the default 12 modes (11.9 Hz) at 10 Hz, two at 5 Hz."""
-    w = model12.omega.max()
-    assert rest_substeps(model12, 0.1) == int(np.ceil(0.1 * w / H_OMEGA_REST)) == 1
-    assert rest_substeps(model12, 0.2) == int(np.ceil(0.2 * w / H_OMEGA_REST)) == 2
-    assert rest_substeps(model12, 0.001) == 1
+def test_rest_substeps_are_one_whatever_the_highest_kept_mode(model12):
+    """One substep at rest (Krogstad's scheme takes the modes in the exact flow): at 10 Hz, 5 Hz and 1 kHz."""
+    for dt in (0.1, 0.2, 0.001):
+        assert rest_substeps(model12, dt) == 1
 
 
 def test_modal_rate_covers_the_hub_rate_a_free_oscillation_drives(model12):
@@ -199,15 +196,20 @@ def _bang_bang(model12, scale: float, **sim):
 
 
 @pytest.mark.slow
-def test_one_substep_at_h_omega_rest_is_off_by_under_2e_3_of_the_peak_per_rad_s(model12, monkeypatch):
-    """The evidence for the rest set (H_OMEGA_REST, REST_RATE): the all-axis bang-bang exciting every mode,
-    every interval at one substep (h omega_max = 7.47), against DOP853 at rtol 1e-11, at peak rates 1.4e-3 and
-    3.5e-4 rad/s: attitude, tip, position, modal coordinates and body rate off by under 2e-3 of each signal's
-    peak per rad/s of the peak rate (the error is linear in the rate), so a run at REST_RATE is within 1e-7."""
+@pytest.mark.parametrize("modes", [12, 48])
+def test_one_substep_at_rest_is_off_by_under_2e_3_of_the_peak_per_rad_s(model12, monkeypatch, modes):
+    """The evidence for the rest set (rest_substeps, REST_RATE): the all-axis bang-bang exciting every mode,
+    every interval at one substep (h omega_max = 7.47 at 12 modes, 52 at 48 on their resolving (17, 13) basis:
+    measured 1.99e-3 there, and 1.98e-3 at 96 modes, h omega_max = 117), against DOP853 at rtol 1e-11, at peak rates
+    1.4e-3 and 3.5e-4 rad/s: attitude, tip, position, modal coordinates and body rate off by under 2e-3 of each
+    signal's peak per rad/s of the peak rate (the error is linear in the rate), so a run at REST_RATE is within 1e-7."""
+    from flexsat.structure.spacecraft import Spacecraft
+
+    model = model12 if modes == 12 else reduced_model(solve_global_modes(Spacecraft.table2(), 17, 13), modes)
     _one_substep(monkeypatch)
     for scale in (0.2, 0.05):
-        fast = _bang_bang(model12, scale, compile="never")
-        ref = _bang_bang(model12, scale, integrator="DOP853", rtol=1e-11, atol=1e-14)
+        fast = _bang_bang(model, scale, compile="never")
+        ref = _bang_bang(model, scale, integrator="DOP853", rtol=1e-11, atol=1e-14)
         rate = np.linalg.norm(ref.body_rate, axis=1).max()
         assert 3e-4 < rate < 1.5e-3 and np.abs(ref.modal).max(axis=0).min() > 0
         for key in ("attitude", "tip_points", "position", "modal", "body_rate"):

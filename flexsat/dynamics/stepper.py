@@ -21,7 +21,7 @@ initial modal motion gives the remainder (:func:`remainder_frequency`): a slew f
 whatever the modes kept, where an unknown rate and state need h omega_max <= ``H_OMEGA``. The rate a run reaches
 counts the hub rate its initial modal motion can drive through the coupling (:func:`modal_rate`). The substeps
 also follow the rate interval by interval: the step function carries a second set of flows, the rest set
-(:func:`rest_substeps`: one substep at 12 modes and 10 Hz, h omega_max <= ``H_OMEGA_REST``), which an interval
+(:func:`rest_substeps`: one substep, whatever the highest kept mode), which an interval
 takes when its rate estimate at the start, |omega| plus the modal motion's share (:func:`interval_rate`), is at
 most ``REST_RATE`` (a switch on the state, so the compiled and the interpreted step agree): the hour at rest after
 a slew steps at one substep, the slew at its own count.
@@ -87,12 +87,8 @@ H_ANGLE = 1.5e-3
 RATE_REF = 0.1
 #: The largest h omega_max whatever the rates (the longest substep tested against DOP853: the bang-bang at 3.7).
 H_OMEGA_MAX = 3.8
-#: The longest substep at rest (h omega_max) of the rest set (:func:`rest_substeps`): tested against DOP853 at
-#: 7.47 (one substep of the 12-mode default at 10 Hz; an all-axis bang-bang exciting every mode, forced to one
-#: substep, is off by 1.6e-3 of each signal's peak per rad/s of its peak rate, linear in the rate).
-H_OMEGA_REST = 7.5
 #: An interval whose rate estimate (:func:`interval_rate`) starts at or below this takes the rest set, rad/s: at
-#: 1.6e-3 per rad/s (:data:`H_OMEGA_REST`) a run at this rate is within 1e-7 of the peak. The hour after a slew
+#: 2e-3 per rad/s (:func:`rest_substeps`) a run at this rate is within 1e-7 of the peak. The hour after a slew
 #: (1e-9 to 1e-5 rad/s, the MEKF's noise included) takes it; a slew (but its first interval from rest, and an
 #: interval that starts at a rate reversal: the rate they gain is alpha dt), a tumble and a ringing panel do not.
 REST_RATE = 5e-5
@@ -297,8 +293,11 @@ def interval_rate(omega, eta, eta_dot, model: ReducedModel) -> float:
 
 
 def rest_substeps(model: ReducedModel, dt: float, forcing: float = 0.0) -> int:
-    """The rest set's substeps per interval (at least 1): h omega_max <= ``H_OMEGA_REST``, and h omega_f <=
-    ``H_FORCING`` for the effectors' forcing frequency (a hub at rest still feels the wheels' imbalance).
+    """The rest set's substeps per interval: one, whatever the highest kept mode (Krogstad's scheme takes the modes
+    in the exact linear flow; the all-axis bang-bang exciting every mode, every interval at one substep, is off by
+    under 2e-3 of each signal's peak per rad/s of its peak rate against DOP853 at h omega_max = 7.5, 52 and 117:
+    12, 48 and 96 modes at 10 Hz; Lawson's RK4 before it needed h omega_max <= 7.5), and h omega_f <= ``H_FORCING``
+    for the effectors' forcing frequency (a hub at rest still feels the wheels' imbalance).
 
     Parameters
     ----------
@@ -308,8 +307,7 @@ def rest_substeps(model: ReducedModel, dt: float, forcing: float = 0.0) -> int:
     forcing : float
         rad/s (:func:`flexsat.dynamics.effector.forcing_frequency`).
     """
-    omega_max = float(model.omega.max()) if model.n_modes else 0.0
-    return max(1, math.ceil(omega_max * dt / H_OMEGA_REST), math.ceil(float(forcing) * dt / H_FORCING))
+    return max(1, math.ceil(float(forcing) * dt / H_FORCING))
 
 
 def _function(ca, eq: Equations, capacity: int):
