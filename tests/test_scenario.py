@@ -140,7 +140,10 @@ def test_default_simulate_is_the_shipped_lqr_slew(tmp_path, monkeypatch):
     """`flexsat simulate` with no file runs what scenarios/slew_y_lqr.toml describes, as the README says (on a
     cache of their own: the suite's shared one may hold an equal design computed elsewhere, e.g. a campaign's on
     one BLAS thread, equal to rounding only)."""
+    from flexsat.app.run import _built
+
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    _built.cache_clear()  # and the process's models: an earlier test may have built one on one BLAS thread
     lqr = next(p for p in SCENARIOS if p.stem == "slew_y_lqr")
     args = ["--t-final", "6", "--method", "linear"]
     assert main(["simulate", *args, "--out", str(tmp_path / "a")]) == 0
