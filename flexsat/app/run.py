@@ -480,10 +480,11 @@ def basis_choice(scenario: Scenario, design: bool = False):
 
 def basis_warnings(scenario: Scenario) -> list[str]:
     """A ``warning:`` text for each given ``[model]`` (or ``[design]``) mt, nt that does not resolve the kept
-    modes (:meth:`flexsat.structure.convergence.BasisChoice.warning`)."""
-    texts = [basis_choice(scenario).warning("model")]
-    if scenario.design is not None and (scenario.design.spacecraft, scenario.design.model) != (
-            scenario.spacecraft, scenario.model):
+    modes (:meth:`flexsat.structure.convergence.BasisChoice.warning`); a chosen basis resolves them (or is refused),
+    so only a given one is checked."""
+    texts = [basis_choice(scenario).warning("model")] if scenario.model.basis_given else []
+    if scenario.design is not None and scenario.design.model.basis_given and (
+            scenario.design.spacecraft, scenario.design.model) != (scenario.spacecraft, scenario.model):
         texts.append(basis_choice(scenario, design=True).warning("design"))
     return [t for t in texts if t]
 

@@ -771,12 +771,17 @@ class ModelSpec:
         cache : bool
             The eigen-solution through the artefact cache (:func:`flexsat.structure.modes.solve_global_modes`).
         """
-        choice = self.basis(spacecraft, cache=cache)
-        modes = solve_global_modes(spacecraft, choice.mt, choice.nt, cache=cache)
+        # a given basis is built as given (its check is a warning's, basis_warnings); else the one chosen
+        if self.basis_given:
+            mt, nt = self.given_basis
+        else:
+            choice = self.basis(spacecraft, cache=cache)
+            mt, nt = choice.mt, choice.nt
+        modes = solve_global_modes(spacecraft, mt, nt, cache=cache)
         if self.inertia_fraction is not None:
             return modes, reduced_model(modes, damping=self.damping, inertia_fraction=self.inertia_fraction)
         if self.modes > modes.omega.size:
-            raise ParameterError("modes", self.modes, f"the truncation ({choice.mt}, {choice.nt}) has only "
+            raise ParameterError("modes", self.modes, f"the truncation ({mt}, {nt}) has only "
                                  f"{modes.omega.size} global modes")
         try:
             return modes, reduced_model(modes, self.modes, damping=self.damping)
@@ -787,6 +792,13 @@ class ModelSpec:
     def basis_given(self) -> bool:
         """True when the file gives ``mt`` or ``nt`` (the basis is then checked, not chosen)."""
         return self.mt is not None or self.nt is not None
+
+    @property
+    def given_basis(self) -> tuple[int, int]:
+        """(mt, nt) as given, the paper's value for the one not given (with :attr:`basis_given`)."""
+        from ..structure.convergence import PAPER_BASIS
+
+        return self.mt or PAPER_BASIS[0], self.nt or PAPER_BASIS[1]
 
     def basis(self, spacecraft, *, cache: bool = False) -> BasisChoice:
         """The Ritz basis this spec builds on and how well it resolves the kept modes: their frequencies
@@ -816,14 +828,13 @@ class ModelSpec:
         return Choice(**{k: tuple(v) if isinstance(v, list) else v for k, v in found.items()})
 
     def _basis(self, spacecraft) -> BasisChoice:
-        from ..structure.convergence import PAPER_BASIS, check_basis, resolving_basis
+        from ..structure.convergence import check_basis, resolving_basis
 
         key = "modes" if self.inertia_fraction is None else "inertia_fraction"
         value = self.modes if self.inertia_fraction is None else self.inertia_fraction
         if not self.basis_given:
             return resolving_basis(spacecraft, self._kept, key=key, value=value)
-        mt, nt = self.mt or PAPER_BASIS[0], self.nt or PAPER_BASIS[1]
-        choice = check_basis(spacecraft, mt, nt, self._kept)
+        choice = check_basis(spacecraft, *self.given_basis, self._kept)
         if choice.resolves:
             return choice
         try:
