@@ -339,10 +339,15 @@ def pointing_warnings(scenario: Scenario, metrics: Metrics) -> list[str]:
 
     if metrics.pointing is None:
         return []
-    asked = {r.metric for r in scenario.requirements.items}
-    own = scenario.pointing != PointingSpec()
     return [f"{key} has no value: {why}" for key, why in metrics.pointing.missing.items()
-            if why != NO_ESTIMATE and (own or key in asked)]
+            if why != NO_ESTIMATE and asks_for(scenario, key)]
+
+
+def asks_for(scenario: Scenario, index: str) -> bool:
+    """Whether the scenario asks for the pointing-error index ``index`` (``ape_deg`` ...): by a ``[pointing]`` that
+    differs from the defaults (every index), or a requirement that bounds it. An index it asks for and cannot get
+    is a warning (or, before the run, a refusal); any other is only in ``summary.json``'s ``pointing.missing``."""
+    return scenario.pointing != PointingSpec() or any(r.metric == index for r in scenario.requirements.items)
 
 
 @dataclass(frozen=True)
@@ -552,8 +557,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int, int], None] | None
     try:
         if scenario.output.window is not None:  # refused before the run and its warnings: one line
             window_samples(plan.t, scenario.output.window, 0.0)
-        asked = {"rpe_deg", "pde_deg"} & {r.metric for r in scenario.requirements.items}
-        if scenario.pointing != PointingSpec() or asked:  # asked for: refused; else missing, summary.json says why
+        if asks_for(scenario, "rpe_deg") or asks_for(scenario, "pde_deg"):  # refused; else missing, summary says why
             scenario.pointing.check_sampling(plan.t)
         result = _simulate(scenario, model, controller, design, stepping if pending else progress, plan)
         said()
